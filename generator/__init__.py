@@ -1,0 +1,16 @@
+"""twinguard.generator: scenario files, sandboxed rendering of PRISM templates, inspection helpers.
+
+Rendering needs no stormpy; everything that talks to Storm lives in :mod:`verifier`.
+"""
+
+from .errors import (CertificateError, ModelError, ScenarioError, StormFailure, TemplateError,
+                     TwinguardError, UsageError)
+from .render import render_model, render_properties, write_model
+from .scenario import Scenario, bundled_scenarios, load_scenario, parse_scenario, prior_from_mode
+
+__all__ = [
+    "Scenario", "load_scenario", "parse_scenario", "bundled_scenarios", "prior_from_mode",
+    "render_model", "render_properties", "write_model",
+    "TwinguardError", "ScenarioError", "TemplateError", "ModelError", "UsageError", "StormFailure",
+    "CertificateError",
+]

@@ -1,0 +1,88 @@
+"""Sandboxed rendering of the PRISM templates in ``models/``. Needs no stormpy."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import jinja2
+from jinja2.sandbox import SandboxedEnvironment
+
+from .errors import TemplateError
+from .scenario import IDENTIFIER, Scenario, models_dir
+
+SAFETY_FORMULA = '!"crash" U "goal"'
+REACH_DONE = 'F "done"'
+
+
+def _identifier(value: object) -> str:
+    """Jinja filter: refuse anything that is not a plain PRISM identifier."""
+    if not isinstance(value, str) or not IDENTIFIER.match(value):
+        raise TemplateError(f"{value!r} is not a valid PRISM identifier")
+    return value
+
+
+def environment(template_dir: Path | None = None) -> SandboxedEnvironment:
+    env = SandboxedEnvironment(
+        loader=jinja2.FileSystemLoader(str(template_dir or models_dir())),
+        undefined=jinja2.StrictUndefined,
+        autoescape=False,
+        keep_trailing_newline=True,
+        trim_blocks=False,
+        lstrip_blocks=False,
+    )
+    env.filters["ident"] = _identifier
+    return env
+
+
+def _check_context(scenario: Scenario) -> None:
+    for m in scenario.manoeuvres:
+        _identifier(m.name)
+        _identifier(m.parameter)
+    for p in scenario.parameters:
+        _identifier(p)
+
+
+def render_model(scenario: Scenario, template_dir: Path | None = None) -> str:
+    """The parametric PRISM program of a scenario (parameters left as undefined constants)."""
+    _check_context(scenario)
+    env = environment(template_dir)
+    try:
+        template = env.get_template(scenario.template)
+        text = template.render(**scenario.context())
+    except jinja2.TemplateNotFound as e:
+        raise TemplateError(f"template {e.name!r} not found in {template_dir or models_dir()}",
+                            hint="the scenario's [scenario] model names the template") from None
+    except jinja2.UndefinedError as e:
+        raise TemplateError(f"template {scenario.template}: {e.message}",
+                            hint="the scenario lacks a value the template needs") from None
+    except jinja2.TemplateSyntaxError as e:
+        raise TemplateError(f"template syntax error: {e.message}", file=e.filename, line=e.lineno) from None
+    except jinja2.exceptions.SecurityError as e:
+        raise TemplateError(f"template {scenario.template} attempted an unsafe operation: {e}") from None
+    # tidy: no runs of blank lines
+    return re.sub(r"\n{3,}", "\n\n", text)
+
+
+def render_properties(scenario: Scenario) -> str:
+    """The properties twinguard checks, in PRISM property syntax (one per line)."""
+    p = scenario.verify.threshold
+    return "\n".join([
+        "// best achievable safety: reach the goal without crashing",
+        f'"max_safety": Pmax=? [ {SAFETY_FORMULA} ];',
+        "// minimum expected total cost (failure cost included) until goal or crash",
+        f'"min_cost": R{{"cost"}}min=? [ {REACH_DONE} ];',
+        f"// does some scheduler meet the safety threshold p = {p:g}?",
+        f'"safe": Pmax>={p:g} [ {SAFETY_FORMULA} ];',
+        "",
+    ])
+
+
+def write_model(scenario: Scenario, out_dir: Path) -> tuple[Path, Path]:
+    """Write NAME.prism and NAME.props into ``out_dir``; return both paths."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    prism = out_dir / f"{scenario.name}.prism"
+    props = out_dir / f"{scenario.name}.props"
+    prism.write_text(render_model(scenario), encoding="utf-8")
+    props.write_text(render_properties(scenario), encoding="utf-8")
+    return prism, props

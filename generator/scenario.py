@@ -1,0 +1,482 @@
+"""Scenario files (TOML): loading and validation.
+
+A scenario fixes every structural value of a model (the grid, the damage levels, the costs) and
+carries the Beta priors of the parameters and the verification settings. Every field is validated
+here, and every error names the file, the line and the field.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from .errors import ScenarioError
+
+IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+SCENARIO_NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
+# PRISM keywords and names twinguard reserves in its templates.
+RESERVED = frozenset("""
+A bool clock const ctmc C double dtmc E endinit endinvariant endmodule endobservables endplayer
+endrewards endsystem false formula filter func F global G init invariant I int label max mdp min
+module X nondeterministic observable observables of Pmin Pmax P pomdp prob probabilistic player pta R
+rate rewards Rmin Rmax S stochastic system true U W smg
+x y k z1 z2 pending wear crash goal done ready nofly wing_failed stop t h i a
+""".split())
+ESTIMATORS = ("cvar", "var", "map", "mean", "worst", "fixed")
+DEFAULT_SCENARIO = "uav_delivery"
+
+
+def models_dir() -> Path:
+    """The folder holding the bundled templates and scenarios.
+
+    ``models/`` sits beside this package both in a checkout and in an installed wheel (it ships as
+    package data), so it is found from any working directory.
+    """
+    return Path(__file__).resolve().parent.parent / "models"
+
+
+def resolve_scenario_path(name_or_path: str | None) -> Path:
+    """A path to a scenario file; a bare name (``uav_delivery``) finds the bundled scenario."""
+    if name_or_path is None:
+        name_or_path = DEFAULT_SCENARIO
+    p = Path(name_or_path)
+    if p.exists():
+        return p
+    bundled = models_dir() / (p.name if p.suffix == ".toml" else p.name + ".toml")
+    if p.parent == Path(".") and bundled.exists():
+        return bundled
+    raise ScenarioError("no such scenario file", file=str(name_or_path),
+                        hint=f"give a path to a .toml file or one of: {', '.join(bundled_scenarios())}")
+
+
+def bundled_scenarios() -> list[str]:
+    return sorted(p.stem for p in models_dir().glob("*.toml"))
+
+
+# ---------------------------------------------------------------------------------------------
+# Dataclasses
+
+
+@dataclass(frozen=True)
+class Prior:
+    """A Beta(alpha, beta) prior, optionally given by its mode (then alpha = 2, beta rounded)."""
+
+    alpha: float
+    beta: float
+    mode: float | None = None
+
+
+@dataclass(frozen=True)
+class Parameter:
+    name: str
+    prior: Prior
+    true_value: float | None = None
+
+
+@dataclass(frozen=True)
+class Manoeuvre:
+    name: str
+    parameter: str
+    cost: float
+    move: int = 1          # model-specific step size (the collision model uses it)
+
+
+@dataclass(frozen=True)
+class Damage:
+    initial: tuple[int, int]
+    failure_level: int
+
+
+@dataclass(frozen=True)
+class VerifySettings:
+    estimator: str = "cvar"
+    alpha: float = 0.25
+    epsilon: float = 0.01
+    threshold: float = 0.99
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    model: str
+    path: str
+    description: str
+    damage: Damage
+    manoeuvres: tuple[Manoeuvre, ...]
+    failure_cost: float
+    parameters: dict[str, Parameter]
+    verify: VerifySettings
+    spec: dict[str, Any] = field(default_factory=dict)   # model-specific, validated
+
+    @property
+    def template(self) -> str:
+        return f"{self.model}.prism.j2"
+
+    def context(self) -> dict[str, Any]:
+        """Everything a template may use; plain data only."""
+        ctx = {
+            "name": self.name,
+            "damage": {"initial": list(self.damage.initial), "failure_level": self.damage.failure_level},
+            "manoeuvres": [{"name": m.name, "parameter": m.parameter, "cost": _num(m.cost), "move": m.move}
+                           for m in self.manoeuvres],
+            "failure_cost": _num(self.failure_cost),
+            "parameters": list(self.parameters),
+        }
+        ctx.update(self.spec.get("context", {}))
+        return ctx
+
+
+def _num(v: float) -> int | float:
+    """Render integral floats as integers (PRISM accepts both; integers read better)."""
+    return int(v) if float(v).is_integer() else float(v)
+
+
+# ---------------------------------------------------------------------------------------------
+# Location-aware access to the TOML document
+
+
+class Doc:
+    """A parsed TOML document that can name the line of a field in its error messages."""
+
+    def __init__(self, path: str, text: str):
+        self.path = path
+        self.text = text
+        try:
+            self.data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            m = re.search(r"\(at line (\d+), column (\d+)\)", str(e))
+            msg = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(e))
+            raise ScenarioError(f"invalid TOML: {msg}", file=path,
+                                line=int(m.group(1)) if m else None,
+                                column=int(m.group(2)) if m else None) from None
+        self._lines = text.splitlines()
+
+    def line_of(self, dotted: str) -> int | None:
+        """Line number of a dotted field such as ``grid.start`` (or of its nearest enclosing table)."""
+        parts = dotted.split(".")
+        for n in range(len(parts), 0, -1):
+            line = self._find(parts[:n])
+            if line is not None:
+                return line
+        return None
+
+    def _find(self, path: list[str]) -> int | None:
+        current: list[str] = []
+        for i, line in enumerate(self._lines, 1):
+            h = re.match(r"^\s*\[\s*([^\[\]]+?)\s*\]\s*(#.*)?$", line)
+            if h:
+                current = [s.strip().strip('"') for s in h.group(1).split(".")]
+                if current == path:
+                    return i
+                continue
+            kv = re.match(r"^\s*([A-Za-z0-9_\-.\"]+)\s*=", line)
+            if not kv:
+                continue
+            full = current + [s.strip().strip('"') for s in kv.group(1).split(".")]
+            if full == path:
+                return i
+            if len(full) < len(path) and path[:len(full)] == full and re.search(
+                    r"[{,]\s*" + re.escape(path[len(full)]) + r"\s*=", line):
+                return i   # a key inside an inline table
+        return None
+
+    def error(self, dotted: str, message: str, hint: str | None = None) -> ScenarioError:
+        return ScenarioError(message, file=self.path, line=self.line_of(dotted), field=dotted, hint=hint)
+
+    # typed getters -----------------------------------------------------------------------------
+
+    def get(self, dotted: str, default: Any = ..., *, table: dict | None = None) -> Any:
+        node: Any = self.data
+        for part in dotted.split("."):
+            if not isinstance(node, dict) or part not in node:
+                if default is ...:
+                    raise self.error(dotted, "is missing")
+                return default
+            node = node[part]
+        return node
+
+    def table(self, dotted: str, default: Any = ...) -> dict:
+        v = self.get(dotted, default)
+        if not isinstance(v, dict):
+            raise self.error(dotted, f"must be a table, got {type(v).__name__}")
+        return v
+
+    def integer(self, dotted: str, default: Any = ..., *, lo: int | None = None, hi: int | None = None) -> int:
+        v = self.get(dotted, default)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.error(dotted, f"must be an integer, got {v!r}")
+        self._range(dotted, v, lo, hi)
+        return v
+
+    def number(self, dotted: str, default: Any = ..., *, lo: float | None = None, hi: float | None = None,
+               lo_open: bool = False, hi_open: bool = False) -> float:
+        v = self.get(dotted, default)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise self.error(dotted, f"must be a finite number, got {v!r}")
+        v = float(v)
+        if lo is not None and (v < lo or (lo_open and v == lo)):
+            raise self.error(dotted, f"must be {'>' if lo_open else '>='} {lo}, got {v:g}")
+        if hi is not None and (v > hi or (hi_open and v == hi)):
+            raise self.error(dotted, f"must be {'<' if hi_open else '<='} {hi}, got {v:g}")
+        return v
+
+    def string(self, dotted: str, default: Any = ..., *, pattern: re.Pattern | None = None,
+               choices: tuple[str, ...] | None = None) -> str:
+        v = self.get(dotted, default)
+        if not isinstance(v, str):
+            raise self.error(dotted, f"must be a string, got {v!r}")
+        if pattern is not None and not pattern.match(v):
+            raise self.error(dotted, f"{v!r} is not a valid name",
+                             hint="use letters, digits and '_', starting with a letter")
+        if choices is not None and v not in choices:
+            raise self.error(dotted, f"must be one of {', '.join(choices)}, got {v!r}")
+        return v
+
+    def identifier(self, dotted: str, value: str) -> str:
+        if not isinstance(value, str) or not IDENTIFIER.match(value):
+            raise self.error(dotted, f"{value!r} is not a valid PRISM identifier",
+                             hint="use letters, digits and '_', starting with a letter")
+        if value in RESERVED:
+            raise self.error(dotted, f"{value!r} is reserved (a PRISM keyword or a name the template uses)",
+                             hint="pick another name")
+        return value
+
+    def cell(self, dotted: str, value: Any, width: int, height: int) -> tuple[int, int]:
+        if (not isinstance(value, list) or len(value) != 2
+                or any(isinstance(c, bool) or not isinstance(c, int) for c in value)):
+            raise self.error(dotted, f"must be a cell [x, y] of two integers, got {value!r}")
+        x, y = value
+        if not (0 <= x < width and 0 <= y < height):
+            raise self.error(dotted, f"cell {value} lies outside the {width} x {height} grid",
+                             hint=f"x must be in 0..{width - 1}, y in 0..{height - 1}")
+        return (x, y)
+
+    def _range(self, dotted: str, v: float, lo: float | None, hi: float | None) -> None:
+        if lo is not None and v < lo:
+            raise self.error(dotted, f"must be >= {lo}, got {v}")
+        if hi is not None and v > hi:
+            raise self.error(dotted, f"must be <= {hi}, got {v}")
+
+
+# ---------------------------------------------------------------------------------------------
+# Loading
+
+
+MAX_LEVEL = 8  # the paper's panels have levels 0..8 (0 % .. 80 % stiffness loss)
+
+
+def prior_from_mode(mode: float, alpha: float = 2.0) -> Prior:
+    """The paper's prior: Beta(alpha=2, beta) with the given mode, beta rounded to an integer."""
+    beta = round((alpha - 1.0) / mode - alpha + 2.0)
+    return Prior(alpha=alpha, beta=float(beta), mode=mode)
+
+
+def _load_parameters(doc: Doc) -> dict[str, Parameter]:
+    table = doc.table("parameters")
+    if not table:
+        raise doc.error("parameters", "must name at least one parameter")
+    params: dict[str, Parameter] = {}
+    for name in table:
+        doc.identifier(f"parameters.{name}", name)
+        base = f"parameters.{name}"
+        doc.table(base)
+        prior_t = doc.table(f"{base}.prior")
+        unknown = set(prior_t) - {"alpha", "beta", "mode"}
+        if unknown:
+            raise doc.error(f"{base}.prior", f"unknown key(s) {', '.join(sorted(unknown))}",
+                            hint="a prior has either alpha and beta, or mode")
+        if "mode" in prior_t:
+            if set(prior_t) != {"mode"}:
+                raise doc.error(f"{base}.prior", "give either mode, or alpha and beta, not both")
+            mode = doc.number(f"{base}.prior.mode", lo=0.0, hi=0.5, lo_open=True)
+            prior = prior_from_mode(mode)
+        else:
+            a = doc.number(f"{base}.prior.alpha", lo=0.0, lo_open=True)
+            b = doc.number(f"{base}.prior.beta", lo=0.0, lo_open=True)
+            prior = Prior(alpha=a, beta=b)
+        true_value = None
+        if "true" in table[name]:
+            true_value = doc.number(f"{base}.true", lo=0.0, hi=1.0, lo_open=True, hi_open=True)
+        unknown = set(table[name]) - {"prior", "true"}
+        if unknown:
+            raise doc.error(base, f"unknown key(s) {', '.join(sorted(unknown))}", hint="allowed: prior, true")
+        params[name] = Parameter(name=name, prior=prior, true_value=true_value)
+    return params
+
+
+def _load_manoeuvres(doc: Doc, params: dict[str, Parameter]) -> tuple[Manoeuvre, ...]:
+    table = doc.table("manoeuvres")
+    if not table:
+        raise doc.error("manoeuvres", "must define at least one manoeuvre")
+    out = []
+    for name in table:
+        base = f"manoeuvres.{name}"
+        doc.identifier(base, name)
+        doc.table(base)
+        p = doc.string(f"{base}.parameter")
+        if p not in params:
+            raise doc.error(f"{base}.parameter", f"names parameter {p!r}, which [parameters] does not define",
+                            hint=f"defined: {', '.join(params)}")
+        cost = doc.number(f"{base}.cost", lo=0.0)
+        move = doc.integer(f"{base}.move", 1, lo=0)
+        out.append(Manoeuvre(name=name, parameter=p, cost=cost, move=move))
+    return tuple(out)
+
+
+def _load_damage(doc: Doc) -> Damage:
+    doc.table("damage")
+    fl = doc.integer("damage.failure_level", MAX_LEVEL, lo=1, hi=MAX_LEVEL)
+    init = doc.get("damage.initial", [0, 0])
+    if not isinstance(init, list) or len(init) != 2 or any(isinstance(v, bool) or not isinstance(v, int) for v in init):
+        raise doc.error("damage.initial", f"must be two integer levels [z1, z2], got {init!r}")
+    for i, v in enumerate(init):
+        if not 0 <= v < fl:
+            raise doc.error("damage.initial", f"level {v} of panel {i + 1} is out of range",
+                            hint=f"levels must be in 0..{fl - 1} (below the failure level {fl})")
+    return Damage(initial=(init[0], init[1]), failure_level=fl)
+
+
+def _load_verify(doc: Doc) -> VerifySettings:
+    doc.table("verify", {})
+    return VerifySettings(
+        estimator=doc.string("verify.estimator", "cvar", choices=ESTIMATORS),
+        alpha=doc.number("verify.alpha", 0.25, lo=0.0, hi=1.0, lo_open=True),
+        epsilon=doc.number("verify.epsilon", 0.01, lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+        threshold=doc.number("verify.threshold", 0.99, lo=0.0, hi=1.0),
+    )
+
+
+KNOWN_SECTIONS = {"scenario", "damage", "manoeuvres", "failure", "parameters", "verify", "simulation"}
+# Model-specific validators: model name -> (extra sections, function(doc, scenario fields) -> spec)
+MODEL_VALIDATORS: dict[str, tuple[set[str], Callable[[Doc, dict], dict]]] = {}
+
+
+def register_model(name: str, sections: set[str]):
+    def deco(fn):
+        MODEL_VALIDATORS[name] = (sections, fn)
+        return fn
+    return deco
+
+
+def load_scenario(path: str | Path | None = None) -> Scenario:
+    """Load and validate a scenario; ``None`` or a bare name loads a bundled one."""
+    p = resolve_scenario_path(None if path is None else str(path))
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ScenarioError(f"cannot read the scenario: {e}", file=str(p)) from None
+    return parse_scenario(text, str(p))
+
+
+def parse_scenario(text: str, path: str = "<scenario>") -> Scenario:
+    doc = Doc(path, text)
+    doc.table("scenario")
+    name = doc.string("scenario.name", pattern=SCENARIO_NAME)
+    model = doc.string("scenario.model")
+    if model not in MODEL_VALIDATORS:
+        raise doc.error("scenario.model", f"unknown model {model!r}",
+                        hint=f"known models: {', '.join(sorted(MODEL_VALIDATORS))}")
+    description = doc.string("scenario.description", "")
+    extra_sections, validate = MODEL_VALIDATORS[model]
+    unknown = set(doc.data) - KNOWN_SECTIONS - extra_sections
+    if unknown:
+        s = sorted(unknown)[0]
+        raise doc.error(s, f"unknown section [{s}]",
+                        hint=f"sections are: {', '.join(sorted(KNOWN_SECTIONS | extra_sections))}")
+    params = _load_parameters(doc)
+    manoeuvres = _load_manoeuvres(doc, params)
+    damage = _load_damage(doc)
+    failure_cost = doc.number("failure.cost", 0.0, lo=0.0) if "failure" in doc.data else 0.0
+    verify = _load_verify(doc)
+    fields = {"damage": damage, "manoeuvres": manoeuvres, "parameters": params}
+    spec = validate(doc, fields)
+    return Scenario(name=name, model=model, path=path, description=description, damage=damage,
+                    manoeuvres=manoeuvres, failure_cost=failure_cost, parameters=params, verify=verify,
+                    spec=spec)
+
+
+# ---------------------------------------------------------------------------------------------
+# The UAV delivery gridworld
+
+
+DIRECTIONS = (("north", "y", 0, 1), ("south", "y", 0, -1), ("east", "x", 1, 0), ("west", "x", -1, 0))
+
+
+def shortest_path_length(width: int, height: int, start, goal, blocked: set) -> int | None:
+    """Breadth-first search on the grid avoiding blocked cells; None if unreachable."""
+    if start == goal:
+        return 0
+    seen = {start}
+    queue = deque([(start, 0)])
+    while queue:
+        (x, y), d = queue.popleft()
+        for _, _, dx, dy in DIRECTIONS:
+            n = (x + dx, y + dy)
+            if 0 <= n[0] < width and 0 <= n[1] < height and n not in blocked and n not in seen:
+                if n == goal:
+                    return d + 1
+                seen.add(n)
+                queue.append((n, d + 1))
+    return None
+
+
+@register_model("uav_delivery", {"grid"})
+def _validate_uav(doc: Doc, fields: dict) -> dict:
+    doc.table("grid")
+    w = doc.integer("grid.width", lo=1, hi=200)
+    h = doc.integer("grid.height", lo=1, hi=200)
+    if w * h < 2:
+        raise doc.error("grid.width", "the grid needs at least two cells")
+    start = doc.cell("grid.start", doc.get("grid.start"), w, h)
+    raw_targets = doc.get("grid.targets")
+    if not isinstance(raw_targets, list) or not raw_targets:
+        raise doc.error("grid.targets", "must be a non-empty list of cells [[x, y], ...]")
+    targets = [doc.cell(f"grid.targets", t, w, h) for t in raw_targets]
+    raw_nofly = doc.get("grid.no_fly", [])
+    if not isinstance(raw_nofly, list):
+        raise doc.error("grid.no_fly", "must be a list of cells [[x, y], ...]")
+    no_fly = []
+    for c in raw_nofly:
+        cell = doc.cell("grid.no_fly", c, w, h)
+        if cell not in no_fly:
+            no_fly.append(cell)
+    blocked = set(no_fly)
+    if start in blocked:
+        raise doc.error("grid.start", f"the start cell {list(start)} is a no-fly cell")
+    for i, t in enumerate(targets):
+        if t in blocked:
+            raise doc.error("grid.targets", f"target {i + 1} {list(t)} is a no-fly cell")
+    total = 0
+    prev = start
+    for i, t in enumerate(targets):
+        if t == prev:
+            raise doc.error("grid.targets", f"target {i + 1} {list(t)} is where the UAV already is "
+                            f"({'the start' if i == 0 else f'target {i}'})",
+                            hint="consecutive cells must differ")
+        d = shortest_path_length(w, h, prev, t, blocked)
+        if d is None:
+            raise doc.error("grid.targets", f"target {i + 1} {list(t)} cannot be reached from "
+                            f"{list(prev)} without entering a no-fly cell")
+        total += d
+        prev = t
+    directions = []
+    for dname, axis, dx, dy in DIRECTIONS:
+        guard = {"north": f"y<{h - 1}", "south": "y>0", "east": f"x<{w - 1}", "west": "x>0"}[dname]
+        step = "+1" if dx + dy > 0 else "-1"
+        def origin(c):
+            return (c[0] - dx, c[1] - dy)
+        inside = lambda c: 0 <= c[0] < w and 0 <= c[1] < h
+        directions.append({
+            "name": dname, "axis": axis, "step": step, "guard": guard,
+            "nofly_from": [list(origin(c)) for c in no_fly if inside(origin(c))],
+            # (k, cell): moving this way from `cell` while k deliveries are done reaches target k+1
+            "target_from": [[i, list(origin(t))] for i, t in enumerate(targets) if inside(origin(t))],
+        })
+    context = {"width": w, "height": h, "start": list(start), "targets": [list(t) for t in targets],
+               "no_fly": [list(c) for c in no_fly], "directions": directions}
+    return {"context": context, "shortest_mission": total}

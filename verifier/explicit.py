@@ -1,0 +1,123 @@
+"""Explicit sparse matrices of a Storm model, in bulk (via Storm's UMB export), and exact-arithmetic
+free re-computation of DTMC values with scipy -- the independent half of every certificate."""
+
+from __future__ import annotations
+
+import io
+import os
+import tarfile
+import tempfile
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import stormpy
+
+from . import storm
+
+
+@dataclass
+class Explicit:
+    """A sparse model: row groups (state -> choices), the choice x state matrix, rewards, labels."""
+
+    groups: np.ndarray           # int64[S+1]
+    matrix: sp.csr_matrix        # choices x states
+    rewards: dict                # name -> float64[choices] (state rewards folded in)
+    labels: dict                 # name -> bool[S]
+    initial: np.ndarray          # bool[S]
+
+    @property
+    def n_states(self) -> int:
+        return len(self.groups) - 1
+
+
+def export(model, rewards: tuple[str, ...] = (), labels: tuple[str, ...] = ()) -> Explicit:
+    opts = stormpy.io.UmbExportOptions()
+    opts.compression = stormpy.io.CompressionMode.NO_COMPRESSION
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "model.umb")
+        storm.run(stormpy.io.export_to_umb, model, path, options=opts, what="exporting the model")
+        with open(path, "rb") as f:
+            blob = f.read()
+    with tarfile.open(fileobj=io.BytesIO(blob)) as tar:
+        names = set(tar.getnames())
+
+        def arr(name, dtype):
+            return np.frombuffer(tar.extractfile(name).read(), dtype=dtype)
+
+        n_states = model.nr_states
+        indptr = arr("choice-to-branches.bin", "<u8").astype(np.int64)
+        n_choices = len(indptr) - 1
+        if "state-to-choices.bin" in names:
+            groups = arr("state-to-choices.bin", "<u8").astype(np.int64)
+        else:
+            groups = np.arange(n_states + 1, dtype=np.int64)
+        cols = arr("branch-to-target.bin", "<u8").astype(np.int64)
+        vals = arr("branch-to-probability.bin", "<f8").astype(np.float64)
+
+        def bits(name):
+            raw = arr(name, "<u8").view(np.uint8)
+            return np.unpackbits(raw, bitorder="little")[:n_states].astype(bool)
+
+        out_rewards = {}
+        for r in rewards:
+            total = np.zeros(n_choices)
+            base = f"annotations/rewards/{r}"
+            if f"{base}/choices/values.bin" in names:
+                total += arr(f"{base}/choices/values.bin", "<f8")
+            if f"{base}/states/values.bin" in names:
+                total += np.repeat(arr(f"{base}/states/values.bin", "<f8"), np.diff(groups))
+            out_rewards[r] = total
+        out_labels = {}
+        for lab in labels:
+            name = f"annotations/aps/{lab}/states/values.bin"
+            out_labels[lab] = bits(name) if name in names else np.zeros(n_states, dtype=bool)
+        initial = bits("state-is-initial.bin")
+    matrix = sp.csr_matrix((vals, cols, indptr), shape=(n_choices, n_states))
+    return Explicit(groups=groups, matrix=matrix, rewards=out_rewards, labels=out_labels, initial=initial)
+
+
+def can_reach(P: sp.csr_matrix, target: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    """States (inside ``allowed``, or in ``target``) with a positive-probability path to ``target``."""
+    reach = target.copy()
+    frontier = target.copy()
+    adj = (P != 0).astype(np.int8).tocsr()
+    while frontier.any():
+        pred = np.asarray(adj @ frontier.astype(np.int8)).ravel() > 0
+        new = pred & allowed & ~reach
+        reach |= new
+        frontier = new
+    return reach
+
+
+def reach_probability(P: sp.csr_matrix, target: np.ndarray, avoid: np.ndarray) -> np.ndarray:
+    """P(avoid U target) per state of a DTMC, by a direct sparse solve."""
+    allowed = ~avoid & ~target
+    can = can_reach(P, target, allowed)
+    x = np.zeros(P.shape[0])
+    x[target] = 1.0
+    maybe = can & ~target
+    if maybe.any():
+        A = sp.identity(int(maybe.sum()), format="csc") - P[maybe][:, maybe].tocsc()
+        b = np.asarray(P[maybe][:, target].sum(axis=1)).ravel()
+        x[maybe] = spla.spsolve(A, b) if A.shape[0] > 1 else b / A.toarray()[0, 0]
+    return x
+
+
+def expected_reward(P: sp.csr_matrix, reward: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Expected total reward until ``target`` (infinite where the target is not reached almost surely)."""
+    n = P.shape[0]
+    everything = np.ones(n, dtype=bool)
+    reaches = can_reach(P, target, everything)
+    # states that can get to a state that cannot reach the target have P(reach) < 1
+    doomed = ~reaches
+    unsure = can_reach(P, doomed, ~target) if doomed.any() else doomed
+    e = np.zeros(n)
+    e[unsure] = np.inf
+    solve = ~target & ~unsure
+    if solve.any():
+        A = sp.identity(int(solve.sum()), format="csc") - P[solve][:, solve].tocsc()
+        b = reward[solve]
+        e[solve] = spla.spsolve(A, b) if A.shape[0] > 1 else b / A.toarray()[0, 0]
+    return e

@@ -1,0 +1,193 @@
+"""verify, end to end: scenario (or PRISM file) -> model built once -> estimates -> instantiate ->
+check -> scheduler -> certificate -> report."""
+
+from __future__ import annotations
+
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import stormpy
+
+from generator import Scenario, write_model
+from generator.errors import UsageError
+
+from . import __version__, analysis, risk, scheduler, storm
+from .model import BuiltModel, build
+from .report import SCHEMA, now, verdict_line
+from .storm import Bounds
+
+EXIT_CODES = {"holds": 0, "computed": 0, "violated": 1, "inconclusive": 3, "error": 4}
+
+
+@dataclass
+class VerifyOptions:
+    estimator: str | None = None          # None: the scenario's
+    alpha: float | None = None
+    epsilon: float | None = None
+    threshold: float | None = None
+    fixed: dict[str, float] = field(default_factory=dict)   # parameter -> value (overrides estimator)
+    precision: float = 1e-6
+    spec: analysis.Spec = field(default_factory=analysis.Spec)
+    properties: tuple[str, ...] = ()
+    constants: dict[str, str] = field(default_factory=dict)
+
+
+def estimates_for(scenario: Scenario | None, parameters: list[str], opts: VerifyOptions) -> dict[str, dict]:
+    """The value of every parameter: a risk measure of its prior, or a fixed value."""
+    out = {}
+    settings = scenario.verify if scenario else None
+    estimator = opts.estimator or (settings.estimator if settings else "fixed")
+    alpha = opts.alpha if opts.alpha is not None else (settings.alpha if settings else 0.25)
+    epsilon = opts.epsilon if opts.epsilon is not None else (settings.epsilon if settings else 0.01)
+    unknown = sorted(set(opts.fixed) - set(parameters))
+    if unknown:
+        raise UsageError(f"{', '.join(unknown)} is not a parameter of this model",
+                         hint=f"parameters: {', '.join(parameters) or 'none'}")
+    for name in parameters:
+        prior = None
+        if scenario and name in scenario.parameters:
+            p = scenario.parameters[name].prior
+            prior = risk.Beta(p.alpha, p.beta)
+        if name in opts.fixed:
+            value, how, level = opts.fixed[name], "fixed", None
+        elif estimator == "fixed":
+            raise UsageError(f"estimator 'fixed' needs a value for {name}",
+                             hint=f"give --{name.replace('_', '-')} Q or --param {name}=Q")
+        elif prior is None:
+            raise UsageError(f"parameter {name} has no prior to estimate it from",
+                             hint=f"give its value with --param {name}=Q")
+        else:
+            value = risk.estimate(prior, estimator, alpha=alpha, epsilon=epsilon)
+            how = estimator
+            level = alpha if estimator in ("cvar", "var") else (epsilon if estimator == "worst" else None)
+        out[name] = {"value": float(value), "estimator": how, "alpha": alpha, "epsilon": epsilon, "level": level,
+                     "prior": prior.as_dict() if prior else None,
+                     "posterior": prior.as_dict() if prior else None}
+    return out
+
+
+_BOUND = re.compile(r"^\s*(P|R(?:\{\"[^\"]*\"\})?)(min|max)?\s*(>=|<=|>|<)\s*([0-9.eE+\-]+)\s*\[(.*)\]\s*$", re.S)
+
+
+def _quantitative(text: str) -> tuple[str, str | None, float | None]:
+    """``P>=0.9 [..]`` -> (``Pmin=? [..]``, ``>=``, 0.9); an ``=?`` property passes through."""
+    m = _BOUND.match(text)
+    if not m:
+        return text, None, None
+    op, direction, cmp, bound, body = m.groups()
+    if direction is None:   # no min/max on an MDP: the bound must hold for every scheduler
+        direction = "min" if cmp in (">=", ">") else "max"
+    return f"{op}{direction}=? [{body}]", cmp, float(bound)
+
+
+def _bound_verdict(b: Bounds, cmp: str, bound: float) -> str:
+    sat = {">=": lambda v: v >= bound, ">": lambda v: v > bound, "<=": lambda v: v <= bound, "<": lambda v: v < bound}[cmp]
+    lo, hi = sat(b.lower), sat(b.upper)
+    return "holds" if lo and hi else ("violated" if not lo and not hi else "inconclusive")
+
+
+def check_properties(built: BuiltModel, mdp, texts: tuple[str, ...], precision: float) -> list[dict]:
+    env = storm.sound_environment(precision)
+    out = []
+    for text in texts:
+        q, cmp, bound = _quantitative(text)
+        prop = storm.parse_property(q, built.program)
+        r = storm.run(stormpy.model_checking, mdp, prop, environment=env, what=f"checking {text}")
+        b = Bounds.of(r[mdp.initial_states[0]])
+        out.append({"property": text, "checked": q, **b.as_dict(),
+                    "verdict": _bound_verdict(b, cmp, bound) if cmp else None})
+    return out
+
+
+def overall_verdict(safety_verdict: str | None, properties: list[dict], certificate_ok: bool) -> str:
+    if not certificate_ok:
+        return "error"
+    verdicts = [v for v in [safety_verdict] + [p["verdict"] for p in properties] if v]
+    if not verdicts:
+        return "computed"
+    for v in ("violated", "inconclusive"):
+        if v in verdicts:
+            return v
+    return "holds"
+
+
+def verify_built(built: BuiltModel, out_dir: Path, opts: VerifyOptions, *, scenario: Scenario | None = None,
+                 source: str, render_seconds: float = 0.0) -> dict:
+    """Everything after the build: estimates, instantiation, checks, certificate, scheduler export."""
+    t_total = time.perf_counter()
+    threshold = opts.threshold if opts.threshold is not None else (scenario.verify.threshold if scenario else 0.99)
+    if not 0.0 <= threshold <= 1.0:
+        raise UsageError(f"--threshold must be a probability in [0, 1], got {threshold}")
+    estimates = estimates_for(scenario, list(built.parameters), opts)
+    t0 = time.perf_counter()
+    mdp = built.instantiate({k: v["value"] for k, v in estimates.items()})
+    t_inst = time.perf_counter() - t0
+    has_safety = all(built.program.has_label(lab) for lab in (opts.spec.goal, opts.spec.crash)) and \
+        built.program.has_reward_model(opts.spec.reward)
+    if scenario is None and not has_safety and not opts.properties:
+        raise UsageError(f"{source} has no \"{opts.spec.goal}\"/\"{opts.spec.crash}\" labels and reward "
+                         f"\"{opts.spec.reward}\" to check safety and cost with",
+                         hint="name them with --goal-label/--crash-label/--reward, or give --property")
+    result = None
+    sched_info = None
+    timings = {"render": render_seconds, "build": built.build_seconds, "instantiate": t_inst}
+    if has_safety or scenario is not None:
+        spec = opts.spec
+        if spec.done and not built.program.has_label(spec.done):
+            spec = analysis.Spec(goal=spec.goal, crash=spec.crash, reward=spec.reward, done=None)
+        checker = analysis.Checker(built.program, spec, opts.precision)
+        result = checker.analyse(mdp, threshold)
+        timings.update(result.timings)
+        path = out_dir / "scheduler.json"
+        summary = scheduler.export(result.induced, built.program, built.variables, path, objective="min_cost")
+        sched_info = {"path": str(path), "objective": "min_cost", "summary": summary}
+    t0 = time.perf_counter()
+    properties = check_properties(built, mdp, opts.properties, opts.precision)
+    if opts.properties:
+        timings["properties"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_total + built.build_seconds + render_seconds
+    verdict = overall_verdict(result.verdict if result else None, properties,
+                              result.certificate.ok if result else True)
+    if verdict == "error":
+        line = "Verdict: ERROR -- the certificate found a disagreement between Storm and the re-check (see report)"
+    elif result is not None:
+        line = verdict_line(verdict, result.scheduler_safety.as_dict(), threshold)
+        if not result.feasible:
+            line += f"; no scheduler can meet it (max safety {result.max_safety.upper:.6f})"
+    else:
+        line = f"Verdict: {verdict.upper()}"
+    report = {
+        "schema": SCHEMA,
+        "created": now(),
+        "model": {"name": scenario.name if scenario else Path(source).stem, "source": source,
+                  "scenario": scenario.path if scenario else None, "prism": built.source,
+                  **built.size, "parameters": list(built.parameters),
+                  "shortest_mission": scenario.spec.get("shortest_mission") if scenario else None},
+        "estimates": estimates,
+        "threshold": threshold,
+        "results": result.results() if result else None,
+        "properties": properties,
+        "verdict": verdict,
+        "verdict_line": line,
+        "certificate": result.certificate.as_dict() if result else None,
+        "scheduler": sched_info,
+        "timings": timings,
+        "versions": {"twinguard": __version__, **storm.versions()},
+        "precision": opts.precision,
+    }
+    return report
+
+
+def verify_scenario(scenario: Scenario, out_dir: Path, opts: VerifyOptions) -> dict:
+    t0 = time.perf_counter()
+    prism, _ = write_model(scenario, out_dir)
+    t_render = time.perf_counter() - t0
+    built = build(prism)
+    return verify_built(built, out_dir, opts, scenario=scenario, source=scenario.path, render_seconds=t_render)
+
+
+def verify_prism(path: Path, out_dir: Path, opts: VerifyOptions) -> dict:
+    built = build(path, opts.constants)
+    return verify_built(built, out_dir, opts, source=str(path))

@@ -1,0 +1,186 @@
+"""The one place that talks to Storm: parsing, building, checking, with Storm's log kept off stdout
+and its bare RuntimeErrors turned into twinguard errors that name the problem."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import stormpy
+import stormpy.pars  # noqa: F401  (registers stormpy.pars)
+from stormpy import developer
+
+from generator.errors import ModelError, StormFailure, UsageError
+
+developer.set_log_level(developer.LogLevel.ERR)
+
+
+@contextlib.contextmanager
+def storm_log() -> Iterator[dict]:
+    """Capture what Storm prints (on fd 1) while the block runs; ``log["text"]`` holds it after."""
+    sys.stdout.flush()
+    out = {"text": ""}
+    saved = os.dup(1)
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 1)
+        try:
+            yield out
+        finally:
+            sys.stdout.flush()
+            os.dup2(saved, 1)
+            os.close(saved)
+            tmp.seek(0)
+            out["text"] = tmp.read().decode(errors="replace")
+
+
+def _storm_message(err: BaseException, log: str) -> str:
+    msg = str(err).strip()
+    msg = re.sub(r"^[A-Za-z]+Exception:\s*", "", msg)
+    logged = [re.sub(r"^(ERROR|WARN)\s*\([^)]*\):\s*", "", line).strip()
+              for line in log.splitlines() if line.startswith(("ERROR", "WARN"))]
+    if msg in ("std::exception", "") and logged:
+        return "; ".join(logged)
+    return msg
+
+
+def _locate_identifier(path: str, message: str) -> tuple[int | None, int | None]:
+    """Best effort: the first line of the file that mentions the identifier an error names."""
+    m = re.search(r"(?:variable|identifier|constant|label)\s+'([^']+)'", message)
+    if not m:
+        return None, None
+    name = m.group(1)
+    with contextlib.suppress(OSError):
+        for i, line in enumerate(Path(path).read_text().splitlines(), 1):
+            code = line.split("//")[0]
+            hit = re.search(r"(?<![A-Za-z0-9_])" + re.escape(name) + r"(?![A-Za-z0-9_])", code)
+            if hit:
+                return i, hit.start() + 1
+    return None, None
+
+
+def parse_program(path: str | Path) -> "stormpy.PrismProgram":
+    """Parse a PRISM file; syntax errors come out as ``file:line:col: message``."""
+    path = str(path)
+    if not Path(path).is_file():
+        raise ModelError("no such PRISM file", file=path)
+    with storm_log() as log:
+        try:
+            prog = stormpy.parse_prism_program(path)
+            err = None
+        except (RuntimeError, stormpy.exceptions.StormError) as e:
+            err = e
+    if err is not None:
+        msg = _storm_message(err, log["text"])
+        m = re.search(r"Parsing error at (\d+):(\d+):\s*(.*)", msg, re.S)
+        if m:
+            detail = " ".join(m.group(3).split())
+            raise ModelError(f"syntax error: {detail}", file=path, line=int(m.group(1)), column=int(m.group(2)))
+        line, col = _locate_identifier(path, msg)
+        raise ModelError(msg, file=path, line=line, column=col)
+    kind = str(prog.model_type).split(".")[-1]
+    if kind != "MDP":
+        raise ModelError(f"twinguard verifies MDPs; this program is a {kind}",
+                         file=path, hint="declare the model type 'mdp'")
+    return prog
+
+
+def parse_constants(assignments: tuple[str, ...] | list[str]) -> dict[str, str]:
+    out = {}
+    for a in assignments:
+        for part in a.split(","):
+            if not part.strip():
+                continue
+            if "=" not in part:
+                raise UsageError(f"--const takes NAME=VALUE, got {part!r}")
+            k, v = part.split("=", 1)
+            out[k.strip()] = v.strip()
+    return out
+
+
+def define_constants(prog, constants: dict[str, str], file: str):
+    """Substitute the given constants; unknown names are an error."""
+    if not constants:
+        return prog
+    known = {c.name for c in prog.constants}
+    unknown = sorted(set(constants) - known)
+    if unknown:
+        raise UsageError(f"--const names unknown constant(s) {', '.join(unknown)}",
+                         hint=f"the model's constants: {', '.join(sorted(known)) or 'none'}")
+    spec = ",".join(f"{k}={v}" for k, v in constants.items())
+    with storm_log() as log:
+        try:
+            prog, _ = stormpy.instantiate_constants(prog, spec)
+            err = None
+        except (RuntimeError, stormpy.exceptions.StormError) as e:
+            err = e
+    if err is not None:
+        raise UsageError(f"cannot set constants {spec}: {_storm_message(err, log['text'])}", hint=file)
+    return prog
+
+
+def parse_property(text: str, prog, *, what: str = "property"):
+    with storm_log() as log:
+        try:
+            props = stormpy.parse_properties(text, prog)
+            err = None
+        except (RuntimeError, stormpy.exceptions.StormError) as e:
+            err, props = e, []
+    if err is not None:
+        raise UsageError(f"invalid {what} {text!r}: {_storm_message(err, log['text'])}")
+    if len(props) != 1:
+        raise UsageError(f"{what} {text!r} must be exactly one property, got {len(props)}")
+    return props[0]
+
+
+def run(fn, *args, what: str, **kwargs):
+    """Call into Storm; a RuntimeError becomes a StormFailure naming ``what`` and Storm's log."""
+    with storm_log() as log:
+        try:
+            return fn(*args, **kwargs)
+        except (RuntimeError, stormpy.exceptions.StormError) as e:
+            err = e
+    raise StormFailure(f"Storm failed while {what}: {_storm_message(err, log['text'])}")
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """A value with Storm's sound lower and upper bounds."""
+
+    value: float
+    lower: float
+    upper: float
+
+    @classmethod
+    def of(cls, bounded) -> "Bounds":
+        v = float(bounded.value) if hasattr(bounded, "value") else float(bounded)
+        lo = getattr(bounded, "lower", None)
+        hi = getattr(bounded, "upper", None)
+        lo = v if lo is None else float(lo)
+        hi = v if hi is None else float(hi)
+        return cls(v, min(lo, v), max(hi, v))
+
+    @property
+    def width(self) -> float:
+        return self.upper - self.lower
+
+    def as_dict(self) -> dict:
+        return {"value": self.value, "lower": self.lower, "upper": self.upper}
+
+
+def sound_environment(precision: float = 1e-6):
+    env = stormpy.environments.sound()
+    r = stormpy.Rational(repr(float(precision)))
+    env.solver().min_max().precision = r
+    env.solver().native().precision = r
+    return env
+
+
+def versions() -> dict:
+    import stormpy.info
+    return {"stormpy": stormpy.__version__, "storm": stormpy.info.storm_version()}
