@@ -78,6 +78,25 @@ def export(model, rewards: tuple[str, ...] = (), labels: tuple[str, ...] = ()) -
     return Explicit(groups=groups, matrix=matrix, rewards=out_rewards, labels=out_labels, initial=initial)
 
 
+def check_stochastic(model, source: str, tol: float = 1e-9) -> None:
+    """Every choice's probabilities must sum to one (Storm accepts 0.9 silently)."""
+    from generator.errors import ModelError
+
+    ex = export(model)
+    sums = np.asarray(ex.matrix.sum(axis=1)).ravel()
+    bad = np.flatnonzero(np.abs(sums - 1.0) > tol)
+    if len(bad):
+        row = int(bad[0])
+        state = int(np.searchsorted(ex.groups, row, side="right") - 1)
+        where = model.state_valuations.to_string(state) if model.has_state_valuations() else f"state {state}"
+        label = ""
+        if model.has_choice_labeling():
+            label = " ".join(sorted(model.choice_labeling.get_labels_of_choice(row)))
+        raise ModelError(f"probabilities of a command sum to {sums[row]:.12g}, not 1 "
+                         f"(in {' '.join(where.split())}{', action ' + label if label else ''}; "
+                         f"{len(bad)} choice(s) in all)", file=source)
+
+
 def can_reach(P: sp.csr_matrix, target: np.ndarray, allowed: np.ndarray) -> np.ndarray:
     """States (inside ``allowed``, or in ``target``) with a positive-probability path to ``target``."""
     reach = target.copy()

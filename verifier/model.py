@@ -17,7 +17,7 @@ import stormpy
 
 from generator.errors import ModelError, UsageError
 
-from . import storm
+from . import explicit, storm
 
 C = stormpy.RationalFunctionCoefficient
 
@@ -33,6 +33,7 @@ class BuiltModel:
     instantiator: object | None
     build_seconds: float
     variables: list[str] = field(default_factory=list)
+    properties: dict = field(default_factory=dict)   # property text -> parsed Property (built with)
 
     @property
     def is_parametric(self) -> bool:
@@ -61,9 +62,34 @@ class BuiltModel:
         self.check_valuation(valuation)
         if not self.is_parametric:
             return self.model
+        if any(float(v) in (0.0, 1.0) for v in valuation.values()):
+            # 0 or 1 removes transitions: the graph changes, and an instantiated model would keep
+            # zero-probability edges that Storm's graph analyses count as edges. Build it instead.
+            return self.build_at(valuation)
         point = {self.parameters[n]: C(repr(float(v))) for n, v in valuation.items()}
         mdp = storm.run(self.instantiator.instantiate, point, what="instantiating the parametric model")
         return stormpy.transformations.set_state_valuations(mdp, self.model.state_valuations)
+
+
+    def build_at(self, valuation: dict[str, float]):
+        """A float MDP built from the program with the parameters substituted (a full rebuild)."""
+        self.check_valuation(valuation)
+        prog = storm.define_constants(self.program, {n: repr(float(v)) for n, v in valuation.items()}, self.source)
+        return _build_float(prog, self.source, list(self.properties.values()))
+
+
+def _options(properties: list):
+    if len(properties) == 1:
+        # With exactly one formula Storm's builder makes that formula's target states absorbing,
+        # which changes the state space under every other query; two formulas switch that off.
+        properties = properties * 2
+    return stormpy.BuilderOptions(properties, build_full=True) if properties else stormpy.BuilderOptions(build_full=True)
+
+
+def _build_float(prog, path: str, properties: list):
+    model = storm.run(stormpy.build_model, prog, options=_options(properties), what=f"building the model of {path}")
+    explicit.check_stochastic(model, path)
+    return model
 
 
 def program_variables(prog) -> list[str]:
@@ -73,9 +99,11 @@ def program_variables(prog) -> list[str]:
     return names
 
 
-def build(prism_path: str | Path, constants: dict[str, str] | None = None) -> BuiltModel:
+def build(prism_path: str | Path, constants: dict[str, str] | None = None,
+          properties: tuple[str, ...] = ()) -> BuiltModel:
     """Parse and build a PRISM MDP once. Undefined ``double`` constants become parameters; every
-    other undefined constant must be given in ``constants``."""
+    other undefined constant must be given in ``constants``. ``properties`` that use expressions
+    (not only labels) must be known at build time so that Storm labels the states they need."""
     path = str(prism_path)
     prog = storm.parse_program(path)
     prog = storm.define_constants(prog, constants or {}, path)
@@ -84,16 +112,20 @@ def build(prism_path: str | Path, constants: dict[str, str] | None = None) -> Bu
     if structural:
         raise ModelError(f"undefined constant(s) {', '.join(structural)} fix the model's structure",
                          file=path, hint="give them with --const NAME=VALUE")
-    options = stormpy.BuilderOptions(build_full=True)
+    parsed = {text: storm.parse_property(text, prog) for text in properties}
     t0 = time.perf_counter()
     if undefined:
+        options = _options(list(parsed.values()))
+        options.set_exploration_checks()   # symbolic: rejects probabilities that do not sum to one
         model = storm.run(stormpy.build_model[stormpy.RationalFunction], prog, options=options,
                           what=f"building the parametric model of {path}")
         params = {v.name: v for v in model.collect_all_parameters()}
         # a declared parameter that no transition uses still needs a value (and is harmless)
         instantiator = storm.run(stormpy.pars.ModelInstantiator, model, what="preparing the instantiator")
     else:
-        model = storm.run(stormpy.build_model, prog, options=options, what=f"building the model of {path}")
+        # (Storm's exploration checks on double models reject rows that do sum to one after
+        # rounding, so float models are checked with numpy instead.)
+        model = _build_float(prog, path, list(parsed.values()))
         params, instantiator = {}, None
     seconds = time.perf_counter() - t0
     declared = [c.name for c in undefined]
@@ -102,7 +134,7 @@ def build(prism_path: str | Path, constants: dict[str, str] | None = None) -> Bu
             raise ModelError(f"parameter {name} is declared but no transition depends on it", file=path,
                              hint="remove it, or give it a value with --const")
     return BuiltModel(source=path, program=prog, model=model, parameters=params, instantiator=instantiator,
-                      build_seconds=seconds, variables=program_variables(prog))
+                      build_seconds=seconds, variables=program_variables(prog), properties=parsed)
 
 
 def describe(path: str | Path, constants: dict[str, str] | None = None, *, with_size: bool = True) -> dict:

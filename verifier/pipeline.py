@@ -93,7 +93,7 @@ def check_properties(built: BuiltModel, mdp, texts: tuple[str, ...], precision: 
     out = []
     for text in texts:
         q, cmp, bound = _quantitative(text)
-        prop = storm.parse_property(q, built.program)
+        prop = built.properties.get(q) or storm.parse_property(q, built.program)
         r = storm.run(stormpy.model_checking, mdp, prop, environment=env, what=f"checking {text}")
         b = Bounds.of(r[mdp.initial_states[0]])
         out.append({"property": text, "checked": q, **b.as_dict(),
@@ -189,5 +189,5 @@ def verify_scenario(scenario: Scenario, out_dir: Path, opts: VerifyOptions) -> d
 
 
 def verify_prism(path: Path, out_dir: Path, opts: VerifyOptions) -> dict:
-    built = build(path, opts.constants)
+    built = build(path, opts.constants, tuple(_quantitative(t)[0] for t in opts.properties))
     return verify_built(built, out_dir, opts, source=str(path))

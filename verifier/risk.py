@@ -71,8 +71,10 @@ def cvar(d: Beta, alpha: float) -> float:
     if alpha == 1.0:
         return mean(d)
     v = var(d, alpha)
-    tail = 1.0 - special.betainc(d.a + 1.0, d.b, v)       # P_{Be(a+1,b)}(Q >= VaR)
-    return float(min(1.0, mean(d) * tail / alpha))
+    tail = special.betaincc(d.a + 1.0, d.b, v)   # P_{Be(a+1,b)}(Q >= VaR), no 1 - I cancellation
+    # CVaR >= VaR holds exactly; where the tail sits within ~1e-9 of 1 the closed form loses the
+    # last digits to rounding, so the bound is enforced explicitly.
+    return float(min(1.0, max(v, mean(d) * tail / alpha)))
 
 
 def worst(d: Beta, epsilon: float) -> float:

@@ -1,0 +1,87 @@
+"""Rendering: golden PRISM files, no stormpy needed, sandboxing, identifier checks."""
+
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from generator import TemplateError, parse_scenario, render_model, render_properties
+from tests.support import scenario_toml
+
+GOLDEN = Path(__file__).parent / "golden"
+
+# name -> scenario keyword arguments (the same scenarios pin their built sizes in tests/verifier)
+GOLDEN_SCENARIOS = {
+    "tiny": dict(name="tiny"),
+    "detour": dict(name="detour", width=4, height=3, targets=((3, 0), (0, 2)), no_fly=((1, 0), (1, 1)),
+                   initial=(1, 0), failure_level=4, failure_cost=0),
+}
+
+
+def golden_scenario(name):
+    return parse_scenario(scenario_toml(**GOLDEN_SCENARIOS[name]), f"{name}.toml")
+
+
+@pytest.mark.parametrize("name", sorted(GOLDEN_SCENARIOS))
+def test_rendered_prism_matches_golden(name):
+    text = render_model(golden_scenario(name))
+    assert text == (GOLDEN / f"{name}.prism").read_text(), (
+        f"rendering of {name} changed; if intended, regenerate with "
+        f"`python -m tests.generator.regen_golden` and review the diff")
+
+
+def test_rendering_needs_no_stormpy():
+    code = ("import sys; from generator import load_scenario, render_model; "
+            "t = render_model(load_scenario(None)); "
+            "assert 'const double q_gen;' in t; assert 'stormpy' not in sys.modules, 'stormpy imported'")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).parents[2])
+
+
+def test_parameters_stay_undefined_and_structure_is_concrete():
+    text = render_model(golden_scenario("tiny"))
+    assert "const double q_gen;" in text and "const double q_agg;" in text
+    # no other undefined constant: every structural value is written out
+    consts = [l for l in text.splitlines() if l.startswith("const ")]
+    assert consts == ["const double q_gen;", "const double q_agg;"]
+
+
+def test_multilinear_every_probability_is_degree_one():
+    text = render_model(golden_scenario("detour"))
+    for line in text.splitlines():
+        if "->" in line:
+            rhs = line.split("->", 1)[1]
+            assert "*q_" not in rhs and "q_gen*" not in rhs and "q_agg*" not in rhs and "^" not in rhs, line
+
+
+def test_failure_cost_zero_renders_no_failure_rewards():
+    text = render_model(golden_scenario("detour"))
+    assert "*q_gen" not in text.split("rewards")[1]
+
+
+def test_properties_file():
+    props = render_properties(golden_scenario("tiny"))
+    assert 'Pmax=? [ !"crash" U "goal" ]' in props
+    assert 'R{"cost"}min=? [ F "done" ]' in props
+    assert "Pmax>=0.9" in props
+
+
+def test_invalid_identifier_refused_even_without_validation():
+    s = golden_scenario("tiny")
+    bad = dataclasses.replace(s.manoeuvres[0], name="x; module evil")
+    s = dataclasses.replace(s, manoeuvres=(bad,) + s.manoeuvres[1:])
+    with pytest.raises(TemplateError, match="not a valid PRISM identifier"):
+        render_model(s)
+
+
+def test_template_sandbox_blocks_unsafe_access(tmp_path):
+    (tmp_path / "uav_delivery.prism.j2").write_text("{{ name.__class__.__mro__[1].__subclasses__() }}")
+    with pytest.raises(TemplateError, match="unsafe"):
+        render_model(golden_scenario("tiny"), template_dir=tmp_path)
+
+
+def test_template_missing_value_is_an_error(tmp_path):
+    (tmp_path / "uav_delivery.prism.j2").write_text("mdp {{ no_such_value }}")
+    with pytest.raises(TemplateError, match="no_such_value"):
+        render_model(golden_scenario("tiny"), template_dir=tmp_path)

@@ -1,0 +1,121 @@
+"""Every invalid scenario value is reported with its file, line and field, and exit code 2."""
+
+import re
+
+import pytest
+from click.testing import CliRunner
+
+from generator import ScenarioError, load_scenario, parse_scenario, prior_from_mode
+from tests.support import scenario_toml
+from verifier.cli import main
+
+
+def _replace(text: str, old: str, new: str) -> str:
+    assert old in text, old
+    return text.replace(old, new, 1)
+
+
+BASE = scenario_toml()
+
+# (description, old line, new line, field named, message fragment[, text of the line to name])
+CASES = [
+    ("width zero", "width = 3", "width = 0", "grid.width", "must be >= 1"),
+    ("height not int", "height = 3", "height = 2.5", "grid.height", "must be an integer"),
+    ("start outside", "start = [0, 0]", "start = [5, 0]", "grid.start", "outside the 3 x 3 grid"),
+    ("target outside", "targets = [[2, 2]]", "targets = [[2, 3]]", "grid.targets", "outside the 3 x 3 grid"),
+    ("no-fly outside", "no_fly = []", "no_fly = [[-1, 0]]", "grid.no_fly", "outside the 3 x 3 grid"),
+    ("start no-fly", "no_fly = []", "no_fly = [[0, 0]]", "grid.start", "is a no-fly cell", "start = "),
+    ("target no-fly", "no_fly = []", "no_fly = [[2, 2]]", "grid.targets", "is a no-fly cell", "targets = "),
+    ("target unreachable", "no_fly = []", "no_fly = [[1, 2], [2, 1]]", "grid.targets", "cannot be reached",
+     "targets = "),
+    ("target at start", "targets = [[2, 2]]", "targets = [[0, 0]]", "grid.targets", "already is"),
+    ("no targets", "targets = [[2, 2]]", "targets = []", "grid.targets", "non-empty"),
+    ("initial level too high", "initial = [0, 0]", "initial = [0, 3]", "damage.initial", "out of range"),
+    ("initial negative", "initial = [0, 0]", "initial = [-1, 0]", "damage.initial", "out of range"),
+    ("failure level too high", "failure_level = 3", "failure_level = 9", "damage.failure_level", "must be <= 8"),
+    ("failure level zero", "failure_level = 3", "failure_level = 0", "damage.failure_level", "must be >= 1"),
+    ("negative cost", "cost = 25", "cost = -1", "manoeuvres.gentle.cost", "must be >= 0"),
+    ("negative failure cost", "cost = 100", "cost = -5", "failure.cost", "must be >= 0"),
+    ("prior alpha zero", "alpha = 2, beta = 20", "alpha = 0, beta = 20", "parameters.q_gen.prior.alpha", "must be > 0"),
+    ("prior beta negative", "alpha = 2, beta = 8", "alpha = 2, beta = -1", "parameters.q_agg.prior.beta", "must be > 0"),
+    ("threshold above one", "threshold = 0.9", "threshold = 1.5", "verify.threshold", "must be <= 1"),
+    ("alpha zero", "alpha = 0.25", "alpha = 0", "verify.alpha", "must be > 0"),
+    ("unknown estimator", 'estimator = "cvar"', 'estimator = "guess"', "verify.estimator", "must be one of"),
+    ("bad manoeuvre name", "[manoeuvres.gentle]", '[manoeuvres."gen-tle"]', "manoeuvres.gen-tle", "not a valid PRISM identifier"),
+    ("reserved manoeuvre name", "[manoeuvres.gentle]", "[manoeuvres.module]", "manoeuvres.module", "reserved"),
+    ("unknown parameter", 'parameter = "q_gen"', 'parameter = "q_x"', "manoeuvres.gentle.parameter",
+     "does not define"),
+    ("bad parameter name", "[parameters.q_agg]", '[parameters."1q"]', "parameters.1q", "not a valid PRISM identifier"),
+    ("unknown model", 'model = "uav_delivery"', 'model = "submarine"', "scenario.model", "unknown model"),
+    ("bad scenario name", 'name = "tiny"', 'name = "a\\nb"', "scenario.name", "not a valid name"),
+]
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_invalid_field_names_file_line_field(tmp_path, case):
+    desc, old, new, field, fragment = case[:5]
+    anchor = case[5] if len(case) > 5 else new
+    text = _replace(BASE, old, new)
+    if desc == "bad parameter name":
+        text = text.replace('parameter = "q_agg"', 'parameter = "1q"')
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    err = info.value
+    assert err.field == field
+    assert fragment in err.message
+    expected_line = next(i for i, line in enumerate(text.splitlines(), 1) if anchor in line)
+    assert err.line == expected_line
+    msg = str(err)
+    assert msg.startswith(f"{path}:{expected_line}: field '{field}': ")
+
+    result = CliRunner().invoke(main, ["verify", str(path)])
+    assert result.exit_code == 2, result.output
+    assert f"field '{field}'" in result.output
+    assert "Traceback" not in result.output
+
+
+def test_toml_syntax_error_has_line_and_column(tmp_path):
+    path = tmp_path / "broken.toml"
+    path.write_text(BASE.replace("width = 3", "width = = 3"))
+    result = CliRunner().invoke(main, ["generate", str(path), "-o", str(tmp_path)])
+    assert result.exit_code == 2
+    line = next(i for i, l in enumerate(path.read_text().splitlines(), 1) if "width" in l)
+    assert re.search(rf"broken.toml:{line}:\d+: invalid TOML", result.output), result.output
+
+
+def test_missing_scenario_file_exit_2():
+    result = CliRunner().invoke(main, ["verify", "no/such/file.toml"])
+    assert result.exit_code == 2
+    assert "no such scenario file" in result.output
+
+
+def test_unknown_section_is_rejected(tmp_path):
+    path = tmp_path / "extra.toml"
+    path.write_text(BASE + "\n[grdi]\nwidth = 3\n")
+    with pytest.raises(ScenarioError, match=r"unknown section \[grdi\]") as info:
+        load_scenario(path)
+    assert info.value.line == len(BASE.splitlines()) + 2
+
+
+def test_prior_from_mode_matches_paper():
+    # the paper: MAP 7 % -> Be(2, 14); 20 % -> Be(2, 5)
+    assert (prior_from_mode(0.07).alpha, prior_from_mode(0.07).beta) == (2.0, 14.0)
+    assert prior_from_mode(0.20).beta == 5.0
+    s = parse_scenario(BASE.replace("prior = { alpha = 2, beta = 20 }", "prior = { mode = 0.07 }"))
+    assert s.parameters["q_gen"].prior.beta == 14.0
+
+
+def test_mode_and_alpha_together_rejected():
+    text = BASE.replace("prior = { alpha = 2, beta = 20 }", "prior = { mode = 0.07, alpha = 2 }")
+    with pytest.raises(ScenarioError, match="either mode"):
+        parse_scenario(text, "x.toml")
+
+
+def test_default_scenario_is_valid_and_about_40_steps():
+    s = load_scenario(None)
+    assert s.name == "uav_delivery"
+    assert 35 <= s.spec["shortest_mission"] <= 45
+    assert s.damage.initial == (2, 2) and s.damage.failure_level == 8
+    assert [m.cost for m in s.manoeuvres] == [25.0, 10.0]

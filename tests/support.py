@@ -1,0 +1,137 @@
+"""Helpers shared by the tests: small scenario files and an independent UAV-delivery MDP."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+
+def scenario_toml(*, name="tiny", width=3, height=3, start=(0, 0), targets=((2, 2),), no_fly=(),
+                  initial=(0, 0), failure_level=3, gentle=25, aggressive=10, failure_cost=100,
+                  prior_gen=(2, 20), prior_agg=(2, 8), threshold=0.9, estimator="cvar", alpha=0.25) -> str:
+    cells = lambda cs: "[" + ", ".join(f"[{x}, {y}]" for x, y in cs) + "]"
+    return f"""[scenario]
+name = "{name}"
+model = "uav_delivery"
+
+[grid]
+width = {width}
+height = {height}
+start = [{start[0]}, {start[1]}]
+targets = {cells(targets)}
+no_fly = {cells(no_fly)}
+
+[damage]
+initial = [{initial[0]}, {initial[1]}]
+failure_level = {failure_level}
+
+[manoeuvres.gentle]
+parameter = "q_gen"
+cost = {gentle}
+
+[manoeuvres.aggressive]
+parameter = "q_agg"
+cost = {aggressive}
+
+[failure]
+cost = {failure_cost}
+
+[parameters.q_gen]
+prior = {{ alpha = {prior_gen[0]}, beta = {prior_gen[1]} }}
+
+[parameters.q_agg]
+prior = {{ alpha = {prior_agg[0]}, beta = {prior_agg[1]} }}
+
+[verify]
+estimator = "{estimator}"
+alpha = {alpha}
+threshold = {threshold}
+"""
+
+
+def write_scenario(folder: Path, **kw) -> Path:
+    path = Path(folder) / f"{kw.get('name', 'tiny')}.toml"
+    path.write_text(scenario_toml(**kw))
+    return path
+
+
+MOVES = {"north": (0, 1), "south": (0, -1), "east": (1, 0), "west": (-1, 0)}
+
+
+def uav_reference(scenario, q: dict[str, float]) -> dict[str, float]:
+    """Pmax [!crash U goal] and Rmin [F done] of the UAV-delivery mission, computed by value
+    iteration on an explicit MDP built from the model *description* (one joint step per manoeuvre,
+    both panels at once), not from the PRISM file."""
+    ctx = scenario.spec["context"]
+    W, H = ctx["width"], ctx["height"]
+    targets = [tuple(t) for t in ctx["targets"]]
+    nofly = {tuple(c) for c in ctx["no_fly"]}
+    K = len(targets)
+    F = scenario.damage.failure_level
+    fc = scenario.failure_cost
+    states = [(x, y, k, a, b) for x in range(W) for y in range(H) for k in range(K)
+              for a in range(F) for b in range(F) if (x, y) not in nofly]
+    index = {s: i for i, s in enumerate(states)}
+    n = len(states)
+    GOAL, CRASH = n, n + 1
+    rows, cols, vals, cost, groups = [], [], [], [], [0]
+    r = 0
+    for (x, y, k, z1, z2) in states:
+        for m in scenario.manoeuvres:
+            qm = q[m.parameter]
+            for dx, dy in MOVES.values():
+                nx, ny = x + dx, y + dy
+                if not (0 <= nx < W and 0 <= ny < H):
+                    continue
+                if (nx, ny) in nofly:
+                    succ = {CRASH: 1.0}
+                else:
+                    nk = k + 1 if (nx, ny) == targets[k] else k
+                    succ: dict[int, float] = {}
+                    for d1, d2 in itertools.product((0, 1), repeat=2):
+                        p = (qm if d1 else 1 - qm) * (qm if d2 else 1 - qm)
+                        if p == 0:
+                            continue
+                        a, b = z1 + d1, z2 + d2
+                        if a >= F or b >= F:
+                            t = CRASH
+                        elif nk == K:
+                            t = GOAL
+                        else:
+                            t = index[(nx, ny, nk, a, b)]
+                        succ[t] = succ.get(t, 0.0) + p
+                for t, p in succ.items():
+                    rows.append(r)
+                    cols.append(t)
+                    vals.append(p)
+                cost.append(m.cost + fc * succ.get(CRASH, 0.0))
+                r += 1
+        groups.append(r)
+    P = sp.csr_matrix((vals, (rows, cols)), shape=(r, n + 2))
+    cost = np.array(cost)
+    starts = np.array(groups[:-1])
+
+    def iterate(update, x0, tol=1e-13, limit=200000):
+        x = x0
+        for _ in range(limit):
+            nxt = update(x)
+            if np.max(np.abs(nxt - x)) < tol:
+                return nxt
+            x = nxt
+        raise AssertionError("value iteration did not converge")
+
+    def pstep(v):
+        full = np.concatenate([v, [1.0, 0.0]])
+        return np.maximum.reduceat(P @ full, starts)
+
+    def cstep(v):
+        full = np.concatenate([v, [0.0, 0.0]])
+        return np.minimum.reduceat(P @ full + cost, starts)
+
+    pmax = iterate(pstep, np.zeros(n))
+    cmin = iterate(cstep, np.zeros(n))
+    s0 = index[(*tuple(ctx["start"]), 0, *scenario.damage.initial)]
+    return {"max_safety": float(pmax[s0]), "min_cost": float(cmin[s0]), "states": n}
