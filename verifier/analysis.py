@@ -53,12 +53,17 @@ def verdict_of(safety: Bounds, threshold: float) -> str:
     return "inconclusive"
 
 
-def agree(a: Bounds, b: Bounds, rel: float) -> bool:
-    """Do two bounded values describe the same number (intervals overlap up to a relative slack)?"""
+def agree(a: Bounds, b: Bounds, rel: float, abs_tol: float = 1e-12) -> bool:
+    """Do two bounded values describe the same number (intervals overlap up to a small slack)?"""
     if np.isinf(a.value) or np.isinf(b.value):
         return a.value == b.value
-    slack = rel * max(1.0, abs(a.value), abs(b.value))
+    slack = rel * max(abs(a.value), abs(b.value)) + abs_tol
     return a.lower - slack <= b.upper and b.lower - slack <= a.upper
+
+
+# Sound bounds need no slack but floating-point rounding; a scheduler extracted by value iteration
+# is optimal only up to the solver's precision.
+ROUNDING = 1e-9
 
 
 @dataclass
@@ -157,7 +162,7 @@ class Checker:
         sched_cost = self._value(induced, "dtmc_cost")
         safest_safety = self._value(safest_induced, "dtmc_safety")
         cert = Certificate()
-        rel = 10 * self.precision
+        rel = 2 * self.precision
         cert.add("min-cost scheduler attains the minimum cost", min_cost, sched_cost,
                  agree(min_cost, sched_cost, rel), "Storm on the scheduler's induced DTMC vs Storm on the MDP")
         cert.add("max-safety scheduler attains the maximum safety", max_safety, safest_safety,
@@ -166,8 +171,8 @@ class Checker:
                                          ("min-cost scheduler cost", induced, "cost", sched_cost),
                                          ("max-safety scheduler safety", safest_induced, "safety", safest_safety)):
             recomputed = self._independent(dtmc, prop)
-            cert.add(label, value, recomputed, agree(value, recomputed, rel),
-                     "scipy sparse solve on the induced DTMC vs Storm")
+            cert.add(label, value, recomputed, agree(value, recomputed, ROUNDING),
+                     "scipy sparse solve on the induced DTMC vs Storm's sound bounds")
         t["certify"] = time.perf_counter() - t0
         verdict = verdict_of(sched_safety, threshold)
         return Analysis(max_safety=max_safety, min_cost=min_cost, scheduler_safety=sched_safety,

@@ -197,3 +197,7 @@ def scenarios():
     """List the bundled scenarios."""
     for name in bundled_scenarios():
         click.echo(name)
+
+
+if __name__ == "__main__":
+    main()
