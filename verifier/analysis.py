@@ -167,10 +167,11 @@ class Checker:
                  agree(min_cost, sched_cost, rel), "Storm on the scheduler's induced DTMC vs Storm on the MDP")
         cert.add("max-safety scheduler attains the maximum safety", max_safety, safest_safety,
                  agree(max_safety, safest_safety, rel), "Storm on the scheduler's induced DTMC vs Storm on the MDP")
-        for label, dtmc, prop, value in (("min-cost scheduler safety", induced, "safety", sched_safety),
-                                         ("min-cost scheduler cost", induced, "cost", sched_cost),
-                                         ("max-safety scheduler safety", safest_induced, "safety", safest_safety)):
-            recomputed = self._independent(dtmc, prop)
+        recheck = self._independent(induced, ("safety", "cost"))
+        recheck_safest = self._independent(safest_induced, ("safety",))
+        for label, value, recomputed in (("min-cost scheduler safety", sched_safety, recheck["safety"]),
+                                         ("min-cost scheduler cost", sched_cost, recheck["cost"]),
+                                         ("max-safety scheduler safety", safest_safety, recheck_safest["safety"])):
             cert.add(label, value, recomputed, agree(value, recomputed, ROUNDING),
                      "scipy sparse solve on the induced DTMC vs Storm's sound bounds")
         t["certify"] = time.perf_counter() - t0
@@ -180,15 +181,17 @@ class Checker:
                         verdict=verdict, certificate=cert, scheduler=sched, induced=induced,
                         safest_induced=safest_induced, timings=t)
 
-    def _independent(self, dtmc, what: str) -> Bounds:
+    def _independent(self, dtmc, what: tuple[str, ...]) -> dict[str, Bounds]:
+        """Safety and/or cost of a DTMC, recomputed with scipy from its exported matrix."""
         s = self.spec
         labels = (s.goal, s.crash) + ((s.done,) if s.done else ())
         ex = explicit.export(dtmc, rewards=(s.reward,), labels=labels)
         init = int(np.flatnonzero(ex.initial)[0])
         goal, crash = ex.labels[s.goal], ex.labels[s.crash]
-        if what == "safety":
-            v = explicit.reach_probability(ex.matrix, goal, crash)[init]
-        else:
+        out = {}
+        if "safety" in what:
+            out["safety"] = float(explicit.reach_probability(ex.matrix, goal, crash)[init])
+        if "cost" in what:
             done = ex.labels[s.done] if s.done else (goal | crash)
-            v = explicit.expected_reward(ex.matrix, ex.rewards[s.reward], done)[init]
-        return Bounds(float(v), float(v), float(v))
+            out["cost"] = float(explicit.expected_reward(ex.matrix, ex.rewards[s.reward], done)[init])
+        return {k: Bounds(v, v, v) for k, v in out.items()}
