@@ -95,7 +95,8 @@ def test_instantiation_equals_building_with_constants(s, qg, qa):
         plain.model.nr_states, plain.model.nr_transitions, plain.model.nr_choices)
     a = Checker(built.program).analyse(inst, 0.5)
     b = Checker(plain.program).analyse(plain.model, 0.5)
-    for key in ("max_safety", "min_cost", "scheduler_safety", "scheduler_cost"):
+    # (the min-cost scheduler itself need not be unique: with ties its safety may differ)
+    for key in ("max_safety", "min_cost", "scheduler_cost"):
         assert _close(getattr(a, key).value, getattr(b, key).value, 1e-9), key
 
 
