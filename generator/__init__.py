@@ -7,6 +7,7 @@ from .errors import (CertificateError, ModelError, ScenarioError, StormFailure, 
                      TwinguardError, UsageError)
 from .render import render_model, render_properties, write_model
 from .scenario import Scenario, bundled_scenarios, load_scenario, parse_scenario, prior_from_mode
+from . import collision, uav  # noqa: F401,E402  (register the model validators)
 
 __all__ = [
     "Scenario", "load_scenario", "parse_scenario", "bundled_scenarios", "prior_from_mode",

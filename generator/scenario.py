@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -309,21 +308,31 @@ def _load_parameters(doc: Doc) -> dict[str, Parameter]:
     return params
 
 
-def _load_manoeuvres(doc: Doc, params: dict[str, Parameter]) -> tuple[Manoeuvre, ...]:
-    table = doc.table("manoeuvres")
-    if not table:
+def _load_manoeuvres(doc: Doc, params: dict[str, Parameter],
+                     defaults: tuple[Manoeuvre, ...] = ()) -> tuple[Manoeuvre, ...]:
+    """The scenario's manoeuvres; a model may supply defaults (each field can then be overridden)."""
+    known = {m.name: m for m in defaults}
+    table = doc.table("manoeuvres", {} if defaults else ...)
+    if not table and not defaults:
         raise doc.error("manoeuvres", "must define at least one manoeuvre")
+    names = list(known) + [n for n in table if n not in known]
     out = []
-    for name in table:
+    for name in names:
         base = f"manoeuvres.{name}"
         doc.identifier(base, name)
-        doc.table(base)
-        p = doc.string(f"{base}.parameter")
+        if name in table:
+            doc.table(base)
+            unknown = set(table[name]) - {"parameter", "cost", "move"}
+            if unknown:
+                raise doc.error(base, f"unknown key(s) {', '.join(sorted(unknown))}",
+                                hint="allowed: parameter, cost, move")
+        d = known.get(name)
+        p = doc.string(f"{base}.parameter", d.parameter if d else ...)
         if p not in params:
             raise doc.error(f"{base}.parameter", f"names parameter {p!r}, which [parameters] does not define",
                             hint=f"defined: {', '.join(params)}")
-        cost = doc.number(f"{base}.cost", lo=0.0)
-        move = doc.integer(f"{base}.move", 1, lo=0)
+        cost = doc.number(f"{base}.cost", d.cost if d else ..., lo=0.0)
+        move = doc.integer(f"{base}.move", d.move if d else 1)
         out.append(Manoeuvre(name=name, parameter=p, cost=cost, move=move))
     return tuple(out)
 
@@ -352,13 +361,14 @@ def _load_verify(doc: Doc) -> VerifySettings:
 
 
 KNOWN_SECTIONS = {"scenario", "damage", "manoeuvres", "failure", "parameters", "verify", "simulation"}
-# Model-specific validators: model name -> (extra sections, function(doc, scenario fields) -> spec)
-MODEL_VALIDATORS: dict[str, tuple[set[str], Callable[[Doc, dict], dict]]] = {}
+# Model-specific validators: model name -> (extra sections, default manoeuvres,
+# function(doc, scenario fields) -> spec). The model modules register themselves on import.
+MODEL_VALIDATORS: dict[str, tuple[set[str], tuple[Manoeuvre, ...], Callable[[Doc, dict], dict]]] = {}
 
 
-def register_model(name: str, sections: set[str]):
+def register_model(name: str, sections: set[str], default_manoeuvres: tuple[Manoeuvre, ...] = ()):
     def deco(fn):
-        MODEL_VALIDATORS[name] = (sections, fn)
+        MODEL_VALIDATORS[name] = (sections, default_manoeuvres, fn)
         return fn
     return deco
 
@@ -382,14 +392,14 @@ def parse_scenario(text: str, path: str = "<scenario>") -> Scenario:
         raise doc.error("scenario.model", f"unknown model {model!r}",
                         hint=f"known models: {', '.join(sorted(MODEL_VALIDATORS))}")
     description = doc.string("scenario.description", "")
-    extra_sections, validate = MODEL_VALIDATORS[model]
+    extra_sections, default_manoeuvres, validate = MODEL_VALIDATORS[model]
     unknown = set(doc.data) - KNOWN_SECTIONS - extra_sections
     if unknown:
         s = sorted(unknown)[0]
         raise doc.error(s, f"unknown section [{s}]",
                         hint=f"sections are: {', '.join(sorted(KNOWN_SECTIONS | extra_sections))}")
     params = _load_parameters(doc)
-    manoeuvres = _load_manoeuvres(doc, params)
+    manoeuvres = _load_manoeuvres(doc, params, default_manoeuvres)
     damage = _load_damage(doc)
     failure_cost = doc.number("failure.cost", 0.0, lo=0.0) if "failure" in doc.data else 0.0
     verify = _load_verify(doc)
@@ -400,83 +410,3 @@ def parse_scenario(text: str, path: str = "<scenario>") -> Scenario:
                     spec=spec)
 
 
-# ---------------------------------------------------------------------------------------------
-# The UAV delivery gridworld
-
-
-DIRECTIONS = (("north", "y", 0, 1), ("south", "y", 0, -1), ("east", "x", 1, 0), ("west", "x", -1, 0))
-
-
-def shortest_path_length(width: int, height: int, start, goal, blocked: set) -> int | None:
-    """Breadth-first search on the grid avoiding blocked cells; None if unreachable."""
-    if start == goal:
-        return 0
-    seen = {start}
-    queue = deque([(start, 0)])
-    while queue:
-        (x, y), d = queue.popleft()
-        for _, _, dx, dy in DIRECTIONS:
-            n = (x + dx, y + dy)
-            if 0 <= n[0] < width and 0 <= n[1] < height and n not in blocked and n not in seen:
-                if n == goal:
-                    return d + 1
-                seen.add(n)
-                queue.append((n, d + 1))
-    return None
-
-
-@register_model("uav_delivery", {"grid"})
-def _validate_uav(doc: Doc, fields: dict) -> dict:
-    doc.table("grid")
-    w = doc.integer("grid.width", lo=1, hi=200)
-    h = doc.integer("grid.height", lo=1, hi=200)
-    if w * h < 2:
-        raise doc.error("grid.width", "the grid needs at least two cells")
-    start = doc.cell("grid.start", doc.get("grid.start"), w, h)
-    raw_targets = doc.get("grid.targets")
-    if not isinstance(raw_targets, list) or not raw_targets:
-        raise doc.error("grid.targets", "must be a non-empty list of cells [[x, y], ...]")
-    targets = [doc.cell(f"grid.targets", t, w, h) for t in raw_targets]
-    raw_nofly = doc.get("grid.no_fly", [])
-    if not isinstance(raw_nofly, list):
-        raise doc.error("grid.no_fly", "must be a list of cells [[x, y], ...]")
-    no_fly = []
-    for c in raw_nofly:
-        cell = doc.cell("grid.no_fly", c, w, h)
-        if cell not in no_fly:
-            no_fly.append(cell)
-    blocked = set(no_fly)
-    if start in blocked:
-        raise doc.error("grid.start", f"the start cell {list(start)} is a no-fly cell")
-    for i, t in enumerate(targets):
-        if t in blocked:
-            raise doc.error("grid.targets", f"target {i + 1} {list(t)} is a no-fly cell")
-    total = 0
-    prev = start
-    for i, t in enumerate(targets):
-        if t == prev:
-            raise doc.error("grid.targets", f"target {i + 1} {list(t)} is where the UAV already is "
-                            f"({'the start' if i == 0 else f'target {i}'})",
-                            hint="consecutive cells must differ")
-        d = shortest_path_length(w, h, prev, t, blocked)
-        if d is None:
-            raise doc.error("grid.targets", f"target {i + 1} {list(t)} cannot be reached from "
-                            f"{list(prev)} without entering a no-fly cell")
-        total += d
-        prev = t
-    directions = []
-    for dname, axis, dx, dy in DIRECTIONS:
-        guard = {"north": f"y<{h - 1}", "south": "y>0", "east": f"x<{w - 1}", "west": "x>0"}[dname]
-        step = "+1" if dx + dy > 0 else "-1"
-        def origin(c):
-            return (c[0] - dx, c[1] - dy)
-        inside = lambda c: 0 <= c[0] < w and 0 <= c[1] < h
-        directions.append({
-            "name": dname, "axis": axis, "step": step, "guard": guard,
-            "nofly_from": [list(origin(c)) for c in no_fly if inside(origin(c))],
-            # (k, cell): moving this way from `cell` while k deliveries are done reaches target k+1
-            "target_from": [[i, list(origin(t))] for i, t in enumerate(targets) if inside(origin(t))],
-        })
-    context = {"width": w, "height": h, "start": list(start), "targets": [list(t) for t in targets],
-               "no_fly": [list(c) for c in no_fly], "directions": directions}
-    return {"context": context, "shortest_mission": total}

@@ -135,3 +135,83 @@ def uav_reference(scenario, q: dict[str, float]) -> dict[str, float]:
     cmin = iterate(cstep, np.zeros(n))
     s0 = index[(*tuple(ctx["start"]), 0, *scenario.damage.initial)]
     return {"max_safety": float(pmax[s0]), "min_cost": float(cmin[s0]), "states": n}
+
+
+def collision_toml(*, name="enc", bands=4, own=1, intruder=1, horizon=3, allow_aggressive=True,
+                   down=0.25, stay=0.5, up=0.25, initial=(0, 0), failure_level=3, failure_cost=100,
+                   costs=None, threshold=0.9) -> str:
+    manoeuvres = "".join(f"\n[manoeuvres.{n}]\ncost = {c}\n" for n, c in (costs or {}).items())
+    return f"""[scenario]
+name = "{name}"
+model = "collision_avoidance"
+
+[encounter]
+bands = {bands}
+own_initial = {own}
+time_to_encounter = {horizon}
+allow_aggressive = {str(allow_aggressive).lower()}
+
+[intruder]
+initial = {intruder}
+down = {down}
+stay = {stay}
+up = {up}
+
+[damage]
+initial = [{initial[0]}, {initial[1]}]
+failure_level = {failure_level}
+{manoeuvres}
+[failure]
+cost = {failure_cost}
+
+[parameters.q_gen]
+prior = {{ alpha = 2, beta = 66 }}
+
+[parameters.q_agg]
+prior = {{ alpha = 2, beta = 20 }}
+
+[verify]
+threshold = {threshold}
+"""
+
+
+def collision_reference(scenario, q: dict[str, float]) -> dict[str, float]:
+    """Pmax [!crash U goal] and Rmin [F done] of the encounter by exact backward induction over the
+    time to encounter, from the model description (both panels and the intruder in one joint step)."""
+    from functools import lru_cache
+
+    enc = scenario.spec["context"]
+    B, T = enc["bands"], enc["horizon"]
+    F = scenario.damage.failure_level
+    fc = scenario.failure_cost
+    moves = [(b["p"], b["delta"]) for b in enc["intruder"]]
+    flown = [m for m in scenario.manoeuvres if scenario.spec["allow_aggressive"] or abs(m.move) < 2]
+    clamp = lambda v: min(B - 1, max(0, v))
+
+    @lru_cache(maxsize=None)
+    def value(own, intr, t, z1, z2):
+        if t == 0:
+            return 1.0, 0.0           # reached without crashing: the goal
+        best_p, best_c = 0.0, float("inf")
+        for m in flown:
+            qm = q[m.parameter]
+            o2 = clamp(own + m.move)
+            p_safe, cost, p_crash = 0.0, m.cost, 0.0
+            for pb, d in moves:
+                i2 = clamp(intr + d)
+                for d1, d2 in itertools.product((0, 1), repeat=2):
+                    p = pb * (qm if d1 else 1 - qm) * (qm if d2 else 1 - qm)
+                    if p == 0:
+                        continue
+                    if z1 + d1 >= F or z2 + d2 >= F or (t == 1 and o2 == i2):
+                        p_crash += p
+                        continue
+                    vp, vc = value(o2, i2, t - 1, z1 + d1, z2 + d2)
+                    p_safe += p * vp
+                    cost += p * vc
+            best_p = max(best_p, p_safe)
+            best_c = min(best_c, cost + fc * p_crash)
+        return best_p, best_c
+
+    p, c = value(enc["own_initial"], enc["intruder_initial"], T, *scenario.damage.initial)
+    return {"max_safety": p, "min_cost": c}

@@ -1,0 +1,69 @@
+"""Aircraft vertical collision avoidance (the paper, section 4.1, case 2; after Kochenderfer et al.,
+"Next-Generation Airborne Collision Avoidance System"): scenario validation.
+
+The ownship closes on an intruder on the same x-y track; the time to encounter counts down from T
+to 0. Five manoeuvres change the ownship's altitude band: gentle g_up / g_flat / g_down (+1, 0, -1
+band, damage probability q_gen) and aggressive a_up / a_down (+2 / -2 bands, q_agg), clamped at the
+lowest and highest band. The intruder moves between bands by a known random walk (clamped). At time
+0 the same band is a near mid-air collision (crash), any other band the goal.
+"""
+
+from __future__ import annotations
+
+import math
+
+from .scenario import Doc, Manoeuvre, _num, register_model
+
+# Default manoeuvres and costs: level flight is cheapest; a gentle band change costs more, an
+# aggressive two-band change more still (and risks more wing damage). A scenario may override them.
+DEFAULT_MANOEUVRES = (
+    Manoeuvre("g_up", "q_gen", 4.0, 1),
+    Manoeuvre("g_flat", "q_gen", 1.0, 0),
+    Manoeuvre("g_down", "q_gen", 4.0, -1),
+    Manoeuvre("a_up", "q_agg", 8.0, 2),
+    Manoeuvre("a_down", "q_agg", 8.0, -2),
+)
+INTRUDER_MOVES = (("down", -1), ("stay", 0), ("up", 1))
+
+
+@register_model("collision_avoidance", {"encounter", "intruder"}, DEFAULT_MANOEUVRES)
+def _validate_collision(doc: Doc, fields: dict) -> dict:
+    doc.table("encounter")
+    bands = doc.integer("encounter.bands", lo=2, hi=100)
+    own = doc.integer("encounter.own_initial", lo=0, hi=bands - 1)
+    horizon = doc.integer("encounter.time_to_encounter", lo=1, hi=500)
+    allow_aggressive = doc.get("encounter.allow_aggressive", True)
+    if not isinstance(allow_aggressive, bool):
+        raise doc.error("encounter.allow_aggressive", f"must be true or false, got {allow_aggressive!r}")
+    doc.table("intruder")
+    intruder = doc.integer("intruder.initial", lo=0, hi=bands - 1)
+    probs = {}
+    for name, _ in INTRUDER_MOVES:
+        probs[name] = doc.number(f"intruder.{name}", {"down": 0.25, "stay": 0.5, "up": 0.25}[name], lo=0.0, hi=1.0)
+    total = sum(probs.values())
+    if not math.isclose(total, 1.0, rel_tol=0.0, abs_tol=1e-9):
+        raise doc.error("intruder", f"the intruder's move probabilities down + stay + up sum to {total:g}, not 1")
+    unknown = set(doc.table("intruder")) - {"initial", "down", "stay", "up"}
+    if unknown:
+        raise doc.error("intruder", f"unknown key(s) {', '.join(sorted(unknown))}",
+                        hint="allowed: initial, down, stay, up")
+    manoeuvres = fields["manoeuvres"]
+    # "aggressive" means a change of two bands or more; allow_aggressive = false drops those
+    flown = [m for m in manoeuvres if allow_aggressive or abs(m.move) < 2]
+    for m in flown:
+        if abs(m.move) > bands - 1:
+            raise doc.error(f"manoeuvres.{m.name}.move", f"moves {m.move} bands; there are only {bands}",
+                            hint="use more bands, or set allow_aggressive = false")
+    if not flown:
+        raise doc.error("encounter.allow_aggressive", "no manoeuvre is left to fly")
+    params_used = list(dict.fromkeys(m.parameter for m in flown))
+    intruder_branches = [{"p": _num(p), "delta": d} for (name, d), p in
+                         zip(INTRUDER_MOVES, (probs[n] for n, _ in INTRUDER_MOVES)) if p > 0]
+    context = {
+        "bands": bands, "own_initial": own, "intruder_initial": intruder, "horizon": horizon,
+        "flown": [{"name": m.name, "parameter": m.parameter, "cost": _num(m.cost), "move": m.move}
+                  for m in flown],
+        "parameters_used": params_used,
+        "intruder": intruder_branches,
+    }
+    return {"context": context, "allow_aggressive": allow_aggressive}
