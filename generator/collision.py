@@ -10,7 +10,7 @@ lowest and highest band. The intruder moves between bands by a known random walk
 
 from __future__ import annotations
 
-import math
+from fractions import Fraction
 
 from .scenario import Doc, Manoeuvre, _num, register_model
 
@@ -29,6 +29,7 @@ INTRUDER_MOVES = (("down", -1), ("stay", 0), ("up", 1))
 @register_model("collision_avoidance", {"encounter", "intruder"}, DEFAULT_MANOEUVRES)
 def _validate_collision(doc: Doc, fields: dict) -> dict:
     doc.table("encounter")
+    doc.check_keys("encounter", {"bands", "own_initial", "time_to_encounter", "allow_aggressive"})
     bands = doc.integer("encounter.bands", lo=2, hi=100)
     own = doc.integer("encounter.own_initial", lo=0, hi=bands - 1)
     horizon = doc.integer("encounter.time_to_encounter", lo=1, hi=500)
@@ -36,24 +37,18 @@ def _validate_collision(doc: Doc, fields: dict) -> dict:
     if not isinstance(allow_aggressive, bool):
         raise doc.error("encounter.allow_aggressive", f"must be true or false, got {allow_aggressive!r}")
     doc.table("intruder")
+    doc.check_keys("intruder", {"initial", "down", "stay", "up"})
     intruder = doc.integer("intruder.initial", lo=0, hi=bands - 1)
     probs = {}
     for name, _ in INTRUDER_MOVES:
         probs[name] = doc.number(f"intruder.{name}", {"down": 0.25, "stay": 0.5, "up": 0.25}[name], lo=0.0, hi=1.0)
-    total = sum(probs.values())
-    if not math.isclose(total, 1.0, rel_tol=0.0, abs_tol=1e-9):
-        raise doc.error("intruder", f"the intruder's move probabilities down + stay + up sum to {total:g}, not 1")
-    unknown = set(doc.table("intruder")) - {"initial", "down", "stay", "up"}
-    if unknown:
-        raise doc.error("intruder", f"unknown key(s) {', '.join(sorted(unknown))}",
-                        hint="allowed: initial, down, stay, up")
+    total = sum(Fraction(repr(p)) for p in probs.values())   # exactly, as Storm's builder adds them
+    if total != 1:
+        raise doc.error("intruder", f"the intruder's move probabilities down + stay + up sum to "
+                        f"{float(total):.12g}, not exactly 1", hint="write them as decimals that add up to 1")
     manoeuvres = fields["manoeuvres"]
     # "aggressive" means a change of two bands or more; allow_aggressive = false drops those
-    flown = [m for m in manoeuvres if allow_aggressive or abs(m.move) < 2]
-    for m in flown:
-        if abs(m.move) > bands - 1:
-            raise doc.error(f"manoeuvres.{m.name}.move", f"moves {m.move} bands; there are only {bands}",
-                            hint="use more bands, or set allow_aggressive = false")
+    flown = [m for m in manoeuvres if allow_aggressive or abs(m.move) < 2]   # moves clamp at the edges
     if not flown:
         raise doc.error("encounter.allow_aggressive", "no manoeuvre is left to fly")
     params_used = list(dict.fromkeys(m.parameter for m in flown))

@@ -72,8 +72,9 @@ def render_properties(scenario: Scenario) -> str:
         f'"max_safety": Pmax=? [ {SAFETY_FORMULA} ];',
         "// minimum expected total cost (failure cost included) until goal or crash",
         f'"min_cost": R{{"cost"}}min=? [ {REACH_DONE} ];',
-        f"// does some scheduler meet the safety threshold p = {p:g}?",
-        f'"safe": Pmax>={p:g} [ {SAFETY_FORMULA} ];',
+        f"// can some scheduler meet the safety threshold p = {p:g}? (twinguard's verdict is about the",
+        "// scheduler it reports, whose own safety it checks on the induced Markov chain)",
+        f'"some_scheduler_safe": Pmax>={p:g} [ {SAFETY_FORMULA} ];',
         "",
     ])
 

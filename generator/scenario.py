@@ -25,7 +25,9 @@ endrewards endsystem false formula filter func F global G init invariant I int l
 module X nondeterministic observable observables of Pmin Pmax P pomdp prob probabilistic player pta R
 rate rewards Rmin Rmax S stochastic system true U W smg
 x y k z1 z2 pending wear crash goal done ready nofly wing_failed stop t h i a
+uav ownship own intruder collision
 """.split())
+RESERVED_PREFIXES = ("hit_", "nofly_", "collide_")   # formula names the templates generate
 ESTIMATORS = ("cvar", "var", "map", "mean", "worst", "fixed")
 DEFAULT_SCENARIO = "uav_delivery"
 
@@ -236,11 +238,19 @@ class Doc:
             raise self.error(dotted, f"must be one of {', '.join(choices)}, got {v!r}")
         return v
 
+    def check_keys(self, dotted: str, allowed: set[str]) -> None:
+        """Refuse keys a table does not know (a typo would otherwise fall back to a default)."""
+        table = self.get(dotted, {})
+        unknown = sorted(set(table) - allowed) if isinstance(table, dict) else []
+        if unknown:
+            raise self.error(f"{dotted}.{unknown[0]}", f"unknown key {unknown[0]!r} in [{dotted}]",
+                             hint=f"allowed: {', '.join(sorted(allowed))}")
+
     def identifier(self, dotted: str, value: str) -> str:
         if not isinstance(value, str) or not IDENTIFIER.match(value):
             raise self.error(dotted, f"{value!r} is not a valid PRISM identifier",
                              hint="use letters, digits and '_', starting with a letter")
-        if value in RESERVED:
+        if value in RESERVED or value.startswith(RESERVED_PREFIXES):
             raise self.error(dotted, f"{value!r} is reserved (a PRISM keyword or a name the template uses)",
                              hint="pick another name")
         return value
@@ -339,6 +349,7 @@ def _load_manoeuvres(doc: Doc, params: dict[str, Parameter],
 
 def _load_damage(doc: Doc) -> Damage:
     doc.table("damage")
+    doc.check_keys("damage", {"initial", "failure_level"})
     fl = doc.integer("damage.failure_level", MAX_LEVEL, lo=1, hi=MAX_LEVEL)
     init = doc.get("damage.initial", [0, 0])
     if not isinstance(init, list) or len(init) != 2 or any(isinstance(v, bool) or not isinstance(v, int) for v in init):
@@ -352,6 +363,7 @@ def _load_damage(doc: Doc) -> Damage:
 
 def _load_verify(doc: Doc) -> VerifySettings:
     doc.table("verify", {})
+    doc.check_keys("verify", {"estimator", "alpha", "epsilon", "threshold"})
     return VerifySettings(
         estimator=doc.string("verify.estimator", "cvar", choices=ESTIMATORS),
         alpha=doc.number("verify.alpha", 0.25, lo=0.0, hi=1.0, lo_open=True),
@@ -360,7 +372,7 @@ def _load_verify(doc: Doc) -> VerifySettings:
     )
 
 
-KNOWN_SECTIONS = {"scenario", "damage", "manoeuvres", "failure", "parameters", "verify", "simulation"}
+KNOWN_SECTIONS = {"scenario", "damage", "manoeuvres", "failure", "parameters", "verify"}
 # Model-specific validators: model name -> (extra sections, default manoeuvres,
 # function(doc, scenario fields) -> spec). The model modules register themselves on import.
 MODEL_VALIDATORS: dict[str, tuple[set[str], tuple[Manoeuvre, ...], Callable[[Doc, dict], dict]]] = {}
@@ -386,6 +398,7 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
 def parse_scenario(text: str, path: str = "<scenario>") -> Scenario:
     doc = Doc(path, text)
     doc.table("scenario")
+    doc.check_keys("scenario", {"name", "model", "description"})
     name = doc.string("scenario.name", pattern=SCENARIO_NAME)
     model = doc.string("scenario.model")
     if model not in MODEL_VALIDATORS:
@@ -401,7 +414,11 @@ def parse_scenario(text: str, path: str = "<scenario>") -> Scenario:
     params = _load_parameters(doc)
     manoeuvres = _load_manoeuvres(doc, params, default_manoeuvres)
     damage = _load_damage(doc)
-    failure_cost = doc.number("failure.cost", 0.0, lo=0.0) if "failure" in doc.data else 0.0
+    failure_cost = 0.0
+    if "failure" in doc.data:
+        doc.table("failure")
+        doc.check_keys("failure", {"cost"})
+        failure_cost = doc.number("failure.cost", lo=0.0)
     verify = _load_verify(doc)
     fields = {"damage": damage, "manoeuvres": manoeuvres, "parameters": params}
     spec = validate(doc, fields)

@@ -30,6 +30,7 @@ def shortest_path_length(width: int, height: int, start, goal, blocked: set) -> 
 @register_model("uav_delivery", {"grid"})
 def _validate_uav(doc: Doc, fields: dict) -> dict:
     doc.table("grid")
+    doc.check_keys("grid", {"width", "height", "start", "targets", "no_fly"})
     w = doc.integer("grid.width", lo=1, hi=200)
     h = doc.integer("grid.height", lo=1, hi=200)
     if w * h < 2:
@@ -79,6 +80,11 @@ def _validate_uav(doc: Doc, fields: dict) -> dict:
             # (k, cell): moving this way from `cell` while k deliveries are done reaches target k+1
             "target_from": [[i, list(origin(t))] for i, t in enumerate(targets) if inside(origin(t))],
         })
+    for m in fields["manoeuvres"]:
+        if m.move != 1:
+            raise doc.error(f"manoeuvres.{m.name}.move", "the UAV moves one cell per step",
+                            hint="remove 'move' (it is for the collision-avoidance model)")
     context = {"width": w, "height": h, "start": list(start), "targets": [list(t) for t in targets],
-               "no_fly": [list(c) for c in no_fly], "directions": directions}
+               "no_fly": [list(c) for c in no_fly], "directions": directions,
+               "parameters_used": list(dict.fromkeys(m.parameter for m in fields["manoeuvres"]))}
     return {"context": context, "shortest_mission": total}

@@ -38,6 +38,9 @@ def guarded(fn):
             raise
         except (KeyboardInterrupt, BrokenPipeError):
             _fail("interrupted", 130)
+        except OSError as e:   # an output folder that cannot be written, a file that cannot be read
+            where = f"{e.filename}: " if e.filename else ""
+            _fail(f"{where}{e.strerror or e}", 2)
         except Exception as e:  # an internal fault: say so, keep the traceback out of the way
             if os.environ.get("TWINGUARD_DEBUG"):
                 traceback.print_exc()
@@ -172,6 +175,9 @@ def verify(target, estimator, alpha, epsilon, threshold, q_gen, q_agg, params, c
                          precision=precision, properties=tuple(properties), constants=_pairs(consts, "--const"),
                          spec=analysis.Spec(goal=goal_label, crash=crash_label, reward=reward,
                                             done=done_label or None))
+    ctx = click.get_current_context()
+    opts.spec_given = any(ctx.get_parameter_source(n) != click.core.ParameterSource.DEFAULT
+                          for n in ("goal_label", "crash_label", "reward"))
     is_prism = target is not None and Path(target).suffix in PRISM_SUFFIXES
     if is_prism:
         name = Path(target).stem

@@ -78,23 +78,34 @@ def export(model, rewards: tuple[str, ...] = (), labels: tuple[str, ...] = ()) -
     return Explicit(groups=groups, matrix=matrix, rewards=out_rewards, labels=out_labels, initial=initial)
 
 
-def check_stochastic(model, source: str, tol: float = 1e-9) -> None:
-    """Every choice's probabilities must sum to one (Storm accepts 0.9 silently)."""
+def check_stochastic(model, source: str, tol: float = 1e-9, valuation: dict | None = None) -> None:
+    """Every probability must lie in [0, 1] and every choice's must sum to one (Storm accepts a
+    sum of 0.9, and an instantiation of 2*p with p = 0.7, silently)."""
     from generator.errors import ModelError
 
     ex = export(model)
     sums = np.asarray(ex.matrix.sum(axis=1)).ravel()
-    bad = np.flatnonzero(np.abs(sums - 1.0) > tol)
-    if len(bad):
-        row = int(bad[0])
-        state = int(np.searchsorted(ex.groups, row, side="right") - 1)
-        where = model.state_valuations.to_string(state) if model.has_state_valuations() else f"state {state}"
-        label = ""
-        if model.has_choice_labeling():
-            label = " ".join(sorted(model.choice_labeling.get_labels_of_choice(row)))
-        raise ModelError(f"probabilities of a command sum to {sums[row]:.12g}, not 1 "
-                         f"(in {' '.join(where.split())}{', action ' + label if label else ''}; "
-                         f"{len(bad)} choice(s) in all)", file=source)
+    data = ex.matrix.data
+    bad_rows = np.abs(sums - 1.0) > tol
+    if len(data) and (data.min() < -tol or data.max() > 1 + tol):
+        outside = (data < -tol) | (data > 1 + tol)
+        rows = np.repeat(np.arange(ex.matrix.shape[0]), np.diff(ex.matrix.indptr))[outside]
+        bad_rows[rows] = True
+    bad = np.flatnonzero(bad_rows)
+    if not len(bad):
+        return
+    row = int(bad[0])
+    lo, hi = ex.matrix.indptr[row], ex.matrix.indptr[row + 1]
+    state = int(np.searchsorted(ex.groups, row, side="right") - 1)
+    where = model.state_valuations.to_string(state) if model.has_state_valuations() else f"state {state}"
+    label = ""
+    if model.has_choice_labeling():
+        label = " ".join(sorted(model.choice_labeling.get_labels_of_choice(row)))
+    at = f" at {', '.join(f'{k}={v:g}' for k, v in valuation.items())}" if valuation else ""
+    values = ", ".join(f"{v:.6g}" for v in ex.matrix.data[lo:hi])
+    raise ModelError(f"the probabilities of a command{at} are not a distribution: [{values}] sum to "
+                     f"{sums[row]:.12g} (in {' '.join(where.split())}{', action ' + label if label else ''}; "
+                     f"{len(bad)} choice(s) in all)", file=source)
 
 
 def can_reach(P: sp.csr_matrix, target: np.ndarray, allowed: np.ndarray) -> np.ndarray:

@@ -9,6 +9,7 @@ rebuild. Storm's instantiator segfaults on a missing parameter and silently acce
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +35,8 @@ class BuiltModel:
     build_seconds: float
     variables: list[str] = field(default_factory=list)
     properties: dict = field(default_factory=dict)   # property text -> parsed Property (built with)
+    # twinguard's own templates use only q and 1-q: every instantiation in [0, 1] is stochastic
+    stochastic_by_construction: bool = False
 
     @property
     def is_parametric(self) -> bool:
@@ -68,6 +71,9 @@ class BuiltModel:
             return self.build_at(valuation)
         point = {self.parameters[n]: C(repr(float(v))) for n, v in valuation.items()}
         mdp = storm.run(self.instantiator.instantiate, point, what="instantiating the parametric model")
+        if not self.stochastic_by_construction:
+            # a user's pMDP can turn 2*p or p + p into a "probability" outside [0, 1]
+            explicit.check_stochastic(mdp, self.source, valuation=valuation)
         return stormpy.transformations.set_state_valuations(mdp, self.model.state_valuations)
 
 
@@ -87,9 +93,24 @@ def _options(properties: list):
 
 
 def _build_float(prog, path: str, properties: list):
-    model = storm.run(stormpy.build_model, prog, options=_options(properties), what=f"building the model of {path}")
-    explicit.check_stochastic(model, path)
-    return model
+    """A double MDP, with Storm's exploration checks (variable bounds, initial values, deadlocks
+    are errors). Those checks add up a row's probabilities in doubles and can reject a row that
+    sums to exactly one (1/3 + 2/3); the row sums are then checked exactly on a rational build."""
+    options = _options(properties)
+    options.set_exploration_checks()
+    with storm.storm_log():
+        try:
+            return stormpy.build_model(prog, options=options)
+        except RuntimeError as e:
+            if not re.search(r"do not s(u|o)me? to one", str(e)):   # Storm spells it both ways
+                return storm.run(stormpy.build_model, prog, options=options, what=f"building {path}",
+                                 error=ModelError, file=path)
+    exact = _options(properties)
+    exact.set_exploration_checks()
+    storm.run(stormpy.build_model[stormpy.Rational], prog, options=exact, what=f"checking {path} exactly",
+              error=ModelError, file=path)
+    return storm.run(stormpy.build_model, prog, options=_options(properties), what=f"building {path}",
+                     error=ModelError, file=path)
 
 
 def program_variables(prog) -> list[str]:
@@ -100,7 +121,7 @@ def program_variables(prog) -> list[str]:
 
 
 def build(prism_path: str | Path, constants: dict[str, str] | None = None,
-          properties: tuple[str, ...] = ()) -> BuiltModel:
+          properties: tuple[str, ...] = (), *, stochastic_by_construction: bool = False) -> BuiltModel:
     """Parse and build a PRISM MDP once. Undefined ``double`` constants become parameters; every
     other undefined constant must be given in ``constants``. ``properties`` that use expressions
     (not only labels) must be known at build time so that Storm labels the states they need."""
@@ -118,7 +139,7 @@ def build(prism_path: str | Path, constants: dict[str, str] | None = None,
         options = _options(list(parsed.values()))
         options.set_exploration_checks()   # symbolic: rejects probabilities that do not sum to one
         model = storm.run(stormpy.build_model[stormpy.RationalFunction], prog, options=options,
-                          what=f"building the parametric model of {path}")
+                          what=f"building the parametric model of {path}", error=ModelError, file=path)
         params = {v.name: v for v in model.collect_all_parameters()}
         # a declared parameter that no transition uses still needs a value (and is harmless)
         instantiator = storm.run(stormpy.pars.ModelInstantiator, model, what="preparing the instantiator")
@@ -134,7 +155,8 @@ def build(prism_path: str | Path, constants: dict[str, str] | None = None,
             raise ModelError(f"parameter {name} is declared but no transition depends on it", file=path,
                              hint="remove it, or give it a value with --const")
     return BuiltModel(source=path, program=prog, model=model, parameters=params, instantiator=instantiator,
-                      build_seconds=seconds, variables=program_variables(prog), properties=parsed)
+                      build_seconds=seconds, variables=program_variables(prog), properties=parsed,
+                      stochastic_by_construction=stochastic_by_construction)
 
 
 def describe(path: str | Path, constants: dict[str, str] | None = None, *, with_size: bool = True) -> dict:

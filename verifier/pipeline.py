@@ -3,7 +3,6 @@ check -> scheduler -> certificate -> report."""
 
 from __future__ import annotations
 
-import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,7 +14,7 @@ from generator.errors import UsageError
 
 from . import __version__, analysis, risk, scheduler, storm
 from .model import BuiltModel, build
-from .report import SCHEMA, now, verdict_line
+from .report import SCHEMA, now, safety_clause
 from .storm import Bounds
 
 EXIT_CODES = {"holds": 0, "computed": 0, "violated": 1, "inconclusive": 3, "error": 4}
@@ -32,6 +31,7 @@ class VerifyOptions:
     spec: analysis.Spec = field(default_factory=analysis.Spec)
     properties: tuple[str, ...] = ()
     constants: dict[str, str] = field(default_factory=dict)
+    spec_given: bool = False        # the user named labels/reward explicitly: they must exist
 
 
 def estimates_for(scenario: Scenario | None, parameters: list[str], opts: VerifyOptions) -> dict[str, dict]:
@@ -68,18 +68,40 @@ def estimates_for(scenario: Scenario | None, parameters: list[str], opts: Verify
     return out
 
 
-_BOUND = re.compile(r"^\s*(P|R(?:\{\"[^\"]*\"\})?)(min|max)?\s*(>=|<=|>|<)\s*([0-9.eE+\-]+)\s*\[(.*)\]\s*$", re.S)
+_COMPARISONS = {"GEQ": ">=", "GREATER": ">", "LEQ": "<=", "LESS": "<"}
 
 
-def _quantitative(text: str) -> tuple[str, str | None, float | None]:
-    """``P>=0.9 [..]`` -> (``Pmin=? [..]``, ``>=``, 0.9); an ``=?`` property passes through."""
-    m = _BOUND.match(text)
-    if not m:
-        return text, None, None
-    op, direction, cmp, bound, body = m.groups()
-    if direction is None:   # no min/max on an MDP: the bound must hold for every scheduler
-        direction = "min" if cmp in (">=", ">") else "max"
-    return f"{op}{direction}=? [{body}]", cmp, float(bound)
+@dataclass
+class UserProperty:
+    """A property from --property: the quantitative formula to check and, if it had one, its bound."""
+
+    text: str
+    formula: object
+    comparison: str | None
+    bound: float | None
+
+    @property
+    def checked(self) -> str:
+        return str(self.formula)
+
+
+def prepare_property(text: str, prop) -> UserProperty:
+    """``P>=0.9 [..]`` becomes ``Pmin=? [..]`` with bound (>=, 0.9): on an MDP a bound without
+    min/max must hold for every scheduler. Qualitative and multi-objective formulas are refused."""
+    f = prop.get_raw_formula()
+    if not (f.is_probability_operator_formula or f.is_reward_operator_formula):
+        raise UsageError(f"--property {text!r} is not a P or R operator",
+                         hint="write e.g. 'Pmax=? [F \"goal\"]' or 'P>=0.9 [F \"goal\"]'")
+    q = f.clone()
+    comparison = bound = None
+    if f.has_bound:
+        comparison = _COMPARISONS[str(f.comparison_type).split(".")[-1]]
+        bound = float(f.threshold_expr.evaluate_as_double())
+        q.remove_bound()
+        if not f.has_optimality_type:
+            OD = stormpy.logic.OptimizationDirection
+            q.set_optimality_type(OD.MINIMIZE if comparison in (">=", ">") else OD.MAXIMIZE)
+    return UserProperty(text=text, formula=q, comparison=comparison, bound=bound)
 
 
 def _bound_verdict(b: Bounds, cmp: str, bound: float) -> str:
@@ -92,12 +114,13 @@ def check_properties(built: BuiltModel, mdp, texts: tuple[str, ...], precision: 
     env = storm.sound_environment(precision)
     out = []
     for text in texts:
-        q, cmp, bound = _quantitative(text)
-        prop = built.properties.get(q) or storm.parse_property(q, built.program)
-        r = storm.run(stormpy.model_checking, mdp, prop, environment=env, what=f"checking {text}")
+        up = prepare_property(text, built.properties.get(text) or storm.parse_property(text, built.program))
+        r = storm.run(stormpy.model_checking, mdp, up.formula, environment=env, what=f"checking {text}")
+        if not r.is_quantitative():
+            raise UsageError(f"--property {text!r} has no numerical value")
         b = Bounds.of(r[mdp.initial_states[0]])
-        out.append({"property": text, "checked": q, **b.as_dict(),
-                    "verdict": _bound_verdict(b, cmp, bound) if cmp else None})
+        out.append({"property": text, "checked": up.checked, **b.as_dict(), "comparison": up.comparison,
+                    "bound": up.bound, "verdict": _bound_verdict(b, up.comparison, up.bound) if up.comparison else None})
     return out
 
 
@@ -126,6 +149,11 @@ def verify_built(built: BuiltModel, out_dir: Path, opts: VerifyOptions, *, scena
     t_inst = time.perf_counter() - t0
     has_safety = all(built.program.has_label(lab) for lab in (opts.spec.goal, opts.spec.crash)) and \
         built.program.has_reward_model(opts.spec.reward)
+    spec = opts.spec
+    if spec.done and not built.program.has_label(spec.done):
+        spec = analysis.Spec(goal=spec.goal, crash=spec.crash, reward=spec.reward, done=None)
+    if opts.spec_given and not has_safety:
+        analysis.Checker(built.program, spec, opts.precision)   # raises, naming the missing label
     if scenario is None and not has_safety and not opts.properties:
         raise UsageError(f"{source} has no \"{opts.spec.goal}\"/\"{opts.spec.crash}\" labels and reward "
                          f"\"{opts.spec.reward}\" to check safety and cost with",
@@ -134,9 +162,6 @@ def verify_built(built: BuiltModel, out_dir: Path, opts: VerifyOptions, *, scena
     sched_info = None
     timings = {"render": render_seconds, "build": built.build_seconds, "instantiate": t_inst}
     if has_safety or scenario is not None:
-        spec = opts.spec
-        if spec.done and not built.program.has_label(spec.done):
-            spec = analysis.Spec(goal=spec.goal, crash=spec.crash, reward=spec.reward, done=None)
         checker = analysis.Checker(built.program, spec, opts.precision)
         result = checker.analyse(mdp, threshold)
         timings.update(result.timings)
@@ -152,12 +177,15 @@ def verify_built(built: BuiltModel, out_dir: Path, opts: VerifyOptions, *, scena
                               result.certificate.ok if result else True)
     if verdict == "error":
         line = "Verdict: ERROR -- the certificate found a disagreement between Storm and the re-check (see report)"
-    elif result is not None:
-        line = verdict_line(verdict, result.scheduler_safety.as_dict(), threshold)
-        if not result.feasible:
-            line += f"; no scheduler can meet it (max safety {result.max_safety.upper:.6f})"
     else:
-        line = f"Verdict: {verdict.upper()}"
+        parts = []
+        if result is not None:
+            parts.append(safety_clause(result.verdict, result.scheduler_safety.as_dict(), threshold))
+            if not result.feasible:
+                parts[-1] += f"; no scheduler can meet it (max safety {result.max_safety.upper:.6f})"
+        failing = [p for p in properties if p["verdict"] in ("violated", "inconclusive")]
+        parts += [f"{p['property']} {p['verdict']}" for p in failing]
+        line = f"Verdict: {verdict.upper()}" + (" -- " + "; ".join(parts) if parts else "")
     report = {
         "schema": SCHEMA,
         "created": now(),
@@ -184,10 +212,10 @@ def verify_scenario(scenario: Scenario, out_dir: Path, opts: VerifyOptions) -> d
     t0 = time.perf_counter()
     prism, _ = write_model(scenario, out_dir)
     t_render = time.perf_counter() - t0
-    built = build(prism)
+    built = build(prism, properties=opts.properties, stochastic_by_construction=True)
     return verify_built(built, out_dir, opts, scenario=scenario, source=scenario.path, render_seconds=t_render)
 
 
 def verify_prism(path: Path, out_dir: Path, opts: VerifyOptions) -> dict:
-    built = build(path, opts.constants, tuple(_quantitative(t)[0] for t in opts.properties))
+    built = build(path, opts.constants, opts.properties)
     return verify_built(built, out_dir, opts, source=str(path))

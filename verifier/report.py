@@ -16,12 +16,10 @@ def reports_dir() -> Path:
     return Path(__file__).resolve().parent.parent / "reports"
 
 
-def verdict_line(verdict: str, safety: dict | None, threshold: float | None, what: str = "min-cost scheduler") -> str:
-    if safety is None or threshold is None:
-        return f"Verdict: {verdict.upper()}"
-    rel = {"holds": ">=", "violated": "<", "inconclusive": "straddles"}.get(verdict, "?")
-    return (f"Verdict: {verdict.upper()} -- {what} P[!crash U goal] in "
-            f"[{safety['lower']:.6f}, {safety['upper']:.6f}] {rel} threshold {threshold:g}")
+def safety_clause(verdict: str, safety: dict, threshold: float, what: str = "min-cost scheduler") -> str:
+    rel = {"holds": ">=", "violated": "<", "inconclusive": "straddles"}[verdict]
+    return (f"{what} P[!crash U goal] in [{safety['lower']:.6f}, {safety['upper']:.6f}] {rel} "
+            f"threshold {threshold:g}")
 
 
 def _num(v) -> str:

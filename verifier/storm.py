@@ -64,11 +64,29 @@ def _locate_identifier(path: str, message: str) -> tuple[int | None, int | None]
     return None, None
 
 
+def _locate_command(path: str, message: str) -> int | None:
+    """Best effort: the line of the command an error message quotes (by its action and guard)."""
+    m = re.search(r"command '\[(\w*)\]\s*([^-]*)->", message)
+    if not m:
+        return None
+    action = f"[{m.group(1)}]"
+    with contextlib.suppress(OSError, UnicodeDecodeError):
+        lines = Path(path).read_text().splitlines()
+        hits = [i for i, line in enumerate(lines, 1) if action in line.split("//")[0]]
+        if len(hits) == 1 or (hits and m.group(1)):
+            return hits[0]
+    return None
+
+
 def parse_program(path: str | Path) -> "stormpy.PrismProgram":
     """Parse a PRISM file; syntax errors come out as ``file:line:col: message``."""
     path = str(path)
     if not Path(path).is_file():
         raise ModelError("no such PRISM file", file=path)
+    try:
+        Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ModelError(f"cannot read the PRISM file: {e}", file=path) from None
     with storm_log() as log:
         try:
             prog = stormpy.parse_prism_program(path)
@@ -81,7 +99,8 @@ def parse_program(path: str | Path) -> "stormpy.PrismProgram":
         if m:
             detail = " ".join(m.group(3).split())
             raise ModelError(f"syntax error: {detail}", file=path, line=int(m.group(1)), column=int(m.group(2)))
-        line, col = _locate_identifier(path, msg)
+        m = re.search(r"line (\d+)", msg)
+        line, col = (int(m.group(1)), None) if m else _locate_identifier(path, msg)
         raise ModelError(msg, file=path, line=line, column=col)
     kind = str(prog.model_type).split(".")[-1]
     if kind != "MDP":
@@ -138,14 +157,19 @@ def parse_property(text: str, prog, *, what: str = "property"):
     return props[0]
 
 
-def run(fn, *args, what: str, **kwargs):
-    """Call into Storm; a RuntimeError becomes a StormFailure naming ``what`` and Storm's log."""
+def run(fn, *args, what: str, error: type = StormFailure, file: str | None = None, **kwargs):
+    """Call into Storm; a RuntimeError becomes ``error`` (a StormFailure unless the caller knows the
+    input is to blame, e.g. a build of a user's model) naming ``what`` and Storm's log."""
     with storm_log() as log:
         try:
             return fn(*args, **kwargs)
         except (RuntimeError, stormpy.exceptions.StormError) as e:
             err = e
-    raise StormFailure(f"Storm failed while {what}: {_storm_message(err, log['text'])}")
+    msg = _storm_message(err, log["text"])
+    if error is StormFailure:
+        raise StormFailure(f"Storm failed while {what}: {msg}")
+    line = _locate_command(file, msg) if file else None
+    raise error(f"{msg} (while {what})", file=file, line=line)
 
 
 @dataclass(frozen=True)

@@ -74,7 +74,22 @@ def test_bad_encounter_values(tmp_path, kw, field, fragment):
     assert f"field '{field}'" in result.output and "Traceback" not in result.output
 
 
-def test_manoeuvre_moving_more_bands_than_exist(tmp_path):
-    text = collision_toml(bands=2, own=0, intruder=1)
-    with pytest.raises(ScenarioError, match="moves 2 bands; there are only 2"):
-        parse_scenario(text, "x.toml")
+def test_two_bands_with_aggressive_manoeuvres_clamp():
+    text = render_model(parse_scenario(collision_toml(bands=2, own=0, intruder=1), "x.toml"))
+    assert "[a_up] ready -> q_agg:(own'=min(1, own+2))" in text
+
+
+def test_intruder_probabilities_must_sum_to_exactly_one():
+    third = 0.3333333333
+    with pytest.raises(ScenarioError, match="not exactly 1"):
+        parse_scenario(collision_toml(down=third, stay=third, up=third), "x.toml")
+
+
+@pytest.mark.parametrize("old,new,field", [
+    ("allow_aggressive = true", "allow_agressive = false", "encounter.allow_agressive"),
+    ("up = 0.25", "upp = 0.25", "intruder.upp"),
+])
+def test_typos_in_encounter_keys_are_errors(old, new, field):
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(collision_toml().replace(old, new), "x.toml")
+    assert info.value.field == field and "unknown key" in info.value.message

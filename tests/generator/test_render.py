@@ -64,7 +64,7 @@ def test_properties_file():
     props = render_properties(golden_scenario("tiny"))
     assert 'Pmax=? [ !"crash" U "goal" ]' in props
     assert 'R{"cost"}min=? [ F "done" ]' in props
-    assert "Pmax>=0.9" in props
+    assert '"some_scheduler_safe": Pmax>=0.9' in props
 
 
 def test_invalid_identifier_refused_even_without_validation():

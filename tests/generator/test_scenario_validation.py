@@ -119,3 +119,47 @@ def test_default_scenario_is_valid_and_about_40_steps():
     assert 35 <= s.spec["shortest_mission"] <= 45
     assert s.damage.initial == (2, 2) and s.damage.failure_level == 8
     assert [m.cost for m in s.manoeuvres] == [25.0, 10.0]
+
+
+@pytest.mark.parametrize("old,new,field", [
+    ("failure_level = 3", "failure_levle = 2", "damage.failure_levle"),
+    ("[failure]\ncost = 100", "[failure]\ncots = 500", "failure.cots"),
+    ("threshold = 0.9", "treshold = 0.9", "verify.treshold"),
+    ("width = 3", "width = 3\nwidht = 4", "grid.widht"),
+    ('model = "uav_delivery"', 'model = "uav_delivery"\nmodle = "x"', "scenario.modle"),
+])
+def test_typos_are_errors_not_defaults(tmp_path, old, new, field):
+    text = _replace(BASE, old, new)
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(text, "typo.toml")
+    assert info.value.field == field and "unknown key" in info.value.message
+    bad_line = next(i for i, l in enumerate(text.splitlines(), 1) if l.startswith(field.split(".")[-1]))
+    assert info.value.line == bad_line
+
+
+def test_failure_must_be_a_table():
+    text = "failure = 500\n" + BASE.replace("[failure]\ncost = 100\n", "")
+    with pytest.raises(ScenarioError, match="must be a table"):
+        parse_scenario(text, "x.toml")
+
+
+def test_move_is_not_a_uav_field():
+    text = _replace(BASE, "cost = 25", "cost = 25\nmove = 2")
+    with pytest.raises(ScenarioError, match="one cell per step"):
+        parse_scenario(text, "x.toml")
+
+
+@pytest.mark.parametrize("name", ["hit_north", "nofly_east", "collide_g_up", "own", "intruder"])
+def test_generated_names_are_reserved(name):
+    text = _replace(BASE, "[parameters.q_agg]", f"[parameters.{name}]").replace('parameter = "q_agg"',
+                                                                                  f'parameter = "{name}"')
+    with pytest.raises(ScenarioError, match="reserved"):
+        parse_scenario(text, "x.toml")
+
+
+def test_two_manoeuvres_may_share_a_parameter():
+    from generator import render_model
+    text = _replace(BASE, 'parameter = "q_agg"', 'parameter = "q_gen"').replace(
+        "[parameters.q_agg]\nprior = { alpha = 2, beta = 8 }\n", "")
+    prism = render_model(parse_scenario(text, "x.toml"))
+    assert prism.count("const double q_gen;") == 1

@@ -143,7 +143,7 @@ def test_probabilities_not_summing_to_one_are_rejected(tmp_path):
     result = CliRunner().invoke(main, ["verify", str(DATA / "bad_sum.prism"), "--property", "Pmax=? [F s=1]",
                                        "--out", str(tmp_path)])
     assert result.exit_code == 2
-    assert "sum to 0.9" in result.output and "action go" in result.output
+    assert "bad_sum.prism:4: " in result.output and "sum to 9/10" in result.output and "[go]" in result.output
 
 
 def test_user_prism_model_with_constants_and_properties(tmp_path):
@@ -192,3 +192,76 @@ def test_generated_props_parse_and_verify(tmp_path):
     by = {p["property"]: p for p in report["properties"]}
     assert by[props[0]]["value"] == pytest.approx(report["results"]["max_safety"]["value"], rel=1e-6)
     assert by[props[1]]["value"] == pytest.approx(report["results"]["min_cost"]["value"], rel=1e-6)
+
+
+def test_parametric_user_model_outside_a_distribution_is_rejected(tmp_path):
+    ok = CliRunner().invoke(main, ["verify", str(DATA / "pneg.prism"), "--param", "p=0.3", "--threshold", "0.5",
+                                   "--out", str(tmp_path)])
+    assert ok.exit_code == 0, ok.output
+    bad = CliRunner().invoke(main, ["verify", str(DATA / "pneg.prism"), "--param", "p=0.7", "--out", str(tmp_path)])
+    assert bad.exit_code == 2
+    assert "not a distribution" in bad.output and "p=0.7" in bad.output and "[1.4, -0.4]" in bad.output
+
+
+def test_update_outside_a_variable_range_is_rejected(tmp_path):
+    r = CliRunner().invoke(main, ["verify", str(DATA / "out_of_range.prism"), "--out", str(tmp_path)])
+    assert r.exit_code == 2, r.output
+    assert "out_of_range.prism" in r.output and "Traceback" not in r.output
+
+
+@pytest.mark.parametrize("prop,checked,verdict", [
+    ('"p1": Pmin>=0.5 [ F "goal" ]', 'Pmin=? [F "goal"]', "violated"),
+    ("Pmax>=1/2 [ F s=30 ]", "Pmax=? [F (s = 30)]", "violated"),
+    ('P<=0.001 [ F "goal" ]', 'Pmax=? [F "goal"]', "holds"),
+])
+def test_bounded_properties_get_their_verdict(tmp_path, prop, checked, verdict):
+    r = CliRunner().invoke(main, ["verify", str(DATA / "ring.prism"), "--threshold", "0", "--property", prop,
+                                  "--json", "--out", str(tmp_path)])
+    report = json.loads(r.output)
+    (p,) = report["properties"]
+    assert p["checked"] == checked and p["verdict"] == verdict
+    assert report["verdict"] == verdict and r.exit_code == {"holds": 0, "violated": 1}[verdict]
+    if verdict == "violated":
+        assert f"{prop} violated" in report["verdict_line"]
+        assert "threshold 0" in report["verdict_line"] and ">= threshold" in report["verdict_line"]
+
+
+@pytest.mark.parametrize("prop", ['"goal"', 'multi(Pmax=? [F "goal"], Pmax=? [F "crash"])', "Pmax>=. [F s=1]"])
+def test_non_numerical_properties_are_refused(tmp_path, prop):
+    r = CliRunner().invoke(main, ["verify", str(DATA / "ring.prism"), "--property", prop, "--out", str(tmp_path)])
+    assert r.exit_code == 2, r.output
+    assert "Traceback" not in r.output and "internal error" not in r.output
+
+
+def test_unwritable_output_folder_is_bad_input(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    r = CliRunner().invoke(main, ["verify", str(DATA / "ring.prism"), "--out", str(blocker / "x")])
+    assert r.exit_code == 2 and "internal error" not in r.output
+
+
+def test_binary_prism_file_is_bad_input(tmp_path):
+    f = tmp_path / "bin.prism"
+    f.write_bytes(b"\xff\xfe garbage")
+    r = CliRunner().invoke(main, ["inspect", str(f)])
+    assert r.exit_code == 2 and "cannot read" in r.output
+
+
+def test_bad_constant_value_is_bad_input(tmp_path):
+    r = CliRunner().invoke(main, ["verify", str(DATA / "open_const.prism"), "--const", "N=-1", "--param", "p=0.5",
+                                  "--out", str(tmp_path)])
+    assert r.exit_code == 2, r.output
+
+
+def test_mistyped_label_option_is_an_error(tmp_path):
+    r = CliRunner().invoke(main, ["verify", str(DATA / "ring.prism"), "--goal-label", "nope",
+                                  "--property", 'Pmax=? [F "goal"]', "--out", str(tmp_path)])
+    assert r.exit_code == 2 and 'no label "nope"' in r.output
+
+
+def test_scenario_with_expression_property(tmp_path):
+    scen = write_scenario(tmp_path, width=3, height=2, targets=((2, 1),))
+    r = CliRunner().invoke(main, ["verify", str(scen), "--property", "Pmax=? [F k=1]", "--json",
+                                  "--out", str(tmp_path / "o")])
+    assert r.exit_code in (0, 1), r.output
+    assert json.loads(r.output)["properties"][0]["value"] > 0.5
