@@ -120,6 +120,12 @@ def _summary(report: dict, paths) -> str:
                            ("scheduler_cost", "min-cost scheduler cost")):
             b = res[key]
             lines.append(f"  {label:27s} {b['value']:.6f}  [{b['lower']:.6f}, {b['upper']:.6f}]")
+        c = report.get("constrained")
+        if c and c["optimal"]:
+            lines.append(f"  constrained optimum         {c['optimal']['cost']:.6f}  (safety {c['optimal']['safety']:.6f}, "
+                         f"{c['optimal']['scheduler']['kind']}; Storm multi() {c['multi_value']})")
+            d = c["deterministic"]
+            lines.append(f"  best deterministic vertex   {d['cost']:.6f}  (safety {d['safety']:.6f}, gap {d['gap']:.6g})")
         cert = report["certificate"]
         lines.append(f"  certificate: {'ok' if cert['ok'] else 'DISAGREEMENT'} ({len(cert['checks'])} checks)")
     for p in report["properties"]:
@@ -137,6 +143,9 @@ def _summary(report: dict, paths) -> str:
 @click.option("--epsilon", type=click.FloatRange(0, 1, min_open=True, max_open=True),
               help="Worst case = the (1 - epsilon) quantile.")
 @click.option("--threshold", type=click.FloatRange(0, 1), help="Safety threshold p of P>=p [!crash U goal].")
+@click.option("--mode", type=click.Choice(["penalty", "constrained"]), default="penalty", show_default=True,
+              help="penalty: the min expected cost scheduler (failure cost included) and its safety; "
+                   "constrained: the cheapest scheduler with P[!crash U goal] >= threshold.")
 @click.option("--q-gen", type=click.FloatRange(0, 1), help="Fix q_gen (overrides the estimator).")
 @click.option("--q-agg", type=click.FloatRange(0, 1), help="Fix q_agg (overrides the estimator).")
 @click.option("--param", "params", multiple=True, metavar="NAME=VALUE", help="Fix any parameter (repeatable).")
@@ -155,7 +164,7 @@ def _summary(report: dict, paths) -> str:
               help="Report folder (default: reports/out/NAME-TIMESTAMP).")
 @click.option("--json", "as_json", is_flag=True, help="Print the JSON report on stdout.")
 @guarded
-def verify(target, estimator, alpha, epsilon, threshold, q_gen, q_agg, params, consts, properties,
+def verify(target, estimator, alpha, epsilon, threshold, mode, q_gen, q_agg, params, consts, properties,
            goal_label, crash_label, done_label, reward, precision, out_dir, as_json):
     """Verify TARGET (a scenario .toml, a bundled scenario name, or a PRISM MDP file; default
     uav_delivery) and write report.json and report.md.
@@ -171,7 +180,7 @@ def verify(target, estimator, alpha, epsilon, threshold, q_gen, q_agg, params, c
         fixed["q_gen"] = q_gen
     if q_agg is not None:
         fixed["q_agg"] = q_agg
-    opts = VerifyOptions(estimator=estimator, alpha=alpha, epsilon=epsilon, threshold=threshold, fixed=fixed,
+    opts = VerifyOptions(mode=mode, estimator=estimator, alpha=alpha, epsilon=epsilon, threshold=threshold, fixed=fixed,
                          precision=precision, properties=tuple(properties), constants=_pairs(consts, "--const"),
                          spec=analysis.Spec(goal=goal_label, crash=crash_label, reward=reward,
                                             done=done_label or None))

@@ -26,6 +26,15 @@ class Explicit:
     rewards: dict                # name -> float64[choices] (state rewards folded in)
     labels: dict                 # name -> bool[S]
     initial: np.ndarray          # bool[S]
+    action_names: list | None = None    # sorted action strings
+    actions: np.ndarray | None = None   # uint32[choices]: index into action_names
+
+    @property
+    def state_of_choice(self) -> np.ndarray:
+        return np.repeat(np.arange(self.n_states), np.diff(self.groups))
+
+    def action_of(self, choice: int) -> str | None:
+        return None if self.actions is None else self.action_names[int(self.actions[choice])]
 
     @property
     def n_states(self) -> int:
@@ -74,8 +83,15 @@ def export(model, rewards: tuple[str, ...] = (), labels: tuple[str, ...] = ()) -
             name = f"annotations/aps/{lab}/states/values.bin"
             out_labels[lab] = bits(name) if name in names else np.zeros(n_states, dtype=bool)
         initial = bits("state-is-initial.bin")
+        action_names = actions = None
+        if "actions/choices/values.bin" in names:
+            raw = tar.extractfile("actions/choices/strings.bin").read()
+            offsets = arr("actions/choices/string-mapping.bin", "<u8").astype(np.int64)
+            action_names = [raw[offsets[i]:offsets[i + 1]].decode() for i in range(len(offsets) - 1)]
+            actions = arr("actions/choices/values.bin", "<u4").copy()
     matrix = sp.csr_matrix((vals, cols, indptr), shape=(n_choices, n_states))
-    return Explicit(groups=groups, matrix=matrix, rewards=out_rewards, labels=out_labels, initial=initial)
+    return Explicit(groups=groups, matrix=matrix, rewards=out_rewards, labels=out_labels, initial=initial,
+                    action_names=action_names, actions=actions)
 
 
 def check_stochastic(model, source: str, tol: float = 1e-9, valuation: dict | None = None) -> None:
@@ -108,17 +124,23 @@ def check_stochastic(model, source: str, tol: float = 1e-9, valuation: dict | No
                      f"{len(bad)} choice(s) in all)", file=source)
 
 
-def can_reach(P: sp.csr_matrix, target: np.ndarray, allowed: np.ndarray) -> np.ndarray:
-    """States (inside ``allowed``, or in ``target``) with a positive-probability path to ``target``."""
-    reach = target.copy()
-    frontier = target.copy()
-    adj = (P != 0).astype(np.int8).tocsr()
-    while frontier.any():
-        pred = np.asarray(adj @ frontier.astype(np.int8)).ravel() > 0
-        new = pred & allowed & ~reach
-        reach |= new
-        frontier = new
-    return reach
+def can_reach(P: sp.spmatrix, target: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    """States (inside ``allowed``, or in ``target``) with a positive-probability path to ``target``:
+    a breadth-first search backwards from a virtual node joined to every target state."""
+    from scipy.sparse.csgraph import breadth_first_order
+
+    n = P.shape[0]
+    A = P.tocoo()
+    ok = allowed | target
+    keep = (A.data != 0) & ok[A.row] & ok[A.col] & ~target[A.row]
+    targets = np.flatnonzero(target)
+    src = np.concatenate([A.col[keep], np.full(len(targets), n)])     # reversed edges v -> u
+    dst = np.concatenate([A.row[keep], targets])
+    G = sp.csr_matrix((np.ones(len(src), dtype=np.int8), (src, dst)), shape=(n + 1, n + 1))
+    order = breadth_first_order(G, n, directed=True, return_predecessors=False)
+    reach = np.zeros(n + 1, dtype=bool)
+    reach[order] = True
+    return reach[:n]
 
 
 def reach_probability(P: sp.csr_matrix, target: np.ndarray, avoid: np.ndarray) -> np.ndarray:

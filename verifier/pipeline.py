@@ -32,6 +32,7 @@ class VerifyOptions:
     properties: tuple[str, ...] = ()
     constants: dict[str, str] = field(default_factory=dict)
     spec_given: bool = False        # the user named labels/reward explicitly: they must exist
+    mode: str = "penalty"           # penalty: min expected cost; constrained: min cost s.t. safety >= p
 
 
 def estimates_for(scenario: Scenario | None, parameters: list[str], opts: VerifyOptions) -> dict[str, dict]:
@@ -159,27 +160,39 @@ def verify_built(built: BuiltModel, out_dir: Path, opts: VerifyOptions, *, scena
                          f"\"{opts.spec.reward}\" to check safety and cost with",
                          hint="name them with --goal-label/--crash-label/--reward, or give --property")
     result = None
+    constrained = None
     sched_info = None
+    if opts.mode not in ("penalty", "constrained"):
+        raise UsageError(f"unknown mode {opts.mode!r}", hint="use penalty or constrained")
     timings = {"render": render_seconds, "build": built.build_seconds, "instantiate": t_inst}
     if has_safety or scenario is not None:
         checker = analysis.Checker(built.program, spec, opts.precision)
         result = checker.analyse(mdp, threshold)
         timings.update(result.timings)
-        path = out_dir / "scheduler.json"
+        path = out_dir / ("scheduler_min_cost.json" if opts.mode == "constrained" else "scheduler.json")
         summary = scheduler.export(result.induced, built.program, built.variables, path, objective="min_cost")
         sched_info = {"path": str(path), "objective": "min_cost", "summary": summary}
+        if opts.mode == "constrained":
+            constrained = _constrained(built, mdp, spec, opts, result, threshold, out_dir, timings)
+            sched_info = constrained.pop("_scheduler")
     t0 = time.perf_counter()
     properties = check_properties(built, mdp, opts.properties, opts.precision)
     if opts.properties:
         timings["properties"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_total + built.build_seconds + render_seconds
-    verdict = overall_verdict(result.verdict if result else None, properties,
-                              result.certificate.ok if result else True)
+    safety_verdict = result.verdict if result else None
+    cert_ok = result.certificate.ok if result else True
+    if constrained is not None:
+        safety_verdict = constrained["verdict"]
+        cert_ok = cert_ok and constrained["certificate"]["ok"]
+    verdict = overall_verdict(safety_verdict, properties, cert_ok)
     if verdict == "error":
         line = "Verdict: ERROR -- the certificate found a disagreement between Storm and the re-check (see report)"
     else:
         parts = []
-        if result is not None:
+        if constrained is not None:
+            parts.append(constrained["clause"])
+        elif result is not None:
             parts.append(safety_clause(result.verdict, result.scheduler_safety.as_dict(), threshold))
             if not result.feasible:
                 parts[-1] += f"; no scheduler can meet it (max safety {result.max_safety.upper:.6f})"
@@ -195,11 +208,13 @@ def verify_built(built: BuiltModel, out_dir: Path, opts: VerifyOptions, *, scena
                   "shortest_mission": scenario.spec.get("shortest_mission") if scenario else None},
         "estimates": estimates,
         "threshold": threshold,
+        "mode": opts.mode,
         "results": result.results() if result else None,
+        "constrained": constrained,
         "properties": properties,
         "verdict": verdict,
         "verdict_line": line,
-        "certificate": result.certificate.as_dict() if result else None,
+        "certificate": _certificate(result, constrained),
         "scheduler": sched_info,
         "timings": timings,
         "versions": {"twinguard": __version__, **storm.versions()},
@@ -219,3 +234,62 @@ def verify_scenario(scenario: Scenario, out_dir: Path, opts: VerifyOptions) -> d
 def verify_prism(path: Path, out_dir: Path, opts: VerifyOptions) -> dict:
     built = build(path, opts.constants, opts.properties)
     return verify_built(built, out_dir, opts, source=str(path))
+
+
+def _certificate(result, constrained) -> dict | None:
+    if result is None:
+        return None
+    cert = result.certificate.as_dict()
+    if constrained is not None:
+        checks = cert["checks"] + constrained["certificate"]["checks"]
+        cert = {"ok": all(c["ok"] for c in checks), "checks": checks}
+    return cert
+
+
+def _constrained(built, mdp, spec, opts, result, threshold, out_dir, timings) -> dict:
+    """Minimum expected cost subject to P[!crash U goal] >= threshold, with certified schedulers."""
+    from .constrained import Solver
+
+    t0 = time.perf_counter()
+    solver = Solver(mdp, built.program, spec, opts.precision)
+    res = solver.solve(threshold, pmax=result.max_safety)
+    timings["constrained"] = time.perf_counter() - t0
+    timings.update({f"constrained_{k}": v for k, v in res.timings.items()})
+
+    def describe(name, pol, objective):
+        if pol is None:
+            return None
+        info = solver.export(pol, built.variables, out_dir / f"scheduler_{objective}.json", objective)
+        return {**pol.point(), "storm": res.checked.get(name), "deterministic": pol.deterministic,
+                "source": pol.source, "scheduler": info}
+
+    out = {
+        "threshold": threshold, "feasible": res.feasible, "multi_value": res.multi_value, "lp": res.lp,
+        "optimal": describe("optimal", res.optimal, "constrained"),
+        "deterministic": describe("deterministic", res.deterministic, "constrained_deterministic"),
+        "safest": describe("safest", res.safest, "max_safety"),
+        "pareto": res.pareto, "certificate": res.certificate.as_dict(),
+    }
+    if res.optimal is not None and res.deterministic is not None:
+        out["deterministic"]["gap"] = res.deterministic.cost - res.optimal.cost
+        out["deterministic"]["note"] = ("the cheapest deterministic Pareto vertex meeting p; a deterministic "
+                                        "scheduler off the Pareto vertices can be cheaper")
+    if res.feasible:
+        b = Bounds.of_dict(res.checked["optimal"]["safety"])
+        verdict = "holds" if b.lower >= threshold else ("violated" if b.upper < threshold else "inconclusive")
+        clause = (f"cheapest scheduler with P[!crash U goal] >= {threshold:g}: safety in [{b.lower:.6f}, "
+                  f"{b.upper:.6f}], expected cost {res.optimal.cost:.6f}")
+        out["_scheduler"] = _sched_ref(out["optimal"]["scheduler"])
+    else:
+        verdict = "violated" if result.max_safety.upper < threshold else "inconclusive"
+        clause = (f"no scheduler meets P[!crash U goal] >= {threshold:g}: the best achievable safety is in "
+                  f"[{result.max_safety.lower:.6f}, {result.max_safety.upper:.6f}] (safest scheduler exported)")
+        out["_scheduler"] = _sched_ref(out["safest"]["scheduler"])
+    out["verdict"] = verdict
+    out["clause"] = clause
+    return out
+
+
+def _sched_ref(info: dict) -> dict:
+    summary = {k: v for k, v in info.items() if k not in ("path", "objective")}
+    return {"path": info["path"], "objective": info["objective"], "summary": summary}

@@ -189,6 +189,10 @@ class Bounds:
         hi = v if hi is None else float(hi)
         return cls(v, min(lo, v), max(hi, v))
 
+    @classmethod
+    def of_dict(cls, d: dict) -> "Bounds":
+        return cls(d["value"], d["lower"], d["upper"])
+
     @property
     def width(self) -> float:
         return self.upper - self.lower
