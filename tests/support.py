@@ -215,3 +215,23 @@ def collision_reference(scenario, q: dict[str, float]) -> dict[str, float]:
 
     p, c = value(enc["own_initial"], enc["intruder_initial"], T, *scenario.damage.initial)
     return {"max_safety": p, "min_cost": c}
+
+
+def random_mdp_prism(rng_draw, n: int, actions: list[list[tuple[dict[int, int], int]]]) -> str:
+    """A PRISM MDP: states 0..n-1 plus goal (n) and crash (n+1), both absorbing. ``actions[s]`` is a
+    list of (successor weights, cost) per action of state s; weights become exact fractions."""
+    lines = ["mdp", "module m", f"  s : [0..{n + 1}] init 0;"]
+    for s, acts in enumerate(actions):
+        for a, (weights, _) in enumerate(acts):
+            total = sum(weights.values())
+            rhs = " + ".join(f"{w}/{total}:(s'={t})" for t, w in sorted(weights.items()))
+            lines.append(f"  [a{s}_{a}] s={s} -> {rhs};")
+    lines.append(f"  [stop] s>={n} -> true;")
+    lines.append("endmodule")
+    lines.append('rewards "cost"')
+    for s, acts in enumerate(actions):
+        for a, (_, cost) in enumerate(acts):
+            lines.append(f"  [a{s}_{a}] true : {cost};")
+    lines.append("endrewards")
+    lines += [f'label "goal" = s={n};', f'label "crash" = s={n + 1};', f'label "done" = s>={n};']
+    return "\n".join(lines) + "\n"

@@ -34,6 +34,9 @@ from .storm import Bounds
 
 LP_MAX_CHOICES = 20000    # HiGHS needs ~15 s at 8e4 choices on this model class; beyond this, Lagrange only
 MARGIN = 1e-9             # aim this much above p, so a policy on the bound survives rounding
+MULTI_PRECISION = "1/1000000000"   # Storm's multi() precision (absolute)
+MULTI_ABS = 2e-9
+MULTI_TIMEOUT = 120.0
 
 
 @dataclass
@@ -193,16 +196,27 @@ class Solver:
         self._cache[w] = pol
         return pol
 
-    def multi_value(self, p: float) -> float | None:
+    def multi_value(self, p: float, timeout: float = MULTI_TIMEOUT) -> tuple[float | None, str | None]:
+        """Storm's multi(R min, P>=p) value and a note (why there is none). Storm's multi-objective
+        engine can fail to terminate on degenerate models, so it runs under a time limit."""
         r = f'R{{"{self.spec.reward}"}}'
         text = f"multi({r}min=? [ {self.spec.finish} ], P>={p!r} [ {self.spec.safety} ])"
-        env = storm.sound_environment(self.precision)
-        env.modelchecker().multi().precision = stormpy.Rational("1/1000000000")
-        res = storm.run(stormpy.model_checking, self.mdp, storm.parse_property(text, self.program), environment=env,
-                        what="checking the multi-objective query")
-        v = res[self.mdp.initial_states[0]]
-        v = float(getattr(v, "value", v))
-        return None if np.isinf(v) or np.isnan(v) else v
+        prop = storm.parse_property(text, self.program)
+        mdp, init = self.mdp, self.mdp.initial_states[0]
+
+        def value():
+            env = storm.sound_environment(self.precision)
+            env.modelchecker().multi().precision = stormpy.Rational(MULTI_PRECISION)
+            v = stormpy.model_checking(mdp, prop, environment=env)[init]
+            return float(getattr(v, "value", v))
+
+        try:
+            v = storm.run_with_timeout(value, seconds=timeout, what="Storm's multi() query")
+        except TimeoutError as e:
+            return None, str(e)
+        if np.isinf(v) or np.isnan(v):
+            return None, f"Storm's multi() returned {v}"
+        return v, None
 
     def _split(self, b: Policy, a: Policy) -> Policy | None:
         """The vertex between b (cheaper, less safe) and a found at their tie weight; None if adjacent."""
@@ -275,10 +289,12 @@ class Solver:
         t0 = time.perf_counter()
         multi_note = None
         multi = None
-        if feasible and aim <= pmax.lower:
-            multi = self.multi_value(aim)
+        if feasible and aim < pmax.lower - 1e-12:
+            multi, multi_note = self.multi_value(aim)
         elif feasible:
-            multi_note = "p lies within the sound bounds of Pmax: Storm's multi() cannot decide it"
+            # on the boundary Storm cannot separate p from Pmax, and its multi() was seen not to
+            # terminate there (stormpy 2.0.0); the LP and the DTMC re-checks still certify the result
+            multi_note = "p is not below Pmax's sound lower bound: Storm's multi() is not asked on the boundary"
         t["multi"] = time.perf_counter() - t0
         lp: dict = {"solved": False}
         if use_lp is None:
@@ -319,13 +335,15 @@ class Solver:
                  "weighted-sum vertex at a vanishing cost weight vs Storm's Pmax")
         if optimal is not None and multi is not None:
             cert.add("optimum equals Storm's multi() value", exact(multi), exact(optimal.cost),
-                     agree(exact(multi), exact(optimal.cost), 1e-6), "certified cost vs multi(), 1e-6 relative")
+                     agree(exact(multi), exact(optimal.cost), 1e-6, MULTI_ABS),
+                     "certified cost vs multi(), 1e-6 relative (+ multi()'s absolute precision)")
         if optimal is not None and lp.get("solved"):
             cert.add("LP value equals the optimum", exact(optimal.cost), exact(lp["value"]),
                      agree(exact(optimal.cost), exact(lp["value"]), 1e-6), "HiGHS LP vs certified cost, 1e-6 relative")
             if multi is not None:
                 cert.add("LP value equals Storm's multi() value", exact(multi), exact(lp["value"]),
-                         agree(exact(multi), exact(lp["value"]), 1e-6), "HiGHS LP vs multi(), 1e-6 relative")
+                         agree(exact(multi), exact(lp["value"]), 1e-6, MULTI_ABS),
+                         "HiGHS LP vs multi(), 1e-6 relative (+ multi()'s absolute precision)")
         t["certify"] = time.perf_counter() - t0
         if multi_note:
             lp["multi_note"] = multi_note
