@@ -142,7 +142,7 @@ class Explicit:
         return storage.SparseDtmc[float](comps)
 
 
-def _lp(ex: Explicit, p: float) -> tuple[float, np.ndarray, float] | None:
+def _lp(ex: Explicit, p: float, time_limit: float | None = None) -> tuple[float, np.ndarray, float] | None:
     """The occupation-measure LP with HiGHS: (value, policy, seconds); None if infeasible."""
     live = ex.transient[ex.state_of]
     rows = np.flatnonzero(live)
@@ -155,8 +155,9 @@ def _lp(ex: Explicit, p: float) -> tuple[float, np.ndarray, float] | None:
     b_eq = (t == ex.init).astype(float)
     p_goal = np.asarray(Tl[:, np.flatnonzero(ex.goal)].sum(axis=1)).ravel()
     t0 = time.perf_counter()
+    options = {"time_limit": time_limit} if time_limit else {}
     res = linprog(ex.cost[rows], A_ub=-p_goal[None, :], b_ub=[-p], A_eq=A_eq, b_eq=b_eq, bounds=(0, None),
-                  method="highs")
+                  method="highs", options=options)
     seconds = time.perf_counter() - t0
     if res.status == 2:
         return None
