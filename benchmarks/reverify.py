@@ -64,7 +64,7 @@ def naive_step(scenario, q, workdir: Path) -> dict:
     path = workdir / "naive.prism"
     path.write_text(text)
     t1 = time.perf_counter()
-    built = build(path, {k: repr(v) for k, v in q.items()})
+    built = build(path, {k: repr(v) for k, v in q.items()})   # a float build, exploration-checked
     t2 = time.perf_counter()
     Checker(built.program).analyse(built.model, 0.9)
     t3 = time.perf_counter()
@@ -85,7 +85,7 @@ def bench(scenario, repeats: int) -> dict:
         work = Path(d)
         prism, _ = write_model(scenario, work)
         t0 = time.perf_counter()
-        built = build(prism)
+        built = build(prism, stochastic_by_construction=True)
         parametric_build = time.perf_counter() - t0
         checker = Checker(built.program)
         qs = valuations(repeats)
