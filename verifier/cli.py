@@ -184,6 +184,8 @@ def verify(target, estimator, alpha, epsilon, threshold, mode, q_gen, q_agg, par
                          precision=precision, properties=tuple(properties), constants=_pairs(consts, "--const"),
                          spec=analysis.Spec(goal=goal_label, crash=crash_label, reward=reward,
                                             done=done_label or None))
+    if sys.stderr.isatty():
+        opts.progress = lambda stage: click.echo(f"[twinguard] {stage} ...", err=True)
     ctx = click.get_current_context()
     opts.spec_given = any(ctx.get_parameter_source(n) != click.core.ParameterSource.DEFAULT
                           for n in ("goal_label", "crash_label", "reward"))

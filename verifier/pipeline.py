@@ -32,6 +32,11 @@ class VerifyOptions:
     properties: tuple[str, ...] = ()
     constants: dict[str, str] = field(default_factory=dict)
     spec_given: bool = False        # the user named labels/reward explicitly: they must exist
+    progress: object = None         # callable(str) told of each stage (the CLI prints it on stderr)
+
+    def say(self, stage: str) -> None:
+        if callable(self.progress):
+            self.progress(stage)
     mode: str = "penalty"           # penalty: min expected cost; constrained: min cost s.t. safety >= p
 
 
@@ -146,6 +151,7 @@ def verify_built(built: BuiltModel, out_dir: Path, opts: VerifyOptions, *, scena
         raise UsageError(f"--threshold must be a probability in [0, 1], got {threshold}")
     estimates = estimates_for(scenario, list(built.parameters), opts)
     t0 = time.perf_counter()
+    opts.say("instantiating the model")
     mdp = built.instantiate({k: v["value"] for k, v in estimates.items()})
     t_inst = time.perf_counter() - t0
     has_safety = all(built.program.has_label(lab) for lab in (opts.spec.goal, opts.spec.crash)) and \
@@ -167,12 +173,14 @@ def verify_built(built: BuiltModel, out_dir: Path, opts: VerifyOptions, *, scena
     timings = {"render": render_seconds, "build": built.build_seconds, "instantiate": t_inst}
     if has_safety or scenario is not None:
         checker = analysis.Checker(built.program, spec, opts.precision)
+        opts.say("checking safety and cost, certifying the schedulers")
         result = checker.analyse(mdp, threshold)
         timings.update(result.timings)
         path = out_dir / ("scheduler_min_cost.json" if opts.mode == "constrained" else "scheduler.json")
         summary = scheduler.export(result.induced, built.program, built.variables, path, objective="min_cost")
         sched_info = {"path": str(path), "objective": "min_cost", "summary": summary}
         if opts.mode == "constrained":
+            opts.say("constrained planning: Pareto search, multi(), LP, certificates")
             constrained = _constrained(built, mdp, spec, opts, result, threshold, out_dir, timings)
             sched_info = constrained.pop("_scheduler")
     t0 = time.perf_counter()
@@ -227,11 +235,13 @@ def verify_scenario(scenario: Scenario, out_dir: Path, opts: VerifyOptions) -> d
     t0 = time.perf_counter()
     prism, _ = write_model(scenario, out_dir)
     t_render = time.perf_counter() - t0
+    opts.say(f"building the parametric model of {scenario.name}")
     built = build(prism, properties=opts.properties, stochastic_by_construction=True)
     return verify_built(built, out_dir, opts, scenario=scenario, source=scenario.path, render_seconds=t_render)
 
 
 def verify_prism(path: Path, out_dir: Path, opts: VerifyOptions) -> dict:
+    opts.say(f"building {path}")
     built = build(path, opts.constants, opts.properties)
     return verify_built(built, out_dir, opts, source=str(path))
 
