@@ -187,7 +187,7 @@ def describe(path: str | Path, constants: dict[str, str] | None = None, *, with_
         "constants": consts,
         "parameters": params,
         "modules": modules,
-        "labels": [{"name": lab.name, "expression": str(lab.expression)} for lab in raw.labels],
+        "labels": [{"name": lab.name, "expression": str(lab.expression)} for lab in _with_formulas(raw).labels],
         "reward_structures": [r.name for r in raw.reward_models],
         "size": None,
     }
@@ -196,3 +196,11 @@ def describe(path: str | Path, constants: dict[str, str] | None = None, *, with_
         out["size"] = {**built.size, "parametric": built.is_parametric,
                        "build_seconds": round(built.build_seconds, 4)}
     return out
+
+
+def _with_formulas(prog):
+    """The program with its formulas substituted (labels then read as plain expressions)."""
+    try:
+        return prog.substitute_formulas()
+    except RuntimeError:
+        return prog
