@@ -65,17 +65,22 @@ def main() -> None:
         solver = Solver(mdp, built.program, checker.spec)
         res = solver.solve(p, pmax=a.max_safety, use_lp=False)
         t_lagrange = time.perf_counter() - t0
+        print(f"  twinguard {t_lagrange:.2f} s; HiGHS LP ...", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
-        lp = _lp(solver.ex, min(p + 1e-9, res.safest.safety), time_limit=args.lp_time_limit)
+        try:
+            lp = _lp(solver.ex, min(p + 1e-9, res.safest.safety), time_limit=args.lp_time_limit)
+            lp_value = lp[0] if lp else float("nan")
+        except TimeoutError:
+            lp_value = float("nan")
         t_lp = time.perf_counter() - t0
-        lp_value = lp[0] if lp else float("nan")
         rows.append((n, mdp.nr_states, mdp.nr_choices, t_lagrange, res.timings.get("multi", 0.0), t_lp,
                      res.optimal.cost, res.multi_value, lp_value, res.certificate.ok))
-        print(f"  lagrange {t_lagrange:.2f} s, LP {t_lp:.2f} s", file=sys.stderr, flush=True)
+        print(f"  HiGHS LP {t_lp:.2f} s", file=sys.stderr, flush=True)
     print(f"{'grid':>5s} {'states':>8s} {'choices':>8s} {'twinguard s':>11s} {'(multi s)':>9s} {'HiGHS LP s':>10s} "
           f"{'ratio':>7s} {'optimum':>12s} {'multi()':>12s} {'LP value':>12s} cert")
     for n, S, R, tl, tm, tlp, opt, multi, lpv, ok in rows:
-        print(f"{n:>5d} {S:8d} {R:8d} {tl:11.2f} {tm:9.2f} {tlp:10.2f} {tlp / tl:6.1f}x {opt:12.4f} "
+        lp_time = f"{tlp:10.2f}" if lpv == lpv else f"{'>' + format(tlp, '.0f'):>10s}"
+        print(f"{n:>5d} {S:8d} {R:8d} {tl:11.2f} {tm:9.2f} {lp_time} {tlp / tl:6.1f}x {opt:12.4f} "
               f"{(multi if multi is not None else float('nan')):12.4f} {lpv:12.4f} {'ok' if ok else 'FAIL'}")
 
 

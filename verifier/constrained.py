@@ -161,6 +161,8 @@ def _lp(ex: Explicit, p: float, time_limit: float | None = None) -> tuple[float,
     seconds = time.perf_counter() - t0
     if res.status == 2:
         return None
+    if res.status == 1:
+        raise TimeoutError(f"HiGHS stopped at its limit after {seconds:.1f} s: {res.message}")
     if res.status != 0:
         raise CertificateError(f"the constrained LP did not solve: {res.message}")
     y = np.zeros(ex.R)
