@@ -32,10 +32,10 @@ from . import explicit, storm
 from .analysis import Certificate, Spec, agree, ROUNDING
 from .storm import Bounds
 
-LP_MAX_CHOICES = 20000    # HiGHS needs ~15 s at 8e4 choices on this model class; beyond this, Lagrange only
+LP_MAX_CHOICES = 20000    # HiGHS took 2.4 s at 1.4e4 choices, 31 s at 3.5e4, > 150 s at 1e5 (benchmarks/constrained.py)
 MARGIN = 1e-9             # aim this much above p, so a policy on the bound survives rounding
 MULTI_PRECISION = "1/1000000000"   # Storm's multi() precision (absolute)
-MULTI_ABS = 2e-9
+MULTI_ABS = 1e-8           # multi() is not sound: its precision is 1e-9 absolute, seen up to ~5e-9 off
 MULTI_TIMEOUT = 120.0
 
 
@@ -102,7 +102,7 @@ class Explicit:
         safety = explicit.reach_probability(P, self.goal, self.crash)[self.init]
         r = np.where(self.stop, 0.0, r)
         cost = explicit.expected_reward(P, r, self.stop)[self.init]
-        return float(safety), float(cost)
+        return float(min(1.0, max(0.0, safety))), float(cost)
 
     def visits(self, probs: np.ndarray) -> np.ndarray:
         """Expected number of visits of each transient state (0 for stopped states)."""
@@ -177,7 +177,11 @@ class Solver:
 
     def __init__(self, mdp, program, spec: Spec, precision: float = 1e-6):
         self.mdp, self.program, self.spec, self.precision = mdp, program, spec, precision
+        self.env = storm.sound_environment(precision)
+        # policies sit on the threshold by design: their re-check needs tighter bounds to decide p
+        self.dtmc_env = storm.sound_environment(min(precision, 1e-10))
         self.ex = Explicit(mdp, spec)
+        self._check_stopping()
         r = f'R{{"{spec.reward}"}}'
         pareto = f"multi({r}min=? [ {spec.finish} ], Pmax=? [ {spec.safety} ])"
         self.env = storm.sound_environment(precision)
@@ -186,6 +190,25 @@ class Solver:
                                                what="preparing the weighted-sum checker")
         self.checker.set_weighted_precision(1e-10)
         self._cache: dict[float, Policy] = {}
+
+    def _check_stopping(self) -> None:
+        """The occupation-measure formulation needs every scheduler to end in goal or crash."""
+        from generator.errors import UsageError
+
+        ex = self.ex
+        if self.spec.done and not np.array_equal(ex.ex.labels[self.spec.done], ex.goal | ex.crash):
+            raise UsageError(f"constrained mode needs the label \"{self.spec.done}\" to be exactly goal | crash",
+                             hint="pass --done-label '' to use goal | crash")
+        if ex.stop[ex.init]:
+            raise UsageError("the initial state is already goal or crash: there is nothing to plan")
+        text = f'Pmin=? [ F ("{self.spec.goal}" | "{self.spec.crash}") ]'
+        res = storm.run(stormpy.model_checking, self.mdp, storm.parse_property(text, self.program),
+                        environment=self.env, what="checking that every scheduler ends")
+        ends = Bounds.of(res[self.mdp.initial_states[0]])
+        if ends.upper < 1.0 - 1e-12:
+            raise UsageError(f"constrained mode needs every scheduler to end in goal or crash almost surely; "
+                             f"some scheduler avoids both forever (Pmin[F goal|crash] = {ends.value:.6g})",
+                             hint="make every cycle leave with positive probability, or use --mode penalty")
 
     def vertex(self, w: float) -> Policy:
         """The deterministic scheduler optimal for max P - w * cost (a Pareto vertex)."""
@@ -241,13 +264,13 @@ class Solver:
         """The cheapest vertex with safety >= aim and its cheaper neighbour on the front (dichotomic
         search: each weighted check finds a new vertex between the two or proves them adjacent)."""
         b, a = self.extremes()
-        if b.safety >= aim:
+        if b.safety >= aim - ROUNDING:
             return b, None
         while True:
             v = self._split(b, a)
             if v is None:
                 return a, b
-            if v.safety >= aim:
+            if v.safety >= aim - ROUNDING:
                 a = v
             else:
                 b = v
@@ -255,9 +278,13 @@ class Solver:
     def front(self, max_vertices: int = 12) -> list[Policy]:
         """Pareto vertices (cost vs safety) from the cheapest to the safest policy, breadth first."""
         cheapest, safest = self.extremes()
-        found = [cheapest, safest] if safest is not cheapest else [cheapest]
-        queue = [(cheapest, safest)]
-        while queue and len(found) < max_vertices:
+        found = [cheapest] if (safest.cost, safest.safety) == (cheapest.cost, cheapest.safety) else [cheapest, safest]
+        queue = [(cheapest, safest)] if len(found) == 2 else []
+        self.front_truncated = False
+        while queue:
+            if len(found) >= max_vertices:
+                self.front_truncated = True
+                break
             b, a = queue.pop(0)
             v = self._split(b, a)
             if v is not None:
@@ -265,16 +292,25 @@ class Solver:
                 queue += [(b, v), (v, a)]
         return sorted(found, key=lambda q: (q.safety, -q.cost))
 
-    def solve(self, p: float, *, pmax: Bounds, use_lp: bool | None = None) -> ConstrainedResult:
+    def solve(self, p: float, *, pmax: Bounds, use_lp: bool | None = None,
+              penalty_scheduler=None) -> ConstrainedResult:
         t = {}
         t0 = time.perf_counter()
         cert = Certificate()
         cheapest, safest = self.extremes()
-        feasible = pmax.upper >= p and safest.safety >= p - ROUNDING
-        aim = min(p + MARGIN, safest.safety) if feasible else p
+        if penalty_scheduler is not None:
+            # the min-cost scheduler (ties broken by Storm) may be cheaper than the weighted vertex
+            probs = self.ex.deterministic(penalty_scheduler)
+            safety, cost = self.ex.evaluate(probs)
+            if cost < cheapest.cost - 1e-12 * max(1.0, abs(cost)) or (cost <= cheapest.cost and safety > cheapest.safety):
+                cheapest = Policy(probs, safety, cost, True, "min-cost scheduler")
+                self._cache[float("inf")] = cheapest
+        # feasible only if a vertex really reaches p (a policy within rounding below p is not enough)
+        feasible = pmax.upper >= p and max(safest.safety, cheapest.safety) >= p - ROUNDING
+        aim = min(p + MARGIN, max(safest.safety, cheapest.safety)) if feasible else p
         optimal = deterministic = None
         if feasible:
-            lo, hi = self.around(aim)
+            lo, hi = (cheapest, None) if cheapest.safety >= aim - ROUNDING else self.around(aim)
             deterministic = lo
             if hi is None:
                 optimal = lo
@@ -287,6 +323,7 @@ class Solver:
         t["lagrange"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         pareto = [v.point() for v in self.front()]
+        truncated = self.front_truncated
         t["pareto"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
@@ -300,6 +337,7 @@ class Solver:
             multi_note = "p is not below Pmax's sound lower bound: Storm's multi() is not asked on the boundary"
         t["multi"] = time.perf_counter() - t0
         lp: dict = {"solved": False}
+        exact = lambda v: Bounds(v, v, v)
         if use_lp is None:
             use_lp = self.ex.R <= LP_MAX_CHOICES
         t0 = time.perf_counter()
@@ -307,20 +345,21 @@ class Solver:
             sol = _lp(self.ex, aim)
             if sol is None:
                 lp = {"solved": False, "reason": "the LP is infeasible"}
+                cert.add("the LP agrees that p is feasible", exact(1.0), exact(0.0), False,
+                         "HiGHS found no occupation measure with P >= p although a certified policy has one")
             else:
                 value, probs, seconds = sol
                 safety, cost = self.ex.evaluate(probs)
                 lp = {"solved": True, "value": value, "seconds": seconds, "choices": self.ex.R,
                       "policy_cost": cost, "policy_safety": safety}
         elif feasible:
-            lp = {"solved": False, "reason": f"{self.ex.R} choices > {LP_MAX_CHOICES}: left to the Lagrangian "
-                                             f"solver, whose optimum Storm's multi() confirms"}
+            lp = {"solved": False, "reason": f"{self.ex.R} choices > {LP_MAX_CHOICES}: the LP is not solved "
+                                             f"(HiGHS takes minutes at this size)"}
         t["lp"] = time.perf_counter() - t0
 
         # certificates
         t0 = time.perf_counter()
         checked = {}
-        exact = lambda v: Bounds(v, v, v)
         for name, pol in (("optimal", optimal), ("deterministic", deterministic), ("safest", safest)):
             if pol is None:
                 continue
@@ -332,7 +371,8 @@ class Solver:
             cert.add(f"{name} scheduler: cost", b_cost, exact(pol.cost), agree(b_cost, exact(pol.cost), ROUNDING), how)
             if name != "safest":
                 cert.add(f"{name} scheduler meets the threshold", exact(p), b_safety,
-                         b_safety.upper >= p - ROUNDING, "Storm's safety bounds vs p (up to rounding)")
+                         pol.safety >= p - ROUNDING and b_safety.upper >= p - ROUNDING,
+                         "the policy's safety (scipy, inside Storm's bounds) vs p, up to rounding")
         cert.add("safest scheduler attains Pmax", pmax, exact(safest.safety),
                  agree(pmax, exact(safest.safety), 2 * self.precision),
                  "weighted-sum vertex at a vanishing cost weight vs Storm's Pmax")
@@ -341,6 +381,9 @@ class Solver:
                      agree(exact(multi), exact(optimal.cost), 1e-6, MULTI_ABS),
                      "certified cost vs multi(), 1e-6 relative (+ multi()'s absolute precision)")
         if optimal is not None and lp.get("solved"):
+            cert.add("the LP's own policy attains the LP value", exact(lp["value"]), exact(lp["policy_cost"]),
+                     agree(exact(lp["value"]), exact(lp["policy_cost"]), 1e-6)
+                     and lp["policy_safety"] >= p - 1e-6, "scipy re-evaluation of the HiGHS policy")
             cert.add("LP value equals the optimum", exact(optimal.cost), exact(lp["value"]),
                      agree(exact(optimal.cost), exact(lp["value"]), 1e-6), "HiGHS LP vs certified cost, 1e-6 relative")
             if multi is not None:
@@ -350,6 +393,8 @@ class Solver:
         t["certify"] = time.perf_counter() - t0
         if multi_note:
             lp["multi_note"] = multi_note
+        lp["pareto_truncated"] = truncated
+        lp["optimality_confirmed"] = optimal is not None and (multi is not None or lp.get("solved", False))
         return ConstrainedResult(threshold=p, feasible=feasible, multi_value=multi, lp=lp, optimal=optimal,
                                  deterministic=deterministic, safest=safest, pareto=pareto, certificate=cert,
                                  checked=checked, timings=t)
@@ -360,7 +405,7 @@ class Solver:
         out = []
         for text in (f"P=? [ {self.spec.safety} ]", f"{r}=? [ {self.spec.finish} ]"):
             res = storm.run(stormpy.model_checking, dtmc, storm.parse_property(text, self.program),
-                            environment=self.env, what=f"re-checking {text} on a policy's DTMC")
+                            environment=self.dtmc_env, what=f"re-checking {text} on a policy's DTMC")
             out.append(Bounds.of(res[self.ex.init]))
         return out[0], out[1]
 

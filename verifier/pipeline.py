@@ -262,7 +262,7 @@ def _constrained(built, mdp, spec, opts, result, threshold, out_dir, timings) ->
 
     t0 = time.perf_counter()
     solver = Solver(mdp, built.program, spec, opts.precision)
-    res = solver.solve(threshold, pmax=result.max_safety)
+    res = solver.solve(threshold, pmax=result.max_safety, penalty_scheduler=result.scheduler)
     timings["constrained"] = time.perf_counter() - t0
     timings.update({f"constrained_{k}": v for k, v in res.timings.items()})
 
@@ -287,12 +287,15 @@ def _constrained(built, mdp, spec, opts, result, threshold, out_dir, timings) ->
     if res.feasible:
         b = Bounds.of_dict(res.checked["optimal"]["safety"])
         verdict = "holds" if b.lower >= threshold else ("violated" if b.upper < threshold else "inconclusive")
-        clause = (f"cheapest scheduler with P[!crash U goal] >= {threshold:g}: safety in [{b.lower:.6f}, "
+        clause = (f"cheapest scheduler with P[!crash U goal] >= {threshold:.10g}: safety in [{b.lower:.6f}, "
                   f"{b.upper:.6f}], expected cost {res.optimal.cost:.6f}")
+        if not res.lp["optimality_confirmed"]:
+            verdict = "inconclusive" if verdict == "holds" else verdict
+            clause += " (its safety is certified, its optimality is not: neither Storm's multi() nor the LP ran)"
         out["_scheduler"] = _sched_ref(out["optimal"]["scheduler"])
     else:
         verdict = "violated" if result.max_safety.upper < threshold else "inconclusive"
-        clause = (f"no scheduler meets P[!crash U goal] >= {threshold:g}: the best achievable safety is in "
+        clause = (f"no scheduler meets P[!crash U goal] >= {threshold:.10g}: the best achievable safety is in "
                   f"[{result.max_safety.lower:.6f}, {result.max_safety.upper:.6f}] (safest scheduler exported)")
         out["_scheduler"] = _sched_ref(out["safest"]["scheduler"])
     out["verdict"] = verdict

@@ -71,7 +71,7 @@ def test_lp_multi_and_certified_scheduler_agree(tmp_path, model, frac):
     assert res.lp["solved"]
     assert res.lp["value"] == pytest.approx(opt.cost, rel=1e-6, abs=1e-9)    # LP = certified optimum
     if res.multi_value is not None:
-        assert res.multi_value == pytest.approx(res.lp["value"], rel=1e-6, abs=1e-9)   # LP = Storm multi()
+        assert res.multi_value == pytest.approx(res.lp["value"], rel=1e-6, abs=1e-8)   # LP = Storm multi()
     # the deterministic vertex meets p and costs at least the optimum
     assert res.deterministic.safety >= p - 1e-9 and res.deterministic.cost >= opt.cost - 1e-9
     # the min-cost scheduler is feasible whenever it meets p: then the optimum costs no more than it
@@ -146,3 +146,47 @@ def test_infeasible_threshold_reports_the_safest_scheduler(tmp_path):
     assert c["safest"]["safety"] == pytest.approx(report["results"]["max_safety"]["value"], rel=1e-6)
     assert report["scheduler"]["objective"] == "max_safety"
     assert "no scheduler meets" in report["verdict_line"]
+
+
+def _cli(*args):
+    r = CliRunner().invoke(main, [str(a) for a in args])
+    return r.exit_code, r.output
+
+
+def test_p_one_when_the_min_cost_scheduler_is_already_safe(tmp_path):
+    # crash unreachable: every scheduler is safe; the optimum at p = 1 is the plain min cost (1 + 1)
+    path = tmp_path / "safe.prism"
+    path.write_text(random_mdp_prism(None, 2, [[({1: 1}, 1), ({1: 1}, 30)], [({2: 1}, 1), ({2: 1}, 7)]]))
+    code, out = _cli("verify", path, "--mode", "constrained", "--threshold", "1", "--json", "--out", tmp_path / "o")
+    report = json.loads(out)
+    assert code == 0 and report["verdict"] == "holds"
+    assert report["constrained"]["optimal"]["cost"] == pytest.approx(2.0)
+    assert report["constrained"]["optimal"]["cost"] <= report["results"]["min_cost"]["upper"] + 1e-9
+
+
+@pytest.mark.parametrize("text,fragment", [
+    # a zero-cost loop that never ends
+    ("mdp\nmodule m\n s : [0..3] init 0;\n [loop] s=0 -> (s'=0);\n [go] s=0 -> 0.5:(s'=1) + 0.5:(s'=2);\n"
+     " [stop] s>0 -> true;\nendmodule\nrewards \"cost\"\n [go] true : 1;\nendrewards\n"
+     "label \"goal\" = s=1;\nlabel \"crash\" = s=2;\n", "avoids both forever"),
+    # the initial state is the goal
+    ("mdp\nmodule m\n s : [0..1] init 0;\n [stop] true -> true;\nendmodule\nrewards \"cost\"\n [stop] true : 0;\n"
+     "endrewards\nlabel \"goal\" = s=0;\nlabel \"crash\" = s=1;\n", "nothing to plan"),
+    # "done" is more than goal | crash
+    ("mdp\nmodule m\n s : [0..3] init 0;\n [go] s=0 -> 0.5:(s'=1) + 0.5:(s'=3);\n [on] s=3 -> (s'=1);\n"
+     " [stop] s=1 | s=2 -> true;\nendmodule\nrewards \"cost\"\n [go] true : 1;\nendrewards\n"
+     "label \"goal\" = s=1;\nlabel \"crash\" = s=2;\nlabel \"done\" = s>0;\n", "exactly goal | crash"),
+])
+def test_models_outside_the_constrained_formulation_are_refused(tmp_path, text, fragment):
+    path = tmp_path / "m.prism"
+    path.write_text(text)
+    code, out = _cli("verify", path, "--mode", "constrained", "--threshold", "0.4", "--out", tmp_path / "o")
+    assert code == 2 and fragment in out, out
+
+
+def test_unconfirmed_optimality_is_inconclusive(tmp_path):
+    # p inside Pmax's sound bounds on a model too large for the LP: multi() is not asked
+    code, out = _cli("verify", "--mode", "constrained", "--threshold", "0.9483525", "--json", "--out", tmp_path)
+    report = json.loads(out)
+    assert report["constrained"]["lp"]["optimality_confirmed"] is False
+    assert report["verdict"] in ("inconclusive", "violated") and code in (1, 3)
