@@ -17,7 +17,9 @@ import time
 from pathlib import Path
 
 from generator import load_scenario, parse_scenario, render_model, write_model
-from verifier import Beta, Checker, build, estimate
+import stormpy
+
+from verifier import Beta, Checker, build, estimate, storm
 
 LARGE = """[scenario]
 name = "large_grid"
@@ -64,9 +66,11 @@ def naive_step(scenario, q, workdir: Path) -> dict:
     path = workdir / "naive.prism"
     path.write_text(text)
     t1 = time.perf_counter()
-    built = build(path, {k: repr(v) for k, v in q.items()})   # a float build, exploration-checked
+    # the naive path as stormpy offers it: parse, substitute the constants, build a float model
+    prog = storm.define_constants(storm.parse_program(path), {k: repr(v) for k, v in q.items()}, str(path))
+    model = stormpy.build_model(prog, options=stormpy.BuilderOptions(build_full=True))
     t2 = time.perf_counter()
-    Checker(built.program).analyse(built.model, 0.9)
+    Checker(prog).analyse(model, 0.9)
     t3 = time.perf_counter()
     return {"render": t1 - t0, "prepare": t2 - t1, "check": t3 - t2, "step": t3 - t0}
 
