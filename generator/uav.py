@@ -39,7 +39,7 @@ def _validate_uav(doc: Doc, fields: dict) -> dict:
     raw_targets = doc.get("grid.targets")
     if not isinstance(raw_targets, list) or not raw_targets:
         raise doc.error("grid.targets", "must be a non-empty list of cells [[x, y], ...]")
-    targets = [doc.cell(f"grid.targets", t, w, h) for t in raw_targets]
+    targets = [doc.cell("grid.targets", t, w, h) for t in raw_targets]
     raw_nofly = doc.get("grid.no_fly", [])
     if not isinstance(raw_nofly, list):
         raise doc.error("grid.no_fly", "must be a list of cells [[x, y], ...]")

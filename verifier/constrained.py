@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass, field
 
@@ -23,6 +24,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import stormpy
 from scipy.optimize import linprog
+from scipy.sparse.csgraph import breadth_first_order
 from stormpy import developer
 from stormpy.developer import storage
 
@@ -184,7 +186,6 @@ class Solver:
         self._check_stopping()
         r = f'R{{"{spec.reward}"}}'
         pareto = f"multi({r}min=? [ {spec.finish} ], Pmax=? [ {spec.safety} ])"
-        self.env = storm.sound_environment(precision)
         formula = storm.parse_property(pareto, program).get_raw_formula()
         self.checker, self.reverse = storm.run(developer.create_weight_vector_checker, self.env, mdp, formula, True,
                                                what="preparing the weighted-sum checker")
@@ -412,9 +413,6 @@ class Solver:
     def export(self, pol: Policy, variables: list[str], path, objective: str) -> dict:
         """Write a memoryless (possibly randomised) scheduler as JSON: for each state reachable under
         it, the state valuation and {action: probability}."""
-        import json
-
-        from scipy.sparse.csgraph import breadth_first_order
 
         P, _ = self.ex.policy_matrix(pol.probs)
         reach = np.sort(breadth_first_order(P, self.ex.init, directed=True, return_predecessors=False))
