@@ -71,8 +71,9 @@ class ConstrainedResult:
 
 
 class Explicit:
-    """The instantiated MDP as arrays, with goal, crash and done made absorbing (the properties stop
-    there) and the helpers the solvers and certificates share."""
+    """The instantiated MDP as arrays and the helpers the solvers and certificates share. Goal and
+    crash states count as stopped (the until property and the cost both end there): they carry no
+    occupation and no cost, whatever transitions the MDP gives them."""
 
     def __init__(self, mdp, spec: Spec):
         labels = (spec.goal, spec.crash) + ((spec.done,) if spec.done else ())
