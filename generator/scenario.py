@@ -102,6 +102,16 @@ class VerifySettings:
 
 
 @dataclass(frozen=True)
+class MonitorSettings:
+    """[monitor]: how ``twinguard monitor`` flies the mission by default."""
+
+    steps: int = 200                 # at most this many manoeuvres
+    seed: int | None = None          # simulation seed (the command line's --seed wins)
+    mode: str = "penalty"
+    sensing: str = "exact"           # exact: the damage state is observed; strain: estimated from sensors
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     model: str
@@ -113,6 +123,12 @@ class Scenario:
     parameters: dict[str, Parameter]
     verify: VerifySettings
     spec: dict[str, Any] = field(default_factory=dict)   # model-specific, validated
+    monitor: MonitorSettings = field(default_factory=MonitorSettings)
+    sensors: dict[str, Any] = field(default_factory=dict)   # [sensors]: the strain-sensor model's fields
+
+    def true_values(self) -> dict[str, float]:
+        """The simulated asset's damage probabilities (``true`` of each parameter that has one)."""
+        return {n: p.true_value for n, p in self.parameters.items() if p.true_value is not None}
 
     @property
     def template(self) -> str:
@@ -372,7 +388,26 @@ def _load_verify(doc: Doc) -> VerifySettings:
     )
 
 
-KNOWN_SECTIONS = {"scenario", "damage", "manoeuvres", "failure", "parameters", "verify"}
+def _load_monitor(doc: Doc) -> MonitorSettings:
+    doc.table("monitor", {})
+    doc.check_keys("monitor", {"steps", "seed", "mode", "sensing"})
+    seed = doc.integer("monitor.seed", None, lo=0) if "seed" in doc.data.get("monitor", {}) else None
+    return MonitorSettings(
+        steps=doc.integer("monitor.steps", 200, lo=1),
+        seed=seed,
+        mode=doc.string("monitor.mode", "penalty", choices=("penalty", "constrained")),
+        sensing=doc.string("monitor.sensing", "exact", choices=("exact", "strain")),
+    )
+
+
+def _load_sensors(doc: Doc) -> dict[str, Any]:
+    """[sensors] is checked field by field by the sensor model itself (verifier.sensors)."""
+    if "sensors" not in doc.data:
+        return {}
+    return dict(doc.table("sensors"))
+
+
+KNOWN_SECTIONS = {"scenario", "damage", "manoeuvres", "failure", "parameters", "verify", "monitor", "sensors"}
 # Model-specific validators: model name -> (extra sections, default manoeuvres,
 # function(doc, scenario fields) -> spec). The model modules register themselves on import.
 MODEL_VALIDATORS: dict[str, tuple[set[str], tuple[Manoeuvre, ...], Callable[[Doc, dict], dict]]] = {}
@@ -420,10 +455,12 @@ def parse_scenario(text: str, path: str = "<scenario>") -> Scenario:
         doc.check_keys("failure", {"cost"})
         failure_cost = doc.number("failure.cost", lo=0.0)
     verify = _load_verify(doc)
+    monitor = _load_monitor(doc)
+    sensors = _load_sensors(doc)
     fields = {"damage": damage, "manoeuvres": manoeuvres, "parameters": params}
     spec = validate(doc, fields)
     return Scenario(name=name, model=model, path=path, description=description, damage=damage,
                     manoeuvres=manoeuvres, failure_cost=failure_cost, parameters=params, verify=verify,
-                    spec=spec)
+                    spec=spec, monitor=monitor, sensors=sensors)
 
 

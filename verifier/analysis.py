@@ -98,6 +98,7 @@ class Analysis:
     induced: object                    # its induced DTMC (reachable part)
     safest_induced: object
     timings: dict
+    safest: object = None              # Storm scheduler (max safety)
 
     @property
     def feasible(self) -> bool:
@@ -127,6 +128,10 @@ class Checker:
                              hint="name it with --reward")
         self.properties = {k: storm.parse_property(v, program) for k, v in spec.formulas().items()}
         self.env = storm.sound_environment(precision)
+
+    def value(self, model, name: str) -> Bounds:
+        """A named property (max_safety, min_cost, dtmc_safety, dtmc_cost) at the initial state."""
+        return self._value(model, name)
 
     def _value(self, model, name: str) -> Bounds:
         r = storm.run(stormpy.model_checking, model, self.properties[name], environment=self.env,
@@ -179,7 +184,7 @@ class Checker:
         return Analysis(max_safety=max_safety, min_cost=min_cost, scheduler_safety=sched_safety,
                         scheduler_cost=sched_cost, safest_scheduler_safety=safest_safety, threshold=threshold,
                         verdict=verdict, certificate=cert, scheduler=sched, induced=induced,
-                        safest_induced=safest_induced, timings=t)
+                        safest_induced=safest_induced, timings=t, safest=safest)
 
     def _independent(self, dtmc, what: tuple[str, ...]) -> dict[str, Bounds]:
         """Safety and/or cost of a DTMC, recomputed with scipy from its exported matrix."""

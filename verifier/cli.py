@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import os
 import sys
 import traceback
@@ -71,6 +72,32 @@ def _probabilities(pairs: dict[str, str], option: str) -> dict[str, float]:
             raise UsageError(f"{option} {k}={v}: {v!r} is not a number") from None
         if not 0.0 <= out[k] <= 1.0:
             raise UsageError(f"{option} {k}={v}: a damage probability must lie in [0, 1]")
+    return out
+
+
+def _betas(pairs: dict[str, str], option: str):
+    from verifier.risk import Beta
+
+    out = {}
+    for k, v in pairs.items():
+        parts = v.split(":")
+        try:
+            a, b = (float(x) for x in parts)
+        except ValueError:
+            raise UsageError(f"{option} {k}={v}: write the Beta parameters as A:B, e.g. {k}=2:66") from None
+        if not (a > 0 and b > 0 and math.isfinite(a) and math.isfinite(b)):
+            raise UsageError(f"{option} {k}={v}: Beta parameters must be finite and > 0")
+        out[k] = Beta(a, b)
+    return out
+
+
+def _integers(pairs: dict[str, str], option: str) -> dict[str, int]:
+    out = {}
+    for k, v in pairs.items():
+        try:
+            out[k] = int(v)
+        except ValueError:
+            raise UsageError(f"{option} {k}={v}: {v!r} is not an integer") from None
     return out
 
 
@@ -160,12 +187,16 @@ def _summary(report: dict, paths) -> str:
 @click.option("--reward", default="cost", show_default=True, help="Reward structure of the cost.")
 @click.option("--precision", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=1e-6,
               show_default=True, help="Relative precision of Storm's sound value iteration.")
+@click.option("--posterior", "posteriors", multiple=True, metavar="NAME=A:B",
+              help="Estimate NAME from Be(A, B) instead of its prior (repeatable), e.g. q_gen=3:120.")
+@click.option("--from-state", "from_state", metavar="VAR=N,...",
+              help="Verify from this state (variables left out keep their initial value), e.g. x=3,y=1,z1=3.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               help="Report folder (default: reports/out/NAME-TIMESTAMP).")
 @click.option("--json", "as_json", is_flag=True, help="Print the JSON report on stdout.")
 @guarded
 def verify(target, estimator, alpha, epsilon, threshold, mode, q_gen, q_agg, params, consts, properties,
-           goal_label, crash_label, done_label, reward, precision, out_dir, as_json):
+           goal_label, crash_label, done_label, reward, precision, posteriors, from_state, out_dir, as_json):
     """Verify TARGET (a scenario .toml, a bundled scenario name, or a PRISM MDP file; default
     uav_delivery) and write report.json and report.md.
 
@@ -184,6 +215,9 @@ def verify(target, estimator, alpha, epsilon, threshold, mode, q_gen, q_agg, par
                          precision=precision, properties=tuple(properties), constants=_pairs(consts, "--const"),
                          spec=analysis.Spec(goal=goal_label, crash=crash_label, reward=reward,
                                             done=done_label or None))
+    opts.posteriors = _betas(_pairs(posteriors, "--posterior"), "--posterior")
+    if from_state:
+        opts.state = _integers(_pairs((from_state,), "--from-state"), "--from-state")
     if sys.stderr.isatty():
         opts.progress = lambda stage: click.echo(f"[twinguard] {stage} ...", err=True)
     ctx = click.get_current_context()
@@ -207,6 +241,204 @@ def verify(target, estimator, alpha, epsilon, threshold, mode, q_gen, q_agg, par
     else:
         click.echo(_summary(report, paths))
     sys.exit(EXIT_CODES[report["verdict"]])
+
+
+def _monitor_options(f):
+    """Options shared by monitor and campaign."""
+    opts = [
+        click.option("--estimator", type=click.Choice(["cvar", "var", "map", "mean", "worst"]),
+                     help="Risk measure of the posteriors (default: the scenario's [verify] estimator)."),
+        click.option("--alpha", type=click.FloatRange(0, 1, min_open=True), help="Tail level of VaR/CVaR."),
+        click.option("--epsilon", type=click.FloatRange(0, 1, min_open=True, max_open=True),
+                     help="Worst case = the (1 - epsilon) quantile."),
+        click.option("--threshold", type=click.FloatRange(0, 1), help="Safety threshold p, checked at every step."),
+        click.option("--mode", type=click.Choice(["penalty", "constrained"]),
+                     help="penalty: fly the min expected cost scheduler; constrained: the cheapest one with "
+                          "P[!crash U goal] >= p (randomised; its draws are seeded)."),
+        click.option("--steps", type=click.IntRange(1), help="At most this many manoeuvres (default: [monitor] steps)."),
+        click.option("--true-q-gen", type=click.FloatRange(0, 1), help="The simulated asset's q_gen."),
+        click.option("--true-q-agg", type=click.FloatRange(0, 1), help="The simulated asset's q_agg."),
+        click.option("--true-param", "true_params", multiple=True, metavar="NAME=Q",
+                     help="The simulated asset's value of any parameter (repeatable)."),
+        click.option("--sensing", type=click.Choice(["exact", "strain"]),
+                     help="exact: the damage state is observed; strain: simulated strain sensors, state "
+                          "estimation and filtering (the digital twin)."),
+        click.option("--precision", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=1e-6,
+                     show_default=True, help="Relative precision of Storm's sound value iteration."),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
+def _build_monitor_options(estimator, alpha, epsilon, threshold, mode, steps, true_q_gen, true_q_agg,
+                           true_params, sensing, precision, seed=None, observations=None):
+    from verifier.monitor import MonitorOptions
+
+    true_q = _probabilities(_pairs(true_params, "--true-param"), "--true-param")
+    if true_q_gen is not None:
+        true_q["q_gen"] = true_q_gen
+    if true_q_agg is not None:
+        true_q["q_agg"] = true_q_agg
+    opts = MonitorOptions(estimator=estimator, alpha=alpha, epsilon=epsilon, threshold=threshold, mode=mode,
+                          steps=steps, seed=seed, true_q=true_q, observations=observations, sensing=sensing,
+                          precision=precision)
+    given = {k for k, v in (("estimator", estimator), ("alpha", alpha), ("epsilon", epsilon),
+                            ("threshold", threshold), ("mode", mode), ("steps", steps), ("seed", seed),
+                            ("observations", observations), ("sensing", sensing)) if v is not None}
+    if true_q:
+        given.add("true_q")
+    if click.get_current_context().get_parameter_source("precision") != click.core.ParameterSource.DEFAULT:
+        given.add("precision")
+    return opts, given
+
+
+def _fmt_beta(p: dict) -> str:
+    return f"Be({p['alpha']:g}, {p['beta']:g})"
+
+
+def _mission_summary(summary: dict, settings: dict, log_path) -> str:
+    s = summary
+    head = {"goal": "GOAL REACHED", "crash": "CRASH", "steps_exhausted": "NOT FINISHED (step limit)"}.get(
+        s["outcome"], s["outcome"].upper())
+    src = f"seed {settings['seed']}" if settings["source"] == "simulation" else f"stream {settings['observations']}"
+    lines = [f"mission: {head} after {s['steps']} steps ({src}; {settings['estimator']}, {settings['mode']} mode, "
+             f"threshold {settings['threshold']:g})"]
+    e0, c, r = s["initial_expected_cost"], s["actual_cost"], s["cost_reduction_percent"]
+    lines.append(f"  initial expected cost (t = 0, prior)  {e0:.3f}" if e0 is not None else
+                 "  initial expected cost: none (the mission started in goal or crash)")
+    lines.append(f"  actual total cost                     {c:.3f}")
+    if r is not None:
+        lines.append(f"  cost reduction                        {r:.2f} %")
+    lines.append(f"  alerts                                {s['alerts']}")
+    for k, p in s["posteriors"].items():
+        true = f", true {p['true']:.4f}" if "true" in p else ""
+        lines.append(f"  {k}: {_fmt_beta(p)}, mean {p['mean']:.4f}, estimate {p['estimate']:.4f}{true}")
+    lines.append(f"log: {log_path}")
+    return "\n".join(lines)
+
+
+@main.command()
+@click.argument("scenario", required=False)
+@_monitor_options
+@click.option("--seed", type=click.IntRange(0), help="Simulation seed (default: [monitor] seed).")
+@click.option("--observations", metavar="FILE.jsonl|-",
+              help="Read observed transitions (one JSON object per line) instead of simulating; - is stdin.")
+@click.option("--log", "log_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="Mission log (JSON lines; default: reports/out/NAME-TIMESTAMP/mission.jsonl).")
+@click.option("--resume", is_flag=True, help="Continue the mission in --log from its last complete step.")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
+@guarded
+def monitor(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q_gen, true_q_agg, true_params,
+            sensing, precision, seed, observations, log_path, resume, as_json):
+    """Fly SCENARIO step by step: observe each transition, update the Beta posteriors, re-instantiate
+    and re-verify from the current state, and decide the next manoeuvre.
+
+    Exit codes: 0 mission done without alert, 1 crash or an alert (no scheduler met the threshold
+    at some step), 2 bad input, 4 certificate or Storm failure.
+    """
+    from verifier import monitor as mon
+
+    opts, given = _build_monitor_options(estimator, alpha, epsilon, threshold, mode, steps, true_q_gen,
+                                         true_q_agg, true_params, sensing, precision, seed, observations)
+    if resume and log_path is None:
+        raise UsageError("--resume needs the log to continue", hint="give --log FILE.jsonl")
+    if resume and log_path.exists() and log_path.stat().st_size > 0:
+        opts = mon.merge_resume_settings(mon.settings_from_log(log_path), opts, given)
+    s = load_scenario(scenario)
+    if log_path is None:
+        log_path = DEFAULT_OUT / f"{s.name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}" / "mission.jsonl"
+    work = log_path.parent
+    mm = mon.MissionModel(s, work, opts.precision)
+    settings = opts.resolve(s, mm.parameters)
+    bar = click.progressbar(length=settings["steps"], label=f"flying {s.name}", file=sys.stderr, show_pos=True)
+
+    def tell(rec):
+        if rec["t"] > 0:
+            bar.update(1)
+        if rec.get("alert"):
+            click.echo(f"\nALERT t={rec['t']}: {rec['alert']['message']}", err=True)
+        if rec.get("observation") and rec["observation"].get("deviation"):
+            click.echo(f"\nnote t={rec['t']}: the asset flew {rec['observation']['action']}, the plan was "
+                       f"{rec['observation']['deviation']['planned']}", err=True)
+
+    mission = mon.Mission(mm, settings, log_path, progress=tell)
+    with bar:
+        summary = mission.run(resume=resume)
+    for note in mission.notes:
+        click.echo(f"note: {note}", err=True)
+    if summary.get("kind") == "pending":
+        click.echo(f"mission paused after {summary['t']} observations (the stream ended); "
+                   f"continue with --resume --log {log_path}")
+        sys.exit(0)
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+    else:
+        click.echo(_mission_summary(summary, settings, log_path))
+    sys.exit(1 if summary["outcome"] == "crash" or summary["alerts"] else 0)
+
+
+@main.command()
+@click.argument("scenario", required=False)
+@_monitor_options
+@click.option("--runs", type=click.IntRange(1), default=20, show_default=True, help="Number of missions.")
+@click.option("--seed", "seed0", type=click.IntRange(0), default=0, show_default=True,
+              help="Seed of the first mission; mission i uses seed + i.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+              help="Folder for the mission logs and campaign.json (default: reports/out/campaign-NAME-TIMESTAMP); "
+                   "an existing folder resumes the campaign.")
+@click.option("--json", "as_json", is_flag=True, help="Print campaign.json on stdout.")
+@guarded
+def campaign(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q_gen, true_q_agg, true_params,
+             sensing, precision, runs, seed0, out_dir, as_json):
+    """Fly RUNS seeded missions of SCENARIO and report the mean and 95 % confidence intervals of the
+    cost reduction, the crash rate and the final posterior error."""
+    from verifier import monitor as mon
+
+    opts, _ = _build_monitor_options(estimator, alpha, epsilon, threshold, mode, steps, true_q_gen, true_q_agg,
+                                     true_params, sensing, precision, seed=seed0)
+    s = load_scenario(scenario)
+    if out_dir is None:
+        out_dir = DEFAULT_OUT / f"campaign-{s.name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    mm = mon.MissionModel(s, out_dir, opts.precision)
+    settings = opts.resolve(s, mm.parameters)
+    with click.progressbar(length=runs, label=f"{runs} missions of {s.name}", file=sys.stderr, show_pos=True) as bar:
+        result = mon.campaign(mm, settings, runs, seed0, out_dir, progress=lambda i, summ: bar.update(1))
+    path = out_dir / "campaign.json"
+    from verifier.report import _json_safe
+    path.write_text(json.dumps(_json_safe(result), indent=2) + "\n", encoding="utf-8")
+    if as_json:
+        click.echo(json.dumps(_json_safe(result), indent=2))
+    else:
+        click.echo(_campaign_table(result, path))
+
+
+def _campaign_table(c: dict, path) -> str:
+    def ci(d, fmt="{:.2f}"):
+        if d["mean"] is None:
+            return "n/a"
+        if d["ci95"] is None:
+            return fmt.format(d["mean"])
+        return f"{fmt.format(d['mean'])}  [{fmt.format(d['ci95'][0])}, {fmt.format(d['ci95'][1])}]"
+
+    def rate(d):
+        return f"{100 * d['rate']:.1f} %  [{100 * d['ci95'][0]:.1f}, {100 * d['ci95'][1]:.1f}]"
+
+    st = c["settings"]
+    lines = [f"campaign {c['scenario']}: {c['runs']} missions, seeds {c['seeds'][0]}..{c['seeds'][1]} "
+             f"({st['estimator']}, {st['mode']} mode, threshold {st['threshold']:g})",
+             "  quantity                          mean  [95 % CI]",
+             f"  initial expected cost (prior)     {ci(c['initial_expected_cost'])}",
+             f"  actual total cost                 {ci(c['actual_cost'])}",
+             f"  cost reduction (%)                {ci(c['cost_reduction_percent'])}",
+             f"  steps flown                       {ci(c['steps'], '{:.1f}')}",
+             f"  goal rate                         {rate(c['goal_rate'])}",
+             f"  crash rate                        {rate(c['crash_rate'])}",
+             f"  missions with an alert            {c['runs_with_alerts']}"]
+    for p, e in c["posterior_error"].items():
+        lines.append(f"  {p} posterior mean - true        {ci(e['signed'], '{:+.4f}')}  (|error| {ci(e['absolute'], '{:.4f}')})")
+    lines.append(f"campaign: {path}")
+    return "\n".join(lines)
 
 
 @main.command("scenarios")

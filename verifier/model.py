@@ -14,6 +14,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import stormpy
 
 from generator.errors import ModelError, UsageError
@@ -37,6 +38,8 @@ class BuiltModel:
     properties: dict = field(default_factory=dict)   # property text -> parsed Property (built with)
     # twinguard's own templates use only q and 1-q: every instantiation in [0, 1] is stochastic
     stochastic_by_construction: bool = False
+    _table: object = field(default=None, repr=False)
+    _index: dict = field(default_factory=dict, repr=False)
 
     @property
     def is_parametric(self) -> bool:
@@ -60,12 +63,16 @@ class BuiltModel:
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or not 0.0 <= v <= 1.0:
                 raise UsageError(f"parameter {name} = {v!r} is not a probability in [0, 1]")
 
-    def instantiate(self, valuation: dict[str, float]):
-        """A float MDP for the valuation (state valuations re-attached)."""
+    def instantiate(self, valuation: dict[str, float], *, keep_structure: bool = False):
+        """A float MDP for the valuation (state valuations re-attached).
+
+        ``keep_structure``: always go through the instantiator, so the states and choices keep the
+        parametric model's numbering even at 0 or 1 (zero-probability edges stay in the matrix).
+        Fit for sampling a simulation; not for model checking, whose graph analyses count edges."""
         self.check_valuation(valuation)
         if not self.is_parametric:
             return self.model
-        if any(float(v) in (0.0, 1.0) for v in valuation.values()):
+        if not keep_structure and any(float(v) in (0.0, 1.0) for v in valuation.values()):
             # 0 or 1 removes transitions: the graph changes, and an instantiated model would keep
             # zero-probability edges that Storm's graph analyses count as edges. Build it instead.
             return self.build_at(valuation)
@@ -77,11 +84,53 @@ class BuiltModel:
         return stormpy.transformations.set_state_valuations(mdp, self.model.state_valuations)
 
 
+    def same_structure(self, valuation: dict[str, float]) -> bool:
+        """Does :meth:`instantiate` keep the parametric model's state numbering for this valuation?"""
+        return not self.is_parametric or all(0.0 < float(v) < 1.0 for v in valuation.values())
+
+    def state_table(self) -> np.ndarray:
+        """int64[states, variables]: every state's variable values (booleans as 0/1), in
+        :attr:`variables` order; computed once."""
+        if self._table is None:
+            sv = self.model.state_valuations
+            em = self.program.expression_manager
+            cols = [np.asarray(sv.get_values_states(em.get_variable(v)), dtype=np.int64) for v in self.variables]
+            self._table = np.stack(cols, axis=1) if cols else np.zeros((self.model.nr_states, 0), np.int64)
+            self._index = {tuple(row): i for i, row in enumerate(self._table.tolist())}
+        return self._table
+
+    def valuation_of(self, state: int) -> dict[str, int]:
+        return dict(zip(self.variables, (int(v) for v in self.state_table()[state])))
+
+    def state_index(self, valuation: dict[str, int], *, what: str = "state") -> int:
+        """The state with these variable values; a variable left out keeps its initial value."""
+        table = self.state_table()
+        unknown = sorted(set(valuation) - set(self.variables))
+        if unknown:
+            raise UsageError(f"{what}: {', '.join(unknown)} is not a variable of the model",
+                             hint=f"variables: {', '.join(self.variables)}")
+        init = table[self.model.initial_states[0]]
+        key = tuple(int(valuation[v]) if v in valuation else int(init[i]) for i, v in enumerate(self.variables))
+        if key not in self._index:
+            shown = ", ".join(f"{v}={k}" for v, k in zip(self.variables, key))
+            raise UsageError(f"{what} ({shown}) is not a reachable state of the model",
+                             hint="check the values against the model's variable ranges and dynamics")
+        return self._index[key]
+
     def build_at(self, valuation: dict[str, float]):
         """A float MDP built from the program with the parameters substituted (a full rebuild)."""
         self.check_valuation(valuation)
         prog = storm.define_constants(self.program, {n: repr(float(v)) for n, v in valuation.items()}, self.source)
         return _build_float(prog, self.source, list(self.properties.values()))
+
+
+def with_initial_state(mdp, state: int):
+    """Make ``state`` the only initial state of an instantiated MDP (in place; returns it). Every
+    check then runs from there: re-verification from the mission's current state."""
+    if not 0 <= state < mdp.nr_states:
+        raise UsageError(f"state {state} is not a state of the model ({mdp.nr_states} states)")
+    mdp.set_initial_states(stormpy.developer.storage.BitVector(mdp.nr_states, [int(state)]))
+    return mdp
 
 
 def _options(properties: list):

@@ -13,7 +13,7 @@ from generator import Scenario, write_model
 from generator.errors import UsageError
 
 from . import __version__, analysis, risk, scheduler, storm
-from .model import BuiltModel, build
+from .model import BuiltModel, build, with_initial_state
 from .report import SCHEMA, now, safety_clause
 from .storm import Bounds
 
@@ -38,6 +38,8 @@ class VerifyOptions:
         if callable(self.progress):
             self.progress(stage)
     mode: str = "penalty"           # penalty: min expected cost; constrained: min cost s.t. safety >= p
+    posteriors: dict = field(default_factory=dict)   # parameter -> risk.Beta replacing the prior
+    state: dict | None = None       # verify from this state (variable -> value) instead of the initial one
 
 
 def estimates_for(scenario: Scenario | None, parameters: list[str], opts: VerifyOptions) -> dict[str, dict]:
@@ -47,7 +49,7 @@ def estimates_for(scenario: Scenario | None, parameters: list[str], opts: Verify
     estimator = opts.estimator or (settings.estimator if settings else "fixed")
     alpha = opts.alpha if opts.alpha is not None else (settings.alpha if settings else 0.25)
     epsilon = opts.epsilon if opts.epsilon is not None else (settings.epsilon if settings else 0.01)
-    unknown = sorted(set(opts.fixed) - set(parameters))
+    unknown = sorted((set(opts.fixed) | set(opts.posteriors)) - set(parameters))
     if unknown:
         raise UsageError(f"{', '.join(unknown)} is not a parameter of this model",
                          hint=f"parameters: {', '.join(parameters) or 'none'}")
@@ -56,21 +58,22 @@ def estimates_for(scenario: Scenario | None, parameters: list[str], opts: Verify
         if scenario and name in scenario.parameters:
             p = scenario.parameters[name].prior
             prior = risk.Beta(p.alpha, p.beta)
+        posterior = opts.posteriors.get(name, prior)
         if name in opts.fixed:
             value, how, level = opts.fixed[name], "fixed", None
         elif estimator == "fixed":
             raise UsageError(f"estimator 'fixed' needs a value for {name}",
                              hint=f"give --{name.replace('_', '-')} Q or --param {name}=Q")
-        elif prior is None:
+        elif posterior is None:
             raise UsageError(f"parameter {name} has no prior to estimate it from",
                              hint=f"give its value with --param {name}=Q")
         else:
-            value = risk.estimate(prior, estimator, alpha=alpha, epsilon=epsilon)
+            value = risk.estimate(posterior, estimator, alpha=alpha, epsilon=epsilon)
             how = estimator
             level = alpha if estimator in ("cvar", "var") else (epsilon if estimator == "worst" else None)
         out[name] = {"value": float(value), "estimator": how, "alpha": alpha, "epsilon": epsilon, "level": level,
                      "prior": prior.as_dict() if prior else None,
-                     "posterior": prior.as_dict() if prior else None}
+                     "posterior": posterior.as_dict() if posterior else None}
     return out
 
 
@@ -152,7 +155,16 @@ def verify_built(built: BuiltModel, out_dir: Path, opts: VerifyOptions, *, scena
     estimates = estimates_for(scenario, list(built.parameters), opts)
     t0 = time.perf_counter()
     opts.say("instantiating the model")
-    mdp = built.instantiate({k: v["value"] for k, v in estimates.items()})
+    valuation = {k: v["value"] for k, v in estimates.items()}
+    mdp = built.instantiate(valuation)
+    from_state = None
+    if opts.state:
+        if not built.same_structure(valuation):
+            raise UsageError("verifying from a given state needs every parameter strictly inside (0, 1)",
+                             hint="a value of 0 or 1 removes transitions and renumbers the states")
+        index = built.state_index(opts.state, what="--from-state")
+        with_initial_state(mdp, index)
+        from_state = built.valuation_of(index)
     t_inst = time.perf_counter() - t0
     has_safety = all(built.program.has_label(lab) for lab in (opts.spec.goal, opts.spec.crash)) and \
         built.program.has_reward_model(opts.spec.reward)
@@ -215,6 +227,7 @@ def verify_built(built: BuiltModel, out_dir: Path, opts: VerifyOptions, *, scena
                   **built.size, "parameters": list(built.parameters),
                   "shortest_mission": scenario.spec.get("shortest_mission") if scenario else None},
         "estimates": estimates,
+        "from_state": from_state,
         "threshold": threshold,
         "mode": opts.mode,
         "results": result.results() if result else None,
