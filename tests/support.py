@@ -11,7 +11,8 @@ import scipy.sparse as sp
 
 def scenario_toml(*, name="tiny", width=3, height=3, start=(0, 0), targets=((2, 2),), no_fly=(),
                   initial=(0, 0), failure_level=3, gentle=25, aggressive=10, failure_cost=100,
-                  prior_gen=(2, 20), prior_agg=(2, 8), threshold=0.9, estimator="cvar", alpha=0.25) -> str:
+                  prior_gen=(2, 20), prior_agg=(2, 8), threshold=0.9, estimator="cvar", alpha=0.25,
+                  true_gen=None, true_agg=None, extra="") -> str:
     cells = lambda cs: "[" + ", ".join(f"[{x}, {y}]" for x, y in cs) + "]"
     return f"""[scenario]
 name = "{name}"
@@ -40,16 +41,16 @@ cost = {aggressive}
 cost = {failure_cost}
 
 [parameters.q_gen]
-prior = {{ alpha = {prior_gen[0]}, beta = {prior_gen[1]} }}
+prior = {{ alpha = {prior_gen[0]}, beta = {prior_gen[1]} }}{f"{chr(10)}true = {true_gen}" if true_gen is not None else ""}
 
 [parameters.q_agg]
-prior = {{ alpha = {prior_agg[0]}, beta = {prior_agg[1]} }}
+prior = {{ alpha = {prior_agg[0]}, beta = {prior_agg[1]} }}{f"{chr(10)}true = {true_agg}" if true_agg is not None else ""}
 
 [verify]
 estimator = "{estimator}"
 alpha = {alpha}
 threshold = {threshold}
-"""
+{extra}"""
 
 
 def write_scenario(folder: Path, **kw) -> Path:

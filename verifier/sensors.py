@@ -90,8 +90,12 @@ class SensorModel:
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise UsageError(f"SensorModel.seed must be a non-negative integer, got {self.seed!r}",
                              field="seed")
+        # canonical types, so that equal models have equal keys (sigma=10 and sigma=10.0 alike)
         for name in ("n_gauges", "levels", "n_realisations", "seed"):
             object.__setattr__(self, name, int(getattr(self, name)))
+        for name in ("semi_span", "youngs_modulus", "cap_width", "cap_thickness", "depth_root",
+                     "depth_tip", "lift", "sigma", "level_step", "regularisation"):
+            object.__setattr__(self, name, float(getattr(self, name)))
         for name in ("region1", "region2", "gauge_span"):
             object.__setattr__(self, name, self._interval(name))
         for name in ("region1", "region2"):
