@@ -139,8 +139,8 @@ def _transitions(qs: dict[str, float], levels: int) -> dict[str, np.ndarray]:
 
 
 def _class_of(action, qs: Mapping[str, float]) -> str:
-    if action in qs:
-        return action
+    if isinstance(action, (str, np.str_)) and str(action) in qs:
+        return str(action)
     if isinstance(action, (int, np.integer)) and not isinstance(action, bool) and 0 <= action < len(qs):
         return list(qs)[int(action)]
     raise UsageError(f"unknown manoeuvre class {action!r}",
