@@ -25,6 +25,7 @@ state) and caches it on disk.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -291,8 +292,9 @@ class SensorModel:
                 g += reg * th / norm
             return f / scale, g / scale
 
-        res = optimize.minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=[(0.0, top)] * 2,
-                                options={"ftol": 1e-15, "gtol": 1e-10, "maxiter": 200})
+        with single_threaded_blas():
+            res = optimize.minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=[(0.0, top)] * 2,
+                                    options={"ftol": 1e-15, "gtol": 1e-10, "maxiter": 200})
         return np.clip(res.x, 0.0, top)
 
     def snap(self, theta) -> tuple[int, int]:
@@ -312,6 +314,26 @@ class SensorModel:
         if not np.all(np.isfinite(obs)):
             raise UsageError("observed strains contain NaN or infinity")
         return obs
+
+
+_BLAS_CONTROLLER = None
+
+
+def single_threaded_blas():
+    """A context that limits BLAS to one thread (no-op without threadpoolctl).
+
+    L-BFGS-B makes many tiny BLAS calls; with OpenBLAS's default thread pool every call wakes
+    idle worker threads, which doubles the CPU time and, when the cores are busy with other work,
+    slows estimates down by more than an order of magnitude.
+    """
+    global _BLAS_CONTROLLER
+    try:
+        if _BLAS_CONTROLLER is None:
+            from threadpoolctl import ThreadpoolController
+            _BLAS_CONTROLLER = ThreadpoolController()
+        return _BLAS_CONTROLLER.limit(limits=1, user_api="blas")
+    except Exception:              # threadpoolctl missing or unable to inspect the libraries
+        return contextlib.nullcontext()
 
 
 def _is_real(value) -> bool:

@@ -410,12 +410,13 @@ def predict(p0, qs: Mapping[str, float], policy, horizon: int, *, level_step: fl
     qs = _check_qs(qs)
     horizon = _check_horizon(horizon)
     pis = policy_arrays(policy, qs, n, horizon)
-    Ts = list(_transitions(qs, levels).values())
+    k = len(qs)
+    # stacked[u * n + d, d'] = T_u[d, d'], so one product sums over both d and u
+    stacked = np.stack(list(_transitions(qs, levels).values())).reshape(k * n, n)
     out = np.empty((horizon + 1, n))
     out[0] = p
     for t in range(horizon):
-        pi = pis[t]
-        p = sum((p * pi[u]) @ Ts[u] for u in range(len(Ts)))
+        p = (pis[t] * p[None, :]).reshape(k * n) @ stacked
         out[t + 1] = p
     return Prediction(out, levels, level_step)
 
