@@ -125,6 +125,7 @@ class Scenario:
     spec: dict[str, Any] = field(default_factory=dict)   # model-specific, validated
     monitor: MonitorSettings = field(default_factory=MonitorSettings)
     sensors: dict[str, Any] = field(default_factory=dict)   # [sensors]: the strain-sensor model's fields
+    sensors_lines: dict[str, int | None] = field(default_factory=dict, compare=False)
 
     def true_values(self) -> dict[str, float]:
         """The simulated asset's damage probabilities (``true`` of each parameter that has one)."""
@@ -400,11 +401,13 @@ def _load_monitor(doc: Doc) -> MonitorSettings:
     )
 
 
-def _load_sensors(doc: Doc) -> dict[str, Any]:
-    """[sensors] is checked field by field by the sensor model itself (verifier.sensors)."""
+def _load_sensors(doc: Doc) -> tuple[dict[str, Any], dict[str, int | None]]:
+    """[sensors] is checked field by field by the sensor model itself (verifier.sensors); the
+    lines are kept so that its errors can name them."""
     if "sensors" not in doc.data:
-        return {}
-    return dict(doc.table("sensors"))
+        return {}, {}
+    table = dict(doc.table("sensors"))
+    return table, {k: doc.line_of(f"sensors.{k}") for k in table}
 
 
 KNOWN_SECTIONS = {"scenario", "damage", "manoeuvres", "failure", "parameters", "verify", "monitor", "sensors"}
@@ -456,11 +459,11 @@ def parse_scenario(text: str, path: str = "<scenario>") -> Scenario:
         failure_cost = doc.number("failure.cost", lo=0.0)
     verify = _load_verify(doc)
     monitor = _load_monitor(doc)
-    sensors = _load_sensors(doc)
+    sensors, sensors_lines = _load_sensors(doc)
     fields = {"damage": damage, "manoeuvres": manoeuvres, "parameters": params}
     spec = validate(doc, fields)
     return Scenario(name=name, model=model, path=path, description=description, damage=damage,
                     manoeuvres=manoeuvres, failure_cost=failure_cost, parameters=params, verify=verify,
-                    spec=spec, monitor=monitor, sensors=sensors)
+                    spec=spec, monitor=monitor, sensors=sensors, sensors_lines=sensors_lines)
 
 

@@ -37,7 +37,7 @@ import numpy as np
 from generator import Scenario, write_model
 from generator.errors import CertificateError, TwinguardError, UsageError
 
-from . import __version__, explicit, risk, storm
+from . import __version__, explicit, risk, scheduler, storm
 from .analysis import Checker, Spec
 from .model import BuiltModel, build, with_initial_state
 from .report import _json_safe, now
@@ -246,6 +246,8 @@ class Plan:
     record: dict
     choice: int | None             # global choice index of the decision
     distribution: dict | None      # action -> probability (randomised constrained scheduler)
+    mdp: object = None             # the instantiated MDP (initial state = the current state)
+    analysis: object = None
 
 
 def plan_at(mm: MissionModel, s: int, estimates: dict[str, float], settings: dict,
@@ -310,7 +312,7 @@ def plan_at(mm: MissionModel, s: int, estimates: dict[str, float], settings: dic
         choice = int(mm.groups[s] + sched.get_choice(s).get_deterministic_choice())
     t["decide"] = time.perf_counter() - t0
     rec.update(policy=name, safety=safety, expected_cost_to_go=cost, alert=alert)
-    return Plan(record={"plan": rec, "timings": t}, choice=choice, distribution=distribution)
+    return Plan(record={"plan": rec, "timings": t}, choice=choice, distribution=distribution, mdp=mdp, analysis=a)
 
 
 def _alert(a, threshold: float, mode: str) -> dict:
@@ -502,14 +504,22 @@ class Mission:
     """One mission over a :class:`MissionModel`; :meth:`run` writes its log and returns the summary."""
 
     def __init__(self, mm: MissionModel, settings: dict, log_path: Path,
-                 progress: Callable[[dict], None] | None = None):
+                 progress: Callable[[dict], None] | None = None, policy_maps: bool = False):
         self.mm, self.settings, self.log_path = mm, settings, Path(log_path)
         self.progress = progress
         self.notes: list[str] = []
+        self.policy_maps = policy_maps      # write policy_t0.json / policy_final.json beside the log
+        self.last_plan: tuple[int, Plan] | None = None
+
+    def _policy_map(self, plan: Plan | None, name: str, t: int) -> None:
+        if not self.policy_maps or plan is None:
+            return
+        scheduler.export_policy_map(plan.mdp, plan.analysis.scheduler, self.mm.built,
+                                    self.log_path.parent / name, objective=f"min_cost at t={t}")
 
     # -- one record --
     def _plan_record(self, t: int, s: int, posteriors, observation: dict | None, cumulative: float,
-                     timings: dict) -> tuple[dict, Plan | None]:
+                     timings: dict, twin_rec: dict | None = None) -> tuple[dict, Plan | None]:
         mm = self.mm
         status = mm.status(s)
         t0 = time.perf_counter()
@@ -519,6 +529,8 @@ class Mission:
         rec = {"kind": "step", "t": t, "time": now(), "state": mm.valuation(s), "status": status,
                "observation": observation, "posteriors": {k: d.as_dict() for k, d in posteriors.items()},
                "estimates": est, "cumulative_cost": cumulative}
+        if twin_rec is not None:
+            rec["twin"] = twin_rec
         if status == "flying" and t >= self.settings["steps"]:
             rec["status"] = status = "steps_exhausted"
         if status == "flying":
@@ -560,6 +572,12 @@ class Mission:
         logged_observations: list[dict] = []
         steps: list[dict] = []
         last: dict | None = None
+        sensing = None
+        if st["sensing"] == "strain":
+            from .sensing import StrainTwin, cache_dir
+
+            sensing = StrainTwin(mm.scenario, cache_dir())
+        s_phys = mm.init           # the physical asset's state (differs from s in its damage when sensing)
         if resume and self.log_path.exists() and self.log_path.stat().st_size > 0:
             header, steps, summary, notes = read_log(self.log_path)
             self.notes += notes
@@ -568,6 +586,13 @@ class Mission:
                 return strip_internal(summary)
             for r in steps:            # replay: the posteriors follow from the observations alone
                 obs = r["observation"]
+                if obs is not None and sensing is not None:     # the filter follows the same estimates
+                    est = r["twin"]["estimate"]
+                    info = sensing.assimilate(obs["parameter"], risk.mean(posteriors[obs["parameter"]]),
+                                              (est["z1"], est["z2"]))
+                    if info["successes"] != obs["trials"] or info["weights"] != obs["trial_weights"]:
+                        raise LogError(f"line {r['_line']}: the expected trials do not follow from the logged "
+                                       f"estimates", file=str(self.log_path), line=r["_line"])
                 if obs is not None:
                     posteriors = _update(posteriors, obs)
                     logged_observations.append(obs)
@@ -579,6 +604,10 @@ class Mission:
             if last is not None:
                 t = last["t"]
                 s = mm.built.state_index(last["state"], what=f"{self.log_path}:{last['_line']} state")
+                s_phys = s
+                if sensing is not None:
+                    s_phys = mm.built.state_index({**last["state"], **last["twin"]["truth"]},
+                                                  what=f"{self.log_path}:{last['_line']} physical state")
                 cumulative = last["cumulative_cost"]
                 decision = last["decision"]["action"] if last.get("decision") else None
                 initial_cost = _cost_value(steps[0])
@@ -595,6 +624,8 @@ class Mission:
                                     "sha256": _scenario_digest(mm.scenario)},
                        "settings": st, "model": mm.size, "variables": mm.variables,
                        "parameters": mm.parameters, "versions": {"twinguard": __version__, **storm.versions()},
+                       "scenario_context": scheduler.scenario_context(mm.scenario),
+                       "priors": {k: d.as_dict() for k, d in priors_of(mm.scenario, mm.parameters).items()},
                        **(header_extra or {})})
         try:
             stream = Stream(st["observations"]) if st["source"] == "stream" else None
@@ -610,19 +641,30 @@ class Mission:
                                           line=n, hint="resume with the same stream the log was written from")
             truth = mm.truth(st["true_q"]) if stream is None else None
             if not steps:       # t = 0: the plan under the prior
-                rec, plan = self._plan_record(0, s, posteriors, None, 0.0, {})
+                twin0 = None
+                if sensing is not None:
+                    z = dict(zip(("z1", "z2"), mm.scenario.damage.initial))
+                    twin0 = {"truth": z, "estimate": None, "filtered_mean": [float(v) for v in z.values()],
+                             "filtered_map": z}
+                rec, plan = self._plan_record(0, s, posteriors, None, 0.0, {}, twin0)
                 log.write(rec)
                 last = rec
                 alerts += rec["alert"] is not None
                 self._tell(rec)
                 initial_cost = _cost_value(rec)
                 decision = rec["decision"]["action"] if rec["decision"] else None
+                self._policy_map(plan, "policy_t0.json", 0)
+                self.last_plan = (0, plan)
             while decision is not None:
                 t += 1
                 timings = {}
                 t0 = time.perf_counter()
                 choice = mm.choices(s)[decision]
-                if stream is None:
+                twin_rec = None
+                if sensing is not None:
+                    s_phys, s_next, obs, twin_rec = self._sensed_step(sensing, s, s_phys, decision, truth,
+                                                                      posteriors, t)
+                elif stream is None:
                     s_next = mm.sample(truth, choice, _rng(st["seed"], t, SIM))
                     planned = None
                 else:
@@ -631,19 +673,24 @@ class Mission:
                         self.notes.append(f"the stream ended after {t - 1} observations; resume with more")
                         return {"kind": "pending", "t": t - 1}
                     s_next, choice, planned = self._from_stream(s, decision, line, stream)
-                obs = self._observation(s, choice, s_next, planned)
+                if sensing is None:
+                    obs = self._observation(s, choice, s_next, planned)
                 timings["observe"] = time.perf_counter() - t0
                 t0 = time.perf_counter()
                 posteriors = _update(posteriors, obs)
                 timings["update"] = time.perf_counter() - t0
                 cumulative = cumulative + obs["cost"]
-                rec, plan = self._plan_record(t, s_next, posteriors, obs, cumulative, timings)
+                rec, plan = self._plan_record(t, s_next, posteriors, obs, cumulative, timings, twin_rec)
                 log.write(rec)
                 last = rec
                 alerts += rec["alert"] is not None
                 self._tell(rec)
                 s = s_next
                 decision = rec["decision"]["action"] if rec["decision"] else None
+                if plan is not None:
+                    self.last_plan = (t, plan)
+            if self.last_plan is not None:
+                self._policy_map(self.last_plan[1], "policy_final.json", self.last_plan[0])
             summary = _summary(mm, st, initial_cost, last, posteriors, alerts)
             log.write(summary)
             return summary
@@ -651,6 +698,31 @@ class Mission:
             log.close()
             if stream:
                 stream.close()
+
+    def _sensed_step(self, sensing, s: int, s_phys: int, decision: str, truth, posteriors, t: int):
+        """Fly the manoeuvre on the physical asset, sense its wing, estimate and filter the damage;
+        the next planning state is the position with the filtered damage (its MAP)."""
+        mm, st = self.mm, self.settings
+        choice = mm.choices(s_phys)[decision]
+        nxt_phys = mm.sample(truth, choice, _rng(st["seed"], t, SIM))
+        i1, i2 = mm.z
+        true_levels = (int(mm.table[nxt_phys, i1]), int(mm.table[nxt_phys, i2]))
+        estimate = sensing.sense(true_levels, _rng(st["seed"], t, SENSE))
+        m = mm.manoeuvre_of(decision)
+        info = sensing.assimilate(m.parameter, risk.mean(posteriors[m.parameter]), estimate)
+        if mm.status(nxt_phys) == "flying":
+            s_next = mm.built.state_index({**mm.valuation(nxt_phys), "z1": info["map"][0], "z2": info["map"][1]},
+                                          what="the filtered state")
+        else:
+            s_next = nxt_phys          # the mission is over: goal or crash is what physically happened
+        crashed = bool(mm.crash[nxt_phys])
+        obs = {"from": mm.valuation(s), "action": decision, "to": mm.valuation(s_next), "parameter": m.parameter,
+               "trials": info["successes"], "trial_weights": info["weights"],
+               "cost": float(m.cost) + (float(mm.scenario.failure_cost) if crashed else 0.0)}
+        twin_rec = {"truth": {"z1": true_levels[0], "z2": true_levels[1]},
+                    "estimate": {"z1": estimate[0], "z2": estimate[1]},
+                    "filtered_mean": info["mean"], "filtered_map": {"z1": info["map"][0], "z2": info["map"][1]}}
+        return nxt_phys, s_next, obs, twin_rec
 
     def _from_stream(self, s: int, decision: str, line: dict, stream: Stream) -> tuple[int, int, str | None]:
         mm = self.mm
@@ -696,8 +768,9 @@ def _update(posteriors: dict[str, risk.Beta], obs: dict) -> dict[str, risk.Beta]
     """The conjugate update of one step's trials, one at a time (panel 1 first)."""
     out = dict(posteriors)
     p = obs["parameter"]
-    for y in obs["trials"]:
-        out[p] = out[p].update_many(y, 1) if isinstance(y, float) else out[p].update(y)
+    weights = obs.get("trial_weights")
+    for i, y in enumerate(obs["trials"]):
+        out[p] = out[p].update_many(y, weights[i]) if weights is not None else out[p].update(y)
     return out
 
 

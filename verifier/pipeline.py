@@ -180,6 +180,7 @@ def verify_built(built: BuiltModel, out_dir: Path, opts: VerifyOptions, *, scena
     result = None
     constrained = None
     sched_info = None
+    policy_map = None
     if opts.mode not in ("penalty", "constrained"):
         raise UsageError(f"unknown mode {opts.mode!r}", hint="use penalty or constrained")
     timings = {"render": render_seconds, "build": built.build_seconds, "instantiate": t_inst}
@@ -191,6 +192,9 @@ def verify_built(built: BuiltModel, out_dir: Path, opts: VerifyOptions, *, scena
         path = out_dir / ("scheduler_min_cost.json" if opts.mode == "constrained" else "scheduler.json")
         summary = scheduler.export(result.induced, built.program, built.variables, path, objective="min_cost")
         sched_info = {"path": str(path), "objective": "min_cost", "summary": summary}
+        if scenario is not None:
+            policy_map = scheduler.export_policy_map(mdp, result.scheduler, built, out_dir / "policy_map.json",
+                                                     objective="min_cost")
         if opts.mode == "constrained":
             opts.say("constrained planning: Pareto search, multi(), LP, certificates")
             constrained = _constrained(built, mdp, spec, opts, result, threshold, out_dir, timings)
@@ -237,6 +241,8 @@ def verify_built(built: BuiltModel, out_dir: Path, opts: VerifyOptions, *, scena
         "verdict_line": line,
         "certificate": _certificate(result, constrained),
         "scheduler": sched_info,
+        "policy_map": Path(policy_map["path"]).name if policy_map else None,
+        "scenario": scheduler.scenario_context(scenario) if scenario else None,
         "timings": timings,
         "versions": {"twinguard": __version__, **storm.versions()},
         "precision": opts.precision,
