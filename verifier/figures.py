@@ -53,7 +53,7 @@ def label(text, limit: int = 48) -> str:
     s = "".join(c if c.isprintable() else "?" for c in str(text))
     if len(s) > limit:
         s = s[:limit - 1] + "\u2026"
-    return s.replace("\\", "\\\\").replace("$", r"\$")
+    return s.replace("$", r"\$")
 
 
 def num(v) -> float:
@@ -359,9 +359,9 @@ def betas(items: list[dict], path) -> Path | None:
                        label=f"estimate ({label(it.get('estimator') or '?', 12)}) {est:.4f}")
         ax.set_xlim(0, hi)
         ax.set_ylim(bottom=0)
-        ax.set_xlabel("q", parse_math=False)
+        ax.set_xlabel("q")
         ax.set_ylabel("density")
-        ax.set_title(label(it["name"]), parse_math=False)
+        ax.set_title(label(it["name"]))
         ax.legend(loc="upper right", fontsize=7)
     return save(fig, path)
 
@@ -423,14 +423,16 @@ def mission_cost(steps: list[dict], path, *, initial_expected: float | None = No
     ax.step(t_all, cum, where="post", color="black", lw=1.6, label="actual cumulative cost")
     if planned:
         t = np.array([s["t"] for s in planned], dtype=float)
-        v, lo, hi = (np.array(c) for c in zip(*(_bounds(s["plan"].get("expected_cost_to_go")) for s in planned)))
+        v, lo, hi = (np.array(c) for c in zip(*(_bounds(s["plan"].get("expected_cost_to_go"))
+                                                  for s in planned)))
         ok = np.isfinite(v)
         ax.plot(t[ok], v[ok], "-", color="tab:blue", lw=1.6, marker="o", ms=2.5,
                 label="expected cost-to-go (flown policy)")
         both = ok & np.isfinite(lo) & np.isfinite(hi)
         if both.any():
             ax.fill_between(t[both], lo[both], hi[both], color="tab:blue", alpha=0.2, lw=0, label="sound bounds")
-        tot = cum[: len(t_all)][np.isin(t_all, t)] + v
+        spent = {s["t"]: num(s.get("cumulative_cost")) for s in steps}
+        tot = np.array([spent[tt] for tt in t]) + v
         ax.plot(t[ok], tot[ok], ":", color="tab:blue", lw=1.2, label="cumulative + expected to go")
     init = num(initial_expected)
     if math.isfinite(init):
