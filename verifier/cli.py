@@ -310,6 +310,12 @@ def _mission_summary(summary: dict, settings: dict, log_path) -> str:
     lines.append(f"  actual total cost                     {c:.3f}")
     if r is not None:
         lines.append(f"  cost reduction                        {r:.2f} %")
+    sp = s.get("initial_cost_split")
+    if sp:
+        lines.append(f"    of which expected failure cost      {sp['expected_failure_cost']:.3f} (failure cost x P(crash))")
+        if sp["manoeuvre_cost_reduction_percent"] is not None:
+            lines.append(f"    manoeuvre cost: expected {sp['expected_manoeuvre_cost']:.3f}, actual "
+                         f"{sp['actual_manoeuvre_cost']:.3f}, reduction {sp['manoeuvre_cost_reduction_percent']:.2f} %")
     lines.append(f"  alerts                                {s['alerts']}")
     for k, p in s["posteriors"].items():
         true = f", true {p['true']:.4f}" if "true" in p else ""
@@ -431,6 +437,8 @@ def _campaign_table(c: dict, path) -> str:
              f"  initial expected cost (prior)     {ci(c['initial_expected_cost'])}",
              f"  actual total cost                 {ci(c['actual_cost'])}",
              f"  cost reduction (%)                {ci(c['cost_reduction_percent'])}",
+             f"  expected failure cost at t = 0    {ci(c['expected_failure_cost'])}",
+             f"  manoeuvre-cost reduction (%)      {ci(c['manoeuvre_cost_reduction_percent'])}",
              f"  steps flown                       {ci(c['steps'], '{:.1f}')}",
              f"  goal rate                         {rate(c['goal_rate'])}",
              f"  crash rate                        {rate(c['crash_rate'])}",

@@ -567,7 +567,7 @@ class Mission:
         posteriors = priors_of(mm.scenario, mm.parameters)
         s, t, cumulative = mm.init, 0, 0.0
         decision: str | None = None
-        initial_cost = None
+        first: dict | None = None
         alerts = 0
         logged_observations: list[dict] = []
         steps: list[dict] = []
@@ -610,7 +610,7 @@ class Mission:
                                                   what=f"{self.log_path}:{last['_line']} physical state")
                 cumulative = last["cumulative_cost"]
                 decision = last["decision"]["action"] if last.get("decision") else None
-                initial_cost = _cost_value(steps[0])
+                first = steps[0]
             log = MissionLog(self.log_path)
         else:
             if resume:
@@ -651,7 +651,7 @@ class Mission:
                 last = rec
                 alerts += rec["alert"] is not None
                 self._tell(rec)
-                initial_cost = _cost_value(rec)
+                first = rec
                 decision = rec["decision"]["action"] if rec["decision"] else None
                 self._policy_map(plan, "policy_t0.json", 0)
                 self.last_plan = (0, plan)
@@ -691,7 +691,7 @@ class Mission:
                     self.last_plan = (t, plan)
             if self.last_plan is not None:
                 self._policy_map(self.last_plan[1], "policy_final.json", self.last_plan[0])
-            summary = _summary(mm, st, initial_cost, last, posteriors, alerts)
+            summary = _summary(mm, st, first, last, posteriors, alerts)
             log.write(summary)
             return summary
         finally:
@@ -796,12 +796,28 @@ def _check_header(header: dict, mm: MissionModel, settings: dict, path: Path) ->
                        hint="resume with the same options, or leave them out to use the log's")
 
 
-def _summary(mm: MissionModel, st: dict, initial_cost: float | None, final: dict,
+def _reduction(expected: float | None, actual: float) -> float | None:
+    if expected and math.isfinite(expected) and expected > 0:
+        return 100.0 * (expected - actual) / expected
+    return None
+
+
+def _summary(mm: MissionModel, st: dict, first: dict, final: dict,
              posteriors: dict[str, risk.Beta], alerts: int) -> dict:
+    initial_cost = _cost_value(first)
     actual = float(final["cumulative_cost"])
-    reduction = None
-    if initial_cost and math.isfinite(initial_cost) and initial_cost > 0:
-        reduction = 100.0 * (initial_cost - actual) / initial_cost
+    reduction = _reduction(initial_cost, actual)
+    # The expected cost prices a crash at the failure cost; every mission ends in goal or crash, so
+    # its failure part is failure_cost * (1 - safety) of the flown policy, the rest is manoeuvres.
+    fc = float(mm.scenario.failure_cost)
+    split = None
+    if first.get("plan") and initial_cost is not None and math.isfinite(initial_cost):
+        failure_part = fc * (1.0 - float(first["plan"]["safety"]["value"]))
+        crashed = final["status"] == "crash"
+        actual_manoeuvres = actual - (fc if crashed else 0.0)
+        split = {"expected_failure_cost": failure_part, "expected_manoeuvre_cost": initial_cost - failure_part,
+                 "actual_manoeuvre_cost": actual_manoeuvres,
+                 "manoeuvre_cost_reduction_percent": _reduction(initial_cost - failure_part, actual_manoeuvres)}
     post = {}
     for k, d in posteriors.items():
         entry = {**d.as_dict(), "mean": risk.mean(d), "map": risk.map_estimate(d),
@@ -812,7 +828,7 @@ def _summary(mm: MissionModel, st: dict, initial_cost: float | None, final: dict
         post[k] = entry
     return {"kind": "summary", "time": now(), "steps": final["t"], "outcome": final["status"],
             "initial_expected_cost": initial_cost, "actual_cost": actual, "cost_reduction_percent": reduction,
-            "alerts": alerts, "final_state": final["state"], "posteriors": post}
+            "initial_cost_split": split, "alerts": alerts, "final_state": final["state"], "posteriors": post}
 
 
 def settings_from_log(path: Path) -> dict:
@@ -890,6 +906,10 @@ def campaign(mm: MissionModel, settings: dict, runs: int, seed0: int, out_dir: P
         "initial_expected_cost": _mean_ci([s["initial_expected_cost"] for s in summaries]),
         "actual_cost": _mean_ci([s["actual_cost"] for s in summaries]),
         "cost_reduction_percent": _mean_ci([s["cost_reduction_percent"] for s in summaries]),
+        "expected_failure_cost": _mean_ci([(s.get("initial_cost_split") or {}).get("expected_failure_cost")
+                                           for s in summaries]),
+        "manoeuvre_cost_reduction_percent": _mean_ci([(s.get("initial_cost_split") or {}).get(
+            "manoeuvre_cost_reduction_percent") for s in summaries]),
         "steps": _mean_ci([float(s["steps"]) for s in summaries]),
         "goal_rate": _wilson(outcomes.count("goal"), n),
         "crash_rate": _wilson(outcomes.count("crash"), n),

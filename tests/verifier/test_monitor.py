@@ -393,3 +393,29 @@ def test_corrupt_log_line_is_named(mission_model, tmp_path):
     assert r.exit_code == 2 and f"{log}:3:" in r.output
     with pytest.raises(Exception):
         read_log(log)
+
+
+def test_expected_cost_split_matches_an_independent_evaluation(mission_model, tmp_path):
+    """The summary's manoeuvre part of the initial expected cost equals the expected manoeuvre cost
+    of the t = 0 scheduler, recomputed with scipy on its induced chain from the scenario's costs."""
+    import numpy as np
+
+    from verifier import explicit
+    from verifier.monitor import estimates_of, priors_of
+
+    _, s, mm = mission_model
+    records = fly(mm, s, tmp_path / "log.jsonl", seed=8)
+    summary = records[-1]
+    settings_ = MonitorOptions(seed=8).resolve(s, mm.parameters)
+    mdp = mm.built.instantiate(estimates_of(priors_of(s, mm.parameters), settings_))
+    a = mm.checker.analyse(mdp, settings_["threshold"])
+    ex = explicit.export(a.induced, labels=("done",))
+    cost = {m.name: m.cost for m in s.manoeuvres}
+    r = np.array([next((c for n, c in cost.items() if (ex.action_of(i) or "").startswith(n + "_")), 0.0)
+                  for i in range(ex.matrix.shape[0])])
+    init = int(np.flatnonzero(ex.initial)[0])
+    manoeuvres = explicit.expected_reward(ex.matrix, r, ex.labels["done"])[init]
+    split = summary["initial_cost_split"]
+    assert split["expected_manoeuvre_cost"] == pytest.approx(manoeuvres, rel=1e-6)
+    assert split["expected_failure_cost"] + split["expected_manoeuvre_cost"] == \
+        pytest.approx(summary["initial_expected_cost"])
