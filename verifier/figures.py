@@ -83,7 +83,7 @@ def manoeuvre_colours(manoeuvres) -> dict[str, str]:
     out = {}
     for g, (_, names) in enumerate(groups.items()):
         cmap = colormaps[_PALETTES[min(g, len(_PALETTES) - 1)]]
-        shades = [0.7] if len(names) == 1 else np.linspace(0.5, 0.9, len(names))
+        shades = [0.7] if len(names) == 1 else np.linspace(0.4, 0.95, len(names))
         for name, s in zip(names, shades):
             out[name] = to_hex(cmap(float(s)))
     return out
@@ -222,9 +222,10 @@ def _uav_map(doc, scenario, path, title):
             ax.text(tx, ty, str(i + 1), ha="center", va="center", fontsize=7, zorder=5,
                     color="0.45" if done else "black", parse_math=False)
         ax.plot(*start, "s", ms=11, mfc="none", mec="tab:green", mew=1.4, zorder=4)
-        ax.plot(*pos, "s", ms=13, mfc="none", mec="black", mew=1.8, zorder=6)
-        tag = " (current)" if (a, b) == (z1, z2) else ""
-        ax.set_title(f"k = {k0} (next target {k0 + 1}), z1 = {a}, z2 = {b}{tag}", parse_math=False)
+        ax.add_patch(Rectangle((pos[0] - 0.5, pos[1] - 0.5), 1, 1, facecolor="#ffe9a8", edgecolor="black",
+                               lw=1.2, zorder=0.8))
+        tag = " (now)" if (a, b) == (z1, z2) else ""
+        ax.set_title(f"k = {k0}, z1 = {a}, z2 = {b}{tag}", parse_math=False)
     for ax in axes[n:]:
         ax.set_visible(False)
     handles = _legend_handles({m: c for m, c in colours.items()
@@ -232,8 +233,7 @@ def _uav_map(doc, scenario, path, title):
     handles += [Patch(facecolor="0.3", edgecolor="0.65", hatch="xx", label="no-fly"),
                 Line2D([], [], ls="none", marker="o", mfc="gold", mec="black", ms=8, label="next target"),
                 Line2D([], [], ls="none", marker="s", mfc="none", mec="tab:green", ms=8, label="start"),
-                Line2D([], [], ls="none", marker="s", mfc="none", mec="black", mew=1.8, ms=9,
-                       label="UAV position")]
+                Patch(facecolor="#ffe9a8", edgecolor="black", label="UAV position")]
     fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 4), frameon=False)
     if title:
         fig.suptitle(label(title, 80))
@@ -292,7 +292,7 @@ def _encounter_map(doc, scenario, path, title):
             ax.set_ylim(-0.5, B - 0.5)
             ax.set_xticks(range(T, 0, -max(1, T // 5)))
             ax.set_yticks(range(B))
-            ax.set_title(f"intruder in band {j}, z1 = {a}, z2 = {b}", parse_math=False)
+            ax.set_title(f"intruder band {j}, z = ({a}, {b})", parse_math=False)
             if r == len(levels) - 1:
                 ax.set_xlabel("time to encounter t")
             if c == 0:
@@ -416,7 +416,7 @@ def mission_cost(steps: list[dict], path, *, initial_expected: float | None = No
     planned = _planned(steps)
     if not steps:
         return None
-    fig = _figure((6.8, 3.6))
+    fig = _figure((6.8, 3.9))
     ax = fig.add_subplot()
     t_all = np.array([s["t"] for s in steps], dtype=float)
     cum = np.array([num(s.get("cumulative_cost")) for s in steps])
@@ -443,7 +443,7 @@ def mission_cost(steps: list[dict], path, *, initial_expected: float | None = No
     ax.set_ylabel("cost")
     ax.set_ylim(bottom=0)
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper right")
+    fig.legend(loc="outside lower center", ncols=2, frameon=False)
     return save(fig, path)
 
 
@@ -453,7 +453,7 @@ def mission_safety(steps: list[dict], path, *, threshold: float | None = None) -
     planned = _planned(steps)
     if not planned:
         return None
-    fig = _figure((6.8, 3.3))
+    fig = _figure((6.8, 3.6))
     ax = fig.add_subplot()
     t = np.array([s["t"] for s in planned], dtype=float)
     v, lo, hi = (np.array(c) for c in zip(*(_bounds(s["plan"].get("safety")) for s in planned)))
@@ -473,7 +473,7 @@ def mission_safety(steps: list[dict], path, *, threshold: float | None = None) -
     ax.set_xlabel("time step")
     ax.set_ylabel("P[!crash U goal]")
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower left")
+    fig.legend(loc="outside lower center", ncols=2, frameon=False)
     return save(fig, path)
 
 
@@ -507,7 +507,7 @@ def mission_actions(steps: list[dict], scenario: dict | None, path) -> Path | No
         ax.plot(t, cats.index(cat), shapes.get(str(d.get("policy")), "o"), color=colours[m], ms=6,
                 mec="black" if d.get("policy") not in (None, "min_cost") else colours[m], mew=0.6)
     ax.set_yticks(range(len(cats)), [label(c, 16) for c in cats])
-    ax.set_ylim(-0.6, len(cats) - 0.4)
+    ax.set_ylim(len(cats) - 0.4, -0.6)
     ax.set_xlabel("time step")
     ax.grid(axis="x", alpha=0.3)
     used = _dedupe(m for m, _ in rows)
