@@ -419,3 +419,32 @@ def test_expected_cost_split_matches_an_independent_evaluation(mission_model, tm
     assert split["expected_manoeuvre_cost"] == pytest.approx(manoeuvres, rel=1e-6)
     assert split["expected_failure_cost"] + split["expected_manoeuvre_cost"] == \
         pytest.approx(summary["initial_expected_cost"])
+
+
+def test_stdin_stream_errors_name_the_line(mission_model, tmp_path):
+    path, s, mm = mission_model
+    records = fly(mm, s, tmp_path / "sim.jsonl", seed=12)
+    lines = _stream_lines(records)
+    text = "\n".join(lines[:1] + ["{oops"] + lines[1:]) + "\n"
+    log = tmp_path / "live.jsonl"
+    r = CliRunner().invoke(main, ["monitor", str(path), "--observations", "-", "--log", str(log)], input=text)
+    assert r.exit_code == 2 and "<stdin>:2:" in r.output and "not JSON" in r.output
+    assert len(steps_of([json.loads(x) for x in log.read_text().splitlines()])) == 2
+
+
+def test_collision_avoidance_mission(tmp_path):
+    """The monitor knows nothing of the model: the encounter flies the same loop."""
+    from tests.support import collision_toml
+
+    p = tmp_path / "enc.toml"
+    p.write_text(collision_toml(bands=5, own=2, intruder=2, horizon=4, threshold=0.5))
+    r = CliRunner().invoke(main, ["monitor", str(p), "--seed", "3", "--true-q-gen", "0.2", "--true-q-agg", "0.3",
+                                  "--log", str(tmp_path / "log.jsonl"), "--json"])
+    assert r.exit_code in (0, 1), r.output
+    records = [json.loads(x) for x in (tmp_path / "log.jsonl").read_text().splitlines()]
+    summary = records[-1]
+    assert summary["outcome"] in ("goal", "crash")
+    # the encounter is decided at t = 0 (4 steps), unless a wing fails before
+    assert summary["steps"] == 4 if summary["outcome"] == "goal" else summary["steps"] <= 4
+    assert {r["decision"]["action"] for r in steps_of(records) if r["decision"]} <= {
+        "g_up", "g_flat", "g_down", "a_up", "a_down"}
