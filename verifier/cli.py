@@ -158,7 +158,7 @@ def _summary(report: dict, paths) -> str:
     for p in report["properties"]:
         v = f" -> {p['verdict']}" if p["verdict"] else ""
         lines.append(f"  {p['property']}: {p['value']:.10g}  [{p['lower']:.10g}, {p['upper']:.10g}]{v}")
-    lines.append(f"report: {paths[0]} , {paths[1]}")
+    lines.append("report: " + " , ".join(str(p) for p in paths))
     return "\n".join(lines)
 
 
@@ -194,9 +194,10 @@ def _summary(report: dict, paths) -> str:
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               help="Report folder (default: reports/out/NAME-TIMESTAMP).")
 @click.option("--json", "as_json", is_flag=True, help="Print the JSON report on stdout.")
+@click.option("--html/--no-html", default=True, show_default=True, help="Also write report.html with its figures.")
 @guarded
 def verify(target, estimator, alpha, epsilon, threshold, mode, q_gen, q_agg, params, consts, properties,
-           goal_label, crash_label, done_label, reward, precision, posteriors, from_state, out_dir, as_json):
+           goal_label, crash_label, done_label, reward, precision, posteriors, from_state, out_dir, as_json, html):
     """Verify TARGET (a scenario .toml, a bundled scenario name, or a PRISM MDP file; default
     uav_delivery) and write report.json and report.md.
 
@@ -235,6 +236,11 @@ def verify(target, estimator, alpha, epsilon, threshold, mode, q_gen, q_agg, par
         out_dir = DEFAULT_OUT / f"{name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     report = verify_prism(Path(target), out_dir, opts) if is_prism else verify_scenario(scenario, out_dir, opts)
     paths = write(report, out_dir)
+    if html:
+        from verifier.htmlreport import render_run
+        opts.say("drawing the figures and writing report.html")
+        render_run(out_dir, html=True, md=False)
+        paths = (*paths, out_dir / "report.html")
     if as_json:
         from verifier.report import _json_safe
         click.echo(json.dumps(_json_safe(report), indent=2))
@@ -334,9 +340,11 @@ def _mission_summary(summary: dict, settings: dict, log_path) -> str:
               help="Mission log (JSON lines; default: reports/out/NAME-TIMESTAMP/mission.jsonl).")
 @click.option("--resume", is_flag=True, help="Continue the mission in --log from its last complete step.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
+@click.option("--html/--no-html", default=True, show_default=True,
+              help="Also write report.html (and report.md) with the mission figures beside the log.")
 @guarded
 def monitor(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q_gen, true_q_agg, true_params,
-            sensing, precision, seed, observations, log_path, resume, as_json):
+            sensing, precision, seed, observations, log_path, resume, as_json, html):
     """Fly SCENARIO step by step: observe each transition, update the Beta posteriors, re-instantiate
     and re-verify from the current state, and decide the next manoeuvre.
 
@@ -373,6 +381,9 @@ def monitor(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q_
         summary = mission.run(resume=resume)
     for note in mission.notes:
         click.echo(f"note: {note}", err=True)
+    if html:
+        from verifier.htmlreport import render_run
+        render_run(log_path, html=True, md=True)
     if summary.get("kind") == "pending":
         click.echo(f"mission paused after {summary['t']} observations (the stream ended); "
                    f"continue with --resume --log {log_path}")
@@ -381,6 +392,8 @@ def monitor(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q_
         click.echo(json.dumps(summary, indent=2))
     else:
         click.echo(_mission_summary(summary, settings, log_path))
+        if html:
+            click.echo(f"report: {log_path.parent / 'report.html'}")
     sys.exit(1 if summary["outcome"] == "crash" or summary["alerts"] else 0)
 
 
@@ -561,6 +574,22 @@ def predict(scenario, horizon, times, beliefs, q_gen, q_agg, params, out_dir):
     click.echo(f"  network (paper's DBN with the chain's policy) vs chain: max L1 difference "
                f"{result['max_network_difference']:.2e}")
     click.echo(f"wrote {paths[0]} , {paths[1]}")
+
+
+@main.command()
+@click.argument("run_dir", type=click.Path(path_type=Path))
+@click.option("--html/--no-html", default=True, show_default=True, help="Write report.html and its figures.")
+@click.option("--md/--no-md", default=True, show_default=True, help="Write report.md.")
+@guarded
+def report(run_dir, html, md):
+    """Re-render the report of a stored run (a `verify --out` folder or a `monitor` log's folder) from
+    its report.json / mission.jsonl alone: same inputs, byte-identical report."""
+    from verifier.htmlreport import render_run
+
+    if not (html or md):
+        raise UsageError("nothing to write", hint="leave out --no-html or --no-md")
+    for p in render_run(run_dir, html=html, md=md):
+        click.echo(f"wrote {p}")
 
 
 @main.command("scenarios")

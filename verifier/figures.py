@@ -10,7 +10,9 @@ Text that comes from a run (parameter or action names) is drawn literally (no ma
 
 from __future__ import annotations
 
+import functools
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -22,16 +24,27 @@ from . import risk
 _FORMATS = {".svg": {"Date": None}, ".png": {"Software": None}}
 DIRECTIONS = {"north": (0, 1), "south": (0, -1), "east": (1, 0), "west": (-1, 0)}
 _PALETTES = ("Blues", "Reds", "Greens", "Purples", "Oranges", "Greys")
-_RC = {"svg.hashsalt": "twinguard-report", "svg.fonttype": "path", "font.size": 9,
-       "axes.titlesize": 9, "legend.fontsize": 8, "figure.dpi": 100}
+# matplotlib's default style (whatever a matplotlibrc says) plus a fixed SVG hash salt and text as paths
+_RC = {"svg.hashsalt": "twinguard-report", "svg.fonttype": "path", "figure.dpi": 100}
 
 
 # --------------------------------------------------------------------------------------------
 # plumbing
 
-def _figure(figsize):
+def styled(draw):
+    """Draw (and save) under the fixed style, so a figure does not depend on the local matplotlibrc."""
+    @functools.wraps(draw)
+    def wrapper(*args, **kwargs):
+        import matplotlib
+        import matplotlib.style
+        with matplotlib.style.context("default"), matplotlib.rc_context(_RC):
+            return draw(*args, **kwargs)
+    return wrapper
+
+
+def _figure(figsize, layout: str = "constrained"):
     from matplotlib.figure import Figure
-    return Figure(figsize=figsize, layout="constrained")
+    return Figure(figsize=figsize, layout=layout)
 
 
 def save(fig, path) -> Path:
@@ -43,7 +56,9 @@ def save(fig, path) -> Path:
         raise UsageError(f"cannot write a figure to {path}: unknown format {suffix or '(none)'}",
                          hint=f"use one of {', '.join(sorted(_FORMATS))}")
     path.parent.mkdir(parents=True, exist_ok=True)
-    with matplotlib.rc_context(_RC):
+    with matplotlib.rc_context(_RC), warnings.catch_warnings():
+        # a name from the run may hold characters the font lacks: drawn as boxes, not worth a warning
+        warnings.filterwarnings("ignore", message="Glyph .* missing from font", category=UserWarning)
         fig.savefig(path, format=suffix[1:], metadata=_FORMATS[suffix], dpi=120)
     return path
 
@@ -131,6 +146,7 @@ def _dedupe(items):
 # --------------------------------------------------------------------------------------------
 # policy maps
 
+@styled
 def policy_map(doc: dict, scenario: dict | None, path, *, title: str | None = None) -> Path | None:
     """The policy map of a run (``twinguard.policy-map/1``) as small multiples; None when the
     scenario kind has no map drawing (a plain PRISM model)."""
@@ -183,8 +199,8 @@ def _uav_map(doc, scenario, path, title):
     n = len(slices)
     ncols = 2 if n == 4 else n
     nrows = math.ceil(n / ncols)
-    side = 3.3 * max(0.6, min(1.4, W / max(H, 1)))
-    fig = _figure((side * ncols + 0.4, 3.3 * nrows + 0.7))
+    cell = 3.0 / max(W, H)                                    # inches per grid cell
+    fig = _figure(((cell * W + 0.55) * ncols + 0.2, (cell * H + 0.65) * nrows + 0.75), layout="compressed")
     axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False).ravel())
     for ax, (a, b) in zip(axes, slices):
         ax.set_xlim(-0.5, W - 0.5)
@@ -316,6 +332,7 @@ def risk_measures(alpha_beta: tuple[float, float], alpha: float) -> dict[str, fl
             "CVaR": risk.cvar(d, alpha)}
 
 
+@styled
 def betas(items: list[dict], path) -> Path | None:
     """One panel per parameter: prior and posterior pdf, MAP, VaR and CVaR (at the item's alpha) of
     the posterior marked, the estimate used and the true value when known.  Items:
@@ -369,6 +386,7 @@ def betas(items: list[dict], path) -> Path | None:
 # --------------------------------------------------------------------------------------------
 # Pareto front
 
+@styled
 def pareto(points: list[dict], path, *, threshold: float | None = None,
            marks: dict[str, dict] | None = None) -> Path | None:
     """Expected cost vs safety of the Pareto vertices; the threshold and chosen schedulers marked."""
@@ -410,6 +428,7 @@ def _alert_times(steps):
     return [s["t"] for s in steps if s.get("alert")]
 
 
+@styled
 def mission_cost(steps: list[dict], path, *, initial_expected: float | None = None) -> Path | None:
     """Expected cost-to-go of the flown policy (with its sound bounds) and the actual cumulative cost
     per step, as in the paper's mission-cost figure."""
@@ -447,6 +466,7 @@ def mission_cost(steps: list[dict], path, *, initial_expected: float | None = No
     return save(fig, path)
 
 
+@styled
 def mission_safety(steps: list[dict], path, *, threshold: float | None = None) -> Path | None:
     """P[!crash U goal] of the flown policy per planned step with its sound bounds, the best
     achievable safety and the threshold; alert steps shaded."""
@@ -477,6 +497,7 @@ def mission_safety(steps: list[dict], path, *, threshold: float | None = None) -
     return save(fig, path)
 
 
+@styled
 def mission_actions(steps: list[dict], scenario: dict | None, path) -> Path | None:
     """The action taken at every step: direction (or manoeuvre) on the y axis, coloured by
     manoeuvre; squares where the safest rather than the min-cost policy was flown."""

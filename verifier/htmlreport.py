@@ -23,6 +23,7 @@ from pathlib import Path
 from urllib.parse import quote
 
 import jinja2
+import numpy as np
 
 from generator.errors import UsageError
 
@@ -181,7 +182,7 @@ def _prediction(run_dir: Path, figs: list, notes: list, figdir: Path) -> None:
 
     def draw(name):
         rows = [marg[str(t)] for t in times]
-        return plot_prediction(rows, times, figdir / name)
+        return fg.styled(plot_prediction)(rows, times, figdir / name)
 
     _figure(figs, notes, "prediction",
             "Predicted damage-state distributions p(D_t = [z1, z2]) of the digital twin at times "
@@ -263,9 +264,9 @@ def _verify_figures(run_dir: Path, r: dict) -> tuple[list[dict], list[str]]:
 def _map_legend(scenario: dict) -> str:
     if scenario.get("model") == "collision_avoidance":
         return ("Own altitude band against the time to encounter, one panel per intruder band (dashed); "
-                "colour is the manoeuvre, arrows the band change.")
+                "colour is the manoeuvre, arrows the band change; blank cells are states the model never reaches.")
     return ("Arrows give the direction, colour the manoeuvre; no-fly cells are hatched, targets numbered "
-            "in delivery order (the next one in gold), the start is the green square.")
+            "in delivery order (the next one in gold), the start is the green square; blank cells hold no decision.")
 
 
 def _scenario_rows(s: dict | None) -> list[tuple[str, str]]:
@@ -540,6 +541,25 @@ def _mission_figures(run_dir: Path, header: dict, steps: list[dict], summary: di
                 f"{', '.join(f'{k}={v}' for k, v in init.items())}) at the damage levels of that time and "
                 f"higher ones. " + _map_legend(scenario), f"policy map {what}",
                 lambda name, doc=doc: fg.policy_map(doc, scenario, figdir / name))
+    sensors = run_dir / "sensors.json"
+    if sensors.is_file():
+        from types import SimpleNamespace
+
+        from .twin_plots import plot_confusion
+
+        doc = _load_json(sensors)
+
+        def draw_confusion(name):
+            counts = np.asarray(doc["counts"], dtype=float)
+            conf = SimpleNamespace(matrix=counts / counts.sum(axis=1, keepdims=True), levels=int(doc["levels"]),
+                                   **{k: float(doc[k]) for k in ("accuracy", "accuracy_z1", "accuracy_z2")})
+            return fg.styled(plot_confusion)(conf, figdir / name)
+
+        _figure(figs, notes, "confusion",
+                f"Confusion matrix of the strain-based state estimate ({doc.get('n_realisations')} noisy "
+                f"realisations per state): accuracy {fg.num(doc.get('accuracy')):.4f}, z1 "
+                f"{fg.num(doc.get('accuracy_z1')):.4f}, z2 {fg.num(doc.get('accuracy_z2')):.4f}.",
+                "confusion matrix of the state estimate", draw_confusion)
     twin = [s for s in steps if isinstance(s.get("twin"), dict)]
     if twin:
         from .twin_plots import plot_state_evolution
@@ -550,7 +570,7 @@ def _mission_figures(run_dir: Path, header: dict, steps: list[dict], summary: di
             est = [[s["twin"]["estimate"]["z1"], s["twin"]["estimate"]["z2"]] for s in twin]
             fm = [s["twin"].get("filtered_mean") for s in twin]
             fm = fm if all(isinstance(m, (list, tuple)) and len(m) == 2 for m in fm) else None
-            return plot_state_evolution(times, truth, est, fm, figdir / name)
+            return fg.styled(plot_state_evolution)(times, truth, est, fm, figdir / name)
 
         _figure(figs, notes, "state_evolution",
                 "Damage state of the digital twin over the mission: z1 and z2, truth against the sensor-based "
@@ -570,7 +590,8 @@ def _render_mission(run_dir: Path, log: Path, *, html: bool, md: bool) -> list[P
                              (prism, "the PRISM model"), (f"{m['name']}.props", "its properties"),
                              ("policy_t0.json", "the policy map at the start, as data"),
                              ("policy_final.json", "the policy map at the last planned step, as data"),
-                             ("prediction.json", "the twin's predicted damage distributions")],
+                             ("prediction.json", "the twin's predicted damage distributions"),
+                             ("sensors.json", "the strain sensors' confusion matrix and accuracy")],
                    also=("report.md",) if md else ())
     files += [{"name": f"{FIGURES}/{f['path'].name}", "href": f["src"], "what": "figure"} for f in figs]
     written = [f["path"] for f in figs]

@@ -577,6 +577,10 @@ class Mission:
             from .sensing import StrainTwin, cache_dir
 
             sensing = StrainTwin(mm.scenario, cache_dir())
+            if self.policy_maps:        # a run folder of its own: keep the estimator's figures with it
+                doc = {"sensor_key": sensing.sensor.key(), "sensor": sensing.sensor.as_dict(),
+                       **sensing.confusion.as_dict()}
+                (self.log_path.parent / "sensors.json").write_text(json.dumps(doc) + "\n", encoding="utf-8")
         s_phys = mm.init           # the physical asset's state (differs from s in its damage when sensing)
         if resume and self.log_path.exists() and self.log_path.stat().st_size > 0:
             header, steps, summary, notes = read_log(self.log_path)
@@ -644,8 +648,9 @@ class Mission:
                 twin0 = None
                 if sensing is not None:
                     z = dict(zip(("z1", "z2"), mm.scenario.damage.initial))
-                    twin0 = {"truth": z, "estimate": None, "filtered_mean": [float(v) for v in z.values()],
-                             "filtered_map": z}
+                    # t = 0: the twin is calibrated, its digital state is the known initial damage
+                    twin0 = {"truth": z, "estimate": dict(z), "filtered_mean": [float(v) for v in z.values()],
+                             "filtered_map": dict(z)}
                 rec, plan = self._plan_record(0, s, posteriors, None, 0.0, {}, twin0)
                 log.write(rec)
                 last = rec

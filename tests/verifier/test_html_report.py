@@ -205,7 +205,7 @@ def _render_copy(src: Path, tmp: Path, edit) -> str:
     shutil.copytree(src, d, ignore=shutil.ignore_patterns("figures", "report.html", "policy_*.json"))
     edit(d)
     render_run(d)
-    return (d / "report.html").read_text(encoding="utf-8")
+    return (d / "report.html").read_bytes().decode("utf-8")     # no newline translation: "\r" stays
 
 
 def _edit_report(text):
