@@ -178,7 +178,9 @@ def _prediction(run_dir: Path, figs: list, notes: list, figdir: Path) -> None:
         notes.append(f"prediction.json has schema {doc.get('schema')!r}, not {PREDICTION_SCHEMA}: not drawn")
         return
     times = list(doc.get("times") or [])
-    marg = doc.get("marginals") or {}
+    marg = doc.get("selected") or doc.get("marginals") or {}
+    if isinstance(marg, list):           # every step's marginal, indexed by t
+        marg = {str(t): marg[t] for t in times if 0 <= t < len(marg)}
 
     def draw(name):
         rows = [marg[str(t)] for t in times]

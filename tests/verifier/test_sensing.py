@@ -172,3 +172,17 @@ def test_predict_command_paper_setting(tmp_path):
     assert (out / "prediction.svg").stat().st_size > 0
     bad = CliRunner().invoke(main, ["predict", str(path), "--belief", "0,0=0.5", "--out", str(out)])
     assert bad.exit_code == 2 and "sum to" in bad.output
+
+
+def test_prediction_in_a_run_folder_is_drawn_in_its_report(sensed, tmp_path):
+    path, s, mm = sensed
+    run = tmp_path / "run"
+    r = CliRunner().invoke(main, ["monitor", str(path), "--seed", "2", "--log", str(run / "mission.jsonl")])
+    assert r.exit_code in (0, 1), r.output
+    assert (run / "figures" / "state_evolution.svg").is_file() and (run / "figures" / "confusion.svg").is_file()
+    r = CliRunner().invoke(main, ["predict", str(path), "--horizon", "6", "--times", "0,3,6", "--out", str(run)])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(main, ["report", str(run)])
+    assert r.exit_code == 0, r.output
+    html = (run / "report.html").read_text()
+    assert 'src="figures/prediction.svg"' in html and 'src="figures/state_evolution.svg"' in html
