@@ -472,8 +472,16 @@ def unroll(p0, qs: Mapping[str, float], n_steps: int, *, C=None, policy=None):
     return net
 
 
-def _query(engine, variable: str, evidence: dict) -> np.ndarray:
-    factor = engine.query([variable], evidence=evidence or None, joint=True, show_progress=False)
+def _query(net, variable: str, evidence: dict) -> np.ndarray:
+    """One marginal, by a fresh variable elimination with a fixed (topological) order: each query is
+    independent of the others and of Python's hash seed."""
+    _, _, VE = _pgmpy()
+    engine = VE(net)
+    order = [v for v in _topological(net) if v != variable and v not in (evidence or {})]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        factor = engine.query([variable], evidence=evidence or None, joint=True, show_progress=False,
+                              elimination_order=order)
     values = np.asarray(factor.values, dtype=float)
     states = factor.state_names[variable]
     out = np.empty_like(values)
@@ -481,9 +489,14 @@ def _query(engine, variable: str, evidence: dict) -> np.ndarray:
     return out
 
 
+def _topological(net) -> list[str]:
+    def key(v: str):
+        return (int(v[1:]), {"D": 0, "U": 1, "O": 2}[v[0]])
+    return sorted(net.nodes(), key=key)
+
+
 def pgmpy_filter(b0, C, qs: Mapping[str, float], actions: Sequence, observations: Sequence) -> np.ndarray:
     """Reference filter: p(D_t | o_1..o_t, u_0..u_{t-1}) by variable elimination, one D_t at a time."""
-    _, _, VE = _pgmpy()
     if len(actions) != len(observations):
         raise UsageError(f"{len(actions)} actions but {len(observations)} observations")
     qs = _check_qs(qs)
@@ -494,13 +507,12 @@ def pgmpy_filter(b0, C, qs: Mapping[str, float], actions: Sequence, observations
     os_ = [_observation_index(o, b0.size, levels) for o in observations]
     T = len(us)
     net = unroll(b0, qs, T, C=C)
-    engine = VE(net)
     out = np.empty((T + 1, b0.size))
     out[0] = _check_distribution(b0, "b0", b0.size)
     for t in range(1, T + 1):
         evidence = {f"U{s}": us[s] for s in range(t)}
         evidence.update({f"O{s}": os_[s - 1] for s in range(1, t + 1)})
-        out[t] = _query(engine, f"D{t}", evidence)
+        out[t] = _query(net, f"D{t}", evidence)
     if not np.all(np.isfinite(out)):
         raise UsageError("pgmpy returned NaN: some observation is impossible under the model",
                          hint="smooth the likelihood")
@@ -509,13 +521,11 @@ def pgmpy_filter(b0, C, qs: Mapping[str, float], actions: Sequence, observations
 
 def pgmpy_predict(p0, qs: Mapping[str, float], policy, horizon: int) -> np.ndarray:
     """Reference prediction: p(D_t), t = 0..horizon, with U_t | D_t ~ pi_t, one D_t at a time."""
-    _, _, VE = _pgmpy()
     horizon = _check_horizon(horizon)
     net = unroll(p0, qs, horizon, policy=policy)
-    engine = VE(net)
     p0 = np.asarray(p0, dtype=float)
     out = np.empty((horizon + 1, p0.size))
     out[0] = p0
     for t in range(1, horizon + 1):
-        out[t] = _query(engine, f"D{t}", {})
+        out[t] = _query(net, f"D{t}", {})
     return out
