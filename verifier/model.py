@@ -189,7 +189,12 @@ def build(prism_path: str | Path, constants: dict[str, str] | None = None,
         options.set_exploration_checks()   # symbolic: rejects probabilities that do not sum to one
         model = storm.run(stormpy.build_model[stormpy.RationalFunction], prog, options=options,
                           what=f"building the parametric model of {path}", error=ModelError, file=path)
-        params = {v.name: v for v in model.collect_all_parameters()}
+        # Storm hands the parameters over as a set (its order varies with the process's history):
+        # keep the program's declaration order, so that every order derived from them (estimates,
+        # reports, prediction classes) is the same on every build
+        found = {v.name: v for v in model.collect_all_parameters()}
+        order = [c.name for c in undefined if c.name in found] + sorted(set(found) - {c.name for c in undefined})
+        params = {name: found[name] for name in order}
         # a declared parameter that no transition uses still needs a value (and is harmless)
         instantiator = storm.run(stormpy.pars.ModelInstantiator, model, what="preparing the instantiator")
     else:

@@ -155,8 +155,8 @@ def test_network_prediction_equals_the_policys_damage_marginal(tmp_path_factory,
     assert r["max_network_difference"] < 1e-12
     lv = np.array(r["expected_level"])
     assert np.all(np.diff(lv, axis=0) >= -1e-12)          # damage never decreases in expectation
-    ref = twin.pgmpy_predict(m[0], {**{k: r["q"][k] for k in ("q_gen", "q_agg")}, "idle": 0.0},
-                             [np.array(pi) for pi in r["policy_by_step"]], horizon)
+    qs = {c: (0.0 if c == "idle" else r["q"][c]) for c in r["classes"]}      # the policy's class order
+    ref = twin.pgmpy_predict(m[0], qs, [np.array(pi) for pi in r["policy_by_step"]], horizon)
     assert np.abs(ref - np.array(r["network_marginals"])).max() < 1e-12
 
 
