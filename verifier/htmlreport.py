@@ -343,36 +343,11 @@ def _verify_html(run_dir: Path, r: dict, *, md: bool) -> list[Path]:
 def read_mission_log(path: Path) -> tuple[dict, list[dict], dict | None, list[str]]:
     """(header, steps, summary or None, notes) of a mission log, read only: a last line cut short by
     a kill is skipped (and noted), never removed from the file."""
-    try:
-        raw = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise UsageError(f"cannot read the mission log {path}: {e.strerror or e}") from None
-    notes = []
-    lines = raw.split("\n")
-    if lines and lines[-1]:
-        notes.append(f"the last line of {path.name} is incomplete (a write cut short) and is not shown")
-    lines = lines[:-1]
-    records = []
-    for n, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
-        except ValueError as e:
-            raise UsageError(f"{path}:{n}: not JSON ({e})", hint="the mission log is damaged; restore it") from None
-        if not isinstance(rec, dict) or "kind" not in rec:
-            raise UsageError(f"{path}:{n}: not a mission-log record")
-        records.append(rec)
-    if not records or records[0].get("kind") != "header":
-        raise UsageError(f"{path} has no mission-log header line",
-                         hint="pass a log written by `twinguard monitor --log`")
-    header = records[0]
-    if header.get("schema") != MISSION_SCHEMA:
-        raise UsageError(f"{path} has schema {header.get('schema')!r}, not {MISSION_SCHEMA}",
-                         hint="re-run `twinguard monitor` with this version")
-    steps = [r for r in records[1:] if r.get("kind") == "step"]
-    summaries = [r for r in records[1:] if r.get("kind") == "summary"]
-    return header, steps, (summaries[-1] if summaries else None), notes
+    from .monitor import read_log, strip_internal
+
+    header, steps, summary, notes = read_log(path, repair=False)
+    return (strip_internal(header), [strip_internal(r) for r in steps],
+            strip_internal(summary) if summary else None, notes)
 
 
 def _bounds_text(b) -> str:

@@ -359,9 +359,10 @@ class MissionLog:
         self._f.close()
 
 
-def read_log(path: Path) -> tuple[dict, list[dict], dict | None, list[str]]:
-    """(header, step records, summary or None, notes). A last line cut short by a kill (no newline,
-    not JSON) is dropped from the file -- it was never a complete record; any other bad line is an error."""
+def read_log(path: Path, *, repair: bool = True) -> tuple[dict, list[dict], dict | None, list[str]]:
+    """(header, step records, summary or None, notes). A last line cut short by a kill (no newline)
+    was never a complete record: ``repair`` drops it from the file (before resuming), otherwise it
+    is only skipped and noted (reading a stored run). Any other bad line is an error."""
     path = Path(path)
     try:
         raw = path.read_bytes()
@@ -370,7 +371,9 @@ def read_log(path: Path) -> tuple[dict, list[dict], dict | None, list[str]]:
     notes = []
     lines = raw.split(b"\n")
     tail = lines.pop()                    # after the last newline: b"" if the file ends cleanly
-    if tail:
+    if tail and not repair:
+        notes.append(f"the last line of {path.name} is incomplete (a write cut short) and is not shown")
+    elif tail:
         # every record ends with a newline that is written and fsynced with it: a last line without
         # one was cut short by a kill, whatever it holds
         with open(path, "r+b") as f:
