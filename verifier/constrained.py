@@ -75,7 +75,8 @@ class Explicit:
     crash states count as stopped (the until property and the cost both end there): they carry no
     occupation and no cost, whatever transitions the MDP gives them."""
 
-    def __init__(self, mdp, spec: Spec):
+    def __init__(self, mdp, spec: Spec, to_original: np.ndarray | None = None):
+        self.to_original = to_original     # state of ``mdp`` -> state of the model the caller holds
         labels = (spec.goal, spec.crash) + ((spec.done,) if spec.done else ())
         self.ex = explicit.export(mdp, rewards=(spec.reward,), labels=labels)
         ex = self.ex
@@ -118,10 +119,13 @@ class Explicit:
             x[t] = spla.spsolve(A, b) if len(t) > 1 else b / A.toarray()[0, 0]
         return x
 
-    def deterministic(self, scheduler) -> np.ndarray:
+    def deterministic(self, scheduler, *, of_original: bool = False) -> np.ndarray:
+        """A Storm scheduler as choice probabilities; ``of_original``: a scheduler of the caller's
+        model (numbered before the restriction to the reachable part)."""
         probs = np.zeros(self.R)
-        for s in range(self.S):
-            probs[self.groups[s] + scheduler.get_choice(s).get_deterministic_choice()] = 1.0
+        orig = self.to_original if (of_original and self.to_original is not None) else range(self.S)
+        for s, o in zip(range(self.S), orig):
+            probs[self.groups[s] + scheduler.get_choice(int(o)).get_deterministic_choice()] = 1.0
         return probs
 
     def mix(self, a: np.ndarray, b: np.ndarray, lam: float, fallback: np.ndarray) -> np.ndarray:
@@ -175,15 +179,72 @@ def _lp(ex: Explicit, p: float, time_limit: float | None = None) -> tuple[float,
     return float(res.fun), probs, seconds
 
 
+def _rebased(mdp, reward: str):
+    """The part of ``mdp`` reachable from its initial state, renumbered so that the initial state is
+    state 0 (then the others in their old order): (the new MDP, new -> old state indices). Labels,
+    the cost reward and the action names are kept; state valuations are read from the old model."""
+    labels = list(mdp.labeling.get_labels())
+    ex = explicit.export(mdp, rewards=(reward,), labels=tuple(lab for lab in labels if lab != "init"))
+    S = ex.n_states
+    init = int(np.flatnonzero(ex.initial)[0])
+    coo = ex.matrix.tocoo()
+    graph = sp.csr_matrix((np.ones(ex.matrix.nnz), (ex.state_of_choice[coo.row], coo.col)), shape=(S, S))
+    reach = breadth_first_order(graph, init, directed=True, return_predecessors=False)
+    order = np.concatenate([[init], np.sort(reach[reach != init])]).astype(np.int64)
+    counts = np.diff(ex.groups)[order]
+    rows = np.concatenate([np.arange(ex.groups[o], ex.groups[o + 1]) for o in order])
+    sub = ex.matrix[rows][:, order].tocsr()
+    sub.sort_indices()
+    n, R = len(order), len(rows)
+    b = storage.SparseMatrixBuilder[float](rows=R, columns=n, entries=sub.nnz, force_dimensions=True,
+                                           has_custom_row_grouping=True, row_groups=n)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    sc = sub.tocoo()
+    for i in range(n):
+        b.new_row_group(int(starts[i]))
+        lo, hi = sub.indptr[starts[i]], sub.indptr[starts[i] + counts[i]]
+        if hi > lo:
+            b.add_next_values(sc.row[lo:hi].tolist(), sc.col[lo:hi].tolist(), sc.data[lo:hi].tolist())
+    labeling = storage.StateLabeling(n)
+    for lab in labels:
+        labeling.add_label(lab)
+        states = ex.initial if lab == "init" else ex.labels[lab]
+        labeling.set_states(lab, storage.BitVector(n, [int(i) for i in np.flatnonzero(states[order])]))
+    rewards = {reward: storage.SparseRewardModel[float](
+        optional_state_action_reward_vector=ex.rewards[reward][rows].tolist())}
+    comps = storage.SparseModelComponents[float](transition_matrix=b.build(), state_labeling=labeling,
+                                                 reward_models=rewards)
+    if ex.actions is not None:
+        choices = storage.ChoiceLabeling(R)
+        acts = ex.actions[rows]
+        for k, name in enumerate(ex.action_names):
+            idx = np.flatnonzero(acts == k)
+            if len(idx):
+                choices.add_label(name)
+                choices.set_choices(name, storage.BitVector(R, idx.tolist()))
+        comps.choice_labeling = choices
+    return storage.SparseMdp[float](comps), order
+
+
 class Solver:
     """Constrained planning on one instantiated MDP."""
 
     def __init__(self, mdp, program, spec: Spec, precision: float = 1e-6):
-        self.mdp, self.program, self.spec, self.precision = mdp, program, spec, precision
+        self.program, self.spec, self.precision = program, spec, precision
+        self.to_original = None
+        self.original = mdp
+        if mdp.initial_states[0] != 0:
+            # Re-planning from another state (the monitor, verify --from-state): the schedulers of
+            # Storm's weighted-sum checker (through its multi-objective preprocessing) were seen to be
+            # wrong unless the initial state is state 0 -- a safest vertex of safety 0.77 where Pmax is
+            # 0.99995. A freshly built model starts in state 0; a moved initial state gets the
+            # reachable part renumbered from it.
+            mdp, self.to_original = _rebased(mdp, spec.reward)
+        self.mdp = mdp
         self.env = storm.sound_environment(precision)
         # policies sit on the threshold by design: their re-check needs tighter bounds to decide p
         self.dtmc_env = storm.sound_environment(min(precision, 1e-10))
-        self.ex = Explicit(mdp, spec)
+        self.ex = Explicit(mdp, spec, self.to_original)
         self._check_stopping()
         r = f'R{{"{spec.reward}"}}'
         pareto = f"multi({r}min=? [ {spec.finish} ], Pmax=? [ {spec.safety} ])"
@@ -295,14 +356,22 @@ class Solver:
         return sorted(found, key=lambda q: (q.safety, -q.cost))
 
     def solve(self, p: float, *, pmax: Bounds, use_lp: bool | None = None,
-              penalty_scheduler=None) -> ConstrainedResult:
+              penalty_scheduler=None, safest_scheduler=None) -> ConstrainedResult:
         t = {}
         t0 = time.perf_counter()
         cert = Certificate()
         cheapest, safest = self.extremes()
+        if safest_scheduler is not None:
+            # Storm's own max-safety scheduler: the weighted-sum vertex at a vanishing cost weight was
+            # seen to fall short of Pmax from some re-planning states (its product scheduler's memory)
+            probs = self.ex.deterministic(safest_scheduler, of_original=True)
+            safety, cost = self.ex.evaluate(probs)
+            if safety > safest.safety + 1e-12:
+                safest = Policy(probs, safety, cost, True, "Storm's max-safety scheduler")
+                self._cache[0.0] = safest
         if penalty_scheduler is not None:
             # the min-cost scheduler (ties broken by Storm) may be cheaper than the weighted vertex
-            probs = self.ex.deterministic(penalty_scheduler)
+            probs = self.ex.deterministic(penalty_scheduler, of_original=True)
             safety, cost = self.ex.evaluate(probs)
             if cost < cheapest.cost - 1e-12 * max(1.0, abs(cost)) or (cost <= cheapest.cost and safety > cheapest.safety):
                 cheapest = Policy(probs, safety, cost, True, "min-cost scheduler")
@@ -354,6 +423,12 @@ class Solver:
                 safety, cost = self.ex.evaluate(probs)
                 lp = {"solved": True, "value": value, "seconds": seconds, "choices": self.ex.R,
                       "policy_cost": cost, "policy_safety": safety}
+                if optimal is not None and safety >= p - ROUNDING and \
+                        cost < optimal.cost - 1e-9 * max(1.0, abs(optimal.cost)):
+                    # the vertex search missed the optimum (a weighted-sum vertex off the true
+                    # front): the LP's own policy, certified below like any other, replaces it
+                    optimal = Policy(probs, safety, cost, False, "HiGHS occupation-measure LP policy")
+                    lp["replaced_vertex_mixture"] = True
         elif feasible:
             lp = {"solved": False, "reason": f"{self.ex.R} choices > {LP_MAX_CHOICES}: the LP is not solved "
                                              f"(HiGHS takes minutes at this size)"}
@@ -417,9 +492,11 @@ class Solver:
 
         P, _ = self.ex.policy_matrix(pol.probs)
         reach = np.sort(breadth_first_order(P, self.ex.init, directed=True, return_predecessors=False))
-        sv = self.mdp.state_valuations
+        sv = self.original.state_valuations
         em = self.program.expression_manager
         cols = [sv.get_values_states(em.get_variable(v)) for v in variables]
+        if self.to_original is not None:      # our states are a renumbered part of the original's
+            cols = [[c[int(o)] for o in self.to_original] for c in cols]
         rows, randomised = [], 0
         for s in reach:
             lo, hi = self.ex.groups[s], self.ex.groups[s + 1]

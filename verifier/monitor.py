@@ -279,7 +279,7 @@ def plan_at(mm: MissionModel, s: int, estimates: dict[str, float], settings: dic
         from .constrained import Solver
 
         solver = Solver(mdp, mm.built.program, mm.spec, mm.precision)
-        res = solver.solve(threshold, pmax=a.max_safety, penalty_scheduler=a.scheduler)
+        res = solver.solve(threshold, pmax=a.max_safety, penalty_scheduler=a.scheduler, safest_scheduler=a.safest)
         t["constrained"] = time.perf_counter() - t0
         if not res.certificate.ok:
             bad = [c["check"] for c in res.certificate.checks if not c["ok"]]
@@ -291,12 +291,15 @@ def plan_at(mm: MissionModel, s: int, estimates: dict[str, float], settings: dic
         rec.update(verdict="holds" if ok else ("violated" if a.max_safety.upper < threshold else "inconclusive"),
                    constrained_cost=res.optimal.cost if res.optimal else None,
                    optimality_confirmed=res.lp.get("optimality_confirmed"))
-        lo, hi = mm.groups[s], mm.groups[s + 1]
+        # the solver works on the part reachable from s: its own numbering, the same action names
+        ex = solver.ex
+        lo, hi = ex.groups[ex.init], ex.groups[ex.init + 1]
         probs = pol.probs[lo:hi]
         probs = probs / probs.sum()
         local = int(rng.choice(len(probs), p=probs)) if np.count_nonzero(probs) > 1 else int(np.argmax(probs))
-        choice = lo + local
-        distribution = {mm.action_names[lo + i]: float(p) for i, p in enumerate(probs) if p > 0}
+        here = mm.choices(s)
+        choice = here[ex.ex.action_of(lo + local)]
+        distribution = {ex.ex.action_of(lo + i): float(p) for i, p in enumerate(probs) if p > 0}
         safety, cost = checked["safety"], checked["cost"]
         if not ok:
             alert = _alert(a, threshold, settings["mode"])

@@ -281,7 +281,8 @@ def _constrained(built, mdp, spec, opts, result, threshold, out_dir, timings) ->
 
     t0 = time.perf_counter()
     solver = Solver(mdp, built.program, spec, opts.precision)
-    res = solver.solve(threshold, pmax=result.max_safety, penalty_scheduler=result.scheduler)
+    res = solver.solve(threshold, pmax=result.max_safety, penalty_scheduler=result.scheduler,
+                       safest_scheduler=result.safest)
     timings["constrained"] = time.perf_counter() - t0
     timings.update({f"constrained_{k}": v for k, v in res.timings.items()})
 

@@ -448,3 +448,26 @@ def test_collision_avoidance_mission(tmp_path):
     assert summary["steps"] == 4 if summary["outcome"] == "goal" else summary["steps"] <= 4
     assert {r["decision"]["action"] for r in steps_of(records) if r["decision"]} <= {
         "g_up", "g_flat", "g_down", "a_up", "a_down"}
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(pick=st.integers(0, 10_000), agg=st.integers(0, 6))
+def test_constrained_replanning_certifies_from_any_state(tmp_path_factory, pick, agg):
+    """verify --mode constrained --from-state: Storm's weighted-sum schedulers were wrong from moved
+    initial states; the certificate (LP, multi(), Storm's Pmax) must now agree from every state."""
+    folder = tmp_path_factory.mktemp("from")
+    path = write_scenario(folder, **{**MISSION, "name": "mid", "width": 5, "height": 5, "no_fly": (),
+                                     "targets": ((4, 4), (0, 4)), "failure_level": 5, "prior_gen": (2, 30),
+                                     "threshold": 0.7})
+    s = load_scenario(path)
+    mm = MissionModel(s, folder / "w")
+    flying = [i for i in range(len(mm.table)) if mm.status(i) == "flying" and not mm.intermediate[i]]
+    state = mm.valuation(flying[pick % len(flying)])
+    arg = ",".join(f"{k}={v}" for k, v in state.items())
+    r = CliRunner().invoke(main, ["verify", str(path), "--mode", "constrained", "--from-state", arg,
+                                  "--posterior", f"q_agg={2 + agg}:20", "--out", str(folder / "v"), "--json",
+                                  "--no-html"])
+    assert r.exit_code in (0, 1, 3), r.output
+    report = json.loads(r.output[r.output.index("{"):])
+    assert report["certificate"]["ok"], [c for c in report["certificate"]["checks"] if not c["ok"]]
+    assert report["from_state"] == state
