@@ -357,7 +357,7 @@ def monitor(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q_
                                          true_q_agg, true_params, sensing, precision, seed, observations)
     if resume and log_path is None:
         raise UsageError("--resume needs the log to continue", hint="give --log FILE.jsonl")
-    if resume and log_path.exists() and log_path.stat().st_size > 0:
+    if resume and log_path.exists() and b"\n" in log_path.read_bytes():    # (a torn header: start afresh)
         opts = mon.merge_resume_settings(mon.settings_from_log(log_path), opts, given)
     s = load_scenario(scenario)
     if log_path is None:
@@ -528,7 +528,7 @@ def _belief_items(values: tuple[str, ...]) -> list[tuple[int, int, float]]:
 @main.command()
 @click.argument("scenario", required=False)
 @click.option("--horizon", type=click.IntRange(0), default=70, show_default=True, help="Steps to predict.")
-@click.option("--times", default="0,35,70", show_default=True, help="Times of the heatmaps (comma separated).")
+@click.option("--times", help="Times of the heatmaps, comma separated (default: 0, horizon/2, horizon).")
 @click.option("--belief", "beliefs", multiple=True, metavar="Z1,Z2=P",
               help="Initial digital-state distribution (repeatable; default: the scenario's initial damage).")
 @click.option("--q-gen", type=click.FloatRange(0, 1, min_open=True, max_open=True), help="q_gen of the prediction.")
@@ -548,18 +548,28 @@ def predict(scenario, horizon, times, beliefs, q_gen, q_agg, params, out_dir):
 
     s = load_scenario(scenario)
     q = _probabilities(_pairs(params, "--param"), "--param")
-    if q_gen is not None:
-        q["q_gen"] = q_gen
-    if q_agg is not None:
-        q["q_agg"] = q_agg
+    unknown = sorted(set(q) - set(s.parameters))
+    if unknown:
+        raise UsageError(f"--param {', '.join(unknown)}: not a parameter of {s.name}",
+                         hint=f"parameters: {', '.join(s.parameters)}")
+    for name, v in (("q_gen", q_gen), ("q_agg", q_agg)):
+        if v is not None:
+            if name in q and q[name] != v:
+                raise UsageError(f"--{name.replace('_', '-')} {v} and --param {name}={q[name]} disagree")
+            q[name] = v
     for name, p in s.parameters.items():
         if name not in q:
             q[name] = float(risk.estimate(risk.Beta(p.prior.alpha, p.prior.beta), s.verify.estimator,
                                           alpha=s.verify.alpha, epsilon=s.verify.epsilon))
-    try:
-        at = [int(x) for x in times.split(",") if x.strip()]
-    except ValueError:
-        raise UsageError(f"--times {times!r}: give whole steps separated by commas, e.g. 0,35,70") from None
+    if times is None:
+        at = sorted({0, horizon // 2, horizon})
+    else:
+        try:
+            at = [int(x) for x in times.split(",") if x.strip()]
+        except ValueError:
+            at = None
+        if not at:
+            raise UsageError(f"--times {times!r}: give whole steps separated by commas, e.g. 0,35,70")
     if out_dir is None:
         out_dir = DEFAULT_OUT / f"predict-{s.name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     click.echo(f"[twinguard] building {s.name} and its min-cost policy at "

@@ -431,14 +431,18 @@ class Stream:
     def __init__(self, source: str):
         self.name = "<stdin>" if source == "-" else source
         try:
-            self._f = sys.stdin if source == "-" else open(source, encoding="utf-8")
+            self._f = sys.stdin.buffer if source == "-" else open(source, "rb")
         except OSError as e:
             raise StreamError(f"cannot read the observations: {e.strerror or e}", file=source) from None
         self.line = 0
 
     def __iter__(self) -> Iterator[tuple[int, dict]]:
-        for text in self._f:
+        for raw in self._f:
             self.line += 1
+            try:
+                text = raw.decode("utf-8")
+            except UnicodeDecodeError as e:
+                raise self.error(f"not UTF-8 text (byte {e.start + 1})") from None
             if not text.strip():
                 continue
             try:
@@ -465,7 +469,7 @@ class Stream:
         return StreamError(message, file=self.name, line=self.line, hint=hint)
 
     def close(self) -> None:
-        if self._f is not sys.stdin:
+        if self._f is not sys.stdin.buffer:
             self._f.close()
 
 
@@ -588,12 +592,21 @@ class Mission:
                        **sensing.confusion.as_dict()}
                 (self.log_path.parent / "sensors.json").write_text(json.dumps(doc) + "\n", encoding="utf-8")
         s_phys = mm.init           # the physical asset's state (differs from s in its damage when sensing)
+        if resume and self.log_path.exists() and b"\n" not in self.log_path.read_bytes():
+            # killed while writing the header: nothing was logged yet
+            self.log_path.write_bytes(b"")
+            self.notes.append(f"{self.log_path} held only a cut-short header: starting the mission afresh")
         if resume and self.log_path.exists() and self.log_path.stat().st_size > 0:
             header, steps, summary, notes = read_log(self.log_path)
             self.notes += notes
             _check_header(header, mm, st, self.log_path)
             if summary is not None:
                 return strip_internal(summary)
+            try:
+                self._check_chain(steps)
+            except (KeyError, TypeError) as e:
+                raise LogError(f"a step record lacks or mistypes a field ({e})", file=str(self.log_path),
+                               hint="the log is not a complete twinguard mission log") from None
             for r in steps:            # replay: the posteriors follow from the observations alone
                 obs = r["observation"]
                 if obs is not None and sensing is not None:     # the filter follows the same estimates
@@ -637,6 +650,7 @@ class Mission:
                        "scenario_context": scheduler.scenario_context(mm.scenario),
                        "priors": {k: d.as_dict() for k, d in priors_of(mm.scenario, mm.parameters).items()},
                        **(header_extra or {})})
+        stream = None
         try:
             stream = Stream(st["observations"]) if st["source"] == "stream" else None
             feed = iter(stream) if stream else None
@@ -683,7 +697,7 @@ class Mission:
                     if line is None:
                         self.notes.append(f"the stream ended after {t - 1} observations; resume with more")
                         return {"kind": "pending", "t": t - 1}
-                    s_next, choice, planned = self._from_stream(s, decision, line, stream)
+                    s_next, choice, planned = self._from_stream(s, decision, line, stream, t)
                 if sensing is None:
                     obs = self._observation(s, choice, s_next, planned)
                 timings["observe"] = time.perf_counter() - t0
@@ -700,6 +714,11 @@ class Mission:
                 decision = rec["decision"]["action"] if rec["decision"] else None
                 if plan is not None:
                     self.last_plan = (t, plan)
+            if stream is not None:
+                extra = sum(1 for _ in feed)
+                if extra:
+                    self.notes.append(f"the mission ended at step {t}; {extra} more line(s) of {stream.name} "
+                                      f"were not used")
             if self.last_plan is not None:
                 self._policy_map(self.last_plan[1], "policy_final.json", self.last_plan[0])
             summary = _summary(mm, st, first, last, posteriors, alerts)
@@ -709,6 +728,18 @@ class Mission:
             log.close()
             if stream:
                 stream.close()
+
+    def _check_chain(self, steps: list[dict]) -> None:
+        """Each step must start where the previous one ended, and its cost add up."""
+        for prev, r in zip(steps, steps[1:]):
+            obs, where = r["observation"], f"line {r['_line']}"
+            if obs is None:
+                raise LogError(f"{where}: step t={r['t']} has no observation", file=str(self.log_path), line=r["_line"])
+            if obs["from"] != prev["state"] or obs["to"] != r["state"]:
+                raise LogError(f"{where}: the step does not continue from the previous state "
+                               f"{_short(prev['state'])}", file=str(self.log_path), line=r["_line"])
+            if abs(prev["cumulative_cost"] + obs["cost"] - r["cumulative_cost"]) > 1e-9 * max(1.0, r["cumulative_cost"]):
+                raise LogError(f"{where}: cumulative_cost does not add up", file=str(self.log_path), line=r["_line"])
 
     def _sensed_step(self, sensing, s: int, s_phys: int, decision: str, truth, posteriors, t: int):
         """Fly the manoeuvre on the physical asset, sense its wing, estimate and filter the damage;
@@ -735,8 +766,11 @@ class Mission:
                     "filtered_mean": info["mean"], "filtered_map": {"z1": info["map"][0], "z2": info["map"][1]}}
         return nxt_phys, s_next, obs, twin_rec
 
-    def _from_stream(self, s: int, decision: str, line: dict, stream: Stream) -> tuple[int, int, str | None]:
+    def _from_stream(self, s: int, decision: str, line: dict, stream: Stream, t: int) -> tuple[int, int, str | None]:
         mm = self.mm
+        if "t" in line and line["t"] != t:
+            raise stream.error(f"\"t\": {line['t']} but this observation is step {t}",
+                               hint="one line per step, in order; t is optional")
         if "state" in line:
             at = _match_state(mm, line["state"], {s}, stream, "state")
             if at < 0:
@@ -817,12 +851,14 @@ def _summary(mm: MissionModel, st: dict, first: dict, final: dict,
              posteriors: dict[str, risk.Beta], alerts: int) -> dict:
     initial_cost = _cost_value(first)
     actual = float(final["cumulative_cost"])
-    reduction = _reduction(initial_cost, actual)
+    finished = final["status"] in ("goal", "crash")
+    # a mission cut short by the step limit has not paid its whole cost: no reduction to state
+    reduction = _reduction(initial_cost, actual) if finished else None
     # The expected cost prices a crash at the failure cost; every mission ends in goal or crash, so
     # its failure part is failure_cost * (1 - safety) of the flown policy, the rest is manoeuvres.
     fc = float(mm.scenario.failure_cost)
     split = None
-    if first.get("plan") and initial_cost is not None and math.isfinite(initial_cost):
+    if finished and first.get("plan") and initial_cost is not None and math.isfinite(initial_cost):
         failure_part = fc * (1.0 - float(first["plan"]["safety"]["value"]))
         crashed = final["status"] == "crash"
         actual_manoeuvres = actual - (fc if crashed else 0.0)
@@ -864,7 +900,8 @@ def merge_resume_settings(logged: dict, opts: MonitorOptions, given: set[str]) -
 # --------------------------------------------------------------------------------------------
 # campaigns: many seeded missions over one built model
 
-def _mean_ci(xs: list[float]) -> dict:
+def _mean_ci(xs: list[float], lower: float | None = None) -> dict:
+    """Mean and t-interval; ``lower`` clips the interval at a bound the quantity cannot cross."""
     from scipy import stats
 
     a = np.asarray([x for x in xs if x is not None], dtype=float)
@@ -876,7 +913,8 @@ def _mean_ci(xs: list[float]) -> dict:
         return {"n": 1, "mean": m, "ci95": None, "sd": None}
     sd = float(a.std(ddof=1))
     h = float(stats.t.ppf(0.975, n - 1) * sd / math.sqrt(n))
-    return {"n": n, "mean": m, "ci95": [m - h, m + h], "sd": sd}
+    lo = m - h if lower is None else max(lower, m - h)
+    return {"n": n, "mean": m, "ci95": [lo, m + h], "sd": sd}
 
 
 def _wilson(k: int, n: int) -> dict:
@@ -909,13 +947,14 @@ def campaign(mm: MissionModel, settings: dict, runs: int, seed0: int, out_dir: P
     errors = {}
     for p in mm.parameters:
         errs = [s["posteriors"][p].get("error") for s in summaries]
-        errors[p] = {"signed": _mean_ci(errs), "absolute": _mean_ci([abs(e) for e in errs if e is not None]),
+        errors[p] = {"signed": _mean_ci(errs), "absolute": _mean_ci([abs(e) for e in errs if e is not None], lower=0.0),
                      "true": settings["true_q"][p] if settings.get("true_q") else None}
     return {
         "kind": "campaign", "scenario": mm.scenario.name, "runs": n, "seeds": [seed0, seed0 + n - 1],
         "settings": {k: v for k, v in settings.items() if k != "seed"},
         "initial_expected_cost": _mean_ci([s["initial_expected_cost"] for s in summaries]),
         "actual_cost": _mean_ci([s["actual_cost"] for s in summaries]),
+        # missions cut short by the step limit state no reduction and are left out of its mean
         "cost_reduction_percent": _mean_ci([s["cost_reduction_percent"] for s in summaries]),
         "expected_failure_cost": _mean_ci([(s.get("initial_cost_split") or {}).get("expected_failure_cost")
                                            for s in summaries]),

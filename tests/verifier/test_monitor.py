@@ -471,3 +471,41 @@ def test_constrained_replanning_certifies_from_any_state(tmp_path_factory, pick,
     report = json.loads(r.output[r.output.index("{"):])
     assert report["certificate"]["ok"], [c for c in report["certificate"]["checks"] if not c["ok"]]
     assert report["from_state"] == state
+
+
+def test_review_edge_cases(mission_model, tmp_path):
+    """Bad inputs found in review: each a clear error with exit 2 (or a fresh start), never exit 4."""
+    path, s, mm = mission_model
+    records = fly(mm, s, tmp_path / "sim.jsonl", seed=12)
+    lines = _stream_lines(records)
+    # a stream that does not exist, and one with a byte that is not UTF-8
+    r = CliRunner().invoke(main, ["monitor", str(path), "--observations", str(tmp_path / "nope.jsonl"),
+                                  "--log", str(tmp_path / "a.jsonl")])
+    assert r.exit_code == 2 and "cannot read the observations" in r.output
+    bad = tmp_path / "bad.jsonl"
+    bad.write_bytes((lines[0] + "\n").encode() + b'{"action": "\xff"}\n')
+    r = CliRunner().invoke(main, ["monitor", str(path), "--observations", str(bad), "--log", str(tmp_path / "b.jsonl")])
+    assert r.exit_code == 2 and f"{bad}:2:" in r.output and "UTF-8" in r.output
+    # a tampered log: a step that does not continue from the one before
+    log = tmp_path / "log.jsonl"
+    fly(mm, s, log, seed=12)
+    recs = log.read_text().splitlines()
+    third = json.loads(recs[3])
+    third["state"]["x"] = (third["state"]["x"] + 1) % 4
+    log.write_text("\n".join(recs[:3] + [json.dumps(third)]) + "\n")
+    r = CliRunner().invoke(main, ["monitor", str(path), "--log", str(log), "--resume"])
+    assert r.exit_code == 2 and f"{log}:" in r.output and "internal error" not in r.output
+    # killed while writing the header: the first resume starts afresh
+    torn = tmp_path / "torn.jsonl"
+    torn.write_text(recs[0][:40])
+    r = CliRunner().invoke(main, ["monitor", str(path), "--log", str(torn), "--resume", "--seed", "12"])
+    assert r.exit_code in (0, 1), r.output
+    assert [strip_volatile(json.loads(x)) for x in torn.read_text().splitlines()] == \
+        [strip_volatile(json.loads(x)) for x in (tmp_path / "sim.jsonl").read_text().splitlines()]
+
+
+def test_unfinished_missions_state_no_cost_reduction(mission_model, tmp_path):
+    _, s, mm = mission_model
+    summary = fly(mm, s, tmp_path / "log.jsonl", seed=3, steps=1)[-1]
+    assert summary["outcome"] == "steps_exhausted"
+    assert summary["cost_reduction_percent"] is None and summary["initial_cost_split"] is None
