@@ -650,6 +650,13 @@ class Mission:
                        "scenario_context": scheduler.scenario_context(mm.scenario),
                        "priors": {k: d.as_dict() for k, d in priors_of(mm.scenario, mm.parameters).items()},
                        **(header_extra or {})})
+        def emit(rec: dict) -> None:
+            nonlocal last, alerts
+            log.write(rec)
+            last = rec
+            alerts += rec["alert"] is not None
+            self._tell(rec)
+
         stream = None
         try:
             stream = Stream(st["observations"]) if st["source"] == "stream" else None
@@ -672,10 +679,7 @@ class Mission:
                     twin0 = {"truth": z, "estimate": dict(z), "filtered_mean": [float(v) for v in z.values()],
                              "filtered_map": dict(z)}
                 rec, plan = self._plan_record(0, s, posteriors, None, 0.0, {}, twin0)
-                log.write(rec)
-                last = rec
-                alerts += rec["alert"] is not None
-                self._tell(rec)
+                emit(rec)
                 first = rec
                 decision = rec["decision"]["action"] if rec["decision"] else None
                 self._policy_map(plan, "policy_t0.json", 0)
@@ -706,10 +710,7 @@ class Mission:
                 timings["update"] = time.perf_counter() - t0
                 cumulative = cumulative + obs["cost"]
                 rec, plan = self._plan_record(t, s_next, posteriors, obs, cumulative, timings, twin_rec)
-                log.write(rec)
-                last = rec
-                alerts += rec["alert"] is not None
-                self._tell(rec)
+                emit(rec)
                 s = s_next
                 decision = rec["decision"]["action"] if rec["decision"] else None
                 if plan is not None:

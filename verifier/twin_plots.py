@@ -14,7 +14,6 @@ import numpy as np
 
 from generator.errors import UsageError
 
-_FORMATS = {".svg", ".png", ".pdf"}
 
 
 def _figure(figsize):
@@ -23,19 +22,10 @@ def _figure(figsize):
 
 
 def _save(fig, path) -> Path:
-    import matplotlib
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in _FORMATS:
-        raise UsageError(f"cannot write a figure to {path}: unknown format {suffix or '(none)'}",
-                         hint=f"use one of {', '.join(sorted(_FORMATS))}")
-    metadata = {".svg": {"Date": None}, ".pdf": {"CreationDate": None, "ModDate": None},
-                ".png": {"Software": None}}[suffix]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with matplotlib.rc_context({"svg.hashsalt": "twinguard", "svg.fonttype": "path",
-                                "pdf.compression": 6}):
-        fig.savefig(path, format=suffix[1:], metadata=metadata, dpi=150)
-    return path
+    """Deterministic output, as every twinguard figure (verifier.figures.save)."""
+    from .figures import save
+
+    return save(fig, path)
 
 
 def plot_confusion(conf, path) -> Path:
