@@ -385,8 +385,11 @@ def monitor(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q_
         from verifier.htmlreport import render_run
         render_run(log_path, html=True, md=True)
     if summary.get("kind") == "pending":
-        click.echo(f"mission paused after {summary['t']} observations (the stream ended); "
-                   f"continue with --resume --log {log_path}")
+        if as_json:
+            click.echo(json.dumps({**summary, "log": str(log_path)}, indent=2))
+        else:
+            click.echo(f"mission paused after {summary['t']} observations (the stream ended); "
+                       f"continue with --resume --log {log_path}")
         sys.exit(0)
     if as_json:
         click.echo(json.dumps(summary, indent=2))

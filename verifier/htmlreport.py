@@ -384,13 +384,17 @@ def mission_verdict(header: dict, steps: list[dict], summary: dict | None) -> tu
     else:
         outcome = "incomplete"
         n = max(len(steps) - 1, 0)
-    held = len(planned) - sum(1 for s in planned if s.get("alert"))
+    def met(step) -> bool:      # the flown policy's certified safety (lower bound) reaches the threshold
+        low = ((step["plan"].get("safety") or {}).get("lower"))
+        return isinstance(low, (int, float)) and isinstance(thr, (int, float)) and low >= thr
+
+    ok = sum(1 for s in planned if met(s))
     prop = f"P[!crash U goal] >= threshold {thr:g}" if isinstance(thr, (int, float)) else "P[!crash U goal] >= threshold"
     if alerts == 0:
-        how = f"the plan held {prop} at every one of the {_plural(len(planned), 'planned step')} (0 alerts)"
+        how = f"the min-cost plan met {prop} at every one of the {_plural(len(planned), 'planned step')} (0 alerts)"
     else:
-        how = (f"the plan held {prop} at {held} of {_plural(len(planned), 'planned step')} "
-               f"({_plural(alerts, 'alert')})")
+        how = (f"the flown policy met {prop} at {ok} of {_plural(len(planned), 'planned step')}; "
+               f"{_plural(alerts, 'alert')} (the min-cost plan was not flown there)")
     line = f"Mission outcome: {outcome.upper()} after {_plural(int(n), 'step')} -- {how}"
     if summary is None:
         line += "; the log has no summary (the mission did not finish)"
