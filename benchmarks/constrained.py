@@ -16,8 +16,9 @@ import time
 from pathlib import Path
 
 from generator import parse_scenario, write_model
-from verifier import Checker, build
-from verifier.constrained import Solver, _lp
+from verifier.planning import Checker, Solver
+from verifier.planning._lp import solve_lp
+from verifier.storm import build
 
 TEMPLATE = """[scenario]
 name = "grid{n}"
@@ -68,7 +69,7 @@ def main() -> None:
         print(f"  twinguard {t_lagrange:.2f} s; HiGHS LP ...", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
         try:
-            lp = _lp(solver.ex, min(p + 1e-9, res.safest.safety), time_limit=args.lp_time_limit)
+            lp = solve_lp(solver.pm, min(p + 1e-9, res.safest.safety), time_limit=args.lp_time_limit)
             lp_value = lp[0] if lp else float("nan")
         except TimeoutError:
             lp_value = float("nan")

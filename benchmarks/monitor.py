@@ -32,9 +32,10 @@ from generator import load_scenario, parse_scenario, write_model  # noqa: E402
 from verifier import storm  # noqa: E402
 import stormpy  # noqa: E402
 
-from verifier.model import with_initial_state  # noqa: E402
-from verifier.monitor import Mission, MissionModel, MonitorOptions, estimates_of, plan_at, _rng, DECIDE  # noqa: E402
-from verifier.risk import Beta  # noqa: E402
+from verifier.storm import with_initial_state  # noqa: E402
+from verifier.monitor import Mission, MissionModel, MonitorOptions, estimates_of, plan_at  # noqa: E402
+from verifier.monitor.loop import DECIDE, rng_for  # noqa: E402
+from verifier.core.risk import Beta  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from reverify import LARGE  # noqa: E402
@@ -86,7 +87,7 @@ def incremental_step(mm, rec, settings) -> tuple[dict, str]:
     t0 = time.perf_counter()
     s = mm.built.state_index(rec["state"])
     t["index"] = time.perf_counter() - t0
-    plan = plan_at(mm, s, est, settings, _rng(settings["seed"], rec["t"], DECIDE))
+    plan = plan_at(mm, s, est, settings, rng_for(settings["seed"], rec["t"], DECIDE))
     t.update(plan.record["timings"])
     return t, mm.action_names[plan.choice]
 

@@ -19,7 +19,10 @@ from pathlib import Path
 from generator import load_scenario, parse_scenario, render_model, write_model
 import stormpy
 
-from verifier import Beta, Checker, build, estimate, storm
+from verifier import storm
+from verifier.core.risk import Beta, estimate
+from verifier.planning import Checker
+from verifier.storm import build
 
 LARGE = """[scenario]
 name = "large_grid"

@@ -15,8 +15,9 @@ import time
 
 import numpy as np
 
-from verifier import twin
-from verifier.sensors import SensorModel, confusion_matrix
+from verifier.twin import network, pgmpy_network
+from verifier.twin.confusion import confusion_matrix
+from verifier.twin.sensors import SensorModel
 
 
 def _best(fn, repeat: int) -> float:
@@ -75,8 +76,8 @@ def main() -> None:
     b0 = np.zeros(n)
     b0[[0, 1]] = 0.75, 0.25
     actions = [str(a) for a in rng.choice(list(qs), args.steps)]
-    _, observations = twin.simulate_trajectory(0, qs, actions, rng, C)
-    twin._pgmpy()                                   # import pgmpy outside the timings
+    _, observations = network.simulate_trajectory(0, qs, actions, rng, C)
+    pgmpy_network._pgmpy()                                   # import pgmpy outside the timings
 
     def numpy_steps():
         f = filters.pop()
@@ -85,12 +86,12 @@ def main() -> None:
             f.step(u, o)
         return time.perf_counter() - t
 
-    filters = [twin.Filter(b0, C, qs) for _ in range(args.repeat)]
+    filters = [network.Filter(b0, C, qs) for _ in range(args.repeat)]
     numpy_filter = min(numpy_steps() for _ in range(args.repeat))   # steps only, not the set-up
     t = time.perf_counter()
-    ref = twin.pgmpy_filter(b0, C, qs, actions, observations)
+    ref = pgmpy_network.pgmpy_filter(b0, C, qs, actions, observations)
     pgmpy_filter = time.perf_counter() - t
-    err_f = float(np.max(np.abs(ref - twin.filter_sequence(b0, C, qs, actions, observations))))
+    err_f = float(np.max(np.abs(ref - network.filter_sequence(b0, C, qs, actions, observations))))
     rows.append((f"filter step, numpy (mean of {args.steps})", numpy_filter / args.steps, None))
     rows.append((f"filter step, pgmpy VE (mean of {args.steps})", pgmpy_filter / args.steps,
                  pgmpy_filter / numpy_filter))
@@ -98,11 +99,11 @@ def main() -> None:
     i1, i2 = np.divmod(np.arange(n), model.levels)
     gentle_when_damaged = (np.maximum(i1, i2) >= 3).astype(float)
     policy = np.stack([gentle_when_damaged, 1.0 - gentle_when_damaged])
-    numpy_pred = _best(lambda: twin.predict(b0, qs, policy, args.horizon), args.repeat)
+    numpy_pred = _best(lambda: network.predict(b0, qs, policy, args.horizon), args.repeat)
     t = time.perf_counter()
-    ref_p = twin.pgmpy_predict(b0, qs, policy, args.horizon)
+    ref_p = pgmpy_network.pgmpy_predict(b0, qs, policy, args.horizon)
     pgmpy_pred = time.perf_counter() - t
-    err_p = float(np.max(np.abs(ref_p - twin.predict(b0, qs, policy, args.horizon).marginals)))
+    err_p = float(np.max(np.abs(ref_p - network.predict(b0, qs, policy, args.horizon).marginals)))
     rows.append((f"{args.horizon}-step prediction, numpy", numpy_pred, None))
     rows.append((f"{args.horizon}-step prediction, pgmpy VE", pgmpy_pred, pgmpy_pred / numpy_pred))
 

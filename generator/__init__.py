@@ -1,10 +1,7 @@
-"""twinguard.generator: scenario files, sandboxed rendering of PRISM templates, inspection helpers.
+"""twinguard.generator: scenario files, sandboxed rendering of PRISM templates. Needs no stormpy
+(it imports only :mod:`verifier.core` of twinguard); everything that talks to Storm lives in
+:mod:`verifier.storm`."""
 
-Rendering needs no stormpy; everything that talks to Storm lives in :mod:`verifier`.
-"""
-
-from .errors import (CertificateError, ModelError, ScenarioError, StormFailure, TemplateError,
-                     TwinguardError, UsageError)
 from .render import render_model, render_properties, write_model
 from .scenario import Scenario, bundled_scenarios, load_scenario, parse_scenario, prior_from_mode
 from . import collision, uav  # noqa: F401,E402  (register the model validators)
@@ -12,6 +9,4 @@ from . import collision, uav  # noqa: F401,E402  (register the model validators)
 __all__ = [
     "Scenario", "load_scenario", "parse_scenario", "bundled_scenarios", "prior_from_mode",
     "render_model", "render_properties", "write_model",
-    "TwinguardError", "ScenarioError", "TemplateError", "ModelError", "UsageError", "StormFailure",
-    "CertificateError",
 ]

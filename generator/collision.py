@@ -12,7 +12,8 @@ from __future__ import annotations
 
 from fractions import Fraction
 
-from .scenario import Doc, Manoeuvre, _num, register_model
+from ._toml import Doc
+from .scenario import Manoeuvre, _num, register_model
 
 # Default manoeuvres and costs: level flight is cheapest; a gentle band change costs more, an
 # aggressive two-band change more still (and risks more wing damage). A scenario may override them.

@@ -8,8 +8,10 @@ from pathlib import Path
 import jinja2
 from jinja2.sandbox import SandboxedEnvironment
 
-from .errors import TemplateError
-from .scenario import IDENTIFIER, Scenario, models_dir
+from verifier.core import contract
+from verifier.core.errors import TemplateError
+from ._toml import IDENTIFIER
+from .scenario import Scenario, models_dir
 
 SAFETY_FORMULA = '!"crash" U "goal"'
 REACH_DONE = 'F "done"'
@@ -32,6 +34,7 @@ def environment(template_dir: Path | None = None) -> SandboxedEnvironment:
         lstrip_blocks=False,
     )
     env.filters["ident"] = _identifier
+    env.globals["action"] = contract.uav_action      # the contract's action names, never spelt here
     return env
 
 

@@ -4,9 +4,13 @@ from __future__ import annotations
 
 from collections import deque
 
-from .scenario import Doc, register_model
+from verifier.core import contract
 
-DIRECTIONS = (("north", "y", 0, 1), ("south", "y", 0, -1), ("east", "x", 1, 0), ("west", "x", -1, 0))
+from ._toml import Doc
+from .scenario import register_model
+
+# (name, axis, dx, dy) of each move, from the contract's directions
+DIRECTIONS = tuple((name, "x" if dx else "y", dx, dy) for name, (dx, dy) in contract.DIRECTIONS.items())
 
 
 def shortest_path_length(width: int, height: int, start, goal, blocked: set) -> int | None:

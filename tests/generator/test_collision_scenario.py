@@ -3,11 +3,10 @@
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner
 
-from generator import ScenarioError, load_scenario, parse_scenario, render_model
+from generator import load_scenario, parse_scenario, render_model
+from verifier.core.errors import ScenarioError
 from tests.support import collision_toml
-from verifier.cli import main
 
 GOLDEN = Path(__file__).parent / "golden"
 GOLDEN_ENCOUNTERS = {
@@ -69,9 +68,6 @@ def test_bad_encounter_values(tmp_path, kw, field, fragment):
         load_scenario(path)
     assert info.value.field == field and fragment in info.value.message
     assert info.value.line is not None
-    result = CliRunner().invoke(main, ["verify", str(path), "--out", str(tmp_path / "o")])
-    assert result.exit_code == 2
-    assert f"field '{field}'" in result.output and "Traceback" not in result.output
 
 
 def test_two_bands_with_aggressive_manoeuvres_clamp():

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from generator import TemplateError, parse_scenario, render_model, render_properties
+from generator import parse_scenario, render_model, render_properties
+from verifier.core.errors import TemplateError
 from tests.support import scenario_toml
 
 GOLDEN = Path(__file__).parent / "golden"

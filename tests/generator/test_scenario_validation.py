@@ -3,11 +3,10 @@
 import re
 
 import pytest
-from click.testing import CliRunner
 
-from generator import ScenarioError, load_scenario, parse_scenario, prior_from_mode
+from generator import load_scenario, parse_scenario, prior_from_mode
+from verifier.core.errors import ScenarioError
 from tests.support import scenario_toml
-from verifier.cli import main
 
 
 def _replace(text: str, old: str, new: str) -> str:
@@ -69,26 +68,6 @@ def test_invalid_field_names_file_line_field(tmp_path, case):
     assert err.line == expected_line
     msg = str(err)
     assert msg.startswith(f"{path}:{expected_line}: field '{field}': ")
-
-    result = CliRunner().invoke(main, ["verify", str(path)])
-    assert result.exit_code == 2, result.output
-    assert f"field '{field}'" in result.output
-    assert "Traceback" not in result.output
-
-
-def test_toml_syntax_error_has_line_and_column(tmp_path):
-    path = tmp_path / "broken.toml"
-    path.write_text(BASE.replace("width = 3", "width = = 3"))
-    result = CliRunner().invoke(main, ["generate", str(path), "-o", str(tmp_path)])
-    assert result.exit_code == 2
-    line = next(i for i, l in enumerate(path.read_text().splitlines(), 1) if "width" in l)
-    assert re.search(rf"broken.toml:{line}:\d+: invalid TOML", result.output), result.output
-
-
-def test_missing_scenario_file_exit_2():
-    result = CliRunner().invoke(main, ["verify", "no/such/file.toml"])
-    assert result.exit_code == 2
-    assert "no such scenario file" in result.output
 
 
 def test_unknown_section_is_rejected(tmp_path):

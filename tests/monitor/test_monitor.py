@@ -1,0 +1,513 @@
+"""The monitor loop: conjugate updates, incremental = from-scratch re-verification, exact resume
+after SIGKILL, observation streams with line-numbered errors, alerts, campaigns."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from generator import load_scenario
+from tests.support import write_scenario
+from verifier.cli import main
+from verifier.core.missionlog import read_log, strip_volatile
+from verifier.core.risk import Beta
+from verifier.monitor import Mission, MissionModel, MonitorOptions
+
+ROOT = Path(__file__).resolve().parents[2]
+
+# a 4x4 mission with one no-fly cell and damage that shows within a few steps
+MISSION = dict(name="mission", width=4, height=4, targets=((3, 3),), no_fly=((1, 1),), initial=(0, 0),
+               failure_level=3, prior_gen=(2, 20), prior_agg=(2, 8), threshold=0.5, true_gen=0.15, true_agg=0.35,
+               failure_cost=200)
+
+
+@pytest.fixture(scope="module")
+def mission_model(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("mission")
+    path = write_scenario(folder, **MISSION)
+    s = load_scenario(path)
+    return path, s, MissionModel(s, folder / "work")
+
+
+def fly(mm, s, log: Path, **kw) -> list[dict]:
+    settings_ = MonitorOptions(**kw).resolve(s, mm.parameters)
+    Mission(mm, settings_, log).run()
+    return [json.loads(line) for line in log.read_text().splitlines()]
+
+
+def steps_of(records):
+    return [r for r in records if r["kind"] == "step"]
+
+
+# ---------------------------------------------------------------------------------------------
+# posteriors
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 10_000), estimator=st.sampled_from(["cvar", "map", "worst", "mean"]),
+       qg=st.floats(0.05, 0.6), qa=st.floats(0.05, 0.6))
+def test_posterior_is_the_batch_conjugate_update(mission_model, tmp_path_factory, seed, estimator, qg, qa):
+    _, s, mm = mission_model
+    log = tmp_path_factory.mktemp("post") / "log.jsonl"
+    records = fly(mm, s, log, seed=seed, estimator=estimator, true_q={"q_gen": qg, "q_agg": qa})
+    prior = {p: Beta(s.parameters[p].prior.alpha, s.parameters[p].prior.beta) for p in mm.parameters}
+    k = {p: 0 for p in mm.parameters}
+    n = {p: 0 for p in mm.parameters}
+    for r in steps_of(records):
+        obs = r["observation"]
+        if obs:
+            k[obs["parameter"]] += sum(obs["trials"])
+            n[obs["parameter"]] += len(obs["trials"])
+        for p in mm.parameters:
+            batch = prior[p].update_many(k[p], n[p])
+            assert r["posteriors"][p] == batch.as_dict()
+    # every level a panel gained is one success, and nothing else is
+    first, last = steps_of(records)[0]["state"], steps_of(records)[-1]["state"]
+    assert sum(k.values()) == (last["z1"] - first["z1"]) + (last["z2"] - first["z2"])
+
+
+def test_trials_follow_the_model_sub_steps(mission_model, tmp_path):
+    """Panel 1 is always tried; panel 2 is not when the step crashed before its sub-step."""
+    _, s, mm = mission_model
+    seen_crash = False
+    for seed in range(40):
+        records = fly(mm, s, tmp_path / f"l{seed}.jsonl", seed=seed, true_q={"q_gen": 0.5, "q_agg": 0.6})
+        for r in steps_of(records):
+            obs = r["observation"]
+            if not obs:
+                continue
+            crashed_early = r["status"] == "crash" and obs["to"]["z2"] == obs["from"]["z2"]
+            assert len(obs["trials"]) == (1 if crashed_early else 2)
+            seen_crash |= crashed_early
+    assert seen_crash
+
+
+# ---------------------------------------------------------------------------------------------
+# incremental = from scratch
+
+@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 10_000), estimator=st.sampled_from(["cvar", "map", "worst"]), pick=st.integers(0, 100))
+def test_each_decision_equals_a_fresh_verify(mission_model, tmp_path_factory, seed, estimator, pick):
+    path, s, mm = mission_model
+    folder = tmp_path_factory.mktemp("fresh")
+    records = [r for r in steps_of(fly(mm, s, folder / "log.jsonl", seed=seed, estimator=estimator)) if r["plan"]]
+    r = records[pick % len(records)]
+    post = ",".join(f"{p}={d['alpha']!r}:{d['beta']!r}" for p, d in r["posteriors"].items())
+    state = ",".join(f"{k}={v}" for k, v in r["state"].items())
+    res = CliRunner().invoke(main, ["verify", str(path), "--estimator", estimator, "--posterior", post,
+                                    "--from-state", state, "--out", str(folder / "v"), "--json"])
+    assert res.exit_code in (0, 1, 3), res.output
+    report = json.loads(res.output[res.output.index("{"):])
+    plan = r["plan"]
+    for p, e in report["estimates"].items():
+        assert e["value"] == r["estimates"][p]
+    assert report["from_state"] == r["state"]
+    for key, ours in (("max_safety", "max_safety"), ("min_cost", "min_cost"),
+                      ("scheduler_safety", "min_cost_scheduler_safety")):
+        for side in ("value", "lower", "upper"):
+            assert report["results"][key][side] == pytest.approx(plan[ours][side], rel=1e-12, abs=1e-12)
+    assert report["verdict"] == plan["verdict"]
+    if plan["policy"] == "min_cost":
+        assert report["scheduler"]["summary"]["initial_action"] == r["decision"]["action"]
+    else:   # the fallback flies the safest scheduler: its safety is the best achievable one
+        assert plan["safety"]["value"] == pytest.approx(report["results"]["max_safety"]["value"], abs=1e-6)
+
+
+def test_initial_expected_cost_is_verify_under_the_prior(mission_model, tmp_path):
+    path, s, mm = mission_model
+    records = fly(mm, s, tmp_path / "log.jsonl", seed=3)
+    summary = records[-1]
+    res = CliRunner().invoke(main, ["verify", str(path), "--out", str(tmp_path / "v"), "--json"])
+    report = json.loads(res.output[res.output.index("{"):])
+    assert summary["initial_expected_cost"] == pytest.approx(report["results"]["scheduler_cost"]["value"], rel=1e-12)
+    observed = [r["observation"]["cost"] for r in steps_of(records) if r["observation"]]
+    assert summary["actual_cost"] == pytest.approx(sum(observed))
+    e0 = summary["initial_expected_cost"]
+    assert summary["cost_reduction_percent"] == pytest.approx(100 * (e0 - summary["actual_cost"]) / e0)
+    assert summary["outcome"] in ("goal", "crash")
+    assert summary["steps"] == len(observed)
+
+
+# ---------------------------------------------------------------------------------------------
+# resume
+
+def _compare(a_lines: list[str], b_lines: list[str]) -> None:
+    a = [strip_volatile(json.loads(x)) for x in a_lines]
+    b = [strip_volatile(json.loads(x)) for x in b_lines]
+    assert a == b
+
+
+@pytest.mark.parametrize("seed", [1, 5])
+def test_resume_from_every_prefix_reproduces_the_log(mission_model, tmp_path, seed):
+    _, s, mm = mission_model
+    full = tmp_path / "full.jsonl"
+    fly(mm, s, full, seed=seed)
+    lines = full.read_text().splitlines()
+    settings_ = MonitorOptions(seed=seed).resolve(s, mm.parameters)
+    for k in range(1, len(lines)):
+        for torn in (False, True):
+            log = tmp_path / f"cut{k}{torn}.jsonl"
+            text = "".join(x + "\n" for x in lines[:k])
+            if torn:   # a write cut short by the kill
+                text += lines[k][: len(lines[k]) // 2]
+            log.write_text(text)
+            m = Mission(mm, settings_, log)
+            m.run(resume=True)
+            _compare(lines, log.read_text().splitlines())
+            assert torn == any("incomplete last line" in n for n in m.notes)
+
+
+def _wait_for_lines(path: Path, n: int, proc, timeout=120.0) -> None:
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if path.exists() and path.read_bytes().count(b"\n") >= n:
+            return
+        if proc.poll() is not None:
+            return
+        time.sleep(0.002)
+
+
+@pytest.mark.parametrize("kill_after", [2, 5])
+def test_sigkill_and_resume_gives_the_uninterrupted_log(tmp_path, kill_after):
+    """A real process, killed with SIGKILL mid-mission, then resumed from its log."""
+    scen = write_scenario(tmp_path, **{**MISSION, "name": "longer", "width": 6, "height": 6,
+                                       "targets": ((5, 0), (5, 5)), "failure_level": 6,
+                                       "true_gen": 0.1, "true_agg": 0.2})
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = [sys.executable, "-m", "verifier.cli", "monitor", str(scen), "--seed", "11"]
+    ref = tmp_path / "ref.jsonl"
+    subprocess.run(cmd + ["--log", str(ref)], env=env, capture_output=True, check=False, timeout=300)
+    killed = tmp_path / "killed.jsonl"
+    proc = subprocess.Popen(cmd + ["--log", str(killed)], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    _wait_for_lines(killed, kill_after, proc)
+    was_running = proc.poll() is None
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert was_running, "the mission ended before it could be killed; make it longer"
+    n_before = killed.read_bytes().count(b"\n")
+    assert n_before < len(ref.read_text().splitlines())
+    res = subprocess.run([sys.executable, "-m", "verifier.cli", "monitor", str(scen), "--log", str(killed),
+                          "--resume"], env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode in (0, 1), res.stderr
+    _compare(ref.read_text().splitlines(), killed.read_text().splitlines())
+
+
+def test_resume_refuses_other_options_or_scenario(mission_model, tmp_path):
+    path, s, mm = mission_model
+    log = tmp_path / "log.jsonl"
+    fly(mm, s, log, seed=2)
+    lines = log.read_text().splitlines()
+    log.write_text("\n".join(lines[:3]) + "\n")
+    r = CliRunner().invoke(main, ["monitor", str(path), "--log", str(log), "--resume", "--estimator", "map"])
+    assert r.exit_code == 2 and "estimator" in r.output and f"{log}:1" in r.output
+    other = write_scenario(tmp_path, **{**MISSION, "failure_cost": 300})
+    r = CliRunner().invoke(main, ["monitor", str(other), "--log", str(log), "--resume"])
+    assert r.exit_code == 2 and "scenario file changed" in r.output
+    r = CliRunner().invoke(main, ["monitor", str(path), "--log", str(log), "--seed", "2"])
+    assert r.exit_code == 2 and "--resume" in r.output           # never overwrite a log
+    assert log.read_text().splitlines() == lines[:3]
+
+
+# ---------------------------------------------------------------------------------------------
+# observation streams
+
+def _stream_lines(records) -> list[str]:
+    return [json.dumps({"action": r["observation"]["action"], "next": r["observation"]["to"]})
+            for r in steps_of(records) if r["observation"]]
+
+
+def test_a_stream_of_the_simulated_transitions_gives_the_same_mission(mission_model, tmp_path):
+    path, s, mm = mission_model
+    records = fly(mm, s, tmp_path / "sim.jsonl", seed=9)
+    stream = tmp_path / "obs.jsonl"
+    stream.write_text("\n".join(_stream_lines(records)) + "\n")
+    r = CliRunner().invoke(main, ["monitor", str(path), "--observations", str(stream),
+                                  "--log", str(tmp_path / "live.jsonl")])
+    assert r.exit_code in (0, 1), r.output
+    live = [json.loads(x) for x in (tmp_path / "live.jsonl").read_text().splitlines()]
+    assert strip_volatile(steps_of(live)) == strip_volatile(steps_of(records))
+
+
+CORRUPTIONS = {
+    "not json": lambda line: line[:-3],
+    "unknown action": lambda line: line.replace('"action": "', '"action": "loop_'),
+    "impossible outcome": lambda line: line.replace('"x": ', '"x": 1') ,
+    "missing next": lambda line: json.dumps({"action": json.loads(line)["action"]}),
+    "unknown key": lambda line: line[:-1] + ', "extra": 1}',
+}
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 1000), which=st.integers(0, 100), kind=st.sampled_from(sorted(CORRUPTIONS)))
+def test_malformed_stream_lines_are_named_and_nothing_logged_is_lost(mission_model, tmp_path_factory, seed,
+                                                                      which, kind):
+    path, s, mm = mission_model
+    folder = tmp_path_factory.mktemp("stream")
+    records = fly(mm, s, folder / "sim.jsonl", seed=seed)
+    lines = _stream_lines(records)
+    n = which % len(lines)           # 0-based index of the bad line
+    bad = list(lines)
+    bad[n] = CORRUPTIONS[kind](bad[n])
+    stream = folder / "obs.jsonl"
+    stream.write_text("\n".join(bad) + "\n")
+    log = folder / "live.jsonl"
+    r = CliRunner().invoke(main, ["monitor", str(path), "--observations", str(stream), "--log", str(log)])
+    assert r.exit_code == 2, r.output
+    assert f"{stream}:{n + 1}:" in r.output
+    assert "Traceback" not in r.output
+    live = [json.loads(x) for x in log.read_text().splitlines()]
+    # the header and the steps before the bad line are all there, as the simulation logged them
+    assert strip_volatile(steps_of(live)) == strip_volatile(steps_of(records)[: n + 1])
+    # fixed, the stream resumes to the full mission
+    stream.write_text("\n".join(lines) + "\n")
+    r = CliRunner().invoke(main, ["monitor", str(path), "--observations", str(stream), "--log", str(log), "--resume"])
+    assert r.exit_code in (0, 1), r.output
+    live = [json.loads(x) for x in log.read_text().splitlines()]
+    assert strip_volatile(steps_of(live)) == strip_volatile(steps_of(records))
+
+
+def test_a_stream_may_pause_and_resume(mission_model, tmp_path):
+    path, s, mm = mission_model
+    records = fly(mm, s, tmp_path / "sim.jsonl", seed=4)
+    lines = _stream_lines(records)
+    first = tmp_path / "part.jsonl"
+    first.write_text("\n".join(lines[:2]) + "\n")
+    log = tmp_path / "live.jsonl"
+    r = CliRunner().invoke(main, ["monitor", str(path), "--observations", str(first), "--log", str(log)])
+    assert r.exit_code == 0 and "paused after 2 observations" in r.output
+    first.write_text("\n".join(lines) + "\n")
+    r = CliRunner().invoke(main, ["monitor", str(path), "--log", str(log), "--resume"])
+    assert r.exit_code in (0, 1), r.output
+    live = [json.loads(x) for x in log.read_text().splitlines()]
+    assert strip_volatile(steps_of(live)) == strip_volatile(steps_of(records))
+
+
+# ---------------------------------------------------------------------------------------------
+# alerts, modes, campaigns, scenario files
+
+def test_no_safe_scheduler_raises_an_alert_and_flies_the_safest(mission_model, tmp_path):
+    path, s, mm = mission_model
+    log = tmp_path / "log.jsonl"
+    r = CliRunner().invoke(main, ["monitor", str(path), "--seed", "1", "--threshold", "1", "--log", str(log)])
+    assert r.exit_code == 1
+    assert "ALERT t=0" in r.output
+    planned = [x for x in steps_of([json.loads(line) for line in log.read_text().splitlines()]) if x["plan"]]
+    assert planned[0]["alert"]["kind"] == "no_safe_scheduler"
+    for rec in planned:
+        p = rec["plan"]
+        if p["max_safety"]["upper"] < 1:
+            assert rec["alert"]["kind"] == "no_safe_scheduler"
+            assert rec["decision"]["policy"] == "max_safety"
+            assert p["safety"]["upper"] >= p["max_safety"]["lower"] - 1e-9      # the safest scheduler attains Pmax
+        else:       # near the goal, no damage can fail the wing any more: safety 1 holds
+            assert rec["alert"] is None and p["verdict"] == "holds"
+
+
+def test_constrained_monitor_meets_the_threshold_at_every_step(mission_model, tmp_path):
+    path, s, mm = mission_model
+    records = fly(mm, s, tmp_path / "log.jsonl", seed=6, mode="constrained", threshold=0.6)
+    planned = [r for r in steps_of(records) if r["plan"]]
+    assert planned
+    for r in planned:
+        p = r["plan"]
+        if p["verdict"] == "holds":
+            assert p["policy"] == "constrained"
+            assert p["safety"]["lower"] >= 0.6
+            assert p["expected_cost_to_go"]["value"] <= p["min_cost"]["upper"] + 1e-6 or \
+                p["min_cost_scheduler_safety"]["upper"] < 0.6
+        dist = r["decision"].get("distribution", {r["decision"]["action"]: 1.0})
+        assert dist[r["decision"]["action"]] > 0
+
+
+def test_campaign_aggregates_its_missions_and_resumes(mission_model, tmp_path):
+    path, s, mm = mission_model
+    out = tmp_path / "camp"
+    r = CliRunner().invoke(main, ["campaign", str(path), "--runs", "4", "--seed", "10", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    c = json.loads((out / "campaign.json").read_text())
+    red = [m["cost_reduction_percent"] for m in c["missions"]]
+    assert c["cost_reduction_percent"]["mean"] == pytest.approx(sum(red) / 4)
+    lo, hi = c["cost_reduction_percent"]["ci95"]
+    assert lo <= c["cost_reduction_percent"]["mean"] <= hi
+    assert c["crash_rate"]["k"] == sum(m["outcome"] == "crash" for m in c["missions"])
+    assert sorted(p.name for p in out.glob("mission-seed*.jsonl")) == [f"mission-seed{i}.jsonl" for i in range(10, 14)]
+    before = {p.name: p.read_text() for p in out.glob("*.jsonl")}
+    r = CliRunner().invoke(main, ["campaign", str(path), "--runs", "4", "--seed", "10", "--out", str(out)])
+    assert r.exit_code == 0
+    assert {p.name: p.read_text() for p in out.glob("*.jsonl")} == before     # read back, not re-flown
+    assert json.loads((out / "campaign.json").read_text())["missions"] == c["missions"]
+
+
+def test_paper_scenarios_carry_the_papers_settings():
+    cvar = load_scenario(ROOT / "models" / "paper_cvar.toml")
+    mapc = load_scenario(ROOT / "models" / "paper_map.toml")
+    for s, priors, true, est in ((cvar, ((2, 66), (2, 20)), (0.03, 0.10), "cvar"),
+                                 (mapc, ((2, 14), (2, 5)), (0.02, 0.10), "map")):
+        assert (s.parameters["q_gen"].prior.alpha, s.parameters["q_gen"].prior.beta) == priors[0]
+        assert (s.parameters["q_agg"].prior.alpha, s.parameters["q_agg"].prior.beta) == priors[1]
+        assert s.true_values() == {"q_gen": true[0], "q_agg": true[1]}
+        assert s.verify.estimator == est and s.verify.alpha == 0.25
+        assert s.damage.initial == (2, 2)
+        assert s.spec["shortest_mission"] == 40
+
+
+@pytest.mark.parametrize("body, field", [
+    ("[monitor]\nsteps = 0\n", "monitor.steps"),
+    ("[monitor]\nmode = \"fast\"\n", "monitor.mode"),
+    ("[monitor]\nspeed = 3\n", "monitor.speed"),
+    ("[monitor]\nseed = -1\n", "monitor.seed"),
+])
+def test_monitor_section_errors_name_the_field(tmp_path, body, field):
+    p = write_scenario(tmp_path, **{**MISSION, "extra": body})
+    r = CliRunner().invoke(main, ["monitor", str(p), "--seed", "1", "--log", str(tmp_path / "l.jsonl")])
+    assert r.exit_code == 2
+    assert f"field '{field}'" in r.output and f"{p}:" in r.output
+
+
+def test_simulation_without_a_seed_or_true_values_is_refused(tmp_path):
+    p = write_scenario(tmp_path, **{**MISSION, "true_gen": None})
+    r = CliRunner().invoke(main, ["monitor", str(p), "--seed", "1", "--log", str(tmp_path / "l.jsonl")])
+    assert r.exit_code == 2 and "--true-q-gen" in r.output
+    p = write_scenario(tmp_path, **MISSION)
+    r = CliRunner().invoke(main, ["monitor", str(p), "--log", str(tmp_path / "m.jsonl")])
+    assert r.exit_code == 2 and "--seed" in r.output
+
+
+def test_corrupt_log_line_is_named(mission_model, tmp_path):
+    path, s, mm = mission_model
+    log = tmp_path / "log.jsonl"
+    fly(mm, s, log, seed=2)
+    lines = log.read_text().splitlines()
+    lines[2] = lines[2][:10]
+    log.write_text("\n".join(lines) + "\n")
+    r = CliRunner().invoke(main, ["monitor", str(path), "--log", str(log), "--resume"])
+    assert r.exit_code == 2 and f"{log}:3:" in r.output
+    with pytest.raises(Exception):
+        read_log(log)
+
+
+def test_expected_cost_split_matches_an_independent_evaluation(mission_model, tmp_path):
+    """The summary's manoeuvre part of the initial expected cost equals the expected manoeuvre cost
+    of the t = 0 scheduler, recomputed with scipy on its induced chain from the scenario's costs."""
+    import numpy as np
+
+    from verifier import storm
+    from verifier.monitor import estimates_of, priors_of
+    from verifier.planning import solve
+
+    _, s, mm = mission_model
+    records = fly(mm, s, tmp_path / "log.jsonl", seed=8)
+    summary = records[-1]
+    settings_ = MonitorOptions(seed=8).resolve(s, mm.parameters)
+    mdp = mm.built.instantiate(estimates_of(priors_of(s, mm.parameters), settings_))
+    a = mm.checker.analyse(mdp, settings_["threshold"])
+    ex = storm.export_arrays(a.induced, labels=("done",))
+    cost = {m.name: m.cost for m in s.manoeuvres}
+    r = np.array([next((c for n, c in cost.items() if (ex.action_of(i) or "").startswith(n + "_")), 0.0)
+                  for i in range(ex.matrix.shape[0])])
+    init = int(np.flatnonzero(ex.initial)[0])
+    manoeuvres = solve.expected_reward(ex.matrix, r, ex.labels["done"])[init]
+    split = summary["initial_cost_split"]
+    assert split["expected_manoeuvre_cost"] == pytest.approx(manoeuvres, rel=1e-6)
+    assert split["expected_failure_cost"] + split["expected_manoeuvre_cost"] == \
+        pytest.approx(summary["initial_expected_cost"])
+
+
+def test_stdin_stream_errors_name_the_line(mission_model, tmp_path):
+    path, s, mm = mission_model
+    records = fly(mm, s, tmp_path / "sim.jsonl", seed=12)
+    lines = _stream_lines(records)
+    text = "\n".join(lines[:1] + ["{oops"] + lines[1:]) + "\n"
+    log = tmp_path / "live.jsonl"
+    r = CliRunner().invoke(main, ["monitor", str(path), "--observations", "-", "--log", str(log)], input=text)
+    assert r.exit_code == 2 and "<stdin>:2:" in r.output and "not JSON" in r.output
+    assert len(steps_of([json.loads(x) for x in log.read_text().splitlines()])) == 2
+
+
+def test_collision_avoidance_mission(tmp_path):
+    """The monitor knows nothing of the model: the encounter flies the same loop."""
+    from tests.support import collision_toml
+
+    p = tmp_path / "enc.toml"
+    p.write_text(collision_toml(bands=5, own=2, intruder=2, horizon=4, threshold=0.5))
+    r = CliRunner().invoke(main, ["monitor", str(p), "--seed", "3", "--true-q-gen", "0.2", "--true-q-agg", "0.3",
+                                  "--log", str(tmp_path / "log.jsonl"), "--json"])
+    assert r.exit_code in (0, 1), r.output
+    records = [json.loads(x) for x in (tmp_path / "log.jsonl").read_text().splitlines()]
+    summary = records[-1]
+    assert summary["outcome"] in ("goal", "crash")
+    # the encounter is decided at t = 0 (4 steps), unless a wing fails before
+    assert summary["steps"] == 4 if summary["outcome"] == "goal" else summary["steps"] <= 4
+    assert {r["decision"]["action"] for r in steps_of(records) if r["decision"]} <= {
+        "g_up", "g_flat", "g_down", "a_up", "a_down"}
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(pick=st.integers(0, 10_000), agg=st.integers(0, 6))
+def test_constrained_replanning_certifies_from_any_state(tmp_path_factory, pick, agg):
+    """verify --mode constrained --from-state: Storm's weighted-sum schedulers were wrong from moved
+    initial states; the certificate (LP, multi(), Storm's Pmax) must now agree from every state."""
+    folder = tmp_path_factory.mktemp("from")
+    path = write_scenario(folder, **{**MISSION, "name": "mid", "width": 5, "height": 5, "no_fly": (),
+                                     "targets": ((4, 4), (0, 4)), "failure_level": 5, "prior_gen": (2, 30),
+                                     "threshold": 0.7})
+    s = load_scenario(path)
+    mm = MissionModel(s, folder / "w")
+    flying = [i for i in range(len(mm.table)) if mm.status(i) == "flying" and not mm.intermediate[i]]
+    state = mm.valuation(flying[pick % len(flying)])
+    arg = ",".join(f"{k}={v}" for k, v in state.items())
+    r = CliRunner().invoke(main, ["verify", str(path), "--mode", "constrained", "--from-state", arg,
+                                  "--posterior", f"q_agg={2 + agg}:20", "--out", str(folder / "v"), "--json",
+                                  "--no-html"])
+    assert r.exit_code in (0, 1, 3), r.output
+    report = json.loads(r.output[r.output.index("{"):])
+    assert report["certificate"]["ok"], [c for c in report["certificate"]["checks"] if not c["ok"]]
+    assert report["from_state"] == state
+
+
+def test_review_edge_cases(mission_model, tmp_path):
+    """Bad inputs found in review: each a clear error with exit 2 (or a fresh start), never exit 4."""
+    path, s, mm = mission_model
+    records = fly(mm, s, tmp_path / "sim.jsonl", seed=12)
+    lines = _stream_lines(records)
+    # a stream that does not exist, and one with a byte that is not UTF-8
+    r = CliRunner().invoke(main, ["monitor", str(path), "--observations", str(tmp_path / "nope.jsonl"),
+                                  "--log", str(tmp_path / "a.jsonl")])
+    assert r.exit_code == 2 and "cannot read the observations" in r.output
+    bad = tmp_path / "bad.jsonl"
+    bad.write_bytes((lines[0] + "\n").encode() + b'{"action": "\xff"}\n')
+    r = CliRunner().invoke(main, ["monitor", str(path), "--observations", str(bad), "--log", str(tmp_path / "b.jsonl")])
+    assert r.exit_code == 2 and f"{bad}:2:" in r.output and "UTF-8" in r.output
+    # a tampered log: a step that does not continue from the one before
+    log = tmp_path / "log.jsonl"
+    fly(mm, s, log, seed=12)
+    recs = log.read_text().splitlines()
+    third = json.loads(recs[3])
+    third["state"]["x"] = (third["state"]["x"] + 1) % 4
+    log.write_text("\n".join(recs[:3] + [json.dumps(third)]) + "\n")
+    r = CliRunner().invoke(main, ["monitor", str(path), "--log", str(log), "--resume"])
+    assert r.exit_code == 2 and f"{log}:" in r.output and "internal error" not in r.output
+    # killed while writing the header: the first resume starts afresh
+    torn = tmp_path / "torn.jsonl"
+    torn.write_text(recs[0][:40])
+    r = CliRunner().invoke(main, ["monitor", str(path), "--log", str(torn), "--resume", "--seed", "12"])
+    assert r.exit_code in (0, 1), r.output
+    assert [strip_volatile(json.loads(x)) for x in torn.read_text().splitlines()] == \
+        [strip_volatile(json.loads(x)) for x in (tmp_path / "sim.jsonl").read_text().splitlines()]
+
+
+def test_unfinished_missions_state_no_cost_reduction(mission_model, tmp_path):
+    _, s, mm = mission_model
+    summary = fly(mm, s, tmp_path / "log.jsonl", seed=3, steps=1)[-1]
+    assert summary["outcome"] == "steps_exhausted"
+    assert summary["cost_reduction_percent"] is None and summary["initial_cost_split"] is None

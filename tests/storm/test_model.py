@@ -1,0 +1,100 @@
+"""Building once, instantiating safely, wrapping Storm's failures."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from generator import load_scenario, write_model
+from verifier.core.bounds import Bounds, verdict_of
+from verifier.core.errors import ModelError, UsageError
+from verifier.planning import agree
+from verifier.storm import build
+
+GOLDEN = Path(__file__).parents[1] / "generator" / "golden"
+DATA = Path(__file__).parent.parent / "data"
+
+# built sizes of the golden renderings (states, transitions, choices)
+PINNED = {"tiny": (324, 1206, 648), "detour": (927, 3303, 1815)}
+
+
+@pytest.mark.parametrize("name", sorted(PINNED))
+def test_golden_models_build_to_pinned_sizes(name):
+    b = build(GOLDEN / f"{name}.prism")
+    assert b.is_parametric and sorted(b.parameters) == ["q_agg", "q_gen"]
+    assert (b.size["states"], b.size["transitions"], b.size["choices"]) == PINNED[name]
+
+
+def test_default_scenario_size(tmp_path):
+    prism, _ = write_model(load_scenario(None), tmp_path)
+    assert build(prism).size == {"states": 35784, "transitions": 175500, "choices": 91836}
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    return build(GOLDEN / "tiny.prism")
+
+
+def test_missing_parameter_is_an_error_not_a_segfault(tiny):
+    with pytest.raises(UsageError, match="no value for parameter"):
+        tiny.instantiate({"q_gen": 0.1})
+
+
+@pytest.mark.parametrize("bad", [1.5, -0.1, float("nan"), float("inf")])
+def test_out_of_range_values_are_rejected(tiny, bad):
+    with pytest.raises(UsageError, match="not a probability"):
+        tiny.instantiate({"q_gen": bad, "q_agg": 0.1})
+
+
+def test_unknown_parameter_rejected(tiny):
+    with pytest.raises(UsageError, match="not a parameter"):
+        tiny.instantiate({"q_gen": 0.1, "q_agg": 0.1, "q_x": 0.2})
+
+
+def test_instantiations_are_independent(tiny):
+    a = tiny.instantiate({"q_gen": 0.1, "q_agg": 0.2})
+    row = [(e.column, e.value) for e in a.transition_matrix.get_row(0)]
+    tiny.instantiate({"q_gen": 0.3, "q_agg": 0.4})
+    assert [(e.column, e.value) for e in a.transition_matrix.get_row(0)] == row
+
+
+def test_boundary_values_rebuild_instead_of_keeping_zero_edges(tiny):
+    m = tiny.instantiate({"q_gen": 0.0, "q_agg": 0.0})
+    assert m.nr_states < tiny.size["states"]   # without damage fewer states are reachable
+    values = [e.value for e in m.transition_matrix]
+    assert min(values) > 0.0
+
+
+def test_unused_parameter_is_reported(tmp_path):
+    p = tmp_path / "unused.prism"
+    p.write_text("mdp\nconst double p;\nmodule m\n s : [0..1] init 0;\n [a] s=0 -> (s'=1);\nendmodule\n")
+    with pytest.raises(ModelError, match="no transition depends on it"):
+        build(p)
+
+
+def test_dtmc_is_refused(tmp_path):
+    p = tmp_path / "chain.prism"
+    p.write_text("dtmc\nmodule m\n s : [0..1] init 0;\n [] s=0 -> (s'=1);\nendmodule\n")
+    with pytest.raises(ModelError, match="this program is a DTMC"):
+        build(p)
+
+
+def test_storm_log_never_reaches_stdout(tmp_path):
+    """Storm prints ERROR lines on fd 1 for an unknown variable; the CLI's stdout stays clean."""
+    r = subprocess.run([sys.executable, "-m", "verifier.cli", "inspect", str(DATA / "unknown_var.prism")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stdout == ""
+    assert "ERROR (" not in r.stderr and "Unknown variable 't'" in r.stderr
+
+
+def test_verdict_rules():
+    assert verdict_of(Bounds(0.95, 0.95, 0.96), 0.95) == "holds"
+    assert verdict_of(Bounds(0.949, 0.94, 0.9499), 0.95) == "violated"
+    assert verdict_of(Bounds(0.95, 0.949, 0.951), 0.95) == "inconclusive"
+
+
+def test_agreement_needs_overlap():
+    assert agree(Bounds(1.0, 0.99, 1.01), Bounds(1.005, 1.005, 1.005), 0.0)
+    assert not agree(Bounds(1.0, 0.999, 1.001), Bounds(1.1, 1.1, 1.1), 1e-9)

@@ -1,0 +1,5 @@
+"""``python -m verifier.cli``: the twinguard command."""
+
+from . import main
+
+main()

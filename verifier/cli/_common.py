@@ -1,0 +1,102 @@
+"""What every command shares: errors as ``error: ...`` with their exit code, and the parsers of
+NAME=VALUE options."""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+import sys
+import traceback
+
+import click
+
+from verifier.core.errors import TwinguardError, UsageError
+
+PRISM_SUFFIXES = (".prism", ".nm", ".pm")
+
+
+def fail(message: str, code: int) -> None:
+    click.echo(f"error: {message}", err=True)
+    sys.exit(code)
+
+
+def guarded(fn):
+    """Turn every twinguard error into ``error: ...`` on stderr and its exit code; no tracebacks."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except TwinguardError as e:
+            fail(str(e), e.exit_code)
+        except click.exceptions.Exit:
+            raise
+        except (KeyboardInterrupt, BrokenPipeError):
+            fail("interrupted", 130)
+        except OSError as e:   # an output folder that cannot be written, a file that cannot be read
+            where = f"{e.filename}: " if e.filename else ""
+            fail(f"{where}{e.strerror or e}", 2)
+        except Exception as e:  # an internal fault: say so, keep the traceback out of the way
+            if os.environ.get("TWINGUARD_DEBUG"):
+                traceback.print_exc()
+            fail(f"internal error ({type(e).__name__}: {e}); rerun with TWINGUARD_DEBUG=1 for details", 4)
+
+    return wrapper
+
+
+def pairs(values: tuple[str, ...], option: str) -> dict[str, str]:
+    """NAME=VALUE items (repeatable, or comma separated) as a dict."""
+    out = {}
+    for v in values:
+        for part in v.split(","):
+            if not part.strip():
+                continue
+            if "=" not in part:
+                raise UsageError(f"{option} takes NAME=VALUE, got {part!r}")
+            k, val = part.split("=", 1)
+            out[k.strip()] = val.strip()
+    return out
+
+
+def probabilities(items: dict[str, str], option: str) -> dict[str, float]:
+    out = {}
+    for k, v in items.items():
+        try:
+            out[k] = float(v)
+        except ValueError:
+            raise UsageError(f"{option} {k}={v}: {v!r} is not a number") from None
+        if not 0.0 <= out[k] <= 1.0:
+            raise UsageError(f"{option} {k}={v}: a damage probability must lie in [0, 1]")
+    return out
+
+
+def betas(items: dict[str, str], option: str):
+    from verifier.core.risk import Beta
+
+    out = {}
+    for k, v in items.items():
+        parts = v.split(":")
+        try:
+            a, b = (float(x) for x in parts)
+        except ValueError:
+            raise UsageError(f"{option} {k}={v}: write the Beta parameters as A:B, e.g. {k}=2:66") from None
+        if not (a > 0 and b > 0 and math.isfinite(a) and math.isfinite(b)):
+            raise UsageError(f"{option} {k}={v}: Beta parameters must be finite and > 0")
+        out[k] = Beta(a, b)
+    return out
+
+
+def integers(items: dict[str, str], option: str) -> dict[str, int]:
+    out = {}
+    for k, v in items.items():
+        try:
+            out[k] = int(v)
+        except ValueError:
+            raise UsageError(f"{option} {k}={v}: {v!r} is not an integer") from None
+    return out
+
+
+def given(name: str) -> bool:
+    """Was the option given on the command line (not left at its default)?"""
+    return click.get_current_context().get_parameter_source(name) != click.core.ParameterSource.DEFAULT

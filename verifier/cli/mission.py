@@ -1,0 +1,173 @@
+"""The online loop's commands: ``twinguard monitor`` (one mission, step by step) and ``twinguard
+campaign`` (many seeded missions and their statistics)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from generator import load_scenario
+from verifier.core.errors import UsageError
+from verifier.core.options import DEFAULT_PRECISION, MODES, RISK_MEASURES, SENSING
+from verifier.core.runs import json_safe, run_folder
+
+from ._common import given, guarded, pairs, probabilities
+from ._format import campaign_table, mission_summary
+from ._main import main
+
+
+def _monitor_options(f):
+    """Options shared by monitor and campaign."""
+    opts = [
+        click.option("--estimator", type=click.Choice(RISK_MEASURES),
+                     help="Risk measure of the posteriors (default: the scenario's [verify] estimator)."),
+        click.option("--alpha", type=click.FloatRange(0, 1, min_open=True), help="Tail level of VaR/CVaR."),
+        click.option("--epsilon", type=click.FloatRange(0, 1, min_open=True, max_open=True),
+                     help="Worst case = the (1 - epsilon) quantile."),
+        click.option("--threshold", type=click.FloatRange(0, 1), help="Safety threshold p, checked at every step."),
+        click.option("--mode", type=click.Choice(MODES),
+                     help="penalty: fly the min expected cost scheduler; constrained: the cheapest one with "
+                          "P[!crash U goal] >= p (randomised; its draws are seeded)."),
+        click.option("--steps", type=click.IntRange(1), help="At most this many manoeuvres (default: [monitor] steps)."),
+        click.option("--true-q-gen", type=click.FloatRange(0, 1), help="The simulated asset's q_gen."),
+        click.option("--true-q-agg", type=click.FloatRange(0, 1), help="The simulated asset's q_agg."),
+        click.option("--true-param", "true_params", multiple=True, metavar="NAME=Q",
+                     help="The simulated asset's value of any parameter (repeatable)."),
+        click.option("--sensing", type=click.Choice(SENSING),
+                     help="exact: the damage state is observed; strain: simulated strain sensors, state "
+                          "estimation and filtering (the digital twin)."),
+        click.option("--precision", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=DEFAULT_PRECISION,
+                     show_default=True, help="Relative precision of Storm's sound value iteration."),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
+def _build_monitor_options(estimator, alpha, epsilon, threshold, mode, steps, true_q_gen, true_q_agg,
+                           true_params, sensing, precision, seed=None, observations=None):
+    from verifier.monitor import MonitorOptions
+
+    true_q = probabilities(pairs(true_params, "--true-param"), "--true-param")
+    if true_q_gen is not None:
+        true_q["q_gen"] = true_q_gen
+    if true_q_agg is not None:
+        true_q["q_agg"] = true_q_agg
+    opts = MonitorOptions(estimator=estimator, alpha=alpha, epsilon=epsilon, threshold=threshold, mode=mode,
+                          steps=steps, seed=seed, true_q=true_q, observations=observations, sensing=sensing,
+                          precision=precision)
+    named = {k for k, v in (("estimator", estimator), ("alpha", alpha), ("epsilon", epsilon),
+                            ("threshold", threshold), ("mode", mode), ("steps", steps), ("seed", seed),
+                            ("observations", observations), ("sensing", sensing)) if v is not None}
+    if true_q:
+        named.add("true_q")
+    if given("precision"):
+        named.add("precision")
+    return opts, named
+
+
+@main.command()
+@click.argument("scenario", required=False)
+@_monitor_options
+@click.option("--seed", type=click.IntRange(0), help="Simulation seed (default: [monitor] seed).")
+@click.option("--observations", metavar="FILE.jsonl|-",
+              help="Read observed transitions (one JSON object per line) instead of simulating; - is stdin.")
+@click.option("--log", "log_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="Mission log (JSON lines; default: reports/out/NAME-TIMESTAMP/mission.jsonl).")
+@click.option("--resume", is_flag=True, help="Continue the mission in --log from its last complete step.")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
+@click.option("--html/--no-html", default=True, show_default=True,
+              help="Also write report.html (and report.md) with the mission figures beside the log.")
+@guarded
+def monitor(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q_gen, true_q_agg, true_params,
+            sensing, precision, seed, observations, log_path, resume, as_json, html):
+    """Fly SCENARIO step by step: observe each transition, update the Beta posteriors, re-instantiate
+    and re-verify from the current state, and decide the next manoeuvre.
+
+    Exit codes: 0 mission done without alert, 1 crash or an alert (no scheduler met the threshold
+    at some step), 2 bad input, 4 certificate or Storm failure.
+    """
+    from reports import render_run
+    from verifier import monitor as mon
+
+    opts, named = _build_monitor_options(estimator, alpha, epsilon, threshold, mode, steps, true_q_gen,
+                                         true_q_agg, true_params, sensing, precision, seed, observations)
+    if resume and log_path is None:
+        raise UsageError("--resume needs the log to continue", hint="give --log FILE.jsonl")
+    if resume and log_path.exists() and b"\n" in log_path.read_bytes():    # (a torn header: start afresh)
+        opts = mon.merge_resume_settings(mon.settings_from_log(log_path), opts, named)
+    s = load_scenario(scenario)
+    if log_path is None:
+        log_path = run_folder(s.name) / "mission.jsonl"
+    work = log_path.parent
+    mm = mon.MissionModel(s, work, opts.precision)
+    settings = opts.resolve(s, mm.parameters)
+    bar = click.progressbar(length=settings["steps"], label=f"flying {s.name}", file=sys.stderr, show_pos=True)
+
+    def tell(rec):
+        if rec["t"] > 0:
+            bar.update(1)
+        if rec.get("alert"):
+            click.echo(f"\nALERT t={rec['t']}: {rec['alert']['message']}", err=True)
+        if rec.get("observation") and rec["observation"].get("deviation"):
+            click.echo(f"\nnote t={rec['t']}: the asset flew {rec['observation']['action']}, the plan was "
+                       f"{rec['observation']['deviation']['planned']}", err=True)
+
+    mission = mon.Mission(mm, settings, log_path, progress=tell, policy_maps=True)
+    with bar:
+        summary = mission.run(resume=resume)
+    for note in mission.notes:
+        click.echo(f"note: {note}", err=True)
+    if html:
+        render_run(log_path, html=True, md=True)
+    if summary.get("kind") == "pending":
+        if as_json:
+            click.echo(json.dumps({**summary, "log": str(log_path)}, indent=2))
+        else:
+            click.echo(f"mission paused after {summary['t']} observations (the stream ended); "
+                       f"continue with --resume --log {log_path}")
+        sys.exit(0)
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+    else:
+        click.echo(mission_summary(summary, settings, log_path))
+        if html:
+            click.echo(f"report: {log_path.parent / 'report.html'}")
+    sys.exit(1 if summary["outcome"] == "crash" or summary["alerts"] else 0)
+
+
+@main.command()
+@click.argument("scenario", required=False)
+@_monitor_options
+@click.option("--runs", type=click.IntRange(1), default=20, show_default=True, help="Number of missions.")
+@click.option("--seed", "seed0", type=click.IntRange(0), default=0, show_default=True,
+              help="Seed of the first mission; mission i uses seed + i.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+              help="Folder for the mission logs and campaign.json (default: reports/out/campaign-NAME-TIMESTAMP); "
+                   "an existing folder resumes the campaign.")
+@click.option("--json", "as_json", is_flag=True, help="Print campaign.json on stdout.")
+@guarded
+def campaign(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q_gen, true_q_agg, true_params,
+             sensing, precision, runs, seed0, out_dir, as_json):
+    """Fly RUNS seeded missions of SCENARIO and report the mean and 95 % confidence intervals of the
+    cost reduction, the crash rate and the final posterior error."""
+    from verifier import monitor as mon
+
+    opts, _ = _build_monitor_options(estimator, alpha, epsilon, threshold, mode, steps, true_q_gen, true_q_agg,
+                                     true_params, sensing, precision, seed=seed0)
+    s = load_scenario(scenario)
+    if out_dir is None:
+        out_dir = run_folder(s.name, "campaign")
+    mm = mon.MissionModel(s, out_dir, opts.precision)
+    settings = opts.resolve(s, mm.parameters)
+    with click.progressbar(length=runs, label=f"{runs} missions of {s.name}", file=sys.stderr, show_pos=True) as bar:
+        result = mon.campaign(mm, settings, runs, seed0, out_dir, progress=lambda i, summ: bar.update(1))
+    path = out_dir / "campaign.json"
+    path.write_text(json.dumps(json_safe(result), indent=2) + "\n", encoding="utf-8")
+    if as_json:
+        click.echo(json.dumps(json_safe(result), indent=2))
+    else:
+        click.echo(campaign_table(result, path))

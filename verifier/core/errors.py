@@ -1,0 +1,79 @@
+"""The one exception family of twinguard, for every package (generator, Storm layer, planning,
+monitor, twin, reports, CLI).
+
+Every error a user can cause is a :class:`TwinguardError`; its message says what is wrong, where
+(file, line, field) and how to fix it. The CLI prints ``error: <message>`` and exits with
+:attr:`TwinguardError.exit_code`, never with a traceback:
+
+* 2 -- bad input (scenario, PRISM file, property, option, stream, log): every class but the two below;
+* 4 -- :class:`StormFailure` (Storm failed on valid-looking input) and :class:`CertificateError`
+  (an independent re-check disagrees with what Storm reported).
+"""
+
+from __future__ import annotations
+
+
+class TwinguardError(Exception):
+    """Base class: a problem the user can fix; the message names the fix."""
+
+    exit_code = 2
+
+    def __init__(self, message: str, *, file: str | None = None, line: int | None = None,
+                 column: int | None = None, field: str | None = None, hint: str | None = None):
+        self.message = message
+        self.file = file
+        self.line = line
+        self.column = column
+        self.field = field
+        self.hint = hint
+        super().__init__(self.format())
+
+    def location(self) -> str:
+        parts = [p for p in (self.file, self.line, self.column) if p is not None]
+        return ":".join(str(p) for p in parts)
+
+    def format(self) -> str:
+        where = self.location()
+        text = f"{where}: " if where else ""
+        if self.field:
+            text += f"field '{self.field}': "
+        text += self.message
+        if self.hint:
+            text += f" ({self.hint})"
+        return text
+
+
+class ScenarioError(TwinguardError):
+    """A scenario file is missing, malformed or has an invalid value."""
+
+
+class TemplateError(TwinguardError):
+    """A model template is missing or failed to render."""
+
+
+class ModelError(TwinguardError):
+    """A PRISM model or property does not parse or does not build."""
+
+
+class UsageError(TwinguardError):
+    """Command-line options that do not fit together."""
+
+
+class StormFailure(TwinguardError):
+    """Storm itself failed on valid-looking input (wrapped RuntimeError, with Storm's log)."""
+
+    exit_code = 4
+
+
+class CertificateError(TwinguardError):
+    """An independent re-check disagrees with what the model checker reported."""
+
+    exit_code = 4
+
+
+class LogError(TwinguardError):
+    """A mission log that cannot be resumed or shown (corrupt, from another scenario, other options)."""
+
+
+class StreamError(TwinguardError):
+    """A malformed line in an observation stream."""

@@ -1,0 +1,21 @@
+"""The values twinguard's options and scenario fields take, written once: the command line, the
+scenario validator, the verifier and the monitor all read them from here."""
+
+from __future__ import annotations
+
+# risk measures of a Beta posterior (verifier.core.risk.estimate)
+RISK_MEASURES = ("cvar", "var", "map", "mean", "worst")
+# what instantiates a parameter in `verify`: a risk measure, or a value given on the command line
+ESTIMATORS = RISK_MEASURES + ("fixed",)
+# penalty: the min expected cost scheduler (failure cost included); constrained: the cheapest
+# scheduler with P[!crash U goal] >= p
+MODES = ("penalty", "constrained")
+# exact: the damage state is observed; strain: estimated from simulated strain sensors
+SENSING = ("exact", "strain")
+# how `predict` computes the paper's network: numpy, or pgmpy's variable elimination (exact, slow)
+ENGINES = ("numpy", "pgmpy")
+
+DEFAULT_ALPHA = 0.25        # the paper's upper-tail level of VaR / CVaR
+DEFAULT_EPSILON = 0.01      # worst case = the (1 - epsilon) quantile
+DEFAULT_THRESHOLD = 0.99    # p of P>=p [!crash U goal] where neither scenario nor option gives one
+DEFAULT_PRECISION = 1e-6    # relative precision of Storm's sound value iteration

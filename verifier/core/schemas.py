@@ -1,0 +1,10 @@
+"""The schema registry: the id of every JSON document twinguard writes, in one place. A reader
+checks the id before it trusts the document; bump the version when a field changes meaning."""
+
+from __future__ import annotations
+
+REPORT = "twinguard.safety-report/1"        # report.json of `twinguard verify`
+SCHEDULER = "twinguard.scheduler/1"         # scheduler*.json: the reachable states and their actions
+POLICY_MAP = "twinguard.policy-map/1"       # policy_map.json, policy_t0.json ...: every decision state
+MISSION_LOG = "twinguard.mission-log/1"     # mission.jsonl of `twinguard monitor` (its header's schema)
+PREDICTION = "twinguard.prediction/1"       # prediction.json of `twinguard predict`

@@ -1,0 +1,382 @@
+"""The mission loop (the paper, sections 3 and 4.4-4.5): fly the mission one manoeuvre at a time,
+learn the damage probabilities from what happens, and re-verify the plan after every step.
+
+One step, from the mission's current state s with the manoeuvre a just decided:
+
+    observe (s, a, s')  ->  Bernoulli trials of a's manoeuvre class (did a panel advance?)
+    -> conjugate Beta update -> risk estimate -> instantiate the parametric MDP (built once)
+    -> make s' its initial state -> check Pmax / min cost / schedulers -> certificate -> decide a'
+
+Trials. A manoeuvre advances panel 1 with probability q and then panel 2 with the same q (the
+model's two sub-steps), so a step is one trial for panel 1 and one for panel 2 -- unless the step
+ended in a crash before panel 2's sub-step (the model stops there: a crash with z2 unchanged), in
+which case panel 2 was not tried. A trial is y = z' - z in {0, 1}; the posterior of the flown
+class goes from Be(a, b) to Be(a + y, b + 1 - y), one trial at a time, panel 1 first.
+
+The log is append-only JSON lines, flushed and fsynced after every record: a header, one record
+per step (t = 0 is the plan under the prior), and a summary. A run killed at any point resumes
+from its log (``resume=True``) and produces the same records as an uninterrupted run: the
+simulation draws the randomness of step t from ``SeedSequence([seed, t])``, so nothing but the
+log is needed to continue. Wall-clock fields (``verifier.core.missionlog.VOLATILE``) are the only
+difference.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from verifier import storm
+from verifier.core import risk, schemas
+from verifier.core.errors import LogError, StreamError, UsageError
+from verifier.core.missionlog import read_log, strip_internal
+from verifier.core.runs import now, version
+from verifier.planning import schedulers
+
+from .log import MissionLog, check_chain, check_header, scenario_digest, short
+from .model import MissionModel
+from .plan import Plan, plan_at
+from .stream import Stream, match_state, next_line
+from .summary import summary as mission_summary
+
+SIM, DECIDE, SENSE = 0, 1, 2          # the independent random streams of a step
+
+
+def estimates_of(posteriors: dict[str, risk.Beta], settings: dict) -> dict[str, float]:
+    return {k: float(risk.estimate(d, settings["estimator"], alpha=settings["alpha"], epsilon=settings["epsilon"]))
+            for k, d in posteriors.items()}
+
+
+def priors_of(scenario, parameters: list[str]) -> dict[str, risk.Beta]:
+    return {p: risk.Beta(scenario.parameters[p].prior.alpha, scenario.parameters[p].prior.beta) for p in parameters}
+
+
+def update(posteriors: dict[str, risk.Beta], obs: dict) -> dict[str, risk.Beta]:
+    """The conjugate update of one step's trials, one at a time (panel 1 first)."""
+    out = dict(posteriors)
+    p = obs["parameter"]
+    weights = obs.get("trial_weights")
+    for i, y in enumerate(obs["trials"]):
+        out[p] = out[p].update_many(y, weights[i]) if weights is not None else out[p].update(y)
+    return out
+
+
+def rng_for(seed: int | None, t: int, stream: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([int(seed or 0), t, stream]))
+
+
+@dataclass
+class _State:
+    """Where the mission stands: the plan's state, the physical asset's, what has been learnt."""
+
+    posteriors: dict
+    s: int
+    s_phys: int
+    t: int = 0
+    cumulative: float = 0.0
+    decision: str | None = None
+    first: dict | None = None
+    last: dict | None = None
+    alerts: int = 0
+    steps: list = field(default_factory=list)
+    observations: list = field(default_factory=list)
+
+
+class Mission:
+    """One mission over a :class:`MissionModel`; :meth:`run` writes its log and returns the summary."""
+
+    def __init__(self, mm: MissionModel, settings: dict, log_path: Path,
+                 progress: Callable[[dict], None] | None = None, policy_maps: bool = False):
+        self.mm, self.settings, self.log_path = mm, settings, Path(log_path)
+        self.progress = progress
+        self.notes: list[str] = []
+        self.policy_maps = policy_maps      # write policy_t0.json / policy_final.json beside the log
+        self.last_plan: tuple[int, Plan] | None = None
+
+    def _policy_map(self, plan: Plan | None, name: str, t: int) -> None:
+        if not self.policy_maps or plan is None:
+            return
+        schedulers.export_policy_map(plan.mdp, plan.analysis.scheduler, self.mm.built,
+                                     self.log_path.parent / name, objective=f"min_cost at t={t}")
+
+    # -- one record --
+    def _plan_record(self, t: int, s: int, posteriors, observation: dict | None, cumulative: float,
+                     timings: dict, twin_rec: dict | None = None) -> tuple[dict, Plan | None]:
+        mm = self.mm
+        status = mm.status(s)
+        t0 = time.perf_counter()
+        est = estimates_of(posteriors, self.settings)
+        timings["estimate"] = time.perf_counter() - t0
+        plan = None
+        rec = {"kind": "step", "t": t, "time": now(), "state": mm.valuation(s), "status": status,
+               "observation": observation, "posteriors": {k: d.as_dict() for k, d in posteriors.items()},
+               "estimates": est, "cumulative_cost": cumulative}
+        if twin_rec is not None:
+            rec["twin"] = twin_rec
+        if status == "flying" and t >= self.settings["steps"]:
+            rec["status"] = status = "steps_exhausted"
+        if status == "flying":
+            plan = plan_at(mm, s, est, self.settings, rng_for(self.settings["seed"], t, DECIDE))
+            p = dict(plan.record["plan"])
+            alert = p.pop("alert")
+            rec["plan"] = p
+            timings.update(plan.record["timings"])
+            rec["decision"] = {"action": mm.action_names[plan.choice], "policy": p["policy"]}
+            if plan.distribution and len(plan.distribution) > 1:
+                rec["decision"]["distribution"] = plan.distribution
+            rec["alert"] = alert
+        else:
+            rec.update(plan=None, decision=None, alert=None)
+        rec["timings"] = timings
+        return rec, plan
+
+    def _observation(self, s: int, choice: int, s_next: int, planned: str | None) -> dict:
+        mm = self.mm
+        action = mm.action_names[choice]
+        m = mm.manoeuvre_of(action)
+        crashed = bool(mm.crash[s_next])
+        cost = float(m.cost) + (float(mm.scenario.failure_cost) if crashed else 0.0)
+        obs = {"from": mm.valuation(s), "action": action, "to": mm.valuation(s_next),
+               "parameter": m.parameter, "trials": mm.trials(s, s_next), "cost": cost}
+        if planned is not None and planned != action:
+            obs["deviation"] = {"planned": planned}
+        return obs
+
+    # -- the loop --
+    def run(self, *, resume: bool = False, header_extra: dict | None = None) -> dict:
+        mm, st = self.mm, self.settings
+        sensing = self._sensing()
+        state = _State(posteriors=priors_of(mm.scenario, mm.parameters), s=mm.init, s_phys=mm.init)
+        if resume and self.log_path.exists() and b"\n" not in self.log_path.read_bytes():
+            # killed while writing the header: nothing was logged yet
+            self.log_path.write_bytes(b"")
+            self.notes.append(f"{self.log_path} held only a cut-short header: starting the mission afresh")
+        if resume and self.log_path.exists() and self.log_path.stat().st_size > 0:
+            done = self._replay(state, sensing)
+            if done is not None:
+                return done
+            log = MissionLog(self.log_path)
+        else:
+            log = self._start(resume, header_extra)
+        stream = None
+        try:
+            stream = Stream(st["observations"]) if st["source"] == "stream" else None
+            feed = iter(stream) if stream else None
+            if stream:
+                self._skip_logged(feed, stream, state.observations)
+            truth = mm.truth(st["true_q"]) if stream is None else None
+
+            def emit(rec: dict) -> None:
+                log.write(rec)
+                state.last = rec
+                state.alerts += rec["alert"] is not None
+                if self.progress:
+                    self.progress(rec)
+
+            if not state.steps:
+                self._first(state, sensing, emit)
+            while state.decision is not None:
+                if not self._step(state, sensing, truth, stream, feed, emit):
+                    return {"kind": "pending", "t": state.t - 1}
+            if stream is not None:
+                extra = sum(1 for _ in feed)
+                if extra:
+                    self.notes.append(f"the mission ended at step {state.t}; {extra} more line(s) of {stream.name} "
+                                      f"were not used")
+            if self.last_plan is not None:
+                self._policy_map(self.last_plan[1], "policy_final.json", self.last_plan[0])
+            summ = mission_summary(mm.scenario, st, state.first, state.last, state.posteriors, state.alerts)
+            log.write(summ)
+            return summ
+        finally:
+            log.close()
+            if stream:
+                stream.close()
+
+    def _sensing(self):
+        """The strain-sensing twin of a sensed mission (its sensors.json beside the log), or None."""
+        if self.settings["sensing"] != "strain":
+            return None
+        from verifier.core.runs import cache_dir
+        from verifier.twin.assimilation import StrainTwin
+
+        sensing = StrainTwin(self.mm.scenario, cache_dir())
+        if self.policy_maps:        # a run folder of its own: keep the estimator's figures with it
+            doc = {"sensor_key": sensing.sensor.key(), "sensor": sensing.sensor.as_dict(),
+                   **sensing.confusion.as_dict()}
+            (self.log_path.parent / "sensors.json").write_text(json.dumps(doc) + "\n", encoding="utf-8")
+        return sensing
+
+    def _start(self, resume: bool, header_extra: dict | None) -> MissionLog:
+        """A new log with its header."""
+        mm = self.mm
+        if resume:
+            self.notes.append(f"{self.log_path} does not exist yet: starting the mission")
+        elif self.log_path.exists() and self.log_path.stat().st_size > 0:
+            raise UsageError(f"{self.log_path} already holds a mission log",
+                             hint="pass --resume to continue it, or choose another --log")
+        log = MissionLog(self.log_path)
+        log.write({"kind": "header", "schema": schemas.MISSION_LOG, "created": now(),
+                   "scenario": {"name": mm.scenario.name, "path": mm.scenario.path,
+                                "sha256": scenario_digest(mm.scenario)},
+                   "settings": self.settings, "model": mm.size, "variables": mm.variables,
+                   "parameters": mm.parameters, "versions": {"twinguard": version(), **storm.versions()},
+                   "scenario_context": mm.scenario.report_context(),
+                   "priors": {k: d.as_dict() for k, d in priors_of(mm.scenario, mm.parameters).items()},
+                   **(header_extra or {})})
+        return log
+
+    def _replay(self, state: _State, sensing) -> dict | None:
+        """Resume from the log: check it, replay the posteriors (and the filter) from its
+        observations, and continue from its last step; the summary if the mission is over."""
+        mm, path = self.mm, self.log_path
+        header, steps, summ, notes = read_log(path)
+        self.notes += notes
+        check_header(header, mm.scenario, self.settings, path)
+        if summ is not None:
+            return strip_internal(summ)
+        check_chain(steps, path)
+        for r in steps:            # the posteriors follow from the observations alone
+            obs = r["observation"]
+            if obs is not None and sensing is not None:     # the filter follows the same estimates
+                est = r["twin"]["estimate"]
+                info = sensing.assimilate(obs["parameter"], risk.mean(state.posteriors[obs["parameter"]]),
+                                          (est["z1"], est["z2"]))
+                if info["successes"] != obs["trials"] or info["weights"] != obs["trial_weights"]:
+                    raise LogError(f"line {r['_line']}: the expected trials do not follow from the logged "
+                                   f"estimates", file=str(path), line=r["_line"])
+            if obs is not None:
+                state.posteriors = update(state.posteriors, obs)
+                state.observations.append(obs)
+            if {k: d.as_dict() for k, d in state.posteriors.items()} != r["posteriors"]:
+                raise LogError(f"line {r['_line']}: the posteriors do not follow from the logged observations",
+                               file=str(path), line=r["_line"])
+            state.alerts += r.get("alert") is not None
+        state.steps = steps
+        state.last = steps[-1] if steps else None
+        if state.last is not None:
+            last = state.last
+            state.t = last["t"]
+            state.s = state.s_phys = mm.built.state_index(last["state"], what=f"{path}:{last['_line']} state")
+            if sensing is not None:
+                state.s_phys = mm.built.state_index({**last["state"], **last["twin"]["truth"]},
+                                                    what=f"{path}:{last['_line']} physical state")
+            state.cumulative = last["cumulative_cost"]
+            state.decision = last["decision"]["action"] if last.get("decision") else None
+            state.first = steps[0]
+        return None
+
+    def _skip_logged(self, feed, stream: Stream, logged: list[dict]) -> None:
+        """The stream's lines already in the log are checked against it and skipped."""
+        for obs in logged:
+            n, line = next_line(feed, stream)
+            if line is None:
+                raise StreamError(f"the stream ends before the {len(logged)} observations "
+                                  f"already in the log", file=stream.name, line=stream.line)
+            if line["action"] != obs["action"] or any(obs["to"].get(k) != v for k, v in line["next"].items()):
+                raise StreamError("this observation differs from the one logged for it", file=stream.name,
+                                  line=n, hint="resume with the same stream the log was written from")
+
+    def _first(self, state: _State, sensing, emit) -> None:
+        """t = 0: the plan under the prior."""
+        twin0 = None
+        if sensing is not None:
+            z = dict(zip(("z1", "z2"), self.mm.scenario.damage.initial))
+            # t = 0: the twin is calibrated, its digital state is the known initial damage
+            twin0 = {"truth": z, "estimate": dict(z), "filtered_mean": [float(v) for v in z.values()],
+                     "filtered_map": dict(z)}
+        rec, plan = self._plan_record(0, state.s, state.posteriors, None, 0.0, {}, twin0)
+        emit(rec)
+        state.first = rec
+        state.decision = rec["decision"]["action"] if rec["decision"] else None
+        self._policy_map(plan, "policy_t0.json", 0)
+        self.last_plan = (0, plan)
+
+    def _step(self, state: _State, sensing, truth, stream: Stream | None, feed, emit) -> bool:
+        """Fly the decided manoeuvre, observe, learn, re-plan; False when the stream has run dry."""
+        mm, st = self.mm, self.settings
+        state.t += 1
+        t = state.t
+        timings = {}
+        t0 = time.perf_counter()
+        choice = mm.choices(state.s)[state.decision]
+        twin_rec = None
+        if sensing is not None:
+            state.s_phys, s_next, obs, twin_rec = self._sensed_step(sensing, state.s, state.s_phys, state.decision,
+                                                                    truth, state.posteriors, t)
+        else:
+            if stream is None:
+                s_next = mm.sample(truth, choice, rng_for(st["seed"], t, SIM))
+                planned = None
+            else:
+                n, line = next_line(feed, stream)
+                if line is None:
+                    self.notes.append(f"the stream ended after {t - 1} observations; resume with more")
+                    return False
+                s_next, choice, planned = self._from_stream(state.s, state.decision, line, stream, t)
+            obs = self._observation(state.s, choice, s_next, planned)
+        timings["observe"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        state.posteriors = update(state.posteriors, obs)
+        timings["update"] = time.perf_counter() - t0
+        state.cumulative = state.cumulative + obs["cost"]
+        rec, plan = self._plan_record(t, s_next, state.posteriors, obs, state.cumulative, timings, twin_rec)
+        emit(rec)
+        state.s = s_next
+        state.decision = rec["decision"]["action"] if rec["decision"] else None
+        if plan is not None:
+            self.last_plan = (t, plan)
+        return True
+
+    def _sensed_step(self, sensing, s: int, s_phys: int, decision: str, truth, posteriors, t: int):
+        """Fly the manoeuvre on the physical asset, sense its wing, estimate and filter the damage;
+        the next planning state is the position with the filtered damage (its MAP)."""
+        mm, st = self.mm, self.settings
+        choice = mm.choices(s_phys)[decision]
+        nxt_phys = mm.sample(truth, choice, rng_for(st["seed"], t, SIM))
+        i1, i2 = mm.z
+        true_levels = (int(mm.table[nxt_phys, i1]), int(mm.table[nxt_phys, i2]))
+        estimate = sensing.sense(true_levels, rng_for(st["seed"], t, SENSE))
+        m = mm.manoeuvre_of(decision)
+        info = sensing.assimilate(m.parameter, risk.mean(posteriors[m.parameter]), estimate)
+        if mm.status(nxt_phys) == "flying":
+            s_next = mm.built.state_index({**mm.valuation(nxt_phys), "z1": info["map"][0], "z2": info["map"][1]},
+                                          what="the filtered state")
+        else:
+            s_next = nxt_phys          # the mission is over: goal or crash is what physically happened
+        crashed = bool(mm.crash[nxt_phys])
+        obs = {"from": mm.valuation(s), "action": decision, "to": mm.valuation(s_next), "parameter": m.parameter,
+               "trials": info["successes"], "trial_weights": info["weights"],
+               "cost": float(m.cost) + (float(mm.scenario.failure_cost) if crashed else 0.0)}
+        twin_rec = {"truth": {"z1": true_levels[0], "z2": true_levels[1]},
+                    "estimate": {"z1": estimate[0], "z2": estimate[1]},
+                    "filtered_mean": info["mean"], "filtered_map": {"z1": info["map"][0], "z2": info["map"][1]}}
+        return nxt_phys, s_next, obs, twin_rec
+
+    def _from_stream(self, s: int, decision: str, line: dict, stream: Stream, t: int) -> tuple[int, int, str | None]:
+        mm = self.mm
+        if "t" in line and line["t"] != t:
+            raise stream.error(f"\"t\": {line['t']} but this observation is step {t}",
+                               hint="one line per step, in order; t is optional")
+        if "state" in line:
+            at = match_state(mm, line["state"], {s}, stream, "state")
+            if at < 0:
+                raise stream.error(f"the transition starts at {line['state']} but the mission is at {mm.valuation(s)}")
+        choices = mm.choices(s)
+        action = line["action"]
+        if action not in choices:
+            raise stream.error(f"action {action!r} is not possible at {mm.valuation(s)}",
+                               hint=f"possible: {', '.join(sorted(choices))}")
+        choice = choices[action]
+        outcomes = mm.outcomes(choice)
+        nxt = match_state(mm, line["next"], outcomes, stream, "next")
+        if nxt < 0:
+            shown = "; ".join(short(mm.valuation(o)) for o in sorted(outcomes)[:6])
+            raise stream.error(f"{short(line['next'])} is not a possible outcome of {action} from {short(mm.valuation(s))}",
+                               hint=f"possible: {shown}")
+        return nxt, choice, (decision if decision != action else None)

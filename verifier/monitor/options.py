@@ -1,0 +1,100 @@
+"""What a mission is flown with: the command line's options resolved against the scenario (and, on
+resume, the log's own settings)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from generator import Scenario
+from verifier.core.errors import UsageError
+from verifier.core.missionlog import read_log
+from verifier.core.options import DEFAULT_PRECISION, MODES, RISK_MEASURES
+
+
+@dataclass
+class MonitorOptions:
+    """What the command line may set; ``None`` takes the scenario's value (or the log's on resume)."""
+
+    estimator: str | None = None
+    alpha: float | None = None
+    epsilon: float | None = None
+    threshold: float | None = None
+    mode: str | None = None
+    steps: int | None = None
+    seed: int | None = None
+    true_q: dict[str, float] = field(default_factory=dict)   # overrides the scenario's `true`
+    observations: str | None = None     # a JSONL file or "-" (stdin): a live stream instead of simulation
+    sensing: str | None = None
+    precision: float = DEFAULT_PRECISION
+
+    def resolve(self, scenario: Scenario, parameters: list[str]) -> dict:
+        """The effective settings (plain data, stored in the log's header)."""
+        v, m = scenario.verify, scenario.monitor
+        est = self.estimator or v.estimator
+        if est not in RISK_MEASURES:
+            raise UsageError(f"the monitor estimates q from its posterior; estimator {est!r} cannot",
+                             hint=f"use one of {', '.join(RISK_MEASURES)}")
+        missing = [p for p in parameters if p not in scenario.parameters]
+        if missing:
+            raise UsageError(f"parameter(s) {', '.join(missing)} have no prior in {scenario.path}",
+                             hint="give each [parameters.NAME] a prior")
+        out = {
+            "estimator": est,
+            "alpha": self.alpha if self.alpha is not None else v.alpha,
+            "epsilon": self.epsilon if self.epsilon is not None else v.epsilon,
+            "threshold": self.threshold if self.threshold is not None else v.threshold,
+            "mode": self.mode or m.mode,
+            "steps": self.steps if self.steps is not None else m.steps,
+            "precision": self.precision,
+            "sensing": self.sensing or m.sensing,
+        }
+        if out["mode"] not in MODES:
+            raise UsageError(f"unknown mode {out['mode']!r}", hint=f"use {' or '.join(MODES)}")
+        if not isinstance(out["steps"], int) or out["steps"] < 1:
+            raise UsageError(f"--steps must be a positive integer, got {out['steps']!r}")
+        out.update(self._source(scenario, parameters))
+        if out["sensing"] == "strain" and out["source"] == "stream":
+            raise UsageError("--sensing strain simulates the sensors; a stream reports states itself",
+                             hint="drop --sensing or --observations")
+        return out
+
+    def _source(self, scenario: Scenario, parameters: list[str]) -> dict:
+        """Where the observations come from: a stream, or a seeded simulation at the true q."""
+        seed = self.seed if self.seed is not None else scenario.monitor.seed
+        if self.observations is not None:
+            return {"source": "stream", "observations": self.observations, "seed": seed, "true_q": None}
+        if seed is None:
+            raise UsageError("a simulated mission needs a seed", hint="give --seed N or [monitor] seed")
+        true_q = {**scenario.true_values(), **self.true_q}
+        unknown = sorted(set(true_q) - set(parameters))
+        if unknown:
+            raise UsageError(f"true value for {', '.join(unknown)}, which is not a parameter of the model",
+                             hint=f"parameters: {', '.join(parameters)}")
+        missing = [p for p in parameters if p not in true_q]
+        if missing:
+            flags = ", ".join("--true-" + p.replace("_", "-") for p in missing)
+            raise UsageError(f"the simulation needs the true value of {', '.join(missing)}",
+                             hint=f"give {flags} or `true = Q` under [parameters.NAME]")
+        for k, q in true_q.items():
+            if not 0.0 <= q <= 1.0:
+                raise UsageError(f"true {k} = {q} is not a probability")
+        return {"source": "simulation", "seed": int(seed), "true_q": {k: float(true_q[k]) for k in parameters}}
+
+
+def settings_from_log(path) -> dict:
+    """The settings a log was written with (to resume without repeating the options)."""
+    header, _, _, _ = read_log(path)
+    return header["settings"]
+
+
+def merge_resume_settings(logged: dict, opts: MonitorOptions, given: set[str]) -> MonitorOptions:
+    """Options not given on the command line come from the log."""
+    out = MonitorOptions(**{**opts.__dict__})
+    for k in ("estimator", "alpha", "epsilon", "threshold", "mode", "steps", "seed", "sensing", "precision"):
+        if k not in given and k in logged:
+            setattr(out, k, logged[k])
+    if "observations" not in given and logged.get("source") == "stream":
+        out.observations = logged.get("observations")
+    if "true_q" not in given and logged.get("true_q"):
+        out.true_q = dict(logged["true_q"])
+    return out

@@ -1,0 +1,23 @@
+"""verifier.planning: what a plan is and how it is certified.
+
+* :class:`Spec` -- the labels and reward that define safety and cost;
+* :class:`Checker` / :class:`Analysis` -- Pmax, the minimum cost, the min-cost and max-safety
+  schedulers, their induced chains and the :class:`Certificate` (Storm again, and the independent
+  scipy solver of :mod:`.solve`);
+* :class:`Solver` -- the cheapest scheduler with P[!crash U goal] >= p (constrained mode);
+* :func:`estimates_for` -- the values a model is instantiated with;
+* :func:`verify_scenario` / :func:`verify_prism` / :func:`verify_built` with :class:`VerifyOptions`
+  -- the whole ``twinguard verify`` as data; :mod:`.schedulers` writes the scheduler files.
+
+Talks to Storm only through :mod:`verifier.storm`; never imports the reports.
+"""
+
+from .certificate import ROUNDING, Certificate, agree
+from .checker import Analysis, Checker
+from .constrained import ConstrainedResult, Solver
+from .estimates import estimates_for
+from .spec import Spec
+from .verify import EXIT_CODES, VerifyOptions, verify_built, verify_prism, verify_scenario
+
+__all__ = ["Spec", "Checker", "Analysis", "Certificate", "agree", "ROUNDING", "Solver", "ConstrainedResult",
+           "estimates_for", "VerifyOptions", "verify_built", "verify_scenario", "verify_prism", "EXIT_CODES"]

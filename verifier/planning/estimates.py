@@ -1,0 +1,47 @@
+"""The value each parameter is instantiated with: a risk measure of its prior (or of a posterior
+given instead), or a value fixed by the user."""
+
+from __future__ import annotations
+
+from verifier.core import risk
+from verifier.core.errors import UsageError
+from verifier.core.options import DEFAULT_ALPHA, DEFAULT_EPSILON
+
+
+def estimates_for(scenario, parameters: list[str], *, estimator: str | None = None, alpha: float | None = None,
+                  epsilon: float | None = None, fixed: dict[str, float] | None = None,
+                  posteriors: dict[str, risk.Beta] | None = None) -> dict[str, dict]:
+    """Per parameter: its value, how it was obtained, the level, the prior and the posterior. Without
+    a scenario (a PRISM file) there are no priors, and the default estimator is ``fixed``."""
+    fixed, posteriors = fixed or {}, posteriors or {}
+    settings = scenario.verify if scenario else None
+    estimator = estimator or (settings.estimator if settings else "fixed")
+    alpha = alpha if alpha is not None else (settings.alpha if settings else DEFAULT_ALPHA)
+    epsilon = epsilon if epsilon is not None else (settings.epsilon if settings else DEFAULT_EPSILON)
+    unknown = sorted((set(fixed) | set(posteriors)) - set(parameters))
+    if unknown:
+        raise UsageError(f"{', '.join(unknown)} is not a parameter of this model",
+                         hint=f"parameters: {', '.join(parameters) or 'none'}")
+    out = {}
+    for name in parameters:
+        prior = None
+        if scenario and name in scenario.parameters:
+            p = scenario.parameters[name].prior
+            prior = risk.Beta(p.alpha, p.beta)
+        posterior = posteriors.get(name, prior)
+        if name in fixed:
+            value, how, level = fixed[name], "fixed", None
+        elif estimator == "fixed":
+            raise UsageError(f"estimator 'fixed' needs a value for {name}",
+                             hint=f"give --{name.replace('_', '-')} Q or --param {name}=Q")
+        elif posterior is None:
+            raise UsageError(f"parameter {name} has no prior to estimate it from",
+                             hint=f"give its value with --param {name}=Q")
+        else:
+            value = risk.estimate(posterior, estimator, alpha=alpha, epsilon=epsilon)
+            how = estimator
+            level = alpha if estimator in ("cvar", "var") else (epsilon if estimator == "worst" else None)
+        out[name] = {"value": float(value), "estimator": how, "alpha": alpha, "epsilon": epsilon, "level": level,
+                     "prior": prior.as_dict() if prior else None,
+                     "posterior": posterior.as_dict() if posterior else None}
+    return out

@@ -1,0 +1,97 @@
+"""Schedulers as JSON documents: a memoryless deterministic scheduler read from its induced chain
+(``twinguard.scheduler/1``: every state it reaches, its valuation and action), a memoryless
+randomised policy ({action: probability} per reachable state), and the policy map
+(``twinguard.policy-map/1``: the action in *every* decision state of the MDP, what a figure draws)."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+from scipy.sparse.csgraph import breadth_first_order
+
+from verifier import storm
+from verifier.core import contract, schemas
+
+from ._policy import Policy, PolicyModel
+
+
+def _rows(table: np.ndarray, variables: list[str], booleans: set[str]) -> list[list]:
+    """State-table rows as JSON values (booleans as true/false)."""
+    flags = [v in booleans for v in variables]
+    return [[bool(x) if f else int(x) for x, f in zip(row, flags)] for row in table.tolist()]
+
+
+def _write(path: Path, doc: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", encoding="utf-8") as f:
+        json.dump(doc, f, separators=(",", ":"))
+        f.write("\n")
+
+
+def summary(rows: list[list], initial_row: list | None) -> dict:
+    counts = Counter(r[-1] for r in rows)
+    return {"reachable_states": len(rows),
+            "actions": dict(sorted(counts.items(), key=lambda kv: (-kv[1], str(kv[0])))),
+            "initial_action": initial_row[-1] if initial_row else None}
+
+
+def export(induced, program, variables: list[str], path: Path, *, objective: str) -> dict:
+    """Write the JSON of the deterministic scheduler whose induced chain is ``induced``; return its
+    summary (for the report)."""
+    values = storm.state_values(induced, program, variables)
+    arrays = storm.export_arrays(induced)
+    rows = [row + [arrays.action_of(s)] for s, row in
+            enumerate(_rows(values, variables, storm.boolean_variables(program)))]
+    init = induced.initial_states[0]
+    _write(path, {"schema": schemas.SCHEDULER, "objective": objective, "kind": "memoryless deterministic",
+                  "variables": variables + ["action"], "initial_state": init, "states": rows})
+    out = summary(rows, rows[init])
+    out["initial_valuation"] = dict(zip(variables, rows[init][:-1]))
+    return out
+
+
+def export_policy(pm: PolicyModel, pol: Policy, original, program, variables: list[str], path: Path,
+                  objective: str) -> dict:
+    """Write a memoryless (possibly randomised) policy of the constrained solver: for each state it
+    reaches, the state valuation and {action: probability}. ``original``: the caller's model, whose
+    state valuations name the states (the solver's may be a renumbered part of it)."""
+    P, _ = pm.policy_matrix(pol.probs)
+    reach = np.sort(breadth_first_order(P, pm.init, directed=True, return_predecessors=False))
+    table = storm.state_values(original, program, variables)
+    if pm.to_original is not None:
+        table = table[pm.to_original]
+    values = _rows(table, variables, storm.boolean_variables(program))
+    rows, randomised = [], 0
+    for s in reach:
+        lo, hi = pm.groups[s], pm.groups[s + 1]
+        dist = {(pm.arrays.action_of(c) or f"choice{c - lo}"): float(pol.probs[c])
+                for c in range(lo, hi) if pol.probs[c] > 0}
+        randomised += len(dist) > 1
+        rows.append(values[s] + [dist])
+    kind = "memoryless deterministic" if pol.deterministic else "memoryless randomised"
+    _write(path, {"schema": schemas.SCHEDULER, "objective": objective, "kind": kind,
+                  "variables": variables + ["action"], "initial_state": int(np.searchsorted(reach, pm.init)),
+                  "states": rows, "source": pol.source})
+    return {"path": str(path), "objective": objective, "kind": kind, "reachable_states": len(rows),
+            "randomised_states": randomised, "source": pol.source}
+
+
+def export_policy_map(mdp, sched, built, path: Path, *, objective: str, damage: dict | None = None) -> dict:
+    """The scheduler's action in every decision state of the MDP (not only those it reaches).
+    Rows: the variable values (``built.variables`` order), then the action."""
+    arrays = storm.export_arrays(mdp)
+    choices = arrays.groups[:-1] + storm.scheduler_choices(sched, mdp.nr_states)
+    table = storm.state_values(mdp, built.program, built.variables)
+    rows = []
+    for s, c in enumerate(choices.tolist()):
+        action = arrays.action_of(c)
+        if action is None or action in contract.NOT_DECISIONS:
+            continue
+        rows.append([int(v) for v in table[s]] + [action])
+    _write(path, {"schema": schemas.POLICY_MAP, "objective": objective, "variables": list(built.variables) + ["action"],
+                  "initial": dict(zip(built.variables, (int(v) for v in table[mdp.initial_states[0]]))),
+                  "damage": damage, "states": rows})
+    return {"path": str(path), "objective": objective, "decision_states": len(rows)}

@@ -1,0 +1,196 @@
+"""verify, end to end: scenario (or PRISM file) -> model built once -> estimates -> instantiate ->
+check -> schedulers -> certificate -> the report as data (``twinguard.safety-report/1``). Writing
+the report's files is the reports package's job; this module writes only the schedulers."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from generator import Scenario, write_model
+from verifier import storm
+from verifier.core import schemas
+from verifier.core.bounds import safety_clause
+from verifier.core.errors import UsageError
+from verifier.core.options import DEFAULT_PRECISION, DEFAULT_THRESHOLD, MODES
+from verifier.core.runs import now, version
+
+from . import schedulers
+from .checker import Checker
+from .constrained_report import constrained_section
+from .estimates import estimates_for
+from .properties import check_properties, overall_verdict
+from .spec import Spec
+
+EXIT_CODES = {"holds": 0, "computed": 0, "violated": 1, "inconclusive": 3, "error": 4}
+
+
+@dataclass
+class VerifyOptions:
+    estimator: str | None = None          # None: the scenario's
+    alpha: float | None = None
+    epsilon: float | None = None
+    threshold: float | None = None
+    fixed: dict[str, float] = field(default_factory=dict)   # parameter -> value (overrides estimator)
+    precision: float = DEFAULT_PRECISION
+    spec: Spec = field(default_factory=Spec)
+    properties: tuple[str, ...] = ()
+    constants: dict[str, str] = field(default_factory=dict)
+    spec_given: bool = False        # the user named labels/reward explicitly: they must exist
+    progress: object = None         # callable(str) told of each stage (the CLI prints it on stderr)
+    mode: str = "penalty"           # penalty: min expected cost; constrained: min cost s.t. safety >= p
+    posteriors: dict = field(default_factory=dict)   # parameter -> risk.Beta replacing the prior
+    state: dict | None = None       # verify from this state (variable -> value) instead of the initial one
+
+    def say(self, stage: str) -> None:
+        if callable(self.progress):
+            self.progress(stage)
+
+
+def _instantiate(built, valuation: dict[str, float], opts: VerifyOptions):
+    """The instantiated MDP, made to start at ``--from-state`` if one is given."""
+    mdp = built.instantiate(valuation)
+    if not opts.state:
+        return mdp, None
+    if not built.same_structure(valuation):
+        raise UsageError("verifying from a given state needs every parameter strictly inside (0, 1)",
+                         hint="a value of 0 or 1 removes transitions and renumbers the states")
+    index = built.state_index(opts.state, what="--from-state")
+    storm.with_initial_state(mdp, index)
+    return mdp, built.valuation_of(index)
+
+
+def _safety_spec(built, opts: VerifyOptions, scenario, source: str) -> tuple[Spec, bool]:
+    """The spec to check with, and whether the model has its labels and reward at all."""
+    spec = opts.spec
+    has_safety = storm.has_labels_and_reward(built.program, (spec.goal, spec.crash), spec.reward)
+    if spec.done and not built.program.has_label(spec.done):
+        spec = spec.without_done()
+    if opts.spec_given and not has_safety:
+        Checker(built.program, spec, opts.precision)   # raises, naming the missing label
+    if scenario is None and not has_safety and not opts.properties:
+        raise UsageError(f"{source} has no \"{opts.spec.goal}\"/\"{opts.spec.crash}\" labels and reward "
+                         f"\"{opts.spec.reward}\" to check safety and cost with",
+                         hint="name them with --goal-label/--crash-label/--reward, or give --property")
+    return spec, has_safety
+
+
+def _plan(built, mdp, spec: Spec, opts: VerifyOptions, threshold: float, out_dir: Path, scenario, timings: dict):
+    """(analysis, scheduler info, policy map, constrained section): the checks, the certificate and
+    the exported schedulers."""
+    opts.say("checking safety and cost, certifying the schedulers")
+    result = Checker(built.program, spec, opts.precision).analyse(mdp, threshold)
+    timings.update(result.timings)
+    path = out_dir / ("scheduler_min_cost.json" if opts.mode == "constrained" else "scheduler.json")
+    summary = schedulers.export(result.induced, built.program, built.variables, path, objective="min_cost")
+    sched_info = {"path": str(path), "objective": "min_cost", "summary": summary}
+    policy_map = None
+    if scenario is not None:
+        policy_map = schedulers.export_policy_map(mdp, result.scheduler, built, out_dir / "policy_map.json",
+                                                  objective="min_cost")
+    constrained = None
+    if opts.mode == "constrained":
+        opts.say("constrained planning: Pareto search, multi(), LP, certificates")
+        constrained = constrained_section(built, mdp, spec, opts.precision, result, threshold, out_dir, timings)
+        sched_info = constrained.pop("_scheduler")
+    return result, sched_info, policy_map, constrained
+
+
+def _verdict(result, constrained, properties: list[dict], threshold: float) -> tuple[str, str]:
+    """(overall verdict, the verdict line)."""
+    safety_verdict = result.verdict if result else None
+    cert_ok = result.certificate.ok if result else True
+    if constrained is not None:
+        safety_verdict = constrained["verdict"]
+        cert_ok = cert_ok and constrained["certificate"]["ok"]
+    verdict = overall_verdict(safety_verdict, properties, cert_ok)
+    if verdict == "error":
+        return verdict, "Verdict: ERROR -- the certificate found a disagreement between Storm and the re-check (see report)"
+    parts = []
+    if constrained is not None:
+        parts.append(constrained["clause"])
+    elif result is not None:
+        parts.append(safety_clause(result.verdict, result.scheduler_safety.as_dict(), threshold))
+        if not result.feasible:
+            parts[-1] += f"; no scheduler can meet it (max safety {result.max_safety.upper:.6f})"
+    parts += [f"{p['property']} {p['verdict']}" for p in properties if p["verdict"] in ("violated", "inconclusive")]
+    return verdict, f"Verdict: {verdict.upper()}" + (" -- " + "; ".join(parts) if parts else "")
+
+
+def _certificate(result, constrained) -> dict | None:
+    if result is None:
+        return None
+    cert = result.certificate
+    if constrained is not None:
+        checks = cert.checks + constrained["certificate"]["checks"]
+        return {"ok": all(c["ok"] for c in checks), "checks": checks}
+    return cert.as_dict()
+
+
+def verify_built(built, out_dir: Path, opts: VerifyOptions, *, scenario: Scenario | None = None,
+                 source: str, render_seconds: float = 0.0) -> dict:
+    """Everything after the build: estimates, instantiation, checks, certificate, scheduler export."""
+    t_total = time.perf_counter()
+    threshold = opts.threshold if opts.threshold is not None else (
+        scenario.verify.threshold if scenario else DEFAULT_THRESHOLD)
+    if not 0.0 <= threshold <= 1.0:
+        raise UsageError(f"--threshold must be a probability in [0, 1], got {threshold}")
+    estimates = estimates_for(scenario, list(built.parameters), estimator=opts.estimator, alpha=opts.alpha,
+                              epsilon=opts.epsilon, fixed=opts.fixed, posteriors=opts.posteriors)
+    t0 = time.perf_counter()
+    opts.say("instantiating the model")
+    mdp, from_state = _instantiate(built, {k: v["value"] for k, v in estimates.items()}, opts)
+    timings = {"render": render_seconds, "build": built.build_seconds, "instantiate": time.perf_counter() - t0}
+    spec, has_safety = _safety_spec(built, opts, scenario, source)
+    if opts.mode not in MODES:
+        raise UsageError(f"unknown mode {opts.mode!r}", hint=f"use {' or '.join(MODES)}")
+    result = sched_info = policy_map = constrained = None
+    if has_safety or scenario is not None:
+        result, sched_info, policy_map, constrained = _plan(built, mdp, spec, opts, threshold, out_dir, scenario,
+                                                            timings)
+    t0 = time.perf_counter()
+    properties = check_properties(built, mdp, opts.properties, opts.precision)
+    if opts.properties:
+        timings["properties"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_total + built.build_seconds + render_seconds
+    verdict, line = _verdict(result, constrained, properties, threshold)
+    return {
+        "schema": schemas.REPORT,
+        "created": now(),
+        "model": {"name": scenario.name if scenario else Path(source).stem, "source": source,
+                  "scenario": scenario.path if scenario else None, "prism": built.source,
+                  **built.size, "parameters": list(built.parameters),
+                  "shortest_mission": scenario.spec.get("shortest_mission") if scenario else None},
+        "estimates": estimates,
+        "from_state": from_state,
+        "threshold": threshold,
+        "mode": opts.mode,
+        "results": result.results() if result else None,
+        "constrained": constrained,
+        "properties": properties,
+        "verdict": verdict,
+        "verdict_line": line,
+        "certificate": _certificate(result, constrained),
+        "scheduler": sched_info,
+        "policy_map": Path(policy_map["path"]).name if policy_map else None,
+        "scenario": scenario.report_context() if scenario else None,
+        "timings": timings,
+        "versions": {"twinguard": version(), **storm.versions()},
+        "precision": opts.precision,
+    }
+
+
+def verify_scenario(scenario: Scenario, out_dir: Path, opts: VerifyOptions) -> dict:
+    t0 = time.perf_counter()
+    prism, _ = write_model(scenario, out_dir)
+    t_render = time.perf_counter() - t0
+    opts.say(f"building the parametric model of {scenario.name}")
+    built = storm.build(prism, properties=opts.properties, stochastic_by_construction=True)
+    return verify_built(built, out_dir, opts, scenario=scenario, source=scenario.path, render_seconds=t_render)
+
+
+def verify_prism(path: Path, out_dir: Path, opts: VerifyOptions) -> dict:
+    opts.say(f"building {path}")
+    built = storm.build(path, opts.constants, opts.properties)
+    return verify_built(built, out_dir, opts, source=str(path))

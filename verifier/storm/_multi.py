@@ -1,0 +1,46 @@
+"""Storm's multi-objective engine: the weighted-sum checker (one deterministic scheduler per weight
+vector, a vertex of the Pareto front) and the value of ``multi(R min=? [..], P>=p [..])``."""
+
+from __future__ import annotations
+
+import numpy as np
+import stormpy
+from stormpy import developer
+
+from ._check import scheduler_choices, sound_environment
+from ._isolate import run_with_timeout
+from ._log import call
+
+
+class WeightedSum:
+    """The weighted-sum checker of a two-objective query ``multi(R min=? [..], Pmax=? [..])``: for a
+    weight w on the cost, the memoryless deterministic scheduler that maximises P - w * cost."""
+
+    def __init__(self, mdp, prop, env, *, precision: float = 1e-10):
+        self.mdp, self.env = mdp, env
+        formula = prop.get_raw_formula()
+        self._checker, self._reverse = call(developer.create_weight_vector_checker, env, mdp, formula, True,
+                                            what="preparing the weighted-sum checker")
+        self._checker.set_weighted_precision(precision)
+
+    def choices(self, w: float) -> np.ndarray:
+        """int64[states]: the optimal scheduler's local choice at every state for cost weight w."""
+        call(self._checker.check, self.env, [w, 1.0], what="a weighted-sum check")
+        product = self._checker.compute_scheduler()
+        sched = self._reverse.create_memory_scheduler_from_product_scheduler(product)
+        return scheduler_choices(sched.get_memoryless_scheduler_for_memory_state(0), self.mdp.nr_states)
+
+
+def multi_value(mdp, prop, *, precision: float, multi_precision: str, timeout: float) -> float:
+    """Storm's value of a numerical multi-objective query at the initial state (no sound bounds:
+    ``multi_precision`` is its absolute precision). Storm's engine can fail to terminate on
+    degenerate models, so it runs in a child under a time limit (TimeoutError past it)."""
+    init = mdp.initial_states[0]
+
+    def compute():
+        env = sound_environment(precision)
+        env.modelchecker().multi().precision = stormpy.Rational(multi_precision)
+        v = stormpy.model_checking(mdp, prop, environment=env)[init]
+        return float(getattr(v, "value", v))
+
+    return run_with_timeout(compute, seconds=timeout, what="Storm's multi() query")
