@@ -62,4 +62,8 @@ def _validate_collision(doc: Doc, fields: dict) -> dict:
         "parameters_used": params_used,
         "intruder": intruder_branches,
     }
-    return {"context": context, "allow_aggressive": allow_aggressive}
+    z1, z2 = fields["damage"].initial
+    levels = (fields["damage"].failure_level - z1 + 1) * (fields["damage"].failure_level - z2 + 1)
+    # own band x intruder band x time x damage levels x the pending sub-step: an upper bound
+    states = bands * bands * (horizon + 1) * levels * (len(flown) + 1)
+    return {"context": context, "allow_aggressive": allow_aggressive, "estimated_states": states}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -9,7 +10,8 @@ import jinja2
 from jinja2.sandbox import SandboxedEnvironment
 
 from verifier.core import contract
-from verifier.core.errors import TemplateError
+from verifier.core.errors import TemplateError, UsageError
+from verifier.core.files import check_no_symlink, is_generated, write_text
 from ._toml import IDENTIFIER
 from .scenario import Scenario, models_dir
 
@@ -68,9 +70,11 @@ def render_model(scenario: Scenario, template_dir: Path | None = None) -> str:
 
 
 def render_properties(scenario: Scenario) -> str:
-    """The properties twinguard checks, in PRISM property syntax (one per line)."""
+    """The properties twinguard checks, in PRISM property syntax (one per line). The first line
+    marks the file as twinguard's (``// twinguard: ...``), like the models' first line."""
     p = scenario.verify.threshold
     return "\n".join([
+        f'// twinguard: properties of scenario "{scenario.name}"',
         "// best achievable safety: reach the goal without crashing",
         f'"max_safety": Pmax=? [ {SAFETY_FORMULA} ];',
         "// minimum expected total cost (failure cost included) until goal or crash",
@@ -82,11 +86,22 @@ def render_properties(scenario: Scenario) -> str:
     ])
 
 
-def write_model(scenario: Scenario, out_dir: Path) -> tuple[Path, Path]:
-    """Write NAME.prism and NAME.props into ``out_dir``; return both paths."""
-    out_dir.mkdir(parents=True, exist_ok=True)
+def write_model(scenario: Scenario, out_dir: Path, *, force: bool = False) -> tuple[Path, Path]:
+    """Write NAME.prism and NAME.props into ``out_dir``; return both paths.
+
+    Each file is written atomically and never through a symbolic link. An existing NAME.prism or
+    NAME.props that twinguard did not generate (its first line is not ``// twinguard: ...``) is not
+    replaced -- a UsageError, before either file is written -- unless ``force``. So ``generate -o .``
+    (the current folder) needs no empty folder: only these two files are checked."""
+    out_dir = Path(out_dir)
     prism = out_dir / f"{scenario.name}.prism"
     props = out_dir / f"{scenario.name}.props"
-    prism.write_text(render_model(scenario), encoding="utf-8")
-    props.write_text(render_properties(scenario), encoding="utf-8")
+    texts = {prism: render_model(scenario), props: render_properties(scenario)}
+    for path in texts:
+        check_no_symlink(path)                  # refused even with force, before anything is written
+        if not force and os.path.lexists(path) and not is_generated(path):
+            raise UsageError(f"{path} exists and was not written by twinguard",
+                             hint="choose another folder (-o), or pass --force to replace it")
+    for path, text in texts.items():
+        write_text(path, text)
     return prism, props

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from verifier.core import contract
-from verifier.core.errors import ScenarioError
+from verifier.core.errors import LimitError, ScenarioError
 from verifier.core.options import ESTIMATORS, MODES, SENSING
 
 from ._toml import Doc
@@ -135,6 +135,19 @@ class Scenario:
         (verifier.core.contract.action_table): the exact map from observed actions to manoeuvres."""
         return contract.action_table(self.model, [(m.name, m.parameter, m.move) for m in self.flown_manoeuvres()])
 
+    @property
+    def estimated_states(self) -> int:
+        """An upper bound of the model's reachable states, from the grid (or bands and time), the
+        damage levels and the manoeuvres: known before anything is rendered or built."""
+        return int(self.spec["estimated_states"])
+
+    def check_size(self, max_states: int) -> None:
+        """Refuse a scenario whose model may exceed ``max_states`` states, before any work."""
+        if self.estimated_states > max_states:
+            raise LimitError(f"scenario {self.name!r} may have up to {self.estimated_states:,} states, more than "
+                             f"--max-states {max_states:,}", file=self.path,
+                             hint="a smaller grid, fewer damage levels or a shorter encounter; or raise --max-states")
+
     def report_context(self) -> dict:
         """The plain-data part of the scenario that reports and figures need (grid, targets, bands,
         manoeuvres and each action's effect); stored in report.json and the mission log's header."""
@@ -172,6 +185,7 @@ def _num(v: float) -> int | float:
 # Loading
 
 
+MAX_COST = 1e12  # costs are PRISM rewards; far below the 2^53 where doubles stop counting exactly
 MAX_LEVEL = 8  # the paper's panels have levels 0..8 (0 % .. 80 % stiffness loss)
 
 
@@ -237,7 +251,7 @@ def _load_manoeuvres(doc: Doc, params: dict[str, Parameter],
         if p not in params:
             raise doc.error(f"{base}.parameter", f"names parameter {p!r}, which [parameters] does not define",
                             hint=f"defined: {', '.join(params)}")
-        cost = doc.number(f"{base}.cost", d.cost if d else ..., lo=0.0)
+        cost = doc.number(f"{base}.cost", d.cost if d else ..., lo=0.0, hi=MAX_COST)
         move = doc.integer(f"{base}.move", d.move if d else 1)
         out.append(Manoeuvre(name=name, parameter=p, cost=cost, move=move))
     return tuple(out)
@@ -263,7 +277,7 @@ def _load_verify(doc: Doc) -> VerifySettings:
     return VerifySettings(
         estimator=doc.string("verify.estimator", "cvar", choices=ESTIMATORS),
         alpha=doc.number("verify.alpha", 0.25, lo=0.0, hi=1.0, lo_open=True),
-        epsilon=doc.number("verify.epsilon", 0.01, lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+        epsilon=doc.number("verify.epsilon", 0.01, lo=0.0, hi=0.5, lo_open=True),   # the upper tail
         threshold=doc.number("verify.threshold", 0.99, lo=0.0, hi=1.0),
     )
 
@@ -335,7 +349,7 @@ def parse_scenario(text: str, path: str = "<scenario>") -> Scenario:
     if "failure" in doc.data:
         doc.table("failure")
         doc.check_keys("failure", {"cost"})
-        failure_cost = doc.number("failure.cost", lo=0.0)
+        failure_cost = doc.number("failure.cost", lo=0.0, hi=MAX_COST)
     verify = _load_verify(doc)
     monitor = _load_monitor(doc)
     sensors, sensors_lines = _load_sensors(doc)

@@ -91,4 +91,9 @@ def _validate_uav(doc: Doc, fields: dict) -> dict:
     context = {"width": w, "height": h, "start": list(start), "targets": [list(t) for t in targets],
                "no_fly": [list(c) for c in no_fly], "directions": directions,
                "parameters_used": list(dict.fromkeys(m.parameter for m in fields["manoeuvres"]))}
-    return {"context": context, "shortest_mission": total}
+    z1, z2 = fields["damage"].initial
+    levels = (fields["damage"].failure_level - z1 + 1) * (fields["damage"].failure_level - z2 + 1)
+    # every cell (a no-fly cell is a crash state) x deliveries x damage levels from the initial ones
+    # x the pending sub-step: an upper bound of the reachable states
+    states = w * h * (len(targets) + 1) * levels * (len(fields["manoeuvres"]) + 1)
+    return {"context": context, "shortest_mission": total, "estimated_states": states}

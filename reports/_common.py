@@ -10,6 +10,7 @@ from urllib.parse import quote
 
 from verifier.core import contract, schemas
 from verifier.core.errors import UsageError
+from verifier.core.files import write_text
 
 from . import figures as fg
 
@@ -55,8 +56,8 @@ def add_figure(out: list, notes: list, fid: str, caption: str, alt: str, draw) -
 
 
 def write(path: Path, text: str) -> Path:
-    path.write_text(text, encoding="utf-8", newline="\n")
-    return path
+    """A page of the run, UTF-8 with "\\n" line ends: atomically, never through a symbolic link."""
+    return write_text(path, text)
 
 
 def files(run_dir: Path, entries, *, also=()) -> list[dict]:

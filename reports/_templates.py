@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import jinja2
@@ -20,11 +21,13 @@ def reports_dir() -> Path:
 def environment(autoescape: bool) -> jinja2.Environment:
     """The templates' environment: autoescaped for HTML, literal for Markdown; strict about
     undefined names; the helpers below as globals (``num``, ``beta``, ``secs``, ``num1``) and
-    the ``cell`` filter."""
+    the filters ``cell``, ``md`` (a run's value as Markdown text) and ``code`` (as a code span)."""
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(reports_dir())), undefined=jinja2.StrictUndefined,
                              autoescape=autoescape, keep_trailing_newline=True, trim_blocks=False)
     env.globals.update(num=num_text, beta=beta_text, secs=secs_text, num1=num1_text, generator_version=version())
     env.filters["cell"] = cell
+    env.filters["md"] = md_text
+    env.filters["code"] = md_code
     return env
 
 
@@ -58,6 +61,38 @@ def num1_text(v) -> str:
 def cell(v) -> str:
     """A value inside a Markdown table cell: no pipes or line breaks that would split the table."""
     return str(v).replace("|", "\\|").replace("\r", " ").replace("\n", " ")
+
+
+# Markdown (CommonMark / GitHub) punctuation that could start a link, an image, emphasis, code,
+# a heading, a table cell or strike-through, escaped with a backslash; ``&<>`` become entities.
+_MD_PUNCT = frozenset("\\`*_[]()#!|~")
+_MD_ENTITIES = {"&": "&amp;", "<": "&lt;", ">": "&gt;"}
+_CODE_UNSAFE = re.compile(r"[`<>&|\r\n]")
+
+
+def md_text(v) -> str:
+    """A value from a run as literal Markdown text: ``&``, ``<``, ``>`` as entities (no raw HTML),
+    a backslash before every character of ``\\ ` * _ [ ] ( ) # ! | ~`` (no link, image, emphasis,
+    code span, heading or table cell comes from the value), line breaks as spaces."""
+    out = []
+    for ch in str(v).replace("\r\n", " ").replace("\r", " ").replace("\n", " "):
+        if ch in _MD_ENTITIES:
+            out.append(_MD_ENTITIES[ch])
+        elif ch in _MD_PUNCT:
+            out.append("\\" + ch)
+        else:
+            out.append(ch)
+    return "".join(out)
+
+
+def md_code(v) -> str:
+    """A value from a run as an inline code span -- when a code span shows it literally and safely
+    (no backtick, ``<``, ``>``, ``&``, pipe or line break: a code span shows everything else as it
+    is) -- otherwise as escaped text (:func:`md_text`)."""
+    s = str(v)
+    if s and not _CODE_UNSAFE.search(s) and s.strip(" ") == s:
+        return f"`{s}`"
+    return md_text(s)
 
 
 def bounds_text(b) -> str:

@@ -1,14 +1,19 @@
 """The safety report of ``twinguard verify``: ``report.json`` (schema ``twinguard.safety-report/1``)
-and its Markdown rendering ``report.md`` (template ``safety_report.md.j2``)."""
+and its Markdown rendering ``report.md`` (template ``safety_report.md.j2``). Every value from the
+run is escaped on the page (:func:`md_text`, :func:`md_code`): no raw HTML, no links, images or
+emphasis from a file or scenario name."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
+from verifier.core.files import write_text
 from verifier.core.runs import json_safe
 
-from ._templates import environment
+from ._templates import environment, md_code, md_text
+
+__all__ = ["render_markdown", "write_verify_report", "md_text", "md_code"]
 
 
 def render_markdown(report: dict) -> str:
@@ -17,11 +22,9 @@ def render_markdown(report: dict) -> str:
 
 
 def write_verify_report(report: dict, out_dir) -> tuple[Path, Path]:
-    """Write ``report.json`` (strict JSON: inf/nan as strings) and ``report.md`` into ``out_dir``."""
+    """Write ``report.json`` (strict JSON: inf/nan as strings) and ``report.md`` into ``out_dir``,
+    each atomically and never through a symbolic link."""
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    js = out_dir / "report.json"
-    md = out_dir / "report.md"
-    js.write_text(json.dumps(json_safe(report), indent=2) + "\n", encoding="utf-8")
-    md.write_text(render_markdown(report), encoding="utf-8")
+    js = write_text(out_dir / "report.json", json.dumps(json_safe(report), indent=2) + "\n")
+    md = write_text(out_dir / "report.md", render_markdown(report))
     return js, md

@@ -236,3 +236,18 @@ def random_mdp_prism(rng_draw, n: int, actions: list[list[tuple[dict[int, int], 
     lines.append("endrewards")
     lines += [f'label "goal" = s={n};', f'label "crash" = s={n + 1};', f'label "done" = s>={n};']
     return "\n".join(lines) + "\n"
+
+
+def write_log(path: Path, records: list[dict]) -> None:
+    """Write mission-log records (e.g. edited ones) as the monitor would: each chained to the one
+    before with its own hash, so that the log reads back (a test of the chain itself edits after)."""
+    import json
+
+    from verifier.core.missionlog import CHAIN, GENESIS, chained
+
+    prev, lines = GENESIS, []
+    for rec in records:
+        rec = chained({k: v for k, v in rec.items() if k not in CHAIN}, prev)
+        prev = rec["hash"]
+        lines.append(json.dumps(rec) + "\n")
+    Path(path).write_text("".join(lines))

@@ -4,12 +4,14 @@ and the manoeuvre colours."""
 from __future__ import annotations
 
 import functools
+import io
 import warnings
 from pathlib import Path
 
 import numpy as np
 
 from verifier.core.errors import UsageError
+from verifier.core.files import write_bytes
 
 _FORMATS = {".svg": {"Date": None}, ".png": {"Software": None}}
 _PALETTES = ("Blues", "Reds", "Greens", "Purples", "Oranges", "Greys")
@@ -35,19 +37,20 @@ def figure(figsize, layout: str = "constrained"):
 
 
 def save(fig, path) -> Path:
-    """Write ``fig`` to ``path`` deterministically (format from the suffix: .svg or .png)."""
+    """Write ``fig`` to ``path`` deterministically (format from the suffix: .svg or .png), atomically
+    and never through a symbolic link; missing folders are created."""
     import matplotlib
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in _FORMATS:
         raise UsageError(f"cannot write a figure to {path}: unknown format {suffix or '(none)'}",
                          hint=f"use one of {', '.join(sorted(_FORMATS))}")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
     with matplotlib.rc_context(_RC), warnings.catch_warnings():
         # a name from the run may hold characters the font lacks: drawn as boxes, not worth a warning
         warnings.filterwarnings("ignore", message="Glyph .* missing from font", category=UserWarning)
-        fig.savefig(path, format=suffix[1:], metadata=_FORMATS[suffix], dpi=120)
-    return path
+        fig.savefig(buf, format=suffix[1:], metadata=_FORMATS[suffix], dpi=120)
+    return write_bytes(path, buf.getvalue())       # atomically, never through a symbolic link
 
 
 def label(text, limit: int = 48) -> str:

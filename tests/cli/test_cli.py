@@ -8,6 +8,7 @@ import pytest
 from click.testing import CliRunner
 
 from tests.support import write_scenario
+from reports.markdown import md_text
 from verifier.cli import main
 
 DATA = Path(__file__).parent.parent / "data"
@@ -50,7 +51,7 @@ def test_default_verify_writes_a_complete_report(default_run):
     p, s = report["threshold"], report["results"]["scheduler_safety"]
     assert report["verdict"] == ("holds" if s["lower"] >= p else "violated" if s["upper"] < p else "inconclusive")
     assert (out / "report.md").read_text().startswith("# twinguard safety report")
-    assert report["verdict_line"] in (out / "report.md").read_text()
+    assert md_text(report["verdict_line"]) in (out / "report.md").read_text()
 
 
 def test_default_verify_stdout_is_the_summary_only(default_run):
@@ -101,7 +102,7 @@ def test_estimators_and_fixed_values(tmp_path):
         values[est] = report["estimates"]["q_gen"]["value"]
     assert values["cvar"] >= values["var"] and values["cvar"] >= values["mean"]
     assert values["worst"] >= values["var"]
-    report = json.loads(run("verify", scen, "--q-gen", "0.01", "--q-agg", "0.02", "--json", "--out", tmp_path).output)
+    report = json.loads(run("verify", scen, "--q-gen", "0.01", "--q-agg", "0.02", "--json", "--out", tmp_path / "fixed").output)
     assert report["estimates"]["q_gen"] == {**report["estimates"]["q_gen"], "value": 0.01, "estimator": "fixed"}
 
 
@@ -200,7 +201,9 @@ def test_parametric_user_model_outside_a_distribution_is_rejected(tmp_path):
     assert ok.exit_code == 0, ok.output
     bad = CliRunner().invoke(main, ["verify", str(DATA / "pneg.prism"), "--param", "p=0.7", "--out", str(tmp_path)])
     assert bad.exit_code == 2
-    assert "not a distribution" in bad.output and "p=0.7" in bad.output and "[1.4, -0.4]" in bad.output
+    # the values are substituted before the build: Storm refuses the negative branch, and the line is found
+    assert "not a distribution" in bad.output and "p=0.7" in bad.output and "pneg.prism:5:" in bad.output
+    assert "(1 - (2 * p))" in bad.output
 
 
 def test_update_outside_a_variable_range_is_rejected(tmp_path):

@@ -19,7 +19,7 @@ from verifier.cli import main
 GOLDEN = Path(__file__).resolve().parent.parent / "golden"
 VERIFY = GOLDEN / "verify_default.json"
 MISSION = GOLDEN / "mission_paper_cvar_seed7.jsonl"
-WALL_CLOCK = ("time", "timings", "created", "versions")
+WALL_CLOCK = ("time", "timings", "created", "versions", "prev", "hash")   # the chain covers the times
 
 
 def normalised(obj, out: Path):

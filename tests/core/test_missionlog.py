@@ -7,7 +7,8 @@ import pytest
 
 from verifier.core import schemas
 from verifier.core.errors import LogError
-from verifier.core.missionlog import VOLATILE, is_mission_log, read_log, strip_internal, strip_volatile
+from verifier.core.missionlog import (CHAIN, GENESIS, VOLATILE, chained, is_mission_log, read_log, strip_internal,
+                                      strip_volatile)
 
 HEADER = {"kind": "header", "schema": schemas.MISSION_LOG, "created": "2024-01-01T00:00:00+00:00",
           "scenario": "tiny"}
@@ -20,10 +21,24 @@ def _step(t, **kw):
 SUMMARY = {"kind": "summary", "time": "2024-01-01T00:01:00+00:00", "steps": 2, "outcome": "goal"}
 
 
+def _chain(records):
+    """The records as the monitor writes them: each with the hash of the one before and its own."""
+    out, prev = [], GENESIS
+    for r in records:
+        r = chained(r, prev)
+        prev = r["hash"]
+        out.append(r)
+    return out
+
+
 def _write(path, records, tail=b""):
-    data = b"".join(json.dumps(r).encode() + b"\n" for r in records) + tail
+    data = b"".join(json.dumps(r).encode() + b"\n" for r in _chain(records)) + tail
     path.write_bytes(data)
     return data
+
+
+def _unchained(rec):
+    return {k: v for k, v in strip_internal(rec).items() if k not in CHAIN}
 
 
 def test_a_complete_log_reads_back_with_line_numbers(tmp_path):
@@ -31,10 +46,10 @@ def test_a_complete_log_reads_back_with_line_numbers(tmp_path):
     _write(log, [HEADER, _step(0), _step(1), _step(2), SUMMARY])
     header, steps, summary, notes = read_log(log)
     assert notes == []
-    assert strip_internal(header) == HEADER and header["_line"] == 1
+    assert _unchained(header) == HEADER and header["_line"] == 1
     assert [s["t"] for s in steps] == [0, 1, 2]
     assert [s["_line"] for s in steps] == [2, 3, 4]
-    assert strip_internal(summary) == SUMMARY and summary["_line"] == 5
+    assert _unchained(summary) == SUMMARY and summary["_line"] == 5
 
 
 def test_a_log_without_summary_has_none_and_the_last_summary_wins(tmp_path):
@@ -75,7 +90,7 @@ def test_a_bad_line_in_the_middle_is_an_error_naming_its_line(tmp_path):
     lines[2] = lines[2][:10]
     log.write_text("\n".join(lines) + "\n")
     for repair in (True, False):
-        with pytest.raises(LogError, match="line 3 is not JSON") as e:
+        with pytest.raises(LogError, match="line 3 is not JSON") as e:            # before the chain
             read_log(log, repair=repair)
         assert e.value.line == 3 and e.value.file == str(log)
         assert str(e.value).startswith(f"{log}:3: ")
@@ -100,7 +115,7 @@ def test_a_log_must_start_with_a_header(tmp_path, records):
     assert e.value.line == 1
 
 
-@pytest.mark.parametrize("schema", [None, "twinguard.mission-log/2", schemas.REPORT])
+@pytest.mark.parametrize("schema", [None, "twinguard.mission-log/3", schemas.REPORT])
 def test_the_header_schema_is_checked(tmp_path, schema):
     log = tmp_path / "m.jsonl"
     header = {k: v for k, v in HEADER.items() if k != "schema"}
@@ -121,6 +136,44 @@ def test_steps_must_count_up_from_zero(tmp_path):
     _write(log, [HEADER, _step(1)])
     with pytest.raises(LogError, match="t=0 was expected"):
         read_log(log)
+
+
+def _plain(path, records):
+    path.write_text("".join(json.dumps(r) + "\n" for r in records))
+
+
+@pytest.mark.parametrize("edit", ["value", "removed", "inserted", "swapped", "rehashed_one"])
+def test_the_hash_chain_names_the_first_line_that_breaks_it(tmp_path, edit):
+    log = tmp_path / "m.jsonl"
+    recs = _chain([HEADER, _step(0), _step(1), _step(2), SUMMARY])
+    if edit == "value":
+        recs[2]["state"] = {"x": 99}                       # the record's own hash no longer matches
+        broken = 3
+    elif edit == "removed":
+        del recs[2]                                         # step 2's prev is not step 0's hash
+        broken = 3
+    elif edit == "inserted":
+        recs.insert(2, dict(recs[1]))
+        broken = 3
+    elif edit == "swapped":
+        recs[2], recs[3] = recs[3], recs[2]
+        broken = 3
+    else:                                                   # an edit with its own hash recomputed
+        recs[2] = chained({**recs[2], "state": {"x": 99}}, recs[1]["hash"])
+        broken = 4                                          # the next record's prev breaks
+    _plain(log, recs)
+    with pytest.raises(LogError) as e:
+        read_log(log, repair=False)
+    assert e.value.line == broken and e.value.file == str(log)
+
+
+def test_a_log_of_schema_1_has_no_chain_and_reads_with_a_note(tmp_path):
+    log = tmp_path / "m.jsonl"
+    _plain(log, [dict(HEADER, schema=schemas.MISSION_LOG_1), _step(0), _step(1)])
+    header, steps, _, notes = read_log(log, repair=False)
+    assert [s["t"] for s in steps] == [0, 1]
+    assert any("without a hash chain" in n for n in notes)
+    assert is_mission_log(log)
 
 
 def test_a_missing_log_is_a_log_error(tmp_path):
@@ -157,6 +210,11 @@ def test_strip_volatile_removes_wall_clock_fields_at_every_depth():
     assert strip_volatile(rec) == {"kind": "step", "t": 3, "plan": {"value": 0.5, "nested": [{"keep": 2}, 3]}}
     assert "time" in rec and "timings" in rec["plan"]      # the input is not changed
     assert strip_volatile([{"time": 1}, "time"]) == [{}, "time"]
+
+
+def test_strip_volatile_removes_the_chain_that_covers_the_wall_clock_fields():
+    rec = chained({"kind": "step", "t": 0, "time": "now"}, GENESIS)
+    assert strip_volatile(rec) == {"kind": "step", "t": 0}
 
 
 def test_two_logs_differing_only_in_wall_clock_compare_equal_after_stripping(tmp_path):

@@ -59,7 +59,7 @@ def test_analyse_gives_the_hand_computed_values(corridor):
         assert _close(getattr(a, name), v), (name, getattr(a, name), v)
     assert _close(a.safest_scheduler_safety, 0.81)
     assert a.results()["max_safety"] == a.max_safety.as_dict()
-    assert set(a.results()) == {"max_safety", "min_cost", "scheduler_safety", "scheduler_cost",
+    assert set(a.results()) - {"stopping"} == {"max_safety", "min_cost", "scheduler_safety", "scheduler_cost",
                                 "safest_scheduler_safety"}
 
 

@@ -71,10 +71,11 @@ def test_report_with_fixed_values(pmdp, tmp_path, p, threshold):
     assert res["min_cost"]["value"] == pytest.approx(1.0, rel=1e-6)
     assert r["threshold"] == threshold and r["mode"] == "penalty"
     assert r["verdict"] == verdict_of(res["scheduler_safety"], threshold)
-    assert r["verdict"] == ("holds" if 1 - p >= threshold else "violated")
+    # 1 - p == threshold exactly (0.25, 0.75): the bounds, widened by the rounding error, straddle p
+    assert r["verdict"] == ("inconclusive" if 1 - p == threshold else "holds" if 1 - p > threshold else "violated")
     assert r["verdict_line"].startswith(f"Verdict: {r['verdict'].upper()} -- min-cost scheduler P[!crash U goal]")
     assert r["certificate"]["ok"] and r["from_state"] is None and r["properties"] == []
-    assert EXIT_CODES[r["verdict"]] == (0 if r["verdict"] == "holds" else 1)
+    assert EXIT_CODES[r["verdict"]] == {"holds": 0, "violated": 1, "inconclusive": 3}[r["verdict"]]
     json.dumps(json_safe(r), allow_nan=False)
 
 
@@ -107,11 +108,16 @@ def test_from_state_changes_the_initial_valuation_and_the_values(pmdp, tmp_path)
     assert moved["verdict"] == verdict_of(res["scheduler_safety"], 0.85)
 
 
-def test_from_state_needs_a_state_of_the_model_and_interior_values(pmdp, tmp_path):
+def test_from_state_needs_a_state_of_the_model(pmdp, tmp_path):
     with pytest.raises(UsageError, match="--from-state: t is not a variable"):
         _run(pmdp, tmp_path, fixed={"p": 0.3}, threshold=0.5, state={"t": 1})
-    with pytest.raises(UsageError, match="strictly inside \\(0, 1\\)"):
-        _run(pmdp, tmp_path, fixed={"p": 0.0}, threshold=0.5, state={"s": 1})
+
+
+def test_from_state_with_a_boundary_value_uses_the_model_built_at_it(pmdp, tmp_path):
+    # the model is built at the values themselves: p = 0 removes transitions, and the states are
+    # those of that model (no parametric numbering to keep)
+    r = _run(pmdp, tmp_path, fixed={"p": 0.0}, threshold=0.5, state={"s": 1})
+    assert r["from_state"]["s"] == 1
 
 
 def test_an_unknown_mode_is_a_usage_error(pmdp, tmp_path):
@@ -168,24 +174,22 @@ def test_labels_named_by_the_user_must_exist(pmdp, tmp_path):
 def test_progress_is_told_each_stage(pmdp, tmp_path):
     stages = []
     _run(pmdp, tmp_path, fixed={"p": 0.3}, threshold=0.5, progress=stages.append)
-    assert stages[0].startswith("building ") and "instantiating the model" in stages
+    assert stages[0].startswith("parsing ") and any(s.startswith("building ") for s in stages)
     assert any(s.startswith("checking safety and cost") for s in stages)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="a property's bound is read as 0.8999999999999999 for 0.9 "
-                                       "(prepare_property), so P>0.9 'holds' and P<=0.9 is 'violated' at "
-                                       "the exact value 0.9")
 def test_a_bound_equal_to_the_exact_value(tmp_path):
     path = tmp_path / "coin.prism"
     path.write_text(COIN)
     r = _run(path, tmp_path, threshold=0.5, properties=('P>0.9 [F "goal"]', 'P<=0.9 [F "goal"]'))
     strict, weak = r["properties"]
-    assert (strict["lower"], strict["upper"]) == (0.9, 0.9)
-    assert strict["verdict"] == "violated" and weak["verdict"] == "holds"
+    # the bound is the written 0.9; the value is exactly 0.9, and its bounds, widened by the
+    # rounding error, straddle it: neither verdict may be decided inside rounding noise
+    assert strict["bound"] == weak["bound"] == 0.9
+    assert strict["lower"] < 0.9 < strict["upper"] and strict["upper"] - strict["lower"] < 1e-12
+    assert strict["verdict"] == weak["verdict"] == "inconclusive"
 
 
-@pytest.mark.xfail(strict=True, raises=StormFailure, reason="a --property naming a label the model lacks is a StormFailure "
-                                       "(exit code 4: 'Storm failed') instead of an input error (exit code 2)")
 def test_a_property_with_an_unknown_label_is_an_input_error(pmdp, tmp_path):
     with pytest.raises(UsageError) as e:
         _run(pmdp, tmp_path, fixed={"p": 0.3}, threshold=0.5, properties=('Pmax=? [F "nowhere"]',))

@@ -17,7 +17,7 @@ from markupsafe import escape
 
 from reports import render_run
 from reports.markdown import render_markdown
-from tests.support import collision_toml, write_scenario
+from tests.support import collision_toml, write_scenario, write_log
 from verifier.cli import main
 from verifier.core.errors import UsageError
 
@@ -166,15 +166,13 @@ def test_rerendering_a_stored_run_is_byte_identical(runs, kind, tmp_path):
 def test_twin_figures_are_drawn_when_the_log_has_them(runs, tmp_path):
     d = tmp_path / "twin"
     d.mkdir()
-    lines = (runs["monitor"] / "mission.jsonl").read_text().splitlines()
-    with open(d / "mission.jsonl", "w") as f:
-        for line in lines:
-            rec = json.loads(line)
-            if rec["kind"] == "step":
-                z1, z2 = rec["state"]["z1"], rec["state"]["z2"]
-                rec["twin"] = {"truth": {"z1": z1, "z2": z2}, "estimate": {"z1": z1, "z2": max(0, z2 - 1)},
-                               "filtered_mean": [z1 + 0.25, z2 - 0.25]}
-            f.write(json.dumps(rec) + "\n")
+    recs = [json.loads(line) for line in (runs["monitor"] / "mission.jsonl").read_text().splitlines()]
+    for rec in recs:
+        if rec["kind"] == "step":
+            z1, z2 = rec["state"]["z1"], rec["state"]["z2"]
+            rec["twin"] = {"truth": {"z1": z1, "z2": z2}, "estimate": {"z1": z1, "z2": max(0, z2 - 1)},
+                           "filtered_mean": [z1 + 0.25, z2 - 0.25]}
+    write_log(d / "mission.jsonl", recs)
     marginals = {str(t): [1.0 / 81] * 81 for t in (0, 35, 70)}
     (d / "prediction.json").write_text(json.dumps({"schema": "twinguard.prediction/1", "times": [0, 35, 70],
                                                    "marginals": marginals}))
@@ -232,7 +230,7 @@ def _edit_log(text):
         recs[0]["scenario_context"]["name"] = text
         recs[0]["settings"]["source"] = text
         recs[1]["alert"] = {"kind": text, "message": text}
-        (d / "mission.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+        write_log(d / "mission.jsonl", recs)
     return edit
 
 

@@ -284,8 +284,6 @@ def test_restrict_to_reachable_from_the_original_initial_state_keeps_everything(
     assert new.nr_choices == b.model.nr_choices
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="restrict_to_reachable gives an unlabelled choice the choice label '' "
-                                       "(an action name the original model does not have)")
 def test_restrict_to_reachable_keeps_the_choice_labels_exactly(line_path):
     _, mdp, _ = _moved(line_path, 3)
     new, order = storm.restrict_to_reachable(mdp, "cost")

@@ -185,8 +185,6 @@ def test_a_query_has_no_bound(corridor):
     assert up.comparison is None and up.bound is None and up.checked == text
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="prepare_property reads the bound with evaluate_as_double(), which turns "
-                                       "the rational 9/10 into 0.8999999999999999, not the double 0.9")
 @pytest.mark.parametrize("bound", ["0.9", "0.8", "0.1", "0.81"])
 def test_the_bound_is_the_written_number(corridor, bound):
     text = f"P>={bound} [{SAFETY}]"
@@ -262,8 +260,6 @@ def _die_after_closing_the_pipe():
     os._exit(3)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="run_with_timeout reads proc.exitcode before joining the child, so a child "
-                                       "that dies is reported with 'exit code None'")
 def test_a_child_that_dies_is_reported_with_its_exit_code():
     with pytest.raises(StormFailure, match=r"the child died \(exit code 3\)"):
         storm.run_with_timeout(_die_after_closing_the_pipe, seconds=20, what="dying")

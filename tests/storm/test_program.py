@@ -153,8 +153,6 @@ def test_parse_property_refuses_a_syntax_error_naming_what_it_parses(two):
         storm.parse_property("Pmax=? [F t=1]", two.program, what="--property")
 
 
-@pytest.mark.xfail(strict=True, reason="parse_property accepts a label the program does not define; Storm "
-                                       "fails only when checking (a StormFailure, exit code 4)")
 def test_parse_property_refuses_an_unknown_label(two):
     with pytest.raises(UsageError):
         storm.parse_property('Pmax=? [F "nowhere"]', two.program)

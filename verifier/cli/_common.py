@@ -12,6 +12,7 @@ import traceback
 import click
 
 from verifier.core.errors import TwinguardError, UsageError
+from verifier.core.options import BYTES_PER_STATE, DEFAULT_MAX_STATES, DEFAULT_TIME_LIMIT
 
 PRISM_SUFFIXES = (".prism", ".nm", ".pm")
 
@@ -100,3 +101,33 @@ def integers(items: dict[str, str], option: str) -> dict[str, int]:
 def given(name: str) -> bool:
     """Was the option given on the command line (not left at its default)?"""
     return click.get_current_context().get_parameter_source(name) != click.core.ParameterSource.DEFAULT
+
+
+def max_states_option(f):
+    return click.option("--max-states", type=click.IntRange(1), default=DEFAULT_MAX_STATES, show_default=True,
+                        help="Refuse models with more states (a scenario's estimate is checked before any work).")(f)
+
+
+def time_limit_option(f):
+    return click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=DEFAULT_TIME_LIMIT,
+                        show_default=True, metavar="SECONDS",
+                        help="Stop Storm's work after this long (it runs in a child process).")(f)
+
+
+def isolated(fn, *args, what: str, file: str | None, max_states: int, time_limit: float, **kwargs):
+    """Run a one-shot Storm job in a child process under the time limit and a memory budget of
+    --max-states x 2 KB: a file that crashes Storm, or grows past the limits, ends in an error
+    message (exit 2), never in a signal."""
+    from verifier import storm
+
+    return storm.run_isolated(fn, *args, what=what, file=file, seconds=time_limit,
+                              memory=max_states * BYTES_PER_STATE,
+                              memory_hint=f"the model grew past about --max-states {max_states:,} states "
+                                          f"({BYTES_PER_STATE} bytes a state); raise --max-states to build it",
+                              **kwargs)
+
+
+def force_option(f):
+    return click.option("--force", is_flag=True,
+                        help="Write into a folder twinguard did not create, and replace files it did not write "
+                             "(never through a symbolic link).")(f)

@@ -12,9 +12,10 @@ import click
 from generator import load_scenario
 from verifier.core.errors import UsageError
 from verifier.core.options import DEFAULT_PRECISION, MODES, RISK_MEASURES, SENSING
+from verifier.core.files import prepare_run_folder, write_text
 from verifier.core.runs import json_safe, run_folder
 
-from ._common import given, guarded, pairs, probabilities
+from ._common import force_option, given, guarded, max_states_option, pairs, probabilities
 from ._format import campaign_table, mission_summary
 from ._main import main
 
@@ -25,7 +26,7 @@ def _monitor_options(f):
         click.option("--estimator", type=click.Choice(RISK_MEASURES),
                      help="Risk measure of the posteriors (default: the scenario's [verify] estimator)."),
         click.option("--alpha", type=click.FloatRange(0, 1, min_open=True), help="Tail level of VaR/CVaR."),
-        click.option("--epsilon", type=click.FloatRange(0, 1, min_open=True, max_open=True),
+        click.option("--epsilon", type=click.FloatRange(0, 0.5, min_open=True),
                      help="Worst case = the (1 - epsilon) quantile."),
         click.option("--threshold", type=click.FloatRange(0, 1), help="Safety threshold p, checked at every step."),
         click.option("--mode", type=click.Choice(MODES),
@@ -78,12 +79,14 @@ def _build_monitor_options(estimator, alpha, epsilon, threshold, mode, steps, tr
 @click.option("--log", "log_path", type=click.Path(dir_okay=False, path_type=Path),
               help="Mission log (JSON lines; default: reports/out/NAME-TIMESTAMP/mission.jsonl).")
 @click.option("--resume", is_flag=True, help="Continue the mission in --log from its last complete step.")
+@max_states_option
+@force_option
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
 @click.option("--html/--no-html", default=True, show_default=True,
               help="Also write report.html (and report.md) with the mission figures beside the log.")
 @guarded
 def monitor(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q_gen, true_q_agg, true_params,
-            sensing, precision, seed, observations, log_path, resume, as_json, html):
+            sensing, precision, seed, observations, log_path, resume, max_states, force, as_json, html):
     """Fly SCENARIO step by step: observe each transition, update the Beta posteriors, re-instantiate
     and re-verify from the current state, and decide the next manoeuvre.
 
@@ -102,8 +105,8 @@ def monitor(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q_
     s = load_scenario(scenario)
     if log_path is None:
         log_path = run_folder(s.name) / "mission.jsonl"
-    work = log_path.parent
-    mm = mon.MissionModel(s, work, opts.precision)
+    work = prepare_run_folder(log_path.parent, "monitor", force=force, inputs=(s.path, observations))
+    mm = mon.MissionModel(s, work, opts.precision, max_states, force=force)
     settings = opts.resolve(s, mm.parameters)
     bar = click.progressbar(length=settings["steps"], label=f"flying {s.name}", file=sys.stderr, show_pos=True)
 
@@ -148,10 +151,12 @@ def monitor(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q_
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               help="Folder for the mission logs and campaign.json (default: reports/out/campaign-NAME-TIMESTAMP); "
                    "an existing folder resumes the campaign.")
+@max_states_option
+@force_option
 @click.option("--json", "as_json", is_flag=True, help="Print campaign.json on stdout.")
 @guarded
 def campaign(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q_gen, true_q_agg, true_params,
-             sensing, precision, runs, seed0, out_dir, as_json):
+             sensing, precision, runs, seed0, out_dir, max_states, force, as_json):
     """Fly RUNS seeded missions of SCENARIO and report the mean and 95 % confidence intervals of the
     cost reduction, the crash rate and the final posterior error."""
     from verifier import monitor as mon
@@ -161,12 +166,13 @@ def campaign(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q
     s = load_scenario(scenario)
     if out_dir is None:
         out_dir = run_folder(s.name, "campaign")
-    mm = mon.MissionModel(s, out_dir, opts.precision)
+    prepare_run_folder(out_dir, "campaign", force=force, inputs=(s.path,))
+    mm = mon.MissionModel(s, out_dir, opts.precision, max_states, force=force)
     settings = opts.resolve(s, mm.parameters)
     with click.progressbar(length=runs, label=f"{runs} missions of {s.name}", file=sys.stderr, show_pos=True) as bar:
         result = mon.campaign(mm, settings, runs, seed0, out_dir, progress=lambda i, summ: bar.update(1))
     path = out_dir / "campaign.json"
-    path.write_text(json.dumps(json_safe(result), indent=2) + "\n", encoding="utf-8")
+    write_text(path, json.dumps(json_safe(result), indent=2) + "\n")
     if as_json:
         click.echo(json.dumps(json_safe(result), indent=2))
     else:

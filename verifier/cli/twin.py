@@ -12,9 +12,10 @@ import click
 from generator import load_scenario
 from verifier.core.errors import UsageError
 from verifier.core.options import ENGINES
+from verifier.core.files import prepare_run_folder, write_text
 from verifier.core.runs import run_folder
 
-from ._common import guarded, pairs, probabilities
+from ._common import force_option, guarded, max_states_option, pairs, probabilities
 from ._main import main
 
 
@@ -24,8 +25,9 @@ from ._main import main
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               help="Also write sensors.json and confusion.svg into this folder.")
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
+@force_option
 @guarded
-def sensors(scenario, sigma, out_dir, as_json):
+def sensors(scenario, sigma, out_dir, as_json, force):
     """Build (or load from the cache) the strain-sensor confusion matrix of SCENARIO's [sensors] and
     report the state estimator's accuracy (the paper: 75.4 %, z1 100 %, every error in z2).
 
@@ -52,8 +54,8 @@ def sensors(scenario, sigma, out_dir, as_json):
          "realisations": model.n_realisations, **conf.as_dict()}
     if out_dir is not None:
         from reports import plot_confusion
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / "sensors.json").write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
+        prepare_run_folder(out_dir, "sensors", force=force)
+        write_text(out_dir / "sensors.json", json.dumps(d, indent=2) + "\n")
         plot_confusion(conf, out_dir / "confusion.svg")
     if as_json:
         click.echo(json.dumps(d, indent=2))
@@ -96,8 +98,10 @@ def belief_items(values: tuple[str, ...]) -> list[tuple[int, int, float]]:
               help="The engine of the paper's network: numpy, or pgmpy's variable elimination (exact, slow).")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               help="Folder for prediction.json and prediction.svg (default: reports/out/predict-NAME-TIMESTAMP).")
+@max_states_option
+@force_option
 @guarded
-def predict(scenario, horizon, times, beliefs, q_gen, q_agg, params, engine, out_dir):
+def predict(scenario, horizon, times, beliefs, q_gen, q_agg, params, engine, out_dir, max_states, force):
     """Propagate the digital state's distribution HORIZON steps ahead under the current policy (the
     min expected cost scheduler at q; default q: the scenario's estimator of its priors).
 
@@ -124,9 +128,13 @@ def predict(scenario, horizon, times, beliefs, q_gen, q_agg, params, engine, out
     at = _times(times, horizon)
     if out_dir is None:
         out_dir = run_folder(s.name, "predict")
+    # a mission's folder takes its prediction too (the mission report then shows it)
+    prepare_run_folder(out_dir, ("predict", "monitor"), force=force, inputs=(s.path,))
     click.echo(f"[twinguard] building {s.name} and its min-cost policy at "
                + ", ".join(f"{k}={v:.4g}" for k, v in q.items()) + " ...", err=True)
-    result = predict_mission(s, q, parse_belief(belief_items(beliefs), s), horizon, out_dir, engine=engine)
+    # the prediction's model starts at the belief's lowest damage: kept apart from a mission's own model
+    result = predict_mission(s, q, parse_belief(belief_items(beliefs), s), horizon, out_dir / "prediction-model",
+                             engine=engine, max_states=max_states)
     doc = write_prediction(result, out_dir, at)
     fig = plot_prediction(np.array([result["marginals"][t] for t in at]), at, out_dir / "prediction.svg")
     lv = result["expected_level"]

@@ -11,9 +11,11 @@ import click
 from generator import load_scenario
 from verifier.core.errors import UsageError
 from verifier.core.options import DEFAULT_PRECISION, ESTIMATORS, MODES
+from verifier.core.files import prepare_run_folder
 from verifier.core.runs import json_safe, run_folder
 
-from ._common import PRISM_SUFFIXES, betas, given, guarded, integers, pairs, probabilities
+from ._common import (PRISM_SUFFIXES, betas, force_option, given, guarded, integers, isolated, max_states_option,
+                      pairs, probabilities, time_limit_option)
 from ._format import verify_summary
 from ._main import main
 
@@ -23,7 +25,7 @@ from ._main import main
 @click.option("--estimator", type=click.Choice(ESTIMATORS),
               help="Risk measure of the Beta priors that instantiates the parameters (default: the scenario's).")
 @click.option("--alpha", type=click.FloatRange(0, 1, min_open=True), help="Tail level of VaR/CVaR (paper: 0.25).")
-@click.option("--epsilon", type=click.FloatRange(0, 1, min_open=True, max_open=True),
+@click.option("--epsilon", type=click.FloatRange(0, 0.5, min_open=True),
               help="Worst case = the (1 - epsilon) quantile.")
 @click.option("--threshold", type=click.FloatRange(0, 1), help="Safety threshold p of P>=p [!crash U goal].")
 @click.option("--mode", type=click.Choice(MODES), default="penalty", show_default=True,
@@ -49,11 +51,15 @@ from ._main import main
               help="Verify from this state (variables left out keep their initial value), e.g. x=3,y=1,z1=3.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               help="Report folder (default: reports/out/NAME-TIMESTAMP).")
+@max_states_option
+@time_limit_option
+@force_option
 @click.option("--json", "as_json", is_flag=True, help="Print the JSON report on stdout.")
 @click.option("--html/--no-html", default=True, show_default=True, help="Also write report.html with its figures.")
 @guarded
 def verify(target, estimator, alpha, epsilon, threshold, mode, q_gen, q_agg, params, consts, properties,
-           goal_label, crash_label, done_label, reward, precision, posteriors, from_state, out_dir, as_json, html):
+           goal_label, crash_label, done_label, reward, precision, posteriors, from_state, out_dir, max_states,
+           time_limit, force, as_json, html):
     """Verify TARGET (a scenario .toml, a bundled scenario name, or a PRISM MDP file; default
     uav_delivery) and write report.json and report.md.
 
@@ -69,7 +75,8 @@ def verify(target, estimator, alpha, epsilon, threshold, mode, q_gen, q_agg, par
         fixed["q_agg"] = q_agg
     opts = VerifyOptions(mode=mode, estimator=estimator, alpha=alpha, epsilon=epsilon, threshold=threshold, fixed=fixed,
                          precision=precision, properties=tuple(properties), constants=pairs(consts, "--const"),
-                         spec=Spec(goal=goal_label, crash=crash_label, reward=reward, done=done_label or None))
+                         spec=Spec(goal=goal_label, crash=crash_label, reward=reward, done=done_label or None),
+                         max_states=max_states, force=force)
     opts.posteriors = betas(pairs(posteriors, "--posterior"), "--posterior")
     if from_state:
         opts.state = integers(pairs((from_state,), "--from-state"), "--from-state")
@@ -86,7 +93,13 @@ def verify(target, estimator, alpha, epsilon, threshold, mode, q_gen, q_agg, par
         name = scenario.name
     if out_dir is None:
         out_dir = run_folder(name)
-    report = verify_prism(Path(target), out_dir, opts) if is_prism else verify_scenario(scenario, out_dir, opts)
+    prepare_run_folder(out_dir, "verify", force=force, inputs=(target if is_prism else scenario.path,))
+    if is_prism:
+        report = isolated(verify_prism, Path(target), out_dir, opts, what=f"verifying {target}", file=str(target),
+                          max_states=max_states, time_limit=time_limit)
+    else:
+        report = isolated(verify_scenario, scenario, out_dir, opts, what=f"verifying {name}", file=scenario.path,
+                          max_states=max_states, time_limit=time_limit)
     paths = write_verify_report(report, out_dir)
     if html:
         opts.say("drawing the figures and writing report.html")

@@ -13,6 +13,17 @@ Every error a user can cause is a :class:`TwinguardError`; its message says what
 from __future__ import annotations
 
 
+MAX_MESSAGE = 1000       # characters: a message echoes input, and input can be megabytes long
+
+
+def _cut(text: str, limit: int) -> str:
+    """``text`` cut to ``limit`` characters, saying how much was left out."""
+    text = str(text)
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit]}... ({len(text) - limit} more characters)"
+
+
 class TwinguardError(Exception):
     """Base class: a problem the user can fix; the message names the fix."""
 
@@ -28,6 +39,10 @@ class TwinguardError(Exception):
         self.hint = hint
         super().__init__(self.format())
 
+    def __reduce__(self):
+        # keep the class and every field across processes (errors come back from isolated children)
+        return (_rebuild, (type(self), self.message, self.file, self.line, self.column, self.field, self.hint))
+
     def location(self) -> str:
         parts = [p for p in (self.file, self.line, self.column) if p is not None]
         return ":".join(str(p) for p in parts)
@@ -36,11 +51,15 @@ class TwinguardError(Exception):
         where = self.location()
         text = f"{where}: " if where else ""
         if self.field:
-            text += f"field '{self.field}': "
-        text += self.message
+            text += f"field '{_cut(self.field, 200)}': "
+        text += _cut(self.message, MAX_MESSAGE)
         if self.hint:
-            text += f" ({self.hint})"
+            text += f" ({_cut(self.hint, 400)})"
         return text
+
+
+def _rebuild(cls, message, file, line, column, field, hint):
+    return cls(message, file=file, line=line, column=column, field=field, hint=hint)
 
 
 class ScenarioError(TwinguardError):
@@ -77,3 +96,7 @@ class LogError(TwinguardError):
 
 class StreamError(TwinguardError):
     """A malformed line in an observation stream."""
+
+
+class LimitError(UsageError):
+    """The input needs more states, time or memory than its limit allows (exit 2)."""

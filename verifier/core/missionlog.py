@@ -1,13 +1,21 @@
-"""Reading a mission log (``twinguard.mission-log/1``): the monitor resumes from it, the reports
-draw it. Writing belongs to the monitor alone (verifier.monitor).
+"""Reading a mission log (``twinguard.mission-log/2``): the monitor resumes from it, the reports
+draw it. Writing belongs to the monitor alone (verifier.monitor), through :func:`chained`.
 
 The log is append-only JSON lines: a header, one record per step (t = 0, 1, ...), and a summary.
 Every record ends with a newline that is written and fsynced with it, so a last line without one
 was cut short by a kill, whatever it holds.
+
+The log is evidence, so it is tamper-evident: every record carries ``prev``, the hash of the record
+before it (the header: 64 zeros), and ``hash``, the SHA-256 of its own canonical JSON (sorted keys,
+without ``hash``). Editing, removing, inserting or reordering a record breaks the chain at that
+line. (It is a checksum chain, not a signature: whoever rewrites every hash after an edit is not
+detected by the chain -- the monitor also recomputes what it can when it resumes.) Logs of schema
+``/1`` have no chain: they can be shown, with a note, but not resumed.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -16,6 +24,42 @@ from . import schemas
 from .errors import LogError
 
 VOLATILE = ("time", "timings", "created")      # wall-clock fields: differ between identical runs
+CHAIN = ("prev", "hash")                       # the hash chain (it covers the wall-clock fields too)
+GENESIS = "0" * 64                             # the header's ``prev``
+
+
+def record_hash(rec: dict) -> str:
+    """SHA-256 of a record's canonical JSON: sorted keys, no spaces, without ``hash`` and ``_line``."""
+    body = {k: v for k, v in rec.items() if k not in ("hash", "_line")}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def chained(rec: dict, prev: str) -> dict:
+    """``rec`` with its place in the chain: ``prev`` and its own ``hash`` (``rec`` must be strict
+    JSON already: no NaN or infinity)."""
+    out = {**rec, "prev": prev}
+    out["hash"] = record_hash(out)
+    return out
+
+
+def _check_chain(records: list[dict], path: Path) -> None:
+    prev = GENESIS
+    for rec in records:
+        n = rec["_line"]
+        if rec.get("prev") != prev:
+            raise LogError(f"line {n} does not follow the line before it: a record was removed, inserted or "
+                           f"moved (the hash chain breaks here)", file=str(path), line=n,
+                           hint="the log is evidence: restore the original, or start a new mission")
+        try:
+            own = record_hash(rec)
+        except ValueError:
+            own = None
+        if rec.get("hash") != own:
+            raise LogError(f"line {n} was changed after it was written (its hash does not match its content)",
+                           file=str(path), line=n,
+                           hint="the log is evidence: restore the original, or start a new mission")
+        prev = rec["hash"]
 
 
 def read_log(path: Path, *, repair: bool = True) -> tuple[dict, list[dict], dict | None, list[str]]:
@@ -34,15 +78,22 @@ def read_log(path: Path, *, repair: bool = True) -> tuple[dict, list[dict], dict
     if tail and not repair:
         notes.append(f"the last line of {path.name} is incomplete (a write cut short) and is not shown")
     elif tail:
-        with open(path, "r+b") as f:
-            f.truncate(len(raw) - len(tail))
-            f.flush()
-            os.fsync(f.fileno())
+        fd = os.open(path, os.O_WRONLY | os.O_NOFOLLOW | os.O_CLOEXEC)     # never through a symlink
+        try:
+            os.ftruncate(fd, len(raw) - len(tail))
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         notes.append(f"dropped an incomplete last line of {path} (a write cut short); the step is recomputed")
     records = []
     for n, line in enumerate(lines, start=1):
         try:
-            rec = json.loads(line)
+            rec = json.loads(line.decode("utf-8"))
+        except UnicodeDecodeError as e:
+            raise LogError(f"line {n} is not UTF-8 text (byte {e.start + 1})", file=str(path), line=n,
+                           hint="the log is append-only: restore it or start a new one") from None
+        except RecursionError:
+            raise LogError(f"line {n} is JSON nested too deeply", file=str(path), line=n) from None
         except ValueError as e:
             raise LogError(f"line {n} is not JSON ({e.msg})", file=str(path), line=n,
                            hint="the log is append-only: restore it or start a new one") from None
@@ -54,7 +105,12 @@ def read_log(path: Path, *, repair: bool = True) -> tuple[dict, list[dict], dict
         raise LogError("the log has no header line", file=str(path), line=1,
                        hint="resume only logs written by `twinguard monitor`")
     header = records[0]
-    if header.get("schema") != schemas.MISSION_LOG:
+    if header.get("schema") == schemas.MISSION_LOG:
+        _check_chain(records, path)
+    elif header.get("schema") == schemas.MISSION_LOG_1:
+        notes.append(f"{path.name} was written by an older twinguard without a hash chain: its records "
+                     f"cannot be checked")
+    else:
         raise LogError(f"unknown log schema {header.get('schema')!r}", file=str(path), line=1)
     steps = [r for r in records[1:] if r["kind"] == "step"]
     summaries = [r for r in records[1:] if r["kind"] == "summary"]
@@ -70,9 +126,9 @@ def is_mission_log(path: Path) -> bool:
     try:
         with open(path, encoding="utf-8") as f:
             first = json.loads(f.readline() or "null")
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return False
-    return isinstance(first, dict) and first.get("schema") == schemas.MISSION_LOG
+    return isinstance(first, dict) and first.get("schema") in (schemas.MISSION_LOG, schemas.MISSION_LOG_1)
 
 
 def strip_internal(rec: dict) -> dict:
@@ -81,9 +137,9 @@ def strip_internal(rec: dict) -> dict:
 
 
 def strip_volatile(obj):
-    """A record without its wall-clock fields (for comparing runs)."""
+    """A record without its wall-clock fields and the hash chain that covers them (for comparing runs)."""
     if isinstance(obj, dict):
-        return {k: strip_volatile(v) for k, v in obj.items() if k not in VOLATILE and k != "_line"}
+        return {k: strip_volatile(v) for k, v in obj.items() if k not in VOLATILE + CHAIN and k != "_line"}
     if isinstance(obj, list):
         return [strip_volatile(v) for v in obj]
     return obj

@@ -19,3 +19,8 @@ DEFAULT_ALPHA = 0.25        # the paper's upper-tail level of VaR / CVaR
 DEFAULT_EPSILON = 0.01      # worst case = the (1 - epsilon) quantile
 DEFAULT_THRESHOLD = 0.99    # p of P>=p [!crash U goal] where neither scenario nor option gives one
 DEFAULT_PRECISION = 1e-6    # relative precision of Storm's sound value iteration
+
+# limits of the work one command may ask for (the README's "Guarantees and limits")
+DEFAULT_MAX_STATES = 2_000_000     # --max-states: refused above (scenario estimate, built size, memory)
+BYTES_PER_STATE = 2048             # memory a one-shot check may use per allowed state (measured: ~900 B)
+DEFAULT_TIME_LIMIT = 3600.0        # --time-limit of a one-shot verify or inspect, in seconds

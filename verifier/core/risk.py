@@ -77,7 +77,8 @@ def cvar(d: Beta, alpha: float) -> float:
 
 
 def worst(d: Beta, epsilon: float) -> float:
-    _check_level("epsilon", epsilon)
+    if not 0.0 < epsilon <= 0.5:
+        raise UsageError(f"epsilon must lie in (0, 0.5] (the worst case is an upper quantile), got {epsilon}")
     return float(stats.beta.ppf(1.0 - epsilon, d.a, d.b))
 
 

@@ -6,5 +6,6 @@ from __future__ import annotations
 REPORT = "twinguard.safety-report/1"        # report.json of `twinguard verify`
 SCHEDULER = "twinguard.scheduler/1"         # scheduler*.json: the reachable states and their actions
 POLICY_MAP = "twinguard.policy-map/1"       # policy_map.json, policy_t0.json ...: every decision state
-MISSION_LOG = "twinguard.mission-log/1"     # mission.jsonl of `twinguard monitor` (its header's schema)
+MISSION_LOG = "twinguard.mission-log/2"     # mission.jsonl of `twinguard monitor`: hash-chained records
+MISSION_LOG_1 = "twinguard.mission-log/1"   # the same without the hash chain (read, never resumed)
 PREDICTION = "twinguard.prediction/1"       # prediction.json of `twinguard predict`

@@ -10,6 +10,9 @@ from pathlib import Path
 
 from generator import Scenario
 from verifier.core.errors import LogError
+from verifier.core.files import open_append
+from verifier.core import schemas
+from verifier.core.missionlog import GENESIS, chained, strip_volatile
 from verifier.core.runs import json_safe
 
 
@@ -21,24 +24,33 @@ def scenario_digest(scenario: Scenario) -> str:
 
 
 class MissionLog:
-    """Append-only JSON lines; every record is flushed and fsynced before the loop goes on."""
+    """Append-only JSON lines, hash-chained (verifier.core.missionlog); every record is flushed and
+    fsynced before the loop goes on. ``last_hash``: the hash of the log's last record (on resume)."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, last_hash: str = GENESIS):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = open(self.path, "a", encoding="utf-8")
+        self.last_hash = last_hash
+        self._f = open_append(self.path)        # O_APPEND | O_NOFOLLOW: a symbolic link is refused
 
-    def write(self, record: dict) -> None:
-        self._f.write(json.dumps(json_safe(record), separators=(",", ":")) + "\n")
+    def write(self, record: dict) -> dict:
+        """Append ``record`` with its place in the chain; returns what was written."""
+        rec = chained(json_safe(record), self.last_hash)
+        self._f.write(json.dumps(rec, separators=(",", ":")) + "\n")
         self._f.flush()
         os.fsync(self._f.fileno())
+        self.last_hash = rec["hash"]
+        return rec
 
     def close(self) -> None:
         self._f.close()
 
 
-def check_header(header: dict, scenario: Scenario, settings: dict, path: Path) -> None:
-    """The log must come from the same scenario file and the same settings."""
+def check_header(header: dict, scenario: Scenario, settings: dict, priors: dict, path: Path) -> None:
+    """The log must come from the same scenario file, the same settings and the scenario's priors."""
+    if header.get("schema") != schemas.MISSION_LOG:
+        raise LogError(f"the log has schema {header.get('schema')!r}, without the hash chain {schemas.MISSION_LOG} "
+                       f"resumes from", file=str(path), line=1,
+                       hint="it was written by an older twinguard: start a new mission (twinguard report still shows it)")
     if header["scenario"]["sha256"] != scenario_digest(scenario):
         raise LogError(f"the log was written for another version of {header['scenario']['path']} "
                        f"(scenario file changed)", file=str(path), line=1,
@@ -49,9 +61,23 @@ def check_header(header: dict, scenario: Scenario, settings: dict, path: Path) -
         shown = "; ".join(f"{k}: log {logged.get(k)!r} vs now {settings.get(k)!r}" for k in diff)
         raise LogError(f"the options differ from the log's: {shown}", file=str(path), line=1,
                        hint="resume with the same options, or leave them out to use the log's")
+    if header.get("priors") != priors:
+        raise LogError("the log's priors are not the scenario's", file=str(path), line=1,
+                       hint="resume with the scenario the log was started with")
 
 
-def check_chain(steps: list[dict], path: Path) -> None:
+def check_same(logged: dict, recomputed: dict, path: Path, what: str) -> None:
+    """A logged record must be what the monitor computes again from the log's own inputs (apart
+    from wall-clock fields and the chain)."""
+    a, b = strip_volatile(logged), strip_volatile(recomputed)
+    if a != b:
+        keys = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+        raise LogError(f"line {logged['_line']}: {what} is not what the log's own inputs give again "
+                       f"(differs in {', '.join(keys)})", file=str(path), line=logged["_line"],
+                       hint="the log is evidence: restore the original, or start a new mission")
+
+
+def check_continuity(steps: list[dict], path: Path) -> None:
     """Each step must start where the previous one ended, and its cost add up."""
     try:
         for prev, r in zip(steps, steps[1:]):

@@ -34,11 +34,12 @@ import numpy as np
 from verifier import storm
 from verifier.core import risk, schemas
 from verifier.core.errors import LogError, StreamError, UsageError
-from verifier.core.missionlog import read_log, strip_internal
+from verifier.core.files import write_bytes
+from verifier.core.missionlog import CHAIN, read_log, strip_internal
 from verifier.core.runs import now, version
 from verifier.planning import schedulers
 
-from .log import MissionLog, check_chain, check_header, scenario_digest, short
+from .log import MissionLog, check_continuity, check_header, check_same, scenario_digest, short
 from .model import MissionModel
 from .plan import Plan, plan_at
 from .stream import Stream, match_state, next_line
@@ -85,6 +86,7 @@ class _State:
     alerts: int = 0
     steps: list = field(default_factory=list)
     observations: list = field(default_factory=list)
+    last_hash: str = ""                 # the hash of the log's last record (on resume)
 
 
 class Mission:
@@ -154,13 +156,13 @@ class Mission:
         state = _State(posteriors=priors_of(mm.scenario, mm.parameters), s=mm.init, s_phys=mm.init)
         if resume and self.log_path.exists() and b"\n" not in self.log_path.read_bytes():
             # killed while writing the header: nothing was logged yet
-            self.log_path.write_bytes(b"")
+            write_bytes(self.log_path, b"")
             self.notes.append(f"{self.log_path} held only a cut-short header: starting the mission afresh")
         if resume and self.log_path.exists() and self.log_path.stat().st_size > 0:
             done = self._replay(state, sensing)
             if done is not None:
                 return done
-            log = MissionLog(self.log_path)
+            log = MissionLog(self.log_path, state.last_hash)
         else:
             log = self._start(resume, header_extra)
         stream = None
@@ -202,6 +204,7 @@ class Mission:
         """The strain-sensing twin of a sensed mission (its sensors.json beside the log), or None."""
         if self.settings["sensing"] != "strain":
             return None
+        from verifier.core.files import write_text
         from verifier.core.runs import cache_dir
         from verifier.twin.assimilation import StrainTwin
 
@@ -209,7 +212,7 @@ class Mission:
         if self.policy_maps:        # a run folder of its own: keep the estimator's figures with it
             doc = {"sensor_key": sensing.sensor.key(), "sensor": sensing.sensor.as_dict(),
                    **sensing.confusion.as_dict()}
-            (self.log_path.parent / "sensors.json").write_text(json.dumps(doc) + "\n", encoding="utf-8")
+            write_text(self.log_path.parent / "sensors.json", json.dumps(doc) + "\n")
         return sensing
 
     def _start(self, resume: bool, header_extra: dict | None) -> MissionLog:
@@ -232,31 +235,16 @@ class Mission:
         return log
 
     def _replay(self, state: _State, sensing) -> dict | None:
-        """Resume from the log: check it, replay the posteriors (and the filter) from its
-        observations, and continue from its last step; the summary if the mission is over."""
+        """Resume from the log: its hash chain, header and continuity; the posteriors, estimates and
+        observations (and the filter) replayed from it; the last plan and the summary computed again;
+        missing artefacts restored. Continue from its last step, or return the summary if it is over."""
         mm, path = self.mm, self.log_path
         header, steps, summ, notes = read_log(path)
         self.notes += notes
-        check_header(header, mm.scenario, self.settings, path)
-        if summ is not None:
-            return strip_internal(summ)
-        check_chain(steps, path)
-        for r in steps:            # the posteriors follow from the observations alone
-            obs = r["observation"]
-            if obs is not None and sensing is not None:     # the filter follows the same estimates
-                est = r["twin"]["estimate"]
-                info = sensing.assimilate(obs["parameter"], risk.mean(state.posteriors[obs["parameter"]]),
-                                          (est["z1"], est["z2"]))
-                if info["successes"] != obs["trials"] or info["weights"] != obs["trial_weights"]:
-                    raise LogError(f"line {r['_line']}: the expected trials do not follow from the logged "
-                                   f"estimates", file=str(path), line=r["_line"])
-            if obs is not None:
-                state.posteriors = update(state.posteriors, obs)
-                state.observations.append(obs)
-            if {k: d.as_dict() for k, d in state.posteriors.items()} != r["posteriors"]:
-                raise LogError(f"line {r['_line']}: the posteriors do not follow from the logged observations",
-                               file=str(path), line=r["_line"])
-            state.alerts += r.get("alert") is not None
+        check_header(header, mm.scenario, self.settings,
+                     {k: d.as_dict() for k, d in priors_of(mm.scenario, mm.parameters).items()}, path)
+        check_continuity(steps, path)
+        self._replay_steps(state, sensing, steps)
         state.steps = steps
         state.last = steps[-1] if steps else None
         if state.last is not None:
@@ -269,7 +257,79 @@ class Mission:
             state.cumulative = last["cumulative_cost"]
             state.decision = last["decision"]["action"] if last.get("decision") else None
             state.first = steps[0]
+            if summ is None:
+                self._replan(last)                 # the decision to continue with is checked
+            elif self.policy_maps and not (path.parent / "policy_final.json").exists():
+                self._replan(next(r for r in reversed(steps) if r.get("plan")))     # to draw it again
+        self._restore_first_map(steps)
+        state.last_hash = (summ or state.last or header)["hash"]
+        if summ is not None:
+            if state.last is None:
+                raise LogError("the log has a summary but no step", file=str(path), line=summ["_line"])
+            again = mission_summary(mm.scenario, self.settings, state.first, state.last, state.posteriors,
+                                    state.alerts)
+            check_same(summ, again, path, "the summary")
+            if self.last_plan is not None:
+                self._policy_map(self.last_plan[1], "policy_final.json", self.last_plan[0])
+            return {k: v for k, v in strip_internal(summ).items() if k not in CHAIN}
         return None
+
+    def _replay_steps(self, state: _State, sensing, steps: list[dict]) -> None:
+        """The posteriors follow from the observations alone, the estimates from the posteriors, an
+        observation's trials and cost from its transition; a simulated step flies its decision."""
+        mm, path = self.mm, self.log_path
+        for prev, r in zip([None] + steps, steps):
+            obs, n = r["observation"], r["_line"]
+            if obs is not None and sensing is not None:     # the filter follows the same estimates
+                est = r["twin"]["estimate"]
+                info = sensing.assimilate(obs["parameter"], risk.mean(state.posteriors[obs["parameter"]]),
+                                          (est["z1"], est["z2"]))
+                if info["successes"] != obs["trials"] or info["weights"] != obs["trial_weights"]:
+                    raise LogError(f"line {n}: the expected trials do not follow from the logged "
+                                   f"estimates", file=str(path), line=n)
+            elif obs is not None:
+                s_from = mm.built.state_index(obs["from"], what=f"{path}:{n} observation")
+                s_to = mm.built.state_index(obs["to"], what=f"{path}:{n} observation")
+                again = self._observation(s_from, mm.choices(s_from)[obs["action"]], s_to,
+                                          (obs.get("deviation") or {}).get("planned"))
+                if again != obs:
+                    raise LogError(f"line {n}: the observation's trials, parameter or cost do not follow "
+                                   f"from its transition", file=str(path), line=n)
+            if obs is not None and self.settings["source"] == "simulation" and prev is not None and \
+                    (prev.get("decision") or {}).get("action") != obs["action"]:
+                raise LogError(f"line {n}: the simulated step did not fly the decision of the step before",
+                               file=str(path), line=n)
+            if obs is not None:
+                state.posteriors = update(state.posteriors, obs)
+                state.observations.append(obs)
+            if {k: d.as_dict() for k, d in state.posteriors.items()} != r["posteriors"]:
+                raise LogError(f"line {n}: the posteriors do not follow from the logged observations",
+                               file=str(path), line=n)
+            if estimates_of(state.posteriors, self.settings) != r["estimates"]:
+                raise LogError(f"line {n}: the estimates do not follow from the posteriors", file=str(path), line=n)
+            state.alerts += r.get("alert") is not None
+
+    def _replan(self, r: dict) -> Plan | None:
+        """Plan step ``r`` of the log again (deterministic, from its own logged inputs, which the
+        replay has checked) and check that it is the logged record; the plan."""
+        mm = self.mm
+        posteriors = {k: risk.Beta(d["alpha"], d["beta"]) for k, d in r["posteriors"].items()}
+        s = mm.built.state_index(r["state"], what=f"{self.log_path}:{r['_line']} state")
+        rec, plan = self._plan_record(r["t"], s, posteriors, r["observation"], r["cumulative_cost"], {}, r.get("twin"))
+        check_same(r, rec, self.log_path, f"the step t={r['t']}")
+        if plan is not None:
+            self.last_plan = (r["t"], plan)
+        return plan
+
+    def _restore_first_map(self, steps: list[dict]) -> None:
+        """policy_t0.json, if a kill came between the t = 0 record and the file."""
+        if not self.policy_maps or not steps or (self.log_path.parent / "policy_t0.json").exists():
+            return
+        first = steps[0]
+        twin0 = first.get("twin")
+        _, plan = self._plan_record(0, self.mm.init, priors_of(self.mm.scenario, self.mm.parameters), None, 0.0, {},
+                                    twin0)
+        self._policy_map(plan, "policy_t0.json", 0)
 
     def _skip_logged(self, feed, stream: Stream, logged: list[dict]) -> None:
         """The stream's lines already in the log are checked against it and skipped."""

@@ -12,15 +12,18 @@ from generator import Scenario, write_model
 from verifier import storm
 from verifier.core import contract
 from verifier.core.errors import UsageError
+from verifier.core.options import DEFAULT_MAX_STATES
 from verifier.planning import Checker, Spec
 
 
 class MissionModel:
     """Render + parse + build once; the states, actions and outcomes of the mission MDP."""
 
-    def __init__(self, scenario: Scenario, work_dir: Path, precision: float = 1e-6):
+    def __init__(self, scenario: Scenario, work_dir: Path, precision: float = 1e-6,
+                 max_states: int = DEFAULT_MAX_STATES, *, force: bool = False):
+        scenario.check_size(max_states)
         t0 = time.perf_counter()
-        prism, _ = write_model(scenario, work_dir)
+        prism, _ = write_model(scenario, work_dir, force=force)
         self.render_seconds = time.perf_counter() - t0
         self.scenario = scenario
         self.built: storm.BuiltModel = storm.build(prism, stochastic_by_construction=True)
@@ -30,9 +33,10 @@ class MissionModel:
         self.parameters = list(self.built.parameters)
         self.table = self.built.state_table()
         self.variables = self.built.variables
-        mid = {p: 0.5 for p in self.parameters}
-        self.structure = storm.export_arrays(self.built.instantiate(mid),
-                                             labels=(contract.GOAL, contract.CRASH, contract.DONE))
+        mid = self.built.instantiate({p: 0.5 for p in self.parameters})
+        self.structure = storm.export_arrays(mid, labels=(contract.GOAL, contract.CRASH, contract.DONE))
+        # a graph property, the same at every estimate strictly inside (0, 1) and from every state
+        self.stopping = self.checker.stops(mid)
         ex = self.structure
         self.groups = ex.groups
         self.action_names = [ex.action_of(c) or f"choice{c}" for c in range(ex.matrix.shape[0])]

@@ -39,7 +39,7 @@ def plan_at(mm: MissionModel, s: int, estimates: dict[str, float], settings: dic
     storm.with_initial_state(mdp, s)
     t["instantiate"] = time.perf_counter() - t0
     threshold = settings["threshold"]
-    a = mm.checker.analyse(mdp, threshold)
+    a = mm.checker.analyse(mdp, threshold, stopping=mm.stopping)
     t.update(a.timings)
     if not a.certificate.ok:
         raise CertificateError(f"the certificate failed at state {mm.valuation(s)}: {', '.join(a.certificate.failed)}")

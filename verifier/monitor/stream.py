@@ -37,8 +37,10 @@ class Stream:
                 continue
             try:
                 obj = json.loads(text)
+            except RecursionError:
+                raise self.error("the JSON is nested too deeply") from None
             except ValueError as e:
-                raise self.error(f"not JSON ({e.msg} at column {e.colno})") from None
+                raise self.error(f"not JSON ({e.msg}, column {e.colno})") from None
             self._check(obj)
             yield self.line, obj
 

@@ -1,9 +1,17 @@
 """Check an instantiated MDP: the best achievable safety, the minimum expected cost, the min-cost
 and the max-safety schedulers with their own values on the induced chains, a certificate, and the
-verdict against the threshold."""
+verdict against the threshold.
+
+Safety near 1. On a model where every scheduler reaches goal or crash almost surely (checked by
+Storm's graph analysis), safety = 1 - P[!goal U (crash & !goal)], and Storm computes that small
+complement to its relative precision: computed directly, a safety of 1 - 1e-18 and one of
+1 - 1e-6 are the same number at a relative precision of 1e-6, so the "safest" scheduler Storm
+extracts can be the less safe one, and the sound upper bound of Pmax converges only as fast as the
+damage probability drains the mass (hours for q = 1e-9). Other models are checked directly."""
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -16,6 +24,18 @@ from verifier.core.errors import ModelError, UsageError
 from . import solve
 from .certificate import ROUNDING, Certificate, agree
 from .spec import Spec
+
+
+def complement(b: Bounds) -> Bounds:
+    """1 - b as a probability, with its bounds rounded outwards (and kept in [0, 1])."""
+    lo = max(0.0, math.nextafter(1.0 - b.upper, -math.inf))
+    hi = min(1.0, math.nextafter(1.0 - b.lower, math.inf))
+    return Bounds(min(max(1.0 - b.value, lo), hi), lo, hi)
+
+
+def probability(b: Bounds) -> Bounds:
+    """Bounds of a probability kept in [0, 1]."""
+    return Bounds(b.value, max(0.0, b.lower), min(1.0, b.upper))
 
 
 @dataclass
@@ -33,6 +53,7 @@ class Analysis:
     safest_induced: object
     timings: dict
     safest: object = None              # Storm scheduler (max safety)
+    stopping: bool = False             # safety computed as the complement (see the module docstring)
 
     @property
     def feasible(self) -> bool:
@@ -42,7 +63,7 @@ class Analysis:
         return {"max_safety": self.max_safety.as_dict(), "min_cost": self.min_cost.as_dict(),
                 "scheduler_safety": self.scheduler_safety.as_dict(),
                 "scheduler_cost": self.scheduler_cost.as_dict(),
-                "safest_scheduler_safety": self.safest_scheduler_safety.as_dict()}
+                "safest_scheduler_safety": self.safest_scheduler_safety.as_dict(), "stopping": self.stopping}
 
 
 class Checker:
@@ -73,27 +94,60 @@ class Checker:
         return storm.scheduler(model, self.properties[name], self.env,
                                what=f"computing a scheduler for {self.spec.formulas()[name]}")
 
-    def analyse(self, mdp, threshold: float) -> Analysis:
+    def stops(self, mdp) -> bool:
+        """Does every scheduler reach goal or crash almost surely from the initial state? (A graph
+        property: the same for every valuation strictly inside (0, 1).)"""
+        return storm.holds(mdp, self.properties["stops"], what="checking that every scheduler ends")
+
+    def safety(self, model, *, dtmc: bool, stopping: bool) -> Bounds:
+        """The best achievable safety of an MDP, or the safety of a DTMC, with sound bounds. A
+        safety of 1 is exact when Storm's graph analysis proves it (a probability-1 property is
+        qualitative), and then no rounding is added: "almost surely safe" can hold."""
+        if stopping:
+            b = complement(self.value(model, "dtmc_unsafe" if dtmc else "min_unsafe"))
+        else:
+            b = probability(self.value(model, "dtmc_safety" if dtmc else "max_safety"))
+        if b.upper >= 1.0 and b.value >= 1.0 - 1e-9 and storm.holds(
+                model, self.properties["dtmc_surely_safe" if dtmc else "surely_safe"], what="checking safety = 1"):
+            return Bounds.exact(1.0)
+        return b
+
+    def analyse(self, mdp, threshold: float, *, stopping: bool | None = None) -> Analysis:
+        """The checks, schedulers and certificate at the MDP's initial state; ``stopping``: the
+        result of :meth:`stops` when the caller knows it (the monitor computes it once)."""
         if not 0.0 <= threshold <= 1.0:
             raise UsageError(f"threshold must be a probability in [0, 1], got {threshold}")
         if len(mdp.initial_states) != 1:
             raise ModelError(f"the model has {len(mdp.initial_states)} initial states; twinguard needs exactly one")
         t = {}
         t0 = time.perf_counter()
+        if stopping is None:
+            stopping = self.stops(mdp)
         # Storm gives sound bounds only when no scheduler is extracted, so values and schedulers
         # come from separate calls.
-        max_safety = self.value(mdp, "max_safety")
+        max_safety = self.safety(mdp, dtmc=False, stopping=stopping)
         min_cost = self.value(mdp, "min_cost")
         sched = self.scheduler(mdp, "min_cost")
-        safest = self.scheduler(mdp, "max_safety")
+        safest = self.scheduler(mdp, "min_unsafe" if stopping else "max_safety")
         t["check"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
         induced = storm.induced(mdp, sched, what="applying the min-cost scheduler")
         safest_induced = storm.induced(mdp, safest, what="applying the max-safety scheduler")
-        sched_safety = self.value(induced, "dtmc_safety")
+        sched_safety = self.safety(induced, dtmc=True, stopping=stopping)
         sched_cost = self.value(induced, "dtmc_cost")
-        safest_safety = self.value(safest_induced, "dtmc_safety")
+        safest_safety = self.safety(safest_induced, dtmc=True, stopping=stopping)
+        cert = self._certificate(min_cost, max_safety, sched_safety, sched_cost, safest_safety, induced,
+                                 safest_induced)
+        t["certify"] = time.perf_counter() - t0
+        return Analysis(max_safety=max_safety, min_cost=min_cost, scheduler_safety=sched_safety,
+                        scheduler_cost=sched_cost, safest_scheduler_safety=safest_safety, threshold=threshold,
+                        verdict=verdict_of(sched_safety, threshold), certificate=cert, scheduler=sched,
+                        induced=induced, safest_induced=safest_induced, timings=t, safest=safest,
+                        stopping=stopping)
+
+    def _certificate(self, min_cost, max_safety, sched_safety, sched_cost, safest_safety, induced,
+                     safest_induced) -> Certificate:
         cert = Certificate()
         rel = 2 * self.precision
         cert.add("min-cost scheduler attains the minimum cost", min_cost, sched_cost,
@@ -107,11 +161,7 @@ class Checker:
                                          ("max-safety scheduler safety", safest_safety, recheck_safest["safety"])):
             cert.add(label, value, recomputed, agree(value, recomputed, ROUNDING),
                      "scipy sparse solve on the induced DTMC vs Storm's sound bounds")
-        t["certify"] = time.perf_counter() - t0
-        return Analysis(max_safety=max_safety, min_cost=min_cost, scheduler_safety=sched_safety,
-                        scheduler_cost=sched_cost, safest_scheduler_safety=safest_safety, threshold=threshold,
-                        verdict=verdict_of(sched_safety, threshold), certificate=cert, scheduler=sched,
-                        induced=induced, safest_induced=safest_induced, timings=t, safest=safest)
+        return cert
 
     def independent(self, dtmc, what: tuple[str, ...]) -> dict[str, Bounds]:
         """Safety and/or cost of a DTMC, recomputed with scipy from its exported matrix."""

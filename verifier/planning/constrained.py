@@ -27,6 +27,7 @@ from verifier.core.errors import UsageError
 from ._lp import LP_MAX_CHOICES, solve_lp
 from ._policy import Policy, PolicyModel
 from .certificate import ROUNDING, Certificate, agree
+from .checker import Checker
 from .spec import Spec
 
 MARGIN = 1e-9             # aim this much above p, so a policy on the bound survives rounding
@@ -68,9 +69,9 @@ class Solver:
             mdp, self.to_original = storm.restrict_to_reachable(mdp, spec.reward)
         self.mdp = mdp
         self.env = storm.sound_environment(precision)
-        # policies sit on the threshold by design: their re-check needs tighter bounds to decide p
-        self.dtmc_env = storm.sound_environment(min(precision, 1e-10))
         self.pm = PolicyModel(mdp, spec, self.to_original)
+        # policies sit on the threshold by design: their re-check needs tighter bounds to decide p
+        self.dtmc_checker = Checker(program, spec, min(precision, 1e-10))
         self._check_stopping()
         pareto = f"multi({spec.cost}min=? [ {spec.finish} ], Pmax=? [ {spec.safety} ])"
         self.weighted = storm.WeightedSum(mdp, storm.parse_property(pareto, program), self.env)
@@ -300,9 +301,7 @@ class Solver:
         return checked
 
     def _storm_check(self, probs: np.ndarray) -> tuple[Bounds, Bounds]:
+        """Storm's sound safety and cost of a policy's own DTMC (tighter precision than the MDP's)."""
         dtmc = self.pm.storm_dtmc(probs)
-        out = []
-        for text in (f"P=? [ {self.spec.safety} ]", f"{self.spec.cost}=? [ {self.spec.finish} ]"):
-            out.append(storm.value(dtmc, storm.parse_property(text, self.program), self.dtmc_env,
-                                   what=f"re-checking {text} on a policy's DTMC"))
-        return out[0], out[1]
+        safety = self.dtmc_checker.safety(dtmc, dtmc=True, stopping=True)      # _check_stopping holds
+        return safety, self.dtmc_checker.value(dtmc, "dtmc_cost")

@@ -14,6 +14,7 @@ from scipy.sparse.csgraph import breadth_first_order
 
 from verifier import storm
 from verifier.core import contract, schemas
+from verifier.core.files import write_text
 
 from ._policy import Policy, PolicyModel
 
@@ -25,10 +26,8 @@ def _rows(table: np.ndarray, variables: list[str], booleans: set[str]) -> list[l
 
 
 def _write(path: Path, doc: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", encoding="utf-8") as f:
-        json.dump(doc, f, separators=(",", ":"))
-        f.write("\n")
+    """Compact JSON, one line: atomically, never through a symbolic link."""
+    write_text(path, json.dumps(doc, separators=(",", ":")) + "\n")
 
 
 def summary(rows: list[list], initial_row: list | None) -> dict:

@@ -30,6 +30,11 @@ class Spec:
         return f'F "{self.done}"' if self.done else f'F ("{self.goal}" | "{self.crash}")'
 
     @property
+    def unsafe(self) -> str:
+        """The complement of :attr:`safety` on a model where every path reaches goal or crash."""
+        return f'!"{self.goal}" U ("{self.crash}" & !"{self.goal}")'
+
+    @property
     def cost(self) -> str:
         return f'R{{"{self.reward}"}}'
 
@@ -39,6 +44,11 @@ class Spec:
             "min_cost": f"{self.cost}min=? [ {self.finish} ]",
             "dtmc_safety": f"P=? [ {self.safety} ]",
             "dtmc_cost": f"{self.cost}=? [ {self.finish} ]",
+            "min_unsafe": f"Pmin=? [ {self.unsafe} ]",
+            "dtmc_unsafe": f"P=? [ {self.unsafe} ]",
+            "stops": f'P>=1 [ F ("{self.goal}" | "{self.crash}") ]',
+            "surely_safe": f"Pmax>=1 [ {self.safety} ]",        # qualitative: decided on the graph
+            "dtmc_surely_safe": f"P>=1 [ {self.safety} ]",
         }
 
     def without_done(self) -> "Spec":

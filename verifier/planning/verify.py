@@ -12,8 +12,8 @@ from generator import Scenario, write_model
 from verifier import storm
 from verifier.core import schemas
 from verifier.core.bounds import safety_clause
-from verifier.core.errors import UsageError
-from verifier.core.options import DEFAULT_PRECISION, DEFAULT_THRESHOLD, MODES
+from verifier.core.errors import LimitError, UsageError
+from verifier.core.options import DEFAULT_MAX_STATES, DEFAULT_PRECISION, DEFAULT_THRESHOLD, MODES
 from verifier.core.runs import now, version
 
 from . import schedulers
@@ -42,23 +42,21 @@ class VerifyOptions:
     mode: str = "penalty"           # penalty: min expected cost; constrained: min cost s.t. safety >= p
     posteriors: dict = field(default_factory=dict)   # parameter -> risk.Beta replacing the prior
     state: dict | None = None       # verify from this state (variable -> value) instead of the initial one
+    max_states: int = DEFAULT_MAX_STATES
+    force: bool = False             # replace a NAME.prism twinguard did not write
 
     def say(self, stage: str) -> None:
         if callable(self.progress):
             self.progress(stage)
 
 
-def _instantiate(built, valuation: dict[str, float], opts: VerifyOptions):
-    """The instantiated MDP, made to start at ``--from-state`` if one is given."""
-    mdp = built.instantiate(valuation)
+def _from_state(built, mdp, opts: VerifyOptions):
+    """Make ``--from-state`` (if given) the MDP's initial state; its full valuation, or None."""
     if not opts.state:
-        return mdp, None
-    if not built.same_structure(valuation):
-        raise UsageError("verifying from a given state needs every parameter strictly inside (0, 1)",
-                         hint="a value of 0 or 1 removes transitions and renumbers the states")
+        return None
     index = built.state_index(opts.state, what="--from-state")
     storm.with_initial_state(mdp, index)
-    return mdp, built.valuation_of(index)
+    return built.valuation_of(index)
 
 
 def _safety_spec(built, opts: VerifyOptions, scenario, source: str) -> tuple[Spec, bool]:
@@ -128,19 +126,18 @@ def _certificate(result, constrained) -> dict | None:
     return cert.as_dict()
 
 
-def verify_built(built, out_dir: Path, opts: VerifyOptions, *, scenario: Scenario | None = None,
+def verify_built(built, out_dir: Path, opts: VerifyOptions, *, estimates: dict, scenario: Scenario | None = None,
                  source: str, render_seconds: float = 0.0) -> dict:
-    """Everything after the build: estimates, instantiation, checks, certificate, scheduler export."""
+    """Everything after the build (``built``: a plain MDP at the estimates): checks, certificate,
+    scheduler export, the report as data."""
     t_total = time.perf_counter()
     threshold = opts.threshold if opts.threshold is not None else (
         scenario.verify.threshold if scenario else DEFAULT_THRESHOLD)
     if not 0.0 <= threshold <= 1.0:
         raise UsageError(f"--threshold must be a probability in [0, 1], got {threshold}")
-    estimates = estimates_for(scenario, list(built.parameters), estimator=opts.estimator, alpha=opts.alpha,
-                              epsilon=opts.epsilon, fixed=opts.fixed, posteriors=opts.posteriors)
     t0 = time.perf_counter()
-    opts.say("instantiating the model")
-    mdp, from_state = _instantiate(built, {k: v["value"] for k, v in estimates.items()}, opts)
+    mdp = built.model
+    from_state = _from_state(built, mdp, opts)
     timings = {"render": render_seconds, "build": built.build_seconds, "instantiate": time.perf_counter() - t0}
     spec, has_safety = _safety_spec(built, opts, scenario, source)
     if opts.mode not in MODES:
@@ -160,7 +157,7 @@ def verify_built(built, out_dir: Path, opts: VerifyOptions, *, scenario: Scenari
         "created": now(),
         "model": {"name": scenario.name if scenario else Path(source).stem, "source": source,
                   "scenario": scenario.path if scenario else None, "prism": built.source,
-                  **built.size, "parameters": list(built.parameters),
+                  **built.size, "parameters": built.parameter_names,
                   "shortest_mission": scenario.spec.get("shortest_mission") if scenario else None},
         "estimates": estimates,
         "from_state": from_state,
@@ -181,16 +178,32 @@ def verify_built(built, out_dir: Path, opts: VerifyOptions, *, scenario: Scenari
     }
 
 
+def _verify_file(prism: Path, out_dir: Path, opts: VerifyOptions, *, scenario: Scenario | None, source: str,
+                 render_seconds: float = 0.0) -> dict:
+    """Parse, estimate the parameters, build once at the estimates (the values substituted
+    everywhere in the model and the properties), verify."""
+    opts.say(f"parsing {prism}")
+    program = storm.define_constants(storm.parse_program(prism), opts.constants, str(prism))
+    storm.check_structure_defined(program, str(prism))
+    estimates = estimates_for(scenario, storm.parameter_names(program), estimator=opts.estimator, alpha=opts.alpha,
+                              epsilon=opts.epsilon, fixed=opts.fixed, posteriors=opts.posteriors)
+    opts.say(f"building {Path(prism).name} at the estimates")
+    built = storm.build(prism, opts.constants, opts.properties, program=program,
+                        values={k: e["value"] for k, e in estimates.items()})
+    if built.size["states"] > opts.max_states:
+        raise LimitError(f"the model has {built.size['states']:,} states, more than --max-states {opts.max_states:,}",
+                         file=str(prism), hint="raise --max-states to check it")
+    return verify_built(built, out_dir, opts, estimates=estimates, scenario=scenario, source=source,
+                        render_seconds=render_seconds)
+
+
 def verify_scenario(scenario: Scenario, out_dir: Path, opts: VerifyOptions) -> dict:
+    scenario.check_size(opts.max_states)
     t0 = time.perf_counter()
-    prism, _ = write_model(scenario, out_dir)
-    t_render = time.perf_counter() - t0
-    opts.say(f"building the parametric model of {scenario.name}")
-    built = storm.build(prism, properties=opts.properties, stochastic_by_construction=True)
-    return verify_built(built, out_dir, opts, scenario=scenario, source=scenario.path, render_seconds=t_render)
+    prism, _ = write_model(scenario, out_dir, force=opts.force)
+    return _verify_file(prism, out_dir, opts, scenario=scenario, source=scenario.path,
+                        render_seconds=time.perf_counter() - t0)
 
 
 def verify_prism(path: Path, out_dir: Path, opts: VerifyOptions) -> dict:
-    opts.say(f"building {path}")
-    built = storm.build(path, opts.constants, opts.properties)
-    return verify_built(built, out_dir, opts, source=str(path))
+    return _verify_file(Path(path), out_dir, opts, scenario=None, source=str(path))

@@ -6,7 +6,8 @@ properties and schedulers as opaque handles.
   :func:`program_variables`, :func:`describe` (inspect);
 * models -- :func:`build` (once: a parametric MDP, or a plain one) returning a :class:`BuiltModel`
   that instantiates a valuation without re-parsing; :func:`with_initial_state`;
-* checking -- :func:`sound_environment`, :func:`value` (sound bounds at the initial state),
+* checking -- :func:`sound_environment`, :func:`value` (sound bounds at the initial state, widened by
+  the floating-point error), :func:`holds` (qualitative),
   :func:`scheduler`, :func:`induced`, :func:`scheduler_choice(s) <scheduler_choices>`; the user's properties:
   :func:`prepare_property`, :func:`check_user_property`;
 * arrays -- :func:`export_arrays` (:class:`ModelArrays`), :func:`check_stochastic`,
@@ -14,26 +15,29 @@ properties and schedulers as opaque handles.
   :func:`boolean_variables`;
 * multi-objective -- :class:`WeightedSum`, :func:`multi_value`;
 * isolation and logs -- :func:`call` (Storm errors as twinguard errors, Storm's log off stdout),
-  :func:`storm_log`, :func:`run_with_timeout`; :func:`versions`.
+  :func:`storm_log`, :func:`run_isolated` (a child process under time and memory limits),
+  :func:`run_with_timeout`; :func:`versions`.
 """
 
 from ._arrays import (ModelArrays, boolean_variables, check_stochastic, dtmc_from_matrix, export_arrays, restrict_to_reachable,
                       state_values)
-from ._check import (UserProperty, check_user_property, induced, prepare_property, scheduler, scheduler_choice,
-                     scheduler_choices,
-                     sound_environment, value)
-from ._isolate import run_with_timeout
+from ._check import (UserProperty, check_user_property, holds, induced, prepare_property, rounding, scheduler,
+                     scheduler_choice, scheduler_choices, sound_environment, value, widened)
+from ._isolate import run_isolated, run_with_timeout
 from ._log import call, storm_log, versions
-from ._model import BuiltModel, build, with_initial_state
+from ._model import BuiltModel, build, check_structure_defined, with_initial_state
 from ._multi import WeightedSum, multi_value
-from ._program import define_constants, describe, has_labels_and_reward, parse_program, parse_property, program_variables
+from ._program import (define_constants, describe, has_labels_and_reward, parameter_names, parse_program,
+                       parse_property, program_variables)
 
 __all__ = [
-    "parse_program", "define_constants", "parse_property", "program_variables", "has_labels_and_reward", "describe",
-    "BuiltModel", "build", "with_initial_state",
-    "sound_environment", "value", "scheduler", "induced", "scheduler_choice", "scheduler_choices",
+    "parse_program", "define_constants", "parse_property", "parameter_names", "program_variables",
+    "has_labels_and_reward", "describe",
+    "BuiltModel", "build", "check_structure_defined", "with_initial_state",
+    "sound_environment", "value", "holds", "rounding", "widened", "scheduler", "induced", "scheduler_choice",
+    "scheduler_choices",
     "UserProperty", "prepare_property", "check_user_property",
     "ModelArrays", "export_arrays", "check_stochastic", "dtmc_from_matrix", "restrict_to_reachable", "state_values", "boolean_variables",
     "WeightedSum", "multi_value",
-    "call", "storm_log", "run_with_timeout", "versions",
+    "call", "storm_log", "run_isolated", "run_with_timeout", "versions",
 ]

@@ -184,7 +184,7 @@ def restrict_to_reachable(mdp, reward: str):
         acts = ex.actions[rows]
         for k, name in enumerate(ex.action_names):
             idx = np.flatnonzero(acts == k)
-            if len(idx):
+            if len(idx) and name:         # an unlabelled command has no choice label
                 choices.add_label(name)
                 choices.set_choices(name, storage.BitVector(R, idx.tolist()))
         comps.choice_labeling = choices

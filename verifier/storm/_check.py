@@ -3,7 +3,11 @@ chains, and the user's own properties (``--property``)."""
 
 from __future__ import annotations
 
+import math
+import re
+import sys
 from dataclasses import dataclass
+from fractions import Fraction
 
 import numpy as np
 import stormpy
@@ -24,10 +28,39 @@ def sound_environment(precision: float = 1e-6):
     return env
 
 
+def rounding(model) -> float:
+    """An estimate of the floating-point error of a value computed on ``model``, relative to its
+    magnitude: (mean row length + 1) x states x machine epsilon, twice over. A value iteration sums a
+    row's products per state (about row length + 1 roundings) and, on an acyclic model, propagates
+    them along paths of at most ``states`` steps; the factor 2 covers the final difference of bounds."""
+    per_row = model.nr_transitions / max(1, model.nr_choices) + 1.0
+    return 2.0 * per_row * model.nr_states * sys.float_info.epsilon
+
+
+def widened(b: Bounds, relative: float) -> Bounds:
+    """``b`` with each bound moved outwards by ``relative`` x |bound| and one more ulp: a bound computed
+    in floating point, exactly on p, must not decide "holds" inside rounding noise. (The values are
+    sums of non-negative products, so their rounding error is relative to their magnitude.) A lower
+    bound of exactly 0 stays 0."""
+    lo = b.lower if b.lower == 0.0 else math.nextafter(b.lower - relative * abs(b.lower), -math.inf)
+    hi = math.nextafter(b.upper + relative * abs(b.upper), math.inf)
+    return Bounds(b.value, lo, hi)
+
+
 def value(model, prop, env, *, what: str) -> Bounds:
-    """A quantitative property at the model's (only) initial state, with Storm's sound bounds."""
+    """A quantitative property at the model's (only) initial state: Storm's sound bounds, widened
+    by the estimated floating-point error of the computation (:func:`rounding`)."""
     r = call(stormpy.model_checking, model, prop, environment=env, what=what)
-    return Bounds.of(r[model.initial_states[0]])
+    return widened(Bounds.of(r[model.initial_states[0]]), rounding(model))
+
+
+def holds(model, prop, *, what: str) -> bool:
+    """A qualitative property (``P>=1 [..]`` and the like, decided by Storm's graph analysis) at the
+    model's initial state."""
+    r = call(stormpy.model_checking, model, prop, what=what)
+    if not r.is_qualitative():
+        raise ModelError(f"{prop} is not a qualitative property")
+    return bool(r[model.initial_states[0]])
 
 
 def scheduler(model, prop, env, *, what: str):
@@ -58,6 +91,12 @@ def scheduler_choice(sched, state: int) -> int:
 _COMPARISONS = {"GEQ": ">=", "GREATER": ">", "LEQ": "<=", "LESS": "<"}
 
 
+MAX_STEP_BOUND = 1_000_000       # a step-bounded property iterates once per step
+MAX_STEP_WORK = 20_000_000_000   # step bound x transitions: about a minute of sparse products here
+_STEP_BOUND = re.compile(r"(?:U|C|I)\s*(?:<=|<|=)\s*(-?\(?-?\d+\)?)|U\[\s*(-?\d+)\s*,\s*(-?\d+)\s*\]")
+_DEFAULT_FILTER = "Obtain the values of the '\"init\"'-states with values described by"
+
+
 @dataclass
 class UserProperty:
     """A property from --property: the quantitative formula to check and, if it had one, its bound."""
@@ -66,6 +105,7 @@ class UserProperty:
     formula: object
     comparison: str | None
     bound: float | None
+    step_bound: int = 0          # the largest step bound in the formula (0: none)
 
     @property
     def checked(self) -> str:
@@ -75,6 +115,9 @@ class UserProperty:
 def prepare_property(text: str, prop) -> UserProperty:
     """``P>=0.9 [..]`` becomes ``Pmin=? [..]`` with bound (>=, 0.9): on an MDP a bound without
     min/max must hold for every scheduler. Qualitative and multi-objective formulas are refused."""
+    if _DEFAULT_FILTER not in str(prop):
+        raise UsageError(f"--property {text!r}: filter(...) is not supported",
+                         hint="twinguard reports the value at the initial state; write the property without filter")
     f = prop.get_raw_formula()
     if not (f.is_probability_operator_formula or f.is_reward_operator_formula):
         raise UsageError(f"--property {text!r} is not a P or R operator",
@@ -83,16 +126,39 @@ def prepare_property(text: str, prop) -> UserProperty:
     comparison = bound = None
     if f.has_bound:
         comparison = _COMPARISONS[str(f.comparison_type).split(".")[-1]]
-        bound = float(f.threshold_expr.evaluate_as_double())
+        # as a rational first: evaluated as a double, 9/10 came out as 0.8999999999999999
+        bound = float(Fraction(str(f.threshold_expr.evaluate_as_rational())))
         q.remove_bound()
         if not f.has_optimality_type:
             OD = stormpy.logic.OptimizationDirection
             q.set_optimality_type(OD.MINIMIZE if comparison in (">=", ">") else OD.MAXIMIZE)
-    return UserProperty(text=text, formula=q, comparison=comparison, bound=bound)
+    return UserProperty(text=text, formula=q, comparison=comparison, bound=bound, step_bound=_step_bound(text, f))
+
+
+def _step_bound(text: str, formula) -> int:
+    """The largest step bound of a formula; a negative one is refused."""
+    found = 0
+    for m in _STEP_BOUND.finditer(str(formula)):
+        for g in m.groups():
+            if g is None:
+                continue
+            n = int(g.replace("(", "").replace(")", "").replace("--", ""))
+            if n < 0:
+                raise UsageError(f"--property {text!r}: a step bound must be a non-negative integer, got {n}")
+            found = max(found, n)
+    return found
 
 
 def check_user_property(model, up: UserProperty, env) -> Bounds:
-    r = call(stormpy.model_checking, model, up.formula, environment=env, what=f"checking {up.text}")
+    """The property at the initial state. Storm's errors on it (an unknown label or reward, P=?
+    without min/max on an MDP) are the property's: exit 2, naming it."""
+    if up.step_bound > MAX_STEP_BOUND or up.step_bound * model.nr_transitions > MAX_STEP_WORK:
+        raise UsageError(f"--property {up.text!r}: a step bound of {up.step_bound} on {model.nr_transitions} "
+                         f"transitions is about {up.step_bound * model.nr_transitions:.2g} operations",
+                         hint=f"twinguard checks step bounds up to {MAX_STEP_BOUND} and "
+                              f"{MAX_STEP_WORK:.0e} step x transition operations")
+    r = call(stormpy.model_checking, model, up.formula, environment=env, what=f"checking {up.text}",
+             error=UsageError)
     if not r.is_quantitative():
         raise UsageError(f"--property {up.text!r} has no numerical value")
-    return Bounds.of(r[model.initial_states[0]])
+    return widened(Bounds.of(r[model.initial_states[0]]), rounding(model))

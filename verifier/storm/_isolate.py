@@ -1,47 +1,131 @@
-"""Storm calls that may not terminate run in a forked child and can be abandoned."""
+"""Storm in a child process: a user's file can make Storm die by a signal (SIGFPE on ``1/0``,
+SIGSEGV on very deep expressions) or run out of time or memory. :func:`run_isolated` runs the work
+in a forked child (which sees the parent's models), watches its time and memory, and turns every
+way it can end into a result or a twinguard error: nothing a file does kills twinguard itself."""
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import pickle
+import signal
+import time
 
-from verifier.core.errors import StormFailure
+from verifier.core.errors import LimitError, ModelError, StormFailure, TwinguardError
 
+from . import _log
 from ._log import storm_log
 
+_PAGE = os.sysconf("SC_PAGE_SIZE")
 
-def run_with_timeout(fn, *args, seconds: float, what: str, **kwargs):
-    """Run ``fn`` in a forked child (which sees the parent's models); only the picklable result
-    comes back. Returns the result, or raises TimeoutError."""
+
+def _rss(pid: int) -> int:
+    """Resident memory of a process in bytes (0 if it is gone)."""
+    try:
+        with open(f"/proc/{pid}/statm") as f:
+            return int(f.read().split()[1]) * _PAGE
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
+class Crashed(ModelError):
+    """The child died without an answer (a signal, or an exit)."""
+
+    def __init__(self, message: str, *, reason: str, **kw):
+        super().__init__(message, **kw)
+        self.reason = reason
+
+
+def _child(writer, fn, args, kwargs):
+    _log.stage_pipe = writer          # stage() reports to the parent from now on
+    try:
+        with storm_log():
+            result = fn(*args, **kwargs)
+        writer.send(("ok", result))
+    except TwinguardError as e:
+        writer.send(("error", e))
+    except BaseException as e:  # noqa: BLE001 -- an internal fault, reported to the parent
+        writer.send(("internal", f"{type(e).__name__}: {e}"))
+    finally:
+        writer.close()
+
+
+def _signal_name(code: int | None) -> str:
+    if code is None or code >= 0:
+        return f"exit code {code}"
+    try:
+        return signal.Signals(-code).name
+    except ValueError:
+        return f"signal {-code}"
+
+
+def run_isolated(fn, *args, what: str, file: str | None = None, seconds: float | None = None,
+                 memory: int | None = None, memory_hint: str = "", **kwargs):
+    """``fn(*args, **kwargs)`` in a forked child; its (picklable) result, or:
+
+    * the child's twinguard error, re-raised as it was;
+    * ModelError "Storm crashed (SIGFPE) while <stage>" (exit 2) when the child dies by a signal;
+    * LimitError when it runs past ``seconds`` or its resident memory grows by more than ``memory``
+      bytes (exit 2; ``memory_hint`` says which limit that is).
+    The child reports its stages (``_log.stage``), so every message says what Storm was doing."""
     ctx = mp.get_context("fork")
     reader, writer = ctx.Pipe(duplex=False)
-
-    def child():
-        try:
-            with storm_log():
-                writer.send(("ok", fn(*args, **kwargs)))
-        except BaseException as e:  # noqa: BLE001 -- reported to the parent
-            try:
-                writer.send(("error", f"{type(e).__name__}: {e}"))
-            except (pickle.PicklingError, TypeError):
-                writer.send(("error", "unpicklable result"))
-        finally:
-            writer.close()
-
-    proc = ctx.Process(target=child, daemon=True)
+    # not a daemon: the work may start children of its own (multi() under its time limit)
+    proc = ctx.Process(target=_child, args=(writer, fn, args, kwargs), daemon=False)
+    t0 = time.monotonic()
     proc.start()
     writer.close()
+    base = _rss(proc.pid)
+    doing, outcome, eof = what, None, False
     try:
-        if not reader.poll(seconds):
-            raise TimeoutError(f"{what} did not finish within {seconds:g} s")
-        status, value = reader.recv()
-    except EOFError:
-        status, value = "error", f"the child died (exit code {proc.exitcode})"
+        while outcome is None:
+            if reader.poll(0.05):
+                try:
+                    kind, value = reader.recv()
+                except (EOFError, OSError):
+                    eof = True
+                    break
+                if kind == "stage":
+                    doing = value
+                else:
+                    outcome = (kind, value)
+                continue
+            if not proc.is_alive() and not reader.poll(0):
+                break
+            if seconds is not None and time.monotonic() - t0 > seconds:
+                raise LimitError(f"{what} did not finish within {seconds:g} s (stopped while {doing})",
+                                 file=file, hint="raise --time-limit, or check a smaller model")
+            if memory is not None and _rss(proc.pid) - base > memory:
+                raise LimitError(f"{what} needed more than {memory / 2**20:.0f} MB (stopped while {doing})",
+                                 file=file, hint=memory_hint or "check a smaller model")
     finally:
+        if eof and proc.is_alive():
+            proc.join(2.0)            # the child closed its end: let it finish dying, to name how
         if proc.is_alive():
             proc.kill()
         proc.join()
         reader.close()
-    if status == "error":
-        raise StormFailure(f"Storm failed while {what}: {value}")
-    return value
+    if outcome is None:
+        reason = _signal_name(proc.exitcode)
+        raise Crashed(f"Storm crashed ({reason}) while {doing}", reason=reason, file=file,
+                         hint="Storm cannot process this file -- a division by zero or an expression nested "
+                              "too deeply are known causes; fix the file")
+    kind, value = outcome
+    if kind == "ok":
+        return value
+    if kind == "error":
+        raise value
+    raise RuntimeError(value)
+
+
+def run_with_timeout(fn, *args, seconds: float, what: str, **kwargs):
+    """Run a Storm call that may not terminate (multi()) under a time limit; TimeoutError past it,
+    StormFailure if it fails."""
+    try:
+        return run_isolated(fn, *args, what=what, seconds=seconds, **kwargs)
+    except LimitError as e:
+        raise TimeoutError(str(e.message)) from None
+    except Crashed as e:
+        raise StormFailure(f"Storm failed while {what}: the child died ({e.reason})") from None
+    except RuntimeError as e:
+        raise StormFailure(f"Storm failed while {what}: {e}") from None

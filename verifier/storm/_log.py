@@ -20,6 +20,16 @@ from verifier.core.errors import StormFailure
 developer.set_log_level(developer.LogLevel.ERR)
 
 STORM_ERRORS = (RuntimeError, stormpy.exceptions.StormError)
+stage_pipe = None        # in an isolated child (_isolate.run_isolated): where stage() reports
+
+
+def stage(text: str) -> None:
+    """Tell the parent, if this is an isolated child, what Storm is doing now (for its messages)."""
+    if stage_pipe is not None:
+        try:
+            stage_pipe.send(("stage", text))
+        except (OSError, ValueError):
+            pass
 
 
 @contextlib.contextmanager
@@ -83,6 +93,7 @@ def _locate_command(path: str, message: str) -> int | None:
 def call(fn, *args, what: str, error: type = StormFailure, file: str | None = None, **kwargs):
     """Call into Storm; a RuntimeError becomes ``error`` (a StormFailure unless the caller knows the
     input is to blame, e.g. a build of a user's model) naming ``what`` and Storm's log."""
+    stage(what)
     with storm_log() as log:
         try:
             return fn(*args, **kwargs)

@@ -21,8 +21,8 @@ import stormpy.pars  # noqa: F401  (registers stormpy.pars)
 from verifier.core.errors import ModelError, UsageError
 
 from ._arrays import check_stochastic, state_values
-from ._log import call, storm_log
-from ._program import define_constants, parse_program, parse_property, program_variables
+from ._log import call, stage, storm_log
+from ._program import define_constants, parameter_names, parse_program, parse_property, program_variables
 
 C = stormpy.RationalFunctionCoefficient
 
@@ -39,6 +39,7 @@ class BuiltModel:
     build_seconds: float
     variables: list[str] = field(default_factory=list)
     properties: dict = field(default_factory=dict)   # property text -> parsed Property (built with)
+    valuation: dict | None = None      # the parameter values substituted at build time (a plain build)
     # twinguard's own templates use only q and 1-q: every instantiation in [0, 1] is stochastic
     stochastic_by_construction: bool = False
     _table: object = field(default=None, repr=False)
@@ -49,22 +50,17 @@ class BuiltModel:
         return bool(self.parameters)
 
     @property
+    def parameter_names(self) -> list[str]:
+        """The model's parameters: open ones, or those substituted at build time."""
+        return list(self.parameters) if self.parameters else list(self.valuation or {})
+
+    @property
     def size(self) -> dict:
         return {"states": self.model.nr_states, "transitions": self.model.nr_transitions,
                 "choices": self.model.nr_choices}
 
     def check_valuation(self, valuation: dict[str, float]) -> None:
-        missing = sorted(set(self.parameters) - set(valuation))
-        if missing:
-            raise UsageError(f"no value for parameter(s) {', '.join(missing)}",
-                             hint="give every parameter a value (an estimator or --q-gen/--q-agg)")
-        extra = sorted(set(valuation) - set(self.parameters))
-        if extra:
-            raise UsageError(f"{', '.join(extra)} is not a parameter of this model",
-                             hint=f"parameters: {', '.join(self.parameters) or 'none'}")
-        for name, v in valuation.items():
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or not 0.0 <= v <= 1.0:
-                raise UsageError(f"parameter {name} = {v!r} is not a probability in [0, 1]")
+        _check_values(valuation, list(self.parameters))
 
     def instantiate(self, valuation: dict[str, float], *, keep_structure: bool = False):
         """A float MDP for the valuation (state valuations re-attached).
@@ -144,6 +140,7 @@ def _build_float(prog, path: str, properties: list):
     """A double MDP, with Storm's exploration checks (variable bounds, initial values, deadlocks
     are errors). Those checks add up a row's probabilities in doubles and can reject a row that
     sums to exactly one (1/3 + 2/3); the row sums are then checked exactly on a rational build."""
+    stage(f"building {path}")
     options = _options(properties)
     options.set_exploration_checks()
     with storm_log():
@@ -162,44 +159,78 @@ def _build_float(prog, path: str, properties: list):
 
 
 def build(prism_path: str | Path, constants: dict[str, str] | None = None,
-          properties: tuple[str, ...] = (), *, stochastic_by_construction: bool = False) -> BuiltModel:
-    """Parse and build a PRISM MDP once. Undefined ``double`` constants become parameters; every
-    other undefined constant must be given in ``constants``. ``properties`` that use expressions
-    (not only labels) must be known at build time so that Storm labels the states they need."""
+          properties: tuple[str, ...] = (), *, values: dict[str, float] | None = None, program=None,
+          stochastic_by_construction: bool = False) -> BuiltModel:
+    """Parse and build a PRISM MDP once. Undefined ``double`` constants are parameters; every other
+    undefined constant must be given in ``constants``. ``properties`` that use expressions (not only
+    labels) must be known at build time so that Storm labels the states they need.
+
+    Without ``values`` the parameters stay open: a parametric MDP that :meth:`BuiltModel.instantiate`
+    instantiates for each valuation. With ``values`` (one per parameter) they are substituted like
+    constants everywhere -- in guards, formulas, labels, rewards and the properties, not only in the
+    probabilities -- and a plain MDP is built: what a single check needs. ``program``: the file
+    already parsed (with ``constants`` defined), to parse it once."""
     path = str(prism_path)
-    prog = parse_program(path)
-    prog = define_constants(prog, constants or {}, path)
+    prog = program if program is not None else define_constants(parse_program(path), constants or {}, path)
+    check_structure_defined(prog, path)
     undefined = prog.get_undefined_constants()
-    structural = [c.name for c in undefined if str(c.type) != "rational"]
+    parsed = [parse_property(text, prog) for text in properties]
+    t0 = time.perf_counter()
+    valuation = None
+    if values is not None:
+        declared = parameter_names(prog)
+        _check_values(values, declared)
+        valuation = {name: float(values[name]) for name in declared}
+        prog, parsed = define_constants(prog, {k: repr(v) for k, v in valuation.items()}, path, parsed)
+        undefined = []
+    if undefined:
+        model, params, instantiator = _build_parametric(prog, path, parsed, undefined)
+    else:
+        model = _build_float(prog, path, parsed)
+        params, instantiator = {}, None
+    seconds = time.perf_counter() - t0
+    return BuiltModel(source=path, program=prog, model=model, parameters=params, instantiator=instantiator,
+                      build_seconds=seconds, variables=program_variables(prog),
+                      properties=dict(zip(properties, parsed)), valuation=valuation,
+                      stochastic_by_construction=stochastic_by_construction)
+
+
+def check_structure_defined(prog, path: str) -> None:
+    """Every undefined constant but the ``double`` parameters must have been given a value."""
+    structural = [c.name for c in prog.get_undefined_constants() if str(c.type) != "rational"]
     if structural:
         raise ModelError(f"undefined constant(s) {', '.join(structural)} fix the model's structure",
                          file=path, hint="give them with --const NAME=VALUE")
-    parsed = {text: parse_property(text, prog) for text in properties}
-    t0 = time.perf_counter()
-    if undefined:
-        options = _options(list(parsed.values()))
-        options.set_exploration_checks()   # symbolic: rejects probabilities that do not sum to one
-        model = call(stormpy.build_model[stormpy.RationalFunction], prog, options=options,
-                          what=f"building the parametric model of {path}", error=ModelError, file=path)
-        # Storm hands the parameters over as a set (its order varies with the process's history):
-        # keep the program's declaration order, so that every order derived from them (estimates,
-        # reports, prediction classes) is the same on every build
-        found = {v.name: v for v in model.collect_all_parameters()}
-        order = [c.name for c in undefined if c.name in found] + sorted(set(found) - {c.name for c in undefined})
-        params = {name: found[name] for name in order}
-        # a declared parameter that no transition uses still needs a value (and is harmless)
-        instantiator = call(stormpy.pars.ModelInstantiator, model, what="preparing the instantiator")
-    else:
-        # (Storm's exploration checks on double models reject rows that do sum to one after
-        # rounding, so float models are checked with numpy instead.)
-        model = _build_float(prog, path, list(parsed.values()))
-        params, instantiator = {}, None
-    seconds = time.perf_counter() - t0
-    declared = [c.name for c in undefined]
-    for name in declared:
-        if name not in params:
-            raise ModelError(f"parameter {name} is declared but no transition depends on it", file=path,
+
+
+def _check_values(values: dict[str, float], declared: list[str]) -> None:
+    missing = sorted(set(declared) - set(values))
+    if missing:
+        raise UsageError(f"no value for parameter(s) {', '.join(missing)}",
+                         hint="give every parameter a value (an estimator or --q-gen/--q-agg)")
+    extra = sorted(set(values) - set(declared))
+    if extra:
+        raise UsageError(f"{', '.join(extra)} is not a parameter of this model",
+                         hint=f"parameters: {', '.join(declared) or 'none'}")
+    for name, v in values.items():
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or not 0.0 <= v <= 1.0:
+            raise UsageError(f"parameter {name} = {v!r} is not a probability in [0, 1]")
+
+
+def _build_parametric(prog, path: str, parsed: list, undefined):
+    """(model, parameters in declaration order, instantiator)."""
+    options = _options(parsed)
+    options.set_exploration_checks()   # symbolic: rejects probabilities that do not sum to one
+    model = call(stormpy.build_model[stormpy.RationalFunction], prog, options=options,
+                 what=f"building the parametric model of {path}", error=ModelError, file=path)
+    # Storm hands the parameters over as a set (its order varies with the process's history): keep
+    # the program's declaration order, so that every order derived from them (estimates, reports,
+    # prediction classes) is the same on every build
+    found = {v.name: v for v in model.collect_all_parameters()}
+    order = [c.name for c in undefined if c.name in found] + sorted(set(found) - {c.name for c in undefined})
+    for c in undefined:
+        if c.name not in found:
+            raise ModelError(f"parameter {c.name} is declared but no transition depends on it", file=path,
                              hint="remove it, or give it a value with --const")
-    return BuiltModel(source=path, program=prog, model=model, parameters=params, instantiator=instantiator,
-                      build_seconds=seconds, variables=program_variables(prog), properties=parsed,
-                      stochastic_by_construction=stochastic_by_construction)
+    instantiator = call(stormpy.pars.ModelInstantiator, model, what="preparing the instantiator")
+    return model, {name: found[name] for name in order}, instantiator

@@ -10,7 +10,7 @@ import stormpy
 
 from verifier.core.errors import ModelError, UsageError
 
-from ._log import STORM_ERRORS, locate_identifier, storm_log, storm_message
+from ._log import STORM_ERRORS, locate_identifier, stage, storm_log, storm_message
 
 
 def parse_program(path: str | Path):
@@ -22,6 +22,7 @@ def parse_program(path: str | Path):
         Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
         raise ModelError(f"cannot read the PRISM file: {e}", file=path) from None
+    stage(f"parsing {path}")
     with storm_log() as log:
         try:
             prog = stormpy.parse_prism_program(path)
@@ -36,6 +37,8 @@ def parse_program(path: str | Path):
             raise ModelError(f"syntax error: {detail}", file=path, line=int(m.group(1)), column=int(m.group(2)))
         m = re.search(r"line (\d+)", msg)
         line, col = (int(m.group(1)), None) if m else locate_identifier(path, msg)
+        if line is None:
+            line = _locate_probability(path, msg)
         raise ModelError(msg, file=path, line=line, column=col)
     kind = str(prog.model_type).split(".")[-1]
     if kind != "MDP":
@@ -44,10 +47,36 @@ def parse_program(path: str | Path):
     return prog
 
 
-def define_constants(prog, constants: dict[str, str], file: str):
-    """Substitute the given constants; unknown names are an error."""
+def _locate_probability(path: str, message: str) -> int | None:
+    """Best effort: the line of the command whose probability an error quotes ("negative
+    probabilities in '-(1/2)'"): found in the program parsed without simplification, then by its
+    action label among the file's lines."""
+    m = re.search(r"probabilit\w* in '([^']+)'", message)
+    if not m:
+        return None
+    with storm_log():
+        try:
+            prog = stormpy.parse_prism_program(path, simplify=False)
+        except STORM_ERRORS:
+            return None
+    for module in prog.modules:
+        seen: dict[str, int] = {}
+        for c in module.commands:
+            nth = seen.get(c.action_name, 0)
+            seen[c.action_name] = nth + 1
+            if any(str(u.probability_expression) == m.group(1) for u in c.updates):
+                label = re.compile(r"\[\s*" + re.escape(c.action_name) + r"\s*\]")
+                text = Path(path).read_text(encoding="utf-8").splitlines()
+                hits = [i for i, line in enumerate(text, 1) if label.search(line.split("//")[0])]
+                return hits[nth] if nth < len(hits) else None
+    return None
+
+
+def define_constants(prog, constants: dict[str, str], file: str, properties: list | None = None):
+    """Substitute the given constants (in the program, and in ``properties`` if given: then the
+    result is (program, properties)); unknown names are an error."""
     if not constants:
-        return prog
+        return prog if properties is None else (prog, list(properties))
     known = {c.name for c in prog.constants}
     unknown = sorted(set(constants) - known)
     if unknown:
@@ -56,13 +85,25 @@ def define_constants(prog, constants: dict[str, str], file: str):
     spec = ",".join(f"{k}={v}" for k, v in constants.items())
     with storm_log() as log:
         try:
-            prog, _ = stormpy.instantiate_constants(prog, spec)
+            if properties is None:
+                prog, _ = stormpy.instantiate_constants(prog, spec)
+            else:
+                prog, properties = stormpy.instantiate_constants(prog, spec, list(properties))
             err = None
         except STORM_ERRORS as e:
             err = e
     if err is not None:
-        raise UsageError(f"cannot set constants {spec}: {storm_message(err, log['text'])}", hint=file)
-    return prog
+        msg = storm_message(err, log["text"])
+        if "probabilit" in msg:
+            raise ModelError(f"at {spec} the probabilities of a command are not a distribution: {msg}", file=file,
+                             line=_locate_probability(file, msg))
+        raise UsageError(f"cannot set constants {spec}: {msg}", hint=file)
+    return prog if properties is None else (prog, list(properties))
+
+
+def parameter_names(prog) -> list[str]:
+    """The program's undefined ``double`` constants (its parameters), in declaration order."""
+    return [c.name for c in prog.get_undefined_constants() if str(c.type) == "rational"]
 
 
 def parse_property(text: str, prog, *, what: str = "property"):
@@ -77,7 +118,26 @@ def parse_property(text: str, prog, *, what: str = "property"):
         raise UsageError(f"invalid {what} {text!r}: {storm_message(err, log['text'])}")
     if len(props) != 1:
         raise UsageError(f"{what} {text!r} must be exactly one property, got {len(props)}")
+    _check_names(text, prog, what)
     return props[0]
+
+
+def _check_names(text: str, prog, what: str) -> None:
+    """Every quoted name of a property must be a label of the program (or Storm's "init" and
+    "deadlock"), and every R{"name"} one of its reward structures: Storm only finds out while
+    checking, as its own failure."""
+    formula = re.sub(r'^\s*"[^"]*"\s*:', "", text)        # a property's own name ("name": ...)
+    for m in re.finditer(r'(R\s*\{\s*)?"([^"]*)"', formula):
+        name = m.group(2)
+        if m.group(1):
+            if not prog.has_reward_model(name):
+                known = ", ".join(r.name for r in prog.reward_models) or "none"
+                raise UsageError(f"{what} {text!r} names the reward structure \"{name}\", which the model lacks",
+                                 hint=f"reward structures: {known}")
+        elif name not in ("init", "deadlock") and not prog.has_label(name):
+            known = ", ".join(lab.name for lab in prog.labels) or "none"
+            raise UsageError(f"{what} {text!r} names the label \"{name}\", which the model lacks",
+                             hint=f"labels: {known}")
 
 
 def program_variables(prog) -> list[str]:
@@ -92,8 +152,10 @@ def has_labels_and_reward(prog, labels, reward: str) -> bool:
     return all(prog.has_label(lab) for lab in labels) and prog.has_reward_model(reward)
 
 
-def describe(path: str | Path, constants: dict[str, str] | None = None, *, with_size: bool = True) -> dict:
-    """A structured description of a PRISM file (what ``twinguard inspect`` prints)."""
+def describe(path: str | Path, constants: dict[str, str] | None = None, *, with_size: bool = True,
+             max_states: int | None = None) -> dict:
+    """A structured description of a PRISM file (what ``twinguard inspect`` prints); the built
+    size is refused above ``max_states``."""
     from ._model import build
 
     path = str(path)
@@ -104,7 +166,7 @@ def describe(path: str | Path, constants: dict[str, str] | None = None, *, with_
         given = (constants or {}).get(c.name)
         consts.append({"name": c.name, "type": str(c.type), "defined": bool(c.defined) or given is not None,
                        "value": str(c.definition) if c.defined else given})
-    params = [c.name for c in prog.get_undefined_constants() if str(c.type) == "rational"]
+    params = parameter_names(prog)
     modules = []
     for m in raw.modules:
         vs = [{"name": v.name, "type": "int", "range": [str(v.lower_bound_expression), str(v.upper_bound_expression)],
@@ -123,7 +185,11 @@ def describe(path: str | Path, constants: dict[str, str] | None = None, *, with_
         "size": None,
     }
     if with_size:
-        built = build(path, constants)
+        built = build(path, constants, program=prog)
+        if max_states is not None and built.size["states"] > max_states:
+            from verifier.core.errors import LimitError
+            raise LimitError(f"the model has {built.size['states']:,} states, more than --max-states {max_states:,}",
+                             file=path, hint="raise --max-states, or inspect with --no-build")
         out["size"] = {**built.size, "parametric": built.is_parametric,
                        "build_seconds": round(built.build_seconds, 4)}
     return out

@@ -31,7 +31,8 @@ from generator.scenario import Damage
 from verifier import storm
 from verifier.core import contract, schemas
 from verifier.core.errors import UsageError
-from verifier.core.options import DEFAULT_PRECISION, ENGINES
+from verifier.core.files import write_text
+from verifier.core.options import DEFAULT_MAX_STATES, DEFAULT_PRECISION, ENGINES
 from verifier.planning import Checker, Spec
 
 from .network import Prediction, predict
@@ -153,7 +154,8 @@ def _network_marginals(p0, qs: dict[str, float], pis: list[np.ndarray], horizon:
 
 
 def predict_mission(scenario: Scenario, q: dict[str, float], belief: dict[tuple[int, int], float], horizon: int,
-                    work_dir: Path, *, precision: float = DEFAULT_PRECISION, engine: str = "numpy") -> dict:
+                    work_dir: Path, *, precision: float = DEFAULT_PRECISION, engine: str = "numpy",
+                    max_states: int = DEFAULT_MAX_STATES) -> dict:
     """The predicted damage distributions of ``scenario`` over ``horizon`` steps from ``belief``
     under the min-cost policy at ``q``, as a JSON-ready dict (the document of prediction.json
     without its ``times``/``selected``). ``engine`` computes the network's marginals: "numpy"
@@ -162,6 +164,7 @@ def predict_mission(scenario: Scenario, q: dict[str, float], belief: dict[tuple[
         raise UsageError(f"--horizon must be >= 0, got {horizon}")
     if engine not in ENGINES:
         raise UsageError(f"unknown prediction engine {engine!r}", hint=f"use one of {', '.join(ENGINES)}")
+    scenario.check_size(max_states)
     t0 = time.perf_counter()
     built, mdp, q = _instantiate(scenario, q, belief, work_dir)
     levels = scenario.damage.failure_level + 1
@@ -193,10 +196,7 @@ def prediction_document(result: dict, times: list[int]) -> dict:
 
 
 def write_prediction(result: dict, out_dir: Path, times: list[int]) -> Path:
-    """Write ``out_dir/prediction.json`` (compact JSON, one line) and return its path."""
+    """Write ``out_dir/prediction.json`` (compact JSON, one line; atomically, never through a
+    symbolic link) and return its path."""
     doc = prediction_document(result, times)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / "prediction.json"
-    path.write_text(json.dumps(doc, separators=(",", ":")) + "\n", encoding="utf-8")
-    return path
+    return write_text(Path(out_dir) / "prediction.json", json.dumps(doc, separators=(",", ":")) + "\n")
