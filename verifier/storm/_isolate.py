@@ -5,6 +5,7 @@ way it can end into a result or a twinguard error: nothing a file does kills twi
 
 from __future__ import annotations
 
+import faulthandler
 import multiprocessing as mp
 import os
 import pickle
@@ -38,6 +39,7 @@ class Crashed(ModelError):
 
 def _child(writer, fn, args, kwargs):
     _log.stage_pipe = writer          # stage() reports to the parent from now on
+    faulthandler.disable()            # a crash is the parent's to report, in one line
     try:
         with storm_log():
             result = fn(*args, **kwargs)
