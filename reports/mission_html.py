@@ -151,7 +151,26 @@ def _summary_rows(header: dict, steps: list[dict], summary: dict | None) -> list
                 ("last status", last.get("status", "")), ("cost so far", num_text(last.get("cumulative_cost"))),
                 ("last state", state_text(last.get("state")))]
     rows.append(("threshold", (header.get("settings") or {}).get("threshold", "")))
+    routes = _routes(steps)
+    if routes:
+        planned = sum(routes.values())
+        rows.append(("how each decision was certified", ", ".join(
+            f"{k} {n} ({100 * n / planned:.0f} %)" for k, n in sorted(routes.items(), key=lambda kv: -kv[1]))))
+        gaps = [num((s.get("plan") or {}).get("gap")) for s in steps if isinstance(s.get("plan"), dict)]
+        gaps = [g for g in gaps if math.isfinite(g)]
+        if gaps:
+            rows.append(("largest gap of a flown policy to the optimum", f"{100 * max(gaps):.4g} %"))
     return rows
+
+
+def _routes(steps: list[dict]) -> dict[str, int]:
+    """How many planned steps each route certified (full, pipelined, storm)."""
+    out: dict[str, int] = {}
+    for s in steps:
+        plan = s.get("plan")
+        if isinstance(plan, dict) and isinstance(plan.get("route"), str):
+            out[plan["route"]] = out.get(plan["route"], 0) + 1
+    return out
 
 
 def _final_posteriors(steps: list[dict], summary: dict | None) -> dict:
@@ -182,10 +201,16 @@ def _step_row(s: dict) -> dict:
     dec = s.get("decision") if isinstance(s.get("decision"), dict) else {}
     return {"t": s.get("t"), "state": state_text(s.get("state")), "status": s.get("status", ""),
             "action": dec.get("action") or "", "policy": dec.get("policy") or "",
+            "route": plan.get("route") or "", "gap": _percent(plan.get("gap")),
             "cumulative": s.get("cumulative_cost"), "safety": bounds_text(plan.get("safety")),
             "cost_to_go": bounds_text(plan.get("expected_cost_to_go")),
             "estimates": s.get("estimates") or {},
             "alert": (s.get("alert") or {}).get("kind", "") if isinstance(s.get("alert"), dict) else ""}
+
+
+def _percent(v) -> str:
+    x = num(v)
+    return f"{100 * x:.3g} %" if math.isfinite(x) else ""
 
 
 def _timings(steps: list[dict]) -> list[dict]:

@@ -94,32 +94,100 @@ def test_trials_follow_the_model_sub_steps(mission_model, tmp_path):
 # ---------------------------------------------------------------------------------------------
 # incremental = from scratch
 
-@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(seed=st.integers(0, 10_000), estimator=st.sampled_from(["cvar", "map", "worst"]), pick=st.integers(0, 100))
-def test_each_decision_equals_a_fresh_verify(mission_model, tmp_path_factory, seed, estimator, pick):
-    path, s, mm = mission_model
-    folder = tmp_path_factory.mktemp("fresh")
-    records = [r for r in steps_of(fly(mm, s, folder / "log.jsonl", seed=seed, estimator=estimator)) if r["plan"]]
-    r = records[pick % len(records)]
+def _fresh_verify(path, folder, estimator, r):
+    """``twinguard verify`` from scratch at a logged step: its state and posteriors."""
     post = ",".join(f"{p}={d['alpha']!r}:{d['beta']!r}" for p, d in r["posteriors"].items())
     state = ",".join(f"{k}={v}" for k, v in r["state"].items())
     res = CliRunner().invoke(main, ["verify", str(path), "--estimator", estimator, "--posterior", post,
-                                    "--from-state", state, "--out", str(folder / "v"), "--json"])
+                                    "--from-state", state, "--out", str(folder / "v"), "--json", "--no-html"])
     assert res.exit_code in (0, 1, 3), res.output
-    report = json.loads(res.output[res.output.index("{"):])
-    plan = r["plan"]
+    report = json.loads(res.stdout)
     for p, e in report["estimates"].items():
         assert e["value"] == r["estimates"][p]
     assert report["from_state"] == r["state"]
+    return report
+
+
+@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 10_000), estimator=st.sampled_from(["cvar", "map", "worst"]), pick=st.integers(0, 100))
+def test_the_storm_planner_equals_a_fresh_verify(mission_model, tmp_path_factory, seed, estimator, pick):
+    """planner storm: every step is the full Storm re-verification, the same as verify from scratch."""
+    path, s, mm = mission_model
+    folder = tmp_path_factory.mktemp("fresh")
+    records = [r for r in steps_of(fly(mm, s, folder / "log.jsonl", seed=seed, estimator=estimator, planner="storm"))
+               if r["plan"]]
+    r = records[pick % len(records)]
+    report, plan = _fresh_verify(path, folder, estimator, r), r["plan"]
+    assert plan["route"] == "storm"
     for key, ours in (("max_safety", "max_safety"), ("min_cost", "min_cost"),
                       ("scheduler_safety", "min_cost_scheduler_safety")):
         for side in ("value", "lower", "upper"):
             assert report["results"][key][side] == pytest.approx(plan[ours][side], rel=1e-12, abs=1e-12)
     assert report["verdict"] == plan["verdict"]
-    if plan["policy"] == "min_cost":
-        assert report["scheduler"]["summary"]["initial_action"] == r["decision"]["action"]
-    else:   # the fallback flies the safest scheduler: its safety is the best achievable one
+    if plan["policy"] != "min_cost":   # the fallback flies the safest scheduler: the best achievable safety
         assert plan["safety"]["value"] == pytest.approx(report["results"]["max_safety"]["value"], abs=1e-6)
+
+
+def _flown_policy(mm, records, i):
+    """The rows of the policy step i flew, recomputed: a pipelined step flies the solution of the
+    step before, a full one its own (or the safest policy after an alert)."""
+    r = records[i]
+    source = records[i - 1] if r["plan"]["route"] == "pipelined" else r
+    at = mm.built.state_index(r["state"])
+    if r["plan"]["policy"] == "max_safety":
+        return mm.engine.safest(r["estimates"], at)[0].rows
+    return mm.engine.solve(source["estimates"], mm.built.state_index(source["state"])).policy.rows
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 10_000), estimator=st.sampled_from(["cvar", "map", "worst"]), pick=st.integers(0, 100),
+       fast=st.booleans())
+def test_every_engine_decision_holds_against_a_fresh_verify(mission_model, tmp_path_factory, seed, estimator, pick,
+                                                           fast):
+    """The engine's guarantees, re-checked from scratch at a logged step: the flown policy's safety and
+    cost (an independent scipy solve on Storm's instantiated model) lie in the logged bounds, its
+    safety reaches p when the record says holds, its cost is within the logged gap of the minimum
+    that verify computes, and the logged bounds of the optimum contain verify's."""
+    from verifier import storm
+    from verifier.planning import solve
+
+    path, s, mm = mission_model
+    folder = tmp_path_factory.mktemp("engine")
+    records = [r for r in steps_of(fly(mm, s, folder / "log.jsonl", seed=seed, estimator=estimator, fast_path=fast,
+                                       gap=0.05 if fast else 0.0)) if r["plan"]]
+    i = pick % len(records)
+    r, plan = records[i], records[i]["plan"]
+    assert plan["route"] in (("full", "pipelined") if fast and i > 0 else ("full",))
+    report = _fresh_verify(path, folder, estimator, r)
+    rows = _flown_policy(mm, records, i)
+    assert rows[mm.built.state_index(r["state"])] == mm.choices(mm.built.state_index(r["state"]))[r["decision"]["action"]]
+    arrays = storm.export_arrays(mm.built.instantiate(r["estimates"]), rewards=("cost",), labels=("goal", "crash", "done"))
+    P, at = arrays.matrix[rows].tocsr(), mm.built.state_index(r["state"])
+    safety = solve.reach_probability(P, arrays.labels["goal"], arrays.labels["crash"])[at]
+    done = arrays.labels["done"] | arrays.labels["goal"] | arrays.labels["crash"]
+    cost = solve.expected_reward(P, arrays.rewards["cost"][rows] * ~done, done)[at]
+    assert plan["safety"]["lower"] - 1e-12 <= safety <= plan["safety"]["upper"] + 1e-12
+    assert plan["expected_cost_to_go"]["lower"] * (1 - 1e-12) <= cost <= plan["expected_cost_to_go"]["upper"] * (1 + 1e-12)
+    if plan["verdict"] == "holds":
+        assert safety >= plan["threshold"]
+    optimum = report["results"]["min_cost"]
+    assert cost <= (1 + plan["gap"]) * optimum["upper"] * (1 + 1e-9) and cost >= optimum["lower"] * (1 - 1e-9)
+    assert plan["min_cost"]["lower"] <= optimum["upper"] and optimum["lower"] <= plan["min_cost"]["upper"]
+    assert plan["max_safety"]["lower"] <= report["results"]["max_safety"]["upper"]
+
+
+def test_without_gap_or_fast_path_the_missions_are_the_same(mission_model, tmp_path):
+    _, s, mm = mission_model
+    for seed in (1, 2, 3):
+        off = fly(mm, s, tmp_path / f"off{seed}.jsonl", seed=seed, fast_path=False)
+        zero = fly(mm, s, tmp_path / f"zero{seed}.jsonl", seed=seed, gap=0.0)
+        on = fly(mm, s, tmp_path / f"on{seed}.jsonl", seed=seed)
+        strip = lambda recs: [{k: v for k, v in strip_volatile(r).items() if k != "settings"} for r in recs[1:]]
+        assert strip(off) == strip(zero)
+        assert {st["plan"]["route"] for st in steps_of(off) if st["plan"]} == {"full"}
+        # the fast path flies the policy of the step before once it is certified safe: the same
+        # actions, here, with the solution at the new estimate computed after the decision
+        assert [st["decision"] for st in steps_of(on)] == [st["decision"] for st in steps_of(off)]
 
 
 def test_initial_expected_cost_is_verify_under_the_prior(mission_model, tmp_path):

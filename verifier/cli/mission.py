@@ -11,7 +11,7 @@ import click
 
 from generator import load_scenario
 from verifier.core.errors import UsageError
-from verifier.core.options import DEFAULT_PRECISION, MODES, RISK_MEASURES, SENSING
+from verifier.core.options import DEFAULT_GAP, DEFAULT_PRECISION, MODES, PLANNERS, RISK_MEASURES, SENSING
 from verifier.core.files import prepare_run_folder, write_text
 from verifier.core.runs import json_safe, run_folder
 
@@ -42,31 +42,39 @@ def _monitor_options(f):
                           "estimation and filtering (the digital twin)."),
         click.option("--precision", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=DEFAULT_PRECISION,
                      show_default=True, help="Relative precision of Storm's sound value iteration."),
+        click.option("--planner", type=click.Choice(PLANNERS),
+                     help="engine (default): one Storm call per estimate, every flown policy certified on its own "
+                          "chain; storm: Storm's full re-verification at every step."),
+        click.option("--fast-path/--no-fast-path", "fast_path", default=None,
+                     help="The engine flies the previous estimate's policy once it is certified safe at the new "
+                          "one, without waiting for Storm (default: on)."),
+        click.option("--gap", type=click.FloatRange(0, 1),
+                     help=f"The fast path holds while the logged gap to the optimum stays within this "
+                          f"(relative; default {DEFAULT_GAP:g}); 0 turns it off."),
     ]
     for o in reversed(opts):
         f = o(f)
     return f
 
 
-def _build_monitor_options(estimator, alpha, epsilon, threshold, mode, steps, true_q_gen, true_q_agg,
-                           true_params, sensing, precision, seed=None, observations=None):
+SHARED = ("estimator", "alpha", "epsilon", "threshold", "mode", "steps", "sensing", "precision", "planner",
+          "fast_path", "gap")
+
+
+def _build_monitor_options(shared: dict, seed=None, observations=None):
+    """MonitorOptions from the shared options, and the names given on the command line."""
     from verifier.monitor import MonitorOptions
 
-    true_q = probabilities(pairs(true_params, "--true-param"), "--true-param")
-    if true_q_gen is not None:
-        true_q["q_gen"] = true_q_gen
-    if true_q_agg is not None:
-        true_q["q_agg"] = true_q_agg
-    opts = MonitorOptions(estimator=estimator, alpha=alpha, epsilon=epsilon, threshold=threshold, mode=mode,
-                          steps=steps, seed=seed, true_q=true_q, observations=observations, sensing=sensing,
-                          precision=precision)
-    named = {k for k, v in (("estimator", estimator), ("alpha", alpha), ("epsilon", epsilon),
-                            ("threshold", threshold), ("mode", mode), ("steps", steps), ("seed", seed),
-                            ("observations", observations), ("sensing", sensing)) if v is not None}
+    true_q = probabilities(pairs(shared.pop("true_params"), "--true-param"), "--true-param")
+    for name in ("q_gen", "q_agg"):
+        value = shared.pop(f"true_{name}")
+        if value is not None:
+            true_q[name] = value
+    opts = MonitorOptions(seed=seed, true_q=true_q, observations=observations, **{k: shared[k] for k in SHARED})
+    named = {k for k in SHARED if shared[k] is not None and (k != "precision" or given("precision"))}
+    named |= {k for k, v in (("seed", seed), ("observations", observations)) if v is not None}
     if true_q:
         named.add("true_q")
-    if given("precision"):
-        named.add("precision")
     return opts, named
 
 
@@ -85,8 +93,7 @@ def _build_monitor_options(estimator, alpha, epsilon, threshold, mode, steps, tr
 @click.option("--html/--no-html", default=True, show_default=True,
               help="Also write report.html (and report.md) with the mission figures beside the log.")
 @guarded
-def monitor(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q_gen, true_q_agg, true_params,
-            sensing, precision, seed, observations, log_path, resume, max_states, force, as_json, html):
+def monitor(scenario, seed, observations, log_path, resume, max_states, force, as_json, html, **shared):
     """Fly SCENARIO step by step: observe each transition, update the Beta posteriors, re-instantiate
     and re-verify from the current state, and decide the next manoeuvre.
 
@@ -96,8 +103,7 @@ def monitor(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q_
     from reports import render_run
     from verifier import monitor as mon
 
-    opts, named = _build_monitor_options(estimator, alpha, epsilon, threshold, mode, steps, true_q_gen,
-                                         true_q_agg, true_params, sensing, precision, seed, observations)
+    opts, named = _build_monitor_options(shared, seed, observations)
     if resume and log_path is None:
         raise UsageError("--resume needs the log to continue", hint="give --log FILE.jsonl")
     if resume and log_path.exists() and b"\n" in log_path.read_bytes():    # (a torn header: start afresh)
@@ -155,14 +161,12 @@ def monitor(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q_
 @force_option
 @click.option("--json", "as_json", is_flag=True, help="Print campaign.json on stdout.")
 @guarded
-def campaign(scenario, estimator, alpha, epsilon, threshold, mode, steps, true_q_gen, true_q_agg, true_params,
-             sensing, precision, runs, seed0, out_dir, max_states, force, as_json):
+def campaign(scenario, runs, seed0, out_dir, max_states, force, as_json, **shared):
     """Fly RUNS seeded missions of SCENARIO and report the mean and 95 % confidence intervals of the
     cost reduction, the crash rate and the final posterior error."""
     from verifier import monitor as mon
 
-    opts, _ = _build_monitor_options(estimator, alpha, epsilon, threshold, mode, steps, true_q_gen, true_q_agg,
-                                     true_params, sensing, precision, seed=seed0)
+    opts, _ = _build_monitor_options(shared, seed=seed0)
     s = load_scenario(scenario)
     if out_dir is None:
         out_dir = run_folder(s.name, "campaign")

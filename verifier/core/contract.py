@@ -14,6 +14,7 @@ GOAL = "goal"              # the mission succeeded (absorbing, free)
 CRASH = "crash"            # a wing failure or a collision (absorbing, free)
 DONE = "done"              # goal | crash
 COST = "cost"              # manoeuvre costs plus the expected failure cost
+STEPS = "steps"            # 1 per step before goal or crash (the monitor's engine bounds errors with it)
 
 # variables of the wing-damage macro (models/_wing_damage.prism.j2)
 DAMAGE = ("z1", "z2")      # damage level of panel 1 and panel 2

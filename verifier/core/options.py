@@ -12,6 +12,10 @@ ESTIMATORS = RISK_MEASURES + ("fixed",)
 MODES = ("penalty", "constrained")
 # exact: the damage state is observed; strain: estimated from simulated strain sensors
 SENSING = ("exact", "strain")
+# how the monitor plans each step: the engine (one Storm call per estimate, decisions certified on
+# the flown policy's own chain) or Storm's full re-verification at every step
+PLANNERS = ("engine", "storm")
+DEFAULT_GAP = 0.01           # the engine's fast path holds while the logged gap stays within 1 %
 # how `predict` computes the paper's network: numpy, or pgmpy's variable elimination (exact, slow)
 ENGINES = ("numpy", "pgmpy")
 

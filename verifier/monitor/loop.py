@@ -99,12 +99,18 @@ class Mission:
         self.notes: list[str] = []
         self.policy_maps = policy_maps      # write policy_t0.json / policy_final.json beside the log
         self.last_plan: tuple[int, Plan] | None = None
+        self.previous = None                # the engine's (solution, logged gap) of the step before
 
     def _policy_map(self, plan: Plan | None, name: str, t: int) -> None:
         if not self.policy_maps or plan is None:
             return
-        schedulers.export_policy_map(plan.mdp, plan.analysis.scheduler, self.mm.built,
-                                     self.log_path.parent / name, objective=f"min_cost at t={t}")
+        path = self.log_path.parent / name
+        if plan.rows is not None:           # the engine: the policy flown at that step
+            schedulers.export_policy_rows(plan.rows, self.mm.action_names, self.mm.built, self.mm.init, path,
+                                          objective=f"{plan.record['plan']['policy']} at t={t}")
+        else:
+            schedulers.export_policy_map(plan.mdp, plan.analysis.scheduler, self.mm.built, path,
+                                         objective=f"min_cost at t={t}")
 
     # -- one record --
     def _plan_record(self, t: int, s: int, posteriors, observation: dict | None, cumulative: float,
@@ -123,7 +129,9 @@ class Mission:
         if status == "flying" and t >= self.settings["steps"]:
             rec["status"] = status = "steps_exhausted"
         if status == "flying":
-            plan = plan_at(mm, s, est, self.settings, rng_for(self.settings["seed"], t, DECIDE))
+            previous, previous_gap = self.previous or (None, None)
+            plan = plan_at(mm, s, est, self.settings, rng_for(self.settings["seed"], t, DECIDE), previous, previous_gap)
+            self.previous = (plan.solution, plan.record["plan"]["gap"]) if plan.solution is not None else None
             p = dict(plan.record["plan"])
             alert = p.pop("alert")
             rec["plan"] = p
@@ -258,9 +266,10 @@ class Mission:
             state.decision = last["decision"]["action"] if last.get("decision") else None
             state.first = steps[0]
             if summ is None:
-                self._replan(last)                 # the decision to continue with is checked
+                self._replan(last, steps[-2] if len(steps) > 1 else None)     # the decision to continue with
             elif self.policy_maps and not (path.parent / "policy_final.json").exists():
-                self._replan(next(r for r in reversed(steps) if r.get("plan")))     # to draw it again
+                i = max(i for i, r in enumerate(steps) if r.get("plan"))          # to draw it again
+                self._replan(steps[i], steps[i - 1] if i else None)
         self._restore_first_map(steps)
         state.last_hash = (summ or state.last or header)["hash"]
         if summ is not None:
@@ -309,10 +318,15 @@ class Mission:
                 raise LogError(f"line {n}: the estimates do not follow from the posteriors", file=str(path), line=n)
             state.alerts += r.get("alert") is not None
 
-    def _replan(self, r: dict) -> Plan | None:
+    def _replan(self, r: dict, before: dict | None = None) -> Plan | None:
         """Plan step ``r`` of the log again (deterministic, from its own logged inputs, which the
-        replay has checked) and check that it is the logged record; the plan."""
+        replay has checked) and check that it is the logged record; the plan. A pipelined step
+        flew the solution of the step ``before`` it: that solution is computed again first."""
         mm = self.mm
+        self.previous = None
+        if (r.get("plan") or {}).get("route") == "pipelined" and before is not None:
+            s_before = mm.built.state_index(before["state"], what=f"{self.log_path}:{before['_line']} state")
+            self.previous = (mm.engine.solve(before["estimates"], s_before), before["plan"]["gap"])
         posteriors = {k: risk.Beta(d["alpha"], d["beta"]) for k, d in r["posteriors"].items()}
         s = mm.built.state_index(r["state"], what=f"{self.log_path}:{r['_line']} state")
         rec, plan = self._plan_record(r["t"], s, posteriors, r["observation"], r["cumulative_cost"], {}, r.get("twin"))
@@ -325,10 +339,10 @@ class Mission:
         """policy_t0.json, if a kill came between the t = 0 record and the file."""
         if not self.policy_maps or not steps or (self.log_path.parent / "policy_t0.json").exists():
             return
-        first = steps[0]
-        twin0 = first.get("twin")
+        kept, self.previous = self.previous, None
         _, plan = self._plan_record(0, self.mm.init, priors_of(self.mm.scenario, self.mm.parameters), None, 0.0, {},
-                                    twin0)
+                                    steps[0].get("twin"))
+        self.previous = kept
         self._policy_map(plan, "policy_t0.json", 0)
 
     def _skip_logged(self, feed, stream: Stream, logged: list[dict]) -> None:

@@ -53,6 +53,16 @@ class MissionModel:
         self.init = int(self.built.model.initial_states[0])
         self.size = self.built.size
         self._truth: dict[tuple, storm.ModelArrays] = {}
+        self._engine = None
+
+    @property
+    def engine(self):
+        """The planning engine (verifier.planning.engine) of this model, built on first use."""
+        if self._engine is None:
+            from verifier.planning.engine import Engine
+
+            self._engine = Engine(self.built, self.checker, stopping=self.stopping)
+        return self._engine
 
     # -- states and actions --
     def valuation(self, s: int) -> dict[str, int]:

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from generator import Scenario
 from verifier.core.errors import UsageError
 from verifier.core.missionlog import read_log
-from verifier.core.options import DEFAULT_PRECISION, MODES, RISK_MEASURES
+from verifier.core.options import DEFAULT_GAP, DEFAULT_PRECISION, MODES, PLANNERS, RISK_MEASURES
 
 
 @dataclass
@@ -26,6 +26,9 @@ class MonitorOptions:
     observations: str | None = None     # a JSONL file or "-" (stdin): a live stream instead of simulation
     sensing: str | None = None
     precision: float = DEFAULT_PRECISION
+    planner: str | None = None          # engine (default) or storm
+    fast_path: bool | None = None       # the engine's pipelined decisions (default on)
+    gap: float | None = None            # the largest logged gap that keeps the fast path
 
     def resolve(self, scenario: Scenario, parameters: list[str]) -> dict:
         """The effective settings (plain data, stored in the log's header)."""
@@ -47,7 +50,14 @@ class MonitorOptions:
             "steps": self.steps if self.steps is not None else m.steps,
             "precision": self.precision,
             "sensing": self.sensing or m.sensing,
+            "planner": self.planner or "engine",
+            "fast_path": True if self.fast_path is None else bool(self.fast_path),
+            "gap": DEFAULT_GAP if self.gap is None else float(self.gap),
         }
+        if out["planner"] not in PLANNERS:
+            raise UsageError(f"unknown planner {out['planner']!r}", hint=f"use {' or '.join(PLANNERS)}")
+        if not 0.0 <= out["gap"] <= 1.0:
+            raise UsageError(f"--gap must lie in [0, 1] (a relative gap), got {out['gap']}")
         if out["mode"] not in MODES:
             raise UsageError(f"unknown mode {out['mode']!r}", hint=f"use {' or '.join(MODES)}")
         if not isinstance(out["steps"], int) or out["steps"] < 1:
@@ -90,7 +100,8 @@ def settings_from_log(path) -> dict:
 def merge_resume_settings(logged: dict, opts: MonitorOptions, given: set[str]) -> MonitorOptions:
     """Options not given on the command line come from the log."""
     out = MonitorOptions(**{**opts.__dict__})
-    for k in ("estimator", "alpha", "epsilon", "threshold", "mode", "steps", "seed", "sensing", "precision"):
+    for k in ("estimator", "alpha", "epsilon", "threshold", "mode", "steps", "seed", "sensing", "precision",
+              "planner", "fast_path", "gap"):
         if k not in given and k in logged:
             setattr(out, k, logged[k])
     if "observations" not in given and logged.get("source") == "stream":

@@ -1,6 +1,20 @@
-"""The plan at one state of a mission: instantiate at the current estimates, re-verify from the
-current state with sound bounds and a certificate, and decide the next manoeuvre (with an alert
-when the threshold cannot be met)."""
+"""The plan at one state of a mission: the certified decision of the next manoeuvre at the current
+estimates, with an alert when the threshold cannot be met.
+
+Two planners (settings["planner"]):
+
+* ``engine`` (default, penalty mode): verifier.planning.engine. Each step certifies the policy it
+  flies on that policy's own chain from the current state at the current estimate (sound bounds of
+  its safety and cost); the min-cost solution (one Storm call) is computed at every estimate. With
+  the fast path (the default) a step flies the previous estimate's min-cost policy as soon as that
+  certificate shows it safe (``route: pipelined``) -- the decision waits for no Storm call -- and the
+  solution at the new estimate, computed while the manoeuvre is flown, gives the flown policy's gap
+  to the optimum (logged) and the next step's policy. The fast path is taken only while the last
+  logged gap is within ``gap``; otherwise a step waits for its own solution (``route: full``).
+* ``storm`` (and constrained mode): every step re-verifies from the current state with Storm --
+  Pmax, the minimum cost, both schedulers, their induced chains and the scipy certificate
+  (verifier.planning.Checker) -- as the monitor did before the engine (``route: storm``).
+"""
 
 from __future__ import annotations
 
@@ -13,8 +27,13 @@ from verifier import storm
 from verifier.core.bounds import Bounds, verdict_of
 from verifier.core.errors import CertificateError, UsageError
 from verifier.planning import Solver
+from verifier.planning.engine import Solution, gap
 
 from .model import MissionModel
+
+# Storm's lower bound of the optimum may sit this far (relative) above an evaluated policy's cost
+# before the certificate calls it a disagreement (both are sound; rounding only)
+_SLACK = 1e-9
 
 
 @dataclass
@@ -22,19 +41,86 @@ class Plan:
     record: dict
     choice: int | None             # global choice index of the decision
     distribution: dict | None      # action -> probability (randomised constrained scheduler)
-    mdp: object = None             # the instantiated MDP (initial state = the current state)
+    mdp: object = None             # the instantiated MDP (storm planner: initial state = the current state)
     analysis: object = None
+    rows: np.ndarray | None = None          # engine: the flown policy's row per state (for its map)
+    solution: Solution | None = None        # engine: the min-cost solution at these estimates
 
 
 def plan_at(mm: MissionModel, s: int, estimates: dict[str, float], settings: dict,
-            rng: np.random.Generator) -> Plan:
-    """Instantiate, check from s, certify, decide."""
-    t = {}
-    t0 = time.perf_counter()
+            rng: np.random.Generator, previous: Solution | None = None, previous_gap: float | None = None) -> Plan:
+    """The certified decision at state s; ``previous``: the engine's solution at the estimates of
+    the step before, ``previous_gap`` the gap logged there (the fast path needs both)."""
     for k, v in estimates.items():
         if not 0.0 < v < 1.0:
             raise UsageError(f"the estimate of {k} is {v}; the monitor needs estimates strictly inside (0, 1)",
                              hint="use priors with alpha, beta > 1 or another estimator")
+    if settings["mode"] == "constrained" or settings.get("planner", "engine") == "storm":
+        return _plan_storm(mm, s, estimates, settings, rng)
+    return _plan_engine(mm, s, estimates, settings, previous, previous_gap)
+
+
+# -- the engine ---------------------------------------------------------------------------------
+
+def _plan_engine(mm: MissionModel, s: int, q: dict[str, float], settings: dict, previous: Solution | None,
+                 previous_gap: float | None) -> Plan:
+    eng, p = mm.engine, settings["threshold"]
+    t: dict[str, float] = {}
+    t0 = time.perf_counter()
+    flown = route = None
+    if settings.get("fast_path", True) and previous is not None and previous_gap is not None \
+            and previous_gap <= settings.get("gap", 0.0):
+        ev = eng.assess(previous.policy, s, q)
+        if verdict_of(ev.safety, p) == "holds":
+            flown, route = (previous.policy, ev, "min_cost"), "pipelined"
+    t["assess"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sol = eng.solve(q, s)                          # pipelined: while the manoeuvre is flown
+    own = eng.assess(sol.policy, s, q)
+    t["solve"] = time.perf_counter() - t0
+    optimum = sol.optimum
+    if optimum.lower > own.cost.upper * (1.0 + _SLACK) + _SLACK:
+        raise CertificateError(f"the certificate failed at state {mm.valuation(s)}: Storm's lower bound of the "
+                               f"minimum cost {optimum.lower!r} is above the min-cost policy's evaluated cost "
+                               f"{own.cost.upper!r}")
+    best, alert, t_safe = None, None, 0.0
+    if flown is None:
+        route = "full"
+        if verdict_of(own.safety, p) == "holds":
+            flown = (sol.policy, own, "min_cost")
+        else:
+            t1 = time.perf_counter()
+            safest, best = eng.safest(q, s)
+            sev = eng.assess(safest, s, q)
+            t_safe = time.perf_counter() - t1
+            alert = _alert(best, own.safety, p, settings["mode"])
+            flown = (safest, sev, "max_safety")
+    policy, ev, name = flown
+    if route == "pipelined":
+        t["decision"], t["background"] = t["assess"], t["solve"]
+    else:
+        t["decision"], t["background"] = t["assess"] + t["solve"] + t_safe, 0.0
+    if best is None:          # Pmax is at least what the policies evaluated here achieve
+        lo = max(ev.safety.lower, own.safety.lower)
+        best = Bounds(max(ev.safety.value, own.safety.value), lo, 1.0)
+    rec = {"max_safety": best.as_dict(), "min_cost": optimum.as_dict(),
+           "min_cost_scheduler_safety": own.safety.as_dict(), "safest_scheduler_safety": None,
+           "verdict": verdict_of(ev.safety, p), "certificate_ok": True, "threshold": p,
+           "route": route, "gap": gap(ev.cost, optimum), "policy": name, "safety": ev.safety.as_dict(),
+           "expected_cost_to_go": ev.cost.as_dict(), "alert": alert}
+    if name == "max_safety":
+        rec["safest_scheduler_safety"] = ev.safety.as_dict()
+    return Plan(record={"plan": rec, "timings": t}, choice=policy.choice(s), distribution=None,
+                rows=policy.rows, solution=sol)
+
+
+# -- Storm at every step --------------------------------------------------------------------------
+
+def _plan_storm(mm: MissionModel, s: int, estimates: dict[str, float], settings: dict,
+                rng: np.random.Generator) -> Plan:
+    """Instantiate, check from s with Storm, certify, decide."""
+    t = {}
+    t0 = time.perf_counter()
     mdp = mm.built.instantiate(estimates)
     storm.with_initial_state(mdp, s)
     t["instantiate"] = time.perf_counter() - t0
@@ -46,7 +132,7 @@ def plan_at(mm: MissionModel, s: int, estimates: dict[str, float], settings: dic
     rec = {"max_safety": a.max_safety.as_dict(), "min_cost": a.min_cost.as_dict(),
            "min_cost_scheduler_safety": a.scheduler_safety.as_dict(),
            "safest_scheduler_safety": a.safest_scheduler_safety.as_dict(),
-           "verdict": a.verdict, "certificate_ok": True, "threshold": threshold}
+           "verdict": a.verdict, "certificate_ok": True, "threshold": threshold, "route": "storm"}
     t0 = time.perf_counter()
     if settings["mode"] == "constrained":
         decided = _constrained(mm, s, mdp, a, threshold, rng, rec, t)
@@ -54,7 +140,9 @@ def plan_at(mm: MissionModel, s: int, estimates: dict[str, float], settings: dic
         decided = _penalty(mm, s, a, threshold)
     name, choice, distribution, safety, cost, alert = decided
     t["decide"] = time.perf_counter() - t0
-    rec.update(policy=name, safety=safety, expected_cost_to_go=cost, alert=alert)
+    t["decision"] = sum(t.values())
+    rec.update(gap=gap(Bounds.of_dict(cost), a.min_cost), policy=name, safety=safety, expected_cost_to_go=cost,
+               alert=alert)
     return Plan(record={"plan": rec, "timings": t}, choice=choice, distribution=distribution, mdp=mdp, analysis=a)
 
 
@@ -65,7 +153,7 @@ def _penalty(mm: MissionModel, s: int, a, threshold: float):
         sched, name = a.scheduler, "min_cost"
         safety, cost = a.scheduler_safety.as_dict(), a.scheduler_cost.as_dict()
     else:
-        alert = _alert(a, threshold, "penalty")
+        alert = _alert(a.max_safety, a.scheduler_safety, threshold, "penalty")
         sched, name = a.safest, "max_safety"
         safety = a.safest_scheduler_safety.as_dict()
         cost = mm.checker.value(a.safest_induced, "dtmc_cost").as_dict()
@@ -97,22 +185,22 @@ def _constrained(mm: MissionModel, s: int, mdp, a, threshold: float, rng, rec: d
     local = int(rng.choice(len(probs), p=probs)) if np.count_nonzero(probs) > 1 else int(np.argmax(probs))
     choice = mm.choices(s)[pm.arrays.action_of(lo + local)]
     distribution = {pm.arrays.action_of(lo + i): float(p) for i, p in enumerate(probs) if p > 0}
-    alert = None if ok else _alert(a, threshold, "constrained")
+    alert = None if ok else _alert(a.max_safety, a.scheduler_safety, threshold, "constrained")
     return name, choice, distribution, checked["safety"], checked["cost"], alert
 
 
-def _alert(a, threshold: float, mode: str) -> dict:
-    if a.max_safety.upper < threshold:
+def _alert(max_safety: Bounds, min_cost_safety: Bounds, threshold: float, mode: str) -> dict:
+    if max_safety.upper < threshold:
         kind = "no_safe_scheduler"
         msg = (f"no scheduler meets P[!crash U goal] >= {threshold:g} from here: the best achievable safety is "
-               f"in [{a.max_safety.lower:.6f}, {a.max_safety.upper:.6f}]; flying the safest scheduler")
-    elif a.max_safety.lower < threshold:
+               f"in [{max_safety.lower:.6f}, {max_safety.upper:.6f}]; flying the safest scheduler")
+    elif max_safety.lower < threshold:
         kind = "inconclusive"
-        msg = (f"the best achievable safety [{a.max_safety.lower:.6f}, {a.max_safety.upper:.6f}] straddles "
+        msg = (f"the best achievable safety [{max_safety.lower:.6f}, {max_safety.upper:.6f}] straddles "
                f"the threshold {threshold:g}; flying the safest scheduler")
     else:
         kind = "min_cost_unsafe"
-        msg = (f"the min-cost scheduler's safety [{a.scheduler_safety.lower:.6f}, {a.scheduler_safety.upper:.6f}] "
+        msg = (f"the min-cost scheduler's safety [{min_cost_safety.lower:.6f}, {min_cost_safety.upper:.6f}] "
                f"is below {threshold:g} although a safer scheduler exists; flying the safest scheduler"
                + (" (--mode constrained flies the cheapest safe one)" if mode == "penalty" else ""))
     return {"kind": kind, "message": msg}

@@ -79,18 +79,27 @@ def export_policy(pm: PolicyModel, pol: Policy, original, program, variables: li
 
 
 def export_policy_map(mdp, sched, built, path: Path, *, objective: str, damage: dict | None = None) -> dict:
-    """The scheduler's action in every decision state of the MDP (not only those it reaches).
+    """The Storm scheduler's action in every decision state of the MDP (not only those it reaches).
     Rows: the variable values (``built.variables`` order), then the action."""
     arrays = storm.export_arrays(mdp)
-    choices = arrays.groups[:-1] + storm.scheduler_choices(sched, mdp.nr_states)
+    rows = arrays.groups[:-1] + storm.scheduler_choices(sched, mdp.nr_states)
+    actions = [arrays.action_of(c) for c in rows.tolist()]
     table = storm.state_values(mdp, built.program, built.variables)
-    rows = []
-    for s, c in enumerate(choices.tolist()):
-        action = arrays.action_of(c)
-        if action is None or action in contract.NOT_DECISIONS:
-            continue
-        rows.append([int(v) for v in table[s]] + [action])
-    _write(path, {"schema": schemas.POLICY_MAP, "objective": objective, "variables": list(built.variables) + ["action"],
-                  "initial": dict(zip(built.variables, (int(v) for v in table[mdp.initial_states[0]]))),
-                  "damage": damage, "states": rows})
-    return {"path": str(path), "objective": objective, "decision_states": len(rows)}
+    return _write_map(actions, table, built.variables, int(mdp.initial_states[0]), path, objective, damage)
+
+
+def export_policy_rows(rows: np.ndarray, action_names: list[str], built, initial: int, path: Path, *,
+                       objective: str) -> dict:
+    """The same map for a policy given as a global row per state (the engine's), numbered like the
+    parametric model whose rows ``action_names`` names."""
+    actions = [action_names[int(c)] for c in rows]
+    return _write_map(actions, built.state_table(), built.variables, initial, path, objective, None)
+
+
+def _write_map(actions: list, table: np.ndarray, variables: list[str], initial: int, path: Path, objective: str,
+               damage: dict | None) -> dict:
+    out = [[int(v) for v in table[s]] + [a] for s, a in enumerate(actions)
+           if a is not None and a not in contract.NOT_DECISIONS and not a.startswith("choice")]
+    _write(path, {"schema": schemas.POLICY_MAP, "objective": objective, "variables": list(variables) + ["action"],
+                  "initial": dict(zip(variables, (int(v) for v in table[initial]))), "damage": damage, "states": out})
+    return {"path": str(path), "objective": objective, "decision_states": len(out)}

@@ -7,7 +7,7 @@ properties and schedulers as opaque handles.
 * models -- :func:`build` (once: a parametric MDP, or a plain one) returning a :class:`BuiltModel`
   that instantiates a valuation without re-parsing; :func:`with_initial_state`;
 * checking -- :func:`sound_environment`, :func:`value` (sound bounds at the initial state, widened by
-  the floating-point error), :func:`holds` (qualitative),
+  the floating-point error), :func:`value_vectors` (at every state), :func:`holds` (qualitative),
   :func:`scheduler`, :func:`induced`, :func:`scheduler_choice(s) <scheduler_choices>`; the user's properties:
   :func:`prepare_property`, :func:`check_user_property`;
 * arrays -- :func:`export_arrays` (:class:`ModelArrays`), :func:`check_stochastic`,
@@ -22,7 +22,7 @@ properties and schedulers as opaque handles.
 from ._arrays import (ModelArrays, boolean_variables, check_stochastic, dtmc_from_matrix, export_arrays, restrict_to_reachable,
                       state_values)
 from ._check import (UserProperty, check_user_property, holds, induced, prepare_property, rounding, scheduler,
-                     scheduler_choice, scheduler_choices, sound_environment, value, widened)
+                     scheduler_choice, scheduler_choices, sound_environment, value, value_vectors, widened)
 from ._isolate import run_isolated, run_with_timeout
 from ._log import call, storm_log, versions
 from ._model import BuiltModel, build, check_structure_defined, with_initial_state
@@ -34,7 +34,7 @@ __all__ = [
     "parse_program", "define_constants", "parse_property", "parameter_names", "program_variables",
     "has_labels_and_reward", "describe",
     "BuiltModel", "build", "check_structure_defined", "with_initial_state",
-    "sound_environment", "value", "holds", "rounding", "widened", "scheduler", "induced", "scheduler_choice",
+    "sound_environment", "value", "value_vectors", "holds", "rounding", "widened", "scheduler", "induced", "scheduler_choice",
     "scheduler_choices",
     "UserProperty", "prepare_property", "check_user_property",
     "ModelArrays", "export_arrays", "check_stochastic", "dtmc_from_matrix", "restrict_to_reachable", "state_values", "boolean_variables",

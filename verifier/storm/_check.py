@@ -54,6 +54,17 @@ def value(model, prop, env, *, what: str) -> Bounds:
     return widened(Bounds.of(r[model.initial_states[0]]), rounding(model))
 
 
+def value_vectors(model, prop, env, *, what: str, at: int | None = None) -> tuple[np.ndarray, Bounds | None]:
+    """A quantitative property at every state: (the values as a float64 array, and the sound bounds
+    at state ``at`` widened by :func:`rounding`, or None)."""
+    r = call(stormpy.model_checking, model, prop, environment=env, only_initial_states=False, what=what)
+    values = np.fromiter(r.get_value_vector(), dtype=np.float64, count=model.nr_states)
+    if at is None:
+        return values, None
+    b = Bounds(float(values[at]), float(r.get_lower_bound(at)), float(r.get_upper_bound(at)))
+    return values, widened(Bounds.of(b), rounding(model))
+
+
 def holds(model, prop, *, what: str) -> bool:
     """A qualitative property (``P>=1 [..]`` and the like, decided by Storm's graph analysis) at the
     model's initial state."""

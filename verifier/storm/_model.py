@@ -62,8 +62,9 @@ class BuiltModel:
     def check_valuation(self, valuation: dict[str, float]) -> None:
         _check_values(valuation, list(self.parameters))
 
-    def instantiate(self, valuation: dict[str, float], *, keep_structure: bool = False):
-        """A float MDP for the valuation (state valuations re-attached).
+    def instantiate(self, valuation: dict[str, float], *, keep_structure: bool = False, valuations: bool = True):
+        """A float MDP for the valuation (state valuations re-attached unless ``valuations`` is
+        False: checking needs none, and re-attaching them is a few milliseconds at every step).
 
         ``keep_structure``: always go through the instantiator, so the states and choices keep the
         parametric model's numbering even at 0 or 1 (zero-probability edges stay in the matrix).
@@ -80,6 +81,8 @@ class BuiltModel:
         if not self.stochastic_by_construction:
             # a user's pMDP can turn 2*p or p + p into a "probability" outside [0, 1]
             check_stochastic(mdp, self.source, valuation=valuation)
+        if not valuations:
+            return mdp
         return stormpy.transformations.set_state_valuations(mdp, self.model.state_valuations)
 
     def same_structure(self, valuation: dict[str, float]) -> bool:

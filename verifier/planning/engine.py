@@ -1,0 +1,95 @@
+"""The monitor's engine: one Storm call per estimate, the rest in numpy.
+
+A *solution* at an estimate q is Storm's sound minimum expected cost at every state (one call) and
+the greedy policy of its values on the affine model (verifier.planning.affine). What is flown is
+never taken on trust from it: a policy's safety and cost are evaluated on its own chain from the
+current state at the current estimate (verifier.planning.evaluate), and its gap to the optimum is
+``(its cost's upper bound - the optimum's lower bound) / the optimum's lower bound``.
+
+``assess`` is what a step needs before it flies a policy (a few milliseconds); ``solve`` and
+``safest`` are the Storm calls (tens of milliseconds at the paper's scale, seconds at 10^6 states).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from verifier import storm
+from verifier.core.bounds import Bounds
+
+from .affine import AffineModel
+from .checker import complement, probability
+from .evaluate import Evaluation, Policy, evaluate, greedy
+
+
+@dataclass
+class Solution:
+    """The min-cost solution at one estimate, seen from one state."""
+
+    q: dict
+    state: int
+    policy: Policy
+    optimum: Bounds                # Storm's sound bounds of the minimum expected cost at ``state``
+    seconds: float
+
+
+def gap(cost: Bounds, optimum: Bounds) -> float:
+    """The certified relative gap of a policy's cost to the optimum (inf when the optimum is 0)."""
+    if optimum.lower <= 0.0:
+        return 0.0 if cost.upper <= 0.0 else float("inf")
+    return max(0.0, (cost.upper - optimum.lower) / optimum.lower)
+
+
+class Engine:
+    """The affine model of a built parametric MDP with its checker (labels, reward, precision)."""
+
+    def __init__(self, built, checker, *, stopping: bool):
+        self.built, self.checker, self.stopping = built, checker, stopping
+        self.am = AffineModel.of(built)
+
+    def solve(self, q: dict[str, float], state: int) -> Solution:
+        """Storm's minimum expected cost at every state at q (sound bounds at ``state``), and the
+        greedy policy of its values."""
+        t0 = time.perf_counter()
+        mdp = self.built.instantiate(q, valuations=False)
+        v, optimum = storm.value_vectors(mdp, self.checker.properties["min_cost"], self.checker.env, at=state,
+                                         what="checking the minimum expected cost at every state")
+        rows = greedy(self.am, self.am.matrix(q), self.am.costs(q), v)
+        return Solution(q=dict(q), state=state, policy=self._policy(rows), optimum=optimum,
+                        seconds=time.perf_counter() - t0)
+
+    def _policy(self, rows: np.ndarray) -> Policy:
+        """The policy of these rows; the last one again when they did not change (its graph and
+        topological order are then not built twice -- the min-cost policy changes rarely)."""
+        last = getattr(self, "_last", None)
+        if last is None or not np.array_equal(last.rows, rows):
+            self._last = Policy(self.am, rows)
+        return self._last
+
+    def assess(self, policy: Policy, state: int, q: dict[str, float]) -> Evaluation:
+        """The policy's safety and expected cost from ``state`` at q (its own chain)."""
+        return evaluate(self.am, policy.chain(state), q)
+
+    def safest(self, q: dict[str, float], state: int) -> tuple[Policy, Bounds]:
+        """The policy of the best achievable safety at q, and that best safety at ``state``."""
+        mdp = self.built.instantiate(q, valuations=False)
+        M = self.am.matrix(q)
+        zeros = np.zeros(M.shape[0])
+        if self.stopping:        # 1 - P[!goal U (crash & !goal)]: precise near 1 (see checker)
+            u, b = storm.value_vectors(mdp, self.checker.properties["min_unsafe"], self.checker.env, at=state,
+                                       what="checking the best achievable safety at every state")
+            rows = greedy(self.am, M, zeros, u)
+            best = complement(b)
+            if best.upper >= 1.0 and best.value >= 1.0 - 1e-9 and storm.holds(
+                    storm.with_initial_state(mdp, state), self.checker.properties["surely_safe"],
+                    what="checking safety = 1"):
+                best = Bounds.exact(1.0)          # proven on the graph, as the checker does
+        else:
+            v, b = storm.value_vectors(mdp, self.checker.properties["max_safety"], self.checker.env, at=state,
+                                       what="checking the best achievable safety at every state")
+            rows = greedy(self.am, M, zeros, -v)
+            best = probability(b)
+        return Policy(self.am, rows), best
