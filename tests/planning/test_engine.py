@@ -1,0 +1,139 @@
+"""The engine's pieces on their own: the affine model equals Storm's instantiation, a policy's
+evaluation holds the independent solver's values inside its bounds (acyclic and cyclic chains),
+the greedy policy is greedy, and a solution's bounds and gap agree with the full checker."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from generator import parse_scenario, write_model
+from tests.support import scenario_toml
+from verifier import storm
+from verifier.planning import Checker, solve
+from verifier.planning.affine import AffineModel, NotAffine
+from verifier.planning.engine import Engine, gap
+from verifier.planning.evaluate import Policy, evaluate, greedy
+
+CYCLE = """mdp
+const double p;
+module m
+  s : [0..3] init 0;
+  [back] s=1 -> p:(s'=0) + (1-p):(s'=2);
+  [go] s=0 -> p:(s'=1) + (1-p):(s'=3);
+  [stay] s=0 -> 0.5:(s'=0) + 0.5:(s'=1);
+  [stop] s>=2 -> true;
+endmodule
+rewards "cost"
+  [go] true : 2;
+  [stay] true : 1;
+  [back] true : 3*p;
+endrewards
+label "goal" = s=2;
+label "crash" = s=3;
+label "done" = s>=2;
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("engine")
+    s = parse_scenario(scenario_toml(width=4, height=3, targets=((3, 2),), no_fly=((1, 1),), failure_level=3,
+                                     failure_cost=300), str(folder / "tiny.toml"))
+    prism, _ = write_model(s, folder)
+    built = storm.build(prism, stochastic_by_construction=True)
+    checker = Checker(built.program)
+    mid = built.instantiate({"q_gen": 0.5, "q_agg": 0.5})
+    return built, checker, Engine(built, checker, stopping=checker.stops(mid))
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(qg=st.floats(0.001, 0.999), qa=st.floats(0.001, 0.999))
+def test_the_affine_model_is_storms_instantiation(tiny, qg, qa):
+    built, _, eng = tiny
+    q = {"q_gen": qg, "q_agg": qa}
+    ref = storm.export_arrays(built.instantiate(q), rewards=("cost", "steps"))
+    M = eng.am.matrix(q)
+    assert np.array_equal(M.indptr, ref.matrix.indptr) and np.array_equal(M.indices, ref.matrix.indices)
+    np.testing.assert_allclose(M.data, ref.matrix.data, rtol=0, atol=4e-16)
+    np.testing.assert_allclose(eng.am.costs(q), ref.rewards["cost"], rtol=1e-14, atol=1e-12)
+    np.testing.assert_array_equal(eng.am.step_counts(q), ref.rewards["steps"])
+
+
+def test_a_product_of_parameters_is_not_affine(tmp_path):
+    path = tmp_path / "prod.prism"
+    path.write_text("mdp\nconst double p;\nconst double r;\nmodule m\n  s : [0..1] init 0;\n"
+                    "  [a] s=0 -> p*r:(s'=1) + (1-p*r):(s'=0);\n  [b] s=1 -> true;\nendmodule\n"
+                    "rewards \"cost\"\n  [a] true : 1;\nendrewards\nlabel \"goal\" = s=1;\nlabel \"crash\" = false;\n"
+                    "label \"done\" = s=1;\n")
+    with pytest.raises(NotAffine):
+        AffineModel.of(storm.build(path))
+
+
+def _independent(am, M, costs, rows, state):
+    P = M[rows].tocsr()
+    safety = solve.reach_probability(P, am.goal, am.crash)[state]
+    cost = solve.expected_reward(P, np.where(am.done, 0.0, costs[rows]), am.done)[state]
+    return safety, cost
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(qg=st.floats(0.01, 0.9), qa=st.floats(0.01, 0.9), seed=st.integers(0, 10_000), start=st.integers(0, 10_000))
+def test_a_random_policy_is_evaluated_inside_its_bounds(tiny, qg, qa, seed, start):
+    _, _, eng = tiny
+    am, q = eng.am, {"q_gen": qg, "q_agg": qa}
+    rng = np.random.default_rng(seed)
+    counts = np.diff(am.groups)
+    rows = am.groups[:-1] + (rng.random(am.n_states) * counts).astype(np.int64)
+    state = start % am.n_states
+    ev = evaluate(am, Policy(am, rows).chain(state), q)
+    safety, cost = _independent(am, am.matrix(q), am.costs(q), rows, state)
+    assert ev.safety.lower <= safety + 1e-13 and safety - 1e-13 <= ev.safety.upper
+    if np.isfinite(cost):
+        assert ev.cost.lower <= cost * (1 + 1e-12) + 1e-12 and cost * (1 - 1e-12) - 1e-12 <= ev.cost.upper
+    assert ev.safety.width < 1e-9 and ev.cost.width <= 1e-7 * max(1.0, ev.cost.value)
+
+
+@pytest.mark.parametrize("p", [0.1, 0.5, 0.9])
+def test_a_cyclic_chain_is_swept_and_bounded(tmp_path, p):
+    path = tmp_path / "cycle.prism"
+    path.write_text(CYCLE)
+    built = storm.build(path)
+    am = AffineModel.of(built)
+    q = {"p": p}
+    for choice in (0, 1):                        # state 0: go (acyclic: 0 -> 1 -> 0?) or stay
+        rows = am.groups[:-1].copy()
+        rows[0] += choice
+        chain = Policy(am, rows).chain(0)
+        ev = evaluate(am, chain, q)
+        safety, cost = _independent(am, am.matrix(q), am.costs(q), rows, 0)
+        assert not chain.acyclic
+        assert ev.safety.lower <= safety <= ev.safety.upper and ev.cost.lower <= cost <= ev.cost.upper
+        assert ev.safety.width < 1e-9
+
+
+def test_the_greedy_policy_takes_a_minimal_choice(tiny):
+    _, _, eng = tiny
+    am, q = eng.am, {"q_gen": 0.2, "q_agg": 0.4}
+    M, c = am.matrix(q), am.costs(q)
+    V = np.random.default_rng(1).random(am.n_states) * 100
+    rows = greedy(am, M, c, V)
+    Q = c + M @ V
+    assert np.all(am.state_of[rows] == np.arange(am.n_states))
+    assert np.allclose(Q[rows], np.minimum.reduceat(Q, am.groups[:-1]))
+
+
+@pytest.mark.parametrize("q", [{"q_gen": 0.05, "q_agg": 0.2}, {"q_gen": 0.3, "q_agg": 0.6}])
+def test_a_solution_agrees_with_the_full_checker(tiny, q):
+    built, checker, eng = tiny
+    state = int(built.model.initial_states[0])
+    sol = eng.solve(q, state)
+    a = checker.analyse(built.instantiate(q), 0.5)
+    ev = eng.assess(sol.policy, state, q)
+    assert sol.optimum.lower <= a.min_cost.upper and a.min_cost.lower <= sol.optimum.upper
+    assert ev.cost.upper >= sol.optimum.lower and 0.0 <= gap(ev.cost, sol.optimum) < 1e-5
+    safest, best = eng.safest(q, state)
+    assert best.lower <= a.max_safety.upper and a.max_safety.lower <= best.upper
+    assert eng.assess(safest, state, q).safety.upper >= best.lower - 1e-9
