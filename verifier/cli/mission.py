@@ -1,5 +1,4 @@
-"""The online loop's commands: ``twinguard monitor`` (one mission, step by step) and ``twinguard
-campaign`` (many seeded missions and their statistics)."""
+"""The online loop's command: ``twinguard monitor`` (one mission, step by step)."""
 
 from __future__ import annotations
 
@@ -12,11 +11,11 @@ import click
 from generator import load_scenario
 from verifier.core.errors import UsageError
 from verifier.core.options import DEFAULT_GAP, DEFAULT_PRECISION, MODES, PLANNERS, RISK_MEASURES, SENSING
-from verifier.core.files import prepare_run_folder, write_text
-from verifier.core.runs import json_safe, run_folder
+from verifier.core.files import prepare_run_folder
+from verifier.core.runs import run_folder
 
 from ._common import force_option, given, guarded, max_states_option, pairs, probabilities
-from ._format import campaign_table, mission_summary
+from ._format import mission_summary
 from ._main import main
 
 
@@ -146,38 +145,3 @@ def monitor(scenario, seed, observations, log_path, resume, max_states, force, a
         if html:
             click.echo(f"report: {log_path.parent / 'report.html'}")
     sys.exit(1 if summary["outcome"] == "crash" or summary["alerts"] else 0)
-
-
-@main.command()
-@click.argument("scenario", required=False)
-@_monitor_options
-@click.option("--runs", type=click.IntRange(1), default=20, show_default=True, help="Number of missions.")
-@click.option("--seed", "seed0", type=click.IntRange(0), default=0, show_default=True,
-              help="Seed of the first mission; mission i uses seed + i.")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
-              help="Folder for the mission logs and campaign.json (default: reports/out/campaign-NAME-TIMESTAMP); "
-                   "an existing folder resumes the campaign.")
-@max_states_option
-@force_option
-@click.option("--json", "as_json", is_flag=True, help="Print campaign.json on stdout.")
-@guarded
-def campaign(scenario, runs, seed0, out_dir, max_states, force, as_json, **shared):
-    """Fly RUNS seeded missions of SCENARIO and report the mean and 95 % confidence intervals of the
-    cost reduction, the crash rate and the final posterior error."""
-    from verifier import monitor as mon
-
-    opts, _ = _build_monitor_options(shared, seed=seed0)
-    s = load_scenario(scenario)
-    if out_dir is None:
-        out_dir = run_folder(s.name, "campaign")
-    prepare_run_folder(out_dir, "campaign", force=force, inputs=(s.path,))
-    mm = mon.MissionModel(s, out_dir, opts.precision, max_states, force=force)
-    settings = opts.resolve(s, mm.parameters)
-    with click.progressbar(length=runs, label=f"{runs} missions of {s.name}", file=sys.stderr, show_pos=True) as bar:
-        result = mon.campaign(mm, settings, runs, seed0, out_dir, progress=lambda i, summ: bar.update(1))
-    path = out_dir / "campaign.json"
-    write_text(path, json.dumps(json_safe(result), indent=2) + "\n")
-    if as_json:
-        click.echo(json.dumps(json_safe(result), indent=2))
-    else:
-        click.echo(campaign_table(result, path))
