@@ -1,0 +1,128 @@
+"""PRISM accepts the files `twinguard generate` writes and gives the numbers `twinguard verify`
+gives on them (issue 14, item 19).
+
+For each bundled scenario (all of them small: <= 81k states) and a tiny one: generate NAME.prism and
+NAME.props, run PRISM on the pair with the parameters set by ``-const`` to the values the .props
+records in its ``// twinguard-setting:`` lines, and compare PRISM's Pmax and Rmin with
+``twinguard verify NAME.prism`` (which reads the same settings from the .props) to 1e-6 relative.
+
+PRISM is not shipped with twinguard: set PRISM_BIN to its ``bin/prism`` (built from source, e.g.
+with a PRISM checkout and ``make``); without it every test here is skipped with the reason."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from generator import bundled_scenarios
+from verifier.cli import main
+
+from ..support import write_scenario
+
+ENV = "PRISM_BIN"
+PRISM = os.environ.get(ENV)
+if not PRISM:
+    REASON = f"{ENV} is not set: PRISM is not shipped with twinguard (set {ENV} to PRISM's bin/prism)"
+elif not (os.path.isfile(PRISM) and os.access(PRISM, os.X_OK)):
+    REASON = f"{ENV}={PRISM} is not an executable file"
+else:
+    REASON = None
+pytestmark = pytest.mark.skipif(REASON is not None, reason=REASON or "")
+
+REL = 1e-6                       # the brief: Pmax and Rmin to 1e-6 relative
+SETTING = re.compile(r"^// twinguard-setting: (\S+) = (\S+)")
+QUERY = re.compile(r'^"(?P<name>\w+)": (?P<query>.*=\? \[.*\]);$')
+RESULT = re.compile(r'^Model checking: "(?P<name>\w+)":.*?^Result: (?P<value>\S+)', re.M | re.S)
+
+
+def run(*args) -> str:
+    result = CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+    assert result.exit_code in (0, 1, 3), result.output     # verify: holds / violated / inconclusive
+    return result.output
+
+
+def generate(scenario, folder: Path) -> tuple[Path, Path]:
+    run("generate", scenario, "-o", folder)
+    (prism,) = folder.glob("*.prism")
+    return prism, prism.with_suffix(".props")
+
+
+def props_content(props: Path) -> tuple[dict[str, str], dict[str, str], list[str]]:
+    """The settings, the named queries and the other non-comment lines of a generated .props."""
+    settings, queries, other = {}, {}, []
+    for line in props.read_text().splitlines():
+        if m := SETTING.match(line):
+            settings[m.group(1)] = m.group(2)
+        elif m := QUERY.match(line):
+            queries[m.group("name")] = m.group("query")
+        elif line.strip() and not line.startswith("//"):
+            other.append(line)
+    return settings, queries, other
+
+
+def prism(model: Path, props: Path, settings: dict[str, str]) -> str:
+    """PRISM on the pair, its default engine; -epsilon tighter than its default 1e-6 so that the
+    comparison measures agreement, not PRISM's stopping criterion."""
+    cmd = [PRISM, str(model), str(props), "-epsilon", "1e-10"]
+    if settings:
+        cmd += ["-const", ",".join(f"{k}={v}" for k, v in settings.items())]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=model.parent)
+    out = p.stdout + p.stderr
+    assert p.returncode == 0 and "Error" not in out, f"PRISM rejected {model.name} / {props.name}:\n{out[-4000:]}"
+    return out
+
+
+def compare(prism_out: str, report: dict, queries: dict[str, str]) -> None:
+    found = {m.group("name"): float(m.group("value")) for m in RESULT.finditer(prism_out)}
+    assert set(found) == set(queries) == {"max_safety", "min_cost"}, (found, queries)
+    states = re.search(r"^States:\s+(\d+)", prism_out, re.M)
+    assert states and int(states.group(1)) == report["model"]["states"]
+    for name in queries:
+        ours = report["results"][name]
+        assert found[name] == pytest.approx(ours["value"], rel=REL), (name, found[name], ours)
+
+
+CASES = bundled_scenarios() + ["tiny"]
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_prism_accepts_generated_files_and_agrees_with_verify(name, tmp_path):
+    scenario = name
+    if name == "tiny":           # a 3 x 3 grid with its own threshold and priors
+        scenario = write_scenario(tmp_path, name="tiny", threshold=0.8, prior_gen=(2, 12), prior_agg=(3, 9))
+    model, props = generate(scenario, tmp_path / "gen")
+    settings, queries, other = props_content(props)
+    # only =? queries and the threshold constant: nothing PRISM or Storm rejects
+    assert [re.sub(r"= \S+;$", "= P;", x) for x in other] == ["const double threshold = P;"], other
+    assert set(queries) == {"max_safety", "min_cost"}
+    # the settings are the model's undefined constants, no more, no fewer
+    undefined = re.findall(r"^const double (\w+);", model.read_text(), re.M)
+    assert sorted(settings) == sorted(undefined) and settings
+
+    report = json.loads(run("verify", model, "--json", "--no-html", "--out", tmp_path / "out"))
+    assert {k: e["value"] for k, e in report["estimates"].items()} == {k: float(v) for k, v in settings.items()}
+    threshold = float(other[0].split("=")[1].rstrip(";"))
+    assert report["threshold"] == threshold
+
+    out = prism(model, props, settings)
+    compare(out, report, queries)
+    shown = re.search(r"^Property constants: threshold=(\S+)", out, re.M)
+    assert shown and float(shown.group(1)) == pytest.approx(threshold)
+
+
+def test_prism_rejects_what_it_should(tmp_path):
+    """The comparison above can fail: PRISM reports an error (exit code != 0) on Storm's bound
+    syntax in a .props, the form the generator no longer writes."""
+    model, props = generate("uav_delivery", tmp_path / "gen")
+    bad = tmp_path / "bad.props"
+    bad.write_text('Pmax>=0.9 [ !"crash" U "goal" ];\n')
+    settings, _, _ = props_content(props)
+    p = subprocess.run([PRISM, str(model), str(bad), "-const", ",".join(f"{k}={v}" for k, v in settings.items())],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode != 0 or "Error:" in p.stdout + p.stderr, p.stdout[-2000:]
