@@ -1,21 +1,74 @@
-"""``twinguard campaign``: many seeded missions of one scenario and their statistics."""
+"""``twinguard campaign`` (many seeded missions of one scenario and their statistics) and
+``twinguard sweep`` (the grid of campaigns over scenario fields), on a Dask cluster."""
 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 import sys
+from pathlib import Path
 
 import click
 
 from generator import load_scenario
-from verifier.core.files import prepare_run_folder, write_text
 from verifier.core.runs import json_safe, run_folder
 
 from ._common import force_option, guarded, max_states_option
 from ._format import campaign_table
 from ._main import main
+from ._progress import output_options, progress, warn
 from .mission import _build_monitor_options, _monitor_options
+
+def _engine_options(f):
+    """Where the missions fly."""
+    f = click.option("--scheduler", metavar="tcp://HOST:PORT",
+                     help="Run on an existing Dask cluster (`dask scheduler`, `dask worker ADDRESS`); its workers "
+                          "must see the scenario file at the same path (one machine or a shared file system).")(f)
+    return click.option("--workers", type=click.IntRange(0),
+                        help="Worker processes of a local Dask cluster (default: the machine's cores); 0 flies "
+                             "the missions one after another in this process.")(f)
+
+
+def cluster_of(workers: int | None, scheduler: str | None):
+    """The engine of --workers / --scheduler: a Cluster, or None (in this process)."""
+    from verifier.campaign import Cluster
+
+    if workers == 0 and scheduler is None:
+        return None
+    return Cluster(workers=workers, scheduler=scheduler)
+
+
+class _Reporter:
+    """Progress of the missions (done / running / failed): a bar on a terminal, one line per finished
+    mission otherwise (verifier.cli._progress)."""
+
+    def __init__(self, total: int, label: str):
+        self.total, self.label, self.bar, self.seen = total, label, None, None
+
+    def __enter__(self):
+        self.bar = progress(self.total, self.label, unit="mission").__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        self.bar.__exit__(*exc)
+        return False
+
+    def __call__(self, p) -> None:
+        finished = p.done + p.failed
+        if self.seen is None:           # the first report: missions finished by an earlier run
+            self.bar.start_at(finished)
+            self.seen = finished
+        if finished > self.seen:
+            message = f"{p.done} done, {p.running} running, {p.failed} failed; {p.last}"
+            self.bar.advance(message, n=finished - self.seen)
+            self.seen = finished
+
+
+def _notes(results) -> None:
+    for r in results:
+        for note in r.notes:
+            warn(f"note: {note}")
+        for f in r.failures:
+            warn(f"error: mission seed {f.seed} of {r.doc['scenario']} ({r.path.parent}): {f.error}")
 
 
 @main.command()
@@ -27,27 +80,48 @@ from .mission import _build_monitor_options, _monitor_options
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               help="Folder for the mission logs and campaign.json (default: reports/out/campaign-NAME-TIMESTAMP); "
                    "an existing folder resumes the campaign.")
+@_engine_options
 @max_states_option
 @force_option
+@output_options
+@click.option("--html/--no-html", default=False, show_default=True, help="Also write report.html with the figures.")
 @click.option("--json", "as_json", is_flag=True, help="Print campaign.json on stdout.")
 @guarded
-def campaign(scenario, runs, seed0, out_dir, max_states, force, as_json, **shared):
-    """Fly RUNS seeded missions of SCENARIO and report the mean and 95 % confidence intervals of the
-    cost reduction, the crash rate and the final posterior error."""
-    from verifier import monitor as mon
+def campaign(scenario, runs, seed0, out_dir, workers, scheduler, max_states, force, html, as_json, **shared):
+    """Fly RUNS seeded missions of SCENARIO on a Dask cluster and report the mean and 95 % confidence
+    intervals of the cost reduction, the goal and crash rates and the final posterior error.
+
+    Each worker builds the model once; every mission's log (mission-seedN.jsonl) and campaign.json
+    are the same whatever the number of workers. Re-running with the same --out flies only the
+    missions without a finished log.
+
+    \b
+    Exit codes: 0 every mission reached its goal without alert, 1 some mission crashed, 5 no crash
+    but some mission raised an alert, 6 unfinished (a mission cut short by --steps, or lost with its
+    workers: re-run with the same --out to fly it), 2 bad input, 4 a Storm or certificate failure.
+    """
+    from verifier.campaign import run_campaign
 
     opts, _ = _build_monitor_options(shared, seed=seed0)
     s = load_scenario(scenario)
     if out_dir is None:
         out_dir = run_folder(s.name, "campaign")
-    prepare_run_folder(out_dir, "campaign", force=force, inputs=(s.path,))
-    mm = mon.MissionModel(s, out_dir, opts.precision, max_states, force=force)
-    settings = opts.resolve(s, mm.parameters)
-    with click.progressbar(length=runs, label=f"{runs} missions of {s.name}", file=sys.stderr, show_pos=True) as bar:
-        result = mon.campaign(mm, settings, runs, seed0, out_dir, progress=lambda i, summ: bar.update(1))
-    path = out_dir / "campaign.json"
-    write_text(path, json.dumps(json_safe(result), indent=2) + "\n")
+    engine = cluster_of(workers, scheduler)
+    with _Reporter(runs, f"{runs} missions of {s.name}") as tell:
+        if engine is None:
+            result = run_campaign(s, opts, runs, seed0, out_dir, max_states, force=force, tell=tell)
+        else:
+            with engine:
+                result = run_campaign(s, opts, runs, seed0, out_dir, max_states, cluster=engine, force=force,
+                                      tell=tell)
+    _notes([result])
+    if html:
+        from reports import render_run
+        render_run(result.path.parent)
     if as_json:
-        click.echo(json.dumps(json_safe(result), indent=2))
+        click.echo(json.dumps(json_safe(result.doc), indent=2))
     else:
-        click.echo(campaign_table(result, path))
+        click.echo(campaign_table(result.doc, result.path))
+        if html:
+            click.echo(f"report: {result.path.parent / 'report.html'}")
+    sys.exit(result.exit_code)

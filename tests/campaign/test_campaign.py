@@ -1,0 +1,145 @@
+"""Campaigns on real Dask clusters give what a sequential run gives: the same mission logs (apart
+from wall-clock fields), the same campaign.json, the same exit code -- with a worker killed
+mid-campaign, and when a folder is resumed."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from generator import load_scenario
+from verifier.core.missionlog import strip_volatile
+from verifier.core.outcomes import campaign_exit_code, mission_exit_code
+from verifier.core.runs import json_safe
+
+RUNS = 8
+TIMEOUT = 600
+
+
+def twinguard(*args, cwd=None) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "verifier.cli", *map(str, args)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, cwd=cwd)
+
+
+def records(log: Path) -> list[dict]:
+    return [strip_volatile(json.loads(line)) for line in log.read_text().splitlines()]
+
+
+@pytest.fixture(scope="module")
+def reference(small, tmp_path_factory):
+    """The campaign flown one mission after another by verifier.monitor.campaign, in this process."""
+    from verifier.monitor import MissionModel, MonitorOptions
+    from verifier.monitor.campaign import campaign
+
+    out = tmp_path_factory.mktemp("sequential")
+    s = load_scenario(small)
+    mm = MissionModel(s, out)
+    settings = MonitorOptions(seed=0).resolve(s, mm.parameters)
+    doc = campaign(mm, settings, RUNS, 0, out)
+    text = json.dumps(json_safe(doc), indent=2) + "\n"
+    code = campaign_exit_code(mission_exit_code(m["outcome"], m["alerts"]) for m in doc["missions"])
+    return {"dir": out, "json": text, "doc": doc, "code": code}
+
+
+def assert_same_as(reference, out: Path) -> None:
+    assert (out / "campaign.json").read_text() == reference["json"]
+    for seed in range(RUNS):
+        name = f"mission-seed{seed}.jsonl"
+        assert records(out / name) == records(reference["dir"] / name), name
+
+
+def test_reference_is_a_real_campaign(reference):
+    """The comparison means something: the missions differ from seed to seed."""
+    doc = reference["doc"]
+    assert doc["schema"] == "twinguard.campaign/1"
+    assert len({m["actual_cost"] for m in doc["missions"]}) > 1
+    assert all(set(m["switches"]) == {"manoeuvre", "policy"} for m in doc["missions"])
+
+
+def test_a_worker_killed_mid_campaign_loses_nothing(local_dask, small, reference, tmp_path):
+    from distributed import Client
+
+    out = tmp_path / "campaign"
+    proc = twinguard("campaign", small, "--runs", RUNS, "--seed", 0, "--scheduler", local_dask.address,
+                     "--out", out, "--no-html")
+    killed = None
+    try:
+        with Client(local_dask.address, timeout=60) as client:
+            deadline = time.monotonic() + TIMEOUT
+            while killed is None:
+                assert proc.poll() is None, proc.communicate()[1].decode()
+                assert time.monotonic() < deadline, "no mission finished in time"
+                if any(out.glob("mission-seed*.jsonl")):        # the workers have built their models
+                    names = {a: w["name"] for a, w in client.scheduler_info(n_workers=-1)["workers"].items()}
+                    busy = [names[a] for a, tasks in client.processing().items() if tasks and a in names]
+                    if busy:
+                        killed = busy[0]
+                        local_dask.kill(killed)                 # with a mission in flight
+                time.sleep(0.05)
+        _, err = proc.communicate(timeout=TIMEOUT)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    err = err.decode()
+    assert "Traceback" not in err, err
+    assert proc.returncode == reference["code"], err
+    assert_same_as(reference, out)
+    timings = json.loads((out / "timings.json").read_text())
+    assert len(timings["missions"]) == RUNS
+    survivors = {name for name in local_dask.workers if name != killed}
+    assert {m["worker"] for m in timings["missions"].values()} & survivors, timings
+
+
+def _seed_folder(reference, out: Path, finished: int, partial_seed: int) -> dict[str, bytes]:
+    """A campaign folder left by a killed run: ``finished`` logs and one log cut after 4 lines."""
+    out.mkdir()
+    kept = {}
+    for seed in range(finished):
+        name = f"mission-seed{seed}.jsonl"
+        shutil.copy(reference["dir"] / name, out / name)
+        kept[name] = (out / name).read_bytes()
+    lines = (reference["dir"] / f"mission-seed{partial_seed}.jsonl").read_bytes().splitlines(keepends=True)
+    (out / f"mission-seed{partial_seed}.jsonl").write_bytes(b"".join(lines[:4]))
+    (out / ".twinguard").write_text('{"kind": "campaign", "version": "test"}\n')
+    return kept
+
+
+def check_resumed(reference, out: Path, kept: dict[str, bytes], err: str, code: int) -> None:
+    assert "Traceback" not in err, err
+    assert code == reference["code"], err
+    for name, data in kept.items():
+        assert (out / name).read_bytes() == data, f"{name} was flown again"
+    assert_same_as(reference, out)
+    assert json.loads((out / "timings.json").read_text())["last_run"]["missions_flown"] == RUNS - len(kept)
+
+
+def test_resume_flies_only_what_is_missing(small, reference, tmp_path):
+    out = tmp_path / "campaign"
+    kept = _seed_folder(reference, out, finished=3, partial_seed=3)
+    proc = twinguard("campaign", small, "--runs", RUNS, "--seed", 0, "--workers", 0, "--out", out, "--no-html")
+    _, err = proc.communicate(timeout=TIMEOUT)
+    check_resumed(reference, out, kept, err.decode(), proc.returncode)
+
+
+def test_resume_on_the_ci_cluster(ci_scheduler, small, reference, tmp_path):
+    """The same on the cluster .ci/run started: the cut log is continued by a remote worker."""
+    out = tmp_path / "campaign"
+    kept = _seed_folder(reference, out, finished=2, partial_seed=5)
+    proc = twinguard("campaign", small, "--runs", RUNS, "--seed", 0, "--scheduler", ci_scheduler, "--out", out,
+                     "--no-html")
+    _, err = proc.communicate(timeout=TIMEOUT)
+    check_resumed(reference, out, kept, err.decode(), proc.returncode)
+
+
+def test_workers_and_scheduler_exclude_each_other(small, tmp_path):
+    proc = twinguard("campaign", small, "--runs", 2, "--workers", 2, "--scheduler", "tcp://127.0.0.1:1",
+                     "--out", tmp_path / "c")
+    _, err = proc.communicate(timeout=TIMEOUT)
+    assert proc.returncode == 2
+    assert "--workers and --scheduler exclude each other" in err.decode()

@@ -1,0 +1,139 @@
+"""The Dask side: a client on a local or remote cluster, and missions run as its tasks with their
+progress (done / running / failed) reported as they go."""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass, field
+from typing import Callable, Iterable
+
+from verifier.core.errors import TwinguardError, UsageError
+
+from .worker import Job, fly
+
+POLL_SECONDS = 0.5
+CONNECT_SECONDS = 20
+
+
+@dataclass
+class Progress:
+    """Where the missions stand; handed to the progress callback after every change."""
+
+    total: int
+    done: int = 0           # finished, this run or an earlier one (resumed)
+    running: int = 0        # on a worker right now
+    failed: int = 0
+    last: str = ""          # what just happened ("seed 7: goal", "seed 3 failed: ...")
+    workers: int = 0
+
+
+@dataclass
+class Failure:
+    seed: int
+    key: str
+    error: str
+    exit_code: int
+
+
+class Cluster:
+    """``with Cluster(workers=N) as c`` (a LocalCluster of N worker processes, one thread each;
+    default: the machine's cores) or ``Cluster(scheduler="tcp://HOST:PORT")`` (an existing
+    cluster; its workers must see the campaign's scenario files, as on one machine)."""
+
+    def __init__(self, workers: int | None = None, scheduler: str | None = None):
+        if workers is not None and scheduler is not None:
+            raise UsageError("--workers and --scheduler exclude each other",
+                             hint="--workers N starts a local cluster; --scheduler uses an existing one")
+        if workers is not None and workers < 1:
+            raise UsageError(f"--workers must be at least 1, got {workers}")
+        self.workers = None if scheduler is not None else (workers or os.cpu_count() or 1)
+        self.scheduler = scheduler
+        self.client = None
+        self._cluster = None
+
+    def __enter__(self) -> "Cluster":
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:     # pragma: no cover - a dependency of twinguard
+            raise UsageError("campaigns on a cluster need Dask's distributed package",
+                             hint="pip install 'distributed'") from None
+        if self.scheduler is not None:
+            try:
+                self.client = Client(self.scheduler, timeout=CONNECT_SECONDS)
+            except (OSError, TimeoutError, ValueError) as e:
+                raise UsageError(f"cannot reach the Dask scheduler at {self.scheduler}: {e}",
+                                 hint="start one with `dask scheduler` and workers with `dask worker ADDRESS`") from None
+        else:
+            self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                         dashboard_address=None, silence_logs=logging.CRITICAL, host="127.0.0.1")
+            self.client = Client(self._cluster)
+        return self
+
+    def __exit__(self, *exc):
+        if self.client is not None:
+            self.client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+        return False
+
+    def worker_count(self) -> int:
+        return len(self.client.scheduler_info(n_workers=-1).get("workers", {}))
+
+    def run(self, jobs: Iterable[tuple[str, Job]], on_result: Callable[[str, Job, dict], None],
+            progress: Progress, tell: Callable[[Progress], None] | None = None) -> list[Failure]:
+        """Submit every (key, job); ``on_result(key, job, result)`` for each finished mission, in the
+        order they finish. A mission whose worker dies is run again by Dask on another worker (up to
+        the scheduler's ``allowed-failures``); a mission that raises is a :class:`Failure` (it would
+        fail again: the same inputs give the same mission)."""
+        from distributed import wait
+
+        jobs = list(jobs)
+        futures = {}
+        for i, (key, job) in enumerate(jobs):
+            # earlier submissions first: a configuration's missions stay together on the workers
+            futures[self.client.submit(fly, job, key=key, pure=False, retries=0, priority=-i)] = (key, job)
+        pending, failures = set(futures), []
+        tell = tell or (lambda p: None)
+        while pending:
+            try:
+                finished, pending = wait(pending, timeout=POLL_SECONDS, return_when="FIRST_COMPLETED")
+            except TimeoutError:        # nothing finished within the poll: report the running count
+                finished = set()
+            for fut in finished:
+                key, job = futures[fut]
+                if fut.status == "finished":
+                    result = fut.result()
+                    on_result(key, job, result)
+                    progress.done += 1
+                    progress.last = f"seed {job.seed}: {result['summary'].get('outcome')}"
+                else:
+                    failures.append(_failure(fut, key, job))
+                    progress.failed += 1
+                    progress.last = f"seed {job.seed} failed: {failures[-1].error}"
+                fut.release()
+            progress.running = self._running(pending)
+            progress.workers = self.worker_count()
+            tell(progress)
+        return failures
+
+    def _running(self, pending) -> int:
+        keys = {f.key for f in pending}
+        try:
+            processing = self.client.processing()
+        except (OSError, TimeoutError):
+            return 0
+        return sum(1 for tasks in processing.values() for k in tasks if k in keys)
+
+
+def _failure(fut, key: str, job: Job) -> Failure:
+    try:
+        exc = fut.exception()
+    except Exception as e:      # the future itself was lost (cancelled, scheduler gone)
+        exc = e
+    if isinstance(exc, TwinguardError):
+        return Failure(job.seed, key, exc.format(), exc.exit_code)
+    name = type(exc).__name__
+    if name == "KilledWorker":
+        return Failure(job.seed, key, "its workers died too often (Dask's allowed-failures); re-run to fly it", 6)
+    return Failure(job.seed, key, f"{name}: {exc}", 4)

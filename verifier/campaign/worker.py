@@ -1,0 +1,138 @@
+"""What runs on a Dask worker: one mission of a campaign (:func:`fly`), over a model the worker
+builds once per configuration and keeps (:func:`model_for`).
+
+A job is plain data (:class:`Job`): the scenario's text and the path it was loaded from, the
+resolved settings, the seed, and the mission's unfinished log if the driver has one. The mission is
+flown in a scratch folder of the worker; the finished log's bytes go back to the driver, which
+alone writes the campaign folder. Missions in one worker process run one at a time (a lock), so a
+worker started with several threads still flies each model from one thread at a time.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import tempfile
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+
+from verifier.core.errors import UsageError
+
+KEEP_MODELS = 4          # configurations whose model a worker keeps (least recently used goes first)
+
+_models: OrderedDict = OrderedDict()
+_lock = threading.Lock()
+
+
+@dataclass(frozen=True)
+class Job:
+    """One mission: everything a worker needs, nothing it has to find on its own disk."""
+
+    scenario_text: str      # the scenario file's text ...
+    scenario_path: str      # ... and its path as the driver loaded it (logged in the header)
+    cwd: str                # the driver's working folder (a relative scenario path is relative to it)
+    precision: float
+    max_states: int
+    settings: dict          # resolved settings of the campaign, seed included
+    log_name: str
+    partial: bytes | None = None    # the mission's unfinished log, to continue
+
+    @property
+    def model_key(self) -> str:
+        """The configuration a model is built for: the scenario's text, its path and the build options."""
+        h = hashlib.sha256()
+        for part in (self.scenario_text, self.scenario_path, repr(self.precision), repr(self.max_states)):
+            h.update(part.encode())
+            h.update(b"\0")
+        return h.hexdigest()
+
+    @property
+    def seed(self) -> int:
+        return int(self.settings["seed"])
+
+
+def _scenario(job: Job):
+    """The scenario as the driver loaded it. The mission log's header carries the digest of the
+    scenario *file* at its path, so the worker must see that file, with the same bytes (one machine,
+    or a shared file system)."""
+    from generator import parse_scenario
+
+    path = Path(job.scenario_path)
+    if not path.is_absolute() and Path.cwd() != Path(job.cwd):
+        if not Path(job.cwd).is_dir():
+            raise UsageError(f"the worker cannot see the driver's folder {job.cwd}",
+                             hint="run the Dask workers on a file system shared with the campaign's driver")
+        os.chdir(job.cwd)       # a worker process only: relative scenario paths resolve as the driver's do
+    try:
+        seen = path.read_bytes()
+    except OSError as e:
+        raise UsageError(f"the worker cannot read the scenario {job.scenario_path}: {e.strerror or e}",
+                         hint="run the Dask workers on a file system shared with the campaign's driver") from None
+    if seen != job.scenario_text.encode("utf-8"):
+        raise UsageError(f"the worker sees another version of {job.scenario_path} than the driver",
+                         hint="do not edit the scenario while a campaign runs; share one file system")
+    return parse_scenario(job.scenario_text, job.scenario_path)
+
+
+def model_for(job: Job):
+    """The worker's MissionModel of the job's configuration, built on first use (call with the lock)."""
+    from verifier.monitor import MissionModel
+
+    key = job.model_key
+    if key in _models:
+        _models.move_to_end(key)
+        return _models[key][0]
+    scenario = _scenario(job)
+    work = Path(tempfile.mkdtemp(prefix="twinguard-model-"))
+    mm = MissionModel(scenario, work, job.precision, job.max_states)
+    _models[key] = (mm, work)
+    while len(_models) > KEEP_MODELS:
+        _, (_, old) = _models.popitem(last=False)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    return mm
+
+
+def adopt(job: Job, mm) -> None:
+    """Use ``mm`` (built by the caller, who keeps its folder) for the job's configuration: flying
+    in the driver's own process needs no second build."""
+    with _lock:
+        _models[job.model_key] = (mm, None)
+
+
+def fly(job: Job) -> dict:
+    """Fly (or finish) one mission; its summary, the log's bytes and where and how long it ran."""
+    from verifier.monitor import Mission
+
+    with _lock:
+        built_before = job.model_key in _models
+        mm = model_for(job)
+        scratch = Path(tempfile.mkdtemp(prefix="twinguard-mission-"))
+        try:
+            log = scratch / job.log_name
+            if job.partial:
+                log.write_bytes(job.partial)
+            t0 = time.perf_counter()
+            mission = Mission(mm, job.settings, log)
+            summary = mission.run(resume=True)
+            seconds = time.perf_counter() - t0
+            data = log.read_bytes()
+        finally:
+            shutil.rmtree(scratch, ignore_errors=True)
+    # notes name the scratch copy: say them of the campaign's own file, and only for a continued log
+    notes = [n.replace(str(log), job.log_name) for n in mission.notes] if job.partial else []
+    return {"seed": job.seed, "summary": summary, "log": data, "notes": notes, "seconds": seconds,
+            "model_reused": built_before, "worker": _worker_name(), "pid": os.getpid()}
+
+
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().name)
+    except (ImportError, ValueError):
+        return f"pid {os.getpid()}"
