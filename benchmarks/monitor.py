@@ -1,151 +1,321 @@
-"""Monitor loop: per-step time by stage, and the same steps with the model rebuilt each step,
-side by side in one run.
+"""The monitor loop through four planning paths, on the same seeded mission, in one process.
 
-    python benchmarks/monitor.py [--steps 12] [--default-only | --large-only]
+    python benchmarks/monitor.py [--sizes paper,1e5,1e6] [--steps 40 | --steps paper=40,1e5=8,1e6=8]
+                                 [--naive-steps 5 | --naive-steps paper=5,1e5=3,1e6=1] [--seed 7]
+                                 [--max-states 2000000]
 
-A real mission is flown first (the paper's CVaR case on the default grid, and the same mission on a
-20 x 20 grid); its logged states and posteriors are then replayed through two step functions,
-interleaved step by step so that both see the same machine state:
+Paths (verifier.monitor.plan):
 
-* incremental (what ``twinguard monitor`` does): estimate -> instantiate the parametric model built
-  once -> make the current state initial -> check + schedulers -> certificate -> decision;
-* rebuild: render the scenario with the estimates substituted -> parse -> build a plain MDP ->
-  current state initial -> the same check, certificate and decision.
+* naive    -- per step: render the scenario, build a plain MDP from the text at the estimates
+              (``storm.build(prism, values=...)``), make the current state initial, run the full check
+              (``Checker(program).analyse``) and decide. Replayed only on the first ``--naive-steps``
+              planned steps (state, estimates) of the baseline mission's log; its ``mission_s`` is an
+              estimate: the median step times the baseline mission's number of planned steps.
+* baseline -- ``planner="storm"`` (the storm planner): instantiate the parametric model built once,
+              full re-verification with Storm (Pmax, min cost, both schedulers, certificate).
+* lean     -- ``planner="engine", fast_path=False``: one Storm call per step, the rest in numpy.
+* engine   -- ``planner="engine"`` (fast path on, default gap): a step flies the previous solution
+              when its certificate holds; the Storm call runs after the decision (``background``).
 
-Both must reach the same decision at every step (checked). Medians over the steps are printed.
+The three real missions are ``Mission(...).run()`` with the same seed and true q; the simulation
+draws step t's outcome from (seed, t), so they fly the same steps whenever they decide alike
+(checked: ``same_steps`` counts the planned steps whose state and estimates equal the baseline's at
+the same t). A step's time is
+observe + update + estimate + decision (the wall time from the observation to the decision);
+``mission_s`` is the whole ``run()`` (log writes included). The model is built and the engine's
+affine model and the simulated asset prepared once per scenario, before any timing (``build_s``,
+``prepare_s``). ``spmv_ms`` is one ``A @ x`` with the instantiated matrix (scipy CSR) at the prior
+estimates: the unit of a numpy evaluation sweep on this machine.
+
+Scenarios: ``paper`` (models/paper_cvar.toml) and the same mission scaled to a 17 x 17 grid
+(~1.1e5 states) and a 53 x 53 grid (~1.0e6 states): targets and no-fly walls scaled from the paper's.
+Each path reports the median, p90, p95 and max of its step times and its ratios to the storm
+planner (``vs_storm``: baseline's median / the path's median, likewise p90 and mission time), the
+mission's CPU seconds of this process (``mission_cpu_s``: Storm and numpy run in it, so other load
+on the machine inflates wall time but much less CPU time) and the 1-minute load average at its end.
+The last line of stdout is the JSON of every measurement; progress goes to stderr.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from generator import load_scenario, parse_scenario, write_model  # noqa: E402
+from generator import parse_scenario, write_model  # noqa: E402
 from verifier import storm  # noqa: E402
-import stormpy  # noqa: E402
-
-from verifier.storm import with_initial_state  # noqa: E402
-from verifier.monitor import Mission, MissionModel, MonitorOptions, estimates_of, plan_at  # noqa: E402
-from verifier.monitor.loop import DECIDE, rng_for  # noqa: E402
 from verifier.core.risk import Beta  # noqa: E402
+from verifier.monitor import Mission, MissionModel, MonitorOptions, estimates_of, priors_of  # noqa: E402
+from verifier.planning import Checker  # noqa: E402
 
-sys.path.insert(0, str(ROOT / "benchmarks"))
-from reverify import LARGE  # noqa: E402
+PAPER = ROOT / "models" / "paper_cvar.toml"
+GRIDS = {"paper": 10, "1e5": 17, "1e6": 53}          # grid side per size (measured: 35,784 / ~1.07e5 / ~1.0e6)
+DEFAULT_STEPS = {"paper": 40}                        # the big sizes: 8 (a Storm call takes seconds there)
+BIG_STEPS = 8
+NAIVE_STEPS = {"paper": 5, "1e5": 3, "1e6": 1}       # a naive step at 1e6 re-parses and rebuilds ~1e6 states
+MISSIONS = {"baseline": {"planner": "storm"}, "lean": {"planner": "engine", "fast_path": False},
+            "engine": {"planner": "engine"}}
+# the paper's no-fly walls as segments of the 10 x 10 grid, scaled with the grid
+WALLS = [((4, 1), (4, 5)), ((4, 5), (6, 5)), ((7, 7), (7, 9)), ((1, 6), (3, 6)), ((8, 6), (8, 6))]
+TARGETS = [(8, 2), (1, 9), (9, 9)]
 
 
-def fly(mm, scenario, folder: Path, steps: int, seed: int) -> list[dict]:
-    settings = MonitorOptions(seed=seed, steps=steps, true_q={"q_gen": 0.03, "q_agg": 0.10}).resolve(
-        scenario, mm.parameters)
-    log = folder / f"{scenario.name}.jsonl"
-    Mission(mm, settings, log).run()
-    records = [json.loads(x) for x in log.read_text().splitlines()]
-    return [r for r in records if r["kind"] == "step" and r["plan"]], settings
+def log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
 
 
-def rebuild_step(scenario, mm, rec, settings, folder: Path) -> tuple[dict, str]:
-    """The naive step: the estimates written into the PRISM file as constants, then parse + build."""
-    t = {}
+# -- scenarios ----------------------------------------------------------------------------------
+
+def scaled_scenario(size: str):
+    """paper_cvar's text with the grid (and its targets and walls) scaled to GRIDS[size]."""
+    text, n = PAPER.read_text(), GRIDS[size]
+    if n == 10:
+        return parse_scenario(text, str(PAPER))
+    k = n / 10
+    cells = []
+    for (x0, y0), (x1, y1) in WALLS:
+        X0, Y0, X1, Y1 = (round(v * k) for v in (x0, y0, x1, y1))
+        cells += [[x, y] for x in range(min(X0, X1), max(X0, X1) + 1) for y in range(min(Y0, Y1), max(Y0, Y1) + 1)
+                  if [x, y] not in cells]
+    targets = [[min(n - 1, round(x * k)), min(n - 1, round(y * k))] for x, y in TARGETS]
+    text = re.sub(r"(?m)^width = 10", f"width = {n}", text)
+    text = re.sub(r"(?m)^height = 10", f"height = {n}", text)
+    text = re.sub(r"(?m)^targets = \[.*?\]\]", f"targets = {targets}", text)
+    text = re.sub(r"(?m)^no_fly = \[.*?\]\]", f"no_fly = {cells}", text)
+    text = text.replace('name = "paper_cvar"', f'name = "grid{n}"')
+    return parse_scenario(text, f"grid{n}.toml")
+
+
+def prepare(scenario, folder: Path, max_states: int) -> tuple[MissionModel, dict]:
+    """The mission model (built once) with its engine and simulated asset ready; their times."""
+    log(f"[{scenario.name}] building (estimated <= {scenario.estimated_states:,} states) ...")
     t0 = time.perf_counter()
-    est = estimates_of({k: Beta(v["alpha"], v["beta"]) for k, v in rec["posteriors"].items()}, settings)
-    prism, _ = write_model(scenario, folder)
-    t["render"] = time.perf_counter() - t0
+    mm = MissionModel(scenario, folder / "model", max_states=max_states)
+    build_s = time.perf_counter() - t0
+    log(f"[{scenario.name}] {mm.size['states']:,} states, built in {build_s:.1f} s; preparing the engine ...")
     t0 = time.perf_counter()
-    # the naive path as stormpy offers it: parse, substitute the constants, build a float model
-    prog = storm.define_constants(storm.parse_program(prism), {k: repr(v) for k, v in est.items()}, str(prism))
-    model = stormpy.build_model(prog, options=stormpy.BuilderOptions(build_full=True))
-    t["parse+build"] = time.perf_counter() - t0
+    mm.engine                                          # the affine model (probes of the instantiator)
+    mm.truth(scenario.true_values())                   # the simulated asset (else the first mission pays it)
+    return mm, {"build_s": build_s, "prepare_s": time.perf_counter() - t0}
+
+
+# -- the three real missions --------------------------------------------------------------------
+
+def fly(mm: MissionModel, name: str, folder: Path, seed: int, steps: int) -> tuple[list[dict], float, dict]:
+    """One real mission on path ``name``: its planned step records, wall seconds, settings."""
+    opts = MonitorOptions(seed=seed, steps=steps, true_q=mm.scenario.true_values(), **MISSIONS[name])
+    settings = opts.resolve(mm.scenario, mm.parameters)
+    path = folder / f"{mm.scenario.name}-{name}.jsonl"
+    every = 1 if mm.size["states"] > 50_000 else 10
+
+    def progress(rec: dict) -> None:
+        if rec.get("plan") and rec["t"] % every == 0:
+            log(f"[{mm.scenario.name}] {name:8s} t={rec['t']:3d} {rec['plan']['route']:9s} "
+                f"step {step_ms(rec):9.1f} ms  background {rec['timings'].get('background', 0.0) * 1e3:9.1f} ms")
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    Mission(mm, settings, path, progress=progress).run()
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+    records = [json.loads(x) for x in path.read_text().splitlines()]
+    return [r for r in records if r["kind"] == "step" and r["plan"]], seconds, cpu, settings
+
+
+def step_ms(rec: dict) -> float:
+    """Observation to decision: observe + update + estimate + decision (t = 0 has no observation)."""
+    t = rec["timings"]
+    return 1e3 * sum(t.get(k, 0.0) for k in ("observe", "update", "estimate", "decision"))
+
+
+def spread(values: list[float]) -> dict:
+    return {"median": statistics.median(values), "p90": float(np.percentile(values, 90)),
+            "p95": float(np.percentile(values, 95)), "max": max(values)}
+
+
+def same_steps(records: list[dict], baseline: list[dict]) -> int:
+    """The planned steps at which this mission stood where the baseline stood, with its estimates."""
+    at = {r["t"]: (r["state"], r["estimates"]) for r in baseline}
+    return sum(at.get(r["t"]) == (r["state"], r["estimates"]) for r in records)
+
+
+def vs_storm(paths: dict) -> None:
+    """Each path's ratios to the storm planner (baseline): > 1 means faster than it."""
+    b = paths["baseline"]
+    for x in paths.values():
+        x["vs_storm"] = {"step_median": b["step_ms"]["median"] / x["step_ms"]["median"],
+                         "step_p90": b["step_ms"]["p90"] / x["step_ms"]["p90"],
+                         "mission": b["mission_s"] / x["mission_s"],
+                         "mission_cpu": b["mission_cpu_s"] / x["mission_cpu_s"]}
+
+
+def mission_path(records: list[dict], seconds: float, cpu: float) -> dict:
+    return {"step_ms": spread([step_ms(r) for r in records]),
+            "background_ms": spread([1e3 * r["timings"].get("background", 0.0) for r in records]),
+            "mission_s": seconds, "mission_cpu_s": cpu, "steps": len(records),
+            "load": os.getloadavg()[0],
+            "stages_ms": {k: 1e3 * statistics.median(r["timings"].get(k, 0.0) for r in records)
+                          for k in dict.fromkeys(k for r in records for k in r["timings"])}}
+
+
+# -- the naive path -----------------------------------------------------------------------------
+
+def naive_step(scenario, mm: MissionModel, rec: dict, settings: dict, folder: Path) -> tuple[float, str]:
+    """Render, build a plain MDP at the estimates from the text, current state initial, full check,
+    decide: the Storm path done from text. Its wall seconds and the action decided."""
     t0 = time.perf_counter()
-    sv, em = model.state_valuations, prog.expression_manager
-    cols = [sv.get_values_states(em.get_variable(v)) for v in mm.variables]
-    want = tuple(rec["state"][v] for v in mm.variables)
-    s = next(i for i, row in enumerate(zip(*cols)) if tuple(int(x) for x in row) == want)
-    mdp = with_initial_state(model, s)
-    t["index"] = time.perf_counter() - t0
-    a = mm.checker.analyse(mdp, settings["threshold"])
-    t.update(a.timings)
-    t0 = time.perf_counter()
+    est = estimates_of({k: Beta(d["alpha"], d["beta"]) for k, d in rec["posteriors"].items()}, settings)
+    prism, _ = write_model(scenario, folder, force=True)
+    built = storm.build(prism, values=est)
+    s = built.state_index(rec["state"])
+    mdp = storm.with_initial_state(built.model, s)
+    # mm.stopping: the graph property the monitor computes once (True on these missions)
+    a = Checker(built.program).analyse(mdp, settings["threshold"], stopping=mm.stopping)
     sched = a.scheduler if a.verdict == "holds" else a.safest
-    choice = model.choice_labeling.get_labels_of_choice(
-        int(model.transition_matrix.get_row_group_start(s)) + sched.get_choice(s).get_deterministic_choice())
-    t["decide"] = time.perf_counter() - t0
-    return t, sorted(choice)[0]
+    row = int(mdp.transition_matrix.get_row_group_start(s)) + storm.scheduler_choice(sched, s)
+    action = sorted(mdp.choice_labeling.get_labels_of_choice(row))[0]
+    return time.perf_counter() - t0, action
 
 
-def incremental_step(mm, rec, settings) -> tuple[dict, str]:
-    t = {}
-    t0 = time.perf_counter()
-    est = estimates_of({k: Beta(v["alpha"], v["beta"]) for k, v in rec["posteriors"].items()}, settings)
-    t["estimate"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    s = mm.built.state_index(rec["state"])
-    t["index"] = time.perf_counter() - t0
-    plan = plan_at(mm, s, est, settings, rng_for(settings["seed"], rec["t"], DECIDE))
-    t.update(plan.record["timings"])
-    return t, mm.action_names[plan.choice]
+def naive_path(scenario, mm: MissionModel, baseline: list[dict], settings: dict, folder: Path, n: int) -> dict:
+    """The naive step replayed on the baseline mission's first n planned steps."""
+    times, agree, c0 = [], 0, time.process_time()
+    for rec in baseline[:n]:
+        seconds, action = naive_step(scenario, mm, rec, settings, folder / "naive")
+        times.append(seconds * 1e3)
+        agree += action == rec["decision"]["action"]
+        log(f"[{scenario.name}] naive    t={rec['t']:3d} step {seconds * 1e3:9.1f} ms  "
+            f"{action} (baseline: {rec['decision']['action']})")
+    return {"step_ms": spread(times), "background_ms": spread([0.0] * len(times)), "same_steps": len(times),
+            # estimated: median step x the baseline mission's planned steps (only n steps replayed)
+            "mission_s": statistics.median(times) / 1e3 * len(baseline), "steps": len(baseline),
+            "mission_cpu_s": (time.process_time() - c0) / len(times) * len(baseline), "load": os.getloadavg()[0],
+            "replayed": len(times), "decisions_agree": agree, "mission_s_estimated": True}
 
 
-def bench(scenario, steps: int, seed: int) -> dict:
+# -- one scenario -------------------------------------------------------------------------------
+
+def spmv_ms(mm: MissionModel, q: dict, budget: float = 1.0) -> float:
+    """The median time of one A @ x with the instantiated matrix at q (scipy CSR)."""
+    A = mm.engine.am.matrix(q)
+    x = np.random.default_rng(0).random(A.shape[1])
+    A @ x
+    times, t_end = [], time.perf_counter() + budget
+    while len(times) < 5 or (time.perf_counter() < t_end and len(times) < 500):
+        t0 = time.perf_counter()
+        A @ x
+        times.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(times)
+
+
+def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int) -> dict:
+    scenario = scaled_scenario(size)
     with tempfile.TemporaryDirectory() as d:
         folder = Path(d)
-        t0 = time.perf_counter()
-        mm = MissionModel(scenario, folder / "once")
-        prep = time.perf_counter() - t0
-        recs, settings = fly(mm, scenario, folder, steps, seed)
-        inc, naive = [], []
-        for rec in recs[:steps]:
-            ti, ai = incremental_step(mm, rec, settings)
-            tn, an = rebuild_step(scenario, mm, rec, settings, folder / "naive")
-            if ai != an:
-                raise SystemExit(f"t={rec['t']}: incremental decided {ai}, rebuild decided {an}")
-            inc.append(ti)
-            naive.append(tn)
-    med = lambda rows, k: statistics.median(r.get(k, 0.0) for r in rows)
-    total = lambda rows: statistics.median(sum(r.values()) for r in rows)
-    return {"name": scenario.name, "states": mm.size["states"], "steps": len(inc), "prepare_once": prep,
-            "incremental": {k: med(inc, k) for k in inc[0]}, "rebuild": {k: med(naive, k) for k in naive[0]},
-            "incremental_total": total(inc), "rebuild_total": total(naive),
-            "model_incremental": med(inc, "instantiate") + med(inc, "index"),
-            "model_rebuild": med(naive, "render") + med(naive, "parse+build") + med(naive, "index")}
+        mm, prep = prepare(scenario, folder, max(max_states, 5_000_000) if size == "1e6" else max_states)
+        paths, flown = {}, {}
+        for name in MISSIONS:
+            records, seconds, cpu, settings = fly(mm, name, folder, seed, steps)
+            flown[name] = (records, settings)
+            paths[name] = mission_path(records, seconds, cpu)
+            paths[name]["same_steps"] = same_steps(records, flown["baseline"][0])
+            log(f"[{scenario.name}] {name}: {len(records)} planned steps in {seconds:.1f} s "
+                f"({paths[name]['same_steps']} at the baseline's state and estimates)")
+        records, settings = flown["baseline"]
+        naive = naive_path(scenario, mm, records, settings, folder, naive_steps)
+        paths = {"naive": naive, **paths}
+        vs_storm(paths)
+        prior = estimates_of(priors_of(scenario, mm.parameters), settings)
+        engine = flown["engine"][0]
+        return {"name": scenario.name, "states": mm.size["states"], "transitions": mm.size["transitions"],
+                "choices": mm.size.get("choices"), "spmv_ms": spmv_ms(mm, prior), **prep,
+                "fast_path_share": sum(r["plan"]["route"] == "pipelined" for r in engine) / len(engine),
+                "paths": paths}
+
+
+# -- output -------------------------------------------------------------------------------------
+
+def machine() -> dict:
+    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                if line.startswith("model name")), "?")
+    return {"nproc": os.cpu_count(), "cpu": cpu, "stormpy": storm.versions().get("stormpy")}
 
 
 def show(r: dict) -> None:
-    print(f"\n{r['name']}: {r['states']} states, {r['steps']} steps replayed from a flown mission "
-          f"(one-off render + parametric build + indexing: {r['prepare_once']:.2f} s)")
-    print(f"  {'stage':14s} {'incremental':>12s} {'rebuild':>12s}   (median seconds per step)")
-    keys = list(dict.fromkeys(list(r["rebuild"]) + list(r["incremental"])))
-    for k in keys:
-        a, b = r["incremental"].get(k), r["rebuild"].get(k)
-        fa = f"{a:12.4f}" if a is not None else f"{'-':>12s}"
-        fb = f"{b:12.4f}" if b is not None else f"{'-':>12s}"
-        print(f"  {k:14s} {fa} {fb}")
-    print(f"  {'whole step':14s} {r['incremental_total']:12.4f} {r['rebuild_total']:12.4f}   "
-          f"ratio {r['rebuild_total'] / r['incremental_total']:.1f}x")
-    print(f"  {'model ready':14s} {r['model_incremental']:12.4f} {r['model_rebuild']:12.4f}   "
-          f"ratio {r['model_rebuild'] / r['model_incremental']:.0f}x  (model for the step, before checking)")
+    p = r["paths"]
+    print(f"\n{r['name']}: {r['states']:,} states, {r['transitions']:,} transitions; build {r['build_s']:.1f} s, "
+          f"prepare (affine model + simulated asset) {r['prepare_s']:.2f} s; one A @ x {r['spmv_ms']:.3f} ms")
+    print(f"  {'path':9s} {'steps':>5s} | {'step ms: median':>15s} {'p90':>9s} {'max':>9s} | "
+          f"{'background ms: median':>21s} {'p90':>9s} | {'mission s':>9s} | "
+          f"{'vs storm: median':>16s} {'p90':>6s} {'mission':>7s} {'cpu':>6s} | {'load':>4s}")
+    for name, x in p.items():
+        st, bg, r_ = x["step_ms"], x["background_ms"], x["vs_storm"]
+        mark = "*" if x.get("mission_s_estimated") else " "
+        print(f"  {name:9s} {x['steps']:5d} | {st['median']:15.1f} {st['p90']:9.1f} {st['max']:9.1f} | "
+              f"{bg['median']:21.1f} {bg['p90']:9.1f} | {x['mission_s']:8.1f}{mark} | "
+              f"{r_['step_median']:15.2f}x {r_['step_p90']:5.2f}x {r_['mission']:6.2f}x "
+              f"{r_['mission_cpu']:5.2f}x | {x['load']:4.1f}")
+    n = p["naive"]
+    print(f"  * naive: {n['replayed']} steps replayed from the baseline's log ({n['decisions_agree']} of them "
+          f"decided as the baseline did); mission s = median step x the baseline's {n['steps']} steps")
+    e, b, lean = p["engine"], p["baseline"], p["lean"]
+    print(f"  same steps as the baseline (state and estimates at each t): lean {lean['same_steps']}, "
+          f"engine {e['same_steps']} of {b['steps']}")
+    print(f"  engine: fast path on {100 * r['fast_path_share']:.0f} % of the planned steps")
+    print(f"  ratios: naive/engine per step {n['step_ms']['median'] / e['step_ms']['median']:.0f}x; "
+          f"baseline/engine whole mission {b['mission_s'] / e['mission_s']:.1f}x; "
+          f"baseline/lean per step {b['step_ms']['median'] / lean['step_ms']['median']:.1f}x; "
+          f"engine median step = {e['step_ms']['median'] / r['spmv_ms']:.0f} A @ x")
+    for name in ("baseline", "lean", "engine"):
+        stages = ", ".join(f"{k} {v:.1f}" for k, v in p[name]["stages_ms"].items() if v >= 0.05)
+        print(f"  {name} stages (median ms): {stages}")
+
+
+def parse_counts(text: str | None, sizes: list[str], defaults: dict[str, int]) -> dict[str, int]:
+    """N (every size) or SIZE=N,...; the others from ``defaults``."""
+    out = {s: defaults[s] for s in sizes}
+    if text is None:
+        return out
+    if "=" not in text:
+        return {s: int(text) for s in sizes}
+    for part in text.split(","):
+        k, v = part.split("=")
+        out[k.strip()] = int(v)
+    return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=12)
+    ap.add_argument("--sizes", default="paper,1e5,1e6", help="comma-separated: paper, 1e5, 1e6")
+    ap.add_argument("--steps", default=None, help="N, or SIZE=N,... (default: paper=40, 1e5=8, 1e6=8)")
+    ap.add_argument("--naive-steps", default=None, help="N, or SIZE=N,... (default: paper=5, 1e5=3, 1e6=1)")
     ap.add_argument("--seed", type=int, default=7)
-    g = ap.add_mutually_exclusive_group()
-    g.add_argument("--default-only", action="store_true")
-    g.add_argument("--large-only", action="store_true")
+    ap.add_argument("--max-states", type=int, default=2_000_000)
     a = ap.parse_args()
-    print(f"stormpy {storm.versions().get('stormpy')}; each stage is the median over the replayed steps")
-    if not a.large_only:
-        show(bench(load_scenario(ROOT / "models" / "paper_cvar.toml"), a.steps, a.seed))
-    if not a.default_only:
-        show(bench(parse_scenario(LARGE.replace('name = "large_grid"', 'name = "large_grid"'), "large_grid.toml"),
-                   a.steps, a.seed))
+    sizes = [s.strip() for s in a.sizes.split(",") if s.strip()]
+    unknown = [s for s in sizes if s not in GRIDS]
+    if unknown:
+        ap.error(f"unknown size(s) {', '.join(unknown)}; use {', '.join(GRIDS)}")
+    steps = parse_counts(a.steps, sizes, {s: DEFAULT_STEPS.get(s, BIG_STEPS) for s in GRIDS})
+    naive = parse_counts(a.naive_steps, sizes, NAIVE_STEPS)
+    m = machine()
+    print(f"machine: {m['nproc']} CPUs ({m['cpu']}); stormpy {m['stormpy']}; seed {a.seed}; "
+          f"steps {steps}; naive steps {naive}; times are wall clock", flush=True)
+    rows = []
+    for s in sizes:
+        rows.append(bench(s, steps[s], naive[s], a.seed, a.max_states))
+        show(rows[-1])
+        sys.stdout.flush()
+    print(json.dumps({"machine": m, "seed": a.seed, "scenarios": rows}))
 
 
 if __name__ == "__main__":
