@@ -125,3 +125,86 @@ def campaign(scenario, runs, seed0, out_dir, workers, scheduler, max_states, for
         if html:
             click.echo(f"report: {result.path.parent / 'report.html'}")
     sys.exit(result.exit_code)
+
+
+@main.command()
+@click.argument("scenario")
+@click.option("--set", "sets", multiple=True, metavar="KEY=V1,V2,...", required=True,
+              help="A scenario field and the values it takes (repeatable: the grid is every combination), "
+                   "e.g. --set failure.cost=1000,3000 --set verify.threshold=0.85,0.9.")
+@_monitor_options
+@click.option("--runs", type=click.IntRange(1), default=20, show_default=True, help="Missions per configuration.")
+@click.option("--seed", "seed0", type=click.IntRange(0), default=0, show_default=True,
+              help="Seed of every configuration's first mission; mission i uses seed + i.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+              help="Folder of the sweep (default: reports/out/sweep-NAME-TIMESTAMP); an existing one resumes it.")
+@_engine_options
+@max_states_option
+@force_option
+@output_options
+@click.option("--html/--no-html", default=False, show_default=True, help="Also write report.html with the figures.")
+@click.option("--json", "as_json", is_flag=True, help="Print sweep.json on stdout.")
+@guarded
+def sweep(scenario, sets, runs, seed0, out_dir, workers, scheduler, max_states, force, html, as_json, **shared):
+    """Fly a campaign of RUNS missions for every configuration of the grid over SCENARIO's fields
+    (each value validated like the scenario file itself), all on one Dask engine, into one folder
+    with sweep.json: per configuration the campaign's statistics with their confidence intervals.
+
+    \b
+    Exit codes: the most serious of the configurations' campaign codes -- 0 every mission reached
+    its goal without alert, 1 some mission crashed, 5 no crash but an alert, 6 unfinished (re-run
+    with the same --out), 2 bad input, 4 a Storm or certificate failure.
+    """
+    from verifier.campaign import parse_sets, run_sweep
+
+    axes = parse_sets(sets)
+    opts, named = _build_monitor_options(shared, seed=seed0)
+    named.discard("seed")
+    s = load_scenario(scenario)
+    if out_dir is None:
+        out_dir = run_folder(s.name, "sweep")
+    n = 1
+    for _, vals in axes:
+        n *= len(vals)
+    engine = cluster_of(workers, scheduler)
+    with _Reporter(n * runs, f"{n} configurations x {runs} missions of {s.name}") as tell:
+        if engine is None:
+            result = run_sweep(s.path, axes, opts, runs, seed0, out_dir, max_states, given=named, force=force,
+                               tell=tell)
+        else:
+            with engine:
+                result = run_sweep(s.path, axes, opts, runs, seed0, out_dir, max_states, given=named,
+                                   cluster=engine, force=force, tell=tell)
+    _notes(result.results)
+    if html:
+        from reports import render_run
+        render_run(result.path.parent)
+    if as_json:
+        click.echo(json.dumps(json_safe(result.doc), indent=2))
+    else:
+        click.echo(sweep_table(result.doc, result.path))
+        if html:
+            click.echo(f"report: {result.path.parent / 'report.html'}")
+    sys.exit(result.exit_code)
+
+
+def sweep_table(doc: dict, path) -> str:
+    """One line per configuration: its values, the reductions and the rates with their intervals."""
+    def ci(d):
+        if d["mean"] is None:
+            return "n/a"
+        return f"{d['mean']:.1f}" + (f" [{d['ci95'][0]:.1f}, {d['ci95'][1]:.1f}]" if d["ci95"] else "")
+
+    def rate(d):
+        return "n/a" if d["rate"] is None else f"{100 * d['rate']:.1f} [{100 * d['ci95'][0]:.1f}, {100 * d['ci95'][1]:.1f}]"
+
+    lines = [f"sweep {doc['scenario']}: {len(doc['configurations'])} configurations x {doc['runs']} missions "
+             f"(seeds {doc['seeds'][0]}..{doc['seeds'][1]})",
+             "  configuration | reduction % [95 % CI] | manoeuvre-only % | goal % | crash % | exit"]
+    for c in doc["configurations"]:
+        st = c["statistics"]
+        values = ", ".join(f"{k}={v}" for k, v in c["values"].items())
+        lines.append(f"  {values} | {ci(st['cost_reduction_percent'])} | {ci(st['manoeuvre_cost_reduction_percent'])}"
+                     f" | {rate(st['goal_rate'])} | {rate(st['crash_rate'])} | {c['exit_code']}")
+    lines.append(f"sweep: {path}")
+    return "\n".join(lines)
