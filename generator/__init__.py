@@ -2,11 +2,13 @@
 (it imports only :mod:`verifier.core` of twinguard); everything that talks to Storm lives in
 :mod:`verifier.storm`."""
 
-from .render import render_model, render_properties, write_model
+from .properties import Settings, read_settings, render_properties, scenario_settings, settings_from_estimates
+from .render import render_model, write_model
 from .scenario import Scenario, bundled_scenarios, load_scenario, parse_scenario, prior_from_mode
 from . import collision, uav  # noqa: F401,E402  (register the model validators)
 
 __all__ = [
     "Scenario", "load_scenario", "parse_scenario", "bundled_scenarios", "prior_from_mode",
-    "render_model", "render_properties", "write_model",
+    "render_model", "render_properties", "write_model", "Settings", "scenario_settings", "settings_from_estimates",
+    "read_settings",
 ]

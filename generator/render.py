@@ -13,11 +13,8 @@ from verifier.core import contract
 from verifier.core.errors import TemplateError, UsageError
 from verifier.core.files import check_no_symlink, is_generated, write_text
 from ._toml import IDENTIFIER
+from .properties import Settings, render_properties
 from .scenario import Scenario, models_dir
-
-SAFETY_FORMULA = '!"crash" U "goal"'
-REACH_DONE = 'F "done"'
-
 
 def _identifier(value: object) -> str:
     """Jinja filter: refuse anything that is not a plain PRISM identifier."""
@@ -69,25 +66,10 @@ def render_model(scenario: Scenario, template_dir: Path | None = None) -> str:
     return re.sub(r"\n{3,}", "\n\n", text)
 
 
-def render_properties(scenario: Scenario) -> str:
-    """The properties twinguard checks, in PRISM property syntax (one per line). The first line
-    marks the file as twinguard's (``// twinguard: ...``), like the models' first line."""
-    p = scenario.verify.threshold
-    return "\n".join([
-        f'// twinguard: properties of scenario "{scenario.name}"',
-        "// best achievable safety: reach the goal without crashing",
-        f'"max_safety": Pmax=? [ {SAFETY_FORMULA} ];',
-        "// minimum expected total cost (failure cost included) until goal or crash",
-        f'"min_cost": R{{"cost"}}min=? [ {REACH_DONE} ];',
-        f"// can some scheduler meet the safety threshold p = {p:g}? (twinguard's verdict is about the",
-        "// scheduler it reports, whose own safety it checks on the induced Markov chain)",
-        f'"some_scheduler_safe": Pmax>={p:g} [ {SAFETY_FORMULA} ];',
-        "",
-    ])
-
-
-def write_model(scenario: Scenario, out_dir: Path, *, force: bool = False) -> tuple[Path, Path]:
-    """Write NAME.prism and NAME.props into ``out_dir``; return both paths.
+def write_model(scenario: Scenario, out_dir: Path, *, force: bool = False,
+                settings: Settings | None = None) -> tuple[Path, Path]:
+    """Write NAME.prism and NAME.props (carrying ``settings``, by default the scenario's own) into
+    ``out_dir``; return both paths.
 
     Each file is written atomically and never through a symbolic link. An existing NAME.prism or
     NAME.props that twinguard did not generate (its first line is not ``// twinguard: ...``) is not
@@ -96,7 +78,7 @@ def write_model(scenario: Scenario, out_dir: Path, *, force: bool = False) -> tu
     out_dir = Path(out_dir)
     prism = out_dir / f"{scenario.name}.prism"
     props = out_dir / f"{scenario.name}.props"
-    texts = {prism: render_model(scenario), props: render_properties(scenario)}
+    texts = {prism: render_model(scenario), props: render_properties(scenario, settings)}
     for path in texts:
         check_no_symlink(path)                  # refused even with force, before anything is written
         if not force and os.path.lexists(path) and not is_generated(path):

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from generator import parse_scenario, render_model, render_properties
-from verifier.core.errors import TemplateError
+from generator import parse_scenario, read_settings, render_model, render_properties, scenario_settings
+from verifier.core.errors import ModelError, TemplateError
 from tests.support import scenario_toml
 
 GOLDEN = Path(__file__).parent / "golden"
@@ -62,10 +62,45 @@ def test_failure_cost_zero_renders_no_failure_rewards():
 
 
 def test_properties_file():
-    props = render_properties(golden_scenario("tiny"))
+    s = golden_scenario("tiny")
+    props = render_properties(s)
     assert 'Pmax=? [ !"crash" U "goal" ]' in props
     assert 'R{"cost"}min=? [ F "done" ]' in props
-    assert '"some_scheduler_safe": Pmax>=0.9' in props
+    # only =? queries (PRISM rejects Storm's Pmax>=p, Storm rejects PRISM's Pmax=? [..] >= p)
+    queries = [line for line in props.splitlines() if line and not line.startswith("//") and not line.startswith("const")]
+    assert queries and all("=?" in q for q in queries), queries
+    assert ">=" not in "".join(queries)
+    assert f"const double threshold = {s.verify.threshold!r};" in props
+
+
+def test_properties_file_carries_the_scenario_settings(tmp_path):
+    s = golden_scenario("tiny")
+    path = tmp_path / "tiny.props"
+    path.write_text(render_properties(s))
+    got = read_settings(path)
+    want = scenario_settings(s)
+    assert got.threshold == s.verify.threshold
+    assert got.values == want.values and set(got.values) == set(s.parameters)   # exact: repr round-trips
+
+
+def test_properties_settings_of_other_files_are_ignored(tmp_path):
+    path = tmp_path / "mine.props"
+    path.write_text("// twinguard-setting: q_gen = 0.5\nconst double threshold = 0.3;\nPmax=? [F \"goal\"];\n")
+    assert read_settings(path) is None           # not written by twinguard: its comments mean nothing
+
+
+@pytest.mark.parametrize("line, message", [
+    ("// twinguard-setting: q_gen = 1.5  (given)", "not a probability"),
+    ("// twinguard-setting: q_gen = nan  (given)", "not a probability"),
+    ("const double threshold = 0.9x;", "not a probability"),
+    ("// twinguard-setting: 9q = 0.5  (given)", "not a PRISM identifier"),
+])
+def test_broken_settings_name_the_line(tmp_path, line, message):
+    path = tmp_path / "tiny.props"
+    path.write_text(f"// twinguard: properties of scenario \"tiny\"\n// x\n{line}\n")
+    with pytest.raises(ModelError, match=message) as e:
+        read_settings(path)
+    assert e.value.file == str(path) and e.value.line == 3
 
 
 def test_invalid_identifier_refused_even_without_validation():
