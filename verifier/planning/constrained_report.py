@@ -11,8 +11,11 @@ from . import schedulers
 from .constrained import Solver
 
 
-def constrained_section(built, mdp, spec, precision: float, result, threshold: float, out_dir, timings: dict) -> dict:
-    """Minimum expected cost subject to P[!crash U goal] >= threshold, with certified schedulers."""
+def constrained_section(built, mdp, spec, precision: float, result, threshold: float, out_dir, timings: dict,
+                        policy_map: bool = False) -> dict:
+    """Minimum expected cost subject to P[!crash U goal] >= threshold, with certified schedulers;
+    with ``policy_map`` also the map (policy_map.json) of the scheduler the verdict is about: the
+    constrained optimum, or the safest scheduler when no scheduler meets p."""
     t0 = time.perf_counter()
     solver = Solver(mdp, built.program, spec, precision)
     res = solver.solve(threshold, pmax=result.max_safety, penalty_scheduler=result.scheduler,
@@ -53,6 +56,11 @@ def constrained_section(built, mdp, spec, precision: float, result, threshold: f
         clause = (f"no scheduler meets P[!crash U goal] >= {threshold:.10g}: the best achievable safety is in "
                   f"[{result.max_safety.lower:.6f}, {result.max_safety.upper:.6f}] (safest scheduler exported)")
         out["_scheduler"] = _sched_ref(out["safest"]["scheduler"])
+    chosen, objective = (res.optimal, "constrained") if res.feasible else (res.safest, "max_safety")
+    out["_policy_map"] = None
+    if policy_map and chosen is not None:
+        out["_policy_map"] = schedulers.export_policy_map_of(solver.pm, chosen, solver.original, built,
+                                                             out_dir / "policy_map.json", objective=objective)
     out["verdict"] = verdict
     out["clause"] = clause
     return out

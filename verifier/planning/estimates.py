@@ -10,9 +10,10 @@ from verifier.core.options import DEFAULT_ALPHA, DEFAULT_EPSILON
 
 def estimates_for(scenario, parameters: list[str], *, estimator: str | None = None, alpha: float | None = None,
                   epsilon: float | None = None, fixed: dict[str, float] | None = None,
-                  posteriors: dict[str, risk.Beta] | None = None) -> dict[str, dict]:
+                  posteriors: dict[str, risk.Beta] | None = None, source: str | None = None) -> dict[str, dict]:
     """Per parameter: its value, how it was obtained, the level, the prior and the posterior. Without
-    a scenario (a PRISM file) there are no priors, and the default estimator is ``fixed``."""
+    a scenario (a PRISM file, named ``source``) there are no priors, and the default estimator is
+    ``fixed``."""
     fixed, posteriors = fixed or {}, posteriors or {}
     settings = scenario.verify if scenario else None
     estimator = estimator or (settings.estimator if settings else "fixed")
@@ -31,6 +32,12 @@ def estimates_for(scenario, parameters: list[str], *, estimator: str | None = No
         posterior = posteriors.get(name, prior)
         if name in fixed:
             value, how, level = fixed[name], "fixed", None
+        elif estimator == "fixed" and scenario is None and name not in posteriors:
+            flag = f"--{name.replace('_', '-')} Q or " if name in ("q_gen", "q_agg") else ""
+            raise UsageError(f"{source or 'the PRISM file'} has no priors (only a scenario has them), so parameter "
+                             f"{name} needs a value",
+                             hint=f"give it with {flag}--param {name}=Q, or a posterior with --posterior "
+                                  f"{name}=A,B and --estimator cvar|worst|map|mean|var")
         elif estimator == "fixed":
             raise UsageError(f"estimator 'fixed' needs a value for {name}",
                              hint=f"give --{name.replace('_', '-')} Q or --param {name}=Q")

@@ -1,7 +1,8 @@
 """Schedulers as JSON documents: a memoryless deterministic scheduler read from its induced chain
 (``twinguard.scheduler/1``: every state it reaches, its valuation and action), a memoryless
 randomised policy ({action: probability} per reachable state), and the policy map
-(``twinguard.policy-map/1``: the action in *every* decision state of the MDP, what a figure draws)."""
+(``twinguard.policy-map/1``: the action in *every* decision state of the MDP, what a figure draws;
+for a randomised policy its most probable action, and the distributions where it mixes)."""
 
 from __future__ import annotations
 
@@ -96,10 +97,35 @@ def export_policy_rows(rows: np.ndarray, action_names: list[str], built, initial
     return _write_map(actions, built.state_table(), built.variables, initial, path, objective, None)
 
 
+def export_policy_map_of(pm: PolicyModel, pol: Policy, original, built, path: Path, *, objective: str) -> dict:
+    """The map of a (possibly randomised) policy of the constrained solver, in every decision state
+    of its model: each row carries the policy's most probable action, and ``mixed`` lists the rows
+    where it randomises, with the whole distribution ({action: probability})."""
+    table = storm.state_values(original, built.program, built.variables)
+    if pm.to_original is not None:
+        table = table[pm.to_original]
+    actions, mixed = [], {}
+    for s in range(pm.S):
+        lo, hi = pm.groups[s], pm.groups[s + 1]
+        probs = pol.probs[lo:hi]
+        names = [pm.arrays.action_of(c) for c in range(lo, hi)]
+        actions.append(names[int(np.argmax(probs))] if hi > lo else None)
+        if np.count_nonzero(probs > 0) > 1:
+            mixed[s] = {(n or f"choice{k}"): float(q) for k, (n, q) in enumerate(zip(names, probs)) if q > 0}
+    info = _write_map(actions, table, built.variables, pm.init, path, objective, None, mixed=mixed)
+    info["randomised_states"] = len(mixed)
+    return info
+
+
 def _write_map(actions: list, table: np.ndarray, variables: list[str], initial: int, path: Path, objective: str,
-               damage: dict | None) -> dict:
-    out = [[int(v) for v in table[s]] + [a] for s, a in enumerate(actions)
-           if a is not None and a not in contract.NOT_DECISIONS and not a.startswith("choice")]
-    _write(path, {"schema": schemas.POLICY_MAP, "objective": objective, "variables": list(variables) + ["action"],
-                  "initial": dict(zip(variables, (int(v) for v in table[initial]))), "damage": damage, "states": out})
+               damage: dict | None, mixed: dict[int, dict] | None = None) -> dict:
+    keep = [s for s, a in enumerate(actions)
+            if a is not None and a not in contract.NOT_DECISIONS and not a.startswith("choice")]
+    out = [[int(v) for v in table[s]] + [actions[s]] for s in keep]
+    doc = {"schema": schemas.POLICY_MAP, "objective": objective, "variables": list(variables) + ["action"],
+           "initial": dict(zip(variables, (int(v) for v in table[initial]))), "damage": damage, "states": out}
+    if mixed is not None:      # a randomised policy: row index -> its distribution where it mixes
+        doc["kind"] = "memoryless randomised" if mixed else "memoryless deterministic"
+        doc["mixed"] = [[row, mixed[s]] for row, s in enumerate(keep) if s in mixed]
+    _write(path, doc)
     return {"path": str(path), "objective": objective, "decision_states": len(out)}

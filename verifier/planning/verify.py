@@ -5,13 +5,13 @@ the report's files is the reports package's job; this module writes only the sch
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from generator import Scenario, write_model
+from generator import Scenario, read_settings, settings_from_estimates, write_model
 from verifier import storm
 from verifier.core import schemas
-from verifier.core.bounds import safety_clause
+from verifier.core.bounds import safety_clause, verdict_of
 from verifier.core.errors import LimitError, UsageError
 from verifier.core.options import DEFAULT_MAX_STATES, DEFAULT_PRECISION, DEFAULT_THRESHOLD, MODES
 from verifier.core.runs import now, version
@@ -20,7 +20,7 @@ from . import schedulers
 from .checker import Checker
 from .constrained_report import constrained_section
 from .estimates import estimates_for
-from .properties import check_properties, overall_verdict
+from .properties import check_properties, overall_verdict, properties_verdict
 from .spec import Spec
 
 EXIT_CODES = {"holds": 0, "computed": 0, "violated": 1, "inconclusive": 3, "error": 4}
@@ -83,37 +83,67 @@ def _plan(built, mdp, spec: Spec, opts: VerifyOptions, threshold: float, out_dir
     path = out_dir / ("scheduler_min_cost.json" if opts.mode == "constrained" else "scheduler.json")
     summary = schedulers.export(result.induced, built.program, built.variables, path, objective="min_cost")
     sched_info = {"path": str(path), "objective": "min_cost", "summary": summary}
-    policy_map = None
-    if scenario is not None:
+    policy_map = constrained = None
+    if opts.mode == "constrained":      # the map of the scheduler the verdict is about
+        opts.say("constrained planning: Pareto search, multi(), LP, certificates")
+        constrained = constrained_section(built, mdp, spec, opts.precision, result, threshold, out_dir, timings,
+                                          policy_map=scenario is not None)
+        sched_info = constrained.pop("_scheduler")
+        policy_map = constrained.pop("_policy_map")
+    elif scenario is not None:
         policy_map = schedulers.export_policy_map(mdp, result.scheduler, built, out_dir / "policy_map.json",
                                                   objective="min_cost")
-    constrained = None
-    if opts.mode == "constrained":
-        opts.say("constrained planning: Pareto search, multi(), LP, certificates")
-        constrained = constrained_section(built, mdp, spec, opts.precision, result, threshold, out_dir, timings)
-        sched_info = constrained.pop("_scheduler")
     return result, sched_info, policy_map, constrained
 
 
-def _verdict(result, constrained, properties: list[dict], threshold: float) -> tuple[str, str]:
-    """(overall verdict, the verdict line)."""
+def _penalty_hint(result, threshold: float) -> str | None:
+    """Penalty mode answers "does the cheapest plan (failure priced in) meet p?"; when it does not
+    but some scheduler may, say that constrained mode answers the other question."""
+    if result is None or result.verdict == "holds" or not result.feasible:
+        return None
+    safest = result.safest_scheduler_safety
+    who = ("the max-safety scheduler reaches it" if verdict_of(safest, threshold) == "holds" else
+           f"max safety is in [{result.max_safety.lower:.6f}, {result.max_safety.upper:.6f}]")
+    return (f"the min-cost scheduler trades safety for cost, but {who}: `--mode constrained` finds the "
+            f"cheapest scheduler with P[!crash U goal] >= {threshold:g}")
+
+
+def _verdict(result, constrained, properties: list[dict], threshold: float, mode: str) -> dict:
+    """The verdicts and their lines: ``verdict`` (what the exit code says: the worst of safety and
+    the bounded properties, or error), ``safety_verdict`` with the headline ``verdict_line`` (about
+    the safety question alone), ``properties_verdict`` with its own ``properties_line``, a ``hint``."""
     safety_verdict = result.verdict if result else None
     cert_ok = result.certificate.ok if result else True
     if constrained is not None:
         safety_verdict = constrained["verdict"]
         cert_ok = cert_ok and constrained["certificate"]["ok"]
     verdict = overall_verdict(safety_verdict, properties, cert_ok)
+    props_verdict = properties_verdict(properties)
+    hint = _penalty_hint(result, threshold) if mode == "penalty" else None
+    bounded = [p for p in properties if p["verdict"]]
+    props_line = None
+    if bounded:
+        failing = [p["property"] for p in bounded if p["verdict"] != "holds"]
+        props_line = (f"Properties: {props_verdict.upper()} -- {len(bounded) - len(failing)} of {len(bounded)} "
+                      f"bounded properties hold" + (f"; not: {', '.join(failing)}" if failing else ""))
+    out = {"verdict": verdict, "safety_verdict": safety_verdict, "properties_verdict": props_verdict,
+           "properties_line": props_line, "hint": hint}
     if verdict == "error":
-        return verdict, "Verdict: ERROR -- the certificate found a disagreement between Storm and the re-check (see report)"
-    parts = []
+        out["verdict_line"] = ("Verdict: ERROR -- the certificate found a disagreement between Storm and the "
+                               "re-check (see report)")
+        return out
+    if safety_verdict is None:       # no safety question (a PRISM file without its labels): the properties'
+        out["verdict_line"] = f"Verdict: {(props_verdict or 'computed').upper()} -- no safety question; " + (
+            props_line or "values computed, no property had a bound")
+        return out
     if constrained is not None:
-        parts.append(constrained["clause"])
-    elif result is not None:
-        parts.append(safety_clause(result.verdict, result.scheduler_safety.as_dict(), threshold))
+        clause = constrained["clause"]
+    else:
+        clause = safety_clause(result.verdict, result.scheduler_safety.as_dict(), threshold)
         if not result.feasible:
-            parts[-1] += f"; no scheduler can meet it (max safety {result.max_safety.upper:.6f})"
-    parts += [f"{p['property']} {p['verdict']}" for p in properties if p["verdict"] in ("violated", "inconclusive")]
-    return verdict, f"Verdict: {verdict.upper()}" + (" -- " + "; ".join(parts) if parts else "")
+            clause += f"; no scheduler can meet it (max safety {result.max_safety.upper:.6f})"
+    out["verdict_line"] = f"Verdict: {safety_verdict.upper()} -- {clause}"
+    return out
 
 
 def _certificate(result, constrained) -> dict | None:
@@ -126,15 +156,45 @@ def _certificate(result, constrained) -> dict | None:
     return cert.as_dict()
 
 
+def _threshold(opts: VerifyOptions, scenario) -> float:
+    """--threshold, else the scenario's (or the generated .props file's), else the default."""
+    threshold = opts.threshold if opts.threshold is not None else (
+        scenario.verify.threshold if scenario else DEFAULT_THRESHOLD)
+    if not 0.0 <= threshold <= 1.0:
+        raise UsageError(f"--threshold must be a probability in [0, 1], got {threshold}")
+    return threshold
+
+
+def with_settings_of(prism: Path, parameters: list[str], opts: VerifyOptions) -> tuple[VerifyOptions, dict | None]:
+    """A PRISM file twinguard generated has its scenario's settings in the ``.props`` beside it:
+    the threshold (unless --threshold is given) and the parameters' values (unless the user chose
+    an estimator, or gave the parameter a value or a posterior), so that verifying the generated
+    files gives the scenario's verdict. Returns the options and what was taken from where."""
+    path = Path(prism).with_suffix(".props")
+    settings = read_settings(path) if path.is_file() else None
+    if settings is None:
+        return opts, None
+    taken, threshold, fixed = [], opts.threshold, dict(opts.fixed)
+    if threshold is None and settings.threshold is not None:
+        threshold = settings.threshold
+        taken.append("threshold")
+    if opts.estimator in (None, "fixed"):
+        for name, value in settings.values.items():
+            if name in parameters and name not in fixed and name not in opts.posteriors:
+                fixed[name] = value
+                taken.append(name)
+    if not taken:
+        return opts, None
+    opts.say(f"settings from {path.name}: {', '.join(taken)}")
+    return replace(opts, threshold=threshold, fixed=fixed), {"file": str(path), "taken": taken}
+
+
 def verify_built(built, out_dir: Path, opts: VerifyOptions, *, estimates: dict, scenario: Scenario | None = None,
                  source: str, render_seconds: float = 0.0) -> dict:
     """Everything after the build (``built``: a plain MDP at the estimates): checks, certificate,
     scheduler export, the report as data."""
     t_total = time.perf_counter()
-    threshold = opts.threshold if opts.threshold is not None else (
-        scenario.verify.threshold if scenario else DEFAULT_THRESHOLD)
-    if not 0.0 <= threshold <= 1.0:
-        raise UsageError(f"--threshold must be a probability in [0, 1], got {threshold}")
+    threshold = _threshold(opts, scenario)
     t0 = time.perf_counter()
     mdp = built.model
     from_state = _from_state(built, mdp, opts)
@@ -147,11 +207,11 @@ def verify_built(built, out_dir: Path, opts: VerifyOptions, *, estimates: dict, 
         result, sched_info, policy_map, constrained = _plan(built, mdp, spec, opts, threshold, out_dir, scenario,
                                                             timings)
     t0 = time.perf_counter()
-    properties = check_properties(built, mdp, opts.properties, opts.precision)
+    properties = check_properties(built, mdp, opts.precision)
     if opts.properties:
         timings["properties"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_total + built.build_seconds + render_seconds
-    verdict, line = _verdict(result, constrained, properties, threshold)
+    verdicts = _verdict(result, constrained, properties, threshold, opts.mode)
     return {
         "schema": schemas.REPORT,
         "created": now(),
@@ -166,8 +226,7 @@ def verify_built(built, out_dir: Path, opts: VerifyOptions, *, estimates: dict, 
         "results": result.results() if result else None,
         "constrained": constrained,
         "properties": properties,
-        "verdict": verdict,
-        "verdict_line": line,
+        **verdicts,
         "certificate": _certificate(result, constrained),
         "scheduler": sched_info,
         "policy_map": Path(policy_map["path"]).name if policy_map else None,
@@ -185,22 +244,35 @@ def _verify_file(prism: Path, out_dir: Path, opts: VerifyOptions, *, scenario: S
     opts.say(f"parsing {prism}")
     program = storm.define_constants(storm.parse_program(prism), opts.constants, str(prism))
     storm.check_structure_defined(program, str(prism))
-    estimates = estimates_for(scenario, storm.parameter_names(program), estimator=opts.estimator, alpha=opts.alpha,
-                              epsilon=opts.epsilon, fixed=opts.fixed, posteriors=opts.posteriors)
+    parameters = storm.parameter_names(program)
+    settings = None
+    if scenario is None:
+        opts, settings = with_settings_of(prism, parameters, opts)
+    estimates = estimates_for(scenario, parameters, estimator=opts.estimator, alpha=opts.alpha,
+                              epsilon=opts.epsilon, fixed=opts.fixed, posteriors=opts.posteriors,
+                              source=None if scenario else Path(prism).name)
     opts.say(f"building {Path(prism).name} at the estimates")
     built = storm.build(prism, opts.constants, opts.properties, program=program,
                         values={k: e["value"] for k, e in estimates.items()})
     if built.size["states"] > opts.max_states:
         raise LimitError(f"the model has {built.size['states']:,} states, more than --max-states {opts.max_states:,}",
                          file=str(prism), hint="raise --max-states to check it")
-    return verify_built(built, out_dir, opts, estimates=estimates, scenario=scenario, source=source,
-                        render_seconds=render_seconds)
+    report = verify_built(built, out_dir, opts, estimates=estimates, scenario=scenario, source=source,
+                          render_seconds=render_seconds)
+    report["settings"] = settings
+    return report
 
 
 def verify_scenario(scenario: Scenario, out_dir: Path, opts: VerifyOptions) -> dict:
+    """The scenario rendered into ``out_dir`` (NAME.prism, and NAME.props with the settings this
+    verification uses), then verified."""
     scenario.check_size(opts.max_states)
     t0 = time.perf_counter()
-    prism, _ = write_model(scenario, out_dir, force=opts.force)
+    parameters = list(scenario.parameters)
+    estimates = estimates_for(scenario, parameters, estimator=opts.estimator, alpha=opts.alpha,
+                              epsilon=opts.epsilon, fixed=opts.fixed, posteriors=opts.posteriors)
+    prism, _ = write_model(scenario, out_dir, force=opts.force,
+                           settings=settings_from_estimates(_threshold(opts, scenario), estimates))
     return _verify_file(prism, out_dir, opts, scenario=scenario, source=scenario.path,
                         render_seconds=time.perf_counter() - t0)
 

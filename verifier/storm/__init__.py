@@ -3,7 +3,7 @@ package imports stormpy; everything else calls the functions below and holds Sto
 properties and schedulers as opaque handles.
 
 * programs -- :func:`parse_program`, :func:`define_constants`, :func:`parse_property`,
-  :func:`program_variables`, :func:`describe` (inspect);
+  :func:`parse_properties` (formulas, or files of them), :func:`program_variables`, :func:`describe` (inspect);
 * models -- :func:`build` (once: a parametric MDP, or a plain one) returning a :class:`BuiltModel`
   that instantiates a valuation without re-parsing; :func:`with_initial_state`;
 * checking -- :func:`sound_environment`, :func:`value` (sound bounds at the initial state, widened by
@@ -28,10 +28,11 @@ from ._log import call, storm_log, versions
 from ._model import BuiltModel, build, check_structure_defined, with_initial_state
 from ._multi import WeightedSum, multi_value
 from ._program import (define_constants, describe, has_labels_and_reward, parameter_names, parse_program,
-                       parse_property, program_variables)
+                       parse_properties, parse_property, program_variables)
 
 __all__ = [
-    "parse_program", "define_constants", "parse_property", "parameter_names", "program_variables",
+    "parse_program", "define_constants", "parse_property", "parse_properties", "parameter_names",
+    "program_variables",
     "has_labels_and_reward", "describe",
     "BuiltModel", "build", "check_structure_defined", "with_initial_state",
     "sound_environment", "value", "value_vectors", "holds", "rounding", "widened", "scheduler", "induced", "scheduler_choice",

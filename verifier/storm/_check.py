@@ -117,6 +117,7 @@ class UserProperty:
     comparison: str | None
     bound: float | None
     step_bound: int = 0          # the largest step bound in the formula (0: none)
+    implicit_direction: bool = False   # a bound without min/max: checked as min (>=) or max (<=)
 
     @property
     def checked(self) -> str:
@@ -135,6 +136,7 @@ def prepare_property(text: str, prop) -> UserProperty:
                          hint="write e.g. 'Pmax=? [F \"goal\"]' or 'P>=0.9 [F \"goal\"]'")
     q = f.clone()
     comparison = bound = None
+    implicit = False
     if f.has_bound:
         comparison = _COMPARISONS[str(f.comparison_type).split(".")[-1]]
         # as a rational first: evaluated as a double, 9/10 came out as 0.8999999999999999
@@ -143,7 +145,9 @@ def prepare_property(text: str, prop) -> UserProperty:
         if not f.has_optimality_type:
             OD = stormpy.logic.OptimizationDirection
             q.set_optimality_type(OD.MINIMIZE if comparison in (">=", ">") else OD.MAXIMIZE)
-    return UserProperty(text=text, formula=q, comparison=comparison, bound=bound, step_bound=_step_bound(text, f))
+            implicit = True
+    return UserProperty(text=text, formula=q, comparison=comparison, bound=bound, step_bound=_step_bound(text, f),
+                        implicit_direction=implicit)
 
 
 def _step_bound(text: str, formula) -> int:

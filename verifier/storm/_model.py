@@ -22,7 +22,7 @@ from verifier.core.errors import ModelError, UsageError
 
 from ._arrays import check_stochastic, state_values
 from ._log import call, stage, storm_log
-from ._program import define_constants, parameter_names, parse_program, parse_property, program_variables
+from ._program import define_constants, parameter_names, parse_program, parse_properties, program_variables
 
 C = stormpy.RationalFunctionCoefficient
 
@@ -38,7 +38,7 @@ class BuiltModel:
     instantiator: object | None
     build_seconds: float
     variables: list[str] = field(default_factory=list)
-    properties: dict = field(default_factory=dict)   # property text -> parsed Property (built with)
+    properties: dict = field(default_factory=dict)   # property key (its text, or FILE:"name") -> parsed Property
     valuation: dict | None = None      # the parameter values substituted at build time (a plain build)
     # twinguard's own templates use only q and 1-q: every instantiation in [0, 1] is stochastic
     stochastic_by_construction: bool = False
@@ -177,7 +177,8 @@ def build(prism_path: str | Path, constants: dict[str, str] | None = None,
     prog = program if program is not None else define_constants(parse_program(path), constants or {}, path)
     check_structure_defined(prog, path)
     undefined = prog.get_undefined_constants()
-    parsed = [parse_property(text, prog) for text in properties]
+    keyed = parse_properties(tuple(properties), prog)
+    keys, parsed = [k for k, _ in keyed], [p for _, p in keyed]
     t0 = time.perf_counter()
     valuation = None
     if values is not None:
@@ -194,7 +195,7 @@ def build(prism_path: str | Path, constants: dict[str, str] | None = None,
     seconds = time.perf_counter() - t0
     return BuiltModel(source=path, program=prog, model=model, parameters=params, instantiator=instantiator,
                       build_seconds=seconds, variables=program_variables(prog),
-                      properties=dict(zip(properties, parsed)), valuation=valuation,
+                      properties=dict(zip(keys, parsed)), valuation=valuation,
                       stochastic_by_construction=stochastic_by_construction)
 
 

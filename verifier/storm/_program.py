@@ -33,8 +33,8 @@ def parse_program(path: str | Path):
         msg = storm_message(err, log["text"])
         m = re.search(r"Parsing error at (\d+):(\d+):\s*(.*)", msg, re.S)
         if m:
-            detail = " ".join(m.group(3).split())
-            raise ModelError(f"syntax error: {detail}", file=path, line=int(m.group(1)), column=int(m.group(2)))
+            raise ModelError(f"syntax error: {_with_caret(m.group(3))}", file=path, line=int(m.group(1)),
+                             column=int(m.group(2)))
         m = re.search(r"line (\d+)", msg)
         line, col = (int(m.group(1)), None) if m else locate_identifier(path, msg)
         if line is None:
@@ -70,6 +70,16 @@ def _locate_probability(path: str, message: str) -> int | None:
                 hits = [i for i, line in enumerate(text, 1) if label.search(line.split("//")[0])]
                 return hits[nth] if nth < len(hits) else None
     return None
+
+
+def _with_caret(detail: str) -> str:
+    """Storm's "expecting X, here:" with the quoted source line and its caret each on a line of
+    their own (the caret under the column), as compilers print them."""
+    head, sep, rest = detail.partition("here:")
+    quoted = [line.replace("\t", "  ", 1).rstrip() for line in rest.splitlines() if line.strip()]
+    if sep and len(quoted) >= 2 and quoted[-1].strip() == "^":
+        return " ".join(head.split()).rstrip(",") + "\n" + "\n".join(quoted[-2:])
+    return " ".join(detail.split())
 
 
 def define_constants(prog, constants: dict[str, str], file: str, properties: list | None = None):
@@ -122,22 +132,91 @@ def parse_property(text: str, prog, *, what: str = "property"):
     return props[0]
 
 
-def _check_names(text: str, prog, what: str) -> None:
+PROPERTY_FILE_SUFFIXES = (".props", ".prop", ".pctl", ".csl", ".pltl")
+MAX_PROPERTY_FILE_BYTES = 1_000_000
+
+
+def is_property_file(entry: str) -> bool:
+    """A ``--property`` argument names a file (Storm's ``--prop FILE``) if it is one, or if it has a
+    properties file's suffix (then a missing file is an error, not a formula)."""
+    return Path(entry).suffix in PROPERTY_FILE_SUFFIXES or ("[" not in entry and Path(entry).is_file())
+
+
+def parse_property_file(path: str | Path, prog) -> list[tuple[str, object]]:
+    """Every property of a properties file (constants, comments, ``"name":`` prefixes as PRISM and
+    Storm write them), parsed once against the program. Each is keyed ``FILE:"name"`` (or
+    ``FILE#k``, the k-th property, when unnamed)."""
+    path = Path(path)
+    if not path.is_file():
+        raise UsageError("no such properties file", hint=f"--property {path}")
+    if path.stat().st_size > MAX_PROPERTY_FILE_BYTES:
+        raise UsageError(f"properties file {path} is larger than {MAX_PROPERTY_FILE_BYTES:,} bytes")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise UsageError(f"cannot read properties file {path}: {e}") from None
+    with storm_log() as log:
+        try:
+            props = stormpy.parse_properties(text, prog)
+            err = None
+        except STORM_ERRORS as e:
+            err, props = e, []
+    if err is not None:
+        msg = storm_message(err, log["text"])
+        m = re.match(r"\s*Parsing error at (\d+):(\d+):\s*(.*)", msg, re.S)
+        if m:
+            raise UsageError(f"invalid property: {m.group(3).strip()}", file=str(path), line=int(m.group(1)),
+                             column=int(m.group(2)))
+        raise UsageError(f"invalid properties: {msg}", file=str(path))
+    if not props:
+        raise UsageError("the file holds no property", file=str(path),
+                         hint="write one per line, e.g. Pmax=? [F \"goal\"];")
+    _check_names(text, prog, "property", file=str(path))
+    out = []
+    for k, prop in enumerate(props, start=1):
+        name = prop.get_name()
+        named = bool(name) and not name.isdigit()
+        out.append((f'{path.name}:"{name}"' if named else f"{path.name}#{k}", prop))
+    return out
+
+
+def parse_properties(entries: tuple[str, ...], prog) -> list[tuple[str, object]]:
+    """``--property`` arguments (formulas, or files of them) as (key, parsed property), in order:
+    a formula is keyed by its text, a file's properties as :func:`parse_property_file` keys them."""
+    out: list[tuple[str, object]] = []
+    for entry in entries:
+        if is_property_file(entry):
+            out += parse_property_file(entry, prog)
+        else:
+            out.append((entry, parse_property(entry, prog)))
+    keys = [k for k, _ in out]
+    twice = sorted({k for k in keys if keys.count(k) > 1})
+    if twice:
+        raise UsageError(f"property {twice[0]} is given twice")
+    return out
+
+
+def _check_names(text: str, prog, what: str, file: str | None = None) -> None:
     """Every quoted name of a property must be a label of the program (or Storm's "init" and
     "deadlock"), and every R{"name"} one of its reward structures: Storm only finds out while
-    checking, as its own failure."""
-    formula = re.sub(r'^\s*"[^"]*"\s*:', "", text)        # a property's own name ("name": ...)
-    for m in re.finditer(r'(R\s*\{\s*)?"([^"]*)"', formula):
-        name = m.group(2)
-        if m.group(1):
-            if not prog.has_reward_model(name):
-                known = ", ".join(r.name for r in prog.reward_models) or "none"
-                raise UsageError(f"{what} {text!r} names the reward structure \"{name}\", which the model lacks",
-                                 hint=f"reward structures: {known}")
-        elif name not in ("init", "deadlock") and not prog.has_label(name):
-            known = ", ".join(lab.name for lab in prog.labels) or "none"
-            raise UsageError(f"{what} {text!r} names the label \"{name}\", which the model lacks",
-                             hint=f"labels: {known}")
+    checking, as its own failure. With ``file``, ``text`` is that file's and the error names the line."""
+    for number, line in enumerate(text.splitlines() if file else [text], start=1):
+        formula = re.sub(r"//.*", "", line) if file else line
+        formula = re.sub(r'(^|;)\s*"[^"]*"\s*:', r"\1", formula)     # a property's own name ("name": ...)
+        where = {"file": file, "line": number} if file else {}
+        subject = "a property" if file else f"{what} {text!r}"
+        for m in re.finditer(r'(R\s*\{\s*)?"([^"]*)"', formula):
+            name = m.group(2)
+            if m.group(1):
+                if not prog.has_reward_model(name):
+                    known = ", ".join(r.name for r in prog.reward_models) or "none"
+                    raise UsageError(f"{subject} names the reward structure \"{name}\", which the model lacks",
+                                     hint=f"reward structures: {known}", **where)
+            elif name not in ("init", "deadlock") and not prog.has_label(name):
+                known = ", ".join(lab.name for lab in prog.labels) or "none"
+                raise UsageError(f"{subject} names the label \"{name}\", which the model lacks",
+                                 hint=f"labels: {known}", **where)
+
 
 
 def program_variables(prog) -> list[str]:
@@ -168,7 +247,7 @@ def describe(path: str | Path, constants: dict[str, str] | None = None, *, with_
                        "value": str(c.definition) if c.defined else given})
     params = parameter_names(prog)
     modules = []
-    for m in raw.modules:
+    for m in prog.modules:          # --const applied: ranges and initial values as they are built
         vs = [{"name": v.name, "type": "int", "range": [str(v.lower_bound_expression), str(v.upper_bound_expression)],
                "init": str(v.initial_value_expression)} for v in m.integer_variables]
         vs += [{"name": v.name, "type": "bool", "range": None, "init": str(v.initial_value_expression)}
@@ -180,7 +259,7 @@ def describe(path: str | Path, constants: dict[str, str] | None = None, *, with_
         "constants": consts,
         "parameters": params,
         "modules": modules,
-        "labels": [{"name": lab.name, "expression": str(lab.expression)} for lab in _with_formulas(raw).labels],
+        "labels": [{"name": lab.name, "expression": str(lab.expression)} for lab in raw.labels],   # as written
         "reward_structures": [r.name for r in raw.reward_models],
         "size": None,
     }
@@ -194,10 +273,3 @@ def describe(path: str | Path, constants: dict[str, str] | None = None, *, with_
                        "build_seconds": round(built.build_seconds, 4)}
     return out
 
-
-def _with_formulas(prog):
-    """The program with its formulas substituted (labels then read as plain expressions)."""
-    try:
-        return prog.substitute_formulas()
-    except RuntimeError:
-        return prog
