@@ -40,11 +40,12 @@ from typing import Mapping
 import numpy as np
 from scipy import integrate, optimize
 
+from verifier.core import schemas
 from verifier.core.errors import UsageError
 
 from ._checks import is_real as _is_real
 
-__all__ = ["SensorModel", "single_threaded_blas", "FORMAT_VERSION"]
+__all__ = ["SensorModel", "single_threaded_blas", "sensors_document", "FORMAT_VERSION"]
 
 #: bump when the meaning of a cached confusion matrix changes (model equations, noise scheme, ...)
 FORMAT_VERSION = "twinguard-confusion-v1"
@@ -318,6 +319,15 @@ class SensorModel:
         if not np.all(np.isfinite(obs)):
             raise UsageError("observed strains contain NaN or infinity")
         return obs
+
+
+def sensors_document(model: SensorModel, confusion: Mapping, **extra) -> dict:
+    """The sensors.json document (schema ``twinguard.sensors/1``): the sensor model's key and every
+    parameter, ``extra`` (e.g. scenario, source) and the confusion matrix's figures
+    (``Confusion.as_dict()``). The id lives here, not in :meth:`SensorModel.as_dict`: that dict
+    keys the cache (:meth:`SensorModel.key`), so adding it there would orphan every cached matrix."""
+    return {"schema": schemas.SENSORS, "sensor_key": model.key(), "sensor": model.as_dict(), **extra,
+            **confusion}
 
 
 _BLAS_CONTROLLER = None
