@@ -225,3 +225,10 @@ def test_missing_property_file_is_an_input_error(tiny):
     scenario, root = tiny
     r = run("verify", scenario, "--property", root / "nothere.props", "--out", root / "missing-out")
     assert r.exit_code == 2 and "no such properties file" in r.output
+
+
+def test_a_reward_property_must_name_its_structure_when_there_are_several(tiny):
+    scenario, root = tiny
+    r = run("verify", scenario, "--property", 'Rmin=? [F "done"]', "--out", root / "unnamed-reward")
+    assert r.exit_code == 2
+    assert "does not name its reward structure" in r.output and 'R{"cost"}' in r.output

@@ -172,6 +172,12 @@ def check_user_property(model, up: UserProperty, env) -> Bounds:
                          f"transitions is about {up.step_bound * model.nr_transitions:.2g} operations",
                          hint=f"twinguard checks step bounds up to {MAX_STEP_BOUND} and "
                               f"{MAX_STEP_WORK:.0e} step x transition operations")
+    f = up.formula
+    if f.is_reward_operator_formula and not f.has_reward_model_name() and len(model.reward_models) > 1:
+        names = sorted(model.reward_models)
+        raise UsageError(f"--property {up.text!r} does not name its reward structure, and the model has "
+                         f"{len(names)}: {', '.join(names)}",
+                         hint=f"write R{{\"{names[0]}\"}}min=? [...] (or max)")
     r = call(stormpy.model_checking, model, up.formula, environment=env, what=f"checking {up.text}",
              error=UsageError)
     if not r.is_quantitative():
