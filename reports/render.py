@@ -8,17 +8,19 @@ from pathlib import Path
 from verifier.core.errors import UsageError
 from verifier.core.missionlog import is_mission_log
 
+from .campaign_html import render_campaign, render_sweep
 from .mission_html import render_mission
 from .verify_html import render_verify
 
-_WHICH_FOLDER = ("pass the --out folder of `twinguard verify` or the folder of the "
-                 "`twinguard monitor --log` file")
+_WHICH_FOLDER = ("pass the --out folder of `twinguard verify`, `twinguard campaign` or `twinguard sweep`, "
+                 "or the folder of the `twinguard monitor --log` file")
 
 
 def render_run(run_dir: Path, *, html: bool = True, md: bool = True) -> list[Path]:
     """Draw the figures of the run in ``run_dir`` into ``run_dir/figures/`` and write
     ``report.html`` (``html``) and ``report.md`` (``md``); returns the paths written.  The run kind
-    follows from the files present: ``report.json`` (verify) or ``mission.jsonl`` (monitor).
+    follows from the files present: ``report.json`` (verify), ``sweep.json`` (sweep),
+    ``campaign.json`` (campaign) or ``mission.jsonl`` (monitor).
     ``run_dir`` may also name the report.json or the mission log itself."""
     run_dir = Path(run_dir)
     log = None
@@ -34,6 +36,10 @@ def render_run(run_dir: Path, *, html: bool = True, md: bool = True) -> list[Pat
         raise UsageError(f"run folder {run_dir} does not exist", hint=_WHICH_FOLDER)
     if log is None and (run_dir / "report.json").is_file():
         return render_verify(run_dir, html=html, md=md)
+    if log is None and (run_dir / "sweep.json").is_file():
+        return render_sweep(run_dir, html=html, md=md)
+    if log is None and (run_dir / "campaign.json").is_file():
+        return render_campaign(run_dir, html=html, md=md)
     log = log or _find_log(run_dir)
     if log is None:
         raise UsageError(f"{run_dir} has neither report.json nor mission.jsonl, so it is not a twinguard run",

@@ -81,3 +81,26 @@ def test_an_option_cannot_fix_a_swept_field(small, tmp_path):
                   "--workers", 0, "--out", tmp_path / "s")
     assert r.returncode == 2
     assert "--threshold fixes the field --set verify.threshold sweeps" in r.stderr
+
+
+def test_reports_of_the_sweep_and_its_campaigns(swept):
+    """The sweep wrote report.html with its figures; `twinguard report` renders the sweep folder and
+    any configuration's campaign folder again, byte for byte."""
+    out = swept["out"]
+    doc = json.loads((out / "sweep.json").read_text())
+    page = (out / "report.html").read_text()
+    for name in ("cost_reduction_percent", "manoeuvre_cost_reduction_percent", "goal_rate", "crash_rate", "step-time"):
+        assert (out / "figures" / f"sweep-failure-cost-{name}.svg").is_file(), name
+        assert f"sweep-failure-cost-{name}.svg" in page
+    assert "not drawn" not in page
+    campaign = out / doc["configurations"][0]["folder"]
+    for folder in (out, campaign):
+        r = twinguard("report", folder)
+        assert r.returncode == 0, r.stderr
+        first = {p: p.read_bytes() for p in [folder / "report.html", *sorted((folder / "figures").glob("*.svg"))]}
+        assert twinguard("report", folder).returncode == 0
+        assert {p: p.read_bytes() for p in first} == first
+    page = (campaign / "report.html").read_text()
+    for fid in ("reductions", "outcomes", "errors", "switches", "convergence"):
+        assert f"figures/campaign-{fid}.svg" in page, fid
+    assert "not drawn" not in page

@@ -123,7 +123,9 @@ class Cluster:
             processing = self.client.processing()
         except (OSError, TimeoutError):
             return 0
-        return sum(1 for tasks in processing.values() for k in tasks if k in keys)
+        # a worker holds more tasks than it runs (its queue): count at most one per thread
+        threads = {a: w.get("nthreads", 1) for a, w in self.client.scheduler_info(n_workers=-1)["workers"].items()}
+        return sum(min(threads.get(a, 1), sum(1 for k in tasks if k in keys)) for a, tasks in processing.items())
 
 
 def _failure(fut, key: str, job: Job) -> Failure:

@@ -84,7 +84,7 @@ def _notes(results) -> None:
 @max_states_option
 @force_option
 @output_options
-@click.option("--html/--no-html", default=False, show_default=True, help="Also write report.html with the figures.")
+@click.option("--html/--no-html", default=True, show_default=True, help="Also write report.html with the figures.")
 @click.option("--json", "as_json", is_flag=True, help="Print campaign.json on stdout.")
 @guarded
 def campaign(scenario, runs, seed0, out_dir, workers, scheduler, max_states, force, html, as_json, **shared):
@@ -142,7 +142,7 @@ def campaign(scenario, runs, seed0, out_dir, workers, scheduler, max_states, for
 @max_states_option
 @force_option
 @output_options
-@click.option("--html/--no-html", default=False, show_default=True, help="Also write report.html with the figures.")
+@click.option("--html/--no-html", default=True, show_default=True, help="Also write report.html with the figures.")
 @click.option("--json", "as_json", is_flag=True, help="Print sweep.json on stdout.")
 @guarded
 def sweep(scenario, sets, runs, seed0, out_dir, workers, scheduler, max_states, force, html, as_json, **shared):
