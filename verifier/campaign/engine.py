@@ -91,7 +91,7 @@ class Cluster:
         jobs = list(jobs)
         futures = {}
         for i, (key, job) in enumerate(jobs):
-            # earlier submissions first: a configuration's missions stay together on the workers
+            # in the order given (earlier first)
             futures[self.client.submit(fly, job, key=key, pure=False, retries=0, priority=-i)] = (key, job)
         pending, failures = set(futures), []
         tell = tell or (lambda p: None)

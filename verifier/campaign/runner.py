@@ -131,7 +131,10 @@ def fly_all(campaigns: list[Campaign], cluster, tell=None) -> list[CampaignResul
     """Fly the missions still to fly of every campaign on ``cluster`` (a :class:`Cluster`, or None:
     one after another in this process) and finish each campaign."""
     by_key = {key: c for c in campaigns for key, _ in c.todo}
-    jobs = [kj for c in campaigns for kj in c.todo]
+    # seed by seed across the configurations: a sweep stopped early has its missions spread evenly
+    order = sorted(((job.seed, i, key, job) for i, c in enumerate(campaigns) for key, job in c.todo),
+                   key=lambda x: x[:2])
+    jobs = [(key, job) for _, _, key, job in order]
     progress = Progress(total=sum(c.runs for c in campaigns), done=sum(len(c.entries) for c in campaigns))
     t0 = time.perf_counter()
     (tell or (lambda p: None))(progress)

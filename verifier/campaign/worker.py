@@ -22,7 +22,7 @@ from pathlib import Path
 
 from verifier.core.errors import UsageError
 
-KEEP_MODELS = 4          # configurations whose model a worker keeps (least recently used goes first)
+KEEP_MODELS = 8          # configurations whose model a worker keeps (least recently used goes first)
 
 _models: OrderedDict = OrderedDict()
 _lock = threading.Lock()
