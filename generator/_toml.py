@@ -101,14 +101,18 @@ class Doc:
 
     def number(self, dotted: str, default: Any = ..., *, lo: float | None = None, hi: float | None = None,
                lo_open: bool = False, hi_open: bool = False) -> float:
-        v = self.get(dotted, default)
+        return self.check_number(dotted, self.get(dotted, default), lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open)
+
+    def check_number(self, dotted: str, v: Any, *, lo: float | None = None, hi: float | None = None,
+                     lo_open: bool = False, hi_open: bool = False, what: str = "") -> float:
+        """A value read from ``dotted`` (``what`` names its place inside it, e.g. "band 1: ")."""
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise self.error(dotted, f"must be a finite number, got {v!r}")
+            raise self.error(dotted, f"{what}must be a finite number, got {v!r}")
         v = float(v)
         if lo is not None and (v < lo or (lo_open and v == lo)):
-            raise self.error(dotted, f"must be {'>' if lo_open else '>='} {lo}, got {v:g}")
+            raise self.error(dotted, f"{what}must be {'>' if lo_open else '>='} {lo}, got {v:g}")
         if hi is not None and (v > hi or (hi_open and v == hi)):
-            raise self.error(dotted, f"must be {'<' if hi_open else '<='} {hi}, got {v:g}")
+            raise self.error(dotted, f"{what}must be {'<' if hi_open else '<='} {hi}, got {v:g}")
         return v
 
     def string(self, dotted: str, default: Any = ..., *, pattern: re.Pattern | None = None,

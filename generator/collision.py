@@ -13,7 +13,7 @@ from __future__ import annotations
 from fractions import Fraction
 
 from ._toml import Doc
-from .scenario import Manoeuvre, _num, register_model
+from .scenario import Manoeuvre, _num, invariant_law, register_model, used_parameters, wing_terms
 
 # Default manoeuvres and costs: level flight is cheapest; a gentle band change costs more, an
 # aggressive two-band change more still (and risks more wing damage). A scenario may override them.
@@ -52,13 +52,15 @@ def _validate_collision(doc: Doc, fields: dict) -> dict:
     flown = [m for m in manoeuvres if allow_aggressive or abs(m.move) < 2]   # moves clamp at the edges
     if not flown:
         raise doc.error("encounter.allow_aggressive", "no manoeuvre is left to fly")
-    params_used = list(dict.fromkeys(m.parameter for m in flown))
+    fl = fields["damage"].failure_level
+    params_used = used_parameters(fields["laws"], flown, fields["damage"])
+    law = lambda m: fields["laws"].get(m.parameter) or invariant_law(m.parameter, fl)
     intruder_branches = [{"p": _num(p), "delta": d} for (name, d), p in
                          zip(INTRUDER_MOVES, (probs[n] for n, _ in INTRUDER_MOVES)) if p > 0]
     context = {
         "bands": bands, "own_initial": own, "intruder_initial": intruder, "horizon": horizon,
-        "flown": [{"name": m.name, "parameter": m.parameter, "cost": _num(m.cost), "move": m.move}
-                  for m in flown],
+        "flown": [{"name": m.name, "parameter": m.parameter, "cost": _num(m.cost), "move": m.move,
+                   **wing_terms(law(m), fields["damage"])} for m in flown],
         "parameters_used": params_used,
         "intruder": intruder_branches,
     }

@@ -67,6 +67,55 @@ class Parameter:
     name: str
     prior: Prior
     true_value: float | None = None
+    family: str | None = None          # a band's parameter: the [parameters.NAME] it belongs to
+    band: tuple[int, int] | None = None    # ... and its levels lo..hi
+
+
+@dataclass(frozen=True)
+class DamageLaw:
+    """How the damage probability of a manoeuvre class (the ``parameter`` manoeuvres name) depends
+    on the level z of the panel it advances: ``q(z) = factors[z] * parameters[z]`` for z in
+    0..failure_level-1. Every form is multilinear in the model's parameters.
+
+    - invariant (the paper): one parameter, factor 1 at every level;
+    - bands: one parameter per band of levels (``NAME_b0``, ``NAME_b1``, ...), factor 1;
+    - growth: one parameter (the scale q), a known factor per level; the scale is capped at
+      ``cap / max(factors)`` so that no level's probability exceeds ``cap`` (see :attr:`scale_max`).
+    """
+
+    name: str
+    form: str
+    parameters: tuple[str, ...]
+    factors: tuple[float, ...]
+    cap: float = 1.0
+
+    @property
+    def names(self) -> list[str]:
+        """The model parameters of this class, each once, in level order."""
+        return list(dict.fromkeys(self.parameters))
+
+    @property
+    def state_dependent(self) -> bool:
+        return len(set(zip(self.parameters, self.factors))) > 1
+
+    @property
+    def scale_max(self) -> float:
+        """The largest admissible parameter value: cap / max(factors) (1 for factors <= 1, cap 1)."""
+        return min(1.0, self.cap / max(self.factors))
+
+    def at(self, level: int) -> tuple[str, float]:
+        """(parameter, factor) of a panel at ``level``: its damage probability is factor * parameter."""
+        return self.parameters[level], self.factors[level]
+
+    def segments(self) -> list[tuple[int, int, str, float]]:
+        """Runs of consecutive levels with the same (parameter, factor): (lo, hi, parameter, factor)."""
+        out: list[list] = []
+        for z, (p, f) in enumerate(zip(self.parameters, self.factors)):
+            if out and out[-1][2] == p and out[-1][3] == f:
+                out[-1][1] = z
+            else:
+                out.append([z, z, p, f])
+        return [tuple(s) for s in out]
 
 
 @dataclass(frozen=True)
@@ -116,6 +165,17 @@ class Scenario:
     monitor: MonitorSettings = field(default_factory=MonitorSettings)
     sensors: dict[str, Any] = field(default_factory=dict)   # [sensors]: the strain-sensor model's fields
     sensors_lines: dict[str, int | None] = field(default_factory=dict, compare=False)
+    laws: dict[str, DamageLaw] = field(default_factory=dict)   # manoeuvre class -> its damage law
+
+    def law(self, name: str) -> DamageLaw:
+        """The damage law of the class manoeuvres call ``name`` (state-invariant unless declared)."""
+        if name in self.laws:
+            return self.laws[name]
+        return invariant_law(name, self.damage.failure_level)
+
+    @property
+    def state_dependent(self) -> bool:
+        return any(law.state_dependent for law in self.laws.values())
 
     def true_values(self) -> dict[str, float]:
         """The simulated asset's damage probabilities (``true`` of each parameter that has one)."""
@@ -156,7 +216,19 @@ class Scenario:
         return {"model": self.model, "name": self.name, "context": {k: ctx[k] for k in keep if k in ctx},
                 "damage": {"initial": list(self.damage.initial), "failure_level": self.damage.failure_level},
                 "manoeuvres": [{"name": m.name, "parameter": m.parameter, "cost": m.cost} for m in self.manoeuvres],
-                "actions": self.actions()}
+                "actions": self.actions(), **self._laws_context()}
+
+    def _laws_context(self) -> dict:
+        """The state-dependent damage laws (none for the paper's model): per class its form, the
+        levels of each band's parameter, the growth factors and cap."""
+        if not self.laws:
+            return {}
+        out = {}
+        for name, law in self.laws.items():
+            levels = {p: [z for z, q in enumerate(law.parameters) if q == p] for p in law.names}
+            out[name] = {"form": law.form, "bands": {p: [zs[0], zs[-1]] for p, zs in levels.items()},
+                         "factors": list(law.factors), "cap": law.cap}
+        return {"damage_laws": out}
 
     @property
     def template(self) -> str:
@@ -167,7 +239,8 @@ class Scenario:
         ctx = {
             "name": self.name,
             "damage": {"initial": list(self.damage.initial), "failure_level": self.damage.failure_level},
-            "manoeuvres": [{"name": m.name, "parameter": m.parameter, "cost": _num(m.cost), "move": m.move}
+            "manoeuvres": [{"name": m.name, "parameter": m.parameter, "cost": _num(m.cost), "move": m.move,
+                            **wing_terms(self.law(m.parameter), self.damage)}
                            for m in self.manoeuvres],
             "failure_cost": _num(self.failure_cost),
             "parameters": list(self.parameters),
@@ -179,6 +252,55 @@ class Scenario:
 def _num(v: float) -> int | float:
     """Render integral floats as integers (PRISM accepts both; integers read better)."""
     return int(v) if float(v).is_integer() else float(v)
+
+
+def invariant_law(name: str, failure_level: int) -> DamageLaw:
+    return DamageLaw(name, "invariant", (name,) * failure_level, (1.0,) * failure_level)
+
+
+def _level_guard(var: str, lo: int, hi: int, failure_level: int) -> str:
+    if lo == 0 and hi == failure_level - 1:
+        return ""
+    if lo == hi:
+        return f" & {var}={lo}"
+    if lo == 0:
+        return f" & {var}<={hi}"
+    if hi == failure_level - 1:
+        return f" & {var}>={lo}"
+    return f" & {var}>={lo} & {var}<={hi}"
+
+
+def _term(parameter: str, factor: float) -> str:
+    return parameter if factor == 1 else f"{_num(factor)}*{parameter}"
+
+
+def _runs(law: DamageLaw, initial: int) -> list[tuple[int, int, str, float]]:
+    """The law's runs of levels that a panel starting at ``initial`` can reach (levels never fall)."""
+    return [r for r in law.segments() if r[1] >= initial]
+
+
+def wing_terms(law: DamageLaw, damage: Damage) -> dict[str, Any]:
+    """What the wing-damage macro needs of a manoeuvre's law: per panel, one command per run of
+    levels the panel can reach (its guard on the panel's level, empty for a state-invariant law,
+    and its probability term), and the term at the last level below failure (the failure cost's
+    factor)."""
+    fl = damage.failure_level
+
+    def per_panel(var: str, initial: int) -> list[dict[str, str]]:
+        return [{"guard": _level_guard(var, lo, hi, fl), "p": _term(p, f)} for lo, hi, p, f in _runs(law, initial)]
+    return {"panel1": per_panel(contract.DAMAGE[0], damage.initial[0]),
+            "panel2": per_panel(contract.DAMAGE[1], damage.initial[1]), "p_last": _term(*law.at(fl - 1))}
+
+
+def used_parameters(laws: dict[str, DamageLaw], manoeuvres, damage: Damage) -> list[str]:
+    """The model parameters the manoeuvres' laws use at levels the panels can reach (a band below
+    the initial damage is never flown: the model does not declare it), each once, in order."""
+    out: list[str] = []
+    for m in manoeuvres:
+        law = laws.get(m.parameter) or invariant_law(m.parameter, damage.failure_level)
+        reach = {r[2] for z in damage.initial for r in _runs(law, z)}
+        out += [p for p in law.names if p in reach and p not in out]
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -195,40 +317,147 @@ def prior_from_mode(mode: float, alpha: float = 2.0) -> Prior:
     return Prior(alpha=alpha, beta=float(beta), mode=mode)
 
 
-def _load_parameters(doc: Doc) -> dict[str, Parameter]:
+def _load_prior(doc: Doc, dotted: str, prior_t: Any, what: str = "") -> Prior:
+    """A prior table {alpha, beta} or {mode} at ``dotted`` (``what``: its place in a list)."""
+    if not isinstance(prior_t, dict):
+        raise doc.error(dotted, f"{what}must be a table, got {type(prior_t).__name__}")
+    unknown = set(prior_t) - {"alpha", "beta", "mode"}
+    if unknown:
+        raise doc.error(dotted, f"{what}unknown key(s) {', '.join(sorted(unknown))}",
+                        hint="a prior has either alpha and beta, or mode")
+    if "mode" in prior_t:
+        if set(prior_t) != {"mode"}:
+            raise doc.error(dotted, f"{what}give either mode, or alpha and beta, not both")
+        return prior_from_mode(doc.check_number(f"{dotted}.mode" if not what else dotted, prior_t["mode"],
+                                                lo=0.0, hi=0.5, lo_open=True, what=what))
+    if not what:
+        return Prior(alpha=doc.number(f"{dotted}.alpha", lo=0.0, lo_open=True),
+                     beta=doc.number(f"{dotted}.beta", lo=0.0, lo_open=True))
+    for k in ("alpha", "beta"):
+        if k not in prior_t:
+            raise doc.error(dotted, f"{what}{k} is missing")
+    return Prior(alpha=doc.check_number(dotted, prior_t["alpha"], lo=0.0, lo_open=True, what=f"{what}alpha "),
+                 beta=doc.check_number(dotted, prior_t["beta"], lo=0.0, lo_open=True, what=f"{what}beta "))
+
+
+def _per_band(doc: Doc, dotted: str, value: Any, n: int, one: Callable[[Any, str], Any]) -> list:
+    """One value for every band, or a list of one value per band."""
+    if isinstance(value, list):
+        if len(value) != n:
+            raise doc.error(dotted, f"gives {len(value)} value(s) for {n} band(s)",
+                            hint="give one value for every band, or one per band")
+        return [one(v, f"band {i}: ") for i, v in enumerate(value)]
+    return [one(value, "")] * n
+
+
+def _load_bands(doc: Doc, base: str, failure_level: int) -> list[tuple[int, int]]:
+    """[[lo, hi], ...]: bands of levels in increasing order covering 0..failure_level-1 exactly once."""
+    raw = doc.get(f"{base}.bands")
+    where = f"{base}.bands"
+    if not isinstance(raw, list) or not raw:
+        raise doc.error(where, "must be a non-empty list of level ranges [[lo, hi], ...]")
+    bands, seen = [], {}
+    for i, b in enumerate(raw):
+        if (not isinstance(b, list) or len(b) != 2
+                or any(isinstance(v, bool) or not isinstance(v, int) for v in b) or b[0] > b[1]):
+            raise doc.error(where, f"band {i} must be a range [lo, hi] of two integer levels with lo <= hi, got {b!r}")
+        if b[0] < 0 or b[1] > failure_level - 1:
+            raise doc.error(where, f"band {i} {b} leaves the levels 0..{failure_level - 1}",
+                            hint=f"bands cover the levels below the failure level {failure_level}")
+        if bands and b[0] <= bands[-1][1] and not any(z in seen for z in range(b[0], b[1] + 1)):
+            raise doc.error(where, f"band {i} {b} comes before band {i - 1} {list(bands[-1])}",
+                            hint="list the bands in increasing order of levels")
+        for z in range(b[0], b[1] + 1):
+            if z in seen:
+                raise doc.error(where, f"level {z} is in band {seen[z]} and in band {i}",
+                                hint="each level belongs to exactly one band")
+            seen[z] = i
+        bands.append((b[0], b[1]))
+    missing = [z for z in range(failure_level) if z not in seen]
+    if missing:
+        raise doc.error(where, f"level {missing[0]} is in no band",
+                        hint=f"the bands must cover every level 0..{failure_level - 1} exactly once")
+    if len(bands) < 2:
+        raise doc.error(where, "one band is the state-invariant model",
+                        hint="drop bands (the parameter is then one q at every level), or give two or more")
+    return bands
+
+
+def _load_growth(doc: Doc, base: str, failure_level: int) -> tuple[tuple[float, ...], float]:
+    raw = doc.get(f"{base}.growth")
+    where = f"{base}.growth"
+    if not isinstance(raw, list) or len(raw) != failure_level:
+        raise doc.error(where, f"must list one factor per level 0..{failure_level - 1} ({failure_level} numbers)",
+                        hint="q(z) = q * growth[z] at level z")
+    factors = tuple(doc.check_number(where, v, lo=0.0, lo_open=True, what=f"level {z}: ")
+                    for z, v in enumerate(raw))
+    cap = doc.number(f"{base}.cap", 1.0, lo=0.0, hi=1.0, lo_open=True)
+    return factors, cap
+
+
+def _load_parameters(doc: Doc, failure_level: int = MAX_LEVEL) -> tuple[dict[str, Parameter], dict[str, "DamageLaw"]]:
+    """The parameters of the model (a banded class gives one per band, NAME_b0, NAME_b1, ...) and
+    the damage law of every class that manoeuvres may name."""
     table = doc.table("parameters")
     if not table:
         raise doc.error("parameters", "must name at least one parameter")
     params: dict[str, Parameter] = {}
+    laws: dict[str, DamageLaw] = {}
     for name in table:
         doc.identifier(f"parameters.{name}", name)
         base = f"parameters.{name}"
         doc.table(base)
-        prior_t = doc.table(f"{base}.prior")
-        unknown = set(prior_t) - {"alpha", "beta", "mode"}
+        entry = table[name]
+        unknown = set(entry) - {"prior", "true", "bands", "growth", "cap"}
         if unknown:
-            raise doc.error(f"{base}.prior", f"unknown key(s) {', '.join(sorted(unknown))}",
-                            hint="a prior has either alpha and beta, or mode")
-        if "mode" in prior_t:
-            if set(prior_t) != {"mode"}:
-                raise doc.error(f"{base}.prior", "give either mode, or alpha and beta, not both")
-            mode = doc.number(f"{base}.prior.mode", lo=0.0, hi=0.5, lo_open=True)
-            prior = prior_from_mode(mode)
-        else:
-            a = doc.number(f"{base}.prior.alpha", lo=0.0, lo_open=True)
-            b = doc.number(f"{base}.prior.beta", lo=0.0, lo_open=True)
-            prior = Prior(alpha=a, beta=b)
+            raise doc.error(base, f"unknown key(s) {', '.join(sorted(unknown))}",
+                            hint="allowed: prior, true (and bands, or growth and cap)")
+        if "bands" in entry and ("growth" in entry or "cap" in entry):
+            raise doc.error(f"{base}.bands", "give bands or growth, not both")
+        if "cap" in entry and "growth" not in entry:
+            raise doc.error(f"{base}.cap", "cap bounds a growth law: it needs growth")
+        if "bands" in entry:
+            bands = _load_bands(doc, base, failure_level)
+            n = len(bands)
+            priors = _per_band(doc, f"{base}.prior", doc.get(f"{base}.prior"), n,
+                               lambda v, w: _load_prior(doc, f"{base}.prior", v, w))
+            trues = [None] * n
+            if "true" in entry:
+                trues = _per_band(doc, f"{base}.true", entry["true"], n,
+                                  lambda v, w: doc.check_number(f"{base}.true", v, lo=0.0, hi=1.0, lo_open=True,
+                                                                hi_open=True, what=w))
+            names = [f"{name}_b{i}" for i in range(n)]
+            per_level = []
+            for i, (lo, hi) in enumerate(bands):
+                if names[i] in table:
+                    raise doc.error(f"parameters.{names[i]}", f"{names[i]!r} is the name of band {i} of {name}",
+                                    hint="rename the parameter")
+                doc.identifier(base, names[i])
+                params[names[i]] = Parameter(names[i], priors[i], trues[i], family=name, band=(lo, hi))
+                per_level += [names[i]] * (hi - lo + 1)
+            laws[name] = DamageLaw(name, "bands", tuple(per_level), (1.0,) * failure_level)
+            continue
+        if isinstance(entry.get("prior"), list):
+            raise doc.error(f"{base}.prior", "one prior per band needs bands",
+                            hint="give one prior table, or bands = [[lo, hi], ...]")
+        doc.table(f"{base}.prior")
+        prior = _load_prior(doc, f"{base}.prior", entry["prior"])
         true_value = None
-        if "true" in table[name]:
+        if "true" in entry:
             true_value = doc.number(f"{base}.true", lo=0.0, hi=1.0, lo_open=True, hi_open=True)
-        unknown = set(table[name]) - {"prior", "true"}
-        if unknown:
-            raise doc.error(base, f"unknown key(s) {', '.join(sorted(unknown))}", hint="allowed: prior, true")
         params[name] = Parameter(name=name, prior=prior, true_value=true_value)
-    return params
+        if "growth" in entry:
+            factors, cap = _load_growth(doc, base, failure_level)
+            law = DamageLaw(name, "growth", (name,) * failure_level, factors, cap)
+            if true_value is not None and true_value > law.scale_max:
+                raise doc.error(f"{base}.true", f"true = {true_value:g} gives level {factors.index(max(factors))} "
+                                f"a probability {true_value * max(factors):g} above the cap {cap:g}",
+                                hint=f"the scale must be <= cap / max(growth) = {law.scale_max:g}")
+            laws[name] = law
+    return params, laws
 
 
-def _load_manoeuvres(doc: Doc, params: dict[str, Parameter],
+def _load_manoeuvres(doc: Doc, params: dict[str, Any],
                      defaults: tuple[Manoeuvre, ...] = ()) -> tuple[Manoeuvre, ...]:
     """The scenario's manoeuvres; a model may supply defaults (each field can then be overridden)."""
     known = {m.name: m for m in defaults}
@@ -342,9 +571,10 @@ def parse_scenario(text: str, path: str = "<scenario>") -> Scenario:
         s = sorted(unknown)[0]
         raise doc.error(s, f"unknown section [{s}]",
                         hint=f"sections are: {', '.join(sorted(KNOWN_SECTIONS | extra_sections))}")
-    params = _load_parameters(doc)
-    manoeuvres = _load_manoeuvres(doc, params, default_manoeuvres)
-    damage = _load_damage(doc)
+    damage = _load_damage(doc)      # first: a banded or growing parameter is defined over its levels
+    params, laws = _load_parameters(doc, damage.failure_level)
+    classes = {n: p for n, p in params.items() if p.family is None} | laws
+    manoeuvres = _load_manoeuvres(doc, classes, default_manoeuvres)
     failure_cost = 0.0
     if "failure" in doc.data:
         doc.table("failure")
@@ -353,11 +583,11 @@ def parse_scenario(text: str, path: str = "<scenario>") -> Scenario:
     verify = _load_verify(doc)
     monitor = _load_monitor(doc)
     sensors, sensors_lines = _load_sensors(doc)
-    fields = {"damage": damage, "manoeuvres": manoeuvres, "parameters": params}
+    fields = {"damage": damage, "manoeuvres": manoeuvres, "parameters": params, "laws": laws}
     spec = validate(doc, fields)
     scenario = Scenario(name=name, model=model, path=path, description=description, damage=damage,
                     manoeuvres=manoeuvres, failure_cost=failure_cost, parameters=params, verify=verify,
-                    spec=spec, monitor=monitor, sensors=sensors, sensors_lines=sensors_lines)
+                    spec=spec, monitor=monitor, sensors=sensors, sensors_lines=sensors_lines, laws=laws)
     try:
         scenario.actions()
     except ValueError as e:     # two manoeuvres whose actions share a name: observations would be ambiguous

@@ -7,7 +7,7 @@ from collections import deque
 from verifier.core import contract
 
 from ._toml import Doc
-from .scenario import register_model
+from .scenario import register_model, used_parameters
 
 # (name, axis, dx, dy) of each move, from the contract's directions
 DIRECTIONS = tuple((name, "x" if dx else "y", dx, dy) for name, (dx, dy) in contract.DIRECTIONS.items())
@@ -90,7 +90,7 @@ def _validate_uav(doc: Doc, fields: dict) -> dict:
                             hint="remove 'move' (it is for the collision-avoidance model)")
     context = {"width": w, "height": h, "start": list(start), "targets": [list(t) for t in targets],
                "no_fly": [list(c) for c in no_fly], "directions": directions,
-               "parameters_used": list(dict.fromkeys(m.parameter for m in fields["manoeuvres"]))}
+               "parameters_used": used_parameters(fields["laws"], fields["manoeuvres"], fields["damage"])}
     z1, z2 = fields["damage"].initial
     levels = (fields["damage"].failure_level - z1 + 1) * (fields["damage"].failure_level - z2 + 1)
     # every cell (a no-fly cell is a crash state) x deliveries x damage levels from the initial ones

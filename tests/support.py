@@ -62,10 +62,18 @@ def write_scenario(folder: Path, **kw) -> Path:
 MOVES = {"north": (0, 1), "south": (0, -1), "east": (1, 0), "west": (-1, 0)}
 
 
-def uav_reference(scenario, q: dict[str, float]) -> dict[str, float]:
+def damage_rate(q):
+    """``q`` as a function (class, level) -> the probability that a panel at that level advances:
+    a mapping class -> q is the paper's state-invariant model; a callable is state-dependent."""
+    return q if callable(q) else (lambda cls, z: q[cls])
+
+
+def uav_reference(scenario, q, policy=None) -> dict[str, float]:
     """Pmax [!crash U goal] and Rmin [F done] of the UAV-delivery mission, computed by value
     iteration on an explicit MDP built from the model *description* (one joint step per manoeuvre,
-    both panels at once), not from the PRISM file."""
+    both panels at once, each advancing with the probability at its own level before the step),
+    not from the PRISM file. ``q``: class -> q, or a function (class, level) -> q. With ``policy``
+    (a function (x, y, k, z1, z2) -> action name, or None), also that policy's safety and cost."""
     ctx = scenario.spec["context"]
     W, H = ctx["width"], ctx["height"]
     targets = [tuple(t) for t in ctx["targets"]]
@@ -78,12 +86,13 @@ def uav_reference(scenario, q: dict[str, float]) -> dict[str, float]:
     index = {s: i for i, s in enumerate(states)}
     n = len(states)
     GOAL, CRASH = n, n + 1
-    rows, cols, vals, cost, groups = [], [], [], [], [0]
+    rate = damage_rate(q)
+    rows, cols, vals, cost, groups, names = [], [], [], [], [0], []
     r = 0
     for (x, y, k, z1, z2) in states:
         for m in scenario.manoeuvres:
-            qm = q[m.parameter]
-            for dx, dy in MOVES.values():
+            q1, q2 = rate(m.parameter, z1), rate(m.parameter, z2)
+            for dname, (dx, dy) in MOVES.items():
                 nx, ny = x + dx, y + dy
                 if not (0 <= nx < W and 0 <= ny < H):
                     continue
@@ -93,7 +102,7 @@ def uav_reference(scenario, q: dict[str, float]) -> dict[str, float]:
                     nk = k + 1 if (nx, ny) == targets[k] else k
                     succ: dict[int, float] = {}
                     for d1, d2 in itertools.product((0, 1), repeat=2):
-                        p = (qm if d1 else 1 - qm) * (qm if d2 else 1 - qm)
+                        p = (q1 if d1 else 1 - q1) * (q2 if d2 else 1 - q2)
                         if p == 0:
                             continue
                         a, b = z1 + d1, z2 + d2
@@ -109,6 +118,7 @@ def uav_reference(scenario, q: dict[str, float]) -> dict[str, float]:
                     cols.append(t)
                     vals.append(p)
                 cost.append(m.cost + fc * succ.get(CRASH, 0.0))
+                names.append(f"{m.name}_{dname}")
                 r += 1
         groups.append(r)
     P = sp.csr_matrix((vals, (rows, cols)), shape=(r, n + 2))
@@ -135,7 +145,16 @@ def uav_reference(scenario, q: dict[str, float]) -> dict[str, float]:
     pmax = iterate(pstep, np.zeros(n))
     cmin = iterate(cstep, np.zeros(n))
     s0 = index[(*tuple(ctx["start"]), 0, *scenario.damage.initial)]
-    return {"max_safety": float(pmax[s0]), "min_cost": float(cmin[s0]), "states": n}
+    out = {"max_safety": float(pmax[s0]), "min_cost": float(cmin[s0]), "states": n}
+    if policy is not None:
+        # a state the policy does not name (unreachable in the model checked) takes its first action
+        rows_of = [next((r for r in range(groups[i], groups[i + 1]) if names[r] == policy(*st)), groups[i])
+                   for i, st in enumerate(states)]
+        Pp, cp = P[rows_of], cost[rows_of]
+        safe = iterate(lambda v: Pp @ np.concatenate([v, [1.0, 0.0]]), np.zeros(n))
+        paid = iterate(lambda v: Pp @ np.concatenate([v, [0.0, 0.0]]) + cp, np.zeros(n))
+        out.update(policy_safety=float(safe[s0]), policy_cost=float(paid[s0]))
+    return out
 
 
 def collision_toml(*, name="enc", bands=4, own=1, intruder=1, horizon=3, allow_aggressive=True,
@@ -176,9 +195,11 @@ threshold = {threshold}
 """
 
 
-def collision_reference(scenario, q: dict[str, float]) -> dict[str, float]:
+def collision_reference(scenario, q) -> dict[str, float]:
     """Pmax [!crash U goal] and Rmin [F done] of the encounter by exact backward induction over the
-    time to encounter, from the model description (both panels and the intruder in one joint step)."""
+    time to encounter, from the model description (both panels and the intruder in one joint step,
+    each panel advancing with the probability at its level before the step). ``q``: class -> q, or
+    a function (class, level) -> q."""
     from functools import lru_cache
 
     enc = scenario.spec["context"]
@@ -188,6 +209,7 @@ def collision_reference(scenario, q: dict[str, float]) -> dict[str, float]:
     moves = [(b["p"], b["delta"]) for b in enc["intruder"]]
     flown = [m for m in scenario.manoeuvres if scenario.spec["allow_aggressive"] or abs(m.move) < 2]
     clamp = lambda v: min(B - 1, max(0, v))
+    rate = damage_rate(q)
 
     @lru_cache(maxsize=None)
     def value(own, intr, t, z1, z2):
@@ -195,13 +217,13 @@ def collision_reference(scenario, q: dict[str, float]) -> dict[str, float]:
             return 1.0, 0.0           # reached without crashing: the goal
         best_p, best_c = 0.0, float("inf")
         for m in flown:
-            qm = q[m.parameter]
+            q1, q2 = rate(m.parameter, z1), rate(m.parameter, z2)
             o2 = clamp(own + m.move)
             p_safe, cost, p_crash = 0.0, m.cost, 0.0
             for pb, d in moves:
                 i2 = clamp(intr + d)
                 for d1, d2 in itertools.product((0, 1), repeat=2):
-                    p = pb * (qm if d1 else 1 - qm) * (qm if d2 else 1 - qm)
+                    p = pb * (q1 if d1 else 1 - q1) * (q2 if d2 else 1 - q2)
                     if p == 0:
                         continue
                     if z1 + d1 >= F or z2 + d2 >= F or (t == 1 and o2 == i2):
