@@ -8,7 +8,7 @@ here, and every error names the file, the line and the field.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -69,6 +69,8 @@ class Parameter:
     true_value: float | None = None
     family: str | None = None          # a band's parameter: the [parameters.NAME] it belongs to
     band: tuple[int, int] | None = None    # ... and its levels lo..hi
+    # a simulated asset whose damage is banded while the model's is not (true_bands): (lo, hi, q)
+    true_bands: tuple[tuple[int, int, float], ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -176,6 +178,31 @@ class Scenario:
     @property
     def state_dependent(self) -> bool:
         return any(law.state_dependent for law in self.laws.values())
+
+    def truth_scenario(self) -> "Scenario | None":
+        """The simulated asset's own model when it differs from the planner's: every parameter with
+        ``true_bands`` becomes banded (NAME_b0, ... with the band's true value); None otherwise."""
+        mismatched = {n: p for n, p in self.parameters.items() if p.true_bands}
+        if not mismatched:
+            return None
+        params, laws = {}, dict(self.laws)
+        for n, p in self.parameters.items():
+            if n not in mismatched:
+                params[n] = p
+                continue
+            per_level: list[str] = []
+            for i, (lo, hi, q) in enumerate(p.true_bands):
+                params[f"{n}_b{i}"] = Parameter(f"{n}_b{i}", p.prior, q, family=n, band=(lo, hi))
+                per_level += [f"{n}_b{i}"] * (hi - lo + 1)
+            laws[n] = DamageLaw(n, "bands", tuple(per_level), (1.0,) * self.damage.failure_level)
+        spec = dict(self.spec)
+        ctx = dict(spec.get("context", {}))
+        ctx["parameters_used"] = used_parameters(laws, self.flown_manoeuvres(), self.damage)
+        if "flown" in ctx:
+            ctx["flown"] = [{**f, **wing_terms(laws.get(f["parameter"]) or invariant_law(
+                f["parameter"], self.damage.failure_level), self.damage)} for f in ctx["flown"]]
+        spec["context"] = ctx
+        return replace(self, name=f"{self.name}_truth", parameters=params, laws=laws, spec=spec)
 
     def true_values(self) -> dict[str, float]:
         """The simulated asset's damage probabilities (``true`` of each parameter that has one)."""
@@ -350,10 +377,10 @@ def _per_band(doc: Doc, dotted: str, value: Any, n: int, one: Callable[[Any, str
     return [one(value, "")] * n
 
 
-def _load_bands(doc: Doc, base: str, failure_level: int) -> list[tuple[int, int]]:
+def _load_bands(doc: Doc, base: str, failure_level: int, key: str = "bands") -> list[tuple[int, int]]:
     """[[lo, hi], ...]: bands of levels in increasing order covering 0..failure_level-1 exactly once."""
-    raw = doc.get(f"{base}.bands")
-    where = f"{base}.bands"
+    raw = doc.get(f"{base}.{key}")
+    where = f"{base}.{key}"
     if not isinstance(raw, list) or not raw:
         raise doc.error(where, "must be a non-empty list of level ranges [[lo, hi], ...]")
     bands, seen = [], {}
@@ -408,10 +435,13 @@ def _load_parameters(doc: Doc, failure_level: int = MAX_LEVEL) -> tuple[dict[str
         base = f"parameters.{name}"
         doc.table(base)
         entry = table[name]
-        unknown = set(entry) - {"prior", "true", "bands", "growth", "cap"}
+        unknown = set(entry) - {"prior", "true", "bands", "growth", "cap", "true_bands"}
         if unknown:
             raise doc.error(base, f"unknown key(s) {', '.join(sorted(unknown))}",
-                            hint="allowed: prior, true (and bands, or growth and cap)")
+                            hint="allowed: prior, true (and bands, or growth and cap, or true_bands)")
+        if "true_bands" in entry and ({"bands", "growth"} & set(entry)):
+            raise doc.error(f"{base}.true_bands", "true_bands is for a state-invariant model of a banded asset",
+                            hint="with bands or growth the model itself is state-dependent: drop true_bands")
         if "bands" in entry and ("growth" in entry or "cap" in entry):
             raise doc.error(f"{base}.bands", "give bands or growth, not both")
         if "cap" in entry and "growth" not in entry:
@@ -442,10 +472,20 @@ def _load_parameters(doc: Doc, failure_level: int = MAX_LEVEL) -> tuple[dict[str
                             hint="give one prior table, or bands = [[lo, hi], ...]")
         doc.table(f"{base}.prior")
         prior = _load_prior(doc, f"{base}.prior", entry["prior"])
-        true_value = None
-        if "true" in entry:
+        true_value, true_bands = None, None
+        if "true_bands" in entry:
+            bands = _load_bands(doc, base, failure_level, "true_bands")
+            if not isinstance(entry.get("true"), list):
+                raise doc.error(f"{base}.true" if "true" in entry else f"{base}.true_bands",
+                                "true_bands needs true = [one value per band]")
+            trues = _per_band(doc, f"{base}.true", entry["true"], len(bands),
+                              lambda v, w: doc.check_number(f"{base}.true", v, lo=0.0, hi=1.0, lo_open=True,
+                                                            hi_open=True, what=w))
+            true_bands = tuple((lo, hi, q) for (lo, hi), q in zip(bands, trues))
+            true_value = trues[0]       # the asset's q at the lowest levels (the simulation uses the bands)
+        elif "true" in entry:
             true_value = doc.number(f"{base}.true", lo=0.0, hi=1.0, lo_open=True, hi_open=True)
-        params[name] = Parameter(name=name, prior=prior, true_value=true_value)
+        params[name] = Parameter(name=name, prior=prior, true_value=true_value, true_bands=true_bands)
         if "growth" in entry:
             factors, cap = _load_growth(doc, base, failure_level)
             law = DamageLaw(name, "growth", (name,) * failure_level, factors, cap)

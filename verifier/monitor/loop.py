@@ -11,7 +11,10 @@ Trials. A manoeuvre advances panel 1 with probability q and then panel 2 with th
 model's two sub-steps), so a step is one trial for panel 1 and one for panel 2 -- unless the step
 ended in a crash before panel 2's sub-step (the model stops there: a crash with z2 unchanged), in
 which case panel 2 was not tried. A trial is y = z' - z in {0, 1}; the posterior of the flown
-class goes from Be(a, b) to Be(a + y, b + 1 - y), one trial at a time, panel 1 first.
+class goes from Be(a, b) to Be(a + y, b + 1 - y), one trial at a time, panel 1 first. With
+state-dependent damage (a scenario's bands or growth, issue 17) a panel's trial goes to the
+parameter of the band its level was in before the step (``trial_parameters`` in the log), with a
+growth law's factor (``trial_factors``); a band never visited keeps its prior.
 
 The log is append-only JSON lines, flushed and fsynced after every record: a header, one record
 per step (t = 0 is the plan under the prior), and a summary. A run killed at any point resumes
@@ -48,9 +51,16 @@ from .summary import summary as mission_summary
 SIM, DECIDE, SENSE = 0, 1, 2          # the independent random streams of a step
 
 
-def estimates_of(posteriors: dict[str, risk.Beta], settings: dict) -> dict[str, float]:
-    return {k: float(risk.estimate(d, settings["estimator"], alpha=settings["alpha"], epsilon=settings["epsilon"]))
-            for k, d in posteriors.items()}
+def estimates_of(posteriors: dict[str, risk.Beta], settings: dict,
+                 caps: dict[str, float] | None = None) -> dict[str, float]:
+    """The risk estimate of every posterior; a growth law's scale is capped (``caps``: parameter ->
+    cap / max(growth), so that no level's probability exceeds the law's cap)."""
+    est = {k: float(risk.estimate(d, settings["estimator"], alpha=settings["alpha"], epsilon=settings["epsilon"]))
+           for k, d in posteriors.items()}
+    for k, cap in (caps or {}).items():
+        if k in est:
+            est[k] = min(est[k], float(cap))
+    return est
 
 
 def priors_of(scenario, parameters: list[str]) -> dict[str, risk.Beta]:
@@ -58,12 +68,43 @@ def priors_of(scenario, parameters: list[str]) -> dict[str, risk.Beta]:
 
 
 def update(posteriors: dict[str, risk.Beta], obs: dict) -> dict[str, risk.Beta]:
-    """The conjugate update of one step's trials, one at a time (panel 1 first)."""
+    """The conjugate update of one step's trials, one at a time (panel 1 first).
+
+    A state-dependent class names the parameter of each trial (``trial_parameters``: the band the
+    panel was in before the step) and, for a growth law, its factor g (``trial_factors``): a trial
+    of probability g*q counts as Be(a + y, b + g*(w - y)) -- exact for the successes, and for the
+    failures the small-q approximation (1 - g*q) ~ (1 - q)^g; g = 1 is the exact conjugate update."""
     out = dict(posteriors)
-    p = obs["parameter"]
     weights = obs.get("trial_weights")
+    params = obs.get("trial_parameters")
+    factors = obs.get("trial_factors")
     for i, y in enumerate(obs["trials"]):
-        out[p] = out[p].update_many(y, weights[i]) if weights is not None else out[p].update(y)
+        p = params[i] if params is not None else obs["parameter"]
+        f = float(factors[i]) if factors is not None else 1.0
+        if f != 1.0:
+            w = weights[i] if weights is not None else 1.0
+            out[p] = out[p].update_many(y, y + f * (w - y))
+        else:
+            out[p] = out[p].update_many(y, weights[i]) if weights is not None else out[p].update(y)
+    return out
+
+
+def _level_counts(law, successes, weights) -> dict:
+    """A state-dependent class's expected counts (2 x levels-1, by panel and level before the step)
+    summed over each run of levels with one (parameter, factor): the trials of the observation,
+    panel 1 first, runs with no weight left out."""
+    out = {"trials": [], "trial_weights": [], "trial_parameters": [], "trial_factors": []}
+    for panel in range(2):
+        for lo, hi, p, f in law.segments():
+            w = float(np.sum(weights[panel][lo:hi + 1]))
+            if w <= 0.0:
+                continue
+            out["trials"].append(min(float(np.sum(successes[panel][lo:hi + 1])), w))
+            out["trial_weights"].append(w)
+            out["trial_parameters"].append(p)
+            out["trial_factors"].append(float(f))
+    if all(f == 1.0 for f in out["trial_factors"]):
+        del out["trial_factors"]
     return out
 
 
@@ -118,7 +159,7 @@ class Mission:
         mm = self.mm
         status = mm.status(s)
         t0 = time.perf_counter()
-        est = estimates_of(posteriors, self.settings)
+        est = estimates_of(posteriors, self.settings, mm.caps)
         timings["estimate"] = time.perf_counter() - t0
         plan = None
         rec = {"kind": "step", "t": t, "time": now(), "state": mm.valuation(s), "status": status,
@@ -151,8 +192,15 @@ class Mission:
         m = mm.manoeuvre_of(action)
         crashed = bool(mm.crash[s_next])
         cost = float(m.cost) + (float(mm.scenario.failure_cost) if crashed else 0.0)
+        trials = mm.trials(s, s_next)
         obs = {"from": mm.valuation(s), "action": action, "to": mm.valuation(s_next),
-               "parameter": m.parameter, "trials": mm.trials(s, s_next), "cost": cost}
+               "parameter": m.parameter, "trials": trials}
+        targets = mm.trial_targets(m.parameter, s, len(trials))
+        if targets is not None:       # the band (and factor) of each panel's level before the step
+            obs["trial_parameters"] = targets[0]
+            if any(f != 1.0 for f in targets[1]):
+                obs["trial_factors"] = [float(f) for f in targets[1]]
+        obs["cost"] = cost
         if planned is not None and planned != action:
             obs["deviation"] = {"planned": planned}
         return obs
@@ -291,9 +339,9 @@ class Mission:
             obs, n = r["observation"], r["_line"]
             if obs is not None and sensing is not None:     # the filter follows the same estimates
                 est = r["twin"]["estimate"]
-                info = sensing.assimilate(obs["parameter"], risk.mean(state.posteriors[obs["parameter"]]),
-                                          (est["z1"], est["z2"]))
-                if info["successes"] != obs["trials"] or info["weights"] != obs["trial_weights"]:
+                _, counts = self._sensed_counts(sensing, obs["parameter"], state.posteriors, (est["z1"], est["z2"]))
+                if any(obs.get(k) != v for k, v in counts.items()) or \
+                        set(obs) & {"trial_parameters", "trial_factors"} - set(counts):
                     raise LogError(f"line {n}: the expected trials do not follow from the logged "
                                    f"estimates", file=str(path), line=n)
             elif obs is not None:
@@ -314,7 +362,7 @@ class Mission:
             if {k: d.as_dict() for k, d in state.posteriors.items()} != r["posteriors"]:
                 raise LogError(f"line {n}: the posteriors do not follow from the logged observations",
                                file=str(path), line=n)
-            if estimates_of(state.posteriors, self.settings) != r["estimates"]:
+            if estimates_of(state.posteriors, self.settings, mm.caps) != r["estimates"]:
                 raise LogError(f"line {n}: the estimates do not follow from the posteriors", file=str(path), line=n)
             state.alerts += r.get("alert") is not None
 
@@ -417,7 +465,7 @@ class Mission:
         true_levels = (int(mm.table[nxt_phys, i1]), int(mm.table[nxt_phys, i2]))
         estimate = sensing.sense(true_levels, rng_for(st["seed"], t, SENSE))
         m = mm.manoeuvre_of(decision)
-        info = sensing.assimilate(m.parameter, risk.mean(posteriors[m.parameter]), estimate)
+        info, counts = self._sensed_counts(sensing, m.parameter, posteriors, estimate)
         if mm.status(nxt_phys) == "flying":
             s_next = mm.built.state_index({**mm.valuation(nxt_phys), "z1": info["map"][0], "z2": info["map"][1]},
                                           what="the filtered state")
@@ -425,12 +473,24 @@ class Mission:
             s_next = nxt_phys          # the mission is over: goal or crash is what physically happened
         crashed = bool(mm.crash[nxt_phys])
         obs = {"from": mm.valuation(s), "action": decision, "to": mm.valuation(s_next), "parameter": m.parameter,
-               "trials": info["successes"], "trial_weights": info["weights"],
-               "cost": float(m.cost) + (float(mm.scenario.failure_cost) if crashed else 0.0)}
+               **counts, "cost": float(m.cost) + (float(mm.scenario.failure_cost) if crashed else 0.0)}
         twin_rec = {"truth": {"z1": true_levels[0], "z2": true_levels[1]},
                     "estimate": {"z1": estimate[0], "z2": estimate[1]},
                     "filtered_mean": info["mean"], "filtered_map": {"z1": info["map"][0], "z2": info["map"][1]}}
         return nxt_phys, s_next, obs, twin_rec
+
+    def _sensed_counts(self, sensing, parameter: str, posteriors, estimate) -> tuple[dict, dict]:
+        """Filter one sensed step of class ``parameter``: the filter's summary and the observation's
+        expected counts. The filter advances each panel with the posterior mean of its level's
+        parameter (times its factor, the scale capped like the estimates)."""
+        law = self.mm.laws[parameter]
+        if not law.state_dependent:
+            info = sensing.assimilate(parameter, risk.mean(posteriors[parameter]), estimate)
+            return info, {"trials": info["successes"], "trial_weights": info["weights"]}
+        cap = self.mm.caps.get
+        rates = [f * min(risk.mean(posteriors[p]), cap(p, 1.0)) for p, f in zip(law.parameters, law.factors)]
+        info = sensing.assimilate_levels(rates, estimate)
+        return info, _level_counts(law, info["successes"], info["weights"])
 
     def _from_stream(self, s: int, decision: str, line: dict, stream: Stream, t: int) -> tuple[int, int, str | None]:
         mm = self.mm

@@ -26,6 +26,7 @@ class MissionModel:
         prism, _ = write_model(scenario, work_dir, force=force)
         self.render_seconds = time.perf_counter() - t0
         self.scenario = scenario
+        self.work_dir = Path(work_dir)
         self.built: storm.BuiltModel = storm.build(prism, stochastic_by_construction=True)
         self.spec = Spec()
         self.checker = Checker(self.built.program, self.spec, precision)
@@ -33,7 +34,13 @@ class MissionModel:
         self.parameters = list(self.built.parameters)
         self.table = self.built.state_table()
         self.variables = self.built.variables
-        mid = self.built.instantiate({p: 0.5 for p in self.parameters})
+        # each class's damage law (state-invariant unless the scenario gives bands or growth), and
+        # the cap of every growth law's scale: estimates above it are instantiated at the cap
+        self.laws = {m.parameter: scenario.law(m.parameter) for m in scenario.manoeuvres}
+        self.caps = {law.name: law.scale_max for law in self.laws.values()
+                     if law.form == "growth" and law.name in self.built.parameters}
+        # a point strictly inside every parameter's range (a growth law's scale below its cap)
+        mid = self.built.instantiate({p: 0.5 * self.caps.get(p, 1.0) for p in self.parameters})
         self.structure = storm.export_arrays(mid, labels=(contract.GOAL, contract.CRASH, contract.DONE))
         # a graph property, the same at every estimate strictly inside (0, 1) and from every state
         self.stopping = self.checker.stops(mid)
@@ -84,16 +91,30 @@ class MissionModel:
         return "goal" if self.goal[s] else ("crash" if self.crash[s] else ("done" if self.done[s] else "flying"))
 
     # -- dynamics --
-    def truth(self, true_q: dict[str, float]) -> storm.ModelArrays:
-        """The physical asset: the model at the true q, numbered like the parametric model."""
+    def truth(self, true_q: dict[str, float]):
+        """The physical asset: the model at the true q, numbered like the parametric model -- or,
+        when the scenario's asset has banded damage that its model does not (``true_bands``), that
+        asset's own model at its true values (:class:`ForeignTruth`)."""
+        foreign = self.scenario.truth_scenario()
+        if foreign is not None:
+            key = ("foreign",) + tuple(sorted(true_q.items()))
+            if key not in self._truth:
+                self._truth[key] = ForeignTruth(self, foreign, true_q)
+            return self._truth[key]
+        for k, cap in self.caps.items():
+            if float(true_q.get(k, 0.0)) > cap:
+                raise UsageError(f"the true {k} = {true_q[k]:g} gives a level a damage probability above its "
+                                 f"growth law's cap", hint=f"{k} must be <= cap / max(growth) = {cap:g}")
         key = tuple(sorted(true_q.items()))
         if key not in self._truth:
             mdp = self.built.instantiate(true_q, keep_structure=True)
             self._truth[key] = storm.export_arrays(mdp)
         return self._truth[key]
 
-    def sample(self, truth: storm.ModelArrays, choice: int, rng: np.random.Generator) -> int:
+    def sample(self, truth, choice: int, rng: np.random.Generator) -> int:
         """Fly one manoeuvre on the simulated asset: its command, then the panel-2 sub-step."""
+        if isinstance(truth, ForeignTruth):
+            return truth.sample(self, choice, rng)
         M = truth.matrix
         row = choice
         while True:
@@ -120,6 +141,15 @@ class MissionModel:
                     out.add(nxt)
         return out
 
+    def trial_targets(self, parameter: str, s: int, n: int) -> tuple[list[str], list[float]] | None:
+        """For a state-dependent class: the parameter and factor each of a step's ``n`` trials from
+        s updates (panel 1 at its level z1 before the step, then panel 2 at z2); None otherwise."""
+        law = self.laws[parameter]
+        if not law.state_dependent:
+            return None
+        levels = [int(self.table[s, i]) for i in self.z][:n]
+        return [law.at(z)[0] for z in levels], [law.at(z)[1] for z in levels]
+
     def trials(self, s: int, s_next: int) -> list[int]:
         """The Bernoulli trials a step from s to s_next gives its manoeuvre class: panel 1, then
         panel 2 unless the step crashed before panel 2's sub-step (a crash with z2 unchanged)."""
@@ -131,3 +161,44 @@ class MissionModel:
         if any(y not in (0, 1) for y in ys):
             raise UsageError(f"a step advanced a panel by {ys} levels; one step advances a panel by at most one")
         return ys
+
+
+class ForeignTruth:
+    """A simulated asset whose model differs from the planner's in its damage law only (the same
+    variables and states, other probabilities): its own model built at its true values, and the
+    map between the two models' states by valuation."""
+
+    def __init__(self, mm: MissionModel, scenario: Scenario, true_q: dict[str, float]):
+        values = {**{k: v for k, v in true_q.items()}, **scenario.true_values()}
+        prism, _ = write_model(scenario, mm.work_dir / "truth", force=True)
+        used = scenario.spec["context"]["parameters_used"]
+        missing = [k for k in used if k not in values]
+        if missing:
+            raise UsageError(f"the simulation needs the true value of {', '.join(missing)}")
+        built = storm.build(prism, {k: repr(float(values[k])) for k in used})
+        if built.variables != mm.variables:
+            raise UsageError("the simulated asset's model has other variables than the planner's")
+        self.arrays = storm.export_arrays(built.model)
+        own = {tuple(row): i for i, row in enumerate(built.state_table().tolist())}
+        self.to_truth = np.array([own.get(tuple(row), -1) for row in mm.table.tolist()])
+        self.from_truth = np.full(len(own), -1)
+        self.from_truth[self.to_truth[self.to_truth >= 0]] = np.flatnonzero(self.to_truth >= 0)
+        names = [self.arrays.action_of(c) for c in range(self.arrays.matrix.shape[0])]
+        self.choice = {(s, names[c]): c for s in range(self.arrays.n_states)
+                       for c in range(self.arrays.groups[s], self.arrays.groups[s + 1])}
+
+    def sample(self, mm: MissionModel, choice: int, rng: np.random.Generator) -> int:
+        s = int(np.searchsorted(mm.groups, choice, side="right") - 1)
+        ts = int(self.to_truth[s])
+        row = self.choice[(ts, mm.action_names[choice])]
+        M, groups = self.arrays.matrix, self.arrays.groups
+        while True:
+            lo, hi = M.indptr[row], M.indptr[row + 1]
+            cum = np.cumsum(M.data[lo:hi])
+            k = int(np.searchsorted(cum, rng.random() * cum[-1], side="right"))
+            nxt = int(self.from_truth[int(M.indices[lo:hi][min(k, hi - lo - 1)])])
+            if nxt < 0:
+                raise UsageError("the simulated asset reached a state the planner's model does not have")
+            if not mm.intermediate[nxt]:
+                return nxt
+            row = self.choice[(int(self.to_truth[nxt]), contract.WEAR)]

@@ -13,7 +13,10 @@ p(D_{t-1} = d, D_t = d' | o_1..o_t) ∝ b_{t-1}(d) T_q(d, d') C[o_t, d'] gives, 
 and the posterior of the flown class takes them as fractional counts: Be(a + E[y_i], b + w_i - E[y_i]),
 panel 1 first. This is the expected-count (one EM step) approximation of the exact posterior, a
 mixture over every possible damage path; with exact observations (C = identity) it is the exact
-conjugate update. The plan uses the filtered belief's most probable damage levels (its MAP) below
+conjugate update. A state-dependent class (bands of levels, or a known growth) splits the counts
+by the level each panel was at before the step (the two-slice posterior's marginals), and each
+band's parameter takes the counts of its levels. The plan uses the filtered belief's most probable
+damage levels (its MAP) below
 the failure level; position and deliveries are known exactly.
 """
 
@@ -27,7 +30,7 @@ import numpy as np
 from verifier.core.errors import ScenarioError, UsageError
 
 from .confusion import confusion_matrix
-from .network import expected_trials, state_index
+from .network import expected_level_trials, expected_trials, state_index
 from .sensors import SensorModel
 
 if TYPE_CHECKING:
@@ -81,10 +84,21 @@ class StrainTwin:
         o = state_index(estimate[0], estimate[1], self.levels)
         et = expected_trials(self.belief, parameter, float(q), self.C, o)
         self.belief = et.posterior
+        return {"successes": [float(v) for v in et.successes], "weights": [float(v) for v in et.trials],
+                **self._summary()}
+
+    def assimilate_levels(self, rates, estimate: tuple[int, int]) -> dict:
+        """Filter one step of a state-dependent class (``rates[z]``: its probability at level z); the
+        expected trials per panel and level before the step (arrays 2 x levels-1) and the summary."""
+        o = state_index(estimate[0], estimate[1], self.levels)
+        et = expected_level_trials(self.belief, rates, self.C, o)
+        self.belief = et.posterior
+        return {"successes": et.successes, "weights": et.trials, **self._summary()}
+
+    def _summary(self) -> dict:
         grid = self.belief.reshape(self.levels, self.levels)
         mean = [float(grid.sum(axis=1) @ np.arange(self.levels)), float(grid.sum(axis=0) @ np.arange(self.levels))]
         safe = grid[: self.levels - 1, : self.levels - 1]
         i1, i2 = np.unravel_index(int(np.argmax(safe)), safe.shape)
-        return {"successes": [float(v) for v in et.successes], "weights": [float(v) for v in et.trials],
-                "mean": mean, "map": (int(i1), int(i2))}
+        return {"mean": mean, "map": (int(i1), int(i2))}
 

@@ -30,7 +30,8 @@ from ._checks import (check_distribution, check_horizon, check_levels, check_lik
                       class_of, levels_of_size, observation_index, state_index)
 
 __all__ = ["state_index", "state_levels", "panel_matrix", "transition", "Filter", "filter_sequence",
-           "ExpectedTrials", "expected_trials", "simulate_trajectory", "Prediction", "policy_arrays", "predict"]
+           "ExpectedTrials", "expected_trials", "LevelTrials", "level_transition", "expected_level_trials",
+           "simulate_trajectory", "Prediction", "policy_arrays", "predict"]
 
 
 # ---- state indexing and damage dynamics ---------------------------------------------------------
@@ -187,6 +188,56 @@ def expected_trials(b_prev, action_class, q, C, obs) -> ExpectedTrials:
     trials = np.array([prev[below1].sum(), prev[below2].sum()])
     successes = np.minimum(np.array([joint[adv1].sum(), joint[adv2].sum()]), trials)
     return ExpectedTrials(np.clip(successes, 0.0, 1.0), np.clip(trials, 0.0, 1.0), joint.sum(axis=0))
+
+
+class LevelTrials(NamedTuple):
+    """Expected counts of one step split by the panels' levels before it: ``successes[i, z]`` =
+    p(panel i was at level z and advanced | o_1..o_t), ``trials[i, z]`` = p(panel i was at level z
+    | o_1..o_t), for z in 0..levels-2 (the levels below failure); posterior = the filtered belief."""
+
+    successes: np.ndarray
+    trials: np.ndarray
+    posterior: np.ndarray
+
+
+def level_transition(rates, levels: int) -> np.ndarray:
+    """Two independent panels whose advance probability depends on the level: ``rates[z]`` at z."""
+    rates = np.asarray(rates, dtype=float)
+    if rates.shape != (levels - 1,):
+        raise UsageError(f"need one rate per level below failure ({levels - 1}), got {rates.shape}")
+    for z, q in enumerate(rates):
+        check_q(q, f"the rate at level {z}")
+    p = np.zeros((levels, levels))
+    idx = np.arange(levels - 1)
+    p[idx, idx] = 1.0 - rates
+    p[idx, idx + 1] = rates
+    p[-1, -1] = 1.0
+    return np.kron(p, p)
+
+
+def expected_level_trials(b_prev, rates, C, obs) -> LevelTrials:
+    """:func:`expected_trials` for a state-dependent rate (``rates[z]`` at level z), with the counts
+    split by the level each panel was at before the step -- the two-slice posterior's marginals."""
+    b_prev = np.asarray(b_prev, dtype=float)
+    levels = levels_of_size(b_prev.size, "b_prev")
+    n = b_prev.size
+    b_prev = check_distribution(b_prev, "b_prev", n)
+    C = check_likelihood(C, n)
+    o = observation_index(obs, n, levels)
+    joint = b_prev[:, None] * level_transition(rates, levels) * C[o][None, :]
+    z = float(joint.sum())
+    if not z > 0.0 or not math.isfinite(z):
+        raise UsageError(f"observation {o} is impossible after the manoeuvre from b_prev",
+                         hint="smooth the likelihood (Confusion.likelihood(smoothing > 0))")
+    joint /= z
+    adv1, adv2, _, _ = _advance_masks(levels)
+    prev = joint.sum(axis=1).reshape(levels, levels)
+    moved1 = (joint * adv1).sum(axis=1).reshape(levels, levels)
+    moved2 = (joint * adv2).sum(axis=1).reshape(levels, levels)
+    trials = np.array([prev.sum(axis=1)[:-1], prev.sum(axis=0)[:-1]])
+    successes = np.array([moved1.sum(axis=1)[:-1], moved2.sum(axis=0)[:-1]])
+    trials = np.clip(trials, 0.0, 1.0)
+    return LevelTrials(np.clip(np.minimum(successes, trials), 0.0, 1.0), trials, joint.sum(axis=0))
 
 
 def simulate_trajectory(d0: int, qs: Mapping[str, float], actions: Sequence, rng: np.random.Generator,
