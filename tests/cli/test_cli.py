@@ -56,7 +56,7 @@ def test_default_verify_writes_a_complete_report(default_run):
 
 def test_default_verify_stdout_is_the_summary_only(default_run):
     result, _ = default_run
-    assert result.output.startswith("Verdict: ")
+    assert result.stdout.startswith("Verdict: ")          # stage lines go to stderr
     assert "ERROR" not in result.output and "WARN" not in result.output
 
 
@@ -76,20 +76,20 @@ def test_scheduler_export(default_run):
 
 def test_json_output_and_violated_exit_code(tmp_path):
     result = run("verify", "--threshold", "0.999", "--json", "--out", tmp_path)
-    report = json.loads(result.output)
+    report = json.loads(result.stdout)
     assert report["verdict"] == "violated" and result.exit_code == 1
     assert report["threshold"] == 0.999
 
 
 def test_inconclusive_when_bounds_straddle_the_threshold(tmp_path):
-    first = json.loads(run("verify", DATA / "ring.prism", "--precision", "0.1", "--json", "--out", tmp_path).output)
+    first = json.loads(run("verify", DATA / "ring.prism", "--precision", "0.1", "--json", "--out", tmp_path).stdout)
     s = first["results"]["scheduler_safety"]
     assert s["lower"] < s["upper"], "the fixture must leave a gap between the bounds"
     middle = (s["lower"] + s["upper"]) / 2
     result = run("verify", DATA / "ring.prism", "--precision", "0.1", "--threshold", repr(middle),
                  "--out", tmp_path)
     assert result.exit_code == 3, result.output
-    assert result.output.startswith("Verdict: INCONCLUSIVE")
+    assert result.stdout.startswith("Verdict: INCONCLUSIVE")
     # at high precision the same question is decided
     assert run("verify", DATA / "ring.prism", "--threshold", repr(middle), "--out", tmp_path).exit_code in (0, 1)
 
@@ -98,11 +98,11 @@ def test_estimators_and_fixed_values(tmp_path):
     scen = write_scenario(tmp_path, width=3, height=2, targets=((2, 1),))
     values = {}
     for est in ("cvar", "var", "map", "mean", "worst"):
-        report = json.loads(run("verify", scen, "--estimator", est, "--json", "--out", tmp_path / est).output)
+        report = json.loads(run("verify", scen, "--estimator", est, "--json", "--out", tmp_path / est).stdout)
         values[est] = report["estimates"]["q_gen"]["value"]
     assert values["cvar"] >= values["var"] and values["cvar"] >= values["mean"]
     assert values["worst"] >= values["var"]
-    report = json.loads(run("verify", scen, "--q-gen", "0.01", "--q-agg", "0.02", "--json", "--out", tmp_path / "fixed").output)
+    report = json.loads(run("verify", scen, "--q-gen", "0.01", "--q-agg", "0.02", "--json", "--out", tmp_path / "fixed").stdout)
     assert report["estimates"]["q_gen"] == {**report["estimates"]["q_gen"], "value": 0.01, "estimator": "fixed"}
 
 
@@ -150,7 +150,7 @@ def test_probabilities_not_summing_to_one_are_rejected(tmp_path):
 def test_user_prism_model_with_constants_and_properties(tmp_path):
     result = run("verify", DATA / "open_const.prism", "--const", "N=4", "--param", "p=0.5", "--json",
                  "--property", "Pmax=? [F s=4]", "--property", "P>=0.99 [F \"goal\"]", "--out", tmp_path)
-    report = json.loads(result.output)
+    report = json.loads(result.stdout)
     props = {p["property"]: p for p in report["properties"]}
     assert props["Pmax=? [F s=4]"]["value"] == pytest.approx(1.0)
     # P>=0.99 without min/max is about every scheduler: always-"go" never fails, always-"back" succeeds
@@ -172,10 +172,10 @@ def test_inspect_text_and_json(tmp_path):
     assert prism.exists() and (tmp_path / "uav_delivery.props").exists()
     text = run("inspect", DATA / "open_const.prism", "--const", "N=3").output
     assert "N : int = 3" in text and "p : rational undefined" in text
-    assert "parameters: p" in text and "s : [0..N] init 0" in text
+    assert "parameters: p" in text and "s : [0..3] init 0" in text          # --const applied to the range
     assert '"goal" = (s = N)' in text and "reward structures: cost" in text
     assert "built parametric MDP: 4 states" in text
-    d = json.loads(run("inspect", DATA / "open_const.prism", "--const", "N=3", "--json").output)
+    d = json.loads(run("inspect", DATA / "open_const.prism", "--const", "N=3", "--json").stdout)
     assert d["parameters"] == ["p"] and d["size"]["states"] == 4
     assert [v["name"] for v in d["modules"][0]["variables"]] == ["s"]
 
@@ -189,7 +189,7 @@ def test_generated_props_parse_and_verify(tmp_path):
             "--out", tmp_path / "o"]
     for p in props:
         args += ["--property", p]
-    report = json.loads(run(*args).output)
+    report = json.loads(run(*args).stdout)
     by = {p["property"]: p for p in report["properties"]}
     assert by[props[0]]["value"] == pytest.approx(report["results"]["max_safety"]["value"], rel=1e-6)
     assert by[props[1]]["value"] == pytest.approx(report["results"]["min_cost"]["value"], rel=1e-6)
@@ -220,13 +220,16 @@ def test_update_outside_a_variable_range_is_rejected(tmp_path):
 def test_bounded_properties_get_their_verdict(tmp_path, prop, checked, verdict):
     r = CliRunner().invoke(main, ["verify", str(DATA / "ring.prism"), "--threshold", "0", "--property", prop,
                                   "--json", "--out", str(tmp_path)])
-    report = json.loads(r.output)
+    report = json.loads(r.stdout)
     (p,) = report["properties"]
     assert p["checked"] == checked and p["verdict"] == verdict
+    # the exit code is the worst of the safety verdict (holds at threshold 0) and the property's
+    assert report["safety_verdict"] == "holds" and report["properties_verdict"] == verdict
     assert report["verdict"] == verdict and r.exit_code == {"holds": 0, "violated": 1}[verdict]
+    # the headline answers the safety question alone; the property has its own line
+    assert report["verdict_line"].startswith("Verdict: HOLDS") and prop not in report["verdict_line"]
     if verdict == "violated":
-        assert f"{prop} violated" in report["verdict_line"]
-        assert "threshold 0" in report["verdict_line"] and ">= threshold" in report["verdict_line"]
+        assert report["properties_line"].startswith("Properties: VIOLATED")
 
 
 @pytest.mark.parametrize("prop", ['"goal"', 'multi(Pmax=? [F "goal"], Pmax=? [F "crash"])', "Pmax>=. [F s=1]"])
@@ -267,4 +270,4 @@ def test_scenario_with_expression_property(tmp_path):
     r = CliRunner().invoke(main, ["verify", str(scen), "--property", "Pmax=? [F k=1]", "--json",
                                   "--out", str(tmp_path / "o")])
     assert r.exit_code in (0, 1), r.output
-    assert json.loads(r.output)["properties"][0]["value"] > 0.5
+    assert json.loads(r.stdout)["properties"][0]["value"] > 0.5

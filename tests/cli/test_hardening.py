@@ -66,7 +66,7 @@ def test_a_manoeuvre_name_that_prefixes_another_action_is_credited_exactly(tmp_p
     stream.write_text(json.dumps({"action": "fast_north", "next": {"x": 0, "y": 1, "k": 0, "z1": 0, "z2": 0}}) + "\n")
     log = tmp_path / "run" / "mission.jsonl"
     r = run("monitor", path, "--observations", stream, "--log", log, "--no-html")
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code in (5, 6), r.output          # the stream paused (with or without an alert)
     step = [json.loads(line) for line in log.read_text().splitlines()][2]
     assert step["observation"]["action"] == "fast_north"
     assert step["observation"]["parameter"] == "q_agg" and step["observation"]["cost"] == 10.0

@@ -55,14 +55,14 @@ def same(a, b, where: str = "") -> list[str]:
 def run_verify(out: Path) -> dict:
     r = CliRunner().invoke(main, ["verify", "--json", "--no-html", "--out", str(out)])
     assert r.exit_code == 0, r.output
-    return normalised(json.loads(r.output), out)
+    return normalised(json.loads(r.stdout), out)
 
 
 def run_mission(out: Path) -> list[dict]:
     log = out / "mission.jsonl"
     r = CliRunner().invoke(main, ["monitor", str(models_dir() / "paper_cvar.toml"), "--seed", "7", "--no-html",
                                   "--log", str(log)])
-    assert r.exit_code in (0, 1), r.output          # 1: the mission raised its one alert
+    assert r.exit_code == 5, r.output               # the goal, with the mission's one alert
     return [normalised(json.loads(line), out) for line in log.read_text().splitlines()]
 
 

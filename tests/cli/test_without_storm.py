@@ -43,7 +43,7 @@ def test_report_of_stored_runs_without_stormpy(tmp_path):
     assert r.exit_code == 0, r.output
     r = CliRunner().invoke(main, ["monitor", "paper_cvar", "--seed", "3", "--steps", "3", "--no-html",
                                   "--log", str(mission_run / "mission.jsonl")])
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code in (5, 6), r.output          # cut by --steps (an alert makes it 5)
     env = _no_storm_env(tmp_path)
     for run in (verify_run, mission_run):
         assert not (run / "report.html").exists()

@@ -1,17 +1,21 @@
-"""What every command shares: errors as ``error: ...`` with their exit code, and the parsers of
-NAME=VALUE options."""
+"""What every command shares: errors as ``error: ...`` with their exit code, the parsers of
+NAME=VALUE options, the scenario argument, the options several commands take alike (``-o/--out``,
+``--json``, ``--q-gen/--q-agg/--param``) and the run folder of one invocation."""
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import os
+import shutil
 import sys
 import traceback
+from pathlib import Path
 
 import click
 
-from verifier.core.errors import TwinguardError, UsageError
+from verifier.core.errors import ScenarioError, TwinguardError, UsageError
 from verifier.core.options import BYTES_PER_STATE, DEFAULT_MAX_STATES, DEFAULT_TIME_LIMIT
 
 PRISM_SUFFIXES = (".prism", ".nm", ".pm")
@@ -131,3 +135,107 @@ def force_option(f):
     return click.option("--force", is_flag=True,
                         help="Write into a folder twinguard did not create, and replace files it did not write "
                              "(never through a symbolic link).")(f)
+
+
+# -- the scenario argument ----------------------------------------------------------------------
+
+def scenario_path(arg: str | None) -> str:
+    """What a SCENARIO argument names: a bundled name (``uav_delivery``) wins over a file or folder
+    of that name in the working directory; an argument that looks like a path (it holds a ``/`` or
+    ends in ``.toml``: ``./x.toml``, ``x.toml``) is that file. ``None``: the default scenario
+    (uav_delivery), bundled too."""
+    from generator.scenario import DEFAULT_SCENARIO, bundled_scenarios, models_dir
+
+    if arg is None:
+        arg = DEFAULT_SCENARIO
+    looks_like_path = os.sep in arg or "/" in arg or arg.endswith(".toml")
+    if not looks_like_path and arg in bundled_scenarios():
+        return str(models_dir() / f"{arg}.toml")
+    p = Path(arg)
+    if p.is_dir():
+        raise ScenarioError("this is a folder, not a scenario file", file=arg,
+                            hint=f"give a .toml file or a bundled name ({', '.join(bundled_scenarios())})")
+    return arg
+
+
+def load(arg: str | None):
+    """The scenario a SCENARIO argument names (see :func:`scenario_path`), loaded and validated."""
+    from generator import load_scenario
+
+    return load_scenario(scenario_path(arg))
+
+
+# -- options several commands share -------------------------------------------------------------
+
+def out_option(help: str, **kw):
+    """``-o/--out DIR``: where a command writes (the same name on every command that writes)."""
+    def deco(f):
+        return click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), help=help,
+                            **kw)(f)
+    return deco
+
+
+def json_option(help: str = "Print the result as JSON on stdout (nothing else goes to stdout)."):
+    def deco(f):
+        return click.option("--json", "as_json", is_flag=True, help=help)(f)
+    return deco
+
+
+def q_options(f):
+    """``--q-gen``, ``--q-agg`` and ``--param NAME=Q``: damage probabilities in the closed range
+    [0, 1], the same for every command that takes them."""
+    for o in reversed([
+        click.option("--q-gen", type=click.FloatRange(0, 1), metavar="Q",
+                     help="Fix q_gen, in [0, 1] (overrides the estimator)."),
+        click.option("--q-agg", type=click.FloatRange(0, 1), metavar="Q",
+                     help="Fix q_agg, in [0, 1] (overrides the estimator)."),
+        click.option("--param", "params", multiple=True, metavar="NAME=Q",
+                     help="Fix any parameter, in [0, 1] (repeatable, or comma separated)."),
+    ]):
+        f = o(f)
+    return f
+
+
+def fixed_values(q_gen: float | None, q_agg: float | None, params: tuple[str, ...], prefix: str = "") -> dict[str, float]:
+    """The values fixed by ``--q-gen/--q-agg/--param`` (``prefix="true-"``: ``--true-q-gen`` ...);
+    the same parameter given twice with two different values is refused (never one silently
+    dropped)."""
+    param_flag = f"--{prefix}param"
+    fixed: dict[str, float] = {}
+    for v in params:
+        item = probabilities(pairs((v,), param_flag), param_flag)
+        for k, q in item.items():
+            if k in fixed and fixed[k] != q:
+                raise UsageError(f"{param_flag} {k} is given twice with different values ({fixed[k]:g} and {q:g})",
+                                 hint="give each parameter one value")
+            fixed[k] = q
+    for name, v in (("q_gen", q_gen), ("q_agg", q_agg)):
+        if v is None:
+            continue
+        flag = f"--{prefix}" + name.replace("_", "-")
+        if name in fixed and fixed[name] != v:
+            raise UsageError(f"{flag} {v:g} and {param_flag} {name}={fixed[name]:g} disagree",
+                             hint=f"give {name} once, with {flag} or with {param_flag}")
+        fixed[name] = v
+    return fixed
+
+
+# -- the run folder of one invocation -----------------------------------------------------------
+
+@contextlib.contextmanager
+def run_folder_scope(path: Path, kind, *, force: bool = False, inputs=(), keep=None):
+    """``prepare_run_folder`` for the length of one run. A folder this run created is removed again
+    if the run fails before it wrote anything worth keeping (``keep(folder)`` says what is; by
+    default nothing of a failed run is): failed runs leave no folders behind. Folders that existed
+    before are never removed."""
+    from verifier.core.files import prepare_run_folder
+
+    existed = os.path.lexists(path)
+    folder = prepare_run_folder(path, kind, force=force, inputs=inputs)
+    try:
+        yield folder
+    except BaseException as e:
+        if not existed and not isinstance(e, (SystemExit, click.exceptions.Exit)) \
+                and not (keep is not None and keep(folder)):
+            shutil.rmtree(folder, ignore_errors=True)
+        raise

@@ -4,13 +4,57 @@ summary and the campaign table."""
 from __future__ import annotations
 
 
+def number(x, digits: int = 10) -> str:
+    """A float as a person writes it: at most ``digits`` significant digits, no binary noise
+    (0.16999999999999998 -> 0.17, 1451.7242139 -> 1451.724214 with digits=10)."""
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return str(x)
+    if v != v or v in (float("inf"), float("-inf")):
+        return str(v)
+    return f"{v:.{digits}g}"
+
+
+def state_text(valuation: dict) -> str:
+    """A state as the options take it: ``x=1,y=0,z1=2``."""
+    return ",".join(f"{k}={v}" for k, v in valuation.items())
+
+
+def constant_text(value: str | None) -> str:
+    """A constant's value from Storm: an exact rational ``17/100`` (or ``(1 / 3)``) shown as a decimal
+    when it has a short one, else as the fraction with its decimal."""
+    from fractions import Fraction
+
+    if value is None:
+        return ""
+    text = str(value).strip()
+    inner = text[1:-1].strip() if text.startswith("(") and text.endswith(")") else text
+    try:
+        f = Fraction(inner.replace(" ", ""))
+    except (ValueError, ZeroDivisionError):
+        return text
+    if f.denominator == 1:
+        return str(f.numerator)
+    d = f.denominator
+    while d % 2 == 0:
+        d //= 2
+    while d % 5 == 0:
+        d //= 5
+    exact = d == 1 and len(str(f.denominator)) <= 12
+    shown = number(float(f), 12)
+    return shown if exact else f"{f.numerator}/{f.denominator} (~{number(float(f), 6)})"
+
+
 def format_description(d: dict) -> str:
-    lines = [f"{d['file']}: {d['type'].upper()}"]
-    lines.append("constants:")
+    head = f"{d['file']}: {d['type'].upper()}"
+    if d.get("scenario"):
+        head += f" (rendered from the scenario {d['scenario']})"
+    lines = [head, "constants:"]
     if not d["constants"]:
         lines.append("  (none)")
     for c in d["constants"]:
-        state = f"= {c['value']}" if c["defined"] else "undefined"
+        state = f"= {constant_text(c['value'])}" if c["defined"] else "undefined"
         lines.append(f"  {c['name']} : {c['type']} {state}")
     lines.append(f"parameters: {', '.join(d['parameters']) if d['parameters'] else '(none)'}")
     for m in d["modules"]:
@@ -25,7 +69,7 @@ def format_description(d: dict) -> str:
     if d.get("size"):
         s = d["size"]
         kind = "parametric MDP" if s["parametric"] else "MDP"
-        lines.append(f"built {kind}: {s['states']} states, {s['transitions']} transitions, {s['choices']} choices "
+        lines.append(f"built {kind}: {s['states']:,} states, {s['transitions']:,} transitions, {s['choices']:,} choices "
                      f"({s['build_seconds']:.2f} s)")
     return "\n".join(lines)
 
@@ -35,8 +79,10 @@ def verify_summary(report: dict, paths) -> str:
     m = report["model"]
     lines.append(f"model: {m['source']} ({m['states']} states, {m['transitions']} transitions, "
                  f"{m['choices']} choices)")
+    if report.get("from_state"):
+        lines.append(f"  from state {state_text(report['from_state'])}")
     for name, e in report["estimates"].items():
-        lines.append(f"  {name} = {e['value']:.6f} ({e['estimator']})")
+        lines.append(f"  {name} = {number(e['value'], 6)} ({e['estimator']})")
     res = report["results"]
     if res:
         for key, label in (("max_safety", "max safety"), ("min_cost", "min expected cost"),
@@ -47,14 +93,22 @@ def verify_summary(report: dict, paths) -> str:
         c = report.get("constrained")
         if c and c["optimal"]:
             lines.append(f"  constrained optimum         {c['optimal']['cost']:.6f}  (safety {c['optimal']['safety']:.6f}, "
-                         f"{c['optimal']['scheduler']['kind']}; Storm multi() {c['multi_value']})")
+                         f"{c['optimal']['scheduler']['kind']}; Storm multi() {number(c['multi_value'])})")
             d = c["deterministic"]
             lines.append(f"  best deterministic vertex   {d['cost']:.6f}  (safety {d['safety']:.6f}, gap {d['gap']:.6g})")
         cert = report["certificate"]
         lines.append(f"  certificate: {'ok' if cert['ok'] else 'DISAGREEMENT'} ({len(cert['checks'])} checks)")
+    if report.get("hint"):
+        lines.append(f"  hint: {report['hint']}")
+    settings = report.get("settings")
+    if settings:
+        lines.append(f"  settings from {settings['file']}: {', '.join(settings['taken'])}")
+    if report.get("properties_line"):
+        lines.append(report["properties_line"])
     for p in report["properties"]:
         v = f" -> {p['verdict']}" if p["verdict"] else ""
         lines.append(f"  {p['property']}: {p['value']:.10g}  [{p['lower']:.10g}, {p['upper']:.10g}]{v}")
+        lines.append(f"      checked as {p['checked']}: {p['meaning']}")
     lines.append("report: " + " , ".join(str(p) for p in paths))
     return "\n".join(lines)
 

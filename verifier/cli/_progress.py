@@ -181,10 +181,15 @@ class Progress:
         if _level >= NORMAL and interactive():
             from rich.progress import (BarColumn, MofNCompleteColumn, Progress as Bar, SpinnerColumn, TextColumn,
                                        TimeElapsedColumn)
+            from rich.table import Column
 
-            self._bar = Bar(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                            TimeElapsedColumn(), TextColumn("{task.fields[message]}", style="dim"),
-                            console=_console(), transient=False)
+            # the counts never shrink; the step's message takes what is left, cut with an ellipsis
+            self._bar = Bar(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(bar_width=24),
+                            MofNCompleteColumn(table_column=Column(no_wrap=True)),
+                            TimeElapsedColumn(table_column=Column(no_wrap=True)),
+                            TextColumn("{task.fields[message]}", style="dim",
+                                       table_column=Column(ratio=1, no_wrap=True, overflow="ellipsis")),
+                            console=_console(), transient=False, expand=True)
             self._bar.__enter__()
             self._task = self._bar.add_task(self.label, total=self.total, completed=self.done, message="")
         return self

@@ -1,70 +1,134 @@
-"""Commands on files: generate (scenario -> PRISM), inspect (a PRISM file), report (re-render a
-stored run), scenarios (the bundled ones)."""
+"""Commands on files: generate (scenario -> PRISM), inspect (a PRISM file, or the model a scenario
+renders to), report (re-render a stored run), scenarios (the bundled ones)."""
 
 from __future__ import annotations
 
 import json
+import tempfile
 from pathlib import Path
 
 import click
 
-from generator import bundled_scenarios, load_scenario, write_model
+from generator import bundled_scenarios, load_scenario, render_model
+from verifier.core import schemas
 from verifier.core.errors import UsageError
 
-from ._common import force_option, guarded, isolated, max_states_option, pairs, time_limit_option
+from . import _progress
+from ._common import (PRISM_SUFFIXES, force_option, guarded, isolated, json_option, load, max_states_option, out_option,
+                      pairs, scenario_path, time_limit_option)
 from ._format import format_description
 from ._main import main
 
 
-@main.command()
+@main.command(short_help="Render a scenario to NAME.prism and NAME.props.")
 @click.argument("scenario", required=False)
-@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("."),
-              show_default=True, help="Folder for NAME.prism and NAME.props.")
+@out_option("Folder for NAME.prism and NAME.props.", default=Path("."), show_default=True)
 @force_option
+@json_option("Print the written files as JSON: {\"scenario\", \"prism\", \"props\"}.")
 @guarded
-def generate(scenario, out_dir, force):
-    """Render SCENARIO (a .toml file or a bundled name; default uav_delivery) to PRISM. An existing
-    NAME.prism or NAME.props that twinguard did not write is not replaced (unless --force)."""
-    s = load_scenario(scenario)
+def generate(scenario, out_dir, force, as_json):
+    """Render SCENARIO (a bundled name such as uav_delivery, the default, or a .toml file) to
+    OUT/NAME.prism (the parametric MDP) and OUT/NAME.props (the properties twinguard checks). An
+    existing NAME.prism or NAME.props that twinguard did not write is not replaced (unless --force).
+
+    Exit codes: 0 written, 2 bad input."""
+    from generator import write_model
+
+    s = load(scenario)
     prism, props = write_model(s, out_dir, force=force)
-    click.echo(f"wrote {prism}\nwrote {props}")
+    if as_json:
+        click.echo(json.dumps({"scenario": s.name, "source": s.path, "prism": str(prism), "props": str(props)},
+                              indent=2))
+    else:
+        click.echo(f"wrote {prism}\nwrote {props}")
 
 
-@main.command()
-@click.argument("prism_file", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--const", "consts", multiple=True, metavar="NAME=VALUE", help="Define a constant (repeatable).")
-@click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
+def _is_scenario_arg(target: str) -> bool:
+    """A .toml file or a bundled name (which wins over a file of that name: see scenario_path)."""
+    return Path(target).suffix == ".toml" or (Path(target).suffix not in PRISM_SUFFIXES
+                                              and target in bundled_scenarios())
+
+
+@main.command(short_help="Describe a PRISM file (or a scenario's model): constants, variables, labels, size.")
+@click.argument("target", metavar="FILE.prism|SCENARIO")
+@click.option("--const", "consts", multiple=True, metavar="NAME=VALUE",
+              help="Define a constant (repeatable); applied everywhere, variable ranges included.")
+@json_option("Machine-readable output (schema twinguard.inspect/1).")
 @click.option("--no-build", is_flag=True, help="Do not build the model (no state counts).")
 @max_states_option
 @time_limit_option
+@_progress.output_options
 @guarded
-def inspect(prism_file, consts, as_json, no_build, max_states, time_limit):
-    """Describe a PRISM file: constants, parameters, variables, labels, rewards, built size."""
+def inspect(target, consts, as_json, no_build, max_states, time_limit):
+    """Describe a PRISM file: constants (defined or not), parameters, modules and variables with
+    their ranges, labels as written, reward structures and the built size. A scenario (a bundled
+    name or a .toml file) is rendered first and its model described.
+
+    Exit codes: 0 described, 2 bad input (a parse error prints FILE:LINE:COL, the line and a caret)."""
     from verifier.storm import describe
 
-    d = isolated(describe, prism_file, pairs(consts, "--const"), with_size=not no_build, max_states=max_states,
-                 what=f"inspecting {prism_file}", file=str(prism_file), time_limit=time_limit)
+    constants = pairs(consts, "--const")
+    scenario = None
+    if _is_scenario_arg(target):
+        scenario = load(target)
+        if not as_json:
+            _progress.say(f"{target} is a scenario file: describing the PRISM model it renders to "
+                          f"(`twinguard generate {target}` writes it)" if target.endswith(".toml") else
+                          f"{target} is a bundled scenario: describing the PRISM model it renders to")
+    with tempfile.TemporaryDirectory(prefix="twinguard-inspect-") as tmp:
+        if scenario is not None:
+            path = Path(tmp) / f"{scenario.name}.prism"
+            path.write_text(render_model(scenario), encoding="utf-8")
+        else:
+            path = Path(target)
+            if path.is_dir():
+                raise UsageError(f"{target} is a folder", hint="give a PRISM file (.prism, .nm, .pm) or a scenario")
+        d = isolated(describe, path, constants, with_size=not no_build, max_states=max_states,
+                     what=f"inspecting {target}", file=str(path), time_limit=time_limit)
+    if scenario is not None:
+        d["file"] = f"{scenario.name}.prism"
+        d["scenario"] = scenario.path
+    d = {"schema": schemas.INSPECT, **d}
     click.echo(json.dumps(d, indent=2) if as_json else format_description(d))
 
 
-@main.command()
+@main.command(short_help="Re-render the report of a stored run (report.html, report.md).")
 @click.argument("run_dir", type=click.Path(path_type=Path))
 @click.option("--html/--no-html", default=True, show_default=True, help="Write report.html and its figures.")
 @click.option("--md/--no-md", default=True, show_default=True, help="Write report.md.")
+@json_option("Print the written files as JSON: {\"run\", \"written\": [...]}.")
 @guarded
-def report(run_dir, html, md):
-    """Re-render the report of a stored run (a `verify --out` folder or a `monitor` log's folder) from
-    its report.json / mission.jsonl alone: same inputs, byte-identical report."""
+def report(run_dir, html, md, as_json):
+    """Re-render the report of a stored run (a `verify --out` folder or a `monitor` folder) from the
+    JSON documents in it, into the same folder (RUN_DIR is where it writes).
+
+    Exit codes: 0 written, 2 bad input."""
     from reports import render_run
 
     if not (html or md):
         raise UsageError("nothing to write", hint="leave out --no-html or --no-md")
-    for p in render_run(run_dir, html=html, md=md):
-        click.echo(f"wrote {p}")
+    written = render_run(run_dir, html=html, md=md)
+    if as_json:
+        click.echo(json.dumps({"run": str(run_dir), "written": [str(p) for p in written]}, indent=2))
+    else:
+        for p in written:
+            click.echo(f"wrote {p}")
 
 
-@main.command("scenarios")
-def scenarios():
-    """List the bundled scenarios."""
+@main.command("scenarios", short_help="List the bundled scenarios with their descriptions.")
+@json_option("Print [{\"name\", \"model\", \"description\", \"path\"}, ...] as JSON.")
+@guarded
+def scenarios(as_json):
+    """List the bundled scenarios: name, model and description (any of them is a SCENARIO argument).
+
+    Exit codes: 0."""
+    rows = []
     for name in bundled_scenarios():
-        click.echo(name)
+        s = load_scenario(scenario_path(name))
+        rows.append({"name": s.name, "model": s.model, "description": s.description, "path": s.path})
+    if as_json:
+        click.echo(json.dumps(rows, indent=2))
+        return
+    width = max(len(r["name"]) for r in rows)
+    for r in rows:
+        click.echo(f"{r['name']:{width}s}  {r['description'] or '(' + r['model'] + ')'}")

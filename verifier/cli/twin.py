@@ -3,60 +3,63 @@ accuracy) and ``twinguard predict`` (the digital state's distribution under the 
 
 from __future__ import annotations
 
+import hashlib
 import json
-import sys
 from pathlib import Path
 
 import click
 
-from generator import load_scenario
 from verifier.core.errors import UsageError
 from verifier.core.options import ENGINES
-from verifier.core.files import prepare_run_folder, write_text
+from verifier.core.files import write_text
 from verifier.core.runs import run_folder
 
-from ._common import force_option, guarded, max_states_option, pairs, probabilities
+from . import _progress
+from ._common import (fixed_values, force_option, guarded, json_option, load, max_states_option, out_option, q_options,
+                      run_folder_scope)
 from ._main import main
 
 
-@main.command()
+@main.command(short_help="The strain sensors' confusion matrix and the state estimator's accuracy.")
 @click.argument("scenario", required=False)
 @click.option("--sigma", type=click.FloatRange(0, min_open=True), help="Override the sensor noise (microstrain).")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
-              help="Also write sensors.json and confusion.svg into this folder.")
-@click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON.")
+@out_option("Also write sensors.json and confusion.svg into this folder.")
+@json_option("Print the figures as JSON (the content of sensors.json).")
 @force_option
+@_progress.output_options
 @guarded
 def sensors(scenario, sigma, out_dir, as_json, force):
     """Build (or load from the cache) the strain-sensor confusion matrix of SCENARIO's [sensors] and
     report the state estimator's accuracy (the paper: 75.4 %, z1 100 %, every error in z2).
 
-    The cache lives in $TWINGUARD_CACHE (default ~/.cache/twinguard), keyed by the sensor parameters."""
+    The cache lives in $TWINGUARD_CACHE (default ~/.cache/twinguard), keyed by the sensor parameters.
+
+    Exit codes: 0 done, 2 bad input."""
     import dataclasses
 
     from verifier.core.runs import cache_dir
     from verifier.twin.assimilation import sensor_model_for
     from verifier.twin.confusion import confusion_matrix
+    from verifier.twin.sensors import sensors_document
 
-    s = load_scenario(scenario)
+    s = load(scenario)
     model = sensor_model_for(s)
     if sigma is not None:
         model = dataclasses.replace(model, sigma=sigma)
     total = model.n_states * model.n_realisations
-    with click.progressbar(length=total, label="confusion matrix", file=sys.stderr) as bar:
-        seen = [0]
-
+    with _progress.progress(model.n_states, "confusion matrix", unit="state") as bar:
         def tick(done, _total):
-            bar.update(done - seen[0])
-            seen[0] = done
+            states = done // model.n_realisations
+            if states > bar.done:
+                bar.advance(f"{done:,} of {total:,} realisations", n=states - bar.done)
         conf = confusion_matrix(model, cache_dir(), progress=tick)
-    d = {"scenario": s.name, "sensor_key": model.key(), "source": conf.source, "sigma": model.sigma,
-         "realisations": model.n_realisations, **conf.as_dict()}
+    d = sensors_document(model, conf.as_dict(), scenario=s.name, source=conf.source, sigma=model.sigma,
+                         realisations=model.n_realisations)
     if out_dir is not None:
         from reports import plot_confusion
-        prepare_run_folder(out_dir, "sensors", force=force)
-        write_text(out_dir / "sensors.json", json.dumps(d, indent=2) + "\n")
-        plot_confusion(conf, out_dir / "confusion.svg")
+        with run_folder_scope(out_dir, "sensors", force=force) as out:
+            write_text(out / "sensors.json", json.dumps(d, indent=2) + "\n")
+            plot_confusion(conf, out / "confusion.svg")
     if as_json:
         click.echo(json.dumps(d, indent=2))
         return
@@ -85,27 +88,30 @@ def belief_items(values: tuple[str, ...]) -> list[tuple[int, int, float]]:
     return out
 
 
-@main.command()
+@main.command(short_help="Predict the digital state's distribution under the current policy.")
 @click.argument("scenario", required=False)
 @click.option("--horizon", type=click.IntRange(0), default=70, show_default=True, help="Steps to predict.")
-@click.option("--times", help="Times of the heatmaps, comma separated (default: 0, horizon/2, horizon).")
+@click.option("--times", help="Times of the heatmaps, comma separated [default: 0, horizon/2, horizon].")
 @click.option("--belief", "beliefs", multiple=True, metavar="Z1,Z2=P",
-              help="Initial digital-state distribution (repeatable; default: the scenario's initial damage).")
-@click.option("--q-gen", type=click.FloatRange(0, 1, min_open=True, max_open=True), help="q_gen of the prediction.")
-@click.option("--q-agg", type=click.FloatRange(0, 1, min_open=True, max_open=True), help="q_agg of the prediction.")
-@click.option("--param", "params", multiple=True, metavar="NAME=Q", help="Any parameter's value (repeatable).")
+              help="Initial digital-state distribution (repeatable) [default: the scenario's initial damage].")
+@q_options
 @click.option("--engine", type=click.Choice(ENGINES), default="numpy", show_default=True,
               help="The engine of the paper's network: numpy, or pgmpy's variable elimination (exact, slow).")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
-              help="Folder for prediction.json and prediction.svg (default: reports/out/predict-NAME-TIMESTAMP).")
+@out_option("Folder for prediction.json and prediction.svg [default: reports/out/predict-NAME-TIMESTAMP]; a "
+            "mission's folder of the same scenario takes the prediction into its report.")
 @max_states_option
 @force_option
+@json_option("Print prediction.json on stdout.")
+@_progress.output_options
 @guarded
-def predict(scenario, horizon, times, beliefs, q_gen, q_agg, params, engine, out_dir, max_states, force):
+def predict(scenario, horizon, times, beliefs, q_gen, q_agg, params, engine, out_dir, max_states, force, as_json):
     """Propagate the digital state's distribution HORIZON steps ahead under the current policy (the
-    min expected cost scheduler at q; default q: the scenario's estimator of its priors).
+    min expected cost scheduler at q; default q: the scenario's estimator of its priors). The
+    options take q in [0, 1] as verify does; the prediction itself needs q strictly inside (0, 1).
 
     The paper's figure: twinguard predict paper_map --belief 0,0=0.75 --belief 0,1=0.25 --q-gen 0.02 --q-agg 0.10
+
+    Exit codes: 0 done, 2 bad input.
     """
     import numpy as np
 
@@ -113,38 +119,64 @@ def predict(scenario, horizon, times, beliefs, q_gen, q_agg, params, engine, out
     from verifier.planning import estimates_for
     from verifier.twin.prediction import parse_belief, predict_mission, write_prediction
 
-    s = load_scenario(scenario)
-    q = probabilities(pairs(params, "--param"), "--param")
+    s = load(scenario)
+    q = fixed_values(q_gen, q_agg, params)
     unknown = sorted(set(q) - set(s.parameters))
     if unknown:
         raise UsageError(f"--param {', '.join(unknown)}: not a parameter of {s.name}",
                          hint=f"parameters: {', '.join(s.parameters)}")
-    for name, v in (("q_gen", q_gen), ("q_agg", q_agg)):
-        if v is not None:
-            if name in q and q[name] != v:
-                raise UsageError(f"--{name.replace('_', '-')} {v} and --param {name}={q[name]} disagree")
-            q[name] = v
     q = {k: e["value"] for k, e in estimates_for(s, list(s.parameters), fixed=q).items()}
+    edge = sorted(k for k, v in q.items() if not 0.0 < v < 1.0)
+    if edge:            # checked before the build: the prediction's chain keeps the parametric model's structure
+        raise UsageError(f"prediction needs q strictly inside (0, 1); {', '.join(f'{k}={q[k]:g}' for k in edge)}",
+                         hint="q = 0 or 1 removes transitions of the model; give a value inside (0, 1)")
     at = _times(times, horizon)
-    if out_dir is None:
-        out_dir = run_folder(s.name, "predict")
+    belief = parse_belief(belief_items(beliefs), s)
+    if out_dir is not None:
+        _check_same_scenario(out_dir, s)
     # a mission's folder takes its prediction too (the mission report then shows it)
-    prepare_run_folder(out_dir, ("predict", "monitor"), force=force, inputs=(s.path,))
-    click.echo(f"[twinguard] building {s.name} and its min-cost policy at "
-               + ", ".join(f"{k}={v:.4g}" for k, v in q.items()) + " ...", err=True)
-    # the prediction's model starts at the belief's lowest damage: kept apart from a mission's own model
-    result = predict_mission(s, q, parse_belief(belief_items(beliefs), s), horizon, out_dir / "prediction-model",
-                             engine=engine, max_states=max_states)
-    doc = write_prediction(result, out_dir, at)
-    fig = plot_prediction(np.array([result["marginals"][t] for t in at]), at, out_dir / "prediction.svg")
+    with run_folder_scope(out_dir or run_folder(s.name, "predict"), ("predict", "monitor"), force=force,
+                          inputs=(s.path,)) as out:
+        _progress.say(f"building {s.name} and its min-cost policy at "
+                      + ", ".join(f"{k}={v:.4g}" for k, v in q.items()))
+        # the prediction's model starts at the belief's lowest damage: kept apart from a mission's own model
+        result = predict_mission(s, q, belief, horizon, out / "prediction-model", engine=engine, max_states=max_states)
+        doc = write_prediction(result, out, at)
+        fig = plot_prediction(np.array([result["marginals"][t] for t in at]), at, out / "prediction.svg")
+    if as_json:
+        click.echo(json.dumps(json.loads(doc.read_text(encoding="utf-8")), indent=2))
+        return
     lv = result["expected_level"]
-    click.echo(f"prediction of {s.name} over {horizon} steps ({result['model']['states']} states)")
+    click.echo(f"prediction of {s.name} over {horizon} steps ({result['model']['states']:,} states)")
     for t in at:
         click.echo(f"  t={t:3d}: expected damage z1 {lv[t][0] * 0.1:.3f}, z2 {lv[t][1] * 0.1:.3f}; "
                    f"P(wing failed) {result['failure_probability'][t]:.4f}")
     click.echo(f"  network (paper's DBN with the chain's policy, {engine}) vs chain: max L1 difference "
                f"{result['max_network_difference']:.2e}")
     click.echo(f"wrote {doc} , {fig}")
+
+
+def _check_same_scenario(out_dir: Path, s) -> None:
+    """A mission's folder takes a prediction of its own scenario only: the report would show the
+    prediction beside that mission (same name and the same scenario file, by its SHA-256)."""
+    from verifier.core.missionlog import is_mission_log
+
+    if not out_dir.is_dir():
+        return
+    try:
+        digest = hashlib.sha256(Path(s.path).read_bytes()).hexdigest()
+    except OSError:
+        digest = None
+    for log in sorted(out_dir.glob("*.jsonl")):
+        if log.is_symlink() or not log.is_file() or not is_mission_log(log):
+            continue
+        with open(log, encoding="utf-8") as f:
+            header = json.loads(f.readline())
+        theirs = header.get("scenario") or {}
+        if theirs.get("name") != s.name or (digest and theirs.get("sha256") not in (None, digest)):
+            raise UsageError(f"{out_dir} holds a mission of the scenario {theirs.get('name')!r} "
+                             f"({theirs.get('path')}), not of {s.name!r} ({s.path})",
+                             hint=f"predict into that mission's folder with its own scenario, or choose another --out")
 
 
 def _times(times: str | None, horizon: int) -> list[int]:

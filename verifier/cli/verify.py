@@ -4,75 +4,86 @@ from __future__ import annotations
 
 import json
 import sys
+import tempfile
 from pathlib import Path
 
 import click
 
-from generator import load_scenario
 from verifier.core.errors import UsageError
-from verifier.core.options import DEFAULT_PRECISION, ESTIMATORS, MODES
-from verifier.core.files import prepare_run_folder
+from verifier.core.options import DEFAULT_ALPHA, DEFAULT_EPSILON, DEFAULT_PRECISION, DEFAULT_THRESHOLD, ESTIMATORS, MODES
 from verifier.core.runs import json_safe, run_folder
 
-from ._common import (PRISM_SUFFIXES, betas, force_option, given, guarded, integers, isolated, max_states_option,
-                      pairs, probabilities, time_limit_option)
+from . import _progress
+from ._common import (PRISM_SUFFIXES, betas, fixed_values, force_option, given, guarded, integers, isolated,
+                      json_option, load, max_states_option, out_option, pairs, q_options, run_folder_scope,
+                      time_limit_option)
 from ._format import verify_summary
 from ._main import main
 
-
-@main.command()
-@click.argument("target", required=False)
+@main.command(short_help="Verify a scenario or a PRISM MDP once: verdict, bounds, certified scheduler, report.")
+@click.argument("target", required=False, metavar="[SCENARIO|FILE.prism]")
 @click.option("--estimator", type=click.Choice(ESTIMATORS),
-              help="Risk measure of the Beta priors that instantiates the parameters (default: the scenario's).")
-@click.option("--alpha", type=click.FloatRange(0, 1, min_open=True), help="Tail level of VaR/CVaR (paper: 0.25).")
+              help="Risk measure of the Beta priors that instantiates the parameters [default: the scenario's "
+                   "[verify] estimator (cvar in the bundled scenarios); for a PRISM file: fixed values].")
+@click.option("--alpha", type=click.FloatRange(0, 1, min_open=True),
+              help=f"Tail level of VaR/CVaR [default: the scenario's [verify] alpha, else {DEFAULT_ALPHA:g} (the paper)].")
 @click.option("--epsilon", type=click.FloatRange(0, 0.5, min_open=True),
-              help="Worst case = the (1 - epsilon) quantile.")
-@click.option("--threshold", type=click.FloatRange(0, 1), help="Safety threshold p of P>=p [!crash U goal].")
+              help=f"Worst case = the (1 - epsilon) quantile [default: the scenario's [verify] epsilon, else "
+                   f"{DEFAULT_EPSILON:g}].")
+@click.option("--threshold", type=click.FloatRange(0, 1), metavar="P",
+              help="Safety threshold p of P>=p [!crash U goal] [default: the scenario's [verify] threshold; for a "
+                   f"PRISM file twinguard generated, the one in its NAME.props; else {DEFAULT_THRESHOLD:g}].")
 @click.option("--mode", type=click.Choice(MODES), default="penalty", show_default=True,
               help="penalty: the min expected cost scheduler (failure cost included) and its safety; "
                    "constrained: the cheapest scheduler with P[!crash U goal] >= threshold.")
-@click.option("--q-gen", type=click.FloatRange(0, 1), help="Fix q_gen (overrides the estimator).")
-@click.option("--q-agg", type=click.FloatRange(0, 1), help="Fix q_agg (overrides the estimator).")
-@click.option("--param", "params", multiple=True, metavar="NAME=VALUE", help="Fix any parameter (repeatable).")
+@q_options
 @click.option("--const", "consts", multiple=True, metavar="NAME=VALUE",
               help="Define a constant of a PRISM file (repeatable).")
-@click.option("--property", "properties", multiple=True, metavar="PROP",
-              help="Also check a PRISM property, e.g. 'Pmax=? [F \"goal\"]' (repeatable).")
-@click.option("--goal-label", default="goal", show_default=True)
-@click.option("--crash-label", default="crash", show_default=True)
-@click.option("--done-label", default="done", show_default=True,
+@click.option("--property", "properties", multiple=True, metavar="PROP|FILE",
+              help="Also check a PRISM property, e.g. 'Pmax=? [F \"goal\"]', or every property of a file "
+                   "(repeatable).")
+@click.option("--goal-label", default="goal", show_default=True, metavar="LABEL",
+              help="Label of the goal states (the safety property is P [ !crash U goal ]).")
+@click.option("--crash-label", default="crash", show_default=True, metavar="LABEL",
+              help="Label of the crash states.")
+@click.option("--done-label", default="done", show_default=True, metavar="LABEL",
               help="Label of goal|crash (falls back to their union if the model has none).")
-@click.option("--reward", default="cost", show_default=True, help="Reward structure of the cost.")
+@click.option("--reward", default="cost", show_default=True, metavar="NAME",
+              help="Reward structure of the cost to minimise (R{\"NAME\"}min=? [F done]).")
 @click.option("--precision", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=DEFAULT_PRECISION,
               show_default=True, help="Relative precision of Storm's sound value iteration.")
 @click.option("--posterior", "posteriors", multiple=True, metavar="NAME=A:B",
               help="Estimate NAME from Be(A, B) instead of its prior (repeatable), e.g. q_gen=3:120.")
 @click.option("--from-state", "from_state", metavar="VAR=N,...",
               help="Verify from this state (variables left out keep their initial value), e.g. x=3,y=1,z1=3.")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
-              help="Report folder (default: reports/out/NAME-TIMESTAMP).")
+@out_option("Report folder [default: reports/out/NAME-TIMESTAMP]; created only when the run has something "
+            "to write.")
 @max_states_option
 @time_limit_option
 @force_option
-@click.option("--json", "as_json", is_flag=True, help="Print the JSON report on stdout.")
+@json_option("Print the JSON report on stdout.")
 @click.option("--html/--no-html", default=True, show_default=True, help="Also write report.html with its figures.")
+@_progress.output_options
 @guarded
 def verify(target, estimator, alpha, epsilon, threshold, mode, q_gen, q_agg, params, consts, properties,
            goal_label, crash_label, done_label, reward, precision, posteriors, from_state, out_dir, max_states,
            time_limit, force, as_json, html):
-    """Verify TARGET (a scenario .toml, a bundled scenario name, or a PRISM MDP file; default
-    uav_delivery) and write report.json and report.md.
+    """Verify TARGET (a bundled scenario name, the default uav_delivery; a scenario .toml; or a PRISM
+    MDP file) and write into OUT: report.json, report.md, report.html with figures/, policy_map.json,
+    the rendered NAME.prism and NAME.props (a scenario), and the schedulers -- penalty mode:
+    scheduler.json; constrained mode: scheduler_constrained.json (randomised),
+    scheduler_constrained_deterministic.json, scheduler_max_safety.json, scheduler_min_cost.json.
 
-    Exit codes: 0 holds, 1 violated, 3 inconclusive, 2 bad input, 4 certificate or Storm failure.
+    A PRISM file has no priors: give its parameters values (--q-gen/--q-agg, --param NAME=Q) or a
+    posterior (--posterior NAME=A:B with a risk-measure --estimator).
+
+    Exit codes: 0 holds (or nothing to decide), 1 violated, 3 inconclusive, 2 bad input, 4 certificate
+    disagreement or Storm failure.
     """
     from reports import render_run, write_verify_report
     from verifier.planning import EXIT_CODES, Spec, VerifyOptions, verify_prism, verify_scenario
 
-    fixed = probabilities(pairs(params, "--param"), "--param")
-    if q_gen is not None:
-        fixed["q_gen"] = q_gen
-    if q_agg is not None:
-        fixed["q_agg"] = q_agg
+    fixed = fixed_values(q_gen, q_agg, params)
     opts = VerifyOptions(mode=mode, estimator=estimator, alpha=alpha, epsilon=epsilon, threshold=threshold, fixed=fixed,
                          precision=precision, properties=tuple(properties), constants=pairs(consts, "--const"),
                          spec=Spec(goal=goal_label, crash=crash_label, reward=reward, done=done_label or None),
@@ -80,33 +91,86 @@ def verify(target, estimator, alpha, epsilon, threshold, mode, q_gen, q_agg, par
     opts.posteriors = betas(pairs(posteriors, "--posterior"), "--posterior")
     if from_state:
         opts.state = integers(pairs((from_state,), "--from-state"), "--from-state")
-    if sys.stderr.isatty():
-        opts.progress = lambda stage: click.echo(f"[twinguard] {stage} ...", err=True)
+    opts.progress = _progress.say
     opts.spec_given = any(given(n) for n in ("goal_label", "crash_label", "reward"))
     is_prism = target is not None and Path(target).suffix in PRISM_SUFFIXES
     if is_prism:
-        name = Path(target).stem
+        name, source, scenario = Path(target).stem, target, None
+        if not Path(target).is_file():
+            raise UsageError("no such PRISM file", hint=f"verify {target}")
     else:
         if opts.constants:
             raise UsageError("--const is for PRISM files; a scenario fixes its constants itself")
-        scenario = load_scenario(target)
-        name = scenario.name
-    if out_dir is None:
-        out_dir = run_folder(name)
-    prepare_run_folder(out_dir, "verify", force=force, inputs=(target if is_prism else scenario.path,))
-    if is_prism:
-        report = isolated(verify_prism, Path(target), out_dir, opts, what=f"verifying {target}", file=str(target),
-                          max_states=max_states, time_limit=time_limit)
-    else:
-        report = isolated(verify_scenario, scenario, out_dir, opts, what=f"verifying {name}", file=scenario.path,
-                          max_states=max_states, time_limit=time_limit)
-    paths = write_verify_report(report, out_dir)
-    if html:
-        opts.say("drawing the figures and writing report.html")
-        render_run(out_dir, html=True, md=False)
-        paths = (*paths, out_dir / "report.html")
+        scenario = load(target)
+        name, source = scenario.name, scenario.path
+        _check_scenario_values(scenario, opts)
+    if opts.state or opts.spec_given:
+        _preflight(Path(target) if is_prism else None, scenario, opts, max_states=max_states, time_limit=time_limit)
+    with run_folder_scope(out_dir or run_folder(name), "verify", force=force, inputs=(source,)) as out:
+        if is_prism:
+            report = isolated(verify_prism, Path(target), out, opts, what=f"verifying {target}", file=str(target),
+                              max_states=max_states, time_limit=time_limit)
+        else:
+            report = isolated(verify_scenario, scenario, out, opts, what=f"verifying {name}", file=scenario.path,
+                              max_states=max_states, time_limit=time_limit)
+        paths = write_verify_report(report, out)
+        if html:
+            opts.say("drawing the figures and writing report.html")
+            render_run(out, html=True, md=False)
+            paths = (*paths, out / "report.html")
     if as_json:
         click.echo(json.dumps(json_safe(report), indent=2))
     else:
-        click.echo(verify_summary(report, paths))
+        text = verify_summary(report, paths)
+        first, _, rest = text.partition("\n")
+        click.echo(_progress.verdict_style(first, report["verdict"]) + ("\n" + rest if rest else ""))
     sys.exit(EXIT_CODES[report["verdict"]])
+
+
+def _check_scenario_values(scenario, opts) -> None:
+    """Before any work: the values and posteriors name the scenario's parameters, and every
+    parameter gets a value (the same rule the verifier applies, from the same function)."""
+    from verifier.planning import estimates_for
+
+    estimates_for(scenario, list(scenario.parameters), estimator=opts.estimator, alpha=opts.alpha,
+                  epsilon=opts.epsilon, fixed=opts.fixed, posteriors=opts.posteriors)
+
+
+def _preflight(prism: Path | None, scenario, opts, *, max_states: int, time_limit: float) -> None:
+    """Before the build (seconds for a large model): the --from-state variables and values and the
+    labels and reward named on the command line exist in the program (parsed only)."""
+    from generator import render_model
+    from verifier.storm import describe
+
+    with tempfile.TemporaryDirectory(prefix="twinguard-verify-") as tmp:
+        path = prism
+        if path is None:
+            path = Path(tmp) / f"{scenario.name}.prism"
+            path.write_text(render_model(scenario), encoding="utf-8")
+        d = isolated(describe, path, opts.constants, with_size=False, max_states=max_states,
+                     what=f"parsing {prism or scenario.name}", file=str(prism or scenario.path), time_limit=time_limit)
+    variables = {v["name"]: v for m in d["modules"] for v in m["variables"]}
+    for var, value in (opts.state or {}).items():
+        if var not in variables:
+            raise UsageError(f"--from-state: {var} is not a variable of the model",
+                             hint=f"variables: {', '.join(variables)}")
+        rng = variables[var]["range"]
+        lo, hi = (_int(x) for x in rng) if rng else (0, 1)
+        if lo is not None and hi is not None and not lo <= value <= hi:
+            raise UsageError(f"--from-state: {var}={value} is outside the range of {var} [{lo}..{hi}]")
+    if opts.spec_given:
+        labels = {lab["name"] for lab in d["labels"]}
+        for what, label in (("--goal-label", opts.spec.goal), ("--crash-label", opts.spec.crash)):
+            if label not in labels:
+                raise UsageError(f"{what} {label}: the model has no label \"{label}\"",
+                                 hint=f"labels: {', '.join(sorted(labels)) or 'none'}")
+        if opts.spec.reward not in d["reward_structures"]:
+            raise UsageError(f"--reward {opts.spec.reward}: the model has no reward structure \"{opts.spec.reward}\"",
+                             hint=f"reward structures: {', '.join(d['reward_structures']) or 'none'}")
+
+
+def _int(text) -> int | None:
+    try:
+        return int(str(text))
+    except ValueError:
+        return None

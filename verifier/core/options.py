@@ -23,6 +23,7 @@ DEFAULT_ALPHA = 0.25        # the paper's upper-tail level of VaR / CVaR
 DEFAULT_EPSILON = 0.01      # worst case = the (1 - epsilon) quantile
 DEFAULT_THRESHOLD = 0.99    # p of P>=p [!crash U goal] where neither scenario nor option gives one
 DEFAULT_PRECISION = 1e-6    # relative precision of Storm's sound value iteration
+DEFAULT_SEED = 0            # a simulated mission's seed where neither --seed nor [monitor] seed gives one
 
 # limits of the work one command may ask for (the README's "Guarantees and limits")
 DEFAULT_MAX_STATES = 2_000_000     # --max-states: refused above (scenario estimate, built size, memory)

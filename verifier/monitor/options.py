@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from generator import Scenario
 from verifier.core.errors import UsageError
 from verifier.core.missionlog import read_log
-from verifier.core.options import DEFAULT_GAP, DEFAULT_PRECISION, MODES, PLANNERS, RISK_MEASURES
+from verifier.core.options import DEFAULT_GAP, DEFAULT_PRECISION, DEFAULT_SEED, MODES, PLANNERS, RISK_MEASURES
 
 
 @dataclass
@@ -21,7 +21,7 @@ class MonitorOptions:
     threshold: float | None = None
     mode: str | None = None
     steps: int | None = None
-    seed: int | None = None
+    seed: int | None = None             # None: [monitor] seed, else DEFAULT_SEED (a simulation)
     true_q: dict[str, float] = field(default_factory=dict)   # overrides the scenario's `true`
     observations: str | None = None     # a JSONL file or "-" (stdin): a live stream instead of simulation
     sensing: str | None = None
@@ -73,8 +73,8 @@ class MonitorOptions:
         seed = self.seed if self.seed is not None else scenario.monitor.seed
         if self.observations is not None:
             return {"source": "stream", "observations": self.observations, "seed": seed, "true_q": None}
-        if seed is None:
-            raise UsageError("a simulated mission needs a seed", hint="give --seed N or [monitor] seed")
+        if seed is None:            # reproducible by default; the seed is printed and logged
+            seed = DEFAULT_SEED
         true_q = {**scenario.true_values(), **self.true_q}
         unknown = sorted(set(true_q) - set(parameters))
         if unknown:
