@@ -72,7 +72,7 @@ def test_a_paused_stream_exits_6_without_alert_and_5_with_one(tiny, tmp_path, th
     stream = tmp_path / "obs.jsonl"
     stream.write_text(FIRST + "\n")
     r = fly(tiny, "--observations", stream, "--threshold", threshold, "-o", tmp_path / "m")
-    assert "PAUSED after 1 observations" in r.stdout, r.output
+    assert "mission paused after 1 observations" in r.stdout, r.output
     assert (int(re.search(r"(\d+) alert\(s\)", r.stdout).group(1)) > 0) is alerts
     assert r.exit_code == code
     r = fly(tiny, "--observations", stream, "--threshold", threshold, "--log", tmp_path / "j" / "mission.jsonl",
@@ -107,6 +107,17 @@ def test_quiet_keeps_alerts_and_drops_progress(tiny, tmp_path):
     assert r.exit_code == 5
     assert "[twinguard]" not in r.stderr
     assert "ALERT t=0" in r.stderr
+
+
+def test_verbose_adds_details_and_quiet_drops_stages(tiny, tmp_path):
+    r = CliRunner().invoke(main, ["verify", str(tiny), "--no-html", "-o", str(tmp_path / "v"), "-v"])
+    assert re.search(r"^\[twinguard\] timings: .*build \d", r.stderr, re.M), r.stderr
+    r = CliRunner().invoke(main, ["verify", str(tiny), "--no-html", "-o", str(tmp_path / "w")])
+    assert "[twinguard] timings" not in r.stderr and "[twinguard] drawing" not in r.stderr
+    r = CliRunner().invoke(main, ["verify", str(tiny), "-o", str(tmp_path / "x")])
+    assert "[twinguard] drawing the figures" in r.stderr
+    r = CliRunner().invoke(main, ["verify", str(tiny), "-o", str(tmp_path / "y"), "-q"])
+    assert r.stderr == "" and r.stdout.startswith("Verdict: ")
 
 
 def test_quiet_and_verbose_contradict(tiny):

@@ -147,7 +147,7 @@ def monitor(scenario, seed, observations, out_dir, log_path, resume, max_states,
             click.echo(json.dumps({"schema": schemas.MISSION_SUMMARY, **summary, "alerts": alerts,
                                    "log": str(log_path)}, indent=2))
         else:
-            line = (f"mission: PAUSED after {summary['t']} observations (the stream ended), {alerts} alert(s); "
+            line = (f"mission paused after {summary['t']} observations (the stream ended), {alerts} alert(s); "
                     f"continue with --resume --log {log_path}")
             click.echo(_progress.verdict_style(line, "alert" if alerts else "paused"))
         sys.exit(mission_exit_code(None, alerts))

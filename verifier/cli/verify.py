@@ -118,6 +118,9 @@ def verify(target, estimator, alpha, epsilon, threshold, mode, q_gen, q_agg, par
             opts.say("drawing the figures and writing report.html")
             render_run(out, html=True, md=False)
             paths = (*paths, out / "report.html")
+    timings = report.get("timings") or {}
+    _progress.detail("timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in timings.items()
+                                             if isinstance(v, (int, float))))
     if as_json:
         click.echo(json.dumps(json_safe(report), indent=2))
     else:
