@@ -5,8 +5,12 @@ from __future__ import annotations
 
 # risk measures of a Beta posterior (verifier.core.risk.estimate)
 RISK_MEASURES = ("cvar", "var", "map", "mean", "worst")
-# what instantiates a parameter in `verify`: a risk measure, or a value given on the command line
-ESTIMATORS = RISK_MEASURES + ("fixed",)
+# robust: plan against every q of a credible box of the posteriors (verifier.planning.robust); the
+# point results next to it are at the CVaR estimates
+ROBUST = "robust"
+# what instantiates a parameter in `verify`: a risk measure, a value given on the command line, or
+# the credible box (robust)
+ESTIMATORS = RISK_MEASURES + ("fixed", ROBUST)
 # penalty: the min expected cost scheduler (failure cost included); constrained: the cheapest
 # scheduler with P[!crash U goal] >= p
 MODES = ("penalty", "constrained")
@@ -23,6 +27,7 @@ DEFAULT_ALPHA = 0.25        # the paper's upper-tail level of VaR / CVaR
 DEFAULT_EPSILON = 0.01      # worst case = the (1 - epsilon) quantile
 DEFAULT_THRESHOLD = 0.99    # p of P>=p [!crash U goal] where neither scenario nor option gives one
 DEFAULT_PRECISION = 1e-6    # relative precision of Storm's sound value iteration
+DEFAULT_CREDIBILITY = 0.95  # posterior mass of the robust estimator's credible box
 DEFAULT_SEED = 0            # a simulated mission's seed where neither --seed nor [monitor] seed gives one
 
 # limits of the work one command may ask for (the README's "Guarantees and limits")

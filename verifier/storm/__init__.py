@@ -14,6 +14,9 @@ properties and schedulers as opaque handles.
   :func:`dtmc_from_matrix`, :func:`restrict_to_reachable`, :func:`state_values`,
   :func:`boolean_variables`;
 * multi-objective -- :class:`WeightedSum`, :func:`multi_value`;
+* regions -- :func:`region`, :func:`parametric_chain` (a scheduler on the parametric MDP),
+  :func:`extremum` (parameter lifting, certified: :class:`Extremum`); interval MDPs built from
+  arrays (:func:`interval_mdp`) checked with robust resolution (:func:`robust_check`);
 * isolation and logs -- :func:`call` (Storm errors as twinguard errors, Storm's log off stdout),
   :func:`storm_log`, :func:`run_isolated` (a child process under time and memory limits),
   :func:`run_with_timeout`; :func:`versions`.
@@ -23,7 +26,9 @@ from ._arrays import (ModelArrays, boolean_variables, check_stochastic, dtmc_fro
                       state_values)
 from ._check import (UserProperty, check_user_property, holds, induced, prepare_property, rounding, scheduler,
                      scheduler_choice, scheduler_choices, sound_environment, value, value_vectors, widened)
+from ._interval import interval_mdp, robust_check
 from ._isolate import run_isolated, run_with_timeout
+from ._lifting import Extremum, extremum, parametric_chain, prove, region, set_choices
 from ._log import call, storm_log, versions
 from ._model import BuiltModel, build, check_structure_defined, with_initial_state
 from ._multi import WeightedSum, multi_value
@@ -40,5 +45,6 @@ __all__ = [
     "UserProperty", "prepare_property", "check_user_property",
     "ModelArrays", "export_arrays", "check_stochastic", "dtmc_from_matrix", "restrict_to_reachable", "state_values", "boolean_variables",
     "WeightedSum", "multi_value",
+    "Extremum", "region", "set_choices", "parametric_chain", "prove", "extremum", "interval_mdp", "robust_check",
     "call", "storm_log", "run_isolated", "run_with_timeout", "versions",
 ]

@@ -1,0 +1,299 @@
+"""Robust value iteration over a box of parameters, on the affine arrays (verifier.planning.affine).
+
+Semantics. Nature may choose q anywhere in the box B, independently at every state (the
+(s, a)-rectangular relaxation that parameter lifting uses too). The true q is one fixed point of B,
+which is one of nature's choices, so for every scheduler the robust value is a sound *lower* bound
+of min over q in B of its safety, and a sound *upper* bound of max over q in B of its expected cost.
+
+Per row, every entry is ``const + coef * q[param]`` and the row's reward ``c0 + c1 * q[param]``, so
+a row's value under V is affine in q: ``base(V) + sum_k g_k(V) q_k``; nature's best reply is a
+corner per row (q_k = lo_k where g_k >= 0 when it minimises). A randomised policy's state value is
+the mix of its rows' affine forms, and nature answers the mix.
+
+Soundness of the numbers. The iteration from below (0, goal = 1) gives k-step values, each a lower
+bound. An upper bound is obtained by the inductive check of optimistic value iteration: a vector U
+with F(U) <= U bounds the fixpoint from above when the game stops (every scheduler ends in goal or
+crash almost surely whatever nature does -- a graph property, the same for every q strictly inside
+(0, 1), checked by the caller). Both are widened by the rounding estimate of the sums involved.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from verifier.core.bounds import Bounds
+
+from ._robust_box import Box
+from .affine import AffineModel
+
+EPS = sys.float_info.epsilon
+MAX_ITERATIONS = 200_000
+
+
+@dataclass
+class Robust:
+    """Per state: sound lower and upper bounds of the robust value; the chosen row per state."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+    rows: np.ndarray | None        # the scheduler's global row per state (None: a given policy)
+    iterations: int
+
+    def at(self, s: int) -> Bounds:
+        lo, hi = float(self.lower[s]), float(self.upper[s])
+        return Bounds(lo, lo, hi)
+
+
+@dataclass
+class Level:
+    """States of one height of the condensation, their rows and row groups (local), and whether
+    they hold a cycle."""
+
+    states: np.ndarray
+    rows: np.ndarray
+    groups: np.ndarray
+    cyclic: bool
+
+
+class Structure:
+    """The affine model's graph cut into levels: the strongly connected components of the
+    non-stopped states, by their height in the condensation (successors first). Computed once per
+    model; every box reuses it."""
+
+    def __init__(self, am: AffineModel):
+        self.am = am
+        S = am.n_states
+        owner = am.state_of[np.repeat(np.arange(len(am.indptr) - 1), np.diff(am.indptr))]
+        live = ~am.done[owner] & ~am.done[am.indices]
+        graph = sp.csr_matrix((np.ones(int(live.sum()), np.int8), (owner[live], am.indices[live])), shape=(S, S))
+        n, label = connected_components(graph, directed=True, connection="strong")
+        coo = graph.tocoo()
+        loops = np.zeros(n, bool)
+        loops[label[coo.row[coo.row == coo.col]]] = True
+        sizes = np.bincount(label, minlength=n)
+        cross = label[coo.row] != label[coo.col]
+        dag = sp.csr_matrix((np.ones(int(cross.sum()), np.int8), (label[coo.row][cross], label[coo.col][cross])),
+                            shape=(n, n))
+        height = _heights(dag)
+        self.levels = []
+        active = ~am.done
+        for h in range(int(height.max(initial=-1)) + 1):
+            comps = np.flatnonzero(height == h)
+            states = np.flatnonzero(active & np.isin(label, comps))
+            if not len(states):
+                continue
+            counts = np.diff(am.groups)[states]
+            rows = _ranges(am.groups[states], am.groups[states + 1])
+            groups = np.concatenate([[0], np.cumsum(counts)])
+            cyclic = bool((sizes[comps] > 1).any() or loops[comps].any())
+            self.levels.append(Level(states=states, rows=rows, groups=groups, cyclic=cyclic))
+
+
+def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    counts = hi - lo
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    return np.repeat(lo - starts, counts) + np.arange(int(counts.sum()))
+
+
+def _heights(dag: sp.csr_matrix) -> np.ndarray:
+    """Each node's longest path to a sink of the (acyclic) condensation."""
+    n = dag.shape[0]
+    dag.sum_duplicates()
+    remaining = np.diff(dag.indptr).astype(np.int64)
+    preds = dag.T.tocsr()
+    height = np.full(n, -1, dtype=np.int64)
+    frontier = np.flatnonzero(remaining == 0)
+    level = 0
+    while frontier.size:
+        height[frontier] = level
+        touched, counts = np.unique(preds.indices[_ranges(preds.indptr[frontier], preds.indptr[frontier + 1])],
+                                    return_counts=True)
+        remaining[touched] -= counts
+        frontier = touched[remaining[touched] == 0]
+        level += 1
+    return height
+
+
+class RobustArrays:
+    """The affine model's entries split per parameter, and the box's endpoints."""
+
+    def __init__(self, am: AffineModel, box: Box, structure: Structure | None = None):
+        self.structure = structure if structure is not None and structure.am is am else Structure(am)
+        if sorted(box.names) != sorted(am.parameters):
+            raise ValueError(f"the box bounds {box.names}, the model has {am.parameters}")
+        self.am = am
+        R, S = len(am.indptr) - 1, am.n_states
+        self.R, self.S = R, S
+        self.lo = np.array([box.lo(n) for n in am.parameters])
+        self.hi = np.array([box.hi(n) for n in am.parameters])
+        self.const = sp.csr_matrix((am.const, am.indices, am.indptr), shape=(R, S))
+        self.coef = [sp.csr_matrix((np.where(am.param == k, am.coef, 0.0), am.indices, am.indptr), shape=(R, S))
+                     for k in range(len(am.parameters))]
+        c0, c1, cp = am.cost
+        self.cost0 = np.asarray(c0, dtype=float)
+        self.cost1 = [np.where(cp == k, c1, 0.0) for k in range(len(am.parameters))]
+        self.goal = am.goal.copy()
+        self.stop = am.done
+        row_len = np.diff(am.indptr)
+        self.rel = 4.0 * (float(row_len.mean() if R else 1.0) + 2.0) * S * EPS
+
+    # -- the operator --------------------------------------------------------------------------
+
+    def _affine(self, V: np.ndarray, with_cost: bool) -> tuple[np.ndarray, np.ndarray]:
+        base = self.const @ V
+        G = np.stack([C @ V for C in self.coef], axis=1) if self.coef else np.zeros((self.R, 0))
+        if with_cost:
+            base = base + self.cost0
+            G = G + np.stack(self.cost1, axis=1) if self.cost1 else G
+        return base, G
+
+    def _nature(self, base: np.ndarray, G: np.ndarray, minimise: bool) -> np.ndarray:
+        low_wins = (G >= 0) if minimise else (G < 0)
+        q = np.where(low_wins, self.lo, self.hi)
+        return base + (G * q).sum(axis=1)
+
+    def row_values(self, V: np.ndarray, objective: str) -> np.ndarray:
+        """Each row's value under V with nature's worst reply (min for safety, max for cost)."""
+        base, G = self._affine(V, objective == "cost")
+        return self._nature(base, G, minimise=objective == "safety")
+
+    def _fix(self, V: np.ndarray, objective: str) -> np.ndarray:
+        if objective == "safety":
+            return np.where(self.stop, self.goal.astype(float), V)
+        return np.where(self.stop, 0.0, V)
+
+    def _best(self, rv: np.ndarray, objective: str, allowed: np.ndarray | None) -> np.ndarray:
+        g = self.am.groups
+        if allowed is not None:
+            rv = np.where(allowed, rv, -np.inf if objective == "safety" else np.inf)
+        red = np.maximum if objective == "safety" else np.minimum
+        nonempty = np.diff(g) > 0
+        out = np.zeros(self.S)
+        out[nonempty] = red.reduceat(rv, g[:-1][nonempty])
+        return out
+
+    # -- iteration, level by level of the condensation (successors first) -----------------------
+
+    def solve(self, objective: str, *, precision: float = 1e-6, allowed: np.ndarray | None = None,
+              policy: np.ndarray | None = None, against: bool = True) -> Robust:
+        """The robust optimum (the scheduler maximises safety / minimises cost, nature opposes), or a
+        given policy's robust value (``policy``: one probability per row). ``against=False``: nature
+        helps instead (the best case over the box; only for a given policy)."""
+        if not against and policy is None:
+            raise ValueError("a favourable nature is defined for a given policy only")
+        lo = self._fix(np.zeros(self.S), objective)
+        hi = self._fix(np.full(self.S, 1.0 if objective == "safety" else np.inf), objective)
+        total = 0
+        for lev in self.structure.levels:
+            total += self._level(lev, lo, hi, objective, precision, allowed, policy, against)
+        lower = np.where(lo > 0, np.nextafter(lo - self.rel * np.abs(lo), -np.inf), 0.0)
+        upper = np.nextafter(hi + self.rel * np.abs(hi), np.inf)
+        if objective == "safety":
+            lower, upper = np.clip(lower, 0.0, 1.0), np.clip(upper, 0.0, 1.0)
+        upper = np.where(self.stop, hi, upper)
+        lower = np.where(self.stop, lo, lower)
+        rows = self._greedy(lo, objective, allowed) if policy is None else None
+        return Robust(lower=lower, upper=upper, rows=rows, iterations=total)
+
+    def _level(self, lev: "Level", lo: np.ndarray, hi: np.ndarray, objective: str, precision: float,
+               allowed, policy, against: bool = True) -> int:
+        """Solve one level's states in place (lower and upper bounds); the number of sweeps."""
+        cost = objective == "cost"
+        minimise = (objective == "safety") == against
+        const, coef = self.const[lev.rows], [C[lev.rows] for C in self.coef]
+        c0 = self.cost0[lev.rows] if cost else 0.0
+        c1 = [c[lev.rows] for c in self.cost1] if cost else None
+        if policy is not None:
+            Pi = sp.csr_matrix((np.asarray(policy, float)[lev.rows], np.arange(len(lev.rows)), lev.groups),
+                               shape=(len(lev.states), len(lev.rows)))
+        mask = None if allowed is None else allowed[lev.rows]
+        red = np.minimum if cost else np.maximum
+        worst = np.inf if cost else -np.inf
+
+        def F(V: np.ndarray) -> np.ndarray:
+            with np.errstate(invalid="ignore"):
+                base = const @ V + c0
+                G = np.stack([C @ V for C in coef], axis=1) if coef else np.zeros((len(lev.rows), 0))
+                if cost and c1:
+                    G = G + np.stack(c1, axis=1)
+                if policy is not None:
+                    base, G = Pi @ base, Pi @ G
+                low_wins = (G >= 0) if minimise else (G < 0)
+                rv = base + (G * np.where(low_wins, self.lo, self.hi)).sum(axis=1)
+                rv = np.where(np.isnan(rv), np.inf, rv)
+            if policy is not None:
+                return rv
+            if mask is not None:
+                rv = np.where(mask, rv, worst)
+            return red.reduceat(rv, lev.groups[:-1])
+
+        st = lev.states
+        if not lev.cyclic:                        # successors are all in lower levels: one step is exact
+            lo[st] = F(lo)
+            hi[st] = F(hi)
+            return 1
+        tol = precision * 1e-3
+        sweeps = 0
+        while sweeps < MAX_ITERATIONS:            # from below: every iterate is a lower bound
+            new = np.maximum(lo[st], F(lo))
+            sweeps += 1
+            done = np.all(np.abs(new - lo[st]) <= tol * np.maximum(1.0, np.abs(new)))
+            lo[st] = new
+            if done:
+                break
+        if not cost:                               # from 1 (above): every iterate is an upper bound
+            while sweeps < MAX_ITERATIONS:
+                new = np.minimum(hi[st], F(hi))
+                sweeps += 1
+                hi[st] = new
+                if np.all(new - lo[st] <= precision * np.maximum(abs(new), 1e-300)):
+                    break
+            return sweeps
+        delta = precision                          # optimistic: a guess U with F(U) <= U is an upper bound
+        for _ in range(8):
+            U = hi.copy()
+            U[st] = lo[st] + delta * (np.abs(lo[st]) + 1.0)
+            for _ in range(30):
+                FU = F(U)
+                sweeps += 1
+                if np.all(FU <= U[st]):
+                    hi[st] = FU
+                    return sweeps
+                U[st] = np.maximum(FU, lo[st])
+            delta *= 10.0
+        hi[st] = np.inf
+        return sweeps
+
+    def _greedy(self, V: np.ndarray, objective: str, allowed: np.ndarray | None) -> np.ndarray:
+        """The first best row of every state for V (robust row values)."""
+        rv = self.row_values(V, objective)
+        if allowed is not None:
+            rv = np.where(allowed, rv, -np.inf if objective == "safety" else np.inf)
+        best = self._best(rv, objective, None)
+        scale = np.maximum(1.0, np.abs(best))[self.am.state_of]
+        near = (rv >= best[self.am.state_of] - 1e-12 * scale) if objective == "safety" else \
+            (rv <= best[self.am.state_of] + 1e-12 * scale)
+        rows = np.flatnonzero(near)
+        states, first = np.unique(self.am.state_of[rows], return_index=True)
+        out = self.am.groups[:-1].copy()
+        out[states] = rows[first]
+        return out
+
+    def near_optimal_rows(self, V: np.ndarray, tol: float) -> np.ndarray:
+        """bool[rows]: the rows whose robust safety under V is within ``tol`` of their state's best
+        (the lexicographic plan keeps only those)."""
+        rv = self.row_values(V, "safety")
+        best = self._best(rv, "safety", None)
+        return rv >= best[self.am.state_of] - tol
+
+
+def deterministic(am: AffineModel, rows: np.ndarray) -> np.ndarray:
+    """One probability per row for a deterministic policy given as a global row per state."""
+    probs = np.zeros(len(am.indptr) - 1)
+    probs[np.asarray(rows, dtype=np.int64)] = 1.0
+    return probs
