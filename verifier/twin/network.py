@@ -363,8 +363,10 @@ def policy_arrays(policy, qs: Mapping[str, float], n: int, horizon: int) -> list
     return [_policy_step(p, classes, n, f" at step {t}") for t, p in enumerate(steps[:horizon])]
 
 
-def predict(p0, qs: Mapping[str, float], policy, horizon: int, *, level_step: float = 0.1) -> Prediction:
-    """p_{t+1}(d') = sum_d sum_u p_t(d) pi_t(u | d) T_u(d, d'), t = 0..horizon-1."""
+def predict(p0, qs: Mapping[str, float], policy, horizon: int, *, level_step: float = 0.1,
+            rates: Mapping[str, Sequence[float]] | None = None) -> Prediction:
+    """p_{t+1}(d') = sum_d sum_u p_t(d) pi_t(u | d) T_u(d, d'), t = 0..horizon-1. ``rates`` gives a
+    state-dependent class its probability per level below failure (it replaces the class's q)."""
     p0 = np.asarray(p0, dtype=float)
     levels = levels_of_size(p0.size, "p0")
     n = p0.size
@@ -374,7 +376,10 @@ def predict(p0, qs: Mapping[str, float], policy, horizon: int, *, level_step: fl
     pis = policy_arrays(policy, qs, n, horizon)
     k = len(qs)
     # stacked[u * n + d, d'] = T_u[d, d'], so one product sums over both d and u
-    stacked = np.stack(list(_transitions(qs, levels).values())).reshape(k * n, n)
+    per_class = _transitions(qs, levels)
+    for u, r in (rates or {}).items():
+        per_class[class_of(u, qs)] = level_transition(r, levels)
+    stacked = np.stack(list(per_class.values())).reshape(k * n, n)
     out = np.empty((horizon + 1, n))
     out[0] = p
     for t in range(horizon):

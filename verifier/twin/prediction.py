@@ -115,7 +115,10 @@ def _induced_chain(built, mdp, scenario: Scenario, belief, levels: int, precisio
     wear = np.array([a == contract.WEAR for a in actions])
     # one mission step = a decision state's row, then the sub-step of the state it leads to
     E = sp.diags(wear.astype(float)) @ P + sp.diags((~wear).astype(float))
-    classes = list(built.parameters) + [IDLE]
+    # the manoeuvre classes: the parameters of the paper's model; a state-dependent class is one
+    # class whatever the number of its parameters
+    classes = (list(built.parameters) if not scenario.state_dependent else
+               list(dict.fromkeys(m.parameter for m in scenario.flown_manoeuvres()))) + [IDLE]
     cls = _action_classes(actions, ex.labels[contract.DONE], scenario, classes)
     table = built.state_table()
     z1, z2 = (built.variables.index(v) for v in contract.DAMAGE)
@@ -147,10 +150,26 @@ def _propagate(chain: _Chain, n: int, horizon: int) -> tuple[np.ndarray, list[np
     return exact, pis
 
 
-def _network_marginals(p0, qs: dict[str, float], pis: list[np.ndarray], horizon: int, engine: str) -> np.ndarray:
+def _network_marginals(p0, qs: dict[str, float], pis: list[np.ndarray], horizon: int, engine: str,
+                       rates: dict | None = None) -> np.ndarray:
     if engine == "pgmpy":
+        if rates:
+            raise UsageError("the pgmpy engine predicts state-invariant damage only",
+                             hint="use the default engine (numpy) for a scenario with bands or growth")
         return pgmpy_predict(p0, qs, pis, horizon)
-    return predict(p0, qs, pis, horizon).marginals
+    return predict(p0, qs, pis, horizon, rates=rates).marginals
+
+
+def _class_rates(scenario: Scenario, q: dict[str, float], classes: list[str]) -> tuple[dict, dict]:
+    """The network's rate of every class (q) and, for state-dependent classes, per level."""
+    if not scenario.state_dependent:
+        return {**q, IDLE: 0.0}, {}
+    qs, rates = {}, {}
+    for c in classes[:-1]:
+        law = scenario.law(c)
+        per_level = [f * q.get(p, 0.0) for p, f in zip(law.parameters, law.factors)]
+        qs[c], rates[c] = per_level[0], per_level
+    return {**qs, IDLE: 0.0}, rates
 
 
 def predict_mission(scenario: Scenario, q: dict[str, float], belief: dict[tuple[int, int], float], horizon: int,
@@ -170,8 +189,8 @@ def predict_mission(scenario: Scenario, q: dict[str, float], belief: dict[tuple[
     levels = scenario.damage.failure_level + 1
     chain = _induced_chain(built, mdp, scenario, belief, levels, precision)
     exact, pis = _propagate(chain, levels * levels, horizon)
-    qs = {**q, IDLE: 0.0}
-    dbn = _network_marginals(exact[0], qs, pis, horizon, engine)
+    qs, rates = _class_rates(scenario, q, chain.classes)
+    dbn = _network_marginals(exact[0], qs, pis, horizon, engine, rates)
     seconds = time.perf_counter() - t0
     pred = Prediction(exact, levels)
     return {
