@@ -140,6 +140,7 @@ class VerifySettings:
     alpha: float = 0.25
     epsilon: float = 0.01
     threshold: float = 0.99
+    credibility: float = 0.95     # the robust estimator's credible box holds this posterior mass
 
 
 @dataclass(frozen=True)
@@ -542,12 +543,13 @@ def _load_damage(doc: Doc) -> Damage:
 
 def _load_verify(doc: Doc) -> VerifySettings:
     doc.table("verify", {})
-    doc.check_keys("verify", {"estimator", "alpha", "epsilon", "threshold"})
+    doc.check_keys("verify", {"estimator", "alpha", "epsilon", "threshold", "credibility"})
     return VerifySettings(
         estimator=doc.string("verify.estimator", "cvar", choices=ESTIMATORS),
         alpha=doc.number("verify.alpha", 0.25, lo=0.0, hi=1.0, lo_open=True),
         epsilon=doc.number("verify.epsilon", 0.01, lo=0.0, hi=0.5, lo_open=True),   # the upper tail
         threshold=doc.number("verify.threshold", 0.99, lo=0.0, hi=1.0),
+        credibility=doc.number("verify.credibility", 0.95, lo=0.0, hi=1.0, lo_open=True, hi_open=True),
     )
 
 

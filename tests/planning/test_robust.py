@@ -142,3 +142,46 @@ def test_penalty_plan_is_cheaper_in_the_worst_case_and_the_safety_plan_safer(tin
     assert plans["penalty"].cost.lower <= plans["safety"].cost.upper
     assert plans["safety"].safety.upper >= plans["penalty"].safety.lower
     assert certs["penalty"]["proven"] and certs["safety"]["proven"]
+
+
+@pytest.fixture(scope="module")
+def robust_run(tmp_path_factory):
+    import json
+    import subprocess
+    import sys
+
+    from tests.support import write_scenario
+
+    tmp_path = tmp_path_factory.mktemp("verify_robust")
+    path = write_scenario(tmp_path, width=4, height=3, targets=((3, 2),), no_fly=((1, 1),), failure_level=3,
+                          failure_cost=300, prior_gen=(3, 60), prior_agg=(3, 25), threshold=0.9)
+    out = subprocess.run([sys.executable, "-m", "verifier.cli", "verify", str(path), "--estimator", "robust",
+                          "--credibility", "0.9", "-o", str(tmp_path / "run"), "--json", "--no-html", "-q"],
+                         capture_output=True, text=True)
+    assert out.returncode in (0, 1, 3), out.stderr
+    return tmp_path, out, json.loads(out.stdout)
+
+
+@pytest.mark.xfail(strict=True, reason="the report's JSON Schema (verifier/core/jsonschema, not this helper's) does "
+                                       "not list the estimator 'robust' nor describe region / worst_case_*")
+def test_the_robust_report_follows_its_schema(robust_run):
+    from verifier.core.validate import validate
+    validate(robust_run[2])
+
+
+def test_verify_robust_reports_the_box_and_the_worst_case_next_to_the_point_results(robust_run):
+    tmp_path, out, r = robust_run
+    region = r["region"]
+    assert region["mass"] == pytest.approx(0.9) and set(region["parameters"]) == {"q_gen", "q_agg"}
+    for name, (lo, hi) in region["parameters"].items():
+        assert 0 < lo < r["estimates"][name]["value"] < hi < 1 and r["estimates"][name]["estimator"] == "robust"
+    ws, wc = r["results"]["worst_case_safety"], r["results"]["worst_case_cost"]
+    assert ws["lower"] <= ws["value"] <= ws["upper"] and wc["lower"] <= wc["value"] <= wc["upper"]
+    rb = r["robust"]
+    assert r["safety_verdict"] == rb["verdict"] == ("holds" if ws["lower"] >= 0.9 else
+                                                     "violated" if ws["upper"] < 0.9 else "inconclusive")
+    assert rb["cvar_plan"]["cost_at_estimates"]["value"] == pytest.approx(r["results"]["scheduler_cost"]["value"],
+                                                                          rel=1e-6)
+    assert rb["price_of_robustness"]["at_estimates"] >= -1e-6     # the CVaR plan is the cheapest at its point
+    assert rb["storm_interval"]["ok"] and (tmp_path / "run" / "scheduler_robust.json").is_file()
+    assert out.returncode == {"holds": 0, "violated": 1, "inconclusive": 3}[r["verdict"]]

@@ -10,7 +10,8 @@ from pathlib import Path
 import click
 
 from verifier.core.errors import UsageError
-from verifier.core.options import DEFAULT_ALPHA, DEFAULT_EPSILON, DEFAULT_PRECISION, DEFAULT_THRESHOLD, ESTIMATORS, MODES
+from verifier.core.options import (DEFAULT_ALPHA, DEFAULT_CREDIBILITY, DEFAULT_EPSILON, DEFAULT_PRECISION,
+                                   DEFAULT_THRESHOLD, ESTIMATORS, MODES)
 from verifier.core.runs import json_safe, run_folder
 
 from . import _progress
@@ -30,6 +31,10 @@ from ._main import main
 @click.option("--epsilon", type=click.FloatRange(0, 0.5, min_open=True),
               help=f"Worst case = the (1 - epsilon) quantile [default: the scenario's [verify] epsilon, else "
                    f"{DEFAULT_EPSILON:g}].")
+@click.option("--credibility", type=click.FloatRange(0, 1, min_open=True, max_open=True), metavar="C",
+              help="--estimator robust: the credible box holds this posterior mass (each parameter's "
+                   "equal-tailed interval at level C^(1/n)) [default: the scenario's [verify] credibility, else "
+                   f"{DEFAULT_CREDIBILITY:g}].")
 @click.option("--threshold", type=click.FloatRange(0, 1), metavar="P",
               help="Safety threshold p of P>=p [!crash U goal] [default: the scenario's [verify] threshold; for a "
                    f"PRISM file twinguard generated, the one in its NAME.props; else {DEFAULT_THRESHOLD:g}].")
@@ -65,7 +70,7 @@ from ._main import main
 @click.option("--html/--no-html", default=True, show_default=True, help="Also write report.html with its figures.")
 @_progress.output_options
 @guarded
-def verify(target, estimator, alpha, epsilon, threshold, mode, q_gen, q_agg, params, consts, properties,
+def verify(target, estimator, alpha, epsilon, credibility, threshold, mode, q_gen, q_agg, params, consts, properties,
            goal_label, crash_label, done_label, reward, precision, posteriors, from_state, out_dir, max_states,
            time_limit, force, as_json, html):
     """Verify TARGET (a bundled scenario name, the default uav_delivery; a scenario .toml; or a PRISM
@@ -87,7 +92,7 @@ def verify(target, estimator, alpha, epsilon, threshold, mode, q_gen, q_agg, par
     opts = VerifyOptions(mode=mode, estimator=estimator, alpha=alpha, epsilon=epsilon, threshold=threshold, fixed=fixed,
                          precision=precision, properties=tuple(properties), constants=pairs(consts, "--const"),
                          spec=Spec(goal=goal_label, crash=crash_label, reward=reward, done=done_label or None),
-                         max_states=max_states, force=force)
+                         max_states=max_states, force=force, credibility=credibility)
     opts.posteriors = betas(pairs(posteriors, "--posterior"), "--posterior")
     if from_state:
         opts.state = integers(pairs((from_state,), "--from-state"), "--from-state")

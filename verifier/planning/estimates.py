@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from verifier.core import risk
 from verifier.core.errors import UsageError
-from verifier.core.options import DEFAULT_ALPHA, DEFAULT_EPSILON
+from verifier.core.options import DEFAULT_ALPHA, DEFAULT_EPSILON, ROBUST
 
 
 def estimates_for(scenario, parameters: list[str], *, estimator: str | None = None, alpha: float | None = None,
@@ -44,6 +44,8 @@ def estimates_for(scenario, parameters: list[str], *, estimator: str | None = No
         elif posterior is None:
             raise UsageError(f"parameter {name} has no prior to estimate it from",
                              hint=f"give its value with --param {name}=Q")
+        elif estimator == ROBUST:          # the point results next to the box are the CVaR plan's
+            value, how, level = risk.cvar(posterior, alpha), ROBUST, alpha
         else:
             value = risk.estimate(posterior, estimator, alpha=alpha, epsilon=epsilon)
             how = estimator

@@ -13,10 +13,13 @@ from verifier import storm
 from verifier.core import schemas
 from verifier.core.bounds import safety_clause, verdict_of
 from verifier.core.errors import LimitError, UsageError
-from verifier.core.options import DEFAULT_MAX_STATES, DEFAULT_PRECISION, DEFAULT_THRESHOLD, MODES
+from verifier.core.options import (DEFAULT_CREDIBILITY, DEFAULT_MAX_STATES, DEFAULT_PRECISION, DEFAULT_THRESHOLD, MODES,
+                                   ROBUST)
 from verifier.core.runs import now, version
 
 from . import schedulers
+from ._robust_box import check_credibility
+from ._robust_report import robust_section
 from .checker import Checker
 from .constrained_report import constrained_section
 from .estimates import estimates_for
@@ -44,6 +47,7 @@ class VerifyOptions:
     state: dict | None = None       # verify from this state (variable -> value) instead of the initial one
     max_states: int = DEFAULT_MAX_STATES
     force: bool = False             # replace a NAME.prism twinguard did not write
+    credibility: float | None = None   # robust estimator: the credible box's mass (None: the scenario's)
 
     def say(self, stage: str) -> None:
         if callable(self.progress):
@@ -260,6 +264,11 @@ def _verify_file(prism: Path, out_dir: Path, opts: VerifyOptions, *, scenario: S
     report = verify_built(built, out_dir, opts, estimates=estimates, scenario=scenario, source=source,
                           render_seconds=render_seconds)
     report["settings"] = settings
+    if (opts.estimator or (scenario.verify.estimator if scenario else None)) == ROBUST:
+        credibility = opts.credibility if opts.credibility is not None else (
+            getattr(scenario.verify, "credibility", DEFAULT_CREDIBILITY) if scenario else DEFAULT_CREDIBILITY)
+        robust_section(prism, program, opts, estimates, report["threshold"], out_dir, report,
+                       check_credibility(credibility))
     return report
 
 
