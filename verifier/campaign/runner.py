@@ -83,6 +83,7 @@ class Campaign:
                                        "seconds_per_step": result["seconds"] / steps, "worker": result["worker"],
                                        "model_reused": result["model_reused"]}
         self.notes += result["notes"]
+        self._write_timings(None, None)     # as they come: a run stopped early keeps its figures
 
     def finish(self, failures: list[Failure], wall_seconds: float, workers: int | None) -> "CampaignResult":
         self.failures = sorted(failures, key=lambda f: f.seed)
@@ -102,7 +103,8 @@ class Campaign:
 
     def _write_timings(self, wall_seconds: float, workers: int | None) -> None:
         doc = {"kind": "campaign-timings", "note": "wall-clock figures: they differ between identical runs",
-               "last_run": {"wall_seconds": wall_seconds, "workers": workers, "missions_flown": len(self.todo)},
+               "last_run": {"wall_seconds": wall_seconds, "workers": workers, "missions_flown": len(self.todo),
+                            "finished": wall_seconds is not None},
                "missions": {k: self.timings[k] for k in sorted(self.timings, key=int)}}
         write_text(self.out_dir / TIMINGS, json.dumps(json_safe(doc), indent=2) + "\n")
 
