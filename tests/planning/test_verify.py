@@ -89,7 +89,7 @@ def test_the_scheduler_file_is_written(pmdp, tmp_path):
 
 
 def test_without_a_value_for_the_parameter(pmdp, tmp_path):
-    with pytest.raises(UsageError, match="estimator 'fixed' needs a value for p"):
+    with pytest.raises(UsageError, match="has no priors .* so parameter p needs a value"):
         _run(pmdp, tmp_path, threshold=0.5)
     with pytest.raises(UsageError, match="q is not a parameter"):
         _run(pmdp, tmp_path, fixed={"p": 0.3, "q": 0.1}, threshold=0.5)
@@ -148,8 +148,11 @@ def test_properties_get_their_own_verdicts(pmdp, tmp_path):
     assert by[props[1]]["checked"].startswith("Pmin=? [") and by[props[1]]["value"] == pytest.approx(0.7)
     assert by[props[1]]["verdict"] == "violated" and by[props[1]]["comparison"] == ">="
     assert by[props[2]]["verdict"] == "holds"
-    # the safety verdict holds (0.7 >= 0.5), a violated property makes the whole report violated
-    assert r["verdict"] == "violated" and props[1] in r["verdict_line"]
+    # the safety verdict holds (0.7 >= 0.5) and the headline says so; a violated property makes the
+    # exit verdict violated and has its own line
+    assert r["safety_verdict"] == "holds" and r["verdict_line"].startswith("Verdict: HOLDS")
+    assert props[1] not in r["verdict_line"]
+    assert r["verdict"] == r["properties_verdict"] == "violated" and props[1] in r["properties_line"]
 
 
 def test_a_file_with_only_properties_is_computed(tmp_path):
