@@ -92,7 +92,7 @@ def test_every_risk_measure_is_an_estimator_of_risk():
               for m in options.RISK_MEASURES}
     assert all(0.0 <= v <= 1.0 for v in values.values())
     assert values["mean"] <= values["cvar"] <= values["worst"]
-    assert options.ESTIMATORS == options.RISK_MEASURES + ("fixed",)
+    assert options.ESTIMATORS == options.RISK_MEASURES + ("fixed", options.ROBUST)
     with pytest.raises(UsageError, match="unknown estimator"):
         risk.estimate(d, "fixed")           # fixed is not a risk measure: it needs a value
 

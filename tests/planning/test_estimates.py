@@ -76,7 +76,7 @@ def test_estimator_fixed_needs_every_value(scenario):
 def test_a_prism_file_without_priors_needs_fixed_values():
     with pytest.raises(UsageError, match="m.prism has no priors .* so parameter p needs a value") as e:
         estimates_for(None, ["p"], source="m.prism")
-    assert "--param p=Q" in e.value.hint and "--posterior p=A,B" in e.value.hint
+    assert "--param p=Q" in e.value.hint and "--posterior p=A:B" in e.value.hint
     with pytest.raises(UsageError, match="parameter p has no prior"):
         estimates_for(None, ["p"], estimator="cvar")
     est = estimates_for(None, ["p", "r"], fixed={"p": 0.3, "r": 0.0})

@@ -162,8 +162,6 @@ def robust_run(tmp_path_factory):
     return tmp_path, out, json.loads(out.stdout)
 
 
-@pytest.mark.xfail(strict=True, reason="the report's JSON Schema (verifier/core/jsonschema, not this helper's) does "
-                                       "not list the estimator 'robust' nor describe region / worst_case_*")
 def test_the_robust_report_follows_its_schema(robust_run):
     from verifier.core.validate import validate
     validate(robust_run[2])

@@ -176,7 +176,7 @@ def test_describe_lists_constants_parameters_labels_and_rewards():
     assert d["labels"][1]["expression"] == "false"
     assert d["reward_structures"] == ["cost"]
     assert d["modules"] == [{"name": "m", "commands": 3, "variables": [
-        {"name": "s", "type": "int", "range": ["0", "N"], "init": "0"}]}]
+        {"name": "s", "type": "int", "range": ["0", "3"], "init": "0"}]}]       # --const applied to the range
     assert d["size"]["states"] == 4 and d["size"]["parametric"] is True
     json.dumps(d)
 
@@ -186,7 +186,7 @@ def test_describe_without_size_and_with_formulas(tmp_path):
                            "  [go] s<2 -> (s'=s+1)&(b'=!b);\n  [stop] s=2 -> true;\nendmodule\nlabel \"end\" = far;\n")
     d = storm.describe(path, with_size=False)
     assert d["size"] is None and d["constants"] == [] and d["parameters"] == []
-    assert d["labels"] == [{"name": "end", "expression": "(s >= 2)"}]      # the formula substituted
+    assert d["labels"] == [{"name": "end", "expression": "far"}]      # as written (the formula's name)
     assert d["modules"][0]["variables"][1] == {"name": "b", "type": "bool", "range": None, "init": "true"}
     assert d["reward_structures"] == []
 

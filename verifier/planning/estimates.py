@@ -37,7 +37,7 @@ def estimates_for(scenario, parameters: list[str], *, estimator: str | None = No
             raise UsageError(f"{source or 'the PRISM file'} has no priors (only a scenario has them), so parameter "
                              f"{name} needs a value",
                              hint=f"give it with {flag}--param {name}=Q, or a posterior with --posterior "
-                                  f"{name}=A,B and --estimator cvar|worst|map|mean|var")
+                                  f"{name}=A:B and --estimator cvar|worst|map|mean|var")
         elif estimator == "fixed":
             raise UsageError(f"estimator 'fixed' needs a value for {name}",
                              hint=f"give --{name.replace('_', '-')} Q or --param {name}=Q")
