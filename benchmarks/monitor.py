@@ -2,7 +2,7 @@
 
     python benchmarks/monitor.py [--sizes paper,1e5,1e6] [--steps 40 | --steps paper=40,1e5=8,1e6=8]
                                  [--naive-steps 5 | --naive-steps paper=5,1e5=3,1e6=1] [--seed 7]
-                                 [--max-states 2000000] [--grid-threshold auto | scenario | P]
+                                 [--max-states 2000000]
 
 Paths (verifier.monitor.plan):
 
@@ -29,13 +29,13 @@ estimates: the unit of a numpy evaluation sweep on this machine.
 
 Scenarios: ``paper`` (models/paper_cvar.toml) and the same mission scaled to a 17 x 17 grid
 (~1.1e5 states) and a 53 x 53 grid (~1.0e6 states): targets and no-fly walls scaled from the paper's.
-The longer flights of the big grids wear the wings more: at the prior the best achievable safety of
-the 17 x 17 grid is 0.805, below the paper's p = 0.9, so with p = 0.9 every step there is an alert and
-flies the safest policy (the engine's fast path, which flies the previous min-cost policy, never
-applies). ``--grid-threshold auto`` (the default) gives the big grids the paper's margin instead:
-p = 0.95 x the min-cost policy's certified safety at the prior from the start, rounded down to 0.01
-(the paper: 0.9 = 0.951 x 0.9467), computed once before the missions (``threshold_s``, not timed in
-any path); ``scenario`` keeps p = 0.9; a number sets p.
+A k = side/10 times longer flight wears the wings k times more, so the grids also get k times
+sturdier wings (priors' beta and true q scaled: Be(2, 66) -> Be(2, 66k), q 3 % -> 3 %/k) and a
+k times dearer failure; the threshold stays p = 0.9. (With the paper's damage unscaled the 17 x 17
+grid's best achievable safety at the prior is 0.805 < p: the measured steps flew the safest policy
+with an alert, the engine's fast path never applied, and at 53 x 53 the min-cost policy's safety is
+<= 0.011. With the scaling the 17 x 17 min-cost policy's safety at the prior is 0.973, the paper's 0.947.)
+
 Each path reports the median, p90, p95 and max of its step times and its ratios to the storm
 planner (``vs_storm``: baseline's median / the path's median, likewise p90 and mission time), the
 mission's CPU seconds of this process (``mission_cpu_s``: Storm and numpy run in it, so other load
@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import re
 import statistics
@@ -72,7 +71,6 @@ GRIDS = {"paper": 10, "1e5": 17, "1e6": 53}          # grid side per size (measu
 DEFAULT_STEPS = {"paper": 40}                        # the big sizes: 8 (a Storm call takes seconds there)
 BIG_STEPS = 8
 NAIVE_STEPS = {"paper": 5, "1e5": 3, "1e6": 1}       # a naive step at 1e6 re-parses and rebuilds ~1e6 states
-MARGIN = 0.95                 # the paper's p / min-cost safety at the prior (0.9 / 0.9467), for --grid-threshold auto
 MISSIONS = {"baseline": {"planner": "storm"}, "lean": {"planner": "engine", "fast_path": False},
             "engine": {"planner": "engine"}}
 # the paper's no-fly walls as segments of the 10 x 10 grid, scaled with the grid
@@ -103,6 +101,11 @@ def scaled_scenario(size: str):
     text = re.sub(r"(?m)^targets = \[.*?\]\]", f"targets = {targets}", text)
     text = re.sub(r"(?m)^no_fly = \[.*?\]\]", f"no_fly = {cells}", text)
     text = text.replace('name = "paper_cvar"', f'name = "grid{n}"')
+    # a k times longer flight with k times sturdier wings and a k times dearer failure: the damage
+    # per mission, and the failure's weight against the manoeuvres' cost, stay the paper's
+    text = re.sub(r"beta = (\d+) \}", lambda m: f"beta = {round(int(m.group(1)) * k)} }}", text)
+    text = re.sub(r"(?m)^true = ([0-9.]+)", lambda m: f"true = {float(m.group(1)) / k:.6g}", text)
+    text = re.sub(r"(?m)^cost = 10000", f"cost = {round(10000 * k)}", text)
     return parse_scenario(text, f"grid{n}.toml")
 
 
@@ -121,22 +124,9 @@ def prepare(scenario, folder: Path, max_states: int) -> tuple[MissionModel, dict
 
 # -- the three real missions --------------------------------------------------------------------
 
-def auto_threshold(mm: MissionModel) -> float:
-    """MARGIN x the min-cost policy's certified safety at the prior from the initial state, rounded
-    down to 0.01 (one Storm call and one evaluation)."""
-    settings = MonitorOptions(seed=0).resolve(mm.scenario, mm.parameters)   # estimator settings only
-    q = estimates_of(priors_of(mm.scenario, mm.parameters), settings)
-    sol = mm.engine.solve(q, mm.init)
-    safety = mm.engine.assess(sol.policy, mm.init, q).safety.lower
-    vars(mm.engine).pop("_last", None)          # no policy cached for the first mission's first step
-    return math.floor(100 * MARGIN * safety) / 100
-
-
-def fly(mm: MissionModel, name: str, folder: Path, seed: int, steps: int,
-        threshold: float | None) -> tuple[list[dict], float, float, dict]:
+def fly(mm: MissionModel, name: str, folder: Path, seed: int, steps: int) -> tuple[list[dict], float, float, dict]:
     """One real mission on path ``name``: its planned step records, wall and CPU seconds, settings."""
-    opts = MonitorOptions(seed=seed, steps=steps, true_q=mm.scenario.true_values(), threshold=threshold,
-                          **MISSIONS[name])
+    opts = MonitorOptions(seed=seed, steps=steps, true_q=mm.scenario.true_values(), **MISSIONS[name])
     settings = opts.resolve(mm.scenario, mm.parameters)
     path = folder / f"{mm.scenario.name}-{name}.jsonl"
     every = 1 if mm.size["states"] > 50_000 else 10
@@ -251,23 +241,14 @@ def spmv_ms(mm: MissionModel, q: dict, budget: float = 1.0) -> float:
     return 1e3 * statistics.median(times)
 
 
-def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int, grid_threshold: str) -> dict:
+def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int) -> dict:
     scenario = scaled_scenario(size)
     with tempfile.TemporaryDirectory() as d:
         folder = Path(d)
         mm, prep = prepare(scenario, folder, max(max_states, 5_000_000) if size == "1e6" else max_states)
-        threshold, t0 = None, time.perf_counter()
-        if size != "paper" and grid_threshold == "auto":
-            threshold = auto_threshold(mm)
-        elif size != "paper" and grid_threshold != "scenario":
-            threshold = float(grid_threshold)
-        prep["threshold_s"] = time.perf_counter() - t0
-        p_used = scenario.verify.threshold if threshold is None else threshold
-        log(f"[{scenario.name}] threshold p = {p_used:g} "
-            f"({'the scenario' + chr(39) + 's' if threshold is None else grid_threshold})")
         paths, flown = {}, {}
         for name in MISSIONS:
-            records, seconds, cpu, settings = fly(mm, name, folder, seed, steps, threshold)
+            records, seconds, cpu, settings = fly(mm, name, folder, seed, steps)
             flown[name] = (records, settings)
             paths[name] = mission_path(records, seconds, cpu)
             paths[name]["same_steps"], paths[name]["diverged_at"] = same_steps(records, flown["baseline"][0])
@@ -279,8 +260,9 @@ def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int, g
         vs_storm(paths)
         prior = estimates_of(priors_of(scenario, mm.parameters), settings)
         engine = flown["engine"][0]
-        return {"name": scenario.name, "threshold": p_used,
-                "threshold_rule": "scenario" if threshold is None else grid_threshold,
+        return {"name": scenario.name, "threshold": settings["threshold"],
+                "priors": {k: [p.prior.alpha, p.prior.beta] for k, p in scenario.parameters.items()},
+                "true_q": scenario.true_values(),
                 "states": mm.size["states"], "transitions": mm.size["transitions"],
                 "choices": mm.size.get("choices"), "spmv_ms": spmv_ms(mm, prior), **prep,
                 "fast_path_share": sum(r["plan"]["route"] == "pipelined" for r in engine) / len(engine),
@@ -297,7 +279,7 @@ def machine() -> dict:
 
 def show(r: dict) -> None:
     p = r["paths"]
-    print(f"\n{r['name']} (p = {r['threshold']:g}, {r['threshold_rule']}): {r['states']:,} states, "
+    print(f"\n{r['name']} (p = {r['threshold']:g}, priors {r['priors']}, true q {r['true_q']}): {r['states']:,} states, "
           f"{r['transitions']:,} transitions; build {r['build_s']:.1f} s, "
           f"prepare (affine model + simulated asset) {r['prepare_s']:.2f} s; one A @ x {r['spmv_ms']:.3f} ms")
     print(f"  {'path':9s} {'steps':>5s} | {'step ms: median':>15s} {'p90':>9s} {'max':>9s} | "
@@ -351,14 +333,7 @@ def main() -> None:
     ap.add_argument("--naive-steps", default=None, help="N, or SIZE=N,... (default: paper=5, 1e5=3, 1e6=1)")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--max-states", type=int, default=2_000_000)
-    ap.add_argument("--grid-threshold", default="auto", help="the big grids' p: auto (default), scenario, or a number")
     a = ap.parse_args()
-    if a.grid_threshold not in ("auto", "scenario"):
-        try:
-            if not 0.0 <= float(a.grid_threshold) <= 1.0:
-                raise ValueError
-        except ValueError:
-            ap.error(f"--grid-threshold takes auto, scenario or a probability, not {a.grid_threshold!r}")
     sizes = [s.strip() for s in a.sizes.split(",") if s.strip()]
     unknown = [s for s in sizes if s not in GRIDS]
     if unknown:
@@ -367,14 +342,14 @@ def main() -> None:
     naive = parse_counts(a.naive_steps, sizes, NAIVE_STEPS)
     m = machine()
     print(f"machine: {m['nproc']} CPUs ({m['cpu']}); stormpy {m['stormpy']}; seed {a.seed}; "
-          f"grid threshold {a.grid_threshold}; "
+
           f"steps {steps}; naive steps {naive}; times are wall clock", flush=True)
     rows = []
     for s in sizes:
-        rows.append(bench(s, steps[s], naive[s], a.seed, a.max_states, a.grid_threshold))
+        rows.append(bench(s, steps[s], naive[s], a.seed, a.max_states))
         show(rows[-1])
         sys.stdout.flush()
-    print(json.dumps({"machine": m, "seed": a.seed, "grid_threshold": a.grid_threshold, "scenarios": rows}))
+    print(json.dumps({"machine": m, "seed": a.seed, "scenarios": rows}))
 
 
 if __name__ == "__main__":
