@@ -21,7 +21,7 @@ def flown(tmp_path_factory):
     scen = write_scenario(base / "in", width=4, height=3, targets=((3, 2),), true_gen=0.1, true_agg=0.2)
     log = base / "run" / "mission.jsonl"
     r = CliRunner().invoke(main, ["monitor", str(scen), "--seed", "4", "--log", str(log), "--no-html"])
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
     return scen, log
 
 
@@ -92,7 +92,7 @@ def test_a_kill_after_the_first_record_loses_no_file(flown, tmp_path):
     for name in ("policy_t0.json", "policy_final.json"):
         (run / name).unlink()
     r = _resume(scen, run)
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
     _, original = flown
     for name in ("policy_t0.json", "policy_final.json"):
         assert (run / name).read_text() == (original.parent / name).read_text(), name
@@ -104,5 +104,5 @@ def test_a_finished_run_missing_its_last_policy_map_gets_it_back(flown, tmp_path
     scen, run = _copy(flown, tmp_path)
     (run / "policy_final.json").unlink()
     r = _resume(scen, run)
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
     assert (run / "policy_final.json").read_text() == (flown[1].parent / "policy_final.json").read_text()

@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from generator import load_scenario
 from tests.support import write_scenario
 from verifier.cli import main
+from verifier.core.outcomes import campaign_exit_code, mission_exit_code
 from verifier.core.missionlog import read_log, strip_volatile
 from verifier.core.risk import Beta
 from verifier.monitor import Mission, MissionModel, MonitorOptions
@@ -266,7 +267,7 @@ def test_sigkill_and_resume_gives_the_uninterrupted_log(tmp_path, kill_after):
     assert n_before < len(ref.read_text().splitlines())
     res = subprocess.run([sys.executable, "-m", "verifier.cli", "monitor", str(scen), "--log", str(killed),
                           "--resume"], env=env, capture_output=True, text=True, timeout=300)
-    assert res.returncode in (0, 1), res.stderr
+    assert res.returncode in (0, 1, 5, 6), res.stderr
     _compare(ref.read_text().splitlines(), killed.read_text().splitlines())
 
 
@@ -301,7 +302,7 @@ def test_a_stream_of_the_simulated_transitions_gives_the_same_mission(mission_mo
     stream.write_text("\n".join(_stream_lines(records)) + "\n")
     r = CliRunner().invoke(main, ["monitor", str(path), "--observations", str(stream),
                                   "--log", str(tmp_path / "live.jsonl")])
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
     live = [json.loads(x) for x in (tmp_path / "live.jsonl").read_text().splitlines()]
     assert strip_volatile(steps_of(live)) == strip_volatile(steps_of(records))
 
@@ -339,7 +340,7 @@ def test_malformed_stream_lines_are_named_and_nothing_logged_is_lost(mission_mod
     # fixed, the stream resumes to the full mission
     stream.write_text("\n".join(lines) + "\n")
     r = CliRunner().invoke(main, ["monitor", str(path), "--observations", str(stream), "--log", str(log), "--resume"])
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
     live = [json.loads(x) for x in log.read_text().splitlines()]
     assert strip_volatile(steps_of(live)) == strip_volatile(steps_of(records))
 
@@ -352,10 +353,11 @@ def test_a_stream_may_pause_and_resume(mission_model, tmp_path):
     first.write_text("\n".join(lines[:2]) + "\n")
     log = tmp_path / "live.jsonl"
     r = CliRunner().invoke(main, ["monitor", str(path), "--observations", str(first), "--log", str(log)])
-    assert r.exit_code == 0 and "paused after 2 observations" in r.output
+    alerted = any(json.loads(x).get("alert") for x in log.read_text().splitlines()[1:])
+    assert r.exit_code == (5 if alerted else 6) and "paused after 2 observations" in r.output   # unfinished
     first.write_text("\n".join(lines) + "\n")
     r = CliRunner().invoke(main, ["monitor", str(path), "--log", str(log), "--resume"])
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
     live = [json.loads(x) for x in log.read_text().splitlines()]
     assert strip_volatile(steps_of(live)) == strip_volatile(steps_of(records))
 
@@ -367,7 +369,8 @@ def test_no_safe_scheduler_raises_an_alert_and_flies_the_safest(mission_model, t
     path, s, mm = mission_model
     log = tmp_path / "log.jsonl"
     r = CliRunner().invoke(main, ["monitor", str(path), "--seed", "1", "--threshold", "1", "--log", str(log)])
-    assert r.exit_code == 1
+    outcome = [json.loads(x) for x in log.read_text().splitlines()][-1]["outcome"]
+    assert r.exit_code == (1 if outcome == "crash" else 5)      # a crash, or alerts without one
     assert "ALERT t=0" in r.output
     planned = [x for x in steps_of([json.loads(line) for line in log.read_text().splitlines()]) if x["plan"]]
     assert planned[0]["alert"]["kind"] == "no_safe_scheduler"
@@ -401,8 +404,9 @@ def test_campaign_aggregates_its_missions_and_resumes(mission_model, tmp_path):
     path, s, mm = mission_model
     out = tmp_path / "camp"
     r = CliRunner().invoke(main, ["campaign", str(path), "--runs", "4", "--seed", "10", "--out", str(out)])
-    assert r.exit_code == 0, r.output
     c = json.loads((out / "campaign.json").read_text())
+    codes = [mission_exit_code(m["outcome"], m["alerts"]) for m in c["missions"]]
+    assert r.exit_code == campaign_exit_code(codes), r.output      # the most serious mission's code
     red = [m["cost_reduction_percent"] for m in c["missions"]]
     assert c["cost_reduction_percent"]["mean"] == pytest.approx(sum(red) / 4)
     lo, hi = c["cost_reduction_percent"]["ci95"]
@@ -411,7 +415,7 @@ def test_campaign_aggregates_its_missions_and_resumes(mission_model, tmp_path):
     assert sorted(p.name for p in out.glob("mission-seed*.jsonl")) == [f"mission-seed{i}.jsonl" for i in range(10, 14)]
     before = {p.name: p.read_text() for p in out.glob("*.jsonl")}
     r = CliRunner().invoke(main, ["campaign", str(path), "--runs", "4", "--seed", "10", "--out", str(out)])
-    assert r.exit_code == 0
+    assert r.exit_code == campaign_exit_code(codes)
     assert {p.name: p.read_text() for p in out.glob("*.jsonl")} == before     # read back, not re-flown
     assert json.loads((out / "campaign.json").read_text())["missions"] == c["missions"]
 
@@ -442,13 +446,16 @@ def test_monitor_section_errors_name_the_field(tmp_path, body, field):
     assert f"field '{field}'" in r.output and f"{p}:" in r.output
 
 
-def test_simulation_without_a_seed_or_true_values_is_refused(tmp_path):
+def test_simulation_without_true_values_is_refused_and_without_a_seed_takes_the_default(tmp_path):
     p = write_scenario(tmp_path, **{**MISSION, "true_gen": None})
     r = CliRunner().invoke(main, ["monitor", str(p), "--seed", "1", "--log", str(tmp_path / "l.jsonl")])
     assert r.exit_code == 2 and "--true-q-gen" in r.output
+    # without --seed a simulation flies with the default seed, and says so (issue 14, item 1)
     p = write_scenario(tmp_path, **MISSION)
-    r = CliRunner().invoke(main, ["monitor", str(p), "--log", str(tmp_path / "m.jsonl")])
-    assert r.exit_code == 2 and "--seed" in r.output
+    r = CliRunner().invoke(main, ["monitor", str(p), "--log", str(tmp_path / "m.jsonl"), "--steps", "2"])
+    assert r.exit_code in (0, 1, 5, 6) and "seed 0" in r.output
+    header = json.loads((tmp_path / "m.jsonl").read_text().splitlines()[0])
+    assert header["settings"]["seed"] == 0
 
 
 def test_corrupt_log_line_is_named(mission_model, tmp_path):
@@ -510,7 +517,7 @@ def test_collision_avoidance_mission(tmp_path):
     p.write_text(collision_toml(bands=5, own=2, intruder=2, horizon=4, threshold=0.5))
     r = CliRunner().invoke(main, ["monitor", str(p), "--seed", "3", "--true-q-gen", "0.2", "--true-q-agg", "0.3",
                                   "--log", str(tmp_path / "log.jsonl"), "--json"])
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
     records = [json.loads(x) for x in (tmp_path / "log.jsonl").read_text().splitlines()]
     summary = records[-1]
     assert summary["outcome"] in ("goal", "crash")
@@ -569,7 +576,7 @@ def test_review_edge_cases(mission_model, tmp_path):
     torn = tmp_path / "torn.jsonl"
     torn.write_text(recs[0][:40])
     r = CliRunner().invoke(main, ["monitor", str(path), "--log", str(torn), "--resume", "--seed", "12"])
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
     assert [strip_volatile(json.loads(x)) for x in torn.read_text().splitlines()] == \
         [strip_volatile(json.loads(x)) for x in (tmp_path / "sim.jsonl").read_text().splitlines()]
 

@@ -179,7 +179,7 @@ def test_prediction_in_a_run_folder_is_drawn_in_its_report(sensed, tmp_path):
     path, s, mm = sensed
     run = tmp_path / "run"
     r = CliRunner().invoke(main, ["monitor", str(path), "--seed", "2", "--log", str(run / "mission.jsonl")])
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
     assert (run / "figures" / "state_evolution.svg").is_file() and (run / "figures" / "confusion.svg").is_file()
     r = CliRunner().invoke(main, ["predict", str(path), "--horizon", "6", "--times", "0,3,6", "--out", str(run)])
     assert r.exit_code == 0, r.output

@@ -93,7 +93,7 @@ def mission_run(tmp_path_factory):
     scen = write_scenario(base / "in", true_gen=0.1, true_agg=0.3)
     log = base / "run" / "mission.jsonl"
     r = _cli("monitor", scen, "--seed", 3, "--log", log, "--no-html")
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
     return log.parent
 
 
