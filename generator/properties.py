@@ -14,7 +14,6 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from verifier.core import risk
 from verifier.core.errors import ModelError
 from verifier.core.files import GENERATED
 from ._toml import IDENTIFIER
@@ -49,6 +48,8 @@ def describe(estimator: str, *, alpha: float, epsilon: float, prior: dict | None
 def scenario_settings(scenario) -> Settings:
     """The scenario's own settings: its threshold and its risk measure of each prior (the same
     :func:`verifier.core.risk.estimate` that ``verify`` instantiates the model with)."""
+    from verifier.core import risk      # scipy.stats: imported only when needed (the CLI starts fast)
+
     v = scenario.verify
     values, how = {}, {}
     if v.estimator != "fixed":

@@ -7,6 +7,7 @@ here, and every error names the file, the line and the field.
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -32,16 +33,26 @@ def models_dir() -> Path:
 
 
 def resolve_scenario_path(name_or_path: str | None) -> Path:
-    """A path to a scenario file; a bare name (``uav_delivery``) finds the bundled scenario."""
+    """The scenario file a SCENARIO argument names. A bundled name (``uav_delivery``) wins over a
+    file or folder of that name in the working directory; an argument that looks like a path (it
+    holds a ``/`` or ends in ``.toml``: ``./x.toml``, ``x.toml``) is that file, and a bare
+    ``x.toml`` that is not there falls back to the bundled ``x``. ``None``: the default scenario."""
     if name_or_path is None:
         name_or_path = DEFAULT_SCENARIO
-    p = Path(name_or_path)
+    arg = str(name_or_path)
+    looks_like_path = os.sep in arg or "/" in arg or arg.endswith(".toml")
+    if not looks_like_path and arg in bundled_scenarios():
+        return models_dir() / f"{arg}.toml"
+    p = Path(arg)
+    if p.is_dir():
+        raise ScenarioError("this is a folder, not a scenario file", file=arg,
+                            hint=f"give a .toml file or a bundled name ({', '.join(bundled_scenarios())})")
     if p.exists():
         return p
     bundled = models_dir() / (p.name if p.suffix == ".toml" else p.name + ".toml")
     if p.parent == Path(".") and bundled.exists():
         return bundled
-    raise ScenarioError("no such scenario file", file=str(name_or_path),
+    raise ScenarioError("no such scenario file", file=arg,
                         hint=f"give a path to a .toml file or one of: {', '.join(bundled_scenarios())}")
 
 

@@ -1,6 +1,7 @@
 """Every invalid scenario value is reported with its file, line and field, and exit code 2."""
 
 import re
+from pathlib import Path
 
 import pytest
 
@@ -142,3 +143,17 @@ def test_two_manoeuvres_may_share_a_parameter():
         "[parameters.q_agg]\nprior = { alpha = 2, beta = 8 }\n", "")
     prism = render_model(parse_scenario(text, "x.toml"))
     assert prism.count("const double q_gen;") == 1
+
+
+def test_a_bundled_name_wins_over_a_folder_or_file_of_that_name(tmp_path, monkeypatch):
+    from generator.scenario import models_dir, resolve_scenario_path
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "uav_delivery").mkdir()
+    (tmp_path / "paper_map").write_text("not a scenario")
+    assert resolve_scenario_path("uav_delivery") == models_dir() / "uav_delivery.toml"
+    assert resolve_scenario_path("paper_map") == models_dir() / "paper_map.toml"
+    with pytest.raises(ScenarioError, match="this is a folder"):
+        resolve_scenario_path("./uav_delivery")
+    (tmp_path / "mine.toml").write_text("x")
+    assert resolve_scenario_path("mine.toml") == Path("mine.toml")        # a path is that file

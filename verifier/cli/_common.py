@@ -15,7 +15,7 @@ from pathlib import Path
 
 import click
 
-from verifier.core.errors import ScenarioError, TwinguardError, UsageError
+from verifier.core.errors import TwinguardError, UsageError
 from verifier.core.options import BYTES_PER_STATE, DEFAULT_MAX_STATES, DEFAULT_TIME_LIMIT
 
 PRISM_SUFFIXES = (".prism", ".nm", ".pm")
@@ -140,22 +140,10 @@ def force_option(f):
 # -- the scenario argument ----------------------------------------------------------------------
 
 def scenario_path(arg: str | None) -> str:
-    """What a SCENARIO argument names: a bundled name (``uav_delivery``) wins over a file or folder
-    of that name in the working directory; an argument that looks like a path (it holds a ``/`` or
-    ends in ``.toml``: ``./x.toml``, ``x.toml``) is that file. ``None``: the default scenario
-    (uav_delivery), bundled too."""
-    from generator.scenario import DEFAULT_SCENARIO, bundled_scenarios, models_dir
+    """What a SCENARIO argument names (the rule: :func:`generator.scenario.resolve_scenario_path`)."""
+    from generator.scenario import resolve_scenario_path
 
-    if arg is None:
-        arg = DEFAULT_SCENARIO
-    looks_like_path = os.sep in arg or "/" in arg or arg.endswith(".toml")
-    if not looks_like_path and arg in bundled_scenarios():
-        return str(models_dir() / f"{arg}.toml")
-    p = Path(arg)
-    if p.is_dir():
-        raise ScenarioError("this is a folder, not a scenario file", file=arg,
-                            hint=f"give a .toml file or a bundled name ({', '.join(bundled_scenarios())})")
-    return arg
+    return str(resolve_scenario_path(arg))
 
 
 def load(arg: str | None):

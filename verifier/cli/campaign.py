@@ -9,10 +9,9 @@ from pathlib import Path
 
 import click
 
-from generator import load_scenario
 from verifier.core.runs import json_safe, run_folder
 
-from ._common import force_option, guarded, max_states_option
+from ._common import force_option, guarded, load, max_states_option
 from ._format import campaign_table
 from ._main import main
 from ._progress import output_options, progress, warn
@@ -77,7 +76,7 @@ def _notes(results) -> None:
 @click.option("--runs", type=click.IntRange(1), default=20, show_default=True, help="Number of missions.")
 @click.option("--seed", "seed0", type=click.IntRange(0), default=0, show_default=True,
               help="Seed of the first mission; mission i uses seed + i.")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               help="Folder for the mission logs and campaign.json (default: reports/out/campaign-NAME-TIMESTAMP); "
                    "an existing folder resumes the campaign.")
 @_engine_options
@@ -103,7 +102,7 @@ def campaign(scenario, runs, seed0, out_dir, workers, scheduler, max_states, for
     from verifier.campaign import run_campaign
 
     opts, _ = _build_monitor_options(shared, seed=seed0)
-    s = load_scenario(scenario)
+    s = load(scenario)
     if out_dir is None:
         out_dir = run_folder(s.name, "campaign")
     engine = cluster_of(workers, scheduler)
@@ -136,7 +135,7 @@ def campaign(scenario, runs, seed0, out_dir, workers, scheduler, max_states, for
 @click.option("--runs", type=click.IntRange(1), default=20, show_default=True, help="Missions per configuration.")
 @click.option("--seed", "seed0", type=click.IntRange(0), default=0, show_default=True,
               help="Seed of every configuration's first mission; mission i uses seed + i.")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               help="Folder of the sweep (default: reports/out/sweep-NAME-TIMESTAMP); an existing one resumes it.")
 @_engine_options
 @max_states_option
@@ -160,7 +159,7 @@ def sweep(scenario, sets, runs, seed0, out_dir, workers, scheduler, max_states, 
     axes = parse_sets(sets)
     opts, named = _build_monitor_options(shared, seed=seed0)
     named.discard("seed")
-    s = load_scenario(scenario)
+    s = load(scenario)
     if out_dir is None:
         out_dir = run_folder(s.name, "sweep")
     n = 1
