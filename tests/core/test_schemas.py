@@ -381,9 +381,6 @@ def test_the_sensors_document_carries_its_id_and_keeps_the_cache_key(scenarios, 
     assert confusion_matrix(model, tmp_path).source == "cache"
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="a sensed mission's sensors.json has no id yet (verifier/monitor/loop.py:Mission._sensing "
-                          "does not build it with verifier.twin.sensors.sensors_document)")
 def test_a_sensed_missions_sensors_file_carries_its_id(flown):
     assert load(flown[0] / "sensed" / "sensors.json").get("schema") == schemas.SENSORS
 

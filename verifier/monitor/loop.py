@@ -263,11 +263,11 @@ class Mission:
         from verifier.core.files import write_text
         from verifier.core.runs import cache_dir
         from verifier.twin.assimilation import StrainTwin
+        from verifier.twin.sensors import sensors_document
 
         sensing = StrainTwin(self.mm.scenario, cache_dir())
         if self.policy_maps:        # a run folder of its own: keep the estimator's figures with it
-            doc = {"sensor_key": sensing.sensor.key(), "sensor": sensing.sensor.as_dict(),
-                   **sensing.confusion.as_dict()}
+            doc = sensors_document(sensing.sensor, sensing.confusion.as_dict())
             write_text(self.log_path.parent / "sensors.json", json.dumps(doc) + "\n")
         return sensing
 
