@@ -6,7 +6,7 @@ Modules: :mod:`.files` (generate, inspect, report, scenarios), :mod:`.verify`, :
 option parsers), :mod:`._format` (the printed text).
 """
 
-from . import campaign, files, mission, twin, verify  # noqa: F401  (register the commands)
+from . import campaign, evaluate, files, mission, twin, verify  # noqa: F401  (register the commands)
 from ._main import main
 
 __all__ = ["main"]

@@ -1,0 +1,116 @@
+"""``twinguard evaluate``: a stored scheduler's safety and expected cost at another point, or over a
+box of parameters ("what if q had been X?")."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from verifier.core.errors import UsageError
+from verifier.core.options import DEFAULT_PRECISION
+
+from ._common import fixed_values, guarded, integers, json_option, pairs, q_options
+from ._main import main
+
+
+@main.command(short_help="A stored scheduler's safety and cost at another q, or over a box of q (sound bounds).")
+@click.argument("target", metavar="RUN_DIR|SCHEDULER.json")
+@q_options
+@click.option("--region", metavar="LO<=NAME<=HI,...",
+              help="Bound the values over a box, e.g. \"0.01<=q_gen<=0.05,0.05<=q_agg<=0.2\" (every parameter, "
+                   "0 < LO <= HI < 1).")
+@click.option("--from-state", "from_state", metavar="VAR=N,...",
+              help="Evaluate from this state (variables left out keep their initial value), e.g. x=3,y=1.")
+@click.option("--model", "model", type=click.Path(dir_okay=False, path_type=Path), metavar="FILE.prism",
+              help="The model the scheduler belongs to [default: the NAME.prism next to the scheduler].")
+@click.option("--const", "consts", multiple=True, metavar="NAME=VALUE",
+              help="Define a constant of the PRISM file (repeatable).")
+@click.option("--threshold", type=click.FloatRange(0, 1), metavar="P",
+              help="Also decide P[!crash U goal] >= P (exit 0 holds, 1 violated, 3 inconclusive); without it "
+                   "evaluate reports numbers only.")
+@click.option("--precision", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=DEFAULT_PRECISION,
+              show_default=True, help="Relative precision of the sound value iterations.")
+@json_option("Print the evaluation as JSON on stdout.")
+@guarded
+def evaluate(target, q_gen, q_agg, params, region, from_state, model, consts, threshold, precision, as_json):
+    """Evaluate the scheduler of TARGET (a run folder of verify: the scheduler its verdict is about,
+    scheduler_robust.json for a robust run; or a scheduler*.json, deterministic or randomised) on
+    its model (the folder's NAME.prism, or --model).
+
+    At a point (--q-gen/--q-agg/--param; default: the estimates the run was verified at): Storm's
+    sound bounds on the policy's induced chain of the MDP instantiated there. Over a box (--region):
+    sound lower and upper bounds of the value over the whole box (robust value iteration against
+    and for the policy; a deterministic scheduler's bounds proven again by Storm's parameter
+    lifting), and Storm's values at the box's corners; "value" is the worst corner.
+
+    The scheduler must cover every state it reaches from the start (the model's initial state or
+    --from-state), else the file does not match the model and the first uncovered state is named.
+
+    Exit codes: 0 done (with --threshold: holds), 1 violated, 3 inconclusive (only with --threshold),
+    2 bad input, 4 Storm failure or bounds that contradict each other.
+    """
+    from verifier.planning import EXIT_CODES
+    from verifier.planning import evaluate_stored as es
+
+    path = Path(target)
+    if path.is_dir():
+        sched_path, why = es.pick_scheduler(path)
+    elif path.is_file():
+        sched_path, why = path, "the file given"
+    else:
+        raise UsageError(f"{target}: no such run folder or scheduler file")
+    stored = es.read_scheduler(sched_path)
+    prism = model if model is not None else es.find_model(sched_path.parent)
+    if not prism.is_file():
+        raise UsageError(f"{prism}: no such PRISM file", hint="--model FILE.prism")
+    point = fixed_values(q_gen, q_agg, params)
+    if region is not None and point:
+        raise UsageError("give either a point (--q-gen/--q-agg/--param) or --region, not both")
+    source = None
+    if region is None and not point:
+        point = es.run_estimates(sched_path.parent)
+        if point is None:
+            raise UsageError("say where to evaluate: --q-gen/--q-agg/--param NAME=Q, or --region",
+                             hint="without them evaluate uses the estimates of the run folder's report.json")
+        source = "the run's estimates (report.json)"
+    start = integers(pairs((from_state,), "--from-state"), "--from-state") if from_state else None
+    doc = es.evaluate_stored(prism, stored, point=point, region=region, from_state=start,
+                             constants=pairs(consts, "--const"), threshold=threshold, precision=precision)
+    doc["scheduler"]["picked"] = why
+    if source:
+        doc["point_source"] = source
+    if as_json:
+        click.echo(json.dumps(doc, indent=2))
+    else:
+        click.echo(_text(doc))
+    sys.exit(EXIT_CODES[doc["verdict"]] if "verdict" in doc else 0)
+
+
+def _bounds(b: dict, digits: int = 6) -> str:
+    return f"{b['value']:.{digits}f} in [{b['lower']:.{digits}f}, {b['upper']:.{digits}f}]"
+
+
+def _text(doc: dict) -> str:
+    s = doc["scheduler"]
+    lines = [f"scheduler: {s['path']} ({s['kind'] or 'memoryless'}; {s['picked']})", f"model: {doc['model']}",
+             "from: " + ", ".join(f"{k}={v}" for k, v in doc["from_state"].items())]
+    if "point" in doc:
+        lines.append("at: " + ", ".join(f"{k}={v:g}" for k, v in doc["point"].items())
+                     + (f" ({doc['point_source']})" if doc.get("point_source") else ""))
+        lines.append(f"safety P[!crash U goal] = {_bounds(doc['safety'])}")
+        lines.append(f"expected cost = {_bounds(doc['cost'], 4)}")
+    else:
+        lines.append("over: " + ", ".join(f"{lo:g}<={n}<={hi:g}" for n, (lo, hi) in doc["region"]["parameters"].items()))
+        sf, c = doc["safety"], doc["cost"]
+        lines.append(f"safety over the box in [{sf['lower']:.6f}, {sf['upper']:.6f}] (worst corner {sf['value']:.6f})")
+        lines.append(f"expected cost over the box in [{c['lower']:.4f}, {c['upper']:.4f}] (worst corner {c['value']:.4f})")
+        lines.append(f"bounds: {doc['engine']}")
+        for k in doc["corners"]:
+            q = ", ".join(f"{n}={v:g}" for n, v in k["q"].items())
+            lines.append(f"  corner {q}: safety {k['safety']['value']:.6f}, cost {k['cost']['value']:.4f}")
+    if "verdict" in doc:
+        lines.append(f"verdict: {doc['verdict']} (threshold {doc['threshold']:g})")
+    return "\n".join(lines)
