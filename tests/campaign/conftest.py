@@ -49,7 +49,8 @@ class LocalDask:
         self.workers[name] = subprocess.Popen(
             [*dask_command(), "worker", self.address, "--name", name, "--nthreads", "1", "--no-dashboard",
              "--host", "127.0.0.1", "--death-timeout", "60"],
-            stdout=log, stderr=subprocess.STDOUT, start_new_session=True, cwd=ROOT)
+            stdout=log, stderr=subprocess.STDOUT, start_new_session=True, cwd=ROOT,
+            env={**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"})     # missions may fork
 
     def wait_for_workers(self, n: int) -> None:
         from distributed import Client

@@ -63,10 +63,16 @@ class Cluster:
                 self.client = Client(self.scheduler, timeout=CONNECT_SECONDS)
             except (OSError, TimeoutError, ValueError) as e:
                 raise UsageError(f"cannot reach the Dask scheduler at {self.scheduler}: {e}",
-                                 hint="start one with `dask scheduler` and workers with `dask worker ADDRESS`") from None
+                                 hint="start one with `dask scheduler` and workers with "
+                                      "`DASK_DISTRIBUTED__WORKER__DAEMON=False dask worker ADDRESS`") from None
         else:
-            self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                                         dashboard_address=None, silence_logs=logging.CRITICAL, host="127.0.0.1")
+            import dask
+
+            # not daemons: a mission may fork (Storm's multi() under its time limit, isolated checks)
+            with dask.config.set({"distributed.worker.daemon": False}):
+                self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                             dashboard_address=None, silence_logs=logging.CRITICAL,
+                                             host="127.0.0.1")
             self.client = Client(self._cluster)
         return self
 

@@ -12,7 +12,7 @@ import pickle
 import signal
 import time
 
-from verifier.core.errors import LimitError, ModelError, StormFailure, TwinguardError
+from verifier.core.errors import LimitError, ModelError, StormFailure, TwinguardError, UsageError
 
 from . import _log
 from ._log import storm_log
@@ -70,6 +70,11 @@ def run_isolated(fn, *args, what: str, file: str | None = None, seconds: float |
     * LimitError when it runs past ``seconds`` or its resident memory grows by more than ``memory``
       bytes (exit 2; ``memory_hint`` says which limit that is).
     The child reports its stages (``_log.stage``), so every message says what Storm was doing."""
+    if mp.current_process().daemon:
+        # a daemonic process (a Dask worker started with its default daemon = True) may not fork
+        raise UsageError(f"{what} needs a child process, and this process is a daemon (a Dask worker?)",
+                         hint="start Dask workers with DASK_DISTRIBUTED__WORKER__DAEMON=False "
+                              "(twinguard's own clusters do)")
     ctx = mp.get_context("fork")
     reader, writer = ctx.Pipe(duplex=False)
     # not a daemon: the work may start children of its own (multi() under its time limit)
