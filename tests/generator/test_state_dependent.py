@@ -208,3 +208,18 @@ def test_equal_band_values_give_the_state_invariant_results_exactly():
         bb.instantiate({"q_gen_b0": 0.15, "q_gen_b1": 0.15, "q_agg": 0.3}), 0.5)
     for key in ("max_safety", "min_cost", "scheduler_safety", "scheduler_cost"):
         assert getattr(a, key).value == pytest.approx(getattr(b, key).value, rel=1e-9, abs=1e-12), key
+
+
+def test_verify_instantiates_a_growth_scale_at_most_at_its_cap(tmp_path):
+    """An estimate above cap / max(growth) would give a level a probability above the cap: verify
+    uses the cap (and says so), a given value above it is refused."""
+    from verifier.core.errors import UsageError
+    from verifier.planning import estimates_for
+
+    # a vague prior whose worst case lies far above the cap's bound 0.3 / 3 = 0.1
+    s = parse_scenario(banded(gen="prior = { alpha = 2, beta = 3 }\ngrowth = [1, 1, 2, 3]\ncap = 0.3"), "sd.toml")
+    est = estimates_for(s, ["q_gen", "q_agg"], estimator="worst")
+    assert est["q_gen"]["value"] == pytest.approx(0.1) and est["q_gen"]["capped"] is True
+    assert "capped" not in est["q_agg"]
+    with pytest.raises(UsageError, match="above its growth law's cap"):
+        estimates_for(s, ["q_gen", "q_agg"], fixed={"q_gen": 0.2})

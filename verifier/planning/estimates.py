@@ -50,7 +50,22 @@ def estimates_for(scenario, parameters: list[str], *, estimator: str | None = No
             value = risk.estimate(posterior, estimator, alpha=alpha, epsilon=epsilon)
             how = estimator
             level = alpha if estimator in ("cvar", "var") else (epsilon if estimator == "worst" else None)
-        out[name] = {"value": float(value), "estimator": how, "alpha": alpha, "epsilon": epsilon, "level": level,
+        value, capped = _capped(scenario, name, float(value), given=name in fixed)
+        out[name] = {"value": value, "estimator": how, "alpha": alpha, "epsilon": epsilon, "level": level,
                      "prior": prior.as_dict() if prior else None,
                      "posterior": posterior.as_dict() if posterior else None}
+        if capped:
+            out[name]["capped"] = True
     return out
+
+
+def _capped(scenario, name: str, value: float, *, given: bool) -> tuple[float, bool]:
+    """A growth law's scale above its cap (cap / max(growth)) would give a level a probability above
+    the cap: an estimate is instantiated at the cap (as the monitor does), a given value is refused."""
+    law = scenario.laws.get(name) if scenario is not None and hasattr(scenario, "laws") else None
+    if law is None or law.form != "growth" or value <= law.scale_max:
+        return value, False
+    if given:
+        raise UsageError(f"{name} = {value:g} is above its growth law's cap: the scale must be <= "
+                         f"cap / max(growth) = {law.scale_max:g}", hint=f"give {name} <= {law.scale_max:g}")
+    return law.scale_max, True
