@@ -14,11 +14,22 @@ Two planners (settings["planner"]):
 * ``storm`` (and constrained mode): every step re-verifies from the current state with Storm --
   Pmax, the minimum cost, both schedulers, their induced chains and the scipy certificate
   (verifier.planning.Checker) -- as the monitor did before the engine (``route: storm``).
+
+With the robust estimator (settings["estimator"] == "robust", ``posteriors`` given) each step plans
+over the credible box of the current posteriors (settings["credibility"]; it shrinks as they
+concentrate) with verifier.planning.robust (``route: robust``): penalty mode flies the plan of least
+worst-case cost when Storm's parameter-lifting certificate proves its worst-case safety >= p from
+the current state, otherwise the plan of greatest worst-case safety (certified too) with an alert;
+safety and constrained modes fly the latter. The record carries the box (``region``) and the
+certified worst-case bounds (``safety``, ``expected_cost_to_go``), the value iteration's bounds and
+the lifting's (``robust``). The planner's setup (affine arrays, graph levels) is built once per
+mission model.
 """
 
 from __future__ import annotations
 
 import time
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,7 +38,10 @@ from verifier import storm
 from verifier.core.bounds import Bounds, verdict_of
 from verifier.core.errors import CertificateError, UsageError
 from verifier.planning import Solver
+from verifier.core.options import DEFAULT_CREDIBILITY, ROBUST
+from verifier.planning._robust_box import credible_box
 from verifier.planning.engine import Solution, gap
+from verifier.planning.robust import RobustPlanner
 
 from .model import MissionModel
 
@@ -48,9 +62,15 @@ class Plan:
 
 
 def plan_at(mm: MissionModel, s: int, estimates: dict[str, float], settings: dict,
-            rng: np.random.Generator, previous: Solution | None = None, previous_gap: float | None = None) -> Plan:
+            rng: np.random.Generator, previous: Solution | None = None, previous_gap: float | None = None,
+            posteriors: dict | None = None) -> Plan:
     """The certified decision at state s; ``previous``: the engine's solution at the estimates of
-    the step before, ``previous_gap`` the gap logged there (the fast path needs both)."""
+    the step before, ``previous_gap`` the gap logged there (the fast path needs both);
+    ``posteriors``: the current Beta posteriors (the robust estimator plans over their box)."""
+    if settings.get("estimator") == ROBUST:
+        if posteriors is None:
+            raise UsageError("the robust estimator plans over the posteriors' credible box; none were given")
+        return _plan_robust(mm, s, posteriors, settings)
     for k, v in estimates.items():
         if not 0.0 < v < 1.0:
             raise UsageError(f"the estimate of {k} is {v}; the monitor needs estimates strictly inside (0, 1)",
@@ -112,6 +132,66 @@ def _plan_engine(mm: MissionModel, s: int, q: dict[str, float], settings: dict, 
         rec["safest_scheduler_safety"] = ev.safety.as_dict()
     return Plan(record={"plan": rec, "timings": t}, choice=policy.choice(s), distribution=None,
                 rows=policy.rows, solution=sol)
+
+
+# -- robust plans over the credible box ----------------------------------------------------------
+
+_PLANNERS: "weakref.WeakKeyDictionary[MissionModel, RobustPlanner]" = weakref.WeakKeyDictionary()
+
+
+def robust_planner(mm: MissionModel) -> RobustPlanner:
+    """The mission model's robust planner, built at its first use and kept with the model."""
+    planner = _PLANNERS.get(mm)
+    if planner is None:
+        planner = _PLANNERS[mm] = RobustPlanner(mm.built, mm.checker, stopping=mm.stopping, precision=mm.precision)
+    return planner
+
+
+def _plan_robust(mm: MissionModel, s: int, posteriors: dict, settings: dict) -> Plan:
+    t: dict[str, float] = {}
+    t0 = time.perf_counter()
+    p, mode = settings["threshold"], settings["mode"]
+    box = credible_box({k: posteriors[k] for k in mm.parameters}, settings.get("credibility", DEFAULT_CREDIBILITY))
+    planner = robust_planner(mm)
+    t["setup"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    cheap = planner.plan(box, mode="penalty", state=s) if mode == "penalty" else None
+    t["robust_plan"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    cert = planner.certify(cheap) if cheap is not None else None
+    t["certify"] = time.perf_counter() - t0
+    chosen, name, alert = cheap, "min_cost", None
+    if cert is None or verdict_of(cert["worst_case_safety"], p) != "holds":
+        t0 = time.perf_counter()
+        safest = planner.plan(box, mode="safety", state=s)
+        safe_cert = planner.certify(safest)
+        t["robust_safest"] = time.perf_counter() - t0
+        best = _max_safety(safest, safe_cert)
+        if cert is not None:
+            alert = _alert(best, Bounds.of_dict(cert["worst_case_safety"]), p, mode)
+        elif verdict_of(safe_cert["worst_case_safety"], p) != "holds":
+            alert = _alert(Bounds.of_dict(safe_cert["worst_case_safety"]), best, p, mode)
+        if alert is not None:
+            alert["message"] += " (worst case over the credible box)"
+        chosen, cert, name = safest, safe_cert, "max_safety"
+    safety, cost = cert["worst_case_safety"], cert["worst_case_cost"]
+    t["decision"] = sum(t.values())
+    rec = {"max_safety": _max_safety(chosen, cert).as_dict(), "min_cost": (cheap or chosen).cost.as_dict(),
+           "min_cost_scheduler_safety": (cheap or chosen).safety.as_dict(),
+           "safest_scheduler_safety": safety if name == "max_safety" else None,
+           "verdict": verdict_of(safety, p), "certificate_ok": bool(cert["ok"]), "threshold": p,
+           "route": "robust", "gap": None, "policy": name, "safety": safety, "expected_cost_to_go": cost,
+           "alert": alert, "region": box.as_dict(),
+           "robust": {"objective": chosen.objective, "value_iteration": cert["value_iteration"],
+                      "lifting": cert["lifting"], "proven": cert["proven"], "chain_states": cert["chain_states"]}}
+    return Plan(record={"plan": rec, "timings": t}, choice=int(chosen.rows[s]), distribution=None, rows=chosen.rows)
+
+
+def _max_safety(plan, cert: dict) -> Bounds:
+    """The robust optimum of worst-case safety: at least the certified plan's proven lower bound."""
+    m = plan.max_safety
+    lower = max(m.lower, cert["worst_case_safety"]["lower"])
+    return Bounds(max(m.value, lower), lower, max(m.upper, lower))
 
 
 # -- Storm at every step --------------------------------------------------------------------------
