@@ -1,10 +1,11 @@
 """PRISM accepts the files `twinguard generate` writes and gives the numbers `twinguard verify`
 gives on them (issue 14, item 19).
 
-For each bundled scenario (all of them small: <= 81k states) and a tiny one: generate NAME.prism and
-NAME.props, run PRISM on the pair with the parameters set by ``-const`` to the values the .props
-records in its ``// twinguard-setting:`` lines, and compare PRISM's Pmax and Rmin with
-``twinguard verify NAME.prism`` (which reads the same settings from the .props) to 1e-6 relative.
+For each small bundled scenario (estimated <= 100,000 states: today all of them) and a tiny one:
+generate NAME.prism and NAME.props, run PRISM on the pair with the parameters set by ``-const`` to
+the values the .props records in its ``// twinguard-setting:`` lines, and compare PRISM's Pmax and
+Rmin with ``twinguard verify NAME.prism`` (which reads the same settings from the .props) to 1e-6
+relative.
 
 PRISM is not shipped with twinguard: set PRISM_BIN to its ``bin/prism`` (built from source, e.g.
 with a PRISM checkout and ``make``); without it every test here is skipped with the reason."""
@@ -20,7 +21,8 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from generator import bundled_scenarios
+from generator import bundled_scenarios, load_scenario
+from generator.scenario import resolve_scenario_path
 from verifier.cli import main
 
 from ..support import write_scenario
@@ -88,7 +90,13 @@ def compare(prism_out: str, report: dict, queries: dict[str, str]) -> None:
         assert found[name] == pytest.approx(ours["value"], rel=REL), (name, found[name], ours)
 
 
-CASES = bundled_scenarios() + ["tiny"]
+SMALL = 100_000                  # estimated states: PRISM and verify take a few seconds each
+CASES = [n for n in bundled_scenarios() if load_scenario(resolve_scenario_path(n)).estimated_states <= SMALL]
+CASES += ["tiny"]
+
+
+def test_cases_cover_both_templates():
+    assert {"uav_delivery", "collision_avoidance"} <= set(CASES)
 
 
 @pytest.mark.parametrize("name", CASES)
