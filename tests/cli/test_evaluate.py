@@ -143,6 +143,11 @@ def test_from_state_and_a_state_the_scheduler_does_not_cover(runs):
     tmp, _ = runs
     doc, _ = evaluate(tmp / "penalty", "--from-state", "x=0,y=2,z1=2,z2=2", "--q-gen", 0.1, "--q-agg", 0.2)
     assert doc["from_state"]["z1"] == 2 and 0 < doc["safety"]["value"] < 1
+    # a file computed from another state (its initial_state) starts there by default
+    moved = _broken(tmp, "moved.json", lambda d: d.update(initial_state=next(
+        i for i, r in enumerate(d["states"]) if r[:6] == [0, 2, 0, 2, 2, 0])))
+    again, _ = evaluate(moved, "--q-gen", 0.1, "--q-agg", 0.2)
+    assert again["from_state"] == doc["from_state"] and again["safety"] == doc["safety"]
     out = cli("evaluate", tmp / "penalty", "--from-state", "x=3,y=0", "--q-gen", 0.1, "--q-agg", 0.2)
     assert out.returncode == 2 and "scheduler.json" in out.stderr and "(x=3, y=0" in out.stderr, out.stderr
     assert "Traceback" not in out.stderr
@@ -171,6 +176,7 @@ def test_files_that_do_not_match_are_input_errors_naming_file_and_field(runs):
 
     def drop_initial(d):
         d["states"].pop(d["initial_state"])
+        d["initial_state"] = None           # then the model's initial state is the start
 
     cases = [(rename, "variables"), (bad_action, "teleport"), (bad_sum, "states[0].action"),
              (drop_initial, "does not cover the state (x=0, y=0")]

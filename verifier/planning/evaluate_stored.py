@@ -5,7 +5,8 @@ reaches by its variable values and gives an action, or a distribution {action: p
 matched against the model (the run folder's NAME.prism, or a given file) by valuation; every state
 the policy reaches from the start (the model's initial state, or ``--from-state``) must be in the
 file, else the file does not match the model (the first such state is named). States the policy
-never reaches take their first choice (no number depends on them).
+never reaches take their first choice (no number depends on them). The start defaults to the
+file's own ``initial_state`` (where verify computed it from), else the model's initial state.
 
 * At a point q: the policy's induced chain of the MDP instantiated at q is a Storm DTMC, checked by
   Storm's sound value iteration (safety and expected cost with sound bounds).
@@ -250,6 +251,9 @@ class Evaluator:
         self.matcher = Matcher(stored, self.built.variables)
         if from_state:
             start = self.built.state_index(from_state, what="--from-state")
+        elif stored.initial is not None:       # where the scheduler was computed from (verify --from-state)
+            start = self.built.state_index(dict(zip(stored.variables, stored.initial)),
+                                           what=f"{stored.path}: initial_state")
         else:
             start = int(self.built.model.initial_states[0])
         self.start_row = self.built.state_table()[start]
