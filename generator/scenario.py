@@ -15,7 +15,7 @@ from typing import Any, Callable
 
 from verifier.core import contract
 from verifier.core.errors import LimitError, ScenarioError
-from verifier.core.options import ESTIMATORS, MODES, SENSING
+from verifier.core.options import ESTIMATORS, MODES, SENSING, TRIALS
 
 from ._toml import Doc
 
@@ -162,6 +162,7 @@ class MonitorSettings:
     seed: int | None = None          # simulation seed (the command line's --seed wins)
     mode: str = "penalty"
     sensing: str = "exact"           # exact: the damage state is observed; strain: estimated from sensors
+    trials: str = "per_panel"        # per_panel: a Bernoulli trial per panel and step; per_step: one per step
 
 
 @dataclass(frozen=True)
@@ -566,13 +567,14 @@ def _load_verify(doc: Doc) -> VerifySettings:
 
 def _load_monitor(doc: Doc) -> MonitorSettings:
     doc.table("monitor", {})
-    doc.check_keys("monitor", {"steps", "seed", "mode", "sensing"})
+    doc.check_keys("monitor", {"steps", "seed", "mode", "sensing", "trials"})
     seed = doc.integer("monitor.seed", None, lo=0) if "seed" in doc.data.get("monitor", {}) else None
     return MonitorSettings(
         steps=doc.integer("monitor.steps", 200, lo=1),
         seed=seed,
         mode=doc.string("monitor.mode", "penalty", choices=MODES),
         sensing=doc.string("monitor.sensing", "exact", choices=SENSING),
+        trials=doc.string("monitor.trials", "per_panel", choices=TRIALS),
     )
 
 
@@ -635,6 +637,9 @@ def parse_scenario(text: str, path: str = "<scenario>") -> Scenario:
         failure_cost = doc.number("failure.cost", lo=0.0, hi=MAX_COST)
     verify = _load_verify(doc)
     monitor = _load_monitor(doc)
+    if monitor.trials == "per_step" and any(law.state_dependent for law in laws.values()):
+        raise doc.error("monitor.trials", "per_step counts one trial per step, which no band or level owns",
+                        hint="state-dependent damage needs trials = \"per_panel\"")
     sensors, sensors_lines = _load_sensors(doc)
     fields = {"damage": damage, "manoeuvres": manoeuvres, "parameters": params, "laws": laws}
     spec = validate(doc, fields)

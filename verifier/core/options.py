@@ -16,6 +16,10 @@ ESTIMATORS = RISK_MEASURES + ("fixed", ROBUST)
 MODES = ("penalty", "constrained")
 # exact: the damage state is observed; strain: estimated from simulated strain sensors
 SENSING = ("exact", "strain")
+# how an observed step becomes Bernoulli trials of its manoeuvre class: one per panel (each panel's
+# advance is its own trial: consistent for two independent panels) or one per step, as the paper
+# counts ("X_i = 1 if the state at time i differs from the state at time i-1")
+TRIALS = ("per_panel", "per_step")
 # how the monitor plans each step: the engine (one Storm call per estimate, decisions certified on
 # the flown policy's own chain) or Storm's full re-verification at every step
 PLANNERS = ("engine", "storm")

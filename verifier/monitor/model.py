@@ -151,8 +151,9 @@ class MissionModel:
         return [law.at(z)[0] for z in levels], [law.at(z)[1] for z in levels]
 
     def trials(self, s: int, s_next: int) -> list[int]:
-        """The Bernoulli trials a step from s to s_next gives its manoeuvre class: panel 1, then
-        panel 2 unless the step crashed before panel 2's sub-step (a crash with z2 unchanged)."""
+        """The Bernoulli trials a step from s to s_next gives its manoeuvre class. ``per_panel``
+        (default): panel 1, then panel 2 unless the step crashed before panel 2's sub-step (a crash
+        with z2 unchanged). ``per_step`` (the paper's count): one trial, 1 if the damage changed."""
         i1, i2 = self.z
         a, b = self.table[s], self.table[s_next]
         ys = [int(b[i1] - a[i1])]
@@ -160,6 +161,8 @@ class MissionModel:
             ys.append(int(b[i2] - a[i2]))
         if any(y not in (0, 1) for y in ys):
             raise UsageError(f"a step advanced a panel by {ys} levels; one step advances a panel by at most one")
+        if self.scenario.monitor.trials == "per_step":
+            return [int(any(ys))]
         return ys
 
 

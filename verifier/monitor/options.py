@@ -63,6 +63,10 @@ class MonitorOptions:
         if not isinstance(out["steps"], int) or out["steps"] < 1:
             raise UsageError(f"--steps must be a positive integer, got {out['steps']!r}")
         out.update(self._source(scenario, parameters))
+        if out["sensing"] == "strain" and scenario.monitor.trials == "per_step":
+            raise UsageError("--sensing strain splits expected trials per panel; [monitor] trials = \"per_step\" "
+                             "counts one per step", hint=f"set trials = \"per_panel\" in {scenario.path}, or drop "
+                                                         "--sensing strain")
         if out["sensing"] == "strain" and out["source"] == "stream":
             raise UsageError("--sensing strain simulates the sensors; a stream reports states itself",
                              hint="drop --sensing or --observations")
