@@ -197,8 +197,10 @@ class Matcher:
     def show(self, row) -> str:
         return ", ".join(f"{v}={int(x)}" for v, x in zip(self.variables, row))
 
-    def probs(self, table: np.ndarray, arrays, done: np.ndarray, start: int) -> np.ndarray:
-        """One probability per choice of ``arrays`` (a model whose state valuations are ``table``)."""
+    def probs(self, table: np.ndarray, arrays, done: np.ndarray, start: int,
+              fallback: np.ndarray | None = None) -> np.ndarray:
+        """One probability per choice of ``arrays`` (a model whose state valuations are ``table``);
+        ``fallback``: the global row of each state the policy never reaches (default: its first)."""
         groups, S = arrays.groups, arrays.n_states
         probs = np.zeros(len(arrays.state_of_choice))
         covered = np.zeros(S, bool)
@@ -230,7 +232,7 @@ class Matcher:
                              f"which it reaches from the start ({missing.size} such states)",
                              hint="the file belongs to another model or another start (--model, --from-state)")
         rest = ~(covered | free) & (np.diff(groups) > 0)
-        probs[groups[:-1][rest]] = 1.0         # never reached: any choice
+        probs[(groups[:-1] if fallback is None else fallback)[rest]] = 1.0     # never reached: any choice
         return probs
 
 
@@ -313,7 +315,11 @@ class Evaluator:
         mdp = self.built.instantiate(mid, keep_structure=True, valuations=False)
         arrays = storm.export_arrays(mdp, rewards=(self.spec.reward,), labels=self.spec.labels)
         start = self._index(self.built.state_table())
-        probs = self.matcher.probs(self.built.state_table(), arrays, am.done, start)
+        # the states the policy never reaches follow Storm's min-cost scheduler at the box's middle:
+        # their values count for nothing, and the value iteration settles fast on them
+        template = self.checker.scheduler(mdp, "min_cost")
+        fallback = am.groups[:-1] + storm.scheduler_choices(template, am.n_states)
+        probs = self.matcher.probs(self.built.state_table(), arrays, am.done, start, fallback)
         storm.with_initial_state(mdp, start)
         if not self.checker.stops(mdp):
             raise UsageError("evaluation over a region needs a model where every scheduler ends in goal or crash "
@@ -330,7 +336,6 @@ class Evaluator:
         deterministic = bool(np.all((probs == 0) | (probs == 1)))
         if deterministic:
             choices = np.flatnonzero(probs == 1) - am.groups[:-1]
-            template = self.checker.scheduler(self.built.instantiate(mid, valuations=False), "min_cost")
             worst = lifted_bounds(self.built, self.checker, template, choices, box, start,
                                   bounds={"safety": vi["safety", True], "cost": vi["cost", True]},
                                   stopping=True, precision=self.precision, against=True)
