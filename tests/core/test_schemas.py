@@ -156,7 +156,7 @@ def test_enums_are_the_values_the_code_uses():
     assert report["properties"]["mode"]["enum"] == list(options.MODES)
     assert report["$defs"]["estimate"]["properties"]["estimator"]["enum"] == list(options.ESTIMATORS)
     settings = log["$defs"]["settings"]["properties"]
-    assert settings["estimator"]["enum"] == list(options.RISK_MEASURES)
+    assert settings["estimator"]["enum"] == list(options.RISK_MEASURES) + [options.ROBUST]
     assert settings["sensing"]["enum"] == list(options.SENSING)
     assert settings["planner"]["enum"] == list(options.PLANNERS)
     assert settings["mode"]["enum"] == list(options.MODES)

@@ -10,8 +10,8 @@ import click
 
 from verifier.core import schemas
 from verifier.core.errors import UsageError
-from verifier.core.options import (DEFAULT_ALPHA, DEFAULT_EPSILON, DEFAULT_GAP, DEFAULT_PRECISION, DEFAULT_SEED,
-                                   DEFAULT_THRESHOLD, MODES, PLANNERS, RISK_MEASURES, SENSING)
+from verifier.core.options import (DEFAULT_ALPHA, DEFAULT_CREDIBILITY, DEFAULT_EPSILON, DEFAULT_GAP, DEFAULT_PRECISION,
+                                   DEFAULT_SEED, DEFAULT_THRESHOLD, MODES, PLANNERS, RISK_MEASURES, ROBUST, SENSING)
 from verifier.core.outcomes import mission_exit_code
 from verifier.core.runs import run_folder
 
@@ -25,8 +25,13 @@ from ._main import main
 def _monitor_options(f):
     """Options shared by monitor and campaign."""
     opts = [
-        click.option("--estimator", type=click.Choice(RISK_MEASURES),
-                     help="Risk measure of the posteriors [default: the scenario's [verify] estimator]."),
+        click.option("--estimator", type=click.Choice(RISK_MEASURES + (ROBUST,)),
+                     help="Risk measure of the posteriors; robust: plan each step over the credible box of the "
+                          "current posteriors [default: the scenario's [verify] estimator]."),
+        click.option("--credibility", type=click.FloatRange(0, 1, min_open=True, max_open=True), metavar="C",
+                     help="--estimator robust: the box holds this posterior mass (each parameter's equal-tailed "
+                          f"interval at level C^(1/n)) [default: the scenario's [verify] credibility, else "
+                          f"{DEFAULT_CREDIBILITY:g}]."),
         click.option("--alpha", type=click.FloatRange(0, 1, min_open=True),
                      help=f"Tail level of VaR/CVaR [default: the scenario's [verify] alpha, else {DEFAULT_ALPHA:g}]."),
         click.option("--epsilon", type=click.FloatRange(0, 0.5, min_open=True),
@@ -66,7 +71,7 @@ def _monitor_options(f):
 
 
 SHARED = ("estimator", "alpha", "epsilon", "threshold", "mode", "steps", "sensing", "precision", "planner",
-          "fast_path", "gap")
+          "fast_path", "gap", "credibility")
 
 
 def _build_monitor_options(shared: dict, seed=None, observations=None):

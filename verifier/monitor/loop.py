@@ -55,7 +55,8 @@ def estimates_of(posteriors: dict[str, risk.Beta], settings: dict,
                  caps: dict[str, float] | None = None) -> dict[str, float]:
     """The risk estimate of every posterior; a growth law's scale is capped (``caps``: parameter ->
     cap / max(growth), so that no level's probability exceeds the law's cap)."""
-    est = {k: float(risk.estimate(d, settings["estimator"], alpha=settings["alpha"], epsilon=settings["epsilon"]))
+    point = "cvar" if settings["estimator"] == "robust" else settings["estimator"]   # robust: plans over the box
+    est = {k: float(risk.estimate(d, point, alpha=settings["alpha"], epsilon=settings["epsilon"]))
            for k, d in posteriors.items()}
     for k, cap in (caps or {}).items():
         if k in est:
@@ -171,7 +172,8 @@ class Mission:
             rec["status"] = status = "steps_exhausted"
         if status == "flying":
             previous, previous_gap = self.previous or (None, None)
-            plan = plan_at(mm, s, est, self.settings, rng_for(self.settings["seed"], t, DECIDE), previous, previous_gap)
+            plan = plan_at(mm, s, est, self.settings, rng_for(self.settings["seed"], t, DECIDE), previous, previous_gap,
+                           posteriors=posteriors)
             self.previous = (plan.solution, plan.record["plan"]["gap"]) if plan.solution is not None else None
             p = dict(plan.record["plan"])
             alert = p.pop("alert")

@@ -8,7 +8,10 @@ from dataclasses import dataclass, field
 from generator import Scenario
 from verifier.core.errors import UsageError
 from verifier.core.missionlog import read_log
-from verifier.core.options import DEFAULT_GAP, DEFAULT_PRECISION, DEFAULT_SEED, MODES, PLANNERS, RISK_MEASURES
+from verifier.core.options import (DEFAULT_CREDIBILITY, DEFAULT_GAP, DEFAULT_PRECISION, DEFAULT_SEED, MODES, PLANNERS,
+                                   RISK_MEASURES, ROBUST)
+
+from verifier.planning._robust_box import check_credibility
 
 
 @dataclass
@@ -29,14 +32,15 @@ class MonitorOptions:
     planner: str | None = None          # engine (default) or storm
     fast_path: bool | None = None       # the engine's pipelined decisions (default on)
     gap: float | None = None            # the largest logged gap that keeps the fast path
+    credibility: float | None = None    # robust: the credible box's posterior mass
 
     def resolve(self, scenario: Scenario, parameters: list[str]) -> dict:
         """The effective settings (plain data, stored in the log's header)."""
         v, m = scenario.verify, scenario.monitor
         est = self.estimator or v.estimator
-        if est not in RISK_MEASURES:
+        if est not in RISK_MEASURES + (ROBUST,):
             raise UsageError(f"the monitor estimates q from its posterior; estimator {est!r} cannot",
-                             hint=f"use one of {', '.join(RISK_MEASURES)}")
+                             hint=f"use one of {', '.join(RISK_MEASURES + (ROBUST,))}")
         missing = [p for p in parameters if p not in scenario.parameters]
         if missing:
             raise UsageError(f"parameter(s) {', '.join(missing)} have no prior in {scenario.path}",
@@ -54,6 +58,11 @@ class MonitorOptions:
             "fast_path": True if self.fast_path is None else bool(self.fast_path),
             "gap": DEFAULT_GAP if self.gap is None else float(self.gap),
         }
+        if est == ROBUST:      # plans over the credible box; the logged point estimates are CVaR's
+            c = self.credibility if self.credibility is not None else getattr(v, "credibility", None)
+            out["credibility"] = check_credibility(DEFAULT_CREDIBILITY if c is None else c)
+        elif self.credibility is not None:
+            raise UsageError("--credibility is for --estimator robust")
         if out["planner"] not in PLANNERS:
             raise UsageError(f"unknown planner {out['planner']!r}", hint=f"use {' or '.join(PLANNERS)}")
         if not 0.0 <= out["gap"] <= 1.0:
@@ -105,7 +114,7 @@ def merge_resume_settings(logged: dict, opts: MonitorOptions, given: set[str]) -
     """Options not given on the command line come from the log."""
     out = MonitorOptions(**{**opts.__dict__})
     for k in ("estimator", "alpha", "epsilon", "threshold", "mode", "steps", "seed", "sensing", "precision",
-              "planner", "fast_path", "gap"):
+              "planner", "fast_path", "gap", "credibility"):
         if k not in given and k in logged:
             setattr(out, k, logged[k])
     if "observations" not in given and logged.get("source") == "stream":
