@@ -34,9 +34,13 @@ def cli(*args):
 
 
 def evaluate(*args):
+    from verifier.core.validate import validate
+
     out = cli("evaluate", *args, "--json")
     assert out.returncode in (0, 1, 3), out.stderr
-    return json.loads(out.stdout), out.returncode
+    doc = json.loads(out.stdout)
+    assert validate(doc) == "twinguard.evaluation/1"          # the shipped schema
+    return doc, out.returncode
 
 
 @pytest.fixture(scope="module")

@@ -14,3 +14,4 @@ CAMPAIGN = "twinguard.campaign/1"           # campaign.json of `twinguard campai
 SWEEP = "twinguard.sweep/1"                 # sweep.json of `twinguard sweep`: one campaign per configuration
 INSPECT = "twinguard.inspect/1"             # `twinguard inspect --json`: what a PRISM file declares and builds
 MISSION_SUMMARY = "twinguard.mission-summary/1"   # `twinguard monitor --json`: the mission's summary
+EVALUATION = "twinguard.evaluation/1"       # `twinguard evaluate --json`: a stored scheduler at a point or over a box

@@ -42,7 +42,7 @@ from .checker import Checker
 from .robust import lifted_bounds
 from .spec import Spec
 
-SCHEMA = "twinguard.evaluation/1"
+SCHEMA = schemas.EVALUATION
 SUM_TOLERANCE = 1e-6          # a randomised state's probabilities must sum to 1 within this
 
 
