@@ -26,7 +26,8 @@ TONES = {"holds": "good", "goal": "good", "violated": "bad", "error": "bad", "cr
 _DEFAULTS = (("estimates", {}), ("results", None), ("properties", []), ("constrained", None),
              ("certificate", None), ("scheduler", None), ("scenario", None), ("timings", {}),
              ("versions", {}), ("from_state", None), ("mode", ""), ("precision", ""),
-             ("threshold", ""), ("created", ""), ("verdict", ""), ("verdict_line", ""))
+             ("threshold", ""), ("created", ""), ("verdict", ""), ("verdict_line", ""), ("region", None),
+             ("robust", None), ("hint", None), ("properties_line", None), ("properties_verdict", None))
 
 
 def render_verify(run_dir: Path, *, html: bool, md: bool) -> list[Path]:

@@ -183,3 +183,22 @@ def test_verify_robust_reports_the_box_and_the_worst_case_next_to_the_point_resu
     assert rb["price_of_robustness"]["at_estimates"] >= -1e-6     # the CVaR plan is the cheapest at its point
     assert rb["storm_interval"]["ok"] and (tmp_path / "run" / "scheduler_robust.json").is_file()
     assert out.returncode == {"holds": 0, "violated": 1, "inconclusive": 3}[r["verdict"]]
+
+
+def test_the_robust_report_pages_show_the_box_and_both_plans(robust_run):
+    from html import unescape
+
+    from reports import render_run
+
+    tmp_path, _, r = robust_run
+    run = tmp_path / "run"
+    render_run(run, html=True, md=True)
+    page, md = unescape((run / "report.html").read_text()), (run / "report.md").read_text()
+    assert 'id="robust"' in page and "## Robust plan over the credible box" in md
+    rb = r["robust"]
+    for name, (lo, hi) in r["region"]["parameters"].items():
+        assert f"{lo:.6f}" in page and f"{hi:.6f}" in page
+    for plan in (rb["plan"], rb["cvar_plan"]):
+        assert f"{plan['worst_case_safety']['lower']:.6f}" in page
+        assert f"{plan['worst_case_safety']['lower']:.6f}" in md
+    assert ("both bounds proven" if rb["certificate"]["proven"] else "NOT proven") in page
