@@ -1,21 +1,51 @@
-"""Defects the fuzz tests know already: each has its regression case in test_regressions.py (a
-strict xfail). A run whose problems all carry a known signature is counted as that defect, not
-failed, so the sample keeps looking for new ones; when a defect is fixed, its xfail turns into a
-failure and its entry here goes with the marker."""
+"""Defects the fuzz tests found and know already. Each has its minimal reproducer as a strict xfail
+in tests/fuzz/test_regressions.py (named here; test_regressions checks that the two lists agree),
+and a signature: a run whose problems all match known signatures is counted as that defect, not
+failed, so the sample and the campaigns keep looking for new ones. When a defect is fixed its xfail
+turns into a failure: remove the marker there and the entry here."""
 
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Known:
+    signature: str          # a regular expression over the problem and the run's stderr
+    regressions: tuple      # the test functions of test_regressions.py that reproduce it
+
 
 KNOWN = {
-    # name: what the problem and the run's stderr show
-    "integer beyond float range in a scenario": r"OverflowError: int too large to convert to float",
-    "integer of more than 4300 digits": r"Exceeds the limit \(4300 digits\)|'ValueError' object has no attribute 'msg'",
-    "multi-line property error": r"not one line at the end of stderr[\s\S]*error: invalid [\w ]*property",
-    "refused resume cuts the log's last line": r"^a refused --resume changed the log",
-    "resume after the last step: no policy_final.json": r"did not restore the policy maps",
-    "Storm's unbounded result reported as bounds": r"\[bounds of width 0 that miss the reference\]",
-    "Storm misbuilds a one-value range": r"\[the program assigns a variable with a one-value range\]",
+    "integer beyond float range in a scenario": Known(
+        r"OverflowError: int too large to convert to float",
+        ("test_an_integer_beyond_float_range_in_a_scenario_is_bad_input",)),
+    "integer of more than 4300 digits": Known(
+        r"Exceeds the limit \(4300 digits\)|'ValueError' object has no attribute 'msg'",
+        ("test_an_integer_of_5000_digits_in_a_scenario_is_bad_input",
+         "test_a_stream_line_with_a_5000_digit_integer_is_an_error_naming_the_line",
+         "test_a_log_line_with_a_5000_digit_integer_is_refused_naming_the_line")),
+    "multi-line property error": Known(
+        r"not one line at the end of stderr[\s\S]*error: invalid [\w ]*property",
+        ("test_an_invalid_property_is_a_one_line_error",)),
+    "a field name with a newline in a message": Known(
+        r"not one line at the end of stderr[\s\S]*field '[^'\n]*\n",
+        ("test_a_key_with_a_newline_is_a_one_line_error",)),
+    "refused resume cuts the log's last line": Known(
+        r"^a refused --resume changed the log",
+        ("test_a_refused_resume_leaves_the_log_alone",)),
+    "resume after the last step: no policy_final.json": Known(
+        r"did not restore the policy maps",
+        ("test_resume_after_the_last_step_restores_the_final_policy_map",)),
+    "memory limit counts pages shared with the parent": Known(
+        r"(?!)",            # a refusal of valid input (exit 2) breaks no rule: counted, never matched
+        ("test_the_memory_limit_does_not_count_pages_shared_with_the_parent",)),
+    "Storm's unbounded result reported as bounds": Known(
+        r"\[bounds of width 0 that miss the reference\]",
+        ("test_a_value_storm_gives_no_bounds_for_is_not_decided_as_if_it_had_them",)),
+    "Storm misbuilds a one-value range": Known(
+        r"\[the program assigns a variable with a one-value range\]",
+        ("test_a_variable_with_a_one_value_range_does_not_change_the_answer",)),
 }
 NEVER_KNOWN = ("died by", "no answer within", "took ", "a Python traceback")
 
@@ -25,4 +55,4 @@ def known_defect(problem: str, stderr: str) -> str | None:
     if problem.startswith(NEVER_KNOWN):
         return None
     text = problem + "\n" + stderr[-5000:]
-    return next((name for name, sig in KNOWN.items() if re.search(sig, text)), None)
+    return next((name for name, k in KNOWN.items() if re.search(k.signature, text)), None)

@@ -1,0 +1,241 @@
+"""Inputs the fuzz tests found that break a rule, kept as regression cases. Each is a strict xfail
+until the library is fixed (then the marker goes): the test states the documented behaviour."""
+
+from __future__ import annotations
+
+import json
+import mmap
+import shutil
+import sys
+import time
+
+import pytest
+
+from tests.fuzz.harness import invoke, problems
+from tests.support import scenario_toml
+
+RING = """mdp
+const int N = 3;
+module m
+  s : [0..N+1] init 0;
+  [step] s<N -> 0.6:(s'=s+1) + 0.39:(s'=max(0,s-3)) + 0.01:(s'=N+1);
+  [stay] s>=N -> true;
+endmodule
+rewards "cost"
+  [step] true : 1;
+endrewards
+label "goal" = s=N;
+label "crash" = s=N+1;
+"""
+
+
+def defect(reason: str):
+    return pytest.mark.xfail(strict=True, raises=AssertionError, reason=reason)
+
+
+def assert_clean_refusal(run, where: str | None = None):
+    """Exit 2 with one 'error: ...' line (naming ``where``), nothing else wrong."""
+    assert problems(run, {2}, time_limit=120) == [], run.describe()
+    assert run.code == 2, run.describe()
+    if where is not None:
+        assert where in run.error, run.describe()
+
+
+MEMORY = ("verifier/storm/_isolate.py run_isolated measures the child's resident memory (statm) from just after the "
+          "fork: pages of file mappings the parent already had resident (Storm's shared libraries) that the child "
+          "touches again count as its growth")
+
+
+@defect(MEMORY + ": `verify` of a 324-state model with --max-states 20000 is refused -- in one run out of two or "
+        "so, depending on timing -- as 'needed more than 39 MB ... grew past about --max-states 20,000 states'; "
+        "shown here without Storm, deterministically")
+def test_the_memory_limit_does_not_count_pages_shared_with_the_parent(tmp_path):
+    from verifier.core.errors import LimitError
+    from verifier.storm import run_isolated
+
+    path = tmp_path / "data"
+    path.write_bytes(b"\x01" * (64 << 20))
+    with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:
+        def read_all():
+            total = sum(m[i] for i in range(0, len(m), 4096))
+            time.sleep(0.3)               # (the limit is polled every 50 ms)
+            return total
+
+        assert read_all() == 64 << 8      # resident in this process now
+        try:
+            assert run_isolated(read_all, what="reading", seconds=30, memory=32 << 20) == 64 << 8
+        except LimitError as e:
+            raise AssertionError(f"refused: {e}") from None
+
+
+@defect("generator/_toml.py Doc.number: math.isfinite() of an integer beyond float range raises OverflowError: "
+        "'internal error', exit 4")
+def test_an_integer_beyond_float_range_in_a_scenario_is_bad_input(tmp_path):
+    path = tmp_path / "big.toml"
+    path.write_text(scenario_toml(prior_gen=(2, 10**400)))
+    run = invoke(["verify", path, "--no-html", "--out", tmp_path / "out"], how="clirunner")
+    assert_clean_refusal(run, f"{path}:")
+
+
+@defect("tomllib raises a plain ValueError (not TOMLDecodeError) for an integer of more than 4300 digits; "
+        "generator/_toml.py Doc only catches TOMLDecodeError: 'internal error', exit 4")
+def test_an_integer_of_5000_digits_in_a_scenario_is_bad_input(tmp_path):
+    path = tmp_path / "digits.toml"
+    path.write_text(scenario_toml(failure_cost="1" * 5000))
+    run = invoke(["verify", path, "--no-html", "--out", tmp_path / "out"], how="clirunner")
+    assert_clean_refusal(run, f"{path}:")
+
+
+@defect("verifier/core/errors.py TwinguardError.format echoes the field name as written (values go through repr), "
+        "and generator/scenario.py's 'unknown section [NAME]' the section: a quoted TOML key with a newline "
+        "(\"a\\nb\") splits the error message over two lines")
+def test_a_key_with_a_newline_is_a_one_line_error(tmp_path):
+    path = tmp_path / "key.toml"
+    path.write_text(scenario_toml() + '\n["a\\nb"]\nx = 1\n')
+    run = invoke(["verify", path, "--no-html", "--out", tmp_path / "out"], how="clirunner")
+    assert_clean_refusal(run, f"{path}:")
+
+
+@defect("verifier/storm/_program.py parse_property passes Storm's parse error through storm_message(), which keeps "
+        "its newlines: the error of an invalid --property spans three lines")
+def test_an_invalid_property_is_a_one_line_error(tmp_path):
+    path = tmp_path / "ring.prism"
+    path.write_text(RING)
+    run = invoke(["verify", path, "--property", 'Pmax=? [F "goal"', "--no-html", "--out", tmp_path / "out"],
+                 how="clirunner")
+    assert_clean_refusal(run)
+
+
+@defect("json.loads raises a plain ValueError for an integer of more than 4300 digits; verifier/monitor/stream.py "
+        "formats it with e.msg (JSONDecodeError only): AttributeError, 'internal error', exit 4")
+def test_a_stream_line_with_a_5000_digit_integer_is_an_error_naming_the_line(tmp_path):
+    scenario = tmp_path / "tiny.toml"
+    scenario.write_text(scenario_toml(true_gen=0.1, true_agg=0.2))
+    obs = tmp_path / "obs.jsonl"
+    obs.write_text('{"action": "gentle_north", "next": {"x": ' + "1" * 5000 + "}}\n")
+    run = invoke(["monitor", scenario, "--observations", obs, "--log", tmp_path / "run" / "mission.jsonl",
+                  "--no-html"], how="fork")
+    assert_clean_refusal(run, f"{obs}:1:")
+
+
+ZERO_COST_LOOP = """mdp
+module m
+  s : [0..2] init 0;
+  [a0] s<2 -> 3/10:(s'=s+1) + 7/10:(s'=0);
+  [a1] s<2 -> 1/2:(s'=2) + 1/2:(s'=s);
+  [stay] true -> true;
+endmodule
+rewards "cost"
+  [a0] true : 1;
+  [a1] true : 2;
+endrewards
+label "done" = s=2;
+"""
+
+
+@defect("verifier/storm/_check.py value() takes Storm's result through Bounds.of, which turns a result without "
+        "bounds into [value, value]: Storm's sound engine gives no bounds for Rmin on this model (a zero-reward "
+        "end component, the [stay] loop) and a value 2.8e-7 above the exact 4 (Storm's exact engine: 4), so the "
+        "property is reported violated; the safety analysis' min_cost is reported the same way")
+def test_a_value_storm_gives_no_bounds_for_is_not_decided_as_if_it_had_them(tmp_path):
+    path = tmp_path / "loop.prism"
+    path.write_text(ZERO_COST_LOOP)
+    run = invoke(["verify", path, "--property", 'R{"cost"}min<=4 [F "done"]', "--no-html", "--out", tmp_path / "out"],
+                 how="clirunner")
+    assert problems(run, {0, 1, 2, 3}, time_limit=120) == [], run.describe()
+    if run.code != 2:
+        [prop] = json.loads((tmp_path / "out" / "report.json").read_text())["properties"]
+        assert prop["lower"] <= 4.0 <= prop["upper"], prop           # the exact value is 4
+        assert prop["verdict"] != "violated", prop
+
+
+ONE_VALUE_RANGE = """mdp
+module m
+  s : [0..0] init 0;
+  t : [0..1] init 1;
+  [a] true -> 0.5:(s'=0) + 0.5:(t'=1);
+endmodule
+label "goal" = t=0;
+"""
+
+
+@defect("Storm (stormpy 2.0) builds a state the program cannot reach when a command assigns a variable whose "
+        "range has one value ([0..0]): the assignment clears the next variable (t=0 here, never assigned 0), so "
+        "Pmax=? [F \"goal\"] is reported 1 (exact: 0); twinguard passes it on (it could refuse such a variable, "
+        "or declare it a constant)")
+def test_a_variable_with_a_one_value_range_does_not_change_the_answer(tmp_path):
+    path = tmp_path / "one.prism"
+    path.write_text(ONE_VALUE_RANGE)
+    run = invoke(["verify", path, "--property", 'Pmax=? [F "goal"]', "--no-html", "--out", tmp_path / "out"],
+                 how="clirunner")
+    assert problems(run, {0, 2}, time_limit=120) == [], run.describe()
+    if run.code == 0:
+        report = json.loads((tmp_path / "out" / "report.json").read_text())
+        assert report["model"]["states"] == 1, report["model"]
+        [prop] = report["properties"]
+        assert prop["lower"] <= 0.0 <= prop["upper"], prop
+
+
+@pytest.fixture
+def mission(tmp_path):
+    """A finished mission of the tiny scenario: (scenario, run folder)."""
+    scenario = tmp_path / "tiny.toml"
+    scenario.write_text(scenario_toml(true_gen=0.1, true_agg=0.2))
+    run = invoke(["monitor", scenario, "--seed", 1, "--log", tmp_path / "run" / "mission.jsonl", "--no-html"])
+    assert run.code in (0, 1, 5), run.describe()
+    return scenario, tmp_path / "run"
+
+
+@defect("verifier/core/missionlog.py read_log formats a plain ValueError (an integer of more than 4300 digits) "
+        "with e.msg: AttributeError, 'internal error', exit 4 in `monitor --resume` and `report`")
+@pytest.mark.parametrize("command", ["resume", "report"])
+def test_a_log_line_with_a_5000_digit_integer_is_refused_naming_the_line(mission, command):
+    scenario, run_dir = mission
+    log = run_dir / "mission.jsonl"
+    lines = log.read_text().splitlines()
+    lines[2] = lines[2].replace('"t":1,', '"t":' + "1" * 5000 + ",", 1)
+    log.write_text("\n".join(lines) + "\n")
+    args = ["monitor", scenario, "--log", log, "--resume", "--no-html"] if command == "resume" else ["report", run_dir]
+    assert_clean_refusal(invoke(args), "mission.jsonl:3:")
+
+
+@defect("verifier/core/missionlog.py read_log(repair=True) cuts an incomplete last line off the file before it "
+        "checks the records: a --resume that refuses the log (a changed line 3) has already deleted its summary")
+def test_a_refused_resume_leaves_the_log_alone(mission):
+    scenario, run_dir = mission
+    log = run_dir / "mission.jsonl"
+    lines = log.read_text().splitlines()
+    assert json.loads(lines[2])["cumulative_cost"] == 25.0
+    lines[2] = lines[2].replace('"cumulative_cost":25.0', '"cumulative_cost":24.0', 1)
+    log.write_text("\n".join(lines))             # and the summary without its newline
+    before = log.read_bytes()
+    shutil.copyfile(log, run_dir / "evidence.jsonl")
+    run = invoke(["monitor", scenario, "--log", log, "--resume", "--no-html"])
+    assert run.code == 2 and "mission.jsonl:3:" in run.error, run.describe()
+    assert log.read_bytes() == before, "the refused resume changed the log"
+
+
+@defect("verifier/monitor/loop.py: killed after the last step record and before policy_final.json, --resume "
+        "replans the last step (goal or crash: no plan, so last_plan stays None) and writes the summary without "
+        "policy_final.json; only a further --resume restores it")
+def test_resume_after_the_last_step_restores_the_final_policy_map(mission):
+    scenario, run_dir = mission
+    log = run_dir / "mission.jsonl"
+    lines = log.read_text().splitlines(keepends=True)
+    assert json.loads(lines[-1])["kind"] == "summary"
+    log.write_text("".join(lines[:-1]))                 # as a kill left it: the last step, no summary ...
+    (run_dir / "policy_final.json").unlink()            # ... and no final policy map yet
+    run = invoke(["monitor", scenario, "--log", log, "--resume", "--no-html"])
+    assert run.code in (0, 1, 5), run.describe()
+    assert json.loads(log.read_text().splitlines()[-1])["kind"] == "summary"
+    assert (run_dir / "policy_final.json").is_file()
+
+
+def test_every_known_defect_has_its_regression_and_every_regression_is_known():
+    from tests.fuzz.known import KNOWN
+
+    module = sys.modules[__name__]
+    xfails = {name for name, f in vars(module).items() if name.startswith("test_") and any(
+        m.name == "xfail" and m.kwargs.get("strict") for m in getattr(f, "pytestmark", []))}
+    named = {t for k in KNOWN.values() for t in k.regressions}
+    assert named == xfails, (sorted(named - xfails), sorted(xfails - named))
