@@ -7,8 +7,8 @@ import pytest
 
 from verifier.core import schemas
 from verifier.core.errors import LogError
-from verifier.core.missionlog import (CHAIN, GENESIS, VOLATILE, chained, is_mission_log, read_log, strip_internal,
-                                      strip_volatile)
+from verifier.core.missionlog import (CHAIN, GENESIS, VOLATILE, chained, drop_incomplete_tail, is_mission_log, read_log,
+                                      strip_internal, strip_volatile)
 
 HEADER = {"kind": "header", "schema": schemas.MISSION_LOG, "created": "2024-01-01T00:00:00+00:00",
           "scenario": "tiny"}
@@ -73,15 +73,17 @@ def test_torn_last_line_is_only_skipped_without_repair(tmp_path, tail):
 
 
 @pytest.mark.parametrize("tail", [b'{"kind": "st', b'{"kind": "step", "t": 2}'])
-def test_torn_last_line_is_dropped_from_the_file_with_repair(tmp_path, tail):
+def test_torn_last_line_is_dropped_only_when_the_resume_goes_on(tmp_path, tail):
     log = tmp_path / "m.jsonl"
     data = _write(log, [HEADER, _step(0), _step(1)], tail=tail)
     _, steps, _, notes = read_log(log, repair=True)
     assert [s["t"] for s in steps] == [0, 1]
     assert len(notes) == 1 and notes[0].startswith("dropped an incomplete last line")
+    assert log.read_bytes() == data                  # reading never changes the file (a refusal keeps it)
+    assert drop_incomplete_tail(log) is True         # the resume, once every check passed
     assert log.read_bytes() == data[: len(data) - len(tail)]
     assert log.read_bytes().endswith(b"\n")
-    assert read_log(log, repair=True)[3] == []       # nothing left to repair
+    assert read_log(log, repair=True)[3] == [] and drop_incomplete_tail(log) is False
 
 
 def test_a_bad_line_in_the_middle_is_an_error_naming_its_line(tmp_path):

@@ -31,9 +31,6 @@ KNOWN = {
     "a field name with a newline in a message": Known(
         r"not one line at the end of stderr[\s\S]*field '[^'\n]*\n",
         ("test_a_key_with_a_newline_is_a_one_line_error",)),
-    "refused resume cuts the log's last line": Known(
-        r"^a refused --resume changed the log",
-        ("test_a_refused_resume_leaves_the_log_alone",)),
     "resume after the last step: no policy_final.json": Known(
         r"did not restore the policy maps",
         ("test_resume_after_the_last_step_restores_the_final_policy_map",)),

@@ -199,9 +199,8 @@ def test_a_log_line_with_a_5000_digit_integer_is_refused_naming_the_line(mission
     assert_clean_refusal(invoke(args), "mission.jsonl:3:")
 
 
-@defect("verifier/core/missionlog.py read_log(repair=True) cuts an incomplete last line off the file before it "
-        "checks the records: a --resume that refuses the log (a changed line 3) has already deleted its summary")
 def test_a_refused_resume_leaves_the_log_alone(mission):
+    """(Found by the fuzzing: read_log cut the incomplete last line before the checks refused the log.)"""
     scenario, run_dir = mission
     log = run_dir / "mission.jsonl"
     lines = log.read_text().splitlines()

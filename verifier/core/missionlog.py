@@ -64,9 +64,12 @@ def _check_chain(records: list[dict], path: Path) -> None:
 
 def read_log(path: Path, *, repair: bool = True) -> tuple[dict, list[dict], dict | None, list[str]]:
     """(header, step records, summary or None, notes). A last line cut short by a kill was never a
-    complete record: ``repair`` drops it from the file (before resuming), otherwise it is only
-    skipped and noted (reading a stored run). Any other bad line is an error naming its line.
-    Records carry their line number as ``_line`` (:func:`strip_internal` removes it)."""
+    complete record: it is skipped and noted. Reading never changes the file: a resume that goes
+    on drops the cut line itself (:func:`drop_incomplete_tail`) once every check has passed, so a
+    refused resume leaves the log as it was. ``repair``: the note says the line will be dropped
+    (resuming) rather than that it is not shown (reading a stored run). Any other bad line is an
+    error naming its line. Records carry their line number as ``_line`` (:func:`strip_internal`
+    removes it)."""
     path = Path(path)
     try:
         raw = path.read_bytes()
@@ -78,12 +81,6 @@ def read_log(path: Path, *, repair: bool = True) -> tuple[dict, list[dict], dict
     if tail and not repair:
         notes.append(f"the last line of {path.name} is incomplete (a write cut short) and is not shown")
     elif tail:
-        fd = os.open(path, os.O_WRONLY | os.O_NOFOLLOW | os.O_CLOEXEC)     # never through a symlink
-        try:
-            os.ftruncate(fd, len(raw) - len(tail))
-            os.fsync(fd)
-        finally:
-            os.close(fd)
         notes.append(f"dropped an incomplete last line of {path} (a write cut short); the step is recomputed")
     records = []
     for n, line in enumerate(lines, start=1):
@@ -119,6 +116,23 @@ def read_log(path: Path, *, repair: bool = True) -> tuple[dict, list[dict], dict
             raise LogError(f"line {r['_line']}: step t={r.get('t')} where t={i} was expected", file=str(path),
                            line=r["_line"])
     return header, steps, (summaries[-1] if summaries else None), notes
+
+
+def drop_incomplete_tail(path: Path) -> bool:
+    """Cut an incomplete last line (a write a kill cut short) off the log before records are
+    appended to it; True if there was one. Never through a symbolic link."""
+    path = Path(path)
+    raw = path.read_bytes()
+    tail = raw.rsplit(b"\n", 1)[-1] if b"\n" in raw else raw
+    if not tail:
+        return False
+    fd = os.open(path, os.O_WRONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    try:
+        os.ftruncate(fd, len(raw) - len(tail))
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    return True
 
 
 def is_mission_log(path: Path) -> bool:

@@ -38,7 +38,7 @@ from verifier import storm
 from verifier.core import risk, schemas
 from verifier.core.errors import LogError, StreamError, UsageError
 from verifier.core.files import write_bytes
-from verifier.core.missionlog import CHAIN, read_log, strip_internal
+from verifier.core.missionlog import CHAIN, drop_incomplete_tail, read_log, strip_internal
 from verifier.core.runs import now, version
 from verifier.planning import schedulers
 
@@ -328,9 +328,11 @@ class Mission:
             again = mission_summary(mm.scenario, self.settings, state.first, state.last, state.posteriors,
                                     state.alerts)
             check_same(summ, again, path, "the summary")
+            drop_incomplete_tail(path)           # every check passed: only now may the file change
             if self.last_plan is not None:
                 self._policy_map(self.last_plan[1], "policy_final.json", self.last_plan[0])
             return {k: v for k, v in strip_internal(summ).items() if k not in CHAIN}
+        drop_incomplete_tail(path)
         return None
 
     def _replay_steps(self, state: _State, sensing, steps: list[dict]) -> None:
