@@ -27,7 +27,8 @@ FOLDER = ROOT / "verifier" / "core" / "jsonschema"
 
 # every document id twinguard writes (mission-log/1 is read, never written)
 WRITTEN = {schemas.REPORT, schemas.SCHEDULER, schemas.POLICY_MAP, schemas.MISSION_LOG, schemas.PREDICTION,
-           schemas.SENSORS, schemas.CAMPAIGN, schemas.SWEEP, schemas.INSPECT, schemas.MISSION_SUMMARY}
+           schemas.SENSORS, schemas.CAMPAIGN, schemas.SWEEP, schemas.INSPECT, schemas.MISSION_SUMMARY,
+           schemas.EVALUATION}
 
 # a 4x4 mission whose damage shows within a few steps (tests/monitor's), and its strain-sensed twin
 MISSION = dict(name="mission", width=4, height=4, targets=((3, 3),), no_fly=((1, 1),), initial=(0, 0),

@@ -104,7 +104,7 @@ def default_runs(tmp_path_factory):
     for mode in ("penalty", "constrained"):
         r = CliRunner().invoke(main, ["verify", "--mode", mode, "--threshold", "0.9", "--json",
                                       "--out", str(out / mode)])
-        runs[mode] = (r.exit_code, json.loads(r.output), out / mode)
+        runs[mode] = (r.exit_code, json.loads(r.stdout), out / mode)
     return runs
 
 
@@ -120,7 +120,7 @@ def test_constrained_is_no_dearer_than_penalty_when_both_meet_p(default_runs):
 def test_constrained_report_and_randomised_scheduler(tmp_path):
     r = CliRunner().invoke(main, ["verify", "--mode", "constrained", "--threshold", "0.947", "--json",
                                   "--out", str(tmp_path)])
-    report = json.loads(r.output)
+    report = json.loads(r.stdout)
     c = report["constrained"]
     assert r.exit_code == 0 and report["verdict"] == "holds"
     assert c["multi_value"] == pytest.approx(c["optimal"]["cost"], rel=1e-6)
@@ -139,7 +139,7 @@ def test_constrained_report_and_randomised_scheduler(tmp_path):
 def test_infeasible_threshold_reports_the_safest_scheduler(tmp_path):
     r = CliRunner().invoke(main, ["verify", "--mode", "constrained", "--threshold", "0.99", "--json",
                                   "--out", str(tmp_path)])
-    report = json.loads(r.output)
+    report = json.loads(r.stdout)
     assert r.exit_code == 1 and report["verdict"] == "violated"
     c = report["constrained"]
     assert not c["feasible"] and c["optimal"] is None
@@ -149,8 +149,9 @@ def test_infeasible_threshold_reports_the_safest_scheduler(tmp_path):
 
 
 def _cli(*args):
+    """(exit code, stdout -- the JSON -- with --json, else everything printed: messages go to stderr)."""
     r = CliRunner().invoke(main, [str(a) for a in args])
-    return r.exit_code, r.output
+    return r.exit_code, (r.stdout if "--json" in args else r.output)
 
 
 def test_p_one_when_the_min_cost_scheduler_is_already_safe(tmp_path):

@@ -29,7 +29,7 @@ def _check(case, tmp_path):
         args += ["--const", case["constants"]]
     result = CliRunner().invoke(main, args, catch_exceptions=False)
     assert result.exit_code == 0, result.output
-    report = json.loads(result.output)
+    report = json.loads(result.stdout)
     assert report["model"]["states"] == case["reference_states"]
     (p,) = report["properties"]
     ref = float(case["reference"])
