@@ -37,9 +37,6 @@ KNOWN = {
     "memory limit counts pages shared with the parent": Known(
         r"(?!)",            # a refusal of valid input (exit 2) breaks no rule: counted, never matched
         ("test_the_memory_limit_does_not_count_pages_shared_with_the_parent",)),
-    "Storm's unbounded result reported as bounds": Known(
-        r"\[bounds of width 0 that miss the reference\]",
-        ("test_a_value_storm_gives_no_bounds_for_is_not_decided_as_if_it_had_them",)),
     "Storm misbuilds a one-value range": Known(
         r"\[the program assigns a variable with a one-value range\]",
         ("test_a_variable_with_a_one_value_range_does_not_change_the_answer",)),

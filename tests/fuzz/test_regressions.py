@@ -133,10 +133,6 @@ label "done" = s=2;
 """
 
 
-@defect("verifier/storm/_check.py value() takes Storm's result through Bounds.of, which turns a result without "
-        "bounds into [value, value]: Storm's sound engine gives no bounds for Rmin on this model (a zero-reward "
-        "end component, the [stay] loop) and a value 2.8e-7 above the exact 4 (Storm's exact engine: 4), so the "
-        "property is reported violated; the safety analysis' min_cost is reported the same way")
 def test_a_value_storm_gives_no_bounds_for_is_not_decided_as_if_it_had_them(tmp_path):
     path = tmp_path / "loop.prism"
     path.write_text(ZERO_COST_LOOP)

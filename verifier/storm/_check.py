@@ -47,11 +47,22 @@ def widened(b: Bounds, relative: float) -> Bounds:
     return Bounds(b.value, lo, hi)
 
 
+def _sound(x, what: str) -> Bounds:
+    """Storm's value with its sound bounds. Storm's sound engine returns a value without bounds
+    where it cannot bound it (e.g. a minimal reward with a zero-reward end component); a value
+    without bounds is never decided as if it were exact."""
+    if getattr(x, "has_lower", True) is False or getattr(x, "has_upper", True) is False:
+        raise ModelError(f"Storm's sound engine gave {what} a value ({float(x.value):.10g}) without sound bounds, "
+                         "so twinguard cannot decide it", hint="this happens e.g. for a minimal expected reward with "
+                         "a zero-reward loop (an end component); make every loop cost, or leave the property out")
+    return Bounds.of(x)
+
+
 def value(model, prop, env, *, what: str) -> Bounds:
     """A quantitative property at the model's (only) initial state: Storm's sound bounds, widened
     by the estimated floating-point error of the computation (:func:`rounding`)."""
     r = call(stormpy.model_checking, model, prop, environment=env, what=what)
-    return widened(Bounds.of(r[model.initial_states[0]]), rounding(model))
+    return widened(_sound(r[model.initial_states[0]], what), rounding(model))
 
 
 def value_vectors(model, prop, env, *, what: str, at: int | None = None) -> tuple[np.ndarray, Bounds | None]:
@@ -182,4 +193,4 @@ def check_user_property(model, up: UserProperty, env) -> Bounds:
              error=UsageError)
     if not r.is_quantitative():
         raise UsageError(f"--property {up.text!r} has no numerical value")
-    return widened(Bounds.of(r[model.initial_states[0]]), rounding(model))
+    return widened(_sound(r[model.initial_states[0]], f"--property {up.text!r}"), rounding(model))
