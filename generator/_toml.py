@@ -34,7 +34,7 @@ class Doc:
         self.text = text
         try:
             self.data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
+        except ValueError as e:     # TOMLDecodeError, or a plain ValueError (an integer of > 4300 digits)
             m = re.search(r"\(at line (\d+), column (\d+)\)", str(e))
             msg = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(e))
             raise ScenarioError(f"invalid TOML: {msg}", file=path,
@@ -106,6 +106,8 @@ class Doc:
     def check_number(self, dotted: str, v: Any, *, lo: float | None = None, hi: float | None = None,
                      lo_open: bool = False, hi_open: bool = False, what: str = "") -> float:
         """A value read from ``dotted`` (``what`` names its place inside it, e.g. "band 1: ")."""
+        if isinstance(v, int) and not isinstance(v, bool) and abs(v) > 2 ** 1023:     # beyond float range
+            raise self.error(dotted, f"{what}must be a finite number, got an integer of {v.bit_length()} bits")
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise self.error(dotted, f"{what}must be a finite number, got {v!r}")
         v = float(v)

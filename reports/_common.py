@@ -9,7 +9,7 @@ from pathlib import Path
 from urllib.parse import quote
 
 from verifier.core import contract, schemas
-from verifier.core.errors import UsageError
+from verifier.core.errors import UsageError, json_problem
 from verifier.core.files import write_text
 
 from . import figures as fg
@@ -23,8 +23,10 @@ def load_json(path: Path) -> dict:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except OSError as e:
         raise UsageError(f"cannot read {path}: {e.strerror or e}") from None
+    except RecursionError:
+        raise UsageError(f"{path} is JSON nested too deeply", hint="re-run the command that wrote it") from None
     except ValueError as e:
-        raise UsageError(f"{path} is not JSON ({e})", hint="re-run the command that wrote it") from None
+        raise UsageError(f"{path} is not JSON ({json_problem(e)})", hint="re-run the command that wrote it") from None
     if not isinstance(doc, dict):
         raise UsageError(f"{path} does not hold a JSON object", hint="re-run the command that wrote it")
     return doc

@@ -17,14 +17,6 @@ class Known:
 
 
 KNOWN = {
-    "integer beyond float range in a scenario": Known(
-        r"OverflowError: int too large to convert to float",
-        ("test_an_integer_beyond_float_range_in_a_scenario_is_bad_input",)),
-    "integer of more than 4300 digits": Known(
-        r"Exceeds the limit \(4300 digits\)|'ValueError' object has no attribute 'msg'",
-        ("test_an_integer_of_5000_digits_in_a_scenario_is_bad_input",
-         "test_a_stream_line_with_a_5000_digit_integer_is_an_error_naming_the_line",
-         "test_a_log_line_with_a_5000_digit_integer_is_refused_naming_the_line")),
     "multi-line property error": Known(
         r"not one line at the end of stderr[\s\S]*error: invalid [\w ]*property",
         ("test_an_invalid_property_is_a_one_line_error",)),

@@ -68,8 +68,6 @@ def test_the_memory_limit_does_not_count_pages_shared_with_the_parent(tmp_path):
             raise AssertionError(f"refused: {e}") from None
 
 
-@defect("generator/_toml.py Doc.number: math.isfinite() of an integer beyond float range raises OverflowError: "
-        "'internal error', exit 4")
 def test_an_integer_beyond_float_range_in_a_scenario_is_bad_input(tmp_path):
     path = tmp_path / "big.toml"
     path.write_text(scenario_toml(prior_gen=(2, 10**400)))
@@ -77,8 +75,6 @@ def test_an_integer_beyond_float_range_in_a_scenario_is_bad_input(tmp_path):
     assert_clean_refusal(run, f"{path}:")
 
 
-@defect("tomllib raises a plain ValueError (not TOMLDecodeError) for an integer of more than 4300 digits; "
-        "generator/_toml.py Doc only catches TOMLDecodeError: 'internal error', exit 4")
 def test_an_integer_of_5000_digits_in_a_scenario_is_bad_input(tmp_path):
     path = tmp_path / "digits.toml"
     path.write_text(scenario_toml(failure_cost="1" * 5000))
@@ -106,8 +102,6 @@ def test_an_invalid_property_is_a_one_line_error(tmp_path):
     assert_clean_refusal(run)
 
 
-@defect("json.loads raises a plain ValueError for an integer of more than 4300 digits; verifier/monitor/stream.py "
-        "formats it with e.msg (JSONDecodeError only): AttributeError, 'internal error', exit 4")
 def test_a_stream_line_with_a_5000_digit_integer_is_an_error_naming_the_line(tmp_path):
     scenario = tmp_path / "tiny.toml"
     scenario.write_text(scenario_toml(true_gen=0.1, true_agg=0.2))
@@ -182,8 +176,6 @@ def mission(tmp_path):
     return scenario, tmp_path / "run"
 
 
-@defect("verifier/core/missionlog.py read_log formats a plain ValueError (an integer of more than 4300 digits) "
-        "with e.msg: AttributeError, 'internal error', exit 4 in `monitor --resume` and `report`")
 @pytest.mark.parametrize("command", ["resume", "report"])
 def test_a_log_line_with_a_5000_digit_integer_is_refused_naming_the_line(mission, command):
     scenario, run_dir = mission

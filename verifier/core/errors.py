@@ -16,6 +16,19 @@ from __future__ import annotations
 MAX_MESSAGE = 1000       # characters: a message echoes input, and input can be megabytes long
 
 
+def _one_line(text: str) -> str:
+    return str(text).replace("\\", "\\\\").replace("\n", "\\n").replace("\r", "\\r")
+
+
+def json_problem(e: ValueError) -> str:
+    """What is wrong with a JSON text, from json.loads' error: a JSONDecodeError's message and
+    column, or a plain ValueError's (an integer of more digits than Python converts)."""
+    msg = getattr(e, "msg", None)
+    if msg is None:
+        return str(e).split(";")[0]
+    return f"{msg}, column {e.colno}" if getattr(e, "colno", None) else msg
+
+
 def _cut(text: str, limit: int) -> str:
     """``text`` cut to ``limit`` characters, saying how much was left out."""
     text = str(text)
@@ -50,8 +63,8 @@ class TwinguardError(Exception):
     def format(self) -> str:
         where = self.location()
         text = f"{where}: " if where else ""
-        if self.field:
-            text += f"field '{_cut(self.field, 200)}': "
+        if self.field:      # a field name as written, on one line (a TOML key may hold a newline)
+            text += f"field '{_cut(_one_line(self.field), 200)}': "
         text += _cut(self.message, MAX_MESSAGE)
         if self.hint:
             text += f" ({_cut(self.hint, 400)})"

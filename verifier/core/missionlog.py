@@ -21,7 +21,7 @@ import os
 from pathlib import Path
 
 from . import schemas
-from .errors import LogError
+from .errors import LogError, json_problem
 
 VOLATILE = ("time", "timings", "created")      # wall-clock fields: differ between identical runs
 CHAIN = ("prev", "hash")                       # the hash chain (it covers the wall-clock fields too)
@@ -92,7 +92,7 @@ def read_log(path: Path, *, repair: bool = True) -> tuple[dict, list[dict], dict
         except RecursionError:
             raise LogError(f"line {n} is JSON nested too deeply", file=str(path), line=n) from None
         except ValueError as e:
-            raise LogError(f"line {n} is not JSON ({e.msg})", file=str(path), line=n,
+            raise LogError(f"line {n} is not JSON ({json_problem(e)})", file=str(path), line=n,
                            hint="the log is append-only: restore it or start a new one") from None
         if not isinstance(rec, dict) or "kind" not in rec:
             raise LogError(f"line {n} is not a mission-log record", file=str(path), line=n)

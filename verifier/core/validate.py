@@ -26,7 +26,7 @@ from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
-from .errors import TwinguardError
+from .errors import TwinguardError, json_problem
 
 FOLDER = "jsonschema"            # inside verifier/core
 SUFFIX = ".schema.json"
@@ -120,7 +120,7 @@ def _load(path: Path, text: str, line: int | None = None):
     except RecursionError:
         raise TwinguardError("JSON nested too deeply", file=str(path), line=line) from None
     except ValueError as e:
-        raise TwinguardError(f"not JSON ({e.msg}, column {e.colno})", file=str(path), line=line or e.lineno) from None
+        raise TwinguardError(f"not JSON ({json_problem(e)})", file=str(path), line=line or getattr(e, "lineno", None)) from None
 
 
 def validate_file(path, schema_id: str | None = None) -> str:

@@ -9,7 +9,7 @@ from typing import Iterator
 import numpy as np
 
 from verifier.core import contract
-from verifier.core.errors import StreamError
+from verifier.core.errors import StreamError, json_problem
 
 
 class Stream:
@@ -40,7 +40,7 @@ class Stream:
             except RecursionError:
                 raise self.error("the JSON is nested too deeply") from None
             except ValueError as e:
-                raise self.error(f"not JSON ({e.msg}, column {e.colno})") from None
+                raise self.error(f"not JSON ({json_problem(e)})") from None
             self._check(obj)
             yield self.line, obj
 

@@ -33,7 +33,7 @@ from scipy.sparse.csgraph import breadth_first_order
 from verifier import storm
 from verifier.core import schemas
 from verifier.core.bounds import Bounds, verdict_of
-from verifier.core.errors import CertificateError, UsageError
+from verifier.core.errors import CertificateError, UsageError, json_problem
 
 from ._robust_box import Box, parse_box
 from ._robust_vi import RobustArrays
@@ -71,8 +71,10 @@ def read_scheduler(path: str | Path) -> StoredScheduler:
     path = str(path)
     try:
         doc = json.loads(Path(path).read_text())
-    except json.JSONDecodeError as e:
-        raise UsageError(f"{path}: line {e.lineno}: not JSON ({e.msg})") from None
+    except RecursionError:
+        raise UsageError(f"{path}: the JSON is nested too deeply") from None
+    except ValueError as e:
+        raise UsageError(f"{path}: line {getattr(e, 'lineno', '?')}: not JSON ({json_problem(e)})") from None
     if not isinstance(doc, dict) or doc.get("schema") != schemas.SCHEDULER:
         got = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
         raise _bad(path, "schema", f"expected {schemas.SCHEDULER!r}, got {got!r}",
