@@ -29,6 +29,12 @@ KNOWN = {
     "memory limit counts pages shared with the parent": Known(
         r"(?!)",            # a refusal of valid input (exit 2) breaks no rule: counted, never matched
         ("test_the_memory_limit_does_not_count_pages_shared_with_the_parent",)),
+    "an empty reward structure is a Storm failure": Known(
+        r"Reward model for formula is empty",
+        ("test_an_empty_reward_structure_is_not_a_storm_failure",)),
+    "an initial state both goal and crash is a Storm failure": Known(
+        r"illegal column 18446744073709551615",
+        ("test_an_initial_state_that_is_goal_and_crash_is_not_a_storm_failure",)),
     "Storm misbuilds a one-value range": Known(
         r"\[the program assigns a variable with a one-value range\]",
         ("test_a_variable_with_a_one_value_range_does_not_change_the_answer",)),

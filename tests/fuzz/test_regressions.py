@@ -166,6 +166,56 @@ def test_a_variable_with_a_one_value_range_does_not_change_the_answer(tmp_path):
         assert prop["lower"] <= 0.0 <= prop["upper"], prop
 
 
+EMPTY_REWARD = """mdp
+module m
+  s : [0..1] init 0;
+  [a] false -> (s'=1);
+endmodule
+label "goal" = s=1;
+label "crash" = s=1;
+rewards "cost"
+  [a] true : 10;
+endrewards
+"""
+
+
+@defect("a reward structure whose only command has the guard false (Storm's parser drops the command): "
+        "'Storm failed while checking R{\"cost\"}min=? [ F (\"goal\" | \"crash\") ]: Reward model for formula is "
+        "empty', exit 4, in either mode and for an R property; a valid model (the cost is 0 everywhere, and no "
+        "scheduler reaches goal: Rmin = inf) deserves an answer, or exit 2 naming the empty reward structure")
+@pytest.mark.parametrize("mode", ["penalty", "constrained"])
+def test_an_empty_reward_structure_is_not_a_storm_failure(tmp_path, mode):
+    path = tmp_path / "empty.prism"
+    path.write_text(EMPTY_REWARD)
+    run = invoke(["verify", path, "--mode", mode, "--threshold", "0.5", "--no-html", "--out", tmp_path / "out"],
+                 how="clirunner")
+    assert problems(run, {0, 1, 2, 3}, time_limit=120) == [], run.describe()
+
+
+GOAL_AND_CRASH = """mdp
+module m
+  s : [0..2] init 0;
+  [a] s=0 -> 0.5:(s'=1) + 0.5:(s'=2);
+endmodule
+label "goal" = s!=1;
+label "crash" = s<2;
+rewards "cost"
+  [a] true : 1;
+endrewards
+"""
+
+
+@defect("an initial state that is both goal and crash (penalty mode; constrained mode refuses it as 'nothing to "
+        "plan'): 'Storm failed while applying the max-safety scheduler: Cannot insert value at illegal column "
+        "18446744073709551615', exit 4 -- the scheduler Storm returns has no choice where the graph analysis "
+        "decided the value; an answer or a clean exit 2 is expected")
+def test_an_initial_state_that_is_goal_and_crash_is_not_a_storm_failure(tmp_path):
+    path = tmp_path / "both.prism"
+    path.write_text(GOAL_AND_CRASH)
+    run = invoke(["verify", path, "--no-html", "--out", tmp_path / "out"], how="clirunner")
+    assert problems(run, {0, 1, 2, 3}, time_limit=120) == [], run.describe()
+
+
 @pytest.fixture
 def mission(tmp_path):
     """A finished mission of the tiny scenario: (scenario, run folder)."""
