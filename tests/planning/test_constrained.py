@@ -169,7 +169,7 @@ def test_p_one_when_the_min_cost_scheduler_is_already_safe(tmp_path):
     # a zero-cost loop that never ends
     ("mdp\nmodule m\n s : [0..3] init 0;\n [loop] s=0 -> (s'=0);\n [go] s=0 -> 0.5:(s'=1) + 0.5:(s'=2);\n"
      " [stop] s>0 -> true;\nendmodule\nrewards \"cost\"\n [go] true : 1;\nendrewards\n"
-     "label \"goal\" = s=1;\nlabel \"crash\" = s=2;\n", "avoids both forever"),
+     "label \"goal\" = s=1;\nlabel \"crash\" = s=2;\n", "zero-reward loop"),   # Storm gives Rmin no bounds
     # the initial state is the goal
     ("mdp\nmodule m\n s : [0..1] init 0;\n [stop] true -> true;\nendmodule\nrewards \"cost\"\n [stop] true : 0;\n"
      "endrewards\nlabel \"goal\" = s=0;\nlabel \"crash\" = s=1;\n", "nothing to plan"),
