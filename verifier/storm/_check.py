@@ -47,22 +47,33 @@ def widened(b: Bounds, relative: float) -> Bounds:
     return Bounds(b.value, lo, hi)
 
 
-def _sound(x, what: str) -> Bounds:
+def _sound(x, what: str, model=None) -> Bounds:
     """Storm's value with its sound bounds. Storm's sound engine returns a value without bounds
     where it cannot bound it (e.g. a minimal reward with a zero-reward end component); a value
-    without bounds is never decided as if it were exact."""
+    without bounds is never decided as if it were exact. One exception: on a Markov chain (no
+    choices, so no end component can mislead a value iteration) a value of 0 or infinity without
+    bounds is what Storm's graph analysis decided before any numeric solver ran (a state that
+    collects no reward before the target, or misses it with positive probability), and is exact."""
     if getattr(x, "has_lower", True) is False or getattr(x, "has_upper", True) is False:
+        v = float(x.value)
+        if model is not None and _is_chain(model) and (v == 0.0 or v == math.inf):
+            return Bounds(v, v, v)
         raise ModelError(f"Storm's sound engine gave {what} a value ({float(x.value):.10g}) without sound bounds, "
                          "so twinguard cannot decide it", hint="this happens e.g. for a minimal expected reward with "
                          "a zero-reward loop (an end component); make every loop cost, or leave the property out")
     return Bounds.of(x)
 
 
+def _is_chain(model) -> bool:
+    """Whether ``model`` is a Markov chain (a DTMC: one choice per state)."""
+    return model.model_type == stormpy.models.ModelType.DTMC
+
+
 def value(model, prop, env, *, what: str) -> Bounds:
     """A quantitative property at the model's (only) initial state: Storm's sound bounds, widened
     by the estimated floating-point error of the computation (:func:`rounding`)."""
     r = call(stormpy.model_checking, model, prop, environment=env, what=what)
-    return widened(_sound(r[model.initial_states[0]], what), rounding(model))
+    return widened(_sound(r[model.initial_states[0]], what, model), rounding(model))
 
 
 def value_vectors(model, prop, env, *, what: str, at: int | None = None) -> tuple[np.ndarray, Bounds | None]:
