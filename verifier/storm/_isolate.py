@@ -20,11 +20,15 @@ from ._log import storm_log
 _PAGE = os.sysconf("SC_PAGE_SIZE")
 
 
-def _rss(pid: int) -> int:
-    """Resident memory of a process in bytes (0 if it is gone)."""
+def _own_memory(pid: int) -> int:
+    """Anonymous resident memory of a process in bytes (0 if it is gone): what it allocated itself
+    (its heap, Storm's matrices), and not the pages of file mappings (shared libraries, mmaps) that a
+    forked child touches again after its parent had them resident. It is statm's resident minus its
+    shared (file and shmem) pages, which is RssAnon of /proc/PID/status, read without parsing."""
     try:
         with open(f"/proc/{pid}/statm") as f:
-            return int(f.read().split()[1]) * _PAGE
+            fields = f.read().split()
+        return max(0, int(fields[1]) - int(fields[2])) * _PAGE
     except (OSError, ValueError, IndexError):
         return 0
 
@@ -67,8 +71,9 @@ def run_isolated(fn, *args, what: str, file: str | None = None, seconds: float |
 
     * the child's twinguard error, re-raised as it was;
     * ModelError "Storm crashed (SIGFPE) while <stage>" (exit 2) when the child dies by a signal;
-    * LimitError when it runs past ``seconds`` or its resident memory grows by more than ``memory``
-      bytes (exit 2; ``memory_hint`` says which limit that is).
+    * LimitError when it runs past ``seconds`` or its own (anonymous) resident memory grows by more
+      than ``memory`` bytes (exit 2; ``memory_hint`` says which limit that is). File pages it maps
+      (shared libraries, mmaps the parent had resident) are not its growth and do not count.
     The child reports its stages (``_log.stage``), so every message says what Storm was doing."""
     if mp.current_process().daemon:
         # a daemonic process (a Dask worker started with its default daemon = True) may not fork
@@ -82,7 +87,7 @@ def run_isolated(fn, *args, what: str, file: str | None = None, seconds: float |
     t0 = time.monotonic()
     proc.start()
     writer.close()
-    base = _rss(proc.pid)
+    base = _own_memory(proc.pid)      # the parent's heap, shared until written: counted once, here
     doing, outcome, eof = what, None, False
     try:
         while outcome is None:
@@ -102,7 +107,7 @@ def run_isolated(fn, *args, what: str, file: str | None = None, seconds: float |
             if seconds is not None and time.monotonic() - t0 > seconds:
                 raise LimitError(f"{what} did not finish within {seconds:g} s (stopped while {doing})",
                                  file=file, hint="raise --time-limit, or check a smaller model")
-            if memory is not None and _rss(proc.pid) - base > memory:
+            if memory is not None and _own_memory(proc.pid) - base > memory:
                 raise LimitError(f"{what} needed more than {memory / 2**20:.0f} MB (stopped while {doing})",
                                  file=file, hint=memory_hint or "check a smaller model")
     finally:
