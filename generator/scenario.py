@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from verifier.core import contract
-from verifier.core.errors import LimitError, ScenarioError
+from verifier.core.errors import LimitError, ScenarioError, show_name, show_names
 from verifier.core.options import ESTIMATORS, MODES, SENSING, TRIALS
 
 from ._toml import Doc
@@ -363,7 +363,7 @@ def _load_prior(doc: Doc, dotted: str, prior_t: Any, what: str = "") -> Prior:
         raise doc.error(dotted, f"{what}must be a table, got {type(prior_t).__name__}")
     unknown = set(prior_t) - {"alpha", "beta", "mode"}
     if unknown:
-        raise doc.error(dotted, f"{what}unknown key(s) {', '.join(sorted(unknown))}",
+        raise doc.error(dotted, f"{what}unknown key(s) {show_names(sorted(unknown))}",
                         hint="a prior has either alpha and beta, or mode")
     if "mode" in prior_t:
         if set(prior_t) != {"mode"}:
@@ -450,7 +450,7 @@ def _load_parameters(doc: Doc, failure_level: int = MAX_LEVEL) -> tuple[dict[str
         entry = table[name]
         unknown = set(entry) - {"prior", "true", "bands", "growth", "cap", "true_bands"}
         if unknown:
-            raise doc.error(base, f"unknown key(s) {', '.join(sorted(unknown))}",
+            raise doc.error(base, f"unknown key(s) {show_names(sorted(unknown))}",
                             hint="allowed: prior, true (and bands, or growth and cap, or true_bands)")
         if "true_bands" in entry and ({"bands", "growth"} & set(entry)):
             raise doc.error(f"{base}.true_bands", "true_bands is for a state-invariant model of a banded asset",
@@ -526,7 +526,7 @@ def _load_manoeuvres(doc: Doc, params: dict[str, Any],
             doc.table(base)
             unknown = set(table[name]) - {"parameter", "cost", "move"}
             if unknown:
-                raise doc.error(base, f"unknown key(s) {', '.join(sorted(unknown))}",
+                raise doc.error(base, f"unknown key(s) {show_names(sorted(unknown))}",
                                 hint="allowed: parameter, cost, move")
         d = known.get(name)
         p = doc.string(f"{base}.parameter", d.parameter if d else ...)
@@ -624,7 +624,7 @@ def parse_scenario(text: str, path: str = "<scenario>") -> Scenario:
     unknown = set(doc.data) - KNOWN_SECTIONS - extra_sections
     if unknown:
         s = sorted(unknown)[0]
-        raise doc.error(s, f"unknown section [{s}]",
+        raise doc.error(s, f"unknown section [{show_name(s)}]",
                         hint=f"sections are: {', '.join(sorted(KNOWN_SECTIONS | extra_sections))}")
     damage = _load_damage(doc)      # first: a banded or growing parameter is defined over its levels
     params, laws = _load_parameters(doc, damage.failure_level)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from verifier.core.errors import UsageError
+from verifier.core.errors import UsageError, show_names
 from verifier.core.options import ENGINES
 from verifier.core.files import write_text
 from verifier.core.runs import run_folder
@@ -123,7 +123,7 @@ def predict(scenario, horizon, times, beliefs, q_gen, q_agg, params, engine, out
     q = fixed_values(q_gen, q_agg, params)
     unknown = sorted(set(q) - set(s.parameters))
     if unknown:
-        raise UsageError(f"--param {', '.join(unknown)}: not a parameter of {s.name}",
+        raise UsageError(f"--param {show_names(unknown)}: not a parameter of {s.name}",
                          hint=f"parameters: {', '.join(s.parameters)}")
     q = {k: e["value"] for k, e in estimates_for(s, list(s.parameters), fixed=q).items()}
     edge = sorted(k for k, v in q.items() if not 0.0 < v < 1.0)

@@ -16,8 +16,16 @@ from __future__ import annotations
 MAX_MESSAGE = 1000       # characters: a message echoes input, and input can be megabytes long
 
 
-def _one_line(text: str) -> str:
-    return str(text).replace("\\", "\\\\").replace("\n", "\\n").replace("\r", "\\r")
+def show_name(name: object) -> str:
+    """A name from the input (a TOML key or section, a file, a JSON key, a variable given on the command
+    line) as a message echoes it: on one line, like ``repr`` without the quotes -- a control or other
+    unprintable character (a newline, a tab, U+2028, ...) as its escape, a backslash doubled."""
+    return "".join(c if c.isprintable() and c != "\\" else repr(c)[1:-1] for c in str(name))
+
+
+def show_names(names) -> str:
+    """Several names, each as :func:`show_name` shows it, joined with ", "."""
+    return ", ".join(show_name(n) for n in names)
 
 
 def json_problem(e: ValueError) -> str:
@@ -58,13 +66,13 @@ class TwinguardError(Exception):
 
     def location(self) -> str:
         parts = [p for p in (self.file, self.line, self.column) if p is not None]
-        return ":".join(str(p) for p in parts)
+        return ":".join(show_name(p) for p in parts)
 
     def format(self) -> str:
         where = self.location()
         text = f"{where}: " if where else ""
         if self.field:      # a field name as written, on one line (a TOML key may hold a newline)
-            text += f"field '{_cut(_one_line(self.field), 200)}': "
+            text += f"field '{_cut(show_name(self.field), 200)}': "
         text += _cut(self.message, MAX_MESSAGE)
         if self.hint:
             text += f" ({_cut(self.hint, 400)})"

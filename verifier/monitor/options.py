@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from generator import Scenario
-from verifier.core.errors import UsageError
+from verifier.core.errors import UsageError, show_names
 from verifier.core.missionlog import read_log
 from verifier.core.options import (DEFAULT_CREDIBILITY, DEFAULT_GAP, DEFAULT_PRECISION, DEFAULT_SEED, MODES, PLANNERS,
                                    RISK_MEASURES, ROBUST)
@@ -91,7 +91,7 @@ class MonitorOptions:
         true_q = {**scenario.true_values(), **self.true_q}
         unknown = sorted(set(true_q) - set(parameters))
         if unknown:
-            raise UsageError(f"true value for {', '.join(unknown)}, which is not a parameter of the model",
+            raise UsageError(f"true value for {show_names(unknown)}, which is not a parameter of the model",
                              hint=f"parameters: {', '.join(parameters)}")
         missing = [p for p in parameters if p not in true_q]
         if missing:

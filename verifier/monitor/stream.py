@@ -9,7 +9,7 @@ from typing import Iterator
 import numpy as np
 
 from verifier.core import contract
-from verifier.core.errors import StreamError, json_problem
+from verifier.core.errors import StreamError, json_problem, show_names
 
 
 class Stream:
@@ -49,7 +49,7 @@ class Stream:
             raise self.error("an observation is a JSON object {\"action\": ..., \"next\": {...}}")
         unknown = sorted(set(obj) - self.KEYS)
         if unknown:
-            raise self.error(f"unknown key(s) {', '.join(unknown)}", hint="keys: action, next, state, t")
+            raise self.error(f"unknown key(s) {show_names(unknown)}", hint="keys: action, next, state, t")
         for k in ("action", "next"):
             if k not in obj:
                 raise self.error(f"missing \"{k}\"")
@@ -81,7 +81,7 @@ def match_state(mm, values: dict, candidates: set[int] | None, stream: Stream, w
     but the sub-step counter must be given."""
     unknown = sorted(set(values) - set(mm.variables))
     if unknown:
-        raise stream.error(f"\"{what}\": {', '.join(unknown)} is not a variable of the model",
+        raise stream.error(f"\"{what}\": {show_names(unknown)} is not a variable of the model",
                            hint=f"variables: {', '.join(mm.variables)}")
     missing = [v for v in mm.variables if v != contract.PENDING and v not in values]
     if missing:

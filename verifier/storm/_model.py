@@ -18,7 +18,7 @@ import numpy as np
 import stormpy
 import stormpy.pars  # noqa: F401  (registers stormpy.pars)
 
-from verifier.core.errors import ModelError, UsageError
+from verifier.core.errors import ModelError, UsageError, show_names
 
 from ._arrays import check_stochastic, state_values
 from ._log import call, stage, storm_log
@@ -105,7 +105,7 @@ class BuiltModel:
         table = self.state_table()
         unknown = sorted(set(valuation) - set(self.variables))
         if unknown:
-            raise UsageError(f"{what}: {', '.join(unknown)} is not a variable of the model",
+            raise UsageError(f"{what}: {show_names(unknown)} is not a variable of the model",
                              hint=f"variables: {', '.join(self.variables)}")
         init = table[self.model.initial_states[0]]
         key = tuple(int(valuation[v]) if v in valuation else int(init[i]) for i, v in enumerate(self.variables))

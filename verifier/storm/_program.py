@@ -8,7 +8,7 @@ from pathlib import Path
 
 import stormpy
 
-from verifier.core.errors import ModelError, UsageError
+from verifier.core.errors import ModelError, UsageError, show_name, show_names
 
 from ._log import STORM_ERRORS, locate_identifier, stage, storm_log, storm_message
 
@@ -90,7 +90,7 @@ def define_constants(prog, constants: dict[str, str], file: str, properties: lis
     known = {c.name for c in prog.constants}
     unknown = sorted(set(constants) - known)
     if unknown:
-        raise UsageError(f"--const names unknown constant(s) {', '.join(unknown)}",
+        raise UsageError(f"--const names unknown constant(s) {show_names(unknown)}",
                          hint=f"the model's constants: {', '.join(sorted(known)) or 'none'}")
     spec = ",".join(f"{k}={v}" for k, v in constants.items())
     with storm_log() as log:
@@ -210,11 +210,11 @@ def _check_names(text: str, prog, what: str, file: str | None = None) -> None:
             if m.group(1):
                 if not prog.has_reward_model(name):
                     known = ", ".join(r.name for r in prog.reward_models) or "none"
-                    raise UsageError(f"{subject} names the reward structure \"{name}\", which the model lacks",
-                                     hint=f"reward structures: {known}", **where)
+                    raise UsageError(f"{subject} names the reward structure \"{show_name(name)}\", which the "
+                                     "model lacks", hint=f"reward structures: {known}", **where)
             elif name not in ("init", "deadlock") and not prog.has_label(name):
                 known = ", ".join(lab.name for lab in prog.labels) or "none"
-                raise UsageError(f"{subject} names the label \"{name}\", which the model lacks",
+                raise UsageError(f"{subject} names the label \"{show_name(name)}\", which the model lacks",
                                  hint=f"labels: {known}", **where)
 
 
