@@ -317,9 +317,7 @@ class Mission:
             state.first = steps[0]
             if summ is None:
                 self._replan(last, steps[-2] if len(steps) > 1 else None)     # the decision to continue with
-            elif self.policy_maps and not (path.parent / "policy_final.json").exists():
-                i = max(i for i, r in enumerate(steps) if r.get("plan"))          # to draw it again
-                self._replan(steps[i], steps[i - 1] if i else None)
+            self._restore_final_map(steps, over=summ is not None or state.decision is None)
         self._restore_first_map(steps)
         state.last_hash = (summ or state.last or header)["hash"]
         if summ is not None:
@@ -386,6 +384,18 @@ class Mission:
         if plan is not None:
             self.last_plan = (r["t"], plan)
         return plan
+
+    def _restore_final_map(self, steps: list[dict], *, over: bool) -> None:
+        """policy_final.json, if a kill came after the last step (a goal, a crash, the last allowed
+        step: no plan of its own) and before the file: the last step that planned is planned again,
+        so that the map is the one an uninterrupted run draws (its policy at that step)."""
+        if not over or not self.policy_maps or (self.log_path.parent / "policy_final.json").exists():
+            return
+        planned = [i for i, r in enumerate(steps) if r.get("plan")]
+        if not planned:                     # no step planned (it began at a goal): no final map either
+            return
+        i = planned[-1]
+        self._replan(steps[i], steps[i - 1] if i else None)
 
     def _restore_first_map(self, steps: list[dict]) -> None:
         """policy_t0.json, if a kill came between the t = 0 record and the file."""
