@@ -82,6 +82,30 @@ def _with_caret(detail: str) -> str:
     return " ".join(detail.split())
 
 
+def _property_parse_error(message: str, text: str) -> tuple[int, int, str] | None:
+    """Storm's "Parsing error at L:C: expecting X, here:" with its quoted line and caret, as (line,
+    column, "expecting X") in ``text``, on one line. Storm counts from the start of the part it was
+    parsing (``F x=1]`` of ``Pmax=? [F x=1]``), and quotes the rest of that line: the column is moved
+    to where that quoted rest stands in ``text``; if it stands nowhere, the detail quotes it."""
+    m = re.search(r"Parsing error at (\d+):(\d+):\s*(.*)", message, re.S)
+    if not m:
+        return None
+    line, column = int(m.group(1)), int(m.group(2))
+    head, sep, rest = m.group(3).partition("here:")
+    detail = " ".join(head.split()).rstrip(",")
+    quoted = [q[1:] if q.startswith("\t") else q for q in rest.split("\n")]
+    quoted = [q.rstrip() for q in quoted if q.strip()]
+    if not (sep and len(quoted) >= 2 and quoted[-1].strip() == "^"):
+        return line, column, " ".join(m.group(3).split())
+    snippet = quoted[-2]
+    lines = [t.rstrip() for t in text.splitlines()] or [""]
+    order = ([line - 1] if 0 < line <= len(lines) else []) + list(range(len(lines)))
+    for i in order:
+        if lines[i].endswith(snippet):
+            return i + 1, len(lines[i]) - len(snippet) + column, detail
+    return line, column, f"{detail} (column {column} of '{show_name(snippet)}')"
+
+
 def define_constants(prog, constants: dict[str, str], file: str, properties: list | None = None):
     """Substitute the given constants (in the program, and in ``properties`` if given: then the
     result is (program, properties)); unknown names are an error."""
@@ -125,7 +149,15 @@ def parse_property(text: str, prog, *, what: str = "property"):
         except STORM_ERRORS as e:
             err, props = e, []
     if err is not None:
-        raise UsageError(f"invalid {what} {text!r}: {storm_message(err, log['text'])}")
+        msg = storm_message(err, log["text"])
+        parsed = _property_parse_error(msg, text)
+        if parsed is None:
+            problem = " ".join(msg.split())
+        else:
+            line, column, detail = parsed
+            at = f"column {column}" if line == 1 and "\n" not in text else f"line {line}, column {column}"
+            problem = f"{detail} at {at}"
+        raise UsageError(f"invalid {what} {text!r}: {problem}")
     if len(props) != 1:
         raise UsageError(f"{what} {text!r} must be exactly one property, got {len(props)}")
     _check_names(text, prog, what)
@@ -163,11 +195,11 @@ def parse_property_file(path: str | Path, prog) -> list[tuple[str, object]]:
             err, props = e, []
     if err is not None:
         msg = storm_message(err, log["text"])
-        m = re.match(r"\s*Parsing error at (\d+):(\d+):\s*(.*)", msg, re.S)
-        if m:
-            raise UsageError(f"invalid property: {m.group(3).strip()}", file=str(path), line=int(m.group(1)),
-                             column=int(m.group(2)))
-        raise UsageError(f"invalid properties: {msg}", file=str(path))
+        parsed = _property_parse_error(msg, text)
+        if parsed is not None:
+            line, column, detail = parsed
+            raise UsageError(f"invalid property: {detail}", file=str(path), line=line, column=column)
+        raise UsageError(f"invalid properties: {' '.join(msg.split())}", file=str(path))
     if not props:
         raise UsageError("the file holds no property", file=str(path),
                          hint="write one per line, e.g. Pmax=? [F \"goal\"];")
