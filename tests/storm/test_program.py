@@ -135,6 +135,16 @@ def test_an_open_structural_constant_is_a_model_error():
         storm.build(DATA / "open_const.prism")
 
 
+@pytest.mark.parametrize("consts, name, line", [({"H": "1"}, "s", 5), ({"H": "2"}, "g", 3)])
+def test_a_command_assigning_a_one_value_variable_is_refused(tmp_path, consts, name, line):
+    # Storm builds such a program wrongly (tests/fuzz: a state the program cannot reach)
+    path = _file(tmp_path, "mdp\nconst int H;\nglobal g : [H..2] init 2;\nmodule m\n  s : [0..H-1] init 0;\n"
+                           "  t : [0..1] init 1;\n  [a] true -> 0.5:(s'=0) + 0.5:(t'=1)&(g'=2);\nendmodule\n")
+    with pytest.raises(ModelError, match=f"variable {name} has the one-value range") as e:
+        storm.build(path, consts)
+    assert (e.value.file, e.value.line) == (str(path), line)
+
+
 # -- parse_property ---------------------------------------------------------------------------------
 
 def test_parse_property_returns_one_property(two):

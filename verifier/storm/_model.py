@@ -22,7 +22,8 @@ from verifier.core.errors import ModelError, UsageError, show_names
 
 from ._arrays import check_stochastic, state_values
 from ._log import call, stage, storm_log
-from ._program import define_constants, parameter_names, parse_program, parse_properties, program_variables
+from ._program import (check_assigned_ranges, define_constants, parameter_names, parse_program, parse_properties,
+                       program_variables)
 
 C = stormpy.RationalFunctionCoefficient
 
@@ -200,11 +201,13 @@ def build(prism_path: str | Path, constants: dict[str, str] | None = None,
 
 
 def check_structure_defined(prog, path: str) -> None:
-    """Every undefined constant but the ``double`` parameters must have been given a value."""
+    """Every undefined constant but the ``double`` parameters must have been given a value, and no
+    command assigns a variable of a one-value range (:func:`check_assigned_ranges`)."""
     structural = [c.name for c in prog.get_undefined_constants() if str(c.type) != "rational"]
     if structural:
         raise ModelError(f"undefined constant(s) {', '.join(structural)} fix the model's structure",
                          file=path, hint="give them with --const NAME=VALUE")
+    check_assigned_ranges(prog, path)
 
 
 def _check_values(values: dict[str, float], declared: list[str]) -> None:

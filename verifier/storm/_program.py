@@ -135,6 +135,38 @@ def define_constants(prog, constants: dict[str, str], file: str, properties: lis
     return prog if properties is None else (prog, list(properties))
 
 
+def check_assigned_ranges(prog, path: str) -> None:
+    """No command may assign an integer variable whose range has one value (``t : [0..0]``, as
+    ``--const`` may make it): Storm (stormpy 2.0) builds such a program wrongly -- the assignment
+    clears the bits of the next variable, a state the program cannot reach -- and the answers with it.
+    The error names the variable's declaration; such a variable is a constant."""
+    assigned = {a.variable.name for m in prog.modules for c in m.commands for u in c.updates
+                for a in u.assignments}
+    variables = list(prog.global_integer_variables) + [v for m in prog.modules for v in m.integer_variables]
+    for v in variables:
+        if v.name not in assigned:
+            continue
+        try:
+            lo, hi = v.lower_bound_expression.evaluate_as_int(), v.upper_bound_expression.evaluate_as_int()
+        except STORM_ERRORS:        # a bound that is not a number yet (an undefined constant)
+            continue
+        if lo == hi:
+            raise ModelError(f"variable {show_name(v.name)} has the one-value range [{lo}..{hi}] and a command "
+                             "assigns it, which Storm builds wrongly (it reaches states the program cannot)",
+                             file=path, line=_declaration_line(path, v.name),
+                             hint=f"make it a constant (const int {show_name(v.name)} = {lo};) or widen its range")
+
+
+def _declaration_line(path: str, name: str) -> int | None:
+    """Best effort: the line of the file that declares variable ``name`` (``name : [...``)."""
+    declaration = re.compile(r"^\s*(global\s+)?" + re.escape(name) + r"\s*:\s*\[")
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError):
+        return None
+    return next((i for i, line in enumerate(lines, 1) if declaration.match(line.split("//")[0])), None)
+
+
 def parameter_names(prog) -> list[str]:
     """The program's undefined ``double`` constants (its parameters), in declaration order."""
     return [c.name for c in prog.get_undefined_constants() if str(c.type) == "rational"]
