@@ -11,6 +11,7 @@ import pytest
 import stormpy
 
 from verifier import storm
+from verifier.core.bounds import Bounds
 from verifier.core.errors import ModelError, StormFailure, UsageError
 
 DATA = Path(__file__).parent.parent / "data"
@@ -316,3 +317,10 @@ def test_storm_log_captures_what_storm_prints():
 def test_versions_names_stormpy_and_storm():
     v = storm.versions()
     assert v["stormpy"] == stormpy.__version__ and v["storm"]
+
+
+def test_an_infinite_value_stays_infinite_when_widened():
+    inf = float("inf")
+    assert storm.widened(Bounds(inf, inf, inf), 1e-6) == Bounds(inf, inf, inf)
+    w = storm.widened(Bounds(2.0, 1.0, inf), 1e-6)
+    assert w.lower < 1.0 and w.upper == inf

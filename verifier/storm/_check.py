@@ -41,9 +41,11 @@ def widened(b: Bounds, relative: float) -> Bounds:
     """``b`` with each bound moved outwards by ``relative`` x |bound| and one more ulp: a bound computed
     in floating point, exactly on p, must not decide "holds" inside rounding noise. (The values are
     sums of non-negative products, so their rounding error is relative to their magnitude.) A lower
-    bound of exactly 0 stays 0."""
-    lo = b.lower if b.lower == 0.0 else math.nextafter(b.lower - relative * abs(b.lower), -math.inf)
-    hi = math.nextafter(b.upper + relative * abs(b.upper), math.inf)
+    bound of exactly 0 stays 0, and an infinite bound stays infinite (inf - relative x inf would be
+    nan: an expected reward of infinity, decided by Storm's graph analysis, is no rounded number)."""
+    lo = b.lower if b.lower == 0.0 or math.isinf(b.lower) else math.nextafter(b.lower - relative * abs(b.lower),
+                                                                               -math.inf)
+    hi = b.upper if math.isinf(b.upper) else math.nextafter(b.upper + relative * abs(b.upper), math.inf)
     return Bounds(b.value, lo, hi)
 
 
