@@ -98,3 +98,47 @@ def test_verdict_rules():
 def test_agreement_needs_overlap():
     assert agree(Bounds(1.0, 0.99, 1.01), Bounds(1.005, 1.005, 1.005), 0.0)
     assert not agree(Bounds(1.0, 0.999, 1.001), Bounds(1.1, 1.1, 1.1), 1e-9)
+
+
+# The only reward item has the guard false: Storm's parser drops it and builds the reward model
+# empty, then refuses R properties on it. PRISM gives such a structure a reward of 0 everywhere.
+EMPTY_REWARD = """mdp
+const double p;
+module m
+  s : [0..2] init 0;
+  [a] s=0 -> p:(s'=1) + (1-p):(s'=2);
+  [b] s=0 -> (s'=1);
+  [stay] s>0 -> true;
+endmodule
+rewards "cost"
+  [a] false : 10;
+endrewards
+rewards "steps"
+  [a] true : 1;
+endrewards
+label "goal" = s=1;
+label "crash" = s=2;
+"""
+
+
+def _check(model, text, program):
+    from verifier import storm
+    prop = storm.parse_property(text, program)
+    return storm.value(model, prop, storm.sound_environment(1e-8), what=text)
+
+
+@pytest.mark.parametrize("parametric", [False, True])
+def test_an_empty_reward_structure_is_zero_everywhere(tmp_path, parametric):
+    path = tmp_path / "empty.prism"
+    path.write_text(EMPTY_REWARD)
+    b = build(path) if parametric else build(path, values={"p": 0.5})
+    mdp = b.instantiate({"p": 0.5}) if parametric else b.model
+    assert b.is_parametric == parametric
+    assert mdp.get_reward_model("cost").has_state_action_rewards    # no longer empty ...
+    assert mdp.get_reward_model("steps").has_state_action_rewards   # ... and the other one kept
+    assert mdp.has_state_valuations() and mdp.has_choice_labeling()
+    low = _check(mdp, 'R{"cost"}min=? [F "goal"]', b.program)          # [b] reaches it surely, at no cost
+    assert (low.value, low.lower) == (0.0, 0.0) and low.upper < 1e-300
+    inf = float("inf")
+    assert _check(mdp, 'R{"cost"}max=? [F "goal"]', b.program) == Bounds(inf, inf, inf)   # [a] may miss it
+    assert _check(mdp, 'R{"steps"}max=? [F ("goal" | "crash")]', b.program).value == pytest.approx(1.0)

@@ -24,6 +24,7 @@ from ._arrays import check_stochastic, state_values
 from ._log import call, stage, storm_log
 from ._program import (check_assigned_ranges, define_constants, parameter_names, parse_program, parse_properties,
                        program_variables)
+from ._rewards import with_zero_rewards
 
 C = stormpy.RationalFunctionCoefficient
 
@@ -120,7 +121,7 @@ class BuiltModel:
         """A float MDP built from the program with the parameters substituted (a full rebuild)."""
         self.check_valuation(valuation)
         prog = define_constants(self.program, {n: repr(float(v)) for n, v in valuation.items()}, self.source)
-        return _build_float(prog, self.source, list(self.properties.values()))
+        return with_zero_rewards(_build_float(prog, self.source, list(self.properties.values())))
 
 
 def with_initial_state(mdp, state: int):
@@ -191,7 +192,7 @@ def build(prism_path: str | Path, constants: dict[str, str] | None = None,
     if undefined:
         model, params, instantiator = _build_parametric(prog, path, parsed, undefined)
     else:
-        model = _build_float(prog, path, parsed)
+        model = with_zero_rewards(_build_float(prog, path, parsed))
         params, instantiator = {}, None
     seconds = time.perf_counter() - t0
     return BuiltModel(source=path, program=prog, model=model, parameters=params, instantiator=instantiator,
@@ -230,6 +231,7 @@ def _build_parametric(prog, path: str, parsed: list, undefined):
     options.set_exploration_checks()   # symbolic: rejects probabilities that do not sum to one
     model = call(stormpy.build_model[stormpy.RationalFunction], prog, options=options,
                  what=f"building the parametric model of {path}", error=ModelError, file=path)
+    model = with_zero_rewards(model, stormpy.RationalFunction)   # before the instantiator, which copies it
     # Storm hands the parameters over as a set (its order varies with the process's history): keep
     # the program's declaration order, so that every order derived from them (estimates, reports,
     # prediction classes) is the same on every build

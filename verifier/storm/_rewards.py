@@ -1,0 +1,56 @@
+"""Reward structures that Storm builds empty.
+
+A PRISM reward structure whose items all have the guard ``false`` (or that has no items at all) is
+valid: it gives a reward of 0 everywhere. Storm's parser drops those items, builds a reward model
+with no vector at all, and then refuses every R property on it ("Reward model for formula is
+empty"). A built model's empty reward models are therefore replaced by the explicit zero reward
+they stand for (a state-action reward of 0 on every choice), so every check, scheduler and induced
+chain sees the cost PRISM gives the structure."""
+
+from __future__ import annotations
+
+import stormpy
+from stormpy.developer import storage
+
+
+
+def _zero(value_type):
+    if value_type is float:
+        return 0.0
+    return stormpy.RationalFunction(stormpy.Polynomial(stormpy.RationalFunctionCoefficient(0)))
+
+
+def is_empty(reward_model) -> bool:
+    """Does the reward model have no state, state-action or transition rewards at all?"""
+    return not (reward_model.has_state_rewards or reward_model.has_state_action_rewards
+                or reward_model.has_transition_rewards)
+
+
+def empty_reward_models(model) -> list[str]:
+    """The names of the model's reward models that Storm built empty."""
+    return sorted(name for name, rm in model.reward_models.items() if is_empty(rm))
+
+
+def with_zero_rewards(model, value_type=float):
+    """``model`` itself when none of its reward models is empty; otherwise the same MDP (matrix,
+    labels, state valuations, choice labels and origins) with each empty reward model replaced by
+    an explicit zero state-action reward. ``value_type``: float or stormpy.RationalFunction (a
+    parametric build)."""
+    empty = empty_reward_models(model)
+    if not empty:
+        return model
+    zero = _zero(value_type)
+    rewards = {name: (storage.SparseRewardModel[value_type](
+                          optional_state_action_reward_vector=[zero] * model.nr_choices)
+                      if name in empty else rm)
+               for name, rm in model.reward_models.items()}
+    comps = storage.SparseModelComponents[value_type](transition_matrix=model.transition_matrix,
+                                                      state_labeling=model.labeling, reward_models=rewards)
+    if model.has_state_valuations():
+        comps.state_valuations = model.state_valuations
+    if model.has_choice_labeling():
+        comps.choice_labeling = model.choice_labeling
+    if model.has_choice_origins():
+        comps.choice_origins = model.choice_origins
+    chain = model.model_type == stormpy.models.ModelType.DTMC
+    return (storage.SparseDtmc if chain else storage.SparseMdp)[value_type](comps)
