@@ -319,6 +319,40 @@ def test_versions_names_stormpy_and_storm():
     assert v["stormpy"] == stormpy.__version__ and v["storm"]
 
 
+# s=0 is goal (and crash): for !"goal" U ("crash" & !"goal") its value is 0 whatever it does, and
+# Storm's min scheduler leaves its choice undefined -- which apply_scheduler cannot apply.
+DECIDED = """mdp
+module m
+  s : [0..2] init 0;
+  [a] s=0 -> 0.5:(s'=1) + 0.5:(s'=2);
+  [b] s=0 -> (s'=1);
+endmodule
+label "goal" = s!=1;
+label "crash" = s<2;
+rewards "cost"
+  [a] true : 1;
+endrewards
+"""
+
+
+def test_a_choice_storm_leaves_undefined_is_completed_with_the_first(tmp_path, env):
+    path = tmp_path / "decided.prism"
+    path.write_text(DECIDED)
+    built = storm.build(path)
+    mdp = built.model
+    prop = _prop(built, 'Pmin=? [!"goal" U ("crash" & !"goal")]')
+    raw = stormpy.model_checking(mdp, prop, environment=env, extract_scheduler=True).get_scheduler()
+    assert raw.partial and not raw.get_choice(0).defined          # what Storm hands back
+    assert storm.scheduler_choices(raw, mdp.nr_states)[0] == 0 and storm.scheduler_choice(raw, 0) == 0
+    sched = storm.scheduler(mdp, prop, env, what="min unsafe")
+    assert not sched.partial and storm.scheduler_choice(sched, 0) == 0
+    dtmc = storm.induced(mdp, sched, what="applying it")
+    unsafe = storm.value(dtmc, _prop(built, 'P=? [!"goal" U ("crash" & !"goal")]'), env, what="u")
+    safety = storm.value(dtmc, _prop(built, f"P=? [{SAFETY}]"), env, what="s")     # goal at once: 1
+    assert (unsafe.value, unsafe.lower) == (0.0, 0.0) and unsafe.upper < 1e-300
+    assert safety.value == 1.0 and 1.0 - 1e-12 < safety.lower <= 1.0 <= safety.upper
+
+
 def test_an_infinite_value_stays_infinite_when_widened():
     inf = float("inf")
     assert storm.widened(Bounds(inf, inf, inf), 1e-6) == Bounds(inf, inf, inf)

@@ -99,28 +99,54 @@ def holds(model, prop, *, what: str) -> bool:
 
 
 def scheduler(model, prop, env, *, what: str):
-    """The memoryless deterministic scheduler Storm computes for ``prop`` (an opaque handle)."""
+    """The memoryless deterministic scheduler Storm computes for ``prop`` (an opaque handle), with
+    a choice at every state (:func:`completed`)."""
     r = call(stormpy.model_checking, model, prop, environment=env, extract_scheduler=True, what=what)
     if not r.has_scheduler:
         raise ModelError(f"Storm returned no scheduler while {what}")
-    return r.get_scheduler()
+    return completed(r.get_scheduler(), model.nr_states)
+
+
+def completed(sched, n_states: int):
+    """``sched`` with the first choice (local index 0, which every state has: Storm gives a deadlock
+    a self-loop) at every state where Storm left the choice undefined; edited in place, returned.
+
+    Storm leaves a choice undefined where its graph analysis settled the state's value whatever the
+    state does: a state where the until formula is already decided (``!"goal" U ..`` at a goal
+    state, ``!"crash" U "goal"`` at a crash state that is not goal). Such a choice changes no value
+    of the property the scheduler was computed for, at that state or any other; but Storm cannot
+    apply a partial scheduler ("Cannot insert value at illegal column 18446744073709551615") nor
+    read a choice from it, so every choice twinguard exports or applies is made explicit here."""
+    if not sched.partial:
+        return sched
+    chooser = stormpy.models.SchedulerChoice[float]
+    for memory in range(sched.memory_size):
+        for s in range(n_states):
+            if not sched.get_choice(s, memory).defined:
+                sched.set_choice(chooser(0), s, memory)
+    return sched
 
 
 def induced(model, sched, *, what: str):
     """The DTMC a scheduler induces on the part of the model it reaches (labels, rewards, state
-    valuations and choice labels kept)."""
-    return call(model.apply_scheduler, sched, what=what)
+    valuations and choice labels kept); undefined choices are completed first (:func:`completed`)."""
+    return call(model.apply_scheduler, completed(sched, model.nr_states), what=what)
 
 
 def scheduler_choices(sched, n_states: int) -> np.ndarray:
-    """int64[states]: the scheduler's choice at every state, as an index among the state's choices."""
+    """int64[states]: the scheduler's choice at every state, as an index among the state's choices
+    (0 where Storm left it undefined, as :func:`completed` makes it)."""
+    if sched.partial:
+        return np.fromiter((scheduler_choice(sched, s) for s in range(n_states)), dtype=np.int64, count=n_states)
     return np.fromiter((sched.get_choice(s).get_deterministic_choice() for s in range(n_states)),
                        dtype=np.int64, count=n_states)
 
 
 def scheduler_choice(sched, state: int) -> int:
-    """The scheduler's choice at one state, as an index among the state's choices."""
-    return int(sched.get_choice(int(state)).get_deterministic_choice())
+    """The scheduler's choice at one state, as an index among the state's choices (0 where Storm
+    left it undefined, as :func:`completed` makes it)."""
+    c = sched.get_choice(int(state))
+    return int(c.get_deterministic_choice()) if c.defined else 0
 
 
 _COMPARISONS = {"GEQ": ">=", "GREATER": ">", "LEQ": "<=", "LESS": "<"}

@@ -16,6 +16,7 @@ import scipy.sparse as sp
 import stormpy
 from stormpy.developer import storage
 
+from ._check import scheduler_choices
 from ._log import call
 
 U = stormpy.UncertaintyResolutionMode
@@ -68,6 +69,5 @@ def robust_check(imdp, formula: str, *, scheduler: bool, precision: float = 1e-6
     choices = None
     if scheduler:
         sched = res.get_scheduler()
-        choices = np.fromiter((sched.get_choice(s).get_deterministic_choice() for s in range(imdp.nr_states)),
-                              dtype=np.int64, count=imdp.nr_states)
+        choices = scheduler_choices(sched, imdp.nr_states)     # 0 where Storm left the choice undefined
     return values, choices

@@ -24,6 +24,7 @@ import stormpy.pars  # noqa: F401
 
 from verifier.core.errors import UsageError
 
+from ._check import scheduler_choice
 from ._log import call
 
 OD = stormpy.logic.OptimizationDirection
@@ -66,7 +67,7 @@ def set_choices(template, choices: np.ndarray):
     choice per state); returned. Python cannot construct a Storm scheduler, only edit one."""
     chooser = stormpy.models.SchedulerChoice[float]
     for s, c in enumerate(np.asarray(choices, dtype=np.int64).tolist()):
-        if template.get_choice(s).get_deterministic_choice() != c:
+        if not template.get_choice(s).defined or scheduler_choice(template, s) != c:
             template.set_choice(chooser(int(c)), s)
     return template
 
