@@ -48,6 +48,14 @@ def test_parameters_stay_undefined_and_structure_is_concrete():
     assert consts == ["const double q_gen;", "const double q_agg;"]
 
 
+@pytest.mark.parametrize("width, height, target", [(4, 1, (3, 0)), (1, 3, (0, 2))])
+def test_a_grid_one_cell_high_or_wide_has_no_one_value_coordinate(width, height, target):
+    # the moves along it assign it, and Storm misbuilds an assigned variable of range [0..0]
+    text = render_model(parse_scenario(scenario_toml(width=width, height=height, targets=(target,)), "line.toml"))
+    assert f"x : [0..{max(width - 1, 1)}] init 0;" in text and f"y : [0..{max(height - 1, 1)}] init 0;" in text
+    assert "[0..0]" not in text
+
+
 def test_multilinear_every_probability_is_degree_one():
     text = render_model(golden_scenario("detour"))
     for line in text.splitlines():

@@ -79,6 +79,20 @@ def test_unknown_section_is_rejected(tmp_path):
     assert info.value.line == len(BASE.splitlines()) + 2
 
 
+NO_PRIOR = BASE.replace("prior = { alpha = 2, beta = 20 }", "", 1)
+
+
+@pytest.mark.parametrize("text, shown", [
+    (BASE + '\n["a\\nb"]\nx = 1\n', "unknown section [a\\nb]"),                        # a section
+    (NO_PRIOR + '\n[parameters.q_gen.prior]\n"c\\td\\u2028" = 1\n', "unknown key(s) c\\td\\u2028"),   # a key
+])
+def test_a_name_with_control_characters_is_echoed_on_one_line(text, shown):
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(text, "names.toml")
+    msg = str(info.value)
+    assert len(msg.splitlines()) == 1 and msg.isprintable() and shown in msg, repr(msg)
+
+
 def test_prior_from_mode_matches_paper():
     # the paper: MAP 7 % -> Be(2, 14); 20 % -> Be(2, 5)
     assert (prior_from_mode(0.07).alpha, prior_from_mode(0.07).beta) == (2.0, 14.0)

@@ -163,6 +163,23 @@ def test_parse_property_refuses_a_syntax_error_naming_what_it_parses(two):
         storm.parse_property("Pmax=? [F t=1]", two.program, what="--property")
 
 
+@pytest.mark.parametrize("text, at", [
+    ('Pmax=? [F "goal"', 'expecting "]" at column 17'),
+    ("Pmax=? [F (s=1]", 'expecting ")" at column 15'),          # Storm counts from "(s=1]": moved
+])
+def test_a_property_syntax_error_is_one_line_naming_the_column(two, text, at):
+    with pytest.raises(UsageError) as e:
+        storm.parse_property(text, two.program, what="--property")
+    assert str(e.value) == f"invalid --property {text!r}: {at}"
+
+
+def test_a_property_file_syntax_error_is_one_line_at_its_line_and_column(two, tmp_path):
+    path = _file(tmp_path, 'Pmin=? [F "goal"];\nPmax=? [F (s=1];\n', "bad.props")
+    with pytest.raises(UsageError) as e:
+        storm.parse_properties((str(path),), two.program)
+    assert str(e.value) == f'{path}:2:15: invalid property: expecting ")"'
+
+
 def test_parse_property_refuses_an_unknown_label(two):
     with pytest.raises(UsageError):
         storm.parse_property('Pmax=? [F "nowhere"]', two.program)
