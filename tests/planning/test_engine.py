@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from generator import parse_scenario, write_model
 from tests.support import scenario_toml
 from verifier import storm
+from verifier.core.bounds import Bounds
 from verifier.planning import Checker, solve
 from verifier.planning.affine import AffineModel, NotAffine
 from verifier.planning.engine import Engine, gap
@@ -113,6 +114,22 @@ def test_a_cyclic_chain_is_swept_and_bounded(tmp_path, p):
         assert ev.safety.lower <= safety <= ev.safety.upper and ev.cost.lower <= cost <= ev.cost.upper
         assert ev.safety.width < 1e-9
 
+
+
+@pytest.mark.parametrize("label, expected", [("goal", 1.0), ("crash", 0.0)])
+def test_a_chain_from_a_goal_or_crash_state_is_decided_there(tmp_path, label, expected):
+    """From a goal state !crash U goal holds at once, on a cyclic policy too (it was 0: a done state
+    carries no value in the sweep)."""
+    path = tmp_path / "cycle.prism"
+    path.write_text(CYCLE)
+    am = AffineModel.of(storm.build(path))
+    rows = am.groups[:-1].copy()
+    rows[0] += 1                                 # stay: a cycle at state 0
+    policy = Policy(am, rows)
+    assert policy.height is None
+    start = int(np.flatnonzero(am.goal if label == "goal" else am.crash)[0])
+    ev = evaluate(am, policy.chain(start), {"p": 0.5})
+    assert ev.safety == Bounds.exact(expected) and ev.cost.value == 0.0
 
 def test_the_greedy_policy_takes_a_minimal_choice(tiny):
     _, _, eng = tiny

@@ -162,7 +162,9 @@ def evaluate(am: AffineModel, c: Chain, q: dict[str, float]) -> Evaluation:
         out.append(Bounds(v, math.nextafter(v - err, -math.inf), math.nextafter(v + err, math.inf)))
     safety = Bounds(min(1.0, max(0.0, out[0].value)), max(0.0, out[0].lower), min(1.0, out[0].upper))
     crashes, goals = am.crash[c.states].any(), am.goal[c.states].any()
-    if not crashes and c.acyclic:              # every path ends in goal: exactly 1, by the graph alone
+    if am.goal[c.states[c.start]]:             # !crash U goal holds at a goal state at once (even a crash one)
+        safety = Bounds.exact(1.0)
+    elif not crashes and c.acyclic:            # every path ends in goal: exactly 1, by the graph alone
         safety = Bounds.exact(1.0)
     elif not goals:                            # no path reaches goal: exactly 0
         safety = Bounds.exact(0.0)
