@@ -160,3 +160,34 @@ def test_a_constrained_campaign_flies_on_a_local_cluster_like_in_process(small, 
     for seed in range(2):
         name = f"mission-seed{seed}.jsonl"
         assert records(there / name) == records(here / name), name
+
+
+def test_a_cluster_without_workers_gives_up_and_a_rerun_with_workers_completes(small, tmp_path):
+    """No worker alive (none started, or all died e.g. failing to import twinguard): the campaign
+    does not wait for ever; the missions still waiting are reported to re-run (exit 6), and a re-run
+    once workers are there flies them to the campaign a sequential run gives."""
+    import os
+
+    from tests.campaign.conftest import start_local_dask
+
+    cluster = start_local_dask(tmp_path, workers=0)
+    out = tmp_path / "campaign"
+    args = ("campaign", small, "--runs", 2, "--seed", 0, "--scheduler", cluster.address, "--out", out, "--no-html")
+    try:
+        env = {**os.environ, "TWINGUARD_NO_WORKER_SECONDS": "3"}
+        proc = subprocess.run([sys.executable, "-m", "verifier.cli", *map(str, args)], capture_output=True,
+                              text=True, timeout=TIMEOUT, env=env)
+        assert proc.returncode == 6, proc.stderr
+        assert "had no worker for 3 s" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+        assert not list(out.glob("mission-seed*.jsonl"))
+        cluster.start_worker("late")
+        cluster.wait_for_workers(1)
+        again = twinguard(*args)
+        _, err = again.communicate(timeout=TIMEOUT)
+        assert again.returncode in (0, 1, 5), err.decode()
+    finally:
+        cluster.stop()
+    here = tmp_path / "here"
+    seq = twinguard("campaign", small, "--runs", 2, "--seed", 0, "--workers", 0, "--out", here, "--no-html")
+    seq.communicate(timeout=TIMEOUT)
+    assert (out / "campaign.json").read_text() == (here / "campaign.json").read_text()

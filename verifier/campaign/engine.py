@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import os
+import time
 from dataclasses import dataclass, field
 from typing import Callable, Iterable
 
@@ -14,6 +15,24 @@ from .worker import Job, fly
 
 POLL_SECONDS = 0.5
 CONNECT_SECONDS = 20
+NO_WORKER_ENV = "TWINGUARD_NO_WORKER_SECONDS"
+NO_WORKER_SECONDS = 120.0     # missions left waiting this long with no worker alive are given up
+
+
+def no_worker_seconds() -> float:
+    """How long a campaign waits while its cluster has no worker at all (none started, or every one
+    died, e.g. failing to import twinguard) before it gives up on the missions still waiting:
+    $TWINGUARD_NO_WORKER_SECONDS, default 120 s."""
+    raw = os.environ.get(NO_WORKER_ENV)
+    if raw is None:
+        return NO_WORKER_SECONDS
+    try:
+        value = float(raw)
+    except ValueError:
+        value = -1.0
+    if not value > 0:
+        raise UsageError(f"${NO_WORKER_ENV} must be a positive number of seconds, got {raw!r}")
+    return value
 
 
 @dataclass
@@ -101,6 +120,7 @@ class Cluster:
             futures[self.client.submit(fly, job, key=key, pure=False, retries=0, priority=-i)] = (key, job)
         pending, failures = set(futures), []
         tell = tell or (lambda p: None)
+        patience, alone_since = no_worker_seconds(), None
         while pending:
             try:
                 finished, pending = wait(pending, timeout=POLL_SECONDS, return_when="FIRST_COMPLETED")
@@ -121,7 +141,29 @@ class Cluster:
             progress.running = self._running(pending)
             progress.workers = self.worker_count()
             tell(progress)
+            if progress.workers:
+                alone_since = None
+            elif pending:
+                alone_since = alone_since or time.monotonic()
+                if time.monotonic() - alone_since > patience:
+                    failures += self._give_up(pending, futures, patience, progress)
+                    tell(progress)
+                    break
         return failures
+
+    def _give_up(self, pending, futures, patience: float, progress: Progress) -> list[Failure]:
+        """The missions still waiting when no worker was alive for ``patience`` seconds: each a
+        failure to re-run (exit 6), nothing flown is lost."""
+        where = f"the Dask cluster at {self.scheduler}" if self.scheduler else "the local Dask cluster"
+        out = []
+        for fut in sorted(pending, key=lambda f: futures[f][1].seed):
+            key, job = futures[fut]
+            out.append(Failure(job.seed, key, f"{where} had no worker for {patience:g} s (none started, or every "
+                                              f"one died); start workers and re-run to fly it", 6))
+            fut.cancel()
+        progress.failed += len(out)
+        progress.last = f"no worker for {patience:g} s: {len(out)} missions left to re-run"
+        return out
 
     def _running(self, pending) -> int:
         keys = {f.key for f in pending}

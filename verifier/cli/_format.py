@@ -153,6 +153,8 @@ def campaign_table(c: dict, path) -> str:
         return f"{fmt.format(d['mean'])}  [{fmt.format(d['ci95'][0])}, {fmt.format(d['ci95'][1])}]"
 
     def rate(d):
+        if d["rate"] is None:           # no mission flown (every one failed)
+            return "n/a"
         return f"{100 * d['rate']:.1f} %  [{100 * d['ci95'][0]:.1f}, {100 * d['ci95'][1]:.1f}]"
 
     st = c["settings"]
