@@ -181,16 +181,40 @@ def _final_posteriors(steps: list[dict], summary: dict | None) -> dict:
     return final
 
 
+def trial_counts(steps: list[dict]) -> dict[str, float]:
+    """The trials each parameter learnt from over the logged steps: one per panel of a flown
+    manoeuvre's class, or per (panel, band) of a state-dependent class (``trial_parameters``), weighted
+    by the expected counts of a sensed step (``trial_weights``)."""
+    out: dict[str, float] = {}
+    for s in steps:
+        obs = s.get("observation")
+        if not isinstance(obs, dict) or not isinstance(obs.get("trials"), list):
+            continue
+        n = len(obs["trials"])
+        params = obs.get("trial_parameters") or [obs.get("parameter")] * n
+        weights = obs.get("trial_weights") or [1.0] * n
+        for p, w in zip(params, weights):
+            if isinstance(p, str) and isinstance(w, (int, float)):
+                out[p] = out.get(p, 0.0) + float(w)
+    return out
+
+
 def _posterior_rows(header: dict, steps: list[dict], summary: dict | None) -> list[dict]:
+    """One row per parameter (per band of a state-dependent class): prior, posterior, the trials it
+    learnt from, and a note where it learnt from none (a band the panels never were in before a step
+    of its class, or a class never flown): its posterior is its prior."""
     priors = header.get("priors") or {}
     true_q = (header.get("settings") or {}).get("true_q") or {}
+    counts = trial_counts(steps)
     rows = []
     for p, d in _final_posteriors(steps, summary).items():
         if not isinstance(d, dict):
             continue
         pr = priors.get(p)
+        n = counts.get(p, 0.0)
         rows.append({"name": p, "prior": beta_text(pr) if isinstance(pr, dict) else "",
                      "posterior": beta_text(d) if {"alpha", "beta"} <= set(d) else "",
+                     "trials": n, "note": "never observed: prior kept" if n == 0.0 else "",
                      "mean": d.get("mean"), "map": d.get("map"), "estimate": d.get("estimate"),
                      "true": d.get("true", true_q.get(p)), "error": d.get("error")})
     return rows

@@ -138,7 +138,8 @@ def test_a_band_never_visited_keeps_its_prior(tmp_path):
                   width=3, height=3, targets=((2, 2),))
     s = load_scenario(path)
     mm = MissionModel(s, tmp_path / "work")
-    records = fly(mm, s, tmp_path / "log.jsonl", seed=4)
+    (tmp_path / "run").mkdir()
+    records = fly(mm, s, tmp_path / "run" / "mission.jsonl", seed=4)
     steps = [r for r in records if r["kind"] == "step"]
     trials = [p for r in steps if r["observation"] for p in r["observation"].get("trial_parameters", [])]
     assert trials and set(trials) == {"q_gen_b0"}, trials       # gentle flown, never from band 1
@@ -149,6 +150,16 @@ def test_a_band_never_visited_keeps_its_prior(tmp_path):
     assert records[0]["scenario_context"]["damage_laws"]["q_gen"]["bands"]["q_gen_b1"] == [2, 3]
     b0 = summary["posteriors"]["q_gen_b0"]
     assert b0["alpha"] + b0["beta"] == 22.0 + len(trials)     # band 0 learnt every trial
+    # and the mission report says so: band 1 (and nothing else) learnt from no trial, kept its prior
+    from reports import render_run
+    render_run(tmp_path / "run", html=False, md=True)
+    rows = {line.split("|")[1].strip().replace("\\", ""): [c.strip() for c in line.split("|")[1:-1]]
+            for line in (tmp_path / "run" / "report.md").read_text().splitlines() if line.startswith("| q")}
+    noted = {name for name, cells in rows.items() if cells[-1] == "never observed: prior kept"}
+    kept = {p for p, d in summary["posteriors"].items()
+            if (d["alpha"], d["beta"]) == tuple(records[0]["priors"][p].values())}
+    assert "q_gen_b1" in noted and "q_gen_b0" not in noted and noted == kept, rows
+    assert float(rows["q_gen_b0"][3]) == len(trials) and float(rows["q_gen_b1"][3]) == 0.0, rows
 
 
 def test_banded_mission_resumes_exactly_from_every_cut(banded, tmp_path):
