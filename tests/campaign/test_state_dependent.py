@@ -81,9 +81,13 @@ def test_a_constrained_campaign_on_a_banded_scenario_flies_on_a_cluster_like_in_
     assert doc["settings"]["mode"] == "constrained"
     assert set(doc["posterior_error"]) == {"q_gen_b0", "q_gen_b1", "q_agg"}
     assert (tmp_path / "there" / "campaign.json").read_text() == (tmp_path / "here" / "campaign.json").read_text()
-    # every planned step was planned by the constrained solver
+    # every planned step was planned by the constrained solver, its optimum at most the safest plan's cost
+    planned = 0
     for seed in range(RUNS):
         for line in (tmp_path / "here" / f"mission-seed{seed}.jsonl").read_text().splitlines():
             r = json.loads(line)
             if r.get("kind") == "step" and isinstance(r.get("plan"), dict):
-                assert r["plan"].get("mode", "constrained") == "constrained", r["plan"]
+                planned += 1
+                assert r["plan"]["policy"] == "constrained" and "constrained_cost" in r["plan"], r["plan"]
+                assert r["plan"]["constrained_cost"] >= r["plan"]["min_cost"]["lower"] - 1e-9, r["plan"]
+    assert planned >= RUNS
