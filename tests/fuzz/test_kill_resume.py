@@ -23,7 +23,6 @@ from verifier.core.missionlog import strip_volatile
 SEED = 3                  # the mission flown (tiny scenario)
 MAX_ATTEMPTS = 400
 RUN_FILES = ("policy_t0.json", "policy_final.json", "report.html", "report.md")
-KNOWN_MISSING_FINAL_MAP: list[Path] = []      # runs that met the known defect (policy_final.json)
 
 
 def start(args) -> subprocess.Popen:
@@ -114,13 +113,6 @@ def kill_and_resume_monitor(tiny, folder: Path, uninterrupted, kills: int, rnd: 
     assert len(got) == len(uninterrupted["log"]), f"{len(got)} records after {made} kills"
     for n, (a, b) in enumerate(zip(got, uninterrupted["log"]), 1):
         assert a == b, f"line {n} differs after {made} kills"
-    if not (folder / "policy_final.json").exists():
-        # the known defect (test_regressions.py): a kill between the last step and the final policy
-        # map; one more --resume restores it
-        KNOWN_MISSING_FINAL_MAP.append(folder)
-        again = start([*args, "--resume"])
-        again.communicate(timeout=300)
-        assert again.returncode == code
     for name in RUN_FILES:
         assert (folder / name).is_file(), f"{name} missing after {made} kills"
     assert any((folder / "figures").glob("*.svg")), f"no figures after {made} kills"
@@ -164,8 +156,7 @@ def test_many_kills_of_monitor(tiny, tmp_path, uninterrupted, capsys):
     made, runs = kill_many(kill_and_resume_monitor, tiny, tmp_path, uninterrupted, campaign_size(50))
     with capsys.disabled():
         print(f"\nkill/resume: {made} kills over {runs} missions, each resumed to the uninterrupted log "
-              f"({len(KNOWN_MISSING_FINAL_MAP)} of them without policy_final.json until one more --resume: "
-              f"the known defect)")
+              f"and a complete run folder")
 
 
 @pytest.mark.fuzz

@@ -41,15 +41,9 @@ def assert_clean_refusal(run, where: str | None = None):
         assert where in run.error, run.describe()
 
 
-MEMORY = ("verifier/storm/_isolate.py run_isolated measures the child's resident memory (statm) from just after the "
-          "fork: pages of file mappings the parent already had resident (Storm's shared libraries) that the child "
-          "touches again count as its growth")
-
-
-@defect(MEMORY + ": `verify` of a 324-state model with --max-states 20000 is refused -- in one run out of two or "
-        "so, depending on timing -- as 'needed more than 39 MB ... grew past about --max-states 20,000 states'; "
-        "shown here without Storm, deterministically")
 def test_the_memory_limit_does_not_count_pages_shared_with_the_parent(tmp_path):
+    """(Found by the fuzzing: the child's resident memory counted file pages the parent had resident,
+    so a 324-state model under --max-states 20000 was sometimes refused.)"""
     from verifier.core.errors import LimitError
     from verifier.storm import run_isolated
 
@@ -82,9 +76,6 @@ def test_an_integer_of_5000_digits_in_a_scenario_is_bad_input(tmp_path):
     assert_clean_refusal(run, f"{path}:")
 
 
-@defect("verifier/core/errors.py TwinguardError.format echoes the field name as written (values go through repr), "
-        "and generator/scenario.py's 'unknown section [NAME]' the section: a quoted TOML key with a newline "
-        "(\"a\\nb\") splits the error message over two lines")
 def test_a_key_with_a_newline_is_a_one_line_error(tmp_path):
     path = tmp_path / "key.toml"
     path.write_text(scenario_toml() + '\n["a\\nb"]\nx = 1\n')
@@ -92,8 +83,6 @@ def test_a_key_with_a_newline_is_a_one_line_error(tmp_path):
     assert_clean_refusal(run, f"{path}:")
 
 
-@defect("verifier/storm/_program.py parse_property passes Storm's parse error through storm_message(), which keeps "
-        "its newlines: the error of an invalid --property spans three lines")
 def test_an_invalid_property_is_a_one_line_error(tmp_path):
     path = tmp_path / "ring.prism"
     path.write_text(RING)
@@ -149,10 +138,6 @@ label "goal" = t=0;
 """
 
 
-@defect("Storm (stormpy 2.0) builds a state the program cannot reach when a command assigns a variable whose "
-        "range has one value ([0..0]): the assignment clears the next variable (t=0 here, never assigned 0), so "
-        "Pmax=? [F \"goal\"] is reported 1 (exact: 0); twinguard passes it on (it could refuse such a variable, "
-        "or declare it a constant)")
 def test_a_variable_with_a_one_value_range_does_not_change_the_answer(tmp_path):
     path = tmp_path / "one.prism"
     path.write_text(ONE_VALUE_RANGE)
@@ -179,10 +164,6 @@ endrewards
 """
 
 
-@defect("a reward structure whose only command has the guard false (Storm's parser drops the command): "
-        "'Storm failed while checking R{\"cost\"}min=? [ F (\"goal\" | \"crash\") ]: Reward model for formula is "
-        "empty', exit 4, in either mode and for an R property; a valid model (the cost is 0 everywhere, and no "
-        "scheduler reaches goal: Rmin = inf) deserves an answer, or exit 2 naming the empty reward structure")
 @pytest.mark.parametrize("mode", ["penalty", "constrained"])
 def test_an_empty_reward_structure_is_not_a_storm_failure(tmp_path, mode):
     path = tmp_path / "empty.prism"
@@ -205,10 +186,6 @@ endrewards
 """
 
 
-@defect("an initial state that is both goal and crash (penalty mode; constrained mode refuses it as 'nothing to "
-        "plan'): 'Storm failed while applying the max-safety scheduler: Cannot insert value at illegal column "
-        "18446744073709551615', exit 4 -- the scheduler Storm returns has no choice where the graph analysis "
-        "decided the value; an answer or a clean exit 2 is expected")
 def test_an_initial_state_that_is_goal_and_crash_is_not_a_storm_failure(tmp_path):
     path = tmp_path / "both.prism"
     path.write_text(GOAL_AND_CRASH)
@@ -252,9 +229,6 @@ def test_a_refused_resume_leaves_the_log_alone(mission):
     assert log.read_bytes() == before, "the refused resume changed the log"
 
 
-@defect("verifier/monitor/loop.py: killed after the last step record and before policy_final.json, --resume "
-        "replans the last step (goal or crash: no plan, so last_plan stays None) and writes the summary without "
-        "policy_final.json; only a further --resume restores it")
 def test_resume_after_the_last_step_restores_the_final_policy_map(mission):
     scenario, run_dir = mission
     log = run_dir / "mission.jsonl"
