@@ -50,13 +50,18 @@ def scenario_settings(scenario) -> Settings:
     :func:`verifier.core.risk.estimate` that ``verify`` instantiates the model with)."""
     from verifier.core import risk      # scipy.stats: imported only when needed (the CLI starts fast)
 
+    from verifier.core.options import ROBUST
+
     v = scenario.verify
+    # the robust estimator plans over a box; its point values (the file's constants) are the CVaR
+    # ones, as verify and the monitor report them beside the box
+    estimator = "cvar" if v.estimator == ROBUST else v.estimator
     values, how = {}, {}
-    if v.estimator != "fixed":
+    if estimator != "fixed":
         for name, p in scenario.parameters.items():
-            values[name] = float(risk.estimate(risk.Beta(p.prior.alpha, p.prior.beta), v.estimator,
+            values[name] = float(risk.estimate(risk.Beta(p.prior.alpha, p.prior.beta), estimator,
                                                alpha=v.alpha, epsilon=v.epsilon))
-            how[name] = describe(v.estimator, alpha=v.alpha, epsilon=v.epsilon,
+            how[name] = describe(estimator, alpha=v.alpha, epsilon=v.epsilon,
                                  prior={"alpha": p.prior.alpha, "beta": p.prior.beta})
     return Settings(threshold=v.threshold, values=values, how=how)
 

@@ -91,6 +91,21 @@ def test_properties_file_carries_the_scenario_settings(tmp_path):
     assert got.values == want.values and set(got.values) == set(s.parameters)   # exact: repr round-trips
 
 
+def test_a_robust_scenario_writes_the_cvar_point_values(tmp_path):
+    """A scenario whose [verify] estimator is robust plans over a box; the point values its
+    properties file carries (and verify reports beside the box) are the CVaR ones."""
+    from verifier.core import risk
+
+    text = scenario_toml(estimator="robust", alpha=0.2)
+    robust = scenario_settings(parse_scenario(text, "robust.toml"))
+    cvar = scenario_settings(parse_scenario(scenario_toml(estimator="cvar", alpha=0.2), "cvar.toml"))
+    assert robust.values == cvar.values and robust.how == cvar.how
+    assert robust.values["q_gen"] == risk.cvar(risk.Beta(2, 20), 0.2)
+    path = tmp_path / "robust.props"
+    path.write_text(render_properties(parse_scenario(text, "robust.toml")))
+    assert read_settings(path).values == robust.values
+
+
 def test_properties_settings_of_other_files_are_ignored(tmp_path):
     path = tmp_path / "mine.props"
     path.write_text("// twinguard-setting: q_gen = 0.5\nconst double threshold = 0.3;\nPmax=? [F \"goal\"];\n")
