@@ -154,3 +154,55 @@ def test_a_solution_agrees_with_the_full_checker(tiny, q):
     safest, best = eng.safest(q, state)
     assert best.lower <= a.max_safety.upper and a.max_safety.lower <= best.upper
     assert eng.assess(safest, state, q).safety.upper >= best.lower - 1e-9
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(qg=st.floats(0.01, 0.9), qa=st.floats(0.01, 0.9), seed=st.integers(0, 10**6))
+def test_solving_only_the_states_ahead_gives_the_whole_solve_there(tiny, qg, qa, seed):
+    """The engine solves only the states some scheduler can still reach (Storm's maybe-state
+    hint): there the values are the whole solve's, within both solves' precision, and its sound
+    bounds at the current state hold the whole solve's value, for the cost and for the safety."""
+    built, checker, eng = tiny
+    q = {"q_gen": qg, "q_agg": qa}
+    rng = np.random.default_rng(seed)
+    state = int(rng.choice(np.flatnonzero(~eng.am.done)))
+    ahead = eng.ahead(state)
+    assert ahead[state] and not ahead[eng.am.done].any()
+    # closed: every successor of a state ahead is ahead or done
+    succ = eng.am.indices[np.concatenate([np.arange(eng.am.indptr[r], eng.am.indptr[r + 1])
+                                          for r in np.flatnonzero(ahead[eng.am.state_of])])]
+    assert (ahead | eng.am.done)[succ].all()
+    mdp = built.instantiate(q, valuations=False)
+    for name, fixed in (("min_cost", None), ("min_unsafe", eng.am.crash & ~eng.am.goal)):
+        prop = checker.properties[name]
+        whole, wb = storm.value_vectors(mdp, prop, checker.env, at=state, what=name)
+        part, pb = storm.value_vectors(mdp, prop, checker.env, at=state, what=name,
+                                       hint=storm.only_these_states(ahead, fixed))
+        assert pb.lower <= wb.value <= pb.upper and wb.lower <= part[state] <= wb.upper, (name, wb, pb)
+        np.testing.assert_allclose(part[ahead], whole[ahead], rtol=1e-5, atol=1e-9, err_msg=name)
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(1, 40), edges=st.lists(st.tuples(st.integers(0, 39), st.integers(0, 39)), max_size=120),
+       seed=st.integers(0, 10**6))
+def test_the_topological_key_orders_every_edge_or_finds_the_cycle(n, edges, seed):
+    """A policy's chain is solved by substitution in the order of its key: every edge must go to a
+    smaller key, and a graph with a cycle (a self-loop included) must be told apart, as the
+    level-by-level peeling (_heights) tells it."""
+    import scipy.sparse as sp
+
+    from verifier.planning.evaluate import _heights, _topological_key
+
+    edges = [(u % n, v % n) for u, v in edges]
+    rng = np.random.default_rng(seed)
+    if edges and rng.random() < 0.5:         # half of the cases: make it acyclic along a random order
+        rank = rng.permutation(n)
+        edges = [(u, v) if rank[u] > rank[v] else (v, u) for u, v in edges if u != v]
+    rows, cols = (zip(*edges) if edges else ((), ()))
+    graph = sp.csr_matrix((np.ones(len(edges)), (list(rows), list(cols))), shape=(n, n))
+    graph.sum_duplicates()
+    key, heights = _topological_key(graph), _heights(graph)
+    assert (key is None) == (heights is None)
+    if key is not None:
+        coo = graph.tocoo()
+        assert np.all(key[coo.row] > key[coo.col])

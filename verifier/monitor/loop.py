@@ -149,7 +149,7 @@ class Mission:
         path = self.log_path.parent / name
         if plan.rows is not None:           # the engine: the policy flown at that step
             schedulers.export_policy_rows(plan.rows, self.mm.action_names, self.mm.built, self.mm.init, path,
-                                          objective=f"{plan.record['plan']['policy']} at t={t}")
+                                          objective=f"{plan.record['plan']['policy']} at t={t}", only=plan.ahead)
         else:
             schedulers.export_policy_map(plan.mdp, plan.analysis.scheduler, self.mm.built, path,
                                          objective=f"min_cost at t={t}")

@@ -59,6 +59,7 @@ class Plan:
     analysis: object = None
     rows: np.ndarray | None = None          # engine: the flown policy's row per state (for its map)
     solution: Solution | None = None        # engine: the min-cost solution at these estimates
+    ahead: np.ndarray | None = None         # engine: the states ahead, where ``rows`` were planned
 
 
 def plan_at(mm: MissionModel, s: int, estimates: dict[str, float], settings: dict,
@@ -89,13 +90,14 @@ def _plan_engine(mm: MissionModel, s: int, q: dict[str, float], settings: dict, 
     t0 = time.perf_counter()
     flown = route = None
     if settings.get("fast_path", True) and previous is not None and previous_gap is not None \
-            and previous_gap <= settings.get("gap", 0.0):
+            and previous_gap <= settings.get("gap", 0.0) and previous.policy.covers(s):
         ev = eng.assess(previous.policy, s, q)
         if verdict_of(ev.safety, p) == "holds":
             flown, route = (previous.policy, ev, "min_cost"), "pipelined"
     t["assess"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    sol = eng.solve(q, s)                          # pipelined: while the manoeuvre is flown
+    ahead = eng.ahead(s)
+    sol = eng.solve(q, s, ahead)                   # pipelined: while the manoeuvre is flown
     own = eng.assess(sol.policy, s, q)
     t["solve"] = time.perf_counter() - t0
     optimum = sol.optimum
@@ -110,7 +112,7 @@ def _plan_engine(mm: MissionModel, s: int, q: dict[str, float], settings: dict, 
             flown = (sol.policy, own, "min_cost")
         else:
             t1 = time.perf_counter()
-            safest, best = eng.safest(q, s)
+            safest, best = eng.safest(q, s, ahead)
             sev = eng.assess(safest, s, q)
             t_safe = time.perf_counter() - t1
             alert = _alert(best, own.safety, p, settings["mode"])
@@ -131,7 +133,7 @@ def _plan_engine(mm: MissionModel, s: int, q: dict[str, float], settings: dict, 
     if name == "max_safety":
         rec["safest_scheduler_safety"] = ev.safety.as_dict()
     return Plan(record={"plan": rec, "timings": t}, choice=policy.choice(s), distribution=None,
-                rows=policy.rows, solution=sol)
+                rows=policy.rows, solution=sol, ahead=ahead)
 
 
 # -- robust plans over the credible box ----------------------------------------------------------

@@ -16,6 +16,8 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import breadth_first_order
 
 from verifier import storm
 from verifier.core.bounds import Bounds
@@ -49,38 +51,84 @@ class Engine:
     def __init__(self, built, checker, *, stopping: bool):
         self.built, self.checker, self.stopping = built, checker, stopping
         self.am = AffineModel.of(built)
+        self._graph = None
 
-    def solve(self, q: dict[str, float], state: int) -> Solution:
-        """Storm's minimum expected cost at every state at q (sound bounds at ``state``), and the
-        greedy policy of its values."""
+    def ahead(self, state: int) -> np.ndarray | None:
+        """bool[states]: the states some scheduler can still reach from ``state`` that are not
+        done -- the only ones whose values a plan from ``state`` ever uses. Storm solves only those
+        (its successors never leave them); None when the model does not stop (end components could
+        hide among them), and then Storm solves every state."""
+        if not self.stopping:
+            return None
+        if self._graph is None:
+            am = self.am
+            owner = am.state_of[np.repeat(np.arange(len(am.indptr) - 1), np.diff(am.indptr))]
+            # float64 already: the search would convert (copy) any other type at every call
+            self._graph = sp.csr_matrix((np.ones(len(am.indices)), (owner, am.indices)),
+                                        shape=(am.n_states, am.n_states))
+            self._graph.sum_duplicates()
+        mask = np.zeros(self.am.n_states, dtype=bool)
+        mask[breadth_first_order(self._graph, int(state), directed=True, return_predecessors=False)] = True
+        return mask & ~self.am.done
+
+    def _hint(self, ahead: np.ndarray | None, fixed: np.ndarray | None = None):
+        """Storm's hint to solve only the states ``ahead`` (None: every state); the last two are
+        kept, since the states ahead change only when something irreversible happens (a panel's
+        damage, a delivery)."""
+        if ahead is None:
+            return None
+        key = (ahead.tobytes(), None if fixed is None else fixed.tobytes())
+        cache = self.__dict__.setdefault("_hints", {})
+        if key not in cache:
+            if len(cache) >= 2:
+                cache.pop(next(iter(cache)))
+            cache[key] = storm.only_these_states(ahead, fixed)
+        return cache[key]
+
+    def solve(self, q: dict[str, float], state: int, ahead: np.ndarray | None = None) -> Solution:
+        """Storm's minimum expected cost at q on the states ahead of ``state`` (sound bounds at
+        ``state``), and the greedy policy of its values (meaningful on those states); ``ahead``:
+        :meth:`ahead` of ``state`` when the caller has it."""
         t0 = time.perf_counter()
         mdp = self.built.instantiate(q, valuations=False)
+        ahead = self.ahead(state) if ahead is None else ahead
         v, optimum = storm.value_vectors(mdp, self.checker.properties["min_cost"], self.checker.env, at=state,
-                                         what="checking the minimum expected cost at every state")
+                                         hint=self._hint(ahead),
+                                         what="checking the minimum expected cost at every state ahead")
         rows = greedy(self.am, self.am.matrix(q), self.am.costs(q), v)
-        return Solution(q=dict(q), state=state, policy=self._policy(rows), optimum=optimum,
+        return Solution(q=dict(q), state=state, policy=self._policy(rows, ahead), optimum=optimum,
                         seconds=time.perf_counter() - t0)
 
-    def _policy(self, rows: np.ndarray) -> Policy:
-        """The policy of these rows; the last one again when they did not change (its graph and
-        topological order are then not built twice -- the min-cost policy changes rarely)."""
+    def _policy(self, rows: np.ndarray, only: np.ndarray | None) -> Policy:
+        """The policy of these rows on the states ``only``; the last one again when it was planned
+        for all of them with the same rows there (its graph and topological order are then not built
+        twice -- the min-cost policy changes rarely, and the states ahead only shrink)."""
         last = getattr(self, "_last", None)
-        if last is None or not np.array_equal(last.rows, rows):
-            self._last = Policy(self.am, rows)
+        if last is not None:
+            if only is None:
+                same = last.only is None and np.array_equal(last.rows, rows)
+            else:
+                same = (last.only is None or bool(np.all(last.only[only]))) and \
+                    np.array_equal(last.rows[only], rows[only])
+            if same:
+                return last
+        self._last = Policy(self.am, rows, only)
         return self._last
 
     def assess(self, policy: Policy, state: int, q: dict[str, float]) -> Evaluation:
         """The policy's safety and expected cost from ``state`` at q (its own chain)."""
         return evaluate(self.am, policy.chain(state), q)
 
-    def safest(self, q: dict[str, float], state: int) -> tuple[Policy, Bounds]:
+    def safest(self, q: dict[str, float], state: int, ahead: np.ndarray | None = None) -> tuple[Policy, Bounds]:
         """The policy of the best achievable safety at q, and that best safety at ``state``."""
         mdp = self.built.instantiate(q, valuations=False)
         M = self.am.matrix(q)
         zeros = np.zeros(M.shape[0])
+        ahead = self.ahead(state) if ahead is None else ahead
         if self.stopping:        # 1 - P[!goal U (crash & !goal)]: precise near 1 (see checker)
             u, b = storm.value_vectors(mdp, self.checker.properties["min_unsafe"], self.checker.env, at=state,
-                                       what="checking the best achievable safety at every state")
+                                       hint=self._hint(ahead, self.am.crash & ~self.am.goal),
+                                       what="checking the best achievable safety at every state ahead")
             rows = greedy(self.am, M, zeros, u)
             best = complement(b)
             if best.upper >= 1.0 and best.value >= 1.0 - 1e-9 and storm.holds(
@@ -92,4 +140,4 @@ class Engine:
                                        what="checking the best achievable safety at every state")
             rows = greedy(self.am, M, zeros, -v)
             best = probability(b)
-        return Policy(self.am, rows), best
+        return Policy(self.am, rows, ahead), best

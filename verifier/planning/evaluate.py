@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from scipy.sparse.csgraph import breadth_first_order
+from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from verifier.core.bounds import Bounds
 
@@ -70,27 +70,39 @@ class Chain:
 
 class Policy:
     """A deterministic memoryless policy on the affine model: a global row per state, and its state
-    graph (built once; each chain from a state is a breadth-first search in it)."""
+    graph (built once; each chain from a state is a breadth-first search in it). ``only`` (bool per
+    state): the states the policy was planned for, closed under successors up to done states (the
+    engine's states ahead); the rows elsewhere mean nothing and give no edges, so that they can
+    neither add a cycle nor be evaluated."""
 
-    def __init__(self, am: AffineModel, rows: np.ndarray):
+    def __init__(self, am: AffineModel, rows: np.ndarray, only: np.ndarray | None = None):
         self.am, self.rows = am, np.asarray(rows, dtype=np.int64)
+        self.only = only
         self.lo, self.hi = am.indptr[self.rows], am.indptr[self.rows + 1]
         entries = _ranges(self.lo, self.hi)
         owner = np.repeat(np.arange(am.n_states), self.hi - self.lo)
         live = ~am.done[owner]                    # done states absorb: their self-loops are no edges
+        if only is not None:
+            live &= only[owner]
         self.graph = sp.csr_matrix((live.astype(np.int8), am.indices[entries],
                                     np.concatenate([[0], np.cumsum(self.hi - self.lo)])),
                                    shape=(am.n_states, am.n_states))
         self.graph.eliminate_zeros()
-        # topological heights of the whole policy graph, once per policy (None: it has a cycle)
-        self.height = _heights(self.graph)
+        # a topological order of the whole policy graph, once per policy (None: it has a cycle)
+        self.height = _topological_key(self.graph)
 
     def choice(self, state: int) -> int:
         return int(self.rows[state])
 
+    def covers(self, state: int) -> bool:
+        """Was the policy planned for ``state`` (its chain from there is meaningful)?"""
+        return self.only is None or bool(self.only[state] or self.am.done[state])
+
     def chain(self, start: int) -> Chain:
         """The chain from ``start``: its states in topological order (successors first) when the
         policy is acyclic, so that I - P is lower triangular."""
+        if not self.covers(start):
+            raise ValueError(f"state {start} is not among the states this policy was planned for")
         states = breadth_first_order(self.graph, int(start), directed=True, return_predecessors=False)
         if self.height is None:                          # a cycle somewhere: swept, not substituted
             return self._chain(np.sort(states).astype(np.int64), start, acyclic=False)
@@ -105,6 +117,19 @@ class Policy:
         return Chain(states=states, rows=self.rows[states], entries=entries,
                      indptr=np.concatenate([[0], np.cumsum(hi - lo)]), indices=pos[self.am.indices[entries]],
                      acyclic=acyclic, start=int(pos[start]))
+
+
+def _topological_key(graph: sp.csr_matrix) -> np.ndarray | None:
+    """A key per state that every edge decreases (sorting by it puts successors first), or None when
+    the graph has a cycle. scipy's strongly connected components come numbered so on a graph
+    without cycles; the numbering is checked on every edge, and :func:`_heights` is the fallback."""
+    n, label = connected_components(graph, directed=True, connection="strong")
+    coo = graph.tocoo()
+    if n < graph.shape[0] or np.any(coo.row == coo.col):
+        return None                                   # a cycle (or a self-loop)
+    if np.all(label[coo.row] > label[coo.col]):
+        return label.astype(np.int64)
+    return _heights(graph)
 
 
 def _heights(graph: sp.csr_matrix) -> np.ndarray | None:

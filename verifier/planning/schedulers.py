@@ -90,10 +90,11 @@ def export_policy_map(mdp, sched, built, path: Path, *, objective: str, damage: 
 
 
 def export_policy_rows(rows: np.ndarray, action_names: list[str], built, initial: int, path: Path, *,
-                       objective: str) -> dict:
+                       objective: str, only: np.ndarray | None = None) -> dict:
     """The same map for a policy given as a global row per state (the engine's), numbered like the
-    parametric model whose rows ``action_names`` names."""
-    actions = [action_names[int(c)] for c in rows]
+    parametric model whose rows ``action_names`` names; ``only`` (bool per state): the states it
+    was planned for (the engine plans the states ahead of the current one), the others left out."""
+    actions = [action_names[int(c)] if only is None or only[s] else None for s, c in enumerate(rows)]
     return _write_map(actions, built.state_table(), built.variables, initial, path, objective, None)
 
 

@@ -25,7 +25,8 @@ properties and schedulers as opaque handles.
 from ._arrays import (ModelArrays, boolean_variables, check_stochastic, dtmc_from_matrix, export_arrays, restrict_to_reachable,
                       state_values)
 from ._check import (UserProperty, check_user_property, holds, induced, prepare_property, rounding, scheduler,
-                     scheduler_choice, scheduler_choices, sound_environment, value, value_vectors, widened)
+                     scheduler_choice, scheduler_choices, sound_environment, value, value_vectors, widened,
+                     only_these_states)
 from ._interval import interval_mdp, robust_check
 from ._isolate import run_isolated, run_with_timeout
 from ._lifting import Extremum, extremum, parametric_chain, prove, region, set_choices
@@ -40,7 +41,7 @@ __all__ = [
     "program_variables",
     "has_labels_and_reward", "describe",
     "BuiltModel", "build", "check_structure_defined", "with_initial_state",
-    "sound_environment", "value", "value_vectors", "holds", "rounding", "widened", "scheduler", "induced", "scheduler_choice",
+    "sound_environment", "value", "value_vectors", "only_these_states", "holds", "rounding", "widened", "scheduler", "induced", "scheduler_choice",
     "scheduler_choices",
     "UserProperty", "prepare_property", "check_user_property",
     "ModelArrays", "export_arrays", "check_stochastic", "dtmc_from_matrix", "restrict_to_reachable", "state_values", "boolean_variables",

@@ -78,10 +78,28 @@ def value(model, prop, env, *, what: str) -> Bounds:
     return widened(_sound(r[model.initial_states[0]], what, model), rounding(model))
 
 
-def value_vectors(model, prop, env, *, what: str, at: int | None = None) -> tuple[np.ndarray, Bounds | None]:
+def only_these_states(maybe: np.ndarray, fixed: np.ndarray | None = None):
+    """Storm's hint to solve only the ``maybe`` states (a boolean array over the model's states):
+    a part of the model whose successors lie in it or among the states the property settles (its
+    targets), free of end components (in a model where every scheduler ends). Storm takes every
+    other state's value from ``fixed`` (default 0; a probability must be 0 or 1 there: 1 at the
+    target states of an until, 0 elsewhere; a reward 0 or infinity), so the values outside the part
+    are meaningless, and a maybe state's value is the one a whole solve gives it."""
+    n = int(maybe.size)
+    hint = stormpy.ExplicitModelCheckerHint[float]()
+    hint.set_maybe_states(stormpy.datastructures.BitVector(n, np.flatnonzero(maybe).tolist()))
+    hint.set_result_hint(np.zeros(n).tolist() if fixed is None else np.asarray(fixed, dtype=float).tolist())
+    hint.set_compute_only_maybe_states(True)
+    hint.set_no_end_components_in_maybe_states(True)
+    return hint
+
+
+def value_vectors(model, prop, env, *, what: str, at: int | None = None,
+                  hint=None) -> tuple[np.ndarray, Bounds | None]:
     """A quantitative property at every state: (the values as a float64 array, and the sound bounds
-    at state ``at`` widened by :func:`rounding`, or None)."""
-    r = call(stormpy.model_checking, model, prop, environment=env, only_initial_states=False, what=what)
+    at state ``at`` widened by :func:`rounding`, or None). ``hint``: :func:`only_these_states` (the
+    values outside its maybe states are then meaningless)."""
+    r = call(stormpy.model_checking, model, prop, environment=env, only_initial_states=False, hint=hint, what=what)
     values = np.fromiter(r.get_value_vector(), dtype=np.float64, count=model.nr_states)
     if at is None:
         return values, None
