@@ -84,7 +84,8 @@ class Policy:
         live = ~am.done[owner]                    # done states absorb: their self-loops are no edges
         if only is not None:
             live &= only[owner]
-        self.graph = sp.csr_matrix((live.astype(np.int8), am.indices[entries],
+        # float64: scipy's graph searches copy a graph of any other type at every call
+        self.graph = sp.csr_matrix((live.astype(np.float64), am.indices[entries],
                                     np.concatenate([[0], np.cumsum(self.hi - self.lo)])),
                                    shape=(am.n_states, am.n_states))
         self.graph.eliminate_zeros()
