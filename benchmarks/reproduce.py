@@ -155,7 +155,7 @@ def row_md(r: dict, name: str | None = None) -> str:
     st = r["stats"]
     err = st.get("posterior_error", {})
     errs = " / ".join(fmt((err.get(k, {}).get("absolute") or {}).get("mean"), 4) for k in ("q_gen", "q_agg"))
-    return (f"| {name or label(r['values'])} | {r['n']} | {ci(st['initial_expected_cost'])} | "
+    return (f"| {name or label(r['values'])} | {r['n']} | {fmt(st['initial_expected_cost'].get('mean'))} | "
             f"{fmt((st.get('expected_failure_cost') or {}).get('mean'))} | {ci(st['cost_reduction_percent'])} | "
             f"{fmt(r['median_total'])} | {ci(st['manoeuvre_cost_reduction_percent'])} | {fmt(r['median_manoeuvre'])} | "
             f"{rate(st['goal_rate'])} | {rate(st['crash_rate'])} | {1 - r['p']:.2f} | {r['crash_vs']} | "
