@@ -118,6 +118,14 @@ def threshold_of(sweep_dir: Path, entry: dict) -> float:
         return float(tomllib.load(f)["verify"]["threshold"])
 
 
+def verdict(crash: dict, p: float) -> str:
+    """Where 1 - p lies against the crash rate's Wilson interval."""
+    if not crash.get("ci95"):
+        return "n/a"
+    lo, hi = crash["ci95"]
+    return "above" if lo > 1 - p else "below" if hi < 1 - p else "inside"
+
+
 def rows(sweep_dir: Path) -> list[dict]:
     """One row per configuration of a sweep folder (sweep.json, else the campaigns' campaign.json)."""
     path = sweep_dir / "sweep.json"
@@ -130,15 +138,24 @@ def rows(sweep_dir: Path) -> list[dict]:
         # campaign.json is written by every run of the campaign: newer than sweep.json if a run was cut short
         st = json.loads(camp.read_text()) if camp.exists() else e["statistics"]
         p = threshold_of(sweep_dir, e)
-        crash = st["crash_rate"]
-        lo, hi = crash["ci95"] if crash.get("ci95") else (None, None)
-        allowed = 1 - p
-        verdict = "n/a" if lo is None else ("above" if lo > allowed else "below" if hi < allowed else "inside")
         med = st.get("median_cost_reduction_percent") or {}
         out.append({"values": e["values"], "folder": e["folder"], "n": st["crash_rate"]["n"], "p": p,
                     "stats": st, "median_total": med.get("total"), "median_manoeuvre": med.get("manoeuvre"),
-                    "crash_vs": verdict})
+                    "crash_vs": verdict(st["crash_rate"], p)})
     return out
+
+
+def same_seeds(r: dict, n: int) -> dict:
+    """A base row from the cost sweep on the first n seeds only, comparable with a shorter sweep."""
+    if r["n"] <= n:
+        return r
+    from verifier.monitor.campaign import statistics
+    st = r["stats"]
+    missions = [m for m in st["missions"] if m["seed"] < st["seeds"][0] + n]
+    new = statistics(st["scenario"], list(st["posterior_error"]), st["settings"], st["seeds"][0], missions)
+    med = new["median_cost_reduction_percent"]
+    return {**r, "n": len(missions), "stats": new, "median_total": med["total"], "median_manoeuvre": med["manoeuvre"],
+            "crash_vs": verdict(new["crash_rate"], r["p"])}
 
 
 def label(values: dict) -> str:
@@ -188,6 +205,8 @@ def tables(out: Path) -> str:
             extra = [(base[case], f"threshold = {base[case]['p']} (from the cost sweep)")]
         if base[case] is not None and "trials" in folder:
             extra = [(base[case], "trials = per_panel (from the cost sweep)")]
+        n = max(r["n"] for r in rs)
+        extra = [(same_seeds(r, n), f"{name}, seeds 0-{n - 1}" if r["n"] > n else name) for r, name in extra]
         ordered = [(r, None) for r in rs] + extra
         if "threshold" in folder:
             ordered.sort(key=lambda x: x[0]["p"])
