@@ -5,18 +5,22 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, given, reject, settings
 from hypothesis import strategies as st
 
 from tests.support import random_mdp_prism
 from verifier.cli import main
 from verifier.planning import Checker, Solver
+from verifier.core.errors import ModelError
+from verifier.planning import constrained
 from verifier.planning.constrained import MULTI_ABS
 from verifier.storm import build
 
 DATA = Path(__file__).parent / "data"
-SETTINGS = dict(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow,
-                                                                         HealthCheck.function_scoped_fixture])
+# derandomised: the same 30 models at every run, so the default suite stays bounded (some random
+# models make a Storm call run for minutes; see the closing note of issue 13)
+SETTINGS = dict(max_examples=30, deadline=None, derandomize=True, database=None,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 
 
 @st.composite
@@ -52,8 +56,22 @@ def _solve(tmp_path, n, actions, p_fraction):
 @settings(**SETTINGS)
 @given(model=random_mdps(), frac=st.sampled_from([0.0, 0.5, 0.9, 0.99, 0.999, 1.0, 1.01, 1.2]))
 def test_lp_multi_and_certified_scheduler_agree(tmp_path, model, frac):
+    """Where twinguard answers, the LP, Storm's multi() and the certified scheduler agree. A model
+    twinguard refuses -- Storm's sound engine gives the cost of an induced chain with a zero-cost
+    cycle no upper bound, an input error it names -- is no counterexample (the refusal is tested in
+    test_models_outside_the_constrained_formulation_are_refused); nor does a multi() Storm cannot
+    finish within 10 s decide anything here (then no multi value is compared)."""
     n, actions = model
-    analysis, res, p = _solve(tmp_path, n, actions, frac)
+    saved = constrained.MULTI_TIMEOUT
+    constrained.MULTI_TIMEOUT = 10.0
+    try:
+        analysis, res, p = _solve(tmp_path, n, actions, frac)
+    except ModelError as e:
+        if "without sound bounds" not in str(e):
+            raise
+        reject()
+    finally:
+        constrained.MULTI_TIMEOUT = saved
     pmax = analysis.max_safety
     # infeasibility is detected exactly when Pmax < p (up to Storm's sound bounds)
     if pmax.upper < p - 1e-12:

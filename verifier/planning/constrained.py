@@ -103,8 +103,10 @@ class Solver:
             self._cache[w] = Policy(probs, safety, cost, True, f"Pareto vertex, cost weight {w:.3g}")
         return self._cache[w]
 
-    def multi_value(self, p: float, timeout: float = MULTI_TIMEOUT) -> tuple[float | None, str | None]:
-        """Storm's multi(R min, P>=p) value and a note (why there is none)."""
+    def multi_value(self, p: float, timeout: float | None = None) -> tuple[float | None, str | None]:
+        """Storm's multi(R min, P>=p) value and a note (why there is none); ``timeout``: seconds,
+        default MULTI_TIMEOUT (read at the call)."""
+        timeout = MULTI_TIMEOUT if timeout is None else timeout
         text = f"multi({self.spec.cost}min=? [ {self.spec.finish} ], P>={p!r} [ {self.spec.safety} ])"
         prop = storm.parse_property(text, self.program)
         try:
