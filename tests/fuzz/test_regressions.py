@@ -250,3 +250,38 @@ def test_every_known_defect_has_its_regression_and_every_regression_is_known():
         m.name == "xfail" and m.kwargs.get("strict") for m in getattr(f, "pytestmark", []))}
     named = {t for k in KNOWN.values() for t in k.regressions}
     assert named == xfails, (sorted(named - xfails), sorted(xfails - named))
+
+
+PARETO_HANG = """mdp
+module m
+  s : [0..3] init 0;
+  [a0_0] s=0 -> 4/8:(s'=1) + 4/8:(s'=3);
+  [a0_1] s=0 -> 1/11:(s'=0) + 10/11:(s'=3);
+  [a0_2] s=0 -> 1/5:(s'=1) + 4/5:(s'=2);
+  [a1_0] s=1 -> 1/7:(s'=0) + 4/7:(s'=1) + 1/7:(s'=2) + 1/7:(s'=3);
+  [a1_1] s=1 -> 1/2:(s'=0) + 1/2:(s'=3);
+  [stop] s>=2 -> true;
+endmodule
+rewards "cost"
+  [a0_0] true : 4;
+  [a0_1] true : 0;
+  [a0_2] true : 0;
+  [a1_0] true : 1;
+  [a1_1] true : 4;
+endrewards
+label "goal" = s=2;
+label "crash" = s=3;
+label "done" = s>=2;
+"""
+
+
+@defect("verifier/planning/constrained.py: the Pareto search's Storm call (storm/_multi.py choices, Storm's "
+        "weight-vector checker) has no time limit and does not return on this 4-state model (zero-cost choices "
+        "at state 0, one a self-loop): `verify --mode constrained --threshold 0` runs for ever (found by "
+        "test_constrained's random models, seed 3)")
+def test_the_constrained_pareto_search_answers_within_its_time(tmp_path):
+    path = tmp_path / "pareto.prism"
+    path.write_text(PARETO_HANG)
+    run = invoke(["verify", path, "--mode", "constrained", "--threshold", "0", "--no-html", "--out", tmp_path / "out"],
+                 how="subprocess", timeout=20)
+    assert problems(run, {0, 1, 2, 3}, time_limit=20) == [], run.describe()
