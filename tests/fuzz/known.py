@@ -16,11 +16,7 @@ class Known:
     regressions: tuple      # the test functions of test_regressions.py that reproduce it
 
 
-KNOWN = {
-    "the constrained Pareto search does not return": Known(
-        r"(?!)",            # a hang is never a known outcome of a fuzz run ("no answer within")
-        ("test_the_constrained_pareto_search_answers_within_its_time",)),
-}
+KNOWN: dict[str, Known] = {}
 NEVER_KNOWN = ("died by", "no answer within", "took ", "a Python traceback")
 
 

@@ -275,13 +275,20 @@ label "done" = s>=2;
 """
 
 
-@defect("verifier/planning/constrained.py: the Pareto search's Storm call (storm/_multi.py choices, Storm's "
-        "weight-vector checker) has no time limit and does not return on this 4-state model (zero-cost choices "
-        "at state 0, one a self-loop): `verify --mode constrained --threshold 0` runs for ever (found by "
-        "test_constrained's random models, seed 3)")
 def test_the_constrained_pareto_search_answers_within_its_time(tmp_path):
+    """Storm's sound value iteration never converged on the weighted objective P - w * cost at the
+    weight where the two extreme schedulers tie (found by test_constrained's random models): the
+    weighted-sum checker proposes schedulers with plain value iteration, and each is certified."""
     path = tmp_path / "pareto.prism"
     path.write_text(PARETO_HANG)
-    run = invoke(["verify", path, "--mode", "constrained", "--threshold", "0", "--no-html", "--out", tmp_path / "out"],
-                 how="subprocess", timeout=20)
-    assert problems(run, {0, 1, 2, 3}, time_limit=20) == [], run.describe()
+    # threshold 0: the free scheduler (cost 0); 0.5: the mixture of it with the safest one (safety
+    # 13/14, cost 1/2) that puts the safety on 0.5, cost 7/26
+    for p, cost in ((0.0, 0.0), (0.5, 7 / 26)):
+        out = tmp_path / f"out{p}"
+        run = invoke(["verify", path, "--mode", "constrained", "--threshold", str(p), "--no-html", "--out", out],
+                     how="subprocess", timeout=20)
+        assert problems(run, {0}, time_limit=20) == [], run.describe()
+        assert run.code == 0, run.describe()
+        optimal = json.loads((out / "report.json").read_text())["constrained"]["optimal"]
+        assert optimal["cost"] == pytest.approx(cost, abs=1e-8)
+        assert optimal["safety"] >= p

@@ -74,7 +74,7 @@ class Solver:
         self.dtmc_checker = Checker(program, spec, min(precision, 1e-10))
         self._check_stopping()
         pareto = f"multi({spec.cost}min=? [ {spec.finish} ], Pmax=? [ {spec.safety} ])"
-        self.weighted = storm.WeightedSum(mdp, storm.parse_property(pareto, program), self.env)
+        self.weighted = storm.WeightedSum(mdp, storm.parse_property(pareto, program))
         self._cache: dict[float, Policy] = {}
         self.front_truncated = False
 

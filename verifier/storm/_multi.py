@@ -12,14 +12,29 @@ from ._isolate import run_with_timeout
 from ._log import call
 
 
+def proposal_environment(precision: float):
+    """Storm's standard environment (plain value iteration, relative ``precision``) for the
+    weighted-sum checker. Not the sound one: the weighted objective P - w * cost mixes rewards of both
+    signs, and Storm's sound value iteration was seen never to converge on it at a weight where two
+    schedulers tie (a 4-state model, tests/fuzz/test_regressions.py). The checker only proposes
+    schedulers; each one is evaluated exactly and certified on its own chain by the caller."""
+    env = stormpy.Environment()
+    r = stormpy.Rational(repr(float(precision)))
+    env.solver().min_max().precision = r
+    env.solver().native().precision = r
+    return env
+
+
 class WeightedSum:
     """The weighted-sum checker of a two-objective query ``multi(R min=? [..], Pmax=? [..])``: for a
-    weight w on the cost, the memoryless deterministic scheduler that maximises P - w * cost."""
+    weight w on the cost, a memoryless deterministic scheduler that maximises P - w * cost (up to the
+    checker's precision: a proposal, which the caller evaluates and certifies)."""
 
-    def __init__(self, mdp, prop, env, *, precision: float = 1e-10):
-        self.mdp, self.env = mdp, env
+    def __init__(self, mdp, prop, *, precision: float = 1e-10):
+        self.mdp = mdp
+        self.env = proposal_environment(precision)
         formula = prop.get_raw_formula()
-        self._checker, self._reverse = call(developer.create_weight_vector_checker, env, mdp, formula, True,
+        self._checker, self._reverse = call(developer.create_weight_vector_checker, self.env, mdp, formula, True,
                                             what="preparing the weighted-sum checker")
         self._checker.set_weighted_precision(precision)
 
