@@ -3,6 +3,9 @@ the user's properties; and the isolation (_isolate) and error wrapping (_log) ar
 
 import json
 import os
+import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -13,6 +16,8 @@ import stormpy
 from verifier import storm
 from verifier.core.bounds import Bounds
 from verifier.core.errors import ModelError, StormFailure, UsageError
+
+ROOT = Path(__file__).resolve().parents[2]
 
 DATA = Path(__file__).parent.parent / "data"
 
@@ -235,6 +240,54 @@ def test_a_call_past_the_limit_raises_timeout_error():
     with pytest.raises(TimeoutError, match="sleeping did not finish within 0.3 s"):
         storm.run_with_timeout(time.sleep, 30, seconds=0.3, what="sleeping")
     assert time.perf_counter() - t0 < 5                       # the child is abandoned, not awaited
+
+
+def _gone(pid: int) -> bool:
+    """The process is gone, or a zombie (dead, waiting to be reaped)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] in ("Z", "X")
+    except FileNotFoundError:
+        return True
+
+
+PARENT = """
+import os, sys, time
+from verifier import storm
+
+def work(path):
+    with open(path + ".tmp", "w") as f:
+        f.write(str(os.getpid()))
+    os.replace(path + ".tmp", path)
+    while True:                      # Storm running on, as long as nobody stops it
+        time.sleep(0.05)
+
+storm.run_with_timeout(work, sys.argv[1], seconds=600, what="working")
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal is Linux's")
+def test_a_child_dies_with_its_parent(tmp_path):
+    """The parent enforces the limits: a parent killed with -9 must not leave its child running."""
+    pid_file = tmp_path / "child.pid"
+    parent = subprocess.Popen([sys.executable, "-c", PARENT, str(pid_file)], cwd=ROOT)
+    try:
+        deadline = time.monotonic() + 60
+        while not pid_file.exists():
+            assert parent.poll() is None and time.monotonic() < deadline, "the child never started"
+            time.sleep(0.05)
+        child = int(pid_file.read_text())
+        assert not _gone(child)
+        parent.kill()
+        parent.wait()
+        deadline = time.monotonic() + 10
+        while not _gone(child) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _gone(child), f"the child {child} outlived its parent"
+    finally:
+        parent.kill()
+        if pid_file.exists() and not _gone(int(pid_file.read_text())):
+            os.kill(int(pid_file.read_text()), signal.SIGKILL)
 
 
 def _raise():

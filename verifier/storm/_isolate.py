@@ -5,6 +5,7 @@ way it can end into a result or a twinguard error: nothing a file does kills twi
 
 from __future__ import annotations
 
+import ctypes
 import faulthandler
 import multiprocessing as mp
 import os
@@ -41,7 +42,24 @@ class Crashed(ModelError):
         self.reason = reason
 
 
-def _child(writer, fn, args, kwargs):
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with(parent: int) -> None:
+    """Let the kernel kill this child when the thread that forked it ends (Linux's parent-death
+    signal): the parent enforces the time and memory limits, so a child whose parent was killed
+    (kill -9, a Dask worker torn down) would otherwise run Storm on, unwatched, for ever. The forking
+    thread waits in run_isolated for as long as the child lives, so it never ends first by itself."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):    # not Linux: no parent-death signal, the limits still hold
+        return
+    if os.getppid() != parent:          # the parent died before the signal was armed
+        os._exit(1)
+
+
+def _child(parent, writer, fn, args, kwargs):
+    _die_with(parent)
     _log.stage_pipe = writer          # stage() reports to the parent from now on
     faulthandler.disable()            # a crash is the parent's to report, in one line
     try:
@@ -83,7 +101,7 @@ def run_isolated(fn, *args, what: str, file: str | None = None, seconds: float |
     ctx = mp.get_context("fork")
     reader, writer = ctx.Pipe(duplex=False)
     # not a daemon: the work may start children of its own (multi() under its time limit)
-    proc = ctx.Process(target=_child, args=(writer, fn, args, kwargs), daemon=False)
+    proc = ctx.Process(target=_child, args=(os.getpid(), writer, fn, args, kwargs), daemon=False)
     t0 = time.monotonic()
     proc.start()
     writer.close()
