@@ -10,6 +10,7 @@ worker started with several threads still flies each model from one thread at a 
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
 import shutil
@@ -26,6 +27,26 @@ KEEP_MODELS = 8          # configurations whose model a worker keeps (least rece
 
 _models: OrderedDict = OrderedDict()
 _lock = threading.Lock()
+_malloc_tuned = False
+
+M_MMAP_THRESHOLD = -3           # glibc's mallopt parameter
+MMAP_THRESHOLD = 32 << 20       # glibc's largest: 4 MiB x sizeof(long)
+
+
+def _tune_malloc() -> None:
+    """Serve allocations below 32 MiB from the heap again (glibc). Dask's nanny starts its workers
+    with MALLOC_TRIM_THRESHOLD_ set, which switches off glibc's adaptive mmap threshold: every array
+    above 128 KiB (a value vector at the paper's scale is 286 KB) was then mapped and unmapped afresh,
+    zeroed page by page, and a monitor step took twice as long on a worker as in the driver's
+    process (benchmarks/RESULTS.md). Process-wide, once; Dask's trim threshold is kept."""
+    global _malloc_tuned
+    if _malloc_tuned:
+        return
+    _malloc_tuned = True
+    try:
+        ctypes.CDLL("libc.so.6").mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)
+    except (OSError, AttributeError):       # not glibc: nothing to tune
+        pass
 
 
 @dataclass(frozen=True)
@@ -109,6 +130,7 @@ def fly(job: Job) -> dict:
     from verifier.monitor import Mission
 
     with _lock:
+        _tune_malloc()
         built_before = job.model_key in _models
         mm = model_for(job)
         scratch = Path(tempfile.mkdtemp(prefix="twinguard-mission-"))
