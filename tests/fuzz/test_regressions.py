@@ -292,3 +292,46 @@ def test_the_constrained_pareto_search_answers_within_its_time(tmp_path):
         optimal = json.loads((out / "report.json").read_text())["constrained"]["optimal"]
         assert optimal["cost"] == pytest.approx(cost, abs=1e-8)
         assert optimal["safety"] >= p
+
+
+ZERO_COST_CHAIN = """mdp
+module m
+  s : [0..6] init 0;
+  [a0_0] s=0 -> 3/13:(s'=1) + 10/13:(s'=5);
+  [a0_1] s=0 -> 3/24:(s'=0) + 9/24:(s'=4) + 9/24:(s'=5) + 3/24:(s'=6);
+  [a1_0] s=1 -> 4/16:(s'=2) + 8/16:(s'=3) + 4/16:(s'=6);
+  [a1_1] s=1 -> 3/5:(s'=4) + 2/5:(s'=6);
+  [a1_2] s=1 -> 8/23:(s'=1) + 6/23:(s'=5) + 9/23:(s'=6);
+  [a2_0] s=2 -> 1/11:(s'=0) + 9/11:(s'=1) + 1/11:(s'=5);
+  [a2_1] s=2 -> 1/17:(s'=2) + 7/17:(s'=4) + 9/17:(s'=5);
+  [a2_2] s=2 -> 5/22:(s'=1) + 9/22:(s'=2) + 8/22:(s'=5);
+  [a3_0] s=3 -> 3/6:(s'=2) + 3/6:(s'=5);
+  [a4_0] s=4 -> 6/9:(s'=2) + 3/9:(s'=5);
+  [a4_1] s=4 -> 3/12:(s'=0) + 9/12:(s'=6);
+  [a4_2] s=4 -> 6/10:(s'=0) + 2/10:(s'=4) + 2/10:(s'=6);
+  [stop] s>=5 -> true;
+endmodule
+rewards "cost"
+  [a0_0] true : 4;
+  [a0_1] true : 5;
+  [a4_2] true : 5;
+endrewards
+label "goal" = s=5;
+label "crash" = s=6;
+label "done" = s>=5;
+"""
+
+
+def test_a_chain_storm_leaves_without_an_upper_bound_is_answered(tmp_path):
+    """(Found by test_constrained's random models.) The min-cost scheduler pays 4 once, then every
+    state has value 0 and zero-cost cycles; Storm's sound engine reported its chain's cost as 4 with
+    bounds [0, -], and twinguard refused the model. The chain's cost now gets twinguard's own
+    inductive bounds (verifier.core.inductive)."""
+    path = tmp_path / "zero_cost.prism"
+    path.write_text(ZERO_COST_CHAIN)
+    out = tmp_path / "out"
+    run = invoke(["verify", path, "--threshold", "0.9", "--no-html", "--out", out], how="clirunner")
+    assert problems(run, {0}, time_limit=120) == [], run.describe()
+    report = json.loads((out / "report.json").read_text())
+    cost = report["results"]["scheduler_cost"]
+    assert cost["lower"] <= 4.0 <= cost["upper"] and cost["upper"] - cost["lower"] < 1e-6

@@ -57,10 +57,10 @@ def _solve(tmp_path, n, actions, p_fraction):
 @given(model=random_mdps(), frac=st.sampled_from([0.0, 0.5, 0.9, 0.99, 0.999, 1.0, 1.01, 1.2]))
 def test_lp_multi_and_certified_scheduler_agree(tmp_path, model, frac):
     """Where twinguard answers, the LP, Storm's multi() and the certified scheduler agree. A model
-    twinguard refuses -- Storm's sound engine gives the cost of an induced chain with a zero-cost
-    cycle no upper bound, an input error it names -- is no counterexample (the refusal is tested in
-    test_models_outside_the_constrained_formulation_are_refused); nor does a multi() Storm cannot
-    finish within 10 s decide anything here (then no multi value is compared)."""
+    twinguard refuses for a value without sound bounds (Storm's sound engine leaves some values
+    unbounded; on a chain's expected cost twinguard certifies its own bounds, elsewhere it refuses,
+    naming the property) is no counterexample; nor does a multi() Storm cannot finish within 10 s
+    decide anything here (then no multi value is compared)."""
     n, actions = model
     saved = constrained.MULTI_TIMEOUT
     constrained.MULTI_TIMEOUT = 10.0

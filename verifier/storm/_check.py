@@ -73,9 +73,48 @@ def _is_chain(model) -> bool:
 
 def value(model, prop, env, *, what: str) -> Bounds:
     """A quantitative property at the model's (only) initial state: Storm's sound bounds, widened
-    by the estimated floating-point error of the computation (:func:`rounding`)."""
+    by the estimated floating-point error of the computation (:func:`rounding`). An expected reward
+    on a Markov chain that Storm leaves without bounds gets twinguard's own (:func:`_chain_reward`)."""
     r = call(stormpy.model_checking, model, prop, environment=env, what=what)
-    return widened(_sound(r[model.initial_states[0]], what, model), rounding(model))
+    try:
+        b = _sound(r[model.initial_states[0]], what, model)
+    except ModelError:
+        b = _chain_reward(model, prop, float(getattr(r[model.initial_states[0]], "value", math.nan)), what)
+        if b is None:
+            raise
+    return widened(b, rounding(model))
+
+
+def _chain_reward(model, prop, storm_value: float, what: str) -> Bounds | None:
+    """Sound bounds of ``R{..}=? [F target]`` on a Markov chain from an inductive certificate
+    (:mod:`verifier.core.inductive`), for the values Storm's sound engine returns without an upper
+    bound (seen on chains whose zero-cost cycles lie among states of value 0: Storm solved the one
+    remaining state, exactly, and reported [0, -]). None when the property is of another kind, or no
+    certificate passes; a Storm value outside the certified bounds is an error."""
+    from verifier.core.inductive import expected_reward_bounds
+
+    from ._arrays import export_arrays
+
+    f = prop.get_raw_formula()
+    if not (_is_chain(model) and f.is_reward_operator_formula and f.subformula.is_eventually_formula):
+        return None
+    target_formula = f.subformula.subformula
+    target = call(stormpy.model_checking, model, target_formula, what=f"{what}: its target states")
+    target_states = np.zeros(model.nr_states, dtype=bool)
+    target_states[list(target.get_truth_values_vector())] = True     # a BitVector iterates its set bits
+    names = list(model.reward_models)
+    name = f.reward_name if f.has_reward_model_name() else (names[0] if len(names) == 1 else None)
+    if name is None:
+        return None
+    arrays = export_arrays(model, rewards=(name,))
+    got = expected_reward_bounds(arrays.matrix.tocsr(), arrays.rewards[name], target_states, model.initial_states[0])
+    if got is None:
+        return None
+    v, lo, hi = got
+    if not (lo - 1e-9 * abs(lo) <= storm_value <= hi + 1e-9 * abs(hi)):
+        raise ModelError(f"Storm's value {storm_value:.12g} for {what} lies outside twinguard's certified "
+                         f"bounds [{lo:.12g}, {hi:.12g}]")
+    return Bounds(storm_value if lo <= storm_value <= hi else v, lo, hi)
 
 
 def only_these_states(maybe: np.ndarray, fixed: np.ndarray | None = None):
