@@ -222,7 +222,7 @@ def _plan_storm(mm: MissionModel, s: int, estimates: dict[str, float], settings:
         decided = _penalty(mm, s, a, threshold)
     name, choice, distribution, safety, cost, alert = decided
     t["decide"] = time.perf_counter() - t0
-    t["decision"] = sum(t.values())
+    t["decision"] = sum(v for k, v in t.items() if k != "constrained")     # "constrained" is part of "decide"
     rec.update(gap=gap(Bounds.of_dict(cost), a.min_cost), policy=name, safety=safety, expected_cost_to_go=cost,
                alert=alert)
     return Plan(record={"plan": rec, "timings": t}, choice=choice, distribution=distribution, mdp=mdp, analysis=a)

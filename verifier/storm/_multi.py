@@ -7,7 +7,7 @@ import numpy as np
 import stormpy
 from stormpy import developer
 
-from ._check import scheduler_choices, sound_environment
+from ._check import scheduler_choices
 from ._isolate import run_with_timeout
 from ._log import call
 
@@ -48,12 +48,15 @@ class WeightedSum:
 
 def multi_value(mdp, prop, *, precision: float, multi_precision: str, timeout: float) -> float:
     """Storm's value of a numerical multi-objective query at the initial state (no sound bounds:
-    ``multi_precision`` is its absolute precision). Storm's engine can fail to terminate on
-    degenerate models, so it runs in a child under a time limit (TimeoutError past it)."""
+    ``multi_precision`` is its absolute precision; a cross-check, never a certificate). Plain value
+    iteration (:func:`proposal_environment`, 1e-10): with Storm's sound environment multi() ran into
+    its time limit on monitor steps of the paper's mission that plain value iteration answers in a
+    second, values agreeing with the certified optimum. Storm's engine can still fail to terminate
+    on degenerate models, so it runs in a child under a time limit (TimeoutError past it)."""
     init = mdp.initial_states[0]
 
     def compute():
-        env = sound_environment(precision)
+        env = proposal_environment(min(precision, 1e-10))
         env.modelchecker().multi().precision = stormpy.Rational(multi_precision)
         v = stormpy.model_checking(mdp, prop, environment=env)[init]
         return float(getattr(v, "value", v))
