@@ -10,7 +10,8 @@ import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from verifier.core.inductive import almost_surely_reaching, expected_reward_bounds
+from verifier.core.graph import almost_surely_reaching
+from verifier.core.inductive import expected_reward_bounds
 
 
 @st.composite

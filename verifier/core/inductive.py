@@ -20,37 +20,11 @@ import sys
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import breadth_first_order
 from scipy.sparse.linalg import spsolve
 
+from .graph import almost_surely_reaching
+
 EPS = sys.float_info.epsilon
-
-
-def almost_surely_reaching(P: sp.csr_matrix, target: np.ndarray) -> np.ndarray:
-    """bool[S]: the states of the chain ``P`` from which ``target`` is reached with probability 1:
-    those that cannot reach a state from which the target is unreachable."""
-    n = P.shape[0]
-    back = sp.csr_matrix(P.T)
-    reach = _reached(back, np.flatnonzero(target), n)
-    never = ~reach
-    return ~_reached(back, np.flatnonzero(never), n)
-
-
-def _reached(graph: sp.csr_matrix, sources: np.ndarray, n: int) -> np.ndarray:
-    """bool[n]: the nodes reached from ``sources`` along ``graph``'s edges (sources included)."""
-    seen = np.zeros(n, dtype=bool)
-    if sources.size == 0:
-        return seen
-    g = graph.copy()
-    g.eliminate_zeros()
-    g.data = np.ones_like(g.data)
-    # one virtual source linked to every source: a single breadth-first search
-    extra = sp.csr_matrix((np.ones(sources.size), (np.zeros(sources.size, dtype=np.int64), sources)),
-                          shape=(1, n + 1))
-    big = sp.vstack([sp.hstack([g, sp.csr_matrix((n, 1))]), extra]).tocsr()
-    order = breadth_first_order(big, n, directed=True, return_predecessors=False)
-    seen[order[order < n]] = True
-    return seen
 
 
 def _apply_up(A: sp.csr_matrix, b: np.ndarray, v: np.ndarray, gamma: np.ndarray) -> np.ndarray:

@@ -10,6 +10,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from verifier import storm
+from verifier.core.graph import reachable_from
 
 from . import solve
 from .spec import Spec
@@ -60,17 +61,24 @@ class PolicyModel:
         return P, r
 
     def evaluate(self, probs: np.ndarray) -> tuple[float, float]:
-        """(safety, expected cost) of a memoryless policy, by sparse solves."""
+        """(safety, expected cost) of a memoryless policy, by sparse solves on the states it reaches
+        from the initial one (a set closed under its successors: the values there are the whole
+        chain's; at the paper's scale about a tenth of the states)."""
         P, r = self.policy_matrix(probs)
-        safety = solve.reach_probability(P, self.goal, self.crash)[self.init]
-        r = np.where(self.stop, 0.0, r)
-        cost = solve.expected_reward(P, r, self.stop)[self.init]
+        keep = np.flatnonzero(reachable_from(P, self.init))
+        P, r = P[keep][:, keep], r[keep]
+        at = int(np.searchsorted(keep, self.init))
+        goal, crash, stop = self.goal[keep], self.crash[keep], self.stop[keep]
+        safety = solve.reach_probability(P, goal, crash)[at]
+        r = np.where(stop, 0.0, r)
+        cost = solve.expected_reward(P, r, stop)[at]
         return float(min(1.0, max(0.0, safety))), float(cost)
 
     def visits(self, probs: np.ndarray) -> np.ndarray:
-        """Expected number of visits of each transient state (0 for stopped states)."""
+        """Expected number of visits of each transient state (0 for stopped states, and for the
+        states the policy never reaches from the initial one)."""
         P, _ = self.policy_matrix(probs)
-        t = np.flatnonzero(self.transient)
+        t = np.flatnonzero(self.transient & reachable_from(P, self.init))
         A = (sp.identity(len(t), format="csc") - P[t][:, t].T.tocsc())
         b = (t == self.init).astype(float)
         x = np.zeros(self.S)

@@ -6,24 +6,10 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from scipy.sparse.csgraph import breadth_first_order
 
+from verifier.core.graph import almost_surely_reaching, can_reach
 
-def can_reach(P: sp.spmatrix, target: np.ndarray, allowed: np.ndarray) -> np.ndarray:
-    """States (inside ``allowed``, or in ``target``) with a positive-probability path to ``target``:
-    a breadth-first search backwards from a virtual node joined to every target state."""
-    n = P.shape[0]
-    A = P.tocoo()
-    ok = allowed | target
-    keep = (A.data != 0) & ok[A.row] & ok[A.col] & ~target[A.row]
-    targets = np.flatnonzero(target)
-    src = np.concatenate([A.col[keep], np.full(len(targets), n)])     # reversed edges v -> u
-    dst = np.concatenate([A.row[keep], targets])
-    G = sp.csr_matrix((np.ones(len(src), dtype=np.int8), (src, dst)), shape=(n + 1, n + 1))
-    order = breadth_first_order(G, n, directed=True, return_predecessors=False)
-    reach = np.zeros(n + 1, dtype=bool)
-    reach[order] = True
-    return reach[:n]
+__all__ = ["can_reach", "reach_probability", "expected_reward"]
 
 
 def reach_probability(P: sp.csr_matrix, target: np.ndarray, avoid: np.ndarray) -> np.ndarray:
@@ -43,11 +29,7 @@ def reach_probability(P: sp.csr_matrix, target: np.ndarray, avoid: np.ndarray) -
 def expected_reward(P: sp.csr_matrix, reward: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Expected total reward until ``target`` (infinite where the target is not reached almost surely)."""
     n = P.shape[0]
-    everything = np.ones(n, dtype=bool)
-    reaches = can_reach(P, target, everything)
-    # states that can get to a state that cannot reach the target have P(reach) < 1
-    doomed = ~reaches
-    unsure = can_reach(P, doomed, ~target) if doomed.any() else doomed
+    unsure = ~almost_surely_reaching(P, target)       # P(reach) < 1: an infinite expected reward
     e = np.zeros(n)
     e[unsure] = np.inf
     solve = ~target & ~unsure
