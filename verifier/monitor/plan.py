@@ -248,7 +248,8 @@ def _constrained(mm: MissionModel, s: int, mdp, a, threshold: float, rng, rec: d
     safest one with an alert when there is none."""
     t0 = time.perf_counter()
     solver = Solver(mdp, mm.built.program, mm.spec, mm.precision)
-    res = solver.solve(threshold, pmax=a.max_safety, penalty_scheduler=a.scheduler, safest_scheduler=a.safest)
+    res = solver.solve(threshold, pmax=a.max_safety, penalty_scheduler=a.scheduler, safest_scheduler=a.safest,
+                       front=False)
     t["constrained"] = time.perf_counter() - t0
     if not res.certificate.ok:
         raise CertificateError(f"the constrained certificate failed at state {mm.valuation(s)}: "

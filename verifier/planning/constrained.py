@@ -218,7 +218,9 @@ class Solver:
         return lp, optimal
 
     def solve(self, p: float, *, pmax: Bounds, use_lp: bool | None = None,
-              penalty_scheduler=None, safest_scheduler=None) -> ConstrainedResult:
+              penalty_scheduler=None, safest_scheduler=None, front: bool = True) -> ConstrainedResult:
+        """The constrained optimum for safety >= p, certified; ``front``: also list the Pareto
+        front's vertices for the report (the monitor, which logs none, leaves it out)."""
         t = {}
         t0 = time.perf_counter()
         cert = Certificate()
@@ -229,7 +231,7 @@ class Solver:
         optimal, deterministic = self._optimum(aim, cheapest, safest) if feasible else (None, None)
         t["lagrange"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        pareto = [v.point() for v in self.front()]
+        pareto = [v.point() for v in self.front()] if front else []
         t["pareto"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
