@@ -78,3 +78,18 @@ def test_bad_inputs():
         risk.cvar(risk.Beta(2, 3), 0.0)
     with pytest.raises(UsageError, match="unknown estimator"):
         risk.estimate(risk.Beta(2, 3), "guess")
+
+
+@settings(max_examples=300, deadline=None)
+@given(a=st.floats(0.05, 5000), b=st.floats(0.05, 5000), level=st.floats(1e-6, 0.999999))
+def test_the_quantiles_are_scipy_stats_beta_quantiles(a, b, level):
+    """VaR and the worst case use scipy.special's betaincinv (scipy.stats costs a second to import);
+    they must be scipy.stats.beta.ppf to the last bit, or every estimate, report and stored mission
+    log would move."""
+    d = risk.Beta(a, b)
+    assert risk.var(d, level) == float(stats.beta.ppf(1.0 - level, a, b))
+    if level <= 0.5:
+        assert risk.worst(d, level) == float(stats.beta.ppf(1.0 - level, a, b))
+    assert risk.quantile(d, level) == float(stats.beta.ppf(level, a, b))
+    assert risk.upper_quantile(d, level) == float(stats.beta.isf(level, a, b))
+    assert risk.cdf(d, level) == float(stats.beta.cdf(level, a, b))

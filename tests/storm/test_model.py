@@ -142,3 +142,21 @@ def test_an_empty_reward_structure_is_zero_everywhere(tmp_path, parametric):
     inf = float("inf")
     assert _check(mdp, 'R{"cost"}max=? [F "goal"]', b.program) == Bounds(inf, inf, inf)   # [a] may miss it
     assert _check(mdp, 'R{"steps"}max=? [F ("goal" | "crash")]', b.program).value == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("name", sorted(PINNED))
+def test_a_template_built_at_decimal_estimates_is_the_exactly_checked_model(name):
+    """At most decimal estimates q + (1 - q) is not 1 in doubles, and Storm's exploration check
+    rejects the rows; a user's file is then checked on an exact rational build, a rendered template
+    (stochastic by construction) row by row in doubles. Both give the same model."""
+    import numpy as np
+
+    from verifier.storm import export_arrays
+
+    values = {"q_gen": 0.05770843335973316, "q_agg": 0.17451835159699705}   # the default CVaR estimates
+    exact = build(GOLDEN / f"{name}.prism", values=values)
+    fast = build(GOLDEN / f"{name}.prism", values=values, stochastic_by_construction=True)
+    assert exact.size == fast.size
+    a, b = export_arrays(exact.model), export_arrays(fast.model)
+    np.testing.assert_array_equal(a.groups, b.groups)
+    assert (a.matrix != b.matrix).nnz == 0

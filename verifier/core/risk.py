@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Iterable
 
-from scipy import special, stats
+from scipy import special      # not scipy.stats: a second to import, and beta.ppf is betaincinv
 
 from .errors import UsageError
 from .options import RISK_MEASURES
@@ -45,6 +45,22 @@ class Beta:
         return {"alpha": self.a, "beta": self.b}
 
 
+def quantile(d: Beta, q: float) -> float:
+    """The q quantile of d (scipy.stats.beta.ppf, bit for bit)."""
+    return float(special.betaincinv(d.a, d.b, q))
+
+
+def upper_quantile(d: Beta, tail: float) -> float:
+    """The value exceeded with probability ``tail`` (scipy.stats.beta.isf, bit for bit): no 1 - q
+    rounding for a small tail."""
+    return float(special.betainccinv(d.a, d.b, tail))
+
+
+def cdf(d: Beta, x: float) -> float:
+    """P(Q <= x) under d (scipy.stats.beta.cdf, bit for bit)."""
+    return float(special.betainc(d.a, d.b, x))
+
+
 def map_estimate(d: Beta) -> float:
     if d.a > 1 and d.b > 1:
         return (d.a - 1) / (d.a + d.b - 2)
@@ -61,7 +77,7 @@ def mean(d: Beta) -> float:
 
 def var(d: Beta, alpha: float) -> float:
     _check_level("alpha", alpha)
-    return float(stats.beta.ppf(1.0 - alpha, d.a, d.b))
+    return quantile(d, 1.0 - alpha)
 
 
 def cvar(d: Beta, alpha: float) -> float:
@@ -79,7 +95,7 @@ def cvar(d: Beta, alpha: float) -> float:
 def worst(d: Beta, epsilon: float) -> float:
     if not 0.0 < epsilon <= 0.5:
         raise UsageError(f"epsilon must lie in (0, 0.5] (the worst case is an upper quantile), got {epsilon}")
-    return float(stats.beta.ppf(1.0 - epsilon, d.a, d.b))
+    return quantile(d, 1.0 - epsilon)
 
 
 def _check_level(name: str, level: float) -> None:

@@ -7,7 +7,6 @@ import time
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.optimize import linprog
 
 from verifier.core.errors import CertificateError
 
@@ -29,6 +28,8 @@ def solve_lp(pm: PolicyModel, p: float, time_limit: float | None = None) -> tupl
     A_eq = (out_flow - Tl[:, t].T).tocsr()
     b_eq = (t == pm.init).astype(float)
     p_goal = np.asarray(Tl[:, np.flatnonzero(pm.goal)].sum(axis=1)).ravel()
+    from scipy.optimize import linprog     # here: scipy.optimize is a fifth of a second to import
+
     t0 = time.perf_counter()
     options = {"time_limit": time_limit} if time_limit else {}
     res = linprog(pm.cost[rows], A_ub=-p_goal[None, :], b_ub=[-p], A_eq=A_eq, b_eq=b_eq, bounds=(0, None),

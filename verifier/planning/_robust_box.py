@@ -14,7 +14,6 @@ import math
 import re
 from dataclasses import dataclass
 
-from scipy import stats
 
 from verifier.core import risk
 from verifier.core.errors import UsageError
@@ -79,11 +78,11 @@ def credible_box(posteriors: dict[str, risk.Beta], credibility: float) -> Box:
     tail = (1.0 - level) / 2.0
     params, mass = {}, 1.0
     for name, d in posteriors.items():
-        lo = float(stats.beta.ppf(tail, d.a, d.b))
-        hi = float(stats.beta.isf(tail, d.a, d.b))
+        lo = risk.quantile(d, tail)
+        hi = risk.upper_quantile(d, tail)
         lo, hi = min(max(lo, EDGE), 1.0 - EDGE), max(min(hi, 1.0 - EDGE), EDGE)
         params[name] = (lo, max(lo, hi))
-        mass *= float(stats.beta.cdf(params[name][1], d.a, d.b) - stats.beta.cdf(lo, d.a, d.b))
+        mass *= risk.cdf(d, params[name][1]) - risk.cdf(d, lo)
     return Box(parameters=params, mass=mass, level=level, credibility=c)
 
 
@@ -92,7 +91,7 @@ def box_mass(box: Box, posteriors: dict[str, risk.Beta]) -> float:
     m = 1.0
     for name, (lo, hi) in box.parameters.items():
         d = posteriors[name]
-        m *= float(stats.beta.cdf(hi, d.a, d.b) - stats.beta.cdf(lo, d.a, d.b))
+        m *= risk.cdf(d, hi) - risk.cdf(d, lo)
     return m
 
 

@@ -141,10 +141,13 @@ def _options(properties: list):
     return stormpy.BuilderOptions(properties, build_full=True) if properties else stormpy.BuilderOptions(build_full=True)
 
 
-def _build_float(prog, path: str, properties: list):
+def _build_float(prog, path: str, properties: list, by_construction: bool = False):
     """A double MDP, with Storm's exploration checks (variable bounds, initial values, deadlocks
     are errors). Those checks add up a row's probabilities in doubles and can reject a row that
-    sums to exactly one (1/3 + 2/3); the row sums are then checked exactly on a rational build."""
+    sums to exactly one (1/3 + 2/3, or q + (1 - q) for most decimal q); the row sums are then checked
+    exactly on a rational build -- except for twinguard's own templates (``by_construction``: every
+    row is q and 1 - q, or a product of such), whose double build is checked row by row instead
+    (:func:`check_stochastic`), which the exact build costs three times over."""
     stage(f"building {path}")
     options = _options(properties)
     options.set_exploration_checks()
@@ -155,6 +158,11 @@ def _build_float(prog, path: str, properties: list):
             if not re.search(r"do not s(u|o)me? to one", str(e)):   # Storm spells it both ways
                 return call(stormpy.build_model, prog, options=options, what=f"building {path}",
                                  error=ModelError, file=path)
+    if by_construction:
+        model = call(stormpy.build_model, prog, options=_options(properties), what=f"building {path}",
+                     error=ModelError, file=path)
+        check_stochastic(model, path)
+        return model
     exact = _options(properties)
     exact.set_exploration_checks()
     call(stormpy.build_model[stormpy.Rational], prog, options=exact, what=f"checking {path} exactly",
@@ -192,7 +200,7 @@ def build(prism_path: str | Path, constants: dict[str, str] | None = None,
     if undefined:
         model, params, instantiator = _build_parametric(prog, path, parsed, undefined)
     else:
-        model = with_zero_rewards(_build_float(prog, path, parsed))
+        model = with_zero_rewards(_build_float(prog, path, parsed, stochastic_by_construction))
         params, instantiator = {}, None
     seconds = time.perf_counter() - t0
     return BuiltModel(source=path, program=prog, model=model, parameters=params, instantiator=instantiator,
