@@ -160,3 +160,31 @@ def test_a_template_built_at_decimal_estimates_is_the_exactly_checked_model(name
     a, b = export_arrays(exact.model), export_arrays(fast.model)
     np.testing.assert_array_equal(a.groups, b.groups)
     assert (a.matrix != b.matrix).nnz == 0
+
+
+ROW = """mdp
+module m
+  x : [0..2] init 0;
+  [a] x=0 -> {probs};
+  [b] x>0 -> true;
+endmodule
+"""
+
+
+@pytest.mark.parametrize("probs,ok", [
+    ("0.05770843335973316:(x'=1) + 1-0.05770843335973316:(x'=2)", True),   # one exactly, not in doubles
+    ("1/3:(x'=1) + 2/3:(x'=2)", True),
+    ("0.3:(x'=1) + 0.70000001:(x'=2)", False),                             # 1 + 1e-8
+    ("0.3:(x'=1) + 0.3:(x'=2)", False),
+    ("-0.5:(x'=1) + 1.5:(x'=2)", False),                                   # sums to one, a negative one
+])
+def test_row_sums_are_checked_exactly(tmp_path, probs, ok):
+    """Storm's double check rejects rows that sum to one only as rationals; twinguard then checks the
+    sums exactly (per command, or on a rational build) and every row for negative probabilities."""
+    path = tmp_path / "row.prism"
+    path.write_text(ROW.format(probs=probs))
+    if ok:
+        assert build(path).size["states"] == 3
+    else:
+        with pytest.raises(ModelError):
+            build(path)

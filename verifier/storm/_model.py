@@ -141,13 +141,36 @@ def _options(properties: list):
     return stormpy.BuilderOptions(properties, build_full=True) if properties else stormpy.BuilderOptions(build_full=True)
 
 
+def _commands_sum_to_one(prog) -> bool:
+    """Whether every command's update probabilities add up to exactly one, as rationals, whatever
+    the state: each sum (constants and formulas substituted) is free of variables and equals 1. A
+    row of the model is one command's updates, or a product of such (synchronisation), so its sum
+    is then exactly one too. False when some sum depends on the state (then only a build can tell)."""
+    one = stormpy.Rational(1)
+    flat = prog.substitute_constants().substitute_formulas()
+    for module in flat.modules:
+        for command in module.commands:
+            total = None
+            for update in command.updates:
+                e = update.probability_expression
+                total = e if total is None else stormpy.expressions.Expression.Plus(total, e)
+            if total is None:
+                continue
+            total = total.simplify()
+            if total.contains_variables() or total.evaluate_as_rational() != one:
+                return False
+    return True
+
+
 def _build_float(prog, path: str, properties: list, by_construction: bool = False):
     """A double MDP, with Storm's exploration checks (variable bounds, initial values, deadlocks
     are errors). Those checks add up a row's probabilities in doubles and can reject a row that
-    sums to exactly one (1/3 + 2/3, or q + (1 - q) for most decimal q); the row sums are then checked
-    exactly on a rational build -- except for twinguard's own templates (``by_construction``: every
-    row is q and 1 - q, or a product of such), whose double build is checked row by row instead
-    (:func:`check_stochastic`), which the exact build costs three times over."""
+    sums to exactly one (1/3 + 2/3, or q + (1 - q) for most decimal q). The sums are then checked
+    exactly: per command on the program when they do not depend on the state
+    (:func:`_commands_sum_to_one`, milliseconds), else on a rational build of the whole model (0.9 s
+    at the paper's scale); twinguard's own templates (``by_construction``: every row is q and 1 - q,
+    or a product of such) need neither. The double build is then checked row by row
+    (:func:`check_stochastic`: no negative probability, sums one within rounding)."""
     stage(f"building {path}")
     options = _options(properties)
     options.set_exploration_checks()
@@ -158,10 +181,10 @@ def _build_float(prog, path: str, properties: list, by_construction: bool = Fals
             if not re.search(r"do not s(u|o)me? to one", str(e)):   # Storm spells it both ways
                 return call(stormpy.build_model, prog, options=options, what=f"building {path}",
                                  error=ModelError, file=path)
-    if by_construction:
+    if by_construction or _commands_sum_to_one(prog):
         model = call(stormpy.build_model, prog, options=_options(properties), what=f"building {path}",
                      error=ModelError, file=path)
-        check_stochastic(model, path)
+        check_stochastic(model, path)     # and no probability is negative
         return model
     exact = _options(properties)
     exact.set_exploration_checks()
