@@ -13,7 +13,8 @@ from __future__ import annotations
 from fractions import Fraction
 
 from ._toml import Doc
-from .scenario import Manoeuvre, _num, invariant_law, register_model, used_parameters, wing_terms
+from ._fields import Manoeuvre, _num, invariant_law, used_parameters, wing_terms
+from .scenario import register_model
 
 # Default manoeuvres and costs: level flight is cheapest; a gentle band change costs more, an
 # aggressive two-band change more still (and risks more wing damage). A scenario may override them.

@@ -7,7 +7,8 @@ from collections import deque
 from verifier.core import contract
 
 from ._toml import Doc
-from .scenario import register_model, used_parameters
+from ._fields import used_parameters
+from .scenario import register_model
 
 # (name, axis, dx, dy) of each move, from the contract's directions
 DIRECTIONS = tuple((name, "x" if dx else "y", dx, dy) for name, (dx, dy) in contract.DIRECTIONS.items())
