@@ -17,7 +17,7 @@ from tests.support import scenario_toml
 from verifier.core.missionlog import strip_volatile
 from verifier.core.risk import Beta
 from verifier.monitor import Mission, MissionModel, MonitorOptions
-from verifier.monitor.loop import update
+from verifier.monitor.learning import update
 from verifier.twin.network import expected_level_trials, expected_trials, state_index
 
 BANDS = "bands = [[0, 1], [2, 3]]\nprior = [{ alpha = 2, beta = 20 }, { alpha = 2, beta = 10 }]\n"

@@ -14,7 +14,8 @@ reports (the mission log) and never imports them.
 
 from .campaign import campaign, mean_ci, wilson
 from .log import MissionLog
-from .loop import Mission, estimates_of, priors_of
+from .learning import estimates_of, priors_of
+from .loop import Mission
 from .model import MissionModel
 from .options import MonitorOptions, merge_resume_settings, settings_from_log
 from .plan import Plan, plan_at

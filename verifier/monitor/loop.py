@@ -26,7 +26,6 @@ difference.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,71 +41,15 @@ from verifier.core.missionlog import CHAIN, drop_incomplete_tail, read_log, stri
 from verifier.core.runs import now, version
 from verifier.planning import schedulers
 
+from .learning import estimates_of, priors_of, update
 from .log import MissionLog, check_continuity, check_header, check_same, scenario_digest, short
 from .model import MissionModel
 from .plan import Plan, plan_at
+from .sensed import sensed_counts, sensed_step, strain_twin
 from .stream import Stream, match_state, next_line
 from .summary import summary as mission_summary
 
 SIM, DECIDE, SENSE = 0, 1, 2          # the independent random streams of a step
-
-
-def estimates_of(posteriors: dict[str, risk.Beta], settings: dict,
-                 caps: dict[str, float] | None = None) -> dict[str, float]:
-    """The risk estimate of every posterior; a growth law's scale is capped (``caps``: parameter ->
-    cap / max(growth), so that no level's probability exceeds the law's cap)."""
-    point = "cvar" if settings["estimator"] == "robust" else settings["estimator"]   # robust: plans over the box
-    est = {k: float(risk.estimate(d, point, alpha=settings["alpha"], epsilon=settings["epsilon"]))
-           for k, d in posteriors.items()}
-    for k, cap in (caps or {}).items():
-        if k in est:
-            est[k] = min(est[k], float(cap))
-    return est
-
-
-def priors_of(scenario, parameters: list[str]) -> dict[str, risk.Beta]:
-    return {p: risk.Beta(scenario.parameters[p].prior.alpha, scenario.parameters[p].prior.beta) for p in parameters}
-
-
-def update(posteriors: dict[str, risk.Beta], obs: dict) -> dict[str, risk.Beta]:
-    """The conjugate update of one step's trials, one at a time (panel 1 first).
-
-    A state-dependent class names the parameter of each trial (``trial_parameters``: the band the
-    panel was in before the step) and, for a growth law, its factor g (``trial_factors``): a trial
-    of probability g*q counts as Be(a + y, b + g*(w - y)) -- exact for the successes, and for the
-    failures the small-q approximation (1 - g*q) ~ (1 - q)^g; g = 1 is the exact conjugate update."""
-    out = dict(posteriors)
-    weights = obs.get("trial_weights")
-    params = obs.get("trial_parameters")
-    factors = obs.get("trial_factors")
-    for i, y in enumerate(obs["trials"]):
-        p = params[i] if params is not None else obs["parameter"]
-        f = float(factors[i]) if factors is not None else 1.0
-        if f != 1.0:
-            w = weights[i] if weights is not None else 1.0
-            out[p] = out[p].update_many(y, y + f * (w - y))
-        else:
-            out[p] = out[p].update_many(y, weights[i]) if weights is not None else out[p].update(y)
-    return out
-
-
-def _level_counts(law, successes, weights) -> dict:
-    """A state-dependent class's expected counts (2 x levels-1, by panel and level before the step)
-    summed over each run of levels with one (parameter, factor): the trials of the observation,
-    panel 1 first, runs with no weight left out."""
-    out = {"trials": [], "trial_weights": [], "trial_parameters": [], "trial_factors": []}
-    for panel in range(2):
-        for lo, hi, p, f in law.segments():
-            w = float(np.sum(weights[panel][lo:hi + 1]))
-            if w <= 0.0:
-                continue
-            out["trials"].append(min(float(np.sum(successes[panel][lo:hi + 1])), w))
-            out["trial_weights"].append(w)
-            out["trial_parameters"].append(p)
-            out["trial_factors"].append(float(f))
-    if all(f == 1.0 for f in out["trial_factors"]):
-        del out["trial_factors"]
-    return out
 
 
 def rng_for(seed: int | None, t: int, stream: int) -> np.random.Generator:
@@ -210,7 +153,7 @@ class Mission:
     # -- the loop --
     def run(self, *, resume: bool = False, header_extra: dict | None = None) -> dict:
         mm, st = self.mm, self.settings
-        sensing = self._sensing()
+        sensing = strain_twin(self.mm, self.settings, self.log_path.parent if self.policy_maps else None)
         state = _State(posteriors=priors_of(mm.scenario, mm.parameters), s=mm.init, s_phys=mm.init)
         if resume and self.log_path.exists() and b"\n" not in self.log_path.read_bytes():
             # killed while writing the header: nothing was logged yet
@@ -257,21 +200,6 @@ class Mission:
             log.close()
             if stream:
                 stream.close()
-
-    def _sensing(self):
-        """The strain-sensing twin of a sensed mission (its sensors.json beside the log), or None."""
-        if self.settings["sensing"] != "strain":
-            return None
-        from verifier.core.files import write_text
-        from verifier.core.runs import cache_dir
-        from verifier.twin.assimilation import StrainTwin
-        from verifier.twin.sensors import sensors_document
-
-        sensing = StrainTwin(self.mm.scenario, cache_dir())
-        if self.policy_maps:        # a run folder of its own: keep the estimator's figures with it
-            doc = sensors_document(sensing.sensor, sensing.confusion.as_dict())
-            write_text(self.log_path.parent / "sensors.json", json.dumps(doc) + "\n")
-        return sensing
 
     def _start(self, resume: bool, header_extra: dict | None) -> MissionLog:
         """A new log with its header."""
@@ -341,7 +269,7 @@ class Mission:
             obs, n = r["observation"], r["_line"]
             if obs is not None and sensing is not None:     # the filter follows the same estimates
                 est = r["twin"]["estimate"]
-                _, counts = self._sensed_counts(sensing, obs["parameter"], state.posteriors, (est["z1"], est["z2"]))
+                _, counts = sensed_counts(self.mm, sensing, obs["parameter"], state.posteriors, (est["z1"], est["z2"]))
                 if any(obs.get(k) != v for k, v in counts.items()) or \
                         set(obs) & {"trial_parameters", "trial_factors"} - set(counts):
                     raise LogError(f"line {n}: the expected trials do not follow from the logged "
@@ -443,8 +371,9 @@ class Mission:
         choice = mm.choices(state.s)[state.decision]
         twin_rec = None
         if sensing is not None:
-            state.s_phys, s_next, obs, twin_rec = self._sensed_step(sensing, state.s, state.s_phys, state.decision,
-                                                                    truth, state.posteriors, t)
+            state.s_phys, s_next, obs, twin_rec = sensed_step(mm, sensing, state.s, state.s_phys, state.decision,
+                                                              truth, state.posteriors, rng_for(st["seed"], t, SIM),
+                                                              rng_for(st["seed"], t, SENSE))
         else:
             if stream is None:
                 s_next = mm.sample(truth, choice, rng_for(st["seed"], t, SIM))
@@ -468,43 +397,6 @@ class Mission:
         if plan is not None:
             self.last_plan = (t, plan)
         return True
-
-    def _sensed_step(self, sensing, s: int, s_phys: int, decision: str, truth, posteriors, t: int):
-        """Fly the manoeuvre on the physical asset, sense its wing, estimate and filter the damage;
-        the next planning state is the position with the filtered damage (its MAP)."""
-        mm, st = self.mm, self.settings
-        choice = mm.choices(s_phys)[decision]
-        nxt_phys = mm.sample(truth, choice, rng_for(st["seed"], t, SIM))
-        i1, i2 = mm.z
-        true_levels = (int(mm.table[nxt_phys, i1]), int(mm.table[nxt_phys, i2]))
-        estimate = sensing.sense(true_levels, rng_for(st["seed"], t, SENSE))
-        m = mm.manoeuvre_of(decision)
-        info, counts = self._sensed_counts(sensing, m.parameter, posteriors, estimate)
-        if mm.status(nxt_phys) == "flying":
-            s_next = mm.built.state_index({**mm.valuation(nxt_phys), "z1": info["map"][0], "z2": info["map"][1]},
-                                          what="the filtered state")
-        else:
-            s_next = nxt_phys          # the mission is over: goal or crash is what physically happened
-        crashed = bool(mm.crash[nxt_phys])
-        obs = {"from": mm.valuation(s), "action": decision, "to": mm.valuation(s_next), "parameter": m.parameter,
-               **counts, "cost": float(m.cost) + (float(mm.scenario.failure_cost) if crashed else 0.0)}
-        twin_rec = {"truth": {"z1": true_levels[0], "z2": true_levels[1]},
-                    "estimate": {"z1": estimate[0], "z2": estimate[1]},
-                    "filtered_mean": info["mean"], "filtered_map": {"z1": info["map"][0], "z2": info["map"][1]}}
-        return nxt_phys, s_next, obs, twin_rec
-
-    def _sensed_counts(self, sensing, parameter: str, posteriors, estimate) -> tuple[dict, dict]:
-        """Filter one sensed step of class ``parameter``: the filter's summary and the observation's
-        expected counts. The filter advances each panel with the posterior mean of its level's
-        parameter (times its factor, the scale capped like the estimates)."""
-        law = self.mm.laws[parameter]
-        if not law.state_dependent:
-            info = sensing.assimilate(parameter, risk.mean(posteriors[parameter]), estimate)
-            return info, {"trials": info["successes"], "trial_weights": info["weights"]}
-        cap = self.mm.caps.get
-        rates = [f * min(risk.mean(posteriors[p]), cap(p, 1.0)) for p, f in zip(law.parameters, law.factors)]
-        info = sensing.assimilate_levels(rates, estimate)
-        return info, _level_counts(law, info["successes"], info["weights"])
 
     def _from_stream(self, s: int, decision: str, line: dict, stream: Stream, t: int) -> tuple[int, int, str | None]:
         mm = self.mm
