@@ -81,13 +81,21 @@ def test_a_constrained_campaign_on_a_banded_scenario_flies_on_a_cluster_like_in_
     assert doc["settings"]["mode"] == "constrained"
     assert set(doc["posterior_error"]) == {"q_gen_b0", "q_gen_b1", "q_agg"}
     assert (tmp_path / "there" / "campaign.json").read_text() == (tmp_path / "here" / "campaign.json").read_text()
-    # every planned step was planned by the constrained solver, its optimum at most the safest plan's cost
+    # every planned step was planned in constrained mode: by the constrained solver where the
+    # threshold binds (its optimum at least the minimum cost), else by the engine's min-cost policy
+    # certified >= p, or the safest where no policy meets p
     planned = 0
     for seed in range(RUNS):
         for line in (tmp_path / "here" / f"mission-seed{seed}.jsonl").read_text().splitlines():
             r = json.loads(line)
             if r.get("kind") == "step" and isinstance(r.get("plan"), dict):
                 planned += 1
-                assert r["plan"]["policy"] == "constrained" and "constrained_cost" in r["plan"], r["plan"]
-                assert r["plan"]["constrained_cost"] >= r["plan"]["min_cost"]["lower"] - 1e-9, r["plan"]
+                plan = r["plan"]
+                assert plan["constrained"] in ("min-cost policy meets p", "infeasible",
+                                               "threshold binds: constrained solver"), plan
+                if plan["route"] == "storm":
+                    assert plan["constrained_cost"] is None or \
+                        plan["constrained_cost"] >= plan["min_cost"]["lower"] - 1e-9, plan
+                elif plan["constrained"] == "min-cost policy meets p":
+                    assert plan["policy"] == "min_cost" and plan["safety"]["lower"] >= 0.5, plan
     assert planned >= RUNS

@@ -384,20 +384,55 @@ def test_no_safe_scheduler_raises_an_alert_and_flies_the_safest(mission_model, t
             assert rec["alert"] is None and p["verdict"] == "holds"
 
 
-def test_constrained_monitor_meets_the_threshold_at_every_step(mission_model, tmp_path):
+def _constrained_optimum(mm, r, p: float):
+    """The constrained solver from scratch at a logged step: its state, its estimates."""
+    from verifier import storm
+    from verifier.planning import Solver
+
+    mdp = mm.built.instantiate(r["estimates"])
+    storm.with_initial_state(mdp, mm.built.state_index(r["state"]))
+    a = mm.checker.analyse(mdp, p, stopping=mm.stopping)
+    res = Solver(mdp, mm.built.program, mm.spec, mm.precision).solve(p, pmax=a.max_safety, front=False)
+    return res
+
+
+@pytest.mark.parametrize("planner", ["engine", "storm"])
+def test_constrained_monitor_meets_the_threshold_at_every_step(mission_model, tmp_path, planner):
+    """Every step that says holds flies a policy whose safety is proven >= p; on the engine, a step
+    that flies the min-cost policy (the threshold does not bind) flies the constrained optimum within
+    its logged gap, as the constrained solver run from scratch at the logged state and estimates
+    confirms; an infeasible step is one where the solver finds no policy meeting p."""
     path, s, mm = mission_model
-    records = fly(mm, s, tmp_path / "log.jsonl", seed=6, mode="constrained", threshold=0.6)
+    records = fly(mm, s, tmp_path / "log.jsonl", seed=6, mode="constrained", threshold=0.6, planner=planner)
     planned = [r for r in steps_of(records) if r["plan"]]
     assert planned
+    rechecked = 0
     for r in planned:
         p = r["plan"]
         if p["verdict"] == "holds":
-            assert p["policy"] == "constrained"
             assert p["safety"]["lower"] >= 0.6
-            assert p["expected_cost_to_go"]["value"] <= p["min_cost"]["upper"] + 1e-6 or \
+            # the engine's fast path flies the previous estimate's policy: its gap is logged
+            slack = p["gap"] if p["route"] == "pipelined" else 0.0
+            assert p["expected_cost_to_go"]["value"] <= p["min_cost"]["upper"] * (1 + slack) + 1e-6 or \
                 p["min_cost_scheduler_safety"]["upper"] < 0.6
+        if planner == "storm" or p["route"] == "storm":
+            assert p["policy"] in ("constrained", "max_safety") and "constrained_cost" in p
+            if p["verdict"] == "holds":
+                assert p["policy"] == "constrained"
+        elif rechecked < 4:
+            rechecked += 1
+            res = _constrained_optimum(mm, r, 0.6)
+            if p["constrained"] == "min-cost policy meets p":
+                assert p["policy"] == "min_cost" and p["verdict"] == "holds"
+                flown, best = p["expected_cost_to_go"], res.optimal.cost
+                assert flown["upper"] >= best * (1 - 1e-6) - 1e-9            # feasible: not below the optimum
+                assert flown["value"] <= best * (1 + max(p["gap"], 1e-6)) + 1e-6   # within its logged gap
+            else:
+                assert p["constrained"] == "infeasible" and p["policy"] == "max_safety"
+                assert not res.feasible
         dist = r["decision"].get("distribution", {r["decision"]["action"]: 1.0})
         assert dist[r["decision"]["action"]] > 0
+    assert planner == "storm" or rechecked > 0
 
 
 def test_campaign_aggregates_its_missions_and_resumes(mission_model, tmp_path):

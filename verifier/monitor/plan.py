@@ -11,9 +11,14 @@ Two planners (settings["planner"]):
   solution at the new estimate, computed while the manoeuvre is flown, gives the flown policy's gap
   to the optimum (logged) and the next step's policy. The fast path is taken only while the last
   logged gap is within ``gap``; otherwise a step waits for its own solution (``route: full``).
-* ``storm`` (and constrained mode): every step re-verifies from the current state with Storm --
-  Pmax, the minimum cost, both schedulers, their induced chains and the scipy certificate
-  (verifier.planning.Checker) -- as the monitor did before the engine (``route: storm``).
+* ``storm``: every step re-verifies from the current state with Storm -- Pmax, the minimum cost,
+  both schedulers, their induced chains and the scipy certificate (verifier.planning.Checker) -- as
+  the monitor did before the engine (``route: storm``); in constrained mode it runs the constrained
+  solver (verifier.planning.Solver) at every step.
+
+Constrained mode on the engine (:func:`_constrained_on_engine`) plans like penalty mode wherever the
+threshold does not bind -- the min-cost policy certified >= p is the constrained optimum, and where
+no policy meets p both fly the safest -- and runs the constrained solver only where it binds.
 
 With the robust estimator (settings["estimator"] == "robust", ``posteriors`` given) each step plans
 over the credible box of the current posteriors (settings["credibility"]; it shrinks as they
@@ -76,9 +81,34 @@ def plan_at(mm: MissionModel, s: int, estimates: dict[str, float], settings: dic
         if not 0.0 < v < 1.0:
             raise UsageError(f"the estimate of {k} is {v}; the monitor needs estimates strictly inside (0, 1)",
                              hint="use priors with alpha, beta > 1 or another estimator")
-    if settings["mode"] == "constrained" or settings.get("planner", "engine") == "storm":
+    if settings.get("planner", "engine") == "storm":
         return _plan_storm(mm, s, estimates, settings, rng)
-    return _plan_engine(mm, s, estimates, settings, previous, previous_gap)
+    plan = _plan_engine(mm, s, estimates, settings, previous, previous_gap)
+    if settings["mode"] != "constrained":
+        return plan
+    return _constrained_on_engine(mm, s, estimates, settings, rng, plan)
+
+
+def _constrained_on_engine(mm: MissionModel, s: int, estimates: dict[str, float], settings: dict,
+                           rng: np.random.Generator, plan: Plan) -> Plan:
+    """Constrained mode on the engine. Where the engine's min-cost policy is certified safe (>= p),
+    it is the constrained optimum as well -- the cheapest of all policies meets p -- within the
+    engine's gap, as in penalty mode (``constrained: "min-cost policy meets p"``). Where no policy
+    can meet p (the engine's Pmax bounds lie below p), the safest policy is flown with an alert, as
+    the constrained solver does (``"infeasible"``). Only in between, where the threshold binds, does
+    the step run the constrained solver from the current state (``route: storm``)."""
+    rec = plan.record["plan"]
+    if rec["policy"] == "min_cost" and rec["verdict"] == "holds":
+        rec["constrained"] = "min-cost policy meets p"
+        return plan
+    if rec["policy"] == "max_safety" and Bounds.of_dict(rec["max_safety"]).upper < settings["threshold"]:
+        rec["constrained"] = "infeasible"
+        return plan
+    full = _plan_storm(mm, s, estimates, settings, rng)
+    full.record["plan"]["constrained"] = "threshold binds: constrained solver"
+    full.record["timings"]["engine"] = plan.record["timings"]["decision"]
+    full.record["timings"]["decision"] += plan.record["timings"]["decision"]
+    return full
 
 
 # -- the engine ---------------------------------------------------------------------------------
