@@ -147,17 +147,23 @@ def test_an_empty_reward_structure_is_zero_everywhere(tmp_path, parametric):
 @pytest.mark.parametrize("name", sorted(PINNED))
 def test_a_template_built_at_decimal_estimates_is_the_exactly_checked_model(name):
     """At most decimal estimates q + (1 - q) is not 1 in doubles, and Storm's exploration check
-    rejects the rows; a user's file is then checked on an exact rational build, a rendered template
-    (stochastic by construction) row by row in doubles. Both give the same model."""
+    rejects the rows. The sums are then checked exactly on the program, the rest of the checks on
+    its dyadic twin, instead of on a rational build: the same model comes out as Storm's double
+    build without checks, and the twin has the same states."""
     import numpy as np
 
     from verifier.storm import export_arrays
+    from verifier.storm._model import _dyadic_twin, _structure_holds
 
     values = {"q_gen": 0.05770843335973316, "q_agg": 0.17451835159699705}   # the default CVaR estimates
-    exact = build(GOLDEN / f"{name}.prism", values=values)
-    fast = build(GOLDEN / f"{name}.prism", values=values, stochastic_by_construction=True)
-    assert exact.size == fast.size
-    a, b = export_arrays(exact.model), export_arrays(fast.model)
+    built = build(GOLDEN / f"{name}.prism", values=values)
+    twin = _dyadic_twin(built.program)
+    assert twin is not None and _structure_holds(twin)
+    import stormpy
+
+    plain = stormpy.build_model(built.program, options=stormpy.BuilderOptions(build_full=True))
+    assert plain.nr_states == built.size["states"]
+    a, b = export_arrays(plain), export_arrays(built.model)
     np.testing.assert_array_equal(a.groups, b.groups)
     assert (a.matrix != b.matrix).nnz == 0
 
@@ -177,6 +183,9 @@ endmodule
     ("0.3:(x'=1) + 0.70000001:(x'=2)", False),                             # 1 + 1e-8
     ("0.3:(x'=1) + 0.3:(x'=2)", False),
     ("-0.5:(x'=1) + 1.5:(x'=2)", False),                                   # sums to one, a negative one
+    # sums to one as rationals (not in doubles), and one update leaves x's range (found by the fuzz
+    # campaign: the range went unchecked once the double sum had failed)
+    ("0.222:(x'=1) + 0.333:(x'=x+3) + 0.445:(x'=0)", False),
 ])
 def test_row_sums_are_checked_exactly(tmp_path, probs, ok):
     """Storm's double check rejects rows that sum to one only as rationals; twinguard then checks the

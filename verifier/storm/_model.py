@@ -9,6 +9,7 @@ rebuild. Storm's instantiator segfaults on a missing parameter and silently acce
 from __future__ import annotations
 
 import math
+import os
 import re
 import time
 from dataclasses import dataclass, field
@@ -141,36 +142,73 @@ def _options(properties: list):
     return stormpy.BuilderOptions(properties, build_full=True) if properties else stormpy.BuilderOptions(build_full=True)
 
 
-def _commands_sum_to_one(prog) -> bool:
-    """Whether every command's update probabilities add up to exactly one, as rationals, whatever
-    the state: each sum (constants and formulas substituted) is free of variables and equals 1. A
-    row of the model is one command's updates, or a product of such (synchronisation), so its sum
-    is then exactly one too. False when some sum depends on the state (then only a build can tell)."""
-    one = stormpy.Rational(1)
+def _dyadic_twin(prog) -> str | None:
+    """The program's text with every update probability replaced by a power of two (1/2, 1/4, ...,
+    the last one doubled; a probability 0 kept 0), or None when that is not sound to do: some
+    update's probability depends on the state, lies outside [0, 1], or a command's probabilities do
+    not add up to exactly one as rationals. The twin has the same states and the same successors
+    (every positive probability stays positive), and its rows sum to one exactly in doubles too, so
+    Storm's exploration checks on it check the original's variable ranges, initial values and
+    deadlocks, which they cannot reach when its double sums fail."""
+    one, zero = stormpy.Rational(1), stormpy.Rational(0)
     flat = prog.substitute_constants().substitute_formulas()
+    text = str(flat)
     for module in flat.modules:
         for command in module.commands:
-            total = None
+            probs = []
             for update in command.updates:
-                e = update.probability_expression
-                total = e if total is None else stormpy.expressions.Expression.Plus(total, e)
-            if total is None:
-                continue
-            total = total.simplify()
-            if total.contains_variables() or total.evaluate_as_rational() != one:
-                return False
-    return True
+                e = update.probability_expression.simplify()
+                if e.contains_variables():
+                    return None
+                probs.append(e.evaluate_as_rational())
+            if any(q < zero or q > one for q in probs) or sum(probs, zero) != one:
+                return None
+            positive = [i for i, q in enumerate(probs) if q != zero]
+            dyadic = {i: f"1/{2 ** min(k + 1, len(positive) - 1)}" if len(positive) > 1 else "1"
+                      for k, i in enumerate(positive)}
+            old = str(command)
+            new = old
+            for i, update in enumerate(command.updates):
+                u = str(update)
+                head = f"{update.probability_expression} : "
+                if not u.startswith(head):
+                    return None
+                new = new.replace(u, f"{dyadic.get(i, '0')} : {u[len(head):]}", 1)
+            if old not in text:
+                return None
+            text = text.replace(old, new)
+    return text
 
 
-def _build_float(prog, path: str, properties: list, by_construction: bool = False):
+def _structure_holds(twin: str) -> bool:
+    """Storm's exploration checks pass on the dyadic twin (:func:`_dyadic_twin`): no update out of a
+    variable's range, no bad initial value, no deadlock in the original either. False also when
+    the twin cannot be parsed back (a literal too long for Storm's parser): the caller then checks
+    the exact way, which reports any error in the original's own terms."""
+    import tempfile
+
+    with tempfile.NamedTemporaryFile("w", suffix=".prism", delete=False) as f:
+        f.write(twin)
+    try:
+        options = stormpy.BuilderOptions()
+        options.set_exploration_checks()
+        with storm_log():
+            stormpy.build_model(stormpy.parse_prism_program(f.name), options=options)
+        return True
+    except RuntimeError:
+        return False
+    finally:
+        os.unlink(f.name)
+
+
+def _build_float(prog, path: str, properties: list):
     """A double MDP, with Storm's exploration checks (variable bounds, initial values, deadlocks
     are errors). Those checks add up a row's probabilities in doubles and can reject a row that
-    sums to exactly one (1/3 + 2/3, or q + (1 - q) for most decimal q). The sums are then checked
-    exactly: per command on the program when they do not depend on the state
-    (:func:`_commands_sum_to_one`, milliseconds), else on a rational build of the whole model (0.9 s
-    at the paper's scale); twinguard's own templates (``by_construction``: every row is q and 1 - q,
-    or a product of such) need neither. The double build is then checked row by row
-    (:func:`check_stochastic`: no negative probability, sums one within rounding)."""
+    sums to exactly one (1/3 + 2/3, or q + (1 - q) for most decimal q), and then check nothing else.
+    Where every command's probabilities are constants summing to exactly one, the rest is checked on
+    the program's dyadic twin (:func:`_dyadic_twin`: a double build of the same states, 0.1 s at the
+    paper's scale); otherwise on a rational build of the whole model (0.9 s). The model itself is
+    then built in doubles without the checks, and checked row by row (:func:`check_stochastic`)."""
     stage(f"building {path}")
     options = _options(properties)
     options.set_exploration_checks()
@@ -181,17 +219,19 @@ def _build_float(prog, path: str, properties: list, by_construction: bool = Fals
             if not re.search(r"do not s(u|o)me? to one", str(e)):   # Storm spells it both ways
                 return call(stormpy.build_model, prog, options=options, what=f"building {path}",
                                  error=ModelError, file=path)
-    if by_construction or _commands_sum_to_one(prog):
-        model = call(stormpy.build_model, prog, options=_options(properties), what=f"building {path}",
-                     error=ModelError, file=path)
-        check_stochastic(model, path)     # and no probability is negative
-        return model
-    exact = _options(properties)
-    exact.set_exploration_checks()
-    call(stormpy.build_model[stormpy.Rational], prog, options=exact, what=f"checking {path} exactly",
-              error=ModelError, file=path)
-    return call(stormpy.build_model, prog, options=_options(properties), what=f"building {path}",
-                     error=ModelError, file=path)
+    try:
+        twin = _dyadic_twin(prog)
+    except RuntimeError:             # a program Storm cannot print or evaluate so: the exact way
+        twin = None
+    if twin is None or not _structure_holds(twin):
+        exact = _options(properties)
+        exact.set_exploration_checks()
+        call(stormpy.build_model[stormpy.Rational], prog, options=exact, what=f"checking {path} exactly",
+             error=ModelError, file=path)
+    model = call(stormpy.build_model, prog, options=_options(properties), what=f"building {path}",
+                 error=ModelError, file=path)
+    check_stochastic(model, path)     # no negative probability, every row sums to one within rounding
+    return model
 
 
 def build(prism_path: str | Path, constants: dict[str, str] | None = None,
@@ -223,7 +263,7 @@ def build(prism_path: str | Path, constants: dict[str, str] | None = None,
     if undefined:
         model, params, instantiator = _build_parametric(prog, path, parsed, undefined)
     else:
-        model = with_zero_rewards(_build_float(prog, path, parsed, stochastic_by_construction))
+        model = with_zero_rewards(_build_float(prog, path, parsed))
         params, instantiator = {}, None
     seconds = time.perf_counter() - t0
     return BuiltModel(source=path, program=prog, model=model, parameters=params, instantiator=instantiator,
