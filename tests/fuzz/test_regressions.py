@@ -335,3 +335,31 @@ def test_a_chain_storm_leaves_without_an_upper_bound_is_answered(tmp_path):
     report = json.loads((out / "report.json").read_text())
     cost = report["results"]["scheduler_cost"]
     assert cost["lower"] <= 4.0 <= cost["upper"] and cost["upper"] - cost["lower"] < 1e-6
+
+
+INFINITE_REWARD = """mdp
+module m
+  s : [0..2] init 0;
+  [a] s=0 -> 1/2:(s'=1) + 1/2:(s'=2);
+  [b] s=0 -> (s'=1);
+  [stay] s>0 -> true;
+endmodule
+label "goal" = s=1;
+label "crash" = s=2;
+label "done" = s>0;
+rewards "cost"
+  [a] true : 1;
+  [b] true : 1/0;
+endrewards
+"""
+
+
+@pytest.mark.parametrize("mode", [["--mode", "penalty"], ["--mode", "constrained", "--threshold", "0.1"]])
+def test_an_infinite_reward_is_refused(tmp_path, mode):
+    """(Found by the PRISM fuzz campaign.) A reward of 1/0 builds as infinity: penalty mode ended in
+    a certificate disagreement (exit 4) and constrained mode in Storm's multi() dying by SIGFPE
+    (exit 4). Bad input: exit 2, naming the reward structure, the state and the action."""
+    path = tmp_path / "inf.prism"
+    path.write_text(INFINITE_REWARD)
+    run = invoke(["verify", path, *mode, "--no-html", "--out", tmp_path / "out"], how="clirunner")
+    assert_clean_refusal(run, 'reward structure "cost": the state-action reward at [s=0], action b is inf')

@@ -25,7 +25,7 @@ from ._arrays import check_stochastic, state_values
 from ._log import call, stage, storm_log
 from ._program import (check_assigned_ranges, define_constants, parameter_names, parse_program, parse_properties,
                        program_variables)
-from ._rewards import with_zero_rewards
+from ._rewards import check_finite, with_zero_rewards
 
 C = stormpy.RationalFunctionCoefficient
 
@@ -264,6 +264,7 @@ def build(prism_path: str | Path, constants: dict[str, str] | None = None,
         model, params, instantiator = _build_parametric(prog, path, parsed, undefined)
     else:
         model = with_zero_rewards(_build_float(prog, path, parsed))
+        check_finite(model, path)
         params, instantiator = {}, None
     seconds = time.perf_counter() - t0
     return BuiltModel(source=path, program=prog, model=model, parameters=params, instantiator=instantiator,
