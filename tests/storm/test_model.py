@@ -197,3 +197,32 @@ def test_row_sums_are_checked_exactly(tmp_path, probs, ok):
     else:
         with pytest.raises(ModelError):
             build(path)
+
+
+def test_the_structure_check_beside_the_build_agrees_with_the_inline_one(tmp_path):
+    """The dyadic twin's check runs in a forked child beside the build (single-threaded processes)
+    or inline (threaded ones, a Dask worker): both give the same verdict, and a threaded process
+    refuses an update out of range as a single-threaded one does."""
+    import threading
+
+    from verifier.storm import parse_program
+    from verifier.storm._model import _check_beside, _dyadic_twin, _structure_holds
+
+    for probs, ok in (("0.222:(x'=1) + 0.333:(x'=2) + 0.445:(x'=0)", True),
+                      ("0.222:(x'=1) + 0.333:(x'=x+3) + 0.445:(x'=0)", False)):
+        path = tmp_path / f"row{ok}.prism"
+        path.write_text(ROW.format(probs=probs))
+        twin = _dyadic_twin(parse_program(str(path)))
+        assert twin is not None
+        assert _structure_holds(twin) is ok and _check_beside(twin)() is ok
+        outcome = {}
+
+        def in_a_thread():
+            try:
+                outcome["size"] = build(path).size["states"]
+            except ModelError as e:
+                outcome["error"] = str(e)
+        t = threading.Thread(target=in_a_thread)
+        t.start()
+        t.join(60)
+        assert ("size" in outcome) is ok and ("error" in outcome) is (not ok), outcome

@@ -223,15 +223,51 @@ def _build_float(prog, path: str, properties: list):
         twin = _dyadic_twin(prog)
     except RuntimeError:             # a program Storm cannot print or evaluate so: the exact way
         twin = None
-    if twin is None or not _structure_holds(twin):
+    verdict = _check_beside(twin) if twin is not None else (lambda: False)
+    try:
+        model = call(stormpy.build_model, prog, options=_options(properties), what=f"building {path}",
+                     error=ModelError, file=path)
+    finally:
+        holds = verdict()            # always reaped, even when the build failed
+    if not holds:
         exact = _options(properties)
         exact.set_exploration_checks()
         call(stormpy.build_model[stormpy.Rational], prog, options=exact, what=f"checking {path} exactly",
              error=ModelError, file=path)
-    model = call(stormpy.build_model, prog, options=_options(properties), what=f"building {path}",
-                 error=ModelError, file=path)
     check_stochastic(model, path)     # no negative probability, every row sums to one within rounding
     return model
+
+
+def _check_beside(twin: str):
+    """:func:`_structure_holds` of the twin in a forked child, on the other core while the model
+    itself is built; returns the function that waits for its verdict. (Where fork fails, the check
+    runs here, first.) The child dies with its parent, and any way it ends but a clean "holds"
+    counts as "does not hold", which sends the caller to the exact check. Only a single-threaded
+    process forks (a one-shot command's isolated child): in a threaded one (a Dask worker) another
+    thread could hold a lock the child would wait on for ever, so the check runs here instead."""
+    from ._isolate import _die_with
+
+    parent = os.getpid()
+    try:
+        single = len(os.listdir("/proc/self/task")) == 1
+        pid = os.fork() if single else -1
+    except OSError:
+        pid = -1
+    if pid < 0:
+        holds = _structure_holds(twin)
+        return lambda: holds
+    if pid == 0:                      # the child: no Python clean-up, no atexit, one exit code
+        code = 1
+        try:
+            _die_with(parent)
+            code = 0 if _structure_holds(twin) else 1
+        finally:
+            os._exit(code)
+
+    def verdict() -> bool:
+        _, status = os.waitpid(pid, 0)
+        return os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+    return verdict
 
 
 def build(prism_path: str | Path, constants: dict[str, str] | None = None,
