@@ -167,16 +167,18 @@ def _dyadic_twin(prog) -> str | None:
             dyadic = {i: f"1/{2 ** min(k + 1, len(positive) - 1)}" if len(positive) > 1 else "1"
                       for k, i in enumerate(positive)}
             old = str(command)
-            new = old
+            parts, twins = [], []
             for i, update in enumerate(command.updates):
                 u = str(update)
                 head = f"{update.probability_expression} : "
                 if not u.startswith(head):
                     return None
-                new = new.replace(u, f"{dyadic.get(i, '0')} : {u[len(head):]}", 1)
-            if old not in text:
+                parts.append(u)
+                twins.append(f"{dyadic.get(i, '0')} : {u[len(head):]}")
+            body = " + ".join(parts) + ";"
+            if not old.endswith(body) or old not in text:     # not printed as expected: the exact way
                 return None
-            text = text.replace(old, new)
+            text = text.replace(old, old[:len(old) - len(body)] + " + ".join(twins) + ";")
     return text
 
 
