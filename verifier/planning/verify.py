@@ -257,8 +257,7 @@ def _verify_file(prism: Path, out_dir: Path, opts: VerifyOptions, *, scenario: S
                               source=None if scenario else Path(prism).name)
     opts.say(f"building {Path(prism).name} at the estimates")
     built = storm.build(prism, opts.constants, opts.properties, program=program,
-                        values={k: e["value"] for k, e in estimates.items()},
-                        stochastic_by_construction=scenario is not None)   # rendered from a template
+                        values={k: e["value"] for k, e in estimates.items()})
     if built.size["states"] > opts.max_states:
         raise LimitError(f"the model has {built.size['states']:,} states, more than --max-states {opts.max_states:,}",
                          file=str(prism), hint="raise --max-states to check it")

@@ -21,7 +21,11 @@ from ._log import call
 def sound_environment(precision: float = 1e-6):
     """Storm's sound environment (value iteration with lower and upper bounds) at a relative
     precision, for the MDP (min-max) and the DTMC (native) solvers."""
-    env = stormpy.environments.sound()
+    return with_precision(stormpy.environments.sound(), precision)
+
+
+def with_precision(env, precision: float):
+    """``env`` with its min-max (MDP) and native (DTMC) solvers at this relative precision."""
     r = stormpy.Rational(repr(float(precision)))
     env.solver().min_max().precision = r
     env.solver().native().precision = r

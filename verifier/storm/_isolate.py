@@ -9,7 +9,6 @@ import ctypes
 import faulthandler
 import multiprocessing as mp
 import os
-import pickle
 import signal
 import time
 
@@ -45,7 +44,7 @@ class Crashed(ModelError):
 _PR_SET_PDEATHSIG = 1
 
 
-def _die_with(parent: int) -> None:
+def die_with_parent(parent: int) -> None:
     """Let the kernel kill this child when the thread that forked it ends (Linux's parent-death
     signal): the parent enforces the time and memory limits, so a child whose parent was killed
     (kill -9, a Dask worker torn down) would otherwise run Storm on, unwatched, for ever. The forking
@@ -59,7 +58,7 @@ def _die_with(parent: int) -> None:
 
 
 def _child(parent, writer, fn, args, kwargs):
-    _die_with(parent)
+    die_with_parent(parent)
     _log.stage_pipe = writer          # stage() reports to the parent from now on
     faulthandler.disable()            # a crash is the parent's to report, in one line
     try:

@@ -247,7 +247,7 @@ def _check_beside(twin: str):
     counts as "does not hold", which sends the caller to the exact check. Only a single-threaded
     process forks (a one-shot command's isolated child): in a threaded one (a Dask worker) another
     thread could hold a lock the child would wait on for ever, so the check runs here instead."""
-    from ._isolate import _die_with
+    from ._isolate import die_with_parent
 
     parent = os.getpid()
     try:
@@ -261,7 +261,7 @@ def _check_beside(twin: str):
     if pid == 0:                      # the child: no Python clean-up, no atexit, one exit code
         code = 1
         try:
-            _die_with(parent)
+            die_with_parent(parent)
             code = 0 if _structure_holds(twin) else 1
         finally:
             os._exit(code)

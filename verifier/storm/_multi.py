@@ -7,7 +7,7 @@ import numpy as np
 import stormpy
 from stormpy import developer
 
-from ._check import scheduler_choices
+from ._check import scheduler_choices, with_precision
 from ._isolate import run_with_timeout
 from ._log import call
 
@@ -18,11 +18,7 @@ def proposal_environment(precision: float):
     signs, and Storm's sound value iteration was seen never to converge on it at a weight where two
     schedulers tie (a 4-state model, tests/fuzz/test_regressions.py). The checker only proposes
     schedulers; each one is evaluated exactly and certified on its own chain by the caller."""
-    env = stormpy.Environment()
-    r = stormpy.Rational(repr(float(precision)))
-    env.solver().min_max().precision = r
-    env.solver().native().precision = r
-    return env
+    return with_precision(stormpy.Environment(), precision)
 
 
 class WeightedSum:
