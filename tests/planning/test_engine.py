@@ -16,7 +16,7 @@ from verifier.core.bounds import Bounds
 from verifier.planning import Checker, solve
 from verifier.planning.affine import AffineModel, NotAffine
 from verifier.planning.engine import Engine, gap
-from verifier.planning.evaluate import Policy, evaluate, greedy
+from verifier.planning.evaluate import Policy, _cyclic, _fixpoint, _system, evaluate, greedy
 
 CYCLE = """mdp
 const double p;
@@ -98,7 +98,9 @@ def test_a_random_policy_is_evaluated_inside_its_bounds(tiny, qg, qa, seed, star
 
 
 @pytest.mark.parametrize("p", [0.1, 0.5, 0.9])
-def test_a_cyclic_chain_is_swept_and_bounded(tmp_path, p):
+def test_a_cyclic_chain_is_solved_and_bounded(tmp_path, p):
+    """A cyclic chain is solved by sparse LU; its bounds hold the independent value, as the Jacobi
+    sweeps' (the fallback) do."""
     path = tmp_path / "cycle.prism"
     path.write_text(CYCLE)
     built = storm.build(path)
@@ -113,6 +115,10 @@ def test_a_cyclic_chain_is_swept_and_bounded(tmp_path, p):
         assert not chain.acyclic
         assert ev.safety.lower <= safety <= ev.safety.upper and ev.cost.lower <= cost <= ev.cost.upper
         assert ev.safety.width < 1e-9
+        P, B = _system(am, chain, q)
+        X, _, _ = _cyclic(P, B)
+        Y, sweeps, _ = _fixpoint(P, B)
+        assert sweeps > 0 and np.allclose(X, Y, rtol=1e-12, atol=1e-12)
 
 
 

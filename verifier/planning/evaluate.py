@@ -3,7 +3,7 @@ safety and expected cost from a state with rigorous bounds.
 
 Soundness. A policy is evaluated on the chain it induces from the state (typically a few thousand
 states, acyclic): in topological order I - P is lower triangular and one substitution solves it;
-a cyclic chain is swept (Jacobi) to a fixed point. Either way the error of x is at most
+a cyclic chain is solved by sparse LU (swept by Jacobi to a fixed point where LU fails). Either way the error of x is at most
 (I - P)^-1 |residual| <= |residual| x the expected number of steps, which is added; and the bounds
 are widened by the rounding error of sums of non-negative products, as Storm's are
 (verifier.storm.rounding).
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import sys
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,9 +33,8 @@ def greedy(am: AffineModel, M: sp.csr_matrix, costs: np.ndarray, V: np.ndarray) 
     """The global row each state chooses greedily for V (the first of the minimal ones)."""
     q = costs + M @ V
     best = np.minimum.reduceat(q, am.groups[:-1])
-    rows = np.flatnonzero(q <= best[am.state_of])
-    _, first = np.unique(am.state_of[rows], return_index=True)
-    return rows[first]
+    index = np.where(q <= best[am.state_of], np.arange(len(q)), len(q))
+    return np.minimum.reduceat(index, am.groups[:-1])
 
 
 def greedy_for_unsafe(am: AffineModel, M: sp.csr_matrix, U: np.ndarray) -> np.ndarray:
@@ -160,25 +160,32 @@ class Evaluation:
     sweeps: int
 
 
-def evaluate(am: AffineModel, c: Chain, q: dict[str, float]) -> Evaluation:
-    """Safety P[!crash U goal] and expected cost to done of the chain's policy at q, from its start."""
+def _system(am: AffineModel, c: Chain, q: dict[str, float]) -> tuple[sp.csr_matrix, np.ndarray]:
+    """The chain's P at q (done rows zero: they absorb) and its right-hand sides B: the one-step
+    probability of goal, the cost of the chosen row and 1 (a step), zero at done states."""
     values = np.array([float(q[n]) for n in am.parameters] + [0.0])
     data = am.const[c.entries] + am.coef[c.entries] * values[am.param[c.entries]]
     n = c.size
     done = am.done[c.states]
     owner = np.repeat(np.arange(n), np.diff(c.indptr))
-    live = ~done[owner]                                   # done states absorb
-    P = sp.csr_matrix((np.where(live, data, 0.0), c.indices, c.indptr), shape=(n, n))
+    P = sp.csr_matrix((np.where(~done[owner], data, 0.0), c.indices, c.indptr), shape=(n, n))
     goal = am.goal[c.states].astype(float)
     rows_cost = am.cost[0][c.rows] + am.cost[1][c.rows] * values[am.cost[2][c.rows]]
     B = np.stack([P @ goal, rows_cost, np.ones(n)], axis=1)
     B[done] = 0.0
+    return P, B
+
+
+def evaluate(am: AffineModel, c: Chain, q: dict[str, float]) -> Evaluation:
+    """Safety P[!crash U goal] and expected cost to done of the chain's policy at q, from its start."""
+    P, B = _system(am, c, q)
+    n = c.size
     if c.acyclic:
-        X = spla.spsolve_triangular((sp.identity(n, format="csr") - P).tocsr(), B, lower=True)
+        X = substitute(P, B)
         sweeps, residual = 0, np.abs(B + P @ X - X).max(axis=0)
     else:
-        X, sweeps, residual = _fixpoint(P, B)
-    k = max(1.0, len(data) / max(1, n))
+        X, sweeps, residual = _cyclic(P, B)
+    k = max(1.0, P.nnz / max(1, n))
     rel = 4.0 * (k + 2.0) * n * EPS             # rounding of non-negative sums over the chain
     tau = float(X[c.start, 2])
     out = []
@@ -196,6 +203,43 @@ def evaluate(am: AffineModel, c: Chain, q: dict[str, float]) -> Evaluation:
         safety = Bounds.exact(0.0)
     return Evaluation(safety=safety, cost=Bounds(out[1].value, max(0.0, out[1].lower), out[1].upper),
                       steps=tau, sweeps=sweeps)
+
+
+def substitute(P: sp.csr_matrix, B: np.ndarray) -> np.ndarray:
+    """X = B + P X where P is strictly lower triangular once its zeros are dropped (an acyclic chain
+    in topological order, successors first; done rows zero): one forward substitution on I - P,
+    built directly with its unit diagonal last in each row, so that scipy copies nothing."""
+    P = P.copy()
+    P.eliminate_zeros()
+    n = P.shape[0]
+    indptr = P.indptr + np.arange(n + 1, dtype=P.indptr.dtype)
+    diagonal = indptr[1:] - 1
+    off = np.ones(int(indptr[-1]), dtype=bool)
+    off[diagonal] = False
+    indices = np.empty(int(indptr[-1]), dtype=np.int32)
+    data = np.empty(int(indptr[-1]))
+    indices[diagonal], data[diagonal] = np.arange(n), 1.0
+    indices[off], data[off] = P.indices, -P.data
+    A = sp.csr_matrix((data, indices, indptr), shape=(n, n))
+    A.sort_indices()
+    return spla.spsolve_triangular(A, np.array(B, dtype=np.float64), lower=True, unit_diagonal=True,
+                                   overwrite_A=True, overwrite_b=True)
+
+
+def _cyclic(P: sp.csr_matrix, B: np.ndarray) -> tuple[np.ndarray, int, np.ndarray]:
+    """X = B + P X on a cyclic chain: one sparse LU solve of (I - P) X = B, or, where that fails
+    (a part of the chain that never leaves makes I - P singular), Jacobi sweeps: (X, sweeps,
+    residual per column). The bounds come from the residual either way."""
+    n = P.shape[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", spla.MatrixRankWarning)
+        try:
+            X = np.asarray(spla.spsolve((sp.identity(n, format="csc") - P).tocsc(), B)).reshape(B.shape)
+        except (spla.MatrixRankWarning, RuntimeError):
+            X = None
+    if X is None or not np.all(np.isfinite(X)):
+        return _fixpoint(P, B)
+    return X, 0, np.abs(B + P @ X - X).max(axis=0)
 
 
 def _fixpoint(P: sp.csr_matrix, B: np.ndarray) -> tuple[np.ndarray, int, np.ndarray]:
