@@ -132,7 +132,7 @@ def test_a_chain_from_a_goal_or_crash_state_is_decided_there(tmp_path, label, ex
     rows = am.groups[:-1].copy()
     rows[0] += 1                                 # stay: a cycle at state 0
     policy = Policy(am, rows)
-    assert policy.height is None
+    assert not policy.chain(0).acyclic
     start = int(np.flatnonzero(am.goal if label == "goal" else am.crash)[0])
     ev = evaluate(am, policy.chain(start), {"p": 0.5})
     assert ev.safety == Bounds.exact(expected) and ev.cost.value == 0.0

@@ -89,8 +89,6 @@ class Policy:
                                     np.concatenate([[0], np.cumsum(self.hi - self.lo)])),
                                    shape=(am.n_states, am.n_states))
         self.graph.eliminate_zeros()
-        # a topological order of the whole policy graph, once per policy (None: it has a cycle)
-        self.height = _topological_key(self.graph)
 
     def choice(self, state: int) -> int:
         return int(self.rows[state])
@@ -100,15 +98,20 @@ class Policy:
         return self.only is None or bool(self.only[state] or self.am.done[state])
 
     def chain(self, start: int) -> Chain:
-        """The chain from ``start``: its states in topological order (successors first) when the
-        policy is acyclic, so that I - P is lower triangular."""
+        """The chain from ``start``: its states in topological order (successors first) when it has
+        no cycle, so that I - P is lower triangular (the order is found on the chain alone: a few
+        per cent of the states)."""
         if not self.covers(start):
             raise ValueError(f"state {start} is not among the states this policy was planned for")
-        states = breadth_first_order(self.graph, int(start), directed=True, return_predecessors=False)
-        if self.height is None:                          # a cycle somewhere: swept, not substituted
-            return self._chain(np.sort(states).astype(np.int64), start, acyclic=False)
-        return self._chain(states[np.argsort(self.height[states], kind="stable")].astype(np.int64), start,
-                           acyclic=True)
+        states = breadth_first_order(self.graph, int(start), directed=True, return_predecessors=False).astype(np.int64)
+        c = self._chain(states, start, acyclic=False)
+        live = ~self.am.done[states][np.repeat(np.arange(c.size), np.diff(c.indptr))]
+        graph = sp.csr_matrix((live.astype(np.float64), c.indices, c.indptr), shape=(c.size, c.size))
+        graph.eliminate_zeros()
+        key = _topological_key(graph)
+        if key is None:                                  # a cycle: solved by LU, not substituted
+            return self._chain(np.sort(states), start, acyclic=False)
+        return self._chain(states[np.argsort(key, kind="stable")], start, acyclic=True)
 
     def _chain(self, states: np.ndarray, start: int, *, acyclic: bool) -> Chain:
         pos = np.full(self.am.n_states, -1)
