@@ -37,6 +37,7 @@ from verifier import storm
 from verifier.core import risk, schemas
 from verifier.core.errors import LogError, StreamError, UsageError
 from verifier.core.files import write_bytes
+from verifier.core.options import ROBUST
 from verifier.core.missionlog import CHAIN, drop_incomplete_tail, read_log, strip_internal
 from verifier.core.runs import now, version
 from verifier.planning import schedulers
@@ -85,6 +86,7 @@ class Mission:
         self.policy_maps = policy_maps      # write policy_t0.json / policy_final.json beside the log
         self.last_plan: tuple[int, Plan] | None = None
         self.previous = None                # the engine's (solution, logged gap) of the step before
+        self.speculating = False            # the engine solves the likely next estimate ahead (run)
 
     def _policy_map(self, plan: Plan | None, name: str, t: int) -> None:
         if not self.policy_maps or plan is None:
@@ -116,7 +118,7 @@ class Mission:
         if status == "flying":
             previous, previous_gap = self.previous or (None, None)
             plan = plan_at(mm, s, est, self.settings, rng_for(self.settings["seed"], t, DECIDE), previous, previous_gap,
-                           posteriors=posteriors)
+                           posteriors=posteriors, speculate=self._speculator(s, posteriors, t))
             self.previous = (plan.solution, plan.record["plan"]["gap"]) if plan.solution is not None else None
             p = dict(plan.record["plan"])
             alert = p.pop("alert")
@@ -130,6 +132,23 @@ class Mission:
             rec.update(plan=None, decision=None, alert=None)
         rec["timings"] = timings
         return rec, plan
+
+    def _speculator(self, s: int, posteriors, t: int) -> Callable[[int], None] | None:
+        """The engine's head start on step t + 1: told the manoeuvre decided at s, it starts the
+        solve at the estimates the mission reaches if that manoeuvre does no damage (the likely
+        outcome) on a helper process. Only the time of step t + 1 depends on the guess: a solve is
+        the same whoever computes it, and a wrong guess is computed again. Off with the strain
+        twin (whose update is not the simulated one) and without the engine's fast path."""
+        if not self.speculating or t + 1 >= self.settings["steps"]:
+            return None
+        mm = self.mm
+
+        def start(choice: int) -> None:
+            nxt = mm.quiet_outcome(s, choice)
+            if nxt is not None:
+                obs = self._observation(s, choice, nxt, None)
+                mm.engine.prefetch(estimates_of(update(posteriors, obs), self.settings, mm.caps), nxt)
+        return start
 
     def _observation(self, s: int, choice: int, s_next: int, planned: str | None) -> dict:
         mm = self.mm
@@ -154,6 +173,8 @@ class Mission:
     def run(self, *, resume: bool = False, header_extra: dict | None = None) -> dict:
         mm, st = self.mm, self.settings
         sensing = strain_twin(self.mm, self.settings, self.log_path.parent if self.policy_maps else None)
+        self.speculating = sensing is None and st.get("planner", "engine") == "engine" and \
+            st.get("fast_path", True) and st.get("estimator") != ROBUST
         state = _State(posteriors=priors_of(mm.scenario, mm.parameters), s=mm.init, s_phys=mm.init)
         if resume and self.log_path.exists() and b"\n" not in self.log_path.read_bytes():
             # killed while writing the header: nothing was logged yet

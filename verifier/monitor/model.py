@@ -141,6 +141,18 @@ class MissionModel:
                     out.add(nxt)
         return out
 
+    def quiet_outcome(self, s: int, choice: int) -> int | None:
+        """The state a manoeuvre from s ends in when it damages no panel and the mission goes on
+        (the likely outcome while damage is rare); None when there is no such outcome."""
+        for nxt in sorted(self.outcomes(choice)):
+            if self.status(nxt) == "flying":
+                try:
+                    if not any(self.trials(s, nxt)):
+                        return nxt
+                except UsageError:
+                    continue
+        return None
+
     def trial_targets(self, parameter: str, s: int, n: int) -> tuple[list[str], list[float]] | None:
         """For a state-dependent class: the parameter and factor each of a step's ``n`` trials from
         s updates (panel 1 at its level z1 before the step, then panel 2 at z2); None otherwise."""

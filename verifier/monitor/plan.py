@@ -36,6 +36,7 @@ from __future__ import annotations
 import time
 import weakref
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -69,10 +70,12 @@ class Plan:
 
 def plan_at(mm: MissionModel, s: int, estimates: dict[str, float], settings: dict,
             rng: np.random.Generator, previous: Solution | None = None, previous_gap: float | None = None,
-            posteriors: dict | None = None) -> Plan:
+            posteriors: dict | None = None, speculate: Callable[[int], None] | None = None) -> Plan:
     """The certified decision at state s; ``previous``: the engine's solution at the estimates of
     the step before, ``previous_gap`` the gap logged there (the fast path needs both);
-    ``posteriors``: the current Beta posteriors (the robust estimator plans over their box)."""
+    ``posteriors``: the current Beta posteriors (the robust estimator plans over their box);
+    ``speculate``: told the engine's choice as soon as it is made -- on a pipelined step before the
+    step's own solve -- so that the monitor can start the next estimate's solve on a helper."""
     if settings.get("estimator") == ROBUST:
         if posteriors is None:
             raise UsageError("the robust estimator plans over the posteriors' credible box; none were given")
@@ -83,7 +86,7 @@ def plan_at(mm: MissionModel, s: int, estimates: dict[str, float], settings: dic
                              hint="use priors with alpha, beta > 1 or another estimator")
     if settings.get("planner", "engine") == "storm":
         return _plan_storm(mm, s, estimates, settings, rng)
-    plan = _plan_engine(mm, s, estimates, settings, previous, previous_gap)
+    plan = _plan_engine(mm, s, estimates, settings, previous, previous_gap, speculate)
     if settings["mode"] != "constrained":
         return plan
     return _constrained_on_engine(mm, s, estimates, settings, rng, plan)
@@ -114,7 +117,7 @@ def _constrained_on_engine(mm: MissionModel, s: int, estimates: dict[str, float]
 # -- the engine ---------------------------------------------------------------------------------
 
 def _plan_engine(mm: MissionModel, s: int, q: dict[str, float], settings: dict, previous: Solution | None,
-                 previous_gap: float | None) -> Plan:
+                 previous_gap: float | None, speculate: Callable[[int], None] | None = None) -> Plan:
     eng, p = mm.engine, settings["threshold"]
     t: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -125,6 +128,8 @@ def _plan_engine(mm: MissionModel, s: int, q: dict[str, float], settings: dict, 
         if verdict_of(ev.safety, p) == "holds":
             flown, route = (previous.policy, ev, "min_cost"), "pipelined"
     t["assess"] = time.perf_counter() - t0
+    if flown is not None and speculate is not None:
+        speculate(previous.policy.choice(s))
     t0 = time.perf_counter()
     ahead = eng.ahead(s)
     sol = eng.solve(q, s, ahead)                   # pipelined: while the manoeuvre is flown
@@ -148,6 +153,8 @@ def _plan_engine(mm: MissionModel, s: int, q: dict[str, float], settings: dict, 
             alert = _alert(best, own.safety, p, settings["mode"])
             flown = (safest, sev, "max_safety")
     policy, ev, name = flown
+    if route == "full" and speculate is not None:
+        speculate(policy.choice(s))
     if route == "pipelined":
         t["decision"], t["background"] = t["assess"], t["solve"]
     else:

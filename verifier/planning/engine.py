@@ -13,6 +13,7 @@ current state at the current estimate (verifier.planning.evaluate), and its gap 
 from __future__ import annotations
 
 import time
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +26,13 @@ from verifier.core.bounds import Bounds
 from .affine import AffineModel
 from .checker import complement, probability
 from .evaluate import Evaluation, Policy, evaluate, greedy
+
+
+HELPERS = 2          # helper processes per engine: a solve ahead on each of two cores
+
+
+def _key(q: dict[str, float], state: int) -> tuple:
+    return tuple(sorted((k, float(v)) for k, v in q.items())), int(state)
 
 
 @dataclass
@@ -52,6 +60,9 @@ class Engine:
         self.built, self.checker, self.stopping = built, checker, stopping
         self.am = AffineModel.of(built)
         self._graph = None
+        self._helpers: storm.Helpers | None = None
+        self.helper_count = HELPERS        # 0: no helpers (every solve here)
+        self.helped = 0                    # solves whose Storm values a helper computed
 
     def ahead(self, state: int) -> np.ndarray | None:
         """bool[states]: the states some scheduler can still reach from ``state`` that are not
@@ -88,16 +99,42 @@ class Engine:
     def solve(self, q: dict[str, float], state: int, ahead: np.ndarray | None = None) -> Solution:
         """Storm's minimum expected cost at q on the states ahead of ``state`` (sound bounds at
         ``state``), and the greedy policy of its values (meaningful on those states); ``ahead``:
-        :meth:`ahead` of ``state`` when the caller has it."""
+        :meth:`ahead` of ``state`` when the caller has it. Storm's values come from a helper when
+        :meth:`prefetch` asked one for them (the same values), otherwise from a call here."""
         t0 = time.perf_counter()
-        mdp = self.built.instantiate(q, valuations=False)
         ahead = self.ahead(state) if ahead is None else ahead
-        v, optimum = storm.value_vectors(mdp, self.checker.properties["min_cost"], self.checker.env, at=state,
-                                         hint=self._hint(ahead),
-                                         what="checking the minimum expected cost at every state ahead")
+        got = self._helpers.take(_key(q, state)) if self._helpers is not None else None
+        self.helped += got is not None
+        v, optimum = got if got is not None else self._min_cost_values(q, state, ahead)
         rows = greedy(self.am, self.am.matrix(q), self.am.costs(q), v)
         return Solution(q=dict(q), state=state, policy=self._policy(rows, ahead), optimum=optimum,
                         seconds=time.perf_counter() - t0)
+
+    def prefetch(self, q: dict[str, float], state: int) -> bool:
+        """Have a helper process compute Storm's values for ``solve(q, state)`` now, on another
+        core, while this process goes on (the monitor asks for the estimate its mission reaches
+        if the manoeuvre just decided does no damage); False where no helper can take it (one core,
+        a threaded process, all busy). Never needed for a result: only for its time."""
+        if self._helpers is None:
+            if self.helper_count <= 0 or not storm.can_fork_helpers():
+                return False
+            self._helpers = storm.Helpers(self._helper_values, self.helper_count)
+            weakref.finalize(self, self._helpers.close)
+        return self._helpers.submit(_key(q, state), dict(q), int(state))
+
+    def helper_cpu_seconds(self) -> float:
+        """The CPU time this engine's helper processes have used so far."""
+        return 0.0 if self._helpers is None else self._helpers.cpu_seconds()
+
+    def _helper_values(self, q: dict[str, float], state: int) -> tuple[np.ndarray, Bounds]:
+        """What a helper computes for :meth:`prefetch` (in the helper, on its copy of the model)."""
+        return self._min_cost_values(q, state, self.ahead(state))
+
+    def _min_cost_values(self, q: dict[str, float], state: int, ahead: np.ndarray | None) -> tuple[np.ndarray, Bounds]:
+        mdp = self.built.instantiate(q, valuations=False)
+        return storm.value_vectors(mdp, self.checker.properties["min_cost"], self.checker.env, at=state,
+                                   hint=self._hint(ahead),
+                                   what="checking the minimum expected cost at every state ahead")
 
     def _policy(self, rows: np.ndarray, only: np.ndarray | None) -> Policy:
         """The policy of these rows on the states ``only``; the last one again when it was planned

@@ -19,7 +19,8 @@ properties and schedulers as opaque handles.
   arrays (:func:`interval_mdp`) checked with robust resolution (:func:`robust_check`);
 * isolation and logs -- :func:`call` (Storm errors as twinguard errors, Storm's log off stdout),
   :func:`storm_log`, :func:`run_isolated` (a child process under time and memory limits),
-  :func:`run_with_timeout`; :func:`versions`.
+  :func:`run_with_timeout`; :class:`Helpers` (forked processes computing ahead of the parent,
+  :func:`can_fork_helpers`); :func:`versions`.
 """
 
 from ._arrays import (ModelArrays, boolean_variables, check_stochastic, dtmc_from_matrix, export_arrays, restrict_to_reachable,
@@ -27,6 +28,7 @@ from ._arrays import (ModelArrays, boolean_variables, check_stochastic, dtmc_fro
 from ._check import (UserProperty, check_user_property, holds, induced, prepare_property, rounding, scheduler,
                      scheduler_choice, scheduler_choices, sound_environment, value, value_vectors, widened,
                      only_these_states)
+from ._helpers import Helpers, can_fork_helpers
 from ._interval import interval_mdp, robust_check
 from ._isolate import run_isolated, run_with_timeout
 from ._lifting import Extremum, extremum, parametric_chain, prove, region, set_choices
@@ -47,5 +49,5 @@ __all__ = [
     "ModelArrays", "export_arrays", "check_stochastic", "dtmc_from_matrix", "restrict_to_reachable", "state_values", "boolean_variables",
     "WeightedSum", "multi_value",
     "Extremum", "region", "set_choices", "parametric_chain", "prove", "extremum", "interval_mdp", "robust_check",
-    "call", "storm_log", "run_isolated", "run_with_timeout", "versions",
+    "call", "storm_log", "run_isolated", "run_with_timeout", "Helpers", "can_fork_helpers", "versions",
 ]
