@@ -15,7 +15,9 @@ Paths (verifier.monitor.plan):
               full re-verification with Storm (Pmax, min cost, both schedulers, certificate).
 * lean     -- ``planner="engine", fast_path=False``: one Storm call per step, the rest in numpy.
 * engine   -- ``planner="engine"`` (fast path on, default gap): a step flies the previous solution
-              when its certificate holds; the Storm call runs after the decision (``background``).
+              when its certificate holds; the Storm call runs after the decision (``background``),
+              and the next estimate's (the one a manoeuvre without damage leads to) starts on a
+              helper process at the decision, beside this one's: two solves in flight on two cores.
 
 The three real missions are ``Mission(...).run()`` with the same seed and true q; the simulation
 draws step t's outcome from (seed, t), so they fly the same steps whenever they decide alike
@@ -38,8 +40,9 @@ with an alert, the engine's fast path never applied, and at 53 x 53 the min-cost
 
 Each path reports the median, p90, p95 and max of its step times and its ratios to the storm
 planner (``vs_storm``: baseline's median / the path's median, likewise p90 and mission time), the
-mission's CPU seconds of this process (``mission_cpu_s``: Storm and numpy run in it, so other load
-on the machine inflates wall time but much less CPU time) and the 1-minute load average at its end.
+mission's CPU seconds (``mission_cpu_s``: this process's and the engine's helper processes', where
+Storm and numpy run, so other load on the machine inflates wall time but much less CPU time; the
+helpers' share is ``helpers``) and the 1-minute load average at its end.
 The last line of stdout is the JSON of every measurement; progress goes to stderr.
 """
 
@@ -124,8 +127,10 @@ def prepare(scenario, folder: Path, max_states: int) -> tuple[MissionModel, dict
 
 # -- the three real missions --------------------------------------------------------------------
 
-def fly(mm: MissionModel, name: str, folder: Path, seed: int, steps: int) -> tuple[list[dict], float, float, dict]:
-    """One real mission on path ``name``: its planned step records, wall and CPU seconds, settings."""
+def fly(mm: MissionModel, name: str, folder: Path, seed: int, steps: int) -> tuple[list[dict], float, float, dict, dict]:
+    """One real mission on path ``name``: its planned step records, wall and CPU seconds (this
+    process and the engine's helper processes), settings, and the helpers' share (their CPU
+    seconds, and the solves whose Storm values they computed)."""
     opts = MonitorOptions(seed=seed, steps=steps, true_q=mm.scenario.true_values(), **MISSIONS[name])
     settings = opts.resolve(mm.scenario, mm.parameters)
     path = folder / f"{mm.scenario.name}-{name}.jsonl"
@@ -136,11 +141,13 @@ def fly(mm: MissionModel, name: str, folder: Path, seed: int, steps: int) -> tup
             log(f"[{mm.scenario.name}] {name:8s} t={rec['t']:3d} {rec['plan']['route']:9s} "
                 f"step {step_ms(rec):9.1f} ms  background {rec['timings'].get('background', 0.0) * 1e3:9.1f} ms")
 
-    t0, c0 = time.perf_counter(), time.process_time()
+    eng = mm.engine
+    t0, c0, h0, n0 = time.perf_counter(), time.process_time(), eng.helper_cpu_seconds(), eng.helped
     Mission(mm, settings, path, progress=progress).run()
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+    helpers = {"cpu_s": eng.helper_cpu_seconds() - h0, "solves": eng.helped - n0}
     records = [json.loads(x) for x in path.read_text().splitlines()]
-    return [r for r in records if r["kind"] == "step" and r["plan"]], seconds, cpu, settings
+    return [r for r in records if r["kind"] == "step" and r["plan"]], seconds, cpu, settings, helpers
 
 
 def step_ms(rec: dict) -> float:
@@ -248,9 +255,10 @@ def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int) -
         mm, prep = prepare(scenario, folder, max(max_states, 5_000_000) if size == "1e6" else max_states)
         paths, flown = {}, {}
         for name in MISSIONS:
-            records, seconds, cpu, settings = fly(mm, name, folder, seed, steps)
+            records, seconds, cpu, settings, helpers = fly(mm, name, folder, seed, steps)
             flown[name] = (records, settings)
-            paths[name] = mission_path(records, seconds, cpu)
+            paths[name] = mission_path(records, seconds, cpu + helpers["cpu_s"])
+            paths[name]["helpers"] = helpers
             paths[name]["same_steps"], paths[name]["diverged_at"] = same_steps(records, flown["baseline"][0])
             log(f"[{scenario.name}] {name}: {len(records)} planned steps in {seconds:.1f} s "
                 f"({paths[name]['same_steps']} at the baseline's state and estimates)")
@@ -303,7 +311,9 @@ def show(r: dict) -> None:
         x = p[name]
         print(f"  {name}: routes {x['routes']}, policies flown {x['policies']}, verdicts {x['verdicts']}, "
               f"alerts {x['alerts']}")
-    print(f"  engine: fast path on {100 * r['fast_path_share']:.0f} % of the planned steps")
+    print(f"  engine: fast path on {100 * r['fast_path_share']:.0f} % of the planned steps; its helper processes "
+          f"computed Storm's values for {e['helpers']['solves']} of {e['steps']} solves ahead of time, in "
+          f"{e['helpers']['cpu_s']:.1f} CPU s (counted in its mission CPU)")
     print(f"  ratios: naive/engine per step {n['step_ms']['median'] / e['step_ms']['median']:.0f}x; "
           f"baseline/engine whole mission {b['mission_s'] / e['mission_s']:.1f}x; "
           f"baseline/lean per step {b['step_ms']['median'] / lean['step_ms']['median']:.1f}x; "
