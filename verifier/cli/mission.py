@@ -60,7 +60,8 @@ def _monitor_options(f):
                           "chain; storm: Storm's full re-verification at every step [default: engine]."),
         click.option("--fast-path/--no-fast-path", "fast_path", default=None,
                      help="The engine flies the previous estimate's policy once it is certified safe at the new "
-                          "one, without waiting for Storm (default: on)."),
+                          "one, without waiting for Storm, and solves the likely next estimate ahead on a helper "
+                          "process where there is a second core (default: on)."),
         click.option("--gap", type=click.FloatRange(0, 1),
                      help=f"The fast path holds while the logged gap to the optimum stays within this "
                           f"(relative; default {DEFAULT_GAP:g}); 0 turns it off."),
