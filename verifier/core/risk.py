@@ -14,10 +14,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Iterable
 
-from scipy import special      # not scipy.stats: a second to import, and beta.ppf is betaincinv
-
 from .errors import UsageError
 from .options import RISK_MEASURES
+
+
+def _special():
+    """scipy.special, imported at the first risk measure (40 ms that a verify at given values of
+    the parameters never needs); not scipy.stats: a second to import, and beta.ppf is betaincinv."""
+    from scipy import special
+    return special
 
 
 @dataclass(frozen=True)
@@ -47,18 +52,18 @@ class Beta:
 
 def quantile(d: Beta, q: float) -> float:
     """The q quantile of d (scipy.stats.beta.ppf, bit for bit)."""
-    return float(special.betaincinv(d.a, d.b, q))
+    return float(_special().betaincinv(d.a, d.b, q))
 
 
 def upper_quantile(d: Beta, tail: float) -> float:
     """The value exceeded with probability ``tail`` (scipy.stats.beta.isf, bit for bit): no 1 - q
     rounding for a small tail."""
-    return float(special.betainccinv(d.a, d.b, tail))
+    return float(_special().betainccinv(d.a, d.b, tail))
 
 
 def cdf(d: Beta, x: float) -> float:
     """P(Q <= x) under d (scipy.stats.beta.cdf, bit for bit)."""
-    return float(special.betainc(d.a, d.b, x))
+    return float(_special().betainc(d.a, d.b, x))
 
 
 def map_estimate(d: Beta) -> float:
@@ -86,7 +91,7 @@ def cvar(d: Beta, alpha: float) -> float:
     if alpha == 1.0:
         return mean(d)
     v = var(d, alpha)
-    tail = special.betaincc(d.a + 1.0, d.b, v)   # P_{Be(a+1,b)}(Q >= VaR), no 1 - I cancellation
+    tail = _special().betaincc(d.a + 1.0, d.b, v)   # P_{Be(a+1,b)}(Q >= VaR), no 1 - I cancellation
     # CVaR >= VaR holds exactly; where the tail sits within ~1e-9 of 1 the closed form loses the
     # last digits to rounding, so the bound is enforced explicitly.
     return float(min(1.0, max(v, mean(d) * tail / alpha)))
