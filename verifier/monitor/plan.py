@@ -11,6 +11,9 @@ Two planners (settings["planner"]):
   solution at the new estimate, computed while the manoeuvre is flown, gives the flown policy's gap
   to the optimum (logged) and the next step's policy. The fast path is taken only while the last
   logged gap is within ``gap``; otherwise a step waits for its own solution (``route: full``).
+  With the fast path the monitor also names, at each decision, the estimate the mission reaches if
+  the manoeuvre does no damage (``speculate``), and the engine starts that solve on a helper
+  process; the next step takes it from there when the guess was right.
 * ``storm``: every step re-verifies from the current state with Storm -- Pmax, the minimum cost,
   both schedulers, their induced chains and the scipy certificate (verifier.planning.Checker) -- as
   the monitor did before the engine (``route: storm``); in constrained mode it runs the constrained

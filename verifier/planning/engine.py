@@ -8,6 +8,9 @@ current state at the current estimate (verifier.planning.evaluate), and its gap 
 
 ``assess`` is what a step needs before it flies a policy (a few milliseconds); ``solve`` and
 ``safest`` are the Storm calls (tens of milliseconds at the paper's scale, seconds at 10^6 states).
+``prefetch`` has a helper process (verifier.storm.Helpers, a fork of this one) compute a solve's
+Storm values ahead of time, on another core; ``solve`` then takes them from there -- the same
+values, by the same code on the same inputs.
 """
 
 from __future__ import annotations
