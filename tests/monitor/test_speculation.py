@@ -58,8 +58,15 @@ b = eng.solve(q, target)
 same_solve = a.optimum == b.optimum and bool(np.array_equal(a.policy.rows, b.policy.rows))
 
 without = {seed: fly(f"off{seed}", seed) for seed in with_helpers}
+
+def no_guess(*args):
+    raise ZeroDivisionError("a guess that fails")
+
+mm.quiet_outcome = no_guess                   # a guess that cannot be made changes nothing either
+failing = fly("failing", 1)
 print(json.dumps({"helped": helped, "same_missions": all(with_helpers[k] == without[k] for k in with_helpers),
-                  "same_solve": same_solve, "steps": {k: len(v) for k, v in without.items()}}))
+                  "same_solve": same_solve, "failing_guess_same": failing == without[1],
+                  "steps": {k: len(v) for k, v in without.items()}}))
 """
 
 
@@ -70,6 +77,7 @@ def test_helpers_change_no_record_and_no_solve(tmp_path):
     res = json.loads(out.stdout.strip().splitlines()[-1])
     assert res["same_solve"]
     assert res["same_missions"]
+    assert res["failing_guess_same"]
     # the helpers were used: 11 of the 29 records' solves in the run this was written with (the
     # damage here is frequent, and each damage makes the guess wrong)
     assert sum(res["helped"].values()) >= 4, res

@@ -144,10 +144,13 @@ class Mission:
         mm = self.mm
 
         def start(choice: int) -> None:
-            nxt = mm.quiet_outcome(s, choice)
-            if nxt is not None:
-                obs = self._observation(s, choice, nxt, None)
-                mm.engine.prefetch(estimates_of(update(posteriors, obs), self.settings, mm.caps), nxt)
+            try:
+                nxt = mm.quiet_outcome(s, choice)
+                if nxt is not None:
+                    obs = self._observation(s, choice, nxt, None)
+                    mm.engine.prefetch(estimates_of(update(posteriors, obs), self.settings, mm.caps), nxt)
+            except Exception:  # noqa: BLE001 -- a guess that cannot be made is not made; the step is unchanged
+                return
         return start
 
     def _observation(self, s: int, choice: int, s_next: int, planned: str | None) -> dict:
