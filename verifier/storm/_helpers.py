@@ -20,19 +20,16 @@ import faulthandler
 import multiprocessing as mp
 import os
 import signal
-import threading
 from dataclasses import dataclass, field
 from typing import Any, Callable, Hashable
 
-from ._isolate import die_with_parent
+from ._isolate import die_with_parent, may_fork
 from ._log import storm_log
 
 
 def can_fork_helpers() -> bool:
-    """Whether this process may fork helpers: no Python thread but this one, not a daemonic
-    process (which may have no children), and more than one core."""
-    return (threading.active_count() == 1 and not mp.current_process().daemon
-            and (os.cpu_count() or 1) > 1)
+    """Whether this process may fork helpers: where it :func:`may_fork`, and has a second core."""
+    return may_fork() and (os.cpu_count() or 1) > 1
 
 
 def _serve(parent: int, conn, fn: Callable) -> None:

@@ -10,6 +10,7 @@ import faulthandler
 import multiprocessing as mp
 import os
 import signal
+import threading
 import time
 
 from verifier.core.errors import LimitError, ModelError, StormFailure, TwinguardError, UsageError
@@ -42,6 +43,15 @@ class Crashed(ModelError):
 
 
 _PR_SET_PDEATHSIG = 1
+
+
+def may_fork() -> bool:
+    """Whether this process may fork a child that goes on running Python (and Storm) beside it: no
+    Python thread but this one -- another could hold a lock at the fork (the import lock, a logging
+    handler's, a Dask worker's) that the child would then wait on for ever -- and not a daemonic
+    process, which may have no children. Threads that run no Python (OpenBLAS's pool) do not count:
+    OpenBLAS sets its pool up again in a forked child."""
+    return threading.active_count() == 1 and not mp.current_process().daemon
 
 
 def die_with_parent(parent: int) -> None:

@@ -244,15 +244,14 @@ def _check_beside(twin: str):
     """:func:`_structure_holds` of the twin in a forked child, on the other core while the model
     itself is built; returns the function that waits for its verdict. (Where fork fails, the check
     runs here, first.) The child dies with its parent, and any way it ends but a clean "holds"
-    counts as "does not hold", which sends the caller to the exact check. Only a single-threaded
-    process forks (a one-shot command's isolated child): in a threaded one (a Dask worker) another
-    thread could hold a lock the child would wait on for ever, so the check runs here instead."""
-    from ._isolate import die_with_parent
+    counts as "does not hold", which sends the caller to the exact check. Only a process that
+    :func:`may_fork <verifier.storm._isolate.may_fork>` forks: in a threaded one (a Dask worker)
+    another thread could hold a lock the child would wait on for ever, so the check runs here."""
+    from ._isolate import die_with_parent, may_fork
 
     parent = os.getpid()
     try:
-        single = len(os.listdir("/proc/self/task")) == 1
-        pid = os.fork() if single else -1
+        pid = os.fork() if may_fork() else -1
     except OSError:
         pid = -1
     if pid < 0:
