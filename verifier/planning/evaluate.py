@@ -3,10 +3,10 @@ safety and expected cost from a state with rigorous bounds.
 
 Soundness. A policy is evaluated on the chain it induces from the state (typically a few thousand
 states, acyclic): in topological order I - P is lower triangular and one substitution solves it;
-a cyclic chain is solved by sparse LU (swept by Jacobi to a fixed point where LU fails). Either way the error of x is at most
-(I - P)^-1 |residual| <= |residual| x the expected number of steps, which is added; and the bounds
-are widened by the rounding error of sums of non-negative products, as Storm's are
-(verifier.storm.rounding).
+a cyclic chain is solved by sparse LU (swept by Jacobi to a fixed point where LU fails). Either
+way the error of x is at most (I - P)^-1 |residual| <= |residual| x the expected number of steps,
+which is added; and the bounds are widened by the rounding error of sums of non-negative
+products, as Storm's are (verifier.storm.rounding).
 """
 
 from __future__ import annotations
@@ -104,11 +104,7 @@ class Policy:
         if not self.covers(start):
             raise ValueError(f"state {start} is not among the states this policy was planned for")
         states = breadth_first_order(self.graph, int(start), directed=True, return_predecessors=False).astype(np.int64)
-        c = self._chain(states, start, acyclic=False)
-        live = ~self.am.done[states][np.repeat(np.arange(c.size), np.diff(c.indptr))]
-        graph = sp.csr_matrix((live.astype(np.float64), c.indices, c.indptr), shape=(c.size, c.size))
-        graph.eliminate_zeros()
-        key = _topological_key(graph)
+        key = _topological_key(sp.csr_matrix(self.graph[states][:, states]))    # the chain's own edges
         if key is None:                                  # a cycle: solved by LU, not substituted
             return self._chain(np.sort(states), start, acyclic=False)
         return self._chain(states[np.argsort(key, kind="stable")], start, acyclic=True)
