@@ -15,10 +15,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from generator import parse_scenario, write_model
-from verifier.planning import Checker, Solver
-from verifier.planning._lp import solve_lp
-from verifier.storm import build
+from twinguard.generator import parse_scenario, write_model
+from twinguard.verifier.planning import Checker, Solver
+from twinguard.verifier.planning._lp import solve_lp
+from twinguard.verifier.storm import build
 
 TEMPLATE = """[scenario]
 name = "grid{n}"
@@ -60,8 +60,9 @@ def main() -> None:
         checker = Checker(built.program)
         a = checker.analyse(mdp, 0.5)
         p = (a.scheduler_safety.value + a.max_safety.lower) / 2
-        print(f"grid {n}x{n}: {mdp.nr_states} states, {mdp.nr_choices} choices, p = {p:.6f}", file=sys.stderr,
-              flush=True)
+        print(
+            f"grid {n}x{n}: {mdp.nr_states} states, {mdp.nr_choices} choices, p = {p:.6f}", file=sys.stderr, flush=True
+        )
         t0 = time.perf_counter()
         solver = Solver(mdp, built.program, checker.spec)
         res = solver.solve(p, pmax=a.max_safety, use_lp=False)
@@ -74,15 +75,31 @@ def main() -> None:
         except TimeoutError:
             lp_value = float("nan")
         t_lp = time.perf_counter() - t0
-        rows.append((n, mdp.nr_states, mdp.nr_choices, t_lagrange, res.timings.get("multi", 0.0), t_lp,
-                     res.optimal.cost, res.multi_value, lp_value, res.certificate.ok))
+        rows.append(
+            (
+                n,
+                mdp.nr_states,
+                mdp.nr_choices,
+                t_lagrange,
+                res.timings.get("multi", 0.0),
+                t_lp,
+                res.optimal.cost,
+                res.multi_value,
+                lp_value,
+                res.certificate.ok,
+            )
+        )
         print(f"  HiGHS LP {t_lp:.2f} s", file=sys.stderr, flush=True)
-    print(f"{'grid':>5s} {'states':>8s} {'choices':>8s} {'twinguard s':>11s} {'(multi s)':>9s} {'HiGHS LP s':>10s} "
-          f"{'ratio':>7s} {'optimum':>12s} {'multi()':>12s} {'LP value':>12s} cert")
+    print(
+        f"{'grid':>5s} {'states':>8s} {'choices':>8s} {'twinguard s':>11s} {'(multi s)':>9s} {'HiGHS LP s':>10s} "
+        f"{'ratio':>7s} {'optimum':>12s} {'multi()':>12s} {'LP value':>12s} cert"
+    )
     for n, S, R, tl, tm, tlp, opt, multi, lpv, ok in rows:
         lp_time = f"{tlp:10.2f}" if lpv == lpv else f"{'>' + format(tlp, '.0f'):>10s}"
-        print(f"{n:>5d} {S:8d} {R:8d} {tl:11.2f} {tm:9.2f} {lp_time} {tlp / tl:6.1f}x {opt:12.4f} "
-              f"{(multi if multi is not None else float('nan')):12.4f} {lpv:12.4f} {'ok' if ok else 'FAIL'}")
+        print(
+            f"{n:>5d} {S:8d} {R:8d} {tl:11.2f} {tm:9.2f} {lp_time} {tlp / tl:6.1f}x {opt:12.4f} "
+            f"{(multi if multi is not None else float('nan')):12.4f} {lpv:12.4f} {'ok' if ok else 'FAIL'}"
+        )
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@
                                  [--naive-steps 5 | --naive-steps paper=5,1e5=3,1e6=1] [--seed 7]
                                  [--max-states 2000000]
 
-Paths (verifier.monitor.plan):
+Paths (twinguard.verifier.monitor.plan):
 
 * naive    -- per step: render the scenario, build a plain MDP from the text at the estimates
               (``storm.build(prism, values=...)``), make the current state initial, run the full check
@@ -63,19 +63,22 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from generator import parse_scenario, write_model  # noqa: E402
-from verifier import storm  # noqa: E402
-from verifier.core.risk import Beta  # noqa: E402
-from verifier.monitor import Mission, MissionModel, MonitorOptions, estimates_of, priors_of  # noqa: E402
-from verifier.planning import Checker  # noqa: E402
+from twinguard.generator import parse_scenario, write_model  # noqa: E402
+from twinguard.verifier import storm  # noqa: E402
+from twinguard.verifier.core.risk import Beta  # noqa: E402
+from twinguard.verifier.monitor import Mission, MissionModel, MonitorOptions, estimates_of, priors_of  # noqa: E402
+from twinguard.verifier.planning import Checker  # noqa: E402
 
 PAPER = ROOT / "models" / "paper_cvar.toml"
-GRIDS = {"paper": 10, "1e5": 17, "1e6": 53}          # grid side per size (measured: 35,784 / ~1.07e5 / ~1.0e6)
-DEFAULT_STEPS = {"paper": 40}                        # the big sizes: 8 (a Storm call takes seconds there)
+GRIDS = {"paper": 10, "1e5": 17, "1e6": 53}  # grid side per size (measured: 35,784 / ~1.07e5 / ~1.0e6)
+DEFAULT_STEPS = {"paper": 40}  # the big sizes: 8 (a Storm call takes seconds there)
 BIG_STEPS = 8
-NAIVE_STEPS = {"paper": 5, "1e5": 3, "1e6": 1}       # a naive step at 1e6 re-parses and rebuilds ~1e6 states
-MISSIONS = {"baseline": {"planner": "storm"}, "lean": {"planner": "engine", "fast_path": False},
-            "engine": {"planner": "engine"}}
+NAIVE_STEPS = {"paper": 5, "1e5": 3, "1e6": 1}  # a naive step at 1e6 re-parses and rebuilds ~1e6 states
+MISSIONS = {
+    "baseline": {"planner": "storm"},
+    "lean": {"planner": "engine", "fast_path": False},
+    "engine": {"planner": "engine"},
+}
 # the paper's no-fly walls as segments of the 10 x 10 grid, scaled with the grid
 WALLS = [((4, 1), (4, 5)), ((4, 5), (6, 5)), ((7, 7), (7, 9)), ((1, 6), (3, 6)), ((8, 6), (8, 6))]
 TARGETS = [(8, 2), (1, 9), (9, 9)]
@@ -87,6 +90,7 @@ def log(msg: str) -> None:
 
 # -- scenarios ----------------------------------------------------------------------------------
 
+
 def scaled_scenario(size: str):
     """paper_cvar's text with the grid (and its targets and walls) scaled to GRIDS[size]."""
     text, n = PAPER.read_text(), GRIDS[size]
@@ -96,8 +100,12 @@ def scaled_scenario(size: str):
     cells = []
     for (x0, y0), (x1, y1) in WALLS:
         X0, Y0, X1, Y1 = (round(v * k) for v in (x0, y0, x1, y1))
-        cells += [[x, y] for x in range(min(X0, X1), max(X0, X1) + 1) for y in range(min(Y0, Y1), max(Y0, Y1) + 1)
-                  if [x, y] not in cells]
+        cells += [
+            [x, y]
+            for x in range(min(X0, X1), max(X0, X1) + 1)
+            for y in range(min(Y0, Y1), max(Y0, Y1) + 1)
+            if [x, y] not in cells
+        ]
     targets = [[min(n - 1, round(x * k)), min(n - 1, round(y * k))] for x, y in TARGETS]
     text = re.sub(r"(?m)^width = 10", f"width = {n}", text)
     text = re.sub(r"(?m)^height = 10", f"height = {n}", text)
@@ -120,14 +128,17 @@ def prepare(scenario, folder: Path, max_states: int) -> tuple[MissionModel, dict
     build_s = time.perf_counter() - t0
     log(f"[{scenario.name}] {mm.size['states']:,} states, built in {build_s:.1f} s; preparing the engine ...")
     t0 = time.perf_counter()
-    mm.engine                                          # the affine model (probes of the instantiator)
-    mm.truth(scenario.true_values())                   # the simulated asset (else the first mission pays it)
+    _ = mm.engine  # the affine model (probes of the instantiator)
+    mm.truth(scenario.true_values())  # the simulated asset (else the first mission pays it)
     return mm, {"build_s": build_s, "prepare_s": time.perf_counter() - t0}
 
 
 # -- the three real missions --------------------------------------------------------------------
 
-def fly(mm: MissionModel, name: str, folder: Path, seed: int, steps: int) -> tuple[list[dict], float, float, dict, dict]:
+
+def fly(
+    mm: MissionModel, name: str, folder: Path, seed: int, steps: int
+) -> tuple[list[dict], float, float, dict, dict]:
     """One real mission on path ``name``: its planned step records, wall and CPU seconds (this
     process and the engine's helper processes), settings, and the helpers' share (their CPU
     seconds, and the solves whose Storm values they computed)."""
@@ -138,8 +149,10 @@ def fly(mm: MissionModel, name: str, folder: Path, seed: int, steps: int) -> tup
 
     def progress(rec: dict) -> None:
         if rec.get("plan") and rec["t"] % every == 0:
-            log(f"[{mm.scenario.name}] {name:8s} t={rec['t']:3d} {rec['plan']['route']:9s} "
-                f"step {step_ms(rec):9.1f} ms  background {rec['timings'].get('background', 0.0) * 1e3:9.1f} ms")
+            log(
+                f"[{mm.scenario.name}] {name:8s} t={rec['t']:3d} {rec['plan']['route']:9s} "
+                f"step {step_ms(rec):9.1f} ms  background {rec['timings'].get('background', 0.0) * 1e3:9.1f} ms"
+            )
 
     eng = mm.engine
     t0, c0, h0, n0 = time.perf_counter(), time.process_time(), eng.helper_cpu_seconds(), eng.helped
@@ -157,8 +170,12 @@ def step_ms(rec: dict) -> float:
 
 
 def spread(values: list[float]) -> dict:
-    return {"median": statistics.median(values), "p90": float(np.percentile(values, 90)),
-            "p95": float(np.percentile(values, 95)), "max": max(values)}
+    return {
+        "median": statistics.median(values),
+        "p90": float(np.percentile(values, 90)),
+        "p95": float(np.percentile(values, 95)),
+        "max": max(values),
+    }
 
 
 def same_steps(records: list[dict], baseline: list[dict]) -> tuple[int, int | None]:
@@ -180,25 +197,35 @@ def vs_storm(paths: dict) -> None:
     """Each path's ratios to the storm planner (baseline): > 1 means faster than it."""
     b = paths["baseline"]
     for x in paths.values():
-        x["vs_storm"] = {"step_median": b["step_ms"]["median"] / x["step_ms"]["median"],
-                         "step_p90": b["step_ms"]["p90"] / x["step_ms"]["p90"],
-                         "mission": b["mission_s"] / x["mission_s"],
-                         "mission_cpu": b["mission_cpu_s"] / x["mission_cpu_s"]}
+        x["vs_storm"] = {
+            "step_median": b["step_ms"]["median"] / x["step_ms"]["median"],
+            "step_p90": b["step_ms"]["p90"] / x["step_ms"]["p90"],
+            "mission": b["mission_s"] / x["mission_s"],
+            "mission_cpu": b["mission_cpu_s"] / x["mission_cpu_s"],
+        }
 
 
 def mission_path(records: list[dict], seconds: float, cpu: float) -> dict:
-    return {"step_ms": spread([step_ms(r) for r in records]),
-            "background_ms": spread([1e3 * r["timings"].get("background", 0.0) for r in records]),
-            "mission_s": seconds, "mission_cpu_s": cpu, "steps": len(records),
-            "load": os.getloadavg()[0], "routes": counts(records, lambda r: r["plan"]["route"]),
-            "policies": counts(records, lambda r: r["decision"]["policy"]),
-            "alerts": counts(records, lambda r: (r.get("alert") or {}).get("kind", "none")),
-            "verdicts": counts(records, lambda r: r["plan"]["verdict"]),
-            "stages_ms": {k: 1e3 * statistics.median(r["timings"].get(k, 0.0) for r in records)
-                          for k in dict.fromkeys(k for r in records for k in r["timings"])}}
+    return {
+        "step_ms": spread([step_ms(r) for r in records]),
+        "background_ms": spread([1e3 * r["timings"].get("background", 0.0) for r in records]),
+        "mission_s": seconds,
+        "mission_cpu_s": cpu,
+        "steps": len(records),
+        "load": os.getloadavg()[0],
+        "routes": counts(records, lambda r: r["plan"]["route"]),
+        "policies": counts(records, lambda r: r["decision"]["policy"]),
+        "alerts": counts(records, lambda r: (r.get("alert") or {}).get("kind", "none")),
+        "verdicts": counts(records, lambda r: r["plan"]["verdict"]),
+        "stages_ms": {
+            k: 1e3 * statistics.median(r["timings"].get(k, 0.0) for r in records)
+            for k in dict.fromkeys(k for r in records for k in r["timings"])
+        },
+    }
 
 
 # -- the naive path -----------------------------------------------------------------------------
+
 
 def naive_step(scenario, mm: MissionModel, rec: dict, settings: dict, folder: Path) -> tuple[float, str]:
     """Render, build a plain MDP at the estimates from the text, current state initial, full check,
@@ -224,16 +251,27 @@ def naive_path(scenario, mm: MissionModel, baseline: list[dict], settings: dict,
         seconds, action = naive_step(scenario, mm, rec, settings, folder / "naive")
         times.append(seconds * 1e3)
         agree += action == rec["decision"]["action"]
-        log(f"[{scenario.name}] naive    t={rec['t']:3d} step {seconds * 1e3:9.1f} ms  "
-            f"{action} (baseline: {rec['decision']['action']})")
-    return {"step_ms": spread(times), "background_ms": spread([0.0] * len(times)), "same_steps": len(times),
-            # estimated: median step x the baseline mission's planned steps (only n steps replayed)
-            "mission_s": statistics.median(times) / 1e3 * len(baseline), "steps": len(baseline),
-            "mission_cpu_s": (time.process_time() - c0) / len(times) * len(baseline), "load": os.getloadavg()[0],
-            "replayed": len(times), "decisions_agree": agree, "mission_s_estimated": True}
+        log(
+            f"[{scenario.name}] naive    t={rec['t']:3d} step {seconds * 1e3:9.1f} ms  "
+            f"{action} (baseline: {rec['decision']['action']})"
+        )
+    return {
+        "step_ms": spread(times),
+        "background_ms": spread([0.0] * len(times)),
+        "same_steps": len(times),
+        # estimated: median step x the baseline mission's planned steps (only n steps replayed)
+        "mission_s": statistics.median(times) / 1e3 * len(baseline),
+        "steps": len(baseline),
+        "mission_cpu_s": (time.process_time() - c0) / len(times) * len(baseline),
+        "load": os.getloadavg()[0],
+        "replayed": len(times),
+        "decisions_agree": agree,
+        "mission_s_estimated": True,
+    }
 
 
 # -- one scenario -------------------------------------------------------------------------------
+
 
 def spmv_ms(mm: MissionModel, q: dict, budget: float = 1.0) -> float:
     """The median time of one A @ x with the instantiated matrix at q (scipy CSR)."""
@@ -260,64 +298,95 @@ def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int) -
             paths[name] = mission_path(records, seconds, cpu + helpers["cpu_s"])
             paths[name]["helpers"] = helpers
             paths[name]["same_steps"], paths[name]["diverged_at"] = same_steps(records, flown["baseline"][0])
-            log(f"[{scenario.name}] {name}: {len(records)} planned steps in {seconds:.1f} s "
-                f"({paths[name]['same_steps']} at the baseline's state and estimates)")
+            log(
+                f"[{scenario.name}] {name}: {len(records)} planned steps in {seconds:.1f} s "
+                f"({paths[name]['same_steps']} at the baseline's state and estimates)"
+            )
         records, settings = flown["baseline"]
         naive = naive_path(scenario, mm, records, settings, folder, naive_steps)
         paths = {"naive": naive, **paths}
         vs_storm(paths)
         prior = estimates_of(priors_of(scenario, mm.parameters), settings)
         engine = flown["engine"][0]
-        return {"name": scenario.name, "threshold": settings["threshold"],
-                "priors": {k: [p.prior.alpha, p.prior.beta] for k, p in scenario.parameters.items()},
-                "true_q": scenario.true_values(),
-                "states": mm.size["states"], "transitions": mm.size["transitions"],
-                "choices": mm.size.get("choices"), "spmv_ms": spmv_ms(mm, prior), **prep,
-                "fast_path_share": sum(r["plan"]["route"] == "pipelined" for r in engine) / len(engine),
-                "paths": paths}
+        return {
+            "name": scenario.name,
+            "threshold": settings["threshold"],
+            "priors": {k: [p.prior.alpha, p.prior.beta] for k, p in scenario.parameters.items()},
+            "true_q": scenario.true_values(),
+            "states": mm.size["states"],
+            "transitions": mm.size["transitions"],
+            "choices": mm.size.get("choices"),
+            "spmv_ms": spmv_ms(mm, prior),
+            **prep,
+            "fast_path_share": sum(r["plan"]["route"] == "pipelined" for r in engine) / len(engine),
+            "paths": paths,
+        }
 
 
 # -- output -------------------------------------------------------------------------------------
 
+
 def machine() -> dict:
-    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                if line.startswith("model name")), "?")
+    cpu = next(
+        (
+            line.split(":", 1)[1].strip()
+            for line in Path("/proc/cpuinfo").read_text().splitlines()
+            if line.startswith("model name")
+        ),
+        "?",
+    )
     return {"nproc": os.cpu_count(), "cpu": cpu, "stormpy": storm.versions().get("stormpy")}
 
 
 def show(r: dict) -> None:
     p = r["paths"]
-    print(f"\n{r['name']} (p = {r['threshold']:g}, priors {r['priors']}, true q {r['true_q']}): {r['states']:,} states, "
-          f"{r['transitions']:,} transitions; build {r['build_s']:.1f} s, "
-          f"prepare (affine model + simulated asset) {r['prepare_s']:.2f} s; one A @ x {r['spmv_ms']:.3f} ms")
-    print(f"  {'path':9s} {'steps':>5s} | {'step ms: median':>15s} {'p90':>9s} {'max':>9s} | "
-          f"{'background ms: median':>21s} {'p90':>9s} | {'mission s':>9s} | "
-          f"{'vs storm: median':>16s} {'p90':>6s} {'mission':>7s} {'cpu':>6s} | {'load':>4s}")
+    print(
+        f"\n{r['name']} (p = {r['threshold']:g}, priors {r['priors']}, true q {r['true_q']}): {r['states']:,} states, "
+        f"{r['transitions']:,} transitions; build {r['build_s']:.1f} s, "
+        f"prepare (affine model + simulated asset) {r['prepare_s']:.2f} s; one A @ x {r['spmv_ms']:.3f} ms"
+    )
+    print(
+        f"  {'path':9s} {'steps':>5s} | {'step ms: median':>15s} {'p90':>9s} {'max':>9s} | "
+        f"{'background ms: median':>21s} {'p90':>9s} | {'mission s':>9s} | "
+        f"{'vs storm: median':>16s} {'p90':>6s} {'mission':>7s} {'cpu':>6s} | {'load':>4s}"
+    )
     for name, x in p.items():
         st, bg, r_ = x["step_ms"], x["background_ms"], x["vs_storm"]
         mark = "*" if x.get("mission_s_estimated") else " "
-        print(f"  {name:9s} {x['steps']:5d} | {st['median']:15.1f} {st['p90']:9.1f} {st['max']:9.1f} | "
-              f"{bg['median']:21.1f} {bg['p90']:9.1f} | {x['mission_s']:8.1f}{mark} | "
-              f"{r_['step_median']:15.2f}x {r_['step_p90']:5.2f}x {r_['mission']:6.2f}x "
-              f"{r_['mission_cpu']:5.2f}x | {x['load']:4.1f}")
+        print(
+            f"  {name:9s} {x['steps']:5d} | {st['median']:15.1f} {st['p90']:9.1f} {st['max']:9.1f} | "
+            f"{bg['median']:21.1f} {bg['p90']:9.1f} | {x['mission_s']:8.1f}{mark} | "
+            f"{r_['step_median']:15.2f}x {r_['step_p90']:5.2f}x {r_['mission']:6.2f}x "
+            f"{r_['mission_cpu']:5.2f}x | {x['load']:4.1f}"
+        )
     n = p["naive"]
-    print(f"  * naive: {n['replayed']} steps replayed from the baseline's log ({n['decisions_agree']} of them "
-          f"decided as the baseline did); mission s = median step x the baseline's {n['steps']} steps")
+    print(
+        f"  * naive: {n['replayed']} steps replayed from the baseline's log ({n['decisions_agree']} of them "
+        f"decided as the baseline did); mission s = median step x the baseline's {n['steps']} steps"
+    )
     e, b, lean = p["engine"], p["baseline"], p["lean"]
-    print(f"  same steps as the baseline (state and estimates at each t): lean {lean['same_steps']}, "
-          f"engine {e['same_steps']} of {b['steps']} (first different t: lean {lean['diverged_at']}, "
-          f"engine {e['diverged_at']})")
+    print(
+        f"  same steps as the baseline (state and estimates at each t): lean {lean['same_steps']}, "
+        f"engine {e['same_steps']} of {b['steps']} (first different t: lean {lean['diverged_at']}, "
+        f"engine {e['diverged_at']})"
+    )
     for name in ("baseline", "lean", "engine"):
         x = p[name]
-        print(f"  {name}: routes {x['routes']}, policies flown {x['policies']}, verdicts {x['verdicts']}, "
-              f"alerts {x['alerts']}")
-    print(f"  engine: fast path on {100 * r['fast_path_share']:.0f} % of the planned steps; its helper processes "
-          f"computed Storm's values for {e['helpers']['solves']} of {e['steps']} solves ahead of time, in "
-          f"{e['helpers']['cpu_s']:.1f} CPU s (counted in its mission CPU)")
-    print(f"  ratios: naive/engine per step {n['step_ms']['median'] / e['step_ms']['median']:.0f}x; "
-          f"baseline/engine whole mission {b['mission_s'] / e['mission_s']:.1f}x; "
-          f"baseline/lean per step {b['step_ms']['median'] / lean['step_ms']['median']:.1f}x; "
-          f"engine median step = {e['step_ms']['median'] / r['spmv_ms']:.0f} A @ x")
+        print(
+            f"  {name}: routes {x['routes']}, policies flown {x['policies']}, verdicts {x['verdicts']}, "
+            f"alerts {x['alerts']}"
+        )
+    print(
+        f"  engine: fast path on {100 * r['fast_path_share']:.0f} % of the planned steps; its helper processes "
+        f"computed Storm's values for {e['helpers']['solves']} of {e['steps']} solves ahead of time, in "
+        f"{e['helpers']['cpu_s']:.1f} CPU s (counted in its mission CPU)"
+    )
+    print(
+        f"  ratios: naive/engine per step {n['step_ms']['median'] / e['step_ms']['median']:.0f}x; "
+        f"baseline/engine whole mission {b['mission_s'] / e['mission_s']:.1f}x; "
+        f"baseline/lean per step {b['step_ms']['median'] / lean['step_ms']['median']:.1f}x; "
+        f"engine median step = {e['step_ms']['median'] / r['spmv_ms']:.0f} A @ x"
+    )
     for name in ("baseline", "lean", "engine"):
         stages = ", ".join(f"{k} {v:.1f}" for k, v in p[name]["stages_ms"].items() if v >= 0.05)
         print(f"  {name} stages (median ms): {stages}")
@@ -351,9 +420,11 @@ def main() -> None:
     steps = parse_counts(a.steps, sizes, {s: DEFAULT_STEPS.get(s, BIG_STEPS) for s in GRIDS})
     naive = parse_counts(a.naive_steps, sizes, NAIVE_STEPS)
     m = machine()
-    print(f"machine: {m['nproc']} CPUs ({m['cpu']}); stormpy {m['stormpy']}; seed {a.seed}; "
-
-          f"steps {steps}; naive steps {naive}; times are wall clock", flush=True)
+    print(
+        f"machine: {m['nproc']} CPUs ({m['cpu']}); stormpy {m['stormpy']}; seed {a.seed}; "
+        f"steps {steps}; naive steps {naive}; times are wall clock",
+        flush=True,
+    )
     rows = []
     for s in sizes:
         rows.append(bench(s, steps[s], naive[s], a.seed, a.max_states))

@@ -16,13 +16,13 @@ import tempfile
 import time
 from pathlib import Path
 
-from generator import load_scenario, parse_scenario, render_model, write_model
 import stormpy
 
-from verifier import storm
-from verifier.core.risk import Beta, estimate
-from verifier.planning import Checker
-from verifier.storm import build
+from twinguard.generator import load_scenario, parse_scenario, render_model, write_model
+from twinguard.verifier import storm
+from twinguard.verifier.core.risk import Beta, estimate
+from twinguard.verifier.planning import Checker
+from twinguard.verifier.storm import build
 
 LARGE = """[scenario]
 name = "large_grid"
@@ -97,14 +97,23 @@ def bench(scenario, repeats: int) -> dict:
         checker = Checker(built.program)
         qs = valuations(repeats)
         naive, inc = [], []
-        for i, q in enumerate(qs):   # interleaved, so both paths see the same machine state
+        for i, q in enumerate(qs):  # interleaved, so both paths see the same machine state
             naive.append(naive_step(scenario, q, work))
             inc.append(incremental_step(built, checker, q))
-            print(f"  {scenario.name}: step {i + 1}/{repeats}  naive {naive[-1]['step']:.3f} s  "
-                  f"incremental {inc[-1]['step']:.3f} s", file=sys.stderr, flush=True)
+            print(
+                f"  {scenario.name}: step {i + 1}/{repeats}  naive {naive[-1]['step']:.3f} s  "
+                f"incremental {inc[-1]['step']:.3f} s",
+                file=sys.stderr,
+                flush=True,
+            )
     med = lambda rows, k: statistics.median(r[k] for r in rows)
-    return {"scenario": scenario.name, "states": built.size["states"], "parametric_build": parametric_build,
-            "naive": {k: med(naive, k) for k in naive[0]}, "incremental": {k: med(inc, k) for k in inc[0]}}
+    return {
+        "scenario": scenario.name,
+        "states": built.size["states"],
+        "parametric_build": parametric_build,
+        "naive": {k: med(naive, k) for k in naive[0]},
+        "incremental": {k: med(inc, k) for k in inc[0]},
+    }
 
 
 def main() -> None:
@@ -120,15 +129,22 @@ def main() -> None:
     if not args.default_only:
         scenarios.append(parse_scenario(LARGE, "large_grid.toml"))
     rows = [bench(s, args.repeats) for s in scenarios]
-    print("median seconds per re-verification step (prepare = parse + build for naive, instantiate for "
-          "incremental; check = checks + schedulers + certificate, the same work on both paths)")
-    print(f"{'scenario':12s} {'states':>7s} {'pbuild':>7s} | {'naive: render':>13s} {'prepare':>8s} {'check':>7s} "
-          f"{'step':>7s} | {'incr.: prepare':>14s} {'check':>7s} {'step':>7s} | {'prep ratio':>10s} {'step ratio':>10s}")
+    print(
+        "median seconds per re-verification step (prepare = parse + build for naive, instantiate for "
+        "incremental; check = checks + schedulers + certificate, the same work on both paths)"
+    )
+    print(
+        f"{'scenario':12s} {'states':>7s} {'pbuild':>7s} | {'naive: render':>13s} {'prepare':>8s} {'check':>7s} "
+        f"{'step':>7s} | {'incr.: prepare':>14s} {'check':>7s} {'step':>7s} | {'prep ratio':>10s} {'step ratio':>10s}"
+    )
     for r in rows:
         n, i = r["naive"], r["incremental"]
-        print(f"{r['scenario']:12s} {r['states']:7d} {r['parametric_build']:7.2f} | {n['render']:13.4f} "
-              f"{n['prepare']:8.3f} {n['check']:7.3f} {n['step']:7.3f} | {i['prepare']:14.4f} {i['check']:7.3f} "
-              f"{i['step']:7.3f} | {(n['render'] + n['prepare']) / i['prepare']:9.0f}x {n['step'] / i['step']:9.1f}x")
+        print(
+            f"{r['scenario']:12s} {r['states']:7d} {r['parametric_build']:7.2f} | {n['render']:13.4f} "
+            f"{n['prepare']:8.3f} {n['check']:7.3f} {n['step']:7.3f} | {i['prepare']:14.4f} {i['check']:7.3f} "
+            f"{i['step']:7.3f} | {(n['render'] + n['prepare']) / i['prepare']:9.0f}x {n['step'] / i['step']:9.1f}x"
+        )
+
 
 if __name__ == "__main__":
     main()

@@ -15,9 +15,9 @@ import time
 
 import numpy as np
 
-from verifier.twin import network, pgmpy_network
-from verifier.twin.confusion import confusion_matrix
-from verifier.twin.sensors import SensorModel
+from twinguard.verifier.twin import network, pgmpy_network
+from twinguard.verifier.twin.confusion import confusion_matrix
+from twinguard.verifier.twin.sensors import SensorModel
 
 
 def _best(fn, repeat: int) -> float:
@@ -77,7 +77,7 @@ def main() -> None:
     b0[[0, 1]] = 0.75, 0.25
     actions = [str(a) for a in rng.choice(list(qs), args.steps)]
     _, observations = network.simulate_trajectory(0, qs, actions, rng, C)
-    pgmpy_network._pgmpy()                                   # import pgmpy outside the timings
+    pgmpy_network._pgmpy()  # import pgmpy outside the timings
 
     def numpy_steps():
         f = filters.pop()
@@ -87,14 +87,15 @@ def main() -> None:
         return time.perf_counter() - t
 
     filters = [network.Filter(b0, C, qs) for _ in range(args.repeat)]
-    numpy_filter = min(numpy_steps() for _ in range(args.repeat))   # steps only, not the set-up
+    numpy_filter = min(numpy_steps() for _ in range(args.repeat))  # steps only, not the set-up
     t = time.perf_counter()
     ref = pgmpy_network.pgmpy_filter(b0, C, qs, actions, observations)
     pgmpy_filter = time.perf_counter() - t
     err_f = float(np.max(np.abs(ref - network.filter_sequence(b0, C, qs, actions, observations))))
     rows.append((f"filter step, numpy (mean of {args.steps})", numpy_filter / args.steps, None))
-    rows.append((f"filter step, pgmpy VE (mean of {args.steps})", pgmpy_filter / args.steps,
-                 pgmpy_filter / numpy_filter))
+    rows.append(
+        (f"filter step, pgmpy VE (mean of {args.steps})", pgmpy_filter / args.steps, pgmpy_filter / numpy_filter)
+    )
 
     i1, i2 = np.divmod(np.arange(n), model.levels)
     gentle_when_damaged = (np.maximum(i1, i2) >= 3).astype(float)
@@ -113,9 +114,12 @@ def main() -> None:
     for name, sec, ratio in rows:
         print(f"{name:<{width}}  {_fmt(sec)}  {(f'{ratio:10.0f}x' if ratio else ''):>11}")
     print()
-    print(f"accuracy at sigma={args.sigma:g}: {conf.accuracy:.4f} (z1 {conf.accuracy_z1:.4f}, "
-          f"z2 {conf.accuracy_z2:.4f}); z2 by level: "
-          + " ".join(f"{100 * a:.0f}" for a in conf.accuracy_z2_by_level) + " %")
+    print(
+        f"accuracy at sigma={args.sigma:g}: {conf.accuracy:.4f} (z1 {conf.accuracy_z1:.4f}, "
+        f"z2 {conf.accuracy_z2:.4f}); z2 by level: "
+        + " ".join(f"{100 * a:.0f}" for a in conf.accuracy_z2_by_level)
+        + " %"
+    )
     print(f"max |numpy - pgmpy|: filter {err_f:.1e}, prediction {err_p:.1e}")
 
 

@@ -38,16 +38,16 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from generator import load_scenario  # noqa: E402
-from verifier.core import risk  # noqa: E402
+from twinguard.generator import load_scenario  # noqa: E402
+from twinguard.verifier.core import risk  # noqa: E402
 
 PROPERTIES = ('Pmax=? [ !"crash" U "goal" ]', 'R{"cost"}min=? [ F "done" ]')
-TOLERANCE = 1e-6          # relative: both tools iterate to a relative precision of 1e-6
+TOLERANCE = 1e-6  # relative: both tools iterate to a relative precision of 1e-6
 
 
 def twinguard_cmd() -> list[str]:
-    """``python -m verifier.cli`` of the checkout this script lives in (see ``ENV``)."""
-    return [sys.executable, "-m", "verifier.cli"]
+    """``python -m twinguard`` of the checkout this script lives in (see ``ENV``)."""
+    return [sys.executable, "-m", "twinguard"]
 
 
 # the checkout first on the path: the code timed is this script's own tree, whatever is installed
@@ -57,11 +57,13 @@ ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT)] + [x for x in [os
 def estimates(scenario) -> dict[str, float]:
     """The scenario's risk estimates (CVaR for uav_delivery) of its priors."""
     v = scenario.verify
-    return {n: float(risk.estimate(risk.Beta(p.prior.alpha, p.prior.beta), v.estimator, alpha=v.alpha,
-                                   epsilon=v.epsilon)) for n, p in scenario.parameters.items()}
+    return {
+        n: float(risk.estimate(risk.Beta(p.prior.alpha, p.prior.beta), v.estimator, alpha=v.alpha, epsilon=v.epsilon))
+        for n, p in scenario.parameters.items()
+    }
 
 
-CPU: list[float] = []          # user + system CPU seconds of each command run by timed(), in order
+CPU: list[float] = []  # user + system CPU seconds of each command run by timed(), in order
 
 
 def children_cpu() -> float:
@@ -134,37 +136,63 @@ def main() -> int:
         props = folder / "two.props"
         props.write_text("".join(f"{x};\n" for x in PROPERTIES))
         tg, pr = [], {e: [] for e in engines}
-        for i in range(a.repeats):             # interleaved: both tools see the same machine load
+        for i in range(a.repeats):  # interleaved: both tools see the same machine load
             tg.append(run_twinguard(prism, q, folder / f"out{i}"))
             for e in engines:
                 pr[e].append(run_prism(a.prism, prism, props, q, e))
-            print(f"run {i + 1}: twinguard {tg[-1][0]:.2f} s, " + ", ".join(f"PRISM {e} {pr[e][-1][0]:.2f} s"
-                                                                          for e in engines), file=sys.stderr)
+            print(
+                f"run {i + 1}: twinguard {tg[-1][0]:.2f} s, "
+                + ", ".join(f"PRISM {e} {pr[e][-1][0]:.2f} s" for e in engines),
+                file=sys.stderr,
+            )
     t_tg = statistics.median(t for t, _ in tg)
     t_pr = {e: statistics.median(t for t, _ in pr[e]) for e in engines}
     c_tg = statistics.median(r["cpu_s"] for _, r in tg)
     c_pr = {e: statistics.median(r["cpu_s"] for _, r in pr[e]) for e in engines}
     tv = tg[0][1]
-    print(f"{a.scenario}: {', '.join(f'{k} = {v!r}' for k, v in q.items())} ({a.repeats} runs each, wall clock, "
-          f"load average {os.getloadavg()[0]:.1f})")
-    print(f"  twinguard verify        {t_tg:7.2f} s wall, {c_tg:6.2f} s CPU   "
-          f"(runs: {', '.join(f'{t:.2f}' for t, _ in tg)})")
+    print(
+        f"{a.scenario}: {', '.join(f'{k} = {v!r}' for k, v in q.items())} ({a.repeats} runs each, wall clock, "
+        f"load average {os.getloadavg()[0]:.1f})"
+    )
+    print(
+        f"  twinguard verify        {t_tg:7.2f} s wall, {c_tg:6.2f} s CPU   "
+        f"(runs: {', '.join(f'{t:.2f}' for t, _ in tg)})"
+    )
     for e in engines:
-        print(f"  PRISM {e:17s} {t_pr[e]:7.2f} s wall, {c_pr[e]:6.2f} s CPU   "
-              f"(runs: {', '.join(f'{t:.2f}' for t, _ in pr[e])}); twinguard/PRISM {t_tg / t_pr[e]:.2f}x wall, "
-              f"{c_tg / c_pr[e]:.2f}x CPU")
+        print(
+            f"  PRISM {e:17s} {t_pr[e]:7.2f} s wall, {c_pr[e]:6.2f} s CPU   "
+            f"(runs: {', '.join(f'{t:.2f}' for t, _ in pr[e])}); twinguard/PRISM {t_tg / t_pr[e]:.2f}x wall, "
+            f"{c_tg / c_pr[e]:.2f}x CPU"
+        )
     ok = True
     for e in engines:
         pv = pr[e][0][1]
         for key, name in (("pmax", "Pmax"), ("rmin", "Rmin")):
             good, rel = agree(pv[key], tv[key])
             ok &= good
-            print(f"  {name} ({e}): twinguard {tv[key]['value']!r} in [{tv[key]['lower']!r}, {tv[key]['upper']!r}], "
-                  f"PRISM {pv[key]!r}; relative difference {rel:.2e} {'ok' if good else 'DISAGREE'}")
-    print(json.dumps({"scenario": a.scenario, "q": q, "repeats": a.repeats, "twinguard_s": t_tg, "prism_s": t_pr,
-                      "ratio": {e: t_tg / t_pr[e] for e in engines}, "twinguard_cpu_s": c_tg, "prism_cpu_s": c_pr,
-                      "cpu_ratio": {e: c_tg / c_pr[e] for e in engines}, "twinguard": tv,
-                      "prism": {e: pr[e][0][1] for e in engines}, "agree": ok, "load": os.getloadavg()[0]}))
+            print(
+                f"  {name} ({e}): twinguard {tv[key]['value']!r} in [{tv[key]['lower']!r}, {tv[key]['upper']!r}], "
+                f"PRISM {pv[key]!r}; relative difference {rel:.2e} {'ok' if good else 'DISAGREE'}"
+            )
+    print(
+        json.dumps(
+            {
+                "scenario": a.scenario,
+                "q": q,
+                "repeats": a.repeats,
+                "twinguard_s": t_tg,
+                "prism_s": t_pr,
+                "ratio": {e: t_tg / t_pr[e] for e in engines},
+                "twinguard_cpu_s": c_tg,
+                "prism_cpu_s": c_pr,
+                "cpu_ratio": {e: c_tg / c_pr[e] for e in engines},
+                "twinguard": tv,
+                "prism": {e: pr[e][0][1] for e in engines},
+                "agree": ok,
+                "load": os.getloadavg()[0],
+            }
+        )
+    )
     return 0 if ok else 1
 
 

@@ -1,14 +1,23 @@
 """twinguard.generator: scenario files, sandboxed rendering of PRISM templates. Needs no stormpy
-(it imports only :mod:`verifier.core` of twinguard); everything that talks to Storm lives in
-:mod:`verifier.storm`."""
+(it imports only :mod:`twinguard.verifier.core` of twinguard); everything that talks to Storm lives in
+:mod:`twinguard.verifier.storm`."""
 
+from . import collision, uav  # noqa: F401  (register the model validators)
 from .properties import Settings, read_settings, render_properties, scenario_settings, settings_from_estimates
 from .render import render_model, write_model
 from .scenario import Scenario, bundled_scenarios, load_scenario, parse_scenario, prior_from_mode
-from . import collision, uav  # noqa: F401,E402  (register the model validators)
 
 __all__ = [
-    "Scenario", "load_scenario", "parse_scenario", "bundled_scenarios", "prior_from_mode",
-    "render_model", "render_properties", "write_model", "Settings", "scenario_settings", "settings_from_estimates",
+    "Scenario",
+    "load_scenario",
+    "parse_scenario",
+    "bundled_scenarios",
+    "prior_from_mode",
+    "render_model",
+    "render_properties",
+    "write_model",
+    "Settings",
+    "scenario_settings",
+    "settings_from_estimates",
     "read_settings",
 ]

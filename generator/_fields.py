@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from verifier.core import contract
+from twinguard.verifier.core import contract
 
 
 @dataclass(frozen=True)
@@ -23,8 +23,8 @@ class Parameter:
     name: str
     prior: Prior
     true_value: float | None = None
-    family: str | None = None          # a band's parameter: the [parameters.NAME] it belongs to
-    band: tuple[int, int] | None = None    # ... and its levels lo..hi
+    family: str | None = None  # a band's parameter: the [parameters.NAME] it belongs to
+    band: tuple[int, int] | None = None  # ... and its levels lo..hi
     # a simulated asset whose damage is banded while the model's is not (true_bands): (lo, hi, q)
     true_bands: tuple[tuple[int, int, float], ...] | None = None
 
@@ -81,7 +81,7 @@ class Manoeuvre:
     name: str
     parameter: str
     cost: float
-    move: int = 1          # model-specific step size (the collision model uses it)
+    move: int = 1  # model-specific step size (the collision model uses it)
 
 
 @dataclass(frozen=True)
@@ -96,19 +96,18 @@ class VerifySettings:
     alpha: float = 0.25
     epsilon: float = 0.01
     threshold: float = 0.99
-    credibility: float = 0.95     # the robust estimator's credible box holds this posterior mass
+    credibility: float = 0.95  # the robust estimator's credible box holds this posterior mass
 
 
 @dataclass(frozen=True)
 class MonitorSettings:
     """[monitor]: how ``twinguard monitor`` flies the mission by default."""
 
-    steps: int = 200                 # at most this many manoeuvres
-    seed: int | None = None          # simulation seed (the command line's --seed wins)
+    steps: int = 200  # at most this many manoeuvres
+    seed: int | None = None  # simulation seed (the command line's --seed wins)
     mode: str = "penalty"
-    sensing: str = "exact"           # exact: the damage state is observed; strain: estimated from sensors
-    trials: str = "per_panel"        # per_panel: a Bernoulli trial per panel and step; per_step: one per step
-
+    sensing: str = "exact"  # exact: the damage state is observed; strain: estimated from sensors
+    trials: str = "per_panel"  # per_panel: a Bernoulli trial per panel and step; per_step: one per step
 
 
 def _num(v: float) -> int | float:
@@ -150,8 +149,12 @@ def wing_terms(law: DamageLaw, damage: Damage) -> dict[str, Any]:
 
     def per_panel(var: str, initial: int) -> list[dict[str, str]]:
         return [{"guard": _level_guard(var, lo, hi, fl), "p": _term(p, f)} for lo, hi, p, f in _runs(law, initial)]
-    return {"panel1": per_panel(contract.DAMAGE[0], damage.initial[0]),
-            "panel2": per_panel(contract.DAMAGE[1], damage.initial[1]), "p_last": _term(*law.at(fl - 1))}
+
+    return {
+        "panel1": per_panel(contract.DAMAGE[0], damage.initial[0]),
+        "panel2": per_panel(contract.DAMAGE[1], damage.initial[1]),
+        "p_last": _term(*law.at(fl - 1)),
+    }
 
 
 def used_parameters(laws: dict[str, DamageLaw], manoeuvres, damage: Damage) -> list[str]:

@@ -1,13 +1,14 @@
 """The sections of a scenario file read and validated one by one ([damage], [parameters] with
 their bands and growth laws, [manoeuvres], [verify], [monitor], [sensors]); every error names the
-file, the line and the field (:class:`generator._toml.Doc`)."""
+file, the line and the field (:class:`twinguard.generator._toml.Doc`)."""
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
-from verifier.core.errors import show_names
-from verifier.core.options import ESTIMATORS, MODES, SENSING, TRIALS
+from twinguard.verifier.core.errors import show_names
+from twinguard.verifier.core.options import ESTIMATORS, MODES, SENSING, TRIALS
 
 from ._fields import Damage, DamageLaw, Manoeuvre, MonitorSettings, Parameter, Prior, VerifySettings
 from ._toml import Doc
@@ -32,29 +33,42 @@ def _load_prior(doc: Doc, dotted: str, prior_t: Any, what: str = "") -> Prior:
         raise doc.error(dotted, f"{what}must be a table, got {type(prior_t).__name__}")
     unknown = set(prior_t) - {"alpha", "beta", "mode"}
     if unknown:
-        raise doc.error(dotted, f"{what}unknown key(s) {show_names(sorted(unknown))}",
-                        hint="a prior has either alpha and beta, or mode")
+        raise doc.error(
+            dotted,
+            f"{what}unknown key(s) {show_names(sorted(unknown))}",
+            hint="a prior has either alpha and beta, or mode",
+        )
     if "mode" in prior_t:
         if set(prior_t) != {"mode"}:
             raise doc.error(dotted, f"{what}give either mode, or alpha and beta, not both")
-        return prior_from_mode(doc.check_number(f"{dotted}.mode" if not what else dotted, prior_t["mode"],
-                                                lo=0.0, hi=0.5, lo_open=True, what=what))
+        return prior_from_mode(
+            doc.check_number(
+                f"{dotted}.mode" if not what else dotted, prior_t["mode"], lo=0.0, hi=0.5, lo_open=True, what=what
+            )
+        )
     if not what:
-        return Prior(alpha=doc.number(f"{dotted}.alpha", lo=0.0, lo_open=True),
-                     beta=doc.number(f"{dotted}.beta", lo=0.0, lo_open=True))
+        return Prior(
+            alpha=doc.number(f"{dotted}.alpha", lo=0.0, lo_open=True),
+            beta=doc.number(f"{dotted}.beta", lo=0.0, lo_open=True),
+        )
     for k in ("alpha", "beta"):
         if k not in prior_t:
             raise doc.error(dotted, f"{what}{k} is missing")
-    return Prior(alpha=doc.check_number(dotted, prior_t["alpha"], lo=0.0, lo_open=True, what=f"{what}alpha "),
-                 beta=doc.check_number(dotted, prior_t["beta"], lo=0.0, lo_open=True, what=f"{what}beta "))
+    return Prior(
+        alpha=doc.check_number(dotted, prior_t["alpha"], lo=0.0, lo_open=True, what=f"{what}alpha "),
+        beta=doc.check_number(dotted, prior_t["beta"], lo=0.0, lo_open=True, what=f"{what}beta "),
+    )
 
 
 def _per_band(doc: Doc, dotted: str, value: Any, n: int, one: Callable[[Any, str], Any]) -> list:
     """One value for every band, or a list of one value per band."""
     if isinstance(value, list):
         if len(value) != n:
-            raise doc.error(dotted, f"gives {len(value)} value(s) for {n} band(s)",
-                            hint="give one value for every band, or one per band")
+            raise doc.error(
+                dotted,
+                f"gives {len(value)} value(s) for {n} band(s)",
+                hint="give one value for every band, or one per band",
+            )
         return [one(v, f"band {i}: ") for i, v in enumerate(value)]
     return [one(value, "")] * n
 
@@ -67,28 +81,47 @@ def _load_bands(doc: Doc, base: str, failure_level: int, key: str = "bands") -> 
         raise doc.error(where, "must be a non-empty list of level ranges [[lo, hi], ...]")
     bands, seen = [], {}
     for i, b in enumerate(raw):
-        if (not isinstance(b, list) or len(b) != 2
-                or any(isinstance(v, bool) or not isinstance(v, int) for v in b) or b[0] > b[1]):
+        if (
+            not isinstance(b, list)
+            or len(b) != 2
+            or any(isinstance(v, bool) or not isinstance(v, int) for v in b)
+            or b[0] > b[1]
+        ):
             raise doc.error(where, f"band {i} must be a range [lo, hi] of two integer levels with lo <= hi, got {b!r}")
         if b[0] < 0 or b[1] > failure_level - 1:
-            raise doc.error(where, f"band {i} {b} leaves the levels 0..{failure_level - 1}",
-                            hint=f"bands cover the levels below the failure level {failure_level}")
+            raise doc.error(
+                where,
+                f"band {i} {b} leaves the levels 0..{failure_level - 1}",
+                hint=f"bands cover the levels below the failure level {failure_level}",
+            )
         if bands and b[0] <= bands[-1][1] and not any(z in seen for z in range(b[0], b[1] + 1)):
-            raise doc.error(where, f"band {i} {b} comes before band {i - 1} {list(bands[-1])}",
-                            hint="list the bands in increasing order of levels")
+            raise doc.error(
+                where,
+                f"band {i} {b} comes before band {i - 1} {list(bands[-1])}",
+                hint="list the bands in increasing order of levels",
+            )
         for z in range(b[0], b[1] + 1):
             if z in seen:
-                raise doc.error(where, f"level {z} is in band {seen[z]} and in band {i}",
-                                hint="each level belongs to exactly one band")
+                raise doc.error(
+                    where,
+                    f"level {z} is in band {seen[z]} and in band {i}",
+                    hint="each level belongs to exactly one band",
+                )
             seen[z] = i
         bands.append((b[0], b[1]))
     missing = [z for z in range(failure_level) if z not in seen]
     if missing:
-        raise doc.error(where, f"level {missing[0]} is in no band",
-                        hint=f"the bands must cover every level 0..{failure_level - 1} exactly once")
+        raise doc.error(
+            where,
+            f"level {missing[0]} is in no band",
+            hint=f"the bands must cover every level 0..{failure_level - 1} exactly once",
+        )
     if len(bands) < 2:
-        raise doc.error(where, "one band is the state-invariant model",
-                        hint="drop bands (the parameter is then one q at every level), or give two or more")
+        raise doc.error(
+            where,
+            "one band is the state-invariant model",
+            hint="drop bands (the parameter is then one q at every level), or give two or more",
+        )
     return bands
 
 
@@ -96,15 +129,17 @@ def _load_growth(doc: Doc, base: str, failure_level: int) -> tuple[tuple[float, 
     raw = doc.get(f"{base}.growth")
     where = f"{base}.growth"
     if not isinstance(raw, list) or len(raw) != failure_level:
-        raise doc.error(where, f"must list one factor per level 0..{failure_level - 1} ({failure_level} numbers)",
-                        hint="q(z) = q * growth[z] at level z")
-    factors = tuple(doc.check_number(where, v, lo=0.0, lo_open=True, what=f"level {z}: ")
-                    for z, v in enumerate(raw))
+        raise doc.error(
+            where,
+            f"must list one factor per level 0..{failure_level - 1} ({failure_level} numbers)",
+            hint="q(z) = q * growth[z] at level z",
+        )
+    factors = tuple(doc.check_number(where, v, lo=0.0, lo_open=True, what=f"level {z}: ") for z, v in enumerate(raw))
     cap = doc.number(f"{base}.cap", 1.0, lo=0.0, hi=1.0, lo_open=True)
     return factors, cap
 
 
-def _load_parameters(doc: Doc, failure_level: int = MAX_LEVEL) -> tuple[dict[str, Parameter], dict[str, "DamageLaw"]]:
+def _load_parameters(doc: Doc, failure_level: int = MAX_LEVEL) -> tuple[dict[str, Parameter], dict[str, DamageLaw]]:
     """The parameters of the model (a banded class gives one per band, NAME_b0, NAME_b1, ...) and
     the damage law of every class that manoeuvres may name."""
     table = doc.table("parameters")
@@ -119,11 +154,17 @@ def _load_parameters(doc: Doc, failure_level: int = MAX_LEVEL) -> tuple[dict[str
         entry = table[name]
         unknown = set(entry) - {"prior", "true", "bands", "growth", "cap", "true_bands"}
         if unknown:
-            raise doc.error(base, f"unknown key(s) {show_names(sorted(unknown))}",
-                            hint="allowed: prior, true (and bands, or growth and cap, or true_bands)")
+            raise doc.error(
+                base,
+                f"unknown key(s) {show_names(sorted(unknown))}",
+                hint="allowed: prior, true (and bands, or growth and cap, or true_bands)",
+            )
         if "true_bands" in entry and ({"bands", "growth"} & set(entry)):
-            raise doc.error(f"{base}.true_bands", "true_bands is for a state-invariant model of a banded asset",
-                            hint="with bands or growth the model itself is state-dependent: drop true_bands")
+            raise doc.error(
+                f"{base}.true_bands",
+                "true_bands is for a state-invariant model of a banded asset",
+                hint="with bands or growth the model itself is state-dependent: drop true_bands",
+            )
         if "bands" in entry and ("growth" in entry or "cap" in entry):
             raise doc.error(f"{base}.bands", "give bands or growth, not both")
         if "cap" in entry and "growth" not in entry:
@@ -131,40 +172,65 @@ def _load_parameters(doc: Doc, failure_level: int = MAX_LEVEL) -> tuple[dict[str
         if "bands" in entry:
             bands = _load_bands(doc, base, failure_level)
             n = len(bands)
-            priors = _per_band(doc, f"{base}.prior", doc.get(f"{base}.prior"), n,
-                               lambda v, w: _load_prior(doc, f"{base}.prior", v, w))
+            priors = _per_band(
+                doc,
+                f"{base}.prior",
+                doc.get(f"{base}.prior"),
+                n,
+                lambda v, w, base=base: _load_prior(doc, f"{base}.prior", v, w),
+            )
             trues = [None] * n
             if "true" in entry:
-                trues = _per_band(doc, f"{base}.true", entry["true"], n,
-                                  lambda v, w: doc.check_number(f"{base}.true", v, lo=0.0, hi=1.0, lo_open=True,
-                                                                hi_open=True, what=w))
+                trues = _per_band(
+                    doc,
+                    f"{base}.true",
+                    entry["true"],
+                    n,
+                    lambda v, w, base=base: doc.check_number(
+                        f"{base}.true", v, lo=0.0, hi=1.0, lo_open=True, hi_open=True, what=w
+                    ),
+                )
             names = [f"{name}_b{i}" for i in range(n)]
             per_level = []
             for i, (lo, hi) in enumerate(bands):
                 if names[i] in table:
-                    raise doc.error(f"parameters.{names[i]}", f"{names[i]!r} is the name of band {i} of {name}",
-                                    hint="rename the parameter")
+                    raise doc.error(
+                        f"parameters.{names[i]}",
+                        f"{names[i]!r} is the name of band {i} of {name}",
+                        hint="rename the parameter",
+                    )
                 doc.identifier(base, names[i])
                 params[names[i]] = Parameter(names[i], priors[i], trues[i], family=name, band=(lo, hi))
                 per_level += [names[i]] * (hi - lo + 1)
             laws[name] = DamageLaw(name, "bands", tuple(per_level), (1.0,) * failure_level)
             continue
         if isinstance(entry.get("prior"), list):
-            raise doc.error(f"{base}.prior", "one prior per band needs bands",
-                            hint="give one prior table, or bands = [[lo, hi], ...]")
+            raise doc.error(
+                f"{base}.prior",
+                "one prior per band needs bands",
+                hint="give one prior table, or bands = [[lo, hi], ...]",
+            )
         doc.table(f"{base}.prior")
         prior = _load_prior(doc, f"{base}.prior", entry["prior"])
         true_value, true_bands = None, None
         if "true_bands" in entry:
             bands = _load_bands(doc, base, failure_level, "true_bands")
             if not isinstance(entry.get("true"), list):
-                raise doc.error(f"{base}.true" if "true" in entry else f"{base}.true_bands",
-                                "true_bands needs true = [one value per band]")
-            trues = _per_band(doc, f"{base}.true", entry["true"], len(bands),
-                              lambda v, w: doc.check_number(f"{base}.true", v, lo=0.0, hi=1.0, lo_open=True,
-                                                            hi_open=True, what=w))
+                raise doc.error(
+                    f"{base}.true" if "true" in entry else f"{base}.true_bands",
+                    "true_bands needs true = [one value per band]",
+                )
+            trues = _per_band(
+                doc,
+                f"{base}.true",
+                entry["true"],
+                len(bands),
+                lambda v, w, base=base: doc.check_number(
+                    f"{base}.true", v, lo=0.0, hi=1.0, lo_open=True, hi_open=True, what=w
+                ),
+            )
             true_bands = tuple((lo, hi, q) for (lo, hi), q in zip(bands, trues))
-            true_value = trues[0]       # the asset's q at the lowest levels (the simulation uses the bands)
+            true_value = trues[0]  # the asset's q at the lowest levels (the simulation uses the bands)
         elif "true" in entry:
             true_value = doc.number(f"{base}.true", lo=0.0, hi=1.0, lo_open=True, hi_open=True)
         params[name] = Parameter(name=name, prior=prior, true_value=true_value, true_bands=true_bands)
@@ -172,15 +238,17 @@ def _load_parameters(doc: Doc, failure_level: int = MAX_LEVEL) -> tuple[dict[str
             factors, cap = _load_growth(doc, base, failure_level)
             law = DamageLaw(name, "growth", (name,) * failure_level, factors, cap)
             if true_value is not None and true_value > law.scale_max:
-                raise doc.error(f"{base}.true", f"true = {true_value:g} gives level {factors.index(max(factors))} "
-                                f"a probability {true_value * max(factors):g} above the cap {cap:g}",
-                                hint=f"the scale must be <= cap / max(growth) = {law.scale_max:g}")
+                raise doc.error(
+                    f"{base}.true",
+                    f"true = {true_value:g} gives level {factors.index(max(factors))} "
+                    f"a probability {true_value * max(factors):g} above the cap {cap:g}",
+                    hint=f"the scale must be <= cap / max(growth) = {law.scale_max:g}",
+                )
             laws[name] = law
     return params, laws
 
 
-def _load_manoeuvres(doc: Doc, params: dict[str, Any],
-                     defaults: tuple[Manoeuvre, ...] = ()) -> tuple[Manoeuvre, ...]:
+def _load_manoeuvres(doc: Doc, params: dict[str, Any], defaults: tuple[Manoeuvre, ...] = ()) -> tuple[Manoeuvre, ...]:
     """The scenario's manoeuvres; a model may supply defaults (each field can then be overridden)."""
     known = {m.name: m for m in defaults}
     table = doc.table("manoeuvres", {} if defaults else ...)
@@ -195,13 +263,17 @@ def _load_manoeuvres(doc: Doc, params: dict[str, Any],
             doc.table(base)
             unknown = set(table[name]) - {"parameter", "cost", "move"}
             if unknown:
-                raise doc.error(base, f"unknown key(s) {show_names(sorted(unknown))}",
-                                hint="allowed: parameter, cost, move")
+                raise doc.error(
+                    base, f"unknown key(s) {show_names(sorted(unknown))}", hint="allowed: parameter, cost, move"
+                )
         d = known.get(name)
         p = doc.string(f"{base}.parameter", d.parameter if d else ...)
         if p not in params:
-            raise doc.error(f"{base}.parameter", f"names parameter {p!r}, which [parameters] does not define",
-                            hint=f"defined: {', '.join(params)}")
+            raise doc.error(
+                f"{base}.parameter",
+                f"names parameter {p!r}, which [parameters] does not define",
+                hint=f"defined: {', '.join(params)}",
+            )
         cost = doc.number(f"{base}.cost", d.cost if d else ..., lo=0.0, hi=MAX_COST)
         move = doc.integer(f"{base}.move", d.move if d else 1)
         out.append(Manoeuvre(name=name, parameter=p, cost=cost, move=move))
@@ -217,8 +289,11 @@ def _load_damage(doc: Doc) -> Damage:
         raise doc.error("damage.initial", f"must be two integer levels [z1, z2], got {init!r}")
     for i, v in enumerate(init):
         if not 0 <= v < fl:
-            raise doc.error("damage.initial", f"level {v} of panel {i + 1} is out of range",
-                            hint=f"levels must be in 0..{fl - 1} (below the failure level {fl})")
+            raise doc.error(
+                "damage.initial",
+                f"level {v} of panel {i + 1} is out of range",
+                hint=f"levels must be in 0..{fl - 1} (below the failure level {fl})",
+            )
     return Damage(initial=(init[0], init[1]), failure_level=fl)
 
 
@@ -228,7 +303,7 @@ def _load_verify(doc: Doc) -> VerifySettings:
     return VerifySettings(
         estimator=doc.string("verify.estimator", "cvar", choices=ESTIMATORS),
         alpha=doc.number("verify.alpha", 0.25, lo=0.0, hi=1.0, lo_open=True),
-        epsilon=doc.number("verify.epsilon", 0.01, lo=0.0, hi=0.5, lo_open=True),   # the upper tail
+        epsilon=doc.number("verify.epsilon", 0.01, lo=0.0, hi=0.5, lo_open=True),  # the upper tail
         threshold=doc.number("verify.threshold", 0.99, lo=0.0, hi=1.0),
         credibility=doc.number("verify.credibility", 0.95, lo=0.0, hi=1.0, lo_open=True, hi_open=True),
     )
@@ -248,11 +323,9 @@ def _load_monitor(doc: Doc) -> MonitorSettings:
 
 
 def _load_sensors(doc: Doc) -> tuple[dict[str, Any], dict[str, int | None]]:
-    """[sensors] is checked field by field by the sensor model itself (verifier.sensors); the
+    """[sensors] is checked field by field by the sensor model itself (twinguard.verifier.sensors); the
     lines are kept so that its errors can name them."""
     if "sensors" not in doc.data:
         return {}, {}
     table = dict(doc.table("sensors"))
     return table, {k: doc.line_of(f"sensors.{k}") for k in table}
-
-

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 from fractions import Fraction
 
-from ._toml import Doc
 from ._fields import Manoeuvre, _num, invariant_law, used_parameters, wing_terms
+from ._toml import Doc
 from .scenario import register_model
 
 # Default manoeuvres and costs: level flight is cheapest; a gentle band change costs more, an
@@ -44,24 +44,41 @@ def _validate_collision(doc: Doc, fields: dict) -> dict:
     probs = {}
     for name, _ in INTRUDER_MOVES:
         probs[name] = doc.number(f"intruder.{name}", {"down": 0.25, "stay": 0.5, "up": 0.25}[name], lo=0.0, hi=1.0)
-    total = sum(Fraction(repr(p)) for p in probs.values())   # exactly, as Storm's builder adds them
+    total = sum(Fraction(repr(p)) for p in probs.values())  # exactly, as Storm's builder adds them
     if total != 1:
-        raise doc.error("intruder", f"the intruder's move probabilities down + stay + up sum to "
-                        f"{float(total):.12g}, not exactly 1", hint="write them as decimals that add up to 1")
+        raise doc.error(
+            "intruder",
+            f"the intruder's move probabilities down + stay + up sum to {float(total):.12g}, not exactly 1",
+            hint="write them as decimals that add up to 1",
+        )
     manoeuvres = fields["manoeuvres"]
     # "aggressive" means a change of two bands or more; allow_aggressive = false drops those
-    flown = [m for m in manoeuvres if allow_aggressive or abs(m.move) < 2]   # moves clamp at the edges
+    flown = [m for m in manoeuvres if allow_aggressive or abs(m.move) < 2]  # moves clamp at the edges
     if not flown:
         raise doc.error("encounter.allow_aggressive", "no manoeuvre is left to fly")
     fl = fields["damage"].failure_level
     params_used = used_parameters(fields["laws"], flown, fields["damage"])
     law = lambda m: fields["laws"].get(m.parameter) or invariant_law(m.parameter, fl)
-    intruder_branches = [{"p": _num(p), "delta": d} for (name, d), p in
-                         zip(INTRUDER_MOVES, (probs[n] for n, _ in INTRUDER_MOVES)) if p > 0]
+    intruder_branches = [
+        {"p": _num(p), "delta": d}
+        for (name, d), p in zip(INTRUDER_MOVES, (probs[n] for n, _ in INTRUDER_MOVES))
+        if p > 0
+    ]
     context = {
-        "bands": bands, "own_initial": own, "intruder_initial": intruder, "horizon": horizon,
-        "flown": [{"name": m.name, "parameter": m.parameter, "cost": _num(m.cost), "move": m.move,
-                   **wing_terms(law(m), fields["damage"])} for m in flown],
+        "bands": bands,
+        "own_initial": own,
+        "intruder_initial": intruder,
+        "horizon": horizon,
+        "flown": [
+            {
+                "name": m.name,
+                "parameter": m.parameter,
+                "cost": _num(m.cost),
+                "move": m.move,
+                **wing_terms(law(m), fields["damage"]),
+            }
+            for m in flown
+        ],
         "parameters_used": params_used,
         "intruder": intruder_branches,
     }

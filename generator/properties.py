@@ -14,8 +14,9 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from verifier.core.errors import ModelError
-from verifier.core.files import GENERATED
+from twinguard.verifier.core.errors import ModelError
+from twinguard.verifier.core.files import GENERATED
+
 from ._toml import IDENTIFIER
 
 SAFETY_FORMULA = '!"crash" U "goal"'
@@ -34,7 +35,7 @@ class Settings:
     threshold: float | None
     values: dict[str, float] = field(default_factory=dict)
     how: dict[str, str] = field(default_factory=dict)
-    source: str | None = None            # the file they were read from
+    source: str | None = None  # the file they were read from
 
 
 def describe(estimator: str, *, alpha: float, epsilon: float, prior: dict | None) -> str:
@@ -47,10 +48,9 @@ def describe(estimator: str, *, alpha: float, epsilon: float, prior: dict | None
 
 def scenario_settings(scenario) -> Settings:
     """The scenario's own settings: its threshold and its risk measure of each prior (the same
-    :func:`verifier.core.risk.estimate` that ``verify`` instantiates the model with)."""
-    from verifier.core import risk      # scipy.stats: imported only when needed (the CLI starts fast)
-
-    from verifier.core.options import ROBUST
+    :func:`twinguard.verifier.core.risk.estimate` that ``verify`` instantiates the model with)."""
+    from twinguard.verifier.core import risk  # scipy.stats: imported only when needed (the CLI starts fast)
+    from twinguard.verifier.core.options import ROBUST
 
     v = scenario.verify
     # the robust estimator plans over a box; its point values (the file's constants) are the CVaR
@@ -59,18 +59,25 @@ def scenario_settings(scenario) -> Settings:
     values, how = {}, {}
     if estimator != "fixed":
         for name, p in scenario.parameters.items():
-            values[name] = float(risk.estimate(risk.Beta(p.prior.alpha, p.prior.beta), estimator,
-                                               alpha=v.alpha, epsilon=v.epsilon))
-            how[name] = describe(estimator, alpha=v.alpha, epsilon=v.epsilon,
-                                 prior={"alpha": p.prior.alpha, "beta": p.prior.beta})
+            values[name] = float(
+                risk.estimate(risk.Beta(p.prior.alpha, p.prior.beta), estimator, alpha=v.alpha, epsilon=v.epsilon)
+            )
+            how[name] = describe(
+                estimator, alpha=v.alpha, epsilon=v.epsilon, prior={"alpha": p.prior.alpha, "beta": p.prior.beta}
+            )
     return Settings(threshold=v.threshold, values=values, how=how)
 
 
 def settings_from_estimates(threshold: float, estimates: dict[str, dict]) -> Settings:
     """The settings a verification ran with (``estimates`` as ``verify`` reports them)."""
-    return Settings(threshold=threshold, values={k: e["value"] for k, e in estimates.items()},
-                    how={k: describe(e["estimator"], alpha=e["alpha"], epsilon=e["epsilon"], prior=e["posterior"])
-                         for k, e in estimates.items()})
+    return Settings(
+        threshold=threshold,
+        values={k: e["value"] for k, e in estimates.items()},
+        how={
+            k: describe(e["estimator"], alpha=e["alpha"], epsilon=e["epsilon"], prior=e["posterior"])
+            for k, e in estimates.items()
+        },
+    )
 
 
 def render_properties(scenario, settings: Settings | None = None) -> str:
@@ -124,8 +131,12 @@ def read_settings(path) -> Settings | None:
         except ValueError:
             value = math.nan
         if not 0.0 <= value <= 1.0:
-            raise ModelError(f"setting {m.group('value')!r} is not a probability in [0, 1]", file=str(path),
-                             line=number, hint="regenerate the file with `twinguard generate`")
+            raise ModelError(
+                f"setting {m.group('value')!r} is not a probability in [0, 1]",
+                file=str(path),
+                line=number,
+                hint="regenerate the file with `twinguard generate`",
+            )
         if "name" in m.groupdict():
             key = m.group("name")
             if not IDENTIFIER.match(key):

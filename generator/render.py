@@ -9,12 +9,14 @@ from pathlib import Path
 import jinja2
 from jinja2.sandbox import SandboxedEnvironment
 
-from verifier.core import contract
-from verifier.core.errors import TemplateError, UsageError
-from verifier.core.files import check_no_symlink, is_generated, write_text
+from twinguard.verifier.core import contract
+from twinguard.verifier.core.errors import TemplateError, UsageError
+from twinguard.verifier.core.files import check_no_symlink, is_generated, write_text
+
 from ._toml import IDENTIFIER
 from .properties import Settings, render_properties
 from .scenario import Scenario, models_dir
+
 
 def _identifier(value: object) -> str:
     """Jinja filter: refuse anything that is not a plain PRISM identifier."""
@@ -33,7 +35,7 @@ def environment(template_dir: Path | None = None) -> SandboxedEnvironment:
         lstrip_blocks=False,
     )
     env.filters["ident"] = _identifier
-    env.globals["action"] = contract.uav_action      # the contract's action names, never spelt here
+    env.globals["action"] = contract.uav_action  # the contract's action names, never spelt here
     return env
 
 
@@ -53,11 +55,14 @@ def render_model(scenario: Scenario, template_dir: Path | None = None) -> str:
         template = env.get_template(scenario.template)
         text = template.render(**scenario.context())
     except jinja2.TemplateNotFound as e:
-        raise TemplateError(f"template {e.name!r} not found in {template_dir or models_dir()}",
-                            hint="the scenario's [scenario] model names the template") from None
+        raise TemplateError(
+            f"template {e.name!r} not found in {template_dir or models_dir()}",
+            hint="the scenario's [scenario] model names the template",
+        ) from None
     except jinja2.UndefinedError as e:
-        raise TemplateError(f"template {scenario.template}: {e.message}",
-                            hint="the scenario lacks a value the template needs") from None
+        raise TemplateError(
+            f"template {scenario.template}: {e.message}", hint="the scenario lacks a value the template needs"
+        ) from None
     except jinja2.TemplateSyntaxError as e:
         raise TemplateError(f"template syntax error: {e.message}", file=e.filename, line=e.lineno) from None
     except jinja2.exceptions.SecurityError as e:
@@ -66,8 +71,9 @@ def render_model(scenario: Scenario, template_dir: Path | None = None) -> str:
     return re.sub(r"\n{3,}", "\n\n", text)
 
 
-def write_model(scenario: Scenario, out_dir: Path, *, force: bool = False,
-                settings: Settings | None = None) -> tuple[Path, Path]:
+def write_model(
+    scenario: Scenario, out_dir: Path, *, force: bool = False, settings: Settings | None = None
+) -> tuple[Path, Path]:
     """Write NAME.prism and NAME.props (carrying ``settings``, by default the scenario's own) into
     ``out_dir``; return both paths.
 
@@ -80,10 +86,12 @@ def write_model(scenario: Scenario, out_dir: Path, *, force: bool = False,
     props = out_dir / f"{scenario.name}.props"
     texts = {prism: render_model(scenario), props: render_properties(scenario, settings)}
     for path in texts:
-        check_no_symlink(path)                  # refused even with force, before anything is written
+        check_no_symlink(path)  # refused even with force, before anything is written
         if not force and os.path.lexists(path) and not is_generated(path):
-            raise UsageError(f"{path} exists and was not written by twinguard",
-                             hint="choose another folder (-o), or pass --force to replace it")
+            raise UsageError(
+                f"{path} exists and was not written by twinguard",
+                hint="choose another folder (-o), or pass --force to replace it",
+            )
     for path, text in texts.items():
         write_text(path, text)
     return prism, props

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from collections import deque
 
-from verifier.core import contract
+from twinguard.verifier.core import contract
 
-from ._toml import Doc
 from ._fields import used_parameters
+from ._toml import Doc
 from .scenario import register_model
 
 # (name, axis, dx, dy) of each move, from the contract's directions
@@ -63,35 +63,55 @@ def _validate_uav(doc: Doc, fields: dict) -> dict:
     prev = start
     for i, t in enumerate(targets):
         if t == prev:
-            raise doc.error("grid.targets", f"target {i + 1} {list(t)} is where the UAV already is "
-                            f"({'the start' if i == 0 else f'target {i}'})",
-                            hint="consecutive cells must differ")
+            raise doc.error(
+                "grid.targets",
+                f"target {i + 1} {list(t)} is where the UAV already is ({'the start' if i == 0 else f'target {i}'})",
+                hint="consecutive cells must differ",
+            )
         d = shortest_path_length(w, h, prev, t, blocked)
         if d is None:
-            raise doc.error("grid.targets", f"target {i + 1} {list(t)} cannot be reached from "
-                            f"{list(prev)} without entering a no-fly cell")
+            raise doc.error(
+                "grid.targets",
+                f"target {i + 1} {list(t)} cannot be reached from {list(prev)} without entering a no-fly cell",
+            )
         total += d
         prev = t
     directions = []
     for dname, axis, dx, dy in DIRECTIONS:
         guard = {"north": f"y<{h - 1}", "south": "y>0", "east": f"x<{w - 1}", "west": "x>0"}[dname]
         step = "+1" if dx + dy > 0 else "-1"
-        def origin(c):
+
+        def origin(c, dx=dx, dy=dy):
             return (c[0] - dx, c[1] - dy)
+
         inside = lambda c: 0 <= c[0] < w and 0 <= c[1] < h
-        directions.append({
-            "name": dname, "axis": axis, "step": step, "guard": guard,
-            "nofly_from": [list(origin(c)) for c in no_fly if inside(origin(c))],
-            # (k, cell): moving this way from `cell` while k deliveries are done reaches target k+1
-            "target_from": [[i, list(origin(t))] for i, t in enumerate(targets) if inside(origin(t))],
-        })
+        directions.append(
+            {
+                "name": dname,
+                "axis": axis,
+                "step": step,
+                "guard": guard,
+                "nofly_from": [list(origin(c)) for c in no_fly if inside(origin(c))],
+                # (k, cell): moving this way from `cell` while k deliveries are done reaches target k+1
+                "target_from": [[i, list(origin(t))] for i, t in enumerate(targets) if inside(origin(t))],
+            }
+        )
     for m in fields["manoeuvres"]:
         if m.move != 1:
-            raise doc.error(f"manoeuvres.{m.name}.move", "the UAV moves one cell per step",
-                            hint="remove 'move' (it is for the collision-avoidance model)")
-    context = {"width": w, "height": h, "start": list(start), "targets": [list(t) for t in targets],
-               "no_fly": [list(c) for c in no_fly], "directions": directions,
-               "parameters_used": used_parameters(fields["laws"], fields["manoeuvres"], fields["damage"])}
+            raise doc.error(
+                f"manoeuvres.{m.name}.move",
+                "the UAV moves one cell per step",
+                hint="remove 'move' (it is for the collision-avoidance model)",
+            )
+    context = {
+        "width": w,
+        "height": h,
+        "start": list(start),
+        "targets": [list(t) for t in targets],
+        "no_fly": [list(c) for c in no_fly],
+        "directions": directions,
+        "parameters_used": used_parameters(fields["laws"], fields["manoeuvres"], fields["damage"]),
+    }
     z1, z2 = fields["damage"].initial
     levels = (fields["damage"].failure_level - z1 + 1) * (fields["damage"].failure_level - z2 + 1)
     # every cell (a no-fly cell is a crash state) x deliveries x damage levels from the initial ones

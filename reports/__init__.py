@@ -4,7 +4,7 @@ templates (``*.j2`` in this folder).
 Reporting reads stored JSON only -- ``report.json`` (and the policy map) of a ``twinguard verify``
 run, ``mission.jsonl`` (and the policy maps, sensors.json, prediction.json) of a ``twinguard
 monitor`` run -- so any stored run can be rendered again, anywhere.  It imports
-:mod:`verifier.core` and no other twinguard package (never Storm).  :func:`render_run` writes
+:mod:`twinguard.verifier.core` and no other twinguard package (never Storm).  :func:`render_run` writes
 
 * ``figures/*.svg``  the figures (matplotlib, deterministic SVG, no network),
 * ``report.html``    autoescaped HTML from ``report.html.j2`` / ``mission.html.j2``, linking the
@@ -22,6 +22,11 @@ from .markdown import render_markdown, write_verify_report
 from .render import render_run
 
 __all__ = [
-    "render_run", "write_verify_report", "render_markdown", "reports_dir",
-    "plot_confusion", "plot_prediction", "plot_state_evolution",
+    "render_run",
+    "write_verify_report",
+    "render_markdown",
+    "reports_dir",
+    "plot_confusion",
+    "plot_prediction",
+    "plot_state_evolution",
 ]

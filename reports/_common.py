@@ -8,13 +8,13 @@ import json
 from pathlib import Path
 from urllib.parse import quote
 
-from verifier.core import contract, schemas
-from verifier.core.errors import UsageError, json_problem
-from verifier.core.files import write_text
+from twinguard.verifier.core import contract, schemas
+from twinguard.verifier.core.errors import UsageError, json_problem
+from twinguard.verifier.core.files import write_text
 
 from . import figures as fg
 
-FIGURES = "figures"          # the run's sub-folder of figures
+FIGURES = "figures"  # the run's sub-folder of figures
 
 
 def load_json(path: Path) -> dict:
@@ -53,8 +53,9 @@ def add_figure(out: list, notes: list, fid: str, caption: str, alt: str, draw) -
         notes.append(f"figure {fid} not drawn: {e}")
         return
     if path is not None:
-        out.append({"id": fid, "src": href(f"{FIGURES}/{Path(path).name}"), "caption": caption, "alt": alt,
-                    "path": Path(path)})
+        out.append(
+            {"id": fid, "src": href(f"{FIGURES}/{Path(path).name}"), "caption": caption, "alt": alt, "path": Path(path)}
+        )
 
 
 def write(path: Path, text: str) -> Path:
@@ -80,10 +81,14 @@ def figure_files(figs: list[dict]) -> list[dict]:
 def map_legend(scenario: dict) -> str:
     """How to read a policy map of the scenario's kind (the end of its caption)."""
     if scenario.get("model") == contract.COLLISION:
-        return ("Own altitude band against the time to encounter, one panel per intruder band (dashed); "
-                "colour is the manoeuvre, arrows the band change; blank cells are states the model never reaches.")
-    return ("Arrows give the direction, colour the manoeuvre; no-fly cells are hatched, targets numbered "
-            "in delivery order (the next one in gold), the start is the green square; blank cells hold no decision.")
+        return (
+            "Own altitude band against the time to encounter, one panel per intruder band (dashed); "
+            "colour is the manoeuvre, arrows the band change; blank cells are states the model never reaches."
+        )
+    return (
+        "Arrows give the direction, colour the manoeuvre; no-fly cells are hatched, targets numbered "
+        "in delivery order (the next one in gold), the start is the green square; blank cells hold no decision."
+    )
 
 
 def scenario_rows(s: dict | None) -> list[tuple[str, str]]:
@@ -94,13 +99,17 @@ def scenario_rows(s: dict | None) -> list[tuple[str, str]]:
     rows = []
     if "width" in ctx:
         start = _cells([ctx["start"]]) if ctx.get("start") else ""
-        rows += [("grid", f"{ctx.get('width')} x {ctx.get('height')}, start {start}"),
-                 ("targets (in order)", _cells(ctx.get("targets"))),
-                 ("no-fly cells", _cells(ctx.get("no_fly")))]
+        rows += [
+            ("grid", f"{ctx.get('width')} x {ctx.get('height')}, start {start}"),
+            ("targets (in order)", _cells(ctx.get("targets"))),
+            ("no-fly cells", _cells(ctx.get("no_fly"))),
+        ]
     if "bands" in ctx:
-        rows += [("altitude bands", str(ctx.get("bands"))),
-                 ("own / intruder initial band", f"{ctx.get('own_initial')} / {ctx.get('intruder_initial')}"),
-                 ("time to encounter", str(ctx.get("horizon")))]
+        rows += [
+            ("altitude bands", str(ctx.get("bands"))),
+            ("own / intruder initial band", f"{ctx.get('own_initial')} / {ctx.get('intruder_initial')}"),
+            ("time to encounter", str(ctx.get("horizon"))),
+        ]
     d = s.get("damage") or {}
     if d:
         rows.append(("damage: initial levels, failure level", f"{d.get('initial')}, {d.get('failure_level')}"))
@@ -124,14 +133,20 @@ def prediction_figure(run_dir: Path, figs: list, notes: list) -> None:
         return
     times = list(doc.get("times") or [])
     marg = doc.get("selected") or doc.get("marginals") or {}
-    if isinstance(marg, list):           # every step's marginal, indexed by t
+    if isinstance(marg, list):  # every step's marginal, indexed by t
         marg = {str(t): marg[t] for t in times if 0 <= t < len(marg)}
 
     def draw(name):
         rows = [marg[str(t)] for t in times]
         return fg.styled(fg.plot_prediction)(rows, times, run_dir / FIGURES / name)
 
-    add_figure(figs, notes, "prediction",
-               "Predicted damage-state distributions p(D_t = [z1, z2]) of the digital twin at times "
-               + ", ".join(str(t) for t in times) + ".",
-               "heatmaps of the predicted damage-state distribution", draw)
+    add_figure(
+        figs,
+        notes,
+        "prediction",
+        "Predicted damage-state distributions p(D_t = [z1, z2]) of the digital twin at times "
+        + ", ".join(str(t) for t in times)
+        + ".",
+        "heatmaps of the predicted damage-state distribution",
+        draw,
+    )

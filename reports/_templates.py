@@ -9,7 +9,7 @@ from pathlib import Path
 
 import jinja2
 
-from verifier.core.runs import cache_dir, version
+from twinguard.verifier.core.runs import cache_dir, version
 
 from ._values import bounds, num
 
@@ -23,9 +23,14 @@ def environment(autoescape: bool) -> jinja2.Environment:
     """The templates' environment: autoescaped for HTML, literal for Markdown; strict about
     undefined names; the helpers below as globals (``num``, ``beta``, ``secs``, ``num1``) and
     the filters ``cell``, ``md`` (a run's value as Markdown text) and ``code`` (as a code span)."""
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(reports_dir())), undefined=jinja2.StrictUndefined,
-                             autoescape=autoescape, keep_trailing_newline=True, trim_blocks=False,
-                             bytecode_cache=bytecode_cache())
+    env = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(reports_dir())),
+        undefined=jinja2.StrictUndefined,
+        autoescape=autoescape,
+        keep_trailing_newline=True,
+        trim_blocks=False,
+        bytecode_cache=bytecode_cache(),
+    )
     env.globals.update(num=num_text, beta=beta_text, secs=secs_text, num1=num1_text, generator_version=version())
     env.filters["cell"] = cell
     env.filters["md"] = md_text
@@ -34,7 +39,7 @@ def environment(autoescape: bool) -> jinja2.Environment:
 
 
 def bytecode_cache() -> jinja2.BytecodeCache | None:
-    """Jinja's cache of compiled templates, in twinguard's cache folder (verifier.core.runs.cache_dir:
+    """Jinja's cache of compiled templates, in twinguard's cache folder (twinguard.verifier.core.runs.cache_dir:
     $TWINGUARD_CACHE, or ~/.cache/twinguard): compiling the report template takes 90 ms of a one-shot
     verify, loading it back 2 ms. Keyed by each template's source, so an edited template is compiled
     again; None (no cache, the same output) where the folder cannot be written."""

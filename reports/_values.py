@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-from verifier.core import contract
+from twinguard.verifier.core import contract
 
 
 def num(v) -> float:
@@ -27,7 +27,7 @@ def bounds(b) -> tuple[float, float, float]:
 
 def action_table(scenario: dict | None) -> dict[str, dict]:
     """Every decision action of the run's model -> ``{"manoeuvre", "parameter", "direction",
-    "move"}`` (:func:`verifier.core.contract.action_table`). Runs store the table with their scenario
+    "move"}`` (:func:`twinguard.verifier.core.contract.action_table`). Runs store the table with their scenario
     context; for a run written before it did, the table is rebuilt from the manoeuvres (a band
     change the context does not record counts as 0)."""
     scenario = scenario or {}

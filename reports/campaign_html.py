@@ -10,13 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
-from verifier.core import schemas
-from verifier.core.errors import TwinguardError, UsageError
-from verifier.core.missionlog import read_log
+from twinguard.verifier.core import schemas
+from twinguard.verifier.core.errors import TwinguardError, UsageError
+from twinguard.verifier.core.missionlog import read_log
 
 from ._common import FIGURES, add_figure, figure_files, files, load_json, write
 from ._templates import environment
-from .figures import campaign as cf
+from .figures import statistics as cf
 
 
 def _ci(d: dict | None, fmt: str = "{:.2f}", scale: float = 1.0) -> tuple[str, str]:
@@ -30,8 +30,10 @@ def _ci(d: dict | None, fmt: str = "{:.2f}", scale: float = 1.0) -> tuple[str, s
 def _checked(path: Path, schema: str) -> dict:
     doc = load_json(path)
     if doc.get("schema") != schema:
-        raise UsageError(f"{path} has schema {doc.get('schema')!r}, not {schema}",
-                         hint="re-run the campaign or sweep with this twinguard to write it again")
+        raise UsageError(
+            f"{path} has schema {doc.get('schema')!r}, not {schema}",
+            hint="re-run the campaign or sweep with this twinguard to write it again",
+        )
     return doc
 
 
@@ -58,9 +60,11 @@ def _headline(doc: dict) -> tuple[str, str]:
     g, g_ci = _ci(doc["goal_rate"], "{:.1f}", 100)
     c, c_ci = _ci(doc["crash_rate"], "{:.1f}", 100)
     failed = len(doc.get("failed") or ())
-    text = (f"{doc['runs']} missions: goal {g} % {g_ci}, crash {c} % {c_ci}; cost reduction {red} % {red_ci}, "
-            f"manoeuvre cost only {man} % {man_ci}; {doc['runs_with_alerts']} with an alert"
-            + (f"; {failed} not flown (failed)" if failed else ""))
+    text = (
+        f"{doc['runs']} missions: goal {g} % {g_ci}, crash {c} % {c_ci}; cost reduction {red} % {red_ci}, "
+        f"manoeuvre cost only {man} % {man_ci}; {doc['runs_with_alerts']} with an alert"
+        + (f"; {failed} not flown (failed)" if failed else "")
+    )
     tone = "bad" if (doc["crash_rate"]["k"] or failed) else ("unsure" if doc["runs_with_alerts"] else "good")
     return text, tone
 
@@ -68,13 +72,15 @@ def _headline(doc: dict) -> tuple[str, str]:
 def _summary_table(doc: dict) -> dict:
     rows = []
     for name, key, fmt, scale in (
-            ("initial expected cost (t = 0, prior)", "initial_expected_cost", "{:.2f}", 1),
-            ("of which expected failure cost", "expected_failure_cost", "{:.2f}", 1),
-            ("actual total cost", "actual_cost", "{:.2f}", 1),
-            ("cost reduction, total (%)", "cost_reduction_percent", "{:.2f}", 1),
-            ("cost reduction, manoeuvre cost only (%)", "manoeuvre_cost_reduction_percent", "{:.2f}", 1),
-            ("steps flown", "steps", "{:.1f}", 1),
-            ("goal rate (%)", "goal_rate", "{:.1f}", 100), ("crash rate (%)", "crash_rate", "{:.1f}", 100)):
+        ("initial expected cost (t = 0, prior)", "initial_expected_cost", "{:.2f}", 1),
+        ("of which expected failure cost", "expected_failure_cost", "{:.2f}", 1),
+        ("actual total cost", "actual_cost", "{:.2f}", 1),
+        ("cost reduction, total (%)", "cost_reduction_percent", "{:.2f}", 1),
+        ("cost reduction, manoeuvre cost only (%)", "manoeuvre_cost_reduction_percent", "{:.2f}", 1),
+        ("steps flown", "steps", "{:.1f}", 1),
+        ("goal rate (%)", "goal_rate", "{:.1f}", 100),
+        ("crash rate (%)", "crash_rate", "{:.1f}", 100),
+    ):
         v, ci = _ci(doc.get(key), fmt, scale)
         rows.append([name, v, ci])
     for k, d in (doc.get("switches") or {}).items():
@@ -86,10 +92,16 @@ def _summary_table(doc: dict) -> dict:
     for k in ("total", "manoeuvre"):
         if med.get(k) is not None:
             rows.append([f"median cost reduction, {k} (%)", f"{med[k]:.2f}", ""])
-    return {"id": "summary", "title": "Statistics over the missions", "header": ["quantity", "mean", "95 % CI"],
-            "rows": rows, "text_columns": 1, "compact": False,
-            "note": "Means with t-intervals, rates with Wilson intervals; the total expected cost prices a crash at "
-                    "the failure cost, the manoeuvre-only reduction leaves that part out."}
+    return {
+        "id": "summary",
+        "title": "Statistics over the missions",
+        "header": ["quantity", "mean", "95 % CI"],
+        "rows": rows,
+        "text_columns": 1,
+        "compact": False,
+        "note": "Means with t-intervals, rates with Wilson intervals; the total expected cost prices a crash at "
+        "the failure cost, the manoeuvre-only reduction leaves that part out.",
+    }
 
 
 def _mission_table(doc: dict, timings: dict) -> dict:
@@ -99,17 +111,42 @@ def _mission_table(doc: dict, timings: dict) -> dict:
         split = m.get("initial_cost_split") or {}
         f = lambda v, p=2: "" if v is None else f"{v:.{p}f}"
         t = timings.get(str(m["seed"])) or {}
-        rows.append([m["seed"], m["outcome"], m["steps"], f(m["actual_cost"]), f(m.get("cost_reduction_percent")),
-                     f(split.get("manoeuvre_cost_reduction_percent")), m["alerts"],
-                     (m.get("switches") or {}).get("manoeuvre", ""),
-                     *[f(m["posteriors"][p].get("error"), 4) for p in params],
-                     f(t.get("seconds_per_step"), 3)])
+        rows.append(
+            [
+                m["seed"],
+                m["outcome"],
+                m["steps"],
+                f(m["actual_cost"]),
+                f(m.get("cost_reduction_percent")),
+                f(split.get("manoeuvre_cost_reduction_percent")),
+                m["alerts"],
+                (m.get("switches") or {}).get("manoeuvre", ""),
+                *[f(m["posteriors"][p].get("error"), 4) for p in params],
+                f(t.get("seconds_per_step"), 3),
+            ]
+        )
     for x in doc.get("failed") or ():
         rows.append([x["seed"], f"failed: {x['error']}", *[""] * (7 + len(params))])
-    return {"id": "missions", "title": f"Missions ({len(rows)})", "compact": True, "text_columns": 2,
-            "header": ["seed", "outcome", "steps", "actual cost", "reduction %", "manoeuvre-only %", "alerts",
-                       "manoeuvre switches", *[f"{p} error" for p in params], "s per step"],
-            "rows": rows, "note": ""}
+    return {
+        "id": "missions",
+        "title": f"Missions ({len(rows)})",
+        "compact": True,
+        "text_columns": 2,
+        "header": [
+            "seed",
+            "outcome",
+            "steps",
+            "actual cost",
+            "reduction %",
+            "manoeuvre-only %",
+            "alerts",
+            "manoeuvre switches",
+            *[f"{p} error" for p in params],
+            "s per step",
+        ],
+        "rows": rows,
+        "note": "",
+    }
 
 
 def _convergence(folder: Path, doc: dict, notes: list) -> dict[str, list[list[float]]]:
@@ -122,8 +159,12 @@ def _convergence(folder: Path, doc: dict, notes: list) -> dict[str, list[list[fl
             notes.append(f"posterior convergence: {path.name} left out ({e})")
             continue
         for p in series:
-            series[p].append([r["posteriors"][p]["alpha"] / (r["posteriors"][p]["alpha"] + r["posteriors"][p]["beta"])
-                              for r in steps])
+            series[p].append(
+                [
+                    r["posteriors"][p]["alpha"] / (r["posteriors"][p]["alpha"] + r["posteriors"][p]["beta"])
+                    for r in steps
+                ]
+            )
     return series
 
 
@@ -134,71 +175,132 @@ def render_campaign(folder: Path, *, html: bool = True, md: bool = True) -> list
     figs, notes = [], []
     missions = doc["missions"]
     out = folder / FIGURES
-    add_figure(figs, notes, "campaign-reductions",
-               "Cost reduction per mission: of the total expected cost at t = 0 (failure cost x P(crash) included) "
-               "and of the manoeuvre cost alone; missions cut short by --steps state none.",
-               "histograms of the cost reduction per mission",
-               lambda n: cf.reductions([m["cost_reduction_percent"] for m in missions],
-                                       [(m.get("initial_cost_split") or {}).get("manoeuvre_cost_reduction_percent")
-                                        for m in missions], out / n))
+    add_figure(
+        figs,
+        notes,
+        "campaign-reductions",
+        "Cost reduction per mission: of the total expected cost at t = 0 (failure cost x P(crash) included) "
+        "and of the manoeuvre cost alone; missions cut short by --steps state none.",
+        "histograms of the cost reduction per mission",
+        lambda n: cf.reductions(
+            [m["cost_reduction_percent"] for m in missions],
+            [(m.get("initial_cost_split") or {}).get("manoeuvre_cost_reduction_percent") for m in missions],
+            out / n,
+        ),
+    )
     threshold = doc["settings"].get("threshold")
-    add_figure(figs, notes, "campaign-outcomes",
-               "Outcome rates with 95 % Wilson intervals; the dashed line is 1 - p, the crash probability the safety "
-               "threshold p allows the plan at t = 0.", "bars of the goal and crash rates",
-               lambda n_: cf.rates([("goal", doc["goal_rate"]), ("crash", doc["crash_rate"])], out / n_,
-                                   crash_bound=None if threshold is None else 1 - threshold))
+    add_figure(
+        figs,
+        notes,
+        "campaign-outcomes",
+        "Outcome rates with 95 % Wilson intervals; the dashed line is 1 - p, the crash probability the safety "
+        "threshold p allows the plan at t = 0.",
+        "bars of the goal and crash rates",
+        lambda n_: cf.rates(
+            [("goal", doc["goal_rate"]), ("crash", doc["crash_rate"])],
+            out / n_,
+            crash_bound=None if threshold is None else 1 - threshold,
+        ),
+    )
     params = list(doc["posterior_error"])
-    add_figure(figs, notes, "campaign-errors", "Final posterior mean minus the true value, per mission.",
-               "histograms of the final posterior errors",
-               lambda n_: cf.histograms([(f"{p}: posterior mean - true", [m["posteriors"][p].get("error")
-                                                                          for m in missions], "error", False)
-                                         for p in params], out / n_))
-    add_figure(figs, notes, "campaign-switches",
-               "Per mission: how often the decided manoeuvre class changed from one step to the next, how often "
-               "the kind of flown policy changed (min cost / safest), and the number of alerted steps.",
-               "histograms of switches and alerts per mission",
-               lambda n_: cf.histograms([("manoeuvre switches", [m.get("switches", {}).get("manoeuvre") for m in missions],
-                                          "switches", True),
-                                         ("policy switches", [m.get("switches", {}).get("policy") for m in missions],
-                                          "switches", True),
-                                         ("alerted steps", [m["alerts"] for m in missions], "steps with an alert", True)],
-                                        out / n_))
+    add_figure(
+        figs,
+        notes,
+        "campaign-errors",
+        "Final posterior mean minus the true value, per mission.",
+        "histograms of the final posterior errors",
+        lambda n_: cf.histograms(
+            [
+                (f"{p}: posterior mean - true", [m["posteriors"][p].get("error") for m in missions], "error", False)
+                for p in params
+            ],
+            out / n_,
+        ),
+    )
+    add_figure(
+        figs,
+        notes,
+        "campaign-switches",
+        "Per mission: how often the decided manoeuvre class changed from one step to the next, how often "
+        "the kind of flown policy changed (min cost / safest), and the number of alerted steps.",
+        "histograms of switches and alerts per mission",
+        lambda n_: cf.histograms(
+            [
+                ("manoeuvre switches", [m.get("switches", {}).get("manoeuvre") for m in missions], "switches", True),
+                ("policy switches", [m.get("switches", {}).get("policy") for m in missions], "switches", True),
+                ("alerted steps", [m["alerts"] for m in missions], "steps with an alert", True),
+            ],
+            out / n_,
+        ),
+    )
     series = _convergence(folder, doc, notes)
     truth = {p: e.get("true") for p, e in doc["posterior_error"].items()}
-    add_figure(figs, notes, "campaign-convergence",
-               "Posterior mean of each damage probability against the step: mean over the missions and the band "
-               "of their 10-90 % quantiles (a mission that ended stops contributing), with the true value.",
-               "posterior mean against the step", lambda n_: cf.convergence(series, truth, out / n_))
+    add_figure(
+        figs,
+        notes,
+        "campaign-convergence",
+        "Posterior mean of each damage probability against the step: mean over the missions and the band "
+        "of their 10-90 % quantiles (a mission that ended stops contributing), with the true value.",
+        "posterior mean against the step",
+        lambda n_: cf.convergence(series, truth, out / n_),
+    )
     headline, tone = _headline(doc)
     steps_total = sum(t.get("steps", 0) for t in timings.values())
     secs_total = sum(t.get("seconds", 0.0) for t in timings.values())
-    timing_note = (f"Per-step time over {len(timings)} missions: {secs_total / steps_total:.3f} s (wall clock, "
-                   f"timings.json)." if steps_total else "")
+    timing_note = (
+        f"Per-step time over {len(timings)} missions: {secs_total / steps_total:.3f} s (wall clock, timings.json)."
+        if steps_total
+        else ""
+    )
     summary = _summary_table(doc)
     summary["note"] += (" " + timing_note) if timing_note else ""
-    page = {"kind": "campaign", "name": f"{doc['scenario']} ({doc['settings'].get('estimator')}, "
-                                        f"{doc['settings'].get('mode')} mode, threshold {threshold})",
-            "headline": headline, "tone": tone, "source": "campaign.json",
-            "tables": [summary, _settings_table(doc["settings"]), _mission_table(doc, timings)]}
-    listed = files(folder, [("campaign.json", f"the statistics ({schemas.CAMPAIGN})"),
-                            ("timings.json", "wall-clock figures of the missions")])
-    listed += [{"name": f"mission-seed{m['seed']}.jsonl", "href": f"mission-seed{m['seed']}.jsonl",
-                "what": "mission log"} for m in missions if (folder / f"mission-seed{m['seed']}.jsonl").is_file()]
+    page = {
+        "kind": "campaign",
+        "name": f"{doc['scenario']} ({doc['settings'].get('estimator')}, "
+        f"{doc['settings'].get('mode')} mode, threshold {threshold})",
+        "headline": headline,
+        "tone": tone,
+        "source": "campaign.json",
+        "tables": [summary, _settings_table(doc["settings"]), _mission_table(doc, timings)],
+    }
+    listed = files(
+        folder,
+        [
+            ("campaign.json", f"the statistics ({schemas.CAMPAIGN})"),
+            ("timings.json", "wall-clock figures of the missions"),
+        ],
+    )
+    listed += [
+        {"name": f"mission-seed{m['seed']}.jsonl", "href": f"mission-seed{m['seed']}.jsonl", "what": "mission log"}
+        for m in missions
+        if (folder / f"mission-seed{m['seed']}.jsonl").is_file()
+    ]
     written = [f["path"] for f in figs]
     if html:
-        text = environment(True).get_template("campaign.html.j2").render(p=page, figures=figs, notes=notes,
-                                                                         files=listed + figure_files(figs))
+        text = (
+            environment(True)
+            .get_template("campaign.html.j2")
+            .render(p=page, figures=figs, notes=notes, files=listed + figure_files(figs))
+        )
         written.append(write(folder / "report.html", text))
     return written
 
 
 def _settings_table(settings: dict) -> dict:
     rows = [[k, json.dumps(v) if isinstance(v, (dict, list)) else str(v)] for k, v in settings.items()]
-    return {"id": "settings", "title": "Settings", "header": ["setting", "value"], "rows": rows, "text_columns": 2,
-            "compact": True, "note": ""}
+    return {
+        "id": "settings",
+        "title": "Settings",
+        "header": ["setting", "value"],
+        "rows": rows,
+        "text_columns": 2,
+        "compact": True,
+        "note": "",
+    }
 
 
 # -- sweeps ------------------------------------------------------------------------------------
+
 
 def _groups(doc: dict, axis: int, stat) -> dict[str, list]:
     """For swept axis ``axis``: one series per combination of the other axes' values."""
@@ -223,65 +325,135 @@ def render_sweep(folder: Path, *, html: bool = True, md: bool = True) -> list[Pa
     doc = _checked(folder / "sweep.json", schemas.SWEEP)
     figs, notes = [], []
     out = folder / FIGURES
-    st = lambda key: (lambda c: c["statistics"][key])
+    st = lambda key: lambda c: c["statistics"][key]
     for i, axis in enumerate(doc["axes"]):
         field, values = axis["field"], axis["values"]
         slug = "".join(ch if ch.isalnum() else "-" for ch in field)
-        for key, what in (("cost_reduction_percent", "total expected cost"),
-                          ("manoeuvre_cost_reduction_percent", "manoeuvre cost only")):
-            add_figure(figs, notes, f"sweep-{slug}-{key}",
-                       f"Mean cost reduction ({what}) against {field}, 95 % t-interval bars.",
-                       f"cost reduction against {field}",
-                       lambda n, key=key, what=what, i=i, field=field, values=values: cf.against(
-                           field, values, _groups(doc, i, st(key)), out / n, ylabel=f"cost reduction, {what} (%)"))
-        bound = _groups(doc, i, lambda c: None if c["statistics"]["settings"].get("threshold") is None
-                        else 1 - c["statistics"]["settings"]["threshold"])
+        for key, what in (
+            ("cost_reduction_percent", "total expected cost"),
+            ("manoeuvre_cost_reduction_percent", "manoeuvre cost only"),
+        ):
+            add_figure(
+                figs,
+                notes,
+                f"sweep-{slug}-{key}",
+                f"Mean cost reduction ({what}) against {field}, 95 % t-interval bars.",
+                f"cost reduction against {field}",
+                lambda n, key=key, what=what, i=i, field=field, values=values: cf.against(
+                    field, values, _groups(doc, i, st(key)), out / n, ylabel=f"cost reduction, {what} (%)"
+                ),
+            )
+        bound = _groups(
+            doc,
+            i,
+            lambda c: (
+                None
+                if c["statistics"]["settings"].get("threshold") is None
+                else 1 - c["statistics"]["settings"]["threshold"]
+            ),
+        )
         for key in ("goal_rate", "crash_rate"):
-            add_figure(figs, notes, f"sweep-{slug}-{key}",
-                       f"{key.replace('_', ' ')} against {field}, 95 % Wilson intervals"
-                       + ("; dashed: 1 - p, the crash rate the threshold p allows." if key == "crash_rate" else "."),
-                       f"{key} against {field}",
-                       lambda n, key=key, i=i, field=field, values=values: cf.against(
-                           field, values, _groups(doc, i, st(key)), out / n, ylabel=f"{key.replace('_', ' ')} (%)",
-                           scale=100, bounds=bound if key == "crash_rate" else None, bound_label="1 - p"))
+            add_figure(
+                figs,
+                notes,
+                f"sweep-{slug}-{key}",
+                f"{key.replace('_', ' ')} against {field}, 95 % Wilson intervals"
+                + ("; dashed: 1 - p, the crash rate the threshold p allows." if key == "crash_rate" else "."),
+                f"{key} against {field}",
+                lambda n, key=key, i=i, field=field, values=values, bound=bound: cf.against(
+                    field,
+                    values,
+                    _groups(doc, i, st(key)),
+                    out / n,
+                    ylabel=f"{key.replace('_', ' ')} (%)",
+                    scale=100,
+                    bounds=bound if key == "crash_rate" else None,
+                    bound_label="1 - p",
+                ),
+            )
         for p in _parameters(doc):
-            add_figure(figs, notes, f"sweep-{slug}-error-{p}",
-                       f"Mean |posterior mean - true| of {p} at the end of the missions against {field}.",
-                       f"posterior error against {field}",
-                       lambda n, p=p, i=i, field=field, values=values: cf.against(
-                           field, values, _groups(doc, i, lambda c: c["statistics"]["posterior_error"][p]["absolute"]),
-                           out / n, ylabel=f"|error| of {p}"))
-        add_figure(figs, notes, f"sweep-{slug}-step-time",
-                   f"Wall-clock seconds per mission step against {field} (mean over missions, normal 95 % interval; "
-                   f"timings.json of each configuration).", f"time per step against {field}",
-                   lambda n, i=i, field=field, values=values: cf.against(
-                       field, values, _groups(doc, i, lambda c: _step_time(folder / c["folder"])), out / n,
-                       ylabel="seconds per step"))
+            add_figure(
+                figs,
+                notes,
+                f"sweep-{slug}-error-{p}",
+                f"Mean |posterior mean - true| of {p} at the end of the missions against {field}.",
+                f"posterior error against {field}",
+                lambda n, p=p, i=i, field=field, values=values: cf.against(
+                    field,
+                    values,
+                    _groups(doc, i, lambda c: c["statistics"]["posterior_error"][p]["absolute"]),
+                    out / n,
+                    ylabel=f"|error| of {p}",
+                ),
+            )
+        add_figure(
+            figs,
+            notes,
+            f"sweep-{slug}-step-time",
+            f"Wall-clock seconds per mission step against {field} (mean over missions, normal 95 % interval; "
+            f"timings.json of each configuration).",
+            f"time per step against {field}",
+            lambda n, i=i, field=field, values=values: cf.against(
+                field,
+                values,
+                _groups(doc, i, lambda c: _step_time(folder / c["folder"])),
+                out / n,
+                ylabel="seconds per step",
+            ),
+        )
     rows = []
     for c in doc["configurations"]:
         s = c["statistics"]
         med = s.get("median_cost_reduction_percent") or {}
-        rows.append([", ".join(f"{k}={v}" for k, v in c["values"].items()),
-                     " ".join(_ci(s["cost_reduction_percent"])), " ".join(_ci(s["manoeuvre_cost_reduction_percent"])),
-                     "" if med.get("total") is None else f"{med['total']:.2f}",
-                     " ".join(_ci(s["goal_rate"], "{:.1f}", 100)), " ".join(_ci(s["crash_rate"], "{:.1f}", 100)),
-                     s["runs_with_alerts"], c["exit_code"]])
-    table = {"id": "configurations", "title": f"Configurations ({len(rows)})", "text_columns": 1, "compact": True,
-             "header": ["values", "reduction % [95 % CI]", "manoeuvre-only % [95 % CI]", "median reduction %",
-                        "goal %", "crash %", "missions with alerts", "exit code"], "rows": rows,
-             "note": "Each configuration is a campaign folder of its own (its report: twinguard report FOLDER)."}
-    page = {"kind": "sweep", "name": f"{doc['scenario']}: " + " x ".join(f"{a['field']} ({len(a['values'])})"
-                                                                          for a in doc["axes"]),
-            "headline": f"{len(rows)} configurations x {doc['runs']} missions (seeds {doc['seeds'][0]}.."
-                        f"{doc['seeds'][1]})", "tone": "unsure" if any(c["exit_code"] for c in doc["configurations"])
-            else "good", "source": "sweep.json", "tables": [table]}
+        rows.append(
+            [
+                ", ".join(f"{k}={v}" for k, v in c["values"].items()),
+                " ".join(_ci(s["cost_reduction_percent"])),
+                " ".join(_ci(s["manoeuvre_cost_reduction_percent"])),
+                "" if med.get("total") is None else f"{med['total']:.2f}",
+                " ".join(_ci(s["goal_rate"], "{:.1f}", 100)),
+                " ".join(_ci(s["crash_rate"], "{:.1f}", 100)),
+                s["runs_with_alerts"],
+                c["exit_code"],
+            ]
+        )
+    table = {
+        "id": "configurations",
+        "title": f"Configurations ({len(rows)})",
+        "text_columns": 1,
+        "compact": True,
+        "header": [
+            "values",
+            "reduction % [95 % CI]",
+            "manoeuvre-only % [95 % CI]",
+            "median reduction %",
+            "goal %",
+            "crash %",
+            "missions with alerts",
+            "exit code",
+        ],
+        "rows": rows,
+        "note": "Each configuration is a campaign folder of its own (its report: twinguard report FOLDER).",
+    }
+    page = {
+        "kind": "sweep",
+        "name": f"{doc['scenario']}: " + " x ".join(f"{a['field']} ({len(a['values'])})" for a in doc["axes"]),
+        "headline": f"{len(rows)} configurations x {doc['runs']} missions (seeds {doc['seeds'][0]}..{doc['seeds'][1]})",
+        "tone": "unsure" if any(c["exit_code"] for c in doc["configurations"]) else "good",
+        "source": "sweep.json",
+        "tables": [table],
+    }
     listed = files(folder, [("sweep.json", f"the grid and each configuration's statistics ({schemas.SWEEP})")])
-    listed += [{"name": f"{c['folder']}/", "href": f"{c['folder']}/", "what": "campaign folder"}
-               for c in doc["configurations"]]
+    listed += [
+        {"name": f"{c['folder']}/", "href": f"{c['folder']}/", "what": "campaign folder"} for c in doc["configurations"]
+    ]
     written = [f["path"] for f in figs]
     if html:
-        text = environment(True).get_template("campaign.html.j2").render(p=page, figures=figs, notes=notes,
-                                                                         files=listed + figure_files(figs))
+        text = (
+            environment(True)
+            .get_template("campaign.html.j2")
+            .render(p=page, figures=figs, notes=notes, files=listed + figure_files(figs))
+        )
         written.append(write(folder / "report.html", text))
     return written
 

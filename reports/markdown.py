@@ -8,8 +8,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from verifier.core.files import write_text
-from verifier.core.runs import json_safe
+from twinguard.verifier.core.files import write_text
+from twinguard.verifier.core.runs import json_safe
 
 from ._templates import environment, md_code, md_text
 

@@ -9,12 +9,22 @@ from pathlib import Path
 
 import numpy as np
 
-from verifier.core.bounds import verdict_of
-from verifier.core.missionlog import read_log, strip_internal
+from twinguard.verifier.core.bounds import verdict_of
+from twinguard.verifier.core.missionlog import read_log, strip_internal
 
 from . import figures as fg
-from ._common import (FIGURES, add_figure, figure_files, files, href, load_json, map_legend,
-                      prediction_figure, scenario_rows, write)
+from ._common import (
+    FIGURES,
+    add_figure,
+    figure_files,
+    files,
+    href,
+    load_json,
+    map_legend,
+    prediction_figure,
+    scenario_rows,
+    write,
+)
 from ._templates import beta_text, bounds_text, environment, num_text, plural, state_text
 from ._values import num
 
@@ -26,18 +36,27 @@ def render_mission(run_dir: Path, log: Path, *, html: bool, md: bool) -> list[Pa
     notes = notes + fig_notes
     m = _mission_view(log, header, steps, summary)
     prism = f"{m['name']}.prism" if m["name"] else None
-    listed = files(run_dir, [(log.name, "the mission log (twinguard.mission-log/1)"),
-                             ("report.md", "the report as Markdown"),
-                             (prism, "the PRISM model"), (f"{m['name']}.props", "its properties"),
-                             ("policy_t0.json", "the policy map at the start, as data"),
-                             ("policy_final.json", "the policy map at the last planned step, as data"),
-                             ("prediction.json", "the twin's predicted damage distributions"),
-                             ("sensors.json", "the strain sensors' confusion matrix and accuracy")],
-                   also=("report.md",) if md else ())
+    listed = files(
+        run_dir,
+        [
+            (log.name, "the mission log (twinguard.mission-log/1)"),
+            ("report.md", "the report as Markdown"),
+            (prism, "the PRISM model"),
+            (f"{m['name']}.props", "its properties"),
+            ("policy_t0.json", "the policy map at the start, as data"),
+            ("policy_final.json", "the policy map at the last planned step, as data"),
+            ("prediction.json", "the twin's predicted damage distributions"),
+            ("sensors.json", "the strain sensors' confusion matrix and accuracy"),
+        ],
+        also=("report.md",) if md else (),
+    )
     written = [f["path"] for f in figs]
     if html:
-        page = environment(True).get_template("mission.html.j2").render(
-            m=m, figures=figs, notes=notes, files=listed + figure_files(figs))
+        page = (
+            environment(True)
+            .get_template("mission.html.j2")
+            .render(m=m, figures=figs, notes=notes, files=listed + figure_files(figs))
+        )
         written.append(write(run_dir / "report.html", page))
     if md:
         text = environment(False).get_template("mission.md.j2").render(m=m, figures=figs, notes=notes)
@@ -49,12 +68,17 @@ def read_mission_log(path: Path) -> tuple[dict, list[dict], dict | None, list[st
     """(header, steps, summary or None, notes) of a mission log, read only: a last line cut short by
     a kill is skipped (and noted), never removed from the file."""
     header, steps, summary, notes = read_log(path, repair=False)
-    return (strip_internal(header), [strip_internal(r) for r in steps],
-            strip_internal(summary) if summary else None, notes)
+    return (
+        strip_internal(header),
+        [strip_internal(r) for r in steps],
+        strip_internal(summary) if summary else None,
+        notes,
+    )
 
 
 # --------------------------------------------------------------------------------------------
 # the verdict line
+
 
 def _is_number(v) -> bool:
     return isinstance(v, (int, float))
@@ -92,8 +116,10 @@ def mission_verdict(header: dict, steps: list[dict], summary: dict | None) -> tu
     if alerts == 0:
         how = f"the min-cost plan met {prop} at every one of the {plural(len(planned), 'planned step')} (0 alerts)"
     else:
-        how = (f"the flown policy met {prop} at {ok} of {plural(len(planned), 'planned step')}; "
-               f"{plural(alerts, 'alert')} (the min-cost plan was not flown there)")
+        how = (
+            f"the flown policy met {prop} at {ok} of {plural(len(planned), 'planned step')}; "
+            f"{plural(alerts, 'alert')} (the min-cost plan was not flown there)"
+        )
     line = f"Mission outcome: {outcome.upper()} after {plural(int(n), 'step')} -- {how}"
     if summary is None:
         line += "; the log has no summary (the mission did not finish)"
@@ -104,58 +130,98 @@ def mission_verdict(header: dict, steps: list[dict], summary: dict | None) -> tu
 # --------------------------------------------------------------------------------------------
 # what the templates show
 
+
 def _mission_view(log: Path, header: dict, steps: list[dict], summary: dict | None) -> dict:
     scen = header.get("scenario") or {}
     name = scen.get("name") or (header.get("scenario_context") or {}).get("name") or log.stem
     line, tone = mission_verdict(header, steps, summary)
     params = list(header.get("parameters") or [])
     for s in steps:
-        for p in (s.get("estimates") or {}):
+        for p in s.get("estimates") or {}:
             if p not in params:
                 params.append(p)
-    return {"name": name, "created": header.get("created", ""), "verdict_line": line, "tone": tone,
-            "settings": header.get("settings") or {}, "summary_rows": _summary_rows(header, steps, summary),
-            "posterior_rows": _posterior_rows(header, steps, summary), "model_rows": _model_rows(header, name),
-            "alerts": _alert_rows(steps), "step_rows": [_step_row(s) for s in steps], "param_names": params,
-            "timings": _timings(steps), "versions": header.get("versions") or {}, "log_name": log.name,
-            "log_href": href(log.name)}
+    return {
+        "name": name,
+        "created": header.get("created", ""),
+        "verdict_line": line,
+        "tone": tone,
+        "settings": header.get("settings") or {},
+        "summary_rows": _summary_rows(header, steps, summary),
+        "posterior_rows": _posterior_rows(header, steps, summary),
+        "model_rows": _model_rows(header, name),
+        "alerts": _alert_rows(steps),
+        "step_rows": [_step_row(s) for s in steps],
+        "param_names": params,
+        "timings": _timings(steps),
+        "versions": header.get("versions") or {},
+        "log_name": log.name,
+        "log_href": href(log.name),
+    }
 
 
 def _model_rows(header: dict, name: str) -> list[tuple]:
     scen = header.get("scenario") or {}
     model = header.get("model") or {}
-    rows = [("scenario", name), ("scenario file", scen.get("path", "")), ("scenario sha256", scen.get("sha256", "")),
-            ("states / transitions / choices",
-             f"{model.get('states', '')} / {model.get('transitions', '')} / {model.get('choices', '')}"),
-            ("variables", ", ".join(str(v) for v in header.get("variables") or ())),
-            ("parameters", ", ".join(str(v) for v in header.get("parameters") or ()))]
+    rows = [
+        ("scenario", name),
+        ("scenario file", scen.get("path", "")),
+        ("scenario sha256", scen.get("sha256", "")),
+        (
+            "states / transitions / choices",
+            f"{model.get('states', '')} / {model.get('transitions', '')} / {model.get('choices', '')}",
+        ),
+        ("variables", ", ".join(str(v) for v in header.get("variables") or ())),
+        ("parameters", ", ".join(str(v) for v in header.get("parameters") or ())),
+    ]
     return rows + scenario_rows(header.get("scenario_context"))
 
 
 def _alert_rows(steps: list[dict]) -> list[dict]:
-    return [{"t": s.get("t"), "kind": s["alert"].get("kind", ""), "message": s["alert"].get("message", ""),
-             "state": state_text(s.get("state")), "policy": (s.get("decision") or {}).get("policy", "")}
-            for s in steps if isinstance(s.get("alert"), dict)]
+    return [
+        {
+            "t": s.get("t"),
+            "kind": s["alert"].get("kind", ""),
+            "message": s["alert"].get("message", ""),
+            "state": state_text(s.get("state")),
+            "policy": (s.get("decision") or {}).get("policy", ""),
+        }
+        for s in steps
+        if isinstance(s.get("alert"), dict)
+    ]
 
 
 def _summary_rows(header: dict, steps: list[dict], summary: dict | None) -> list[tuple]:
     if summary is not None:
-        rows = [("outcome", summary.get("outcome")), ("steps", summary.get("steps")),
-                ("initial expected cost", num_text(summary.get("initial_expected_cost"))),
-                ("actual cost", num_text(summary.get("actual_cost"))),
-                ("cost reduction", f"{num(summary.get('cost_reduction_percent')):.2f} %"),
-                ("alerts", summary.get("alerts")), ("final state", state_text(summary.get("final_state")))]
+        rows = [
+            ("outcome", summary.get("outcome")),
+            ("steps", summary.get("steps")),
+            ("initial expected cost", num_text(summary.get("initial_expected_cost"))),
+            ("actual cost", num_text(summary.get("actual_cost"))),
+            ("cost reduction", f"{num(summary.get('cost_reduction_percent')):.2f} %"),
+            ("alerts", summary.get("alerts")),
+            ("final state", state_text(summary.get("final_state"))),
+        ]
     else:
         last = steps[-1] if steps else {}
-        rows = [("outcome", "incomplete (no summary record)"), ("steps logged", len(steps)),
-                ("last status", last.get("status", "")), ("cost so far", num_text(last.get("cumulative_cost"))),
-                ("last state", state_text(last.get("state")))]
+        rows = [
+            ("outcome", "incomplete (no summary record)"),
+            ("steps logged", len(steps)),
+            ("last status", last.get("status", "")),
+            ("cost so far", num_text(last.get("cumulative_cost"))),
+            ("last state", state_text(last.get("state"))),
+        ]
     rows.append(("threshold", (header.get("settings") or {}).get("threshold", "")))
     routes = _routes(steps)
     if routes:
         planned = sum(routes.values())
-        rows.append(("how each decision was certified", ", ".join(
-            f"{k} {n} ({100 * n / planned:.0f} %)" for k, n in sorted(routes.items(), key=lambda kv: -kv[1]))))
+        rows.append(
+            (
+                "how each decision was certified",
+                ", ".join(
+                    f"{k} {n} ({100 * n / planned:.0f} %)" for k, n in sorted(routes.items(), key=lambda kv: -kv[1])
+                ),
+            )
+        )
         gaps = [num((s.get("plan") or {}).get("gap")) for s in steps if isinstance(s.get("plan"), dict)]
         gaps = [g for g in gaps if math.isfinite(g)]
         if gaps:
@@ -212,24 +278,40 @@ def _posterior_rows(header: dict, steps: list[dict], summary: dict | None) -> li
             continue
         pr = priors.get(p)
         n = counts.get(p, 0.0)
-        rows.append({"name": p, "prior": beta_text(pr) if isinstance(pr, dict) else "",
-                     "posterior": beta_text(d) if {"alpha", "beta"} <= set(d) else "",
-                     "trials": n, "note": "never observed: prior kept" if n == 0.0 else "",
-                     "mean": d.get("mean"), "map": d.get("map"), "estimate": d.get("estimate"),
-                     "true": d.get("true", true_q.get(p)), "error": d.get("error")})
+        rows.append(
+            {
+                "name": p,
+                "prior": beta_text(pr) if isinstance(pr, dict) else "",
+                "posterior": beta_text(d) if {"alpha", "beta"} <= set(d) else "",
+                "trials": n,
+                "note": "never observed: prior kept" if n == 0.0 else "",
+                "mean": d.get("mean"),
+                "map": d.get("map"),
+                "estimate": d.get("estimate"),
+                "true": d.get("true", true_q.get(p)),
+                "error": d.get("error"),
+            }
+        )
     return rows
 
 
 def _step_row(s: dict) -> dict:
     plan = s.get("plan") if isinstance(s.get("plan"), dict) else {}
     dec = s.get("decision") if isinstance(s.get("decision"), dict) else {}
-    return {"t": s.get("t"), "state": state_text(s.get("state")), "status": s.get("status", ""),
-            "action": dec.get("action") or "", "policy": dec.get("policy") or "",
-            "route": plan.get("route") or "", "gap": _percent(plan.get("gap")),
-            "cumulative": s.get("cumulative_cost"), "safety": bounds_text(plan.get("safety")),
-            "cost_to_go": bounds_text(plan.get("expected_cost_to_go")),
-            "estimates": s.get("estimates") or {},
-            "alert": (s.get("alert") or {}).get("kind", "") if isinstance(s.get("alert"), dict) else ""}
+    return {
+        "t": s.get("t"),
+        "state": state_text(s.get("state")),
+        "status": s.get("status", ""),
+        "action": dec.get("action") or "",
+        "policy": dec.get("policy") or "",
+        "route": plan.get("route") or "",
+        "gap": _percent(plan.get("gap")),
+        "cumulative": s.get("cumulative_cost"),
+        "safety": bounds_text(plan.get("safety")),
+        "cost_to_go": bounds_text(plan.get("expected_cost_to_go")),
+        "estimates": s.get("estimates") or {},
+        "alert": (s.get("alert") or {}).get("kind", "") if isinstance(s.get("alert"), dict) else "",
+    }
 
 
 def _percent(v) -> str:
@@ -245,12 +327,12 @@ def _timings(steps: list[dict]) -> list[dict]:
             x = num(v)
             if math.isfinite(x):
                 stages.setdefault(k, []).append(x)
-    return [{"stage": k, "median": statistics.median(v), "total": math.fsum(v), "n": len(v)}
-            for k, v in stages.items()]
+    return [{"stage": k, "median": statistics.median(v), "total": math.fsum(v), "n": len(v)} for k, v in stages.items()]
 
 
 # --------------------------------------------------------------------------------------------
 # figures
+
 
 def _mission_figures(run_dir: Path, header: dict, steps: list[dict], summary: dict | None):
     figdir = run_dir / FIGURES
@@ -258,19 +340,35 @@ def _mission_figures(run_dir: Path, header: dict, steps: list[dict], summary: di
     notes: list[str] = []
     scenario = header.get("scenario_context")
     thr = (header.get("settings") or {}).get("threshold")
-    add_figure(figs, notes, "mission_cost",
-               "Expected cost-to-go of the flown policy (sound bounds shaded) and the actual cumulative cost per step; "
-               "alert steps are shaded red.", "mission cost per step",
-               lambda name: fg.mission_cost(steps, figdir / name,
-                                            initial_expected=(summary or {}).get("initial_expected_cost")))
-    add_figure(figs, notes, "mission_safety",
-               "P[!crash U goal] of the flown policy at every planned step with its sound bounds, the best "
-               "achievable safety and the threshold.", "safety per step",
-               lambda name: fg.mission_safety(steps, figdir / name, threshold=thr))
-    add_figure(figs, notes, "mission_actions",
-               "The action taken at every step: direction (or manoeuvre) and its manoeuvre colour; outlined "
-               "markers where another policy than the min-cost one was flown.", "actions per step",
-               lambda name: fg.mission_actions(steps, scenario, figdir / name))
+    add_figure(
+        figs,
+        notes,
+        "mission_cost",
+        "Expected cost-to-go of the flown policy (sound bounds shaded) and the actual cumulative cost per step; "
+        "alert steps are shaded red.",
+        "mission cost per step",
+        lambda name: fg.mission_cost(
+            steps, figdir / name, initial_expected=(summary or {}).get("initial_expected_cost")
+        ),
+    )
+    add_figure(
+        figs,
+        notes,
+        "mission_safety",
+        "P[!crash U goal] of the flown policy at every planned step with its sound bounds, the best "
+        "achievable safety and the threshold.",
+        "safety per step",
+        lambda name: fg.mission_safety(steps, figdir / name, threshold=thr),
+    )
+    add_figure(
+        figs,
+        notes,
+        "mission_actions",
+        "The action taken at every step: direction (or manoeuvre) and its manoeuvre colour; outlined "
+        "markers where another policy than the min-cost one was flown.",
+        "actions per step",
+        lambda name: fg.mission_actions(steps, scenario, figdir / name),
+    )
     _betas_figure(figs, notes, figdir, header, steps, summary)
     _policy_figures(figs, notes, run_dir, scenario)
     _confusion_figure(figs, notes, run_dir)
@@ -290,15 +388,27 @@ def _betas_figure(figs, notes, figdir: Path, header: dict, steps: list[dict], su
         if not isinstance(d, dict) or not {"alpha", "beta"} <= set(d):
             continue
         pr = priors.get(p)
-        items.append({"name": p, "prior": (pr["alpha"], pr["beta"]) if isinstance(pr, dict) else None,
-                      "posterior": (d["alpha"], d["beta"]), "alpha": settings.get("alpha") or 0.25,
-                      "estimator": settings.get("estimator"), "estimate": d.get("estimate", last_est.get(p)),
-                      "true": d.get("true", true_q.get(p))})
+        items.append(
+            {
+                "name": p,
+                "prior": (pr["alpha"], pr["beta"]) if isinstance(pr, dict) else None,
+                "posterior": (d["alpha"], d["beta"]),
+                "alpha": settings.get("alpha") or 0.25,
+                "estimator": settings.get("estimator"),
+                "estimate": d.get("estimate", last_est.get(p)),
+                "true": d.get("true", true_q.get(p)),
+            }
+        )
     if items:
-        add_figure(figs, notes, "betas",
-                   f"Beta prior and final posterior of each damage probability, with the posterior's MAP, VaR and "
-                   f"CVaR (alpha = {num(settings.get('alpha') or 0.25):g}) and the true value marked.",
-                   "prior and posterior Beta distributions", lambda name: fg.betas(items, figdir / name))
+        add_figure(
+            figs,
+            notes,
+            "betas",
+            f"Beta prior and final posterior of each damage probability, with the posterior's MAP, VaR and "
+            f"CVaR (alpha = {num(settings.get('alpha') or 0.25):g}) and the true value marked.",
+            "prior and posterior Beta distributions",
+            lambda name: fg.betas(items, figdir / name),
+        )
 
 
 def _policy_figures(figs, notes, run_dir: Path, scenario: dict | None) -> None:
@@ -307,11 +417,16 @@ def _policy_figures(figs, notes, run_dir: Path, scenario: dict | None) -> None:
             continue
         doc = load_json(run_dir / fname)
         init = doc.get("initial") or {}
-        add_figure(figs, notes, Path(fname).stem,
-                   f"Policy map {what} ({doc.get('objective', '')}; state "
-                   f"{', '.join(f'{k}={v}' for k, v in init.items())}) at the damage levels of that time and "
-                   f"higher ones. " + map_legend(scenario), f"policy map {what}",
-                   lambda name, doc=doc: fg.policy_map(doc, scenario, run_dir / FIGURES / name))
+        add_figure(
+            figs,
+            notes,
+            Path(fname).stem,
+            f"Policy map {what} ({doc.get('objective', '')}; state "
+            f"{', '.join(f'{k}={v}' for k, v in init.items())}) at the damage levels of that time and "
+            f"higher ones. " + map_legend(scenario),
+            f"policy map {what}",
+            lambda name, doc=doc: fg.policy_map(doc, scenario, run_dir / FIGURES / name),
+        )
 
 
 def _confusion_figure(figs, notes, run_dir: Path) -> None:
@@ -324,15 +439,23 @@ def _confusion_figure(figs, notes, run_dir: Path) -> None:
 
     def draw(name):
         counts = np.asarray(doc["counts"], dtype=float)
-        conf = SimpleNamespace(matrix=counts / counts.sum(axis=1, keepdims=True), levels=int(doc["levels"]),
-                               **{k: float(doc[k]) for k in ("accuracy", "accuracy_z1", "accuracy_z2")})
+        conf = SimpleNamespace(
+            matrix=counts / counts.sum(axis=1, keepdims=True),
+            levels=int(doc["levels"]),
+            **{k: float(doc[k]) for k in ("accuracy", "accuracy_z1", "accuracy_z2")},
+        )
         return fg.styled(fg.plot_confusion)(conf, run_dir / FIGURES / name)
 
-    add_figure(figs, notes, "confusion",
-               f"Confusion matrix of the strain-based state estimate ({doc.get('n_realisations')} noisy "
-               f"realisations per state): accuracy {num(doc.get('accuracy')):.4f}, z1 "
-               f"{num(doc.get('accuracy_z1')):.4f}, z2 {num(doc.get('accuracy_z2')):.4f}.",
-               "confusion matrix of the state estimate", draw)
+    add_figure(
+        figs,
+        notes,
+        "confusion",
+        f"Confusion matrix of the strain-based state estimate ({doc.get('n_realisations')} noisy "
+        f"realisations per state): accuracy {num(doc.get('accuracy')):.4f}, z1 "
+        f"{num(doc.get('accuracy_z1')):.4f}, z2 {num(doc.get('accuracy_z2')):.4f}.",
+        "confusion matrix of the state estimate",
+        draw,
+    )
 
 
 def _state_figure(figs, notes, figdir: Path, steps: list[dict]) -> None:
@@ -348,6 +471,12 @@ def _state_figure(figs, notes, figdir: Path, steps: list[dict]) -> None:
         fm = fm if all(isinstance(m, (list, tuple)) and len(m) == 2 for m in fm) else None
         return fg.styled(fg.plot_state_evolution)(times, truth, est, fm, figdir / name)
 
-    add_figure(figs, notes, "state_evolution",
-               "Damage state of the digital twin over the mission: z1 and z2, truth against the sensor-based "
-               "estimate (and the filtered mean).", "state evolution z1, z2", draw)
+    add_figure(
+        figs,
+        notes,
+        "state_evolution",
+        "Damage state of the digital twin over the mission: z1 and z2, truth against the sensor-based "
+        "estimate (and the filtered mean).",
+        "state evolution z1, z2",
+        draw,
+    )

@@ -5,15 +5,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from verifier.core.errors import UsageError
-from verifier.core.missionlog import is_mission_log
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.missionlog import is_mission_log
 
 from .campaign_html import render_campaign, render_sweep
 from .mission_html import render_mission
 from .verify_html import render_verify
 
-_WHICH_FOLDER = ("pass the --out folder of `twinguard verify`, `twinguard campaign` or `twinguard sweep`, "
-                 "or the folder of the `twinguard monitor --log` file")
+_WHICH_FOLDER = (
+    "pass the --out folder of `twinguard verify`, `twinguard campaign` or `twinguard sweep`, "
+    "or the folder of the `twinguard monitor --log` file"
+)
 
 
 def render_run(run_dir: Path, *, html: bool = True, md: bool = True) -> list[Path]:
@@ -30,8 +32,9 @@ def render_run(run_dir: Path, *, html: bool = True, md: bool = True) -> list[Pat
         elif run_dir.suffix == ".jsonl":
             run_dir, log = run_dir.parent, run_dir
         else:
-            raise UsageError(f"{run_dir} is a file, not a run folder",
-                             hint="pass the folder holding report.json or mission.jsonl")
+            raise UsageError(
+                f"{run_dir} is a file, not a run folder", hint="pass the folder holding report.json or mission.jsonl"
+            )
     if not run_dir.is_dir():
         raise UsageError(f"run folder {run_dir} does not exist", hint=_WHICH_FOLDER)
     if log is None and (run_dir / "report.json").is_file():
@@ -42,8 +45,9 @@ def render_run(run_dir: Path, *, html: bool = True, md: bool = True) -> list[Pat
         return render_campaign(run_dir, html=html, md=md)
     log = log or _find_log(run_dir)
     if log is None:
-        raise UsageError(f"{run_dir} has neither report.json nor mission.jsonl, so it is not a twinguard run",
-                         hint=_WHICH_FOLDER)
+        raise UsageError(
+            f"{run_dir} has neither report.json nor mission.jsonl, so it is not a twinguard run", hint=_WHICH_FOLDER
+        )
     return render_mission(run_dir, log, html=html, md=md)
 
 
@@ -53,6 +57,8 @@ def _find_log(run_dir: Path) -> Path | None:
         return run_dir / "mission.jsonl"
     logs = [p for p in sorted(run_dir.glob("*.jsonl")) if is_mission_log(p)]
     if len(logs) > 1:
-        raise UsageError(f"{run_dir} holds {len(logs)} mission logs ({', '.join(p.name for p in logs)})",
-                         hint="pass the log itself, or keep one mission per folder")
+        raise UsageError(
+            f"{run_dir} holds {len(logs)} mission logs ({', '.join(p.name for p in logs)})",
+            hint="pass the log itself, or keep one mission per folder",
+        )
     return logs[0] if logs else None

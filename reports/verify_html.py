@@ -5,37 +5,69 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from verifier.core import schemas
-from verifier.core.errors import UsageError
+from twinguard.verifier.core import schemas
+from twinguard.verifier.core.errors import UsageError
 
 from . import figures as fg
-from ._common import (FIGURES, add_figure, figure_files, files, href, link, load_json, map_legend,
-                      prediction_figure, scenario_rows, write)
+from ._common import (
+    FIGURES,
+    add_figure,
+    figure_files,
+    files,
+    href,
+    link,
+    load_json,
+    map_legend,
+    prediction_figure,
+    scenario_rows,
+    write,
+)
 from ._templates import environment
 from ._values import num
 from .markdown import render_markdown
 
-RESULT_ROWS = (("max_safety", "best achievable safety Pmax [!crash U goal]"),
-               ("min_cost", "minimum expected cost"),
-               ("scheduler_safety", "min-cost scheduler: safety"),
-               ("scheduler_cost", "min-cost scheduler: expected cost"),
-               ("safest_scheduler_safety", "max-safety scheduler: safety"))
-TONES = {"holds": "good", "goal": "good", "violated": "bad", "error": "bad", "crash": "bad",
-         "inconclusive": "unsure"}
+RESULT_ROWS = (
+    ("max_safety", "best achievable safety Pmax [!crash U goal]"),
+    ("min_cost", "minimum expected cost"),
+    ("scheduler_safety", "min-cost scheduler: safety"),
+    ("scheduler_cost", "min-cost scheduler: expected cost"),
+    ("safest_scheduler_safety", "max-safety scheduler: safety"),
+)
+TONES = {"holds": "good", "goal": "good", "violated": "bad", "error": "bad", "crash": "bad", "inconclusive": "unsure"}
 # what the page reads from report.json, and its value when an older report lacks it
-_DEFAULTS = (("estimates", {}), ("results", None), ("properties", []), ("constrained", None),
-             ("certificate", None), ("scheduler", None), ("scenario", None), ("timings", {}),
-             ("versions", {}), ("from_state", None), ("mode", ""), ("precision", ""),
-             ("threshold", ""), ("created", ""), ("verdict", ""), ("verdict_line", ""), ("region", None),
-             ("robust", None), ("hint", None), ("properties_line", None), ("properties_verdict", None))
+_DEFAULTS = (
+    ("estimates", {}),
+    ("results", None),
+    ("properties", []),
+    ("constrained", None),
+    ("certificate", None),
+    ("scheduler", None),
+    ("scenario", None),
+    ("timings", {}),
+    ("versions", {}),
+    ("from_state", None),
+    ("mode", ""),
+    ("precision", ""),
+    ("threshold", ""),
+    ("created", ""),
+    ("verdict", ""),
+    ("verdict_line", ""),
+    ("region", None),
+    ("robust", None),
+    ("hint", None),
+    ("properties_line", None),
+    ("properties_verdict", None),
+)
 
 
 def render_verify(run_dir: Path, *, html: bool, md: bool) -> list[Path]:
     """Write report.html (with its figures) and report.md of the verify run in ``run_dir``."""
     report = load_json(run_dir / "report.json")
     if report.get("schema") != schemas.REPORT:
-        raise UsageError(f"{run_dir / 'report.json'} has schema {report.get('schema')!r}, not {schemas.REPORT}",
-                         hint="re-run `twinguard verify` with this version to write a current report")
+        raise UsageError(
+            f"{run_dir / 'report.json'} has schema {report.get('schema')!r}, not {schemas.REPORT}",
+            hint="re-run `twinguard verify` with this version to write a current report",
+        )
     written = []
     if html:
         written += _verify_html(run_dir, report, md=md)
@@ -57,10 +89,22 @@ def _verify_html(run_dir: Path, r: dict, *, md: bool) -> list[Path]:
     if sched:
         links["scheduler"], links_text["scheduler"] = href(sched), sched
     listed = files(run_dir, _file_entries(run_dir, r, prism, sched), also=("report.md",) if md else ())
-    page = environment(True).get_template("report.html.j2").render(
-        r=r, tone=TONES.get(str(r.get("verdict")), "unsure"), figures=figs, notes=notes,
-        measures=_risk_measures(r), result_rows=RESULT_ROWS, scenario_rows=scenario_rows(r.get("scenario")),
-        links=links, links_text=links_text, files=listed + figure_files(figs))
+    page = (
+        environment(True)
+        .get_template("report.html.j2")
+        .render(
+            r=r,
+            tone=TONES.get(str(r.get("verdict")), "unsure"),
+            figures=figs,
+            notes=notes,
+            measures=_risk_measures(r),
+            result_rows=RESULT_ROWS,
+            scenario_rows=scenario_rows(r.get("scenario")),
+            links=links,
+            links_text=links_text,
+            files=listed + figure_files(figs),
+        )
+    )
     return [f["path"] for f in figs] + [write(run_dir / "report.html", page)]
 
 
@@ -79,10 +123,13 @@ def _risk_measures(r: dict) -> dict[str, dict]:
 
 def _file_entries(run_dir: Path, r: dict, prism: str | None, sched: str | None) -> list[tuple]:
     """(file name, what it is) of every file a verify run may hold, in the page's order."""
-    entries = [("report.json", "the report as data (twinguard.safety-report/1)"),
-               ("report.md", "the report as Markdown"), (prism, "the PRISM model that was checked"),
-               (Path(prism).with_suffix(".props").name if prism else None, "its properties"),
-               (sched, "the exported scheduler")]
+    entries = [
+        ("report.json", "the report as data (twinguard.safety-report/1)"),
+        ("report.md", "the report as Markdown"),
+        (prism, "the PRISM model that was checked"),
+        (Path(prism).with_suffix(".props").name if prism else None, "its properties"),
+        (sched, "the exported scheduler"),
+    ]
     c = r.get("constrained") if isinstance(r.get("constrained"), dict) else {}
     for key in ("optimal", "deterministic", "safest"):
         s = (c.get(key) or {}).get("scheduler") if isinstance(c.get(key), dict) else None
@@ -103,27 +150,42 @@ def _verify_figures(run_dir: Path, r: dict) -> tuple[list[dict], list[str]]:
     if pm and scenario:
         doc = load_json(run_dir / pm)
         where = ", ".join(f"{k}={v}" for k, v in (doc.get("initial") or {}).items())
-        add_figure(figs, notes, "policy_map",
-                   f"Policy map of the {doc.get('objective', 'min_cost')} scheduler: the chosen action in every "
-                   f"decision state, at the initial damage levels (state {where}) and at higher damage levels. "
-                   + map_legend(scenario),
-                   "policy map", lambda name: fg.policy_map(doc, scenario, figdir / name))
+        add_figure(
+            figs,
+            notes,
+            "policy_map",
+            f"Policy map of the {doc.get('objective', 'min_cost')} scheduler: the chosen action in every "
+            f"decision state, at the initial damage levels (state {where}) and at higher damage levels. "
+            + map_legend(scenario),
+            "policy map",
+            lambda name: fg.policy_map(doc, scenario, figdir / name),
+        )
     items = _beta_items(r.get("estimates") or {})
     if items:
         alpha = ", ".join(sorted({f"{num(it['alpha']):g}" for it in items}))
-        add_figure(figs, notes, "betas",
-                   f"Beta prior and posterior of each damage probability with the posterior's MAP, VaR and CVaR "
-                   f"(upper tail alpha = {alpha}) marked; the model is instantiated with the estimate.",
-                   "Beta distributions with risk measures", lambda name: fg.betas(items, figdir / name))
+        add_figure(
+            figs,
+            notes,
+            "betas",
+            f"Beta prior and posterior of each damage probability with the posterior's MAP, VaR and CVaR "
+            f"(upper tail alpha = {alpha}) marked; the model is instantiated with the estimate.",
+            "Beta distributions with risk measures",
+            lambda name: fg.betas(items, figdir / name),
+        )
     c = r.get("constrained")
     if isinstance(c, dict) and c.get("pareto"):
         marks = {k: c[k] for k in ("optimal", "deterministic", "safest") if isinstance(c.get(k), dict)}
-        add_figure(figs, notes, "pareto",
-                   "Pareto front of expected cost against P[!crash U goal] (Storm's multi-objective vertices), "
-                   "with the threshold and the chosen schedulers.",
-                   "Pareto front cost vs safety",
-                   lambda name: fg.pareto(c["pareto"], figdir / name, threshold=c.get("threshold", r.get("threshold")),
-                                          marks=marks))
+        add_figure(
+            figs,
+            notes,
+            "pareto",
+            "Pareto front of expected cost against P[!crash U goal] (Storm's multi-objective vertices), "
+            "with the threshold and the chosen schedulers.",
+            "Pareto front cost vs safety",
+            lambda name: fg.pareto(
+                c["pareto"], figdir / name, threshold=c.get("threshold", r.get("threshold")), marks=marks
+            ),
+        )
     prediction_figure(run_dir, figs, notes)
     return figs, notes
 
@@ -138,8 +200,14 @@ def _beta_items(estimates: dict) -> list[dict]:
         if not isinstance(post, dict):
             continue
         prior = e.get("prior") if isinstance(e.get("prior"), dict) else None
-        items.append({"name": name, "prior": (prior["alpha"], prior["beta"]) if prior else None,
-                      "posterior": (post["alpha"], post["beta"]), "alpha": e.get("alpha") or 0.25,
-                      "estimator": e.get("estimator"), "estimate": e.get("value")})
+        items.append(
+            {
+                "name": name,
+                "prior": (prior["alpha"], prior["beta"]) if prior else None,
+                "posterior": (post["alpha"], post["beta"]),
+                "alpha": e.get("alpha") or 0.25,
+                "estimator": e.get("estimator"),
+                "estimate": e.get("value"),
+            }
+        )
     return items
-

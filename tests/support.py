@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import itertools
 from pathlib import Path
 
@@ -9,10 +10,28 @@ import numpy as np
 import scipy.sparse as sp
 
 
-def scenario_toml(*, name="tiny", width=3, height=3, start=(0, 0), targets=((2, 2),), no_fly=(),
-                  initial=(0, 0), failure_level=3, gentle=25, aggressive=10, failure_cost=100,
-                  prior_gen=(2, 20), prior_agg=(2, 8), threshold=0.9, estimator="cvar", alpha=0.25,
-                  true_gen=None, true_agg=None, extra="") -> str:
+def scenario_toml(
+    *,
+    name="tiny",
+    width=3,
+    height=3,
+    start=(0, 0),
+    targets=((2, 2),),
+    no_fly=(),
+    initial=(0, 0),
+    failure_level=3,
+    gentle=25,
+    aggressive=10,
+    failure_cost=100,
+    prior_gen=(2, 20),
+    prior_agg=(2, 8),
+    threshold=0.9,
+    estimator="cvar",
+    alpha=0.25,
+    true_gen=None,
+    true_agg=None,
+    extra="",
+) -> str:
     cells = lambda cs: "[" + ", ".join(f"[{x}, {y}]" for x, y in cs) + "]"
     return f"""[scenario]
 name = "{name}"
@@ -81,15 +100,22 @@ def uav_reference(scenario, q, policy=None) -> dict[str, float]:
     K = len(targets)
     F = scenario.damage.failure_level
     fc = scenario.failure_cost
-    states = [(x, y, k, a, b) for x in range(W) for y in range(H) for k in range(K)
-              for a in range(F) for b in range(F) if (x, y) not in nofly]
+    states = [
+        (x, y, k, a, b)
+        for x in range(W)
+        for y in range(H)
+        for k in range(K)
+        for a in range(F)
+        for b in range(F)
+        if (x, y) not in nofly
+    ]
     index = {s: i for i, s in enumerate(states)}
     n = len(states)
     GOAL, CRASH = n, n + 1
     rate = damage_rate(q)
     rows, cols, vals, cost, groups, names = [], [], [], [], [0], []
     r = 0
-    for (x, y, k, z1, z2) in states:
+    for x, y, k, z1, z2 in states:
         for m in scenario.manoeuvres:
             q1, q2 = rate(m.parameter, z1), rate(m.parameter, z2)
             for dname, (dx, dy) in MOVES.items():
@@ -148,8 +174,10 @@ def uav_reference(scenario, q, policy=None) -> dict[str, float]:
     out = {"max_safety": float(pmax[s0]), "min_cost": float(cmin[s0]), "states": n}
     if policy is not None:
         # a state the policy does not name (unreachable in the model checked) takes its first action
-        rows_of = [next((r for r in range(groups[i], groups[i + 1]) if names[r] == policy(*st)), groups[i])
-                   for i, st in enumerate(states)]
+        rows_of = [
+            next((r for r in range(groups[i], groups[i + 1]) if names[r] == policy(*st)), groups[i])
+            for i, st in enumerate(states)
+        ]
         Pp, cp = P[rows_of], cost[rows_of]
         safe = iterate(lambda v: Pp @ np.concatenate([v, [1.0, 0.0]]), np.zeros(n))
         paid = iterate(lambda v: Pp @ np.concatenate([v, [0.0, 0.0]]) + cp, np.zeros(n))
@@ -157,9 +185,23 @@ def uav_reference(scenario, q, policy=None) -> dict[str, float]:
     return out
 
 
-def collision_toml(*, name="enc", bands=4, own=1, intruder=1, horizon=3, allow_aggressive=True,
-                   down=0.25, stay=0.5, up=0.25, initial=(0, 0), failure_level=3, failure_cost=100,
-                   costs=None, threshold=0.9) -> str:
+def collision_toml(
+    *,
+    name="enc",
+    bands=4,
+    own=1,
+    intruder=1,
+    horizon=3,
+    allow_aggressive=True,
+    down=0.25,
+    stay=0.5,
+    up=0.25,
+    initial=(0, 0),
+    failure_level=3,
+    failure_cost=100,
+    costs=None,
+    threshold=0.9,
+) -> str:
     manoeuvres = "".join(f"\n[manoeuvres.{n}]\ncost = {c}\n" for n, c in (costs or {}).items())
     return f"""[scenario]
 name = "{name}"
@@ -200,7 +242,6 @@ def collision_reference(scenario, q) -> dict[str, float]:
     time to encounter, from the model description (both panels and the intruder in one joint step,
     each panel advancing with the probability at its level before the step). ``q``: class -> q, or
     a function (class, level) -> q."""
-    from functools import lru_cache
 
     enc = scenario.spec["context"]
     B, T = enc["bands"], enc["horizon"]
@@ -211,10 +252,10 @@ def collision_reference(scenario, q) -> dict[str, float]:
     clamp = lambda v: min(B - 1, max(0, v))
     rate = damage_rate(q)
 
-    @lru_cache(maxsize=None)
+    @functools.cache
     def value(own, intr, t, z1, z2):
         if t == 0:
-            return 1.0, 0.0           # reached without crashing: the goal
+            return 1.0, 0.0  # reached without crashing: the goal
         best_p, best_c = 0.0, float("inf")
         for m in flown:
             q1, q2 = rate(m.parameter, z1), rate(m.parameter, z2)
@@ -265,7 +306,7 @@ def write_log(path: Path, records: list[dict]) -> None:
     before with its own hash, so that the log reads back (a test of the chain itself edits after)."""
     import json
 
-    from verifier.core.missionlog import CHAIN, GENESIS, chained
+    from twinguard.verifier.core.missionlog import CHAIN, GENESIS, chained
 
     prev, lines = GENESIS, []
     for rec in records:

@@ -15,8 +15,18 @@ from .policy_maps import policy_map
 from .twin import plot_confusion, plot_prediction, plot_state_evolution
 
 __all__ = [
-    "styled", "save", "label", "manoeuvre_colours",
-    "policy_map", "betas", "pareto", "risk_measures",
-    "mission_cost", "mission_safety", "mission_actions",
-    "plot_confusion", "plot_state_evolution", "plot_prediction",
+    "styled",
+    "save",
+    "label",
+    "manoeuvre_colours",
+    "policy_map",
+    "betas",
+    "pareto",
+    "risk_measures",
+    "mission_cost",
+    "mission_safety",
+    "mission_actions",
+    "plot_confusion",
+    "plot_state_evolution",
+    "plot_prediction",
 ]

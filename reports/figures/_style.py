@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from verifier.core.errors import UsageError
-from verifier.core.files import write_bytes
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.files import write_bytes
 
 _FORMATS = {".svg": {"Date": None}, ".png": {"Software": None}}
 _PALETTES = ("Blues", "Reds", "Greens", "Purples", "Oranges", "Greys")
@@ -21,18 +21,22 @@ _RC = {"svg.hashsalt": "twinguard-report", "svg.fonttype": "path", "figure.dpi":
 
 def styled(draw):
     """Draw (and save) under the fixed style, so a figure does not depend on the local matplotlibrc."""
+
     @functools.wraps(draw)
     def wrapper(*args, **kwargs):
         import matplotlib
         import matplotlib.style
+
         with matplotlib.style.context("default"), matplotlib.rc_context(_RC):
             return draw(*args, **kwargs)
+
     return wrapper
 
 
 def figure(figsize, layout: str = "constrained"):
     """A new matplotlib ``Figure`` (object API: no pyplot, no global backend)."""
     from matplotlib.figure import Figure
+
     return Figure(figsize=figsize, layout=layout)
 
 
@@ -40,24 +44,27 @@ def save(fig, path) -> Path:
     """Write ``fig`` to ``path`` deterministically (format from the suffix: .svg or .png), atomically
     and never through a symbolic link; missing folders are created."""
     import matplotlib
+
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in _FORMATS:
-        raise UsageError(f"cannot write a figure to {path}: unknown format {suffix or '(none)'}",
-                         hint=f"use one of {', '.join(sorted(_FORMATS))}")
+        raise UsageError(
+            f"cannot write a figure to {path}: unknown format {suffix or '(none)'}",
+            hint=f"use one of {', '.join(sorted(_FORMATS))}",
+        )
     buf = io.BytesIO()
     with matplotlib.rc_context(_RC), warnings.catch_warnings():
         # a name from the run may hold characters the font lacks: drawn as boxes, not worth a warning
         warnings.filterwarnings("ignore", message="Glyph .* missing from font", category=UserWarning)
         fig.savefig(buf, format=suffix[1:], metadata=_FORMATS[suffix], dpi=120)
-    return write_bytes(path, buf.getvalue())       # atomically, never through a symbolic link
+    return write_bytes(path, buf.getvalue())  # atomically, never through a symbolic link
 
 
 def label(text, limit: int = 48) -> str:
     """Run data as figure text: printable, literal dollars (no mathtext), bounded length."""
     s = "".join(c if c.isprintable() else "?" for c in str(text))
     if len(s) > limit:
-        s = s[:limit - 1] + "\u2026"
+        s = s[: limit - 1] + "\u2026"
     return s.replace("$", r"\$")
 
 
@@ -66,6 +73,7 @@ def manoeuvre_colours(manoeuvres) -> dict[str, str]:
     aggressive reds in the bundled scenarios)."""
     from matplotlib import colormaps
     from matplotlib.colors import to_hex
+
     groups: dict[str, list[str]] = {}
     for m in manoeuvres or ():
         groups.setdefault(str(m.get("parameter")), []).append(str(m.get("name")))
@@ -81,6 +89,7 @@ def manoeuvre_colours(manoeuvres) -> dict[str, str]:
 def legend_handles(colours: dict[str, str]):
     """Legend patches of the manoeuvre colours."""
     from matplotlib.patches import Patch
+
     return [Patch(facecolor=c, edgecolor="none", label=label(n)) for n, c in colours.items()]
 
 

@@ -8,21 +8,23 @@ from pathlib import Path
 
 import numpy as np
 
-from verifier.core import risk
+from twinguard.verifier.core import risk
 
 from .._values import num
 from ._style import figure, label, save, styled
 
 _MARKS = (("MAP", "tab:green", "-"), ("VaR", "tab:orange", "--"), ("CVaR", "tab:red", "-."))
-_PARETO_MARKS = {"optimal": ("*", "tab:red", 13), "safest": ("D", "tab:green", 7),
-                 "deterministic": ("s", "tab:orange", 7)}
+_PARETO_MARKS = {
+    "optimal": ("*", "tab:red", 13),
+    "safest": ("D", "tab:green", 7),
+    "deterministic": ("s", "tab:orange", 7),
+}
 
 
 def risk_measures(alpha_beta: tuple[float, float], alpha: float) -> dict[str, float]:
     """MAP, mean, VaR and CVaR (upper tail ``alpha``) of Be(a, b)."""
     d = risk.Beta(float(alpha_beta[0]), float(alpha_beta[1]))
-    return {"MAP": risk.map_estimate(d), "mean": risk.mean(d), "VaR": risk.var(d, alpha),
-            "CVaR": risk.cvar(d, alpha)}
+    return {"MAP": risk.map_estimate(d), "mean": risk.mean(d), "VaR": risk.var(d, alpha), "CVaR": risk.cvar(d, alpha)}
 
 
 @styled
@@ -56,21 +58,28 @@ def _beta_panel(ax, it: dict) -> None:
     x = np.linspace(0.0, hi, 600)
     same = prior is not None and np.allclose(prior, post)
     if prior and not same:
-        ax.plot(x, stats.beta.pdf(x, *prior), color="0.45", ls="--", lw=1.2,
-                label=f"prior Be({prior[0]:g}, {prior[1]:g})")
+        ax.plot(
+            x, stats.beta.pdf(x, *prior), color="0.45", ls="--", lw=1.2, label=f"prior Be({prior[0]:g}, {prior[1]:g})"
+        )
     y = stats.beta.pdf(x, *post)
     what = "prior = posterior" if same else "posterior"
     ax.plot(x, y, color="black", lw=1.6, label=f"{what} Be({post[0]:g}, {post[1]:g})")
-    ax.fill_between(x, 0, y, where=x >= rm["VaR"], color="tab:red", alpha=0.12, lw=0,
-                    label=f"upper tail, alpha = {alpha:g}")
+    ax.fill_between(
+        x, 0, y, where=x >= rm["VaR"], color="tab:red", alpha=0.12, lw=0, label=f"upper tail, alpha = {alpha:g}"
+    )
     for key, colour, ls in _MARKS:
         ax.axvline(rm[key], color=colour, ls=ls, lw=1.3, label=f"{key} {rm[key]:.4f}")
     if it.get("true") is not None and not math.isnan(num(it["true"])):
         ax.axvline(num(it["true"]), color="tab:purple", ls=":", lw=1.6, label=f"true {num(it['true']):.4f}")
     est = num(it.get("estimate"))
     if not math.isnan(est) and not any(abs(est - rm[k]) < 1e-12 for k, _, _ in _MARKS):
-        ax.axvline(est, color="tab:blue", ls=(0, (1, 1)), lw=1.3,
-                   label=f"estimate ({label(it.get('estimator') or '?', 12)}) {est:.4f}")
+        ax.axvline(
+            est,
+            color="tab:blue",
+            ls=(0, (1, 1)),
+            lw=1.3,
+            label=f"estimate ({label(it.get('estimator') or '?', 12)}) {est:.4f}",
+        )
     ax.set_xlim(0, hi)
     ax.set_ylim(bottom=0)
     ax.set_xlabel("q")
@@ -80,8 +89,9 @@ def _beta_panel(ax, it: dict) -> None:
 
 
 @styled
-def pareto(points: list[dict], path, *, threshold: float | None = None,
-           marks: dict[str, dict] | None = None) -> Path | None:
+def pareto(
+    points: list[dict], path, *, threshold: float | None = None, marks: dict[str, dict] | None = None
+) -> Path | None:
     """Expected cost vs safety of the Pareto vertices; the threshold and chosen schedulers marked."""
     pts = sorted((num(p.get("cost")), num(p.get("safety"))) for p in points or () if isinstance(p, dict))
     pts = [p for p in pts if math.isfinite(p[0]) and math.isfinite(p[1])]
@@ -99,8 +109,16 @@ def pareto(points: list[dict], path, *, threshold: float | None = None,
         c, s = num(m.get("cost")), num(m.get("safety"))
         if math.isfinite(c) and math.isfinite(s):
             marker, colour, size = _PARETO_MARKS.get(name, ("^", "0.3", 7))
-            ax.plot(c, s, marker, color=colour, ms=size, mfc="none" if name == "deterministic" else colour,
-                    ls="none", label=f"{label(name)} ({c:.4g}, {s:.6f})")
+            ax.plot(
+                c,
+                s,
+                marker,
+                color=colour,
+                ms=size,
+                mfc="none" if name == "deterministic" else colour,
+                ls="none",
+                label=f"{label(name)} ({c:.4g}, {s:.6f})",
+            )
     ax.set_xlabel("expected cost")
     ax.set_ylabel("P[!crash U goal]")
     ax.grid(alpha=0.3)

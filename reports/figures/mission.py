@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from verifier.core import contract
+from twinguard.verifier.core import contract
 
 from .._values import action_table, bounds, direction_of, manoeuvre_of, num
 from ._style import dedupe, figure, label, legend_handles, manoeuvre_colours, save, styled
@@ -39,8 +39,9 @@ def mission_cost(steps: list[dict], path, *, initial_expected: float | None = No
         t = np.array([s["t"] for s in planned], dtype=float)
         v, lo, hi = (np.array(c) for c in zip(*(bounds(s["plan"].get("expected_cost_to_go")) for s in planned)))
         ok = np.isfinite(v)
-        ax.plot(t[ok], v[ok], "-", color="tab:blue", lw=1.6, marker="o", ms=2.5,
-                label="expected cost-to-go (flown policy)")
+        ax.plot(
+            t[ok], v[ok], "-", color="tab:blue", lw=1.6, marker="o", ms=2.5, label="expected cost-to-go (flown policy)"
+        )
         both = ok & np.isfinite(lo) & np.isfinite(hi)
         if both.any():
             ax.fill_between(t[both], lo[both], hi[both], color="tab:blue", alpha=0.2, lw=0, label="sound bounds")
@@ -95,13 +96,16 @@ def mission_actions(steps: list[dict], scenario: dict | None, path) -> Path | No
     manoeuvre; other markers, outlined, where another policy than the min-cost one was flown."""
     from matplotlib.lines import Line2D
 
-    taken = [(s["t"], s["decision"]) for s in steps if isinstance(s.get("decision"), dict)
-             and s["decision"].get("action") is not None]
+    taken = [
+        (s["t"], s["decision"])
+        for s in steps
+        if isinstance(s.get("decision"), dict) and s["decision"].get("action") is not None
+    ]
     if not taken:
         return None
     colours = manoeuvre_colours((scenario or {}).get("manoeuvres") or [])
     actions = action_table(scenario)
-    rows = []                       # (manoeuvre, row of the plot: the heading, else the manoeuvre)
+    rows = []  # (manoeuvre, row of the plot: the heading, else the manoeuvre)
     for _, d in taken:
         m = manoeuvre_of(d["action"], actions)
         rows.append((m, direction_of(d["action"], actions) or m))
@@ -117,15 +121,24 @@ def mission_actions(steps: list[dict], scenario: dict | None, path) -> Path | No
     for (t, d), (m, cat) in zip(taken, rows):
         if m not in colours:
             colours[m] = next(fallback, "0.5")
-        ax.plot(t, cats.index(cat), shapes.get(str(d.get("policy")), "o"), color=colours[m], ms=6,
-                mec="black" if d.get("policy") not in (None, "min_cost") else colours[m], mew=0.6)
+        ax.plot(
+            t,
+            cats.index(cat),
+            shapes.get(str(d.get("policy")), "o"),
+            color=colours[m],
+            ms=6,
+            mec="black" if d.get("policy") not in (None, "min_cost") else colours[m],
+            mew=0.6,
+        )
     ax.set_yticks(range(len(cats)), [label(c, 16) for c in cats])
     ax.set_ylim(len(cats) - 0.4, -0.6)
     ax.set_xlabel("time step")
     ax.grid(axis="x", alpha=0.3)
     handles = legend_handles({m: colours[m] for m in dedupe(m for m, _ in rows)})
     if len(policies) > 1 or policies != ["min_cost"]:
-        handles += [Line2D([], [], ls="none", marker=shapes[p], mfc="white", mec="black",
-                           label=f"policy {label(p, 16)}") for p in policies]
+        handles += [
+            Line2D([], [], ls="none", marker=shapes[p], mfc="white", mec="black", label=f"policy {label(p, 16)}")
+            for p in policies
+        ]
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     return save(fig, path)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from verifier.core import contract
+from twinguard.verifier.core import contract
 
 from .._values import action_table, direction_of, manoeuvre_of
 from ._style import dedupe, figure, label, legend_handles, manoeuvre_colours, save, styled
@@ -61,6 +61,7 @@ def _finish(fig, handles, path, title) -> Path:
 # --------------------------------------------------------------------------------------------
 # UAV delivery
 
+
 def _uav_map(doc, scenario, path, title):
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
@@ -77,7 +78,7 @@ def _uav_map(doc, scenario, path, title):
     n = len(slices)
     ncols = 2 if n == 4 else n
     nrows = math.ceil(n / ncols)
-    cell = 3.0 / max(W, H)                                    # inches per grid cell
+    cell = 3.0 / max(W, H)  # inches per grid cell
     fig = figure(((cell * W + 0.55) * ncols + 0.2, (cell * H + 0.65) * nrows + 0.75), layout="compressed")
     axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False).ravel())
     for ax, level in zip(axes, slices):
@@ -86,10 +87,12 @@ def _uav_map(doc, scenario, path, title):
         ax.set_visible(False)
     used = {manoeuvre_of(v, actions) for v in dec.values()}
     handles = legend_handles({m: c for m, c in colours.items() if m in used})
-    handles += [Patch(facecolor="0.3", edgecolor="0.65", hatch="xx", label="no-fly"),
-                Line2D([], [], ls="none", marker="o", mfc="gold", mec="black", ms=8, label="next target"),
-                Line2D([], [], ls="none", marker="s", mfc="none", mec="tab:green", ms=8, label="start"),
-                Patch(facecolor="#ffe9a8", edgecolor="black", label="UAV position")]
+    handles += [
+        Patch(facecolor="0.3", edgecolor="0.65", hatch="xx", label="no-fly"),
+        Line2D([], [], ls="none", marker="o", mfc="gold", mec="black", ms=8, label="next target"),
+        Line2D([], [], ls="none", marker="s", mfc="none", mec="tab:green", ms=8, label="start"),
+        Patch(facecolor="#ffe9a8", edgecolor="black", label="UAV position"),
+    ]
     return _finish(fig, handles, path, title)
 
 
@@ -104,7 +107,7 @@ def _uav_panel(ax, ctx, init, level, dec, actions, colours) -> None:
     pos = (int(init.get("x", start[0])), int(init.get("y", start[1])))
     a, b = level
     _grid_axes(ax, W, H)
-    for (cx, cy) in sorted({tuple(c) for c in ctx.get("no_fly") or ()}):
+    for cx, cy in sorted({tuple(c) for c in ctx.get("no_fly") or ()}):
         ax.add_patch(Rectangle((cx - 0.5, cy - 0.5), 1, 1, facecolor="0.3", edgecolor="0.65", hatch="xx", lw=0.0))
     arrows: dict[str, list] = {}
     for x in range(W):
@@ -115,17 +118,48 @@ def _uav_panel(ax, ctx, init, level, dec, actions, colours) -> None:
                 arrows.setdefault(manoeuvre_of(act, actions), []).append((x, y, *contract.DIRECTIONS[d]))
     for m in sorted(arrows, key=lambda m: list(colours).index(m) if m in colours else len(colours)):
         xs, ys, us, vs = (np.array(v, dtype=float) for v in zip(*arrows[m]))
-        ax.quiver(xs, ys, us * 0.62, vs * 0.62, color=colours.get(m, "0.5"), pivot="mid", angles="xy",
-                  scale_units="xy", scale=1, width=0.012, headwidth=3.6, headlength=3.4, headaxislength=3.0)
+        ax.quiver(
+            xs,
+            ys,
+            us * 0.62,
+            vs * 0.62,
+            color=colours.get(m, "0.5"),
+            pivot="mid",
+            angles="xy",
+            scale_units="xy",
+            scale=1,
+            width=0.012,
+            headwidth=3.6,
+            headlength=3.4,
+            headaxislength=3.0,
+        )
     for i, (tx, ty) in enumerate(tuple(t) for t in ctx.get("targets") or ()):
         done, nxt = i < k0, i == k0
-        ax.plot(tx, ty, "o", ms=11, mfc="0.85" if done else "gold" if nxt else "white",
-                mec="0.5" if done else "black", mew=1.4 if nxt else 0.8, zorder=4)
-        ax.text(tx, ty, str(i + 1), ha="center", va="center", fontsize=7, zorder=5,
-                color="0.45" if done else "black", parse_math=False)
+        ax.plot(
+            tx,
+            ty,
+            "o",
+            ms=11,
+            mfc="0.85" if done else "gold" if nxt else "white",
+            mec="0.5" if done else "black",
+            mew=1.4 if nxt else 0.8,
+            zorder=4,
+        )
+        ax.text(
+            tx,
+            ty,
+            str(i + 1),
+            ha="center",
+            va="center",
+            fontsize=7,
+            zorder=5,
+            color="0.45" if done else "black",
+            parse_math=False,
+        )
     ax.plot(*start, "s", ms=11, mfc="none", mec="tab:green", mew=1.4, zorder=4)
-    ax.add_patch(Rectangle((pos[0] - 0.5, pos[1] - 0.5), 1, 1, facecolor="#ffe9a8", edgecolor="black",
-                           lw=1.2, zorder=0.8))
+    ax.add_patch(
+        Rectangle((pos[0] - 0.5, pos[1] - 0.5), 1, 1, facecolor="#ffe9a8", edgecolor="black", lw=1.2, zorder=0.8)
+    )
     tag = " (now)" if (a, b) == (int(init.get("z1", 0)), int(init.get("z2", 0))) else ""
     ax.set_title(f"k = {k0}, z1 = {a}, z2 = {b}{tag}", parse_math=False)
 
@@ -146,6 +180,7 @@ def _grid_axes(ax, W: int, H: int) -> None:
 # --------------------------------------------------------------------------------------------
 # collision avoidance
 
+
 def _encounter_map(doc, scenario, path, title):
     from matplotlib.colors import ListedColormap
     from matplotlib.lines import Line2D
@@ -159,8 +194,15 @@ def _encounter_map(doc, scenario, path, title):
     z1, z2 = int(init.get("z1", 0)), int(init.get("z2", 0))
     intr0 = int(init.get("intruder", ctx.get("intruder_initial", 0)))
     now = (intr0, z1, z2, int(init.get("own", ctx.get("own_initial", 0))), int(init.get("t", T)))
-    panel = {"dec": _decisions(doc, _ENCOUNTER_KEYS), "actions": action_table(scenario), "names": names,
-             "cmap": ListedColormap([colours[n] for n in names] or ["0.5"]), "B": B, "T": T, "now": now}
+    panel = {
+        "dec": _decisions(doc, _ENCOUNTER_KEYS),
+        "actions": action_table(scenario),
+        "names": names,
+        "cmap": ListedColormap([colours[n] for n in names] or ["0.5"]),
+        "B": B,
+        "T": T,
+        "now": now,
+    }
     bands = dedupe([intr0] + [int(round(v)) for v in np.linspace(0, B - 1, min(B, 3))])[:4]
     bands.sort()
     top = max(fail - 1, 0)
@@ -175,9 +217,10 @@ def _encounter_map(doc, scenario, path, title):
             if c == 0:
                 axes[r][c].set_ylabel("own band")
     handles = legend_handles(colours)
-    handles += [Line2D([], [], color="crimson", ls="--", label="intruder band"),
-                Line2D([], [], ls="none", marker="o", mfc="none", mec="black", mew=1.8, ms=9,
-                       label="current state")]
+    handles += [
+        Line2D([], [], color="crimson", ls="--", label="intruder band"),
+        Line2D([], [], ls="none", marker="o", mfc="none", mec="black", mew=1.8, ms=9, label="current state"),
+    ]
     return _finish(fig, handles, path, title)
 
 
@@ -198,13 +241,33 @@ def _encounter_panel(ax, j: int, level: tuple[int, int], p: dict) -> None:
             norm = math.hypot(1, mv)
             xs.append(t)
             ys.append(own)
-            us.append(-0.62 / norm)        # time to encounter decreases along the flight
+            us.append(-0.62 / norm)  # time to encounter decreases along the flight
             vs.append(0.62 * mv / norm)
-    ax.pcolormesh(np.arange(0.5, T + 1), np.arange(-0.5, B), np.ma.masked_invalid(grid), cmap=p["cmap"],
-                  vmin=-0.5, vmax=max(len(names), 1) - 0.5, edgecolors="white", linewidth=0.5)
+    ax.pcolormesh(
+        np.arange(0.5, T + 1),
+        np.arange(-0.5, B),
+        np.ma.masked_invalid(grid),
+        cmap=p["cmap"],
+        vmin=-0.5,
+        vmax=max(len(names), 1) - 0.5,
+        edgecolors="white",
+        linewidth=0.5,
+    )
     if xs:
-        ax.quiver(xs, ys, us, vs, color="black", pivot="mid", angles="xy", scale_units="xy",
-                  scale=1, width=0.01, headwidth=3.5, alpha=0.75)
+        ax.quiver(
+            xs,
+            ys,
+            us,
+            vs,
+            color="black",
+            pivot="mid",
+            angles="xy",
+            scale_units="xy",
+            scale=1,
+            width=0.01,
+            headwidth=3.5,
+            alpha=0.75,
+        )
     ax.axhspan(j - 0.5, j + 0.5, fill=False, ec="crimson", lw=1.4, ls="--")
     intr0, z1, z2, own0, t0 = p["now"]
     if (j, a, b) == (intr0, z1, z2):

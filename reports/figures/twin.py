@@ -2,7 +2,7 @@
 damage state over a mission, and predicted damage-state distributions.
 
 The twin's levels are drawn as stored (levels of z1, z2; theta = level * level_step).  These
-functions are not wrapped in :func:`~reports.figures.styled`: the CLI draws them as they are, the
+functions are not wrapped in :func:`~twinguard.reports.figures.styled`: the CLI draws them as they are, the
 reports wrap them.
 """
 
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from verifier.core.errors import UsageError
+from twinguard.verifier.core.errors import UsageError
 
 from ._style import figure, save
 
@@ -28,20 +28,24 @@ def plot_confusion(conf, path) -> Path:
     fig = figure((6.4, 5.4))
     ax = fig.add_subplot()
     im = ax.imshow(m, origin="upper", cmap="viridis", vmin=0.0, vmax=1.0, interpolation="nearest")
-    ticks = np.arange(0, n, levels)                # the first flattened state of every z1 level
+    ticks = np.arange(0, n, levels)  # the first flattened state of every z1 level
     names = [f"[{i / 10:.1f}, 0]" if levels == 9 else str(t) for i, t in enumerate(ticks)]
     ax.set_xticks(ticks, names, rotation=90, fontsize=7)
     ax.set_yticks(ticks, names, fontsize=7)
     ax.set_xlabel("estimated state [z1, z2]")
     ax.set_ylabel("true state [z1, z2]")
-    ax.set_title(f"confusion matrix: accuracy {100 * conf.accuracy:.1f} % "
-                 f"(z1 {100 * conf.accuracy_z1:.1f} %, z2 {100 * conf.accuracy_z2:.1f} %)", fontsize=9)
+    ax.set_title(
+        f"confusion matrix: accuracy {100 * conf.accuracy:.1f} % "
+        f"(z1 {100 * conf.accuracy_z1:.1f} %, z2 {100 * conf.accuracy_z2:.1f} %)",
+        fontsize=9,
+    )
     fig.colorbar(im, ax=ax, label="p(estimate | true)")
     return save(fig, path)
 
 
-def plot_state_evolution(times, truth, estimate, filtered_mean, path, *, level_step: float = 0.1,
-                         theta_max: float = 0.8) -> Path:
+def plot_state_evolution(
+    times, truth, estimate, filtered_mean, path, *, level_step: float = 0.1, theta_max: float = 0.8
+) -> Path:
     """z1 and z2 over time: truth and point estimate as levels (T, 2), optional filtered mean
     (expected level, (T, 2)); plotted as theta = level * level_step in [0, theta_max]."""
     t = np.asarray(times, dtype=float)
@@ -52,18 +56,17 @@ def plot_state_evolution(times, truth, estimate, filtered_mean, path, *, level_s
     for name, s in series.items():
         a = np.asarray(s, dtype=float)
         if a.shape != (t.size, 2):
-            raise UsageError(f"{name} must have shape ({t.size}, 2) (levels of z1, z2 per time), "
-                             f"got {a.shape}")
+            raise UsageError(f"{name} must have shape ({t.size}, 2) (levels of z1, z2 per time), got {a.shape}")
         arrays[name] = a * level_step
     fig = figure((7.0, 4.8))
     axes = fig.subplots(2, 1, sharex=True)
     for i, ax in enumerate(axes):
         ax.step(t, arrays["truth"][:, i], where="post", color="black", lw=1.6, label="truth")
-        ax.plot(t, arrays["estimate"][:, i], "o", ms=3.5, color="tab:orange", alpha=0.8,
-                label="estimate (inverse problem)")
+        ax.plot(
+            t, arrays["estimate"][:, i], "o", ms=3.5, color="tab:orange", alpha=0.8, label="estimate (inverse problem)"
+        )
         if "filtered mean" in arrays:
-            ax.plot(t, arrays["filtered mean"][:, i], "--", color="tab:blue", lw=1.4,
-                    label="filtered mean")
+            ax.plot(t, arrays["filtered mean"][:, i], "--", color="tab:blue", lw=1.4, label="filtered mean")
         ax.set_ylim(-0.02, theta_max + 0.02)
         ax.set_ylabel(f"z{i + 1}")
         ax.grid(alpha=0.3)
@@ -88,10 +91,17 @@ def plot_prediction(marginals, times, path, *, level_step: float = 0.1) -> Path:
     fig = figure((3.9 * len(times), 3.6))
     axes = np.atleast_1d(fig.subplots(1, len(times), squeeze=False)[0])
     for ax, p, t in zip(axes, m, times):
-        grid = p.reshape(levels, levels)              # [i1, i2]
-        im = ax.imshow(grid.T, origin="lower", cmap="viridis", vmin=0.0, vmax=max(float(p.max()), 1e-12),
-                       extent=(-half, top + half, -half, top + half), interpolation="nearest",
-                       aspect="equal")
+        grid = p.reshape(levels, levels)  # [i1, i2]
+        im = ax.imshow(
+            grid.T,
+            origin="lower",
+            cmap="viridis",
+            vmin=0.0,
+            vmax=max(float(p.max()), 1e-12),
+            extent=(-half, top + half, -half, top + half),
+            interpolation="nearest",
+            aspect="equal",
+        )
         ax.set_title(f"t = {t}", fontsize=10)
         ax.set_xlabel("z1")
         ax.set_ylabel("z2")

@@ -47,10 +47,26 @@ class LocalDask:
     def start_worker(self, name: str) -> None:
         log = open(self.log_dir / f"{name}.log", "wb")
         self.workers[name] = subprocess.Popen(
-            [*dask_command(), "worker", self.address, "--name", name, "--nthreads", "1", "--no-dashboard",
-             "--host", "127.0.0.1", "--death-timeout", "60"],
-            stdout=log, stderr=subprocess.STDOUT, start_new_session=True, cwd=ROOT,
-            env={**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"})     # missions may fork
+            [
+                *dask_command(),
+                "worker",
+                self.address,
+                "--name",
+                name,
+                "--nthreads",
+                "1",
+                "--no-dashboard",
+                "--host",
+                "127.0.0.1",
+                "--death-timeout",
+                "60",
+            ],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            cwd=ROOT,
+            env={**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"},
+        )  # missions may fork
 
     def wait_for_workers(self, n: int) -> None:
         from distributed import Client
@@ -82,9 +98,13 @@ def start_local_dask(log_dir: Path, workers: int = 2) -> LocalDask:
     port = free_port()
     address = f"tcp://127.0.0.1:{port}"
     log = open(log_dir / "scheduler.log", "wb")
-    sched = subprocess.Popen([*dask_command(), "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                              "--no-dashboard"], stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
-                             cwd=ROOT)
+    sched = subprocess.Popen(
+        [*dask_command(), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+        cwd=ROOT,
+    )
     cluster = LocalDask(address, sched, log_dir=log_dir)
     try:
         for i in range(workers):
@@ -109,8 +129,10 @@ def ci_scheduler():
     """The address of the cluster .ci/run started, or a skip saying how to get one."""
     address = os.environ.get(SCHEDULER_ENV)
     if not address:
-        pytest.skip(f"${SCHEDULER_ENV} is unset: .ci/run starts a Dask scheduler and two workers and exports it "
-                    f"(the tests on their own cluster run without it)")
+        pytest.skip(
+            f"${SCHEDULER_ENV} is unset: .ci/run starts a Dask scheduler and two workers and exports it "
+            f"(the tests on their own cluster run without it)"
+        )
     return address
 
 
@@ -118,5 +140,14 @@ def ci_scheduler():
 def small(tmp_path_factory) -> Path:
     """A scenario whose missions take about a second each and differ from seed to seed."""
     folder = tmp_path_factory.mktemp("scenario")
-    return write_scenario(folder, name="small", width=5, height=5, targets=((4, 4), (0, 4)), true_gen=0.08,
-                          true_agg=0.3, failure_level=4, failure_cost=200)
+    return write_scenario(
+        folder,
+        name="small",
+        width=5,
+        height=5,
+        targets=((4, 4), (0, 4)),
+        true_gen=0.08,
+        true_agg=0.3,
+        failure_level=4,
+        failure_cost=200,
+    )

@@ -13,18 +13,19 @@ from pathlib import Path
 
 import pytest
 
-from generator import load_scenario
-from verifier.core.missionlog import strip_volatile
-from verifier.core.outcomes import campaign_exit_code, mission_exit_code
-from verifier.core.runs import json_safe
+from twinguard.generator import load_scenario
+from twinguard.verifier.core.missionlog import strip_volatile
+from twinguard.verifier.core.outcomes import campaign_exit_code, mission_exit_code
+from twinguard.verifier.core.runs import json_safe
 
 RUNS = 8
 TIMEOUT = 600
 
 
 def twinguard(*args, cwd=None) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "verifier.cli", *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, cwd=cwd)
+    return subprocess.Popen(
+        [sys.executable, "-m", "twinguard", *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=cwd
+    )
 
 
 def records(log: Path) -> list[dict]:
@@ -33,9 +34,9 @@ def records(log: Path) -> list[dict]:
 
 @pytest.fixture(scope="module")
 def reference(small, tmp_path_factory):
-    """The campaign flown one mission after another by verifier.monitor.campaign, in this process."""
-    from verifier.monitor import MissionModel, MonitorOptions
-    from verifier.monitor.campaign import campaign
+    """The campaign flown one mission after another by twinguard.verifier.monitor.series, in this process."""
+    from twinguard.verifier.monitor import MissionModel, MonitorOptions
+    from twinguard.verifier.monitor.series import fly_campaign as campaign
 
     out = tmp_path_factory.mktemp("sequential")
     s = load_scenario(small)
@@ -66,8 +67,9 @@ def test_a_worker_killed_mid_campaign_loses_nothing(local_dask, small, reference
     from distributed import Client
 
     out = tmp_path / "campaign"
-    proc = twinguard("campaign", small, "--runs", RUNS, "--seed", 0, "--scheduler", local_dask.address,
-                     "--out", out, "--no-html")
+    proc = twinguard(
+        "campaign", small, "--runs", RUNS, "--seed", 0, "--scheduler", local_dask.address, "--out", out, "--no-html"
+    )
     killed = None
     try:
         with Client(local_dask.address, timeout=60) as client:
@@ -75,12 +77,12 @@ def test_a_worker_killed_mid_campaign_loses_nothing(local_dask, small, reference
             while killed is None:
                 assert proc.poll() is None, proc.communicate()[1].decode()
                 assert time.monotonic() < deadline, "no mission finished in time"
-                if any(out.glob("mission-seed*.jsonl")):        # the workers have built their models
+                if any(out.glob("mission-seed*.jsonl")):  # the workers have built their models
                     names = {a: w["name"] for a, w in client.scheduler_info(n_workers=-1)["workers"].items()}
                     busy = [names[a] for a, tasks in client.processing().items() if tasks and a in names]
                     if busy:
                         killed = busy[0]
-                        local_dask.kill(killed)                 # with a mission in flight
+                        local_dask.kill(killed)  # with a mission in flight
                 time.sleep(0.05)
         _, err = proc.communicate(timeout=TIMEOUT)
     finally:
@@ -131,15 +133,17 @@ def test_resume_on_the_ci_cluster(ci_scheduler, small, reference, tmp_path):
     """The same on the cluster .ci/run started: the cut log is continued by a remote worker."""
     out = tmp_path / "campaign"
     kept = _seed_folder(reference, out, finished=2, partial_seed=5)
-    proc = twinguard("campaign", small, "--runs", RUNS, "--seed", 0, "--scheduler", ci_scheduler, "--out", out,
-                     "--no-html")
+    proc = twinguard(
+        "campaign", small, "--runs", RUNS, "--seed", 0, "--scheduler", ci_scheduler, "--out", out, "--no-html"
+    )
     _, err = proc.communicate(timeout=TIMEOUT)
     check_resumed(reference, out, kept, err.decode(), proc.returncode)
 
 
 def test_workers_and_scheduler_exclude_each_other(small, tmp_path):
-    proc = twinguard("campaign", small, "--runs", 2, "--workers", 2, "--scheduler", "tcp://127.0.0.1:1",
-                     "--out", tmp_path / "c")
+    proc = twinguard(
+        "campaign", small, "--runs", 2, "--workers", 2, "--scheduler", "tcp://127.0.0.1:1", "--out", tmp_path / "c"
+    )
     _, err = proc.communicate(timeout=TIMEOUT)
     assert proc.returncode == 2
     assert "--workers and --scheduler exclude each other" in err.decode()
@@ -175,8 +179,13 @@ def test_a_cluster_without_workers_gives_up_and_a_rerun_with_workers_completes(s
     args = ("campaign", small, "--runs", 2, "--seed", 0, "--scheduler", cluster.address, "--out", out, "--no-html")
     try:
         env = {**os.environ, "TWINGUARD_NO_WORKER_SECONDS": "3"}
-        proc = subprocess.run([sys.executable, "-m", "verifier.cli", *map(str, args)], capture_output=True,
-                              text=True, timeout=TIMEOUT, env=env)
+        proc = subprocess.run(
+            [sys.executable, "-m", "twinguard", *map(str, args)],
+            capture_output=True,
+            text=True,
+            timeout=TIMEOUT,
+            env=env,
+        )
         assert proc.returncode == 6, proc.stderr
         assert "had no worker for 3 s" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
         assert not list(out.glob("mission-seed*.jsonl"))

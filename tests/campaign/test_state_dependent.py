@@ -13,25 +13,38 @@ from pathlib import Path
 
 import pytest
 
-from generator import load_scenario
 from tests.support import scenario_toml
-from verifier.core.runs import json_safe
+from twinguard.generator import load_scenario
+from twinguard.verifier.core.runs import json_safe
 
 RUNS = 2
-BANDED = ("[parameters.q_gen]\nbands = [[0, 1], [2, 3]]\n"
-          "prior = [{ alpha = 2, beta = 20 }, { alpha = 2, beta = 10 }]\ntrue = [0.05, 0.3]\n\n")
+BANDED = (
+    "[parameters.q_gen]\nbands = [[0, 1], [2, 3]]\n"
+    "prior = [{ alpha = 2, beta = 20 }, { alpha = 2, beta = 10 }]\ntrue = [0.05, 0.3]\n\n"
+)
 
 
 def twinguard(*args):
-    return subprocess.run([sys.executable, "-m", "verifier.cli", *map(str, args)], capture_output=True, text=True,
-                          timeout=900)
+    return subprocess.run(
+        [sys.executable, "-m", "twinguard", *map(str, args)], capture_output=True, text=True, timeout=900
+    )
 
 
 @pytest.fixture(scope="module")
 def banded(tmp_path_factory) -> Path:
     """A 4x4 mission whose gentle manoeuvre (the cheaper one) damages by band: 5 % below level 2, 30 % from it."""
-    text = scenario_toml(name="banded", width=4, height=4, targets=((3, 3),), failure_level=4, gentle=5,
-                         aggressive=30, true_agg=0.15, failure_cost=200, threshold=0.5)
+    text = scenario_toml(
+        name="banded",
+        width=4,
+        height=4,
+        targets=((3, 3),),
+        failure_level=4,
+        gentle=5,
+        aggressive=30,
+        true_agg=0.15,
+        failure_cost=200,
+        threshold=0.5,
+    )
     text = re.sub(r"\[parameters\.q_gen\]\n[^\[]*", BANDED, text, count=1)
     path = tmp_path_factory.mktemp("banded") / "banded.toml"
     path.write_text(text)
@@ -40,12 +53,13 @@ def banded(tmp_path_factory) -> Path:
 
 
 def test_a_sweep_of_a_banded_scenario_is_its_sequential_campaigns(banded, tmp_path):
-    from verifier.monitor import MissionModel, MonitorOptions
-    from verifier.monitor.campaign import campaign
+    from twinguard.verifier.monitor import MissionModel, MonitorOptions
+    from twinguard.verifier.monitor.series import fly_campaign as campaign
 
     out = tmp_path / "sweep"
-    run = twinguard("sweep", banded, "--set", "failure.cost=100,400", "--runs", RUNS, "--workers", 2,
-                    "--no-html", "--out", out)
+    run = twinguard(
+        "sweep", banded, "--set", "failure.cost=100,400", "--runs", RUNS, "--workers", 2, "--no-html", "--out", out
+    )
     assert run.returncode in (0, 1, 5), run.stderr
     doc = json.loads((out / "sweep.json").read_text())
     assert [c["values"] for c in doc["configurations"]] == [{"failure.cost": 100}, {"failure.cost": 400}]
@@ -53,8 +67,9 @@ def test_a_sweep_of_a_banded_scenario_is_its_sequential_campaigns(banded, tmp_pa
         s = load_scenario(out / c["scenario"])
         assert s.failure_cost == c["values"]["failure.cost"]
         mm = MissionModel(s, tmp_path / "ref" / c["folder"])
-        reference = campaign(mm, MonitorOptions(seed=0).resolve(s, mm.parameters), RUNS, 0,
-                             tmp_path / "ref" / c["folder"])
+        reference = campaign(
+            mm, MonitorOptions(seed=0).resolve(s, mm.parameters), RUNS, 0, tmp_path / "ref" / c["folder"]
+        )
         got = json.loads((out / c["folder"] / "campaign.json").read_text())
         assert got == json.loads(json.dumps(json_safe(reference))), c["folder"]
         # one posterior per band: each band's error against its own true value
@@ -72,8 +87,7 @@ def test_a_sweep_of_a_banded_scenario_is_its_sequential_campaigns(banded, tmp_pa
 
 
 def test_a_constrained_campaign_on_a_banded_scenario_flies_on_a_cluster_like_in_process(banded, tmp_path):
-    args = ("campaign", banded, "--runs", RUNS, "--seed", 0, "--mode", "constrained", "--threshold", "0.5",
-            "--no-html")
+    args = ("campaign", banded, "--runs", RUNS, "--seed", 0, "--mode", "constrained", "--threshold", "0.5", "--no-html")
     here = twinguard(*args, "--workers", 0, "--out", tmp_path / "here")
     there = twinguard(*args, "--workers", 2, "--out", tmp_path / "there")
     assert here.returncode in (0, 1, 5, 6) and there.returncode == here.returncode, (here.stderr, there.stderr)
@@ -91,11 +105,15 @@ def test_a_constrained_campaign_on_a_banded_scenario_flies_on_a_cluster_like_in_
             if r.get("kind") == "step" and isinstance(r.get("plan"), dict):
                 planned += 1
                 plan = r["plan"]
-                assert plan["constrained"] in ("min-cost policy meets p", "infeasible",
-                                               "threshold binds: constrained solver"), plan
+                assert plan["constrained"] in (
+                    "min-cost policy meets p",
+                    "infeasible",
+                    "threshold binds: constrained solver",
+                ), plan
                 if plan["route"] == "storm":
-                    assert plan["constrained_cost"] is None or \
-                        plan["constrained_cost"] >= plan["min_cost"]["lower"] - 1e-9, plan
+                    assert (
+                        plan["constrained_cost"] is None or plan["constrained_cost"] >= plan["min_cost"]["lower"] - 1e-9
+                    ), plan
                 elif plan["constrained"] == "min-cost policy meets p":
                     assert plan["policy"] == "min_cost" and plan["safety"]["lower"] >= 0.5, plan
     assert planned >= RUNS

@@ -10,29 +10,42 @@ import sys
 
 import pytest
 
-from generator import load_scenario
-from verifier.core.runs import json_safe
+from twinguard.generator import load_scenario
+from twinguard.verifier.core.runs import json_safe
 
 RUNS = 3
 
 
 def twinguard(*args):
-    return subprocess.run([sys.executable, "-m", "verifier.cli", *map(str, args)], capture_output=True, text=True,
-                          timeout=900)
+    return subprocess.run(
+        [sys.executable, "-m", "twinguard", *map(str, args)], capture_output=True, text=True, timeout=900
+    )
 
 
 @pytest.fixture(scope="module")
 def swept(small, tmp_path_factory):
     out = tmp_path_factory.mktemp("sweep") / "sweep"
-    args = ("sweep", small, "--set", "failure.cost=100,400", "--set", "parameters.q_agg.true=0.5",
-            "--runs", RUNS, "--workers", 2, "--out", out)
+    args = (
+        "sweep",
+        small,
+        "--set",
+        "failure.cost=100,400",
+        "--set",
+        "parameters.q_agg.true=0.5",
+        "--runs",
+        RUNS,
+        "--workers",
+        2,
+        "--out",
+        out,
+    )
     first = twinguard(*args)
     return {"out": out, "args": args, "first": first}
 
 
 def test_every_configuration_is_its_sequential_campaign(swept, tmp_path):
-    from verifier.monitor import MissionModel, MonitorOptions
-    from verifier.monitor.campaign import campaign
+    from twinguard.verifier.monitor import MissionModel, MonitorOptions
+    from twinguard.verifier.monitor.series import fly_campaign as campaign
 
     first, out = swept["first"], swept["out"]
     assert first.returncode in (0, 1, 5), first.stderr
@@ -40,7 +53,9 @@ def test_every_configuration_is_its_sequential_campaign(swept, tmp_path):
     assert doc["schema"] == "twinguard.sweep/1"
     assert [a["field"] for a in doc["axes"]] == ["failure.cost", "parameters.q_agg.true"]
     assert [c["values"] for c in doc["configurations"]] == [
-        {"failure.cost": 100, "parameters.q_agg.true": 0.5}, {"failure.cost": 400, "parameters.q_agg.true": 0.5}]
+        {"failure.cost": 100, "parameters.q_agg.true": 0.5},
+        {"failure.cost": 400, "parameters.q_agg.true": 0.5},
+    ]
     for c in doc["configurations"]:
         s = load_scenario(out / c["scenario"])
         assert s.failure_cost == c["values"]["failure.cost"]
@@ -52,8 +67,9 @@ def test_every_configuration_is_its_sequential_campaign(swept, tmp_path):
         assert got == json.dumps(json_safe(reference), indent=2) + "\n", c["folder"]
         assert c["statistics"]["crash_rate"] == reference["crash_rate"]
     # the configurations differ: the failure cost is priced into the expected cost
-    costs = {c["values"]["failure.cost"]: c["statistics"]["initial_expected_cost"]["mean"]
-             for c in doc["configurations"]}
+    costs = {
+        c["values"]["failure.cost"]: c["statistics"]["initial_expected_cost"]["mean"] for c in doc["configurations"]
+    }
     assert costs[400] > costs[100]
 
 
@@ -68,17 +84,30 @@ def test_a_rerun_resumes_without_flying(swept):
 
 
 def test_swept_values_are_validated_like_the_scenario(small, tmp_path):
-    r = twinguard("sweep", small, "--set", "damage.failure_level=3,99", "--runs", 1, "--workers", 0,
-                  "--out", tmp_path / "s")
+    r = twinguard(
+        "sweep", small, "--set", "damage.failure_level=3,99", "--runs", 1, "--workers", 0, "--out", tmp_path / "s"
+    )
     assert r.returncode == 2
     assert "field 'damage.failure_level': with --set damage.failure_level=99: must be <= 8" in r.stderr
     assert ".toml:" in r.stderr and "Traceback" not in r.stderr
-    assert not (tmp_path / "s" / "damage.failure_level=3").exists()     # nothing flown before every value is checked
+    assert not (tmp_path / "s" / "damage.failure_level=3").exists()  # nothing flown before every value is checked
 
 
 def test_an_option_cannot_fix_a_swept_field(small, tmp_path):
-    r = twinguard("sweep", small, "--set", "verify.threshold=0.8,0.9", "--threshold", "0.85", "--runs", 1,
-                  "--workers", 0, "--out", tmp_path / "s")
+    r = twinguard(
+        "sweep",
+        small,
+        "--set",
+        "verify.threshold=0.8,0.9",
+        "--threshold",
+        "0.85",
+        "--runs",
+        1,
+        "--workers",
+        0,
+        "--out",
+        tmp_path / "s",
+    )
     assert r.returncode == 2
     assert "--threshold fixes the field --set verify.threshold sweeps" in r.stderr
 

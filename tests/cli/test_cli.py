@@ -8,12 +8,22 @@ import pytest
 from click.testing import CliRunner
 
 from tests.support import write_scenario
-from reports.markdown import md_text
-from verifier.cli import main
+from twinguard.reports.markdown import md_text
+from twinguard.verifier.cli import main
 
 DATA = Path(__file__).parent.parent / "data"
-REPORT_KEYS = {"schema", "model", "estimates", "threshold", "results", "verdict", "scheduler", "timings",
-               "versions", "certificate"}
+REPORT_KEYS = {
+    "schema",
+    "model",
+    "estimates",
+    "threshold",
+    "results",
+    "verdict",
+    "scheduler",
+    "timings",
+    "versions",
+    "certificate",
+}
 
 
 def run(*args):
@@ -56,7 +66,7 @@ def test_default_verify_writes_a_complete_report(default_run):
 
 def test_default_verify_stdout_is_the_summary_only(default_run):
     result, _ = default_run
-    assert result.stdout.startswith("Verdict: ")          # stage lines go to stderr
+    assert result.stdout.startswith("Verdict: ")  # stage lines go to stderr
     assert "ERROR" not in result.output and "WARN" not in result.output
 
 
@@ -68,7 +78,9 @@ def test_scheduler_export(default_run):
     assert doc["variables"] == ["x", "y", "k", "z1", "z2", "pending", "action"]
     actions = {row[-1] for row in doc["states"]}
     assert actions <= {f"{m}_{d}" for m in ("gentle", "aggressive") for d in ("north", "south", "east", "west")} | {
-        "wear", "stop"}
+        "wear",
+        "stop",
+    }
     init = doc["states"][doc["initial_state"]]
     assert init[:6] == [0, 0, 0, 2, 2, 0]
     assert report["scheduler"]["summary"]["reachable_states"] == len(doc["states"])
@@ -86,8 +98,7 @@ def test_inconclusive_when_bounds_straddle_the_threshold(tmp_path):
     s = first["results"]["scheduler_safety"]
     assert s["lower"] < s["upper"], "the fixture must leave a gap between the bounds"
     middle = (s["lower"] + s["upper"]) / 2
-    result = run("verify", DATA / "ring.prism", "--precision", "0.1", "--threshold", repr(middle),
-                 "--out", tmp_path)
+    result = run("verify", DATA / "ring.prism", "--precision", "0.1", "--threshold", repr(middle), "--out", tmp_path)
     assert result.exit_code == 3, result.output
     assert result.stdout.startswith("Verdict: INCONCLUSIVE")
     # at high precision the same question is decided
@@ -102,18 +113,23 @@ def test_estimators_and_fixed_values(tmp_path):
         values[est] = report["estimates"]["q_gen"]["value"]
     assert values["cvar"] >= values["var"] and values["cvar"] >= values["mean"]
     assert values["worst"] >= values["var"]
-    report = json.loads(run("verify", scen, "--q-gen", "0.01", "--q-agg", "0.02", "--json", "--out", tmp_path / "fixed").stdout)
+    report = json.loads(
+        run("verify", scen, "--q-gen", "0.01", "--q-agg", "0.02", "--json", "--out", tmp_path / "fixed").stdout
+    )
     assert report["estimates"]["q_gen"] == {**report["estimates"]["q_gen"], "value": 0.01, "estimator": "fixed"}
 
 
-@pytest.mark.parametrize("args,fragment", [
-    (["verify", "--q-gen", "1.5"], "1.5"),
-    (["verify", "--estimator", "guess"], "guess"),
-    (["verify", "--alpha", "0"], "alpha"),
-    (["verify", "--param", "q_x=0.1"], "q_x is not a parameter"),
-    (["verify", "--param", "q_gen"], "NAME=VALUE"),
-    (["verify", "--const", "N=3"], "--const is for PRISM files"),
-])
+@pytest.mark.parametrize(
+    "args,fragment",
+    [
+        (["verify", "--q-gen", "1.5"], "1.5"),
+        (["verify", "--estimator", "guess"], "guess"),
+        (["verify", "--alpha", "0"], "alpha"),
+        (["verify", "--param", "q_x=0.1"], "q_x is not a parameter"),
+        (["verify", "--param", "q_gen"], "NAME=VALUE"),
+        (["verify", "--const", "N=3"], "--const is for PRISM files"),
+    ],
+)
 def test_bad_options_exit_2(tmp_path, args, fragment):
     result = CliRunner().invoke(main, args + ["--out", str(tmp_path)])
     assert result.exit_code == 2, result.output
@@ -141,15 +157,29 @@ def test_unknown_variable_names_it_and_its_line():
 
 
 def test_probabilities_not_summing_to_one_are_rejected(tmp_path):
-    result = CliRunner().invoke(main, ["verify", str(DATA / "bad_sum.prism"), "--property", "Pmax=? [F s=1]",
-                                       "--out", str(tmp_path)])
+    result = CliRunner().invoke(
+        main, ["verify", str(DATA / "bad_sum.prism"), "--property", "Pmax=? [F s=1]", "--out", str(tmp_path)]
+    )
     assert result.exit_code == 2
     assert "bad_sum.prism:4: " in result.output and "sum to 9/10" in result.output and "[go]" in result.output
 
 
 def test_user_prism_model_with_constants_and_properties(tmp_path):
-    result = run("verify", DATA / "open_const.prism", "--const", "N=4", "--param", "p=0.5", "--json",
-                 "--property", "Pmax=? [F s=4]", "--property", "P>=0.99 [F \"goal\"]", "--out", tmp_path)
+    result = run(
+        "verify",
+        DATA / "open_const.prism",
+        "--const",
+        "N=4",
+        "--param",
+        "p=0.5",
+        "--json",
+        "--property",
+        "Pmax=? [F s=4]",
+        "--property",
+        "P>=0.99 [F \"goal\"]",
+        "--out",
+        tmp_path,
+    )
     report = json.loads(result.stdout)
     props = {p["property"]: p for p in report["properties"]}
     assert props["Pmax=? [F s=4]"]["value"] == pytest.approx(1.0)
@@ -172,7 +202,7 @@ def test_inspect_text_and_json(tmp_path):
     assert prism.exists() and (tmp_path / "uav_delivery.props").exists()
     text = run("inspect", DATA / "open_const.prism", "--const", "N=3").output
     assert "N : int = 3" in text and "p : rational undefined" in text
-    assert "parameters: p" in text and "s : [0..3] init 0" in text          # --const applied to the range
+    assert "parameters: p" in text and "s : [0..3] init 0" in text  # --const applied to the range
     assert '"goal" = (s = N)' in text and "reward structures: cost" in text
     assert "built parametric MDP: 4 states" in text
     d = json.loads(run("inspect", DATA / "open_const.prism", "--const", "N=3", "--json").stdout)
@@ -183,10 +213,22 @@ def test_inspect_text_and_json(tmp_path):
 def test_generated_props_parse_and_verify(tmp_path):
     scen = write_scenario(tmp_path, width=3, height=2, targets=((2, 1),))
     run("generate", scen, "-o", tmp_path)
-    props = [l.split(":", 1)[1].strip().rstrip(";") for l in (tmp_path / "tiny.props").read_text().splitlines()
-             if l.startswith('"')]
-    args = ["verify", tmp_path / "tiny.prism", "--param", "q_gen=0.05", "--param", "q_agg=0.1", "--json",
-            "--out", tmp_path / "o"]
+    props = [
+        l.split(":", 1)[1].strip().rstrip(";")
+        for l in (tmp_path / "tiny.props").read_text().splitlines()
+        if l.startswith('"')
+    ]
+    args = [
+        "verify",
+        tmp_path / "tiny.prism",
+        "--param",
+        "q_gen=0.05",
+        "--param",
+        "q_agg=0.1",
+        "--json",
+        "--out",
+        tmp_path / "o",
+    ]
     for p in props:
         args += ["--property", p]
     report = json.loads(run(*args).stdout)
@@ -196,8 +238,9 @@ def test_generated_props_parse_and_verify(tmp_path):
 
 
 def test_parametric_user_model_outside_a_distribution_is_rejected(tmp_path):
-    ok = CliRunner().invoke(main, ["verify", str(DATA / "pneg.prism"), "--param", "p=0.3", "--threshold", "0.5",
-                                   "--out", str(tmp_path)])
+    ok = CliRunner().invoke(
+        main, ["verify", str(DATA / "pneg.prism"), "--param", "p=0.3", "--threshold", "0.5", "--out", str(tmp_path)]
+    )
     assert ok.exit_code == 0, ok.output
     bad = CliRunner().invoke(main, ["verify", str(DATA / "pneg.prism"), "--param", "p=0.7", "--out", str(tmp_path)])
     assert bad.exit_code == 2
@@ -212,14 +255,19 @@ def test_update_outside_a_variable_range_is_rejected(tmp_path):
     assert "out_of_range.prism" in r.output and "Traceback" not in r.output
 
 
-@pytest.mark.parametrize("prop,checked,verdict", [
-    ('"p1": Pmin>=0.5 [ F "goal" ]', 'Pmin=? [F "goal"]', "violated"),
-    ("Pmax>=1/2 [ F s=30 ]", "Pmax=? [F (s = 30)]", "violated"),
-    ('P<=0.001 [ F "goal" ]', 'Pmax=? [F "goal"]', "holds"),
-])
+@pytest.mark.parametrize(
+    "prop,checked,verdict",
+    [
+        ('"p1": Pmin>=0.5 [ F "goal" ]', 'Pmin=? [F "goal"]', "violated"),
+        ("Pmax>=1/2 [ F s=30 ]", "Pmax=? [F (s = 30)]", "violated"),
+        ('P<=0.001 [ F "goal" ]', 'Pmax=? [F "goal"]', "holds"),
+    ],
+)
 def test_bounded_properties_get_their_verdict(tmp_path, prop, checked, verdict):
-    r = CliRunner().invoke(main, ["verify", str(DATA / "ring.prism"), "--threshold", "0", "--property", prop,
-                                  "--json", "--out", str(tmp_path)])
+    r = CliRunner().invoke(
+        main,
+        ["verify", str(DATA / "ring.prism"), "--threshold", "0", "--property", prop, "--json", "--out", str(tmp_path)],
+    )
     report = json.loads(r.stdout)
     (p,) = report["properties"]
     assert p["checked"] == checked and p["verdict"] == verdict
@@ -254,20 +302,33 @@ def test_binary_prism_file_is_bad_input(tmp_path):
 
 
 def test_bad_constant_value_is_bad_input(tmp_path):
-    r = CliRunner().invoke(main, ["verify", str(DATA / "open_const.prism"), "--const", "N=-1", "--param", "p=0.5",
-                                  "--out", str(tmp_path)])
+    r = CliRunner().invoke(
+        main, ["verify", str(DATA / "open_const.prism"), "--const", "N=-1", "--param", "p=0.5", "--out", str(tmp_path)]
+    )
     assert r.exit_code == 2, r.output
 
 
 def test_mistyped_label_option_is_an_error(tmp_path):
-    r = CliRunner().invoke(main, ["verify", str(DATA / "ring.prism"), "--goal-label", "nope",
-                                  "--property", 'Pmax=? [F "goal"]', "--out", str(tmp_path)])
+    r = CliRunner().invoke(
+        main,
+        [
+            "verify",
+            str(DATA / "ring.prism"),
+            "--goal-label",
+            "nope",
+            "--property",
+            'Pmax=? [F "goal"]',
+            "--out",
+            str(tmp_path),
+        ],
+    )
     assert r.exit_code == 2 and 'no label "nope"' in r.output
 
 
 def test_scenario_with_expression_property(tmp_path):
     scen = write_scenario(tmp_path, width=3, height=2, targets=((2, 1),))
-    r = CliRunner().invoke(main, ["verify", str(scen), "--property", "Pmax=? [F k=1]", "--json",
-                                  "--out", str(tmp_path / "o")])
+    r = CliRunner().invoke(
+        main, ["verify", str(scen), "--property", "Pmax=? [F k=1]", "--json", "--out", str(tmp_path / "o")]
+    )
     assert r.exit_code in (0, 1), r.output
     assert json.loads(r.stdout)["properties"][0]["value"] > 0.5

@@ -11,15 +11,15 @@ import sys
 from types import SimpleNamespace
 
 import pytest
-from hypothesis import HealthCheck, given, settings
 from click.testing import CliRunner
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.support import write_scenario
-from verifier import storm
-from verifier.cli import main
-from verifier.planning import Checker
-from verifier.planning.evaluate_stored import Evaluator, read_scheduler
+from twinguard.verifier import storm
+from twinguard.verifier.cli import main
+from twinguard.verifier.planning import Checker
+from twinguard.verifier.planning.evaluate import Evaluator, read_scheduler
 
 REGION = "0.05<=q_gen<=0.12,0.1<=q_agg<=0.25"
 BOX = {"q_gen": (0.05, 0.12), "q_agg": (0.1, 0.25)}
@@ -28,26 +28,36 @@ BOX = {"q_gen": (0.05, 0.12), "q_agg": (0.1, 0.25)}
 def cli(*args):
     """verify in a child process (as a user runs it); evaluate in-process through click."""
     if args[0] == "verify":
-        return subprocess.run([sys.executable, "-m", "verifier.cli", *map(str, args)], capture_output=True, text=True)
+        return subprocess.run([sys.executable, "-m", "twinguard", *map(str, args)], capture_output=True, text=True)
     r = CliRunner().invoke(main, [str(a) for a in args])
     return SimpleNamespace(returncode=r.exit_code, stdout=r.stdout, stderr=r.stderr)
 
 
 def evaluate(*args):
-    from verifier.core.validate import validate
+    from twinguard.verifier.core.validate import validate
 
     out = cli("evaluate", *args, "--json")
     assert out.returncode in (0, 1, 3), out.stderr
     doc = json.loads(out.stdout)
-    assert validate(doc) == "twinguard.evaluation/1"          # the shipped schema
+    assert validate(doc) == "twinguard.evaluation/1"  # the shipped schema
     return doc, out.returncode
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("evaluate")
-    path = write_scenario(tmp, width=4, height=3, targets=((3, 2),), no_fly=((1, 1),), failure_level=3,
-                          failure_cost=300, prior_gen=(3, 60), prior_agg=(3, 25), threshold=0.9)
+    path = write_scenario(
+        tmp,
+        width=4,
+        height=3,
+        targets=((3, 2),),
+        no_fly=((1, 1),),
+        failure_level=3,
+        failure_cost=300,
+        prior_gen=(3, 60),
+        prior_agg=(3, 25),
+        threshold=0.9,
+    )
     reports = {}
     for mode, extra in (("penalty", ()), ("constrained", ("--threshold", "0.97"))):
         out = cli("verify", path, "--mode", mode, *extra, "-o", tmp / mode, "--json", "--no-html", "-q")
@@ -59,25 +69,32 @@ def runs(tmp_path_factory):
 @pytest.fixture(scope="module")
 def boxes(runs):
     tmp, _ = runs
-    return {"deterministic": evaluate(tmp / "penalty", "--region", REGION)[0],
-            "randomised": evaluate(tmp / "constrained" / "scheduler_constrained.json", "--region", REGION)[0]}
+    return {
+        "deterministic": evaluate(tmp / "penalty", "--region", REGION)[0],
+        "randomised": evaluate(tmp / "constrained" / "scheduler_constrained.json", "--region", REGION)[0],
+    }
 
 
 @pytest.fixture(scope="module")
 def evaluators(runs):
     tmp, _ = runs
     prism = tmp / "penalty" / "tiny.prism"
-    return {"deterministic": Evaluator(prism, read_scheduler(tmp / "penalty" / "scheduler.json")),
-            "randomised": Evaluator(prism, read_scheduler(tmp / "constrained" / "scheduler_constrained.json"))}
+    return {
+        "deterministic": Evaluator(prism, read_scheduler(tmp / "penalty" / "scheduler.json")),
+        "randomised": Evaluator(prism, read_scheduler(tmp / "constrained" / "scheduler_constrained.json")),
+    }
 
 
 def test_evaluate_at_verifys_estimates_reproduces_verifys_numbers(runs):
     tmp, reports = runs
-    doc, code = evaluate(tmp / "penalty")          # a run folder: its scheduler, at its estimates
+    doc, code = evaluate(tmp / "penalty")  # a run folder: its scheduler, at its estimates
     r = reports["penalty"]
     assert code == 0 and "verdict" not in doc and doc["scheduler"]["path"].endswith("scheduler.json")
     assert doc["point"] == {k: e["value"] for k, e in r["estimates"].items()}
-    for mine, theirs in ((doc["safety"], r["results"]["scheduler_safety"]), (doc["cost"], r["results"]["scheduler_cost"])):
+    for mine, theirs in (
+        (doc["safety"], r["results"]["scheduler_safety"]),
+        (doc["cost"], r["results"]["scheduler_cost"]),
+    ):
         assert mine["value"] == pytest.approx(theirs["value"], rel=1e-9)
         assert mine["lower"] <= theirs["upper"] and theirs["lower"] <= mine["upper"]
     # the randomised constrained policy, given explicitly at the same point
@@ -100,8 +117,8 @@ def test_the_box_document_bounds_the_corners(boxes):
             for k in doc["corners"]:
                 assert b["lower"] <= k[what]["value"] <= b["upper"]
         assert doc["safety"]["value"] == min(k["safety"]["value"] for k in doc["corners"])
-    assert boxes["deterministic"]["lifting"]["worst_case"]["safety"] is not None   # Storm proved it
-    assert boxes["randomised"]["lifting"] is None                                 # no lifting of a mixture
+    assert boxes["deterministic"]["lifting"]["worst_case"]["safety"] is not None  # Storm proved it
+    assert boxes["randomised"]["lifting"] is None  # no lifting of a mixture
 
 
 def _storm_induced(ev, q):
@@ -140,7 +157,7 @@ def test_threshold_gives_a_verdict_and_its_exit_code(runs, boxes):
     doc, code = evaluate(tmp / "penalty", "--region", REGION, "--threshold", round(low - 0.01, 3))
     assert (doc["verdict"], code) == ("holds", 0)
     doc, code = evaluate(tmp / "penalty", "--region", REGION, "--threshold", 0.999)
-    assert (doc["verdict"], code) == ("violated", 1)       # a corner lies below 0.999
+    assert (doc["verdict"], code) == ("violated", 1)  # a corner lies below 0.999
 
 
 def test_from_state_and_a_state_the_scheduler_does_not_cover(runs):
@@ -148,8 +165,11 @@ def test_from_state_and_a_state_the_scheduler_does_not_cover(runs):
     doc, _ = evaluate(tmp / "penalty", "--from-state", "x=0,y=2,z1=2,z2=2", "--q-gen", 0.1, "--q-agg", 0.2)
     assert doc["from_state"]["z1"] == 2 and 0 < doc["safety"]["value"] < 1
     # a file computed from another state (its initial_state) starts there by default
-    moved = _broken(tmp, "moved.json", lambda d: d.update(initial_state=next(
-        i for i, r in enumerate(d["states"]) if r[:6] == [0, 2, 0, 2, 2, 0])))
+    moved = _broken(
+        tmp,
+        "moved.json",
+        lambda d: d.update(initial_state=next(i for i, r in enumerate(d["states"]) if r[:6] == [0, 2, 0, 2, 2, 0])),
+    )
     again, _ = evaluate(moved, "--q-gen", 0.1, "--q-agg", 0.2)
     assert again["from_state"] == doc["from_state"] and again["safety"] == doc["safety"]
     out = cli("evaluate", tmp / "penalty", "--from-state", "x=3,y=0", "--q-gen", 0.1, "--q-agg", 0.2)
@@ -180,20 +200,26 @@ def test_files_that_do_not_match_are_input_errors_naming_file_and_field(runs):
 
     def drop_initial(d):
         d["states"].pop(d["initial_state"])
-        d["initial_state"] = None           # then the model's initial state is the start
+        d["initial_state"] = None  # then the model's initial state is the start
 
-    cases = [(rename, "variables"), (bad_action, "teleport"), (bad_sum, "states[0].action"),
-             (drop_initial, "does not cover the state (x=0, y=0")]
+    cases = [
+        (rename, "variables"),
+        (bad_action, "teleport"),
+        (bad_sum, "states[0].action"),
+        (drop_initial, "does not cover the state (x=0, y=0"),
+    ]
     for k, (edit, words) in enumerate(cases):
         path = _broken(tmp, f"bad{k}.json", edit)
         out = cli("evaluate", path, *model)
         assert out.returncode == 2 and str(path) in out.stderr and words in out.stderr, out.stderr
     out = cli("evaluate", tmp / "penalty" / "report.json", *model)
     assert out.returncode == 2 and "schema" in out.stderr
-    for args, words in (((tmp / "penalty", "--region", REGION, "--q-gen", 0.1), "not both"),
-                        ((tmp / "penalty", "--q-gen", 0.1), "missing: q_agg"),
-                        ((tmp / "penalty", "--region", "0.1<=q_gen<=0.2"), "missing: q_agg"),
-                        ((tmp / "nowhere",), "no such")):
+    for args, words in (
+        ((tmp / "penalty", "--region", REGION, "--q-gen", 0.1), "not both"),
+        ((tmp / "penalty", "--q-gen", 0.1), "missing: q_agg"),
+        ((tmp / "penalty", "--region", "0.1<=q_gen<=0.2"), "missing: q_agg"),
+        ((tmp / "nowhere",), "no such"),
+    ):
         out = cli("evaluate", *args)
         assert out.returncode == 2 and words in out.stderr and "Traceback" not in out.stderr, out.stderr
 

@@ -15,8 +15,8 @@ import pytest
 from click.testing import CliRunner
 
 from tests.support import write_scenario
-from verifier.cli import main
-from verifier.core import outcomes
+from twinguard.verifier.cli import main
+from twinguard.verifier.core import outcomes
 
 ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
 # the asset's first move in the tiny mission (from (0, 0), no damage): a valid observation line
@@ -38,6 +38,7 @@ def summary_of(r) -> dict:
 
 # ---------------------------------------------------------------------------------------------
 # item 10: exit codes
+
 
 def test_goal_without_alert_exits_0(tiny, tmp_path):
     r = fly(tiny, "--threshold", "0", "--true-q-gen", "0", "--true-q-agg", "0", "-o", tmp_path / "m", "--json")
@@ -75,21 +76,27 @@ def test_a_paused_stream_exits_6_without_alert_and_5_with_one(tiny, tmp_path, th
     assert "mission paused after 1 observations" in r.stdout, r.output
     assert (int(re.search(r"(\d+) alert\(s\)", r.stdout).group(1)) > 0) is alerts
     assert r.exit_code == code
-    r = fly(tiny, "--observations", stream, "--threshold", threshold, "--log", tmp_path / "j" / "mission.jsonl",
-            "--json")
+    r = fly(
+        tiny, "--observations", stream, "--threshold", threshold, "--log", tmp_path / "j" / "mission.jsonl", "--json"
+    )
     paused = summary_of(r)
     assert paused["kind"] == "pending" and (paused["alerts"] > 0) == alerts and r.exit_code == code
 
 
 def test_monitor_help_states_the_rule():
     text = CliRunner().invoke(main, ["monitor", "--help"]).output
-    for line in ("0  the goal was reached without any alert", "1  the mission crashed",
-                 "5  no crash, but an alert", "6  no crash, no alert, but unfinished"):
+    for line in (
+        "0  the goal was reached without any alert",
+        "1  the mission crashed",
+        "5  no crash, but an alert",
+        "6  no crash, no alert, but unfinished",
+    ):
         assert line in text
 
 
 # ---------------------------------------------------------------------------------------------
 # item 11: progress and output
+
 
 def test_off_a_terminal_each_step_is_one_line_on_stderr(tiny, tmp_path):
     r = fly(tiny, "--threshold", "0", "--true-q-gen", "0", "--true-q-agg", "0", "-o", tmp_path / "m")
@@ -98,7 +105,7 @@ def test_off_a_terminal_each_step_is_one_line_on_stderr(tiny, tmp_path):
     n = sum(1 for x in flown if x["kind"] == "step" and x["t"] > 0)
     assert len(steps) == n > 0
     assert [int(re.search(r" (\d+)/\d+", s).group(1)) for s in steps] == list(range(1, n + 1))
-    assert "\x1b[" not in r.output            # no colour, no cursor movement off a terminal
+    assert "\x1b[" not in r.output  # no colour, no cursor movement off a terminal
     assert r.stdout.startswith("mission: GOAL REACHED")
 
 
@@ -130,14 +137,20 @@ def _on_a_terminal(args: list[str], env: dict) -> str:
     import pty
 
     leader, follower = pty.openpty()
-    proc = subprocess.Popen([sys.executable, "-m", "verifier.cli", *args], stdin=subprocess.DEVNULL,
-                            stdout=follower, stderr=follower, env=env, close_fds=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "twinguard", *args],
+        stdin=subprocess.DEVNULL,
+        stdout=follower,
+        stderr=follower,
+        env=env,
+        close_fds=True,
+    )
     os.close(follower)
     chunks = []
     while True:
         try:
             data = os.read(leader, 65536)
-        except OSError:             # the child closed the terminal
+        except OSError:  # the child closed the terminal
             break
         if not data:
             break
@@ -152,13 +165,27 @@ def test_on_a_terminal_a_bar_sized_to_the_work_and_colour_unless_no_color(tiny, 
     env = {k: v for k, v in os.environ.items() if k not in ("NO_COLOR", "FORCE_COLOR", "TERM")}
     env.update(TERM="xterm", COLUMNS="120", **({"NO_COLOR": "1"} if no_color else {}))
     out = tmp_path / "m"
-    text = _on_a_terminal(["monitor", str(tiny), "--threshold", "0", "--true-q-gen", "0", "--true-q-agg", "0",
-                           "--no-html", "-o", str(out)], env)
+    text = _on_a_terminal(
+        [
+            "monitor",
+            str(tiny),
+            "--threshold",
+            "0",
+            "--true-q-gen",
+            "0",
+            "--true-q-agg",
+            "0",
+            "--no-html",
+            "-o",
+            str(out),
+        ],
+        env,
+    )
     flown = [json.loads(x) for x in (out / "mission.jsonl").read_text().splitlines()]
     n = sum(1 for x in flown if x["kind"] == "step" and x["t"] > 0)
     plain = ANSI.sub("", text)
-    assert re.search(rf"flying tiny .* {n}/{n}\b", plain), plain      # the bar ends at the steps flown, full
-    assert "[twinguard] flying" not in plain                         # a bar, not lines
+    assert re.search(rf"flying tiny .* {n}/{n}\b", plain), plain  # the bar ends at the steps flown, full
+    assert "[twinguard] flying" not in plain  # a bar, not lines
     verdict = next(line for line in text.splitlines() if "GOAL REACHED" in line)
     coloured = re.search(r"\x1b\[[0-9;]*3[0-7]m", verdict) is not None
     assert coloured is (not no_color)

@@ -13,7 +13,7 @@ import stormpy
 from click.testing import CliRunner
 
 from tests.support import collision_toml, scenario_toml
-from verifier.cli import main
+from twinguard.verifier.cli import main
 
 
 def run(*args):
@@ -54,11 +54,15 @@ def coin(tmp_path):
 
 # -- wrong answers -----------------------------------------------------------------------------------
 
+
 def test_a_manoeuvre_name_that_prefixes_another_action_is_credited_exactly(tmp_path):
     """`fast` (q_agg, cost 10) flown north is the action fast_north; the manoeuvre `fast_north`
     (q_gen, cost 25) must not take it: the trial goes to q_agg and the step costs 10."""
-    text = scenario_toml(true_gen=0.1, true_agg=0.2).replace("[manoeuvres.gentle]", "[manoeuvres.fast_north]") \
+    text = (
+        scenario_toml(true_gen=0.1, true_agg=0.2)
+        .replace("[manoeuvres.gentle]", "[manoeuvres.fast_north]")
         .replace("[manoeuvres.aggressive]", "[manoeuvres.fast]")
+    )
     path = tmp_path / "in" / "prefix.toml"
     path.parent.mkdir()
     path.write_text(text)
@@ -66,22 +70,40 @@ def test_a_manoeuvre_name_that_prefixes_another_action_is_credited_exactly(tmp_p
     stream.write_text(json.dumps({"action": "fast_north", "next": {"x": 0, "y": 1, "k": 0, "z1": 0, "z2": 0}}) + "\n")
     log = tmp_path / "run" / "mission.jsonl"
     r = run("monitor", path, "--observations", stream, "--log", log, "--no-html")
-    assert r.exit_code in (5, 6), r.output          # the stream paused (with or without an alert)
+    assert r.exit_code in (5, 6), r.output  # the stream paused (with or without an alert)
     step = [json.loads(line) for line in log.read_text().splitlines()][2]
     assert step["observation"]["action"] == "fast_north"
     assert step["observation"]["parameter"] == "q_agg" and step["observation"]["cost"] == 10.0
 
 
 def test_a_parameter_outside_the_probabilities_takes_its_value(coin, tmp_path):
-    r = run("verify", coin, "--param", "p=0.3", "--property", "Pmax=? [F (s=1 & p=0.3)]", "--json", "--no-html",
-            "--out", tmp_path / "out")
+    r = run(
+        "verify",
+        coin,
+        "--param",
+        "p=0.3",
+        "--property",
+        "Pmax=? [F (s=1 & p=0.3)]",
+        "--json",
+        "--no-html",
+        "--out",
+        tmp_path / "out",
+    )
     (prop,) = json.loads(r.stdout)["properties"]
     assert prop["lower"] <= 0.5 <= prop["upper"] and prop["value"] == pytest.approx(0.5)
 
 
 def test_a_filter_is_refused_rather_than_answered_for_the_initial_state(coin, tmp_path):
-    r = run("verify", coin, "--param", "p=0.3", "--property", 'filter(max, Pmax=? [F "goal"], "goal")',
-            "--out", tmp_path / "out")
+    r = run(
+        "verify",
+        coin,
+        "--param",
+        "p=0.3",
+        "--property",
+        'filter(max, Pmax=? [F "goal"], "goal")',
+        "--out",
+        tmp_path / "out",
+    )
     assert r.exit_code == 2 and "filter" in one_line_error(r)
 
 
@@ -89,8 +111,11 @@ def test_a_filter_is_refused_rather_than_answered_for_the_initial_state(coin, tm
 
 CRASHING = {
     "division by zero": "mdp\nmodule m\n  s : [0..1] init 0;\n  [a] s=0 -> 1/0:(s'=1);\nendmodule\n",
-    "3000 nested parentheses": "mdp\nmodule m\n  s : [0..1] init 0;\n  [a] s=0 -> 1:(s'=" + "(" * 3000 + "1"
-                               + ")" * 3000 + ");\nendmodule\n",
+    "3000 nested parentheses": "mdp\nmodule m\n  s : [0..1] init 0;\n  [a] s=0 -> 1:(s'="
+    + "(" * 3000
+    + "1"
+    + ")" * 3000
+    + ");\nendmodule\n",
 }
 
 
@@ -107,8 +132,10 @@ def test_a_file_that_kills_storm_is_an_input_error(tmp_path, name, command):
 def test_a_label_of_200000_terms_is_an_input_error(tmp_path):
     path = tmp_path / "big.prism"
     terms = " | ".join(f"s={i % 2}" for i in range(200_000))
-    path.write_text("mdp\nmodule m\n  s : [0..1] init 0;\n  [a] s=0 -> (s'=1);\n  [a] s=1 -> (s'=0);\n"
-                    f"endmodule\nlabel \"goal\" = {terms};\n")
+    path.write_text(
+        "mdp\nmodule m\n  s : [0..1] init 0;\n  [a] s=0 -> (s'=1);\n  [a] s=1 -> (s'=0);\n"
+        f"endmodule\nlabel \"goal\" = {terms};\n"
+    )
     r = run("inspect", path)
     assert r.exit_code == 2 and "Storm crashed" in one_line_error(r)
 
@@ -133,17 +160,20 @@ def test_a_long_encounter_is_refused_with_its_estimate(tmp_path):
 
 def test_a_model_too_large_for_its_state_limit_is_stopped_by_its_memory(tmp_path):
     path = tmp_path / "grid.prism"
-    path.write_text("mdp\nmodule m\n  x : [0..3000] init 0;\n  y : [0..3000] init 0;\n"
-                    "  [a] x<3000 -> (x'=x+1);\n  [b] y<3000 -> (y'=y+1);\n  [c] x=3000 & y=3000 -> true;\n"
-                    "endmodule\n")
+    path.write_text(
+        "mdp\nmodule m\n  x : [0..3000] init 0;\n  y : [0..3000] init 0;\n"
+        "  [a] x<3000 -> (x'=x+1);\n  [b] y<3000 -> (y'=y+1);\n  [c] x=3000 & y=3000 -> true;\n"
+        "endmodule\n"
+    )
     r = run("inspect", path, "--max-states", 50000)
     assert r.exit_code == 2
     assert "--max-states 50,000" in one_line_error(r) and "building" in r.stderr
 
 
 def test_a_huge_step_bound_is_refused(coin, tmp_path):
-    r = run("verify", coin, "--param", "p=0.3", "--property", 'Pmax=? [F<=99999999999 "goal"]',
-            "--out", tmp_path / "out")
+    r = run(
+        "verify", coin, "--param", "p=0.3", "--property", 'Pmax=? [F<=99999999999 "goal"]', "--out", tmp_path / "out"
+    )
     assert r.exit_code == 2 and "step bound" in one_line_error(r)
 
 
@@ -151,8 +181,9 @@ def test_a_huge_step_bound_is_refused(coin, tmp_path):
 def test_extreme_damage_probabilities_get_sound_answers(tmp_path, q):
     path = tmp_path / "tiny.toml"
     path.write_text(scenario_toml())
-    r = run("verify", path, "--q-gen", q, "--q-agg", q, "--json", "--no-html", "--time-limit", 60, "--out",
-            tmp_path / "out")
+    r = run(
+        "verify", path, "--q-gen", q, "--q-agg", q, "--json", "--no-html", "--time-limit", 60, "--out", tmp_path / "out"
+    )
     assert r.exit_code in (0, 1, 3), r.output
     report = json.loads(r.stdout)
     assert report["certificate"]["ok"]
@@ -178,15 +209,21 @@ def test_bounds_contain_the_exact_rational_value(tmp_path):
     v = stormpy.model_checking(exact_model, prop, environment=stormpy.environments.exact())
     exact = Fraction(str(v[exact_model.initial_states[0]].value))
     assert Fraction(b["lower"]) <= exact <= Fraction(b["upper"])
-    assert b["lower"] < b["upper"]                       # never a zero-width "sound" interval
+    assert b["lower"] < b["upper"]  # never a zero-width "sound" interval
 
 
 # -- exit codes and messages -------------------------------------------------------------------------
 
-@pytest.mark.parametrize("prop,fragment", [('Pmax=? [F "nowhere"]', 'label "nowhere"'),
-                                           ('R{"fuel"}min=? [F "goal"]', 'reward structure "fuel"'),
-                                           ('P=? [F "goal"]', "minimal or maximal"),
-                                           ('Pmax=? [F<=-1 "goal"]', "non-negative")])
+
+@pytest.mark.parametrize(
+    "prop,fragment",
+    [
+        ('Pmax=? [F "nowhere"]', 'label "nowhere"'),
+        ('R{"fuel"}min=? [F "goal"]', 'reward structure "fuel"'),
+        ('P=? [F "goal"]', "minimal or maximal"),
+        ('Pmax=? [F<=-1 "goal"]', "non-negative"),
+    ],
+)
 def test_mistakes_in_a_property_are_input_errors(coin, tmp_path, prop, fragment):
     r = run("verify", coin, "--param", "p=0.3", "--property", prop, "--out", tmp_path / "out")
     assert r.exit_code == 2 and fragment in one_line_error(r)
@@ -208,7 +245,9 @@ def test_an_echoed_input_is_cut(tmp_path):
 
 def test_negative_probabilities_name_the_line(tmp_path):
     path = tmp_path / "neg.prism"
-    path.write_text("mdp\nmodule m\n  s : [0..1] init 0;\n  [a] s=0 -> -0.5:(s'=1) + 1.5:(s'=0);\nendmodule\n"
-                    "label \"goal\" = s=1;\n")
+    path.write_text(
+        "mdp\nmodule m\n  s : [0..1] init 0;\n  [a] s=0 -> -0.5:(s'=1) + 1.5:(s'=0);\nendmodule\n"
+        "label \"goal\" = s=1;\n"
+    )
     r = run("verify", path, "--property", 'Pmax=? [F "goal"]', "--out", tmp_path / "out")
     assert r.exit_code == 2 and f"{path}:4:" in one_line_error(r)

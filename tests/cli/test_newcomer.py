@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -15,10 +14,10 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from generator import write_model
-from generator.scenario import load_scenario
 from tests.support import write_scenario
-from verifier.cli import main
+from twinguard.generator import write_model
+from twinguard.generator.scenario import load_scenario
+from twinguard.verifier.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "tests" / "data"
@@ -54,9 +53,10 @@ def bare_prism(tmp_path_factory):
 # ---------------------------------------------------------------------------------------------
 # item 1: a default seed
 
+
 def test_a_simulated_mission_runs_without_a_seed_and_logs_it(tiny, tmp_path):
     r = run("monitor", tiny, "--steps", "2", "--threshold", "0", "--no-html", "-o", tmp_path / "m")
-    assert r.exit_code == 6, r.output                 # unfinished (cut by --steps), no alert
+    assert r.exit_code == 6, r.output  # unfinished (cut by --steps), no alert
     assert "seed 0 (the default" in r.stderr
     header = json.loads((tmp_path / "m" / "mission.jsonl").read_text().splitlines()[0])
     assert header["settings"]["seed"] == 0 and header["settings"]["source"] == "simulation"
@@ -66,18 +66,19 @@ def test_a_simulated_mission_runs_without_a_seed_and_logs_it(tiny, tmp_path):
 def test_the_readme_monitor_example_of_a_bundled_name_runs(tmp_path):
     assert "twinguard monitor paper_cvar " in README
     r = run("monitor", "paper_cvar", "--steps", "1", "--no-html", "-o", tmp_path / "m")
-    assert r.exit_code in (5, 6), r.output            # cut after one step (an alert would make it 5)
+    assert r.exit_code in (5, 6), r.output  # cut after one step (an alert would make it 5)
     assert "seed 0" in r.stderr
 
 
 # ---------------------------------------------------------------------------------------------
 # item 2: a bundled name wins over a folder of that name
 
+
 def test_a_bundled_name_wins_over_a_folder_in_the_working_directory(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     r = run("generate", "uav_delivery", "-o", "uav_delivery")
     assert r.exit_code == 0 and (tmp_path / "uav_delivery" / "uav_delivery.prism").is_file()
-    r = run("generate", "paper_map", "-o", "out")           # a bare name: the bundled scenario
+    r = run("generate", "paper_map", "-o", "out")  # a bare name: the bundled scenario
     assert r.exit_code == 0, r.output
     # the default scenario too: it loads (then --from-state is refused before any build)
     r = run("verify", "--from-state", "nosuch=1", "--no-html")
@@ -90,7 +91,7 @@ def test_a_bundled_name_wins_over_a_folder_in_the_working_directory(tmp_path, mo
 def test_a_toml_path_is_that_file(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     text = (ROOT / "models" / "paper_map.toml").read_text().replace('name = "paper_map"', 'name = "mine"')
-    Path("uav_delivery.toml").write_text(text)      # a file named like a bundled scenario, given as a file
+    Path("uav_delivery.toml").write_text(text)  # a file named like a bundled scenario, given as a file
     r = run("generate", "uav_delivery.toml", "-o", "gen", "--json")
     assert r.exit_code == 0, r.output and json.loads(r.stdout)["scenario"] == "mine"
     r = run("generate", "./uav_delivery.toml", "-o", "gen2", "--json")
@@ -99,6 +100,7 @@ def test_a_toml_path_is_that_file(tmp_path, monkeypatch):
 
 # ---------------------------------------------------------------------------------------------
 # items 4 and 5: a PRISM file has no priors; options checked first, no folders left behind
+
 
 def test_a_prism_file_without_values_says_it_has_no_priors_and_how_to_give_them(bare_prism, tmp_path):
     r = run("verify", bare_prism, "-o", tmp_path / "out")
@@ -111,19 +113,27 @@ def test_a_prism_file_without_values_says_it_has_no_priors_and_how_to_give_them(
 def test_bad_options_are_refused_before_the_build(tmp_path):
     """Off a terminal each stage is a line on stderr: a refused option never reaches `building`."""
     out = tmp_path / "out"
-    r = subprocess.run([sys.executable, "-m", "verifier.cli", "verify", "--from-state", "x=99", "-o", str(out)],
-                       capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    r = subprocess.run(
+        [sys.executable, "-m", "twinguard", "verify", "--from-state", "x=99", "-o", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=tmp_path,
+    )
     assert r.returncode == 2 and "x=99 is outside the range of x [0..9]" in r.stderr
     assert "building" not in r.stderr and r.stderr.strip().startswith("error: "), r.stderr
     assert not out.exists()
 
 
-@pytest.mark.parametrize("args, fragment", [
-    (("--goal-label", "gaol"), "the model has no label \"gaol\""),
-    (("--reward", "price"), "no reward structure \"price\""),
-    (("--from-state", "w=1"), "w is not a variable of the model"),
-    (("--param", "q_x=0.1"), "q_x is not a parameter"),
-])
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (("--goal-label", "gaol"), "the model has no label \"gaol\""),
+        (("--reward", "price"), "no reward structure \"price\""),
+        (("--from-state", "w=1"), "w is not a variable of the model"),
+        (("--param", "q_x=0.1"), "q_x is not a parameter"),
+    ],
+)
 def test_option_mistakes_leave_no_run_folder(tiny, tmp_path, args, fragment):
     r = run("verify", tiny, *args, "-o", tmp_path / "out")
     assert r.exit_code == 2 and fragment in one_error(r)
@@ -134,7 +144,7 @@ def test_a_run_that_fails_after_the_build_removes_the_folder_it_created(tiny, tm
     r = run("verify", tiny, "--property", 'Pmax=? [F "gaol"]', "-o", tmp_path / "out")
     assert r.exit_code == 2 and "gaol" in one_error(r)
     assert not (tmp_path / "out").exists()
-    (tmp_path / "mine").mkdir()                         # a folder that was there stays
+    (tmp_path / "mine").mkdir()  # a folder that was there stays
     r = run("verify", tiny, "--property", 'Pmax=? [F "gaol"]', "-o", tmp_path / "mine")
     assert r.exit_code == 2 and (tmp_path / "mine").is_dir()
 
@@ -149,6 +159,7 @@ def test_a_monitor_refused_before_the_build_leaves_no_folder(tiny, tmp_path):
 
 # ---------------------------------------------------------------------------------------------
 # item 9: conflicting values; predict into another scenario's mission
+
 
 @pytest.mark.parametrize("command", ["verify", "predict"])
 def test_conflicting_values_are_refused(tiny, tmp_path, command):
@@ -181,6 +192,7 @@ def test_predict_goes_only_into_a_mission_of_its_own_scenario(tiny, tmp_path):
 # ---------------------------------------------------------------------------------------------
 # item 12: versions, scenarios, help
 
+
 def test_version_names_storm_and_the_libraries():
     r = run("--version")
     assert r.exit_code == 0
@@ -205,13 +217,16 @@ def test_top_level_help_is_not_cut_short():
     r = run("--help", terminal_width=80)
     commands = r.output.split("Commands:", 1)[1]
     assert r.exit_code == 0 and "..." not in commands
-    assert "under the current policy" in r.output       # predict's summary, whole
+    assert "under the current policy" in r.output  # predict's summary, whole
 
 
 def test_verify_help_explains_every_option_and_default():
     text = " ".join(run("verify", "--help", terminal_width=200).output.split())
-    for opt in ("--goal-label LABEL Label of the goal states", "--crash-label LABEL Label of the crash states",
-                "--reward NAME Reward structure of the cost"):
+    for opt in (
+        "--goal-label LABEL Label of the goal states",
+        "--crash-label LABEL Label of the crash states",
+        "--reward NAME Reward structure of the cost",
+    ):
         assert opt in text, opt
     assert "[default: the scenario's [verify] threshold" in text and "else 0.99]" in text
     assert "[default: the scenario's [verify] estimator" in text
@@ -222,11 +237,12 @@ def test_verify_help_explains_every_option_and_default():
 # ---------------------------------------------------------------------------------------------
 # item 13: inspect
 
+
 def test_inspect_takes_a_bundled_name_and_a_scenario_file(tiny):
     r = run("inspect", "uav_delivery", "--no-build")
     assert r.exit_code == 0, r.output
     assert r.stdout.startswith("uav_delivery.prism: MDP (rendered from the scenario")
-    assert '"goal" = goal' in r.stdout and len(max(r.stdout.splitlines(), key=len)) < 200   # labels as written
+    assert '"goal" = goal' in r.stdout and len(max(r.stdout.splitlines(), key=len)) < 200  # labels as written
     r = run("inspect", tiny, "--json")
     assert r.exit_code == 0 and "this is a scenario file" not in r.stdout
     d = json.loads(r.stdout)
@@ -237,14 +253,17 @@ def test_inspect_takes_a_bundled_name_and_a_scenario_file(tiny):
 
 def test_inspect_applies_const_to_ranges_and_writes_numbers_plainly(tmp_path):
     path = tmp_path / "c.prism"
-    path.write_text((DATA / "open_const.prism").read_text().replace("const double p;", "const double p = 0.17;\n"
-                                                                      "const double r = 1/3;"))
+    path.write_text(
+        (DATA / "open_const.prism")
+        .read_text()
+        .replace("const double p;", "const double p = 0.17;\nconst double r = 1/3;")
+    )
     r = run("inspect", path, "--const", "N=3")
     assert r.exit_code == 0, r.output
     assert "s : [0..3] init 0" in r.stdout
     assert "p : rational = 0.17" in r.stdout and "0.1699" not in r.stdout
     assert "r : rational = 1/3 (~0.333333)" in r.stdout
-    assert '"goal" = s = N' in r.stdout or '"goal" = (s = N)' in r.stdout     # the label as written
+    assert '"goal" = s = N' in r.stdout or '"goal" = (s = N)' in r.stdout  # the label as written
 
 
 def test_a_parse_error_puts_the_line_and_its_caret_on_lines_of_their_own():
@@ -261,8 +280,19 @@ def test_a_parse_error_puts_the_line_and_its_caret_on_lines_of_their_own():
 
 
 def test_verify_prints_states_and_numbers_plainly(tiny, tmp_path):
-    r = run("verify", tiny, "--from-state", "x=1,y=0", "--q-gen", "0.17", "--q-agg", "0.1", "--no-html",
-            "-o", tmp_path / "v")
+    r = run(
+        "verify",
+        tiny,
+        "--from-state",
+        "x=1,y=0",
+        "--q-gen",
+        "0.17",
+        "--q-agg",
+        "0.1",
+        "--no-html",
+        "-o",
+        tmp_path / "v",
+    )
     assert r.exit_code in (0, 1, 3), r.output
     assert "from state x=1,y=0,k=0,z1=0,z2=0,pending=0" in r.stdout
     assert "q_gen = 0.17 (fixed)" in r.stdout and "0.1699" not in r.stdout
@@ -270,6 +300,7 @@ def test_verify_prints_states_and_numbers_plainly(tiny, tmp_path):
 
 # ---------------------------------------------------------------------------------------------
 # item 14: the same options everywhere
+
 
 def test_every_command_that_writes_takes_o_and_every_result_json():
     for command in ("generate", "verify", "monitor", "sensors", "predict"):
@@ -283,11 +314,12 @@ def test_verify_and_predict_take_q_in_the_same_range(tiny, tmp_path):
     def q_lines(command):
         text = run(command, "--help", terminal_width=200).output
         return [" ".join(line.split()) for line in text.splitlines() if re.match(r"\s+--(q-gen|q-agg|param) ", line)]
+
     assert q_lines("verify") == q_lines("predict") and len(q_lines("verify")) == 3
     for command in ("verify", "predict"):
         r = run(command, tiny, "--q-gen", "1.5")
         assert r.exit_code == 2 and "1.5 is not in the range 0<=x<=1" in r.output
-    r = run("predict", tiny, "--q-gen", "0", "-o", tmp_path / "p")      # a documented limit, said before any work
+    r = run("predict", tiny, "--q-gen", "0", "-o", tmp_path / "p")  # a documented limit, said before any work
     assert "strictly inside (0, 1)" in one_error(r) and not (tmp_path / "p").exists()
 
 
@@ -313,6 +345,7 @@ def test_generate_and_report_print_json(tiny, tmp_path):
 # ---------------------------------------------------------------------------------------------
 # item 17: the README is true
 
+
 def _readme_files(mode: str) -> set[str]:
     row = re.search(rf"^\| `?{mode}`? \| (.*) \|$", README, re.M).group(1)
     return set(re.findall(r"`([\w.]+\.(?:json|md|html|prism|props))`", row))
@@ -330,10 +363,10 @@ def test_the_readme_lists_the_files_verify_writes(tiny, tmp_path, mode):
 
 
 def test_the_readme_states_the_setup_and_the_campaign_default():
-    from verifier.cli.campaign import campaign
+    from twinguard.verifier.cli.studies import campaign
 
     runs = next(p for p in campaign.params if p.name == "runs")
     assert f"`--runs`, default {runs.default}" in README
     assert "python3.11 -m venv .venv" in README and "Python 3.11" in README
     assert "chromium" in README and "minutes" in README
-    assert "verifier/cli/campaign.py" in README
+    assert "verifier/cli/studies.py" in README

@@ -13,13 +13,13 @@ from pathlib import Path
 
 from click.testing import CliRunner
 
-from generator.scenario import models_dir
-from verifier.cli import main
+from twinguard.generator.scenario import models_dir
+from twinguard.verifier.cli import main
 
 GOLDEN = Path(__file__).resolve().parent.parent / "golden"
 VERIFY = GOLDEN / "verify_default.json"
 MISSION = GOLDEN / "mission_paper_cvar_seed7.jsonl"
-WALL_CLOCK = ("time", "timings", "created", "versions", "prev", "hash")   # the chain covers the times
+WALL_CLOCK = ("time", "timings", "created", "versions", "prev", "hash")  # the chain covers the times
 
 
 def normalised(obj, out: Path):
@@ -60,9 +60,10 @@ def run_verify(out: Path) -> dict:
 
 def run_mission(out: Path) -> list[dict]:
     log = out / "mission.jsonl"
-    r = CliRunner().invoke(main, ["monitor", str(models_dir() / "paper_cvar.toml"), "--seed", "7", "--no-html",
-                                  "--log", str(log)])
-    assert r.exit_code == 5, r.output               # the goal, with the mission's one alert
+    r = CliRunner().invoke(
+        main, ["monitor", str(models_dir() / "paper_cvar.toml"), "--seed", "7", "--no-html", "--log", str(log)]
+    )
+    assert r.exit_code == 5, r.output  # the goal, with the mission's one alert
     return [normalised(json.loads(line), out) for line in log.read_text().splitlines()]
 
 
@@ -76,7 +77,7 @@ def test_paper_cvar_mission_log_is_unchanged(tmp_path):
     assert same(golden, run_mission(tmp_path / "m")) == []
 
 
-if __name__ == "__main__":     # regenerate the recorded outputs
+if __name__ == "__main__":  # regenerate the recorded outputs
     import tempfile
 
     with tempfile.TemporaryDirectory() as d:

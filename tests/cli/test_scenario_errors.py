@@ -10,7 +10,7 @@ from click.testing import CliRunner
 from tests.generator.test_collision_scenario import BAD
 from tests.generator.test_scenario_validation import BASE, CASES, _replace
 from tests.support import collision_toml
-from verifier.cli import main
+from twinguard.verifier.cli import main
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])

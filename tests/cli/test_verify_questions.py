@@ -10,8 +10,8 @@ import pytest
 from click.testing import CliRunner
 
 from tests.support import write_scenario
-from verifier.cli import main
-from verifier.core.bounds import compare
+from twinguard.verifier.cli import main
+from twinguard.verifier.core.bounds import compare
 
 
 def run(*args):
@@ -26,8 +26,18 @@ def report_of(folder):
 def tiny(tmp_path_factory):
     """A small scenario whose cheapest plan is not its safest (a low failure cost)."""
     root = tmp_path_factory.mktemp("questions")
-    return write_scenario(root, name="q", width=3, height=3, failure_level=3, failure_cost=60,
-                          prior_gen=(2, 30), prior_agg=(2, 6), threshold=0.6, estimator="worst"), root
+    return write_scenario(
+        root,
+        name="q",
+        width=3,
+        height=3,
+        failure_level=3,
+        failure_cost=60,
+        prior_gen=(2, 30),
+        prior_agg=(2, 6),
+        threshold=0.6,
+        estimator="worst",
+    ), root
 
 
 @pytest.fixture(scope="module")
@@ -43,6 +53,7 @@ def penalty(tiny):
 
 
 # -- item 3: the generated .props carries the scenario's settings --------------------------------
+
 
 def test_generated_files_verify_like_the_scenario(tiny):
     scenario, root = tiny
@@ -69,8 +80,9 @@ def test_verify_folder_props_records_the_estimates_used(tiny):
     run("verify", out / "q.prism", "--out", again)
     second = report_of(again)
     assert second["threshold"] == 0.5
-    assert {k: e["value"] for k, e in second["estimates"].items()} == \
-        {k: e["value"] for k, e in first["estimates"].items()}
+    assert {k: e["value"] for k, e in second["estimates"].items()} == {
+        k: e["value"] for k, e in first["estimates"].items()
+    }
     assert second["results"]["min_cost"] == first["results"]["min_cost"]
 
 
@@ -87,6 +99,7 @@ def test_options_override_the_props_settings(tiny):
 
 # -- item 4: a PRISM file has no priors ----------------------------------------------------------
 
+
 def test_prism_file_without_values_says_it_has_no_priors(tiny):
     scenario, root = tiny
     gen = root / "bare"
@@ -99,6 +112,7 @@ def test_prism_file_without_values_says_it_has_no_priors(tiny):
 
 
 # -- item 6: user properties have their own lines; the headline is about safety ------------------
+
 
 def test_a_user_property_does_not_flip_the_safety_headline(tiny):
     scenario, root = tiny
@@ -130,6 +144,7 @@ def test_a_property_with_min_or_max_is_checked_as_written(tiny):
 
 # -- item 7: penalty mode points at constrained mode ---------------------------------------------
 
+
 def test_penalty_violation_points_at_constrained_mode(tiny, penalty):
     scenario, root = tiny
     _, between = penalty
@@ -140,7 +155,7 @@ def test_penalty_violation_points_at_constrained_mode(tiny, penalty):
     assert "--mode constrained" in rep["hint"] and "--mode constrained" in r.output
     out2 = root / "hint-constrained"
     r2 = run("verify", scenario, "--threshold", repr(between), "--mode", "constrained", "--out", out2)
-    assert r2.exit_code == 0, r2.output              # the question the hint names has the answer yes
+    assert r2.exit_code == 0, r2.output  # the question the hint names has the answer yes
     assert report_of(out2)["hint"] is None
 
 
@@ -153,6 +168,7 @@ def test_no_hint_when_nothing_can_meet_the_threshold(tiny, penalty):
 
 
 # -- item 8: the constrained report's policy map is the constrained scheduler's ------------------
+
 
 def test_constrained_policy_map_is_the_randomised_scheduler(tiny, penalty):
     scenario, root = tiny
@@ -172,7 +188,7 @@ def test_constrained_policy_map_is_the_randomised_scheduler(tiny, penalty):
     checked = 0
     for r in sched["states"]:
         dist = r[-1]
-        if tuple(r[:-1]) not in rows:       # a stop/goal state: no decision
+        if tuple(r[:-1]) not in rows:  # a stop/goal state: no decision
             continue
         i, action = rows[tuple(r[:-1])]
         assert dist[action] == max(dist.values())
@@ -185,6 +201,7 @@ def test_constrained_policy_map_is_the_randomised_scheduler(tiny, penalty):
 
 
 # -- item 16: --property FILE ---------------------------------------------------------------------
+
 
 def test_property_file_checks_every_property_by_its_name(tiny):
     scenario, root = tiny
@@ -199,19 +216,22 @@ def test_property_file_checks_every_property_by_its_name(tiny):
     assert list(by) == ['q.props:"max_safety"', 'q.props:"min_cost"', 'mine.props:"reach"', "mine.props#2"]
     for key, name in (('q.props:"max_safety"', "max_safety"), ('q.props:"min_cost"', "min_cost")):
         mine_b, ours = by[key], rep["results"][name]
-        assert mine_b["lower"] <= ours["upper"] and ours["lower"] <= mine_b["upper"]    # the same value
+        assert mine_b["lower"] <= ours["upper"] and ours["lower"] <= mine_b["upper"]  # the same value
         assert mine_b["verdict"] is None
     reach = by['mine.props:"reach"']
     assert reach["bound"] == 0.5 and reach["verdict"] == compare(reach["lower"], reach["upper"], ">=", 0.5)
     assert math.isfinite(by["mine.props#2"]["value"])
 
 
-@pytest.mark.parametrize("text, where, words", [
-    ('Pmax=? [ F "nolabel" ];\n', ":1:", 'the label "nolabel"'),
-    ('// one\n\nPmin=? [F "goal"];\nR{"x"}min=? [ F "goal" ];\n', ":4:", 'reward structure "x"'),
-    ('Pmax=? [ F "goal" ;\n', ":1:19:", "invalid property"),
-    ("// nothing here\n", ":", "holds no property"),
-])
+@pytest.mark.parametrize(
+    "text, where, words",
+    [
+        ('Pmax=? [ F "nolabel" ];\n', ":1:", 'the label "nolabel"'),
+        ('// one\n\nPmin=? [F "goal"];\nR{"x"}min=? [ F "goal" ];\n', ":4:", 'reward structure "x"'),
+        ('Pmax=? [ F "goal" ;\n', ":1:19:", "invalid property"),
+        ("// nothing here\n", ":", "holds no property"),
+    ],
+)
 def test_broken_property_files_name_file_and_line(tiny, text, where, words):
     scenario, root = tiny
     bad = root / "bad.props"

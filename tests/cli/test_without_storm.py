@@ -9,7 +9,7 @@ import sys
 
 from click.testing import CliRunner
 
-from verifier.cli import main
+from twinguard.verifier.cli import main
 
 
 def _no_storm_env(tmp_path) -> dict:
@@ -21,8 +21,9 @@ def _no_storm_env(tmp_path) -> dict:
 
 
 def _twinguard(env, *args):
-    return subprocess.run([sys.executable, "-m", "verifier.cli", *args], env=env, capture_output=True, text=True,
-                          timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "twinguard", *args], env=env, capture_output=True, text=True, timeout=300
+    )
 
 
 def test_the_child_really_has_no_stormpy(tmp_path):
@@ -41,9 +42,21 @@ def test_report_of_stored_runs_without_stormpy(tmp_path):
     verify_run, mission_run = tmp_path / "verify", tmp_path / "mission"
     r = CliRunner().invoke(main, ["verify", "--out", str(verify_run), "--no-html"])
     assert r.exit_code == 0, r.output
-    r = CliRunner().invoke(main, ["monitor", "paper_cvar", "--seed", "3", "--steps", "3", "--no-html",
-                                  "--log", str(mission_run / "mission.jsonl")])
-    assert r.exit_code in (5, 6), r.output          # cut by --steps (an alert makes it 5)
+    r = CliRunner().invoke(
+        main,
+        [
+            "monitor",
+            "paper_cvar",
+            "--seed",
+            "3",
+            "--steps",
+            "3",
+            "--no-html",
+            "--log",
+            str(mission_run / "mission.jsonl"),
+        ],
+    )
+    assert r.exit_code in (5, 6), r.output  # cut by --steps (an alert makes it 5)
     env = _no_storm_env(tmp_path)
     for run in (verify_run, mission_run):
         assert not (run / "report.html").exists()

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from verifier.core import VERDICTS, Bounds, compare, safety_clause, verdict_of
+from twinguard.verifier.core import VERDICTS, Bounds, compare, safety_clause, verdict_of
 
 COMPARISONS = (">=", ">", "<=", "<")
 SAT = {">=": lambda v, b: v >= b, ">": lambda v, b: v > b, "<=": lambda v, b: v <= b, "<": lambda v, b: v < b}
@@ -31,25 +31,28 @@ def test_compare_equals_the_interval_rule(a, b, bound, comparison):
     assert compare(lower, upper, comparison, bound) == _oracle(lower, upper, comparison, bound)
 
 
-@pytest.mark.parametrize("comparison, lower, upper, bound, verdict", [
-    # the bound on an endpoint: >= / <= include it, > / < do not
-    (">=", 0.9, 0.95, 0.9, "holds"),
-    (">", 0.9, 0.95, 0.9, "inconclusive"),
-    (">", 0.8, 0.9, 0.9, "violated"),
-    (">=", 0.8, 0.9, 0.9, "inconclusive"),
-    ("<=", 0.8, 0.9, 0.9, "holds"),
-    ("<", 0.8, 0.9, 0.9, "inconclusive"),
-    ("<", 0.9, 0.95, 0.9, "violated"),
-    ("<=", 0.9, 0.95, 0.9, "inconclusive"),
-    # a point interval decides exactly
-    (">=", 0.5, 0.5, 0.5, "holds"),
-    (">", 0.5, 0.5, 0.5, "violated"),
-    ("<", 0.5, 0.5, 0.5, "violated"),
-    ("<=", 0.5, 0.5, 0.5, "holds"),
-    # strictly inside the bounds: never decided
-    (">=", 0.1, 0.9, 0.5, "inconclusive"),
-    ("<=", 0.1, 0.9, 0.5, "inconclusive"),
-])
+@pytest.mark.parametrize(
+    "comparison, lower, upper, bound, verdict",
+    [
+        # the bound on an endpoint: >= / <= include it, > / < do not
+        (">=", 0.9, 0.95, 0.9, "holds"),
+        (">", 0.9, 0.95, 0.9, "inconclusive"),
+        (">", 0.8, 0.9, 0.9, "violated"),
+        (">=", 0.8, 0.9, 0.9, "inconclusive"),
+        ("<=", 0.8, 0.9, 0.9, "holds"),
+        ("<", 0.8, 0.9, 0.9, "inconclusive"),
+        ("<", 0.9, 0.95, 0.9, "violated"),
+        ("<=", 0.9, 0.95, 0.9, "inconclusive"),
+        # a point interval decides exactly
+        (">=", 0.5, 0.5, 0.5, "holds"),
+        (">", 0.5, 0.5, 0.5, "violated"),
+        ("<", 0.5, 0.5, 0.5, "violated"),
+        ("<=", 0.5, 0.5, 0.5, "holds"),
+        # strictly inside the bounds: never decided
+        (">=", 0.1, 0.9, 0.5, "inconclusive"),
+        ("<=", 0.1, 0.9, 0.5, "inconclusive"),
+    ],
+)
 def test_compare_at_the_edges(comparison, lower, upper, bound, verdict):
     assert compare(lower, upper, comparison, bound) == verdict
 
@@ -101,7 +104,7 @@ def test_bounds_round_trip_through_dicts_and_are_frozen():
     assert b.as_dict() == {"value": 0.5, "lower": 0.25, "upper": 0.75}
     assert Bounds.of_dict(b.as_dict()) == b
     with pytest.raises(dataclasses.FrozenInstanceError):
-        b.value = 1.0   # type: ignore[misc]
+        b.value = 1.0  # type: ignore[misc]
 
 
 @pytest.mark.parametrize("verdict, rel", [("holds", ">="), ("violated", "<"), ("inconclusive", "straddles")])
@@ -112,6 +115,7 @@ def test_safety_clause_words(verdict, rel):
 
 def test_safety_clause_names_the_scheduler_and_refuses_an_unknown_verdict():
     assert safety_clause("holds", {"lower": 1, "upper": 1}, 1.0, what="safest scheduler").startswith(
-        "safest scheduler P[!crash U goal] in [1.000000, 1.000000] >= threshold 1")
+        "safest scheduler P[!crash U goal] in [1.000000, 1.000000] >= threshold 1"
+    )
     with pytest.raises(KeyError):
         safety_clause("computed", {"lower": 0, "upper": 1}, 0.5)

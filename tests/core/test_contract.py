@@ -3,10 +3,9 @@ models the templates render."""
 
 import pytest
 
-from generator import parse_scenario, write_model
 from tests.support import collision_toml, scenario_toml
-from verifier.core import contract
-
+from twinguard.generator import parse_scenario, write_model
+from twinguard.verifier.core import contract
 
 UAV_MANOEUVRES = [("gentle", "q_gen", None), ("aggressive", "q_agg", None)]
 
@@ -14,8 +13,12 @@ UAV_MANOEUVRES = [("gentle", "q_gen", None), ("aggressive", "q_agg", None)]
 def test_uav_table_has_every_manoeuvre_in_every_direction():
     table = contract.action_table(contract.UAV, UAV_MANOEUVRES)
     assert set(table) == {f"{m}_{d}" for m in ("gentle", "aggressive") for d in ("north", "south", "east", "west")}
-    assert table["aggressive_west"] == {"manoeuvre": "aggressive", "parameter": "q_agg", "direction": "west",
-                                        "move": None}
+    assert table["aggressive_west"] == {
+        "manoeuvre": "aggressive",
+        "parameter": "q_agg",
+        "direction": "west",
+        "move": None,
+    }
     for action, effect in table.items():
         assert action == contract.uav_action(effect["manoeuvre"], effect["direction"])
         assert effect["direction"] in contract.DIRECTIONS and effect["move"] is None
@@ -26,8 +29,9 @@ def test_directions_grow_northwards():
 
 
 def test_collision_table_has_one_action_per_manoeuvre_with_its_band_change():
-    table = contract.action_table(contract.COLLISION, [("climb", "q_gen", 1), ("level", "q_gen", "0"),
-                                                       ("dive", "q_agg", -2.0)])
+    table = contract.action_table(
+        contract.COLLISION, [("climb", "q_gen", 1), ("level", "q_gen", "0"), ("dive", "q_agg", -2.0)]
+    )
     assert table == {
         "climb": {"manoeuvre": "climb", "parameter": "q_gen", "direction": None, "move": 1},
         "level": {"manoeuvre": "level", "parameter": "q_gen", "direction": None, "move": 0},
@@ -36,12 +40,15 @@ def test_collision_table_has_one_action_per_manoeuvre_with_its_band_change():
     assert all(type(e["move"]) is int for e in table.values())
 
 
-@pytest.mark.parametrize("model, manoeuvres", [
-    (contract.UAV, [("gentle", "q_gen", None), ("gentle", "q_agg", None)]),
-    (contract.COLLISION, [("up", "q_gen", 1), ("up", "q_agg", 2)]),
-    (contract.COLLISION, [("wear", "q_gen", 1)]),
-    (contract.COLLISION, [("stop", "q_gen", 0)]),
-])
+@pytest.mark.parametrize(
+    "model, manoeuvres",
+    [
+        (contract.UAV, [("gentle", "q_gen", None), ("gentle", "q_agg", None)]),
+        (contract.COLLISION, [("up", "q_gen", 1), ("up", "q_agg", 2)]),
+        (contract.COLLISION, [("wear", "q_gen", 1)]),
+        (contract.COLLISION, [("stop", "q_gen", 0)]),
+    ],
+)
 def test_one_name_for_two_manoeuvres_is_refused(model, manoeuvres):
     with pytest.raises(ValueError, match="stands for two different manoeuvres"):
         contract.action_table(model, manoeuvres)
@@ -53,6 +60,7 @@ def test_not_decisions_are_wear_and_stop():
 
 def _model_actions(prism_text: str) -> set[str]:
     import re
+
     return set(re.findall(r"^\s*\[(\w+)\]", prism_text.split("endmodule")[0], re.M))
 
 

@@ -1,4 +1,4 @@
-"""Output files (verifier.core.files): never through a symbolic link, written atomically, and never
+"""Output files (twinguard.verifier.core.files): never through a symbolic link, written atomically, and never
 over a folder or a generated file twinguard did not write."""
 
 import json
@@ -8,13 +8,12 @@ from pathlib import Path
 
 import pytest
 
-from generator import load_scenario, render_model, render_properties, write_model
 from tests.support import write_scenario
-from verifier.core import files
-from verifier.core.errors import UsageError
-from verifier.core.files import (MARKER, open_append, prepare_run_folder, read_marker, write_bytes,
-                                 write_text)
-from verifier.core.runs import version
+from twinguard.generator import load_scenario, render_model, render_properties, write_model
+from twinguard.verifier.core import files
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.files import MARKER, open_append, prepare_run_folder, read_marker, write_bytes, write_text
+from twinguard.verifier.core.runs import version
 
 
 def _temps(folder: Path) -> list[str]:
@@ -33,6 +32,7 @@ def outside(tmp_path):
 
 # --------------------------------------------------------------------------------------------
 # symbolic links
+
 
 @pytest.mark.parametrize("writer", [lambda p: write_text(p, "new\n"), lambda p: write_bytes(p, b"new\n")])
 def test_a_symlink_as_target_is_refused_and_its_target_untouched(tmp_path, outside, writer):
@@ -85,31 +85,32 @@ def test_a_link_only_root_could_make_is_followed_by_other_users(tmp_path, monkey
     link_st, dir_st = os.lstat(sys_dir / "tmp"), os.lstat(sys_dir)
     if link_st.st_uid != 0 or dir_st.st_uid != 0 or dir_st.st_mode & 0o022:
         pytest.skip("needs root to make a root-owned link")
-    with pytest.raises(UsageError):             # as root itself: no link is followed
+    with pytest.raises(UsageError):  # as root itself: no link is followed
         write_text(sys_dir / "tmp" / "a.txt", "x")
     monkeypatch.setattr(os, "geteuid", lambda: 1000)
     write_text(sys_dir / "tmp" / "a.txt", "x")
     assert (real / "a.txt").read_text() == "x"
-    with pytest.raises(UsageError):             # the target itself is never followed
+    with pytest.raises(UsageError):  # the target itself is never followed
         write_text(sys_dir / "tmp", "x")
 
 
 # --------------------------------------------------------------------------------------------
 # atomic writes
 
+
 def test_a_large_file_is_replaced_atomically_and_no_temporary_file_remains(tmp_path):
     path = tmp_path / "run" / "scheduler.json"
     old = "[" + ",".join(["1"] * 2_000_000) + "]\n"
     write_text(path, old)
     assert path.read_text() == old
-    reader = open(path, encoding="utf-8")           # a reader that opened the old file ...
+    reader = open(path, encoding="utf-8")  # a reader that opened the old file ...
     inode = path.stat().st_ino
     new = "[" + ",".join(["2"] * 3_000_000) + "]\n"
     write_text(path, new)
     assert path.read_text() == new
-    assert reader.read() == old                     # ... reads all of it, not half of the new one
+    assert reader.read() == old  # ... reads all of it, not half of the new one
     reader.close()
-    assert path.stat().st_ino != inode              # a new file renamed over the old, not rewritten
+    assert path.stat().st_ino != inode  # a new file renamed over the old, not rewritten
     assert _temps(path.parent) == [] and sorted(p.name for p in path.parent.iterdir()) == ["scheduler.json"]
 
 
@@ -131,12 +132,12 @@ def test_a_failed_write_leaves_the_old_file_and_no_partial_one(tmp_path, monkeyp
 def test_writes_create_folders_keep_bytes_and_refuse_folders(tmp_path):
     path = write_text(tmp_path / "a" / "b" / "report.md", "line\r\nnext\n")
     assert path == tmp_path / "a" / "b" / "report.md"
-    assert path.read_bytes() == b"line\r\nnext\n"          # no newline translation
+    assert path.read_bytes() == b"line\r\nnext\n"  # no newline translation
     assert write_bytes(tmp_path / "x.bin", b"\x00\xff").read_bytes() == b"\x00\xff"
     assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~_umask()
     path.chmod(0o600)
     write_text(path, "private\n")
-    assert stat.S_IMODE(path.stat().st_mode) == 0o600        # replacing keeps the file's permissions
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600  # replacing keeps the file's permissions
     with pytest.raises(UsageError, match="it is a folder"):
         write_text(tmp_path / "a", "x")
     (tmp_path / "file").write_text("")
@@ -152,6 +153,7 @@ def _umask() -> int:
 
 # --------------------------------------------------------------------------------------------
 # the append-only log
+
 
 def test_open_append_appends_and_creates(tmp_path):
     path = tmp_path / "run" / "mission.jsonl"
@@ -192,7 +194,7 @@ def test_open_append_refuses_a_symlinked_folder_and_a_fifo(tmp_path, outside):
 
 
 def test_mission_log_refuses_a_symlinked_log(tmp_path, outside):
-    from verifier.monitor.log import MissionLog
+    from twinguard.verifier.monitor.log_writer import MissionLog
 
     link = tmp_path / "mission.jsonl"
     link.symlink_to(outside)
@@ -208,6 +210,7 @@ def test_mission_log_refuses_a_symlinked_log(tmp_path, outside):
 
 # --------------------------------------------------------------------------------------------
 # run folders
+
 
 def test_run_folder_creates_and_marks_a_missing_folder(tmp_path):
     d = prepare_run_folder(tmp_path / "reports" / "out" / "run", "verify")
@@ -229,8 +232,10 @@ def test_run_folder_refuses_a_foreign_non_empty_folder(tmp_path):
     (d / "thesis.tex").write_text("years of work")
     with pytest.raises(UsageError) as e:
         prepare_run_folder(d, "verify")
-    assert str(e.value) == (f"{d} is not empty and was not written by `twinguard verify` "
-                            "(choose an empty folder, or pass --force to write into it anyway)")
+    assert str(e.value) == (
+        f"{d} is not empty and was not written by `twinguard verify` "
+        "(choose an empty folder, or pass --force to write into it anyway)"
+    )
     assert sorted(p.name for p in d.iterdir()) == ["thesis.tex"]
 
 
@@ -247,7 +252,7 @@ def test_run_folder_with_force_writes_into_a_foreign_folder_without_claiming_it(
     d.mkdir()
     (d / "notes.txt").write_text("x")
     assert prepare_run_folder(d, "verify", force=True) == d
-    assert read_marker(d) is None                   # still not twinguard's: the next run needs --force too
+    assert read_marker(d) is None  # still not twinguard's: the next run needs --force too
     with pytest.raises(UsageError):
         prepare_run_folder(d, "verify")
 
@@ -256,7 +261,7 @@ def test_a_prediction_may_join_a_mission_folder(tmp_path):
     mission = prepare_run_folder(tmp_path / "mission", "monitor")
     (mission / "mission.jsonl").write_text("")
     assert prepare_run_folder(mission, ("predict", "monitor")) == mission
-    assert read_marker(mission)["kind"] == "monitor"        # still the mission's folder
+    assert read_marker(mission)["kind"] == "monitor"  # still the mission's folder
     fresh = prepare_run_folder(tmp_path / "fresh", ("predict", "monitor"))
     assert read_marker(fresh)["kind"] == "predict"
     v = prepare_run_folder(tmp_path / "v", "verify")
@@ -297,7 +302,7 @@ def test_run_folder_refuses_links_files_and_forged_markers(tmp_path, outside):
     (d / "data.csv").write_text("1,2")
     (tmp_path / "elsewhere.json").write_text(json.dumps({"kind": "verify"}))
     (d / MARKER).symlink_to(tmp_path / "elsewhere.json")
-    with pytest.raises(UsageError):             # a marker that is a link is no marker
+    with pytest.raises(UsageError):  # a marker that is a link is no marker
         prepare_run_folder(d, "verify")
     with pytest.raises(ValueError):
         prepare_run_folder(tmp_path / "k", ())
@@ -305,6 +310,7 @@ def test_run_folder_refuses_links_files_and_forged_markers(tmp_path, outside):
 
 # --------------------------------------------------------------------------------------------
 # generated files: generate -o . replaces only what twinguard generated
+
 
 @pytest.fixture
 def tiny(tmp_path):
@@ -326,7 +332,7 @@ def test_write_model_refuses_to_overwrite_a_foreign_prism_file(tmp_path, tiny):
     with pytest.raises(UsageError, match=r"tiny\.prism exists and was not written by twinguard"):
         write_model(tiny, out)
     assert mine.read_text() == "mdp\nmodule hand_written endmodule\n"
-    assert not (out / "tiny.props").exists()        # nothing written when one file is refused
+    assert not (out / "tiny.props").exists()  # nothing written when one file is refused
     (out / "tiny.props").write_text("P>=0.5 [ F x=1 ]\n")
     mine.unlink()
     with pytest.raises(UsageError, match=r"tiny\.props exists"):
@@ -342,7 +348,7 @@ def test_write_model_overwrites_its_own_files(tmp_path, tiny):
     (out / "unrelated.txt").write_text("not touched")
     prism, props = write_model(tiny, out)
     prism.write_text(prism.read_text() + "// an old rendering\n")
-    props.write_text("// best achievable safety: reach the goal without crashing\n")     # before the marker line
+    props.write_text("// best achievable safety: reach the goal without crashing\n")  # before the marker line
     assert write_model(tiny, out) == (prism, props)
     assert prism.read_text() == render_model(tiny) and props.read_text() == render_properties(tiny)
     assert (out / "unrelated.txt").read_text() == "not touched"

@@ -1,4 +1,4 @@
-"""The inductive certificate of a chain's expected reward (verifier.core.inductive): its bounds hold
+"""The inductive certificate of a chain's expected reward (twinguard.verifier.core.inductive): its bounds hold
 the exact value, computed here in rational arithmetic, and they are tight."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from verifier.core.graph import almost_surely_reaching
-from verifier.core.inductive import expected_reward_bounds
+from twinguard.verifier.core.graph import almost_surely_reaching
+from twinguard.verifier.core.inductive import expected_reward_bounds
 
 
 @st.composite
@@ -80,7 +80,7 @@ def test_the_certified_bounds_hold_the_exact_value(chain):
             assert v == lo == hi == float("inf")
         else:
             assert Fraction(lo) <= exact[s] <= Fraction(hi), (s, lo, float(exact[s]), hi)
-            assert hi - lo <= 1e-6 * max(1.0, float(exact[s]))          # tight, not just sound
+            assert hi - lo <= 1e-6 * max(1.0, float(exact[s]))  # tight, not just sound
             assert lo <= v <= hi
 
 

@@ -5,13 +5,21 @@ import json
 
 import pytest
 
-from verifier.core import schemas
-from verifier.core.errors import LogError
-from verifier.core.missionlog import (CHAIN, GENESIS, VOLATILE, chained, drop_incomplete_tail, is_mission_log, read_log,
-                                      strip_internal, strip_volatile)
+from twinguard.verifier.core import schemas
+from twinguard.verifier.core.errors import LogError
+from twinguard.verifier.core.missionlog import (
+    CHAIN,
+    GENESIS,
+    VOLATILE,
+    chained,
+    drop_incomplete_tail,
+    is_mission_log,
+    read_log,
+    strip_internal,
+    strip_volatile,
+)
 
-HEADER = {"kind": "header", "schema": schemas.MISSION_LOG, "created": "2024-01-01T00:00:00+00:00",
-          "scenario": "tiny"}
+HEADER = {"kind": "header", "schema": schemas.MISSION_LOG, "created": "2024-01-01T00:00:00+00:00", "scenario": "tiny"}
 
 
 def _step(t, **kw):
@@ -69,7 +77,7 @@ def test_torn_last_line_is_only_skipped_without_repair(tmp_path, tail):
     header, steps, summary, notes = read_log(log, repair=False)
     assert [s["t"] for s in steps] == [0, 1]
     assert len(notes) == 1 and "incomplete" in notes[0] and "m.jsonl" in notes[0]
-    assert log.read_bytes() == data          # a stored run is never changed
+    assert log.read_bytes() == data  # a stored run is never changed
 
 
 @pytest.mark.parametrize("tail", [b'{"kind": "st', b'{"kind": "step", "t": 2}'])
@@ -79,8 +87,8 @@ def test_torn_last_line_is_dropped_only_when_the_resume_goes_on(tmp_path, tail):
     _, steps, _, notes = read_log(log, repair=True)
     assert [s["t"] for s in steps] == [0, 1]
     assert len(notes) == 1 and notes[0].startswith("dropped an incomplete last line")
-    assert log.read_bytes() == data                  # reading never changes the file (a refusal keeps it)
-    assert drop_incomplete_tail(log) is True         # the resume, once every check passed
+    assert log.read_bytes() == data  # reading never changes the file (a refusal keeps it)
+    assert drop_incomplete_tail(log) is True  # the resume, once every check passed
     assert log.read_bytes() == data[: len(data) - len(tail)]
     assert log.read_bytes().endswith(b"\n")
     assert read_log(log, repair=True)[3] == [] and drop_incomplete_tail(log) is False
@@ -92,11 +100,11 @@ def test_a_bad_line_in_the_middle_is_an_error_naming_its_line(tmp_path):
     lines[2] = lines[2][:10]
     log.write_text("\n".join(lines) + "\n")
     for repair in (True, False):
-        with pytest.raises(LogError, match="line 3 is not JSON") as e:            # before the chain
+        with pytest.raises(LogError, match="line 3 is not JSON") as e:  # before the chain
             read_log(log, repair=repair)
         assert e.value.line == 3 and e.value.file == str(log)
         assert str(e.value).startswith(f"{log}:3: ")
-    assert log.read_text() == "\n".join(lines) + "\n"      # an error never truncates
+    assert log.read_text() == "\n".join(lines) + "\n"  # an error never truncates
 
 
 @pytest.mark.parametrize("bad", ['[1, 2]', '{"t": 1}', '"step"'])
@@ -149,10 +157,10 @@ def test_the_hash_chain_names_the_first_line_that_breaks_it(tmp_path, edit):
     log = tmp_path / "m.jsonl"
     recs = _chain([HEADER, _step(0), _step(1), _step(2), SUMMARY])
     if edit == "value":
-        recs[2]["state"] = {"x": 99}                       # the record's own hash no longer matches
+        recs[2]["state"] = {"x": 99}  # the record's own hash no longer matches
         broken = 3
     elif edit == "removed":
-        del recs[2]                                         # step 2's prev is not step 0's hash
+        del recs[2]  # step 2's prev is not step 0's hash
         broken = 3
     elif edit == "inserted":
         recs.insert(2, dict(recs[1]))
@@ -160,9 +168,9 @@ def test_the_hash_chain_names_the_first_line_that_breaks_it(tmp_path, edit):
     elif edit == "swapped":
         recs[2], recs[3] = recs[3], recs[2]
         broken = 3
-    else:                                                   # an edit with its own hash recomputed
+    else:  # an edit with its own hash recomputed
         recs[2] = chained({**recs[2], "state": {"x": 99}}, recs[1]["hash"])
-        broken = 4                                          # the next record's prev breaks
+        broken = 4  # the next record's prev breaks
     _plain(log, recs)
     with pytest.raises(LogError) as e:
         read_log(log, repair=False)
@@ -187,30 +195,40 @@ def test_is_mission_log(tmp_path):
     good = tmp_path / "good.jsonl"
     _write(good, [HEADER])
     assert is_mission_log(good)
-    cases = {"report.json": json.dumps({"schema": schemas.REPORT}) + "\n",
-             "list.json": "[1, 2]\n", "text.txt": "hello\n", "empty.jsonl": "",
-             "step_first.jsonl": json.dumps(_step(0)) + "\n" + json.dumps(HEADER) + "\n"}
+    cases = {
+        "report.json": json.dumps({"schema": schemas.REPORT}) + "\n",
+        "list.json": "[1, 2]\n",
+        "text.txt": "hello\n",
+        "empty.jsonl": "",
+        "step_first.jsonl": json.dumps(_step(0)) + "\n" + json.dumps(HEADER) + "\n",
+    }
     for name, text in cases.items():
         (tmp_path / name).write_text(text)
         assert not is_mission_log(tmp_path / name), name
     (tmp_path / "binary").write_bytes(b"\xff\xfe\x00garbage\n")
     assert not is_mission_log(tmp_path / "binary")
     assert not is_mission_log(tmp_path / "absent.jsonl")
-    assert not is_mission_log(tmp_path)          # a folder
+    assert not is_mission_log(tmp_path)  # a folder
 
 
 def test_strip_internal_removes_only_the_line_number():
     rec = {"kind": "step", "t": 0, "time": "x", "_line": 7}
     assert strip_internal(rec) == {"kind": "step", "t": 0, "time": "x"}
-    assert rec["_line"] == 7                       # the input is not changed
+    assert rec["_line"] == 7  # the input is not changed
 
 
 def test_strip_volatile_removes_wall_clock_fields_at_every_depth():
     assert set(VOLATILE) == {"time", "timings", "created"}
-    rec = {"kind": "step", "t": 3, "time": "now", "_line": 4, "created": "then",
-           "plan": {"timings": {"check": 0.1}, "value": 0.5, "nested": [{"time": 1, "keep": 2}, 3]}}
+    rec = {
+        "kind": "step",
+        "t": 3,
+        "time": "now",
+        "_line": 4,
+        "created": "then",
+        "plan": {"timings": {"check": 0.1}, "value": 0.5, "nested": [{"time": 1, "keep": 2}, 3]},
+    }
     assert strip_volatile(rec) == {"kind": "step", "t": 3, "plan": {"value": 0.5, "nested": [{"keep": 2}, 3]}}
-    assert "time" in rec and "timings" in rec["plan"]      # the input is not changed
+    assert "time" in rec and "timings" in rec["plan"]  # the input is not changed
     assert strip_volatile([{"time": 1}, "time"]) == [{}, "time"]
 
 

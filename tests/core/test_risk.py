@@ -7,12 +7,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import integrate, stats
 
-from verifier.core import risk
-from verifier.core.errors import UsageError
+from twinguard.verifier.core import risk
+from twinguard.verifier.core.errors import UsageError
 
 # reference values at alpha = 0.25 (../shared/notes/twin-facts.md, and the paper's priors)
-REFERENCE = [((2, 66), 0.039684, 0.057708), ((2, 20), 0.123153, 0.174518),
-             ((2, 14), 0.169651, 0.236924), ((2, 5), 0.389479, 0.506288)]
+REFERENCE = [
+    ((2, 66), 0.039684, 0.057708),
+    ((2, 20), 0.123153, 0.174518),
+    ((2, 14), 0.169651, 0.236924),
+    ((2, 5), 0.389479, 0.506288),
+]
 
 
 @pytest.mark.parametrize("ab,var,cvar", REFERENCE)

@@ -1,31 +1,47 @@
 """What every run shares: JSON without NaN/inf, the run folder's name, the creation stamp, the cache
-folder and the version; and the option values written once in verifier.core.options."""
+folder and the version; and the option values written once in twinguard.verifier.core.options."""
 
 import json
 import math
 import re
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from verifier.core import options, risk
-from verifier.core.errors import UsageError
-from verifier.core.runs import CACHE_ENV, DEFAULT_OUT, cache_dir, json_safe, now, run_folder, version
+from twinguard.verifier.core import options, risk
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.runs import CACHE_ENV, DEFAULT_OUT, cache_dir, json_safe, now, run_folder, version
 
 
 def test_json_safe_writes_infinities_and_nan_as_strings():
-    doc = {"a": float("inf"), "b": [float("-inf"), (1.5, float("nan"))], "c": {"d": np.float64("inf")},
-           "e": 3, "f": "inf", "g": None, "h": True, "i": 0.25}
+    doc = {
+        "a": float("inf"),
+        "b": [float("-inf"), (1.5, float("nan"))],
+        "c": {"d": np.float64("inf")},
+        "e": 3,
+        "f": "inf",
+        "g": None,
+        "h": True,
+        "i": 0.25,
+    }
     safe = json_safe(doc)
-    assert safe == {"a": "inf", "b": ["-inf", [1.5, "nan"]], "c": {"d": "inf"}, "e": 3, "f": "inf",
-                    "g": None, "h": True, "i": 0.25}
-    json.dumps(safe, allow_nan=False)       # strict JSON: raises on any float left infinite
+    assert safe == {
+        "a": "inf",
+        "b": ["-inf", [1.5, "nan"]],
+        "c": {"d": "inf"},
+        "e": 3,
+        "f": "inf",
+        "g": None,
+        "h": True,
+        "i": 0.25,
+    }
+    json.dumps(safe, allow_nan=False)  # strict JSON: raises on any float left infinite
     with pytest.raises(ValueError):
         json.dumps(doc, allow_nan=False)
-    assert math.isinf(doc["a"])             # the input is not changed
+    assert math.isinf(doc["a"])  # the input is not changed
 
 
 def test_json_safe_keeps_finite_values_and_types():
@@ -53,7 +69,7 @@ def test_run_folder_without_a_kind_has_no_prefix():
 def test_now_is_utc_to_the_second():
     stamp = now()
     assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\+00:00", stamp), stamp
-    assert abs(datetime.fromisoformat(stamp) - datetime.now(timezone.utc)) < timedelta(seconds=5)
+    assert abs(datetime.fromisoformat(stamp) - datetime.now(UTC)) < timedelta(seconds=5)
 
 
 def test_cache_dir_honours_the_environment(monkeypatch, tmp_path):
@@ -86,15 +102,18 @@ def test_version_is_the_installed_packages():
 
 # -- option values ----------------------------------------------------------------------------
 
+
 def test_every_risk_measure_is_an_estimator_of_risk():
     d = risk.Beta(2, 20)
-    values = {m: risk.estimate(d, m, alpha=options.DEFAULT_ALPHA, epsilon=options.DEFAULT_EPSILON)
-              for m in options.RISK_MEASURES}
+    values = {
+        m: risk.estimate(d, m, alpha=options.DEFAULT_ALPHA, epsilon=options.DEFAULT_EPSILON)
+        for m in options.RISK_MEASURES
+    }
     assert all(0.0 <= v <= 1.0 for v in values.values())
     assert values["mean"] <= values["cvar"] <= values["worst"]
     assert options.ESTIMATORS == options.RISK_MEASURES + ("fixed", options.ROBUST)
     with pytest.raises(UsageError, match="unknown estimator"):
-        risk.estimate(d, "fixed")           # fixed is not a risk measure: it needs a value
+        risk.estimate(d, "fixed")  # fixed is not a risk measure: it needs a value
 
 
 def test_option_values_and_defaults():

@@ -1,4 +1,4 @@
-"""The shipped JSON Schemas (verifier/core/jsonschema, verifier.core.validate) against real outputs:
+"""The shipped JSON Schemas (verifier/core/jsonschema, twinguard.verifier.core.validate) against real outputs:
 every file the real CLI writes -- verify in both modes, a monitor mission and its log, a paused
 stream, a sensed mission, predict, sensors, inspect --json, a campaign of two missions, a sweep -- follows
 its schema, and a broken copy of each is refused at the JSON path of the problem."""
@@ -15,25 +15,47 @@ from click.testing import CliRunner
 from jsonschema import Draft202012Validator
 
 from tests.support import write_scenario
-from verifier.cli import main
-from verifier.core import options, schemas
-from verifier.core.bounds import VERDICTS
-from verifier.core.errors import TwinguardError
-from verifier.core.validate import DRAFT, file_name, schema_for, shipped, validate, validate_file
-from verifier.planning.verify import EXIT_CODES
+from twinguard.verifier.cli import main
+from twinguard.verifier.core import options, schemas
+from twinguard.verifier.core.bounds import VERDICTS
+from twinguard.verifier.core.errors import TwinguardError
+from twinguard.verifier.core.validate import DRAFT, file_name, schema_for, shipped, validate, validate_file
+from twinguard.verifier.planning.verify import EXIT_CODES
 
 ROOT = Path(__file__).resolve().parents[2]
 FOLDER = ROOT / "verifier" / "core" / "jsonschema"
 
 # every document id twinguard writes (mission-log/1 is read, never written)
-WRITTEN = {schemas.REPORT, schemas.SCHEDULER, schemas.POLICY_MAP, schemas.MISSION_LOG, schemas.PREDICTION,
-           schemas.SENSORS, schemas.CAMPAIGN, schemas.SWEEP, schemas.INSPECT, schemas.MISSION_SUMMARY,
-           schemas.EVALUATION}
+WRITTEN = {
+    schemas.REPORT,
+    schemas.SCHEDULER,
+    schemas.POLICY_MAP,
+    schemas.MISSION_LOG,
+    schemas.PREDICTION,
+    schemas.SENSORS,
+    schemas.CAMPAIGN,
+    schemas.SWEEP,
+    schemas.INSPECT,
+    schemas.MISSION_SUMMARY,
+    schemas.EVALUATION,
+}
 
 # a 4x4 mission whose damage shows within a few steps (tests/monitor's), and its strain-sensed twin
-MISSION = dict(name="mission", width=4, height=4, targets=((3, 3),), no_fly=((1, 1),), initial=(0, 0),
-               failure_level=3, prior_gen=(2, 20), prior_agg=(2, 8), threshold=0.5, true_gen=0.15, true_agg=0.35,
-               failure_cost=200)
+MISSION = dict(
+    name="mission",
+    width=4,
+    height=4,
+    targets=((3, 3),),
+    no_fly=((1, 1),),
+    initial=(0, 0),
+    failure_level=3,
+    prior_gen=(2, 20),
+    prior_agg=(2, 8),
+    threshold=0.5,
+    true_gen=0.15,
+    true_agg=0.35,
+    failure_cost=200,
+)
 SENSED = dict(MISSION, name="sensed", extra='[monitor]\nsensing = "strain"\n[sensors]\nn_realisations = 30\n')
 
 
@@ -77,13 +99,26 @@ def flown(scenarios, tmp_path_factory):
     by a one-line observation stream, and a strain-sensed mission."""
     root = tmp_path_factory.mktemp("monitor")
     mission, sensed = scenarios
-    out = {"summary": json.loads(run("monitor", mission, "--seed", 3, "--log", root / "m" / "mission.jsonl",
-                                     "--json", "--no-html"))}
+    out = {
+        "summary": json.loads(
+            run("monitor", mission, "--seed", 3, "--log", root / "m" / "mission.jsonl", "--json", "--no-html")
+        )
+    }
     first = json.loads((root / "m" / "mission.jsonl").read_text().splitlines()[2])["observation"]
     stream = root / "stream.jsonl"
     stream.write_text(json.dumps({"action": first["action"], "next": first["to"]}) + "\n")
-    out["pending"] = json.loads(run("monitor", mission, "--observations", stream, "--log",
-                                    root / "paused" / "mission.jsonl", "--json", "--no-html"))
+    out["pending"] = json.loads(
+        run(
+            "monitor",
+            mission,
+            "--observations",
+            stream,
+            "--log",
+            root / "paused" / "mission.jsonl",
+            "--json",
+            "--no-html",
+        )
+    )
     run("monitor", sensed, "--seed", 2, "--log", root / "sensed" / "mission.jsonl", "--no-html")
     return root, out
 
@@ -106,8 +141,21 @@ def inspected(verified):
 def campaign(scenarios, tmp_path_factory):
     """Two missions in constrained mode at p = 0.8 (randomised decisions)."""
     out = tmp_path_factory.mktemp("campaign") / "c"
-    run("campaign", scenarios[0], "--runs", 2, "--workers", 0, "--mode", "constrained", "--threshold", "0.8",
-        "--out", out, "--no-html")
+    run(
+        "campaign",
+        scenarios[0],
+        "--runs",
+        2,
+        "--workers",
+        0,
+        "--mode",
+        "constrained",
+        "--threshold",
+        "0.8",
+        "--out",
+        out,
+        "--no-html",
+    )
     return out
 
 
@@ -130,6 +178,7 @@ def refused(doc, schema_id=None) -> TwinguardError:
 # ---------------------------------------------------------------------------------------------
 # the schemas themselves
 
+
 def test_every_written_document_has_a_draft_2020_12_schema_named_after_its_id():
     assert set(shipped()) == WRITTEN
     assert sorted(p.name for p in FOLDER.glob("*.json")) == sorted(file_name(i) for i in WRITTEN)
@@ -138,14 +187,13 @@ def test_every_written_document_has_a_draft_2020_12_schema_named_after_its_id():
         Draft202012Validator.check_schema(s)
         assert s["$schema"] == DRAFT and s["$id"] == schema_id
         assert (FOLDER / file_name(schema_id)).is_file()
-        if schema_id != schemas.MISSION_LOG:          # the log's id is in its header record
+        if schema_id != schemas.MISSION_LOG:  # the log's id is in its header record
             assert s["properties"]["schema"] == {"const": schema_id} and "schema" in s["required"]
 
 
 def test_the_package_data_ships_every_schema_file():
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
-    assert "verifier.core" in data["packages"]
-    globs = data["package-data"]["verifier.core"]
+    globs = data["package-data"]["twinguard.verifier.core"]
     shipped_files = {p for g in globs for p in (ROOT / "verifier" / "core").glob(g)}
     assert shipped_files == set(FOLDER.glob("*.json")) and shipped_files
 
@@ -204,35 +252,47 @@ def test_validate_file_names_the_file_and_line(tmp_path):
 # ---------------------------------------------------------------------------------------------
 # verify
 
+
 def test_verify_outputs_follow_their_schemas(verified):
     files = {p.relative_to(verified).as_posix(): validate_file(p) for p in sorted(verified.glob("*/*.json"))}
     expected = {
-        "penalty/report.json": schemas.REPORT, "penalty/scheduler.json": schemas.SCHEDULER,
+        "penalty/report.json": schemas.REPORT,
+        "penalty/scheduler.json": schemas.SCHEDULER,
         "penalty/policy_map.json": schemas.POLICY_MAP,
-        "constrained/report.json": schemas.REPORT, "constrained/policy_map.json": schemas.POLICY_MAP,
+        "constrained/report.json": schemas.REPORT,
+        "constrained/policy_map.json": schemas.POLICY_MAP,
         "constrained/scheduler_min_cost.json": schemas.SCHEDULER,
         "constrained/scheduler_constrained.json": schemas.SCHEDULER,
         "constrained/scheduler_constrained_deterministic.json": schemas.SCHEDULER,
         "constrained/scheduler_max_safety.json": schemas.SCHEDULER,
-        "infeasible/report.json": schemas.REPORT, "infeasible/policy_map.json": schemas.POLICY_MAP,
-        "infeasible/scheduler_min_cost.json": schemas.SCHEDULER, "infeasible/scheduler_max_safety.json": schemas.SCHEDULER,
+        "infeasible/report.json": schemas.REPORT,
+        "infeasible/policy_map.json": schemas.POLICY_MAP,
+        "infeasible/scheduler_min_cost.json": schemas.SCHEDULER,
+        "infeasible/scheduler_max_safety.json": schemas.SCHEDULER,
     }
     assert {k: v for k, v in files.items() if k in expected} == expected
     # the documents exercise what the schemas describe: a randomised scheduler, an infeasible question
     assert load(verified / "constrained" / "scheduler_constrained.json")["kind"] == "memoryless randomised"
     assert load(verified / "infeasible" / "report.json")["constrained"]["optimal"] is None
-    assert load(verified / "constrained" / "policy_map.json")["mixed"]       # the map of the randomised optimum
+    assert load(verified / "constrained" / "policy_map.json")["mixed"]  # the map of the randomised optimum
 
 
-@pytest.mark.parametrize("mutate, path, words", [
-    (lambda d: d.pop("verdict"), "$", "'verdict' is a required property"),
-    (lambda d: d.update(verdict="maybe"), "$.verdict", "is not one of"),
-    (lambda d: d.update(threshold="high"), "$.threshold", "is not of type 'number'"),
-    (lambda d: d["results"]["max_safety"].update(lower=1.5), "$.results.max_safety.lower", "maximum of 1"),
-    (lambda d: d["estimates"]["q_gen"].update(estimator="guess"), "$.estimates.q_gen.estimator", "is not one of"),
-    (lambda d: d["certificate"]["checks"][0].pop("ok"), "$.certificate.checks[0]", "'ok' is a required"),
-    (lambda d: d.update(constrained={"verdict": "holds"}), "$.constrained", "is not of type 'null'"),   # penalty mode
-])
+@pytest.mark.parametrize(
+    "mutate, path, words",
+    [
+        (lambda d: d.pop("verdict"), "$", "'verdict' is a required property"),
+        (lambda d: d.update(verdict="maybe"), "$.verdict", "is not one of"),
+        (lambda d: d.update(threshold="high"), "$.threshold", "is not of type 'number'"),
+        (lambda d: d["results"]["max_safety"].update(lower=1.5), "$.results.max_safety.lower", "maximum of 1"),
+        (lambda d: d["estimates"]["q_gen"].update(estimator="guess"), "$.estimates.q_gen.estimator", "is not one of"),
+        (lambda d: d["certificate"]["checks"][0].pop("ok"), "$.certificate.checks[0]", "'ok' is a required"),
+        (
+            lambda d: d.update(constrained={"verdict": "holds"}),
+            "$.constrained",
+            "is not of type 'null'",
+        ),  # penalty mode
+    ],
+)
 def test_a_broken_penalty_report_is_refused(verified, mutate, path, words):
     doc = load(verified / "penalty" / "report.json")
     validate(doc)
@@ -241,13 +301,19 @@ def test_a_broken_penalty_report_is_refused(verified, mutate, path, words):
     assert e.field == path and words in e.message
 
 
-@pytest.mark.parametrize("mutate, path", [
-    (lambda d: d.update(constrained=None), "$.constrained"),                   # constrained mode needs it
-    (lambda d: d["constrained"]["optimal"].update(safety=-0.1), "$.constrained.optimal.safety"),
-    (lambda d: d["constrained"]["optimal"]["scheduler"].update(kind="clever"), "$.constrained.optimal.scheduler.kind"),
-    (lambda d: d["constrained"]["pareto"][0].pop("cost"), "$.constrained.pareto[0]"),
-    (lambda d: d["constrained"]["lp"].update(solved="yes"), "$.constrained.lp.solved"),
-])
+@pytest.mark.parametrize(
+    "mutate, path",
+    [
+        (lambda d: d.update(constrained=None), "$.constrained"),  # constrained mode needs it
+        (lambda d: d["constrained"]["optimal"].update(safety=-0.1), "$.constrained.optimal.safety"),
+        (
+            lambda d: d["constrained"]["optimal"]["scheduler"].update(kind="clever"),
+            "$.constrained.optimal.scheduler.kind",
+        ),
+        (lambda d: d["constrained"]["pareto"][0].pop("cost"), "$.constrained.pareto[0]"),
+        (lambda d: d["constrained"]["lp"].update(solved="yes"), "$.constrained.lp.solved"),
+    ],
+)
 def test_a_broken_constrained_report_is_refused(verified, mutate, path):
     doc = load(verified / "constrained" / "report.json")
     mutate(doc)
@@ -278,6 +344,7 @@ def test_broken_schedulers_and_policy_maps_are_refused(verified):
 # ---------------------------------------------------------------------------------------------
 # monitor: the log, the summary, a paused stream, a sensed mission
 
+
 def test_mission_logs_follow_the_mission_log_schema(flown):
     root, _ = flown
     for name in ("m", "paused", "sensed"):
@@ -291,17 +358,20 @@ def test_mission_logs_follow_the_mission_log_schema(flown):
     assert any("twin" in r and r["observation"] and "trial_weights" in r["observation"] for r in sensed)
 
 
-@pytest.mark.parametrize("line, mutate, path", [
-    (1, lambda r: r.update(prev="1" * 64), "$.prev"),                            # the header's is 64 zeros
-    (1, lambda r: r["settings"].update(mode="reckless"), "$.settings.mode"),
-    (2, lambda r: r.pop("posteriors"), "$"),
-    (2, lambda r: r["plan"]["safety"].update(upper=1.01), "$.plan.safety.upper"),
-    (2, lambda r: r["plan"].update(route="scenic"), "$.plan.route"),
-    (3, lambda r: r["observation"].update(trials=[2]), "$.observation.trials[0]"),
-    (3, lambda r: r.update(hash="cafe"), "$.hash"),
-    (-1, lambda r: r.update(outcome="landed"), "$.outcome"),
-    (-1, lambda r: r["posteriors"]["q_gen"].update(mean=7), "$.posteriors.q_gen.mean"),
-])
+@pytest.mark.parametrize(
+    "line, mutate, path",
+    [
+        (1, lambda r: r.update(prev="1" * 64), "$.prev"),  # the header's is 64 zeros
+        (1, lambda r: r["settings"].update(mode="reckless"), "$.settings.mode"),
+        (2, lambda r: r.pop("posteriors"), "$"),
+        (2, lambda r: r["plan"]["safety"].update(upper=1.01), "$.plan.safety.upper"),
+        (2, lambda r: r["plan"].update(route="scenic"), "$.plan.route"),
+        (3, lambda r: r["observation"].update(trials=[2]), "$.observation.trials[0]"),
+        (3, lambda r: r.update(hash="cafe"), "$.hash"),
+        (-1, lambda r: r.update(outcome="landed"), "$.outcome"),
+        (-1, lambda r: r["posteriors"]["q_gen"].update(mean=7), "$.posteriors.q_gen.mean"),
+    ],
+)
 def test_a_broken_log_record_is_refused_at_its_line(flown, tmp_path, line, mutate, path):
     root, _ = flown
     lines = (root / "m" / "mission.jsonl").read_text().splitlines()
@@ -323,7 +393,9 @@ def test_a_flying_step_needs_its_plan_and_a_finished_one_has_none(flown):
     assert refused(dict(flying, plan=None), schemas.MISSION_LOG).field == "$.plan"
     last = steps[-1]
     assert last["status"] != "flying"
-    assert refused(dict(last, decision={"action": "x", "policy": "min_cost"}), schemas.MISSION_LOG).field == "$.decision"
+    assert (
+        refused(dict(last, decision={"action": "x", "policy": "min_cost"}), schemas.MISSION_LOG).field == "$.decision"
+    )
 
 
 def test_the_monitor_summary_and_a_pause_follow_the_summary_schema(flown):
@@ -338,6 +410,7 @@ def test_the_monitor_summary_and_a_pause_follow_the_summary_schema(flown):
 
 # ---------------------------------------------------------------------------------------------
 # the twin: predict, sensors
+
 
 def test_prediction_follows_its_schema(twin):
     root, _ = twin
@@ -368,17 +441,17 @@ def test_sensors_files_follow_their_schema(twin, flown):
 def test_the_sensors_document_carries_its_id_and_keeps_the_cache_key(scenarios, tmp_path):
     """sensors_document is the one builder of sensors.json; the id stays out of SensorModel.as_dict,
     which keys the confusion cache, so matrices cached before keep being found."""
-    from generator import load_scenario
-    from verifier.twin.assimilation import sensor_model_for
-    from verifier.twin.confusion import confusion_matrix
-    from verifier.twin.sensors import SensorModel, sensors_document
+    from twinguard.generator import load_scenario
+    from twinguard.verifier.twin.assimilation import sensor_model_for
+    from twinguard.verifier.twin.confusion import confusion_matrix
+    from twinguard.verifier.twin.sensors import SensorModel, sensors_document
 
     model = sensor_model_for(load_scenario(scenarios[1]))
     conf = confusion_matrix(model, tmp_path)
     doc = sensors_document(model, conf.as_dict(), scenario="sensed", source=conf.source)
     assert validate(doc) == schemas.SENSORS and doc["sensor_key"] == doc["key"] == model.key()
     assert "schema" not in model.as_dict()
-    assert SensorModel().key() == "71044339cc307335"        # the key of every cache written so far
+    assert SensorModel().key() == "71044339cc307335"  # the key of every cache written so far
     assert confusion_matrix(model, tmp_path).source == "cache"
 
 
@@ -388,6 +461,7 @@ def test_a_sensed_missions_sensors_file_carries_its_id(flown):
 
 # ---------------------------------------------------------------------------------------------
 # inspect --json
+
 
 def test_inspect_json_follows_its_schema(inspected):
     assert validate(inspected) == schemas.INSPECT
@@ -402,6 +476,7 @@ def test_inspect_json_follows_its_schema(inspected):
 
 # ---------------------------------------------------------------------------------------------
 # campaigns and sweeps
+
 
 def test_a_campaign_follows_its_schema(campaign):
     assert validate_file(campaign / "campaign.json") == schemas.CAMPAIGN
@@ -423,11 +498,24 @@ def test_a_campaign_follows_its_schema(campaign):
 def _sweep_of(campaign_doc: dict) -> dict:
     """A sweep document around a real campaign's statistics (the shape `twinguard sweep` writes)."""
     stats = {k: v for k, v in campaign_doc.items() if k not in ("kind", "schema", "missions")}
-    return {"schema": schemas.SWEEP, "kind": "sweep", "scenario": campaign_doc["scenario"], "runs": campaign_doc["runs"],
-            "seeds": campaign_doc["seeds"], "axes": [{"field": "failure.cost", "values": [200, 1000]}],
-            "configurations": [{"values": {"failure.cost": c}, "folder": f"failure.cost={c}",
-                                "scenario": f"configs/failure.cost={c}.toml", "exit_code": 0,
-                                "statistics": copy.deepcopy(stats)} for c in (200, 1000)]}
+    return {
+        "schema": schemas.SWEEP,
+        "kind": "sweep",
+        "scenario": campaign_doc["scenario"],
+        "runs": campaign_doc["runs"],
+        "seeds": campaign_doc["seeds"],
+        "axes": [{"field": "failure.cost", "values": [200, 1000]}],
+        "configurations": [
+            {
+                "values": {"failure.cost": c},
+                "folder": f"failure.cost={c}",
+                "scenario": f"configs/failure.cost={c}.toml",
+                "exit_code": 0,
+                "statistics": copy.deepcopy(stats),
+            }
+            for c in (200, 1000)
+        ],
+    }
 
 
 def test_the_sweep_schema_takes_campaign_statistics_per_configuration(campaign):

@@ -11,7 +11,7 @@ import pytest
 from tests.fuzz.harness import FINDINGS_DIR, invoke
 from tests.fuzz.outcomes import TALLY
 from tests.support import scenario_toml
-from verifier.core.missionlog import read_log
+from twinguard.verifier.core.missionlog import read_log
 
 # a command that hangs in this process (CliRunner) would stop the session without a word
 faulthandler.dump_traceback_later(3 * 3600, exit=True)
@@ -55,8 +55,11 @@ class Flown:
 
     def observations(self) -> list[dict]:
         """The mission as an observation stream: one {"action", "next"} line per step."""
-        return [{"action": r["observation"]["action"], "next": r["observation"]["to"]}
-                for r in self.steps if r["observation"] is not None]
+        return [
+            {"action": r["observation"]["action"], "next": r["observation"]["to"]}
+            for r in self.steps
+            if r["observation"] is not None
+        ]
 
 
 @pytest.fixture(scope="session")
@@ -66,6 +69,6 @@ def flown(fuzz_root, tiny) -> dict[int, Flown]:
     for seed in BASE_SEEDS:
         folder = fuzz_root / f"flown-{seed}"
         run = invoke(["monitor", tiny, "--seed", seed, "--log", folder / "mission.jsonl", "--no-html"], how="fork")
-        assert run.code in (0, 1, 5), run.describe()          # goal, crash, or an alert on the way
+        assert run.code in (0, 1, 5), run.describe()  # goal, crash, or an alert on the way
         out[seed] = Flown(folder, run.code)
     return out

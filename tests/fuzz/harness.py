@@ -7,7 +7,7 @@ Three ways to run a command, all returning a :class:`Run`:
 * ``fork`` -- the command in a forked child of this process, with fds 0/1/2 redirected: a real
   process (a signal shows as a negative return code, anything written to the fds is seen) that
   starts in milliseconds because twinguard and Storm are imported already;
-* ``subprocess`` -- ``python -m verifier.cli`` from scratch, exactly as a user runs it.
+* ``subprocess`` -- ``python -m twinguard`` from scratch, exactly as a user runs it.
 
 :func:`problems` is the rule book: a documented exit code, a one-line ``error: ...`` as the last
 line of stderr for exit 2 and 4, no traceback, no "internal error", no signal, within the time limit.
@@ -34,16 +34,16 @@ from hypothesis import HealthCheck, seed, settings
 
 from tests.fuzz.known import known_defect
 from tests.fuzz.outcomes import TALLY, message_kind
-from verifier.cli import main
+from twinguard.verifier.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
-MAX_MESSAGE = 3000          # characters of the error line (the library cuts messages at 1000 + hint)
+MAX_MESSAGE = 3000  # characters of the error line (the library cuts messages at 1000 + hint)
 CERTIFICATE = ("certificate", "disagreement between storm and the re-check")
 
 # the exit codes of README "Guarantees and limits"
-VERIFY_CODES = {0, 1, 2, 3, 4}          # holds / nothing to decide, violated, bad input, inconclusive, Storm
-MISSION_CODES = {0, 1, 2, 4, 5, 6}      # goal, crash, bad input, Storm, alert, unfinished
-OTHER_CODES = {0, 2}                    # inspect, generate, report, ...
+VERIFY_CODES = {0, 1, 2, 3, 4}  # holds / nothing to decide, violated, bad input, inconclusive, Storm
+MISSION_CODES = {0, 1, 2, 4, 5, 6}  # goal, crash, bad input, Storm, alert, unfinished
+OTHER_CODES = {0, 2}  # inspect, generate, report, ...
 
 
 def mission_code(outcome: str | None, alerts: int) -> int:
@@ -52,10 +52,10 @@ def mission_code(outcome: str | None, alerts: int) -> int:
 
 
 # the library calls that commands make lazily: imported here once, so forked runs start at once
-import reports  # noqa: E402,F401
-import verifier.monitor  # noqa: E402,F401
-import verifier.planning  # noqa: E402,F401
-import verifier.storm  # noqa: E402,F401
+import twinguard.reports  # noqa: E402
+import twinguard.verifier.monitor  # noqa: E402
+import twinguard.verifier.planning  # noqa: E402
+import twinguard.verifier.storm  # noqa: E402,F401
 
 
 def campaign_size(n: int) -> int:
@@ -76,15 +76,17 @@ def fuzz_settings(n: int, **kw) -> settings:
 def campaign(n: int):
     """Settings of a long campaign (``pytest -m fuzz``): ``campaign_size(n)`` examples drawn from
     the seed TWINGUARD_FUZZ_SEED (default 0): reproducible, and another seed explores anew."""
+
     def decorate(test):
         return seed(CAMPAIGN_SEED)(fuzz_settings(campaign_size(n), derandomize=False, database=None)(test))
+
     return decorate
 
 
 @dataclass
 class Run:
     args: list[str]
-    code: int | None            # None: stopped at the time limit; negative: died by that signal
+    code: int | None  # None: stopped at the time limit; negative: died by that signal
     stdout: str
     stderr: str
     seconds: float
@@ -95,17 +97,23 @@ class Run:
         """The last line of stderr (the "error: ..." line of exit 2 and 4), or the error line of a
         syntax error, which README documents followed by the offending line and a caret."""
         lines = [line for line in re.split(r"[\r\n]", self.stderr) if line.strip()]
-        for k in (2, 3):          # the error line, the offending line (cut if long), maybe the caret
-            if (len(lines) >= k and lines[-k].startswith("error:") and "syntax error" in lines[-k]
-                    and all(line.startswith(" ") and len(line) <= MAX_MESSAGE for line in lines[-k + 1:])
-                    and (k == 2 or re.fullmatch(r"\s*\^\s*", lines[-1]))):
+        for k in (2, 3):  # the error line, the offending line (cut if long), maybe the caret
+            if (
+                len(lines) >= k
+                and lines[-k].startswith("error:")
+                and "syntax error" in lines[-k]
+                and all(line.startswith(" ") and len(line) <= MAX_MESSAGE for line in lines[-k + 1 :])
+                and (k == 2 or re.fullmatch(r"\s*\^\s*", lines[-1]))
+            ):
                 return lines[-k]
         return lines[-1] if lines else ""
 
     def describe(self) -> str:
-        return (f"$ twinguard {' '.join(_short(a) for a in self.args)}  [{self.how}]\n"
-                f"exit {self.code} after {self.seconds:.1f} s\n--- stdout\n{self.stdout[-2000:]}"
-                f"\n--- stderr\n{self.stderr[-3000:]}")
+        return (
+            f"$ twinguard {' '.join(_short(a) for a in self.args)}  [{self.how}]\n"
+            f"exit {self.code} after {self.seconds:.1f} s\n--- stdout\n{self.stdout[-2000:]}"
+            f"\n--- stderr\n{self.stderr[-3000:]}"
+        )
 
 
 def _short(arg: str, limit: int = 200) -> str:
@@ -138,10 +146,10 @@ def _clirunner(args):
 def _forked(args, timeout, cwd):
     with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
         pid = os.fork()
-        if pid == 0:                                  # the child: become `twinguard ARGS`
+        if pid == 0:  # the child: become `twinguard ARGS`
             code = 70
             try:
-                os.setpgid(0, 0)                      # one process group: killed as a whole
+                os.setpgid(0, 0)  # one process group: killed as a whole
                 faulthandler.disable()
                 os.environ.pop("TWINGUARD_DEBUG", None)
                 if cwd is not None:
@@ -163,7 +171,7 @@ def _forked(args, timeout, cwd):
                     else:
                         print(e.code, file=sys.stderr)
                         code = 1
-                except BaseException:                 # noqa: BLE001 -- as the interpreter would
+                except BaseException:
                     traceback.print_exc()
                     code = 1
             finally:
@@ -187,7 +195,7 @@ def _wait(pid: int, timeout: float) -> int | None:
             stopped = True
             break
         time.sleep(0.002)
-    _kill_group(pid)                                  # children the command left behind
+    _kill_group(pid)  # children the command left behind
     _, status = os.waitpid(pid, 0)
     return None if stopped else os.waitstatus_to_exitcode(status)
 
@@ -207,9 +215,15 @@ def _read(f) -> str:
 def _subprocess(args, timeout, cwd):
     env = {k: v for k, v in os.environ.items() if k != "TWINGUARD_DEBUG"}
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [env.get("PYTHONPATH")])])
-    proc = subprocess.Popen([sys.executable, "-m", "verifier.cli", *args], cwd=cwd, env=env,
-                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "twinguard", *args],
+        cwd=cwd,
+        env=env,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
     try:
         out, err = proc.communicate(timeout=timeout)
         code = proc.returncode
@@ -282,8 +296,16 @@ class Findings(AssertionError):
     pass
 
 
-def judge(surface: str, run: Run, codes: set[int], *, time_limit: float, extra: list[str] = (),
-          collect: bool = False, reproducer: dict | None = None) -> list[str]:
+def judge(
+    surface: str,
+    run: Run,
+    codes: set[int],
+    *,
+    time_limit: float,
+    extra: list[str] = (),
+    collect: bool = False,
+    reproducer: dict | None = None,
+) -> list[str]:
     """Count ``run`` and apply the rules (plus ``extra`` problems found by the caller); problems of
     a known defect (tests/fuzz/known.py) are counted as that defect. Any other problem: a sample
     test raises at once (Hypothesis then shrinks the input); a campaign (``collect``) keeps the
@@ -320,9 +342,21 @@ def save_finding(surface: str, found: list[str], run: Run, reproducer: dict) -> 
         for name, src in files.items():
             if Path(src).is_file():
                 shutil.copyfile(src, folder / f"{n:04d}-{name}")
-        path.write_text(json.dumps({"problems": found, "args": run.args, "code": run.code, "stdout": run.stdout[-5000:],
-                                    "stderr": run.stderr[-5000:], "files": sorted(files), **reproducer},
-                                   indent=1, default=repr))
+        path.write_text(
+            json.dumps(
+                {
+                    "problems": found,
+                    "args": run.args,
+                    "code": run.code,
+                    "stdout": run.stdout[-5000:],
+                    "stderr": run.stderr[-5000:],
+                    "files": sorted(files),
+                    **reproducer,
+                },
+                indent=1,
+                default=repr,
+            )
+        )
         entry["saved"] = str(path)
     TALLY.find(surface, found, entry)
 
@@ -331,4 +365,6 @@ def assert_no_findings(surface: str) -> None:
     """The end of a campaign: every finding of ``surface``, with where its reproducer is."""
     found = TALLY.findings[surface]
     assert not found, f"{len(found)} findings on {surface}:\n" + "\n".join(
-        f"- {'; '.join(f['problems'])}  ({f.get('saved', 'not saved: same kind as an earlier one')})" for f in found[:50])
+        f"- {'; '.join(f['problems'])}  ({f.get('saved', 'not saved: same kind as an earlier one')})"
+        for f in found[:50]
+    )

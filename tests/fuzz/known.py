@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class Known:
-    signature: str          # a regular expression over the problem and the run's stderr
-    regressions: tuple      # the test functions of test_regressions.py that reproduce it
+    signature: str  # a regular expression over the problem and the run's stderr
+    regressions: tuple  # the test functions of test_regressions.py that reproduce it
 
 
 KNOWN: dict[str, Known] = {}

@@ -28,6 +28,7 @@ class NoReference(Exception):
 
 # -- expressions ----------------------------------------------------------------------------------
 
+
 class Raw(str):
     """PRISM text the reference does not interpret."""
 
@@ -53,6 +54,7 @@ class Num:
 @dataclass(frozen=True)
 class Dec:
     """A decimal literal (``0.333``), exact."""
+
     text: str
 
     def __str__(self):
@@ -65,6 +67,7 @@ class Dec:
 @dataclass(frozen=True)
 class Label:
     """A label in a property (``"goal"``)."""
+
     name: str
 
     def __str__(self):
@@ -92,11 +95,20 @@ class Name:
         return v
 
 
-_BINARY = {"+": lambda a, b: a + b, "-": lambda a, b: a - b, "*": lambda a, b: a * b,
-           "/": lambda a, b: Fraction(a) / Fraction(b),
-           "=": lambda a, b: a == b, "!=": lambda a, b: a != b, "<": lambda a, b: a < b,
-           "<=": lambda a, b: a <= b, ">": lambda a, b: a > b, ">=": lambda a, b: a >= b,
-           "&": lambda a, b: bool(a) and bool(b), "|": lambda a, b: bool(a) or bool(b)}
+_BINARY = {
+    "+": lambda a, b: a + b,
+    "-": lambda a, b: a - b,
+    "*": lambda a, b: a * b,
+    "/": lambda a, b: Fraction(a) / Fraction(b),
+    "=": lambda a, b: a == b,
+    "!=": lambda a, b: a != b,
+    "<": lambda a, b: a < b,
+    "<=": lambda a, b: a <= b,
+    ">": lambda a, b: a > b,
+    ">=": lambda a, b: a >= b,
+    "&": lambda a, b: bool(a) and bool(b),
+    "|": lambda a, b: bool(a) or bool(b),
+}
 
 
 def _wrap(e) -> str:
@@ -133,7 +145,7 @@ class Not:
 def _mod(a, b):
     if b == 0:
         raise Invalid("modulo by zero")
-    return a % b          # Storm: mod(-1, 3) = 2, as Python
+    return a % b  # Storm: mod(-1, 3) = 2, as Python
 
 
 _CALLS = {"min": min, "max": max, "mod": _mod, "floor": math.floor, "ceil": math.ceil}
@@ -166,11 +178,12 @@ class Ite:
 
 # -- programs ---------------------------------------------------------------------------------------
 
+
 @dataclass
 class Command:
-    action: str                          # "" for [ ]
+    action: str  # "" for [ ]
     guard: object
-    branches: list                       # [(probability expression or None, {variable: expression})]
+    branches: list  # [(probability expression or None, {variable: expression})]
 
     def __str__(self):
         parts = []
@@ -183,12 +196,12 @@ class Command:
 @dataclass
 class Program:
     kind: str = "mdp"
-    consts: list = field(default_factory=list)      # [(line, name, value: int|Fraction|None|Raw, is_double)]
-    variables: list = field(default_factory=list)   # [(name, lo, hi, init)] (expressions)
-    booleans: list = field(default_factory=list)    # names, init false, never updated
+    consts: list = field(default_factory=list)  # [(line, name, value: int|Fraction|None|Raw, is_double)]
+    variables: list = field(default_factory=list)  # [(name, lo, hi, init)] (expressions)
+    booleans: list = field(default_factory=list)  # names, init false, never updated
     commands: list = field(default_factory=list)
-    labels: list = field(default_factory=list)      # [(name, expression)]
-    rewards: list | None = None                     # [("action", action, value) | ("state", guard, value)]
+    labels: list = field(default_factory=list)  # [(name, expression)]
+    rewards: list | None = None  # [("action", action, value) | ("state", guard, value)]
 
     def text(self) -> str:
         lines = [self.kind] + [c[0] for c in self.consts] + ["module m"]
@@ -216,11 +229,11 @@ class Explored:
     variables: list
     states: list
     choices: list
-    labels: dict          # name -> set of state indices
-    env_of: object        # state index -> evaluation environment
+    labels: dict  # name -> set of state indices
+    env_of: object  # state index -> evaluation environment
     rewards: bool = False  # does the program have its reward structure?
 
-    branches: int = 0     # transitions counted per branch (before merging those with the same successor)
+    branches: int = 0  # transitions counted per branch (before merging those with the same successor)
 
     @property
     def transitions(self) -> int:
@@ -311,11 +324,11 @@ def explore(program: Program, env: dict, *, limit: int = 20000) -> Explored:
             raise Invalid(f"initial value of {v} outside its range")
         bounds[v] = (lo, hi)
         init.append(start)
-    for c in program.commands:          # Storm substitutes the constants in every command first
+    for c in program.commands:  # Storm substitutes the constants in every command first
         for prob, _ in c.branches:
             try:
                 p = None if prob is None else prob.eval(env)
-            except Invalid:                 # (it depends on a variable)
+            except Invalid:  # (it depends on a variable)
                 continue
             if p is not None and not 0 <= p <= 1:
                 raise Invalid("a probability outside [0, 1] once the constants are substituted")
@@ -364,7 +377,7 @@ def explore(program: Program, env: dict, *, limit: int = 20000) -> Explored:
             if total != 1:
                 raise Invalid("probabilities that do not sum to one")
             cs.append((c.action, succ, _reward(program, c.action, e)))
-        if not cs:            # Storm fixes a deadlock with a self-loop (so does PRISM)
+        if not cs:  # Storm fixes a deadlock with a self-loop (so does PRISM)
             cs.append(("", {i: Fraction(1)}, _reward(program, "", e)))
             branches += 1
         choices.append(cs)

@@ -16,7 +16,7 @@ import numpy as np
 
 from tests.fuzz.mdp_program import Explored, NoReference
 
-RESIDUAL = 1e-11          # the largest Bellman residual of an accepted solution (relative)
+RESIDUAL = 1e-11  # the largest Bellman residual of an accepted solution (relative)
 
 
 def _succ(m: Explored):
@@ -33,7 +33,7 @@ def attractor(m: Explored, allowed: set[int], target: set[int], *, every: bool) 
         changed = False
         for s in allowed - reach:
             hits = [any(t in reach for t in succ) for succ in succs[s]]
-            if (all(hits) if every else any(hits)):
+            if all(hits) if every else any(hits):
                 reach.add(s)
                 changed = True
     return reach
@@ -60,8 +60,8 @@ def prob1_exists(m: Explored, allowed: set[int], target: set[int]) -> set[int]:
 def prob1_all(m: Explored, allowed: set[int], target: set[int]) -> set[int]:
     """States from which every scheduler reaches ``target`` through ``allowed`` states almost surely."""
     everything = set(range(len(m.states)))
-    zero_min = everything - attractor(m, allowed, target, every=True)     # some scheduler never reaches
-    bad = attractor(m, allowed - set(target), zero_min, every=False)      # can get there with p > 0
+    zero_min = everything - attractor(m, allowed, target, every=True)  # some scheduler never reaches
+    bad = attractor(m, allowed - set(target), zero_min, every=False)  # can get there with p > 0
     return everything - bad
 
 
@@ -96,8 +96,16 @@ def _q(m: Explored, s: int, c: int, values: dict[int, float], reward: bool) -> f
     return (float(r) if reward else 0.0) + sum(float(p) * values[t] for t, p in succ.items())
 
 
-def optimise(m: Explored, unknown: set[int], fixed: dict[int, float], opt: str, start: dict[int, int], *,
-             reward: bool = False, allowed=None) -> dict[int, float]:
+def optimise(
+    m: Explored,
+    unknown: set[int],
+    fixed: dict[int, float],
+    opt: str,
+    start: dict[int, int],
+    *,
+    reward: bool = False,
+    allowed=None,
+) -> dict[int, float]:
     """Policy iteration from the proper scheduler ``start``; ``allowed(s)``: the choices a
     scheduler may take (default: all). Switches only on a strict improvement."""
     better = (lambda a, b: a > b) if opt == "max" else (lambda a, b: a < b)
@@ -110,7 +118,7 @@ def optimise(m: Explored, unknown: set[int], fixed: dict[int, float], opt: str, 
             here = values[s]
             tol = 1e-12 * max(1.0, abs(here))
             best_c, best = policy[s], here
-            for c in (allowed(s) if allowed else range(len(m.choices[s]))):
+            for c in allowed(s) if allowed else range(len(m.choices[s])):
                 q = _q(m, s, c, values, reward)
                 if better(q, best + (tol if opt == "max" else -tol)):
                     best_c, best = c, q
@@ -121,7 +129,7 @@ def optimise(m: Explored, unknown: set[int], fixed: dict[int, float], opt: str, 
             break
     else:
         raise NoReference("policy iteration did not settle")
-    for s in order:                                  # a fixed point of the Bellman operator?
+    for s in order:  # a fixed point of the Bellman operator?
         qs = [_q(m, s, c, values, reward) for c in (allowed(s) if allowed else range(len(m.choices[s])))]
         best = max(qs) if opt == "max" else min(qs)
         if abs(best - values[s]) > RESIDUAL * max(1.0, abs(values[s])):
@@ -137,7 +145,7 @@ def _towards(m: Explored, states: set[int], goal: set[int], allowed=None) -> dic
     while frontier:
         frontier = False
         for s in sorted(states - reached):
-            for c in (allowed(s) if allowed else range(len(m.choices[s]))):
+            for c in allowed(s) if allowed else range(len(m.choices[s])):
                 if any(t in reached for t in m.choices[s][c][1]):
                     policy[s] = c
                     reached.add(s)
@@ -173,8 +181,14 @@ def bounded(m: Explored, phi: set[int] | None, psi: set[int], steps: int, opt: s
     pick = max if opt == "max" else min
     x = [1.0 if s in psi else 0.0 for s in range(n)]
     for _ in range(steps):
-        x = [1.0 if s in psi else 0.0 if (phi is not None and s not in phi) else
-             pick(sum(float(p) * x[t] for t, p in succ.items()) for _, succ, _ in m.choices[s]) for s in range(n)]
+        x = [
+            1.0
+            if s in psi
+            else 0.0
+            if (phi is not None and s not in phi)
+            else pick(sum(float(p) * x[t] for t, p in succ.items()) for _, succ, _ in m.choices[s])
+            for s in range(n)
+        ]
     return x
 
 

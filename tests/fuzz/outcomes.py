@@ -6,7 +6,7 @@ from __future__ import annotations
 import re
 from collections import Counter, defaultdict
 
-_LOCATION = re.compile(r"^(\S+?:\d+(:\d+)?: )+")            # file:line[:col]: (maybe repeated)
+_LOCATION = re.compile(r"^(\S+?:\d+(:\d+)?: )+")  # file:line[:col]: (maybe repeated)
 _QUOTED = re.compile(r"'[^']*('|$)|\"[^\"]*(\"|$)|`[^`]*(`|$)")
 _NUMBER = re.compile(r"-?\b\d[\d,._eE+-]*\b")
 _PATH = re.compile(r"(/[^\s:,;()]+)+")
@@ -28,10 +28,10 @@ class Tally:
     """Inputs counted per surface and outcome; findings kept with their reproducer."""
 
     def __init__(self):
-        self.counts: dict[str, Counter] = defaultdict(Counter)     # surface -> Counter[(code, kind)]
-        self.findings: dict[str, list[dict]] = defaultdict(list)   # surface -> [{problems, input, ...}]
-        self.seconds: Counter = Counter()                           # surface -> time in the commands
-        self.notes: dict[str, Counter] = defaultdict(Counter)       # topic -> Counter[what]: side tallies
+        self.counts: dict[str, Counter] = defaultdict(Counter)  # surface -> Counter[(code, kind)]
+        self.findings: dict[str, list[dict]] = defaultdict(list)  # surface -> [{problems, input, ...}]
+        self.seconds: Counter = Counter()  # surface -> time in the commands
+        self.notes: dict[str, Counter] = defaultdict(Counter)  # topic -> Counter[what]: side tallies
 
     def count(self, surface: str, code, kind: str, seconds: float = 0.0) -> None:
         self.counts[surface][(code, kind)] += 1
@@ -52,8 +52,10 @@ class Tally:
         out = [f"fuzz inputs: {self.total()} in all"]
         for surface in sorted(self.counts):
             c = self.counts[surface]
-            out.append(f"  {surface}: {sum(c.values())} inputs, {len(self.findings[surface])} findings "
-                       f"({self.seconds[surface]:.0f} s in the commands)")
+            out.append(
+                f"  {surface}: {sum(c.values())} inputs, {len(self.findings[surface])} findings "
+                f"({self.seconds[surface]:.0f} s in the commands)"
+            )
             by_code: dict = defaultdict(Counter)
             for (code, kind), n in c.items():
                 by_code[code][kind] += n
@@ -77,4 +79,4 @@ class Tally:
         return out
 
 
-TALLY = Tally()          # one per session; tests/fuzz/conftest.py prints it at the end
+TALLY = Tally()  # one per session; tests/fuzz/conftest.py prints it at the end

@@ -13,13 +13,34 @@ from hypothesis import strategies as st
 
 from tests.fuzz.mdp_program import Call, Command, Dec, Ite, Label, Name, Not, Num, Op, Program, Raw
 
-BROKEN = ["1/0", "zz", "(" * 3000 + "1" + ")" * 3000, "s/0", "p", "N", "-1", "1e400", "true", "2**3", "s'",
-          "max()", "floor(1/0)", "pow(2, 1000)", "mod(s, 0)", "\"goal\""]
+BROKEN = [
+    "1/0",
+    "zz",
+    "(" * 3000 + "1" + ")" * 3000,
+    "s/0",
+    "p",
+    "N",
+    "-1",
+    "1e400",
+    "true",
+    "2**3",
+    "s'",
+    "max()",
+    "floor(1/0)",
+    "pow(2, 1000)",
+    "mod(s, 0)",
+    "\"goal\"",
+]
 small_int = st.integers(-1, 6)
 CONST_N = [("const int N = 3;", 3), ("const int N;", None), ("const int N = 2;", 2), ("const N = 4;", 4)] * 3 + [
-    ("const int N = -1;", -1), ("const int N = 99999999999;", 99999999999)]
-CONST_P = [("const double p;", None)] * 6 + [("const double p = 0.3;", Fraction(3, 10)),
-                                             ("const double p = 1.5;", Fraction(3, 2)), ("const double p = 1/0;", Raw("1/0"))]
+    ("const int N = -1;", -1),
+    ("const int N = 99999999999;", 99999999999),
+]
+CONST_P = [("const double p;", None)] * 6 + [
+    ("const double p = 0.3;", Fraction(3, 10)),
+    ("const double p = 1.5;", Fraction(3, 2)),
+    ("const double p = 1/0;", Raw("1/0")),
+]
 
 
 def one_in(draw, n: int) -> bool:
@@ -38,9 +59,17 @@ def expressions(draw, names, depth=2, broken=False):
     a = draw(expressions(names, depth - 1, broken))
     b = draw(expressions(names, depth - 1, broken))
     form = draw(st.integers(0, 8))
-    return [Op("+", a, b), Op("-", a, b), Op("*", a, b), Call("min", (a, b)), Call("max", (a, b)),
-            Call("mod", (a, Num(3))), Ite(Op("<", a, b), a, b), Call("floor", (Op("/", a, Num(2)),)),
-            Call("ceil", (Op("/", a, Num(3)),))][form]
+    return [
+        Op("+", a, b),
+        Op("-", a, b),
+        Op("*", a, b),
+        Call("min", (a, b)),
+        Call("max", (a, b)),
+        Call("mod", (a, Num(3))),
+        Ite(Op("<", a, b), a, b),
+        Call("floor", (Op("/", a, Num(2)),)),
+        Call("ceil", (Op("/", a, Num(3)),)),
+    ][form]
 
 
 @st.composite
@@ -62,11 +91,15 @@ def guards(draw, names, broken=False):
 def probabilities(draw, k, params, broken=False) -> list:
     """k probabilities that sum to one (as fractions, decimals or p and 1-p), or now and then not."""
     if broken and one_in(draw, 10):
-        return [Raw(draw(st.sampled_from(["-0.2", "1.5", "1/0", "0.3", "2*p", "p*p", "1e-400", "0"]))) for _ in range(k)]
+        return [
+            Raw(draw(st.sampled_from(["-0.2", "1.5", "1/0", "0.3", "2*p", "p*p", "1e-400", "0"]))) for _ in range(k)
+        ]
     if params and k == 2 and draw(st.booleans()):
         p = Name(draw(st.sampled_from(params)))
         pp, half = Op("*", p, p), Op("/", p, Num(2))
-        return draw(st.sampled_from([[p, Op("-", Num(1), p)], [pp, Op("-", Num(1), pp)], [half, Op("-", Num(1), half)]]))
+        return draw(
+            st.sampled_from([[p, Op("-", Num(1), p)], [pp, Op("-", Num(1), pp)], [half, Op("-", Num(1), half)]])
+        )
     weights = [draw(st.integers(1, 5)) for _ in range(k)]
     total = sum(weights)
     if draw(st.booleans()):
@@ -78,7 +111,7 @@ def probabilities(draw, k, params, broken=False) -> list:
 @st.composite
 def prism_programs(draw) -> Program:
     broken = one_in(draw, 3)
-    names = ["s", "t", "u"][:draw(st.integers(1, 3))]
+    names = ["s", "t", "u"][: draw(st.integers(1, 3))]
     prog = Program(kind="mdp" if not one_in(draw, 8) else draw(st.sampled_from(["dtmc", "ctmc", "pomdp", ""])))
     if draw(st.booleans()):
         line, value = draw(st.sampled_from(CONST_N))
@@ -112,10 +145,13 @@ def prism_programs(draw) -> Program:
             assign = {}
             for v in draw(st.lists(st.sampled_from(names), min_size=1, max_size=2, unique=True)):
                 # mostly a step of the variable (a walk through the range), else any expression
-                e = (Op("+", Name(v), Num(draw(st.sampled_from([1, 1, 2, -1, -1, -2, 3]))))
-                     if not one_in(draw, 3) else draw(expressions(names, 1, broken)))
+                e = (
+                    Op("+", Name(v), Num(draw(st.sampled_from([1, 1, 2, -1, -1, -2, 3]))))
+                    if not one_in(draw, 3)
+                    else draw(expressions(names, 1, broken))
+                )
                 assign[v] = e if one_in(draw, 8) else Call("min", (ranges[v][1], Call("max", (ranges[v][0], e))))
-            if shaped and j < 2:            # progress, or damage
+            if shaped and j < 2:  # progress, or damage
                 v = "s" if j == 0 else names[-1]
                 assign = {v: Call("min", (ranges[v][1], Op("+", Name(v), Num(draw(st.sampled_from([1, 1, 2]))))))}
             branches.append((pr if k > 1 or draw(st.booleans()) else None, assign))
@@ -132,27 +168,37 @@ def prism_programs(draw) -> Program:
     if draw(st.booleans()):
         prog.labels.append(("done", Op("|", goal, crash)))
     if broken and one_in(draw, 5):
-        prog.labels.append((draw(st.sampled_from(["x" * 100_000, "goal", "g\u00f6al", "done"])),
-                            Raw(draw(st.sampled_from(["true", " | ".join(f"s={i}" for i in range(20000)), "zz"])))))
+        prog.labels.append(
+            (
+                draw(st.sampled_from(["x" * 100_000, "goal", "g\u00f6al", "done"])),
+                Raw(draw(st.sampled_from(["true", " | ".join(f"s={i}" for i in range(20000)), "zz"]))),
+            )
+        )
     if not one_in(draw, 5):
         prog.rewards = []
         actions = sorted({c.action for c in prog.commands if c.action})
         for i in range(draw(st.integers(1, 3))):
-            value = draw(st.sampled_from([Num(1), Dec("2.5"), Num(0), Num(10)]
-                                         + ([Raw("-1"), Raw("p"), Raw("1/0")] if broken else [])))
+            value = draw(
+                st.sampled_from(
+                    [Num(1), Dec("2.5"), Num(0), Num(10)] + ([Raw("-1"), Raw("p"), Raw("1/0")] if broken else [])
+                )
+            )
             action = f"a{i}" if one_in(draw, 6) or not actions else draw(st.sampled_from(actions))
-            prog.rewards.append(draw(st.sampled_from([("action", action, value),
-                                                      ("state", Op("=", Name(names[0]), Num(i)), value)])))
+            prog.rewards.append(
+                draw(st.sampled_from([("action", action, value), ("state", Op("=", Name(names[0]), Num(i)), value)]))
+            )
     return prog
 
 
 # -- properties ---------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class Prop:
     """A property with its meaning: ``kind`` P or R, ``opt`` max/min/None, ``bound`` (comparison,
     value) or None, ``path`` ("F", target) | ("U", phi, psi) | ("F<=", k, target) | ("X", target) |
     ("G", target); ``reward``: the reward structure named (None: the only one)."""
+
     text: str
     kind: str
     opt: str | None
@@ -168,16 +214,40 @@ class Prop:
         return "min" if self.bound[0] in (">=", ">") else "max"
 
 
-RAW_PROPERTIES = ['Pmax=? [F<=99999999999 "goal"]', 'filter(max, Pmax=? [F "goal"], s=0)',
-                  'filter(avg, Pmin=? [G !"crash"])', 'Pmax=? [F G "goal"]', 'Pmax=? [F p>0.5]',
-                  'Pmax=? [F<=p "goal"]', 'Pmax=? [F s=1/0]', 'R{"nope"}min=? [F "goal"]',
-                  'multi(Pmax=? [F "goal"], Pmax=? [F "crash"])',
-                  'Pmax=? [ F ' + "(" * 3000 + '"goal"' + ")" * 3000 + ' ]', 'Pmax=? [F "goal"', '', ';',
-                  'P<2 [F "goal"]', 'Pmax>=0.5 [F "goal"]', 'S=? ["goal"]', 'Pmax=? [F<=-1 "goal"]',
-                  'Pmax=? [F[1,0] "goal"]', 'R=? [C<=10]', 'Pmax=? [F "goal"]; Pmin=? [F "crash"]',
-                  'Pmax=? [F>=1 "goal"]', 'Pmax=? [F<=1e10 "goal"]']
-TARGETS = [Label("goal"), Label("crash"), Label("done"), Label("nolabel"), Op("=", Name("s"), Num(1)),
-           Op(">", Name("t"), Num(0)), Num(True), Not(Label("goal"))]
+RAW_PROPERTIES = [
+    'Pmax=? [F<=99999999999 "goal"]',
+    'filter(max, Pmax=? [F "goal"], s=0)',
+    'filter(avg, Pmin=? [G !"crash"])',
+    'Pmax=? [F G "goal"]',
+    'Pmax=? [F p>0.5]',
+    'Pmax=? [F<=p "goal"]',
+    'Pmax=? [F s=1/0]',
+    'R{"nope"}min=? [F "goal"]',
+    'multi(Pmax=? [F "goal"], Pmax=? [F "crash"])',
+    'Pmax=? [ F ' + "(" * 3000 + '"goal"' + ")" * 3000 + ' ]',
+    'Pmax=? [F "goal"',
+    '',
+    ';',
+    'P<2 [F "goal"]',
+    'Pmax>=0.5 [F "goal"]',
+    'S=? ["goal"]',
+    'Pmax=? [F<=-1 "goal"]',
+    'Pmax=? [F[1,0] "goal"]',
+    'R=? [C<=10]',
+    'Pmax=? [F "goal"]; Pmin=? [F "crash"]',
+    'Pmax=? [F>=1 "goal"]',
+    'Pmax=? [F<=1e10 "goal"]',
+]
+TARGETS = [
+    Label("goal"),
+    Label("crash"),
+    Label("done"),
+    Label("nolabel"),
+    Op("=", Name("s"), Num(1)),
+    Op(">", Name("t"), Num(0)),
+    Num(True),
+    Not(Label("goal")),
+]
 
 
 @st.composite
@@ -187,8 +257,10 @@ def structured_properties(draw) -> Prop:
     opt = draw(st.sampled_from(["max", "min", None]))
     bound = None
     if one_in(draw, 4):
-        bound = (draw(st.sampled_from([">=", ">", "<=", "<"])),
-                 draw(st.sampled_from([0.5, 0.0, 1.0, 0.3] if kind == "P" else [4.0, 0.0, 10.0, 2.5])))
+        bound = (
+            draw(st.sampled_from([">=", ">", "<=", "<"])),
+            draw(st.sampled_from([0.5, 0.0, 1.0, 0.3] if kind == "P" else [4.0, 0.0, 10.0, 2.5])),
+        )
     if kind == "R":
         reward = draw(st.sampled_from(["cost", None]))
         path = ("F", target)
@@ -196,18 +268,33 @@ def structured_properties(draw) -> Prop:
     else:
         reward = None
         form = draw(st.sampled_from(["F", "F", "U", "F<=", "X", "G"]))
-        path = (("U", Not(Label("crash")), target) if form == "U" else
-                ("F<=", draw(st.sampled_from([0, 1, 2, 5])), target) if form == "F<=" else (form, target))
+        path = (
+            ("U", Not(Label("crash")), target)
+            if form == "U"
+            else ("F<=", draw(st.sampled_from([0, 1, 2, 5])), target)
+            if form == "F<="
+            else (form, target)
+        )
         head = "P"
-    body = {"F": lambda: f"F {path[-1]}", "U": lambda: f"{path[1]} U {path[2]}",
-            "F<=": lambda: f"F<={path[1]} {path[2]}", "X": lambda: f"X {path[1]}", "G": lambda: f"G {path[1]}"}
+    body = {
+        "F": lambda: f"F {path[-1]}",
+        "U": lambda: f"{path[1]} U {path[2]}",
+        "F<=": lambda: f"F<={path[1]} {path[2]}",
+        "X": lambda: f"X {path[1]}",
+        "G": lambda: f"G {path[1]}",
+    }
     op_text = opt or ""
     rel = f"{bound[0]}{bound[1]:g}" if bound else "=?"
     return Prop(f"{head}{op_text}{rel} [{body[path[0]]()}]", kind, opt, bound, path, reward)
 
 
-properties = st.one_of(structured_properties(), structured_properties(), structured_properties(),
-                       st.sampled_from(RAW_PROPERTIES).map(Raw), st.text(max_size=30).map(Raw))
+properties = st.one_of(
+    structured_properties(),
+    structured_properties(),
+    structured_properties(),
+    st.sampled_from(RAW_PROPERTIES).map(Raw),
+    st.text(max_size=30).map(Raw),
+)
 
 
 @st.composite
@@ -239,5 +326,14 @@ def prism_cases(draw) -> dict:
             consts["N"] = "3"
             opts += ["--const", "N=3"]
         opts += ["--time-limit", "30", "--max-states", "50000"]
-    return {"program": prog, "text": text, "command": command, "opts": opts, "consts": consts, "params": params,
-            "props": props, "mode": mode, "how": draw(st.sampled_from(["clirunner", "fork"]))}
+    return {
+        "program": prog,
+        "text": text,
+        "command": command,
+        "opts": opts,
+        "consts": consts,
+        "params": params,
+        "props": props,
+        "mode": mode,
+        "how": draw(st.sampled_from(["clirunner", "fork"])),
+    }

@@ -18,9 +18,9 @@ import pytest
 
 from tests.fuzz.harness import ROOT, campaign_size
 from tests.fuzz.outcomes import TALLY
-from verifier.core.missionlog import strip_volatile
+from twinguard.verifier.core.missionlog import strip_volatile
 
-SEED = 3                  # the mission flown (tiny scenario)
+SEED = 3  # the mission flown (tiny scenario)
 MAX_ATTEMPTS = 400
 RUN_FILES = ("policy_t0.json", "policy_final.json", "report.html", "report.md")
 
@@ -28,8 +28,14 @@ RUN_FILES = ("policy_t0.json", "policy_final.json", "report.html", "report.md")
 def start(args) -> subprocess.Popen:
     env = {k: v for k, v in os.environ.items() if k != "TWINGUARD_DEBUG"}
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [env.get("PYTHONPATH")])])
-    return subprocess.Popen([sys.executable, "-m", "verifier.cli", *map(str, args)], env=env, stdin=subprocess.DEVNULL,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "twinguard", *map(str, args)],
+        env=env,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
 
 
 def kill(proc: subprocess.Popen) -> None:
@@ -97,10 +103,13 @@ def uninterrupted(tiny, tmp_path_factory):
     campaign_err = campaign.communicate(timeout=300)[1].decode()
     assert mission.returncode in (0, 1, 5), mission_err
     assert campaign.returncode in (0, 1, 5), campaign_err
-    return {"log": records(root / "mission" / "mission.jsonl"), "code": mission.returncode,
-            "campaign_code": campaign.returncode,
-            "campaign": json.loads((root / "campaign" / "campaign.json").read_text()),
-            "campaign_logs": {p.name: records(p) for p in (root / "campaign").glob("mission-seed*.jsonl")}}
+    return {
+        "log": records(root / "mission" / "mission.jsonl"),
+        "code": mission.returncode,
+        "campaign_code": campaign.returncode,
+        "campaign": json.loads((root / "campaign" / "campaign.json").read_text()),
+        "campaign_logs": {p.name: records(p) for p in (root / "campaign").glob("mission-seed*.jsonl")},
+    }
 
 
 def kill_and_resume_monitor(tiny, folder: Path, uninterrupted, kills: int, rnd: random.Random) -> int:
@@ -155,8 +164,10 @@ def test_campaign_killed_and_rerun_gives_the_same_campaign(tiny, tmp_path, unint
 def test_many_kills_of_monitor(tiny, tmp_path, uninterrupted, capsys):
     made, runs = kill_many(kill_and_resume_monitor, tiny, tmp_path, uninterrupted, campaign_size(50))
     with capsys.disabled():
-        print(f"\nkill/resume: {made} kills over {runs} missions, each resumed to the uninterrupted log "
-              f"and a complete run folder")
+        print(
+            f"\nkill/resume: {made} kills over {runs} missions, each resumed to the uninterrupted log "
+            f"and a complete run folder"
+        )
 
 
 @pytest.mark.fuzz

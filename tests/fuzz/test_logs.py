@@ -19,20 +19,21 @@ import tempfile
 from pathlib import Path
 
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from tests.fuzz.conftest import BASE_SEEDS
 from tests.fuzz.harness import MISSION_CODES, OTHER_CODES, assert_no_findings, campaign, fuzz_settings, invoke, judge
 from tests.fuzz.outcomes import TALLY
-from verifier.core import schemas
-from verifier.core.missionlog import GENESIS, chained, strip_volatile
+from twinguard.verifier.core import schemas
+from twinguard.verifier.core.missionlog import GENESIS, chained, strip_volatile
 
 SURFACE = "log"
 TIME_LIMIT = 60.0
 ACTIONS = [f"{m}_{d}" for m in ("gentle", "aggressive") for d in ("north", "south", "east", "west")]
 
 
-DIGITS = "<an integer of 5000 digits>"       # more digits than Python converts by default (4300)
+DIGITS = "<an integer of 5000 digits>"  # more digits than Python converts by default (4300)
 
 
 def leaves(node, path=()):
@@ -58,11 +59,38 @@ def new_value(rnd: random.Random, old):
     if isinstance(old, bool):
         return rnd.choice([not old, None, 0])
     if isinstance(old, (int, float)):
-        return rnd.choice([old + 1, old - 1, -old, old * (1 + 1e-12), 0, 1e308, -1, float(old) if isinstance(old, int)
-                           else int(old), str(old), None, math.nan, 2**63, DIGITS])
+        return rnd.choice(
+            [
+                old + 1,
+                old - 1,
+                -old,
+                old * (1 + 1e-12),
+                0,
+                1e308,
+                -1,
+                float(old) if isinstance(old, int) else int(old),
+                str(old),
+                None,
+                math.nan,
+                2**63,
+                DIGITS,
+            ]
+        )
     if isinstance(old, str):
-        return rnd.choice([old + "x", old.upper(), "", rnd.choice(ACTIONS), "x" * 100_000, "\u00e9\U0001F6E9",
-                           "\udcff", None, 0, [old]])
+        return rnd.choice(
+            [
+                old + "x",
+                old.upper(),
+                "",
+                rnd.choice(ACTIONS),
+                "x" * 100_000,
+                "\u00e9\U0001f6e9",
+                "\udcff",
+                None,
+                0,
+                [old],
+            ]
+        )
     return rnd.choice([0, "x", {}, [], False])
 
 
@@ -73,12 +101,12 @@ def dumps(rec) -> str:
 
 def mutate(rnd: random.Random, data: bytes, op: str, notes: list[str]) -> bytes:
     if op == "truncate":
-        return data[:rnd.randrange(len(data) + 1)]
+        return data[: rnd.randrange(len(data) + 1)]
     if op == "flip":
         pos = rnd.randrange(len(data))
-        return data[:pos] + bytes([data[pos] ^ rnd.randrange(1, 256)]) + data[pos + 1:]
+        return data[:pos] + bytes([data[pos] ^ rnd.randrange(1, 256)]) + data[pos + 1 :]
     lines = data.split(b"\n")
-    tail = lines.pop()                                   # complete lines, without their newlines
+    tail = lines.pop()  # complete lines, without their newlines
     i = rnd.randrange(len(lines))
     if op == "value":
         rec = json.loads(lines[i])
@@ -92,16 +120,16 @@ def mutate(rnd: random.Random, data: bytes, op: str, notes: list[str]) -> bytes:
             old = old[k]
         set_path(rec, target, new_value(rnd, old))
         lines[i] = dumps(rec).encode("utf-8", "surrogateescape")
-    elif op == "downgrade":                             # the header claims the old schema without a chain
+    elif op == "downgrade":  # the header claims the old schema without a chain
         rec = json.loads(lines[0])
         rec["schema"] = schemas.MISSION_LOG_1
         lines[0] = dumps(rec).encode()
-    elif op == "rechain":                               # a value changed, every hash after it written again
+    elif op == "rechain":  # a value changed, every hash after it written again
         return rechained(rnd, lines, notes) + tail
     elif op == "delete":
         del lines[i]
     elif op == "delete_tail":
-        del lines[rnd.randrange(1, len(lines) + 1):]
+        del lines[rnd.randrange(1, len(lines) + 1) :]
     elif op == "duplicate":
         lines.insert(i, lines[i])
     elif op == "swap":
@@ -115,7 +143,7 @@ def mutate(rnd: random.Random, data: bytes, op: str, notes: list[str]) -> bytes:
 def rechained(rnd: random.Random, lines: list[bytes], notes: list[str]) -> bytes:
     try:
         recs = [json.loads(line) for line in lines]
-    except ValueError:                                    # an earlier mutation broke a line
+    except ValueError:  # an earlier mutation broke a line
         return b"".join(line + b"\n" for line in lines)
     i = rnd.randrange(len(recs))
     target = rnd.choice([p for p, _ in leaves(recs[i]) if p[0] not in ("prev", "hash")])
@@ -128,26 +156,41 @@ def rechained(rnd: random.Random, lines: list[bytes], notes: list[str]) -> bytes
     for rec in recs:
         try:
             rec = chained({k: v for k, v in rec.items() if k not in ("prev", "hash")}, prev)
-        except ValueError:                                # not strict JSON: leave the hash as it was
+        except ValueError:  # not strict JSON: leave the hash as it was
             rec = {**rec, "prev": prev}
         prev = rec["hash"]
         out.append(dumps(rec).encode("utf-8", "surrogateescape") + b"\n")
     return b"".join(out)
 
 
-OPS = ["value"] * 6 + ["delete", "delete_tail", "duplicate", "swap", "insert", "truncate", "truncate", "flip", "flip",
-                       "downgrade", "rechain"]
+OPS = ["value"] * 6 + [
+    "delete",
+    "delete_tail",
+    "duplicate",
+    "swap",
+    "insert",
+    "truncate",
+    "truncate",
+    "flip",
+    "flip",
+    "downgrade",
+    "rechain",
+]
 
 
 @st.composite
 def log_cases(draw, how=("fork",) * 9 + ("subprocess",)) -> dict:
-    return {"seed": draw(st.sampled_from(list(BASE_SEEDS))),
-            "ops": draw(st.lists(st.sampled_from(OPS), min_size=1, max_size=2)),
-            "rnd": draw(st.randoms(use_true_random=False)),
-            "html": draw(st.sampled_from([True, False, False])), "how": draw(st.sampled_from(how))}
+    return {
+        "seed": draw(st.sampled_from(list(BASE_SEEDS))),
+        "ops": draw(st.lists(st.sampled_from(OPS), min_size=1, max_size=2)),
+        "rnd": draw(st.randoms(use_true_random=False)),
+        "html": draw(st.sampled_from([True, False, False])),
+        "how": draw(st.sampled_from(how)),
+    }
 
 
 # -- what must happen ---------------------------------------------------------------------------------
+
 
 def canonical(rec: dict) -> str | None:
     """A record's content as its hash covers it (None: not strict JSON, so no hash can match)."""
@@ -160,7 +203,7 @@ def canonical(rec: dict) -> str | None:
 def expectation(data: bytes, original: list[dict]):
     """("refuse", line) -- the first line the reader must stop at -- or ("repair", None)."""
     lines = data.split(b"\n")
-    lines.pop()                                           # after the last newline: a cut-short write
+    lines.pop()  # after the last newline: a cut-short write
     parsed = []
     for n, raw in enumerate(lines, 1):
         try:
@@ -205,14 +248,17 @@ def run_case(case: dict, flown, tiny: Path, root: Path, *, collect: bool) -> Non
 
         # a header cut short took the mission's settings with it: the user gives the seed again
         seed = [] if b"\n" in data else ["--seed", case["seed"]]
-        resume = invoke(["monitor", tiny, "--log", log, "--resume", "--no-html", *seed], how=case["how"],
-                        timeout=TIME_LIMIT)
+        resume = invoke(
+            ["monitor", tiny, "--log", log, "--resume", "--no-html", *seed], how=case["how"], timeout=TIME_LIMIT
+        )
         extra = []
         if rechain:
             # the chain cannot see it; the monitor recomputes what it can (counted, not required)
-            TALLY.note("re-chained edits (not required to be refused; the monitor recomputes what it can)",
-                       ("refused: " if resume.code == 2 else f"accepted (exit {resume.code}): ") + ", ".join(notes))
-        elif want == "refuse" and downgraded:     # no chain to check: any broken line may be named
+            TALLY.note(
+                "re-chained edits (not required to be refused; the monitor recomputes what it can)",
+                ("refused: " if resume.code == 2 else f"accepted (exit {resume.code}): ") + ", ".join(notes),
+            )
+        elif want == "refuse" and downgraded:  # no chain to check: any broken line may be named
             if resume.code != 2:
                 extra.append(f"a log claiming the old schema was resumed (exit {resume.code})")
         elif want == "refuse":
@@ -222,15 +268,19 @@ def run_case(case: dict, flown, tiny: Path, root: Path, *, collect: bool) -> Non
                 extra.append("a refused --resume changed the log")
         else:
             extra += repaired(resume, log, base)
-        judge(SURFACE, resume, MISSION_CODES, time_limit=TIME_LIMIT, extra=extra, collect=collect, reproducer=dict(repro))
+        judge(
+            SURFACE, resume, MISSION_CODES, time_limit=TIME_LIMIT, extra=extra, collect=collect, reproducer=dict(repro)
+        )
 
-        report = invoke(["report", run_dir] + ([] if case["html"] else ["--no-html"]), how=case["how"],
-                        timeout=TIME_LIMIT)
+        report = invoke(
+            ["report", run_dir] + ([] if case["html"] else ["--no-html"]), how=case["how"], timeout=TIME_LIMIT
+        )
         extra = []
         if not rechain and not downgraded:
             if want == "refuse" and (report.code != 2 or not names_line(report, line_no)):
-                extra.append(f"report: a changed line {line_no} was not refused naming it "
-                             f"(exit {report.code}: {report.error})")
+                extra.append(
+                    f"report: a changed line {line_no} was not refused naming it (exit {report.code}: {report.error})"
+                )
             if want == "repair" and report.code != 0:
                 extra.append(f"report of a repaired mission: exit {report.code}")
         judge(SURFACE, report, OTHER_CODES, time_limit=TIME_LIMIT, extra=extra, collect=collect, reproducer=dict(repro))

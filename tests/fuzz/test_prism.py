@@ -22,7 +22,16 @@ import pytest
 from hypothesis import given
 
 from tests.fuzz import mdp_reference as ref
-from tests.fuzz.harness import OTHER_CODES, VERIFY_CODES, assert_no_findings, campaign, fuzz_settings, invoke, judge, kind_of
+from tests.fuzz.harness import (
+    OTHER_CODES,
+    VERIFY_CODES,
+    assert_no_findings,
+    campaign,
+    fuzz_settings,
+    invoke,
+    judge,
+    kind_of,
+)
 from tests.fuzz.mdp_program import Invalid, NoReference, Not, constants_env, explore, one_value_ranges
 from tests.fuzz.outcomes import TALLY
 from tests.fuzz.prism_cases import Prop, prism_cases
@@ -42,7 +51,7 @@ def encloses(b: dict | None, value: float) -> bool:
     """Do the reported bounds hold ``value`` (infinite values must be reported infinite)?"""
     if b is None:
         return False
-    v, lower, upper = (float(b[k]) for k in ("value", "lower", "upper"))    # JSON has "inf", "nan"
+    v, lower, upper = (float(b[k]) for k in ("value", "lower", "upper"))  # JSON has "inf", "nan"
     if math.isinf(value):
         return v == value
     lower = -math.inf if math.isnan(lower) else lower
@@ -68,7 +77,7 @@ def prop_value(m, prop: Prop) -> float:
         return ref.bounded(m, None, m.holds(prop.path[2]), prop.path[1], opt)[0]
     if form == "X":
         return ref.next_step(m, m.holds(prop.path[1]), opt)[0]
-    if form == "G":          # P[G phi] = 1 - P[F !phi], the optimisation turned round
+    if form == "G":  # P[G phi] = 1 - P[F !phi], the optimisation turned round
         return 1.0 - ref.until(m, None, m.holds(Not(prop.path[1])), "min" if opt == "max" else "max")[0]
     raise AssertionError(form)
 
@@ -81,8 +90,9 @@ def missed(what: str, b: dict, value: float) -> str:
     have (next to) no width -- Storm's result had none (tests/fuzz/known.py)."""
     lo, hi = float(b["lower"]), float(b["upper"])
     flat = math.isfinite(value) and hi - lo <= 1e-12 * max(1.0, abs(hi))
-    return (f"{what}: reported {b['value']!r} in [{b['lower']!r}, {b['upper']!r}], the reference gives {value!r}"
-            + (f" {ZERO_WIDTH}" if flat else ""))
+    return f"{what}: reported {b['value']!r} in [{b['lower']!r}, {b['upper']!r}], the reference gives {value!r}" + (
+        f" {ZERO_WIDTH}" if flat else ""
+    )
 
 
 SATISFIED = {">=": lambda a, b: a >= b, ">": lambda a, b: a > b, "<=": lambda a, b: a <= b, "<": lambda a, b: a < b}
@@ -108,10 +118,12 @@ class Expected:
     def _build(self, case: dict) -> None:
         prog = case["program"]
         params = case["params"]
-        if case["command"] == "inspect":      # inspect builds with the parameters open
+        if case["command"] == "inspect":  # inspect builds with the parameters open
             params = {name: "1/7" for _, name, value, is_double in prog.consts if value is None and is_double}
-            if any(value is None and not is_double and name not in case["consts"]
-                   for _, name, value, is_double in prog.consts):
+            if any(
+                value is None and not is_double and name not in case["consts"]
+                for _, name, value, is_double in prog.consts
+            ):
                 raise NoReference("inspect without a value for an integer constant")
         env = constants_env(prog, case["consts"], params)
         self.one_value = one_value_ranges(prog, env)
@@ -157,7 +169,9 @@ def _disagreements(exp: Expected, case: dict, run, out: Path) -> list[str]:
     if exp.invalid:
         if case["command"] == "verify" or (case["command"] == "inspect" and "--no-build" not in case["opts"]):
             if run.code != 2:
-                return [f"the reference finds the input invalid ({exp.invalid}) but twinguard answered (exit {run.code})"]
+                return [
+                    f"the reference finds the input invalid ({exp.invalid}) but twinguard answered (exit {run.code})"
+                ]
         return []
     if exp.model is None or run.code == 2:
         return []
@@ -167,8 +181,11 @@ def _disagreements(exp: Expected, case: dict, run, out: Path) -> list[str]:
         report = json.loads((out / "report.json").read_text())
     except (OSError, ValueError) as e:
         return [f"exit {run.code} but no readable report.json ({e})"]
-    found = [f"{report['model']['states']} states; the reference explores {len(exp.model.states)}"] \
-        if report["model"]["states"] != len(exp.model.states) else []
+    found = (
+        [f"{report['model']['states']} states; the reference explores {len(exp.model.states)}"]
+        if report["model"]["states"] != len(exp.model.states)
+        else []
+    )
     for p in report.get("properties") or []:
         if p["property"] not in exp.props:
             continue
@@ -192,8 +209,9 @@ def _disagreements(exp: Expected, case: dict, run, out: Path) -> list[str]:
             found.append(f"stopping {results['stopping']}, the reference says {exp.safety['stopping']}")
         s = results["scheduler_safety"]
         if s["lower"] > exp.safety["max_safety"] + tol(exp.safety["max_safety"]):
-            found.append(f"the min-cost scheduler's safety {s} is above the reference's max safety "
-                         f"{exp.safety['max_safety']!r}")
+            found.append(
+                f"the min-cost scheduler's safety {s} is above the reference's max safety {exp.safety['max_safety']!r}"
+            )
     if case["mode"] == "constrained" and report.get("constrained") and exp.safety and not exp.safety["stopping"]:
         found.append("a constrained answer on a model where some scheduler never ends")
     return found
@@ -231,8 +249,15 @@ def run_case(case: dict, root: Path, *, collect: bool) -> None:
         run = invoke(args, how=case["how"], timeout=TIME_LIMIT)
         codes = VERIFY_CODES if case["command"] == "verify" else OTHER_CODES
         extra = reference_problems(case, run, work / "out")
-        judge(SURFACE, run, codes, time_limit=TIME_LIMIT, extra=extra, collect=collect,
-              reproducer={"files": {"model.prism": path}, "options": case["opts"]})
+        judge(
+            SURFACE,
+            run,
+            codes,
+            time_limit=TIME_LIMIT,
+            extra=extra,
+            collect=collect,
+            reproducer={"files": {"model.prism": path}, "options": case["opts"]},
+        )
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

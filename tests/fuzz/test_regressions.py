@@ -44,18 +44,19 @@ def assert_clean_refusal(run, where: str | None = None):
 def test_the_memory_limit_does_not_count_pages_shared_with_the_parent(tmp_path):
     """(Found by the fuzzing: the child's resident memory counted file pages the parent had resident,
     so a 324-state model under --max-states 20000 was sometimes refused.)"""
-    from verifier.core.errors import LimitError
-    from verifier.storm import run_isolated
+    from twinguard.verifier.core.errors import LimitError
+    from twinguard.verifier.storm import run_isolated
 
     path = tmp_path / "data"
     path.write_bytes(b"\x01" * (64 << 20))
     with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:
+
         def read_all():
             total = sum(m[i] for i in range(0, len(m), 4096))
-            time.sleep(0.3)               # (the limit is polled every 50 ms)
+            time.sleep(0.3)  # (the limit is polled every 50 ms)
             return total
 
-        assert read_all() == 64 << 8      # resident in this process now
+        assert read_all() == 64 << 8  # resident in this process now
         try:
             assert run_isolated(read_all, what="reading", seconds=30, memory=32 << 20) == 64 << 8
         except LimitError as e:
@@ -86,8 +87,9 @@ def test_a_key_with_a_newline_is_a_one_line_error(tmp_path):
 def test_an_invalid_property_is_a_one_line_error(tmp_path):
     path = tmp_path / "ring.prism"
     path.write_text(RING)
-    run = invoke(["verify", path, "--property", 'Pmax=? [F "goal"', "--no-html", "--out", tmp_path / "out"],
-                 how="clirunner")
+    run = invoke(
+        ["verify", path, "--property", 'Pmax=? [F "goal"', "--no-html", "--out", tmp_path / "out"], how="clirunner"
+    )
     assert_clean_refusal(run)
 
 
@@ -96,8 +98,10 @@ def test_a_stream_line_with_a_5000_digit_integer_is_an_error_naming_the_line(tmp
     scenario.write_text(scenario_toml(true_gen=0.1, true_agg=0.2))
     obs = tmp_path / "obs.jsonl"
     obs.write_text('{"action": "gentle_north", "next": {"x": ' + "1" * 5000 + "}}\n")
-    run = invoke(["monitor", scenario, "--observations", obs, "--log", tmp_path / "run" / "mission.jsonl",
-                  "--no-html"], how="fork")
+    run = invoke(
+        ["monitor", scenario, "--observations", obs, "--log", tmp_path / "run" / "mission.jsonl", "--no-html"],
+        how="fork",
+    )
     assert_clean_refusal(run, f"{obs}:1:")
 
 
@@ -119,12 +123,14 @@ label "done" = s=2;
 def test_a_value_storm_gives_no_bounds_for_is_not_decided_as_if_it_had_them(tmp_path):
     path = tmp_path / "loop.prism"
     path.write_text(ZERO_COST_LOOP)
-    run = invoke(["verify", path, "--property", 'R{"cost"}min<=4 [F "done"]', "--no-html", "--out", tmp_path / "out"],
-                 how="clirunner")
+    run = invoke(
+        ["verify", path, "--property", 'R{"cost"}min<=4 [F "done"]', "--no-html", "--out", tmp_path / "out"],
+        how="clirunner",
+    )
     assert problems(run, {0, 1, 2, 3}, time_limit=120) == [], run.describe()
     if run.code != 2:
         [prop] = json.loads((tmp_path / "out" / "report.json").read_text())["properties"]
-        assert prop["lower"] <= 4.0 <= prop["upper"], prop           # the exact value is 4
+        assert prop["lower"] <= 4.0 <= prop["upper"], prop  # the exact value is 4
         assert prop["verdict"] != "violated", prop
 
 
@@ -141,8 +147,9 @@ label "goal" = t=0;
 def test_a_variable_with_a_one_value_range_does_not_change_the_answer(tmp_path):
     path = tmp_path / "one.prism"
     path.write_text(ONE_VALUE_RANGE)
-    run = invoke(["verify", path, "--property", 'Pmax=? [F "goal"]', "--no-html", "--out", tmp_path / "out"],
-                 how="clirunner")
+    run = invoke(
+        ["verify", path, "--property", 'Pmax=? [F "goal"]', "--no-html", "--out", tmp_path / "out"], how="clirunner"
+    )
     assert problems(run, {0, 2}, time_limit=120) == [], run.describe()
     if run.code == 0:
         report = json.loads((tmp_path / "out" / "report.json").read_text())
@@ -168,8 +175,9 @@ endrewards
 def test_an_empty_reward_structure_is_not_a_storm_failure(tmp_path, mode):
     path = tmp_path / "empty.prism"
     path.write_text(EMPTY_REWARD)
-    run = invoke(["verify", path, "--mode", mode, "--threshold", "0.5", "--no-html", "--out", tmp_path / "out"],
-                 how="clirunner")
+    run = invoke(
+        ["verify", path, "--mode", mode, "--threshold", "0.5", "--no-html", "--out", tmp_path / "out"], how="clirunner"
+    )
     assert problems(run, {0, 1, 2, 3}, time_limit=120) == [], run.describe()
 
 
@@ -221,7 +229,7 @@ def test_a_refused_resume_leaves_the_log_alone(mission):
     lines = log.read_text().splitlines()
     assert json.loads(lines[2])["cumulative_cost"] == 25.0
     lines[2] = lines[2].replace('"cumulative_cost":25.0', '"cumulative_cost":24.0', 1)
-    log.write_text("\n".join(lines))             # and the summary without its newline
+    log.write_text("\n".join(lines))  # and the summary without its newline
     before = log.read_bytes()
     shutil.copyfile(log, run_dir / "evidence.jsonl")
     run = invoke(["monitor", scenario, "--log", log, "--resume", "--no-html"])
@@ -234,8 +242,8 @@ def test_resume_after_the_last_step_restores_the_final_policy_map(mission):
     log = run_dir / "mission.jsonl"
     lines = log.read_text().splitlines(keepends=True)
     assert json.loads(lines[-1])["kind"] == "summary"
-    log.write_text("".join(lines[:-1]))                 # as a kill left it: the last step, no summary ...
-    (run_dir / "policy_final.json").unlink()            # ... and no final policy map yet
+    log.write_text("".join(lines[:-1]))  # as a kill left it: the last step, no summary ...
+    (run_dir / "policy_final.json").unlink()  # ... and no final policy map yet
     run = invoke(["monitor", scenario, "--log", log, "--resume", "--no-html"])
     assert run.code in (0, 1, 5), run.describe()
     assert json.loads(log.read_text().splitlines()[-1])["kind"] == "summary"
@@ -246,8 +254,12 @@ def test_every_known_defect_has_its_regression_and_every_regression_is_known():
     from tests.fuzz.known import KNOWN
 
     module = sys.modules[__name__]
-    xfails = {name for name, f in vars(module).items() if name.startswith("test_") and any(
-        m.name == "xfail" and m.kwargs.get("strict") for m in getattr(f, "pytestmark", []))}
+    xfails = {
+        name
+        for name, f in vars(module).items()
+        if name.startswith("test_")
+        and any(m.name == "xfail" and m.kwargs.get("strict") for m in getattr(f, "pytestmark", []))
+    }
     named = {t for k in KNOWN.values() for t in k.regressions}
     assert named == xfails, (sorted(named - xfails), sorted(xfails - named))
 
@@ -285,8 +297,11 @@ def test_the_constrained_pareto_search_answers_within_its_time(tmp_path):
     # 13/14, cost 1/2) that puts the safety on 0.5, cost 7/26
     for p, cost in ((0.0, 0.0), (0.5, 7 / 26)):
         out = tmp_path / f"out{p}"
-        run = invoke(["verify", path, "--mode", "constrained", "--threshold", str(p), "--no-html", "--out", out],
-                     how="subprocess", timeout=20)
+        run = invoke(
+            ["verify", path, "--mode", "constrained", "--threshold", str(p), "--no-html", "--out", out],
+            how="subprocess",
+            timeout=20,
+        )
         assert problems(run, {0}, time_limit=20) == [], run.describe()
         assert run.code == 0, run.describe()
         optimal = json.loads((out / "report.json").read_text())["constrained"]["optimal"]
@@ -326,7 +341,7 @@ def test_a_chain_storm_leaves_without_an_upper_bound_is_answered(tmp_path):
     """(Found by test_constrained's random models.) The min-cost scheduler pays 4 once, then every
     state has value 0 and zero-cost cycles; Storm's sound engine reported its chain's cost as 4 with
     bounds [0, -], and twinguard refused the model. The chain's cost now gets twinguard's own
-    inductive bounds (verifier.core.inductive)."""
+    inductive bounds (twinguard.verifier.core.inductive)."""
     path = tmp_path / "zero_cost.prism"
     path.write_text(ZERO_COST_CHAIN)
     out = tmp_path / "out"

@@ -18,12 +18,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from tests.fuzz.conftest import BASE_SEEDS
 from tests.fuzz.harness import MISSION_CODES, assert_no_findings, campaign, fuzz_settings, invoke, judge, mission_code
-from verifier.core.errors import LogError
-from verifier.core.missionlog import read_log, strip_volatile
+from twinguard.verifier.core.errors import LogError
+from twinguard.verifier.core.missionlog import read_log, strip_volatile
 
 SURFACE = "stream"
 TIME_LIMIT = 60.0
@@ -39,20 +40,46 @@ def line(obj) -> bytes:
 def bad_lines(draw, valid: dict) -> bytes:
     """One line that is wrong in one way (or, now and then, still right)."""
     nxt = dict(valid["next"])
-    kind = draw(st.sampled_from(["action", "state", "types", "missing", "extra", "json", "deep", "utf8", "empty",
-                                 "huge", "value", "valid_variant"]))
+    kind = draw(
+        st.sampled_from(
+            [
+                "action",
+                "state",
+                "types",
+                "missing",
+                "extra",
+                "json",
+                "deep",
+                "utf8",
+                "empty",
+                "huge",
+                "value",
+                "valid_variant",
+            ]
+        )
+    )
     if kind == "action":
-        return line({"action": draw(st.sampled_from(ACTIONS + ["stop", "wear", "", "GENTLE_EAST", "gentle_east "]
-                                                    + [draw(st.text(max_size=10))])), "next": nxt})
+        return line(
+            {
+                "action": draw(
+                    st.sampled_from(
+                        ACTIONS + ["stop", "wear", "", "GENTLE_EAST", "gentle_east "] + [draw(st.text(max_size=10))]
+                    )
+                ),
+                "next": nxt,
+            }
+        )
     if kind == "state":
         var = draw(st.sampled_from(sorted(nxt)))
-        nxt[var] = draw(st.sampled_from([nxt[var] + 1, nxt[var] - 1, -1, 99, 2**63, -2**63, 10**30, 0]))
+        nxt[var] = draw(st.sampled_from([nxt[var] + 1, nxt[var] - 1, -1, 99, 2**63, -(2**63), 10**30, 0]))
         return line({"action": valid["action"], "next": nxt})
     if kind == "types":
         field = draw(st.sampled_from(["action", "next", "var"]))
         odd = draw(st.sampled_from([None, 1, 1.5, True, [], {}, "1", [1, 2], {"x": None}]))
         if field == "var":
-            nxt[draw(st.sampled_from(sorted(nxt)))] = draw(st.sampled_from([1.0, "1", True, None, [1], 1e400, {"a": 1}]))
+            nxt[draw(st.sampled_from(sorted(nxt)))] = draw(
+                st.sampled_from([1.0, "1", True, None, [1], 1e400, {"a": 1}])
+            )
             return line({"action": valid["action"], "next": nxt})
         return line({**valid, field: odd})
     if kind == "missing":
@@ -62,44 +89,105 @@ def bad_lines(draw, valid: dict) -> bytes:
             return line({"action": valid["action"], "next": nxt})
         return line({} if what == "all" else {k: v for k, v in valid.items() if k != what})
     if kind == "extra":
-        extra = draw(st.sampled_from([{"foo": 1}, {"t": -1}, {"t": 10**6}, {"t": "1"}, {"state": {"x": 5}},
-                                      {"state": {}}, {"state": nxt}, {"Action": "x"}]))
+        extra = draw(
+            st.sampled_from(
+                [
+                    {"foo": 1},
+                    {"t": -1},
+                    {"t": 10**6},
+                    {"t": "1"},
+                    {"state": {"x": 5}},
+                    {"state": {}},
+                    {"state": nxt},
+                    {"Action": "x"},
+                ]
+            )
+        )
         if draw(st.booleans()):
             nxt[draw(st.sampled_from(["w", "pending", "X"]))] = 0
         return line({"action": valid["action"], "next": nxt, **extra})
     if kind == "json":
-        return draw(st.sampled_from([b"{", b"nope", b"{'action': 'gentle_east'}", b"NaN", b"[1,2", b"null", b"1",
-                                     b'"action"', b"[]", b"true", b'{"action": "gentle_east", "next": {"x": 1,}}',
-                                     b'{"action":"gentle_east","next":{"x":' + b"1" * 5000 + b"}}",
-                                     b'{"action":"gentle_east","next":{"x":1e400}}', b"\x00", b"{}{}"]))
+        return draw(
+            st.sampled_from(
+                [
+                    b"{",
+                    b"nope",
+                    b"{'action': 'gentle_east'}",
+                    b"NaN",
+                    b"[1,2",
+                    b"null",
+                    b"1",
+                    b'"action"',
+                    b"[]",
+                    b"true",
+                    b'{"action": "gentle_east", "next": {"x": 1,}}',
+                    b'{"action":"gentle_east","next":{"x":' + b"1" * 5000 + b"}}",
+                    b'{"action":"gentle_east","next":{"x":1e400}}',
+                    b"\x00",
+                    b"{}{}",
+                ]
+            )
+        )
     if kind == "deep":
-        return draw(st.sampled_from([DEEP, b'{"action": "gentle_east", "next": ' + DEEP + b"}",
-                                     b'{"a":' * 50_000 + b"1" + b"}" * 50_000]))
+        return draw(
+            st.sampled_from(
+                [DEEP, b'{"action": "gentle_east", "next": ' + DEEP + b"}", b'{"a":' * 50_000 + b"1" + b"}" * 50_000]
+            )
+        )
     if kind == "utf8":
-        return draw(st.sampled_from([b"\xff\xfe", line(valid)[:-2] + b"\xc3" + b"}}", b'{"action": "\xed\xa0\x80"}',
-                                     b"\x80" + line(valid)]))
+        return draw(
+            st.sampled_from(
+                [b"\xff\xfe", line(valid)[:-2] + b"\xc3" + b"}}", b'{"action": "\xed\xa0\x80"}', b"\x80" + line(valid)]
+            )
+        )
     if kind == "empty":
         return draw(st.sampled_from([b"", b"   ", b"\t", b"\r"]))
     if kind == "huge":
-        big = draw(st.sampled_from(["x" * 100_000, "\U0001F6E9" * 30_000, "a\nb" * 10_000]))
-        return line(draw(st.sampled_from([{"action": big, "next": nxt}, {"action": valid["action"], "next": {big: 1}},
-                                          {**valid, "foo": big}])))
+        big = draw(st.sampled_from(["x" * 100_000, "\U0001f6e9" * 30_000, "a\nb" * 10_000]))
+        return line(
+            draw(
+                st.sampled_from(
+                    [{"action": big, "next": nxt}, {"action": valid["action"], "next": {big: 1}}, {**valid, "foo": big}]
+                )
+            )
+        )
     if kind == "value":
         return line(draw(st.sampled_from([1, "gentle_east", None, [valid], {"action": valid["action"]}])))
     # still right: the same transition written differently
-    return draw(st.sampled_from([line(valid) + b"\r", b"  " + line(valid), json.dumps(valid, indent=None,
-                                 separators=(",", ":")).encode(), line({"next": nxt, "action": valid["action"]})]))
+    return draw(
+        st.sampled_from(
+            [
+                line(valid) + b"\r",
+                b"  " + line(valid),
+                json.dumps(valid, indent=None, separators=(",", ":")).encode(),
+                line({"next": nxt, "action": valid["action"]}),
+            ]
+        )
+    )
 
 
 @st.composite
 def stream_cases(draw, how=("fork",) * 19 + ("subprocess",)) -> dict:
     seed = draw(st.sampled_from(list(BASE_SEEDS)))
-    return {"seed": seed, "ops": draw(st.lists(st.tuples(st.sampled_from(["replace", "insert", "delete", "duplicate",
-                                                                          "swap", "cut", "extend", "append_bad"]),
-                                                         st.integers(0, 10**6), st.randoms(use_true_random=False)),
-                                               min_size=1, max_size=3)),
-            "newline_at_end": draw(st.sampled_from([True, True, False])), "draw": draw(st.data()),
-            "how": draw(st.sampled_from(how))}
+    return {
+        "seed": seed,
+        "ops": draw(
+            st.lists(
+                st.tuples(
+                    st.sampled_from(
+                        ["replace", "insert", "delete", "duplicate", "swap", "cut", "extend", "append_bad"]
+                    ),
+                    st.integers(0, 10**6),
+                    st.randoms(use_true_random=False),
+                ),
+                min_size=1,
+                max_size=3,
+            )
+        ),
+        "newline_at_end": draw(st.sampled_from([True, True, False])),
+        "draw": draw(st.data()),
+        "how": draw(st.sampled_from(how)),
+    }
 
 
 def mutated_stream(case: dict, valid: list[dict]) -> tuple[list[bytes], int]:
@@ -111,7 +199,7 @@ def mutated_stream(case: dict, valid: list[dict]) -> tuple[list[bytes], int]:
         model = valid[min(i, len(valid) - 1)]
         if op in ("replace", "insert"):
             bad = case["draw"].draw(bad_lines(model))
-            lines[i:i + (op == "replace")] = [bad]
+            lines[i : i + (op == "replace")] = [bad]
         elif op == "delete" and lines:
             del lines[i % len(lines)]
         elif op == "duplicate" and lines:
@@ -145,10 +233,10 @@ def comparable(log: Path) -> list:
 
 @dataclass
 class Context:
-    flown: dict          # seed -> the mission flown (conftest.Flown)
-    tiny: Path           # the scenario
-    root: Path           # scratch space
-    refs: dict           # seed -> (comparable log, exit code) of the unchanged stream
+    flown: dict  # seed -> the mission flown (conftest.Flown)
+    tiny: Path  # the scenario
+    root: Path  # scratch space
+    refs: dict  # seed -> (comparable log, exit code) of the unchanged stream
 
 
 def run_case(case: dict, ctx: Context, *, collect: bool) -> None:
@@ -165,8 +253,15 @@ def run_case(case: dict, ctx: Context, *, collect: bool) -> None:
         extra = check_stream_run(run, obs, log, lines, first, valid)
         if not extra and run.code in (0, 1, 2, 5, 6):
             extra += check_resume_with_original(cmd, obs, log, case["seed"], ctx)
-        judge(SURFACE, run, MISSION_CODES, time_limit=TIME_LIMIT, extra=extra, collect=collect,
-              reproducer={"files": {"obs.jsonl": obs, "mission.jsonl": log}, "seed": case["seed"]})
+        judge(
+            SURFACE,
+            run,
+            MISSION_CODES,
+            time_limit=TIME_LIMIT,
+            extra=extra,
+            collect=collect,
+            reproducer={"files": {"obs.jsonl": obs, "mission.jsonl": log}, "seed": case["seed"]},
+        )
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
@@ -180,7 +275,7 @@ def check_stream_run(run, obs: Path, log: Path, lines: list[bytes], first: int, 
         n = int(m.group(1))
         if n < first:
             found.append(f"the error names line {n}, before the first changed line {first}")
-        used = [ln for ln in lines[:n - 1] if ln.strip()]
+        used = [ln for ln in lines[: n - 1] if ln.strip()]
     elif run.code in (0, 1, 5, 6):
         used = [ln for ln in lines if ln.strip()]
     else:
@@ -203,7 +298,7 @@ def check_stream_run(run, obs: Path, log: Path, lines: list[bytes], first: int, 
     if run.code in (0, 1, 5, 6):
         if summary is not None:
             outcome, alerts = summary["outcome"], summary["alerts"]
-        else:                                   # paused: the stream ended before the mission
+        else:  # paused: the stream ended before the mission
             outcome, alerts = None, sum(1 for s in steps if s.get("alert"))
             if "paused" not in run.stdout:
                 found.append(f"exit {run.code} without a summary and without saying the mission paused")
@@ -231,16 +326,21 @@ def check_resume_with_original(cmd, obs: Path, log: Path, seed: int, ctx: Contex
     valid = ctx.flown[seed].observations()
     if not log.exists() or not log.read_bytes().strip():
         return []
-    used = [{"action": s["observation"]["action"], "next": s["observation"]["to"]}
-            for s in logged(log)[1] if s["observation"] is not None]
-    if used != valid[:len(used)]:
-        return []                     # a different transition was flown: the fixed stream differs from the log
+    used = [
+        {"action": s["observation"]["action"], "next": s["observation"]["to"]}
+        for s in logged(log)[1]
+        if s["observation"] is not None
+    ]
+    if used != valid[: len(used)]:
+        return []  # a different transition was flown: the fixed stream differs from the log
     obs.write_bytes(b"".join(line(v) + b"\n" for v in ctx.flown[seed].observations()))
     again = invoke([*cmd, "--resume"], timeout=TIME_LIMIT)
     ref, code = reference(seed, ctx)
     if again.code != code:
-        return [f"--resume with the fixed stream ended with exit {again.code}, the stream itself with {code}:\n"
-                f"{again.describe()}"]
+        return [
+            f"--resume with the fixed stream ended with exit {again.code}, the stream itself with {code}:\n"
+            f"{again.describe()}"
+        ]
     if comparable(log) != ref:
         return ["--resume with the fixed stream gave another log than the stream itself"]
     return []

@@ -1,8 +1,8 @@
 """Regenerate the golden PRISM files (review the diff before committing)."""
 
-from generator import render_model
 from tests.generator.test_collision_scenario import GOLDEN_ENCOUNTERS, golden_encounter
 from tests.generator.test_render import GOLDEN, GOLDEN_SCENARIOS, golden_scenario
+from twinguard.generator import render_model
 
 for names, make in ((GOLDEN_SCENARIOS, golden_scenario), (GOLDEN_ENCOUNTERS, golden_encounter)):
     for name in names:

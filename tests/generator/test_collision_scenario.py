@@ -4,15 +4,26 @@ from pathlib import Path
 
 import pytest
 
-from generator import load_scenario, parse_scenario, render_model
-from verifier.core.errors import ScenarioError
 from tests.support import collision_toml
+from twinguard.generator import load_scenario, parse_scenario, render_model
+from twinguard.verifier.core.errors import ScenarioError
 
 GOLDEN = Path(__file__).parent / "golden"
 GOLDEN_ENCOUNTERS = {
     "enc_small": dict(name="enc_small"),
-    "enc_gentle": dict(name="enc_gentle", bands=3, own=0, intruder=2, horizon=2, allow_aggressive=False,
-                       down=0.0, stay=0.7, up=0.3, failure_cost=0, costs={"g_flat": 2}),
+    "enc_gentle": dict(
+        name="enc_gentle",
+        bands=3,
+        own=0,
+        intruder=2,
+        horizon=2,
+        allow_aggressive=False,
+        down=0.0,
+        stay=0.7,
+        up=0.3,
+        failure_cost=0,
+        costs={"g_flat": 2},
+    ),
 }
 
 
@@ -23,7 +34,8 @@ def golden_encounter(name):
 @pytest.mark.parametrize("name", sorted(GOLDEN_ENCOUNTERS))
 def test_rendered_encounter_matches_golden(name):
     assert render_model(golden_encounter(name)) == (GOLDEN / f"{name}.prism").read_text(), (
-        "rendering changed; regenerate with `python -m tests.generator.regen_golden` and review the diff")
+        "rendering changed; regenerate with `python -m tests.generator.regen_golden` and review the diff"
+    )
 
 
 def test_without_aggressive_manoeuvres_q_agg_is_not_a_parameter():
@@ -38,7 +50,7 @@ def test_zero_probability_intruder_moves_are_not_rendered():
 
 
 def test_both_models_share_the_wing_damage_macro():
-    shared = (Path(__file__).parents[2] / "models")
+    shared = Path(__file__).parents[2] / "models"
     for t in ("uav_delivery.prism.j2", "collision_avoidance.prism.j2"):
         assert '{%- import "_wing_damage.prism.j2" as wing -%}' in (shared / t).read_text()
 
@@ -81,10 +93,13 @@ def test_intruder_probabilities_must_sum_to_exactly_one():
         parse_scenario(collision_toml(down=third, stay=third, up=third), "x.toml")
 
 
-@pytest.mark.parametrize("old,new,field", [
-    ("allow_aggressive = true", "allow_agressive = false", "encounter.allow_agressive"),
-    ("up = 0.25", "upp = 0.25", "intruder.upp"),
-])
+@pytest.mark.parametrize(
+    "old,new,field",
+    [
+        ("allow_aggressive = true", "allow_agressive = false", "encounter.allow_agressive"),
+        ("up = 0.25", "upp = 0.25", "intruder.upp"),
+    ],
+)
 def test_typos_in_encounter_keys_are_errors(old, new, field):
     with pytest.raises(ScenarioError) as info:
         parse_scenario(collision_toml().replace(old, new), "x.toml")

@@ -7,17 +7,25 @@ from pathlib import Path
 
 import pytest
 
-from generator import parse_scenario, read_settings, render_model, render_properties, scenario_settings
-from verifier.core.errors import ModelError, TemplateError
 from tests.support import scenario_toml
+from twinguard.generator import parse_scenario, read_settings, render_model, render_properties, scenario_settings
+from twinguard.verifier.core.errors import ModelError, TemplateError
 
 GOLDEN = Path(__file__).parent / "golden"
 
 # name -> scenario keyword arguments (the same scenarios pin their built sizes in tests/verifier)
 GOLDEN_SCENARIOS = {
     "tiny": dict(name="tiny"),
-    "detour": dict(name="detour", width=4, height=3, targets=((3, 0), (0, 2)), no_fly=((1, 0), (1, 1)),
-                   initial=(1, 0), failure_level=4, failure_cost=0),
+    "detour": dict(
+        name="detour",
+        width=4,
+        height=3,
+        targets=((3, 0), (0, 2)),
+        no_fly=((1, 0), (1, 1)),
+        initial=(1, 0),
+        failure_level=4,
+        failure_cost=0,
+    ),
 }
 
 
@@ -30,13 +38,16 @@ def test_rendered_prism_matches_golden(name):
     text = render_model(golden_scenario(name))
     assert text == (GOLDEN / f"{name}.prism").read_text(), (
         f"rendering of {name} changed; if intended, regenerate with "
-        f"`python -m tests.generator.regen_golden` and review the diff")
+        f"`python -m tests.generator.regen_golden` and review the diff"
+    )
 
 
 def test_rendering_needs_no_stormpy():
-    code = ("import sys; from generator import load_scenario, render_model; "
-            "t = render_model(load_scenario(None)); "
-            "assert 'const double q_gen;' in t; assert 'stormpy' not in sys.modules, 'stormpy imported'")
+    code = (
+        "import sys; from generator import load_scenario, render_model; "
+        "t = render_model(load_scenario(None)); "
+        "assert 'const double q_gen;' in t; assert 'stormpy' not in sys.modules, 'stormpy imported'"
+    )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).parents[2])
 
 
@@ -75,7 +86,9 @@ def test_properties_file():
     assert 'Pmax=? [ !"crash" U "goal" ]' in props
     assert 'R{"cost"}min=? [ F "done" ]' in props
     # only =? queries (PRISM rejects Storm's Pmax>=p, Storm rejects PRISM's Pmax=? [..] >= p)
-    queries = [line for line in props.splitlines() if line and not line.startswith("//") and not line.startswith("const")]
+    queries = [
+        line for line in props.splitlines() if line and not line.startswith("//") and not line.startswith("const")
+    ]
     assert queries and all("=?" in q for q in queries), queries
     assert ">=" not in "".join(queries)
     assert f"const double threshold = {s.verify.threshold!r};" in props
@@ -88,13 +101,13 @@ def test_properties_file_carries_the_scenario_settings(tmp_path):
     got = read_settings(path)
     want = scenario_settings(s)
     assert got.threshold == s.verify.threshold
-    assert got.values == want.values and set(got.values) == set(s.parameters)   # exact: repr round-trips
+    assert got.values == want.values and set(got.values) == set(s.parameters)  # exact: repr round-trips
 
 
 def test_a_robust_scenario_writes_the_cvar_point_values(tmp_path):
     """A scenario whose [verify] estimator is robust plans over a box; the point values its
     properties file carries (and verify reports beside the box) are the CVaR ones."""
-    from verifier.core import risk
+    from twinguard.verifier.core import risk
 
     text = scenario_toml(estimator="robust", alpha=0.2)
     robust = scenario_settings(parse_scenario(text, "robust.toml"))
@@ -109,15 +122,18 @@ def test_a_robust_scenario_writes_the_cvar_point_values(tmp_path):
 def test_properties_settings_of_other_files_are_ignored(tmp_path):
     path = tmp_path / "mine.props"
     path.write_text("// twinguard-setting: q_gen = 0.5\nconst double threshold = 0.3;\nPmax=? [F \"goal\"];\n")
-    assert read_settings(path) is None           # not written by twinguard: its comments mean nothing
+    assert read_settings(path) is None  # not written by twinguard: its comments mean nothing
 
 
-@pytest.mark.parametrize("line, message", [
-    ("// twinguard-setting: q_gen = 1.5  (given)", "not a probability"),
-    ("// twinguard-setting: q_gen = nan  (given)", "not a probability"),
-    ("const double threshold = 0.9x;", "not a probability"),
-    ("// twinguard-setting: 9q = 0.5  (given)", "not a PRISM identifier"),
-])
+@pytest.mark.parametrize(
+    "line, message",
+    [
+        ("// twinguard-setting: q_gen = 1.5  (given)", "not a probability"),
+        ("// twinguard-setting: q_gen = nan  (given)", "not a probability"),
+        ("const double threshold = 0.9x;", "not a probability"),
+        ("// twinguard-setting: 9q = 0.5  (given)", "not a PRISM identifier"),
+    ],
+)
 def test_broken_settings_name_the_line(tmp_path, line, message):
     path = tmp_path / "tiny.props"
     path.write_text(f"// twinguard: properties of scenario \"tiny\"\n// x\n{line}\n")

@@ -1,13 +1,12 @@
 """Every invalid scenario value is reported with its file, line and field, and exit code 2."""
 
-import re
 from pathlib import Path
 
 import pytest
 
-from generator import load_scenario, parse_scenario, prior_from_mode
-from verifier.core.errors import ScenarioError
 from tests.support import scenario_toml
+from twinguard.generator import load_scenario, parse_scenario, prior_from_mode
+from twinguard.verifier.core.errors import ScenarioError
 
 
 def _replace(text: str, old: str, new: str) -> str:
@@ -26,8 +25,14 @@ CASES = [
     ("no-fly outside", "no_fly = []", "no_fly = [[-1, 0]]", "grid.no_fly", "outside the 3 x 3 grid"),
     ("start no-fly", "no_fly = []", "no_fly = [[0, 0]]", "grid.start", "is a no-fly cell", "start = "),
     ("target no-fly", "no_fly = []", "no_fly = [[2, 2]]", "grid.targets", "is a no-fly cell", "targets = "),
-    ("target unreachable", "no_fly = []", "no_fly = [[1, 2], [2, 1]]", "grid.targets", "cannot be reached",
-     "targets = "),
+    (
+        "target unreachable",
+        "no_fly = []",
+        "no_fly = [[1, 2], [2, 1]]",
+        "grid.targets",
+        "cannot be reached",
+        "targets = ",
+    ),
     ("target at start", "targets = [[2, 2]]", "targets = [[0, 0]]", "grid.targets", "already is"),
     ("no targets", "targets = [[2, 2]]", "targets = []", "grid.targets", "non-empty"),
     ("initial level too high", "initial = [0, 0]", "initial = [0, 3]", "damage.initial", "out of range"),
@@ -37,14 +42,25 @@ CASES = [
     ("negative cost", "cost = 25", "cost = -1", "manoeuvres.gentle.cost", "must be >= 0"),
     ("negative failure cost", "cost = 100", "cost = -5", "failure.cost", "must be >= 0"),
     ("prior alpha zero", "alpha = 2, beta = 20", "alpha = 0, beta = 20", "parameters.q_gen.prior.alpha", "must be > 0"),
-    ("prior beta negative", "alpha = 2, beta = 8", "alpha = 2, beta = -1", "parameters.q_agg.prior.beta", "must be > 0"),
+    (
+        "prior beta negative",
+        "alpha = 2, beta = 8",
+        "alpha = 2, beta = -1",
+        "parameters.q_agg.prior.beta",
+        "must be > 0",
+    ),
     ("threshold above one", "threshold = 0.9", "threshold = 1.5", "verify.threshold", "must be <= 1"),
     ("alpha zero", "alpha = 0.25", "alpha = 0", "verify.alpha", "must be > 0"),
     ("unknown estimator", 'estimator = "cvar"', 'estimator = "guess"', "verify.estimator", "must be one of"),
-    ("bad manoeuvre name", "[manoeuvres.gentle]", '[manoeuvres."gen-tle"]', "manoeuvres.gen-tle", "not a valid PRISM identifier"),
+    (
+        "bad manoeuvre name",
+        "[manoeuvres.gentle]",
+        '[manoeuvres."gen-tle"]',
+        "manoeuvres.gen-tle",
+        "not a valid PRISM identifier",
+    ),
     ("reserved manoeuvre name", "[manoeuvres.gentle]", "[manoeuvres.module]", "manoeuvres.module", "reserved"),
-    ("unknown parameter", 'parameter = "q_gen"', 'parameter = "q_x"', "manoeuvres.gentle.parameter",
-     "does not define"),
+    ("unknown parameter", 'parameter = "q_gen"', 'parameter = "q_x"', "manoeuvres.gentle.parameter", "does not define"),
     ("bad parameter name", "[parameters.q_agg]", '[parameters."1q"]', "parameters.1q", "not a valid PRISM identifier"),
     ("unknown model", 'model = "uav_delivery"', 'model = "submarine"', "scenario.model", "unknown model"),
     ("bad scenario name", 'name = "tiny"', 'name = "a\\nb"', "scenario.name", "not a valid name"),
@@ -82,10 +98,13 @@ def test_unknown_section_is_rejected(tmp_path):
 NO_PRIOR = BASE.replace("prior = { alpha = 2, beta = 20 }", "", 1)
 
 
-@pytest.mark.parametrize("text, shown", [
-    (BASE + '\n["a\\nb"]\nx = 1\n', "unknown section [a\\nb]"),                        # a section
-    (NO_PRIOR + '\n[parameters.q_gen.prior]\n"c\\td\\u2028" = 1\n', "unknown key(s) c\\td\\u2028"),   # a key
-])
+@pytest.mark.parametrize(
+    "text, shown",
+    [
+        (BASE + '\n["a\\nb"]\nx = 1\n', "unknown section [a\\nb]"),  # a section
+        (NO_PRIOR + '\n[parameters.q_gen.prior]\n"c\\td\\u2028" = 1\n', "unknown key(s) c\\td\\u2028"),  # a key
+    ],
+)
 def test_a_name_with_control_characters_is_echoed_on_one_line(text, shown):
     with pytest.raises(ScenarioError) as info:
         parse_scenario(text, "names.toml")
@@ -115,13 +134,16 @@ def test_default_scenario_is_valid_and_about_40_steps():
     assert [m.cost for m in s.manoeuvres] == [25.0, 10.0]
 
 
-@pytest.mark.parametrize("old,new,field", [
-    ("failure_level = 3", "failure_levle = 2", "damage.failure_levle"),
-    ("[failure]\ncost = 100", "[failure]\ncots = 500", "failure.cots"),
-    ("threshold = 0.9", "treshold = 0.9", "verify.treshold"),
-    ("width = 3", "width = 3\nwidht = 4", "grid.widht"),
-    ('model = "uav_delivery"', 'model = "uav_delivery"\nmodle = "x"', "scenario.modle"),
-])
+@pytest.mark.parametrize(
+    "old,new,field",
+    [
+        ("failure_level = 3", "failure_levle = 2", "damage.failure_levle"),
+        ("[failure]\ncost = 100", "[failure]\ncots = 500", "failure.cots"),
+        ("threshold = 0.9", "treshold = 0.9", "verify.treshold"),
+        ("width = 3", "width = 3\nwidht = 4", "grid.widht"),
+        ('model = "uav_delivery"', 'model = "uav_delivery"\nmodle = "x"', "scenario.modle"),
+    ],
+)
 def test_typos_are_errors_not_defaults(tmp_path, old, new, field):
     text = _replace(BASE, old, new)
     with pytest.raises(ScenarioError) as info:
@@ -145,22 +167,25 @@ def test_move_is_not_a_uav_field():
 
 @pytest.mark.parametrize("name", ["hit_north", "nofly_east", "collide_g_up", "own", "intruder"])
 def test_generated_names_are_reserved(name):
-    text = _replace(BASE, "[parameters.q_agg]", f"[parameters.{name}]").replace('parameter = "q_agg"',
-                                                                                  f'parameter = "{name}"')
+    text = _replace(BASE, "[parameters.q_agg]", f"[parameters.{name}]").replace(
+        'parameter = "q_agg"', f'parameter = "{name}"'
+    )
     with pytest.raises(ScenarioError, match="reserved"):
         parse_scenario(text, "x.toml")
 
 
 def test_two_manoeuvres_may_share_a_parameter():
-    from generator import render_model
+    from twinguard.generator import render_model
+
     text = _replace(BASE, 'parameter = "q_agg"', 'parameter = "q_gen"').replace(
-        "[parameters.q_agg]\nprior = { alpha = 2, beta = 8 }\n", "")
+        "[parameters.q_agg]\nprior = { alpha = 2, beta = 8 }\n", ""
+    )
     prism = render_model(parse_scenario(text, "x.toml"))
     assert prism.count("const double q_gen;") == 1
 
 
 def test_a_bundled_name_wins_over_a_folder_or_file_of_that_name(tmp_path, monkeypatch):
-    from generator.scenario import models_dir, resolve_scenario_path
+    from twinguard.generator.scenario import models_dir, resolve_scenario_path
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "uav_delivery").mkdir()
@@ -170,4 +195,4 @@ def test_a_bundled_name_wins_over_a_folder_or_file_of_that_name(tmp_path, monkey
     with pytest.raises(ScenarioError, match="this is a folder"):
         resolve_scenario_path("./uav_delivery")
     (tmp_path / "mine.toml").write_text("x")
-    assert resolve_scenario_path("mine.toml") == Path("mine.toml")        # a path is that file
+    assert resolve_scenario_path("mine.toml") == Path("mine.toml")  # a path is that file

@@ -10,8 +10,8 @@ import pytest
 from click.testing import CliRunner
 
 from tests.support import write_log, write_scenario
-from verifier.cli import main
-from verifier.core.missionlog import strip_volatile
+from twinguard.verifier.cli import main
+from twinguard.verifier.core.missionlog import strip_volatile
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +21,7 @@ def flown(tmp_path_factory):
     scen = write_scenario(base / "in", width=4, height=3, targets=((3, 2),), true_gen=0.1, true_agg=0.2)
     log = base / "run" / "mission.jsonl"
     r = CliRunner().invoke(main, ["monitor", str(scen), "--seed", "4", "--log", str(log), "--no-html"])
-    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
+    assert r.exit_code in (0, 1, 5, 6), r.output  # core.outcomes: any mission outcome
     return scen, log
 
 
@@ -40,8 +40,9 @@ def _records(run):
 
 
 def _resume(scen, run):
-    return CliRunner().invoke(main, ["monitor", str(scen), "--log", str(run / "mission.jsonl"), "--resume",
-                                     "--no-html"])
+    return CliRunner().invoke(
+        main, ["monitor", str(scen), "--log", str(run / "mission.jsonl"), "--resume", "--no-html"]
+    )
 
 
 def test_a_record_edited_in_place_breaks_the_chain_at_its_line(flown, tmp_path):
@@ -55,15 +56,22 @@ def test_a_record_edited_in_place_breaks_the_chain_at_its_line(flown, tmp_path):
     assert r.exit_code == 2 and "line 3" in r.stderr
 
 
-@pytest.mark.parametrize("edit,fragment", [
-    (lambda recs: recs[-1]["decision"].update(action="gentle_east" if recs[-1]["decision"]["action"] != "gentle_east"
-                                                else "gentle_north"), "is not what the log's own inputs give"),
-    (lambda recs: recs[2]["estimates"].update(q_gen=0.5), "the estimates do not follow"),
-    (lambda recs: recs[2]["posteriors"]["q_gen"].update(alpha=9.0), "the posteriors do not follow"),
-    (lambda recs: recs[0]["priors"]["q_gen"].update(beta=3.0), "priors"),
-    # resume takes the options from the header: the edited threshold is then caught by the re-plan
-    (lambda recs: recs[0]["settings"].update(threshold=0.5), "is not what the log's own inputs give"),
-])
+@pytest.mark.parametrize(
+    "edit,fragment",
+    [
+        (
+            lambda recs: recs[-1]["decision"].update(
+                action="gentle_east" if recs[-1]["decision"]["action"] != "gentle_east" else "gentle_north"
+            ),
+            "is not what the log's own inputs give",
+        ),
+        (lambda recs: recs[2]["estimates"].update(q_gen=0.5), "the estimates do not follow"),
+        (lambda recs: recs[2]["posteriors"]["q_gen"].update(alpha=9.0), "the posteriors do not follow"),
+        (lambda recs: recs[0]["priors"]["q_gen"].update(beta=3.0), "priors"),
+        # resume takes the options from the header: the edited threshold is then caught by the re-plan
+        (lambda recs: recs[0]["settings"].update(threshold=0.5), "is not what the log's own inputs give"),
+    ],
+)
 def test_an_edit_with_its_hashes_recomputed_is_still_refused(flown, tmp_path, edit, fragment):
     scen, run = _copy(flown, tmp_path, keep=5)
     recs = _records(run)
@@ -72,7 +80,7 @@ def test_an_edit_with_its_hashes_recomputed_is_still_refused(flown, tmp_path, ed
     before = (run / "mission.jsonl").read_text()
     r = _resume(scen, run)
     assert r.exit_code == 2 and fragment in r.stderr, r.output
-    assert (run / "mission.jsonl").read_text() == before          # nothing appended to a refused log
+    assert (run / "mission.jsonl").read_text() == before  # nothing appended to a refused log
 
 
 def test_a_finished_log_is_checked_not_trusted(flown, tmp_path):
@@ -92,17 +100,18 @@ def test_a_kill_after_the_first_record_loses_no_file(flown, tmp_path):
     for name in ("policy_t0.json", "policy_final.json"):
         (run / name).unlink()
     r = _resume(scen, run)
-    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
+    assert r.exit_code in (0, 1, 5, 6), r.output  # core.outcomes: any mission outcome
     _, original = flown
     for name in ("policy_t0.json", "policy_final.json"):
         assert (run / name).read_text() == (original.parent / name).read_text(), name
-    assert [strip_volatile(x) for x in _records(run)] == \
-        [strip_volatile(json.loads(x)) for x in original.read_text().splitlines()]
+    assert [strip_volatile(x) for x in _records(run)] == [
+        strip_volatile(json.loads(x)) for x in original.read_text().splitlines()
+    ]
 
 
 def test_a_finished_run_missing_its_last_policy_map_gets_it_back(flown, tmp_path):
     scen, run = _copy(flown, tmp_path)
     (run / "policy_final.json").unlink()
     r = _resume(scen, run)
-    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
+    assert r.exit_code in (0, 1, 5, 6), r.output  # core.outcomes: any mission outcome
     assert (run / "policy_final.json").read_text() == (flown[1].parent / "policy_final.json").read_text()

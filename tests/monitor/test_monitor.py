@@ -16,20 +16,32 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from generator import load_scenario
 from tests.support import write_scenario
-from verifier.cli import main
-from verifier.core.outcomes import campaign_exit_code, mission_exit_code
-from verifier.core.missionlog import read_log, strip_volatile
-from verifier.core.risk import Beta
-from verifier.monitor import Mission, MissionModel, MonitorOptions
+from twinguard.generator import load_scenario
+from twinguard.verifier.cli import main
+from twinguard.verifier.core.missionlog import read_log, strip_volatile
+from twinguard.verifier.core.outcomes import campaign_exit_code, mission_exit_code
+from twinguard.verifier.core.risk import Beta
+from twinguard.verifier.monitor import Mission, MissionModel, MonitorOptions
 
 ROOT = Path(__file__).resolve().parents[2]
 
 # a 4x4 mission with one no-fly cell and damage that shows within a few steps
-MISSION = dict(name="mission", width=4, height=4, targets=((3, 3),), no_fly=((1, 1),), initial=(0, 0),
-               failure_level=3, prior_gen=(2, 20), prior_agg=(2, 8), threshold=0.5, true_gen=0.15, true_agg=0.35,
-               failure_cost=200)
+MISSION = dict(
+    name="mission",
+    width=4,
+    height=4,
+    targets=((3, 3),),
+    no_fly=((1, 1),),
+    initial=(0, 0),
+    failure_level=3,
+    prior_gen=(2, 20),
+    prior_agg=(2, 8),
+    threshold=0.5,
+    true_gen=0.15,
+    true_agg=0.35,
+    failure_cost=200,
+)
 
 
 @pytest.fixture(scope="module")
@@ -53,9 +65,14 @@ def steps_of(records):
 # ---------------------------------------------------------------------------------------------
 # posteriors
 
+
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(seed=st.integers(0, 10_000), estimator=st.sampled_from(["cvar", "map", "worst", "mean"]),
-       qg=st.floats(0.05, 0.6), qa=st.floats(0.05, 0.6))
+@given(
+    seed=st.integers(0, 10_000),
+    estimator=st.sampled_from(["cvar", "map", "worst", "mean"]),
+    qg=st.floats(0.05, 0.6),
+    qa=st.floats(0.05, 0.6),
+)
 def test_posterior_is_the_batch_conjugate_update(mission_model, tmp_path_factory, seed, estimator, qg, qa):
     _, s, mm = mission_model
     log = tmp_path_factory.mktemp("post") / "log.jsonl"
@@ -95,12 +112,28 @@ def test_trials_follow_the_model_sub_steps(mission_model, tmp_path):
 # ---------------------------------------------------------------------------------------------
 # incremental = from scratch
 
+
 def _fresh_verify(path, folder, estimator, r):
     """``twinguard verify`` from scratch at a logged step: its state and posteriors."""
     post = ",".join(f"{p}={d['alpha']!r}:{d['beta']!r}" for p, d in r["posteriors"].items())
     state = ",".join(f"{k}={v}" for k, v in r["state"].items())
-    res = CliRunner().invoke(main, ["verify", str(path), "--estimator", estimator, "--posterior", post,
-                                    "--from-state", state, "--out", str(folder / "v"), "--json", "--no-html"])
+    res = CliRunner().invoke(
+        main,
+        [
+            "verify",
+            str(path),
+            "--estimator",
+            estimator,
+            "--posterior",
+            post,
+            "--from-state",
+            state,
+            "--out",
+            str(folder / "v"),
+            "--json",
+            "--no-html",
+        ],
+    )
     assert res.exit_code in (0, 1, 3), res.output
     report = json.loads(res.stdout)
     for p, e in report["estimates"].items():
@@ -115,17 +148,23 @@ def test_the_storm_planner_equals_a_fresh_verify(mission_model, tmp_path_factory
     """planner storm: every step is the full Storm re-verification, the same as verify from scratch."""
     path, s, mm = mission_model
     folder = tmp_path_factory.mktemp("fresh")
-    records = [r for r in steps_of(fly(mm, s, folder / "log.jsonl", seed=seed, estimator=estimator, planner="storm"))
-               if r["plan"]]
+    records = [
+        r
+        for r in steps_of(fly(mm, s, folder / "log.jsonl", seed=seed, estimator=estimator, planner="storm"))
+        if r["plan"]
+    ]
     r = records[pick % len(records)]
     report, plan = _fresh_verify(path, folder, estimator, r), r["plan"]
     assert plan["route"] == "storm"
-    for key, ours in (("max_safety", "max_safety"), ("min_cost", "min_cost"),
-                      ("scheduler_safety", "min_cost_scheduler_safety")):
+    for key, ours in (
+        ("max_safety", "max_safety"),
+        ("min_cost", "min_cost"),
+        ("scheduler_safety", "min_cost_scheduler_safety"),
+    ):
         for side in ("value", "lower", "upper"):
             assert report["results"][key][side] == pytest.approx(plan[ours][side], rel=1e-12, abs=1e-12)
     assert report["verdict"] == plan["verdict"]
-    if plan["policy"] != "min_cost":   # the fallback flies the safest scheduler: the best achievable safety
+    if plan["policy"] != "min_cost":  # the fallback flies the safest scheduler: the best achievable safety
         assert plan["safety"]["value"] == pytest.approx(report["results"]["max_safety"]["value"], abs=1e-6)
 
 
@@ -141,34 +180,50 @@ def _flown_policy(mm, records, i):
 
 
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(seed=st.integers(0, 10_000), estimator=st.sampled_from(["cvar", "map", "worst"]), pick=st.integers(0, 100),
-       fast=st.booleans())
-def test_every_engine_decision_holds_against_a_fresh_verify(mission_model, tmp_path_factory, seed, estimator, pick,
-                                                           fast):
+@given(
+    seed=st.integers(0, 10_000),
+    estimator=st.sampled_from(["cvar", "map", "worst"]),
+    pick=st.integers(0, 100),
+    fast=st.booleans(),
+)
+def test_every_engine_decision_holds_against_a_fresh_verify(
+    mission_model, tmp_path_factory, seed, estimator, pick, fast
+):
     """The engine's guarantees, re-checked from scratch at a logged step: the flown policy's safety and
     cost (an independent scipy solve on Storm's instantiated model) lie in the logged bounds, its
     safety reaches p when the record says holds, its cost is within the logged gap of the minimum
     that verify computes, and the logged bounds of the optimum contain verify's."""
-    from verifier import storm
-    from verifier.planning import solve
+    from twinguard.verifier import storm
+    from twinguard.verifier.planning import solve
 
     path, s, mm = mission_model
     folder = tmp_path_factory.mktemp("engine")
-    records = [r for r in steps_of(fly(mm, s, folder / "log.jsonl", seed=seed, estimator=estimator, fast_path=fast,
-                                       gap=0.05 if fast else 0.0)) if r["plan"]]
+    records = [
+        r
+        for r in steps_of(
+            fly(mm, s, folder / "log.jsonl", seed=seed, estimator=estimator, fast_path=fast, gap=0.05 if fast else 0.0)
+        )
+        if r["plan"]
+    ]
     i = pick % len(records)
     r, plan = records[i], records[i]["plan"]
     assert plan["route"] in (("full", "pipelined") if fast and i > 0 else ("full",))
     report = _fresh_verify(path, folder, estimator, r)
     rows = _flown_policy(mm, records, i)
-    assert rows[mm.built.state_index(r["state"])] == mm.choices(mm.built.state_index(r["state"]))[r["decision"]["action"]]
-    arrays = storm.export_arrays(mm.built.instantiate(r["estimates"]), rewards=("cost",), labels=("goal", "crash", "done"))
+    assert (
+        rows[mm.built.state_index(r["state"])] == mm.choices(mm.built.state_index(r["state"]))[r["decision"]["action"]]
+    )
+    arrays = storm.export_arrays(
+        mm.built.instantiate(r["estimates"]), rewards=("cost",), labels=("goal", "crash", "done")
+    )
     P, at = arrays.matrix[rows].tocsr(), mm.built.state_index(r["state"])
     safety = solve.reach_probability(P, arrays.labels["goal"], arrays.labels["crash"])[at]
     done = arrays.labels["done"] | arrays.labels["goal"] | arrays.labels["crash"]
     cost = solve.expected_reward(P, arrays.rewards["cost"][rows] * ~done, done)[at]
     assert plan["safety"]["lower"] - 1e-12 <= safety <= plan["safety"]["upper"] + 1e-12
-    assert plan["expected_cost_to_go"]["lower"] * (1 - 1e-12) <= cost <= plan["expected_cost_to_go"]["upper"] * (1 + 1e-12)
+    assert (
+        plan["expected_cost_to_go"]["lower"] * (1 - 1e-12) <= cost <= plan["expected_cost_to_go"]["upper"] * (1 + 1e-12)
+    )
     if plan["verdict"] == "holds":
         assert safety >= plan["threshold"]
     optimum = report["results"]["min_cost"]
@@ -196,7 +251,7 @@ def test_initial_expected_cost_is_verify_under_the_prior(mission_model, tmp_path
     records = fly(mm, s, tmp_path / "log.jsonl", seed=3)
     summary = records[-1]
     res = CliRunner().invoke(main, ["verify", str(path), "--out", str(tmp_path / "v"), "--json"])
-    report = json.loads(res.output[res.output.index("{"):])
+    report = json.loads(res.output[res.output.index("{") :])
     assert summary["initial_expected_cost"] == pytest.approx(report["results"]["scheduler_cost"]["value"], rel=1e-12)
     observed = [r["observation"]["cost"] for r in steps_of(records) if r["observation"]]
     assert summary["actual_cost"] == pytest.approx(sum(observed))
@@ -208,6 +263,7 @@ def test_initial_expected_cost_is_verify_under_the_prior(mission_model, tmp_path
 
 # ---------------------------------------------------------------------------------------------
 # resume
+
 
 def _compare(a_lines: list[str], b_lines: list[str]) -> None:
     a = [strip_volatile(json.loads(x)) for x in a_lines]
@@ -226,7 +282,7 @@ def test_resume_from_every_prefix_reproduces_the_log(mission_model, tmp_path, se
         for torn in (False, True):
             log = tmp_path / f"cut{k}{torn}.jsonl"
             text = "".join(x + "\n" for x in lines[:k])
-            if torn:   # a write cut short by the kill
+            if torn:  # a write cut short by the kill
                 text += lines[k][: len(lines[k]) // 2]
             log.write_text(text)
             m = Mission(mm, settings_, log)
@@ -248,16 +304,25 @@ def _wait_for_lines(path: Path, n: int, proc, timeout=120.0) -> None:
 @pytest.mark.parametrize("kill_after", [2, 5])
 def test_sigkill_and_resume_gives_the_uninterrupted_log(tmp_path, kill_after):
     """A real process, killed with SIGKILL mid-mission, then resumed from its log."""
-    scen = write_scenario(tmp_path, **{**MISSION, "name": "longer", "width": 6, "height": 6,
-                                       "targets": ((5, 0), (5, 5)), "failure_level": 6,
-                                       "true_gen": 0.1, "true_agg": 0.2})
+    scen = write_scenario(
+        tmp_path,
+        **{
+            **MISSION,
+            "name": "longer",
+            "width": 6,
+            "height": 6,
+            "targets": ((5, 0), (5, 5)),
+            "failure_level": 6,
+            "true_gen": 0.1,
+            "true_agg": 0.2,
+        },
+    )
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    cmd = [sys.executable, "-m", "verifier.cli", "monitor", str(scen), "--seed", "11"]
+    cmd = [sys.executable, "-m", "twinguard", "monitor", str(scen), "--seed", "11"]
     ref = tmp_path / "ref.jsonl"
     subprocess.run(cmd + ["--log", str(ref)], env=env, capture_output=True, check=False, timeout=300)
     killed = tmp_path / "killed.jsonl"
-    proc = subprocess.Popen(cmd + ["--log", str(killed)], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(cmd + ["--log", str(killed)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     _wait_for_lines(killed, kill_after, proc)
     was_running = proc.poll() is None
     proc.send_signal(signal.SIGKILL)
@@ -265,8 +330,13 @@ def test_sigkill_and_resume_gives_the_uninterrupted_log(tmp_path, kill_after):
     assert was_running, "the mission ended before it could be killed; make it longer"
     n_before = killed.read_bytes().count(b"\n")
     assert n_before < len(ref.read_text().splitlines())
-    res = subprocess.run([sys.executable, "-m", "verifier.cli", "monitor", str(scen), "--log", str(killed),
-                          "--resume"], env=env, capture_output=True, text=True, timeout=300)
+    res = subprocess.run(
+        [sys.executable, "-m", "twinguard", "monitor", str(scen), "--log", str(killed), "--resume"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert res.returncode in (0, 1, 5, 6), res.stderr
     _compare(ref.read_text().splitlines(), killed.read_text().splitlines())
 
@@ -283,16 +353,20 @@ def test_resume_refuses_other_options_or_scenario(mission_model, tmp_path):
     r = CliRunner().invoke(main, ["monitor", str(other), "--log", str(log), "--resume"])
     assert r.exit_code == 2 and "scenario file changed" in r.output
     r = CliRunner().invoke(main, ["monitor", str(path), "--log", str(log), "--seed", "2"])
-    assert r.exit_code == 2 and "--resume" in r.output           # never overwrite a log
+    assert r.exit_code == 2 and "--resume" in r.output  # never overwrite a log
     assert log.read_text().splitlines() == lines[:3]
 
 
 # ---------------------------------------------------------------------------------------------
 # observation streams
 
+
 def _stream_lines(records) -> list[str]:
-    return [json.dumps({"action": r["observation"]["action"], "next": r["observation"]["to"]})
-            for r in steps_of(records) if r["observation"]]
+    return [
+        json.dumps({"action": r["observation"]["action"], "next": r["observation"]["to"]})
+        for r in steps_of(records)
+        if r["observation"]
+    ]
 
 
 def test_a_stream_of_the_simulated_transitions_gives_the_same_mission(mission_model, tmp_path):
@@ -300,9 +374,10 @@ def test_a_stream_of_the_simulated_transitions_gives_the_same_mission(mission_mo
     records = fly(mm, s, tmp_path / "sim.jsonl", seed=9)
     stream = tmp_path / "obs.jsonl"
     stream.write_text("\n".join(_stream_lines(records)) + "\n")
-    r = CliRunner().invoke(main, ["monitor", str(path), "--observations", str(stream),
-                                  "--log", str(tmp_path / "live.jsonl")])
-    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
+    r = CliRunner().invoke(
+        main, ["monitor", str(path), "--observations", str(stream), "--log", str(tmp_path / "live.jsonl")]
+    )
+    assert r.exit_code in (0, 1, 5, 6), r.output  # core.outcomes: any mission outcome
     live = [json.loads(x) for x in (tmp_path / "live.jsonl").read_text().splitlines()]
     assert strip_volatile(steps_of(live)) == strip_volatile(steps_of(records))
 
@@ -310,7 +385,7 @@ def test_a_stream_of_the_simulated_transitions_gives_the_same_mission(mission_mo
 CORRUPTIONS = {
     "not json": lambda line: line[:-3],
     "unknown action": lambda line: line.replace('"action": "', '"action": "loop_'),
-    "impossible outcome": lambda line: line.replace('"x": ', '"x": 1') ,
+    "impossible outcome": lambda line: line.replace('"x": ', '"x": 1'),
     "missing next": lambda line: json.dumps({"action": json.loads(line)["action"]}),
     "unknown key": lambda line: line[:-1] + ', "extra": 1}',
 }
@@ -318,13 +393,14 @@ CORRUPTIONS = {
 
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 1000), which=st.integers(0, 100), kind=st.sampled_from(sorted(CORRUPTIONS)))
-def test_malformed_stream_lines_are_named_and_nothing_logged_is_lost(mission_model, tmp_path_factory, seed,
-                                                                      which, kind):
+def test_malformed_stream_lines_are_named_and_nothing_logged_is_lost(
+    mission_model, tmp_path_factory, seed, which, kind
+):
     path, s, mm = mission_model
     folder = tmp_path_factory.mktemp("stream")
     records = fly(mm, s, folder / "sim.jsonl", seed=seed)
     lines = _stream_lines(records)
-    n = which % len(lines)           # 0-based index of the bad line
+    n = which % len(lines)  # 0-based index of the bad line
     bad = list(lines)
     bad[n] = CORRUPTIONS[kind](bad[n])
     stream = folder / "obs.jsonl"
@@ -340,7 +416,7 @@ def test_malformed_stream_lines_are_named_and_nothing_logged_is_lost(mission_mod
     # fixed, the stream resumes to the full mission
     stream.write_text("\n".join(lines) + "\n")
     r = CliRunner().invoke(main, ["monitor", str(path), "--observations", str(stream), "--log", str(log), "--resume"])
-    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
+    assert r.exit_code in (0, 1, 5, 6), r.output  # core.outcomes: any mission outcome
     live = [json.loads(x) for x in log.read_text().splitlines()]
     assert strip_volatile(steps_of(live)) == strip_volatile(steps_of(records))
 
@@ -354,10 +430,10 @@ def test_a_stream_may_pause_and_resume(mission_model, tmp_path):
     log = tmp_path / "live.jsonl"
     r = CliRunner().invoke(main, ["monitor", str(path), "--observations", str(first), "--log", str(log)])
     alerted = any(json.loads(x).get("alert") for x in log.read_text().splitlines()[1:])
-    assert r.exit_code == (5 if alerted else 6) and "paused after 2 observations" in r.output   # unfinished
+    assert r.exit_code == (5 if alerted else 6) and "paused after 2 observations" in r.output  # unfinished
     first.write_text("\n".join(lines) + "\n")
     r = CliRunner().invoke(main, ["monitor", str(path), "--log", str(log), "--resume"])
-    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
+    assert r.exit_code in (0, 1, 5, 6), r.output  # core.outcomes: any mission outcome
     live = [json.loads(x) for x in log.read_text().splitlines()]
     assert strip_volatile(steps_of(live)) == strip_volatile(steps_of(records))
 
@@ -365,12 +441,13 @@ def test_a_stream_may_pause_and_resume(mission_model, tmp_path):
 # ---------------------------------------------------------------------------------------------
 # alerts, modes, campaigns, scenario files
 
+
 def test_no_safe_scheduler_raises_an_alert_and_flies_the_safest(mission_model, tmp_path):
     path, s, mm = mission_model
     log = tmp_path / "log.jsonl"
     r = CliRunner().invoke(main, ["monitor", str(path), "--seed", "1", "--threshold", "1", "--log", str(log)])
     outcome = [json.loads(x) for x in log.read_text().splitlines()][-1]["outcome"]
-    assert r.exit_code == (1 if outcome == "crash" else 5)      # a crash, or alerts without one
+    assert r.exit_code == (1 if outcome == "crash" else 5)  # a crash, or alerts without one
     assert "ALERT t=0" in r.output
     planned = [x for x in steps_of([json.loads(line) for line in log.read_text().splitlines()]) if x["plan"]]
     assert planned[0]["alert"]["kind"] == "no_safe_scheduler"
@@ -379,15 +456,15 @@ def test_no_safe_scheduler_raises_an_alert_and_flies_the_safest(mission_model, t
         if p["max_safety"]["upper"] < 1:
             assert rec["alert"]["kind"] == "no_safe_scheduler"
             assert rec["decision"]["policy"] == "max_safety"
-            assert p["safety"]["upper"] >= p["max_safety"]["lower"] - 1e-9      # the safest scheduler attains Pmax
-        else:       # near the goal, no damage can fail the wing any more: safety 1 holds
+            assert p["safety"]["upper"] >= p["max_safety"]["lower"] - 1e-9  # the safest scheduler attains Pmax
+        else:  # near the goal, no damage can fail the wing any more: safety 1 holds
             assert rec["alert"] is None and p["verdict"] == "holds"
 
 
 def _constrained_optimum(mm, r, p: float):
     """The constrained solver from scratch at a logged step: its state, its estimates."""
-    from verifier import storm
-    from verifier.planning import Solver
+    from twinguard.verifier import storm
+    from twinguard.verifier.planning import Solver
 
     mdp = mm.built.instantiate(r["estimates"])
     storm.with_initial_state(mdp, mm.built.state_index(r["state"]))
@@ -413,8 +490,10 @@ def test_constrained_monitor_meets_the_threshold_at_every_step(mission_model, tm
             assert p["safety"]["lower"] >= 0.6
             # the engine's fast path flies the previous estimate's policy: its gap is logged
             slack = p["gap"] if p["route"] == "pipelined" else 0.0
-            assert p["expected_cost_to_go"]["value"] <= p["min_cost"]["upper"] * (1 + slack) + 1e-6 or \
-                p["min_cost_scheduler_safety"]["upper"] < 0.6
+            assert (
+                p["expected_cost_to_go"]["value"] <= p["min_cost"]["upper"] * (1 + slack) + 1e-6
+                or p["min_cost_scheduler_safety"]["upper"] < 0.6
+            )
         if planner == "storm" or p["route"] == "storm":
             assert p["policy"] in ("constrained", "max_safety") and "constrained_cost" in p
             if p["verdict"] == "holds":
@@ -425,8 +504,8 @@ def test_constrained_monitor_meets_the_threshold_at_every_step(mission_model, tm
             if p["constrained"] == "min-cost policy meets p":
                 assert p["policy"] == "min_cost" and p["verdict"] == "holds"
                 flown, best = p["expected_cost_to_go"], res.optimal.cost
-                assert flown["upper"] >= best * (1 - 1e-6) - 1e-9            # feasible: not below the optimum
-                assert flown["value"] <= best * (1 + max(p["gap"], 1e-6)) + 1e-6   # within its logged gap
+                assert flown["upper"] >= best * (1 - 1e-6) - 1e-9  # feasible: not below the optimum
+                assert flown["value"] <= best * (1 + max(p["gap"], 1e-6)) + 1e-6  # within its logged gap
             else:
                 assert p["constrained"] == "infeasible" and p["policy"] == "max_safety"
                 assert not res.feasible
@@ -441,7 +520,7 @@ def test_campaign_aggregates_its_missions_and_resumes(mission_model, tmp_path):
     r = CliRunner().invoke(main, ["campaign", str(path), "--runs", "4", "--seed", "10", "--out", str(out)])
     c = json.loads((out / "campaign.json").read_text())
     codes = [mission_exit_code(m["outcome"], m["alerts"]) for m in c["missions"]]
-    assert r.exit_code == campaign_exit_code(codes), r.output      # the most serious mission's code
+    assert r.exit_code == campaign_exit_code(codes), r.output  # the most serious mission's code
     red = [m["cost_reduction_percent"] for m in c["missions"]]
     assert c["cost_reduction_percent"]["mean"] == pytest.approx(sum(red) / 4)
     lo, hi = c["cost_reduction_percent"]["ci95"]
@@ -451,15 +530,17 @@ def test_campaign_aggregates_its_missions_and_resumes(mission_model, tmp_path):
     before = {p.name: p.read_text() for p in out.glob("*.jsonl")}
     r = CliRunner().invoke(main, ["campaign", str(path), "--runs", "4", "--seed", "10", "--out", str(out)])
     assert r.exit_code == campaign_exit_code(codes)
-    assert {p.name: p.read_text() for p in out.glob("*.jsonl")} == before     # read back, not re-flown
+    assert {p.name: p.read_text() for p in out.glob("*.jsonl")} == before  # read back, not re-flown
     assert json.loads((out / "campaign.json").read_text())["missions"] == c["missions"]
 
 
 def test_paper_scenarios_carry_the_papers_settings():
     cvar = load_scenario(ROOT / "models" / "paper_cvar.toml")
     mapc = load_scenario(ROOT / "models" / "paper_map.toml")
-    for s, priors, true, est in ((cvar, ((2, 66), (2, 20)), (0.03, 0.10), "cvar"),
-                                 (mapc, ((2, 14), (2, 5)), (0.02, 0.10), "map")):
+    for s, priors, true, est in (
+        (cvar, ((2, 66), (2, 20)), (0.03, 0.10), "cvar"),
+        (mapc, ((2, 14), (2, 5)), (0.02, 0.10), "map"),
+    ):
         assert (s.parameters["q_gen"].prior.alpha, s.parameters["q_gen"].prior.beta) == priors[0]
         assert (s.parameters["q_agg"].prior.alpha, s.parameters["q_agg"].prior.beta) == priors[1]
         assert s.true_values() == {"q_gen": true[0], "q_agg": true[1]}
@@ -468,12 +549,15 @@ def test_paper_scenarios_carry_the_papers_settings():
         assert s.spec["shortest_mission"] == 40
 
 
-@pytest.mark.parametrize("body, field", [
-    ("[monitor]\nsteps = 0\n", "monitor.steps"),
-    ("[monitor]\nmode = \"fast\"\n", "monitor.mode"),
-    ("[monitor]\nspeed = 3\n", "monitor.speed"),
-    ("[monitor]\nseed = -1\n", "monitor.seed"),
-])
+@pytest.mark.parametrize(
+    "body, field",
+    [
+        ("[monitor]\nsteps = 0\n", "monitor.steps"),
+        ("[monitor]\nmode = \"fast\"\n", "monitor.mode"),
+        ("[monitor]\nspeed = 3\n", "monitor.speed"),
+        ("[monitor]\nseed = -1\n", "monitor.seed"),
+    ],
+)
 def test_monitor_section_errors_name_the_field(tmp_path, body, field):
     p = write_scenario(tmp_path, **{**MISSION, "extra": body})
     r = CliRunner().invoke(main, ["monitor", str(p), "--seed", "1", "--log", str(tmp_path / "l.jsonl")])
@@ -511,9 +595,9 @@ def test_expected_cost_split_matches_an_independent_evaluation(mission_model, tm
     of the t = 0 scheduler, recomputed with scipy on its induced chain from the scenario's costs."""
     import numpy as np
 
-    from verifier import storm
-    from verifier.monitor import estimates_of, priors_of
-    from verifier.planning import solve
+    from twinguard.verifier import storm
+    from twinguard.verifier.monitor import estimates_of, priors_of
+    from twinguard.verifier.planning import solve
 
     _, s, mm = mission_model
     records = fly(mm, s, tmp_path / "log.jsonl", seed=8)
@@ -523,14 +607,19 @@ def test_expected_cost_split_matches_an_independent_evaluation(mission_model, tm
     a = mm.checker.analyse(mdp, settings_["threshold"])
     ex = storm.export_arrays(a.induced, labels=("done",))
     cost = {m.name: m.cost for m in s.manoeuvres}
-    r = np.array([next((c for n, c in cost.items() if (ex.action_of(i) or "").startswith(n + "_")), 0.0)
-                  for i in range(ex.matrix.shape[0])])
+    r = np.array(
+        [
+            next((c for n, c in cost.items() if (ex.action_of(i) or "").startswith(n + "_")), 0.0)
+            for i in range(ex.matrix.shape[0])
+        ]
+    )
     init = int(np.flatnonzero(ex.initial)[0])
     manoeuvres = solve.expected_reward(ex.matrix, r, ex.labels["done"])[init]
     split = summary["initial_cost_split"]
     assert split["expected_manoeuvre_cost"] == pytest.approx(manoeuvres, rel=1e-6)
-    assert split["expected_failure_cost"] + split["expected_manoeuvre_cost"] == \
-        pytest.approx(summary["initial_expected_cost"])
+    assert split["expected_failure_cost"] + split["expected_manoeuvre_cost"] == pytest.approx(
+        summary["initial_expected_cost"]
+    )
 
 
 def test_stdin_stream_errors_name_the_line(mission_model, tmp_path):
@@ -550,16 +639,35 @@ def test_collision_avoidance_mission(tmp_path):
 
     p = tmp_path / "enc.toml"
     p.write_text(collision_toml(bands=5, own=2, intruder=2, horizon=4, threshold=0.5))
-    r = CliRunner().invoke(main, ["monitor", str(p), "--seed", "3", "--true-q-gen", "0.2", "--true-q-agg", "0.3",
-                                  "--log", str(tmp_path / "log.jsonl"), "--json"])
-    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
+    r = CliRunner().invoke(
+        main,
+        [
+            "monitor",
+            str(p),
+            "--seed",
+            "3",
+            "--true-q-gen",
+            "0.2",
+            "--true-q-agg",
+            "0.3",
+            "--log",
+            str(tmp_path / "log.jsonl"),
+            "--json",
+        ],
+    )
+    assert r.exit_code in (0, 1, 5, 6), r.output  # core.outcomes: any mission outcome
     records = [json.loads(x) for x in (tmp_path / "log.jsonl").read_text().splitlines()]
     summary = records[-1]
     assert summary["outcome"] in ("goal", "crash")
     # the encounter is decided at t = 0 (4 steps), unless a wing fails before
     assert summary["steps"] == 4 if summary["outcome"] == "goal" else summary["steps"] <= 4
     assert {r["decision"]["action"] for r in steps_of(records) if r["decision"]} <= {
-        "g_up", "g_flat", "g_down", "a_up", "a_down"}
+        "g_up",
+        "g_flat",
+        "g_down",
+        "a_up",
+        "a_down",
+    }
 
 
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -568,19 +676,44 @@ def test_constrained_replanning_certifies_from_any_state(tmp_path_factory, pick,
     """verify --mode constrained --from-state: Storm's weighted-sum schedulers were wrong from moved
     initial states; the certificate (LP, multi(), Storm's Pmax) must now agree from every state."""
     folder = tmp_path_factory.mktemp("from")
-    path = write_scenario(folder, **{**MISSION, "name": "mid", "width": 5, "height": 5, "no_fly": (),
-                                     "targets": ((4, 4), (0, 4)), "failure_level": 5, "prior_gen": (2, 30),
-                                     "threshold": 0.7})
+    path = write_scenario(
+        folder,
+        **{
+            **MISSION,
+            "name": "mid",
+            "width": 5,
+            "height": 5,
+            "no_fly": (),
+            "targets": ((4, 4), (0, 4)),
+            "failure_level": 5,
+            "prior_gen": (2, 30),
+            "threshold": 0.7,
+        },
+    )
     s = load_scenario(path)
     mm = MissionModel(s, folder / "w")
     flying = [i for i in range(len(mm.table)) if mm.status(i) == "flying" and not mm.intermediate[i]]
     state = mm.valuation(flying[pick % len(flying)])
     arg = ",".join(f"{k}={v}" for k, v in state.items())
-    r = CliRunner().invoke(main, ["verify", str(path), "--mode", "constrained", "--from-state", arg,
-                                  "--posterior", f"q_agg={2 + agg}:20", "--out", str(folder / "v"), "--json",
-                                  "--no-html"])
+    r = CliRunner().invoke(
+        main,
+        [
+            "verify",
+            str(path),
+            "--mode",
+            "constrained",
+            "--from-state",
+            arg,
+            "--posterior",
+            f"q_agg={2 + agg}:20",
+            "--out",
+            str(folder / "v"),
+            "--json",
+            "--no-html",
+        ],
+    )
     assert r.exit_code in (0, 1, 3), r.output
-    report = json.loads(r.output[r.output.index("{"):])
+    report = json.loads(r.output[r.output.index("{") :])
     assert report["certificate"]["ok"], [c for c in report["certificate"]["checks"] if not c["ok"]]
     assert report["from_state"] == state
 
@@ -591,8 +724,9 @@ def test_review_edge_cases(mission_model, tmp_path):
     records = fly(mm, s, tmp_path / "sim.jsonl", seed=12)
     lines = _stream_lines(records)
     # a stream that does not exist, and one with a byte that is not UTF-8
-    r = CliRunner().invoke(main, ["monitor", str(path), "--observations", str(tmp_path / "nope.jsonl"),
-                                  "--log", str(tmp_path / "a.jsonl")])
+    r = CliRunner().invoke(
+        main, ["monitor", str(path), "--observations", str(tmp_path / "nope.jsonl"), "--log", str(tmp_path / "a.jsonl")]
+    )
     assert r.exit_code == 2 and "cannot read the observations" in r.output
     bad = tmp_path / "bad.jsonl"
     bad.write_bytes((lines[0] + "\n").encode() + b'{"action": "\xff"}\n')
@@ -611,9 +745,10 @@ def test_review_edge_cases(mission_model, tmp_path):
     torn = tmp_path / "torn.jsonl"
     torn.write_text(recs[0][:40])
     r = CliRunner().invoke(main, ["monitor", str(path), "--log", str(torn), "--resume", "--seed", "12"])
-    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
-    assert [strip_volatile(json.loads(x)) for x in torn.read_text().splitlines()] == \
-        [strip_volatile(json.loads(x)) for x in (tmp_path / "sim.jsonl").read_text().splitlines()]
+    assert r.exit_code in (0, 1, 5, 6), r.output  # core.outcomes: any mission outcome
+    assert [strip_volatile(json.loads(x)) for x in torn.read_text().splitlines()] == [
+        strip_volatile(json.loads(x)) for x in (tmp_path / "sim.jsonl").read_text().splitlines()
+    ]
 
 
 def test_unfinished_missions_state_no_cost_reduction(mission_model, tmp_path):

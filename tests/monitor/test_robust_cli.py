@@ -7,17 +7,33 @@ import json
 from click.testing import CliRunner
 
 from tests.support import write_scenario
-from verifier.cli import main
-from verifier.core.missionlog import strip_volatile
-from verifier.core.validate import validate_file
+from twinguard.verifier.cli import main
+from twinguard.verifier.core.missionlog import strip_volatile
+from twinguard.verifier.core.validate import validate_file
 
 
 def test_a_robust_mission_records_its_box_at_every_step(tmp_path):
-    path = write_scenario(tmp_path, name="rob", width=4, height=3, targets=((3, 2),), true_gen=0.05, true_agg=0.2,
-                          threshold=0.6)
+    path = write_scenario(
+        tmp_path, name="rob", width=4, height=3, targets=((3, 2),), true_gen=0.05, true_agg=0.2, threshold=0.6
+    )
     out = tmp_path / "run"
-    r = CliRunner().invoke(main, ["monitor", str(path), "--estimator", "robust", "--credibility", "0.9",
-                                  "--seed", "3", "-o", str(out), "--no-html", "-q"])
+    r = CliRunner().invoke(
+        main,
+        [
+            "monitor",
+            str(path),
+            "--estimator",
+            "robust",
+            "--credibility",
+            "0.9",
+            "--seed",
+            "3",
+            "-o",
+            str(out),
+            "--no-html",
+            "-q",
+        ],
+    )
     assert r.exit_code in (0, 1, 5, 6), r.output
     log = out / "mission.jsonl"
     assert validate_file(log) == "twinguard.mission-log/2"
@@ -29,7 +45,7 @@ def test_a_robust_mission_records_its_box_at_every_step(tmp_path):
         p = rec["plan"]
         assert p["route"] == "robust"
         for name, (lo, hi) in p["region"]["parameters"].items():
-            assert 0 < lo <= rec["estimates"][name] <= hi < 1      # the CVaR point lies in its box
+            assert 0 < lo <= rec["estimates"][name] <= hi < 1  # the CVaR point lies in its box
         assert p["safety"]["lower"] <= p["safety"]["upper"]
         if p["verdict"] == "holds":
             assert p["safety"]["lower"] >= 0.6
@@ -44,6 +60,7 @@ def test_a_robust_mission_records_its_box_at_every_step(tmp_path):
 
 def test_credibility_needs_the_robust_estimator(tmp_path):
     path = write_scenario(tmp_path, name="rob2", width=3, height=3, true_gen=0.05, true_agg=0.2)
-    r = CliRunner().invoke(main, ["monitor", str(path), "--estimator", "cvar", "--credibility", "0.9",
-                                  "-o", str(tmp_path / "x")])
+    r = CliRunner().invoke(
+        main, ["monitor", str(path), "--estimator", "cvar", "--credibility", "0.9", "-o", str(tmp_path / "x")]
+    )
     assert r.exit_code == 2 and "--credibility" in r.output

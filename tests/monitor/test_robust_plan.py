@@ -7,13 +7,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from generator import parse_scenario
 from tests.support import scenario_toml
-from verifier import storm
-from verifier.core.errors import UsageError
-from verifier.core.risk import Beta
-from verifier.monitor.model import MissionModel
-from verifier.monitor.plan import plan_at, robust_planner
+from twinguard.generator import parse_scenario
+from twinguard.verifier import storm
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.risk import Beta
+from twinguard.verifier.monitor.model import MissionModel
+from twinguard.verifier.monitor.plan import plan_at, robust_planner
 
 WIDE = {"q_gen": Beta(3, 60), "q_agg": Beta(3, 25)}
 NARROW = {"q_gen": Beta(30, 600), "q_agg": Beta(30, 250)}
@@ -22,8 +22,19 @@ NARROW = {"q_gen": Beta(30, 600), "q_agg": Beta(30, 250)}
 @pytest.fixture(scope="module")
 def mm(tmp_path_factory):
     folder = tmp_path_factory.mktemp("robust_monitor")
-    s = parse_scenario(scenario_toml(width=4, height=3, targets=((3, 2),), no_fly=((1, 1),), failure_level=3,
-                                     failure_cost=300, prior_gen=(3, 60), prior_agg=(3, 25)), str(folder / "t.toml"))
+    s = parse_scenario(
+        scenario_toml(
+            width=4,
+            height=3,
+            targets=((3, 2),),
+            no_fly=((1, 1),),
+            failure_level=3,
+            failure_cost=300,
+            prior_gen=(3, 60),
+            prior_agg=(3, 25),
+        ),
+        str(folder / "t.toml"),
+    )
     return MissionModel(s, folder / "work")
 
 
@@ -41,8 +52,10 @@ def _storm_at(mm, rows, q, s):
 @pytest.mark.parametrize("mode", ["penalty", "safety"])
 def test_each_step_records_the_box_and_the_certified_bounds(mm, mode):
     rng = np.random.default_rng(0)
-    plans = {k: plan_at(mm, mm.init, {}, _settings(mode), rng, posteriors=post)
-             for k, post in (("wide", WIDE), ("narrow", NARROW))}
+    plans = {
+        k: plan_at(mm, mm.init, {}, _settings(mode), rng, posteriors=post)
+        for k, post in (("wide", WIDE), ("narrow", NARROW))
+    }
     for k, plan in plans.items():
         rec = plan.record["plan"]
         assert rec["route"] == "robust" and rec["certificate_ok"] and rec["robust"]["proven"]
@@ -50,21 +63,22 @@ def test_each_step_records_the_box_and_the_certified_bounds(mm, mode):
         assert set(region) == {"q_gen", "q_agg"} and rec["region"]["mass"] >= 0.9 - 1e-9
         for b in (rec["safety"], rec["expected_cost_to_go"]):
             assert b["lower"] <= b["value"] <= b["upper"]
-        assert rec["verdict"] == ("holds" if rec["safety"]["lower"] >= 0.9 else
-                                  "violated" if rec["safety"]["upper"] < 0.9 else "inconclusive")
+        assert rec["verdict"] == (
+            "holds" if rec["safety"]["lower"] >= 0.9 else "violated" if rec["safety"]["upper"] < 0.9 else "inconclusive"
+        )
         if rec["verdict"] == "holds":
             assert rec["alert"] is None
         else:
             assert rec["policy"] == "max_safety" and rec["alert"]["kind"] in ("no_safe_scheduler", "inconclusive")
         assert plan.choice == plan.rows[mm.init] and mm.groups[mm.init] <= plan.choice < mm.groups[mm.init + 1]
-        worst = {n: hi for n, (lo, hi) in region.items()}     # the model is monotone in q
+        worst = {n: hi for n, (lo, hi) in region.items()}  # the model is monotone in q
         safety, cost = _storm_at(mm, plan.rows, worst, mm.init)
         assert safety.upper >= rec["safety"]["lower"] and cost.lower <= rec["expected_cost_to_go"]["upper"]
     w, n = (plans[k].record["plan"]["region"]["parameters"] for k in ("wide", "narrow"))
-    for name in w:                                          # the box shrinks as the posterior concentrates
+    for name in w:  # the box shrinks as the posterior concentrates
         assert n[name][1] - n[name][0] < w[name][1] - w[name][0]
     assert plans["narrow"].record["plan"]["safety"]["lower"] >= plans["wide"].record["plan"]["safety"]["lower"] - 1e-9
-    assert robust_planner(mm) is robust_planner(mm)         # set up once per mission model
+    assert robust_planner(mm) is robust_planner(mm)  # set up once per mission model
 
 
 def test_an_unreachable_threshold_flies_the_robust_safest_plan_with_an_alert(mm):

@@ -12,17 +12,29 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from generator import load_scenario
 from tests.support import write_scenario
-from verifier import twin
-from verifier.cli import main
-from verifier.core.missionlog import strip_volatile
-from verifier.monitor import Mission, MissionModel, MonitorOptions
-from verifier.twin.prediction import parse_belief, predict_mission
+from twinguard.generator import load_scenario
+from twinguard.verifier import twin
+from twinguard.verifier.cli import main
+from twinguard.verifier.core.missionlog import strip_volatile
+from twinguard.verifier.monitor import Mission, MissionModel, MonitorOptions
+from twinguard.verifier.twin.prediction import parse_belief, predict_mission
 
-MISSION = dict(name="sensed", width=4, height=4, targets=((3, 3),), no_fly=((1, 1),), initial=(0, 0),
-               failure_level=3, prior_gen=(2, 20), prior_agg=(2, 8), threshold=0.5, true_gen=0.2, true_agg=0.4,
-               failure_cost=200)
+MISSION = dict(
+    name="sensed",
+    width=4,
+    height=4,
+    targets=((3, 3),),
+    no_fly=((1, 1),),
+    initial=(0, 0),
+    failure_level=3,
+    prior_gen=(2, 20),
+    prior_agg=(2, 8),
+    threshold=0.5,
+    true_gen=0.2,
+    true_agg=0.4,
+    failure_cost=200,
+)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -73,8 +85,10 @@ def test_sensed_mission_counts_expected_trials(sensed, tmp_path_factory, seed):
                 b[obs["parameter"]] += w - y
             # the planning state's damage is the filter's MAP, the position is the physical one
             if r["status"] == "flying":
-                assert (r["state"]["z1"], r["state"]["z2"]) == (r["twin"]["filtered_map"]["z1"],
-                                                                r["twin"]["filtered_map"]["z2"])
+                assert (r["state"]["z1"], r["state"]["z2"]) == (
+                    r["twin"]["filtered_map"]["z1"],
+                    r["twin"]["filtered_map"]["z2"],
+                )
         for p in mm.parameters:
             assert r["posteriors"][p]["alpha"] == pytest.approx(a[p], abs=1e-12)
             assert r["posteriors"][p]["beta"] == pytest.approx(b[p], abs=1e-12)
@@ -110,8 +124,9 @@ def test_sensed_mission_resumes_exactly(sensed, tmp_path):
         log = tmp_path / f"cut{k}.jsonl"
         log.write_text("".join(x + "\n" for x in lines[:k]))
         Mission(mm, settings_, log).run(resume=True)
-        assert [strip_volatile(json.loads(x)) for x in log.read_text().splitlines()] == \
-            [strip_volatile(json.loads(x)) for x in lines]
+        assert [strip_volatile(json.loads(x)) for x in log.read_text().splitlines()] == [
+            strip_volatile(json.loads(x)) for x in lines
+        ]
 
 
 def test_sensor_table_errors_name_the_line(tmp_path):
@@ -127,19 +142,28 @@ def test_sensor_table_errors_name_the_line(tmp_path):
 
 
 def test_sensors_command_reports_the_accuracy(tmp_path):
-    path = _scenario(tmp_path, "n_realisations = 30\n", failure_level=8, initial=(2, 2), width=3, height=3,
-                     targets=((2, 2),), no_fly=())
+    path = _scenario(
+        tmp_path,
+        "n_realisations = 30\n",
+        failure_level=8,
+        initial=(2, 2),
+        width=3,
+        height=3,
+        targets=((2, 2),),
+        no_fly=(),
+    )
     r = CliRunner().invoke(main, ["sensors", str(path), "--json", "--out", str(tmp_path / "o")])
     assert r.exit_code == 0, r.output
-    d = json.loads(r.output[r.output.index("{"):])
-    assert 0.70 <= d["accuracy"] <= 0.80 and d["accuracy_z1"] >= 0.99      # the paper's 75.4 %, z1 100 %
+    d = json.loads(r.output[r.output.index("{") :])
+    assert 0.70 <= d["accuracy"] <= 0.80 and d["accuracy_z1"] >= 0.99  # the paper's 75.4 %, z1 100 %
     assert (tmp_path / "o" / "confusion.svg").stat().st_size > 0
     again = CliRunner().invoke(main, ["sensors", str(path), "--json"])
-    assert json.loads(again.output[again.output.index("{"):])["source"] == "cache"
+    assert json.loads(again.output[again.output.index("{") :])["source"] == "cache"
 
 
 # ---------------------------------------------------------------------------------------------
 # prediction
+
 
 @settings(max_examples=6, deadline=None)
 @given(qg=st.floats(0.01, 0.4), qa=st.floats(0.01, 0.6), p=st.floats(0.0, 1.0), horizon=st.integers(1, 6))
@@ -155,8 +179,8 @@ def test_network_prediction_equals_the_policys_damage_marginal(tmp_path_factory,
     assert np.allclose(m.sum(axis=1), 1.0, atol=1e-12)
     assert r["max_network_difference"] < 1e-12
     lv = np.array(r["expected_level"])
-    assert np.all(np.diff(lv, axis=0) >= -1e-12)          # damage never decreases in expectation
-    qs = {c: (0.0 if c == "idle" else r["q"][c]) for c in r["classes"]}      # the policy's class order
+    assert np.all(np.diff(lv, axis=0) >= -1e-12)  # damage never decreases in expectation
+    qs = {c: (0.0 if c == "idle" else r["q"][c]) for c in r["classes"]}  # the policy's class order
     ref = twin.pgmpy_predict(m[0], qs, [np.array(pi) for pi in r["policy_by_step"]], horizon)
     assert np.abs(ref - np.array(r["network_marginals"])).max() < 1e-12
 
@@ -164,9 +188,27 @@ def test_network_prediction_equals_the_policys_damage_marginal(tmp_path_factory,
 def test_predict_command_paper_setting(tmp_path):
     path = write_scenario(tmp_path, **{**MISSION, "failure_level": 8, "initial": (2, 2), "width": 4})
     out = tmp_path / "p"
-    r = CliRunner().invoke(main, ["predict", str(path), "--belief", "0,0=0.75", "--belief", "0,1=0.25",
-                                  "--q-gen", "0.02", "--q-agg", "0.10", "--horizon", "12", "--times", "0,6,12",
-                                  "--out", str(out)])
+    r = CliRunner().invoke(
+        main,
+        [
+            "predict",
+            str(path),
+            "--belief",
+            "0,0=0.75",
+            "--belief",
+            "0,1=0.25",
+            "--q-gen",
+            "0.02",
+            "--q-agg",
+            "0.10",
+            "--horizon",
+            "12",
+            "--times",
+            "0,6,12",
+            "--out",
+            str(out),
+        ],
+    )
     assert r.exit_code == 0, r.output
     d = json.loads((out / "prediction.json").read_text())
     assert d["selected"]["0"][0] == pytest.approx(0.75) and d["selected"]["0"][1] == pytest.approx(0.25)
@@ -179,7 +221,7 @@ def test_prediction_in_a_run_folder_is_drawn_in_its_report(sensed, tmp_path):
     path, s, mm = sensed
     run = tmp_path / "run"
     r = CliRunner().invoke(main, ["monitor", str(path), "--seed", "2", "--log", str(run / "mission.jsonl")])
-    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
+    assert r.exit_code in (0, 1, 5, 6), r.output  # core.outcomes: any mission outcome
     assert (run / "figures" / "state_evolution.svg").is_file() and (run / "figures" / "confusion.svg").is_file()
     r = CliRunner().invoke(main, ["predict", str(path), "--horizon", "6", "--times", "0,3,6", "--out", str(run)])
     assert r.exit_code == 0, r.output

@@ -18,11 +18,11 @@ SCRIPT = """
 import json, sys
 from pathlib import Path
 import numpy as np
-from generator import load_scenario
+from twinguard.generator import load_scenario
 from tests.support import write_scenario
-from verifier.core.missionlog import strip_volatile
-from verifier.monitor import Mission, MissionModel, MonitorOptions
-from verifier.storm import can_fork_helpers
+from twinguard.verifier.core.missionlog import strip_volatile
+from twinguard.verifier.monitor import Mission, MissionModel, MonitorOptions
+from twinguard.verifier.core.processes import can_fork_helpers
 
 folder = Path(sys.argv[1])
 path = write_scenario(folder, name="spec", width=4, height=4, targets=((3, 3),), no_fly=((1, 1),), initial=(0, 0),
@@ -71,8 +71,13 @@ print(json.dumps({"helped": helped, "same_missions": all(with_helpers[k] == with
 
 
 def test_helpers_change_no_record_and_no_solve(tmp_path):
-    out = subprocess.run([sys.executable, "-c", textwrap.dedent(SCRIPT), str(tmp_path)], cwd=ROOT, capture_output=True,
-                         text=True, timeout=600)
+    out = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(SCRIPT), str(tmp_path)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert out.returncode == 0, out.stderr
     res = json.loads(out.stdout.strip().splitlines()[-1])
     assert res["same_solve"]

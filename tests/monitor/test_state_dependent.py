@@ -12,19 +12,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from generator import load_scenario
 from tests.support import scenario_toml
-from verifier.core.missionlog import strip_volatile
-from verifier.core.risk import Beta
-from verifier.monitor import Mission, MissionModel, MonitorOptions
-from verifier.monitor.learning import update
-from verifier.twin.network import expected_level_trials, expected_trials, state_index
+from twinguard.generator import load_scenario
+from twinguard.verifier.core.missionlog import strip_volatile
+from twinguard.verifier.core.risk import Beta
+from twinguard.verifier.monitor import Mission, MissionModel, MonitorOptions
+from twinguard.verifier.monitor.learning import update
+from twinguard.verifier.twin.network import expected_level_trials, expected_trials, state_index
 
 BANDS = "bands = [[0, 1], [2, 3]]\nprior = [{ alpha = 2, beta = 20 }, { alpha = 2, beta = 10 }]\n"
 
 
 def _write(folder: Path, gen: str, agg: str | None = None, extra: str = "", **kw) -> Path:
-    kw = {"gentle": 5, "aggressive": 30, "true_agg": 0.15, **kw}      # gentle (the banded class) is cheaper
+    kw = {"gentle": 5, "aggressive": 30, "true_agg": 0.15, **kw}  # gentle (the banded class) is cheaper
     text = scenario_toml(name="sd", failure_level=4, threshold=0.5, failure_cost=200, extra=extra, **kw)
     text = re.sub(r"\[parameters\.q_gen\]\n[^\[]*", f"[parameters.q_gen]\n{gen}\n\n", text, count=1)
     if agg:
@@ -37,8 +37,14 @@ def _write(folder: Path, gen: str, agg: str | None = None, extra: str = "", **kw
 @pytest.fixture(scope="module")
 def banded(tmp_path_factory):
     folder = tmp_path_factory.mktemp("banded")
-    path = _write(folder, BANDS + "true = [0.05, 0.3]", "prior = { alpha = 2, beta = 8 }\ntrue = 0.2",
-                  width=4, height=4, targets=((3, 3),))
+    path = _write(
+        folder,
+        BANDS + "true = [0.05, 0.3]",
+        "prior = { alpha = 2, beta = 8 }\ntrue = 0.2",
+        width=4,
+        height=4,
+        targets=((3, 3),),
+    )
     s = load_scenario(path)
     return s, MissionModel(s, folder / "work")
 
@@ -121,8 +127,13 @@ def test_band_posteriors_converge_to_the_true_band_values(tmp_path):
 
 
 def test_growth_scale_is_learnt_from_trials_at_every_level(tmp_path):
-    path = _write(tmp_path, "prior = { alpha = 2, beta = 20 }\ngrowth = [1, 1.5, 2, 3]\ntrue = 0.05",
-                  width=6, height=1, targets=((5, 0),))
+    path = _write(
+        tmp_path,
+        "prior = { alpha = 2, beta = 20 }\ngrowth = [1, 1.5, 2, 3]\ntrue = 0.05",
+        width=6,
+        height=1,
+        targets=((5, 0),),
+    )
     s = load_scenario(path)
     mm = MissionModel(s, tmp_path / "work")
     mission = Mission(mm, MonitorOptions(seed=0).resolve(s, mm.parameters), tmp_path / "unused.jsonl")
@@ -134,30 +145,43 @@ def test_growth_scale_is_learnt_from_trials_at_every_level(tmp_path):
 
 
 def test_a_band_never_visited_keeps_its_prior(tmp_path):
-    path = _write(tmp_path, BANDS + "true = [0.001, 0.5]", "prior = { alpha = 2, beta = 8 }\ntrue = 0.001",
-                  width=3, height=3, targets=((2, 2),))
+    path = _write(
+        tmp_path,
+        BANDS + "true = [0.001, 0.5]",
+        "prior = { alpha = 2, beta = 8 }\ntrue = 0.001",
+        width=3,
+        height=3,
+        targets=((2, 2),),
+    )
     s = load_scenario(path)
     mm = MissionModel(s, tmp_path / "work")
     (tmp_path / "run").mkdir()
     records = fly(mm, s, tmp_path / "run" / "mission.jsonl", seed=4)
     steps = [r for r in records if r["kind"] == "step"]
     trials = [p for r in steps if r["observation"] for p in r["observation"].get("trial_parameters", [])]
-    assert trials and set(trials) == {"q_gen_b0"}, trials       # gentle flown, never from band 1
+    assert trials and set(trials) == {"q_gen_b0"}, trials  # gentle flown, never from band 1
     summary = records[-1]
     assert summary["kind"] == "summary"
     assert (summary["posteriors"]["q_gen_b1"]["alpha"], summary["posteriors"]["q_gen_b1"]["beta"]) == (2.0, 10.0)
     assert records[0]["priors"]["q_gen_b1"] == {"alpha": 2.0, "beta": 10.0}
     assert records[0]["scenario_context"]["damage_laws"]["q_gen"]["bands"]["q_gen_b1"] == [2, 3]
     b0 = summary["posteriors"]["q_gen_b0"]
-    assert b0["alpha"] + b0["beta"] == 22.0 + len(trials)     # band 0 learnt every trial
+    assert b0["alpha"] + b0["beta"] == 22.0 + len(trials)  # band 0 learnt every trial
     # and the mission report says so: band 1 (and nothing else) learnt from no trial, kept its prior
-    from reports import render_run
+    from twinguard.reports import render_run
+
     render_run(tmp_path / "run", html=False, md=True)
-    rows = {line.split("|")[1].strip().replace("\\", ""): [c.strip() for c in line.split("|")[1:-1]]
-            for line in (tmp_path / "run" / "report.md").read_text().splitlines() if line.startswith("| q")}
+    rows = {
+        line.split("|")[1].strip().replace("\\", ""): [c.strip() for c in line.split("|")[1:-1]]
+        for line in (tmp_path / "run" / "report.md").read_text().splitlines()
+        if line.startswith("| q")
+    }
     noted = {name for name, cells in rows.items() if cells[-1] == "never observed: prior kept"}
-    kept = {p for p, d in summary["posteriors"].items()
-            if (d["alpha"], d["beta"]) == tuple(records[0]["priors"][p].values())}
+    kept = {
+        p
+        for p, d in summary["posteriors"].items()
+        if (d["alpha"], d["beta"]) == tuple(records[0]["priors"][p].values())
+    }
     assert "q_gen_b1" in noted and "q_gen_b0" not in noted and noted == kept, rows
     assert float(rows["q_gen_b0"][3]) == len(trials) and float(rows["q_gen_b1"][3]) == 0.0, rows
 
@@ -173,8 +197,9 @@ def test_banded_mission_resumes_exactly_from_every_cut(banded, tmp_path):
         log = tmp_path / f"cut{k}.jsonl"
         log.write_text("".join(x + "\n" for x in lines[:k]))
         Mission(mm, settings_, log).run(resume=True)
-        assert [strip_volatile(json.loads(x)) for x in log.read_text().splitlines()] == \
-            [strip_volatile(json.loads(x)) for x in lines]
+        assert [strip_volatile(json.loads(x)) for x in log.read_text().splitlines()] == [
+            strip_volatile(json.loads(x)) for x in lines
+        ]
 
 
 # -- expected counts from an uncertain state -----------------------------------------------------------
@@ -211,9 +236,15 @@ def test_level_counts_with_exact_observations_are_the_true_trials_at_the_true_le
 
 def test_sensed_banded_mission_splits_counts_by_band_and_resumes(tmp_path, monkeypatch):
     monkeypatch.setenv("TWINGUARD_CACHE", str(tmp_path / "cache"))
-    path = _write(tmp_path, BANDS + "true = [0.2, 0.4]", "prior = { alpha = 2, beta = 8 }\ntrue = 0.3",
-                  width=4, height=4, targets=((3, 3),),
-                  extra='[monitor]\nsensing = "strain"\n[sensors]\nn_realisations = 30\n')
+    path = _write(
+        tmp_path,
+        BANDS + "true = [0.2, 0.4]",
+        "prior = { alpha = 2, beta = 8 }\ntrue = 0.3",
+        width=4,
+        height=4,
+        targets=((3, 3),),
+        extra='[monitor]\nsensing = "strain"\n[sensors]\nn_realisations = 30\n',
+    )
     s = load_scenario(path)
     mm = MissionModel(s, tmp_path / "work")
     log = tmp_path / "log.jsonl"
@@ -238,17 +269,23 @@ def test_sensed_banded_mission_splits_counts_by_band_and_resumes(tmp_path, monke
     lines = log.read_text().splitlines()
     again.write_text("".join(x + "\n" for x in lines[: len(lines) // 2]))
     Mission(mm, MonitorOptions(seed=2).resolve(s, mm.parameters), again).run(resume=True)
-    assert [strip_volatile(json.loads(x)) for x in again.read_text().splitlines()] == \
-        [strip_volatile(json.loads(x)) for x in lines]
+    assert [strip_volatile(json.loads(x)) for x in again.read_text().splitlines()] == [
+        strip_volatile(json.loads(x)) for x in lines
+    ]
 
 
 # -- a banded asset flown with the paper's state-invariant model (true_bands) ------------------------
 def test_an_invariant_model_flies_a_banded_asset(tmp_path):
-    path = _write(tmp_path, "prior = { alpha = 2, beta = 20 }\ntrue_bands = [[0, 1], [2, 3]]\ntrue = [0.05, 0.6]",
-                  width=6, height=1, targets=((5, 0),))
+    path = _write(
+        tmp_path,
+        "prior = { alpha = 2, beta = 20 }\ntrue_bands = [[0, 1], [2, 3]]\ntrue = [0.05, 0.6]",
+        width=6,
+        height=1,
+        targets=((5, 0),),
+    )
     s = load_scenario(path)
     mm = MissionModel(s, tmp_path / "work")
-    assert mm.parameters == ["q_gen", "q_agg"]          # the planner's model has one q per class
+    assert mm.parameters == ["q_gen", "q_agg"]  # the planner's model has one q per class
     truth = mm.truth(s.true_values())
     rng = np.random.default_rng(0)
     moved = {0: [], 1: []}
@@ -259,12 +296,14 @@ def test_an_invariant_model_flies_a_banded_asset(tmp_path):
             s1 = mm.sample(truth, choice, rng)
             moved[z >= 2].append(int(mm.table[s1, mm.z[0]]) - z)
     # the asset advances a panel with its band's probability, not the model's single q
-    assert abs(np.mean(moved[0]) - 0.05) < 0.03 and abs(np.mean(moved[1]) - 0.6) < 0.06, \
-        (np.mean(moved[0]), np.mean(moved[1]))
+    assert abs(np.mean(moved[0]) - 0.05) < 0.03 and abs(np.mean(moved[1]) - 0.6) < 0.06, (
+        np.mean(moved[0]),
+        np.mean(moved[1]),
+    )
 
 
 def test_true_bands_need_one_value_per_band(tmp_path):
-    from verifier.core.errors import ScenarioError
+    from twinguard.verifier.core.errors import ScenarioError
 
     path = _write(tmp_path, "prior = { alpha = 2, beta = 20 }\ntrue_bands = [[0, 1], [2, 3]]\ntrue = 0.05")
     with pytest.raises(ScenarioError) as e:

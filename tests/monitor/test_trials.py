@@ -7,14 +7,25 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from generator import load_scenario
 from tests.support import write_scenario
-from verifier.cli import main
-from verifier.core.errors import ScenarioError
-from verifier.monitor import Mission, MissionModel, MonitorOptions
+from twinguard.generator import load_scenario
+from twinguard.verifier.cli import main
+from twinguard.verifier.core.errors import ScenarioError
+from twinguard.verifier.monitor import Mission, MissionModel, MonitorOptions
 
-MISSION = dict(width=4, height=4, targets=((3, 3),), initial=(0, 0), failure_level=3, prior_gen=(2, 20),
-               prior_agg=(2, 8), threshold=0.5, true_gen=0.2, true_agg=0.4, failure_cost=200)
+MISSION = dict(
+    width=4,
+    height=4,
+    targets=((3, 3),),
+    initial=(0, 0),
+    failure_level=3,
+    prior_gen=(2, 20),
+    prior_agg=(2, 8),
+    threshold=0.5,
+    true_gen=0.2,
+    true_agg=0.4,
+    failure_cost=200,
+)
 
 
 def _fly(tmp_path, trials: str, seed: int) -> list[dict]:
@@ -40,8 +51,9 @@ def test_per_step_counts_one_trial_per_step_and_per_panel_one_per_panel(tmp_path
             if mode == "per_step":
                 assert obs["trials"] == [int(changed)]
             else:
-                assert len(obs["trials"]) in (1, 2) and sum(obs["trials"]) == \
-                    (obs["to"]["z1"] - obs["from"]["z1"]) + (obs["to"]["z2"] - obs["from"]["z2"]) * (len(obs["trials"]) - 1)
+                assert len(obs["trials"]) in (1, 2) and sum(obs["trials"]) == (obs["to"]["z1"] - obs["from"]["z1"]) + (
+                    obs["to"]["z2"] - obs["from"]["z2"]
+                ) * (len(obs["trials"]) - 1)
             counts[obs["parameter"]][0] += sum(obs["trials"])
             counts[obs["parameter"]][1] += len(obs["trials"]) - sum(obs["trials"])
         final = steps[-1]["posteriors"]

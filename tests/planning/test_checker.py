@@ -1,13 +1,14 @@
 """Checker.analyse on a hand-written two-action corridor whose values are computed by hand, and the
-certificate's agreement rule (verifier.planning.certificate)."""
+certificate's agreement rule (twinguard.verifier.planning.certificate)."""
 
 import numpy as np
 import pytest
 
-from verifier import storm
-from verifier.core.bounds import Bounds, verdict_of
-from verifier.core.errors import ModelError, UsageError
-from verifier.planning import ROUNDING, Certificate, Checker, Spec, agree
+from twinguard.verifier import storm
+from twinguard.verifier.core.bounds import Bounds, verdict_of
+from twinguard.verifier.core.errors import ModelError, UsageError
+from twinguard.verifier.core.tolerances import ROUNDING
+from twinguard.verifier.planning import Certificate, Checker, Spec, agree
 
 # s=0: "safe" goes on to s=1 with 0.9 (else crash), "fast" reaches the goal with 0.7 (else crash);
 # s=1: "safe" reaches the goal with 0.9. Each manoeuvre costs 1; "fast" also pays pen times its
@@ -32,8 +33,10 @@ label "goal" = s=2;
 label "crash" = s=3;
 label "done" = s>=2;
 """
-EXPECTED = {0: {"max_safety": 0.81, "min_cost": 1.0, "scheduler_safety": 0.7, "scheduler_cost": 1.0},
-            10: {"max_safety": 0.81, "min_cost": 1.9, "scheduler_safety": 0.81, "scheduler_cost": 1.9}}
+EXPECTED = {
+    0: {"max_safety": 0.81, "min_cost": 1.0, "scheduler_safety": 0.7, "scheduler_cost": 1.0},
+    10: {"max_safety": 0.81, "min_cost": 1.9, "scheduler_safety": 0.81, "scheduler_cost": 1.9},
+}
 
 
 @pytest.fixture(scope="module")
@@ -59,8 +62,13 @@ def test_analyse_gives_the_hand_computed_values(corridor):
         assert _close(getattr(a, name), v), (name, getattr(a, name), v)
     assert _close(a.safest_scheduler_safety, 0.81)
     assert a.results()["max_safety"] == a.max_safety.as_dict()
-    assert set(a.results()) - {"stopping"} == {"max_safety", "min_cost", "scheduler_safety", "scheduler_cost",
-                                "safest_scheduler_safety"}
+    assert set(a.results()) - {"stopping"} == {
+        "max_safety",
+        "min_cost",
+        "scheduler_safety",
+        "scheduler_cost",
+        "safest_scheduler_safety",
+    }
 
 
 def test_the_certificate_is_ok_and_names_its_checks(corridor):
@@ -68,8 +76,13 @@ def test_the_certificate_is_ok_and_names_its_checks(corridor):
     a = Checker(built.program).analyse(built.model, 0.75)
     assert a.certificate.ok and a.certificate.failed == []
     names = [c["check"] for c in a.certificate.checks]
-    assert names == ["min-cost scheduler attains the minimum cost", "max-safety scheduler attains the maximum safety",
-                     "min-cost scheduler safety", "min-cost scheduler cost", "max-safety scheduler safety"]
+    assert names == [
+        "min-cost scheduler attains the minimum cost",
+        "max-safety scheduler attains the maximum safety",
+        "min-cost scheduler safety",
+        "min-cost scheduler cost",
+        "max-safety scheduler safety",
+    ]
     recomputed = {c["check"]: c["recomputed"]["value"] for c in a.certificate.checks}
     assert recomputed["min-cost scheduler safety"] == pytest.approx(EXPECTED[pen]["scheduler_safety"], rel=1e-12)
     assert recomputed["min-cost scheduler cost"] == pytest.approx(EXPECTED[pen]["scheduler_cost"], rel=1e-12)
@@ -88,8 +101,8 @@ def test_the_verdict_is_verdict_of_the_schedulers_safety(corridor, threshold):
 def test_the_verdicts_by_hand(corridor_path):
     cheap = storm.build(corridor_path, {"pen": "0"})
     careful = storm.build(corridor_path, {"pen": "10"})
-    assert Checker(cheap.program).analyse(cheap.model, 0.75).verdict == "violated"     # 0.7 < 0.75
-    assert Checker(careful.program).analyse(careful.model, 0.75).verdict == "holds"   # 0.81 >= 0.75
+    assert Checker(cheap.program).analyse(cheap.model, 0.75).verdict == "violated"  # 0.7 < 0.75
+    assert Checker(careful.program).analyse(careful.model, 0.75).verdict == "holds"  # 0.81 >= 0.75
     assert Checker(cheap.program).analyse(cheap.model, 0.5).verdict == "holds"
     infeasible = Checker(careful.program).analyse(careful.model, 0.85)
     assert infeasible.verdict == "violated" and not infeasible.feasible
@@ -103,7 +116,7 @@ def test_the_schedulers_fly_the_expected_actions(corridor):
     act = lambda sched: ex.action_of(int(ex.groups[init] + storm.scheduler_choice(sched, init)))
     assert act(a.scheduler) == ("fast" if pen == 0 else "safe")
     assert act(a.safest) == "safe"
-    assert a.induced.nr_states == (3 if pen == 0 else 4)        # fast never visits s=1
+    assert a.induced.nr_states == (3 if pen == 0 else 4)  # fast never visits s=1
     assert a.safest_induced.nr_states == 4
 
 
@@ -128,9 +141,14 @@ def test_a_spec_without_done_uses_goal_or_crash(corridor_path, tmp_path):
     assert _close(a.min_cost, 1.9) and _close(a.scheduler_safety, 0.81) and a.certificate.ok
 
 
-@pytest.mark.parametrize("spec, match", [(Spec(goal="home"), 'no label "home"'),
-                                         (Spec(crash="boom"), 'no label "boom"'),
-                                         (Spec(reward="time"), 'no reward structure "time"')])
+@pytest.mark.parametrize(
+    "spec, match",
+    [
+        (Spec(goal="home"), 'no label "home"'),
+        (Spec(crash="boom"), 'no label "boom"'),
+        (Spec(reward="time"), 'no reward structure "time"'),
+    ],
+)
 def test_a_missing_label_or_reward_is_a_model_error(corridor, spec, match):
     _, built = corridor
     with pytest.raises(ModelError, match=match) as e:
@@ -163,8 +181,9 @@ def test_a_precision_outside_zero_one_is_a_usage_error(corridor, precision):
 
 def test_two_initial_states_are_refused(tmp_path):
     path = tmp_path / "two_init.prism"
-    path.write_text(CORRIDOR.replace("s : [0..3] init 0;", "s : [0..3];").replace(
-        'label "goal"', 'init s<=1 endinit\nlabel "goal"'))
+    path.write_text(
+        CORRIDOR.replace("s : [0..3] init 0;", "s : [0..3];").replace('label "goal"', 'init s<=1 endinit\nlabel "goal"')
+    )
     built = storm.build(path, {"pen": "0"})
     assert len(built.model.initial_states) == 2
     with pytest.raises(ModelError, match="2 initial states"):
@@ -173,18 +192,19 @@ def test_two_initial_states_are_refused(tmp_path):
 
 # -- certificate --------------------------------------------------------------------------------
 
+
 def test_overlapping_intervals_agree():
     assert agree(Bounds(0.5, 0.4, 0.6), Bounds(0.55, 0.55, 0.55), 0.0)
-    assert agree(Bounds(0.5, 0.4, 0.6), Bounds(0.65, 0.6, 0.7), 0.0)       # touching
-    assert agree(Bounds(0.55, 0.55, 0.55), Bounds(0.5, 0.4, 0.6), 0.0)     # symmetric
+    assert agree(Bounds(0.5, 0.4, 0.6), Bounds(0.65, 0.6, 0.7), 0.0)  # touching
+    assert agree(Bounds(0.55, 0.55, 0.55), Bounds(0.5, 0.4, 0.6), 0.0)  # symmetric
 
 
 def test_disjoint_intervals_disagree_beyond_the_slack():
     a, b = Bounds(1.0, 1.0, 1.0), Bounds(1.01, 1.01, 1.01)
     assert not agree(a, b, 1e-3) and not agree(b, a, 1e-3)
-    assert agree(a, b, 2e-2) and agree(b, a, 2e-2)        # relative slack 0.02 * 1.01 covers the gap
+    assert agree(a, b, 2e-2) and agree(b, a, 2e-2)  # relative slack 0.02 * 1.01 covers the gap
     zero, tiny = Bounds.exact(0.0), Bounds.exact(1e-13)
-    assert agree(zero, tiny, 0.0)                          # within the absolute slack
+    assert agree(zero, tiny, 0.0)  # within the absolute slack
     assert not agree(zero, Bounds.exact(1e-11), 0.0)
     assert agree(zero, Bounds.exact(1e-11), 0.0, abs_tol=1e-10)
 
@@ -207,8 +227,13 @@ def test_certificate_ok_false_as_soon_as_one_check_fails():
     assert not cert.ok and cert.failed == ["second"]
     d = cert.as_dict()
     assert d["ok"] is False and [c["ok"] for c in d["checks"]] == [True, False, True]
-    assert d["checks"][1] == {"check": "second", "reported": one.as_dict(), "recomputed": Bounds.exact(2.0).as_dict(),
-                              "how": "differs", "ok": False}
+    assert d["checks"][1] == {
+        "check": "second",
+        "reported": one.as_dict(),
+        "recomputed": Bounds.exact(2.0).as_dict(),
+        "how": "differs",
+        "ok": False,
+    }
 
 
 def test_extend_joins_certificates_without_changing_them():

@@ -9,11 +9,11 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from generator import parse_scenario, write_model
 from tests.support import collision_reference, collision_toml
-from verifier.planning import Checker
-from verifier.storm import build
-from verifier.cli import main
+from twinguard.generator import parse_scenario, write_model
+from twinguard.verifier.cli import main
+from twinguard.verifier.planning import Checker
+from twinguard.verifier.storm import build
 
 GOLDEN = Path(__file__).parents[1] / "generator" / "golden"
 PINNED = {"enc_small": (1375, 6836, 2147), "enc_gentle": (63, 138, 81)}
@@ -34,11 +34,19 @@ def encounters(draw, **fixed):
     bands = draw(st.integers(2, 5))
     fl = draw(st.integers(2, 4))
     down, stay, up = fixed.pop("walk", None) or draw(walks)
-    kw = dict(bands=bands, own=draw(st.integers(0, bands - 1)), intruder=draw(st.integers(0, bands - 1)),
-              horizon=draw(st.integers(1, 4)), down=down, stay=stay, up=up, failure_level=fl,
-              initial=(draw(st.integers(0, fl - 1)), draw(st.integers(0, fl - 1))),
-              failure_cost=draw(st.sampled_from([0, 40, 1000])),
-              allow_aggressive=draw(st.booleans()) if bands > 2 else False)
+    kw = dict(
+        bands=bands,
+        own=draw(st.integers(0, bands - 1)),
+        intruder=draw(st.integers(0, bands - 1)),
+        horizon=draw(st.integers(1, 4)),
+        down=down,
+        stay=stay,
+        up=up,
+        failure_level=fl,
+        initial=(draw(st.integers(0, fl - 1)), draw(st.integers(0, fl - 1))),
+        failure_cost=draw(st.sampled_from([0, 40, 1000])),
+        allow_aggressive=draw(st.booleans()) if bands > 2 else False,
+    )
     kw.update(fixed)
     return kw
 
@@ -99,14 +107,17 @@ def test_verify_cli_writes_the_same_report_schema(tmp_path):
     uav = tmp_path / "uav"
     scen = tmp_path / "tiny.toml"
     from tests.support import scenario_toml
+
     scen.write_text(scenario_toml())
     CliRunner().invoke(main, ["verify", str(scen), "--out", str(uav)])
     a = json.loads((out / "report.json").read_text())
     b = json.loads((uav / "report.json").read_text())
 
     def shape(d):
-        return {k: shape(v) if isinstance(v, dict) and k not in ("estimates", "actions") else type(v).__name__
-                for k, v in d.items()}
+        return {
+            k: shape(v) if isinstance(v, dict) and k not in ("estimates", "actions") else type(v).__name__
+            for k, v in d.items()
+        }
 
     assert a["schema"] == b["schema"] == "twinguard.safety-report/1"
     assert shape(a)["results"] == shape(b)["results"] and set(a) == set(b)

@@ -9,18 +9,22 @@ from hypothesis import HealthCheck, assume, given, reject, settings
 from hypothesis import strategies as st
 
 from tests.support import random_mdp_prism
-from verifier.cli import main
-from verifier.planning import Checker, Solver
-from verifier.core.errors import ModelError
-from verifier.planning import constrained
-from verifier.planning.constrained import MULTI_ABS
-from verifier.storm import build
+from twinguard.verifier.cli import main
+from twinguard.verifier.core.errors import ModelError
+from twinguard.verifier.planning import Checker, Solver, constrained
+from twinguard.verifier.planning.constrained import MULTI_ABS
+from twinguard.verifier.storm import build
 
 DATA = Path(__file__).parent / "data"
 # derandomised: the same 30 models at every run, so the default suite stays bounded (some random
 # models make a Storm call run for minutes; see the closing note of issue 13)
-SETTINGS = dict(max_examples=30, deadline=None, derandomize=True, database=None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+SETTINGS = dict(
+    max_examples=30,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
 
 
 @st.composite
@@ -83,13 +87,13 @@ def test_lp_multi_and_certified_scheduler_agree(tmp_path, model, frac):
     assert res.certificate.ok, [c for c in res.certificate.checks if not c["ok"]]
     opt = res.optimal
     storm = res.checked["optimal"]
-    assert storm["safety"]["upper"] >= p - 1e-9                        # the re-checked safety meets p
+    assert storm["safety"]["upper"] >= p - 1e-9  # the re-checked safety meets p
     slack = 1e-9 * max(1.0, opt.cost)
-    assert storm["cost"]["lower"] - slack <= opt.cost <= storm["cost"]["upper"] + slack   # Storm's bounds hold it
+    assert storm["cost"]["lower"] - slack <= opt.cost <= storm["cost"]["upper"] + slack  # Storm's bounds hold it
     assert res.lp["solved"]
-    assert res.lp["value"] == pytest.approx(opt.cost, rel=1e-6, abs=1e-9)    # LP = certified optimum
+    assert res.lp["value"] == pytest.approx(opt.cost, rel=1e-6, abs=1e-9)  # LP = certified optimum
     if res.multi_value is not None:
-        assert res.multi_value == pytest.approx(res.lp["value"], rel=1e-6, abs=MULTI_ABS)   # LP = Storm multi()
+        assert res.multi_value == pytest.approx(res.lp["value"], rel=1e-6, abs=MULTI_ABS)  # LP = Storm multi()
     # the deterministic vertex meets p and costs at least the optimum
     assert res.deterministic.safety >= p - 1e-9 and res.deterministic.cost >= opt.cost - 1e-9
     # the min-cost scheduler is feasible whenever it meets p: then the optimum costs no more than it
@@ -120,8 +124,9 @@ def default_runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("constrained")
     runs = {}
     for mode in ("penalty", "constrained"):
-        r = CliRunner().invoke(main, ["verify", "--mode", mode, "--threshold", "0.9", "--json",
-                                      "--out", str(out / mode)])
+        r = CliRunner().invoke(
+            main, ["verify", "--mode", mode, "--threshold", "0.9", "--json", "--out", str(out / mode)]
+        )
         runs[mode] = (r.exit_code, json.loads(r.stdout), out / mode)
     return runs
 
@@ -136,8 +141,9 @@ def test_constrained_is_no_dearer_than_penalty_when_both_meet_p(default_runs):
 
 
 def test_constrained_report_and_randomised_scheduler(tmp_path):
-    r = CliRunner().invoke(main, ["verify", "--mode", "constrained", "--threshold", "0.947", "--json",
-                                  "--out", str(tmp_path)])
+    r = CliRunner().invoke(
+        main, ["verify", "--mode", "constrained", "--threshold", "0.947", "--json", "--out", str(tmp_path)]
+    )
     report = json.loads(r.stdout)
     c = report["constrained"]
     assert r.exit_code == 0 and report["verdict"] == "holds"
@@ -155,8 +161,9 @@ def test_constrained_report_and_randomised_scheduler(tmp_path):
 
 
 def test_infeasible_threshold_reports_the_safest_scheduler(tmp_path):
-    r = CliRunner().invoke(main, ["verify", "--mode", "constrained", "--threshold", "0.99", "--json",
-                                  "--out", str(tmp_path)])
+    r = CliRunner().invoke(
+        main, ["verify", "--mode", "constrained", "--threshold", "0.99", "--json", "--out", str(tmp_path)]
+    )
     report = json.loads(r.stdout)
     assert r.exit_code == 1 and report["verdict"] == "violated"
     c = report["constrained"]
@@ -183,19 +190,31 @@ def test_p_one_when_the_min_cost_scheduler_is_already_safe(tmp_path):
     assert report["constrained"]["optimal"]["cost"] <= report["results"]["min_cost"]["upper"] + 1e-9
 
 
-@pytest.mark.parametrize("text,fragment", [
-    # a zero-cost loop that never ends
-    ("mdp\nmodule m\n s : [0..3] init 0;\n [loop] s=0 -> (s'=0);\n [go] s=0 -> 0.5:(s'=1) + 0.5:(s'=2);\n"
-     " [stop] s>0 -> true;\nendmodule\nrewards \"cost\"\n [go] true : 1;\nendrewards\n"
-     "label \"goal\" = s=1;\nlabel \"crash\" = s=2;\n", "zero-reward loop"),   # Storm gives Rmin no bounds
-    # the initial state is the goal
-    ("mdp\nmodule m\n s : [0..1] init 0;\n [stop] true -> true;\nendmodule\nrewards \"cost\"\n [stop] true : 0;\n"
-     "endrewards\nlabel \"goal\" = s=0;\nlabel \"crash\" = s=1;\n", "nothing to plan"),
-    # "done" is more than goal | crash
-    ("mdp\nmodule m\n s : [0..3] init 0;\n [go] s=0 -> 0.5:(s'=1) + 0.5:(s'=3);\n [on] s=3 -> (s'=1);\n"
-     " [stop] s=1 | s=2 -> true;\nendmodule\nrewards \"cost\"\n [go] true : 1;\nendrewards\n"
-     "label \"goal\" = s=1;\nlabel \"crash\" = s=2;\nlabel \"done\" = s>0;\n", "exactly goal | crash"),
-])
+@pytest.mark.parametrize(
+    "text,fragment",
+    [
+        # a zero-cost loop that never ends
+        (
+            "mdp\nmodule m\n s : [0..3] init 0;\n [loop] s=0 -> (s'=0);\n [go] s=0 -> 0.5:(s'=1) + 0.5:(s'=2);\n"
+            " [stop] s>0 -> true;\nendmodule\nrewards \"cost\"\n [go] true : 1;\nendrewards\n"
+            "label \"goal\" = s=1;\nlabel \"crash\" = s=2;\n",
+            "zero-reward loop",
+        ),  # Storm gives Rmin no bounds
+        # the initial state is the goal
+        (
+            "mdp\nmodule m\n s : [0..1] init 0;\n [stop] true -> true;\nendmodule\nrewards \"cost\"\n [stop] true : 0;\n"
+            "endrewards\nlabel \"goal\" = s=0;\nlabel \"crash\" = s=1;\n",
+            "nothing to plan",
+        ),
+        # "done" is more than goal | crash
+        (
+            "mdp\nmodule m\n s : [0..3] init 0;\n [go] s=0 -> 0.5:(s'=1) + 0.5:(s'=3);\n [on] s=3 -> (s'=1);\n"
+            " [stop] s=1 | s=2 -> true;\nendmodule\nrewards \"cost\"\n [go] true : 1;\nendrewards\n"
+            "label \"goal\" = s=1;\nlabel \"crash\" = s=2;\nlabel \"done\" = s>0;\n",
+            "exactly goal | crash",
+        ),
+    ],
+)
 def test_models_outside_the_constrained_formulation_are_refused(tmp_path, text, fragment):
     path = tmp_path / "m.prism"
     path.write_text(text)

@@ -9,14 +9,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from generator import parse_scenario, write_model
 from tests.support import scenario_toml
-from verifier import storm
-from verifier.core.bounds import Bounds
-from verifier.planning import Checker, solve
-from verifier.planning.affine import AffineModel, NotAffine
-from verifier.planning.engine import Engine, gap
-from verifier.planning.evaluate import Policy, _cyclic, _fixpoint, _system, evaluate, greedy
+from twinguard.generator import parse_scenario, write_model
+from twinguard.verifier import storm
+from twinguard.verifier.core.bounds import Bounds
+from twinguard.verifier.planning import Checker, solve
+from twinguard.verifier.planning.affine import AffineModel, NotAffine
+from twinguard.verifier.planning.engine import Engine, gap
+from twinguard.verifier.planning.policy_values import Policy, _cyclic, _fixpoint, _system, evaluate, greedy
 
 CYCLE = """mdp
 const double p;
@@ -41,8 +41,10 @@ label "done" = s>=2;
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     folder = tmp_path_factory.mktemp("engine")
-    s = parse_scenario(scenario_toml(width=4, height=3, targets=((3, 2),), no_fly=((1, 1),), failure_level=3,
-                                     failure_cost=300), str(folder / "tiny.toml"))
+    s = parse_scenario(
+        scenario_toml(width=4, height=3, targets=((3, 2),), no_fly=((1, 1),), failure_level=3, failure_cost=300),
+        str(folder / "tiny.toml"),
+    )
     prism, _ = write_model(s, folder)
     built = storm.build(prism, stochastic_by_construction=True)
     checker = Checker(built.program)
@@ -65,10 +67,12 @@ def test_the_affine_model_is_storms_instantiation(tiny, qg, qa):
 
 def test_a_product_of_parameters_is_not_affine(tmp_path):
     path = tmp_path / "prod.prism"
-    path.write_text("mdp\nconst double p;\nconst double r;\nmodule m\n  s : [0..1] init 0;\n"
-                    "  [a] s=0 -> p*r:(s'=1) + (1-p*r):(s'=0);\n  [b] s=1 -> true;\nendmodule\n"
-                    "rewards \"cost\"\n  [a] true : 1;\nendrewards\nlabel \"goal\" = s=1;\nlabel \"crash\" = false;\n"
-                    "label \"done\" = s=1;\n")
+    path.write_text(
+        "mdp\nconst double p;\nconst double r;\nmodule m\n  s : [0..1] init 0;\n"
+        "  [a] s=0 -> p*r:(s'=1) + (1-p*r):(s'=0);\n  [b] s=1 -> true;\nendmodule\n"
+        "rewards \"cost\"\n  [a] true : 1;\nendrewards\nlabel \"goal\" = s=1;\nlabel \"crash\" = false;\n"
+        "label \"done\" = s=1;\n"
+    )
     with pytest.raises(NotAffine):
         AffineModel.of(storm.build(path))
 
@@ -106,7 +110,7 @@ def test_a_cyclic_chain_is_solved_and_bounded(tmp_path, p):
     built = storm.build(path)
     am = AffineModel.of(built)
     q = {"p": p}
-    for choice in (0, 1):                        # state 0: go (acyclic: 0 -> 1 -> 0?) or stay
+    for choice in (0, 1):  # state 0: go (acyclic: 0 -> 1 -> 0?) or stay
         rows = am.groups[:-1].copy()
         rows[0] += choice
         chain = Policy(am, rows).chain(0)
@@ -121,7 +125,6 @@ def test_a_cyclic_chain_is_solved_and_bounded(tmp_path, p):
         assert sweeps > 0 and np.allclose(X, Y, rtol=1e-12, atol=1e-12)
 
 
-
 @pytest.mark.parametrize("label, expected", [("goal", 1.0), ("crash", 0.0)])
 def test_a_chain_from_a_goal_or_crash_state_is_decided_there(tmp_path, label, expected):
     """From a goal state !crash U goal holds at once, on a cyclic policy too (it was 0: a done state
@@ -130,12 +133,13 @@ def test_a_chain_from_a_goal_or_crash_state_is_decided_there(tmp_path, label, ex
     path.write_text(CYCLE)
     am = AffineModel.of(storm.build(path))
     rows = am.groups[:-1].copy()
-    rows[0] += 1                                 # stay: a cycle at state 0
+    rows[0] += 1  # stay: a cycle at state 0
     policy = Policy(am, rows)
     assert not policy.chain(0).acyclic
     start = int(np.flatnonzero(am.goal if label == "goal" else am.crash)[0])
     ev = evaluate(am, policy.chain(start), {"p": 0.5})
     assert ev.safety == Bounds.exact(expected) and ev.cost.value == 0.0
+
 
 def test_the_greedy_policy_takes_a_minimal_choice(tiny):
     _, _, eng = tiny
@@ -175,36 +179,43 @@ def test_solving_only_the_states_ahead_gives_the_whole_solve_there(tiny, qg, qa,
     ahead = eng.ahead(state)
     assert ahead[state] and not ahead[eng.am.done].any()
     # closed: every successor of a state ahead is ahead or done
-    succ = eng.am.indices[np.concatenate([np.arange(eng.am.indptr[r], eng.am.indptr[r + 1])
-                                          for r in np.flatnonzero(ahead[eng.am.state_of])])]
+    succ = eng.am.indices[
+        np.concatenate(
+            [np.arange(eng.am.indptr[r], eng.am.indptr[r + 1]) for r in np.flatnonzero(ahead[eng.am.state_of])]
+        )
+    ]
     assert (ahead | eng.am.done)[succ].all()
     mdp = built.instantiate(q, valuations=False)
     for name, fixed in (("min_cost", None), ("min_unsafe", eng.am.crash & ~eng.am.goal)):
         prop = checker.properties[name]
         whole, wb = storm.value_vectors(mdp, prop, checker.env, at=state, what=name)
-        part, pb = storm.value_vectors(mdp, prop, checker.env, at=state, what=name,
-                                       hint=storm.only_these_states(ahead, fixed))
+        part, pb = storm.value_vectors(
+            mdp, prop, checker.env, at=state, what=name, hint=storm.only_these_states(ahead, fixed)
+        )
         assert pb.lower <= wb.value <= pb.upper and wb.lower <= part[state] <= wb.upper, (name, wb, pb)
         np.testing.assert_allclose(part[ahead], whole[ahead], rtol=1e-5, atol=1e-9, err_msg=name)
 
 
 @settings(max_examples=60, deadline=None)
-@given(n=st.integers(1, 40), edges=st.lists(st.tuples(st.integers(0, 39), st.integers(0, 39)), max_size=120),
-       seed=st.integers(0, 10**6))
+@given(
+    n=st.integers(1, 40),
+    edges=st.lists(st.tuples(st.integers(0, 39), st.integers(0, 39)), max_size=120),
+    seed=st.integers(0, 10**6),
+)
 def test_the_topological_key_orders_every_edge_or_finds_the_cycle(n, edges, seed):
     """A policy's chain is solved by substitution in the order of its key: every edge must go to a
     smaller key, and a graph with a cycle (a self-loop included) must be told apart, as the
     level-by-level peeling (_heights) tells it."""
     import scipy.sparse as sp
 
-    from verifier.planning.evaluate import _heights, _topological_key
+    from twinguard.verifier.planning.policy_values import _heights, _topological_key
 
     edges = [(u % n, v % n) for u, v in edges]
     rng = np.random.default_rng(seed)
-    if edges and rng.random() < 0.5:         # half of the cases: make it acyclic along a random order
+    if edges and rng.random() < 0.5:  # half of the cases: make it acyclic along a random order
         rank = rng.permutation(n)
         edges = [(u, v) if rank[u] > rank[v] else (v, u) for u, v in edges if u != v]
-    rows, cols = (zip(*edges) if edges else ((), ()))
+    rows, cols = zip(*edges) if edges else ((), ())
     graph = sp.csr_matrix((np.ones(len(edges)), (list(rows), list(cols))), shape=(n, n))
     graph.sum_duplicates()
     key, heights = _topological_key(graph), _heights(graph)

@@ -1,20 +1,19 @@
-"""The values a model is instantiated with (verifier.planning.estimates.estimates_for)."""
+"""The values a model is instantiated with (twinguard.verifier.planning.estimates.estimates_for)."""
 
 import pytest
 
-from generator import parse_scenario
 from tests.support import scenario_toml
-from verifier.core import options, risk
-from verifier.core.errors import UsageError
-from verifier.planning import estimates_for
+from twinguard.generator import parse_scenario
+from twinguard.verifier.core import options, risk
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.planning import estimates_for
 
 PARAMS = ["q_gen", "q_agg"]
 
 
 @pytest.fixture(scope="module")
 def scenario():
-    return parse_scenario(scenario_toml(prior_gen=(2, 20), prior_agg=(3, 9), estimator="cvar", alpha=0.25),
-                          "tiny.toml")
+    return parse_scenario(scenario_toml(prior_gen=(2, 20), prior_agg=(3, 9), estimator="cvar", alpha=0.25), "tiny.toml")
 
 
 def test_the_scenarios_estimator_of_each_prior(scenario):
@@ -22,13 +21,21 @@ def test_the_scenarios_estimator_of_each_prior(scenario):
     assert list(est) == PARAMS
     assert est["q_gen"]["value"] == pytest.approx(risk.cvar(risk.Beta(2, 20), 0.25), rel=1e-12)
     assert est["q_agg"]["value"] == pytest.approx(risk.cvar(risk.Beta(3, 9), 0.25), rel=1e-12)
-    assert est["q_gen"] == {"value": est["q_gen"]["value"], "estimator": "cvar", "alpha": 0.25, "epsilon": 0.01,
-                            "level": 0.25, "prior": {"alpha": 2, "beta": 20}, "posterior": {"alpha": 2, "beta": 20}}
-    assert est["q_gen"]["value"] > risk.mean(risk.Beta(2, 20))           # an upper-tail measure
+    assert est["q_gen"] == {
+        "value": est["q_gen"]["value"],
+        "estimator": "cvar",
+        "alpha": 0.25,
+        "epsilon": 0.01,
+        "level": 0.25,
+        "prior": {"alpha": 2, "beta": 20},
+        "posterior": {"alpha": 2, "beta": 20},
+    }
+    assert est["q_gen"]["value"] > risk.mean(risk.Beta(2, 20))  # an upper-tail measure
 
 
-@pytest.mark.parametrize("estimator, level", [("mean", None), ("map", None), ("var", 0.1), ("cvar", 0.1),
-                                              ("worst", 0.05)])
+@pytest.mark.parametrize(
+    "estimator, level", [("mean", None), ("map", None), ("var", 0.1), ("cvar", 0.1), ("worst", 0.05)]
+)
 def test_an_estimator_given_per_call(scenario, estimator, level):
     est = estimates_for(scenario, PARAMS, estimator=estimator, alpha=0.1, epsilon=0.05)
     d = risk.Beta(2, 20)
@@ -45,7 +52,7 @@ def test_closed_forms_of_mean_and_map(scenario):
 def test_fixed_values_override_the_estimator(scenario):
     est = estimates_for(scenario, PARAMS, fixed={"q_gen": 0.125})
     assert est["q_gen"]["value"] == 0.125 and est["q_gen"]["estimator"] == "fixed" and est["q_gen"]["level"] is None
-    assert est["q_gen"]["prior"] == {"alpha": 2, "beta": 20}          # still reported
+    assert est["q_gen"]["prior"] == {"alpha": 2, "beta": 20}  # still reported
     assert est["q_agg"]["estimator"] == "cvar"
     assert est["q_agg"]["value"] == pytest.approx(risk.cvar(risk.Beta(3, 9), 0.25))
 
@@ -80,8 +87,15 @@ def test_a_prism_file_without_priors_needs_fixed_values():
     with pytest.raises(UsageError, match="parameter p has no prior"):
         estimates_for(None, ["p"], estimator="cvar")
     est = estimates_for(None, ["p", "r"], fixed={"p": 0.3, "r": 0.0})
-    assert est["p"] == {"value": 0.3, "estimator": "fixed", "alpha": options.DEFAULT_ALPHA,
-                        "epsilon": options.DEFAULT_EPSILON, "level": None, "prior": None, "posterior": None}
+    assert est["p"] == {
+        "value": 0.3,
+        "estimator": "fixed",
+        "alpha": options.DEFAULT_ALPHA,
+        "epsilon": options.DEFAULT_EPSILON,
+        "level": None,
+        "prior": None,
+        "posterior": None,
+    }
     assert est["r"]["value"] == 0.0
     assert estimates_for(None, []) == {}
 
@@ -91,8 +105,9 @@ def test_a_prism_file_with_a_posterior_given(scenario):
     assert est["p"]["value"] == pytest.approx(0.25) and est["p"]["prior"] is None
 
 
-@pytest.mark.parametrize("kw", [{"fixed": {"q_x": 0.1}}, {"posteriors": {"q_x": risk.Beta(1, 1)}},
-                                {"fixed": {"q_gen": 0.1, "q_x": 0.2}}])
+@pytest.mark.parametrize(
+    "kw", [{"fixed": {"q_x": 0.1}}, {"posteriors": {"q_x": risk.Beta(1, 1)}}, {"fixed": {"q_gen": 0.1, "q_x": 0.2}}]
+)
 def test_unknown_parameter_names_are_refused(scenario, kw):
     with pytest.raises(UsageError, match="q_x is not a parameter of this model") as e:
         estimates_for(scenario, PARAMS, **kw)

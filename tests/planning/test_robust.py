@@ -11,32 +11,37 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from generator import parse_scenario, write_model
 from tests.support import scenario_toml
-from verifier import storm
-from verifier.core.errors import UsageError
-from verifier.core.risk import Beta, cvar, map_estimate
-from verifier.planning import Checker, solve
-from verifier.planning._robust_box import credible_box, parse_box
-from verifier.planning._robust_vi import deterministic
-from verifier.planning.robust import RobustPlanner, certify_rows
+from twinguard.generator import parse_scenario, write_model
+from twinguard.verifier import storm
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.risk import Beta, cvar, map_estimate
+from twinguard.verifier.planning import Checker, solve
+from twinguard.verifier.planning._robust_box import credible_box, parse_box
+from twinguard.verifier.planning._robust_vi import deterministic
+from twinguard.verifier.planning.robust import RobustPlanner, certify_rows
 
 PRIORS = {"q_gen": Beta(3, 60), "q_agg": Beta(3, 25)}
 
 
 @settings(max_examples=40, deadline=None)
-@given(a=st.floats(0.5, 400), b=st.floats(0.5, 4000), a2=st.floats(0.5, 400), b2=st.floats(0.5, 4000),
-       c=st.floats(0.05, 0.999))
+@given(
+    a=st.floats(0.5, 400),
+    b=st.floats(0.5, 4000),
+    a2=st.floats(0.5, 400),
+    b2=st.floats(0.5, 4000),
+    c=st.floats(0.05, 0.999),
+)
 def test_the_credible_box_holds_its_mass_strictly_inside_the_unit_interval(a, b, a2, b2, c):
     post = {"x": Beta(a, b), "y": Beta(a2, b2)}
     box = credible_box(post, c)
-    assert box.level == pytest.approx(c ** 0.5, rel=1e-12)
+    assert box.level == pytest.approx(c**0.5, rel=1e-12)
     mass = 1.0
     for name, (lo, hi) in box.parameters.items():
         assert 0.0 < lo <= hi < 1.0
         d = post[name]
         m = stats.beta.cdf(hi, d.a, d.b) - stats.beta.cdf(lo, d.a, d.b)
-        assert m >= box.level - 1e-9          # moving an endpoint off 0/1 only enlarges the box
+        assert m >= box.level - 1e-9  # moving an endpoint off 0/1 only enlarges the box
         mass *= m
     assert mass >= c - 1e-9 and box.mass == pytest.approx(mass, rel=1e-9)
 
@@ -45,9 +50,14 @@ def test_bad_credibility_and_regions_are_input_errors():
     for c in (0.0, 1.0, -0.1, float("nan"), 2):
         with pytest.raises(UsageError, match="credibility"):
             credible_box(PRIORS, c)
-    for text, msg in (("0.1<=q_gen<=0.2", "missing: q_agg"), ("0<=q_gen<=0.2,0.1<=q_agg<=0.2", "0 < LO"),
-                      ("0.3<=q_gen<=0.2,0.1<=q_agg<=0.2", "0 < LO"), ("q_gen=0.1", "LO<=NAME<=HI"),
-                      ("0.1<=q_x<=0.2", "not a parameter"), ("0.1<=q_gen<=0.2,0.1<=q_gen<=0.3", "twice")):
+    for text, msg in (
+        ("0.1<=q_gen<=0.2", "missing: q_agg"),
+        ("0<=q_gen<=0.2,0.1<=q_agg<=0.2", "0 < LO"),
+        ("0.3<=q_gen<=0.2,0.1<=q_agg<=0.2", "0 < LO"),
+        ("q_gen=0.1", "LO<=NAME<=HI"),
+        ("0.1<=q_x<=0.2", "not a parameter"),
+        ("0.1<=q_gen<=0.2,0.1<=q_gen<=0.3", "twice"),
+    ):
         with pytest.raises(UsageError, match=msg):
             parse_box(text, ["q_gen", "q_agg"])
 
@@ -55,8 +65,19 @@ def test_bad_credibility_and_regions_are_input_errors():
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     folder = tmp_path_factory.mktemp("robust")
-    s = parse_scenario(scenario_toml(width=4, height=3, targets=((3, 2),), no_fly=((1, 1),), failure_level=3,
-                                     failure_cost=300, prior_gen=(3, 60), prior_agg=(3, 25)), str(folder / "t.toml"))
+    s = parse_scenario(
+        scenario_toml(
+            width=4,
+            height=3,
+            targets=((3, 2),),
+            no_fly=((1, 1),),
+            failure_level=3,
+            failure_cost=300,
+            prior_gen=(3, 60),
+            prior_agg=(3, 25),
+        ),
+        str(folder / "t.toml"),
+    )
     prism, _ = write_model(s, folder)
     built = storm.build(prism, stochastic_by_construction=True)
     checker = Checker(built.program)
@@ -103,8 +124,11 @@ def test_a_grid_over_the_box_confirms_the_worst_case(tiny):
     built, _, planner, box, plans, certs = tiny
     (lg, hg), (la, ha) = box.parameters["q_gen"], box.parameters["q_agg"]
     for mode, plan in plans.items():
-        grid = [_at(planner, plan.rows, {"q_gen": g, "q_agg": a})
-                for g in np.linspace(lg, hg, 7) for a in np.linspace(la, ha, 7)]
+        grid = [
+            _at(planner, plan.rows, {"q_gen": g, "q_agg": a})
+            for g in np.linspace(lg, hg, 7)
+            for a in np.linspace(la, ha, 7)
+        ]
         worst_safe, worst_cost = min(s for s, _ in grid), max(c for _, c in grid)
         ws, wc = certs[mode]["worst_case_safety"], certs[mode]["worst_case_cost"]
         assert ws["lower"] <= worst_safe + 1e-12 and wc["upper"] >= worst_cost * (1 - 1e-12)
@@ -125,8 +149,18 @@ def test_the_robust_plan_is_at_least_as_safe_over_the_box_as_the_cvar_and_map_pl
         probs = deterministic(planner.am, rows)
         s = int(built.model.initial_states[0])
         vs, vc = ra.solve("safety", policy=probs).at(s), ra.solve("cost", policy=probs).at(s)
-        other = certify_rows(built, checker, planner.template(), rows - planner.groups[:-1], box, s, vs, vc,
-                             stopping=True, precision=1e-6)
+        other = certify_rows(
+            built,
+            checker,
+            planner.template(),
+            rows - planner.groups[:-1],
+            box,
+            s,
+            vs,
+            vc,
+            stopping=True,
+            precision=1e-6,
+        )
         assert robust["value"] >= other["worst_case_safety"]["value"] - 1e-6
         assert robust["lower"] >= other["worst_case_safety"]["lower"] - 1e-6
 
@@ -153,17 +187,45 @@ def robust_run(tmp_path_factory):
     from tests.support import write_scenario
 
     tmp_path = tmp_path_factory.mktemp("verify_robust")
-    path = write_scenario(tmp_path, width=4, height=3, targets=((3, 2),), no_fly=((1, 1),), failure_level=3,
-                          failure_cost=300, prior_gen=(3, 60), prior_agg=(3, 25), threshold=0.9)
-    out = subprocess.run([sys.executable, "-m", "verifier.cli", "verify", str(path), "--estimator", "robust",
-                          "--credibility", "0.9", "-o", str(tmp_path / "run"), "--json", "--no-html", "-q"],
-                         capture_output=True, text=True)
+    path = write_scenario(
+        tmp_path,
+        width=4,
+        height=3,
+        targets=((3, 2),),
+        no_fly=((1, 1),),
+        failure_level=3,
+        failure_cost=300,
+        prior_gen=(3, 60),
+        prior_agg=(3, 25),
+        threshold=0.9,
+    )
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "twinguard",
+            "verify",
+            str(path),
+            "--estimator",
+            "robust",
+            "--credibility",
+            "0.9",
+            "-o",
+            str(tmp_path / "run"),
+            "--json",
+            "--no-html",
+            "-q",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert out.returncode in (0, 1, 3), out.stderr
     return tmp_path, out, json.loads(out.stdout)
 
 
 def test_the_robust_report_follows_its_schema(robust_run):
-    from verifier.core.validate import validate
+    from twinguard.verifier.core.validate import validate
+
     validate(robust_run[2])
 
 
@@ -176,11 +238,15 @@ def test_verify_robust_reports_the_box_and_the_worst_case_next_to_the_point_resu
     ws, wc = r["results"]["worst_case_safety"], r["results"]["worst_case_cost"]
     assert ws["lower"] <= ws["value"] <= ws["upper"] and wc["lower"] <= wc["value"] <= wc["upper"]
     rb = r["robust"]
-    assert r["safety_verdict"] == rb["verdict"] == ("holds" if ws["lower"] >= 0.9 else
-                                                     "violated" if ws["upper"] < 0.9 else "inconclusive")
-    assert rb["cvar_plan"]["cost_at_estimates"]["value"] == pytest.approx(r["results"]["scheduler_cost"]["value"],
-                                                                          rel=1e-6)
-    assert rb["price_of_robustness"]["at_estimates"] >= -1e-6     # the CVaR plan is the cheapest at its point
+    assert (
+        r["safety_verdict"]
+        == rb["verdict"]
+        == ("holds" if ws["lower"] >= 0.9 else "violated" if ws["upper"] < 0.9 else "inconclusive")
+    )
+    assert rb["cvar_plan"]["cost_at_estimates"]["value"] == pytest.approx(
+        r["results"]["scheduler_cost"]["value"], rel=1e-6
+    )
+    assert rb["price_of_robustness"]["at_estimates"] >= -1e-6  # the CVaR plan is the cheapest at its point
     assert rb["storm_interval"]["ok"] and (tmp_path / "run" / "scheduler_robust.json").is_file()
     assert out.returncode == {"holds": 0, "violated": 1, "inconclusive": 3}[r["verdict"]]
 
@@ -188,7 +254,7 @@ def test_verify_robust_reports_the_box_and_the_worst_case_next_to_the_point_resu
 def test_the_robust_report_pages_show_the_box_and_both_plans(robust_run):
     from html import unescape
 
-    from reports import render_run
+    from twinguard.reports import render_run
 
     tmp_path, _, r = robust_run
     run = tmp_path / "run"

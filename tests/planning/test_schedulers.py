@@ -1,4 +1,4 @@
-"""Schedulers as JSON documents (verifier.planning.schedulers): the deterministic scheduler read from
+"""Schedulers as JSON documents (twinguard.verifier.planning.schedulers): the deterministic scheduler read from
 its induced chain, and the policy map over every decision state of the MDP."""
 
 import json
@@ -7,11 +7,11 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from generator import parse_scenario, write_model
 from tests.support import scenario_toml
-from verifier import storm
-from verifier.core import contract, schemas
-from verifier.planning import Checker, schedulers
+from twinguard.generator import parse_scenario, write_model
+from twinguard.verifier import storm
+from twinguard.verifier.core import contract, schemas
+from twinguard.verifier.planning import Checker, schedulers
 
 # "safe" (cost 1, twice) beats "fast" (cost 3): the min-cost scheduler flies safe, which arms the
 # boolean on the way; "fast" reaches a state (s=2, armed=false) the scheduler never visits.
@@ -76,10 +76,14 @@ def test_export_writes_one_row_per_reachable_state(armed, tmp_path):
     expected = sorted((_valuation(built.model, s, built.variables) + [act] for s, act in reached.items()), key=str)
     assert sorted(doc["states"], key=str) == expected
     assert len(doc["states"]) == a.induced.nr_states == 5 < built.model.nr_states
-    assert [2, False, "stop"] not in doc["states"]                  # only fast gets there
+    assert [2, False, "stop"] not in doc["states"]  # only fast gets there
     assert doc["states"][doc["initial_state"]] == [0, False, "safe"]
-    assert summary == {"reachable_states": 5, "actions": {"stop": 3, "safe": 2}, "initial_action": "safe",
-                       "initial_valuation": {"s": 0, "armed": False}}
+    assert summary == {
+        "reachable_states": 5,
+        "actions": {"stop": 3, "safe": 2},
+        "initial_action": "safe",
+        "initial_valuation": {"s": 0, "armed": False},
+    }
 
 
 def test_booleans_are_written_as_json_booleans(armed, tmp_path):
@@ -93,8 +97,9 @@ def test_booleans_are_written_as_json_booleans(armed, tmp_path):
 
 def test_the_max_safety_scheduler_exports_too(armed, tmp_path):
     built, a = armed
-    summary = schedulers.export(a.safest_induced, built.program, built.variables, tmp_path / "safe.json",
-                                objective="max_safety")
+    summary = schedulers.export(
+        a.safest_induced, built.program, built.variables, tmp_path / "safe.json", objective="max_safety"
+    )
     assert summary["initial_action"] == "safe"
     assert json.loads((tmp_path / "safe.json").read_text())["objective"] == "max_safety"
 
@@ -110,8 +115,7 @@ def test_summary_counts_actions_most_frequent_first():
 @pytest.fixture(scope="module")
 def uav(tmp_path_factory):
     d = tmp_path_factory.mktemp("uav")
-    s = parse_scenario(scenario_toml(width=3, height=2, targets=((2, 1),), no_fly=((1, 0),), failure_level=2),
-                       "t.toml")
+    s = parse_scenario(scenario_toml(width=3, height=2, targets=((2, 1),), no_fly=((1, 0),), failure_level=2), "t.toml")
     prism, _ = write_model(s, d)
     built = storm.build(prism, stochastic_by_construction=True)
     mdp = built.instantiate({"q_gen": 0.1, "q_agg": 0.3})
@@ -126,19 +130,23 @@ def test_uav_scheduler_has_one_row_per_reachable_state(uav, tmp_path):
     assert len(doc["states"]) == len(reached) == summary["reachable_states"] == a.induced.nr_states
     assert sorted(doc["states"]) == sorted(_valuation(mdp, s, built.variables) + [act] for s, act in reached.items())
     assert summary["actions"] == dict(Counter(r[-1] for r in doc["states"]))
-    assert {"wear", "stop"} <= set(summary["actions"])                # the scheduler file keeps every step
+    assert {"wear", "stop"} <= set(summary["actions"])  # the scheduler file keeps every step
 
 
 def test_policy_map_leaves_out_wear_and_stop_and_every_action_is_enabled(uav, tmp_path):
     s, built, mdp, a = uav
-    info = schedulers.export_policy_map(mdp, a.scheduler, built, tmp_path / "policy_map.json",
-                                        objective="min_cost", damage={"initial": [0, 0]})
+    info = schedulers.export_policy_map(
+        mdp, a.scheduler, built, tmp_path / "policy_map.json", objective="min_cost", damage={"initial": [0, 0]}
+    )
     doc = json.loads((tmp_path / "policy_map.json").read_text())
     assert doc["schema"] == schemas.POLICY_MAP and doc["objective"] == "min_cost"
     assert doc["variables"] == built.variables + ["action"] and doc["damage"] == {"initial": [0, 0]}
     assert doc["initial"] == dict(zip(built.variables, _valuation(mdp, mdp.initial_states[0], built.variables)))
-    assert info == {"path": str(tmp_path / "policy_map.json"), "objective": "min_cost",
-                    "decision_states": len(doc["states"])}
+    assert info == {
+        "path": str(tmp_path / "policy_map.json"),
+        "objective": "min_cost",
+        "decision_states": len(doc["states"]),
+    }
 
     # independently: each state's enabled actions from Storm's choice labeling
     tm = mdp.transition_matrix
@@ -172,6 +180,8 @@ def test_policy_map_follows_the_scheduler_it_is_given(uav, tmp_path):
     assert cost.keys() == safe.keys()
     # the max-safety scheduler flies gently where the min-cost one takes the cheaper aggressive manoeuvre
     assert cost != safe
-    assert Counter(v.split("_")[0] for v in safe.values())["gentle"] > Counter(
-        v.split("_")[0] for v in cost.values())["gentle"]
+    assert (
+        Counter(v.split("_")[0] for v in safe.values())["gentle"]
+        > Counter(v.split("_")[0] for v in cost.values())["gentle"]
+    )
     assert np.isclose(a.safest_scheduler_safety.value, a.max_safety.value, rtol=1e-6)

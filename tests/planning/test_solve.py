@@ -1,11 +1,11 @@
-"""The independent solver behind the certificates (verifier.planning.solve), on hand-built chains
+"""The independent solver behind the certificates (twinguard.verifier.planning.solve), on hand-built chains
 with closed-form values."""
 
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from verifier.planning import solve
+from twinguard.verifier.planning import solve
 
 
 def _mask(n, idx):
@@ -28,7 +28,7 @@ def ruin_win(N, p, i):
     if p == 0.5:
         return i / N
     r = (1 - p) / p
-    return (1 - r ** i) / (1 - r ** N)
+    return (1 - r**i) / (1 - r**N)
 
 
 def ruin_duration(N, p, i):
@@ -57,13 +57,17 @@ def test_gamblers_ruin_expected_duration(N, p):
 
 # a 3-state chain plus goal (3) and crash (4):
 #   0 -> 1 (0.5), 0 -> 0 (0.3), 0 -> crash (0.2);  1 -> goal (0.6), 1 -> 0 (0.4);  2 -> 2 (1), a trap
-THREE = sp.csr_matrix(np.array([
-    [0.3, 0.5, 0.0, 0.0, 0.2],
-    [0.4, 0.0, 0.0, 0.6, 0.0],
-    [0.0, 0.0, 1.0, 0.0, 0.0],
-    [0.0, 0.0, 0.0, 1.0, 0.0],
-    [0.0, 0.0, 0.0, 0.0, 1.0],
-]))
+THREE = sp.csr_matrix(
+    np.array(
+        [
+            [0.3, 0.5, 0.0, 0.0, 0.2],
+            [0.4, 0.0, 0.0, 0.6, 0.0],
+            [0.0, 0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+)
 GOAL, CRASH = _mask(5, [3]), _mask(5, [4])
 
 
@@ -93,7 +97,7 @@ def test_expected_reward_of_the_three_state_chain():
     # until goal or crash: e0 = 1 + 0.3 e0 + 0.5 e1, e1 = 2 + 0.4 e0  =>  0.5 e0 = 2  =>  e0 = 4, e1 = 3.6
     e = solve.expected_reward(THREE, np.array([1.0, 2.0, 5.0, 0.0, 0.0]), GOAL | CRASH)
     np.testing.assert_allclose(e[[0, 1, 3, 4]], [4.0, 3.6, 0.0, 0.0], rtol=1e-12)
-    assert np.isinf(e[2])                                     # the trap never gets there
+    assert np.isinf(e[2])  # the trap never gets there
 
 
 def test_expected_reward_is_infinite_where_the_target_is_not_reached_almost_surely():
@@ -105,8 +109,9 @@ def test_expected_reward_is_infinite_where_the_target_is_not_reached_almost_sure
 
 def test_expected_reward_is_finite_where_the_target_is_reached_almost_surely_despite_a_trap_elsewhere():
     # 0 -> 1 (1); 1 -> done (1); 2 -> trap (0.5), 2 -> 0 (0.5); 3 done; 4 trap
-    P = sp.csr_matrix(np.array([[0, 1, 0, 0, 0], [0, 0, 0, 1, 0], [0.5, 0, 0, 0, 0.5],
-                                [0, 0, 0, 1, 0], [0, 0, 0, 0, 1.0]]))
+    P = sp.csr_matrix(
+        np.array([[0, 1, 0, 0, 0], [0, 0, 0, 1, 0], [0.5, 0, 0, 0, 0.5], [0, 0, 0, 1, 0], [0, 0, 0, 0, 1.0]])
+    )
     e = solve.expected_reward(P, np.array([1.0, 2.0, 3.0, 0, 0]), _mask(5, [3]))
     assert e[0] == 3.0 and e[1] == 2.0 and e[3] == 0.0
     assert np.isinf(e[2]) and np.isinf(e[4])
@@ -140,8 +145,8 @@ def test_a_randomly_weighted_chain_matches_a_dense_solve():
     rng = np.random.default_rng(11)
     n = 12
     W = rng.uniform(0, 1, (n, n)) * (rng.uniform(0, 1, (n, n)) < 0.4)
-    W[:, -2] += 0.05          # every transient state leaks to goal (n-2) ...
-    W[:, -1] += 0.05          # ... and crash (n-1)
+    W[:, -2] += 0.05  # every transient state leaks to goal (n-2) ...
+    W[:, -1] += 0.05  # ... and crash (n-1)
     W[-2:] = 0
     W[-2, -2] = W[-1, -1] = 1
     P = W / W.sum(axis=1, keepdims=True)

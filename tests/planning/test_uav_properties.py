@@ -1,17 +1,17 @@
 """Property-based tests over small random UAV-delivery scenarios and random q."""
 
-from pathlib import Path
 import tempfile
+from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from generator import parse_scenario, write_model
-from verifier.core.errors import ScenarioError
 from tests.support import scenario_toml, uav_reference
-from verifier.planning import Checker
-from verifier.storm import build
+from twinguard.generator import parse_scenario, write_model
+from twinguard.verifier.core.errors import ScenarioError
+from twinguard.verifier.planning import Checker
+from twinguard.verifier.storm import build
 
 SETTINGS = dict(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -33,10 +33,19 @@ def scenarios(draw):
     no_fly = draw(st.lists(st.sampled_from(free), max_size=2, unique=True)) if free else []
     fl = draw(st.integers(2, 4))
     initial = (draw(st.integers(0, fl - 1)), draw(st.integers(0, fl - 1)))
-    text = scenario_toml(name="prop", width=w, height=h, start=start, targets=tuple(targets),
-                         no_fly=tuple(no_fly), initial=initial, failure_level=fl,
-                         gentle=draw(st.integers(1, 30)), aggressive=draw(st.integers(1, 30)),
-                         failure_cost=draw(st.sampled_from([0, 50, 500])))
+    text = scenario_toml(
+        name="prop",
+        width=w,
+        height=h,
+        start=start,
+        targets=tuple(targets),
+        no_fly=tuple(no_fly),
+        initial=initial,
+        failure_level=fl,
+        gentle=draw(st.integers(1, 30)),
+        aggressive=draw(st.integers(1, 30)),
+        failure_cost=draw(st.sampled_from([0, 50, 500])),
+    )
     try:
         return parse_scenario(text, "prop.toml")
     except ScenarioError:
@@ -94,7 +103,10 @@ def test_instantiation_equals_building_with_constants(s, qg, qa):
     assert not plain.is_parametric
     inst = built.instantiate({"q_gen": qg, "q_agg": qa})
     assert (inst.nr_states, inst.nr_transitions, inst.nr_choices) == (
-        plain.model.nr_states, plain.model.nr_transitions, plain.model.nr_choices)
+        plain.model.nr_states,
+        plain.model.nr_transitions,
+        plain.model.nr_choices,
+    )
     a = Checker(built.program).analyse(inst, 0.5)
     b = Checker(plain.program).analyse(plain.model, 0.5)
     # (the min-cost scheduler itself need not be unique: with ties its safety may differ)

@@ -1,17 +1,17 @@
-"""verify as data (verifier.planning.verify): a small parametric PRISM file through verify_prism,
+"""verify as data (twinguard.verifier.planning.verify): a small parametric PRISM file through verify_prism,
 with fixed values, from another state, with properties; and one tiny scenario."""
 
 import json
 
 import pytest
 
-from generator import parse_scenario
 from tests.support import scenario_toml
-from verifier.core import schemas
-from verifier.core.bounds import verdict_of
-from verifier.core.errors import ModelError, StormFailure, UsageError
-from verifier.core.runs import json_safe
-from verifier.planning import EXIT_CODES, VerifyOptions, verify_prism, verify_scenario
+from twinguard.generator import parse_scenario
+from twinguard.verifier.core import schemas
+from twinguard.verifier.core.bounds import verdict_of
+from twinguard.verifier.core.errors import ModelError, UsageError
+from twinguard.verifier.core.runs import json_safe
+from twinguard.verifier.planning import EXIT_CODES, VerifyOptions, verify_prism, verify_scenario
 
 # "fast" crashes with the parameter p, "safe" twice with 0.1 each time; both cost 1, so the
 # min-cost scheduler flies fast (cost 1 < 1.9): its safety is 1 - p, and Pmax = max(0.81, 1 - p).
@@ -85,7 +85,7 @@ def test_the_scheduler_file_is_written(pmdp, tmp_path):
     doc = json.loads((tmp_path / "out" / "scheduler.json").read_text())
     assert sched["path"] == str(tmp_path / "out" / "scheduler.json") and doc["schema"] == schemas.SCHEDULER
     assert sched["summary"]["initial_action"] == "fast" and sched["summary"]["reachable_states"] == 3
-    assert r["policy_map"] is None                       # only scenarios get one
+    assert r["policy_map"] is None  # only scenarios get one
 
 
 def test_without_a_value_for_the_parameter(pmdp, tmp_path):
@@ -133,7 +133,7 @@ def test_a_threshold_outside_zero_one_is_a_usage_error(pmdp, tmp_path, threshold
 
 
 def test_the_default_threshold_applies_without_one(pmdp, tmp_path):
-    from verifier.core.options import DEFAULT_THRESHOLD
+    from twinguard.verifier.core.options import DEFAULT_THRESHOLD
 
     r = _run(pmdp, tmp_path, fixed={"p": 0.3})
     assert r["threshold"] == DEFAULT_THRESHOLD and r["verdict"] == "violated"
@@ -157,8 +157,10 @@ def test_properties_get_their_own_verdicts(pmdp, tmp_path):
 
 def test_a_file_with_only_properties_is_computed(tmp_path):
     path = tmp_path / "plain.prism"
-    path.write_text("mdp\nmodule m\n  s : [0..1] init 0;\n  [go] s=0 -> 0.25:(s'=1) + 0.75:(s'=0);\n"
-                    "  [stop] s=1 -> true;\nendmodule\n")
+    path.write_text(
+        "mdp\nmodule m\n  s : [0..1] init 0;\n  [go] s=0 -> 0.25:(s'=1) + 0.75:(s'=0);\n"
+        "  [stop] s=1 -> true;\nendmodule\n"
+    )
     r = _run(path, tmp_path, properties=("Pmax=? [F s=1]",))
     assert r["results"] is None and r["scheduler"] is None and r["certificate"] is None
     assert r["verdict"] == "computed" and EXIT_CODES["computed"] == 0
@@ -168,7 +170,7 @@ def test_a_file_with_only_properties_is_computed(tmp_path):
 
 
 def test_labels_named_by_the_user_must_exist(pmdp, tmp_path):
-    from verifier.planning import Spec
+    from twinguard.verifier.planning import Spec
 
     with pytest.raises(ModelError, match='no label "home"'):
         _run(pmdp, tmp_path, fixed={"p": 0.3}, threshold=0.5, spec=Spec(goal="home"), spec_given=True)
@@ -200,8 +202,10 @@ def test_a_property_with_an_unknown_label_is_an_input_error(pmdp, tmp_path):
 
 
 def test_a_tiny_scenario(tmp_path):
-    s = parse_scenario(scenario_toml(width=2, height=2, targets=((1, 1),), failure_level=2, threshold=0.5,
-                                     estimator="mean"), str(tmp_path / "tiny.toml"))
+    s = parse_scenario(
+        scenario_toml(width=2, height=2, targets=((1, 1),), failure_level=2, threshold=0.5, estimator="mean"),
+        str(tmp_path / "tiny.toml"),
+    )
     r = verify_scenario(s, tmp_path / "out", VerifyOptions())
     assert r["schema"] == schemas.REPORT and r["model"]["name"] == "tiny"
     assert r["estimates"]["q_gen"]["value"] == pytest.approx(2 / 22) and r["estimates"]["q_agg"]["estimator"] == "mean"

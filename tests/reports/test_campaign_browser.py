@@ -15,8 +15,9 @@ from tests.support import write_scenario
 
 
 def _twinguard(*args):
-    r = subprocess.run([sys.executable, "-m", "verifier.cli", *map(str, args)], capture_output=True, text=True,
-                       timeout=900)
+    r = subprocess.run(
+        [sys.executable, "-m", "twinguard", *map(str, args)], capture_output=True, text=True, timeout=900
+    )
     assert r.returncode in (0, 1, 5, 6), r.stderr
     return r
 
@@ -24,8 +25,17 @@ def _twinguard(*args):
 @pytest.fixture(scope="module")
 def folders(tmp_path_factory):
     root = tmp_path_factory.mktemp("campaign-reports")
-    scenario = write_scenario(root, name="small", width=4, height=4, targets=((3, 3),), true_gen=0.08,
-                              true_agg=0.3, failure_level=3, failure_cost=150)
+    scenario = write_scenario(
+        root,
+        name="small",
+        width=4,
+        height=4,
+        targets=((3, 3),),
+        true_gen=0.08,
+        true_agg=0.3,
+        failure_level=3,
+        failure_cost=150,
+    )
     camp, sweep = root / "campaign", root / "sweep"
     _twinguard("campaign", scenario, "--runs", 3, "--workers", 0, "--out", camp, "-q")
     _twinguard("sweep", scenario, "--set", "failure.cost=100,300", "--runs", 2, "--workers", 0, "--out", sweep, "-q")
@@ -43,7 +53,8 @@ def test_campaign_and_sweep_reports_open_in_a_headless_browser(folders, browser,
     severe = [e for e in browser.get_log("browser") if e.get("level") == "SEVERE"]
     assert not severe, f"console errors: {severe}"
     images = browser.execute_script(
-        "return Array.from(document.images).map(i => [i.getAttribute('src'), i.complete, i.naturalWidth]);")
+        "return Array.from(document.images).map(i => [i.getAttribute('src'), i.complete, i.naturalWidth]);"
+    )
     shown = {Path(src).name for src, _, _ in images}
     assert set(figures) <= shown, f"figures not on the page: {set(figures) - shown}"
     broken = [src for src, complete, width in images if not (complete and width > 0)]
@@ -53,7 +64,8 @@ def test_campaign_and_sweep_reports_open_in_a_headless_browser(folders, browser,
     assert browser.execute_script(
         "const v = document.getElementById('verdict');"
         "return Array.from(document.querySelectorAll('h2, table, figure'))"
-        ".every(e => v.compareDocumentPosition(e) & Node.DOCUMENT_POSITION_FOLLOWING);")
+        ".every(e => v.compareDocumentPosition(e) & Node.DOCUMENT_POSITION_FOLLOWING);"
+    )
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     height = browser.execute_script("return document.documentElement.scrollHeight;")
     browser.set_window_size(1280, max(800, min(int(height), 12000)))

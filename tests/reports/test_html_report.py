@@ -15,11 +15,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from markupsafe import escape
 
-from reports import render_run
-from reports.markdown import render_markdown
-from tests.support import collision_toml, write_scenario, write_log
-from verifier.cli import main
-from verifier.core.errors import UsageError
+from tests.support import collision_toml, write_log, write_scenario
+from twinguard.reports import render_run
+from twinguard.reports.markdown import render_markdown
+from twinguard.verifier.cli import main
+from twinguard.verifier.core.errors import UsageError
 
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "reports" / "out" / "ci-artifacts"
@@ -39,12 +39,25 @@ def _ensure_rendered(run_dir: Path) -> Path:
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("html-runs")
-    scen = write_scenario(base, name="mini", width=4, height=4, targets=((3, 3),), no_fly=((1, 1),),
-                          failure_level=3, true_gen=0.15, true_agg=0.35)
+    scen = write_scenario(
+        base,
+        name="mini",
+        width=4,
+        height=4,
+        targets=((3, 3),),
+        no_fly=((1, 1),),
+        failure_level=3,
+        true_gen=0.15,
+        true_agg=0.35,
+    )
     enc = base / "enc.toml"
     enc.write_text(collision_toml(name="enc", bands=4, own=1, intruder=1, horizon=3))
-    out = {"verify": base / "verify", "constrained": base / "constrained", "encounter": base / "encounter",
-           "monitor": base / "monitor"}
+    out = {
+        "verify": base / "verify",
+        "constrained": base / "constrained",
+        "encounter": base / "encounter",
+        "monitor": base / "monitor",
+    }
     _cli("verify", scen, "--out", out["verify"])
     _cli("verify", scen, "--mode", "constrained", "--out", out["constrained"])
     _cli("verify", enc, "--out", out["encounter"])
@@ -57,6 +70,7 @@ def runs(tmp_path_factory):
 
 # --------------------------------------------------------------------------------------------
 # what is on the page
+
 
 class _Page(HTMLParser):
     """Tags, text and links of a page, as a browser's parser would see them."""
@@ -86,6 +100,7 @@ def _parse(page: str) -> _Page:
 
 def _relative_links_resolve(run_dir: Path, parsed: _Page) -> None:
     from urllib.parse import unquote
+
     for href in parsed.links + parsed.images:
         if href.startswith("#"):
             continue
@@ -93,11 +108,19 @@ def _relative_links_resolve(run_dir: Path, parsed: _Page) -> None:
         assert (run_dir / unquote(href)).is_file(), f"{href} does not resolve in {run_dir}"
 
 
-FIGURES = {"verify": {"policy_map.svg", "betas.svg"},
-           "constrained": {"policy_map.svg", "betas.svg", "pareto.svg"},
-           "encounter": {"policy_map.svg", "betas.svg"},
-           "monitor": {"mission_cost.svg", "mission_safety.svg", "mission_actions.svg", "betas.svg",
-                       "policy_t0.svg", "policy_final.svg"}}
+FIGURES = {
+    "verify": {"policy_map.svg", "betas.svg"},
+    "constrained": {"policy_map.svg", "betas.svg", "pareto.svg"},
+    "encounter": {"policy_map.svg", "betas.svg"},
+    "monitor": {
+        "mission_cost.svg",
+        "mission_safety.svg",
+        "mission_actions.svg",
+        "betas.svg",
+        "policy_t0.svg",
+        "policy_final.svg",
+    },
+}
 
 
 @pytest.mark.parametrize("kind", sorted(FIGURES))
@@ -108,7 +131,7 @@ def test_report_folder_is_complete_and_self_contained(runs, kind):
     assert {p.name for p in (d / "figures").iterdir()} >= FIGURES[kind]
     assert {Path(s).name for s in parsed.images} == {p.name for p in (d / "figures").glob("*.svg")} >= FIGURES[kind]
     _relative_links_resolve(d, parsed)
-    assert "http://" not in page and "https://" not in page and "<script" not in page   # no network, no CDN
+    assert "http://" not in page and "https://" not in page and "<script" not in page  # no network, no CDN
     assert (d / "report.md").is_file()
     text = "".join(parsed.text)
     if kind == "monitor":
@@ -122,8 +145,11 @@ def test_report_folder_is_complete_and_self_contained(runs, kind):
         assert (d / "report.md").read_text(encoding="utf-8") == render_markdown(r)
     # the verdict first, then the sections in the issue's order
     sections = re.findall(r'<section id="([a-z]+)">', page)
-    want = (["summary", "model", "figures", "steps", "versions", "files"] if kind == "monitor" else
-            ["model", "estimates", "results", "certificate", "scheduler", "figures", "versions", "files"])
+    want = (
+        ["summary", "model", "figures", "steps", "versions", "files"]
+        if kind == "monitor"
+        else ["model", "estimates", "results", "certificate", "scheduler", "figures", "versions", "files"]
+    )
     assert [s for s in sections if s in want] == want
     assert page.index('id="verdict"') < page.index("<section")
 
@@ -137,6 +163,7 @@ def test_not_a_run_is_a_usage_error(tmp_path):
 
 # --------------------------------------------------------------------------------------------
 # determinism: re-rendering a stored run, anywhere, gives the same bytes
+
 
 def _snapshot(d: Path) -> dict[str, bytes]:
     files = [d / "report.html", d / "report.md", *sorted((d / "figures").iterdir())]
@@ -170,12 +197,16 @@ def test_twin_figures_are_drawn_when_the_log_has_them(runs, tmp_path):
     for rec in recs:
         if rec["kind"] == "step":
             z1, z2 = rec["state"]["z1"], rec["state"]["z2"]
-            rec["twin"] = {"truth": {"z1": z1, "z2": z2}, "estimate": {"z1": z1, "z2": max(0, z2 - 1)},
-                           "filtered_mean": [z1 + 0.25, z2 - 0.25]}
+            rec["twin"] = {
+                "truth": {"z1": z1, "z2": z2},
+                "estimate": {"z1": z1, "z2": max(0, z2 - 1)},
+                "filtered_mean": [z1 + 0.25, z2 - 0.25],
+            }
     write_log(d / "mission.jsonl", recs)
     marginals = {str(t): [1.0 / 81] * 81 for t in (0, 35, 70)}
-    (d / "prediction.json").write_text(json.dumps({"schema": "twinguard.prediction/1", "times": [0, 35, 70],
-                                                   "marginals": marginals}))
+    (d / "prediction.json").write_text(
+        json.dumps({"schema": "twinguard.prediction/1", "times": [0, 35, 70], "marginals": marginals})
+    )
     names = {p.name for p in render_run(d)}
     assert {"state_evolution.svg", "prediction.svg", "report.html", "report.md"} <= names
     assert 'src="figures/state_evolution.svg"' in (d / "report.html").read_text()
@@ -184,11 +215,22 @@ def test_twin_figures_are_drawn_when_the_log_has_them(runs, tmp_path):
 # --------------------------------------------------------------------------------------------
 # escaping: text from a run is text on the page, never markup
 
-MARKUP = ["<script>alert(1)</script>", "<img src=x onerror=alert(1)>", "</td></tr></table>", "<x-evil a='1'>",
-          '" onmouseover="alert(1)', "&amp;", "&lt;b&gt;", "a & b < c > d", "$x^2$ \\$"]
-free_text = st.tuples(st.text(st.characters(blacklist_categories=("Cs", "Cc")), max_size=12),
-                      st.sampled_from(MARKUP),
-                      st.text(st.characters(blacklist_categories=("Cs",)), max_size=12)).map("".join)
+MARKUP = [
+    "<script>alert(1)</script>",
+    "<img src=x onerror=alert(1)>",
+    "</td></tr></table>",
+    "<x-evil a='1'>",
+    '" onmouseover="alert(1)',
+    "&amp;",
+    "&lt;b&gt;",
+    "a & b < c > d",
+    "$x^2$ \\$",
+]
+free_text = st.tuples(
+    st.text(st.characters(blacklist_categories=("Cs", "Cc")), max_size=12),
+    st.sampled_from(MARKUP),
+    st.text(st.characters(blacklist_categories=("Cs",)), max_size=12),
+).map("".join)
 
 
 def _assert_escaped(page: str, text: str, benign: _Page) -> None:
@@ -203,7 +245,7 @@ def _render_copy(src: Path, tmp: Path, edit) -> str:
     shutil.copytree(src, d, ignore=shutil.ignore_patterns("figures", "report.html", "policy_*.json"))
     edit(d)
     render_run(d)
-    return (d / "report.html").read_bytes().decode("utf-8")     # no newline translation: "\r" stays
+    return (d / "report.html").read_bytes().decode("utf-8")  # no newline translation: "\r" stays
 
 
 def _edit_report(text):
@@ -214,11 +256,22 @@ def _edit_report(text):
         r["estimates"] = {(text if k == "q_gen" else k): v for k, v in r["estimates"].items()}
         r["certificate"]["checks"][0]["check"] = text
         r["certificate"]["checks"][0]["how"] = text
-        r["properties"] = [{"property": text, "checked": text, "value": 0.5, "lower": 0.4, "upper": 0.6,
-                            "comparison": None, "bound": None, "verdict": None}]
+        r["properties"] = [
+            {
+                "property": text,
+                "checked": text,
+                "value": 0.5,
+                "lower": 0.4,
+                "upper": 0.6,
+                "comparison": None,
+                "bound": None,
+                "verdict": None,
+            }
+        ]
         r["scheduler"]["summary"]["actions"] = {text: 3, **r["scheduler"]["summary"]["actions"]}
         r["verdict_line"] = f"Verdict: HOLDS -- {text} inconclusive"
         (d / "report.json").write_text(json.dumps(r))
+
     return edit
 
 
@@ -231,6 +284,7 @@ def _edit_log(text):
         recs[0]["settings"]["source"] = text
         recs[1]["alert"] = {"kind": text, "message": text}
         write_log(d / "mission.jsonl", recs)
+
     return edit
 
 
@@ -261,6 +315,7 @@ def test_text_from_a_mission_log_is_escaped(runs, benign_pages, text):
 # --------------------------------------------------------------------------------------------
 # a real browser
 
+
 def _find(*names):
     for n in names:
         p = shutil.which(n) or (n if Path(n).is_file() else None)
@@ -274,16 +329,24 @@ def browser():
     chromium = _find("chromium", "chromium-browser", "/usr/lib/chromium/chromium")
     driver_bin = _find("chromedriver", "/usr/lib/chromium/chromedriver")
     if not (chromium and driver_bin):
-        pytest.skip("no headless browser: chromium and chromedriver are not installed and could not be "
-                    "(Debian: apt-get install chromium chromium-driver; .ci/run does this where apt-get runs "
-                    "as root or via sudo)")
+        pytest.skip(
+            "no headless browser: chromium and chromedriver are not installed and could not be "
+            "(Debian: apt-get install chromium chromium-driver; .ci/run does this where apt-get runs "
+            "as root or via sudo)"
+        )
     webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is missing: pip install -e '.[test]'")
     from selenium.webdriver.chrome.service import Service
 
     opts = webdriver.ChromeOptions()
     opts.binary_location = chromium
-    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                "--window-size=1280,1000", "--allow-file-access-from-files"):
+    for arg in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-dev-shm-usage",
+        "--window-size=1280,1000",
+        "--allow-file-access-from-files",
+    ):
         opts.add_argument(arg)
     opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
     driver = webdriver.Chrome(options=opts, service=Service(driver_bin))
@@ -292,9 +355,15 @@ def browser():
     driver.quit()
 
 
-@pytest.mark.parametrize("kind,shot", [("verify", "report-screenshot.png"),
-                                       ("constrained", None), ("encounter", None),
-                                       ("monitor", "mission-report-screenshot.png")])
+@pytest.mark.parametrize(
+    "kind,shot",
+    [
+        ("verify", "report-screenshot.png"),
+        ("constrained", None),
+        ("encounter", None),
+        ("monitor", "mission-report-screenshot.png"),
+    ],
+)
 def test_report_opens_in_a_headless_browser(runs, browser, kind, shot):
     from selenium.webdriver.common.by import By
 
@@ -303,7 +372,8 @@ def test_report_opens_in_a_headless_browser(runs, browser, kind, shot):
     severe = [e for e in browser.get_log("browser") if e.get("level") == "SEVERE"]
     assert not severe, f"console errors: {severe}"
     images = browser.execute_script(
-        "return Array.from(document.images).map(i => [i.getAttribute('src'), i.complete, i.naturalWidth]);")
+        "return Array.from(document.images).map(i => [i.getAttribute('src'), i.complete, i.naturalWidth]);"
+    )
     assert len(images) >= len(FIGURES[kind])
     broken = [src for src, complete, width in images if not (complete and width > 0)]
     assert not broken, f"images that do not resolve: {broken}"
@@ -318,7 +388,8 @@ def test_report_opens_in_a_headless_browser(runs, browser, kind, shot):
     assert browser.execute_script(
         "const v = document.getElementById('verdict');"
         "return Array.from(document.querySelectorAll('h1, h2, table, figure'))"
-        ".every(e => v.compareDocumentPosition(e) & Node.DOCUMENT_POSITION_FOLLOWING);")
+        ".every(e => v.compareDocumentPosition(e) & Node.DOCUMENT_POSITION_FOLLOWING);"
+    )
     if shot:
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         height = browser.execute_script("return document.documentElement.scrollHeight;")

@@ -12,15 +12,20 @@ from click.testing import CliRunner
 from hypothesis import given
 from hypothesis import strategies as st
 
-from generator import load_scenario, write_model
-from reports import render_run
-from reports.markdown import md_code, md_text, render_markdown
-from tests.support import write_scenario, write_log
-from verifier.cli import main
+from tests.support import write_log, write_scenario
+from twinguard.generator import load_scenario, write_model
+from twinguard.reports import render_run
+from twinguard.reports.markdown import md_code, md_text, render_markdown
+from twinguard.verifier.cli import main
 
 HOSTILE = 'x"><img src=x onerror=alert(1)>'
-LINKS = ["[click me](https://evil.example/x)", "![pixel](https://evil.example/p.png)", "<https://evil.example>",
-         "[ref]: https://evil.example", "*bold* _em_ `code` ~~gone~~ # head | cell"]
+LINKS = [
+    "[click me](https://evil.example/x)",
+    "![pixel](https://evil.example/p.png)",
+    "<https://evil.example>",
+    "[ref]: https://evil.example",
+    "*bold* _em_ `code` ~~gone~~ # head | cell",
+]
 PUNCT = set("\\`*_[]()#!|~")
 
 
@@ -47,12 +52,13 @@ def _outside_code(md: str) -> str:
 # --------------------------------------------------------------------------------------------
 # the filters
 
+
 def test_md_text_escapes_html_and_markdown_punctuation():
     assert md_text(HOSTILE + ".prism") == 'x"&gt;&lt;img src=x onerror=alert\\(1\\)&gt;.prism'
     assert md_text("[a](b) ![c](d)") == "\\[a\\]\\(b\\) \\!\\[c\\]\\(d\\)"
     assert md_text("q_gen") == "q\\_gen"
     assert md_text("a & b\r\nc\nd\re") == "a &amp; b c d e"
-    assert md_text("&lt;") == "&amp;lt;"            # an entity in the value stays the value's text
+    assert md_text("&lt;") == "&amp;lt;"  # an entity in the value stays the value's text
     assert md_text(0.25) == "0.25" and md_text(None) == "None"
 
 
@@ -75,6 +81,7 @@ def test_md_code_keeps_safe_values_in_a_code_span_and_escapes_the_rest():
 # --------------------------------------------------------------------------------------------
 # real runs
 
+
 @pytest.fixture(scope="module")
 def verify_run(tmp_path_factory):
     base = tmp_path_factory.mktemp("md-verify")
@@ -93,7 +100,7 @@ def mission_run(tmp_path_factory):
     scen = write_scenario(base / "in", true_gen=0.1, true_agg=0.3)
     log = base / "run" / "mission.jsonl"
     r = _cli("monitor", scen, "--seed", 3, "--log", log, "--no-html")
-    assert r.exit_code in (0, 1, 5, 6), r.output   # core.outcomes: any mission outcome
+    assert r.exit_code in (0, 1, 5, 6), r.output  # core.outcomes: any mission outcome
     return log.parent
 
 
@@ -107,7 +114,7 @@ def test_a_plain_report_keeps_its_fixed_text(verify_run):
     md = (verify_run / "report.md").read_text(encoding="utf-8")
     r = json.loads((verify_run / "report.json").read_text())
     assert md.startswith("# twinguard safety report: tiny\n")
-    assert f"| source | `{r['model']['source']}` |" in md       # a safe value stays a code span
+    assert f"| source | `{r['model']['source']}` |" in md  # a safe value stays a code span
     assert "| parameters | q\\_gen, q\\_agg |" in md
     assert "## Results (threshold p = 0.9)" in md
     assert "<" not in md
@@ -136,8 +143,18 @@ def test_a_report_json_with_markup_renders_escaped_markdown(verify_run, tmp_path
     r["estimates"] = {(HOSTILE if k == "q_gen" else k): v for k, v in r["estimates"].items()}
     r["model"]["parameters"] = [HOSTILE, "q_agg"]
     r["certificate"]["checks"][0]["check"] = r["certificate"]["checks"][0]["how"] = HOSTILE
-    r["properties"] = [{"property": f'P>=0.9 [ F "{HOSTILE}" ]', "checked": "x", "value": 0.5, "lower": 0.4,
-                        "upper": 0.6, "comparison": None, "bound": None, "verdict": "inconclusive"}]
+    r["properties"] = [
+        {
+            "property": f'P>=0.9 [ F "{HOSTILE}" ]',
+            "checked": "x",
+            "value": 0.5,
+            "lower": 0.4,
+            "upper": 0.6,
+            "comparison": None,
+            "bound": None,
+            "verdict": "inconclusive",
+        }
+    ]
     r["scheduler"]["path"] = HOSTILE
     r["scheduler"]["summary"]["initial_action"] = HOSTILE
     r["scheduler"]["summary"]["actions"] = {HOSTILE: 3, **r["scheduler"]["summary"]["actions"]}
@@ -167,7 +184,7 @@ def test_markdown_link_syntax_in_a_scenario_name_makes_no_link(verify_run, tmp_p
     assert "](" not in text and "]:" not in text and "<" not in md
     assert "`code`" not in bare and "~~" not in text and "*bold*" not in text and "_em_" not in text
     assert "# head" not in text and "| cell" not in text
-    assert f"| source | {md_code('models/' + name + '.toml')} |" in md      # literal in a code span, or escaped
+    assert f"| source | {md_code('models/' + name + '.toml')} |" in md  # literal in a code span, or escaped
     first = md.splitlines()[0]
     assert _unescape(first) == f"# twinguard safety report: {name}"
 
@@ -188,4 +205,4 @@ def test_a_mission_log_with_markup_renders_escaped_markdown(mission_run, tmp_pat
     targets = re.findall(r"\]\(([^)]*)\)", _outside_code(md))
     assert targets and all(t.startswith("figures/") for t in targets)
     assert "evil.example" in md and "second line" in md
-    assert not any(line.startswith("second line") for line in md.splitlines())   # no line break from the run
+    assert not any(line.startswith("second line") for line in md.splitlines())  # no line break from the run

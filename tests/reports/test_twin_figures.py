@@ -9,10 +9,10 @@ import hashlib
 import numpy as np
 import pytest
 
-from reports.figures import twin as twin_plots
-from verifier.core.errors import UsageError
-from verifier.twin import network
-from verifier.twin.confusion import Confusion
+from twinguard.reports.figures import twin as twin_plots
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.twin import network
+from twinguard.verifier.twin.confusion import Confusion
 
 N = 81
 QS_PAPER = {"gentle": 0.02, "aggressive": 0.10}
@@ -30,18 +30,24 @@ def test_figures_written_and_deterministic(tmp_path):
     estimate = np.clip(truth + rng.integers(-1, 2, truth.shape), 0, 8)
 
     def render(name):
-        return [twin_plots.plot_confusion(conf, tmp_path / f"confusion.{name}"),
-                twin_plots.plot_state_evolution(np.arange(steps), truth, estimate, truth + 0.2,
-                                                tmp_path / f"evolution.{name}"),
-                twin_plots.plot_prediction(pred.marginals[[0, 35, 70]], [0, 35, 70],
-                                           tmp_path / f"prediction.{name}")]
+        return [
+            twin_plots.plot_confusion(conf, tmp_path / f"confusion.{name}"),
+            twin_plots.plot_state_evolution(
+                np.arange(steps), truth, estimate, truth + 0.2, tmp_path / f"evolution.{name}"
+            ),
+            twin_plots.plot_prediction(pred.marginals[[0, 35, 70]], [0, 35, 70], tmp_path / f"prediction.{name}"),
+        ]
 
     first = render("svg")
     digests = [hashlib.sha256(p.read_bytes()).hexdigest() for p in first]
     assert all(p.exists() and p.stat().st_size > 1000 for p in first)
     assert [hashlib.sha256(p.read_bytes()).hexdigest() for p in render("svg")] == digests
-    assert twin_plots.plot_state_evolution(np.arange(steps), truth, estimate, None,
-                                           tmp_path / "no-mean.svg").stat().st_size > 1000
+    assert (
+        twin_plots.plot_state_evolution(np.arange(steps), truth, estimate, None, tmp_path / "no-mean.svg")
+        .stat()
+        .st_size
+        > 1000
+    )
     png = twin_plots.plot_prediction(pred.marginals[70], [70], tmp_path / "last.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(UsageError, match="format"):

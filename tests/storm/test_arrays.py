@@ -1,4 +1,4 @@
-"""Storm models as arrays and back (verifier.storm._arrays), each checked against an independent
+"""Storm models as arrays and back (twinguard.verifier.storm._arrays), each checked against an independent
 extraction through stormpy's own accessors."""
 
 import json
@@ -10,8 +10,8 @@ import scipy.linalg
 import scipy.sparse as sp
 import stormpy
 
-from verifier import storm
-from verifier.core.errors import ModelError
+from twinguard.verifier import storm
+from twinguard.verifier.core.errors import ModelError
 
 DATA = Path(__file__).parent.parent / "data"
 
@@ -154,8 +154,8 @@ def test_export_knows_the_model_it_came_from(pmdp):
     go0 = choices[(s0, "go")]
     assert ex.matrix[go0, by_s[1]] == pytest.approx(0.3) and ex.matrix[go0, by_s[2]] == pytest.approx(0.7)
     assert ex.rewards["cost"][go0] == 2.0 and ex.rewards["cost"][choices[(s0, "wait")]] == 1.0
-    assert ex.rewards["cost"][choices[(s2, "go")]] == 2.5           # action 2 + state reward 0.5
-    assert ex.rewards["cost"][choices[(s1, None)]] == 0.0            # the unlabelled command
+    assert ex.rewards["cost"][choices[(s2, "go")]] == 2.5  # action 2 + state reward 0.5
+    assert ex.rewards["cost"][choices[(s1, None)]] == 0.0  # the unlabelled command
     assert ex.labels["goal"][by_s[3]] and not ex.labels["goal"][by_s[4]]
     assert sorted(n for n in ex.action_names if n) == ["go", "stop", "wait"]
 
@@ -175,8 +175,8 @@ def test_a_label_the_model_lacks_is_all_false_and_no_rewards_is_empty(pmdp):
 
 
 def test_check_stochastic_names_the_action_of_a_probability_above_one():
-    b = storm.build(DATA / "pneg.prism", stochastic_by_construction=True)   # no check on instantiate
-    bad = b.instantiate({"p": 0.7})                  # 2*p = 1.4 and 1-2*p = -0.4: they sum to 1
+    b = storm.build(DATA / "pneg.prism", stochastic_by_construction=True)  # no check on instantiate
+    bad = b.instantiate({"p": 0.7})  # 2*p = 1.4 and 1-2*p = -0.4: they sum to 1
     with pytest.raises(ModelError) as e:
         storm.check_stochastic(bad, "pneg.prism", valuation={"p": 0.7})
     msg = str(e.value)
@@ -196,12 +196,13 @@ def test_instantiate_checks_distributions_of_a_users_model():
 def _check_all(model, text, env=None):
     prop = stormpy.parse_properties(text)[0]
     r = stormpy.model_checking(model, prop, environment=env or storm.sound_environment(1e-10))
-    return np.array([float(v.value) if hasattr(v, "value") else float(v) for v in
-                     (r[s] for s in range(model.nr_states))])
+    return np.array(
+        [float(v.value) if hasattr(v, "value") else float(v) for v in (r[s] for s in range(model.nr_states))]
+    )
 
 
 def test_dtmc_from_matrix_has_the_values_of_a_direct_solve(pmdp):
-    labels_from = pmdp.instantiate({"p": 0.5})              # 5 states with goal/crash/done labels
+    labels_from = pmdp.instantiate({"p": 0.5})  # 5 states with goal/crash/done labels
     ex = storm.export_arrays(labels_from, labels=LABELS)
     goal, crash = ex.labels["goal"], ex.labels["crash"]
     S = ex.n_states
@@ -243,8 +244,8 @@ def test_restrict_to_reachable_renumbers_with_the_initial_state_first(line_path)
     new, order = storm.restrict_to_reachable(mdp, "cost")
     old_s = [_s(mdp, int(o)) for o in order]
     assert order[0] == init and old_s[0] == 3
-    assert sorted(old_s) == [2, 3, 4, 5]                       # s=0 and s=1 are not reachable from s=3
-    assert list(order[1:]) == sorted(order[1:])                # the others in their old order
+    assert sorted(old_s) == [2, 3, 4, 5]  # s=0 and s=1 are not reachable from s=3
+    assert list(order[1:]) == sorted(order[1:])  # the others in their old order
     assert new.nr_states == 4 and list(new.initial_states) == [0]
     for lab in LABELS:
         assert {int(order[i]) for i in new.labeling.get_states(lab)} == set(mdp.labeling.get_states(lab))
@@ -262,10 +263,15 @@ def test_restrict_to_reachable_renumbers_with_the_initial_state_first(line_path)
             assert row_n == row_o
 
 
-@pytest.mark.parametrize("formula, lo, hi", [('Pmax=? [!"crash" U "goal"]', 0, 1),
-                                              ('R{"cost"}min=? [F "done"]', 0, np.inf),
-                                              ('Pmin=? [!"crash" U "goal"]', None, None),
-                                              ('R{"cost"}max=? [F "done"]', None, None)])
+@pytest.mark.parametrize(
+    "formula, lo, hi",
+    [
+        ('Pmax=? [!"crash" U "goal"]', 0, 1),
+        ('R{"cost"}min=? [F "done"]', 0, np.inf),
+        ('Pmin=? [!"crash" U "goal"]', None, None),
+        ('R{"cost"}max=? [F "done"]', None, None),
+    ],
+)
 def test_restrict_to_reachable_keeps_the_values(line_path, formula, lo, hi):
     _, mdp, init = _moved(line_path, 3)
     before = _check_all(mdp, formula)
@@ -274,7 +280,7 @@ def test_restrict_to_reachable_keeps_the_values(line_path, formula, lo, hi):
     np.testing.assert_allclose(after, before[order], rtol=1e-8, atol=1e-12)
     assert after[0] == pytest.approx(before[init], rel=1e-8)
     if lo is not None:
-        assert lo < before[init] < hi            # a value worth comparing (neither 0 nor 1)
+        assert lo < before[init] < hi  # a value worth comparing (neither 0 nor 1)
 
 
 def test_restrict_to_reachable_from_the_original_initial_state_keeps_everything(line_path):
@@ -306,7 +312,7 @@ def test_state_values_equal_the_state_valuations(vars_model):
     for s in range(b.model.nr_states):
         expected = json.loads(str(b.model.state_valuations.to_json(s)))
         assert dict(zip(b.variables, table[s].tolist())) == {v: int(expected[v]) for v in b.variables}
-    assert {tuple(r) for r in table.tolist()} >= {(1, 0, 0, 0, 0), (0, 1, 1, 1, 1)}   # flag and b1 seen as 1
+    assert {tuple(r) for r in table.tolist()} >= {(1, 0, 0, 0, 0), (0, 1, 1, 1, 1)}  # flag and b1 seen as 1
     sub = storm.state_values(b.model, b.program, ["y", "flag"])
     np.testing.assert_array_equal(sub, table[:, [4, 1]])
     assert storm.state_values(b.model, b.program, []).shape == (b.model.nr_states, 0)

@@ -1,4 +1,4 @@
-"""Model checking through verifier.storm (_check): sound bounds, schedulers and their induced chains,
+"""Model checking through twinguard.verifier.storm (_check): sound bounds, schedulers and their induced chains,
 the user's properties; and the isolation (_isolate) and error wrapping (_log) around Storm calls."""
 
 import json
@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 import stormpy
 
-from verifier import storm
-from verifier.core.bounds import Bounds
-from verifier.core.errors import ModelError, StormFailure, UsageError
+from twinguard.verifier import storm
+from twinguard.verifier.core.bounds import Bounds
+from twinguard.verifier.core.errors import ModelError, StormFailure, UsageError
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -77,9 +77,15 @@ def _actions(model, sched):
     return out
 
 
-@pytest.mark.parametrize("text, expected", [(f"Pmax=? [{SAFETY}]", PMAX), (f"Pmin=? [{SAFETY}]", 0.0),
-                                            ('R{"cost"}min=? [F "done"]', RMIN),
-                                            ('R{"cost"}max=? [F "done"]', RMAX)])
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        (f"Pmax=? [{SAFETY}]", PMAX),
+        (f"Pmin=? [{SAFETY}]", 0.0),
+        ('R{"cost"}min=? [F "done"]', RMIN),
+        ('R{"cost"}max=? [F "done"]', RMAX),
+    ],
+)
 def test_values_at_the_initial_state_are_the_hand_computed_ones(corridor, env, text, expected):
     b = storm.value(corridor.model, _prop(corridor, text), env, what="checking")
     assert b.lower <= b.value <= b.upper
@@ -91,7 +97,7 @@ def _exact_ring():
     """Reach probability and expected steps of ring.prism, by a dense solve of its exported chain."""
     built = storm.build(DATA / "ring.prism")
     ex = storm.export_arrays(built.model, rewards=("cost",), labels=("goal", "crash"))
-    assert (np.diff(ex.groups) == 1).all()                # one choice per state: a chain
+    assert (np.diff(ex.groups) == 1).all()  # one choice per state: a chain
     P = ex.matrix.toarray()
     goal, crash = ex.labels["goal"], ex.labels["crash"]
     T = ~goal & ~crash
@@ -112,7 +118,7 @@ def test_sound_bounds_enclose_the_exact_value(precision):
         b = storm.value(built.model, _prop(built, text), env, what=text)
         assert b.lower <= exact <= b.upper, (text, b, exact)
         assert b.lower <= b.value <= b.upper
-        assert 0 < b.width <= 2.5 * precision * b.upper          # bounds, and (relatively) as tight as asked
+        assert 0 < b.width <= 2.5 * precision * b.upper  # bounds, and (relatively) as tight as asked
 
 
 def test_a_coarser_precision_gives_wider_bounds():
@@ -129,7 +135,7 @@ def test_min_cost_scheduler_and_its_induced_chain(corridor, env):
     assert _actions(mdp, sched)[0] == "fast"
     dtmc = storm.induced(mdp, sched, what="applying it")
     assert str(dtmc.model_type).endswith("DTMC")
-    assert sorted(_s(dtmc, st) for st in range(dtmc.nr_states)) == [0, 2, 3]   # s=1 is never reached
+    assert sorted(_s(dtmc, st) for st in range(dtmc.nr_states)) == [0, 2, 3]  # s=1 is never reached
     ex = storm.export_arrays(dtmc, rewards=("cost",), labels=("goal",))
     assert [ex.action_of(c) for c in range(dtmc.nr_choices) if _s(dtmc, int(ex.state_of_choice[c])) == 0] == ["fast"]
     safety = storm.value(dtmc, _prop(corridor, f"P=? [{SAFETY}]"), env, what="safety")
@@ -163,7 +169,7 @@ def test_scheduler_choices_equal_a_get_choice_loop(corridor, env):
 def test_max_cost_scheduler_takes_the_loop(corridor, env):
     sched = storm.scheduler(corridor.model, _prop(corridor, 'R{"cost"}max=? [F "done"]'), env, what="max")
     acts = _actions(corridor.model, sched)
-    assert acts[0] == "safe" and acts[1] is None                 # the unlabelled command back to s=0
+    assert acts[0] == "safe" and acts[1] is None  # the unlabelled command back to s=0
 
 
 def test_a_bounded_property_becomes_a_min_query(corridor):
@@ -197,17 +203,23 @@ def test_the_bound_is_the_written_number(corridor, bound):
     assert storm.prepare_property(text, _prop(corridor, text)).bound == float(bound)
 
 
-@pytest.mark.parametrize("text", ['multi(Pmax=? [F "goal"], R{"cost"}min=? [F "done"])', 'LRAmax=? ["goal"]',
-                                  'Tmin=? [F "goal"]', '"goal"'])
+@pytest.mark.parametrize(
+    "text", ['multi(Pmax=? [F "goal"], R{"cost"}min=? [F "done"])', 'LRAmax=? ["goal"]', 'Tmin=? [F "goal"]', '"goal"']
+)
 def test_a_formula_that_is_not_p_or_r_is_refused(corridor, text):
     with pytest.raises(UsageError, match="is not a P or R operator"):
         storm.prepare_property(text, _prop(corridor, text))
 
 
-@pytest.mark.parametrize("text, expected", [(f"P>=0.75 [{SAFETY}]", 0.0),           # Pmin
-                                            (f"Pmax>=0.8 [{SAFETY}]", PMAX),
-                                            ('R{"cost"}<=2 [F "done"]', RMAX),       # Rmax
-                                            ('R{"cost"}min=? [F "done"]', RMIN)])
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        (f"P>=0.75 [{SAFETY}]", 0.0),  # Pmin
+        (f"Pmax>=0.8 [{SAFETY}]", PMAX),
+        ('R{"cost"}<=2 [F "done"]', RMAX),  # Rmax
+        ('R{"cost"}min=? [F "done"]', RMIN),
+    ],
+)
 def test_check_user_property_values(corridor, env, text, expected):
     up = storm.prepare_property(text, _prop(corridor, text))
     b = storm.check_user_property(corridor.model, up, env)
@@ -216,6 +228,7 @@ def test_check_user_property_values(corridor, env, text, expected):
 
 
 # -- _isolate.run_with_timeout ------------------------------------------------------------------
+
 
 def _add(a, b, *, scale):
     return np.arange(3) * scale + a + b
@@ -239,7 +252,7 @@ def test_a_call_past_the_limit_raises_timeout_error():
     t0 = time.perf_counter()
     with pytest.raises(TimeoutError, match="sleeping did not finish within 0.3 s"):
         storm.run_with_timeout(time.sleep, 30, seconds=0.3, what="sleeping")
-    assert time.perf_counter() - t0 < 5                       # the child is abandoned, not awaited
+    assert time.perf_counter() - t0 < 5  # the child is abandoned, not awaited
 
 
 def _gone(pid: int) -> bool:
@@ -253,7 +266,7 @@ def _gone(pid: int) -> bool:
 
 PARENT = """
 import os, sys, time
-from verifier import storm
+from twinguard.verifier import storm
 
 def work(path):
     with open(path + ".tmp", "w") as f:
@@ -309,7 +322,7 @@ def test_an_unpicklable_result_is_a_storm_failure():
 
 
 def _die_after_closing_the_pipe():
-    os.closerange(3, 4096)          # the child's end of the pipe: the parent sees EOF at once
+    os.closerange(3, 4096)  # the child's end of the pipe: the parent sees EOF at once
     time.sleep(0.5)
     os._exit(3)
 
@@ -326,11 +339,13 @@ def test_a_child_that_dies_is_a_storm_failure():
 
 # -- _log.call ----------------------------------------------------------------------------------
 
+
 def test_a_storm_runtime_error_becomes_a_storm_failure(corridor, env):
     missing = stormpy.parse_properties('R{"nope"}min=? [F "done"]')[0]
     with pytest.raises(StormFailure) as e:
-        storm.call(stormpy.model_checking, corridor.model, missing, environment=env,
-                   what="checking a reward that is not there")
+        storm.call(
+            stormpy.model_checking, corridor.model, missing, environment=env, what="checking a reward that is not there"
+        )
     assert str(e.value).startswith("Storm failed while checking a reward that is not there: ")
     assert "'nope'" in str(e.value) and e.value.exit_code == 4
 
@@ -347,7 +362,7 @@ def test_call_with_an_input_error_names_the_file_and_the_command_line():
 
     with pytest.raises(ModelError) as e:
         storm.call(fail, what="building it", error=ModelError, file=str(DATA / "bad_sum.prism"))
-    assert e.value.file == str(DATA / "bad_sum.prism") and e.value.line == 4     # the [go] command
+    assert e.value.file == str(DATA / "bad_sum.prism") and e.value.line == 4  # the [go] command
     assert str(e.value).endswith("(while building it)") and e.value.exit_code == 2
 
 
@@ -358,7 +373,7 @@ def test_a_bare_storm_exception_takes_the_words_of_storms_log(capfd):
 
     with pytest.raises(StormFailure, match="while trying: the real reason"):
         storm.call(fail, what="trying")
-    assert "the real reason" not in capfd.readouterr().out         # Storm's log stays off stdout
+    assert "the real reason" not in capfd.readouterr().out  # Storm's log stays off stdout
 
 
 def test_storm_log_captures_what_storm_prints():
@@ -395,13 +410,13 @@ def test_a_choice_storm_leaves_undefined_is_completed_with_the_first(tmp_path, e
     mdp = built.model
     prop = _prop(built, 'Pmin=? [!"goal" U ("crash" & !"goal")]')
     raw = stormpy.model_checking(mdp, prop, environment=env, extract_scheduler=True).get_scheduler()
-    assert raw.partial and not raw.get_choice(0).defined          # what Storm hands back
+    assert raw.partial and not raw.get_choice(0).defined  # what Storm hands back
     assert storm.scheduler_choices(raw, mdp.nr_states)[0] == 0 and storm.scheduler_choice(raw, 0) == 0
     sched = storm.scheduler(mdp, prop, env, what="min unsafe")
     assert not sched.partial and storm.scheduler_choice(sched, 0) == 0
     dtmc = storm.induced(mdp, sched, what="applying it")
     unsafe = storm.value(dtmc, _prop(built, 'P=? [!"goal" U ("crash" & !"goal")]'), env, what="u")
-    safety = storm.value(dtmc, _prop(built, f"P=? [{SAFETY}]"), env, what="s")     # goal at once: 1
+    safety = storm.value(dtmc, _prop(built, f"P=? [{SAFETY}]"), env, what="s")  # goal at once: 1
     assert (unsafe.value, unsafe.lower) == (0.0, 0.0) and unsafe.upper < 1e-300
     assert safety.value == 1.0 and 1.0 - 1e-12 < safety.lower <= 1.0 <= safety.upper
 

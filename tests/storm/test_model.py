@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from generator import load_scenario, write_model
-from verifier.core.bounds import Bounds, verdict_of
-from verifier.core.errors import ModelError, UsageError
-from verifier.planning import agree
-from verifier.storm import build
+from twinguard.generator import load_scenario, write_model
+from twinguard.verifier.core.bounds import Bounds, verdict_of
+from twinguard.verifier.core.errors import ModelError, UsageError
+from twinguard.verifier.planning import agree
+from twinguard.verifier.storm import build
 
 GOLDEN = Path(__file__).parents[1] / "generator" / "golden"
 DATA = Path(__file__).parent.parent / "data"
@@ -61,7 +61,7 @@ def test_instantiations_are_independent(tiny):
 
 def test_boundary_values_rebuild_instead_of_keeping_zero_edges(tiny):
     m = tiny.instantiate({"q_gen": 0.0, "q_agg": 0.0})
-    assert m.nr_states < tiny.size["states"]   # without damage fewer states are reachable
+    assert m.nr_states < tiny.size["states"]  # without damage fewer states are reachable
     values = [e.value for e in m.transition_matrix]
     assert min(values) > 0.0
 
@@ -82,8 +82,9 @@ def test_dtmc_is_refused(tmp_path):
 
 def test_storm_log_never_reaches_stdout(tmp_path):
     """Storm prints ERROR lines on fd 1 for an unknown variable; the CLI's stdout stays clean."""
-    r = subprocess.run([sys.executable, "-m", "verifier.cli", "inspect", str(DATA / "unknown_var.prism")],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "twinguard", "inspect", str(DATA / "unknown_var.prism")], capture_output=True, text=True
+    )
     assert r.returncode == 2
     assert r.stdout == ""
     assert "ERROR (" not in r.stderr and "Unknown variable 't'" in r.stderr
@@ -122,7 +123,8 @@ label "crash" = s=2;
 
 
 def _check(model, text, program):
-    from verifier import storm
+    from twinguard.verifier import storm
+
     prop = storm.parse_property(text, program)
     return storm.value(model, prop, storm.sound_environment(1e-8), what=text)
 
@@ -134,13 +136,13 @@ def test_an_empty_reward_structure_is_zero_everywhere(tmp_path, parametric):
     b = build(path) if parametric else build(path, values={"p": 0.5})
     mdp = b.instantiate({"p": 0.5}) if parametric else b.model
     assert b.is_parametric == parametric
-    assert mdp.get_reward_model("cost").has_state_action_rewards    # no longer empty ...
-    assert mdp.get_reward_model("steps").has_state_action_rewards   # ... and the other one kept
+    assert mdp.get_reward_model("cost").has_state_action_rewards  # no longer empty ...
+    assert mdp.get_reward_model("steps").has_state_action_rewards  # ... and the other one kept
     assert mdp.has_state_valuations() and mdp.has_choice_labeling()
-    low = _check(mdp, 'R{"cost"}min=? [F "goal"]', b.program)          # [b] reaches it surely, at no cost
+    low = _check(mdp, 'R{"cost"}min=? [F "goal"]', b.program)  # [b] reaches it surely, at no cost
     assert (low.value, low.lower) == (0.0, 0.0) and low.upper < 1e-300
     inf = float("inf")
-    assert _check(mdp, 'R{"cost"}max=? [F "goal"]', b.program) == Bounds(inf, inf, inf)   # [a] may miss it
+    assert _check(mdp, 'R{"cost"}max=? [F "goal"]', b.program) == Bounds(inf, inf, inf)  # [a] may miss it
     assert _check(mdp, 'R{"steps"}max=? [F ("goal" | "crash")]', b.program).value == pytest.approx(1.0)
 
 
@@ -152,10 +154,10 @@ def test_a_template_built_at_decimal_estimates_is_the_exactly_checked_model(name
     build without checks, and the twin has the same states."""
     import numpy as np
 
-    from verifier.storm import export_arrays
-    from verifier.storm._model import _dyadic_twin, _structure_holds
+    from twinguard.verifier.storm import export_arrays
+    from twinguard.verifier.storm._model import _dyadic_twin, _structure_holds
 
-    values = {"q_gen": 0.05770843335973316, "q_agg": 0.17451835159699705}   # the default CVaR estimates
+    values = {"q_gen": 0.05770843335973316, "q_agg": 0.17451835159699705}  # the default CVaR estimates
     built = build(GOLDEN / f"{name}.prism", values=values)
     twin = _dyadic_twin(built.program)
     assert twin is not None and _structure_holds(twin)
@@ -177,16 +179,19 @@ endmodule
 """
 
 
-@pytest.mark.parametrize("probs,ok", [
-    ("0.05770843335973316:(x'=1) + 1-0.05770843335973316:(x'=2)", True),   # one exactly, not in doubles
-    ("1/3:(x'=1) + 2/3:(x'=2)", True),
-    ("0.3:(x'=1) + 0.70000001:(x'=2)", False),                             # 1 + 1e-8
-    ("0.3:(x'=1) + 0.3:(x'=2)", False),
-    ("-0.5:(x'=1) + 1.5:(x'=2)", False),                                   # sums to one, a negative one
-    # sums to one as rationals (not in doubles), and one update leaves x's range (found by the fuzz
-    # campaign: the range went unchecked once the double sum had failed)
-    ("0.222:(x'=1) + 0.333:(x'=x+3) + 0.445:(x'=0)", False),
-])
+@pytest.mark.parametrize(
+    "probs,ok",
+    [
+        ("0.05770843335973316:(x'=1) + 1-0.05770843335973316:(x'=2)", True),  # one exactly, not in doubles
+        ("1/3:(x'=1) + 2/3:(x'=2)", True),
+        ("0.3:(x'=1) + 0.70000001:(x'=2)", False),  # 1 + 1e-8
+        ("0.3:(x'=1) + 0.3:(x'=2)", False),
+        ("-0.5:(x'=1) + 1.5:(x'=2)", False),  # sums to one, a negative one
+        # sums to one as rationals (not in doubles), and one update leaves x's range (found by the fuzz
+        # campaign: the range went unchecked once the double sum had failed)
+        ("0.222:(x'=1) + 0.333:(x'=x+3) + 0.445:(x'=0)", False),
+    ],
+)
 def test_row_sums_are_checked_exactly(tmp_path, probs, ok):
     """Storm's double check rejects rows that sum to one only as rationals; twinguard then checks the
     sums exactly (per command, or on a rational build) and every row for negative probabilities."""
@@ -205,11 +210,13 @@ def test_the_structure_check_beside_the_build_agrees_with_the_inline_one(tmp_pat
     refuses an update out of range as a single-threaded one does."""
     import threading
 
-    from verifier.storm import parse_program
-    from verifier.storm._model import _check_beside, _dyadic_twin, _structure_holds
+    from twinguard.verifier.storm import parse_program
+    from twinguard.verifier.storm._model import _check_beside, _dyadic_twin, _structure_holds
 
-    for probs, ok in (("0.222:(x'=1) + 0.333:(x'=2) + 0.445:(x'=0)", True),
-                      ("0.222:(x'=1) + 0.333:(x'=x+3) + 0.445:(x'=0)", False)):
+    for probs, ok in (
+        ("0.222:(x'=1) + 0.333:(x'=2) + 0.445:(x'=0)", True),
+        ("0.222:(x'=1) + 0.333:(x'=x+3) + 0.445:(x'=0)", False),
+    ):
         path = tmp_path / f"row{ok}.prism"
         path.write_text(ROW.format(probs=probs))
         twin = _dyadic_twin(parse_program(str(path)))
@@ -222,6 +229,7 @@ def test_the_structure_check_beside_the_build_agrees_with_the_inline_one(tmp_pat
                 outcome["size"] = build(path).size["states"]
             except ModelError as e:
                 outcome["error"] = str(e)
+
         t = threading.Thread(target=in_a_thread)
         t.start()
         t.join(60)

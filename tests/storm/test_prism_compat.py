@@ -21,9 +21,9 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from generator import bundled_scenarios, load_scenario
-from generator.scenario import resolve_scenario_path
-from verifier.cli import main
+from twinguard.generator import bundled_scenarios, load_scenario
+from twinguard.generator.scenario import resolve_scenario_path
+from twinguard.verifier.cli import main
 
 from ..support import write_scenario
 
@@ -37,7 +37,7 @@ else:
     REASON = None
 pytestmark = pytest.mark.skipif(REASON is not None, reason=REASON or "")
 
-REL = 1e-6                       # the brief: Pmax and Rmin to 1e-6 relative
+REL = 1e-6  # the brief: Pmax and Rmin to 1e-6 relative
 SETTING = re.compile(r"^// twinguard-setting: (\S+) = (\S+)")
 QUERY = re.compile(r'^"(?P<name>\w+)": (?P<query>.*=\? \[.*\]);$')
 RESULT = re.compile(r'^Model checking: "(?P<name>\w+)":.*?^Result: (?P<value>\S+)', re.M | re.S)
@@ -45,7 +45,7 @@ RESULT = re.compile(r'^Model checking: "(?P<name>\w+)":.*?^Result: (?P<value>\S+
 
 def run(*args) -> str:
     result = CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
-    assert result.exit_code in (0, 1, 3), result.output     # verify: holds / violated / inconclusive
+    assert result.exit_code in (0, 1, 3), result.output  # verify: holds / violated / inconclusive
     return result.output
 
 
@@ -90,7 +90,7 @@ def compare(prism_out: str, report: dict, queries: dict[str, str]) -> None:
         assert found[name] == pytest.approx(ours["value"], rel=REL), (name, found[name], ours)
 
 
-SMALL = 100_000                  # estimated states: PRISM and verify take a few seconds each
+SMALL = 100_000  # estimated states: PRISM and verify take a few seconds each
 CASES = [n for n in bundled_scenarios() if load_scenario(resolve_scenario_path(n)).estimated_states <= SMALL]
 CASES += ["tiny"]
 
@@ -102,7 +102,7 @@ def test_cases_cover_both_templates():
 @pytest.mark.parametrize("name", CASES)
 def test_prism_accepts_generated_files_and_agrees_with_verify(name, tmp_path):
     scenario = name
-    if name == "tiny":           # a 3 x 3 grid with its own threshold and priors
+    if name == "tiny":  # a 3 x 3 grid with its own threshold and priors
         scenario = write_scenario(tmp_path, name="tiny", threshold=0.8, prior_gen=(2, 12), prior_agg=(3, 9))
     model, props = generate(scenario, tmp_path / "gen")
     settings, queries, other = props_content(props)
@@ -131,6 +131,10 @@ def test_prism_rejects_what_it_should(tmp_path):
     bad = tmp_path / "bad.props"
     bad.write_text('Pmax>=0.9 [ !"crash" U "goal" ];\n')
     settings, _, _ = props_content(props)
-    p = subprocess.run([PRISM, str(model), str(bad), "-const", ",".join(f"{k}={v}" for k, v in settings.items())],
-                       capture_output=True, text=True, timeout=600)
+    p = subprocess.run(
+        [PRISM, str(model), str(bad), "-const", ",".join(f"{k}={v}" for k, v in settings.items())],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert p.returncode != 0 or "Error:" in p.stdout + p.stderr, p.stdout[-2000:]

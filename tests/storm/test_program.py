@@ -1,5 +1,5 @@
-"""PRISM programs (verifier.storm._program) and models built once, instantiated many times
-(verifier.storm._model)."""
+"""PRISM programs (twinguard.verifier.storm._program) and models built once, instantiated many times
+(twinguard.verifier.storm._model)."""
 
 import json
 from pathlib import Path
@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 import stormpy
 
-from verifier import storm
-from verifier.core.errors import ModelError, UsageError
+from twinguard.verifier import storm
+from twinguard.verifier.core.errors import ModelError, UsageError
 
 DATA = Path(__file__).parent.parent / "data"
 
@@ -66,16 +66,20 @@ def two(tmp_path_factory):
 
 # -- parse_program --------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("line, col, text", [
-    (4, 32, "mdp\nmodule m\n  s : [0..2] init 0;\n  [go] s=0 -> 0.5:(s'=1) + 0.5 (s'=2);\nendmodule\n"),
-    (5, 1, "mdp\nmodule m\n  s : [0..2] init 0;\n  [go] s=0 -> (s'=1);\nendmodul\n"),
-])
+
+@pytest.mark.parametrize(
+    "line, col, text",
+    [
+        (4, 32, "mdp\nmodule m\n  s : [0..2] init 0;\n  [go] s=0 -> 0.5:(s'=1) + 0.5 (s'=2);\nendmodule\n"),
+        (5, 1, "mdp\nmodule m\n  s : [0..2] init 0;\n  [go] s=0 -> (s'=1);\nendmodul\n"),
+    ],
+)
 def test_a_syntax_error_names_file_line_and_column(tmp_path, line, col, text):
     path = _file(tmp_path, text)
     with pytest.raises(ModelError) as e:
         storm.parse_program(path)
     assert (e.value.file, e.value.line) == (str(path), line)
-    assert e.value.column == col                  # 1-based, at the offending token
+    assert e.value.column == col  # 1-based, at the offending token
     assert str(e.value).startswith(f"{path}:{line}:{col}: syntax error: expecting ")
 
 
@@ -83,14 +87,14 @@ def test_an_unknown_identifier_is_located_in_the_file(tmp_path):
     path = _file(tmp_path, "mdp\nmodule m\n  s : [0..2] init 0;\n\n  [go] s=0 -> (s'=1) + 0:(t'=2);\nendmodule\n")
     with pytest.raises(ModelError, match="'t'") as e:
         storm.parse_program(path)
-    assert (e.value.line, e.value.column) == (5, 27)         # where the file first mentions t
+    assert (e.value.line, e.value.column) == (5, 27)  # where the file first mentions t
 
 
 def test_missing_unreadable_and_non_mdp_files_are_refused(tmp_path):
     with pytest.raises(ModelError, match="no such PRISM file"):
         storm.parse_program(tmp_path / "absent.prism")
     with pytest.raises(ModelError, match="no such PRISM file"):
-        storm.parse_program(tmp_path)                                  # a folder
+        storm.parse_program(tmp_path)  # a folder
     binary = tmp_path / "b.prism"
     binary.write_bytes(b"mdp\n\xff\xfe\n")
     with pytest.raises(ModelError, match="cannot read the PRISM file"):
@@ -102,6 +106,7 @@ def test_missing_unreadable_and_non_mdp_files_are_refused(tmp_path):
 
 
 # -- define_constants -------------------------------------------------------------------------------
+
 
 def test_define_constants_rejects_unknown_names():
     prog = storm.parse_program(DATA / "open_const.prism")
@@ -121,7 +126,7 @@ def test_define_constants_substitutes_and_leaves_the_rest_open():
     assert storm.define_constants(prog, {}, "f") is prog
     fixed = storm.define_constants(prog, {"N": "3"}, "f")
     assert [c.name for c in fixed.get_undefined_constants()] == ["p"]
-    assert [c.name for c in prog.get_undefined_constants()] == ["N", "p"]       # the input is unchanged
+    assert [c.name for c in prog.get_undefined_constants()] == ["N", "p"]  # the input is unchanged
 
 
 @pytest.mark.parametrize("n", [2, 5])
@@ -138,14 +143,18 @@ def test_an_open_structural_constant_is_a_model_error():
 @pytest.mark.parametrize("consts, name, line", [({"H": "1"}, "s", 5), ({"H": "2"}, "g", 3)])
 def test_a_command_assigning_a_one_value_variable_is_refused(tmp_path, consts, name, line):
     # Storm builds such a program wrongly (tests/fuzz: a state the program cannot reach)
-    path = _file(tmp_path, "mdp\nconst int H;\nglobal g : [H..2] init 2;\nmodule m\n  s : [0..H-1] init 0;\n"
-                           "  t : [0..1] init 1;\n  [a] true -> 0.5:(s'=0) + 0.5:(t'=1)&(g'=2);\nendmodule\n")
+    path = _file(
+        tmp_path,
+        "mdp\nconst int H;\nglobal g : [H..2] init 2;\nmodule m\n  s : [0..H-1] init 0;\n"
+        "  t : [0..1] init 1;\n  [a] true -> 0.5:(s'=0) + 0.5:(t'=1)&(g'=2);\nendmodule\n",
+    )
     with pytest.raises(ModelError, match=f"variable {name} has the one-value range") as e:
         storm.build(path, consts)
     assert (e.value.file, e.value.line) == (str(path), line)
 
 
 # -- parse_property ---------------------------------------------------------------------------------
+
 
 def test_parse_property_returns_one_property(two):
     p = storm.parse_property('Pmax=? [!"crash" U "goal"]', two.program)
@@ -163,10 +172,13 @@ def test_parse_property_refuses_a_syntax_error_naming_what_it_parses(two):
         storm.parse_property("Pmax=? [F t=1]", two.program, what="--property")
 
 
-@pytest.mark.parametrize("text, at", [
-    ('Pmax=? [F "goal"', 'expecting "]" at column 17'),
-    ("Pmax=? [F (s=1]", 'expecting ")" at column 15'),          # Storm counts from "(s=1]": moved
-])
+@pytest.mark.parametrize(
+    "text, at",
+    [
+        ('Pmax=? [F "goal"', 'expecting "]" at column 17'),
+        ("Pmax=? [F (s=1]", 'expecting ")" at column 15'),  # Storm counts from "(s=1]": moved
+    ],
+)
 def test_a_property_syntax_error_is_one_line_naming_the_column(two, text, at):
     with pytest.raises(UsageError) as e:
         storm.parse_property(text, two.program, what="--property")
@@ -187,6 +199,7 @@ def test_parse_property_refuses_an_unknown_label(two):
 
 # -- program_variables, describe ----------------------------------------------------------------------
 
+
 def test_program_variables_order(tmp_path):
     prog = storm.parse_program(_file(tmp_path, VARS))
     # globals (integers, then booleans), then each module's (integers, then booleans)
@@ -196,34 +209,47 @@ def test_program_variables_order(tmp_path):
 def test_describe_lists_constants_parameters_labels_and_rewards():
     d = storm.describe(DATA / "open_const.prism", {"N": "3"})
     assert d["type"] == "mdp" and d["file"] == str(DATA / "open_const.prism")
-    assert d["constants"] == [{"name": "N", "type": "int", "defined": True, "value": "3"},
-                              {"name": "p", "type": "rational", "defined": False, "value": None}]
+    assert d["constants"] == [
+        {"name": "N", "type": "int", "defined": True, "value": "3"},
+        {"name": "p", "type": "rational", "defined": False, "value": None},
+    ]
     assert d["parameters"] == ["p"]
     assert [lab["name"] for lab in d["labels"]] == ["goal", "crash"]
     assert d["labels"][1]["expression"] == "false"
     assert d["reward_structures"] == ["cost"]
-    assert d["modules"] == [{"name": "m", "commands": 3, "variables": [
-        {"name": "s", "type": "int", "range": ["0", "3"], "init": "0"}]}]       # --const applied to the range
+    assert d["modules"] == [
+        {"name": "m", "commands": 3, "variables": [{"name": "s", "type": "int", "range": ["0", "3"], "init": "0"}]}
+    ]  # --const applied to the range
     assert d["size"]["states"] == 4 and d["size"]["parametric"] is True
     json.dumps(d)
 
 
 def test_describe_without_size_and_with_formulas(tmp_path):
-    path = _file(tmp_path, "mdp\nformula far = s>=2;\nmodule m\n  s : [0..2] init 0;\n  b : bool init true;\n"
-                           "  [go] s<2 -> (s'=s+1)&(b'=!b);\n  [stop] s=2 -> true;\nendmodule\nlabel \"end\" = far;\n")
+    path = _file(
+        tmp_path,
+        "mdp\nformula far = s>=2;\nmodule m\n  s : [0..2] init 0;\n  b : bool init true;\n"
+        "  [go] s<2 -> (s'=s+1)&(b'=!b);\n  [stop] s=2 -> true;\nendmodule\nlabel \"end\" = far;\n",
+    )
     d = storm.describe(path, with_size=False)
     assert d["size"] is None and d["constants"] == [] and d["parameters"] == []
-    assert d["labels"] == [{"name": "end", "expression": "far"}]      # as written (the formula's name)
+    assert d["labels"] == [{"name": "end", "expression": "far"}]  # as written (the formula's name)
     assert d["modules"][0]["variables"][1] == {"name": "b", "type": "bool", "range": None, "init": "true"}
     assert d["reward_structures"] == []
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="stormpy.parse_prism_program simplifies by default: a variable that no "
-                                       "command updates becomes a constant, so describe() and program_variables() "
-                                       "show 'const int z = 2' for the variable z of the file")
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="stormpy.parse_prism_program simplifies by default: a variable that no "
+    "command updates becomes a constant, so describe() and program_variables() "
+    "show 'const int z = 2' for the variable z of the file",
+)
 def test_a_variable_no_command_updates_is_still_a_variable(tmp_path):
-    path = _file(tmp_path, "mdp\nmodule m\n  s : [0..1] init 0;\n  z : [0..3] init 2;\n"
-                           "  [go] s=0 -> (s'=1);\n  [stop] s=1 -> true;\nendmodule\n")
+    path = _file(
+        tmp_path,
+        "mdp\nmodule m\n  s : [0..1] init 0;\n  z : [0..3] init 2;\n"
+        "  [go] s=0 -> (s'=1);\n  [stop] s=1 -> true;\nendmodule\n",
+    )
     d = storm.describe(path, with_size=False)
     assert d["constants"] == []
     assert [v["name"] for v in d["modules"][0]["variables"]] == ["s", "z"]
@@ -237,6 +263,7 @@ def test_describe_of_a_defined_constant_shows_its_value(two):
 
 
 # -- _model: build once, instantiate many -----------------------------------------------------------
+
 
 def test_parameters_keep_the_declaration_order(two):
     assert two.is_parametric and list(two.parameters) == ["q", "p"]
@@ -271,12 +298,12 @@ def test_instantiation_matches_a_full_rebuild(two, q, p):
         assert a[key].keys() == b[key].keys()
         for t in a[key]:
             assert a[key][t] == pytest.approx(b[key][t], rel=1e-14, abs=1e-15)
-    assert a[(1, "a")][3] == pytest.approx(p * q)                      # the product, instantiated
+    assert a[(1, "a")][3] == pytest.approx(p * q)  # the product, instantiated
     assert _pmax(inst, two) == pytest.approx(_pmax(full, two), rel=1e-8)
 
 
 def test_instantiation_does_not_reparse_or_rebuild(two, monkeypatch):
-    import verifier.storm._model as model_module
+    import twinguard.verifier.storm._model as model_module
 
     def refuse(*a, **k):
         raise AssertionError("parsed again")
@@ -293,22 +320,25 @@ def test_a_boundary_value_is_rebuilt_without_zero_edges(two):
     at0 = two.instantiate({"q": 0.5, "p": 0.0})
     full = two.build_at({"q": 0.5, "p": 0.0})
     assert _rows_by_valuation(at0) == _rows_by_valuation(full)
-    assert at0.nr_states == 3 < two.size["states"]              # s=1, and so s=4, not reachable at p = 0
+    assert at0.nr_states == 3 < two.size["states"]  # s=1, and so s=4, not reachable at p = 0
     assert not two.same_structure({"q": 0.5, "p": 0.0}) and two.same_structure({"q": 0.5, "p": 0.5})
     kept = two.instantiate({"q": 0.5, "p": 0.0}, keep_structure=True)
     assert kept.nr_states == two.size["states"]
 
 
-@pytest.mark.parametrize("valuation, match", [
-    ({"q": 0.1}, "no value for parameter\\(s\\) p"),
-    ({}, "no value for parameter\\(s\\) p, q"),
-    ({"q": 0.1, "p": 0.2, "r": 0.3}, "r is not a parameter"),
-    ({"q": 0.1, "p": 1.01}, "p = 1.01 is not a probability"),
-    ({"q": -1e-9, "p": 0.2}, "q = -1e-09 is not a probability"),
-    ({"q": float("nan"), "p": 0.2}, "not a probability"),
-    ({"q": True, "p": 0.2}, "q = True is not a probability"),
-    ({"q": "0.5", "p": 0.2}, "not a probability"),
-])
+@pytest.mark.parametrize(
+    "valuation, match",
+    [
+        ({"q": 0.1}, "no value for parameter\\(s\\) p"),
+        ({}, "no value for parameter\\(s\\) p, q"),
+        ({"q": 0.1, "p": 0.2, "r": 0.3}, "r is not a parameter"),
+        ({"q": 0.1, "p": 1.01}, "p = 1.01 is not a probability"),
+        ({"q": -1e-9, "p": 0.2}, "q = -1e-09 is not a probability"),
+        ({"q": float("nan"), "p": 0.2}, "not a probability"),
+        ({"q": True, "p": 0.2}, "q = True is not a probability"),
+        ({"q": "0.5", "p": 0.2}, "not a probability"),
+    ],
+)
 def test_check_valuation_refuses(two, valuation, match):
     with pytest.raises(UsageError, match=match):
         two.check_valuation(valuation)
@@ -338,7 +368,7 @@ def test_with_initial_state_moves_every_check(two):
     assert storm.with_initial_state(mdp, s1) is mdp
     assert list(mdp.initial_states) == [s1]
     assert _pmax(mdp, two) == pytest.approx(every[s1]) == pytest.approx(0.6 * 0.3)
-    assert every[s1] != pytest.approx(every[two.state_index({})])       # a different value from s=0
+    assert every[s1] != pytest.approx(every[two.state_index({})])  # a different value from s=0
     for bad in (-1, mdp.nr_states):
         with pytest.raises(UsageError, match="is not a state of the model"):
             storm.with_initial_state(mdp, bad)
@@ -355,6 +385,6 @@ def test_state_index_and_valuation_of(two, tmp_path):
     moved = b.state_index({"x": 1, "y": 1, "flag": 1, "g": 0, "b1": 1, "z": 3})
     assert b.valuation_of(moved) == {"g": 0, "flag": 1, "x": 1, "b1": 1, "y": 1, "z": 3}
     with pytest.raises(UsageError, match=r"\(g=1, flag=0, x=0, b1=0, y=0, z=3\) is not a reachable state"):
-        b.state_index({"z": 3})                             # the others keep their initial values
+        b.state_index({"z": 3})  # the others keep their initial values
     with pytest.raises(UsageError, match="is not a reachable state"):
         b.state_index({"x": 0, "y": 1})

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from verifier.cli import main
+from twinguard.verifier.cli import main
 
 ENV = "TWINGUARD_QCOMP_DIR"
 ROOT = Path(os.environ[ENV]) if os.environ.get(ENV) else None
@@ -23,8 +23,7 @@ def _cases(key):
 
 
 def _check(case, tmp_path):
-    args = ["verify", str(ROOT / case["model_file"]), "--property", case["property"], "--json",
-            "--out", str(tmp_path)]
+    args = ["verify", str(ROOT / case["model_file"]), "--property", case["property"], "--json", "--out", str(tmp_path)]
     if case["constants"]:
         args += ["--const", case["constants"]]
     result = CliRunner().invoke(main, args, catch_exceptions=False)

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from verifier.core.errors import UsageError
-from verifier.twin import confusion
-from verifier.twin.confusion import Confusion, confusion_matrix
-from verifier.twin.sensors import SensorModel
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.twin import confusion
+from twinguard.verifier.twin.confusion import Confusion, confusion_matrix
+from twinguard.verifier.twin.sensors import SensorModel
 
 
 @pytest.fixture(scope="module")
@@ -33,12 +33,13 @@ def test_paper_accuracy(paper_confusion):
     # every joint error is a z2 error (z1 is estimated perfectly): joint == z2 accuracy
     assert c.accuracy == pytest.approx(c.accuracy_z2, abs=0.01)
     z2 = c.accuracy_z2_by_level
-    assert z2[-1] >= 0.95 and z2[0] < 0.8 and z2[1] < z2[-3]    # far worse at low damage
+    assert z2[-1] >= 0.95 and z2[0] < 0.8 and z2[1] < z2[-3]  # far worse at low damage
 
 
 def test_accuracy_decreases_with_sigma():
-    acc = [confusion_matrix(SensorModel(sigma=s, n_realisations=30), use_cache=False).accuracy
-           for s in (2.5, 10.0, 20.0)]
+    acc = [
+        confusion_matrix(SensorModel(sigma=s, n_realisations=30), use_cache=False).accuracy for s in (2.5, 10.0, 20.0)
+    ]
     assert acc[0] > acc[1] > acc[2], acc
     assert acc[0] > 0.95 and acc[2] < 0.7
 
@@ -60,7 +61,7 @@ def test_cache_round_trip_and_corrupt_file(tmp_path):
         third = confusion_matrix(model, cache_dir=tmp_path)
     assert third.source == "built"
     np.testing.assert_array_equal(first.counts, third.counts)
-    assert confusion_matrix(model, cache_dir=tmp_path).source == "cache"   # the rebuilt file is good
+    assert confusion_matrix(model, cache_dir=tmp_path).source == "cache"  # the rebuilt file is good
 
     # a valid file of another model under this model's name is rejected too
     other = SensorModel(n_realisations=2, seed=4)
@@ -105,8 +106,10 @@ def test_build_is_deterministic_and_uses_common_random_numbers():
     b = confusion.build_counts(SensorModel(n_realisations=2, seed=7))
     np.testing.assert_array_equal(a, b)
     # fewer realisations are a prefix of the same draws
-    np.testing.assert_array_equal(confusion.noise_draws(SensorModel(n_realisations=3), 5)[:2],
-                                  confusion.noise_draws(SensorModel(n_realisations=2), 5))
+    np.testing.assert_array_equal(
+        confusion.noise_draws(SensorModel(n_realisations=3), 5)[:2],
+        confusion.noise_draws(SensorModel(n_realisations=2), 5),
+    )
 
 
 def test_likelihood_smoothed(paper_confusion):
@@ -130,7 +133,7 @@ def test_confusion_component_accuracies():
     for d in range(81):
         i1, i2 = divmod(d, 9)
         counts[d, d] = 3
-        counts[d, 9 * i1 + min(8, i2 + 1)] += 1      # one z2 error (except at the top level)
+        counts[d, 9 * i1 + min(8, i2 + 1)] += 1  # one z2 error (except at the top level)
     c = Confusion(counts, 9)
     assert c.accuracy_z1 == 1.0
     assert c.accuracy_z2_by_level[:8] == pytest.approx([0.75] * 8) and c.accuracy_z2_by_level[8] == 1.0

@@ -7,9 +7,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from verifier.core.errors import UsageError
-from verifier.twin import network, pgmpy_network
-from verifier.twin.confusion import Confusion
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.twin import network, pgmpy_network
+from twinguard.verifier.twin.confusion import Confusion
 
 N = 81
 QS_PAPER = {"gentle": 0.02, "aggressive": 0.10}
@@ -26,12 +26,12 @@ def random_likelihood(rng, smoothing=None):
         for j in (i2 - 1, i2 + 1, i2 + 2):
             if 0 <= j < 9:
                 p[j] = rng.uniform(0.0, 0.4)
-        counts[d, 9 * i1:9 * i1 + 9] = rng.multinomial(100, p / p.sum())
+        counts[d, 9 * i1 : 9 * i1 + 9] = rng.multinomial(100, p / p.sum())
     return Confusion(counts, 9).likelihood(smoothing if smoothing else rng.uniform(1e-4, 0.05))
 
 
 def random_policy(rng, k):
-    return rng.dirichlet(np.ones(k) * 0.7, size=N).T          # (k, N), columns sum to 1
+    return rng.dirichlet(np.ones(k) * 0.7, size=N).T  # (k, N), columns sum to 1
 
 
 def random_qs(rng, k):
@@ -46,7 +46,7 @@ def test_panel_and_transition_structure():
     T = network.transition(0.1)
     np.testing.assert_allclose(T.sum(axis=1), 1.0)
     offsets = {j - i for i, j in zip(*np.nonzero(T))}
-    assert offsets == {0, 1, 9, 10}                                # the paper's 2^d diagonals
+    assert offsets == {0, 1, 9, 10}  # the paper's 2^d diagonals
     assert T[network.state_index(2, 3), network.state_index(3, 4)] == pytest.approx(0.01)
     assert network.state_levels(network.state_index(4, 7)) == (4, 7)
     with pytest.raises(UsageError, match="probability"):
@@ -79,7 +79,7 @@ def test_filter_object_history_and_errors():
     b0[0] = 1.0
     f = network.Filter(b0, C, QS_PAPER)
     f.step("aggressive", (0, 1))
-    f.step(0, 1)                                   # class by position, observation by index
+    f.step(0, 1)  # class by position, observation by index
     assert f.t == 2 and f.actions == ["aggressive", "gentle"] and f.observations == [1, 1]
     assert f.history.shape == (3, N) and f.log_evidence < 0
     with pytest.raises(UsageError, match="unknown manoeuvre class"):
@@ -91,7 +91,7 @@ def test_filter_object_history_and_errors():
     eye.step("gentle", 0)
     with pytest.raises(UsageError, match="impossible"):
         eye.step("gentle", network.state_index(5, 5))
-    assert eye.t == 1 and np.all(np.isfinite(eye.belief))        # state unchanged after the error
+    assert eye.t == 1 and np.all(np.isfinite(eye.belief))  # state unchanged after the error
     with pytest.raises(UsageError, match="sum to 1 over observations"):
         network.Filter(b0, np.ones((N, N)), QS_PAPER)
     with pytest.raises(UsageError, match="sum to 1"):
@@ -133,7 +133,7 @@ def test_expected_trials_match_true_counts_in_expectation():
     C = random_likelihood(rng, smoothing=1e-2)
     b0 = np.zeros(N)
     b0[[0, 1]] = 0.75, 0.25
-    true_y = np.zeros((2, 2))             # [class, panel]
+    true_y = np.zeros((2, 2))  # [class, panel]
     exp_y = np.zeros((2, 2))
     true_n = np.zeros((2, 2))
     exp_n = np.zeros((2, 2))
@@ -170,8 +170,7 @@ def test_expected_trials_errors():
 
 # ---- prediction ---------------------------------------------------------------------------------------
 @FAST
-@given(seed=st.integers(0, 2**32 - 1), horizon=st.integers(0, 8), k=st.integers(1, 3),
-       varying=st.booleans())
+@given(seed=st.integers(0, 2**32 - 1), horizon=st.integers(0, 8), k=st.integers(1, 3), varying=st.booleans())
 def test_numpy_prediction_equals_pgmpy(seed, horizon, k, varying):
     rng = np.random.default_rng(seed)
     qs = random_qs(rng, k)
@@ -258,6 +257,7 @@ def test_paper_prediction_setting():
     # exact reference at the paper's snapshot times (one VE query each; the full 70-step
     # pgmpy_predict takes seconds and is timed in benchmarks/network.py)
     from pgmpy.inference import VariableElimination
+
     engine = VariableElimination(pgmpy_network.unroll(p0, QS_PAPER, 70, policy=policy))
     for t in (35, 70):
         ref = engine.query([f"D{t}"], show_progress=False).values

@@ -8,12 +8,18 @@ import json
 import numpy as np
 import pytest
 
-from generator import Scenario, load_scenario
 from tests.support import write_scenario
-from verifier.core import schemas
-from verifier.core.errors import UsageError
-from verifier.twin import network
-from verifier.twin.prediction import IDLE, parse_belief, predict_mission, prediction_document, write_prediction
+from twinguard.generator import Scenario, load_scenario
+from twinguard.verifier.core import schemas
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.twin import network
+from twinguard.verifier.twin.prediction import (
+    IDLE,
+    parse_belief,
+    predict_mission,
+    prediction_document,
+    write_prediction,
+)
 
 Q = {"q_gen": 0.1, "q_agg": 0.3}
 HORIZON = 6
@@ -94,7 +100,7 @@ def test_pgmpy_engine_gives_the_numpy_marginals(tiny, belief, result):
     same = set(result) - {"seconds", "network_marginals", "max_network_difference"}
     assert {k: r[k] for k in same} == {k: result[k] for k in same}
     keys = list(r)
-    assert keys[keys.index("network_marginals") + 1] == "engine"     # recorded beside what it computed
+    assert keys[keys.index("network_marginals") + 1] == "engine"  # recorded beside what it computed
     assert [k for k in keys if k != "engine"] == list(result)
 
 
@@ -136,7 +142,7 @@ def test_the_class_comes_from_the_action_table(tiny, belief, monkeypatch):
     crossed = predict_mission(s, Q, belief, 3, folder / "crossed")
     pis, crossed_pis = np.array(normal["policy_by_step"]), np.array(crossed["policy_by_step"])
     np.testing.assert_array_equal(crossed_pis[:, [1, 0, 2]], pis)
-    assert crossed["marginals"] == normal["marginals"]          # the chain itself does not change
+    assert crossed["marginals"] == normal["marginals"]  # the chain itself does not change
 
 
 def test_parse_belief(tiny):
@@ -148,7 +154,7 @@ def test_parse_belief(tiny):
     with pytest.raises(UsageError, match="sum to 1.1"):
         parse_belief([(0, 0, 0.5), (0, 1, 0.6)], s)
     with pytest.raises(UsageError, match=r"levels must lie in 0\.\.2"):
-        parse_belief([(3, 0, 1.0)], s)                      # the failure level is no belief
+        parse_belief([(3, 0, 1.0)], s)  # the failure level is no belief
     with pytest.raises(UsageError, match=r"levels must lie in 0\.\.2"):
         parse_belief([(0, -1, 1.0)], s)
     with pytest.raises(UsageError, match="not a probability"):

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from verifier.core.errors import UsageError
-from verifier.twin.sensors import SensorModel
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.twin.sensors import SensorModel
 
 MODEL = SensorModel()
 
@@ -18,12 +18,12 @@ def test_moment_matches_closed_form():
     for x, m in zip(MODEL.gauge_positions, MODEL.moments):
         xi = x / L
         r = math.sqrt(1 - xi * xi)
-        exact = w0 * L * L * (r ** 3 / 3 - xi * (math.pi / 4 - (xi * r + math.asin(xi)) / 2))
+        exact = w0 * L * L * (r**3 / 3 - xi * (math.pi / 4 - (xi * r + math.asin(xi)) / 2))
         assert m == pytest.approx(exact, rel=1e-9, abs=1e-12)
 
 
 def test_gauges_per_region_and_strain_scale():
-    assert MODEL._membership.sum(axis=1).tolist() == [5, 4]     # five gauges in the root region, four outboard
+    assert MODEL._membership.sum(axis=1).tolist() == [5, 4]  # five gauges in the root region, four outboard
     e0 = MODEL.baseline_strains
     assert e0.shape == (24,) and np.all(np.diff(e0) < 0) and 600 < e0[0] < 800
 
@@ -85,13 +85,31 @@ def test_estimate_rejects_bad_observations():
 
 
 # ---- SensorModel validation -----------------------------------------------------------------------
-@pytest.mark.parametrize("field,value", [
-    ("semi_span", 0.0), ("youngs_modulus", -1.0), ("cap_width", float("nan")), ("depth_tip", 0),
-    ("lift", -5.0), ("sigma", 0.0), ("sigma", "10"), ("level_step", 0.2), ("regularisation", -1.0),
-    ("n_gauges", 1), ("levels", 2.5), ("n_realisations", 0), ("seed", -1),
-    ("region1", (0.0, 0.3)), ("region1", (0.3, 0.1)), ("region2", (0.7, 1.0)), ("region2", (0.2, 0.4)),
-    ("region2", (0.86, 0.87)), ("gauge_span", (0.5, 1.2)), ("region1", "abc"),
-])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("semi_span", 0.0),
+        ("youngs_modulus", -1.0),
+        ("cap_width", float("nan")),
+        ("depth_tip", 0),
+        ("lift", -5.0),
+        ("sigma", 0.0),
+        ("sigma", "10"),
+        ("level_step", 0.2),
+        ("regularisation", -1.0),
+        ("n_gauges", 1),
+        ("levels", 2.5),
+        ("n_realisations", 0),
+        ("seed", -1),
+        ("region1", (0.0, 0.3)),
+        ("region1", (0.3, 0.1)),
+        ("region2", (0.7, 1.0)),
+        ("region2", (0.2, 0.4)),
+        ("region2", (0.86, 0.87)),
+        ("gauge_span", (0.5, 1.2)),
+        ("region1", "abc"),
+    ],
+)
 def test_validation_names_the_field(field, value):
     with pytest.raises(UsageError) as err:
         SensorModel(**{field: value})

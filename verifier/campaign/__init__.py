@@ -1,4 +1,4 @@
-"""verifier.campaign: campaigns and sweeps on a Dask cluster.
+"""twinguard.verifier.campaign: campaigns and sweeps on a Dask cluster.
 
 * :class:`Cluster` -- a Dask client on a ``LocalCluster`` of worker processes, or on an existing
   scheduler (``tcp://HOST:PORT``, workers started with ``dask scheduler`` / ``dask worker``);
@@ -10,12 +10,12 @@ keeps it (:mod:`.worker`); a mission is flown in the worker's own scratch folder
 log comes back to the driver, which writes it into the campaign folder. So a killed worker loses
 nothing (Dask runs its missions again elsewhere), re-running with the same folder flies only the
 missions whose log is missing or unfinished, and every log -- hence campaign.json -- is the one a
-sequential run (:func:`verifier.monitor.campaign`) writes, apart from wall-clock fields.
+sequential run (:func:`twinguard.verifier.monitor.series`) writes, apart from wall-clock fields.
 
-Imports :mod:`verifier.core`, :mod:`verifier.monitor`, :mod:`generator` (and distributed).
+Imports :mod:`twinguard.verifier.core`, :mod:`twinguard.verifier.monitor`, :mod:`generator` (and distributed).
 """
 
-from .engine import Cluster, Progress
+from .cluster import Cluster, Progress
 from .runner import CampaignResult, run_campaign
 from .sweep import parse_sets, run_sweep
 

@@ -10,25 +10,35 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from verifier.core.errors import UsageError
-from verifier.core.files import prepare_run_folder, write_bytes, write_text
-from verifier.core.missionlog import read_log
-from verifier.core.outcomes import campaign_exit_code, mission_exit_code
-from verifier.core.runs import json_safe
-from verifier.monitor import Mission, MissionModel
-from verifier.monitor.campaign import log_name, mission_entry, statistics
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.files import prepare_run_folder, write_bytes, write_text
+from twinguard.verifier.core.missionlog import read_log
+from twinguard.verifier.core.outcomes import campaign_exit_code, mission_exit_code
+from twinguard.verifier.core.runs import json_safe
+from twinguard.verifier.monitor import Mission, MissionModel
+from twinguard.verifier.monitor.series import log_name, mission_entry, statistics
 
-from .engine import Failure, Progress
+from .cluster import Failure, Progress
 from .worker import Job, adopt, fly
 
-TIMINGS = "timings.json"        # wall-clock figures of a campaign folder (campaign.json has none)
+TIMINGS = "timings.json"  # wall-clock figures of a campaign folder (campaign.json has none)
 
 
 class Campaign:
     """One configuration's missions (seeds ``seed0 .. seed0 + runs - 1``) in ``out_dir``."""
 
-    def __init__(self, scenario, opts, runs: int, seed0: int, out_dir: Path, max_states: int, *,
-                 force: bool = False, key: str = "campaign"):
+    def __init__(
+        self,
+        scenario,
+        opts,
+        runs: int,
+        seed0: int,
+        out_dir: Path,
+        max_states: int,
+        *,
+        force: bool = False,
+        key: str = "campaign",
+    ):
         if runs < 1:
             raise UsageError(f"--runs must be at least 1, got {runs}")
         self.scenario, self.runs, self.seed0, self.key = scenario, runs, seed0, key
@@ -39,8 +49,13 @@ class Campaign:
             text = Path(scenario.path).read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as e:
             raise UsageError(f"cannot read the scenario {scenario.path}: {e}") from None
-        self._job = dict(scenario_text=text, scenario_path=scenario.path, cwd=os.getcwd(),
-                         precision=opts.precision, max_states=max_states)
+        self._job = dict(
+            scenario_text=text,
+            scenario_path=scenario.path,
+            cwd=os.getcwd(),
+            precision=opts.precision,
+            max_states=max_states,
+        )
         self.entries: dict[int, dict] = {}
         self.timings: dict[str, dict] = self._old_timings()
         self.notes: list[str] = []
@@ -79,13 +94,17 @@ class Campaign:
         path = write_bytes(self.out_dir / job.log_name, result["log"])
         self.entries[job.seed] = mission_entry(job.seed, result["summary"], path)
         steps = max(1, int(result["summary"].get("steps") or 1))
-        self.timings[str(job.seed)] = {"seconds": result["seconds"], "steps": steps,
-                                       "seconds_per_step": result["seconds"] / steps, "worker": result["worker"],
-                                       "model_reused": result["model_reused"]}
+        self.timings[str(job.seed)] = {
+            "seconds": result["seconds"],
+            "steps": steps,
+            "seconds_per_step": result["seconds"] / steps,
+            "worker": result["worker"],
+            "model_reused": result["model_reused"],
+        }
         self.notes += result["notes"]
-        self._write_timings(None, None)     # as they come: a run stopped early keeps its figures
+        self._write_timings(None, None)  # as they come: a run stopped early keeps its figures
 
-    def finish(self, failures: list[Failure], wall_seconds: float, workers: int | None) -> "CampaignResult":
+    def finish(self, failures: list[Failure], wall_seconds: float, workers: int | None) -> CampaignResult:
         self.failures = sorted(failures, key=lambda f: f.seed)
         entries = [self.entries[s] for s in self.seeds if s in self.entries]
         failed = [{"seed": f.seed, "error": f.error} for f in self.failures]
@@ -102,16 +121,23 @@ class Campaign:
             return {}
 
     def _write_timings(self, wall_seconds: float, workers: int | None) -> None:
-        doc = {"kind": "campaign-timings", "note": "wall-clock figures: they differ between identical runs",
-               "last_run": {"wall_seconds": wall_seconds, "workers": workers, "missions_flown": len(self.todo),
-                            "finished": wall_seconds is not None},
-               "missions": {k: self.timings[k] for k in sorted(self.timings, key=int)}}
+        doc = {
+            "kind": "campaign-timings",
+            "note": "wall-clock figures: they differ between identical runs",
+            "last_run": {
+                "wall_seconds": wall_seconds,
+                "workers": workers,
+                "missions_flown": len(self.todo),
+                "finished": wall_seconds is not None,
+            },
+            "missions": {k: self.timings[k] for k in sorted(self.timings, key=int)},
+        }
         write_text(self.out_dir / TIMINGS, json.dumps(json_safe(doc), indent=2) + "\n")
 
 
 @dataclass
 class CampaignResult:
-    doc: dict                   # campaign.json
+    doc: dict  # campaign.json
     path: Path
     failures: list[Failure] = field(default_factory=list)
     exit_code: int = 0
@@ -120,7 +146,7 @@ class CampaignResult:
 
 def exit_code(entries: list[dict], failures: list[Failure]) -> int:
     """A failed mission with a Storm or certificate failure (4) or bad input (2) wins; otherwise the
-    campaign rule (verifier.core.outcomes): 1 a crash, 5 an alert, 6 unfinished, 0 clean. A mission
+    campaign rule (twinguard.verifier.core.outcomes): 1 a crash, 5 an alert, 6 unfinished, 0 clean. A mission
     lost with its workers is unfinished (6)."""
     for code in (4, 2):
         if any(f.exit_code == code for f in failures):
@@ -134,8 +160,9 @@ def fly_all(campaigns: list[Campaign], cluster, tell=None) -> list[CampaignResul
     one after another in this process) and finish each campaign."""
     by_key = {key: c for c in campaigns for key, _ in c.todo}
     # seed by seed across the configurations: a sweep stopped early has its missions spread evenly
-    order = sorted(((job.seed, i, key, job) for i, c in enumerate(campaigns) for key, job in c.todo),
-                   key=lambda x: x[:2])
+    order = sorted(
+        ((job.seed, i, key, job) for i, c in enumerate(campaigns) for key, job in c.todo), key=lambda x: x[:2]
+    )
     jobs = [(key, job) for _, _, key, job in order]
     progress = Progress(total=sum(c.runs for c in campaigns), done=sum(len(c.entries) for c in campaigns))
     t0 = time.perf_counter()
@@ -155,7 +182,7 @@ def fly_all(campaigns: list[Campaign], cluster, tell=None) -> list[CampaignResul
 
 
 def _in_process(campaigns, jobs, on_result, progress: Progress, tell) -> list[Failure]:
-    from verifier.core.errors import TwinguardError
+    from twinguard.verifier.core.errors import TwinguardError
 
     failures = []
     first = {id(c): True for c in campaigns}
@@ -181,8 +208,18 @@ def _in_process(campaigns, jobs, on_result, progress: Progress, tell) -> list[Fa
     return failures
 
 
-def run_campaign(scenario, opts, runs: int, seed0: int, out_dir: Path, max_states: int, *,
-                 cluster=None, force: bool = False, tell=None) -> CampaignResult:
+def run_campaign(
+    scenario,
+    opts,
+    runs: int,
+    seed0: int,
+    out_dir: Path,
+    max_states: int,
+    *,
+    cluster=None,
+    force: bool = False,
+    tell=None,
+) -> CampaignResult:
     """The campaign of ``scenario`` into ``out_dir``; only the missions without a finished log fly."""
     c = Campaign(scenario, opts, runs, seed0, out_dir, max_states, force=force)
     return fly_all([c], cluster, tell)[0]

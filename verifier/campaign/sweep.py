@@ -1,5 +1,5 @@
 """Sweeps: the grid of campaigns over scenario fields (``--set failure.cost=1000,3000``), all flown
-on one engine, into one folder:
+on one Dask cluster, into one folder:
 
     SWEEP/sweep.json            the grid and, per configuration, its campaign's statistics
     SWEEP/configs/NAME.toml     each configuration's scenario: the swept scenario with the values set
@@ -20,21 +20,27 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from generator import load_scenario
-from verifier.core import schemas
-from verifier.core.errors import ScenarioError, TwinguardError, UsageError
-from verifier.core.files import prepare_run_folder, write_text
-from verifier.core.outcomes import campaign_exit_code
-from verifier.core.runs import json_safe
+from twinguard.generator import load_scenario
+from twinguard.verifier.core import schemas
+from twinguard.verifier.core.errors import ScenarioError, TwinguardError, UsageError
+from twinguard.verifier.core.files import prepare_run_folder, write_text
+from twinguard.verifier.core.outcomes import campaign_exit_code
+from twinguard.verifier.core.runs import json_safe
 
 from ._tomlout import dumps
 from .runner import Campaign, CampaignResult, fly_all
 
 MAX_CONFIGURATIONS = 1000
 # scenario fields that a command-line option overrides: sweeping one while giving the option is a mistake
-OPTION_OF = {"verify.estimator": "estimator", "verify.alpha": "alpha", "verify.epsilon": "epsilon",
-             "verify.threshold": "threshold", "monitor.mode": "mode", "monitor.steps": "steps",
-             "monitor.sensing": "sensing"}
+OPTION_OF = {
+    "verify.estimator": "estimator",
+    "verify.alpha": "alpha",
+    "verify.epsilon": "epsilon",
+    "verify.threshold": "threshold",
+    "monitor.mode": "mode",
+    "monitor.steps": "steps",
+    "monitor.sensing": "sensing",
+}
 _FIELD = re.compile(r"^[A-Za-z0-9_-]+(\.[A-Za-z0-9_-]+)*$")
 _UNSAFE = re.compile(r"[^A-Za-z0-9._=-]+")
 
@@ -67,9 +73,11 @@ def _value(raw: str, option: str):
         return tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
         if re.match(r"^[A-Za-z_][A-Za-z0-9_.-]*$", raw):
-            return raw                  # a bare word: a string (estimator=cvar,map)
-        raise UsageError(f"{option}: {raw!r} is not a TOML value",
-                         hint='numbers as 1000 or 0.9, strings as cvar or "two words", arrays as [1, 2]') from None
+            return raw  # a bare word: a string (estimator=cvar,map)
+        raise UsageError(
+            f"{option}: {raw!r} is not a TOML value",
+            hint='numbers as 1000 or 0.9, strings as cvar or "two words", arrays as [1, 2]',
+        ) from None
 
 
 def parse_sets(values) -> list[tuple[str, list]]:
@@ -82,8 +90,10 @@ def parse_sets(values) -> list[tuple[str, list]]:
         if not _FIELD.match(key):
             raise UsageError(f"--set {item}: {key!r} is not a dotted scenario field", hint="e.g. verify.threshold")
         if key == "monitor.seed":
-            raise UsageError("--set monitor.seed: a campaign's seeds are --seed, --seed + 1, ...",
-                             hint="sweep another field; give the first seed with --seed")
+            raise UsageError(
+                "--set monitor.seed: a campaign's seeds are --seed, --seed + 1, ...",
+                hint="sweep another field; give the first seed with --seed",
+            )
         if any(k == key for k, _ in axes):
             raise UsageError(f"--set {key} is given twice", hint="give all its values in one --set KEY=V1,V2")
         vals = [_value(v, f"--set {item}") for v in _split(raw)]
@@ -106,14 +116,15 @@ def _set(data: dict, key: str, v) -> None:
     for i, p in enumerate(parts[:-1]):
         node = node.setdefault(p, {})
         if not isinstance(node, dict):
-            raise UsageError(f"--set {key}: {'.'.join(parts[:i + 1])} is a value, not a table")
+            raise UsageError(f"--set {key}: {'.'.join(parts[: i + 1])} is a value, not a table")
     node[parts[-1]] = v
 
 
 def folder_name(values: dict) -> str:
     """A configuration's folder: its values, readable (``failure.cost=1000__verify.threshold=0.9``)."""
-    return "__".join(_UNSAFE.sub("_", f"{k}={json.dumps(v) if not isinstance(v, str) else v}")
-                     for k, v in values.items())[:200]
+    return "__".join(
+        _UNSAFE.sub("_", f"{k}={json.dumps(v) if not isinstance(v, str) else v}") for k, v in values.items()
+    )[:200]
 
 
 @dataclass
@@ -127,7 +138,7 @@ class SweepResult:
 def configurations(scenario_path: str, axes, out_dir: Path) -> list[tuple[dict, Path]]:
     """Each configuration's values and its scenario copy in ``out_dir/configs`` (written, or
     checked to be the same on resume), loaded and validated by the generator."""
-    base = load_scenario(scenario_path)       # the swept scenario itself must be valid
+    base = load_scenario(scenario_path)  # the swept scenario itself must be valid
     try:
         data = tomllib.loads(Path(base.path).read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError) as e:
@@ -142,8 +153,10 @@ def configurations(scenario_path: str, axes, out_dir: Path) -> list[tuple[dict, 
         text = f"# twinguard sweep: {base.path} with {shown}\n" + dumps(doc)
         path = out_dir / "configs" / f"{folder_name(values)}.toml"
         if path.exists() and path.read_text(encoding="utf-8") != text:
-            raise UsageError(f"{path} holds another configuration than this sweep's",
-                             hint="the swept scenario changed since the sweep started: use a new --out")
+            raise UsageError(
+                f"{path} holds another configuration than this sweep's",
+                hint="the swept scenario changed since the sweep started: use a new --out",
+            )
         if not path.exists():
             write_text(path, text)
         out.append((values, path))
@@ -155,33 +168,62 @@ def _load(values: dict, path: Path):
         return load_scenario(path)
     except TwinguardError as e:
         shown = ", ".join(f"{k}={json.dumps(v)}" for k, v in values.items())
-        raise type(e)(f"with --set {shown}: {e.message}", file=e.file, line=e.line, column=e.column,
-                      field=e.field, hint=e.hint) from None
+        raise type(e)(
+            f"with --set {shown}: {e.message}", file=e.file, line=e.line, column=e.column, field=e.field, hint=e.hint
+        ) from None
 
 
-def run_sweep(scenario_path: str, axes, opts, runs: int, seed0: int, out_dir: Path, max_states: int, *,
-              given: set[str] = frozenset(), cluster=None, force: bool = False, tell=None) -> SweepResult:
-    """Every configuration's campaign of ``runs`` missions on one engine; sweep.json."""
+def run_sweep(
+    scenario_path: str,
+    axes,
+    opts,
+    runs: int,
+    seed0: int,
+    out_dir: Path,
+    max_states: int,
+    *,
+    given: set[str] = frozenset(),
+    cluster=None,
+    force: bool = False,
+    tell=None,
+) -> SweepResult:
+    """Every configuration's campaign of ``runs`` missions on one cluster; sweep.json."""
     for key, _ in axes:
         if OPTION_OF.get(key) in given:
-            raise UsageError(f"--{OPTION_OF[key]} fixes the field --set {key} sweeps", hint=f"drop one of the two")
+            raise UsageError(f"--{OPTION_OF[key]} fixes the field --set {key} sweeps", hint="drop one of the two")
         if key.startswith("parameters.") and key.endswith(".true") and "true_q" in given:
             raise UsageError(f"a --true-* option fixes the field --set {key} sweeps", hint="drop one of the two")
     out_dir = prepare_run_folder(Path(out_dir), "sweep", force=force, inputs=(scenario_path,))
     configs = configurations(scenario_path, axes, out_dir)
-    scenarios = [_load(values, path) for values, path in configs]      # every value checked before any work
-    campaigns = [Campaign(s, opts, runs, seed0, out_dir / path.stem, max_states, force=force, key=f"cfg{i}")
-                 for i, (s, (_, path)) in enumerate(zip(scenarios, configs))]
+    scenarios = [_load(values, path) for values, path in configs]  # every value checked before any work
+    campaigns = [
+        Campaign(s, opts, runs, seed0, out_dir / path.stem, max_states, force=force, key=f"cfg{i}")
+        for i, (s, (_, path)) in enumerate(zip(scenarios, configs))
+    ]
     results = fly_all(campaigns, cluster, tell)
     entries = []
     for (values, path), r in zip(configs, results):
         stats = {k: v for k, v in r.doc.items() if k not in ("missions", "kind", "schema")}
-        entries.append({"values": values, "folder": path.stem, "scenario": f"configs/{path.name}",
-                        "exit_code": r.exit_code, "statistics": stats})
+        entries.append(
+            {
+                "values": values,
+                "folder": path.stem,
+                "scenario": f"configs/{path.name}",
+                "exit_code": r.exit_code,
+                "statistics": stats,
+            }
+        )
     first = load_scenario(scenario_path)
-    doc = {"kind": "sweep", "schema": schemas.SWEEP, "scenario": first.name, "path": str(scenario_path),
-           "axes": [{"field": k, "values": vals} for k, vals in axes], "runs": runs, "seeds": [seed0, seed0 + runs - 1],
-           "configurations": entries}
+    doc = {
+        "kind": "sweep",
+        "schema": schemas.SWEEP,
+        "scenario": first.name,
+        "path": str(scenario_path),
+        "axes": [{"field": k, "values": vals} for k, vals in axes],
+        "runs": runs,
+        "seeds": [seed0, seed0 + runs - 1],
+        "configurations": entries,
+    }
     path = write_text(out_dir / "sweep.json", json.dumps(json_safe(doc), indent=2) + "\n")
     return SweepResult(doc, path, results, sweep_exit_code([r.exit_code for r in results]))
 

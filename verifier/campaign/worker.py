@@ -21,16 +21,16 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
-from verifier.core.errors import UsageError
+from twinguard.verifier.core.errors import UsageError
 
-KEEP_MODELS = 8          # configurations whose model a worker keeps (least recently used goes first)
+KEEP_MODELS = 8  # configurations whose model a worker keeps (least recently used goes first)
 
 _models: OrderedDict = OrderedDict()
 _lock = threading.Lock()
 _malloc_tuned = False
 
-M_MMAP_THRESHOLD = -3           # glibc's mallopt parameter
-MMAP_THRESHOLD = 32 << 20       # glibc's largest: 4 MiB x sizeof(long)
+M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter
+MMAP_THRESHOLD = 32 << 20  # glibc's largest: 4 MiB x sizeof(long)
 
 
 def _tune_malloc() -> None:
@@ -45,7 +45,7 @@ def _tune_malloc() -> None:
     _malloc_tuned = True
     try:
         ctypes.CDLL("libc.so.6").mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)
-    except (OSError, AttributeError):       # not glibc: nothing to tune
+    except (OSError, AttributeError):  # not glibc: nothing to tune
         pass
 
 
@@ -53,14 +53,14 @@ def _tune_malloc() -> None:
 class Job:
     """One mission: everything a worker needs, nothing it has to find on its own disk."""
 
-    scenario_text: str      # the scenario file's text ...
-    scenario_path: str      # ... and its path as the driver loaded it (logged in the header)
-    cwd: str                # the driver's working folder (a relative scenario path is relative to it)
+    scenario_text: str  # the scenario file's text ...
+    scenario_path: str  # ... and its path as the driver loaded it (logged in the header)
+    cwd: str  # the driver's working folder (a relative scenario path is relative to it)
     precision: float
     max_states: int
-    settings: dict          # resolved settings of the campaign, seed included
+    settings: dict  # resolved settings of the campaign, seed included
     log_name: str
-    partial: bytes | None = None    # the mission's unfinished log, to continue
+    partial: bytes | None = None  # the mission's unfinished log, to continue
 
     @property
     def model_key(self) -> str:
@@ -80,28 +80,34 @@ def _scenario(job: Job):
     """The scenario as the driver loaded it. The mission log's header carries the digest of the
     scenario *file* at its path, so the worker must see that file, with the same bytes (one machine,
     or a shared file system)."""
-    from generator import parse_scenario
+    from twinguard.generator import parse_scenario
 
     path = Path(job.scenario_path)
     if not path.is_absolute() and Path.cwd() != Path(job.cwd):
         if not Path(job.cwd).is_dir():
-            raise UsageError(f"the worker cannot see the driver's folder {job.cwd}",
-                             hint="run the Dask workers on a file system shared with the campaign's driver")
-        os.chdir(job.cwd)       # a worker process only: relative scenario paths resolve as the driver's do
+            raise UsageError(
+                f"the worker cannot see the driver's folder {job.cwd}",
+                hint="run the Dask workers on a file system shared with the campaign's driver",
+            )
+        os.chdir(job.cwd)  # a worker process only: relative scenario paths resolve as the driver's do
     try:
         seen = path.read_bytes()
     except OSError as e:
-        raise UsageError(f"the worker cannot read the scenario {job.scenario_path}: {e.strerror or e}",
-                         hint="run the Dask workers on a file system shared with the campaign's driver") from None
+        raise UsageError(
+            f"the worker cannot read the scenario {job.scenario_path}: {e.strerror or e}",
+            hint="run the Dask workers on a file system shared with the campaign's driver",
+        ) from None
     if seen != job.scenario_text.encode("utf-8"):
-        raise UsageError(f"the worker sees another version of {job.scenario_path} than the driver",
-                         hint="do not edit the scenario while a campaign runs; share one file system")
+        raise UsageError(
+            f"the worker sees another version of {job.scenario_path} than the driver",
+            hint="do not edit the scenario while a campaign runs; share one file system",
+        )
     return parse_scenario(job.scenario_text, job.scenario_path)
 
 
 def model_for(job: Job):
     """The worker's MissionModel of the job's configuration, built on first use (call with the lock)."""
-    from verifier.monitor import MissionModel
+    from twinguard.verifier.monitor import MissionModel
 
     key = job.model_key
     if key in _models:
@@ -127,7 +133,7 @@ def adopt(job: Job, mm) -> None:
 
 def fly(job: Job) -> dict:
     """Fly (or finish) one mission; its summary, the log's bytes and where and how long it ran."""
-    from verifier.monitor import Mission
+    from twinguard.verifier.monitor import Mission
 
     with _lock:
         _tune_malloc()
@@ -147,8 +153,16 @@ def fly(job: Job) -> dict:
             shutil.rmtree(scratch, ignore_errors=True)
     # notes name the scratch copy: say them of the campaign's own file, and only for a continued log
     notes = [n.replace(str(log), job.log_name) for n in mission.notes] if job.partial else []
-    return {"seed": job.seed, "summary": summary, "log": data, "notes": notes, "seconds": seconds,
-            "model_reused": built_before, "worker": _worker_name(), "pid": os.getpid()}
+    return {
+        "seed": job.seed,
+        "summary": summary,
+        "log": data,
+        "notes": notes,
+        "seconds": seconds,
+        "model_reused": built_before,
+        "worker": _worker_name(),
+        "pid": os.getpid(),
+    }
 
 
 def _worker_name() -> str:

@@ -1,4 +1,4 @@
-"""verifier.cli: the ``twinguard`` command. Each command parses its options, calls one library
+"""twinguard.verifier.cli: the ``twinguard`` command. Each command parses its options, calls one library
 function and formats the result; the library does the work (planning, monitor, twin, reports).
 
 Modules: :mod:`.files` (generate, inspect, report, scenarios), :mod:`.verify`, :mod:`.mission`
@@ -6,7 +6,7 @@ Modules: :mod:`.files` (generate, inspect, report, scenarios), :mod:`.verify`, :
 option parsers), :mod:`._format` (the printed text).
 """
 
-from . import campaign, evaluate, files, mission, twin, verify  # noqa: F401  (register the commands)
+from . import evaluate, files, mission, studies, twin, verify  # noqa: F401  (register the commands)
 from ._main import main
 
 __all__ = ["main"]

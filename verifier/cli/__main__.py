@@ -1,4 +1,4 @@
-"""``python -m verifier.cli``: the twinguard command."""
+"""``python -m twinguard.verifier.cli`` (or ``python -m twinguard``): the twinguard command."""
 
 from . import main
 

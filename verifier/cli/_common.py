@@ -15,8 +15,8 @@ from pathlib import Path
 
 import click
 
-from verifier.core.errors import TwinguardError, UsageError
-from verifier.core.options import BYTES_PER_STATE, DEFAULT_MAX_STATES, DEFAULT_TIME_LIMIT
+from twinguard.verifier.core.errors import TwinguardError, UsageError
+from twinguard.verifier.core.options import BYTES_PER_STATE, DEFAULT_MAX_STATES, DEFAULT_TIME_LIMIT
 
 PRISM_SUFFIXES = (".prism", ".nm", ".pm")
 
@@ -39,7 +39,7 @@ def guarded(fn):
             raise
         except (KeyboardInterrupt, BrokenPipeError):
             fail("interrupted", 130)
-        except OSError as e:   # an output folder that cannot be written, a file that cannot be read
+        except OSError as e:  # an output folder that cannot be written, a file that cannot be read
             where = f"{e.filename}: " if e.filename else ""
             fail(f"{where}{e.strerror or e}", 2)
         except Exception as e:  # an internal fault: say so, keep the traceback out of the way
@@ -77,7 +77,7 @@ def probabilities(items: dict[str, str], option: str) -> dict[str, float]:
 
 
 def betas(items: dict[str, str], option: str):
-    from verifier.core.risk import Beta
+    from twinguard.verifier.core.risk import Beta
 
     out = {}
     for k, v in items.items():
@@ -108,83 +108,125 @@ def given(name: str) -> bool:
 
 
 def max_states_option(f):
-    return click.option("--max-states", type=click.IntRange(1), default=DEFAULT_MAX_STATES, show_default=True,
-                        help="Refuse models with more states (a scenario's estimate is checked before any work).")(f)
+    return click.option(
+        "--max-states",
+        type=click.IntRange(1),
+        default=DEFAULT_MAX_STATES,
+        show_default=True,
+        help="Refuse models with more states (a scenario's estimate is checked before any work).",
+    )(f)
 
 
 def time_limit_option(f):
-    return click.option("--time-limit", type=click.FloatRange(0, min_open=True), default=DEFAULT_TIME_LIMIT,
-                        show_default=True, metavar="SECONDS",
-                        help="Stop Storm's work after this long (it runs in a child process).")(f)
+    return click.option(
+        "--time-limit",
+        type=click.FloatRange(0, min_open=True),
+        default=DEFAULT_TIME_LIMIT,
+        show_default=True,
+        metavar="SECONDS",
+        help="Stop Storm's work after this long (it runs in a child process).",
+    )(f)
 
 
 def isolated(fn, *args, what: str, file: str | None, max_states: int, time_limit: float, **kwargs):
     """Run a one-shot Storm job in a child process under the time limit and a memory budget of
     --max-states x 2 KB: a file that crashes Storm, or grows past the limits, ends in an error
     message (exit 2), never in a signal."""
-    from verifier import storm
+    from twinguard.verifier import storm
 
-    return storm.run_isolated(fn, *args, what=what, file=file, seconds=time_limit,
-                              memory=max_states * BYTES_PER_STATE,
-                              memory_hint=f"the model grew past about --max-states {max_states:,} states "
-                                          f"({BYTES_PER_STATE} bytes a state); raise --max-states to build it",
-                              **kwargs)
+    return storm.run_isolated(
+        fn,
+        *args,
+        what=what,
+        file=file,
+        seconds=time_limit,
+        memory=max_states * BYTES_PER_STATE,
+        memory_hint=f"the model grew past about --max-states {max_states:,} states "
+        f"({BYTES_PER_STATE} bytes a state); raise --max-states to build it",
+        **kwargs,
+    )
 
 
 def force_option(f):
-    return click.option("--force", is_flag=True,
-                        help="Write into a folder twinguard did not create, and replace files it did not write "
-                             "(never through a symbolic link).")(f)
+    return click.option(
+        "--force",
+        is_flag=True,
+        help="Write into a folder twinguard did not create, and replace files it did not write "
+        "(never through a symbolic link).",
+    )(f)
 
 
 # -- the scenario argument ----------------------------------------------------------------------
 
+
 def scenario_path(arg: str | None) -> str:
-    """What a SCENARIO argument names (the rule: :func:`generator.scenario.resolve_scenario_path`)."""
-    from generator.scenario import resolve_scenario_path
+    """What a SCENARIO argument names (the rule: :func:`twinguard.generator.scenario.resolve_scenario_path`)."""
+    from twinguard.generator.scenario import resolve_scenario_path
 
     return str(resolve_scenario_path(arg))
 
 
 def load(arg: str | None):
     """The scenario a SCENARIO argument names (see :func:`scenario_path`), loaded and validated."""
-    from generator import load_scenario
+    from twinguard.generator import load_scenario
 
     return load_scenario(scenario_path(arg))
 
 
 # -- options several commands share -------------------------------------------------------------
 
+
 def out_option(help: str, **kw):
     """``-o/--out DIR``: where a command writes (the same name on every command that writes)."""
+
     def deco(f):
-        return click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), help=help,
-                            **kw)(f)
+        return click.option(
+            "-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), help=help, **kw
+        )(f)
+
     return deco
 
 
 def json_option(help: str = "Print the result as JSON on stdout (nothing else goes to stdout)."):
     def deco(f):
         return click.option("--json", "as_json", is_flag=True, help=help)(f)
+
     return deco
 
 
 def q_options(f):
     """``--q-gen``, ``--q-agg`` and ``--param NAME=Q``: damage probabilities in the closed range
     [0, 1], the same for every command that takes them."""
-    for o in reversed([
-        click.option("--q-gen", type=click.FloatRange(0, 1), metavar="Q",
-                     help="Fix q_gen, in [0, 1] (overrides the estimator)."),
-        click.option("--q-agg", type=click.FloatRange(0, 1), metavar="Q",
-                     help="Fix q_agg, in [0, 1] (overrides the estimator)."),
-        click.option("--param", "params", multiple=True, metavar="NAME=Q",
-                     help="Fix any parameter, in [0, 1] (repeatable, or comma separated)."),
-    ]):
+    for o in reversed(
+        [
+            click.option(
+                "--q-gen",
+                type=click.FloatRange(0, 1),
+                metavar="Q",
+                help="Fix q_gen, in [0, 1] (overrides the estimator).",
+            ),
+            click.option(
+                "--q-agg",
+                type=click.FloatRange(0, 1),
+                metavar="Q",
+                help="Fix q_agg, in [0, 1] (overrides the estimator).",
+            ),
+            click.option(
+                "--param",
+                "params",
+                multiple=True,
+                metavar="NAME=Q",
+                help="Fix any parameter, in [0, 1] (repeatable, or comma separated).",
+            ),
+        ]
+    ):
         f = o(f)
     return f
 
 
-def fixed_values(q_gen: float | None, q_agg: float | None, params: tuple[str, ...], prefix: str = "") -> dict[str, float]:
+def fixed_values(
+    q_gen: float | None, q_agg: float | None, params: tuple[str, ...], prefix: str = ""
+) -> dict[str, float]:
     """The values fixed by ``--q-gen/--q-agg/--param`` (``prefix="true-"``: ``--true-q-gen`` ...);
     the same parameter given twice with two different values is refused (never one silently
     dropped)."""
@@ -194,21 +236,26 @@ def fixed_values(q_gen: float | None, q_agg: float | None, params: tuple[str, ..
         item = probabilities(pairs((v,), param_flag), param_flag)
         for k, q in item.items():
             if k in fixed and fixed[k] != q:
-                raise UsageError(f"{param_flag} {k} is given twice with different values ({fixed[k]:g} and {q:g})",
-                                 hint="give each parameter one value")
+                raise UsageError(
+                    f"{param_flag} {k} is given twice with different values ({fixed[k]:g} and {q:g})",
+                    hint="give each parameter one value",
+                )
             fixed[k] = q
     for name, v in (("q_gen", q_gen), ("q_agg", q_agg)):
         if v is None:
             continue
         flag = f"--{prefix}" + name.replace("_", "-")
         if name in fixed and fixed[name] != v:
-            raise UsageError(f"{flag} {v:g} and {param_flag} {name}={fixed[name]:g} disagree",
-                             hint=f"give {name} once, with {flag} or with {param_flag}")
+            raise UsageError(
+                f"{flag} {v:g} and {param_flag} {name}={fixed[name]:g} disagree",
+                hint=f"give {name} once, with {flag} or with {param_flag}",
+            )
         fixed[name] = v
     return fixed
 
 
 # -- the run folder of one invocation -----------------------------------------------------------
+
 
 @contextlib.contextmanager
 def run_folder_scope(path: Path, kind, *, force: bool = False, inputs=(), keep=None):
@@ -216,14 +263,17 @@ def run_folder_scope(path: Path, kind, *, force: bool = False, inputs=(), keep=N
     if the run fails before it wrote anything worth keeping (``keep(folder)`` says what is; by
     default nothing of a failed run is): failed runs leave no folders behind. Folders that existed
     before are never removed."""
-    from verifier.core.files import prepare_run_folder
+    from twinguard.verifier.core.files import prepare_run_folder
 
     existed = os.path.lexists(path)
     folder = prepare_run_folder(path, kind, force=force, inputs=inputs)
     try:
         yield folder
     except BaseException as e:
-        if not existed and not isinstance(e, (SystemExit, click.exceptions.Exit)) \
-                and not (keep is not None and keep(folder)):
+        if (
+            not existed
+            and not isinstance(e, (SystemExit, click.exceptions.Exit))
+            and not (keep is not None and keep(folder))
+        ):
             shutil.rmtree(folder, ignore_errors=True)
         raise

@@ -69,33 +69,41 @@ def format_description(d: dict) -> str:
     if d.get("size"):
         s = d["size"]
         kind = "parametric MDP" if s["parametric"] else "MDP"
-        lines.append(f"built {kind}: {s['states']:,} states, {s['transitions']:,} transitions, {s['choices']:,} choices "
-                     f"({s['build_seconds']:.2f} s)")
+        lines.append(
+            f"built {kind}: {s['states']:,} states, {s['transitions']:,} transitions, {s['choices']:,} choices "
+            f"({s['build_seconds']:.2f} s)"
+        )
     return "\n".join(lines)
 
 
 def verify_summary(report: dict, paths) -> str:
     lines = [report["verdict_line"]]
     m = report["model"]
-    lines.append(f"model: {m['source']} ({m['states']} states, {m['transitions']} transitions, "
-                 f"{m['choices']} choices)")
+    lines.append(f"model: {m['source']} ({m['states']} states, {m['transitions']} transitions, {m['choices']} choices)")
     if report.get("from_state"):
         lines.append(f"  from state {state_text(report['from_state'])}")
     for name, e in report["estimates"].items():
         lines.append(f"  {name} = {number(e['value'], 6)} ({e['estimator']})")
     res = report["results"]
     if res:
-        for key, label in (("max_safety", "max safety"), ("min_cost", "min expected cost"),
-                           ("scheduler_safety", "min-cost scheduler safety"),
-                           ("scheduler_cost", "min-cost scheduler cost")):
+        for key, label in (
+            ("max_safety", "max safety"),
+            ("min_cost", "min expected cost"),
+            ("scheduler_safety", "min-cost scheduler safety"),
+            ("scheduler_cost", "min-cost scheduler cost"),
+        ):
             b = res[key]
             lines.append(f"  {label:27s} {b['value']:.6f}  [{b['lower']:.6f}, {b['upper']:.6f}]")
         c = report.get("constrained")
         if c and c["optimal"]:
-            lines.append(f"  constrained optimum         {c['optimal']['cost']:.6f}  (safety {c['optimal']['safety']:.6f}, "
-                         f"{c['optimal']['scheduler']['kind']}; Storm multi() {number(c['multi_value'])})")
+            lines.append(
+                f"  constrained optimum         {c['optimal']['cost']:.6f}  (safety {c['optimal']['safety']:.6f}, "
+                f"{c['optimal']['scheduler']['kind']}; Storm multi() {number(c['multi_value'])})"
+            )
             d = c["deterministic"]
-            lines.append(f"  best deterministic vertex   {d['cost']:.6f}  (safety {d['safety']:.6f}, gap {d['gap']:.6g})")
+            lines.append(
+                f"  best deterministic vertex   {d['cost']:.6f}  (safety {d['safety']:.6f}, gap {d['gap']:.6g})"
+            )
         cert = report["certificate"]
         lines.append(f"  certificate: {'ok' if cert['ok'] else 'DISAGREEMENT'} ({len(cert['checks'])} checks)")
     if report.get("hint"):
@@ -120,22 +128,32 @@ def _fmt_beta(p: dict) -> str:
 def mission_summary(summary: dict, settings: dict, log_path) -> str:
     s = summary
     head = {"goal": "GOAL REACHED", "crash": "CRASH", "steps_exhausted": "NOT FINISHED (step limit)"}.get(
-        s["outcome"], s["outcome"].upper())
+        s["outcome"], s["outcome"].upper()
+    )
     src = f"seed {settings['seed']}" if settings["source"] == "simulation" else f"stream {settings['observations']}"
-    lines = [f"mission: {head} after {s['steps']} steps ({src}; {settings['estimator']}, {settings['mode']} mode, "
-             f"threshold {settings['threshold']:g})"]
+    lines = [
+        f"mission: {head} after {s['steps']} steps ({src}; {settings['estimator']}, {settings['mode']} mode, "
+        f"threshold {settings['threshold']:g})"
+    ]
     e0, c, r = s["initial_expected_cost"], s["actual_cost"], s["cost_reduction_percent"]
-    lines.append(f"  initial expected cost (t = 0, prior)  {e0:.3f}" if e0 is not None else
-                 "  initial expected cost: none (the mission started in goal or crash)")
+    lines.append(
+        f"  initial expected cost (t = 0, prior)  {e0:.3f}"
+        if e0 is not None
+        else "  initial expected cost: none (the mission started in goal or crash)"
+    )
     lines.append(f"  actual total cost                     {c:.3f}")
     if r is not None:
         lines.append(f"  cost reduction                        {r:.2f} %")
     sp = s.get("initial_cost_split")
     if sp:
-        lines.append(f"    of which expected failure cost      {sp['expected_failure_cost']:.3f} (failure cost x P(crash))")
+        lines.append(
+            f"    of which expected failure cost      {sp['expected_failure_cost']:.3f} (failure cost x P(crash))"
+        )
         if sp["manoeuvre_cost_reduction_percent"] is not None:
-            lines.append(f"    manoeuvre cost: expected {sp['expected_manoeuvre_cost']:.3f}, actual "
-                         f"{sp['actual_manoeuvre_cost']:.3f}, reduction {sp['manoeuvre_cost_reduction_percent']:.2f} %")
+            lines.append(
+                f"    manoeuvre cost: expected {sp['expected_manoeuvre_cost']:.3f}, actual "
+                f"{sp['actual_manoeuvre_cost']:.3f}, reduction {sp['manoeuvre_cost_reduction_percent']:.2f} %"
+            )
     lines.append(f"  alerts                                {s['alerts']}")
     for k, p in s["posteriors"].items():
         true = f", true {p['true']:.4f}" if "true" in p else ""
@@ -153,24 +171,28 @@ def campaign_table(c: dict, path) -> str:
         return f"{fmt.format(d['mean'])}  [{fmt.format(d['ci95'][0])}, {fmt.format(d['ci95'][1])}]"
 
     def rate(d):
-        if d["rate"] is None:           # no mission flown (every one failed)
+        if d["rate"] is None:  # no mission flown (every one failed)
             return "n/a"
         return f"{100 * d['rate']:.1f} %  [{100 * d['ci95'][0]:.1f}, {100 * d['ci95'][1]:.1f}]"
 
     st = c["settings"]
-    lines = [f"campaign {c['scenario']}: {c['runs']} missions, seeds {c['seeds'][0]}..{c['seeds'][1]} "
-             f"({st['estimator']}, {st['mode']} mode, threshold {st['threshold']:g})",
-             "  quantity                          mean  [95 % CI]",
-             f"  initial expected cost (prior)     {ci(c['initial_expected_cost'])}",
-             f"  actual total cost                 {ci(c['actual_cost'])}",
-             f"  cost reduction (%)                {ci(c['cost_reduction_percent'])}",
-             f"  expected failure cost at t = 0    {ci(c['expected_failure_cost'])}",
-             f"  manoeuvre-cost reduction (%)      {ci(c['manoeuvre_cost_reduction_percent'])}",
-             f"  steps flown                       {ci(c['steps'], '{:.1f}')}",
-             f"  goal rate                         {rate(c['goal_rate'])}",
-             f"  crash rate                        {rate(c['crash_rate'])}",
-             f"  missions with an alert            {c['runs_with_alerts']}"]
+    lines = [
+        f"campaign {c['scenario']}: {c['runs']} missions, seeds {c['seeds'][0]}..{c['seeds'][1]} "
+        f"({st['estimator']}, {st['mode']} mode, threshold {st['threshold']:g})",
+        "  quantity                          mean  [95 % CI]",
+        f"  initial expected cost (prior)     {ci(c['initial_expected_cost'])}",
+        f"  actual total cost                 {ci(c['actual_cost'])}",
+        f"  cost reduction (%)                {ci(c['cost_reduction_percent'])}",
+        f"  expected failure cost at t = 0    {ci(c['expected_failure_cost'])}",
+        f"  manoeuvre-cost reduction (%)      {ci(c['manoeuvre_cost_reduction_percent'])}",
+        f"  steps flown                       {ci(c['steps'], '{:.1f}')}",
+        f"  goal rate                         {rate(c['goal_rate'])}",
+        f"  crash rate                        {rate(c['crash_rate'])}",
+        f"  missions with an alert            {c['runs_with_alerts']}",
+    ]
     for p, e in c["posterior_error"].items():
-        lines.append(f"  {p} posterior mean - true        {ci(e['signed'], '{:+.4f}')}  (|error| {ci(e['absolute'], '{:.4f}')})")
+        lines.append(
+            f"  {p} posterior mean - true        {ci(e['signed'], '{:+.4f}')}  (|error| {ci(e['absolute'], '{:.4f}')})"
+        )
     lines.append(f"campaign: {path}")
     return "\n".join(lines)

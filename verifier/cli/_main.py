@@ -13,7 +13,7 @@ def versions() -> list[tuple[str, str]]:
     """(name, version) of twinguard, stormpy with Storm, and the libraries whose numbers it reports."""
     from importlib import metadata
 
-    from verifier.core.runs import version
+    from twinguard.verifier.core.runs import version
 
     def of(name: str) -> str:
         try:
@@ -23,11 +23,11 @@ def versions() -> list[tuple[str, str]]:
 
     out = [("twinguard", version())]
     try:
-        from verifier import storm
+        from twinguard.verifier import storm
 
         v = storm.versions()
         out.append(("stormpy", f"{v['stormpy']} (Storm {v['storm']})"))
-    except ImportError as e:     # generate and report work without it
+    except ImportError as e:  # generate and report work without it
         out.append(("stormpy", f"not importable ({e})"))
     out += [(name, of(name)) for name in LIBRARIES]
     out.append(("python", platform.python_version()))
@@ -60,8 +60,14 @@ class _Group(click.Group):
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 110})
-@click.option("--version", is_flag=True, expose_value=False, is_eager=True, callback=_print_version,
-              help="Show twinguard's version and those of stormpy/Storm, numpy, scipy, pgmpy, dask; then exit.")
+@click.option(
+    "--version",
+    is_flag=True,
+    expose_value=False,
+    is_eager=True,
+    callback=_print_version,
+    help="Show twinguard's version and those of stormpy/Storm, numpy, scipy, pgmpy, dask; then exit.",
+)
 def main():
     """twinguard: risk-aware, formally verified mission planning for digital twins.
 

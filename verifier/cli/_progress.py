@@ -33,11 +33,26 @@ import click
 QUIET, NORMAL, VERBOSE = 0, 1, 2
 _level = NORMAL
 
-__all__ = ["QUIET", "NORMAL", "VERBOSE", "output_options", "set_verbosity", "verbosity", "colour_enabled",
-           "interactive", "say", "detail", "warn", "progress", "Progress", "verdict_style"]
+__all__ = [
+    "QUIET",
+    "NORMAL",
+    "VERBOSE",
+    "output_options",
+    "set_verbosity",
+    "verbosity",
+    "colour_enabled",
+    "interactive",
+    "say",
+    "detail",
+    "warn",
+    "progress",
+    "Progress",
+    "verdict_style",
+]
 
 
 # -- verbosity ----------------------------------------------------------------------------------
+
 
 def set_verbosity(level: int) -> None:
     global _level
@@ -49,7 +64,7 @@ def verbosity() -> int:
 
 
 def _set_quiet(ctx, param, value):
-    set_verbosity(QUIET if value else NORMAL)     # eager: runs first, so every invocation starts here
+    set_verbosity(QUIET if value else NORMAL)  # eager: runs first, so every invocation starts here
     return value
 
 
@@ -63,13 +78,27 @@ def _set_verbose(ctx, param, value):
 
 def output_options(f):
     """``-q/--quiet`` and ``-v/--verbose`` on a command (they set the level for this run)."""
-    f = click.option("-v", "--verbose", is_flag=True, expose_value=False, callback=_set_verbose,
-                     help="Say more: every step's message and details of each stage, on stderr.")(f)
-    return click.option("-q", "--quiet", is_flag=True, expose_value=False, is_eager=True, callback=_set_quiet,
-                        help="No progress and no stage lines on stderr (alerts and errors still show).")(f)
+    f = click.option(
+        "-v",
+        "--verbose",
+        is_flag=True,
+        expose_value=False,
+        callback=_set_verbose,
+        help="Say more: every step's message and details of each stage, on stderr.",
+    )(f)
+    return click.option(
+        "-q",
+        "--quiet",
+        is_flag=True,
+        expose_value=False,
+        is_eager=True,
+        callback=_set_quiet,
+        help="No progress and no stage lines on stderr (alerts and errors still show).",
+    )(f)
 
 
 # -- terminals and colour -----------------------------------------------------------------------
+
 
 def _no_color() -> bool:
     return os.environ.get("NO_COLOR", "") != ""
@@ -97,11 +126,20 @@ def _console(stream=None):
 
     stream = stream if stream is not None else sys.stderr
     tty = _is_tty(stream)
-    return Console(file=stream, force_terminal=tty, no_color=_no_color() or not tty, highlight=False,
-                   emoji=False, markup=False, soft_wrap=True, force_jupyter=False)
+    return Console(
+        file=stream,
+        force_terminal=tty,
+        no_color=_no_color() or not tty,
+        highlight=False,
+        emoji=False,
+        markup=False,
+        soft_wrap=True,
+        force_jupyter=False,
+    )
 
 
 # -- stage lines --------------------------------------------------------------------------------
+
 
 def _line(message: str, style: str | None = None) -> None:
     if interactive():
@@ -131,6 +169,7 @@ def warn(message: str) -> None:
 
 
 # -- progress -----------------------------------------------------------------------------------
+
 
 class Progress:
     """A unit-counting progress report; made by :func:`progress`."""
@@ -179,24 +218,33 @@ class Progress:
     # the context
     def __enter__(self):
         if _level >= NORMAL and interactive():
-            from rich.progress import (BarColumn, MofNCompleteColumn, Progress as Bar, SpinnerColumn, TextColumn,
-                                       TimeElapsedColumn)
+            from rich.progress import BarColumn, MofNCompleteColumn, SpinnerColumn, TextColumn, TimeElapsedColumn
+            from rich.progress import Progress as Bar
             from rich.table import Column
 
             # the counts never shrink; the step's message takes what is left, cut with an ellipsis
-            self._bar = Bar(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(bar_width=24),
-                            MofNCompleteColumn(table_column=Column(no_wrap=True)),
-                            TimeElapsedColumn(table_column=Column(no_wrap=True)),
-                            TextColumn("{task.fields[message]}", style="dim",
-                                       table_column=Column(ratio=1, no_wrap=True, overflow="ellipsis")),
-                            console=_console(), transient=False, expand=True)
+            self._bar = Bar(
+                SpinnerColumn(),
+                TextColumn("{task.description}"),
+                BarColumn(bar_width=24),
+                MofNCompleteColumn(table_column=Column(no_wrap=True)),
+                TimeElapsedColumn(table_column=Column(no_wrap=True)),
+                TextColumn(
+                    "{task.fields[message]}",
+                    style="dim",
+                    table_column=Column(ratio=1, no_wrap=True, overflow="ellipsis"),
+                ),
+                console=_console(),
+                transient=False,
+                expand=True,
+            )
             self._bar.__enter__()
             self._task = self._bar.add_task(self.label, total=self.total, completed=self.done, message="")
         return self
 
     def __exit__(self, *exc):
         if self._bar is not None:
-            if exc[0] is None:      # the work is over: the bar shows what was done, full
+            if exc[0] is None:  # the work is over: the bar shows what was done, full
                 self.total = self.done
                 self._bar.update(self._task, total=self.done, completed=self.done)
             self._bar.__exit__(*exc)
@@ -236,6 +284,14 @@ def verdict_style(text: str, verdict: str | None = None, stream=None) -> str:
     from rich.console import Console
 
     buf = io.StringIO()
-    Console(file=buf, force_terminal=True, color_system="standard", width=max(80, len(text) + 1), highlight=False,
-            markup=False, emoji=False, soft_wrap=True).print(text, style=style, end="")
+    Console(
+        file=buf,
+        force_terminal=True,
+        color_system="standard",
+        width=max(80, len(text) + 1),
+        highlight=False,
+        markup=False,
+        emoji=False,
+        soft_wrap=True,
+    ).print(text, style=style, end="")
     return buf.getvalue()

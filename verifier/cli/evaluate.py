@@ -9,8 +9,8 @@ from pathlib import Path
 
 import click
 
-from verifier.core.errors import UsageError
-from verifier.core.options import DEFAULT_PRECISION
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.options import DEFAULT_PRECISION
 
 from ._common import fixed_values, guarded, integers, json_option, pairs, q_options
 from ._main import main
@@ -19,20 +19,42 @@ from ._main import main
 @main.command(short_help="A stored scheduler's safety and cost at another q, or over a box of q (sound bounds).")
 @click.argument("target", metavar="RUN_DIR|SCHEDULER.json")
 @q_options
-@click.option("--region", metavar="LO<=NAME<=HI,...",
-              help="Bound the values over a box, e.g. \"0.01<=q_gen<=0.05,0.05<=q_agg<=0.2\" (every parameter, "
-                   "0 < LO <= HI < 1).")
-@click.option("--from-state", "from_state", metavar="VAR=N,...",
-              help="Evaluate from this state (variables left out keep their initial value), e.g. x=3,y=1.")
-@click.option("--model", "model", type=click.Path(dir_okay=False, path_type=Path), metavar="FILE.prism",
-              help="The model the scheduler belongs to [default: the NAME.prism next to the scheduler].")
-@click.option("--const", "consts", multiple=True, metavar="NAME=VALUE",
-              help="Define a constant of the PRISM file (repeatable).")
-@click.option("--threshold", type=click.FloatRange(0, 1), metavar="P",
-              help="Also decide P[!crash U goal] >= P (exit 0 holds, 1 violated, 3 inconclusive); without it "
-                   "evaluate reports numbers only.")
-@click.option("--precision", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=DEFAULT_PRECISION,
-              show_default=True, help="Relative precision of the sound value iterations.")
+@click.option(
+    "--region",
+    metavar="LO<=NAME<=HI,...",
+    help="Bound the values over a box, e.g. \"0.01<=q_gen<=0.05,0.05<=q_agg<=0.2\" (every parameter, "
+    "0 < LO <= HI < 1).",
+)
+@click.option(
+    "--from-state",
+    "from_state",
+    metavar="VAR=N,...",
+    help="Evaluate from this state (variables left out keep their initial value), e.g. x=3,y=1.",
+)
+@click.option(
+    "--model",
+    "model",
+    type=click.Path(dir_okay=False, path_type=Path),
+    metavar="FILE.prism",
+    help="The model the scheduler belongs to [default: the NAME.prism next to the scheduler].",
+)
+@click.option(
+    "--const", "consts", multiple=True, metavar="NAME=VALUE", help="Define a constant of the PRISM file (repeatable)."
+)
+@click.option(
+    "--threshold",
+    type=click.FloatRange(0, 1),
+    metavar="P",
+    help="Also decide P[!crash U goal] >= P (exit 0 holds, 1 violated, 3 inconclusive); without it "
+    "evaluate reports numbers only.",
+)
+@click.option(
+    "--precision",
+    type=click.FloatRange(0, 1, min_open=True, max_open=True),
+    default=DEFAULT_PRECISION,
+    show_default=True,
+    help="Relative precision of the sound value iterations.",
+)
 @json_option("Print the evaluation as JSON on stdout.")
 @guarded
 def evaluate(target, q_gen, q_agg, params, region, from_state, model, consts, threshold, precision, as_json):
@@ -52,8 +74,8 @@ def evaluate(target, q_gen, q_agg, params, region, from_state, model, consts, th
     Exit codes: 0 done (with --threshold: holds), 1 violated, 3 inconclusive (only with --threshold),
     2 bad input, 4 Storm failure or bounds that contradict each other.
     """
-    from verifier.planning import EXIT_CODES
-    from verifier.planning import evaluate_stored as es
+    from twinguard.verifier.planning import EXIT_CODES
+    from twinguard.verifier.planning import evaluate as es
 
     path = Path(target)
     if path.is_dir():
@@ -73,12 +95,22 @@ def evaluate(target, q_gen, q_agg, params, region, from_state, model, consts, th
     if region is None and not point:
         point = es.run_estimates(sched_path.parent)
         if point is None:
-            raise UsageError("say where to evaluate: --q-gen/--q-agg/--param NAME=Q, or --region",
-                             hint="without them evaluate uses the estimates of the run folder's report.json")
+            raise UsageError(
+                "say where to evaluate: --q-gen/--q-agg/--param NAME=Q, or --region",
+                hint="without them evaluate uses the estimates of the run folder's report.json",
+            )
         source = "the run's estimates (report.json)"
     start = integers(pairs((from_state,), "--from-state"), "--from-state") if from_state else None
-    doc = es.evaluate_stored(prism, stored, point=point, region=region, from_state=start,
-                             constants=pairs(consts, "--const"), threshold=threshold, precision=precision)
+    doc = es.evaluate_stored(
+        prism,
+        stored,
+        point=point,
+        region=region,
+        from_state=start,
+        constants=pairs(consts, "--const"),
+        threshold=threshold,
+        precision=precision,
+    )
     doc["scheduler"]["picked"] = why
     if source:
         doc["point_source"] = source
@@ -95,18 +127,28 @@ def _bounds(b: dict, digits: int = 6) -> str:
 
 def _text(doc: dict) -> str:
     s = doc["scheduler"]
-    lines = [f"scheduler: {s['path']} ({s['kind'] or 'memoryless'}; {s['picked']})", f"model: {doc['model']}",
-             "from: " + ", ".join(f"{k}={v}" for k, v in doc["from_state"].items())]
+    lines = [
+        f"scheduler: {s['path']} ({s['kind'] or 'memoryless'}; {s['picked']})",
+        f"model: {doc['model']}",
+        "from: " + ", ".join(f"{k}={v}" for k, v in doc["from_state"].items()),
+    ]
     if "point" in doc:
-        lines.append("at: " + ", ".join(f"{k}={v:g}" for k, v in doc["point"].items())
-                     + (f" ({doc['point_source']})" if doc.get("point_source") else ""))
+        lines.append(
+            "at: "
+            + ", ".join(f"{k}={v:g}" for k, v in doc["point"].items())
+            + (f" ({doc['point_source']})" if doc.get("point_source") else "")
+        )
         lines.append(f"safety P[!crash U goal] = {_bounds(doc['safety'])}")
         lines.append(f"expected cost = {_bounds(doc['cost'], 4)}")
     else:
-        lines.append("over: " + ", ".join(f"{lo:g}<={n}<={hi:g}" for n, (lo, hi) in doc["region"]["parameters"].items()))
+        lines.append(
+            "over: " + ", ".join(f"{lo:g}<={n}<={hi:g}" for n, (lo, hi) in doc["region"]["parameters"].items())
+        )
         sf, c = doc["safety"], doc["cost"]
         lines.append(f"safety over the box in [{sf['lower']:.6f}, {sf['upper']:.6f}] (worst corner {sf['value']:.6f})")
-        lines.append(f"expected cost over the box in [{c['lower']:.4f}, {c['upper']:.4f}] (worst corner {c['value']:.4f})")
+        lines.append(
+            f"expected cost over the box in [{c['lower']:.4f}, {c['upper']:.4f}] (worst corner {c['value']:.4f})"
+        )
         lines.append(f"bounds: {doc['engine']}")
         for k in doc["corners"]:
             q = ", ".join(f"{n}={v:g}" for n, v in k["q"].items())

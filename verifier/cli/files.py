@@ -9,13 +9,24 @@ from pathlib import Path
 
 import click
 
-from generator import bundled_scenarios, load_scenario, render_model
-from verifier.core import schemas
-from verifier.core.errors import UsageError
+from twinguard.generator import bundled_scenarios, load_scenario, render_model
+from twinguard.verifier.core import schemas
+from twinguard.verifier.core.errors import UsageError
 
 from . import _progress
-from ._common import (PRISM_SUFFIXES, force_option, guarded, isolated, json_option, load, max_states_option, out_option,
-                      pairs, scenario_path, time_limit_option)
+from ._common import (
+    PRISM_SUFFIXES,
+    force_option,
+    guarded,
+    isolated,
+    json_option,
+    load,
+    max_states_option,
+    out_option,
+    pairs,
+    scenario_path,
+    time_limit_option,
+)
 from ._format import format_description
 from ._main import main
 
@@ -32,27 +43,34 @@ def generate(scenario, out_dir, force, as_json):
     existing NAME.prism or NAME.props that twinguard did not write is not replaced (unless --force).
 
     Exit codes: 0 written, 2 bad input."""
-    from generator import write_model
+    from twinguard.generator import write_model
 
     s = load(scenario)
     prism, props = write_model(s, out_dir, force=force)
     if as_json:
-        click.echo(json.dumps({"scenario": s.name, "source": s.path, "prism": str(prism), "props": str(props)},
-                              indent=2))
+        click.echo(
+            json.dumps({"scenario": s.name, "source": s.path, "prism": str(prism), "props": str(props)}, indent=2)
+        )
     else:
         click.echo(f"wrote {prism}\nwrote {props}")
 
 
 def _is_scenario_arg(target: str) -> bool:
     """A .toml file or a bundled name (which wins over a file of that name: see scenario_path)."""
-    return Path(target).suffix == ".toml" or (Path(target).suffix not in PRISM_SUFFIXES
-                                              and target in bundled_scenarios())
+    return Path(target).suffix == ".toml" or (
+        Path(target).suffix not in PRISM_SUFFIXES and target in bundled_scenarios()
+    )
 
 
 @main.command(short_help="Describe a PRISM file (or a scenario's model): constants, variables, labels, size.")
 @click.argument("target", metavar="FILE.prism|SCENARIO")
-@click.option("--const", "consts", multiple=True, metavar="NAME=VALUE",
-              help="Define a constant (repeatable); applied everywhere, variable ranges included.")
+@click.option(
+    "--const",
+    "consts",
+    multiple=True,
+    metavar="NAME=VALUE",
+    help="Define a constant (repeatable); applied everywhere, variable ranges included.",
+)
 @json_option("Machine-readable output (schema twinguard.inspect/1).")
 @click.option("--no-build", is_flag=True, help="Do not build the model (no state counts).")
 @max_states_option
@@ -65,16 +83,19 @@ def inspect(target, consts, as_json, no_build, max_states, time_limit):
     name or a .toml file) is rendered first and its model described.
 
     Exit codes: 0 described, 2 bad input (a parse error prints FILE:LINE:COL, the line and a caret)."""
-    from verifier.storm import describe
+    from twinguard.verifier.storm import describe
 
     constants = pairs(consts, "--const")
     scenario = None
     if _is_scenario_arg(target):
         scenario = load(target)
         if not as_json:
-            _progress.say(f"{target} is a scenario file: describing the PRISM model it renders to "
-                          f"(`twinguard generate {target}` writes it)" if target.endswith(".toml") else
-                          f"{target} is a bundled scenario: describing the PRISM model it renders to")
+            _progress.say(
+                f"{target} is a scenario file: describing the PRISM model it renders to "
+                f"(`twinguard generate {target}` writes it)"
+                if target.endswith(".toml")
+                else f"{target} is a bundled scenario: describing the PRISM model it renders to"
+            )
     with tempfile.TemporaryDirectory(prefix="twinguard-inspect-") as tmp:
         if scenario is not None:
             path = Path(tmp) / f"{scenario.name}.prism"
@@ -83,8 +104,16 @@ def inspect(target, consts, as_json, no_build, max_states, time_limit):
             path = Path(target)
             if path.is_dir():
                 raise UsageError(f"{target} is a folder", hint="give a PRISM file (.prism, .nm, .pm) or a scenario")
-        d = isolated(describe, path, constants, with_size=not no_build, max_states=max_states,
-                     what=f"inspecting {target}", file=str(path), time_limit=time_limit)
+        d = isolated(
+            describe,
+            path,
+            constants,
+            with_size=not no_build,
+            max_states=max_states,
+            what=f"inspecting {target}",
+            file=str(path),
+            time_limit=time_limit,
+        )
     if scenario is not None:
         d["file"] = f"{scenario.name}.prism"
         d["scenario"] = scenario.path
@@ -103,7 +132,7 @@ def report(run_dir, html, md, as_json):
     JSON documents in it, into the same folder (RUN_DIR is where it writes).
 
     Exit codes: 0 written, 2 bad input."""
-    from reports import render_run
+    from twinguard.reports import render_run
 
     if not (html or md):
         raise UsageError("nothing to write", hint="leave out --no-html or --no-md")

@@ -9,14 +9,23 @@ from pathlib import Path
 
 import click
 
-from verifier.core.errors import UsageError, show_names
-from verifier.core.options import ENGINES
-from verifier.core.files import write_text
-from verifier.core.runs import run_folder
+from twinguard.verifier.core.errors import UsageError, show_names
+from twinguard.verifier.core.files import write_text
+from twinguard.verifier.core.options import ENGINES
+from twinguard.verifier.core.runs import run_folder
 
 from . import _progress
-from ._common import (fixed_values, force_option, guarded, json_option, load, max_states_option, out_option, q_options,
-                      run_folder_scope)
+from ._common import (
+    fixed_values,
+    force_option,
+    guarded,
+    json_option,
+    load,
+    max_states_option,
+    out_option,
+    q_options,
+    run_folder_scope,
+)
 from ._main import main
 
 
@@ -37,10 +46,10 @@ def sensors(scenario, sigma, out_dir, as_json, force):
     Exit codes: 0 done, 2 bad input."""
     import dataclasses
 
-    from verifier.core.runs import cache_dir
-    from verifier.twin.assimilation import sensor_model_for
-    from verifier.twin.confusion import confusion_matrix
-    from verifier.twin.sensors import sensors_document
+    from twinguard.verifier.core.runs import cache_dir
+    from twinguard.verifier.twin.assimilation import sensor_model_for
+    from twinguard.verifier.twin.confusion import confusion_matrix
+    from twinguard.verifier.twin.sensors import sensors_document
 
     s = load(scenario)
     model = sensor_model_for(s)
@@ -48,23 +57,29 @@ def sensors(scenario, sigma, out_dir, as_json, force):
         model = dataclasses.replace(model, sigma=sigma)
     total = model.n_states * model.n_realisations
     with _progress.progress(model.n_states, "confusion matrix", unit="state") as bar:
+
         def tick(done, _total):
             states = done // model.n_realisations
             if states > bar.done:
                 bar.advance(f"{done:,} of {total:,} realisations", n=states - bar.done)
+
         conf = confusion_matrix(model, cache_dir(), progress=tick)
-    d = sensors_document(model, conf.as_dict(), scenario=s.name, source=conf.source, sigma=model.sigma,
-                         realisations=model.n_realisations)
+    d = sensors_document(
+        model, conf.as_dict(), scenario=s.name, source=conf.source, sigma=model.sigma, realisations=model.n_realisations
+    )
     if out_dir is not None:
-        from reports import plot_confusion
+        from twinguard.reports import plot_confusion
+
         with run_folder_scope(out_dir, "sensors", force=force) as out:
             write_text(out / "sensors.json", json.dumps(d, indent=2) + "\n")
             plot_confusion(conf, out / "confusion.svg")
     if as_json:
         click.echo(json.dumps(d, indent=2))
         return
-    click.echo(f"sensors of {s.name}: sigma {model.sigma:g} microstrain, {model.n_gauges} gauges, "
-               f"{model.n_realisations} realisations per state ({conf.source})")
+    click.echo(
+        f"sensors of {s.name}: sigma {model.sigma:g} microstrain, {model.n_gauges} gauges, "
+        f"{model.n_realisations} realisations per state ({conf.source})"
+    )
     click.echo(f"  accuracy     {conf.accuracy:.4f}")
     click.echo(f"  accuracy_z1  {conf.accuracy_z1:.4f}")
     click.echo(f"  accuracy_z2  {conf.accuracy_z2:.4f}")
@@ -84,7 +99,9 @@ def belief_items(values: tuple[str, ...]) -> list[tuple[int, int, float]]:
             i1, i2 = (int(x) for x in levels.split(","))
             out.append((i1, i2, float(p)))
         except ValueError:
-            raise UsageError(f"--belief {v!r}: write Z1,Z2=P, e.g. 0,1=0.25 (damage levels and a probability)") from None
+            raise UsageError(
+                f"--belief {v!r}: write Z1,Z2=P, e.g. 0,1=0.25 (damage levels and a probability)"
+            ) from None
     return out
 
 
@@ -92,13 +109,25 @@ def belief_items(values: tuple[str, ...]) -> list[tuple[int, int, float]]:
 @click.argument("scenario", required=False)
 @click.option("--horizon", type=click.IntRange(0), default=70, show_default=True, help="Steps to predict.")
 @click.option("--times", help="Times of the heatmaps, comma separated [default: 0, horizon/2, horizon].")
-@click.option("--belief", "beliefs", multiple=True, metavar="Z1,Z2=P",
-              help="Initial digital-state distribution (repeatable) [default: the scenario's initial damage].")
+@click.option(
+    "--belief",
+    "beliefs",
+    multiple=True,
+    metavar="Z1,Z2=P",
+    help="Initial digital-state distribution (repeatable) [default: the scenario's initial damage].",
+)
 @q_options
-@click.option("--engine", type=click.Choice(ENGINES), default="numpy", show_default=True,
-              help="The engine of the paper's network: numpy, or pgmpy's variable elimination (exact, slow).")
-@out_option("Folder for prediction.json and prediction.svg [default: reports/out/predict-NAME-TIMESTAMP]; a "
-            "mission's folder of the same scenario takes the prediction into its report.")
+@click.option(
+    "--engine",
+    type=click.Choice(ENGINES),
+    default="numpy",
+    show_default=True,
+    help="The engine of the paper's network: numpy, or pgmpy's variable elimination (exact, slow).",
+)
+@out_option(
+    "Folder for prediction.json and prediction.svg [default: reports/out/predict-NAME-TIMESTAMP]; a "
+    "mission's folder of the same scenario takes the prediction into its report."
+)
 @max_states_option
 @force_option
 @json_option("Print prediction.json on stdout.")
@@ -115,30 +144,35 @@ def predict(scenario, horizon, times, beliefs, q_gen, q_agg, params, engine, out
     """
     import numpy as np
 
-    from reports import plot_prediction
-    from verifier.planning import estimates_for
-    from verifier.twin.prediction import parse_belief, predict_mission, write_prediction
+    from twinguard.reports import plot_prediction
+    from twinguard.verifier.planning import estimates_for
+    from twinguard.verifier.twin.prediction import parse_belief, predict_mission, write_prediction
 
     s = load(scenario)
     q = fixed_values(q_gen, q_agg, params)
     unknown = sorted(set(q) - set(s.parameters))
     if unknown:
-        raise UsageError(f"--param {show_names(unknown)}: not a parameter of {s.name}",
-                         hint=f"parameters: {', '.join(s.parameters)}")
+        raise UsageError(
+            f"--param {show_names(unknown)}: not a parameter of {s.name}", hint=f"parameters: {', '.join(s.parameters)}"
+        )
     q = {k: e["value"] for k, e in estimates_for(s, list(s.parameters), fixed=q).items()}
     edge = sorted(k for k, v in q.items() if not 0.0 < v < 1.0)
-    if edge:            # checked before the build: the prediction's chain keeps the parametric model's structure
-        raise UsageError(f"prediction needs q strictly inside (0, 1); {', '.join(f'{k}={q[k]:g}' for k in edge)}",
-                         hint="q = 0 or 1 removes transitions of the model; give a value inside (0, 1)")
+    if edge:  # checked before the build: the prediction's chain keeps the parametric model's structure
+        raise UsageError(
+            f"prediction needs q strictly inside (0, 1); {', '.join(f'{k}={q[k]:g}' for k in edge)}",
+            hint="q = 0 or 1 removes transitions of the model; give a value inside (0, 1)",
+        )
     at = _times(times, horizon)
     belief = parse_belief(belief_items(beliefs), s)
     if out_dir is not None:
         _check_same_scenario(out_dir, s)
     # a mission's folder takes its prediction too (the mission report then shows it)
-    with run_folder_scope(out_dir or run_folder(s.name, "predict"), ("predict", "monitor"), force=force,
-                          inputs=(s.path,)) as out:
-        _progress.say(f"building {s.name} and its min-cost policy at "
-                      + ", ".join(f"{k}={v:.4g}" for k, v in q.items()))
+    with run_folder_scope(
+        out_dir or run_folder(s.name, "predict"), ("predict", "monitor"), force=force, inputs=(s.path,)
+    ) as out:
+        _progress.say(
+            f"building {s.name} and its min-cost policy at " + ", ".join(f"{k}={v:.4g}" for k, v in q.items())
+        )
         # the prediction's model starts at the belief's lowest damage: kept apart from a mission's own model
         result = predict_mission(s, q, belief, horizon, out / "prediction-model", engine=engine, max_states=max_states)
         doc = write_prediction(result, out, at)
@@ -149,17 +183,21 @@ def predict(scenario, horizon, times, beliefs, q_gen, q_agg, params, engine, out
     lv = result["expected_level"]
     click.echo(f"prediction of {s.name} over {horizon} steps ({result['model']['states']:,} states)")
     for t in at:
-        click.echo(f"  t={t:3d}: expected damage z1 {lv[t][0] * 0.1:.3f}, z2 {lv[t][1] * 0.1:.3f}; "
-                   f"P(wing failed) {result['failure_probability'][t]:.4f}")
-    click.echo(f"  network (paper's DBN with the chain's policy, {engine}) vs chain: max L1 difference "
-               f"{result['max_network_difference']:.2e}")
+        click.echo(
+            f"  t={t:3d}: expected damage z1 {lv[t][0] * 0.1:.3f}, z2 {lv[t][1] * 0.1:.3f}; "
+            f"P(wing failed) {result['failure_probability'][t]:.4f}"
+        )
+    click.echo(
+        f"  network (paper's DBN with the chain's policy, {engine}) vs chain: max L1 difference "
+        f"{result['max_network_difference']:.2e}"
+    )
     click.echo(f"wrote {doc} , {fig}")
 
 
 def _check_same_scenario(out_dir: Path, s) -> None:
     """A mission's folder takes a prediction of its own scenario only: the report would show the
     prediction beside that mission (same name and the same scenario file, by its SHA-256)."""
-    from verifier.core.missionlog import is_mission_log
+    from twinguard.verifier.core.missionlog import is_mission_log
 
     if not out_dir.is_dir():
         return
@@ -174,9 +212,11 @@ def _check_same_scenario(out_dir: Path, s) -> None:
             header = json.loads(f.readline())
         theirs = header.get("scenario") or {}
         if theirs.get("name") != s.name or (digest and theirs.get("sha256") not in (None, digest)):
-            raise UsageError(f"{out_dir} holds a mission of the scenario {theirs.get('name')!r} "
-                             f"({theirs.get('path')}), not of {s.name!r} ({s.path})",
-                             hint=f"predict into that mission's folder with its own scenario, or choose another --out")
+            raise UsageError(
+                f"{out_dir} holds a mission of the scenario {theirs.get('name')!r} "
+                f"({theirs.get('path')}), not of {s.name!r} ({s.path})",
+                hint="predict into that mission's folder with its own scenario, or choose another --out",
+            )
 
 
 def _times(times: str | None, horizon: int) -> list[int]:

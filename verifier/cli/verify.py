@@ -9,60 +9,137 @@ from pathlib import Path
 
 import click
 
-from verifier.core.errors import UsageError
-from verifier.core.options import (DEFAULT_ALPHA, DEFAULT_CREDIBILITY, DEFAULT_EPSILON, DEFAULT_PRECISION,
-                                   DEFAULT_THRESHOLD, ESTIMATORS, MODES)
-from verifier.core.runs import json_safe, run_folder
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.options import (
+    DEFAULT_ALPHA,
+    DEFAULT_CREDIBILITY,
+    DEFAULT_EPSILON,
+    DEFAULT_PRECISION,
+    DEFAULT_THRESHOLD,
+    ESTIMATORS,
+    MODES,
+)
+from twinguard.verifier.core.runs import json_safe, run_folder
 
 from . import _progress
-from ._common import (PRISM_SUFFIXES, betas, fixed_values, force_option, given, guarded, integers, isolated,
-                      json_option, load, max_states_option, out_option, pairs, q_options, run_folder_scope,
-                      time_limit_option)
+from ._common import (
+    PRISM_SUFFIXES,
+    betas,
+    fixed_values,
+    force_option,
+    given,
+    guarded,
+    integers,
+    isolated,
+    json_option,
+    load,
+    max_states_option,
+    out_option,
+    pairs,
+    q_options,
+    run_folder_scope,
+    time_limit_option,
+)
 from ._format import verify_summary
 from ._main import main
 
+
 @main.command(short_help="Verify a scenario or a PRISM MDP once: verdict, bounds, certified scheduler, report.")
 @click.argument("target", required=False, metavar="[SCENARIO|FILE.prism]")
-@click.option("--estimator", type=click.Choice(ESTIMATORS),
-              help="Risk measure of the Beta priors that instantiates the parameters [default: the scenario's "
-                   "[verify] estimator (cvar in the bundled scenarios); for a PRISM file: fixed values].")
-@click.option("--alpha", type=click.FloatRange(0, 1, min_open=True),
-              help=f"Tail level of VaR/CVaR [default: the scenario's [verify] alpha, else {DEFAULT_ALPHA:g} (the paper)].")
-@click.option("--epsilon", type=click.FloatRange(0, 0.5, min_open=True),
-              help=f"Worst case = the (1 - epsilon) quantile [default: the scenario's [verify] epsilon, else "
-                   f"{DEFAULT_EPSILON:g}].")
-@click.option("--credibility", type=click.FloatRange(0, 1, min_open=True, max_open=True), metavar="C",
-              help="--estimator robust: the credible box holds this posterior mass (each parameter's "
-                   "equal-tailed interval at level C^(1/n)) [default: the scenario's [verify] credibility, else "
-                   f"{DEFAULT_CREDIBILITY:g}].")
-@click.option("--threshold", type=click.FloatRange(0, 1), metavar="P",
-              help="Safety threshold p of P>=p [!crash U goal] [default: the scenario's [verify] threshold; for a "
-                   f"PRISM file twinguard generated, the one in its NAME.props; else {DEFAULT_THRESHOLD:g}].")
-@click.option("--mode", type=click.Choice(MODES), default="penalty", show_default=True,
-              help="penalty: the min expected cost scheduler (failure cost included) and its safety; "
-                   "constrained: the cheapest scheduler with P[!crash U goal] >= threshold.")
+@click.option(
+    "--estimator",
+    type=click.Choice(ESTIMATORS),
+    help="Risk measure of the Beta priors that instantiates the parameters [default: the scenario's "
+    "[verify] estimator (cvar in the bundled scenarios); for a PRISM file: fixed values].",
+)
+@click.option(
+    "--alpha",
+    type=click.FloatRange(0, 1, min_open=True),
+    help=f"Tail level of VaR/CVaR [default: the scenario's [verify] alpha, else {DEFAULT_ALPHA:g} (the paper)].",
+)
+@click.option(
+    "--epsilon",
+    type=click.FloatRange(0, 0.5, min_open=True),
+    help=f"Worst case = the (1 - epsilon) quantile [default: the scenario's [verify] epsilon, else "
+    f"{DEFAULT_EPSILON:g}].",
+)
+@click.option(
+    "--credibility",
+    type=click.FloatRange(0, 1, min_open=True, max_open=True),
+    metavar="C",
+    help="--estimator robust: the credible box holds this posterior mass (each parameter's "
+    "equal-tailed interval at level C^(1/n)) [default: the scenario's [verify] credibility, else "
+    f"{DEFAULT_CREDIBILITY:g}].",
+)
+@click.option(
+    "--threshold",
+    type=click.FloatRange(0, 1),
+    metavar="P",
+    help="Safety threshold p of P>=p [!crash U goal] [default: the scenario's [verify] threshold; for a "
+    f"PRISM file twinguard generated, the one in its NAME.props; else {DEFAULT_THRESHOLD:g}].",
+)
+@click.option(
+    "--mode",
+    type=click.Choice(MODES),
+    default="penalty",
+    show_default=True,
+    help="penalty: the min expected cost scheduler (failure cost included) and its safety; "
+    "constrained: the cheapest scheduler with P[!crash U goal] >= threshold.",
+)
 @q_options
-@click.option("--const", "consts", multiple=True, metavar="NAME=VALUE",
-              help="Define a constant of a PRISM file (repeatable).")
-@click.option("--property", "properties", multiple=True, metavar="PROP|FILE",
-              help="Also check a PRISM property, e.g. 'Pmax=? [F \"goal\"]', or every property of a file "
-                   "(repeatable).")
-@click.option("--goal-label", default="goal", show_default=True, metavar="LABEL",
-              help="Label of the goal states (the safety property is P [ !crash U goal ]).")
-@click.option("--crash-label", default="crash", show_default=True, metavar="LABEL",
-              help="Label of the crash states.")
-@click.option("--done-label", default="done", show_default=True, metavar="LABEL",
-              help="Label of goal|crash (falls back to their union if the model has none).")
-@click.option("--reward", default="cost", show_default=True, metavar="NAME",
-              help="Reward structure of the cost to minimise (R{\"NAME\"}min=? [F done]).")
-@click.option("--precision", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=DEFAULT_PRECISION,
-              show_default=True, help="Relative precision of Storm's sound value iteration.")
-@click.option("--posterior", "posteriors", multiple=True, metavar="NAME=A:B",
-              help="Estimate NAME from Be(A, B) instead of its prior (repeatable), e.g. q_gen=3:120.")
-@click.option("--from-state", "from_state", metavar="VAR=N,...",
-              help="Verify from this state (variables left out keep their initial value), e.g. x=3,y=1,z1=3.")
-@out_option("Report folder [default: reports/out/NAME-TIMESTAMP]; created only when the run has something "
-            "to write.")
+@click.option(
+    "--const", "consts", multiple=True, metavar="NAME=VALUE", help="Define a constant of a PRISM file (repeatable)."
+)
+@click.option(
+    "--property",
+    "properties",
+    multiple=True,
+    metavar="PROP|FILE",
+    help="Also check a PRISM property, e.g. 'Pmax=? [F \"goal\"]', or every property of a file (repeatable).",
+)
+@click.option(
+    "--goal-label",
+    default="goal",
+    show_default=True,
+    metavar="LABEL",
+    help="Label of the goal states (the safety property is P [ !crash U goal ]).",
+)
+@click.option("--crash-label", default="crash", show_default=True, metavar="LABEL", help="Label of the crash states.")
+@click.option(
+    "--done-label",
+    default="done",
+    show_default=True,
+    metavar="LABEL",
+    help="Label of goal|crash (falls back to their union if the model has none).",
+)
+@click.option(
+    "--reward",
+    default="cost",
+    show_default=True,
+    metavar="NAME",
+    help="Reward structure of the cost to minimise (R{\"NAME\"}min=? [F done]).",
+)
+@click.option(
+    "--precision",
+    type=click.FloatRange(0, 1, min_open=True, max_open=True),
+    default=DEFAULT_PRECISION,
+    show_default=True,
+    help="Relative precision of Storm's sound value iteration.",
+)
+@click.option(
+    "--posterior",
+    "posteriors",
+    multiple=True,
+    metavar="NAME=A:B",
+    help="Estimate NAME from Be(A, B) instead of its prior (repeatable), e.g. q_gen=3:120.",
+)
+@click.option(
+    "--from-state",
+    "from_state",
+    metavar="VAR=N,...",
+    help="Verify from this state (variables left out keep their initial value), e.g. x=3,y=1,z1=3.",
+)
+@out_option("Report folder [default: reports/out/NAME-TIMESTAMP]; created only when the run has something to write.")
 @max_states_option
 @time_limit_option
 @force_option
@@ -70,9 +147,33 @@ from ._main import main
 @click.option("--html/--no-html", default=True, show_default=True, help="Also write report.html with its figures.")
 @_progress.output_options
 @guarded
-def verify(target, estimator, alpha, epsilon, credibility, threshold, mode, q_gen, q_agg, params, consts, properties,
-           goal_label, crash_label, done_label, reward, precision, posteriors, from_state, out_dir, max_states,
-           time_limit, force, as_json, html):
+def verify(
+    target,
+    estimator,
+    alpha,
+    epsilon,
+    credibility,
+    threshold,
+    mode,
+    q_gen,
+    q_agg,
+    params,
+    consts,
+    properties,
+    goal_label,
+    crash_label,
+    done_label,
+    reward,
+    precision,
+    posteriors,
+    from_state,
+    out_dir,
+    max_states,
+    time_limit,
+    force,
+    as_json,
+    html,
+):
     """Verify TARGET (a bundled scenario name, the default uav_delivery; a scenario .toml; or a PRISM
     MDP file) and write into OUT: report.json, report.md, report.html with figures/, policy_map.json,
     the rendered NAME.prism and NAME.props (a scenario), and the schedulers -- penalty mode:
@@ -85,14 +186,25 @@ def verify(target, estimator, alpha, epsilon, credibility, threshold, mode, q_ge
     Exit codes: 0 holds (or nothing to decide), 1 violated, 3 inconclusive, 2 bad input, 4 certificate
     disagreement or Storm failure.
     """
-    from reports import render_run, write_verify_report
-    from verifier.planning import EXIT_CODES, Spec, VerifyOptions, verify_prism, verify_scenario
+    from twinguard.reports import render_run, write_verify_report
+    from twinguard.verifier.planning import EXIT_CODES, Spec, VerifyOptions, verify_prism, verify_scenario
 
     fixed = fixed_values(q_gen, q_agg, params)
-    opts = VerifyOptions(mode=mode, estimator=estimator, alpha=alpha, epsilon=epsilon, threshold=threshold, fixed=fixed,
-                         precision=precision, properties=tuple(properties), constants=pairs(consts, "--const"),
-                         spec=Spec(goal=goal_label, crash=crash_label, reward=reward, done=done_label or None),
-                         max_states=max_states, force=force, credibility=credibility)
+    opts = VerifyOptions(
+        mode=mode,
+        estimator=estimator,
+        alpha=alpha,
+        epsilon=epsilon,
+        threshold=threshold,
+        fixed=fixed,
+        precision=precision,
+        properties=tuple(properties),
+        constants=pairs(consts, "--const"),
+        spec=Spec(goal=goal_label, crash=crash_label, reward=reward, done=done_label or None),
+        max_states=max_states,
+        force=force,
+        credibility=credibility,
+    )
     opts.posteriors = betas(pairs(posteriors, "--posterior"), "--posterior")
     if from_state:
         opts.state = integers(pairs((from_state,), "--from-state"), "--from-state")
@@ -113,19 +225,36 @@ def verify(target, estimator, alpha, epsilon, credibility, threshold, mode, q_ge
         _preflight(Path(target) if is_prism else None, scenario, opts, max_states=max_states, time_limit=time_limit)
     with run_folder_scope(out_dir or run_folder(name), "verify", force=force, inputs=(source,)) as out:
         if is_prism:
-            report = isolated(verify_prism, Path(target), out, opts, what=f"verifying {target}", file=str(target),
-                              max_states=max_states, time_limit=time_limit)
+            report = isolated(
+                verify_prism,
+                Path(target),
+                out,
+                opts,
+                what=f"verifying {target}",
+                file=str(target),
+                max_states=max_states,
+                time_limit=time_limit,
+            )
         else:
-            report = isolated(verify_scenario, scenario, out, opts, what=f"verifying {name}", file=scenario.path,
-                              max_states=max_states, time_limit=time_limit)
+            report = isolated(
+                verify_scenario,
+                scenario,
+                out,
+                opts,
+                what=f"verifying {name}",
+                file=scenario.path,
+                max_states=max_states,
+                time_limit=time_limit,
+            )
         paths = write_verify_report(report, out)
         if html:
             opts.say("drawing the figures and writing report.html")
             render_run(out, html=True, md=False)
             paths = (*paths, out / "report.html")
     timings = report.get("timings") or {}
-    _progress.detail("timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in timings.items()
-                                             if isinstance(v, (int, float))))
+    _progress.detail(
+        "timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in timings.items() if isinstance(v, (int, float)))
+    )
     if as_json:
         click.echo(json.dumps(json_safe(report), indent=2))
     else:
@@ -138,30 +267,46 @@ def verify(target, estimator, alpha, epsilon, credibility, threshold, mode, q_ge
 def _check_scenario_values(scenario, opts) -> None:
     """Before any work: the values and posteriors name the scenario's parameters, and every
     parameter gets a value (the same rule the verifier applies, from the same function)."""
-    from verifier.planning import estimates_for
+    from twinguard.verifier.planning import estimates_for
 
-    estimates_for(scenario, list(scenario.parameters), estimator=opts.estimator, alpha=opts.alpha,
-                  epsilon=opts.epsilon, fixed=opts.fixed, posteriors=opts.posteriors)
+    estimates_for(
+        scenario,
+        list(scenario.parameters),
+        estimator=opts.estimator,
+        alpha=opts.alpha,
+        epsilon=opts.epsilon,
+        fixed=opts.fixed,
+        posteriors=opts.posteriors,
+    )
 
 
 def _preflight(prism: Path | None, scenario, opts, *, max_states: int, time_limit: float) -> None:
     """Before the build (seconds for a large model): the --from-state variables and values and the
     labels and reward named on the command line exist in the program (parsed only)."""
-    from generator import render_model
-    from verifier.storm import describe
+    from twinguard.generator import render_model
+    from twinguard.verifier.storm import describe
 
     with tempfile.TemporaryDirectory(prefix="twinguard-verify-") as tmp:
         path = prism
         if path is None:
             path = Path(tmp) / f"{scenario.name}.prism"
             path.write_text(render_model(scenario), encoding="utf-8")
-        d = isolated(describe, path, opts.constants, with_size=False, max_states=max_states,
-                     what=f"parsing {prism or scenario.name}", file=str(prism or scenario.path), time_limit=time_limit)
+        d = isolated(
+            describe,
+            path,
+            opts.constants,
+            with_size=False,
+            max_states=max_states,
+            what=f"parsing {prism or scenario.name}",
+            file=str(prism or scenario.path),
+            time_limit=time_limit,
+        )
     variables = {v["name"]: v for m in d["modules"] for v in m["variables"]}
     for var, value in (opts.state or {}).items():
         if var not in variables:
-            raise UsageError(f"--from-state: {var} is not a variable of the model",
-                             hint=f"variables: {', '.join(variables)}")
+            raise UsageError(
+                f"--from-state: {var} is not a variable of the model", hint=f"variables: {', '.join(variables)}"
+            )
         rng = variables[var]["range"]
         lo, hi = (_int(x) for x in rng) if rng else (0, 1)
         if lo is not None and hi is not None and not lo <= value <= hi:
@@ -170,11 +315,15 @@ def _preflight(prism: Path | None, scenario, opts, *, max_states: int, time_limi
         labels = {lab["name"] for lab in d["labels"]}
         for what, label in (("--goal-label", opts.spec.goal), ("--crash-label", opts.spec.crash)):
             if label not in labels:
-                raise UsageError(f"{what} {label}: the model has no label \"{label}\"",
-                                 hint=f"labels: {', '.join(sorted(labels)) or 'none'}")
+                raise UsageError(
+                    f"{what} {label}: the model has no label \"{label}\"",
+                    hint=f"labels: {', '.join(sorted(labels)) or 'none'}",
+                )
         if opts.spec.reward not in d["reward_structures"]:
-            raise UsageError(f"--reward {opts.spec.reward}: the model has no reward structure \"{opts.spec.reward}\"",
-                             hint=f"reward structures: {', '.join(d['reward_structures']) or 'none'}")
+            raise UsageError(
+                f"--reward {opts.spec.reward}: the model has no reward structure \"{opts.spec.reward}\"",
+                hint=f"reward structures: {', '.join(d['reward_structures']) or 'none'}",
+            )
 
 
 def _int(text) -> int | None:

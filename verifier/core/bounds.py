@@ -7,8 +7,7 @@ from dataclasses import dataclass
 
 VERDICTS = ("holds", "violated", "inconclusive")
 
-_SATISFIED = {">=": lambda v, b: v >= b, ">": lambda v, b: v > b,
-              "<=": lambda v, b: v <= b, "<": lambda v, b: v < b}
+_SATISFIED = {">=": lambda v, b: v >= b, ">": lambda v, b: v > b, "<=": lambda v, b: v <= b, "<": lambda v, b: v < b}
 
 
 @dataclass(frozen=True)
@@ -20,7 +19,7 @@ class Bounds:
     upper: float
 
     @classmethod
-    def of(cls, bounded) -> "Bounds":
+    def of(cls, bounded) -> Bounds:
         """From anything with ``value`` (and optionally ``lower``/``upper``), or a plain number."""
         v = float(bounded.value) if hasattr(bounded, "value") else float(bounded)
         lo = getattr(bounded, "lower", None)
@@ -30,11 +29,11 @@ class Bounds:
         return cls(v, min(lo, v), max(hi, v))
 
     @classmethod
-    def exact(cls, v: float) -> "Bounds":
+    def exact(cls, v: float) -> Bounds:
         return cls(float(v), float(v), float(v))
 
     @classmethod
-    def of_dict(cls, d: dict) -> "Bounds":
+    def of_dict(cls, d: dict) -> Bounds:
         return cls(d["value"], d["lower"], d["upper"])
 
     @property
@@ -63,5 +62,4 @@ def verdict_of(b: Bounds | dict, threshold: float) -> str:
 def safety_clause(verdict: str, safety: dict, threshold: float, what: str = "min-cost scheduler") -> str:
     """The verdict line's words for a scheduler's safety against the threshold."""
     rel = {"holds": ">=", "violated": "<", "inconclusive": "straddles"}[verdict]
-    return (f"{what} P[!crash U goal] in [{safety['lower']:.6f}, {safety['upper']:.6f}] {rel} "
-            f"threshold {threshold:g}")
+    return f"{what} P[!crash U goal] in [{safety['lower']:.6f}, {safety['upper']:.6f}] {rel} threshold {threshold:g}"

@@ -10,19 +10,19 @@ the monitor and the policy maps read.
 from __future__ import annotations
 
 # labels and reward of every mission model
-GOAL = "goal"              # the mission succeeded (absorbing, free)
-CRASH = "crash"            # a wing failure or a collision (absorbing, free)
-DONE = "done"              # goal | crash
-COST = "cost"              # manoeuvre costs plus the expected failure cost
-STEPS = "steps"            # 1 per step before goal or crash (the monitor's engine bounds errors with it)
+GOAL = "goal"  # the mission succeeded (absorbing, free)
+CRASH = "crash"  # a wing failure or a collision (absorbing, free)
+DONE = "done"  # goal | crash
+COST = "cost"  # manoeuvre costs plus the expected failure cost
+STEPS = "steps"  # 1 per step before goal or crash (the monitor's engine bounds errors with it)
 
 # variables of the wing-damage macro (models/_wing_damage.prism.j2)
-DAMAGE = ("z1", "z2")      # damage level of panel 1 and panel 2
-PENDING = "pending"        # the manoeuvre whose panel-2 sub-step is pending (0: none)
+DAMAGE = ("z1", "z2")  # damage level of panel 1 and panel 2
+PENDING = "pending"  # the manoeuvre whose panel-2 sub-step is pending (0: none)
 
 # actions that are not decisions
-WEAR = "wear"              # the panel-2 sub-step of the manoeuvre just flown
-STOP = "stop"              # the self-loop of goal and crash states
+WEAR = "wear"  # the panel-2 sub-step of the manoeuvre just flown
+STOP = "stop"  # the self-loop of goal and crash states
 NOT_DECISIONS = (WEAR, STOP)
 
 # model kinds (a scenario's [scenario] model, the template models/<kind>.prism.j2)

@@ -12,8 +12,7 @@ Every error a user can cause is a :class:`TwinguardError`; its message says what
 
 from __future__ import annotations
 
-
-MAX_MESSAGE = 1000       # characters: a message echoes input, and input can be megabytes long
+MAX_MESSAGE = 1000  # characters: a message echoes input, and input can be megabytes long
 
 
 def show_name(name: object) -> str:
@@ -50,8 +49,16 @@ class TwinguardError(Exception):
 
     exit_code = 2
 
-    def __init__(self, message: str, *, file: str | None = None, line: int | None = None,
-                 column: int | None = None, field: str | None = None, hint: str | None = None):
+    def __init__(
+        self,
+        message: str,
+        *,
+        file: str | None = None,
+        line: int | None = None,
+        column: int | None = None,
+        field: str | None = None,
+        hint: str | None = None,
+    ):
         self.message = message
         self.file = file
         self.line = line
@@ -71,7 +78,7 @@ class TwinguardError(Exception):
     def format(self) -> str:
         where = self.location()
         text = f"{where}: " if where else ""
-        if self.field:      # a field name as written, on one line (a TOML key may hold a newline)
+        if self.field:  # a field name as written, on one line (a TOML key may hold a newline)
             text += f"field '{_cut(show_name(self.field), 200)}': "
         text += _cut(self.message, MAX_MESSAGE)
         if self.hint:

@@ -22,7 +22,7 @@ component that is a link only root could have made (owned by root, in a root-own
 else may write: ``/tmp`` and ``/var`` on macOS, ``/home`` on Fedora Silverblue) is the system's,
 not planted, and is followed. Run as root, twinguard follows no link at all (give the real path).
 
-Pure standard library; imports only :mod:`verifier.core`.
+Pure standard library; imports only :mod:`twinguard.verifier.core`.
 """
 
 from __future__ import annotations
@@ -32,17 +32,18 @@ import json
 import os
 import secrets
 import stat
+from collections.abc import Iterable
 from pathlib import Path
-from typing import IO, Iterable
+from typing import IO
 
 from . import schemas
 from .errors import UsageError
 from .missionlog import is_mission_log
 from .runs import version
 
-MARKER = ".twinguard"                   # the marker file of a folder twinguard owns
-GENERATED = "// twinguard:"             # the first line of every PRISM/property file twinguard renders
-LEGACY_PROPS = "// best achievable safety: reach the goal without crashing"   # .props before the marker line
+MARKER = ".twinguard"  # the marker file of a folder twinguard owns
+GENERATED = "// twinguard:"  # the first line of every PRISM/property file twinguard renders
+LEGACY_PROPS = "// best achievable safety: reach the goal without crashing"  # .props before the marker line
 
 _NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
 _CLOEXEC = getattr(os, "O_CLOEXEC", 0)
@@ -50,12 +51,21 @@ _DIRECTORY = getattr(os, "O_DIRECTORY", 0)
 # renameat/openat/unlinkat (os.replace takes dir_fd where os.rename does)
 _DIR_FD = bool(_DIRECTORY) and {os.open, os.rename, os.unlink} <= os.supports_dir_fd
 
-__all__ = ["MARKER", "write_text", "write_bytes", "open_append", "prepare_run_folder", "read_marker",
-           "is_generated", "check_no_symlink"]
+__all__ = [
+    "MARKER",
+    "write_text",
+    "write_bytes",
+    "open_append",
+    "prepare_run_folder",
+    "read_marker",
+    "is_generated",
+    "check_no_symlink",
+]
 
 
 # --------------------------------------------------------------------------------------------
 # symbolic links
+
 
 def check_no_symlink(path, *, what: str = "write", component: bool = False) -> Path:
     """``path`` as a Path; a UsageError naming it when it is a symbolic link or an existing
@@ -66,10 +76,14 @@ def check_no_symlink(path, *, what: str = "write", component: bool = False) -> P
     if link is None:
         return path
     if link == path:
-        raise UsageError(f"refusing to {what} {path}: it is a symbolic link",
-                         hint="remove the link, or choose a path that is not one")
-    raise UsageError(f"refusing to {what} {path}: {link} is a symbolic link",
-                     hint="give the real folder (without the link), or remove the link")
+        raise UsageError(
+            f"refusing to {what} {path}: it is a symbolic link",
+            hint="remove the link, or choose a path that is not one",
+        )
+    raise UsageError(
+        f"refusing to {what} {path}: {link} is a symbolic link",
+        hint="give the real folder (without the link), or remove the link",
+    )
 
 
 def _symlink_in(path: Path, component: bool = False) -> Path | None:
@@ -80,7 +94,7 @@ def _symlink_in(path: Path, component: bool = False) -> Path | None:
         try:
             st = os.lstat(p)
         except (FileNotFoundError, NotADirectoryError):
-            continue                # not there (yet): nothing to follow
+            continue  # not there (yet): nothing to follow
         except OSError as e:
             raise UsageError(f"cannot check {p}: {e.strerror or e}") from None
         if stat.S_ISLNK(st.st_mode) and not ((i > 0 or component) and _system_link(p, st)):
@@ -110,12 +124,13 @@ def _folder(path: Path, what: str, component: bool = True) -> Path:
         raise UsageError(f"cannot {what} {path}: it exists and is not a folder") from None
     except OSError as e:
         raise UsageError(f"cannot create the folder {path}: {e.strerror or e}") from None
-    check_no_symlink(path, what=what, component=component)      # made by someone else meanwhile?
+    check_no_symlink(path, what=what, component=component)  # made by someone else meanwhile?
     return path
 
 
 # --------------------------------------------------------------------------------------------
 # atomic writes
+
 
 def write_text(path, text: str, *, encoding: str = "utf-8") -> Path:
     """Write ``text`` to ``path`` atomically (no newline translation); see :func:`write_bytes`."""
@@ -137,14 +152,19 @@ def write_bytes(path, data: bytes) -> Path:
     except OSError as e:
         raise UsageError(f"cannot write {path}: {e.strerror or e}") from None
     if st is not None and not stat.S_ISREG(st.st_mode):
-        kind = "a symbolic link" if stat.S_ISLNK(st.st_mode) else "a folder" if stat.S_ISDIR(st.st_mode) \
+        kind = (
+            "a symbolic link"
+            if stat.S_ISLNK(st.st_mode)
+            else "a folder"
+            if stat.S_ISDIR(st.st_mode)
             else "not a regular file"
+        )
         raise UsageError(f"refusing to write {path}: it is {kind}", hint="choose another path")
-    mode = stat.S_IMODE(st.st_mode) if st is not None else None      # replacing keeps the permissions
+    mode = stat.S_IMODE(st.st_mode) if st is not None else None  # replacing keeps the permissions
     try:
         if _DIR_FD:
             _replace_in(folder, path.name, data, mode)
-        else:                                   # no dir_fd (Windows): the same steps by path
+        else:  # no dir_fd (Windows): the same steps by path
             _replace_by_path(path, data, mode)
     except OSError as e:
         raise UsageError(f"cannot write {path}: {e.strerror or e}") from None
@@ -184,9 +204,9 @@ def _replace_in(folder: Path, name: str, data: bytes, mode: int | None) -> None:
                 pass
             raise
         try:
-            os.fsync(dfd)                       # the rename itself survives a crash
+            os.fsync(dfd)  # the rename itself survives a crash
         except OSError:
-            pass                                # (some file systems cannot fsync a folder)
+            pass  # (some file systems cannot fsync a folder)
     finally:
         os.close(dfd)
 
@@ -224,6 +244,7 @@ def _create_temp(name: str, *, dir_fd: int | None = None, folder: Path | None = 
 # --------------------------------------------------------------------------------------------
 # the append-only log
 
+
 def open_append(path) -> IO[str]:
     """``path`` opened for appending UTF-8 text (created 0644 when missing), never through a
     symbolic link: O_WRONLY | O_APPEND | O_CREAT | O_NOFOLLOW | O_CLOEXEC. A link, a link in its
@@ -236,14 +257,16 @@ def open_append(path) -> IO[str]:
         st = None
     except OSError as e:
         raise UsageError(f"cannot open {path}: {e.strerror or e}") from None
-    if st is not None and not stat.S_ISREG(st.st_mode):      # a FIFO would block, a device is no log
+    if st is not None and not stat.S_ISREG(st.st_mode):  # a FIFO would block, a device is no log
         raise UsageError(f"refusing to append to {path}: it is not a regular file", hint="choose another path")
     try:
         fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | _NOFOLLOW | _CLOEXEC, 0o644)
     except OSError as e:
-        if e.errno in (errno.ELOOP, errno.EMLINK):           # EMLINK: FreeBSD's O_NOFOLLOW answer
-            raise UsageError(f"refusing to append to {path}: it is a symbolic link",
-                             hint="remove the link, or choose a path that is not one") from None
+        if e.errno in (errno.ELOOP, errno.EMLINK):  # EMLINK: FreeBSD's O_NOFOLLOW answer
+            raise UsageError(
+                f"refusing to append to {path}: it is a symbolic link",
+                hint="remove the link, or choose a path that is not one",
+            ) from None
         raise UsageError(f"cannot open {path}: {e.strerror or e}") from None
     try:
         if not stat.S_ISREG(os.fstat(fd).st_mode):
@@ -256,6 +279,7 @@ def open_append(path) -> IO[str]:
 
 # --------------------------------------------------------------------------------------------
 # run folders
+
 
 def read_marker(folder) -> dict | None:
     """The ``.twinguard`` marker of ``folder`` (``{"kind": ..., "version": ...}``), or None when it
@@ -317,8 +341,10 @@ def prepare_run_folder(path, kind: str | Iterable[str], *, force: bool = False, 
     if force:
         return path
     held = f" (it holds a `twinguard {own}` run)" if own else ""
-    raise UsageError(f"{path} is not empty and was not written by `twinguard {kinds[0]}`{held}",
-                     hint="choose an empty folder, or pass --force to write into it anyway")
+    raise UsageError(
+        f"{path} is not empty and was not written by `twinguard {kinds[0]}`{held}",
+        hint="choose an empty folder, or pass --force to write into it anyway",
+    )
 
 
 def _mark(folder: Path, kind: str) -> None:
@@ -327,6 +353,7 @@ def _mark(folder: Path, kind: str) -> None:
 
 def _legacy_run(folder: Path, kind: str) -> bool:
     """Does ``folder`` (without a marker) hold the document a run of ``kind`` writes?"""
+
     def schema_of(name: str):
         p = folder / name
         try:
@@ -351,13 +378,14 @@ def _legacy_run(folder: Path, kind: str) -> bool:
     return False
 
 
-# The name the issue gave the function. Not exported from verifier.core, where ``run_folder`` is
-# the default folder *name* of a run (verifier.core.runs.run_folder): prefer prepare_run_folder.
+# The name the issue gave the function. Not exported from twinguard.verifier.core, where ``run_folder`` is
+# the default folder *name* of a run (twinguard.verifier.core.runs.run_folder): prefer prepare_run_folder.
 run_folder = prepare_run_folder
 
 
 # --------------------------------------------------------------------------------------------
 # generated files
+
 
 def is_generated(path) -> bool:
     """Does the existing file ``path`` start with twinguard's ``// twinguard:`` line (or a property

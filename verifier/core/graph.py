@@ -1,6 +1,6 @@
 """Graph facts of a Markov chain's matrix (which states reach which), in scipy: exact, no numbers
-involved. Shared by the independent solver (verifier.planning.solve) and the inductive bounds
-(verifier.core.inductive)."""
+involved. Shared by the independent solver (twinguard.verifier.planning.solve) and the inductive bounds
+(twinguard.verifier.core.inductive)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ def can_reach(P: sp.spmatrix, target: np.ndarray, allowed: np.ndarray) -> np.nda
     ok = allowed | target
     keep = (A.data != 0) & ok[A.row] & ok[A.col] & ~target[A.row]
     targets = np.flatnonzero(target)
-    src = np.concatenate([A.col[keep], np.full(len(targets), n)])     # reversed edges v -> u
+    src = np.concatenate([A.col[keep], np.full(len(targets), n)])  # reversed edges v -> u
     dst = np.concatenate([A.row[keep], targets])
     G = sp.csr_matrix((np.ones(len(src), dtype=np.int8), (src, dst)), shape=(n + 1, n + 1))
     order = breadth_first_order(G, n, directed=True, return_predecessors=False)

@@ -35,11 +35,12 @@ def _apply_up(A: sp.csr_matrix, b: np.ndarray, v: np.ndarray, gamma: np.ndarray)
 
 def _apply_down(A: sp.csr_matrix, b: np.ndarray, v: np.ndarray, gamma: np.ndarray) -> np.ndarray:
     f = b + A @ v
-    return f - gamma * (b + A @ np.abs(v)) - np.finfo(float).tiny     # tiny: an underflowed product
+    return f - gamma * (b + A @ np.abs(v)) - np.finfo(float).tiny  # tiny: an underflowed product
 
 
-def expected_reward_bounds(P: sp.csr_matrix, reward: np.ndarray, target: np.ndarray,
-                           at: int) -> tuple[float, float, float] | None:
+def expected_reward_bounds(
+    P: sp.csr_matrix, reward: np.ndarray, target: np.ndarray, at: int
+) -> tuple[float, float, float] | None:
     """(value, lower, upper) of the expected reward collected before reaching ``target`` from state
     ``at`` of the chain ``P`` (S x S, rows summing to 1; ``reward``: float64[S], >= 0, collected on
     leaving a state), certified as above; None when no certificate passes (the caller keeps its
@@ -68,8 +69,8 @@ def expected_reward_bounds(P: sp.csr_matrix, reward: np.ndarray, target: np.ndar
     row_len = np.diff(A.indptr).astype(np.float64)
     gamma = (row_len + 2.0) * EPS * 1.01
     ones = np.ones(m)
-    res_t = float(np.max(_apply_up(A, ones, t, gamma) - t))      # F_t(t) - t, F_t(v) = 1 + A v
-    if not res_t < 0.5:                # t too far from the expected steps to bound anything
+    res_t = float(np.max(_apply_up(A, ones, t, gamma) - t))  # F_t(t) - t, F_t(v) = 1 + A v
+    if not res_t < 0.5:  # t too far from the expected steps to bound anything
         return None
     i = int(pos[at])
     for slack in (1e-12, 1e-9, 1e-6):

@@ -1,5 +1,5 @@
 """Reading a mission log (``twinguard.mission-log/2``): the monitor resumes from it, the reports
-draw it. Writing belongs to the monitor alone (verifier.monitor), through :func:`chained`.
+draw it. Writing belongs to the monitor alone (twinguard.verifier.monitor), through :func:`chained`.
 
 The log is append-only JSON lines: a header, one record per step (t = 0, 1, ...), and a summary.
 Every record ends with a newline that is written and fsynced with it, so a last line without one
@@ -23,9 +23,9 @@ from pathlib import Path
 from . import schemas
 from .errors import LogError, json_problem
 
-VOLATILE = ("time", "timings", "created")      # wall-clock fields: differ between identical runs
-CHAIN = ("prev", "hash")                       # the hash chain (it covers the wall-clock fields too)
-GENESIS = "0" * 64                             # the header's ``prev``
+VOLATILE = ("time", "timings", "created")  # wall-clock fields: differ between identical runs
+CHAIN = ("prev", "hash")  # the hash chain (it covers the wall-clock fields too)
+GENESIS = "0" * 64  # the header's ``prev``
 
 
 def record_hash(rec: dict) -> str:
@@ -48,17 +48,24 @@ def _check_chain(records: list[dict], path: Path) -> None:
     for rec in records:
         n = rec["_line"]
         if rec.get("prev") != prev:
-            raise LogError(f"line {n} does not follow the line before it: a record was removed, inserted or "
-                           f"moved (the hash chain breaks here)", file=str(path), line=n,
-                           hint="the log is evidence: restore the original, or start a new mission")
+            raise LogError(
+                f"line {n} does not follow the line before it: a record was removed, inserted or "
+                f"moved (the hash chain breaks here)",
+                file=str(path),
+                line=n,
+                hint="the log is evidence: restore the original, or start a new mission",
+            )
         try:
             own = record_hash(rec)
         except ValueError:
             own = None
         if rec.get("hash") != own:
-            raise LogError(f"line {n} was changed after it was written (its hash does not match its content)",
-                           file=str(path), line=n,
-                           hint="the log is evidence: restore the original, or start a new mission")
+            raise LogError(
+                f"line {n} was changed after it was written (its hash does not match its content)",
+                file=str(path),
+                line=n,
+                hint="the log is evidence: restore the original, or start a new mission",
+            )
         prev = rec["hash"]
 
 
@@ -77,7 +84,7 @@ def read_log(path: Path, *, repair: bool = True) -> tuple[dict, list[dict], dict
         raise LogError(f"cannot read the mission log: {e.strerror or e}", file=str(path)) from None
     notes = []
     lines = raw.split(b"\n")
-    tail = lines.pop()                    # after the last newline: b"" if the file ends cleanly
+    tail = lines.pop()  # after the last newline: b"" if the file ends cleanly
     if tail and not repair:
         notes.append(f"the last line of {path.name} is incomplete (a write cut short) and is not shown")
     elif tail:
@@ -87,34 +94,45 @@ def read_log(path: Path, *, repair: bool = True) -> tuple[dict, list[dict], dict
         try:
             rec = json.loads(line.decode("utf-8"))
         except UnicodeDecodeError as e:
-            raise LogError(f"line {n} is not UTF-8 text (byte {e.start + 1})", file=str(path), line=n,
-                           hint="the log is append-only: restore it or start a new one") from None
+            raise LogError(
+                f"line {n} is not UTF-8 text (byte {e.start + 1})",
+                file=str(path),
+                line=n,
+                hint="the log is append-only: restore it or start a new one",
+            ) from None
         except RecursionError:
             raise LogError(f"line {n} is JSON nested too deeply", file=str(path), line=n) from None
         except ValueError as e:
-            raise LogError(f"line {n} is not JSON ({json_problem(e)})", file=str(path), line=n,
-                           hint="the log is append-only: restore it or start a new one") from None
+            raise LogError(
+                f"line {n} is not JSON ({json_problem(e)})",
+                file=str(path),
+                line=n,
+                hint="the log is append-only: restore it or start a new one",
+            ) from None
         if not isinstance(rec, dict) or "kind" not in rec:
             raise LogError(f"line {n} is not a mission-log record", file=str(path), line=n)
         rec["_line"] = n
         records.append(rec)
     if not records or records[0]["kind"] != "header":
-        raise LogError("the log has no header line", file=str(path), line=1,
-                       hint="resume only logs written by `twinguard monitor`")
+        raise LogError(
+            "the log has no header line", file=str(path), line=1, hint="resume only logs written by `twinguard monitor`"
+        )
     header = records[0]
     if header.get("schema") == schemas.MISSION_LOG:
         _check_chain(records, path)
     elif header.get("schema") == schemas.MISSION_LOG_1:
-        notes.append(f"{path.name} was written by an older twinguard without a hash chain: its records "
-                     f"cannot be checked")
+        notes.append(
+            f"{path.name} was written by an older twinguard without a hash chain: its records cannot be checked"
+        )
     else:
         raise LogError(f"unknown log schema {header.get('schema')!r}", file=str(path), line=1)
     steps = [r for r in records[1:] if r["kind"] == "step"]
     summaries = [r for r in records[1:] if r["kind"] == "summary"]
     for i, r in enumerate(steps):
         if r.get("t") != i:
-            raise LogError(f"line {r['_line']}: step t={r.get('t')} where t={i} was expected", file=str(path),
-                           line=r["_line"])
+            raise LogError(
+                f"line {r['_line']}: step t={r.get('t')} where t={i} was expected", file=str(path), line=r["_line"]
+            )
     return header, steps, (summaries[-1] if summaries else None), notes
 
 

@@ -3,9 +3,13 @@ scenario validator, the verifier and the monitor all read them from here."""
 
 from __future__ import annotations
 
-# risk measures of a Beta posterior (verifier.core.risk.estimate)
+import math
+
+from .errors import UsageError
+
+# risk measures of a Beta posterior (twinguard.verifier.core.risk.estimate)
 RISK_MEASURES = ("cvar", "var", "map", "mean", "worst")
-# robust: plan against every q of a credible box of the posteriors (verifier.planning.robust); the
+# robust: plan against every q of a credible box of the posteriors (twinguard.verifier.planning.robust); the
 # point results next to it are at the CVaR estimates
 ROBUST = "robust"
 # what instantiates a parameter in `verify`: a risk measure, a value given on the command line, or
@@ -23,18 +27,28 @@ TRIALS = ("per_panel", "per_step")
 # how the monitor plans each step: the engine (one Storm call per estimate, decisions certified on
 # the flown policy's own chain) or Storm's full re-verification at every step
 PLANNERS = ("engine", "storm")
-DEFAULT_GAP = 0.01           # the engine's fast path holds while the logged gap stays within 1 %
+DEFAULT_GAP = 0.01  # the engine's fast path holds while the logged gap stays within 1 %
 # how `predict` computes the paper's network: numpy, or pgmpy's variable elimination (exact, slow)
 ENGINES = ("numpy", "pgmpy")
 
-DEFAULT_ALPHA = 0.25        # the paper's upper-tail level of VaR / CVaR
-DEFAULT_EPSILON = 0.01      # worst case = the (1 - epsilon) quantile
-DEFAULT_THRESHOLD = 0.99    # p of P>=p [!crash U goal] where neither scenario nor option gives one
-DEFAULT_PRECISION = 1e-6    # relative precision of Storm's sound value iteration
+DEFAULT_ALPHA = 0.25  # the paper's upper-tail level of VaR / CVaR
+DEFAULT_EPSILON = 0.01  # worst case = the (1 - epsilon) quantile
+DEFAULT_THRESHOLD = 0.99  # p of P>=p [!crash U goal] where neither scenario nor option gives one
+DEFAULT_PRECISION = 1e-6  # relative precision of Storm's sound value iteration
 DEFAULT_CREDIBILITY = 0.95  # posterior mass of the robust estimator's credible box
-DEFAULT_SEED = 0            # a simulated mission's seed where neither --seed nor [monitor] seed gives one
+DEFAULT_SEED = 0  # a simulated mission's seed where neither --seed nor [monitor] seed gives one
 
 # limits of the work one command may ask for (the README's "Guarantees and limits")
-DEFAULT_MAX_STATES = 2_000_000     # --max-states: refused above (scenario estimate, built size, memory)
-BYTES_PER_STATE = 2048             # memory a one-shot check may use per allowed state (measured: ~900 B)
-DEFAULT_TIME_LIMIT = 3600.0        # --time-limit of a one-shot verify or inspect, in seconds
+DEFAULT_MAX_STATES = 2_000_000  # --max-states: refused above (scenario estimate, built size, memory)
+BYTES_PER_STATE = 2048  # memory a one-shot check may use per allowed state (measured: ~900 B)
+DEFAULT_TIME_LIMIT = 3600.0  # --time-limit of a one-shot verify or inspect, in seconds
+
+
+def check_credibility(c: float) -> float:
+    """A credible box's posterior mass, checked: strictly between 0 and 1."""
+    if not isinstance(c, (int, float)) or isinstance(c, bool) or not math.isfinite(c) or not 0.0 < c < 1.0:
+        raise UsageError(
+            f"--credibility must lie strictly between 0 and 1, got {c!r}",
+            hint="e.g. --credibility 0.95: the box holds 95 % of the posterior",
+        )
+    return float(c)

@@ -15,7 +15,7 @@ A campaign's code is the most serious code of its missions, in the order 1 > 5 >
 
 from __future__ import annotations
 
-from typing import Iterable
+from collections.abc import Iterable
 
 CRASH, ALERTED, UNFINISHED, CLEAN = 1, 5, 6, 0
 _SEVERITY = (CRASH, ALERTED, UNFINISHED, CLEAN)

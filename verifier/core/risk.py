@@ -11,8 +11,8 @@ For Q ~ Beta(a, b) and an upper-tail level alpha (the paper uses alpha = 0.25):
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable
 
 from .errors import UsageError
 from .options import RISK_MEASURES
@@ -22,6 +22,7 @@ def _special():
     """scipy.special, imported at the first risk measure (40 ms that a verify at given values of
     the parameters never needs); not scipy.stats: a second to import, and beta.ppf is betaincinv."""
     from scipy import special
+
     return special
 
 
@@ -34,13 +35,13 @@ class Beta:
         if not (self.a > 0 and self.b > 0):
             raise UsageError(f"Beta parameters must be > 0, got Be({self.a}, {self.b})")
 
-    def update(self, y: int) -> "Beta":
+    def update(self, y: int) -> Beta:
         """One Bernoulli trial y in {0, 1}: Be(a, b) -> Be(a + y, b + 1 - y)."""
         if y not in (0, 1):
             raise UsageError(f"a Bernoulli trial is 0 or 1, got {y!r}")
         return Beta(self.a + y, self.b + 1 - y)
 
-    def update_many(self, successes: float, trials: float) -> "Beta":
+    def update_many(self, successes: float, trials: float) -> Beta:
         """Batch conjugate update with k successes out of n trials (expected counts allowed)."""
         if trials < 0 or not 0 <= successes <= trials:
             raise UsageError(f"need 0 <= successes <= trials, got {successes} of {trials}")
@@ -73,7 +74,7 @@ def map_estimate(d: Beta) -> float:
         return 0.0
     if d.b <= 1 and d.a > 1:
         return 1.0
-    return d.a / (d.a + d.b)   # bimodal or uniform: no unique mode; fall back to the mean
+    return d.a / (d.a + d.b)  # bimodal or uniform: no unique mode; fall back to the mean
 
 
 def mean(d: Beta) -> float:
@@ -91,7 +92,7 @@ def cvar(d: Beta, alpha: float) -> float:
     if alpha == 1.0:
         return mean(d)
     v = var(d, alpha)
-    tail = _special().betaincc(d.a + 1.0, d.b, v)   # P_{Be(a+1,b)}(Q >= VaR), no 1 - I cancellation
+    tail = _special().betaincc(d.a + 1.0, d.b, v)  # P_{Be(a+1,b)}(Q >= VaR), no 1 - I cancellation
     # CVaR >= VaR holds exactly; where the tail sits within ~1e-9 of 1 the closed form loses the
     # last digits to rounding, so the bound is enforced explicitly.
     return float(min(1.0, max(v, mean(d) * tail / alpha)))

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import math
 import os
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
-DEFAULT_OUT = Path("reports") / "out"      # generated reports (git-ignored)
-CACHE_ENV = "TWINGUARD_CACHE"              # the confusion-matrix cache (sensors)
+DEFAULT_OUT = Path("reports") / "out"  # generated reports (git-ignored)
+CACHE_ENV = "TWINGUARD_CACHE"  # the confusion-matrix cache (sensors)
 
 
 def run_folder(name: str, kind: str | None = None) -> Path:
@@ -20,7 +20,7 @@ def run_folder(name: str, kind: str | None = None) -> Path:
 
 def now() -> str:
     """The creation stamp of a document (UTC, seconds)."""
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+    return datetime.now(UTC).isoformat(timespec="seconds")
 
 
 def json_safe(obj):
@@ -46,5 +46,5 @@ def version() -> str:
 
     try:
         return metadata.version("twinguard")
-    except metadata.PackageNotFoundError:      # a checkout on sys.path, not installed
+    except metadata.PackageNotFoundError:  # a checkout on sys.path, not installed
         return "0+unknown"

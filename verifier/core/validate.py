@@ -22,13 +22,13 @@ naming the file, the line (JSON lines) and the JSON path of the problem, e.g.
 from __future__ import annotations
 
 import json
-from functools import lru_cache
+from functools import cache
 from importlib import resources
 from pathlib import Path
 
 from .errors import TwinguardError, json_problem
 
-FOLDER = "jsonschema"            # inside verifier/core
+FOLDER = "jsonschema"  # inside verifier/core
 SUFFIX = ".schema.json"
 DRAFT = "https://json-schema.org/draft/2020-12/schema"
 
@@ -41,10 +41,10 @@ def file_name(schema_id: str) -> str:
 
 
 def _folder():
-    return resources.files("verifier.core").joinpath(FOLDER)
+    return resources.files("twinguard.verifier.core").joinpath(FOLDER)
 
 
-@lru_cache(maxsize=None)
+@cache
 def shipped() -> tuple[str, ...]:
     """The ids of the schemas shipped with the package, sorted."""
     ids = []
@@ -54,16 +54,17 @@ def shipped() -> tuple[str, ...]:
     return tuple(sorted(ids))
 
 
-@lru_cache(maxsize=None)
+@cache
 def schema_for(schema_id: str) -> dict:
     """The JSON Schema of ``schema_id`` (a dict; do not modify it)."""
     if not isinstance(schema_id, str) or schema_id not in shipped():
-        raise TwinguardError(f"no JSON Schema for the id {schema_id!r}",
-                             hint=f"twinguard writes {', '.join(shipped())}")
+        raise TwinguardError(
+            f"no JSON Schema for the id {schema_id!r}", hint=f"twinguard writes {', '.join(shipped())}"
+        )
     return json.loads(_folder().joinpath(file_name(schema_id)).read_text(encoding="utf-8"))
 
 
-@lru_cache(maxsize=None)
+@cache
 def _validator(schema_id: str):
     from jsonschema import Draft202012Validator
 
@@ -105,12 +106,17 @@ def validate(doc, schema_id: str | None = None, *, file: str | None = None, line
     if schema_id is None:
         schema_id = doc.get("schema") if isinstance(doc, dict) else None
         if schema_id is None:
-            raise TwinguardError("the document has no \"schema\" field naming its JSON Schema", file=file, line=line,
-                                 hint=f"give the schema id explicitly (one of {', '.join(shipped())})")
+            raise TwinguardError(
+                "the document has no \"schema\" field naming its JSON Schema",
+                file=file,
+                line=line,
+                hint=f"give the schema id explicitly (one of {', '.join(shipped())})",
+            )
     problem = _first_problem(doc, _validator(schema_id).iter_errors(doc))
     if problem is not None:
-        raise TwinguardError(f"does not follow {schema_id}: {problem.message}", file=file, line=line,
-                             field=problem.json_path)
+        raise TwinguardError(
+            f"does not follow {schema_id}: {problem.message}", file=file, line=line, field=problem.json_path
+        )
     return schema_id
 
 
@@ -120,7 +126,9 @@ def _load(path: Path, text: str, line: int | None = None):
     except RecursionError:
         raise TwinguardError("JSON nested too deeply", file=str(path), line=line) from None
     except ValueError as e:
-        raise TwinguardError(f"not JSON ({json_problem(e)})", file=str(path), line=line or getattr(e, "lineno", None)) from None
+        raise TwinguardError(
+            f"not JSON ({json_problem(e)})", file=str(path), line=line or getattr(e, "lineno", None)
+        ) from None
 
 
 def validate_file(path, schema_id: str | None = None) -> str:

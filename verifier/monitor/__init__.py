@@ -1,4 +1,4 @@
-"""verifier.monitor: the online loop of the paper -- fly the mission one manoeuvre at a time,
+"""twinguard.verifier.monitor: the online loop of the paper -- fly the mission one manoeuvre at a time,
 learn the damage probabilities from what is observed, re-verify from the current state, decide.
 
 * :class:`MissionModel` -- the mission's model, built once for any number of missions;
@@ -6,20 +6,34 @@ learn the damage probabilities from what is observed, re-verify from the current
 * :func:`plan_at` -- the certified plan and decision at one state;
 * :class:`Mission` -- the loop with its append-only, resumable log (:class:`MissionLog`);
 * :class:`Stream` -- observed transitions from a JSON-lines file or stdin;
-* :func:`campaign` -- many seeded missions and their statistics.
+* :func:`fly_campaign` -- many seeded missions and their statistics.
 
-Talks to Storm only through :mod:`verifier.storm` and :mod:`verifier.planning`; hands data to the
+Talks to Storm only through :mod:`twinguard.verifier.storm` and :mod:`twinguard.verifier.planning`; hands data to the
 reports (the mission log) and never imports them.
 """
 
-from .campaign import campaign, mean_ci, wilson
-from .log import MissionLog
 from .learning import estimates_of, priors_of
+from .log_writer import MissionLog
 from .loop import Mission
 from .model import MissionModel
 from .options import MonitorOptions, merge_resume_settings, settings_from_log
 from .plan import Plan, plan_at
+from .series import fly_campaign, mean_ci, wilson
 from .stream import Stream
 
-__all__ = ["MissionModel", "MonitorOptions", "merge_resume_settings", "settings_from_log", "Plan", "plan_at",
-           "Mission", "MissionLog", "Stream", "estimates_of", "priors_of", "campaign", "mean_ci", "wilson"]
+__all__ = [
+    "MissionModel",
+    "MonitorOptions",
+    "merge_resume_settings",
+    "settings_from_log",
+    "Plan",
+    "plan_at",
+    "Mission",
+    "MissionLog",
+    "Stream",
+    "estimates_of",
+    "priors_of",
+    "fly_campaign",
+    "mean_ci",
+    "wilson",
+]

@@ -2,24 +2,27 @@
 their conjugate update from one step's Bernoulli trials, and the risk estimates that instantiate the
 model. A step is one trial per panel (a crash before panel 2's sub-step leaves panel 2 untried); with
 state-dependent damage each trial goes to the band its panel was in before the step, with a growth
-law's factor (see :mod:`verifier.monitor.loop`)."""
+law's factor (see :mod:`twinguard.verifier.monitor.loop`)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from verifier.core import risk
+from twinguard.verifier.core import risk
 
 __all__ = ["estimates_of", "priors_of", "update", "level_counts"]
 
 
-def estimates_of(posteriors: dict[str, risk.Beta], settings: dict,
-                 caps: dict[str, float] | None = None) -> dict[str, float]:
+def estimates_of(
+    posteriors: dict[str, risk.Beta], settings: dict, caps: dict[str, float] | None = None
+) -> dict[str, float]:
     """The risk estimate of every posterior; a growth law's scale is capped (``caps``: parameter ->
     cap / max(growth), so that no level's probability exceeds the law's cap)."""
-    point = "cvar" if settings["estimator"] == "robust" else settings["estimator"]   # robust: plans over the box
-    est = {k: float(risk.estimate(d, point, alpha=settings["alpha"], epsilon=settings["epsilon"]))
-           for k, d in posteriors.items()}
+    point = "cvar" if settings["estimator"] == "robust" else settings["estimator"]  # robust: plans over the box
+    est = {
+        k: float(risk.estimate(d, point, alpha=settings["alpha"], epsilon=settings["epsilon"]))
+        for k, d in posteriors.items()
+    }
     for k, cap in (caps or {}).items():
         if k in est:
             est[k] = min(est[k], float(cap))
@@ -59,10 +62,10 @@ def level_counts(law, successes, weights) -> dict:
     out = {"trials": [], "trial_weights": [], "trial_parameters": [], "trial_factors": []}
     for panel in range(2):
         for lo, hi, p, f in law.segments():
-            w = float(np.sum(weights[panel][lo:hi + 1]))
+            w = float(np.sum(weights[panel][lo : hi + 1]))
             if w <= 0.0:
                 continue
-            out["trials"].append(min(float(np.sum(successes[panel][lo:hi + 1])), w))
+            out["trials"].append(min(float(np.sum(successes[panel][lo : hi + 1])), w))
             out["trial_weights"].append(w)
             out["trial_parameters"].append(p)
             out["trial_factors"].append(float(f))

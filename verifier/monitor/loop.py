@@ -20,37 +20,37 @@ The log is append-only JSON lines, flushed and fsynced after every record: a hea
 per step (t = 0 is the plan under the prior), and a summary. A run killed at any point resumes
 from its log (``resume=True``) and produces the same records as an uninterrupted run: the
 simulation draws the randomness of step t from ``SeedSequence([seed, t])``, so nothing but the
-log is needed to continue. Wall-clock fields (``verifier.core.missionlog.VOLATILE``) are the only
+log is needed to continue. Wall-clock fields (``twinguard.verifier.core.missionlog.VOLATILE``) are the only
 difference.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-from verifier import storm
-from verifier.core import risk, schemas
-from verifier.core.errors import LogError, StreamError, UsageError
-from verifier.core.files import write_bytes
-from verifier.core.options import ROBUST
-from verifier.core.missionlog import CHAIN, drop_incomplete_tail, read_log, strip_internal
-from verifier.core.runs import now, version
-from verifier.planning import schedulers
+from twinguard.verifier import storm
+from twinguard.verifier.core import risk, schemas
+from twinguard.verifier.core.errors import LogError, StreamError, UsageError
+from twinguard.verifier.core.files import write_bytes
+from twinguard.verifier.core.missionlog import CHAIN, drop_incomplete_tail, read_log, strip_internal
+from twinguard.verifier.core.options import ROBUST
+from twinguard.verifier.core.runs import now, version
+from twinguard.verifier.planning import schedulers
 
 from .learning import estimates_of, priors_of, update
-from .log import MissionLog, check_continuity, check_header, check_same, scenario_digest, short
+from .log_writer import MissionLog, check_continuity, check_header, check_same, scenario_digest, short
 from .model import MissionModel
 from .plan import Plan, plan_at
 from .sensed import sensed_counts, sensed_step, strain_twin
 from .stream import Stream, match_state, next_line
 from .summary import summary as mission_summary
 
-SIM, DECIDE, SENSE = 0, 1, 2          # the independent random streams of a step
+SIM, DECIDE, SENSE = 0, 1, 2  # the independent random streams of a step
 
 
 def rng_for(seed: int | None, t: int, stream: int) -> np.random.Generator:
@@ -72,53 +72,92 @@ class _State:
     alerts: int = 0
     steps: list = field(default_factory=list)
     observations: list = field(default_factory=list)
-    last_hash: str = ""                 # the hash of the log's last record (on resume)
+    last_hash: str = ""  # the hash of the log's last record (on resume)
 
 
 class Mission:
     """One mission over a :class:`MissionModel`; :meth:`run` writes its log and returns the summary."""
 
-    def __init__(self, mm: MissionModel, settings: dict, log_path: Path,
-                 progress: Callable[[dict], None] | None = None, policy_maps: bool = False):
+    def __init__(
+        self,
+        mm: MissionModel,
+        settings: dict,
+        log_path: Path,
+        progress: Callable[[dict], None] | None = None,
+        policy_maps: bool = False,
+    ):
         self.mm, self.settings, self.log_path = mm, settings, Path(log_path)
         self.progress = progress
         self.notes: list[str] = []
-        self.policy_maps = policy_maps      # write policy_t0.json / policy_final.json beside the log
+        self.policy_maps = policy_maps  # write policy_t0.json / policy_final.json beside the log
         self.last_plan: tuple[int, Plan] | None = None
-        self.previous = None                # the engine's (solution, logged gap) of the step before
-        self.speculating = False            # the engine solves the likely next estimate ahead (run)
+        self.previous = None  # the engine's (solution, logged gap) of the step before
+        self.speculating = False  # the engine solves the likely next estimate ahead (run)
 
     def _policy_map(self, plan: Plan | None, name: str, t: int) -> None:
         if not self.policy_maps or plan is None:
             return
         path = self.log_path.parent / name
-        if plan.rows is not None:           # the engine: the policy flown at that step
-            schedulers.export_policy_rows(plan.rows, self.mm.action_names, self.mm.built, self.mm.init, path,
-                                          objective=f"{plan.record['plan']['policy']} at t={t}", only=plan.ahead)
+        if plan.rows is not None:  # the engine: the policy flown at that step
+            schedulers.export_policy_rows(
+                plan.rows,
+                self.mm.action_names,
+                self.mm.built,
+                self.mm.init,
+                path,
+                objective=f"{plan.record['plan']['policy']} at t={t}",
+                only=plan.ahead,
+            )
         else:
-            schedulers.export_policy_map(plan.mdp, plan.analysis.scheduler, self.mm.built, path,
-                                         objective=f"min_cost at t={t}")
+            schedulers.export_policy_map(
+                plan.mdp, plan.analysis.scheduler, self.mm.built, path, objective=f"min_cost at t={t}"
+            )
 
     # -- one record --
-    def _plan_record(self, t: int, s: int, posteriors, observation: dict | None, cumulative: float,
-                     timings: dict, twin_rec: dict | None = None) -> tuple[dict, Plan | None]:
+    def _plan_record(
+        self,
+        t: int,
+        s: int,
+        posteriors,
+        observation: dict | None,
+        cumulative: float,
+        timings: dict,
+        twin_rec: dict | None = None,
+    ) -> tuple[dict, Plan | None]:
         mm = self.mm
         status = mm.status(s)
         t0 = time.perf_counter()
         est = estimates_of(posteriors, self.settings, mm.caps)
         timings["estimate"] = time.perf_counter() - t0
         plan = None
-        rec = {"kind": "step", "t": t, "time": now(), "state": mm.valuation(s), "status": status,
-               "observation": observation, "posteriors": {k: d.as_dict() for k, d in posteriors.items()},
-               "estimates": est, "cumulative_cost": cumulative}
+        rec = {
+            "kind": "step",
+            "t": t,
+            "time": now(),
+            "state": mm.valuation(s),
+            "status": status,
+            "observation": observation,
+            "posteriors": {k: d.as_dict() for k, d in posteriors.items()},
+            "estimates": est,
+            "cumulative_cost": cumulative,
+        }
         if twin_rec is not None:
             rec["twin"] = twin_rec
         if status == "flying" and t >= self.settings["steps"]:
             rec["status"] = status = "steps_exhausted"
         if status == "flying":
             previous, previous_gap = self.previous or (None, None)
-            plan = plan_at(mm, s, est, self.settings, rng_for(self.settings["seed"], t, DECIDE), previous, previous_gap,
-                           posteriors=posteriors, speculate=self._speculator(s, posteriors, t))
+            plan = plan_at(
+                mm,
+                s,
+                est,
+                self.settings,
+                rng_for(self.settings["seed"], t, DECIDE),
+                previous,
+                previous_gap,
+                posteriors=posteriors,
+                speculate=self._speculator(s, posteriors, t),
+            )
             self.previous = (plan.solution, plan.record["plan"]["gap"]) if plan.solution is not None else None
             p = dict(plan.record["plan"])
             alert = p.pop("alert")
@@ -149,8 +188,9 @@ class Mission:
                 if nxt is not None:
                     obs = self._observation(s, choice, nxt, None)
                     mm.engine.prefetch(estimates_of(update(posteriors, obs), self.settings, mm.caps), nxt)
-            except Exception:  # noqa: BLE001 -- a guess that cannot be made is not made; the step is unchanged
+            except Exception:
                 return
+
         return start
 
     def _observation(self, s: int, choice: int, s_next: int, planned: str | None) -> dict:
@@ -160,10 +200,15 @@ class Mission:
         crashed = bool(mm.crash[s_next])
         cost = float(m.cost) + (float(mm.scenario.failure_cost) if crashed else 0.0)
         trials = mm.trials(s, s_next)
-        obs = {"from": mm.valuation(s), "action": action, "to": mm.valuation(s_next),
-               "parameter": m.parameter, "trials": trials}
+        obs = {
+            "from": mm.valuation(s),
+            "action": action,
+            "to": mm.valuation(s_next),
+            "parameter": m.parameter,
+            "trials": trials,
+        }
         targets = mm.trial_targets(m.parameter, s, len(trials))
-        if targets is not None:       # the band (and factor) of each panel's level before the step
+        if targets is not None:  # the band (and factor) of each panel's level before the step
             obs["trial_parameters"] = targets[0]
             if any(f != 1.0 for f in targets[1]):
                 obs["trial_factors"] = [float(f) for f in targets[1]]
@@ -176,8 +221,12 @@ class Mission:
     def run(self, *, resume: bool = False, header_extra: dict | None = None) -> dict:
         mm, st = self.mm, self.settings
         sensing = strain_twin(self.mm, self.settings, self.log_path.parent if self.policy_maps else None)
-        self.speculating = sensing is None and st.get("planner", "engine") == "engine" and \
-            st.get("fast_path", True) and st.get("estimator") != ROBUST
+        self.speculating = (
+            sensing is None
+            and st.get("planner", "engine") == "engine"
+            and st.get("fast_path", True)
+            and st.get("estimator") != ROBUST
+        )
         state = _State(posteriors=priors_of(mm.scenario, mm.parameters), s=mm.init, s_phys=mm.init)
         if resume and self.log_path.exists() and b"\n" not in self.log_path.read_bytes():
             # killed while writing the header: nothing was logged yet
@@ -213,8 +262,9 @@ class Mission:
             if stream is not None:
                 extra = sum(1 for _ in feed)
                 if extra:
-                    self.notes.append(f"the mission ended at step {state.t}; {extra} more line(s) of {stream.name} "
-                                      f"were not used")
+                    self.notes.append(
+                        f"the mission ended at step {state.t}; {extra} more line(s) of {stream.name} were not used"
+                    )
             if self.last_plan is not None:
                 self._policy_map(self.last_plan[1], "policy_final.json", self.last_plan[0])
             summ = mission_summary(mm.scenario, st, state.first, state.last, state.posteriors, state.alerts)
@@ -231,17 +281,31 @@ class Mission:
         if resume:
             self.notes.append(f"{self.log_path} does not exist yet: starting the mission")
         elif self.log_path.exists() and self.log_path.stat().st_size > 0:
-            raise UsageError(f"{self.log_path} already holds a mission log",
-                             hint="pass --resume to continue it, or choose another --log")
+            raise UsageError(
+                f"{self.log_path} already holds a mission log",
+                hint="pass --resume to continue it, or choose another --log",
+            )
         log = MissionLog(self.log_path)
-        log.write({"kind": "header", "schema": schemas.MISSION_LOG, "created": now(),
-                   "scenario": {"name": mm.scenario.name, "path": mm.scenario.path,
-                                "sha256": scenario_digest(mm.scenario)},
-                   "settings": self.settings, "model": mm.size, "variables": mm.variables,
-                   "parameters": mm.parameters, "versions": {"twinguard": version(), **storm.versions()},
-                   "scenario_context": mm.scenario.report_context(),
-                   "priors": {k: d.as_dict() for k, d in priors_of(mm.scenario, mm.parameters).items()},
-                   **(header_extra or {})})
+        log.write(
+            {
+                "kind": "header",
+                "schema": schemas.MISSION_LOG,
+                "created": now(),
+                "scenario": {
+                    "name": mm.scenario.name,
+                    "path": mm.scenario.path,
+                    "sha256": scenario_digest(mm.scenario),
+                },
+                "settings": self.settings,
+                "model": mm.size,
+                "variables": mm.variables,
+                "parameters": mm.parameters,
+                "versions": {"twinguard": version(), **storm.versions()},
+                "scenario_context": mm.scenario.report_context(),
+                "priors": {k: d.as_dict() for k, d in priors_of(mm.scenario, mm.parameters).items()},
+                **(header_extra or {}),
+            }
+        )
         return log
 
     def _replay(self, state: _State, sensing) -> dict | None:
@@ -251,8 +315,13 @@ class Mission:
         mm, path = self.mm, self.log_path
         header, steps, summ, notes = read_log(path)
         self.notes += notes
-        check_header(header, mm.scenario, self.settings,
-                     {k: d.as_dict() for k, d in priors_of(mm.scenario, mm.parameters).items()}, path)
+        check_header(
+            header,
+            mm.scenario,
+            self.settings,
+            {k: d.as_dict() for k, d in priors_of(mm.scenario, mm.parameters).items()},
+            path,
+        )
         check_continuity(steps, path)
         self._replay_steps(state, sensing, steps)
         state.steps = steps
@@ -262,23 +331,23 @@ class Mission:
             state.t = last["t"]
             state.s = state.s_phys = mm.built.state_index(last["state"], what=f"{path}:{last['_line']} state")
             if sensing is not None:
-                state.s_phys = mm.built.state_index({**last["state"], **last["twin"]["truth"]},
-                                                    what=f"{path}:{last['_line']} physical state")
+                state.s_phys = mm.built.state_index(
+                    {**last["state"], **last["twin"]["truth"]}, what=f"{path}:{last['_line']} physical state"
+                )
             state.cumulative = last["cumulative_cost"]
             state.decision = last["decision"]["action"] if last.get("decision") else None
             state.first = steps[0]
             if summ is None:
-                self._replan(last, steps[-2] if len(steps) > 1 else None)     # the decision to continue with
+                self._replan(last, steps[-2] if len(steps) > 1 else None)  # the decision to continue with
             self._restore_final_map(steps, over=summ is not None or state.decision is None)
         self._restore_first_map(steps)
         state.last_hash = (summ or state.last or header)["hash"]
         if summ is not None:
             if state.last is None:
                 raise LogError("the log has a summary but no step", file=str(path), line=summ["_line"])
-            again = mission_summary(mm.scenario, self.settings, state.first, state.last, state.posteriors,
-                                    state.alerts)
+            again = mission_summary(mm.scenario, self.settings, state.first, state.last, state.posteriors, state.alerts)
             check_same(summ, again, path, "the summary")
-            drop_incomplete_tail(path)           # every check passed: only now may the file change
+            drop_incomplete_tail(path)  # every check passed: only now may the file change
             if self.last_plan is not None:
                 self._policy_map(self.last_plan[1], "policy_final.json", self.last_plan[0])
             return {k: v for k, v in strip_internal(summ).items() if k not in CHAIN}
@@ -291,31 +360,44 @@ class Mission:
         mm, path = self.mm, self.log_path
         for prev, r in zip([None] + steps, steps):
             obs, n = r["observation"], r["_line"]
-            if obs is not None and sensing is not None:     # the filter follows the same estimates
+            if obs is not None and sensing is not None:  # the filter follows the same estimates
                 est = r["twin"]["estimate"]
                 _, counts = sensed_counts(self.mm, sensing, obs["parameter"], state.posteriors, (est["z1"], est["z2"]))
-                if any(obs.get(k) != v for k, v in counts.items()) or \
-                        set(obs) & {"trial_parameters", "trial_factors"} - set(counts):
-                    raise LogError(f"line {n}: the expected trials do not follow from the logged "
-                                   f"estimates", file=str(path), line=n)
+                if any(obs.get(k) != v for k, v in counts.items()) or set(obs) & {
+                    "trial_parameters",
+                    "trial_factors",
+                } - set(counts):
+                    raise LogError(
+                        f"line {n}: the expected trials do not follow from the logged estimates", file=str(path), line=n
+                    )
             elif obs is not None:
                 s_from = mm.built.state_index(obs["from"], what=f"{path}:{n} observation")
                 s_to = mm.built.state_index(obs["to"], what=f"{path}:{n} observation")
-                again = self._observation(s_from, mm.choices(s_from)[obs["action"]], s_to,
-                                          (obs.get("deviation") or {}).get("planned"))
+                again = self._observation(
+                    s_from, mm.choices(s_from)[obs["action"]], s_to, (obs.get("deviation") or {}).get("planned")
+                )
                 if again != obs:
-                    raise LogError(f"line {n}: the observation's trials, parameter or cost do not follow "
-                                   f"from its transition", file=str(path), line=n)
-            if obs is not None and self.settings["source"] == "simulation" and prev is not None and \
-                    (prev.get("decision") or {}).get("action") != obs["action"]:
-                raise LogError(f"line {n}: the simulated step did not fly the decision of the step before",
-                               file=str(path), line=n)
+                    raise LogError(
+                        f"line {n}: the observation's trials, parameter or cost do not follow from its transition",
+                        file=str(path),
+                        line=n,
+                    )
+            if (
+                obs is not None
+                and self.settings["source"] == "simulation"
+                and prev is not None
+                and (prev.get("decision") or {}).get("action") != obs["action"]
+            ):
+                raise LogError(
+                    f"line {n}: the simulated step did not fly the decision of the step before", file=str(path), line=n
+                )
             if obs is not None:
                 state.posteriors = update(state.posteriors, obs)
                 state.observations.append(obs)
             if {k: d.as_dict() for k, d in state.posteriors.items()} != r["posteriors"]:
-                raise LogError(f"line {n}: the posteriors do not follow from the logged observations",
-                               file=str(path), line=n)
+                raise LogError(
+                    f"line {n}: the posteriors do not follow from the logged observations", file=str(path), line=n
+                )
             if estimates_of(state.posteriors, self.settings, mm.caps) != r["estimates"]:
                 raise LogError(f"line {n}: the estimates do not follow from the posteriors", file=str(path), line=n)
             state.alerts += r.get("alert") is not None
@@ -344,7 +426,7 @@ class Mission:
         if not over or not self.policy_maps or (self.log_path.parent / "policy_final.json").exists():
             return
         planned = [i for i, r in enumerate(steps) if r.get("plan")]
-        if not planned:                     # no step planned (it began at a goal): no final map either
+        if not planned:  # no step planned (it began at a goal): no final map either
             return
         i = planned[-1]
         self._replan(steps[i], steps[i - 1] if i else None)
@@ -354,8 +436,9 @@ class Mission:
         if not self.policy_maps or not steps or (self.log_path.parent / "policy_t0.json").exists():
             return
         kept, self.previous = self.previous, None
-        _, plan = self._plan_record(0, self.mm.init, priors_of(self.mm.scenario, self.mm.parameters), None, 0.0, {},
-                                    steps[0].get("twin"))
+        _, plan = self._plan_record(
+            0, self.mm.init, priors_of(self.mm.scenario, self.mm.parameters), None, 0.0, {}, steps[0].get("twin")
+        )
         self.previous = kept
         self._policy_map(plan, "policy_t0.json", 0)
 
@@ -364,11 +447,18 @@ class Mission:
         for obs in logged:
             n, line = next_line(feed, stream)
             if line is None:
-                raise StreamError(f"the stream ends before the {len(logged)} observations "
-                                  f"already in the log", file=stream.name, line=stream.line)
+                raise StreamError(
+                    f"the stream ends before the {len(logged)} observations already in the log",
+                    file=stream.name,
+                    line=stream.line,
+                )
             if line["action"] != obs["action"] or any(obs["to"].get(k) != v for k, v in line["next"].items()):
-                raise StreamError("this observation differs from the one logged for it", file=stream.name,
-                                  line=n, hint="resume with the same stream the log was written from")
+                raise StreamError(
+                    "this observation differs from the one logged for it",
+                    file=stream.name,
+                    line=n,
+                    hint="resume with the same stream the log was written from",
+                )
 
     def _first(self, state: _State, sensing, emit) -> None:
         """t = 0: the plan under the prior."""
@@ -376,8 +466,12 @@ class Mission:
         if sensing is not None:
             z = dict(zip(("z1", "z2"), self.mm.scenario.damage.initial))
             # t = 0: the twin is calibrated, its digital state is the known initial damage
-            twin0 = {"truth": z, "estimate": dict(z), "filtered_mean": [float(v) for v in z.values()],
-                     "filtered_map": dict(z)}
+            twin0 = {
+                "truth": z,
+                "estimate": dict(z),
+                "filtered_mean": [float(v) for v in z.values()],
+                "filtered_map": dict(z),
+            }
         rec, plan = self._plan_record(0, state.s, state.posteriors, None, 0.0, {}, twin0)
         emit(rec)
         state.first = rec
@@ -395,9 +489,17 @@ class Mission:
         choice = mm.choices(state.s)[state.decision]
         twin_rec = None
         if sensing is not None:
-            state.s_phys, s_next, obs, twin_rec = sensed_step(mm, sensing, state.s, state.s_phys, state.decision,
-                                                              truth, state.posteriors, rng_for(st["seed"], t, SIM),
-                                                              rng_for(st["seed"], t, SENSE))
+            state.s_phys, s_next, obs, twin_rec = sensed_step(
+                mm,
+                sensing,
+                state.s,
+                state.s_phys,
+                state.decision,
+                truth,
+                state.posteriors,
+                rng_for(st["seed"], t, SIM),
+                rng_for(st["seed"], t, SENSE),
+            )
         else:
             if stream is None:
                 s_next = mm.sample(truth, choice, rng_for(st["seed"], t, SIM))
@@ -425,8 +527,10 @@ class Mission:
     def _from_stream(self, s: int, decision: str, line: dict, stream: Stream, t: int) -> tuple[int, int, str | None]:
         mm = self.mm
         if "t" in line and line["t"] != t:
-            raise stream.error(f"\"t\": {line['t']} but this observation is step {t}",
-                               hint="one line per step, in order; t is optional")
+            raise stream.error(
+                f"\"t\": {line['t']} but this observation is step {t}",
+                hint="one line per step, in order; t is optional",
+            )
         if "state" in line:
             at = match_state(mm, line["state"], {s}, stream, "state")
             if at < 0:
@@ -434,13 +538,17 @@ class Mission:
         choices = mm.choices(s)
         action = line["action"]
         if action not in choices:
-            raise stream.error(f"action {action!r} is not possible at {mm.valuation(s)}",
-                               hint=f"possible: {', '.join(sorted(choices))}")
+            raise stream.error(
+                f"action {action!r} is not possible at {mm.valuation(s)}",
+                hint=f"possible: {', '.join(sorted(choices))}",
+            )
         choice = choices[action]
         outcomes = mm.outcomes(choice)
         nxt = match_state(mm, line["next"], outcomes, stream, "next")
         if nxt < 0:
             shown = "; ".join(short(mm.valuation(o)) for o in sorted(outcomes)[:6])
-            raise stream.error(f"{short(line['next'])} is not a possible outcome of {action} from {short(mm.valuation(s))}",
-                               hint=f"possible: {shown}")
+            raise stream.error(
+                f"{short(line['next'])} is not a possible outcome of {action} from {short(mm.valuation(s))}",
+                hint=f"possible: {shown}",
+            )
         return nxt, choice, (decision if decision != action else None)

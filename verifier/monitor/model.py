@@ -8,19 +8,26 @@ from pathlib import Path
 
 import numpy as np
 
-from generator import Scenario, write_model
-from verifier import storm
-from verifier.core import contract
-from verifier.core.errors import UsageError
-from verifier.core.options import DEFAULT_MAX_STATES
-from verifier.planning import Checker, Spec
+from twinguard.generator import Scenario, write_model
+from twinguard.verifier import storm
+from twinguard.verifier.core import contract
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.options import DEFAULT_MAX_STATES
+from twinguard.verifier.planning import Checker, Spec
 
 
 class MissionModel:
     """Render + parse + build once; the states, actions and outcomes of the mission MDP."""
 
-    def __init__(self, scenario: Scenario, work_dir: Path, precision: float = 1e-6,
-                 max_states: int = DEFAULT_MAX_STATES, *, force: bool = False):
+    def __init__(
+        self,
+        scenario: Scenario,
+        work_dir: Path,
+        precision: float = 1e-6,
+        max_states: int = DEFAULT_MAX_STATES,
+        *,
+        force: bool = False,
+    ):
         scenario.check_size(max_states)
         t0 = time.perf_counter()
         prism, _ = write_model(scenario, work_dir, force=force)
@@ -37,8 +44,11 @@ class MissionModel:
         # each class's damage law (state-invariant unless the scenario gives bands or growth), and
         # the cap of every growth law's scale: estimates above it are instantiated at the cap
         self.laws = {m.parameter: scenario.law(m.parameter) for m in scenario.manoeuvres}
-        self.caps = {law.name: law.scale_max for law in self.laws.values()
-                     if law.form == "growth" and law.name in self.built.parameters}
+        self.caps = {
+            law.name: law.scale_max
+            for law in self.laws.values()
+            if law.form == "growth" and law.name in self.built.parameters
+        }
         # a point strictly inside every parameter's range (a growth law's scale below its cap)
         mid = self.built.instantiate({p: 0.5 * self.caps.get(p, 1.0) for p in self.parameters})
         self.structure = storm.export_arrays(mid, labels=(contract.GOAL, contract.CRASH, contract.DONE))
@@ -52,9 +62,9 @@ class MissionModel:
         self.done = ex.labels[contract.DONE] | self.goal | self.crash
         wear = np.array([a == contract.WEAR for a in self.action_names])
         all_wear = np.logical_and.reduceat(wear, self.groups[:-1]) & (np.diff(self.groups) > 0)
-        self.intermediate = all_wear & ~self.done       # inside a step: the panel-2 sub-step
+        self.intermediate = all_wear & ~self.done  # inside a step: the panel-2 sub-step
         self.manoeuvres = {m.name: m for m in scenario.manoeuvres}
-        self.actions = scenario.actions()               # action -> its manoeuvre, exactly
+        self.actions = scenario.actions()  # action -> its manoeuvre, exactly
         self.z = tuple(self.variables.index(v) for v in contract.DAMAGE)
         self.fail_level = scenario.damage.failure_level
         self.init = int(self.built.model.initial_states[0])
@@ -64,9 +74,9 @@ class MissionModel:
 
     @property
     def engine(self):
-        """The planning engine (verifier.planning.engine) of this model, built on first use."""
+        """The planning engine (twinguard.verifier.planning.engine) of this model, built on first use."""
         if self._engine is None:
-            from verifier.planning.engine import Engine
+            from twinguard.verifier.planning.engine import Engine
 
             self._engine = Engine(self.built, self.checker, stopping=self.stopping)
         return self._engine
@@ -83,8 +93,10 @@ class MissionModel:
         """The manoeuvre an action flies (the generator's exact action table, no name guessing)."""
         entry = self.actions.get(action)
         if entry is None:
-            raise UsageError(f"action {action!r} is not a manoeuvre of the scenario",
-                             hint=f"manoeuvres: {', '.join(self.manoeuvres)}")
+            raise UsageError(
+                f"action {action!r} is not a manoeuvre of the scenario",
+                hint=f"manoeuvres: {', '.join(self.manoeuvres)}",
+            )
         return self.manoeuvres[entry["manoeuvre"]]
 
     def status(self, s: int) -> str:
@@ -103,8 +115,10 @@ class MissionModel:
             return self._truth[key]
         for k, cap in self.caps.items():
             if float(true_q.get(k, 0.0)) > cap:
-                raise UsageError(f"the true {k} = {true_q[k]:g} gives a level a damage probability above its "
-                                 f"growth law's cap", hint=f"{k} must be <= cap / max(growth) = {cap:g}")
+                raise UsageError(
+                    f"the true {k} = {true_q[k]:g} gives a level a damage probability above its growth law's cap",
+                    hint=f"{k} must be <= cap / max(growth) = {cap:g}",
+                )
         key = tuple(sorted(true_q.items()))
         if key not in self._truth:
             mdp = self.built.instantiate(true_q, keep_structure=True)
@@ -133,7 +147,7 @@ class MissionModel:
         out, stack = set(), [choice]
         while stack:
             row = stack.pop()
-            for nxt in M.indices[M.indptr[row]:M.indptr[row + 1]]:
+            for nxt in M.indices[M.indptr[row] : M.indptr[row + 1]]:
                 nxt = int(nxt)
                 if self.intermediate[nxt]:
                     stack.append(int(self.groups[nxt]))
@@ -199,14 +213,17 @@ class ForeignTruth:
         self.from_truth = np.full(len(own), -1)
         self.from_truth[self.to_truth[self.to_truth >= 0]] = np.flatnonzero(self.to_truth >= 0)
         names = [self.arrays.action_of(c) for c in range(self.arrays.matrix.shape[0])]
-        self.choice = {(s, names[c]): c for s in range(self.arrays.n_states)
-                       for c in range(self.arrays.groups[s], self.arrays.groups[s + 1])}
+        self.choice = {
+            (s, names[c]): c
+            for s in range(self.arrays.n_states)
+            for c in range(self.arrays.groups[s], self.arrays.groups[s + 1])
+        }
 
     def sample(self, mm: MissionModel, choice: int, rng: np.random.Generator) -> int:
         s = int(np.searchsorted(mm.groups, choice, side="right") - 1)
         ts = int(self.to_truth[s])
         row = self.choice[(ts, mm.action_names[choice])]
-        M, groups = self.arrays.matrix, self.arrays.groups
+        M = self.arrays.matrix
         while True:
             lo, hi = M.indptr[row], M.indptr[row + 1]
             cum = np.cumsum(M.data[lo:hi])

@@ -5,13 +5,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from generator import Scenario
-from verifier.core.errors import UsageError, show_names
-from verifier.core.missionlog import read_log
-from verifier.core.options import (DEFAULT_CREDIBILITY, DEFAULT_GAP, DEFAULT_PRECISION, DEFAULT_SEED, MODES, PLANNERS,
-                                   RISK_MEASURES, ROBUST)
-
-from verifier.planning._robust_box import check_credibility
+from twinguard.generator import Scenario
+from twinguard.verifier.core.errors import UsageError, show_names
+from twinguard.verifier.core.missionlog import read_log
+from twinguard.verifier.core.options import (
+    DEFAULT_CREDIBILITY,
+    DEFAULT_GAP,
+    DEFAULT_PRECISION,
+    DEFAULT_SEED,
+    MODES,
+    PLANNERS,
+    RISK_MEASURES,
+    ROBUST,
+    check_credibility,
+)
 
 
 @dataclass
@@ -24,27 +31,31 @@ class MonitorOptions:
     threshold: float | None = None
     mode: str | None = None
     steps: int | None = None
-    seed: int | None = None             # None: [monitor] seed, else DEFAULT_SEED (a simulation)
-    true_q: dict[str, float] = field(default_factory=dict)   # overrides the scenario's `true`
-    observations: str | None = None     # a JSONL file or "-" (stdin): a live stream instead of simulation
+    seed: int | None = None  # None: [monitor] seed, else DEFAULT_SEED (a simulation)
+    true_q: dict[str, float] = field(default_factory=dict)  # overrides the scenario's `true`
+    observations: str | None = None  # a JSONL file or "-" (stdin): a live stream instead of simulation
     sensing: str | None = None
     precision: float = DEFAULT_PRECISION
-    planner: str | None = None          # engine (default) or storm
-    fast_path: bool | None = None       # the engine's pipelined decisions (default on)
-    gap: float | None = None            # the largest logged gap that keeps the fast path
-    credibility: float | None = None    # robust: the credible box's posterior mass
+    planner: str | None = None  # engine (default) or storm
+    fast_path: bool | None = None  # the engine's pipelined decisions (default on)
+    gap: float | None = None  # the largest logged gap that keeps the fast path
+    credibility: float | None = None  # robust: the credible box's posterior mass
 
     def resolve(self, scenario: Scenario, parameters: list[str]) -> dict:
         """The effective settings (plain data, stored in the log's header)."""
         v, m = scenario.verify, scenario.monitor
         est = self.estimator or v.estimator
         if est not in RISK_MEASURES + (ROBUST,):
-            raise UsageError(f"the monitor estimates q from its posterior; estimator {est!r} cannot",
-                             hint=f"use one of {', '.join(RISK_MEASURES + (ROBUST,))}")
+            raise UsageError(
+                f"the monitor estimates q from its posterior; estimator {est!r} cannot",
+                hint=f"use one of {', '.join(RISK_MEASURES + (ROBUST,))}",
+            )
         missing = [p for p in parameters if p not in scenario.parameters]
         if missing:
-            raise UsageError(f"parameter(s) {', '.join(missing)} have no prior in {scenario.path}",
-                             hint="give each [parameters.NAME] a prior")
+            raise UsageError(
+                f"parameter(s) {', '.join(missing)} have no prior in {scenario.path}",
+                hint="give each [parameters.NAME] a prior",
+            )
         out = {
             "estimator": est,
             "alpha": self.alpha if self.alpha is not None else v.alpha,
@@ -58,7 +69,7 @@ class MonitorOptions:
             "fast_path": True if self.fast_path is None else bool(self.fast_path),
             "gap": DEFAULT_GAP if self.gap is None else float(self.gap),
         }
-        if est == ROBUST:      # plans over the credible box; the logged point estimates are CVaR's
+        if est == ROBUST:  # plans over the credible box; the logged point estimates are CVaR's
             c = self.credibility if self.credibility is not None else getattr(v, "credibility", None)
             out["credibility"] = check_credibility(DEFAULT_CREDIBILITY if c is None else c)
         elif self.credibility is not None:
@@ -73,12 +84,16 @@ class MonitorOptions:
             raise UsageError(f"--steps must be a positive integer, got {out['steps']!r}")
         out.update(self._source(scenario, parameters))
         if out["sensing"] == "strain" and scenario.monitor.trials == "per_step":
-            raise UsageError("--sensing strain splits expected trials per panel; [monitor] trials = \"per_step\" "
-                             "counts one per step", hint=f"set trials = \"per_panel\" in {scenario.path}, or drop "
-                                                         "--sensing strain")
+            raise UsageError(
+                "--sensing strain splits expected trials per panel; [monitor] trials = \"per_step\" "
+                "counts one per step",
+                hint=f"set trials = \"per_panel\" in {scenario.path}, or drop --sensing strain",
+            )
         if out["sensing"] == "strain" and out["source"] == "stream":
-            raise UsageError("--sensing strain simulates the sensors; a stream reports states itself",
-                             hint="drop --sensing or --observations")
+            raise UsageError(
+                "--sensing strain simulates the sensors; a stream reports states itself",
+                hint="drop --sensing or --observations",
+            )
         return out
 
     def _source(self, scenario: Scenario, parameters: list[str]) -> dict:
@@ -86,18 +101,22 @@ class MonitorOptions:
         seed = self.seed if self.seed is not None else scenario.monitor.seed
         if self.observations is not None:
             return {"source": "stream", "observations": self.observations, "seed": seed, "true_q": None}
-        if seed is None:            # reproducible by default; the seed is printed and logged
+        if seed is None:  # reproducible by default; the seed is printed and logged
             seed = DEFAULT_SEED
         true_q = {**scenario.true_values(), **self.true_q}
         unknown = sorted(set(true_q) - set(parameters))
         if unknown:
-            raise UsageError(f"true value for {show_names(unknown)}, which is not a parameter of the model",
-                             hint=f"parameters: {', '.join(parameters)}")
+            raise UsageError(
+                f"true value for {show_names(unknown)}, which is not a parameter of the model",
+                hint=f"parameters: {', '.join(parameters)}",
+            )
         missing = [p for p in parameters if p not in true_q]
         if missing:
             flags = ", ".join("--true-" + p.replace("_", "-") for p in missing)
-            raise UsageError(f"the simulation needs the true value of {', '.join(missing)}",
-                             hint=f"give {flags} or `true = Q` under [parameters.NAME]")
+            raise UsageError(
+                f"the simulation needs the true value of {', '.join(missing)}",
+                hint=f"give {flags} or `true = Q` under [parameters.NAME]",
+            )
         for k, q in true_q.items():
             if not 0.0 <= q <= 1.0:
                 raise UsageError(f"true {k} = {q} is not a probability")
@@ -113,8 +132,21 @@ def settings_from_log(path) -> dict:
 def merge_resume_settings(logged: dict, opts: MonitorOptions, given: set[str]) -> MonitorOptions:
     """Options not given on the command line come from the log."""
     out = MonitorOptions(**{**opts.__dict__})
-    for k in ("estimator", "alpha", "epsilon", "threshold", "mode", "steps", "seed", "sensing", "precision",
-              "planner", "fast_path", "gap", "credibility"):
+    for k in (
+        "estimator",
+        "alpha",
+        "epsilon",
+        "threshold",
+        "mode",
+        "steps",
+        "seed",
+        "sensing",
+        "precision",
+        "planner",
+        "fast_path",
+        "gap",
+        "credibility",
+    ):
         if k not in given and k in logged:
             setattr(out, k, logged[k])
     if "observations" not in given and logged.get("source") == "stream":

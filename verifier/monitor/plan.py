@@ -3,7 +3,7 @@ estimates, with an alert when the threshold cannot be met.
 
 Two planners (settings["planner"]):
 
-* ``engine`` (default, penalty mode): verifier.planning.engine. Each step certifies the policy it
+* ``engine`` (default, penalty mode): twinguard.verifier.planning.engine. Each step certifies the policy it
   flies on that policy's own chain from the current state at the current estimate (sound bounds of
   its safety and cost); the min-cost solution (one Storm call) is computed at every estimate. With
   the fast path (the default) a step flies the previous estimate's min-cost policy as soon as that
@@ -15,9 +15,9 @@ Two planners (settings["planner"]):
   the manoeuvre does no damage (``speculate``), and the engine starts that solve on a helper
   process; the next step takes it from there when the guess was right.
 * ``storm``: every step re-verifies from the current state with Storm -- Pmax, the minimum cost,
-  both schedulers, their induced chains and the scipy certificate (verifier.planning.Checker) -- as
+  both schedulers, their induced chains and the scipy certificate (twinguard.verifier.planning.Checker) -- as
   the monitor did before the engine (``route: storm``); in constrained mode it runs the constrained
-  solver (verifier.planning.Solver) at every step.
+  solver (twinguard.verifier.planning.Solver) at every step.
 
 Constrained mode on the engine (:func:`_constrained_on_engine`) plans like penalty mode wherever the
 threshold does not bind -- the min-cost policy certified >= p is the constrained optimum, and where
@@ -25,7 +25,7 @@ no policy meets p both fly the safest -- and runs the constrained solver only wh
 
 With the robust estimator (settings["estimator"] == "robust", ``posteriors`` given) each step plans
 over the credible box of the current posteriors (settings["credibility"]; it shrinks as they
-concentrate) with verifier.planning.robust (``route: robust``): penalty mode flies the plan of least
+concentrate) with twinguard.verifier.planning.robust (``route: robust``): penalty mode flies the plan of least
 worst-case cost when Storm's parameter-lifting certificate proves its worst-case safety >= p from
 the current state, otherwise the plan of greatest worst-case safety (certified too) with an alert;
 safety and constrained modes fly the latter. The record carries the box (``region``) and the
@@ -38,42 +38,46 @@ from __future__ import annotations
 
 import time
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
-from verifier import storm
-from verifier.core.bounds import Bounds, verdict_of
-from verifier.core.errors import CertificateError, UsageError
-from verifier.planning import Solver
-from verifier.core.options import DEFAULT_CREDIBILITY, ROBUST
-from verifier.planning._robust_box import credible_box
-from verifier.planning.engine import Solution, gap
-from verifier.planning.robust import RobustPlanner
+from twinguard.verifier import storm
+from twinguard.verifier.core.bounds import Bounds, verdict_of
+from twinguard.verifier.core.errors import CertificateError, UsageError
+from twinguard.verifier.core.options import DEFAULT_CREDIBILITY, ROBUST
+from twinguard.verifier.core.tolerances import at_most
+from twinguard.verifier.planning import Solver, credible_box
+from twinguard.verifier.planning.engine import Solution, gap
+from twinguard.verifier.planning.robust import RobustPlanner
 
 from .model import MissionModel
-
-# Storm's lower bound of the optimum may sit this far (relative) above an evaluated policy's cost
-# before the certificate calls it a disagreement (both are sound; rounding only)
-_SLACK = 1e-9
 
 
 @dataclass
 class Plan:
     record: dict
-    choice: int | None             # global choice index of the decision
-    distribution: dict | None      # action -> probability (randomised constrained scheduler)
-    mdp: object = None             # the instantiated MDP (storm planner: initial state = the current state)
+    choice: int | None  # global choice index of the decision
+    distribution: dict | None  # action -> probability (randomised constrained scheduler)
+    mdp: object = None  # the instantiated MDP (storm planner: initial state = the current state)
     analysis: object = None
-    rows: np.ndarray | None = None          # engine: the flown policy's row per state (for its map)
-    solution: Solution | None = None        # engine: the min-cost solution at these estimates
-    ahead: np.ndarray | None = None         # engine: the states ahead, where ``rows`` were planned
+    rows: np.ndarray | None = None  # engine: the flown policy's row per state (for its map)
+    solution: Solution | None = None  # engine: the min-cost solution at these estimates
+    ahead: np.ndarray | None = None  # engine: the states ahead, where ``rows`` were planned
 
 
-def plan_at(mm: MissionModel, s: int, estimates: dict[str, float], settings: dict,
-            rng: np.random.Generator, previous: Solution | None = None, previous_gap: float | None = None,
-            posteriors: dict | None = None, speculate: Callable[[int], None] | None = None) -> Plan:
+def plan_at(
+    mm: MissionModel,
+    s: int,
+    estimates: dict[str, float],
+    settings: dict,
+    rng: np.random.Generator,
+    previous: Solution | None = None,
+    previous_gap: float | None = None,
+    posteriors: dict | None = None,
+    speculate: Callable[[int], None] | None = None,
+) -> Plan:
     """The certified decision at state s; ``previous``: the engine's solution at the estimates of
     the step before, ``previous_gap`` the gap logged there (the fast path needs both);
     ``posteriors``: the current Beta posteriors (the robust estimator plans over their box);
@@ -85,8 +89,10 @@ def plan_at(mm: MissionModel, s: int, estimates: dict[str, float], settings: dic
         return _plan_robust(mm, s, posteriors, settings)
     for k, v in estimates.items():
         if not 0.0 < v < 1.0:
-            raise UsageError(f"the estimate of {k} is {v}; the monitor needs estimates strictly inside (0, 1)",
-                             hint="use priors with alpha, beta > 1 or another estimator")
+            raise UsageError(
+                f"the estimate of {k} is {v}; the monitor needs estimates strictly inside (0, 1)",
+                hint="use priors with alpha, beta > 1 or another estimator",
+            )
     if settings.get("planner", "engine") == "storm":
         return _plan_storm(mm, s, estimates, settings, rng)
     plan = _plan_engine(mm, s, estimates, settings, previous, previous_gap, speculate)
@@ -95,8 +101,9 @@ def plan_at(mm: MissionModel, s: int, estimates: dict[str, float], settings: dic
     return _constrained_on_engine(mm, s, estimates, settings, rng, plan)
 
 
-def _constrained_on_engine(mm: MissionModel, s: int, estimates: dict[str, float], settings: dict,
-                           rng: np.random.Generator, plan: Plan) -> Plan:
+def _constrained_on_engine(
+    mm: MissionModel, s: int, estimates: dict[str, float], settings: dict, rng: np.random.Generator, plan: Plan
+) -> Plan:
     """Constrained mode on the engine. Where the engine's min-cost policy is certified safe (>= p),
     it is the constrained optimum as well -- the cheapest of all policies meets p -- within the
     engine's gap, as in penalty mode (``constrained: "min-cost policy meets p"``). Where no policy
@@ -119,14 +126,27 @@ def _constrained_on_engine(mm: MissionModel, s: int, estimates: dict[str, float]
 
 # -- the engine ---------------------------------------------------------------------------------
 
-def _plan_engine(mm: MissionModel, s: int, q: dict[str, float], settings: dict, previous: Solution | None,
-                 previous_gap: float | None, speculate: Callable[[int], None] | None = None) -> Plan:
+
+def _plan_engine(
+    mm: MissionModel,
+    s: int,
+    q: dict[str, float],
+    settings: dict,
+    previous: Solution | None,
+    previous_gap: float | None,
+    speculate: Callable[[int], None] | None = None,
+) -> Plan:
     eng, p = mm.engine, settings["threshold"]
     t: dict[str, float] = {}
     t0 = time.perf_counter()
     flown = route = None
-    if settings.get("fast_path", True) and previous is not None and previous_gap is not None \
-            and previous_gap <= settings.get("gap", 0.0) and previous.policy.covers(s):
+    if (
+        settings.get("fast_path", True)
+        and previous is not None
+        and previous_gap is not None
+        and previous_gap <= settings.get("gap", 0.0)
+        and previous.policy.covers(s)
+    ):
         ev = eng.assess(previous.policy, s, q)
         if verdict_of(ev.safety, p) == "holds":
             flown, route = (previous.policy, ev, "min_cost"), "pipelined"
@@ -135,14 +155,16 @@ def _plan_engine(mm: MissionModel, s: int, q: dict[str, float], settings: dict, 
         speculate(previous.policy.choice(s))
     t0 = time.perf_counter()
     ahead = eng.ahead(s)
-    sol = eng.solve(q, s, ahead)                   # pipelined: while the manoeuvre is flown
+    sol = eng.solve(q, s, ahead)  # pipelined: while the manoeuvre is flown
     own = eng.assess(sol.policy, s, q)
     t["solve"] = time.perf_counter() - t0
     optimum = sol.optimum
-    if optimum.lower > own.cost.upper * (1.0 + _SLACK) + _SLACK:
-        raise CertificateError(f"the certificate failed at state {mm.valuation(s)}: Storm's lower bound of the "
-                               f"minimum cost {optimum.lower!r} is above the min-cost policy's evaluated cost "
-                               f"{own.cost.upper!r}")
+    if not at_most(optimum.lower, own.cost.upper):  # both sound: they differ by rounding only
+        raise CertificateError(
+            f"the certificate failed at state {mm.valuation(s)}: Storm's lower bound of the "
+            f"minimum cost {optimum.lower!r} is above the min-cost policy's evaluated cost "
+            f"{own.cost.upper!r}"
+        )
     best, alert, t_safe = None, None, 0.0
     if flown is None:
         route = "full"
@@ -162,23 +184,39 @@ def _plan_engine(mm: MissionModel, s: int, q: dict[str, float], settings: dict, 
         t["decision"], t["background"] = t["assess"], t["solve"]
     else:
         t["decision"], t["background"] = t["assess"] + t["solve"] + t_safe, 0.0
-    if best is None:          # Pmax is at least what the policies evaluated here achieve
+    if best is None:  # Pmax is at least what the policies evaluated here achieve
         lo = max(ev.safety.lower, own.safety.lower)
         best = Bounds(max(ev.safety.value, own.safety.value), lo, 1.0)
-    rec = {"max_safety": best.as_dict(), "min_cost": optimum.as_dict(),
-           "min_cost_scheduler_safety": own.safety.as_dict(), "safest_scheduler_safety": None,
-           "verdict": verdict_of(ev.safety, p), "certificate_ok": True, "threshold": p,
-           "route": route, "gap": gap(ev.cost, optimum), "policy": name, "safety": ev.safety.as_dict(),
-           "expected_cost_to_go": ev.cost.as_dict(), "alert": alert}
+    rec = {
+        "max_safety": best.as_dict(),
+        "min_cost": optimum.as_dict(),
+        "min_cost_scheduler_safety": own.safety.as_dict(),
+        "safest_scheduler_safety": None,
+        "verdict": verdict_of(ev.safety, p),
+        "certificate_ok": True,
+        "threshold": p,
+        "route": route,
+        "gap": gap(ev.cost, optimum),
+        "policy": name,
+        "safety": ev.safety.as_dict(),
+        "expected_cost_to_go": ev.cost.as_dict(),
+        "alert": alert,
+    }
     if name == "max_safety":
         rec["safest_scheduler_safety"] = ev.safety.as_dict()
-    return Plan(record={"plan": rec, "timings": t}, choice=policy.choice(s), distribution=None,
-                rows=policy.rows, solution=sol, ahead=ahead)
+    return Plan(
+        record={"plan": rec, "timings": t},
+        choice=policy.choice(s),
+        distribution=None,
+        rows=policy.rows,
+        solution=sol,
+        ahead=ahead,
+    )
 
 
 # -- robust plans over the credible box ----------------------------------------------------------
 
-_PLANNERS: "weakref.WeakKeyDictionary[MissionModel, RobustPlanner]" = weakref.WeakKeyDictionary()
+_PLANNERS: weakref.WeakKeyDictionary[MissionModel, RobustPlanner] = weakref.WeakKeyDictionary()
 
 
 def robust_planner(mm: MissionModel) -> RobustPlanner:
@@ -218,14 +256,29 @@ def _plan_robust(mm: MissionModel, s: int, posteriors: dict, settings: dict) -> 
         chosen, cert, name = safest, safe_cert, "max_safety"
     safety, cost = cert["worst_case_safety"], cert["worst_case_cost"]
     t["decision"] = sum(t.values())
-    rec = {"max_safety": _max_safety(chosen, cert).as_dict(), "min_cost": (cheap or chosen).cost.as_dict(),
-           "min_cost_scheduler_safety": (cheap or chosen).safety.as_dict(),
-           "safest_scheduler_safety": safety if name == "max_safety" else None,
-           "verdict": verdict_of(safety, p), "certificate_ok": bool(cert["ok"]), "threshold": p,
-           "route": "robust", "gap": None, "policy": name, "safety": safety, "expected_cost_to_go": cost,
-           "alert": alert, "region": box.as_dict(),
-           "robust": {"objective": chosen.objective, "value_iteration": cert["value_iteration"],
-                      "lifting": cert["lifting"], "proven": cert["proven"], "chain_states": cert["chain_states"]}}
+    rec = {
+        "max_safety": _max_safety(chosen, cert).as_dict(),
+        "min_cost": (cheap or chosen).cost.as_dict(),
+        "min_cost_scheduler_safety": (cheap or chosen).safety.as_dict(),
+        "safest_scheduler_safety": safety if name == "max_safety" else None,
+        "verdict": verdict_of(safety, p),
+        "certificate_ok": bool(cert["ok"]),
+        "threshold": p,
+        "route": "robust",
+        "gap": None,
+        "policy": name,
+        "safety": safety,
+        "expected_cost_to_go": cost,
+        "alert": alert,
+        "region": box.as_dict(),
+        "robust": {
+            "objective": chosen.objective,
+            "value_iteration": cert["value_iteration"],
+            "lifting": cert["lifting"],
+            "proven": cert["proven"],
+            "chain_states": cert["chain_states"],
+        },
+    }
     return Plan(record={"plan": rec, "timings": t}, choice=int(chosen.rows[s]), distribution=None, rows=chosen.rows)
 
 
@@ -238,8 +291,10 @@ def _max_safety(plan, cert: dict) -> Bounds:
 
 # -- Storm at every step --------------------------------------------------------------------------
 
-def _plan_storm(mm: MissionModel, s: int, estimates: dict[str, float], settings: dict,
-                rng: np.random.Generator) -> Plan:
+
+def _plan_storm(
+    mm: MissionModel, s: int, estimates: dict[str, float], settings: dict, rng: np.random.Generator
+) -> Plan:
     """Instantiate, check from s with Storm, certify, decide."""
     t = {}
     t0 = time.perf_counter()
@@ -251,10 +306,16 @@ def _plan_storm(mm: MissionModel, s: int, estimates: dict[str, float], settings:
     t.update(a.timings)
     if not a.certificate.ok:
         raise CertificateError(f"the certificate failed at state {mm.valuation(s)}: {', '.join(a.certificate.failed)}")
-    rec = {"max_safety": a.max_safety.as_dict(), "min_cost": a.min_cost.as_dict(),
-           "min_cost_scheduler_safety": a.scheduler_safety.as_dict(),
-           "safest_scheduler_safety": a.safest_scheduler_safety.as_dict(),
-           "verdict": a.verdict, "certificate_ok": True, "threshold": threshold, "route": "storm"}
+    rec = {
+        "max_safety": a.max_safety.as_dict(),
+        "min_cost": a.min_cost.as_dict(),
+        "min_cost_scheduler_safety": a.scheduler_safety.as_dict(),
+        "safest_scheduler_safety": a.safest_scheduler_safety.as_dict(),
+        "verdict": a.verdict,
+        "certificate_ok": True,
+        "threshold": threshold,
+        "route": "storm",
+    }
     t0 = time.perf_counter()
     if settings["mode"] == "constrained":
         decided = _constrained(mm, s, mdp, a, threshold, rng, rec, t)
@@ -262,9 +323,10 @@ def _plan_storm(mm: MissionModel, s: int, estimates: dict[str, float], settings:
         decided = _penalty(mm, s, a, threshold)
     name, choice, distribution, safety, cost, alert = decided
     t["decide"] = time.perf_counter() - t0
-    t["decision"] = sum(v for k, v in t.items() if k != "constrained")     # "constrained" is part of "decide"
-    rec.update(gap=gap(Bounds.of_dict(cost), a.min_cost), policy=name, safety=safety, expected_cost_to_go=cost,
-               alert=alert)
+    t["decision"] = sum(v for k, v in t.items() if k != "constrained")  # "constrained" is part of "decide"
+    rec.update(
+        gap=gap(Bounds.of_dict(cost), a.min_cost), policy=name, safety=safety, expected_cost_to_go=cost, alert=alert
+    )
     return Plan(record={"plan": rec, "timings": t}, choice=choice, distribution=distribution, mdp=mdp, analysis=a)
 
 
@@ -288,18 +350,22 @@ def _constrained(mm: MissionModel, s: int, mdp, a, threshold: float, rng, rec: d
     safest one with an alert when there is none."""
     t0 = time.perf_counter()
     solver = Solver(mdp, mm.built.program, mm.spec, mm.precision)
-    res = solver.solve(threshold, pmax=a.max_safety, penalty_scheduler=a.scheduler, safest_scheduler=a.safest,
-                       front=False)
+    res = solver.solve(
+        threshold, pmax=a.max_safety, penalty_scheduler=a.scheduler, safest_scheduler=a.safest, front=False
+    )
     t["constrained"] = time.perf_counter() - t0
     if not res.certificate.ok:
-        raise CertificateError(f"the constrained certificate failed at state {mm.valuation(s)}: "
-                               f"{', '.join(res.certificate.failed)}")
+        raise CertificateError(
+            f"the constrained certificate failed at state {mm.valuation(s)}: {', '.join(res.certificate.failed)}"
+        )
     ok = res.feasible and verdict_of(res.checked["optimal"]["safety"], threshold) == "holds"
     pol, name = (res.optimal, "constrained") if ok else (res.safest, "max_safety")
     checked = res.checked["optimal" if ok else "safest"]
-    rec.update(verdict="holds" if ok else ("violated" if a.max_safety.upper < threshold else "inconclusive"),
-               constrained_cost=res.optimal.cost if res.optimal else None,
-               optimality_confirmed=res.lp.get("optimality_confirmed"))
+    rec.update(
+        verdict="holds" if ok else ("violated" if a.max_safety.upper < threshold else "inconclusive"),
+        constrained_cost=res.optimal.cost if res.optimal else None,
+        optimality_confirmed=res.lp.get("optimality_confirmed"),
+    )
     # the solver works on the part reachable from s: its own numbering, the same action names
     pm = solver.pm
     lo, hi = pm.groups[pm.init], pm.groups[pm.init + 1]
@@ -315,15 +381,21 @@ def _constrained(mm: MissionModel, s: int, mdp, a, threshold: float, rng, rec: d
 def _alert(max_safety: Bounds, min_cost_safety: Bounds, threshold: float, mode: str) -> dict:
     if max_safety.upper < threshold:
         kind = "no_safe_scheduler"
-        msg = (f"no scheduler meets P[!crash U goal] >= {threshold:g} from here: the best achievable safety is "
-               f"in [{max_safety.lower:.6f}, {max_safety.upper:.6f}]; flying the safest scheduler")
+        msg = (
+            f"no scheduler meets P[!crash U goal] >= {threshold:g} from here: the best achievable safety is "
+            f"in [{max_safety.lower:.6f}, {max_safety.upper:.6f}]; flying the safest scheduler"
+        )
     elif max_safety.lower < threshold:
         kind = "inconclusive"
-        msg = (f"the best achievable safety [{max_safety.lower:.6f}, {max_safety.upper:.6f}] straddles "
-               f"the threshold {threshold:g}; flying the safest scheduler")
+        msg = (
+            f"the best achievable safety [{max_safety.lower:.6f}, {max_safety.upper:.6f}] straddles "
+            f"the threshold {threshold:g}; flying the safest scheduler"
+        )
     else:
         kind = "min_cost_unsafe"
-        msg = (f"the min-cost scheduler's safety [{min_cost_safety.lower:.6f}, {min_cost_safety.upper:.6f}] "
-               f"is below {threshold:g} although a safer scheduler exists; flying the safest scheduler"
-               + (" (--mode constrained flies the cheapest safe one)" if mode == "penalty" else ""))
+        msg = (
+            f"the min-cost scheduler's safety [{min_cost_safety.lower:.6f}, {min_cost_safety.upper:.6f}] "
+            f"is below {threshold:g} although a safer scheduler exists; flying the safest scheduler"
+            + (" (--mode constrained flies the cheapest safe one)" if mode == "penalty" else "")
+        )
     return {"kind": kind, "message": msg}

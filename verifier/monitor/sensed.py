@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from verifier.core import risk
+from twinguard.verifier.core import risk
 
 from .learning import level_counts
 from .model import MissionModel
@@ -20,10 +20,10 @@ def strain_twin(mm: MissionModel, settings: dict, folder: Path | None):
     where sensors.json keeps the estimator's figures with the log."""
     if settings["sensing"] != "strain":
         return None
-    from verifier.core.files import write_text
-    from verifier.core.runs import cache_dir
-    from verifier.twin.assimilation import StrainTwin
-    from verifier.twin.sensors import sensors_document
+    from twinguard.verifier.core.files import write_text
+    from twinguard.verifier.core.runs import cache_dir
+    from twinguard.verifier.twin.assimilation import StrainTwin
+    from twinguard.verifier.twin.sensors import sensors_document
 
     sensing = StrainTwin(mm.scenario, cache_dir())
     if folder is not None:
@@ -32,8 +32,7 @@ def strain_twin(mm: MissionModel, settings: dict, folder: Path | None):
     return sensing
 
 
-def sensed_step(mm: MissionModel, sensing, s: int, s_phys: int, decision: str, truth, posteriors,
-                rng_sim, rng_sense):
+def sensed_step(mm: MissionModel, sensing, s: int, s_phys: int, decision: str, truth, posteriors, rng_sim, rng_sense):
     """Fly the manoeuvre on the physical asset (its randomness ``rng_sim``), sense its wing
     (``rng_sense``), estimate and filter the damage; the next planning state is the position with
     the filtered damage (its MAP). (next physical state, next planning state, observation, twin record)."""
@@ -45,16 +44,26 @@ def sensed_step(mm: MissionModel, sensing, s: int, s_phys: int, decision: str, t
     m = mm.manoeuvre_of(decision)
     info, counts = sensed_counts(mm, sensing, m.parameter, posteriors, estimate)
     if mm.status(nxt_phys) == "flying":
-        s_next = mm.built.state_index({**mm.valuation(nxt_phys), "z1": info["map"][0], "z2": info["map"][1]},
-                                      what="the filtered state")
+        s_next = mm.built.state_index(
+            {**mm.valuation(nxt_phys), "z1": info["map"][0], "z2": info["map"][1]}, what="the filtered state"
+        )
     else:
-        s_next = nxt_phys          # the mission is over: goal or crash is what physically happened
+        s_next = nxt_phys  # the mission is over: goal or crash is what physically happened
     crashed = bool(mm.crash[nxt_phys])
-    obs = {"from": mm.valuation(s), "action": decision, "to": mm.valuation(s_next), "parameter": m.parameter,
-           **counts, "cost": float(m.cost) + (float(mm.scenario.failure_cost) if crashed else 0.0)}
-    twin_rec = {"truth": {"z1": true_levels[0], "z2": true_levels[1]},
-                "estimate": {"z1": estimate[0], "z2": estimate[1]},
-                "filtered_mean": info["mean"], "filtered_map": {"z1": info["map"][0], "z2": info["map"][1]}}
+    obs = {
+        "from": mm.valuation(s),
+        "action": decision,
+        "to": mm.valuation(s_next),
+        "parameter": m.parameter,
+        **counts,
+        "cost": float(m.cost) + (float(mm.scenario.failure_cost) if crashed else 0.0),
+    }
+    twin_rec = {
+        "truth": {"z1": true_levels[0], "z2": true_levels[1]},
+        "estimate": {"z1": estimate[0], "z2": estimate[1]},
+        "filtered_mean": info["mean"],
+        "filtered_map": {"z1": info["map"][0], "z2": info["map"][1]},
+    }
     return nxt_phys, s_next, obs, twin_rec
 
 

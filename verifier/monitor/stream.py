@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import json
 import sys
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 
-from verifier.core import contract
-from verifier.core.errors import StreamError, json_problem, show_names
+from twinguard.verifier.core import contract
+from twinguard.verifier.core.errors import StreamError, json_problem, show_names
 
 
 class Stream:
@@ -56,8 +56,10 @@ class Stream:
         if not isinstance(obj["action"], str):
             raise self.error("\"action\" must be a string")
         for k in ("next", "state"):
-            if k in obj and (not isinstance(obj[k], dict) or
-                             any(isinstance(v, bool) or not isinstance(v, int) for v in obj[k].values())):
+            if k in obj and (
+                not isinstance(obj[k], dict)
+                or any(isinstance(v, bool) or not isinstance(v, int) for v in obj[k].values())
+            ):
                 raise self.error(f"\"{k}\" must map variable names to integers")
 
     def error(self, message: str, hint: str | None = None) -> StreamError:
@@ -81,8 +83,10 @@ def match_state(mm, values: dict, candidates: set[int] | None, stream: Stream, w
     but the sub-step counter must be given."""
     unknown = sorted(set(values) - set(mm.variables))
     if unknown:
-        raise stream.error(f"\"{what}\": {show_names(unknown)} is not a variable of the model",
-                           hint=f"variables: {', '.join(mm.variables)}")
+        raise stream.error(
+            f"\"{what}\": {show_names(unknown)} is not a variable of the model",
+            hint=f"variables: {', '.join(mm.variables)}",
+        )
     missing = [v for v in mm.variables if v != contract.PENDING and v not in values]
     if missing:
         raise stream.error(f"\"{what}\" lacks {', '.join(missing)}")

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import math
 
-from verifier.core import risk
-from verifier.core.runs import now
+from twinguard.verifier.core import risk
+from twinguard.verifier.core.runs import now
 
 
 def _cost_value(rec: dict) -> float | None:
@@ -27,9 +27,12 @@ def _split(failure_cost: float, first: dict, initial_cost: float, actual: float,
     its failure part is failure_cost * (1 - safety) of the flown policy, the rest is manoeuvres."""
     failure_part = failure_cost * (1.0 - float(first["plan"]["safety"]["value"]))
     actual_manoeuvres = actual - (failure_cost if crashed else 0.0)
-    return {"expected_failure_cost": failure_part, "expected_manoeuvre_cost": initial_cost - failure_part,
-            "actual_manoeuvre_cost": actual_manoeuvres,
-            "manoeuvre_cost_reduction_percent": reduction(initial_cost - failure_part, actual_manoeuvres)}
+    return {
+        "expected_failure_cost": failure_part,
+        "expected_manoeuvre_cost": initial_cost - failure_part,
+        "actual_manoeuvre_cost": actual_manoeuvres,
+        "manoeuvre_cost_reduction_percent": reduction(initial_cost - failure_part, actual_manoeuvres),
+    }
 
 
 def summary(scenario, settings: dict, first: dict, final: dict, posteriors: dict[str, risk.Beta], alerts: int) -> dict:
@@ -48,6 +51,16 @@ def summary(scenario, settings: dict, first: dict, final: dict, posteriors: dict
             entry["true"] = settings["true_q"][k]
             entry["error"] = risk.mean(d) - settings["true_q"][k]
         post[k] = entry
-    return {"kind": "summary", "time": now(), "steps": final["t"], "outcome": final["status"],
-            "initial_expected_cost": initial_cost, "actual_cost": actual, "cost_reduction_percent": cut,
-            "initial_cost_split": split, "alerts": alerts, "final_state": final["state"], "posteriors": post}
+    return {
+        "kind": "summary",
+        "time": now(),
+        "steps": final["t"],
+        "outcome": final["status"],
+        "initial_expected_cost": initial_cost,
+        "actual_cost": actual,
+        "cost_reduction_percent": cut,
+        "initial_cost_split": split,
+        "alerts": alerts,
+        "final_state": final["state"],
+        "posteriors": post,
+    }

@@ -1,4 +1,4 @@
-"""verifier.planning: what a plan is and how it is certified.
+"""twinguard.verifier.planning: what a plan is and how it is certified.
 
 * :class:`Spec` -- the labels and reward that define safety and cost;
 * :class:`Checker` / :class:`Analysis` -- Pmax, the minimum cost, the min-cost and max-safety
@@ -9,15 +9,31 @@
 * :func:`verify_scenario` / :func:`verify_prism` / :func:`verify_built` with :class:`VerifyOptions`
   -- the whole ``twinguard verify`` as data; :mod:`.schedulers` writes the scheduler files.
 
-Talks to Storm only through :mod:`verifier.storm`; never imports the reports.
+Talks to Storm only through :mod:`twinguard.verifier.storm`; never imports the reports.
 """
 
-from .certificate import ROUNDING, Certificate, agree
+from ._robust_box import Box, credible_box
+from .certificate import Certificate, agree
 from .checker import Analysis, Checker
 from .constrained import ConstrainedResult, Solver
 from .estimates import estimates_for
 from .spec import Spec
 from .verify import EXIT_CODES, VerifyOptions, verify_built, verify_prism, verify_scenario
 
-__all__ = ["Spec", "Checker", "Analysis", "Certificate", "agree", "ROUNDING", "Solver", "ConstrainedResult",
-           "estimates_for", "VerifyOptions", "verify_built", "verify_scenario", "verify_prism", "EXIT_CODES"]
+__all__ = [
+    "Box",
+    "credible_box",
+    "Spec",
+    "Checker",
+    "Analysis",
+    "Certificate",
+    "agree",
+    "Solver",
+    "ConstrainedResult",
+    "estimates_for",
+    "VerifyOptions",
+    "verify_built",
+    "verify_scenario",
+    "verify_prism",
+    "EXIT_CODES",
+]

@@ -8,11 +8,11 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from verifier.core.errors import CertificateError
+from twinguard.verifier.core.errors import CertificateError
 
 from ._policy import PolicyModel
 
-LP_MAX_CHOICES = 20000    # HiGHS took 2.4 s at 1.4e4 choices, 31 s at 3.5e4, > 150 s at 1e5 (benchmarks/constrained.py)
+LP_MAX_CHOICES = 20000  # HiGHS took 2.4 s at 1.4e4 choices, 31 s at 3.5e4, > 150 s at 1e5 (benchmarks/constrained.py)
 
 
 def solve_lp(pm: PolicyModel, p: float, time_limit: float | None = None) -> tuple[float, np.ndarray, float] | None:
@@ -28,12 +28,20 @@ def solve_lp(pm: PolicyModel, p: float, time_limit: float | None = None) -> tupl
     A_eq = (out_flow - Tl[:, t].T).tocsr()
     b_eq = (t == pm.init).astype(float)
     p_goal = np.asarray(Tl[:, np.flatnonzero(pm.goal)].sum(axis=1)).ravel()
-    from scipy.optimize import linprog     # here: scipy.optimize is a fifth of a second to import
+    from scipy.optimize import linprog  # here: scipy.optimize is a fifth of a second to import
 
     t0 = time.perf_counter()
     options = {"time_limit": time_limit} if time_limit else {}
-    res = linprog(pm.cost[rows], A_ub=-p_goal[None, :], b_ub=[-p], A_eq=A_eq, b_eq=b_eq, bounds=(0, None),
-                  method="highs", options=options)
+    res = linprog(
+        pm.cost[rows],
+        A_ub=-p_goal[None, :],
+        b_ub=[-p],
+        A_eq=A_eq,
+        b_eq=b_eq,
+        bounds=(0, None),
+        method="highs",
+        options=options,
+    )
     seconds = time.perf_counter() - t0
     if res.status == 2:
         return None

@@ -9,8 +9,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from verifier import storm
-from verifier.core.graph import reachable_from
+from twinguard.verifier import storm
+from twinguard.verifier.core.graph import reachable_from
 
 from . import solve
 from .spec import Spec
@@ -36,7 +36,7 @@ class PolicyModel:
     they carry no occupation and no cost, whatever transitions the MDP gives them."""
 
     def __init__(self, mdp, spec: Spec, to_original: np.ndarray | None = None):
-        self.to_original = to_original     # state of ``mdp`` -> state of the model the caller holds
+        self.to_original = to_original  # state of ``mdp`` -> state of the model the caller holds
         self.arrays = storm.export_arrays(mdp, rewards=(spec.reward,), labels=spec.labels)
         a = self.arrays
         self.mdp = mdp
@@ -79,7 +79,7 @@ class PolicyModel:
         states the policy never reaches from the initial one)."""
         P, _ = self.policy_matrix(probs)
         t = np.flatnonzero(self.transient & reachable_from(P, self.init))
-        A = (sp.identity(len(t), format="csc") - P[t][:, t].T.tocsc())
+        A = sp.identity(len(t), format="csc") - P[t][:, t].T.tocsc()
         b = (t == self.init).astype(float)
         x = np.zeros(self.S)
         if self.transient[self.init]:

@@ -14,11 +14,11 @@ import math
 import re
 from dataclasses import dataclass
 
+from twinguard.verifier.core import risk
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.options import check_credibility
 
-from verifier.core import risk
-from verifier.core.errors import UsageError
-
-EDGE = 1e-12          # the closest an endpoint may come to 0 or 1
+EDGE = 1e-12  # the closest an endpoint may come to 0 or 1
 
 
 @dataclass(frozen=True)
@@ -26,7 +26,7 @@ class Box:
     """Per parameter a closed interval [lo, hi] strictly inside (0, 1); ``mass`` is the joint
     posterior mass it holds (None for a box given by hand), ``level`` each interval's own mass."""
 
-    parameters: dict                 # name -> (lo, hi)
+    parameters: dict  # name -> (lo, hi)
     mass: float | None = None
     level: float | None = None
     credibility: float | None = None
@@ -59,13 +59,6 @@ class Box:
         if self.credibility is not None:
             out.update(credibility=self.credibility, level=self.level, kind="equal-tailed")
         return out
-
-
-def check_credibility(c: float) -> float:
-    if not isinstance(c, (int, float)) or isinstance(c, bool) or not math.isfinite(c) or not 0.0 < c < 1.0:
-        raise UsageError(f"--credibility must lie strictly between 0 and 1, got {c!r}",
-                         hint="e.g. --credibility 0.95: the box holds 95 % of the posterior")
-    return float(c)
 
 
 def credible_box(posteriors: dict[str, risk.Beta], credibility: float) -> Box:
@@ -104,8 +97,10 @@ def parse_box(text: str, parameters: list[str], *, what: str = "--region") -> Bo
     for k, part in enumerate(text.split(","), 1):
         m = _BOUND.match(part)
         if not m:
-            raise UsageError(f"{what}: item {k} {part.strip()!r} is not LO<=NAME<=HI",
-                             hint='write e.g. "0.01<=q_gen<=0.05,0.05<=q_agg<=0.2"')
+            raise UsageError(
+                f"{what}: item {k} {part.strip()!r} is not LO<=NAME<=HI",
+                hint='write e.g. "0.01<=q_gen<=0.05,0.05<=q_agg<=0.2"',
+            )
         name = m.group(2)
         try:
             lo, hi = float(m.group(1)), float(m.group(3))
@@ -114,11 +109,14 @@ def parse_box(text: str, parameters: list[str], *, what: str = "--region") -> Bo
         if name in params:
             raise UsageError(f"{what}: parameter {name} is given twice")
         if name not in parameters:
-            raise UsageError(f"{what}: {name} is not a parameter of the model",
-                             hint=f"parameters: {', '.join(parameters) or 'none'}")
+            raise UsageError(
+                f"{what}: {name} is not a parameter of the model", hint=f"parameters: {', '.join(parameters) or 'none'}"
+            )
         if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo <= hi < 1.0):
-            raise UsageError(f"{what}: {name} in [{lo:g}, {hi:g}] must satisfy 0 < LO <= HI < 1",
-                             hint="parameter lifting needs every value strictly inside (0, 1)")
+            raise UsageError(
+                f"{what}: {name} in [{lo:g}, {hi:g}] must satisfy 0 < LO <= HI < 1",
+                hint="parameter lifting needs every value strictly inside (0, 1)",
+            )
         params[name] = (lo, hi)
     missing = [p for p in parameters if p not in params]
     if missing:

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from verifier import storm
-from verifier.core.bounds import safety_clause, verdict_of
-from verifier.core.errors import CertificateError, UsageError
-from verifier.core.risk import Beta
+from twinguard.verifier import storm
+from twinguard.verifier.core.bounds import safety_clause, verdict_of
+from twinguard.verifier.core.errors import CertificateError, UsageError
+from twinguard.verifier.core.risk import Beta
 
 from . import schedulers
 from ._robust_box import Box, credible_box
@@ -25,7 +25,7 @@ from .checker import Checker
 from .properties import overall_verdict
 from .robust import RobustPlanner, certify_rows
 
-MAX_INTERVAL_CROSS_CHECK = 200_000     # states: Storm's interval model is built entry by entry in Python
+MAX_INTERVAL_CROSS_CHECK = 200_000  # states: Storm's interval model is built entry by entry in Python
 
 
 def box_of(estimates: dict, credibility: float) -> Box:
@@ -54,8 +54,9 @@ def _at_point(built, checker: Checker, choices: np.ndarray, q: dict, state: int,
     return checker.safety(dtmc, dtmc=True, stopping=stopping), checker.value(dtmc, "dtmc_cost"), dtmc
 
 
-def robust_section(prism: Path, program, opts, estimates: dict, threshold: float, out_dir: Path, report: dict,
-                   credibility: float) -> None:
+def robust_section(
+    prism: Path, program, opts, estimates: dict, threshold: float, out_dir: Path, report: dict, credibility: float
+) -> None:
     """Add the robust section to ``report`` (in place; see the module docstring)."""
     t0 = time.perf_counter()
     opts.say(f"robust: building the parametric model of {Path(prism).name}")
@@ -80,8 +81,10 @@ def robust_section(prism: Path, program, opts, estimates: dict, threshold: float
         cross = planner.storm_cross_check(box, plan)
         timings["interval_mdp"] = cross["seconds"]
         if not cross["ok"]:
-            raise CertificateError(f"Storm's interval MDP finds a robust safety {cross['storm']!r} above twinguard's "
-                                   f"robust optimum {cross['twinguard']}")
+            raise CertificateError(
+                f"Storm's interval MDP finds a robust safety {cross['storm']!r} above twinguard's "
+                f"robust optimum {cross['twinguard']}"
+            )
     q_point = {n: e["value"] for n, e in estimates.items()}
     choices = plan.local_choices(planner.groups)
     p_safety, p_cost, dtmc = _at_point(built, checker, choices, q_point, state, stopping)
@@ -95,8 +98,18 @@ def robust_section(prism: Path, program, opts, estimates: dict, threshold: float
     ra = planner.arrays(box)
     probs = deterministic(planner.am, planner.groups[:-1] + cvar_choices)
     vs, vc = ra.solve("safety", policy=probs).at(state), ra.solve("cost", policy=probs).at(state)
-    cvar_cert = certify_rows(built, checker, planner.template(), cvar_choices, box, state, vs, vc, stopping=stopping,
-                             precision=opts.precision)
+    cvar_cert = certify_rows(
+        built,
+        checker,
+        planner.template(),
+        cvar_choices,
+        box,
+        state,
+        vs,
+        vc,
+        stopping=stopping,
+        precision=opts.precision,
+    )
     c_safety, c_cost, _ = _at_point(built, checker, cvar_choices, q_point, state, stopping)
     timings["cvar_plan"] = time.perf_counter() - t1
     ws, wc = cert["worst_case_safety"], cert["worst_case_cost"]
@@ -107,16 +120,31 @@ def robust_section(prism: Path, program, opts, estimates: dict, threshold: float
         report["results"]["worst_case_cost"] = wc
     timings["total"] = time.perf_counter() - t0
     report["robust"] = {
-        "objective": plan.objective, "credibility": credibility, "verdict": verdict,
-        "state": built.valuation_of(state), "parametric_states": built.model.nr_states,
-        "plan": {"worst_case_safety": ws, "worst_case_cost": wc, "safety_at_estimates": p_safety.as_dict(),
-                 "cost_at_estimates": p_cost.as_dict(), "robust_max_safety": plan.max_safety.as_dict()},
-        "certificate": cert, "storm_interval": cross,
-        "cvar_plan": {"worst_case_safety": cvar_cert["worst_case_safety"], "worst_case_cost": cvar_cert["worst_case_cost"],
-                      "safety_at_estimates": c_safety.as_dict(), "cost_at_estimates": c_cost.as_dict(),
-                      "proven": cvar_cert["proven"]},
-        "price_of_robustness": {"at_estimates": p_cost.value - c_cost.value,
-                                "worst_case": wc["value"] - cvar_cert["worst_case_cost"]["value"]},
+        "objective": plan.objective,
+        "credibility": credibility,
+        "verdict": verdict,
+        "state": built.valuation_of(state),
+        "parametric_states": built.model.nr_states,
+        "plan": {
+            "worst_case_safety": ws,
+            "worst_case_cost": wc,
+            "safety_at_estimates": p_safety.as_dict(),
+            "cost_at_estimates": p_cost.as_dict(),
+            "robust_max_safety": plan.max_safety.as_dict(),
+        },
+        "certificate": cert,
+        "storm_interval": cross,
+        "cvar_plan": {
+            "worst_case_safety": cvar_cert["worst_case_safety"],
+            "worst_case_cost": cvar_cert["worst_case_cost"],
+            "safety_at_estimates": c_safety.as_dict(),
+            "cost_at_estimates": c_cost.as_dict(),
+            "proven": cvar_cert["proven"],
+        },
+        "price_of_robustness": {
+            "at_estimates": p_cost.value - c_cost.value,
+            "worst_case": wc["value"] - cvar_cert["worst_case_cost"]["value"],
+        },
         "scheduler": {"path": str(path), "objective": plan.objective, "summary": summary},
         "timings": timings,
     }
@@ -125,5 +153,6 @@ def robust_section(prism: Path, program, opts, estimates: dict, threshold: float
     report["verdict"] = overall_verdict(verdict, report.get("properties") or [], cert_ok)
     if report["verdict"] != "error":
         clause = safety_clause(verdict, ws, threshold, what="robust plan")
-        report["verdict_line"] = (f"Verdict: {verdict.upper()} -- robust over the {box.mass:.4g} credible box: "
-                                  f"the {clause}")
+        report["verdict_line"] = (
+            f"Verdict: {verdict.upper()} -- robust over the {box.mass:.4g} credible box: the {clause}"
+        )

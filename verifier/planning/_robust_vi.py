@@ -1,4 +1,4 @@
-"""Robust value iteration over a box of parameters, on the affine arrays (verifier.planning.affine).
+"""Robust value iteration over a box of parameters, on the affine arrays (twinguard.verifier.planning.affine).
 
 Semantics. Nature may choose q anywhere in the box B, independently at every state (the
 (s, a)-rectangular relaxation that parameter lifting uses too). The true q is one fixed point of B,
@@ -26,7 +26,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from verifier.core.bounds import Bounds
+from twinguard.verifier.core.bounds import Bounds
 
 from ._robust_box import Box
 from .affine import AffineModel
@@ -41,7 +41,7 @@ class Robust:
 
     lower: np.ndarray
     upper: np.ndarray
-    rows: np.ndarray | None        # the scheduler's global row per state (None: a given policy)
+    rows: np.ndarray | None  # the scheduler's global row per state (None: a given policy)
     iterations: int
 
     def at(self, s: int) -> Bounds:
@@ -77,8 +77,9 @@ class Structure:
         loops[label[coo.row[coo.row == coo.col]]] = True
         sizes = np.bincount(label, minlength=n)
         cross = label[coo.row] != label[coo.col]
-        dag = sp.csr_matrix((np.ones(int(cross.sum()), np.int8), (label[coo.row][cross], label[coo.col][cross])),
-                            shape=(n, n))
+        dag = sp.csr_matrix(
+            (np.ones(int(cross.sum()), np.int8), (label[coo.row][cross], label[coo.col][cross])), shape=(n, n)
+        )
         height = _heights(dag)
         self.levels = []
         active = ~am.done
@@ -111,8 +112,9 @@ def _heights(dag: sp.csr_matrix) -> np.ndarray:
     level = 0
     while frontier.size:
         height[frontier] = level
-        touched, counts = np.unique(preds.indices[_ranges(preds.indptr[frontier], preds.indptr[frontier + 1])],
-                                    return_counts=True)
+        touched, counts = np.unique(
+            preds.indices[_ranges(preds.indptr[frontier], preds.indptr[frontier + 1])], return_counts=True
+        )
         remaining[touched] -= counts
         frontier = touched[remaining[touched] == 0]
         level += 1
@@ -132,8 +134,10 @@ class RobustArrays:
         self.lo = np.array([box.lo(n) for n in am.parameters])
         self.hi = np.array([box.hi(n) for n in am.parameters])
         self.const = sp.csr_matrix((am.const, am.indices, am.indptr), shape=(R, S))
-        self.coef = [sp.csr_matrix((np.where(am.param == k, am.coef, 0.0), am.indices, am.indptr), shape=(R, S))
-                     for k in range(len(am.parameters))]
+        self.coef = [
+            sp.csr_matrix((np.where(am.param == k, am.coef, 0.0), am.indices, am.indptr), shape=(R, S))
+            for k in range(len(am.parameters))
+        ]
         c0, c1, cp = am.cost
         self.cost0 = np.asarray(c0, dtype=float)
         self.cost1 = [np.where(cp == k, c1, 0.0) for k in range(len(am.parameters))]
@@ -179,8 +183,15 @@ class RobustArrays:
 
     # -- iteration, level by level of the condensation (successors first) -----------------------
 
-    def solve(self, objective: str, *, precision: float = 1e-6, allowed: np.ndarray | None = None,
-              policy: np.ndarray | None = None, against: bool = True) -> Robust:
+    def solve(
+        self,
+        objective: str,
+        *,
+        precision: float = 1e-6,
+        allowed: np.ndarray | None = None,
+        policy: np.ndarray | None = None,
+        against: bool = True,
+    ) -> Robust:
         """The robust optimum (the scheduler maximises safety / minimises cost, nature opposes), or a
         given policy's robust value (``policy``: one probability per row). ``against=False``: nature
         helps instead (the best case over the box; only for a given policy)."""
@@ -200,8 +211,17 @@ class RobustArrays:
         rows = self._greedy(lo, objective, allowed) if policy is None else None
         return Robust(lower=lower, upper=upper, rows=rows, iterations=total)
 
-    def _level(self, lev: "Level", lo: np.ndarray, hi: np.ndarray, objective: str, precision: float,
-               allowed, policy, against: bool = True) -> int:
+    def _level(
+        self,
+        lev: Level,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        objective: str,
+        precision: float,
+        allowed,
+        policy,
+        against: bool = True,
+    ) -> int:
         """Solve one level's states in place (lower and upper bounds); the number of sweeps."""
         cost = objective == "cost"
         minimise = (objective == "safety") == against
@@ -209,8 +229,10 @@ class RobustArrays:
         c0 = self.cost0[lev.rows] if cost else 0.0
         c1 = [c[lev.rows] for c in self.cost1] if cost else None
         if policy is not None:
-            Pi = sp.csr_matrix((np.asarray(policy, float)[lev.rows], np.arange(len(lev.rows)), lev.groups),
-                               shape=(len(lev.states), len(lev.rows)))
+            Pi = sp.csr_matrix(
+                (np.asarray(policy, float)[lev.rows], np.arange(len(lev.rows)), lev.groups),
+                shape=(len(lev.states), len(lev.rows)),
+            )
         mask = None if allowed is None else allowed[lev.rows]
         red = np.minimum if cost else np.maximum
         worst = np.inf if cost else -np.inf
@@ -233,20 +255,20 @@ class RobustArrays:
             return red.reduceat(rv, lev.groups[:-1])
 
         st = lev.states
-        if not lev.cyclic:                        # successors are all in lower levels: one step is exact
+        if not lev.cyclic:  # successors are all in lower levels: one step is exact
             lo[st] = F(lo)
             hi[st] = F(hi)
             return 1
         tol = precision * 1e-3
         sweeps = 0
-        while sweeps < MAX_ITERATIONS:            # from below: every iterate is a lower bound
+        while sweeps < MAX_ITERATIONS:  # from below: every iterate is a lower bound
             new = np.maximum(lo[st], F(lo))
             sweeps += 1
             done = np.all(np.abs(new - lo[st]) <= tol * np.maximum(1.0, np.abs(new)))
             lo[st] = new
             if done:
                 break
-        if not cost:                               # from 1 (above): every iterate is an upper bound
+        if not cost:  # from 1 (above): every iterate is an upper bound
             while sweeps < MAX_ITERATIONS:
                 new = np.minimum(hi[st], F(hi))
                 sweeps += 1
@@ -254,7 +276,7 @@ class RobustArrays:
                 if np.all(new - lo[st] <= precision * np.maximum(abs(new), 1e-300)):
                     break
             return sweeps
-        delta = precision                          # optimistic: a guess U with F(U) <= U is an upper bound
+        delta = precision  # optimistic: a guess U with F(U) <= U is an upper bound
         for _ in range(8):
             U = hi.copy()
             U[st] = lo[st] + delta * (np.abs(lo[st]) + 1.0)
@@ -276,8 +298,11 @@ class RobustArrays:
             rv = np.where(allowed, rv, -np.inf if objective == "safety" else np.inf)
         best = self._best(rv, objective, None)
         scale = np.maximum(1.0, np.abs(best))[self.am.state_of]
-        near = (rv >= best[self.am.state_of] - 1e-12 * scale) if objective == "safety" else \
-            (rv <= best[self.am.state_of] + 1e-12 * scale)
+        near = (
+            (rv >= best[self.am.state_of] - 1e-12 * scale)
+            if objective == "safety"
+            else (rv <= best[self.am.state_of] + 1e-12 * scale)
+        )
         rows = np.flatnonzero(near)
         states, first = np.unique(self.am.state_of[rows], return_index=True)
         out = self.am.groups[:-1].copy()

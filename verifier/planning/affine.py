@@ -14,10 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from verifier import storm
-from verifier.core import contract
+from twinguard.verifier import storm
+from twinguard.verifier.core import contract
 
-BASE, PROBE, CHECK = 0.5, 0.25, 0.3125       # exact in binary: the coefficients come out exact
+BASE, PROBE, CHECK = 0.5, 0.25, 0.3125  # exact in binary: the coefficients come out exact
 
 
 class NotAffine(ValueError):
@@ -40,27 +40,29 @@ class AffineModel:
     """CSR pattern, per-entry affine data, per-choice affine costs, labels and actions."""
 
     parameters: list[str]
-    groups: np.ndarray               # int64[S+1]
+    groups: np.ndarray  # int64[S+1]
     indptr: np.ndarray
     indices: np.ndarray
-    const: np.ndarray                # float64[nnz]
+    const: np.ndarray  # float64[nnz]
     coef: np.ndarray
-    param: np.ndarray                # int64[nnz], -1: constant
-    cost: tuple                      # (const, coef, param) per choice
-    steps: tuple | None              # the same for the "steps" reward, if the model has it
+    param: np.ndarray  # int64[nnz], -1: constant
+    cost: tuple  # (const, coef, param) per choice
+    steps: tuple | None  # the same for the "steps" reward, if the model has it
     goal: np.ndarray
     crash: np.ndarray
     done: np.ndarray
-    state_of: np.ndarray             # int64[choices]
+    state_of: np.ndarray  # int64[choices]
 
     @property
     def n_states(self) -> int:
         return len(self.groups) - 1
 
     @classmethod
-    def of(cls, built) -> "AffineModel":
+    def of(cls, built) -> AffineModel:
         names = list(built.parameters)
-        rewards = (contract.COST, contract.STEPS) if built.program.has_reward_model(contract.STEPS) else (contract.COST,)
+        rewards = (
+            (contract.COST, contract.STEPS) if built.program.has_reward_model(contract.STEPS) else (contract.COST,)
+        )
         labels = (contract.GOAL, contract.CRASH, contract.DONE)
 
         def export(point):
@@ -69,20 +71,33 @@ class AffineModel:
         base = export({n: BASE for n in names})
         probes = [export({**{n: BASE for n in names}, k: PROBE}) for k in names]
         for p in probes:
-            if not (np.array_equal(p.matrix.indices, base.matrix.indices)
-                    and np.array_equal(p.matrix.indptr, base.matrix.indptr)):
+            if not (
+                np.array_equal(p.matrix.indices, base.matrix.indices)
+                and np.array_equal(p.matrix.indptr, base.matrix.indptr)
+            ):
                 raise NotAffine("the structure changes with the parameters")
         data = _split(base.matrix.data, [p.matrix.data for p in probes])
         rew = {r: _split(base.rewards[r], [p.rewards[r] for p in probes]) for r in rewards}
-        m = cls(parameters=names, groups=base.groups, indptr=base.matrix.indptr, indices=base.matrix.indices,
-                const=data[0], coef=data[1], param=data[2], cost=rew[contract.COST],
-                steps=rew.get(contract.STEPS), goal=base.labels[contract.GOAL], crash=base.labels[contract.CRASH],
-                done=base.labels[contract.DONE] | base.labels[contract.GOAL] | base.labels[contract.CRASH],
-                state_of=base.state_of_choice)
+        m = cls(
+            parameters=names,
+            groups=base.groups,
+            indptr=base.matrix.indptr,
+            indices=base.matrix.indices,
+            const=data[0],
+            coef=data[1],
+            param=data[2],
+            cost=rew[contract.COST],
+            steps=rew.get(contract.STEPS),
+            goal=base.labels[contract.GOAL],
+            crash=base.labels[contract.CRASH],
+            done=base.labels[contract.DONE] | base.labels[contract.GOAL] | base.labels[contract.CRASH],
+            state_of=base.state_of_choice,
+        )
         check = export({n: CHECK + 0.0625 * i for i, n in enumerate(names)})
         q = {n: CHECK + 0.0625 * i for i, n in enumerate(names)}
-        if np.abs(m.matrix(q).data - check.matrix.data).max(initial=0.0) > 4 * np.finfo(float).eps or \
-                np.abs(m.costs(q) - check.rewards[contract.COST]).max(initial=0.0) > 1e-9 * max(1.0, np.abs(m.cost[0]).max()):
+        if np.abs(m.matrix(q).data - check.matrix.data).max(initial=0.0) > 4 * np.finfo(float).eps or np.abs(
+            m.costs(q) - check.rewards[contract.COST]
+        ).max(initial=0.0) > 1e-9 * max(1.0, np.abs(m.cost[0]).max()):
             raise NotAffine("the entries are not affine in the parameters")
         return m
 
@@ -93,8 +108,10 @@ class AffineModel:
 
     def matrix(self, q: dict[str, float]) -> sp.csr_matrix:
         """The instantiated choice x state matrix at q (a model numbered like the parametric one)."""
-        return sp.csr_matrix((self._at((self.const, self.coef, self.param), q), self.indices, self.indptr),
-                             shape=(len(self.indptr) - 1, self.n_states))
+        return sp.csr_matrix(
+            (self._at((self.const, self.coef, self.param), q), self.indices, self.indptr),
+            shape=(len(self.indptr) - 1, self.n_states),
+        )
 
     def costs(self, q: dict[str, float]) -> np.ndarray:
         return self._at(self.cost, q)

@@ -7,14 +7,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from verifier.core.bounds import Bounds
+from twinguard.verifier.core.bounds import Bounds
+from twinguard.verifier.core.tolerances import AGREE_ABS, ROUNDING
 
-# Sound bounds need no slack but floating-point rounding; a scheduler extracted by value iteration
-# is optimal only up to the solver's precision.
-ROUNDING = 1e-9
+__all__ = ["ROUNDING", "agree", "Certificate"]
 
 
-def agree(a: Bounds, b: Bounds, rel: float, abs_tol: float = 1e-12) -> bool:
+def agree(a: Bounds, b: Bounds, rel: float, abs_tol: float = AGREE_ABS) -> bool:
     """Do two bounded values describe the same number (intervals overlap up to a small slack)?"""
     if np.isinf(a.value) or np.isinf(b.value):
         return a.value == b.value
@@ -29,10 +28,17 @@ class Certificate:
     checks: list[dict] = field(default_factory=list)
 
     def add(self, name: str, reported: Bounds, recomputed: Bounds, ok: bool, how: str) -> None:
-        self.checks.append({"check": name, "reported": reported.as_dict(), "recomputed": recomputed.as_dict(),
-                            "how": how, "ok": bool(ok)})
+        self.checks.append(
+            {
+                "check": name,
+                "reported": reported.as_dict(),
+                "recomputed": recomputed.as_dict(),
+                "how": how,
+                "ok": bool(ok),
+            }
+        )
 
-    def extend(self, other: "Certificate") -> "Certificate":
+    def extend(self, other: Certificate) -> Certificate:
         return Certificate(self.checks + other.checks)
 
     @property

@@ -17,12 +17,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from verifier import storm
-from verifier.core.bounds import Bounds, verdict_of
-from verifier.core.errors import ModelError, UsageError
+from twinguard.verifier import storm
+from twinguard.verifier.core.bounds import Bounds, verdict_of
+from twinguard.verifier.core.errors import ModelError, UsageError
+from twinguard.verifier.core.tolerances import NEAR_ONE, ROUNDING
 
 from . import solve
-from .certificate import ROUNDING, Certificate, agree
+from .certificate import Certificate, agree
 from .spec import Spec
 
 
@@ -48,51 +49,56 @@ class Analysis:
     threshold: float
     verdict: str
     certificate: Certificate
-    scheduler: object                  # Storm scheduler (min cost)
-    induced: object                    # its induced DTMC (reachable part)
+    scheduler: object  # Storm scheduler (min cost)
+    induced: object  # its induced DTMC (reachable part)
     safest_induced: object
     timings: dict
-    safest: object = None              # Storm scheduler (max safety)
-    stopping: bool = False             # safety computed as the complement (see the module docstring)
+    safest: object = None  # Storm scheduler (max safety)
+    stopping: bool = False  # safety computed as the complement (see the module docstring)
 
     @property
     def feasible(self) -> bool:
         return self.max_safety.upper >= self.threshold
 
     def results(self) -> dict:
-        return {"max_safety": self.max_safety.as_dict(), "min_cost": self.min_cost.as_dict(),
-                "scheduler_safety": self.scheduler_safety.as_dict(),
-                "scheduler_cost": self.scheduler_cost.as_dict(),
-                "safest_scheduler_safety": self.safest_scheduler_safety.as_dict(), "stopping": self.stopping}
+        return {
+            "max_safety": self.max_safety.as_dict(),
+            "min_cost": self.min_cost.as_dict(),
+            "scheduler_safety": self.scheduler_safety.as_dict(),
+            "scheduler_cost": self.scheduler_cost.as_dict(),
+            "safest_scheduler_safety": self.safest_scheduler_safety.as_dict(),
+            "stopping": self.stopping,
+        }
 
 
 class Checker:
     """Properties parsed once per built model; :meth:`analyse` runs on each instantiation."""
 
-    def __init__(self, program, spec: Spec = Spec(), precision: float = 1e-6):
+    def __init__(self, program, spec: Spec = Spec(), precision: float = 1e-6):  # noqa: B008 -- Spec is frozen
         if not 0 < precision < 1:
             raise UsageError(f"precision must be in (0, 1), got {precision}")
         self.spec = spec
         self.precision = precision
         for lab in dict.fromkeys(spec.labels):
             if not program.has_label(lab):
-                raise ModelError(f"the model has no label \"{lab}\"",
-                                 hint="name the model's labels with --goal-label / --crash-label")
+                raise ModelError(
+                    f"the model has no label \"{lab}\"",
+                    hint="name the model's labels with --goal-label / --crash-label",
+                )
         if not program.has_reward_model(spec.reward):
-            raise ModelError(f"the model has no reward structure \"{spec.reward}\"",
-                             hint="name it with --reward")
+            raise ModelError(f"the model has no reward structure \"{spec.reward}\"", hint="name it with --reward")
         self.properties = {k: storm.parse_property(v, program) for k, v in spec.formulas().items()}
         self.env = storm.sound_environment(precision)
 
     def value(self, model, name: str) -> Bounds:
         """A named property (max_safety, min_cost, dtmc_safety, dtmc_cost) at the initial state."""
-        return storm.value(model, self.properties[name], self.env,
-                           what=f"checking {self.spec.formulas()[name]}")
+        return storm.value(model, self.properties[name], self.env, what=f"checking {self.spec.formulas()[name]}")
 
     def scheduler(self, model, name: str):
         """The scheduler Storm computes for a named property (max_safety, min_cost)."""
-        return storm.scheduler(model, self.properties[name], self.env,
-                               what=f"computing a scheduler for {self.spec.formulas()[name]}")
+        return storm.scheduler(
+            model, self.properties[name], self.env, what=f"computing a scheduler for {self.spec.formulas()[name]}"
+        )
 
     def stops(self, mdp) -> bool:
         """Does every scheduler reach goal or crash almost surely from the initial state? (A graph
@@ -107,8 +113,13 @@ class Checker:
             b = complement(self.value(model, "dtmc_unsafe" if dtmc else "min_unsafe"))
         else:
             b = probability(self.value(model, "dtmc_safety" if dtmc else "max_safety"))
-        if b.upper >= 1.0 and b.value >= 1.0 - 1e-9 and storm.holds(
-                model, self.properties["dtmc_surely_safe" if dtmc else "surely_safe"], what="checking safety = 1"):
+        if (
+            b.upper >= 1.0
+            and b.value >= 1.0 - NEAR_ONE
+            and storm.holds(
+                model, self.properties["dtmc_surely_safe" if dtmc else "surely_safe"], what="checking safety = 1"
+            )
+        ):
             return Bounds.exact(1.0)
         return b
 
@@ -137,30 +148,58 @@ class Checker:
         sched_safety = self.safety(induced, dtmc=True, stopping=stopping)
         sched_cost = self.value(induced, "dtmc_cost")
         safest_safety = self.safety(safest_induced, dtmc=True, stopping=stopping)
-        cert = self._certificate(min_cost, max_safety, sched_safety, sched_cost, safest_safety, induced,
-                                 safest_induced)
+        cert = self._certificate(min_cost, max_safety, sched_safety, sched_cost, safest_safety, induced, safest_induced)
         t["certify"] = time.perf_counter() - t0
-        return Analysis(max_safety=max_safety, min_cost=min_cost, scheduler_safety=sched_safety,
-                        scheduler_cost=sched_cost, safest_scheduler_safety=safest_safety, threshold=threshold,
-                        verdict=verdict_of(sched_safety, threshold), certificate=cert, scheduler=sched,
-                        induced=induced, safest_induced=safest_induced, timings=t, safest=safest,
-                        stopping=stopping)
+        return Analysis(
+            max_safety=max_safety,
+            min_cost=min_cost,
+            scheduler_safety=sched_safety,
+            scheduler_cost=sched_cost,
+            safest_scheduler_safety=safest_safety,
+            threshold=threshold,
+            verdict=verdict_of(sched_safety, threshold),
+            certificate=cert,
+            scheduler=sched,
+            induced=induced,
+            safest_induced=safest_induced,
+            timings=t,
+            safest=safest,
+            stopping=stopping,
+        )
 
-    def _certificate(self, min_cost, max_safety, sched_safety, sched_cost, safest_safety, induced,
-                     safest_induced) -> Certificate:
+    def _certificate(
+        self, min_cost, max_safety, sched_safety, sched_cost, safest_safety, induced, safest_induced
+    ) -> Certificate:
         cert = Certificate()
         rel = 2 * self.precision
-        cert.add("min-cost scheduler attains the minimum cost", min_cost, sched_cost,
-                 agree(min_cost, sched_cost, rel), "Storm on the scheduler's induced DTMC vs Storm on the MDP")
-        cert.add("max-safety scheduler attains the maximum safety", max_safety, safest_safety,
-                 agree(max_safety, safest_safety, rel), "Storm on the scheduler's induced DTMC vs Storm on the MDP")
+        cert.add(
+            "min-cost scheduler attains the minimum cost",
+            min_cost,
+            sched_cost,
+            agree(min_cost, sched_cost, rel),
+            "Storm on the scheduler's induced DTMC vs Storm on the MDP",
+        )
+        cert.add(
+            "max-safety scheduler attains the maximum safety",
+            max_safety,
+            safest_safety,
+            agree(max_safety, safest_safety, rel),
+            "Storm on the scheduler's induced DTMC vs Storm on the MDP",
+        )
         recheck = self.independent(induced, ("safety", "cost"))
         recheck_safest = self.independent(safest_induced, ("safety",))
-        for label, value, recomputed in (("min-cost scheduler safety", sched_safety, recheck["safety"]),
-                                         ("min-cost scheduler cost", sched_cost, recheck["cost"]),
-                                         ("max-safety scheduler safety", safest_safety, recheck_safest["safety"])):
-            cert.add(label, value, recomputed, agree(value, recomputed, ROUNDING),
-                     "scipy sparse solve on the induced DTMC vs Storm's sound bounds")
+        for label, value, recomputed in (
+            ("min-cost scheduler safety", sched_safety, recheck["safety"]),
+            ("min-cost scheduler cost", sched_cost, recheck["cost"]),
+            ("max-safety scheduler safety", safest_safety, recheck_safest["safety"]),
+        ):
+            cert.add(
+                label,
+                value,
+                recomputed,
+                agree(value, recomputed, ROUNDING),
+                "scipy sparse solve on the induced DTMC vs Storm's sound bounds",
+            )
         return cert
 
     def independent(self, dtmc, what: tuple[str, ...]) -> dict[str, Bounds]:

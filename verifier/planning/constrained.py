@@ -20,18 +20,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from verifier import storm
-from verifier.core.bounds import Bounds
-from verifier.core.errors import UsageError
+from twinguard.verifier import storm
+from twinguard.verifier.core.bounds import Bounds
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.tolerances import MARGIN, ROUNDING
 
 from ._lp import LP_MAX_CHOICES, solve_lp
 from ._policy import Policy, PolicyModel
-from .certificate import ROUNDING, Certificate, agree
+from .certificate import Certificate, agree
 from .checker import Checker
 from .spec import Spec
 
-MARGIN = 1e-9             # aim this much above p, so a policy on the bound survives rounding
-MULTI_PRECISION = "1/1000000000"   # Storm's multi() precision (absolute)
+MULTI_PRECISION = "1/1000000000"  # Storm's multi() precision (absolute)
 # multi() is not sound: its precision is 1e-9 absolute, but its value was seen 1.2e-8 off (a 2-state
 # model whose optimum is 0); it is a cross-check of the certified cost, never the certificate itself
 MULTI_ABS = 1e-7
@@ -49,7 +49,7 @@ class ConstrainedResult:
     safest: Policy
     pareto: list[dict]
     certificate: Certificate
-    checked: dict = field(default_factory=dict)      # Storm's bounds for the certified policies
+    checked: dict = field(default_factory=dict)  # Storm's bounds for the certified policies
     timings: dict = field(default_factory=dict)
 
 
@@ -82,17 +82,22 @@ class Solver:
         """The occupation-measure formulation needs every scheduler to end in goal or crash."""
         pm = self.pm
         if pm.done is not None and not np.array_equal(pm.done, pm.goal | pm.crash):
-            raise UsageError(f"constrained mode needs the label \"{self.spec.done}\" to be exactly goal | crash",
-                             hint="pass --done-label '' to use goal | crash")
+            raise UsageError(
+                f"constrained mode needs the label \"{self.spec.done}\" to be exactly goal | crash",
+                hint="pass --done-label '' to use goal | crash",
+            )
         if pm.stop[pm.init]:
             raise UsageError("the initial state is already goal or crash: there is nothing to plan")
         text = f'Pmin=? [ F ("{self.spec.goal}" | "{self.spec.crash}") ]'
-        ends = storm.value(self.mdp, storm.parse_property(text, self.program), self.env,
-                           what="checking that every scheduler ends")
+        ends = storm.value(
+            self.mdp, storm.parse_property(text, self.program), self.env, what="checking that every scheduler ends"
+        )
         if ends.upper < 1.0 - 1e-12:
-            raise UsageError(f"constrained mode needs every scheduler to end in goal or crash almost surely; "
-                             f"some scheduler avoids both forever (Pmin[F goal|crash] = {ends.value:.6g})",
-                             hint="make every cycle leave with positive probability, or use --mode penalty")
+            raise UsageError(
+                f"constrained mode needs every scheduler to end in goal or crash almost surely; "
+                f"some scheduler avoids both forever (Pmin[F goal|crash] = {ends.value:.6g})",
+                hint="make every cycle leave with positive probability, or use --mode penalty",
+            )
 
     # -- the Pareto front -------------------------------------------------------------------------
     def vertex(self, w: float) -> Policy:
@@ -110,8 +115,9 @@ class Solver:
         text = f"multi({self.spec.cost}min=? [ {self.spec.finish} ], P>={p!r} [ {self.spec.safety} ])"
         prop = storm.parse_property(text, self.program)
         try:
-            v = storm.multi_value(self.mdp, prop, precision=self.precision, multi_precision=MULTI_PRECISION,
-                                  timeout=timeout)
+            v = storm.multi_value(
+                self.mdp, prop, precision=self.precision, multi_precision=MULTI_PRECISION, timeout=timeout
+            )
         except TimeoutError as e:
             return None, str(e)
         if np.isinf(v) or np.isnan(v):
@@ -183,7 +189,9 @@ class Solver:
         if penalty_scheduler is not None:
             probs = self.pm.deterministic(self.pm.of_original(storm.scheduler_choices(penalty_scheduler, n)))
             safety, cost = self.pm.evaluate(probs)
-            if cost < cheapest.cost - 1e-12 * max(1.0, abs(cost)) or (cost <= cheapest.cost and safety > cheapest.safety):
+            if cost < cheapest.cost - 1e-12 * max(1.0, abs(cost)) or (
+                cost <= cheapest.cost and safety > cheapest.safety
+            ):
                 cheapest = Policy(probs, safety, cost, True, "min-cost scheduler")
                 self._cache[float("inf")] = cheapest
         return cheapest, safest
@@ -197,28 +205,56 @@ class Solver:
         lam = min(1.0, max(0.0, (aim - hi.safety) / (lo.safety - hi.safety)))
         probs = self.pm.mix(lo.probs, hi.probs, lam, fallback=safest.probs)
         safety, cost = self.pm.evaluate(probs)
-        return Policy(probs, safety, cost, False,
-                      f"occupation-measure mixture of two adjacent Pareto vertices ({lam:.6f} on the safer)"), lo
+        return Policy(
+            probs,
+            safety,
+            cost,
+            False,
+            f"occupation-measure mixture of two adjacent Pareto vertices ({lam:.6f} on the safer)",
+        ), lo
 
     def _lp(self, aim: float, p: float, optimal: Policy | None, cert: Certificate) -> tuple[dict, Policy | None]:
         sol = solve_lp(self.pm, aim)
         if sol is None:
-            cert.add("the LP agrees that p is feasible", Bounds.exact(1.0), Bounds.exact(0.0), False,
-                     "HiGHS found no occupation measure with P >= p although a certified policy has one")
+            cert.add(
+                "the LP agrees that p is feasible",
+                Bounds.exact(1.0),
+                Bounds.exact(0.0),
+                False,
+                "HiGHS found no occupation measure with P >= p although a certified policy has one",
+            )
             return {"solved": False, "reason": "the LP is infeasible"}, optimal
         value, probs, seconds = sol
         safety, cost = self.pm.evaluate(probs)
-        lp = {"solved": True, "value": value, "seconds": seconds, "choices": self.pm.R,
-              "policy_cost": cost, "policy_safety": safety}
-        if optimal is not None and safety >= p - ROUNDING and cost < optimal.cost - 1e-9 * max(1.0, abs(optimal.cost)):
+        lp = {
+            "solved": True,
+            "value": value,
+            "seconds": seconds,
+            "choices": self.pm.R,
+            "policy_cost": cost,
+            "policy_safety": safety,
+        }
+        if (
+            optimal is not None
+            and safety >= p - ROUNDING
+            and cost < optimal.cost - ROUNDING * max(1.0, abs(optimal.cost))
+        ):
             # the vertex search missed the optimum (a weighted-sum vertex off the true front): the
             # LP's own policy, certified like any other, replaces it
             optimal = Policy(probs, safety, cost, False, "HiGHS occupation-measure LP policy")
             lp["replaced_vertex_mixture"] = True
         return lp, optimal
 
-    def solve(self, p: float, *, pmax: Bounds, use_lp: bool | None = None,
-              penalty_scheduler=None, safest_scheduler=None, front: bool = True) -> ConstrainedResult:
+    def solve(
+        self,
+        p: float,
+        *,
+        pmax: Bounds,
+        use_lp: bool | None = None,
+        penalty_scheduler=None,
+        safest_scheduler=None,
+        front: bool = True,
+    ) -> ConstrainedResult:
         """The constrained optimum for safety >= p, certified; ``front``: also list the Pareto
         front's vertices for the report (the monitor, which logs none, leaves it out)."""
         t = {}
@@ -250,21 +286,35 @@ class Solver:
         if feasible and use_lp:
             lp, optimal = self._lp(aim, p, optimal, cert)
         elif feasible:
-            lp = {"solved": False, "reason": f"{self.pm.R} choices > {LP_MAX_CHOICES}: the LP is not solved "
-                                             f"(HiGHS takes minutes at this size)"}
+            lp = {
+                "solved": False,
+                "reason": f"{self.pm.R} choices > {LP_MAX_CHOICES}: the LP is not solved "
+                f"(HiGHS takes minutes at this size)",
+            }
         t["lp"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        checked = self._certify(cert, p, pmax, {"optimal": optimal, "deterministic": deterministic, "safest": safest},
-                                multi, lp)
+        checked = self._certify(
+            cert, p, pmax, {"optimal": optimal, "deterministic": deterministic, "safest": safest}, multi, lp
+        )
         t["certify"] = time.perf_counter() - t0
         if multi_note:
             lp["multi_note"] = multi_note
         lp["pareto_truncated"] = self.front_truncated
         lp["optimality_confirmed"] = optimal is not None and (multi is not None or lp.get("solved", False))
-        return ConstrainedResult(threshold=p, feasible=feasible, multi_value=multi, lp=lp, optimal=optimal,
-                                 deterministic=deterministic, safest=safest, pareto=pareto, certificate=cert,
-                                 checked=checked, timings=t)
+        return ConstrainedResult(
+            threshold=p,
+            feasible=feasible,
+            multi_value=multi,
+            lp=lp,
+            optimal=optimal,
+            deterministic=deterministic,
+            safest=safest,
+            pareto=pareto,
+            certificate=cert,
+            checked=checked,
+            timings=t,
+        )
 
     def _certify(self, cert: Certificate, p: float, pmax: Bounds, policies: dict, multi, lp: dict) -> dict:
         """Every reported policy re-checked by Storm on its own DTMC and by scipy; the optimum
@@ -277,35 +327,65 @@ class Solver:
             b_safety, b_cost = self._storm_check(pol.probs)
             checked[name] = {"safety": b_safety.as_dict(), "cost": b_cost.as_dict()}
             how = "Storm (sound) on the DTMC built from the policy vs scipy sparse solve"
-            cert.add(f"{name} scheduler: safety", b_safety, exact(pol.safety),
-                     agree(b_safety, exact(pol.safety), ROUNDING), how)
+            cert.add(
+                f"{name} scheduler: safety",
+                b_safety,
+                exact(pol.safety),
+                agree(b_safety, exact(pol.safety), ROUNDING),
+                how,
+            )
             cert.add(f"{name} scheduler: cost", b_cost, exact(pol.cost), agree(b_cost, exact(pol.cost), ROUNDING), how)
             if name != "safest":
-                cert.add(f"{name} scheduler meets the threshold", exact(p), b_safety,
-                         pol.safety >= p - ROUNDING and b_safety.upper >= p - ROUNDING,
-                         "the policy's safety (scipy, inside Storm's bounds) vs p, up to rounding")
+                cert.add(
+                    f"{name} scheduler meets the threshold",
+                    exact(p),
+                    b_safety,
+                    pol.safety >= p - ROUNDING and b_safety.upper >= p - ROUNDING,
+                    "the policy's safety (scipy, inside Storm's bounds) vs p, up to rounding",
+                )
         safest, optimal = policies["safest"], policies["optimal"]
-        cert.add("safest scheduler attains Pmax", pmax, exact(safest.safety),
-                 agree(pmax, exact(safest.safety), 2 * self.precision),
-                 "weighted-sum vertex at a vanishing cost weight vs Storm's Pmax")
+        cert.add(
+            "safest scheduler attains Pmax",
+            pmax,
+            exact(safest.safety),
+            agree(pmax, exact(safest.safety), 2 * self.precision),
+            "weighted-sum vertex at a vanishing cost weight vs Storm's Pmax",
+        )
         if optimal is not None and multi is not None:
-            cert.add("optimum equals Storm's multi() value", exact(multi), exact(optimal.cost),
-                     agree(exact(multi), exact(optimal.cost), 1e-6, MULTI_ABS),
-                     "certified cost vs multi(), 1e-6 relative (+ multi()'s absolute precision)")
+            cert.add(
+                "optimum equals Storm's multi() value",
+                exact(multi),
+                exact(optimal.cost),
+                agree(exact(multi), exact(optimal.cost), 1e-6, MULTI_ABS),
+                "certified cost vs multi(), 1e-6 relative (+ multi()'s absolute precision)",
+            )
         if optimal is not None and lp.get("solved"):
-            cert.add("the LP's own policy attains the LP value", exact(lp["value"]), exact(lp["policy_cost"]),
-                     agree(exact(lp["value"]), exact(lp["policy_cost"]), 1e-6)
-                     and lp["policy_safety"] >= p - 1e-6, "scipy re-evaluation of the HiGHS policy")
-            cert.add("LP value equals the optimum", exact(optimal.cost), exact(lp["value"]),
-                     agree(exact(optimal.cost), exact(lp["value"]), 1e-6), "HiGHS LP vs certified cost, 1e-6 relative")
+            cert.add(
+                "the LP's own policy attains the LP value",
+                exact(lp["value"]),
+                exact(lp["policy_cost"]),
+                agree(exact(lp["value"]), exact(lp["policy_cost"]), 1e-6) and lp["policy_safety"] >= p - 1e-6,
+                "scipy re-evaluation of the HiGHS policy",
+            )
+            cert.add(
+                "LP value equals the optimum",
+                exact(optimal.cost),
+                exact(lp["value"]),
+                agree(exact(optimal.cost), exact(lp["value"]), 1e-6),
+                "HiGHS LP vs certified cost, 1e-6 relative",
+            )
             if multi is not None:
-                cert.add("LP value equals Storm's multi() value", exact(multi), exact(lp["value"]),
-                         agree(exact(multi), exact(lp["value"]), 1e-6, MULTI_ABS),
-                         "HiGHS LP vs multi(), 1e-6 relative (+ multi()'s absolute precision)")
+                cert.add(
+                    "LP value equals Storm's multi() value",
+                    exact(multi),
+                    exact(lp["value"]),
+                    agree(exact(multi), exact(lp["value"]), 1e-6, MULTI_ABS),
+                    "HiGHS LP vs multi(), 1e-6 relative (+ multi()'s absolute precision)",
+                )
         return checked
 
     def _storm_check(self, probs: np.ndarray) -> tuple[Bounds, Bounds]:
         """Storm's sound safety and cost of a policy's own DTMC (tighter precision than the MDP's)."""
         dtmc = self.pm.storm_dtmc(probs)
-        safety = self.dtmc_checker.safety(dtmc, dtmc=True, stopping=True)      # _check_stopping holds
+        safety = self.dtmc_checker.safety(dtmc, dtmc=True, stopping=True)  # _check_stopping holds
         return safety, self.dtmc_checker.value(dtmc, "dtmc_cost")

@@ -1,14 +1,14 @@
 """The monitor's engine: one Storm call per estimate, the rest in numpy.
 
 A *solution* at an estimate q is Storm's sound minimum expected cost at every state (one call) and
-the greedy policy of its values on the affine model (verifier.planning.affine). What is flown is
+the greedy policy of its values on the affine model (twinguard.verifier.planning.affine). What is flown is
 never taken on trust from it: a policy's safety and cost are evaluated on its own chain from the
-current state at the current estimate (verifier.planning.evaluate), and its gap to the optimum is
+current state at the current estimate (twinguard.verifier.planning.policy_values), and its gap to the optimum is
 ``(its cost's upper bound - the optimum's lower bound) / the optimum's lower bound``.
 
 ``assess`` is what a step needs before it flies a policy (a few milliseconds); ``solve`` and
 ``safest`` are the Storm calls (tens of milliseconds at the paper's scale, seconds at 10^6 states).
-``prefetch`` has a helper process (verifier.storm.Helpers, a fork of this one) compute a solve's
+``prefetch`` has a helper process (twinguard.verifier.core.processes.Helpers, a fork of this one) compute a solve's
 Storm values ahead of time, on another core; ``solve`` then takes them from there -- the same
 values, by the same code on the same inputs.
 """
@@ -23,15 +23,16 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order
 
-from verifier import storm
-from verifier.core.bounds import Bounds
+from twinguard.verifier import storm
+from twinguard.verifier.core.bounds import Bounds
+from twinguard.verifier.core.processes import Helpers, can_fork_helpers
+from twinguard.verifier.core.tolerances import NEAR_ONE
 
 from .affine import AffineModel
 from .checker import complement, probability
-from .evaluate import Evaluation, Policy, evaluate, greedy
+from .policy_values import Evaluation, Policy, evaluate, greedy
 
-
-HELPERS = 2          # helper processes per engine: a solve ahead on each of two cores
+HELPERS = 2  # helper processes per engine: a solve ahead on each of two cores
 
 
 def _key(q: dict[str, float], state: int) -> tuple:
@@ -45,7 +46,7 @@ class Solution:
     q: dict
     state: int
     policy: Policy
-    optimum: Bounds                # Storm's sound bounds of the minimum expected cost at ``state``
+    optimum: Bounds  # Storm's sound bounds of the minimum expected cost at ``state``
     seconds: float
 
 
@@ -63,9 +64,9 @@ class Engine:
         self.built, self.checker, self.stopping = built, checker, stopping
         self.am = AffineModel.of(built)
         self._graph = None
-        self._helpers: storm.Helpers | None = None
-        self.helper_count = HELPERS        # 0: no helpers (every solve here)
-        self.helped = 0                    # solves whose Storm values a helper computed
+        self._helpers: Helpers | None = None
+        self.helper_count = HELPERS  # 0: no helpers (every solve here)
+        self.helped = 0  # solves whose Storm values a helper computed
 
     def ahead(self, state: int) -> np.ndarray | None:
         """bool[states]: the states some scheduler can still reach from ``state`` that are not
@@ -78,8 +79,9 @@ class Engine:
             am = self.am
             owner = am.state_of[np.repeat(np.arange(len(am.indptr) - 1), np.diff(am.indptr))]
             # float64 already: the search would convert (copy) any other type at every call
-            self._graph = sp.csr_matrix((np.ones(len(am.indices)), (owner, am.indices)),
-                                        shape=(am.n_states, am.n_states))
+            self._graph = sp.csr_matrix(
+                (np.ones(len(am.indices)), (owner, am.indices)), shape=(am.n_states, am.n_states)
+            )
             self._graph.sum_duplicates()
         mask = np.zeros(self.am.n_states, dtype=bool)
         mask[breadth_first_order(self._graph, int(state), directed=True, return_predecessors=False)] = True
@@ -110,8 +112,9 @@ class Engine:
         self.helped += got is not None
         v, optimum = got if got is not None else self._min_cost_values(q, state, ahead)
         rows = greedy(self.am, self.am.matrix(q), self.am.costs(q), v)
-        return Solution(q=dict(q), state=state, policy=self._policy(rows, ahead), optimum=optimum,
-                        seconds=time.perf_counter() - t0)
+        return Solution(
+            q=dict(q), state=state, policy=self._policy(rows, ahead), optimum=optimum, seconds=time.perf_counter() - t0
+        )
 
     def prefetch(self, q: dict[str, float], state: int) -> bool:
         """Have a helper process compute Storm's values for ``solve(q, state)`` now, on another
@@ -119,9 +122,9 @@ class Engine:
         if the manoeuvre just decided does no damage); False where no helper can take it (one core,
         a threaded process, all busy). Never needed for a result: only for its time."""
         if self._helpers is None:
-            if self.helper_count <= 0 or not storm.can_fork_helpers():
+            if self.helper_count <= 0 or not can_fork_helpers():
                 return False
-            self._helpers = storm.Helpers(self._helper_values, self.helper_count)
+            self._helpers = Helpers(self._helper_values, self.helper_count)
             weakref.finalize(self, self._helpers.close)
         return self._helpers.submit(_key(q, state), dict(q), int(state))
 
@@ -130,14 +133,21 @@ class Engine:
         return 0.0 if self._helpers is None else self._helpers.cpu_seconds()
 
     def _helper_values(self, q: dict[str, float], state: int) -> tuple[np.ndarray, Bounds]:
-        """What a helper computes for :meth:`prefetch` (in the helper, on its copy of the model)."""
-        return self._min_cost_values(q, state, self.ahead(state))
+        """What a helper computes for :meth:`prefetch` (in the helper, on its copy of the model);
+        Storm's log stays off the parent's stdout."""
+        with storm.storm_log():
+            return self._min_cost_values(q, state, self.ahead(state))
 
     def _min_cost_values(self, q: dict[str, float], state: int, ahead: np.ndarray | None) -> tuple[np.ndarray, Bounds]:
         mdp = self.built.instantiate(q, valuations=False)
-        return storm.value_vectors(mdp, self.checker.properties["min_cost"], self.checker.env, at=state,
-                                   hint=self._hint(ahead),
-                                   what="checking the minimum expected cost at every state ahead")
+        return storm.value_vectors(
+            mdp,
+            self.checker.properties["min_cost"],
+            self.checker.env,
+            at=state,
+            hint=self._hint(ahead),
+            what="checking the minimum expected cost at every state ahead",
+        )
 
     def _policy(self, rows: np.ndarray, only: np.ndarray | None) -> Policy:
         """The policy of these rows on the states ``only``; the last one again when it was planned
@@ -148,8 +158,9 @@ class Engine:
             if only is None:
                 same = last.only is None and np.array_equal(last.rows, rows)
             else:
-                same = (last.only is None or bool(np.all(last.only[only]))) and \
-                    np.array_equal(last.rows[only], rows[only])
+                same = (last.only is None or bool(np.all(last.only[only]))) and np.array_equal(
+                    last.rows[only], rows[only]
+                )
             if same:
                 return last
         self._last = Policy(self.am, rows, only)
@@ -165,19 +176,35 @@ class Engine:
         M = self.am.matrix(q)
         zeros = np.zeros(M.shape[0])
         ahead = self.ahead(state) if ahead is None else ahead
-        if self.stopping:        # 1 - P[!goal U (crash & !goal)]: precise near 1 (see checker)
-            u, b = storm.value_vectors(mdp, self.checker.properties["min_unsafe"], self.checker.env, at=state,
-                                       hint=self._hint(ahead, self.am.crash & ~self.am.goal),
-                                       what="checking the best achievable safety at every state ahead")
+        if self.stopping:  # 1 - P[!goal U (crash & !goal)]: precise near 1 (see checker)
+            u, b = storm.value_vectors(
+                mdp,
+                self.checker.properties["min_unsafe"],
+                self.checker.env,
+                at=state,
+                hint=self._hint(ahead, self.am.crash & ~self.am.goal),
+                what="checking the best achievable safety at every state ahead",
+            )
             rows = greedy(self.am, M, zeros, u)
             best = complement(b)
-            if best.upper >= 1.0 and best.value >= 1.0 - 1e-9 and storm.holds(
-                    storm.with_initial_state(mdp, state), self.checker.properties["surely_safe"],
-                    what="checking safety = 1"):
-                best = Bounds.exact(1.0)          # proven on the graph, as the checker does
+            if (
+                best.upper >= 1.0
+                and best.value >= 1.0 - NEAR_ONE
+                and storm.holds(
+                    storm.with_initial_state(mdp, state),
+                    self.checker.properties["surely_safe"],
+                    what="checking safety = 1",
+                )
+            ):
+                best = Bounds.exact(1.0)  # proven on the graph, as the checker does
         else:
-            v, b = storm.value_vectors(mdp, self.checker.properties["max_safety"], self.checker.env, at=state,
-                                       what="checking the best achievable safety at every state")
+            v, b = storm.value_vectors(
+                mdp,
+                self.checker.properties["max_safety"],
+                self.checker.env,
+                at=state,
+                what="checking the best achievable safety at every state",
+            )
             rows = greedy(self.am, M, zeros, -v)
             best = probability(b)
         return Policy(self.am, rows, ahead), best

@@ -3,14 +3,22 @@ given instead), or a value fixed by the user."""
 
 from __future__ import annotations
 
-from verifier.core import risk
-from verifier.core.errors import UsageError
-from verifier.core.options import DEFAULT_ALPHA, DEFAULT_EPSILON, ROBUST
+from twinguard.verifier.core import risk
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.options import DEFAULT_ALPHA, DEFAULT_EPSILON, ROBUST
 
 
-def estimates_for(scenario, parameters: list[str], *, estimator: str | None = None, alpha: float | None = None,
-                  epsilon: float | None = None, fixed: dict[str, float] | None = None,
-                  posteriors: dict[str, risk.Beta] | None = None, source: str | None = None) -> dict[str, dict]:
+def estimates_for(
+    scenario,
+    parameters: list[str],
+    *,
+    estimator: str | None = None,
+    alpha: float | None = None,
+    epsilon: float | None = None,
+    fixed: dict[str, float] | None = None,
+    posteriors: dict[str, risk.Beta] | None = None,
+    source: str | None = None,
+) -> dict[str, dict]:
     """Per parameter: its value, how it was obtained, the level, the prior and the posterior. Without
     a scenario (a PRISM file, named ``source``) there are no priors, and the default estimator is
     ``fixed``."""
@@ -21,8 +29,10 @@ def estimates_for(scenario, parameters: list[str], *, estimator: str | None = No
     epsilon = epsilon if epsilon is not None else (settings.epsilon if settings else DEFAULT_EPSILON)
     unknown = sorted((set(fixed) | set(posteriors)) - set(parameters))
     if unknown:
-        raise UsageError(f"{', '.join(unknown)} is not a parameter of this model",
-                         hint=f"parameters: {', '.join(parameters) or 'none'}")
+        raise UsageError(
+            f"{', '.join(unknown)} is not a parameter of this model",
+            hint=f"parameters: {', '.join(parameters) or 'none'}",
+        )
     out = {}
     for name in parameters:
         prior = None
@@ -34,26 +44,37 @@ def estimates_for(scenario, parameters: list[str], *, estimator: str | None = No
             value, how, level = fixed[name], "fixed", None
         elif estimator == "fixed" and scenario is None and name not in posteriors:
             flag = f"--{name.replace('_', '-')} Q or " if name in ("q_gen", "q_agg") else ""
-            raise UsageError(f"{source or 'the PRISM file'} has no priors (only a scenario has them), so parameter "
-                             f"{name} needs a value",
-                             hint=f"give it with {flag}--param {name}=Q, or a posterior with --posterior "
-                                  f"{name}=A:B and --estimator cvar|worst|map|mean|var")
+            raise UsageError(
+                f"{source or 'the PRISM file'} has no priors (only a scenario has them), so parameter "
+                f"{name} needs a value",
+                hint=f"give it with {flag}--param {name}=Q, or a posterior with --posterior "
+                f"{name}=A:B and --estimator cvar|worst|map|mean|var",
+            )
         elif estimator == "fixed":
-            raise UsageError(f"estimator 'fixed' needs a value for {name}",
-                             hint=f"give --{name.replace('_', '-')} Q or --param {name}=Q")
+            raise UsageError(
+                f"estimator 'fixed' needs a value for {name}",
+                hint=f"give --{name.replace('_', '-')} Q or --param {name}=Q",
+            )
         elif posterior is None:
-            raise UsageError(f"parameter {name} has no prior to estimate it from",
-                             hint=f"give its value with --param {name}=Q")
-        elif estimator == ROBUST:          # the point results next to the box are the CVaR plan's
+            raise UsageError(
+                f"parameter {name} has no prior to estimate it from", hint=f"give its value with --param {name}=Q"
+            )
+        elif estimator == ROBUST:  # the point results next to the box are the CVaR plan's
             value, how, level = risk.cvar(posterior, alpha), ROBUST, alpha
         else:
             value = risk.estimate(posterior, estimator, alpha=alpha, epsilon=epsilon)
             how = estimator
             level = alpha if estimator in ("cvar", "var") else (epsilon if estimator == "worst" else None)
         value, capped = _capped(scenario, name, float(value), given=name in fixed)
-        out[name] = {"value": value, "estimator": how, "alpha": alpha, "epsilon": epsilon, "level": level,
-                     "prior": prior.as_dict() if prior else None,
-                     "posterior": posterior.as_dict() if posterior else None}
+        out[name] = {
+            "value": value,
+            "estimator": how,
+            "alpha": alpha,
+            "epsilon": epsilon,
+            "level": level,
+            "prior": prior.as_dict() if prior else None,
+            "posterior": posterior.as_dict() if posterior else None,
+        }
         if capped:
             out[name]["capped"] = True
     return out
@@ -66,6 +87,9 @@ def _capped(scenario, name: str, value: float, *, given: bool) -> tuple[float, b
     if law is None or law.form != "growth" or value <= law.scale_max:
         return value, False
     if given:
-        raise UsageError(f"{name} = {value:g} is above its growth law's cap: the scale must be <= "
-                         f"cap / max(growth) = {law.scale_max:g}", hint=f"give {name} <= {law.scale_max:g}")
+        raise UsageError(
+            f"{name} = {value:g} is above its growth law's cap: the scale must be <= "
+            f"cap / max(growth) = {law.scale_max:g}",
+            hint=f"give {name} <= {law.scale_max:g}",
+        )
     return law.scale_max, True

@@ -1,253 +1,489 @@
-"""Numpy on the affine model: the greedy policy of a value vector, and a deterministic policy's
-safety and expected cost from a state with rigorous bounds.
+"""A stored scheduler evaluated under other parameters: ``twinguard evaluate``.
 
-Soundness. A policy is evaluated on the chain it induces from the state (typically a few thousand
-states, acyclic): in topological order I - P is lower triangular and one substitution solves it;
-a cyclic chain is solved by sparse LU (swept by Jacobi to a fixed point where LU fails). Either
-way the error of x is at most (I - P)^-1 |residual| <= |residual| x the expected number of steps,
-which is added; and the bounds are widened by the rounding error of sums of non-negative
-products, as Storm's are (verifier.storm.rounding).
+The scheduler file (``scheduler*.json`` of verify, ``twinguard.scheduler/1``) names each state it
+reaches by its variable values and gives an action, or a distribution {action: probability}. It is
+matched against the model (the run folder's NAME.prism, or a given file) by valuation; every state
+the policy reaches from the start (the model's initial state, or ``--from-state``) must be in the
+file, else the file does not match the model (the first such state is named). States the policy
+never reaches take their first choice (no number depends on them). The start defaults to the
+file's own ``initial_state`` (where verify computed it from), else the model's initial state.
+
+* At a point q: the policy's induced chain of the MDP instantiated at q is a Storm DTMC, checked by
+  Storm's sound value iteration (safety and expected cost with sound bounds).
+* Over a box B: the robust value iteration on the affine arrays, once against the policy (nature
+  minimises safety, maximises cost) and once for it, gives sound lower and upper bounds of the
+  value over the whole box; for a deterministic scheduler Storm's parameter lifting on its
+  parametric chain proves them again (the reported bound is then Storm's). Storm's values at the
+  box's corners are attained in B: ``value`` is the worst corner (least safety, largest cost), so
+  lower <= value <= upper, and the verdict (if a threshold is given) holds only if the proven lower
+  bound of safety over B reaches p, is violated if a corner is proven below p.
 """
 
 from __future__ import annotations
 
+import json
 import math
-import sys
-import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
-from scipy.sparse.csgraph import breadth_first_order, connected_components
+from scipy.sparse.csgraph import breadth_first_order
 
-from verifier.core.bounds import Bounds
+from twinguard.verifier import storm
+from twinguard.verifier.core import schemas
+from twinguard.verifier.core.bounds import Bounds, verdict_of
+from twinguard.verifier.core.errors import CertificateError, UsageError, json_problem
+from twinguard.verifier.core.tolerances import at_least, at_most
 
-from .affine import AffineModel
+from ._robust_box import Box, parse_box
+from ._robust_vi import RobustArrays
+from .affine import AffineModel, NotAffine
+from .checker import Checker
+from .robust import lifted_bounds
+from .spec import Spec
 
-EPS = sys.float_info.epsilon
-MAX_SWEEPS = 100_000
-
-
-def greedy(am: AffineModel, M: sp.csr_matrix, costs: np.ndarray, V: np.ndarray) -> np.ndarray:
-    """The global row each state chooses greedily for V (the first of the minimal ones)."""
-    q = costs + M @ V
-    best = np.minimum.reduceat(q, am.groups[:-1])
-    index = np.where(q <= best[am.state_of], np.arange(len(q)), len(q))
-    return np.minimum.reduceat(index, am.groups[:-1])
-
-
-def greedy_for_unsafe(am: AffineModel, M: sp.csr_matrix, U: np.ndarray) -> np.ndarray:
-    """The rows that minimise the probability U of crashing first (the safest policy for U)."""
-    return greedy(am, M, np.zeros(M.shape[0]), U)
-
-
-def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """The concatenation of range(lo[i], hi[i]), vectorised."""
-    counts = hi - lo
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    return np.repeat(lo - starts, counts) + np.arange(int(counts.sum()))
+SCHEMA = schemas.EVALUATION
+SUM_TOLERANCE = 1e-6  # a randomised state's probabilities must sum to 1 within this
 
 
 @dataclass
-class Chain:
-    """A deterministic policy's chain from a state: its states, the MDP entries of their chosen rows
-    mapped to chain indices, whether it is acyclic (then the states are in topological order), and
-    where the start is."""
+class StoredScheduler:
+    """A scheduler file read: its variables (without ``action``) and valuation -> {action: prob}."""
 
-    states: np.ndarray
-    rows: np.ndarray
-    entries: np.ndarray          # index of each chain entry in the MDP's data
-    indptr: np.ndarray
-    indices: np.ndarray
-    acyclic: bool
-    start: int = 0               # the start's position in ``states``
+    path: str
+    kind: str
+    objective: str | None
+    variables: list[str]
+    table: dict  # tuple of ints -> {action: probability}
+    initial: tuple | None
 
     @property
-    def size(self) -> int:
-        return len(self.states)
+    def randomised(self) -> bool:
+        return any(len(d) > 1 for d in self.table.values())
 
 
-class Policy:
-    """A deterministic memoryless policy on the affine model: a global row per state, and its state
-    graph (built once; each chain from a state is a breadth-first search in it). ``only`` (bool per
-    state): the states the policy was planned for, closed under successors up to done states (the
-    engine's states ahead); the rows elsewhere mean nothing and give no edges, so that they can
-    neither add a cycle nor be evaluated."""
-
-    def __init__(self, am: AffineModel, rows: np.ndarray, only: np.ndarray | None = None):
-        self.am, self.rows = am, np.asarray(rows, dtype=np.int64)
-        self.only = only
-        self.lo, self.hi = am.indptr[self.rows], am.indptr[self.rows + 1]
-        entries = _ranges(self.lo, self.hi)
-        owner = np.repeat(np.arange(am.n_states), self.hi - self.lo)
-        live = ~am.done[owner]                    # done states absorb: their self-loops are no edges
-        if only is not None:
-            live &= only[owner]
-        # float64: scipy's graph searches copy a graph of any other type at every call
-        self.graph = sp.csr_matrix((live.astype(np.float64), am.indices[entries],
-                                    np.concatenate([[0], np.cumsum(self.hi - self.lo)])),
-                                   shape=(am.n_states, am.n_states))
-        self.graph.eliminate_zeros()
-
-    def choice(self, state: int) -> int:
-        return int(self.rows[state])
-
-    def covers(self, state: int) -> bool:
-        """Was the policy planned for ``state`` (its chain from there is meaningful)?"""
-        return self.only is None or bool(self.only[state] or self.am.done[state])
-
-    def chain(self, start: int) -> Chain:
-        """The chain from ``start``: its states in topological order (successors first) when it has
-        no cycle, so that I - P is lower triangular (the order is found on the chain alone: a few
-        per cent of the states)."""
-        if not self.covers(start):
-            raise ValueError(f"state {start} is not among the states this policy was planned for")
-        states = breadth_first_order(self.graph, int(start), directed=True, return_predecessors=False).astype(np.int64)
-        key = _topological_key(sp.csr_matrix(self.graph[states][:, states]))    # the chain's own edges
-        if key is None:                                  # a cycle: solved by LU, not substituted
-            return self._chain(np.sort(states), start, acyclic=False)
-        return self._chain(states[np.argsort(key, kind="stable")], start, acyclic=True)
-
-    def _chain(self, states: np.ndarray, start: int, *, acyclic: bool) -> Chain:
-        pos = np.full(self.am.n_states, -1)
-        pos[states] = np.arange(len(states))
-        lo, hi = self.lo[states], self.hi[states]
-        entries = _ranges(lo, hi)
-        return Chain(states=states, rows=self.rows[states], entries=entries,
-                     indptr=np.concatenate([[0], np.cumsum(hi - lo)]), indices=pos[self.am.indices[entries]],
-                     acyclic=acyclic, start=int(pos[start]))
+def _bad(path, field: str, message: str, hint: str | None = None) -> UsageError:
+    return UsageError(f"{path}: {field}: {message}", hint=hint)
 
 
-def _topological_key(graph: sp.csr_matrix) -> np.ndarray | None:
-    """A key per state that every edge decreases (sorting by it puts successors first), or None when
-    the graph has a cycle. scipy's strongly connected components come numbered so on a graph
-    without cycles; the numbering is checked on every edge, and :func:`_heights` is the fallback."""
-    n, label = connected_components(graph, directed=True, connection="strong")
-    coo = graph.tocoo()
-    if n < graph.shape[0] or np.any(coo.row == coo.col):
-        return None                                   # a cycle (or a self-loop)
-    if np.all(label[coo.row] > label[coo.col]):
-        return label.astype(np.int64)
-    return _heights(graph)
+def read_scheduler(path: str | Path) -> StoredScheduler:
+    """Read and check a scheduler file (errors name the file and the field)."""
+    path = str(path)
+    try:
+        doc = json.loads(Path(path).read_text())
+    except RecursionError:
+        raise UsageError(f"{path}: the JSON is nested too deeply") from None
+    except ValueError as e:
+        raise UsageError(f"{path}: line {getattr(e, 'lineno', '?')}: not JSON ({json_problem(e)})") from None
+    if not isinstance(doc, dict) or doc.get("schema") != schemas.SCHEDULER:
+        got = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
+        raise _bad(
+            path,
+            "schema",
+            f"expected {schemas.SCHEDULER!r}, got {got!r}",
+            hint="give a scheduler*.json that twinguard verify wrote",
+        )
+    variables = doc.get("variables")
+    if not (
+        isinstance(variables, list)
+        and variables
+        and variables[-1] == "action"
+        and all(isinstance(v, str) for v in variables)
+    ):
+        raise _bad(path, "variables", "must be a list of variable names ending in \"action\"")
+    names = variables[:-1]
+    states = doc.get("states")
+    if not isinstance(states, list):
+        raise _bad(path, "states", "must be a list of rows")
+    table = {}
+    for i, row in enumerate(states):
+        where = f"states[{i}]"
+        if not isinstance(row, list) or len(row) != len(variables):
+            raise _bad(path, where, f"must be a row of {len(variables)} values ({', '.join(variables)})")
+        key = []
+        for v, x in zip(names, row[:-1]):
+            if isinstance(x, bool):
+                x = int(x)
+            if not isinstance(x, int):
+                raise _bad(path, f"{where}.{v}", f"{x!r} is not an integer or boolean")
+            key.append(x)
+        act = row[-1]
+        if isinstance(act, str):
+            dist = {act: 1.0}
+        elif isinstance(act, dict) and act and all(isinstance(k, str) for k in act):
+            dist = {}
+            for k, p in act.items():
+                if isinstance(p, bool) or not isinstance(p, (int, float)) or not math.isfinite(p) or not 0 <= p <= 1:
+                    raise _bad(path, f"{where}.action.{k}", f"{p!r} is not a probability")
+                if p > 0:
+                    dist[k] = float(p)
+            if abs(sum(dist.values()) - 1.0) > SUM_TOLERANCE:
+                raise _bad(path, f"{where}.action", f"the probabilities sum to {sum(dist.values())!r}, not 1")
+        else:
+            raise _bad(path, f"{where}.action", f"{act!r} is neither an action name nor {{action: probability}}")
+        if tuple(key) in table:
+            raise _bad(path, where, "this state is listed twice")
+        table[tuple(key)] = dist
+    init = doc.get("initial_state")
+    initial = None
+    if isinstance(init, int) and not isinstance(init, bool) and 0 <= init < len(states):
+        initial = tuple(int(x) for x in states[init][:-1])
+    return StoredScheduler(
+        path=path,
+        kind=str(doc.get("kind", "")),
+        objective=doc.get("objective"),
+        variables=names,
+        table=table,
+        initial=initial,
+    )
 
 
-def _heights(graph: sp.csr_matrix) -> np.ndarray | None:
-    """Each state's longest path to a state without successors (peeled level by level, each edge
-    touched once), or None when the graph has a cycle."""
-    n = graph.shape[0]
-    remaining = np.diff(graph.indptr).astype(np.int64)
-    preds = graph.T.tocsr()
-    height = np.full(n, -1, dtype=np.int64)
-    frontier = np.flatnonzero(remaining == 0)
-    level = 0
-    while frontier.size:
-        height[frontier] = level
-        touched, counts = np.unique(preds.indices[_ranges(preds.indptr[frontier], preds.indptr[frontier + 1])],
-                                    return_counts=True)
-        remaining[touched] -= counts
-        frontier = touched[remaining[touched] == 0]
-        level += 1
-    return None if np.any(height < 0) else height
-
-
-@dataclass
-class Evaluation:
-    safety: Bounds
-    cost: Bounds
-    steps: float                  # expected number of steps to goal or crash
-    sweeps: int
-
-
-def _system(am: AffineModel, c: Chain, q: dict[str, float]) -> tuple[sp.csr_matrix, np.ndarray]:
-    """The chain's P at q (done rows zero: they absorb) and its right-hand sides B: the one-step
-    probability of goal, the cost of the chosen row and 1 (a step), zero at done states."""
-    values = np.array([float(q[n]) for n in am.parameters] + [0.0])
-    data = am.const[c.entries] + am.coef[c.entries] * values[am.param[c.entries]]
-    n = c.size
-    done = am.done[c.states]
-    owner = np.repeat(np.arange(n), np.diff(c.indptr))
-    P = sp.csr_matrix((np.where(~done[owner], data, 0.0), c.indices, c.indptr), shape=(n, n))
-    goal = am.goal[c.states].astype(float)
-    rows_cost = am.cost[0][c.rows] + am.cost[1][c.rows] * values[am.cost[2][c.rows]]
-    B = np.stack([P @ goal, rows_cost, np.ones(n)], axis=1)
-    B[done] = 0.0
-    return P, B
-
-
-def evaluate(am: AffineModel, c: Chain, q: dict[str, float]) -> Evaluation:
-    """Safety P[!crash U goal] and expected cost to done of the chain's policy at q, from its start."""
-    P, B = _system(am, c, q)
-    n = c.size
-    if c.acyclic:
-        X = substitute(P, B)
-        sweeps, residual = 0, np.abs(B + P @ X - X).max(axis=0)
-    else:
-        X, sweeps, residual = _cyclic(P, B)
-    k = max(1.0, P.nnz / max(1, n))
-    rel = 4.0 * (k + 2.0) * n * EPS             # rounding of non-negative sums over the chain
-    tau = float(X[c.start, 2])
-    out = []
-    for j in (0, 1):
-        v = float(X[c.start, j])
-        err = rel * abs(v) + residual[j] * (tau * (1.0 + rel) + 1.0) * (1.0 + 1e-9)
-        out.append(Bounds(v, math.nextafter(v - err, -math.inf), math.nextafter(v + err, math.inf)))
-    safety = Bounds(min(1.0, max(0.0, out[0].value)), max(0.0, out[0].lower), min(1.0, out[0].upper))
-    crashes, goals = am.crash[c.states].any(), am.goal[c.states].any()
-    if am.goal[c.states[c.start]]:             # !crash U goal holds at a goal state at once (even a crash one)
-        safety = Bounds.exact(1.0)
-    elif not crashes and c.acyclic:            # every path ends in goal: exactly 1, by the graph alone
-        safety = Bounds.exact(1.0)
-    elif not goals:                            # no path reaches goal: exactly 0
-        safety = Bounds.exact(0.0)
-    return Evaluation(safety=safety, cost=Bounds(out[1].value, max(0.0, out[1].lower), out[1].upper),
-                      steps=tau, sweeps=sweeps)
-
-
-def substitute(P: sp.csr_matrix, B: np.ndarray) -> np.ndarray:
-    """X = B + P X where P is strictly lower triangular once its zeros are dropped (an acyclic chain
-    in topological order, successors first; done rows zero): one forward substitution on I - P,
-    built directly with its unit diagonal last in each row, so that scipy copies nothing."""
-    P = P.copy()
-    P.eliminate_zeros()
-    n = P.shape[0]
-    indptr = P.indptr + np.arange(n + 1, dtype=P.indptr.dtype)
-    diagonal = indptr[1:] - 1
-    off = np.ones(int(indptr[-1]), dtype=bool)
-    off[diagonal] = False
-    indices = np.empty(int(indptr[-1]), dtype=np.int32)
-    data = np.empty(int(indptr[-1]))
-    indices[diagonal], data[diagonal] = np.arange(n), 1.0
-    indices[off], data[off] = P.indices, -P.data
-    A = sp.csr_matrix((data, indices, indptr), shape=(n, n))
-    A.sort_indices()
-    return spla.spsolve_triangular(A, np.array(B, dtype=np.float64), lower=True, unit_diagonal=True,
-                                   overwrite_A=True, overwrite_b=True)
-
-
-def _cyclic(P: sp.csr_matrix, B: np.ndarray) -> tuple[np.ndarray, int, np.ndarray]:
-    """X = B + P X on a cyclic chain: one sparse LU solve of (I - P) X = B, or, where that fails
-    (a part of the chain that never leaves makes I - P singular), Jacobi sweeps: (X, sweeps,
-    residual per column). The bounds come from the residual either way."""
-    n = P.shape[0]
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", spla.MatrixRankWarning)
+def pick_scheduler(run_dir: Path) -> tuple[Path, str]:
+    """The scheduler of a run folder the verdict is about, and why it was picked."""
+    found = sorted(run_dir.glob("scheduler*.json"))
+    if not found:
+        raise UsageError(
+            f"{run_dir}: no scheduler*.json in this folder",
+            hint="give a folder that twinguard verify wrote, or a scheduler file",
+        )
+    report = run_dir / "report.json"
+    if report.is_file():
         try:
-            X = np.asarray(spla.spsolve((sp.identity(n, format="csc") - P).tocsc(), B)).reshape(B.shape)
-        except (spla.MatrixRankWarning, RuntimeError):
-            X = None
-    if X is None or not np.all(np.isfinite(X)):
-        return _fixpoint(P, B)
-    return X, 0, np.abs(B + P @ X - X).max(axis=0)
+            r = json.loads(report.read_text())
+        except json.JSONDecodeError:
+            r = {}
+        if isinstance(r, dict):
+            if isinstance(r.get("robust"), dict) and (run_dir / "scheduler_robust.json").is_file():
+                return run_dir / "scheduler_robust.json", "the robust plan of the run (report.json: robust)"
+            info = r.get("scheduler")
+            name = Path(info["path"]).name if isinstance(info, dict) and isinstance(info.get("path"), str) else None
+            if name and (run_dir / name).is_file():
+                return run_dir / name, "the scheduler the run's verdict is about (report.json: scheduler)"
+    if len(found) == 1:
+        return found[0], "the only scheduler*.json of the folder"
+    raise UsageError(
+        f"{run_dir}: several schedulers ({', '.join(p.name for p in found)}) and no report.json naming one",
+        hint="give the scheduler file itself",
+    )
 
 
-def _fixpoint(P: sp.csr_matrix, B: np.ndarray) -> tuple[np.ndarray, int, np.ndarray]:
-    """X = B + P X on a cyclic chain, by Jacobi sweeps from B until the change is below 1e-15
-    relative: (X, sweeps, residual per column)."""
-    X = B.copy()
-    for sweep in range(1, MAX_SWEEPS + 1):
-        Y = B + P @ X
-        if np.all(np.abs(Y - X) <= 1e-15 * np.maximum(1.0, np.abs(Y))):
-            return Y, sweep, np.abs(B + P @ Y - Y).max(axis=0)
-        X = Y
-    raise ArithmeticError(f"the policy's chain did not settle in {MAX_SWEEPS} sweeps")
+def find_model(folder: Path) -> Path:
+    """The run folder's NAME.prism (report.json names it; else the only .prism file)."""
+    report = folder / "report.json"
+    if report.is_file():
+        try:
+            prism = json.loads(report.read_text()).get("model", {}).get("prism")
+        except (json.JSONDecodeError, AttributeError):
+            prism = None
+        if isinstance(prism, str) and (folder / Path(prism).name).is_file():
+            return folder / Path(prism).name
+    found = sorted(folder.glob("*.prism"))
+    if len(found) != 1:
+        raise UsageError(
+            f"{folder}: {'no' if not found else 'more than one'} .prism model next to the scheduler",
+            hint="name the model with --model FILE.prism",
+        )
+    return found[0]
+
+
+def run_estimates(folder: Path) -> dict[str, float] | None:
+    """The parameter values the run was verified at (report.json: estimates), or None."""
+    report = folder / "report.json"
+    if not report.is_file():
+        return None
+    try:
+        est = json.loads(report.read_text()).get("estimates")
+        return {k: float(v["value"]) for k, v in est.items()}
+    except (json.JSONDecodeError, AttributeError, KeyError, TypeError, ValueError):
+        return None
+
+
+class Matcher:
+    """The stored scheduler on one numbering of the model: a probability per choice."""
+
+    def __init__(self, stored: StoredScheduler, variables: list[str]):
+        if sorted(stored.variables) != sorted(variables):
+            raise _bad(
+                stored.path,
+                "variables",
+                f"{', '.join(stored.variables)} do not match the model's {', '.join(variables)}",
+                hint="give the model the scheduler was computed for (--model)",
+            )
+        self.stored = stored
+        self.order = [stored.variables.index(v) for v in variables]  # model column -> file position
+        self.variables = variables
+
+    def key(self, row) -> tuple:
+        out = [0] * len(self.order)
+        for col, pos in enumerate(self.order):
+            out[pos] = int(row[col])
+        return tuple(out)
+
+    def show(self, row) -> str:
+        return ", ".join(f"{v}={int(x)}" for v, x in zip(self.variables, row))
+
+    def probs(
+        self, table: np.ndarray, arrays, done: np.ndarray, start: int, fallback: np.ndarray | None = None
+    ) -> np.ndarray:
+        """One probability per choice of ``arrays`` (a model whose state valuations are ``table``);
+        ``fallback``: the global row of each state the policy never reaches (default: its first)."""
+        groups, S = arrays.groups, arrays.n_states
+        probs = np.zeros(len(arrays.state_of_choice))
+        covered = np.zeros(S, bool)
+        for s in range(S):
+            dist = self.stored.table.get(self.key(table[s]))
+            if dist is None:
+                continue
+            lo, hi = int(groups[s]), int(groups[s + 1])
+            names = [arrays.action_of(c) or f"choice{c - lo}" for c in range(lo, hi)]
+            for act, p in dist.items():
+                if act in names:
+                    probs[lo + names.index(act)] += p
+                elif act.startswith("choice") and act[6:].isdigit() and int(act[6:]) < hi - lo:
+                    probs[lo + int(act[6:])] += p
+                else:
+                    raise UsageError(
+                        f"{self.stored.path}: the state ({self.show(table[s])}) takes action {act!r}, "
+                        f"which the model does not offer there",
+                        hint=f"actions there: {', '.join(names)}; give the matching model (--model)",
+                    )
+            covered[s] = True
+        free = ~covered & done  # goal/crash: the property ends there, any choice will do
+        probs[groups[:-1][free & (np.diff(groups) > 0)]] = 1.0
+        T = arrays.matrix
+        Pi = sp.csr_matrix((probs, np.arange(len(probs)), groups), shape=(S, len(probs)))
+        reach = breadth_first_order((Pi @ T).tocsr(), int(start), directed=True, return_predecessors=False)
+        missing = reach[~(covered | free)[reach]]
+        if missing.size:
+            s = int(np.sort(missing)[0])
+            raise UsageError(
+                f"{self.stored.path}: the scheduler does not cover the state ({self.show(table[s])}), "
+                f"which it reaches from the start ({missing.size} such states)",
+                hint="the file belongs to another model or another start (--model, --from-state)",
+            )
+        rest = ~(covered | free) & (np.diff(groups) > 0)
+        probs[(groups[:-1] if fallback is None else fallback)[rest]] = 1.0  # never reached: any choice
+        return probs
+
+
+def _spec(program) -> Spec:
+    spec = Spec()
+    return spec if not spec.done or program.has_label(spec.done) else spec.without_done()
+
+
+class Evaluator:
+    """The parametric model built once; the stored scheduler evaluated at points and over boxes."""
+
+    def __init__(
+        self,
+        prism: Path,
+        stored: StoredScheduler,
+        *,
+        constants: dict | None = None,
+        from_state: dict | None = None,
+        precision: float = 1e-6,
+    ):
+        self.prism, self.stored, self.precision = Path(prism), stored, precision
+        self.built = storm.build(prism, constants or {})
+        self.spec = _spec(self.built.program)
+        self.checker = Checker(self.built.program, self.spec, precision)
+        self.matcher = Matcher(stored, self.built.variables)
+        if from_state:
+            start = self.built.state_index(from_state, what="--from-state")
+        elif stored.initial is not None:  # where the scheduler was computed from (verify --from-state)
+            start = self.built.state_index(
+                dict(zip(stored.variables, stored.initial)), what=f"{stored.path}: initial_state"
+            )
+        else:
+            start = int(self.built.model.initial_states[0])
+        self.start_row = self.built.state_table()[start]
+        self.start_valuation = self.built.valuation_of(start)
+
+    @property
+    def parameters(self) -> list[str]:
+        return list(self.built.parameters)
+
+    def _check_point(self, q: dict[str, float]) -> dict[str, float]:
+        missing = [p for p in self.parameters if p not in q]
+        extra = [p for p in q if p not in self.parameters]
+        if extra:
+            raise UsageError(
+                f"{', '.join(extra)} is not a parameter of {self.prism.name}",
+                hint=f"parameters: {', '.join(self.parameters) or 'none'}",
+            )
+        if missing:
+            raise UsageError(
+                f"give every parameter a value; missing: {', '.join(missing)}",
+                hint="--q-gen/--q-agg/--param NAME=Q, or --region",
+            )
+        return {p: float(q[p]) for p in self.parameters}
+
+    def _index(self, table: np.ndarray) -> int:
+        hit = np.flatnonzero((table == self.start_row).all(axis=1))
+        if not hit.size:
+            raise UsageError(f"the start ({self.matcher.show(self.start_row)}) is not a state of the model there")
+        return int(hit[0])
+
+    def at(self, q: dict[str, float]) -> dict:
+        """Storm's sound safety and expected cost of the policy's induced chain of the MDP at q."""
+        q = self._check_point(q)
+        mdp = self.built.instantiate(q) if self.parameters else self.built.model
+        table = storm.state_values(mdp, self.built.program, self.built.variables)
+        arrays = storm.export_arrays(mdp, rewards=(self.spec.reward,), labels=self.spec.labels)
+        done = arrays.labels[self.spec.goal] | arrays.labels[self.spec.crash]
+        if self.spec.done:
+            done = done | arrays.labels[self.spec.done]
+        start = self._index(table)
+        probs = self.matcher.probs(table, arrays, done, start)
+        storm.with_initial_state(mdp, start)
+        stopping = self.checker.stops(mdp)
+        Pi = sp.csr_matrix((probs, np.arange(len(probs)), arrays.groups), shape=(arrays.n_states, len(probs)))
+        P = (Pi @ arrays.matrix).tocsr()
+        reward = np.where(done, 0.0, Pi @ arrays.rewards[self.spec.reward])
+        dtmc = storm.dtmc_from_matrix(P, reward, self.spec.reward, labels_from=mdp)
+        return {
+            "q": q,
+            "safety": self.checker.safety(dtmc, dtmc=True, stopping=stopping),
+            "cost": self.checker.value(dtmc, "dtmc_cost"),
+            "stopping": stopping,
+        }
+
+    def over(self, box: Box) -> dict:
+        """Sound bounds of the policy's safety and cost over the whole box (module docstring)."""
+        if not self.parameters:
+            raise UsageError(f"{self.prism.name} has no parameters: there is no region to evaluate over")
+        try:
+            am = AffineModel.of(self.built)
+        except NotAffine as e:
+            raise UsageError(
+                f"evaluation over a region needs every probability affine in one parameter: {e}",
+                hint="evaluate at points instead (--param NAME=Q)",
+            ) from None
+        mid = {n: 0.5 * (lo + hi) for n, (lo, hi) in box.parameters.items()}
+        mdp = self.built.instantiate(mid, keep_structure=True, valuations=False)
+        arrays = storm.export_arrays(mdp, rewards=(self.spec.reward,), labels=self.spec.labels)
+        start = self._index(self.built.state_table())
+        # the states the policy never reaches follow Storm's min-cost scheduler at the box's middle:
+        # their values count for nothing, and the value iteration settles fast on them
+        template = self.checker.scheduler(mdp, "min_cost")
+        fallback = am.groups[:-1] + storm.scheduler_choices(template, am.n_states)
+        probs = self.matcher.probs(self.built.state_table(), arrays, am.done, start, fallback)
+        storm.with_initial_state(mdp, start)
+        if not self.checker.stops(mdp):
+            raise UsageError(
+                "evaluation over a region needs a model where every scheduler ends in goal or crash "
+                "almost surely (the robust value iteration's upper bounds rely on it)",
+                hint="evaluate at points instead (--param NAME=Q)",
+            )
+        ra = RobustArrays(am, box)
+        vi = {
+            (obj, against): ra.solve(obj, precision=self.precision, policy=probs, against=against).at(start)
+            for obj in ("safety", "cost")
+            for against in (True, False)
+        }
+        corners = [self.at(c) for c in box.corners()]
+        s_lo, c_hi = vi["safety", True].lower, vi["cost", True].upper
+        s_hi, c_lo = vi["safety", False].upper, vi["cost", False].lower
+        engine = "robust value iteration against and for the policy (twinguard)"
+        lifting = None
+        deterministic = bool(np.all((probs == 0) | (probs == 1)))
+        if deterministic:
+            choices = np.flatnonzero(probs == 1) - am.groups[:-1]
+            worst = lifted_bounds(
+                self.built,
+                self.checker,
+                template,
+                choices,
+                box,
+                start,
+                bounds={"safety": vi["safety", True], "cost": vi["cost", True]},
+                stopping=True,
+                precision=self.precision,
+                against=True,
+            )
+            best = lifted_bounds(
+                self.built,
+                self.checker,
+                template,
+                choices,
+                box,
+                start,
+                bounds={"safety": vi["safety", False], "cost": vi["cost", False]},
+                stopping=True,
+                precision=self.precision,
+                against=False,
+            )
+            lifting = {
+                "worst_case": {"safety": worst["safety"], "cost": worst["cost"]},
+                "best_case": {"safety": best["safety"], "cost": best["cost"]},
+                "chain_states": worst["chain_states"],
+            }
+            s_lo = s_lo if worst["safety"] is None else worst["safety"]
+            c_hi = c_hi if worst["cost"] is None else worst["cost"]
+            s_hi = s_hi if best["safety"] is None else best["safety"]
+            c_lo = c_lo if best["cost"] is None else best["cost"]
+            engine = "Storm's parameter lifting on the scheduler's parametric chain (robust value iteration first)"
+        ws = min(corners, key=lambda k: k["safety"].value)["safety"]
+        wc = max(corners, key=lambda k: k["cost"].value)["cost"]
+        lowest = min(k["safety"].value for k in corners)
+        highest = max(k["safety"].value for k in corners)
+        if not (at_most(s_lo, lowest) and at_least(s_hi, highest)):
+            raise CertificateError(
+                f"the bounds over the box [{s_lo!r}, {s_hi!r}] contradict Storm's safety at a "
+                f"corner ({lowest!r} .. {highest!r})"
+            )
+        return {
+            "safety": Bounds(ws.value, min(s_lo, ws.lower), max(s_hi, ws.upper)),
+            "cost": Bounds(wc.value, min(c_lo, wc.lower), max(c_hi, wc.upper)),
+            "worst_corner_safety": ws,
+            "engine": engine,
+            "lifting": lifting,
+            "value_iteration": {f"{o}_{'against' if a else 'for'}_policy": b.as_dict() for (o, a), b in vi.items()},
+            "corners": [{"q": k["q"], "safety": k["safety"].as_dict(), "cost": k["cost"].as_dict()} for k in corners],
+        }
+
+
+def evaluate_stored(
+    prism: Path,
+    stored: StoredScheduler,
+    *,
+    point: dict | None = None,
+    region: str | None = None,
+    from_state: dict | None = None,
+    constants: dict | None = None,
+    threshold: float | None = None,
+    precision: float = 1e-6,
+) -> dict:
+    """The document ``twinguard evaluate --json`` prints (module docstring)."""
+    ev = Evaluator(prism, stored, constants=constants, from_state=from_state, precision=precision)
+    doc = {
+        "schema": SCHEMA,
+        "scheduler": {
+            "path": stored.path,
+            "kind": stored.kind,
+            "objective": stored.objective,
+            "randomised": stored.randomised,
+            "states": len(stored.table),
+        },
+        "model": str(prism),
+        "from_state": ev.start_valuation,
+    }
+    if region is not None:
+        box = parse_box(region, ev.parameters)
+        r = ev.over(box)
+        doc["region"] = box.as_dict()
+        safety, cost = r["safety"], r["cost"]
+        doc.update(engine=r["engine"], lifting=r["lifting"], value_iteration=r["value_iteration"], corners=r["corners"])
+        decide = Bounds(safety.value, safety.lower, r["worst_corner_safety"].upper)
+    else:
+        r = ev.at(point or {})
+        doc["point"] = r["q"]
+        safety, cost = r["safety"], r["cost"]
+        doc["engine"] = "Storm's sound value iteration on the induced chain of the instantiated MDP"
+        decide = safety
+    doc["safety"], doc["cost"] = safety.as_dict(), cost.as_dict()
+    if threshold is not None:
+        doc["threshold"] = threshold
+        doc["verdict"] = verdict_of(decide, threshold)
+    return doc

@@ -4,8 +4,8 @@ property gets its own line that says which operator was actually checked."""
 
 from __future__ import annotations
 
-from verifier import storm
-from verifier.core.bounds import compare
+from twinguard.verifier import storm
+from twinguard.verifier.core.bounds import compare
 
 _DIRECTION = {"min": "the minimum over all schedulers", "max": "the maximum over all schedulers"}
 
@@ -30,8 +30,17 @@ def check_properties(built, mdp, precision: float) -> list[dict]:
         up = storm.prepare_property(key, prop)
         b = storm.check_user_property(mdp, up, env)
         verdict = compare(b.lower, b.upper, up.comparison, up.bound) if up.comparison else None
-        out.append({"property": key, "checked": up.checked, "meaning": _meaning(up), **b.as_dict(),
-                    "comparison": up.comparison, "bound": up.bound, "verdict": verdict})
+        out.append(
+            {
+                "property": key,
+                "checked": up.checked,
+                "meaning": _meaning(up),
+                **b.as_dict(),
+                "comparison": up.comparison,
+                "bound": up.bound,
+                "verdict": verdict,
+            }
+        )
     return out
 
 

@@ -1,7 +1,7 @@
 """Robust plans over a box of parameters, and their certificates.
 
 The plan (:meth:`RobustPlanner.plan`) comes from robust value iteration on the affine arrays
-(verifier.planning._robust_vi: nature picks q in the box B at every state, against the plan):
+(twinguard.verifier.planning._robust_vi: nature picks q in the box B at every state, against the plan):
 
 * ``penalty`` mode -- the scheduler of minimum *worst-case* expected cost, the failure cost
   included (the robust twin of the min-cost scheduler; it meets p only if its certified worst-case
@@ -12,7 +12,7 @@ The plan (:meth:`RobustPlanner.plan`) comes from robust value iteration on the a
   against every q and is not computed).
 
 The certificate (:meth:`RobustPlanner.certify`) is Storm's: the plan's induced parametric chain is
-checked over the whole box by parameter lifting (verifier.storm._lifting), which proves the value
+checked over the whole box by parameter lifting (twinguard.verifier.storm._lifting), which proves the value
 iteration's lower bound of its safety and upper bound of its cost for every q in B (the same
 relaxation, computed independently), and Storm's sound values at the box's corners give the
 attained side (the worst case lies between). A proven bound beyond a value Storm attains is a
@@ -30,28 +30,26 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from verifier import storm
-from verifier.core.bounds import Bounds, verdict_of
-from verifier.core.errors import CertificateError, UsageError
+from twinguard.verifier import storm
+from twinguard.verifier.core.bounds import Bounds, verdict_of
+from twinguard.verifier.core.errors import CertificateError, UsageError
+from twinguard.verifier.core.tolerances import TIE, at_least, at_most
 
 from ._robust_box import Box
 from ._robust_vi import RobustArrays, Structure, deterministic
 from .affine import AffineModel, NotAffine
 from .checker import Checker
 
-TIE = 1e-9            # a choice within this (absolute) of a state's robust safety optimum counts as safest
-SLACK = 1e-9          # rounding allowed between two sound computations of the same bound
-
 
 @dataclass
 class RobustPlan:
     box: Box
     state: int
-    rows: np.ndarray                 # global row per state
-    objective: str                   # min_worst_case_cost | max_worst_case_safety
-    safety: Bounds                   # robust value iteration: the plan's worst-case safety (sound bounds)
-    cost: Bounds                     # ... its worst-case expected cost
-    max_safety: Bounds               # the robust optimum of safety over all schedulers
+    rows: np.ndarray  # global row per state
+    objective: str  # min_worst_case_cost | max_worst_case_safety
+    safety: Bounds  # robust value iteration: the plan's worst-case safety (sound bounds)
+    cost: Bounds  # ... its worst-case expected cost
+    max_safety: Bounds  # the robust optimum of safety over all schedulers
     timings: dict = field(default_factory=dict)
 
     def local_choices(self, groups: np.ndarray) -> np.ndarray:
@@ -65,9 +63,11 @@ class RobustPlanner:
         if not built.is_parametric:
             raise UsageError("robust planning needs the parametric model (build it without values)")
         if not stopping:
-            raise UsageError("robust planning needs a model where every scheduler ends in goal or crash almost "
-                             "surely (the robust value iteration's upper bounds rely on it)",
-                             hint="use a point estimator (cvar, map, ...) for this model")
+            raise UsageError(
+                "robust planning needs a model where every scheduler ends in goal or crash almost "
+                "surely (the robust value iteration's upper bounds rely on it)",
+                hint="use a point estimator (cvar, map, ...) for this model",
+            )
         try:
             self.am = AffineModel.of(built)
         except NotAffine as e:
@@ -102,14 +102,24 @@ class RobustPlanner:
         safety = ra.solve("safety", precision=self.precision, policy=probs).at(s)
         cost = ra.solve("cost", precision=self.precision, policy=probs).at(s)
         t["robust_evaluate"] = time.perf_counter() - t0
-        return RobustPlan(box=box, state=s, rows=rows, objective=objective, safety=safety, cost=cost,
-                          max_safety=safest.at(s), timings=t)
+        return RobustPlan(
+            box=box,
+            state=s,
+            rows=rows,
+            objective=objective,
+            safety=safety,
+            cost=cost,
+            max_safety=safest.at(s),
+            timings=t,
+        )
 
     def evaluate_rows(self, box: Box, probs: np.ndarray, state: int) -> tuple[Bounds, Bounds]:
         """A (possibly randomised) policy's robust safety and cost at ``state`` (one probability per row)."""
         ra = self.arrays(box)
-        return (ra.solve("safety", precision=self.precision, policy=probs).at(state),
-                ra.solve("cost", precision=self.precision, policy=probs).at(state))
+        return (
+            ra.solve("safety", precision=self.precision, policy=probs).at(state),
+            ra.solve("cost", precision=self.precision, policy=probs).at(state),
+        )
 
     def template(self):
         """A Storm scheduler of an instantiation (edited into each plan by the lifting layer)."""
@@ -119,8 +129,18 @@ class RobustPlanner:
 
     def certify(self, plan: RobustPlan) -> dict:
         """Storm's parameter lifting on the plan's parametric chain over the box (module docstring)."""
-        return certify_rows(self.built, self.checker, self.template(), plan.local_choices(self.groups), plan.box,
-                            plan.state, plan.safety, plan.cost, stopping=self.stopping, precision=self.precision)
+        return certify_rows(
+            self.built,
+            self.checker,
+            self.template(),
+            plan.local_choices(self.groups),
+            plan.box,
+            plan.state,
+            plan.safety,
+            plan.cost,
+            stopping=self.stopping,
+            precision=self.precision,
+        )
 
     def storm_cross_check(self, box: Box, plan: RobustPlan) -> dict:
         """Storm's interval MDP (entries [lo, hi] over the box, nature robust): its robust Pmax at the
@@ -129,7 +149,7 @@ class RobustPlanner:
         rows), equals it within the precision."""
         t0 = time.perf_counter()
         am, ra = self.am, self.arrays(box)
-        at = lambda v: am.const + am.coef * np.append(v, 0.0)[am.param]      # noqa: E731
+        at = lambda v: am.const + am.coef * np.append(v, 0.0)[am.param]
         a, c = at(ra.lo), at(ra.hi)
         shape = (len(am.indptr) - 1, am.n_states)
         lower = sp.csr_matrix((np.minimum(a, c), am.indices, am.indptr), shape=shape)
@@ -137,17 +157,22 @@ class RobustPlanner:
         init = np.zeros(am.n_states, bool)
         init[plan.state] = True
         imdp = storm.interval_mdp(am.groups, lower, upper, {"goal": am.goal, "crash": am.crash, "init": init})
-        values, choices = storm.robust_check(imdp, f"Pmax=? [ {self.checker.spec.safety} ]", scheduler=True,
-                                             precision=self.precision * 1e-2)
+        values, choices = storm.robust_check(
+            imdp, f"Pmax=? [ {self.checker.spec.safety} ]", scheduler=True, precision=self.precision * 1e-2
+        )
         v = float(values[plan.state])
         mine = plan.max_safety
-        ok = v <= mine.upper * (1 + SLACK) + SLACK
-        return {"check": "robust optimum of safety: Storm's interval MDP (robust resolution) vs twinguard's "
-                         "robust value iteration",
-                "storm": v, "twinguard": mine.as_dict(), "ok": bool(ok),
-                "agree_within_precision": bool(abs(v - mine.value) <= 10 * self.precision * max(1e-12, abs(v)) + 1e-12),
-                "same_choices": float(np.mean(choices == plan.local_choices(am.groups))) if choices is not None else None,
-                "seconds": time.perf_counter() - t0}
+        ok = at_most(v, mine.upper)
+        return {
+            "check": "robust optimum of safety: Storm's interval MDP (robust resolution) vs twinguard's "
+            "robust value iteration",
+            "storm": v,
+            "twinguard": mine.as_dict(),
+            "ok": bool(ok),
+            "agree_within_precision": bool(abs(v - mine.value) <= 10 * self.precision * max(1e-12, abs(v)) + 1e-12),
+            "same_choices": float(np.mean(choices == plan.local_choices(am.groups))) if choices is not None else None,
+            "seconds": time.perf_counter() - t0,
+        }
 
 
 def corner_values(built, checker: Checker, choices: np.ndarray, box: Box, state: int, *, stopping: bool) -> list[dict]:
@@ -158,13 +183,29 @@ def corner_values(built, checker: Checker, choices: np.ndarray, box: Box, state:
         mdp = storm.with_initial_state(built.instantiate(q, valuations=False), state)
         sched = storm.set_choices(checker.scheduler(mdp, "min_cost"), choices)
         dtmc = storm.induced(mdp, sched, what="applying the scheduler at a corner of the box")
-        out.append({"q": q, "safety": checker.safety(dtmc, dtmc=True, stopping=stopping).as_dict(),
-                    "cost": checker.value(dtmc, "dtmc_cost").as_dict()})
+        out.append(
+            {
+                "q": q,
+                "safety": checker.safety(dtmc, dtmc=True, stopping=stopping).as_dict(),
+                "cost": checker.value(dtmc, "dtmc_cost").as_dict(),
+            }
+        )
     return out
 
 
-def lifted_bounds(built, checker: Checker, template, choices: np.ndarray, box: Box, state: int, *,
-                  bounds: dict[str, Bounds], stopping: bool, precision: float, against: bool = True) -> dict:
+def lifted_bounds(
+    built,
+    checker: Checker,
+    template,
+    choices: np.ndarray,
+    box: Box,
+    state: int,
+    *,
+    bounds: dict[str, Bounds],
+    stopping: bool,
+    precision: float,
+    against: bool = True,
+) -> dict:
     """Parameter lifting proves the value iteration's bounds (``bounds``: safety, cost) for every q
     of the box on the scheduler's parametric chain: against=True proves safety >= lower and cost <=
     upper (the worst case); against=False safety <= upper and cost >= lower (the best case). Returns
@@ -174,23 +215,60 @@ def lifted_bounds(built, checker: Checker, template, choices: np.ndarray, box: B
     spec = checker.spec
     cost_formula = f"{spec.cost}=? [ {spec.finish} ]"
     s, c = bounds["safety"], bounds["cost"]
-    if stopping:      # via the probability of crashing first: precise near 1
-        u = storm.prove(chain, f"P=? [ {spec.unsafe} ]", built.program, reg, upper=against,
-                        bound=(1.0 - s.lower) if against else (1.0 - s.upper), precision=precision)
-        safety = None if u is None else (max(0.0, math.nextafter(1.0 - u, -math.inf)) if against
-                                         else min(1.0, math.nextafter(1.0 - u, math.inf)))
+    if stopping:  # via the probability of crashing first: precise near 1
+        u = storm.prove(
+            chain,
+            f"P=? [ {spec.unsafe} ]",
+            built.program,
+            reg,
+            upper=against,
+            bound=(1.0 - s.lower) if against else (1.0 - s.upper),
+            precision=precision,
+        )
+        safety = (
+            None
+            if u is None
+            else (
+                max(0.0, math.nextafter(1.0 - u, -math.inf)) if against else min(1.0, math.nextafter(1.0 - u, math.inf))
+            )
+        )
     else:
-        safety = storm.prove(chain, f"P=? [ {spec.safety} ]", built.program, reg, upper=not against,
-                             bound=s.lower if against else s.upper, precision=precision)
+        safety = storm.prove(
+            chain,
+            f"P=? [ {spec.safety} ]",
+            built.program,
+            reg,
+            upper=not against,
+            bound=s.lower if against else s.upper,
+            precision=precision,
+        )
     cost = None
     if math.isfinite(c.upper if against else c.lower):
-        cost = storm.prove(chain, cost_formula, built.program, reg, upper=against,
-                           bound=c.upper if against else c.lower, precision=precision)
+        cost = storm.prove(
+            chain,
+            cost_formula,
+            built.program,
+            reg,
+            upper=against,
+            bound=c.upper if against else c.lower,
+            precision=precision,
+        )
     return {"safety": safety, "cost": cost, "chain_states": chain.nr_states}
 
 
-def certify_rows(built, checker: Checker, template, choices: np.ndarray, box: Box, state: int, vi_safety: Bounds,
-                 vi_cost: Bounds, *, stopping: bool, precision: float) -> dict:
+def certify_rows(
+    built,
+    checker: Checker,
+    template,
+    choices: np.ndarray,
+    box: Box,
+    state: int,
+    vi_safety: Bounds,
+    vi_cost: Bounds,
+    *,
+    stopping: bool,
+    precision: float,
+) -> dict:
     """The certificate of a deterministic scheduler (local choice per state) over ``box``: the value
     iteration's worst-case bounds proven by parameter lifting, and Storm's values at the corners.
     worst_case_safety = {value, upper: the least safety Storm finds at a corner (attained in B, so an
@@ -198,25 +276,41 @@ def certify_rows(built, checker: Checker, template, choices: np.ndarray, box: Bo
     beyond a value Storm attains is a CertificateError."""
     t0 = time.perf_counter()
     corners = corner_values(built, checker, choices, box, state, stopping=stopping)
-    lifted = lifted_bounds(built, checker, template, choices, box, state,
-                           bounds={"safety": vi_safety, "cost": vi_cost}, stopping=stopping, precision=precision)
+    lifted = lifted_bounds(
+        built,
+        checker,
+        template,
+        choices,
+        box,
+        state,
+        bounds={"safety": vi_safety, "cost": vi_cost},
+        stopping=stopping,
+        precision=precision,
+    )
     ws = min(corners, key=lambda k: k["safety"]["value"])["safety"]
     wc = max(corners, key=lambda k: k["cost"]["value"])["cost"]
     s_lower = vi_safety.lower if lifted["safety"] is None else lifted["safety"]
     c_upper = vi_cost.upper if lifted["cost"] is None else lifted["cost"]
     safety = Bounds(ws["value"], min(s_lower, ws["value"]), ws["upper"])
     cost = Bounds(wc["value"], wc["lower"], max(c_upper, wc["value"]))
-    ok = (s_lower <= ws["upper"] * (1 + SLACK) + SLACK and c_upper >= wc["lower"] * (1 - SLACK) - SLACK
-          and vi_safety.lower <= ws["upper"] * (1 + SLACK) + SLACK)
-    out = {"chain_states": lifted["chain_states"], "engine": "parameter lifting (stormpy.pars.verify, PLA)",
-           "worst_case_safety": safety.as_dict(), "worst_case_cost": cost.as_dict(),
-           "value_iteration": {"safety": vi_safety.as_dict(), "cost": vi_cost.as_dict()},
-           "lifting": {"safety": lifted["safety"], "cost": lifted["cost"]}, "corners": corners,
-           "proven": lifted["safety"] is not None and lifted["cost"] is not None, "ok": bool(ok),
-           "seconds": time.perf_counter() - t0}
+    ok = at_most(s_lower, ws["upper"]) and at_least(c_upper, wc["lower"]) and at_most(vi_safety.lower, ws["upper"])
+    out = {
+        "chain_states": lifted["chain_states"],
+        "engine": "parameter lifting (stormpy.pars.verify, PLA)",
+        "worst_case_safety": safety.as_dict(),
+        "worst_case_cost": cost.as_dict(),
+        "value_iteration": {"safety": vi_safety.as_dict(), "cost": vi_cost.as_dict()},
+        "lifting": {"safety": lifted["safety"], "cost": lifted["cost"]},
+        "corners": corners,
+        "proven": lifted["safety"] is not None and lifted["cost"] is not None,
+        "ok": bool(ok),
+        "seconds": time.perf_counter() - t0,
+    }
     if not ok:
-        raise CertificateError(f"the robust certificate failed: the proven bounds (safety >= {s_lower!r}, cost <= "
-                               f"{c_upper!r}) contradict Storm's values at a corner of the box ({ws}, {wc})")
+        raise CertificateError(
+            f"the robust certificate failed: the proven bounds (safety >= {s_lower!r}, cost <= "
+            f"{c_upper!r}) contradict Storm's values at a corner of the box ({ws}, {wc})"
+        )
     return out
 
 

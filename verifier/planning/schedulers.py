@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 from scipy.sparse.csgraph import breadth_first_order
 
-from verifier import storm
-from verifier.core import contract, schemas
-from verifier.core.files import write_text
+from twinguard.verifier import storm
+from twinguard.verifier.core import contract, schemas
+from twinguard.verifier.core.files import write_text
 
 from ._policy import Policy, PolicyModel
 
@@ -33,9 +33,11 @@ def _write(path: Path, doc: dict) -> None:
 
 def summary(rows: list[list], initial_row: list | None) -> dict:
     counts = Counter(r[-1] for r in rows)
-    return {"reachable_states": len(rows),
-            "actions": dict(sorted(counts.items(), key=lambda kv: (-kv[1], str(kv[0])))),
-            "initial_action": initial_row[-1] if initial_row else None}
+    return {
+        "reachable_states": len(rows),
+        "actions": dict(sorted(counts.items(), key=lambda kv: (-kv[1], str(kv[0])))),
+        "initial_action": initial_row[-1] if initial_row else None,
+    }
 
 
 def export(induced, program, variables: list[str], path: Path, *, objective: str) -> dict:
@@ -43,18 +45,29 @@ def export(induced, program, variables: list[str], path: Path, *, objective: str
     summary (for the report)."""
     values = storm.state_values(induced, program, variables)
     arrays = storm.export_arrays(induced)
-    rows = [row + [arrays.action_of(s)] for s, row in
-            enumerate(_rows(values, variables, storm.boolean_variables(program)))]
+    rows = [
+        row + [arrays.action_of(s)] for s, row in enumerate(_rows(values, variables, storm.boolean_variables(program)))
+    ]
     init = induced.initial_states[0]
-    _write(path, {"schema": schemas.SCHEDULER, "objective": objective, "kind": "memoryless deterministic",
-                  "variables": variables + ["action"], "initial_state": init, "states": rows})
+    _write(
+        path,
+        {
+            "schema": schemas.SCHEDULER,
+            "objective": objective,
+            "kind": "memoryless deterministic",
+            "variables": variables + ["action"],
+            "initial_state": init,
+            "states": rows,
+        },
+    )
     out = summary(rows, rows[init])
     out["initial_valuation"] = dict(zip(variables, rows[init][:-1]))
     return out
 
 
-def export_policy(pm: PolicyModel, pol: Policy, original, program, variables: list[str], path: Path,
-                  objective: str) -> dict:
+def export_policy(
+    pm: PolicyModel, pol: Policy, original, program, variables: list[str], path: Path, objective: str
+) -> dict:
     """Write a memoryless (possibly randomised) policy of the constrained solver: for each state it
     reaches, the state valuation and {action: probability}. ``original``: the caller's model, whose
     state valuations name the states (the solver's may be a renumbered part of it)."""
@@ -67,16 +80,34 @@ def export_policy(pm: PolicyModel, pol: Policy, original, program, variables: li
     rows, randomised = [], 0
     for s in reach:
         lo, hi = pm.groups[s], pm.groups[s + 1]
-        dist = {(pm.arrays.action_of(c) or f"choice{c - lo}"): float(pol.probs[c])
-                for c in range(lo, hi) if pol.probs[c] > 0}
+        dist = {
+            (pm.arrays.action_of(c) or f"choice{c - lo}"): float(pol.probs[c])
+            for c in range(lo, hi)
+            if pol.probs[c] > 0
+        }
         randomised += len(dist) > 1
         rows.append(values[s] + [dist])
     kind = "memoryless deterministic" if pol.deterministic else "memoryless randomised"
-    _write(path, {"schema": schemas.SCHEDULER, "objective": objective, "kind": kind,
-                  "variables": variables + ["action"], "initial_state": int(np.searchsorted(reach, pm.init)),
-                  "states": rows, "source": pol.source})
-    return {"path": str(path), "objective": objective, "kind": kind, "reachable_states": len(rows),
-            "randomised_states": randomised, "source": pol.source}
+    _write(
+        path,
+        {
+            "schema": schemas.SCHEDULER,
+            "objective": objective,
+            "kind": kind,
+            "variables": variables + ["action"],
+            "initial_state": int(np.searchsorted(reach, pm.init)),
+            "states": rows,
+            "source": pol.source,
+        },
+    )
+    return {
+        "path": str(path),
+        "objective": objective,
+        "kind": kind,
+        "reachable_states": len(rows),
+        "randomised_states": randomised,
+        "source": pol.source,
+    }
 
 
 def export_policy_map(mdp, sched, built, path: Path, *, objective: str, damage: dict | None = None) -> dict:
@@ -89,8 +120,16 @@ def export_policy_map(mdp, sched, built, path: Path, *, objective: str, damage: 
     return _write_map(actions, table, built.variables, int(mdp.initial_states[0]), path, objective, damage)
 
 
-def export_policy_rows(rows: np.ndarray, action_names: list[str], built, initial: int, path: Path, *,
-                       objective: str, only: np.ndarray | None = None) -> dict:
+def export_policy_rows(
+    rows: np.ndarray,
+    action_names: list[str],
+    built,
+    initial: int,
+    path: Path,
+    *,
+    objective: str,
+    only: np.ndarray | None = None,
+) -> dict:
     """The same map for a policy given as a global row per state (the engine's), numbered like the
     parametric model whose rows ``action_names`` names; ``only`` (bool per state): the states it
     was planned for (the engine plans the states ahead of the current one), the others left out."""
@@ -118,14 +157,31 @@ def export_policy_map_of(pm: PolicyModel, pol: Policy, original, built, path: Pa
     return info
 
 
-def _write_map(actions: list, table: np.ndarray, variables: list[str], initial: int, path: Path, objective: str,
-               damage: dict | None, mixed: dict[int, dict] | None = None) -> dict:
-    keep = [s for s, a in enumerate(actions)
-            if a is not None and a not in contract.NOT_DECISIONS and not a.startswith("choice")]
+def _write_map(
+    actions: list,
+    table: np.ndarray,
+    variables: list[str],
+    initial: int,
+    path: Path,
+    objective: str,
+    damage: dict | None,
+    mixed: dict[int, dict] | None = None,
+) -> dict:
+    keep = [
+        s
+        for s, a in enumerate(actions)
+        if a is not None and a not in contract.NOT_DECISIONS and not a.startswith("choice")
+    ]
     out = [[int(v) for v in table[s]] + [actions[s]] for s in keep]
-    doc = {"schema": schemas.POLICY_MAP, "objective": objective, "variables": list(variables) + ["action"],
-           "initial": dict(zip(variables, (int(v) for v in table[initial]))), "damage": damage, "states": out}
-    if mixed is not None:      # a randomised policy: row index -> its distribution where it mixes
+    doc = {
+        "schema": schemas.POLICY_MAP,
+        "objective": objective,
+        "variables": list(variables) + ["action"],
+        "initial": dict(zip(variables, (int(v) for v in table[initial]))),
+        "damage": damage,
+        "states": out,
+    }
+    if mixed is not None:  # a randomised policy: row index -> its distribution where it mixes
         doc["kind"] = "memoryless randomised" if mixed else "memoryless deterministic"
         doc["mixed"] = [[row, mixed[s]] for row, s in enumerate(keep) if s in mixed]
     _write(path, doc)

@@ -7,7 +7,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from verifier.core.graph import almost_surely_reaching, can_reach
+from twinguard.verifier.core.graph import almost_surely_reaching, can_reach
 
 __all__ = ["can_reach", "reach_probability", "expected_reward"]
 
@@ -29,7 +29,7 @@ def reach_probability(P: sp.csr_matrix, target: np.ndarray, avoid: np.ndarray) -
 def expected_reward(P: sp.csr_matrix, reward: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Expected total reward until ``target`` (infinite where the target is not reached almost surely)."""
     n = P.shape[0]
-    unsure = ~almost_surely_reaching(P, target)       # P(reach) < 1: an infinite expected reward
+    unsure = ~almost_surely_reaching(P, target)  # P(reach) < 1: an infinite expected reward
     e = np.zeros(n)
     e[unsure] = np.inf
     solve = ~target & ~unsure

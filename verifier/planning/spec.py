@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from verifier.core import contract
+from twinguard.verifier.core import contract
 
 
 @dataclass(frozen=True)
@@ -15,7 +15,7 @@ class Spec:
     goal: str = contract.GOAL
     crash: str = contract.CRASH
     reward: str = contract.COST
-    done: str | None = contract.DONE     # a label for goal | crash; None: use the union of both
+    done: str | None = contract.DONE  # a label for goal | crash; None: use the union of both
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -47,9 +47,9 @@ class Spec:
             "min_unsafe": f"Pmin=? [ {self.unsafe} ]",
             "dtmc_unsafe": f"P=? [ {self.unsafe} ]",
             "stops": f'P>=1 [ F ("{self.goal}" | "{self.crash}") ]',
-            "surely_safe": f"Pmax>=1 [ {self.safety} ]",        # qualitative: decided on the graph
+            "surely_safe": f"Pmax>=1 [ {self.safety} ]",  # qualitative: decided on the graph
             "dtmc_surely_safe": f"P>=1 [ {self.safety} ]",
         }
 
-    def without_done(self) -> "Spec":
+    def without_done(self) -> Spec:
         return Spec(goal=self.goal, crash=self.crash, reward=self.reward, done=None)

@@ -8,17 +8,23 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from generator import Scenario, read_settings, settings_from_estimates, write_model
-from verifier import storm
-from verifier.core import schemas
-from verifier.core.bounds import safety_clause, verdict_of
-from verifier.core.errors import LimitError, UsageError
-from verifier.core.options import (DEFAULT_CREDIBILITY, DEFAULT_MAX_STATES, DEFAULT_PRECISION, DEFAULT_THRESHOLD, MODES,
-                                   ROBUST)
-from verifier.core.runs import now, version
+from twinguard.generator import Scenario, read_settings, settings_from_estimates, write_model
+from twinguard.verifier import storm
+from twinguard.verifier.core import schemas
+from twinguard.verifier.core.bounds import safety_clause, verdict_of
+from twinguard.verifier.core.errors import LimitError, UsageError
+from twinguard.verifier.core.options import (
+    DEFAULT_CREDIBILITY,
+    DEFAULT_MAX_STATES,
+    DEFAULT_PRECISION,
+    DEFAULT_THRESHOLD,
+    MODES,
+    ROBUST,
+    check_credibility,
+)
+from twinguard.verifier.core.runs import now, version
 
 from . import schedulers
-from ._robust_box import check_credibility
 from ._robust_report import robust_section
 from .checker import Checker
 from .constrained_report import constrained_section
@@ -31,23 +37,23 @@ EXIT_CODES = {"holds": 0, "computed": 0, "violated": 1, "inconclusive": 3, "erro
 
 @dataclass
 class VerifyOptions:
-    estimator: str | None = None          # None: the scenario's
+    estimator: str | None = None  # None: the scenario's
     alpha: float | None = None
     epsilon: float | None = None
     threshold: float | None = None
-    fixed: dict[str, float] = field(default_factory=dict)   # parameter -> value (overrides estimator)
+    fixed: dict[str, float] = field(default_factory=dict)  # parameter -> value (overrides estimator)
     precision: float = DEFAULT_PRECISION
     spec: Spec = field(default_factory=Spec)
     properties: tuple[str, ...] = ()
     constants: dict[str, str] = field(default_factory=dict)
-    spec_given: bool = False        # the user named labels/reward explicitly: they must exist
-    progress: object = None         # callable(str) told of each stage (the CLI prints it on stderr)
-    mode: str = "penalty"           # penalty: min expected cost; constrained: min cost s.t. safety >= p
-    posteriors: dict = field(default_factory=dict)   # parameter -> risk.Beta replacing the prior
-    state: dict | None = None       # verify from this state (variable -> value) instead of the initial one
+    spec_given: bool = False  # the user named labels/reward explicitly: they must exist
+    progress: object = None  # callable(str) told of each stage (the CLI prints it on stderr)
+    mode: str = "penalty"  # penalty: min expected cost; constrained: min cost s.t. safety >= p
+    posteriors: dict = field(default_factory=dict)  # parameter -> risk.Beta replacing the prior
+    state: dict | None = None  # verify from this state (variable -> value) instead of the initial one
     max_states: int = DEFAULT_MAX_STATES
-    force: bool = False             # replace a NAME.prism twinguard did not write
-    credibility: float | None = None   # robust estimator: the credible box's mass (None: the scenario's)
+    force: bool = False  # replace a NAME.prism twinguard did not write
+    credibility: float | None = None  # robust estimator: the credible box's mass (None: the scenario's)
 
     def say(self, stage: str) -> None:
         if callable(self.progress):
@@ -70,11 +76,13 @@ def _safety_spec(built, opts: VerifyOptions, scenario, source: str) -> tuple[Spe
     if spec.done and not built.program.has_label(spec.done):
         spec = spec.without_done()
     if opts.spec_given and not has_safety:
-        Checker(built.program, spec, opts.precision)   # raises, naming the missing label
+        Checker(built.program, spec, opts.precision)  # raises, naming the missing label
     if scenario is None and not has_safety and not opts.properties:
-        raise UsageError(f"{source} has no \"{opts.spec.goal}\"/\"{opts.spec.crash}\" labels and reward "
-                         f"\"{opts.spec.reward}\" to check safety and cost with",
-                         hint="name them with --goal-label/--crash-label/--reward, or give --property")
+        raise UsageError(
+            f"{source} has no \"{opts.spec.goal}\"/\"{opts.spec.crash}\" labels and reward "
+            f"\"{opts.spec.reward}\" to check safety and cost with",
+            hint="name them with --goal-label/--crash-label/--reward, or give --property",
+        )
     return spec, has_safety
 
 
@@ -88,15 +96,17 @@ def _plan(built, mdp, spec: Spec, opts: VerifyOptions, threshold: float, out_dir
     summary = schedulers.export(result.induced, built.program, built.variables, path, objective="min_cost")
     sched_info = {"path": str(path), "objective": "min_cost", "summary": summary}
     policy_map = constrained = None
-    if opts.mode == "constrained":      # the map of the scheduler the verdict is about
+    if opts.mode == "constrained":  # the map of the scheduler the verdict is about
         opts.say("constrained planning: Pareto search, multi(), LP, certificates")
-        constrained = constrained_section(built, mdp, spec, opts.precision, result, threshold, out_dir, timings,
-                                          policy_map=scenario is not None)
+        constrained = constrained_section(
+            built, mdp, spec, opts.precision, result, threshold, out_dir, timings, policy_map=scenario is not None
+        )
         sched_info = constrained.pop("_scheduler")
         policy_map = constrained.pop("_policy_map")
     elif scenario is not None:
-        policy_map = schedulers.export_policy_map(mdp, result.scheduler, built, out_dir / "policy_map.json",
-                                                  objective="min_cost")
+        policy_map = schedulers.export_policy_map(
+            mdp, result.scheduler, built, out_dir / "policy_map.json", objective="min_cost"
+        )
     return result, sched_info, policy_map, constrained
 
 
@@ -106,10 +116,15 @@ def _penalty_hint(result, threshold: float) -> str | None:
     if result is None or result.verdict == "holds" or not result.feasible:
         return None
     safest = result.safest_scheduler_safety
-    who = ("the max-safety scheduler reaches it" if verdict_of(safest, threshold) == "holds" else
-           f"max safety is in [{result.max_safety.lower:.6f}, {result.max_safety.upper:.6f}]")
-    return (f"the min-cost scheduler trades safety for cost, but {who}: `--mode constrained` finds the "
-            f"cheapest scheduler with P[!crash U goal] >= {threshold:g}")
+    who = (
+        "the max-safety scheduler reaches it"
+        if verdict_of(safest, threshold) == "holds"
+        else f"max safety is in [{result.max_safety.lower:.6f}, {result.max_safety.upper:.6f}]"
+    )
+    return (
+        f"the min-cost scheduler trades safety for cost, but {who}: `--mode constrained` finds the "
+        f"cheapest scheduler with P[!crash U goal] >= {threshold:g}"
+    )
 
 
 def _verdict(result, constrained, properties: list[dict], threshold: float, mode: str) -> dict:
@@ -128,17 +143,26 @@ def _verdict(result, constrained, properties: list[dict], threshold: float, mode
     props_line = None
     if bounded:
         failing = [p["property"] for p in bounded if p["verdict"] != "holds"]
-        props_line = (f"Properties: {props_verdict.upper()} -- {len(bounded) - len(failing)} of {len(bounded)} "
-                      f"bounded properties hold" + (f"; not: {', '.join(failing)}" if failing else ""))
-    out = {"verdict": verdict, "safety_verdict": safety_verdict, "properties_verdict": props_verdict,
-           "properties_line": props_line, "hint": hint}
+        props_line = (
+            f"Properties: {props_verdict.upper()} -- {len(bounded) - len(failing)} of {len(bounded)} "
+            f"bounded properties hold" + (f"; not: {', '.join(failing)}" if failing else "")
+        )
+    out = {
+        "verdict": verdict,
+        "safety_verdict": safety_verdict,
+        "properties_verdict": props_verdict,
+        "properties_line": props_line,
+        "hint": hint,
+    }
     if verdict == "error":
-        out["verdict_line"] = ("Verdict: ERROR -- the certificate found a disagreement between Storm and the "
-                               "re-check (see report)")
+        out["verdict_line"] = (
+            "Verdict: ERROR -- the certificate found a disagreement between Storm and the re-check (see report)"
+        )
         return out
-    if safety_verdict is None:       # no safety question (a PRISM file without its labels): the properties'
+    if safety_verdict is None:  # no safety question (a PRISM file without its labels): the properties'
         out["verdict_line"] = f"Verdict: {(props_verdict or 'computed').upper()} -- no safety question; " + (
-            props_line or "values computed, no property had a bound")
+            props_line or "values computed, no property had a bound"
+        )
         return out
     if constrained is not None:
         clause = constrained["clause"]
@@ -162,8 +186,9 @@ def _certificate(result, constrained) -> dict | None:
 
 def _threshold(opts: VerifyOptions, scenario) -> float:
     """--threshold, else the scenario's (or the generated .props file's), else the default."""
-    threshold = opts.threshold if opts.threshold is not None else (
-        scenario.verify.threshold if scenario else DEFAULT_THRESHOLD)
+    threshold = (
+        opts.threshold if opts.threshold is not None else (scenario.verify.threshold if scenario else DEFAULT_THRESHOLD)
+    )
     if not 0.0 <= threshold <= 1.0:
         raise UsageError(f"--threshold must be a probability in [0, 1], got {threshold}")
     return threshold
@@ -193,8 +218,16 @@ def with_settings_of(prism: Path, parameters: list[str], opts: VerifyOptions) ->
     return replace(opts, threshold=threshold, fixed=fixed), {"file": str(path), "taken": taken}
 
 
-def verify_built(built, out_dir: Path, opts: VerifyOptions, *, estimates: dict, scenario: Scenario | None = None,
-                 source: str, render_seconds: float = 0.0) -> dict:
+def verify_built(
+    built,
+    out_dir: Path,
+    opts: VerifyOptions,
+    *,
+    estimates: dict,
+    scenario: Scenario | None = None,
+    source: str,
+    render_seconds: float = 0.0,
+) -> dict:
     """Everything after the build (``built``: a plain MDP at the estimates): checks, certificate,
     scheduler export, the report as data."""
     t_total = time.perf_counter()
@@ -208,8 +241,9 @@ def verify_built(built, out_dir: Path, opts: VerifyOptions, *, estimates: dict, 
         raise UsageError(f"unknown mode {opts.mode!r}", hint=f"use {' or '.join(MODES)}")
     result = sched_info = policy_map = constrained = None
     if has_safety or scenario is not None:
-        result, sched_info, policy_map, constrained = _plan(built, mdp, spec, opts, threshold, out_dir, scenario,
-                                                            timings)
+        result, sched_info, policy_map, constrained = _plan(
+            built, mdp, spec, opts, threshold, out_dir, scenario, timings
+        )
     t0 = time.perf_counter()
     properties = check_properties(built, mdp, opts.precision)
     if opts.properties:
@@ -219,10 +253,15 @@ def verify_built(built, out_dir: Path, opts: VerifyOptions, *, estimates: dict, 
     return {
         "schema": schemas.REPORT,
         "created": now(),
-        "model": {"name": scenario.name if scenario else Path(source).stem, "source": source,
-                  "scenario": scenario.path if scenario else None, "prism": built.source,
-                  **built.size, "parameters": built.parameter_names,
-                  "shortest_mission": scenario.spec.get("shortest_mission") if scenario else None},
+        "model": {
+            "name": scenario.name if scenario else Path(source).stem,
+            "source": source,
+            "scenario": scenario.path if scenario else None,
+            "prism": built.source,
+            **built.size,
+            "parameters": built.parameter_names,
+            "shortest_mission": scenario.spec.get("shortest_mission") if scenario else None,
+        },
         "estimates": estimates,
         "from_state": from_state,
         "threshold": threshold,
@@ -241,8 +280,15 @@ def verify_built(built, out_dir: Path, opts: VerifyOptions, *, estimates: dict, 
     }
 
 
-def _verify_file(prism: Path, out_dir: Path, opts: VerifyOptions, *, scenario: Scenario | None, source: str,
-                 render_seconds: float = 0.0) -> dict:
+def _verify_file(
+    prism: Path,
+    out_dir: Path,
+    opts: VerifyOptions,
+    *,
+    scenario: Scenario | None,
+    source: str,
+    render_seconds: float = 0.0,
+) -> dict:
     """Parse, estimate the parameters, build once at the estimates (the values substituted
     everywhere in the model and the properties), verify."""
     opts.say(f"parsing {prism}")
@@ -252,23 +298,39 @@ def _verify_file(prism: Path, out_dir: Path, opts: VerifyOptions, *, scenario: S
     settings = None
     if scenario is None:
         opts, settings = with_settings_of(prism, parameters, opts)
-    estimates = estimates_for(scenario, parameters, estimator=opts.estimator, alpha=opts.alpha,
-                              epsilon=opts.epsilon, fixed=opts.fixed, posteriors=opts.posteriors,
-                              source=None if scenario else Path(prism).name)
+    estimates = estimates_for(
+        scenario,
+        parameters,
+        estimator=opts.estimator,
+        alpha=opts.alpha,
+        epsilon=opts.epsilon,
+        fixed=opts.fixed,
+        posteriors=opts.posteriors,
+        source=None if scenario else Path(prism).name,
+    )
     opts.say(f"building {Path(prism).name} at the estimates")
-    built = storm.build(prism, opts.constants, opts.properties, program=program,
-                        values={k: e["value"] for k, e in estimates.items()})
+    built = storm.build(
+        prism, opts.constants, opts.properties, program=program, values={k: e["value"] for k, e in estimates.items()}
+    )
     if built.size["states"] > opts.max_states:
-        raise LimitError(f"the model has {built.size['states']:,} states, more than --max-states {opts.max_states:,}",
-                         file=str(prism), hint="raise --max-states to check it")
-    report = verify_built(built, out_dir, opts, estimates=estimates, scenario=scenario, source=source,
-                          render_seconds=render_seconds)
+        raise LimitError(
+            f"the model has {built.size['states']:,} states, more than --max-states {opts.max_states:,}",
+            file=str(prism),
+            hint="raise --max-states to check it",
+        )
+    report = verify_built(
+        built, out_dir, opts, estimates=estimates, scenario=scenario, source=source, render_seconds=render_seconds
+    )
     report["settings"] = settings
     if (opts.estimator or (scenario.verify.estimator if scenario else None)) == ROBUST:
-        credibility = opts.credibility if opts.credibility is not None else (
-            getattr(scenario.verify, "credibility", DEFAULT_CREDIBILITY) if scenario else DEFAULT_CREDIBILITY)
-        robust_section(prism, program, opts, estimates, report["threshold"], out_dir, report,
-                       check_credibility(credibility))
+        credibility = (
+            opts.credibility
+            if opts.credibility is not None
+            else (getattr(scenario.verify, "credibility", DEFAULT_CREDIBILITY) if scenario else DEFAULT_CREDIBILITY)
+        )
+        robust_section(
+            prism, program, opts, estimates, report["threshold"], out_dir, report, check_credibility(credibility)
+        )
     return report
 
 
@@ -278,12 +340,21 @@ def verify_scenario(scenario: Scenario, out_dir: Path, opts: VerifyOptions) -> d
     scenario.check_size(opts.max_states)
     t0 = time.perf_counter()
     parameters = list(scenario.parameters)
-    estimates = estimates_for(scenario, parameters, estimator=opts.estimator, alpha=opts.alpha,
-                              epsilon=opts.epsilon, fixed=opts.fixed, posteriors=opts.posteriors)
-    prism, _ = write_model(scenario, out_dir, force=opts.force,
-                           settings=settings_from_estimates(_threshold(opts, scenario), estimates))
-    return _verify_file(prism, out_dir, opts, scenario=scenario, source=scenario.path,
-                        render_seconds=time.perf_counter() - t0)
+    estimates = estimates_for(
+        scenario,
+        parameters,
+        estimator=opts.estimator,
+        alpha=opts.alpha,
+        epsilon=opts.epsilon,
+        fixed=opts.fixed,
+        posteriors=opts.posteriors,
+    )
+    prism, _ = write_model(
+        scenario, out_dir, force=opts.force, settings=settings_from_estimates(_threshold(opts, scenario), estimates)
+    )
+    return _verify_file(
+        prism, out_dir, opts, scenario=scenario, source=scenario.path, render_seconds=time.perf_counter() - t0
+    )
 
 
 def verify_prism(path: Path, out_dir: Path, opts: VerifyOptions) -> dict:

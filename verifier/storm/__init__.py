@@ -1,4 +1,4 @@
-"""verifier.storm: the one layer that talks to Storm (through stormpy). Nothing outside this
+"""twinguard.verifier.storm: the one layer that talks to Storm (through stormpy). Nothing outside this
 package imports stormpy; everything else calls the functions below and holds Storm's models,
 properties and schedulers as opaque handles.
 
@@ -23,31 +23,95 @@ properties and schedulers as opaque handles.
   :func:`can_fork_helpers`); :func:`versions`.
 """
 
-from ._arrays import (ModelArrays, boolean_variables, check_stochastic, dtmc_from_matrix, export_arrays, restrict_to_reachable,
-                      state_values)
-from ._check import (UserProperty, check_user_property, holds, induced, prepare_property, rounding, scheduler,
-                     scheduler_choice, scheduler_choices, sound_environment, value, value_vectors, widened,
-                     only_these_states)
-from ._helpers import Helpers, can_fork_helpers
+from ._arrays import (
+    ModelArrays,
+    boolean_variables,
+    check_stochastic,
+    dtmc_from_matrix,
+    export_arrays,
+    restrict_to_reachable,
+    state_values,
+)
+from ._calls import call, storm_log, versions
+from ._check import (
+    UserProperty,
+    check_user_property,
+    holds,
+    induced,
+    only_these_states,
+    prepare_property,
+    rounding,
+    scheduler,
+    scheduler_choice,
+    scheduler_choices,
+    sound_environment,
+    value,
+    value_vectors,
+    widened,
+)
 from ._interval import interval_mdp, robust_check
 from ._isolate import run_isolated, run_with_timeout
 from ._lifting import Extremum, extremum, parametric_chain, prove, region, set_choices
-from ._log import call, storm_log, versions
 from ._model import BuiltModel, build, check_structure_defined, with_initial_state
 from ._multi import WeightedSum, multi_value
-from ._program import (define_constants, describe, has_labels_and_reward, parameter_names, parse_program,
-                       parse_properties, parse_property, program_variables)
+from ._program import (
+    define_constants,
+    describe,
+    has_labels_and_reward,
+    parameter_names,
+    parse_program,
+    parse_properties,
+    parse_property,
+    program_variables,
+)
 
 __all__ = [
-    "parse_program", "define_constants", "parse_property", "parse_properties", "parameter_names",
+    "parse_program",
+    "define_constants",
+    "parse_property",
+    "parse_properties",
+    "parameter_names",
     "program_variables",
-    "has_labels_and_reward", "describe",
-    "BuiltModel", "build", "check_structure_defined", "with_initial_state",
-    "sound_environment", "value", "value_vectors", "only_these_states", "holds", "rounding", "widened", "scheduler", "induced", "scheduler_choice",
+    "has_labels_and_reward",
+    "describe",
+    "BuiltModel",
+    "build",
+    "check_structure_defined",
+    "with_initial_state",
+    "sound_environment",
+    "value",
+    "value_vectors",
+    "only_these_states",
+    "holds",
+    "rounding",
+    "widened",
+    "scheduler",
+    "induced",
+    "scheduler_choice",
     "scheduler_choices",
-    "UserProperty", "prepare_property", "check_user_property",
-    "ModelArrays", "export_arrays", "check_stochastic", "dtmc_from_matrix", "restrict_to_reachable", "state_values", "boolean_variables",
-    "WeightedSum", "multi_value",
-    "Extremum", "region", "set_choices", "parametric_chain", "prove", "extremum", "interval_mdp", "robust_check",
-    "call", "storm_log", "run_isolated", "run_with_timeout", "Helpers", "can_fork_helpers", "versions",
+    "UserProperty",
+    "prepare_property",
+    "check_user_property",
+    "ModelArrays",
+    "export_arrays",
+    "check_stochastic",
+    "dtmc_from_matrix",
+    "restrict_to_reachable",
+    "state_values",
+    "boolean_variables",
+    "WeightedSum",
+    "multi_value",
+    "Extremum",
+    "region",
+    "set_choices",
+    "parametric_chain",
+    "prove",
+    "extremum",
+    "interval_mdp",
+    "robust_check",
+    "call",
+    "storm_log",
+    "run_isolated",
+    "run_with_timeout",
+    "versions",
 ]

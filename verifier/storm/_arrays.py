@@ -16,22 +16,23 @@ import stormpy
 from scipy.sparse.csgraph import breadth_first_order
 from stormpy.developer import storage
 
-from verifier.core.errors import ModelError
+from twinguard.verifier.core.errors import ModelError
+from twinguard.verifier.core.tolerances import STOCHASTIC
 
-from ._log import call
+from ._calls import call
 
 
 @dataclass
 class ModelArrays:
     """A sparse model: row groups (state -> choices), the choice x state matrix, rewards, labels."""
 
-    groups: np.ndarray           # int64[S+1]
-    matrix: sp.csr_matrix        # choices x states
-    rewards: dict                # name -> float64[choices] (state rewards folded in)
-    labels: dict                 # name -> bool[S]
-    initial: np.ndarray          # bool[S]
-    action_names: list | None = None    # sorted action strings
-    actions: np.ndarray | None = None   # uint32[choices]: index into action_names
+    groups: np.ndarray  # int64[S+1]
+    matrix: sp.csr_matrix  # choices x states
+    rewards: dict  # name -> float64[choices] (state rewards folded in)
+    labels: dict  # name -> bool[S]
+    initial: np.ndarray  # bool[S]
+    action_names: list | None = None  # sorted action strings
+    actions: np.ndarray | None = None  # uint32[choices]: index into action_names
 
     @property
     def state_of_choice(self) -> np.ndarray:
@@ -94,14 +95,21 @@ def export_arrays(model, rewards: tuple[str, ...] = (), labels: tuple[str, ...] 
         if "actions/choices/values.bin" in names:
             raw = tar.extractfile("actions/choices/strings.bin").read()
             offsets = arr("actions/choices/string-mapping.bin", "<u8").astype(np.int64)
-            action_names = [raw[offsets[i]:offsets[i + 1]].decode() for i in range(len(offsets) - 1)]
+            action_names = [raw[offsets[i] : offsets[i + 1]].decode() for i in range(len(offsets) - 1)]
             actions = arr("actions/choices/values.bin", "<u4").copy()
     matrix = sp.csr_matrix((vals, cols, indptr), shape=(n_choices, n_states))
-    return ModelArrays(groups=groups, matrix=matrix, rewards=out_rewards, labels=out_labels, initial=initial,
-                    action_names=action_names, actions=actions)
+    return ModelArrays(
+        groups=groups,
+        matrix=matrix,
+        rewards=out_rewards,
+        labels=out_labels,
+        initial=initial,
+        action_names=action_names,
+        actions=actions,
+    )
 
 
-def check_stochastic(model, source: str, tol: float = 1e-9, valuation: dict | None = None) -> None:
+def check_stochastic(model, source: str, tol: float = STOCHASTIC, valuation: dict | None = None) -> None:
     """Every probability must lie in [0, 1] and every choice's must sum to one (Storm accepts a
     sum of 0.9, and an instantiation of 2*p with p = 0.7, silently)."""
     ex = export_arrays(model)
@@ -124,9 +132,12 @@ def check_stochastic(model, source: str, tol: float = 1e-9, valuation: dict | No
         label = " ".join(sorted(model.choice_labeling.get_labels_of_choice(row)))
     at = f" at {', '.join(f'{k}={v:g}' for k, v in valuation.items())}" if valuation else ""
     values = ", ".join(f"{v:.6g}" for v in ex.matrix.data[lo:hi])
-    raise ModelError(f"the probabilities of a command{at} are not a distribution: [{values}] sum to "
-                     f"{sums[row]:.12g} (in {' '.join(where.split())}{', action ' + label if label else ''}; "
-                     f"{len(bad)} choice(s) in all)", file=source)
+    raise ModelError(
+        f"the probabilities of a command{at} are not a distribution: [{values}] sum to "
+        f"{sums[row]:.12g} (in {' '.join(where.split())}{', action ' + label if label else ''}; "
+        f"{len(bad)} choice(s) in all)",
+        file=source,
+    )
 
 
 def dtmc_from_matrix(P: sp.csr_matrix, state_reward: np.ndarray, reward: str, labels_from):
@@ -139,8 +150,9 @@ def dtmc_from_matrix(P: sp.csr_matrix, state_reward: np.ndarray, reward: str, la
     b = storage.SparseMatrixBuilder[float](rows=S, columns=S, entries=P.nnz)
     b.add_next_values(coo.row.tolist(), coo.col.tolist(), coo.data.tolist())
     rewards = {reward: storage.SparseRewardModel[float](optional_state_reward_vector=np.asarray(state_reward).tolist())}
-    comps = storage.SparseModelComponents[float](transition_matrix=b.build(), state_labeling=labels_from.labeling,
-                                                 reward_models=rewards)
+    comps = storage.SparseModelComponents[float](
+        transition_matrix=b.build(), state_labeling=labels_from.labeling, reward_models=rewards
+    )
     return storage.SparseDtmc[float](comps)
 
 
@@ -161,8 +173,9 @@ def restrict_to_reachable(mdp, reward: str):
     sub = ex.matrix[rows][:, order].tocsr()
     sub.sort_indices()
     n, R = len(order), len(rows)
-    b = storage.SparseMatrixBuilder[float](rows=R, columns=n, entries=sub.nnz, force_dimensions=True,
-                                           has_custom_row_grouping=True, row_groups=n)
+    b = storage.SparseMatrixBuilder[float](
+        rows=R, columns=n, entries=sub.nnz, force_dimensions=True, has_custom_row_grouping=True, row_groups=n
+    )
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     sc = sub.tocoo()
     for i in range(n):
@@ -175,16 +188,18 @@ def restrict_to_reachable(mdp, reward: str):
         labeling.add_label(lab)
         states = ex.initial if lab == "init" else ex.labels[lab]
         labeling.set_states(lab, storage.BitVector(n, [int(i) for i in np.flatnonzero(states[order])]))
-    rewards = {reward: storage.SparseRewardModel[float](
-        optional_state_action_reward_vector=ex.rewards[reward][rows].tolist())}
-    comps = storage.SparseModelComponents[float](transition_matrix=b.build(), state_labeling=labeling,
-                                                 reward_models=rewards)
+    rewards = {
+        reward: storage.SparseRewardModel[float](optional_state_action_reward_vector=ex.rewards[reward][rows].tolist())
+    }
+    comps = storage.SparseModelComponents[float](
+        transition_matrix=b.build(), state_labeling=labeling, reward_models=rewards
+    )
     if ex.actions is not None:
         choices = storage.ChoiceLabeling(R)
         acts = ex.actions[rows]
         for k, name in enumerate(ex.action_names):
             idx = np.flatnonzero(acts == k)
-            if len(idx) and name:         # an unlabelled command has no choice label
+            if len(idx) and name:  # an unlabelled command has no choice label
                 choices.add_label(name)
                 choices.set_choices(name, storage.BitVector(R, idx.tolist()))
         comps.choice_labeling = choices

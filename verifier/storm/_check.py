@@ -12,10 +12,11 @@ from fractions import Fraction
 import numpy as np
 import stormpy
 
-from verifier.core.bounds import Bounds
-from verifier.core.errors import ModelError, UsageError
+from twinguard.verifier.core.bounds import Bounds
+from twinguard.verifier.core.errors import ModelError, UsageError
+from twinguard.verifier.core.tolerances import ROUNDING
 
-from ._log import call
+from ._calls import call
 
 
 def sound_environment(precision: float = 1e-6):
@@ -47,8 +48,11 @@ def widened(b: Bounds, relative: float) -> Bounds:
     sums of non-negative products, so their rounding error is relative to their magnitude.) A lower
     bound of exactly 0 stays 0, and an infinite bound stays infinite (inf - relative x inf would be
     nan: an expected reward of infinity, decided by Storm's graph analysis, is no rounded number)."""
-    lo = b.lower if b.lower == 0.0 or math.isinf(b.lower) else math.nextafter(b.lower - relative * abs(b.lower),
-                                                                               -math.inf)
+    lo = (
+        b.lower
+        if b.lower == 0.0 or math.isinf(b.lower)
+        else math.nextafter(b.lower - relative * abs(b.lower), -math.inf)
+    )
     hi = b.upper if math.isinf(b.upper) else math.nextafter(b.upper + relative * abs(b.upper), math.inf)
     return Bounds(b.value, lo, hi)
 
@@ -64,9 +68,12 @@ def _sound(x, what: str, model=None) -> Bounds:
         v = float(x.value)
         if model is not None and _is_chain(model) and (v == 0.0 or v == math.inf):
             return Bounds(v, v, v)
-        raise ModelError(f"Storm's sound engine gave {what} a value ({float(x.value):.10g}) without sound bounds, "
-                         "so twinguard cannot decide it", hint="this happens e.g. for a minimal expected reward with "
-                         "a zero-reward loop (an end component); make every loop cost, or leave the property out")
+        raise ModelError(
+            f"Storm's sound engine gave {what} a value ({float(x.value):.10g}) without sound bounds, "
+            "so twinguard cannot decide it",
+            hint="this happens e.g. for a minimal expected reward with "
+            "a zero-reward loop (an end component); make every loop cost, or leave the property out",
+        )
     return Bounds.of(x)
 
 
@@ -91,11 +98,11 @@ def value(model, prop, env, *, what: str) -> Bounds:
 
 def _chain_reward(model, prop, storm_value: float, what: str) -> Bounds | None:
     """Sound bounds of ``R{..}=? [F target]`` on a Markov chain from an inductive certificate
-    (:mod:`verifier.core.inductive`), for the values Storm's sound engine returns without an upper
+    (:mod:`twinguard.verifier.core.inductive`), for the values Storm's sound engine returns without an upper
     bound (seen on chains whose zero-cost cycles lie among states of value 0: Storm solved the one
     remaining state, exactly, and reported [0, -]). None when the property is of another kind, or no
     certificate passes; a Storm value outside the certified bounds is an error."""
-    from verifier.core.inductive import expected_reward_bounds
+    from twinguard.verifier.core.inductive import expected_reward_bounds
 
     from ._arrays import export_arrays
 
@@ -105,7 +112,7 @@ def _chain_reward(model, prop, storm_value: float, what: str) -> Bounds | None:
     target_formula = f.subformula.subformula
     target = call(stormpy.model_checking, model, target_formula, what=f"{what}: its target states")
     target_states = np.zeros(model.nr_states, dtype=bool)
-    target_states[list(target.get_truth_values_vector())] = True     # a BitVector iterates its set bits
+    target_states[list(target.get_truth_values_vector())] = True  # a BitVector iterates its set bits
     names = list(model.reward_models)
     name = f.reward_name if f.has_reward_model_name() else (names[0] if len(names) == 1 else None)
     if name is None:
@@ -115,9 +122,11 @@ def _chain_reward(model, prop, storm_value: float, what: str) -> Bounds | None:
     if got is None:
         return None
     v, lo, hi = got
-    if not (lo - 1e-9 * abs(lo) <= storm_value <= hi + 1e-9 * abs(hi)):
-        raise ModelError(f"Storm's value {storm_value:.12g} for {what} lies outside twinguard's certified "
-                         f"bounds [{lo:.12g}, {hi:.12g}]")
+    if not (lo - ROUNDING * abs(lo) <= storm_value <= hi + ROUNDING * abs(hi)):
+        raise ModelError(
+            f"Storm's value {storm_value:.12g} for {what} lies outside twinguard's certified "
+            f"bounds [{lo:.12g}, {hi:.12g}]"
+        )
     return Bounds(storm_value if lo <= storm_value <= hi else v, lo, hi)
 
 
@@ -137,8 +146,7 @@ def only_these_states(maybe: np.ndarray, fixed: np.ndarray | None = None):
     return hint
 
 
-def value_vectors(model, prop, env, *, what: str, at: int | None = None,
-                  hint=None) -> tuple[np.ndarray, Bounds | None]:
+def value_vectors(model, prop, env, *, what: str, at: int | None = None, hint=None) -> tuple[np.ndarray, Bounds | None]:
     """A quantitative property at every state: (the values as a float64 array, and the sound bounds
     at state ``at`` widened by :func:`rounding`, or None). ``hint``: :func:`only_these_states` (the
     values outside its maybe states are then meaningless)."""
@@ -199,8 +207,9 @@ def scheduler_choices(sched, n_states: int) -> np.ndarray:
     (0 where Storm left it undefined, as :func:`completed` makes it)."""
     if sched.partial:
         return np.fromiter((scheduler_choice(sched, s) for s in range(n_states)), dtype=np.int64, count=n_states)
-    return np.fromiter((sched.get_choice(s).get_deterministic_choice() for s in range(n_states)),
-                       dtype=np.int64, count=n_states)
+    return np.fromiter(
+        (sched.get_choice(s).get_deterministic_choice() for s in range(n_states)), dtype=np.int64, count=n_states
+    )
 
 
 def scheduler_choice(sched, state: int) -> int:
@@ -213,8 +222,8 @@ def scheduler_choice(sched, state: int) -> int:
 _COMPARISONS = {"GEQ": ">=", "GREATER": ">", "LEQ": "<=", "LESS": "<"}
 
 
-MAX_STEP_BOUND = 1_000_000       # a step-bounded property iterates once per step
-MAX_STEP_WORK = 20_000_000_000   # step bound x transitions: about a minute of sparse products here
+MAX_STEP_BOUND = 1_000_000  # a step-bounded property iterates once per step
+MAX_STEP_WORK = 20_000_000_000  # step bound x transitions: about a minute of sparse products here
 _STEP_BOUND = re.compile(r"(?:U|C|I)\s*(?:<=|<|=)\s*(-?\(?-?\d+\)?)|U\[\s*(-?\d+)\s*,\s*(-?\d+)\s*\]")
 _DEFAULT_FILTER = "Obtain the values of the '\"init\"'-states with values described by"
 
@@ -227,8 +236,8 @@ class UserProperty:
     formula: object
     comparison: str | None
     bound: float | None
-    step_bound: int = 0          # the largest step bound in the formula (0: none)
-    implicit_direction: bool = False   # a bound without min/max: checked as min (>=) or max (<=)
+    step_bound: int = 0  # the largest step bound in the formula (0: none)
+    implicit_direction: bool = False  # a bound without min/max: checked as min (>=) or max (<=)
 
     @property
     def checked(self) -> str:
@@ -239,12 +248,16 @@ def prepare_property(text: str, prop) -> UserProperty:
     """``P>=0.9 [..]`` becomes ``Pmin=? [..]`` with bound (>=, 0.9): on an MDP a bound without
     min/max must hold for every scheduler. Qualitative and multi-objective formulas are refused."""
     if _DEFAULT_FILTER not in str(prop):
-        raise UsageError(f"--property {text!r}: filter(...) is not supported",
-                         hint="twinguard reports the value at the initial state; write the property without filter")
+        raise UsageError(
+            f"--property {text!r}: filter(...) is not supported",
+            hint="twinguard reports the value at the initial state; write the property without filter",
+        )
     f = prop.get_raw_formula()
     if not (f.is_probability_operator_formula or f.is_reward_operator_formula):
-        raise UsageError(f"--property {text!r} is not a P or R operator",
-                         hint="write e.g. 'Pmax=? [F \"goal\"]' or 'P>=0.9 [F \"goal\"]'")
+        raise UsageError(
+            f"--property {text!r} is not a P or R operator",
+            hint="write e.g. 'Pmax=? [F \"goal\"]' or 'P>=0.9 [F \"goal\"]'",
+        )
     q = f.clone()
     comparison = bound = None
     implicit = False
@@ -257,8 +270,14 @@ def prepare_property(text: str, prop) -> UserProperty:
             OD = stormpy.logic.OptimizationDirection
             q.set_optimality_type(OD.MINIMIZE if comparison in (">=", ">") else OD.MAXIMIZE)
             implicit = True
-    return UserProperty(text=text, formula=q, comparison=comparison, bound=bound, step_bound=_step_bound(text, f),
-                        implicit_direction=implicit)
+    return UserProperty(
+        text=text,
+        formula=q,
+        comparison=comparison,
+        bound=bound,
+        step_bound=_step_bound(text, f),
+        implicit_direction=implicit,
+    )
 
 
 def _step_bound(text: str, formula) -> int:
@@ -279,18 +298,21 @@ def check_user_property(model, up: UserProperty, env) -> Bounds:
     """The property at the initial state. Storm's errors on it (an unknown label or reward, P=?
     without min/max on an MDP) are the property's: exit 2, naming it."""
     if up.step_bound > MAX_STEP_BOUND or up.step_bound * model.nr_transitions > MAX_STEP_WORK:
-        raise UsageError(f"--property {up.text!r}: a step bound of {up.step_bound} on {model.nr_transitions} "
-                         f"transitions is about {up.step_bound * model.nr_transitions:.2g} operations",
-                         hint=f"twinguard checks step bounds up to {MAX_STEP_BOUND} and "
-                              f"{MAX_STEP_WORK:.0e} step x transition operations")
+        raise UsageError(
+            f"--property {up.text!r}: a step bound of {up.step_bound} on {model.nr_transitions} "
+            f"transitions is about {up.step_bound * model.nr_transitions:.2g} operations",
+            hint=f"twinguard checks step bounds up to {MAX_STEP_BOUND} and "
+            f"{MAX_STEP_WORK:.0e} step x transition operations",
+        )
     f = up.formula
     if f.is_reward_operator_formula and not f.has_reward_model_name() and len(model.reward_models) > 1:
         names = sorted(model.reward_models)
-        raise UsageError(f"--property {up.text!r} does not name its reward structure, and the model has "
-                         f"{len(names)}: {', '.join(names)}",
-                         hint=f"write R{{\"{names[0]}\"}}min=? [...] (or max)")
-    r = call(stormpy.model_checking, model, up.formula, environment=env, what=f"checking {up.text}",
-             error=UsageError)
+        raise UsageError(
+            f"--property {up.text!r} does not name its reward structure, and the model has "
+            f"{len(names)}: {', '.join(names)}",
+            hint=f"write R{{\"{names[0]}\"}}min=? [...] (or max)",
+        )
+    r = call(stormpy.model_checking, model, up.formula, environment=env, what=f"checking {up.text}", error=UsageError)
     if not r.is_quantitative():
         raise UsageError(f"--property {up.text!r} has no numerical value")
     return widened(_sound(r[model.initial_states[0]], f"--property {up.text!r}"), rounding(model))

@@ -5,18 +5,17 @@ way it can end into a result or a twinguard error: nothing a file does kills twi
 
 from __future__ import annotations
 
-import ctypes
 import faulthandler
 import multiprocessing as mp
 import os
 import signal
-import threading
 import time
 
-from verifier.core.errors import LimitError, ModelError, StormFailure, TwinguardError, UsageError
+from twinguard.verifier.core.errors import LimitError, ModelError, StormFailure, TwinguardError, UsageError
+from twinguard.verifier.core.processes import die_with_parent
 
-from . import _log
-from ._log import storm_log
+from . import _calls
+from ._calls import storm_log
 
 _PAGE = os.sysconf("SC_PAGE_SIZE")
 
@@ -42,42 +41,17 @@ class Crashed(ModelError):
         self.reason = reason
 
 
-_PR_SET_PDEATHSIG = 1
-
-
-def may_fork() -> bool:
-    """Whether this process may fork a child that goes on running Python (and Storm) beside it: no
-    Python thread but this one -- another could hold a lock at the fork (the import lock, a logging
-    handler's, a Dask worker's) that the child would then wait on for ever -- and not a daemonic
-    process, which may have no children. Threads that run no Python (OpenBLAS's pool) do not count:
-    OpenBLAS sets its pool up again in a forked child."""
-    return threading.active_count() == 1 and not mp.current_process().daemon
-
-
-def die_with_parent(parent: int) -> None:
-    """Let the kernel kill this child when the thread that forked it ends (Linux's parent-death
-    signal): the parent enforces the time and memory limits, so a child whose parent was killed
-    (kill -9, a Dask worker torn down) would otherwise run Storm on, unwatched, for ever. The forking
-    thread waits in run_isolated for as long as the child lives, so it never ends first by itself."""
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-    except (OSError, AttributeError):    # not Linux: no parent-death signal, the limits still hold
-        return
-    if os.getppid() != parent:          # the parent died before the signal was armed
-        os._exit(1)
-
-
 def _child(parent, writer, fn, args, kwargs):
     die_with_parent(parent)
-    _log.stage_pipe = writer          # stage() reports to the parent from now on
-    faulthandler.disable()            # a crash is the parent's to report, in one line
+    _calls.stage_pipe = writer  # stage() reports to the parent from now on
+    faulthandler.disable()  # a crash is the parent's to report, in one line
     try:
         with storm_log():
             result = fn(*args, **kwargs)
         writer.send(("ok", result))
     except TwinguardError as e:
         writer.send(("error", e))
-    except BaseException as e:  # noqa: BLE001 -- an internal fault, reported to the parent
+    except BaseException as e:
         writer.send(("internal", f"{type(e).__name__}: {e}"))
     finally:
         writer.close()
@@ -92,8 +66,16 @@ def _signal_name(code: int | None) -> str:
         return f"signal {-code}"
 
 
-def run_isolated(fn, *args, what: str, file: str | None = None, seconds: float | None = None,
-                 memory: int | None = None, memory_hint: str = "", **kwargs):
+def run_isolated(
+    fn,
+    *args,
+    what: str,
+    file: str | None = None,
+    seconds: float | None = None,
+    memory: int | None = None,
+    memory_hint: str = "",
+    **kwargs,
+):
     """``fn(*args, **kwargs)`` in a forked child; its (picklable) result, or:
 
     * the child's twinguard error, re-raised as it was;
@@ -104,9 +86,10 @@ def run_isolated(fn, *args, what: str, file: str | None = None, seconds: float |
     The child reports its stages (``_log.stage``), so every message says what Storm was doing."""
     if mp.current_process().daemon:
         # a daemonic process (a Dask worker started with its default daemon = True) may not fork
-        raise UsageError(f"{what} needs a child process, and this process is a daemon (a Dask worker?)",
-                         hint="start Dask workers with DASK_DISTRIBUTED__WORKER__DAEMON=False "
-                              "(twinguard's own clusters do)")
+        raise UsageError(
+            f"{what} needs a child process, and this process is a daemon (a Dask worker?)",
+            hint="start Dask workers with DASK_DISTRIBUTED__WORKER__DAEMON=False (twinguard's own clusters do)",
+        )
     ctx = mp.get_context("fork")
     reader, writer = ctx.Pipe(duplex=False)
     # not a daemon: the work may start children of its own (multi() under its time limit)
@@ -114,7 +97,7 @@ def run_isolated(fn, *args, what: str, file: str | None = None, seconds: float |
     t0 = time.monotonic()
     proc.start()
     writer.close()
-    base = _own_memory(proc.pid)      # the parent's heap, shared until written: counted once, here
+    base = _own_memory(proc.pid)  # the parent's heap, shared until written: counted once, here
     doing, outcome, eof = what, None, False
     try:
         while outcome is None:
@@ -132,23 +115,33 @@ def run_isolated(fn, *args, what: str, file: str | None = None, seconds: float |
             if not proc.is_alive() and not reader.poll(0):
                 break
             if seconds is not None and time.monotonic() - t0 > seconds:
-                raise LimitError(f"{what} did not finish within {seconds:g} s (stopped while {doing})",
-                                 file=file, hint="raise --time-limit, or check a smaller model")
+                raise LimitError(
+                    f"{what} did not finish within {seconds:g} s (stopped while {doing})",
+                    file=file,
+                    hint="raise --time-limit, or check a smaller model",
+                )
             if memory is not None and _own_memory(proc.pid) - base > memory:
-                raise LimitError(f"{what} needed more than {memory / 2**20:.0f} MB (stopped while {doing})",
-                                 file=file, hint=memory_hint or "check a smaller model")
+                raise LimitError(
+                    f"{what} needed more than {memory / 2**20:.0f} MB (stopped while {doing})",
+                    file=file,
+                    hint=memory_hint or "check a smaller model",
+                )
     finally:
         if eof and proc.is_alive():
-            proc.join(2.0)            # the child closed its end: let it finish dying, to name how
+            proc.join(2.0)  # the child closed its end: let it finish dying, to name how
         if proc.is_alive():
             proc.kill()
         proc.join()
         reader.close()
     if outcome is None:
         reason = _signal_name(proc.exitcode)
-        raise Crashed(f"Storm crashed ({reason}) while {doing}", reason=reason, file=file,
-                         hint="Storm cannot process this file -- a division by zero or an expression nested "
-                              "too deeply are known causes; fix the file")
+        raise Crashed(
+            f"Storm crashed ({reason}) while {doing}",
+            reason=reason,
+            file=file,
+            hint="Storm cannot process this file -- a division by zero or an expression nested "
+            "too deeply are known causes; fix the file",
+        )
     kind, value = outcome
     if kind == "ok":
         return value

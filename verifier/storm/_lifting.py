@@ -20,15 +20,15 @@ from dataclasses import dataclass
 
 import numpy as np
 import stormpy
-import stormpy.pars  # noqa: F401
+import stormpy.pars
 
-from verifier.core.errors import UsageError
+from twinguard.verifier.core.errors import UsageError
 
+from ._calls import call
 from ._check import scheduler_choice
-from ._log import call
 
 OD = stormpy.logic.OptimizationDirection
-SLACKS = (1.0, 4.0, 32.0, 1024.0)   # multiples of the precision tried to prove the bound
+SLACKS = (1.0, 4.0, 32.0, 1024.0)  # multiples of the precision tried to prove the bound
 
 
 @dataclass
@@ -44,8 +44,13 @@ class Extremum:
     seconds: float
 
     def as_dict(self) -> dict:
-        return {"value": self.value, "point": self.point, "bound": self.bound,
-                "direction": "max" if self.maximise else "min", "seconds": self.seconds}
+        return {
+            "value": self.value,
+            "point": self.point,
+            "bound": self.bound,
+            "direction": "max" if self.maximise else "min",
+            "seconds": self.seconds,
+        }
 
 
 def region(model, box: dict) -> object:
@@ -109,9 +114,16 @@ def extremum(chain, formula: str, program, reg, *, maximise: bool, precision: fl
     ``reg``, certified (module docstring)."""
     t0 = time.perf_counter()
     prop = call(stormpy.parse_property, formula, program, what=f"parsing {formula}")
-    v, where = call(stormpy.pars.compute_extremal_value, chain, prop, region=reg,
-                    direction=OD.MAXIMIZE if maximise else OD.MINIMIZE, precision=float(precision),
-                    absolute_precision=False, what=f"computing the extremum of {formula} over the region")
+    v, where = call(
+        stormpy.pars.compute_extremal_value,
+        chain,
+        prop,
+        region=reg,
+        direction=OD.MAXIMIZE if maximise else OD.MINIMIZE,
+        precision=float(precision),
+        absolute_precision=False,
+        what=f"computing the extremum of {formula} over the region",
+    )
     value = float(v)
     point = {k.name: float(x) for k, x in where.items()}
     bound = None

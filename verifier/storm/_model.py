@@ -17,14 +17,20 @@ from pathlib import Path
 
 import numpy as np
 import stormpy
-import stormpy.pars  # noqa: F401  (registers stormpy.pars)
+import stormpy.pars
 
-from verifier.core.errors import ModelError, UsageError, show_names
+from twinguard.verifier.core.errors import ModelError, UsageError, show_names
 
 from ._arrays import check_stochastic, state_values
-from ._log import call, stage, storm_log
-from ._program import (check_assigned_ranges, define_constants, parameter_names, parse_program, parse_properties,
-                       program_variables)
+from ._calls import call, stage, storm_log
+from ._program import (
+    check_assigned_ranges,
+    define_constants,
+    parameter_names,
+    parse_program,
+    parse_properties,
+    program_variables,
+)
 from ._rewards import check_finite, with_zero_rewards
 
 C = stormpy.RationalFunctionCoefficient
@@ -36,13 +42,13 @@ class BuiltModel:
 
     source: str
     program: object
-    model: object                      # SparseParametricMdp or SparseMdp
-    parameters: dict                   # name -> stormpy Variable (empty for plain models)
+    model: object  # SparseParametricMdp or SparseMdp
+    parameters: dict  # name -> stormpy Variable (empty for plain models)
     instantiator: object | None
     build_seconds: float
     variables: list[str] = field(default_factory=list)
-    properties: dict = field(default_factory=dict)   # property key (its text, or FILE:"name") -> parsed Property
-    valuation: dict | None = None      # the parameter values substituted at build time (a plain build)
+    properties: dict = field(default_factory=dict)  # property key (its text, or FILE:"name") -> parsed Property
+    valuation: dict | None = None  # the parameter values substituted at build time (a plain build)
     # twinguard's own templates use only q and 1-q: every instantiation in [0, 1] is stochastic
     stochastic_by_construction: bool = False
     _table: object = field(default=None, repr=False)
@@ -59,8 +65,11 @@ class BuiltModel:
 
     @property
     def size(self) -> dict:
-        return {"states": self.model.nr_states, "transitions": self.model.nr_transitions,
-                "choices": self.model.nr_choices}
+        return {
+            "states": self.model.nr_states,
+            "transitions": self.model.nr_transitions,
+            "choices": self.model.nr_choices,
+        }
 
     def check_valuation(self, valuation: dict[str, float]) -> None:
         _check_values(valuation, list(self.parameters))
@@ -108,14 +117,18 @@ class BuiltModel:
         table = self.state_table()
         unknown = sorted(set(valuation) - set(self.variables))
         if unknown:
-            raise UsageError(f"{what}: {show_names(unknown)} is not a variable of the model",
-                             hint=f"variables: {', '.join(self.variables)}")
+            raise UsageError(
+                f"{what}: {show_names(unknown)} is not a variable of the model",
+                hint=f"variables: {', '.join(self.variables)}",
+            )
         init = table[self.model.initial_states[0]]
         key = tuple(int(valuation[v]) if v in valuation else int(init[i]) for i, v in enumerate(self.variables))
         if key not in self._index:
             shown = ", ".join(f"{v}={k}" for v, k in zip(self.variables, key))
-            raise UsageError(f"{what} ({shown}) is not a reachable state of the model",
-                             hint="check the values against the model's variable ranges and dynamics")
+            raise UsageError(
+                f"{what} ({shown}) is not a reachable state of the model",
+                hint="check the values against the model's variable ranges and dynamics",
+            )
         return self._index[key]
 
     def build_at(self, valuation: dict[str, float]):
@@ -139,7 +152,9 @@ def _options(properties: list):
         # With exactly one formula Storm's builder makes that formula's target states absorbing,
         # which changes the state space under every other query; two formulas switch that off.
         properties = properties * 2
-    return stormpy.BuilderOptions(properties, build_full=True) if properties else stormpy.BuilderOptions(build_full=True)
+    return (
+        stormpy.BuilderOptions(properties, build_full=True) if properties else stormpy.BuilderOptions(build_full=True)
+    )
 
 
 def _dyadic_twin(prog) -> str | None:
@@ -164,8 +179,10 @@ def _dyadic_twin(prog) -> str | None:
             if any(q < zero or q > one for q in probs) or sum(probs, zero) != one:
                 return None
             positive = [i for i, q in enumerate(probs) if q != zero]
-            dyadic = {i: f"1/{2 ** min(k + 1, len(positive) - 1)}" if len(positive) > 1 else "1"
-                      for k, i in enumerate(positive)}
+            dyadic = {
+                i: f"1/{2 ** min(k + 1, len(positive) - 1)}" if len(positive) > 1 else "1"
+                for k, i in enumerate(positive)
+            }
             old = str(command)
             parts, twins = [], []
             for i, update in enumerate(command.updates):
@@ -174,11 +191,11 @@ def _dyadic_twin(prog) -> str | None:
                 if not u.startswith(head):
                     return None
                 parts.append(u)
-                twins.append(f"{dyadic.get(i, '0')} : {u[len(head):]}")
+                twins.append(f"{dyadic.get(i, '0')} : {u[len(head) :]}")
             body = " + ".join(parts) + ";"
-            if not old.endswith(body) or old not in text:     # not printed as expected: the exact way
+            if not old.endswith(body) or old not in text:  # not printed as expected: the exact way
                 return None
-            text = text.replace(old, old[:len(old) - len(body)] + " + ".join(twins) + ";")
+            text = text.replace(old, old[: len(old) - len(body)] + " + ".join(twins) + ";")
     return text
 
 
@@ -218,25 +235,38 @@ def _build_float(prog, path: str, properties: list):
         try:
             return stormpy.build_model(prog, options=options)
         except RuntimeError as e:
-            if not re.search(r"do not s(u|o)me? to one", str(e)):   # Storm spells it both ways
-                return call(stormpy.build_model, prog, options=options, what=f"building {path}",
-                                 error=ModelError, file=path)
+            if not re.search(r"do not s(u|o)me? to one", str(e)):  # Storm spells it both ways
+                return call(
+                    stormpy.build_model, prog, options=options, what=f"building {path}", error=ModelError, file=path
+                )
     try:
         twin = _dyadic_twin(prog)
-    except RuntimeError:             # a program Storm cannot print or evaluate so: the exact way
+    except RuntimeError:  # a program Storm cannot print or evaluate so: the exact way
         twin = None
     verdict = _check_beside(twin) if twin is not None else (lambda: False)
     try:
-        model = call(stormpy.build_model, prog, options=_options(properties), what=f"building {path}",
-                     error=ModelError, file=path)
+        model = call(
+            stormpy.build_model,
+            prog,
+            options=_options(properties),
+            what=f"building {path}",
+            error=ModelError,
+            file=path,
+        )
     finally:
-        holds = verdict()            # always reaped, even when the build failed
+        holds = verdict()  # always reaped, even when the build failed
     if not holds:
         exact = _options(properties)
         exact.set_exploration_checks()
-        call(stormpy.build_model[stormpy.Rational], prog, options=exact, what=f"checking {path} exactly",
-             error=ModelError, file=path)
-    check_stochastic(model, path)     # no negative probability, every row sums to one within rounding
+        call(
+            stormpy.build_model[stormpy.Rational],
+            prog,
+            options=exact,
+            what=f"checking {path} exactly",
+            error=ModelError,
+            file=path,
+        )
+    check_stochastic(model, path)  # no negative probability, every row sums to one within rounding
     return model
 
 
@@ -245,9 +275,9 @@ def _check_beside(twin: str):
     itself is built; returns the function that waits for its verdict. (Where fork fails, the check
     runs here, first.) The child dies with its parent, and any way it ends but a clean "holds"
     counts as "does not hold", which sends the caller to the exact check. Only a process that
-    :func:`may_fork <verifier.storm._isolate.may_fork>` forks: in a threaded one (a Dask worker)
+    :func:`may_fork <twinguard.verifier.storm._isolate.may_fork>` forks: in a threaded one (a Dask worker)
     another thread could hold a lock the child would wait on for ever, so the check runs here."""
-    from ._isolate import die_with_parent, may_fork
+    from twinguard.verifier.core.processes import die_with_parent, may_fork
 
     parent = os.getpid()
     try:
@@ -257,7 +287,7 @@ def _check_beside(twin: str):
     if pid < 0:
         holds = _structure_holds(twin)
         return lambda: holds
-    if pid == 0:                      # the child: no Python clean-up, no atexit, one exit code
+    if pid == 0:  # the child: no Python clean-up, no atexit, one exit code
         code = 1
         try:
             die_with_parent(parent)
@@ -268,12 +298,19 @@ def _check_beside(twin: str):
     def verdict() -> bool:
         _, status = os.waitpid(pid, 0)
         return os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+
     return verdict
 
 
-def build(prism_path: str | Path, constants: dict[str, str] | None = None,
-          properties: tuple[str, ...] = (), *, values: dict[str, float] | None = None, program=None,
-          stochastic_by_construction: bool = False) -> BuiltModel:
+def build(
+    prism_path: str | Path,
+    constants: dict[str, str] | None = None,
+    properties: tuple[str, ...] = (),
+    *,
+    values: dict[str, float] | None = None,
+    program=None,
+    stochastic_by_construction: bool = False,
+) -> BuiltModel:
     """Parse and build a PRISM MDP once. Undefined ``double`` constants are parameters; every other
     undefined constant must be given in ``constants``. ``properties`` that use expressions (not only
     labels) must be known at build time so that Storm labels the states they need.
@@ -304,10 +341,18 @@ def build(prism_path: str | Path, constants: dict[str, str] | None = None,
         check_finite(model, path)
         params, instantiator = {}, None
     seconds = time.perf_counter() - t0
-    return BuiltModel(source=path, program=prog, model=model, parameters=params, instantiator=instantiator,
-                      build_seconds=seconds, variables=program_variables(prog),
-                      properties=dict(zip(keys, parsed)), valuation=valuation,
-                      stochastic_by_construction=stochastic_by_construction)
+    return BuiltModel(
+        source=path,
+        program=prog,
+        model=model,
+        parameters=params,
+        instantiator=instantiator,
+        build_seconds=seconds,
+        variables=program_variables(prog),
+        properties=dict(zip(keys, parsed)),
+        valuation=valuation,
+        stochastic_by_construction=stochastic_by_construction,
+    )
 
 
 def check_structure_defined(prog, path: str) -> None:
@@ -315,20 +360,26 @@ def check_structure_defined(prog, path: str) -> None:
     command assigns a variable of a one-value range (:func:`check_assigned_ranges`)."""
     structural = [c.name for c in prog.get_undefined_constants() if str(c.type) != "rational"]
     if structural:
-        raise ModelError(f"undefined constant(s) {', '.join(structural)} fix the model's structure",
-                         file=path, hint="give them with --const NAME=VALUE")
+        raise ModelError(
+            f"undefined constant(s) {', '.join(structural)} fix the model's structure",
+            file=path,
+            hint="give them with --const NAME=VALUE",
+        )
     check_assigned_ranges(prog, path)
 
 
 def _check_values(values: dict[str, float], declared: list[str]) -> None:
     missing = sorted(set(declared) - set(values))
     if missing:
-        raise UsageError(f"no value for parameter(s) {', '.join(missing)}",
-                         hint="give every parameter a value (an estimator or --q-gen/--q-agg)")
+        raise UsageError(
+            f"no value for parameter(s) {', '.join(missing)}",
+            hint="give every parameter a value (an estimator or --q-gen/--q-agg)",
+        )
     extra = sorted(set(values) - set(declared))
     if extra:
-        raise UsageError(f"{', '.join(extra)} is not a parameter of this model",
-                         hint=f"parameters: {', '.join(declared) or 'none'}")
+        raise UsageError(
+            f"{', '.join(extra)} is not a parameter of this model", hint=f"parameters: {', '.join(declared) or 'none'}"
+        )
     for name, v in values.items():
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or not 0.0 <= v <= 1.0:
             raise UsageError(f"parameter {name} = {v!r} is not a probability in [0, 1]")
@@ -337,10 +388,16 @@ def _check_values(values: dict[str, float], declared: list[str]) -> None:
 def _build_parametric(prog, path: str, parsed: list, undefined):
     """(model, parameters in declaration order, instantiator)."""
     options = _options(parsed)
-    options.set_exploration_checks()   # symbolic: rejects probabilities that do not sum to one
-    model = call(stormpy.build_model[stormpy.RationalFunction], prog, options=options,
-                 what=f"building the parametric model of {path}", error=ModelError, file=path)
-    model = with_zero_rewards(model, stormpy.RationalFunction)   # before the instantiator, which copies it
+    options.set_exploration_checks()  # symbolic: rejects probabilities that do not sum to one
+    model = call(
+        stormpy.build_model[stormpy.RationalFunction],
+        prog,
+        options=options,
+        what=f"building the parametric model of {path}",
+        error=ModelError,
+        file=path,
+    )
+    model = with_zero_rewards(model, stormpy.RationalFunction)  # before the instantiator, which copies it
     # Storm hands the parameters over as a set (its order varies with the process's history): keep
     # the program's declaration order, so that every order derived from them (estimates, reports,
     # prediction classes) is the same on every build
@@ -348,7 +405,10 @@ def _build_parametric(prog, path: str, parsed: list, undefined):
     order = [c.name for c in undefined if c.name in found] + sorted(set(found) - {c.name for c in undefined})
     for c in undefined:
         if c.name not in found:
-            raise ModelError(f"parameter {c.name} is declared but no transition depends on it", file=path,
-                             hint="remove it, or give it a value with --const")
+            raise ModelError(
+                f"parameter {c.name} is declared but no transition depends on it",
+                file=path,
+                hint="remove it, or give it a value with --const",
+            )
     instantiator = call(stormpy.pars.ModelInstantiator, model, what="preparing the instantiator")
     return model, {name: found[name] for name in order}, instantiator

@@ -7,9 +7,9 @@ import numpy as np
 import stormpy
 from stormpy import developer
 
+from ._calls import call
 from ._check import scheduler_choices, with_precision
 from ._isolate import run_with_timeout
-from ._log import call
 
 
 def proposal_environment(precision: float):
@@ -30,8 +30,14 @@ class WeightedSum:
         self.mdp = mdp
         self.env = proposal_environment(precision)
         formula = prop.get_raw_formula()
-        self._checker, self._reverse = call(developer.create_weight_vector_checker, self.env, mdp, formula, True,
-                                            what="preparing the weighted-sum checker")
+        self._checker, self._reverse = call(
+            developer.create_weight_vector_checker,
+            self.env,
+            mdp,
+            formula,
+            True,
+            what="preparing the weighted-sum checker",
+        )
         self._checker.set_weighted_precision(precision)
 
     def choices(self, w: float) -> np.ndarray:

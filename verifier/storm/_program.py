@@ -8,9 +8,9 @@ from pathlib import Path
 
 import stormpy
 
-from verifier.core.errors import ModelError, UsageError, show_name, show_names
+from twinguard.verifier.core.errors import ModelError, UsageError, show_name, show_names
 
-from ._log import STORM_ERRORS, locate_identifier, stage, storm_log, storm_message
+from ._calls import STORM_ERRORS, locate_identifier, stage, storm_log, storm_message
 
 
 def parse_program(path: str | Path):
@@ -33,8 +33,9 @@ def parse_program(path: str | Path):
         msg = storm_message(err, log["text"])
         m = re.search(r"Parsing error at (\d+):(\d+):\s*(.*)", msg, re.S)
         if m:
-            raise ModelError(f"syntax error: {_with_caret(m.group(3))}", file=path, line=int(m.group(1)),
-                             column=int(m.group(2)))
+            raise ModelError(
+                f"syntax error: {_with_caret(m.group(3))}", file=path, line=int(m.group(1)), column=int(m.group(2))
+            )
         m = re.search(r"line (\d+)", msg)
         line, col = (int(m.group(1)), None) if m else locate_identifier(path, msg)
         if line is None:
@@ -42,8 +43,9 @@ def parse_program(path: str | Path):
         raise ModelError(msg, file=path, line=line, column=col)
     kind = str(prog.model_type).split(".")[-1]
     if kind != "MDP":
-        raise ModelError(f"twinguard verifies MDPs; this program is a {kind}",
-                         file=path, hint="declare the model type 'mdp'")
+        raise ModelError(
+            f"twinguard verifies MDPs; this program is a {kind}", file=path, hint="declare the model type 'mdp'"
+        )
     return prog
 
 
@@ -114,8 +116,10 @@ def define_constants(prog, constants: dict[str, str], file: str, properties: lis
     known = {c.name for c in prog.constants}
     unknown = sorted(set(constants) - known)
     if unknown:
-        raise UsageError(f"--const names unknown constant(s) {show_names(unknown)}",
-                         hint=f"the model's constants: {', '.join(sorted(known)) or 'none'}")
+        raise UsageError(
+            f"--const names unknown constant(s) {show_names(unknown)}",
+            hint=f"the model's constants: {', '.join(sorted(known)) or 'none'}",
+        )
     spec = ",".join(f"{k}={v}" for k, v in constants.items())
     with storm_log() as log:
         try:
@@ -129,8 +133,11 @@ def define_constants(prog, constants: dict[str, str], file: str, properties: lis
     if err is not None:
         msg = storm_message(err, log["text"])
         if "probabilit" in msg:
-            raise ModelError(f"at {spec} the probabilities of a command are not a distribution: {msg}", file=file,
-                             line=_locate_probability(file, msg))
+            raise ModelError(
+                f"at {spec} the probabilities of a command are not a distribution: {msg}",
+                file=file,
+                line=_locate_probability(file, msg),
+            )
         raise UsageError(f"cannot set constants {spec}: {msg}", hint=file)
     return prog if properties is None else (prog, list(properties))
 
@@ -140,21 +147,23 @@ def check_assigned_ranges(prog, path: str) -> None:
     ``--const`` may make it): Storm (stormpy 2.0) builds such a program wrongly -- the assignment
     clears the bits of the next variable, a state the program cannot reach -- and the answers with it.
     The error names the variable's declaration; such a variable is a constant."""
-    assigned = {a.variable.name for m in prog.modules for c in m.commands for u in c.updates
-                for a in u.assignments}
+    assigned = {a.variable.name for m in prog.modules for c in m.commands for u in c.updates for a in u.assignments}
     variables = list(prog.global_integer_variables) + [v for m in prog.modules for v in m.integer_variables]
     for v in variables:
         if v.name not in assigned:
             continue
         try:
             lo, hi = v.lower_bound_expression.evaluate_as_int(), v.upper_bound_expression.evaluate_as_int()
-        except STORM_ERRORS:        # a bound that is not a number yet (an undefined constant)
+        except STORM_ERRORS:  # a bound that is not a number yet (an undefined constant)
             continue
         if lo == hi:
-            raise ModelError(f"variable {show_name(v.name)} has the one-value range [{lo}..{hi}] and a command "
-                             "assigns it, which Storm builds wrongly (it reaches states the program cannot)",
-                             file=path, line=_declaration_line(path, v.name),
-                             hint=f"make it a constant (const int {show_name(v.name)} = {lo};) or widen its range")
+            raise ModelError(
+                f"variable {show_name(v.name)} has the one-value range [{lo}..{hi}] and a command "
+                "assigns it, which Storm builds wrongly (it reaches states the program cannot)",
+                file=path,
+                line=_declaration_line(path, v.name),
+                hint=f"make it a constant (const int {show_name(v.name)} = {lo};) or widen its range",
+            )
 
 
 def _declaration_line(path: str, name: str) -> int | None:
@@ -233,8 +242,9 @@ def parse_property_file(path: str | Path, prog) -> list[tuple[str, object]]:
             raise UsageError(f"invalid property: {detail}", file=str(path), line=line, column=column)
         raise UsageError(f"invalid properties: {' '.join(msg.split())}", file=str(path))
     if not props:
-        raise UsageError("the file holds no property", file=str(path),
-                         hint="write one per line, e.g. Pmax=? [F \"goal\"];")
+        raise UsageError(
+            "the file holds no property", file=str(path), hint="write one per line, e.g. Pmax=? [F \"goal\"];"
+        )
     _check_names(text, prog, "property", file=str(path))
     out = []
     for k, prop in enumerate(props, start=1):
@@ -266,7 +276,7 @@ def _check_names(text: str, prog, what: str, file: str | None = None) -> None:
     checking, as its own failure. With ``file``, ``text`` is that file's and the error names the line."""
     for number, line in enumerate(text.splitlines() if file else [text], start=1):
         formula = re.sub(r"//.*", "", line) if file else line
-        formula = re.sub(r'(^|;)\s*"[^"]*"\s*:', r"\1", formula)     # a property's own name ("name": ...)
+        formula = re.sub(r'(^|;)\s*"[^"]*"\s*:', r"\1", formula)  # a property's own name ("name": ...)
         where = {"file": file, "line": number} if file else {}
         subject = "a property" if file else f"{what} {text!r}"
         for m in re.finditer(r'(R\s*\{\s*)?"([^"]*)"', formula):
@@ -274,13 +284,18 @@ def _check_names(text: str, prog, what: str, file: str | None = None) -> None:
             if m.group(1):
                 if not prog.has_reward_model(name):
                     known = ", ".join(r.name for r in prog.reward_models) or "none"
-                    raise UsageError(f"{subject} names the reward structure \"{show_name(name)}\", which the "
-                                     "model lacks", hint=f"reward structures: {known}", **where)
+                    raise UsageError(
+                        f"{subject} names the reward structure \"{show_name(name)}\", which the model lacks",
+                        hint=f"reward structures: {known}",
+                        **where,
+                    )
             elif name not in ("init", "deadlock") and not prog.has_label(name):
                 known = ", ".join(lab.name for lab in prog.labels) or "none"
-                raise UsageError(f"{subject} names the label \"{show_name(name)}\", which the model lacks",
-                                 hint=f"labels: {known}", **where)
-
+                raise UsageError(
+                    f"{subject} names the label \"{show_name(name)}\", which the model lacks",
+                    hint=f"labels: {known}",
+                    **where,
+                )
 
 
 def program_variables(prog) -> list[str]:
@@ -295,8 +310,9 @@ def has_labels_and_reward(prog, labels, reward: str) -> bool:
     return all(prog.has_label(lab) for lab in labels) and prog.has_reward_model(reward)
 
 
-def describe(path: str | Path, constants: dict[str, str] | None = None, *, with_size: bool = True,
-             max_states: int | None = None) -> dict:
+def describe(
+    path: str | Path, constants: dict[str, str] | None = None, *, with_size: bool = True, max_states: int | None = None
+) -> dict:
     """A structured description of a PRISM file (what ``twinguard inspect`` prints); the built
     size is refused above ``max_states``."""
     from ._model import build
@@ -307,15 +323,30 @@ def describe(path: str | Path, constants: dict[str, str] | None = None, *, with_
     consts = []
     for c in raw.constants:
         given = (constants or {}).get(c.name)
-        consts.append({"name": c.name, "type": str(c.type), "defined": bool(c.defined) or given is not None,
-                       "value": str(c.definition) if c.defined else given})
+        consts.append(
+            {
+                "name": c.name,
+                "type": str(c.type),
+                "defined": bool(c.defined) or given is not None,
+                "value": str(c.definition) if c.defined else given,
+            }
+        )
     params = parameter_names(prog)
     modules = []
-    for m in prog.modules:          # --const applied: ranges and initial values as they are built
-        vs = [{"name": v.name, "type": "int", "range": [str(v.lower_bound_expression), str(v.upper_bound_expression)],
-               "init": str(v.initial_value_expression)} for v in m.integer_variables]
-        vs += [{"name": v.name, "type": "bool", "range": None, "init": str(v.initial_value_expression)}
-               for v in m.boolean_variables]
+    for m in prog.modules:  # --const applied: ranges and initial values as they are built
+        vs = [
+            {
+                "name": v.name,
+                "type": "int",
+                "range": [str(v.lower_bound_expression), str(v.upper_bound_expression)],
+                "init": str(v.initial_value_expression),
+            }
+            for v in m.integer_variables
+        ]
+        vs += [
+            {"name": v.name, "type": "bool", "range": None, "init": str(v.initial_value_expression)}
+            for v in m.boolean_variables
+        ]
         modules.append({"name": m.name, "variables": vs, "commands": len(m.commands)})
     out = {
         "file": path,
@@ -323,17 +354,19 @@ def describe(path: str | Path, constants: dict[str, str] | None = None, *, with_
         "constants": consts,
         "parameters": params,
         "modules": modules,
-        "labels": [{"name": lab.name, "expression": str(lab.expression)} for lab in raw.labels],   # as written
+        "labels": [{"name": lab.name, "expression": str(lab.expression)} for lab in raw.labels],  # as written
         "reward_structures": [r.name for r in raw.reward_models],
         "size": None,
     }
     if with_size:
         built = build(path, constants, program=prog)
         if max_states is not None and built.size["states"] > max_states:
-            from verifier.core.errors import LimitError
-            raise LimitError(f"the model has {built.size['states']:,} states, more than --max-states {max_states:,}",
-                             file=path, hint="raise --max-states, or inspect with --no-build")
-        out["size"] = {**built.size, "parametric": built.is_parametric,
-                       "build_seconds": round(built.build_seconds, 4)}
-    return out
+            from twinguard.verifier.core.errors import LimitError
 
+            raise LimitError(
+                f"the model has {built.size['states']:,} states, more than --max-states {max_states:,}",
+                file=path,
+                hint="raise --max-states, or inspect with --no-build",
+            )
+        out["size"] = {**built.size, "parametric": built.is_parametric, "build_seconds": round(built.build_seconds, 4)}
+    return out

@@ -19,8 +19,7 @@ import numpy as np
 import stormpy
 from stormpy.developer import storage
 
-from verifier.core.errors import ModelError
-
+from twinguard.verifier.core.errors import ModelError
 
 
 def _zero(value_type):
@@ -31,8 +30,9 @@ def _zero(value_type):
 
 def is_empty(reward_model) -> bool:
     """Does the reward model have no state, state-action or transition rewards at all?"""
-    return not (reward_model.has_state_rewards or reward_model.has_state_action_rewards
-                or reward_model.has_transition_rewards)
+    return not (
+        reward_model.has_state_rewards or reward_model.has_state_action_rewards or reward_model.has_transition_rewards
+    )
 
 
 def empty_reward_models(model) -> list[str]:
@@ -49,12 +49,17 @@ def with_zero_rewards(model, value_type=float):
     if not empty:
         return model
     zero = _zero(value_type)
-    rewards = {name: (storage.SparseRewardModel[value_type](
-                          optional_state_action_reward_vector=[zero] * model.nr_choices)
-                      if name in empty else rm)
-               for name, rm in model.reward_models.items()}
-    comps = storage.SparseModelComponents[value_type](transition_matrix=model.transition_matrix,
-                                                      state_labeling=model.labeling, reward_models=rewards)
+    rewards = {
+        name: (
+            storage.SparseRewardModel[value_type](optional_state_action_reward_vector=[zero] * model.nr_choices)
+            if name in empty
+            else rm
+        )
+        for name, rm in model.reward_models.items()
+    }
+    comps = storage.SparseModelComponents[value_type](
+        transition_matrix=model.transition_matrix, state_labeling=model.labeling, reward_models=rewards
+    )
     if model.has_state_valuations():
         comps.state_valuations = model.state_valuations
     if model.has_choice_labeling():
@@ -69,9 +74,10 @@ def check_finite(model, path: str) -> None:
     """Every state and state-action reward of a double model is a finite number, else a ModelError
     naming the reward structure, the state and (for a choice) its action."""
     for name, rm in model.reward_models.items():
-        for kind, present, values in (("state", rm.has_state_rewards, lambda rm=rm: rm.state_rewards),
-                                      ("state-action", rm.has_state_action_rewards,
-                                       lambda rm=rm: rm.state_action_rewards)):
+        for kind, present, values in (
+            ("state", rm.has_state_rewards, lambda rm=rm: rm.state_rewards),
+            ("state-action", rm.has_state_action_rewards, lambda rm=rm: rm.state_action_rewards),
+        ):
             if not present:
                 continue
             v = np.asarray(values(), dtype=np.float64)
@@ -81,13 +87,19 @@ def check_finite(model, path: str) -> None:
             i = int(bad[0])
             state, action = i, ""
             if kind == "state-action":
-                m = model.transition_matrix       # the error path only: a loop over the states is fine
+                m = model.transition_matrix  # the error path only: a loop over the states is fine
                 state = next(s for s in range(model.nr_states) if m.get_row_group_start(s + 1) > i)
                 if model.has_choice_labeling():
                     labels = sorted(model.choice_labeling.get_labels_of_choice(i))
                     action = f", action {labels[0]}" if labels else ""
-            where = (model.state_valuations.to_string(state).replace("\t", " ") if model.has_state_valuations()
-                     else f"state {state}")
+            where = (
+                model.state_valuations.to_string(state).replace("\t", " ")
+                if model.has_state_valuations()
+                else f"state {state}"
+            )
             value = "NaN" if math.isnan(v[i]) else str(v[i])
-            raise ModelError(f"reward structure \"{name}\": the {kind} reward at {where}{action} is {value}",
-                             file=path, hint="a division by zero in a reward expression? rewards must be finite")
+            raise ModelError(
+                f"reward structure \"{name}\": the {kind} reward at {where}{action} is {value}",
+                file=path,
+                hint="a division by zero in a reward expression? rewards must be finite",
+            )

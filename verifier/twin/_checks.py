@@ -4,11 +4,11 @@ was expected. Nothing here computes anything beyond the check itself."""
 from __future__ import annotations
 
 import math
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 
-from verifier.core.errors import UsageError
+from twinguard.verifier.core.errors import UsageError
 
 
 def is_real(value) -> bool:
@@ -42,8 +42,10 @@ def check_q(q, name="q") -> float:
 def check_qs(qs) -> dict[str, float]:
     """The mapping manoeuvre class -> q, with every q a probability (order kept)."""
     if not isinstance(qs, Mapping) or not qs:
-        raise UsageError("qs must be a non-empty mapping manoeuvre class -> q, "
-                         f"got {type(qs).__name__}", hint='e.g. {"gentle": 0.02, "aggressive": 0.1}')
+        raise UsageError(
+            f"qs must be a non-empty mapping manoeuvre class -> q, got {type(qs).__name__}",
+            hint='e.g. {"gentle": 0.02, "aggressive": 0.1}',
+        )
     return {str(k): check_q(v, f"q of class {k!r}") for k, v in qs.items()}
 
 
@@ -64,8 +66,7 @@ def levels_of_size(n: int, what: str) -> int:
 def check_distribution(p, what: str, n: int | None = None) -> np.ndarray:
     arr = np.asarray(p, dtype=float)
     if arr.ndim != 1 or (n is not None and arr.shape[0] != n):
-        raise UsageError(f"{what} must be a vector of {n if n else 'levels^2'} probabilities, "
-                         f"got shape {arr.shape}")
+        raise UsageError(f"{what} must be a vector of {n if n else 'levels^2'} probabilities, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)) or np.any(arr < 0) or abs(arr.sum() - 1.0) > 1e-8:
         raise UsageError(f"{what} must be non-negative and sum to 1 (sum is {arr.sum():.12g})")
     return arr
@@ -75,16 +76,19 @@ def check_likelihood(C, n: int) -> np.ndarray:
     """C[o, d] = p(O = o | D = d): (n, n), finite, non-negative, every column summing to one."""
     arr = np.asarray(C, dtype=float)
     if arr.shape != (n, n):
-        raise UsageError(f"the likelihood C[o, d] must have shape ({n}, {n}), got {arr.shape}",
-                         hint="use Confusion.likelihood() from verifier.twin.confusion")
+        raise UsageError(
+            f"the likelihood C[o, d] must have shape ({n}, {n}), got {arr.shape}",
+            hint="use Confusion.likelihood() from twinguard.verifier.twin.confusion",
+        )
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):
         raise UsageError("the likelihood C[o, d] must be finite and non-negative")
     sums = arr.sum(axis=0)
     if np.max(np.abs(sums - 1.0)) > 1e-8:
-        raise UsageError("every column C[:, d] of the likelihood must sum to 1 over observations o "
-                         f"(worst column sums to {sums[np.argmax(np.abs(sums - 1))]:.12g})",
-                         hint="C[o, d] = p(O = o | D = d); pass the transpose of a row-normalised "
-                              "confusion matrix")
+        raise UsageError(
+            "every column C[:, d] of the likelihood must sum to 1 over observations o "
+            f"(worst column sums to {sums[np.argmax(np.abs(sums - 1))]:.12g})",
+            hint="C[o, d] = p(O = o | D = d); pass the transpose of a row-normalised confusion matrix",
+        )
     return arr
 
 
@@ -97,8 +101,7 @@ def observation_index(o, n: int, levels: int) -> int:
     try:
         i1, i2 = (int(v) for v in o)
     except (TypeError, ValueError):
-        raise UsageError(f"an observation is a state index 0..{n - 1} or a level pair (i1, i2), "
-                         f"got {o!r}") from None
+        raise UsageError(f"an observation is a state index 0..{n - 1} or a level pair (i1, i2), got {o!r}") from None
     return state_index(i1, i2, levels)
 
 
@@ -108,5 +111,6 @@ def class_of(action, qs: Mapping[str, float]) -> str:
         return str(action)
     if isinstance(action, (int, np.integer)) and not isinstance(action, bool) and 0 <= action < len(qs):
         return list(qs)[int(action)]
-    raise UsageError(f"unknown manoeuvre class {action!r}",
-                     hint=f"use one of {', '.join(map(repr, qs))} (or its position)")
+    raise UsageError(
+        f"unknown manoeuvre class {action!r}", hint=f"use one of {', '.join(map(repr, qs))} (or its position)"
+    )

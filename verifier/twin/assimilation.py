@@ -27,14 +27,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from verifier.core.errors import ScenarioError, UsageError
+from twinguard.verifier.core.errors import ScenarioError, UsageError
 
 from .confusion import confusion_matrix
 from .network import expected_level_trials, expected_trials, state_index
 from .sensors import SensorModel
 
 if TYPE_CHECKING:
-    from generator import Scenario
+    from twinguard.generator import Scenario
 
 __all__ = ["sensor_model_for", "StrainTwin"]
 
@@ -48,13 +48,18 @@ def sensor_model_for(scenario: Scenario) -> SensorModel:
     except UsageError as e:
         key = e.field or next((k for k in scenario.sensors if k in e.message), None)
         line = scenario.sensors_lines.get(key) if key else None
-        raise ScenarioError(e.message, file=scenario.path, line=line,
-                            field=f"sensors.{key}" if key else "sensors", hint=e.hint) from None
+        raise ScenarioError(
+            e.message, file=scenario.path, line=line, field=f"sensors.{key}" if key else "sensors", hint=e.hint
+        ) from None
     if model.levels != scenario.damage.failure_level + 1:
-        raise ScenarioError(f"the sensors resolve {model.levels} damage levels but the model has "
-                            f"{scenario.damage.failure_level + 1} (0..{scenario.damage.failure_level})",
-                            file=scenario.path, line=scenario.sensors_lines.get("levels"), field="sensors.levels",
-                            hint="drop sensors.levels or set it to failure_level + 1")
+        raise ScenarioError(
+            f"the sensors resolve {model.levels} damage levels but the model has "
+            f"{scenario.damage.failure_level + 1} (0..{scenario.damage.failure_level})",
+            file=scenario.path,
+            line=scenario.sensors_lines.get("levels"),
+            field="sensors.levels",
+            hint="drop sensors.levels or set it to failure_level + 1",
+        )
     return model
 
 
@@ -62,7 +67,7 @@ class StrainTwin:
     """Sensor simulation, estimation and filtering for one mission.
 
     The confusion matrix comes from ``cache_dir`` (default: twinguard's cache folder,
-    :func:`verifier.core.runs.cache_dir`), built there on first use; the belief starts certain at
+    :func:`twinguard.verifier.core.runs.cache_dir`), built there on first use; the belief starts certain at
     the scenario's initial damage (the wing is calibrated at t = 0)."""
 
     def __init__(self, scenario: Scenario, cache_dir: str | os.PathLike | None = None, progress=None):
@@ -84,8 +89,11 @@ class StrainTwin:
         o = state_index(estimate[0], estimate[1], self.levels)
         et = expected_trials(self.belief, parameter, float(q), self.C, o)
         self.belief = et.posterior
-        return {"successes": [float(v) for v in et.successes], "weights": [float(v) for v in et.trials],
-                **self._summary()}
+        return {
+            "successes": [float(v) for v in et.successes],
+            "weights": [float(v) for v in et.trials],
+            **self._summary(),
+        }
 
     def assimilate_levels(self, rates, estimate: tuple[int, int]) -> dict:
         """Filter one step of a state-dependent class (``rates[z]``: its probability at level z); the
@@ -101,4 +109,3 @@ class StrainTwin:
         safe = grid[: self.levels - 1, : self.levels - 1]
         i1, i2 = np.unravel_index(int(np.argmax(safe)), safe.shape)
         return {"mean": mean, "map": (int(i1), int(i2))}
-

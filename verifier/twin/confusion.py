@@ -13,14 +13,14 @@ import math
 import os
 import tempfile
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-from verifier.core import runs
-from verifier.core.errors import UsageError
+from twinguard.verifier.core import runs
+from twinguard.verifier.core.errors import UsageError
 
 from ._checks import is_real
 from .sensors import FORMAT_VERSION, SensorModel
@@ -35,7 +35,7 @@ class Confusion:
     counts: np.ndarray
     levels: int
     key: str = ""
-    source: str = "built"      # "built" or "cache"
+    source: str = "built"  # "built" or "cache"
     path: Path | None = field(default=None, repr=False)
 
     def __post_init__(self):
@@ -58,7 +58,7 @@ class Confusion:
 
     def _component_hits(self):
         lv = self.levels
-        c4 = self.counts.reshape(lv, lv, lv, lv)        # [true i1, true i2, est i1, est i2]
+        c4 = self.counts.reshape(lv, lv, lv, lv)  # [true i1, true i2, est i1, est i2]
         hit1 = np.array([c4[i, :, i, :].sum() for i in range(lv)])
         hit2 = np.array([c4[:, j, :, j].sum() for j in range(lv)])
         per_level = self.counts.sum(axis=1).reshape(lv, lv)
@@ -97,24 +97,30 @@ class Confusion:
         observation the empirical matrix never produced would be impossible evidence (0/0).
         """
         if not is_real(smoothing) or not math.isfinite(smoothing) or not smoothing > 0:
-            raise UsageError(f"likelihood smoothing must be a positive number, got {smoothing!r}",
-                             hint="e.g. smoothing=1e-3; zero would leave impossible observations")
+            raise UsageError(
+                f"likelihood smoothing must be a positive number, got {smoothing!r}",
+                hint="e.g. smoothing=1e-3; zero would leave impossible observations",
+            )
         n = self.n_states
         return ((self.matrix + smoothing / n) / (1.0 + smoothing)).T.copy()
 
     def as_dict(self) -> dict:
-        return {"key": self.key, "levels": self.levels,
-                "n_realisations": int(self.counts.sum(axis=1).max()),
-                "accuracy": self.accuracy, "accuracy_z1": self.accuracy_z1,
-                "accuracy_z2": self.accuracy_z2,
-                "accuracy_z1_by_level": self.accuracy_z1_by_level.tolist(),
-                "accuracy_z2_by_level": self.accuracy_z2_by_level.tolist(),
-                "counts": self.counts.tolist()}
+        return {
+            "key": self.key,
+            "levels": self.levels,
+            "n_realisations": int(self.counts.sum(axis=1).max()),
+            "accuracy": self.accuracy,
+            "accuracy_z1": self.accuracy_z1,
+            "accuracy_z2": self.accuracy_z2,
+            "accuracy_z1_by_level": self.accuracy_z1_by_level.tolist(),
+            "accuracy_z2_by_level": self.accuracy_z2_by_level.tolist(),
+            "counts": self.counts.tolist(),
+        }
 
 
 def cache_path(model: SensorModel, cache_dir: str | os.PathLike | None = None) -> Path:
     """The cache file of ``model``'s confusion matrix: ``confusion-<key>.npz`` in ``cache_dir``, or
-    in twinguard's cache folder (:func:`verifier.core.runs.cache_dir`) when none is given."""
+    in twinguard's cache folder (:func:`twinguard.verifier.core.runs.cache_dir`) when none is given."""
     base = Path(cache_dir).expanduser() if cache_dir is not None else runs.cache_dir()
     return base / f"confusion-{model.key()}.npz"
 
@@ -126,8 +132,7 @@ def noise_draws(model: SensorModel, state: int) -> np.ndarray:
     sigma share the same draws (common random numbers), and fewer realisations use a prefix of them.
     """
     child = np.random.SeedSequence(model.seed).spawn(model.n_states)[state]
-    return np.random.Generator(np.random.PCG64(child)).standard_normal(
-        (model.n_realisations, model.n_gauges))
+    return np.random.Generator(np.random.PCG64(child)).standard_normal((model.n_realisations, model.n_gauges))
 
 
 def build_counts(model: SensorModel, progress: Callable[[int, int], None] | None = None) -> np.ndarray:
@@ -158,8 +163,7 @@ def _load(path: Path, model: SensorModel) -> np.ndarray:
             raise ValueError(f"key {str(data['key'])!r} does not match the model ({model.key()})")
         counts = np.array(data["counts"])
     if counts.shape != (n, n) or not np.issubdtype(counts.dtype, np.integer):
-        raise ValueError(f"counts have shape {counts.shape} and dtype {counts.dtype}, "
-                         f"expected ({n}, {n}) integers")
+        raise ValueError(f"counts have shape {counts.shape} and dtype {counts.dtype}, expected ({n}, {n}) integers")
     if np.any(counts < 0) or np.any(counts.sum(axis=1) != model.n_realisations):
         raise ValueError(f"counts rows do not each sum to n_realisations = {model.n_realisations}")
     return counts
@@ -180,9 +184,13 @@ def _save(path: Path, model: SensorModel, counts: np.ndarray) -> None:
         raise
 
 
-def confusion_matrix(model: SensorModel, cache_dir: str | os.PathLike | None = None,
-                     progress: Callable[[int, int], None] | None = None, *,
-                     use_cache: bool = True) -> Confusion:
+def confusion_matrix(
+    model: SensorModel,
+    cache_dir: str | os.PathLike | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    *,
+    use_cache: bool = True,
+) -> Confusion:
     """The estimator's confusion matrix for ``model``, cached as ``confusion-<key>.npz``.
 
     ``cache_dir`` defaults to twinguard's cache folder ($TWINGUARD_CACHE, or ~/.cache/twinguard).
@@ -197,9 +205,12 @@ def confusion_matrix(model: SensorModel, cache_dir: str | os.PathLike | None = N
     if path is not None and path.exists():
         try:
             counts = _load(path, model)
-        except Exception as exc:          # corrupt, truncated, foreign: rebuild, never trust it
-            warnings.warn(f"confusion-matrix cache {path} is unusable ({type(exc).__name__}: {exc}); "
-                          "rebuilding it", RuntimeWarning, stacklevel=2)
+        except Exception as exc:  # corrupt, truncated, foreign: rebuild, never trust it
+            warnings.warn(
+                f"confusion-matrix cache {path} is unusable ({type(exc).__name__}: {exc}); rebuilding it",
+                RuntimeWarning,
+                stacklevel=2,
+            )
         else:
             if progress is not None:
                 total = model.n_states * model.n_realisations
@@ -210,7 +221,11 @@ def confusion_matrix(model: SensorModel, cache_dir: str | os.PathLike | None = N
         try:
             _save(path, model, counts)
         except OSError as exc:
-            warnings.warn(f"could not write the confusion-matrix cache {path} ({exc}); "
-                          f"set {runs.CACHE_ENV} to a writable directory", RuntimeWarning, stacklevel=2)
+            warnings.warn(
+                f"could not write the confusion-matrix cache {path} ({exc}); "
+                f"set {runs.CACHE_ENV} to a writable directory",
+                RuntimeWarning,
+                stacklevel=2,
+            )
             path = None
     return Confusion(counts, model.levels, key=model.key(), source="built", path=path)

@@ -18,20 +18,45 @@ variable elimination on the unrolled network, as a slow reference.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Mapping, NamedTuple, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
-from verifier.core.errors import UsageError
+from twinguard.verifier.core.errors import UsageError
 
-from ._checks import (check_distribution, check_horizon, check_levels, check_likelihood, check_q, check_qs,
-                      class_of, levels_of_size, observation_index, state_index)
+from ._checks import (
+    check_distribution,
+    check_horizon,
+    check_levels,
+    check_likelihood,
+    check_q,
+    check_qs,
+    class_of,
+    levels_of_size,
+    observation_index,
+    state_index,
+)
 
-__all__ = ["state_index", "state_levels", "panel_matrix", "transition", "Filter", "filter_sequence",
-           "ExpectedTrials", "expected_trials", "LevelTrials", "level_transition", "expected_level_trials",
-           "simulate_trajectory", "Prediction", "policy_arrays", "predict"]
+__all__ = [
+    "state_index",
+    "state_levels",
+    "panel_matrix",
+    "transition",
+    "Filter",
+    "filter_sequence",
+    "ExpectedTrials",
+    "expected_trials",
+    "LevelTrials",
+    "level_transition",
+    "expected_level_trials",
+    "simulate_trajectory",
+    "Prediction",
+    "policy_arrays",
+    "predict",
+]
 
 
 # ---- state indexing and damage dynamics ---------------------------------------------------------
@@ -79,7 +104,7 @@ class Filter:
         self._history = [self._b.copy()]
         self.actions: list[str] = []
         self.observations: list[int] = []
-        self.log_evidence = 0.0            # log p(o_1..o_t | u_0..u_{t-1})
+        self.log_evidence = 0.0  # log p(o_1..o_t | u_0..u_{t-1})
 
     @property
     def belief(self) -> np.ndarray:
@@ -110,10 +135,11 @@ class Filter:
         unnorm = self.C[o] * (self._b @ self._T[u])
         z = float(unnorm.sum())
         if not z > 0.0 or not math.isfinite(z):
-            raise UsageError(f"observation {o} {divmod(o, self.levels)} at step {self.t + 1} is "
-                             "impossible under the predicted belief (p(o | past) = 0)",
-                             hint="smooth the likelihood (Confusion.likelihood(smoothing > 0)) or "
-                                  "check the manoeuvre sequence")
+            raise UsageError(
+                f"observation {o} {divmod(o, self.levels)} at step {self.t + 1} is "
+                "impossible under the predicted belief (p(o | past) = 0)",
+                hint="smooth the likelihood (Confusion.likelihood(smoothing > 0)) or check the manoeuvre sequence",
+            )
         self._b = unnorm / z
         self.log_evidence += math.log(z)
         self._history.append(self._b.copy())
@@ -125,8 +151,10 @@ class Filter:
 def filter_sequence(b0, C, qs: Mapping[str, float], actions: Sequence, observations: Sequence) -> np.ndarray:
     """Filtered beliefs (T + 1, n): b_0 = b0 and b_t = p(D_t | o_1..o_t, u_0..u_{t-1})."""
     if len(actions) != len(observations):
-        raise UsageError(f"{len(actions)} actions but {len(observations)} observations",
-                         hint="action u_{t-1} precedes observation o_t: give one of each per step")
+        raise UsageError(
+            f"{len(actions)} actions but {len(observations)} observations",
+            hint="action u_{t-1} precedes observation o_t: give one of each per step",
+        )
     f = Filter(b0, C, qs)
     for u, o in zip(actions, observations):
         f.step(u, o)
@@ -150,8 +178,8 @@ class ExpectedTrials(NamedTuple):
 @lru_cache(maxsize=8)
 def _advance_masks(levels: int):
     i1, i2 = np.divmod(np.arange(levels * levels), levels)
-    adv1 = (i1[None, :] == i1[:, None] + 1)
-    adv2 = (i2[None, :] == i2[:, None] + 1)
+    adv1 = i1[None, :] == i1[:, None] + 1
+    adv2 = i2[None, :] == i2[:, None] + 1
     below1 = i1 < levels - 1
     below2 = i2 < levels - 1
     return adv1, adv2, below1, below2
@@ -180,8 +208,10 @@ def expected_trials(b_prev, action_class, q, C, obs) -> ExpectedTrials:
     joint = b_prev[:, None] * transition(rate, levels) * C[o][None, :]
     z = float(joint.sum())
     if not z > 0.0 or not math.isfinite(z):
-        raise UsageError(f"observation {o} is impossible after manoeuvre {action_class!r} from b_prev",
-                         hint="smooth the likelihood (Confusion.likelihood(smoothing > 0))")
+        raise UsageError(
+            f"observation {o} is impossible after manoeuvre {action_class!r} from b_prev",
+            hint="smooth the likelihood (Confusion.likelihood(smoothing > 0))",
+        )
     joint /= z
     adv1, adv2, below1, below2 = _advance_masks(levels)
     prev = joint.sum(axis=1)
@@ -227,8 +257,10 @@ def expected_level_trials(b_prev, rates, C, obs) -> LevelTrials:
     joint = b_prev[:, None] * level_transition(rates, levels) * C[o][None, :]
     z = float(joint.sum())
     if not z > 0.0 or not math.isfinite(z):
-        raise UsageError(f"observation {o} is impossible after the manoeuvre from b_prev",
-                         hint="smooth the likelihood (Confusion.likelihood(smoothing > 0))")
+        raise UsageError(
+            f"observation {o} is impossible after the manoeuvre from b_prev",
+            hint="smooth the likelihood (Confusion.likelihood(smoothing > 0))",
+        )
     joint /= z
     adv1, adv2, _, _ = _advance_masks(levels)
     prev = joint.sum(axis=1).reshape(levels, levels)
@@ -240,8 +272,9 @@ def expected_level_trials(b_prev, rates, C, obs) -> LevelTrials:
     return LevelTrials(np.clip(np.minimum(successes, trials), 0.0, 1.0), trials, joint.sum(axis=0))
 
 
-def simulate_trajectory(d0: int, qs: Mapping[str, float], actions: Sequence, rng: np.random.Generator,
-                        C=None, levels: int = 9):
+def simulate_trajectory(
+    d0: int, qs: Mapping[str, float], actions: Sequence, rng: np.random.Generator, C=None, levels: int = 9
+):
     """Sample true states d_0..d_T under the manoeuvres and, if C is given, observations o_1..o_T.
 
     Returns (states (T+1,), observations (T,) or None).
@@ -270,7 +303,7 @@ def simulate_trajectory(d0: int, qs: Mapping[str, float], actions: Sequence, rng
 class Prediction:
     """Predicted marginals p(D_t), t = 0..horizon, and summaries per panel."""
 
-    marginals: np.ndarray          # (horizon + 1, levels^2)
+    marginals: np.ndarray  # (horizon + 1, levels^2)
     levels: int
     level_step: float = 0.1
 
@@ -312,22 +345,24 @@ def _policy_step(p, classes: list[str], n: int, where: str) -> np.ndarray:
     if isinstance(p, Mapping):
         unknown = sorted(set(map(str, p)) - set(classes))
         if unknown:
-            raise UsageError(f"policy{where} names unknown manoeuvre classes {unknown}",
-                             hint=f"classes are {classes}")
-        arr = np.array([np.broadcast_to(np.asarray(p.get(u, 0.0), dtype=float), (n,))
-                        for u in classes])
+            raise UsageError(f"policy{where} names unknown manoeuvre classes {unknown}", hint=f"classes are {classes}")
+        arr = np.array([np.broadcast_to(np.asarray(p.get(u, 0.0), dtype=float), (n,)) for u in classes])
     else:
         arr = np.asarray(p, dtype=float)
     if arr.shape != (k, n):
-        raise UsageError(f"policy{where} must have shape (n_classes={k}, {n}), got {arr.shape}",
-                         hint="pi[u, d] = p(U = u | D = d), classes in the order of qs")
+        raise UsageError(
+            f"policy{where} must have shape (n_classes={k}, {n}), got {arr.shape}",
+            hint="pi[u, d] = p(U = u | D = d), classes in the order of qs",
+        )
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):
         raise UsageError(f"policy{where} has negative or non-finite probabilities")
     sums = arr.sum(axis=0)
     if np.max(np.abs(sums - 1.0)) > 1e-8:
-        raise UsageError(f"policy{where}: pi(. | d) must sum to 1 over classes for every d "
-                         f"(state {int(np.argmax(np.abs(sums - 1)))} sums to "
-                         f"{sums[np.argmax(np.abs(sums - 1))]:.12g})")
+        raise UsageError(
+            f"policy{where}: pi(. | d) must sum to 1 over classes for every d "
+            f"(state {int(np.argmax(np.abs(sums - 1)))} sums to "
+            f"{sums[np.argmax(np.abs(sums - 1))]:.12g})"
+        )
     return arr
 
 
@@ -354,17 +389,27 @@ def policy_arrays(policy, qs: Mapping[str, float], n: int, horizon: int) -> list
             return [_policy_step(arr, classes, n, "")] * horizon
         steps = list(policy)
     else:
-        raise UsageError(f"unsupported policy type {type(policy).__name__}",
-                         hint="give an (n_classes, n) array, a mapping class -> (n,) array, or a "
-                              "sequence of those (one per step)")
+        raise UsageError(
+            f"unsupported policy type {type(policy).__name__}",
+            hint="give an (n_classes, n) array, a mapping class -> (n,) array, or a sequence of those (one per step)",
+        )
     if len(steps) < horizon:
-        raise UsageError(f"the time-varying policy has {len(steps)} steps but the horizon is {horizon}",
-                         hint="give one pi_t per prediction step")
+        raise UsageError(
+            f"the time-varying policy has {len(steps)} steps but the horizon is {horizon}",
+            hint="give one pi_t per prediction step",
+        )
     return [_policy_step(p, classes, n, f" at step {t}") for t, p in enumerate(steps[:horizon])]
 
 
-def predict(p0, qs: Mapping[str, float], policy, horizon: int, *, level_step: float = 0.1,
-            rates: Mapping[str, Sequence[float]] | None = None) -> Prediction:
+def predict(
+    p0,
+    qs: Mapping[str, float],
+    policy,
+    horizon: int,
+    *,
+    level_step: float = 0.1,
+    rates: Mapping[str, Sequence[float]] | None = None,
+) -> Prediction:
     """p_{t+1}(d') = sum_d sum_u p_t(d) pi_t(u | d) T_u(d, d'), t = 0..horizon-1. ``rates`` gives a
     state-dependent class its probability per level below failure (it replaces the class's q)."""
     p0 = np.asarray(p0, dtype=float)

@@ -16,14 +16,21 @@ pgmpy is imported when a function first needs it, so importing this module costs
 from __future__ import annotations
 
 import warnings
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from verifier.core.errors import UsageError
+from twinguard.verifier.core.errors import UsageError
 
-from ._checks import (check_distribution, check_horizon, check_likelihood, check_qs, class_of, levels_of_size,
-                      observation_index)
+from ._checks import (
+    check_distribution,
+    check_horizon,
+    check_likelihood,
+    check_qs,
+    class_of,
+    levels_of_size,
+    observation_index,
+)
 from .network import policy_arrays, transition
 
 __all__ = ["unroll", "pgmpy_filter", "pgmpy_predict"]
@@ -56,7 +63,7 @@ def unroll(p0, qs: Mapping[str, float], n_steps: int, *, C=None, policy=None):
     Cm = check_likelihood(C, n) if C is not None else None
     pis = policy_arrays(policy, qs, n, n_steps) if policy is not None else None
     # values[d', d * k + u] = T_u[d, d']  (last evidence variable, U, varies fastest)
-    stacked = np.stack([transition(q, levels) for q in qs.values()])     # (k, d, d')
+    stacked = np.stack([transition(q, levels) for q in qs.values()])  # (k, d, d')
     step_values = stacked.transpose(2, 1, 0).reshape(n, n * k)
 
     edges, cpds = [], [CPD("D0", n, p0.reshape(n, 1))]
@@ -87,8 +94,9 @@ def _query(net, variable: str, evidence: dict) -> np.ndarray:
     order = [v for v in _topological(net) if v != variable and v not in (evidence or {})]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        factor = engine.query([variable], evidence=evidence or None, joint=True, show_progress=False,
-                              elimination_order=order)
+        factor = engine.query(
+            [variable], evidence=evidence or None, joint=True, show_progress=False, elimination_order=order
+        )
     values = np.asarray(factor.values, dtype=float)
     states = factor.state_names[variable]
     out = np.empty_like(values)
@@ -99,6 +107,7 @@ def _query(net, variable: str, evidence: dict) -> np.ndarray:
 def _topological(net) -> list[str]:
     def key(v: str):
         return (int(v[1:]), {"D": 0, "U": 1, "O": 2}[v[0]])
+
     return sorted(net.nodes(), key=key)
 
 
@@ -121,8 +130,9 @@ def pgmpy_filter(b0, C, qs: Mapping[str, float], actions: Sequence, observations
         evidence.update({f"O{s}": os_[s - 1] for s in range(1, t + 1)})
         out[t] = _query(net, f"D{t}", evidence)
     if not np.all(np.isfinite(out)):
-        raise UsageError("pgmpy returned NaN: some observation is impossible under the model",
-                         hint="smooth the likelihood")
+        raise UsageError(
+            "pgmpy returned NaN: some observation is impossible under the model", hint="smooth the likelihood"
+        )
     return out
 
 

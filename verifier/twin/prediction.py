@@ -11,9 +11,9 @@ mission has ended. With it, the network's prediction (numpy, or pgmpy's variable
 where the MDP stops the mission before panel 2's sub-step while the network still lets panel 2
 advance (the difference is bounded by the failure probability; both are reported).
 
-The result is data (a JSON-ready dict, schema :data:`verifier.core.schemas.PREDICTION`); this
+The result is data (a JSON-ready dict, schema :data:`twinguard.verifier.core.schemas.PREDICTION`); this
 module writes ``prediction.json`` and draws nothing. The only module of the twin that needs Storm
-(through :mod:`verifier.storm` and :mod:`verifier.planning`).
+(through :mod:`twinguard.verifier.storm` and :mod:`twinguard.verifier.planning`).
 """
 
 from __future__ import annotations
@@ -26,21 +26,22 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from generator import Scenario, write_model
-from generator.scenario import Damage
-from verifier import storm
-from verifier.core import contract, schemas
-from verifier.core.errors import UsageError
-from verifier.core.files import write_text
-from verifier.core.options import DEFAULT_MAX_STATES, DEFAULT_PRECISION, ENGINES
-from verifier.planning import Checker, Spec
+from twinguard.generator import Scenario, write_model
+from twinguard.generator.scenario import Damage
+from twinguard.verifier import storm
+from twinguard.verifier.core import contract, schemas
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.files import write_text
+from twinguard.verifier.core.options import DEFAULT_MAX_STATES, DEFAULT_PRECISION, ENGINES
+from twinguard.verifier.core.tolerances import STOCHASTIC
+from twinguard.verifier.planning import Checker, Spec
 
 from .network import Prediction, predict
 from .pgmpy_network import pgmpy_predict
 
 __all__ = ["IDLE", "parse_belief", "predict_mission", "prediction_document", "write_prediction"]
 
-IDLE = "idle"                      # the class of every state where no manoeuvre is flown (q = 0)
+IDLE = "idle"  # the class of every state where no manoeuvre is flown (q = 0)
 POLICY = "min expected cost scheduler at q (induced chain, position marginalised)"
 
 
@@ -57,7 +58,7 @@ def parse_belief(items: list[tuple[int, int, float]] | None, scenario: Scenario)
             raise UsageError(f"--belief {i1},{i2}={p}: not a probability")
         out[(i1, i2)] = out.get((i1, i2), 0.0) + p
     total = sum(out.values())
-    if abs(total - 1.0) > 1e-9:
+    if abs(total - 1.0) > STOCHASTIC:
         raise UsageError(f"the --belief probabilities sum to {total:.12g}, not 1")
     return out
 
@@ -66,11 +67,11 @@ def parse_belief(items: list[tuple[int, int, float]] | None, scenario: Scenario)
 class _Chain:
     """The min-cost scheduler's induced chain, one mission step per transition."""
 
-    step: sp.csr_matrix            # states x states
-    classes: list[str]             # the parameters, then IDLE
-    cls: np.ndarray                # int[states]: the class flown in each state
-    d_of: np.ndarray               # int[states]: the flat damage state d = levels * z1 + z2
-    x0: np.ndarray                 # float[states]: the belief spread over the model's states
+    step: sp.csr_matrix  # states x states
+    classes: list[str]  # the parameters, then IDLE
+    cls: np.ndarray  # int[states]: the class flown in each state
+    d_of: np.ndarray  # int[states]: the flat damage state d = levels * z1 + z2
+    x0: np.ndarray  # float[states]: the belief spread over the model's states
 
 
 def _instantiate(scenario: Scenario, q: dict[str, float], belief, work_dir: Path):
@@ -99,8 +100,10 @@ def _action_classes(actions: list, done: np.ndarray, scenario: Scenario, classes
         if done[s] or a is None or a in contract.NOT_DECISIONS:
             continue
         if a not in table:
-            raise UsageError(f"action {a!r} is not a manoeuvre of the scenario",
-                             hint=f"the scenario's actions: {', '.join(sorted(table))}")
+            raise UsageError(
+                f"action {a!r} is not a manoeuvre of the scenario",
+                hint=f"the scenario's actions: {', '.join(sorted(table))}",
+            )
         cls[s] = classes.index(table[a]["parameter"])
     return cls
 
@@ -110,15 +113,18 @@ def _induced_chain(built, mdp, scenario: Scenario, belief, levels: int, precisio
     ex = storm.export_arrays(mdp, labels=(contract.DONE,))
     S = ex.n_states
     chosen = ex.groups[:-1] + storm.scheduler_choices(sched, S)
-    P = ex.matrix[chosen].tocsr()                       # the induced chain, sub-steps included
+    P = ex.matrix[chosen].tocsr()  # the induced chain, sub-steps included
     actions = [ex.action_of(int(c)) for c in chosen]
     wear = np.array([a == contract.WEAR for a in actions])
     # one mission step = a decision state's row, then the sub-step of the state it leads to
     E = sp.diags(wear.astype(float)) @ P + sp.diags((~wear).astype(float))
     # the manoeuvre classes: the parameters of the paper's model; a state-dependent class is one
     # class whatever the number of its parameters
-    classes = (list(built.parameters) if not scenario.state_dependent else
-               list(dict.fromkeys(m.parameter for m in scenario.flown_manoeuvres()))) + [IDLE]
+    classes = (
+        list(built.parameters)
+        if not scenario.state_dependent
+        else list(dict.fromkeys(m.parameter for m in scenario.flown_manoeuvres()))
+    ) + [IDLE]
     cls = _action_classes(actions, ex.labels[contract.DONE], scenario, classes)
     table = built.state_table()
     z1, z2 = (built.variables.index(v) for v in contract.DAMAGE)
@@ -144,18 +150,21 @@ def _propagate(chain: _Chain, n: int, horizon: int) -> tuple[np.ndarray, list[np
         np.add.at(joint, (chain.cls, chain.d_of), x)
         pd = joint.sum(axis=0)
         pi = np.where(pd > 0, joint / np.where(pd > 0, pd, 1.0), 0.0)
-        pi[k - 1, pd == 0] = 1.0                          # unreachable damage: any policy, say idle
+        pi[k - 1, pd == 0] = 1.0  # unreachable damage: any policy, say idle
         pis.append(pi)
         x = chain.step.T @ x
     return exact, pis
 
 
-def _network_marginals(p0, qs: dict[str, float], pis: list[np.ndarray], horizon: int, engine: str,
-                       rates: dict | None = None) -> np.ndarray:
+def _network_marginals(
+    p0, qs: dict[str, float], pis: list[np.ndarray], horizon: int, engine: str, rates: dict | None = None
+) -> np.ndarray:
     if engine == "pgmpy":
         if rates:
-            raise UsageError("the pgmpy engine predicts state-invariant damage only",
-                             hint="use the default engine (numpy) for a scenario with bands or growth")
+            raise UsageError(
+                "the pgmpy engine predicts state-invariant damage only",
+                hint="use the default engine (numpy) for a scenario with bands or growth",
+            )
         return pgmpy_predict(p0, qs, pis, horizon)
     return predict(p0, qs, pis, horizon, rates=rates).marginals
 
@@ -172,9 +181,17 @@ def _class_rates(scenario: Scenario, q: dict[str, float], classes: list[str]) ->
     return {**qs, IDLE: 0.0}, rates
 
 
-def predict_mission(scenario: Scenario, q: dict[str, float], belief: dict[tuple[int, int], float], horizon: int,
-                    work_dir: Path, *, precision: float = DEFAULT_PRECISION, engine: str = "numpy",
-                    max_states: int = DEFAULT_MAX_STATES) -> dict:
+def predict_mission(
+    scenario: Scenario,
+    q: dict[str, float],
+    belief: dict[tuple[int, int], float],
+    horizon: int,
+    work_dir: Path,
+    *,
+    precision: float = DEFAULT_PRECISION,
+    engine: str = "numpy",
+    max_states: int = DEFAULT_MAX_STATES,
+) -> dict:
     """The predicted damage distributions of ``scenario`` over ``horizon`` steps from ``belief``
     under the min-cost policy at ``q``, as a JSON-ready dict (the document of prediction.json
     without its ``times``/``selected``). ``engine`` computes the network's marginals: "numpy"
@@ -194,15 +211,23 @@ def predict_mission(scenario: Scenario, q: dict[str, float], belief: dict[tuple[
     seconds = time.perf_counter() - t0
     pred = Prediction(exact, levels)
     return {
-        "schema": schemas.PREDICTION, "scenario": scenario.name, "q": q, "horizon": horizon,
+        "schema": schemas.PREDICTION,
+        "scenario": scenario.name,
+        "q": q,
+        "horizon": horizon,
         "belief": [[i1, i2, p] for (i1, i2), p in sorted(belief.items())],
-        "levels": levels, "policy": POLICY,
-        "marginals": exact.tolist(), "network_marginals": dbn.tolist(),
+        "levels": levels,
+        "policy": POLICY,
+        "marginals": exact.tolist(),
+        "network_marginals": dbn.tolist(),
         **({"engine": engine} if engine != "numpy" else {}),
         "max_network_difference": float(np.abs(dbn - exact).sum(axis=1).max()),
-        "expected_level": pred.expected_level.tolist(), "failure_probability": pred.failure_probability.tolist(),
-        "policy_by_step": [pi.tolist() for pi in pis], "classes": chain.classes,
-        "model": built.size, "seconds": seconds,
+        "expected_level": pred.expected_level.tolist(),
+        "failure_probability": pred.failure_probability.tolist(),
+        "policy_by_step": [pi.tolist() for pi in pis],
+        "classes": chain.classes,
+        "model": built.size,
+        "seconds": seconds,
     }
 
 

@@ -33,15 +33,15 @@ import contextlib
 import hashlib
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from functools import cached_property
-from typing import Mapping
 
 import numpy as np
 from scipy import integrate, optimize
 
-from verifier.core import schemas
-from verifier.core.errors import UsageError
+from twinguard.verifier.core import schemas
+from twinguard.verifier.core.errors import UsageError
 
 from ._checks import is_real as _is_real
 
@@ -59,107 +59,147 @@ class SensorModel:
     0..levels-1 mean theta = 0, level_step, ..., (levels - 1) * level_step.
     """
 
-    semi_span: float = 1.83                      # L [m]
-    youngs_modulus: float = 70e9                 # E0 [Pa], aluminium
-    cap_width: float = 0.030                     # b [m]
-    cap_thickness: float = 0.0025                # t [m]
-    depth_root: float = 0.040                    # h(0) [m]
-    depth_tip: float = 0.024                     # h(L) [m]
-    lift: float = 200.0                          # total elliptic lift per semi-span [N]
+    semi_span: float = 1.83  # L [m]
+    youngs_modulus: float = 70e9  # E0 [Pa], aluminium
+    cap_width: float = 0.030  # b [m]
+    cap_thickness: float = 0.0025  # t [m]
+    depth_root: float = 0.040  # h(0) [m]
+    depth_tip: float = 0.024  # h(L) [m]
+    lift: float = 200.0  # total elliptic lift per semi-span [N]
     region1: tuple[float, float] = (0.10, 0.30)  # damage region of z1, fractions of L
     region2: tuple[float, float] = (0.66, 0.84)  # damage region of z2, fractions of L
     n_gauges: int = 24
     gauge_span: tuple[float, float] = (0.02, 0.98)
-    sigma: float = 10.0                          # noise standard deviation [microstrain]
+    sigma: float = 10.0  # noise standard deviation [microstrain]
     levels: int = 9
     level_step: float = 0.1
-    regularisation: float = 1.0                  # weight of ||theta||_2
-    n_realisations: int = 100                    # noisy realisations per state (confusion matrix)
+    regularisation: float = 1.0  # weight of ||theta||_2
+    n_realisations: int = 100  # noisy realisations per state (confusion matrix)
     seed: int = 0
 
     def __post_init__(self):
-        for name in ("semi_span", "youngs_modulus", "cap_width", "cap_thickness", "depth_root",
-                     "depth_tip", "lift", "sigma", "level_step"):
+        for name in (
+            "semi_span",
+            "youngs_modulus",
+            "cap_width",
+            "cap_thickness",
+            "depth_root",
+            "depth_tip",
+            "lift",
+            "sigma",
+            "level_step",
+        ):
             value = getattr(self, name)
             if not _is_real(value) or not value > 0 or not math.isfinite(value):
-                raise UsageError(f"SensorModel.{name} must be a positive finite number, got {value!r}",
-                                 field=name, hint=f"set {name} > 0")
-        if not _is_real(self.regularisation) or not math.isfinite(self.regularisation) \
-                or self.regularisation < 0:
-            raise UsageError(f"SensorModel.regularisation must be >= 0, got {self.regularisation!r}",
-                             field="regularisation", hint="use 1.0 as in the paper, or 0 to switch it off")
+                raise UsageError(
+                    f"SensorModel.{name} must be a positive finite number, got {value!r}",
+                    field=name,
+                    hint=f"set {name} > 0",
+                )
+        if not _is_real(self.regularisation) or not math.isfinite(self.regularisation) or self.regularisation < 0:
+            raise UsageError(
+                f"SensorModel.regularisation must be >= 0, got {self.regularisation!r}",
+                field="regularisation",
+                hint="use 1.0 as in the paper, or 0 to switch it off",
+            )
         for name, low in (("n_gauges", 2), ("levels", 2), ("n_realisations", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-                raise UsageError(f"SensorModel.{name} must be an integer >= {low}, got {value!r}",
-                                 field=name)
+                raise UsageError(f"SensorModel.{name} must be an integer >= {low}, got {value!r}", field=name)
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise UsageError(f"SensorModel.seed must be a non-negative integer, got {self.seed!r}",
-                             field="seed")
+            raise UsageError(f"SensorModel.seed must be a non-negative integer, got {self.seed!r}", field="seed")
         # canonical types, so that equal models have equal keys (sigma=10 and sigma=10.0 alike)
         for name in ("n_gauges", "levels", "n_realisations", "seed"):
             object.__setattr__(self, name, int(getattr(self, name)))
-        for name in ("semi_span", "youngs_modulus", "cap_width", "cap_thickness", "depth_root",
-                     "depth_tip", "lift", "sigma", "level_step", "regularisation"):
+        for name in (
+            "semi_span",
+            "youngs_modulus",
+            "cap_width",
+            "cap_thickness",
+            "depth_root",
+            "depth_tip",
+            "lift",
+            "sigma",
+            "level_step",
+            "regularisation",
+        ):
             object.__setattr__(self, name, float(getattr(self, name)))
         for name in ("region1", "region2", "gauge_span"):
             object.__setattr__(self, name, self._interval(name))
         for name in ("region1", "region2"):
             a, b = getattr(self, name)
             if not 0.0 < a < b < 1.0:
-                raise UsageError(f"SensorModel.{name} = {[a, b]} must satisfy 0 < start < end < 1 "
-                                 "(fractions of the semi-span, strictly inside (0, L))", field=name)
+                raise UsageError(
+                    f"SensorModel.{name} = {[a, b]} must satisfy 0 < start < end < 1 "
+                    "(fractions of the semi-span, strictly inside (0, L))",
+                    field=name,
+                )
         a, b = self.gauge_span
         if not 0.0 <= a < b <= 1.0:
-            raise UsageError(f"SensorModel.gauge_span = {[a, b]} must satisfy 0 <= start < end <= 1 "
-                             "(fractions of the semi-span)", field="gauge_span")
+            raise UsageError(
+                f"SensorModel.gauge_span = {[a, b]} must satisfy 0 <= start < end <= 1 (fractions of the semi-span)",
+                field="gauge_span",
+            )
         (a1, b1), (a2, b2) = self.region1, self.region2
         if not (b1 < a2 or b2 < a1):
-            raise UsageError(f"damage regions {list(self.region1)} and {list(self.region2)} overlap",
-                             field="region2", hint="make the two regions disjoint")
+            raise UsageError(
+                f"damage regions {list(self.region1)} and {list(self.region2)} overlap",
+                field="region2",
+                hint="make the two regions disjoint",
+            )
         if (self.levels - 1) * self.level_step >= 1.0:
-            raise UsageError(f"the top damage level (levels - 1) * level_step = "
-                             f"{(self.levels - 1) * self.level_step:g} must be < 1 (E would vanish)",
-                             field="level_step", hint="lower levels or level_step")
+            raise UsageError(
+                f"the top damage level (levels - 1) * level_step = "
+                f"{(self.levels - 1) * self.level_step:g} must be < 1 (E would vanish)",
+                field="level_step",
+                hint="lower levels or level_step",
+            )
         for i, name in enumerate(("region1", "region2")):
             if not self._membership[i].any():
-                raise UsageError(f"no strain gauge lies inside SensorModel.{name} = "
-                                 f"{list(getattr(self, name))}; its damage would be unobservable",
-                                 field=name, hint="widen the region or add gauges")
+                raise UsageError(
+                    f"no strain gauge lies inside SensorModel.{name} = "
+                    f"{list(getattr(self, name))}; its damage would be unobservable",
+                    field=name,
+                    hint="widen the region or add gauges",
+                )
 
     def _interval(self, name: str) -> tuple[float, float]:
         value = getattr(self, name)
         try:
             a, b = (float(v) for v in value)
         except (TypeError, ValueError):
-            raise UsageError(f"SensorModel.{name} must be a pair [start, end], got {value!r}",
-                             field=name) from None
+            raise UsageError(f"SensorModel.{name} must be a pair [start, end], got {value!r}", field=name) from None
         if not (math.isfinite(a) and math.isfinite(b)):
             raise UsageError(f"SensorModel.{name} must be finite, got {value!r}", field=name)
         return (a, b)
 
     # ---- construction and identity --------------------------------------------------------------
     @classmethod
-    def from_mapping(cls, d: Mapping) -> "SensorModel":
+    def from_mapping(cls, d: Mapping) -> SensorModel:
         """Build from a scenario table (e.g. ``[sensors]`` of a TOML file); unknown keys are errors."""
         if not isinstance(d, Mapping):
             raise UsageError(f"sensor parameters must be a table/mapping, got {type(d).__name__}")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
-            raise UsageError(f"unknown sensor parameter(s): {', '.join(map(str, unknown))}",
-                             hint=f"known parameters: {', '.join(sorted(known))}")
+            raise UsageError(
+                f"unknown sensor parameter(s): {', '.join(map(str, unknown))}",
+                hint=f"known parameters: {', '.join(sorted(known))}",
+            )
         return cls(**dict(d))
 
     def as_dict(self) -> dict:
-        return {f.name: (list(getattr(self, f.name)) if isinstance(getattr(self, f.name), tuple)
-                         else getattr(self, f.name)) for f in fields(self)}
+        return {
+            f.name: (list(getattr(self, f.name)) if isinstance(getattr(self, f.name), tuple) else getattr(self, f.name))
+            for f in fields(self)
+        }
 
     def key(self) -> str:
         """Short stable hash of every field and the cache format version (used for file names)."""
-        payload = json.dumps({"format": FORMAT_VERSION,
-                              "fields": sorted((k, repr(v)) for k, v in self.as_dict().items())},
-                             sort_keys=True)
+        payload = json.dumps(
+            {"format": FORMAT_VERSION, "fields": sorted((k, repr(v)) for k, v in self.as_dict().items())},
+            sort_keys=True,
+        )
         return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
     # ---- geometry and the noiseless strain map --------------------------------------------------
@@ -181,20 +221,25 @@ class SensorModel:
     def _membership(self) -> np.ndarray:
         """(2, n_gauges) 0/1 matrix: gauge j lies inside damage region i (closed intervals)."""
         xi = self.gauge_positions / self.semi_span
-        return np.array([[(r[0] <= x <= r[1]) for x in xi] for r in (self.region1, self.region2)],
-                        dtype=float)
+        return np.array([[(r[0] <= x <= r[1]) for x in xi] for r in (self.region1, self.region2)], dtype=float)
 
     @cached_property
     def moments(self) -> np.ndarray:
         """Bending moment M(x_j) [N m] at the gauges, by adaptive quadrature (computed once)."""
         L = self.semi_span
-        w0 = 4.0 * self.lift / (math.pi * L)        # int_0^L w0 sqrt(1 - (s/L)^2) ds = w0 pi L / 4
+        w0 = 4.0 * self.lift / (math.pi * L)  # int_0^L w0 sqrt(1 - (s/L)^2) ds = w0 pi L / 4
 
         def moment(x: float) -> float:
             if x >= L:
                 return 0.0
-            value, _ = integrate.quad(lambda s: w0 * math.sqrt(max(0.0, 1.0 - (s / L) ** 2)) * (s - x),
-                                      x, L, epsabs=0.0, epsrel=1e-12, limit=200)
+            value, _ = integrate.quad(
+                lambda s: w0 * math.sqrt(max(0.0, 1.0 - (s / L) ** 2)) * (s - x),
+                x,
+                L,
+                epsabs=0.0,
+                epsrel=1e-12,
+                limit=200,
+            )
             return value
 
         return np.array([moment(float(x)) for x in self.gauge_positions])
@@ -213,8 +258,10 @@ class SensorModel:
         if th.shape[-1:] != (2,):
             raise UsageError(f"theta must have a last axis of length 2 (z1, z2), got shape {th.shape}")
         if not np.all(np.isfinite(th)) or np.any(th < 0) or np.any(th >= 1):
-            raise UsageError("theta must lie in [0, 1) (stiffness-loss fractions)",
-                             hint="a damage level i means theta = i * level_step")
+            raise UsageError(
+                "theta must lie in [0, 1) (stiffness-loss fractions)",
+                hint="a damage level i means theta = i * level_step",
+            )
         return self.baseline_strains / (1.0 - th @ self._membership)
 
     def theta_of(self, state) -> np.ndarray:
@@ -230,8 +277,9 @@ class SensorModel:
         try:
             i1, i2 = (int(v) for v in state)
         except (TypeError, ValueError):
-            raise UsageError(f"a state is an index 0..{self.n_states - 1} or a level pair (i1, i2), "
-                             f"got {state!r}") from None
+            raise UsageError(
+                f"a state is an index 0..{self.n_states - 1} or a level pair (i1, i2), got {state!r}"
+            ) from None
         if not (0 <= i1 < self.levels and 0 <= i2 < self.levels):
             raise UsageError(f"damage levels {state!r} outside 0..{self.levels - 1}")
         return i1, i2
@@ -242,8 +290,7 @@ class SensorModel:
         clean = self.strains(theta)
         if not isinstance(rng, np.random.Generator):
             if rng is None:
-                raise UsageError("simulate needs a random generator",
-                                 hint="pass rng=numpy.random.default_rng(seed)")
+                raise UsageError("simulate needs a random generator", hint="pass rng=numpy.random.default_rng(seed)")
             rng = np.random.default_rng(rng)
         return clean + self.sigma * rng.standard_normal(clean.shape)
 
@@ -298,8 +345,14 @@ class SensorModel:
             return f / scale, g / scale
 
         with single_threaded_blas():
-            res = optimize.minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=[(0.0, top)] * 2,
-                                    options={"ftol": 1e-15, "gtol": 1e-10, "maxiter": 200})
+            res = optimize.minimize(
+                fun,
+                x0,
+                jac=True,
+                method="L-BFGS-B",
+                bounds=[(0.0, top)] * 2,
+                options={"ftol": 1e-15, "gtol": 1e-10, "maxiter": 200},
+            )
         return np.clip(res.x, 0.0, top)
 
     def snap(self, theta) -> tuple[int, int]:
@@ -314,8 +367,10 @@ class SensorModel:
     def _check_observed(self, observed) -> np.ndarray:
         obs = np.asarray(observed, dtype=float)
         if obs.shape != (self.n_gauges,):
-            raise UsageError(f"observed strains must have shape ({self.n_gauges},), got {obs.shape}",
-                             hint="one value per gauge, in microstrain")
+            raise UsageError(
+                f"observed strains must have shape ({self.n_gauges},), got {obs.shape}",
+                hint="one value per gauge, in microstrain",
+            )
         if not np.all(np.isfinite(obs)):
             raise UsageError("observed strains contain NaN or infinity")
         return obs
@@ -326,8 +381,7 @@ def sensors_document(model: SensorModel, confusion: Mapping, **extra) -> dict:
     parameter, ``extra`` (e.g. scenario, source) and the confusion matrix's figures
     (``Confusion.as_dict()``). The id lives here, not in :meth:`SensorModel.as_dict`: that dict
     keys the cache (:meth:`SensorModel.key`), so adding it there would orphan every cached matrix."""
-    return {"schema": schemas.SENSORS, "sensor_key": model.key(), "sensor": model.as_dict(), **extra,
-            **confusion}
+    return {"schema": schemas.SENSORS, "sensor_key": model.key(), "sensor": model.as_dict(), **extra, **confusion}
 
 
 _BLAS_CONTROLLER = None
@@ -344,7 +398,8 @@ def single_threaded_blas():
     try:
         if _BLAS_CONTROLLER is None:
             from threadpoolctl import ThreadpoolController
+
             _BLAS_CONTROLLER = ThreadpoolController()
         return _BLAS_CONTROLLER.limit(limits=1, user_api="blas")
-    except Exception:              # threadpoolctl missing or unable to inspect the libraries
+    except Exception:  # threadpoolctl missing or unable to inspect the libraries
         return contextlib.nullcontext()

@@ -1,22 +1,22 @@
 """Campaigns: many seeded missions over one built model, and their statistics (means with
 t-intervals, rates with Wilson intervals).
 
-:func:`campaign` flies the missions one after another in this process; :mod:`verifier.campaign`
+:func:`fly_campaign` flies the missions one after another in this process; :mod:`twinguard.verifier.campaign`
 flies them on a Dask cluster. Both read each finished log back through :func:`mission_entry` and
 compute campaign.json with :func:`statistics`, so the two give the same document."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 from scipy import stats
 
-from verifier.core import schemas
-from verifier.core.errors import UsageError
-from verifier.core.missionlog import read_log
+from twinguard.verifier.core import schemas
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.missionlog import read_log
 
 from .loop import Mission
 from .model import MissionModel
@@ -78,8 +78,14 @@ def mission_entry(seed: int, summary: dict, log: Path) -> dict:
     return entry
 
 
-def campaign(mm: MissionModel, settings: dict, runs: int, seed0: int, out_dir: Path,
-             progress: Callable[[int, dict], None] | None = None) -> dict:
+def fly_campaign(
+    mm: MissionModel,
+    settings: dict,
+    runs: int,
+    seed0: int,
+    out_dir: Path,
+    progress: Callable[[int, dict], None] | None = None,
+) -> dict:
     """``runs`` missions with seeds seed0, seed0 + 1, ..., one after another in this process; each
     keeps its own log in ``out_dir`` (an existing finished log is checked and read back)."""
     if runs < 1:
@@ -96,8 +102,9 @@ def campaign(mm: MissionModel, settings: dict, runs: int, seed0: int, out_dir: P
     return statistics(mm.scenario.name, mm.parameters, settings, seed0, entries)
 
 
-def statistics(scenario: str, parameters: list[str], settings: dict, seed0: int, missions: list[dict],
-               failed: list[dict] = ()) -> dict:
+def statistics(
+    scenario: str, parameters: list[str], settings: dict, seed0: int, missions: list[dict], failed: list[dict] = ()
+) -> dict:
     """campaign.json: the statistics of the missions' entries (:func:`mission_entry`, in seed order);
     ``failed``: the missions that could not be flown ({"seed", "error"}), left out of every statistic."""
     n = len(missions)
@@ -105,13 +112,19 @@ def statistics(scenario: str, parameters: list[str], settings: dict, seed0: int,
     errors = {}
     for p in parameters:
         errs = [s["posteriors"][p].get("error") for s in missions]
-        errors[p] = {"signed": mean_ci(errs), "absolute": mean_ci([abs(e) for e in errs if e is not None], lower=0.0),
-                     "true": settings["true_q"][p] if settings.get("true_q") else None}
+        errors[p] = {
+            "signed": mean_ci(errs),
+            "absolute": mean_ci([abs(e) for e in errs if e is not None], lower=0.0),
+            "true": settings["true_q"][p] if settings.get("true_q") else None,
+        }
     split = lambda key: [(s.get("initial_cost_split") or {}).get(key) for s in missions]
     total = [s["cost_reduction_percent"] for s in missions]
     manoeuvre = split("manoeuvre_cost_reduction_percent")
     return {
-        "kind": "campaign", "schema": schemas.CAMPAIGN, "scenario": scenario, "runs": n + len(failed),
+        "kind": "campaign",
+        "schema": schemas.CAMPAIGN,
+        "scenario": scenario,
+        "runs": n + len(failed),
         "seeds": [seed0, seed0 + n + len(failed) - 1],
         "settings": {k: v for k, v in settings.items() if k != "seed"},
         "initial_expected_cost": mean_ci([s["initial_expected_cost"] for s in missions]),
@@ -125,8 +138,10 @@ def statistics(scenario: str, parameters: list[str], settings: dict, seed0: int,
         "goal_rate": wilson(outcomes.count("goal"), n),
         "crash_rate": wilson(outcomes.count("crash"), n),
         "runs_with_alerts": sum(1 for s in missions if s["alerts"]),
-        "switches": {k: mean_ci([float(s["switches"][k]) for s in missions if "switches" in s], lower=0.0)
-                     for k in ("manoeuvre", "policy")},
+        "switches": {
+            k: mean_ci([float(s["switches"][k]) for s in missions if "switches" in s], lower=0.0)
+            for k in ("manoeuvre", "policy")
+        },
         "posterior_error": errors,
         "missions": missions,
         "failed": list(failed),

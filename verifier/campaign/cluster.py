@@ -6,17 +6,17 @@ from __future__ import annotations
 import logging
 import os
 import time
-from dataclasses import dataclass, field
-from typing import Callable, Iterable
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 
-from verifier.core.errors import TwinguardError, UsageError
+from twinguard.verifier.core.errors import TwinguardError, UsageError
 
 from .worker import Job, fly
 
 POLL_SECONDS = 0.5
 CONNECT_SECONDS = 20
 NO_WORKER_ENV = "TWINGUARD_NO_WORKER_SECONDS"
-NO_WORKER_SECONDS = 120.0     # missions left waiting this long with no worker alive are given up
+NO_WORKER_SECONDS = 120.0  # missions left waiting this long with no worker alive are given up
 
 
 def no_worker_seconds() -> float:
@@ -40,10 +40,10 @@ class Progress:
     """Where the missions stand; handed to the progress callback after every change."""
 
     total: int
-    done: int = 0           # finished, this run or an earlier one (resumed)
-    running: int = 0        # on a worker right now
+    done: int = 0  # finished, this run or an earlier one (resumed)
+    running: int = 0  # on a worker right now
     failed: int = 0
-    last: str = ""          # what just happened ("seed 7: goal", "seed 3 failed: ...")
+    last: str = ""  # what just happened ("seed 7: goal", "seed 3 failed: ...")
     workers: int = 0
 
 
@@ -62,8 +62,10 @@ class Cluster:
 
     def __init__(self, workers: int | None = None, scheduler: str | None = None):
         if workers is not None and scheduler is not None:
-            raise UsageError("--workers and --scheduler exclude each other",
-                             hint="--workers N starts a local cluster; --scheduler uses an existing one")
+            raise UsageError(
+                "--workers and --scheduler exclude each other",
+                hint="--workers N starts a local cluster; --scheduler uses an existing one",
+            )
         if workers is not None and workers < 1:
             raise UsageError(f"--workers must be at least 1, got {workers}")
         self.workers = None if scheduler is not None else (workers or os.cpu_count() or 1)
@@ -71,27 +73,35 @@ class Cluster:
         self.client = None
         self._cluster = None
 
-    def __enter__(self) -> "Cluster":
+    def __enter__(self) -> Cluster:
         try:
             from distributed import Client, LocalCluster
-        except ImportError:     # pragma: no cover - a dependency of twinguard
-            raise UsageError("campaigns on a cluster need Dask's distributed package",
-                             hint="pip install 'distributed'") from None
+        except ImportError:  # pragma: no cover - a dependency of twinguard
+            raise UsageError(
+                "campaigns on a cluster need Dask's distributed package", hint="pip install 'distributed'"
+            ) from None
         if self.scheduler is not None:
             try:
                 self.client = Client(self.scheduler, timeout=CONNECT_SECONDS)
             except (OSError, TimeoutError, ValueError) as e:
-                raise UsageError(f"cannot reach the Dask scheduler at {self.scheduler}: {e}",
-                                 hint="start one with `dask scheduler` and workers with "
-                                      "`DASK_DISTRIBUTED__WORKER__DAEMON=False dask worker ADDRESS`") from None
+                raise UsageError(
+                    f"cannot reach the Dask scheduler at {self.scheduler}: {e}",
+                    hint="start one with `dask scheduler` and workers with "
+                    "`DASK_DISTRIBUTED__WORKER__DAEMON=False dask worker ADDRESS`",
+                ) from None
         else:
             import dask
 
             # not daemons: a mission may fork (Storm's multi() under its time limit, isolated checks)
             with dask.config.set({"distributed.worker.daemon": False}):
-                self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                                             dashboard_address=None, silence_logs=logging.CRITICAL,
-                                             host="127.0.0.1")
+                self._cluster = LocalCluster(
+                    n_workers=self.workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=logging.CRITICAL,
+                    host="127.0.0.1",
+                )
             self.client = Client(self._cluster)
         return self
 
@@ -105,8 +115,13 @@ class Cluster:
     def worker_count(self) -> int:
         return len(self.client.scheduler_info(n_workers=-1).get("workers", {}))
 
-    def run(self, jobs: Iterable[tuple[str, Job]], on_result: Callable[[str, Job, dict], None],
-            progress: Progress, tell: Callable[[Progress], None] | None = None) -> list[Failure]:
+    def run(
+        self,
+        jobs: Iterable[tuple[str, Job]],
+        on_result: Callable[[str, Job, dict], None],
+        progress: Progress,
+        tell: Callable[[Progress], None] | None = None,
+    ) -> list[Failure]:
         """Submit every (key, job); ``on_result(key, job, result)`` for each finished mission, in the
         order they finish. A mission whose worker dies is run again by Dask on another worker (up to
         the scheduler's ``allowed-failures``); a mission that raises is a :class:`Failure` (it would
@@ -124,7 +139,7 @@ class Cluster:
         while pending:
             try:
                 finished, pending = wait(pending, timeout=POLL_SECONDS, return_when="FIRST_COMPLETED")
-            except TimeoutError:        # nothing finished within the poll: report the running count
+            except TimeoutError:  # nothing finished within the poll: report the running count
                 finished = set()
             for fut in finished:
                 key, job = futures[fut]
@@ -158,8 +173,15 @@ class Cluster:
         out = []
         for fut in sorted(pending, key=lambda f: futures[f][1].seed):
             key, job = futures[fut]
-            out.append(Failure(job.seed, key, f"{where} had no worker for {patience:g} s (none started, or every "
-                                              f"one died); start workers and re-run to fly it", 6))
+            out.append(
+                Failure(
+                    job.seed,
+                    key,
+                    f"{where} had no worker for {patience:g} s (none started, or every "
+                    f"one died); start workers and re-run to fly it",
+                    6,
+                )
+            )
             fut.cancel()
         progress.failed += len(out)
         progress.last = f"no worker for {patience:g} s: {len(out)} missions left to re-run"
@@ -179,7 +201,7 @@ class Cluster:
 def _failure(fut, key: str, job: Job) -> Failure:
     try:
         exc = fut.exception()
-    except Exception as e:      # the future itself was lost (cancelled, scheduler gone)
+    except Exception as e:  # the future itself was lost (cancelled, scheduler gone)
         exc = e
     if isinstance(exc, TwinguardError):
         return Failure(job.seed, key, exc.format(), exc.exit_code)

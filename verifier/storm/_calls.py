@@ -9,18 +9,18 @@ import os
 import re
 import sys
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import stormpy
 from stormpy import developer
 
-from verifier.core.errors import StormFailure
+from twinguard.verifier.core.errors import StormFailure
 
 developer.set_log_level(developer.LogLevel.ERR)
 
 STORM_ERRORS = (RuntimeError, stormpy.exceptions.StormError)
-stage_pipe = None        # in an isolated child (_isolate.run_isolated): where stage() reports
+stage_pipe = None  # in an isolated child (_isolate.run_isolated): where stage() reports
 
 
 def stage(text: str) -> None:
@@ -54,8 +54,11 @@ def storm_message(err: BaseException, log: str) -> str:
     """Storm's error without its exception class; the log's ERROR lines when the exception is bare."""
     msg = str(err).strip()
     msg = re.sub(r"^[A-Za-z]+Exception:\s*", "", msg)
-    logged = [re.sub(r"^(ERROR|WARN)\s*\([^)]*\):\s*", "", line).strip()
-              for line in log.splitlines() if line.startswith(("ERROR", "WARN"))]
+    logged = [
+        re.sub(r"^(ERROR|WARN)\s*\([^)]*\):\s*", "", line).strip()
+        for line in log.splitlines()
+        if line.startswith(("ERROR", "WARN"))
+    ]
     if msg in ("std::exception", "") and logged:
         return "; ".join(logged)
     return msg
@@ -109,4 +112,5 @@ def call(fn, *args, what: str, error: type = StormFailure, file: str | None = No
 def versions() -> dict:
     """stormpy's and Storm's versions."""
     import stormpy.info
+
     return {"stormpy": stormpy.__version__, "storm": stormpy.info.storm_version()}

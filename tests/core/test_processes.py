@@ -1,4 +1,4 @@
-"""Helper processes (verifier.storm.Helpers): a value is the function's, a failure only loses the
+"""Helper processes (twinguard.verifier.core.processes.Helpers): a value is the function's, a failure only loses the
 head start. The helpers are forked in a fresh interpreter, as a monitor forks them: a test process
 may hold other threads (a Dask client's), and those forbid the fork."""
 
@@ -13,8 +13,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def run(script: str) -> str:
-    out = subprocess.run([sys.executable, "-c", textwrap.dedent(script)], cwd=ROOT, capture_output=True, text=True,
-                         timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(script)], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
     assert out.returncode == 0, out.stderr
     return out.stdout
 
@@ -22,7 +23,7 @@ def run(script: str) -> str:
 def test_a_helper_answers_what_the_function_answers_and_a_failure_is_none():
     out = run("""
         import os, time
-        from verifier.storm import Helpers, can_fork_helpers
+        from twinguard.verifier.core.processes import Helpers, can_fork_helpers
         assert can_fork_helpers()
         def fn(x, wait=0.0):
             if x == "boom":
@@ -56,7 +57,7 @@ def test_a_helper_answers_what_the_function_answers_and_a_failure_is_none():
 def test_no_helpers_beside_another_thread():
     out = run("""
         import threading
-        from verifier.storm import Helpers, can_fork_helpers
+        from twinguard.verifier.core.processes import Helpers, can_fork_helpers
         stop = threading.Event()
         t = threading.Thread(target=stop.wait); t.start()
         try:

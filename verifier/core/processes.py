@@ -1,4 +1,6 @@
-"""Helper processes: forked copies of this process that run one function on requests while the
+"""Processes of twinguard's own: the rule for when a process may fork a child that runs Python
+beside it (:func:`may_fork`), a forked child that dies with its parent (:func:`die_with_parent`),
+and helper processes: forked copies of this process that run one function on requests while the
 parent goes on -- the monitor's engine solves there the estimate a mission is about to reach, on
 the other cores, while the parent solves the current one.
 
@@ -16,15 +18,39 @@ there is a second core to run them on.
 
 from __future__ import annotations
 
+import ctypes
 import faulthandler
 import multiprocessing as mp
 import os
 import signal
+import threading
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Hashable
+from typing import Any
 
-from ._isolate import die_with_parent, may_fork
-from ._log import storm_log
+_PR_SET_PDEATHSIG = 1
+
+
+def may_fork() -> bool:
+    """Whether this process may fork a child that goes on running Python (and Storm) beside it: no
+    Python thread but this one -- another could hold a lock at the fork (the import lock, a logging
+    handler's, a Dask worker's) that the child would then wait on for ever -- and not a daemonic
+    process, which may have no children. Threads that run no Python (OpenBLAS's pool) do not count:
+    OpenBLAS sets its pool up again in a forked child."""
+    return threading.active_count() == 1 and not mp.current_process().daemon
+
+
+def die_with_parent(parent: int) -> None:
+    """Let the kernel kill this child when the thread that forked it ends (Linux's parent-death
+    signal): the parent enforces the time and memory limits, so a child whose parent was killed
+    (kill -9, a Dask worker torn down) would otherwise run Storm on, unwatched, for ever. The forking
+    thread waits in run_isolated for as long as the child lives, so it never ends first by itself."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: no parent-death signal, the limits still hold
+        return
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
 
 
 def can_fork_helpers() -> bool:
@@ -35,16 +61,15 @@ def can_fork_helpers() -> bool:
 def _serve(parent: int, conn, fn: Callable) -> None:
     die_with_parent(parent)
     faulthandler.disable()
-    signal.signal(signal.SIGINT, signal.SIG_IGN)      # Ctrl-C is the parent's (its helpers die with it)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's (its helpers die with it)
     while True:
         try:
             key, args = conn.recv()
         except (EOFError, OSError):
             os._exit(0)
         try:
-            with storm_log():                     # Storm's log stays off the parent's stdout
-                out = (True, fn(*args))
-        except BaseException as e:  # noqa: BLE001 -- the parent computes it again and reports
+            out = (True, fn(*args))
+        except BaseException as e:
             out = (False, f"{type(e).__name__}: {e}")
         try:
             conn.send((key, out))
@@ -56,7 +81,7 @@ def _serve(parent: int, conn, fn: Callable) -> None:
 class _Helper:
     proc: Any
     conn: Any
-    key: Hashable | None = None                   # the request it is working on (None: idle)
+    key: Hashable | None = None  # the request it is working on (None: idle)
 
 
 @dataclass
@@ -66,7 +91,7 @@ class Helpers:
     fn: Callable | None
     count: int
     _helpers: list[_Helper] = field(default_factory=list)
-    _ready: dict = field(default_factory=dict)    # answers that arrived, by key
+    _ready: dict = field(default_factory=dict)  # answers that arrived, by key
     _forked: bool = False
     _closed: bool = False
 
@@ -136,7 +161,7 @@ class Helpers:
                 break
             theirs.close()
             self._helpers.append(_Helper(proc, mine))
-        self.fn = None          # the helpers have it; holding it here could keep its owner alive
+        self.fn = None  # the helpers have it; holding it here could keep its owner alive
 
     def _collect(self) -> None:
         """Keep the answers that have arrived (their helpers are idle again); of those nobody took,

@@ -65,8 +65,15 @@ def rates(rows: list[tuple[str, dict]], path, *, crash_bound: float | None = Non
     lo = np.array([100 * d["ci95"][0] if d["ci95"] else np.nan for _, d in rows])
     hi = np.array([100 * d["ci95"][1] if d["ci95"] else np.nan for _, d in rows])
     y = np.arange(len(rows))
-    ax.barh(y, r, color=["tab:green", "tab:red", "tab:gray", "tab:orange"][:len(rows)], alpha=0.7)
-    ax.errorbar(r, y, xerr=[np.maximum(0, np.nan_to_num(r - lo)), np.maximum(0, np.nan_to_num(hi - r))], fmt="none", ecolor="black", capsize=4)
+    ax.barh(y, r, color=["tab:green", "tab:red", "tab:gray", "tab:orange"][: len(rows)], alpha=0.7)
+    ax.errorbar(
+        r,
+        y,
+        xerr=[np.maximum(0, np.nan_to_num(r - lo)), np.maximum(0, np.nan_to_num(hi - r))],
+        fmt="none",
+        ecolor="black",
+        capsize=4,
+    )
     if crash_bound is not None:
         ax.axvline(100 * crash_bound, color="tab:red", ls="--", lw=1.2, label=f"1 - p = {100 * crash_bound:.3g} %")
         ax.legend(fontsize=8, frameon=False, loc="lower right")
@@ -88,7 +95,7 @@ def convergence(series: dict[str, list[list[float]]], truth: dict[str, float | N
             continue
         m = np.full((len(runs), n), np.nan)
         for i, r in enumerate(runs):
-            m[i, :len(r)] = r
+            m[i, : len(r)] = r
         t = np.arange(n)
         alive = np.sum(np.isfinite(m), axis=0)
         keep = alive > 0
@@ -116,27 +123,49 @@ def _x(values) -> tuple[np.ndarray, list[str], bool]:
 
 
 @styled
-def against(axis: str, values: list, groups: dict[str, list[dict | None]], path, *, ylabel: str,
-            scale: float = 1.0, bounds: dict[str, list[float | None]] | None = None, bound_label: str = "") -> Path:
+def against(
+    axis: str,
+    values: list,
+    groups: dict[str, list[dict | None]],
+    path,
+    *,
+    ylabel: str,
+    scale: float = 1.0,
+    bounds: dict[str, list[float | None]] | None = None,
+    bound_label: str = "",
+) -> Path:
     """A statistic (mean or rate with its ci95) against a swept value, one line per group (the values
     of the other axes); ``bounds``: per group a reference per swept value (1 - p), dashed in its colour."""
     fig = figure((6.4, 3.6))
     ax = fig.add_subplot()
     x, ticks, log = _x(values)
-    width = (0.03 if log else 0.012 * (x.max() - x.min() if len(x) > 1 else 1.0))
+    width = 0.03 if log else 0.012 * (x.max() - x.min() if len(x) > 1 else 1.0)
     for g, (name, stats) in enumerate(groups.items()):
-        shift = (g - (len(groups) - 1) / 2)
+        shift = g - (len(groups) - 1) / 2
         xs = x * (1 + width) ** shift if log else x + width * shift
-        y = np.array([np.nan if s is None or s.get("mean", s.get("rate")) is None else
-                      scale * s.get("mean", s.get("rate")) for s in stats], dtype=float)
+        y = np.array(
+            [
+                np.nan if s is None or s.get("mean", s.get("rate")) is None else scale * s.get("mean", s.get("rate"))
+                for s in stats
+            ],
+            dtype=float,
+        )
         lo = np.array([np.nan if s is None or not s.get("ci95") else scale * s["ci95"][0] for s in stats], dtype=float)
         hi = np.array([np.nan if s is None or not s.get("ci95") else scale * s["ci95"][1] for s in stats], dtype=float)
         err = [np.maximum(0, np.nan_to_num(y - lo)), np.maximum(0, np.nan_to_num(hi - y))]
-        line = ax.errorbar(xs, y, yerr=err, marker="o", ms=4, capsize=4, lw=1.3, label=label(name, 60) if name else None)
+        line = ax.errorbar(
+            xs, y, yerr=err, marker="o", ms=4, capsize=4, lw=1.3, label=label(name, 60) if name else None
+        )
         if bounds is not None and bounds.get(name) is not None:
             b = np.array([np.nan if v is None else scale * v for v in bounds[name]], dtype=float)
-            ax.plot(x, b, "--", color=line.lines[0].get_color(), lw=1.1,
-                    label=label(f"{bound_label} ({name})" if name else bound_label, 60))
+            ax.plot(
+                x,
+                b,
+                "--",
+                color=line.lines[0].get_color(),
+                lw=1.1,
+                label=label(f"{bound_label} ({name})" if name else bound_label, 60),
+            )
     if log:
         ax.set_xscale("log")
     ax.set_xticks(x, ticks)

@@ -9,27 +9,34 @@ from pathlib import Path
 
 import click
 
-from verifier.core.runs import json_safe, run_folder
+from twinguard.verifier.core.runs import json_safe, run_folder
 
 from ._common import force_option, guarded, load, max_states_option
 from ._format import campaign_table
 from ._main import main
+from ._monitor_options import build_monitor_options, monitor_options
 from ._progress import output_options, progress, warn
-from .mission import _build_monitor_options, _monitor_options
 
-def _engine_options(f):
+
+def _cluster_options(f):
     """Where the missions fly."""
-    f = click.option("--scheduler", metavar="tcp://HOST:PORT",
-                     help="Run on an existing Dask cluster (`dask scheduler`, `dask worker ADDRESS`); its workers "
-                          "must see the scenario file at the same path (one machine or a shared file system).")(f)
-    return click.option("--workers", type=click.IntRange(0),
-                        help="Worker processes of a local Dask cluster (default: the machine's cores); 0 flies "
-                             "the missions one after another in this process.")(f)
+    f = click.option(
+        "--scheduler",
+        metavar="tcp://HOST:PORT",
+        help="Run on an existing Dask cluster (`dask scheduler`, `dask worker ADDRESS`); its workers "
+        "must see the scenario file at the same path (one machine or a shared file system).",
+    )(f)
+    return click.option(
+        "--workers",
+        type=click.IntRange(0),
+        help="Worker processes of a local Dask cluster (default: the machine's cores); 0 flies "
+        "the missions one after another in this process.",
+    )(f)
 
 
 def cluster_of(workers: int | None, scheduler: str | None):
-    """The engine of --workers / --scheduler: a Cluster, or None (in this process)."""
-    from verifier.campaign import Cluster
+    """The cluster of --workers / --scheduler: a Cluster, or None (in this process)."""
+    from twinguard.verifier.campaign import Cluster
 
     if workers == 0 and scheduler is None:
         return None
@@ -38,7 +45,7 @@ def cluster_of(workers: int | None, scheduler: str | None):
 
 class _Reporter:
     """Progress of the missions (done / running / failed): a bar on a terminal, one line per finished
-    mission otherwise (verifier.cli._progress)."""
+    mission otherwise (twinguard.verifier.cli._progress)."""
 
     def __init__(self, total: int, label: str):
         self.total, self.label, self.bar, self.seen = total, label, None, None
@@ -53,7 +60,7 @@ class _Reporter:
 
     def __call__(self, p) -> None:
         finished = p.done + p.failed
-        if self.seen is None:           # the first report: missions finished by an earlier run
+        if self.seen is None:  # the first report: missions finished by an earlier run
             self.bar.start_at(finished)
             self.seen = finished
         if finished > self.seen:
@@ -72,14 +79,25 @@ def _notes(results) -> None:
 
 @main.command()
 @click.argument("scenario", required=False)
-@_monitor_options
+@monitor_options
 @click.option("--runs", type=click.IntRange(1), default=20, show_default=True, help="Number of missions.")
-@click.option("--seed", "seed0", type=click.IntRange(0), default=0, show_default=True,
-              help="Seed of the first mission; mission i uses seed + i.")
-@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
-              help="Folder for the mission logs and campaign.json (default: reports/out/campaign-NAME-TIMESTAMP); "
-                   "an existing folder resumes the campaign.")
-@_engine_options
+@click.option(
+    "--seed",
+    "seed0",
+    type=click.IntRange(0),
+    default=0,
+    show_default=True,
+    help="Seed of the first mission; mission i uses seed + i.",
+)
+@click.option(
+    "-o",
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Folder for the mission logs and campaign.json (default: reports/out/campaign-NAME-TIMESTAMP); "
+    "an existing folder resumes the campaign.",
+)
+@_cluster_options
 @max_states_option
 @force_option
 @output_options
@@ -99,23 +117,25 @@ def campaign(scenario, runs, seed0, out_dir, workers, scheduler, max_states, for
     but some mission raised an alert, 6 unfinished (a mission cut short by --steps, or lost with its
     workers: re-run with the same --out to fly it), 2 bad input, 4 a Storm or certificate failure.
     """
-    from verifier.campaign import run_campaign
+    from twinguard.verifier.campaign import run_campaign
 
-    opts, _ = _build_monitor_options(shared, seed=seed0)
+    opts, _ = build_monitor_options(shared, seed=seed0)
     s = load(scenario)
     if out_dir is None:
         out_dir = run_folder(s.name, "campaign")
-    engine = cluster_of(workers, scheduler)
+    cluster = cluster_of(workers, scheduler)
     with _Reporter(runs, f"{runs} missions of {s.name}") as tell:
-        if engine is None:
+        if cluster is None:
             result = run_campaign(s, opts, runs, seed0, out_dir, max_states, force=force, tell=tell)
         else:
-            with engine:
-                result = run_campaign(s, opts, runs, seed0, out_dir, max_states, cluster=engine, force=force,
-                                      tell=tell)
+            with cluster:
+                result = run_campaign(
+                    s, opts, runs, seed0, out_dir, max_states, cluster=cluster, force=force, tell=tell
+                )
     _notes([result])
     if html:
-        from reports import render_run
+        from twinguard.reports import render_run
+
         render_run(result.path.parent)
     if as_json:
         click.echo(json.dumps(json_safe(result.doc), indent=2))
@@ -128,16 +148,33 @@ def campaign(scenario, runs, seed0, out_dir, workers, scheduler, max_states, for
 
 @main.command()
 @click.argument("scenario")
-@click.option("--set", "sets", multiple=True, metavar="KEY=V1,V2,...", required=True,
-              help="A scenario field and the values it takes (repeatable: the grid is every combination), "
-                   "e.g. --set failure.cost=1000,3000 --set verify.threshold=0.85,0.9.")
-@_monitor_options
+@click.option(
+    "--set",
+    "sets",
+    multiple=True,
+    metavar="KEY=V1,V2,...",
+    required=True,
+    help="A scenario field and the values it takes (repeatable: the grid is every combination), "
+    "e.g. --set failure.cost=1000,3000 --set verify.threshold=0.85,0.9.",
+)
+@monitor_options
 @click.option("--runs", type=click.IntRange(1), default=20, show_default=True, help="Missions per configuration.")
-@click.option("--seed", "seed0", type=click.IntRange(0), default=0, show_default=True,
-              help="Seed of every configuration's first mission; mission i uses seed + i.")
-@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
-              help="Folder of the sweep (default: reports/out/sweep-NAME-TIMESTAMP); an existing one resumes it.")
-@_engine_options
+@click.option(
+    "--seed",
+    "seed0",
+    type=click.IntRange(0),
+    default=0,
+    show_default=True,
+    help="Seed of every configuration's first mission; mission i uses seed + i.",
+)
+@click.option(
+    "-o",
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Folder of the sweep (default: reports/out/sweep-NAME-TIMESTAMP); an existing one resumes it.",
+)
+@_cluster_options
 @max_states_option
 @force_option
 @output_options
@@ -146,7 +183,7 @@ def campaign(scenario, runs, seed0, out_dir, workers, scheduler, max_states, for
 @guarded
 def sweep(scenario, sets, runs, seed0, out_dir, workers, scheduler, max_states, force, html, as_json, **shared):
     """Fly a campaign of RUNS missions for every configuration of the grid over SCENARIO's fields
-    (each value validated like the scenario file itself), all on one Dask engine, into one folder
+    (each value validated like the scenario file itself), all on one Dask cluster, into one folder
     with sweep.json: per configuration the campaign's statistics with their confidence intervals.
 
     \b
@@ -154,10 +191,10 @@ def sweep(scenario, sets, runs, seed0, out_dir, workers, scheduler, max_states, 
     its goal without alert, 1 some mission crashed, 5 no crash but an alert, 6 unfinished (re-run
     with the same --out), 2 bad input, 4 a Storm or certificate failure.
     """
-    from verifier.campaign import parse_sets, run_sweep
+    from twinguard.verifier.campaign import parse_sets, run_sweep
 
     axes = parse_sets(sets)
-    opts, named = _build_monitor_options(shared, seed=seed0)
+    opts, named = build_monitor_options(shared, seed=seed0)
     named.discard("seed")
     s = load(scenario)
     if out_dir is None:
@@ -165,18 +202,31 @@ def sweep(scenario, sets, runs, seed0, out_dir, workers, scheduler, max_states, 
     n = 1
     for _, vals in axes:
         n *= len(vals)
-    engine = cluster_of(workers, scheduler)
+    cluster = cluster_of(workers, scheduler)
     with _Reporter(n * runs, f"{n} configurations x {runs} missions of {s.name}") as tell:
-        if engine is None:
-            result = run_sweep(s.path, axes, opts, runs, seed0, out_dir, max_states, given=named, force=force,
-                               tell=tell)
+        if cluster is None:
+            result = run_sweep(
+                s.path, axes, opts, runs, seed0, out_dir, max_states, given=named, force=force, tell=tell
+            )
         else:
-            with engine:
-                result = run_sweep(s.path, axes, opts, runs, seed0, out_dir, max_states, given=named,
-                                   cluster=engine, force=force, tell=tell)
+            with cluster:
+                result = run_sweep(
+                    s.path,
+                    axes,
+                    opts,
+                    runs,
+                    seed0,
+                    out_dir,
+                    max_states,
+                    given=named,
+                    cluster=cluster,
+                    force=force,
+                    tell=tell,
+                )
     _notes(result.results)
     if html:
-        from reports import render_run
+        from twinguard.reports import render_run
+
         render_run(result.path.parent)
     if as_json:
         click.echo(json.dumps(json_safe(result.doc), indent=2))
@@ -189,21 +239,30 @@ def sweep(scenario, sets, runs, seed0, out_dir, workers, scheduler, max_states, 
 
 def sweep_table(doc: dict, path) -> str:
     """One line per configuration: its values, the reductions and the rates with their intervals."""
+
     def ci(d):
         if d["mean"] is None:
             return "n/a"
         return f"{d['mean']:.1f}" + (f" [{d['ci95'][0]:.1f}, {d['ci95'][1]:.1f}]" if d["ci95"] else "")
 
     def rate(d):
-        return "n/a" if d["rate"] is None else f"{100 * d['rate']:.1f} [{100 * d['ci95'][0]:.1f}, {100 * d['ci95'][1]:.1f}]"
+        return (
+            "n/a"
+            if d["rate"] is None
+            else f"{100 * d['rate']:.1f} [{100 * d['ci95'][0]:.1f}, {100 * d['ci95'][1]:.1f}]"
+        )
 
-    lines = [f"sweep {doc['scenario']}: {len(doc['configurations'])} configurations x {doc['runs']} missions "
-             f"(seeds {doc['seeds'][0]}..{doc['seeds'][1]})",
-             "  configuration | reduction % [95 % CI] | manoeuvre-only % | goal % | crash % | exit"]
+    lines = [
+        f"sweep {doc['scenario']}: {len(doc['configurations'])} configurations x {doc['runs']} missions "
+        f"(seeds {doc['seeds'][0]}..{doc['seeds'][1]})",
+        "  configuration | reduction % [95 % CI] | manoeuvre-only % | goal % | crash % | exit",
+    ]
     for c in doc["configurations"]:
         st = c["statistics"]
         values = ", ".join(f"{k}={v}" for k, v in c["values"].items())
-        lines.append(f"  {values} | {ci(st['cost_reduction_percent'])} | {ci(st['manoeuvre_cost_reduction_percent'])}"
-                     f" | {rate(st['goal_rate'])} | {rate(st['crash_rate'])} | {c['exit_code']}")
+        lines.append(
+            f"  {values} | {ci(st['cost_reduction_percent'])} | {ci(st['manoeuvre_cost_reduction_percent'])}"
+            f" | {rate(st['goal_rate'])} | {rate(st['crash_rate'])} | {c['exit_code']}"
+        )
     lines.append(f"sweep: {path}")
     return "\n".join(lines)

@@ -1,4 +1,4 @@
-"""Writing the mission log (read with :mod:`verifier.core.missionlog`), and the checks a log must
+"""Writing the mission log (read with :mod:`twinguard.verifier.core.missionlog`), and the checks a log must
 pass before a mission resumes from it."""
 
 from __future__ import annotations
@@ -8,12 +8,13 @@ import json
 import os
 from pathlib import Path
 
-from generator import Scenario
-from verifier.core.errors import LogError
-from verifier.core.files import open_append
-from verifier.core import schemas
-from verifier.core.missionlog import GENESIS, chained, strip_volatile
-from verifier.core.runs import json_safe
+from twinguard.generator import Scenario
+from twinguard.verifier.core import schemas
+from twinguard.verifier.core.errors import LogError
+from twinguard.verifier.core.files import open_append
+from twinguard.verifier.core.missionlog import GENESIS, chained, strip_volatile
+from twinguard.verifier.core.runs import json_safe
+from twinguard.verifier.core.tolerances import RECORDED
 
 
 def scenario_digest(scenario: Scenario) -> str:
@@ -24,13 +25,13 @@ def scenario_digest(scenario: Scenario) -> str:
 
 
 class MissionLog:
-    """Append-only JSON lines, hash-chained (verifier.core.missionlog); every record is flushed and
+    """Append-only JSON lines, hash-chained (twinguard.verifier.core.missionlog); every record is flushed and
     fsynced before the loop goes on. ``last_hash``: the hash of the log's last record (on resume)."""
 
     def __init__(self, path: Path, last_hash: str = GENESIS):
         self.path = Path(path)
         self.last_hash = last_hash
-        self._f = open_append(self.path)        # O_APPEND | O_NOFOLLOW: a symbolic link is refused
+        self._f = open_append(self.path)  # O_APPEND | O_NOFOLLOW: a symbolic link is refused
 
     def write(self, record: dict) -> dict:
         """Append ``record`` with its place in the chain; returns what was written."""
@@ -48,22 +49,36 @@ class MissionLog:
 def check_header(header: dict, scenario: Scenario, settings: dict, priors: dict, path: Path) -> None:
     """The log must come from the same scenario file, the same settings and the scenario's priors."""
     if header.get("schema") != schemas.MISSION_LOG:
-        raise LogError(f"the log has schema {header.get('schema')!r}, without the hash chain {schemas.MISSION_LOG} "
-                       f"resumes from", file=str(path), line=1,
-                       hint="it was written by an older twinguard: start a new mission (twinguard report still shows it)")
+        raise LogError(
+            f"the log has schema {header.get('schema')!r}, without the hash chain {schemas.MISSION_LOG} resumes from",
+            file=str(path),
+            line=1,
+            hint="it was written by an older twinguard: start a new mission (twinguard report still shows it)",
+        )
     if header["scenario"]["sha256"] != scenario_digest(scenario):
-        raise LogError(f"the log was written for another version of {header['scenario']['path']} "
-                       f"(scenario file changed)", file=str(path), line=1,
-                       hint="resume with the scenario the log was started with")
+        raise LogError(
+            f"the log was written for another version of {header['scenario']['path']} (scenario file changed)",
+            file=str(path),
+            line=1,
+            hint="resume with the scenario the log was started with",
+        )
     logged = header["settings"]
     diff = [k for k in sorted(set(logged) | set(settings)) if logged.get(k) != settings.get(k)]
     if diff:
         shown = "; ".join(f"{k}: log {logged.get(k)!r} vs now {settings.get(k)!r}" for k in diff)
-        raise LogError(f"the options differ from the log's: {shown}", file=str(path), line=1,
-                       hint="resume with the same options, or leave them out to use the log's")
+        raise LogError(
+            f"the options differ from the log's: {shown}",
+            file=str(path),
+            line=1,
+            hint="resume with the same options, or leave them out to use the log's",
+        )
     if header.get("priors") != priors:
-        raise LogError("the log's priors are not the scenario's", file=str(path), line=1,
-                       hint="resume with the scenario the log was started with")
+        raise LogError(
+            "the log's priors are not the scenario's",
+            file=str(path),
+            line=1,
+            hint="resume with the scenario the log was started with",
+        )
 
 
 def check_same(logged: dict, recomputed: dict, path: Path, what: str) -> None:
@@ -72,9 +87,13 @@ def check_same(logged: dict, recomputed: dict, path: Path, what: str) -> None:
     a, b = strip_volatile(logged), strip_volatile(recomputed)
     if a != b:
         keys = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-        raise LogError(f"line {logged['_line']}: {what} is not what the log's own inputs give again "
-                       f"(differs in {', '.join(keys)})", file=str(path), line=logged["_line"],
-                       hint="the log is evidence: restore the original, or start a new mission")
+        raise LogError(
+            f"line {logged['_line']}: {what} is not what the log's own inputs give again "
+            f"(differs in {', '.join(keys)})",
+            file=str(path),
+            line=logged["_line"],
+            hint="the log is evidence: restore the original, or start a new mission",
+        )
 
 
 def check_continuity(steps: list[dict], path: Path) -> None:
@@ -85,13 +104,21 @@ def check_continuity(steps: list[dict], path: Path) -> None:
             if obs is None:
                 raise LogError(f"{where}: step t={r['t']} has no observation", file=str(path), line=r["_line"])
             if obs["from"] != prev["state"] or obs["to"] != r["state"]:
-                raise LogError(f"{where}: the step does not continue from the previous state "
-                               f"{short(prev['state'])}", file=str(path), line=r["_line"])
-            if abs(prev["cumulative_cost"] + obs["cost"] - r["cumulative_cost"]) > 1e-9 * max(1.0, r["cumulative_cost"]):
+                raise LogError(
+                    f"{where}: the step does not continue from the previous state {short(prev['state'])}",
+                    file=str(path),
+                    line=r["_line"],
+                )
+            if abs(prev["cumulative_cost"] + obs["cost"] - r["cumulative_cost"]) > RECORDED * max(
+                1.0, r["cumulative_cost"]
+            ):
                 raise LogError(f"{where}: cumulative_cost does not add up", file=str(path), line=r["_line"])
     except (KeyError, TypeError) as e:
-        raise LogError(f"a step record lacks or mistypes a field ({e})", file=str(path),
-                       hint="the log is not a complete twinguard mission log") from None
+        raise LogError(
+            f"a step record lacks or mistypes a field ({e})",
+            file=str(path),
+            hint="the log is not a complete twinguard mission log",
+        ) from None
 
 
 def short(v: dict) -> str:

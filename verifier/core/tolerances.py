@@ -1,0 +1,39 @@
+"""twinguard's numerical tolerances, written once: every comparison of floating-point numbers that
+is not exact reads its slack from here.
+
+Sound bounds need no slack but floating-point rounding, so each tolerance below is a rounding
+allowance, never a modelling approximation; the verdict rule itself (:mod:`.bounds`) uses none.
+"""
+
+from __future__ import annotations
+
+# Two sound computations of the same quantity (Storm and the scipy re-check, Storm's optimum and
+# an evaluated policy, two robust iterations) may differ by rounding: relatively and absolutely this
+# much. A scheduler extracted by value iteration is optimal only up to the solver's precision, which
+# the certificate allows for separately.
+ROUNDING = 1e-9
+# absolute slack of the certificate's interval overlap (values near 0)
+AGREE_ABS = 1e-12
+# a choice within this (absolute) of a state's robust safety optimum counts as one of the safest
+TIE = 1e-9
+# a constrained plan aims this much above p, so a policy on the bound survives rounding
+MARGIN = 1e-9
+# a value this close to 1 is tried for "exactly 1" by Storm's qualitative (graph) check
+NEAR_ONE = 1e-9
+# a distribution's probabilities (a row of a model, a --belief) must sum to 1 within this
+STOCHASTIC = 1e-9
+# a recorded number recomputed from the records (a log's cumulative cost) must match within this (relative)
+RECORDED = 1e-9
+# the error bound of a policy's chain solve is inflated by this factor's excess over 1, for the
+# rounding of the bound's own arithmetic
+BOUND_INFLATION = 1e-9
+
+
+def at_most(a: float, b: float, slack: float = ROUNDING) -> bool:
+    """``a <= b`` up to rounding: within ``slack`` relatively and absolutely."""
+    return a <= b * (1.0 + slack) + slack if b >= 0 else a <= b * (1.0 - slack) + slack
+
+
+def at_least(a: float, b: float, slack: float = ROUNDING) -> bool:
+    """``a >= b`` up to rounding: within ``slack`` relatively and absolutely."""
+    return at_most(b, a, slack)
