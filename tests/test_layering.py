@@ -28,11 +28,12 @@ ALLOWED: dict[str, set[str]] = {
     "twin": {"core"},
     "monitor": {"core", "storm", "planning", "twin", "generator"},
     "campaign": {"core", "monitor", "generator"},
+    "testing": {"core", "storm", "planning", "generator"},
     "reports": {"core"},
     "models": set(),
     "verifier": {"core"},
     "cli": {"core", "storm", "planning", "twin", "monitor", "campaign", "generator", "reports", "verifier", "api"},
-    "api": {"core", "storm", "planning", "twin", "monitor", "campaign", "generator", "reports", "verifier"},
+    "api": {"core", "storm", "planning", "twin", "monitor", "campaign", "generator", "reports", "verifier", "testing"},
 }
 # single modules with more than their layer: the twin's prediction runs the planner
 EXTRA = {

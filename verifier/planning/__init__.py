@@ -1,5 +1,7 @@
 """twinguard.verifier.planning: what a plan is and how it is certified.
 
+* :class:`Box` -- a box of parameter values (:func:`credible_box` of posteriors, :func:`parse_box`
+  of ``--region`` text);
 * :class:`Spec` -- the labels and reward that define safety and cost;
 * :class:`Checker` / :class:`Analysis` -- Pmax, the minimum cost, the min-cost and max-safety
   schedulers, their induced chains and the :class:`Certificate` (Storm again, and the independent
@@ -12,7 +14,7 @@
 Talks to Storm only through :mod:`twinguard.verifier.storm`; never imports the reports.
 """
 
-from ._robust_box import Box, credible_box
+from ._robust_box import Box, credible_box, parse_box
 from .certificate import Certificate, agree
 from .checker import Analysis, Checker
 from .constrained import ConstrainedResult, Solver
@@ -23,6 +25,7 @@ from .verify import EXIT_CODES, VerifyOptions, verify_built, verify_prism, verif
 __all__ = [
     "Box",
     "credible_box",
+    "parse_box",
     "Spec",
     "Checker",
     "Analysis",
