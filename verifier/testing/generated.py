@@ -103,7 +103,7 @@ class GeneratedMDP:
                 lines.append(f"  [{c.action}] s={s} -> {' + '.join(parts)};")
         lines += [f"  [{contract.STOP}] s>={n} -> true;", "endmodule", "", f'rewards "{contract.COST}"']
         for s, cs in enumerate(self.choices):
-            lines += [f"  [{c.action}] s={s} : {c.cost};" for c in cs if c.cost]
+            lines += [f"  [{c.action}] s={s} : {c.cost};" for c in cs]  # a cost of 0 too: no empty block
         lines += ["endrewards", ""]
         lines += [
             f'label "{contract.GOAL}" = s={n};',

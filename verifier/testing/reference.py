@@ -5,8 +5,8 @@ The model's explicit structure comes from the Storm layer's build (:mod:`.models
 Storm is trusted, as it is by every check of the chain. From there everything is done here: the
 states the policy reaches from the start (a scheduler that does not cover one is refused, naming
 it and how it was reached), the induced chain with exact rational probabilities (the doubles of
-Storm's build read exactly, mixed by the policy's exact distribution, each row normalised to sum
-to exactly one), its graph analysis and its solve (:mod:`.chain`: exact rational elimination, or a
+Storm's build read exactly, each choice's normalised to sum to exactly one, mixed by the policy's
+exact distribution), its graph analysis and its solve (:mod:`.chain`: exact rational elimination, or a
 scipy solve with a rigorous error bound).
 
 The result's bounds enclose the exact value of that chain: P[!crash U goal] (a goal state counts
@@ -108,18 +108,17 @@ def _induced(model: ReferenceModel, policy: Policy, ex, start: int, q: dict[str,
                 )
             c = lo + names.index(act)
             r += p * Fraction(float(reward[c]))
-            for t, v in zip(M.indices[M.indptr[c] : M.indptr[c + 1]], M.data[M.indptr[c] : M.indptr[c + 1]]):
-                if v == 0:
-                    continue
-                t = int(t)
+            lo_c, hi_c = M.indptr[c], M.indptr[c + 1]
+            branch = {int(t): Fraction(float(v)) for t, v in zip(M.indices[lo_c:hi_c], M.data[lo_c:hi_c]) if v != 0}
+            total = sum(branch.values(), Fraction(0))  # 1 within rounding: normalised to exactly 1
+            for t, v in branch.items():
                 if t not in pos:
                     pos[t] = len(order)
                     order.append(t)
                     came[t] = (s, act)
                 j = pos[t]
-                row[j] = row.get(j, Fraction(0)) + p * Fraction(float(v))
-        total = sum(row.values(), Fraction(0))
-        rows.append(row if total == 1 else {j: v / total for j, v in row.items()})  # a distribution, exactly
+                row[j] = row.get(j, Fraction(0)) + (p * v if total == 1 else p * v / total)
+        rows.append(row)
         rewards.append(r)
     members = np.array(order)
 

@@ -109,11 +109,12 @@ def scenarios(**kw: int | tuple[int, int]) -> st.SearchStrategy[Scenario]:
     return scenario_texts(**kw).map(lambda text: parse_scenario(text, "drawn.toml"))  # type: ignore[arg-type]
 
 
-def _distribution(draw: st.DrawFn, targets: list[int], forward: list[int]) -> Distribution:
-    """Positive integer weights, normalised, on some of ``targets`` -- at least one of ``forward``."""
+def _distribution(draw: st.DrawFn, targets: list[int], forward: list[int], must: tuple[int, ...] = ()) -> Distribution:
+    """Positive integer weights, normalised, on some of ``targets``: at least one of ``forward``,
+    and every state of ``must``."""
     first = draw(st.sampled_from(forward))
     others = draw(st.lists(st.sampled_from(targets), max_size=2, unique=True))
-    chosen = sorted({first, *others})
+    chosen = sorted({first, *others, *must})
     weights = [draw(st.integers(1, 4)) for _ in chosen]
     total = sum(weights)
     return tuple((t, Fraction(w, total)) for t, w in zip(chosen, weights))
@@ -134,8 +135,9 @@ def parametric_mdps(
     in one of ``parameters`` (or constant), a distribution for every parameter value in [0, 1];
     labels goal, crash and done, the reward cost. ``stopping``: every action moves up the state
     order with positive probability, so every scheduler ends in goal or crash almost surely
-    (otherwise an action may loop for ever, and a cost be infinite). At least one probability
-    depends on a parameter."""
+    (otherwise an action may loop for ever, and a cost be infinite). Every state is reachable at
+    every parameter value (the first action of each moves on to the next, the last one's to goal
+    and to crash), and at least one probability depends on a parameter."""
     n = draw(st.integers(1, max(1, max_states)))
     goal, crash = n, n + 1
     params = list(parameters)
@@ -146,15 +148,24 @@ def parametric_mdps(
         choices = []
         for k in range(draw(st.integers(1, max(1, max_actions)))):
             parameter = draw(st.sampled_from([None, *params])) if params else None
-            low = _distribution(draw, targets, forward)
-            high = _distribution(draw, targets, forward) if parameter else low
+            must = ((s + 1,) if s + 1 < n else (goal, crash)) if k == 0 else ()
+            low = _distribution(draw, targets, forward, must)
+            high = _distribution(draw, targets, forward, must) if parameter else low
             choices.append(Choice(f"a{k}", draw(st.integers(0, max_cost)), low, high, parameter))
         rows.append(tuple(choices))
     mdp = GeneratedMDP(tuple(rows), stopping)
     if params and not mdp.parameters:  # make the first choice depend on the first parameter
         c = rows[0][0]
-        other: Distribution = ((crash, Fraction(1)),) if c.low != ((crash, Fraction(1)),) else ((goal, Fraction(1)),)
-        rows[0] = (Choice(c.action, c.cost, c.low, other, params[0]), *rows[0][1:])
+        # the same successors with the first one's weight doubled (a single successor: the crash added)
+        w = [p * (2 if i == 0 else 1) for i, (_, p) in enumerate(c.low)]
+        if len(w) == 1:
+            other = tuple(sorted({*(t for t, _ in c.low), crash}))
+            w = [Fraction(1)] * len(other)
+        else:
+            other = tuple(t for t, _ in c.low)
+        total = sum(w, Fraction(0))
+        shifted: Distribution = tuple((t, x / total) for t, x in zip(other, w))
+        rows[0] = (Choice(c.action, c.cost, c.low, shifted, params[0]), *rows[0][1:])
         mdp = GeneratedMDP(tuple(rows), stopping)
     return mdp
 
