@@ -13,6 +13,9 @@ Its packages, and what each may import (nothing here is imported eagerly):
 * :mod:`.monitor`  the online loop: mission model, plan, log, observation stream, loop, summary,
   sequential campaigns -- core, storm, planning, twin, generator;
 * :mod:`.campaign` campaigns and sweeps on a Dask cluster -- core, monitor, generator;
+* :mod:`.testing`  what users need to test their own schedulers (the public face is
+  :mod:`twinguard.testing`): Hypothesis strategies, the independent reference evaluation of an
+  induced chain, assertions -- core, storm, planning, generator;
 * :mod:`.cli`      the ``twinguard`` command: parses options, calls one library function, formats its
   result -- everything (the only package that imports :mod:`twinguard.reports`).
 

@@ -114,13 +114,17 @@ def test_bounds_contain_numbers_and_overlap_intervals():
 def test_verified_reports_pass_and_others_say_why(tmp_path):
     scenario = tmp_path / "detour.toml"
     scenario.write_text(DETOUR)
-    run = CliRunner().invoke(main, ["verify", str(scenario), "--threshold", "0.5", "-o", str(tmp_path / "ok"), "-q"])
+    run = CliRunner().invoke(
+        main, ["verify", str(scenario), "--threshold", "0.5", "--no-html", "-o", str(tmp_path / "ok"), "-q"]
+    )
     assert run.exit_code == 0, run.output
     assert_verified(tmp_path / "ok")
     assert_verified(tmp_path / "ok" / "report.json")
     report = json.loads((tmp_path / "ok" / "report.json").read_text())
     assert_verified(report)
-    run = CliRunner().invoke(main, ["verify", str(scenario), "--threshold", "1", "-o", str(tmp_path / "no"), "-q"])
+    run = CliRunner().invoke(
+        main, ["verify", str(scenario), "--threshold", "1", "--no-html", "-o", str(tmp_path / "no"), "-q"]
+    )
     assert run.exit_code == 1, run.output
     with pytest.raises(AssertionError) as e:
         assert_verified(tmp_path / "no")

@@ -18,6 +18,7 @@ from twinguard.testing import (
     points,
     reference_evaluation,
     reference_model,
+    scenarios,
     schedulers,
 )
 from twinguard.verifier.core.errors import UsageError
@@ -51,6 +52,18 @@ def test_the_reference_agrees_with_storm_where_a_scheduler_may_never_stop(m, dat
     agreed = assert_storm_agrees(model, sched, params=data.draw(points(model.parameters)))
     # an infinite expected cost (the scheduler loops for ever with positive probability) on both sides
     assert (agreed.reference.cost.value == math.inf) == (agreed.storm_cost.value == math.inf)
+
+
+@settings(max_examples=5, **SETTINGS)
+@given(s=scenarios(), data=st.data())
+def test_the_reference_agrees_with_storm_on_drawn_scenarios(tmp_path_factory, s, data):
+    model = reference_model(s)
+    q = data.draw(points(model.parameters, edge=0.01))
+    folder = tmp_path_factory.mktemp("drawn")
+    analysis = Checker(model.built.program).analyse(model.built.instantiate(q), 0.5)
+    r = assert_storm_agrees(model, storm_scheduler(model, q, folder), params=q).reference
+    assert_bounds_contain(analysis.scheduler_safety, r.safety, what="Storm's min-cost scheduler safety")
+    assert_bounds_contain(analysis.scheduler_cost, r.cost, what="Storm's min-cost scheduler cost")
 
 
 def test_storms_own_schedulers_evaluate_to_what_storm_reported(tmp_path):

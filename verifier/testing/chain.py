@@ -223,7 +223,14 @@ def _solve_float(rows: Sequence[Row], fixed: dict[int, Fraction], rhs: dict[int,
     return Bounds(v, math.nextafter(v - err, -math.inf), math.nextafter(v + err, math.inf))
 
 
-def _solution(rows, fixed, rhs, start, method: str, probability: bool) -> Solution:
+def _solution(
+    rows: Sequence[Row],
+    fixed: dict[int, Fraction],
+    rhs: dict[int, Fraction],
+    start: int,
+    method: str,
+    probability: bool,
+) -> Solution:
     """The solve ``method`` names (``auto``: the module docstring's rule)."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")

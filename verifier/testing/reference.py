@@ -29,7 +29,7 @@ from twinguard.verifier.core.bounds import Bounds
 from twinguard.verifier.core.errors import UsageError
 
 from . import chain
-from .models import ModelSource, ReferenceModel, choice_names, reference_model
+from .models import Explicit, ModelSource, ReferenceModel, choice_names, reference_model
 from .policies import Key, Policy, SchedulerLike, as_policy
 
 
@@ -70,7 +70,7 @@ class _Chain:
     finish: set[int]  # where the cost stops
 
 
-def _induced(model: ReferenceModel, policy: Policy, ex, start: int, q: dict[str, float]) -> _Chain:
+def _induced(model: ReferenceModel, policy: Policy, ex: Explicit, start: int, q: dict[str, float]) -> _Chain:
     """The chain the policy induces from ``start``: the states it reaches, renumbered in the order
     found (``start`` is 0)."""
     a, spec = ex.arrays, model.spec
@@ -128,7 +128,9 @@ def _induced(model: ReferenceModel, policy: Policy, ex, start: int, q: dict[str,
     return _Chain(rows, rewards, subset(goal), subset(crash), subset(finish))
 
 
-def _uncovered(model: ReferenceModel, policy: Policy, ex, s: int, came: dict, q: dict[str, float]) -> str:
+def _uncovered(
+    model: ReferenceModel, policy: Policy, ex: Explicit, s: int, came: dict[int, tuple[int, str]], q: dict[str, float]
+) -> str:
     key = tuple(int(v) for v in ex.table[s])
     path: list[str] = []
     t = s
