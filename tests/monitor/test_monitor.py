@@ -168,15 +168,14 @@ def test_the_storm_planner_equals_a_fresh_verify(mission_model, tmp_path_factory
         assert plan["safety"]["value"] == pytest.approx(report["results"]["max_safety"]["value"], abs=1e-6)
 
 
-def _flown_policy(mm, records, i):
-    """The rows of the policy step i flew, recomputed: a pipelined step flies the solution of the
-    step before, a full one its own (or the safest policy after an alert)."""
-    r = records[i]
-    source = records[i - 1] if r["plan"]["route"] == "pipelined" else r
-    at = mm.built.state_index(r["state"])
-    if r["plan"]["policy"] == "max_safety":
-        return mm.engine.safest(r["estimates"], at)[0].rows
-    return mm.engine.solve(source["estimates"], mm.built.state_index(source["state"])).policy.rows
+def _flown_policy(mm, log: Path, t: int):
+    """The rows of the policy the step at t flew, recomputed: the mission's plans are planned again
+    in order up to that step, as a resumed mission plans them (each certified solve starts from
+    the one before), and the step's record is checked to come out the same."""
+    header, steps, _, _ = read_log(log)
+    k = next(k for k, r in enumerate(steps) if r["t"] == t)
+    plan = Mission(mm, header["settings"], log)._replan(steps, k)
+    return plan.rows
 
 
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -209,7 +208,7 @@ def test_every_engine_decision_holds_against_a_fresh_verify(
     r, plan = records[i], records[i]["plan"]
     assert plan["route"] in (("full", "pipelined") if fast and i > 0 else ("full",))
     report = _fresh_verify(path, folder, estimator, r)
-    rows = _flown_policy(mm, records, i)
+    rows = _flown_policy(mm, folder / "log.jsonl", r["t"])
     assert (
         rows[mm.built.state_index(r["state"])] == mm.choices(mm.built.state_index(r["state"]))[r["decision"]["action"]]
     )

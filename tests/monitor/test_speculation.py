@@ -2,7 +2,9 @@
 the mission reaches if the manoeuvre just decided does no damage. What a helper computes is what
 this process would have: the missions are the same with helpers and without, record for record,
 and so is a single solve. Run in a fresh interpreter, as a monitor runs (helpers are forked only
-where no other thread runs; a test process may hold a Dask client's)."""
+where no other thread runs; a test process may hold a Dask client's). Helpers compute Storm's
+solves: the engine's certified solves (on a stopping model, as here) need none, so they are
+switched off for this test (``certifying = False``), and a certified engine asks no helper."""
 
 from __future__ import annotations
 
@@ -32,6 +34,8 @@ s = load_scenario(path)
 mm = MissionModel(s, folder / "work")
 eng = mm.engine
 assert can_fork_helpers()
+assert eng.certifying and not eng.prefetch({p: 0.2 for p in mm.parameters}, int(mm.init))  # nothing to ask
+eng.certifying = False  # Storm's solves, which helpers compute ahead
 
 def fly(name, seed, **kw):
     settings = MonitorOptions(seed=seed, **kw).resolve(s, mm.parameters)

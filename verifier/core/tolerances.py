@@ -16,6 +16,12 @@ ROUNDING = 1e-9
 AGREE_ABS = 1e-12
 # a choice within this (absolute) of a state's robust safety optimum counts as one of the safest
 TIE = 1e-9
+# policy iteration (twinguard.verifier.planning.policy_iteration): a state keeps its row unless another is
+# better by more than this, relative to the state's best value (then it takes the first row within this of
+# the best): a thousand times the rounding of the policy's values (about 1e-15 relative, so that equally good
+# rows are seen as tied and the iteration cannot cycle among them), and small enough that the row kept costs
+# the certified lower bound little (the paper's model has rows better by 1e-10 relative, and they matter)
+POLICY_TIE = 1e-9
 # a constrained plan aims this much above p, so a policy on the bound survives rounding
 MARGIN = 1e-9
 # a value this close to 1 is tried for "exactly 1" by Storm's qualitative (graph) check

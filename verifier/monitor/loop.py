@@ -338,7 +338,7 @@ class Mission:
             state.decision = last["decision"]["action"] if last.get("decision") else None
             state.first = steps[0]
             if summ is None:
-                self._replan(last, steps[-2] if len(steps) > 1 else None)  # the decision to continue with
+                self._replan(steps, len(steps) - 1)  # the decision to continue with
             self._restore_final_map(steps, over=summ is not None or state.decision is None)
         self._restore_first_map(steps)
         state.last_hash = (summ or state.last or header)["hash"]
@@ -402,22 +402,38 @@ class Mission:
                 raise LogError(f"line {n}: the estimates do not follow from the posteriors", file=str(path), line=n)
             state.alerts += r.get("alert") is not None
 
-    def _replan(self, r: dict, before: dict | None = None) -> Plan | None:
-        """Plan step ``r`` of the log again (deterministic, from its own logged inputs, which the
-        replay has checked) and check that it is the logged record; the plan. A pipelined step
-        flew the solution of the step ``before`` it: that solution is computed again first."""
+    def _replan(self, steps: list[dict], i: int) -> Plan | None:
+        """Plan step ``steps[i]`` of the log again (deterministic, from the log's own inputs, which
+        the replay has checked) and check that it is the logged record; the plan. The engine's
+        certified solves start from the solution of the step before, so with the engine every
+        planned step up to i is planned again in order (and checked), as the mission planned them;
+        otherwise a pipelined step flew the solution of the step before it: that solution is
+        computed again first."""
         mm = self.mm
         self.previous = None
-        if (r.get("plan") or {}).get("route") == "pipelined" and before is not None:
-            s_before = mm.built.state_index(before["state"], what=f"{self.log_path}:{before['_line']} state")
-            self.previous = (mm.engine.solve(before["estimates"], s_before), before["plan"]["gap"])
-        posteriors = {k: risk.Beta(d["alpha"], d["beta"]) for k, d in r["posteriors"].items()}
-        s = mm.built.state_index(r["state"], what=f"{self.log_path}:{r['_line']} state")
-        rec, plan = self._plan_record(r["t"], s, posteriors, r["observation"], r["cumulative_cost"], {}, r.get("twin"))
-        check_same(r, rec, self.log_path, f"the step t={r['t']}")
-        if plan is not None:
-            self.last_plan = (r["t"], plan)
+        chained = self._on_engine() and mm.engine.certifying
+        plan = None
+        for k in range(i + 1) if chained else [i]:
+            r, before = steps[k], steps[k - 1] if k > 0 else None
+            if k < i and not r.get("plan"):
+                continue
+            if not chained and (r.get("plan") or {}).get("route") == "pipelined" and before is not None:
+                s_before = mm.built.state_index(before["state"], what=f"{self.log_path}:{before['_line']} state")
+                self.previous = (mm.engine.solve(before["estimates"], s_before), before["plan"]["gap"])
+            posteriors = {n: risk.Beta(d["alpha"], d["beta"]) for n, d in r["posteriors"].items()}
+            s = mm.built.state_index(r["state"], what=f"{self.log_path}:{r['_line']} state")
+            rec, plan = self._plan_record(
+                r["t"], s, posteriors, r["observation"], r["cumulative_cost"], {}, r.get("twin")
+            )
+            check_same(r, rec, self.log_path, f"the step t={r['t']}")
+            if plan is not None:
+                self.last_plan = (r["t"], plan)
         return plan
+
+    def _on_engine(self) -> bool:
+        """Does this mission plan on the engine (its point estimates, not the robust box)?"""
+        st = self.settings
+        return st.get("planner", "engine") == "engine" and st.get("estimator") != ROBUST
 
     def _restore_final_map(self, steps: list[dict], *, over: bool) -> None:
         """policy_final.json, if a kill came after the last step (a goal, a crash, the last allowed
@@ -429,7 +445,7 @@ class Mission:
         if not planned:  # no step planned (it began at a goal): no final map either
             return
         i = planned[-1]
-        self._replan(steps[i], steps[i - 1] if i else None)
+        self._replan(steps, i)
 
     def _restore_first_map(self, steps: list[dict]) -> None:
         """policy_t0.json, if a kill came between the t = 0 record and the file."""

@@ -155,7 +155,8 @@ def _plan_engine(
         speculate(previous.policy.choice(s))
     t0 = time.perf_counter()
     ahead = eng.ahead(s)
-    sol = eng.solve(q, s, ahead)  # pipelined: while the manoeuvre is flown
+    # pipelined: while the manoeuvre is flown
+    sol = eng.solve(q, s, ahead, start=previous)
     own = eng.assess(sol.policy, s, q)
     t["solve"] = time.perf_counter() - t0
     optimum = sol.optimum
@@ -172,7 +173,7 @@ def _plan_engine(
             flown = (sol.policy, own, "min_cost")
         else:
             t1 = time.perf_counter()
-            safest, best = eng.safest(q, s, ahead)
+            safest, best = eng.safest(q, s, ahead, start=sol)
             sev = eng.assess(safest, s, q)
             t_safe = time.perf_counter() - t1
             alert = _alert(best, own.safety, p, settings["mode"])

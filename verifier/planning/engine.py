@@ -1,35 +1,45 @@
-"""The monitor's engine: one Storm call per estimate, the rest in numpy.
+"""The monitor's engine: the optimum at each estimate, the rest in numpy.
 
-A *solution* at an estimate q is Storm's sound minimum expected cost at every state (one call) and
-the greedy policy of its values on the affine model (twinguard.verifier.planning.affine). What is flown is
-never taken on trust from it: a policy's safety and cost are evaluated on its own chain from the
-current state at the current estimate (twinguard.verifier.planning.policy_values), and its gap to the optimum is
-``(its cost's upper bound - the optimum's lower bound) / the optimum's lower bound``.
+A *solution* at an estimate q is the minimum expected cost at the states ahead of the current one
+with sound bounds, and a policy that attains it. On a model where every scheduler ends (stopping)
+it is computed without Storm, by certified policy iteration warm-started from the previous
+estimate's solution (twinguard.verifier.planning.policy_iteration: the policy's values by an exact
+chain solve with rigorous error bounds, optimality by a lower bound L <= T(L) checked with the
+rounding counted). A mission's first solve starts from Storm's sound values, and Storm's solution
+(its sound minimum cost at every state, one call, and the greedy policy of its values on the
+affine model, twinguard.verifier.planning.affine) remains wherever the certificate fails, and on
+models that do not stop. What is flown is never taken on trust from a solution: a policy's safety
+and cost are evaluated at the current estimate with sound bounds on all the states ahead (or on
+its own chain from the current state), and its gap to the optimum is ``(its cost's upper bound -
+the optimum's lower bound) / the optimum's lower bound``.
 
 ``assess`` is what a step needs before it flies a policy (a few milliseconds); ``solve`` and
-``safest`` are the Storm calls (tens of milliseconds at the paper's scale, seconds at 10^6 states).
-``prefetch`` has a helper process (twinguard.verifier.core.processes.Helpers, a fork of this one) compute a solve's
-Storm values ahead of time, on another core; ``solve`` then takes them from there -- the same
-values, by the same code on the same inputs.
+``safest`` find the optimum. ``prefetch`` has a helper process (twinguard.verifier.core.processes.Helpers,
+a fork of this one) compute a Storm solve's values ahead of time, on another core; ``solve`` then
+takes them from there -- the same values, by the same code on the same inputs. Certified solves
+need no helpers.
 """
 
 from __future__ import annotations
 
+import math
 import time
 import weakref
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import breadth_first_order
+from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from twinguard.verifier import storm
 from twinguard.verifier.core.bounds import Bounds
 from twinguard.verifier.core.processes import Helpers, can_fork_helpers
 from twinguard.verifier.core.tolerances import NEAR_ONE
 
+from ._warm import Warm
 from .affine import AffineModel
 from .checker import complement, probability
+from .policy_iteration import Optimum, PolicyValues
 from .policy_values import Evaluation, Policy, evaluate, greedy
 
 HELPERS = 2  # helper processes per engine: a solve ahead on each of two cores
@@ -46,8 +56,18 @@ class Solution:
     q: dict
     state: int
     policy: Policy
-    optimum: Bounds  # Storm's sound bounds of the minimum expected cost at ``state``
+    optimum: Bounds  # sound bounds of the minimum expected cost at ``state``
     seconds: float
+    certified: bool = False  # by certified policy iteration (else Storm's values and their greedy policy)
+    rounds: int = 0  # its policy evaluations
+    # the last safest policy of the mission up to this solution (the next safest solve starts there)
+    safest_rows: np.ndarray | None = None
+    values: PolicyValues | None = None  # the certified policy's values on the states ahead
+
+    def covers(self, ahead: np.ndarray | None) -> bool:
+        """Was this solution's policy planned on all of the states ``ahead``?"""
+        only = self.policy.only
+        return ahead is not None and only is not None and bool(np.all(only[ahead]))
 
 
 def gap(cost: Bounds, optimum: Bounds) -> float:
@@ -64,9 +84,16 @@ class Engine:
         self.built, self.checker, self.stopping = built, checker, stopping
         self.am = AffineModel.of(built)
         self._graph = None
+        self._components: np.ndarray | None = None
+        self._ahead_of: tuple[int, np.ndarray] | None = None
         self._helpers: Helpers | None = None
         self.helper_count = HELPERS  # 0: no helpers (every solve here)
         self.helped = 0  # solves whose Storm values a helper computed
+        # certified policy iteration on a stopping model (False: Storm's values at every estimate)
+        self.certifying = stopping
+        self.warm = Warm(self.am)
+        # solves by route (certified or Storm's), policy evaluations
+        self.stats = {"certified": 0, "storm": 0, "rounds": 0, "safest_certified": 0, "safest_storm": 0}
 
     def ahead(self, state: int) -> np.ndarray | None:
         """bool[states]: the states some scheduler can still reach from ``state`` that are not
@@ -75,6 +102,10 @@ class Engine:
         hide among them), and then Storm solves every state."""
         if not self.stopping:
             return None
+        if self._graph is not None and self._components is not None and self._ahead_of is not None:
+            label, mask = self._ahead_of
+            if self._components[state] == label:  # the same strong component: the same states ahead
+                return mask
         if self._graph is None:
             am = self.am
             owner = am.state_of[np.repeat(np.arange(len(am.indptr) - 1), np.diff(am.indptr))]
@@ -83,9 +114,12 @@ class Engine:
                 (np.ones(len(am.indices)), (owner, am.indices)), shape=(am.n_states, am.n_states)
             )
             self._graph.sum_duplicates()
+            self._components = connected_components(self._graph, directed=True, connection="strong")[1]
         mask = np.zeros(self.am.n_states, dtype=bool)
         mask[breadth_first_order(self._graph, int(state), directed=True, return_predecessors=False)] = True
-        return mask & ~self.am.done
+        mask &= ~self.am.done
+        self._ahead_of = (int(self._components[state]), mask)
+        return mask
 
     def _hint(self, ahead: np.ndarray | None, fixed: np.ndarray | None = None):
         """Storm's hint to solve only the states ``ahead`` (None: every state); the last two are
@@ -101,26 +135,74 @@ class Engine:
             cache[key] = storm.only_these_states(ahead, fixed)
         return cache[key]
 
-    def solve(self, q: dict[str, float], state: int, ahead: np.ndarray | None = None) -> Solution:
-        """Storm's minimum expected cost at q on the states ahead of ``state`` (sound bounds at
-        ``state``), and the greedy policy of its values (meaningful on those states); ``ahead``:
-        :meth:`ahead` of ``state`` when the caller has it. Storm's values come from a helper when
-        :meth:`prefetch` asked one for them (the same values), otherwise from a call here."""
+    def solve(
+        self, q: dict[str, float], state: int, ahead: np.ndarray | None = None, start: Solution | None = None
+    ) -> Solution:
+        """The minimum expected cost at q on the states ahead of ``state`` (sound bounds at
+        ``state``) and a policy attaining it (meaningful on those states); ``ahead``: :meth:`ahead`
+        of ``state`` when the caller has it. On a stopping model by certified policy iteration from
+        the policy of ``start`` (the previous estimate's solution: its values at q are those the
+        fast path computed to fly it), or without one from the greedy policy of Storm's values.
+        Where no certificate passes (or the model does not stop), Storm's values and their greedy
+        policy; they come from a helper when :meth:`prefetch` asked one for them (the same
+        values), otherwise from a call here."""
         t0 = time.perf_counter()
         ahead = self.ahead(state) if ahead is None else ahead
+        if self.certifying and ahead is not None:
+            found = self._certified_solve(q, state, ahead, start)
+            if found is not None:
+                opt, rows = found
+                cost = opt.values.cost_at(state)
+                lower = min(opt.lower_at(state), cost.lower)
+                self.stats["certified"] += 1
+                self.stats["rounds"] += opt.rounds
+                return Solution(
+                    q=dict(q),
+                    state=state,
+                    policy=self._policy(rows, ahead),
+                    optimum=Bounds(min(max(cost.value, lower), cost.upper), lower, cost.upper),
+                    seconds=time.perf_counter() - t0,
+                    certified=True,
+                    rounds=opt.rounds,
+                    safest_rows=start.safest_rows if start is not None and start.covers(ahead) else None,
+                    values=opt.values,
+                )
         got = self._helpers.take(_key(q, state)) if self._helpers is not None else None
         self.helped += got is not None
         v, optimum = got if got is not None else self._min_cost_values(q, state, ahead)
         rows = greedy(self.am, self.am.matrix(q), self.am.costs(q), v)
+        self.stats["storm"] += 1
         return Solution(
             q=dict(q), state=state, policy=self._policy(rows, ahead), optimum=optimum, seconds=time.perf_counter() - t0
         )
+
+    def _certified_solve(
+        self, q: dict[str, float], state: int, ahead: np.ndarray, start: Solution | None
+    ) -> tuple[Optimum, np.ndarray] | None:
+        """Certified policy iteration from ``start``'s policy, else from the greedy policy of
+        Storm's values: (the optimum, its policy as a global row per state), or None."""
+        A = self.warm.ahead(ahead)
+        opt = None
+        if start is not None and start.covers(ahead):
+            base = start.policy.rows
+            opt = self.warm.optimum(A, q, "cost", base)
+        if opt is None:
+            v, _ = self._min_cost_values(q, state, ahead)
+            base = greedy(self.am, self.am.matrix(q), self.am.costs(q), v)
+            opt = self.warm.optimum(A, q, "cost", base)
+        if opt is None:
+            return None
+        rows = np.array(base, dtype=np.int64, copy=True)
+        rows[A.states] = A.rows[opt.values.sel]
+        return opt, rows
 
     def prefetch(self, q: dict[str, float], state: int) -> bool:
         """Have a helper process compute Storm's values for ``solve(q, state)`` now, on another
         core, while this process goes on (the monitor asks for the estimate its mission reaches
         if the manoeuvre just decided does no damage); False where no helper can take it (one core,
         a threaded process, all busy). Never needed for a result: only for its time."""
+        if self.certifying:  # certified solves: nothing to compute ahead
+            return False
         if self._helpers is None:
             if self.helper_count <= 0 or not can_fork_helpers():
                 return False
@@ -167,24 +249,87 @@ class Engine:
         return self._last
 
     def assess(self, policy: Policy, state: int, q: dict[str, float]) -> Evaluation:
-        """The policy's safety and expected cost from ``state`` at q (its own chain)."""
+        """The policy's safety and expected cost from ``state`` at q, with sound bounds: on a
+        stopping model from its values on all the states ahead (kept: the solve that follows
+        starts from them), otherwise on its own chain from ``state``."""
+        pv = self._values(policy, state, q)
+        if pv is not None:
+            return Evaluation(safety=pv.safety_at(state), cost=pv.cost_at(state), steps=pv.steps_at(state), sweeps=0)
         return evaluate(self.am, policy.chain(state), q)
 
-    def safest(self, q: dict[str, float], state: int, ahead: np.ndarray | None = None) -> tuple[Policy, Bounds]:
-        """The policy of the best achievable safety at q, and that best safety at ``state``."""
+    def _values(self, policy: Policy, state: int, q: dict[str, float]) -> PolicyValues | None:
+        if not self.certifying or policy.only is None:
+            return None
+        ahead = self.ahead(state)
+        if ahead is None:
+            return None
+        return self.warm.values_of_rows(self.warm.ahead(ahead), q, policy.rows)
+
+    def safest(
+        self, q: dict[str, float], state: int, ahead: np.ndarray | None = None, start: Solution | None = None
+    ) -> tuple[Policy, Bounds]:
+        """The policy of the best achievable safety at q, and that best safety at ``state``. On a
+        stopping model by certified policy iteration on the probability of crashing first, from
+        the last safest policy ``start`` carries (which then carries this one), else from Storm's
+        values; Storm's values and their greedy policy where no certificate passes."""
+        ahead = self.ahead(state) if ahead is None else ahead
+        if self.certifying and ahead is not None:
+            found = self._certified_safest(q, state, ahead, start)
+            if found is not None:
+                self.stats["safest_certified"] += 1
+                return found
+        self.stats["safest_storm"] += 1
+        return self._storm_safest(q, state, ahead)
+
+    def _certified_safest(
+        self, q: dict[str, float], state: int, ahead: np.ndarray, start: Solution | None
+    ) -> tuple[Policy, Bounds] | None:
+        A = self.warm.ahead(ahead)
+        base = start.safest_rows if start is not None and start.safest_rows is not None else None
+        opt = self.warm.optimum(A, q, "unsafe", base) if base is not None else None
+        if opt is None:
+            mdp = self.built.instantiate(q, valuations=False)
+            u, _ = self._unsafe_values(mdp, state, ahead)
+            base = greedy(self.am, self.am.matrix(q), np.zeros(len(self.am.indptr) - 1), u)
+            opt = self.warm.optimum(A, q, "unsafe", base)
+        if opt is None:
+            return None
+        rows = np.array(base, dtype=np.int64, copy=True)
+        rows[A.states] = A.rows[opt.values.sel]
+        if start is not None:
+            start.safest_rows = rows
+        own = opt.values.safety_at(state)
+        if own.lower == own.upper == 1.0:
+            return Policy(self.am, rows, ahead), own  # no crash reachable: exactly 1, a graph fact
+        upper = min(1.0, math.nextafter(1.0 - opt.lower_at(state), math.inf))
+        best = Bounds(own.value, own.lower, max(upper, own.upper))
+        if best.upper >= 1.0 and best.value >= 1.0 - NEAR_ONE and self._surely_safe(q, state):
+            best = Bounds.exact(1.0)  # proven on the graph, as the checker does
+        return Policy(self.am, rows, ahead), best
+
+    def _surely_safe(self, q: dict[str, float], state: int) -> bool:
+        mdp = self.built.instantiate(q, valuations=False)
+        return storm.holds(
+            storm.with_initial_state(mdp, state), self.checker.properties["surely_safe"], what="checking safety = 1"
+        )
+
+    def _unsafe_values(self, mdp, state: int, ahead: np.ndarray | None) -> tuple[np.ndarray, Bounds]:
+        return storm.value_vectors(
+            mdp,
+            self.checker.properties["min_unsafe"],
+            self.checker.env,
+            at=state,
+            hint=self._hint(ahead, self.am.crash & ~self.am.goal),
+            what="checking the best achievable safety at every state ahead",
+        )
+
+    def _storm_safest(self, q: dict[str, float], state: int, ahead: np.ndarray | None) -> tuple[Policy, Bounds]:
+        """Storm's best achievable safety at q and the greedy policy of its values."""
         mdp = self.built.instantiate(q, valuations=False)
         M = self.am.matrix(q)
         zeros = np.zeros(M.shape[0])
-        ahead = self.ahead(state) if ahead is None else ahead
         if self.stopping:  # 1 - P[!goal U (crash & !goal)]: precise near 1 (see checker)
-            u, b = storm.value_vectors(
-                mdp,
-                self.checker.properties["min_unsafe"],
-                self.checker.env,
-                at=state,
-                hint=self._hint(ahead, self.am.crash & ~self.am.goal),
-                what="checking the best achievable safety at every state ahead",
-            )
+            u, b = self._unsafe_values(mdp, state, ahead)
             rows = greedy(self.am, M, zeros, u)
             best = complement(b)
             if (

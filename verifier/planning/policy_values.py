@@ -80,17 +80,27 @@ class Policy:
         self.am, self.rows = am, np.asarray(rows, dtype=np.int64)
         self.only = only
         self.lo, self.hi = am.indptr[self.rows], am.indptr[self.rows + 1]
-        entries = _ranges(self.lo, self.hi)
-        owner = np.repeat(np.arange(am.n_states), self.hi - self.lo)
-        live = ~am.done[owner]  # done states absorb: their self-loops are no edges
-        if only is not None:
-            live &= only[owner]
-        # float64: scipy's graph searches copy a graph of any other type at every call
-        self.graph = sp.csr_matrix(
-            (live.astype(np.float64), am.indices[entries], np.concatenate([[0], np.cumsum(self.hi - self.lo)])),
-            shape=(am.n_states, am.n_states),
-        )
-        self.graph.eliminate_zeros()
+        self._graph: sp.csr_matrix | None = None
+
+    @property
+    def graph(self) -> sp.csr_matrix:
+        """The policy's state graph, built on first use (a chain needs it; a policy evaluated on all
+        the states ahead does not)."""
+        if self._graph is None:
+            am = self.am
+            entries = _ranges(self.lo, self.hi)
+            owner = np.repeat(np.arange(am.n_states), self.hi - self.lo)
+            live = ~am.done[owner]  # done states absorb: their self-loops are no edges
+            if self.only is not None:
+                live &= self.only[owner]
+            # float64: scipy's graph searches copy a graph of any other type at every call
+            graph = sp.csr_matrix(
+                (live.astype(np.float64), am.indices[entries], np.concatenate([[0], np.cumsum(self.hi - self.lo)])),
+                shape=(am.n_states, am.n_states),
+            )
+            graph.eliminate_zeros()
+            self._graph = graph
+        return self._graph
 
     def choice(self, state: int) -> int:
         return int(self.rows[state])
