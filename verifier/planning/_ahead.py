@@ -148,10 +148,10 @@ class System:
         perm = ranges(self.indptr[self.order].astype(np.int64), self.indptr[self.order + 1].astype(np.int64))
         indptr = np.concatenate([[0], np.cumsum(c + 1)])
         diagonal = indptr[1:] - 1
-        off = np.ones(int(indptr[-1]), dtype=bool)
-        off[diagonal] = False
+        off = np.arange(len(perm)) + np.repeat(np.arange(n), c)  # each row's entries, then its diagonal
         cols = np.empty(int(indptr[-1]), dtype=np.int64)
-        cols[diagonal], cols[off] = np.arange(n), self.rank[self.indices[perm]]
+        cols[diagonal] = np.arange(n)
+        cols[off] = self.rank[self.indices[perm]]
         source = np.full(int(indptr[-1]), float(len(self.ahead.indices)))
         source[off] = self.entries[perm]
         L = sp.csr_matrix((source, cols, indptr), shape=(n, n)).tocsc()  # columns come out sorted

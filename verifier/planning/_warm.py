@@ -48,9 +48,15 @@ class Warm:
         self._values = _Kept(4)  # the policy flown, the one solved, the safest, one more
 
     def ahead(self, mask: np.ndarray) -> Ahead:
+        last = getattr(self, "_last", None)
+        if last is not None and last[0] is mask:  # the engine hands the same array while it holds
+            return last[1]
         key = mask.tobytes()
         got = self._aheads.get(key)
-        return got if got is not None else self._aheads.keep(key, Ahead(self.am, mask))
+        if got is None:
+            got = self._aheads.keep(key, Ahead(self.am, mask))
+        self._last = (mask, got)
+        return got
 
     def point(self, ahead: Ahead, q: dict[str, float]) -> tuple[sp.csr_matrix, tuple[np.ndarray, np.ndarray]]:
         """The rows ahead instantiated at q and their rewards (cost, unsafe)."""
