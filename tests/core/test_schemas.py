@@ -38,6 +38,7 @@ WRITTEN = {
     schemas.INSPECT,
     schemas.MISSION_SUMMARY,
     schemas.EVALUATION,
+    schemas.EXPLANATION,
 }
 
 # a 4x4 mission whose damage shows within a few steps (tests/monitor's), and its strain-sensed twin

@@ -1,4 +1,6 @@
-"""Sound bounds of a Markov chain's expected reward by an inductive certificate, in plain numpy.
+"""Sound bounds of a Markov chain's expected reward (and of any fixed point of b + A x with A
+transient, such as expected numbers of visits: :func:`fixed_point_bounds`) by an inductive
+certificate, in plain numpy.
 
 For the states M that reach the target almost surely and are not targets, the expected reward x*
 is the unique fixed point of F(x) = b + A x (A: the chain restricted to M, transient; b: the
@@ -58,21 +60,40 @@ def expected_reward_bounds(
     pos[idx] = np.arange(idx.size)
     A = sp.csr_matrix(P[idx][:, idx])
     b = np.asarray(reward, dtype=np.float64)[idx]
+    got = fixed_point_bounds(A, b)
+    if got is None:
+        return None
+    x, lower, upper = got
+    i = int(pos[at])
+    return float(x[i]), float(lower[i]), float(upper[i])
+
+
+def fixed_point_bounds(
+    A: sp.csr_matrix, b: np.ndarray, entry_error: float = 0.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(value, lower, upper) per entry of the least fixed point x* of F(x) = b + A x, certified as in
+    the module docstring; None when no certificate passes. ``A`` >= 0 must be transient (A^n -> 0:
+    a chain restricted to states that leave it almost surely, or its transpose) and ``b`` >= 0, so
+    that x* is the only fixed point. With A a chain's transient part and b = e_s (1 at state s),
+    the transpose gives the expected number of visits of every state from s. ``entry_error``: a
+    relative error of A's entries themselves (A rounded from exact values), allowed for in every
+    check like the products' own rounding."""
+    A = sp.csr_matrix(A)
+    b = np.asarray(b, dtype=np.float64)
     if np.any(b < 0) or not np.all(np.isfinite(b)):
         return None
-    m = idx.size
+    m = b.size
     I_A = (sp.identity(m, format="csc") - A).tocsc()
-    x = np.maximum(spsolve(I_A, b), 0.0)
-    t = np.maximum(spsolve(I_A, np.ones(m)), 1.0)
+    x = np.maximum(np.atleast_1d(spsolve(I_A, b)), 0.0)
+    t = np.maximum(np.atleast_1d(spsolve(I_A, np.ones(m))), 1.0)
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(t))):
         return None
     row_len = np.diff(A.indptr).astype(np.float64)
-    gamma = (row_len + 2.0) * EPS * 1.01
+    gamma = (row_len + 2.0) * EPS * 1.01 + 2.0 * entry_error
     ones = np.ones(m)
     res_t = float(np.max(_apply_up(A, ones, t, gamma) - t))  # F_t(t) - t, F_t(v) = 1 + A v
     if not res_t < 0.5:  # t too far from the expected steps to bound anything
         return None
-    i = int(pos[at])
     for slack in (1e-12, 1e-9, 1e-6):
         res = max(float(np.max(_apply_up(A, b, x, gamma) - x)), 0.0)
         d = (res + slack * max(1.0, float(np.max(x)))) / (1.0 - res_t) * (1.0 + slack)
@@ -85,5 +106,5 @@ def expected_reward_bounds(
         # where lower is 0 the exact F(lower) >= 0 holds anyway (b, A, lower >= 0)
         if not np.all((lower == 0.0) | (_apply_down(A, b, lower, gamma) >= lower)):
             continue
-        return float(x[i]), float(lower[i]), float(upper[i])
+        return x, lower, upper
     return None

@@ -37,6 +37,9 @@ DEFAULT_THRESHOLD = 0.99  # p of P>=p [!crash U goal] where neither scenario nor
 DEFAULT_PRECISION = 1e-6  # relative precision of Storm's sound value iteration
 DEFAULT_CREDIBILITY = 0.95  # posterior mass of the robust estimator's credible box
 DEFAULT_SEED = 0  # a simulated mission's seed where neither --seed nor [monitor] seed gives one
+DEFAULT_PATHS = 10  # `explain -k`: the most probable crash paths listed
+CRITICAL_LISTED = 10  # the critical states an explanation lists (the most crash mass first)
+CRITICAL_STORED = 5000  # at most this many states' crash masses are stored for the figures
 
 # limits of the work one command may ask for (the README's "Guarantees and limits")
 DEFAULT_MAX_STATES = 2_000_000  # --max-states: refused above (scenario estimate, built size, memory)

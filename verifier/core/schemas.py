@@ -15,3 +15,4 @@ SWEEP = "twinguard.sweep/1"  # sweep.json of `twinguard sweep`: one campaign per
 INSPECT = "twinguard.inspect/1"  # `twinguard inspect --json`: what a PRISM file declares and builds
 MISSION_SUMMARY = "twinguard.mission-summary/1"  # `twinguard monitor --json`: the mission's summary
 EVALUATION = "twinguard.evaluation/1"  # `twinguard evaluate --json`: a stored scheduler at a point or over a box
+EXPLANATION = "twinguard.explanation/1"  # explanation.json: crash paths, critical states, witness
