@@ -13,6 +13,8 @@ properties and schedulers as opaque handles.
 * arrays -- :func:`export_arrays` (:class:`ModelArrays`), :func:`check_stochastic`,
   :func:`dtmc_from_matrix`, :func:`restrict_to_reachable`, :func:`state_values`,
   :func:`boolean_variables`;
+* explanations -- :func:`model_of` (a DTMC or MDP from arrays: a policy's chain, a witness's
+  sub-model), :func:`most_probable_paths` (Storm's k most probable paths into a set of states);
 * multi-objective -- :class:`WeightedSum`, :func:`multi_value`;
 * regions -- :func:`region`, :func:`parametric_chain` (a scheduler on the parametric MDP),
   :func:`extremum` (parameter lifting, certified: :class:`Extremum`); interval MDPs built from
@@ -49,6 +51,7 @@ from ._check import (
     value_vectors,
     widened,
 )
+from ._explain import model_of, most_probable_paths
 from ._interval import interval_mdp, robust_check
 from ._isolate import run_isolated, run_with_timeout
 from ._lifting import Extremum, extremum, parametric_chain, prove, region, set_choices
@@ -99,6 +102,8 @@ __all__ = [
     "restrict_to_reachable",
     "state_values",
     "boolean_variables",
+    "model_of",
+    "most_probable_paths",
     "WeightedSum",
     "multi_value",
     "Extremum",
