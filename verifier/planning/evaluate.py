@@ -141,25 +141,32 @@ def read_scheduler(path: str | Path) -> StoredScheduler:
 
 def pick_scheduler(run_dir: Path) -> tuple[Path, str]:
     """The scheduler of a run folder the verdict is about, and why it was picked."""
+    report = run_dir / "report.json"
+    r = None
+    if report.is_file():
+        try:
+            r = json.loads(report.read_text())
+        except json.JSONDecodeError:
+            r = None
+    return scheduler_of(r if isinstance(r, dict) else None, run_dir)
+
+
+def scheduler_of(report: dict | None, run_dir: Path) -> tuple[Path, str]:
+    """The scheduler file of ``run_dir`` that the verify ``report`` (report.json's contents, or
+    None) has its verdict about, and why it was picked."""
     found = sorted(run_dir.glob("scheduler*.json"))
     if not found:
         raise UsageError(
             f"{run_dir}: no scheduler*.json in this folder",
             hint="give a folder that twinguard verify wrote, or a scheduler file",
         )
-    report = run_dir / "report.json"
-    if report.is_file():
-        try:
-            r = json.loads(report.read_text())
-        except json.JSONDecodeError:
-            r = {}
-        if isinstance(r, dict):
-            if isinstance(r.get("robust"), dict) and (run_dir / "scheduler_robust.json").is_file():
-                return run_dir / "scheduler_robust.json", "the robust plan of the run (report.json: robust)"
-            info = r.get("scheduler")
-            name = Path(info["path"]).name if isinstance(info, dict) and isinstance(info.get("path"), str) else None
-            if name and (run_dir / name).is_file():
-                return run_dir / name, "the scheduler the run's verdict is about (report.json: scheduler)"
+    if report is not None:
+        if isinstance(report.get("robust"), dict) and (run_dir / "scheduler_robust.json").is_file():
+            return run_dir / "scheduler_robust.json", "the robust plan of the run (report.json: robust)"
+        info = report.get("scheduler")
+        name = Path(info["path"]).name if isinstance(info, dict) and isinstance(info.get("path"), str) else None
+        if name and (run_dir / name).is_file():
+            return run_dir / name, "the scheduler the run's verdict is about (report.json: scheduler)"
     if len(found) == 1:
         return found[0], "the only scheduler*.json of the folder"
     raise UsageError(
@@ -214,25 +221,28 @@ class Matcher:
         self.order = [stored.variables.index(v) for v in variables]  # model column -> file position
         self.variables = variables
 
-    def key(self, row) -> tuple:
-        out = [0] * len(self.order)
-        for col, pos in enumerate(self.order):
-            out[pos] = int(row[col])
-        return tuple(out)
-
     def show(self, row) -> str:
         return ", ".join(f"{v}={int(x)}" for v, x in zip(self.variables, row))
 
     def probs(
-        self, table: np.ndarray, arrays, done: np.ndarray, start: int, fallback: np.ndarray | None = None
+        self,
+        table: np.ndarray,
+        arrays,
+        done: np.ndarray,
+        start: int,
+        fallback: np.ndarray | None = None,
+        *,
+        single: bool = False,
     ) -> np.ndarray:
         """One probability per choice of ``arrays`` (a model whose state valuations are ``table``);
-        ``fallback``: the global row of each state the policy never reaches (default: its first)."""
+        ``fallback``: the global row of each state the policy never reaches (default: its first);
+        ``single``: a state with one choice need not be in the file (a policy map lists decisions)."""
         groups, S = arrays.groups, arrays.n_states
         probs = np.zeros(len(arrays.state_of_choice))
         covered = np.zeros(S, bool)
+        keys = [tuple(r) for r in np.asarray(table)[:, np.argsort(self.order)].tolist()]  # in the file's order
         for s in range(S):
-            dist = self.stored.table.get(self.key(table[s]))
+            dist = self.stored.table.get(keys[s])
             if dist is None:
                 continue
             lo, hi = int(groups[s]), int(groups[s + 1])
@@ -249,7 +259,7 @@ class Matcher:
                         hint=f"actions there: {', '.join(names)}; give the matching model (--model)",
                     )
             covered[s] = True
-        free = ~covered & done  # goal/crash: the property ends there, any choice will do
+        free = ~covered & (done | (single & (np.diff(groups) == 1)))  # goal/crash: any choice will do
         probs[groups[:-1][free & (np.diff(groups) > 0)]] = 1.0
         T = arrays.matrix
         Pi = sp.csr_matrix((probs, np.arange(len(probs)), groups), shape=(S, len(probs)))
@@ -267,7 +277,8 @@ class Matcher:
         return probs
 
 
-def _spec(program) -> Spec:
+def default_spec(program) -> Spec:
+    """The template contract's labels and reward (without ``done`` where the model has no such label)."""
     spec = Spec()
     return spec if not spec.done or program.has_label(spec.done) else spec.without_done()
 
@@ -286,7 +297,7 @@ class Evaluator:
     ):
         self.prism, self.stored, self.precision = Path(prism), stored, precision
         self.built = storm.build(prism, constants or {})
-        self.spec = _spec(self.built.program)
+        self.spec = default_spec(self.built.program)
         self.checker = Checker(self.built.program, self.spec, precision)
         self.matcher = Matcher(stored, self.built.variables)
         if from_state:
