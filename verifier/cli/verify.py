@@ -145,6 +145,14 @@ from ._main import main
 @force_option
 @json_option("Print the JSON report on stdout.")
 @click.option("--html/--no-html", default=True, show_default=True, help="Also write report.html with its figures.")
+@click.option(
+    "--explain/--no-explain",
+    "explain",
+    default=True,
+    show_default=True,
+    help="Also write explanation.json: the scheduler's most probable crash paths, its critical states and, "
+    "for a violated verdict, a witness Storm checks on its own (twinguard explain).",
+)
 @_progress.output_options
 @guarded
 def verify(
@@ -173,10 +181,12 @@ def verify(
     force,
     as_json,
     html,
+    explain,
 ):
     """Verify TARGET (a bundled scenario name, the default uav_delivery; a scenario .toml; or a PRISM
     MDP file) and write into OUT: report.json, report.md, report.html with figures/, policy_map.json,
-    the rendered NAME.prism and NAME.props (a scenario), and the schedulers -- penalty mode:
+    explanation.json (unless --no-explain), the rendered NAME.prism and NAME.props (a scenario), and
+    the schedulers -- penalty mode:
     scheduler.json; constrained mode: scheduler_constrained.json (randomised),
     scheduler_constrained_deterministic.json, scheduler_max_safety.json, scheduler_min_cost.json.
 
@@ -204,6 +214,7 @@ def verify(
         max_states=max_states,
         force=force,
         credibility=credibility,
+        explain=explain,
     )
     opts.posteriors = betas(pairs(posteriors, "--posterior"), "--posterior")
     if from_state:

@@ -29,6 +29,8 @@ from ._robust_report import robust_section
 from .checker import Checker
 from .constrained_report import constrained_section
 from .estimates import estimates_for
+from .explain import write_explanation
+from .explain_runs import EXPLANATION, explain_verify_run
 from .properties import check_properties, overall_verdict, properties_verdict
 from .spec import Spec
 
@@ -54,6 +56,7 @@ class VerifyOptions:
     max_states: int = DEFAULT_MAX_STATES
     force: bool = False  # replace a NAME.prism twinguard did not write
     credibility: float | None = None  # robust estimator: the credible box's mass (None: the scenario's)
+    explain: bool = True  # write explanation.json: crash paths, critical states, a witness (explain.py)
 
     def say(self, stage: str) -> None:
         if callable(self.progress):
@@ -331,7 +334,19 @@ def _verify_file(
         robust_section(
             prism, program, opts, estimates, report["threshold"], out_dir, report, check_credibility(credibility)
         )
+    if opts.explain and report["results"] is not None:
+        opts.say("explaining the verdict: crash paths, critical states, witness")
+        t0 = time.perf_counter()
+        explanation = explain_verify_run(out_dir, report=report, built=built, spec=_explained_spec(built, opts))
+        write_explanation(out_dir / EXPLANATION, explanation)
+        report["timings"]["explain"] = time.perf_counter() - t0
     return report
+
+
+def _explained_spec(built, opts: VerifyOptions) -> Spec:
+    """The labels the verdict was checked with (without ``done`` where the model has no such label)."""
+    spec = opts.spec
+    return spec if not spec.done or built.program.has_label(spec.done) else spec.without_done()
 
 
 def verify_scenario(scenario: Scenario, out_dir: Path, opts: VerifyOptions) -> dict:
