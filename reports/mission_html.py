@@ -27,13 +27,15 @@ from ._common import (
 )
 from ._templates import beta_text, bounds_text, environment, num_text, plural, state_text
 from ._values import num
+from .explanation import explanation_files, explanation_section
 
 
 def render_mission(run_dir: Path, log: Path, *, html: bool, md: bool) -> list[Path]:
     """Write report.html and report.md (with the figures) of the mission logged in ``log``."""
     header, steps, summary, notes = read_mission_log(log)
     figs, fig_notes = _mission_figures(run_dir, header, steps, summary) if (html or md) else ([], [])
-    notes = notes + fig_notes
+    explanations, explained, ex_notes = explanation_section(run_dir, header.get("scenario_context"), draw=html or md)
+    notes = notes + fig_notes + ex_notes
     m = _mission_view(log, header, steps, summary)
     prism = f"{m['name']}.prism" if m["name"] else None
     listed = files(
@@ -47,19 +49,29 @@ def render_mission(run_dir: Path, log: Path, *, html: bool, md: bool) -> list[Pa
             ("policy_final.json", "the policy map at the last planned step, as data"),
             ("prediction.json", "the twin's predicted damage distributions"),
             ("sensors.json", "the strain sensors' confusion matrix and accuracy"),
+        ]
+        + [
+            (p.name, "why the plan of that step: crash paths, critical states, witness")
+            for p in explanation_files(run_dir)
         ],
         also=("report.md",) if md else (),
     )
-    written = [f["path"] for f in figs]
+    written = [f["path"] for f in figs + explained]
     if html:
         page = (
             environment(True)
             .get_template("mission.html.j2")
-            .render(m=m, figures=figs, notes=notes, files=listed + figure_files(figs))
+            .render(
+                m=m, figures=figs, notes=notes, files=listed + figure_files(figs + explained), explanations=explanations
+            )
         )
         written.append(write(run_dir / "report.html", page))
     if md:
-        text = environment(False).get_template("mission.md.j2").render(m=m, figures=figs, notes=notes)
+        text = (
+            environment(False)
+            .get_template("mission.md.j2")
+            .render(m=m, figures=figs, notes=notes, explanations=explanations)
+        )
         written.append(write(run_dir / "report.md", text))
     return written
 

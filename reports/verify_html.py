@@ -24,6 +24,7 @@ from ._common import (
 )
 from ._templates import environment
 from ._values import num
+from .explanation import explanation_files, explanation_section
 from .markdown import render_markdown
 
 RESULT_ROWS = (
@@ -72,7 +73,8 @@ def render_verify(run_dir: Path, *, html: bool, md: bool) -> list[Path]:
     if html:
         written += _verify_html(run_dir, report, md=md)
     if md:
-        written.append(write(run_dir / "report.md", render_markdown(report)))
+        views, _, _ = explanation_section(run_dir, report.get("scenario"), draw=False)
+        written.append(write(run_dir / "report.md", render_markdown(report, views)))
     return written
 
 
@@ -80,6 +82,8 @@ def _verify_html(run_dir: Path, r: dict, *, md: bool) -> list[Path]:
     for key, default in _DEFAULTS:
         r.setdefault(key, default)
     figs, notes = _verify_figures(run_dir, r)
+    explanations, explained, ex_notes = explanation_section(run_dir, r.get("scenario"), draw=True)
+    notes += ex_notes
     model = r.get("model") or {}
     links, links_text = {"report.json": "report.json"}, {}
     prism = link(run_dir, model.get("prism"))
@@ -102,10 +106,11 @@ def _verify_html(run_dir: Path, r: dict, *, md: bool) -> list[Path]:
             scenario_rows=scenario_rows(r.get("scenario")),
             links=links,
             links_text=links_text,
-            files=listed + figure_files(figs),
+            files=listed + figure_files(figs + explained),
+            explanations=explanations,
         )
     )
-    return [f["path"] for f in figs] + [write(run_dir / "report.html", page)]
+    return [f["path"] for f in figs + explained] + [write(run_dir / "report.html", page)]
 
 
 def _risk_measures(r: dict) -> dict[str, dict]:
@@ -138,6 +143,7 @@ def _file_entries(run_dir: Path, r: dict, prism: str | None, sched: str | None) 
     entries.append((link(run_dir, r.get("policy_map")), "the policy map as data"))
     entries.append(("prediction.json", "the twin's predicted damage distributions"))
     entries.append(("scheduler_min_cost.json", "the min-cost scheduler"))
+    entries += [(p.name, "why the verdict: crash paths, critical states, witness") for p in explanation_files(run_dir)]
     return entries
 
 

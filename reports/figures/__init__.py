@@ -10,6 +10,7 @@ literally (no mathtext).
 
 from ._style import label, manoeuvre_colours, save, styled
 from .distributions import betas, pareto, risk_measures
+from .explanation import critical_map
 from .mission import mission_actions, mission_cost, mission_safety
 from .policy_maps import policy_map
 from .twin import plot_confusion, plot_prediction, plot_state_evolution
@@ -20,6 +21,7 @@ __all__ = [
     "label",
     "manoeuvre_colours",
     "policy_map",
+    "critical_map",
     "betas",
     "pareto",
     "risk_measures",

@@ -101,3 +101,17 @@ def dedupe(items) -> list:
             seen.add(it)
             out.append(it)
     return out
+
+
+def grid_axes(ax, W: int, H: int) -> None:
+    """A W x H grid of unit cells centred on the integers, with light lines between cells."""
+    ax.set_xlim(-0.5, W - 0.5)
+    ax.set_ylim(-0.5, H - 0.5)
+    ax.set_aspect("equal")
+    step = 1 if max(W, H) <= 12 else 2 if max(W, H) <= 24 else 5
+    ax.set_xticks(range(0, W, step))
+    ax.set_yticks(range(0, H, step))
+    ax.set_xticks(np.arange(-0.5, W, 1), minor=True)
+    ax.set_yticks(np.arange(-0.5, H, 1), minor=True)
+    ax.grid(which="minor", color="0.88", lw=0.5)
+    ax.tick_params(which="minor", length=0)

@@ -12,7 +12,7 @@ import numpy as np
 from twinguard.verifier.core import contract
 
 from .._values import action_table, direction_of, manoeuvre_of
-from ._style import dedupe, figure, label, legend_handles, manoeuvre_colours, save, styled
+from ._style import dedupe, figure, grid_axes, label, legend_handles, manoeuvre_colours, save, styled
 
 _UAV_KEYS = ("x", "y", "k", "z1", "z2")
 _ENCOUNTER_KEYS = ("own", "t", "intruder", "z1", "z2")
@@ -106,7 +106,7 @@ def _uav_panel(ax, ctx, init, level, dec, actions, colours) -> None:
     k0 = int(init.get("k", 0))
     pos = (int(init.get("x", start[0])), int(init.get("y", start[1])))
     a, b = level
-    _grid_axes(ax, W, H)
+    grid_axes(ax, W, H)
     for cx, cy in sorted({tuple(c) for c in ctx.get("no_fly") or ()}):
         ax.add_patch(Rectangle((cx - 0.5, cy - 0.5), 1, 1, facecolor="0.3", edgecolor="0.65", hatch="xx", lw=0.0))
     arrows: dict[str, list] = {}
@@ -162,19 +162,6 @@ def _uav_panel(ax, ctx, init, level, dec, actions, colours) -> None:
     )
     tag = " (now)" if (a, b) == (int(init.get("z1", 0)), int(init.get("z2", 0))) else ""
     ax.set_title(f"k = {k0}, z1 = {a}, z2 = {b}{tag}", parse_math=False)
-
-
-def _grid_axes(ax, W: int, H: int) -> None:
-    ax.set_xlim(-0.5, W - 0.5)
-    ax.set_ylim(-0.5, H - 0.5)
-    ax.set_aspect("equal")
-    step = 1 if max(W, H) <= 12 else 2 if max(W, H) <= 24 else 5
-    ax.set_xticks(range(0, W, step))
-    ax.set_yticks(range(0, H, step))
-    ax.set_xticks(np.arange(-0.5, W, 1), minor=True)
-    ax.set_yticks(np.arange(-0.5, H, 1), minor=True)
-    ax.grid(which="minor", color="0.88", lw=0.5)
-    ax.tick_params(which="minor", length=0)
 
 
 # --------------------------------------------------------------------------------------------
