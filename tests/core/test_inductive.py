@@ -90,3 +90,45 @@ def test_almost_sure_reachability_is_a_graph_fact():
     P = as_matrix(5, rows)
     target = np.array([False, False, False, True, False])
     np.testing.assert_array_equal(almost_surely_reaching(P, target), [True, True, True, True, False])
+
+
+@settings(max_examples=60, deadline=None)
+@given(chains())
+def test_expected_visits_are_bounded_by_the_transposed_certificate(case):
+    """fixed_point_bounds on the transpose of a chain's transient part bounds the expected number
+    of visits of every state from state 0 (rational arithmetic: v = e_0 + A^T v)."""
+    from twinguard.verifier.core.inductive import fixed_point_bounds
+
+    n, rows, _ = case
+    P = sp.csr_matrix(as_matrix(n, rows))
+    target = np.zeros(n, dtype=bool)
+    target[n - 1] = True
+    sure = almost_surely_reaching(P, target)
+    idx = [s for s in range(n - 1) if sure[s]]
+    if 0 not in idx:
+        return
+    A = sp.csr_matrix(P[idx][:, idx])
+    got = fixed_point_bounds(A.T.tocsr(), np.array([1.0 if s == 0 else 0.0 for s in idx]))
+    assert got is not None
+    x, lower, upper = got
+    # the exact visits: the expected reward with the roles transposed, by Gauss-Jordan in fractions
+    pos = {s: i for i, s in enumerate(idx)}
+    m = len(idx)
+    M = [[Fraction(int(i == j)) for j in range(m)] + [Fraction(int(idx[i] == 0))] for i in range(m)]
+    for s in idx:
+        total = sum(rows[s].values())
+        for t, w in rows[s].items():
+            if t in pos:
+                M[pos[t]][pos[s]] -= Fraction(w, total)
+    for c in range(m):
+        piv = next(r for r in range(c, m) if M[r][c] != 0)
+        M[c], M[piv] = M[piv], M[c]
+        M[c] = [v / M[c][c] for v in M[c]]
+        for r in range(m):
+            if r != c and M[r][c] != 0:
+                M[r] = [a - M[r][c] * b for a, b in zip(M[r], M[c])]
+    for i in range(m):
+        exact = M[i][m]
+        # the matrix holds the weights' doubles: the bounds are of that chain, within its rounding
+        assert Fraction(lower[i]) * (1 - Fraction(1, 10**12)) <= exact <= Fraction(upper[i]) * (1 + Fraction(1, 10**12))
+        assert lower[i] <= x[i] <= upper[i]

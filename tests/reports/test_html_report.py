@@ -17,6 +17,7 @@ from markupsafe import escape
 
 from tests.support import collision_toml, write_log, write_scenario
 from twinguard.reports import render_run
+from twinguard.reports.explanation import explanation_section
 from twinguard.reports.markdown import render_markdown
 from twinguard.verifier.cli import main
 from twinguard.verifier.core.errors import UsageError
@@ -141,8 +142,9 @@ def test_report_folder_is_complete_and_self_contained(runs, kind):
     else:
         r = json.loads((d / "report.json").read_text())
         assert r["verdict_line"] in text and r["created"] in text
-        # report.md stays the Markdown of `verify`
-        assert (d / "report.md").read_text(encoding="utf-8") == render_markdown(r)
+        # report.md stays the Markdown of `verify`, with the explanation verify wrote beside it
+        views, _, _ = explanation_section(d, r.get("scenario"), draw=False)
+        assert views and (d / "report.md").read_text(encoding="utf-8") == render_markdown(r, views)
     # the verdict first, then the sections in the order
     sections = re.findall(r'<section id="([a-z]+)">', page)
     want = (

@@ -119,6 +119,7 @@ def _ranking(chain: PolicyChain) -> np.ndarray:
         e = (idx == 0).astype(float)
         visits[idx] = np.atleast_1d(spla.spsolve(A, e)) if idx.size > 1 else e / A.toarray()[0, 0]
     inflow = np.asarray(P[idx].T @ visits[idx]).ravel()
+    inflow[0] += 1.0  # the start is entered once (it may itself be stuck)
     score = np.where(transient, visits * np.clip(1.0 - safe, 0.0, 1.0), inflow)
     score[stuck] = inflow[stuck].sum()
     score[chain.goal] = 0.0
@@ -152,9 +153,13 @@ def _scheduler_witness(chain: PolicyChain, checker: Checker, threshold: float) -
         confirmed, safety, size = check_witness(
             chain.arrays, states, int(chain.order[0]), checker, threshold, probs=chain.probs
         )
-        if confirmed or m >= len(ranked):
+        if confirmed or m > len(ranked):
             return _witness(SCHEDULER, states, confirmed, safety, size, checks, chain.n)
-        m = min(len(ranked), int(m * 1.25) + 1)
+        if m == len(ranked):  # the ranking exhausted: every state of the chain but the goal states
+            ranked = np.concatenate([ranked, np.setdiff1d(np.flatnonzero(~chain.goal), ranked)])
+            m = len(ranked) + 1
+        else:
+            m = min(len(ranked), int(m * 1.25) + 1)
 
 
 def _every_witness(arrays: ModelArrays, start: int, checker: Checker, threshold: float) -> dict:
