@@ -134,40 +134,28 @@ def policy_chain(
     chain.sort_indices()
     n = len(order)
     g, c = goal[order], crash[order] & ~goal[order]
-    single = np.full(n, -1, dtype=np.int64)
-    extra_choice: list[int] = []
-    rows, cols, vals = [], [], []
     pos = np.full(S, -1, dtype=np.int64)
     pos[order] = np.arange(n)
-    for i, s in enumerate(order.tolist()):
-        if ends[s]:
-            rows.append(np.array([i])), cols.append(np.array([i])), vals.append(np.array([1.0]))
-            continue
-        chosen = [r for r in range(int(groups[s]), int(groups[s + 1])) if probs[r] > 0]
-        if len(chosen) == 1:
-            single[i] = chosen[0]
-            sources = [(i, chosen[0])]
-        else:
-            sources = []
-            for r in chosen:
-                node = n + len(extra_choice)
-                extra_choice.append(r)
-                rows.append(np.array([i])), cols.append(np.array([node])), vals.append(np.array([probs[r]]))
-                sources.append((node, r))
-        for node, r in sources:
-            lo, hi = T.indptr[r], T.indptr[r + 1]
-            keep = T.data[lo:hi] > 0
-            rows.append(np.full(int(keep.sum()), node))
-            cols.append(pos[T.indices[lo:hi][keep]])
-            vals.append(T.data[lo:hi][keep])
-    nodes = n + len(extra_choice)
-    graph = sp.csr_matrix(
-        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(nodes, nodes)
-    )  # duplicates (two updates into one state) are summed, as in the chain
-    node_choice = np.concatenate([np.full(n, -1, dtype=np.int64), np.asarray(extra_choice, dtype=np.int64)])
-    node_state = np.concatenate(
-        [np.arange(n), [int(pos[np.searchsorted(groups, r, side="right") - 1]) for r in extra_choice]]
-    ).astype(np.int64)
+    owner = arrays.state_of_choice
+    chosen = np.flatnonzero((live > 0) & (pos[owner] >= 0))  # the rows the policy takes in the chain
+    at = pos[owner[chosen]]  # their chain states
+    count = np.bincount(at, minlength=n)
+    single = np.full(n, -1, dtype=np.int64)
+    one = count[at] == 1
+    single[at[one]] = chosen[one]
+    extra = chosen[~one]  # a node of its own for each action of a randomising state
+    source = np.where(one, at, 0)
+    source[~one] = n + np.arange(extra.size)
+    sub = T[chosen].tocoo()
+    keep = sub.data > 0
+    ends_at = np.flatnonzero(ends[order])
+    rows = np.concatenate([source[sub.row[keep]], at[~one], ends_at])
+    cols = np.concatenate([pos[sub.col[keep]], n + np.arange(extra.size), ends_at])
+    vals = np.concatenate([sub.data[keep], probs[extra], np.ones(ends_at.size)])
+    nodes = n + extra.size
+    graph = sp.csr_matrix((vals, (rows, cols)), shape=(nodes, nodes))  # two updates into one state: summed
+    node_choice = np.concatenate([np.full(n, -1, dtype=np.int64), extra.astype(np.int64)])
+    node_state = np.concatenate([np.arange(n), at[~one]]).astype(np.int64)
     return PolicyChain(
         order=order,
         P=chain,
