@@ -178,8 +178,8 @@ def _critical(chain: PolicyChain, crash: Bounds) -> dict:
 
 
 def _share(paths_total: Fraction, crash: Bounds) -> dict | None:
-    """The share of the crash probability the paths cover, with bounds (None when it is 0)."""
-    if crash.upper <= 0:
+    """The share of the crash probability the paths cover, with bounds (None without a crash)."""
+    if crash.value <= 0:
         return None
     lo = fraction_bounds(paths_total / Fraction(crash.upper)).lower
     hi = 1.0 if crash.lower <= 0 else min(1.0, fraction_bounds(paths_total / Fraction(crash.lower)).upper)

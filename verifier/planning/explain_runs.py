@@ -90,7 +90,12 @@ def explain_verify_run(
             "file": sched_path.name,
             "kind": stored.kind,
             "objective": stored.objective,
-            "source": f"the stored scheduler ({why})",
+            "source": f"the stored scheduler ({why})"
+            + (
+                "; explained at the run's point estimates, while its verdict is over the credible box"
+                if report.get("robust")
+                else ""
+            ),
         },
         "model": Path(built.source).name,
         "estimates": estimates,
