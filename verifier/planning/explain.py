@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -55,7 +56,7 @@ class ExplainModel:
     """What every explanation on one model needs: the Storm MDP (its initial state the start),
     its arrays with the spec's labels, every state's valuation, and the checker."""
 
-    mdp: object
+    mdp: Any  # a Storm MDP
     arrays: storm.ModelArrays
     table: np.ndarray
     variables: list[str]
@@ -106,7 +107,7 @@ def _paths(chain: PolicyChain, k: int) -> tuple[list[dict], Fraction]:
         total += exact
         docs = []
         for s in steps:
-            d = {"state": chain.valuation(s.state), "action": s.action}
+            d: dict = {"state": chain.valuation(s.state), "action": s.action}
             if chain.single[s.state] < 0:
                 d["action_probability"] = s.action_probability
             docs.append(d)

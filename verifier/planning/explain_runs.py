@@ -157,9 +157,9 @@ def explain_mission_step(
     run_dir = Path(run_dir)
     log = mission_log(run_dir)
     header, steps, _, _ = read_log(log, repair=False)
-    by_t = {r.get("t"): r for r in steps}
+    by_t = {int(r["t"]): r for r in steps if isinstance(r.get("t"), int)}
     if t not in by_t:
-        raise UsageError(f"{log}: no step t={t}", hint=f"the log has steps 0..{max(by_t) if by_t else 0}")
+        raise UsageError(f"{log}: no step t={t}", hint=f"the log has steps 0..{max(by_t, default=0)}")
     rec = by_t[t]
     plan = rec.get("plan")
     if not isinstance(plan, dict):
@@ -171,7 +171,9 @@ def explain_mission_step(
             f"{run_dir}: no {name}.prism, the mission's model", hint="explain the folder the mission wrote"
         )
     estimates = {p: float(v) for p, v in (rec.get("estimates") or {}).items()}
-    threshold = float((header.get("settings") or {}).get("threshold", plan.get("threshold")))
+    threshold = (header.get("settings") or {}).get("threshold", plan.get("threshold"))
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)):
+        raise UsageError(f"{log}: the log's settings name no threshold", hint="explain a log twinguard monitor wrote")
     built = storm.build(prism, values=estimates)
     start = built.state_index(rec["state"], what=f"{log}: step t={t}: state")
     storm.with_initial_state(built.model, start)
@@ -182,7 +184,7 @@ def explain_mission_step(
     if got is not None:
         probs, source = got
     else:
-        probs, source, max_safety = _replanned(em, checker, plan, threshold, t)
+        probs, source, max_safety = _replanned(em, checker, plan, float(threshold), t)
     subject = {
         "kind": "mission step",
         "step": t,
@@ -193,7 +195,7 @@ def explain_mission_step(
         "reported_verdict": plan.get("verdict"),
         "logged": {k: plan.get(k) for k in ("policy", "route", "verdict", "safety")},
     }
-    return explain(em, probs, threshold, subject=subject, k=k, max_safety=max_safety)
+    return explain(em, probs, float(threshold), subject=subject, k=k, max_safety=max_safety)
 
 
 def _replanned(em: ExplainModel, checker: Checker, plan: dict, threshold: float, t: int):
