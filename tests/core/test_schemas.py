@@ -270,6 +270,9 @@ def test_verify_outputs_follow_their_schemas(verified):
         "infeasible/policy_map.json": schemas.POLICY_MAP,
         "infeasible/scheduler_min_cost.json": schemas.SCHEDULER,
         "infeasible/scheduler_max_safety.json": schemas.SCHEDULER,
+        "penalty/explanation.json": schemas.EXPLANATION,
+        "constrained/explanation.json": schemas.EXPLANATION,
+        "infeasible/explanation.json": schemas.EXPLANATION,
     }
     assert {k: v for k, v in files.items() if k in expected} == expected
     # the documents exercise what the schemas describe: a randomised scheduler, an infeasible question
