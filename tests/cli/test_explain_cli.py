@@ -80,7 +80,7 @@ def test_verify_no_explain_writes_none(runs, tmp_path):
         (("{m}",), "say which step to explain"),
         (("{v}", "--step", 1), "--step is for a mission"),
         (("{m}", "--step", 99), "no step t=99"),
-        (("{m}", "--step", 1, "--const", "N=3"), "--const is for a verify run"),
+        (("{m}", "--step", 1, "--const", "N=3"), "--const and --model are for a verify run"),
         (("{v}", "-k", 0), "0 is not in the range"),
     ],
 )
@@ -125,3 +125,43 @@ def test_a_broken_explanation_is_refused_where_it_breaks(runs, mutate, path):
     with pytest.raises(TwinguardError) as e:
         validate(broken)
     assert e.value.exit_code == 2 and e.value.field == path
+
+
+COIN = """mdp
+const double p;
+module m
+  s : [0..2] init 0;
+  [a] s=0 -> p:(s'=1) + (1-p):(s'=2);
+  [b] s=0 -> 0.5:(s'=1) + 0.5:(s'=2);
+  [] s>0 -> true;
+endmodule
+rewards "cost"
+  [a] true : 1;
+  [b] true : 2;
+endrewards
+label "goal" = s=1;
+label "crash" = s=2;
+"""
+
+
+def test_a_prism_run_with_an_unlabelled_command_is_explained_from_the_file_verify_was_given(tmp_path):
+    """verify does not copy a PRISM file into its folder: explain finds it where the report says
+    (or --model); the scheduler file's null action is the state's one unlabelled command."""
+    prism = tmp_path / "in" / "coin.prism"
+    prism.parent.mkdir()
+    prism.write_text(COIN)
+    out = tmp_path / "out"
+    r = cli("verify", prism, "--param", "p=0.3", "--threshold", 0.4, "--out", out, "--no-html")
+    assert r.exit_code == 1, r.output  # violated: the min-cost scheduler flies a (0.3), max safety 0.5
+    doc = json.loads((out / "explanation.json").read_text())
+    assert doc["witness"]["scope"] == "scheduler" and doc["witness"]["confirmed"]
+    assert [s["action"] for s in doc["paths"][0]["steps"]] == ["a"] and doc["paths"][0]["end"] == {"s": 2}
+    assert doc["paths"][0]["probability"]["value"] == 0.7
+    r = cli("explain", out, "--json")
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.stdout)["critical_states"] == doc["critical_states"]
+    moved = tmp_path / "moved.prism"
+    prism.rename(moved)
+    r = cli("explain", out)
+    assert r.exit_code == 2 and "no .prism model" in r.output
+    assert cli("explain", out, "--model", moved).exit_code == 0

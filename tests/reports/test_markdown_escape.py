@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from tests.support import write_log, write_scenario
 from twinguard.generator import load_scenario, write_model
 from twinguard.reports import render_run
+from twinguard.reports.explanation import explanation_section
 from twinguard.reports.markdown import md_code, md_text, render_markdown
 from twinguard.verifier.cli import main
 
@@ -165,7 +166,7 @@ def test_a_report_json_with_markup_renders_escaped_markdown(verify_run, tmp_path
     written = render_run(d, html=False, md=True)
     assert written == [d / "report.md"]
     md = (d / "report.md").read_text(encoding="utf-8")
-    assert md == render_markdown(r)
+    assert md == render_markdown(r, explanation_section(d, r.get("scenario"), draw=False)[0])
     assert "<img" not in md and "<" not in md
     assert md.count(md_text(HOSTILE)) >= 12
 

@@ -45,6 +45,13 @@ from ._main import main
     help="Write the explanation here [default: RUN_DIR/explanation.json, or RUN_DIR/explanation-tT.json].",
 )
 @click.option(
+    "--model",
+    "model",
+    type=click.Path(dir_okay=False, path_type=Path),
+    metavar="FILE.prism",
+    help="A verify run's model [default: the NAME.prism beside report.json, else the file verify was given].",
+)
+@click.option(
     "--const", "consts", multiple=True, metavar="NAME=VALUE", help="A constant of the run's PRISM file (repeatable)."
 )
 @click.option(
@@ -59,7 +66,7 @@ from ._main import main
 @force_option
 @json_option("Print the explanation (twinguard.explanation/1) on stdout.")
 @guarded
-def explain(run_dir, k, step, out_file, consts, precision, max_states, time_limit, force, as_json):
+def explain(run_dir, k, step, out_file, model, consts, precision, max_states, time_limit, force, as_json):
     """Explain the verdict of RUN_DIR: a folder of `twinguard verify` (the scheduler its verdict is
     about, at the run's estimates, from its start), or with --step T a folder of `twinguard monitor`
     (the plan flown at step T: from the logged policy map where that map is the step's and covers
@@ -86,6 +93,8 @@ def explain(run_dir, k, step, out_file, consts, precision, max_states, time_limi
         step_file,
     )
 
+    if model is not None and not model.is_file():
+        raise UsageError(f"{model}: no such PRISM file", hint="--model FILE.prism")
     if not run_dir.is_dir():
         raise UsageError(f"{run_dir}: no such run folder", hint="give the --out folder of verify or monitor")
     verify_run = (run_dir / "report.json").is_file()
@@ -98,6 +107,7 @@ def explain(run_dir, k, step, out_file, consts, precision, max_states, time_limi
             explain_verify_run,
             run_dir,
             k=k,
+            model=model,
             constants=pairs(consts, "--const"),
             precision=precision,
             what=f"explaining {run_dir}",
@@ -108,8 +118,8 @@ def explain(run_dir, k, step, out_file, consts, precision, max_states, time_limi
     else:
         if verify_run:
             raise UsageError(f"{run_dir} is a verify run: --step is for a mission's folder")
-        if consts:
-            raise UsageError("--const is for a verify run of a PRISM file; a mission's model has its constants")
+        if consts or model:
+            raise UsageError("--const and --model are for a verify run; a mission's folder holds its model")
         target = out_file or run_dir / step_file(step)
         doc = isolated(
             explain_mission_step,

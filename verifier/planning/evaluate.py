@@ -45,6 +45,7 @@ from .spec import Spec
 
 SCHEMA = schemas.EVALUATION
 SUM_TOLERANCE = 1e-6  # a randomised state's probabilities must sum to 1 within this
+UNLABELLED = ""  # a file's null action: the state's one unlabelled command
 
 
 @dataclass
@@ -109,7 +110,9 @@ def read_scheduler(path: str | Path) -> StoredScheduler:
                 raise _bad(path, f"{where}.{v}", f"{x!r} is not an integer or boolean")
             key.append(x)
         act = row[-1]
-        if isinstance(act, str):
+        if act is None:  # verify writes null for an unlabelled command: the state's one such choice
+            dist = {UNLABELLED: 1.0}
+        elif isinstance(act, str):
             dist = {act: 1.0}
         elif isinstance(act, dict) and act and all(isinstance(k, str) for k in act):
             dist = {}
@@ -221,6 +224,13 @@ class Matcher:
         self.order = [stored.variables.index(v) for v in variables]  # model column -> file position
         self.variables = variables
 
+    def key(self, row) -> tuple:
+        """A model state's valuation (``variables`` order) in the file's order of variables."""
+        out = [0] * len(self.order)
+        for col, pos in enumerate(self.order):
+            out[pos] = int(row[col])
+        return tuple(out)
+
     def show(self, row) -> str:
         return ", ".join(f"{v}={int(x)}" for v, x in zip(self.variables, row))
 
@@ -248,7 +258,10 @@ class Matcher:
             lo, hi = int(groups[s]), int(groups[s + 1])
             names = [arrays.action_of(c) or f"choice{c - lo}" for c in range(lo, hi)]
             for act, p in dist.items():
-                if act in names:
+                unlabelled = [c for c in range(lo, hi) if arrays.action_of(c) is None]
+                if act == UNLABELLED and len(unlabelled) == 1:
+                    probs[unlabelled[0]] += p
+                elif act in names:
                     probs[lo + names.index(act)] += p
                 elif act.startswith("choice") and act[6:].isdigit() and int(act[6:]) < hi - lo:
                     probs[lo + int(act[6:])] += p

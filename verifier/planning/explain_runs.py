@@ -58,13 +58,15 @@ def explain_verify_run(
     k: int = DEFAULT_PATHS,
     report: dict | None = None,
     built=None,
+    model: Path | None = None,
     constants: dict | None = None,
     spec: Spec | None = None,
     precision: float = DEFAULT_PRECISION,
 ) -> dict:
     """The explanation of a verify run. ``report`` and ``built`` (the model verify built at the
     estimates, its initial state the start) when verify itself explains; otherwise both are read
-    and rebuilt from the folder (``constants``: the PRISM file's --const)."""
+    and rebuilt from the folder's model -- the NAME.prism beside report.json, else the file the
+    report names --, or ``model`` (``constants``: the PRISM file's --const)."""
     run_dir = Path(run_dir)
     if report is None:
         report = _load(run_dir / "report.json")
@@ -72,7 +74,7 @@ def explain_verify_run(
     stored = read_scheduler(sched_path)
     estimates = {k: float(e["value"]) for k, e in (report.get("estimates") or {}).items()}
     if built is None:
-        prism = find_model(run_dir)
+        prism = Path(model) if model is not None else _model_of(run_dir, report)
         built = storm.build(prism, constants or {}, values=estimates if estimates else None)
         if report.get("from_state"):
             storm.with_initial_state(
@@ -103,6 +105,17 @@ def explain_verify_run(
         "reported_verdict": report.get("safety_verdict"),
     }
     return explain(em, probs, float(report["threshold"]), subject=subject, k=k, max_safety=max_safety)
+
+
+def _model_of(run_dir: Path, report: dict) -> Path:
+    """The run's model: the NAME.prism beside report.json, else the PRISM file verify was given."""
+    try:
+        return find_model(run_dir)
+    except UsageError:
+        recorded = (report.get("model") or {}).get("prism")
+        if isinstance(recorded, str) and Path(recorded).is_file():
+            return Path(recorded)
+        raise
 
 
 def _match(stored: StoredScheduler, em: ExplainModel, built, *, single: bool = False) -> np.ndarray:
