@@ -43,30 +43,78 @@ def chained(rec: dict, prev: str) -> dict:
     return out
 
 
+def check_link(rec: dict, prev: str, path: Path) -> str:
+    """Check that ``rec`` (read from line ``rec["_line"]``) follows the record whose hash is ``prev``
+    and is unchanged since it was written; its own hash. The one rule of the chain, for reading a
+    whole log and for following one as it is written."""
+    n = rec["_line"]
+    if rec.get("prev") != prev:
+        raise LogError(
+            f"line {n} does not follow the line before it: a record was removed, inserted or "
+            f"moved (the hash chain breaks here)",
+            file=str(path),
+            line=n,
+            hint="the log is evidence: restore the original, or start a new mission",
+        )
+    try:
+        own = record_hash(rec)
+    except ValueError:
+        own = None
+    if rec.get("hash") != own:
+        raise LogError(
+            f"line {n} was changed after it was written (its hash does not match its content)",
+            file=str(path),
+            line=n,
+            hint="the log is evidence: restore the original, or start a new mission",
+        )
+    return rec["hash"]
+
+
 def _check_chain(records: list[dict], path: Path) -> None:
     prev = GENESIS
     for rec in records:
-        n = rec["_line"]
-        if rec.get("prev") != prev:
-            raise LogError(
-                f"line {n} does not follow the line before it: a record was removed, inserted or "
-                f"moved (the hash chain breaks here)",
-                file=str(path),
-                line=n,
-                hint="the log is evidence: restore the original, or start a new mission",
-            )
-        try:
-            own = record_hash(rec)
-        except ValueError:
-            own = None
-        if rec.get("hash") != own:
-            raise LogError(
-                f"line {n} was changed after it was written (its hash does not match its content)",
-                file=str(path),
-                line=n,
-                hint="the log is evidence: restore the original, or start a new mission",
-            )
-        prev = rec["hash"]
+        prev = check_link(rec, prev, path)
+
+
+def parse_record(line: bytes, n: int, path: Path) -> dict:
+    """Line ``n`` of a mission log (without its newline) as a record carrying ``_line``; a line that
+    is not a UTF-8 JSON object with a ``kind`` is an error naming the line."""
+    try:
+        rec = json.loads(line.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise LogError(
+            f"line {n} is not UTF-8 text (byte {e.start + 1})",
+            file=str(path),
+            line=n,
+            hint="the log is append-only: restore it or start a new one",
+        ) from None
+    except RecursionError:
+        raise LogError(f"line {n} is JSON nested too deeply", file=str(path), line=n) from None
+    except ValueError as e:
+        raise LogError(
+            f"line {n} is not JSON ({json_problem(e)})",
+            file=str(path),
+            line=n,
+            hint="the log is append-only: restore it or start a new one",
+        ) from None
+    if not isinstance(rec, dict) or "kind" not in rec:
+        raise LogError(f"line {n} is not a mission-log record", file=str(path), line=n)
+    rec["_line"] = n
+    return rec
+
+
+def check_schema(header: dict, path: Path) -> bool:
+    """Whether the log whose first record is ``header`` carries the hash chain (schema /2; /1 has
+    none); an error if it is not a mission log's header."""
+    if header.get("kind") != "header":
+        raise LogError(
+            "the log has no header line", file=str(path), line=1, hint="resume only logs written by `twinguard monitor`"
+        )
+    if header.get("schema") == schemas.MISSION_LOG:
+        return True
+    if header.get("schema") == schemas.MISSION_LOG_1:
+        return False
+    raise LogError(f"unknown log schema {header.get('schema')!r}", file=str(path), line=1)
 
 
 def read_log(path: Path, *, repair: bool = True) -> tuple[dict, list[dict], dict | None, list[str]]:
@@ -89,51 +137,31 @@ def read_log(path: Path, *, repair: bool = True) -> tuple[dict, list[dict], dict
         notes.append(f"the last line of {path.name} is incomplete (a write cut short) and is not shown")
     elif tail:
         notes.append(f"dropped an incomplete last line of {path} (a write cut short); the step is recomputed")
-    records = []
-    for n, line in enumerate(lines, start=1):
-        try:
-            rec = json.loads(line.decode("utf-8"))
-        except UnicodeDecodeError as e:
-            raise LogError(
-                f"line {n} is not UTF-8 text (byte {e.start + 1})",
-                file=str(path),
-                line=n,
-                hint="the log is append-only: restore it or start a new one",
-            ) from None
-        except RecursionError:
-            raise LogError(f"line {n} is JSON nested too deeply", file=str(path), line=n) from None
-        except ValueError as e:
-            raise LogError(
-                f"line {n} is not JSON ({json_problem(e)})",
-                file=str(path),
-                line=n,
-                hint="the log is append-only: restore it or start a new one",
-            ) from None
-        if not isinstance(rec, dict) or "kind" not in rec:
-            raise LogError(f"line {n} is not a mission-log record", file=str(path), line=n)
-        rec["_line"] = n
-        records.append(rec)
-    if not records or records[0]["kind"] != "header":
+    records = [parse_record(line, n, path) for n, line in enumerate(lines, start=1)]
+    if not records:
         raise LogError(
             "the log has no header line", file=str(path), line=1, hint="resume only logs written by `twinguard monitor`"
         )
     header = records[0]
-    if header.get("schema") == schemas.MISSION_LOG:
+    if check_schema(header, path):
         _check_chain(records, path)
-    elif header.get("schema") == schemas.MISSION_LOG_1:
+    else:
         notes.append(
             f"{path.name} was written by an older twinguard without a hash chain: its records cannot be checked"
         )
-    else:
-        raise LogError(f"unknown log schema {header.get('schema')!r}", file=str(path), line=1)
     steps = [r for r in records[1:] if r["kind"] == "step"]
     summaries = [r for r in records[1:] if r["kind"] == "summary"]
     for i, r in enumerate(steps):
-        if r.get("t") != i:
-            raise LogError(
-                f"line {r['_line']}: step t={r.get('t')} where t={i} was expected", file=str(path), line=r["_line"]
-            )
+        check_step_number(r, i, path)
     return header, steps, (summaries[-1] if summaries else None), notes
+
+
+def check_step_number(rec: dict, t: int, path: Path) -> None:
+    """A log's steps come in order: the step record ``rec`` must be step ``t``."""
+    if rec.get("t") != t:
+        raise LogError(
+            f"line {rec['_line']}: step t={rec.get('t')} where t={t} was expected", file=str(path), line=rec["_line"]
+        )
 
 
 def drop_incomplete_tail(path: Path) -> bool:
