@@ -2,11 +2,11 @@
 function and formats the result; the library does the work (planning, monitor, twin, reports).
 
 Modules: :mod:`.files` (generate, inspect, report, scenarios), :mod:`.verify`, :mod:`.mission`
-(monitor), :mod:`.campaign`, :mod:`.twin` (sensors, predict); :mod:`._common` (errors as exit codes,
-option parsers), :mod:`._format` (the printed text).
+(monitor), :mod:`.serve` (serve, and monitor's --serve), :mod:`.campaign`, :mod:`.twin` (sensors,
+predict); :mod:`._common` (errors as exit codes, option parsers), :mod:`._format` (the printed text).
 """
 
-from . import evaluate, files, mission, studies, twin, verify  # noqa: F401  (register the commands)
+from . import evaluate, files, mission, serve, studies, twin, verify  # noqa: F401  (register the commands)
 from ._main import main
 
 __all__ = ["main"]

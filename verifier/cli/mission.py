@@ -29,6 +29,7 @@ from ._common import (
 from ._format import mission_summary, number
 from ._main import main
 from ._monitor_options import build_monitor_options, monitor_options
+from .serve import live_page, serve_option
 
 
 @main.command(short_help="Fly a mission step by step: learn the damage, re-verify, decide each manoeuvre.")
@@ -65,9 +66,12 @@ from ._monitor_options import build_monitor_options, monitor_options
     show_default=True,
     help="Also write report.html (and report.md) with the mission figures beside the log.",
 )
+@serve_option
 @_progress.output_options
 @guarded
-def monitor(scenario, seed, observations, out_dir, log_path, resume, max_states, force, as_json, html, **shared):
+def monitor(
+    scenario, seed, observations, out_dir, log_path, resume, max_states, force, as_json, html, serve_at, **shared
+):
     """Fly SCENARIO (default uav_delivery) step by step: observe each transition, update the Beta
     posteriors, re-instantiate and re-verify from the current state, and decide the next manoeuvre.
 
@@ -91,13 +95,16 @@ def monitor(scenario, seed, observations, out_dir, log_path, resume, max_states,
     opts.resolve(s, list(s.parameters))
     if log_path is None:
         log_path = run_folder(s.name) / "mission.jsonl"
-    with run_folder_scope(
-        log_path.parent,
-        "monitor",
-        force=force,
-        inputs=(s.path, observations),
-        keep=lambda folder: log_path.exists() and log_path.stat().st_size > 0,
-    ) as work:
+    with (
+        run_folder_scope(
+            log_path.parent,
+            "monitor",
+            force=force,
+            inputs=(s.path, observations),
+            keep=lambda folder: log_path.exists() and log_path.stat().st_size > 0,
+        ) as work,
+        live_page(serve_at, log_path),
+    ):
         _progress.say(f"building {s.name} (once for the whole mission)")
         mm = mon.MissionModel(s, work, opts.precision, max_states, force=force)
         settings = opts.resolve(s, mm.parameters)

@@ -1,0 +1,272 @@
+"""The live page's HTTP routes: read-only, fixed, and strict about what they serve.
+
+=================================  ==============================================================
+``GET /``                          the folder's page: a mission, or the list of a campaign / sweep
+``GET /mission/REL``               the page of the mission log REL inside the folder
+``GET /campaign/REL``              the list of the campaign folder REL inside a sweep
+``GET /static/NAME``               the page's own scripts, style and icon (package data)
+``GET /events/log/REL``            Server-Sent Events: every record of the log, then those appended
+``GET /events/folder/REL``         Server-Sent Events: the listing, again whenever it changes
+``GET /files/REL``                 a file of the folder (policy maps, figures: by suffix only)
+=================================  ==============================================================
+
+Only GET and HEAD are answered; any other method gets 405. A path that leads outside the folder is
+refused (403), anything not listed is 404. Every answer carries a Content-Security-Policy that
+allows scripts, styles, images and connections from the server itself only, and nothing inline,
+with ``X-Content-Type-Options: nosniff``. Bound to loopback, the server answers only requests
+addressed to a loopback name (a page elsewhere cannot reach it through a rebound DNS name).
+
+An event stream replays the log from its first line -- a late or reloading browser gets the whole
+mission so far -- or from after the line a reconnecting browser names in ``Last-Event-ID``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from http.server import BaseHTTPRequestHandler
+from pathlib import Path
+from urllib.parse import quote, unquote, urlsplit
+
+from .follow import LogFollower
+from .site import MISSION, Listings, Refused, Site
+
+ASSETS_DIR = Path(__file__).resolve().parent / "assets"
+ASSETS = {
+    "mission.html": "text/html; charset=utf-8",
+    "folder.html": "text/html; charset=utf-8",
+    "live.css": "text/css; charset=utf-8",
+    "svg.js": "text/javascript; charset=utf-8",
+    "charts.js": "text/javascript; charset=utf-8",
+    "map.js": "text/javascript; charset=utf-8",
+    "mission.js": "text/javascript; charset=utf-8",
+    "folder.js": "text/javascript; charset=utf-8",
+    "icon.svg": "image/svg+xml",
+}
+CSP = (
+    "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self'; connect-src 'self'; "
+    "base-uri 'none'; form-action 'none'; frame-ancestors 'none'"
+)
+HEADERS = {
+    "Content-Security-Policy": CSP,
+    "X-Content-Type-Options": "nosniff",
+    "Referrer-Policy": "no-referrer",
+    "X-Frame-Options": "DENY",
+    "Cross-Origin-Resource-Policy": "same-origin",
+    "Cache-Control": "no-store",
+}
+POLL = 0.2  # seconds between looks at a followed log
+KEEP_ALIVE = 15.0  # seconds: a comment on a quiet stream (a gone browser is noticed)
+LISTING_POLL = 1.0
+
+
+class Handler(BaseHTTPRequestHandler):
+    """One request; the server (:class:`twinguard.reports.live.server.LiveHTTPServer`) carries
+    the site, its listings, the allowed Host names and the stop flag."""
+
+    server_version = "twinguard-live"
+    protocol_version = "HTTP/1.1"
+    timeout = 30  # seconds a read or write may wait (a stalled browser does not hold a thread)
+
+    # -- answers --
+    def version_string(self) -> str:
+        return self.server_version
+
+    def end_headers(self) -> None:
+        for k, v in HEADERS.items():
+            self.send_header(k, v)
+        super().end_headers()
+
+    def log_message(self, format, *args) -> None:
+        return  # a page's requests are not the mission's output
+
+    def __getattr__(self, name: str):
+        if name.startswith("do_"):  # every method but GET and HEAD
+            return self._not_allowed
+        raise AttributeError(name)
+
+    def _not_allowed(self) -> None:
+        self._plain(405, "only GET and HEAD are answered: the live page is read-only", allow=True)
+
+    def _plain(self, status: int, text: str, *, allow: bool = False) -> None:
+        body = (text + "\n").encode("utf-8")
+        self.send_response(status)
+        self.send_header("Content-Type", "text/plain; charset=utf-8")
+        self.send_header("Content-Length", str(len(body)))
+        if allow:
+            self.send_header("Allow", "GET, HEAD")
+        self.end_headers()
+        if self.command != "HEAD":
+            self.wfile.write(body)
+
+    def _bytes(self, body: bytes, kind: str) -> None:
+        self.send_response(200)
+        self.send_header("Content-Type", kind)
+        self.send_header("Content-Length", str(len(body)))
+        self.end_headers()
+        if self.command != "HEAD":
+            self.wfile.write(body)
+
+    # -- routing --
+    def do_HEAD(self) -> None:
+        self.do_GET()
+
+    def do_GET(self) -> None:
+        allowed = self.server.allowed_hosts
+        if allowed is not None and (self.headers.get("Host") or "").lower() not in allowed:
+            self._plain(421, "this server answers only requests addressed to it on loopback")
+            return
+        try:
+            path = unquote(urlsplit(self.path).path, errors="strict")
+        except ValueError:  # a percent escape that is not UTF-8
+            self._plain(400, "the path is not UTF-8")
+            return
+        site: Site = self.server.site
+        try:
+            if path == "/":
+                self._asset("mission.html" if site.kind == MISSION else "folder.html")
+            elif path.startswith("/mission/"):
+                site.mission_log(path[len("/mission/") :])
+                self._asset("mission.html")
+            elif path.startswith("/campaign/"):
+                site.campaign(path[len("/campaign/") :])
+                self._asset("folder.html")
+            elif path.startswith("/static/"):
+                self._asset(path[len("/static/") :])
+            elif path.startswith("/events/log/"):
+                self._log_events(site, path[len("/events/log/") :])
+            elif path.startswith("/events/folder/"):
+                self._listing_events(site, path[len("/events/folder/") :])
+            elif path.startswith("/files/"):
+                file, kind = site.file(path[len("/files/") :])
+                self._bytes(file.read_bytes(), kind)
+            else:
+                self._plain(404, "not found")
+        except Refused as e:
+            self._plain(e.status, str(e))
+        except OSError as e:
+            if not isinstance(e, (BrokenPipeError, ConnectionResetError, TimeoutError)):
+                self._plain(404, f"cannot read it ({e.strerror or e})")
+
+    def _asset(self, name: str) -> None:
+        kind = ASSETS.get(name)
+        if kind is None:
+            raise Refused(404, "not found")
+        self._bytes((ASSETS_DIR / name).read_bytes(), kind)
+
+    # -- event streams --
+    def _start_stream(self) -> None:
+        self.send_response(200)
+        self.send_header("Content-Type", "text/event-stream; charset=utf-8")
+        self.send_header("Connection", "close")
+        self.end_headers()
+        self.close_connection = True
+
+    def _send(self, text: str) -> None:
+        self.wfile.write(text.encode("utf-8"))
+        self.wfile.flush()
+
+    def _event(self, kind: str, data: str, ident: int | None = None) -> None:
+        head = f"id: {ident}\n" if ident is not None else ""
+        self._send(f"{head}event: {kind}\ndata: {data}\n\n")
+
+    def _last_event_id(self) -> int:
+        text = (self.headers.get("Last-Event-ID") or "").strip()
+        return int(text) if text.isdigit() and len(text) < 12 else 0
+
+    def _log_events(self, site: Site, rel: str) -> None:
+        log = site.mission_log(rel)
+        after = self._last_event_id()
+        self._start_stream()
+        if self.command == "HEAD":
+            return
+        with self.server.streaming():
+            self._follow(site, log, after)
+
+    def _follow(self, site: Site, log: Path, after: int) -> None:
+        """Send every record of ``log`` after line ``after``, then each one appended, until the
+        log ends (its summary), breaks, is rewritten, or the server stops."""
+        follower = LogFollower(log)
+        policies = _Policies(site, log.parent) if log == site.log else None
+        stop = self.server.stopping
+        self._send("retry: 1000\n\n")
+        self._event("hello", json.dumps({"log": site.rel(log), "name": log.name}))
+        quiet = time.monotonic()
+        while True:
+            stopping = stop.is_set()  # read before the last look: what was logged by then is sent
+            got = follower.poll()
+            for r in got:
+                if r.line > after:
+                    self._event("record", r.text, r.line)
+                    quiet = time.monotonic()
+            for p in policies.changed() if policies else ():
+                self._event("policy", json.dumps(p))
+            if follower.problem:
+                self._event("problem", json.dumps({"message": follower.problem}))
+                return
+            if follower.reset:
+                self._event("reset", json.dumps({"message": f"{log.name} was rewritten"}))
+                return
+            if follower.finished:
+                self._event("end", json.dumps({"message": "the mission is over"}))
+                return
+            if stopping:
+                self._event("closed", json.dumps({"message": "the server stopped (the mission's process ended)"}))
+                return
+            if time.monotonic() - quiet > KEEP_ALIVE:
+                self._send(": still here\n\n")
+                quiet = time.monotonic()
+            if not got:
+                stop.wait(POLL)
+
+    def _listing_events(self, site: Site, rel: str) -> None:
+        site.campaign(rel)
+        self._start_stream()
+        if self.command == "HEAD":
+            return
+        with self.server.streaming():
+            self._list(rel)
+
+    def _list(self, rel: str) -> None:
+        """Send the listing of ``rel``, and again whenever it changes, until the server stops."""
+        listings: Listings = self.server.listings
+        stop = self.server.stopping
+        self._send("retry: 2000\n\n")
+        last, quiet = None, time.monotonic()
+        while True:
+            stopping = stop.is_set()
+            with self.server.listing_lock:
+                text = json.dumps(listings.listing(rel), ensure_ascii=False, allow_nan=False, default=str)
+            if text != last:
+                self._event("listing", text)
+                last, quiet = text, time.monotonic()
+            if stopping:
+                self._event("closed", json.dumps({"message": "the server stopped"}))
+                return
+            if time.monotonic() - quiet > KEEP_ALIVE:
+                self._send(": still here\n\n")
+                quiet = time.monotonic()
+            stop.wait(LISTING_POLL)
+
+
+class _Policies:
+    """The policy maps beside a mission's log (``policy_*.json``): each one once, then again when
+    the monitor rewrites it."""
+
+    def __init__(self, site: Site, folder: Path):
+        self.site, self.folder = site, folder
+        self._seen: dict[str, tuple[int, int]] = {}
+
+    def changed(self) -> list[dict]:
+        out = []
+        for p in sorted(self.folder.glob("policy_*.json")):
+            try:
+                st = p.stat()
+                rel = self.site.rel(p)
+            except (OSError, ValueError):
+                continue
+            stamp = (st.st_size, st.st_mtime_ns)
+            if self._seen.get(p.name) != stamp:
+                self._seen[p.name] = stamp
+                out.append({"name": p.name, "href": "/files/" + quote(rel), "mtime": st.st_mtime})
+        return out
