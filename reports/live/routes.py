@@ -58,6 +58,7 @@ HEADERS = {
 POLL = 0.2  # seconds between looks at a followed log
 KEEP_ALIVE = 15.0  # seconds: a comment on a quiet stream (a gone browser is noticed)
 LISTING_POLL = 1.0
+MAX_POLICY_BYTES = 64 * 1024 * 1024  # a larger policy map is named in the stream, not sent
 
 
 class Handler(BaseHTTPRequestHandler):
@@ -199,8 +200,8 @@ class Handler(BaseHTTPRequestHandler):
                 if r.line > after:
                     self._event("record", r.text, r.line)
                     quiet = time.monotonic()
-            for p in policies.changed() if policies else ():
-                self._event("policy", json.dumps(p))
+            for data in policies.changed() if policies else ():
+                self._event("policy", data)
             if follower.problem:
                 self._event("problem", json.dumps({"message": follower.problem}))
                 return
@@ -250,23 +251,31 @@ class Handler(BaseHTTPRequestHandler):
 
 
 class _Policies:
-    """The policy maps beside a mission's log (``policy_*.json``): each one once, then again when
-    the monitor rewrites it."""
+    """The policy maps beside a mission's log (``policy_*.json``), each sent whole in the stream
+    once, then again when the monitor rewrites it: the page has a map as soon as the stream names
+    it, even when the server stops right after (the mission is over)."""
 
     def __init__(self, site: Site, folder: Path):
         self.site, self.folder = site, folder
         self._seen: dict[str, tuple[int, int]] = {}
 
-    def changed(self) -> list[dict]:
+    def changed(self) -> list[str]:
+        """The event data of every map that is new or rewritten since the last call."""
         out = []
         for p in sorted(self.folder.glob("policy_*.json")):
             try:
                 st = p.stat()
-                rel = self.site.rel(p)
-            except (OSError, ValueError):
-                continue
-            stamp = (st.st_size, st.st_mtime_ns)
-            if self._seen.get(p.name) != stamp:
-                self._seen[p.name] = stamp
-                out.append({"name": p.name, "href": "/files/" + quote(rel), "mtime": st.st_mtime})
+                stamp = (st.st_size, st.st_mtime_ns)
+                if self._seen.get(p.name) == stamp:
+                    continue
+                if st.st_size > MAX_POLICY_BYTES:
+                    doc = None  # too large to draw in a page: named, not sent
+                else:
+                    doc = json.loads(p.read_text(encoding="utf-8"))
+                href = "/files/" + quote(self.site.rel(p))
+            except (OSError, ValueError, RecursionError):
+                continue  # being replaced, or not a map: looked at again at the next poll
+            self._seen[p.name] = stamp
+            data = {"name": p.name, "href": href, "mtime": st.st_mtime, "size": st.st_size, "doc": doc}
+            out.append(json.dumps(data, ensure_ascii=False, separators=(",", ":"), allow_nan=False))
         return out

@@ -62,17 +62,11 @@ function take(rec) {
   schedule();
 }
 
-async function policyFile(p) {
-  try {
-    const r = await fetch(p.href, { cache: "no-store" });
-    if (!r.ok) return;
-    view.policies.set(p.name, { ...p, doc: await r.json() });
-    const newest = [...view.policies.values()].sort((a, b) => b.mtime - a.mtime)[0];
-    view.policy = newest;
-    schedule();
-  } catch (err) {
-    // a map being replaced as it was fetched: the next policy event brings it again
-  }
+// A policy map beside the log, sent whole by the stream (doc null: too large to draw here).
+function policyFile(p) {
+  view.policies.set(p.name, p);
+  view.policy = [...view.policies.values()].sort((a, b) => b.mtime - a.mtime)[0];
+  schedule();
 }
 
 let pending = false;
@@ -148,7 +142,8 @@ function drawAlerts(steps) {
 function policyCaption(slice, cur) {
   const p = view.policy;
   if (!p) return "no policy map yet";
-  const what = p.doc && p.doc.objective ? p.doc.objective : "policy";
+  if (!p.doc) return `policy map: ${p.name} is too large to draw here (${p.size} bytes)`;
+  const what = p.doc.objective || "policy";
   const none = slice && slice.size === 0 && cur.status === "flying";
   return `policy map: ${what} (${p.name})` + (none ? "; it has no decision at this target and damage" : "");
 }
