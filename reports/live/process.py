@@ -59,7 +59,7 @@ class LiveServer:
 def start(folder: Path, address: Address, *, log: Path | None = None) -> LiveServer:
     """Start the server of ``folder`` (``log``: the mission's log, which may not exist yet) in a
     child process; returns once it listens. A port in use is a UsageError (exit 2)."""
-    ctx = mp.get_context("fork" if may_fork() else "spawn")
+    ctx: Any = mp.get_context("fork" if may_fork() else "spawn")
     mine, theirs = ctx.Pipe(duplex=False)
     args = (os.getpid(), theirs, str(folder), str(log) if log is not None else None, address.host, address.port)
     proc = ctx.Process(target=_child, args=args, name="twinguard-live", daemon=True)

@@ -26,10 +26,14 @@ import json
 import time
 from http.server import BaseHTTPRequestHandler
 from pathlib import Path
+from typing import TYPE_CHECKING
 from urllib.parse import quote, unquote, urlsplit
 
 from .follow import LogFollower
 from .site import MISSION, Listings, Refused, Site
+
+if TYPE_CHECKING:
+    from .server import LiveHTTPServer
 
 ASSETS_DIR = Path(__file__).resolve().parent / "assets"
 ASSETS = {
@@ -65,6 +69,7 @@ class Handler(BaseHTTPRequestHandler):
     """One request; the server (:class:`twinguard.reports.live.server.LiveHTTPServer`) carries
     the site, its listings, the allowed Host names and the stop flag."""
 
+    server: LiveHTTPServer
     server_version = "twinguard-live"
     protocol_version = "HTTP/1.1"
     timeout = 30  # seconds a read or write may wait (a stalled browser does not hold a thread)

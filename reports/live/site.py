@@ -15,6 +15,7 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.files import read_marker
@@ -258,7 +259,7 @@ class Listings:
         seen = self._seen.get(log)
         if seen is not None and seen[0] == stamp:
             return dict(seen[1])
-        out = {"log": self.site.rel(log), "name": log.name, "steps": 0, "alerts": 0, "outcome": None}
+        out: dict[str, Any] = {"log": self.site.rel(log), "name": log.name, "steps": 0, "alerts": 0, "outcome": None}
         try:
             with open(log, encoding="utf-8") as f:
                 for text in f:

@@ -51,8 +51,8 @@ def _line(step) -> str:
 class _Twinguard:
     """``python -m twinguard ARGS`` in a process of its own; its stderr is read as it comes."""
 
-    def __init__(self, *args, stdin: bool = False):
-        env = {**os.environ, "NO_COLOR": "1"}
+    def __init__(self, *args, stdin: bool = False, env: dict | None = None):
+        env = {**(env or os.environ), "NO_COLOR": "1"}
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "twinguard", *map(str, args)],
             stdin=subprocess.PIPE if stdin else subprocess.DEVNULL,
@@ -146,7 +146,11 @@ def _shot(browser, name: str) -> Path:  # noqa: F811
     path = ARTIFACTS / name
     assert browser.save_screenshot(str(path))
     browser.set_window_size(1280, 1000)
-    assert path.stat().st_size > 10000
+    from PIL import Image  # (matplotlib's dependency) 256 colours: a small PNG for the README
+
+    with Image.open(path) as shot:
+        shot.convert("RGB").quantize(colors=256).save(path, optimize=True)
+    assert 10000 < path.stat().st_size < 200_000
     return path
 
 
@@ -397,6 +401,19 @@ def test_every_answer_carries_the_security_headers(served):
         assert headers["X-Content-Type-Options"] == "nosniff"
     # a page elsewhere that reaches the server through another name (DNS rebinding) is refused
     assert _request(served, headers={"Host": "evil.example:80"})[0] == 421
+
+
+def test_serve_needs_no_storm(flown, tmp_path):
+    from tests.cli.test_without_storm import _no_storm_env
+
+    server = _Twinguard("serve", flown, env=_no_storm_env(tmp_path))
+    try:
+        url = server.url()
+        status, _, body = _request(url, path="/events/log/")
+        assert status == 200 and body.count(b"event: record") == len((flown / "mission.jsonl").read_text().splitlines())
+    finally:
+        server.stop()
+    assert server.proc.returncode == 0, "".join(server.err)
 
 
 def test_the_event_stream_replays_the_log_and_honours_last_event_id(served, flown):

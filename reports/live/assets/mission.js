@@ -96,7 +96,7 @@ function draw() {
     const st = h.settings || {};
     $("title").textContent = `${h.scenario ? h.scenario.name : "mission"}`;
     $("settings").textContent = `${st.estimator} estimate, ${st.mode} mode, threshold ${st.threshold}; ` +
-      (st.source === "simulation" ? `simulated (seed ${st.seed})` : `observations from ${st.observations}`);
+      (st.source === "simulation" ? `simulated (seed ${st.seed})` : `observations from ${String(st.observations).split("/").pop()}`);
   }
   $("now").textContent = cur ? `t = ${cur.t}` : "t = –";
   $("replaying").textContent = cur && cur.t !== latest ? `(replaying; the log holds t = ${latest})` : "";
