@@ -29,7 +29,6 @@ from twinguard.verifier.core.missionlog import (
 )
 
 MAX_LINE = 64 * 1024 * 1024  # bytes: a longer line without its newline is not a record being written
-_CHUNK = 4 * 1024 * 1024  # bytes read at most per poll (a long log is sent in pieces)
 
 
 @dataclass(frozen=True)
@@ -81,7 +80,7 @@ class LogFollower:
         try:
             with open(self.path, "rb") as f:
                 f.seek(self._offset)
-                data = f.read(min(st.st_size - self._offset, max(_CHUNK, MAX_LINE + 1)))
+                data = f.read(min(st.st_size - self._offset, MAX_LINE + 1))  # a long log: in pieces
         except OSError as e:
             self.problem = f"{self.path}: cannot read the mission log ({e.strerror or e})"
             return []

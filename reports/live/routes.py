@@ -241,9 +241,13 @@ class Handler(BaseHTTPRequestHandler):
         last, quiet = None, time.monotonic()
         while True:
             stopping = stop.is_set()
-            with self.server.listing_lock:
-                text = json.dumps(listings.listing(rel), ensure_ascii=False, allow_nan=False, default=str)
-            if text != last:
+            try:
+                with self.server.listing_lock:
+                    doc = listings.listing(rel)
+                text = json.dumps(doc, ensure_ascii=False, allow_nan=False, default=str)
+            except (OSError, ValueError):  # a file changing as it is read: looked at again next time
+                text = last
+            if text is not None and text != last:
                 self._event("listing", text)
                 last, quiet = text, time.monotonic()
             if stopping:

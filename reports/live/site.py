@@ -65,6 +65,11 @@ class Site:
             raise Refused(403, "outside the served folder")
         return target
 
+    def contains(self, path: Path) -> bool:
+        """Whether ``path``, links followed, is inside the folder."""
+        target = path.resolve()
+        return target == self.root or target.is_relative_to(self.root)
+
     def rel(self, path: Path) -> str:
         """``path`` relative to the folder ("" for the folder itself)."""
         rel = path.resolve().relative_to(self.root).as_posix()
@@ -195,7 +200,7 @@ class Listings:
         doc = _load(folder / "campaign.json") or {}
         by_seed = {m.get("seed"): m for m in doc.get("missions") or () if isinstance(m, dict)}
         missions = []
-        for log in mission_logs(folder):
+        for log in filter(self.site.contains, mission_logs(folder)):  # a link out of the folder: not read
             m = self._mission(log)
             done = by_seed.get(m.get("seed"))
             if done and m.get("outcome") is None:  # campaign.json knows it (a log without a summary)
@@ -221,7 +226,7 @@ class Listings:
             sub = folder / c["folder"]
             listed.add(sub.resolve())
             configs.append(self._config(sub, c.get("values"), c.get("exit_code"), c.get("statistics")))
-        for sub in sorted(p for p in folder.iterdir() if p.is_dir()):
+        for sub in sorted(p for p in folder.iterdir() if p.is_dir() and self.site.contains(p)):
             if sub.resolve() not in listed and kind_of(sub) == CAMPAIGN:
                 camp = _load(sub / "campaign.json")
                 configs.append(self._config(sub, None, None, camp))
@@ -236,10 +241,8 @@ class Listings:
         }
 
     def _config(self, sub: Path, values, exit_code, stats) -> dict:
-        try:
-            rel = self.site.rel(sub)
-        except ValueError:  # a configuration folder that leads outside the sweep: not listed as a link
-            rel = None
+        # a configuration folder that leads outside the sweep is listed, not linked nor read
+        rel = self.site.rel(sub) if self.site.contains(sub) else None
         return {
             "folder": rel,
             "name": sub.name,

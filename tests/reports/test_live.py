@@ -633,3 +633,45 @@ def test_the_wheel_ships_every_asset_the_server_serves():
     globs = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
     shipped = {p.name for g in globs["twinguard.reports.live"] for p in (root / "reports" / "live").glob(g)}
     assert shipped == set(routes.ASSETS) == {p.name for p in routes.ASSETS_DIR.iterdir()}
+
+
+def test_the_server_is_spawned_where_this_process_may_not_fork(flown):
+    from twinguard.reports.live import Address, start
+
+    gate = threading.Event()
+    other = threading.Thread(target=gate.wait)  # another Python thread: this process may not fork
+    other.start()
+    try:
+        server = start(flown, Address("127.0.0.1", 0), log=flown / "mission.jsonl")
+    finally:
+        gate.set()
+        other.join()
+    try:
+        assert type(server.process).__name__ == "SpawnProcess"
+        status, _, body = _request(server.url, path="/events/log/")
+        assert status == 200 and body.rstrip().endswith(b"event: end\ndata: {\"message\": \"the mission is over\"}")
+    finally:
+        server.stop()
+    assert not server.process.is_alive() and _closed(server.address.port)
+
+
+def test_a_listing_reads_nothing_outside_the_folder(flown, tmp_path):
+    from twinguard.reports.live import open_site
+    from twinguard.reports.live.site import Listings, Refused
+
+    camp = tmp_path / "campaign"
+    camp.mkdir()
+    log = (flown / "mission.jsonl").read_bytes()
+    for seed in (0, 1):
+        (camp / f"mission-seed{seed}.jsonl").write_bytes(log)
+    outside = tmp_path / "elsewhere.jsonl"
+    outside.write_bytes(log)
+    (camp / "mission-seed2.jsonl").symlink_to(outside)
+    site = open_site(camp)
+    assert site.kind == "campaign"
+    doc = Listings(site).listing("")
+    assert [m["log"] for m in doc["missions"]] == ["mission-seed0.jsonl", "mission-seed1.jsonl"]
+    assert doc["missions"][0]["outcome"] == "goal" and doc["missions"][0]["alerts"] == 1
+    with pytest.raises(Refused) as refused:
+        site.mission_log("mission-seed2.jsonl")
+    assert refused.value.status == 403
