@@ -14,6 +14,9 @@ monitor`` run -- so any stored run can be rendered again, anywhere.  It imports
 
 Rendering is deterministic: the only time on the page is the run's own "created" stamp, so
 rendering the same folder twice gives byte-identical files.
+
+:mod:`.live` serves the same folders as a live page in the browser (``twinguard serve``,
+``twinguard monitor --serve``), drawn from the mission log as it is written.
 """
 
 from ._templates import reports_dir
