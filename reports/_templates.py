@@ -22,7 +22,8 @@ def reports_dir() -> Path:
 def environment(autoescape: bool) -> jinja2.Environment:
     """The templates' environment: autoescaped for HTML, literal for Markdown; strict about
     undefined names; the helpers below as globals (``num``, ``beta``, ``secs``, ``num1``) and
-    the filters ``cell``, ``md`` (a run's value as Markdown text) and ``code`` (as a code span)."""
+    the filters ``cell``, ``md`` (a run's value as Markdown text), ``code`` (as a code span) and
+    ``valuation`` (a state, ``(s=1, t=0)``)."""
     env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(reports_dir())),
         undefined=jinja2.StrictUndefined,
@@ -35,6 +36,7 @@ def environment(autoescape: bool) -> jinja2.Environment:
     env.filters["cell"] = cell
     env.filters["md"] = md_text
     env.filters["code"] = md_code
+    env.filters["valuation"] = valuation_text
     return env
 
 
@@ -49,6 +51,11 @@ def bytecode_cache() -> jinja2.BytecodeCache | None:
     except OSError:
         return None
     return jinja2.FileSystemBytecodeCache(str(folder)) if os.access(folder, os.W_OK) else None
+
+
+def valuation_text(state: dict) -> str:
+    """A state's variable values as ``(s=1, t=0)`` (booleans as true/false)."""
+    return "(" + ", ".join(f"{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in state.items()) + ")"
 
 
 def num_text(v) -> str:

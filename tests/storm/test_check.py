@@ -222,7 +222,9 @@ def test_a_formula_that_is_not_p_or_r_is_refused(corridor, text):
 )
 def test_check_user_property_values(corridor, env, text, expected):
     up = storm.prepare_property(text, _prop(corridor, text))
-    b = storm.check_user_property(corridor.model, up, env)
+    per_state = storm.check_user_property(corridor.model, up, env)
+    assert list(per_state) == [int(s) for s in corridor.model.initial_states]  # the one initial state
+    (b,) = per_state.values()
     assert b.lower <= b.value <= b.upper
     assert b.value == pytest.approx(expected, rel=1e-6, abs=1e-12)
 

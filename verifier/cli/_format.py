@@ -115,8 +115,18 @@ def verify_summary(report: dict, paths) -> str:
         lines.append(report["properties_line"])
     for p in report["properties"]:
         v = f" -> {p['verdict']}" if p["verdict"] else ""
-        lines.append(f"  {p['property']}: {p['value']:.10g}  [{p['lower']:.10g}, {p['upper']:.10g}]{v}")
+        several = p.get("initial_states")
+        if several:  # decided over all initial states; each one's value below
+            lo, hi = p["range"]
+            shown = f"{lo:.10g} to {hi:.10g} over {len(several)} initial states"
+        else:
+            shown = f"{p['value']:.10g}"
+        lines.append(f"  {p['property']}: {shown}  [{p['lower']:.10g}, {p['upper']:.10g}]{v}")
         lines.append(f"      checked as {p['checked']}: {p['meaning']}")
+        for s in several or ():
+            at = ", ".join(f"{k}={x}" for k, x in s["state"].items())
+            w = f" -> {s['verdict']}" if s["verdict"] else ""
+            lines.append(f"      initial state ({at}): {s['value']:.10g}  [{s['lower']:.10g}, {s['upper']:.10g}]{w}")
     lines.append("report: " + " , ".join(str(p) for p in paths))
     return "\n".join(lines)
 

@@ -67,7 +67,7 @@ class MissionModel:
         self.actions = scenario.actions()  # action -> its manoeuvre, exactly
         self.z = tuple(self.variables.index(v) for v in contract.DAMAGE)
         self.fail_level = scenario.damage.failure_level
-        self.init = int(self.built.model.initial_states[0])
+        self.init = storm.initial_state(self.built.model, what="a mission")
         self.size = self.built.size
         self._truth: dict[tuple, storm.ModelArrays] = {}
         self._engine = None

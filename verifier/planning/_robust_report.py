@@ -64,7 +64,11 @@ def robust_section(
     checker = Checker(built.program, opts.spec, opts.precision)
     box = box_of(estimates, credibility)
     mid = {n: (lo + hi) / 2 for n, (lo, hi) in box.parameters.items()}
-    state = built.state_index(opts.state, what="--from-state") if opts.state else int(built.model.initial_states[0])
+    state = (
+        built.state_index(opts.state, what="--from-state")
+        if opts.state
+        else storm.initial_state(built.model, what="robust planning")
+    )
     stopping = checker.stops(storm.with_initial_state(built.instantiate(mid), state))
     planner = RobustPlanner(built, checker, stopping=stopping, precision=opts.precision)
     timings = {"build": built.build_seconds, "prepare": time.perf_counter() - t0 - built.build_seconds}

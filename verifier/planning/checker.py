@@ -128,8 +128,7 @@ class Checker:
         result of :meth:`stops` when the caller knows it (the monitor computes it once)."""
         if not 0.0 <= threshold <= 1.0:
             raise UsageError(f"threshold must be a probability in [0, 1], got {threshold}")
-        if len(mdp.initial_states) != 1:
-            raise ModelError(f"the model has {len(mdp.initial_states)} initial states; twinguard needs exactly one")
+        storm.initial_state(mdp, what="the safety analysis")
         t = {}
         t0 = time.perf_counter()
         if stopping is None:

@@ -60,7 +60,7 @@ class Solver:
         self.program, self.spec, self.precision = program, spec, precision
         self.to_original = None
         self.original = mdp
-        if mdp.initial_states[0] != 0:
+        if storm.initial_state(mdp, what="constrained planning") != 0:
             # Re-planning from another state (the monitor, verify --from-state): the schedulers of
             # Storm's weighted-sum checker (through its multi-objective preprocessing) were seen to be
             # wrong unless the initial state is state 0 -- a safest vertex of safety 0.77 where Pmax is

@@ -296,7 +296,7 @@ class Evaluator:
                 dict(zip(stored.variables, stored.initial)), what=f"{stored.path}: initial_state"
             )
         else:
-            start = int(self.built.model.initial_states[0])
+            start = storm.initial_state(self.built.model, what="evaluating a scheduler from the model's start")
         self.start_row = self.built.state_table()[start]
         self.start_valuation = self.built.valuation_of(start)
 

@@ -84,7 +84,7 @@ class RobustPlanner:
         return RobustArrays(self.am, box, self.structure)
 
     def plan(self, box: Box, *, mode: str = "penalty", state: int | None = None) -> RobustPlan:
-        s = int(self.built.model.initial_states[0]) if state is None else int(state)
+        s = storm.initial_state(self.built.model, what="robust planning") if state is None else int(state)
         t: dict[str, float] = {}
         t0 = time.perf_counter()
         ra = self.arrays(box)

@@ -48,7 +48,7 @@ def export(induced, program, variables: list[str], path: Path, *, objective: str
     rows = [
         row + [arrays.action_of(s)] for s, row in enumerate(_rows(values, variables, storm.boolean_variables(program)))
     ]
-    init = induced.initial_states[0]
+    init = storm.initial_state(induced, what="exporting a scheduler")
     _write(
         path,
         {
@@ -117,7 +117,9 @@ def export_policy_map(mdp, sched, built, path: Path, *, objective: str, damage: 
     rows = arrays.groups[:-1] + storm.scheduler_choices(sched, mdp.nr_states)
     actions = [arrays.action_of(c) for c in rows.tolist()]
     table = storm.state_values(mdp, built.program, built.variables)
-    return _write_map(actions, table, built.variables, int(mdp.initial_states[0]), path, objective, damage)
+    return _write_map(
+        actions, table, built.variables, storm.initial_state(mdp, what="a policy map"), path, objective, damage
+    )
 
 
 def export_policy_rows(

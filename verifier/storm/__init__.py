@@ -5,7 +5,8 @@ properties and schedulers as opaque handles.
 * programs -- :func:`parse_program`, :func:`define_constants`, :func:`parse_property`,
   :func:`parse_properties` (formulas, or files of them), :func:`program_variables`, :func:`describe` (inspect);
 * models -- :func:`build` (once: a parametric MDP, or a plain one) returning a :class:`BuiltModel`
-  that instantiates a valuation without re-parsing; :func:`with_initial_state`;
+  that instantiates a valuation without re-parsing; :func:`with_initial_state`,
+  :func:`initial_state` (the only one; a model with several is refused), :func:`initial_states`;
 * checking -- :func:`sound_environment`, :func:`value` (sound bounds at the initial state, widened by
   the floating-point error), :func:`value_vectors` (at every state), :func:`holds` (qualitative),
   :func:`scheduler`, :func:`induced`, :func:`scheduler_choice(s) <scheduler_choices>`; the user's properties:
@@ -38,6 +39,8 @@ from ._check import (
     check_user_property,
     holds,
     induced,
+    initial_state,
+    initial_states,
     only_these_states,
     prepare_property,
     rounding,
@@ -78,6 +81,8 @@ __all__ = [
     "build",
     "check_structure_defined",
     "with_initial_state",
+    "initial_state",
+    "initial_states",
     "sound_environment",
     "value",
     "value_vectors",

@@ -3,6 +3,7 @@ chains, and the user's own properties (``--property``)."""
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import sys
@@ -82,15 +83,43 @@ def _is_chain(model) -> bool:
     return model.model_type == stormpy.models.ModelType.DTMC
 
 
+def initial_states(model) -> list[int]:
+    """The model's initial states, in Storm's order."""
+    return [int(s) for s in model.initial_states]
+
+
+def initial_state(model, *, what: str) -> int:
+    """The model's only initial state. A value "at the initial state" is one number only when there
+    is one: a model with several (``init ... endinit``) is refused here, naming them, for every
+    analysis that computes at one state (the safety analysis, schedulers, the monitor, evaluate)."""
+    states = initial_states(model)
+    if len(states) == 1:
+        return states[0]
+    shown = ", ".join(f"({describe_state(model, s)})" for s in states[:4]) + (", ..." if len(states) > 4 else "")
+    raise ModelError(
+        f"{what} needs exactly one initial state; the model has {len(states)} initial states: {shown}",
+        hint="pick one with --from-state",
+    )
+
+
+def describe_state(model, state: int) -> str:
+    """A state by its variable values (``s=1, t=0``) where the model has them, else by its index."""
+    if not model.has_state_valuations():
+        return f"state {int(state)}"
+    values = json.loads(str(model.state_valuations.to_json(int(state))))
+    return ", ".join(f"{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in values.items())
+
+
 def value(model, prop, env, *, what: str) -> Bounds:
     """A quantitative property at the model's (only) initial state: Storm's sound bounds, widened
     by the estimated floating-point error of the computation (:func:`rounding`). An expected reward
     on a Markov chain that Storm leaves without bounds gets twinguard's own (:func:`_chain_reward`)."""
+    init = initial_state(model, what=what)
     r = call(stormpy.model_checking, model, prop, environment=env, what=what)
     try:
-        b = _sound(r[model.initial_states[0]], what, model)
+        b = _sound(r[init], what, model)
     except ModelError:
-        b = _chain_reward(model, prop, float(getattr(r[model.initial_states[0]], "value", math.nan)), what)
+        b = _chain_reward(model, prop, float(getattr(r[init], "value", math.nan)), what)
         if b is None:
             raise
     return widened(b, rounding(model))
@@ -118,7 +147,8 @@ def _chain_reward(model, prop, storm_value: float, what: str) -> Bounds | None:
     if name is None:
         return None
     arrays = export_arrays(model, rewards=(name,))
-    got = expected_reward_bounds(arrays.matrix.tocsr(), arrays.rewards[name], target_states, model.initial_states[0])
+    init = initial_state(model, what=what)
+    got = expected_reward_bounds(arrays.matrix.tocsr(), arrays.rewards[name], target_states, init)
     if got is None:
         return None
     v, lo, hi = got
@@ -161,10 +191,11 @@ def value_vectors(model, prop, env, *, what: str, at: int | None = None, hint=No
 def holds(model, prop, *, what: str) -> bool:
     """A qualitative property (``P>=1 [..]`` and the like, decided by Storm's graph analysis) at the
     model's initial state."""
+    init = initial_state(model, what=what)
     r = call(stormpy.model_checking, model, prop, what=what)
     if not r.is_qualitative():
         raise ModelError(f"{prop} is not a qualitative property")
-    return bool(r[model.initial_states[0]])
+    return bool(r[init])
 
 
 def scheduler(model, prop, env, *, what: str):
@@ -294,9 +325,10 @@ def _step_bound(text: str, formula) -> int:
     return found
 
 
-def check_user_property(model, up: UserProperty, env) -> Bounds:
-    """The property at the initial state. Storm's errors on it (an unknown label or reward, P=?
-    without min/max on an MDP) are the property's: exit 2, naming it."""
+def check_user_property(model, up: UserProperty, env) -> dict[int, Bounds]:
+    """The property at every initial state (as PRISM and Storm's command line decide it: over all
+    of them), state -> sound bounds, in Storm's order of the initial states. Storm's errors on it
+    (an unknown label or reward, P=? without min/max on an MDP) are the property's: exit 2, naming it."""
     if up.step_bound > MAX_STEP_BOUND or up.step_bound * model.nr_transitions > MAX_STEP_WORK:
         raise UsageError(
             f"--property {up.text!r}: a step bound of {up.step_bound} on {model.nr_transitions} "
@@ -315,4 +347,5 @@ def check_user_property(model, up: UserProperty, env) -> Bounds:
     r = call(stormpy.model_checking, model, up.formula, environment=env, what=f"checking {up.text}", error=UsageError)
     if not r.is_quantitative():
         raise UsageError(f"--property {up.text!r} has no numerical value")
-    return widened(_sound(r[model.initial_states[0]], f"--property {up.text!r}"), rounding(model))
+    rel = rounding(model)
+    return {s: widened(_sound(r[s], f"--property {up.text!r}"), rel) for s in initial_states(model)}

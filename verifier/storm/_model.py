@@ -113,7 +113,8 @@ class BuiltModel:
         return dict(zip(self.variables, (int(v) for v in self.state_table()[state])))
 
     def state_index(self, valuation: dict[str, int], *, what: str = "state") -> int:
-        """The state with these variable values; a variable left out keeps its initial value."""
+        """The state with these variable values; a variable left out keeps its initial value (the
+        value all initial states give it: one that they disagree on must be given)."""
         table = self.state_table()
         unknown = sorted(set(valuation) - set(self.variables))
         if unknown:
@@ -121,7 +122,15 @@ class BuiltModel:
                 f"{what}: {show_names(unknown)} is not a variable of the model",
                 hint=f"variables: {', '.join(self.variables)}",
             )
-        init = table[self.model.initial_states[0]]
+        starts = table[[int(s) for s in self.model.initial_states]]
+        ambiguous = [v for i, v in enumerate(self.variables) if v not in valuation and len(set(starts[:, i])) > 1]
+        if ambiguous:
+            raise UsageError(
+                f"{what} leaves out {show_names(ambiguous)}, whose initial value differs between the "
+                f"model's {len(starts)} initial states",
+                hint=f"give {', '.join(f'{v}=...' for v in ambiguous)} too",
+            )
+        init = starts[0]
         key = tuple(int(valuation[v]) if v in valuation else int(init[i]) for i, v in enumerate(self.variables))
         if key not in self._index:
             shown = ", ".join(f"{v}={k}" for v, k in zip(self.variables, key))

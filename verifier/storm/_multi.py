@@ -8,7 +8,7 @@ import stormpy
 from stormpy import developer
 
 from ._calls import call
-from ._check import scheduler_choices, with_precision
+from ._check import initial_state, scheduler_choices, with_precision
 from ._isolate import run_with_timeout
 
 
@@ -55,7 +55,7 @@ def multi_value(mdp, prop, *, precision: float, multi_precision: str, timeout: f
     its time limit on monitor steps of the paper's mission that plain value iteration answers in a
     second, values agreeing with the certified optimum. Storm's engine can still fail to terminate
     on degenerate models, so it runs in a child under a time limit (TimeoutError past it)."""
-    init = mdp.initial_states[0]
+    init = initial_state(mdp, what="Storm's multi() query")
 
     def compute():
         env = proposal_environment(min(precision, 1e-10))
