@@ -48,7 +48,7 @@ def check_properties(built, mdp, precision: float) -> list[dict]:
     out = []
     for key, prop in built.properties.items():
         up = storm.prepare_property(key, prop)
-        per_state = storm.check_user_property(mdp, up, env)
+        per_state = storm.check_user_property(mdp, up, env, built.program)
         several = len(per_state) > 1
         b, verdict = over_initial_states(up, per_state)
         entry = {

@@ -18,6 +18,7 @@ from twinguard.verifier.core.errors import ModelError, UsageError
 from twinguard.verifier.core.tolerances import ROUNDING
 
 from ._calls import call
+from ._nested import check_nested, is_nested
 
 
 def sound_environment(precision: float = 1e-6):
@@ -325,10 +326,12 @@ def _step_bound(text: str, formula) -> int:
     return found
 
 
-def check_user_property(model, up: UserProperty, env) -> dict[int, Bounds]:
+def check_user_property(model, up: UserProperty, env, program=None) -> dict[int, Bounds]:
     """The property at every initial state (as PRISM and Storm's command line decide it: over all
     of them), state -> sound bounds, in Storm's order of the initial states. Storm's errors on it
-    (an unknown label or reward, P=? without min/max on an MDP) are the property's: exit 2, naming it."""
+    (an unknown label or reward, P=? without min/max on an MDP) are the property's: exit 2, naming it.
+    A property with nested P/R operators is settled soundly (:mod:`._nested`; needs the
+    ``program`` the property was parsed against)."""
     if up.step_bound > MAX_STEP_BOUND or up.step_bound * model.nr_transitions > MAX_STEP_WORK:
         raise UsageError(
             f"--property {up.text!r}: a step bound of {up.step_bound} on {model.nr_transitions} "
@@ -348,4 +351,11 @@ def check_user_property(model, up: UserProperty, env) -> dict[int, Bounds]:
     if not r.is_quantitative():
         raise UsageError(f"--property {up.text!r} has no numerical value")
     rel = rounding(model)
+    if is_nested(up.formula):
+        if program is None:
+            raise ValueError("a nested property needs the program it was parsed against")
+        values = {s: float(getattr(r[s], "value", r[s])) for s in initial_states(model)}
+        return check_nested(
+            model, program, up.formula, env, storm_values=values, rounding=rel, what=f"--property {up.text!r}"
+        )
     return {s: widened(_sound(r[s], f"--property {up.text!r}"), rel) for s in initial_states(model)}
