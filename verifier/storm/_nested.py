@@ -252,12 +252,19 @@ def _sets(ctx: _Context, text: str) -> tuple[np.ndarray, np.ndarray]:
     return must, may
 
 
-def _enclosing(x: Fraction) -> Bounds:
-    """The doubles around an exact rational value (equal when it is one)."""
+def _enclosing(x: Fraction | float) -> Bounds:
+    """The doubles around an exact rational value (equal when it is one; infinity stays infinity)."""
+    if x == math.inf:
+        return Bounds(math.inf, math.inf, math.inf)
     v = float(x)
     lo = v if Fraction(v) <= x else math.nextafter(v, -math.inf)
     hi = v if Fraction(v) >= x else math.nextafter(v, math.inf)
     return Bounds(v, lo, hi)
+
+
+def _rational(text: str) -> Fraction | float:
+    """An exact value as Storm prints it (``1/2``, ``inf`` for an infinite expected reward)."""
+    return math.inf if text == "inf" else Fraction(text)
 
 
 def _exact(model, program, formula, what: str) -> dict[int, Bounds] | None:
@@ -282,7 +289,7 @@ def _exact(model, program, formula, what: str) -> dict[int, Bounds] | None:
         return None
     try:
         r = stormpy.model_checking(exact, prop, environment=stormpy.environments.exact(), only_initial_states=False)
-        values = [Fraction(str(r.get_value(s))) for s in where]
+        values = [_rational(str(r.get_value(s))) for s in where]
     except (RuntimeError, ValueError, ZeroDivisionError):  # e.g. an infinite expected reward
         return None
     return {s: _enclosing(x) for s, x in zip(init, values)}
