@@ -49,8 +49,8 @@ class MissionModel:
             for law in self.laws.values()
             if law.form == "growth" and law.name in self.built.parameters
         }
-        # a point strictly inside every parameter's range (a growth law's scale below its cap)
-        mid = self.built.instantiate({p: 0.5 * self.caps.get(p, 1.0) for p in self.parameters})
+        # a point strictly inside every parameter's admissible range (a growth law's scale below 1 / its factor)
+        mid = self.built.instantiate(self.built.probe())
         self.structure = storm.export_arrays(mid, labels=(contract.GOAL, contract.CRASH, contract.DONE))
         # a graph property, the same at every estimate strictly inside (0, 1) and from every state
         self.stopping = self.checker.stops(mid)

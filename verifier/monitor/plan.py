@@ -231,7 +231,11 @@ def _plan_robust(mm: MissionModel, s: int, posteriors: dict, settings: dict) -> 
     t: dict[str, float] = {}
     t0 = time.perf_counter()
     p, mode = settings["threshold"], settings["mode"]
-    box = credible_box({k: posteriors[k] for k in mm.parameters}, settings.get("credibility", DEFAULT_CREDIBILITY))
+    box = credible_box(
+        {k: posteriors[k] for k in mm.parameters},
+        settings.get("credibility", DEFAULT_CREDIBILITY),
+        mm.built.ranges,
+    )
     planner = robust_planner(mm)
     t["setup"] = time.perf_counter() - t0
     t0 = time.perf_counter()

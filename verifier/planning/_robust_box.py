@@ -5,7 +5,9 @@ c^(1/n) of their posterior holds exactly c of the joint posterior. Each I_k is t
 interval [F^-1(t), F^-1(1 - t)] with t = (1 - c^(1/n)) / 2. Its endpoints are kept strictly inside
 (0, 1): Storm's parameter lifting needs a graph-preserving region, and a q of 0 or 1 removes
 transitions. An endpoint that rounds to 0 or 1 (a posterior squeezed against an edge) is moved to
-1e-12 / 1 - 1e-12, which only enlarges the box (its mass stays >= c).
+1e-12 / 1 - 1e-12, which only enlarges the box (its mass stays >= c). Where a parameter's admissible
+range ends below 1 (a growth law's scale, storm._ranges), its interval is cut to the range: the q
+beyond it are no model at all, and the box's mass says what is left.
 """
 
 from __future__ import annotations
@@ -61,8 +63,17 @@ class Box:
         return out
 
 
-def credible_box(posteriors: dict[str, risk.Beta], credibility: float) -> Box:
-    """The box of equal-tailed intervals at level c^(1/n) (module docstring)."""
+def _limits(name: str, ranges: dict | None) -> tuple[float, float]:
+    """The closest a box may come to the ends of a parameter's admissible range (strictly inside:
+    storm._ranges; (0, 1) where no range is known), EDGE away."""
+    lo, hi = (0.0, 1.0) if not ranges or name not in ranges else (float(x) for x in ranges[name])
+    return lo + EDGE, hi - EDGE
+
+
+def credible_box(posteriors: dict[str, risk.Beta], credibility: float, ranges: dict | None = None) -> Box:
+    """The box of equal-tailed intervals at level c^(1/n) (module docstring). ``ranges``: each
+    parameter's admissible range (a growth law's scale is at most 1 / its largest factor); an
+    interval reaching beyond it is cut to it, and the box's ``mass`` is then what is left."""
     c = check_credibility(credibility)
     if not posteriors:
         raise UsageError("the model has no parameters: a credible box needs at least one")
@@ -73,7 +84,8 @@ def credible_box(posteriors: dict[str, risk.Beta], credibility: float) -> Box:
     for name, d in posteriors.items():
         lo = risk.quantile(d, tail)
         hi = risk.upper_quantile(d, tail)
-        lo, hi = min(max(lo, EDGE), 1.0 - EDGE), max(min(hi, 1.0 - EDGE), EDGE)
+        least, most = _limits(name, ranges)
+        lo, hi = min(max(lo, least), most), max(min(hi, most), least)
         params[name] = (lo, max(lo, hi))
         mass *= risk.cdf(d, params[name][1]) - risk.cdf(d, lo)
     return Box(parameters=params, mass=mass, level=level, credibility=c)
@@ -91,8 +103,9 @@ def box_mass(box: Box, posteriors: dict[str, risk.Beta]) -> float:
 _BOUND = re.compile(r"^\s*([-+0-9.eE]+)\s*<=\s*([A-Za-z_][A-Za-z0-9_]*)\s*<=\s*([-+0-9.eE]+)\s*$")
 
 
-def parse_box(text: str, parameters: list[str], *, what: str = "--region") -> Box:
-    """``"0.01<=q_gen<=0.05,0.05<=q_agg<=0.2"``: every parameter once, 0 < lo <= hi < 1."""
+def parse_box(text: str, parameters: list[str], *, what: str = "--region", ranges: dict | None = None) -> Box:
+    """``"0.01<=q_gen<=0.05,0.05<=q_agg<=0.2"``: every parameter once, 0 < lo <= hi < 1, and inside
+    the parameter's admissible range (``ranges``, storm._ranges) where one is given."""
     params = {}
     for k, part in enumerate(text.split(","), 1):
         m = _BOUND.match(part)
@@ -117,6 +130,14 @@ def parse_box(text: str, parameters: list[str], *, what: str = "--region") -> Bo
                 f"{what}: {name} in [{lo:g}, {hi:g}] must satisfy 0 < LO <= HI < 1",
                 hint="parameter lifting needs every value strictly inside (0, 1)",
             )
+        if ranges and name in ranges:
+            least, most = (float(x) for x in ranges[name])
+            if not least < lo <= hi < most:
+                raise UsageError(
+                    f"{what}: {name} in [{lo:g}, {hi:g}] leaves its admissible range ({least:.6g}, {most:.6g}), "
+                    f"where every probability of the model that depends on {name} lies in (0, 1)",
+                    hint=f"keep {least:.6g} < LO <= HI < {most:.6g}",
+                )
         params[name] = (lo, hi)
     missing = [p for p in parameters if p not in params]
     if missing:

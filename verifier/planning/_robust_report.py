@@ -28,8 +28,9 @@ from .robust import RobustPlanner, certify_rows
 MAX_INTERVAL_CROSS_CHECK = 200_000  # states: Storm's interval model is built entry by entry in Python
 
 
-def box_of(estimates: dict, credibility: float) -> Box:
-    """The credible box of the estimates' posteriors (a parameter fixed by the user: a point)."""
+def box_of(estimates: dict, credibility: float, ranges: dict | None = None) -> Box:
+    """The credible box of the estimates' posteriors (a parameter fixed by the user: a point), inside
+    each parameter's admissible range (``ranges``)."""
     posteriors, fixed = {}, {}
     for name, e in estimates.items():
         if e["estimator"] == "fixed":
@@ -38,7 +39,7 @@ def box_of(estimates: dict, credibility: float) -> Box:
             posteriors[name] = Beta(e["posterior"]["alpha"], e["posterior"]["beta"])
         else:
             raise UsageError(f"--estimator robust needs a posterior (or a prior) for {name}")
-    box = credible_box(posteriors, credibility) if posteriors else Box(parameters={}, mass=1.0)
+    box = credible_box(posteriors, credibility, ranges) if posteriors else Box(parameters={}, mass=1.0)
     for name, v in fixed.items():
         if not 0.0 < v < 1.0:
             raise UsageError(f"{name} = {v!r}: the robust box needs values strictly inside (0, 1)")
@@ -62,7 +63,7 @@ def robust_section(
     opts.say(f"robust: building the parametric model of {Path(prism).name}")
     built = storm.build(prism, opts.constants, opts.properties, program=program)
     checker = Checker(built.program, opts.spec, opts.precision)
-    box = box_of(estimates, credibility)
+    box = box_of(estimates, credibility, built.ranges)
     mid = {n: (lo + hi) / 2 for n, (lo, hi) in box.parameters.items()}
     state = (
         built.state_index(opts.state, what="--from-state")

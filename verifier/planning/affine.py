@@ -2,7 +2,8 @@
 
 In twinguard's templates every transition probability and every reward is affine in at most one
 parameter (q, 1 - q, c * q, a constant: the wing-damage macro resolves the two panels in separate
-sub-steps for that). Probing Storm's instantiator at a few points recovers, per entry, a constant,
+sub-steps for that). Probing Storm's instantiator at a few points (inside each parameter's
+admissible range: storm._ranges) recovers, per entry, a constant,
 a coefficient and the parameter it depends on; a further point checks the affine form exactly. Then
 the instantiated matrix at any q is ``const + coef * q[param]``: no Storm call, no export.
 """
@@ -17,22 +18,32 @@ import scipy.sparse as sp
 from twinguard.verifier import storm
 from twinguard.verifier.core import contract
 
-BASE, PROBE, CHECK = 0.5, 0.25, 0.3125  # exact in binary: the coefficients come out exact
+# where the model is probed, as fractions of each parameter's probe scale (storm._ranges: inside
+# its admissible range, exact in binary, so the coefficients come out exact; 0.5, 0.25 and 0.3125 +
+# 0.0625 i for a parameter whose range ends at 1)
+BASE, PROBE, CHECK, CHECK_STEP = 1.0, 0.5, 0.625, 0.125
 
 
 class NotAffine(ValueError):
     """The model's entries are not affine in one parameter each (the engine needs that)."""
 
 
-def _split(base: np.ndarray, probes: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(const, coef, param) from the entries at the base point and with one parameter moved each."""
-    deltas = np.stack([(base - p) / (BASE - PROBE) for p in probes]) if probes else np.zeros((0, base.size))
+def _split(
+    base: np.ndarray, probes: list[np.ndarray], at: np.ndarray, moved: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(const, coef, param) from the entries at the base point (parameter k at ``at[k]``) and with
+    one parameter moved each (to ``moved[k]``)."""
+    deltas = (
+        np.stack([(base - p) / (at[k] - moved[k]) for k, p in enumerate(probes)])
+        if probes
+        else np.zeros((0, base.size))
+    )
     depends = deltas != 0.0
     if (depends.sum(axis=0) > 1).any():
         raise NotAffine("an entry depends on two parameters")
     param = np.where(depends.any(axis=0), depends.argmax(axis=0), -1).astype(np.int64)
     coef = np.where(param >= 0, deltas[np.maximum(param, 0), np.arange(base.size)] if probes else 0.0, 0.0)
-    return base - coef * BASE, coef, param
+    return base - coef * np.append(at, 0.0)[param], coef, param
 
 
 @dataclass
@@ -68,16 +79,18 @@ class AffineModel:
         def export(point):
             return storm.export_arrays(built.instantiate(point, keep_structure=True), rewards=rewards, labels=labels)
 
-        base = export({n: BASE for n in names})
-        probes = [export({**{n: BASE for n in names}, k: PROBE}) for k in names]
+        at, moved = built.probe(BASE), built.probe(PROBE)
+        base = export(at)
+        probes = [export({**at, k: moved[k]}) for k in names]
+        points = np.array([at[n] for n in names]), np.array([moved[n] for n in names])
         for p in probes:
             if not (
                 np.array_equal(p.matrix.indices, base.matrix.indices)
                 and np.array_equal(p.matrix.indptr, base.matrix.indptr)
             ):
                 raise NotAffine("the structure changes with the parameters")
-        data = _split(base.matrix.data, [p.matrix.data for p in probes])
-        rew = {r: _split(base.rewards[r], [p.rewards[r] for p in probes]) for r in rewards}
+        data = _split(base.matrix.data, [p.matrix.data for p in probes], *points)
+        rew = {r: _split(base.rewards[r], [p.rewards[r] for p in probes], *points) for r in rewards}
         m = cls(
             parameters=names,
             groups=base.groups,
@@ -93,8 +106,8 @@ class AffineModel:
             done=base.labels[contract.DONE] | base.labels[contract.GOAL] | base.labels[contract.CRASH],
             state_of=base.state_of_choice,
         )
-        check = export({n: CHECK + 0.0625 * i for i, n in enumerate(names)})
-        q = {n: CHECK + 0.0625 * i for i, n in enumerate(names)}
+        q = built.probe({n: CHECK + CHECK_STEP * (i % 3) for i, n in enumerate(names)})
+        check = export(q)
         if np.abs(m.matrix(q).data - check.matrix.data).max(initial=0.0) > 4 * np.finfo(float).eps or np.abs(
             m.costs(q) - check.rewards[contract.COST]
         ).max(initial=0.0) > 1e-9 * max(1.0, np.abs(m.cost[0]).max()):

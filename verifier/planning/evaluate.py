@@ -470,7 +470,7 @@ def evaluate_stored(
         "from_state": ev.start_valuation,
     }
     if region is not None:
-        box = parse_box(region, ev.parameters)
+        box = parse_box(region, ev.parameters, ranges=ev.built.ranges)
         r = ev.over(box)
         doc["region"] = box.as_dict()
         safety, cost = r["safety"], r["cost"]

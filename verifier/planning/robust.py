@@ -123,8 +123,7 @@ class RobustPlanner:
 
     def template(self):
         """A Storm scheduler of an instantiation (edited into each plan by the lifting layer)."""
-        q = {n: 0.5 for n in self.built.parameters}
-        mdp = self.built.instantiate(q, valuations=False)
+        mdp = self.built.instantiate(self.built.probe(), valuations=False)
         return self.checker.scheduler(mdp, "min_cost")
 
     def certify(self, plan: RobustPlan) -> dict:

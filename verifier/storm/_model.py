@@ -31,6 +31,7 @@ from ._program import (
     parse_properties,
     program_variables,
 )
+from ._ranges import parameter_ranges, probe
 from ._rewards import check_finite, with_zero_rewards
 
 C = stormpy.RationalFunctionCoefficient
@@ -51,6 +52,8 @@ class BuiltModel:
     valuation: dict | None = None  # the parameter values substituted at build time (a plain build)
     # twinguard's own templates use only q and 1-q: every instantiation in [0, 1] is stochastic
     stochastic_by_construction: bool = False
+    # each parameter's admissible range (storm._ranges: where it may be probed), exact
+    ranges: dict = field(default_factory=dict)
     _table: object = field(default=None, repr=False)
     _index: dict = field(default_factory=dict, repr=False)
 
@@ -70,6 +73,17 @@ class BuiltModel:
             "transitions": self.model.nr_transitions,
             "choices": self.model.nr_choices,
         }
+
+    def admissible(self, name: str) -> tuple[float, float]:
+        """The interval of values of parameter ``name`` at which the model is one (storm._ranges)."""
+        lo, hi = self.ranges.get(name, (0, 1))
+        return float(lo), float(hi)
+
+    def probe(self, t: float | dict[str, float] = 1.0) -> dict[str, float]:
+        """A valuation strictly inside every parameter's admissible range, at fraction ``t`` in [1/2, 1]
+        (one for all, or per parameter): where twinguard instantiates the model at a point of its
+        own choosing (storm._ranges)."""
+        return {n: probe(*self.ranges.get(n, (0, 1)), t[n] if isinstance(t, dict) else t) for n in self.parameters}
 
     def check_valuation(self, valuation: dict[str, float]) -> None:
         _check_values(valuation, list(self.parameters))
@@ -343,8 +357,10 @@ def build(
         valuation = {name: float(values[name]) for name in declared}
         prog, parsed = define_constants(prog, {k: repr(v) for k, v in valuation.items()}, path, parsed)
         undefined = []
+    ranges = {}
     if undefined:
         model, params, instantiator = _build_parametric(prog, path, parsed, undefined)
+        ranges = parameter_ranges(prog)
     else:
         model = with_zero_rewards(_build_float(prog, path, parsed))
         check_finite(model, path)
@@ -361,6 +377,7 @@ def build(
         properties=dict(zip(keys, parsed)),
         valuation=valuation,
         stochastic_by_construction=stochastic_by_construction,
+        ranges=ranges,
     )
 
 
