@@ -70,7 +70,7 @@ def main() -> None:
         print(f"  twinguard {t_lagrange:.2f} s; HiGHS LP ...", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
         try:
-            lp = solve_lp(solver.pm, min(p + 1e-9, res.safest.safety), time_limit=args.lp_time_limit)
+            lp = solve_lp(solver.pm, min(p + 1e-9, res.safest.safety), res.safest.probs, time_limit=args.lp_time_limit)
             lp_value = lp[0] if lp else float("nan")
         except TimeoutError:
             lp_value = float("nan")

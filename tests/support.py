@@ -314,3 +314,23 @@ def write_log(path: Path, records: list[dict]) -> None:
         prev = rec["hash"]
         lines.append(json.dumps(rec) + "\n")
     Path(path).write_text("".join(lines))
+
+
+def valid(written, schema_id: str | None = None) -> dict:
+    """What a writer wrote -- a file (``.json``, or a mission log ``.jsonl``: its header is
+    returned) or a document as data -- checked against its own JSON Schema
+    (twinguard.verifier.core.validate: the one named by its ``schema`` field, or ``schema_id``), and
+    returned as data. Every writer's tests read their outputs back through this."""
+    import json
+
+    from twinguard.verifier.core.runs import json_safe
+    from twinguard.verifier.core.validate import validate, validate_file
+
+    if isinstance(written, dict):
+        doc = json.loads(json.dumps(json_safe(written)))
+        validate(doc, schema_id)
+        return written
+    path = Path(written)
+    validate_file(path, schema_id)
+    text = path.read_text(encoding="utf-8")
+    return json.loads(text.splitlines()[0] if path.suffix == ".jsonl" else text)

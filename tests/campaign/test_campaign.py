@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.support import valid
 from twinguard.generator import load_scenario
 from twinguard.verifier.core.missionlog import strip_volatile
 from twinguard.verifier.core.outcomes import campaign_exit_code, mission_exit_code
@@ -49,6 +50,7 @@ def reference(small, tmp_path_factory):
 
 
 def assert_same_as(reference, out: Path) -> None:
+    valid(out / "campaign.json")
     assert (out / "campaign.json").read_text() == reference["json"]
     for seed in range(RUNS):
         name = f"mission-seed{seed}.jsonl"

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from tests.support import write_scenario
+from tests.support import valid, write_scenario
 from twinguard.reports.markdown import md_text
 from twinguard.verifier.cli import main
 
@@ -39,7 +39,7 @@ def default_run(tmp_path_factory):
 
 def test_default_verify_writes_a_complete_report(default_run):
     result, out = default_run
-    report = json.loads((out / "report.json").read_text())
+    report = valid(out / "report.json")
     assert REPORT_KEYS <= set(report)
     assert report["schema"] == "twinguard.safety-report/1"
     m = report["model"]
@@ -73,7 +73,7 @@ def test_default_verify_stdout_is_the_summary_only(default_run):
 def test_scheduler_export(default_run):
     _, out = default_run
     report = json.loads((out / "report.json").read_text())
-    doc = json.loads(Path(report["scheduler"]["path"]).read_text())
+    doc = valid(Path(report["scheduler"]["path"]))
     assert doc["schema"] == "twinguard.scheduler/1"
     assert doc["variables"] == ["x", "y", "k", "z1", "z2", "pending", "action"]
     actions = {row[-1] for row in doc["states"]}
@@ -205,7 +205,7 @@ def test_inspect_text_and_json(tmp_path):
     assert "parameters: p" in text and "s : [0..3] init 0" in text  # --const applied to the range
     assert '"goal" = (s = N)' in text and "reward structures: cost" in text
     assert "built parametric MDP: 4 states" in text
-    d = json.loads(run("inspect", DATA / "open_const.prism", "--const", "N=3", "--json").stdout)
+    d = valid(json.loads(run("inspect", DATA / "open_const.prism", "--const", "N=3", "--json").stdout))
     assert d["parameters"] == ["p"] and d["size"]["states"] == 4
     assert [v["name"] for v in d["modules"][0]["variables"]] == ["s"]
 

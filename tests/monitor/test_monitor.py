@@ -16,7 +16,7 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tests.support import write_scenario
+from tests.support import valid, write_scenario
 from twinguard.generator import load_scenario
 from twinguard.verifier.cli import main
 from twinguard.verifier.core.missionlog import read_log, strip_volatile
@@ -55,6 +55,9 @@ def mission_model(tmp_path_factory):
 def fly(mm, s, log: Path, **kw) -> list[dict]:
     settings_ = MonitorOptions(**kw).resolve(s, mm.parameters)
     Mission(mm, settings_, log).run()
+    valid(log)  # the log writer's records follow the mission-log schema
+    for policy in log.parent.glob("policy_*.json"):
+        valid(policy)
     return [json.loads(line) for line in log.read_text().splitlines()]
 
 
@@ -135,7 +138,7 @@ def _fresh_verify(path, folder, estimator, r):
         ],
     )
     assert res.exit_code in (0, 1, 3), res.output
-    report = json.loads(res.stdout)
+    report = valid(json.loads(res.stdout))
     for p, e in report["estimates"].items():
         assert e["value"] == r["estimates"][p]
     assert report["from_state"] == r["state"]
@@ -518,7 +521,7 @@ def test_campaign_aggregates_its_missions_and_resumes(mission_model, tmp_path):
     path, s, mm = mission_model
     out = tmp_path / "camp"
     r = CliRunner().invoke(main, ["campaign", str(path), "--runs", "4", "--seed", "10", "--out", str(out)])
-    c = json.loads((out / "campaign.json").read_text())
+    c = valid(out / "campaign.json")
     codes = [mission_exit_code(m["outcome"], m["alerts"]) for m in c["missions"]]
     assert r.exit_code == campaign_exit_code(codes), r.output  # the most serious mission's code
     red = [m["cost_reduction_percent"] for m in c["missions"]]

@@ -8,10 +8,10 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, assume, given, reject, settings
 from hypothesis import strategies as st
 
-from tests.support import random_mdp_prism
+from tests.support import random_mdp_prism, valid
 from twinguard.verifier.cli import main
 from twinguard.verifier.core.errors import ModelError
-from twinguard.verifier.planning import Checker, Solver, constrained
+from twinguard.verifier.planning import Checker, Solver, constrained, schedulers
 from twinguard.verifier.planning.constrained import MULTI_ABS
 from twinguard.verifier.storm import build
 
@@ -54,7 +54,15 @@ def _solve(tmp_path, n, actions, p_fraction):
     pmax = analysis.max_safety
     p = p_fraction * pmax.value if p_fraction <= 1 else min(1.0, pmax.value + (p_fraction - 1))
     solver = Solver(mdp, built.program, checker.spec)
-    return analysis, solver.solve(p, pmax=pmax, use_lp=True), p
+    res = solver.solve(p, pmax=pmax, use_lp=True)
+    # every policy it reports, written as verify writes it, follows the scheduler schema
+    for name, pol in (("optimal", res.optimal), ("deterministic", res.deterministic), ("safest", res.safest)):
+        if pol is not None:
+            path = tmp_path / f"scheduler_{name}.json"
+            schedulers.export_policy(solver.pm, pol, mdp, built.program, built.variables, path, objective=name)
+            doc = valid(path)
+            assert all(row[-1] for row in doc["states"])  # a distribution at every state it reaches
+    return analysis, res, p
 
 
 @settings(**SETTINGS)
@@ -99,6 +107,40 @@ def test_lp_multi_and_certified_scheduler_agree(tmp_path, model, frac):
     # the min-cost scheduler is feasible whenever it meets p: then the optimum costs no more than it
     if analysis.scheduler_safety.lower >= p:
         assert opt.cost <= analysis.min_cost.upper + 1e-9
+
+
+# the HiGHS LP finds a cheaper optimum than the vertex search (a weighted-sum vertex off the front)
+LP_WINS = random_mdp_prism(
+    None,
+    3,
+    [
+        [({2: 4, 4: 4}, 1), ({3: 1}, 3), ({0: 3, 4: 4}, 5)],
+        [({0: 1, 2: 1, 4: 1}, 3)],
+        [({3: 1}, 4), ({3: 4}, 4), ({2: 4, 3: 3}, 0)],
+    ],
+)
+
+
+def test_the_lp_policy_has_a_distribution_at_every_state(tmp_path):
+    """Issue 24, item 9: where the LP's policy replaced the vertex mixture, scheduler_constrained.json
+    held {} at the states the LP's occupation measure never visits (goal and crash), and evaluate
+    and the schema refused the file verify had just written."""
+    model = tmp_path / "lp.prism"
+    model.write_text(LP_WINS)
+    out = tmp_path / "out"
+    r = CliRunner().invoke(
+        main, ["verify", str(model), "--mode", "constrained", "--threshold", "0.5", "--out", str(out)]
+    )
+    assert r.exit_code in (0, 3), r.output
+    report = valid(out / "report.json")
+    assert report["constrained"]["lp"].get("replaced_vertex_mixture")  # the path of the defect
+    doc = valid(out / "scheduler_constrained.json")
+    assert all(row[-1] for row in doc["states"]) and doc["source"] == "HiGHS occupation-measure LP policy"
+    for name in ("scheduler_constrained_deterministic.json", "scheduler_max_safety.json", "scheduler_min_cost.json"):
+        valid(out / name)
+    r = CliRunner().invoke(main, ["evaluate", str(out / "scheduler_constrained.json"), "--model", str(model), "--json"])
+    assert r.exit_code == 0, r.output
+    assert valid(json.loads(r.stdout))["safety"]["value"] == pytest.approx(0.5)
 
 
 def test_almost_sure_threshold(tmp_path):

@@ -7,7 +7,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from tests.support import scenario_toml
+from tests.support import scenario_toml, valid
 from twinguard.generator import parse_scenario, write_model
 from twinguard.verifier import storm
 from twinguard.verifier.core import contract, schemas
@@ -68,7 +68,7 @@ def test_export_writes_one_row_per_reachable_state(armed, tmp_path):
     built, a = armed
     out = tmp_path / "deep" / "scheduler.json"
     summary = schedulers.export(a.induced, built.program, built.variables, out, objective="min_cost")
-    doc = json.loads(out.read_text())
+    doc = valid(out)
     assert doc["schema"] == schemas.SCHEDULER == "twinguard.scheduler/1"
     assert doc["objective"] == "min_cost" and doc["kind"] == "memoryless deterministic"
     assert doc["variables"] == ["s", "armed", "action"]
@@ -89,7 +89,7 @@ def test_export_writes_one_row_per_reachable_state(armed, tmp_path):
 def test_booleans_are_written_as_json_booleans(armed, tmp_path):
     built, a = armed
     schedulers.export(a.induced, built.program, built.variables, tmp_path / "s.json", objective="x")
-    doc = json.loads((tmp_path / "s.json").read_text())
+    doc = valid(tmp_path / "s.json")
     assert {type(row[1]) for row in doc["states"]} == {bool}
     assert {type(row[0]) for row in doc["states"]} == {int}
     assert (tmp_path / "s.json").read_text().endswith("\n")
@@ -101,7 +101,7 @@ def test_the_max_safety_scheduler_exports_too(armed, tmp_path):
         a.safest_induced, built.program, built.variables, tmp_path / "safe.json", objective="max_safety"
     )
     assert summary["initial_action"] == "safe"
-    assert json.loads((tmp_path / "safe.json").read_text())["objective"] == "max_safety"
+    assert valid(tmp_path / "safe.json")["objective"] == "max_safety"
 
 
 def test_summary_counts_actions_most_frequent_first():
@@ -125,7 +125,7 @@ def uav(tmp_path_factory):
 def test_uav_scheduler_has_one_row_per_reachable_state(uav, tmp_path):
     _, built, mdp, a = uav
     summary = schedulers.export(a.induced, built.program, built.variables, tmp_path / "s.json", objective="min_cost")
-    doc = json.loads((tmp_path / "s.json").read_text())
+    doc = valid(tmp_path / "s.json")
     reached = _reached(mdp, a.scheduler)
     assert len(doc["states"]) == len(reached) == summary["reachable_states"] == a.induced.nr_states
     assert sorted(doc["states"]) == sorted(_valuation(mdp, s, built.variables) + [act] for s, act in reached.items())
@@ -138,7 +138,7 @@ def test_policy_map_leaves_out_wear_and_stop_and_every_action_is_enabled(uav, tm
     info = schedulers.export_policy_map(
         mdp, a.scheduler, built, tmp_path / "policy_map.json", objective="min_cost", damage={"initial": [0, 0]}
     )
-    doc = json.loads((tmp_path / "policy_map.json").read_text())
+    doc = valid(tmp_path / "policy_map.json")
     assert doc["schema"] == schemas.POLICY_MAP and doc["objective"] == "min_cost"
     assert doc["variables"] == built.variables + ["action"] and doc["damage"] == {"initial": [0, 0]}
     assert doc["initial"] == dict(zip(built.variables, _valuation(mdp, mdp.initial_states[0], built.variables)))
@@ -175,8 +175,8 @@ def test_policy_map_follows_the_scheduler_it_is_given(uav, tmp_path):
     _, built, mdp, a = uav
     schedulers.export_policy_map(mdp, a.scheduler, built, tmp_path / "cost.json", objective="min_cost")
     schedulers.export_policy_map(mdp, a.safest, built, tmp_path / "safe.json", objective="max_safety")
-    cost = {tuple(r[:-1]): r[-1] for r in json.loads((tmp_path / "cost.json").read_text())["states"]}
-    safe = {tuple(r[:-1]): r[-1] for r in json.loads((tmp_path / "safe.json").read_text())["states"]}
+    cost = {tuple(r[:-1]): r[-1] for r in valid(tmp_path / "cost.json")["states"]}
+    safe = {tuple(r[:-1]): r[-1] for r in valid(tmp_path / "safe.json")["states"]}
     assert cost.keys() == safe.keys()
     # the max-safety scheduler flies gently where the min-cost one takes the cheaper aggressive manoeuvre
     assert cost != safe

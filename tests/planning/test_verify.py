@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from tests.support import scenario_toml
+from tests.support import scenario_toml, valid
 from twinguard.generator import parse_scenario
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.bounds import verdict_of
@@ -56,7 +56,10 @@ def pmdp(tmp_path):
 
 
 def _run(path, tmp_path, **kw):
-    return verify_prism(path, tmp_path / "out", VerifyOptions(**kw))
+    report = valid(verify_prism(path, tmp_path / "out", VerifyOptions(**kw)))
+    for written in (tmp_path / "out").glob("*.json"):
+        valid(written)
+    return report
 
 
 @pytest.mark.parametrize("p, threshold", [(0.3, 0.75), (0.3, 0.5), (0.1, 0.85), (0.1, 0.95), (0.25, 0.75)])

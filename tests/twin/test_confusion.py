@@ -7,10 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.support import valid
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.twin import confusion
 from twinguard.verifier.twin.confusion import Confusion, confusion_matrix
-from twinguard.verifier.twin.sensors import SensorModel
+from twinguard.verifier.twin.sensors import SensorModel, sensors_document
 
 
 @pytest.fixture(scope="module")
@@ -126,6 +127,8 @@ def test_as_dict_is_json(paper_confusion):
     d = json.loads(json.dumps(paper_confusion.as_dict()))
     assert d["accuracy"] == paper_confusion.accuracy and len(d["accuracy_z2_by_level"]) == 9
     assert d["key"] == SensorModel().key()
+    model = SensorModel()  # the sensors.json document (as `twinguard sensors` writes it) follows its schema
+    valid(sensors_document(model, d, scenario="paper", source="built", sigma=model.sigma, realisations=30))
 
 
 def test_confusion_component_accuracies():

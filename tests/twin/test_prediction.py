@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from tests.support import write_scenario
+from tests.support import valid, write_scenario
 from twinguard.generator import Scenario, load_scenario
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.errors import UsageError
@@ -167,7 +167,7 @@ def test_write_prediction_writes_only_the_json(result, tmp_path):
     assert path == out / "prediction.json" and sorted(p.name for p in out.iterdir()) == ["prediction.json"]
     text = path.read_text(encoding="utf-8")
     assert text.endswith("\n") and text.count("\n") == 1
-    doc = json.loads(text)
+    doc = valid(path)
     assert doc == json.loads(json.dumps(prediction_document(result, [0, 3, HORIZON])))
     assert doc["times"] == [0, 3, HORIZON]
     assert doc["selected"] == {str(t): result["marginals"][t] for t in (0, 3, HORIZON)}

@@ -15,9 +15,12 @@ from ._policy import PolicyModel
 LP_MAX_CHOICES = 20000  # HiGHS took 2.4 s at 1.4e4 choices, 31 s at 3.5e4, > 150 s at 1e5 (benchmarks/constrained.py)
 
 
-def solve_lp(pm: PolicyModel, p: float, time_limit: float | None = None) -> tuple[float, np.ndarray, float] | None:
-    """min expected cost s.t. P(reach goal) >= p over occupation measures: (value, policy, seconds);
-    None if infeasible; TimeoutError past ``time_limit``."""
+def solve_lp(
+    pm: PolicyModel, p: float, fallback: np.ndarray, time_limit: float | None = None
+) -> tuple[float, np.ndarray, float] | None:
+    """min expected cost s.t. P(reach goal) >= p over occupation measures: (value, policy, seconds),
+    the policy taking ``fallback``'s distribution where the measure is (next to) zero; None if
+    infeasible; TimeoutError past ``time_limit``."""
     live = pm.transient[pm.state_of]
     rows = np.flatnonzero(live)
     Tl, sl = pm.T[rows], pm.state_of[rows]
@@ -51,6 +54,4 @@ def solve_lp(pm: PolicyModel, p: float, time_limit: float | None = None) -> tupl
         raise CertificateError(f"the constrained LP did not solve: {res.message}")
     y = np.zeros(pm.R)
     y[rows] = np.maximum(res.x, 0.0)
-    total = np.add.reduceat(y, pm.groups[:-1])
-    probs = np.where(total[pm.state_of] > 1e-300, y / np.where(total[pm.state_of] > 1e-300, total[pm.state_of], 1), 0)
-    return float(res.fun), probs, seconds
+    return float(res.fun), pm.of_occupation(y, fallback, floor=1e-300), seconds

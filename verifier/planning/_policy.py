@@ -30,6 +30,11 @@ class Policy:
         return {"cost": self.cost, "safety": self.safety}
 
 
+def is_deterministic(probs: np.ndarray) -> bool:
+    """Does a policy (one probability per choice) take one choice at every state?"""
+    return bool(np.all((probs == 0.0) | (probs == 1.0)))
+
+
 class PolicyModel:
     """An instantiated MDP as arrays and what the constrained solver and its certificates compute on
     it. Goal and crash states count as stopped (the until property and the cost both end there):
@@ -99,10 +104,17 @@ class PolicyModel:
     def mix(self, a: np.ndarray, b: np.ndarray, lam: float, fallback: np.ndarray) -> np.ndarray:
         """The memoryless policy with the occupation measure lam * x_a + (1 - lam) * x_b."""
         xa, xb = self.visits(a), self.visits(b)
-        occ = lam * xa[self.state_of] * a + (1 - lam) * xb[self.state_of] * b
-        total = np.add.reduceat(occ, self.groups[:-1]) if self.R else np.zeros(self.S)
-        probs = np.where(total[self.state_of] > 0, occ / np.where(total[self.state_of] > 0, total[self.state_of], 1), 0)
-        return np.where((total > 0)[self.state_of], probs, fallback)
+        return self.of_occupation(lam * xa[self.state_of] * a + (1 - lam) * xb[self.state_of] * b, fallback)
+
+    def of_occupation(self, occupation: np.ndarray, fallback: np.ndarray, floor: float = 0.0) -> np.ndarray:
+        """The memoryless policy of an occupation measure (one value per choice): each state's
+        choices in proportion to their occupation, and ``fallback``'s distribution at every state
+        whose occupation is at most ``floor`` (the states the measure never visits, goal and crash
+        among them): a policy has a distribution at every state, what its scheduler file lists."""
+        total = np.add.reduceat(occupation, self.groups[:-1]) if self.R else np.zeros(self.S)
+        visited = (total > floor)[self.state_of]
+        probs = np.where(visited, occupation / np.where(visited, total[self.state_of], 1.0), 0.0)
+        return np.where(visited, probs, fallback)
 
     def storm_dtmc(self, probs: np.ndarray):
         """The policy's induced DTMC as a Storm model (labels and cost reward kept)."""

@@ -26,7 +26,7 @@ from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.tolerances import MARGIN, ROUNDING
 
 from ._lp import LP_MAX_CHOICES, solve_lp
-from ._policy import Policy, PolicyModel
+from ._policy import Policy, PolicyModel, is_deterministic
 from .certificate import Certificate, agree
 from .checker import Checker
 from .spec import Spec
@@ -213,8 +213,10 @@ class Solver:
             f"occupation-measure mixture of two adjacent Pareto vertices ({lam:.6f} on the safer)",
         ), lo
 
-    def _lp(self, aim: float, p: float, optimal: Policy | None, cert: Certificate) -> tuple[dict, Policy | None]:
-        sol = solve_lp(self.pm, aim)
+    def _lp(
+        self, aim: float, p: float, optimal: Policy | None, cert: Certificate, fallback: np.ndarray
+    ) -> tuple[dict, Policy | None]:
+        sol = solve_lp(self.pm, aim, fallback)
         if sol is None:
             cert.add(
                 "the LP agrees that p is feasible",
@@ -241,7 +243,7 @@ class Solver:
         ):
             # the vertex search missed the optimum (a weighted-sum vertex off the true front): the
             # LP's own policy, certified like any other, replaces it
-            optimal = Policy(probs, safety, cost, False, "HiGHS occupation-measure LP policy")
+            optimal = Policy(probs, safety, cost, is_deterministic(probs), "HiGHS occupation-measure LP policy")
             lp["replaced_vertex_mixture"] = True
         return lp, optimal
 
@@ -284,7 +286,7 @@ class Solver:
             use_lp = self.pm.R <= LP_MAX_CHOICES
         t0 = time.perf_counter()
         if feasible and use_lp:
-            lp, optimal = self._lp(aim, p, optimal, cert)
+            lp, optimal = self._lp(aim, p, optimal, cert, fallback=safest.probs)
         elif feasible:
             lp = {
                 "solved": False,

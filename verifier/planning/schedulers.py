@@ -85,6 +85,8 @@ def export_policy(
             for c in range(lo, hi)
             if pol.probs[c] > 0
         }
+        if not dist:  # a policy has a distribution at every state (PolicyModel.of_occupation)
+            raise ValueError(f"the {objective} policy has no choice at state {values[s]}")
         randomised += len(dist) > 1
         rows.append(values[s] + [dist])
     kind = "memoryless deterministic" if pol.deterministic else "memoryless randomised"
