@@ -8,7 +8,7 @@ from collections.abc import Callable
 from typing import Any
 
 from twinguard.verifier.core.errors import show_names
-from twinguard.verifier.core.options import ESTIMATORS, MODES, SENSING, TRIALS
+from twinguard.verifier.core.options import ESTIMATORS, MODES, SENSING, TRIALS, probability_problem
 
 from ._fields import Damage, DamageLaw, Manoeuvre, MonitorSettings, Parameter, Prior, VerifySettings
 from ._toml import Doc
@@ -58,6 +58,15 @@ def _load_prior(doc: Doc, dotted: str, prior_t: Any, what: str = "") -> Prior:
         alpha=doc.check_number(dotted, prior_t["alpha"], lo=0.0, lo_open=True, what=f"{what}alpha "),
         beta=doc.check_number(dotted, prior_t["beta"], lo=0.0, lo_open=True, what=f"{what}beta "),
     )
+
+
+def _true(doc: Doc, dotted: str, v: Any, what: str) -> float:
+    """A true damage probability: strictly inside (0, 1), and one Storm can read (not subnormal)."""
+    q = doc.check_number(dotted, v, lo=0.0, hi=1.0, lo_open=True, hi_open=True, what=what)
+    problem = probability_problem(q)
+    if problem:
+        raise doc.error(dotted, f"{what}{problem}")
+    return q
 
 
 def _per_band(doc: Doc, dotted: str, value: Any, n: int, one: Callable[[Any, str], Any]) -> list:
@@ -186,9 +195,7 @@ def _load_parameters(doc: Doc, failure_level: int = MAX_LEVEL) -> tuple[dict[str
                     f"{base}.true",
                     entry["true"],
                     n,
-                    lambda v, w, base=base: doc.check_number(
-                        f"{base}.true", v, lo=0.0, hi=1.0, lo_open=True, hi_open=True, what=w
-                    ),
+                    lambda v, w, base=base: _true(doc, f"{base}.true", v, w),
                 )
             names = [f"{name}_b{i}" for i in range(n)]
             per_level = []
@@ -225,14 +232,12 @@ def _load_parameters(doc: Doc, failure_level: int = MAX_LEVEL) -> tuple[dict[str
                 f"{base}.true",
                 entry["true"],
                 len(bands),
-                lambda v, w, base=base: doc.check_number(
-                    f"{base}.true", v, lo=0.0, hi=1.0, lo_open=True, hi_open=True, what=w
-                ),
+                lambda v, w, base=base: _true(doc, f"{base}.true", v, w),
             )
             true_bands = tuple((lo, hi, q) for (lo, hi), q in zip(bands, trues))
             true_value = trues[0]  # the asset's q at the lowest levels (the simulation uses the bands)
         elif "true" in entry:
-            true_value = doc.number(f"{base}.true", lo=0.0, hi=1.0, lo_open=True, hi_open=True)
+            true_value = _true(doc, f"{base}.true", doc.get(f"{base}.true"), "")
         params[name] = Parameter(name=name, prior=prior, true_value=true_value, true_bands=true_bands)
         if "growth" in entry:
             factors, cap = _load_growth(doc, base, failure_level)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from twinguard.verifier.core.errors import ModelError
 from twinguard.verifier.core.files import GENERATED
+from twinguard.verifier.core.options import probability_problem
 
 from ._toml import IDENTIFIER
 
@@ -130,9 +131,10 @@ def read_settings(path) -> Settings | None:
             value = float(m.group("value"))
         except ValueError:
             value = math.nan
-        if not 0.0 <= value <= 1.0:
+        problem = probability_problem(value)
+        if problem:
             raise ModelError(
-                f"setting {m.group('value')!r} is not a probability in [0, 1]",
+                f"setting {m.group('value')!r}: {problem}",
                 file=str(path),
                 line=number,
                 hint="regenerate the file with `twinguard generate`",

@@ -16,7 +16,12 @@ from pathlib import Path
 import click
 
 from twinguard.verifier.core.errors import TwinguardError, UsageError
-from twinguard.verifier.core.options import BYTES_PER_STATE, DEFAULT_MAX_STATES, DEFAULT_TIME_LIMIT
+from twinguard.verifier.core.options import (
+    BYTES_PER_STATE,
+    DEFAULT_MAX_STATES,
+    DEFAULT_TIME_LIMIT,
+    probability_problem,
+)
 
 PRISM_SUFFIXES = (".prism", ".nm", ".pm")
 
@@ -73,7 +78,29 @@ def probabilities(items: dict[str, str], option: str) -> dict[str, float]:
             raise UsageError(f"{option} {k}={v}: {v!r} is not a number") from None
         if not 0.0 <= out[k] <= 1.0:
             raise UsageError(f"{option} {k}={v}: a damage probability must lie in [0, 1]")
+        problem = probability_problem(out[k])
+        if problem:
+            raise UsageError(f"{option} {k}={v}: {problem}")
     return out
+
+
+class Probability(click.FloatRange):
+    """A damage probability option: a number in [0, 1] that Storm can read (core.options:
+    probability_problem refuses a subnormal one), the same rule as --param's and every library
+    entry's."""
+
+    def __init__(self) -> None:
+        super().__init__(0, 1)
+
+    def convert(self, value, param, ctx):
+        v = super().convert(value, param, ctx)
+        problem = probability_problem(v)
+        if problem:
+            self.fail(problem, param, ctx)
+        return v
+
+
+PROBABILITY = Probability()
 
 
 def betas(items: dict[str, str], option: str):
@@ -201,13 +228,13 @@ def q_options(f):
         [
             click.option(
                 "--q-gen",
-                type=click.FloatRange(0, 1),
+                type=PROBABILITY,
                 metavar="Q",
                 help="Fix q_gen, in [0, 1] (overrides the estimator).",
             ),
             click.option(
                 "--q-agg",
-                type=click.FloatRange(0, 1),
+                type=PROBABILITY,
                 metavar="Q",
                 help="Fix q_agg, in [0, 1] (overrides the estimator).",
             ),

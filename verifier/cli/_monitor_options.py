@@ -18,7 +18,7 @@ from twinguard.verifier.core.options import (
     SENSING,
 )
 
-from ._common import fixed_values, given
+from ._common import PROBABILITY, fixed_values, given
 
 
 def monitor_options(f):
@@ -68,8 +68,8 @@ def monitor_options(f):
             type=click.IntRange(1),
             help="At most this many manoeuvres [default: the scenario's [monitor] steps, else 200].",
         ),
-        click.option("--true-q-gen", type=click.FloatRange(0, 1), help="The simulated asset's q_gen."),
-        click.option("--true-q-agg", type=click.FloatRange(0, 1), help="The simulated asset's q_agg."),
+        click.option("--true-q-gen", type=PROBABILITY, help="The simulated asset's q_gen."),
+        click.option("--true-q-agg", type=PROBABILITY, help="The simulated asset's q_agg."),
         click.option(
             "--true-param",
             "true_params",

@@ -4,6 +4,7 @@ scenario validator, the verifier and the monitor all read them from here."""
 from __future__ import annotations
 
 import math
+import sys
 
 from .errors import UsageError
 
@@ -52,3 +53,37 @@ def check_credibility(c: float) -> float:
             hint="e.g. --credibility 0.95: the box holds 95 % of the posterior",
         )
     return float(c)
+
+
+# the smallest probability a parameter may take besides 0: the smallest normal double. Storm reads a
+# value it substitutes as a constant back through its expression evaluator (ExprTk), which cannot
+# parse a subnormal number ("Invalid numeric token"); every command refuses one alike.
+SMALLEST_PROBABILITY = sys.float_info.min  # 2.2250738585072014e-308
+
+
+def probability_problem(value) -> str | None:
+    """What is wrong with ``value`` as a parameter's probability (None: nothing): it must be a
+    finite number in [0, 1], and 0 or at least SMALLEST_PROBABILITY."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or not 0.0 <= value <= 1.0
+    ):
+        return f"{value!r} is not a probability in [0, 1]"
+    if 0.0 < value < SMALLEST_PROBABILITY:
+        return (
+            f"{value!r} is a subnormal number: a probability must be 0 or at least {SMALLEST_PROBABILITY!r} "
+            "(the smallest normal double, the least value Storm reads)"
+        )
+    return None
+
+
+def check_probability(value, what: str) -> float:
+    """A parameter's probability (a damage probability given on the command line, a true value, an
+    estimate the model is built at), checked by :func:`probability_problem`; UsageError naming
+    ``what``."""
+    problem = probability_problem(value)
+    if problem:
+        raise UsageError(f"{what} = {problem}", hint=f"give 0, or a value in [{SMALLEST_PROBABILITY!r}, 1]")
+    return float(value)

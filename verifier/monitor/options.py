@@ -18,6 +18,7 @@ from twinguard.verifier.core.options import (
     RISK_MEASURES,
     ROBUST,
     check_credibility,
+    check_probability,
 )
 
 
@@ -118,8 +119,7 @@ class MonitorOptions:
                 hint=f"give {flags} or `true = Q` under [parameters.NAME]",
             )
         for k, q in true_q.items():
-            if not 0.0 <= q <= 1.0:
-                raise UsageError(f"true {k} = {q} is not a probability")
+            check_probability(q, f"true {k}")
         return {"source": "simulation", "seed": int(seed), "true_q": {k: float(true_q[k]) for k in parameters}}
 
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from twinguard.verifier.core import risk
 from twinguard.verifier.core.errors import UsageError
-from twinguard.verifier.core.options import check_credibility
+from twinguard.verifier.core.options import check_credibility, probability_problem
 
 EDGE = 1e-12  # the closest an endpoint may come to 0 or 1
 
@@ -130,6 +130,9 @@ def parse_box(text: str, parameters: list[str], *, what: str = "--region", range
                 f"{what}: {name} in [{lo:g}, {hi:g}] must satisfy 0 < LO <= HI < 1",
                 hint="parameter lifting needs every value strictly inside (0, 1)",
             )
+        problem = probability_problem(lo)
+        if problem:
+            raise UsageError(f"{what}: {name} >= {m.group(1)}: {problem}")
         if ranges and name in ranges:
             least, most = (float(x) for x in ranges[name])
             if not least < lo <= hi < most:

@@ -8,7 +8,6 @@ rebuild. Storm's instantiator segfaults on a missing parameter and silently acce
 
 from __future__ import annotations
 
-import math
 import os
 import re
 import time
@@ -20,6 +19,7 @@ import stormpy
 import stormpy.pars
 
 from twinguard.verifier.core.errors import ModelError, UsageError, show_names
+from twinguard.verifier.core.options import check_probability
 
 from ._arrays import check_stochastic, state_values
 from ._calls import call, stage, storm_log
@@ -407,8 +407,7 @@ def _check_values(values: dict[str, float], declared: list[str]) -> None:
             f"{', '.join(extra)} is not a parameter of this model", hint=f"parameters: {', '.join(declared) or 'none'}"
         )
     for name, v in values.items():
-        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or not 0.0 <= v <= 1.0:
-            raise UsageError(f"parameter {name} = {v!r} is not a probability in [0, 1]")
+        check_probability(v, f"parameter {name}")
 
 
 def _build_parametric(prog, path: str, parsed: list, undefined):

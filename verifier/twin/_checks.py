@@ -9,6 +9,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.options import check_probability
 
 
 def is_real(value) -> bool:
@@ -34,9 +35,7 @@ def check_q(q, name="q") -> float:
         value = float(q)
     except (TypeError, ValueError):
         raise UsageError(f"{name} must be a probability, got {q!r}") from None
-    if not 0.0 <= value <= 1.0:
-        raise UsageError(f"{name} = {q!r} is not a probability", hint="use a value in [0, 1]")
-    return value
+    return check_probability(value, name)
 
 
 def check_qs(qs) -> dict[str, float]:
