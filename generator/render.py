@@ -45,6 +45,13 @@ def _check_context(scenario: Scenario) -> None:
         _identifier(m.parameter)
     for p in scenario.parameters:
         _identifier(p)
+    # the templates name the costs cost_NAME and failure_cost (their cost_constants macro)
+    clash = sorted(({f"cost_{m.name}" for m in scenario.manoeuvres} | {"failure_cost"}) & set(scenario.parameters))
+    if clash:
+        raise TemplateError(
+            f"parameter {clash[0]} has the name of a cost constant of the model",
+            hint="rename the parameter: the model names its costs cost_MANOEUVRE and failure_cost",
+        )
 
 
 def render_model(scenario: Scenario, template_dir: Path | None = None) -> str:

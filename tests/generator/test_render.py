@@ -54,8 +54,8 @@ def test_rendering_needs_no_stormpy():
 def test_parameters_stay_undefined_and_structure_is_concrete():
     text = render_model(golden_scenario("tiny"))
     assert "const double q_gen;" in text and "const double q_agg;" in text
-    # no other undefined constant: every structural value is written out
-    consts = [l for l in text.splitlines() if l.startswith("const ")]
+    # no other undefined constant: every structural value is written out (the costs have values)
+    consts = [l for l in text.splitlines() if l.startswith("const ") and "=" not in l]
     assert consts == ["const double q_gen;", "const double q_agg;"]
 
 
@@ -75,9 +75,20 @@ def test_multilinear_every_probability_is_degree_one():
             assert "*q_" not in rhs and "q_gen*" not in rhs and "q_agg*" not in rhs and "^" not in rhs, line
 
 
-def test_failure_cost_zero_renders_no_failure_rewards():
-    text = render_model(golden_scenario("detour"))
-    assert "*q_gen" not in text.split("rewards")[1]
+@pytest.mark.parametrize("name, failure", [("tiny", 100), ("detour", 0)])
+def test_costs_are_named_constants_with_the_scenario_values(name, failure):
+    # issue 24, item 17: the costs were literals in every reward item
+    text = render_model(golden_scenario(name))
+    consts = [l for l in text.splitlines() if l.startswith("const ") and "=" in l]
+    assert consts == [
+        "const double cost_gentle = 25;",
+        "const double cost_aggressive = 10;",
+        f"const double failure_cost = {failure};",
+    ]
+    rewards = text.split('rewards "cost"')[1].split("endrewards")[0]
+    items = [line.split(":", 1)[1].strip() for line in rewards.strip().splitlines()]
+    assert items and all(i.startswith(("cost_", "failure_cost")) for i in items), items  # no literal cost
+    assert sum(i.startswith("failure_cost*q_") for i in items) == 10  # charged at 0 too: a sweep can raise it
 
 
 def test_properties_file():
