@@ -1,12 +1,13 @@
 """twinguard.verifier.cli: the ``twinguard`` command. Each command parses its options, calls one library
 function and formats the result; the library does the work (planning, monitor, twin, reports).
 
-Modules: :mod:`.files` (generate, inspect, report, scenarios), :mod:`.verify`, :mod:`.mission`
+Modules: :mod:`.files` (generate, inspect, report, scenarios), :mod:`.verify`, :mod:`.evaluate`,
+:mod:`.export`, :mod:`.mission`
 (monitor), :mod:`.campaign`, :mod:`.twin` (sensors, predict); :mod:`._common` (errors as exit codes,
 option parsers), :mod:`._format` (the printed text).
 """
 
-from . import evaluate, files, mission, studies, twin, verify  # noqa: F401  (register the commands)
+from . import evaluate, export, files, mission, studies, twin, verify  # noqa: F401  (register the commands)
 from ._main import main
 
 __all__ = ["main"]

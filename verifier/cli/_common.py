@@ -193,6 +193,15 @@ def scenario_path(arg: str | None) -> str:
     return str(resolve_scenario_path(arg))
 
 
+def is_scenario_arg(target: str) -> bool:
+    """A .toml file or a bundled name (which wins over a file of that name: see scenario_path)."""
+    from twinguard.generator import bundled_scenarios
+
+    return Path(target).suffix == ".toml" or (
+        Path(target).suffix not in PRISM_SUFFIXES and target in bundled_scenarios()
+    )
+
+
 def load(arg: str | None):
     """The scenario a SCENARIO argument names (see :func:`scenario_path`), loaded and validated."""
     from twinguard.generator import load_scenario

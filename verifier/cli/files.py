@@ -15,9 +15,9 @@ from twinguard.verifier.core.errors import UsageError
 
 from . import _progress
 from ._common import (
-    PRISM_SUFFIXES,
     force_option,
     guarded,
+    is_scenario_arg,
     isolated,
     json_option,
     load,
@@ -55,13 +55,6 @@ def generate(scenario, out_dir, force, as_json):
         click.echo(f"wrote {prism}\nwrote {props}")
 
 
-def _is_scenario_arg(target: str) -> bool:
-    """A .toml file or a bundled name (which wins over a file of that name: see scenario_path)."""
-    return Path(target).suffix == ".toml" or (
-        Path(target).suffix not in PRISM_SUFFIXES and target in bundled_scenarios()
-    )
-
-
 @main.command(short_help="Describe a PRISM file (or a scenario's model): constants, variables, labels, size.")
 @click.argument("target", metavar="FILE.prism|SCENARIO")
 @click.option(
@@ -87,7 +80,7 @@ def inspect(target, consts, as_json, no_build, max_states, time_limit):
 
     constants = pairs(consts, "--const")
     scenario = None
-    if _is_scenario_arg(target):
+    if is_scenario_arg(target):
         scenario = load(target)
         if not as_json:
             _progress.say(

@@ -31,6 +31,8 @@ PLANNERS = ("engine", "storm")
 DEFAULT_GAP = 0.01  # the engine's fast path holds while the logged gap stays within 1 %
 # how `predict` computes the paper's network: numpy, or pgmpy's variable elimination (exact, slow)
 ENGINES = ("numpy", "pgmpy")
+# what `export` writes: Storm's DRN, Graphviz dot, PRISM's explicit files (.tra, .lab, .sta, rewards)
+EXPORT_FORMATS = ("drn", "dot", "prism-explicit")
 
 DEFAULT_ALPHA = 0.25  # the paper's upper-tail level of VaR / CVaR
 DEFAULT_EPSILON = 0.01  # worst case = the (1 - epsilon) quantile

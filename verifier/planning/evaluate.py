@@ -74,6 +74,8 @@ def read_scheduler(path: str | Path) -> StoredScheduler:
         doc = json.loads(Path(path).read_text())
     except RecursionError:
         raise UsageError(f"{path}: the JSON is nested too deeply") from None
+    except OSError as e:
+        raise UsageError(f"{path}: cannot read the scheduler file ({e.strerror or e})") from None
     except ValueError as e:
         raise UsageError(f"{path}: line {getattr(e, 'lineno', '?')}: not JSON ({json_problem(e)})") from None
     if not isinstance(doc, dict) or doc.get("schema") != schemas.SCHEDULER:
@@ -325,8 +327,9 @@ class Evaluator:
             raise UsageError(f"the start ({self.matcher.show(self.start_row)}) is not a state of the model there")
         return int(hit[0])
 
-    def at(self, q: dict[str, float]) -> dict:
-        """Storm's sound safety and expected cost of the policy's induced chain of the MDP at q."""
+    def chain(self, q: dict[str, float]) -> tuple[object, object]:
+        """(the policy's induced chain of the MDP instantiated at q, a Storm DTMC from the start with
+        the labels and the cost reward -- 0 from goal and crash on --, that MDP)."""
         q = self._check_point(q)
         mdp = self.built.instantiate(q) if self.parameters else self.built.model
         table = storm.state_values(mdp, self.built.program, self.built.variables)
@@ -337,11 +340,16 @@ class Evaluator:
         start = self._index(table)
         probs = self.matcher.probs(table, arrays, done, start)
         storm.with_initial_state(mdp, start)
-        stopping = self.checker.stops(mdp)
         Pi = sp.csr_matrix((probs, np.arange(len(probs)), arrays.groups), shape=(arrays.n_states, len(probs)))
         P = (Pi @ arrays.matrix).tocsr()
         reward = np.where(done, 0.0, Pi @ arrays.rewards[self.spec.reward])
-        dtmc = storm.dtmc_from_matrix(P, reward, self.spec.reward, labels_from=mdp)
+        return storm.dtmc_from_matrix(P, reward, self.spec.reward, labels_from=mdp), mdp
+
+    def at(self, q: dict[str, float]) -> dict:
+        """Storm's sound safety and expected cost of the policy's induced chain of the MDP at q."""
+        q = self._check_point(q)
+        dtmc, mdp = self.chain(q)
+        stopping = self.checker.stops(mdp)
         return {
             "q": q,
             "safety": self.checker.safety(dtmc, dtmc=True, stopping=stopping),

@@ -18,6 +18,8 @@ properties and schedulers as opaque handles.
 * regions -- :func:`region`, :func:`parametric_chain` (a scheduler on the parametric MDP),
   :func:`extremum` (parameter lifting, certified: :class:`Extremum`); interval MDPs built from
   arrays (:func:`interval_mdp`) checked with robust resolution (:func:`robust_check`);
+* export -- :func:`drn_text`, :func:`dot_text`, :func:`explicit_texts` (PRISM's explicit files),
+  :func:`load_drn` (a DRN file read back);
 * isolation and logs -- :func:`call` (Storm errors as twinguard errors, Storm's log off stdout),
   :func:`storm_log`, :func:`run_isolated` (a child process under time and memory limits),
   :func:`run_with_timeout`; :class:`Helpers` (forked processes computing ahead of the parent,
@@ -52,6 +54,8 @@ from ._check import (
     value_vectors,
     widened,
 )
+from ._export import FORMATS as EXPORT_FORMATS
+from ._export import dot_text, drn_text, explicit_texts, load_drn
 from ._interval import interval_mdp, robust_check
 from ._isolate import run_isolated, run_with_timeout
 from ._lifting import Extremum, extremum, parametric_chain, prove, region, set_choices
@@ -113,6 +117,11 @@ __all__ = [
     "prove",
     "extremum",
     "interval_mdp",
+    "EXPORT_FORMATS",
+    "drn_text",
+    "dot_text",
+    "explicit_texts",
+    "load_drn",
     "robust_check",
     "call",
     "storm_log",
