@@ -75,6 +75,8 @@ def read_scheduler(path: str | Path) -> StoredScheduler:
         doc = json.loads(Path(path).read_text())
     except RecursionError:
         raise UsageError(f"{path}: the JSON is nested too deeply") from None
+    except OSError as e:
+        raise UsageError(f"{path}: cannot read the scheduler file ({e.strerror or e})") from None
     except ValueError as e:
         raise UsageError(f"{path}: line {getattr(e, 'lineno', '?')}: not JSON ({json_problem(e)})") from None
     if not isinstance(doc, dict) or doc.get("schema") != schemas.SCHEDULER:
@@ -320,7 +322,7 @@ class Evaluator:
                 dict(zip(stored.variables, stored.initial)), what=f"{stored.path}: initial_state"
             )
         else:
-            start = int(self.built.model.initial_states[0])
+            start = storm.initial_state(self.built.model, what="evaluating a scheduler from the model's start")
         self.start_row = self.built.state_table()[start]
         self.start_valuation = self.built.valuation_of(start)
 
@@ -349,8 +351,9 @@ class Evaluator:
             raise UsageError(f"the start ({self.matcher.show(self.start_row)}) is not a state of the model there")
         return int(hit[0])
 
-    def at(self, q: dict[str, float]) -> dict:
-        """Storm's sound safety and expected cost of the policy's induced chain of the MDP at q."""
+    def chain(self, q: dict[str, float]) -> tuple[object, object]:
+        """(the policy's induced chain of the MDP instantiated at q, a Storm DTMC from the start with
+        the labels and the cost reward -- 0 from goal and crash on --, that MDP)."""
         q = self._check_point(q)
         mdp = self.built.instantiate(q) if self.parameters else self.built.model
         table = storm.state_values(mdp, self.built.program, self.built.variables)
@@ -361,11 +364,16 @@ class Evaluator:
         start = self._index(table)
         probs = self.matcher.probs(table, arrays, done, start)
         storm.with_initial_state(mdp, start)
-        stopping = self.checker.stops(mdp)
         Pi = sp.csr_matrix((probs, np.arange(len(probs)), arrays.groups), shape=(arrays.n_states, len(probs)))
         P = (Pi @ arrays.matrix).tocsr()
         reward = np.where(done, 0.0, Pi @ arrays.rewards[self.spec.reward])
-        dtmc = storm.dtmc_from_matrix(P, reward, self.spec.reward, labels_from=mdp)
+        return storm.dtmc_from_matrix(P, reward, self.spec.reward, labels_from=mdp), mdp
+
+    def at(self, q: dict[str, float]) -> dict:
+        """Storm's sound safety and expected cost of the policy's induced chain of the MDP at q."""
+        q = self._check_point(q)
+        dtmc, mdp = self.chain(q)
+        stopping = self.checker.stops(mdp)
         return {
             "q": q,
             "safety": self.checker.safety(dtmc, dtmc=True, stopping=stopping),
@@ -494,7 +502,7 @@ def evaluate_stored(
         "from_state": ev.start_valuation,
     }
     if region is not None:
-        box = parse_box(region, ev.parameters)
+        box = parse_box(region, ev.parameters, ranges=ev.built.ranges)
         r = ev.over(box)
         doc["region"] = box.as_dict()
         safety, cost = r["safety"], r["cost"]

@@ -72,7 +72,7 @@ class ExplainModel:
 
     @property
     def start(self) -> int:
-        return int(self.mdp.initial_states[0])
+        return storm.initial_state(self.mdp, what="an explanation")
 
 
 def fraction_bounds(x: Fraction) -> Bounds:

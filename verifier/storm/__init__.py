@@ -5,7 +5,8 @@ properties and schedulers as opaque handles.
 * programs -- :func:`parse_program`, :func:`define_constants`, :func:`parse_property`,
   :func:`parse_properties` (formulas, or files of them), :func:`program_variables`, :func:`describe` (inspect);
 * models -- :func:`build` (once: a parametric MDP, or a plain one) returning a :class:`BuiltModel`
-  that instantiates a valuation without re-parsing; :func:`with_initial_state`;
+  that instantiates a valuation without re-parsing; :func:`with_initial_state`,
+  :func:`initial_state` (the only one; a model with several is refused), :func:`initial_states`;
 * checking -- :func:`sound_environment`, :func:`value` (sound bounds at the initial state, widened by
   the floating-point error), :func:`value_vectors` (at every state), :func:`holds` (qualitative),
   :func:`scheduler`, :func:`induced`, :func:`scheduler_choice(s) <scheduler_choices>`; the user's properties:
@@ -19,6 +20,8 @@ properties and schedulers as opaque handles.
 * regions -- :func:`region`, :func:`parametric_chain` (a scheduler on the parametric MDP),
   :func:`extremum` (parameter lifting, certified: :class:`Extremum`); interval MDPs built from
   arrays (:func:`interval_mdp`) checked with robust resolution (:func:`robust_check`);
+* export -- :func:`drn_text`, :func:`dot_text`, :func:`explicit_texts` (PRISM's explicit files),
+  :func:`load_drn` (a DRN file read back);
 * isolation and logs -- :func:`call` (Storm errors as twinguard errors, Storm's log off stdout),
   :func:`storm_log`, :func:`run_isolated` (a child process under time and memory limits),
   :func:`run_with_timeout`; :class:`Helpers` (forked processes computing ahead of the parent,
@@ -40,6 +43,8 @@ from ._check import (
     check_user_property,
     holds,
     induced,
+    initial_state,
+    initial_states,
     only_these_states,
     prepare_property,
     rounding,
@@ -52,6 +57,8 @@ from ._check import (
     widened,
 )
 from ._explain import model_of, most_probable_paths
+from ._export import FORMATS as EXPORT_FORMATS
+from ._export import dot_text, drn_text, explicit_texts, load_drn
 from ._interval import interval_mdp, robust_check
 from ._isolate import run_isolated, run_with_timeout
 from ._lifting import Extremum, extremum, parametric_chain, prove, region, set_choices
@@ -81,6 +88,8 @@ __all__ = [
     "build",
     "check_structure_defined",
     "with_initial_state",
+    "initial_state",
+    "initial_states",
     "sound_environment",
     "value",
     "value_vectors",
@@ -113,6 +122,11 @@ __all__ = [
     "prove",
     "extremum",
     "interval_mdp",
+    "EXPORT_FORMATS",
+    "drn_text",
+    "dot_text",
+    "explicit_texts",
+    "load_drn",
     "robust_check",
     "call",
     "storm_log",

@@ -8,7 +8,6 @@ rebuild. Storm's instantiator segfaults on a missing parameter and silently acce
 
 from __future__ import annotations
 
-import math
 import os
 import re
 import time
@@ -20,6 +19,7 @@ import stormpy
 import stormpy.pars
 
 from twinguard.verifier.core.errors import ModelError, UsageError, show_names
+from twinguard.verifier.core.options import check_probability
 
 from ._arrays import check_stochastic, state_values
 from ._calls import call, stage, storm_log
@@ -31,6 +31,7 @@ from ._program import (
     parse_properties,
     program_variables,
 )
+from ._ranges import parameter_ranges, probe
 from ._rewards import check_finite, with_zero_rewards
 
 C = stormpy.RationalFunctionCoefficient
@@ -51,6 +52,8 @@ class BuiltModel:
     valuation: dict | None = None  # the parameter values substituted at build time (a plain build)
     # twinguard's own templates use only q and 1-q: every instantiation in [0, 1] is stochastic
     stochastic_by_construction: bool = False
+    # each parameter's admissible range (storm._ranges: where it may be probed), exact
+    ranges: dict = field(default_factory=dict)
     _table: object = field(default=None, repr=False)
     _index: dict = field(default_factory=dict, repr=False)
 
@@ -70,6 +73,17 @@ class BuiltModel:
             "transitions": self.model.nr_transitions,
             "choices": self.model.nr_choices,
         }
+
+    def admissible(self, name: str) -> tuple[float, float]:
+        """The interval of values of parameter ``name`` at which the model is one (storm._ranges)."""
+        lo, hi = self.ranges.get(name, (0, 1))
+        return float(lo), float(hi)
+
+    def probe(self, t: float | dict[str, float] = 1.0) -> dict[str, float]:
+        """A valuation strictly inside every parameter's admissible range, at fraction ``t`` in [1/2, 1]
+        (one for all, or per parameter): where twinguard instantiates the model at a point of its
+        own choosing (storm._ranges)."""
+        return {n: probe(*self.ranges.get(n, (0, 1)), t[n] if isinstance(t, dict) else t) for n in self.parameters}
 
     def check_valuation(self, valuation: dict[str, float]) -> None:
         _check_values(valuation, list(self.parameters))
@@ -113,7 +127,8 @@ class BuiltModel:
         return dict(zip(self.variables, (int(v) for v in self.state_table()[state])))
 
     def state_index(self, valuation: dict[str, int], *, what: str = "state") -> int:
-        """The state with these variable values; a variable left out keeps its initial value."""
+        """The state with these variable values; a variable left out keeps its initial value (the
+        value all initial states give it: one that they disagree on must be given)."""
         table = self.state_table()
         unknown = sorted(set(valuation) - set(self.variables))
         if unknown:
@@ -121,7 +136,15 @@ class BuiltModel:
                 f"{what}: {show_names(unknown)} is not a variable of the model",
                 hint=f"variables: {', '.join(self.variables)}",
             )
-        init = table[self.model.initial_states[0]]
+        starts = table[[int(s) for s in self.model.initial_states]]
+        ambiguous = [v for i, v in enumerate(self.variables) if v not in valuation and len(set(starts[:, i])) > 1]
+        if ambiguous:
+            raise UsageError(
+                f"{what} leaves out {show_names(ambiguous)}, whose initial value differs between the "
+                f"model's {len(starts)} initial states",
+                hint=f"give {', '.join(f'{v}=...' for v in ambiguous)} too",
+            )
+        init = starts[0]
         key = tuple(int(valuation[v]) if v in valuation else int(init[i]) for i, v in enumerate(self.variables))
         if key not in self._index:
             shown = ", ".join(f"{v}={k}" for v, k in zip(self.variables, key))
@@ -334,8 +357,10 @@ def build(
         valuation = {name: float(values[name]) for name in declared}
         prog, parsed = define_constants(prog, {k: repr(v) for k, v in valuation.items()}, path, parsed)
         undefined = []
+    ranges = {}
     if undefined:
         model, params, instantiator = _build_parametric(prog, path, parsed, undefined)
+        ranges = parameter_ranges(prog)
     else:
         model = with_zero_rewards(_build_float(prog, path, parsed))
         check_finite(model, path)
@@ -352,6 +377,7 @@ def build(
         properties=dict(zip(keys, parsed)),
         valuation=valuation,
         stochastic_by_construction=stochastic_by_construction,
+        ranges=ranges,
     )
 
 
@@ -381,8 +407,7 @@ def _check_values(values: dict[str, float], declared: list[str]) -> None:
             f"{', '.join(extra)} is not a parameter of this model", hint=f"parameters: {', '.join(declared) or 'none'}"
         )
     for name, v in values.items():
-        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or not 0.0 <= v <= 1.0:
-            raise UsageError(f"parameter {name} = {v!r} is not a probability in [0, 1]")
+        check_probability(v, f"parameter {name}")
 
 
 def _build_parametric(prog, path: str, parsed: list, undefined):
