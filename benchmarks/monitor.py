@@ -66,7 +66,14 @@ sys.path.insert(0, str(ROOT))
 from twinguard.generator import parse_scenario, write_model  # noqa: E402
 from twinguard.verifier import storm  # noqa: E402
 from twinguard.verifier.core.risk import Beta  # noqa: E402
-from twinguard.verifier.monitor import Mission, MissionModel, MonitorOptions, estimates_of, priors_of  # noqa: E402
+from twinguard.verifier.monitor import (  # noqa: E402
+    Mission,
+    MissionModel,
+    MissionSettings,
+    MonitorOptions,
+    estimates_of,
+    priors_of,
+)
 from twinguard.verifier.planning import Checker  # noqa: E402
 
 PAPER = ROOT / "models" / "paper_cvar.toml"
@@ -227,7 +234,7 @@ def mission_path(records: list[dict], seconds: float, cpu: float) -> dict:
 # -- the naive path -----------------------------------------------------------------------------
 
 
-def naive_step(scenario, mm: MissionModel, rec: dict, settings: dict, folder: Path) -> tuple[float, str]:
+def naive_step(scenario, mm: MissionModel, rec: dict, settings: MissionSettings, folder: Path) -> tuple[float, str]:
     """Render, build a plain MDP at the estimates from the text, current state initial, full check,
     decide: the Storm path done from text. Its wall seconds and the action decided."""
     t0 = time.perf_counter()
@@ -237,14 +244,16 @@ def naive_step(scenario, mm: MissionModel, rec: dict, settings: dict, folder: Pa
     s = built.state_index(rec["state"])
     mdp = storm.with_initial_state(built.model, s)
     # mm.stopping: the graph property the monitor computes once (True on these missions)
-    a = Checker(built.program).analyse(mdp, settings["threshold"], stopping=mm.stopping)
+    a = Checker(built.program).analyse(mdp, settings.threshold, stopping=mm.stopping)
     sched = a.scheduler if a.verdict == "holds" else a.safest
     row = int(mdp.transition_matrix.get_row_group_start(s)) + storm.scheduler_choice(sched, s)
     action = sorted(mdp.choice_labeling.get_labels_of_choice(row))[0]
     return time.perf_counter() - t0, action
 
 
-def naive_path(scenario, mm: MissionModel, baseline: list[dict], settings: dict, folder: Path, n: int) -> dict:
+def naive_path(
+    scenario, mm: MissionModel, baseline: list[dict], settings: MissionSettings, folder: Path, n: int
+) -> dict:
     """The naive step replayed on the baseline mission's first n planned steps."""
     times, agree, c0 = [], 0, time.process_time()
     for rec in baseline[:n]:
@@ -310,7 +319,7 @@ def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int) -
         engine = flown["engine"][0]
         return {
             "name": scenario.name,
-            "threshold": settings["threshold"],
+            "threshold": settings.threshold,
             "priors": {k: [p.prior.alpha, p.prior.beta] for k, p in scenario.parameters.items()},
             "true_q": scenario.true_values(),
             "states": mm.size["states"],

@@ -170,11 +170,13 @@ def same_seeds(r: dict, n: int) -> dict:
     """A base row from the cost sweep on the first n seeds only, comparable with a shorter sweep."""
     if r["n"] <= n:
         return r
+    from twinguard.verifier.monitor import MissionSettings
     from twinguard.verifier.monitor.series import statistics
 
     st = r["stats"]
     missions = [m for m in st["missions"] if m["seed"] < st["seeds"][0] + n]
-    new = statistics(st["scenario"], list(st["posterior_error"]), st["settings"], st["seeds"][0], missions)
+    settings = MissionSettings.from_dict({**st["settings"], "seed": st["seeds"][0]}, file="campaign.json")
+    new = statistics(st["scenario"], list(st["posterior_error"]), settings, st["seeds"][0], missions)
     med = new["median_cost_reduction_percent"]
     return {
         **r,

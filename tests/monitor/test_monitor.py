@@ -604,7 +604,7 @@ def test_expected_cost_split_matches_an_independent_evaluation(mission_model, tm
     summary = records[-1]
     settings_ = MonitorOptions(seed=8).resolve(s, mm.parameters)
     mdp = mm.built.instantiate(estimates_of(priors_of(s, mm.parameters), settings_))
-    a = mm.checker.analyse(mdp, settings_["threshold"])
+    a = mm.checker.analyse(mdp, settings_.threshold)
     ex = storm.export_arrays(a.induced, labels=("done",))
     cost = {m.name: m.cost for m in s.manoeuvres}
     r = np.array(

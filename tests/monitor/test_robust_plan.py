@@ -14,6 +14,7 @@ from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.risk import Beta
 from twinguard.verifier.monitor.model import MissionModel
 from twinguard.verifier.monitor.plan import plan_at, robust_planner
+from twinguard.verifier.monitor.settings import MissionSettings
 
 WIDE = {"q_gen": Beta(3, 60), "q_agg": Beta(3, 25)}
 NARROW = {"q_gen": Beta(30, 600), "q_agg": Beta(30, 250)}
@@ -39,7 +40,15 @@ def mm(tmp_path_factory):
 
 
 def _settings(mode="penalty", threshold=0.9):
-    return {"estimator": "robust", "credibility": 0.9, "threshold": threshold, "mode": mode}
+    return MissionSettings(
+        estimator="robust",
+        credibility=0.9,
+        threshold=threshold,
+        mode=mode,
+        steps=40,
+        sensing="exact",
+        true_q={"q_gen": 0.05, "q_agg": 0.1},
+    )
 
 
 def _storm_at(mm, rows, q, s):
@@ -49,7 +58,7 @@ def _storm_at(mm, rows, q, s):
     return mm.checker.safety(dtmc, dtmc=True, stopping=True), mm.checker.value(dtmc, "dtmc_cost")
 
 
-@pytest.mark.parametrize("mode", ["penalty", "safety"])
+@pytest.mark.parametrize("mode", ["penalty", "constrained"])
 def test_each_step_records_the_box_and_the_certified_bounds(mm, mode):
     rng = np.random.default_rng(0)
     plans = {

@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from twinguard.verifier.core.errors import UsageError
@@ -71,7 +71,7 @@ class Campaign:
         """Finished logs are checked (chain, header, replay, summary) and kept; the others are jobs."""
         for seed in self.seeds:
             path = self.out_dir / log_name(seed)
-            settings = {**self.settings, "seed": seed}
+            settings = replace(self.settings, seed=seed)
             partial = None
             if path.is_file() and path.stat().st_size > 0:
                 _, _, summary, _ = read_log(path, repair=False)

@@ -20,8 +20,12 @@ import time
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from twinguard.verifier.core.errors import UsageError
+
+if TYPE_CHECKING:
+    from twinguard.verifier.monitor import MissionSettings
 
 KEEP_MODELS = 8  # configurations whose model a worker keeps (least recently used goes first)
 
@@ -58,7 +62,7 @@ class Job:
     cwd: str  # the driver's working folder (a relative scenario path is relative to it)
     precision: float
     max_states: int
-    settings: dict  # resolved settings of the campaign, seed included
+    settings: MissionSettings  # resolved settings of the campaign, seed included
     log_name: str
     partial: bytes | None = None  # the mission's unfinished log, to continue
 
@@ -73,7 +77,7 @@ class Job:
 
     @property
     def seed(self) -> int:
-        return int(self.settings["seed"])
+        return int(self.settings.seed or 0)
 
 
 def _scenario(job: Job):

@@ -125,15 +125,16 @@ def _fmt_beta(p: dict) -> str:
     return f"Be({p['alpha']:g}, {p['beta']:g})"
 
 
-def mission_summary(summary: dict, settings: dict, log_path) -> str:
+def mission_summary(summary: dict, settings, log_path) -> str:
+    """The summary lines of a mission (``settings``: its MissionSettings)."""
     s = summary
     head = {"goal": "GOAL REACHED", "crash": "CRASH", "steps_exhausted": "NOT FINISHED (step limit)"}.get(
         s["outcome"], s["outcome"].upper()
     )
-    src = f"seed {settings['seed']}" if settings["source"] == "simulation" else f"stream {settings['observations']}"
+    src = f"seed {settings.seed}" if settings.simulated else f"stream {settings.observations}"
     lines = [
-        f"mission: {head} after {s['steps']} steps ({src}; {settings['estimator']}, {settings['mode']} mode, "
-        f"threshold {settings['threshold']:g})"
+        f"mission: {head} after {s['steps']} steps ({src}; {settings.estimator}, {settings.mode} mode, "
+        f"threshold {settings.threshold:g})"
     ]
     e0, c, r = s["initial_expected_cost"], s["actual_cost"], s["cost_reduction_percent"]
     lines.append(

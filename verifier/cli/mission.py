@@ -101,10 +101,10 @@ def monitor(scenario, seed, observations, out_dir, log_path, resume, max_states,
         _progress.say(f"building {s.name} (once for the whole mission)")
         mm = mon.MissionModel(s, work, opts.precision, max_states, force=force)
         settings = opts.resolve(s, mm.parameters)
-        if settings["source"] == "simulation":
+        if settings.simulated:
             default = opts.seed is None and s.monitor.seed is None
             _progress.say(
-                f"simulating with seed {settings['seed']}" + (" (the default; --seed N for another)" if default else "")
+                f"simulating with seed {settings.seed}" + (" (the default; --seed N for another)" if default else "")
             )
         summary, notes = _fly(mon, mm, settings, log_path, s.name, resume)
     for note in notes:
@@ -152,10 +152,10 @@ def _log_path(out_dir: Path | None, log_path: Path | None, resume: bool) -> Path
     return log_path
 
 
-def _fly(mon, mm, settings: dict, log_path: Path, name: str, resume: bool):
+def _fly(mon, mm, settings, log_path: Path, name: str, resume: bool):
     """The mission with its progress: a bar on a terminal (one unit a manoeuvre, ending at the real
     number flown), one line a step off it; alerts and deviations always shown."""
-    with _progress.progress(settings["steps"], f"flying {name}") as bar:
+    with _progress.progress(settings.steps, f"flying {name}") as bar:
 
         def tell(rec):
             if rec["t"] > 0:

@@ -27,6 +27,8 @@ TRIALS = ("per_panel", "per_step")
 # how the monitor plans each step: the engine (one Storm call per estimate, decisions certified on
 # the flown policy's own chain) or Storm's full re-verification at every step
 PLANNERS = ("engine", "storm")
+DEFAULT_PLANNER = "engine"
+DEFAULT_FAST_PATH = True  # the engine flies a policy certified at the new estimate before Storm's solve
 DEFAULT_GAP = 0.01  # the engine's fast path holds while the logged gap stays within 1 %
 # how `predict` computes the paper's network: numpy, or pgmpy's variable elimination (exact, slow)
 ENGINES = ("numpy", "pgmpy")

@@ -2,7 +2,8 @@
 learn the damage probabilities from what is observed, re-verify from the current state, decide.
 
 * :class:`MissionModel` -- the mission's model, built once for any number of missions;
-* :class:`MonitorOptions` -- options resolved against the scenario (and a log on resume);
+* :class:`MonitorOptions` -- options resolved against the scenario (and a log on resume) into
+  :class:`MissionSettings`, the typed settings every part of the monitor reads;
 * :func:`plan_at` -- the certified plan and decision at one state;
 * :class:`Mission` -- the loop with its append-only, resumable log (:class:`MissionLog`);
 * :class:`Stream` -- observed transitions from a JSON-lines file or stdin;
@@ -19,11 +20,14 @@ from .model import MissionModel
 from .options import MonitorOptions, merge_resume_settings, settings_from_log
 from .plan import Plan, plan_at
 from .series import fly_campaign, mean_ci, wilson
+from .settings import MissionSettings, SettingError
 from .stream import Stream
 
 __all__ = [
     "MissionModel",
     "MonitorOptions",
+    "MissionSettings",
+    "SettingError",
     "merge_resume_settings",
     "settings_from_log",
     "Plan",

@@ -9,19 +9,21 @@ from __future__ import annotations
 import numpy as np
 
 from twinguard.verifier.core import risk
+from twinguard.verifier.core.options import ROBUST
+
+from .settings import MissionSettings
 
 __all__ = ["estimates_of", "priors_of", "update", "level_counts"]
 
 
 def estimates_of(
-    posteriors: dict[str, risk.Beta], settings: dict, caps: dict[str, float] | None = None
+    posteriors: dict[str, risk.Beta], settings: MissionSettings, caps: dict[str, float] | None = None
 ) -> dict[str, float]:
     """The risk estimate of every posterior; a growth law's scale is capped (``caps``: parameter ->
     cap / max(growth), so that no level's probability exceeds the law's cap)."""
-    point = "cvar" if settings["estimator"] == "robust" else settings["estimator"]  # robust: plans over the box
+    point = "cvar" if settings.estimator == ROBUST else settings.estimator  # robust: plans over the box
     est = {
-        k: float(risk.estimate(d, point, alpha=settings["alpha"], epsilon=settings["epsilon"]))
-        for k, d in posteriors.items()
+        k: float(risk.estimate(d, point, alpha=settings.alpha, epsilon=settings.epsilon)) for k, d in posteriors.items()
     }
     for k, cap in (caps or {}).items():
         if k in est:

@@ -16,6 +16,8 @@ from twinguard.verifier.core.missionlog import GENESIS, chained, strip_volatile
 from twinguard.verifier.core.runs import json_safe
 from twinguard.verifier.core.tolerances import RECORDED
 
+from .settings import MissionSettings
+
 
 def scenario_digest(scenario: Scenario) -> str:
     try:
@@ -46,8 +48,9 @@ class MissionLog:
         self._f.close()
 
 
-def check_header(header: dict, scenario: Scenario, settings: dict, priors: dict, path: Path) -> None:
-    """The log must come from the same scenario file, the same settings and the scenario's priors."""
+def check_header(header: dict, scenario: Scenario, settings: MissionSettings, priors: dict, path: Path) -> None:
+    """The log must come from the same scenario file, the same settings (valid ones: a bad value
+    is refused naming its field) and the scenario's priors."""
     if header.get("schema") != schemas.MISSION_LOG:
         raise LogError(
             f"the log has schema {header.get('schema')!r}, without the hash chain {schemas.MISSION_LOG} resumes from",
@@ -62,10 +65,11 @@ def check_header(header: dict, scenario: Scenario, settings: dict, priors: dict,
             line=1,
             hint="resume with the scenario the log was started with",
         )
-    logged = header["settings"]
-    diff = [k for k in sorted(set(logged) | set(settings)) if logged.get(k) != settings.get(k)]
+    logged = header.get("settings")
+    MissionSettings.from_dict(logged, file=str(path), line=1)
+    diff = settings.differences(logged)
     if diff:
-        shown = "; ".join(f"{k}: log {logged.get(k)!r} vs now {settings.get(k)!r}" for k in diff)
+        shown = "; ".join(diff)
         raise LogError(
             f"the options differ from the log's: {shown}",
             file=str(path),

@@ -47,6 +47,7 @@ from .log_writer import MissionLog, check_continuity, check_header, check_same, 
 from .model import MissionModel
 from .plan import Plan, plan_at
 from .sensed import sensed_counts, sensed_step, strain_twin
+from .settings import MissionSettings
 from .stream import Stream, match_state, next_line
 from .summary import summary as mission_summary
 
@@ -81,7 +82,7 @@ class Mission:
     def __init__(
         self,
         mm: MissionModel,
-        settings: dict,
+        settings: MissionSettings,
         log_path: Path,
         progress: Callable[[dict], None] | None = None,
         policy_maps: bool = False,
@@ -143,7 +144,7 @@ class Mission:
         }
         if twin_rec is not None:
             rec["twin"] = twin_rec
-        if status == "flying" and t >= self.settings["steps"]:
+        if status == "flying" and t >= self.settings.steps:
             rec["status"] = status = "steps_exhausted"
         if status == "flying":
             previous, previous_gap = self.previous or (None, None)
@@ -152,7 +153,7 @@ class Mission:
                 s,
                 est,
                 self.settings,
-                rng_for(self.settings["seed"], t, DECIDE),
+                rng_for(self.settings.seed, t, DECIDE),
                 previous,
                 previous_gap,
                 posteriors=posteriors,
@@ -178,7 +179,7 @@ class Mission:
         outcome) on a helper process. Only the time of step t + 1 depends on the guess: a solve is
         the same whoever computes it, and a wrong guess is computed again. Off with the strain
         twin (whose update is not the simulated one) and without the engine's fast path."""
-        if not self.speculating or t + 1 >= self.settings["steps"]:
+        if not self.speculating or t + 1 >= self.settings.steps:
             return None
         mm = self.mm
 
@@ -221,12 +222,7 @@ class Mission:
     def run(self, *, resume: bool = False, header_extra: dict | None = None) -> dict:
         mm, st = self.mm, self.settings
         sensing = strain_twin(self.mm, self.settings, self.log_path.parent if self.policy_maps else None)
-        self.speculating = (
-            sensing is None
-            and st.get("planner", "engine") == "engine"
-            and st.get("fast_path", True)
-            and st.get("estimator") != ROBUST
-        )
+        self.speculating = sensing is None and st.planner == "engine" and st.fast_path and st.estimator != ROBUST
         state = _State(posteriors=priors_of(mm.scenario, mm.parameters), s=mm.init, s_phys=mm.init)
         if resume and self.log_path.exists() and b"\n" not in self.log_path.read_bytes():
             # killed while writing the header: nothing was logged yet
@@ -241,11 +237,11 @@ class Mission:
             log = self._start(resume, header_extra)
         stream = None
         try:
-            stream = Stream(st["observations"]) if st["source"] == "stream" else None
+            stream = None if st.simulated else Stream(st.observations)
             feed = iter(stream) if stream else None
             if stream:
                 self._skip_logged(feed, stream, state.observations)
-            truth = mm.truth(st["true_q"]) if stream is None else None
+            truth = mm.truth(dict(st.true_q or {})) if stream is None else None
 
             def emit(rec: dict) -> None:
                 log.write(rec)
@@ -296,7 +292,7 @@ class Mission:
                     "path": mm.scenario.path,
                     "sha256": scenario_digest(mm.scenario),
                 },
-                "settings": self.settings,
+                "settings": self.settings.to_dict(),
                 "model": mm.size,
                 "variables": mm.variables,
                 "parameters": mm.parameters,
@@ -384,7 +380,7 @@ class Mission:
                     )
             if (
                 obs is not None
-                and self.settings["source"] == "simulation"
+                and self.settings.simulated
                 and prev is not None
                 and (prev.get("decision") or {}).get("action") != obs["action"]
             ):
@@ -497,12 +493,12 @@ class Mission:
                 state.decision,
                 truth,
                 state.posteriors,
-                rng_for(st["seed"], t, SIM),
-                rng_for(st["seed"], t, SENSE),
+                rng_for(st.seed, t, SIM),
+                rng_for(st.seed, t, SENSE),
             )
         else:
             if stream is None:
-                s_next = mm.sample(truth, choice, rng_for(st["seed"], t, SIM))
+                s_next = mm.sample(truth, choice, rng_for(st.seed, t, SIM))
                 planned = None
             else:
                 n, line = next_line(feed, stream)

@@ -1,24 +1,25 @@
 """What a mission is flown with: the command line's options resolved against the scenario (and, on
-resume, the log's own settings)."""
+resume, the log's own settings) into :class:`~.settings.MissionSettings`."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from twinguard.generator import Scenario
 from twinguard.verifier.core.errors import UsageError, show_names
 from twinguard.verifier.core.missionlog import read_log
 from twinguard.verifier.core.options import (
     DEFAULT_CREDIBILITY,
+    DEFAULT_FAST_PATH,
     DEFAULT_GAP,
+    DEFAULT_PLANNER,
     DEFAULT_PRECISION,
     DEFAULT_SEED,
-    MODES,
-    PLANNERS,
     RISK_MEASURES,
     ROBUST,
-    check_credibility,
 )
+
+from .settings import MissionSettings, SettingError
 
 
 @dataclass
@@ -41,8 +42,9 @@ class MonitorOptions:
     gap: float | None = None  # the largest logged gap that keeps the fast path
     credibility: float | None = None  # robust: the credible box's posterior mass
 
-    def resolve(self, scenario: Scenario, parameters: list[str]) -> dict:
-        """The effective settings (plain data, stored in the log's header)."""
+    def resolve(self, scenario: Scenario, parameters: list[str]) -> MissionSettings:
+        """The effective settings: each option given, else the scenario's value (the log's header
+        stores them, :meth:`MissionSettings.to_dict`)."""
         v, m = scenario.verify, scenario.monitor
         est = self.estimator or v.estimator
         if est not in RISK_MEASURES + (ROBUST,):
@@ -56,45 +58,43 @@ class MonitorOptions:
                 f"parameter(s) {', '.join(missing)} have no prior in {scenario.path}",
                 hint="give each [parameters.NAME] a prior",
             )
-        out = {
-            "estimator": est,
-            "alpha": self.alpha if self.alpha is not None else v.alpha,
-            "epsilon": self.epsilon if self.epsilon is not None else v.epsilon,
-            "threshold": self.threshold if self.threshold is not None else v.threshold,
-            "mode": self.mode or m.mode,
-            "steps": self.steps if self.steps is not None else m.steps,
-            "precision": self.precision,
-            "sensing": self.sensing or m.sensing,
-            "planner": self.planner or "engine",
-            "fast_path": True if self.fast_path is None else bool(self.fast_path),
-            "gap": DEFAULT_GAP if self.gap is None else float(self.gap),
-        }
+        credibility = None
         if est == ROBUST:  # plans over the credible box; the logged point estimates are CVaR's
             c = self.credibility if self.credibility is not None else getattr(v, "credibility", None)
-            out["credibility"] = check_credibility(DEFAULT_CREDIBILITY if c is None else c)
+            credibility = DEFAULT_CREDIBILITY if c is None else c
         elif self.credibility is not None:
             raise UsageError("--credibility is for --estimator robust")
-        if out["planner"] not in PLANNERS:
-            raise UsageError(f"unknown planner {out['planner']!r}", hint=f"use {' or '.join(PLANNERS)}")
-        if not 0.0 <= out["gap"] <= 1.0:
-            raise UsageError(f"--gap must lie in [0, 1] (a relative gap), got {out['gap']}")
-        if out["mode"] not in MODES:
-            raise UsageError(f"unknown mode {out['mode']!r}", hint=f"use {' or '.join(MODES)}")
-        if not isinstance(out["steps"], int) or out["steps"] < 1:
-            raise UsageError(f"--steps must be a positive integer, got {out['steps']!r}")
-        out.update(self._source(scenario, parameters))
-        if out["sensing"] == "strain" and scenario.monitor.trials == "per_step":
+        sensing = self.sensing or m.sensing
+        source = self._source(scenario, parameters)
+        if sensing == "strain" and scenario.monitor.trials == "per_step":
             raise UsageError(
                 "--sensing strain splits expected trials per panel; [monitor] trials = \"per_step\" "
                 "counts one per step",
                 hint=f"set trials = \"per_panel\" in {scenario.path}, or drop --sensing strain",
             )
-        if out["sensing"] == "strain" and out["source"] == "stream":
+        if sensing == "strain" and source["source"] == "stream":
             raise UsageError(
                 "--sensing strain simulates the sensors; a stream reports states itself",
                 hint="drop --sensing or --observations",
             )
-        return out
+        try:
+            return MissionSettings(
+                estimator=est,
+                alpha=self.alpha if self.alpha is not None else v.alpha,
+                epsilon=self.epsilon if self.epsilon is not None else v.epsilon,
+                threshold=self.threshold if self.threshold is not None else v.threshold,
+                mode=self.mode or m.mode,
+                steps=self.steps if self.steps is not None else m.steps,
+                precision=self.precision,
+                sensing=sensing,
+                planner=self.planner or DEFAULT_PLANNER,
+                fast_path=DEFAULT_FAST_PATH if self.fast_path is None else self.fast_path,
+                gap=DEFAULT_GAP if self.gap is None else _as_float(self.gap),
+                credibility=credibility,
+                **source,
+            )
+        except SettingError as e:  # an option's value: say it as the option
+            raise UsageError(f"--{e.setting.replace('_', '-')} {e.message}", hint=e.hint) from None
 
     def _source(self, scenario: Scenario, parameters: list[str]) -> dict:
         """Where the observations come from: a stream, or a seeded simulation at the true q."""
@@ -118,39 +118,51 @@ class MonitorOptions:
                 hint=f"give {flags} or `true = Q` under [parameters.NAME]",
             )
         for k, q in true_q.items():
-            if not 0.0 <= q <= 1.0:
+            if isinstance(q, bool) or not isinstance(q, (int, float)) or not 0.0 <= q <= 1.0:
                 raise UsageError(f"true {k} = {q} is not a probability")
-        return {"source": "simulation", "seed": int(seed), "true_q": {k: float(true_q[k]) for k in parameters}}
+        seed = int(seed) if isinstance(seed, int) and not isinstance(seed, bool) else seed
+        return {"source": "simulation", "seed": seed, "true_q": {k: float(true_q[k]) for k in parameters}}
 
 
-def settings_from_log(path) -> dict:
-    """The settings a log was written with (to resume without repeating the options)."""
+def _as_float(x):
+    """A number as a float (an int option logs as the float it means); anything else as it is,
+    for the settings to refuse."""
+    return float(x) if isinstance(x, (int, float)) and not isinstance(x, bool) else x
+
+
+def settings_from_log(path) -> MissionSettings:
+    """The settings a log was written with (to resume without repeating the options), validated:
+    a bad value is an error naming the log's line and the field."""
     header, _, _, _ = read_log(path)
-    return header["settings"]
+    return MissionSettings.from_dict(header.get("settings"), file=str(path), line=1)
 
 
-def merge_resume_settings(logged: dict, opts: MonitorOptions, given: set[str]) -> MonitorOptions:
+# the options a resumed mission takes from its log unless they are given again
+RESUMED = (
+    "estimator",
+    "alpha",
+    "epsilon",
+    "threshold",
+    "mode",
+    "steps",
+    "seed",
+    "sensing",
+    "precision",
+    "planner",
+    "fast_path",
+    "gap",
+    "credibility",
+)
+
+
+def merge_resume_settings(logged: MissionSettings, opts: MonitorOptions, given: set[str]) -> MonitorOptions:
     """Options not given on the command line come from the log."""
-    out = MonitorOptions(**{**opts.__dict__})
-    for k in (
-        "estimator",
-        "alpha",
-        "epsilon",
-        "threshold",
-        "mode",
-        "steps",
-        "seed",
-        "sensing",
-        "precision",
-        "planner",
-        "fast_path",
-        "gap",
-        "credibility",
-    ):
-        if k not in given and k in logged:
-            setattr(out, k, logged[k])
-    if "observations" not in given and logged.get("source") == "stream":
-        out.observations = logged.get("observations")
-    if "true_q" not in given and logged.get("true_q"):
-        out.true_q = dict(logged["true_q"])
+    out = replace(opts, true_q=dict(opts.true_q))
+    for k in RESUMED:
+        if k not in given:
+            setattr(out, k, getattr(logged, k))
+    if "observations" not in given and logged.source == "stream":
+        out.observations = logged.observations
+    if "true_q" not in given and logged.true_q:
+        out.true_q = dict(logged.true_q)
     return out

@@ -1,7 +1,7 @@
 """The plan at one state of a mission: the certified decision of the next manoeuvre at the current
 estimates, with an alert when the threshold cannot be met.
 
-Two planners (settings["planner"]):
+Two planners (``settings.planner``):
 
 * ``engine`` (default, penalty mode): twinguard.verifier.planning.engine. Each step certifies the policy it
   flies on that policy's own chain from the current state at the current estimate (sound bounds of
@@ -23,8 +23,8 @@ Constrained mode on the engine (:func:`_constrained_on_engine`) plans like penal
 threshold does not bind -- the min-cost policy certified >= p is the constrained optimum, and where
 no policy meets p both fly the safest -- and runs the constrained solver only where it binds.
 
-With the robust estimator (settings["estimator"] == "robust", ``posteriors`` given) each step plans
-over the credible box of the current posteriors (settings["credibility"]; it shrinks as they
+With the robust estimator (``settings.estimator == "robust"``, ``posteriors`` given) each step plans
+over the credible box of the current posteriors (``settings.credibility``; it shrinks as they
 concentrate) with twinguard.verifier.planning.robust (``route: robust``): penalty mode flies the plan of least
 worst-case cost when Storm's parameter-lifting certificate proves its worst-case safety >= p from
 the current state, otherwise the plan of greatest worst-case safety (certified too) with an alert;
@@ -46,13 +46,14 @@ import numpy as np
 from twinguard.verifier import storm
 from twinguard.verifier.core.bounds import Bounds, verdict_of
 from twinguard.verifier.core.errors import CertificateError, UsageError
-from twinguard.verifier.core.options import DEFAULT_CREDIBILITY, ROBUST
+from twinguard.verifier.core.options import ROBUST
 from twinguard.verifier.core.tolerances import at_most
 from twinguard.verifier.planning import Solver, credible_box
 from twinguard.verifier.planning.engine import Solution, gap
 from twinguard.verifier.planning.robust import RobustPlanner
 
 from .model import MissionModel
+from .settings import MissionSettings
 
 
 @dataclass
@@ -71,7 +72,7 @@ def plan_at(
     mm: MissionModel,
     s: int,
     estimates: dict[str, float],
-    settings: dict,
+    settings: MissionSettings,
     rng: np.random.Generator,
     previous: Solution | None = None,
     previous_gap: float | None = None,
@@ -83,7 +84,7 @@ def plan_at(
     ``posteriors``: the current Beta posteriors (the robust estimator plans over their box);
     ``speculate``: told the engine's choice as soon as it is made -- on a pipelined step before the
     step's own solve -- so that the monitor can start the next estimate's solve on a helper."""
-    if settings.get("estimator") == ROBUST:
+    if settings.estimator == ROBUST:
         if posteriors is None:
             raise UsageError("the robust estimator plans over the posteriors' credible box; none were given")
         return _plan_robust(mm, s, posteriors, settings)
@@ -93,16 +94,21 @@ def plan_at(
                 f"the estimate of {k} is {v}; the monitor needs estimates strictly inside (0, 1)",
                 hint="use priors with alpha, beta > 1 or another estimator",
             )
-    if settings.get("planner", "engine") == "storm":
+    if settings.planner == "storm":
         return _plan_storm(mm, s, estimates, settings, rng)
     plan = _plan_engine(mm, s, estimates, settings, previous, previous_gap, speculate)
-    if settings["mode"] != "constrained":
+    if settings.mode != "constrained":
         return plan
     return _constrained_on_engine(mm, s, estimates, settings, rng, plan)
 
 
 def _constrained_on_engine(
-    mm: MissionModel, s: int, estimates: dict[str, float], settings: dict, rng: np.random.Generator, plan: Plan
+    mm: MissionModel,
+    s: int,
+    estimates: dict[str, float],
+    settings: MissionSettings,
+    rng: np.random.Generator,
+    plan: Plan,
 ) -> Plan:
     """Constrained mode on the engine. Where the engine's min-cost policy is certified safe (>= p),
     it is the constrained optimum as well -- the cheapest of all policies meets p -- within the
@@ -114,7 +120,7 @@ def _constrained_on_engine(
     if rec["policy"] == "min_cost" and rec["verdict"] == "holds":
         rec["constrained"] = "min-cost policy meets p"
         return plan
-    if rec["policy"] == "max_safety" and Bounds.of_dict(rec["max_safety"]).upper < settings["threshold"]:
+    if rec["policy"] == "max_safety" and Bounds.of_dict(rec["max_safety"]).upper < settings.threshold:
         rec["constrained"] = "infeasible"
         return plan
     full = _plan_storm(mm, s, estimates, settings, rng)
@@ -131,20 +137,20 @@ def _plan_engine(
     mm: MissionModel,
     s: int,
     q: dict[str, float],
-    settings: dict,
+    settings: MissionSettings,
     previous: Solution | None,
     previous_gap: float | None,
     speculate: Callable[[int], None] | None = None,
 ) -> Plan:
-    eng, p = mm.engine, settings["threshold"]
+    eng, p = mm.engine, settings.threshold
     t: dict[str, float] = {}
     t0 = time.perf_counter()
     flown = route = None
     if (
-        settings.get("fast_path", True)
+        settings.fast_path
         and previous is not None
         and previous_gap is not None
-        and previous_gap <= settings.get("gap", 0.0)
+        and previous_gap <= settings.gap
         and previous.policy.covers(s)
     ):
         ev = eng.assess(previous.policy, s, q)
@@ -175,7 +181,7 @@ def _plan_engine(
             safest, best = eng.safest(q, s, ahead)
             sev = eng.assess(safest, s, q)
             t_safe = time.perf_counter() - t1
-            alert = _alert(best, own.safety, p, settings["mode"])
+            alert = _alert(best, own.safety, p, settings.mode)
             flown = (safest, sev, "max_safety")
     policy, ev, name = flown
     if route == "full" and speculate is not None:
@@ -227,11 +233,11 @@ def robust_planner(mm: MissionModel) -> RobustPlanner:
     return planner
 
 
-def _plan_robust(mm: MissionModel, s: int, posteriors: dict, settings: dict) -> Plan:
+def _plan_robust(mm: MissionModel, s: int, posteriors: dict, settings: MissionSettings) -> Plan:
     t: dict[str, float] = {}
     t0 = time.perf_counter()
-    p, mode = settings["threshold"], settings["mode"]
-    box = credible_box({k: posteriors[k] for k in mm.parameters}, settings.get("credibility", DEFAULT_CREDIBILITY))
+    p, mode = settings.threshold, settings.mode
+    box = credible_box({k: posteriors[k] for k in mm.parameters}, settings.credibility)
     planner = robust_planner(mm)
     t["setup"] = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -293,7 +299,7 @@ def _max_safety(plan, cert: dict) -> Bounds:
 
 
 def _plan_storm(
-    mm: MissionModel, s: int, estimates: dict[str, float], settings: dict, rng: np.random.Generator
+    mm: MissionModel, s: int, estimates: dict[str, float], settings: MissionSettings, rng: np.random.Generator
 ) -> Plan:
     """Instantiate, check from s with Storm, certify, decide."""
     t = {}
@@ -301,7 +307,7 @@ def _plan_storm(
     mdp = mm.built.instantiate(estimates)
     storm.with_initial_state(mdp, s)
     t["instantiate"] = time.perf_counter() - t0
-    threshold = settings["threshold"]
+    threshold = settings.threshold
     a = mm.checker.analyse(mdp, threshold, stopping=mm.stopping)
     t.update(a.timings)
     if not a.certificate.ok:
@@ -317,7 +323,7 @@ def _plan_storm(
         "route": "storm",
     }
     t0 = time.perf_counter()
-    if settings["mode"] == "constrained":
+    if settings.mode == "constrained":
         decided = _constrained(mm, s, mdp, a, threshold, rng, rec, t)
     else:
         decided = _penalty(mm, s, a, threshold)

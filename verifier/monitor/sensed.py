@@ -11,14 +11,15 @@ from twinguard.verifier.core import risk
 
 from .learning import level_counts
 from .model import MissionModel
+from .settings import MissionSettings
 
 __all__ = ["strain_twin", "sensed_step", "sensed_counts"]
 
 
-def strain_twin(mm: MissionModel, settings: dict, folder: Path | None):
+def strain_twin(mm: MissionModel, settings: MissionSettings, folder: Path | None):
     """The strain-sensing twin of a sensed mission, or None; ``folder``: a run folder of its own,
     where sensors.json keeps the estimator's figures with the log."""
-    if settings["sensing"] != "strain":
+    if settings.sensing != "strain":
         return None
     from twinguard.verifier.core.files import write_text
     from twinguard.verifier.core.runs import cache_dir

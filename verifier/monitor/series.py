@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,7 @@ from twinguard.verifier.core.missionlog import read_log
 
 from .loop import Mission
 from .model import MissionModel
+from .settings import MissionSettings
 
 
 def mean_ci(xs: list[float], lower: float | None = None) -> dict:
@@ -80,7 +82,7 @@ def mission_entry(seed: int, summary: dict, log: Path) -> dict:
 
 def fly_campaign(
     mm: MissionModel,
-    settings: dict,
+    settings: MissionSettings,
     runs: int,
     seed0: int,
     out_dir: Path,
@@ -95,7 +97,7 @@ def fly_campaign(
     for i in range(runs):
         seed = seed0 + i
         path = out_dir / log_name(seed)
-        summ = Mission(mm, {**settings, "seed": seed}, path).run(resume=True)
+        summ = Mission(mm, replace(settings, seed=seed), path).run(resume=True)
         entries.append(mission_entry(seed, summ, path))
         if progress:
             progress(i + 1, entries[-1])
@@ -103,7 +105,12 @@ def fly_campaign(
 
 
 def statistics(
-    scenario: str, parameters: list[str], settings: dict, seed0: int, missions: list[dict], failed: list[dict] = ()
+    scenario: str,
+    parameters: list[str],
+    settings: MissionSettings,
+    seed0: int,
+    missions: list[dict],
+    failed: list[dict] = (),
 ) -> dict:
     """campaign.json: the statistics of the missions' entries (:func:`mission_entry`, in seed order);
     ``failed``: the missions that could not be flown ({"seed", "error"}), left out of every statistic."""
@@ -115,7 +122,7 @@ def statistics(
         errors[p] = {
             "signed": mean_ci(errs),
             "absolute": mean_ci([abs(e) for e in errs if e is not None], lower=0.0),
-            "true": settings["true_q"][p] if settings.get("true_q") else None,
+            "true": settings.true_q[p] if settings.true_q else None,
         }
     split = lambda key: [(s.get("initial_cost_split") or {}).get(key) for s in missions]
     total = [s["cost_reduction_percent"] for s in missions]
@@ -126,7 +133,7 @@ def statistics(
         "scenario": scenario,
         "runs": n + len(failed),
         "seeds": [seed0, seed0 + n + len(failed) - 1],
-        "settings": {k: v for k, v in settings.items() if k != "seed"},
+        "settings": {k: v for k, v in settings.to_dict().items() if k != "seed"},
         "initial_expected_cost": mean_ci([s["initial_expected_cost"] for s in missions]),
         "actual_cost": mean_ci([s["actual_cost"] for s in missions]),
         # missions cut short by the step limit state no reduction and are left out of its mean

@@ -8,6 +8,8 @@ import math
 from twinguard.verifier.core import risk
 from twinguard.verifier.core.runs import now
 
+from .settings import MissionSettings
+
 
 def _cost_value(rec: dict) -> float | None:
     plan = rec.get("plan")
@@ -35,7 +37,9 @@ def _split(failure_cost: float, first: dict, initial_cost: float, actual: float,
     }
 
 
-def summary(scenario, settings: dict, first: dict, final: dict, posteriors: dict[str, risk.Beta], alerts: int) -> dict:
+def summary(
+    scenario, settings: MissionSettings, first: dict, final: dict, posteriors: dict[str, risk.Beta], alerts: int
+) -> dict:
     initial_cost = _cost_value(first)
     actual = float(final["cumulative_cost"])
     finished = final["status"] in ("goal", "crash")
@@ -47,9 +51,9 @@ def summary(scenario, settings: dict, first: dict, final: dict, posteriors: dict
     post = {}
     for k, d in posteriors.items():
         entry = {**d.as_dict(), "mean": risk.mean(d), "map": risk.map_estimate(d), "estimate": final["estimates"][k]}
-        if settings.get("true_q"):
-            entry["true"] = settings["true_q"][k]
-            entry["error"] = risk.mean(d) - settings["true_q"][k]
+        if settings.true_q:
+            entry["true"] = settings.true_q[k]
+            entry["error"] = risk.mean(d) - settings.true_q[k]
         post[k] = entry
     return {
         "kind": "summary",
