@@ -4,7 +4,7 @@
 
 from . import collision, uav  # noqa: F401  (register the model validators)
 from .properties import Settings, read_settings, render_properties, scenario_settings, settings_from_estimates
-from .render import render_model, write_model
+from .render import model_files, render_model, write_model, write_model_files
 from .scenario import Scenario, bundled_scenarios, load_scenario, parse_scenario, prior_from_mode
 
 __all__ = [
@@ -16,6 +16,8 @@ __all__ = [
     "render_model",
     "render_properties",
     "write_model",
+    "model_files",
+    "write_model_files",
     "Settings",
     "scenario_settings",
     "settings_from_estimates",

@@ -71,20 +71,33 @@ def render_model(scenario: Scenario, template_dir: Path | None = None) -> str:
     return re.sub(r"\n{3,}", "\n\n", text)
 
 
+def model_files(scenario: Scenario, settings: Settings | None = None) -> dict[str, str]:
+    """A scenario's NAME.prism and NAME.props (carrying ``settings``, by default the scenario's
+    own): file name -> text, nothing written."""
+    return {
+        f"{scenario.name}.prism": render_model(scenario),
+        f"{scenario.name}.props": render_properties(scenario, settings),
+    }
+
+
 def write_model(
     scenario: Scenario, out_dir: Path, *, force: bool = False, settings: Settings | None = None
 ) -> tuple[Path, Path]:
     """Write NAME.prism and NAME.props (carrying ``settings``, by default the scenario's own) into
-    ``out_dir``; return both paths.
+    ``out_dir`` (:func:`write_model_files`); return both paths."""
+    prism, props = write_model_files(out_dir, model_files(scenario, settings), force=force)
+    return prism, props
+
+
+def write_model_files(out_dir: Path, files: dict[str, str], *, force: bool = False) -> list[Path]:
+    """Write rendered files (:func:`model_files`) into ``out_dir``; their paths, in order.
 
     Each file is written atomically and never through a symbolic link. An existing NAME.prism or
     NAME.props that twinguard did not generate (its first line is not ``// twinguard: ...``) is not
     replaced -- a UsageError, before either file is written -- unless ``force``. So ``generate -o .``
     (the current folder) needs no empty folder: only these two files are checked."""
     out_dir = Path(out_dir)
-    prism = out_dir / f"{scenario.name}.prism"
-    props = out_dir / f"{scenario.name}.props"
-    texts = {prism: render_model(scenario), props: render_properties(scenario, settings)}
+    texts = {out_dir / name: text for name, text in files.items()}
     for path in texts:
         check_no_symlink(path)  # refused even with force, before anything is written
         if not force and os.path.lexists(path) and not is_generated(path):
@@ -94,4 +107,4 @@ def write_model(
             )
     for path, text in texts.items():
         write_text(path, text)
-    return prism, props
+    return list(texts)

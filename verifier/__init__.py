@@ -13,8 +13,10 @@ Its packages, and what each may import (nothing here is imported eagerly):
 * :mod:`.monitor`  the online loop: mission model, plan, log, observation stream, loop, summary,
   sequential campaigns -- core, storm, planning, twin, generator;
 * :mod:`.campaign` campaigns and sweeps on a Dask cluster -- core, monitor, generator;
+* :mod:`.api`      the public Python API (``twinguard.verify``, ``fly``, ``evaluate``, re-exported by
+  :mod:`twinguard`): typed results that write their files on request -- everything but the CLI;
 * :mod:`.cli`      the ``twinguard`` command: parses options, calls one library function, formats its
-  result -- everything (the only package that imports :mod:`twinguard.reports`).
+  result -- everything (with the API, the only packages that import :mod:`twinguard.reports`).
 
 Reporting (:mod:`twinguard.reports`, beside its templates) reads stored JSON and imports only
 :mod:`.core`. ``tests/test_layering.py`` holds these rules as a table and enforces them on every

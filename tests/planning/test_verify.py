@@ -56,7 +56,7 @@ def pmdp(tmp_path):
 
 
 def _run(path, tmp_path, **kw):
-    return verify_prism(path, tmp_path / "out", VerifyOptions(**kw))
+    return verify_prism(path, VerifyOptions(**kw)).report
 
 
 @pytest.mark.parametrize("p, threshold", [(0.3, 0.75), (0.3, 0.5), (0.1, 0.85), (0.1, 0.95), (0.25, 0.75)])
@@ -79,13 +79,19 @@ def test_report_with_fixed_values(pmdp, tmp_path, p, threshold):
     json.dumps(json_safe(r), allow_nan=False)
 
 
-def test_the_scheduler_file_is_written(pmdp, tmp_path):
-    r = _run(pmdp, tmp_path, fixed={"p": 0.3}, threshold=0.5)
-    sched = r["scheduler"]
-    doc = json.loads((tmp_path / "out" / "scheduler.json").read_text())
-    assert sched["path"] == str(tmp_path / "out" / "scheduler.json") and doc["schema"] == schemas.SCHEDULER
+def test_the_scheduler_is_data_until_it_is_written(pmdp, tmp_path):
+    v = verify_prism(pmdp, VerifyOptions(fixed={"p": 0.3}, threshold=0.5))
+    sched = v.report["scheduler"]
+    assert sched["path"] == "scheduler.json" and v.documents["scheduler.json"]["schema"] == schemas.SCHEDULER
     assert sched["summary"]["initial_action"] == "fast" and sched["summary"]["reachable_states"] == 3
-    assert r["policy_map"] is None  # only scenarios get one
+    assert v.report["policy_map"] is None and v.model_files == {}  # only scenarios get a map and a model
+    assert list(tmp_path.iterdir()) == [pmdp]  # computing wrote nothing
+    out = tmp_path / "out"
+    out.mkdir()
+    assert v.write_files(out) == [out / "scheduler.json"]
+    assert json.loads((out / "scheduler.json").read_text()) == v.documents["scheduler.json"]
+    assert v.report_in(out)["scheduler"]["path"] == str(out / "scheduler.json")
+    assert v.report["scheduler"]["path"] == "scheduler.json"  # the stored report is left as it was
 
 
 def test_without_a_value_for_the_parameter(pmdp, tmp_path):
@@ -206,11 +212,13 @@ def test_a_tiny_scenario(tmp_path):
         scenario_toml(width=2, height=2, targets=((1, 1),), failure_level=2, threshold=0.5, estimator="mean"),
         str(tmp_path / "tiny.toml"),
     )
-    r = verify_scenario(s, tmp_path / "out", VerifyOptions())
+    v = verify_scenario(s, VerifyOptions())
+    r = v.report
     assert r["schema"] == schemas.REPORT and r["model"]["name"] == "tiny"
     assert r["estimates"]["q_gen"]["value"] == pytest.approx(2 / 22) and r["estimates"]["q_agg"]["estimator"] == "mean"
     assert r["threshold"] == 0.5
     assert r["verdict"] == verdict_of(r["results"]["scheduler_safety"], 0.5)
-    assert r["policy_map"] == "policy_map.json" and (tmp_path / "out" / "policy_map.json").is_file()
+    assert r["policy_map"] == "policy_map.json" and "policy_map.json" in v.documents
+    assert set(v.model_files) == {"tiny.prism", "tiny.props"} and r["model"]["prism"] == "tiny.prism"
     assert r["certificate"]["ok"]
     assert set(r["scenario"]["actions"]) == set(s.actions())

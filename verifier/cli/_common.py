@@ -18,8 +18,6 @@ import click
 from twinguard.verifier.core.errors import TwinguardError, UsageError
 from twinguard.verifier.core.options import BYTES_PER_STATE, DEFAULT_MAX_STATES, DEFAULT_TIME_LIMIT
 
-PRISM_SUFFIXES = (".prism", ".nm", ".pm")
-
 
 def fail(message: str, code: int) -> None:
     click.echo(f"error: {message}", err=True)

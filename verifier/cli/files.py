@@ -12,10 +12,10 @@ import click
 from twinguard.generator import bundled_scenarios, load_scenario, render_model
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.options import PRISM_SUFFIXES
 
 from . import _progress
 from ._common import (
-    PRISM_SUFFIXES,
     force_option,
     guarded,
     isolated,

@@ -14,16 +14,17 @@ from twinguard.verifier.core.options import (
     DEFAULT_ALPHA,
     DEFAULT_CREDIBILITY,
     DEFAULT_EPSILON,
+    DEFAULT_MODE,
     DEFAULT_PRECISION,
     DEFAULT_THRESHOLD,
     ESTIMATORS,
     MODES,
+    PRISM_SUFFIXES,
 )
-from twinguard.verifier.core.runs import json_safe, run_folder
+from twinguard.verifier.core.runs import run_folder
 
 from . import _progress
 from ._common import (
-    PRISM_SUFFIXES,
     betas,
     fixed_values,
     force_option,
@@ -81,7 +82,7 @@ from ._main import main
 @click.option(
     "--mode",
     type=click.Choice(MODES),
-    default="penalty",
+    default=DEFAULT_MODE,
     show_default=True,
     help="penalty: the min expected cost scheduler (failure cost included) and its safety; "
     "constrained: the cheapest scheduler with P[!crash U goal] >= threshold.",
@@ -186,8 +187,8 @@ def verify(
     Exit codes: 0 holds (or nothing to decide), 1 violated, 3 inconclusive, 2 bad input, 4 certificate
     disagreement or Storm failure.
     """
-    from twinguard.reports import render_run, write_verify_report
-    from twinguard.verifier.planning import EXIT_CODES, Spec, VerifyOptions, verify_prism, verify_scenario
+    from twinguard.verifier.api.verify import run_verification
+    from twinguard.verifier.planning import Spec, VerifyOptions, check_scenario_options
 
     fixed = fixed_values(q_gen, q_agg, params)
     opts = VerifyOptions(
@@ -202,7 +203,6 @@ def verify(
         constants=pairs(consts, "--const"),
         spec=Spec(goal=goal_label, crash=crash_label, reward=reward, done=done_label or None),
         max_states=max_states,
-        force=force,
         credibility=credibility,
     )
     opts.posteriors = betas(pairs(posteriors, "--posterior"), "--posterior")
@@ -216,52 +216,38 @@ def verify(
         if not Path(target).is_file():
             raise UsageError("no such PRISM file", hint=f"verify {target}")
     else:
-        if opts.constants:
-            raise UsageError("--const is for PRISM files; a scenario fixes its constants itself")
+        check_scenario_options(opts)
         scenario = load(target)
         name, source = scenario.name, scenario.path
         _check_scenario_values(scenario, opts)
     if opts.state or opts.spec_given:
         _preflight(Path(target) if is_prism else None, scenario, opts, max_states=max_states, time_limit=time_limit)
+
+    def runner(fn, *args):
+        return isolated(
+            fn,
+            *args,
+            what=f"verifying {target if is_prism else name}",
+            file=str(target) if is_prism else scenario.path,
+            max_states=max_states,
+            time_limit=time_limit,
+        )
+
     with run_folder_scope(out_dir or run_folder(name), "verify", force=force, inputs=(source,)) as out:
-        if is_prism:
-            report = isolated(
-                verify_prism,
-                Path(target),
-                out,
-                opts,
-                what=f"verifying {target}",
-                file=str(target),
-                max_states=max_states,
-                time_limit=time_limit,
-            )
-        else:
-            report = isolated(
-                verify_scenario,
-                scenario,
-                out,
-                opts,
-                what=f"verifying {name}",
-                file=scenario.path,
-                max_states=max_states,
-                time_limit=time_limit,
-            )
-        paths = write_verify_report(report, out)
-        if html:
-            opts.say("drawing the figures and writing report.html")
-            render_run(out, html=True, md=False)
-            paths = (*paths, out / "report.html")
+        result = run_verification(Path(target) if is_prism else scenario, opts, runner=runner)
+        paths = result.write(out, html=html, force=force, progress=opts.say)
+    report = result.verification.report_in(out)
     timings = report.get("timings") or {}
     _progress.detail(
         "timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in timings.items() if isinstance(v, (int, float)))
     )
     if as_json:
-        click.echo(json.dumps(json_safe(report), indent=2))
+        click.echo(json.dumps(result.to_json(out), indent=2))
     else:
         text = verify_summary(report, paths)
         first, _, rest = text.partition("\n")
         click.echo(_progress.verdict_style(first, report["verdict"]) + ("\n" + rest if rest else ""))
-    sys.exit(EXIT_CODES[report["verdict"]])
+    sys.exit(result.exit_code)
 
 
 def _check_scenario_values(scenario, opts) -> None:

@@ -18,6 +18,7 @@ ESTIMATORS = RISK_MEASURES + ("fixed", ROBUST)
 # penalty: the min expected cost scheduler (failure cost included); constrained: the cheapest
 # scheduler with P[!crash U goal] >= p
 MODES = ("penalty", "constrained")
+DEFAULT_MODE = "penalty"  # the paper's "best estimate" case
 # exact: the damage state is observed; strain: estimated from simulated strain sensors
 SENSING = ("exact", "strain")
 # how an observed step becomes Bernoulli trials of its manoeuvre class: one per panel (each panel's
@@ -30,6 +31,8 @@ PLANNERS = ("engine", "storm")
 DEFAULT_PLANNER = "engine"
 DEFAULT_FAST_PATH = True  # the engine flies a policy certified at the new estimate before Storm's solve
 DEFAULT_GAP = 0.01  # the engine's fast path holds while the logged gap stays within 1 %
+# the file names a PRISM model has (any other target of verify or inspect names a scenario)
+PRISM_SUFFIXES = (".prism", ".nm", ".pm")
 # how `predict` computes the paper's network: numpy, or pgmpy's variable elimination (exact, slow)
 ENGINES = ("numpy", "pgmpy")
 

@@ -82,13 +82,13 @@ def mean(d: Beta) -> float:
 
 
 def var(d: Beta, alpha: float) -> float:
-    _check_level("alpha", alpha)
+    check_level("alpha", alpha)
     return quantile(d, 1.0 - alpha)
 
 
 def cvar(d: Beta, alpha: float) -> float:
     """Upper-tail CVaR at level alpha, in closed form."""
-    _check_level("alpha", alpha)
+    check_level("alpha", alpha)
     if alpha == 1.0:
         return mean(d)
     v = var(d, alpha)
@@ -99,12 +99,18 @@ def cvar(d: Beta, alpha: float) -> float:
 
 
 def worst(d: Beta, epsilon: float) -> float:
-    if not 0.0 < epsilon <= 0.5:
-        raise UsageError(f"epsilon must lie in (0, 0.5] (the worst case is an upper quantile), got {epsilon}")
+    check_epsilon(epsilon)
     return quantile(d, 1.0 - epsilon)
 
 
-def _check_level(name: str, level: float) -> None:
+def check_epsilon(epsilon: float) -> None:
+    """The worst case's epsilon: in (0, 0.5] (an upper quantile)."""
+    if not 0.0 < epsilon <= 0.5:
+        raise UsageError(f"epsilon must lie in (0, 0.5] (the worst case is an upper quantile), got {epsilon}")
+
+
+def check_level(name: str, level: float) -> None:
+    """A tail level (VaR / CVaR alpha): in (0, 1]."""
     if not 0.0 < level <= 1.0:
         raise UsageError(f"{name} must lie in (0, 1], got {level}")
 

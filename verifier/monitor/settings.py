@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, fields
 from types import MappingProxyType
 from typing import Any
 
+from twinguard.verifier.core import risk
 from twinguard.verifier.core.errors import LogError, UsageError, show_name
 from twinguard.verifier.core.options import (
     DEFAULT_ALPHA,
@@ -60,6 +61,17 @@ def _in(name: str, value: object, lo: float, hi: float, *, lo_open: bool = False
         raise SettingError(name, f"must be a number in {left}{lo:g}, {hi:g}{right}, got {value!r}")
 
 
+def _rule(name: str, value: object, check) -> None:
+    """``check(value)``: a rule written where it belongs (the risk measures', the options'), its
+    words kept and its own naming of the setting left out."""
+    if not _number(value):
+        raise SettingError(name, f"must be a number, got {value!r}")
+    try:
+        check(value)
+    except UsageError as e:
+        raise SettingError(name, e.message.removeprefix(f"--{name} ").removeprefix(f"{name} "), e.hint) from None
+
+
 def _one_of(name: str, value: object, choices: tuple[str, ...]) -> None:
     if value not in choices:
         raise SettingError(name, f"must be one of {', '.join(choices)}, got {value!r}")
@@ -98,8 +110,8 @@ class MissionSettings:
                 _in(f"true_q.{show_name(k)}", q, 0.0, 1.0)
             object.__setattr__(self, "true_q", MappingProxyType(dict(self.true_q)))
         _one_of("estimator", self.estimator, RISK_MEASURES + (ROBUST,))
-        _in("alpha", self.alpha, 0.0, 1.0, lo_open=True)
-        _in("epsilon", self.epsilon, 0.0, 0.5, lo_open=True)
+        _rule("alpha", self.alpha, lambda a: risk.check_level("alpha", a))
+        _rule("epsilon", self.epsilon, risk.check_epsilon)
         _in("threshold", self.threshold, 0.0, 1.0)
         _one_of("mode", self.mode, MODES)
         if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
@@ -111,10 +123,7 @@ class MissionSettings:
             raise SettingError("fast_path", f"must be true or false, got {self.fast_path!r}")
         _in("gap", self.gap, 0.0, 1.0)
         if self.estimator == ROBUST:
-            try:
-                check_credibility(self.credibility)  # type: ignore[arg-type]
-            except UsageError as e:  # the rule's own words, without the option's name
-                raise SettingError("credibility", e.message.removeprefix("--credibility "), e.hint) from None
+            _rule("credibility", self.credibility, check_credibility)
         elif self.credibility is not None:
             raise SettingError("credibility", "is for the robust estimator only")
         _one_of("source", self.source, SOURCES)

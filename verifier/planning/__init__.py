@@ -7,7 +7,9 @@
 * :class:`Solver` -- the cheapest scheduler with P[!crash U goal] >= p (constrained mode);
 * :func:`estimates_for` -- the values a model is instantiated with;
 * :func:`verify_scenario` / :func:`verify_prism` / :func:`verify_built` with :class:`VerifyOptions`
-  -- the whole ``twinguard verify`` as data; :mod:`.schedulers` writes the scheduler files.
+  -- the whole ``twinguard verify`` as data, a :class:`Verification` (the report, the scheduler
+  documents, the rendered model) that writes its files on request; :mod:`.schedulers` makes the
+  scheduler documents.
 
 Talks to Storm only through :mod:`twinguard.verifier.storm`; never imports the reports.
 """
@@ -18,7 +20,8 @@ from .checker import Analysis, Checker
 from .constrained import ConstrainedResult, Solver
 from .estimates import estimates_for
 from .spec import Spec
-from .verify import EXIT_CODES, VerifyOptions, verify_built, verify_prism, verify_scenario
+from .verification import Verification
+from .verify import EXIT_CODES, VerifyOptions, check_scenario_options, verify_built, verify_prism, verify_scenario
 
 __all__ = [
     "Box",
@@ -32,6 +35,8 @@ __all__ = [
     "ConstrainedResult",
     "estimates_for",
     "VerifyOptions",
+    "Verification",
+    "check_scenario_options",
     "verify_built",
     "verify_scenario",
     "verify_prism",

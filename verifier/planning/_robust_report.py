@@ -55,9 +55,17 @@ def _at_point(built, checker: Checker, choices: np.ndarray, q: dict, state: int,
 
 
 def robust_section(
-    prism: Path, program, opts, estimates: dict, threshold: float, out_dir: Path, report: dict, credibility: float
+    prism: Path,
+    program,
+    opts,
+    estimates: dict,
+    threshold: float,
+    documents: dict[str, dict],
+    report: dict,
+    credibility: float,
 ) -> None:
-    """Add the robust section to ``report`` (in place; see the module docstring)."""
+    """Add the robust section to ``report`` and the robust plan's document to ``documents`` (in
+    place; see the module docstring)."""
     t0 = time.perf_counter()
     opts.say(f"robust: building the parametric model of {Path(prism).name}")
     built = storm.build(prism, opts.constants, opts.properties, program=program)
@@ -88,8 +96,10 @@ def robust_section(
     q_point = {n: e["value"] for n, e in estimates.items()}
     choices = plan.local_choices(planner.groups)
     p_safety, p_cost, dtmc = _at_point(built, checker, choices, q_point, state, stopping)
-    path = out_dir / "scheduler_robust.json"
-    summary = schedulers.export(dtmc, built.program, built.variables, path, objective=plan.objective)
+    name = "scheduler_robust.json"
+    documents[name], summary = schedulers.scheduler_document(
+        dtmc, built.program, built.variables, objective=plan.objective
+    )
     # the CVaR plan (the min-cost scheduler at the point estimates) over the same box
     opts.say("robust: the CVaR plan over the box")
     t1 = time.perf_counter()
@@ -145,7 +155,7 @@ def robust_section(
             "at_estimates": p_cost.value - c_cost.value,
             "worst_case": wc["value"] - cvar_cert["worst_case_cost"]["value"],
         },
-        "scheduler": {"path": str(path), "objective": plan.objective, "summary": summary},
+        "scheduler": {"path": name, "objective": plan.objective, "summary": summary},
         "timings": timings,
     }
     report["safety_verdict"] = verdict

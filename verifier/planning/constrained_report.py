@@ -1,5 +1,5 @@
-"""The constrained part of a verify report: solve, export every certified scheduler, and say
-whether the cheapest scheduler with P[!crash U goal] >= p holds."""
+"""The constrained part of a verify report: solve, make every certified scheduler's document, and
+say whether the cheapest scheduler with P[!crash U goal] >= p holds."""
 
 from __future__ import annotations
 
@@ -12,11 +12,20 @@ from .constrained import Solver
 
 
 def constrained_section(
-    built, mdp, spec, precision: float, result, threshold: float, out_dir, timings: dict, policy_map: bool = False
+    built,
+    mdp,
+    spec,
+    precision: float,
+    result,
+    threshold: float,
+    documents: dict[str, dict],
+    timings: dict,
+    policy_map: bool = False,
 ) -> dict:
-    """Minimum expected cost subject to P[!crash U goal] >= threshold, with certified schedulers;
-    with ``policy_map`` also the map (policy_map.json) of the scheduler the verdict is about: the
-    constrained optimum, or the safest scheduler when no scheduler meets p."""
+    """Minimum expected cost subject to P[!crash U goal] >= threshold, with certified schedulers
+    (their documents added to ``documents``, file name -> document); with ``policy_map`` also the
+    map (policy_map.json) of the scheduler the verdict is about: the constrained optimum, or the
+    safest scheduler when no scheduler meets p."""
     t0 = time.perf_counter()
     solver = Solver(mdp, built.program, spec, precision)
     res = solver.solve(
@@ -28,14 +37,9 @@ def constrained_section(
     def describe(name, pol, objective):
         if pol is None:
             return None
-        info = schedulers.export_policy(
-            solver.pm,
-            pol,
-            solver.original,
-            built.program,
-            built.variables,
-            out_dir / f"scheduler_{objective}.json",
-            objective,
+        file = f"scheduler_{objective}.json"
+        documents[file], info = schedulers.policy_document(
+            solver.pm, pol, solver.original, built.program, built.variables, file, objective
         )
         return {
             **pol.point(),
@@ -83,8 +87,8 @@ def constrained_section(
     chosen, objective = (res.optimal, "constrained") if res.feasible else (res.safest, "max_safety")
     out["_policy_map"] = None
     if policy_map and chosen is not None:
-        out["_policy_map"] = schedulers.export_policy_map_of(
-            solver.pm, chosen, solver.original, built, out_dir / "policy_map.json", objective=objective
+        documents["policy_map.json"], out["_policy_map"] = schedulers.policy_map_document_of(
+            solver.pm, chosen, solver.original, built, objective=objective
         )
     out["verdict"] = verdict
     out["clause"] = clause

@@ -2,7 +2,10 @@
 (``twinguard.scheduler/1``: every state it reaches, its valuation and action), a memoryless
 randomised policy ({action: probability} per reachable state), and the policy map
 (``twinguard.policy-map/1``: the action in *every* decision state of the MDP, what a figure draws;
-for a randomised policy its most probable action, and the distributions where it mixes)."""
+for a randomised policy its most probable action, and the distributions where it mixes).
+
+Each document is made in memory first (``*_document``: the document and what a report says of it);
+:func:`write_document` writes one (compact JSON, one line)."""
 
 from __future__ import annotations
 
@@ -26,9 +29,9 @@ def _rows(table: np.ndarray, variables: list[str], booleans: set[str]) -> list[l
     return [[bool(x) if f else int(x) for x, f in zip(row, flags)] for row in table.tolist()]
 
 
-def _write(path: Path, doc: dict) -> None:
+def write_document(path: Path, doc: dict) -> Path:
     """Compact JSON, one line: atomically, never through a symbolic link."""
-    write_text(path, json.dumps(doc, separators=(",", ":")) + "\n")
+    return write_text(path, json.dumps(doc, separators=(",", ":")) + "\n")
 
 
 def summary(rows: list[list], initial_row: list | None) -> dict:
@@ -43,34 +46,40 @@ def summary(rows: list[list], initial_row: list | None) -> dict:
 def export(induced, program, variables: list[str], path: Path, *, objective: str) -> dict:
     """Write the JSON of the deterministic scheduler whose induced chain is ``induced``; return its
     summary (for the report)."""
+    doc, out = scheduler_document(induced, program, variables, objective=objective)
+    write_document(path, doc)
+    return out
+
+
+def scheduler_document(induced, program, variables: list[str], *, objective: str) -> tuple[dict, dict]:
+    """The JSON of the deterministic scheduler whose induced chain is ``induced``, and its summary
+    (for the report)."""
     values = storm.state_values(induced, program, variables)
     arrays = storm.export_arrays(induced)
     rows = [
         row + [arrays.action_of(s)] for s, row in enumerate(_rows(values, variables, storm.boolean_variables(program)))
     ]
     init = induced.initial_states[0]
-    _write(
-        path,
-        {
-            "schema": schemas.SCHEDULER,
-            "objective": objective,
-            "kind": "memoryless deterministic",
-            "variables": variables + ["action"],
-            "initial_state": init,
-            "states": rows,
-        },
-    )
+    doc = {
+        "schema": schemas.SCHEDULER,
+        "objective": objective,
+        "kind": "memoryless deterministic",
+        "variables": variables + ["action"],
+        "initial_state": init,
+        "states": rows,
+    }
     out = summary(rows, rows[init])
     out["initial_valuation"] = dict(zip(variables, rows[init][:-1]))
-    return out
+    return doc, out
 
 
-def export_policy(
-    pm: PolicyModel, pol: Policy, original, program, variables: list[str], path: Path, objective: str
-) -> dict:
-    """Write a memoryless (possibly randomised) policy of the constrained solver: for each state it
+def policy_document(
+    pm: PolicyModel, pol: Policy, original, program, variables: list[str], name: str, objective: str
+) -> tuple[dict, dict]:
+    """A memoryless (possibly randomised) policy of the constrained solver: for each state it
     reaches, the state valuation and {action: probability}. ``original``: the caller's model, whose
-    state valuations name the states (the solver's may be a renumbered part of it)."""
+    state valuations name the states (the solver's may be a renumbered part of it). The document,
+    and what a report says of it (``path``: its file's ``name``)."""
     P, _ = pm.policy_matrix(pol.probs)
     reach = np.sort(breadth_first_order(P, pm.init, directed=True, return_predecessors=False))
     table = storm.state_values(original, program, variables)
@@ -88,20 +97,17 @@ def export_policy(
         randomised += len(dist) > 1
         rows.append(values[s] + [dist])
     kind = "memoryless deterministic" if pol.deterministic else "memoryless randomised"
-    _write(
-        path,
-        {
-            "schema": schemas.SCHEDULER,
-            "objective": objective,
-            "kind": kind,
-            "variables": variables + ["action"],
-            "initial_state": int(np.searchsorted(reach, pm.init)),
-            "states": rows,
-            "source": pol.source,
-        },
-    )
-    return {
-        "path": str(path),
+    doc = {
+        "schema": schemas.SCHEDULER,
+        "objective": objective,
+        "kind": kind,
+        "variables": variables + ["action"],
+        "initial_state": int(np.searchsorted(reach, pm.init)),
+        "states": rows,
+        "source": pol.source,
+    }
+    return doc, {
+        "path": name,
         "objective": objective,
         "kind": kind,
         "reachable_states": len(rows),
@@ -111,13 +117,20 @@ def export_policy(
 
 
 def export_policy_map(mdp, sched, built, path: Path, *, objective: str, damage: dict | None = None) -> dict:
+    """Write the Storm scheduler's map (:func:`policy_map_document`); what a report says of it."""
+    doc, info = policy_map_document(mdp, sched, built, objective=objective, damage=damage)
+    write_document(path, doc)
+    return {"path": str(path), **info}
+
+
+def policy_map_document(mdp, sched, built, *, objective: str, damage: dict | None = None) -> tuple[dict, dict]:
     """The Storm scheduler's action in every decision state of the MDP (not only those it reaches).
     Rows: the variable values (``built.variables`` order), then the action."""
     arrays = storm.export_arrays(mdp)
     rows = arrays.groups[:-1] + storm.scheduler_choices(sched, mdp.nr_states)
     actions = [arrays.action_of(c) for c in rows.tolist()]
     table = storm.state_values(mdp, built.program, built.variables)
-    return _write_map(actions, table, built.variables, int(mdp.initial_states[0]), path, objective, damage)
+    return _map_document(actions, table, built.variables, int(mdp.initial_states[0]), objective, damage)
 
 
 def export_policy_rows(
@@ -134,10 +147,12 @@ def export_policy_rows(
     parametric model whose rows ``action_names`` names; ``only`` (bool per state): the states it
     was planned for (the engine plans the states ahead of the current one), the others left out."""
     actions = [action_names[int(c)] if only is None or only[s] else None for s, c in enumerate(rows)]
-    return _write_map(actions, built.state_table(), built.variables, initial, path, objective, None)
+    doc, info = _map_document(actions, built.state_table(), built.variables, initial, objective, None)
+    write_document(path, doc)
+    return {"path": str(path), **info}
 
 
-def export_policy_map_of(pm: PolicyModel, pol: Policy, original, built, path: Path, *, objective: str) -> dict:
+def policy_map_document_of(pm: PolicyModel, pol: Policy, original, built, *, objective: str) -> tuple[dict, dict]:
     """The map of a (possibly randomised) policy of the constrained solver, in every decision state
     of its model: each row carries the policy's most probable action, and ``mixed`` lists the rows
     where it randomises, with the whole distribution ({action: probability})."""
@@ -152,21 +167,20 @@ def export_policy_map_of(pm: PolicyModel, pol: Policy, original, built, path: Pa
         actions.append(names[int(np.argmax(probs))] if hi > lo else None)
         if np.count_nonzero(probs > 0) > 1:
             mixed[s] = {(n or f"choice{k}"): float(q) for k, (n, q) in enumerate(zip(names, probs)) if q > 0}
-    info = _write_map(actions, table, built.variables, pm.init, path, objective, None, mixed=mixed)
+    doc, info = _map_document(actions, table, built.variables, pm.init, objective, None, mixed=mixed)
     info["randomised_states"] = len(mixed)
-    return info
+    return doc, info
 
 
-def _write_map(
+def _map_document(
     actions: list,
     table: np.ndarray,
     variables: list[str],
     initial: int,
-    path: Path,
     objective: str,
     damage: dict | None,
     mixed: dict[int, dict] | None = None,
-) -> dict:
+) -> tuple[dict, dict]:
     keep = [
         s
         for s, a in enumerate(actions)
@@ -184,5 +198,4 @@ def _write_map(
     if mixed is not None:  # a randomised policy: row index -> its distribution where it mixes
         doc["kind"] = "memoryless randomised" if mixed else "memoryless deterministic"
         doc["mixed"] = [[row, mixed[s]] for row, s in enumerate(keep) if s in mixed]
-    _write(path, doc)
-    return {"path": str(path), "objective": objective, "decision_states": len(out)}
+    return doc, {"objective": objective, "decision_states": len(out)}

@@ -1,21 +1,28 @@
 """verify, end to end: scenario (or PRISM file) -> model built once -> estimates -> instantiate ->
-check -> schedulers -> certificate -> the report as data (``twinguard.safety-report/1``). Writing
-the report's files is the reports package's job; this module writes only the schedulers."""
+check -> schedulers -> certificate -> the report as data (``twinguard.safety-report/1``), with the
+scheduler documents and the rendered model, in a :class:`~.verification.Verification`. Nothing is
+written to an output folder here: :meth:`Verification.write_files` writes the schedulers and the
+model, the reports package the report's own files."""
 
 from __future__ import annotations
 
+import contextlib
+import tempfile
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from twinguard.generator import Scenario, read_settings, settings_from_estimates, write_model
+from twinguard.generator import Scenario, model_files, read_settings, settings_from_estimates
 from twinguard.verifier import storm
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.bounds import safety_clause, verdict_of
 from twinguard.verifier.core.errors import LimitError, UsageError
+from twinguard.verifier.core.files import write_text
 from twinguard.verifier.core.options import (
     DEFAULT_CREDIBILITY,
     DEFAULT_MAX_STATES,
+    DEFAULT_MODE,
     DEFAULT_PRECISION,
     DEFAULT_THRESHOLD,
     MODES,
@@ -31,8 +38,10 @@ from .constrained_report import constrained_section
 from .estimates import estimates_for
 from .properties import check_properties, overall_verdict, properties_verdict
 from .spec import Spec
+from .verification import Verification
 
 EXIT_CODES = {"holds": 0, "computed": 0, "violated": 1, "inconclusive": 3, "error": 4}
+POLICY_MAP = "policy_map.json"  # the map of the scheduler the verdict is about (a scenario's)
 
 
 @dataclass
@@ -48,11 +57,10 @@ class VerifyOptions:
     constants: dict[str, str] = field(default_factory=dict)
     spec_given: bool = False  # the user named labels/reward explicitly: they must exist
     progress: object = None  # callable(str) told of each stage (the CLI prints it on stderr)
-    mode: str = "penalty"  # penalty: min expected cost; constrained: min cost s.t. safety >= p
+    mode: str = DEFAULT_MODE  # penalty: min expected cost; constrained: min cost s.t. safety >= p
     posteriors: dict = field(default_factory=dict)  # parameter -> risk.Beta replacing the prior
     state: dict | None = None  # verify from this state (variable -> value) instead of the initial one
     max_states: int = DEFAULT_MAX_STATES
-    force: bool = False  # replace a NAME.prism twinguard did not write
     credibility: float | None = None  # robust estimator: the credible box's mass (None: the scenario's)
 
     def say(self, stage: str) -> None:
@@ -86,26 +94,28 @@ def _safety_spec(built, opts: VerifyOptions, scenario, source: str) -> tuple[Spe
     return spec, has_safety
 
 
-def _plan(built, mdp, spec: Spec, opts: VerifyOptions, threshold: float, out_dir: Path, scenario, timings: dict):
-    """(analysis, scheduler info, policy map, constrained section): the checks, the certificate and
-    the exported schedulers."""
+def _plan(built, mdp, spec: Spec, opts: VerifyOptions, threshold: float, documents: dict, scenario, timings: dict):
+    """(analysis, scheduler info, policy map info, constrained section): the checks, the
+    certificate and the schedulers' documents (added to ``documents``)."""
     opts.say("checking safety and cost, certifying the schedulers")
     result = Checker(built.program, spec, opts.precision).analyse(mdp, threshold)
     timings.update(result.timings)
-    path = out_dir / ("scheduler_min_cost.json" if opts.mode == "constrained" else "scheduler.json")
-    summary = schedulers.export(result.induced, built.program, built.variables, path, objective="min_cost")
-    sched_info = {"path": str(path), "objective": "min_cost", "summary": summary}
+    name = "scheduler_min_cost.json" if opts.mode == "constrained" else "scheduler.json"
+    documents[name], summary = schedulers.scheduler_document(
+        result.induced, built.program, built.variables, objective="min_cost"
+    )
+    sched_info = {"path": name, "objective": "min_cost", "summary": summary}
     policy_map = constrained = None
     if opts.mode == "constrained":  # the map of the scheduler the verdict is about
         opts.say("constrained planning: Pareto search, multi(), LP, certificates")
         constrained = constrained_section(
-            built, mdp, spec, opts.precision, result, threshold, out_dir, timings, policy_map=scenario is not None
+            built, mdp, spec, opts.precision, result, threshold, documents, timings, policy_map=scenario is not None
         )
         sched_info = constrained.pop("_scheduler")
         policy_map = constrained.pop("_policy_map")
     elif scenario is not None:
-        policy_map = schedulers.export_policy_map(
-            mdp, result.scheduler, built, out_dir / "policy_map.json", objective="min_cost"
+        documents[POLICY_MAP], policy_map = schedulers.policy_map_document(
+            mdp, result.scheduler, built, objective="min_cost"
         )
     return result, sched_info, policy_map, constrained
 
@@ -220,16 +230,15 @@ def with_settings_of(prism: Path, parameters: list[str], opts: VerifyOptions) ->
 
 def verify_built(
     built,
-    out_dir: Path,
     opts: VerifyOptions,
     *,
     estimates: dict,
     scenario: Scenario | None = None,
     source: str,
     render_seconds: float = 0.0,
-) -> dict:
+) -> Verification:
     """Everything after the build (``built``: a plain MDP at the estimates): checks, certificate,
-    scheduler export, the report as data."""
+    the schedulers' documents, the report as data."""
     t_total = time.perf_counter()
     threshold = _threshold(opts, scenario)
     t0 = time.perf_counter()
@@ -240,9 +249,10 @@ def verify_built(
     if opts.mode not in MODES:
         raise UsageError(f"unknown mode {opts.mode!r}", hint=f"use {' or '.join(MODES)}")
     result = sched_info = policy_map = constrained = None
+    documents: dict[str, dict] = {}
     if has_safety or scenario is not None:
         result, sched_info, policy_map, constrained = _plan(
-            built, mdp, spec, opts, threshold, out_dir, scenario, timings
+            built, mdp, spec, opts, threshold, documents, scenario, timings
         )
     t0 = time.perf_counter()
     properties = check_properties(built, mdp, opts.precision)
@@ -250,7 +260,7 @@ def verify_built(
         timings["properties"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_total + built.build_seconds + render_seconds
     verdicts = _verdict(result, constrained, properties, threshold, opts.mode)
-    return {
+    report = {
         "schema": schemas.REPORT,
         "created": now(),
         "model": {
@@ -272,26 +282,26 @@ def verify_built(
         **verdicts,
         "certificate": _certificate(result, constrained),
         "scheduler": sched_info,
-        "policy_map": Path(policy_map["path"]).name if policy_map else None,
+        "policy_map": POLICY_MAP if policy_map else None,
         "scenario": scenario.report_context() if scenario else None,
         "timings": timings,
         "versions": {"twinguard": version(), **storm.versions()},
         "precision": opts.precision,
     }
+    return Verification(report, documents)
 
 
 def _verify_file(
     prism: Path,
-    out_dir: Path,
     opts: VerifyOptions,
     *,
     scenario: Scenario | None,
     source: str,
     render_seconds: float = 0.0,
-) -> dict:
+) -> Verification:
     """Parse, estimate the parameters, build once at the estimates (the values substituted
     everywhere in the model and the properties), verify."""
-    opts.say(f"parsing {prism}")
+    opts.say(f"parsing {prism.name if scenario else prism}")
     program = storm.define_constants(storm.parse_program(prism), opts.constants, str(prism))
     storm.check_structure_defined(program, str(prism))
     parameters = storm.parameter_names(program)
@@ -315,12 +325,13 @@ def _verify_file(
     if built.size["states"] > opts.max_states:
         raise LimitError(
             f"the model has {built.size['states']:,} states, more than --max-states {opts.max_states:,}",
-            file=str(prism),
+            file=scenario.path if scenario else str(prism),
             hint="raise --max-states to check it",
         )
-    report = verify_built(
-        built, out_dir, opts, estimates=estimates, scenario=scenario, source=source, render_seconds=render_seconds
+    done = verify_built(
+        built, opts, estimates=estimates, scenario=scenario, source=source, render_seconds=render_seconds
     )
+    report = done.report
     report["settings"] = settings
     if (opts.estimator or (scenario.verify.estimator if scenario else None)) == ROBUST:
         credibility = (
@@ -329,14 +340,29 @@ def _verify_file(
             else (getattr(scenario.verify, "credibility", DEFAULT_CREDIBILITY) if scenario else DEFAULT_CREDIBILITY)
         )
         robust_section(
-            prism, program, opts, estimates, report["threshold"], out_dir, report, check_credibility(credibility)
+            prism,
+            program,
+            opts,
+            estimates,
+            report["threshold"],
+            done.documents,
+            report,
+            check_credibility(credibility),
         )
-    return report
+    return done
 
 
-def verify_scenario(scenario: Scenario, out_dir: Path, opts: VerifyOptions) -> dict:
-    """The scenario rendered into ``out_dir`` (NAME.prism, and NAME.props with the settings this
-    verification uses), then verified."""
+def check_scenario_options(opts: VerifyOptions) -> None:
+    """What a scenario cannot take (before any work)."""
+    if opts.constants:
+        raise UsageError("--const is for PRISM files; a scenario fixes its constants itself")
+
+
+def verify_scenario(scenario: Scenario, opts: VerifyOptions, work_dir: Path | None = None) -> Verification:
+    """The scenario rendered (NAME.prism, and NAME.props with the settings this verification
+    uses), then verified. Storm parses the model from a file: it is rendered into ``work_dir``
+    (default: a temporary folder, removed again), and the verification keeps both texts."""
+    check_scenario_options(opts)
     scenario.check_size(opts.max_states)
     t0 = time.perf_counter()
     parameters = list(scenario.parameters)
@@ -349,13 +375,28 @@ def verify_scenario(scenario: Scenario, out_dir: Path, opts: VerifyOptions) -> d
         fixed=opts.fixed,
         posteriors=opts.posteriors,
     )
-    prism, _ = write_model(
-        scenario, out_dir, force=opts.force, settings=settings_from_estimates(_threshold(opts, scenario), estimates)
-    )
-    return _verify_file(
-        prism, out_dir, opts, scenario=scenario, source=scenario.path, render_seconds=time.perf_counter() - t0
-    )
+    files = model_files(scenario, settings_from_estimates(_threshold(opts, scenario), estimates))
+    with _folder(work_dir) as folder:
+        for name, text in files.items():
+            write_text(folder / name, text)
+        prism = folder / f"{scenario.name}.prism"
+        done = _verify_file(
+            prism, opts, scenario=scenario, source=scenario.path, render_seconds=time.perf_counter() - t0
+        )
+    done.model_files.update(files)
+    done.report["model"]["prism"] = prism.name  # written beside the report (Verification.report_in)
+    return done
 
 
-def verify_prism(path: Path, out_dir: Path, opts: VerifyOptions) -> dict:
-    return _verify_file(Path(path), out_dir, opts, scenario=None, source=str(path))
+def verify_prism(path: Path, opts: VerifyOptions) -> Verification:
+    return _verify_file(Path(path), opts, scenario=None, source=str(path))
+
+
+@contextlib.contextmanager
+def _folder(work_dir: Path | None) -> Iterator[Path]:
+    """``work_dir``, or a temporary folder for the length of the block."""
+    if work_dir is not None:
+        yield Path(work_dir)
+        return
+    with tempfile.TemporaryDirectory(prefix="twinguard-verify-") as tmp:
+        yield Path(tmp)
