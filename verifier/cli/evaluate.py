@@ -9,7 +9,6 @@ from pathlib import Path
 
 import click
 
-from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.options import DEFAULT_PRECISION
 
 from ._common import fixed_values, guarded, integers, json_option, pairs, q_options
@@ -74,51 +73,24 @@ def evaluate(target, q_gen, q_agg, params, region, from_state, model, consts, th
     Exit codes: 0 done (with --threshold: holds), 1 violated, 3 inconclusive (only with --threshold),
     2 bad input, 4 Storm failure or bounds that contradict each other.
     """
-    from twinguard.verifier.planning import EXIT_CODES
-    from twinguard.verifier.planning import evaluate as es
+    from twinguard.verifier.api.evaluate import Evaluation, evaluation_document
 
-    path = Path(target)
-    if path.is_dir():
-        sched_path, why = es.pick_scheduler(path)
-    elif path.is_file():
-        sched_path, why = path, "the file given"
-    else:
-        raise UsageError(f"{target}: no such run folder or scheduler file")
-    stored = es.read_scheduler(sched_path)
-    prism = model if model is not None else es.find_model(sched_path.parent)
-    if not prism.is_file():
-        raise UsageError(f"{prism}: no such PRISM file", hint="--model FILE.prism")
-    point = fixed_values(q_gen, q_agg, params)
-    if region is not None and point:
-        raise UsageError("give either a point (--q-gen/--q-agg/--param) or --region, not both")
-    source = None
-    if region is None and not point:
-        point = es.run_estimates(sched_path.parent)
-        if point is None:
-            raise UsageError(
-                "say where to evaluate: --q-gen/--q-agg/--param NAME=Q, or --region",
-                hint="without them evaluate uses the estimates of the run folder's report.json",
-            )
-        source = "the run's estimates (report.json)"
     start = integers(pairs((from_state,), "--from-state"), "--from-state") if from_state else None
-    doc = es.evaluate_stored(
-        prism,
-        stored,
-        point=point,
+    doc = evaluation_document(
+        target,
+        model=model,
+        at=fixed_values(q_gen, q_agg, params),
         region=region,
         from_state=start,
         constants=pairs(consts, "--const"),
         threshold=threshold,
         precision=precision,
     )
-    doc["scheduler"]["picked"] = why
-    if source:
-        doc["point_source"] = source
     if as_json:
         click.echo(json.dumps(doc, indent=2))
     else:
         click.echo(_text(doc))
-    sys.exit(EXIT_CODES[doc["verdict"]] if "verdict" in doc else 0)
+    sys.exit(Evaluation.of(doc).exit_code)
 
 
 def _bounds(b: dict, digits: int = 6) -> str:

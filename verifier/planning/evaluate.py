@@ -76,6 +76,11 @@ def read_scheduler(path: str | Path) -> StoredScheduler:
         raise UsageError(f"{path}: the JSON is nested too deeply") from None
     except ValueError as e:
         raise UsageError(f"{path}: line {getattr(e, 'lineno', '?')}: not JSON ({json_problem(e)})") from None
+    return scheduler_of(doc, path)
+
+
+def scheduler_of(doc: object, path: str) -> StoredScheduler:
+    """Check a scheduler document (``twinguard.scheduler/1``); ``path``: the name its errors give."""
     if not isinstance(doc, dict) or doc.get("schema") != schemas.SCHEDULER:
         got = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
         raise _bad(
@@ -139,6 +144,15 @@ def read_scheduler(path: str | Path) -> StoredScheduler:
     )
 
 
+def verdict_scheduler(report: dict) -> str | None:
+    """The file name of the scheduler a verify report's verdict is about: the robust plan's for a
+    robust run, else the reported scheduler's (None: the report names none)."""
+    if isinstance(report.get("robust"), dict):
+        return "scheduler_robust.json"
+    info = report.get("scheduler")
+    return Path(info["path"]).name if isinstance(info, dict) and isinstance(info.get("path"), str) else None
+
+
 def pick_scheduler(run_dir: Path) -> tuple[Path, str]:
     """The scheduler of a run folder the verdict is about, and why it was picked."""
     found = sorted(run_dir.glob("scheduler*.json"))
@@ -156,8 +170,7 @@ def pick_scheduler(run_dir: Path) -> tuple[Path, str]:
         if isinstance(r, dict):
             if isinstance(r.get("robust"), dict) and (run_dir / "scheduler_robust.json").is_file():
                 return run_dir / "scheduler_robust.json", "the robust plan of the run (report.json: robust)"
-            info = r.get("scheduler")
-            name = Path(info["path"]).name if isinstance(info, dict) and isinstance(info.get("path"), str) else None
+            name = verdict_scheduler({k: v for k, v in r.items() if k != "robust"})
             if name and (run_dir / name).is_file():
                 return run_dir / name, "the scheduler the run's verdict is about (report.json: scheduler)"
     if len(found) == 1:
