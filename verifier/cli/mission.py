@@ -8,12 +8,10 @@ from pathlib import Path
 
 import click
 
-from twinguard.verifier.core import schemas
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.options import (
     DEFAULT_SEED,
 )
-from twinguard.verifier.core.outcomes import mission_exit_code
 from twinguard.verifier.core.runs import run_folder
 
 from . import _progress
@@ -80,12 +78,13 @@ def monitor(scenario, seed, observations, out_dir, log_path, resume, max_states,
       2  bad input;  4  certificate or Storm failure
     """
     from twinguard.reports import render_run
-    from twinguard.verifier import monitor as mon
+    from twinguard.verifier.api.mission import Mission
+    from twinguard.verifier.monitor.options import resumed_options
 
     opts, named = build_monitor_options(shared, seed, observations)
     log_path = _log_path(out_dir, log_path, resume)
-    if resume and log_path.exists() and b"\n" in log_path.read_bytes():  # (a torn header: start afresh)
-        opts = mon.merge_resume_settings(mon.settings_from_log(log_path), opts, named)
+    if resume:
+        opts = resumed_options(log_path, opts, named)
     s = load(scenario)
     s.check_size(max_states)  # the size estimate, then every option: before the build
     opts.resolve(s, list(s.parameters))
@@ -99,44 +98,34 @@ def monitor(scenario, seed, observations, out_dir, log_path, resume, max_states,
         keep=lambda folder: log_path.exists() and log_path.stat().st_size > 0,
     ) as work:
         _progress.say(f"building {s.name} (once for the whole mission)")
-        mm = mon.MissionModel(s, work, opts.precision, max_states, force=force)
-        settings = opts.resolve(s, mm.parameters)
+        mission = Mission(s, folder=work, precision=opts.precision, max_states=max_states, force=force)
+        settings = mission.resolve(opts)
         if settings.simulated:
             default = opts.seed is None and s.monitor.seed is None
             _progress.say(
                 f"simulating with seed {settings.seed}" + (" (the default; --seed N for another)" if default else "")
             )
-        summary, notes = _fly(mon, mm, settings, log_path, s.name, resume)
-    for note in notes:
+        result = _fly(mission, settings, log_path, s.name, resume)
+    for note in result.notes:
         _progress.warn(f"note: {note}")
     if html:
         render_run(log_path, html=True, md=True)
-    alerts = summary.get("alerts")
-    if summary.get("kind") == "pending":
-        alerts = _alerts_in(log_path)
-        if as_json:
-            click.echo(
-                json.dumps(
-                    {"schema": schemas.MISSION_SUMMARY, **summary, "alerts": alerts, "log": str(log_path)}, indent=2
-                )
-            )
-        else:
-            line = (
-                f"mission paused after {summary['t']} observations (the stream ended), {alerts} alert(s); "
-                f"continue with --resume --log {log_path}"
-            )
-            click.echo(_progress.verdict_style(line, "alert" if alerts else "paused"))
-        sys.exit(mission_exit_code(None, alerts))
     if as_json:
-        click.echo(json.dumps({"schema": schemas.MISSION_SUMMARY, **summary}, indent=2))
+        click.echo(json.dumps(result.to_json(), indent=2))
+    elif result.paused:
+        line = (
+            f"mission paused after {result.steps} observations (the stream ended), {result.alerts} alert(s); "
+            f"continue with --resume --log {log_path}"
+        )
+        click.echo(_progress.verdict_style(line, "alert" if result.alerts else "paused"))
     else:
-        text = mission_summary(summary, settings, log_path)
+        text = mission_summary(result.summary, settings, log_path)
         first, _, rest = text.partition("\n")
-        verdict = summary["outcome"] if summary["outcome"] == "crash" or not alerts else "alert"
+        verdict = result.outcome if result.outcome == "crash" or not result.alerts else "alert"
         click.echo(_progress.verdict_style(first, verdict) + "\n" + rest)
         if html:
             click.echo(f"report: {log_path.parent / 'report.html'}")
-    sys.exit(mission_exit_code(summary["outcome"], alerts))
+    sys.exit(result.exit_code)
 
 
 def _log_path(out_dir: Path | None, log_path: Path | None, resume: bool) -> Path | None:
@@ -152,7 +141,7 @@ def _log_path(out_dir: Path | None, log_path: Path | None, resume: bool) -> Path
     return log_path
 
 
-def _fly(mon, mm, settings, log_path: Path, name: str, resume: bool):
+def _fly(mission, settings, log_path: Path, name: str, resume: bool):
     """The mission with its progress: a bar on a terminal (one unit a manoeuvre, ending at the real
     number flown), one line a step off it; alerts and deviations always shown."""
     with _progress.progress(settings.steps, f"flying {name}") as bar:
@@ -175,14 +164,4 @@ def _fly(mon, mm, settings, log_path: Path, name: str, resume: bool):
                     f"{obs_dev['planned']}"
                 )
 
-        mission = mon.Mission(mm, settings, log_path, progress=tell, policy_maps=True)
-        summary = mission.run(resume=resume)
-    return summary, mission.notes
-
-
-def _alerts_in(log_path: Path) -> int:
-    """The alerted steps of a log so far (a paused mission has no summary to count them)."""
-    from twinguard.verifier.core.missionlog import read_log
-
-    _, steps, _, _ = read_log(log_path, repair=False)
-    return sum(1 for r in steps if r.get("alert"))
+        return mission.fly(settings, log=log_path, resume=resume, progress=tell)

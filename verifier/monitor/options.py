@@ -4,6 +4,7 @@ resume, the log's own settings) into :class:`~.settings.MissionSettings`."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 from twinguard.generator import Scenario
 from twinguard.verifier.core.errors import UsageError, show_names
@@ -166,3 +167,12 @@ def merge_resume_settings(logged: MissionSettings, opts: MonitorOptions, given: 
     if "true_q" not in given and logged.true_q:
         out.true_q = dict(logged.true_q)
     return out
+
+
+def resumed_options(log: Path, opts: MonitorOptions, given: set[str]) -> MonitorOptions:
+    """The options of a mission resumed from ``log``: those not ``given`` from the log's settings.
+    A log that does not exist yet, or holds only a header cut short, has none to give."""
+    log = Path(log)
+    if not log.exists() or b"\n" not in log.read_bytes():
+        return opts
+    return merge_resume_settings(settings_from_log(log), opts, given)
