@@ -164,5 +164,11 @@ def test_the_rules_catch_what_they_forbid():
     # a module with more than its layer, and only that one
     assert violations("twinguard.verifier.twin.prediction", "from twinguard.verifier import planning\n") == []
     assert violations("twinguard.verifier.twin.network", "from twinguard.verifier import planning\n")
+    # the public API (twinguard.verifier.api, and the root package re-exporting it) is below the command line
+    assert layer_of("twinguard.verifier.api.verify") == layer_of("twinguard") == "api"
+    assert violations("twinguard.verifier.api.verify", "from twinguard.verifier.planning import Spec\n") == []
+    assert violations("twinguard.verifier.api.mission", "from twinguard.reports import render_run\n") == []
+    assert violations("twinguard.verifier.api.verify", "from twinguard.verifier.cli import main\n")
+    assert violations("twinguard", "from twinguard.verifier.cli import _common\n")
     # a typing-only import is no dependency
     assert violations("twinguard.verifier.core.x", "if TYPE_CHECKING:\n    from twinguard.generator import S\n") == []
