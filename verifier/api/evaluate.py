@@ -53,7 +53,7 @@ class Evaluation:
         return dict(self.document)
 
     @classmethod
-    def of(cls, doc: dict) -> Evaluation:
+    def of(cls, doc: dict[str, Any]) -> Evaluation:
         region = doc.get("region")
         return cls(
             safety=Bounds.of_dict(doc["safety"]),
@@ -87,9 +87,10 @@ def evaluation_document(
     constants: Mapping[str, Any] | None = None,
     threshold: float | None = None,
     precision: float = DEFAULT_PRECISION,
-) -> dict:
+) -> dict[str, Any]:
     """The ``twinguard.evaluation/1`` document of :func:`evaluate` (same arguments)."""
     consts = {str(k): str(v) for k, v in (constants or {}).items()}
+    estimates: dict[str, float] | None
     with tempfile.TemporaryDirectory(prefix="twinguard-evaluate-") as scratch:
         if isinstance(source, VerifyResult):
             v = source.verification

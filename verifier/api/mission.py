@@ -83,7 +83,7 @@ class MissionResult:
         return {"schema": schemas.MISSION_SUMMARY, **self.summary}
 
     @classmethod
-    def of(cls, summary: dict, log: Path, settings: MissionSettings, notes: list[str]) -> MissionResult:
+    def of(cls, summary: dict[str, Any], log: Path, settings: MissionSettings, notes: list[str]) -> MissionResult:
         if summary.get("kind") == "pending":  # the stream ran dry: the last step tells where it stands
             _, steps, _, _ = read_log(log, repair=False)
             last = steps[-1] if steps else {}
@@ -178,7 +178,7 @@ class Mission:
         *,
         log: str | os.PathLike[str] | None = None,
         resume: bool = False,
-        progress: Callable[[dict], None] | None = None,
+        progress: Callable[[dict[str, Any]], None] | None = None,
         policy_maps: bool = True,
         report: bool = False,
     ) -> MissionResult:
@@ -227,7 +227,7 @@ def fly(
     precision: float | None = None,
     max_states: int = DEFAULT_MAX_STATES,
     force: bool = False,
-    progress: Callable[[dict], None] | None = None,
+    progress: Callable[[dict[str, Any]], None] | None = None,
     report: bool = False,
 ) -> MissionResult:
     """Fly ``scenario`` (a Scenario, a bundled name or a scenario file) as ``twinguard monitor``

@@ -126,7 +126,8 @@ class VerifyResult:
     @property
     def certificate(self) -> Mapping[str, Any] | None:
         """The certificate: ``ok`` and its ``checks`` (Storm again, and the independent solver)."""
-        return self.verification.report["certificate"]
+        cert: Mapping[str, Any] | None = self.verification.report["certificate"]
+        return cert
 
     @classmethod
     def of(cls, v: Verification) -> VerifyResult:
@@ -186,7 +187,8 @@ class VerifyResult:
     def to_json(self, folder: str | Path | None = None) -> dict[str, Any]:
         """The report (``twinguard.safety-report/1``) as strict JSON data -- what ``twinguard verify
         --json -o folder`` prints: its files named in ``folder`` (None: by their bare names)."""
-        return json_safe(self.verification.report_in(None if folder is None else Path(folder)))
+        report: dict[str, Any] = json_safe(self.verification.report_in(None if folder is None else Path(folder)))
+        return report
 
     def write(
         self,

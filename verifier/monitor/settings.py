@@ -10,10 +10,10 @@ it back, validating every field and naming the one that is wrong."""
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 from types import MappingProxyType
-from typing import Any
+from typing import Any, TypeGuard
 
 from twinguard.verifier.core import risk
 from twinguard.verifier.core.errors import LogError, UsageError, show_name
@@ -47,11 +47,11 @@ class SettingError(UsageError):
         self.setting = setting
         super().__init__(message, field=setting, hint=hint)
 
-    def __reduce__(self):
+    def __reduce__(self) -> tuple[Any, ...]:
         return (SettingError, (self.setting, self.message, self.hint))
 
 
-def _number(x: object) -> bool:
+def _number(x: object) -> TypeGuard[float]:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
@@ -61,7 +61,7 @@ def _in(name: str, value: object, lo: float, hi: float, *, lo_open: bool = False
         raise SettingError(name, f"must be a number in {left}{lo:g}, {hi:g}{right}, got {value!r}")
 
 
-def _rule(name: str, value: object, check) -> None:
+def _rule(name: str, value: object, check: Callable[[float], object]) -> None:
     """``check(value)``: a rule written where it belongs (the risk measures', the options'), its
     words kept and its own naming of the setting left out."""
     if not _number(value):
@@ -142,7 +142,7 @@ class MissionSettings:
             if self.true_q is None:
                 raise SettingError("true_q", "must give a simulation the true q of every parameter")
 
-    def __reduce__(self):  # a mapping proxy does not pickle: travel as the logged dict
+    def __reduce__(self) -> tuple[Any, ...]:  # a mapping proxy does not pickle: travel as the logged dict
         return (_restore, (self.to_dict(),))
 
     @property
