@@ -150,3 +150,17 @@ def test_what_cannot_be_verified(tmp_path):
         twinguard.verify(42)  # type: ignore[arg-type]
     with pytest.raises(UsageError, match="no such PRISM file"):
         twinguard.verify(tmp_path / "absent.prism")
+
+
+def test_the_robust_estimator_reports_the_robust_plan_over_the_box(tiny, tmp_path):
+    from twinguard.verifier.core.bounds import verdict_of
+
+    result = twinguard.verify(tiny, estimator="robust", credibility=0.9)
+    report = _cli_json(str(tiny), "--estimator", "robust", "--credibility", "0.9", "--out", str(tmp_path / "r"))
+    assert result.worst_case_safety == Bounds.of_dict(report["results"]["worst_case_safety"])
+    assert result.worst_case_cost == Bounds.of_dict(report["results"]["worst_case_cost"])
+    assert result.safety_verdict == verdict_of(result.worst_case_safety, result.threshold) == report["safety_verdict"]
+    plan = report["robust"]["plan"]
+    assert result.scheduler_safety == Bounds.of_dict(plan["safety_at_estimates"])
+    assert result.scheduler == "scheduler_robust.json" and "scheduler_robust.json" in result.schedulers
+    assert _without(result.to_json(tmp_path / "r")) == _without(report)
