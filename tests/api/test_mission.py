@@ -4,6 +4,7 @@ the log of ``twinguard monitor``; its log goes where it is told, else into a kep
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -55,8 +56,12 @@ def test_a_mission_model_flies_many_missions(tiny, tmp_path):
 
 def test_without_a_log_the_mission_goes_into_a_kept_temporary_folder(tiny):
     result = twinguard.fly(tiny, seed=0, steps=2)
-    assert result.log.is_file() and result.log.name == "mission.jsonl"
-    assert result.exit_code in (5, 6)  # cut by steps (an alert makes it 5)
+    try:
+        assert result.log.is_file() and result.log.name == "mission.jsonl"
+        assert result.folder.name.startswith("twinguard-mission-")
+        assert result.exit_code in (5, 6)  # cut by steps (an alert makes it 5)
+    finally:
+        shutil.rmtree(result.folder)
 
 
 def test_settings_and_options_do_not_mix(tiny, tmp_path):
