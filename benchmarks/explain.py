@@ -28,9 +28,11 @@ from twinguard.verifier.planning import VerifyOptions, verify_scenario
 def once(p: float, explain: bool) -> tuple[float, dict]:
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        report = verify_scenario(
-            load_scenario(models_dir() / "paper_cvar.toml"), Path(d), VerifyOptions(threshold=p, explain=explain)
+        verification = verify_scenario(
+            load_scenario(models_dir() / "paper_cvar.toml"), VerifyOptions(threshold=p, explain=explain)
         )
+        verification.write_files(Path(d))
+        report = verification.report
         wall = time.perf_counter() - t0
         parts = json.loads((Path(d) / "explanation.json").read_text())["timings"] if explain else {}
     return wall, {**report["timings"], **{f"explain.{k}": v for k, v in parts.items()}}

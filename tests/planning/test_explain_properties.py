@@ -114,7 +114,9 @@ def test_explanations_of_random_mdps_hold_in_exact_arithmetic(tmp_path_factory, 
     folder = tmp_path_factory.mktemp("random")
     prism = folder / "m.prism"
     prism.write_text(prism_text(n, commands))
-    report = verify_prism(prism, folder, VerifyOptions(threshold=threshold))
+    verification = verify_prism(prism, VerifyOptions(threshold=threshold))
+    verification.write_files(folder)
+    report = verification.report
     path = folder / "explanation.json"
     assert validate_file(path) == "twinguard.explanation/1"
     doc = json.loads(path.read_text())

@@ -20,10 +20,9 @@ from twinguard.verifier.core.options import (
     BYTES_PER_STATE,
     DEFAULT_MAX_STATES,
     DEFAULT_TIME_LIMIT,
+    PRISM_SUFFIXES,
     probability_problem,
 )
-
-PRISM_SUFFIXES = (".prism", ".nm", ".pm")
 
 
 def fail(message: str, code: int) -> None:

@@ -24,7 +24,16 @@ from twinguard.verifier.core.missionlog import is_mission_log, read_log
 from twinguard.verifier.core.options import DEFAULT_PATHS, DEFAULT_PRECISION
 
 from .checker import Checker
-from .evaluate import Matcher, StoredScheduler, default_spec, find_model, read_scheduler, scheduler_of
+from .evaluate import (
+    Matcher,
+    StoredScheduler,
+    default_spec,
+    find_model,
+    read_scheduler,
+    scheduler_of,
+    verdict_scheduler,
+    verdict_scheduler_file,
+)
 from .explain import ExplainModel, explain
 from .spec import Spec
 
@@ -53,7 +62,7 @@ def _load(path: Path) -> dict:
 
 
 def explain_verify_run(
-    run_dir: Path,
+    run_dir: Path | None,
     *,
     k: int = DEFAULT_PATHS,
     report: dict | None = None,
@@ -62,19 +71,27 @@ def explain_verify_run(
     constants: dict | None = None,
     spec: Spec | None = None,
     precision: float = DEFAULT_PRECISION,
+    documents: dict[str, dict] | None = None,
 ) -> dict:
-    """The explanation of a verify run. ``report`` and ``built`` (the model verify built at the
-    estimates, its initial state the start) when verify itself explains; otherwise both are read
-    and rebuilt from the folder's model -- the NAME.prism beside report.json, else the file the
-    report names --, or ``model`` (``constants``: the PRISM file's --const)."""
-    run_dir = Path(run_dir)
+    """The explanation of a verify run. ``report``, ``built`` (the model verify built at the
+    estimates, its initial state the start) and ``documents`` (its scheduler documents by file name)
+    when verify itself explains, before anything is written; otherwise they are read and rebuilt
+    from the folder ``run_dir`` and its model -- the NAME.prism beside report.json, else the file
+    the report names --, or ``model`` (``constants``: the PRISM file's --const)."""
     if report is None:
-        report = _load(run_dir / "report.json")
-    sched_path, why = scheduler_of(report, run_dir)
-    stored = read_scheduler(sched_path)
+        report = _load(Path(run_dir) / "report.json")
+    if documents is not None:
+        name = verdict_scheduler(report)
+        if name is None or name not in documents:
+            raise UsageError("the verification has no scheduler its verdict is about")
+        sched_path, why = Path(name), "the scheduler the run's verdict is about"
+        stored = scheduler_of(documents[name], name)
+    else:
+        sched_path, why = verdict_scheduler_file(report, Path(run_dir))
+        stored = read_scheduler(sched_path)
     estimates = {k: float(e["value"]) for k, e in (report.get("estimates") or {}).items()}
     if built is None:
-        prism = Path(model) if model is not None else _model_of(run_dir, report)
+        prism = Path(model) if model is not None else _model_of(Path(run_dir or "."), report)
         built = storm.build(prism, constants or {}, values=estimates if estimates else None)
         if report.get("from_state"):
             storm.with_initial_state(
