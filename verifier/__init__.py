@@ -16,8 +16,10 @@ Its packages, and what each may import (nothing here is imported eagerly):
 * :mod:`.testing`  what users need to test their own schedulers (the public face is
   :mod:`twinguard.testing`): Hypothesis strategies, the independent reference evaluation of an
   induced chain, assertions -- core, storm, planning, generator;
+* :mod:`.api`      the public Python API (``twinguard.verify``, ``fly``, ``evaluate``, re-exported by
+  :mod:`twinguard`): typed results that write their files on request -- everything but the CLI;
 * :mod:`.cli`      the ``twinguard`` command: parses options, calls one library function, formats its
-  result -- everything (the only package that imports :mod:`twinguard.reports`).
+  result -- everything (with the API, the only packages that import :mod:`twinguard.reports`).
 
 Reporting (:mod:`twinguard.reports`, beside its templates) reads stored JSON and imports only
 :mod:`.core`. ``tests/test_layering.py`` holds these rules as a table and enforces them on every

@@ -4,6 +4,7 @@ scenario validator, the verifier and the monitor all read them from here."""
 from __future__ import annotations
 
 import math
+import sys
 
 from .errors import UsageError
 
@@ -18,6 +19,7 @@ ESTIMATORS = RISK_MEASURES + ("fixed", ROBUST)
 # penalty: the min expected cost scheduler (failure cost included); constrained: the cheapest
 # scheduler with P[!crash U goal] >= p
 MODES = ("penalty", "constrained")
+DEFAULT_MODE = "penalty"  # the paper's "best estimate" case
 # exact: the damage state is observed; strain: estimated from simulated strain sensors
 SENSING = ("exact", "strain")
 # how an observed step becomes Bernoulli trials of its manoeuvre class: one per panel (each panel's
@@ -27,9 +29,15 @@ TRIALS = ("per_panel", "per_step")
 # how the monitor plans each step: the engine (one Storm call per estimate, decisions certified on
 # the flown policy's own chain) or Storm's full re-verification at every step
 PLANNERS = ("engine", "storm")
+DEFAULT_PLANNER = "engine"
+DEFAULT_FAST_PATH = True  # the engine flies a policy certified at the new estimate before Storm's solve
 DEFAULT_GAP = 0.01  # the engine's fast path holds while the logged gap stays within 1 %
+# the file names a PRISM model has (any other target of verify or inspect names a scenario)
+PRISM_SUFFIXES = (".prism", ".nm", ".pm")
 # how `predict` computes the paper's network: numpy, or pgmpy's variable elimination (exact, slow)
 ENGINES = ("numpy", "pgmpy")
+# what `export` writes: Storm's DRN, Graphviz dot, PRISM's explicit files (.tra, .lab, .sta, rewards)
+EXPORT_FORMATS = ("drn", "dot", "prism-explicit")
 
 DEFAULT_ALPHA = 0.25  # the paper's upper-tail level of VaR / CVaR
 DEFAULT_EPSILON = 0.01  # worst case = the (1 - epsilon) quantile
@@ -37,6 +45,9 @@ DEFAULT_THRESHOLD = 0.99  # p of P>=p [!crash U goal] where neither scenario nor
 DEFAULT_PRECISION = 1e-6  # relative precision of Storm's sound value iteration
 DEFAULT_CREDIBILITY = 0.95  # posterior mass of the robust estimator's credible box
 DEFAULT_SEED = 0  # a simulated mission's seed where neither --seed nor [monitor] seed gives one
+DEFAULT_PATHS = 10  # `explain -k`: the most probable crash paths listed
+CRITICAL_LISTED = 10  # the critical states an explanation lists (the most crash mass first)
+CRITICAL_STORED = 5000  # at most this many states' crash masses are stored for the figures
 
 # limits of the work one command may ask for (the README's "Guarantees and limits")
 DEFAULT_MAX_STATES = 2_000_000  # --max-states: refused above (scenario estimate, built size, memory)
@@ -52,3 +63,37 @@ def check_credibility(c: float) -> float:
             hint="e.g. --credibility 0.95: the box holds 95 % of the posterior",
         )
     return float(c)
+
+
+# the smallest probability a parameter may take besides 0: the smallest normal double. Storm reads a
+# value it substitutes as a constant back through its expression evaluator (ExprTk), which cannot
+# parse a subnormal number ("Invalid numeric token"); every command refuses one alike.
+SMALLEST_PROBABILITY = sys.float_info.min  # 2.2250738585072014e-308
+
+
+def probability_problem(value) -> str | None:
+    """What is wrong with ``value`` as a parameter's probability (None: nothing): it must be a
+    finite number in [0, 1], and 0 or at least SMALLEST_PROBABILITY."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or not 0.0 <= value <= 1.0
+    ):
+        return f"{value!r} is not a probability in [0, 1]"
+    if 0.0 < value < SMALLEST_PROBABILITY:
+        return (
+            f"{value!r} is a subnormal number: a probability must be 0 or at least {SMALLEST_PROBABILITY!r} "
+            "(the smallest normal double, the least value Storm reads)"
+        )
+    return None
+
+
+def check_probability(value, what: str) -> float:
+    """A parameter's probability (a damage probability given on the command line, a true value, an
+    estimate the model is built at), checked by :func:`probability_problem`; UsageError naming
+    ``what``."""
+    problem = probability_problem(value)
+    if problem:
+        raise UsageError(f"{what} = {problem}", hint=f"give 0, or a value in [{SMALLEST_PROBABILITY!r}, 1]")
+    return float(value)

@@ -28,8 +28,9 @@ from .robust import RobustPlanner, certify_rows
 MAX_INTERVAL_CROSS_CHECK = 200_000  # states: Storm's interval model is built entry by entry in Python
 
 
-def box_of(estimates: dict, credibility: float) -> Box:
-    """The credible box of the estimates' posteriors (a parameter fixed by the user: a point)."""
+def box_of(estimates: dict, credibility: float, ranges: dict | None = None) -> Box:
+    """The credible box of the estimates' posteriors (a parameter fixed by the user: a point), inside
+    each parameter's admissible range (``ranges``)."""
     posteriors, fixed = {}, {}
     for name, e in estimates.items():
         if e["estimator"] == "fixed":
@@ -38,7 +39,7 @@ def box_of(estimates: dict, credibility: float) -> Box:
             posteriors[name] = Beta(e["posterior"]["alpha"], e["posterior"]["beta"])
         else:
             raise UsageError(f"--estimator robust needs a posterior (or a prior) for {name}")
-    box = credible_box(posteriors, credibility) if posteriors else Box(parameters={}, mass=1.0)
+    box = credible_box(posteriors, credibility, ranges) if posteriors else Box(parameters={}, mass=1.0)
     for name, v in fixed.items():
         if not 0.0 < v < 1.0:
             raise UsageError(f"{name} = {v!r}: the robust box needs values strictly inside (0, 1)")
@@ -55,16 +56,28 @@ def _at_point(built, checker: Checker, choices: np.ndarray, q: dict, state: int,
 
 
 def robust_section(
-    prism: Path, program, opts, estimates: dict, threshold: float, out_dir: Path, report: dict, credibility: float
+    prism: Path,
+    program,
+    opts,
+    estimates: dict,
+    threshold: float,
+    documents: dict[str, dict],
+    report: dict,
+    credibility: float,
 ) -> None:
-    """Add the robust section to ``report`` (in place; see the module docstring)."""
+    """Add the robust section to ``report`` and the robust plan's document to ``documents`` (in
+    place; see the module docstring)."""
     t0 = time.perf_counter()
     opts.say(f"robust: building the parametric model of {Path(prism).name}")
     built = storm.build(prism, opts.constants, opts.properties, program=program)
     checker = Checker(built.program, opts.spec, opts.precision)
-    box = box_of(estimates, credibility)
+    box = box_of(estimates, credibility, built.ranges)
     mid = {n: (lo + hi) / 2 for n, (lo, hi) in box.parameters.items()}
-    state = built.state_index(opts.state, what="--from-state") if opts.state else int(built.model.initial_states[0])
+    state = (
+        built.state_index(opts.state, what="--from-state")
+        if opts.state
+        else storm.initial_state(built.model, what="robust planning")
+    )
     stopping = checker.stops(storm.with_initial_state(built.instantiate(mid), state))
     planner = RobustPlanner(built, checker, stopping=stopping, precision=opts.precision)
     timings = {"build": built.build_seconds, "prepare": time.perf_counter() - t0 - built.build_seconds}
@@ -88,8 +101,10 @@ def robust_section(
     q_point = {n: e["value"] for n, e in estimates.items()}
     choices = plan.local_choices(planner.groups)
     p_safety, p_cost, dtmc = _at_point(built, checker, choices, q_point, state, stopping)
-    path = out_dir / "scheduler_robust.json"
-    summary = schedulers.export(dtmc, built.program, built.variables, path, objective=plan.objective)
+    name = "scheduler_robust.json"
+    documents[name], summary = schedulers.scheduler_document(
+        dtmc, built.program, built.variables, objective=plan.objective
+    )
     # the CVaR plan (the min-cost scheduler at the point estimates) over the same box
     opts.say("robust: the CVaR plan over the box")
     t1 = time.perf_counter()
@@ -145,7 +160,7 @@ def robust_section(
             "at_estimates": p_cost.value - c_cost.value,
             "worst_case": wc["value"] - cvar_cert["worst_case_cost"]["value"],
         },
-        "scheduler": {"path": str(path), "objective": plan.objective, "summary": summary},
+        "scheduler": {"path": name, "objective": plan.objective, "summary": summary},
         "timings": timings,
     }
     report["safety_verdict"] = verdict

@@ -45,6 +45,7 @@ from .spec import Spec
 
 SCHEMA = schemas.EVALUATION
 SUM_TOLERANCE = 1e-6  # a randomised state's probabilities must sum to 1 within this
+UNLABELLED = ""  # a file's null action: the state's one unlabelled command
 
 
 @dataclass
@@ -74,8 +75,15 @@ def read_scheduler(path: str | Path) -> StoredScheduler:
         doc = json.loads(Path(path).read_text())
     except RecursionError:
         raise UsageError(f"{path}: the JSON is nested too deeply") from None
+    except OSError as e:
+        raise UsageError(f"{path}: cannot read the scheduler file ({e.strerror or e})") from None
     except ValueError as e:
         raise UsageError(f"{path}: line {getattr(e, 'lineno', '?')}: not JSON ({json_problem(e)})") from None
+    return scheduler_of(doc, path)
+
+
+def scheduler_of(doc: object, path: str) -> StoredScheduler:
+    """Check a scheduler document (``twinguard.scheduler/1``); ``path``: the name its errors give."""
     if not isinstance(doc, dict) or doc.get("schema") != schemas.SCHEDULER:
         got = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
         raise _bad(
@@ -109,7 +117,9 @@ def read_scheduler(path: str | Path) -> StoredScheduler:
                 raise _bad(path, f"{where}.{v}", f"{x!r} is not an integer or boolean")
             key.append(x)
         act = row[-1]
-        if isinstance(act, str):
+        if act is None:  # verify writes null for an unlabelled command: the state's one such choice
+            dist = {UNLABELLED: 1.0}
+        elif isinstance(act, str):
             dist = {act: 1.0}
         elif isinstance(act, dict) and act and all(isinstance(k, str) for k in act):
             dist = {}
@@ -139,27 +149,42 @@ def read_scheduler(path: str | Path) -> StoredScheduler:
     )
 
 
+def verdict_scheduler(report: dict) -> str | None:
+    """The file name of the scheduler a verify report's verdict is about: the robust plan's for a
+    robust run, else the reported scheduler's (None: the report names none)."""
+    if isinstance(report.get("robust"), dict):
+        return "scheduler_robust.json"
+    info = report.get("scheduler")
+    return Path(info["path"]).name if isinstance(info, dict) and isinstance(info.get("path"), str) else None
+
+
 def pick_scheduler(run_dir: Path) -> tuple[Path, str]:
     """The scheduler of a run folder the verdict is about, and why it was picked."""
+    report = run_dir / "report.json"
+    r = None
+    if report.is_file():
+        try:
+            r = json.loads(report.read_text())
+        except json.JSONDecodeError:
+            r = None
+    return verdict_scheduler_file(r if isinstance(r, dict) else None, run_dir)
+
+
+def verdict_scheduler_file(report: dict | None, run_dir: Path) -> tuple[Path, str]:
+    """The scheduler file of ``run_dir`` that the verify ``report`` (report.json's contents, or
+    None) has its verdict about, and why it was picked."""
     found = sorted(run_dir.glob("scheduler*.json"))
     if not found:
         raise UsageError(
             f"{run_dir}: no scheduler*.json in this folder",
             hint="give a folder that twinguard verify wrote, or a scheduler file",
         )
-    report = run_dir / "report.json"
-    if report.is_file():
-        try:
-            r = json.loads(report.read_text())
-        except json.JSONDecodeError:
-            r = {}
-        if isinstance(r, dict):
-            if isinstance(r.get("robust"), dict) and (run_dir / "scheduler_robust.json").is_file():
-                return run_dir / "scheduler_robust.json", "the robust plan of the run (report.json: robust)"
-            info = r.get("scheduler")
-            name = Path(info["path"]).name if isinstance(info, dict) and isinstance(info.get("path"), str) else None
-            if name and (run_dir / name).is_file():
-                return run_dir / name, "the scheduler the run's verdict is about (report.json: scheduler)"
+    if report is not None:
+        if isinstance(report.get("robust"), dict) and (run_dir / "scheduler_robust.json").is_file():
+            return run_dir / "scheduler_robust.json", "the robust plan of the run (report.json: robust)"
+        name = verdict_scheduler({k: v for k, v in report.items() if k != "robust"})
+        if name and (run_dir / name).is_file():
+            return run_dir / name, "the scheduler the run's verdict is about (report.json: scheduler)"
     if len(found) == 1:
         return found[0], "the only scheduler*.json of the folder"
     raise UsageError(
@@ -215,6 +240,7 @@ class Matcher:
         self.variables = variables
 
     def key(self, row) -> tuple:
+        """A model state's valuation (``variables`` order) in the file's order of variables."""
         out = [0] * len(self.order)
         for col, pos in enumerate(self.order):
             out[pos] = int(row[col])
@@ -224,21 +250,33 @@ class Matcher:
         return ", ".join(f"{v}={int(x)}" for v, x in zip(self.variables, row))
 
     def probs(
-        self, table: np.ndarray, arrays, done: np.ndarray, start: int, fallback: np.ndarray | None = None
+        self,
+        table: np.ndarray,
+        arrays,
+        done: np.ndarray,
+        start: int,
+        fallback: np.ndarray | None = None,
+        *,
+        single: bool = False,
     ) -> np.ndarray:
         """One probability per choice of ``arrays`` (a model whose state valuations are ``table``);
-        ``fallback``: the global row of each state the policy never reaches (default: its first)."""
+        ``fallback``: the global row of each state the policy never reaches (default: its first);
+        ``single``: a state with one choice need not be in the file (a policy map lists decisions)."""
         groups, S = arrays.groups, arrays.n_states
         probs = np.zeros(len(arrays.state_of_choice))
         covered = np.zeros(S, bool)
+        keys = [tuple(r) for r in np.asarray(table)[:, np.argsort(self.order)].tolist()]  # in the file's order
         for s in range(S):
-            dist = self.stored.table.get(self.key(table[s]))
+            dist = self.stored.table.get(keys[s])
             if dist is None:
                 continue
             lo, hi = int(groups[s]), int(groups[s + 1])
             names = [arrays.action_of(c) or f"choice{c - lo}" for c in range(lo, hi)]
             for act, p in dist.items():
-                if act in names:
+                unlabelled = [c for c in range(lo, hi) if arrays.action_of(c) is None]
+                if act == UNLABELLED and len(unlabelled) == 1:
+                    probs[unlabelled[0]] += p
+                elif act in names:
                     probs[lo + names.index(act)] += p
                 elif act.startswith("choice") and act[6:].isdigit() and int(act[6:]) < hi - lo:
                     probs[lo + int(act[6:])] += p
@@ -249,7 +287,7 @@ class Matcher:
                         hint=f"actions there: {', '.join(names)}; give the matching model (--model)",
                     )
             covered[s] = True
-        free = ~covered & done  # goal/crash: the property ends there, any choice will do
+        free = ~covered & (done | (single & (np.diff(groups) == 1)))  # goal/crash: any choice will do
         probs[groups[:-1][free & (np.diff(groups) > 0)]] = 1.0
         T = arrays.matrix
         Pi = sp.csr_matrix((probs, np.arange(len(probs)), groups), shape=(S, len(probs)))
@@ -267,7 +305,8 @@ class Matcher:
         return probs
 
 
-def _spec(program) -> Spec:
+def default_spec(program) -> Spec:
+    """The template contract's labels and reward (without ``done`` where the model has no such label)."""
     spec = Spec()
     return spec if not spec.done or program.has_label(spec.done) else spec.without_done()
 
@@ -286,7 +325,7 @@ class Evaluator:
     ):
         self.prism, self.stored, self.precision = Path(prism), stored, precision
         self.built = storm.build(prism, constants or {})
-        self.spec = _spec(self.built.program)
+        self.spec = default_spec(self.built.program)
         self.checker = Checker(self.built.program, self.spec, precision)
         self.matcher = Matcher(stored, self.built.variables)
         if from_state:
@@ -296,7 +335,7 @@ class Evaluator:
                 dict(zip(stored.variables, stored.initial)), what=f"{stored.path}: initial_state"
             )
         else:
-            start = int(self.built.model.initial_states[0])
+            start = storm.initial_state(self.built.model, what="evaluating a scheduler from the model's start")
         self.start_row = self.built.state_table()[start]
         self.start_valuation = self.built.valuation_of(start)
 
@@ -325,8 +364,9 @@ class Evaluator:
             raise UsageError(f"the start ({self.matcher.show(self.start_row)}) is not a state of the model there")
         return int(hit[0])
 
-    def at(self, q: dict[str, float]) -> dict:
-        """Storm's sound safety and expected cost of the policy's induced chain of the MDP at q."""
+    def chain(self, q: dict[str, float]) -> tuple[object, object]:
+        """(the policy's induced chain of the MDP instantiated at q, a Storm DTMC from the start with
+        the labels and the cost reward -- 0 from goal and crash on --, that MDP)."""
         q = self._check_point(q)
         mdp = self.built.instantiate(q) if self.parameters else self.built.model
         table = storm.state_values(mdp, self.built.program, self.built.variables)
@@ -337,11 +377,16 @@ class Evaluator:
         start = self._index(table)
         probs = self.matcher.probs(table, arrays, done, start)
         storm.with_initial_state(mdp, start)
-        stopping = self.checker.stops(mdp)
         Pi = sp.csr_matrix((probs, np.arange(len(probs)), arrays.groups), shape=(arrays.n_states, len(probs)))
         P = (Pi @ arrays.matrix).tocsr()
         reward = np.where(done, 0.0, Pi @ arrays.rewards[self.spec.reward])
-        dtmc = storm.dtmc_from_matrix(P, reward, self.spec.reward, labels_from=mdp)
+        return storm.dtmc_from_matrix(P, reward, self.spec.reward, labels_from=mdp), mdp
+
+    def at(self, q: dict[str, float]) -> dict:
+        """Storm's sound safety and expected cost of the policy's induced chain of the MDP at q."""
+        q = self._check_point(q)
+        dtmc, mdp = self.chain(q)
+        stopping = self.checker.stops(mdp)
         return {
             "q": q,
             "safety": self.checker.safety(dtmc, dtmc=True, stopping=stopping),
@@ -470,7 +515,7 @@ def evaluate_stored(
         "from_state": ev.start_valuation,
     }
     if region is not None:
-        box = parse_box(region, ev.parameters)
+        box = parse_box(region, ev.parameters, ranges=ev.built.ranges)
         r = ev.over(box)
         doc["region"] = box.as_dict()
         safety, cost = r["safety"], r["cost"]
