@@ -22,7 +22,7 @@ from twinguard.verifier.cli import main
 from twinguard.verifier.core.missionlog import read_log, strip_volatile
 from twinguard.verifier.core.outcomes import campaign_exit_code, mission_exit_code
 from twinguard.verifier.core.risk import Beta
-from twinguard.verifier.monitor import Mission, MissionModel, MonitorOptions
+from twinguard.verifier.monitor import Mission, MissionModel, MissionSettings, MonitorOptions
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -177,7 +177,7 @@ def _flown_policy(mm, log: Path, t: int):
     the one before), and the step's record is checked to come out the same."""
     header, steps, _, _ = read_log(log)
     k = next(k for k, r in enumerate(steps) if r["t"] == t)
-    plan = Mission(mm, header["settings"], log)._replan(steps, k)
+    plan = Mission(mm, MissionSettings.from_dict(header["settings"]), log)._replan(steps, k)
     return plan.rows
 
 

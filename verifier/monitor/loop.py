@@ -429,7 +429,7 @@ class Mission:
     def _on_engine(self) -> bool:
         """Does this mission plan on the engine (its point estimates, not the robust box)?"""
         st = self.settings
-        return st.get("planner", "engine") == "engine" and st.get("estimator") != ROBUST
+        return st.planner == "engine" and st.estimator != ROBUST
 
     def _restore_final_map(self, steps: list[dict], *, over: bool) -> None:
         """policy_final.json, if a kill came after the last step (a goal, a crash, the last allowed
