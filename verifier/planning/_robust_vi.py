@@ -93,6 +93,62 @@ class Structure:
             groups = np.concatenate([[0], np.cumsum(counts)])
             cyclic = bool((sizes[comps] > 1).any() or loops[comps].any())
             self.levels.append(Level(states=states, rows=rows, groups=groups, cyclic=cyclic))
+        self._split: Split | None = None
+
+    def split(self) -> Split:
+        """The model's entries split per parameter (made on first use, then kept)."""
+        if self._split is None:
+            self._split = Split(self.am)
+        return self._split
+
+
+@dataclass
+class Rows:
+    """Some rows of the affine model with their entries split per parameter: the constant part,
+    one coefficient matrix per parameter, and the costs likewise."""
+
+    const: sp.csr_matrix
+    coef: list[sp.csr_matrix]
+    cost0: np.ndarray
+    cost1: list[np.ndarray]
+
+    def take(self, rows: np.ndarray) -> Rows:
+        return Rows(self.const[rows], [C[rows] for C in self.coef], self.cost0[rows], [c[rows] for c in self.cost1])
+
+    def stacked(self) -> sp.csr_matrix:
+        """The constant part over the coefficient matrices, one below the other: one product
+        gives every part's sums (row by row the same entries in the same order, so the same
+        numbers as the separate products), kept after the first call."""
+        got = self.__dict__.get("_stacked")
+        if got is None:
+            got = self.__dict__["_stacked"] = sp.vstack([self.const, *self.coef], format="csr")
+        return got
+
+
+class Split:
+    """The affine model's rows split per parameter, whole and per level. They depend on the model
+    only, so they are made once per model (:meth:`Structure.split`) and every box reads them."""
+
+    def __init__(self, am: AffineModel):
+        R, S = len(am.indptr) - 1, am.n_states
+        c0, c1, cp = am.cost
+        self.whole = Rows(
+            const=sp.csr_matrix((am.const, am.indices, am.indptr), shape=(R, S)),
+            coef=[
+                sp.csr_matrix((np.where(am.param == k, am.coef, 0.0), am.indices, am.indptr), shape=(R, S))
+                for k in range(len(am.parameters))
+            ],
+            cost0=np.asarray(c0, dtype=float),
+            cost1=[np.where(cp == k, c1, 0.0) for k in range(len(am.parameters))],
+        )
+        self._levels: dict[int, Rows] = {}
+
+    def level(self, lev: Level) -> Rows:
+        """The rows of one level of the structure (kept: they are the same for every box)."""
+        got = self._levels.get(id(lev))
+        if got is None:
+            got = self._levels[id(lev)] = self.whole.take(lev.rows)
+        return got
 
 
 def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -133,14 +189,8 @@ class RobustArrays:
         self.R, self.S = R, S
         self.lo = np.array([box.lo(n) for n in am.parameters])
         self.hi = np.array([box.hi(n) for n in am.parameters])
-        self.const = sp.csr_matrix((am.const, am.indices, am.indptr), shape=(R, S))
-        self.coef = [
-            sp.csr_matrix((np.where(am.param == k, am.coef, 0.0), am.indices, am.indptr), shape=(R, S))
-            for k in range(len(am.parameters))
-        ]
-        c0, c1, cp = am.cost
-        self.cost0 = np.asarray(c0, dtype=float)
-        self.cost1 = [np.where(cp == k, c1, 0.0) for k in range(len(am.parameters))]
+        whole = self.structure.split().whole
+        self.const, self.coef, self.cost0, self.cost1 = whole.const, whole.coef, whole.cost0, whole.cost1
         self.goal = am.goal.copy()
         self.stop = am.done
         row_len = np.diff(am.indptr)
@@ -225,9 +275,10 @@ class RobustArrays:
         """Solve one level's states in place (lower and upper bounds); the number of sweeps."""
         cost = objective == "cost"
         minimise = (objective == "safety") == against
-        const, coef = self.const[lev.rows], [C[lev.rows] for C in self.coef]
-        c0 = self.cost0[lev.rows] if cost else 0.0
-        c1 = [c[lev.rows] for c in self.cost1] if cost else None
+        part = self.structure.split().level(lev)
+        coef = part.coef
+        c0 = part.cost0 if cost else 0.0
+        c1 = part.cost1 if cost else None
         if policy is not None:
             Pi = sp.csr_matrix(
                 (np.asarray(policy, float)[lev.rows], np.arange(len(lev.rows)), lev.groups),
@@ -237,12 +288,16 @@ class RobustArrays:
         red = np.minimum if cost else np.maximum
         worst = np.inf if cost else -np.inf
 
+        stacked, n, k = part.stacked(), len(lev.rows), len(coef)
+        C1 = np.stack(c1, axis=1) if cost and c1 else None
+
         def F(V: np.ndarray) -> np.ndarray:
             with np.errstate(invalid="ignore"):
-                base = const @ V + c0
-                G = np.stack([C @ V for C in coef], axis=1) if coef else np.zeros((len(lev.rows), 0))
-                if cost and c1:
-                    G = G + np.stack(c1, axis=1)
+                parts = stacked @ V
+                base = parts[:n] + c0
+                G = parts[n:].reshape(k, n).T
+                if C1 is not None:
+                    G = G + C1
                 if policy is not None:
                     base, G = Pi @ base, Pi @ G
                 low_wins = (G >= 0) if minimise else (G < 0)

@@ -36,7 +36,7 @@ from twinguard.verifier.core.errors import CertificateError, UsageError
 from twinguard.verifier.core.tolerances import TIE, at_least, at_most
 
 from ._robust_box import Box
-from ._robust_vi import RobustArrays, Structure, deterministic
+from ._robust_vi import Robust, RobustArrays, Structure, deterministic
 from .affine import AffineModel, NotAffine
 from .checker import Checker
 
@@ -75,6 +75,10 @@ class RobustPlanner:
         self.built, self.checker, self.stopping, self.precision = built, checker, stopping, precision
         self.structure = Structure(self.am)
         self._template = None
+        # the last box's arrays and robust safety optimum: a step that plans the cheap policy and
+        # then the safest one over the same box solves the safety optimum once (a pure function
+        # of the box, so keeping it changes no number)
+        self._last: tuple[tuple, RobustArrays, Robust] | None = None
 
     @property
     def groups(self) -> np.ndarray:
@@ -87,8 +91,7 @@ class RobustPlanner:
         s = storm.initial_state(self.built.model, what="robust planning") if state is None else int(state)
         t: dict[str, float] = {}
         t0 = time.perf_counter()
-        ra = self.arrays(box)
-        safest = ra.solve("safety", precision=self.precision)
+        ra, safest = self._safety_optimum(box)
         t["robust_safety"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         if mode == "penalty":
@@ -113,6 +116,14 @@ class RobustPlanner:
             timings=t,
         )
 
+    def _safety_optimum(self, box: Box) -> tuple[RobustArrays, Robust]:
+        """The box's arrays and its robust safety optimum, kept for the last box."""
+        key = tuple((name, box.lo(name), box.hi(name)) for name in sorted(box.names))
+        if self._last is None or self._last[0] != key:
+            ra = self.arrays(box)
+            self._last = (key, ra, ra.solve("safety", precision=self.precision))
+        return self._last[1], self._last[2]
+
     def evaluate_rows(self, box: Box, probs: np.ndarray, state: int) -> tuple[Bounds, Bounds]:
         """A (possibly randomised) policy's robust safety and cost at ``state`` (one probability per row)."""
         ra = self.arrays(box)
@@ -122,9 +133,13 @@ class RobustPlanner:
         )
 
     def template(self):
-        """A Storm scheduler of an instantiation (edited into each plan by the lifting layer)."""
-        mdp = self.built.instantiate(self.built.probe(), valuations=False)
-        return self.checker.scheduler(mdp, "min_cost")
+        """A Storm scheduler of an instantiation (edited into each plan by the lifting layer and at
+        the corners), made at the first call and kept: every use sets every state's choice, so
+        what it held before changes nothing."""
+        if self._template is None:
+            mdp = self.built.instantiate(self.built.probe(), valuations=False)
+            self._template = self.checker.scheduler(mdp, "min_cost")
+        return self._template
 
     def certify(self, plan: RobustPlan) -> dict:
         """Storm's parameter lifting on the plan's parametric chain over the box (module docstring)."""
@@ -174,13 +189,18 @@ class RobustPlanner:
         }
 
 
-def corner_values(built, checker: Checker, choices: np.ndarray, box: Box, state: int, *, stopping: bool) -> list[dict]:
+def corner_values(
+    built, checker: Checker, choices: np.ndarray, box: Box, state: int, *, stopping: bool, template=None
+) -> list[dict]:
     """Storm's sound safety and cost of the deterministic scheduler at every corner of the box (its
-    induced chain of the MDP instantiated there, from ``state``)."""
+    induced chain of the MDP instantiated there, from ``state``). ``template``: a Storm scheduler
+    of an instantiation to set the choices in (every instantiation numbers states and choices
+    alike); without one, Storm's min-cost scheduler at each corner is made for it."""
     out = []
     for q in box.corners():
         mdp = storm.with_initial_state(built.instantiate(q, valuations=False), state)
-        sched = storm.set_choices(checker.scheduler(mdp, "min_cost"), choices)
+        base = template if template is not None else checker.scheduler(mdp, "min_cost")
+        sched = storm.set_choices(base, choices)
         dtmc = storm.induced(mdp, sched, what="applying the scheduler at a corner of the box")
         out.append(
             {
@@ -274,7 +294,7 @@ def certify_rows(
     upper bound of the minimum), lower: the proven bound}; worst_case_cost likewise. A proven bound
     beyond a value Storm attains is a CertificateError."""
     t0 = time.perf_counter()
-    corners = corner_values(built, checker, choices, box, state, stopping=stopping)
+    corners = corner_values(built, checker, choices, box, state, stopping=stopping, template=template)
     lifted = lifted_bounds(
         built,
         checker,

@@ -67,13 +67,24 @@ def region(model, box: dict) -> object:
     return call(stormpy.pars.parse_region, text, params, what=f"parsing the region {text}")
 
 
+_LAST_SET: list = []  # [(template, the choices it was last set to)]: one scheduler remembered
+
+
 def set_choices(template, choices: np.ndarray):
     """``template`` (a deterministic Storm scheduler) edited in place to take ``choices`` (the local
-    choice per state); returned. Python cannot construct a Storm scheduler, only edit one."""
+    choice per state); returned. Python cannot construct a Storm scheduler, only edit one. The
+    scheduler edited last is remembered with its choices (only this function edits schedulers
+    here), so setting it to the same choices again -- the corners and the lifting of one plan --
+    reads no state of it."""
+    want = np.array(choices, dtype=np.int64, copy=True)
+    if _LAST_SET and _LAST_SET[0][0] is template and np.array_equal(_LAST_SET[0][1], want):
+        return template
+    _LAST_SET.clear()
     chooser = stormpy.models.SchedulerChoice[float]
-    for s, c in enumerate(np.asarray(choices, dtype=np.int64).tolist()):
+    for s, c in enumerate(want.tolist()):
         if not template.get_choice(s).defined or scheduler_choice(template, s) != c:
             template.set_choice(chooser(int(c)), s)
+    _LAST_SET.append((template, want))
     return template
 
 
