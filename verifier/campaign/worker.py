@@ -14,6 +14,7 @@ import ctypes
 import hashlib
 import os
 import shutil
+import sys
 import tempfile
 import threading
 import time
@@ -149,7 +150,9 @@ def fly(job: Job) -> dict:
             if job.partial:
                 log.write_bytes(job.partial)
             t0 = time.perf_counter()
-            mission = Mission(mm, job.settings, log)
+            # a scratch log: its bytes go to the driver, which writes the campaign's file; a worker
+            # that dies loses the scratch folder anyway, so its records need no fsync
+            mission = Mission(mm, job.settings, log, durable=False)
             summary = mission.run(resume=True)
             seconds = time.perf_counter() - t0
             data = log.read_bytes()
@@ -170,9 +173,13 @@ def fly(job: Job) -> dict:
 
 
 def _worker_name() -> str:
-    try:
-        from distributed import get_worker
-
-        return str(get_worker().name)
-    except (ImportError, ValueError):
-        return f"pid {os.getpid()}"
+    """The Dask worker's name, or the process id outside a worker. A Dask worker has imported
+    ``distributed``; a process that has not is no worker, and importing it just to ask (seconds)
+    was the largest cost of a small in-process campaign."""
+    dist = sys.modules.get("distributed")
+    if dist is not None:
+        try:
+            return str(dist.get_worker().name)
+        except ValueError:
+            pass
+    return f"pid {os.getpid()}"

@@ -28,11 +28,14 @@ def scenario_digest(scenario: Scenario) -> str:
 
 class MissionLog:
     """Append-only JSON lines, hash-chained (twinguard.verifier.core.missionlog); every record is flushed and
-    fsynced before the loop goes on. ``last_hash``: the hash of the log's last record (on resume)."""
+    fsynced before the loop goes on. ``last_hash``: the hash of the log's last record (on resume).
+    ``durable=False``: flushed only, not fsynced -- for a scratch log whose bytes are handed on and
+    which nothing resumes from after a crash (a campaign worker's)."""
 
-    def __init__(self, path: Path, last_hash: str = GENESIS):
+    def __init__(self, path: Path, last_hash: str = GENESIS, *, durable: bool = True):
         self.path = Path(path)
         self.last_hash = last_hash
+        self.durable = durable
         self._f = open_append(self.path)  # O_APPEND | O_NOFOLLOW: a symbolic link is refused
 
     def write(self, record: dict) -> dict:
@@ -40,7 +43,8 @@ class MissionLog:
         rec = chained(json_safe(record), self.last_hash)
         self._f.write(json.dumps(rec, separators=(",", ":")) + "\n")
         self._f.flush()
-        os.fsync(self._f.fileno())
+        if self.durable:
+            os.fsync(self._f.fileno())
         self.last_hash = rec["hash"]
         return rec
 

@@ -86,8 +86,10 @@ class Mission:
         log_path: Path,
         progress: Callable[[dict], None] | None = None,
         policy_maps: bool = False,
+        durable: bool = True,
     ):
         self.mm, self.settings, self.log_path = mm, settings, Path(log_path)
+        self.durable = durable  # fsync every record (False: a scratch log, see MissionLog)
         self.progress = progress
         self.notes: list[str] = []
         self.policy_maps = policy_maps  # write policy_t0.json / policy_final.json beside the log
@@ -232,7 +234,7 @@ class Mission:
             done = self._replay(state, sensing)
             if done is not None:
                 return done
-            log = MissionLog(self.log_path, state.last_hash)
+            log = MissionLog(self.log_path, state.last_hash, durable=self.durable)
         else:
             log = self._start(resume, header_extra)
         stream = None
@@ -281,7 +283,7 @@ class Mission:
                 f"{self.log_path} already holds a mission log",
                 hint="pass --resume to continue it, or choose another --log",
             )
-        log = MissionLog(self.log_path)
+        log = MissionLog(self.log_path, durable=self.durable)
         log.write(
             {
                 "kind": "header",
