@@ -2,6 +2,7 @@
 
     python benchmarks/monitor.py [--sizes paper,1e5,1e6] [--steps 40 | --steps paper=40,1e5=8,1e6=8]
                                  [--naive-steps 5 | --naive-steps paper=5,1e5=3,1e6=1] [--seed 7]
+                                 [--robust-steps 10 | --robust-steps paper=10,1e5=0,1e6=0]
                                  [--max-states 2000000]
 
 Paths (twinguard.verifier.monitor.plan):
@@ -18,6 +19,12 @@ Paths (twinguard.verifier.monitor.plan):
               when its certificate holds; the Storm call runs after the decision (``background``),
               and the next estimate's (the one a manoeuvre without damage leads to) starts on a
               helper process at the decision, beside this one's: two solves in flight on two cores.
+
+* robust   -- ``estimator="robust"`` (the credible box of the posteriors at every step: the robust
+              value iteration and its parameter-lifting certificate, twinguard.verifier.planning.robust),
+              on the first ``--robust-steps`` steps of the same seed (default 10 at paper scale, none on
+              the grids); another estimator, so it flies its own steps (``same_steps`` is null). Its
+              ``vs_engine`` is its median step over the engine's: the price of a robust step.
 
 The three real missions are ``Mission(...).run()`` with the same seed and true q; the simulation
 draws step t's outcome from (seed, t), so they fly the same steps whenever they decide alike
@@ -81,11 +88,13 @@ GRIDS = {"paper": 10, "1e5": 17, "1e6": 53}  # grid side per size (measured: 35,
 DEFAULT_STEPS = {"paper": 40}  # the big sizes: 8 (a Storm call takes seconds there)
 BIG_STEPS = 8
 NAIVE_STEPS = {"paper": 5, "1e5": 3, "1e6": 1}  # a naive step at 1e6 re-parses and rebuilds ~1e6 states
+ROBUST_STEPS = {"paper": 10, "1e5": 0, "1e6": 0}  # a robust step at 1e5 runs parameter lifting on ~1e5 states
 MISSIONS = {
     "baseline": {"planner": "storm"},
     "lean": {"planner": "engine", "fast_path": False},
     "engine": {"planner": "engine"},
 }
+ROBUST = {"robust": {"planner": "engine", "estimator": "robust"}}
 # the paper's no-fly walls as segments of the 10 x 10 grid, scaled with the grid
 WALLS = [((4, 1), (4, 5)), ((4, 5), (6, 5)), ((7, 7), (7, 9)), ((1, 6), (3, 6)), ((8, 6), (8, 6))]
 TARGETS = [(8, 2), (1, 9), (9, 9)]
@@ -149,7 +158,7 @@ def fly(
     """One real mission on path ``name``: its planned step records, wall and CPU seconds (this
     process and the engine's helper processes), settings, and the helpers' share (their CPU
     seconds, and the solves whose Storm values they computed)."""
-    opts = MonitorOptions(seed=seed, steps=steps, true_q=mm.scenario.true_values(), **MISSIONS[name])
+    opts = MonitorOptions(seed=seed, steps=steps, true_q=mm.scenario.true_values(), **{**MISSIONS, **ROBUST}[name])
     settings = opts.resolve(mm.scenario, mm.parameters)
     path = folder / f"{mm.scenario.name}-{name}.jsonl"
     every = 1 if mm.size["states"] > 50_000 else 10
@@ -295,7 +304,7 @@ def spmv_ms(mm: MissionModel, q: dict, budget: float = 1.0) -> float:
     return 1e3 * statistics.median(times)
 
 
-def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int) -> dict:
+def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int, robust_steps: int = 0) -> dict:
     scenario = scaled_scenario(size)
     with tempfile.TemporaryDirectory() as d:
         folder = Path(d)
@@ -311,10 +320,22 @@ def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int) -
                 f"[{scenario.name}] {name}: {len(records)} planned steps in {seconds:.1f} s "
                 f"({paths[name]['same_steps']} at the baseline's state and estimates)"
             )
+        if robust_steps > 0:
+            records, seconds, cpu, _, helpers = fly(mm, "robust", folder, seed, robust_steps)
+            paths["robust"] = mission_path(records, seconds, cpu + helpers["cpu_s"])
+            paths["robust"]["helpers"] = helpers
+            paths["robust"]["same_steps"] = paths["robust"]["diverged_at"] = None  # another estimator
+            log(f"[{scenario.name}] robust: {len(records)} planned steps in {seconds:.1f} s")
         records, settings = flown["baseline"]
         naive = naive_path(scenario, mm, records, settings, folder, naive_steps)
         paths = {"naive": naive, **paths}
         vs_storm(paths)
+        if "robust" in paths:
+            r, e = paths["robust"], paths["engine"]
+            r["vs_engine"] = {
+                "step_median": r["step_ms"]["median"] / e["step_ms"]["median"],
+                "step_cpu_per_step": (r["mission_cpu_s"] / r["steps"]) / (e["mission_cpu_s"] / e["steps"]),
+            }
         prior = estimates_of(priors_of(scenario, mm.parameters), settings)
         engine = flown["engine"][0]
         return {
@@ -396,7 +417,15 @@ def show(r: dict) -> None:
         f"baseline/lean per step {b['step_ms']['median'] / lean['step_ms']['median']:.1f}x; "
         f"engine median step = {e['step_ms']['median'] / r['spmv_ms']:.0f} A @ x"
     )
-    for name in ("baseline", "lean", "engine"):
+    if "robust" in p:
+        rb = p["robust"]
+        print(
+            f"  robust: {rb['steps']} steps, median step {rb['step_ms']['median']:.1f} ms = "
+            f"{rb['vs_engine']['step_median']:.1f}x the engine's; CPU per step "
+            f"{rb['vs_engine']['step_cpu_per_step']:.1f}x the engine's; policies flown {rb['policies']}, "
+            f"alerts {rb['alerts']}"
+        )
+    for name in ("baseline", "lean", "engine", *(("robust",) if "robust" in p else ())):
         stages = ", ".join(f"{k} {v:.1f}" for k, v in p[name]["stages_ms"].items() if v >= 0.05)
         print(f"  {name} stages (median ms): {stages}")
 
@@ -420,6 +449,7 @@ def main() -> None:
     ap.add_argument("--steps", default=None, help="N, or SIZE=N,... (default: paper=40, 1e5=8, 1e6=8)")
     ap.add_argument("--naive-steps", default=None, help="N, or SIZE=N,... (default: paper=5, 1e5=3, 1e6=1)")
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--robust-steps", default=None, help="N, or SIZE=N,... (default: paper=10, 1e5=0, 1e6=0)")
     ap.add_argument("--max-states", type=int, default=2_000_000)
     a = ap.parse_args()
     sizes = [s.strip() for s in a.sizes.split(",") if s.strip()]
@@ -428,15 +458,16 @@ def main() -> None:
         ap.error(f"unknown size(s) {', '.join(unknown)}; use {', '.join(GRIDS)}")
     steps = parse_counts(a.steps, sizes, {s: DEFAULT_STEPS.get(s, BIG_STEPS) for s in GRIDS})
     naive = parse_counts(a.naive_steps, sizes, NAIVE_STEPS)
+    robust = parse_counts(a.robust_steps, sizes, ROBUST_STEPS)
     m = machine()
     print(
         f"machine: {m['nproc']} CPUs ({m['cpu']}); stormpy {m['stormpy']}; seed {a.seed}; "
-        f"steps {steps}; naive steps {naive}; times are wall clock",
+        f"steps {steps}; naive steps {naive}; robust steps {robust}; times are wall clock",
         flush=True,
     )
     rows = []
     for s in sizes:
-        rows.append(bench(s, steps[s], naive[s], a.seed, a.max_states))
+        rows.append(bench(s, steps[s], naive[s], a.seed, a.max_states, robust[s]))
         show(rows[-1])
         sys.stdout.flush()
     print(json.dumps({"machine": m, "seed": a.seed, "scenarios": rows}))
