@@ -4,8 +4,8 @@ file, the line and the field (:class:`twinguard.generator._toml.Doc`)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
 
 from twinguard.verifier.core.errors import show_names
 from twinguard.verifier.core.options import ESTIMATORS, MODES, SENSING, TRIALS
@@ -16,6 +16,8 @@ from ._toml import Doc
 # ---------------------------------------------------------------------------------------------
 # Loading
 
+
+T = TypeVar("T")
 
 MAX_COST = 1e12  # costs are PRISM rewards; far below the 2^53 where doubles stop counting exactly
 MAX_LEVEL = 8  # the paper's panels have levels 0..8 (0 % .. 80 % stiffness loss)
@@ -60,8 +62,9 @@ def _load_prior(doc: Doc, dotted: str, prior_t: Any, what: str = "") -> Prior:
     )
 
 
-def _per_band(doc: Doc, dotted: str, value: Any, n: int, one: Callable[[Any, str], Any]) -> list:
-    """One value for every band, or a list of one value per band."""
+def _per_band(doc: Doc, dotted: str, value: Any, n: int, one: Callable[[Any, str, str], T]) -> list[T]:
+    """One value for every band, or a list of one value per band; ``one(value, what, dotted)``
+    reads one of them (``what``: its place in the list)."""
     if isinstance(value, list):
         if len(value) != n:
             raise doc.error(
@@ -69,8 +72,8 @@ def _per_band(doc: Doc, dotted: str, value: Any, n: int, one: Callable[[Any, str
                 f"gives {len(value)} value(s) for {n} band(s)",
                 hint="give one value for every band, or one per band",
             )
-        return [one(v, f"band {i}: ") for i, v in enumerate(value)]
-    return [one(value, "")] * n
+        return [one(v, f"band {i}: ", dotted) for i, v in enumerate(value)]
+    return [one(value, "", dotted)] * n
 
 
 def _load_bands(doc: Doc, base: str, failure_level: int, key: str = "bands") -> list[tuple[int, int]]:
@@ -79,7 +82,8 @@ def _load_bands(doc: Doc, base: str, failure_level: int, key: str = "bands") -> 
     where = f"{base}.{key}"
     if not isinstance(raw, list) or not raw:
         raise doc.error(where, "must be a non-empty list of level ranges [[lo, hi], ...]")
-    bands, seen = [], {}
+    bands: list[tuple[int, int]] = []
+    seen: dict[int, int] = {}
     for i, b in enumerate(raw):
         if (
             not isinstance(b, list)
@@ -177,17 +181,17 @@ def _load_parameters(doc: Doc, failure_level: int = MAX_LEVEL) -> tuple[dict[str
                 f"{base}.prior",
                 doc.get(f"{base}.prior"),
                 n,
-                lambda v, w, base=base: _load_prior(doc, f"{base}.prior", v, w),
+                lambda v, w, dotted: _load_prior(doc, dotted, v, w),
             )
-            trues = [None] * n
+            trues: Sequence[float | None] = [None] * n
             if "true" in entry:
                 trues = _per_band(
                     doc,
                     f"{base}.true",
                     entry["true"],
                     n,
-                    lambda v, w, base=base: doc.check_number(
-                        f"{base}.true", v, lo=0.0, hi=1.0, lo_open=True, hi_open=True, what=w
+                    lambda v, w, dotted: doc.check_number(
+                        dotted, v, lo=0.0, hi=1.0, lo_open=True, hi_open=True, what=w
                     ),
                 )
             names = [f"{name}_b{i}" for i in range(n)]
@@ -212,7 +216,8 @@ def _load_parameters(doc: Doc, failure_level: int = MAX_LEVEL) -> tuple[dict[str
             )
         doc.table(f"{base}.prior")
         prior = _load_prior(doc, f"{base}.prior", entry["prior"])
-        true_value, true_bands = None, None
+        true_value: float | None = None
+        true_bands: tuple[tuple[int, int, float], ...] | None = None
         if "true_bands" in entry:
             bands = _load_bands(doc, base, failure_level, "true_bands")
             if not isinstance(entry.get("true"), list):
@@ -220,17 +225,15 @@ def _load_parameters(doc: Doc, failure_level: int = MAX_LEVEL) -> tuple[dict[str
                     f"{base}.true" if "true" in entry else f"{base}.true_bands",
                     "true_bands needs true = [one value per band]",
                 )
-            trues = _per_band(
+            band_trues = _per_band(
                 doc,
                 f"{base}.true",
                 entry["true"],
                 len(bands),
-                lambda v, w, base=base: doc.check_number(
-                    f"{base}.true", v, lo=0.0, hi=1.0, lo_open=True, hi_open=True, what=w
-                ),
+                lambda v, w, dotted: doc.check_number(dotted, v, lo=0.0, hi=1.0, lo_open=True, hi_open=True, what=w),
             )
-            true_bands = tuple((lo, hi, q) for (lo, hi), q in zip(bands, trues))
-            true_value = trues[0]  # the asset's q at the lowest levels (the simulation uses the bands)
+            true_bands = tuple((lo, hi, q) for (lo, hi), q in zip(bands, band_trues))
+            true_value = band_trues[0]  # the asset's q at the lowest levels (the simulation uses the bands)
         elif "true" in entry:
             true_value = doc.number(f"{base}.true", lo=0.0, hi=1.0, lo_open=True, hi_open=True)
         params[name] = Parameter(name=name, prior=prior, true_value=true_value, true_bands=true_bands)

@@ -13,11 +13,15 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from twinguard.verifier.core.errors import ModelError
-from twinguard.verifier.core.files import GENERATED
+from twinguard.verifier.core.files import GENERATED, StrPath
 
 from ._toml import IDENTIFIER
+
+if TYPE_CHECKING:
+    from .scenario import Scenario
 
 SAFETY_FORMULA = '!"crash" U "goal"'
 REACH_DONE = 'F "done"'
@@ -46,7 +50,7 @@ def describe(estimator: str, *, alpha: float, epsilon: float, prior: dict | None
     return f"{estimator}{level.get(estimator, '')} of Be({prior['alpha']:g}, {prior['beta']:g})"
 
 
-def scenario_settings(scenario) -> Settings:
+def scenario_settings(scenario: Scenario) -> Settings:
     """The scenario's own settings: its threshold and its risk measure of each prior (the same
     :func:`twinguard.verifier.core.risk.estimate` that ``verify`` instantiates the model with)."""
     from twinguard.verifier.core import risk  # scipy.stats: imported only when needed (the CLI starts fast)
@@ -80,7 +84,7 @@ def settings_from_estimates(threshold: float, estimates: dict[str, dict]) -> Set
     )
 
 
-def render_properties(scenario, settings: Settings | None = None) -> str:
+def render_properties(scenario: Scenario, settings: Settings | None = None) -> str:
     """The properties file of a scenario (one property per line), marked as twinguard's by its
     first line like the models. ``settings`` default to the scenario's own."""
     s = settings or scenario_settings(scenario)
@@ -110,7 +114,7 @@ def render_properties(scenario, settings: Settings | None = None) -> str:
     return "\n".join(lines)
 
 
-def read_settings(path) -> Settings | None:
+def read_settings(path: StrPath) -> Settings | None:
     """The settings of a properties file twinguard wrote (None for any other file, or none at
     all). A twinguard file whose settings do not parse is an input error naming the line."""
     path = Path(path)

@@ -144,7 +144,7 @@ class Scenario:
             return None
         params, laws = {}, dict(self.laws)
         for n, p in self.parameters.items():
-            if n not in mismatched:
+            if not p.true_bands:  # not mismatched
                 params[n] = p
                 continue
             per_level: list[str] = []

@@ -45,7 +45,7 @@ def link(run_dir: Path, path) -> str | None:
     return name if name and (run_dir / name).is_file() else None
 
 
-def add_figure(out: list, notes: list, fid: str, caption: str, alt: str, draw) -> None:
+def add_figure(out: list[dict], notes: list[str], fid: str, caption: str, alt: str, draw) -> None:
     """Draw one figure into figures/<fid>.svg; a figure the data cannot support becomes a note."""
     try:
         path = draw(f"{fid}.svg")

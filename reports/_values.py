@@ -35,7 +35,7 @@ def action_table(scenario: dict | None) -> dict[str, dict]:
     if isinstance(stored, dict):
         return stored
     manoeuvres = [(m.get("name"), m.get("parameter"), m.get("move", 0)) for m in scenario.get("manoeuvres") or ()]
-    return contract.action_table(scenario.get("model"), manoeuvres)
+    return contract.action_table(str(scenario.get("model", "")), manoeuvres)
 
 
 def manoeuvre_of(action, actions: dict[str, dict]) -> str:

@@ -20,9 +20,9 @@ from .figures import statistics as cf
 
 
 def _ci(d: dict | None, fmt: str = "{:.2f}", scale: float = 1.0) -> tuple[str, str]:
-    if not d or d.get("mean", d.get("rate")) is None:
+    v = d.get("mean", d.get("rate")) if d else None
+    if d is None or v is None:
         return "n/a", ""
-    v = d.get("mean", d.get("rate"))
     ci = d.get("ci95")
     return fmt.format(scale * v), (f"[{fmt.format(scale * ci[0])}, {fmt.format(scale * ci[1])}]" if ci else "")
 
@@ -172,7 +172,8 @@ def render_campaign(folder: Path, *, html: bool = True, md: bool = True) -> list
     """report.html of a campaign folder, with its figures in figures/."""
     doc = _checked(folder / "campaign.json", schemas.CAMPAIGN)
     timings = _timings(folder)
-    figs, notes = [], []
+    figs: list[dict] = []
+    notes: list[str] = []
     missions = doc["missions"]
     out = folder / FIGURES
     add_figure(
@@ -323,7 +324,8 @@ def _groups(doc: dict, axis: int, stat) -> dict[str, list]:
 def render_sweep(folder: Path, *, html: bool = True, md: bool = True) -> list[Path]:
     """report.html of a sweep folder: each statistic against each swept value, with CI bars."""
     doc = _checked(folder / "sweep.json", schemas.SWEEP)
-    figs, notes = [], []
+    figs: list[dict] = []
+    notes: list[str] = []
     out = folder / FIGURES
     st = lambda key: lambda c: c["statistics"][key]
     for i, axis in enumerate(doc["axes"]):

@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from twinguard.verifier.core.files import write_text
+from twinguard.verifier.core.files import StrPath, write_text
 from twinguard.verifier.core.runs import json_safe
 
 from ._templates import environment, md_code, md_text
@@ -21,7 +21,7 @@ def render_markdown(report: dict) -> str:
     return environment(False).get_template("safety_report.md.j2").render(r=report)
 
 
-def write_verify_report(report: dict, out_dir) -> tuple[Path, Path]:
+def write_verify_report(report: dict, out_dir: StrPath) -> tuple[Path, Path]:
     """Write ``report.json`` (strict JSON: inf/nan as strings) and ``report.md`` into ``out_dir``,
     each atomically and never through a symbolic link."""
     out_dir = Path(out_dir)

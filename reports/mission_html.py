@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import statistics
 from pathlib import Path
+from typing import TypeGuard
 
 import numpy as np
 
@@ -80,7 +81,7 @@ def read_mission_log(path: Path) -> tuple[dict, list[dict], dict | None, list[st
 # the verdict line
 
 
-def _is_number(v) -> bool:
+def _is_number(v: object) -> TypeGuard[float]:
     return isinstance(v, (int, float))
 
 
@@ -296,8 +297,10 @@ def _posterior_rows(header: dict, steps: list[dict], summary: dict | None) -> li
 
 
 def _step_row(s: dict) -> dict:
-    plan = s.get("plan") if isinstance(s.get("plan"), dict) else {}
-    dec = s.get("decision") if isinstance(s.get("decision"), dict) else {}
+    plan = s.get("plan")
+    plan = plan if isinstance(plan, dict) else {}
+    dec = s.get("decision")
+    dec = dec if isinstance(dec, dict) else {}
     return {
         "t": s.get("t"),
         "state": state_text(s.get("state")),
@@ -468,8 +471,8 @@ def _state_figure(figs, notes, figdir: Path, steps: list[dict]) -> None:
         truth = [[s["twin"]["truth"]["z1"], s["twin"]["truth"]["z2"]] for s in twin]
         est = [[s["twin"]["estimate"]["z1"], s["twin"]["estimate"]["z2"]] for s in twin]
         fm = [s["twin"].get("filtered_mean") for s in twin]
-        fm = fm if all(isinstance(m, (list, tuple)) and len(m) == 2 for m in fm) else None
-        return fg.styled(fg.plot_state_evolution)(times, truth, est, fm, figdir / name)
+        filtered = fm if all(isinstance(m, (list, tuple)) and len(m) == 2 for m in fm) else None
+        return fg.styled(fg.plot_state_evolution)(times, truth, est, filtered, figdir / name)
 
     add_figure(
         figs,

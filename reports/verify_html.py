@@ -4,6 +4,7 @@ the verify figures, and report.md (the Markdown safety report)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.errors import UsageError
@@ -35,7 +36,7 @@ RESULT_ROWS = (
 )
 TONES = {"holds": "good", "goal": "good", "violated": "bad", "error": "bad", "crash": "bad", "inconclusive": "unsure"}
 # what the page reads from report.json, and its value when an older report lacks it
-_DEFAULTS = (
+_DEFAULTS: tuple[tuple[str, Any], ...] = (
     ("estimates", {}),
     ("results", None),
     ("properties", []),
@@ -130,7 +131,8 @@ def _file_entries(run_dir: Path, r: dict, prism: str | None, sched: str | None) 
         (Path(prism).with_suffix(".props").name if prism else None, "its properties"),
         (sched, "the exported scheduler"),
     ]
-    c = r.get("constrained") if isinstance(r.get("constrained"), dict) else {}
+    c = r.get("constrained")
+    c = c if isinstance(c, dict) else {}
     for key in ("optimal", "deterministic", "safest"):
         s = (c.get(key) or {}).get("scheduler") if isinstance(c.get(key), dict) else None
         if isinstance(s, dict):

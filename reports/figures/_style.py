@@ -7,16 +7,20 @@ import functools
 import io
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.files import write_bytes
 
+if TYPE_CHECKING:
+    from matplotlib.typing import RcKeyType
+
 _FORMATS = {".svg": {"Date": None}, ".png": {"Software": None}}
 _PALETTES = ("Blues", "Reds", "Greens", "Purples", "Oranges", "Greys")
 # matplotlib's default style (whatever a matplotlibrc says) plus a fixed SVG hash salt and text as paths
-_RC = {"svg.hashsalt": "twinguard-report", "svg.fonttype": "path", "figure.dpi": 100}
+_RC: dict[RcKeyType, Any] = {"svg.hashsalt": "twinguard-report", "svg.fonttype": "path", "figure.dpi": 100}
 
 
 def styled(draw):
@@ -33,7 +37,7 @@ def styled(draw):
     return wrapper
 
 
-def figure(figsize, layout: str = "constrained"):
+def figure(figsize, layout: Literal["constrained", "compressed", "tight"] = "constrained"):
     """A new matplotlib ``Figure`` (object API: no pyplot, no global backend)."""
     from matplotlib.figure import Figure
 

@@ -4,6 +4,7 @@ risk measures, and the Pareto front of expected cost against safety."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +22,7 @@ _PARETO_MARKS = {
 }
 
 
-def risk_measures(alpha_beta: tuple[float, float], alpha: float) -> dict[str, float]:
+def risk_measures(alpha_beta: Sequence[float], alpha: float) -> dict[str, float]:
     """MAP, mean, VaR and CVaR (upper tail ``alpha``) of Be(a, b)."""
     d = risk.Beta(float(alpha_beta[0]), float(alpha_beta[1]))
     return {"MAP": risk.map_estimate(d), "mean": risk.mean(d), "VaR": risk.var(d, alpha), "CVaR": risk.cvar(d, alpha)}

@@ -21,6 +21,7 @@ def _hist(ax, xs, colour: str, title: str, unit: str, integer: bool = False) -> 
     if not len(a):
         ax.text(0.5, 0.5, "no missions to show", ha="center", va="center", transform=ax.transAxes)
         return
+    bins: int | np.ndarray
     if integer:
         bins = np.arange(a.min() - 0.5, a.max() + 1.5, 1.0)
     else:
@@ -143,13 +144,8 @@ def against(
     for g, (name, stats) in enumerate(groups.items()):
         shift = g - (len(groups) - 1) / 2
         xs = x * (1 + width) ** shift if log else x + width * shift
-        y = np.array(
-            [
-                np.nan if s is None or s.get("mean", s.get("rate")) is None else scale * s.get("mean", s.get("rate"))
-                for s in stats
-            ],
-            dtype=float,
-        )
+        means = [None if s is None else s.get("mean", s.get("rate")) for s in stats]
+        y = np.array([np.nan if m is None else scale * m for m in means], dtype=float)
         lo = np.array([np.nan if s is None or not s.get("ci95") else scale * s["ci95"][0] for s in stats], dtype=float)
         hi = np.array([np.nan if s is None or not s.get("ci95") else scale * s["ci95"][1] for s in stats], dtype=float)
         err = [np.maximum(0, np.nan_to_num(y - lo)), np.maximum(0, np.nan_to_num(hi - y))]

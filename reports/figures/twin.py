@@ -9,16 +9,35 @@ reports wrap them.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.files import StrPath
 
 from ._style import figure, save
 
 
-def plot_confusion(conf, path) -> Path:
+class ConfusionLike(Protocol):
+    """What :func:`plot_confusion` reads (``twinguard.verifier.twin.Confusion`` has it)."""
+
+    @property
+    def matrix(self) -> ArrayLike: ...
+    @property
+    def levels(self) -> int: ...
+    @property
+    def accuracy(self) -> float: ...
+    @property
+    def accuracy_z1(self) -> float: ...
+    @property
+    def accuracy_z2(self) -> float: ...
+
+
+def plot_confusion(conf: ConfusionLike, path: StrPath) -> Path:
     """The row-normalised confusion matrix p(estimate | true state) over the flattened states.
     ``conf`` has ``matrix`` (n x n, n = levels^2), ``levels``, ``accuracy``, ``accuracy_z1`` and
     ``accuracy_z2``."""
@@ -44,7 +63,14 @@ def plot_confusion(conf, path) -> Path:
 
 
 def plot_state_evolution(
-    times, truth, estimate, filtered_mean, path, *, level_step: float = 0.1, theta_max: float = 0.8
+    times: ArrayLike,
+    truth: ArrayLike,
+    estimate: ArrayLike,
+    filtered_mean: ArrayLike | None,
+    path: StrPath,
+    *,
+    level_step: float = 0.1,
+    theta_max: float = 0.8,
 ) -> Path:
     """z1 and z2 over time: truth and point estimate as levels (T, 2), optional filtered mean
     (expected level, (T, 2)); plotted as theta = level * level_step in [0, theta_max]."""
@@ -75,7 +101,7 @@ def plot_state_evolution(
     return save(fig, path)
 
 
-def plot_prediction(marginals, times, path, *, level_step: float = 0.1) -> Path:
+def plot_prediction(marginals: ArrayLike, times: Iterable[int], path: StrPath, *, level_step: float = 0.1) -> Path:
     """Side-by-side heatmaps of p(D_t = [z1, z2]) at the chosen times (marginals: (k, levels^2))."""
     m = np.asarray(marginals, dtype=float)
     if m.ndim == 1:

@@ -4,6 +4,7 @@ applies to such bounds (verify, the monitor's decisions, user properties, the re
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 VERDICTS = ("holds", "violated", "inconclusive")
 
@@ -19,7 +20,7 @@ class Bounds:
     upper: float
 
     @classmethod
-    def of(cls, bounded) -> Bounds:
+    def of(cls, bounded: Any) -> Bounds:
         """From anything with ``value`` (and optionally ``lower``/``upper``), or a plain number."""
         v = float(bounded.value) if hasattr(bounded, "value") else float(bounded)
         lo = getattr(bounded, "lower", None)

@@ -9,6 +9,8 @@ the monitor and the policy maps read.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 # labels and reward of every mission model
 GOAL = "goal"  # the mission succeeded (absorbing, free)
 CRASH = "crash"  # a wing failure or a collision (absorbing, free)
@@ -38,13 +40,14 @@ def uav_action(manoeuvre: str, direction: str) -> str:
     return f"{manoeuvre}_{direction}"
 
 
-def action_table(model: str, manoeuvres) -> dict[str, dict]:
+def action_table(model: str, manoeuvres: Iterable[tuple[str, str, int]]) -> dict[str, dict]:
     """Every decision action of a model -> its effect: ``{"manoeuvre", "parameter", "direction",
     "move"}`` (direction: the UAV's heading, None for an encounter; move: the encounter's band
     change, None for the UAV). ``manoeuvres``: (name, parameter, move) triples of the manoeuvres
     the model flies. Raises ValueError when two (manoeuvre, direction) pairs give one name."""
     out: dict[str, dict] = {}
     for name, parameter, move in manoeuvres:
+        effects: list[tuple[str, dict[str, object]]]
         if model == UAV:
             effects = [(uav_action(name, d), {"direction": d, "move": None}) for d in DIRECTIONS]
         else:

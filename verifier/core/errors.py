@@ -12,6 +12,8 @@ Every error a user can cause is a :class:`TwinguardError`; its message says what
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 MAX_MESSAGE = 1000  # characters: a message echoes input, and input can be megabytes long
 
 
@@ -22,7 +24,7 @@ def show_name(name: object) -> str:
     return "".join(c if c.isprintable() and c != "\\" else repr(c)[1:-1] for c in str(name))
 
 
-def show_names(names) -> str:
+def show_names(names: Iterable[object]) -> str:
     """Several names, each as :func:`show_name` shows it, joined with ", "."""
     return ", ".join(show_name(n) for n in names)
 
@@ -33,7 +35,8 @@ def json_problem(e: ValueError) -> str:
     msg = getattr(e, "msg", None)
     if msg is None:
         return str(e).split(";")[0]
-    return f"{msg}, column {e.colno}" if getattr(e, "colno", None) else msg
+    column = getattr(e, "colno", None)
+    return f"{msg}, column {column}" if column else msg
 
 
 def _cut(text: str, limit: int) -> str:
@@ -58,7 +61,7 @@ class TwinguardError(Exception):
         column: int | None = None,
         field: str | None = None,
         hint: str | None = None,
-    ):
+    ) -> None:
         self.message = message
         self.file = file
         self.line = line
@@ -67,7 +70,7 @@ class TwinguardError(Exception):
         self.hint = hint
         super().__init__(self.format())
 
-    def __reduce__(self):
+    def __reduce__(self) -> tuple[object, ...]:
         # keep the class and every field across processes (errors come back from isolated children)
         return (_rebuild, (type(self), self.message, self.file, self.line, self.column, self.field, self.hint))
 

@@ -34,7 +34,7 @@ import secrets
 import stat
 from collections.abc import Iterable
 from pathlib import Path
-from typing import IO
+from typing import IO, TypeAlias
 
 from . import schemas
 from .errors import UsageError
@@ -44,6 +44,8 @@ from .runs import version
 MARKER = ".twinguard"  # the marker file of a folder twinguard owns
 GENERATED = "// twinguard:"  # the first line of every PRISM/property file twinguard renders
 LEGACY_PROPS = "// best achievable safety: reach the goal without crashing"  # .props before the marker line
+
+StrPath: TypeAlias = "str | os.PathLike[str]"  # a path as the public functions take it
 
 _NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
 _CLOEXEC = getattr(os, "O_CLOEXEC", 0)
@@ -67,7 +69,7 @@ __all__ = [
 # symbolic links
 
 
-def check_no_symlink(path, *, what: str = "write", component: bool = False) -> Path:
+def check_no_symlink(path: StrPath, *, what: str = "write", component: bool = False) -> Path:
     """``path`` as a Path; a UsageError naming it when it is a symbolic link or an existing
     component of its folder path is one (see the module docstring for root's links; ``component``:
     ``path`` is itself the folder of a file to write, so root's links count for it too)."""
@@ -132,12 +134,12 @@ def _folder(path: Path, what: str, component: bool = True) -> Path:
 # atomic writes
 
 
-def write_text(path, text: str, *, encoding: str = "utf-8") -> Path:
+def write_text(path: StrPath, text: str, *, encoding: str = "utf-8") -> Path:
     """Write ``text`` to ``path`` atomically (no newline translation); see :func:`write_bytes`."""
     return write_bytes(path, text.encode(encoding))
 
 
-def write_bytes(path, data: bytes) -> Path:
+def write_bytes(path: StrPath, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically: a temporary file beside it, flushed and fsynced, then
     renamed over it. Refuses (UsageError naming the path) a target that is a symbolic link or whose
     folder path goes through one; creates missing folders; returns ``path`` as a Path."""
@@ -227,13 +229,15 @@ def _replace_by_path(path: Path, data: bytes, mode: int | None) -> None:
         raise
 
 
-def _create_temp(name: str, *, dir_fd: int | None = None, folder: Path | None = None):
+def _create_temp(name: str, *, dir_fd: int | None = None, folder: Path | None = None) -> tuple[str, int]:
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | _NOFOLLOW | _CLOEXEC | getattr(os, "O_BINARY", 0)
     for _ in range(100):
         tmp = _temp_name(name)
         try:
             if dir_fd is not None:
                 return tmp, os.open(tmp, flags, 0o666, dir_fd=dir_fd)
+            if folder is None:
+                raise TypeError("_create_temp: give a folder or a dir_fd")
             tmp = str(folder / tmp)
             return tmp, os.open(tmp, flags, 0o666)
         except FileExistsError:
@@ -245,7 +249,7 @@ def _create_temp(name: str, *, dir_fd: int | None = None, folder: Path | None = 
 # the append-only log
 
 
-def open_append(path) -> IO[str]:
+def open_append(path: StrPath) -> IO[str]:
     """``path`` opened for appending UTF-8 text (created 0644 when missing), never through a
     symbolic link: O_WRONLY | O_APPEND | O_CREAT | O_NOFOLLOW | O_CLOEXEC. A link, a link in its
     folder path or anything but a regular file is refused with a UsageError."""
@@ -281,7 +285,7 @@ def open_append(path) -> IO[str]:
 # run folders
 
 
-def read_marker(folder) -> dict | None:
+def read_marker(folder: StrPath) -> dict | None:
     """The ``.twinguard`` marker of ``folder`` (``{"kind": ..., "version": ...}``), or None when it
     has none, it is not a regular file (a link counts as none) or it does not hold a marker."""
     p = Path(folder) / MARKER
@@ -294,7 +298,9 @@ def read_marker(folder) -> dict | None:
     return doc if isinstance(doc, dict) and isinstance(doc.get("kind"), str) else None
 
 
-def prepare_run_folder(path, kind: str | Iterable[str], *, force: bool = False, inputs: Iterable = ()) -> Path:
+def prepare_run_folder(
+    path: StrPath, kind: str | Iterable[str], *, force: bool = False, inputs: Iterable[StrPath | None] = ()
+) -> Path:
     """Prepare the output folder of a run of ``kind`` ("verify", "monitor", "campaign", "predict",
     ...; or several kinds, the first naming a new folder's kind) and return it as a Path.
 
@@ -387,7 +393,7 @@ run_folder = prepare_run_folder
 # generated files
 
 
-def is_generated(path) -> bool:
+def is_generated(path: StrPath) -> bool:
     """Does the existing file ``path`` start with twinguard's ``// twinguard:`` line (or a property
     file's first line from before that line existed)?"""
     try:

@@ -9,7 +9,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order
 
 
-def can_reach(P: sp.spmatrix, target: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+def can_reach(P: sp.csr_matrix, target: np.ndarray, allowed: np.ndarray) -> np.ndarray:
     """States (inside ``allowed``, or in ``target``) with a positive-probability path to ``target``:
     a breadth-first search backwards from a virtual node joined to every target state."""
     n = P.shape[0]
@@ -26,7 +26,7 @@ def can_reach(P: sp.spmatrix, target: np.ndarray, allowed: np.ndarray) -> np.nda
     return reach[:n]
 
 
-def almost_surely_reaching(P: sp.spmatrix, target: np.ndarray) -> np.ndarray:
+def almost_surely_reaching(P: sp.csr_matrix, target: np.ndarray) -> np.ndarray:
     """States from which ``target`` is reached with probability 1 (targets included): those that
     cannot get, outside the target, to a state from which the target is unreachable."""
     n = P.shape[0]

@@ -7,6 +7,7 @@ import math
 import os
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 DEFAULT_OUT = Path("reports") / "out"  # generated reports (git-ignored)
 CACHE_ENV = "TWINGUARD_CACHE"  # the confusion-matrix cache (sensors)
@@ -23,7 +24,7 @@ def now() -> str:
     return datetime.now(UTC).isoformat(timespec="seconds")
 
 
-def json_safe(obj):
+def json_safe(obj: Any) -> Any:
     """``obj`` with every infinite or NaN float written as a string ("inf", "nan"): strict JSON."""
     if isinstance(obj, float) and (math.isinf(obj) or math.isnan(obj)):
         return str(obj)

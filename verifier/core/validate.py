@@ -148,10 +148,7 @@ def validate_file(path, schema_id: str | None = None) -> str:
         lines.pop()
     if not lines:
         raise TwinguardError("the file holds no record", file=str(path))
-    for n, raw in enumerate(lines, start=1):
-        record = _load(path, raw, n)
-        if schema_id is None:
-            schema_id = validate(record, None, file=str(path), line=n)
-        else:
-            validate(record, schema_id, file=str(path), line=n)
-    return schema_id
+    found = validate(_load(path, lines[0], 1), schema_id, file=str(path), line=1)  # the first record's schema
+    for n, raw in enumerate(lines[1:], start=2):
+        validate(_load(path, raw, n), found, file=str(path), line=n)
+    return found
