@@ -20,7 +20,9 @@ properties and schedulers as opaque handles.
 * isolation and logs -- :func:`call` (Storm errors as twinguard errors, Storm's log off stdout),
   :func:`storm_log`, :func:`run_isolated` (a child process under time and memory limits),
   :func:`run_with_timeout`; :class:`Helpers` (forked processes computing ahead of the parent,
-  :func:`can_fork_helpers`); :func:`versions`.
+  :func:`can_fork_helpers`); :func:`versions`;
+* the handles' names in signatures -- :data:`Program`, :data:`Model`, :data:`Property`, ... (``Any``
+  to the type checker: stormpy ships no types).
 """
 
 from ._arrays import (
@@ -49,6 +51,7 @@ from ._check import (
     value_vectors,
     widened,
 )
+from ._handles import Environment, Formula, Hint, Model, Program, Property, Region, Scheduler, Variable
 from ._interval import interval_mdp, robust_check
 from ._isolate import run_isolated, run_with_timeout
 from ._lifting import Extremum, extremum, parametric_chain, prove, region, set_choices
@@ -114,4 +117,13 @@ __all__ = [
     "run_isolated",
     "run_with_timeout",
     "versions",
+    "Program",
+    "Model",
+    "Property",
+    "Formula",
+    "Environment",
+    "Scheduler",
+    "Region",
+    "Variable",
+    "Hint",
 ]

@@ -20,6 +20,7 @@ from twinguard.verifier.core.errors import ModelError
 from twinguard.verifier.core.tolerances import STOCHASTIC
 
 from ._calls import call
+from ._handles import Model, Program
 
 
 @dataclass
@@ -28,10 +29,10 @@ class ModelArrays:
 
     groups: np.ndarray  # int64[S+1]
     matrix: sp.csr_matrix  # choices x states
-    rewards: dict  # name -> float64[choices] (state rewards folded in)
-    labels: dict  # name -> bool[S]
+    rewards: dict[str, np.ndarray]  # name -> float64[choices] (state rewards folded in)
+    labels: dict[str, np.ndarray]  # name -> bool[S]
     initial: np.ndarray  # bool[S]
-    action_names: list | None = None  # sorted action strings
+    action_names: list[str] | None = None  # sorted action strings
     actions: np.ndarray | None = None  # uint32[choices]: index into action_names
 
     @property
@@ -40,14 +41,16 @@ class ModelArrays:
 
     def action_of(self, choice: int) -> str | None:
         """The action (command label) of a choice; None for an unlabelled command."""
-        return None if self.actions is None else (self.action_names[int(self.actions[choice])] or None)
+        if self.actions is None or self.action_names is None:
+            return None
+        return self.action_names[int(self.actions[choice])] or None
 
     @property
     def n_states(self) -> int:
         return len(self.groups) - 1
 
 
-def export_arrays(model, rewards: tuple[str, ...] = (), labels: tuple[str, ...] = ()) -> ModelArrays:
+def export_arrays(model: Model, rewards: tuple[str, ...] = (), labels: tuple[str, ...] = ()) -> ModelArrays:
     """The model's row groups, choice x state matrix, the named rewards (state rewards folded into
     their choices) and labels, the initial states and the action of every choice."""
     opts = stormpy.io.UmbExportOptions()
@@ -60,8 +63,14 @@ def export_arrays(model, rewards: tuple[str, ...] = (), labels: tuple[str, ...] 
     with tarfile.open(fileobj=io.BytesIO(blob)) as tar:
         names = set(tar.getnames())
 
-        def arr(name, dtype):
-            return np.frombuffer(tar.extractfile(name).read(), dtype=dtype)
+        def read(name: str) -> bytes:
+            member = tar.extractfile(name)
+            if member is None:
+                raise ModelError(f"Storm's export of the model holds {name} as something other than a file")
+            return member.read()
+
+        def arr(name: str, dtype: str) -> np.ndarray:
+            return np.frombuffer(read(name), dtype=dtype)
 
         n_states = model.nr_states
         indptr = arr("choice-to-branches.bin", "<u8").astype(np.int64)
@@ -73,11 +82,11 @@ def export_arrays(model, rewards: tuple[str, ...] = (), labels: tuple[str, ...] 
         cols = arr("branch-to-target.bin", "<u8").astype(np.int64)
         vals = arr("branch-to-probability.bin", "<f8").astype(np.float64)
 
-        def bits(name):
+        def bits(name: str) -> np.ndarray:
             raw = arr(name, "<u8").view(np.uint8)
             return np.unpackbits(raw, bitorder="little")[:n_states].astype(bool)
 
-        out_rewards = {}
+        out_rewards: dict[str, np.ndarray] = {}
         for r in rewards:
             total = np.zeros(n_choices)
             base = f"annotations/rewards/{r}"
@@ -86,14 +95,15 @@ def export_arrays(model, rewards: tuple[str, ...] = (), labels: tuple[str, ...] 
             if f"{base}/states/values.bin" in names:
                 total += np.repeat(arr(f"{base}/states/values.bin", "<f8"), np.diff(groups))
             out_rewards[r] = total
-        out_labels = {}
+        out_labels: dict[str, np.ndarray] = {}
         for lab in labels:
             name = f"annotations/aps/{lab}/states/values.bin"
             out_labels[lab] = bits(name) if name in names else np.zeros(n_states, dtype=bool)
         initial = bits("state-is-initial.bin")
-        action_names = actions = None
+        action_names: list[str] | None = None
+        actions: np.ndarray | None = None
         if "actions/choices/values.bin" in names:
-            raw = tar.extractfile("actions/choices/strings.bin").read()
+            raw = read("actions/choices/strings.bin")
             offsets = arr("actions/choices/string-mapping.bin", "<u8").astype(np.int64)
             action_names = [raw[offsets[i] : offsets[i + 1]].decode() for i in range(len(offsets) - 1)]
             actions = arr("actions/choices/values.bin", "<u4").copy()
@@ -109,7 +119,7 @@ def export_arrays(model, rewards: tuple[str, ...] = (), labels: tuple[str, ...] 
     )
 
 
-def check_stochastic(model, source: str, tol: float = STOCHASTIC, valuation: dict | None = None) -> None:
+def check_stochastic(model: Model, source: str, tol: float = STOCHASTIC, valuation: dict | None = None) -> None:
     """Every probability must lie in [0, 1] and every choice's must sum to one (Storm accepts a
     sum of 0.9, and an instantiation of 2*p with p = 0.7, silently)."""
     ex = export_arrays(model)
@@ -140,7 +150,7 @@ def check_stochastic(model, source: str, tol: float = STOCHASTIC, valuation: dic
     )
 
 
-def dtmc_from_matrix(P: sp.csr_matrix, state_reward: np.ndarray, reward: str, labels_from):
+def dtmc_from_matrix(P: sp.csr_matrix, state_reward: np.ndarray, reward: str, labels_from: Model) -> Model:
     """A Storm DTMC with transition matrix ``P`` (a policy's induced chain), the state reward
     ``state_reward`` named ``reward``, and the labeling of ``labels_from`` (the model it came from)."""
     P = P.tocsr()
@@ -156,7 +166,7 @@ def dtmc_from_matrix(P: sp.csr_matrix, state_reward: np.ndarray, reward: str, la
     return storage.SparseDtmc[float](comps)
 
 
-def restrict_to_reachable(mdp, reward: str):
+def restrict_to_reachable(mdp: Model, reward: str) -> tuple[Model, np.ndarray]:
     """The part of ``mdp`` reachable from its initial state, renumbered so that the initial state is
     state 0 (then the others in their old order): (the new MDP, new -> old state indices). Labels,
     the reward and the action names are kept; state valuations are not (read them from the old model)."""
@@ -194,7 +204,7 @@ def restrict_to_reachable(mdp, reward: str):
     comps = storage.SparseModelComponents[float](
         transition_matrix=b.build(), state_labeling=labeling, reward_models=rewards
     )
-    if ex.actions is not None:
+    if ex.actions is not None and ex.action_names is not None:
         choices = storage.ChoiceLabeling(R)
         acts = ex.actions[rows]
         for k, name in enumerate(ex.action_names):
@@ -206,7 +216,7 @@ def restrict_to_reachable(mdp, reward: str):
     return storage.SparseMdp[float](comps), order
 
 
-def boolean_variables(program) -> set[str]:
+def boolean_variables(program: Program) -> set[str]:
     """The names of the program's boolean variables (state tables hold them as 0/1)."""
     names = {v.name for v in program.global_boolean_variables}
     for m in program.modules:
@@ -214,7 +224,7 @@ def boolean_variables(program) -> set[str]:
     return names
 
 
-def state_values(model, program, variables: list[str]) -> np.ndarray:
+def state_values(model: Model, program: Program, variables: list[str]) -> np.ndarray:
     """int64[states, variables]: each state's variable values (booleans as 0/1), read from the
     model's state valuations."""
     sv = model.state_valuations

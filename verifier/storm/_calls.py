@@ -9,15 +9,18 @@ import os
 import re
 import sys
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any, TypeVar
 
 import stormpy
 from stormpy import developer
 
-from twinguard.verifier.core.errors import StormFailure
+from twinguard.verifier.core.errors import StormFailure, TwinguardError
 
 developer.set_log_level(developer.LogLevel.ERR)
+
+T = TypeVar("T")
 
 STORM_ERRORS = (RuntimeError, stormpy.exceptions.StormError)
 stage_pipe = None  # in an isolated child (_isolate.run_isolated): where stage() reports
@@ -33,7 +36,7 @@ def stage(text: str) -> None:
 
 
 @contextlib.contextmanager
-def storm_log() -> Iterator[dict]:
+def storm_log() -> Iterator[dict[str, str]]:
     """Capture what Storm prints (on fd 1) while the block runs; ``log["text"]`` holds it after."""
     sys.stdout.flush()
     out = {"text": ""}
@@ -93,7 +96,14 @@ def _locate_command(path: str, message: str) -> int | None:
     return None
 
 
-def call(fn, *args, what: str, error: type = StormFailure, file: str | None = None, **kwargs):
+def call(
+    fn: Callable[..., T],
+    *args: Any,
+    what: str,
+    error: type[TwinguardError] = StormFailure,
+    file: str | None = None,
+    **kwargs: Any,
+) -> T:
     """Call into Storm; a RuntimeError becomes ``error`` (a StormFailure unless the caller knows the
     input is to blame, e.g. a build of a user's model) naming ``what`` and Storm's log."""
     stage(what)
@@ -109,7 +119,7 @@ def call(fn, *args, what: str, error: type = StormFailure, file: str | None = No
     raise error(f"{msg} (while {what})", file=file, line=line)
 
 
-def versions() -> dict:
+def versions() -> dict[str, str]:
     """stormpy's and Storm's versions."""
     import stormpy.info
 

@@ -8,6 +8,7 @@ import re
 import sys
 from dataclasses import dataclass
 from fractions import Fraction
+from typing import Any
 
 import numpy as np
 import stormpy
@@ -17,15 +18,16 @@ from twinguard.verifier.core.errors import ModelError, UsageError
 from twinguard.verifier.core.tolerances import ROUNDING
 
 from ._calls import call
+from ._handles import Environment, Formula, Hint, Model, Property, Scheduler
 
 
-def sound_environment(precision: float = 1e-6):
+def sound_environment(precision: float = 1e-6) -> Environment:
     """Storm's sound environment (value iteration with lower and upper bounds) at a relative
     precision, for the MDP (min-max) and the DTMC (native) solvers."""
     return with_precision(stormpy.environments.sound(), precision)
 
 
-def with_precision(env, precision: float):
+def with_precision(env: Environment, precision: float) -> Environment:
     """``env`` with its min-max (MDP) and native (DTMC) solvers at this relative precision."""
     r = stormpy.Rational(repr(float(precision)))
     env.solver().min_max().precision = r
@@ -33,7 +35,7 @@ def with_precision(env, precision: float):
     return env
 
 
-def rounding(model) -> float:
+def rounding(model: Model) -> float:
     """An estimate of the floating-point error of a value computed on ``model``, relative to its
     magnitude: (mean row length + 1) x states x machine epsilon, twice over. A value iteration sums a
     row's products per state (about row length + 1 roundings) and, on an acyclic model, propagates
@@ -57,7 +59,7 @@ def widened(b: Bounds, relative: float) -> Bounds:
     return Bounds(b.value, lo, hi)
 
 
-def _sound(x, what: str, model=None) -> Bounds:
+def _sound(x: Any, what: str, model: Model | None = None) -> Bounds:
     """Storm's value with its sound bounds. Storm's sound engine returns a value without bounds
     where it cannot bound it (e.g. a minimal reward with a zero-reward end component); a value
     without bounds is never decided as if it were exact. One exception: on a Markov chain (no
@@ -77,12 +79,12 @@ def _sound(x, what: str, model=None) -> Bounds:
     return Bounds.of(x)
 
 
-def _is_chain(model) -> bool:
+def _is_chain(model: Model) -> bool:
     """Whether ``model`` is a Markov chain (a DTMC: one choice per state)."""
     return model.model_type == stormpy.models.ModelType.DTMC
 
 
-def value(model, prop, env, *, what: str) -> Bounds:
+def value(model: Model, prop: Property | Formula, env: Environment, *, what: str) -> Bounds:
     """A quantitative property at the model's (only) initial state: Storm's sound bounds, widened
     by the estimated floating-point error of the computation (:func:`rounding`). An expected reward
     on a Markov chain that Storm leaves without bounds gets twinguard's own (:func:`_chain_reward`)."""
@@ -90,13 +92,14 @@ def value(model, prop, env, *, what: str) -> Bounds:
     try:
         b = _sound(r[model.initial_states[0]], what, model)
     except ModelError:
-        b = _chain_reward(model, prop, float(getattr(r[model.initial_states[0]], "value", math.nan)), what)
-        if b is None:
+        certified = _chain_reward(model, prop, float(getattr(r[model.initial_states[0]], "value", math.nan)), what)
+        if certified is None:
             raise
+        b = certified
     return widened(b, rounding(model))
 
 
-def _chain_reward(model, prop, storm_value: float, what: str) -> Bounds | None:
+def _chain_reward(model: Model, prop: Property, storm_value: float, what: str) -> Bounds | None:
     """Sound bounds of ``R{..}=? [F target]`` on a Markov chain from an inductive certificate
     (:mod:`twinguard.verifier.core.inductive`), for the values Storm's sound engine returns without an upper
     bound (seen on chains whose zero-cost cycles lie among states of value 0: Storm solved the one
@@ -130,7 +133,7 @@ def _chain_reward(model, prop, storm_value: float, what: str) -> Bounds | None:
     return Bounds(storm_value if lo <= storm_value <= hi else v, lo, hi)
 
 
-def only_these_states(maybe: np.ndarray, fixed: np.ndarray | None = None):
+def only_these_states(maybe: np.ndarray, fixed: np.ndarray | None = None) -> Hint:
     """Storm's hint to solve only the ``maybe`` states (a boolean array over the model's states):
     a part of the model whose successors lie in it or among the states the property settles (its
     targets), free of end components (in a model where every scheduler ends). Storm takes every
@@ -146,7 +149,15 @@ def only_these_states(maybe: np.ndarray, fixed: np.ndarray | None = None):
     return hint
 
 
-def value_vectors(model, prop, env, *, what: str, at: int | None = None, hint=None) -> tuple[np.ndarray, Bounds | None]:
+def value_vectors(
+    model: Model,
+    prop: Property | Formula,
+    env: Environment,
+    *,
+    what: str,
+    at: int | None = None,
+    hint: Hint | None = None,
+) -> tuple[np.ndarray, Bounds | None]:
     """A quantitative property at every state: (the values as a float64 array, and the sound bounds
     at state ``at`` widened by :func:`rounding`, or None). ``hint``: :func:`only_these_states` (the
     values outside its maybe states are then meaningless)."""
@@ -158,7 +169,7 @@ def value_vectors(model, prop, env, *, what: str, at: int | None = None, hint=No
     return values, widened(Bounds.of(b), rounding(model))
 
 
-def holds(model, prop, *, what: str) -> bool:
+def holds(model: Model, prop: Property | Formula, *, what: str) -> bool:
     """A qualitative property (``P>=1 [..]`` and the like, decided by Storm's graph analysis) at the
     model's initial state."""
     r = call(stormpy.model_checking, model, prop, what=what)
@@ -167,7 +178,7 @@ def holds(model, prop, *, what: str) -> bool:
     return bool(r[model.initial_states[0]])
 
 
-def scheduler(model, prop, env, *, what: str):
+def scheduler(model: Model, prop: Property | Formula, env: Environment, *, what: str) -> Scheduler:
     """The memoryless deterministic scheduler Storm computes for ``prop`` (an opaque handle), with
     a choice at every state (:func:`completed`)."""
     r = call(stormpy.model_checking, model, prop, environment=env, extract_scheduler=True, what=what)
@@ -176,7 +187,7 @@ def scheduler(model, prop, env, *, what: str):
     return completed(r.get_scheduler(), model.nr_states)
 
 
-def completed(sched, n_states: int):
+def completed(sched: Scheduler, n_states: int) -> Scheduler:
     """``sched`` with the first choice (local index 0, which every state has: Storm gives a deadlock
     a self-loop) at every state where Storm left the choice undefined; edited in place, returned.
 
@@ -196,13 +207,13 @@ def completed(sched, n_states: int):
     return sched
 
 
-def induced(model, sched, *, what: str):
+def induced(model: Model, sched: Scheduler, *, what: str) -> Model:
     """The DTMC a scheduler induces on the part of the model it reaches (labels, rewards, state
     valuations and choice labels kept); undefined choices are completed first (:func:`completed`)."""
     return call(model.apply_scheduler, completed(sched, model.nr_states), what=what)
 
 
-def scheduler_choices(sched, n_states: int) -> np.ndarray:
+def scheduler_choices(sched: Scheduler, n_states: int) -> np.ndarray:
     """int64[states]: the scheduler's choice at every state, as an index among the state's choices
     (0 where Storm left it undefined, as :func:`completed` makes it)."""
     if sched.partial:
@@ -212,7 +223,7 @@ def scheduler_choices(sched, n_states: int) -> np.ndarray:
     )
 
 
-def scheduler_choice(sched, state: int) -> int:
+def scheduler_choice(sched: Scheduler, state: int) -> int:
     """The scheduler's choice at one state, as an index among the state's choices (0 where Storm
     left it undefined, as :func:`completed` makes it)."""
     c = sched.get_choice(int(state))
@@ -233,7 +244,7 @@ class UserProperty:
     """A property from --property: the quantitative formula to check and, if it had one, its bound."""
 
     text: str
-    formula: object
+    formula: Formula
     comparison: str | None
     bound: float | None
     step_bound: int = 0  # the largest step bound in the formula (0: none)
@@ -244,7 +255,7 @@ class UserProperty:
         return str(self.formula)
 
 
-def prepare_property(text: str, prop) -> UserProperty:
+def prepare_property(text: str, prop: Property) -> UserProperty:
     """``P>=0.9 [..]`` becomes ``Pmin=? [..]`` with bound (>=, 0.9): on an MDP a bound without
     min/max must hold for every scheduler. Qualitative and multi-objective formulas are refused."""
     if _DEFAULT_FILTER not in str(prop):
@@ -280,7 +291,7 @@ def prepare_property(text: str, prop) -> UserProperty:
     )
 
 
-def _step_bound(text: str, formula) -> int:
+def _step_bound(text: str, formula: Formula) -> int:
     """The largest step bound of a formula; a negative one is refused."""
     found = 0
     for m in _STEP_BOUND.finditer(str(formula)):
@@ -294,7 +305,7 @@ def _step_bound(text: str, formula) -> int:
     return found
 
 
-def check_user_property(model, up: UserProperty, env) -> Bounds:
+def check_user_property(model: Model, up: UserProperty, env: Environment) -> Bounds:
     """The property at the initial state. Storm's errors on it (an unknown label or reward, P=?
     without min/max on an MDP) are the property's: exit 2, naming it."""
     if up.step_bound > MAX_STEP_BOUND or up.step_bound * model.nr_transitions > MAX_STEP_WORK:

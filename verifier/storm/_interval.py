@@ -11,6 +11,8 @@ NotImplementedException), so costs are checked by value only.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import scipy.sparse as sp
 import stormpy
@@ -18,6 +20,7 @@ from stormpy.developer import storage
 
 from ._calls import call
 from ._check import scheduler_choices
+from ._handles import Model
 
 U = stormpy.UncertaintyResolutionMode
 
@@ -28,7 +31,7 @@ def interval_mdp(
     upper: sp.csr_matrix,
     labels: dict[str, np.ndarray],
     reward: tuple[str, np.ndarray, np.ndarray] | None = None,
-):
+) -> Model:
     """A Storm interval MDP: ``lower``/``upper`` (choices x states, the same pattern) bound each
     entry, ``labels`` name -> bool[states] (the first state of ``labels["init"]`` is initial),
     ``reward`` (name, lower, upper) per choice."""
@@ -51,7 +54,7 @@ def interval_mdp(
     for name, states in labels.items():
         labeling.add_label(name)
         labeling.set_states(name, storage.BitVector(S, [int(i) for i in np.flatnonzero(states)]))
-    rewards = {}
+    rewards: dict[str, Any] = {}
     if reward is not None:
         name, rlo, rhi = reward
         rewards[name] = storage.SparseRewardModel[stormpy.Interval](
@@ -63,7 +66,9 @@ def interval_mdp(
     return storage.SparseMdp[stormpy.Interval](comps)
 
 
-def robust_check(imdp, formula: str, *, scheduler: bool, precision: float = 1e-6):
+def robust_check(
+    imdp: Model, formula: str, *, scheduler: bool, precision: float = 1e-6
+) -> tuple[np.ndarray, np.ndarray | None]:
     """``formula`` on the interval MDP with nature against it: (value at every state as float64,
     the scheduler's local choice per state or None)."""
     prop = call(stormpy.parse_property, formula, what=f"parsing {formula}")

@@ -10,12 +10,16 @@ import multiprocessing as mp
 import os
 import signal
 import time
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 from twinguard.verifier.core.errors import LimitError, ModelError, StormFailure, TwinguardError, UsageError
 from twinguard.verifier.core.processes import die_with_parent
 
 from . import _calls
 from ._calls import storm_log
+
+T = TypeVar("T")
 
 _PAGE = os.sysconf("SC_PAGE_SIZE")
 
@@ -36,7 +40,7 @@ def _own_memory(pid: int) -> int:
 class Crashed(ModelError):
     """The child died without an answer (a signal, or an exit)."""
 
-    def __init__(self, message: str, *, reason: str, **kw):
+    def __init__(self, message: str, *, reason: str, **kw: Any) -> None:
         super().__init__(message, **kw)
         self.reason = reason
 
@@ -67,15 +71,15 @@ def _signal_name(code: int | None) -> str:
 
 
 def run_isolated(
-    fn,
-    *args,
+    fn: Callable[..., T],
+    *args: Any,
     what: str,
     file: str | None = None,
     seconds: float | None = None,
     memory: int | None = None,
     memory_hint: str = "",
-    **kwargs,
-):
+    **kwargs: Any,
+) -> T:
     """``fn(*args, **kwargs)`` in a forked child; its (picklable) result, or:
 
     * the child's twinguard error, re-raised as it was;
@@ -97,7 +101,9 @@ def run_isolated(
     t0 = time.monotonic()
     proc.start()
     writer.close()
-    base = _own_memory(proc.pid)  # the parent's heap, shared until written: counted once, here
+    pid = proc.pid
+    assert pid is not None  # start() gave the child its pid
+    base = _own_memory(pid)  # the parent's heap, shared until written: counted once, here
     doing, outcome, eof = what, None, False
     try:
         while outcome is None:
@@ -120,7 +126,7 @@ def run_isolated(
                     file=file,
                     hint="raise --time-limit, or check a smaller model",
                 )
-            if memory is not None and _own_memory(proc.pid) - base > memory:
+            if memory is not None and _own_memory(pid) - base > memory:
                 raise LimitError(
                     f"{what} needed more than {memory / 2**20:.0f} MB (stopped while {doing})",
                     file=file,
@@ -150,7 +156,7 @@ def run_isolated(
     raise RuntimeError(value)
 
 
-def run_with_timeout(fn, *args, seconds: float, what: str, **kwargs):
+def run_with_timeout(fn: Callable[..., T], *args: Any, seconds: float, what: str, **kwargs: Any) -> T:
     """Run a Storm call that may not terminate (multi()) under a time limit; TimeoutError past it,
     StormFailure if it fails."""
     try:

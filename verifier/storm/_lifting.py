@@ -26,6 +26,7 @@ from twinguard.verifier.core.errors import UsageError
 
 from ._calls import call
 from ._check import scheduler_choice
+from ._handles import Model, Program, Region, Scheduler
 
 OD = stormpy.logic.OptimizationDirection
 SLACKS = (1.0, 4.0, 32.0, 1024.0)  # multiples of the precision tried to prove the bound
@@ -38,7 +39,7 @@ class Extremum:
     maximum; None when not proven)."""
 
     value: float
-    point: dict
+    point: dict[str, float]
     bound: float | None
     maximise: bool
     seconds: float
@@ -53,7 +54,7 @@ class Extremum:
         }
 
 
-def region(model, box: dict) -> object:
+def region(model: Model, box: dict[str, tuple[float, float]]) -> Region:
     """Storm's region of ``box`` (name -> (lo, hi)) for the parametric ``model``."""
     params = model.collect_all_parameters()
     names = {p.name for p in params}
@@ -67,7 +68,7 @@ def region(model, box: dict) -> object:
     return call(stormpy.pars.parse_region, text, params, what=f"parsing the region {text}")
 
 
-def set_choices(template, choices: np.ndarray):
+def set_choices(template: Scheduler, choices: np.ndarray) -> Scheduler:
     """``template`` (a deterministic Storm scheduler) edited in place to take ``choices`` (the local
     choice per state); returned. Python cannot construct a Storm scheduler, only edit one."""
     chooser = stormpy.models.SchedulerChoice[float]
@@ -77,7 +78,7 @@ def set_choices(template, choices: np.ndarray):
     return template
 
 
-def parametric_chain(pmdp, template, choices: np.ndarray, start: int | None = None):
+def parametric_chain(pmdp: Model, template: Scheduler, choices: np.ndarray, start: int | None = None) -> Model:
     """The parametric DTMC the deterministic scheduler ``choices`` (local choice per state) induces
     on ``pmdp`` from ``start`` (default: its initial state). ``template``: any Storm scheduler of a
     model with pmdp's numbering (an instantiation); it is edited in place (:func:`set_choices`)."""
@@ -93,7 +94,9 @@ def parametric_chain(pmdp, template, choices: np.ndarray, start: int | None = No
         pmdp.set_initial_states(bits(pmdp.nr_states, [int(s) for s in saved]))
 
 
-def prove(chain, formula: str, program, reg, *, upper: bool, bound: float, precision: float = 1e-6) -> float | None:
+def prove(
+    chain: Model, formula: str, program: Program, reg: Region, *, upper: bool, bound: float, precision: float = 1e-6
+) -> float | None:
     """The tightest of ``bound`` moved outwards by SLACKS x precision (relative) that parameter
     lifting proves for every valuation of ``reg`` (``formula`` <= it when ``upper``, >= it
     otherwise); None when none is proven. One lifting of the whole region per attempt, no refinement."""
@@ -109,7 +112,9 @@ def prove(chain, formula: str, program, reg, *, upper: bool, bound: float, preci
     return None
 
 
-def extremum(chain, formula: str, program, reg, *, maximise: bool, precision: float = 1e-6) -> Extremum:
+def extremum(
+    chain: Model, formula: str, program: Program, reg: Region, *, maximise: bool, precision: float = 1e-6
+) -> Extremum:
     """The extremum of ``formula`` (``P=? [..]`` or ``R{..}=? [..]``) of a parametric DTMC over
     ``reg``, certified (module docstring)."""
     t0 = time.perf_counter()
@@ -126,7 +131,7 @@ def extremum(chain, formula: str, program, reg, *, maximise: bool, precision: fl
     )
     value = float(v)
     point = {k.name: float(x) for k, x in where.items()}
-    bound = None
+    bound: float | None = None
     for k in SLACKS:
         slack = k * precision * max(abs(value), 1e-12) + 1e-15
         b = value + slack if maximise else max(0.0, value - slack)

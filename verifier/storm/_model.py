@@ -12,8 +12,10 @@ import math
 import os
 import re
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import stormpy
@@ -23,6 +25,7 @@ from twinguard.verifier.core.errors import ModelError, UsageError, show_names
 
 from ._arrays import check_stochastic, state_values
 from ._calls import call, stage, storm_log
+from ._handles import Model, Program, Property, Variable
 from ._program import (
     check_assigned_ranges,
     define_constants,
@@ -41,18 +44,18 @@ class BuiltModel:
     """The PRISM program, its built (parametric or plain) MDP and the instantiator."""
 
     source: str
-    program: object
-    model: object  # SparseParametricMdp or SparseMdp
-    parameters: dict  # name -> stormpy Variable (empty for plain models)
-    instantiator: object | None
+    program: Program
+    model: Model  # a parametric MDP or a plain one
+    parameters: dict[str, Variable]  # name -> stormpy Variable (empty for plain models)
+    instantiator: Any | None  # Storm's ModelInstantiator of the parametric model (None for plain models)
     build_seconds: float
     variables: list[str] = field(default_factory=list)
-    properties: dict = field(default_factory=dict)  # property key (its text, or FILE:"name") -> parsed Property
-    valuation: dict | None = None  # the parameter values substituted at build time (a plain build)
+    properties: dict[str, Property] = field(default_factory=dict)  # key (its text, or FILE:"name") -> parsed
+    valuation: dict[str, float] | None = None  # the parameter values substituted at build time (a plain build)
     # twinguard's own templates use only q and 1-q: every instantiation in [0, 1] is stochastic
     stochastic_by_construction: bool = False
-    _table: object = field(default=None, repr=False)
-    _index: dict = field(default_factory=dict, repr=False)
+    _table: np.ndarray | None = field(default=None, repr=False)
+    _index: dict[tuple[int, ...], int] = field(default_factory=dict, repr=False)
 
     @property
     def is_parametric(self) -> bool:
@@ -64,7 +67,7 @@ class BuiltModel:
         return list(self.parameters) if self.parameters else list(self.valuation or {})
 
     @property
-    def size(self) -> dict:
+    def size(self) -> dict[str, int]:
         return {
             "states": self.model.nr_states,
             "transitions": self.model.nr_transitions,
@@ -74,7 +77,9 @@ class BuiltModel:
     def check_valuation(self, valuation: dict[str, float]) -> None:
         _check_values(valuation, list(self.parameters))
 
-    def instantiate(self, valuation: dict[str, float], *, keep_structure: bool = False, valuations: bool = True):
+    def instantiate(
+        self, valuation: dict[str, float], *, keep_structure: bool = False, valuations: bool = True
+    ) -> Model:
         """A float MDP for the valuation (state valuations re-attached unless ``valuations`` is
         False: checking needs none, and re-attaching them is a few milliseconds at every step).
 
@@ -82,7 +87,7 @@ class BuiltModel:
         parametric model's numbering even at 0 or 1 (zero-probability edges stay in the matrix).
         Fit for sampling a simulation; not for model checking, whose graph analyses count edges."""
         self.check_valuation(valuation)
-        if not self.is_parametric:
+        if not self.is_parametric or self.instantiator is None:  # a plain model (parametric ones have both)
             return self.model
         if not keep_structure and any(float(v) in (0.0, 1.0) for v in valuation.values()):
             # 0 or 1 removes transitions: the graph changes, and an instantiated model would keep
@@ -131,14 +136,14 @@ class BuiltModel:
             )
         return self._index[key]
 
-    def build_at(self, valuation: dict[str, float]):
+    def build_at(self, valuation: dict[str, float]) -> Model:
         """A float MDP built from the program with the parameters substituted (a full rebuild)."""
         self.check_valuation(valuation)
         prog = define_constants(self.program, {n: repr(float(v)) for n, v in valuation.items()}, self.source)
         return with_zero_rewards(_build_float(prog, self.source, list(self.properties.values())))
 
 
-def with_initial_state(mdp, state: int):
+def with_initial_state(mdp: Model, state: int) -> Model:
     """Make ``state`` the only initial state of an instantiated MDP (in place; returns it). Every
     check then runs from there: re-verification from the mission's current state."""
     if not 0 <= state < mdp.nr_states:
@@ -147,7 +152,7 @@ def with_initial_state(mdp, state: int):
     return mdp
 
 
-def _options(properties: list):
+def _options(properties: list[Property]) -> Any:
     if len(properties) == 1:
         # With exactly one formula Storm's builder makes that formula's target states absorbing,
         # which changes the state space under every other query; two formulas switch that off.
@@ -157,7 +162,7 @@ def _options(properties: list):
     )
 
 
-def _dyadic_twin(prog) -> str | None:
+def _dyadic_twin(prog: Program) -> str | None:
     """The program's text with every update probability replaced by a power of two (1/2, 1/4, ...,
     the last one doubled; a probability 0 kept 0), or None when that is not sound to do: some
     update's probability depends on the state, lies outside [0, 1], or a command's probabilities do
@@ -220,7 +225,7 @@ def _structure_holds(twin: str) -> bool:
         os.unlink(f.name)
 
 
-def _build_float(prog, path: str, properties: list):
+def _build_float(prog: Program, path: str, properties: list[Property]) -> Model:
     """A double MDP, with Storm's exploration checks (variable bounds, initial values, deadlocks
     are errors). Those checks add up a row's probabilities in doubles and can reject a row that
     sums to exactly one (1/3 + 2/3, or q + (1 - q) for most decimal q), and then check nothing else.
@@ -270,7 +275,7 @@ def _build_float(prog, path: str, properties: list):
     return model
 
 
-def _check_beside(twin: str):
+def _check_beside(twin: str) -> Callable[[], bool]:
     """:func:`_structure_holds` of the twin in a forked child, on the other core while the model
     itself is built; returns the function that waits for its verdict. (Where fork fails, the check
     runs here, first.) The child dies with its parent, and any way it ends but a clean "holds"
@@ -308,7 +313,7 @@ def build(
     properties: tuple[str, ...] = (),
     *,
     values: dict[str, float] | None = None,
-    program=None,
+    program: Program | None = None,
     stochastic_by_construction: bool = False,
 ) -> BuiltModel:
     """Parse and build a PRISM MDP once. Undefined ``double`` constants are parameters; every other
@@ -327,19 +332,20 @@ def build(
     keyed = parse_properties(tuple(properties), prog)
     keys, parsed = [k for k, _ in keyed], [p for _, p in keyed]
     t0 = time.perf_counter()
-    valuation = None
+    valuation: dict[str, float] | None = None
     if values is not None:
         declared = parameter_names(prog)
         _check_values(values, declared)
         valuation = {name: float(values[name]) for name in declared}
         prog, parsed = define_constants(prog, {k: repr(v) for k, v in valuation.items()}, path, parsed)
         undefined = []
+    params: dict[str, Variable] = {}
+    instantiator = None
     if undefined:
         model, params, instantiator = _build_parametric(prog, path, parsed, undefined)
     else:
         model = with_zero_rewards(_build_float(prog, path, parsed))
         check_finite(model, path)
-        params, instantiator = {}, None
     seconds = time.perf_counter() - t0
     return BuiltModel(
         source=path,
@@ -355,7 +361,7 @@ def build(
     )
 
 
-def check_structure_defined(prog, path: str) -> None:
+def check_structure_defined(prog: Program, path: str) -> None:
     """Every undefined constant but the ``double`` parameters must have been given a value, and no
     command assigns a variable of a one-value range (:func:`check_assigned_ranges`)."""
     structural = [c.name for c in prog.get_undefined_constants() if str(c.type) != "rational"]
@@ -385,7 +391,9 @@ def _check_values(values: dict[str, float], declared: list[str]) -> None:
             raise UsageError(f"parameter {name} = {v!r} is not a probability in [0, 1]")
 
 
-def _build_parametric(prog, path: str, parsed: list, undefined):
+def _build_parametric(
+    prog: Program, path: str, parsed: list[Property], undefined: list[Any]
+) -> tuple[Model, dict[str, Variable], Any]:
     """(model, parameters in declaration order, instantiator)."""
     options = _options(parsed)
     options.set_exploration_checks()  # symbolic: rejects probabilities that do not sum to one

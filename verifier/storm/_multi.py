@@ -9,10 +9,11 @@ from stormpy import developer
 
 from ._calls import call
 from ._check import scheduler_choices, with_precision
+from ._handles import Environment, Model, Property
 from ._isolate import run_with_timeout
 
 
-def proposal_environment(precision: float):
+def proposal_environment(precision: float) -> Environment:
     """Storm's standard environment (plain value iteration, relative ``precision``) for the
     weighted-sum checker. Not the sound one: the weighted objective P - w * cost mixes rewards of both
     signs, and Storm's sound value iteration was seen never to converge on it at a weight where two
@@ -26,7 +27,7 @@ class WeightedSum:
     weight w on the cost, a memoryless deterministic scheduler that maximises P - w * cost (up to the
     checker's precision: a proposal, which the caller evaluates and certifies)."""
 
-    def __init__(self, mdp, prop, *, precision: float = 1e-10):
+    def __init__(self, mdp: Model, prop: Property, *, precision: float = 1e-10) -> None:
         self.mdp = mdp
         self.env = proposal_environment(precision)
         formula = prop.get_raw_formula()
@@ -48,7 +49,7 @@ class WeightedSum:
         return scheduler_choices(sched.get_memoryless_scheduler_for_memory_state(0), self.mdp.nr_states)
 
 
-def multi_value(mdp, prop, *, precision: float, multi_precision: str, timeout: float) -> float:
+def multi_value(mdp: Model, prop: Property, *, precision: float, multi_precision: str, timeout: float) -> float:
     """Storm's value of a numerical multi-objective query at the initial state (no sound bounds:
     ``multi_precision`` is its absolute precision; a cross-check, never a certificate). Plain value
     iteration (:func:`proposal_environment`, 1e-10): with Storm's sound environment multi() ran into
@@ -57,7 +58,7 @@ def multi_value(mdp, prop, *, precision: float, multi_precision: str, timeout: f
     on degenerate models, so it runs in a child under a time limit (TimeoutError past it)."""
     init = mdp.initial_states[0]
 
-    def compute():
+    def compute() -> float:
         env = proposal_environment(min(precision, 1e-10))
         env.modelchecker().multi().precision = stormpy.Rational(multi_precision)
         v = stormpy.model_checking(mdp, prop, environment=env)[init]

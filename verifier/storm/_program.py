@@ -4,16 +4,19 @@
 from __future__ import annotations
 
 import re
+from collections.abc import Iterable
 from pathlib import Path
+from typing import Any, overload
 
 import stormpy
 
 from twinguard.verifier.core.errors import ModelError, UsageError, show_name, show_names
 
 from ._calls import STORM_ERRORS, locate_identifier, stage, storm_log, storm_message
+from ._handles import Program, Property
 
 
-def parse_program(path: str | Path):
+def parse_program(path: str | Path) -> Program:
     """Parse a PRISM MDP file; syntax errors come out as ``file:line:col: message``."""
     path = str(path)
     if not Path(path).is_file():
@@ -108,7 +111,15 @@ def _property_parse_error(message: str, text: str) -> tuple[int, int, str] | Non
     return line, column, f"{detail} (column {column} of '{show_name(snippet)}')"
 
 
-def define_constants(prog, constants: dict[str, str], file: str, properties: list | None = None):
+@overload
+def define_constants(prog: Program, constants: dict[str, str], file: str, properties: None = None) -> Program: ...
+@overload
+def define_constants(
+    prog: Program, constants: dict[str, str], file: str, properties: list[Property]
+) -> tuple[Program, list[Property]]: ...
+def define_constants(
+    prog: Program, constants: dict[str, str], file: str, properties: list[Property] | None = None
+) -> Program | tuple[Program, list[Property]]:
     """Substitute the given constants (in the program, and in ``properties`` if given: then the
     result is (program, properties)); unknown names are an error."""
     if not constants:
@@ -142,7 +153,7 @@ def define_constants(prog, constants: dict[str, str], file: str, properties: lis
     return prog if properties is None else (prog, list(properties))
 
 
-def check_assigned_ranges(prog, path: str) -> None:
+def check_assigned_ranges(prog: Program, path: str) -> None:
     """No command may assign an integer variable whose range has one value (``t : [0..0]``, as
     ``--const`` may make it): Storm (stormpy 2.0) builds such a program wrongly -- the assignment
     clears the bits of the next variable, a state the program cannot reach -- and the answers with it.
@@ -176,12 +187,12 @@ def _declaration_line(path: str, name: str) -> int | None:
     return next((i for i, line in enumerate(lines, 1) if declaration.match(line.split("//")[0])), None)
 
 
-def parameter_names(prog) -> list[str]:
+def parameter_names(prog: Program) -> list[str]:
     """The program's undefined ``double`` constants (its parameters), in declaration order."""
     return [c.name for c in prog.get_undefined_constants() if str(c.type) == "rational"]
 
 
-def parse_property(text: str, prog, *, what: str = "property"):
+def parse_property(text: str, prog: Program, *, what: str = "property") -> Property:
     """Exactly one property, parsed against the program (its labels, variables, reward names)."""
     with storm_log() as log:
         try:
@@ -215,7 +226,7 @@ def is_property_file(entry: str) -> bool:
     return Path(entry).suffix in PROPERTY_FILE_SUFFIXES or ("[" not in entry and Path(entry).is_file())
 
 
-def parse_property_file(path: str | Path, prog) -> list[tuple[str, object]]:
+def parse_property_file(path: str | Path, prog: Program) -> list[tuple[str, Property]]:
     """Every property of a properties file (constants, comments, ``"name":`` prefixes as PRISM and
     Storm write them), parsed once against the program. Each is keyed ``FILE:"name"`` (or
     ``FILE#k``, the k-th property, when unnamed)."""
@@ -254,10 +265,10 @@ def parse_property_file(path: str | Path, prog) -> list[tuple[str, object]]:
     return out
 
 
-def parse_properties(entries: tuple[str, ...], prog) -> list[tuple[str, object]]:
+def parse_properties(entries: tuple[str, ...], prog: Program) -> list[tuple[str, Property]]:
     """``--property`` arguments (formulas, or files of them) as (key, parsed property), in order:
     a formula is keyed by its text, a file's properties as :func:`parse_property_file` keys them."""
-    out: list[tuple[str, object]] = []
+    out: list[tuple[str, Property]] = []
     for entry in entries:
         if is_property_file(entry):
             out += parse_property_file(entry, prog)
@@ -270,14 +281,14 @@ def parse_properties(entries: tuple[str, ...], prog) -> list[tuple[str, object]]
     return out
 
 
-def _check_names(text: str, prog, what: str, file: str | None = None) -> None:
+def _check_names(text: str, prog: Program, what: str, file: str | None = None) -> None:
     """Every quoted name of a property must be a label of the program (or Storm's "init" and
     "deadlock"), and every R{"name"} one of its reward structures: Storm only finds out while
     checking, as its own failure. With ``file``, ``text`` is that file's and the error names the line."""
     for number, line in enumerate(text.splitlines() if file else [text], start=1):
         formula = re.sub(r"//.*", "", line) if file else line
         formula = re.sub(r'(^|;)\s*"[^"]*"\s*:', r"\1", formula)  # a property's own name ("name": ...)
-        where = {"file": file, "line": number} if file else {}
+        where: dict[str, Any] = {"file": file, "line": number} if file else {}
         subject = "a property" if file else f"{what} {text!r}"
         for m in re.finditer(r'(R\s*\{\s*)?"([^"]*)"', formula):
             name = m.group(2)
@@ -298,7 +309,7 @@ def _check_names(text: str, prog, what: str, file: str | None = None) -> None:
                 )
 
 
-def program_variables(prog) -> list[str]:
+def program_variables(prog: Program) -> list[str]:
     """The program's variable names: globals first, then each module's, integers before booleans."""
     names = [v.name for v in prog.global_integer_variables] + [v.name for v in prog.global_boolean_variables]
     for m in prog.modules:
@@ -306,7 +317,7 @@ def program_variables(prog) -> list[str]:
     return names
 
 
-def has_labels_and_reward(prog, labels, reward: str) -> bool:
+def has_labels_and_reward(prog: Program, labels: Iterable[str], reward: str) -> bool:
     return all(prog.has_label(lab) for lab in labels) and prog.has_reward_model(reward)
 
 
@@ -348,7 +359,7 @@ def describe(
             for v in m.boolean_variables
         ]
         modules.append({"name": m.name, "variables": vs, "commands": len(m.commands)})
-    out = {
+    out: dict[str, Any] = {
         "file": path,
         "type": str(raw.model_type).split(".")[-1].lower(),
         "constants": consts,

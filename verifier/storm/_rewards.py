@@ -14,6 +14,7 @@ dies by SIGFPE on it. Such a model is refused (:func:`check_finite`)."""
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import stormpy
@@ -21,26 +22,28 @@ from stormpy.developer import storage
 
 from twinguard.verifier.core.errors import ModelError
 
+from ._handles import Model
 
-def _zero(value_type):
+
+def _zero(value_type: type) -> Any:
     if value_type is float:
         return 0.0
     return stormpy.RationalFunction(stormpy.Polynomial(stormpy.RationalFunctionCoefficient(0)))
 
 
-def is_empty(reward_model) -> bool:
+def is_empty(reward_model: Any) -> bool:
     """Does the reward model have no state, state-action or transition rewards at all?"""
     return not (
         reward_model.has_state_rewards or reward_model.has_state_action_rewards or reward_model.has_transition_rewards
     )
 
 
-def empty_reward_models(model) -> list[str]:
+def empty_reward_models(model: Model) -> list[str]:
     """The names of the model's reward models that Storm built empty."""
     return sorted(name for name, rm in model.reward_models.items() if is_empty(rm))
 
 
-def with_zero_rewards(model, value_type=float):
+def with_zero_rewards(model: Model, value_type: type = float) -> Model:
     """``model`` itself when none of its reward models is empty; otherwise the same MDP (matrix,
     labels, state valuations, choice labels and origins) with each empty reward model replaced by
     an explicit zero state-action reward. ``value_type``: float or stormpy.RationalFunction (a
@@ -70,7 +73,7 @@ def with_zero_rewards(model, value_type=float):
     return (storage.SparseDtmc if chain else storage.SparseMdp)[value_type](comps)
 
 
-def check_finite(model, path: str) -> None:
+def check_finite(model: Model, path: str) -> None:
     """Every state and state-action reward of a double model is a finite number, else a ModelError
     naming the reward structure, the state and (for a choice) its action."""
     for name, rm in model.reward_models.items():
