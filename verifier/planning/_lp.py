@@ -31,7 +31,6 @@ def solve_lp(pm: PolicyModel, p: float, time_limit: float | None = None) -> tupl
     from scipy.optimize import linprog  # here: scipy.optimize is a fifth of a second to import
 
     t0 = time.perf_counter()
-    options = {"time_limit": time_limit} if time_limit else {}
     res = linprog(
         pm.cost[rows],
         A_ub=-p_goal[None, :],
@@ -40,17 +39,18 @@ def solve_lp(pm: PolicyModel, p: float, time_limit: float | None = None) -> tupl
         b_eq=b_eq,
         bounds=(0, None),
         method="highs",
-        options=options,
+        options={"time_limit": time_limit} if time_limit else None,
     )
     seconds = time.perf_counter() - t0
     if res.status == 2:
         return None
     if res.status == 1:
         raise TimeoutError(f"HiGHS stopped at its limit after {seconds:.1f} s: {res.message}")
-    if res.status != 0:
+    x, value = res.x, res.fun
+    if res.status != 0 or x is None or value is None:
         raise CertificateError(f"the constrained LP did not solve: {res.message}")
     y = np.zeros(pm.R)
-    y[rows] = np.maximum(res.x, 0.0)
+    y[rows] = np.maximum(x, 0.0)
     total = np.add.reduceat(y, pm.groups[:-1])
     probs = np.where(total[pm.state_of] > 1e-300, y / np.where(total[pm.state_of] > 1e-300, total[pm.state_of], 1), 0)
-    return float(res.fun), probs, seconds
+    return float(value), probs, seconds

@@ -42,7 +42,7 @@ class Box:
         return self.parameters[name][1]
 
     def corners(self) -> list[dict[str, float]]:
-        out = [{}]
+        out: list[dict[str, float]] = [{}]
         for name, (lo, hi) in self.parameters.items():
             out = [{**c, name: v} for c in out for v in ((lo,) if lo == hi else (lo, hi))]
         return out
@@ -55,7 +55,10 @@ class Box:
         return ",".join(f"{lo!r}<={n}<={hi!r}" for n, (lo, hi) in self.parameters.items())
 
     def as_dict(self) -> dict:
-        out = {"parameters": {n: [lo, hi] for n, (lo, hi) in self.parameters.items()}, "mass": self.mass}
+        out: dict[str, object] = {
+            "parameters": {n: [lo, hi] for n, (lo, hi) in self.parameters.items()},
+            "mass": self.mass,
+        }
         if self.credibility is not None:
             out.update(credibility=self.credibility, level=self.level, kind="equal-tailed")
         return out

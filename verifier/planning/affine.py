@@ -117,4 +117,7 @@ class AffineModel:
         return self._at(self.cost, q)
 
     def step_counts(self, q: dict[str, float]) -> np.ndarray:
+        """The "steps" reward per choice at q (a ValueError for a model without it)."""
+        if self.steps is None:
+            raise ValueError('the model has no "steps" reward')
         return self._at(self.steps, q)

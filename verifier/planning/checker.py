@@ -74,7 +74,7 @@ class Analysis:
 class Checker:
     """Properties parsed once per built model; :meth:`analyse` runs on each instantiation."""
 
-    def __init__(self, program, spec: Spec = Spec(), precision: float = 1e-6):  # noqa: B008 -- Spec is frozen
+    def __init__(self, program: storm.Program, spec: Spec = Spec(), precision: float = 1e-6) -> None:  # noqa: B008 -- Spec is frozen
         if not 0 < precision < 1:
             raise UsageError(f"precision must be in (0, 1), got {precision}")
         self.spec = spec
@@ -90,22 +90,22 @@ class Checker:
         self.properties = {k: storm.parse_property(v, program) for k, v in spec.formulas().items()}
         self.env = storm.sound_environment(precision)
 
-    def value(self, model, name: str) -> Bounds:
+    def value(self, model: storm.Model, name: str) -> Bounds:
         """A named property (max_safety, min_cost, dtmc_safety, dtmc_cost) at the initial state."""
         return storm.value(model, self.properties[name], self.env, what=f"checking {self.spec.formulas()[name]}")
 
-    def scheduler(self, model, name: str):
+    def scheduler(self, model: storm.Model, name: str) -> storm.Scheduler:
         """The scheduler Storm computes for a named property (max_safety, min_cost)."""
         return storm.scheduler(
             model, self.properties[name], self.env, what=f"computing a scheduler for {self.spec.formulas()[name]}"
         )
 
-    def stops(self, mdp) -> bool:
+    def stops(self, mdp: storm.Model) -> bool:
         """Does every scheduler reach goal or crash almost surely from the initial state? (A graph
         property: the same for every valuation strictly inside (0, 1).)"""
         return storm.holds(mdp, self.properties["stops"], what="checking that every scheduler ends")
 
-    def safety(self, model, *, dtmc: bool, stopping: bool) -> Bounds:
+    def safety(self, model: storm.Model, *, dtmc: bool, stopping: bool) -> Bounds:
         """The best achievable safety of an MDP, or the safety of a DTMC, with sound bounds. A
         safety of 1 is exact when Storm's graph analysis proves it (a probability-1 property is
         qualitative), and then no rounding is added: "almost surely safe" can hold."""
@@ -123,7 +123,7 @@ class Checker:
             return Bounds.exact(1.0)
         return b
 
-    def analyse(self, mdp, threshold: float, *, stopping: bool | None = None) -> Analysis:
+    def analyse(self, mdp: storm.Model, threshold: float, *, stopping: bool | None = None) -> Analysis:
         """The checks, schedulers and certificate at the MDP's initial state; ``stopping``: the
         result of :meth:`stops` when the caller knows it (the monitor computes it once)."""
         if not 0.0 <= threshold <= 1.0:
@@ -202,7 +202,7 @@ class Checker:
             )
         return cert
 
-    def independent(self, dtmc, what: tuple[str, ...]) -> dict[str, Bounds]:
+    def independent(self, dtmc: storm.Model, what: tuple[str, ...]) -> dict[str, Bounds]:
         """Safety and/or cost of a DTMC, recomputed with scipy from its exported matrix."""
         s = self.spec
         ex = storm.export_arrays(dtmc, rewards=(s.reward,), labels=s.labels)

@@ -56,7 +56,7 @@ class ConstrainedResult:
 class Solver:
     """Constrained planning on one instantiated MDP."""
 
-    def __init__(self, mdp, program, spec: Spec, precision: float = 1e-6):
+    def __init__(self, mdp: storm.Model, program: storm.Program, spec: Spec, precision: float = 1e-6) -> None:
         self.program, self.spec, self.precision = program, spec, precision
         self.to_original = None
         self.original = mdp
@@ -251,8 +251,8 @@ class Solver:
         *,
         pmax: Bounds,
         use_lp: bool | None = None,
-        penalty_scheduler=None,
-        safest_scheduler=None,
+        penalty_scheduler: storm.Scheduler | None = None,
+        safest_scheduler: storm.Scheduler | None = None,
         front: bool = True,
     ) -> ConstrainedResult:
         """The constrained optimum for safety >= p, certified; ``front``: also list the Pareto

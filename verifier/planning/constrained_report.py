@@ -63,6 +63,7 @@ def constrained_section(
             "scheduler off the Pareto vertices can be cheaper"
         )
     if res.feasible:
+        assert res.optimal is not None  # a feasible result has its optimum
         b = Bounds.of_dict(res.checked["optimal"]["safety"])
         verdict = verdict_of(b, threshold)
         clause = (

@@ -63,7 +63,7 @@ class Engine:
     def __init__(self, built, checker, *, stopping: bool):
         self.built, self.checker, self.stopping = built, checker, stopping
         self.am = AffineModel.of(built)
-        self._graph = None
+        self._graph: sp.csr_matrix | None = None
         self._helpers: Helpers | None = None
         self.helper_count = HELPERS  # 0: no helpers (every solve here)
         self.helped = 0  # solves whose Storm values a helper computed

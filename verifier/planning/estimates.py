@@ -3,13 +3,18 @@ given instead), or a value fixed by the user."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from twinguard.verifier.core import risk
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.options import DEFAULT_ALPHA, DEFAULT_EPSILON, ROBUST
 
+if TYPE_CHECKING:
+    from twinguard.generator import Scenario
+
 
 def estimates_for(
-    scenario,
+    scenario: Scenario | None,
     parameters: list[str],
     *,
     estimator: str | None = None,
@@ -80,7 +85,7 @@ def estimates_for(
     return out
 
 
-def _capped(scenario, name: str, value: float, *, given: bool) -> tuple[float, bool]:
+def _capped(scenario: Scenario | None, name: str, value: float, *, given: bool) -> tuple[float, bool]:
     """A growth law's scale above its cap (cap / max(growth)) would give a level a probability above
     the cap: an estimate is instantiated at the cap (as the monitor does), a given value is refused."""
     law = scenario.laws.get(name) if scenario is not None and hasattr(scenario, "laws") else None

@@ -25,6 +25,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -457,7 +458,7 @@ def evaluate_stored(
 ) -> dict:
     """The document ``twinguard evaluate --json`` prints (module docstring)."""
     ev = Evaluator(prism, stored, constants=constants, from_state=from_state, precision=precision)
-    doc = {
+    doc: dict[str, Any] = {
         "schema": SCHEMA,
         "scheduler": {
             "path": stored.path,

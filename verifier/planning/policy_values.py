@@ -221,7 +221,7 @@ def substitute(P: sp.csr_matrix, B: np.ndarray) -> np.ndarray:
     P = P.copy()
     P.eliminate_zeros()
     n = P.shape[0]
-    indptr = P.indptr + np.arange(n + 1, dtype=P.indptr.dtype)
+    indptr: np.ndarray = P.indptr + np.arange(n + 1, dtype=P.indptr.dtype)  # (numpy's stubs say float64)
     diagonal = indptr[1:] - 1
     off = np.ones(int(indptr[-1]), dtype=bool)
     off[diagonal] = False

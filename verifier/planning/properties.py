@@ -29,7 +29,7 @@ def check_properties(built, mdp, precision: float) -> list[dict]:
     for key, prop in built.properties.items():
         up = storm.prepare_property(key, prop)
         b = storm.check_user_property(mdp, up, env)
-        verdict = compare(b.lower, b.upper, up.comparison, up.bound) if up.comparison else None
+        verdict = compare(b.lower, b.upper, up.comparison, up.bound) if up.comparison and up.bound is not None else None
         out.append(
             {
                 "property": key,

@@ -97,6 +97,7 @@ class RobustPlanner:
             allowed = ra.near_optimal_rows(safest.lower, TIE)
             rows, objective = ra.solve("cost", precision=self.precision, allowed=allowed).rows, "max_worst_case_safety"
         t["robust_cost"] = time.perf_counter() - t0
+        assert rows is not None  # an optimum (no policy given) has its rows
         t0 = time.perf_counter()
         probs = deterministic(self.am, rows)
         safety = ra.solve("safety", precision=self.precision, policy=probs).at(s)

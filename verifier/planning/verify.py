@@ -141,7 +141,7 @@ def _verdict(result, constrained, properties: list[dict], threshold: float, mode
     hint = _penalty_hint(result, threshold) if mode == "penalty" else None
     bounded = [p for p in properties if p["verdict"]]
     props_line = None
-    if bounded:
+    if bounded and props_verdict is not None:  # (one is never without the other)
         failing = [p["property"] for p in bounded if p["verdict"] != "holds"]
         props_line = (
             f"Properties: {props_verdict.upper()} -- {len(bounded) - len(failing)} of {len(bounded)} "
@@ -219,7 +219,7 @@ def with_settings_of(prism: Path, parameters: list[str], opts: VerifyOptions) ->
 
 
 def verify_built(
-    built,
+    built: storm.BuiltModel,
     out_dir: Path,
     opts: VerifyOptions,
     *,

@@ -8,7 +8,7 @@ import re
 import sys
 from dataclasses import dataclass
 from fractions import Fraction
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 import stormpy
@@ -149,6 +149,14 @@ def only_these_states(maybe: np.ndarray, fixed: np.ndarray | None = None) -> Hin
     return hint
 
 
+@overload
+def value_vectors(
+    model: Model, prop: Property | Formula, env: Environment, *, what: str, at: int, hint: Hint | None = None
+) -> tuple[np.ndarray, Bounds]: ...
+@overload
+def value_vectors(
+    model: Model, prop: Property | Formula, env: Environment, *, what: str, at: None = None, hint: Hint | None = None
+) -> tuple[np.ndarray, None]: ...
 def value_vectors(
     model: Model,
     prop: Property | Formula,
