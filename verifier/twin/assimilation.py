@@ -23,9 +23,11 @@ the failure level; position and deliveries are known exactly.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from twinguard.verifier.core.errors import ScenarioError, UsageError
 
@@ -70,7 +72,12 @@ class StrainTwin:
     :func:`twinguard.verifier.core.runs.cache_dir`), built there on first use; the belief starts certain at
     the scenario's initial damage (the wing is calibrated at t = 0)."""
 
-    def __init__(self, scenario: Scenario, cache_dir: str | os.PathLike | None = None, progress=None):
+    def __init__(
+        self,
+        scenario: Scenario,
+        cache_dir: str | os.PathLike | None = None,
+        progress: Callable[[int, int], None] | None = None,
+    ) -> None:
         self.sensor = sensor_model_for(scenario)
         self.levels = self.sensor.levels
         self.confusion = confusion_matrix(self.sensor, cache_dir, progress=progress)
@@ -82,7 +89,8 @@ class StrainTwin:
     def sense(self, levels: tuple[int, int], rng: np.random.Generator) -> tuple[int, int]:
         """Noisy strains at the physical damage levels, then the inverse problem's estimate."""
         theta = np.array(levels, dtype=float) * self.sensor.level_step
-        return tuple(int(v) for v in self.sensor.estimate(self.sensor.simulate(theta, rng)))
+        i1, i2 = self.sensor.estimate(self.sensor.simulate(theta, rng))
+        return int(i1), int(i2)
 
     def assimilate(self, parameter: str, q: float, estimate: tuple[int, int]) -> dict:
         """Filter one step; the expected trials of the flown class and the new belief's summary."""
@@ -95,7 +103,7 @@ class StrainTwin:
             **self._summary(),
         }
 
-    def assimilate_levels(self, rates, estimate: tuple[int, int]) -> dict:
+    def assimilate_levels(self, rates: ArrayLike, estimate: tuple[int, int]) -> dict:
         """Filter one step of a state-dependent class (``rates[z]``: its probability at level z); the
         expected trials per panel and level before the step (arrays 2 x levels-1) and the summary."""
         o = state_index(estimate[0], estimate[1], self.levels)

@@ -38,7 +38,7 @@ class Confusion:
     source: str = "built"  # "built" or "cache"
     path: Path | None = field(default=None, repr=False)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         c = np.asarray(self.counts)
         n = self.levels * self.levels
         if c.shape != (n, n):

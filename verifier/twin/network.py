@@ -18,12 +18,13 @@ variable elimination on the unrolled network, as a slow reference.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import NamedTuple
+from typing import Any, NamedTuple, TypeAlias
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from twinguard.verifier.core.errors import UsageError
 
@@ -39,6 +40,10 @@ from ._checks import (
     observation_index,
     state_index,
 )
+
+ActionClass: TypeAlias = "str | int"  # a manoeuvre class: its name, or its position in qs
+StateLike: TypeAlias = "int | Iterable[int]"  # a state or observation: a flat index or a level pair (i1, i2)
+PolicyLike: TypeAlias = Any  # what policy_arrays accepts (its docstring): arrays, mappings or sequences of them
 
 __all__ = [
     "state_index",
@@ -93,7 +98,7 @@ def _transitions(qs: dict[str, float], levels: int) -> dict[str, np.ndarray]:
 class Filter:
     """Forward filter b_t ∝ C[o_t, :] * (b_{t-1} @ T_{u_{t-1}}), with history."""
 
-    def __init__(self, b0, C, qs: Mapping[str, float]):
+    def __init__(self, b0: ArrayLike, C: ArrayLike, qs: Mapping[str, float]) -> None:
         b0 = np.asarray(b0, dtype=float)
         self.levels = levels_of_size(b0.size, "the prior belief b0")
         self.n = b0.size
@@ -124,11 +129,11 @@ class Filter:
         self.qs = check_qs(qs)
         self._T = _transitions(self.qs, self.levels)
 
-    def predicted(self, action_class) -> np.ndarray:
+    def predicted(self, action_class: ActionClass) -> np.ndarray:
         """One-step prior predictive b_{t-1} @ T_u (before the observation)."""
         return self._b @ self._T[class_of(action_class, self.qs)]
 
-    def step(self, action_class, observation) -> np.ndarray:
+    def step(self, action_class: ActionClass, observation: StateLike) -> np.ndarray:
         """Apply manoeuvre ``action_class`` then assimilate ``observation``; return the new belief."""
         u = class_of(action_class, self.qs)
         o = observation_index(observation, self.n, self.levels)
@@ -148,7 +153,13 @@ class Filter:
         return self._b.copy()
 
 
-def filter_sequence(b0, C, qs: Mapping[str, float], actions: Sequence, observations: Sequence) -> np.ndarray:
+def filter_sequence(
+    b0: ArrayLike,
+    C: ArrayLike,
+    qs: Mapping[str, float],
+    actions: Sequence[ActionClass],
+    observations: Sequence[StateLike],
+) -> np.ndarray:
     """Filtered beliefs (T + 1, n): b_0 = b0 and b_t = p(D_t | o_1..o_t, u_0..u_{t-1})."""
     if len(actions) != len(observations):
         raise UsageError(
@@ -176,7 +187,7 @@ class ExpectedTrials(NamedTuple):
 
 
 @lru_cache(maxsize=8)
-def _advance_masks(levels: int):
+def _advance_masks(levels: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     i1, i2 = np.divmod(np.arange(levels * levels), levels)
     adv1 = i1[None, :] == i1[:, None] + 1
     adv2 = i2[None, :] == i2[:, None] + 1
@@ -185,7 +196,9 @@ def _advance_masks(levels: int):
     return adv1, adv2, below1, below2
 
 
-def expected_trials(b_prev, action_class, q, C, obs) -> ExpectedTrials:
+def expected_trials(
+    b_prev: ArrayLike, action_class: ActionClass, q: float | Mapping[str, float], C: ArrayLike, obs: StateLike
+) -> ExpectedTrials:
     """Posterior expected Bernoulli counts of the step t-1 -> t under manoeuvre ``action_class``.
 
     The two-slice posterior is p(D_{t-1} = d, D_t = d' | o_1..o_t) ∝ b_prev(d) T_u(d, d') C[o_t, d'],
@@ -230,7 +243,7 @@ class LevelTrials(NamedTuple):
     posterior: np.ndarray
 
 
-def level_transition(rates, levels: int) -> np.ndarray:
+def level_transition(rates: ArrayLike, levels: int) -> np.ndarray:
     """Two independent panels whose advance probability depends on the level: ``rates[z]`` at z."""
     rates = np.asarray(rates, dtype=float)
     if rates.shape != (levels - 1,):
@@ -245,7 +258,7 @@ def level_transition(rates, levels: int) -> np.ndarray:
     return np.kron(p, p)
 
 
-def expected_level_trials(b_prev, rates, C, obs) -> LevelTrials:
+def expected_level_trials(b_prev: ArrayLike, rates: ArrayLike, C: ArrayLike, obs: StateLike) -> LevelTrials:
     """:func:`expected_trials` for a state-dependent rate (``rates[z]`` at level z), with the counts
     split by the level each panel was at before the step -- the two-slice posterior's marginals."""
     b_prev = np.asarray(b_prev, dtype=float)
@@ -273,8 +286,13 @@ def expected_level_trials(b_prev, rates, C, obs) -> LevelTrials:
 
 
 def simulate_trajectory(
-    d0: int, qs: Mapping[str, float], actions: Sequence, rng: np.random.Generator, C=None, levels: int = 9
-):
+    d0: StateLike,
+    qs: Mapping[str, float],
+    actions: Sequence[ActionClass],
+    rng: np.random.Generator,
+    C: ArrayLike | None = None,
+    levels: int = 9,
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Sample true states d_0..d_T under the manoeuvres and, if C is given, observations o_1..o_T.
 
     Returns (states (T+1,), observations (T,) or None).
@@ -339,7 +357,7 @@ class Prediction:
         return g[:, -1, :].sum(axis=1) + g[:, :-1, -1].sum(axis=1)
 
 
-def _policy_step(p, classes: list[str], n: int, where: str) -> np.ndarray:
+def _policy_step(p: PolicyLike, classes: list[str], n: int, where: str) -> np.ndarray:
     """One stationary policy (a mapping class -> (n,) array or an (n_classes, n) array), checked."""
     k = len(classes)
     if isinstance(p, Mapping):
@@ -366,7 +384,7 @@ def _policy_step(p, classes: list[str], n: int, where: str) -> np.ndarray:
     return arr
 
 
-def policy_arrays(policy, qs: Mapping[str, float], n: int, horizon: int) -> list[np.ndarray]:
+def policy_arrays(policy: PolicyLike, qs: Mapping[str, float], n: int, horizon: int) -> list[np.ndarray]:
     """Normalise a policy into ``horizon`` arrays pi_t of shape (n_classes, n), pi_t[u, d] = pi_t(u | d).
 
     Accepted: a mapping class -> (n,) array, an (n_classes, n) array (both stationary), an
@@ -402,9 +420,9 @@ def policy_arrays(policy, qs: Mapping[str, float], n: int, horizon: int) -> list
 
 
 def predict(
-    p0,
+    p0: ArrayLike,
     qs: Mapping[str, float],
-    policy,
+    policy: PolicyLike,
     horizon: int,
     *,
     level_step: float = 0.1,

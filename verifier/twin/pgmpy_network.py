@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from twinguard.verifier.core.errors import UsageError
 
@@ -31,12 +33,12 @@ from ._checks import (
     levels_of_size,
     observation_index,
 )
-from .network import policy_arrays, transition
+from .network import ActionClass, PolicyLike, StateLike, policy_arrays, transition
 
 __all__ = ["unroll", "pgmpy_filter", "pgmpy_predict"]
 
 
-def _pgmpy():
+def _pgmpy() -> tuple[Any, Any, Any]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         from pgmpy.factors.discrete import TabularCPD
@@ -45,7 +47,14 @@ def _pgmpy():
     return DiscreteBayesianNetwork, TabularCPD, VariableElimination
 
 
-def unroll(p0, qs: Mapping[str, float], n_steps: int, *, C=None, policy=None):
+def unroll(
+    p0: ArrayLike,
+    qs: Mapping[str, float],
+    n_steps: int,
+    *,
+    C: ArrayLike | None = None,
+    policy: PolicyLike | None = None,
+) -> Any:
     """The paper's network unrolled over ``n_steps`` as a pgmpy ``DiscreteBayesianNetwork``.
 
     Nodes "D0".."D{n}", "U0".."U{n-1}" and, if C is given, "O1".."O{n}".  Without a policy the U_t
@@ -111,7 +120,13 @@ def _topological(net) -> list[str]:
     return sorted(net.nodes(), key=key)
 
 
-def pgmpy_filter(b0, C, qs: Mapping[str, float], actions: Sequence, observations: Sequence) -> np.ndarray:
+def pgmpy_filter(
+    b0: ArrayLike,
+    C: ArrayLike,
+    qs: Mapping[str, float],
+    actions: Sequence[ActionClass],
+    observations: Sequence[StateLike],
+) -> np.ndarray:
     """Reference filter: p(D_t | o_1..o_t, u_0..u_{t-1}) by variable elimination, one D_t at a time."""
     if len(actions) != len(observations):
         raise UsageError(f"{len(actions)} actions but {len(observations)} observations")
@@ -136,7 +151,7 @@ def pgmpy_filter(b0, C, qs: Mapping[str, float], actions: Sequence, observations
     return out
 
 
-def pgmpy_predict(p0, qs: Mapping[str, float], policy, horizon: int) -> np.ndarray:
+def pgmpy_predict(p0: ArrayLike, qs: Mapping[str, float], policy: PolicyLike, horizon: int) -> np.ndarray:
     """Reference prediction: p(D_t), t = 0..horizon, with U_t | D_t ~ pi_t, one D_t at a time."""
     horizon = check_horizon(horizon)
     net = unroll(p0, qs, horizon, policy=policy)

@@ -48,7 +48,8 @@ POLICY = "min expected cost scheduler at q (induced chain, position marginalised
 def parse_belief(items: list[tuple[int, int, float]] | None, scenario: Scenario) -> dict[tuple[int, int], float]:
     """{(i1, i2): probability}; default: the scenario's initial damage for sure."""
     if not items:
-        return {tuple(scenario.damage.initial): 1.0}
+        i1, i2 = scenario.damage.initial
+        return {(i1, i2): 1.0}
     out: dict[tuple[int, int], float] = {}
     fl = scenario.damage.failure_level
     for i1, i2, p in items:

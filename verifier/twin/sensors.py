@@ -33,11 +33,14 @@ import contextlib
 import hashlib
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, fields
 from functools import cached_property
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import integrate, optimize
 
 from twinguard.verifier.core import schemas
@@ -77,7 +80,7 @@ class SensorModel:
     n_realisations: int = 100  # noisy realisations per state (confusion matrix)
     seed: int = 0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in (
             "semi_span",
             "youngs_modulus",
@@ -252,7 +255,7 @@ class SensorModel:
         inertia = 2.0 * self.cap_width * self.cap_thickness * (h / 2.0) ** 2
         return self.moments * (h / 2.0) / (self.youngs_modulus * inertia) * 1e6
 
-    def strains(self, theta) -> np.ndarray:
+    def strains(self, theta: ArrayLike) -> np.ndarray:
         """Noiseless strains [microstrain] for theta = (z1, z2) in [0, 1); theta may be (..., 2)."""
         th = np.asarray(theta, dtype=float)
         if th.shape[-1:] != (2,):
@@ -264,18 +267,19 @@ class SensorModel:
             )
         return self.baseline_strains / (1.0 - th @ self._membership)
 
-    def theta_of(self, state) -> np.ndarray:
+    def theta_of(self, state: int | np.integer | Iterable[int]) -> np.ndarray:
         """theta for a flat state index d or a level pair (i1, i2)."""
         i1, i2 = self.levels_of(state)
         return np.array([i1, i2], dtype=float) * self.level_step
 
-    def levels_of(self, state) -> tuple[int, int]:
+    def levels_of(self, state: int | np.integer | Iterable[int]) -> tuple[int, int]:
         if isinstance(state, (int, np.integer)) and not isinstance(state, bool):
             if not 0 <= state < self.n_states:
                 raise UsageError(f"state index {state} outside 0..{self.n_states - 1}")
             return divmod(int(state), self.levels)
+        pair = () if isinstance(state, (int, np.integer)) else state  # what is left of ints: a bool, no state
         try:
-            i1, i2 = (int(v) for v in state)
+            i1, i2 = (int(v) for v in pair)
         except (TypeError, ValueError):
             raise UsageError(
                 f"a state is an index 0..{self.n_states - 1} or a level pair (i1, i2), got {state!r}"
@@ -285,7 +289,7 @@ class SensorModel:
         return i1, i2
 
     # ---- measurement and the inverse problem ----------------------------------------------------
-    def simulate(self, theta, rng: np.random.Generator | int | None = None) -> np.ndarray:
+    def simulate(self, theta: ArrayLike, rng: np.random.Generator | int | None = None) -> np.ndarray:
         """Noisy strains F(theta) + N(0, sigma^2) per gauge; rng is a numpy Generator or a seed."""
         clean = self.strains(theta)
         if not isinstance(rng, np.random.Generator):
@@ -305,12 +309,12 @@ class SensorModel:
         scale = float(max(sum(float(e @ e) for e in e_reg), 1.0))
         return m, e0, e_reg, scale
 
-    def objective(self, theta, observed) -> float:
+    def objective(self, theta: ArrayLike, observed: ArrayLike) -> float:
         """The paper's objective 1/2 ||F(theta) - obs||^2 + reg ||theta||_2 (unscaled)."""
         r = self.strains(theta) - np.asarray(observed, dtype=float)
         return float(0.5 * r @ r + self.regularisation * np.linalg.norm(theta))
 
-    def solve(self, observed, x0=None) -> np.ndarray:
+    def solve(self, observed: ArrayLike, x0: ArrayLike | None = None) -> np.ndarray:
         """The continuous minimiser theta* in [0, theta_max]^2 (L-BFGS-B, analytic gradient).
 
         The default start is the per-region unregularised least-squares solution (closed form: the
@@ -355,16 +359,16 @@ class SensorModel:
             )
         return np.clip(res.x, 0.0, top)
 
-    def snap(self, theta) -> tuple[int, int]:
+    def snap(self, theta: ArrayLike) -> tuple[int, int]:
         """Nearest grid point of the level lattice, as a level pair."""
         lv = np.clip(np.rint(np.asarray(theta, dtype=float) / self.level_step), 0, self.levels - 1)
         return int(lv[0]), int(lv[1])
 
-    def estimate(self, observed, x0=None) -> tuple[int, int]:
+    def estimate(self, observed: ArrayLike, x0: ArrayLike | None = None) -> tuple[int, int]:
         """Solve the regularised inverse problem and snap to the grid: the level pair (i1, i2)."""
         return self.snap(self.solve(observed, x0=x0))
 
-    def _check_observed(self, observed) -> np.ndarray:
+    def _check_observed(self, observed: ArrayLike) -> np.ndarray:
         obs = np.asarray(observed, dtype=float)
         if obs.shape != (self.n_gauges,):
             raise UsageError(
@@ -376,7 +380,7 @@ class SensorModel:
         return obs
 
 
-def sensors_document(model: SensorModel, confusion: Mapping, **extra) -> dict:
+def sensors_document(model: SensorModel, confusion: Mapping[str, Any], **extra: Any) -> dict:
     """The sensors.json document (schema ``twinguard.sensors/1``): the sensor model's key and every
     parameter, ``extra`` (e.g. scenario, source) and the confusion matrix's figures
     (``Confusion.as_dict()``). The id lives here, not in :meth:`SensorModel.as_dict`: that dict
@@ -384,10 +388,10 @@ def sensors_document(model: SensorModel, confusion: Mapping, **extra) -> dict:
     return {"schema": schemas.SENSORS, "sensor_key": model.key(), "sensor": model.as_dict(), **extra, **confusion}
 
 
-_BLAS_CONTROLLER = None
+_BLAS_CONTROLLER: Any = None  # threadpoolctl's controller, made on first use
 
 
-def single_threaded_blas():
+def single_threaded_blas() -> AbstractContextManager[object]:
     """A context that limits BLAS to one thread (no-op without threadpoolctl).
 
     L-BFGS-B makes many tiny BLAS calls; with OpenBLAS's default thread pool every call wakes
