@@ -8,10 +8,14 @@ import os
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Literal
 
 from twinguard.verifier.core.errors import TwinguardError, UsageError
 
 from .worker import Job, fly
+
+if TYPE_CHECKING:
+    from distributed import Client, LocalCluster
 
 POLL_SECONDS = 0.5
 CONNECT_SECONDS = 20
@@ -60,7 +64,7 @@ class Cluster:
     default: the machine's cores) or ``Cluster(scheduler="tcp://HOST:PORT")`` (an existing
     cluster; its workers must see the campaign's scenario files, as on one machine)."""
 
-    def __init__(self, workers: int | None = None, scheduler: str | None = None):
+    def __init__(self, workers: int | None = None, scheduler: str | None = None) -> None:
         if workers is not None and scheduler is not None:
             raise UsageError(
                 "--workers and --scheduler exclude each other",
@@ -70,8 +74,8 @@ class Cluster:
             raise UsageError(f"--workers must be at least 1, got {workers}")
         self.workers = None if scheduler is not None else (workers or os.cpu_count() or 1)
         self.scheduler = scheduler
-        self.client = None
-        self._cluster = None
+        self.client: Client | None = None  # connected in __enter__
+        self._cluster: LocalCluster | None = None
 
     def __enter__(self) -> Cluster:
         try:
@@ -105,15 +109,20 @@ class Cluster:
             self.client = Client(self._cluster)
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> Literal[False]:
         if self.client is not None:
             self.client.close()
         if self._cluster is not None:
             self._cluster.close()
         return False
 
+    def _connected(self) -> Client:
+        if self.client is None:
+            raise UsageError("the cluster is not started", hint="use it as `with Cluster(...) as cluster: ...`")
+        return self.client
+
     def worker_count(self) -> int:
-        return len(self.client.scheduler_info(n_workers=-1).get("workers", {}))
+        return len(self._connected().scheduler_info(n_workers=-1).get("workers", {}))
 
     def run(
         self,
@@ -132,7 +141,7 @@ class Cluster:
         futures = {}
         for i, (key, job) in enumerate(jobs):
             # in the order given (earlier first)
-            futures[self.client.submit(fly, job, key=key, pure=False, retries=0, priority=-i)] = (key, job)
+            futures[self._connected().submit(fly, job, key=key, pure=False, retries=0, priority=-i)] = (key, job)
         pending, failures = set(futures), []
         tell = tell or (lambda p: None)
         patience, alone_since = no_worker_seconds(), None
@@ -190,11 +199,13 @@ class Cluster:
     def _running(self, pending) -> int:
         keys = {f.key for f in pending}
         try:
-            processing = self.client.processing()
+            processing = self._connected().processing()
         except (OSError, TimeoutError):
             return 0
         # a worker holds more tasks than it runs (its queue): count at most one per thread
-        threads = {a: w.get("nthreads", 1) for a, w in self.client.scheduler_info(n_workers=-1)["workers"].items()}
+        threads = {
+            a: w.get("nthreads", 1) for a, w in self._connected().scheduler_info(n_workers=-1)["workers"].items()
+        }
         return sum(min(threads.get(a, 1), sum(1 for k in tasks if k in keys)) for a, tasks in processing.items())
 
 

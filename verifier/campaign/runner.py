@@ -7,8 +7,10 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.files import prepare_run_folder, write_bytes, write_text
@@ -21,6 +23,12 @@ from twinguard.verifier.monitor.series import log_name, mission_entry, statistic
 from .cluster import Failure, Progress
 from .worker import Job, adopt, fly
 
+if TYPE_CHECKING:
+    from twinguard.generator import Scenario
+    from twinguard.verifier.monitor import MonitorOptions
+
+    from .cluster import Cluster
+
 TIMINGS = "timings.json"  # wall-clock figures of a campaign folder (campaign.json has none)
 
 
@@ -29,8 +37,8 @@ class Campaign:
 
     def __init__(
         self,
-        scenario,
-        opts,
+        scenario: Scenario,
+        opts: MonitorOptions,
         runs: int,
         seed0: int,
         out_dir: Path,
@@ -38,7 +46,7 @@ class Campaign:
         *,
         force: bool = False,
         key: str = "campaign",
-    ):
+    ) -> None:
         if runs < 1:
             raise UsageError(f"--runs must be at least 1, got {runs}")
         self.scenario, self.runs, self.seed0, self.key = scenario, runs, seed0, key
@@ -49,7 +57,7 @@ class Campaign:
             text = Path(scenario.path).read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as e:
             raise UsageError(f"cannot read the scenario {scenario.path}: {e}") from None
-        self._job = dict(
+        self._job: dict[str, Any] = dict(
             scenario_text=text,
             scenario_path=scenario.path,
             cwd=os.getcwd(),
@@ -120,7 +128,7 @@ class Campaign:
         except (OSError, ValueError, AttributeError):
             return {}
 
-    def _write_timings(self, wall_seconds: float, workers: int | None) -> None:
+    def _write_timings(self, wall_seconds: float | None, workers: int | None) -> None:
         doc = {
             "kind": "campaign-timings",
             "note": "wall-clock figures: they differ between identical runs",
@@ -155,7 +163,9 @@ def exit_code(entries: list[dict], failures: list[Failure]) -> int:
     return campaign_exit_code(codes)
 
 
-def fly_all(campaigns: list[Campaign], cluster, tell=None) -> list[CampaignResult]:
+def fly_all(
+    campaigns: list[Campaign], cluster: Cluster | None, tell: Callable[[Progress], None] | None = None
+) -> list[CampaignResult]:
     """Fly the missions still to fly of every campaign on ``cluster`` (a :class:`Cluster`, or None:
     one after another in this process) and finish each campaign."""
     by_key = {key: c for c in campaigns for key, _ in c.todo}
@@ -168,7 +178,7 @@ def fly_all(campaigns: list[Campaign], cluster, tell=None) -> list[CampaignResul
     t0 = time.perf_counter()
     (tell or (lambda p: None))(progress)
 
-    def on_result(key, job, result):
+    def on_result(key: str, job: Job, result: dict) -> None:
         by_key[key].accept(key, job, result)
 
     if cluster is None:
@@ -209,16 +219,16 @@ def _in_process(campaigns, jobs, on_result, progress: Progress, tell) -> list[Fa
 
 
 def run_campaign(
-    scenario,
-    opts,
+    scenario: Scenario,
+    opts: MonitorOptions,
     runs: int,
     seed0: int,
     out_dir: Path,
     max_states: int,
     *,
-    cluster=None,
+    cluster: Cluster | None = None,
     force: bool = False,
-    tell=None,
+    tell: Callable[[Progress], None] | None = None,
 ) -> CampaignResult:
     """The campaign of ``scenario`` into ``out_dir``; only the missions without a finished log fly."""
     c = Campaign(scenario, opts, runs, seed0, out_dir, max_states, force=force)

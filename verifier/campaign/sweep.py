@@ -17,8 +17,11 @@ import itertools
 import json
 import re
 import tomllib
+from collections.abc import Callable, Iterable
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from twinguard.generator import load_scenario
 from twinguard.verifier.core import schemas
@@ -29,6 +32,11 @@ from twinguard.verifier.core.runs import json_safe
 
 from ._tomlout import dumps
 from .runner import Campaign, CampaignResult, fly_all
+
+if TYPE_CHECKING:
+    from twinguard.verifier.monitor import MonitorOptions
+
+    from .cluster import Cluster, Progress
 
 MAX_CONFIGURATIONS = 1000
 # scenario fields that a command-line option overrides: sweeping one while giving the option is a mistake
@@ -80,7 +88,7 @@ def _value(raw: str, option: str):
         ) from None
 
 
-def parse_sets(values) -> list[tuple[str, list]]:
+def parse_sets(values: Iterable[str]) -> list[tuple[str, list]]:
     """``--set KEY=V1,V2,...`` (repeatable) -> [(KEY, [values])], in the order given."""
     axes: list[tuple[str, list]] = []
     for item in values:
@@ -175,17 +183,17 @@ def _load(values: dict, path: Path):
 
 def run_sweep(
     scenario_path: str,
-    axes,
-    opts,
+    axes: list[tuple[str, list]],
+    opts: MonitorOptions,
     runs: int,
     seed0: int,
     out_dir: Path,
     max_states: int,
     *,
-    given: set[str] = frozenset(),
-    cluster=None,
+    given: AbstractSet[str] = frozenset(),
+    cluster: Cluster | None = None,
     force: bool = False,
-    tell=None,
+    tell: Callable[[Progress], None] | None = None,
 ) -> SweepResult:
     """Every configuration's campaign of ``runs`` missions on one cluster; sweep.json."""
     for key, _ in axes:

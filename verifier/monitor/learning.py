@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from twinguard.generator import Scenario
 from twinguard.verifier.core import risk
 
 __all__ = ["estimates_of", "priors_of", "update", "level_counts"]
@@ -29,7 +30,7 @@ def estimates_of(
     return est
 
 
-def priors_of(scenario, parameters: list[str]) -> dict[str, risk.Beta]:
+def priors_of(scenario: Scenario, parameters: list[str]) -> dict[str, risk.Beta]:
     return {p: risk.Beta(scenario.parameters[p].prior.alpha, scenario.parameters[p].prior.beta) for p in parameters}
 
 
@@ -59,7 +60,7 @@ def level_counts(law, successes, weights) -> dict:
     """A state-dependent class's expected counts (2 x levels-1, by panel and level before the step)
     summed over each run of levels with one (parameter, factor): the trials of the observation,
     panel 1 first, runs with no weight left out."""
-    out = {"trials": [], "trial_weights": [], "trial_parameters": [], "trial_factors": []}
+    out: dict[str, list] = {"trials": [], "trial_weights": [], "trial_parameters": [], "trial_factors": []}
     for panel in range(2):
         for lo, hi, p, f in law.segments():
             w = float(np.sum(weights[panel][lo : hi + 1]))

@@ -28,7 +28,7 @@ class MissionLog:
     """Append-only JSON lines, hash-chained (twinguard.verifier.core.missionlog); every record is flushed and
     fsynced before the loop goes on. ``last_hash``: the hash of the log's last record (on resume)."""
 
-    def __init__(self, path: Path, last_hash: str = GENESIS):
+    def __init__(self, path: Path, last_hash: str = GENESIS) -> None:
         self.path = Path(path)
         self.last_hash = last_hash
         self._f = open_append(self.path)  # O_APPEND | O_NOFOLLOW: a symbolic link is refused

@@ -30,6 +30,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -41,6 +42,7 @@ from twinguard.verifier.core.missionlog import CHAIN, drop_incomplete_tail, read
 from twinguard.verifier.core.options import ROBUST
 from twinguard.verifier.core.runs import now, version
 from twinguard.verifier.planning import schedulers
+from twinguard.verifier.planning.engine import Solution
 
 from .learning import estimates_of, priors_of, update
 from .log_writer import MissionLog, check_continuity, check_header, check_same, scenario_digest, short
@@ -85,13 +87,13 @@ class Mission:
         log_path: Path,
         progress: Callable[[dict], None] | None = None,
         policy_maps: bool = False,
-    ):
+    ) -> None:
         self.mm, self.settings, self.log_path = mm, settings, Path(log_path)
         self.progress = progress
         self.notes: list[str] = []
         self.policy_maps = policy_maps  # write policy_t0.json / policy_final.json beside the log
-        self.last_plan: tuple[int, Plan] | None = None
-        self.previous = None  # the engine's (solution, logged gap) of the step before
+        self.last_plan: tuple[int, Plan | None] | None = None  # (t, its plan: None at a step that planned none)
+        self.previous: tuple[Solution, float | None] | None = None  # the engine's (solution, logged gap) before
         self.speculating = False  # the engine solves the likely next estimate ahead (run)
 
     def _policy_map(self, plan: Plan | None, name: str, t: int) -> None:
@@ -109,6 +111,7 @@ class Mission:
                 only=plan.ahead,
             )
         else:
+            assert plan.analysis is not None  # the storm planner's plan keeps its analysis
             schedulers.export_policy_map(
                 plan.mdp, plan.analysis.scheduler, self.mm.built, path, objective=f"min_cost at t={t}"
             )
@@ -130,7 +133,7 @@ class Mission:
         est = estimates_of(posteriors, self.settings, mm.caps)
         timings["estimate"] = time.perf_counter() - t0
         plan = None
-        rec = {
+        rec: dict[str, Any] = {
             "kind": "step",
             "t": t,
             "time": now(),
@@ -200,7 +203,7 @@ class Mission:
         crashed = bool(mm.crash[s_next])
         cost = float(m.cost) + (float(mm.scenario.failure_cost) if crashed else 0.0)
         trials = mm.trials(s, s_next)
-        obs = {
+        obs: dict[str, Any] = {
             "from": mm.valuation(s),
             "action": action,
             "to": mm.valuation(s_next),
@@ -259,7 +262,7 @@ class Mission:
             while state.decision is not None:
                 if not self._step(state, sensing, truth, stream, feed, emit):
                     return {"kind": "pending", "t": state.t - 1}
-            if stream is not None:
+            if stream is not None and feed is not None:
                 extra = sum(1 for _ in feed)
                 if extra:
                     self.notes.append(
@@ -267,6 +270,7 @@ class Mission:
                     )
             if self.last_plan is not None:
                 self._policy_map(self.last_plan[1], "policy_final.json", self.last_plan[0])
+            assert state.first is not None and state.last is not None  # t = 0 is always logged
             summ = mission_summary(mm.scenario, st, state.first, state.last, state.posteriors, state.alerts)
             log.write(summ)
             return summ
@@ -343,7 +347,7 @@ class Mission:
         self._restore_first_map(steps)
         state.last_hash = (summ or state.last or header)["hash"]
         if summ is not None:
-            if state.last is None:
+            if state.last is None or state.first is None:
                 raise LogError("the log has a summary but no step", file=str(path), line=summ["_line"])
             again = mission_summary(mm.scenario, self.settings, state.first, state.last, state.posteriors, state.alerts)
             check_same(summ, again, path, "the summary")
@@ -484,9 +488,11 @@ class Mission:
         mm, st = self.mm, self.settings
         state.t += 1
         t = state.t
-        timings = {}
+        timings: dict[str, float] = {}
+        decision = state.decision
+        assert decision is not None  # a step is flown only once a manoeuvre is decided
         t0 = time.perf_counter()
-        choice = mm.choices(state.s)[state.decision]
+        choice = mm.choices(state.s)[decision]
         twin_rec = None
         if sensing is not None:
             state.s_phys, s_next, obs, twin_rec = sensed_step(
@@ -494,7 +500,7 @@ class Mission:
                 sensing,
                 state.s,
                 state.s_phys,
-                state.decision,
+                decision,
                 truth,
                 state.posteriors,
                 rng_for(st["seed"], t, SIM),
@@ -509,7 +515,7 @@ class Mission:
                 if line is None:
                     self.notes.append(f"the stream ended after {t - 1} observations; resume with more")
                     return False
-                s_next, choice, planned = self._from_stream(state.s, state.decision, line, stream, t)
+                s_next, choice, planned = self._from_stream(state.s, decision, line, stream, t)
             obs = self._observation(state.s, choice, s_next, planned)
         timings["observe"] = time.perf_counter() - t0
         t0 = time.perf_counter()

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -14,6 +15,10 @@ from twinguard.verifier.core import contract
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.options import DEFAULT_MAX_STATES
 from twinguard.verifier.planning import Checker, Spec
+
+if TYPE_CHECKING:
+    from twinguard.generator.scenario import Manoeuvre
+    from twinguard.verifier.planning.engine import Engine
 
 
 class MissionModel:
@@ -27,7 +32,7 @@ class MissionModel:
         max_states: int = DEFAULT_MAX_STATES,
         *,
         force: bool = False,
-    ):
+    ) -> None:
         scenario.check_size(max_states)
         t0 = time.perf_counter()
         prism, _ = write_model(scenario, work_dir, force=force)
@@ -69,11 +74,11 @@ class MissionModel:
         self.fail_level = scenario.damage.failure_level
         self.init = int(self.built.model.initial_states[0])
         self.size = self.built.size
-        self._truth: dict[tuple, storm.ModelArrays] = {}
-        self._engine = None
+        self._truth: dict[tuple, storm.ModelArrays | ForeignTruth] = {}
+        self._engine: Engine | None = None
 
     @property
-    def engine(self):
+    def engine(self) -> Engine:
         """The planning engine (twinguard.verifier.planning.engine) of this model, built on first use."""
         if self._engine is None:
             from twinguard.verifier.planning.engine import Engine
@@ -89,7 +94,7 @@ class MissionModel:
         """action name -> global choice index at state s."""
         return {self.action_names[c]: c for c in range(self.groups[s], self.groups[s + 1])}
 
-    def manoeuvre_of(self, action: str):
+    def manoeuvre_of(self, action: str) -> Manoeuvre:
         """The manoeuvre an action flies (the generator's exact action table, no name guessing)."""
         entry = self.actions.get(action)
         if entry is None:
@@ -103,7 +108,7 @@ class MissionModel:
         return "goal" if self.goal[s] else ("crash" if self.crash[s] else ("done" if self.done[s] else "flying"))
 
     # -- dynamics --
-    def truth(self, true_q: dict[str, float]):
+    def truth(self, true_q: dict[str, float]) -> storm.ModelArrays | ForeignTruth:
         """The physical asset: the model at the true q, numbered like the parametric model -- or,
         when the scenario's asset has banded damage that its model does not (``true_bands``), that
         asset's own model at its true values (:class:`ForeignTruth`)."""
@@ -125,7 +130,7 @@ class MissionModel:
             self._truth[key] = storm.export_arrays(mdp)
         return self._truth[key]
 
-    def sample(self, truth, choice: int, rng: np.random.Generator) -> int:
+    def sample(self, truth: storm.ModelArrays | ForeignTruth, choice: int, rng: np.random.Generator) -> int:
         """Fly one manoeuvre on the simulated asset: its command, then the panel-2 sub-step."""
         if isinstance(truth, ForeignTruth):
             return truth.sample(self, choice, rng)

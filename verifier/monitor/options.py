@@ -4,6 +4,8 @@ resume, the log's own settings)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 from twinguard.generator import Scenario
 from twinguard.verifier.core.errors import UsageError, show_names
@@ -56,7 +58,7 @@ class MonitorOptions:
                 f"parameter(s) {', '.join(missing)} have no prior in {scenario.path}",
                 hint="give each [parameters.NAME] a prior",
             )
-        out = {
+        out: dict[str, Any] = {
             "estimator": est,
             "alpha": self.alpha if self.alpha is not None else v.alpha,
             "epsilon": self.epsilon if self.epsilon is not None else v.epsilon,
@@ -123,7 +125,7 @@ class MonitorOptions:
         return {"source": "simulation", "seed": int(seed), "true_q": {k: float(true_q[k]) for k in parameters}}
 
 
-def settings_from_log(path) -> dict:
+def settings_from_log(path: Path) -> dict:
     """The settings a log was written with (to resume without repeating the options)."""
     header, _, _, _ = read_log(path)
     return header["settings"]

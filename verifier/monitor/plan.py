@@ -48,7 +48,7 @@ from twinguard.verifier.core.bounds import Bounds, verdict_of
 from twinguard.verifier.core.errors import CertificateError, UsageError
 from twinguard.verifier.core.options import DEFAULT_CREDIBILITY, ROBUST
 from twinguard.verifier.core.tolerances import at_most
-from twinguard.verifier.planning import Solver, credible_box
+from twinguard.verifier.planning import Analysis, Solver, credible_box
 from twinguard.verifier.planning.engine import Solution, gap
 from twinguard.verifier.planning.robust import RobustPlanner
 
@@ -58,10 +58,10 @@ from .model import MissionModel
 @dataclass
 class Plan:
     record: dict
-    choice: int | None  # global choice index of the decision
+    choice: int  # global choice index of the decision
     distribution: dict | None  # action -> probability (randomised constrained scheduler)
-    mdp: object = None  # the instantiated MDP (storm planner: initial state = the current state)
-    analysis: object = None
+    mdp: storm.Model | None = None  # the instantiated MDP (storm planner: initial state = the current state)
+    analysis: Analysis | None = None  # the storm planner's analysis at the estimates
     rows: np.ndarray | None = None  # engine: the flown policy's row per state (for its map)
     solution: Solution | None = None  # engine: the min-cost solution at these estimates
     ahead: np.ndarray | None = None  # engine: the states ahead, where ``rows`` were planned
@@ -151,7 +151,7 @@ def _plan_engine(
         if verdict_of(ev.safety, p) == "holds":
             flown, route = (previous.policy, ev, "min_cost"), "pipelined"
     t["assess"] = time.perf_counter() - t0
-    if flown is not None and speculate is not None:
+    if flown is not None and previous is not None and speculate is not None:  # (flown comes from previous)
         speculate(previous.policy.choice(s))
     t0 = time.perf_counter()
     ahead = eng.ahead(s)
@@ -254,6 +254,7 @@ def _plan_robust(mm: MissionModel, s: int, posteriors: dict, settings: dict) -> 
         if alert is not None:
             alert["message"] += " (worst case over the credible box)"
         chosen, cert, name = safest, safe_cert, "max_safety"
+    assert chosen is not None  # the certified cheap plan, or the safest one
     safety, cost = cert["worst_case_safety"], cert["worst_case_cost"]
     t["decision"] = sum(t.values())
     rec = {
@@ -360,6 +361,7 @@ def _constrained(mm: MissionModel, s: int, mdp, a, threshold: float, rng, rec: d
         )
     ok = res.feasible and verdict_of(res.checked["optimal"]["safety"], threshold) == "holds"
     pol, name = (res.optimal, "constrained") if ok else (res.safest, "max_safety")
+    assert pol is not None  # ok: feasible, with its optimum
     checked = res.checked["optimal" if ok else "safest"]
     rec.update(
         verdict="holds" if ok else ("violated" if a.max_safety.upper < threshold else "inconclusive"),
@@ -372,7 +374,9 @@ def _constrained(mm: MissionModel, s: int, mdp, a, threshold: float, rng, rec: d
     probs = pol.probs[lo:hi]
     probs = probs / probs.sum()
     local = int(rng.choice(len(probs), p=probs)) if np.count_nonzero(probs) > 1 else int(np.argmax(probs))
-    choice = mm.choices(s)[pm.arrays.action_of(lo + local)]
+    action = pm.arrays.action_of(lo + local)
+    assert action is not None  # twinguard's templates label every command
+    choice = mm.choices(s)[action]
     distribution = {pm.arrays.action_of(lo + i): float(p) for i, p in enumerate(probs) if p > 0}
     alert = None if ok else _alert(a.max_safety, a.scheduler_safety, threshold, "constrained")
     return name, choice, distribution, checked["safety"], checked["cost"], alert

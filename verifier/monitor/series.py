@@ -8,7 +8,7 @@ compute campaign.json with :func:`statistics`, so the two give the same document
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +22,7 @@ from .loop import Mission
 from .model import MissionModel
 
 
-def mean_ci(xs: list[float], lower: float | None = None) -> dict:
+def mean_ci(xs: Sequence[float | None], lower: float | None = None) -> dict:
     """Mean and t-interval; ``lower`` clips the interval at a bound the quantity cannot cross."""
     a = np.asarray([x for x in xs if x is not None], dtype=float)
     n = len(a)
@@ -37,7 +37,7 @@ def mean_ci(xs: list[float], lower: float | None = None) -> dict:
     return {"n": n, "mean": m, "ci95": [lo, m + h], "sd": sd}
 
 
-def median(xs: list[float]) -> float | None:
+def median(xs: Sequence[float | None]) -> float | None:
     a = [x for x in xs if x is not None]
     return float(np.median(a)) if a else None
 
@@ -103,7 +103,7 @@ def fly_campaign(
 
 
 def statistics(
-    scenario: str, parameters: list[str], settings: dict, seed0: int, missions: list[dict], failed: list[dict] = ()
+    scenario: str, parameters: list[str], settings: dict, seed0: int, missions: list[dict], failed: Sequence[dict] = ()
 ) -> dict:
     """campaign.json: the statistics of the missions' entries (:func:`mission_entry`, in seed order);
     ``failed``: the missions that could not be flown ({"seed", "error"}), left out of every statistic."""

@@ -18,7 +18,7 @@ class Stream:
 
     KEYS = {"t", "state", "action", "next"}
 
-    def __init__(self, source: str):
+    def __init__(self, source: str) -> None:
         self.name = "<stdin>" if source == "-" else source
         try:
             self._f = sys.stdin.buffer if source == "-" else open(source, "rb")
