@@ -241,16 +241,16 @@ def fixed_values(
                     hint="give each parameter one value",
                 )
             fixed[k] = q
-    for name, v in (("q_gen", q_gen), ("q_agg", q_agg)):
-        if v is None:
+    for name, value in (("q_gen", q_gen), ("q_agg", q_agg)):
+        if value is None:
             continue
         flag = f"--{prefix}" + name.replace("_", "-")
-        if name in fixed and fixed[name] != v:
+        if name in fixed and fixed[name] != value:
             raise UsageError(
-                f"{flag} {v:g} and {param_flag} {name}={fixed[name]:g} disagree",
+                f"{flag} {value:g} and {param_flag} {name}={fixed[name]:g} disagree",
                 hint=f"give {name} once, with {flag} or with {param_flag}",
             )
-        fixed[name] = v
+        fixed[name] = value
     return fixed
 
 

@@ -68,7 +68,7 @@ class _Group(click.Group):
     callback=_print_version,
     help="Show twinguard's version and those of stormpy/Storm, numpy, scipy, pgmpy, dask; then exit.",
 )
-def main():
+def main() -> None:
     """twinguard: risk-aware, formally verified mission planning for digital twins.
 
     A scenario (a bundled name such as uav_delivery, or a .toml file) is rendered to a parametric

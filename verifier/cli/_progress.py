@@ -27,8 +27,13 @@ import io
 import os
 import re
 import sys
+from types import TracebackType
+from typing import TYPE_CHECKING, Any, Literal
 
 import click
+
+if TYPE_CHECKING:
+    from rich.progress import Progress as Bar
 
 QUIET, NORMAL, VERBOSE = 0, 1, 2
 _level = NORMAL
@@ -177,8 +182,8 @@ class Progress:
     def __init__(self, total: int | None, label: str, unit: str):
         self.total, self.label, self.unit = total, label, unit
         self.done = 0
-        self._bar = None
-        self._task = None
+        self._bar: Bar | None = None  # on a terminal, while the context runs
+        self._task: Any = None  # the bar's task (rich's TaskID)
 
     # the three calls a command makes
     def advance(self, message: str = "", n: int = 1) -> None:
@@ -216,7 +221,7 @@ class Progress:
         return f"{self.done}/{self.total}" if self.total is not None else f"{self.done}"
 
     # the context
-    def __enter__(self):
+    def __enter__(self) -> Progress:
         if _level >= NORMAL and interactive():
             from rich.progress import BarColumn, MofNCompleteColumn, SpinnerColumn, TextColumn, TimeElapsedColumn
             from rich.progress import Progress as Bar
@@ -242,12 +247,14 @@ class Progress:
             self._task = self._bar.add_task(self.label, total=self.total, completed=self.done, message="")
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
+    ) -> Literal[False]:
         if self._bar is not None:
-            if exc[0] is None:  # the work is over: the bar shows what was done, full
+            if kind is None:  # the work is over: the bar shows what was done, full
                 self.total = self.done
                 self._bar.update(self._task, total=self.done, completed=self.done)
-            self._bar.__exit__(*exc)
+            self._bar.__exit__(kind, error, trace)
             self._bar = None
         return False
 

@@ -93,12 +93,13 @@ def evaluate(target, q_gen, q_agg, params, region, from_state, model, consts, th
         raise UsageError("give either a point (--q-gen/--q-agg/--param) or --region, not both")
     source = None
     if region is None and not point:
-        point = es.run_estimates(sched_path.parent)
-        if point is None:
+        estimates = es.run_estimates(sched_path.parent)
+        if estimates is None:
             raise UsageError(
                 "say where to evaluate: --q-gen/--q-agg/--param NAME=Q, or --region",
                 hint="without them evaluate uses the estimates of the run folder's report.json",
             )
+        point = estimates
         source = "the run's estimates (report.json)"
     start = integers(pairs((from_state,), "--from-state"), "--from-state") if from_state else None
     doc = es.evaluate_stored(

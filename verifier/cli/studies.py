@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING, Literal
 
 import click
 
@@ -16,6 +18,9 @@ from ._format import campaign_table
 from ._main import main
 from ._monitor_options import build_monitor_options, monitor_options
 from ._progress import output_options, progress, warn
+
+if TYPE_CHECKING:
+    from twinguard.verifier.campaign import Progress as CampaignProgress
 
 
 def _cluster_options(f):
@@ -47,18 +52,22 @@ class _Reporter:
     """Progress of the missions (done / running / failed): a bar on a terminal, one line per finished
     mission otherwise (twinguard.verifier.cli._progress)."""
 
-    def __init__(self, total: int, label: str):
-        self.total, self.label, self.bar, self.seen = total, label, None, None
+    def __init__(self, total: int, label: str) -> None:
+        self.total, self.label = total, label
+        self.bar = progress(self.total, self.label, unit="mission")
+        self.seen: int | None = None
 
-    def __enter__(self):
-        self.bar = progress(self.total, self.label, unit="mission").__enter__()
+    def __enter__(self) -> _Reporter:
+        self.bar.__enter__()
         return self
 
-    def __exit__(self, *exc):
-        self.bar.__exit__(*exc)
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
+    ) -> Literal[False]:
+        self.bar.__exit__(kind, error, trace)
         return False
 
-    def __call__(self, p) -> None:
+    def __call__(self, p: CampaignProgress) -> None:
         finished = p.done + p.failed
         if self.seen is None:  # the first report: missions finished by an earlier run
             self.bar.start_at(finished)

@@ -242,11 +242,11 @@ def verify(
                 out,
                 opts,
                 what=f"verifying {name}",
-                file=scenario.path,
+                file=source,
                 max_states=max_states,
                 time_limit=time_limit,
             )
-        paths = write_verify_report(report, out)
+        paths: tuple[Path, ...] = write_verify_report(report, out)
         if html:
             opts.say("drawing the figures and writing report.html")
             render_run(out, html=True, md=False)
