@@ -1,7 +1,8 @@
 """Everything public is typed: every function, method and class a twinguard package lists in its
 ``__all__`` has annotated parameters and a return annotation (``self``/``cls`` excepted).
 
-The walk, :func:`missing_annotations`, follows ``__all__``: a function is checked itself; a class
+The walk, :func:`missing_annotations`, follows ``__all__``: a function is checked itself (also one
+a decorator made, such as Hypothesis's composite strategies); a class
 through every method, property, classmethod and staticmethod written in twinguard's source, on it
 or on a twinguard base class (methods a library or ``dataclasses`` generates are not ours); a click
 command through its callback (its subcommands are the command line, not a Python API: their
@@ -140,7 +141,7 @@ def missing_annotations(module: types.ModuleType, owner: str = "twinguard") -> l
             elif inspect.isclass(obj):
                 if _ours(obj, owner):
                     gaps.extend(_class_gaps(obj, where, owner))
-            elif callable(obj) and _written(obj, owner):
+            elif inspect.isfunction(inspect.unwrap(obj)):  # listed, so public, whatever made it
                 gaps.extend(_function_gaps(obj, where, skip_first=False))
 
     walk(module)
@@ -172,7 +173,9 @@ from typing import NamedTuple
 
 import click
 
-__all__ = ["typed", "untyped_param", "no_return", "Typed", "Gappy", "Child", "Record", "Pair", "cmd", "star"]
+__all__ = [
+    "typed", "untyped_param", "no_return", "Typed", "Gappy", "Child", "Record", "Pair", "cmd", "star", "generated"
+]
 
 
 def typed(a: int, *rest: str, flag: bool = False, **more: float) -> int:
@@ -193,6 +196,15 @@ def star(a: int, *rest, **more: int) -> None:
 
 def _private(a, b):
     return a
+
+
+def _make():  # a function a decorator makes (as Hypothesis's composite strategies are), not written here
+    namespace = {}
+    exec("def generated(a, b: int) -> int:\\n    return b\\n", namespace)
+    return namespace["generated"]
+
+
+generated = _make()
 
 
 class Typed:
@@ -285,6 +297,7 @@ def test_the_walk_names_each_missing_annotation(synthetic: types.ModuleType) -> 
         f"{m}.Child.extra: parameter d has no annotation",
         f"{m}.Record.show: parameter prefix has no annotation",
         f"{m}.cmd (command 'cmd'): parameter verbose has no annotation",
+        f"{m}.generated: parameter a has no annotation",
     }
     assert set(gaps) == expected, "\n".join(sorted(set(gaps) ^ expected))
     # fully typed code, private names and what dataclasses generates give nothing
@@ -296,9 +309,12 @@ def test_a_missing_annotation_fails_the_module_test(synthetic: types.ModuleType)
     with pytest.raises(AssertionError) as failed:
         check_module(synthetic.__name__, owner=synthetic.__name__)
     message = str(failed.value)
-    assert f"11 gaps in the typing of {synthetic.__name__}'s public API" in message
+    assert f"12 gaps in the typing of {synthetic.__name__}'s public API" in message
     assert f"{synthetic.__name__}.untyped_param: parameter b has no annotation" in message
-    assert missing_annotations(synthetic, owner="twinguard") == []  # not twinguard's: nothing to check
+    # owned by another package: its classes and commands are not walked; a function it lists is checked
+    foreign = {g.split(":")[0] for g in missing_annotations(synthetic, owner="twinguard")}
+    m = synthetic.__name__
+    assert foreign == {f"{m}.untyped_param", f"{m}.no_return", f"{m}.star", f"{m}.generated"}
 
 
 def test_a_module_not_there_yet_is_skipped() -> None:

@@ -238,9 +238,11 @@ class Handler(BaseHTTPRequestHandler):
         listings: Listings = self.server.listings
         stop = self.server.stopping
         self._send("retry: 2000\n\n")
-        last, quiet = None, time.monotonic()
+        last: str | None = None  # the listing sent last
+        quiet = time.monotonic()
         while True:
             stopping = stop.is_set()
+            text: str | None
             try:
                 with self.server.listing_lock:
                     doc = listings.listing(rel)

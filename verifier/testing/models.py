@@ -42,7 +42,7 @@ class Explicit:
 class ReferenceModel:
     """A model built once (module docstring); :meth:`at` gives its explicit MDP at a point."""
 
-    def __init__(self, source: ModelSource, *, constants: Mapping[str, object] | None = None):
+    def __init__(self, source: ModelSource, *, constants: Mapping[str, object] | None = None) -> None:
         self._tmp: tempfile.TemporaryDirectory[str] | None = None
         text = None
         if isinstance(source, Scenario):
