@@ -84,7 +84,7 @@ class RobustPlanner:
         return RobustArrays(self.am, box, self.structure)
 
     def plan(self, box: Box, *, mode: str = "penalty", state: int | None = None) -> RobustPlan:
-        s = int(self.built.model.initial_states[0]) if state is None else int(state)
+        s = storm.initial_state(self.built.model, what="robust planning") if state is None else int(state)
         t: dict[str, float] = {}
         t0 = time.perf_counter()
         ra = self.arrays(box)
@@ -124,8 +124,7 @@ class RobustPlanner:
 
     def template(self):
         """A Storm scheduler of an instantiation (edited into each plan by the lifting layer)."""
-        q = {n: 0.5 for n in self.built.parameters}
-        mdp = self.built.instantiate(q, valuations=False)
+        mdp = self.built.instantiate(self.built.probe(), valuations=False)
         return self.checker.scheduler(mdp, "min_cost")
 
     def certify(self, plan: RobustPlan) -> dict:

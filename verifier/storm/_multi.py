@@ -8,7 +8,7 @@ import stormpy
 from stormpy import developer
 
 from ._calls import call
-from ._check import scheduler_choices, with_precision
+from ._check import initial_state, scheduler_choices, with_precision
 from ._handles import Environment, Model, Property
 from ._isolate import run_with_timeout
 
@@ -56,7 +56,7 @@ def multi_value(mdp: Model, prop: Property, *, precision: float, multi_precision
     its time limit on monitor steps of the paper's mission that plain value iteration answers in a
     second, values agreeing with the certified optimum. Storm's engine can still fail to terminate
     on degenerate models, so it runs in a child under a time limit (TimeoutError past it)."""
-    init = mdp.initial_states[0]
+    init = initial_state(mdp, what="Storm's multi() query")
 
     def compute() -> float:
         env = proposal_environment(min(precision, 1e-10))
