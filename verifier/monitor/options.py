@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 from twinguard.generator import Scenario
 from twinguard.verifier.core.errors import UsageError, show_names
@@ -125,13 +126,13 @@ class MonitorOptions:
         return {"source": "simulation", "seed": seed, "true_q": {k: float(true_q[k]) for k in parameters}}
 
 
-def _as_float(x):
+def _as_float(x: Any) -> Any:
     """A number as a float (an int option logs as the float it means); anything else as it is,
     for the settings to refuse."""
     return float(x) if isinstance(x, (int, float)) and not isinstance(x, bool) else x
 
 
-def settings_from_log(path) -> MissionSettings:
+def settings_from_log(path: Path) -> MissionSettings:
     """The settings a log was written with (to resume without repeating the options), validated:
     a bad value is an error naming the log's line and the field."""
     header, _, _, _ = read_log(path)

@@ -8,7 +8,7 @@ compute campaign.json with :func:`statistics`, so the two give the same document
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -24,7 +24,7 @@ from .model import MissionModel
 from .settings import MissionSettings
 
 
-def mean_ci(xs: list[float], lower: float | None = None) -> dict:
+def mean_ci(xs: Sequence[float | None], lower: float | None = None) -> dict:
     """Mean and t-interval; ``lower`` clips the interval at a bound the quantity cannot cross."""
     a = np.asarray([x for x in xs if x is not None], dtype=float)
     n = len(a)
@@ -39,7 +39,7 @@ def mean_ci(xs: list[float], lower: float | None = None) -> dict:
     return {"n": n, "mean": m, "ci95": [lo, m + h], "sd": sd}
 
 
-def median(xs: list[float]) -> float | None:
+def median(xs: Sequence[float | None]) -> float | None:
     a = [x for x in xs if x is not None]
     return float(np.median(a)) if a else None
 
@@ -110,7 +110,7 @@ def statistics(
     settings: MissionSettings,
     seed0: int,
     missions: list[dict],
-    failed: list[dict] = (),
+    failed: Sequence[dict] = (),
 ) -> dict:
     """campaign.json: the statistics of the missions' entries (:func:`mission_entry`, in seed order);
     ``failed``: the missions that could not be flown ({"seed", "error"}), left out of every statistic."""

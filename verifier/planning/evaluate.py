@@ -25,6 +25,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -364,7 +365,7 @@ class Evaluator:
             raise UsageError(f"the start ({self.matcher.show(self.start_row)}) is not a state of the model there")
         return int(hit[0])
 
-    def chain(self, q: dict[str, float]) -> tuple[object, object]:
+    def chain(self, q: dict[str, float]) -> tuple[storm.Model, storm.Model]:
         """(the policy's induced chain of the MDP instantiated at q, a Storm DTMC from the start with
         the labels and the cost reward -- 0 from goal and crash on --, that MDP)."""
         q = self._check_point(q)
@@ -502,7 +503,7 @@ def evaluate_stored(
 ) -> dict:
     """The document ``twinguard evaluate --json`` prints (module docstring)."""
     ev = Evaluator(prism, stored, constants=constants, from_state=from_state, precision=precision)
-    doc = {
+    doc: dict[str, Any] = {
         "schema": SCHEMA,
         "scheduler": {
             "path": stored.path,

@@ -78,8 +78,10 @@ def explain_verify_run(
     when verify itself explains, before anything is written; otherwise they are read and rebuilt
     from the folder ``run_dir`` and its model -- the NAME.prism beside report.json, else the file
     the report names --, or ``model`` (``constants``: the PRISM file's --const)."""
+    if (report is None or documents is None) and run_dir is None:
+        raise ValueError("explain_verify_run reads a run folder unless it is given the report and its documents")
     if report is None:
-        report = _load(Path(run_dir) / "report.json")
+        report = _load(Path(str(run_dir)) / "report.json")
     if documents is not None:
         name = verdict_scheduler(report)
         if name is None or name not in documents:
@@ -87,7 +89,7 @@ def explain_verify_run(
         sched_path, why = Path(name), "the scheduler the run's verdict is about"
         stored = scheduler_of(documents[name], name)
     else:
-        sched_path, why = verdict_scheduler_file(report, Path(run_dir))
+        sched_path, why = verdict_scheduler_file(report, Path(str(run_dir)))
         stored = read_scheduler(sched_path)
     estimates = {k: float(e["value"]) for k, e in (report.get("estimates") or {}).items()}
     if built is None:

@@ -13,12 +13,13 @@ from twinguard.verifier.core.errors import StormFailure
 from twinguard.verifier.core.graph import can_reach
 
 from ._calls import STORM_ERRORS, call, storm_log, storm_message
+from ._handles import Model
 
 INIT = "init"
 _TARGET = "twinguard_target"  # the label the path generator aims at (not a label of any model)
 
 
-def model_of(matrix: sp.csr_matrix, groups: np.ndarray, labels: dict[str, np.ndarray], initial: int):
+def model_of(matrix: sp.csr_matrix, groups: np.ndarray, labels: dict[str, np.ndarray], initial: int) -> Model:
     """A Storm model with this choice x state ``matrix`` (each row a distribution) and row
     ``groups`` (state -> its rows; int64[S+1]): a DTMC where every state has one choice, else an
     MDP. ``labels``: name -> bool[S]; ``initial`` is the only initial state (label "init")."""
