@@ -123,10 +123,12 @@ def read_settings(path) -> Settings | None:
     if not lines or not lines[0].startswith(GENERATED):
         return None
     threshold, values, how = None, {}, {}
+    seen: dict[str | None, int] = {}  # a setting's name (None: the threshold) -> the line that set it
     for number, line in enumerate(lines, start=1):
         m = _SETTING.match(line) or _THRESHOLD.match(line)
         if not m:
             continue
+        _once(seen, m.groupdict().get("name"), number, path)
         try:
             value = float(m.group("value"))
         except ValueError:
@@ -150,3 +152,17 @@ def read_settings(path) -> Settings | None:
     if threshold is None and not values:
         return None
     return Settings(threshold=threshold, values=values, how=how, source=str(path))
+
+
+def _once(seen: dict[str | None, int], key: str | None, number: int, path: Path) -> None:
+    """A setting is given on one line: a second line for it (whatever its value) is refused, naming
+    both, rather than one of the two silently winning."""
+    if key in seen:
+        what = "the threshold" if key is None else key
+        raise ModelError(
+            f"{what} is set twice, on lines {seen[key]} and {number}",
+            file=str(path),
+            line=number,
+            hint="keep one of the two lines, or regenerate the file with `twinguard generate`",
+        )
+    seen[key] = number

@@ -171,3 +171,24 @@ def test_template_missing_value_is_an_error(tmp_path):
     (tmp_path / "uav_delivery.prism.j2").write_text("mdp {{ no_such_value }}")
     with pytest.raises(TemplateError, match="no_such_value"):
         render_model(golden_scenario("tiny"), template_dir=tmp_path)
+
+
+@pytest.mark.parametrize(
+    "first, second, what",
+    [
+        ("// twinguard-setting: q_agg = 0.1  (given)", "// twinguard-setting: q_agg = 0.2  (given)", "q_agg"),
+        ("// twinguard-setting: q_agg = 0.1  (given)", "// twinguard-setting: q_agg = 0.1  (given)", "q_agg"),
+        ("const double threshold = 0.9;", "const double threshold = 0.5;", "the threshold"),
+    ],
+)
+def test_a_setting_given_twice_is_refused_naming_both_lines(tmp_path, first, second, what):
+    """Issue 24 item 7: the last of two lines was used silently. Two lines for one setting are
+    refused (even with the same value), naming the file and both lines."""
+    path = tmp_path / "tiny.props"
+    path.write_text(
+        "// twinguard: properties of scenario \"tiny\"\n"
+        f"{first}\n// twinguard-setting: q_gen = 0.05  (given)\n// x\n{second}\n"
+    )
+    with pytest.raises(ModelError, match=rf"{what} is set twice, on lines 2 and 5") as e:
+        read_settings(path)
+    assert e.value.file == str(path) and e.value.line == 5
