@@ -4,13 +4,13 @@ prediction figure."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from urllib.parse import quote
 
 from twinguard.verifier.core import contract, schemas
-from twinguard.verifier.core.errors import UsageError, json_problem
+from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.files import write_text
+from twinguard.verifier.core.jsonread import loads, not_json
 
 from . import figures as fg
 
@@ -20,13 +20,13 @@ FIGURES = "figures"  # the run's sub-folder of figures
 def load_json(path: Path) -> dict:
     """The JSON object stored in ``path``; a UsageError naming the file when it is not one."""
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = loads(path.read_text(encoding="utf-8"))
     except OSError as e:
         raise UsageError(f"cannot read {path}: {e.strerror or e}") from None
     except RecursionError:
         raise UsageError(f"{path} is JSON nested too deeply", hint="re-run the command that wrote it") from None
     except ValueError as e:
-        raise UsageError(f"{path} is not JSON ({json_problem(e)})", hint="re-run the command that wrote it") from None
+        raise UsageError(f"{path} is {not_json(e)}", hint="re-run the command that wrote it") from None
     if not isinstance(doc, dict):
         raise UsageError(f"{path} does not hold a JSON object", hint="re-run the command that wrote it")
     return doc

@@ -12,6 +12,7 @@ import numpy as np
 
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.errors import TwinguardError, UsageError
+from twinguard.verifier.core.jsonread import loads
 from twinguard.verifier.core.missionlog import read_log
 
 from ._common import FIGURES, add_figure, figure_files, files, load_json, write
@@ -39,7 +40,7 @@ def _checked(path: Path, schema: str) -> dict:
 
 def _timings(folder: Path) -> dict:
     try:
-        return dict(json.loads((folder / "timings.json").read_text(encoding="utf-8")).get("missions") or {})
+        return dict(loads((folder / "timings.json").read_text(encoding="utf-8")).get("missions") or {})
     except (OSError, ValueError, AttributeError):
         return {}
 

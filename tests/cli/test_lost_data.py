@@ -3,13 +3,48 @@ could corrupt, now refused with exit 2 naming the file and line (or the option, 
 
 from __future__ import annotations
 
+import json
+import shutil
+
+import pytest
 from click.testing import CliRunner
 
+from tests.support import write_scenario
 from twinguard.verifier.cli import main
+from twinguard.verifier.core.files import MARKER, read_marker
 
 
 def cli(*args):
     return CliRunner().invoke(main, [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def scenario(tmp_path_factory):
+    return write_scenario(tmp_path_factory.mktemp("scenario"), true_gen=0.1, true_agg=0.2)
+
+
+@pytest.fixture(scope="module")
+def mission(scenario, tmp_path_factory):
+    """A finished mission of the tiny scenario (its run folder)."""
+    run = tmp_path_factory.mktemp("mission") / "run"
+    r = cli("monitor", scenario, "--seed", 1, "-o", run, "--no-html")
+    assert r.exit_code in (0, 1, 5), r.output
+    return run
+
+
+@pytest.fixture(scope="module")
+def verified(scenario, tmp_path_factory):
+    """A verify run of the tiny scenario (its run folder)."""
+    run = tmp_path_factory.mktemp("verified") / "run"
+    r = cli("verify", scenario, "-o", run, "--no-html")
+    assert r.exit_code in (0, 1, 3), r.output
+    return run
+
+
+def copy_of(folder, tmp_path):
+    out = tmp_path / folder.name
+    shutil.copytree(folder, out)
+    return out
 
 
 # -- item 7: a setting of a .props file given twice -----------------------------------------------
@@ -27,3 +62,84 @@ def test_verify_refuses_a_properties_file_that_sets_a_parameter_twice(tmp_path):
     assert r.exit_code == 2, r.output
     assert f"{props}:{n + 2}: q_agg is set twice, on lines {n + 1} and {n + 2}" in r.stderr
     assert not (tmp_path / "run").exists()
+
+
+# -- item 4: duplicate JSON keys, everywhere JSON is read ----------------------------------------
+
+
+def test_an_observation_line_naming_a_key_twice_is_refused(scenario, mission, tmp_path):
+    """The last "action" won: the update went to the other manoeuvre class's parameter."""
+    recs = [json.loads(line) for line in (mission / "mission.jsonl").read_text().splitlines()]
+    lines = [
+        json.dumps({"action": r["observation"]["action"], "next": r["observation"]["to"]})
+        for r in recs
+        if r["kind"] == "step" and r["observation"]
+    ]
+    other = "aggressive_north" if not lines[1].startswith('{"action": "aggressive_north"') else "gentle_north"
+    lines[1] = lines[1].replace("{", '{"action": "' + other + '", ', 1)
+    obs = tmp_path / "obs.jsonl"
+    obs.write_text("".join(line + "\n" for line in lines))
+    r = cli("monitor", scenario, "--observations", obs, "-o", tmp_path / "run", "--no-html")
+    assert r.exit_code == 2, r.output
+    assert f'{obs}:2: ambiguous JSON (the key "action" appears twice in one object, columns 2 and ' in r.stderr
+    logged = (tmp_path / "run" / "mission.jsonl").read_text().splitlines()
+    assert len(logged) == 3  # the header, t=0 and the first line's step stay in the log
+
+
+def test_a_log_record_naming_a_key_twice_is_refused_by_report_and_resume(scenario, mission, tmp_path):
+    """A forged first "outcome" kept the chain valid (the last one, hashed, won)."""
+    run = copy_of(mission, tmp_path)
+    log = run / "mission.jsonl"
+    lines = log.read_text().splitlines(keepends=True)
+    n = len(lines)
+    assert json.loads(lines[-1])["kind"] == "summary"
+    lines[-1] = lines[-1].replace("{", '{"outcome":"crash",', 1)
+    log.write_text("".join(lines))
+    want = f'mission.jsonl:{n}: line {n} is ambiguous JSON (the key "outcome" appears twice in one object'
+    r = cli("report", run)
+    assert r.exit_code == 2 and want in r.stderr, r.output
+    r = cli("monitor", scenario, "--log", log, "--resume", "--no-html")
+    assert r.exit_code == 2 and want in r.stderr, r.output
+
+
+def test_a_report_json_naming_a_key_twice_is_refused_with_its_line(verified, tmp_path):
+    run = copy_of(verified, tmp_path)
+    report = run / "report.json"
+    text = report.read_text()
+    assert text.count('"schema": ') == 1
+    report.write_text(text.replace('"schema": ', '"schema": "x",\n  "schema": ', 1))
+    line = report.read_text()[: report.read_text().index('"schema": "x"')].count("\n") + 1
+    r = cli("report", run)
+    assert r.exit_code == 2, r.output
+    assert f'the key "schema" appears twice in one object, lines {line} and {line + 1}' in r.stderr
+    assert str(report) in r.stderr
+
+
+def test_a_scheduler_file_naming_a_key_twice_is_refused(verified, tmp_path):
+    run = copy_of(verified, tmp_path)
+    sched = run / "scheduler.json"
+    doc = sched.read_text()
+    sched.write_text(doc.replace("{", '{"variables": [],', 1))
+    r = cli("evaluate", sched)
+    assert r.exit_code == 2, r.output
+    assert f'{sched}: line 1: ambiguous JSON (the key "variables" appears twice' in r.stderr
+
+
+@pytest.mark.parametrize("name", ["policy_t0.json", "policy_final.json"])
+def test_a_policy_map_naming_a_key_twice_is_refused(mission, tmp_path, name):
+    run = copy_of(mission, tmp_path)
+    path = run / name
+    path.write_text(path.read_text().replace("{", '{"objective": "forged",', 1))
+    r = cli("report", run)
+    assert r.exit_code == 2, r.output
+    assert f'{path} is ambiguous JSON (the key "objective" appears twice' in r.stderr
+
+
+def test_a_marker_naming_its_kind_twice_is_no_marker(tmp_path):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / MARKER).write_text('{"kind": "verify", "kind": "monitor", "version": "1"}\n')
+    assert read_marker(folder) is None
+    (folder / "precious.txt").write_text("mine")
+    r = cli("verify", "uav_delivery", "-o", folder)
+    assert r.exit_code == 2 and "was not written by `twinguard verify`" in r.stderr, r.output

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.files import prepare_run_folder, write_bytes, write_text
+from twinguard.verifier.core.jsonread import loads
 from twinguard.verifier.core.missionlog import read_log
 from twinguard.verifier.core.outcomes import campaign_exit_code, mission_exit_code
 from twinguard.verifier.core.runs import json_safe
@@ -115,7 +116,7 @@ class Campaign:
 
     def _old_timings(self) -> dict:
         try:
-            doc = json.loads((self.out_dir / TIMINGS).read_text(encoding="utf-8"))
+            doc = loads((self.out_dir / TIMINGS).read_text(encoding="utf-8"))
             return dict(doc.get("missions") or {})
         except (OSError, ValueError, AttributeError):
             return {}

@@ -11,6 +11,7 @@ import click
 
 from twinguard.verifier.core.errors import UsageError, show_names
 from twinguard.verifier.core.files import write_text
+from twinguard.verifier.core.jsonread import loads
 from twinguard.verifier.core.options import ENGINES
 from twinguard.verifier.core.runs import run_folder
 
@@ -178,7 +179,7 @@ def predict(scenario, horizon, times, beliefs, q_gen, q_agg, params, engine, out
         doc = write_prediction(result, out, at)
         fig = plot_prediction(np.array([result["marginals"][t] for t in at]), at, out / "prediction.svg")
     if as_json:
-        click.echo(json.dumps(json.loads(doc.read_text(encoding="utf-8")), indent=2))
+        click.echo(json.dumps(loads(doc.read_text(encoding="utf-8")), indent=2))
         return
     lv = result["expected_level"]
     click.echo(f"prediction of {s.name} over {horizon} steps ({result['model']['states']:,} states)")
@@ -209,7 +210,7 @@ def _check_same_scenario(out_dir: Path, s) -> None:
         if log.is_symlink() or not log.is_file() or not is_mission_log(log):
             continue
         with open(log, encoding="utf-8") as f:
-            header = json.loads(f.readline())
+            header = loads(f.readline())
         theirs = header.get("scenario") or {}
         if theirs.get("name") != s.name or (digest and theirs.get("sha256") not in (None, digest)):
             raise UsageError(

@@ -38,6 +38,7 @@ from typing import IO
 
 from . import schemas
 from .errors import UsageError
+from .jsonread import loads
 from .missionlog import is_mission_log
 from .runs import version
 
@@ -288,7 +289,7 @@ def read_marker(folder) -> dict | None:
     try:
         if not stat.S_ISREG(os.lstat(p).st_mode):
             return None
-        doc = json.loads(p.read_text(encoding="utf-8"))
+        doc = loads(p.read_text(encoding="utf-8"))
     except (OSError, ValueError, RecursionError):
         return None
     return doc if isinstance(doc, dict) and isinstance(doc.get("kind"), str) else None
@@ -359,7 +360,7 @@ def _legacy_run(folder: Path, kind: str) -> bool:
         try:
             if not stat.S_ISREG(os.lstat(p).st_mode):
                 return None
-            doc = json.loads(p.read_text(encoding="utf-8"))
+            doc = loads(p.read_text(encoding="utf-8"))
         except (OSError, ValueError, RecursionError):
             return None
         return doc.get("schema") if isinstance(doc, dict) else None

@@ -21,7 +21,8 @@ import os
 from pathlib import Path
 
 from . import schemas
-from .errors import LogError, json_problem
+from .errors import LogError
+from .jsonread import loads, not_json
 
 VOLATILE = ("time", "timings", "created")  # wall-clock fields: differ between identical runs
 CHAIN = ("prev", "hash")  # the hash chain (it covers the wall-clock fields too)
@@ -80,7 +81,7 @@ def parse_record(line: bytes, n: int, path: Path) -> dict:
     """Line ``n`` of a mission log (without its newline) as a record carrying ``_line``; a line that
     is not a UTF-8 JSON object with a ``kind`` is an error naming the line."""
     try:
-        rec = json.loads(line.decode("utf-8"))
+        rec = loads(line.decode("utf-8"))
     except UnicodeDecodeError as e:
         raise LogError(
             f"line {n} is not UTF-8 text (byte {e.start + 1})",
@@ -92,7 +93,7 @@ def parse_record(line: bytes, n: int, path: Path) -> dict:
         raise LogError(f"line {n} is JSON nested too deeply", file=str(path), line=n) from None
     except ValueError as e:
         raise LogError(
-            f"line {n} is not JSON ({json_problem(e)})",
+            f"line {n} is {not_json(e)}",
             file=str(path),
             line=n,
             hint="the log is append-only: restore it or start a new one",
@@ -185,7 +186,7 @@ def is_mission_log(path: Path) -> bool:
     """Does the file start with a mission-log header?"""
     try:
         with open(path, encoding="utf-8") as f:
-            first = json.loads(f.readline() or "null")
+            first = loads(f.readline() or "null")
     except (OSError, ValueError, RecursionError):
         return False
     return isinstance(first, dict) and first.get("schema") in (schemas.MISSION_LOG, schemas.MISSION_LOG_1)

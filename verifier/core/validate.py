@@ -21,12 +21,12 @@ naming the file, the line (JSON lines) and the JSON path of the problem, e.g.
 
 from __future__ import annotations
 
-import json
 from functools import cache
 from importlib import resources
 from pathlib import Path
 
-from .errors import TwinguardError, json_problem
+from .errors import TwinguardError
+from .jsonread import loads, not_json
 
 FOLDER = "jsonschema"  # inside verifier/core
 SUFFIX = ".schema.json"
@@ -50,7 +50,7 @@ def shipped() -> tuple[str, ...]:
     ids = []
     for entry in _folder().iterdir():
         if entry.name.endswith(SUFFIX):
-            ids.append(json.loads(entry.read_text(encoding="utf-8"))["$id"])
+            ids.append(loads(entry.read_text(encoding="utf-8"))["$id"])
     return tuple(sorted(ids))
 
 
@@ -61,7 +61,7 @@ def schema_for(schema_id: str) -> dict:
         raise TwinguardError(
             f"no JSON Schema for the id {schema_id!r}", hint=f"twinguard writes {', '.join(shipped())}"
         )
-    return json.loads(_folder().joinpath(file_name(schema_id)).read_text(encoding="utf-8"))
+    return loads(_folder().joinpath(file_name(schema_id)).read_text(encoding="utf-8"))
 
 
 @cache
@@ -122,13 +122,11 @@ def validate(doc, schema_id: str | None = None, *, file: str | None = None, line
 
 def _load(path: Path, text: str, line: int | None = None):
     try:
-        return json.loads(text)
+        return loads(text)
     except RecursionError:
         raise TwinguardError("JSON nested too deeply", file=str(path), line=line) from None
     except ValueError as e:
-        raise TwinguardError(
-            f"not JSON ({json_problem(e)})", file=str(path), line=line or getattr(e, "lineno", None)
-        ) from None
+        raise TwinguardError(not_json(e), file=str(path), line=line or getattr(e, "lineno", None)) from None
 
 
 def validate_file(path, schema_id: str | None = None) -> str:

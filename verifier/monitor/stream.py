@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from collections.abc import Iterator
 
 import numpy as np
 
 from twinguard.verifier.core import contract
-from twinguard.verifier.core.errors import StreamError, json_problem, show_names
+from twinguard.verifier.core.errors import StreamError, show_names
+from twinguard.verifier.core.jsonread import loads, not_json
 
 
 class Stream:
@@ -36,11 +36,11 @@ class Stream:
             if not text.strip():
                 continue
             try:
-                obj = json.loads(text)
+                obj = loads(text)
             except RecursionError:
                 raise self.error("the JSON is nested too deeply") from None
             except ValueError as e:
-                raise self.error(f"not JSON ({json_problem(e)})") from None
+                raise self.error(not_json(e)) from None
             self._check(obj)
             yield self.line, obj
 

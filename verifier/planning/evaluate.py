@@ -21,7 +21,6 @@ file's own ``initial_state`` (where verify computed it from), else the model's i
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +32,8 @@ from scipy.sparse.csgraph import breadth_first_order
 from twinguard.verifier import storm
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.bounds import Bounds, verdict_of
-from twinguard.verifier.core.errors import CertificateError, UsageError, json_problem
+from twinguard.verifier.core.errors import CertificateError, UsageError
+from twinguard.verifier.core.jsonread import loads, not_json
 from twinguard.verifier.core.tolerances import at_least, at_most
 
 from ._robust_box import Box, parse_box
@@ -72,13 +72,13 @@ def read_scheduler(path: str | Path) -> StoredScheduler:
     """Read and check a scheduler file (errors name the file and the field)."""
     path = str(path)
     try:
-        doc = json.loads(Path(path).read_text())
+        doc = loads(Path(path).read_text())
     except RecursionError:
         raise UsageError(f"{path}: the JSON is nested too deeply") from None
     except OSError as e:
         raise UsageError(f"{path}: cannot read the scheduler file ({e.strerror or e})") from None
     except ValueError as e:
-        raise UsageError(f"{path}: line {getattr(e, 'lineno', '?')}: not JSON ({json_problem(e)})") from None
+        raise UsageError(f"{path}: line {getattr(e, 'lineno', '?')}: {not_json(e)}") from None
     return scheduler_of(doc, path)
 
 
@@ -164,8 +164,8 @@ def pick_scheduler(run_dir: Path) -> tuple[Path, str]:
     r = None
     if report.is_file():
         try:
-            r = json.loads(report.read_text())
-        except json.JSONDecodeError:
+            r = loads(report.read_text())
+        except ValueError:
             r = None
     return verdict_scheduler_file(r if isinstance(r, dict) else None, run_dir)
 
@@ -198,8 +198,8 @@ def find_model(folder: Path) -> Path:
     report = folder / "report.json"
     if report.is_file():
         try:
-            prism = json.loads(report.read_text()).get("model", {}).get("prism")
-        except (json.JSONDecodeError, AttributeError):
+            prism = loads(report.read_text()).get("model", {}).get("prism")
+        except (ValueError, AttributeError):
             prism = None
         if isinstance(prism, str) and (folder / Path(prism).name).is_file():
             return folder / Path(prism).name
@@ -218,9 +218,9 @@ def run_estimates(folder: Path) -> dict[str, float] | None:
     if not report.is_file():
         return None
     try:
-        est = json.loads(report.read_text()).get("estimates")
+        est = loads(report.read_text()).get("estimates")
         return {k: float(v["value"]) for k, v in est.items()}
-    except (json.JSONDecodeError, AttributeError, KeyError, TypeError, ValueError):
+    except (AttributeError, KeyError, TypeError, ValueError):
         return None
 
 
