@@ -1,7 +1,7 @@
 """Following a mission log while it is written: each :meth:`LogFollower.poll` returns the records
 completed since the last one, checked as the log's reader checks them
 (:mod:`twinguard.verifier.core.missionlog`: one JSON object a line, the header first, the hash
-chain, the steps in order).
+chain, the order of the records: missionlog.LogShape).
 
 A line counts once its newline is there: the monitor writes and fsyncs every record with its
 newline, so a line without one is still being written (or was cut short by a kill, and a resume
@@ -21,9 +21,9 @@ from pathlib import Path
 from twinguard.verifier.core.errors import LogError
 from twinguard.verifier.core.missionlog import (
     GENESIS,
+    LogShape,
     check_link,
     check_schema,
-    check_step_number,
     parse_record,
     strip_internal,
 )
@@ -52,7 +52,7 @@ class LogFollower:
         self._line = 0
         self._prev = GENESIS
         self._chained: bool | None = None  # None: the header is still to come
-        self._steps = 0
+        self._shape = LogShape(self.path)  # the order of the records after the header, as read_log checks it
         self._identity: tuple[int, int] | None = None
 
     @property
@@ -104,16 +104,14 @@ class LogFollower:
     def _record(self, raw: bytes) -> Record:
         self._line += 1
         rec = parse_record(raw, self._line, self.path)
-        if self._chained is None:
+        first = self._chained is None
+        if first:
             self._chained = check_schema(rec, self.path)
-        elif rec["kind"] == "header":
-            raise LogError(f"line {self._line}: a second header", file=str(self.path), line=self._line)
         if self._chained:
             self._prev = check_link(rec, self._prev, self.path)
-        if rec["kind"] == "step":
-            check_step_number(rec, self._steps, self.path)
-            self._steps += 1
-        elif rec["kind"] == "summary":
+        if not first:
+            self._shape.add(rec)
+        if rec["kind"] == "summary":
             self.finished = True
         try:  # one line of strict JSON, whatever whitespace the log holds (JSON allows a CR between tokens)
             text = json.dumps(strip_internal(rec), ensure_ascii=False, separators=(",", ":"), allow_nan=False)

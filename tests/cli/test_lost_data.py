@@ -9,7 +9,7 @@ import shutil
 import pytest
 from click.testing import CliRunner
 
-from tests.support import write_scenario
+from tests.support import write_log, write_scenario
 from twinguard.verifier.cli import main
 from twinguard.verifier.core.files import MARKER, read_marker
 
@@ -143,3 +143,37 @@ def test_a_marker_naming_its_kind_twice_is_no_marker(tmp_path):
     (folder / "precious.txt").write_text("mine")
     r = cli("verify", "uav_delivery", "-o", folder)
     assert r.exit_code == 2 and "was not written by `twinguard verify`" in r.stderr, r.output
+
+
+# -- item 5: impossible logs that `report` rendered ---------------------------------------------
+
+
+def _rehashed(mission, tmp_path, edit):
+    """A copy of the mission's folder whose log is edited and hashed again (the chain holds)."""
+    run = copy_of(mission, tmp_path)
+    log = run / "mission.jsonl"
+    recs = [json.loads(line) for line in log.read_text().splitlines()]
+    write_log(log, edit(recs))
+    return run, log
+
+
+@pytest.mark.parametrize(
+    "edit, where, message",
+    [
+        (lambda r: r + [r[-1]], lambda n: n + 1, "a summary record after the summary on line {n}"),
+        (
+            lambda r: r[:-1] + [{**r[-2], "t": r[-2]["t"] + 1}, r[-1]],
+            lambda n: n,
+            "a step after the mission ended",
+        ),
+    ],
+    ids=["two summaries", "a step after the end"],
+)
+def test_report_and_resume_refuse_an_impossible_log_alike(scenario, mission, tmp_path, edit, where, message):
+    n = len((mission / "mission.jsonl").read_text().splitlines())
+    run, log = _rehashed(mission, tmp_path, edit)
+    want = f"mission.jsonl:{where(n)}: line {where(n)}: " + message.format(n=n)
+    r = cli("report", run)
+    assert r.exit_code == 2 and want in r.stderr, r.output
+    r = cli("monitor", scenario, "--log", log, "--resume", "--no-html")
+    assert r.exit_code == 2 and want in r.stderr, r.output

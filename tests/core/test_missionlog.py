@@ -60,13 +60,56 @@ def test_a_complete_log_reads_back_with_line_numbers(tmp_path):
     assert _unchained(summary) == SUMMARY and summary["_line"] == 5
 
 
-def test_a_log_without_summary_has_none_and_the_last_summary_wins(tmp_path):
+def test_a_log_without_summary_has_none(tmp_path):
     log = tmp_path / "m.jsonl"
     _write(log, [HEADER, _step(0)])
     assert read_log(log)[2] is None
-    _write(log, [HEADER, _step(0), dict(SUMMARY, outcome="crash"), _step(1), SUMMARY])
-    _, steps, summary, _ = read_log(log)
-    assert len(steps) == 2 and summary["outcome"] == "goal"
+
+
+@pytest.mark.parametrize(
+    "records, line, message",
+    [
+        # issue 24 item 5: a re-hashed log with two summaries rendered (the last one won)
+        (
+            [HEADER, _step(0), _step(1, status="goal"), SUMMARY, dict(SUMMARY, outcome="crash")],
+            5,
+            "line 5: a summary record after the summary on line 4",
+        ),
+        (
+            [HEADER, _step(0), dict(SUMMARY, outcome="crash"), _step(1), SUMMARY],
+            4,
+            "line 4: a step record after the summary on line 3",
+        ),
+        # ... and a step after the goal
+        (
+            [HEADER, _step(0), _step(1, status="goal"), _step(2, status="goal"), SUMMARY],
+            4,
+            "line 4: a step after the mission ended (goal at t=1, line 3)",
+        ),
+        (
+            [HEADER, _step(0, status="crash"), _step(1)],
+            3,
+            "line 3: a step after the mission ended (crash at t=0, line 2)",
+        ),
+        (
+            [HEADER, _step(0), _step(1, status="flying"), SUMMARY],
+            4,
+            "line 4: a summary while the mission is still flying (t=1, line 3)",
+        ),
+        ([HEADER, SUMMARY], 2, "line 2: a summary without any step"),
+        ([HEADER, _step(0), HEADER], 3, "line 3: a second header (the log's header is line 1)"),
+        ([HEADER, _step(0), {"kind": "note", "text": "x"}], 3, "line 3: unknown record kind 'note'"),
+    ],
+)
+def test_a_log_of_an_impossible_shape_is_refused_naming_the_line(tmp_path, records, line, message):
+    """One check of a log's shape for every reader (report, --resume, campaigns): records after the
+    summary, steps after a terminal state, a summary before the end."""
+    log = tmp_path / "m.jsonl"
+    _write(log, records)
+    for repair in (True, False):
+        with pytest.raises(LogError) as e:
+            read_log(log, repair=repair)
+        assert e.value.line == line and message in e.value.message, e.value.message
 
 
 @pytest.mark.parametrize("tail", [b'{"kind": "step", "t": 2, "sta', b'{"kind": "step", "t": 2}'])

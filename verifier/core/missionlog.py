@@ -150,11 +150,58 @@ def read_log(path: Path, *, repair: bool = True) -> tuple[dict, list[dict], dict
         notes.append(
             f"{path.name} was written by an older twinguard without a hash chain: its records cannot be checked"
         )
+    shape = LogShape(path)
+    for rec in records[1:]:
+        shape.add(rec)
     steps = [r for r in records[1:] if r["kind"] == "step"]
-    summaries = [r for r in records[1:] if r["kind"] == "summary"]
-    for i, r in enumerate(steps):
-        check_step_number(r, i, path)
-    return header, steps, (summaries[-1] if summaries else None), notes
+    return header, steps, shape.summary, notes
+
+
+KINDS = ("header", "step", "summary")
+SHAPE = "a mission log is a header, steps t = 0, 1, ... and one summary at the end"
+FLYING = "flying"  # the one status after which the mission goes on (goal, crash, done, steps_exhausted end it)
+
+
+class LogShape:
+    """The order a monitor writes records in, and nothing else: after the header, steps t = 0, 1, ...
+    of which only the last may end the mission, then at most one summary, written once the mission
+    has ended and followed by nothing. Fed the records after the header one by one (:meth:`add`),
+    by every reader of a log -- a resume, a report, a campaign, the live page's follower -- so an
+    impossible log (re-hashed, say) is refused alike by all, naming its line."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.last: dict | None = None  # the last step
+        self.summary: dict | None = None
+        self.steps = 0
+
+    def add(self, rec: dict) -> None:
+        """Check the next record (read from line ``rec["_line"]``); a LogError if it cannot come here."""
+        kind, last = rec["kind"], self.last
+        if kind not in KINDS:
+            raise self._refuse(rec, f"unknown record kind {kind!r} (records are {', '.join(KINDS)})")
+        if self.summary is not None:
+            line = self.summary["_line"]
+            raise self._refuse(rec, f"a {kind} record after the summary on line {line}: the mission was over")
+        if kind == "header":
+            raise self._refuse(rec, "a second header (the log's header is line 1)")
+        if kind == "summary":
+            if last is None:
+                raise self._refuse(rec, "a summary without any step")
+            if last.get("status") == FLYING:
+                where = f"t={last.get('t')}, line {last['_line']}"
+                raise self._refuse(rec, f"a summary while the mission is still flying ({where})")
+            self.summary = rec
+            return
+        if last is not None and last.get("status", FLYING) != FLYING:
+            where = f"{last['status']} at t={last.get('t')}, line {last['_line']}"
+            raise self._refuse(rec, f"a step after the mission ended ({where})")
+        check_step_number(rec, self.steps, self.path)
+        self.last, self.steps = rec, self.steps + 1
+
+    def _refuse(self, rec: dict, message: str) -> LogError:
+        n = rec["_line"]
+        return LogError(f"line {n}: {message}", file=str(self.path), line=n, hint=SHAPE)
 
 
 def check_step_number(rec: dict, t: int, path: Path) -> None:

@@ -338,9 +338,7 @@ class Mission:
             self._restore_final_map(steps, over=summ is not None or state.decision is None)
         self._restore_first_map(steps)
         state.last_hash = (summ or state.last or header)["hash"]
-        if summ is not None:
-            if state.last is None:
-                raise LogError("the log has a summary but no step", file=str(path), line=summ["_line"])
+        if summ is not None:  # (read_log refuses a summary without a step)
             again = mission_summary(mm.scenario, self.settings, state.first, state.last, state.posteriors, state.alerts)
             check_same(summ, again, path, "the summary")
             drop_incomplete_tail(path)  # every check passed: only now may the file change
