@@ -27,8 +27,9 @@ from twinguard.verifier.core.missionlog import (
     parse_record,
     strip_internal,
 )
+from twinguard.verifier.core.options import MAX_LOG_LINE
 
-MAX_LINE = 64 * 1024 * 1024  # bytes: a longer line without its newline is not a record being written
+MAX_LINE = MAX_LOG_LINE  # bytes: a longer line without its newline is not a record being written
 
 
 @dataclass(frozen=True)

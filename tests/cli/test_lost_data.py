@@ -4,7 +4,12 @@ could corrupt, now refused with exit 2 naming the file and line (or the option, 
 from __future__ import annotations
 
 import json
+import os
+import resource
 import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
@@ -12,6 +17,7 @@ from click.testing import CliRunner
 from tests.support import write_log, write_scenario
 from twinguard.verifier.cli import main
 from twinguard.verifier.core.files import MARKER, read_marker
+from twinguard.verifier.core.options import MAX_LOG_LINE, MAX_OBSERVATION_LINE
 
 
 def cli(*args):
@@ -177,3 +183,62 @@ def test_report_and_resume_refuse_an_impossible_log_alike(scenario, mission, tmp
     assert r.exit_code == 2 and want in r.stderr, r.output
     r = cli("monitor", scenario, "--log", log, "--resume", "--no-html")
     assert r.exit_code == 2 and want in r.stderr, r.output
+
+
+# -- item 6: a giant line ------------------------------------------------------------------------
+
+ROOT = Path(__file__).resolve().parents[2]
+GUARD = 3 << 30  # address space of the child: a reader that grew with the line would stop there
+
+
+def test_a_giant_observation_line_is_refused_naming_it(scenario, mission, tmp_path):
+    recs = [json.loads(line) for line in (mission / "mission.jsonl").read_text().splitlines()]
+    first = next(r["observation"] for r in recs if r["kind"] == "step" and r["observation"])
+    obs = tmp_path / "obs.jsonl"
+    line = json.dumps({"action": first["action"], "next": first["to"]})
+    obs.write_bytes(line.encode() + b"\n" + b'{"action": "' + b"x" * (MAX_OBSERVATION_LINE + 10))
+    r = cli("monitor", scenario, "--observations", obs, "-o", tmp_path / "run", "--no-html")
+    assert r.exit_code == 2, r.output
+    assert f"{obs}:2: the line is longer than {MAX_OBSERVATION_LINE:,} bytes" in r.stderr
+
+
+def _run_guarded(args, cwd):
+    """``python -m twinguard ARGS`` with its address space capped; (exit code, stderr, peak RSS in bytes)."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    env.pop("TWINGUARD_DEBUG", None)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "twinguard", *map(str, args)],
+        cwd=cwd,
+        env=env,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_AS, (GUARD, GUARD)),
+    )
+    err = proc.stderr.read().decode()
+    proc.stderr.close()
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    return proc.returncode, err, usage.ru_maxrss * 1024
+
+
+@pytest.mark.skipif(not Path("/dev/zero").exists(), reason="no /dev/zero")
+def test_dev_zero_as_observations_is_refused_without_reading_it_whole(scenario, tmp_path):
+    """It grew memory to twice the line read so far and ended in an internal MemoryError (exit 4)."""
+    code, err, peak = _run_guarded(
+        ["monitor", scenario, "--observations", "/dev/zero", "-o", tmp_path / "run", "--no-html"], tmp_path
+    )
+    assert code == 2, err
+    assert f"error: /dev/zero:1: the line is longer than {MAX_OBSERVATION_LINE:,} bytes" in err
+    assert peak < 1 << 30, f"peak RSS {peak >> 20} MiB"
+
+
+def test_a_giant_log_line_is_refused_naming_it(mission, tmp_path):
+    run = copy_of(mission, tmp_path)
+    log = run / "mission.jsonl"
+    data = log.read_bytes().split(b"\n")
+    data.insert(2, b'{"kind": "step", "pad": "' + b"x" * MAX_LOG_LINE + b'"}')
+    log.write_bytes(b"\n".join(data))
+    r = cli("report", run)
+    assert r.exit_code == 2, r.output
+    assert f"mission.jsonl:3: line 3: the line is longer than {MAX_LOG_LINE:,} bytes" in r.stderr

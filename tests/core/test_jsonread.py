@@ -4,6 +4,7 @@ on random documents, and every reader of the package goes through it."""
 
 from __future__ import annotations
 
+import io
 import json
 import re
 from pathlib import Path
@@ -13,7 +14,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from twinguard.verifier.core.errors import show_name
-from twinguard.verifier.core.jsonread import DuplicateKeyError, loads, not_json
+from twinguard.verifier.core.jsonread import DuplicateKeyError, LineTooLong, lines, loads, not_json
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = ("twinguard", "generator", "verifier", "reports", "models")
@@ -119,3 +120,49 @@ def test_every_json_reader_of_the_package_goes_through_the_strict_parser():
                 ):
                     found.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()}")
     assert not found, "\n".join(found)
+
+
+# -- bounded lines (issue 24, item 6) -------------------------------------------------------------
+
+
+class Zeros(io.RawIOBase):
+    """An endless input (like /dev/zero) that counts the bytes it was asked for."""
+
+    def __init__(self):
+        self.given = 0
+
+    def readable(self):
+        return True
+
+    def readinto(self, b):
+        b[:] = bytes(len(b))
+        self.given += len(b)
+        return len(b)
+
+
+def test_a_line_without_end_is_refused_after_limit_plus_one_bytes():
+    raw = Zeros()
+    with pytest.raises(LineTooLong, match="longer than 1,000 bytes"):
+        list(lines(io.BufferedReader(raw, buffer_size=256), 1000))
+    assert raw.given <= 1000 + 1 + 256  # the line was never read whole
+
+
+@given(
+    parts=st.lists(st.binary(max_size=12).map(lambda b: b.replace(b"\n", b"")), max_size=6),
+    end=st.booleans(),
+    limit=st.integers(0, 10),
+)
+def test_lines_are_the_split_of_the_input_up_to_the_first_long_one(parts, end, limit):
+    data = b"\n".join(parts) + (b"\n" if end and parts else b"")
+    want = data.split(b"\n")
+    last = want.pop()  # after the last newline
+    expected = [(p, True) for p in want] + ([(last, False)] if last else [])
+    got = []
+    try:
+        for item in lines(io.BytesIO(data), limit):
+            got.append(item)
+    except LineTooLong:
+        assert len(expected[len(got)][0]) > limit
+        assert all(len(p) <= limit for p, _ in got)
+        return
+    assert got == expected and all(len(p) <= limit for p, _ in got)

@@ -198,7 +198,7 @@ def predict(scenario, horizon, times, beliefs, q_gen, q_agg, params, engine, out
 def _check_same_scenario(out_dir: Path, s) -> None:
     """A mission's folder takes a prediction of its own scenario only: the report would show the
     prediction beside that mission (same name and the same scenario file, by its SHA-256)."""
-    from twinguard.verifier.core.missionlog import is_mission_log
+    from twinguard.verifier.core.missionlog import first_record, is_mission_log
 
     if not out_dir.is_dir():
         return
@@ -209,8 +209,7 @@ def _check_same_scenario(out_dir: Path, s) -> None:
     for log in sorted(out_dir.glob("*.jsonl")):
         if log.is_symlink() or not log.is_file() or not is_mission_log(log):
             continue
-        with open(log, encoding="utf-8") as f:
-            header = loads(f.readline())
+        header = first_record(log) or {}
         theirs = header.get("scenario") or {}
         if theirs.get("name") != s.name or (digest and theirs.get("sha256") not in (None, digest)):
             raise UsageError(

@@ -9,6 +9,9 @@ report.json, scheduler files, policy maps, campaign and sweep documents, run-fol
 * :func:`not_json` -- what is wrong with a text that did not parse, as a message says it after the
   place (``obs.jsonl:3: ...``): ``not JSON (Expecting value, column 1)``, or ``ambiguous JSON (the
   key "action" appears twice in one object, columns 2 and 40)``.
+* :func:`lines` -- the lines of a JSON-lines file or stream, each at most ``limit`` bytes: a longer
+  one raises :class:`LineTooLong` once ``limit + 1`` bytes of it are read, so a line without end
+  (``/dev/zero``, a file without newlines) costs that much memory and no more.
 
 Pure standard library; imports only :mod:`twinguard.verifier.core`.
 """
@@ -16,12 +19,13 @@ Pure standard library; imports only :mod:`twinguard.verifier.core`.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from json.decoder import scanstring
-from typing import Any
+from typing import IO, Any
 
 from .errors import json_problem, show_name
 
-__all__ = ["DuplicateKeyError", "loads", "not_json"]
+__all__ = ["DuplicateKeyError", "LineTooLong", "lines", "loads", "not_json"]
 
 
 class DuplicateKeyError(json.JSONDecodeError):
@@ -100,3 +104,28 @@ def not_json(e: ValueError) -> str:
     if isinstance(e, DuplicateKeyError):
         return f"ambiguous JSON ({e.msg}, {e.where()})"
     return f"not JSON ({json_problem(e)})"
+
+
+class LineTooLong(ValueError):
+    """A line longer than the reader's limit (in bytes)."""
+
+    def __init__(self, limit: int):
+        super().__init__(f"the line is longer than {limit:,} bytes")
+        self.limit = limit
+
+
+def lines(f: IO[bytes], limit: int) -> Iterator[tuple[bytes, bool]]:
+    """Each line of the binary file or stream ``f``, without its newline, and whether it ended with
+    one (False only for a last line that stops at the end of the input). Reads at most ``limit + 1``
+    bytes at a time; a line longer than ``limit`` bytes raises :class:`LineTooLong` (the caller
+    knows which line it was reading)."""
+    while True:
+        raw = f.readline(limit + 1)
+        if not raw:
+            return
+        if raw.endswith(b"\n"):
+            yield raw[:-1], True
+        elif len(raw) > limit:
+            raise LineTooLong(limit)
+        else:
+            yield raw, False

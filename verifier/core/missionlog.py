@@ -22,11 +22,13 @@ from pathlib import Path
 
 from . import schemas
 from .errors import LogError
-from .jsonread import loads, not_json
+from .jsonread import LineTooLong, lines, loads, not_json
+from .options import MAX_LOG_LINE
 
 VOLATILE = ("time", "timings", "created")  # wall-clock fields: differ between identical runs
 CHAIN = ("prev", "hash")  # the hash chain (it covers the wall-clock fields too)
 GENESIS = "0" * 64  # the header's ``prev``
+APPEND_ONLY = "the log is append-only: restore it or start a new one"
 
 
 def record_hash(rec: dict) -> str:
@@ -87,7 +89,7 @@ def parse_record(line: bytes, n: int, path: Path) -> dict:
             f"line {n} is not UTF-8 text (byte {e.start + 1})",
             file=str(path),
             line=n,
-            hint="the log is append-only: restore it or start a new one",
+            hint=APPEND_ONLY,
         ) from None
     except RecursionError:
         raise LogError(f"line {n} is JSON nested too deeply", file=str(path), line=n) from None
@@ -96,7 +98,7 @@ def parse_record(line: bytes, n: int, path: Path) -> dict:
             f"line {n} is {not_json(e)}",
             file=str(path),
             line=n,
-            hint="the log is append-only: restore it or start a new one",
+            hint=APPEND_ONLY,
         ) from None
     if not isinstance(rec, dict) or "kind" not in rec:
         raise LogError(f"line {n} is not a mission-log record", file=str(path), line=n)
@@ -127,18 +129,13 @@ def read_log(path: Path, *, repair: bool = True) -> tuple[dict, list[dict], dict
     error naming its line. Records carry their line number as ``_line`` (:func:`strip_internal`
     removes it)."""
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as e:
-        raise LogError(f"cannot read the mission log: {e.strerror or e}", file=str(path)) from None
-    notes = []
-    lines = raw.split(b"\n")
-    tail = lines.pop()  # after the last newline: b"" if the file ends cleanly
+    notes: list[str] = []
+    complete, tail = _complete_lines(path)
     if tail and not repair:
         notes.append(f"the last line of {path.name} is incomplete (a write cut short) and is not shown")
     elif tail:
         notes.append(f"dropped an incomplete last line of {path} (a write cut short); the step is recomputed")
-    records = [parse_record(line, n, path) for n, line in enumerate(lines, start=1)]
+    records = [parse_record(line, n, path) for n, line in enumerate(complete, start=1)]
     if not records:
         raise LogError(
             "the log has no header line", file=str(path), line=1, hint="resume only logs written by `twinguard monitor`"
@@ -212,31 +209,82 @@ def check_step_number(rec: dict, t: int, path: Path) -> None:
         )
 
 
+def _complete_lines(path: Path) -> tuple[list[bytes], bool]:
+    """The log's complete lines (without their newlines), and whether an incomplete one follows them;
+    a line longer than MAX_LOG_LINE is refused without being read whole."""
+    out: list[bytes] = []
+    try:
+        with open(path, "rb") as f:
+            for raw, ended in lines(f, MAX_LOG_LINE):
+                if not ended:
+                    return out, True
+                out.append(raw)
+    except LineTooLong as e:
+        n = len(out) + 1
+        raise LogError(
+            f"line {n}: {e}, more than any record the monitor writes", file=str(path), line=n, hint=APPEND_ONLY
+        ) from None
+    except OSError as e:
+        raise LogError(f"cannot read the mission log: {e.strerror or e}", file=str(path)) from None
+    return out, False
+
+
 def drop_incomplete_tail(path: Path) -> bool:
     """Cut an incomplete last line (a write a kill cut short) off the log before records are
     appended to it; True if there was one. Never through a symbolic link."""
-    path = Path(path)
-    raw = path.read_bytes()
-    tail = raw.rsplit(b"\n", 1)[-1] if b"\n" in raw else raw
-    if not tail:
-        return False
-    fd = os.open(path, os.O_WRONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    fd = os.open(path, os.O_RDWR | os.O_NOFOLLOW | os.O_CLOEXEC)
     try:
-        os.ftruncate(fd, len(raw) - len(tail))
+        size = os.fstat(fd).st_size
+        end = _after_last_newline(fd, size)
+        if end == size:
+            return False
+        os.ftruncate(fd, end)
         os.fsync(fd)
     finally:
         os.close(fd)
     return True
 
 
+_CHUNK = 1 << 16
+
+
+def _after_last_newline(fd: int, size: int) -> int:
+    """The offset just after the file's last newline (0: it has none), read backwards in chunks."""
+    pos = size
+    while pos > 0:
+        start = max(0, pos - _CHUNK)
+        at = os.pread(fd, pos - start, start).rfind(b"\n")
+        if at >= 0:
+            return start + at + 1
+        pos = start
+    return 0
+
+
+def has_complete_line(path: Path) -> bool:
+    """Does the file hold a complete line (a header a kill did not cut short)? Read in chunks."""
+    with open(path, "rb") as f:
+        while chunk := f.read(_CHUNK):
+            if b"\n" in chunk:
+                return True
+    return False
+
+
+def first_record(path: Path) -> dict | None:
+    """The first line of the file as a JSON object (a log's header), or None: not there, not JSON,
+    not an object, or longer than any record (not read whole)."""
+    try:
+        with open(path, "rb") as f:
+            raw, _ = next(lines(f, MAX_LOG_LINE), (b"null", True))
+        first = loads(raw.decode("utf-8"))
+    except (OSError, ValueError, RecursionError):  # (LineTooLong and UnicodeDecodeError are ValueErrors)
+        return None
+    return first if isinstance(first, dict) else None
+
+
 def is_mission_log(path: Path) -> bool:
     """Does the file start with a mission-log header?"""
-    try:
-        with open(path, encoding="utf-8") as f:
-            first = loads(f.readline() or "null")
-    except (OSError, ValueError, RecursionError):
-        return False
-    return isinstance(first, dict) and first.get("schema") in (schemas.MISSION_LOG, schemas.MISSION_LOG_1)
+    first = first_record(path)
+    return first is not None and first.get("schema") in (schemas.MISSION_LOG, schemas.MISSION_LOG_1)
 
 
 def strip_internal(rec: dict) -> dict:

@@ -53,6 +53,9 @@ CRITICAL_STORED = 5000  # at most this many states' crash masses are stored for 
 DEFAULT_MAX_STATES = 2_000_000  # --max-states: refused above (scenario estimate, built size, memory)
 BYTES_PER_STATE = 2048  # memory a one-shot check may use per allowed state (measured: ~900 B)
 DEFAULT_TIME_LIMIT = 3600.0  # --time-limit of a one-shot verify or inspect, in seconds
+# the longest line a line reader takes, in bytes (longer: refused naming the line, never read whole)
+MAX_OBSERVATION_LINE = 1 << 20  # an observation line (one is about 100 bytes)
+MAX_LOG_LINE = 16 << 20  # a mission-log record (the largest, a header, is some kilobytes)
 
 
 def check_credibility(c: float) -> float:

@@ -26,7 +26,8 @@ from importlib import resources
 from pathlib import Path
 
 from .errors import TwinguardError
-from .jsonread import loads, not_json
+from .jsonread import LineTooLong, lines, loads, not_json
+from .options import MAX_LOG_LINE
 
 FOLDER = "jsonschema"  # inside verifier/core
 SUFFIX = ".schema.json"
@@ -131,25 +132,35 @@ def _load(path: Path, text: str, line: int | None = None):
 
 def validate_file(path, schema_id: str | None = None) -> str:
     """Check a file twinguard wrote: a JSON document, or JSON lines (``.jsonl``: a mission log, whose
-    header names the schema of every record). Returns the schema id."""
+    header names the schema of every record; read line by line, none beyond MAX_LOG_LINE bytes).
+    Returns the schema id."""
     path = Path(path)
+    if path.suffix == ".jsonl":
+        return _validate_lines(path, schema_id)
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as e:
         raise TwinguardError(f"not UTF-8 text (byte {e.start + 1})", file=str(path)) from None
     except OSError as e:
         raise TwinguardError(f"cannot read the file: {e.strerror or e}", file=str(path)) from None
-    if path.suffix != ".jsonl":
-        return validate(_load(path, text), schema_id, file=str(path))
-    lines = text.split("\n")
-    if lines[-1] == "":
-        lines.pop()
-    if not lines:
+    return validate(_load(path, text), schema_id, file=str(path))
+
+
+def _validate_lines(path: Path, schema_id: str | None) -> str:
+    n = 0
+    try:
+        with open(path, "rb") as f:
+            for n, (raw, _) in enumerate(lines(f, MAX_LOG_LINE), start=1):
+                try:
+                    text = raw.decode("utf-8")
+                except UnicodeDecodeError as e:
+                    raise TwinguardError(f"not UTF-8 text (byte {e.start + 1})", file=str(path), line=n) from None
+                record = _load(path, text, n)
+                schema_id = validate(record, schema_id, file=str(path), line=n)  # line 1: the header's id
+    except LineTooLong as e:
+        raise TwinguardError(str(e), file=str(path), line=n + 1) from None
+    except OSError as e:
+        raise TwinguardError(f"cannot read the file: {e.strerror or e}", file=str(path)) from None
+    if n == 0:
         raise TwinguardError("the file holds no record", file=str(path))
-    for n, raw in enumerate(lines, start=1):
-        record = _load(path, raw, n)
-        if schema_id is None:
-            schema_id = validate(record, None, file=str(path), line=n)
-        else:
-            validate(record, schema_id, file=str(path), line=n)
     return schema_id

@@ -37,7 +37,7 @@ from twinguard.verifier import storm
 from twinguard.verifier.core import risk, schemas
 from twinguard.verifier.core.errors import LogError, StreamError, UsageError
 from twinguard.verifier.core.files import write_bytes
-from twinguard.verifier.core.missionlog import CHAIN, drop_incomplete_tail, read_log, strip_internal
+from twinguard.verifier.core.missionlog import CHAIN, drop_incomplete_tail, has_complete_line, read_log, strip_internal
 from twinguard.verifier.core.options import ROBUST
 from twinguard.verifier.core.runs import now, version
 from twinguard.verifier.planning import schedulers
@@ -224,7 +224,7 @@ class Mission:
         sensing = strain_twin(self.mm, self.settings, self.log_path.parent if self.policy_maps else None)
         self.speculating = sensing is None and st.planner == "engine" and st.fast_path and st.estimator != ROBUST
         state = _State(posteriors=priors_of(mm.scenario, mm.parameters), s=mm.init, s_phys=mm.init)
-        if resume and self.log_path.exists() and b"\n" not in self.log_path.read_bytes():
+        if resume and self.log_path.exists() and not has_complete_line(self.log_path):
             # killed while writing the header: nothing was logged yet
             write_bytes(self.log_path, b"")
             self.notes.append(f"{self.log_path} held only a cut-short header: starting the mission afresh")

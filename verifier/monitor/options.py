@@ -8,7 +8,7 @@ from pathlib import Path
 
 from twinguard.generator import Scenario
 from twinguard.verifier.core.errors import UsageError, show_names
-from twinguard.verifier.core.missionlog import read_log
+from twinguard.verifier.core.missionlog import has_complete_line, read_log
 from twinguard.verifier.core.options import (
     DEFAULT_CREDIBILITY,
     DEFAULT_FAST_PATH,
@@ -173,6 +173,6 @@ def resumed_options(log: Path, opts: MonitorOptions, given: set[str]) -> Monitor
     """The options of a mission resumed from ``log``: those not ``given`` from the log's settings.
     A log that does not exist yet, or holds only a header cut short, has none to give."""
     log = Path(log)
-    if not log.exists() or b"\n" not in log.read_bytes():
+    if not log.exists() or not has_complete_line(log):
         return opts
     return merge_resume_settings(settings_from_log(log), opts, given)

@@ -9,7 +9,8 @@ import numpy as np
 
 from twinguard.verifier.core import contract
 from twinguard.verifier.core.errors import StreamError, show_names
-from twinguard.verifier.core.jsonread import loads, not_json
+from twinguard.verifier.core.jsonread import LineTooLong, lines, loads, not_json
+from twinguard.verifier.core.options import MAX_OBSERVATION_LINE
 
 
 class Stream:
@@ -27,7 +28,7 @@ class Stream:
         self.line = 0
 
     def __iter__(self) -> Iterator[tuple[int, dict]]:
-        for raw in self._f:
+        for raw in self._lines():
             self.line += 1
             try:
                 text = raw.decode("utf-8")
@@ -43,6 +44,18 @@ class Stream:
                 raise self.error(not_json(e)) from None
             self._check(obj)
             yield self.line, obj
+
+    def _lines(self) -> Iterator[bytes]:
+        """The stream's lines, none read beyond MAX_OBSERVATION_LINE bytes."""
+        try:
+            for raw, _ in lines(self._f, MAX_OBSERVATION_LINE):
+                yield raw
+        except LineTooLong as e:
+            self.line += 1
+            raise self.error(
+                f"{e} (an observation is one JSON object on one line, about 100 bytes)",
+                hint="end every observation with a newline",
+            ) from None
 
     def _check(self, obj) -> None:
         if not isinstance(obj, dict):
