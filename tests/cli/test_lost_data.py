@@ -9,6 +9,7 @@ import resource
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -16,7 +17,9 @@ from click.testing import CliRunner
 
 from tests.support import write_log, write_scenario
 from twinguard.verifier.cli import main
-from twinguard.verifier.core.files import MARKER, read_marker
+from twinguard.verifier.core.files import LOCK, MARKER, read_marker
+from twinguard.verifier.core.locks import hold
+from twinguard.verifier.core.missionlog import read_log, strip_volatile
 from twinguard.verifier.core.options import MAX_LOG_LINE, MAX_OBSERVATION_LINE
 
 
@@ -242,3 +245,118 @@ def test_a_giant_log_line_is_refused_naming_it(mission, tmp_path):
     r = cli("report", run)
     assert r.exit_code == 2, r.output
     assert f"mission.jsonl:3: line 3: the line is longer than {MAX_LOG_LINE:,} bytes" in r.stderr
+
+
+# -- item 3: two writers on one run folder -------------------------------------------------------
+
+
+def _start(args, cwd, stdin=subprocess.DEVNULL):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    env.pop("TWINGUARD_DEBUG", None)
+    return subprocess.Popen(
+        [sys.executable, "-m", "twinguard", *map(str, args)],
+        cwd=cwd,
+        env=env,
+        stdin=stdin,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+
+
+def _lines_of(path) -> int:
+    try:
+        return path.read_bytes().count(b"\n")
+    except OSError:
+        return 0
+
+
+def _observations(mission) -> list[bytes]:
+    recs = [json.loads(line) for line in (mission / "mission.jsonl").read_text().splitlines()]
+    return [
+        json.dumps({"action": r["observation"]["action"], "next": r["observation"]["to"]}).encode() + b"\n"
+        for r in recs
+        if r["kind"] == "step" and r["observation"]
+    ]
+
+
+def test_a_second_writer_is_refused_while_the_first_monitor_flies(scenario, mission, tmp_path):
+    """Issue 24's scenario: `monitor --resume` started while the first monitor still ran; both went
+    on and the log ended corrupted. The first holds its folder: the second (a resume, or a new
+    mission into the same folder) exits 2 naming it, and the first completes a valid log."""
+    lines = _observations(mission)
+    run = tmp_path / "run"
+    log = run / "mission.jsonl"
+    first = _start(["monitor", scenario, "--observations", "-", "-o", run, "--no-html"], tmp_path, subprocess.PIPE)
+    try:
+        first.stdin.write(lines[0])
+        first.stdin.flush()
+        deadline = time.monotonic() + 120
+        while _lines_of(log) < 3 and first.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)  # the header, t=0 and the first step: now it waits for the next line
+        assert first.poll() is None and _lines_of(log) == 3, first.stderr.read().decode()
+        obs = tmp_path / "obs.jsonl"
+        obs.write_bytes(b"".join(lines))
+        for second in (
+            ["monitor", scenario, "--observations", "-", "--log", log, "--resume", "--no-html"],
+            ["monitor", scenario, "--observations", "-", "-o", run, "--no-html"],
+            ["monitor", scenario, "--seed", 1, "-o", run, "--no-html"],
+        ):
+            with open(obs, "rb") as feed:
+                other = _start(second, tmp_path, feed)
+                out, err = other.communicate(timeout=120)
+            assert other.returncode == 2, err.decode()
+            assert f"is in use: process {first.pid} (`twinguard monitor " in err.decode(), err.decode()
+        assert _lines_of(log) == 3  # nothing was written by the refused runs
+        out, err = first.communicate(b"".join(lines[1:]), timeout=120)
+    finally:
+        if first.poll() is None:
+            os.killpg(first.pid, 9)
+            first.wait()
+    assert first.returncode in (0, 1, 5), err.decode()
+    header, steps, summary, _ = read_log(log, repair=False)
+    assert summary is not None and len(steps) == len(lines) + 1
+    assert [strip_volatile(r) for r in steps] == [strip_volatile(r) for r in read_log(mission / "mission.jsonl")[1]]
+    assert not (run / LOCK).exists()
+    r = cli("report", run)
+    assert r.exit_code == 0, r.output
+
+
+def test_a_killed_monitor_leaves_no_lock_behind(scenario, mission, tmp_path):
+    """The lock dies with its process (and with the engine's helpers, forks that close it): the
+    resume right after a kill -9 of the monitor alone is not refused."""
+    lines = _observations(mission)
+    run = tmp_path / "run"
+    log = run / "mission.jsonl"
+    first = _start(["monitor", scenario, "--observations", "-", "-o", run, "--no-html"], tmp_path, subprocess.PIPE)
+    first.stdin.write(lines[0])
+    first.stdin.flush()
+    deadline = time.monotonic() + 120
+    while _lines_of(log) < 3 and first.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    os.kill(first.pid, 9)  # the monitor alone, not its process group
+    first.communicate()
+    assert (run / LOCK).exists()  # left behind, with a dead pid in it
+    obs = tmp_path / "obs.jsonl"
+    obs.write_bytes(b"".join(lines))
+    with open(obs, "rb") as feed:
+        again = _start(
+            ["monitor", scenario, "--observations", "-", "--log", log, "--resume", "--no-html"], tmp_path, feed
+        )
+        out, err = again.communicate(timeout=120)
+    assert again.returncode in (0, 1, 5), err.decode()
+    assert read_log(log, repair=False)[2] is not None
+
+
+@pytest.mark.parametrize("command", ["campaign", "sweep"])
+def test_a_campaign_or_sweep_folder_in_use_is_refused(scenario, tmp_path, command):
+    folder = tmp_path / "out"
+    args = [command, scenario, "--runs", 1, "--workers", 0, "-o", folder, "--no-html"]
+    if command == "sweep":
+        args[2:2] = ["--set", "failure.cost=100,200"]
+    with hold(folder):  # this test's process writes into it
+        other = _start(args, tmp_path)
+        out, err = other.communicate(timeout=300)
+    assert other.returncode == 2, err.decode()
+    assert f"{folder} is in use: process {os.getpid()} (`" in err.decode()
+    assert {p.name for p in folder.iterdir()} <= {MARKER}  # nothing written, the lock file gone

@@ -13,6 +13,7 @@ from pathlib import Path
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.files import prepare_run_folder, write_bytes, write_text
 from twinguard.verifier.core.jsonread import loads
+from twinguard.verifier.core.locks import hold
 from twinguard.verifier.core.missionlog import read_log
 from twinguard.verifier.core.outcomes import campaign_exit_code, mission_exit_code
 from twinguard.verifier.core.runs import json_safe
@@ -221,6 +222,8 @@ def run_campaign(
     force: bool = False,
     tell=None,
 ) -> CampaignResult:
-    """The campaign of ``scenario`` into ``out_dir``; only the missions without a finished log fly."""
-    c = Campaign(scenario, opts, runs, seed0, out_dir, max_states, force=force)
-    return fly_all([c], cluster, tell)[0]
+    """The campaign of ``scenario`` into ``out_dir``; only the missions without a finished log fly.
+    The folder is held for the whole campaign: a second campaign into it is refused, naming this one."""
+    with hold(out_dir):
+        c = Campaign(scenario, opts, runs, seed0, out_dir, max_states, force=force)
+        return fly_all([c], cluster, tell)[0]

@@ -12,6 +12,7 @@ error names the copy's file, line and field. Re-running with the same folder res
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import itertools
 import json
@@ -24,6 +25,7 @@ from twinguard.generator import load_scenario
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.errors import ScenarioError, TwinguardError, UsageError
 from twinguard.verifier.core.files import prepare_run_folder, write_text
+from twinguard.verifier.core.locks import hold
 from twinguard.verifier.core.outcomes import campaign_exit_code
 from twinguard.verifier.core.runs import json_safe
 
@@ -193,39 +195,43 @@ def run_sweep(
             raise UsageError(f"--{OPTION_OF[key]} fixes the field --set {key} sweeps", hint="drop one of the two")
         if key.startswith("parameters.") and key.endswith(".true") and "true_q" in given:
             raise UsageError(f"a --true-* option fixes the field --set {key} sweeps", hint="drop one of the two")
-    out_dir = prepare_run_folder(Path(out_dir), "sweep", force=force, inputs=(scenario_path,))
-    configs = configurations(scenario_path, axes, out_dir)
-    scenarios = [_load(values, path) for values, path in configs]  # every value checked before any work
-    campaigns = [
-        Campaign(s, opts, runs, seed0, out_dir / path.stem, max_states, force=force, key=f"cfg{i}")
-        for i, (s, (_, path)) in enumerate(zip(scenarios, configs))
-    ]
-    results = fly_all(campaigns, cluster, tell)
-    entries = []
-    for (values, path), r in zip(configs, results):
-        stats = {k: v for k, v in r.doc.items() if k not in ("missions", "kind", "schema")}
-        entries.append(
-            {
-                "values": values,
-                "folder": path.stem,
-                "scenario": f"configs/{path.name}",
-                "exit_code": r.exit_code,
-                "statistics": stats,
-            }
-        )
-    first = load_scenario(scenario_path)
-    doc = {
-        "kind": "sweep",
-        "schema": schemas.SWEEP,
-        "scenario": first.name,
-        "path": str(scenario_path),
-        "axes": [{"field": k, "values": vals} for k, vals in axes],
-        "runs": runs,
-        "seeds": [seed0, seed0 + runs - 1],
-        "configurations": entries,
-    }
-    path = write_text(out_dir / "sweep.json", json.dumps(json_safe(doc), indent=2) + "\n")
-    return SweepResult(doc, path, results, sweep_exit_code([r.exit_code for r in results]))
+    with contextlib.ExitStack() as held:  # the sweep folder and every configuration's, for the whole sweep
+        held.enter_context(hold(out_dir))
+        out_dir = prepare_run_folder(Path(out_dir), "sweep", force=force, inputs=(scenario_path,))
+        configs = configurations(scenario_path, axes, out_dir)
+        scenarios = [_load(values, path) for values, path in configs]  # every value checked before any work
+        for _, path in configs:
+            held.enter_context(hold(out_dir / path.stem))
+        campaigns = [
+            Campaign(s, opts, runs, seed0, out_dir / path.stem, max_states, force=force, key=f"cfg{i}")
+            for i, (s, (_, path)) in enumerate(zip(scenarios, configs))
+        ]
+        results = fly_all(campaigns, cluster, tell)
+        entries = []
+        for (values, path), r in zip(configs, results):
+            stats = {k: v for k, v in r.doc.items() if k not in ("missions", "kind", "schema")}
+            entries.append(
+                {
+                    "values": values,
+                    "folder": path.stem,
+                    "scenario": f"configs/{path.name}",
+                    "exit_code": r.exit_code,
+                    "statistics": stats,
+                }
+            )
+        first = load_scenario(scenario_path)
+        doc = {
+            "kind": "sweep",
+            "schema": schemas.SWEEP,
+            "scenario": first.name,
+            "path": str(scenario_path),
+            "axes": [{"field": k, "values": vals} for k, vals in axes],
+            "runs": runs,
+            "seeds": [seed0, seed0 + runs - 1],
+            "configurations": entries,
+        }
+        path = write_text(out_dir / "sweep.json", json.dumps(json_safe(doc), indent=2) + "\n")
+        return SweepResult(doc, path, results, sweep_exit_code([r.exit_code for r in results]))
 
 
 def sweep_exit_code(codes: list[int]) -> int:

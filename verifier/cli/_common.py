@@ -294,21 +294,24 @@ def fixed_values(
 
 @contextlib.contextmanager
 def run_folder_scope(path: Path, kind, *, force: bool = False, inputs=(), keep=None):
-    """``prepare_run_folder`` for the length of one run. A folder this run created is removed again
-    if the run fails before it wrote anything worth keeping (``keep(folder)`` says what is; by
-    default nothing of a failed run is): failed runs leave no folders behind. Folders that existed
-    before are never removed."""
+    """``prepare_run_folder`` for the length of one run, holding the folder's lock throughout
+    (twinguard.verifier.core.locks: a folder another process writes into is refused, naming it). A
+    folder this run created is removed again if the run fails before it wrote anything worth keeping
+    (``keep(folder)`` says what is; by default nothing of a failed run is): failed runs leave no
+    folders behind. Folders that existed before, or that another run holds, are never removed."""
     from twinguard.verifier.core.files import prepare_run_folder
+    from twinguard.verifier.core.locks import hold
 
     existed = os.path.lexists(path)
     folder = prepare_run_folder(path, kind, force=force, inputs=inputs)
-    try:
-        yield folder
-    except BaseException as e:
-        if (
-            not existed
-            and not isinstance(e, (SystemExit, click.exceptions.Exit))
-            and not (keep is not None and keep(folder))
-        ):
-            shutil.rmtree(folder, ignore_errors=True)
-        raise
+    with hold(folder):
+        try:
+            yield folder
+        except BaseException as e:
+            if (
+                not existed
+                and not isinstance(e, (SystemExit, click.exceptions.Exit))
+                and not (keep is not None and keep(folder))
+            ):
+                shutil.rmtree(folder, ignore_errors=True)
+            raise

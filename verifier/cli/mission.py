@@ -94,29 +94,28 @@ def monitor(
     opts.resolve(s, list(s.parameters))
     if log_path is None:
         log_path = run_folder(s.name) / "mission.jsonl"
-    with (
-        run_folder_scope(
-            log_path.parent,
-            "monitor",
-            force=force,
-            inputs=(s.path, observations),
-            keep=lambda folder: log_path.exists() and log_path.stat().st_size > 0,
-        ) as work,
-        live_page(serve_at, log_path),
-    ):
-        _progress.say(f"building {s.name} (once for the whole mission)")
-        mission = Mission(s, folder=work, precision=opts.precision, max_states=max_states, force=force)
-        settings = mission.resolve(opts)
-        if settings.simulated:
-            default = opts.seed is None and s.monitor.seed is None
-            _progress.say(
-                f"simulating with seed {settings.seed}" + (" (the default; --seed N for another)" if default else "")
-            )
-        result = _fly(mission, settings, log_path, s.name, resume)
-    for note in result.notes:
-        _progress.warn(f"note: {note}")
-    if html:
-        render_run(log_path, html=True, md=True)
+    with run_folder_scope(
+        log_path.parent,
+        "monitor",
+        force=force,
+        inputs=(s.path, observations),
+        keep=lambda folder: log_path.exists() and log_path.stat().st_size > 0,
+    ) as work:
+        with live_page(serve_at, log_path):
+            _progress.say(f"building {s.name} (once for the whole mission)")
+            mission = Mission(s, folder=work, precision=opts.precision, max_states=max_states, force=force)
+            settings = mission.resolve(opts)
+            if settings.simulated:
+                default = opts.seed is None and s.monitor.seed is None
+                _progress.say(
+                    f"simulating with seed {settings.seed}"
+                    + (" (the default; --seed N for another)" if default else "")
+                )
+            result = _fly(mission, settings, log_path, s.name, resume)
+        for note in result.notes:
+            _progress.warn(f"note: {note}")
+        if html:  # (still holding the folder: the report is this run's too)
+            render_run(log_path, html=True, md=True)
     if as_json:
         click.echo(json.dumps(result.to_json(), indent=2))
     elif result.paused:

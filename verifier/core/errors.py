@@ -118,6 +118,10 @@ class CertificateError(TwinguardError):
     exit_code = 4
 
 
+class InUseError(UsageError):
+    """A run folder another process is writing into (twinguard.verifier.core.locks): refused, naming it."""
+
+
 class LogError(TwinguardError):
     """A mission log that cannot be resumed or shown (corrupt, from another scenario, other options)."""
 

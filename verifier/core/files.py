@@ -43,6 +43,7 @@ from .missionlog import is_mission_log
 from .runs import version
 
 MARKER = ".twinguard"  # the marker file of a folder twinguard owns
+LOCK = ".twinguard.lock"  # the lock file of a folder a run is writing into (twinguard.verifier.core.locks)
 GENERATED = "// twinguard:"  # the first line of every PRISM/property file twinguard renders
 LEGACY_PROPS = "// best achievable safety: reach the goal without crashing"  # .props before the marker line
 
@@ -54,6 +55,7 @@ _DIR_FD = bool(_DIRECTORY) and {os.open, os.rename, os.unlink} <= os.supports_di
 
 __all__ = [
     "MARKER",
+    "LOCK",
     "write_text",
     "write_bytes",
     "open_append",
@@ -322,6 +324,7 @@ def prepare_run_folder(path, kind: str | Iterable[str], *, force: bool = False, 
         _mark(path, kinds[0])
         return path
     own_inputs = {Path(i).name for i in inputs if i is not None and Path(i).resolve().parent == path.resolve()}
+    own_inputs.add(LOCK)  # the lock of the run about to write (or of a killed one): no content
     try:
         with os.scandir(path) as it:
             empty = all(entry.name in own_inputs for entry in it)

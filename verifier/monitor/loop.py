@@ -37,6 +37,7 @@ from twinguard.verifier import storm
 from twinguard.verifier.core import risk, schemas
 from twinguard.verifier.core.errors import LogError, StreamError, UsageError
 from twinguard.verifier.core.files import write_bytes
+from twinguard.verifier.core.locks import hold
 from twinguard.verifier.core.missionlog import CHAIN, drop_incomplete_tail, has_complete_line, read_log, strip_internal
 from twinguard.verifier.core.options import ROBUST
 from twinguard.verifier.core.runs import now, version
@@ -220,6 +221,12 @@ class Mission:
 
     # -- the loop --
     def run(self, *, resume: bool = False, header_extra: dict | None = None) -> dict:
+        """Fly (or resume) the mission, holding the log's folder for the whole run: a second
+        writer, another process, is refused naming this one (twinguard.verifier.core.locks)."""
+        with hold(self.log_path.parent):
+            return self._run(resume=resume, header_extra=header_extra)
+
+    def _run(self, *, resume: bool, header_extra: dict | None) -> dict:
         mm, st = self.mm, self.settings
         sensing = strain_twin(self.mm, self.settings, self.log_path.parent if self.policy_maps else None)
         self.speculating = sensing is None and st.planner == "engine" and st.fast_path and st.estimator != ROBUST
