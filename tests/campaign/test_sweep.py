@@ -88,9 +88,10 @@ def test_swept_values_are_validated_like_the_scenario(small, tmp_path):
         "sweep", small, "--set", "damage.failure_level=3,99", "--runs", 1, "--workers", 0, "--out", tmp_path / "s"
     )
     assert r.returncode == 2
-    assert "field 'damage.failure_level': with --set damage.failure_level=99: must be <= 8" in r.stderr
-    assert ".toml:" in r.stderr and "Traceback" not in r.stderr
-    assert not (tmp_path / "s" / "damage.failure_level=3").exists()  # nothing flown before every value is checked
+    # the value named by its --set, not by the line of the generated copy (issue 24, item 12)
+    assert "error: --set damage.failure_level=99: field 'damage.failure_level': must be <= 8" in r.stderr
+    assert ".toml:" not in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "s").exists()  # every value checked before anything is written
 
 
 def test_an_option_cannot_fix_a_swept_field(small, tmp_path):

@@ -19,7 +19,7 @@ from tests.support import write_log, write_scenario
 from twinguard.verifier.cli import main
 from twinguard.verifier.core.files import LOCK, MARKER, read_marker
 from twinguard.verifier.core.locks import hold
-from twinguard.verifier.core.missionlog import read_log, strip_volatile
+from twinguard.verifier.core.missionlog import has_steps, read_log, strip_volatile
 from twinguard.verifier.core.options import MAX_LOG_LINE, MAX_OBSERVATION_LINE
 
 
@@ -360,3 +360,78 @@ def test_a_campaign_or_sweep_folder_in_use_is_refused(scenario, tmp_path, comman
     assert other.returncode == 2, err.decode()
     assert f"{folder} is in use: process {os.getpid()} (`" in err.decode()
     assert {p.name for p in folder.iterdir()} <= {MARKER}  # nothing written, the lock file gone
+
+
+# -- item 12: checked before any work, and no folder left behind ----------------------------------
+
+
+@pytest.mark.parametrize("what", ["missing", "folder", "unreadable"])
+def test_an_unreadable_stream_is_refused_before_the_model_is_built(scenario, tmp_path, what):
+    obs = tmp_path / "obs.jsonl"
+    if what == "folder":
+        obs.mkdir()
+    elif what == "unreadable":
+        if os.geteuid() == 0:
+            pytest.skip("root reads any file")
+        obs.write_text("")
+        obs.chmod(0)
+    run = tmp_path / "run"
+    r = cli("monitor", scenario, "--observations", obs, "-o", run, "--no-html")
+    assert r.exit_code == 2, r.output
+    assert f"error: {obs}: cannot read the observations: " in r.stderr
+    assert "building" not in r.stderr  # before any work
+    assert not run.exists()  # and no folder to --resume from
+
+
+def test_a_resume_whose_logged_stream_is_gone_is_refused_before_any_work(scenario, mission, tmp_path):
+    lines = _observations(mission)
+    obs = tmp_path / "obs.jsonl"
+    obs.write_bytes(b"".join(lines[:2]))
+    run = tmp_path / "run"
+    r = cli("monitor", scenario, "--observations", obs, "-o", run, "--no-html")
+    assert r.exit_code in (5, 6), r.output  # paused
+    obs.unlink()
+    r = cli("monitor", scenario, "--log", run / "mission.jsonl", "--resume", "--no-html")
+    assert r.exit_code == 2 and f"error: {obs}: cannot read the observations: " in r.stderr, r.output
+    assert "building" not in r.stderr
+
+
+def test_a_log_with_a_header_alone_is_nothing_to_keep(tmp_path):
+    log = tmp_path / "mission.jsonl"
+    log.write_text('{"kind": "header"}\n')
+    assert not has_steps(log)
+    log.write_text('{"kind": "header"}\n{"kind": "step", "t": 0')
+    assert not has_steps(log)
+    log.write_text('{"kind": "header"}\n{"kind": "step", "t": 0}\n')
+    assert has_steps(log)
+    assert not has_steps(tmp_path / "missing.jsonl")
+
+
+def test_a_sweep_value_that_fails_names_the_set_option_and_leaves_no_folder(scenario, tmp_path):
+    out = tmp_path / "sweep"
+    r = cli("sweep", scenario, "--set", "failure.cots=1000", "--runs", 1, "--workers", 0, "-o", out, "--no-html")
+    assert r.exit_code == 2, r.output
+    assert "error: --set failure.cots=1000: field 'failure.cots': unknown key 'cots' in [failure]" in r.stderr
+    assert "configs" not in r.stderr
+    assert not out.exists()
+
+
+def test_a_sweep_names_the_set_option_of_a_bad_value_among_several(scenario, tmp_path):
+    out = tmp_path / "sweep"
+    r = cli(
+        "sweep", scenario, "--set", "failure.cost=100,-5", "--set", "verify.threshold=0.8,0.9", "-o", out, "--no-html"
+    )
+    assert r.exit_code == 2, r.output
+    assert "error: --set failure.cost=-5 (with verify.threshold=0.8): field 'failure.cost': " in r.stderr
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("command", ["campaign", "sweep"])
+def test_a_campaign_or_sweep_that_fails_before_its_first_mission_leaves_no_folder(scenario, tmp_path, command):
+    out = tmp_path / "out"
+    args = [command, scenario, "--runs", 1, "--workers", 0, "--max-states", 10, "-o", out, "--no-html"]
+    if command == "sweep":
+        args[2:2] = ["--set", "failure.cost=100,200"]
+    r = cli(*args)
+    assert r.exit_code == 2 and "max-states" in r.stderr, r.output
+    assert not out.exists()

@@ -6,8 +6,9 @@ on one Dask cluster, into one folder:
     SWEEP/NAME/                 each configuration's campaign folder (campaign.json, mission logs)
 
 A configuration's scenario is a TOML copy of the swept scenario with its values written in, loaded
-by the generator like any scenario file: a value is validated exactly as the field would be, and an
-error names the copy's file, line and field. Re-running with the same folder resumes every campaign.
+by the generator like any scenario file: a value is validated exactly as the field would be, before
+anything is written, and an error names the ``--set`` value and the field (not the copy's line,
+which the user never wrote). Re-running with the same folder resumes every campaign.
 """
 
 from __future__ import annotations
@@ -21,9 +22,9 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from twinguard.generator import load_scenario
+from twinguard.generator import load_scenario, parse_scenario
 from twinguard.verifier.core import schemas
-from twinguard.verifier.core.errors import ScenarioError, TwinguardError, UsageError
+from twinguard.verifier.core.errors import ScenarioError, TwinguardError, UsageError, show_name
 from twinguard.verifier.core.files import prepare_run_folder, write_text
 from twinguard.verifier.core.locks import hold
 from twinguard.verifier.core.outcomes import campaign_exit_code
@@ -137,9 +138,10 @@ class SweepResult:
     exit_code: int = 0
 
 
-def configurations(scenario_path: str, axes, out_dir: Path) -> list[tuple[dict, Path]]:
-    """Each configuration's values and its scenario copy in ``out_dir/configs`` (written, or
-    checked to be the same on resume), loaded and validated by the generator."""
+def configurations(scenario_path: str, axes) -> list[tuple[dict, str, str]]:
+    """Each configuration's values, the file name of its scenario copy and the copy's text: the
+    swept scenario with the values written in. Each copy is validated by the generator here, before
+    anything is written: a value that fails names its ``--set`` (:func:`_by_option`)."""
     base = load_scenario(scenario_path)  # the swept scenario itself must be valid
     try:
         data = tomllib.loads(Path(base.path).read_text(encoding="utf-8"))
@@ -153,7 +155,33 @@ def configurations(scenario_path: str, axes, out_dir: Path) -> list[tuple[dict, 
             _set(doc, k, v)
         shown = ", ".join(f"{k} = {json.dumps(v)}" for k, v in values.items())
         text = f"# twinguard sweep: {base.path} with {shown}\n" + dumps(doc)
-        path = out_dir / "configs" / f"{folder_name(values)}.toml"
+        name = f"{folder_name(values)}.toml"
+        try:
+            parse_scenario(text, f"configs/{name}")
+        except TwinguardError as e:
+            raise _by_option(e, values) from None
+        out.append((values, name, text))
+    return out
+
+
+def _by_option(e: TwinguardError, values: dict) -> TwinguardError:
+    """The error of a configuration's copy, said of the ``--set`` value that caused it (the one
+    whose field the error names, the others given beside it) instead of the generated file's line."""
+    show = {k: v if isinstance(v, str) else json.dumps(v) for k, v in values.items()}
+    field = e.field or ""
+    cause = next((k for k in values if field == k or field.startswith(k + ".") or k.startswith(field + ".")), None)
+    cause = cause or next(iter(values))
+    others = ", ".join(f"{k}={v}" for k, v in show.items() if k != cause)
+    where = f"--set {cause}={show[cause]}" + (f" (with {others})" if others else "")
+    what = f"field '{show_name(e.field)}': " if e.field else ""
+    return type(e)(f"{where}: {what}{e.message}", hint=e.hint)
+
+
+def write_configurations(configs: list[tuple[dict, str, str]], out_dir: Path) -> list[tuple[dict, Path]]:
+    """The scenario copies in ``out_dir/configs``: written, or checked to be the same on resume."""
+    out = []
+    for values, name, text in configs:
+        path = out_dir / "configs" / name
         if path.exists() and path.read_text(encoding="utf-8") != text:
             raise UsageError(
                 f"{path} holds another configuration than this sweep's",
@@ -169,10 +197,7 @@ def _load(values: dict, path: Path):
     try:
         return load_scenario(path)
     except TwinguardError as e:
-        shown = ", ".join(f"{k}={json.dumps(v)}" for k, v in values.items())
-        raise type(e)(
-            f"with --set {shown}: {e.message}", file=e.file, line=e.line, column=e.column, field=e.field, hint=e.hint
-        ) from None
+        raise _by_option(e, values) from None
 
 
 def run_sweep(
@@ -195,11 +220,12 @@ def run_sweep(
             raise UsageError(f"--{OPTION_OF[key]} fixes the field --set {key} sweeps", hint="drop one of the two")
         if key.startswith("parameters.") and key.endswith(".true") and "true_q" in given:
             raise UsageError(f"a --true-* option fixes the field --set {key} sweeps", hint="drop one of the two")
+    texts = configurations(scenario_path, axes)  # every value checked before anything is written
     with contextlib.ExitStack() as held:  # the sweep folder and every configuration's, for the whole sweep
         held.enter_context(hold(out_dir))
         out_dir = prepare_run_folder(Path(out_dir), "sweep", force=force, inputs=(scenario_path,))
-        configs = configurations(scenario_path, axes, out_dir)
-        scenarios = [_load(values, path) for values, path in configs]  # every value checked before any work
+        configs = write_configurations(texts, out_dir)
+        scenarios = [_load(values, path) for values, path in configs]
         for _, path in configs:
             held.enter_context(hold(out_dir / path.stem))
         campaigns = [

@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.missionlog import has_steps
 from twinguard.verifier.core.options import (
     DEFAULT_SEED,
 )
@@ -84,11 +85,14 @@ def monitor(
     from twinguard.reports import render_run
     from twinguard.verifier.api.mission import Mission
     from twinguard.verifier.monitor.options import resumed_options
+    from twinguard.verifier.monitor.stream import check_source
 
     opts, named = build_monitor_options(shared, seed, observations)
     log_path = _log_path(out_dir, log_path, resume)
     if resume:
         opts = resumed_options(log_path, opts, named)
+    if _reads_observations(log_path, resume):
+        check_source(opts.observations)  # a missing file, a folder: before any work
     s = load(scenario)
     s.check_size(max_states)  # the size estimate, then every option: before the build
     opts.resolve(s, list(s.parameters))
@@ -99,7 +103,7 @@ def monitor(
         "monitor",
         force=force,
         inputs=(s.path, observations),
-        keep=lambda folder: log_path.exists() and log_path.stat().st_size > 0,
+        keep=lambda folder: has_steps(log_path),  # a header alone is not worth keeping
     ) as work:
         with live_page(serve_at, log_path):
             _progress.say(f"building {s.name} (once for the whole mission)")
@@ -171,3 +175,16 @@ def _fly(mission, settings, log_path: Path, name: str, resume: bool):
                 )
 
         return mission.fly(settings, log=log_path, resume=resume, progress=tell)
+
+
+def _reads_observations(log_path: Path | None, resume: bool) -> bool:
+    """Will the run read observations (if it has a stream)? Not a resumed mission that is over."""
+    if not (resume and log_path is not None and log_path.exists()):
+        return True
+    from twinguard.verifier.core.errors import TwinguardError
+    from twinguard.verifier.core.missionlog import read_log
+
+    try:
+        return read_log(log_path, repair=False)[2] is None
+    except TwinguardError:  # the resume itself says what is wrong with the log
+        return True

@@ -11,7 +11,7 @@ import click
 
 from twinguard.verifier.core.runs import json_safe, run_folder
 
-from ._common import force_option, guarded, load, max_states_option
+from ._common import force_option, guarded, load, max_states_option, run_folder_scope
 from ._format import campaign_table
 from ._main import main
 from ._monitor_options import build_monitor_options, monitor_options
@@ -69,6 +69,12 @@ class _Reporter:
             self.seen = finished
 
 
+def _flown(pattern: str):
+    """What a failed campaign or sweep keeps of the folder it created: its mission logs, if any
+    (re-running resumes them); a run that failed before its first mission leaves no folder."""
+    return lambda folder: any(folder.glob(pattern))
+
+
 def _notes(results) -> None:
     for r in results:
         for note in r.notes:
@@ -124,19 +130,20 @@ def campaign(scenario, runs, seed0, out_dir, workers, scheduler, max_states, for
     if out_dir is None:
         out_dir = run_folder(s.name, "campaign")
     cluster = cluster_of(workers, scheduler)
-    with _Reporter(runs, f"{runs} missions of {s.name}") as tell:
-        if cluster is None:
-            result = run_campaign(s, opts, runs, seed0, out_dir, max_states, force=force, tell=tell)
-        else:
-            with cluster:
-                result = run_campaign(
-                    s, opts, runs, seed0, out_dir, max_states, cluster=cluster, force=force, tell=tell
-                )
-    _notes([result])
-    if html:
-        from twinguard.reports import render_run
+    with run_folder_scope(out_dir, "campaign", force=force, inputs=(s.path,), keep=_flown("mission-seed*.jsonl")):
+        with _Reporter(runs, f"{runs} missions of {s.name}") as tell:
+            if cluster is None:
+                result = run_campaign(s, opts, runs, seed0, out_dir, max_states, force=force, tell=tell)
+            else:
+                with cluster:
+                    result = run_campaign(
+                        s, opts, runs, seed0, out_dir, max_states, cluster=cluster, force=force, tell=tell
+                    )
+        _notes([result])
+        if html:
+            from twinguard.reports import render_run
 
-        render_run(result.path.parent)
+            render_run(result.path.parent)
     if as_json:
         click.echo(json.dumps(json_safe(result.doc), indent=2))
     else:
@@ -203,31 +210,32 @@ def sweep(scenario, sets, runs, seed0, out_dir, workers, scheduler, max_states, 
     for _, vals in axes:
         n *= len(vals)
     cluster = cluster_of(workers, scheduler)
-    with _Reporter(n * runs, f"{n} configurations x {runs} missions of {s.name}") as tell:
-        if cluster is None:
-            result = run_sweep(
-                s.path, axes, opts, runs, seed0, out_dir, max_states, given=named, force=force, tell=tell
-            )
-        else:
-            with cluster:
+    with run_folder_scope(out_dir, "sweep", force=force, inputs=(s.path,), keep=_flown("*/mission-seed*.jsonl")):
+        with _Reporter(n * runs, f"{n} configurations x {runs} missions of {s.name}") as tell:
+            if cluster is None:
                 result = run_sweep(
-                    s.path,
-                    axes,
-                    opts,
-                    runs,
-                    seed0,
-                    out_dir,
-                    max_states,
-                    given=named,
-                    cluster=cluster,
-                    force=force,
-                    tell=tell,
+                    s.path, axes, opts, runs, seed0, out_dir, max_states, given=named, force=force, tell=tell
                 )
-    _notes(result.results)
-    if html:
-        from twinguard.reports import render_run
+            else:
+                with cluster:
+                    result = run_sweep(
+                        s.path,
+                        axes,
+                        opts,
+                        runs,
+                        seed0,
+                        out_dir,
+                        max_states,
+                        given=named,
+                        cluster=cluster,
+                        force=force,
+                        tell=tell,
+                    )
+        _notes(result.results)
+        if html:
+            from twinguard.reports import render_run
 
-        render_run(result.path.parent)
+            render_run(result.path.parent)
     if as_json:
         click.echo(json.dumps(json_safe(result.doc), indent=2))
     else:

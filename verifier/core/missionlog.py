@@ -269,6 +269,21 @@ def has_complete_line(path: Path) -> bool:
     return False
 
 
+def has_steps(path: Path) -> bool:
+    """Does the log hold a complete record after its header (a step: something worth keeping of a
+    run that failed)? A missing file holds none. Read in chunks."""
+    seen = 0
+    try:
+        with open(path, "rb") as f:
+            while chunk := f.read(_CHUNK):
+                seen += chunk.count(b"\n")
+                if seen >= 2:
+                    return True
+    except OSError:
+        return False
+    return False
+
+
 def first_record(path: Path) -> dict | None:
     """The first line of the file as a JSON object (a log's header), or None: not there, not JSON,
     not an object, or longer than any record (not read whole)."""

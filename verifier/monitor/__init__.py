@@ -21,7 +21,7 @@ from .options import MonitorOptions, merge_resume_settings, settings_from_log
 from .plan import Plan, plan_at
 from .series import fly_campaign, mean_ci, wilson
 from .settings import MissionSettings, SettingError
-from .stream import Stream
+from .stream import Stream, check_source
 
 __all__ = [
     "MissionModel",
@@ -35,6 +35,7 @@ __all__ = [
     "Mission",
     "MissionLog",
     "Stream",
+    "check_source",
     "estimates_of",
     "priors_of",
     "fly_campaign",

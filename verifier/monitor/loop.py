@@ -49,7 +49,7 @@ from .model import MissionModel
 from .plan import Plan, plan_at
 from .sensed import sensed_counts, sensed_step, strain_twin
 from .settings import MissionSettings
-from .stream import Stream, match_state, next_line
+from .stream import Stream, check_source, match_state, next_line
 from .summary import summary as mission_summary
 
 SIM, DECIDE, SENSE = 0, 1, 2  # the independent random streams of a step
@@ -241,6 +241,7 @@ class Mission:
                 return done
             log = MissionLog(self.log_path, state.last_hash)
         else:
+            check_source(None if st.simulated else st.observations)  # before the header
             log = self._start(resume, header_extra)
         stream = None
         try:

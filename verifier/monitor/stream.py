@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import stat
 import sys
 from collections.abc import Iterator
 
@@ -81,6 +83,23 @@ class Stream:
     def close(self) -> None:
         if self._f is not sys.stdin.buffer:
             self._f.close()
+
+
+def check_source(source: str | None) -> None:
+    """Refuse, before any work, a stream that cannot be read: missing, a folder, not readable. (A
+    named pipe is not opened here, which would wait for its writer: it is only checked to be
+    readable.) None (a simulation) and "-" (stdin) need no check."""
+    if source is None or source == "-":
+        return
+    try:
+        if stat.S_ISFIFO(os.stat(source).st_mode):
+            if not os.access(source, os.R_OK):
+                raise PermissionError(13, os.strerror(13))
+            return
+        with open(source, "rb"):
+            pass
+    except OSError as e:
+        raise StreamError(f"cannot read the observations: {e.strerror or e}", file=source) from None
 
 
 def next_line(feed, stream: Stream):
