@@ -1,7 +1,8 @@
 """Fuzzing mission logs: real logs of the tiny scenario with a value changed in a random record
-(numbers, strings, decisions, estimates, posteriors, header settings, priors), lines deleted,
-repeated or swapped, the file cut at a random byte, bytes flipped, a non-UTF-8 line inserted; then
-`twinguard monitor --resume` and `twinguard report`.
+(numbers, strings, decisions, estimates, posteriors, header settings, priors), a key of a record
+written twice (the forged value first: a reader keeping the last one sees the original record, and
+the hash matches), lines deleted, repeated or swapped, the file cut at a random byte, bytes
+flipped, a non-UTF-8 line inserted; then `twinguard monitor --resume` and `twinguard report`.
 
 The log is hash-chained, so the expectation follows from the bytes alone: the first complete line
 whose content is not the original's (or that does not parse) must be refused, naming that line; a
@@ -120,6 +121,8 @@ def mutate(rnd: random.Random, data: bytes, op: str, notes: list[str]) -> bytes:
             old = old[k]
         set_path(rec, target, new_value(rnd, old))
         lines[i] = dumps(rec).encode("utf-8", "surrogateescape")
+    elif op == "dupkey":
+        lines[i] = with_repeated_key(rnd, json.loads(lines[i])).encode("utf-8", "surrogateescape")
     elif op == "downgrade":  # the header claims the old schema without a chain
         rec = json.loads(lines[0])
         rec["schema"] = schemas.MISSION_LOG_1
@@ -138,6 +141,38 @@ def mutate(rnd: random.Random, data: bytes, op: str, notes: list[str]) -> bytes:
     elif op == "insert":
         lines.insert(i, rnd.choice([b"\xff\xfe", b"\x80" + lines[i], b"", b"{}", b"[]", b'{"kind":"step"}', b"null"]))
     return b"".join(line + b"\n" for line in lines) + tail
+
+
+def with_repeated_key(rnd: random.Random, rec: dict) -> str:
+    """``rec`` as one line in which one object (the record, or one inside it: a plan, a
+    posterior, the settings) names one of its keys twice, a forged value before the true one."""
+    objects = []
+
+    def walk(node):
+        if isinstance(node, dict):
+            if node:
+                objects.append(node)
+            for v in node.values():
+                walk(v)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v)
+
+    walk(rec)
+    target = rnd.choice(objects)
+    key = rnd.choice(list(target))
+
+    def dump(node) -> str:
+        if isinstance(node, dict):
+            pairs = [f"{json.dumps(k)}:{dump(v)}" for k, v in node.items()]
+            if node is target:
+                pairs.insert(list(node).index(key), f"{json.dumps(key)}:{json.dumps(new_value(rnd, node[key]))}")
+            return "{" + ",".join(pairs) + "}"
+        if isinstance(node, list):
+            return "[" + ",".join(dump(v) for v in node) + "]"
+        return dumps(node)
+
+    return dump(rec)
 
 
 def rechained(rnd: random.Random, lines: list[bytes], notes: list[str]) -> bytes:
@@ -164,6 +199,8 @@ def rechained(rnd: random.Random, lines: list[bytes], notes: list[str]) -> bytes
 
 
 OPS = ["value"] * 6 + [
+    "dupkey",
+    "dupkey",
     "delete",
     "delete_tail",
     "duplicate",
@@ -200,6 +237,13 @@ def canonical(rec: dict) -> str | None:
         return None
 
 
+def strict(pairs):
+    """json's object hook that refuses a key named twice (this test's own check)."""
+    if len({k for k, _ in pairs}) != len(pairs):
+        raise ValueError("a key named twice")
+    return dict(pairs)
+
+
 def expectation(data: bytes, original: list[dict]):
     """("refuse", line) -- the first line the reader must stop at -- or ("repair", None)."""
     lines = data.split(b"\n")
@@ -207,7 +251,7 @@ def expectation(data: bytes, original: list[dict]):
     parsed = []
     for n, raw in enumerate(lines, 1):
         try:
-            rec = json.loads(raw.decode("utf-8"))
+            rec = json.loads(raw.decode("utf-8"), object_pairs_hook=strict)
         except (UnicodeDecodeError, ValueError, RecursionError):
             return "refuse", n
         if not isinstance(rec, dict) or "kind" not in rec:

@@ -1,10 +1,11 @@
 """Fuzzing observation streams of `twinguard monitor --observations FILE`: the transitions of real
 missions of the tiny scenario, with lines replaced, inserted, removed, repeated or cut off: wrong
-actions, states and types, missing and extra keys, non-JSON, 100000-deep nesting, non-UTF-8
-bytes, empty lines, huge strings.
+actions, states and types, missing and extra keys, a key given twice, non-JSON, 100000-deep
+nesting, non-UTF-8 bytes, empty lines, huge strings, lines longer than a line may be.
 
 Besides the common rules: an error names FILE:LINE, no earlier than the first changed line, and
-every observation before it stays in the log; a stream that ends early pauses (exit 0); a
+every observation before it stays in the log; a line that names a key twice or is too long is
+refused (no later line is named); a stream that ends early pauses (exit 0); a
 finished mission's exit code follows its summary; and a stream that is fixed (or completed) after
 an error (or a pause) resumes to the very log of the uninterrupted stream."""
 
@@ -25,6 +26,7 @@ from tests.fuzz.conftest import BASE_SEEDS
 from tests.fuzz.harness import MISSION_CODES, assert_no_findings, campaign, fuzz_settings, invoke, judge, mission_code
 from twinguard.verifier.core.errors import LogError
 from twinguard.verifier.core.missionlog import read_log, strip_volatile
+from twinguard.verifier.core.options import MAX_OBSERVATION_LINE
 
 SURFACE = "stream"
 TIME_LIMIT = 60.0
@@ -53,6 +55,8 @@ def bad_lines(draw, valid: dict) -> bytes:
                 "utf8",
                 "empty",
                 "huge",
+                "giant",
+                "duplicate",
                 "value",
                 "valid_variant",
             ]
@@ -151,6 +155,11 @@ def bad_lines(draw, valid: dict) -> bytes:
                 )
             )
         )
+    if kind == "giant":  # longer than a line may be: refused after its first MiB, never read whole
+        pad = b"x" * (MAX_OBSERVATION_LINE + draw(st.sampled_from([-20, 1, 100])))
+        return draw(st.sampled_from([b'{"action": "' + pad + b'"}', line(valid)[:-1] + b', "t": "' + pad + b'"}']))
+    if kind == "duplicate":  # one key twice: the last one would win under a plain JSON reader
+        return duplicated(draw, valid)
     if kind == "value":
         return line(draw(st.sampled_from([1, "gentle_east", None, [valid], {"action": valid["action"]}])))
     # still right: the same transition written differently
@@ -164,6 +173,56 @@ def bad_lines(draw, valid: dict) -> bytes:
             ]
         )
     )
+
+
+def duplicated(draw, valid: dict) -> bytes:
+    """``valid`` with one key written twice: "action", "next", "state" or a variable of "next",
+    the forged value first or last, the same or another value."""
+    nxt = dict(valid["next"])
+    where = draw(st.sampled_from(["action", "next", "state", "variable"]))
+    forged_first = draw(st.booleans())
+
+    def pairs(obj: dict, key: str, forged) -> str:
+        items = [f"{json.dumps(k)}: {json.dumps(v)}" for k, v in obj.items()]
+        extra = f"{json.dumps(key)}: {json.dumps(forged)}"
+        i = list(obj).index(key) + (0 if forged_first else 1)
+        items.insert(i, extra)
+        return "{" + ", ".join(items) + "}"
+
+    if where == "variable":
+        var = draw(st.sampled_from(sorted(nxt)))
+        inner = pairs(nxt, var, draw(st.sampled_from([nxt[var], nxt[var] + 1, 0])))
+        return f'{{"action": {json.dumps(valid["action"])}, "next": {inner}}}'.encode()
+    obj = {"action": valid["action"], "next": nxt}
+    if where == "state":
+        obj["state"] = nxt
+    forged = {
+        "action": draw(st.sampled_from([valid["action"], *ACTIONS])),
+        "next": {**nxt, "x": nxt.get("x", 0) + 1},
+        "state": {},
+    }[where]
+    return pairs(obj, where, forged).encode()
+
+
+def refused_lines(lines: list[bytes]) -> int | None:
+    """The first line (1-based) the monitor must stop at whatever came before it: one that names a
+    key twice or is longer than a line may be (an independent check: json's own pairs counted)."""
+
+    def hook(pairs):
+        if len({k for k, _ in pairs}) != len(pairs):
+            raise KeyError("repeated")
+        return dict(pairs)
+
+    for n, raw in enumerate(lines, 1):
+        if len(raw) > MAX_OBSERVATION_LINE:
+            return n
+        try:
+            json.loads(raw.decode("utf-8"), object_pairs_hook=hook)
+        except KeyError:
+            return n
+        except (ValueError, RecursionError):
+            continue
+    return None
 
 
 @st.composite
@@ -268,6 +327,9 @@ def run_case(case: dict, ctx: Context, *, collect: bool) -> None:
 
 def check_stream_run(run, obs: Path, log: Path, lines: list[bytes], first: int, valid: list[dict]) -> list[str]:
     found = []
+    refused = refused_lines(lines)
+    if refused is not None and run.code != 2:
+        found.append(f"line {refused} (a key twice, or too long) was not refused: exit {run.code}")
     if run.code == 2:
         m = re.search(re.escape(str(obs)) + r":(\d+)", run.error)
         if not m:
@@ -275,6 +337,8 @@ def check_stream_run(run, obs: Path, log: Path, lines: list[bytes], first: int, 
         n = int(m.group(1))
         if n < first:
             found.append(f"the error names line {n}, before the first changed line {first}")
+        if refused is not None and n > refused:
+            found.append(f"the error names line {n}, after line {refused} (a key twice, or too long)")
         used = [ln for ln in lines[: n - 1] if ln.strip()]
     elif run.code in (0, 1, 5, 6):
         used = [ln for ln in lines if ln.strip()]
