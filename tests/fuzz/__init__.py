@@ -3,7 +3,8 @@ every answer agrees with an independent check.
 
 Surfaces: scenario files (test_scenarios), PRISM files and properties (test_prism, with the
 Storm-free reference of mdp_program/mdp_reference), observation streams (test_streams), mission
-logs (test_logs), kill -9 and resume of monitor and campaign (test_kill_resume). The rules are in
+logs (test_logs), kill -9 and resume of monitor and campaign (test_kill_resume), two writers on
+one run folder (test_concurrent_writers). The rules are in
 harness.problems; defects found and not fixed yet are strict xfails in test_regressions, named in
 known.py.
 

@@ -224,6 +224,7 @@ def run_campaign(
 ) -> CampaignResult:
     """The campaign of ``scenario`` into ``out_dir``; only the missions without a finished log fly.
     The folder is held for the whole campaign: a second campaign into it is refused, naming this one."""
+    out_dir = prepare_run_folder(Path(out_dir), "campaign", force=force, inputs=(scenario.path,))
     with hold(out_dir):
         c = Campaign(scenario, opts, runs, seed0, out_dir, max_states, force=force)
         return fly_all([c], cluster, tell)[0]

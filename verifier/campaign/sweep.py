@@ -221,9 +221,9 @@ def run_sweep(
         if key.startswith("parameters.") and key.endswith(".true") and "true_q" in given:
             raise UsageError(f"a --true-* option fixes the field --set {key} sweeps", hint="drop one of the two")
     texts = configurations(scenario_path, axes)  # every value checked before anything is written
+    out_dir = prepare_run_folder(Path(out_dir), "sweep", force=force, inputs=(scenario_path,))
     with contextlib.ExitStack() as held:  # the sweep folder and every configuration's, for the whole sweep
         held.enter_context(hold(out_dir))
-        out_dir = prepare_run_folder(Path(out_dir), "sweep", force=force, inputs=(scenario_path,))
         configs = write_configurations(texts, out_dir)
         scenarios = [_load(values, path) for values, path in configs]
         for _, path in configs:

@@ -17,6 +17,7 @@ from scipy import stats
 
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.locks import hold
 from twinguard.verifier.core.missionlog import read_log
 
 from .loop import Mission
@@ -94,13 +95,14 @@ def fly_campaign(
         raise UsageError(f"--runs must be at least 1, got {runs}")
     out_dir = Path(out_dir)
     entries = []
-    for i in range(runs):
-        seed = seed0 + i
-        path = out_dir / log_name(seed)
-        summ = Mission(mm, replace(settings, seed=seed), path).run(resume=True)
-        entries.append(mission_entry(seed, summ, path))
-        if progress:
-            progress(i + 1, entries[-1])
+    with hold(out_dir):  # the folder is this series' from its first mission to its last
+        for i in range(runs):
+            seed = seed0 + i
+            path = out_dir / log_name(seed)
+            summ = Mission(mm, replace(settings, seed=seed), path).run(resume=True)
+            entries.append(mission_entry(seed, summ, path))
+            if progress:
+                progress(i + 1, entries[-1])
     return statistics(mm.scenario.name, mm.parameters, settings, seed0, entries)
 
 
