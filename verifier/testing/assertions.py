@@ -18,7 +18,6 @@ assertion but an error naming the problem (:class:`~twinguard.verifier.core.erro
 
 from __future__ import annotations
 
-import json
 import os
 import random
 from collections.abc import Mapping
@@ -28,6 +27,7 @@ from pathlib import Path
 
 from twinguard.verifier.core.bounds import Bounds
 from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.jsonread import loads
 from twinguard.verifier.core.options import DEFAULT_PRECISION
 from twinguard.verifier.planning import Box, parse_box
 from twinguard.verifier.planning.evaluate import Evaluator
@@ -240,7 +240,7 @@ def _document(x: object) -> tuple[Mapping | None, str]:
         if path.is_dir():
             path = path / "report.json"
         try:
-            return json.loads(path.read_text()), str(path)
+            return loads(path.read_text()), str(path)
         except (OSError, ValueError) as e:
             raise UsageError(f"{path}: cannot read the report: {e}") from None
     return (x, "the report") if isinstance(x, Mapping) else (None, type(x).__name__)
