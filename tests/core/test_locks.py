@@ -101,10 +101,13 @@ def test_a_forked_child_does_not_keep_the_lock_of_its_parent(tmp_path):
         try:
             os.close(r)
             with hold(folder):
+                ready_r, ready_w = os.pipe()
                 grandchild = os.fork()
-                if grandchild == 0:
+                if grandchild == 0:  # (its code runs after the fork's hooks: its copy is closed by now)
+                    os.write(ready_w, b"x")
                     time.sleep(30)
                     os._exit(0)
+                os.read(ready_r, 1)
                 os.write(w, str(grandchild).encode())
                 os.kill(os.getpid(), signal.SIGKILL)
         finally:

@@ -19,13 +19,15 @@ Pure standard library; imports only :mod:`twinguard.verifier.core`.
 from __future__ import annotations
 
 import json
+import json.decoder
 from collections.abc import Iterator
-from json.decoder import scanstring
 from typing import IO, Any
 
 from .errors import json_problem, show_name
 
 __all__ = ["DuplicateKeyError", "LineTooLong", "lines", "loads", "not_json"]
+
+scanstring = json.decoder.scanstring  # type: ignore[attr-defined]  # (public in json.decoder, untyped)
 
 
 class DuplicateKeyError(json.JSONDecodeError):

@@ -177,13 +177,12 @@ def _read_holder(fd: int) -> dict | None:
 
 
 def _in_use(folder: Path, holder: dict | None) -> InUseError:
-    pid = holder.get("pid") if holder else None
+    note = holder or {}
+    pid, command, since = note.get("pid"), note.get("command"), note.get("since")
     if isinstance(pid, int) and not isinstance(pid, bool):
         who = f"process {pid}"
-        command = holder.get("command")
         if isinstance(command, str) and command:
-            who += f" (`{command[:300]}`"
-            who += f", since {holder['since']})" if isinstance(holder.get("since"), str) else ")"
+            who += f" (`{command[:300]}`" + (f", since {since})" if isinstance(since, str) else ")")
         stop = f"wait for it to end, or stop it (kill {pid})"
     else:
         who, stop = "another process", "wait for it to end"
