@@ -29,6 +29,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 from urllib.parse import quote, unquote, urlsplit
 
+from twinguard.verifier.core.jsonread import loads
+
 from .follow import LogFollower
 from .site import MISSION, Listings, Refused, Site
 
@@ -280,7 +282,7 @@ class _Policies:
                 if st.st_size > MAX_POLICY_BYTES:
                     doc = None  # too large to draw in a page: named, not sent
                 else:
-                    doc = json.loads(p.read_text(encoding="utf-8"))
+                    doc = loads(p.read_text(encoding="utf-8"))
                 href = "/files/" + quote(self.site.rel(p))
             except (OSError, ValueError, RecursionError):
                 continue  # being replaced, or not a map: looked at again at the next poll

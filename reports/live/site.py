@@ -11,7 +11,6 @@ campaign is being flown.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +18,9 @@ from typing import Any
 
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.files import read_marker
+from twinguard.verifier.core.jsonread import LineTooLong, lines, loads
 from twinguard.verifier.core.missionlog import is_mission_log
+from twinguard.verifier.core.options import MAX_LOG_LINE
 
 MISSION, CAMPAIGN, SWEEP = "mission", "campaign", "sweep"
 # the files a page may fetch from the folder, by suffix, with their media type
@@ -168,7 +169,7 @@ def open_site(path: Path, log: Path | None = None) -> Site:
 
 def _load(path: Path) -> dict | None:
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError, RecursionError):
         return None
     return doc if isinstance(doc, dict) else None
@@ -264,12 +265,14 @@ class Listings:
             return dict(seen[1])
         out: dict[str, Any] = {"log": self.site.rel(log), "name": log.name, "steps": 0, "alerts": 0, "outcome": None}
         try:
-            with open(log, encoding="utf-8") as f:
-                for text in f:
-                    if not text.endswith("\n"):
+            with open(log, "rb") as f:
+                for raw, ended in lines(f, MAX_LOG_LINE):  # (a longer line: LineTooLong, never read whole)
+                    if not ended:
                         break  # a line still being written
                     try:
-                        rec = json.loads(text)
+                        rec = loads(raw.decode("utf-8"))
+                    except UnicodeDecodeError:
+                        raise
                     except (ValueError, RecursionError):
                         out["problem"] = "a line that is not JSON"
                         break
@@ -288,7 +291,7 @@ class Listings:
                         out["outcome"] = rec.get("outcome")
                         out["cost"] = rec.get("actual_cost")
                         out["cost_reduction_percent"] = rec.get("cost_reduction_percent")
-        except (OSError, UnicodeDecodeError):
+        except (OSError, UnicodeDecodeError, LineTooLong):
             out["problem"] = "cannot be read"
         self._seen[log] = (stamp, out)
         return dict(out)
