@@ -12,6 +12,7 @@ import click
 
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.errors import CertificateError, UsageError
+from twinguard.verifier.core.jsonread import loads
 from twinguard.verifier.core.options import DEFAULT_PATHS, DEFAULT_PRECISION
 from twinguard.verifier.core.runs import json_safe
 
@@ -152,7 +153,7 @@ def _check_target(path: Path, force: bool) -> None:
     if not path.exists() or force:
         return
     try:
-        ok = json.loads(path.read_text(encoding="utf-8")).get("schema") == schemas.EXPLANATION
+        ok = loads(path.read_text(encoding="utf-8")).get("schema") == schemas.EXPLANATION
     except (OSError, ValueError, AttributeError, RecursionError):
         ok = False
     if not ok:

@@ -12,7 +12,6 @@ explanation's ``subject.scheduler.source`` says which.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +19,7 @@ import numpy as np
 from twinguard.verifier import storm
 from twinguard.verifier.core.bounds import Bounds
 from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.jsonread import loads
 from twinguard.verifier.core.missionlog import is_mission_log, read_log
 from twinguard.verifier.core.options import DEFAULT_PATHS, DEFAULT_PRECISION
 
@@ -53,7 +53,7 @@ def _spec_of(program, goal: str | None, crash: str | None) -> Spec:
 
 def _load(path: Path) -> dict:
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError, RecursionError) as e:
         raise UsageError(f"{path}: cannot read it as JSON ({e})") from None
     if not isinstance(doc, dict):

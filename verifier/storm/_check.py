@@ -3,7 +3,6 @@ chains, and the user's own properties (``--property``)."""
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import sys
@@ -15,6 +14,7 @@ import stormpy
 
 from twinguard.verifier.core.bounds import Bounds
 from twinguard.verifier.core.errors import ModelError, UsageError
+from twinguard.verifier.core.jsonread import loads
 from twinguard.verifier.core.tolerances import ROUNDING
 
 from ._calls import call
@@ -107,7 +107,7 @@ def describe_state(model, state: int) -> str:
     """A state by its variable values (``s=1, t=0``) where the model has them, else by its index."""
     if not model.has_state_valuations():
         return f"state {int(state)}"
-    values = json.loads(str(model.state_valuations.to_json(int(state))))
+    values = loads(str(model.state_valuations.to_json(int(state))))
     return ", ".join(f"{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in values.items())
 
 
