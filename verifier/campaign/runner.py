@@ -14,6 +14,8 @@ from typing import TYPE_CHECKING, Any
 
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.files import prepare_run_folder, write_bytes, write_text
+from twinguard.verifier.core.jsonread import loads
+from twinguard.verifier.core.locks import hold
 from twinguard.verifier.core.missionlog import read_log
 from twinguard.verifier.core.outcomes import campaign_exit_code, mission_exit_code
 from twinguard.verifier.core.runs import json_safe
@@ -123,7 +125,7 @@ class Campaign:
 
     def _old_timings(self) -> dict:
         try:
-            doc = json.loads((self.out_dir / TIMINGS).read_text(encoding="utf-8"))
+            doc = loads((self.out_dir / TIMINGS).read_text(encoding="utf-8"))
             return dict(doc.get("missions") or {})
         except (OSError, ValueError, AttributeError):
             return {}
@@ -230,6 +232,9 @@ def run_campaign(
     force: bool = False,
     tell: Callable[[Progress], None] | None = None,
 ) -> CampaignResult:
-    """The campaign of ``scenario`` into ``out_dir``; only the missions without a finished log fly."""
-    c = Campaign(scenario, opts, runs, seed0, out_dir, max_states, force=force)
-    return fly_all([c], cluster, tell)[0]
+    """The campaign of ``scenario`` into ``out_dir``; only the missions without a finished log fly.
+    The folder is held for the whole campaign: a second campaign into it is refused, naming this one."""
+    out_dir = prepare_run_folder(Path(out_dir), "campaign", force=force, inputs=(scenario.path,))
+    with hold(out_dir):
+        c = Campaign(scenario, opts, runs, seed0, out_dir, max_states, force=force)
+        return fly_all([c], cluster, tell)[0]

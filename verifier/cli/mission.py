@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.missionlog import has_steps
 from twinguard.verifier.core.options import (
     DEFAULT_SEED,
 )
@@ -84,39 +85,41 @@ def monitor(
     from twinguard.reports import render_run
     from twinguard.verifier.api.mission import Mission
     from twinguard.verifier.monitor.options import resumed_options
+    from twinguard.verifier.monitor.stream import check_source
 
     opts, named = build_monitor_options(shared, seed, observations)
     log_path = _log_path(out_dir, log_path, resume)
     if resume:
         opts = resumed_options(log_path, opts, named)
+    if _reads_observations(log_path, resume):
+        check_source(opts.observations)  # a missing file, a folder: before any work
     s = load(scenario)
     s.check_size(max_states)  # the size estimate, then every option: before the build
     opts.resolve(s, list(s.parameters))
     if log_path is None:
         log_path = run_folder(s.name) / "mission.jsonl"
-    with (
-        run_folder_scope(
-            log_path.parent,
-            "monitor",
-            force=force,
-            inputs=(s.path, observations),
-            keep=lambda folder: log_path.exists() and log_path.stat().st_size > 0,
-        ) as work,
-        live_page(serve_at, log_path),
-    ):
-        _progress.say(f"building {s.name} (once for the whole mission)")
-        mission = Mission(s, folder=work, precision=opts.precision, max_states=max_states, force=force)
-        settings = mission.resolve(opts)
-        if settings.simulated:
-            default = opts.seed is None and s.monitor.seed is None
-            _progress.say(
-                f"simulating with seed {settings.seed}" + (" (the default; --seed N for another)" if default else "")
-            )
-        result = _fly(mission, settings, log_path, s.name, resume)
-    for note in result.notes:
-        _progress.warn(f"note: {note}")
-    if html:
-        render_run(log_path, html=True, md=True)
+    with run_folder_scope(
+        log_path.parent,
+        "monitor",
+        force=force,
+        inputs=(s.path, observations),
+        keep=lambda folder: has_steps(log_path),  # a header alone is not worth keeping
+    ) as work:
+        with live_page(serve_at, log_path):
+            _progress.say(f"building {s.name} (once for the whole mission)")
+            mission = Mission(s, folder=work, precision=opts.precision, max_states=max_states, force=force)
+            settings = mission.resolve(opts)
+            if settings.simulated:
+                default = opts.seed is None and s.monitor.seed is None
+                _progress.say(
+                    f"simulating with seed {settings.seed}"
+                    + (" (the default; --seed N for another)" if default else "")
+                )
+            result = _fly(mission, settings, log_path, s.name, resume)
+        for note in result.notes:
+            _progress.warn(f"note: {note}")
+        if html:  # (still holding the folder: the report is this run's too)
+            render_run(log_path, html=True, md=True)
     if as_json:
         click.echo(json.dumps(result.to_json(), indent=2))
     elif result.paused:
@@ -172,3 +175,16 @@ def _fly(mission, settings, log_path: Path, name: str, resume: bool):
                 )
 
         return mission.fly(settings, log=log_path, resume=resume, progress=tell)
+
+
+def _reads_observations(log_path: Path | None, resume: bool) -> bool:
+    """Will the run read observations (if it has a stream)? Not a resumed mission that is over."""
+    if not (resume and log_path is not None and log_path.exists()):
+        return True
+    from twinguard.verifier.core.errors import TwinguardError
+    from twinguard.verifier.core.missionlog import read_log
+
+    try:
+        return read_log(log_path, repair=False)[2] is None
+    except TwinguardError:  # the resume itself says what is wrong with the log
+        return True

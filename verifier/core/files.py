@@ -38,10 +38,12 @@ from typing import IO, TypeAlias
 
 from . import schemas
 from .errors import UsageError
+from .jsonread import loads
 from .missionlog import is_mission_log
 from .runs import version
 
 MARKER = ".twinguard"  # the marker file of a folder twinguard owns
+LOCK = ".twinguard.lock"  # the lock file of a folder a run is writing into (twinguard.verifier.core.locks)
 GENERATED = "// twinguard:"  # the first line of every PRISM/property file twinguard renders
 LEGACY_PROPS = "// best achievable safety: reach the goal without crashing"  # .props before the marker line
 
@@ -55,6 +57,7 @@ _DIR_FD = bool(_DIRECTORY) and {os.open, os.rename, os.unlink} <= os.supports_di
 
 __all__ = [
     "MARKER",
+    "LOCK",
     "write_text",
     "write_bytes",
     "open_append",
@@ -292,7 +295,7 @@ def read_marker(folder: StrPath) -> dict | None:
     try:
         if not stat.S_ISREG(os.lstat(p).st_mode):
             return None
-        doc = json.loads(p.read_text(encoding="utf-8"))
+        doc = loads(p.read_text(encoding="utf-8"))
     except (OSError, ValueError, RecursionError):
         return None
     return doc if isinstance(doc, dict) and isinstance(doc.get("kind"), str) else None
@@ -327,6 +330,7 @@ def prepare_run_folder(
         _mark(path, kinds[0])
         return path
     own_inputs = {Path(i).name for i in inputs if i is not None and Path(i).resolve().parent == path.resolve()}
+    own_inputs.add(LOCK)  # the lock of the run about to write (or of a killed one): no content
     try:
         with os.scandir(path) as it:
             empty = all(entry.name in own_inputs for entry in it)
@@ -365,7 +369,7 @@ def _legacy_run(folder: Path, kind: str) -> bool:
         try:
             if not stat.S_ISREG(os.lstat(p).st_mode):
                 return None
-            doc = json.loads(p.read_text(encoding="utf-8"))
+            doc = loads(p.read_text(encoding="utf-8"))
         except (OSError, ValueError, RecursionError):
             return None
         return doc.get("schema") if isinstance(doc, dict) else None

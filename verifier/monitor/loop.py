@@ -38,7 +38,8 @@ from twinguard.verifier import storm
 from twinguard.verifier.core import risk, schemas
 from twinguard.verifier.core.errors import LogError, StreamError, UsageError
 from twinguard.verifier.core.files import write_bytes
-from twinguard.verifier.core.missionlog import CHAIN, drop_incomplete_tail, read_log, strip_internal
+from twinguard.verifier.core.locks import hold
+from twinguard.verifier.core.missionlog import CHAIN, drop_incomplete_tail, has_complete_line, read_log, strip_internal
 from twinguard.verifier.core.options import ROBUST
 from twinguard.verifier.core.runs import now, version
 from twinguard.verifier.planning import schedulers
@@ -50,7 +51,7 @@ from .model import MissionModel
 from .plan import Plan, plan_at
 from .sensed import sensed_counts, sensed_step, strain_twin
 from .settings import MissionSettings
-from .stream import Stream, match_state, next_line
+from .stream import Stream, check_source, match_state, next_line
 from .summary import summary as mission_summary
 
 SIM, DECIDE, SENSE = 0, 1, 2  # the independent random streams of a step
@@ -223,11 +224,17 @@ class Mission:
 
     # -- the loop --
     def run(self, *, resume: bool = False, header_extra: dict | None = None) -> dict:
+        """Fly (or resume) the mission, holding the log's folder for the whole run: a second
+        writer, another process, is refused naming this one (twinguard.verifier.core.locks)."""
+        with hold(self.log_path.parent):
+            return self._run(resume=resume, header_extra=header_extra)
+
+    def _run(self, *, resume: bool, header_extra: dict | None) -> dict:
         mm, st = self.mm, self.settings
         sensing = strain_twin(self.mm, self.settings, self.log_path.parent if self.policy_maps else None)
         self.speculating = sensing is None and st.planner == "engine" and st.fast_path and st.estimator != ROBUST
         state = _State(posteriors=priors_of(mm.scenario, mm.parameters), s=mm.init, s_phys=mm.init)
-        if resume and self.log_path.exists() and b"\n" not in self.log_path.read_bytes():
+        if resume and self.log_path.exists() and not has_complete_line(self.log_path):
             # killed while writing the header: nothing was logged yet
             write_bytes(self.log_path, b"")
             self.notes.append(f"{self.log_path} held only a cut-short header: starting the mission afresh")
@@ -237,6 +244,7 @@ class Mission:
                 return done
             log = MissionLog(self.log_path, state.last_hash)
         else:
+            check_source(None if st.simulated else st.observations)  # before the header
             log = self._start(resume, header_extra)
         stream = None
         try:
@@ -345,8 +353,7 @@ class Mission:
         self._restore_first_map(steps)
         state.last_hash = (summ or state.last or header)["hash"]
         if summ is not None:
-            if state.last is None or state.first is None:
-                raise LogError("the log has a summary but no step", file=str(path), line=summ["_line"])
+            assert state.last is not None and state.first is not None  # read_log refuses a summary without a step
             again = mission_summary(mm.scenario, self.settings, state.first, state.last, state.posteriors, state.alerts)
             check_same(summ, again, path, "the summary")
             drop_incomplete_tail(path)  # every check passed: only now may the file change

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
-import json
+import os
+import stat
 import sys
 from collections.abc import Iterator
 
 import numpy as np
 
 from twinguard.verifier.core import contract
-from twinguard.verifier.core.errors import StreamError, json_problem, show_names
+from twinguard.verifier.core.errors import StreamError, show_names
+from twinguard.verifier.core.jsonread import LineTooLong, lines, loads, not_json
+from twinguard.verifier.core.options import MAX_OBSERVATION_LINE
 
 
 class Stream:
@@ -27,7 +30,7 @@ class Stream:
         self.line = 0
 
     def __iter__(self) -> Iterator[tuple[int, dict]]:
-        for raw in self._f:
+        for raw in self._lines():
             self.line += 1
             try:
                 text = raw.decode("utf-8")
@@ -36,13 +39,25 @@ class Stream:
             if not text.strip():
                 continue
             try:
-                obj = json.loads(text)
+                obj = loads(text)
             except RecursionError:
                 raise self.error("the JSON is nested too deeply") from None
             except ValueError as e:
-                raise self.error(f"not JSON ({json_problem(e)})") from None
+                raise self.error(not_json(e)) from None
             self._check(obj)
             yield self.line, obj
+
+    def _lines(self) -> Iterator[bytes]:
+        """The stream's lines, none read beyond MAX_OBSERVATION_LINE bytes."""
+        try:
+            for raw, _ in lines(self._f, MAX_OBSERVATION_LINE):
+                yield raw
+        except LineTooLong as e:
+            self.line += 1
+            raise self.error(
+                f"{e} (an observation is one JSON object on one line, about 100 bytes)",
+                hint="end every observation with a newline",
+            ) from None
 
     def _check(self, obj) -> None:
         if not isinstance(obj, dict):
@@ -68,6 +83,23 @@ class Stream:
     def close(self) -> None:
         if self._f is not sys.stdin.buffer:
             self._f.close()
+
+
+def check_source(source: str | None) -> None:
+    """Refuse, before any work, a stream that cannot be read: missing, a folder, not readable. (A
+    named pipe is not opened here, which would wait for its writer: it is only checked to be
+    readable.) None (a simulation) and "-" (stdin) need no check."""
+    if source is None or source == "-":
+        return
+    try:
+        if stat.S_ISFIFO(os.stat(source).st_mode):
+            if not os.access(source, os.R_OK):
+                raise PermissionError(13, os.strerror(13))
+            return
+        with open(source, "rb"):
+            pass
+    except OSError as e:
+        raise StreamError(f"cannot read the observations: {e.strerror or e}", file=source) from None
 
 
 def next_line(feed, stream: Stream):
