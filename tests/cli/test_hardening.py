@@ -5,7 +5,8 @@ with exit code 2 -- through the command line, as a user meets them."""
 from __future__ import annotations
 
 import json
-import time
+import subprocess
+import sys
 from fractions import Fraction
 
 import pytest
@@ -143,11 +144,19 @@ def test_a_label_of_200000_terms_is_an_input_error(tmp_path):
 def test_a_huge_grid_is_refused_at_once_with_its_estimate(tmp_path):
     path = tmp_path / "huge.toml"
     path.write_text(scenario_toml(width=200, height=200, targets=((199, 199),), failure_level=8))
-    t0 = time.perf_counter()
-    r = run("verify", path, "--out", tmp_path / "out")
-    assert r.exit_code == 2 and time.perf_counter() - t0 < 10
-    message = one_line_error(r)
-    assert "may have up to" in message and "--max-states 2,000,000" in message
+    # in a process of its own: off a terminal every stage of the work is a line on stderr
+    r = subprocess.run(
+        [sys.executable, "-m", "twinguard", "verify", str(path), "--out", str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 2, r.stderr
+    errors = [line for line in r.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert "may have up to" in errors[0] and "--max-states 2,000,000" in errors[0]
+    # at once: refused before any work -- no stage (rendering, parsing, building) was started
+    assert "[twinguard]" not in r.stderr, r.stderr
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").glob("*.prism"))
 
 

@@ -20,30 +20,41 @@ def run(script: str) -> str:
     return out.stdout
 
 
-def test_a_helper_answers_what_the_function_answers_and_a_failure_is_none():
-    out = run("""
+def test_a_helper_answers_what_the_function_answers_and_a_failure_is_none(tmp_path):
+    # no sleeps: a request holds its helper until the test opens its gate (a file), and an answer's
+    # arrival is awaited on the helper's pipe, so nothing depends on how fast the machine is
+    out = run(f"""
         import os, time
+        from pathlib import Path
         from twinguard.verifier.core.processes import Helpers, can_fork_helpers
         assert can_fork_helpers()
-        def fn(x, wait=0.0):
+        GATES = Path({str(tmp_path)!r})
+        def fn(x, gate=None):
             if x == "boom":
                 raise ValueError("no")
-            time.sleep(wait)
+            while gate is not None and not (GATES / gate).exists():
+                time.sleep(0.005)
             return (x * 2, os.getpid())
+        def arrived(h, key):
+            helper = next(w for w in h._helpers if w.key == key)
+            assert helper.conn.poll(60), "no answer within a minute"
         h = Helpers(fn, 2)
-        assert h.submit("a", 21, 0.5) and h.submit("b", 5, 0.5)
+        assert h.submit("a", 21, "go") and h.submit("b", 5, "go")
         assert not h.submit("c", 1)                    # both busy
+        assert h.submit("a", 21, "go")                 # a key already submitted is not sent again
+        (GATES / "go").touch()
         (a, pa), (b, pb) = h.take("a"), h.take("b")
         assert (a, b) == (42, 10) and os.getpid() not in (pa, pb) and pa != pb
         assert h.take("a") is None and h.take("never") is None
         assert h.submit("x", "boom") and h.take("x") is None
         assert h.submit("late", 4)
-        time.sleep(0.5)
+        arrived(h, "late")
         assert h.submit("other", 3)                    # the answer that arrived meanwhile is kept
+        assert "late" in h._ready and not any(w.key == "late" for w in h._helpers)
         assert h.take("late")[0] == 8 and h.take("other")[0] == 6
         assert h.cpu_seconds() >= 0.0
         victim = h._helpers[0]
-        assert h.submit("dies", 1, 30.0) and victim.key == "dies"     # still at it when killed
+        assert h.submit("dies", 1, "never") and victim.key == "dies"   # still at it when killed
         victim.proc.kill(); victim.proc.join()
         assert h.take("dies") is None and len(h._helpers) == 1      # the other one goes on
         assert h.submit("next", 2) and h.take("next")[0] == 4

@@ -250,11 +250,32 @@ def test_the_child_sees_the_parents_models(corridor):
     assert storm.run_with_timeout(check, seconds=30, what="checking in a child") == pytest.approx(PMAX)
 
 
-def test_a_call_past_the_limit_raises_timeout_error():
-    t0 = time.perf_counter()
+def _live_children() -> set[int]:
+    """The processes whose parent is this one and that are not zombies (Linux's /proc)."""
+    found = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            state, ppid = stat.read_text().rsplit(")", 1)[1].split()[:2]
+        except (OSError, IndexError):
+            continue
+        if int(ppid) == os.getpid() and state not in ("Z", "X"):
+            found.add(int(stat.parent.name))
+    return found
+
+
+def _forever() -> None:
+    while True:  # a Storm call that never returns
+        time.sleep(0.05)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the children from /proc")
+def test_a_call_past_the_limit_raises_timeout_error_and_its_child_is_stopped():
+    # the child never returns by itself: a limit that awaited it would hang here (the suite's
+    # per-test timeout then fails the test); after the error no child of it is left running
+    before = _live_children()
     with pytest.raises(TimeoutError, match="sleeping did not finish within 0.3 s"):
-        storm.run_with_timeout(time.sleep, 30, seconds=0.3, what="sleeping")
-    assert time.perf_counter() - t0 < 5  # the child is abandoned, not awaited
+        storm.run_with_timeout(_forever, seconds=0.3, what="sleeping")
+    assert _live_children() <= before, "the child outlived its time limit"
 
 
 def _gone(pid: int) -> bool:
