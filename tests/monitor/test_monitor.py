@@ -394,14 +394,10 @@ CORRUPTIONS = {
 }
 
 
-@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(seed=st.integers(0, 1000), which=st.integers(0, 100), kind=st.sampled_from(sorted(CORRUPTIONS)))
-def test_malformed_stream_lines_are_named_and_nothing_logged_is_lost(
-    mission_model, tmp_path_factory, seed, which, kind
-):
-    path, s, mm = mission_model
-    folder = tmp_path_factory.mktemp("stream")
-    records = fly(mm, s, folder / "sim.jsonl", seed=seed)
+def _check_a_malformed_line(path, records, folder: Path, which: int, kind: str) -> None:
+    """Corrupt line ``which`` (taken modulo the stream's length) of the stream of ``records``' mission:
+    the monitor names the file and line, logs every step before it as the simulation did, and
+    resumes to the full mission once the stream is fixed."""
     lines = _stream_lines(records)
     n = which % len(lines)  # 0-based index of the bad line
     bad = list(lines)
@@ -422,6 +418,34 @@ def test_malformed_stream_lines_are_named_and_nothing_logged_is_lost(
     assert r.exit_code in (0, 1, 5, 6), r.output  # core.outcomes: any mission outcome
     live = [json.loads(x) for x in log.read_text().splitlines()]
     assert strip_volatile(steps_of(live)) == strip_volatile(steps_of(records))
+
+
+@pytest.fixture(scope="module")
+def simulated(mission_model, tmp_path_factory):
+    """One simulated mission (seed 1: six steps, the last a crash) whose transitions the stream tests corrupt."""
+    path, s, mm = mission_model
+    return fly(mm, s, tmp_path_factory.mktemp("simulated") / "sim.jsonl", seed=1)
+
+
+# each kind of corruption once, on the first, second, a middle, the next-to-last and the last line
+@pytest.mark.parametrize("kind, which", list(zip(sorted(CORRUPTIONS), [0, 1, None, -2, -1])))
+def test_a_malformed_stream_line_is_named_and_nothing_logged_is_lost(mission_model, simulated, tmp_path, kind, which):
+    path, _, _ = mission_model
+    length = len(_stream_lines(simulated))
+    assert length >= 5, "the simulated mission is too short to corrupt five different lines"
+    _check_a_malformed_line(path, simulated, tmp_path, length // 2 if which is None else which, kind)
+
+
+@pytest.mark.slow
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 1000), which=st.integers(0, 100), kind=st.sampled_from(sorted(CORRUPTIONS)))
+def test_malformed_stream_lines_are_named_and_nothing_logged_is_lost(
+    mission_model, tmp_path_factory, seed, which, kind
+):
+    """The same on random missions, lines and corruptions (the default run checks each corruption once)."""
+    path, s, mm = mission_model
+    folder = tmp_path_factory.mktemp("stream")
+    _check_a_malformed_line(path, fly(mm, s, folder / "sim.jsonl", seed=seed), folder, which, kind)
 
 
 def test_a_stream_may_pause_and_resume(mission_model, tmp_path):

@@ -264,9 +264,19 @@ def test_models_outside_the_constrained_formulation_are_refused(tmp_path, text, 
     assert code == 2 and fragment in out, out
 
 
+# The default model's Pmax at its prior estimates has the sound bounds [0.94835252134, 0.94835262464]:
+# a threshold between them is on the boundary, where multi() is not asked. (It was 0.9483525 while
+# the bounds were wider; once they tightened that p fell below the lower bound, multi() was asked
+# and the test waited out its 120 s time limit. The asserts below now say so at once.)
+BOUNDARY_P = "0.94835257"
+
+
 def test_unconfirmed_optimality_is_inconclusive(tmp_path):
     # p inside Pmax's sound bounds on a model too large for the LP: multi() is not asked
-    code, out = _cli("verify", "--mode", "constrained", "--threshold", "0.9483525", "--json", "--out", tmp_path)
+    code, out = _cli("verify", "--mode", "constrained", "--threshold", BOUNDARY_P, "--json", "--out", tmp_path)
     report = json.loads(out)
-    assert report["constrained"]["lp"]["optimality_confirmed"] is False
+    pmax, lp = report["results"]["max_safety"], report["constrained"]["lp"]
+    assert pmax["lower"] <= float(BOUNDARY_P) <= pmax["upper"], f"p is off the boundary {pmax}: move BOUNDARY_P"
+    assert "not asked on the boundary" in lp["multi_note"] and not lp["solved"], lp
+    assert lp["optimality_confirmed"] is False
     assert report["verdict"] in ("inconclusive", "violated") and code in (1, 3)
