@@ -1,4 +1,5 @@
-"""Helpers shared by the tests: small scenario files and an independent UAV-delivery MDP."""
+"""Helpers shared by the tests: small scenario files, an independent UAV-delivery MDP, and the
+marks that keep tests off each other under pytest-xdist."""
 
 from __future__ import annotations
 
@@ -7,7 +8,19 @@ import itertools
 from pathlib import Path
 
 import numpy as np
+import pytest
 import scipy.sparse as sp
+
+# Tests that start Dask clusters (a scheduler and workers, sized for the machine's cores) or kill
+# them run on one pytest-xdist worker, one after another: two at once would each get half the
+# cores their timings (a worker killed with a mission in flight, the no-worker wait) assume.
+DASK_CLUSTERS = pytest.mark.xdist_group("dask-clusters")
+
+
+def one_worker(module: str) -> pytest.MarkDecorator:
+    """The mark of a module whose costly module fixture is built once: its tests run on one
+    pytest-xdist worker (``pytestmark = one_worker(__name__)``)."""
+    return pytest.mark.xdist_group(module)
 
 
 def scenario_toml(

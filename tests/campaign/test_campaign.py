@@ -13,11 +13,13 @@ from pathlib import Path
 
 import pytest
 
-from tests.support import valid
+from tests.support import DASK_CLUSTERS, valid
 from twinguard.generator import load_scenario
 from twinguard.verifier.core.missionlog import strip_volatile
 from twinguard.verifier.core.outcomes import campaign_exit_code, mission_exit_code
 from twinguard.verifier.core.runs import json_safe
+
+pytestmark = DASK_CLUSTERS
 
 RUNS = 8
 TIMEOUT = 600

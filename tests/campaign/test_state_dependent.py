@@ -13,9 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from tests.support import scenario_toml
+from tests.support import DASK_CLUSTERS, scenario_toml
 from twinguard.generator import load_scenario
 from twinguard.verifier.core.runs import json_safe
+
+pytestmark = DASK_CLUSTERS
 
 RUNS = 2
 BANDED = (

@@ -10,8 +10,11 @@ import sys
 
 import pytest
 
+from tests.support import DASK_CLUSTERS
 from twinguard.generator import load_scenario
 from twinguard.verifier.core.runs import json_safe
+
+pytestmark = DASK_CLUSTERS
 
 RUNS = 3
 

@@ -7,9 +7,11 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from tests.support import valid, write_scenario
+from tests.support import one_worker, valid, write_scenario
 from twinguard.reports.markdown import md_text
 from twinguard.verifier.cli import main
+
+pytestmark = one_worker(__name__)
 
 DATA = Path(__file__).parent.parent / "data"
 REPORT_KEYS = {

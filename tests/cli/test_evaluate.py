@@ -15,11 +15,13 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tests.support import write_scenario
+from tests.support import one_worker, write_scenario
 from twinguard.verifier import storm
 from twinguard.verifier.cli import main
 from twinguard.verifier.planning import Checker
 from twinguard.verifier.planning.evaluate import Evaluator, read_scheduler
+
+pytestmark = one_worker(__name__)
 
 REGION = "0.05<=q_gen<=0.12,0.1<=q_agg<=0.25"
 BOX = {"q_gen": (0.05, 0.12), "q_agg": (0.1, 0.25)}

@@ -1,5 +1,5 @@
-"""Shared inputs of the fuzz tests (a tiny scenario and missions flown on it) and the table of
-outcomes printed at the end of the session."""
+"""Shared inputs of the fuzz tests (a tiny scenario and missions flown on it); the table of
+outcomes printed at the end of the session is tests/conftest.py's."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ import json
 
 import pytest
 
-from tests.fuzz.harness import FINDINGS_DIR, invoke
-from tests.fuzz.outcomes import TALLY
+from tests.fuzz.harness import invoke
 from tests.support import scenario_toml
 from twinguard.verifier.core.missionlog import read_log
 
@@ -18,15 +17,6 @@ faulthandler.dump_traceback_later(3 * 3600, exit=True)
 
 TINY = dict(width=3, height=3, failure_level=3, true_gen=0.1, true_agg=0.2)
 BASE_SEEDS = range(6)
-
-
-def pytest_terminal_summary(terminalreporter):
-    if TALLY.total():
-        terminalreporter.section("twinguard fuzz outcomes")
-        for line in TALLY.lines():
-            terminalreporter.write_line(line)
-        if any(TALLY.findings.values()):
-            terminalreporter.write_line(f"  reproducers: {FINDINGS_DIR}")
 
 
 @pytest.fixture(scope="session")

@@ -43,6 +43,26 @@ class Tally:
     def find(self, surface: str, problems: list[str], detail: dict) -> None:
         self.findings[surface].append({"problems": problems, **detail})
 
+    def export(self) -> dict:
+        """The tally as plain lists and dicts (what a pytest-xdist worker sends to the controller);
+        of the findings only their problems (their reproducers are files already)."""
+        return {
+            "counts": [[s, code, kind, n] for s, c in self.counts.items() for (code, kind), n in c.items()],
+            "findings": {s: [{"problems": f["problems"]} for f in found] for s, found in self.findings.items()},
+            "seconds": dict(self.seconds),
+            "notes": [[topic, what, n] for topic, c in self.notes.items() for what, n in c.items()],
+        }
+
+    def merge(self, data: dict) -> None:
+        """Add a tally :meth:`export` made (another process's)."""
+        for s, code, kind, n in data["counts"]:
+            self.counts[s][(code, kind)] += n
+        for s, found in data["findings"].items():
+            self.findings[s].extend(found)
+        self.seconds.update(data["seconds"])
+        for topic, what, n in data["notes"]:
+            self.notes[topic][what] += n
+
     def total(self, surface: str | None = None) -> int:
         surfaces = [surface] if surface else list(self.counts)
         return sum(sum(self.counts[s].values()) for s in surfaces)
@@ -79,4 +99,4 @@ class Tally:
         return out
 
 
-TALLY = Tally()  # one per session; tests/fuzz/conftest.py prints it at the end
+TALLY = Tally()  # one per process; tests/conftest.py gathers the workers' and prints it at the end

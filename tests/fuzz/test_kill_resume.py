@@ -18,7 +18,10 @@ import pytest
 
 from tests.fuzz.harness import ROOT, campaign_size
 from tests.fuzz.outcomes import TALLY
+from tests.support import DASK_CLUSTERS
 from twinguard.verifier.core.missionlog import strip_volatile
+
+pytestmark = DASK_CLUSTERS
 
 SEED = 3  # the mission flown (tiny scenario)
 MAX_ATTEMPTS = 400

@@ -11,7 +11,9 @@ from pathlib import Path
 import pytest
 
 from tests.reports.test_html_report import ARTIFACTS, browser  # noqa: F401  (the browser fixture)
-from tests.support import write_scenario
+from tests.support import one_worker, write_scenario
+
+pytestmark = one_worker(__name__)
 
 
 def _twinguard(*args):

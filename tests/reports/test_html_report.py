@@ -15,12 +15,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from markupsafe import escape
 
-from tests.support import collision_toml, write_log, write_scenario
+from tests.support import collision_toml, one_worker, write_log, write_scenario
 from twinguard.reports import render_run
 from twinguard.reports.explanation import explanation_section
 from twinguard.reports.markdown import render_markdown
 from twinguard.verifier.cli import main
 from twinguard.verifier.core.errors import UsageError
+
+pytestmark = one_worker(__name__)
 
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "reports" / "out" / "ci-artifacts"

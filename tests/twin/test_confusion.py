@@ -7,11 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.support import valid
+from tests.support import one_worker, valid
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.twin import confusion
 from twinguard.verifier.twin.confusion import Confusion, confusion_matrix
 from twinguard.verifier.twin.sensors import SensorModel, sensors_document
+
+pytestmark = one_worker(__name__)
 
 
 @pytest.fixture(scope="module")
