@@ -111,12 +111,16 @@ def test_estimators_and_fixed_values(tmp_path):
     scen = write_scenario(tmp_path, width=3, height=2, targets=((2, 1),))
     values = {}
     for est in ("cvar", "var", "map", "mean", "worst"):
-        report = json.loads(run("verify", scen, "--estimator", est, "--json", "--out", tmp_path / est).stdout)
+        report = json.loads(
+            run("verify", scen, "--estimator", est, "--json", "--no-html", "--out", tmp_path / est).stdout
+        )
         values[est] = report["estimates"]["q_gen"]["value"]
     assert values["cvar"] >= values["var"] and values["cvar"] >= values["mean"]
     assert values["worst"] >= values["var"]
     report = json.loads(
-        run("verify", scen, "--q-gen", "0.01", "--q-agg", "0.02", "--json", "--out", tmp_path / "fixed").stdout
+        run(
+            "verify", scen, "--q-gen", "0.01", "--q-agg", "0.02", "--json", "--no-html", "--out", tmp_path / "fixed"
+        ).stdout
     )
     assert report["estimates"]["q_gen"] == {**report["estimates"]["q_gen"], "value": 0.01, "estimator": "fixed"}
 

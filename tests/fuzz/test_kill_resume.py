@@ -98,11 +98,12 @@ def records(log: Path) -> list[dict]:
 
 @pytest.fixture(scope="module")
 def uninterrupted(tiny, tmp_path_factory):
-    """The mission and the campaign, each run once without a kill."""
+    """The mission and the campaign, each run once without a kill (the campaign in one process,
+    --workers 0: its result is the same on any cluster, and the killed ones run on a local cluster)."""
     root = tmp_path_factory.mktemp("uninterrupted")
     mission = start(["monitor", tiny, "--seed", SEED, "--log", root / "mission" / "mission.jsonl"])
     mission_err = mission.communicate(timeout=300)[1].decode()
-    campaign = start(["campaign", tiny, "--runs", 3, "--seed", 0, "--out", root / "campaign"])
+    campaign = start(["campaign", tiny, "--runs", 3, "--seed", 0, "--workers", 0, "--out", root / "campaign"])
     campaign_err = campaign.communicate(timeout=300)[1].decode()
     assert mission.returncode in (0, 1, 5), mission_err
     assert campaign.returncode in (0, 1, 5), campaign_err

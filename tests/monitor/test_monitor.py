@@ -304,9 +304,9 @@ def _wait_for_lines(path: Path, n: int, proc, timeout=120.0) -> None:
         time.sleep(0.002)
 
 
-@pytest.mark.parametrize("kill_after", [2, 5])
-def test_sigkill_and_resume_gives_the_uninterrupted_log(tmp_path, kill_after):
-    """A real process, killed with SIGKILL mid-mission, then resumed from its log."""
+def test_sigkill_and_resume_gives_the_uninterrupted_log(tmp_path):
+    """A real process, killed with SIGKILL mid-mission (after 2 lines of its log), resumed, the
+    resumed process killed too (after 5 lines), resumed again: the log an uninterrupted run writes."""
     scen = write_scenario(
         tmp_path,
         **{
@@ -324,15 +324,16 @@ def test_sigkill_and_resume_gives_the_uninterrupted_log(tmp_path, kill_after):
     cmd = [sys.executable, "-m", "twinguard", "monitor", str(scen), "--seed", "11"]
     ref = tmp_path / "ref.jsonl"
     subprocess.run(cmd + ["--log", str(ref)], env=env, capture_output=True, check=False, timeout=300)
+    n_ref = len(ref.read_text().splitlines())
     killed = tmp_path / "killed.jsonl"
-    proc = subprocess.Popen(cmd + ["--log", str(killed)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _wait_for_lines(killed, kill_after, proc)
-    was_running = proc.poll() is None
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert was_running, "the mission ended before it could be killed; make it longer"
-    n_before = killed.read_bytes().count(b"\n")
-    assert n_before < len(ref.read_text().splitlines())
+    for kill_after, args in ((2, ["--log", str(killed)]), (5, ["--log", str(killed), "--resume"])):
+        proc = subprocess.Popen(cmd + args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        _wait_for_lines(killed, kill_after, proc)
+        was_running = proc.poll() is None
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        assert was_running, f"the mission ended before it could be killed after {kill_after} lines; make it longer"
+        assert killed.read_bytes().count(b"\n") < n_ref
     res = subprocess.run(
         [sys.executable, "-m", "twinguard", "monitor", str(scen), "--log", str(killed), "--resume"],
         env=env,
@@ -544,7 +545,10 @@ def test_constrained_monitor_meets_the_threshold_at_every_step(mission_model, tm
 def test_campaign_aggregates_its_missions_and_resumes(mission_model, tmp_path):
     path, s, mm = mission_model
     out = tmp_path / "camp"
-    r = CliRunner().invoke(main, ["campaign", str(path), "--runs", "4", "--seed", "10", "--out", str(out)])
+    # in this process (--workers 0): a campaign's missions are the same on any cluster
+    # (tests/campaign), what is checked here is the aggregation and the resume
+    args = ["campaign", str(path), "--runs", "4", "--seed", "10", "--workers", "0", "--out", str(out)]
+    r = CliRunner().invoke(main, args)
     c = valid(out / "campaign.json")
     codes = [mission_exit_code(m["outcome"], m["alerts"]) for m in c["missions"]]
     assert r.exit_code == campaign_exit_code(codes), r.output  # the most serious mission's code
@@ -555,7 +559,7 @@ def test_campaign_aggregates_its_missions_and_resumes(mission_model, tmp_path):
     assert c["crash_rate"]["k"] == sum(m["outcome"] == "crash" for m in c["missions"])
     assert sorted(p.name for p in out.glob("mission-seed*.jsonl")) == [f"mission-seed{i}.jsonl" for i in range(10, 14)]
     before = {p.name: p.read_text() for p in out.glob("*.jsonl")}
-    r = CliRunner().invoke(main, ["campaign", str(path), "--runs", "4", "--seed", "10", "--out", str(out)])
+    r = CliRunner().invoke(main, args)
     assert r.exit_code == campaign_exit_code(codes)
     assert {p.name: p.read_text() for p in out.glob("*.jsonl")} == before  # read back, not re-flown
     assert json.loads((out / "campaign.json").read_text())["missions"] == c["missions"]
@@ -697,12 +701,11 @@ def test_collision_avoidance_mission(tmp_path):
     }
 
 
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(pick=st.integers(0, 10_000), agg=st.integers(0, 6))
-def test_constrained_replanning_certifies_from_any_state(tmp_path_factory, pick, agg):
-    """verify --mode constrained --from-state: Storm's weighted-sum schedulers were wrong from moved
-    initial states; the certificate (LP, multi(), Storm's Pmax) must now agree from every state."""
-    folder = tmp_path_factory.mktemp("from")
+@pytest.fixture(scope="module")
+def mid_mission(tmp_path_factory):
+    """A 5 x 5 mission with two targets, and the states a mission can plan from (flying, not between
+    the two panels' sub-steps)."""
+    folder = tmp_path_factory.mktemp("mid")
     path = write_scenario(
         folder,
         **{
@@ -717,10 +720,16 @@ def test_constrained_replanning_certifies_from_any_state(tmp_path_factory, pick,
             "threshold": 0.7,
         },
     )
-    s = load_scenario(path)
-    mm = MissionModel(s, folder / "w")
-    flying = [i for i in range(len(mm.table)) if mm.status(i) == "flying" and not mm.intermediate[i]]
-    state = mm.valuation(flying[pick % len(flying)])
+    mm = MissionModel(load_scenario(path), folder / "w")
+    flying = [mm.valuation(i) for i in range(len(mm.table)) if mm.status(i) == "flying" and not mm.intermediate[i]]
+    return path, flying
+
+
+def _check_constrained_replanning(mid_mission, folder: Path, pick: int, agg: int) -> None:
+    """verify --mode constrained --from-state: Storm's weighted-sum schedulers were wrong from moved
+    initial states; the certificate (LP, multi(), Storm's Pmax) must now agree from every state."""
+    path, flying = mid_mission
+    state = flying[pick % len(flying)]
     arg = ",".join(f"{k}={v}" for k, v in state.items())
     r = CliRunner().invoke(
         main,
@@ -743,6 +752,20 @@ def test_constrained_replanning_certifies_from_any_state(tmp_path_factory, pick,
     report = json.loads(r.output[r.output.index("{") :])
     assert report["certificate"]["ok"], [c for c in report["certificate"]["checks"] if not c["ok"]]
     assert report["from_state"] == state
+
+
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(pick=st.integers(0, 10_000), agg=st.integers(0, 6))
+def test_constrained_replanning_certifies_from_any_state(mid_mission, tmp_path_factory, pick, agg):
+    _check_constrained_replanning(mid_mission, tmp_path_factory.mktemp("from"), pick, agg)
+
+
+@pytest.mark.slow
+@settings(max_examples=24, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(pick=st.integers(0, 10_000), agg=st.integers(0, 6))
+def test_constrained_replanning_certifies_from_many_states(mid_mission, tmp_path_factory, pick, agg):
+    """The same from more states (the default run checks four)."""
+    _check_constrained_replanning(mid_mission, tmp_path_factory.mktemp("from"), pick, agg)
 
 
 def test_review_edge_cases(mission_model, tmp_path):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from markupsafe import escape
 
@@ -300,20 +300,34 @@ def benign_pages(runs, tmp_path_factory):
     return out
 
 
-@settings(max_examples=12, deadline=None)
+def _check_escaped(runs, benign_pages, kind: str, text: str) -> None:
+    edit = _edit_report if kind == "verify" else _edit_log
+    with tempfile.TemporaryDirectory() as tmp:
+        page = _render_copy(runs[kind], Path(tmp), edit(text))
+    _assert_escaped(page, text, benign_pages[kind])
+
+
+# each example renders a whole report with its figures: a few in the default run (one of them holds
+# every markup of MARKUP), more with -m slow
+@settings(max_examples=5, deadline=None)
 @given(text=free_text)
+@example(text="".join(MARKUP))
 def test_text_from_a_report_is_escaped(runs, benign_pages, text):
-    with tempfile.TemporaryDirectory() as tmp:
-        page = _render_copy(runs["verify"], Path(tmp), _edit_report(text))
-    _assert_escaped(page, text, benign_pages["verify"])
+    _check_escaped(runs, benign_pages, "verify", text)
 
 
-@settings(max_examples=4, deadline=None)
+@settings(max_examples=1, deadline=None)
 @given(text=free_text)
+@example(text="".join(MARKUP))
 def test_text_from_a_mission_log_is_escaped(runs, benign_pages, text):
-    with tempfile.TemporaryDirectory() as tmp:
-        page = _render_copy(runs["monitor"], Path(tmp), _edit_log(text))
-    _assert_escaped(page, text, benign_pages["monitor"])
+    _check_escaped(runs, benign_pages, "monitor", text)
+
+
+@pytest.mark.slow
+@settings(max_examples=40, deadline=None)
+@given(kind=st.sampled_from(["verify", "monitor"]), text=free_text)
+def test_text_from_many_runs_is_escaped(runs, benign_pages, kind, text):
+    _check_escaped(runs, benign_pages, kind, text)
 
 
 # --------------------------------------------------------------------------------------------

@@ -40,8 +40,9 @@ def test_paper_accuracy(paper_confusion):
 
 
 def test_accuracy_decreases_with_sigma():
+    # 10 noisy realisations per state are enough to order them: 0.99 > 0.76 > 0.58 (30 give 0.99, 0.76, 0.57)
     acc = [
-        confusion_matrix(SensorModel(sigma=s, n_realisations=30), use_cache=False).accuracy for s in (2.5, 10.0, 20.0)
+        confusion_matrix(SensorModel(sigma=s, n_realisations=10), use_cache=False).accuracy for s in (2.5, 10.0, 20.0)
     ]
     assert acc[0] > acc[1] > acc[2], acc
     assert acc[0] > 0.95 and acc[2] < 0.7
