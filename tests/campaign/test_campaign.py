@@ -155,12 +155,13 @@ def test_workers_and_scheduler_exclude_each_other(small, tmp_path):
 
 def test_a_constrained_campaign_flies_on_a_local_cluster_like_in_process(small, tmp_path):
     """Constrained planning forks (Storm's multi() under its time limit): the cluster's workers are
-    not daemons, so the missions fly there as they do in this process."""
+    not daemons, so the missions fly there as they do in this process. (One worker flies both: that
+    missions spread over several workers alike is test_a_worker_killed_mid_campaign_loses_nothing's.)"""
     args = ("campaign", small, "--runs", 2, "--seed", 0, "--mode", "constrained", "--threshold", "0.8", "--no-html")
     here, there = tmp_path / "here", tmp_path / "there"
     p0 = twinguard(*args, "--workers", 0, "--out", here)
     _, err0 = p0.communicate(timeout=TIMEOUT)
-    p2 = twinguard(*args, "--workers", 2, "--out", there)
+    p2 = twinguard(*args, "--workers", 1, "--out", there)
     _, err2 = p2.communicate(timeout=TIMEOUT)
     assert "daemon" not in err2.decode() and "internal error" not in err2.decode(), err2.decode()
     assert p2.returncode == p0.returncode and p0.returncode in (0, 1, 5, 6), err0.decode()
