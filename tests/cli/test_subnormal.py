@@ -5,6 +5,7 @@ refuses one alike, with the range, before any work; 0 and the smallest normal do
 
 from __future__ import annotations
 
+import json
 import re
 import sys
 
@@ -70,6 +71,10 @@ def test_the_smallest_normal_double_and_zero_are_accepted(tmp_path):
         r = run("verify", "--q-gen", q_gen, "--q-agg", q_agg, "--out", out, "--no-html")
         assert r.exit_code in (0, 1, 3), r.output
         assert (out / "report.json").is_file()
+        report = json.loads((out / "report.json").read_text())  # explained, or saying why not
+        assert (out / "explanation.json").is_file() != ("explanation_omitted" in report), report.get(
+            "explanation_omitted"
+        )
 
 
 def test_a_scenario_and_a_props_file_are_held_to_the_same_rule(tmp_path):

@@ -4,7 +4,10 @@ process) when the target cannot be reached; models built from arrays."""
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
+import pytest
 import scipy.sparse as sp
 
 from twinguard.verifier import storm
@@ -44,3 +47,19 @@ def test_a_model_from_arrays_is_a_chain_or_an_mdp_with_its_labels():
     mdp = storm.model_of(two, np.array([0, 2, 3, 4, 5]), {"crash": TARGET}, 0)
     assert mdp.nr_states == 4 and mdp.nr_choices == 5
     assert mdp.model_type != dtmc.model_type
+
+
+@pytest.mark.parametrize("t", [1e-200, sys.float_info.min])
+def test_a_state_whose_best_path_underflows_is_cut_off_not_crashed_on(t):
+    """Storm's generator dies by SIGSEGV where a state's most probable path underflows to 0 (two
+    steps of probability 1e-200): such states are cut off; a path above the cut is still listed."""
+    # 0 -> 1 (t) or 4 (1 - t); 1 -> 2 (t) or 3 (1 - t); 2 the target; 3 and 4 absorbing
+    P = sp.csr_matrix(
+        np.array([[0, t, 0, 0, 1 - t], [0, 0, t, 1 - t, 0], [0, 0, 1, 0, 0], [0, 0, 0, 1, 0], [0, 0, 0, 0, 1.0]])
+    )
+    target = np.array([0, 0, 1, 0, 0], dtype=bool)
+    assert storm.most_probable_paths(P, 0, target, 3) == []  # the only path has probability t^2 == 0.0
+    also = target.copy()
+    also[3] = True  # 0 -> 1 -> 3 has probability t (1 - t), representable for t = 1e-200
+    found = storm.most_probable_paths(P, 0, also, 3)
+    assert [p for p, _ in found] == ([[0, 1, 3]] if t > 1e-300 else [])

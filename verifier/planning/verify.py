@@ -17,7 +17,7 @@ from twinguard.generator import Scenario, model_files, read_settings, settings_f
 from twinguard.verifier import storm
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.bounds import safety_clause, verdict_of
-from twinguard.verifier.core.errors import LimitError, UsageError
+from twinguard.verifier.core.errors import LimitError, ModelError, StormFailure, UsageError
 from twinguard.verifier.core.files import write_text
 from twinguard.verifier.core.options import (
     DEFAULT_CREDIBILITY,
@@ -354,10 +354,15 @@ def _verify_file(
     if opts.explain and report["results"] is not None:
         opts.say("explaining the verdict: crash paths, critical states, witness")
         t0 = time.perf_counter()
-        explanation = explain_verify_run(
-            None, report=report, built=built, spec=_explained_spec(built, opts), documents=done.documents
-        )
-        done.documents[EXPLANATION] = json_safe(explanation)  # written with the schedulers, on request
+        try:
+            explanation = explain_verify_run(
+                None, report=report, built=built, spec=_explained_spec(built, opts), documents=done.documents
+            )
+        except (ModelError, StormFailure) as e:  # Storm cannot explain this chain: the verdict stands without
+            report["explanation_omitted"] = str(e)
+            opts.say(f"no explanation: {e}")
+        else:
+            done.documents[EXPLANATION] = json_safe(explanation)  # written with the schedulers, on request
         report["timings"]["explain"] = time.perf_counter() - t0
     return done
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
 from stormpy.developer import storage
 from stormpy.developer import utility as storm_utility
 
@@ -17,6 +18,10 @@ from ._handles import Model
 
 INIT = "init"
 _TARGET = "twinguard_target"  # the label the path generator aims at (not a label of any model)
+# Storm's path generator dies by SIGSEGV when the most probable path to a state has a probability
+# that underflows to 0 (below about 1e-308); such states are cut off, with margin, below this
+# log-probability (about 1e-300).
+_LOG_REPRESENTABLE = -690.0
 
 
 def model_of(matrix: sp.csr_matrix, groups: np.ndarray, labels: dict[str, np.ndarray], initial: int) -> Model:
@@ -60,7 +65,9 @@ def most_probable_paths(P: sp.csr_matrix, initial: int, target: np.ndarray, k: i
     (bool[S]), most probable first: (the states from ``initial`` to the first target state, Storm's
     probability of the path). Fewer when fewer exist; none when no target state is reachable (Storm's
     generator crashes the process on a chain whose target is unreachable, so that is decided on the
-    graph first). A path may visit a state more than once; it ends at its first target state."""
+    graph first). A path may visit a state more than once; it ends at its first target state. A state
+    whose most probable path from ``initial`` is below about 1e-300 is cut off (Storm's generator
+    crashes on a probability that underflows), so no path listed is less probable than that."""
     if k < 1:
         raise ValueError(f"k must be positive, got {k}")
     target = np.asarray(target, dtype=bool)
@@ -69,6 +76,9 @@ def most_probable_paths(P: sp.csr_matrix, initial: int, target: np.ndarray, k: i
     P = sp.csr_matrix(P)
     P.eliminate_zeros()
     if not can_reach(P, target, np.ones(P.shape[0], dtype=bool))[initial]:
+        return []
+    P, target = _representable(P, target, initial)
+    if not target.any():
         return []
     chain = model_of(P, np.arange(P.shape[0] + 1), {_TARGET: target}, initial)
     generator = call(storm_utility.ShortestPathsGenerator, chain, _TARGET, what="preparing the k most probable paths")
@@ -89,3 +99,19 @@ def most_probable_paths(P: sp.csr_matrix, initial: int, target: np.ndarray, k: i
         states.reverse()  # the generator lists a path from its end
         out.append(([int(s) for s in states], probability))
     return out
+
+
+def _representable(P: sp.csr_matrix, target: np.ndarray, initial: int) -> tuple[sp.csr_matrix, np.ndarray]:
+    """``P`` with every state whose most probable path from ``initial`` has a log-probability below
+    :data:`_LOG_REPRESENTABLE` made absorbing (a self-loop) and not a target; the target too."""
+    weights = P.copy()
+    weights.data = -np.log(weights.data) + 1e-9  # a probability-1 step still weighs (an edge, not a gap)
+    best = -dijkstra(weights, directed=True, indices=[int(initial)])[0]
+    cut = ~(best >= _LOG_REPRESENTABLE)  # unreachable states (-inf) among them
+    if not cut.any():
+        return P, target
+    keep = sp.diags((~cut).astype(float)) @ P
+    loops = sp.diags(cut.astype(float))
+    out = sp.csr_matrix(keep + loops)
+    out.eliminate_zeros()
+    return out, target & ~cut
