@@ -91,8 +91,12 @@ def test_write_writes_the_files_of_the_command(default, tmp_path):
     paths = default.write(api)
     assert paths == (api / "report.json", api / "report.md", api / "report.html")
     assert _files(api) == _files(cli) and {"uav_delivery.prism", "policy_map.json", ".twinguard"} < _files(api)
-    for name in _files(cli) - {"report.json", "report.md", "report.html"}:  # no wall-clock field in these
+    clocked = {"report.json", "report.md", "report.html", "explanation.json"}
+    for name in _files(cli) - clocked:  # no wall-clock field in these
         assert (api / name).read_bytes() == (cli / name).read_bytes(), name
+    e_api, e_cli = (json.loads((d / "explanation.json").read_text()) for d in (api, cli))
+    assert {**e_api, "timings": None} == {**e_cli, "timings": None}
+    assert dict(default.explanation or {}) == e_api  # the result holds the explanation it writes
     a, c = (json.loads((d / "report.json").read_text().replace(str(d), "OUT")) for d in (api, cli))
     assert _without(a) == _without(c)
     assert a["scheduler"]["path"] == "OUT/scheduler.json" and a["model"]["prism"] == "OUT/uav_delivery.prism"

@@ -59,7 +59,10 @@ def _solve(tmp_path, n, actions, p_fraction):
     for name, pol in (("optimal", res.optimal), ("deterministic", res.deterministic), ("safest", res.safest)):
         if pol is not None:
             path = tmp_path / f"scheduler_{name}.json"
-            schedulers.export_policy(solver.pm, pol, mdp, built.program, built.variables, path, objective=name)
+            doc, _ = schedulers.policy_document(
+                solver.pm, pol, mdp, built.program, built.variables, path.name, objective=name
+            )
+            schedulers.write_document(path, doc)
             doc = valid(path)
             assert all(row[-1] for row in doc["states"])  # a distribution at every state it reaches
     return analysis, res, p

@@ -92,7 +92,7 @@ def test_the_scheduler_is_data_until_it_is_written(pmdp, tmp_path):
     assert list(tmp_path.iterdir()) == [pmdp]  # computing wrote nothing
     out = tmp_path / "out"
     out.mkdir()
-    assert v.write_files(out) == [out / "scheduler.json"]
+    assert v.write_files(out) == [out / "scheduler.json", out / "explanation.json"]
     assert json.loads((out / "scheduler.json").read_text()) == v.documents["scheduler.json"]
     assert v.report_in(out)["scheduler"]["path"] == str(out / "scheduler.json")
     assert v.report["scheduler"]["path"] == "scheduler.json"  # the stored report is left as it was

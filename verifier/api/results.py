@@ -13,7 +13,7 @@ from typing import Any
 from twinguard.verifier.core.bounds import Bounds
 from twinguard.verifier.core.files import prepare_run_folder
 from twinguard.verifier.core.runs import json_safe
-from twinguard.verifier.planning import EXIT_CODES, Verification
+from twinguard.verifier.planning import EXIT_CODES, EXPLANATION, Verification
 
 
 def _frozen(d: Mapping[str, Any] | None) -> Mapping[str, Any]:
@@ -114,6 +114,7 @@ class VerifyResult:
     scheduler: str | None
     schedulers: Mapping[str, SchedulerFile] = field(repr=False)
     policy_map: SchedulerFile | None = field(repr=False)
+    explanation: Mapping[str, Any] | None = field(repr=False)  # explanation.json's data (None: not explained)
     timings: Mapping[str, float] = field(repr=False)
     verification: Verification = field(repr=False, compare=False)  # the data write() writes
 
@@ -143,7 +144,8 @@ class VerifyResult:
         if robust is not None:
             safety, cost = robust["plan"]["safety_at_estimates"], robust["plan"]["cost_at_estimates"]
             scheduler = robust["scheduler"]["path"]
-        docs = {n: SchedulerFile(n, _frozen(d)) for n, d in v.documents.items()}
+        docs = {n: SchedulerFile(n, _frozen(d)) for n, d in v.documents.items() if n != EXPLANATION}
+        explanation = v.documents.get(EXPLANATION)
         policy_map = docs.pop(r["policy_map"]) if r.get("policy_map") in docs else None
         model = r["model"]
         return cls(
@@ -180,6 +182,7 @@ class VerifyResult:
             scheduler=scheduler,
             schedulers=_frozen(docs),
             policy_map=policy_map,
+            explanation=None if explanation is None else _frozen(explanation),
             timings=_frozen(r["timings"]),
             verification=v,
         )

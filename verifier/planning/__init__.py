@@ -21,6 +21,7 @@ from .certificate import Certificate, agree
 from .checker import Analysis, Checker
 from .constrained import ConstrainedResult, Solver
 from .estimates import estimates_for
+from .explain_runs import EXPLANATION
 from .spec import Spec
 from .verification import Verification
 from .verify import EXIT_CODES, VerifyOptions, check_scenario_options, verify_built, verify_prism, verify_scenario
@@ -44,4 +45,5 @@ __all__ = [
     "verify_scenario",
     "verify_prism",
     "EXIT_CODES",
+    "EXPLANATION",
 ]

@@ -150,6 +150,15 @@ def scheduler_of(doc: object, path: str) -> StoredScheduler:
     )
 
 
+ROBUST_PLAN = "the robust plan of the run (report.json: robust)"  # why a scheduler was picked
+VERDICT_SCHEDULER = "the scheduler the run's verdict is about (report.json: scheduler)"
+
+
+def verdict_reason(report: dict) -> str:
+    """Why :func:`verdict_scheduler` picks the scheduler it names."""
+    return ROBUST_PLAN if isinstance(report.get("robust"), dict) else VERDICT_SCHEDULER
+
+
 def verdict_scheduler(report: dict) -> str | None:
     """The file name of the scheduler a verify report's verdict is about: the robust plan's for a
     robust run, else the reported scheduler's (None: the report names none)."""
@@ -182,10 +191,10 @@ def verdict_scheduler_file(report: dict | None, run_dir: Path) -> tuple[Path, st
         )
     if report is not None:
         if isinstance(report.get("robust"), dict) and (run_dir / "scheduler_robust.json").is_file():
-            return run_dir / "scheduler_robust.json", "the robust plan of the run (report.json: robust)"
+            return run_dir / "scheduler_robust.json", ROBUST_PLAN
         name = verdict_scheduler({k: v for k, v in report.items() if k != "robust"})
         if name and (run_dir / name).is_file():
-            return run_dir / name, "the scheduler the run's verdict is about (report.json: scheduler)"
+            return run_dir / name, VERDICT_SCHEDULER
     if len(found) == 1:
         return found[0], "the only scheduler*.json of the folder"
     raise UsageError(

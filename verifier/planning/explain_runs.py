@@ -31,6 +31,7 @@ from .evaluate import (
     find_model,
     read_scheduler,
     scheduler_of,
+    verdict_reason,
     verdict_scheduler,
     verdict_scheduler_file,
 )
@@ -86,7 +87,7 @@ def explain_verify_run(
         name = verdict_scheduler(report)
         if name is None or name not in documents:
             raise UsageError("the verification has no scheduler its verdict is about")
-        sched_path, why = Path(name), "the scheduler the run's verdict is about"
+        sched_path, why = Path(name), verdict_reason(report)
         stored = scheduler_of(documents[name], name)
     else:
         sched_path, why = verdict_scheduler_file(report, Path(str(run_dir)))
