@@ -145,7 +145,7 @@ class Mission:
         precision: float = DEFAULT_PRECISION,
         max_states: int = DEFAULT_MAX_STATES,
         force: bool = False,
-    ):
+    ) -> None:
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(str(scenario))
         where = Path(folder) if folder is not None else Path(tempfile.mkdtemp(prefix="twinguard-mission-"))
         self.folder = prepare_run_folder(where, "monitor", force=force, inputs=(self.scenario.path,))
