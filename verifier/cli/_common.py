@@ -41,7 +41,9 @@ def guarded(fn):
             fail(str(e), e.exit_code)
         except click.exceptions.Exit:
             raise
-        except (KeyboardInterrupt, BrokenPipeError):
+        except KeyboardInterrupt as e:  # a command may say what the interrupted run left (how to resume)
+            fail(str(e.args[0]) if e.args and isinstance(e.args[0], str) else "interrupted", 130)
+        except BrokenPipeError:
             fail("interrupted", 130)
         except OSError as e:  # an output folder that cannot be written, a file that cannot be read
             where = f"{e.filename}: " if e.filename else ""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shlex
 import sys
 from pathlib import Path
 
@@ -112,7 +113,7 @@ def monitor(
             _progress.say(
                 f"simulating with seed {settings.seed}" + (" (the default; --seed N for another)" if default else "")
             )
-        result = _fly(mission, settings, log_path, s.name, resume)
+        result = _fly(mission, settings, log_path, s.name, resume, _resume_command(scenario, log_path))
     for note in result.notes:
         _progress.warn(f"note: {note}")
     if html:
@@ -148,12 +149,34 @@ def _log_path(out_dir: Path | None, log_path: Path | None, resume: bool) -> Path
     return log_path
 
 
-def _fly(mission, settings, log_path: Path, name: str, resume: bool):
+def _resume_command(scenario: str | None, log_path: Path) -> str:
+    """The command line that continues this mission from its log (its settings come from the log)."""
+    words = ["twinguard", "monitor"] + ([scenario] if scenario else []) + ["--resume", "--log", str(log_path)]
+    return " ".join(shlex.quote(w) for w in words)
+
+
+def _fly(mission, settings, log_path: Path, name: str, resume: bool, again: str):
     """The mission with its progress: a bar on a terminal (one unit a manoeuvre, ending at the real
-    number flown), one line a step off it; alerts and deviations always shown."""
+    number flown), one line a step off it; alerts and deviations always shown. Ctrl-C says how to
+    resume (``again``) once the log holds a step."""
+    last: list[int] = []
+    try:
+        return _fly_with_bar(mission, settings, log_path, name, resume, last)
+    except KeyboardInterrupt:
+        if not last:  # nothing logged: the run folder goes, there is nothing to resume
+            raise
+        stdin = " (with the same observations on stdin: the lines already logged are checked and skipped)"
+        raise KeyboardInterrupt(
+            f"interrupted after step t={last[-1]}, which the log keeps; resume with: {again}"
+            + (stdin if settings.observations == "-" else "")
+        ) from None
+
+
+def _fly_with_bar(mission, settings, log_path: Path, name: str, resume: bool, last: list[int]):
     with _progress.progress(settings.steps, f"flying {name}") as bar:
 
         def tell(rec):
+            last.append(rec["t"])
             if rec["t"] > 0:
                 if bar.done == 0 and rec["t"] > 1:
                     bar.start_at(rec["t"] - 1)  # a resumed mission

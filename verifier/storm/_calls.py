@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import os
 import re
+import signal
 import sys
 import tempfile
 from collections.abc import Iterator
@@ -32,9 +33,21 @@ def stage(text: str) -> None:
             pass
 
 
+def interruptible() -> None:
+    """Let Ctrl-C interrupt a blocking read again after Storm ran. Storm's model builder saves and
+    restores the SIGINT handler with C ``signal()``, which re-installs Python's handler with
+    SA_RESTART: a read waiting for input (a monitor reading an observation stream) is then restarted
+    by the kernel after the signal, and Python raises KeyboardInterrupt only when a line arrives.
+    ``siginterrupt`` clears the flag again (from any thread; the handler itself is Python's)."""
+    with contextlib.suppress(OSError, ValueError):
+        signal.siginterrupt(signal.SIGINT, True)
+
+
 @contextlib.contextmanager
 def storm_log() -> Iterator[dict]:
-    """Capture what Storm prints (on fd 1) while the block runs; ``log["text"]`` holds it after."""
+    """Capture what Storm prints (on fd 1) while the block runs; ``log["text"]`` holds it after.
+    Every model build runs in one (directly or through :func:`call`); leaving it makes Ctrl-C
+    interrupt blocking reads again (:func:`interruptible`)."""
     sys.stdout.flush()
     out = {"text": ""}
     saved = os.dup(1)
@@ -48,6 +61,7 @@ def storm_log() -> Iterator[dict]:
             os.close(saved)
             tmp.seek(0)
             out["text"] = tmp.read().decode(errors="replace")
+            interruptible()
 
 
 def storm_message(err: BaseException, log: str) -> str:

@@ -34,7 +34,7 @@ import stormpy
 from twinguard.verifier.core.bounds import Bounds
 from twinguard.verifier.core.errors import ModelError, StormFailure, UsageError
 
-from ._calls import call
+from ._calls import call, storm_log
 
 # an operator with a bound as Storm prints it: head, optimisation, comparison, threshold, " ["
 _BOUNDED = re.compile(r'(?<![\w"])(P|R(?:\{"[^"]*"\})?)(min|max)?(<=|<|>=|>)([-(0-9][^\[\]"A-Za-z]*?)\s*\[')
@@ -275,9 +275,10 @@ def _exact(model, program, formula, what: str) -> dict[int, Bounds] | None:
         return None
     prop = call(stormpy.parse_properties, str(formula), program, what=f"parsing {what}", error=UsageError)[0]
     try:
-        exact = stormpy.build_model[stormpy.Rational](
-            program, options=stormpy.BuilderOptions([prop, prop], build_full=True)
-        )
+        with storm_log():
+            exact = stormpy.build_model[stormpy.Rational](
+                program, options=stormpy.BuilderOptions([prop, prop], build_full=True)
+            )
     except RuntimeError:
         return None
     if exact.nr_states != model.nr_states or not exact.has_state_valuations():
