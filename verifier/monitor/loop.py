@@ -104,7 +104,7 @@ class Mission:
                 plan.rows,
                 self.mm.action_names,
                 self.mm.built,
-                self.mm.init,
+                self.mm.init if plan.state is None else plan.state,  # the map is the policy from there
                 path,
                 objective=f"{plan.record['plan']['policy']} at t={t}",
                 only=plan.ahead,

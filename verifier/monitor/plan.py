@@ -66,6 +66,7 @@ class Plan:
     rows: np.ndarray | None = None  # engine: the flown policy's row per state (for its map)
     solution: Solution | None = None  # engine: the min-cost solution at these estimates
     ahead: np.ndarray | None = None  # engine: the states ahead, where ``rows`` were planned
+    state: int | None = None  # the state it plans from (its policy map's initial state)
 
 
 def plan_at(
@@ -217,6 +218,7 @@ def _plan_engine(
         rows=policy.rows,
         solution=sol,
         ahead=ahead,
+        state=s,
     )
 
 
@@ -285,7 +287,9 @@ def _plan_robust(mm: MissionModel, s: int, posteriors: dict, settings: MissionSe
             "chain_states": cert["chain_states"],
         },
     }
-    return Plan(record={"plan": rec, "timings": t}, choice=int(chosen.rows[s]), distribution=None, rows=chosen.rows)
+    return Plan(
+        record={"plan": rec, "timings": t}, choice=int(chosen.rows[s]), distribution=None, rows=chosen.rows, state=s
+    )
 
 
 def _max_safety(plan, cert: dict) -> Bounds:
@@ -333,7 +337,9 @@ def _plan_storm(
     rec.update(
         gap=gap(Bounds.of_dict(cost), a.min_cost), policy=name, safety=safety, expected_cost_to_go=cost, alert=alert
     )
-    return Plan(record={"plan": rec, "timings": t}, choice=choice, distribution=distribution, mdp=mdp, analysis=a)
+    return Plan(
+        record={"plan": rec, "timings": t}, choice=choice, distribution=distribution, mdp=mdp, analysis=a, state=s
+    )
 
 
 def _penalty(mm: MissionModel, s: int, a, threshold: float):
