@@ -9,8 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
+from twinguard.verifier.core import schemas
 from twinguard.verifier.core.bounds import verdict_of
 from twinguard.verifier.core.missionlog import read_log, strip_internal
+from twinguard.verifier.core.options import point_estimator
 
 from . import figures as fg
 from ._common import (
@@ -41,7 +43,7 @@ def render_mission(run_dir: Path, log: Path, *, html: bool, md: bool) -> list[Pa
     listed = files(
         run_dir,
         [
-            (log.name, "the mission log (twinguard.mission-log/1)"),
+            (log.name, f"the mission log ({header.get('schema') or schemas.MISSION_LOG})"),
             ("report.md", "the report as Markdown"),
             (prism, "the PRISM model"),
             (f"{m['name']}.props", "its properties"),
@@ -158,6 +160,7 @@ def _mission_view(log: Path, header: dict, steps: list[dict], summary: dict | No
         "verdict_line": line,
         "tone": tone,
         "settings": header.get("settings") or {},
+        "point_estimator": point_estimator((header.get("settings") or {}).get("estimator") or ""),
         "summary_rows": _summary_rows(header, steps, summary),
         "posterior_rows": _posterior_rows(header, steps, summary),
         "model_rows": _model_rows(header, name),
@@ -406,7 +409,7 @@ def _betas_figure(figs, notes, figdir: Path, header: dict, steps: list[dict], su
                 "prior": (pr["alpha"], pr["beta"]) if isinstance(pr, dict) else None,
                 "posterior": (d["alpha"], d["beta"]),
                 "alpha": settings.get("alpha") or 0.25,
-                "estimator": settings.get("estimator"),
+                "estimator": point_estimator(settings.get("estimator") or ""),
                 "estimate": d.get("estimate", last_est.get(p)),
                 "true": d.get("true", true_q.get(p)),
             }

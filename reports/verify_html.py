@@ -129,7 +129,7 @@ def _risk_measures(r: dict) -> dict[str, dict]:
 def _file_entries(run_dir: Path, r: dict, prism: str | None, sched: str | None) -> list[tuple]:
     """(file name, what it is) of every file a verify run may hold, in the page's order."""
     entries = [
-        ("report.json", "the report as data (twinguard.safety-report/1)"),
+        ("report.json", f"the report as data ({r.get('schema') or schemas.REPORT})"),
         ("report.md", "the report as Markdown"),
         (prism, "the PRISM model that was checked"),
         (Path(prism).with_suffix(".props").name if prism else None, "its properties"),

@@ -34,6 +34,7 @@ WRITTEN = {
     schemas.PREDICTION,
     schemas.SENSORS,
     schemas.CAMPAIGN,
+    schemas.CAMPAIGN_TIMINGS,
     schemas.SWEEP,
     schemas.INSPECT,
     schemas.MISSION_SUMMARY,
@@ -497,6 +498,17 @@ def test_a_campaign_follows_its_schema(campaign):
     doc = load(campaign / "campaign.json")
     doc["actual_cost"]["ci95"] = [1.0]
     assert refused(doc).field == "$.actual_cost.ci95"
+
+
+def test_a_campaign_s_timings_follow_their_schema(campaign):
+    assert validate_file(campaign / "timings.json") == schemas.CAMPAIGN_TIMINGS
+    doc = load(campaign / "timings.json")
+    assert doc["last_run"]["finished"] is True and len(doc["missions"]) == 2
+    doc["missions"]["0"]["steps"] = 0
+    assert refused(doc).field == "$.missions['0'].steps"
+    doc = load(campaign / "timings.json")
+    doc["missions"]["x"] = doc["missions"]["0"]
+    assert refused(doc).field == "$.missions"
 
 
 def _sweep_of(campaign_doc: dict) -> dict:

@@ -234,7 +234,8 @@ def test_verify_robust_reports_the_box_and_the_worst_case_next_to_the_point_resu
     region = r["region"]
     assert region["mass"] == pytest.approx(0.9) and set(region["parameters"]) == {"q_gen", "q_agg"}
     for name, (lo, hi) in region["parameters"].items():
-        assert 0 < lo < r["estimates"][name]["value"] < hi < 1 and r["estimates"][name]["estimator"] == "robust"
+        assert 0 < lo < r["estimates"][name]["value"] < hi < 1
+        assert r["estimates"][name]["estimator"] == "cvar"  # the point results beside the box: CVaR's
     ws, wc = r["results"]["worst_case_safety"], r["results"]["worst_case_cost"]
     assert ws["lower"] <= ws["value"] <= ws["upper"] and wc["lower"] <= wc["value"] <= wc["upper"]
     rb = r["robust"]

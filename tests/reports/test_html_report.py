@@ -156,6 +156,18 @@ def test_report_folder_is_complete_and_self_contained(runs, kind):
     assert page.index('id="verdict"') < page.index("<section")
 
 
+@pytest.mark.parametrize("kind", ["verify", "monitor"])
+def test_the_file_list_names_the_format_each_document_is_in(runs, kind):
+    d = runs[kind]
+    main_file, what = (
+        ("mission.jsonl", "the mission log") if kind == "monitor" else ("report.json", "the report as data")
+    )
+    text = (d / main_file).read_text()
+    schema = json.loads(text.splitlines()[0] if kind == "monitor" else text)["schema"]
+    text = " ".join("".join(_parse((d / "report.html").read_text(encoding="utf-8")).text).split())
+    assert f"{main_file} \u2014 {what} ({schema})" in text
+
+
 def test_not_a_run_is_a_usage_error(tmp_path):
     with pytest.raises(UsageError, match="neither report.json nor mission.jsonl"):
         render_run(tmp_path)

@@ -10,6 +10,7 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from twinguard.verifier.core import schemas
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.files import prepare_run_folder, write_bytes, write_text
 from twinguard.verifier.core.missionlog import read_log
@@ -122,6 +123,7 @@ class Campaign:
 
     def _write_timings(self, wall_seconds: float, workers: int | None) -> None:
         doc = {
+            "schema": schemas.CAMPAIGN_TIMINGS,
             "kind": "campaign-timings",
             "note": "wall-clock figures: they differ between identical runs",
             "last_run": {

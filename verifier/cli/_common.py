@@ -231,34 +231,39 @@ def json_option(help: str = "Print the result as JSON on stdout (nothing else go
     return deco
 
 
-def q_options(f):
+def q_options(f=None, *, instead: str = "overrides the estimator"):
     """``--q-gen``, ``--q-agg`` and ``--param NAME=Q``: damage probabilities in the closed range
-    [0, 1], the same for every command that takes them."""
-    for o in reversed(
-        [
-            click.option(
-                "--q-gen",
-                type=PROBABILITY,
-                metavar="Q",
-                help="Fix q_gen, in [0, 1] (overrides the estimator).",
-            ),
-            click.option(
-                "--q-agg",
-                type=PROBABILITY,
-                metavar="Q",
-                help="Fix q_agg, in [0, 1] (overrides the estimator).",
-            ),
-            click.option(
-                "--param",
-                "params",
-                multiple=True,
-                metavar="NAME=Q",
-                help="Fix any parameter, in [0, 1] (repeatable, or comma separated).",
-            ),
-        ]
-    ):
-        f = o(f)
-    return f
+    [0, 1], the same for every command that takes them; ``instead`` says what a value given
+    replaces (``@q_options(instead="instead of the run's estimates")``)."""
+
+    def deco(f):
+        for o in reversed(
+            [
+                click.option(
+                    "--q-gen",
+                    type=PROBABILITY,
+                    metavar="Q",
+                    help=f"Fix q_gen, in [0, 1] ({instead}).",
+                ),
+                click.option(
+                    "--q-agg",
+                    type=PROBABILITY,
+                    metavar="Q",
+                    help=f"Fix q_agg, in [0, 1] ({instead}).",
+                ),
+                click.option(
+                    "--param",
+                    "params",
+                    multiple=True,
+                    metavar="NAME=Q",
+                    help="Fix any parameter, in [0, 1] (repeatable, or comma separated).",
+                ),
+            ]
+        ):
+            f = o(f)
+        return f
+
+    return deco(f) if f is not None else deco
 
 
 def fixed_values(

@@ -17,7 +17,7 @@ from ._main import main
 
 @main.command(short_help="A stored scheduler's safety and cost at another q, or over a box of q (sound bounds).")
 @click.argument("target", metavar="RUN_DIR|SCHEDULER.json")
-@q_options
+@q_options(instead="evaluate there instead of at the run's estimates")
 @click.option(
     "--region",
     metavar="LO<=NAME<=HI,...",
@@ -54,10 +54,10 @@ from ._main import main
     show_default=True,
     help="Relative precision of the sound value iterations.",
 )
-@json_option("Print the evaluation as JSON on stdout.")
+@json_option("Print the evaluation as JSON on stdout (schema twinguard.evaluation/1).")
 @guarded
 def evaluate(target, q_gen, q_agg, params, region, from_state, model, consts, threshold, precision, as_json):
-    """Evaluate the scheduler of TARGET (a run folder of verify: the scheduler its verdict is about,
+    """Evaluate the scheduler of RUN_DIR|SCHEDULER.json (a run folder of verify: the scheduler its verdict is about,
     scheduler_robust.json for a robust run; or a scheduler*.json, deterministic or randomised) on
     its model (the folder's NAME.prism, or --model).
 

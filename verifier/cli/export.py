@@ -29,7 +29,7 @@ from ._main import main
 
 
 @main.command(short_help="Write the instantiated model, or a scheduler's induced chain, as DRN, dot or PRISM files.")
-@click.argument("model", metavar="SCENARIO|FILE.prism", required=False)
+@click.argument("model", metavar="[SCENARIO|FILE.prism]", required=False)
 @click.option(
     "--format",
     "fmt",
@@ -90,7 +90,7 @@ def export(
     max_states,
     time_limit,
 ):
-    """Write MODEL (a scenario, by default uav_delivery, or a PRISM file) instantiated at the values
+    """Write SCENARIO|FILE.prism (a scenario, by default uav_delivery, or a PRISM file) instantiated at the values
     verify uses, or with --scheduler the chain a stored scheduler induces on it, to a file other tools
     load: `storm --explicit-drn FILE.drn`, `prism -importmodel FILE.tra,lab,sta` (with the reward
     file), `dot -Tsvg FILE.dot`.

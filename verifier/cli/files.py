@@ -35,7 +35,7 @@ from ._main import main
 @click.argument("scenario", required=False)
 @out_option("Folder for NAME.prism and NAME.props.", default=Path("."), show_default=True)
 @force_option
-@json_option("Print the written files as JSON: {\"scenario\", \"prism\", \"props\"}.")
+@json_option("Print the written files as JSON: {\"scenario\", \"source\", \"prism\", \"props\"}.")
 @guarded
 def generate(scenario, out_dir, force, as_json):
     """Render SCENARIO (a bundled name such as uav_delivery, the default, or a .toml file) to
@@ -121,8 +121,9 @@ def inspect(target, consts, as_json, no_build, max_states, time_limit):
 @json_option("Print the written files as JSON: {\"run\", \"written\": [...]}.")
 @guarded
 def report(run_dir, html, md, as_json):
-    """Re-render the report of a stored run (a `verify --out` folder or a `monitor` folder) from the
-    JSON documents in it, into the same folder (RUN_DIR is where it writes).
+    """Re-render the report of a stored run from the JSON documents in it, into the same folder
+    (RUN_DIR is where it writes): the folder of `twinguard verify`, `twinguard monitor` (or its
+    mission log), `twinguard campaign` or `twinguard sweep`.
 
     Exit codes: 0 written, 2 bad input."""
     from twinguard.reports import render_run
@@ -141,7 +142,8 @@ def report(run_dir, html, md, as_json):
 @json_option("Print [{\"name\", \"model\", \"description\", \"path\"}, ...] as JSON.")
 @guarded
 def scenarios(as_json):
-    """List the bundled scenarios: name, model and description (any of them is a SCENARIO argument).
+    """List the bundled scenarios, each name with its description (any of them is a SCENARIO
+    argument); --json also gives each one's model and path.
 
     Exit codes: 0."""
     rows = []

@@ -1,4 +1,4 @@
-"""The live page: ``twinguard serve DIR`` (any stored run, campaign or sweep folder) and the
+"""The live page: ``twinguard serve DIR`` (a mission, campaign or sweep folder) and the
 ``--serve`` option of ``twinguard monitor`` (the mission being flown)."""
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ def live_page(address: str | None, log: Path) -> Iterator[object | None]:
         server.stop()
 
 
-@main.command(short_help="Serve a run, campaign or sweep folder as a live page in the browser.")
+@main.command(short_help="Serve a mission, campaign or sweep folder as a live page in the browser.")
 @click.argument("folder", type=click.Path(path_type=Path))
 @click.option(
     "--port",

@@ -77,7 +77,7 @@ def _notes(results) -> None:
             warn(f"error: mission seed {f.seed} of {r.doc['scenario']} ({r.path.parent}): {f.error}")
 
 
-@main.command()
+@main.command(short_help="Fly many seeded missions on a Dask cluster: cost reduction, goal and crash rates (95 % CIs).")
 @click.argument("scenario", required=False)
 @monitor_options
 @click.option("--runs", type=click.IntRange(1), default=20, show_default=True, help="Number of missions.")
@@ -146,7 +146,7 @@ def campaign(scenario, runs, seed0, out_dir, workers, scheduler, max_states, for
     sys.exit(result.exit_code)
 
 
-@main.command()
+@main.command(short_help="A campaign for every configuration of a grid over scenario fields (--set KEY=V1,V2).")
 @click.argument("scenario")
 @click.option(
     "--set",

@@ -184,12 +184,13 @@ def verify(
     html,
     explain,
 ):
-    """Verify TARGET (a bundled scenario name, the default uav_delivery; a scenario .toml; or a PRISM
-    MDP file) and write into OUT: report.json, report.md, report.html with figures/, policy_map.json,
-    explanation.json (unless --no-explain), the rendered NAME.prism and NAME.props (a scenario), and
-    the schedulers -- penalty mode:
-    scheduler.json; constrained mode: scheduler_constrained.json (randomised),
-    scheduler_constrained_deterministic.json, scheduler_max_safety.json, scheduler_min_cost.json.
+    """Verify SCENARIO|FILE.prism (a bundled scenario name, the default uav_delivery; a scenario
+    .toml; or a PRISM MDP file) and write into OUT: report.json, report.md, report.html with
+    figures/, policy_map.json, explanation.json (unless --no-explain), the rendered NAME.prism and
+    NAME.props (a scenario), and the schedulers -- penalty mode: scheduler.json; constrained mode:
+    scheduler_constrained.json (randomised), scheduler_constrained_deterministic.json,
+    scheduler_max_safety.json, scheduler_min_cost.json; --estimator robust: also
+    scheduler_robust.json (the robust plan).
 
     A PRISM file has no priors: give its parameters values (--q-gen/--q-agg, --param NAME=Q) or a
     posterior (--posterior NAME=A:B with a risk-measure --estimator).

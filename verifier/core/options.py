@@ -13,6 +13,13 @@ RISK_MEASURES = ("cvar", "var", "map", "mean", "worst")
 # robust: plan against every q of a credible box of the posteriors (twinguard.verifier.planning.robust); the
 # point results next to it are at the CVaR estimates
 ROBUST = "robust"
+
+
+def point_estimator(estimator: str) -> str:
+    """The risk measure of a run's point estimates: the estimator itself, CVaR for a robust run."""
+    return "cvar" if estimator == ROBUST else estimator
+
+
 # what instantiates a parameter in `verify`: a risk measure, a value given on the command line, or
 # the credible box (robust)
 ESTIMATORS = RISK_MEASURES + ("fixed", ROBUST)

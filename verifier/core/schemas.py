@@ -11,6 +11,7 @@ MISSION_LOG_1 = "twinguard.mission-log/1"  # the same without the hash chain (re
 PREDICTION = "twinguard.prediction/1"  # prediction.json of `twinguard predict`
 SENSORS = "twinguard.sensors/1"  # sensors.json of `twinguard sensors`: the confusion model
 CAMPAIGN = "twinguard.campaign/1"  # campaign.json of `twinguard campaign`: statistics of missions
+CAMPAIGN_TIMINGS = "twinguard.campaign-timings/1"  # timings.json of a campaign: its wall-clock figures
 SWEEP = "twinguard.sweep/1"  # sweep.json of `twinguard sweep`: one campaign per configuration
 INSPECT = "twinguard.inspect/1"  # `twinguard inspect --json`: what a PRISM file declares and builds
 MISSION_SUMMARY = "twinguard.mission-summary/1"  # `twinguard monitor --json`: the mission's summary

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from twinguard.verifier.core import risk
 from twinguard.verifier.core.errors import UsageError
-from twinguard.verifier.core.options import DEFAULT_ALPHA, DEFAULT_EPSILON, ROBUST
+from twinguard.verifier.core.options import DEFAULT_ALPHA, DEFAULT_EPSILON, ROBUST, point_estimator
 
 
 def estimates_for(
@@ -59,8 +59,8 @@ def estimates_for(
             raise UsageError(
                 f"parameter {name} has no prior to estimate it from", hint=f"give its value with --param {name}=Q"
             )
-        elif estimator == ROBUST:  # the point results next to the box are the CVaR plan's
-            value, how, level = risk.cvar(posterior, alpha), ROBUST, alpha
+        elif estimator == ROBUST:  # the point results next to the box are the CVaR plan's: say so
+            value, how, level = risk.cvar(posterior, alpha), point_estimator(ROBUST), alpha
         else:
             value = risk.estimate(posterior, estimator, alpha=alpha, epsilon=epsilon)
             how = estimator
