@@ -136,8 +136,9 @@ def test_a_structural_constant_sets_the_size(n):
 
 
 def test_an_open_structural_constant_is_a_model_error():
-    with pytest.raises(ModelError, match="undefined constant\\(s\\) N fix the model's structure"):
+    with pytest.raises(ModelError, match="the constant N has no value, and the model cannot be built") as e:
         storm.build(DATA / "open_const.prism")
+    assert e.value.hint == "give it with --const N=VALUE"
 
 
 @pytest.mark.parametrize("consts, name, line", [({"H": "1"}, "s", 5), ({"H": "2"}, "g", 3)])

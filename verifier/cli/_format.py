@@ -61,7 +61,9 @@ def format_description(d: dict) -> str:
         lines.append(f"module {m['name']} ({m['commands']} commands):")
         for v in m["variables"]:
             rng = f"[{v['range'][0]}..{v['range'][1]}]" if v["range"] else "bool"
-            lines.append(f"  {v['name']} : {rng} init {v['init']}")
+            lines.append(f"  {v['name']} : {rng}" + (f" init {v['init']}" if v["init"] is not None else ""))
+    if d.get("initial_states"):
+        lines.append(f"initial states (init ... endinit): {d['initial_states']}")
     lines.append("labels:")
     for lab in d["labels"]:
         lines.append(f"  \"{lab['name']}\" = {lab['expression']}")

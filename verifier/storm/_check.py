@@ -59,7 +59,19 @@ def widened(b: Bounds, relative: float) -> Bounds:
     return Bounds(b.value, lo, hi)
 
 
-def _sound(x, what: str, model=None) -> Bounds:
+# why Storm's sound engine may leave a value without bounds, by the kind of property
+_UNBOUNDED_REWARD = (
+    "this happens e.g. for a minimal expected reward with a zero-reward loop (an end component); "
+    "make every loop cost, or leave the property out"
+)
+_UNBOUNDED_PATH = (
+    "Storm checks a path formula that nests temporal operators (X X, F G, X F ...) as LTL, through an "
+    "automaton, without sound bounds; write one temporal operator per P (nested P operators are settled "
+    "soundly), or leave the property out"
+)
+
+
+def _sound(x, what: str, model=None, *, hint: str = _UNBOUNDED_REWARD) -> Bounds:
     """Storm's value with its sound bounds. Storm's sound engine returns a value without bounds
     where it cannot bound it (e.g. a minimal reward with a zero-reward end component); a value
     without bounds is never decided as if it were exact. One exception: on a Markov chain (no
@@ -73,8 +85,7 @@ def _sound(x, what: str, model=None) -> Bounds:
         raise ModelError(
             f"Storm's sound engine gave {what} a value ({float(x.value):.10g}) without sound bounds, "
             "so twinguard cannot decide it",
-            hint="this happens e.g. for a minimal expected reward with "
-            "a zero-reward loop (an end component); make every loop cost, or leave the property out",
+            hint=hint,
         )
     return Bounds.of(x)
 
@@ -285,6 +296,12 @@ def prepare_property(text: str, prop) -> UserProperty:
             hint="twinguard reports the value at the initial state; write the property without filter",
         )
     f = prop.get_raw_formula()
+    if "Urew{" in str(f):  # Storm's form of a reward bound, F{"cost"}<=5 or U{"cost"}<=5
+        raise UsageError(
+            f"--property {text!r} bounds a path by a reward (F{{\"name\"}}<=B): twinguard does not check "
+            "reward-bounded formulas (Storm computes them at the initial states only)",
+            hint="bound the steps instead (F<=K), or ask for the expected reward with R{\"name\"}",
+        )
     if not (f.is_probability_operator_formula or f.is_reward_operator_formula):
         raise UsageError(
             f"--property {text!r} is not a P or R operator",
@@ -358,4 +375,5 @@ def check_user_property(model, up: UserProperty, env, program=None) -> dict[int,
         return check_nested(
             model, program, up.formula, env, storm_values=values, rounding=rel, what=f"--property {up.text!r}"
         )
-    return {s: widened(_sound(r[s], f"--property {up.text!r}"), rel) for s in initial_states(model)}
+    hint = _UNBOUNDED_PATH if f.is_probability_operator_formula else _UNBOUNDED_REWARD
+    return {s: widened(_sound(r[s], f"--property {up.text!r}", hint=hint), rel) for s in initial_states(model)}

@@ -381,15 +381,21 @@ def build(
     )
 
 
-def check_structure_defined(prog, path: str) -> None:
+def check_structure_defined(prog, path: str, *, otherwise: str | None = None) -> None:
     """Every undefined constant but the ``double`` parameters must have been given a value, and no
-    command assigns a variable of a one-value range (:func:`check_assigned_ranges`)."""
+    command assigns a variable of a one-value range (:func:`check_assigned_ranges`). ``otherwise``:
+    what else the user may do, added to the hint (``inspect``: not build the model)."""
     structural = [c.name for c in prog.get_undefined_constants() if str(c.type) != "rational"]
     if structural:
+        one = len(structural) == 1
+        names = ", ".join(structural)
+        give = " ".join(f"--const {n}=VALUE" for n in structural)
         raise ModelError(
-            f"undefined constant(s) {', '.join(structural)} fix the model's structure",
+            f"the constant{'' if one else 's'} {names} {'has' if one else 'have'} no value, and the model cannot "
+            "be built without "
+            f"{'it' if one else 'them'} (only an undefined double constant can stay a parameter)",
             file=path,
-            hint="give them with --const NAME=VALUE",
+            hint=f"give {'it' if one else 'them'} with {give}" + (f", or {otherwise}" if otherwise else ""),
         )
     check_assigned_ranges(prog, path)
 

@@ -272,14 +272,16 @@ def parse_properties(entries: tuple[str, ...], prog) -> list[tuple[str, object]]
 
 def _check_names(text: str, prog, what: str, file: str | None = None) -> None:
     """Every quoted name of a property must be a label of the program (or Storm's "init" and
-    "deadlock"), and every R{"name"} one of its reward structures: Storm only finds out while
-    checking, as its own failure. With ``file``, ``text`` is that file's and the error names the line."""
+    "deadlock"), and every name in braces (R{"name"}, a reward bound F{"name"}<=5) one of its reward
+    structures: Storm only finds out while checking, as its own failure. With ``file``, ``text`` is
+    that file's and the error names the line."""
     for number, line in enumerate(text.splitlines() if file else [text], start=1):
         formula = re.sub(r"//.*", "", line) if file else line
         formula = re.sub(r'(^|;)\s*"[^"]*"\s*:', r"\1", formula)  # a property's own name ("name": ...)
         where = {"file": file, "line": number} if file else {}
         subject = "a property" if file else f"{what} {text!r}"
-        for m in re.finditer(r'(R\s*\{\s*)?"([^"]*)"', formula):
+        # a name in braces is a reward structure's: R{"name"}, or a reward bound F{"name"}<=5
+        for m in re.finditer(r'(\{\s*)?"([^"]*)"', formula):
             name = m.group(2)
             if m.group(1):
                 if not prog.has_reward_model(name):
@@ -315,7 +317,7 @@ def describe(
 ) -> dict:
     """A structured description of a PRISM file (what ``twinguard inspect`` prints); the built
     size is refused above ``max_states``."""
-    from ._model import build
+    from ._model import build, check_structure_defined
 
     path = str(path)
     raw = parse_program(path)
@@ -332,6 +334,9 @@ def describe(
             }
         )
     params = parameter_names(prog)
+    # with init ... endinit the variables have no initial values of their own (Storm holds a
+    # placeholder, not an expression): the initial states are that block's expression
+    block = bool(prog.has_initial_states_expression)
     modules = []
     for m in prog.modules:  # --const applied: ranges and initial values as they are built
         vs = [
@@ -339,12 +344,12 @@ def describe(
                 "name": v.name,
                 "type": "int",
                 "range": [str(v.lower_bound_expression), str(v.upper_bound_expression)],
-                "init": str(v.initial_value_expression),
+                "init": None if block else str(v.initial_value_expression),
             }
             for v in m.integer_variables
         ]
         vs += [
-            {"name": v.name, "type": "bool", "range": None, "init": str(v.initial_value_expression)}
+            {"name": v.name, "type": "bool", "range": None, "init": None if block else str(v.initial_value_expression)}
             for v in m.boolean_variables
         ]
         modules.append({"name": m.name, "variables": vs, "commands": len(m.commands)})
@@ -358,7 +363,10 @@ def describe(
         "reward_structures": [r.name for r in raw.reward_models],
         "size": None,
     }
+    if block:
+        out["initial_states"] = str(prog.initial_states_expression)
     if with_size:
+        check_structure_defined(prog, path, otherwise="describe the file without building it: --no-build")
         built = build(path, constants, program=prog)
         if max_states is not None and built.size["states"] > max_states:
             from twinguard.verifier.core.errors import LimitError
