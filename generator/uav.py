@@ -14,6 +14,20 @@ from .scenario import register_model
 DIRECTIONS = tuple((name, "x" if dx else "y", dx, dy) for name, (dx, dy) in contract.DIRECTIONS.items())
 
 
+def remaining_mission(context: dict, cell: tuple[int, int], delivered: int) -> int | None:
+    """The fewest steps from ``cell`` with ``delivered`` targets done through the remaining targets,
+    on the grid of a rendered scenario's ``context`` (the ``shortest_mission`` from the start);
+    None when a target cannot be reached."""
+    blocked = {tuple(c) for c in context["no_fly"]}
+    total, prev = 0, tuple(cell)
+    for t in context["targets"][delivered:]:
+        d = shortest_path_length(context["width"], context["height"], prev, tuple(t), blocked)
+        if d is None:
+            return None
+        total, prev = total + d, tuple(t)
+    return total
+
+
 def shortest_path_length(width: int, height: int, start, goal, blocked: set) -> int | None:
     """Breadth-first search on the grid avoiding blocked cells; None if unreachable."""
     if start == goal:

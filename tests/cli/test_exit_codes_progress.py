@@ -109,6 +109,27 @@ def test_off_a_terminal_each_step_is_one_line_on_stderr(tiny, tmp_path):
     assert r.stdout.startswith("mission: GOAL REACHED")
 
 
+def test_the_bar_is_sized_to_the_expected_mission_not_the_step_cap(tiny, tmp_path):
+    # issue 24, item 14: the total is the steps flown plus the fewest left to the last target (the
+    # shortest mission at the start), never the 200-step cap; a detour makes it grow
+    from twinguard.generator import load_scenario
+    from twinguard.generator.uav import remaining_mission
+
+    spec = load_scenario(str(tiny)).spec
+    r = fly(tiny, "--seed", 3, "--steps", 200, "-o", tmp_path / "m")
+    steps = [json.loads(x) for x in (tmp_path / "m" / "mission.jsonl").read_text().splitlines()]
+    steps = [x for x in steps if x["kind"] == "step"]
+    totals = [int(m.group(1)) for m in re.finditer(r"\[twinguard\] flying tiny \d+/(\d+)", r.stderr)]
+    assert len(totals) == len(steps) - 1 and spec["shortest_mission"] < 200
+    for rec, total in zip(steps[1:], totals, strict=True):
+        s = rec["state"]
+        if rec["status"] == "flying":
+            assert total == rec["t"] + remaining_mission(spec["context"], (s["x"], s["y"]), s["k"]), rec["t"]
+        else:  # the last step's line keeps the previous length (the bar then ends full at the steps flown)
+            assert total >= rec["t"]
+    assert totals[0] >= spec["shortest_mission"] and max(totals) < 200
+
+
 def test_quiet_keeps_alerts_and_drops_progress(tiny, tmp_path):
     r = fly(tiny, "--threshold", "1", "--true-q-gen", "0", "--true-q-agg", "0", "-o", tmp_path / "m", "-q")
     assert r.exit_code == 5
