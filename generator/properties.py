@@ -13,12 +13,16 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from twinguard.verifier.core.errors import ModelError
-from twinguard.verifier.core.files import GENERATED
+from twinguard.verifier.core.files import GENERATED, StrPath
 from twinguard.verifier.core.options import probability_problem
 
 from ._toml import IDENTIFIER
+
+if TYPE_CHECKING:
+    from .scenario import Scenario
 
 SAFETY_FORMULA = '!"crash" U "goal"'
 REACH_DONE = 'F "done"'
@@ -47,7 +51,7 @@ def describe(estimator: str, *, alpha: float, epsilon: float, prior: dict | None
     return f"{estimator}{level.get(estimator, '')} of Be({prior['alpha']:g}, {prior['beta']:g})"
 
 
-def scenario_settings(scenario) -> Settings:
+def scenario_settings(scenario: Scenario) -> Settings:
     """The scenario's own settings: its threshold and its risk measure of each prior (the same
     :func:`twinguard.verifier.core.risk.estimate` that ``verify`` instantiates the model with)."""
     from twinguard.verifier.core import risk  # scipy.stats: imported only when needed (the CLI starts fast)
@@ -81,7 +85,7 @@ def settings_from_estimates(threshold: float, estimates: dict[str, dict]) -> Set
     )
 
 
-def render_properties(scenario, settings: Settings | None = None) -> str:
+def render_properties(scenario: Scenario, settings: Settings | None = None) -> str:
     """The properties file of a scenario (one property per line), marked as twinguard's by its
     first line like the models. ``settings`` default to the scenario's own."""
     s = settings or scenario_settings(scenario)
@@ -111,7 +115,7 @@ def render_properties(scenario, settings: Settings | None = None) -> str:
     return "\n".join(lines)
 
 
-def read_settings(path) -> Settings | None:
+def read_settings(path: StrPath) -> Settings | None:
     """The settings of a properties file twinguard wrote (None for any other file, or none at
     all). A twinguard file whose settings do not parse is an input error naming the line."""
     path = Path(path)
@@ -123,10 +127,12 @@ def read_settings(path) -> Settings | None:
     if not lines or not lines[0].startswith(GENERATED):
         return None
     threshold, values, how = None, {}, {}
+    seen: dict[str | None, int] = {}  # a setting's name (None: the threshold) -> the line that set it
     for number, line in enumerate(lines, start=1):
         m = _SETTING.match(line) or _THRESHOLD.match(line)
         if not m:
             continue
+        _once(seen, m.groupdict().get("name"), number, path)
         try:
             value = float(m.group("value"))
         except ValueError:
@@ -150,3 +156,17 @@ def read_settings(path) -> Settings | None:
     if threshold is None and not values:
         return None
     return Settings(threshold=threshold, values=values, how=how, source=str(path))
+
+
+def _once(seen: dict[str | None, int], key: str | None, number: int, path: Path) -> None:
+    """A setting is given on one line: a second line for it (whatever its value) is refused, naming
+    both, rather than one of the two silently winning."""
+    if key in seen:
+        what = "the threshold" if key is None else key
+        raise ModelError(
+            f"{what} is set twice, on lines {seen[key]} and {number}",
+            file=str(path),
+            line=number,
+            hint="keep one of the two lines, or regenerate the file with `twinguard generate`",
+        )
+    seen[key] = number

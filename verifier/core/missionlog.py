@@ -21,11 +21,14 @@ import os
 from pathlib import Path
 
 from . import schemas
-from .errors import LogError, json_problem
+from .errors import LogError
+from .jsonread import LineTooLong, lines, loads, not_json
+from .options import MAX_LOG_LINE
 
 VOLATILE = ("time", "timings", "created")  # wall-clock fields: differ between identical runs
 CHAIN = ("prev", "hash")  # the hash chain (it covers the wall-clock fields too)
 GENESIS = "0" * 64  # the header's ``prev``
+APPEND_ONLY = "the log is append-only: restore it or start a new one"
 
 
 def record_hash(rec: dict) -> str:
@@ -80,22 +83,22 @@ def parse_record(line: bytes, n: int, path: Path) -> dict:
     """Line ``n`` of a mission log (without its newline) as a record carrying ``_line``; a line that
     is not a UTF-8 JSON object with a ``kind`` is an error naming the line."""
     try:
-        rec = json.loads(line.decode("utf-8"))
+        rec = loads(line.decode("utf-8"))
     except UnicodeDecodeError as e:
         raise LogError(
             f"line {n} is not UTF-8 text (byte {e.start + 1})",
             file=str(path),
             line=n,
-            hint="the log is append-only: restore it or start a new one",
+            hint=APPEND_ONLY,
         ) from None
     except RecursionError:
         raise LogError(f"line {n} is JSON nested too deeply", file=str(path), line=n) from None
     except ValueError as e:
         raise LogError(
-            f"line {n} is not JSON ({json_problem(e)})",
+            f"line {n} is {not_json(e)}",
             file=str(path),
             line=n,
-            hint="the log is append-only: restore it or start a new one",
+            hint=APPEND_ONLY,
         ) from None
     if not isinstance(rec, dict) or "kind" not in rec:
         raise LogError(f"line {n} is not a mission-log record", file=str(path), line=n)
@@ -126,18 +129,13 @@ def read_log(path: Path, *, repair: bool = True) -> tuple[dict, list[dict], dict
     error naming its line. Records carry their line number as ``_line`` (:func:`strip_internal`
     removes it)."""
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as e:
-        raise LogError(f"cannot read the mission log: {e.strerror or e}", file=str(path)) from None
-    notes = []
-    lines = raw.split(b"\n")
-    tail = lines.pop()  # after the last newline: b"" if the file ends cleanly
+    notes: list[str] = []
+    complete, tail = _complete_lines(path)
     if tail and not repair:
         notes.append(f"the last line of {path.name} is incomplete (a write cut short) and is not shown")
     elif tail:
         notes.append(f"dropped an incomplete last line of {path} (a write cut short); the step is recomputed")
-    records = [parse_record(line, n, path) for n, line in enumerate(lines, start=1)]
+    records = [parse_record(line, n, path) for n, line in enumerate(complete, start=1)]
     if not records:
         raise LogError(
             "the log has no header line", file=str(path), line=1, hint="resume only logs written by `twinguard monitor`"
@@ -149,11 +147,58 @@ def read_log(path: Path, *, repair: bool = True) -> tuple[dict, list[dict], dict
         notes.append(
             f"{path.name} was written by an older twinguard without a hash chain: its records cannot be checked"
         )
+    shape = LogShape(path)
+    for rec in records[1:]:
+        shape.add(rec)
     steps = [r for r in records[1:] if r["kind"] == "step"]
-    summaries = [r for r in records[1:] if r["kind"] == "summary"]
-    for i, r in enumerate(steps):
-        check_step_number(r, i, path)
-    return header, steps, (summaries[-1] if summaries else None), notes
+    return header, steps, shape.summary, notes
+
+
+KINDS = ("header", "step", "summary")
+SHAPE = "a mission log is a header, steps t = 0, 1, ... and one summary at the end"
+FLYING = "flying"  # the one status after which the mission goes on (goal, crash, done, steps_exhausted end it)
+
+
+class LogShape:
+    """The order a monitor writes records in, and nothing else: after the header, steps t = 0, 1, ...
+    of which only the last may end the mission, then at most one summary, written once the mission
+    has ended and followed by nothing. Fed the records after the header one by one (:meth:`add`),
+    by every reader of a log -- a resume, a report, a campaign, the live page's follower -- so an
+    impossible log (re-hashed, say) is refused alike by all, naming its line."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.last: dict | None = None  # the last step
+        self.summary: dict | None = None
+        self.steps = 0
+
+    def add(self, rec: dict) -> None:
+        """Check the next record (read from line ``rec["_line"]``); a LogError if it cannot come here."""
+        kind, last = rec["kind"], self.last
+        if kind not in KINDS:
+            raise self._refuse(rec, f"unknown record kind {kind!r} (records are {', '.join(KINDS)})")
+        if self.summary is not None:
+            line = self.summary["_line"]
+            raise self._refuse(rec, f"a {kind} record after the summary on line {line}: the mission was over")
+        if kind == "header":
+            raise self._refuse(rec, "a second header (the log's header is line 1)")
+        if kind == "summary":
+            if last is None:
+                raise self._refuse(rec, "a summary without any step")
+            if last.get("status") == FLYING:
+                where = f"t={last.get('t')}, line {last['_line']}"
+                raise self._refuse(rec, f"a summary while the mission is still flying ({where})")
+            self.summary = rec
+            return
+        if last is not None and last.get("status", FLYING) != FLYING:
+            where = f"{last['status']} at t={last.get('t')}, line {last['_line']}"
+            raise self._refuse(rec, f"a step after the mission ended ({where})")
+        check_step_number(rec, self.steps, self.path)
+        self.last, self.steps = rec, self.steps + 1
+
+    def _refuse(self, rec: dict, message: str) -> LogError:
+        n = rec["_line"]
+        return LogError(f"line {n}: {message}", file=str(self.path), line=n, hint=SHAPE)
 
 
 def check_step_number(rec: dict, t: int, path: Path) -> None:
@@ -164,31 +209,97 @@ def check_step_number(rec: dict, t: int, path: Path) -> None:
         )
 
 
+def _complete_lines(path: Path) -> tuple[list[bytes], bool]:
+    """The log's complete lines (without their newlines), and whether an incomplete one follows them;
+    a line longer than MAX_LOG_LINE is refused without being read whole."""
+    out: list[bytes] = []
+    try:
+        with open(path, "rb") as f:
+            for raw, ended in lines(f, MAX_LOG_LINE):
+                if not ended:
+                    return out, True
+                out.append(raw)
+    except LineTooLong as e:
+        n = len(out) + 1
+        raise LogError(
+            f"line {n}: {e}, more than any record the monitor writes", file=str(path), line=n, hint=APPEND_ONLY
+        ) from None
+    except OSError as e:
+        raise LogError(f"cannot read the mission log: {e.strerror or e}", file=str(path)) from None
+    return out, False
+
+
 def drop_incomplete_tail(path: Path) -> bool:
     """Cut an incomplete last line (a write a kill cut short) off the log before records are
     appended to it; True if there was one. Never through a symbolic link."""
-    path = Path(path)
-    raw = path.read_bytes()
-    tail = raw.rsplit(b"\n", 1)[-1] if b"\n" in raw else raw
-    if not tail:
-        return False
-    fd = os.open(path, os.O_WRONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    fd = os.open(path, os.O_RDWR | os.O_NOFOLLOW | os.O_CLOEXEC)
     try:
-        os.ftruncate(fd, len(raw) - len(tail))
+        size = os.fstat(fd).st_size
+        end = _after_last_newline(fd, size)
+        if end == size:
+            return False
+        os.ftruncate(fd, end)
         os.fsync(fd)
     finally:
         os.close(fd)
     return True
 
 
+_CHUNK = 1 << 16
+
+
+def _after_last_newline(fd: int, size: int) -> int:
+    """The offset just after the file's last newline (0: it has none), read backwards in chunks."""
+    pos = size
+    while pos > 0:
+        start = max(0, pos - _CHUNK)
+        at = os.pread(fd, pos - start, start).rfind(b"\n")
+        if at >= 0:
+            return start + at + 1
+        pos = start
+    return 0
+
+
+def has_complete_line(path: Path) -> bool:
+    """Does the file hold a complete line (a header a kill did not cut short)? Read in chunks."""
+    with open(path, "rb") as f:
+        while chunk := f.read(_CHUNK):
+            if b"\n" in chunk:
+                return True
+    return False
+
+
+def has_steps(path: Path) -> bool:
+    """Does the log hold a complete record after its header (a step: something worth keeping of a
+    run that failed)? A missing file holds none. Read in chunks."""
+    seen = 0
+    try:
+        with open(path, "rb") as f:
+            while chunk := f.read(_CHUNK):
+                seen += chunk.count(b"\n")
+                if seen >= 2:
+                    return True
+    except OSError:
+        return False
+    return False
+
+
+def first_record(path: Path) -> dict | None:
+    """The first line of the file as a JSON object (a log's header), or None: not there, not JSON,
+    not an object, or longer than any record (not read whole)."""
+    try:
+        with open(path, "rb") as f:
+            raw, _ = next(lines(f, MAX_LOG_LINE), (b"null", True))
+        first = loads(raw.decode("utf-8"))
+    except (OSError, ValueError, RecursionError):  # (LineTooLong and UnicodeDecodeError are ValueErrors)
+        return None
+    return first if isinstance(first, dict) else None
+
+
 def is_mission_log(path: Path) -> bool:
     """Does the file start with a mission-log header?"""
-    try:
-        with open(path, encoding="utf-8") as f:
-            first = json.loads(f.readline() or "null")
-    except (OSError, ValueError, RecursionError):
-        return False
-    return isinstance(first, dict) and first.get("schema") in (schemas.MISSION_LOG, schemas.MISSION_LOG_1)
+    first = first_record(path)
+    return first is not None and first.get("schema") in (schemas.MISSION_LOG, schemas.MISSION_LOG_1)
 
 
 def strip_internal(rec: dict) -> dict:

@@ -21,12 +21,13 @@ naming the file, the line (JSON lines) and the JSON path of the problem, e.g.
 
 from __future__ import annotations
 
-import json
 from functools import cache
 from importlib import resources
 from pathlib import Path
 
-from .errors import TwinguardError, json_problem
+from .errors import TwinguardError
+from .jsonread import LineTooLong, lines, loads, not_json
+from .options import MAX_LOG_LINE
 
 FOLDER = "jsonschema"  # inside verifier/core
 SUFFIX = ".schema.json"
@@ -50,7 +51,7 @@ def shipped() -> tuple[str, ...]:
     ids = []
     for entry in _folder().iterdir():
         if entry.name.endswith(SUFFIX):
-            ids.append(json.loads(entry.read_text(encoding="utf-8"))["$id"])
+            ids.append(loads(entry.read_text(encoding="utf-8"))["$id"])
     return tuple(sorted(ids))
 
 
@@ -61,7 +62,7 @@ def schema_for(schema_id: str) -> dict:
         raise TwinguardError(
             f"no JSON Schema for the id {schema_id!r}", hint=f"twinguard writes {', '.join(shipped())}"
         )
-    return json.loads(_folder().joinpath(file_name(schema_id)).read_text(encoding="utf-8"))
+    return loads(_folder().joinpath(file_name(schema_id)).read_text(encoding="utf-8"))
 
 
 @cache
@@ -122,36 +123,45 @@ def validate(doc, schema_id: str | None = None, *, file: str | None = None, line
 
 def _load(path: Path, text: str, line: int | None = None):
     try:
-        return json.loads(text)
+        return loads(text)
     except RecursionError:
         raise TwinguardError("JSON nested too deeply", file=str(path), line=line) from None
     except ValueError as e:
-        raise TwinguardError(
-            f"not JSON ({json_problem(e)})", file=str(path), line=line or getattr(e, "lineno", None)
-        ) from None
+        raise TwinguardError(not_json(e), file=str(path), line=line or getattr(e, "lineno", None)) from None
 
 
 def validate_file(path, schema_id: str | None = None) -> str:
     """Check a file twinguard wrote: a JSON document, or JSON lines (``.jsonl``: a mission log, whose
-    header names the schema of every record). Returns the schema id."""
+    header names the schema of every record; read line by line, none beyond MAX_LOG_LINE bytes).
+    Returns the schema id."""
     path = Path(path)
+    if path.suffix == ".jsonl":
+        return _validate_lines(path, schema_id)
     try:
         text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError as e:
         raise TwinguardError(f"not UTF-8 text (byte {e.start + 1})", file=str(path)) from None
     except OSError as e:
         raise TwinguardError(f"cannot read the file: {e.strerror or e}", file=str(path)) from None
-    if path.suffix != ".jsonl":
-        return validate(_load(path, text), schema_id, file=str(path))
-    lines = text.split("\n")
-    if lines[-1] == "":
-        lines.pop()
-    if not lines:
+    return validate(_load(path, text), schema_id, file=str(path))
+
+
+def _validate_lines(path: Path, schema_id: str | None) -> str:
+    n = 0
+    try:
+        with open(path, "rb") as f:
+            for n, (raw, _) in enumerate(lines(f, MAX_LOG_LINE), start=1):
+                try:
+                    text = raw.decode("utf-8")
+                except UnicodeDecodeError as e:
+                    raise TwinguardError(f"not UTF-8 text (byte {e.start + 1})", file=str(path), line=n) from None
+                record = _load(path, text, n)
+                schema_id = validate(record, schema_id, file=str(path), line=n)  # line 1: the header's id
+    except LineTooLong as e:
+        raise TwinguardError(str(e), file=str(path), line=n + 1) from None
+    except OSError as e:
+        raise TwinguardError(f"cannot read the file: {e.strerror or e}", file=str(path)) from None
+    if n == 0:
         raise TwinguardError("the file holds no record", file=str(path))
-    for n, raw in enumerate(lines, start=1):
-        record = _load(path, raw, n)
-        if schema_id is None:
-            schema_id = validate(record, None, file=str(path), line=n)
-        else:
-            validate(record, schema_id, file=str(path), line=n)
+    assert schema_id is not None  # the first record's id, or the one given
     return schema_id

@@ -8,7 +8,7 @@ compute campaign.json with :func:`statistics`, so the two give the same document
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -17,6 +17,7 @@ from scipy import stats
 
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.locks import hold
 from twinguard.verifier.core.missionlog import read_log
 
 from .loop import Mission
@@ -24,7 +25,7 @@ from .model import MissionModel
 from .settings import MissionSettings
 
 
-def mean_ci(xs: list[float], lower: float | None = None) -> dict:
+def mean_ci(xs: Sequence[float | None], lower: float | None = None) -> dict:
     """Mean and t-interval; ``lower`` clips the interval at a bound the quantity cannot cross."""
     a = np.asarray([x for x in xs if x is not None], dtype=float)
     n = len(a)
@@ -39,7 +40,7 @@ def mean_ci(xs: list[float], lower: float | None = None) -> dict:
     return {"n": n, "mean": m, "ci95": [lo, m + h], "sd": sd}
 
 
-def median(xs: list[float]) -> float | None:
+def median(xs: Sequence[float | None]) -> float | None:
     a = [x for x in xs if x is not None]
     return float(np.median(a)) if a else None
 
@@ -94,13 +95,14 @@ def fly_campaign(
         raise UsageError(f"--runs must be at least 1, got {runs}")
     out_dir = Path(out_dir)
     entries = []
-    for i in range(runs):
-        seed = seed0 + i
-        path = out_dir / log_name(seed)
-        summ = Mission(mm, replace(settings, seed=seed), path).run(resume=True)
-        entries.append(mission_entry(seed, summ, path))
-        if progress:
-            progress(i + 1, entries[-1])
+    with hold(out_dir):  # the folder is this series' from its first mission to its last
+        for i in range(runs):
+            seed = seed0 + i
+            path = out_dir / log_name(seed)
+            summ = Mission(mm, replace(settings, seed=seed), path).run(resume=True)
+            entries.append(mission_entry(seed, summ, path))
+            if progress:
+                progress(i + 1, entries[-1])
     return statistics(mm.scenario.name, mm.parameters, settings, seed0, entries)
 
 
@@ -110,7 +112,7 @@ def statistics(
     settings: MissionSettings,
     seed0: int,
     missions: list[dict],
-    failed: list[dict] = (),
+    failed: Sequence[dict] = (),
 ) -> dict:
     """campaign.json: the statistics of the missions' entries (:func:`mission_entry`, in seed order);
     ``failed``: the missions that could not be flown ({"seed", "error"}), left out of every statistic."""

@@ -3,31 +3,33 @@ chains, and the user's own properties (``--property``)."""
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import sys
 from dataclasses import dataclass
 from fractions import Fraction
+from typing import Any, overload
 
 import numpy as np
 import stormpy
 
 from twinguard.verifier.core.bounds import Bounds
 from twinguard.verifier.core.errors import ModelError, UsageError
+from twinguard.verifier.core.jsonread import loads
 from twinguard.verifier.core.tolerances import ROUNDING
 
 from ._calls import call
+from ._handles import Environment, Formula, Hint, Model, Program, Property, Scheduler
 from ._nested import check_nested, is_nested
 
 
-def sound_environment(precision: float = 1e-6):
+def sound_environment(precision: float = 1e-6) -> Environment:
     """Storm's sound environment (value iteration with lower and upper bounds) at a relative
     precision, for the MDP (min-max) and the DTMC (native) solvers."""
     return with_precision(stormpy.environments.sound(), precision)
 
 
-def with_precision(env, precision: float):
+def with_precision(env: Environment, precision: float) -> Environment:
     """``env`` with its min-max (MDP) and native (DTMC) solvers at this relative precision."""
     r = stormpy.Rational(repr(float(precision)))
     env.solver().min_max().precision = r
@@ -35,7 +37,7 @@ def with_precision(env, precision: float):
     return env
 
 
-def rounding(model) -> float:
+def rounding(model: Model) -> float:
     """An estimate of the floating-point error of a value computed on ``model``, relative to its
     magnitude: (mean row length + 1) x states x machine epsilon, twice over. A value iteration sums a
     row's products per state (about row length + 1 roundings) and, on an acyclic model, propagates
@@ -71,7 +73,7 @@ _UNBOUNDED_PATH = (
 )
 
 
-def _sound(x, what: str, model=None, *, hint: str = _UNBOUNDED_REWARD) -> Bounds:
+def _sound(x: Any, what: str, model: Model | None = None, *, hint: str = _UNBOUNDED_REWARD) -> Bounds:
     """Storm's value with its sound bounds. Storm's sound engine returns a value without bounds
     where it cannot bound it (e.g. a minimal reward with a zero-reward end component); a value
     without bounds is never decided as if it were exact. One exception: on a Markov chain (no
@@ -90,17 +92,17 @@ def _sound(x, what: str, model=None, *, hint: str = _UNBOUNDED_REWARD) -> Bounds
     return Bounds.of(x)
 
 
-def _is_chain(model) -> bool:
+def _is_chain(model: Model) -> bool:
     """Whether ``model`` is a Markov chain (a DTMC: one choice per state)."""
     return model.model_type == stormpy.models.ModelType.DTMC
 
 
-def initial_states(model) -> list[int]:
+def initial_states(model: Model) -> list[int]:
     """The model's initial states, in Storm's order."""
     return [int(s) for s in model.initial_states]
 
 
-def initial_state(model, *, what: str) -> int:
+def initial_state(model: Model, *, what: str) -> int:
     """The model's only initial state. A value "at the initial state" is one number only when there
     is one: a model with several (``init ... endinit``) is refused here, naming them, for every
     analysis that computes at one state (the safety analysis, schedulers, the monitor, evaluate)."""
@@ -114,15 +116,15 @@ def initial_state(model, *, what: str) -> int:
     )
 
 
-def describe_state(model, state: int) -> str:
+def describe_state(model: Model, state: int) -> str:
     """A state by its variable values (``s=1, t=0``) where the model has them, else by its index."""
     if not model.has_state_valuations():
         return f"state {int(state)}"
-    values = json.loads(str(model.state_valuations.to_json(int(state))))
+    values = loads(str(model.state_valuations.to_json(int(state))))
     return ", ".join(f"{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in values.items())
 
 
-def value(model, prop, env, *, what: str) -> Bounds:
+def value(model: Model, prop: Property | Formula, env: Environment, *, what: str) -> Bounds:
     """A quantitative property at the model's (only) initial state: Storm's sound bounds, widened
     by the estimated floating-point error of the computation (:func:`rounding`). An expected reward
     on a Markov chain that Storm leaves without bounds gets twinguard's own (:func:`_chain_reward`)."""
@@ -131,13 +133,14 @@ def value(model, prop, env, *, what: str) -> Bounds:
     try:
         b = _sound(r[init], what, model)
     except ModelError:
-        b = _chain_reward(model, prop, float(getattr(r[init], "value", math.nan)), what)
-        if b is None:
+        certified = _chain_reward(model, prop, float(getattr(r[init], "value", math.nan)), what)
+        if certified is None:
             raise
+        b = certified
     return widened(b, rounding(model))
 
 
-def _chain_reward(model, prop, storm_value: float, what: str) -> Bounds | None:
+def _chain_reward(model: Model, prop: Property, storm_value: float, what: str) -> Bounds | None:
     """Sound bounds of ``R{..}=? [F target]`` on a Markov chain from an inductive certificate
     (:mod:`twinguard.verifier.core.inductive`), for the values Storm's sound engine returns without an upper
     bound (seen on chains whose zero-cost cycles lie among states of value 0: Storm solved the one
@@ -172,7 +175,7 @@ def _chain_reward(model, prop, storm_value: float, what: str) -> Bounds | None:
     return Bounds(storm_value if lo <= storm_value <= hi else v, lo, hi)
 
 
-def only_these_states(maybe: np.ndarray, fixed: np.ndarray | None = None):
+def only_these_states(maybe: np.ndarray, fixed: np.ndarray | None = None) -> Hint:
     """Storm's hint to solve only the ``maybe`` states (a boolean array over the model's states):
     a part of the model whose successors lie in it or among the states the property settles (its
     targets), free of end components (in a model where every scheduler ends). Storm takes every
@@ -188,7 +191,23 @@ def only_these_states(maybe: np.ndarray, fixed: np.ndarray | None = None):
     return hint
 
 
-def value_vectors(model, prop, env, *, what: str, at: int | None = None, hint=None) -> tuple[np.ndarray, Bounds | None]:
+@overload
+def value_vectors(
+    model: Model, prop: Property | Formula, env: Environment, *, what: str, at: int, hint: Hint | None = None
+) -> tuple[np.ndarray, Bounds]: ...
+@overload
+def value_vectors(
+    model: Model, prop: Property | Formula, env: Environment, *, what: str, at: None = None, hint: Hint | None = None
+) -> tuple[np.ndarray, None]: ...
+def value_vectors(
+    model: Model,
+    prop: Property | Formula,
+    env: Environment,
+    *,
+    what: str,
+    at: int | None = None,
+    hint: Hint | None = None,
+) -> tuple[np.ndarray, Bounds | None]:
     """A quantitative property at every state: (the values as a float64 array, and the sound bounds
     at state ``at`` widened by :func:`rounding`, or None). ``hint``: :func:`only_these_states` (the
     values outside its maybe states are then meaningless)."""
@@ -200,7 +219,7 @@ def value_vectors(model, prop, env, *, what: str, at: int | None = None, hint=No
     return values, widened(Bounds.of(b), rounding(model))
 
 
-def holds(model, prop, *, what: str) -> bool:
+def holds(model: Model, prop: Property | Formula, *, what: str) -> bool:
     """A qualitative property (``P>=1 [..]`` and the like, decided by Storm's graph analysis) at the
     model's initial state."""
     init = initial_state(model, what=what)
@@ -210,7 +229,7 @@ def holds(model, prop, *, what: str) -> bool:
     return bool(r[init])
 
 
-def scheduler(model, prop, env, *, what: str):
+def scheduler(model: Model, prop: Property | Formula, env: Environment, *, what: str) -> Scheduler:
     """The memoryless deterministic scheduler Storm computes for ``prop`` (an opaque handle), with
     a choice at every state (:func:`completed`)."""
     r = call(stormpy.model_checking, model, prop, environment=env, extract_scheduler=True, what=what)
@@ -219,7 +238,7 @@ def scheduler(model, prop, env, *, what: str):
     return completed(r.get_scheduler(), model.nr_states)
 
 
-def completed(sched, n_states: int):
+def completed(sched: Scheduler, n_states: int) -> Scheduler:
     """``sched`` with the first choice (local index 0, which every state has: Storm gives a deadlock
     a self-loop) at every state where Storm left the choice undefined; edited in place, returned.
 
@@ -239,13 +258,13 @@ def completed(sched, n_states: int):
     return sched
 
 
-def induced(model, sched, *, what: str):
+def induced(model: Model, sched: Scheduler, *, what: str) -> Model:
     """The DTMC a scheduler induces on the part of the model it reaches (labels, rewards, state
     valuations and choice labels kept); undefined choices are completed first (:func:`completed`)."""
     return call(model.apply_scheduler, completed(sched, model.nr_states), what=what)
 
 
-def scheduler_choices(sched, n_states: int) -> np.ndarray:
+def scheduler_choices(sched: Scheduler, n_states: int) -> np.ndarray:
     """int64[states]: the scheduler's choice at every state, as an index among the state's choices
     (0 where Storm left it undefined, as :func:`completed` makes it)."""
     if sched.partial:
@@ -255,7 +274,7 @@ def scheduler_choices(sched, n_states: int) -> np.ndarray:
     )
 
 
-def scheduler_choice(sched, state: int) -> int:
+def scheduler_choice(sched: Scheduler, state: int) -> int:
     """The scheduler's choice at one state, as an index among the state's choices (0 where Storm
     left it undefined, as :func:`completed` makes it)."""
     c = sched.get_choice(int(state))
@@ -276,7 +295,7 @@ class UserProperty:
     """A property from --property: the quantitative formula to check and, if it had one, its bound."""
 
     text: str
-    formula: object
+    formula: Formula
     comparison: str | None
     bound: float | None
     step_bound: int = 0  # the largest step bound in the formula (0: none)
@@ -287,7 +306,7 @@ class UserProperty:
         return str(self.formula)
 
 
-def prepare_property(text: str, prop) -> UserProperty:
+def prepare_property(text: str, prop: Property) -> UserProperty:
     """``P>=0.9 [..]`` becomes ``Pmin=? [..]`` with bound (>=, 0.9): on an MDP a bound without
     min/max must hold for every scheduler. Qualitative and multi-objective formulas are refused."""
     if _DEFAULT_FILTER not in str(prop):
@@ -329,7 +348,7 @@ def prepare_property(text: str, prop) -> UserProperty:
     )
 
 
-def _step_bound(text: str, formula) -> int:
+def _step_bound(text: str, formula: Formula) -> int:
     """The largest step bound of a formula; a negative one is refused."""
     found = 0
     for m in _STEP_BOUND.finditer(str(formula)):
@@ -343,7 +362,9 @@ def _step_bound(text: str, formula) -> int:
     return found
 
 
-def check_user_property(model, up: UserProperty, env, program=None) -> dict[int, Bounds]:
+def check_user_property(
+    model: Model, up: UserProperty, env: Environment, program: Program | None = None
+) -> dict[int, Bounds]:
     """The property at every initial state (as PRISM and Storm's command line decide it: over all
     of them), state -> sound bounds, in Storm's order of the initial states. Storm's errors on it
     (an unknown label or reward, P=? without min/max on an MDP) are the property's: exit 2, naming it.

@@ -35,6 +35,7 @@ from twinguard.verifier.core.bounds import Bounds
 from twinguard.verifier.core.errors import ModelError, StormFailure, UsageError
 
 from ._calls import call, storm_log
+from ._handles import Environment, Model, Program
 
 # an operator with a bound as Storm prints it: head, optimisation, comparison, threshold, " ["
 _BOUNDED = re.compile(r'(?<![\w"])(P|R(?:\{"[^"]*"\})?)(min|max)?(<=|<|>=|>)([-(0-9][^\[\]"A-Za-z]*?)\s*\[')
@@ -66,7 +67,8 @@ def _closing(text: str, start: int) -> int:
 
 def children(body: str) -> list[tuple[int, int]]:
     """The bounded P/R operators directly inside ``body`` (not inside one another): (start, end)."""
-    out, pos = [], 0
+    out: list[tuple[int, int]] = []
+    pos = 0
     while True:
         m = _BOUNDED.search(body, pos)
         if m is None:
@@ -140,9 +142,9 @@ class _Operator:
 class _Context:
     """The copy of the model the inner labels are added to, and what the checks need."""
 
-    model: object
-    program: object
-    env: object
+    model: Model
+    program: Program
+    env: Environment
     rounding: float
     what: str
     labels: int = 0
@@ -230,6 +232,8 @@ def _bounds(ctx: _Context, op: _Operator, body: str) -> tuple[np.ndarray, np.nda
 def _sets(ctx: _Context, text: str) -> tuple[np.ndarray, np.ndarray]:
     """(must, may) of an inner operator with a bound: the states that surely / possibly satisfy it."""
     op = _Operator.parse(text)
+    if op.threshold is None or op.comparison is None:
+        raise ValueError(f"not a bounded operator: {text!r}")
     n = ctx.model.nr_states
     must, may = np.ones(n, bool), np.zeros(n, bool)
     for body in _vertices(ctx, op.body):
@@ -315,6 +319,7 @@ def check_nested(
         lows.append(lo[init])
         highs.append(hi[init])
         first = v[init] if first is None else first
+    assert first is not None  # there is a vertex
     lo, hi = np.min(lows, axis=0), np.max(highs, axis=0)
     values = first if len(vertices) == 1 else np.array([storm_values[s] for s in init])
     out = {s: Bounds(float(min(max(v, a), b)), float(a), float(b)) for s, v, a, b in zip(init, values, lo, hi)}
