@@ -6,11 +6,14 @@ from __future__ import annotations
 import math
 import statistics
 from pathlib import Path
+from typing import TypeGuard
 
 import numpy as np
 
+from twinguard.verifier.core import schemas
 from twinguard.verifier.core.bounds import verdict_of
 from twinguard.verifier.core.missionlog import read_log, strip_internal
+from twinguard.verifier.core.options import point_estimator
 
 from . import figures as fg
 from ._common import (
@@ -41,7 +44,7 @@ def render_mission(run_dir: Path, log: Path, *, html: bool, md: bool) -> list[Pa
     listed = files(
         run_dir,
         [
-            (log.name, "the mission log (twinguard.mission-log/1)"),
+            (log.name, f"the mission log ({header.get('schema') or schemas.MISSION_LOG})"),
             ("report.md", "the report as Markdown"),
             (prism, "the PRISM model"),
             (f"{m['name']}.props", "its properties"),
@@ -92,7 +95,7 @@ def read_mission_log(path: Path) -> tuple[dict, list[dict], dict | None, list[st
 # the verdict line
 
 
-def _is_number(v) -> bool:
+def _is_number(v: object) -> TypeGuard[float]:
     return isinstance(v, (int, float))
 
 
@@ -158,6 +161,7 @@ def _mission_view(log: Path, header: dict, steps: list[dict], summary: dict | No
         "verdict_line": line,
         "tone": tone,
         "settings": header.get("settings") or {},
+        "point_estimator": point_estimator((header.get("settings") or {}).get("estimator") or ""),
         "summary_rows": _summary_rows(header, steps, summary),
         "posterior_rows": _posterior_rows(header, steps, summary),
         "model_rows": _model_rows(header, name),
@@ -308,8 +312,10 @@ def _posterior_rows(header: dict, steps: list[dict], summary: dict | None) -> li
 
 
 def _step_row(s: dict) -> dict:
-    plan = s.get("plan") if isinstance(s.get("plan"), dict) else {}
-    dec = s.get("decision") if isinstance(s.get("decision"), dict) else {}
+    plan = s.get("plan")
+    plan = plan if isinstance(plan, dict) else {}
+    dec = s.get("decision")
+    dec = dec if isinstance(dec, dict) else {}
     return {
         "t": s.get("t"),
         "state": state_text(s.get("state")),
@@ -406,7 +412,7 @@ def _betas_figure(figs, notes, figdir: Path, header: dict, steps: list[dict], su
                 "prior": (pr["alpha"], pr["beta"]) if isinstance(pr, dict) else None,
                 "posterior": (d["alpha"], d["beta"]),
                 "alpha": settings.get("alpha") or 0.25,
-                "estimator": settings.get("estimator"),
+                "estimator": point_estimator(settings.get("estimator") or ""),
                 "estimate": d.get("estimate", last_est.get(p)),
                 "true": d.get("true", true_q.get(p)),
             }
@@ -480,8 +486,8 @@ def _state_figure(figs, notes, figdir: Path, steps: list[dict]) -> None:
         truth = [[s["twin"]["truth"]["z1"], s["twin"]["truth"]["z2"]] for s in twin]
         est = [[s["twin"]["estimate"]["z1"], s["twin"]["estimate"]["z2"]] for s in twin]
         fm = [s["twin"].get("filtered_mean") for s in twin]
-        fm = fm if all(isinstance(m, (list, tuple)) and len(m) == 2 for m in fm) else None
-        return fg.styled(fg.plot_state_evolution)(times, truth, est, fm, figdir / name)
+        filtered = fm if all(isinstance(m, (list, tuple)) and len(m) == 2 for m in fm) else None
+        return fg.styled(fg.plot_state_evolution)(times, truth, est, filtered, figdir / name)
 
     add_figure(
         figs,

@@ -11,16 +11,18 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from markupsafe import escape
 
-from tests.support import collision_toml, write_log, write_scenario
+from tests.support import collision_toml, one_worker, write_log, write_scenario
 from twinguard.reports import render_run
 from twinguard.reports.explanation import explanation_section
 from twinguard.reports.markdown import render_markdown
 from twinguard.verifier.cli import main
 from twinguard.verifier.core.errors import UsageError
+
+pytestmark = one_worker(__name__)
 
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "reports" / "out" / "ci-artifacts"
@@ -154,6 +156,18 @@ def test_report_folder_is_complete_and_self_contained(runs, kind):
     )
     assert [s for s in sections if s in want] == want
     assert page.index('id="verdict"') < page.index("<section")
+
+
+@pytest.mark.parametrize("kind", ["verify", "monitor"])
+def test_the_file_list_names_the_format_each_document_is_in(runs, kind):
+    d = runs[kind]
+    main_file, what = (
+        ("mission.jsonl", "the mission log") if kind == "monitor" else ("report.json", "the report as data")
+    )
+    text = (d / main_file).read_text()
+    schema = json.loads(text.splitlines()[0] if kind == "monitor" else text)["schema"]
+    text = " ".join("".join(_parse((d / "report.html").read_text(encoding="utf-8")).text).split())
+    assert f"{main_file} \u2014 {what} ({schema})" in text
 
 
 def test_not_a_run_is_a_usage_error(tmp_path):
@@ -298,20 +312,34 @@ def benign_pages(runs, tmp_path_factory):
     return out
 
 
-@settings(max_examples=12, deadline=None)
+def _check_escaped(runs, benign_pages, kind: str, text: str) -> None:
+    edit = _edit_report if kind == "verify" else _edit_log
+    with tempfile.TemporaryDirectory() as tmp:
+        page = _render_copy(runs[kind], Path(tmp), edit(text))
+    _assert_escaped(page, text, benign_pages[kind])
+
+
+# each example renders a whole report with its figures: a few in the default run (one of them holds
+# every markup of MARKUP), more with -m slow
+@settings(max_examples=5, deadline=None)
 @given(text=free_text)
+@example(text="".join(MARKUP))
 def test_text_from_a_report_is_escaped(runs, benign_pages, text):
-    with tempfile.TemporaryDirectory() as tmp:
-        page = _render_copy(runs["verify"], Path(tmp), _edit_report(text))
-    _assert_escaped(page, text, benign_pages["verify"])
+    _check_escaped(runs, benign_pages, "verify", text)
 
 
-@settings(max_examples=4, deadline=None)
+@settings(max_examples=1, deadline=None)
 @given(text=free_text)
+@example(text="".join(MARKUP))
 def test_text_from_a_mission_log_is_escaped(runs, benign_pages, text):
-    with tempfile.TemporaryDirectory() as tmp:
-        page = _render_copy(runs["monitor"], Path(tmp), _edit_log(text))
-    _assert_escaped(page, text, benign_pages["monitor"])
+    _check_escaped(runs, benign_pages, "monitor", text)
+
+
+@pytest.mark.slow
+@settings(max_examples=40, deadline=None)
+@given(kind=st.sampled_from(["verify", "monitor"]), text=free_text)
+def test_text_from_many_runs_is_escaped(runs, benign_pages, kind, text):
+    _check_escaped(runs, benign_pages, kind, text)
 
 
 # --------------------------------------------------------------------------------------------

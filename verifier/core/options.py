@@ -13,6 +13,13 @@ RISK_MEASURES = ("cvar", "var", "map", "mean", "worst")
 # robust: plan against every q of a credible box of the posteriors (twinguard.verifier.planning.robust); the
 # point results next to it are at the CVaR estimates
 ROBUST = "robust"
+
+
+def point_estimator(estimator: str) -> str:
+    """The risk measure of a run's point estimates: the estimator itself, CVaR for a robust run."""
+    return "cvar" if estimator == ROBUST else estimator
+
+
 # what instantiates a parameter in `verify`: a risk measure, a value given on the command line, or
 # the credible box (robust)
 ESTIMATORS = RISK_MEASURES + ("fixed", ROBUST)
@@ -53,6 +60,9 @@ CRITICAL_STORED = 5000  # at most this many states' crash masses are stored for 
 DEFAULT_MAX_STATES = 2_000_000  # --max-states: refused above (scenario estimate, built size, memory)
 BYTES_PER_STATE = 2048  # memory a one-shot check may use per allowed state (measured: ~900 B)
 DEFAULT_TIME_LIMIT = 3600.0  # --time-limit of a one-shot verify or inspect, in seconds
+# the longest line a line reader takes, in bytes (longer: refused naming the line, never read whole)
+MAX_OBSERVATION_LINE = 1 << 20  # an observation line (one is about 100 bytes)
+MAX_LOG_LINE = 16 << 20  # a mission-log record (the largest, a header, is some kilobytes)
 
 
 def check_credibility(c: float) -> float:

@@ -32,7 +32,7 @@ class MissionLog:
     ``durable=False``: flushed only, not fsynced -- for a scratch log whose bytes are handed on and
     which nothing resumes from after a crash (a campaign worker's)."""
 
-    def __init__(self, path: Path, last_hash: str = GENESIS, *, durable: bool = True):
+    def __init__(self, path: Path, last_hash: str = GENESIS, *, durable: bool = True) -> None:
         self.path = Path(path)
         self.last_hash = last_hash
         self.durable = durable
@@ -71,7 +71,7 @@ def check_header(header: dict, scenario: Scenario, settings: MissionSettings, pr
         )
     logged = header.get("settings")
     MissionSettings.from_dict(logged, file=str(path), line=1)
-    diff = settings.differences(logged)
+    diff = settings.differences(logged if isinstance(logged, dict) else {})
     if diff:
         shown = "; ".join(diff)
         raise LogError(

@@ -48,7 +48,7 @@ from twinguard.verifier.core.bounds import Bounds, verdict_of
 from twinguard.verifier.core.errors import CertificateError, UsageError
 from twinguard.verifier.core.options import ROBUST
 from twinguard.verifier.core.tolerances import at_most
-from twinguard.verifier.planning import Solver, credible_box
+from twinguard.verifier.planning import Analysis, Solver, credible_box
 from twinguard.verifier.planning.engine import Solution, gap
 from twinguard.verifier.planning.robust import RobustPlanner
 
@@ -59,13 +59,14 @@ from .settings import MissionSettings
 @dataclass
 class Plan:
     record: dict
-    choice: int | None  # global choice index of the decision
+    choice: int  # global choice index of the decision
     distribution: dict | None  # action -> probability (randomised constrained scheduler)
-    mdp: object = None  # the instantiated MDP (storm planner: initial state = the current state)
-    analysis: object = None
+    mdp: storm.Model | None = None  # the instantiated MDP (storm planner: initial state = the current state)
+    analysis: Analysis | None = None  # the storm planner's analysis at the estimates
     rows: np.ndarray | None = None  # engine: the flown policy's row per state (for its map)
     solution: Solution | None = None  # engine: the min-cost solution at these estimates
     ahead: np.ndarray | None = None  # engine: the states ahead, where ``rows`` were planned
+    state: int | None = None  # the state it plans from (its policy map's initial state)
 
 
 def plan_at(
@@ -157,7 +158,7 @@ def _plan_engine(
         if verdict_of(ev.safety, p) == "holds":
             flown, route = (previous.policy, ev, "min_cost"), "pipelined"
     t["assess"] = time.perf_counter() - t0
-    if flown is not None and speculate is not None:
+    if flown is not None and previous is not None and speculate is not None:  # (flown comes from previous)
         speculate(previous.policy.choice(s))
     t0 = time.perf_counter()
     ahead = eng.ahead(s)
@@ -218,6 +219,7 @@ def _plan_engine(
         rows=policy.rows,
         solution=sol,
         ahead=ahead,
+        state=s,
     )
 
 
@@ -238,6 +240,8 @@ def _plan_robust(mm: MissionModel, s: int, posteriors: dict, settings: MissionSe
     t: dict[str, float] = {}
     t0 = time.perf_counter()
     p, mode = settings.threshold, settings.mode
+    if settings.credibility is None:  # MissionSettings gives a robust mission its credibility
+        raise UsageError("a robust step needs the credible box's mass (--credibility)")
     box = credible_box({k: posteriors[k] for k in mm.parameters}, settings.credibility, mm.built.ranges)
     planner = robust_planner(mm)
     t["setup"] = time.perf_counter() - t0
@@ -261,6 +265,7 @@ def _plan_robust(mm: MissionModel, s: int, posteriors: dict, settings: MissionSe
         if alert is not None:
             alert["message"] += " (worst case over the credible box)"
         chosen, cert, name = safest, safe_cert, "max_safety"
+    assert chosen is not None  # the certified cheap plan, or the safest one
     safety, cost = cert["worst_case_safety"], cert["worst_case_cost"]
     t["decision"] = sum(t.values())
     rec = {
@@ -286,7 +291,9 @@ def _plan_robust(mm: MissionModel, s: int, posteriors: dict, settings: MissionSe
             "chain_states": cert["chain_states"],
         },
     }
-    return Plan(record={"plan": rec, "timings": t}, choice=int(chosen.rows[s]), distribution=None, rows=chosen.rows)
+    return Plan(
+        record={"plan": rec, "timings": t}, choice=int(chosen.rows[s]), distribution=None, rows=chosen.rows, state=s
+    )
 
 
 def _max_safety(plan, cert: dict) -> Bounds:
@@ -334,7 +341,9 @@ def _plan_storm(
     rec.update(
         gap=gap(Bounds.of_dict(cost), a.min_cost), policy=name, safety=safety, expected_cost_to_go=cost, alert=alert
     )
-    return Plan(record={"plan": rec, "timings": t}, choice=choice, distribution=distribution, mdp=mdp, analysis=a)
+    return Plan(
+        record={"plan": rec, "timings": t}, choice=choice, distribution=distribution, mdp=mdp, analysis=a, state=s
+    )
 
 
 def _penalty(mm: MissionModel, s: int, a, threshold: float):
@@ -367,6 +376,7 @@ def _constrained(mm: MissionModel, s: int, mdp, a, threshold: float, rng, rec: d
         )
     ok = res.feasible and verdict_of(res.checked["optimal"]["safety"], threshold) == "holds"
     pol, name = (res.optimal, "constrained") if ok else (res.safest, "max_safety")
+    assert pol is not None  # ok: feasible, with its optimum
     checked = res.checked["optimal" if ok else "safest"]
     rec.update(
         verdict="holds" if ok else ("violated" if a.max_safety.upper < threshold else "inconclusive"),
@@ -379,7 +389,9 @@ def _constrained(mm: MissionModel, s: int, mdp, a, threshold: float, rng, rec: d
     probs = pol.probs[lo:hi]
     probs = probs / probs.sum()
     local = int(rng.choice(len(probs), p=probs)) if np.count_nonzero(probs) > 1 else int(np.argmax(probs))
-    choice = mm.choices(s)[pm.arrays.action_of(lo + local)]
+    action = pm.arrays.action_of(lo + local)
+    assert action is not None  # twinguard's templates label every command
+    choice = mm.choices(s)[action]
     distribution = {pm.arrays.action_of(lo + i): float(p) for i, p in enumerate(probs) if p > 0}
     alert = None if ok else _alert(a.max_safety, a.scheduler_safety, threshold, "constrained")
     return name, choice, distribution, checked["safety"], checked["cost"], alert

@@ -83,7 +83,7 @@ class Engine:
     def __init__(self, built, checker, *, stopping: bool):
         self.built, self.checker, self.stopping = built, checker, stopping
         self.am = AffineModel.of(built)
-        self._graph = None
+        self._graph: sp.csr_matrix | None = None
         self._components: np.ndarray | None = None
         self._ahead_of: tuple[int, np.ndarray] | None = None
         self._helpers: Helpers | None = None

@@ -12,7 +12,6 @@ explanation's ``subject.scheduler.source`` says which.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +19,7 @@ import numpy as np
 from twinguard.verifier import storm
 from twinguard.verifier.core.bounds import Bounds
 from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.jsonread import loads
 from twinguard.verifier.core.missionlog import is_mission_log, read_log
 from twinguard.verifier.core.options import DEFAULT_PATHS, DEFAULT_PRECISION
 
@@ -31,6 +31,7 @@ from .evaluate import (
     find_model,
     read_scheduler,
     scheduler_of,
+    verdict_reason,
     verdict_scheduler,
     verdict_scheduler_file,
 )
@@ -53,7 +54,7 @@ def _spec_of(program, goal: str | None, crash: str | None) -> Spec:
 
 def _load(path: Path) -> dict:
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError, RecursionError) as e:
         raise UsageError(f"{path}: cannot read it as JSON ({e})") from None
     if not isinstance(doc, dict):
@@ -78,16 +79,18 @@ def explain_verify_run(
     when verify itself explains, before anything is written; otherwise they are read and rebuilt
     from the folder ``run_dir`` and its model -- the NAME.prism beside report.json, else the file
     the report names --, or ``model`` (``constants``: the PRISM file's --const)."""
+    if (report is None or documents is None) and run_dir is None:
+        raise ValueError("explain_verify_run reads a run folder unless it is given the report and its documents")
     if report is None:
-        report = _load(Path(run_dir) / "report.json")
+        report = _load(Path(str(run_dir)) / "report.json")
     if documents is not None:
         name = verdict_scheduler(report)
         if name is None or name not in documents:
             raise UsageError("the verification has no scheduler its verdict is about")
-        sched_path, why = Path(name), "the scheduler the run's verdict is about"
+        sched_path, why = Path(name), verdict_reason(report)
         stored = scheduler_of(documents[name], name)
     else:
-        sched_path, why = verdict_scheduler_file(report, Path(run_dir))
+        sched_path, why = verdict_scheduler_file(report, Path(str(run_dir)))
         stored = read_scheduler(sched_path)
     estimates = {k: float(e["value"]) for k, e in (report.get("estimates") or {}).items()}
     if built is None:
