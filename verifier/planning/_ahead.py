@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import sys
 import warnings
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -257,7 +259,10 @@ def _no_upper(n: int, _cache: dict = {}) -> tuple[np.ndarray, np.ndarray, np.nda
     return _cache[n]
 
 
+_gstrs: Callable[..., Any] | None
 try:  # scipy >= 1.15: the routine behind spsolve_triangular
-    from scipy.sparse.linalg._dsolve._superlu import gstrs as _gstrs
+    from scipy.sparse.linalg._dsolve._superlu import gstrs as _superlu_gstrs
+
+    _gstrs = _superlu_gstrs
 except ImportError:  # pragma: no cover -- older scipy: spsolve_triangular
     _gstrs = None

@@ -118,6 +118,7 @@ class Engine:
         mask = np.zeros(self.am.n_states, dtype=bool)
         mask[breadth_first_order(self._graph, int(state), directed=True, return_predecessors=False)] = True
         mask &= ~self.am.done
+        assert self._components is not None  # made with the graph
         self._ahead_of = (int(self._components[state]), mask)
         return mask
 
