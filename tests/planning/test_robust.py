@@ -178,6 +178,29 @@ def test_penalty_plan_is_cheaper_in_the_worst_case_and_the_safety_plan_safer(tin
     assert certs["penalty"]["proven"] and certs["safety"]["proven"]
 
 
+def _without_seconds(cert: dict) -> dict:
+    return {k: v for k, v in cert.items() if k != "seconds"}
+
+
+def test_what_a_planner_keeps_between_plans_changes_no_number(tiny):
+    """The planner keeps the last box's safety optimum, its lifting template and the choices set in
+    it: a planner that has planned and certified other boxes and plans gives, bit for bit, what a
+    fresh one gives (plans in either order, certificates with their corner values)."""
+    built, checker, planner, box, plans, certs = tiny
+    other = credible_box({"q_gen": Beta(5, 50), "q_agg": Beta(4, 30)}, 0.9)
+    for mode in ("safety", "penalty"):  # the other box first: the kept optimum must be replaced
+        planner.certify(planner.plan(other, mode=mode))
+    fresh = RobustPlanner(built, checker, stopping=planner.stopping)
+    for order in (("penalty", "safety"), ("safety", "penalty")):
+        for mode in order:
+            a, b = planner.plan(box, mode=mode), fresh.plan(box, mode=mode)
+            assert np.array_equal(a.rows, b.rows) and np.array_equal(a.rows, plans[mode].rows)
+            assert (a.safety, a.cost, a.max_safety) == (b.safety, b.cost, b.max_safety)
+            assert (a.safety, a.cost, a.max_safety) == (plans[mode].safety, plans[mode].cost, plans[mode].max_safety)
+            ca, cb = _without_seconds(planner.certify(a)), _without_seconds(fresh.certify(b))
+            assert ca == cb == _without_seconds(certs[mode])
+
+
 @pytest.fixture(scope="module")
 def robust_run(tmp_path_factory):
     import json
