@@ -82,6 +82,7 @@ from twinguard.verifier.monitor import (  # noqa: E402
     priors_of,
 )
 from twinguard.verifier.planning import Checker  # noqa: E402
+from twinguard.verifier.planning.engine import REUSE_ORDER, WARM_SAFEST  # noqa: E402
 
 PAPER = ROOT / "models" / "paper_cvar.toml"
 GRIDS = {"paper": 10, "1e5": 17, "1e6": 53}  # grid side per size (measured: 35,784 / ~1.07e5 / ~1.0e6)
@@ -92,8 +93,14 @@ ROBUST_STEPS = {"paper": 10, "1e5": 0, "1e6": 0}  # a robust step at 1e5 runs pa
 MISSIONS = {
     "baseline": {"planner": "storm"},
     "lean": {"planner": "engine", "fast_path": False},
+    "engine_before": {"planner": "engine"},
     "engine": {"planner": "engine"},
+    "engine_warm_safest": {"planner": "engine"},
 }
+# the engine's certified solves per path (Engine.set_warm: reuse_order, safest): before issue 26's
+# item 1 (every chain ordered afresh, the first safest solve from Storm), the default, and the
+# first safest solve warm-started from the min-cost policy as well
+WARM = {"engine_before": (False, False), "engine_warm_safest": (True, True)}
 ROBUST = {"robust": {"planner": "engine", "estimator": "robust"}}
 # the paper's no-fly walls as segments of the 10 x 10 grid, scaled with the grid
 WALLS = [((4, 1), (4, 5)), ((4, 5), (6, 5)), ((7, 7), (7, 9)), ((1, 6), (3, 6)), ((8, 6), (8, 6))]
@@ -171,6 +178,7 @@ def fly(
             )
 
     eng = mm.engine
+    eng.set_warm(*WARM.get(name, (REUSE_ORDER, WARM_SAFEST)))
     t0, c0, h0, n0 = time.perf_counter(), time.process_time(), eng.helper_cpu_seconds(), eng.helped
     Mission(mm, settings, path, progress=progress).run()
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -200,6 +208,39 @@ def same_steps(records: list[dict], baseline: list[dict]) -> tuple[int, int | No
     at = {r["t"]: (r["state"], r["estimates"]) for r in baseline}
     same = [at.get(r["t"]) == (r["state"], r["estimates"]) for r in records]
     return sum(same), next((r["t"] for r, ok in zip(records, same) if not ok), None)
+
+
+def agreeing_steps(mm: MissionModel, records: list[dict], baseline: list[dict]) -> tuple[int, list[dict]]:
+    """The planned steps that agree with the baseline's, ties counted: a step agrees when it stands
+    where the baseline stood at the same t with its estimates, or when the last step at which both
+    stood together decided differently and both decisions are certified optimal there within the
+    tie tolerance (Engine.tied: the same policy kind, each choice's value bounds within POLICY_TIE
+    of the optimum's) -- then the missions part on a tie, and the steps until they meet again
+    agree. The ties found (t, the two actions, certified or not)."""
+    base = {r["t"]: r for r in baseline}
+    agree, ties, explained = 0, [], False
+    for r in records:
+        b = base.get(r["t"])
+        if b is None:
+            continue
+        if (r["state"], r["estimates"]) != (b["state"], b["estimates"]):
+            agree += explained
+            continue
+        agree += 1
+        mine, theirs = r["decision"], b["decision"]
+        explained = False
+        if mine["action"] == theirs["action"]:
+            continue
+        kind = {"min_cost": "cost", "max_safety": "safety"}.get(mine["policy"])
+        ok = False
+        if kind is not None and mine["policy"] == theirs["policy"]:
+            s = mm.built.state_index(r["state"])
+            q = {k: float(v) for k, v in r["estimates"].items()}
+            actions = mm.choices(s)
+            ok = mm.engine.tied(q, s, [actions[mine["action"]], actions[theirs["action"]]], kind)
+        ties.append({"t": r["t"], "actions": [mine["action"], theirs["action"]], "certified_tie": ok})
+        explained = ok
+    return agree, ties
 
 
 def counts(records: list[dict], key) -> dict[str, int]:
@@ -233,6 +274,11 @@ def mission_path(records: list[dict], seconds: float, cpu: float) -> dict:
         "policies": counts(records, lambda r: r["decision"]["policy"]),
         "alerts": counts(records, lambda r: (r.get("alert") or {}).get("kind", "none")),
         "verdicts": counts(records, lambda r: r["plan"]["verdict"]),
+        # the three slowest steps: what the tail of the decision waits for
+        "tail": [
+            {"t": r["t"], "route": r["plan"]["route"], "policy": r["decision"]["policy"], "step_ms": step_ms(r)}
+            for r in sorted(records, key=step_ms)[-3:]
+        ],
         "stages_ms": {
             k: 1e3 * statistics.median(r["timings"].get(k, 0.0) for r in records)
             for k in dict.fromkeys(k for r in records for k in r["timings"])
@@ -315,7 +361,8 @@ def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int, r
             flown[name] = (records, settings)
             paths[name] = mission_path(records, seconds, cpu + helpers["cpu_s"])
             paths[name]["helpers"] = helpers
-            paths[name]["same_steps"], paths[name]["diverged_at"] = same_steps(records, flown["baseline"][0])
+            paths[name]["same_states"], paths[name]["diverged_at"] = same_steps(records, flown["baseline"][0])
+            paths[name]["same_steps"], paths[name]["ties"] = agreeing_steps(mm, records, flown["baseline"][0])
             log(
                 f"[{scenario.name}] {name}: {len(records)} planned steps in {seconds:.1f} s "
                 f"({paths[name]['same_steps']} at the baseline's state and estimates)"
@@ -338,6 +385,9 @@ def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int, r
             }
         prior = estimates_of(priors_of(scenario, mm.parameters), settings)
         engine = flown["engine"][0]
+        unit = spmv_ms(mm, prior)
+        for x in paths.values():  # the step in sparse mat-vecs of this machine
+            x["step_spmv"] = {k: x["step_ms"][k] / unit for k in ("median", "p90", "p95")}
         return {
             "name": scenario.name,
             "threshold": settings.threshold,
@@ -346,7 +396,7 @@ def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int, r
             "states": mm.size["states"],
             "transitions": mm.size["transitions"],
             "choices": mm.size.get("choices"),
-            "spmv_ms": spmv_ms(mm, prior),
+            "spmv_ms": unit,
             **prep,
             "fast_path_share": sum(r["plan"]["route"] == "pipelined" for r in engine) / len(engine),
             "paths": paths,
@@ -400,12 +450,19 @@ def show(r: dict) -> None:
         f"engine {e['same_steps']} of {b['steps']} (first different t: lean {lean['diverged_at']}, "
         f"engine {e['diverged_at']})"
     )
-    for name in ("baseline", "lean", "engine"):
+    for name in ("baseline", "lean", "engine_before", "engine", "engine_warm_safest"):
         x = p[name]
         print(
             f"  {name}: routes {x['routes']}, policies flown {x['policies']}, verdicts {x['verdicts']}, "
             f"alerts {x['alerts']}"
         )
+        if name != "baseline":
+            sv = x["step_spmv"]
+            print(
+                f"    {name} step in A @ x: median {sv['median']:.0f}, p90 {sv['p90']:.0f}, p95 {sv['p95']:.0f}; "
+                f"same steps {x['same_steps']} (ties counted; same states {x['same_states']}, ties {x['ties']}); "
+                f"slowest: {x['tail']}"
+            )
     print(
         f"  engine: fast path on {100 * r['fast_path_share']:.0f} % of the planned steps; its helper processes "
         f"computed Storm's values for {e['helpers']['solves']} of {e['steps']} solves ahead of time, in "

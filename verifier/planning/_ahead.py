@@ -103,10 +103,12 @@ class Ahead:
         const, coef, param = self.crash
         return np.bincount(self.crash_row, const + coef * qv[param], minlength=self.m)
 
-    def system(self, sel: np.ndarray) -> System:
-        """The system of the policy choosing local row ``sel[i]`` at state i (the last one kept)."""
+    def system(self, sel: np.ndarray, reuse_order: bool = False) -> System:
+        """The system of the policy choosing local row ``sel[i]`` at state i (the last one kept);
+        ``reuse_order``: the last system's topological order is kept where it still orders the new
+        policy's chain (:class:`System`)."""
         if self._system is None or not np.array_equal(self._system.sel, sel):
-            self._system = System(self, sel)
+            self._system = System(self, sel, like=self._system if reuse_order else None)
         return self._system
 
 
@@ -116,9 +118,15 @@ class System:
     so; checked on every edge). An acyclic policy's I - P is lower triangular in that order, and
     one substitution solves it; a cyclic one's is block lower triangular, and SuperLU factors it
     without reordering (its blocks, loops of a few states, are all the fill); where the numbering
-    is not an order, SuperLU solves it as it is."""
+    is not an order, SuperLU solves it as it is.
 
-    def __init__(self, ahead: Ahead, sel: np.ndarray):
+    ``like``: an acyclic system of the same states ahead whose order is tried first. Where every
+    edge of this policy's chain goes from a state to one strictly earlier in that order, the order
+    is a topological order of this chain too (so the chain is acyclic) and the strong components are
+    not searched for. The substitution then sums in that order: the values may differ from those in
+    scipy's order in the last bits, and their residual bounds are computed for what was computed."""
+
+    def __init__(self, ahead: Ahead, sel: np.ndarray, like: System | None = None):
         self.ahead, self.sel = ahead, np.array(sel, dtype=np.int64, copy=True)
         n = ahead.n
         lo, hi = ahead.indptr[self.sel].astype(np.int64), ahead.indptr[self.sel + 1].astype(np.int64)
@@ -126,9 +134,19 @@ class System:
         self.counts = counts = hi - lo
         self.indices = ahead.indices[self.entries]
         self.indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
+        owner = np.repeat(np.arange(n), counts)
+        if (
+            like is not None
+            and like.ahead is ahead
+            and like.acyclic
+            and bool(np.all(like.rank[owner] > like.rank[self.indices]))
+        ):
+            self.acyclic, self.blocks = True, False
+            self.rank, self.order = like.rank, like.order
+            self._lower()
+            return
         graph = sp.csr_matrix((np.ones(len(self.entries)), self.indices, self.indptr), shape=(n, n))
         n_comp, label = connected_components(graph, directed=True, connection="strong")
-        owner = np.repeat(np.arange(n), counts)
         self.acyclic = n_comp == n and bool(np.all(label[owner] > label[self.indices]))
         self.blocks = not self.acyclic and bool(np.all(label[owner] >= label[self.indices]))
         if self.acyclic:

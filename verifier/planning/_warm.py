@@ -46,6 +46,9 @@ class Warm:
         self._aheads = _Kept(2)
         self._points = _Kept(2)
         self._values = _Kept(4)  # the policy flown, the one solved, the safest, one more
+        # a new policy's chain keeps the last one's topological order where it still holds (the
+        # engine's warm decisions; the same bounds, the values possibly other in the last bits)
+        self.reuse_order = False
 
     def ahead(self, mask: np.ndarray) -> Ahead:
         last = getattr(self, "_last", None)
@@ -73,7 +76,7 @@ class Warm:
         if key in self._values:
             return self._values[key]
         P, rewards = self.point(ahead, q)
-        return self._values.keep(key, evaluate(ahead, P, rewards, sel))
+        return self._values.keep(key, evaluate(ahead, P, rewards, sel, self.reuse_order))
 
     def values_of_rows(self, ahead: Ahead, q: dict[str, float], rows: np.ndarray) -> PolicyValues | None:
         """The same for a policy given as a global row per state."""

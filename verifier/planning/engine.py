@@ -34,7 +34,7 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components
 from twinguard.verifier import storm
 from twinguard.verifier.core.bounds import Bounds
 from twinguard.verifier.core.processes import Helpers, can_fork_helpers
-from twinguard.verifier.core.tolerances import NEAR_ONE
+from twinguard.verifier.core.tolerances import NEAR_ONE, POLICY_TIE, at_most
 
 from ._warm import Warm
 from .affine import AffineModel
@@ -43,6 +43,11 @@ from .policy_iteration import Optimum, PolicyValues
 from .policy_values import Evaluation, Policy, evaluate, greedy
 
 HELPERS = 2  # helper processes per engine: a solve ahead on each of two cores
+# the certified solves' defaults (Engine.set_warm): a new policy's chain ordered as the last one
+# where that still orders it; a mission's first safest solve from Storm's values (True: from the
+# min-cost policy, which changes the paper mission's safest policy among equally safe ones)
+REUSE_ORDER = True
+WARM_SAFEST = False
 
 
 def _key(q: dict[str, float], state: int) -> tuple:
@@ -92,8 +97,22 @@ class Engine:
         # certified policy iteration on a stopping model (False: Storm's values at every estimate)
         self.certifying = stopping
         self.warm = Warm(self.am)
+        self.warm_safest = WARM_SAFEST
+        self.set_warm(REUSE_ORDER, WARM_SAFEST)
         # solves by route (certified or Storm's), policy evaluations
         self.stats = {"certified": 0, "storm": 0, "rounds": 0, "safest_certified": 0, "safest_storm": 0}
+
+    def set_warm(self, reuse_order: bool, safest: bool) -> None:
+        """How the certified solves start (defaults :data:`REUSE_ORDER`, :data:`WARM_SAFEST`).
+        ``reuse_order``: a policy's chain keeps the previous chain's topological order where it
+        still orders it (no search for strong components; the values may differ in the last bits,
+        inside their bounds). ``safest``: a mission's first safest solve starts from the min-cost
+        solution's policy (no Storm call unless its certificate fails), else from Storm's values;
+        the two may end in different policies among those tied in safety. Both are certified the
+        same way. The certified solves' kept values are dropped (computed the other way)."""
+        self.warm_safest = bool(safest)
+        self.warm = Warm(self.am)
+        self.warm.reuse_order = bool(reuse_order)
 
     def ahead(self, state: int) -> np.ndarray | None:
         """bool[states]: the states some scheduler can still reach from ``state`` that are not
@@ -197,6 +216,40 @@ class Engine:
         rows[A.states] = A.rows[opt.values.sel]
         return opt, rows
 
+    def tied(self, q: dict[str, float], state: int, choices: list[int], kind: str = "cost") -> bool:
+        """Is each of these choices (global rows of ``state``) certified optimal at q within the tie
+        tolerance :data:`POLICY_TIE` (relatively and absolutely, ``tolerances.at_most``)? ``kind``:
+        ``cost`` (the minimum expected cost) or ``safety`` (the best achievable safety). A choice c is
+        certified so when the policy taking c at ``state`` and the optimal policy elsewhere -- whose
+        value bounds Q*(state, c), the best achievable after c, from the right side -- has a cost
+        upper bound within the tolerance of the optimum's lower bound (a safety lower bound within
+        it of the best safety's upper bound). False where that cannot be shown (a model that does
+        not stop: no values on the states ahead)."""
+        ahead = self.ahead(state)
+        if not self.certifying or ahead is None:
+            return False
+        lo, hi = int(self.am.groups[state]), int(self.am.groups[state + 1])
+        if kind not in ("cost", "safety") or not all(lo <= c < hi for c in choices):
+            raise ValueError(f"tied: choices {choices} of state {state} ({kind}) are not rows {lo}..{hi - 1}")
+        if kind == "cost":
+            sol = self.solve(q, state, ahead)
+            base, optimum = sol.policy.rows, sol.optimum
+        else:
+            policy, optimum = self.safest(q, state, ahead)
+            base = policy.rows
+        A = self.warm.ahead(ahead)
+        for c in choices:
+            rows = np.array(base, dtype=np.int64, copy=True)
+            rows[state] = c
+            pv = self.warm.values_of_rows(A, q, rows)
+            if pv is None:
+                return False
+            if kind == "cost" and not at_most(pv.cost_at(state).upper, optimum.lower, POLICY_TIE):
+                return False
+            if kind == "safety" and not at_most(optimum.upper, pv.safety_at(state).lower, POLICY_TIE):
+                return False
+        return True
+
     def prefetch(self, q: dict[str, float], state: int) -> bool:
         """Have a helper process compute Storm's values for ``solve(q, state)`` now, on another
         core, while this process goes on (the monitor asks for the estimate its mission reaches
@@ -287,6 +340,8 @@ class Engine:
     ) -> tuple[Policy, Bounds] | None:
         A = self.warm.ahead(ahead)
         base = start.safest_rows if start is not None and start.safest_rows is not None else None
+        if base is None and self.warm_safest and start is not None and start.covers(ahead):
+            base = start.policy.rows  # the min-cost policy: proper on a stopping model, as every one
         opt = self.warm.optimum(A, q, "unsafe", base) if base is not None else None
         if opt is None:
             mdp = self.built.instantiate(q, valuations=False)

@@ -106,11 +106,16 @@ class PolicyValues:
 
 
 def evaluate(
-    ahead: Ahead, P: sp.csr_matrix, rewards: tuple[np.ndarray, np.ndarray], sel: np.ndarray
+    ahead: Ahead,
+    P: sp.csr_matrix,
+    rewards: tuple[np.ndarray, np.ndarray],
+    sel: np.ndarray,
+    reuse_order: bool = False,
 ) -> PolicyValues | None:
     """The values of the policy choosing local row ``sel[i]`` at state i, with their error bounds
-    (module docstring); None where the system cannot be solved or its steps do not settle."""
-    system = ahead.system(sel)
+    (module docstring); None where the system cannot be solved or its steps do not settle.
+    ``reuse_order``: :meth:`Ahead.system`'s."""
+    system = ahead.system(sel, reuse_order)
     n = ahead.n
     B = np.empty((3, n))
     B[0], B[1], B[2] = rewards[0][sel], rewards[1][sel], 1.0
