@@ -11,7 +11,7 @@ import sys
 import pytest
 from click.testing import CliRunner
 
-from tests.support import scenario_toml
+from tests.support import scenario_toml, valid
 from twinguard.verifier import storm
 from twinguard.verifier.cli import main
 from twinguard.verifier.core.errors import UsageError
@@ -95,3 +95,20 @@ def test_the_library_refuses_it_before_storm_sees_it(tmp_path):
     with pytest.raises(UsageError, match=SAID):
         built.instantiate({"q_gen": 0.01, "q_agg": 1e-310})
     assert check_probability(0.0, "q") == 0.0 and check_probability(1.0, "q") == 1.0
+
+
+@pytest.mark.parametrize("q_agg", ["1e-300", repr(SMALLEST_PROBABILITY)])
+def test_the_smallest_probabilities_beside_zero_are_certified(tmp_path, q_agg):
+    """``--q-gen 0 --q-agg 1e-300`` ended in a certificate disagreement (exit 4): the max-safety
+    scheduler's chain, whose safety Storm's graph analysis proves to be 1, holds cycles left only
+    with probability 1e-300 (1 - 1e-300 is stored as 1.0), and the scipy re-check solved them
+    numerically to 0. The re-check now decides probabilities 0 and 1 on the graph, as Storm does."""
+    scenario = tmp_path / "tiny.toml"
+    scenario.write_text(scenario_toml(width=3, height=3, failure_level=3, no_fly=((1, 1),)))
+    out = tmp_path / "out"
+    r = run("verify", scenario, "--q-gen", "0", "--q-agg", q_agg, "--out", out, "--no-html", "--no-explain")
+    assert r.exit_code == 0, r.output
+    report = valid(out / "report.json")
+    assert report["certificate"]["ok"], report["certificate"]
+    assert report["results"]["max_safety"] == {"value": 1.0, "lower": 1.0, "upper": 1.0}
+    assert report["results"]["safest_scheduler_safety"]["lower"] == 1.0

@@ -157,3 +157,41 @@ def test_a_randomly_weighted_chain_matches_a_dense_solve():
     e = solve.expected_reward(sp.csr_matrix(P), r, ~T)
     np.testing.assert_allclose(x[T], np.linalg.solve(A, P[T, n - 2]), rtol=1e-10)
     np.testing.assert_allclose(e[T], np.linalg.solve(A, r[T]), rtol=1e-10)
+
+
+@pytest.mark.parametrize("exit_probability", [1e-300, 2.2250738585072014e-308, 1e-20])
+def test_a_cycle_left_below_the_doubles_resolution_reaches_its_target_surely(exit_probability):
+    # 0 <-> 1 with probability 1 - e (stored as 1.0 below 1e-16), each leaving with e to 2 -> goal (3)
+    e = exit_probability
+    P = sp.csr_matrix(
+        np.array(
+            [
+                [0.0, 1.0 - e, e, 0.0, 0.0],
+                [1.0 - e, 0.0, e, 0.0, 0.0],
+                [0.0, 0.0, 0.5, 0.5, 0.0],
+                [0.0, 0.0, 0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0, 0.0, 1.0],
+            ]
+        )
+    )
+    # every path leaves the cycle almost surely and then reaches the goal: 1 exactly, by the graph
+    x = solve.reach_probability(P, _mask(5, [3]), _mask(5, [4]))
+    np.testing.assert_array_equal(x, [1.0, 1.0, 1.0, 1.0, 0.0])
+
+
+def test_a_state_that_leads_to_probability_one_states_takes_their_value():
+    # 0 -> 1 (0.5), 0 -> crash (0.5); 1 -> 2 (1); 2 -> goal (1): 1 and 2 reach the goal surely (by
+    # the graph), 0 is solved with them on the right-hand side
+    P = sp.csr_matrix(
+        np.array(
+            [
+                [0.0, 0.5, 0.0, 0.0, 0.5],
+                [0.0, 0.0, 1.0, 0.0, 0.0],
+                [0.0, 0.0, 0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0, 0.0, 1.0],
+            ]
+        )
+    )
+    x = solve.reach_probability(P, _mask(5, [3]), _mask(5, [4]))
+    np.testing.assert_array_equal(x, [0.5, 1.0, 1.0, 1.0, 0.0])

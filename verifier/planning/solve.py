@@ -13,15 +13,22 @@ __all__ = ["can_reach", "reach_probability", "expected_reward"]
 
 
 def reach_probability(P: sp.csr_matrix, target: np.ndarray, avoid: np.ndarray) -> np.ndarray:
-    """P(avoid U target) per state of a DTMC, by a direct sparse solve."""
+    """P(!avoid U target) per state of a DTMC: 0 and 1 decided on the graph (exact), the rest by a
+    direct sparse solve.
+
+    The probability-1 states must come from the graph, not from the solve: a cycle left only with
+    a probability below the double's resolution next to 1 (a branch of 1e-300 beside one of
+    1 - 1e-300, stored as 1.0) makes ``I - P`` singular in floating point, and the solve then
+    returns any value for it (0 was seen) although the chain leaves the cycle almost surely."""
     allowed = ~avoid & ~target
-    can = can_reach(P, target, allowed)
+    can = can_reach(P, target, allowed)  # the rest: probability 0
+    surely = ~can_reach(P, ~can, allowed)  # no path to a probability-0 state: probability 1
     x = np.zeros(P.shape[0])
-    x[target] = 1.0
-    maybe = can & ~target
+    x[surely] = 1.0
+    maybe = can & ~surely
     if maybe.any():
         A = sp.identity(int(maybe.sum()), format="csc") - P[maybe][:, maybe].tocsc()
-        b = np.asarray(P[maybe][:, target].sum(axis=1)).ravel()
+        b = np.asarray(P[maybe][:, surely].sum(axis=1)).ravel()
         x[maybe] = spla.spsolve(A, b) if A.shape[0] > 1 else b / A.toarray()[0, 0]
     return x
 
