@@ -86,10 +86,11 @@ def render_properties(scenario, settings: Settings | None = None) -> str:
     first line like the models. ``settings`` default to the scenario's own."""
     s = settings or scenario_settings(scenario)
     name = scenario.name
-    consts = ",".join(f"{k}={v!r}" for k, v in s.values.items())
+    values = [f"{k}={v!r}" for k, v in s.values.items()] + [f"{k}={v}" for k, v in scenario.cost_constants().items()]
+    consts = ",".join(values)
     lines = [
         f'// twinguard: properties of scenario "{name}"',
-        "// PRISM and Storm both read this file; the model's parameters are undefined constants:",
+        "// PRISM and Storm both read this file; the model's parameters and costs are undefined constants:",
         f"//   prism {name}.prism {name}.props -const {consts or 'NAME=VALUE'}",
         f"//   storm --prism {name}.prism --prop {name}.props --constants {consts or 'NAME=VALUE'}",
         f"// `twinguard verify {name}.prism` reads the settings below (its options override them).",

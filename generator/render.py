@@ -9,7 +9,7 @@ from pathlib import Path
 import jinja2
 from jinja2.sandbox import SandboxedEnvironment
 
-from twinguard.verifier.core import contract
+from twinguard.verifier.core import contract, defaults
 from twinguard.verifier.core.errors import TemplateError, UsageError
 from twinguard.verifier.core.files import check_no_symlink, is_generated, write_text
 
@@ -36,6 +36,7 @@ def environment(template_dir: Path | None = None) -> SandboxedEnvironment:
     )
     env.filters["ident"] = _identifier
     env.globals["action"] = contract.uav_action  # the contract's action names, never spelt here
+    env.globals["default_constant"] = defaults.declaration  # an undefined constant with its default
     return env
 
 

@@ -234,6 +234,15 @@ class Scenario:
             }
         return {"damage_laws": out}
 
+    def cost_constants(self) -> dict[str, str]:
+        """The model's cost constants and the scenario's values, as the files write them: one
+        ``cost_NAME`` per manoeuvre flown and ``failure_cost``. The model declares them undefined with
+        these values as twinguard's defaults (so PRISM's ``-const`` can sweep them); the properties
+        file's command lines give them to PRISM and Storm."""
+        costs = {f"cost_{m.name}": str(_num(m.cost)) for m in self.flown_manoeuvres()}
+        costs["failure_cost"] = str(_num(self.failure_cost))
+        return costs
+
     @property
     def template(self) -> str:
         return f"{self.model}.prism.j2"
@@ -257,6 +266,7 @@ class Scenario:
             "parameters": list(self.parameters),
         }
         ctx.update(self.spec.get("context", {}))
+        ctx["costs"] = self.cost_constants()
         return ctx
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import itertools
+import os
 from pathlib import Path
 
 import numpy as np
@@ -334,3 +335,14 @@ def valid(written, schema_id: str | None = None) -> dict:
     validate_file(path, schema_id)
     text = path.read_text(encoding="utf-8")
     return json.loads(text.splitlines()[0] if path.suffix == ".jsonl" else text)
+
+
+def prism_skip_reason() -> str | None:
+    """Why the PRISM-gated tests are skipped (None: $PRISM_BIN is PRISM's bin/prism). PRISM is not
+    shipped with twinguard; build it from source and set PRISM_BIN."""
+    prism = os.environ.get("PRISM_BIN")
+    if not prism:
+        return "PRISM_BIN is not set: PRISM is not shipped with twinguard (set PRISM_BIN to PRISM's bin/prism)"
+    if not (os.path.isfile(prism) and os.access(prism, os.X_OK)):
+        return f"PRISM_BIN={prism} is not an executable file"
+    return None

@@ -54,8 +54,9 @@ def test_rendering_needs_no_stormpy():
 def test_parameters_stay_undefined_and_structure_is_concrete():
     text = render_model(golden_scenario("tiny"))
     assert "const double q_gen;" in text and "const double q_agg;" in text
-    # no other undefined constant: every structural value is written out (the costs have values)
-    consts = [l for l in text.splitlines() if l.startswith("const ") and "=" not in l]
+    # no other undefined constant without a default: every structural value is written out (the
+    # costs are undefined for PRISM's -const, with twinguard's default on their line)
+    consts = [l for l in text.splitlines() if l.startswith("const ") and "=" not in l and "//" not in l]
     assert consts == ["const double q_gen;", "const double q_agg;"]
 
 
@@ -79,11 +80,11 @@ def test_multilinear_every_probability_is_degree_one():
 def test_costs_are_named_constants_with_the_scenario_values(name, failure):
     # issue 24, item 17: the costs were literals in every reward item
     text = render_model(golden_scenario(name))
-    consts = [l for l in text.splitlines() if l.startswith("const ") and "=" in l]
+    consts = [l for l in text.splitlines() if l.startswith("const ") and "//" in l]
     assert consts == [
-        "const double cost_gentle = 25;",
-        "const double cost_aggressive = 10;",
-        f"const double failure_cost = {failure};",
+        "const double cost_gentle; // twinguard-default: 25",
+        "const double cost_aggressive; // twinguard-default: 10",
+        f"const double failure_cost; // twinguard-default: {failure}",
     ]
     rewards = text.split('rewards "cost"')[1].split("endrewards")[0]
     items = [line.split(":", 1)[1].strip() for line in rewards.strip().splitlines()]

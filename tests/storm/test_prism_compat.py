@@ -25,20 +25,16 @@ from twinguard.generator import bundled_scenarios, load_scenario
 from twinguard.generator.scenario import resolve_scenario_path
 from twinguard.verifier.cli import main
 
-from ..support import write_scenario
+from ..support import prism_skip_reason, scenario_toml, write_scenario
 
-ENV = "PRISM_BIN"
-PRISM = os.environ.get(ENV)
-if not PRISM:
-    REASON = f"{ENV} is not set: PRISM is not shipped with twinguard (set {ENV} to PRISM's bin/prism)"
-elif not (os.path.isfile(PRISM) and os.access(PRISM, os.X_OK)):
-    REASON = f"{ENV}={PRISM} is not an executable file"
-else:
-    REASON = None
+PRISM = os.environ.get("PRISM_BIN")
+REASON = prism_skip_reason()
 pytestmark = pytest.mark.skipif(REASON is not None, reason=REASON or "")
 
 REL = 1e-6  # the brief: Pmax and Rmin to 1e-6 relative
 SETTING = re.compile(r"^// twinguard-setting: (\S+) = (\S+)")
+COMMAND = re.compile(r"^//   prism (?P<model>\S+) (?P<props>\S+) -const (?P<consts>\S+)$", re.M)
+DEFAULT = re.compile(r"^const double (\w+); // twinguard-default: (\S+)$", re.M)
 QUERY = re.compile(r'^"(?P<name>\w+)": (?P<query>.*=\? \[.*\]);$')
 RESULT = re.compile(r'^Model checking: "(?P<name>\w+)":.*?^Result: (?P<value>\S+)', re.M | re.S)
 
@@ -109,16 +105,23 @@ def test_prism_accepts_generated_files_and_agrees_with_verify(name, tmp_path):
     # only =? queries and the threshold constant: nothing PRISM or Storm rejects
     assert [re.sub(r"= \S+;$", "= P;", x) for x in other] == ["const double threshold = P;"], other
     assert set(queries) == {"max_safety", "min_cost"}
-    # the settings are the model's undefined constants, no more, no fewer
-    undefined = re.findall(r"^const double (\w+);", model.read_text(), re.M)
-    assert sorted(settings) == sorted(undefined) and settings
+    # the settings are the model's parameters and the costs have defaults: together the model's
+    # undefined constants, no more, no fewer -- and the header's PRISM command line gives them all
+    text = model.read_text()
+    costs = dict(DEFAULT.findall(text))
+    undefined = re.findall(r"^const double (\w+);", text, re.M)
+    assert sorted({**settings, **costs}) == sorted(undefined) and settings and "failure_cost" in costs
+    command = COMMAND.search(props.read_text())
+    assert command and (command["model"], command["props"]) == (model.name, props.name)
+    given = dict(kv.split("=") for kv in command["consts"].split(","))
+    assert given == {**settings, **costs}
 
     report = json.loads(run("verify", model, "--json", "--no-html", "--out", tmp_path / "out"))
     assert {k: e["value"] for k, e in report["estimates"].items()} == {k: float(v) for k, v in settings.items()}
     threshold = float(other[0].split("=")[1].rstrip(";"))
     assert report["threshold"] == threshold
 
-    out = prism(model, props, settings)
+    out = prism(model, props, given)
     compare(out, report, queries)
     shown = re.search(r"^Property constants: threshold=(\S+)", out, re.M)
     assert shown and float(shown.group(1)) == pytest.approx(threshold)
@@ -131,6 +134,7 @@ def test_prism_rejects_what_it_should(tmp_path):
     bad = tmp_path / "bad.props"
     bad.write_text('Pmax>=0.9 [ !"crash" U "goal" ];\n')
     settings, _, _ = props_content(props)
+    settings.update(DEFAULT.findall(model.read_text()))
     p = subprocess.run(
         [PRISM, str(model), str(bad), "-const", ",".join(f"{k}={v}" for k, v in settings.items())],
         capture_output=True,
@@ -138,3 +142,30 @@ def test_prism_rejects_what_it_should(tmp_path):
         timeout=600,
     )
     assert p.returncode != 0 or "Error:" in p.stdout + p.stderr, p.stdout[-2000:]
+
+
+SWEEP = re.compile(r"^Model constants: [^\n]*\bfailure_cost=(?P<cost>[^,\s]+).*?^Result: (?P<value>\S+)", re.M | re.S)
+
+
+def test_a_prism_sweep_over_the_failure_cost_needs_no_edit(tmp_path):
+    """Issue 24, item 17: ``prism -const ...,failure_cost=A:STEP:B`` on the generated files as they
+    are gives, at each value, the minimum cost of the scenario written with that failure cost."""
+    toml = tmp_path / "base.toml"
+    toml.write_text(scenario_toml(name="base", failure_cost=100, width=3, height=3, failure_level=3, no_fly=((1, 1),)))
+    model, props = generate(toml, tmp_path / "gen")
+    consts = COMMAND.search(props.read_text())["consts"]
+    swept = re.sub(r"failure_cost=[^,]+", "failure_cost=0:350:700", consts)
+    cmd = [PRISM, str(model), "-pf", 'R{"cost"}min=? [ F "done" ]', "-epsilon", "1e-10", "-const", swept]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=model.parent)
+    assert p.returncode == 0 and "Error" not in p.stdout, p.stdout[-3000:]
+    found = {float(m["cost"]): float(m["value"]) for m in SWEEP.finditer(p.stdout)}
+    assert sorted(found) == [0.0, 350.0, 700.0]
+    settings, _, _ = props_content(props)
+    for cost, value in found.items():
+        s = tmp_path / f"s{int(cost)}.toml"
+        s.write_text(
+            scenario_toml(name="s", failure_cost=int(cost), width=3, height=3, failure_level=3, no_fly=((1, 1),))
+        )
+        q = [a for k, v in settings.items() for a in (f"--{k.replace('_', '-')}", v)]
+        report = json.loads(run("verify", s, *q, "--json", "--no-html", "--out", tmp_path / f"out{int(cost)}"))
+        assert value == pytest.approx(report["results"]["min_cost"]["value"], rel=REL), cost

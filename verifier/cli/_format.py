@@ -55,6 +55,8 @@ def format_description(d: dict) -> str:
         lines.append("  (none)")
     for c in d["constants"]:
         state = f"= {constant_text(c['value'])}" if c["defined"] else "undefined"
+        if c.get("default"):
+            state += " (the file's default: PRISM and Storm need it set)"
         lines.append(f"  {c['name']} : {c['type']} {state}")
     lines.append(f"parameters: {', '.join(d['parameters']) if d['parameters'] else '(none)'}")
     for m in d["modules"]:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import stormpy
 
+from twinguard.verifier.core.defaults import file_defaults
 from twinguard.verifier.core.errors import ModelError, UsageError, show_name, show_names
 
 from ._calls import STORM_ERRORS, locate_identifier, stage, storm_log, storm_message
@@ -110,9 +111,10 @@ def _property_parse_error(message: str, text: str) -> tuple[int, int, str] | Non
 
 def define_constants(prog, constants: dict[str, str], file: str, properties: list | None = None):
     """Substitute the given constants (in the program, and in ``properties`` if given: then the
-    result is (program, properties)); unknown names are an error."""
-    if not constants:
-        return prog if properties is None else (prog, list(properties))
+    result is (program, properties)); unknown names are an error. A constant the program leaves
+    undefined and ``constants`` does not set takes its default from ``file``, if the file gives it
+    one (:mod:`twinguard.verifier.core.defaults`: ``const double c; // twinguard-default: 3``)."""
+    constants = constants or {}
     known = {c.name for c in prog.constants}
     unknown = sorted(set(constants) - known)
     if unknown:
@@ -120,6 +122,9 @@ def define_constants(prog, constants: dict[str, str], file: str, properties: lis
             f"--const names unknown constant(s) {show_names(unknown)}",
             hint=f"the model's constants: {', '.join(sorted(known)) or 'none'}",
         )
+    constants = {**defaults_of(prog, file, constants), **constants}
+    if not constants:
+        return prog if properties is None else (prog, list(properties))
     spec = ",".join(f"{k}={v}" for k, v in constants.items())
     with storm_log() as log:
         try:
@@ -140,6 +145,15 @@ def define_constants(prog, constants: dict[str, str], file: str, properties: lis
             )
         raise UsageError(f"cannot set constants {spec}: {msg}", hint=file)
     return prog if properties is None else (prog, list(properties))
+
+
+def defaults_of(prog, file: str, given: dict[str, str] | None = None) -> dict[str, str]:
+    """The defaults ``file`` gives the constants ``prog`` leaves undefined and ``given`` does not set
+    (the file is read only when some constant is open)."""
+    open_names = {c.name for c in prog.get_undefined_constants()} - set(given or {})
+    if not open_names:
+        return {}
+    return {k: v for k, v in file_defaults(file).items() if k in open_names}
 
 
 def check_assigned_ranges(prog, path: str) -> None:
@@ -320,17 +334,19 @@ def describe(
     path = str(path)
     raw = parse_program(path)
     prog = define_constants(raw, constants or {}, path)
+    defaulted = defaults_of(raw, path, constants)
     consts = []
     for c in raw.constants:
-        given = (constants or {}).get(c.name)
-        consts.append(
-            {
-                "name": c.name,
-                "type": str(c.type),
-                "defined": bool(c.defined) or given is not None,
-                "value": str(c.definition) if c.defined else given,
-            }
-        )
+        given = (constants or {}).get(c.name, defaulted.get(c.name))
+        entry = {
+            "name": c.name,
+            "type": str(c.type),
+            "defined": bool(c.defined) or given is not None,
+            "value": str(c.definition) if c.defined else given,
+        }
+        if c.name in defaulted:
+            entry["default"] = True  # the file's twinguard-default (PRISM and Storm need it set)
+        consts.append(entry)
     params = parameter_names(prog)
     modules = []
     for m in prog.modules:  # --const applied: ranges and initial values as they are built
