@@ -6,6 +6,9 @@ and solved with scipy."""
 from __future__ import annotations
 
 import json
+import os
+import re
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +17,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from click.testing import CliRunner
 
-from tests.support import scenario_toml, valid
+from tests.support import prism_skip_reason, scenario_toml, valid
 from twinguard.verifier import storm
 from twinguard.verifier.cli import main
 
@@ -163,3 +166,47 @@ def test_dot_and_the_files_it_will_not_replace(setup, tmp_path):
     assert run("export", scenario, *Q, "-o", foreign, "--force").exit_code == 0
     r = run("export", scenario, *Q, "--scheduler", tmp_path / "none.json", "-o", tmp_path / "x.drn")
     assert r.exit_code == 2 and "none.json: cannot read the scheduler file" in r.output, r.output
+
+
+PRISM_REASON = prism_skip_reason()
+PRISM_RESULT = re.compile(r"^Result: (\S+)", re.M)
+
+
+def _prism_import(base: Path, kind: str, queries: list[str]) -> list[float]:
+    """PRISM itself on the exported files (``-importtrans`` and the rest): its results, in order.
+    An MDP's cost is a transition reward (.trew), a chain's a state reward (.srew)."""
+    rewards = (
+        ["-importtransrewards", f"{base}.cost.trew"] if kind == "mdp" else ["-importstaterewards", f"{base}.cost.srew"]
+    )
+    cmd = [os.environ["PRISM_BIN"], "-importtrans", f"{base}.tra", "-importlabels", f"{base}.lab", *rewards]
+    if Path(f"{base}.sta").exists():  # the MDP's export names the states; a chain's does not
+        cmd += ["-importstates", f"{base}.sta"]
+    cmd += [f"-{kind}", "-epsilon", "1e-10", "-pf", "; ".join(queries)]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0 and "Error" not in p.stdout, p.stdout[-3000:]
+    return [float(v) for v in PRISM_RESULT.findall(p.stdout)]
+
+
+@pytest.mark.skipif(PRISM_REASON is not None, reason=PRISM_REASON or "")
+def test_prism_imports_the_explicit_files_and_gives_verifys_numbers(setup, tmp_path):
+    """Issue 24's export check with PRISM itself: the MDP imported with ``prism
+    -importtrans ...`` gives verify's Pmax and Rmin, the scheduler's chain its safety and cost."""
+    root, scenario, run_dir, report = setup
+    assert run("export", scenario, *Q, "--format", "prism-explicit", "-o", tmp_path / "mdp").exit_code == 0
+    got = _prism_import(tmp_path / "mdp", "mdp", [SAFE.format("max"), 'Rmin=? [ F "done" ]'])
+    results = report["results"]
+    assert got == pytest.approx([results["max_safety"]["value"], results["min_cost"]["value"]], rel=1e-6)
+    r = run(
+        "export",
+        scenario,
+        *Q,
+        "--scheduler",
+        run_dir / "scheduler.json",
+        "--format",
+        "prism-explicit",
+        "-o",
+        tmp_path / "chain",
+    )
+    assert r.exit_code == 0, r.output
+    got = _prism_import(tmp_path / "chain", "dtmc", [SAFE.format(""), 'R=? [ F "done" ]'])
+    assert got == pytest.approx([results["scheduler_safety"]["value"], results["scheduler_cost"]["value"]], rel=1e-6)
