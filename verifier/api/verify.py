@@ -16,10 +16,12 @@ from twinguard.generator import Scenario, load_scenario
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.options import (
     DEFAULT_MAX_STATES,
+    DEFAULT_METHOD,
     DEFAULT_MODE,
     DEFAULT_PRECISION,
     ESTIMATORS,
     PRISM_SUFFIXES,
+    check_method,
 )
 from twinguard.verifier.core.risk import Beta
 from twinguard.verifier.planning import Spec, Verification, VerifyOptions, verify_prism, verify_scenario
@@ -103,6 +105,7 @@ def verify(
     done_label: str | None = None,
     reward: str | None = None,
     precision: float = DEFAULT_PRECISION,
+    method: str = DEFAULT_METHOD,
     max_states: int = DEFAULT_MAX_STATES,
     progress: Callable[[str], None] | None = None,
 ) -> VerifyResult:
@@ -115,7 +118,8 @@ def verify(
     ``--param``), ``posteriors`` (parameter -> Beta ``(a, b)``, ``--posterior``), ``from_state``
     (variable -> value), ``constants`` and ``properties`` (a PRISM file's), the labels and reward
     that define safety and cost (``goal``, ``crash``, ``done``, ``cost`` unless named), the
-    ``precision`` of Storm's sound value iteration and the ``max_states`` refused beyond.
+    ``precision`` of Storm's sound value iteration, its sound solution ``method`` (one of
+    :data:`~twinguard.verifier.core.options.METHODS`; unsound ones are refused) and the ``max_states`` refused beyond.
     ``progress`` is told each stage. Storm runs in this process; nothing is written (the
     scenario's model is parsed from a temporary file): :meth:`VerifyResult.write` writes the
     files. Bad input raises a :class:`~twinguard.verifier.core.errors.TwinguardError` naming it."""
@@ -130,6 +134,7 @@ def verify(
         threshold=threshold,
         fixed=probabilities("values", values),
         precision=precision,
+        method=check_method(method),
         spec=Spec(**named),
         properties=tuple(properties),
         constants={str(k): str(v) for k, v in (constants or {}).items()},

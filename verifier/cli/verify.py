@@ -14,12 +14,15 @@ from twinguard.verifier.core.options import (
     DEFAULT_ALPHA,
     DEFAULT_CREDIBILITY,
     DEFAULT_EPSILON,
+    DEFAULT_METHOD,
     DEFAULT_MODE,
     DEFAULT_PRECISION,
     DEFAULT_THRESHOLD,
     ESTIMATORS,
+    METHODS,
     MODES,
     PRISM_SUFFIXES,
+    UNSOUND_METHODS,
 )
 from twinguard.verifier.core.runs import run_folder
 
@@ -128,6 +131,14 @@ from ._main import main
     help="Relative precision of Storm's sound value iteration.",
 )
 @click.option(
+    "--method",
+    type=click.Choice(METHODS + tuple(UNSOUND_METHODS)),
+    default=DEFAULT_METHOD,
+    show_default=True,
+    help="Storm's sound solution method for the MDP and its chains (penalty mode). Storm's unsound "
+    f"ones ({', '.join(UNSOUND_METHODS)}) are refused with the reason.",
+)
+@click.option(
     "--posterior",
     "posteriors",
     multiple=True,
@@ -174,6 +185,7 @@ def verify(
     done_label,
     reward,
     precision,
+    method,
     posteriors,
     from_state,
     out_dir,
@@ -209,6 +221,7 @@ def verify(
         threshold=threshold,
         fixed=fixed,
         precision=precision,
+        method=method,
         properties=tuple(properties),
         constants=pairs(consts, "--const"),
         spec=Spec(goal=goal_label, crash=crash_label, reward=reward, done=done_label or None),

@@ -43,6 +43,40 @@ DEFAULT_ALPHA = 0.25  # the paper's upper-tail level of VaR / CVaR
 DEFAULT_EPSILON = 0.01  # worst case = the (1 - epsilon) quantile
 DEFAULT_THRESHOLD = 0.99  # p of P>=p [!crash U goal] where neither scenario nor option gives one
 DEFAULT_PRECISION = 1e-6  # relative precision of Storm's sound value iteration
+
+# verify --method: Storm's sound solution methods (the MDP's min-max solver and the chain's linear
+# equation solver alike). "topological" is Storm's default in its sound environment: the strongly
+# connected components in topological order, each solved by optimistic value iteration.
+METHODS = ("topological", "interval-iteration", "optimistic-value-iteration")
+DEFAULT_METHOD = "topological"
+# Storm's other methods, refused with the reason (measured with stormpy 2.0 in its sound environment)
+UNSOUND_METHODS = {
+    "sound-value-iteration": "Storm 2.0's sound value iteration gave a lower bound of a minimal expected "
+    "reward above its exact value (5.5102066 > 270/49 = 5.5102041 on a 4-state model with cycles: "
+    "tests/planning/test_methods.py), and twinguard's cost is one",
+    "value-iteration": "plain value iteration gives no sound bounds (Storm reports only the a-priori "
+    "ones, e.g. [v, 1] for a probability)",
+    "policy-iteration": "Storm 2.0's policy iteration has no sound mode: with soundness forced it did "
+    "not finish on a 312-state model in ten minutes",
+    "linear-programming": "Storm's LP solver works in floating point without error bounds (it reports "
+    "only the a-priori ones, [0, 1] for a probability)",
+    "rational-search": "rational search needs exact arithmetic: in floating point Storm stops with "
+    "'Exceeded precision of double'",
+}
+
+
+def check_method(method: str) -> str:
+    """``method`` if it is one of :data:`METHODS`; an unsound or unknown one is a UsageError naming why."""
+    if method in METHODS:
+        return method
+    if method in UNSOUND_METHODS:
+        raise UsageError(
+            f"--method {method} is refused: {UNSOUND_METHODS[method]}",
+            hint=f"twinguard decides only on sound bounds: use one of {', '.join(METHODS)}",
+        )
+    raise UsageError(f"unknown --method {method!r}", hint=f"use one of {', '.join(METHODS)}")
+
+
 DEFAULT_CREDIBILITY = 0.95  # posterior mass of the robust estimator's credible box
 DEFAULT_SEED = 0  # a simulated mission's seed where neither --seed nor [monitor] seed gives one
 DEFAULT_PATHS = 10  # `explain -k`: the most probable crash paths listed

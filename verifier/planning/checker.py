@@ -20,6 +20,7 @@ import numpy as np
 from twinguard.verifier import storm
 from twinguard.verifier.core.bounds import Bounds, verdict_of
 from twinguard.verifier.core.errors import ModelError, UsageError
+from twinguard.verifier.core.options import DEFAULT_METHOD
 from twinguard.verifier.core.tolerances import NEAR_ONE, ROUNDING
 
 from . import solve
@@ -74,7 +75,13 @@ class Analysis:
 class Checker:
     """Properties parsed once per built model; :meth:`analyse` runs on each instantiation."""
 
-    def __init__(self, program, spec: Spec = Spec(), precision: float = 1e-6):  # noqa: B008 -- Spec is frozen
+    def __init__(
+        self,
+        program,
+        spec: Spec = Spec(),  # noqa: B008 -- Spec is frozen
+        precision: float = 1e-6,
+        method: str = DEFAULT_METHOD,
+    ):
         if not 0 < precision < 1:
             raise UsageError(f"precision must be in (0, 1), got {precision}")
         self.spec = spec
@@ -88,7 +95,8 @@ class Checker:
         if not program.has_reward_model(spec.reward):
             raise ModelError(f"the model has no reward structure \"{spec.reward}\"", hint="name it with --reward")
         self.properties = {k: storm.parse_property(v, program) for k, v in spec.formulas().items()}
-        self.env = storm.sound_environment(precision)
+        self.method = method
+        self.env = storm.sound_environment(precision, method)
 
     def value(self, model, name: str) -> Bounds:
         """A named property (max_safety, min_cost, dtmc_safety, dtmc_cost) at the initial state."""

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from twinguard.verifier import storm
 from twinguard.verifier.core.bounds import Bounds, compare
+from twinguard.verifier.core.options import DEFAULT_METHOD
 
 _DIRECTION = {"min": "the minimum over all schedulers", "max": "the maximum over all schedulers"}
 
@@ -38,13 +39,13 @@ def over_initial_states(up, per_state: dict[int, Bounds]) -> tuple[Bounds, str |
     return b, verdict
 
 
-def check_properties(built, mdp, precision: float) -> list[dict]:
+def check_properties(built, mdp, precision: float, method: str = DEFAULT_METHOD) -> list[dict]:
     """Each property the model was built with, checked on the instantiated MDP with sound bounds; a
     bounded one (``P>=0.9``) gets its own verdict from the bounds. A bound without min/max must hold
     for every scheduler, so ``P>=0.9 [..]`` is checked as ``Pmin=? [..]`` (``P<=`` as ``Pmax``).
     On a model with several initial states each is checked and reported (``initial_states``, with
     ``range``), and the property is decided over all of them (:func:`over_initial_states`)."""
-    env = storm.sound_environment(precision)
+    env = storm.sound_environment(precision, method)
     out = []
     for key, prop in built.properties.items():
         up = storm.prepare_property(key, prop)

@@ -22,12 +22,14 @@ from twinguard.verifier.core.files import write_text
 from twinguard.verifier.core.options import (
     DEFAULT_CREDIBILITY,
     DEFAULT_MAX_STATES,
+    DEFAULT_METHOD,
     DEFAULT_MODE,
     DEFAULT_PRECISION,
     DEFAULT_THRESHOLD,
     MODES,
     ROBUST,
     check_credibility,
+    check_method,
 )
 from twinguard.verifier.core.runs import json_safe, now, version
 
@@ -53,6 +55,7 @@ class VerifyOptions:
     threshold: float | None = None
     fixed: dict[str, float] = field(default_factory=dict)  # parameter -> value (overrides estimator)
     precision: float = DEFAULT_PRECISION
+    method: str = DEFAULT_METHOD  # Storm's sound solution method (options.METHODS)
     spec: Spec = field(default_factory=Spec)
     properties: tuple[str, ...] = ()
     constants: dict[str, str] = field(default_factory=dict)
@@ -86,7 +89,7 @@ def _safety_spec(built, opts: VerifyOptions, scenario, source: str) -> tuple[Spe
     if spec.done and not built.program.has_label(spec.done):
         spec = spec.without_done()
     if opts.spec_given and not has_safety:
-        Checker(built.program, spec, opts.precision)  # raises, naming the missing label
+        Checker(built.program, spec, opts.precision, opts.method)  # raises, naming the missing label
     if scenario is None and not has_safety and not opts.properties:
         raise UsageError(
             f"{source} has no \"{opts.spec.goal}\"/\"{opts.spec.crash}\" labels and reward "
@@ -100,7 +103,7 @@ def _plan(built, mdp, spec: Spec, opts: VerifyOptions, threshold: float, documen
     """(analysis, scheduler info, policy map info, constrained section): the checks, the
     certificate and the schedulers' documents (added to ``documents``)."""
     opts.say("checking safety and cost, certifying the schedulers")
-    result = Checker(built.program, spec, opts.precision).analyse(mdp, threshold)
+    result = Checker(built.program, spec, opts.precision, opts.method).analyse(mdp, threshold)
     timings.update(result.timings)
     name = "scheduler_min_cost.json" if opts.mode == "constrained" else "scheduler.json"
     documents[name], summary = schedulers.scheduler_document(
@@ -257,7 +260,7 @@ def verify_built(
             built, mdp, spec, opts, threshold, documents, scenario, timings
         )
     t0 = time.perf_counter()
-    properties = check_properties(built, mdp, opts.precision)
+    properties = check_properties(built, mdp, opts.precision, opts.method)
     if opts.properties:
         timings["properties"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_total + built.build_seconds + render_seconds
@@ -290,7 +293,29 @@ def verify_built(
         "versions": {"twinguard": version(), **storm.versions()},
         "precision": opts.precision,
     }
+    if opts.method != DEFAULT_METHOD:  # the default's reports stay as they were
+        report["method"] = opts.method
     return Verification(report, documents)
+
+
+def _check_method(opts: VerifyOptions, scenario: Scenario | None) -> None:
+    """``--method`` is one of Storm's sound methods, and applies to the checks it governs: the
+    constrained mode's multi-objective query and LP, and the robust estimator's robust value
+    iteration, have solvers of their own that it would not reach."""
+    check_method(opts.method)
+    if opts.method == DEFAULT_METHOD:
+        return
+    robust = (opts.estimator or (scenario.verify.estimator if scenario else None)) == ROBUST
+    if opts.mode == "constrained" or robust:
+        what = (
+            "--mode constrained (multi-objective query and LP)"
+            if opts.mode == "constrained"
+            else "--estimator robust (robust value iteration)"
+        )
+        raise UsageError(
+            f"--method {opts.method} sets Storm's solver for penalty-mode checks; {what} has solvers of its own",
+            hint=f"leave --method at {DEFAULT_METHOD} with {what.split(' (')[0]}",
+        )
 
 
 def _verify_file(
@@ -303,6 +328,7 @@ def _verify_file(
 ) -> Verification:
     """Parse, estimate the parameters, build once at the estimates (the values substituted
     everywhere in the model and the properties), verify."""
+    _check_method(opts, scenario)
     opts.say(f"parsing {prism.name if scenario else prism}")
     program = storm.define_constants(storm.parse_program(prism), opts.constants, str(prism))
     storm.check_structure_defined(program, str(prism))

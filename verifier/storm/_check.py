@@ -15,16 +15,33 @@ import stormpy
 
 from twinguard.verifier.core.bounds import Bounds
 from twinguard.verifier.core.errors import ModelError, UsageError
+from twinguard.verifier.core.options import DEFAULT_METHOD, check_method
 from twinguard.verifier.core.tolerances import ROUNDING
 
 from ._calls import call
 from ._nested import check_nested, is_nested
 
+_MIN_MAX = stormpy.environments.sound().solver().min_max().method.__class__
+_NATIVE = stormpy.environments.sound().solver().native().method.__class__
+# verify --method (twinguard.verifier.core.options.METHODS) -> Storm's min-max (MDP) and native
+# (chain) methods; None keeps the sound environment's own (topological / optimistic value iteration)
+_METHODS = {
+    "topological": None,
+    "interval-iteration": "INTERVAL_ITERATION",
+    "optimistic-value-iteration": "OPTIMISTIC_VALUE_ITERATION",
+}
 
-def sound_environment(precision: float = 1e-6):
+
+def sound_environment(precision: float = 1e-6, method: str = DEFAULT_METHOD):
     """Storm's sound environment (value iteration with lower and upper bounds) at a relative
-    precision, for the MDP (min-max) and the DTMC (native) solvers."""
-    return with_precision(stormpy.environments.sound(), precision)
+    precision, for the MDP (min-max) and the DTMC (native) solvers, with one of Storm's sound
+    solution methods (:data:`~twinguard.verifier.core.options.METHODS`; others are refused)."""
+    env = with_precision(stormpy.environments.sound(), precision)
+    name = _METHODS[check_method(method)]
+    if name is not None:
+        env.solver().min_max().method = getattr(_MIN_MAX, name)
+        env.solver().native().method = getattr(_NATIVE, name)
+    return env
 
 
 def with_precision(env, precision: float):
