@@ -144,7 +144,7 @@ class Scenario:
             return None
         params, laws = {}, dict(self.laws)
         for n, p in self.parameters.items():
-            if n not in mismatched:
+            if not p.true_bands:  # not mismatched
                 params[n] = p
                 continue
             per_level: list[str] = []
@@ -249,7 +249,7 @@ class Scenario:
 
     def context(self) -> dict[str, Any]:
         """Everything a template may use; plain data only."""
-        ctx = {
+        ctx: dict[str, Any] = {
             "name": self.name,
             "damage": {"initial": list(self.damage.initial), "failure_level": self.damage.failure_level},
             "manoeuvres": [

@@ -29,6 +29,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 from urllib.parse import quote, unquote, urlsplit
 
+from twinguard.verifier.core.jsonread import loads
+
 from .follow import LogFollower
 from .site import MISSION, Listings, Refused, Site
 
@@ -238,9 +240,11 @@ class Handler(BaseHTTPRequestHandler):
         listings: Listings = self.server.listings
         stop = self.server.stopping
         self._send("retry: 2000\n\n")
-        last, quiet = None, time.monotonic()
+        last: str | None = None  # the listing sent last
+        quiet = time.monotonic()
         while True:
             stopping = stop.is_set()
+            text: str | None
             try:
                 with self.server.listing_lock:
                     doc = listings.listing(rel)
@@ -280,7 +284,7 @@ class _Policies:
                 if st.st_size > MAX_POLICY_BYTES:
                     doc = None  # too large to draw in a page: named, not sent
                 else:
-                    doc = json.loads(p.read_text(encoding="utf-8"))
+                    doc = loads(p.read_text(encoding="utf-8"))
                 href = "/files/" + quote(self.site.rel(p))
             except (OSError, ValueError, RecursionError):
                 continue  # being replaced, or not a map: looked at again at the next poll

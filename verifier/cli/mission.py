@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+import shlex
 import sys
 from pathlib import Path
 
 import click
 
+from twinguard.generator.uav import remaining_mission
 from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.missionlog import has_steps
 from twinguard.verifier.core.options import (
     DEFAULT_SEED,
 )
@@ -84,39 +87,41 @@ def monitor(
     from twinguard.reports import render_run
     from twinguard.verifier.api.mission import Mission
     from twinguard.verifier.monitor.options import resumed_options
+    from twinguard.verifier.monitor.stream import check_source
 
     opts, named = build_monitor_options(shared, seed, observations)
     log_path = _log_path(out_dir, log_path, resume)
     if resume:
         opts = resumed_options(log_path, opts, named)
+    if _reads_observations(log_path, resume):
+        check_source(opts.observations)  # a missing file, a folder: before any work
     s = load(scenario)
     s.check_size(max_states)  # the size estimate, then every option: before the build
     opts.resolve(s, list(s.parameters))
     if log_path is None:
         log_path = run_folder(s.name) / "mission.jsonl"
-    with (
-        run_folder_scope(
-            log_path.parent,
-            "monitor",
-            force=force,
-            inputs=(s.path, observations),
-            keep=lambda folder: log_path.exists() and log_path.stat().st_size > 0,
-        ) as work,
-        live_page(serve_at, log_path),
-    ):
-        _progress.say(f"building {s.name} (once for the whole mission)")
-        mission = Mission(s, folder=work, precision=opts.precision, max_states=max_states, force=force)
-        settings = mission.resolve(opts)
-        if settings.simulated:
-            default = opts.seed is None and s.monitor.seed is None
-            _progress.say(
-                f"simulating with seed {settings.seed}" + (" (the default; --seed N for another)" if default else "")
-            )
-        result = _fly(mission, settings, log_path, s.name, resume)
-    for note in result.notes:
-        _progress.warn(f"note: {note}")
-    if html:
-        render_run(log_path, html=True, md=True)
+    with run_folder_scope(
+        log_path.parent,
+        "monitor",
+        force=force,
+        inputs=(s.path, observations),
+        keep=lambda folder: has_steps(log_path),  # a header alone is not worth keeping
+    ) as work:
+        with live_page(serve_at, log_path):
+            _progress.say(f"building {s.name} (once for the whole mission)")
+            mission = Mission(s, folder=work, precision=opts.precision, max_states=max_states, force=force)
+            settings = mission.resolve(opts)
+            if settings.simulated:
+                default = opts.seed is None and s.monitor.seed is None
+                _progress.say(
+                    f"simulating with seed {settings.seed}"
+                    + (" (the default; --seed N for another)" if default else "")
+                )
+            result = _fly(mission, settings, log_path, s.name, resume, _resume_command(scenario, log_path))
+        for note in result.notes:
+            _progress.warn(f"note: {note}")
+        if html:  # (still holding the folder: the report is this run's too)
+            render_run(log_path, html=True, md=True)
     if as_json:
         click.echo(json.dumps(result.to_json(), indent=2))
     elif result.paused:
@@ -148,12 +153,51 @@ def _log_path(out_dir: Path | None, log_path: Path | None, resume: bool) -> Path
     return log_path
 
 
-def _fly(mission, settings, log_path: Path, name: str, resume: bool):
+def _resume_command(scenario: str | None, log_path: Path) -> str:
+    """The command line that continues this mission from its log (its settings come from the log)."""
+    words = ["twinguard", "monitor"] + ([scenario] if scenario else []) + ["--resume", "--log", str(log_path)]
+    return " ".join(shlex.quote(w) for w in words)
+
+
+def _fly(mission, settings, log_path: Path, name: str, resume: bool, again: str):
     """The mission with its progress: a bar on a terminal (one unit a manoeuvre, ending at the real
-    number flown), one line a step off it; alerts and deviations always shown."""
-    with _progress.progress(settings.steps, f"flying {name}") as bar:
+    number flown), one line a step off it; alerts and deviations always shown. Ctrl-C says how to
+    resume (``again``) once the log holds a step."""
+    last: list[int] = []
+    try:
+        return _fly_with_bar(mission, settings, log_path, name, resume, last)
+    except KeyboardInterrupt:
+        if not last:  # nothing logged: the run folder goes, there is nothing to resume
+            raise
+        stdin = " (with the same observations on stdin: the lines already logged are checked and skipped)"
+        raise KeyboardInterrupt(
+            f"interrupted after step t={last[-1]}, which the log keeps; resume with: {again}"
+            + (stdin if settings.observations == "-" else "")
+        ) from None
+
+
+def _expected_steps(spec: dict, rec: dict | None, cap: int) -> int:
+    """The bar's length: the steps flown plus the fewest left to the last target (a UAV mission;
+    from the start, its shortest mission), at most the step cap; the cap for other models."""
+    context = spec.get("context") or {}
+    state = (rec or {}).get("state") or {}
+    if rec is None:
+        left, t = spec.get("shortest_mission"), 0
+    elif {"width", "targets"} <= set(context) and {"x", "y", "k"} <= set(state):
+        left, t = remaining_mission(context, (state["x"], state["y"]), state["k"]), rec["t"]
+    else:
+        return cap
+    return cap if not isinstance(left, int) else min(cap, t + left)
+
+
+def _fly_with_bar(mission, settings, log_path: Path, name: str, resume: bool, last: list[int]):
+    spec = mission.scenario.spec
+    with _progress.progress(_expected_steps(spec, None, settings.steps), f"flying {name}") as bar:
 
         def tell(rec):
+            last.append(rec["t"])
+            if rec.get("kind") == "step" and rec.get("status") == "flying":
+                bar.resize(_expected_steps(spec, rec, settings.steps))
             if rec["t"] > 0:
                 if bar.done == 0 and rec["t"] > 1:
                     bar.start_at(rec["t"] - 1)  # a resumed mission
@@ -172,3 +216,16 @@ def _fly(mission, settings, log_path: Path, name: str, resume: bool):
                 )
 
         return mission.fly(settings, log=log_path, resume=resume, progress=tell)
+
+
+def _reads_observations(log_path: Path | None, resume: bool) -> bool:
+    """Will the run read observations (if it has a stream)? Not a resumed mission that is over."""
+    if not (resume and log_path is not None and log_path.exists()):
+        return True
+    from twinguard.verifier.core.errors import TwinguardError
+    from twinguard.verifier.core.missionlog import read_log
+
+    try:
+        return read_log(log_path, repair=False)[2] is None
+    except TwinguardError:  # the resume itself says what is wrong with the log
+        return True

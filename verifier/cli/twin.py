@@ -11,6 +11,7 @@ import click
 
 from twinguard.verifier.core.errors import UsageError, show_names
 from twinguard.verifier.core.files import write_text
+from twinguard.verifier.core.jsonread import loads
 from twinguard.verifier.core.options import ENGINES
 from twinguard.verifier.core.runs import run_folder
 
@@ -178,7 +179,7 @@ def predict(scenario, horizon, times, beliefs, q_gen, q_agg, params, engine, out
         doc = write_prediction(result, out, at)
         fig = plot_prediction(np.array([result["marginals"][t] for t in at]), at, out / "prediction.svg")
     if as_json:
-        click.echo(json.dumps(json.loads(doc.read_text(encoding="utf-8")), indent=2))
+        click.echo(json.dumps(loads(doc.read_text(encoding="utf-8")), indent=2))
         return
     lv = result["expected_level"]
     click.echo(f"prediction of {s.name} over {horizon} steps ({result['model']['states']:,} states)")
@@ -197,7 +198,7 @@ def predict(scenario, horizon, times, beliefs, q_gen, q_agg, params, engine, out
 def _check_same_scenario(out_dir: Path, s) -> None:
     """A mission's folder takes a prediction of its own scenario only: the report would show the
     prediction beside that mission (same name and the same scenario file, by its SHA-256)."""
-    from twinguard.verifier.core.missionlog import is_mission_log
+    from twinguard.verifier.core.missionlog import first_record, is_mission_log
 
     if not out_dir.is_dir():
         return
@@ -208,8 +209,7 @@ def _check_same_scenario(out_dir: Path, s) -> None:
     for log in sorted(out_dir.glob("*.jsonl")):
         if log.is_symlink() or not log.is_file() or not is_mission_log(log):
             continue
-        with open(log, encoding="utf-8") as f:
-            header = json.loads(f.readline())
+        header = first_record(log) or {}
         theirs = header.get("scenario") or {}
         if theirs.get("name") != s.name or (digest and theirs.get("sha256") not in (None, digest)):
             raise UsageError(

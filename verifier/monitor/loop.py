@@ -30,6 +30,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -37,10 +38,12 @@ from twinguard.verifier import storm
 from twinguard.verifier.core import risk, schemas
 from twinguard.verifier.core.errors import LogError, StreamError, UsageError
 from twinguard.verifier.core.files import write_bytes
-from twinguard.verifier.core.missionlog import CHAIN, drop_incomplete_tail, read_log, strip_internal
+from twinguard.verifier.core.locks import hold
+from twinguard.verifier.core.missionlog import CHAIN, drop_incomplete_tail, has_complete_line, read_log, strip_internal
 from twinguard.verifier.core.options import ROBUST
 from twinguard.verifier.core.runs import now, version
 from twinguard.verifier.planning import schedulers
+from twinguard.verifier.planning.engine import Solution
 
 from .learning import estimates_of, priors_of, update
 from .log_writer import MissionLog, check_continuity, check_header, check_same, scenario_digest, short
@@ -48,7 +51,7 @@ from .model import MissionModel
 from .plan import Plan, plan_at
 from .sensed import sensed_counts, sensed_step, strain_twin
 from .settings import MissionSettings
-from .stream import Stream, match_state, next_line
+from .stream import Stream, check_source, match_state, next_line
 from .summary import summary as mission_summary
 
 SIM, DECIDE, SENSE = 0, 1, 2  # the independent random streams of a step
@@ -86,13 +89,13 @@ class Mission:
         log_path: Path,
         progress: Callable[[dict], None] | None = None,
         policy_maps: bool = False,
-    ):
+    ) -> None:
         self.mm, self.settings, self.log_path = mm, settings, Path(log_path)
         self.progress = progress
         self.notes: list[str] = []
         self.policy_maps = policy_maps  # write policy_t0.json / policy_final.json beside the log
-        self.last_plan: tuple[int, Plan] | None = None
-        self.previous = None  # the engine's (solution, logged gap) of the step before
+        self.last_plan: tuple[int, Plan | None] | None = None  # (t, its plan: None at a step that planned none)
+        self.previous: tuple[Solution, float | None] | None = None  # the engine's (solution, logged gap) before
         self.speculating = False  # the engine solves the likely next estimate ahead (run)
 
     def _policy_map(self, plan: Plan | None, name: str, t: int) -> None:
@@ -104,12 +107,13 @@ class Mission:
                 plan.rows,
                 self.mm.action_names,
                 self.mm.built,
-                self.mm.init,
+                self.mm.init if plan.state is None else plan.state,  # the map is the policy from there
                 path,
                 objective=f"{plan.record['plan']['policy']} at t={t}",
                 only=plan.ahead,
             )
         else:
+            assert plan.analysis is not None  # the storm planner's plan keeps its analysis
             schedulers.export_policy_map(
                 plan.mdp, plan.analysis.scheduler, self.mm.built, path, objective=f"min_cost at t={t}"
             )
@@ -131,7 +135,7 @@ class Mission:
         est = estimates_of(posteriors, self.settings, mm.caps)
         timings["estimate"] = time.perf_counter() - t0
         plan = None
-        rec = {
+        rec: dict[str, Any] = {
             "kind": "step",
             "t": t,
             "time": now(),
@@ -201,7 +205,7 @@ class Mission:
         crashed = bool(mm.crash[s_next])
         cost = float(m.cost) + (float(mm.scenario.failure_cost) if crashed else 0.0)
         trials = mm.trials(s, s_next)
-        obs = {
+        obs: dict[str, Any] = {
             "from": mm.valuation(s),
             "action": action,
             "to": mm.valuation(s_next),
@@ -220,11 +224,17 @@ class Mission:
 
     # -- the loop --
     def run(self, *, resume: bool = False, header_extra: dict | None = None) -> dict:
+        """Fly (or resume) the mission, holding the log's folder for the whole run: a second
+        writer, another process, is refused naming this one (twinguard.verifier.core.locks)."""
+        with hold(self.log_path.parent):
+            return self._run(resume=resume, header_extra=header_extra)
+
+    def _run(self, *, resume: bool, header_extra: dict | None) -> dict:
         mm, st = self.mm, self.settings
         sensing = strain_twin(self.mm, self.settings, self.log_path.parent if self.policy_maps else None)
         self.speculating = sensing is None and st.planner == "engine" and st.fast_path and st.estimator != ROBUST
         state = _State(posteriors=priors_of(mm.scenario, mm.parameters), s=mm.init, s_phys=mm.init)
-        if resume and self.log_path.exists() and b"\n" not in self.log_path.read_bytes():
+        if resume and self.log_path.exists() and not has_complete_line(self.log_path):
             # killed while writing the header: nothing was logged yet
             write_bytes(self.log_path, b"")
             self.notes.append(f"{self.log_path} held only a cut-short header: starting the mission afresh")
@@ -234,10 +244,13 @@ class Mission:
                 return done
             log = MissionLog(self.log_path, state.last_hash)
         else:
+            check_source(None if st.simulated else st.observations)  # before the header
             log = self._start(resume, header_extra)
         stream = None
         try:
-            stream = None if st.simulated else Stream(st.observations)
+            if not st.simulated and st.observations is None:
+                raise UsageError("a mission that is not simulated reads its observations: give --observations")
+            stream = None if st.simulated or st.observations is None else Stream(st.observations)
             feed = iter(stream) if stream else None
             if stream:
                 self._skip_logged(feed, stream, state.observations)
@@ -255,7 +268,7 @@ class Mission:
             while state.decision is not None:
                 if not self._step(state, sensing, truth, stream, feed, emit):
                     return {"kind": "pending", "t": state.t - 1}
-            if stream is not None:
+            if stream is not None and feed is not None:
                 extra = sum(1 for _ in feed)
                 if extra:
                     self.notes.append(
@@ -263,6 +276,7 @@ class Mission:
                     )
             if self.last_plan is not None:
                 self._policy_map(self.last_plan[1], "policy_final.json", self.last_plan[0])
+            assert state.first is not None and state.last is not None  # t = 0 is always logged
             summ = mission_summary(mm.scenario, st, state.first, state.last, state.posteriors, state.alerts)
             log.write(summ)
             return summ
@@ -339,8 +353,7 @@ class Mission:
         self._restore_first_map(steps)
         state.last_hash = (summ or state.last or header)["hash"]
         if summ is not None:
-            if state.last is None:
-                raise LogError("the log has a summary but no step", file=str(path), line=summ["_line"])
+            assert state.last is not None and state.first is not None  # read_log refuses a summary without a step
             again = mission_summary(mm.scenario, self.settings, state.first, state.last, state.posteriors, state.alerts)
             check_same(summ, again, path, "the summary")
             drop_incomplete_tail(path)  # every check passed: only now may the file change
@@ -480,9 +493,11 @@ class Mission:
         mm, st = self.mm, self.settings
         state.t += 1
         t = state.t
-        timings = {}
+        timings: dict[str, float] = {}
+        decision = state.decision
+        assert decision is not None  # a step is flown only once a manoeuvre is decided
         t0 = time.perf_counter()
-        choice = mm.choices(state.s)[state.decision]
+        choice = mm.choices(state.s)[decision]
         twin_rec = None
         if sensing is not None:
             state.s_phys, s_next, obs, twin_rec = sensed_step(
@@ -490,7 +505,7 @@ class Mission:
                 sensing,
                 state.s,
                 state.s_phys,
-                state.decision,
+                decision,
                 truth,
                 state.posteriors,
                 rng_for(st.seed, t, SIM),
@@ -505,7 +520,7 @@ class Mission:
                 if line is None:
                     self.notes.append(f"the stream ended after {t - 1} observations; resume with more")
                     return False
-                s_next, choice, planned = self._from_stream(state.s, state.decision, line, stream, t)
+                s_next, choice, planned = self._from_stream(state.s, decision, line, stream, t)
             obs = self._observation(state.s, choice, s_next, planned)
         timings["observe"] = time.perf_counter() - t0
         t0 = time.perf_counter()

@@ -34,7 +34,6 @@ def solve_lp(
     from scipy.optimize import linprog  # here: scipy.optimize is a fifth of a second to import
 
     t0 = time.perf_counter()
-    options = {"time_limit": time_limit} if time_limit else {}
     res = linprog(
         pm.cost[rows],
         A_ub=-p_goal[None, :],
@@ -43,15 +42,16 @@ def solve_lp(
         b_eq=b_eq,
         bounds=(0, None),
         method="highs",
-        options=options,
+        options={"time_limit": time_limit} if time_limit else None,
     )
     seconds = time.perf_counter() - t0
     if res.status == 2:
         return None
     if res.status == 1:
         raise TimeoutError(f"HiGHS stopped at its limit after {seconds:.1f} s: {res.message}")
-    if res.status != 0:
+    x, value = res.x, res.fun
+    if res.status != 0 or x is None or value is None:
         raise CertificateError(f"the constrained LP did not solve: {res.message}")
     y = np.zeros(pm.R)
-    y[rows] = np.maximum(res.x, 0.0)
-    return float(res.fun), pm.of_occupation(y, fallback, floor=1e-300), seconds
+    y[rows] = np.maximum(x, 0.0)
+    return float(value), pm.of_occupation(y, fallback, floor=1e-300), seconds

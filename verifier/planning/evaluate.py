@@ -21,10 +21,10 @@ file's own ``initial_state`` (where verify computed it from), else the model's i
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -33,7 +33,8 @@ from scipy.sparse.csgraph import breadth_first_order
 from twinguard.verifier import storm
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.bounds import Bounds, verdict_of
-from twinguard.verifier.core.errors import CertificateError, UsageError, json_problem
+from twinguard.verifier.core.errors import CertificateError, UsageError
+from twinguard.verifier.core.jsonread import loads, not_json
 from twinguard.verifier.core.tolerances import at_least, at_most
 
 from ._robust_box import Box, parse_box
@@ -72,13 +73,13 @@ def read_scheduler(path: str | Path) -> StoredScheduler:
     """Read and check a scheduler file (errors name the file and the field)."""
     path = str(path)
     try:
-        doc = json.loads(Path(path).read_text())
+        doc = loads(Path(path).read_text())
     except RecursionError:
         raise UsageError(f"{path}: the JSON is nested too deeply") from None
     except OSError as e:
         raise UsageError(f"{path}: cannot read the scheduler file ({e.strerror or e})") from None
     except ValueError as e:
-        raise UsageError(f"{path}: line {getattr(e, 'lineno', '?')}: not JSON ({json_problem(e)})") from None
+        raise UsageError(f"{path}: line {getattr(e, 'lineno', '?')}: {not_json(e)}") from None
     return scheduler_of(doc, path)
 
 
@@ -149,6 +150,15 @@ def scheduler_of(doc: object, path: str) -> StoredScheduler:
     )
 
 
+ROBUST_PLAN = "the robust plan of the run (report.json: robust)"  # why a scheduler was picked
+VERDICT_SCHEDULER = "the scheduler the run's verdict is about (report.json: scheduler)"
+
+
+def verdict_reason(report: dict) -> str:
+    """Why :func:`verdict_scheduler` picks the scheduler it names."""
+    return ROBUST_PLAN if isinstance(report.get("robust"), dict) else VERDICT_SCHEDULER
+
+
 def verdict_scheduler(report: dict) -> str | None:
     """The file name of the scheduler a verify report's verdict is about: the robust plan's for a
     robust run, else the reported scheduler's (None: the report names none)."""
@@ -164,8 +174,8 @@ def pick_scheduler(run_dir: Path) -> tuple[Path, str]:
     r = None
     if report.is_file():
         try:
-            r = json.loads(report.read_text())
-        except json.JSONDecodeError:
+            r = loads(report.read_text())
+        except ValueError:
             r = None
     return verdict_scheduler_file(r if isinstance(r, dict) else None, run_dir)
 
@@ -181,10 +191,10 @@ def verdict_scheduler_file(report: dict | None, run_dir: Path) -> tuple[Path, st
         )
     if report is not None:
         if isinstance(report.get("robust"), dict) and (run_dir / "scheduler_robust.json").is_file():
-            return run_dir / "scheduler_robust.json", "the robust plan of the run (report.json: robust)"
+            return run_dir / "scheduler_robust.json", ROBUST_PLAN
         name = verdict_scheduler({k: v for k, v in report.items() if k != "robust"})
         if name and (run_dir / name).is_file():
-            return run_dir / name, "the scheduler the run's verdict is about (report.json: scheduler)"
+            return run_dir / name, VERDICT_SCHEDULER
     if len(found) == 1:
         return found[0], "the only scheduler*.json of the folder"
     raise UsageError(
@@ -198,8 +208,8 @@ def find_model(folder: Path) -> Path:
     report = folder / "report.json"
     if report.is_file():
         try:
-            prism = json.loads(report.read_text()).get("model", {}).get("prism")
-        except (json.JSONDecodeError, AttributeError):
+            prism = loads(report.read_text()).get("model", {}).get("prism")
+        except (ValueError, AttributeError):
             prism = None
         if isinstance(prism, str) and (folder / Path(prism).name).is_file():
             return folder / Path(prism).name
@@ -218,9 +228,9 @@ def run_estimates(folder: Path) -> dict[str, float] | None:
     if not report.is_file():
         return None
     try:
-        est = json.loads(report.read_text()).get("estimates")
+        est = loads(report.read_text()).get("estimates")
         return {k: float(v["value"]) for k, v in est.items()}
-    except (json.JSONDecodeError, AttributeError, KeyError, TypeError, ValueError):
+    except (AttributeError, KeyError, TypeError, ValueError):
         return None
 
 
@@ -364,7 +374,7 @@ class Evaluator:
             raise UsageError(f"the start ({self.matcher.show(self.start_row)}) is not a state of the model there")
         return int(hit[0])
 
-    def chain(self, q: dict[str, float]) -> tuple[object, object]:
+    def chain(self, q: dict[str, float]) -> tuple[storm.Model, storm.Model]:
         """(the policy's induced chain of the MDP instantiated at q, a Storm DTMC from the start with
         the labels and the cost reward -- 0 from goal and crash on --, that MDP)."""
         q = self._check_point(q)
@@ -502,7 +512,7 @@ def evaluate_stored(
 ) -> dict:
     """The document ``twinguard evaluate --json`` prints (module docstring)."""
     ev = Evaluator(prism, stored, constants=constants, from_state=from_state, precision=precision)
-    doc = {
+    doc: dict[str, Any] = {
         "schema": SCHEMA,
         "scheduler": {
             "path": stored.path,

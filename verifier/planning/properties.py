@@ -68,7 +68,9 @@ def check_properties(built, mdp, precision: float, method: str = DEFAULT_METHOD)
                 {
                     "state": built.valuation_of(s),
                     **x.as_dict(),
-                    "verdict": compare(x.lower, x.upper, up.comparison, up.bound) if up.comparison else None,
+                    "verdict": compare(x.lower, x.upper, up.comparison, up.bound)
+                    if up.comparison and up.bound is not None
+                    else None,
                 }
                 for s, x in per_state.items()
             ]

@@ -7,17 +7,21 @@ from __future__ import annotations
 import contextlib
 import os
 import re
+import signal
 import sys
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any, TypeVar
 
 import stormpy
 from stormpy import developer
 
-from twinguard.verifier.core.errors import StormFailure
+from twinguard.verifier.core.errors import StormFailure, TwinguardError
 
 developer.set_log_level(developer.LogLevel.ERR)
+
+T = TypeVar("T")
 
 STORM_ERRORS = (RuntimeError, stormpy.exceptions.StormError)
 stage_pipe = None  # in an isolated child (_isolate.run_isolated): where stage() reports
@@ -32,9 +36,21 @@ def stage(text: str) -> None:
             pass
 
 
+def interruptible() -> None:
+    """Let Ctrl-C interrupt a blocking read again after Storm ran. Storm's model builder saves and
+    restores the SIGINT handler with C ``signal()``, which re-installs Python's handler with
+    SA_RESTART: a read waiting for input (a monitor reading an observation stream) is then restarted
+    by the kernel after the signal, and Python raises KeyboardInterrupt only when a line arrives.
+    ``siginterrupt`` clears the flag again (from any thread; the handler itself is Python's)."""
+    with contextlib.suppress(OSError, ValueError):
+        signal.siginterrupt(signal.SIGINT, True)
+
+
 @contextlib.contextmanager
-def storm_log() -> Iterator[dict]:
-    """Capture what Storm prints (on fd 1) while the block runs; ``log["text"]`` holds it after."""
+def storm_log() -> Iterator[dict[str, str]]:
+    """Capture what Storm prints (on fd 1) while the block runs; ``log["text"]`` holds it after.
+    Every model build runs in one (directly or through :func:`call`); leaving it makes Ctrl-C
+    interrupt blocking reads again (:func:`interruptible`)."""
     sys.stdout.flush()
     out = {"text": ""}
     saved = os.dup(1)
@@ -48,6 +64,7 @@ def storm_log() -> Iterator[dict]:
             os.close(saved)
             tmp.seek(0)
             out["text"] = tmp.read().decode(errors="replace")
+            interruptible()
 
 
 def storm_message(err: BaseException, log: str) -> str:
@@ -93,7 +110,14 @@ def _locate_command(path: str, message: str) -> int | None:
     return None
 
 
-def call(fn, *args, what: str, error: type = StormFailure, file: str | None = None, **kwargs):
+def call(
+    fn: Callable[..., T],
+    *args: Any,
+    what: str,
+    error: type[TwinguardError] = StormFailure,
+    file: str | None = None,
+    **kwargs: Any,
+) -> T:
     """Call into Storm; a RuntimeError becomes ``error`` (a StormFailure unless the caller knows the
     input is to blame, e.g. a build of a user's model) naming ``what`` and Storm's log."""
     stage(what)
@@ -109,7 +133,7 @@ def call(fn, *args, what: str, error: type = StormFailure, file: str | None = No
     raise error(f"{msg} (while {what})", file=file, line=line)
 
 
-def versions() -> dict:
+def versions() -> dict[str, str]:
     """stormpy's and Storm's versions."""
     import stormpy.info
 

@@ -15,11 +15,12 @@ from twinguard.verifier.core.options import EXPORT_FORMATS
 
 from ._arrays import export_arrays, state_values
 from ._calls import call
+from ._handles import Model, Program
 
 FORMATS = EXPORT_FORMATS
 
 
-def drn_text(model) -> str:
+def drn_text(model: Model) -> str:
     """The model as DRN text (every number with 17 significant digits: the doubles read back
     exactly), labels, reward structures, action names and state valuations (as comments) kept."""
     opts = stormpy.io.DirectEncodingExporterOptions()
@@ -31,12 +32,12 @@ def drn_text(model) -> str:
             return f.read()
 
 
-def dot_text(model) -> str:
+def dot_text(model: Model) -> str:
     """The model as a Graphviz digraph (Storm's rendering)."""
     return call(model.to_dot, what="exporting the model as dot")
 
 
-def load_drn(path) -> object:
+def load_drn(path: str | os.PathLike[str]) -> Model:
     """A DRN file read back by Storm (choice labels kept): the model other tools get."""
     opts = stormpy.io.DirectEncodingParserOptions()
     opts.build_choice_labeling = True
@@ -47,7 +48,7 @@ def _number(x: float) -> str:
     return repr(float(x))
 
 
-def explicit_texts(model, program=None, variables: list[str] | None = None) -> dict[str, str]:
+def explicit_texts(model: Model, program: Program | None = None, variables: list[str] | None = None) -> dict[str, str]:
     """PRISM's explicit files of the model, suffix -> text: ``.tra`` (an MDP: "states choices
     transitions", then "s c t p action" per transition; a chain: "states transitions", then "s t p"),
     ``.lab`` (the label names, then "s: labels" per labelled state), ``.sta`` (the states' variable
