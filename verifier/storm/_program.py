@@ -10,6 +10,7 @@ from typing import Any, overload
 
 import stormpy
 
+from twinguard.verifier.core.defaults import file_defaults
 from twinguard.verifier.core.errors import ModelError, UsageError, show_name, show_names
 
 from ._calls import STORM_ERRORS, locate_identifier, stage, storm_log, storm_message
@@ -121,9 +122,10 @@ def define_constants(
     prog: Program, constants: dict[str, str], file: str, properties: list[Property] | None = None
 ) -> Program | tuple[Program, list[Property]]:
     """Substitute the given constants (in the program, and in ``properties`` if given: then the
-    result is (program, properties)); unknown names are an error."""
-    if not constants:
-        return prog if properties is None else (prog, list(properties))
+    result is (program, properties)); unknown names are an error. A constant the program leaves
+    undefined and ``constants`` does not set takes its default from ``file``, if the file gives it
+    one (:mod:`twinguard.verifier.core.defaults`: ``const double c; // twinguard-default: 3``)."""
+    constants = constants or {}
     known = {c.name for c in prog.constants}
     unknown = sorted(set(constants) - known)
     if unknown:
@@ -131,6 +133,9 @@ def define_constants(
             f"--const names unknown constant(s) {show_names(unknown)}",
             hint=f"the model's constants: {', '.join(sorted(known)) or 'none'}",
         )
+    constants = {**defaults_of(prog, file, constants), **constants}
+    if not constants:
+        return prog if properties is None else (prog, list(properties))
     spec = ",".join(f"{k}={v}" for k, v in constants.items())
     with storm_log() as log:
         try:
@@ -151,6 +156,15 @@ def define_constants(
             )
         raise UsageError(f"cannot set constants {spec}: {msg}", hint=file)
     return prog if properties is None else (prog, list(properties))
+
+
+def defaults_of(prog: Program, file: str, given: dict[str, str] | None = None) -> dict[str, str]:
+    """The defaults ``file`` gives the constants ``prog`` leaves undefined and ``given`` does not set
+    (the file is read only when some constant is open)."""
+    open_names = {c.name for c in prog.get_undefined_constants()} - set(given or {})
+    if not open_names:
+        return {}
+    return {k: v for k, v in file_defaults(file).items() if k in open_names}
 
 
 def check_assigned_ranges(prog: Program, path: str) -> None:
@@ -333,17 +347,19 @@ def describe(
     path = str(path)
     raw = parse_program(path)
     prog = define_constants(raw, constants or {}, path)
+    defaulted = defaults_of(raw, path, constants)
     consts = []
     for c in raw.constants:
-        given = (constants or {}).get(c.name)
-        consts.append(
-            {
-                "name": c.name,
-                "type": str(c.type),
-                "defined": bool(c.defined) or given is not None,
-                "value": str(c.definition) if c.defined else given,
-            }
-        )
+        given = (constants or {}).get(c.name, defaulted.get(c.name))
+        entry = {
+            "name": c.name,
+            "type": str(c.type),
+            "defined": bool(c.defined) or given is not None,
+            "value": str(c.definition) if c.defined else given,
+        }
+        if c.name in defaulted:
+            entry["default"] = True  # the file's twinguard-default (PRISM and Storm need it set)
+        consts.append(entry)
     params = parameter_names(prog)
     # with init ... endinit the variables have no initial values of their own (Storm holds a
     # placeholder, not an expression): the initial states are that block's expression
