@@ -126,6 +126,11 @@ class System:
     not searched for. The substitution then sums in that order: the values may differ from those in
     scipy's order in the last bits, and their residual bounds are computed for what was computed."""
 
+    acyclic: bool
+    blocks: bool
+    rank: np.ndarray  # each state's position in the order (acyclic or blocks)
+    order: np.ndarray  # the states in the order
+
     def __init__(self, ahead: Ahead, sel: np.ndarray, like: System | None = None):
         self.ahead, self.sel = ahead, np.array(sel, dtype=np.int64, copy=True)
         n = ahead.n
