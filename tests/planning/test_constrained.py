@@ -112,14 +112,14 @@ def test_lp_multi_and_certified_scheduler_agree(tmp_path, model, frac):
         assert opt.cost <= analysis.min_cost.upper + 1e-9
 
 
-# the HiGHS LP finds a cheaper optimum than the vertex search (a weighted-sum vertex off the front)
+# the HiGHS LP finds a cheaper optimum than the vertex search (a weighted-sum vertex off the front);
+# found by a random search over small models once the re-check decided probability 1 on the graph
 LP_WINS = random_mdp_prism(
     None,
-    3,
+    2,
     [
-        [({2: 4, 4: 4}, 1), ({3: 1}, 3), ({0: 3, 4: 4}, 5)],
-        [({0: 1, 2: 1, 4: 1}, 3)],
-        [({3: 1}, 4), ({3: 4}, 4), ({2: 4, 3: 3}, 0)],
+        [({0: 1, 1: 2}, 0)],
+        [({1: 2, 2: 4, 3: 4}, 2), ({2: 2, 1: 1, 0: 2}, 2)],
     ],
 )
 
