@@ -69,7 +69,10 @@ def expected_reward_bounds(
 
 
 def fixed_point_bounds(
-    A: sp.csr_matrix, b: np.ndarray, entry_error: float = 0.0
+    A: sp.csr_matrix,
+    b: np.ndarray,
+    entry_error: float = 0.0,
+    solution: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """(value, lower, upper) per entry of the least fixed point x* of F(x) = b + A x, certified as in
     the module docstring; None when no certificate passes. ``A`` >= 0 must be transient (A^n -> 0:
@@ -77,15 +80,19 @@ def fixed_point_bounds(
     that x* is the only fixed point. With A a chain's transient part and b = e_s (1 at state s),
     the transpose gives the expected number of visits of every state from s. ``entry_error``: a
     relative error of A's entries themselves (A rounded from exact values), allowed for in every
-    check like the products' own rounding."""
+    check like the products' own rounding. ``solution``: the caller's own approximations of x* and
+    of the expected steps t (solved by a faster method for its structure) instead of the sparse LU
+    solves here; they are checked like those."""
     A = sp.csr_matrix(A)
     b = np.asarray(b, dtype=np.float64)
     if np.any(b < 0) or not np.all(np.isfinite(b)):
         return None
     m = b.size
-    I_A = (sp.identity(m, format="csc") - A).tocsc()
-    x = np.maximum(np.atleast_1d(spsolve(I_A, b)), 0.0)
-    t = np.maximum(np.atleast_1d(spsolve(I_A, np.ones(m))), 1.0)
+    if solution is None:
+        I_A = (sp.identity(m, format="csc") - A).tocsc()
+        solution = np.atleast_1d(spsolve(I_A, b)), np.atleast_1d(spsolve(I_A, np.ones(m)))
+    x = np.maximum(np.asarray(solution[0], dtype=np.float64), 0.0)
+    t = np.maximum(np.asarray(solution[1], dtype=np.float64), 1.0)
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(t))):
         return None
     row_len = np.diff(A.indptr).astype(np.float64)

@@ -27,6 +27,11 @@ RECORDED = 1e-9
 # the error bound of a policy's chain solve is inflated by this factor's excess over 1, for the
 # rounding of the bound's own arithmetic
 BOUND_INFLATION = 1e-9
+# the shield's sums counted downwards (twinguard.verifier.planning.shield_values): a row's value
+# sum_j P(j) L(j) in floating point is lowered by (terms + parameters + SHIELD_ROUNDINGS) machine
+# epsilons of its magnitude, 1 % more -- each term's product and addition, each parameter's
+# product with its value, and the two roundings of the budget's own update (a division, a product)
+SHIELD_ROUNDINGS = 5
 
 
 def at_most(a: float, b: float, slack: float = ROUNDING) -> bool:
