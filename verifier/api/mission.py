@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import tempfile
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -19,11 +19,12 @@ from twinguard.verifier.core import risk, schemas
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.files import prepare_run_folder
 from twinguard.verifier.core.missionlog import read_log
-from twinguard.verifier.core.options import DEFAULT_MAX_STATES, DEFAULT_PRECISION
+from twinguard.verifier.core.options import DEFAULT_MAX_STATES, DEFAULT_PRECISION, PILOT_FUNCTION
 from twinguard.verifier.core.outcomes import mission_exit_code
 from twinguard.verifier.monitor import Mission as Loop
 from twinguard.verifier.monitor import MissionModel, MissionSettings, MonitorOptions
 from twinguard.verifier.monitor.options import resumed_options
+from twinguard.verifier.monitor.pilots import PilotFunction
 
 PAUSED = "paused"  # the outcome of a mission whose stream ran dry: resume it with more lines
 
@@ -169,7 +170,8 @@ class Mission:
     def settings(self, **options: Any) -> MissionSettings:
         """The settings of the given options (``MonitorOptions``' fields: estimator, alpha, epsilon,
         threshold, mode, steps, seed, true_q, observations, sensing, planner, fast_path, gap,
-        credibility); every other from the scenario, as ``twinguard monitor`` resolves them."""
+        credibility, pilot, pilot_seed); every other from the scenario, as ``twinguard monitor``
+        resolves them."""
         return self.resolve(MonitorOptions(precision=self.precision, **options))
 
     def fly(
@@ -181,21 +183,26 @@ class Mission:
         progress: Callable[[dict[str, Any]], None] | None = None,
         policy_maps: bool = True,
         report: bool = False,
+        pilot: PilotFunction | None = None,
     ) -> MissionResult:
         """Fly one mission (``settings``: default the scenario's) into ``log`` (default
         ``folder/mission.jsonl``; its folder is the run folder); ``resume`` continues the log from
         its last complete step; ``progress`` is told each record as it is logged; ``policy_maps``
         writes policy_t0.json and policy_final.json beside the log, ``report`` also report.html and
-        report.md (as ``twinguard monitor`` does by default)."""
+        report.md (as ``twinguard monitor`` does by default). ``pilot``: a function ``(t, state,
+        allowed) -> action`` that proposes each manoeuvre, the shield deciding what is flown (a
+        pilot named by the settings -- a built-in or a file -- needs none)."""
         settings = settings if settings is not None else self.settings()
         if not isinstance(settings, MissionSettings):
             raise UsageError(f"settings must be MissionSettings, got {type(settings).__name__}")
+        if pilot is not None and settings.pilot is None:
+            settings = replace(settings, pilot=PILOT_FUNCTION)
         if settings.precision != self.precision:
             raise UsageError(f"settings.precision {settings.precision!r} differs from the model's {self.precision!r}")
         path = Path(log) if log is not None else self.folder / "mission.jsonl"
         if path.parent.resolve() != self.folder.resolve():
             prepare_run_folder(path.parent, "monitor", force=self.force, inputs=(self.scenario.path,))
-        loop = Loop(self.model, settings, path, progress=progress, policy_maps=policy_maps)
+        loop = Loop(self.model, settings, path, progress=progress, policy_maps=policy_maps, pilot=pilot)
         summary = loop.run(resume=resume)
         if report:
             from twinguard.reports import render_run
@@ -225,6 +232,8 @@ def fly(
     gap: float | None = None,
     credibility: float | None = None,
     precision: float | None = None,
+    pilot: str | os.PathLike[str] | PilotFunction | None = None,
+    pilot_seed: int | None = None,
     max_states: int = DEFAULT_MAX_STATES,
     force: bool = False,
     progress: Callable[[dict[str, Any]], None] | None = None,
@@ -234,7 +243,11 @@ def fly(
     does and return its summary. Its log goes to ``log`` (its folder is the run folder); without
     one, into a new temporary folder that is kept (``result.log``). ``settings`` gives every
     setting at once; otherwise the options (those of ``twinguard monitor``) override the
-    scenario's, and on ``resume`` the log's own settings stand in for those not given."""
+    scenario's, and on ``resume`` the log's own settings stand in for those not given. ``pilot``
+    (``--pilot``): a built-in pilot's name, a file of proposals, or a function ``(t, state,
+    allowed) -> action``; the shield decides what is flown."""
+    function = None if pilot is None or isinstance(pilot, (str, os.PathLike)) else pilot
+    pilot_name = os.fspath(pilot) if isinstance(pilot, (str, os.PathLike)) else (PILOT_FUNCTION if function else None)
     options: dict[str, Any] = dict(
         estimator=estimator,
         alpha=alpha,
@@ -251,6 +264,8 @@ def fly(
         gap=gap,
         credibility=credibility,
         precision=precision,
+        pilot=pilot_name,
+        pilot_seed=pilot_seed,
     )
     given = {k for k, v in options.items() if v is not None}
     if settings is not None and given:
@@ -270,4 +285,4 @@ def fly(
         force=force,
     )
     chosen = settings if settings is not None else mission.resolve(opts)
-    return mission.fly(chosen, log=path, resume=resume, progress=progress, report=report)
+    return mission.fly(chosen, log=path, resume=resume, progress=progress, report=report, pilot=function)

@@ -13,6 +13,7 @@ from pathlib import Path
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.files import prepare_run_folder, write_bytes, write_text
 from twinguard.verifier.core.missionlog import read_log
+from twinguard.verifier.core.options import PILOTS
 from twinguard.verifier.core.outcomes import campaign_exit_code, mission_exit_code
 from twinguard.verifier.core.runs import json_safe
 from twinguard.verifier.monitor import Mission, MissionModel
@@ -41,6 +42,11 @@ class Campaign:
     ):
         if runs < 1:
             raise UsageError(f"--runs must be at least 1, got {runs}")
+        if opts.pilot is not None and opts.pilot not in PILOTS:
+            raise UsageError(
+                f"a campaign's missions fly a built-in pilot, not {opts.pilot!r}",
+                hint=f"--pilot {' | '.join(PILOTS)}; a file of proposals is for one mission (twinguard monitor)",
+            )
         self.scenario, self.runs, self.seed0, self.key = scenario, runs, seed0, key
         self.out_dir = prepare_run_folder(Path(out_dir), "campaign", force=force, inputs=(scenario.path,))
         self.mm = MissionModel(scenario, self.out_dir, opts.precision, max_states, force=force)

@@ -12,6 +12,7 @@ from twinguard.verifier.core.options import (
     DEFAULT_PRECISION,
     DEFAULT_THRESHOLD,
     MODES,
+    PILOTS,
     PLANNERS,
     RISK_MEASURES,
     ROBUST,
@@ -110,6 +111,19 @@ def monitor_options(f):
             help=f"The fast path holds while the logged gap to the optimum stays within this "
             f"(relative; default {DEFAULT_GAP:g}); 0 turns it off.",
         ),
+        click.option(
+            "--pilot",
+            metavar="FILE.jsonl|-|" + "|".join(PILOTS),
+            help="A pilot proposes each manoeuvre (one JSON line per decision, {\"t\": 3, \"action\": ...}; "
+            "- is stdin; or a built-in pilot) and the shield flies it only if the mission keeps P[!crash U "
+            "goal] >= p, else the planner's action; every step logs the shield's budget and decision.",
+        ),
+        click.option(
+            "--pilot-seed",
+            type=click.IntRange(0),
+            metavar="S",
+            help="--pilot random: the seed of its draws [default: the mission's --seed].",
+        ),
     ]
     for o in reversed(opts):
         f = o(f)
@@ -129,6 +143,8 @@ SHARED = (
     "fast_path",
     "gap",
     "credibility",
+    "pilot",
+    "pilot_seed",
 )
 
 

@@ -162,9 +162,15 @@ def _fly(mission, settings, log_path: Path, name: str, resume: bool):
                 msg = f"t={rec['t']} {obs.get('action', '')} -> {rec['status']}"
                 if plan.get("safety"):
                     msg += f", safety {number(plan['safety']['value'], 6)}"
+                shield = rec.get("shield") or {}
+                if shield.get("blocked"):
+                    msg += f", shield blocked {shield['proposed']} and flies {shield['flown']} ({shield['by']})"
                 bar.advance(msg)
             if rec.get("alert"):
                 bar.note(f"ALERT t={rec['t']}: {rec['alert']['message']}")
+            shield = rec.get("shield") or {}
+            if shield.get("alert") and shield["alert"] != rec.get("alert"):
+                bar.note(f"ALERT t={rec['t']} (shield): {shield['alert']['message']}")
             if obs_dev := (rec.get("observation") or {}).get("deviation"):
                 bar.note(
                     f"note t={rec['t']}: the asset flew {rec['observation']['action']}, the plan was "

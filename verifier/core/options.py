@@ -32,6 +32,10 @@ PLANNERS = ("engine", "storm")
 DEFAULT_PLANNER = "engine"
 DEFAULT_FAST_PATH = True  # the engine flies a policy certified at the new estimate before Storm's solve
 DEFAULT_GAP = 0.01  # the engine's fast path holds while the logged gap stays within 1 %
+# the built-in pilots of `monitor --pilot` (twinguard.verifier.monitor.pilots); any other value names
+# a file of proposals (- : stdin). A built-in name wins over a file of that name: ./NAME is the file.
+PILOTS = ("adversarial", "greedy-cost", "random")
+PILOT_FUNCTION = "function"  # the settings' name of a pilot given as a Python function (the API)
 # the file names a PRISM model has (any other target of verify or inspect names a scenario)
 PRISM_SUFFIXES = (".prism", ".nm", ".pm")
 # how `predict` computes the paper's network: numpy, or pgmpy's variable elimination (exact, slow)

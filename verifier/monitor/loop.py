@@ -45,13 +45,15 @@ from twinguard.verifier.planning import schedulers
 from .learning import estimates_of, priors_of, update
 from .log_writer import MissionLog, check_continuity, check_header, check_same, scenario_digest, short
 from .model import MissionModel
+from .pilots import PilotFunction, pilot_for
 from .plan import Plan, plan_at
 from .sensed import sensed_counts, sensed_step, strain_twin
 from .settings import MissionSettings
+from .shield import Shield, flown_action
 from .stream import Stream, match_state, next_line
 from .summary import summary as mission_summary
 
-SIM, DECIDE, SENSE = 0, 1, 2  # the independent random streams of a step
+SIM, DECIDE, SENSE, PILOT = 0, 1, 2, 3  # the independent random streams of a step
 
 
 def rng_for(seed: int | None, t: int, stream: int) -> np.random.Generator:
@@ -86,10 +88,17 @@ class Mission:
         log_path: Path,
         progress: Callable[[dict], None] | None = None,
         policy_maps: bool = False,
+        pilot: PilotFunction | None = None,
     ):
         self.mm, self.settings, self.log_path = mm, settings, Path(log_path)
         self.progress = progress
         self.notes: list[str] = []
+        self.shield = None  # with a pilot: the shield decides what is flown (.shield)
+        if settings.pilot is not None or pilot is not None:
+            seed = settings.pilot_seed if settings.pilot_seed is not None else settings.seed
+            self.shield = Shield(
+                mm, settings, pilot_for(settings.pilot or "", pilot), lambda t: rng_for(seed, t, PILOT), self.notes
+            )
         self.policy_maps = policy_maps  # write policy_t0.json / policy_final.json beside the log
         self.last_plan: tuple[int, Plan] | None = None
         self.previous = None  # the engine's (solution, logged gap) of the step before
@@ -170,6 +179,8 @@ class Mission:
             rec["alert"] = alert
         else:
             rec.update(plan=None, decision=None, alert=None)
+        if self.shield is not None:
+            self.shield.step(rec, s, timings)
         rec["timings"] = timings
         return rec, plan
 
@@ -270,6 +281,8 @@ class Mission:
             log.close()
             if stream:
                 stream.close()
+            if self.shield is not None:
+                self.shield.close()
 
     def _start(self, resume: bool, header_extra: dict | None) -> MissionLog:
         """A new log with its header."""
@@ -331,7 +344,7 @@ class Mission:
                     {**last["state"], **last["twin"]["truth"]}, what=f"{path}:{last['_line']} physical state"
                 )
             state.cumulative = last["cumulative_cost"]
-            state.decision = last["decision"]["action"] if last.get("decision") else None
+            state.decision = flown_action(last)
             state.first = steps[0]
             if summ is None:
                 self._replan(last, steps[-2] if len(steps) > 1 else None)  # the decision to continue with
@@ -378,12 +391,7 @@ class Mission:
                         file=str(path),
                         line=n,
                     )
-            if (
-                obs is not None
-                and self.settings.simulated
-                and prev is not None
-                and (prev.get("decision") or {}).get("action") != obs["action"]
-            ):
+            if obs is not None and self.settings.simulated and prev is not None and flown_action(prev) != obs["action"]:
                 raise LogError(
                     f"line {n}: the simulated step did not fly the decision of the step before", file=str(path), line=n
                 )
@@ -396,6 +404,8 @@ class Mission:
                 )
             if estimates_of(state.posteriors, self.settings, mm.caps) != r["estimates"]:
                 raise LogError(f"line {n}: the estimates do not follow from the posteriors", file=str(path), line=n)
+            if self.shield is not None:
+                self.shield.replay(r, mm.built.state_index(r["state"], what=f"{path}:{n} state"), str(path))
             state.alerts += r.get("alert") is not None
 
     def _replan(self, r: dict, before: dict | None = None) -> Plan | None:
@@ -471,7 +481,7 @@ class Mission:
         rec, plan = self._plan_record(0, state.s, state.posteriors, None, 0.0, {}, twin0)
         emit(rec)
         state.first = rec
-        state.decision = rec["decision"]["action"] if rec["decision"] else None
+        state.decision = flown_action(rec)
         self._policy_map(plan, "policy_t0.json", 0)
         self.last_plan = (0, plan)
 
@@ -515,7 +525,7 @@ class Mission:
         rec, plan = self._plan_record(t, s_next, state.posteriors, obs, state.cumulative, timings, twin_rec)
         emit(rec)
         state.s = s_next
-        state.decision = rec["decision"]["action"] if rec["decision"] else None
+        state.decision = flown_action(rec)
         if plan is not None:
             self.last_plan = (t, plan)
         return True

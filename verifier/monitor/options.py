@@ -43,6 +43,8 @@ class MonitorOptions:
     fast_path: bool | None = None  # the engine's pipelined decisions (default on)
     gap: float | None = None  # the largest logged gap that keeps the fast path
     credibility: float | None = None  # robust: the credible box's posterior mass
+    pilot: str | None = None  # a pilot proposes, the shield decides: a built-in, a file or - (stdin)
+    pilot_seed: int | None = None  # --pilot random: its seed (None: the mission's seed)
 
     def resolve(self, scenario: Scenario, parameters: list[str]) -> MissionSettings:
         """The effective settings: each option given, else the scenario's value (the log's header
@@ -93,6 +95,8 @@ class MonitorOptions:
                 fast_path=DEFAULT_FAST_PATH if self.fast_path is None else self.fast_path,
                 gap=DEFAULT_GAP if self.gap is None else _as_float(self.gap),
                 credibility=credibility,
+                pilot=self.pilot,
+                pilot_seed=self.pilot_seed,
                 **source,
             )
         except SettingError as e:  # an option's value: say it as the option
@@ -153,6 +157,8 @@ RESUMED = (
     "fast_path",
     "gap",
     "credibility",
+    "pilot",
+    "pilot_seed",
 )
 
 

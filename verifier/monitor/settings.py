@@ -27,6 +27,7 @@ from twinguard.verifier.core.options import (
     DEFAULT_SEED,
     DEFAULT_THRESHOLD,
     MODES,
+    PILOTS,
     PLANNERS,
     RISK_MEASURES,
     ROBUST,
@@ -101,6 +102,8 @@ class MissionSettings:
     observations: str | None = None  # stream: the JSON-lines file ("-": stdin)
     seed: int | None = DEFAULT_SEED  # simulation: the seed of its randomness (a stream may have none)
     true_q: Mapping[str, float] | None = field(default=None, hash=False)  # simulation: the asset's q
+    pilot: str | None = None  # who proposes the manoeuvres (the shield decides): a built-in, a file, "-"
+    pilot_seed: int | None = None  # the random pilot's seed (None: the mission's seed)
 
     def __post_init__(self) -> None:
         if self.true_q is not None:
@@ -141,6 +144,25 @@ class MissionSettings:
                 raise SettingError("seed", "must be given for a simulation")
             if self.true_q is None:
                 raise SettingError("true_q", "must give a simulation the true q of every parameter")
+        self._check_pilot()
+
+    def _check_pilot(self) -> None:
+        if self.pilot is not None:
+            if not isinstance(self.pilot, str) or not self.pilot:
+                raise SettingError(
+                    "pilot", f"must name a built-in pilot ({', '.join(PILOTS)}) or a file, got {self.pilot!r}"
+                )
+            if self.pilot == "-" and self.observations == "-":
+                raise SettingError("pilot", "cannot read stdin: the observations come from there")
+            if self.sensing != "exact":
+                raise SettingError(
+                    "pilot", "needs sensing exact: the shield carries its budget along the observed states"
+                )
+        if self.pilot_seed is not None:
+            if isinstance(self.pilot_seed, bool) or not isinstance(self.pilot_seed, int) or self.pilot_seed < 0:
+                raise SettingError("pilot_seed", f"must be an integer >= 0, got {self.pilot_seed!r}")
+            if self.pilot != "random":
+                raise SettingError("pilot_seed", "is for the random pilot only")
 
     def __reduce__(self) -> tuple[Any, ...]:  # a mapping proxy does not pickle: travel as the logged dict
         return (_restore, (self.to_dict(),))
@@ -171,6 +193,8 @@ class MissionSettings:
             out.update(source="stream", observations=self.observations, seed=self.seed, true_q=None)
         else:
             out.update(source="simulation", seed=self.seed, true_q=dict(self.true_q or {}))
+        if self.pilot is not None:  # a mission without a pilot logs what it always has
+            out.update(pilot=self.pilot, pilot_seed=self.pilot_seed)
         return out
 
     @classmethod

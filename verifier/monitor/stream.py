@@ -17,13 +17,14 @@ class Stream:
     optional "state" (must be the mission's current state) and "t"."""
 
     KEYS = {"t", "state", "action", "next"}
+    WHAT = "the observations"  # what its lines are, for the message when the file cannot be read
 
     def __init__(self, source: str):
         self.name = "<stdin>" if source == "-" else source
         try:
             self._f = sys.stdin.buffer if source == "-" else open(source, "rb")
         except OSError as e:
-            raise StreamError(f"cannot read the observations: {e.strerror or e}", file=source) from None
+            raise StreamError(f"cannot read {self.WHAT}: {e.strerror or e}", file=source) from None
         self.line = 0
 
     def __iter__(self) -> Iterator[tuple[int, dict]]:
