@@ -28,6 +28,7 @@ from ._common import (
 from ._templates import beta_text, bounds_text, environment, num_text, plural, state_text
 from ._values import num
 from .explanation import explanation_files, explanation_section
+from .shield import shield_figures, shield_view
 
 
 def render_mission(run_dir: Path, log: Path, *, html: bool, md: bool) -> list[Path]:
@@ -162,6 +163,7 @@ def _mission_view(log: Path, header: dict, steps: list[dict], summary: dict | No
         "posterior_rows": _posterior_rows(header, steps, summary),
         "model_rows": _model_rows(header, name),
         "alerts": _alert_rows(steps),
+        "shield": shield_view(header, steps),
         "step_rows": [_step_row(s) for s in steps],
         "param_names": params,
         "timings": _timings(steps),
@@ -381,6 +383,7 @@ def _mission_figures(run_dir: Path, header: dict, steps: list[dict], summary: di
         "actions per step",
         lambda name: fg.mission_actions(steps, scenario, figdir / name),
     )
+    shield_figures(figs, notes, figdir, header, steps)
     _betas_figure(figs, notes, figdir, header, steps, summary)
     _policy_figures(figs, notes, run_dir, scenario)
     _confusion_figure(figs, notes, run_dir)

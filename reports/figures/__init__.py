@@ -13,6 +13,7 @@ from .distributions import betas, pareto, risk_measures
 from .explanation import critical_map
 from .mission import mission_actions, mission_cost, mission_safety
 from .policy_maps import policy_map
+from .shield import shield_budget, shield_map
 from .twin import plot_confusion, plot_prediction, plot_state_evolution
 
 __all__ = [
@@ -28,6 +29,8 @@ __all__ = [
     "mission_cost",
     "mission_safety",
     "mission_actions",
+    "shield_budget",
+    "shield_map",
     "plot_confusion",
     "plot_state_evolution",
     "plot_prediction",
