@@ -81,6 +81,12 @@ export function drawGrid(node, ctx, steps, policy, actions, colours) {
     const m = (actions[s.observation.action] || {}).manoeuvre;
     svg("circle", { cx: pts[i][0], cy: pts[i][1], r: 0.09, fill: colours.get(m) || "#555", class: "track-dot" }, node);
   });
+  const blocked = svg("g", { class: "blocked" }, node); // proposals the shield blocked (monitor --pilot)
+  steps.forEach((s, i) => {
+    if (!s.shield || !s.shield.blocked) return;
+    const d = DIRS[(actions[s.shield.proposed] || {}).direction];
+    if (d) arrow(blocked, pts[i][0] + d[0] * 0.3, pts[i][1] - d[1] * 0.3, d[0], -d[1], "#c0392b", "blocked-arrow");
+  });
   if (!now) return;
   const [ux, uy] = pts[pts.length - 1];
   if (now.status === "crash") {

@@ -112,7 +112,7 @@ function draw() {
   drawPosteriors(h, cur);
   drawSafety(steps, h);
   drawCost(steps);
-  drawShield(cur);
+  drawShield(cur, steps, h);
 }
 
 function drawOutcome() {
@@ -310,15 +310,53 @@ function tree(value, depth = 0) {
   return dl;
 }
 
-function drawShield(cur) {
+function drawShield(cur, steps, h) {
   const box = clear($("shield"));
-  const keys = ["shield", "explanation", "blocked", "crash_paths"].filter((k) => cur[k] !== undefined && cur[k] !== null);
-  $("shield-empty").hidden = keys.length > 0;
+  const sh = cur.shield && typeof cur.shield === "object" ? cur.shield : null;
+  const keys = ["explanation", "blocked", "crash_paths"].filter((k) => cur[k] !== undefined && cur[k] !== null);
+  $("shield-empty").hidden = sh !== null || keys.length > 0;
+  if (sh) shieldPart(box, sh, steps, h);
   for (const k of keys) {
     const part = html("div", { class: "shield-part", "data-key": k }, null, box);
     html("h3", {}, k.replace("_", " "), part);
     part.appendChild(tree(cur[k]));
   }
+}
+
+// A step's shield record (monitor --pilot): who proposed and who flew, the budget and Q_L of the
+// flown action, and every proposal blocked up to the shown step (also drawn on the map).
+function shieldPart(box, sh, steps, h) {
+  const part = html("div", { class: "shield-part", "data-key": "shield" }, null, box);
+  html("h3", {}, "shield", part);
+  const dl = html("dl", { id: "shield-now" }, null, part);
+  const row = (k, v) => {
+    html("dt", {}, k, dl);
+    html("dd", { "data-field": k }, v, dl);
+  };
+  row("pilot", (h.settings || {}).pilot || "–");
+  row("budget", fmt(sh.budget, 6));
+  row("proposed", sh.proposed === null || sh.proposed === undefined ? "–" : sh.proposed);
+  row("allowed", (sh.allowed || []).join(", ") || "none");
+  row("flown", sh.flown === null || sh.flown === undefined ? "–" : `${sh.flown} (${sh.by})`);
+  row("Q_L of the flown action", fmt(sh.q_lower, 6));
+  row("blocked", sh.blocked ? "yes" : "no");
+  if (sh.alert) row("guarantee fell", sh.alert.message);
+  const blocked = steps.filter((s) => s.shield && s.shield.blocked);
+  html("h4", {}, `blocked proposals up to t = ${cur(steps)} (${blocked.length})`, part);
+  const list = html("ul", { id: "shield-blocked" }, null, part);
+  for (const s of blocked) {
+    const b = s.shield;
+    html(
+      "li",
+      { "data-t": s.t, "data-proposed": b.proposed, "data-flown": b.flown },
+      `t = ${s.t}: ${b.proposed} blocked at budget ${fmt(b.budget, 4)}; ${b.flown} flown (${b.by}, Q_L ${fmt(b.q_lower, 4)})`,
+      list,
+    );
+  }
+}
+
+function cur(steps) {
+  return steps.length ? steps[steps.length - 1].t : "–";
 }
 
 $("slider").addEventListener("input", () => {
