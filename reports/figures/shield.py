@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from twinguard.verifier.core import contract
+from twinguard.verifier.core.files import StrPath
 
 from .._values import action_table, direction_of, num
 from ._style import figure, grid_axes, label, save, styled
@@ -20,7 +21,7 @@ def _shielded(steps: list[dict]) -> list[dict]:
 
 
 @styled
-def shield_budget(steps: list[dict], path, *, threshold: float | None = None) -> Path | None:
+def shield_budget(steps: list[dict], path: StrPath, *, threshold: float | None = None) -> Path | None:
     """The budget carried into every step (the mission's guarantee from there), the certified lower
     bound L(s) of the best safety at the state and Q_L of the flown action; blocked proposals and
     steps where the guarantee fell are marked."""
@@ -65,7 +66,7 @@ def shield_budget(steps: list[dict], path, *, threshold: float | None = None) ->
 
 
 @styled
-def shield_map(steps: list[dict], scenario: dict | None, path) -> Path | None:
+def shield_map(steps: list[dict], scenario: dict | None, path: StrPath) -> Path | None:
     """The UAV's flown track on the grid with each blocked proposal as a red arrow from the cell
     where it was proposed, towards where it would have flown; None for another model or no block."""
     if not scenario or scenario.get("model") != contract.UAV:

@@ -18,6 +18,7 @@ from twinguard.generator import load_scenario
 from twinguard.verifier.cli import main
 from twinguard.verifier.core.errors import LogError, TwinguardError
 from twinguard.verifier.core.missionlog import record_hash
+from twinguard.verifier.core.options import MAX_OBSERVATION_LINE
 from twinguard.verifier.monitor import Mission, MissionModel, MonitorOptions
 from twinguard.verifier.monitor.shield import carried
 
@@ -155,6 +156,7 @@ def _monitor(path, tmp_path, *args, input=None):
         ('{"action": 3}', '"action" must be a string'),
         ('{"t": 7, "action": "gentle_north"}', '"t": 7 but this proposal is for the decision of step 1'),
         ('{"action": "fly_up"}', "action 'fly_up' is not possible at"),
+        ('{"action": "' + "x" * MAX_OBSERVATION_LINE + '"}', "a proposal is one JSON object on one line"),
     ],
 )
 def test_a_bad_proposal_names_the_file_and_line(mission_model, tmp_path, line, problem):
@@ -194,6 +196,7 @@ def test_bad_pilot_options_are_refused(mission_model, tmp_path, args, problem):
     r = _monitor(path, tmp_path, *args, input="")
     assert r.exit_code == 2, r.output
     assert problem in r.output
+    assert not (tmp_path / "run").exists()  # refused before the mission's first step: no folder left
 
 
 def test_a_campaign_flies_only_built_in_pilots(mission_model, tmp_path):

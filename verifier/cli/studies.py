@@ -6,16 +6,21 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING, Literal
 
 import click
 
 from twinguard.verifier.core.runs import json_safe, run_folder
 
-from ._common import force_option, guarded, load, max_states_option
+from ._common import force_option, guarded, load, max_states_option, run_folder_scope
 from ._format import campaign_table
 from ._main import main
 from ._monitor_options import build_monitor_options, monitor_options
 from ._progress import output_options, progress, warn
+
+if TYPE_CHECKING:
+    from twinguard.verifier.campaign import Progress as CampaignProgress
 
 
 def _cluster_options(f):
@@ -47,18 +52,22 @@ class _Reporter:
     """Progress of the missions (done / running / failed): a bar on a terminal, one line per finished
     mission otherwise (twinguard.verifier.cli._progress)."""
 
-    def __init__(self, total: int, label: str):
-        self.total, self.label, self.bar, self.seen = total, label, None, None
+    def __init__(self, total: int, label: str) -> None:
+        self.total, self.label = total, label
+        self.bar = progress(self.total, self.label, unit="mission")
+        self.seen: int | None = None
 
-    def __enter__(self):
-        self.bar = progress(self.total, self.label, unit="mission").__enter__()
+    def __enter__(self) -> _Reporter:
+        self.bar.__enter__()
         return self
 
-    def __exit__(self, *exc):
-        self.bar.__exit__(*exc)
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
+    ) -> Literal[False]:
+        self.bar.__exit__(kind, error, trace)
         return False
 
-    def __call__(self, p) -> None:
+    def __call__(self, p: CampaignProgress) -> None:
         finished = p.done + p.failed
         if self.seen is None:  # the first report: missions finished by an earlier run
             self.bar.start_at(finished)
@@ -67,6 +76,12 @@ class _Reporter:
             message = f"{p.done} done, {p.running} running, {p.failed} failed; {p.last}"
             self.bar.advance(message, n=finished - self.seen)
             self.seen = finished
+
+
+def _flown(pattern: str):
+    """What a failed campaign or sweep keeps of the folder it created: its mission logs, if any
+    (re-running resumes them); a run that failed before its first mission leaves no folder."""
+    return lambda folder: any(folder.glob(pattern))
 
 
 def _notes(results) -> None:
@@ -124,19 +139,20 @@ def campaign(scenario, runs, seed0, out_dir, workers, scheduler, max_states, for
     if out_dir is None:
         out_dir = run_folder(s.name, "campaign")
     cluster = cluster_of(workers, scheduler)
-    with _Reporter(runs, f"{runs} missions of {s.name}") as tell:
-        if cluster is None:
-            result = run_campaign(s, opts, runs, seed0, out_dir, max_states, force=force, tell=tell)
-        else:
-            with cluster:
-                result = run_campaign(
-                    s, opts, runs, seed0, out_dir, max_states, cluster=cluster, force=force, tell=tell
-                )
-    _notes([result])
-    if html:
-        from twinguard.reports import render_run
+    with run_folder_scope(out_dir, "campaign", force=force, inputs=(s.path,), keep=_flown("mission-seed*.jsonl")):
+        with _Reporter(runs, f"{runs} missions of {s.name}") as tell:
+            if cluster is None:
+                result = run_campaign(s, opts, runs, seed0, out_dir, max_states, force=force, tell=tell)
+            else:
+                with cluster:
+                    result = run_campaign(
+                        s, opts, runs, seed0, out_dir, max_states, cluster=cluster, force=force, tell=tell
+                    )
+        _notes([result])
+        if html:
+            from twinguard.reports import render_run
 
-        render_run(result.path.parent)
+            render_run(result.path.parent)
     if as_json:
         click.echo(json.dumps(json_safe(result.doc), indent=2))
     else:
@@ -203,31 +219,32 @@ def sweep(scenario, sets, runs, seed0, out_dir, workers, scheduler, max_states, 
     for _, vals in axes:
         n *= len(vals)
     cluster = cluster_of(workers, scheduler)
-    with _Reporter(n * runs, f"{n} configurations x {runs} missions of {s.name}") as tell:
-        if cluster is None:
-            result = run_sweep(
-                s.path, axes, opts, runs, seed0, out_dir, max_states, given=named, force=force, tell=tell
-            )
-        else:
-            with cluster:
+    with run_folder_scope(out_dir, "sweep", force=force, inputs=(s.path,), keep=_flown("*/mission-seed*.jsonl")):
+        with _Reporter(n * runs, f"{n} configurations x {runs} missions of {s.name}") as tell:
+            if cluster is None:
                 result = run_sweep(
-                    s.path,
-                    axes,
-                    opts,
-                    runs,
-                    seed0,
-                    out_dir,
-                    max_states,
-                    given=named,
-                    cluster=cluster,
-                    force=force,
-                    tell=tell,
+                    s.path, axes, opts, runs, seed0, out_dir, max_states, given=named, force=force, tell=tell
                 )
-    _notes(result.results)
-    if html:
-        from twinguard.reports import render_run
+            else:
+                with cluster:
+                    result = run_sweep(
+                        s.path,
+                        axes,
+                        opts,
+                        runs,
+                        seed0,
+                        out_dir,
+                        max_states,
+                        given=named,
+                        cluster=cluster,
+                        force=force,
+                        tell=tell,
+                    )
+        _notes(result.results)
+        if html:
+            from twinguard.reports import render_run
 
-        render_run(result.path.parent)
+            render_run(result.path.parent)
     if as_json:
         click.echo(json.dumps(json_safe(result.doc), indent=2))
     else:

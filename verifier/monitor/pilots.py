@@ -29,7 +29,7 @@ import numpy as np
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.options import PILOT_FUNCTION, PILOTS
 
-from .stream import Stream, next_line
+from .stream import Stream, check_source, next_line
 
 PilotFunction = Callable[[int, dict[str, int], list[str]], "str | None"]
 
@@ -85,7 +85,7 @@ class Function:
 
     name, replayable = PILOT_FUNCTION, False
 
-    def __init__(self, function: PilotFunction):
+    def __init__(self, function: PilotFunction) -> None:
         if not callable(function):
             raise UsageError(f"a pilot must be a file, one of {', '.join(PILOTS)} or a function, got {function!r}")
         self.function = function
@@ -106,6 +106,7 @@ class PilotStream(Stream):
 
     KEYS = {"t", "action"}
     WHAT = "the pilot's proposals"
+    ITEM = "a proposal"
 
     def _check(self, obj) -> None:
         if not isinstance(obj, dict):
@@ -126,7 +127,7 @@ class FilePilot:
 
     replayable = False
 
-    def __init__(self, source: str):
+    def __init__(self, source: str) -> None:
         self.name = source
         self.stream = PilotStream(source)
         self._feed: Iterator[tuple[int, dict]] = iter(self.stream)
@@ -171,6 +172,13 @@ class FilePilot:
 
 
 _BUILT_IN: dict[str, Callable[[], Pilot]] = {"adversarial": Adversarial, "greedy-cost": GreedyCost, "random": Random}
+
+
+def check_pilot(name: str | None) -> None:
+    """Refuse, before any work, a pilot's file that cannot be read (a built-in or a function needs
+    no check; stdin neither)."""
+    if name is not None and name != PILOT_FUNCTION and name not in _BUILT_IN:
+        check_source(name, PilotStream.WHAT)
 
 
 def pilot_for(name: str, function: PilotFunction | None = None) -> Pilot:

@@ -82,7 +82,7 @@ class Shield:
         pilot: Pilot,
         rng: Callable[[int], np.random.Generator],
         notes: list[str],
-    ):
+    ) -> None:
         if not mm.stopping:
             raise UsageError(
                 "--pilot needs a model on which every scheduler ends in goal or crash almost surely "

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
-import json
+import os
+import stat
 import sys
 from collections.abc import Iterator
 
 import numpy as np
 
 from twinguard.verifier.core import contract
-from twinguard.verifier.core.errors import StreamError, json_problem, show_names
+from twinguard.verifier.core.errors import StreamError, show_names
+from twinguard.verifier.core.jsonread import LineTooLong, lines, loads, not_json
+from twinguard.verifier.core.options import MAX_OBSERVATION_LINE
 
 
 class Stream:
@@ -18,8 +21,9 @@ class Stream:
 
     KEYS = {"t", "state", "action", "next"}
     WHAT = "the observations"  # what its lines are, for the message when the file cannot be read
+    ITEM = "an observation"  # what one line is, for the message on a line too long
 
-    def __init__(self, source: str):
+    def __init__(self, source: str) -> None:
         self.name = "<stdin>" if source == "-" else source
         try:
             self._f = sys.stdin.buffer if source == "-" else open(source, "rb")
@@ -28,7 +32,7 @@ class Stream:
         self.line = 0
 
     def __iter__(self) -> Iterator[tuple[int, dict]]:
-        for raw in self._f:
+        for raw in self._lines():
             self.line += 1
             try:
                 text = raw.decode("utf-8")
@@ -37,13 +41,25 @@ class Stream:
             if not text.strip():
                 continue
             try:
-                obj = json.loads(text)
+                obj = loads(text)
             except RecursionError:
                 raise self.error("the JSON is nested too deeply") from None
             except ValueError as e:
-                raise self.error(f"not JSON ({json_problem(e)})") from None
+                raise self.error(not_json(e)) from None
             self._check(obj)
             yield self.line, obj
+
+    def _lines(self) -> Iterator[bytes]:
+        """The stream's lines, none read beyond MAX_OBSERVATION_LINE bytes."""
+        try:
+            for raw, _ in lines(self._f, MAX_OBSERVATION_LINE):
+                yield raw
+        except LineTooLong as e:
+            self.line += 1
+            raise self.error(
+                f"{e} ({self.ITEM} is one JSON object on one line, about 100 bytes)",
+                hint="end every observation with a newline",
+            ) from None
 
     def _check(self, obj) -> None:
         if not isinstance(obj, dict):
@@ -69,6 +85,23 @@ class Stream:
     def close(self) -> None:
         if self._f is not sys.stdin.buffer:
             self._f.close()
+
+
+def check_source(source: str | None, what: str = Stream.WHAT) -> None:
+    """Refuse, before any work, a stream that cannot be read: missing, a folder, not readable. (A
+    named pipe is not opened here, which would wait for its writer: it is only checked to be
+    readable.) None (a simulation) and "-" (stdin) need no check."""
+    if source is None or source == "-":
+        return
+    try:
+        if stat.S_ISFIFO(os.stat(source).st_mode):
+            if not os.access(source, os.R_OK):
+                raise PermissionError(13, os.strerror(13))
+            return
+        with open(source, "rb"):
+            pass
+    except OSError as e:
+        raise StreamError(f"cannot read {what}: {e.strerror or e}", file=source) from None
 
 
 def next_line(feed, stream: Stream):

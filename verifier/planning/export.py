@@ -64,10 +64,10 @@ def export(source: Scenario | Path, out: Path | None, opts: ExportOptions) -> di
     if opts.format not in storm.EXPORT_FORMATS:
         raise UsageError(f"unknown format {opts.format!r}", hint=f"use {', '.join(storm.EXPORT_FORMATS)}")
     scenario = source if isinstance(source, Scenario) else None
-    name = scenario.name if scenario else Path(source).stem
+    name = source.name if isinstance(source, Scenario) else Path(source).stem
     with tempfile.TemporaryDirectory() as tmp:
-        if scenario is not None:
-            prism, _ = write_model(scenario, Path(tmp))
+        if isinstance(source, Scenario):
+            prism, _ = write_model(source, Path(tmp))
         else:
             prism = Path(source)
         program = storm.define_constants(storm.parse_program(prism), opts.constants, str(prism))

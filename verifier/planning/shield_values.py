@@ -77,7 +77,7 @@ class FloorArrays:
     """The affine model split per parameter, with the magnitudes for the rounding bounds (built once
     per model), and which states decide: neither done nor intermediate."""
 
-    def __init__(self, am: AffineModel, intermediate: np.ndarray):
+    def __init__(self, am: AffineModel, intermediate: np.ndarray) -> None:
         self.am = am
         R, S = len(am.indptr) - 1, am.n_states
         shape = (R, S)
