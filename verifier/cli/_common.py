@@ -41,7 +41,9 @@ def guarded(fn):
             fail(str(e), e.exit_code)
         except click.exceptions.Exit:
             raise
-        except (KeyboardInterrupt, BrokenPipeError):
+        except KeyboardInterrupt as e:  # a command may say what the interrupted run left (how to resume)
+            fail(str(e.args[0]) if e.args and isinstance(e.args[0], str) else "interrupted", 130)
+        except BrokenPipeError:
             fail("interrupted", 130)
         except OSError as e:  # an output folder that cannot be written, a file that cannot be read
             where = f"{e.filename}: " if e.filename else ""
@@ -229,34 +231,39 @@ def json_option(help: str = "Print the result as JSON on stdout (nothing else go
     return deco
 
 
-def q_options(f):
+def q_options(f=None, *, instead: str = "overrides the estimator"):
     """``--q-gen``, ``--q-agg`` and ``--param NAME=Q``: damage probabilities in the closed range
-    [0, 1], the same for every command that takes them."""
-    for o in reversed(
-        [
-            click.option(
-                "--q-gen",
-                type=PROBABILITY,
-                metavar="Q",
-                help="Fix q_gen, in [0, 1] (overrides the estimator).",
-            ),
-            click.option(
-                "--q-agg",
-                type=PROBABILITY,
-                metavar="Q",
-                help="Fix q_agg, in [0, 1] (overrides the estimator).",
-            ),
-            click.option(
-                "--param",
-                "params",
-                multiple=True,
-                metavar="NAME=Q",
-                help="Fix any parameter, in [0, 1] (repeatable, or comma separated).",
-            ),
-        ]
-    ):
-        f = o(f)
-    return f
+    [0, 1], the same for every command that takes them; ``instead`` says what a value given
+    replaces (``@q_options(instead="instead of the run's estimates")``)."""
+
+    def deco(f):
+        for o in reversed(
+            [
+                click.option(
+                    "--q-gen",
+                    type=PROBABILITY,
+                    metavar="Q",
+                    help=f"Fix q_gen, in [0, 1] ({instead}).",
+                ),
+                click.option(
+                    "--q-agg",
+                    type=PROBABILITY,
+                    metavar="Q",
+                    help=f"Fix q_agg, in [0, 1] ({instead}).",
+                ),
+                click.option(
+                    "--param",
+                    "params",
+                    multiple=True,
+                    metavar="NAME=Q",
+                    help="Fix any parameter, in [0, 1] (repeatable, or comma separated).",
+                ),
+            ]
+        ):
+            f = o(f)
+        return f
+
+    return deco(f) if f is not None else deco
 
 
 def fixed_values(
