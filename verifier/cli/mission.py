@@ -87,6 +87,7 @@ def monitor(
     from twinguard.reports import render_run
     from twinguard.verifier.api.mission import Mission
     from twinguard.verifier.monitor.options import resumed_options
+    from twinguard.verifier.monitor.pilots import check_pilot
     from twinguard.verifier.monitor.stream import check_source
 
     opts, named = build_monitor_options(shared, seed, observations)
@@ -95,6 +96,7 @@ def monitor(
         opts = resumed_options(log_path, opts, named)
     if _reads_observations(log_path, resume):
         check_source(opts.observations)  # a missing file, a folder: before any work
+        check_pilot(opts.pilot)
     s = load(scenario)
     s.check_size(max_states)  # the size estimate, then every option: before the build
     opts.resolve(s, list(s.parameters))
@@ -206,9 +208,15 @@ def _fly_with_bar(mission, settings, log_path: Path, name: str, resume: bool, la
                 msg = f"t={rec['t']} {obs.get('action', '')} -> {rec['status']}"
                 if plan.get("safety"):
                     msg += f", safety {number(plan['safety']['value'], 6)}"
+                shield = rec.get("shield") or {}
+                if shield.get("blocked"):
+                    msg += f", shield blocked {shield['proposed']} and flies {shield['flown']} ({shield['by']})"
                 bar.advance(msg)
             if rec.get("alert"):
                 bar.note(f"ALERT t={rec['t']}: {rec['alert']['message']}")
+            shield = rec.get("shield") or {}
+            if shield.get("alert") and shield["alert"] != rec.get("alert"):
+                bar.note(f"ALERT t={rec['t']} (shield): {shield['alert']['message']}")
             if obs_dev := (rec.get("observation") or {}).get("deviation"):
                 bar.note(
                     f"note t={rec['t']}: the asset flew {rec['observation']['action']}, the plan was "

@@ -20,13 +20,15 @@ class Stream:
     optional "state" (must be the mission's current state) and "t"."""
 
     KEYS = {"t", "state", "action", "next"}
+    WHAT = "the observations"  # what its lines are, for the message when the file cannot be read
+    ITEM = "an observation"  # what one line is, for the message on a line too long
 
     def __init__(self, source: str) -> None:
         self.name = "<stdin>" if source == "-" else source
         try:
             self._f = sys.stdin.buffer if source == "-" else open(source, "rb")
         except OSError as e:
-            raise StreamError(f"cannot read the observations: {e.strerror or e}", file=source) from None
+            raise StreamError(f"cannot read {self.WHAT}: {e.strerror or e}", file=source) from None
         self.line = 0
 
     def __iter__(self) -> Iterator[tuple[int, dict]]:
@@ -55,7 +57,7 @@ class Stream:
         except LineTooLong as e:
             self.line += 1
             raise self.error(
-                f"{e} (an observation is one JSON object on one line, about 100 bytes)",
+                f"{e} ({self.ITEM} is one JSON object on one line, about 100 bytes)",
                 hint="end every observation with a newline",
             ) from None
 
@@ -85,7 +87,7 @@ class Stream:
             self._f.close()
 
 
-def check_source(source: str | None) -> None:
+def check_source(source: str | None, what: str = Stream.WHAT) -> None:
     """Refuse, before any work, a stream that cannot be read: missing, a folder, not readable. (A
     named pipe is not opened here, which would wait for its writer: it is only checked to be
     readable.) None (a simulation) and "-" (stdin) need no check."""
@@ -99,7 +101,7 @@ def check_source(source: str | None) -> None:
         with open(source, "rb"):
             pass
     except OSError as e:
-        raise StreamError(f"cannot read the observations: {e.strerror or e}", file=source) from None
+        raise StreamError(f"cannot read {what}: {e.strerror or e}", file=source) from None
 
 
 def next_line(feed, stream: Stream):
