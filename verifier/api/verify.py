@@ -106,6 +106,7 @@ def verify(
     reward: str | None = None,
     precision: float = DEFAULT_PRECISION,
     method: str = DEFAULT_METHOD,
+    exact: bool = False,
     max_states: int = DEFAULT_MAX_STATES,
     progress: Callable[[str], None] | None = None,
 ) -> VerifyResult:
@@ -119,7 +120,8 @@ def verify(
     (variable -> value), ``constants`` and ``properties`` (a PRISM file's), the labels and reward
     that define safety and cost (``goal``, ``crash``, ``done``, ``cost`` unless named), the
     ``precision`` of Storm's sound value iteration, its sound solution ``method`` (one of
-    :data:`~twinguard.verifier.core.options.METHODS`; unsound ones are refused) and the ``max_states`` refused beyond.
+    :data:`~twinguard.verifier.core.options.METHODS`; unsound ones are refused), ``exact`` (``--exact``:
+    rational arithmetic, the report's values with their fractions) and the ``max_states`` refused beyond.
     ``progress`` is told each stage. Storm runs in this process; nothing is written (the
     scenario's model is parsed from a temporary file): :meth:`VerifyResult.write` writes the
     files. Bad input raises a :class:`~twinguard.verifier.core.errors.TwinguardError` naming it."""
@@ -135,6 +137,7 @@ def verify(
         fixed=probabilities("values", values),
         precision=precision,
         method=check_method(method),
+        exact=bool(exact),
         spec=Spec(**named),
         properties=tuple(properties),
         constants={str(k): str(v) for k, v in (constants or {}).items()},

@@ -20,6 +20,7 @@ from twinguard.verifier.core.options import (
     DEFAULT_PRECISION,
     DEFAULT_THRESHOLD,
     ESTIMATORS,
+    MAX_EXACT_STATES,
     METHODS,
     MODES,
     PRISM_SUFFIXES,
@@ -143,6 +144,14 @@ if TYPE_CHECKING:
     f"ones ({', '.join(UNSOUND_METHODS)}) are refused with the reason.",
 )
 @click.option(
+    "--exact",
+    is_flag=True,
+    default=False,
+    help="Rational arithmetic end to end (penalty mode, models up to "
+    f"{MAX_EXACT_STATES:,} states): the model built exactly at the estimates, Storm's exact engine, "
+    "the exact values as fractions in the report, the verdict decided on them.",
+)
+@click.option(
     "--posterior",
     "posteriors",
     multiple=True,
@@ -190,6 +199,7 @@ def verify(
     reward,
     precision,
     method,
+    exact,
     posteriors,
     from_state,
     out_dir,
@@ -227,6 +237,7 @@ def verify(
         fixed=fixed,
         precision=precision,
         method=method,
+        exact=exact,
         properties=tuple(properties),
         constants=pairs(consts, "--const"),
         spec=Spec(goal=goal_label, crash=crash_label, reward=reward, done=done_label or None),

@@ -60,6 +60,14 @@ def verdict_of(b: Bounds | dict, threshold: float) -> str:
     return compare(lower, upper, ">=", threshold)
 
 
+def exact_verdict(x: Any, threshold: float) -> str:
+    """holds / violated for P >= threshold from an exact value (a Fraction: compared exactly, with
+    the threshold's double as the rational it is); never inconclusive."""
+    from fractions import Fraction
+
+    return "holds" if Fraction(x) >= Fraction(threshold) else "violated"
+
+
 def safety_clause(verdict: str, safety: dict, threshold: float, what: str = "min-cost scheduler") -> str:
     """The verdict line's words for a scheduler's safety against the threshold."""
     rel = {"holds": ">=", "violated": "<", "inconclusive": "straddles"}[verdict]

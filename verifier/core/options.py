@@ -84,6 +84,12 @@ def check_method(method: str) -> str:
     raise UsageError(f"unknown --method {method!r}", hint=f"use one of {', '.join(METHODS)}")
 
 
+# verify --exact: rational arithmetic end to end, refused above this many states. Measured (2 shared
+# cores): the exact part took 0.07 s at 324 states, 0.6 s at 2,250 and 6 s at 8,064 (test scenarios),
+# and had not finished after 150 s at the bundled uav_delivery's 35,784; the rationals' digits grow
+# with the model (265 digits at 324 states), and every step's cost with them
+MAX_EXACT_STATES = 5_000
+
 DEFAULT_CREDIBILITY = 0.95  # posterior mass of the robust estimator's credible box
 DEFAULT_SEED = 0  # a simulated mission's seed where neither --seed nor [monitor] seed gives one
 DEFAULT_PATHS = 10  # `explain -k`: the most probable crash paths listed

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from fractions import Fraction
 
 import numpy as np
 
@@ -56,13 +57,16 @@ class Analysis:
     timings: dict
     safest: object = None  # Storm scheduler (max safety)
     stopping: bool = False  # safety computed as the complement (see the module docstring)
+    exact: dict[str, str] | None = None  # verify --exact: each value's fraction (planning.exact)
 
     @property
     def feasible(self) -> bool:
+        if self.exact is not None:
+            return Fraction(self.exact["max_safety"]) >= Fraction(self.threshold)
         return self.max_safety.upper >= self.threshold
 
     def results(self) -> dict:
-        return {
+        out: dict = {
             "max_safety": self.max_safety.as_dict(),
             "min_cost": self.min_cost.as_dict(),
             "scheduler_safety": self.scheduler_safety.as_dict(),
@@ -70,6 +74,9 @@ class Analysis:
             "safest_scheduler_safety": self.safest_scheduler_safety.as_dict(),
             "stopping": self.stopping,
         }
+        for key, text in (self.exact or {}).items():
+            out[key]["exact"] = text
+        return out
 
 
 class Checker:

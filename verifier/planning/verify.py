@@ -38,6 +38,7 @@ from ._robust_report import robust_section
 from .checker import Checker
 from .constrained_report import constrained_section
 from .estimates import estimates_for
+from .exact import check_exact_options, check_exact_size, exact_clause, make_exact
 from .explain_runs import EXPLANATION, explain_verify_run
 from .properties import check_properties, overall_verdict, properties_verdict
 from .spec import Spec
@@ -67,6 +68,7 @@ class VerifyOptions:
     max_states: int = DEFAULT_MAX_STATES
     credibility: float | None = None  # robust estimator: the credible box's mass (None: the scenario's)
     explain: bool = True  # write explanation.json: crash paths, critical states, a witness (explain.py)
+    exact: bool = False  # rational arithmetic end to end (penalty mode: planning.exact)
 
     def say(self, stage: str) -> None:
         if callable(self.progress):
@@ -99,11 +101,26 @@ def _safety_spec(built, opts: VerifyOptions, scenario, source: str) -> tuple[Spe
     return spec, has_safety
 
 
-def _plan(built, mdp, spec: Spec, opts: VerifyOptions, threshold: float, documents: dict, scenario, timings: dict):
+def _plan(
+    built,
+    mdp,
+    spec: Spec,
+    opts: VerifyOptions,
+    threshold: float,
+    documents: dict,
+    scenario,
+    timings: dict,
+    exact_mdp=None,
+):
     """(analysis, scheduler info, policy map info, constrained section): the checks, the
-    certificate and the schedulers' documents (added to ``documents``)."""
+    certificate and the schedulers' documents (added to ``documents``); with ``exact_mdp`` (the MDP
+    built exactly) the values and the verdict exact (:mod:`.exact`)."""
     opts.say("checking safety and cost, certifying the schedulers")
-    result = Checker(built.program, spec, opts.precision, opts.method).analyse(mdp, threshold)
+    checker = Checker(built.program, spec, opts.precision, opts.method)
+    result = checker.analyse(mdp, threshold)
+    if exact_mdp is not None:
+        opts.say("checking safety and cost in exact arithmetic")
+        make_exact(result, checker, exact_mdp, mdp)
     timings.update(result.timings)
     name = "scheduler_min_cost.json" if opts.mode == "constrained" else "scheduler.json"
     documents[name], summary = schedulers.scheduler_document(
@@ -181,6 +198,8 @@ def _verdict(result, constrained, properties: list[dict], threshold: float, mode
         return out
     if constrained is not None:
         clause = constrained["clause"]
+    elif result.exact is not None:
+        clause = exact_clause(result.verdict, result.exact["scheduler_safety"], threshold)
     else:
         clause = safety_clause(result.verdict, result.scheduler_safety.as_dict(), threshold)
         if not result.feasible:
@@ -241,9 +260,11 @@ def verify_built(
     scenario: Scenario | None = None,
     source: str,
     render_seconds: float = 0.0,
+    exact_mdp: storm.Model | None = None,
 ) -> Verification:
     """Everything after the build (``built``: a plain MDP at the estimates): checks, certificate,
-    the schedulers' documents, the report as data."""
+    the schedulers' documents, the report as data. ``exact_mdp``: the MDP built exactly
+    (``--exact``)."""
     t_total = time.perf_counter()
     threshold = _threshold(opts, scenario)
     t0 = time.perf_counter()
@@ -257,7 +278,7 @@ def verify_built(
     documents: dict[str, dict] = {}
     if has_safety or scenario is not None:
         result, sched_info, policy_map, constrained = _plan(
-            built, mdp, spec, opts, threshold, documents, scenario, timings
+            built, mdp, spec, opts, threshold, documents, scenario, timings, exact_mdp
         )
     t0 = time.perf_counter()
     properties = check_properties(built, mdp, opts.precision, opts.method)
@@ -295,6 +316,8 @@ def verify_built(
     }
     if opts.method != DEFAULT_METHOD:  # the default's reports stay as they were
         report["method"] = opts.method
+    if opts.exact:
+        report["exact"] = True
     return Verification(report, documents)
 
 
@@ -329,6 +352,13 @@ def _verify_file(
     """Parse, estimate the parameters, build once at the estimates (the values substituted
     everywhere in the model and the properties), verify."""
     _check_method(opts, scenario)
+    check_exact_options(
+        exact=opts.exact,
+        mode=opts.mode,
+        estimator=opts.estimator or (scenario.verify.estimator if scenario else None),
+        method=opts.method,
+        properties=opts.properties,
+    )
     opts.say(f"parsing {prism.name if scenario else prism}")
     program = storm.define_constants(storm.parse_program(prism), opts.constants, str(prism))
     storm.check_structure_defined(program, str(prism))
@@ -356,8 +386,21 @@ def _verify_file(
             file=scenario.path if scenario else str(prism),
             hint="raise --max-states to check it",
         )
+    exact_mdp = None
+    if opts.exact:
+        check_exact_size(built.size["states"], scenario.path if scenario else str(prism))
+        opts.say(f"building {Path(prism).name} in exact arithmetic")
+        t0 = time.perf_counter()
+        exact_mdp = storm.build_exact(program, built.valuation or {}, str(prism), list(built.properties.values()))
+        built.build_seconds += time.perf_counter() - t0
     done = verify_built(
-        built, opts, estimates=estimates, scenario=scenario, source=source, render_seconds=render_seconds
+        built,
+        opts,
+        estimates=estimates,
+        scenario=scenario,
+        source=source,
+        render_seconds=render_seconds,
+        exact_mdp=exact_mdp,
     )
     report = done.report
     report["settings"] = settings

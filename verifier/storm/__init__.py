@@ -14,6 +14,8 @@ properties and schedulers as opaque handles.
 * arrays -- :func:`export_arrays` (:class:`ModelArrays`), :func:`check_stochastic`,
   :func:`dtmc_from_matrix`, :func:`restrict_to_reachable`, :func:`state_values`,
   :func:`boolean_variables`;
+* exact arithmetic -- :func:`build_exact` (the MDP in rationals), :func:`exact_value` and
+  :func:`exact_chain` (Storm's exact engine), :func:`exact_text`, :func:`same_states`;
 * explanations -- :func:`model_of` (a DTMC or MDP from arrays: a policy's chain, a witness's
   sub-model), :func:`most_probable_paths` (Storm's k most probable paths into a set of states);
 * multi-objective -- :class:`WeightedSum`, :func:`multi_value`;
@@ -58,6 +60,7 @@ from ._check import (
     value_vectors,
     widened,
 )
+from ._exact import ExactValue, build_exact, exact_chain, exact_text, exact_value, fraction_text, same_states
 from ._explain import model_of, most_probable_paths
 from ._export import FORMATS as EXPORT_FORMATS
 from ._export import dot_text, drn_text, explicit_texts, load_drn
@@ -114,6 +117,13 @@ __all__ = [
     "restrict_to_reachable",
     "state_values",
     "boolean_variables",
+    "ExactValue",
+    "build_exact",
+    "exact_value",
+    "exact_chain",
+    "exact_text",
+    "fraction_text",
+    "same_states",
     "model_of",
     "most_probable_paths",
     "WeightedSum",

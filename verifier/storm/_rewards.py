@@ -28,6 +28,8 @@ from ._handles import Model
 def _zero(value_type: type) -> Any:
     if value_type is float:
         return 0.0
+    if value_type is stormpy.Rational:
+        return stormpy.Rational(0)
     return stormpy.RationalFunction(stormpy.Polynomial(stormpy.RationalFunctionCoefficient(0)))
 
 
@@ -46,8 +48,8 @@ def empty_reward_models(model: Model) -> list[str]:
 def with_zero_rewards(model: Model, value_type: type = float) -> Model:
     """``model`` itself when none of its reward models is empty; otherwise the same MDP (matrix,
     labels, state valuations, choice labels and origins) with each empty reward model replaced by
-    an explicit zero state-action reward. ``value_type``: float or stormpy.RationalFunction (a
-    parametric build)."""
+    an explicit zero state-action reward. ``value_type``: float, stormpy.Rational (an exact build) or
+    stormpy.RationalFunction (a parametric build)."""
     empty = empty_reward_models(model)
     if not empty:
         return model
