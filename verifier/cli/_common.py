@@ -24,10 +24,25 @@ from twinguard.verifier.core.options import (
     probability_problem,
 )
 
+CLOSED_STDOUT = 141  # 128 + SIGPIPE: what a shell reports for a writer whose reader went away
+
 
 def fail(message: str, code: int) -> None:
     click.echo(f"error: {message}", err=True)
     sys.exit(code)
+
+
+def closed_stdout() -> None:
+    """The reader closed stdout (``twinguard scenarios | head -1``): its choice, not an error. Exit
+    quietly with 141, as a writer killed by SIGPIPE does (no verdict is claimed), and point stdout at
+    /dev/null so that Python's flush at exit has nowhere to fail ("Exception ignored ...")."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # no stdout descriptor at all: nothing left to flush
+        pass
+    sys.exit(CLOSED_STDOUT)
 
 
 def guarded(fn):
@@ -36,15 +51,18 @@ def guarded(fn):
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
-            return fn(*args, **kwargs)
+            try:
+                return fn(*args, **kwargs)
+            finally:  # what is still buffered fails here, inside the handlers, not at exit
+                sys.stdout.flush()
+        except BrokenPipeError:
+            closed_stdout()
         except TwinguardError as e:
             fail(str(e), e.exit_code)
         except click.exceptions.Exit:
             raise
         except KeyboardInterrupt as e:  # a command may say what the interrupted run left (how to resume)
             fail(str(e.args[0]) if e.args and isinstance(e.args[0], str) else "interrupted", 130)
-        except BrokenPipeError:
-            fail("interrupted", 130)
         except OSError as e:  # an output folder that cannot be written, a file that cannot be read
             where = f"{e.filename}: " if e.filename else ""
             fail(f"{where}{e.strerror or e}", 2)

@@ -6,6 +6,8 @@ import platform
 
 import click
 
+from ._common import closed_stdout
+
 LIBRARIES = ("numpy", "scipy", "pgmpy", "dask", "click", "rich")
 
 
@@ -45,7 +47,23 @@ def _print_version(ctx, param, value):
 
 
 class _Group(click.Group):
-    """Lists every command with its whole first sentence (wrapped, never cut to "...")."""
+    """Lists every command with its whole first sentence (wrapped, never cut to "..."); a reader
+    that closes stdout early (``twinguard --help | head -1``) ends the command quietly (exit 141,
+    :func:`._common.closed_stdout`), wherever the write failed -- help, --version or a command."""
+
+    def make_context(self, info_name, args, parent=None, **extra):
+        try:
+            return super().make_context(info_name, args, parent=parent, **extra)
+        except BrokenPipeError:
+            closed_stdout()
+            raise  # not reached: closed_stdout exits
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except BrokenPipeError:
+            closed_stdout()
+            raise  # not reached
 
     def format_commands(self, ctx, formatter):
         rows = []
