@@ -19,7 +19,8 @@ from tests.support import one_worker, write_scenario
 from twinguard.verifier import storm
 from twinguard.verifier.cli import main
 from twinguard.verifier.planning import Checker
-from twinguard.verifier.planning.evaluate import Evaluator, read_scheduler
+from twinguard.verifier.planning.evaluate import Evaluator
+from twinguard.verifier.planning.stored import read_scheduler
 
 pytestmark = one_worker(__name__)
 

@@ -15,8 +15,8 @@ from typing import Any
 from twinguard.verifier.core.bounds import Bounds
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.options import DEFAULT_PRECISION
-from twinguard.verifier.planning import EXIT_CODES
-from twinguard.verifier.planning import evaluate as stored
+from twinguard.verifier.planning import EXIT_CODES, stored
+from twinguard.verifier.planning import evaluate as evaluating
 
 from .results import VerifyResult
 from .verify import probabilities
@@ -137,7 +137,7 @@ def evaluation_document(
                     hint="without them evaluate uses the estimates of the run folder's report.json",
                 )
             point, source_of_point = estimates, point_source
-        doc = stored.evaluate_stored(
+        doc = evaluating.evaluate_stored(
             prism,
             sched,
             point=point,

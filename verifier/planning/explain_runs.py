@@ -24,10 +24,11 @@ from twinguard.verifier.core.missionlog import is_mission_log, read_log
 from twinguard.verifier.core.options import DEFAULT_PATHS, DEFAULT_PRECISION
 
 from .checker import Checker
-from .evaluate import (
-    Matcher,
+from .evaluate import Matcher, default_spec
+from .explain import ExplainModel, explain
+from .spec import Spec
+from .stored import (
     StoredScheduler,
-    default_spec,
     find_model,
     read_scheduler,
     scheduler_of,
@@ -35,8 +36,6 @@ from .evaluate import (
     verdict_scheduler,
     verdict_scheduler_file,
 )
-from .explain import ExplainModel, explain
-from .spec import Spec
 
 EXPLANATION = "explanation.json"  # a verify run's explanation, beside its report.json
 MAPS = ("policy_t0.json", "policy_final.json")  # the policy maps a mission keeps

@@ -20,7 +20,8 @@ from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.files import GENERATED, check_no_symlink, is_generated, write_text
 
 from .estimates import estimates_for
-from .evaluate import Evaluator, read_scheduler
+from .evaluate import Evaluator
+from .stored import read_scheduler
 from .verify import VerifyOptions, with_settings_of
 
 SUFFIX = {"drn": ".drn", "dot": ".dot"}

@@ -4,7 +4,7 @@ tuple in the model's variable order) to a distribution over action names, exact.
 A scheduler is one of
 
 * a ``twinguard.scheduler/1`` file (a path; what ``twinguard verify`` writes), or the
-  :class:`~twinguard.verifier.planning.evaluate.StoredScheduler` read from one;
+  :class:`~twinguard.verifier.planning.stored.StoredScheduler` read from one;
 * a mapping from a valuation tuple (in :attr:`ReferenceModel.variables
   <twinguard.verifier.testing.models.ReferenceModel.variables>` order) to an action name or to a
   distribution ``{action: probability}``;
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 from twinguard.verifier.core.errors import UsageError
-from twinguard.verifier.planning.evaluate import SUM_TOLERANCE, StoredScheduler, read_scheduler
+from twinguard.verifier.planning.stored import SUM_TOLERANCE, StoredScheduler, read_scheduler
 
 from .models import ReferenceModel
 
