@@ -240,3 +240,24 @@ def test_a_robust_run_folder_picks_its_robust_plan(runs, tmp_path):
     (run / "report.json").write_text(json.dumps(report))
     doc, _ = evaluate(run)
     assert doc["scheduler"]["path"].endswith("scheduler_robust.json") and "robust" in doc["scheduler"]["picked"]
+
+
+def test_a_region_shows_its_stages_and_corners_and_takes_quiet_and_verbose(runs):
+    # issue 24, item 14: evaluate --region said nothing while it worked, and had no -q/-v
+    tmp, _ = runs
+    normal = cli("evaluate", tmp / "penalty", "--region", REGION)
+    assert normal.returncode == 0, normal.stderr
+    stages = [x for x in normal.stderr.splitlines() if x.startswith("[twinguard] ")]
+    assert stages[0] == "[twinguard] building the model " + next((tmp / "penalty").glob("*.prism")).name
+    assert sum("robust value iteration over the box" in x for x in stages) == 4
+    assert [x.split(":")[0] for x in stages if " corner " in x] == [f"[twinguard] corner {i}/4" for i in (1, 2, 3, 4)]
+    assert sum("parameter lifting" in x for x in stages) == 2  # a deterministic scheduler: proven again
+    assert "[twinguard]" not in normal.stdout and "safety over the box" in normal.stdout
+    assert not any("safety " in x for x in stages)  # the numbers found are -v's
+    quiet = cli("evaluate", tmp / "penalty", "--region", REGION, "-q")
+    assert quiet.returncode == 0 and quiet.stderr == "" and quiet.stdout == normal.stdout
+    verbose = cli("evaluate", tmp / "penalty", "--region", REGION, "-v")
+    assert sum(x.startswith("[twinguard] corner ") and ": safety " in x for x in verbose.stderr.splitlines()) == 4
+    assert verbose.stdout == normal.stdout
+    point = cli("evaluate", tmp / "penalty", "--q-gen", "0.1", "--q-agg", "0.2")
+    assert "[twinguard] the policy's induced chain at q_gen=0.1, q_agg=0.2" in point.stderr, point.stderr

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -87,8 +87,11 @@ def evaluation_document(
     constants: Mapping[str, Any] | None = None,
     threshold: float | None = None,
     precision: float = DEFAULT_PRECISION,
+    progress: Callable[[str], None] | None = None,
+    detail: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """The ``twinguard.evaluation/1`` document of :func:`evaluate` (same arguments)."""
+    """The ``twinguard.evaluation/1`` document of :func:`evaluate` (same arguments; ``detail`` is
+    told what each stage found)."""
     consts = {str(k): str(v) for k, v in (constants or {}).items()}
     estimates: dict[str, float] | None
     with tempfile.TemporaryDirectory(prefix="twinguard-evaluate-") as scratch:
@@ -146,6 +149,8 @@ def evaluation_document(
             constants=consts,
             threshold=threshold,
             precision=precision,
+            progress=progress,
+            detail=detail,
         )
     if shown is not None:
         doc["model"] = shown
@@ -166,6 +171,7 @@ def evaluate(
     constants: Mapping[str, Any] | None = None,
     threshold: float | None = None,
     precision: float = DEFAULT_PRECISION,
+    progress: Callable[[str], None] | None = None,
 ) -> Evaluation:
     """Evaluate a stored scheduler: ``source`` is a :class:`VerifyResult` (the scheduler its
     verdict is about, or the one named by ``scheduler``, e.g. ``"scheduler_max_safety.json"``), a
@@ -173,7 +179,8 @@ def evaluate(
     PRISM file (default: the result's or the folder's model). At ``at`` (parameter -> value;
     default: the run's estimates), or over ``region`` (parameter -> (lo, hi), every parameter, or
     the command's ``"0.01<=q_gen<=0.05,..."``), from ``from_state`` (default: where the scheduler
-    was computed from); ``threshold`` adds a verdict."""
+    was computed from); ``threshold`` adds a verdict; ``progress`` is told each stage (over a box:
+    each value iteration, corner and parameter lifting)."""
     return Evaluation.of(
         evaluation_document(
             source,
@@ -185,5 +192,6 @@ def evaluate(
             constants=constants,
             threshold=threshold,
             precision=precision,
+            progress=progress,
         )
     )

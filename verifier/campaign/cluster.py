@@ -7,12 +7,12 @@ import logging
 import os
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
 from twinguard.verifier.core.errors import TwinguardError, UsageError
 
-from .worker import Job, fly
+from .worker import STEPS_TOPIC, Job, fly
 
 if TYPE_CHECKING:
     from distributed import Client, LocalCluster
@@ -41,7 +41,10 @@ def no_worker_seconds() -> float:
 
 @dataclass
 class Progress:
-    """Where the missions stand; handed to the progress callback after every change."""
+    """Where the missions stand; handed to the progress callback after every change. Inside the
+    missions: ``steps`` flown over all missions and the ``expected`` steps of all of them (a
+    finished mission counts what it flew; the others are sized as the monitor's bar is,
+    :func:`twinguard.verifier.monitor.expected.expected_steps`)."""
 
     total: int
     done: int = 0  # finished, this run or an earlier one (resumed)
@@ -49,6 +52,22 @@ class Progress:
     failed: int = 0
     last: str = ""  # what just happened ("seed 7: goal", "seed 3 failed: ...")
     workers: int = 0
+    steps: int = 0
+    expected: int = 0
+    _missions: dict[str, tuple[int, int]] = field(default_factory=dict, repr=False)
+
+    def mission(self, key: str, flown: int, expected: int, *, over: bool = False) -> None:
+        """Mission ``key`` has flown ``flown`` steps of ``expected``; ``over``: it flew its last one.
+        The steps flown never go back (a mission run again after its worker died counts once)."""
+        old_flown, old_expected = self._missions.get(key, (0, 0))
+        flown = flown if over else max(old_flown, flown)
+        expected = flown if over else max(flown, expected)
+        self._missions[key] = (flown, expected)
+        self.steps += flown - old_flown
+        self.expected += expected - old_expected
+
+    def flown(self, key: str) -> int:
+        return self._missions.get(key, (0, 0))[0]
 
 
 @dataclass
@@ -134,11 +153,28 @@ class Cluster:
         """Submit every (key, job); ``on_result(key, job, result)`` for each finished mission, in the
         order they finish. A mission whose worker dies is run again by Dask on another worker (up to
         the scheduler's ``allowed-failures``); a mission that raises is a :class:`Failure` (it would
-        fail again: the same inputs give the same mission)."""
+        fail again: the same inputs give the same mission). The workers report the steps flown
+        inside their missions as Dask events (:data:`STEPS_TOPIC`, :func:`.worker.fly`)."""
+        jobs = list(jobs)
+        futures: dict = {}
+        latest: dict[str, tuple[int, int]] = {}  # key -> (steps flown, expected), from the workers' events
+
+        def on_steps(event) -> None:  # on the client's event loop: only store
+            _, msg = event
+            latest[str(msg["key"])] = (int(msg["t"]), int(msg["expected"]))
+
+        self._connected().subscribe_topic(STEPS_TOPIC, on_steps)
+        try:
+            return self._run(jobs, futures, latest, on_result, progress, tell)
+        finally:
+            try:
+                self._connected().unsubscribe_topic(STEPS_TOPIC)
+            except (ValueError, OSError):  # the connection is gone: nothing to unsubscribe
+                pass
+
+    def _run(self, jobs, futures, latest, on_result, progress: Progress, tell) -> list[Failure]:
         from distributed import wait
 
-        jobs = list(jobs)
-        futures = {}
         for i, (key, job) in enumerate(jobs):
             # in the order given (earlier first)
             futures[self._connected().submit(fly, job, key=key, pure=False, retries=0, priority=-i)] = (key, job)
@@ -150,15 +186,21 @@ class Cluster:
                 finished, pending = wait(pending, timeout=POLL_SECONDS, return_when="FIRST_COMPLETED")
             except TimeoutError:  # nothing finished within the poll: report the running count
                 finished = set()
+            running = {futures[f][0] for f in pending} | {futures[f][0] for f in finished}
+            for key, (flown, expected) in list(latest.items()):
+                if key in running:  # a late event of a finished mission changes nothing
+                    progress.mission(key, flown, expected)
             for fut in finished:
                 key, job = futures[fut]
                 if fut.status == "finished":
                     result = fut.result()
                     on_result(key, job, result)
+                    progress.mission(key, int(result["summary"].get("steps") or 0), 0, over=True)
                     progress.done += 1
                     progress.last = f"seed {job.seed}: {result['summary'].get('outcome')}"
                 else:
                     failures.append(_failure(fut, key, job))
+                    progress.mission(key, progress.flown(key), 0, over=True)  # it flies no further
                     progress.failed += 1
                     progress.last = f"seed {job.seed} failed: {failures[-1].error}"
                 fut.release()

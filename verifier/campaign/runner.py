@@ -21,6 +21,7 @@ from twinguard.verifier.core.missionlog import read_log
 from twinguard.verifier.core.outcomes import campaign_exit_code, mission_exit_code
 from twinguard.verifier.core.runs import json_safe
 from twinguard.verifier.monitor import Mission, MissionModel
+from twinguard.verifier.monitor.expected import expected_steps
 from twinguard.verifier.monitor.series import log_name, mission_entry, statistics
 
 from .cluster import Failure, Progress
@@ -94,6 +95,16 @@ class Campaign:
                 partial = path.read_bytes()
             job = Job(settings=settings, log_name=log_name(seed), partial=partial, **self._job)
             self.todo.append((f"{self.key}-{job.model_key[:12]}-seed{seed}", job))
+
+    def size(self, progress: Progress) -> None:
+        """This campaign's missions in ``progress``: a finished one counts the steps it flew, one to
+        fly is expected to be as long as the monitor's bar says before its first step."""
+        for seed, entry in self.entries.items():
+            flown = int(entry.get("steps") or 0)
+            progress.mission(f"{self.key}-seed{seed}-finished", flown, flown, over=True)
+        expected = expected_steps(self.scenario.spec, None, self.settings.steps)
+        for key, _ in self.todo:
+            progress.mission(key, 0, expected)
 
     def adopt_model(self) -> None:
         """Fly in this process: the driver's model is the worker's."""
@@ -179,6 +190,8 @@ def fly_all(
     )
     jobs = [(key, job) for _, _, key, job in order]
     progress = Progress(total=sum(c.runs for c in campaigns), done=sum(len(c.entries) for c in campaigns))
+    for c in campaigns:
+        c.size(progress)
     t0 = time.perf_counter()
     (tell or (lambda p: None))(progress)
 
@@ -207,14 +220,21 @@ def _in_process(campaigns, jobs, on_result, progress: Progress, tell) -> list[Fa
             c.adopt_model()
             first[id(c)] = False
         progress.running = 1
+
+        def steps(flown: int, expected: int, key: str = key) -> None:
+            progress.mission(key, flown, expected)
+            tell(progress)
+
         try:
-            result = fly(job)
+            result = fly(job, steps)
         except TwinguardError as e:
             failures.append(Failure(job.seed, key, e.format(), e.exit_code))
+            progress.mission(key, progress.flown(key), 0, over=True)  # it flies no further
             progress.failed += 1
             progress.last = f"seed {job.seed} failed: {e.format()}"
         else:
             on_result(key, job, result)
+            progress.mission(key, int(result["summary"].get("steps") or 0), 0, over=True)
             progress.done += 1
             progress.last = f"seed {job.seed}: {result['summary'].get('outcome')}"
         progress.running = 0

@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import math
 import os
 import shutil
 import tempfile
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -27,6 +29,7 @@ from twinguard.verifier.core.errors import UsageError
 if TYPE_CHECKING:
     from twinguard.verifier.monitor import MissionSettings
 
+STEPS_TOPIC = "twinguard-steps"  # the Dask event topic of the steps flown inside missions
 KEEP_MODELS = 8  # configurations whose model a worker keeps (least recently used goes first)
 
 _models: OrderedDict = OrderedDict()
@@ -135,8 +138,44 @@ def adopt(job: Job, mm) -> None:
         _models[job.model_key] = (mm, None)
 
 
-def fly(job: Job) -> dict:
-    """Fly (or finish) one mission; its summary, the log's bytes and where and how long it ran."""
+STEPS_SECONDS = 0.25  # a worker reports a mission's steps at most this often (the first at once)
+
+
+def _steps_reporter(job: Job, mm, tell: Callable[[int, int], None] | None):
+    """The mission's progress callback: ``tell(steps flown, expected steps)`` after each step (the
+    expected length as the monitor's bar has it). Without ``tell``, on a Dask worker, the same
+    figures go to the driver as events of the topic ``STEPS_TOPIC`` keyed by the task, at most
+    every STEPS_SECONDS; elsewhere nothing is told."""
+    from twinguard.verifier.monitor.expected import expected_steps
+
+    if tell is None:
+        try:
+            from distributed import get_worker
+
+            worker = get_worker()
+        except (ImportError, ValueError):  # not on a worker
+            return None
+        key, last = str(worker.get_current_task()), [-math.inf]
+
+        def send(t: int, expected: int) -> None:
+            now = time.monotonic()
+            if now - last[0] >= STEPS_SECONDS:
+                last[0] = now
+                worker.log_event(STEPS_TOPIC, {"key": key, "t": t, "expected": expected})
+
+        tell = send
+    spec, cap = mm.scenario.spec, job.settings.steps
+
+    def on_record(rec: dict) -> None:
+        if rec.get("kind") == "step" and int(rec.get("t") or 0) > 0:
+            tell(int(rec["t"]), expected_steps(spec, rec, cap))
+
+    return on_record
+
+
+def fly(job: Job, steps: Callable[[int, int], None] | None = None) -> dict:
+    """Fly (or finish) one mission; its summary, the log's bytes and where and how long it ran.
+    ``steps(flown, expected)`` is told after every step (on a Dask worker: events to the driver)."""
     from twinguard.verifier.monitor import Mission
 
     with _lock:
@@ -149,7 +188,7 @@ def fly(job: Job) -> dict:
             if job.partial:
                 log.write_bytes(job.partial)
             t0 = time.perf_counter()
-            mission = Mission(mm, job.settings, log)
+            mission = Mission(mm, job.settings, log, progress=_steps_reporter(job, mm, steps))
             summary = mission.run(resume=True)
             seconds = time.perf_counter() - t0
             data = log.read_bytes()

@@ -13,6 +13,9 @@ The API (every command, campaign included, uses only this)::
     warn("ALERT t=3: ...")               # always, even with --quiet (alerts, notes that matter)
     with progress(total, "flying uav_delivery", unit="step") as bar:
         bar.advance("t=1 gentle_east")   # one unit of work done (a line off a terminal)
+    with progress(total, "20 missions", lines=20) as bar:  # off a terminal: about 20 lines in all
+        bar.advance("...", n=3)          # a line at the first unit and each 1/20 of the work
+        bar.advance("seed 4: goal", n=0, line=True)   # a line whatever the count
         bar.note("ALERT t=1: ...")       # a message above the bar (kept with --quiet)
         bar.resize(40)                   # the real amount of work, once it is known
     click.echo(verdict_style("Verdict: HOLDS ..."))   # colour on a terminal stdout only
@@ -179,24 +182,38 @@ def warn(message: str) -> None:
 class Progress:
     """A unit-counting progress report; made by :func:`progress`."""
 
-    def __init__(self, total: int | None, label: str, unit: str):
-        self.total, self.label, self.unit = total, label, unit
+    def __init__(self, total: int | None, label: str, unit: str, lines: int | None = None):
+        self.total, self.label, self.unit, self.lines = total, label, unit, lines
         self.done = 0
+        self._shown: int | None = None  # the count of the last line off a terminal
         self._bar: Bar | None = None  # on a terminal, while the context runs
         self._task: Any = None  # the bar's task (rich's TaskID)
 
     # the three calls a command makes
-    def advance(self, message: str = "", n: int = 1) -> None:
-        """``n`` units done; ``message`` says which (a line of its own off a terminal)."""
+    def advance(self, message: str = "", n: int = 1, *, line: bool = False) -> None:
+        """``n`` units done; ``message`` says which (a line of its own off a terminal: each time,
+        or with ``lines`` at the first unit, at each ``1/lines`` of the work and when ``line``)."""
         self.done += n
         if _level < NORMAL:
             return
         if self._bar is not None:
             self._bar.update(self._task, completed=self.done, message=message)
-            if _level >= VERBOSE and message:
+            if _level >= VERBOSE and message and (self.lines is None or line):
                 self._bar.console.print(f"{self.label} {self._count()}: {message}", style="dim")
-        else:
+        elif self._line_due(line):
+            self._shown = self.done
             click.echo(f"[twinguard] {self.label} {self._count()}" + (f": {message}" if message else ""), err=True)
+
+    def _line_due(self, forced: bool) -> bool:
+        """Off a terminal: one line per call, or with ``lines`` one per share of the work."""
+        if forced or self.lines is None:
+            return True
+        if self.done <= 0:
+            return False
+        if self._shown is None:
+            return True  # the first unit: the work has started
+        share = max(1, -(-(self.total or 0) // self.lines))
+        return self.done // share > self._shown // share
 
     def note(self, message: str) -> None:
         """A message that must be seen (kept with --quiet), printed above the bar."""
@@ -259,9 +276,10 @@ class Progress:
         return False
 
 
-def progress(total: int | None, label: str, unit: str = "step") -> Progress:
-    """``with progress(total, label) as bar: ... bar.advance(message)``. ``total`` None: unknown."""
-    return Progress(total, label, unit)
+def progress(total: int | None, label: str, unit: str = "step", lines: int | None = None) -> Progress:
+    """``with progress(total, label) as bar: ... bar.advance(message)``. ``total`` None: unknown.
+    ``lines``: off a terminal, about this many lines over the whole work instead of one per call."""
+    return Progress(total, label, unit, lines)
 
 
 # -- verdicts -----------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ from twinguard.verifier.core.options import DEFAULT_PRECISION
 
 from ._common import fixed_values, guarded, integers, json_option, pairs, q_options
 from ._main import main
+from ._progress import detail, output_options, say
 
 
 @main.command(short_help="A stored scheduler's safety and cost at another q, or over a box of q (sound bounds).")
@@ -55,6 +56,7 @@ from ._main import main
     help="Relative precision of the sound value iterations.",
 )
 @json_option("Print the evaluation as JSON on stdout (schema twinguard.evaluation/1).")
+@output_options
 @guarded
 def evaluate(target, q_gen, q_agg, params, region, from_state, model, consts, threshold, precision, as_json):
     """Evaluate the scheduler of RUN_DIR|SCHEDULER.json (a run folder of verify: the scheduler its verdict is about,
@@ -69,6 +71,9 @@ def evaluate(target, q_gen, q_agg, params, region, from_state, model, consts, th
 
     The scheduler must cover every state it reaches from the start (the model's initial state or
     --from-state), else the file does not match the model and the first uncovered state is named.
+
+    Its stages (the build, each value iteration and corner over a box) go to stderr; -q hides
+    them, -v adds what each found.
 
     Exit codes: 0 done (with --threshold: holds), 1 violated, 3 inconclusive (only with --threshold),
     2 bad input, 4 Storm failure or bounds that contradict each other.
@@ -85,6 +90,8 @@ def evaluate(target, q_gen, q_agg, params, region, from_state, model, consts, th
         constants=pairs(consts, "--const"),
         threshold=threshold,
         precision=precision,
+        progress=say,
+        detail=detail,
     )
     if as_json:
         click.echo(json.dumps(doc, indent=2))

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import click
 
-from twinguard.generator.uav import remaining_mission
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.missionlog import has_steps
 from twinguard.verifier.core.options import (
@@ -176,28 +175,16 @@ def _fly(mission, settings, log_path: Path, name: str, resume: bool, again: str)
         ) from None
 
 
-def _expected_steps(spec: dict, rec: dict | None, cap: int) -> int:
-    """The bar's length: the steps flown plus the fewest left to the last target (a UAV mission;
-    from the start, its shortest mission), at most the step cap; the cap for other models."""
-    context = spec.get("context") or {}
-    state = (rec or {}).get("state") or {}
-    if rec is None:
-        left, t = spec.get("shortest_mission"), 0
-    elif {"width", "targets"} <= set(context) and {"x", "y", "k"} <= set(state):
-        left, t = remaining_mission(context, (state["x"], state["y"]), state["k"]), rec["t"]
-    else:
-        return cap
-    return cap if not isinstance(left, int) else min(cap, t + left)
-
-
 def _fly_with_bar(mission, settings, log_path: Path, name: str, resume: bool, last: list[int]):
+    from twinguard.verifier.monitor.expected import expected_steps
+
     spec = mission.scenario.spec
-    with _progress.progress(_expected_steps(spec, None, settings.steps), f"flying {name}") as bar:
+    with _progress.progress(expected_steps(spec, None, settings.steps), f"flying {name}") as bar:
 
         def tell(rec):
             last.append(rec["t"])
             if rec.get("kind") == "step" and rec.get("status") == "flying":
-                bar.resize(_expected_steps(spec, rec, settings.steps))
+                bar.resize(expected_steps(spec, rec, settings.steps))
             if rec["t"] > 0:
                 if bar.done == 0 and rec["t"] > 1:
                     bar.start_at(rec["t"] - 1)  # a resumed mission

@@ -49,12 +49,16 @@ def cluster_of(workers: int | None, scheduler: str | None):
 
 
 class _Reporter:
-    """Progress of the missions (done / running / failed): a bar on a terminal, one line per finished
-    mission otherwise (twinguard.verifier.cli._progress)."""
+    """Progress of the missions, in the steps flown over all of them against the expected steps of
+    all (each mission sized as the monitor's bar is): a bar on a terminal; off it about LINES lines
+    over the campaign -- the first at its first step, before any mission ends -- and one per
+    finished mission (twinguard.verifier.cli._progress)."""
+
+    LINES = 20
 
     def __init__(self, total: int, label: str) -> None:
         self.total, self.label = total, label
-        self.bar = progress(self.total, self.label, unit="mission")
+        self.bar = progress(None, f"{self.label}, steps", unit="step", lines=self.LINES)
         self.seen: int | None = None
 
     def __enter__(self) -> _Reporter:
@@ -69,12 +73,17 @@ class _Reporter:
 
     def __call__(self, p: CampaignProgress) -> None:
         finished = p.done + p.failed
+        if p.expected != self.bar.total:
+            self.bar.resize(p.expected)
         if self.seen is None:  # the first report: missions finished by an earlier run
-            self.bar.start_at(finished)
+            self.bar.start_at(p.steps)
             self.seen = finished
-        if finished > self.seen:
-            message = f"{p.done} done, {p.running} running, {p.failed} failed; {p.last}"
-            self.bar.advance(message, n=finished - self.seen)
+        ended = finished > self.seen
+        if p.steps != self.bar.done or ended:
+            message = f"{p.done}/{p.total} missions done, {p.running} running, {p.failed} failed"
+            self.bar.advance(
+                message + (f"; {p.last}" if ended and p.last else ""), n=p.steps - self.bar.done, line=ended
+            )
             self.seen = finished
 
 

@@ -20,6 +20,7 @@ computed it from), else the model's initial state.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -131,6 +132,10 @@ def default_spec(program) -> Spec:
     return spec if not spec.done or program.has_label(spec.done) else spec.without_done()
 
 
+def _silent(message: str) -> None:
+    pass
+
+
 class Evaluator:
     """The parametric model built once; the stored scheduler evaluated at points and over boxes."""
 
@@ -142,8 +147,13 @@ class Evaluator:
         constants: dict | None = None,
         from_state: dict | None = None,
         precision: float = 1e-6,
+        progress: Callable[[str], None] | None = None,
+        detail: Callable[[str], None] | None = None,
     ):
         self.prism, self.stored, self.precision = Path(prism), stored, precision
+        self.say = progress or _silent  # each stage of the work
+        self.detail = detail or _silent  # what a stage found (verbose)
+        self.say(f"building the model {self.prism.name}")
         self.built = storm.build(prism, constants or {})
         self.spec = default_spec(self.built.program)
         self.checker = Checker(self.built.program, self.spec, precision)
@@ -226,6 +236,7 @@ class Evaluator:
                 hint="evaluate at points instead (--param NAME=Q)",
             ) from None
         mid = {n: 0.5 * (lo + hi) for n, (lo, hi) in box.parameters.items()}
+        self.say("the policy on the model's arrays at the box's middle")
         mdp = self.built.instantiate(mid, keep_structure=True, valuations=False)
         arrays = storm.export_arrays(mdp, rewards=(self.spec.reward,), labels=self.spec.labels)
         start = self._index(self.built.state_table())
@@ -242,12 +253,21 @@ class Evaluator:
                 hint="evaluate at points instead (--param NAME=Q)",
             )
         ra = RobustArrays(am, box)
-        vi = {
-            (obj, against): ra.solve(obj, precision=self.precision, policy=probs, against=against).at(start)
-            for obj in ("safety", "cost")
-            for against in (True, False)
-        }
-        corners = [self.at(c) for c in box.corners()]
+        vi = {}
+        for obj in ("safety", "cost"):
+            for against in (True, False):
+                side = "against" if against else "for"
+                self.say(f"robust value iteration over the box: {obj}, nature {side} the policy")
+                vi[obj, against] = ra.solve(obj, precision=self.precision, policy=probs, against=against).at(start)
+                b = vi[obj, against]
+                self.detail(f"{obj} {side} the policy in [{b.lower!r}, {b.upper!r}]")
+        corners = []
+        points = list(box.corners())
+        for i, c in enumerate(points, 1):
+            self.say(f"corner {i}/{len(points)}: " + ", ".join(f"{n}={v:g}" for n, v in c.items()))
+            corners.append(self.at(c))
+            k = corners[-1]
+            self.detail(f"corner {i}/{len(points)}: safety {k['safety'].value!r}, cost {k['cost'].value!r}")
         s_lo, c_hi = vi["safety", True].lower, vi["cost", True].upper
         s_hi, c_lo = vi["safety", False].upper, vi["cost", False].lower
         engine = "robust value iteration against and for the policy (twinguard)"
@@ -255,6 +275,7 @@ class Evaluator:
         deterministic = bool(np.all((probs == 0) | (probs == 1)))
         if deterministic:
             choices = np.flatnonzero(probs == 1) - am.groups[:-1]
+            self.say("Storm's parameter lifting on the scheduler's parametric chain: the worst case")
             worst = lifted_bounds(
                 self.built,
                 self.checker,
@@ -267,6 +288,7 @@ class Evaluator:
                 precision=self.precision,
                 against=True,
             )
+            self.say("Storm's parameter lifting on the scheduler's parametric chain: the best case")
             best = lifted_bounds(
                 self.built,
                 self.checker,
@@ -319,9 +341,14 @@ def evaluate_stored(
     constants: dict | None = None,
     threshold: float | None = None,
     precision: float = 1e-6,
+    progress: Callable[[str], None] | None = None,
+    detail: Callable[[str], None] | None = None,
 ) -> dict:
-    """The document ``twinguard evaluate --json`` prints (module docstring)."""
-    ev = Evaluator(prism, stored, constants=constants, from_state=from_state, precision=precision)
+    """The document ``twinguard evaluate --json`` prints (module docstring); ``progress`` is told
+    each stage (over a box: each value iteration, corner and lifting), ``detail`` what each found."""
+    ev = Evaluator(
+        prism, stored, constants=constants, from_state=from_state, precision=precision, progress=progress, detail=detail
+    )
     doc: dict[str, Any] = {
         "schema": SCHEMA,
         "scheduler": {
@@ -342,6 +369,7 @@ def evaluate_stored(
         doc.update(engine=r["engine"], lifting=r["lifting"], value_iteration=r["value_iteration"], corners=r["corners"])
         decide = Bounds(safety.value, safety.lower, r["worst_corner_safety"].upper)
     else:
+        ev.say("the policy's induced chain at " + ", ".join(f"{n}={v:g}" for n, v in (point or {}).items()))
         r = ev.at(point or {})
         doc["point"] = r["q"]
         safety, cost = r["safety"], r["cost"]
