@@ -189,23 +189,27 @@ def campaign_table(c: dict, path) -> str:
         return f"{100 * d['rate']:.1f} %  [{100 * d['ci95'][0]:.1f}, {100 * d['ci95'][1]:.1f}]"
 
     st = c["settings"]
+    rows = [
+        ("initial expected cost (prior)", ci(c["initial_expected_cost"])),
+        ("actual total cost", ci(c["actual_cost"])),
+        ("cost reduction (%)", ci(c["cost_reduction_percent"])),
+        ("expected failure cost at t = 0", ci(c["expected_failure_cost"])),
+        ("manoeuvre-cost reduction (%)", ci(c["manoeuvre_cost_reduction_percent"])),
+        ("steps flown", ci(c["steps"], "{:.1f}")),
+        ("goal rate", rate(c["goal_rate"])),
+        ("crash rate", rate(c["crash_rate"])),
+        ("missions with an alert", str(c["runs_with_alerts"])),
+    ]
+    for p, e in c["posterior_error"].items():  # one a parameter: per band, q_gen_b0 ...
+        rows.append(
+            (f"{p} posterior mean - true", f"{ci(e['signed'], '{:+.4f}')}  (|error| {ci(e['absolute'], '{:.4f}')})")
+        )
+    width = max(34, *(len(name) + 2 for name, _ in rows))  # one column of values (as ever, or after the longest name)
     lines = [
         f"campaign {c['scenario']}: {c['runs']} missions, seeds {c['seeds'][0]}..{c['seeds'][1]} "
         f"({st['estimator']}, {st['mode']} mode, threshold {st['threshold']:g})",
-        "  quantity                          mean  [95 % CI]",
-        f"  initial expected cost (prior)     {ci(c['initial_expected_cost'])}",
-        f"  actual total cost                 {ci(c['actual_cost'])}",
-        f"  cost reduction (%)                {ci(c['cost_reduction_percent'])}",
-        f"  expected failure cost at t = 0    {ci(c['expected_failure_cost'])}",
-        f"  manoeuvre-cost reduction (%)      {ci(c['manoeuvre_cost_reduction_percent'])}",
-        f"  steps flown                       {ci(c['steps'], '{:.1f}')}",
-        f"  goal rate                         {rate(c['goal_rate'])}",
-        f"  crash rate                        {rate(c['crash_rate'])}",
-        f"  missions with an alert            {c['runs_with_alerts']}",
+        f"  {'quantity'.ljust(width)}mean  [95 % CI]",
+        *(f"  {name.ljust(width)}{value}" for name, value in rows),
     ]
-    for p, e in c["posterior_error"].items():
-        lines.append(
-            f"  {p} posterior mean - true        {ci(e['signed'], '{:+.4f}')}  (|error| {ci(e['absolute'], '{:.4f}')})"
-        )
     lines.append(f"campaign: {path}")
     return "\n".join(lines)
