@@ -21,7 +21,8 @@ def reports_dir() -> Path:
 
 def environment(autoescape: bool) -> jinja2.Environment:
     """The templates' environment: autoescaped for HTML, literal for Markdown; strict about
-    undefined names; the helpers below as globals (``num``, ``beta``, ``secs``, ``num1``) and
+    undefined names; the helpers below as globals (``num``, ``count``, ``setting``, ``beta``,
+    ``secs``, ``num1``) and
     the filters ``cell``, ``md`` (a run's value as Markdown text), ``code`` (as a code span) and
     ``valuation`` (a state, ``(s=1, t=0)``)."""
     env = jinja2.Environment(
@@ -32,7 +33,15 @@ def environment(autoescape: bool) -> jinja2.Environment:
         trim_blocks=False,
         bytecode_cache=bytecode_cache(),
     )
-    env.globals.update(num=num_text, beta=beta_text, secs=secs_text, num1=num1_text, generator_version=version())
+    env.globals.update(
+        num=num_text,
+        count=count_text,
+        setting=setting_text,
+        beta=beta_text,
+        secs=secs_text,
+        num1=num1_text,
+        generator_version=version(),
+    )
     env.filters["cell"] = cell
     env.filters["md"] = md_text
     env.filters["code"] = md_code
@@ -66,6 +75,29 @@ def num_text(v) -> str:
     if math.isinf(v):
         return "inf"
     return f"{v:.6f}" if abs(v) < 1e6 else f"{v:.6g}"
+
+
+def count_text(v) -> str:
+    """A count (of trials): a whole number as one (``38``, not ``38.000000``), an expected count of
+    a sensed mission with two decimals, "" when missing."""
+    x = num(v)
+    if math.isnan(x):
+        return ""
+    return "inf" if math.isinf(x) else f"{x:.0f}" if x == round(x) else f"{x:.2f}"
+
+
+def setting_text(v) -> str:
+    """A run setting as a reader writes it: yes/no for a flag, "none" for a setting left unset,
+    ``a=1, b=2`` for a mapping and ``1, 2`` for a list (not Python's ``True`` or raw JSON)."""
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if v is None:
+        return "none"
+    if isinstance(v, dict):
+        return ", ".join(f"{k}={setting_text(x)}" for k, x in v.items()) or "none"
+    if isinstance(v, (list, tuple)):
+        return ", ".join(setting_text(x) for x in v) or "none"
+    return str(v)
 
 
 def beta_text(d) -> str:

@@ -16,7 +16,7 @@ from twinguard.verifier.core.jsonread import loads
 from twinguard.verifier.core.missionlog import read_log
 
 from ._common import FIGURES, add_figure, figure_files, files, load_json, write
-from ._templates import environment
+from ._templates import environment, setting_text
 from .figures import statistics as cf
 
 
@@ -289,7 +289,7 @@ def render_campaign(folder: Path, *, html: bool = True, md: bool = True) -> list
 
 
 def _settings_table(settings: dict) -> dict:
-    rows = [[k, json.dumps(v) if isinstance(v, (dict, list)) else str(v)] for k, v in settings.items()]
+    rows = [[k, setting_text(v)] for k, v in settings.items()]
     return {
         "id": "settings",
         "title": "Settings",

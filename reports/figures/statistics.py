@@ -10,12 +10,16 @@ import numpy as np
 
 from ._style import figure, label, save, styled
 
+HEADROOM = 1.45  # a histogram's height over its tallest bar: the legend's row sits above the bars
+
 
 def _clean(xs) -> np.ndarray:
     return np.array([float(x) for x in xs if x is not None and np.isfinite(float(x))], dtype=float)
 
 
 def _hist(ax, xs, colour: str, title: str, unit: str, integer: bool = False) -> None:
+    from matplotlib.ticker import MaxNLocator
+
     a = _clean(xs)
     ax.set_title(label(title, 60), fontsize=10)
     if not len(a):
@@ -26,33 +30,51 @@ def _hist(ax, xs, colour: str, title: str, unit: str, integer: bool = False) -> 
         bins = np.arange(a.min() - 0.5, a.max() + 1.5, 1.0)
     else:
         bins = min(30, max(5, int(np.sqrt(len(a))) + 2))
-    ax.hist(a, bins=bins, color=colour, alpha=0.75, edgecolor="white")
+    counts, _, _ = ax.hist(a, bins=bins, color=colour, alpha=0.75, edgecolor="white")
     ax.axvline(a.mean(), color="black", lw=1.4, label=f"mean {a.mean():.3g}")
     ax.axvline(float(np.median(a)), color="black", lw=1.2, ls="--", label=f"median {np.median(a):.3g}")
     ax.set_xlabel(label(unit, 60))
     ax.set_ylabel("missions")
-    ax.legend(fontsize=8, frameon=False)
+    # counts of missions (and of integral quantities) are whole numbers: so are their ticks
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True, min_n_ticks=1))
+    if integer:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True, min_n_ticks=1))
+    # the legend goes into head room above the tallest bar, never over one
+    ax.set_ylim(0, HEADROOM * max(1.0, float(np.max(counts))))
+    ax.legend(fontsize=8, frameon=False, loc="upper center", ncols=2)
 
 
 @styled
-def reductions(total, manoeuvre, path) -> Path:
+def reductions_figure(total, manoeuvre):
     """Histograms of the cost reduction per mission: total (failure cost included) and manoeuvre-only."""
     fig = figure((8.6, 3.3))
     a, b = fig.subplots(1, 2)
     _hist(a, total, "tab:blue", "cost reduction, total expected cost", "reduction (%)")
     _hist(b, manoeuvre, "tab:green", "cost reduction, manoeuvre cost only", "reduction (%)")
-    return save(fig, path)
+    return fig
 
 
 @styled
-def histograms(panels: list[tuple[str, list, str, bool]], path) -> Path:
+def reductions(total, manoeuvre, path) -> Path:
+    """:func:`reductions_figure` written to ``path``."""
+    return save(reductions_figure(total, manoeuvre), path)
+
+
+@styled
+def histograms_figure(panels: list[tuple[str, list, str, bool]]):
     """One histogram per (title, values, x label, integer?) panel."""
     fig = figure((min(4.3 * len(panels), 12.9), 3.2))
     axes = np.atleast_1d(fig.subplots(1, len(panels)))
     colours = ("tab:purple", "tab:orange", "tab:red", "tab:cyan")
     for i, (ax, (title, xs, unit, integer)) in enumerate(zip(axes, panels)):
         _hist(ax, xs, colours[i % len(colours)], title, unit, integer)
-    return save(fig, path)
+    return fig
+
+
+@styled
+def histograms(panels: list[tuple[str, list, str, bool]], path) -> Path:
+    """:func:`histograms_figure` written to ``path``."""
+    return save(histograms_figure(panels), path)
 
 
 @styled
@@ -135,12 +157,29 @@ def against(
     bounds: dict[str, list[float | None]] | None = None,
     bound_label: str = "",
 ) -> Path:
+    """:func:`against_figure` written to ``path``."""
+    fig = against_figure(axis, values, groups, ylabel=ylabel, scale=scale, bounds=bounds, bound_label=bound_label)
+    return save(fig, path)
+
+
+@styled
+def against_figure(
+    axis: str,
+    values: list,
+    groups: dict[str, list[dict | None]],
+    *,
+    ylabel: str,
+    scale: float = 1.0,
+    bounds: dict[str, list[float | None]] | None = None,
+    bound_label: str = "",
+):
     """A statistic (mean or rate with its ci95) against a swept value, one line per group (the values
     of the other axes); ``bounds``: per group a reference per swept value (1 - p), dashed in its colour."""
     fig = figure((6.4, 3.6))
     ax = fig.add_subplot()
     x, ticks, log = _x(values)
     width = 0.03 if log else 0.012 * (x.max() - x.min() if len(x) > 1 else 1.0)
+    colours: dict[str, str] = {}
     for g, (name, stats) in enumerate(groups.items()):
         shift = g - (len(groups) - 1) / 2
         xs = x * (1 + width) ** shift if log else x + width * shift
@@ -152,16 +191,23 @@ def against(
         line = ax.errorbar(
             xs, y, yerr=err, marker="o", ms=4, capsize=4, lw=1.3, label=label(name, 60) if name else None
         )
-        if bounds is not None and bounds.get(name) is not None:
-            b = np.array([np.nan if v is None else scale * v for v in bounds[name]], dtype=float)
-            ax.plot(
-                x,
-                b,
-                "--",
-                color=line.lines[0].get_color(),
-                lw=1.1,
-                label=label(f"{bound_label} ({name})" if name else bound_label, 60),
-            )
+        colours[name] = line.lines[0].get_color()
+    # a reference drawn once per distinct series: groups that share one (every estimator at one
+    # threshold) share its line and its legend entry
+    shared: dict[tuple, list[str]] = {}
+    for name, ref in (bounds or {}).items():
+        if ref is not None and name in groups:
+            shared.setdefault(tuple(np.nan if v is None else scale * v for v in ref), []).append(name)
+    for series, names in shared.items():
+        alone = len(shared) == 1
+        ax.plot(
+            x,
+            np.array(series, dtype=float),
+            "--",
+            color="0.35" if len(names) > 1 else colours[names[0]],
+            lw=1.1,
+            label=label(bound_label if alone or not any(names) else f"{bound_label} ({', '.join(names)})", 60),
+        )
     if log:
         ax.set_xscale("log")
     ax.set_xticks(x, ticks)
@@ -170,4 +216,4 @@ def against(
     ax.set_ylabel(label(ylabel, 60))
     if len(groups) > 1 or bounds is not None:
         ax.legend(fontsize=8, frameon=False)
-    return save(fig, path)
+    return fig

@@ -427,3 +427,46 @@ def test_report_opens_in_a_headless_browser(runs, browser, kind, shot):
         assert browser.save_screenshot(str(ARTIFACTS / shot))
         browser.set_window_size(1280, 1000)
         assert (ARTIFACTS / shot).stat().st_size > 10000
+
+
+# --------------------------------------------------------------------------------------------
+# the cosmetics found in screenshots (issue 24, item 15)
+
+
+def test_a_mission_report_writes_counts_and_settings_as_a_reader_would(runs):
+    d = runs["monitor"]
+    html, md = (d / "report.html").read_text(), (d / "report.md").read_text()
+    trials = re.findall(
+        r"<td>q_(?:gen|agg)</td><td>Be\([^<]*\)</td><td>Be\([^<]*\)</td><td class=\"n\">([^<]*)</td>", html
+    )
+    assert len(trials) == 2 and all(re.fullmatch(r"\d+", t) for t in trials), trials  # 38, not 38.000000
+    md_trials = re.findall(r"^\| q\\_(?:gen|agg) \| Be\([^|]*\) \| Be\([^|]*\) \| ([^|]*) \|", md, re.M)
+    assert len(md_trials) == 2 and all(re.fullmatch(r"\d+", t) for t in md_trials), md_trials
+    settings = html[html.index("<h3>Settings</h3>") : html.index("</section>", html.index("<h3>Settings</h3>"))]
+    for python in ("True", "False", "None", "{&#34;", "{\""):
+        assert python not in settings, python
+    assert "<th>fast_path</th><td>yes</td>" in settings
+    assert "| fast\\_path | yes |" in md and "| True |" not in md
+
+
+def test_setting_and_count_texts():
+    from twinguard.reports._templates import count_text, setting_text
+
+    assert [count_text(v) for v in (38.0, 0.0, 12.4567, None)] == ["38", "0", "12.46", ""]
+    assert setting_text(True) == "yes" and setting_text(False) == "no" and setting_text(None) == "none"
+    assert setting_text({"q_gen": 0.03, "q_agg": 0.1}) == "q_gen=0.03, q_agg=0.1"
+    assert setting_text([1, "a"]) == "1, a" and setting_text(0.25) == "0.25"
+
+
+def test_the_steps_state_column_keeps_each_state_on_one_line(runs, browser):
+    # the state column wrapped "x=3 y=3 k=1 z1=2 z2=0 pending=0" onto six lines
+    d = runs["monitor"]
+    browser.set_window_size(1280, 1000)
+    browser.get((d / "report.html").resolve().as_uri())
+    lines = browser.execute_script(
+        "return Array.from(document.querySelectorAll('#steps td.state code')).map(c => c.getClientRects().length);"
+    )
+    assert lines and set(lines) == {1}, lines
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    browser.execute_script("document.getElementById('steps').scrollIntoView();")
+    assert browser.save_screenshot(str(ARTIFACTS / "mission-steps-screenshot.png"))
