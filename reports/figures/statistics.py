@@ -11,6 +11,7 @@ import numpy as np
 from ._style import figure, label, save, styled
 
 HEADROOM = 1.45  # a histogram's height over its tallest bar: the legend's row sits above the bars
+LEGEND_FRAME = {"frameon": True, "framealpha": 0.85, "edgecolor": "none"}  # lines behind a legend stay behind it
 
 
 def _clean(xs) -> np.ndarray:
@@ -41,7 +42,7 @@ def _hist(ax, xs, colour: str, title: str, unit: str, integer: bool = False) -> 
         ax.xaxis.set_major_locator(MaxNLocator(integer=True, min_n_ticks=1))
     # the legend goes into head room above the tallest bar, never over one
     ax.set_ylim(0, HEADROOM * max(1.0, float(np.max(counts))))
-    ax.legend(fontsize=8, frameon=False, loc="upper center", ncols=2)
+    ax.legend(fontsize=8, loc="upper center", ncols=2, **LEGEND_FRAME)
 
 
 @styled
@@ -79,8 +80,14 @@ def histograms(panels: list[tuple[str, list, str, bool]], path) -> Path:
 
 @styled
 def rates(rows: list[tuple[str, dict]], path, *, crash_bound: float | None = None) -> Path:
+    """:func:`rates_figure` written to ``path``."""
+    return save(rates_figure(rows, crash_bound=crash_bound), path)
+
+
+@styled
+def rates_figure(rows: list[tuple[str, dict]], *, crash_bound: float | None = None):
     """Rates (goal, crash, ...) with their Wilson intervals; ``crash_bound``: 1 - p, the crash rate
-    the safety threshold p allows a policy certified at p."""
+    the safety threshold p allows a policy certified at p (its legend above the bars, not on one)."""
     fig = figure((5.6, 3.0))
     ax = fig.add_subplot()
     names = [label(n) for n, _ in rows]
@@ -99,17 +106,25 @@ def rates(rows: list[tuple[str, dict]], path, *, crash_bound: float | None = Non
     )
     if crash_bound is not None:
         ax.axvline(100 * crash_bound, color="tab:red", ls="--", lw=1.2, label=f"1 - p = {100 * crash_bound:.3g} %")
-        ax.legend(fontsize=8, frameon=False, loc="lower right")
+        ax.legend(fontsize=8, frameon=False, loc="lower right", bbox_to_anchor=(1.0, 1.0), borderaxespad=0.2)
     ax.set_yticks(y, names)
     ax.set_xlim(0, 100)
     ax.set_xlabel("missions (%), 95 % Wilson interval")
-    return save(fig, path)
+    return fig
 
 
 @styled
 def convergence(series: dict[str, list[list[float]]], truth: dict[str, float | None], path) -> Path:
+    """:func:`convergence_figure` written to ``path``."""
+    return save(convergence_figure(series, truth), path)
+
+
+@styled
+def convergence_figure(series: dict[str, list[list[float]]], truth: dict[str, float | None]):
     """The posterior mean of each parameter against the step: the mean over missions and the band
     of their 10-90 % quantiles, with the true value."""
+    from matplotlib.ticker import MaxNLocator
+
     fig = figure((4.3 * max(1, len(series)), 3.2))
     axes = np.atleast_1d(fig.subplots(1, max(1, len(series))))
     for ax, (p, runs) in zip(axes, series.items()):
@@ -131,8 +146,9 @@ def convergence(series: dict[str, list[list[float]]], truth: dict[str, float | N
             ax.axhline(truth[p], color="black", ls="--", lw=1.1, label=f"true {truth[p]:g}")
         ax.set_title(label(f"posterior mean of {p}"), fontsize=10)
         ax.set_xlabel("step t")
-        ax.legend(fontsize=8, frameon=False)
-    return save(fig, path)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True, min_n_ticks=1))  # steps are whole
+        ax.legend(fontsize=8, **LEGEND_FRAME)
+    return fig
 
 
 def _x(values) -> tuple[np.ndarray, list[str], bool]:

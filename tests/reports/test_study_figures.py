@@ -99,3 +99,25 @@ def test_references_that_differ_keep_one_entry_each():
     entries = _legend_entries(fig.axes[0])
     assert len(entries) == len(set(entries)) == 4, entries
     assert "1 - p (verify.threshold=0.85)" in entries and "1 - p (verify.threshold=0.9)" in entries
+
+
+def test_the_rates_legend_is_clear_of_the_bars():
+    from twinguard.reports.figures.statistics import rates_figure
+
+    rows = [("goal", {"rate": 1.0, "ci95": [0.51, 1.0]}), ("crash", {"rate": 0.0, "ci95": [0.0, 0.49]})]
+    fig = rates_figure(rows, crash_bound=0.1)
+    renderer = _drawn(fig)
+    (ax,) = fig.axes
+    assert _legend_entries(ax) == ["1 - p = 10 %"]
+    _clear_of_bars(ax, renderer)
+
+
+def test_the_convergence_steps_are_whole():
+    from twinguard.reports.figures.statistics import convergence_figure
+
+    fig = convergence_figure({"q_gen": [[0.09, 0.083, 0.083, 0.083, 0.083]] * 4}, {"q_gen": 0.05})
+    _drawn(fig)
+    (ax,) = fig.axes
+    lo, hi = ax.get_xlim()
+    xs = _visible_ticks(ax.xaxis, lo, hi)
+    assert len(xs) >= 2 and np.all(xs == np.round(xs)), xs
