@@ -15,6 +15,7 @@ import hashlib
 import math
 import os
 import shutil
+import sys
 import tempfile
 import threading
 import time
@@ -149,11 +150,12 @@ def _steps_reporter(job: Job, mm, tell: Callable[[int, int], None] | None):
     from twinguard.verifier.monitor.expected import expected_steps
 
     if tell is None:
+        dist = sys.modules.get("distributed")  # a Dask worker has imported it (see _worker_name)
+        if dist is None:
+            return None
         try:
-            from distributed import get_worker
-
-            worker = get_worker()
-        except (ImportError, ValueError):  # not on a worker
+            worker = dist.get_worker()
+        except ValueError:  # not on a worker
             return None
         key, last = str(worker.get_current_task()), [-math.inf]
 
@@ -188,7 +190,9 @@ def fly(job: Job, steps: Callable[[int, int], None] | None = None) -> dict:
             if job.partial:
                 log.write_bytes(job.partial)
             t0 = time.perf_counter()
-            mission = Mission(mm, job.settings, log, progress=_steps_reporter(job, mm, steps))
+            # a scratch log: its bytes go to the driver, which writes the campaign's file; a worker
+            # that dies loses the scratch folder anyway, so its records need no fsync
+            mission = Mission(mm, job.settings, log, progress=_steps_reporter(job, mm, steps), durable=False)
             summary = mission.run(resume=True)
             seconds = time.perf_counter() - t0
             data = log.read_bytes()
@@ -209,9 +213,13 @@ def fly(job: Job, steps: Callable[[int, int], None] | None = None) -> dict:
 
 
 def _worker_name() -> str:
-    try:
-        from distributed import get_worker
-
-        return str(get_worker().name)
-    except (ImportError, ValueError):
-        return f"pid {os.getpid()}"
+    """The Dask worker's name, or the process id outside a worker. A Dask worker has imported
+    ``distributed``; a process that has not is no worker, and importing it just to ask (seconds)
+    was the largest cost of a small in-process campaign."""
+    dist = sys.modules.get("distributed")
+    if dist is not None:
+        try:
+            return str(dist.get_worker().name)
+        except ValueError:
+            pass
+    return f"pid {os.getpid()}"
