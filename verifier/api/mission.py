@@ -184,6 +184,7 @@ class Mission:
         policy_maps: bool = True,
         report: bool = False,
         pilot: PilotFunction | None = None,
+        explain_steps: bool = False,
     ) -> MissionResult:
         """Fly one mission (``settings``: default the scenario's) into ``log`` (default
         ``folder/mission.jsonl``; its folder is the run folder); ``resume`` continues the log from
@@ -202,7 +203,15 @@ class Mission:
         path = Path(log) if log is not None else self.folder / "mission.jsonl"
         if path.parent.resolve() != self.folder.resolve():
             prepare_run_folder(path.parent, "monitor", force=self.force, inputs=(self.scenario.path,))
-        loop = Loop(self.model, settings, path, progress=progress, policy_maps=policy_maps, pilot=pilot)
+        loop = Loop(
+            self.model,
+            settings,
+            path,
+            progress=progress,
+            policy_maps=policy_maps,
+            pilot=pilot,
+            explain_steps=explain_steps,
+        )
         summary = loop.run(resume=resume)
         if report:
             from twinguard.reports import render_run

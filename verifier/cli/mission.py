@@ -12,9 +12,7 @@ import click
 from twinguard.generator.uav import remaining_mission
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.missionlog import has_steps
-from twinguard.verifier.core.options import (
-    DEFAULT_SEED,
-)
+from twinguard.verifier.core.options import DEFAULT_SEED, STEP_PATHS
 from twinguard.verifier.core.runs import run_folder
 
 from . import _progress
@@ -67,11 +65,30 @@ from .serve import live_page, serve_option
     show_default=True,
     help="Also write report.html (and report.md) with the mission figures beside the log.",
 )
+@click.option(
+    "--explain-steps",
+    is_flag=True,
+    help="Write explanation-tN.json beside the log for every planned step once it is logged: the "
+    f"{STEP_PATHS} most probable crash paths of its plan, the critical states, a witness (the file "
+    f"`twinguard explain OUT --step N -k {STEP_PATHS}` writes); the live page draws the paths.",
+)
 @serve_option
 @_progress.output_options
 @guarded
 def monitor(
-    scenario, seed, observations, out_dir, log_path, resume, max_states, force, as_json, html, serve_at, **shared
+    scenario,
+    seed,
+    observations,
+    out_dir,
+    log_path,
+    resume,
+    max_states,
+    force,
+    as_json,
+    html,
+    explain_steps,
+    serve_at,
+    **shared,
 ):
     """Fly SCENARIO (default uav_delivery) step by step: observe each transition, update the Beta
     posteriors, re-instantiate and re-verify from the current state, and decide the next manoeuvre.
@@ -119,7 +136,8 @@ def monitor(
                     f"simulating with seed {settings.seed}"
                     + (" (the default; --seed N for another)" if default else "")
                 )
-            result = _fly(mission, settings, log_path, s.name, resume, _resume_command(scenario, log_path))
+            again = _resume_command(scenario, log_path, explain_steps)
+            result = _fly(mission, settings, log_path, s.name, resume, again, explain_steps)
         for note in result.notes:
             _progress.warn(f"note: {note}")
         if html:  # (still holding the folder: the report is this run's too)
@@ -155,19 +173,20 @@ def _log_path(out_dir: Path | None, log_path: Path | None, resume: bool) -> Path
     return log_path
 
 
-def _resume_command(scenario: str | None, log_path: Path) -> str:
+def _resume_command(scenario: str | None, log_path: Path, explain_steps: bool = False) -> str:
     """The command line that continues this mission from its log (its settings come from the log)."""
     words = ["twinguard", "monitor"] + ([scenario] if scenario else []) + ["--resume", "--log", str(log_path)]
+    words += ["--explain-steps"] if explain_steps else []
     return " ".join(shlex.quote(w) for w in words)
 
 
-def _fly(mission, settings, log_path: Path, name: str, resume: bool, again: str):
+def _fly(mission, settings, log_path: Path, name: str, resume: bool, again: str, explain_steps: bool = False):
     """The mission with its progress: a bar on a terminal (one unit a manoeuvre, ending at the real
     number flown), one line a step off it; alerts and deviations always shown. Ctrl-C says how to
     resume (``again``) once the log holds a step."""
     last: list[int] = []
     try:
-        return _fly_with_bar(mission, settings, log_path, name, resume, last)
+        return _fly_with_bar(mission, settings, log_path, name, resume, last, explain_steps)
     except KeyboardInterrupt:
         if not last:  # nothing logged: the run folder goes, there is nothing to resume
             raise
@@ -192,7 +211,7 @@ def _expected_steps(spec: dict, rec: dict | None, cap: int) -> int:
     return cap if not isinstance(left, int) else min(cap, t + left)
 
 
-def _fly_with_bar(mission, settings, log_path: Path, name: str, resume: bool, last: list[int]):
+def _fly_with_bar(mission, settings, log_path: Path, name: str, resume: bool, last: list[int], explain_steps: bool):
     spec = mission.scenario.spec
     with _progress.progress(_expected_steps(spec, None, settings.steps), f"flying {name}") as bar:
 
@@ -223,7 +242,7 @@ def _fly_with_bar(mission, settings, log_path: Path, name: str, resume: bool, la
                     f"{obs_dev['planned']}"
                 )
 
-        return mission.fly(settings, log=log_path, resume=resume, progress=tell)
+        return mission.fly(settings, log=log_path, resume=resume, progress=tell, explain_steps=explain_steps)
 
 
 def _reads_observations(log_path: Path | None, resume: bool) -> bool:

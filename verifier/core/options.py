@@ -97,6 +97,7 @@ MAX_EXACT_STATES = 5_000
 DEFAULT_CREDIBILITY = 0.95  # posterior mass of the robust estimator's credible box
 DEFAULT_SEED = 0  # a simulated mission's seed where neither --seed nor [monitor] seed gives one
 DEFAULT_PATHS = 10  # `explain -k`: the most probable crash paths listed
+STEP_PATHS = 3  # `monitor --explain-steps`: the crash paths of each planned step's explanation file
 CRITICAL_LISTED = 10  # the critical states an explanation lists (the most crash mass first)
 CRITICAL_STORED = 5000  # at most this many states' crash masses are stored for the figures
 

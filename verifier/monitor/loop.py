@@ -45,6 +45,7 @@ from twinguard.verifier.core.runs import now, version
 from twinguard.verifier.planning import schedulers
 from twinguard.verifier.planning.engine import Solution
 
+from .explained import StepExplainer
 from .learning import estimates_of, priors_of, update
 from .log_writer import MissionLog, check_continuity, check_header, check_same, scenario_digest, short
 from .model import MissionModel
@@ -93,6 +94,7 @@ class Mission:
         policy_maps: bool = False,
         durable: bool = True,
         pilot: PilotFunction | None = None,
+        explain_steps: bool = False,
     ) -> None:
         self.mm, self.settings, self.log_path = mm, settings, Path(log_path)
         self.durable = durable  # fsync every record (False: a scratch log, see MissionLog)
@@ -105,6 +107,8 @@ class Mission:
                 mm, settings, pilot_for(settings.pilot or "", pilot), lambda t: rng_for(seed, t, PILOT), self.notes
             )
         self.policy_maps = policy_maps  # write policy_t0.json / policy_final.json beside the log
+        # explanation-tN.json beside the log for every planned step (monitor --explain-steps)
+        self.explainer = StepExplainer(self.log_path.parent, settings.precision, self.notes) if explain_steps else None
         self.last_plan: tuple[int, Plan | None] | None = None  # (t, its plan: None at a step that planned none)
         self.previous: tuple[Solution, float | None] | None = None  # the engine's (solution, logged gap) before
         self.speculating = False  # the engine solves the likely next estimate ahead (run)
@@ -275,6 +279,8 @@ class Mission:
                 state.alerts += rec["alert"] is not None
                 if self.progress:
                     self.progress(rec)
+                if self.explainer is not None and rec["t"] > 0:  # t = 0: after its policy map (_first)
+                    self.explainer.step(rec)
 
             if not state.steps:
                 self._first(state, sensing, emit)
@@ -289,6 +295,8 @@ class Mission:
                     )
             if self.last_plan is not None:
                 self._policy_map(self.last_plan[1], "policy_final.json", self.last_plan[0])
+                if self.explainer is not None:  # its policy may now come from policy_final.json
+                    self.explainer.again()
             assert state.first is not None and state.last is not None  # t = 0 is always logged
             summ = mission_summary(mm.scenario, st, state.first, state.last, state.posteriors, state.alerts)
             log.write(summ)
@@ -366,6 +374,8 @@ class Mission:
                 self._replan(steps, len(steps) - 1)  # the decision to continue with
             self._restore_final_map(steps, over=summ is not None or state.decision is None)
         self._restore_first_map(steps)
+        if self.explainer is not None:
+            self.explainer.missing(steps)
         state.last_hash = (summ or state.last or header)["hash"]
         if summ is not None:
             assert state.last is not None and state.first is not None  # read_log refuses a summary without a step
@@ -515,6 +525,8 @@ class Mission:
         state.decision = flown_action(rec)
         self._policy_map(plan, "policy_t0.json", 0)
         self.last_plan = (0, plan)
+        if self.explainer is not None:
+            self.explainer.step(rec)
 
     def _step(self, state: _State, sensing, truth, stream: Stream | None, feed, emit) -> bool:
         """Fly the decided manoeuvre, observe, learn, re-plan; False when the stream has run dry."""
