@@ -6,6 +6,9 @@
 ``GET /campaign/REL``              the list of the campaign folder REL inside a sweep
 ``GET /static/NAME``               the page's own scripts, style and icon (package data)
 ``GET /events/log/REL``            Server-Sent Events: every record of the log, then those appended
+                                   (and, for the folder's own mission, its policy maps)
+``GET /events/explanations/``      Server-Sent Events: the crash paths of each step explanation
+                                   beside the folder's mission log, as each file appears
 ``GET /events/folder/REL``         Server-Sent Events: the listing, again whenever it changes
 ``GET /files/REL``                 a file of the folder (policy maps, figures: by suffix only)
 =================================  ==============================================================
@@ -31,6 +34,7 @@ from urllib.parse import quote, unquote, urlsplit
 
 from twinguard.verifier.core.jsonread import loads
 
+from .explanations import Explanations
 from .follow import LogFollower
 from .site import MISSION, Listings, Refused, Site
 
@@ -143,6 +147,8 @@ class Handler(BaseHTTPRequestHandler):
                 self._asset(path[len("/static/") :])
             elif path.startswith("/events/log/"):
                 self._log_events(site, path[len("/events/log/") :])
+            elif path == "/events/explanations/":
+                self._explanation_events(site)
             elif path.startswith("/events/folder/"):
                 self._listing_events(site, path[len("/events/folder/") :])
             elif path.startswith("/files/"):
@@ -226,6 +232,33 @@ class Handler(BaseHTTPRequestHandler):
                 quiet = time.monotonic()
             if not got:
                 stop.wait(POLL)
+
+    def _explanation_events(self, site: Site) -> None:
+        log = site.mission_log("")  # the folder's own mission (404 for a campaign or sweep)
+        self._start_stream()
+        if self.command == "HEAD":
+            return
+        with self.server.streaming():
+            self._explanations(Explanations(site, log.parent))
+
+    def _explanations(self, explanations: Explanations) -> None:
+        """Send each step explanation beside the log, new or rewritten, until the server stops --
+        past the mission's end: `twinguard explain RUN --step T` may add one to a stored run."""
+        stop = self.server.stopping
+        self._send("retry: 1000\n\n")
+        quiet = time.monotonic()
+        while True:
+            stopping = stop.is_set()
+            for data in explanations.changed():
+                self._event("explanation", data)
+                quiet = time.monotonic()
+            if stopping:
+                self._event("closed", json.dumps({"message": "the server stopped"}))
+                return
+            if time.monotonic() - quiet > KEEP_ALIVE:
+                self._send(": still here\n\n")
+                quiet = time.monotonic()
+            stop.wait(POLL)
 
     def _listing_events(self, site: Site, rel: str) -> None:
         site.campaign(rel)

@@ -38,9 +38,28 @@ function arrow(parent, cx, cy, dx, dy, colour, cls) {
   svg("polygon", { points: head.map((p) => p.join(",")).join(" "), fill: colour }, g);
 }
 
+// The crash paths of the shown step's plan (its explanation file): each a dashed line through the
+// cells of its states, from the UAV to the crash (a ring), one colour a path, shifted apart a little.
+export const CRASH_COLOURS = 5;
+function crashPaths(node, paths, X, Y) {
+  const g = svg("g", { class: "crash-paths" }, node);
+  paths.forEach((p, i) => {
+    const states = [...(p.steps || []).map((s) => s.state), p.end].filter((s) => s && s.x !== undefined && s.y !== undefined);
+    const off = (i - (paths.length - 1) / 2) * 0.08;
+    const pts = states.map((s) => [X(Number(s.x)) + off, Y(Number(s.y)) + off]);
+    const cls = `crash-path-${i % CRASH_COLOURS}`;
+    if (pts.length > 1) svg("polyline", { points: pts.map((q) => q.join(",")).join(" "), class: `crash-path ${cls}`, "data-path": i + 1 }, g);
+    if (pts.length) {
+      const [ex, ey] = pts[pts.length - 1];
+      svg("circle", { cx: ex, cy: ey, r: 0.16, class: `crash-path-end ${cls}` }, g);
+    }
+  });
+}
+
 // ctx: the scenario's grid; steps: the records up to the shown one; policy: "x,y" -> action at the
-// shown step's target and damage (or null); actions: the action table; colours: manoeuvre -> colour
-export function drawGrid(node, ctx, steps, policy, actions, colours) {
+// shown step's target and damage (or null); actions: the action table; colours: manoeuvre -> colour;
+// paths: the crash paths of the shown step's plan (or none)
+export function drawGrid(node, ctx, steps, policy, actions, colours, paths = []) {
   clear(node);
   const W = Number(ctx.width);
   const H = Number(ctx.height);
@@ -81,6 +100,7 @@ export function drawGrid(node, ctx, steps, policy, actions, colours) {
     const m = (actions[s.observation.action] || {}).manoeuvre;
     svg("circle", { cx: pts[i][0], cy: pts[i][1], r: 0.09, fill: colours.get(m) || "#555", class: "track-dot" }, node);
   });
+  crashPaths(node, paths, X, Y);
   const blocked = svg("g", { class: "blocked" }, node); // proposals the shield blocked (monitor --pilot)
   steps.forEach((s, i) => {
     if (!s.shield || !s.shield.blocked) return;

@@ -3,11 +3,11 @@
 // alone. The slider replays the steps; "follow" keeps the newest one in view.
 
 import { betaChart, lineChart } from "./charts.js";
-import { drawEncounter, drawGrid, policySlice, stateTable } from "./map.js";
+import { CRASH_COLOURS, drawEncounter, drawGrid, policySlice, stateTable } from "./map.js";
 import { bounds, clear, fmt, html, manoeuvreColours, num } from "./svg.js";
 
 const $ = (id) => document.getElementById(id);
-const view = { header: null, steps: [], summary: null, policy: null, policies: new Map(), follow: true, source: null };
+const view = { header: null, steps: [], summary: null, policy: null, policies: new Map(), explanations: new Map(), follow: true, source: null };
 const rel = location.pathname.startsWith("/mission/") ? location.pathname.slice("/mission/".length) : "";
 if (rel.includes("/")) $("up").href = "/campaign/" + rel.slice(0, rel.lastIndexOf("/")) + "/";
 $("up").hidden = !rel;
@@ -47,6 +47,19 @@ function connect() {
   es.addEventListener("error", () => {
     if (es.readyState !== EventSource.CLOSED) connection("reconnecting…", "waiting");
   });
+}
+
+// The step explanations beside the folder's own mission log (explanation-tN.json), each as its file
+// appears or is rewritten -- also after the mission is over (twinguard explain RUN --step T).
+function connectExplanations() {
+  if (rel) return; // a campaign's mission: its step explanations are not kept beside its log
+  const es = new EventSource("/events/explanations/");
+  es.addEventListener("explanation", (e) => {
+    const x = JSON.parse(e.data);
+    if (Number.isInteger(x.t) && Array.isArray(x.paths)) view.explanations.set(x.t, x);
+    schedule();
+  });
+  es.addEventListener("closed", () => es.close());
 }
 
 function showProblem(text) {
@@ -106,7 +119,9 @@ function draw() {
   if (!h || !cur) return;
   const ctx = h.scenario_context || {};
   drawAlerts(steps);
-  drawWhere(ctx, h, steps, cur);
+  const crash = cur.plan ? view.explanations.get(cur.t) || null : null;
+  drawWhere(ctx, h, steps, cur, crash);
+  drawCrashPaths(cur, crash);
   drawDecision(cur);
   drawDamage(ctx, cur);
   drawPosteriors(h, cur);
@@ -148,7 +163,7 @@ function policyCaption(slice, cur) {
   return `policy map: ${what} (${p.name})` + (none ? "; it has no decision at this target and damage" : "");
 }
 
-function drawWhere(ctx, h, steps, cur) {
+function drawWhere(ctx, h, steps, cur, crash) {
   const actions = ctx.actions || {};
   const colours = manoeuvreColours(ctx.manoeuvres);
   const c = ctx.context || {};
@@ -159,7 +174,7 @@ function drawWhere(ctx, h, steps, cur) {
   let slice = null;
   if (grid) {
     slice = doc ? policySlice(doc, { k: cur.state.k, z1: cur.state.z1, z2: cur.state.z2 }, ["x", "y"]) : null;
-    drawGrid($("map"), c, steps, slice, actions, colours);
+    drawGrid($("map"), c, steps, slice, actions, colours, crash ? crash.paths : []);
   } else if (enc) {
     const fixed = { intruder: cur.state.intruder, z1: cur.state.z1, z2: cur.state.z2 };
     slice = doc ? policySlice(doc, fixed, ["own", "t"]) : null;
@@ -174,6 +189,35 @@ function drawWhere(ctx, h, steps, cur) {
     html("span", { class: "swatch" }, null, item).style.background = colour;
     item.appendChild(document.createTextNode(m));
   }
+}
+
+// The k most probable crash paths of the shown step's plan, from its explanation file: each with its
+// exact probability (the product of its transitions' at the step's estimates), its actions and the
+// crash state it ends in; and the share of the plan's crash probability they cover.
+function drawCrashPaths(cur, crash) {
+  const list = clear($("crash-paths"));
+  $("crash-paths-empty").hidden = crash !== null;
+  $("crash-paths-caption").textContent = "";
+  if (!crash) return;
+  if (!crash.paths.length) {
+    $("crash-paths-caption").textContent =
+      `the ${crash.objective || ""} plan at t = ${crash.t} has no crash path: its crash probability is ${fmt(bounds(crash.crash_probability)[0], 6)} (${crash.name})`;
+    return;
+  }
+  const cov = crash.coverage || {};
+  const share = cov.share ? `, ${fmt(100 * num(cov.share.value), 4)} % of its crash probability ${fmt(bounds(crash.crash_probability)[0], 6)}` : "";
+  $("crash-paths-caption").textContent =
+    `the ${crash.paths.length} most probable crash paths of the ${crash.objective || ""} plan at t = ${crash.t} (${crash.name})` +
+    `; together ${fmt(bounds(cov.probability)[0], 6)}${share}. ${crash.source || ""}`;
+  crash.paths.forEach((p, i) => {
+    const prob = bounds(p.probability)[0];
+    const li = html("li", { "data-t": crash.t, "data-probability": String(prob) }, null, list);
+    html("span", { class: `swatch crash-path-${i % CRASH_COLOURS}` }, null, li);
+    const acts = (p.steps || []).map((s) => s.action);
+    const end = Object.entries(p.end || {}).map(([k, v]) => `${k}=${v}`).join(", ");
+    html("span", { class: "crash-path-probability" }, String(prob), li);
+    li.appendChild(document.createTextNode(` in ${(p.steps || []).length} steps: ${acts.join(" ")} -> ${end}`));
+  });
 }
 
 function row(dl, key, value) {
@@ -370,3 +414,4 @@ $("follow").addEventListener("change", () => {
   schedule();
 });
 connect();
+connectExplanations();
