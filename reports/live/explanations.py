@@ -32,7 +32,9 @@ def crash_paths(doc: object, t: int) -> dict | None:
     subject = doc.get("subject")
     if not isinstance(subject, dict) or subject.get("step") != t or not isinstance(doc.get("paths"), list):
         return None
-    scheduler = subject.get("scheduler") if isinstance(subject.get("scheduler"), dict) else {}
+    scheduler = subject.get("scheduler")
+    if not isinstance(scheduler, dict):
+        scheduler = {}
     return {
         "t": t,
         "k": doc.get("k"),
