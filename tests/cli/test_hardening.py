@@ -15,6 +15,7 @@ from click.testing import CliRunner
 
 from tests.support import collision_toml, scenario_toml
 from twinguard.verifier.cli import main
+from twinguard.verifier.core.defaults import file_defaults
 
 
 def run(*args):
@@ -212,7 +213,8 @@ def test_bounds_contain_the_exact_rational_value(tmp_path):
     r = run("verify", "collision_avoidance", "--q-gen", "0.03", "--q-agg", "0.1", "--json", "--no-html", "--out", out)
     b = json.loads(r.stdout)["results"]["max_safety"]
     prog = stormpy.parse_prism_program(str(out / "collision_avoidance.prism"))
-    prog, _ = stormpy.instantiate_constants(prog, "q_gen=3/100,q_agg=1/10")
+    costs = ",".join(f"{k}={v}" for k, v in file_defaults(out / "collision_avoidance.prism").items())
+    prog, _ = stormpy.instantiate_constants(prog, f"q_gen=3/100,q_agg=1/10,{costs}")  # costs: the file's defaults
     prop = stormpy.parse_properties('Pmax=? [ !"crash" U "goal" ]', prog)[0]
     exact_model = stormpy.build_model[stormpy.Rational](prog, [prop])
     v = stormpy.model_checking(exact_model, prop, environment=stormpy.environments.exact())
