@@ -1,8 +1,10 @@
-"""``twinguard.fly`` and :class:`Mission`: fly a scenario's mission one manoeuvre at a time, as
-``twinguard monitor`` does, with typed settings (:class:`~twinguard.verifier.monitor.MissionSettings`)
-and a typed summary (:class:`MissionResult`). A mission writes its log (``mission.jsonl``) and,
-beside it, its model, policy maps and (on request) its report: into the folder it is given, else
-into a new temporary folder that is kept (``result.log`` says where)."""
+"""``twinguard.fly`` and :class:`Mission`: fly a scenario's mission -- or any parametric PRISM MDP's,
+with its twin (:class:`~twinguard.generator.twin.Twin`: a twin file, or the model and the options
+``verify`` takes for a PRISM file) -- one step at a time, as ``twinguard monitor`` does, with typed
+settings (:class:`~twinguard.verifier.monitor.MissionSettings`) and a typed summary
+(:class:`MissionResult`). A mission writes its log (``mission.jsonl``) and, beside it, its model,
+policy maps and (on request) its report: into the folder it is given, else into a new temporary
+folder that is kept (``result.log`` says where)."""
 
 from __future__ import annotations
 
@@ -15,11 +17,12 @@ from types import MappingProxyType
 from typing import Any
 
 from twinguard.generator import Scenario, load_scenario
+from twinguard.generator.twin import Twin, load_twin, twin_of_model
 from twinguard.verifier.core import risk, schemas
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.files import prepare_run_folder
 from twinguard.verifier.core.missionlog import read_log
-from twinguard.verifier.core.options import DEFAULT_MAX_STATES, DEFAULT_PRECISION
+from twinguard.verifier.core.options import DEFAULT_MAX_STATES, DEFAULT_PRECISION, PRISM_SUFFIXES
 from twinguard.verifier.core.outcomes import mission_exit_code
 from twinguard.verifier.monitor import Mission as Loop
 from twinguard.verifier.monitor import MissionModel, MissionSettings, MonitorOptions
@@ -131,24 +134,107 @@ class MissionResult:
         )
 
 
+Target = Scenario | Twin | str | os.PathLike[str]
+
+
+def is_prism(target: object) -> bool:
+    return isinstance(target, (str, os.PathLike)) and Path(target).suffix in PRISM_SUFFIXES
+
+
+def mission_target(
+    target: Target | None,
+    *,
+    twin: Twin | str | os.PathLike[str] | None = None,
+    constants: Mapping[str, object] | None = None,
+    posteriors: Mapping[str, object] | None = None,
+    values: Mapping[str, float] | None = None,
+    goal_label: str | None = None,
+    crash_label: str | None = None,
+    done_label: str | None = None,
+    reward: str | None = None,
+    from_state: Mapping[str, int] | None = None,
+) -> Scenario | Twin:
+    """What a mission flies: a scenario (a Scenario, a bundled name or a scenario file), or a
+    PRISM model's twin -- ``twin`` (a twin file or a Twin), or the PRISM file ``target`` alone --
+    with the options ``verify`` takes for a PRISM file on top: ``constants`` (--const),
+    ``posteriors`` (--posterior NAME=A:B: the prior; a ``risk.Beta`` or an (A, B) pair),
+    ``values`` (--param: fixed, not learned), the labels and reward, ``from_state`` (where the
+    mission starts)."""
+    prism_options = {
+        "constants": constants,
+        "posteriors": posteriors,
+        "values": values,
+        "goal_label": goal_label,
+        "crash_label": crash_label,
+        "done_label": done_label,
+        "reward": reward,
+        "from_state": from_state,
+    }
+    if isinstance(target, Twin):
+        base = target
+    elif twin is not None:
+        base = twin if isinstance(twin, Twin) else load_twin(twin)
+        if target is not None and (not is_prism(target) or Path(target).resolve() != Path(base.prism).resolve()):
+            raise UsageError(
+                f"the twin {base.path or base.name} is of {base.prism}, not of {target}",
+                hint="give the twin's own model, or the twin alone",
+            )
+    elif is_prism(target):
+        if not Path(target).is_file():  # type: ignore[arg-type]
+            raise UsageError(f"no such PRISM file {target}")
+        base = twin_of_model(target)  # type: ignore[arg-type]
+    else:
+        given = [k for k, v in prism_options.items() if v]
+        if given:
+            raise UsageError(
+                f"{', '.join(given)} are for a PRISM model; a scenario fixes them itself",
+                hint="give a MODEL.prism (with --twin FILE.toml), or drop them",
+            )
+        return target if isinstance(target, Scenario) else load_scenario(None if target is None else str(target))
+    pairs = {}
+    for k, v in (posteriors or {}).items():
+        pairs[k] = (v.a, v.b) if isinstance(v, risk.Beta) else tuple(v)  # type: ignore[attr-defined,arg-type]
+    return base.with_options(
+        constants={k: str(v) for k, v in (constants or {}).items()},
+        posteriors=pairs,
+        fixed=dict(values or {}),
+        labels={"goal": goal_label, "crash": crash_label, "done": done_label, "reward": reward},
+        start=dict(from_state) if from_state else None,
+    )
+
+
+def parameters_of(target: Scenario | Twin) -> list[str]:
+    """The parameters a mission learns: a scenario's; a twin's model's open ``double`` constants
+    but those it fixes (parsed, not built)."""
+    if not isinstance(target, Twin):
+        return list(target.parameters)
+    from twinguard.verifier import storm
+
+    program = storm.define_constants(storm.parse_program(target.prism), dict(target.all_constants), target.prism)
+    return storm.parameter_names(program)
+
+
 class Mission:
-    """A scenario's mission model, built once (render, parse, build), to fly any number of missions
-    with :meth:`fly`. ``folder``: the run folder -- the model is rendered into it and a mission's
-    log defaults to ``folder/mission.jsonl`` -- created if missing (an existing one must be empty or
-    a monitor run's, unless ``force``); None: a new temporary folder, kept."""
+    """A mission model, built once (a scenario rendered, parsed, built; a twin's PRISM file parsed
+    and built), to fly any number of missions with :meth:`fly`. ``folder``: the run folder -- the
+    model is rendered into it and a mission's log defaults to ``folder/mission.jsonl`` -- created if
+    missing (an existing one must be empty or a monitor run's, unless ``force``); None: a new
+    temporary folder, kept. ``twin`` and the PRISM options: see :func:`mission_target`."""
 
     def __init__(
         self,
-        scenario: Scenario | str | os.PathLike[str],
+        scenario: Target,
         *,
         folder: str | os.PathLike[str] | None = None,
         precision: float = DEFAULT_PRECISION,
         max_states: int = DEFAULT_MAX_STATES,
         force: bool = False,
+        twin: Twin | str | os.PathLike[str] | None = None,
+        **prism_options: Any,
     ):
-        self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(str(scenario))
+        self.scenario = mission_target(scenario, twin=twin, **prism_options)
         where = Path(folder) if folder is not None else Path(tempfile.mkdtemp(prefix="twinguard-mission-"))
-        self.folder = prepare_run_folder(where, "monitor", force=force, inputs=(self.scenario.path,))
+        self.folder = prepare_run_folder(where, "monitor", force=force, inputs=inputs_of(self.scenario))
         self.force = force
         self.model = MissionModel(self.scenario, self.folder, precision, max_states, force=force)
 
@@ -194,7 +280,7 @@ class Mission:
             raise UsageError(f"settings.precision {settings.precision!r} differs from the model's {self.precision!r}")
         path = Path(log) if log is not None else self.folder / "mission.jsonl"
         if path.parent.resolve() != self.folder.resolve():
-            prepare_run_folder(path.parent, "monitor", force=self.force, inputs=(self.scenario.path,))
+            prepare_run_folder(path.parent, "monitor", force=self.force, inputs=inputs_of(self.scenario))
         loop = Loop(self.model, settings, path, progress=progress, policy_maps=policy_maps)
         summary = loop.run(resume=resume)
         if report:
@@ -204,8 +290,15 @@ class Mission:
         return MissionResult.of(summary, path, settings, loop.notes)
 
 
+def inputs_of(target: Scenario | Twin) -> tuple[str, ...]:
+    """The files a run folder must not be written over."""
+    if isinstance(target, Twin):
+        return tuple(p for p in (target.path, target.prism) if p)
+    return (target.path,)
+
+
 def fly(
-    scenario: Scenario | str | os.PathLike[str],
+    scenario: Target,
     *,
     log: str | os.PathLike[str] | None = None,
     settings: MissionSettings | None = None,
@@ -229,12 +322,17 @@ def fly(
     force: bool = False,
     progress: Callable[[dict[str, Any]], None] | None = None,
     report: bool = False,
+    twin: Twin | str | os.PathLike[str] | None = None,
+    **prism_options: Any,
 ) -> MissionResult:
-    """Fly ``scenario`` (a Scenario, a bundled name or a scenario file) as ``twinguard monitor``
-    does and return its summary. Its log goes to ``log`` (its folder is the run folder); without
-    one, into a new temporary folder that is kept (``result.log``). ``settings`` gives every
-    setting at once; otherwise the options (those of ``twinguard monitor``) override the
-    scenario's, and on ``resume`` the log's own settings stand in for those not given."""
+    """Fly ``scenario`` (a Scenario, a bundled name or a scenario file; or a PRISM model with its
+    ``twin`` and the PRISM options of :func:`mission_target`: ``constants``, ``posteriors``,
+    ``values``, ``goal_label``, ``crash_label``, ``done_label``, ``reward``, ``from_state``) as
+    ``twinguard monitor`` does and return its summary. Its log goes to ``log`` (its folder is the
+    run folder); without one, into a new temporary folder that is kept (``result.log``).
+    ``settings`` gives every setting at once; otherwise the options (those of ``twinguard
+    monitor``) override the scenario's, and on ``resume`` the log's own settings stand in for those
+    not given."""
     options: dict[str, Any] = dict(
         estimator=estimator,
         alpha=alpha,
@@ -268,6 +366,8 @@ def fly(
         precision=opts.precision,
         max_states=max_states,
         force=force,
+        twin=twin,
+        **prism_options,
     )
     chosen = settings if settings is not None else mission.resolve(opts)
     return mission.fly(chosen, log=path, resume=resume, progress=progress, report=report)

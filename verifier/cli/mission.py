@@ -19,7 +19,6 @@ from ._common import (
     force_option,
     guarded,
     json_option,
-    load,
     max_states_option,
     out_option,
     run_folder_scope,
@@ -27,12 +26,14 @@ from ._common import (
 from ._format import mission_summary, number
 from ._main import main
 from ._monitor_options import build_monitor_options, monitor_options
+from ._twin_options import target_options, twin_options
 from .serve import live_page, serve_option
 
 
 @main.command(short_help="Fly a mission step by step: learn the damage, re-verify, decide each manoeuvre.")
-@click.argument("scenario", required=False)
+@click.argument("scenario", required=False, metavar="[SCENARIO|MODEL.prism]")
 @monitor_options
+@twin_options
 @click.option(
     "--seed",
     type=click.IntRange(0),
@@ -70,8 +71,12 @@ from .serve import live_page, serve_option
 def monitor(
     scenario, seed, observations, out_dir, log_path, resume, max_states, force, as_json, html, serve_at, **shared
 ):
-    """Fly SCENARIO (default uav_delivery) step by step: observe each transition, update the Beta
-    posteriors, re-instantiate and re-verify from the current state, and decide the next manoeuvre.
+    """Fly SCENARIO (default uav_delivery) -- or any parametric PRISM MDP, MODEL.prism with its
+    --twin FILE.toml or the options verify takes for a PRISM file (--const, --posterior NAME=A:B as
+    the prior, --param, the labels and reward, --from-state) -- step by step: observe each
+    transition, update the Beta posteriors (the model's own factors: conjugate where each step's
+    probability is c * q^k * (1-q)^m), re-instantiate and re-verify from the current state, and
+    decide the next step.
 
     \b
     Exit codes (one rule with `campaign`):
@@ -82,16 +87,17 @@ def monitor(
       2  bad input;  4  certificate or Storm failure
     """
     from twinguard.reports import render_run
-    from twinguard.verifier.api.mission import Mission
+    from twinguard.verifier.api.mission import Mission, inputs_of, mission_target, parameters_of
     from twinguard.verifier.monitor.options import resumed_options
 
+    target = target_options(shared)
     opts, named = build_monitor_options(shared, seed, observations)
     log_path = _log_path(out_dir, log_path, resume)
     if resume:
         opts = resumed_options(log_path, opts, named)
-    s = load(scenario)
+    s = mission_target(scenario, **target)
     s.check_size(max_states)  # the size estimate, then every option: before the build
-    opts.resolve(s, list(s.parameters))
+    opts.resolve(s, parameters_of(s))
     if log_path is None:
         log_path = run_folder(s.name) / "mission.jsonl"
     with (
@@ -99,13 +105,16 @@ def monitor(
             log_path.parent,
             "monitor",
             force=force,
-            inputs=(s.path, observations),
+            inputs=(*inputs_of(s), observations),
             keep=lambda folder: log_path.exists() and log_path.stat().st_size > 0,
         ) as work,
         live_page(serve_at, log_path),
     ):
         _progress.say(f"building {s.name} (once for the whole mission)")
         mission = Mission(s, folder=work, precision=opts.precision, max_states=max_states, force=force)
+        for p, rule in mission.model.learning.items():
+            if rule != "conjugate":
+                _progress.warn(f"note: {p} is learned by the rule {rule!r} (the log's header says so)")
         settings = mission.resolve(opts)
         if settings.simulated:
             default = opts.seed is None and s.monitor.seed is None

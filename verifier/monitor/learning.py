@@ -1,19 +1,88 @@
-"""What the mission learns (the paper, section 3): the Beta posteriors of the manoeuvre classes,
-their conjugate update from one step's Bernoulli trials, and the risk estimates that instantiate the
-model. A step is one trial per panel (a crash before panel 2's sub-step leaves panel 2 untried); with
-state-dependent damage each trial goes to the band its panel was in before the step, with a growth
-law's factor (see :mod:`twinguard.verifier.monitor.loop`)."""
+"""What the mission learns (the paper, section 3): the Beta posteriors of the parameters, their
+update from each step's Bernoulli trials (the model's own, :mod:`.steps`), and the risk estimates
+that instantiate the model.
+
+:class:`Learner` keeps, per parameter, the exact counts of every observation so far -- successes,
+and failures each weighted by its factor (1, or a growth law's g) -- and its posterior is
+Be(a + successes, b + failures), each sum rounded once: the closed-form update of the whole path,
+the same whatever the order or the grouping of the steps. A sensed step's expected counts
+(``trial_weights``, strain sensing) are added one trial at a time (:func:`update`)."""
 
 from __future__ import annotations
+
+from collections.abc import Mapping
+from fractions import Fraction
 
 import numpy as np
 
 from twinguard.verifier.core import risk
+from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.options import ROBUST
 
 from .settings import MissionSettings
 
-__all__ = ["estimates_of", "priors_of", "update", "level_counts"]
+__all__ = ["Learner", "estimates_of", "learning_rules", "priors_of", "update", "level_counts"]
+
+PER_STEP = "per_step: the paper's count, one trial a step (1 if the damage changed), not the model's likelihood"
+SENSED = "expected counts: strain sensing, the twin filter's two-slice posterior (exact for exact observations)"
+
+
+def learning_rules(mm, settings: MissionSettings) -> dict[str, str]:
+    """Per parameter, the rule its posterior follows (the log's header): the model's own
+    (:mod:`.steps`: conjugate, or the growth approximation), or a scenario's count."""
+    rules = mm.learning
+    if settings.sensing == "strain":
+        return {k: SENSED for k in rules}
+    if mm.twin is None and mm.scenario.monitor.trials == "per_step":
+        return {k: PER_STEP for k in rules}
+    return rules
+
+
+class Learner:
+    """A mission's posteriors: the priors and the exact counts of the observations so far."""
+
+    def __init__(self, priors: Mapping[str, risk.Beta]):
+        self.priors = dict(priors)
+        self.successes: dict[str, int] = {}
+        self.failures: dict[str, Fraction] = {}
+        self.posteriors: dict[str, risk.Beta] = dict(priors)
+
+    def copy(self) -> Learner:
+        out = Learner(self.priors)
+        out.successes, out.failures, out.posteriors = dict(self.successes), dict(self.failures), dict(self.posteriors)
+        return out
+
+    def observe(self, obs: dict) -> dict[str, risk.Beta]:
+        """Learn one observation record; the posteriors after it."""
+        if obs.get("trial_weights") is not None:  # expected counts of a sensed step
+            self.posteriors = update(self.posteriors, obs)
+            return dict(self.posteriors)
+        params = obs.get("trial_parameters")
+        factors = obs.get("trial_factors")
+        touched = []
+        for i, y in enumerate(obs["trials"]):
+            p = params[i] if params is not None else obs["parameter"]
+            if p not in self.priors:
+                raise UsageError(f"a trial of {p!r}, which is not a parameter of the model")
+            if y == 1:
+                self.successes[p] = self.successes.get(p, 0) + 1
+            elif y == 0:
+                g = Fraction(float(factors[i])) if factors is not None else Fraction(1)
+                self.failures[p] = self.failures.get(p, Fraction(0)) + g
+            else:
+                raise UsageError(f"a Bernoulli trial is 0 or 1, got {y!r}")
+            touched.append(p)
+        for p in dict.fromkeys(touched):
+            prior = self.priors[p]
+            self.posteriors[p] = risk.Beta(
+                float(Fraction(prior.a) + self.successes.get(p, 0)),
+                float(Fraction(prior.b) + self.failures.get(p, Fraction(0))),
+            )
+        return dict(self.posteriors)
+
+    def after(self, obs: dict) -> dict[str, risk.Beta]:
+        """The posteriors ``obs`` would give, without learning it."""
+        return self.copy().observe(obs)
 
 
 def estimates_of(

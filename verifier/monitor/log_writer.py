@@ -20,6 +20,9 @@ from .settings import MissionSettings
 
 
 def scenario_digest(scenario: Scenario) -> str:
+    """SHA-256 of the scenario file (of a twin: of its settings, :meth:`Twin.digest`)."""
+    if hasattr(scenario, "digest"):
+        return scenario.digest()
     try:
         return hashlib.sha256(Path(scenario.path).read_bytes()).hexdigest()
     except OSError:
@@ -48,7 +51,14 @@ class MissionLog:
         self._f.close()
 
 
-def check_header(header: dict, scenario: Scenario, settings: MissionSettings, priors: dict, path: Path) -> None:
+def check_header(
+    header: dict,
+    scenario: Scenario,
+    settings: MissionSettings,
+    priors: dict,
+    path: Path,
+    model_sha256: str | None = None,
+) -> None:
     """The log must come from the same scenario file, the same settings (valid ones: a bad value
     is refused naming its field) and the scenario's priors."""
     if header.get("schema") != schemas.MISSION_LOG:
@@ -59,11 +69,20 @@ def check_header(header: dict, scenario: Scenario, settings: MissionSettings, pr
             hint="it was written by an older twinguard: start a new mission (twinguard report still shows it)",
         )
     if header["scenario"]["sha256"] != scenario_digest(scenario):
+        what = "twin (its file or options changed)" if hasattr(scenario, "digest") else "scenario file changed"
         raise LogError(
-            f"the log was written for another version of {header['scenario']['path']} (scenario file changed)",
+            f"the log was written for another version of {header['scenario']['path'] or header['scenario']['name']} "
+            f"({what})",
             file=str(path),
             line=1,
             hint="resume with the scenario the log was started with",
+        )
+    if model_sha256 is not None and header.get("model_sha256") not in (None, model_sha256):
+        raise LogError(
+            "the log was written for another version of the model (its PRISM file changed)",
+            file=str(path),
+            line=1,
+            hint="resume with the model the log was started with",
         )
     logged = header.get("settings")
     MissionSettings.from_dict(logged, file=str(path), line=1)

@@ -42,9 +42,10 @@ from twinguard.verifier.core.options import ROBUST
 from twinguard.verifier.core.runs import now, version
 from twinguard.verifier.planning import schedulers
 
-from .learning import estimates_of, priors_of, update
+from .learning import Learner, estimates_of, learning_rules, priors_of
 from .log_writer import MissionLog, check_continuity, check_header, check_same, scenario_digest, short
 from .model import MissionModel
+from .observe import observation
 from .plan import Plan, plan_at
 from .sensed import sensed_counts, sensed_step, strain_twin
 from .settings import MissionSettings
@@ -63,6 +64,7 @@ class _State:
     """Where the mission stands: the plan's state, the physical asset's, what has been learnt."""
 
     posteriors: dict
+    learner: Learner
     s: int
     s_phys: int
     t: int = 0
@@ -124,6 +126,7 @@ class Mission:
         cumulative: float,
         timings: dict,
         twin_rec: dict | None = None,
+        learner: Learner | None = None,
     ) -> tuple[dict, Plan | None]:
         mm = self.mm
         status = mm.status(s)
@@ -157,7 +160,7 @@ class Mission:
                 previous,
                 previous_gap,
                 posteriors=posteriors,
-                speculate=self._speculator(s, posteriors, t),
+                speculate=self._speculator(s, learner, t, est),
             )
             self.previous = (plan.solution, plan.record["plan"]["gap"]) if plan.solution is not None else None
             p = dict(plan.record["plan"])
@@ -173,13 +176,13 @@ class Mission:
         rec["timings"] = timings
         return rec, plan
 
-    def _speculator(self, s: int, posteriors, t: int) -> Callable[[int], None] | None:
+    def _speculator(self, s: int, learner: Learner | None, t: int, est: dict) -> Callable[[int], None] | None:
         """The engine's head start on step t + 1: told the manoeuvre decided at s, it starts the
         solve at the estimates the mission reaches if that manoeuvre does no damage (the likely
         outcome) on a helper process. Only the time of step t + 1 depends on the guess: a solve is
         the same whoever computes it, and a wrong guess is computed again. Off with the strain
         twin (whose update is not the simulated one) and without the engine's fast path."""
-        if not self.speculating or t + 1 >= self.settings.steps:
+        if not self.speculating or learner is None or t + 1 >= self.settings.steps:
             return None
         mm = self.mm
 
@@ -187,43 +190,26 @@ class Mission:
             try:
                 nxt = mm.quiet_outcome(s, choice)
                 if nxt is not None:
-                    obs = self._observation(s, choice, nxt, None)
-                    mm.engine.prefetch(estimates_of(update(posteriors, obs), self.settings, mm.caps), nxt)
+                    obs = observation(mm, s, choice, nxt, None, est)
+                    mm.engine.prefetch(estimates_of(learner.after(obs), self.settings, mm.caps), nxt)
             except Exception:
                 return
 
         return start
 
-    def _observation(self, s: int, choice: int, s_next: int, planned: str | None) -> dict:
-        mm = self.mm
-        action = mm.action_names[choice]
-        m = mm.manoeuvre_of(action)
-        crashed = bool(mm.crash[s_next])
-        cost = float(m.cost) + (float(mm.scenario.failure_cost) if crashed else 0.0)
-        trials = mm.trials(s, s_next)
-        obs = {
-            "from": mm.valuation(s),
-            "action": action,
-            "to": mm.valuation(s_next),
-            "parameter": m.parameter,
-            "trials": trials,
-        }
-        targets = mm.trial_targets(m.parameter, s, len(trials))
-        if targets is not None:  # the band (and factor) of each panel's level before the step
-            obs["trial_parameters"] = targets[0]
-            if any(f != 1.0 for f in targets[1]):
-                obs["trial_factors"] = [float(f) for f in targets[1]]
-        obs["cost"] = cost
-        if planned is not None and planned != action:
-            obs["deviation"] = {"planned": planned}
-        return obs
+    def _observation(
+        self, s: int, choice: int, s_next: int, planned: str | None, estimates: dict | None = None
+    ) -> dict:
+        """The observation record of a step (:func:`.observe.observation`)."""
+        return observation(self.mm, s, choice, s_next, planned, estimates)
 
     # -- the loop --
     def run(self, *, resume: bool = False, header_extra: dict | None = None) -> dict:
         mm, st = self.mm, self.settings
         sensing = strain_twin(self.mm, self.settings, self.log_path.parent if self.policy_maps else None)
         self.speculating = sensing is None and st.planner == "engine" and st.fast_path and st.estimator != ROBUST
-        state = _State(posteriors=priors_of(mm.scenario, mm.parameters), s=mm.init, s_phys=mm.init)
+        priors = priors_of(mm.scenario, mm.parameters)
+        state = _State(posteriors=dict(priors), learner=Learner(priors), s=mm.init, s_phys=mm.init)
         if resume and self.log_path.exists() and b"\n" not in self.log_path.read_bytes():
             # killed while writing the header: nothing was logged yet
             write_bytes(self.log_path, b"")
@@ -299,6 +285,9 @@ class Mission:
                 "versions": {"twinguard": version(), **storm.versions()},
                 "scenario_context": mm.scenario.report_context(),
                 "priors": {k: d.as_dict() for k, d in priors_of(mm.scenario, mm.parameters).items()},
+                "model_sha256": mm.model_sha256,
+                "learning": learning_rules(mm, self.settings),
+                **({"twin": mm.twin.to_data()} if mm.twin is not None else {}),
                 **(header_extra or {}),
             }
         )
@@ -317,6 +306,7 @@ class Mission:
             self.settings,
             {k: d.as_dict() for k, d in priors_of(mm.scenario, mm.parameters).items()},
             path,
+            mm.model_sha256,
         )
         check_continuity(steps, path)
         self._replay_steps(state, sensing, steps)
@@ -334,7 +324,8 @@ class Mission:
             state.decision = last["decision"]["action"] if last.get("decision") else None
             state.first = steps[0]
             if summ is None:
-                self._replan(last, steps[-2] if len(steps) > 1 else None)  # the decision to continue with
+                # the decision to continue with
+                self._replan(last, steps[-2] if len(steps) > 1 else None, state.learner)
             self._restore_final_map(steps, over=summ is not None or state.decision is None)
         self._restore_first_map(steps)
         state.last_hash = (summ or state.last or header)["hash"]
@@ -369,8 +360,13 @@ class Mission:
             elif obs is not None:
                 s_from = mm.built.state_index(obs["from"], what=f"{path}:{n} observation")
                 s_to = mm.built.state_index(obs["to"], what=f"{path}:{n} observation")
-                again = self._observation(
-                    s_from, mm.choices(s_from)[obs["action"]], s_to, (obs.get("deviation") or {}).get("planned")
+                again = observation(
+                    mm,
+                    s_from,
+                    mm.choices(s_from)[obs["action"]],
+                    s_to,
+                    (obs.get("deviation") or {}).get("planned"),
+                    prev["estimates"] if prev is not None else None,
                 )
                 if again != obs:
                     raise LogError(
@@ -388,7 +384,7 @@ class Mission:
                     f"line {n}: the simulated step did not fly the decision of the step before", file=str(path), line=n
                 )
             if obs is not None:
-                state.posteriors = update(state.posteriors, obs)
+                state.posteriors = state.learner.observe(obs)
                 state.observations.append(obs)
             if {k: d.as_dict() for k, d in state.posteriors.items()} != r["posteriors"]:
                 raise LogError(
@@ -398,7 +394,7 @@ class Mission:
                 raise LogError(f"line {n}: the estimates do not follow from the posteriors", file=str(path), line=n)
             state.alerts += r.get("alert") is not None
 
-    def _replan(self, r: dict, before: dict | None = None) -> Plan | None:
+    def _replan(self, r: dict, before: dict | None = None, learner: Learner | None = None) -> Plan | None:
         """Plan step ``r`` of the log again (deterministic, from its own logged inputs, which the
         replay has checked) and check that it is the logged record; the plan. A pipelined step
         flew the solution of the step ``before`` it: that solution is computed again first."""
@@ -409,7 +405,9 @@ class Mission:
             self.previous = (mm.engine.solve(before["estimates"], s_before), before["plan"]["gap"])
         posteriors = {k: risk.Beta(d["alpha"], d["beta"]) for k, d in r["posteriors"].items()}
         s = mm.built.state_index(r["state"], what=f"{self.log_path}:{r['_line']} state")
-        rec, plan = self._plan_record(r["t"], s, posteriors, r["observation"], r["cumulative_cost"], {}, r.get("twin"))
+        rec, plan = self._plan_record(
+            r["t"], s, posteriors, r["observation"], r["cumulative_cost"], {}, r.get("twin"), learner
+        )
         check_same(r, rec, self.log_path, f"the step t={r['t']}")
         if plan is not None:
             self.last_plan = (r["t"], plan)
@@ -468,7 +466,7 @@ class Mission:
                 "filtered_mean": [float(v) for v in z.values()],
                 "filtered_map": dict(z),
             }
-        rec, plan = self._plan_record(0, state.s, state.posteriors, None, 0.0, {}, twin0)
+        rec, plan = self._plan_record(0, state.s, state.posteriors, None, 0.0, {}, twin0, state.learner)
         emit(rec)
         state.first = rec
         state.decision = rec["decision"]["action"] if rec["decision"] else None
@@ -506,13 +504,15 @@ class Mission:
                     self.notes.append(f"the stream ended after {t - 1} observations; resume with more")
                     return False
                 s_next, choice, planned = self._from_stream(state.s, state.decision, line, stream, t)
-            obs = self._observation(state.s, choice, s_next, planned)
+            obs = observation(mm, state.s, choice, s_next, planned, (state.last or {}).get("estimates"))
         timings["observe"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        state.posteriors = update(state.posteriors, obs)
+        state.posteriors = state.learner.observe(obs)
         timings["update"] = time.perf_counter() - t0
         state.cumulative = state.cumulative + obs["cost"]
-        rec, plan = self._plan_record(t, s_next, state.posteriors, obs, state.cumulative, timings, twin_rec)
+        rec, plan = self._plan_record(
+            t, s_next, state.posteriors, obs, state.cumulative, timings, twin_rec, state.learner
+        )
         emit(rec)
         state.s = s_next
         state.decision = rec["decision"]["action"] if rec["decision"] else None

@@ -1,27 +1,35 @@
 """The mission's model, built once for any number of missions: the parametric MDP, its checker,
-and everything a mission step needs indexed by state (structure, actions, labels, sub-steps)."""
+and everything a mission step needs indexed by state (structure, actions, labels, sub-steps, the
+learning rule of :mod:`.steps`). The model is a scenario's rendered template or a twin's own
+PRISM file (:class:`twinguard.generator.twin.Twin`); from the build on, both are the same."""
 
 from __future__ import annotations
 
+import hashlib
 import time
 from pathlib import Path
 
 import numpy as np
 
 from twinguard.generator import Scenario, write_model
+from twinguard.generator.twin import Twin
 from twinguard.verifier import storm
 from twinguard.verifier.core import contract
-from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.errors import LimitError, UsageError
 from twinguard.verifier.core.options import DEFAULT_MAX_STATES
 from twinguard.verifier.planning import Checker, Spec
 
+from .steps import StepRule, Trial
+
+COMMAND = "cannot learn from the model"  # how the learning rule's refusals begin
+
 
 class MissionModel:
-    """Render + parse + build once; the states, actions and outcomes of the mission MDP."""
+    """Render (a scenario) + parse + build once; the states, actions and outcomes of the mission MDP."""
 
     def __init__(
         self,
-        scenario: Scenario,
+        scenario: Scenario | Twin,
         work_dir: Path,
         precision: float = 1e-6,
         max_states: int = DEFAULT_MAX_STATES,
@@ -30,47 +38,89 @@ class MissionModel:
     ):
         scenario.check_size(max_states)
         t0 = time.perf_counter()
-        prism, _ = write_model(scenario, work_dir, force=force)
+        self.twin = scenario if isinstance(scenario, Twin) else None
+        if self.twin is not None:
+            prism = Path(self.twin.prism)
+            self.built: storm.BuiltModel = storm.build(prism, dict(self.twin.all_constants))
+            spec = Spec(goal=self.twin.goal, crash=self.twin.crash, reward=self.twin.reward, done=self.twin.done)
+            if spec.done and not self.built.program.has_label(spec.done):
+                spec = spec.without_done()
+            substeps = tuple(self.twin.substeps)
+            if self.built.size["states"] > max_states:
+                raise LimitError(
+                    f"the model has {self.built.size['states']:,} states, more than --max-states {max_states:,}",
+                    file=str(prism),
+                    hint="raise --max-states to fly it",
+                )
+        else:
+            prism, _ = write_model(scenario, work_dir, force=force)
+            self.built = storm.build(prism, stochastic_by_construction=True)
+            spec, substeps = Spec(), (contract.WEAR,)
         self.render_seconds = time.perf_counter() - t0
+        self.prism = Path(prism)
+        self.model_sha256 = hashlib.sha256(self.prism.read_bytes()).hexdigest()
         self.scenario = scenario
         self.work_dir = Path(work_dir)
-        self.built: storm.BuiltModel = storm.build(prism, stochastic_by_construction=True)
-        self.spec = Spec()
-        self.checker = Checker(self.built.program, self.spec, precision)
+        self.spec = spec
+        self.checker = Checker(self.built.program, self.spec, precision)  # refuses a missing label or reward
         self.precision = precision
         self.parameters = list(self.built.parameters)
         self.table = self.built.state_table()
         self.variables = self.built.variables
         # each class's damage law (state-invariant unless the scenario gives bands or growth), and
-        # the cap of every growth law's scale: estimates above it are instantiated at the cap
+        # the cap of every growth law's scale: estimates above it are instantiated at the cap; a
+        # twin's parameter is capped where its admissible range ends below 1 (1 - 3*q: at 1/3)
+        self.manoeuvres = {m.name: m for m in scenario.manoeuvres}
         self.laws = {m.parameter: scenario.law(m.parameter) for m in scenario.manoeuvres}
-        self.caps = {
-            law.name: law.scale_max
-            for law in self.laws.values()
-            if law.form == "growth" and law.name in self.built.parameters
-        }
+        if self.twin is None:
+            self.caps = {
+                law.name: law.scale_max
+                for law in self.laws.values()
+                if law.form == "growth" and law.name in self.built.parameters
+            }
+        else:
+            self.caps = {n: hi for n in self.parameters if (hi := self.built.admissible(n)[1]) < 1.0}
         # a point strictly inside every parameter's admissible range (a growth law's scale below 1 / its factor)
         mid = self.built.instantiate(self.built.probe())
-        self.structure = storm.export_arrays(mid, labels=(contract.GOAL, contract.CRASH, contract.DONE))
+        labels = tuple(dict.fromkeys(spec.labels))
+        self.structure = storm.export_arrays(mid, labels=labels)
         # a graph property, the same at every estimate strictly inside (0, 1) and from every state
         self.stopping = self.checker.stops(mid)
         ex = self.structure
         self.groups = ex.groups
         self.action_names = [ex.action_of(c) or f"choice{c}" for c in range(ex.matrix.shape[0])]
-        self.goal = ex.labels[contract.GOAL]
-        self.crash = ex.labels[contract.CRASH]
-        self.done = ex.labels[contract.DONE] | self.goal | self.crash
-        wear = np.array([a == contract.WEAR for a in self.action_names])
-        all_wear = np.logical_and.reduceat(wear, self.groups[:-1]) & (np.diff(self.groups) > 0)
-        self.intermediate = all_wear & ~self.done  # inside a step: the panel-2 sub-step
-        self.manoeuvres = {m.name: m for m in scenario.manoeuvres}
+        self.goal = ex.labels[spec.goal]
+        self.crash = ex.labels[spec.crash]
+        self.done = (ex.labels[spec.done] if spec.done else np.zeros_like(self.goal)) | self.goal | self.crash
+        # the learning rule, from the model itself (steps.py): the sub-step states (the UAV's
+        # panel-2 sub-step), every step's trials, refused at once where a step cannot be learned from
+        self.rule = StepRule(self.built, ex, self.done, substeps, command=COMMAND)
+        self.intermediate = self.rule.intermediate
+        if self.twin is not None and self.rule.stochastic:  # every instantiation in range is a distribution
+            self.built.stochastic_by_construction = True
         self.actions = scenario.actions()  # action -> its manoeuvre, exactly
-        self.z = tuple(self.variables.index(v) for v in contract.DAMAGE)
-        self.fail_level = scenario.damage.failure_level
-        self.init = storm.initial_state(self.built.model, what="a mission")
+        self.z = tuple(self.variables.index(v) for v in contract.DAMAGE) if self.twin is None else ()
+        self.fail_level = scenario.damage.failure_level if self.twin is None else None
+        start = self.twin.start if self.twin is not None else None
+        self.init = (
+            self.built.state_index(dict(start), what="the mission's start (--from-state)")
+            if start
+            else storm.initial_state(self.built.model, what="a mission")
+        )
+        if self.twin is not None and self.intermediate[self.init]:
+            raise UsageError(
+                f"the mission cannot start at {self.valuation(self.init)}: nothing is decided there (a sub-step)",
+                hint="start at a state with a decision",
+            )
         self.size = self.built.size
         self._truth: dict[tuple, storm.ModelArrays] = {}
         self._engine = None
+
+    @property
+    def learning(self) -> dict[str, str]:
+        """Per parameter, how the mission learns it (:meth:`StepRule.rules`); a scenario's
+        ``trials = "per_step"`` and strain sensing count their own way (:mod:`.observe`)."""
+        return self.rule.rules()
 
     @property
     def engine(self):
@@ -156,40 +206,19 @@ class MissionModel:
         return out
 
     def quiet_outcome(self, s: int, choice: int) -> int | None:
-        """The state a manoeuvre from s ends in when it damages no panel and the mission goes on
-        (the likely outcome while damage is rare); None when there is no such outcome."""
+        """The state a manoeuvre from s ends in when it damages nothing (no success of any
+        parameter: the likely outcome while damage is rare) and the mission goes on; None when
+        there is no such outcome."""
         for nxt in sorted(self.outcomes(choice)):
-            if self.status(nxt) == "flying":
-                try:
-                    if not any(self.trials(s, nxt)):
-                        return nxt
-                except UsageError:
-                    continue
+            if self.status(nxt) == "flying" and not any(t.y for t in self.trials(choice, nxt)):
+                return nxt
         return None
 
-    def trial_targets(self, parameter: str, s: int, n: int) -> tuple[list[str], list[float]] | None:
-        """For a state-dependent class: the parameter and factor each of a step's ``n`` trials from
-        s updates (panel 1 at its level z1 before the step, then panel 2 at z2); None otherwise."""
-        law = self.laws[parameter]
-        if not law.state_dependent:
-            return None
-        levels = [int(self.table[s, i]) for i in self.z][:n]
-        return [law.at(z)[0] for z in levels], [law.at(z)[1] for z in levels]
-
-    def trials(self, s: int, s_next: int) -> list[int]:
-        """The Bernoulli trials a step from s to s_next gives its manoeuvre class. ``per_panel``
-        (default): panel 1, then panel 2 unless the step crashed before panel 2's sub-step (a crash
-        with z2 unchanged). ``per_step`` (the paper's count): one trial, 1 if the damage changed."""
-        i1, i2 = self.z
-        a, b = self.table[s], self.table[s_next]
-        ys = [int(b[i1] - a[i1])]
-        if not (self.crash[s_next] and b[i2] == a[i2]):
-            ys.append(int(b[i2] - a[i2]))
-        if any(y not in (0, 1) for y in ys):
-            raise UsageError(f"a step advanced a panel by {ys} levels; one step advances a panel by at most one")
-        if self.scenario.monitor.trials == "per_step":
-            return [int(any(ys))]
-        return ys
+    def trials(self, choice: int, s_next: int) -> list[Trial]:
+        """The Bernoulli trials of the step that flies ``choice`` and ends in ``s_next``, by the
+        model's own learning rule (:mod:`.steps`): the UAV's panel 1, then panel 2 unless the step
+        crashed before panel 2's sub-step; any model's factors, entry by entry."""
+        return self.rule.trials(choice, s_next)
 
 
 class ForeignTruth:

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from twinguard.generator import Scenario
+from twinguard.generator.twin import PRISM_KIND
 from twinguard.verifier.core.errors import UsageError, show_names
 from twinguard.verifier.core.missionlog import read_log
 from twinguard.verifier.core.options import (
@@ -54,11 +55,24 @@ class MonitorOptions:
                 f"the monitor estimates q from its posterior; estimator {est!r} cannot",
                 hint=f"use one of {', '.join(RISK_MEASURES + (ROBUST,))}",
             )
+        twin = scenario.model == PRISM_KIND  # a PRISM model's twin, not a scenario
         missing = [p for p in parameters if p not in scenario.parameters]
         if missing:
+            where = scenario.path or "the command line"
             raise UsageError(
-                f"parameter(s) {', '.join(missing)} have no prior in {scenario.path}",
-                hint="give each [parameters.NAME] a prior",
+                f"parameter(s) {', '.join(missing)} have no prior in {where}",
+                hint=(
+                    "give each a prior with --posterior NAME=A:B (or [parameters.NAME] prior in a --twin "
+                    "file), or a value with --param NAME=Q"
+                    if twin
+                    else "give each [parameters.NAME] a prior"
+                ),
+            )
+        unknown = sorted(set(scenario.parameters) - set(parameters))
+        if twin and unknown:
+            raise UsageError(
+                f"{', '.join(unknown)} is not a parameter of the model",
+                hint=f"parameters: {', '.join(parameters) or 'none'}",
             )
         credibility = None
         if est == ROBUST:  # plans over the credible box; the logged point estimates are CVaR's
@@ -67,6 +81,11 @@ class MonitorOptions:
         elif self.credibility is not None:
             raise UsageError("--credibility is for --estimator robust")
         sensing = self.sensing or m.sensing
+        if twin and sensing == "strain":
+            raise UsageError(
+                "--sensing strain simulates the UAV wing's strain gauges; a PRISM model's states are observed",
+                hint="drop --sensing strain",
+            )
         source = self._source(scenario, parameters)
         if sensing == "strain" and scenario.monitor.trials == "per_step":
             raise UsageError(

@@ -46,8 +46,15 @@ def summary(
     # a mission cut short by the step limit has not paid its whole cost: no reduction to state
     cut = reduction(initial_cost, actual) if finished else None
     split = None
-    if finished and first.get("plan") and initial_cost is not None and math.isfinite(initial_cost):
-        split = _split(float(scenario.failure_cost), first, initial_cost, actual, final["status"] == "crash")
+    failure_cost = scenario.failure_cost  # None: a twin whose file does not say what a crash costs
+    if (
+        finished
+        and failure_cost is not None
+        and first.get("plan")
+        and initial_cost is not None
+        and math.isfinite(initial_cost)
+    ):
+        split = _split(float(failure_cost), first, initial_cost, actual, final["status"] == "crash")
     post = {}
     for k, d in posteriors.items():
         entry = {**d.as_dict(), "mean": risk.mean(d), "map": risk.map_estimate(d), "estimate": final["estimates"][k]}

@@ -8,7 +8,10 @@ of min over q in B of its safety, and a sound *upper* bound of max over q in B o
 Per row, every entry is ``const + coef * q[param]`` and the row's reward ``c0 + c1 * q[param]``, so
 a row's value under V is affine in q: ``base(V) + sum_k g_k(V) q_k``; nature's best reply is a
 corner per row (q_k = lo_k where g_k >= 0 when it minimises). A randomised policy's state value is
-the mix of its rows' affine forms, and nature answers the mix.
+the mix of its rows' affine forms, and nature answers the mix. A model with multilinear entries
+(``q_a*(1 - q_b)``: affine.py's polynomial entries) adds products of parameters,
+``+ sum_mu h_mu(V) prod_{k in mu} q_k``; the row value is then multilinear in q, its extremes over
+the box lie at corners, and nature's reply is the best of the box's 2^n corners.
 
 Soundness of the numbers. The iteration from below (0, goal = 1) gives k-step values, each a lower
 bound. An upper bound is obtained by the inductive check of optimistic value iteration: a vector U
@@ -133,38 +136,44 @@ class RobustArrays:
         self.R, self.S = R, S
         self.lo = np.array([box.lo(n) for n in am.parameters])
         self.hi = np.array([box.hi(n) for n in am.parameters])
-        self.const = sp.csr_matrix((am.const, am.indices, am.indptr), shape=(R, S))
-        self.coef = [
-            sp.csr_matrix((np.where(am.param == k, am.coef, 0.0), am.indices, am.indptr), shape=(R, S))
-            for k in range(len(am.parameters))
-        ]
+        const, coefs, products = _terms(am)
+        self.const = sp.csr_matrix((const, am.indices, am.indptr), shape=(R, S))
+        self.coef = [sp.csr_matrix((c, am.indices, am.indptr), shape=(R, S)) for c in coefs]
+        # products of two or more parameters (multilinear entries): their index sets and matrices
+        self.products = [idx for idx, _ in products]
+        self.H = [sp.csr_matrix((h, am.indices, am.indptr), shape=(R, S)) for _, h in products]
+        self.corners = _corners(self.lo, self.hi) if self.H else None
         c0, c1, cp = am.cost
         self.cost0 = np.asarray(c0, dtype=float)
         self.cost1 = [np.where(cp == k, c1, 0.0) for k in range(len(am.parameters))]
         self.goal = am.goal.copy()
         self.stop = am.done
         row_len = np.diff(am.indptr)
-        self.rel = 4.0 * (float(row_len.mean() if R else 1.0) + 2.0) * S * EPS
+        terms = max((len(f.terms) for f in am.functions), default=1)
+        self.rel = 4.0 * (float(row_len.mean() if R else 1.0) * terms + 2.0) * S * EPS
 
     # -- the operator --------------------------------------------------------------------------
 
-    def _affine(self, V: np.ndarray, with_cost: bool) -> tuple[np.ndarray, np.ndarray]:
+    def _affine(self, V: np.ndarray, with_cost: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         base = self.const @ V
         G = np.stack([C @ V for C in self.coef], axis=1) if self.coef else np.zeros((self.R, 0))
         if with_cost:
             base = base + self.cost0
             G = G + np.stack(self.cost1, axis=1) if self.cost1 else G
-        return base, G
+        Hv = np.stack([H @ V for H in self.H], axis=1) if self.H else None
+        return base, G, Hv
 
-    def _nature(self, base: np.ndarray, G: np.ndarray, minimise: bool) -> np.ndarray:
-        low_wins = (G >= 0) if minimise else (G < 0)
-        q = np.where(low_wins, self.lo, self.hi)
-        return base + (G * q).sum(axis=1)
+    def _nature(self, base: np.ndarray, G: np.ndarray, minimise: bool, Hv: np.ndarray | None = None) -> np.ndarray:
+        if Hv is None:
+            low_wins = (G >= 0) if minimise else (G < 0)
+            q = np.where(low_wins, self.lo, self.hi)
+            return base + (G * q).sum(axis=1)
+        return _at_corners(base, G, Hv, self.corners, self.products, minimise)
 
     def row_values(self, V: np.ndarray, objective: str) -> np.ndarray:
         """Each row's value under V with nature's worst reply (min for safety, max for cost)."""
-        base, G = self._affine(V, objective == "cost")
-        return self._nature(base, G, minimise=objective == "safety")
+        base, G, Hv = self._affine(V, objective == "cost")
+        return self._nature(base, G, minimise=objective == "safety", Hv=Hv)
 
     def _fix(self, V: np.ndarray, objective: str) -> np.ndarray:
         if objective == "safety":
@@ -226,6 +235,7 @@ class RobustArrays:
         cost = objective == "cost"
         minimise = (objective == "safety") == against
         const, coef = self.const[lev.rows], [C[lev.rows] for C in self.coef]
+        hs = [H[lev.rows] for H in self.H]
         c0 = self.cost0[lev.rows] if cost else 0.0
         c1 = [c[lev.rows] for c in self.cost1] if cost else None
         if policy is not None:
@@ -243,10 +253,15 @@ class RobustArrays:
                 G = np.stack([C @ V for C in coef], axis=1) if coef else np.zeros((len(lev.rows), 0))
                 if cost and c1:
                     G = G + np.stack(c1, axis=1)
+                Hv = np.stack([H @ V for H in hs], axis=1) if hs else None
                 if policy is not None:
                     base, G = Pi @ base, Pi @ G
-                low_wins = (G >= 0) if minimise else (G < 0)
-                rv = base + (G * np.where(low_wins, self.lo, self.hi)).sum(axis=1)
+                    Hv = Pi @ Hv if Hv is not None else None
+                if Hv is None:
+                    low_wins = (G >= 0) if minimise else (G < 0)
+                    rv = base + (G * np.where(low_wins, self.lo, self.hi)).sum(axis=1)
+                else:
+                    rv = _at_corners(base, G, Hv, self.corners, self.products, minimise)
                 rv = np.where(np.isnan(rv), np.inf, rv)
             if policy is not None:
                 return rv
@@ -315,6 +330,41 @@ class RobustArrays:
         rv = self.row_values(V, "safety")
         best = self._best(rv, "safety", None)
         return rv >= best[self.am.state_of] - tol
+
+
+def _terms(am: AffineModel) -> tuple[np.ndarray, list[np.ndarray], list[tuple[tuple[int, ...], np.ndarray]]]:
+    """Per entry, its constant, its coefficient of each parameter and of each product of two or
+    more parameters: the affine arrays, with every polynomial entry's function split into its terms
+    (multilinear: the caller checked :attr:`AffineModel.multilinear`)."""
+    n, nnz = len(am.parameters), len(am.const)
+    const = np.array(am.const, dtype=float)
+    coefs = [np.where(am.param == k, am.coef, 0.0) for k in range(n)]
+    products: dict[tuple[int, ...], np.ndarray] = {}
+    for j, f in enumerate(am.functions):
+        entries = am.poly_entries[am.poly_function == j]
+        for mono, c in f.terms.items():
+            idx = tuple(i for i, e in enumerate(mono) if e)
+            if not idx:
+                const[entries] += float(c)
+            elif len(idx) == 1:
+                coefs[idx[0]][entries] += float(c)
+            else:
+                products.setdefault(idx, np.zeros(nnz))[entries] += float(c)
+    return const, coefs, sorted(products.items())
+
+
+def _corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The box's 2^n corners, one per row."""
+    return np.array(np.meshgrid(*[[a, b] for a, b in zip(lo, hi)], indexing="ij")).reshape(len(lo), -1).T
+
+
+def _at_corners(
+    base: np.ndarray, G: np.ndarray, Hv: np.ndarray, corners: np.ndarray, products: list, minimise: bool
+) -> np.ndarray:
+    """Each row's multilinear value at nature's best corner (least when it minimises)."""
+    mono = np.stack([np.prod(corners[:, list(idx)], axis=1) for idx in products], axis=1)
+    values = base[:, None] + G @ corners.T + Hv @ mono.T  # rows x corners
+    return values.min(axis=1) if minimise else values.max(axis=1)
 
 
 def deterministic(am: AffineModel, rows: np.ndarray) -> np.ndarray:

@@ -6,6 +6,12 @@ sub-steps for that). Probing Storm's instantiator at a few points (inside each p
 admissible range: storm._ranges) recovers, per entry, a constant,
 a coefficient and the parameter it depends on; a further point checks the affine form exactly. Then
 the instantiated matrix at any q is ``const + coef * q[param]``: no Storm call, no export.
+
+A hand-written model may have entries that depend on several parameters (``q_a*(1 - q_b)``) or on
+one non-linearly: those entries are *polynomial entries*, evaluated from their exact functions
+(Storm's, :meth:`BuiltModel.functions`) -- in product form ``c * prod q^k (1 - g q)^m`` where they
+factor, which keeps the rounding to a few units in the last place -- and their affine part is zero.
+The rewards must be affine in one parameter each.
 """
 
 from __future__ import annotations
@@ -17,6 +23,9 @@ import scipy.sparse as sp
 
 from twinguard.verifier import storm
 from twinguard.verifier.core import contract
+from twinguard.verifier.core.polynomials import Factors, Polynomial, factor
+
+from .spec import Spec
 
 # where the model is probed, as fractions of each parameter's probe scale (storm._ranges: inside
 # its admissible range, exact in binary, so the coefficients come out exact; 0.5, 0.25 and 0.3125 +
@@ -29,21 +38,24 @@ class NotAffine(ValueError):
 
 
 def _split(
-    base: np.ndarray, probes: list[np.ndarray], at: np.ndarray, moved: np.ndarray
+    base: np.ndarray, probes: list[np.ndarray], at: np.ndarray, moved: np.ndarray, *, several: bool = False
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(const, coef, param) from the entries at the base point (parameter k at ``at[k]``) and with
-    one parameter moved each (to ``moved[k]``)."""
+    one parameter moved each (to ``moved[k]``). An entry that depends on two parameters is an
+    error, or (``several``) gets param -2: a polynomial entry."""
     deltas = (
         np.stack([(base - p) / (at[k] - moved[k]) for k, p in enumerate(probes)])
         if probes
         else np.zeros((0, base.size))
     )
     depends = deltas != 0.0
-    if (depends.sum(axis=0) > 1).any():
+    multi = depends.sum(axis=0) > 1
+    if multi.any() and not several:
         raise NotAffine("an entry depends on two parameters")
     param = np.where(depends.any(axis=0), depends.argmax(axis=0), -1).astype(np.int64)
+    param[multi] = -2
     coef = np.where(param >= 0, deltas[np.maximum(param, 0), np.arange(base.size)] if probes else 0.0, 0.0)
-    return base - coef * np.append(at, 0.0)[param], coef, param
+    return base - coef * np.append(at, 0.0)[np.maximum(param, -1)], coef, param
 
 
 @dataclass
@@ -63,18 +75,32 @@ class AffineModel:
     crash: np.ndarray
     done: np.ndarray
     state_of: np.ndarray  # int64[choices]
+    # polynomial entries (module docstring): their indices, each one's function (an index into
+    # ``functions``); none in twinguard's templates
+    poly_entries: np.ndarray | None = None
+    poly_function: np.ndarray | None = None
+    functions: tuple[Polynomial, ...] = ()
+    factored: tuple[Factors | None, ...] = ()  # each function's factors (None: it does not factor)
+
+    @property
+    def multilinear(self) -> bool:
+        """No parameter with an exponent above 1 in any entry (the robust planner's corners)."""
+        return all(f.multilinear for f in self.functions)
+
+    @property
+    def has_polynomials(self) -> bool:
+        return self.poly_entries is not None and len(self.poly_entries) > 0
 
     @property
     def n_states(self) -> int:
         return len(self.groups) - 1
 
     @classmethod
-    def of(cls, built) -> AffineModel:
+    def of(cls, built, spec: Spec | None = None) -> AffineModel:
+        spec = spec or Spec()
         names = list(built.parameters)
-        rewards = (
-            (contract.COST, contract.STEPS) if built.program.has_reward_model(contract.STEPS) else (contract.COST,)
-        )
-        labels = (contract.GOAL, contract.CRASH, contract.DONE)
+        rewards = (spec.reward, contract.STEPS) if built.program.has_reward_model(contract.STEPS) else (spec.reward,)
+        labels = tuple(dict.fromkeys(spec.labels))
 
         def export(point):
             return storm.export_arrays(built.instantiate(point, keep_structure=True), rewards=rewards, labels=labels)
@@ -89,27 +115,38 @@ class AffineModel:
                 and np.array_equal(p.matrix.indptr, base.matrix.indptr)
             ):
                 raise NotAffine("the structure changes with the parameters")
-        data = _split(base.matrix.data, [p.matrix.data for p in probes], *points)
+        const, coef, param = _split(base.matrix.data, [p.matrix.data for p in probes], *points, several=True)
         rew = {r: _split(base.rewards[r], [p.rewards[r] for p in probes], *points) for r in rewards}
+        goal, crash = base.labels[spec.goal], base.labels[spec.crash]
+        done = (base.labels[spec.done] if spec.done else np.zeros_like(goal)) | goal | crash
+        q = built.probe({n: CHECK + CHECK_STEP * (i % 3) for i, n in enumerate(names)})
+        check = export(q)
+        values = np.array([q[n] for n in names] + [0.0])
+        off = np.abs(const + coef * values[np.maximum(param, -1)] - check.matrix.data) > 4 * np.finfo(float).eps
+        poly = np.flatnonzero((param == -2) | off)  # on several parameters, or not affine in one
+        extra: dict = {}
+        if len(poly):
+            extra = _polynomial_entries(built, poly)
+            const[poly], coef[poly], param[poly] = 0.0, 0.0, -1
         m = cls(
             parameters=names,
             groups=base.groups,
             indptr=base.matrix.indptr,
             indices=base.matrix.indices,
-            const=data[0],
-            coef=data[1],
-            param=data[2],
-            cost=rew[contract.COST],
+            const=const,
+            coef=coef,
+            param=param,
+            cost=rew[spec.reward],
             steps=rew.get(contract.STEPS),
-            goal=base.labels[contract.GOAL],
-            crash=base.labels[contract.CRASH],
-            done=base.labels[contract.DONE] | base.labels[contract.GOAL] | base.labels[contract.CRASH],
+            goal=goal,
+            crash=crash,
+            done=done,
             state_of=base.state_of_choice,
+            **extra,
         )
-        q = built.probe({n: CHECK + CHECK_STEP * (i % 3) for i, n in enumerate(names)})
-        check = export(q)
-        if np.abs(m.matrix(q).data - check.matrix.data).max(initial=0.0) > 4 * np.finfo(float).eps or np.abs(
-            m.costs(q) - check.rewards[contract.COST]
+        tol = (16 if len(poly) else 4) * np.finfo(float).eps
+        if np.abs(m.matrix(q).data - check.matrix.data).max(initial=0.0) > tol or np.abs(
+            m.costs(q) - check.rewards[spec.reward]
         ).max(initial=0.0) > 1e-9 * max(1.0, np.abs(m.cost[0]).max()):
             raise NotAffine("the entries are not affine in the parameters")
         return m
@@ -121,13 +158,79 @@ class AffineModel:
 
     def matrix(self, q: dict[str, float]) -> sp.csr_matrix:
         """The instantiated choice x state matrix at q (a model numbered like the parametric one)."""
-        return sp.csr_matrix(
-            (self._at((self.const, self.coef, self.param), q), self.indices, self.indptr),
-            shape=(len(self.indptr) - 1, self.n_states),
-        )
+        data = self._at((self.const, self.coef, self.param), q)
+        if self.has_polynomials:
+            data[self.poly_entries] = self._function_values(q)[self.poly_function]
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(len(self.indptr) - 1, self.n_states))
+
+    def entry_values(self, q: dict[str, float], entries: np.ndarray) -> np.ndarray:
+        """The instantiated values at q of the given entries (indices into the matrix's data)."""
+        values = np.array([float(q[n]) for n in self.parameters] + [0.0])
+        data = self.const[entries] + self.coef[entries] * values[self.param[entries]]
+        if self.has_polynomials:
+            slot = np.full(len(self.const), -1, dtype=np.int64)
+            slot[self.poly_entries] = self.poly_function
+            mine = slot[entries]
+            hit = mine >= 0
+            if hit.any():
+                data[hit] = self._function_values(q)[mine[hit]]
+        return data
+
+    def _function_values(self, q: dict[str, float]) -> np.ndarray:
+        values = [float(q[n]) for n in self.parameters]
+        return np.array([_evaluate(p, f, values) for p, f in zip(self.functions, self.factored)])
+
+    def entry_range(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each entry's least and greatest value over the box [lo, hi] (one end per parameter): an
+        affine entry's at the box's ends, a polynomial entry's over the box's corners (exact for a
+        multilinear one: its extremes lie at corners)."""
+        a = self.const + self.coef * np.append(lo, 0.0)[self.param]
+        c = self.const + self.coef * np.append(hi, 0.0)[self.param]
+        low, high = np.minimum(a, c), np.maximum(a, c)
+        if self.has_polynomials:
+            corners = np.array(np.meshgrid(*[[x, y] for x, y in zip(lo, hi)], indexing="ij")).reshape(len(lo), -1).T
+            vals = np.array(
+                [[_evaluate(p, f, list(v)) for p, f in zip(self.functions, self.factored)] for v in corners]
+            )
+            low[self.poly_entries] = vals.min(axis=0)[self.poly_function]
+            high[self.poly_entries] = vals.max(axis=0)[self.poly_function]
+        return low, high
 
     def costs(self, q: dict[str, float]) -> np.ndarray:
         return self._at(self.cost, q)
 
     def step_counts(self, q: dict[str, float]) -> np.ndarray:
         return self._at(self.steps, q)
+
+
+def _polynomial_entries(built, entries: np.ndarray) -> dict:
+    """The exact functions of the polynomial entries (module docstring), as AffineModel fields."""
+    fns = built.functions()
+    klass = fns.klass[entries]
+    used, inverse = np.unique(klass, return_inverse=True)
+    functions = []
+    for k in used:
+        p = fns.functions[int(k)]
+        if p is None:
+            raise NotAffine(f"an entry's probability {fns.texts[int(k)]} is not a polynomial in the parameters")
+        functions.append(p)
+    return {
+        "poly_entries": np.asarray(entries, dtype=np.int64),
+        "poly_function": inverse.ravel().astype(np.int64),
+        "functions": tuple(functions),
+        "factored": tuple(factor(p) for p in functions),
+    }
+
+
+def _evaluate(p: Polynomial, f: Factors | None, values: list[float]) -> float:
+    """p at ``values`` in floating point: as the product c * prod q^k (1 - g q)^m where it factors
+    (``f``: a few roundings), else term by term."""
+    if f is None:
+        return p(values)
+    out = float(f.constant)
+    for v, k, m, g in zip(values, f.successes, f.failures, f.factors):
+        if k:
+            out *= v**k
+        if m:
+            out *= (1.0 - float(g) * v) ** m
+    return out

@@ -62,7 +62,7 @@ class Engine:
 
     def __init__(self, built, checker, *, stopping: bool):
         self.built, self.checker, self.stopping = built, checker, stopping
-        self.am = AffineModel.of(built)
+        self.am = AffineModel.of(built, checker.spec)
         self._graph = None
         self._helpers: Helpers | None = None
         self.helper_count = HELPERS  # 0: no helpers (every solve here)

@@ -399,7 +399,7 @@ class Evaluator:
         if not self.parameters:
             raise UsageError(f"{self.prism.name} has no parameters: there is no region to evaluate over")
         try:
-            am = AffineModel.of(self.built)
+            am = AffineModel.of(self.built, self.spec)
         except NotAffine as e:
             raise UsageError(
                 f"evaluation over a region needs every probability affine in one parameter: {e}",

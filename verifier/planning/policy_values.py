@@ -172,7 +172,7 @@ def _system(am: AffineModel, c: Chain, q: dict[str, float]) -> tuple[sp.csr_matr
     """The chain's P at q (done rows zero: they absorb) and its right-hand sides B: the one-step
     probability of goal, the cost of the chosen row and 1 (a step), zero at done states."""
     values = np.array([float(q[n]) for n in am.parameters] + [0.0])
-    data = am.const[c.entries] + am.coef[c.entries] * values[am.param[c.entries]]
+    data = am.entry_values(q, c.entries)
     n = c.size
     done = am.done[c.states]
     owner = np.repeat(np.arange(n), np.diff(c.indptr))

@@ -69,9 +69,15 @@ class RobustPlanner:
                 hint="use a point estimator (cvar, map, ...) for this model",
             )
         try:
-            self.am = AffineModel.of(built)
+            self.am = AffineModel.of(built, checker.spec)
         except NotAffine as e:
             raise UsageError(f"robust planning needs every probability affine in one parameter: {e}") from None
+        if not self.am.multilinear:
+            raise UsageError(
+                "robust planning needs every probability multilinear in the parameters (no q^2): the "
+                "worst case over the box is then at one of its corners",
+                hint="use a point estimator (cvar, map, ...) for this model",
+            )
         self.built, self.checker, self.stopping, self.precision = built, checker, stopping, precision
         self.structure = Structure(self.am)
         self._template = None
@@ -148,11 +154,10 @@ class RobustPlanner:
         rows), equals it within the precision."""
         t0 = time.perf_counter()
         am, ra = self.am, self.arrays(box)
-        at = lambda v: am.const + am.coef * np.append(v, 0.0)[am.param]
-        a, c = at(ra.lo), at(ra.hi)
+        a, c = am.entry_range(ra.lo, ra.hi)
         shape = (len(am.indptr) - 1, am.n_states)
-        lower = sp.csr_matrix((np.minimum(a, c), am.indices, am.indptr), shape=shape)
-        upper = sp.csr_matrix((np.maximum(a, c), am.indices, am.indptr), shape=shape)
+        lower = sp.csr_matrix((a, am.indices, am.indptr), shape=shape)
+        upper = sp.csr_matrix((c, am.indices, am.indptr), shape=shape)
         init = np.zeros(am.n_states, bool)
         init[plan.state] = True
         imdp = storm.interval_mdp(am.groups, lower, upper, {"goal": am.goal, "crash": am.crash, "init": init})

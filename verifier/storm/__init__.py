@@ -11,6 +11,8 @@ properties and schedulers as opaque handles.
   the floating-point error), :func:`value_vectors` (at every state), :func:`holds` (qualitative),
   :func:`scheduler`, :func:`induced`, :func:`scheduler_choice(s) <scheduler_choices>`; the user's properties:
   :func:`prepare_property`, :func:`check_user_property`;
+* transition functions -- :meth:`BuiltModel.functions` (every entry's exact polynomial,
+  :class:`EntryFunctions`), :func:`origin` (the command and updates behind an entry);
 * arrays -- :func:`export_arrays` (:class:`ModelArrays`), :func:`check_stochastic`,
   :func:`dtmc_from_matrix`, :func:`restrict_to_reachable`, :func:`state_values`,
   :func:`boolean_variables`;
@@ -59,6 +61,7 @@ from ._check import (
 from ._explain import model_of, most_probable_paths
 from ._export import FORMATS as EXPORT_FORMATS
 from ._export import dot_text, drn_text, explicit_texts, load_drn
+from ._functions import EntryFunctions, origin
 from ._interval import interval_mdp, robust_check
 from ._isolate import run_isolated, run_with_timeout
 from ._lifting import Extremum, extremum, parametric_chain, prove, region, set_choices
@@ -85,6 +88,8 @@ __all__ = [
     "has_labels_and_reward",
     "describe",
     "BuiltModel",
+    "EntryFunctions",
+    "origin",
     "build",
     "check_structure_defined",
     "with_initial_state",

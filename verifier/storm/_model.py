@@ -56,6 +56,7 @@ class BuiltModel:
     ranges: dict = field(default_factory=dict)
     _table: object = field(default=None, repr=False)
     _index: dict = field(default_factory=dict, repr=False)
+    _functions: object = field(default=None, repr=False)
 
     @property
     def is_parametric(self) -> bool:
@@ -110,6 +111,14 @@ class BuiltModel:
         if not valuations:
             return mdp
         return stormpy.transformations.set_state_valuations(mdp, self.model.state_valuations)
+
+    def functions(self):
+        """The exact function of every matrix entry (storm._functions.EntryFunctions), read once."""
+        if self._functions is None:
+            from ._functions import entry_functions
+
+            self._functions = entry_functions(self)
+        return self._functions
 
     def same_structure(self, valuation: dict[str, float]) -> bool:
         """Does :meth:`instantiate` keep the parametric model's state numbering for this valuation?"""
