@@ -51,7 +51,8 @@ from ._main import main
     "--estimator",
     type=click.Choice(ESTIMATORS),
     help="Risk measure of the Beta priors that instantiates the parameters [default: the scenario's "
-    "[verify] estimator (cvar in the bundled scenarios); for a PRISM file: fixed values].",
+    "[verify] estimator (cvar in the bundled scenarios); for a PRISM file: fixed values, or cvar for the "
+    "parameters given a --posterior].",
 )
 @click.option(
     "--alpha",
@@ -192,7 +193,7 @@ def verify(
     scheduler_constrained_deterministic.json, scheduler_max_safety.json, scheduler_min_cost.json.
 
     A PRISM file has no priors: give its parameters values (--q-gen/--q-agg, --param NAME=Q) or a
-    posterior (--posterior NAME=A:B with a risk-measure --estimator).
+    posterior (--posterior NAME=A:B, estimated with --estimator, CVaR by default).
 
     Exit codes: 0 holds (or nothing to decide), 1 violated, 3 inconclusive, 2 bad input, 4 certificate
     disagreement or Storm failure.

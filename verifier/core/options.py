@@ -39,6 +39,7 @@ ENGINES = ("numpy", "pgmpy")
 # what `export` writes: Storm's DRN, Graphviz dot, PRISM's explicit files (.tra, .lab, .sta, rewards)
 EXPORT_FORMATS = ("drn", "dot", "prism-explicit")
 
+DEFAULT_ESTIMATOR = "cvar"  # the scenarios' risk measure; also a PRISM file's, where --posterior gives priors
 DEFAULT_ALPHA = 0.25  # the paper's upper-tail level of VaR / CVaR
 DEFAULT_EPSILON = 0.01  # worst case = the (1 - epsilon) quantile
 DEFAULT_THRESHOLD = 0.99  # p of P>=p [!crash U goal] where neither scenario nor option gives one

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from twinguard.verifier.core import risk
 from twinguard.verifier.core.errors import UsageError
-from twinguard.verifier.core.options import DEFAULT_ALPHA, DEFAULT_EPSILON, ROBUST
+from twinguard.verifier.core.options import DEFAULT_ALPHA, DEFAULT_EPSILON, DEFAULT_ESTIMATOR, ROBUST
 
 
 def estimates_for(
@@ -21,10 +21,10 @@ def estimates_for(
 ) -> dict[str, dict]:
     """Per parameter: its value, how it was obtained, the level, the prior and the posterior. Without
     a scenario (a PRISM file, named ``source``) there are no priors, and the default estimator is
-    ``fixed``."""
+    ``fixed`` -- or, where posteriors are given, the scenarios' default (CVaR)."""
     fixed, posteriors = fixed or {}, posteriors or {}
     settings = scenario.verify if scenario else None
-    estimator = estimator or (settings.estimator if settings else "fixed")
+    estimator = estimator or (settings.estimator if settings else (DEFAULT_ESTIMATOR if posteriors else "fixed"))
     alpha = alpha if alpha is not None else (settings.alpha if settings else DEFAULT_ALPHA)
     epsilon = epsilon if epsilon is not None else (settings.epsilon if settings else DEFAULT_EPSILON)
     unknown = sorted((set(fixed) | set(posteriors)) - set(parameters))

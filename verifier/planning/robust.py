@@ -216,6 +216,7 @@ def lifted_bounds(
     the proven bounds (None: not proven) and the chain's size."""
     chain = storm.parametric_chain(built.model, template, choices, start=state)
     reg = storm.region(built.model, box.parameters)
+    engine = storm.engine_for(built)
     spec = checker.spec
     cost_formula = f"{spec.cost}=? [ {spec.finish} ]"
     s, c = bounds["safety"], bounds["cost"]
@@ -228,6 +229,7 @@ def lifted_bounds(
             upper=against,
             bound=(1.0 - s.lower) if against else (1.0 - s.upper),
             precision=precision,
+            engine=engine,
         )
         safety = (
             None
@@ -245,6 +247,7 @@ def lifted_bounds(
             upper=not against,
             bound=s.lower if against else s.upper,
             precision=precision,
+            engine=engine,
         )
     cost = None
     if math.isfinite(c.upper if against else c.lower):
@@ -256,8 +259,9 @@ def lifted_bounds(
             upper=against,
             bound=c.upper if against else c.lower,
             precision=precision,
+            engine=engine,
         )
-    return {"safety": safety, "cost": cost, "chain_states": chain.nr_states}
+    return {"safety": safety, "cost": cost, "chain_states": chain.nr_states, "engine": storm.engine_name(engine)}
 
 
 def certify_rows(
@@ -300,7 +304,11 @@ def certify_rows(
     ok = at_most(s_lower, ws["upper"]) and at_least(c_upper, wc["lower"]) and at_most(vi_safety.lower, ws["upper"])
     out = {
         "chain_states": lifted["chain_states"],
-        "engine": "parameter lifting (stormpy.pars.verify, PLA)",
+        "engine": (
+            "parameter lifting (stormpy.pars.verify, PLA)"
+            if lifted["engine"] == "parameter lifting"
+            else "robust parameter lifting (stormpy.pars.verify, ROBUST_PLA: transitions on several parameters)"
+        ),
         "worst_case_safety": safety.as_dict(),
         "worst_case_cost": cost.as_dict(),
         "value_iteration": {"safety": vi_safety.as_dict(), "cost": vi_cost.as_dict()},

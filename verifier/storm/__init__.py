@@ -64,7 +64,7 @@ from ._export import dot_text, drn_text, explicit_texts, load_drn
 from ._functions import EntryFunctions, origin
 from ._interval import interval_mdp, robust_check
 from ._isolate import run_isolated, run_with_timeout
-from ._lifting import Extremum, extremum, parametric_chain, prove, region, set_choices
+from ._lifting import Extremum, engine_for, engine_name, extremum, parametric_chain, prove, region, set_choices
 from ._model import BuiltModel, build, check_structure_defined, with_initial_state
 from ._multi import WeightedSum, multi_value
 from ._program import (
@@ -125,6 +125,8 @@ __all__ = [
     "set_choices",
     "parametric_chain",
     "prove",
+    "engine_for",
+    "engine_name",
     "extremum",
     "interval_mdp",
     "EXPORT_FORMATS",

@@ -9,8 +9,12 @@ proven (or the bound is given up). Storm requires a graph-preserving region that
 parameter: endpoints strictly inside (0, 1), checked here before Storm sees them.
 
 Measured limits (stormpy 2.0, notes/stormpy-2.0-cookbook.md §8): the ROBUST_PARAMETER_LIFTING engine
-fails on chains above ~200 states, so the default engine is used; a check of the paper's 3,266-state
-chain takes about a second per direction on this machine.
+failed on some chains above ~200 states, so the default engine is used; a check of the paper's
+3,266-state chain takes about a second per direction on this machine. The default engine cannot
+tell that a region preserves the graph when a transition depends on several parameters
+(``q_a*(1 - q_b)``: "requires a well-defined, graph-preserving region" even strictly inside (0, 1));
+such a model's chains are proven by robust parameter lifting (:func:`engine_for`), which needs no
+graph preservation (and took 0.1 s on a 1,335-state chain of the bundled rover).
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ import numpy as np
 import stormpy
 import stormpy.pars
 
-from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.errors import TwinguardError, UsageError
 
 from ._calls import call
 from ._check import scheduler_choice
@@ -93,16 +97,44 @@ def parametric_chain(pmdp, template, choices: np.ndarray, start: int | None = No
         pmdp.set_initial_states(bits(pmdp.nr_states, [int(s) for s in saved]))
 
 
-def prove(chain, formula: str, program, reg, *, upper: bool, bound: float, precision: float = 1e-6) -> float | None:
+PLA = stormpy.pars.RegionCheckEngine.PARAMETER_LIFTING
+ROBUST_PLA = stormpy.pars.RegionCheckEngine.ROBUST_PARAMETER_LIFTING
+
+
+def engine_for(built) -> object:
+    """The lifting engine for ``built``'s chains (module docstring): PLA, or robust PLA where an
+    entry depends on several parameters."""
+    fns = built.functions()
+    several = any(p is None or len(p.variables()) > 1 for p in fns.functions)
+    return ROBUST_PLA if several else PLA
+
+
+def engine_name(engine) -> str:
+    return "robust parameter lifting" if engine == ROBUST_PLA else "parameter lifting"
+
+
+def prove(
+    chain, formula: str, program, reg, *, upper: bool, bound: float, precision: float = 1e-6, engine=PLA
+) -> float | None:
     """The tightest of ``bound`` moved outwards by SLACKS x precision (relative) that parameter
     lifting proves for every valuation of ``reg`` (``formula`` <= it when ``upper``, >= it
-    otherwise); None when none is proven. One lifting of the whole region per attempt, no refinement."""
+    otherwise); None when none is proven. One lifting of the whole region per attempt, no refinement.
+    Robust parameter lifting fails on some chains (stormpy 2.0: ``IndexError: map::at``); such a
+    bound is not proven (None), and the caller's own sound bound stands."""
     for k in SLACKS:
         slack = k * precision * max(abs(bound), 1e-12) + 1e-15
         b = bound + slack if upper else max(0.0, bound - slack)
         text = formula.replace("=?", f"{'<=' if upper else '>='}{b!r}", 1)
         p = call(stormpy.parse_property, text, program, what=f"parsing {text}")
-        if call(stormpy.pars.verify, chain, p, region=reg, what=f"proving {text} over the region"):
+        try:
+            proven = call(
+                stormpy.pars.verify, chain, p, region=reg, region_engine=engine, what=f"proving {text} over the region"
+            )
+        except (IndexError, TwinguardError):
+            if engine != ROBUST_PLA:
+                raise
+            return None
+        if proven:
             return b
         if not upper and b == 0.0:
             return None
