@@ -10,6 +10,7 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from twinguard.generator.twin import Twin, parse_twin
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.files import prepare_run_folder, write_bytes, write_text
 from twinguard.verifier.core.missionlog import read_log
@@ -18,10 +19,28 @@ from twinguard.verifier.core.runs import json_safe
 from twinguard.verifier.monitor import Mission, MissionModel
 from twinguard.verifier.monitor.series import log_name, mission_entry, statistics
 
+from ._tomlout import dumps
 from .cluster import Failure, Progress
 from .worker import Job, adopt, fly
 
 TIMINGS = "timings.json"  # wall-clock figures of a campaign folder (campaign.json has none)
+TWIN = "twin.toml"  # a twin campaign's twin, as its missions fly it (the model's absolute path)
+
+
+def twin_file(twin: Twin, folder: Path) -> Twin:
+    """The twin written into a campaign folder (``twin.toml``: its settings, the model's absolute
+    path) and loaded back from there: what the driver and every worker fly, whatever file or
+    options it came from. An existing ``twin.toml`` must hold the same twin (a resumed campaign)."""
+    text = f"# twinguard campaign: the twin of {twin.prism}\n" + dumps(twin.to_data())
+    path = folder / TWIN
+    if path.exists() and path.read_text(encoding="utf-8") != text:
+        raise UsageError(
+            f"{path} holds another twin than this campaign's",
+            hint="resume with the same model and options, or use a new --out",
+        )
+    if not path.exists():
+        write_text(path, text)
+    return parse_twin(text, str(path))
 
 
 class Campaign:
@@ -41,8 +60,13 @@ class Campaign:
     ):
         if runs < 1:
             raise UsageError(f"--runs must be at least 1, got {runs}")
-        self.scenario, self.runs, self.seed0, self.key = scenario, runs, seed0, key
-        self.out_dir = prepare_run_folder(Path(out_dir), "campaign", force=force, inputs=(scenario.path,))
+        self.runs, self.seed0, self.key = runs, seed0, key
+        twin = isinstance(scenario, Twin)
+        inputs = tuple(p for p in ((scenario.path, scenario.prism) if twin else (scenario.path,)) if p)
+        self.out_dir = prepare_run_folder(Path(out_dir), "campaign", force=force, inputs=inputs)
+        if twin:
+            scenario = twin_file(scenario, self.out_dir)
+        self.scenario = scenario
         self.mm = MissionModel(scenario, self.out_dir, opts.precision, max_states, force=force)
         self.settings = opts.resolve(scenario, self.mm.parameters)
         try:
@@ -55,6 +79,8 @@ class Campaign:
             cwd=os.getcwd(),
             precision=opts.precision,
             max_states=max_states,
+            kind="twin" if twin else "scenario",
+            model_sha256=self.mm.model_sha256 if twin else None,
         )
         self.entries: dict[int, dict] = {}
         self.timings: dict[str, dict] = self._old_timings()

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from twinguard.generator import load_scenario
+from twinguard.generator.twin import Twin, load_twin
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.errors import ScenarioError, TwinguardError, UsageError
 from twinguard.verifier.core.files import prepare_run_folder, write_text
@@ -135,14 +136,20 @@ class SweepResult:
     exit_code: int = 0
 
 
-def configurations(scenario_path: str, axes, out_dir: Path) -> list[tuple[dict, Path]]:
+def configurations(scenario_path: str | Twin, axes, out_dir: Path) -> list[tuple[dict, Path]]:
     """Each configuration's values and its scenario copy in ``out_dir/configs`` (written, or
-    checked to be the same on resume), loaded and validated by the generator."""
-    base = load_scenario(scenario_path)  # the swept scenario itself must be valid
-    try:
-        data = tomllib.loads(Path(base.path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"cannot read the scenario: {e}", file=base.path) from None
+    checked to be the same on resume), loaded and validated by the generator. A PRISM model's
+    twin is swept the same way: its copies are twin files (``constants.N``, ``parameters.q.prior.beta``,
+    ``verify.threshold``, ...), the model named by its absolute path."""
+    if isinstance(scenario_path, Twin):
+        base = scenario_path
+        data = base.to_data()
+    else:
+        base = load_scenario(scenario_path)  # the swept scenario itself must be valid
+        try:
+            data = tomllib.loads(Path(base.path).read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError) as e:
+            raise ScenarioError(f"cannot read the scenario: {e}", file=base.path) from None
     out = []
     for combo in itertools.product(*(vals for _, vals in axes)):
         values = dict(zip((k for k, _ in axes), combo))
@@ -150,7 +157,7 @@ def configurations(scenario_path: str, axes, out_dir: Path) -> list[tuple[dict, 
         for k, v in values.items():
             _set(doc, k, v)
         shown = ", ".join(f"{k} = {json.dumps(v)}" for k, v in values.items())
-        text = f"# twinguard sweep: {base.path} with {shown}\n" + dumps(doc)
+        text = f"# twinguard sweep: {base.path or base.prism} with {shown}\n" + dumps(doc)
         path = out_dir / "configs" / f"{folder_name(values)}.toml"
         if path.exists() and path.read_text(encoding="utf-8") != text:
             raise UsageError(
@@ -163,9 +170,9 @@ def configurations(scenario_path: str, axes, out_dir: Path) -> list[tuple[dict, 
     return out
 
 
-def _load(values: dict, path: Path):
+def _load(values: dict, path: Path, twin: bool = False):
     try:
-        return load_scenario(path)
+        return load_twin(path) if twin else load_scenario(path)
     except TwinguardError as e:
         shown = ", ".join(f"{k}={json.dumps(v)}" for k, v in values.items())
         raise type(e)(
@@ -174,7 +181,7 @@ def _load(values: dict, path: Path):
 
 
 def run_sweep(
-    scenario_path: str,
+    scenario_path: str | Twin,
     axes,
     opts,
     runs: int,
@@ -193,9 +200,11 @@ def run_sweep(
             raise UsageError(f"--{OPTION_OF[key]} fixes the field --set {key} sweeps", hint="drop one of the two")
         if key.startswith("parameters.") and key.endswith(".true") and "true_q" in given:
             raise UsageError(f"a --true-* option fixes the field --set {key} sweeps", hint="drop one of the two")
-    out_dir = prepare_run_folder(Path(out_dir), "sweep", force=force, inputs=(scenario_path,))
+    twin = isinstance(scenario_path, Twin)
+    inputs = tuple(p for p in (scenario_path.path, scenario_path.prism) if p) if twin else (scenario_path,)
+    out_dir = prepare_run_folder(Path(out_dir), "sweep", force=force, inputs=inputs)
     configs = configurations(scenario_path, axes, out_dir)
-    scenarios = [_load(values, path) for values, path in configs]  # every value checked before any work
+    scenarios = [_load(values, path, twin) for values, path in configs]  # every value checked before any work
     campaigns = [
         Campaign(s, opts, runs, seed0, out_dir / path.stem, max_states, force=force, key=f"cfg{i}")
         for i, (s, (_, path)) in enumerate(zip(scenarios, configs))
@@ -213,12 +222,12 @@ def run_sweep(
                 "statistics": stats,
             }
         )
-    first = load_scenario(scenario_path)
+    first = scenario_path if twin else load_scenario(scenario_path)
     doc = {
         "kind": "sweep",
         "schema": schemas.SWEEP,
         "scenario": first.name,
-        "path": str(scenario_path),
+        "path": (first.path or first.prism) if twin else str(scenario_path),
         "axes": [{"field": k, "values": vals} for k, vals in axes],
         "runs": runs,
         "seeds": [seed0, seed0 + runs - 1],

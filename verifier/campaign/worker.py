@@ -65,12 +65,14 @@ class Job:
     settings: MissionSettings  # resolved settings of the campaign, seed included
     log_name: str
     partial: bytes | None = None  # the mission's unfinished log, to continue
+    kind: str = "scenario"  # scenario, or twin: the text is a twin file (its PRISM model beside it)
+    model_sha256: str | None = None  # the model the driver built (a twin's PRISM file must be the same)
 
     @property
     def model_key(self) -> str:
         """The configuration a model is built for: the scenario's text, its path and the build options."""
         h = hashlib.sha256()
-        for part in (self.scenario_text, self.scenario_path, repr(self.precision), repr(self.max_states)):
+        for part in (self.kind, self.scenario_text, self.scenario_path, repr(self.precision), repr(self.max_states)):
             h.update(part.encode())
             h.update(b"\0")
         return h.hexdigest()
@@ -85,6 +87,7 @@ def _scenario(job: Job):
     scenario *file* at its path, so the worker must see that file, with the same bytes (one machine,
     or a shared file system)."""
     from twinguard.generator import parse_scenario
+    from twinguard.generator.twin import parse_twin
 
     path = Path(job.scenario_path)
     if not path.is_absolute() and Path.cwd() != Path(job.cwd):
@@ -106,6 +109,8 @@ def _scenario(job: Job):
             f"the worker sees another version of {job.scenario_path} than the driver",
             hint="do not edit the scenario while a campaign runs; share one file system",
         )
+    if job.kind == "twin":
+        return parse_twin(job.scenario_text, job.scenario_path)
     return parse_scenario(job.scenario_text, job.scenario_path)
 
 
@@ -120,6 +125,12 @@ def model_for(job: Job):
     scenario = _scenario(job)
     work = Path(tempfile.mkdtemp(prefix="twinguard-model-"))
     mm = MissionModel(scenario, work, job.precision, job.max_states)
+    if job.model_sha256 is not None and mm.model_sha256 != job.model_sha256:
+        shutil.rmtree(work, ignore_errors=True)
+        raise UsageError(
+            f"the worker sees another version of the model {mm.prism} than the driver",
+            hint="do not edit the model while a campaign runs; share one file system",
+        )
     _models[key] = (mm, work)
     while len(_models) > KEEP_MODELS:
         _, (_, old) = _models.popitem(last=False)

@@ -11,11 +11,12 @@ import click
 
 from twinguard.verifier.core.runs import json_safe, run_folder
 
-from ._common import force_option, guarded, load, max_states_option
+from ._common import force_option, guarded, max_states_option
 from ._format import campaign_table
 from ._main import main
 from ._monitor_options import build_monitor_options, monitor_options
 from ._progress import output_options, progress, warn
+from ._twin_options import target_options, twin_options
 
 
 def _cluster_options(f):
@@ -78,8 +79,9 @@ def _notes(results) -> None:
 
 
 @main.command()
-@click.argument("scenario", required=False)
+@click.argument("scenario", required=False, metavar="[SCENARIO|MODEL.prism]")
 @monitor_options
+@twin_options
 @click.option("--runs", type=click.IntRange(1), default=20, show_default=True, help="Number of missions.")
 @click.option(
     "--seed",
@@ -105,8 +107,9 @@ def _notes(results) -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print campaign.json on stdout.")
 @guarded
 def campaign(scenario, runs, seed0, out_dir, workers, scheduler, max_states, force, html, as_json, **shared):
-    """Fly RUNS seeded missions of SCENARIO on a Dask cluster and report the mean and 95 % confidence
-    intervals of the cost reduction, the goal and crash rates and the final posterior error.
+    """Fly RUNS seeded missions of SCENARIO (or of a PRISM model with its --twin or its options, as
+    monitor takes them) on a Dask cluster and report the mean and 95 % confidence intervals of the
+    cost reduction, the goal and crash rates and the final posterior error.
 
     Each worker builds the model once; every mission's log (mission-seedN.jsonl) and campaign.json
     are the same whatever the number of workers. Re-running with the same --out flies only the
@@ -117,10 +120,12 @@ def campaign(scenario, runs, seed0, out_dir, workers, scheduler, max_states, for
     but some mission raised an alert, 6 unfinished (a mission cut short by --steps, or lost with its
     workers: re-run with the same --out to fly it), 2 bad input, 4 a Storm or certificate failure.
     """
+    from twinguard.verifier.api.mission import mission_target
     from twinguard.verifier.campaign import run_campaign
 
+    target = target_options(shared)
     opts, _ = build_monitor_options(shared, seed=seed0)
-    s = load(scenario)
+    s = mission_target(scenario, **target)
     if out_dir is None:
         out_dir = run_folder(s.name, "campaign")
     cluster = cluster_of(workers, scheduler)
@@ -147,7 +152,7 @@ def campaign(scenario, runs, seed0, out_dir, workers, scheduler, max_states, for
 
 
 @main.command()
-@click.argument("scenario")
+@click.argument("scenario", required=False, metavar="SCENARIO|MODEL.prism")
 @click.option(
     "--set",
     "sets",
@@ -155,9 +160,11 @@ def campaign(scenario, runs, seed0, out_dir, workers, scheduler, max_states, for
     metavar="KEY=V1,V2,...",
     required=True,
     help="A scenario field and the values it takes (repeatable: the grid is every combination), "
-    "e.g. --set failure.cost=1000,3000 --set verify.threshold=0.85,0.9.",
+    "e.g. --set failure.cost=1000,3000 --set verify.threshold=0.85,0.9; a PRISM model's twin fields, "
+    "e.g. --set constants.N=8,12 --set parameters.q_slip.prior.beta=10,20.",
 )
 @monitor_options
+@twin_options
 @click.option("--runs", type=click.IntRange(1), default=20, show_default=True, help="Missions per configuration.")
 @click.option(
     "--seed",
@@ -191,12 +198,16 @@ def sweep(scenario, sets, runs, seed0, out_dir, workers, scheduler, max_states, 
     its goal without alert, 1 some mission crashed, 5 no crash but an alert, 6 unfinished (re-run
     with the same --out), 2 bad input, 4 a Storm or certificate failure.
     """
+    from twinguard.generator.twin import Twin
+    from twinguard.verifier.api.mission import mission_target
     from twinguard.verifier.campaign import parse_sets, run_sweep
 
     axes = parse_sets(sets)
+    target = target_options(shared)
     opts, named = build_monitor_options(shared, seed=seed0)
     named.discard("seed")
-    s = load(scenario)
+    s = mission_target(scenario, **target)
+    swept = s if isinstance(s, Twin) else s.path
     if out_dir is None:
         out_dir = run_folder(s.name, "sweep")
     n = 1
@@ -206,12 +217,12 @@ def sweep(scenario, sets, runs, seed0, out_dir, workers, scheduler, max_states, 
     with _Reporter(n * runs, f"{n} configurations x {runs} missions of {s.name}") as tell:
         if cluster is None:
             result = run_sweep(
-                s.path, axes, opts, runs, seed0, out_dir, max_states, given=named, force=force, tell=tell
+                swept, axes, opts, runs, seed0, out_dir, max_states, given=named, force=force, tell=tell
             )
         else:
             with cluster:
                 result = run_sweep(
-                    s.path,
+                    swept,
                     axes,
                     opts,
                     runs,
