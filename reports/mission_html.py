@@ -37,6 +37,7 @@ def render_mission(run_dir: Path, log: Path, *, html: bool, md: bool) -> list[Pa
     explanations, explained, ex_notes = explanation_section(run_dir, header.get("scenario_context"), draw=html or md)
     notes = notes + fig_notes + ex_notes
     m = _mission_view(log, header, steps, summary)
+    m["policy_tables"] = policy_tables(run_dir, header.get("scenario_context"))
     prism = f"{m['name']}.prism" if m["name"] else None
     listed = files(
         run_dir,
@@ -439,6 +440,33 @@ def _policy_figures(figs, notes, run_dir: Path, scenario: dict | None) -> None:
             f"policy map {what}",
             lambda name, doc=doc: fg.policy_map(doc, scenario, run_dir / FIGURES / name),
         )
+
+
+POLICY_ROWS = 120  # rows of a policy table in the report (the file holds them all)
+
+
+def policy_tables(run_dir: Path, scenario: dict | None) -> list[dict]:
+    """The policy maps of a model that has no map drawing (a PRISM model's twin: no grid), as
+    tables of states and actions: the first POLICY_ROWS states of each map, as stored."""
+    if not scenario or fg.has_map_drawing(scenario):
+        return []
+    out = []
+    for fname, what in (("policy_t0.json", "at the start"), ("policy_final.json", "at the last planned step")):
+        if not (run_dir / fname).is_file():
+            continue
+        doc = load_json(run_dir / fname)
+        variables = list(doc.get("variables") or [])
+        rows = list(doc.get("states") or [])
+        out.append(
+            {
+                "title": f"Policy {what} ({doc.get('objective', '')})",
+                "file": fname,
+                "variables": variables,
+                "rows": rows[:POLICY_ROWS],
+                "more": max(0, len(rows) - POLICY_ROWS),
+            }
+        )
+    return out
 
 
 def _confusion_figure(figs, notes, run_dir: Path) -> None:

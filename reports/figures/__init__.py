@@ -12,7 +12,7 @@ from ._style import label, manoeuvre_colours, save, styled
 from .distributions import betas, pareto, risk_measures
 from .explanation import critical_map
 from .mission import mission_actions, mission_cost, mission_safety
-from .policy_maps import policy_map
+from .policy_maps import has_map_drawing, policy_map
 from .twin import plot_confusion, plot_prediction, plot_state_evolution
 
 __all__ = [
@@ -21,6 +21,7 @@ __all__ = [
     "label",
     "manoeuvre_colours",
     "policy_map",
+    "has_map_drawing",
     "critical_map",
     "betas",
     "pareto",

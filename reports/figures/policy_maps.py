@@ -19,6 +19,11 @@ _ENCOUNTER_KEYS = ("own", "t", "intruder", "z1", "z2")
 
 
 @styled
+def has_map_drawing(scenario: dict | None) -> bool:
+    """Does the scenario kind have a policy map drawing (the UAV's grid, the encounter's bands)?"""
+    return bool(scenario) and scenario.get("model") in (contract.UAV, contract.COLLISION)
+
+
 def policy_map(doc: dict, scenario: dict | None, path, *, title: str | None = None) -> Path | None:
     """The policy map of a run as small multiples; None when the scenario kind has no map drawing
     (a plain PRISM model) or the map lacks the kind's variables."""

@@ -216,9 +216,7 @@ def sweep(scenario, sets, runs, seed0, out_dir, workers, scheduler, max_states, 
     cluster = cluster_of(workers, scheduler)
     with _Reporter(n * runs, f"{n} configurations x {runs} missions of {s.name}") as tell:
         if cluster is None:
-            result = run_sweep(
-                swept, axes, opts, runs, seed0, out_dir, max_states, given=named, force=force, tell=tell
-            )
+            result = run_sweep(swept, axes, opts, runs, seed0, out_dir, max_states, given=named, force=force, tell=tell)
         else:
             with cluster:
                 result = run_sweep(

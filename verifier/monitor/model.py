@@ -58,7 +58,10 @@ class MissionModel:
             spec, substeps = Spec(), (contract.WEAR,)
         self.render_seconds = time.perf_counter() - t0
         self.prism = Path(prism)
-        self.model_sha256 = hashlib.sha256(self.prism.read_bytes()).hexdigest()
+        source = self.prism.read_bytes()
+        self.model_sha256 = hashlib.sha256(source).hexdigest()
+        if self.twin is not None:  # the run folder keeps the model it was flown on, as NAME.prism
+            _keep_copy(source, Path(work_dir) / f"{self.twin.name}.prism", self.prism, force=force)
         self.scenario = scenario
         self.work_dir = Path(work_dir)
         self.spec = spec
@@ -219,6 +222,21 @@ class MissionModel:
         model's own learning rule (:mod:`.steps`): the UAV's panel 1, then panel 2 unless the step
         crashed before panel 2's sub-step; any model's factors, entry by entry."""
         return self.rule.trials(choice, s_next)
+
+
+def _keep_copy(source: bytes, copy: Path, original: Path, *, force: bool) -> None:
+    """``copy`` holds the model's bytes: written where it is missing, refused where it holds other
+    bytes (unless ``force``), left alone where it is the model itself."""
+    if copy.exists() and (copy.resolve() == original.resolve() or copy.read_bytes() == source):
+        return
+    if copy.exists() and not force:
+        raise UsageError(
+            f"{copy} holds another model than {original}",
+            hint="fly into another folder, or pass --force to replace it",
+        )
+    from twinguard.verifier.core.files import write_bytes
+
+    write_bytes(copy, source)
 
 
 class ForeignTruth:
