@@ -6,6 +6,7 @@ tests.cli.test_outputs_unchanged``) and says why in its commit."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import sys
@@ -20,6 +21,9 @@ GOLDEN = Path(__file__).resolve().parent.parent / "golden"
 VERIFY = GOLDEN / "verify_default.json"
 MISSION = GOLDEN / "mission_paper_cvar_seed7.jsonl"
 WALL_CLOCK = ("time", "timings", "created", "versions", "prev", "hash")  # the chain covers the times
+# the header's fields added since the log was recorded (issue 25: the model's SHA-256 and the
+# learning rule of every parameter): checked on their own, the rest of the log unchanged
+ADDED_TO_HEADER = ("model_sha256", "learning")
 
 
 def normalised(obj, out: Path):
@@ -74,7 +78,14 @@ def test_default_verify_report_is_unchanged(tmp_path):
 
 def test_paper_cvar_mission_log_is_unchanged(tmp_path):
     golden = [json.loads(line) for line in MISSION.read_text().splitlines()]
-    assert same(golden, run_mission(tmp_path / "m")) == []
+    got = run_mission(tmp_path / "m")
+    added = {k: got[0].pop(k) for k in ADDED_TO_HEADER if k not in golden[0]}
+    assert same(golden, got) == []
+    if "learning" in added:  # the model's own rule is the paper's conjugate update of both classes
+        assert added["learning"] == {"q_gen": "conjugate", "q_agg": "conjugate"}
+    if "model_sha256" in added:
+        model = tmp_path / "m" / "paper_cvar.prism"
+        assert added["model_sha256"] == hashlib.sha256(model.read_bytes()).hexdigest()
 
 
 if __name__ == "__main__":  # regenerate the recorded outputs
