@@ -2,8 +2,8 @@
 schedulers (README: "Testing your own schedulers").
 
 * Hypothesis strategies (need ``pip install 'twinguard[testing]'``): :func:`scenario_texts`,
-  :func:`scenarios`, :func:`parametric_mdps`, :func:`points`, :func:`boxes`, :func:`regions`,
-  :func:`posteriors`, :func:`schedulers`;
+  :func:`scenarios`, :func:`parametric_mdps`, :func:`product_mdps`, :func:`points`, :func:`boxes`,
+  :func:`regions`, :func:`posteriors`, :func:`schedulers`;
 * the independent reference: :func:`reference_model` (build a model once),
   :func:`reference_evaluation` (a scheduler's safety and expected cost, solved without Storm);
 * assertions: :func:`assert_safety_at_least`, :func:`assert_cost_at_most`,
@@ -21,6 +21,7 @@ from twinguard.verifier.testing import (
     BoxCheck,
     GeneratedMDP,
     Policy,
+    ProductMDP,
     Reference,
     ReferenceModel,
     assert_bounds_contain,
@@ -48,6 +49,7 @@ __all__ = [
     "Reference",
     "Policy",
     "GeneratedMDP",
+    "ProductMDP",
     "assert_safety_at_least",
     "assert_cost_at_most",
     "assert_safety_over_box",

@@ -29,12 +29,14 @@ from .chain import Solution, expected_reward, reach_probability
 from .generated import Choice, GeneratedMDP
 from .models import ModelSource, ReferenceModel, reference_model
 from .policies import Policy, SchedulerLike, as_policy
+from .products import ProductMDP
 from .reference import Reference, reference_evaluation
 
 STRATEGIES = (
     "scenario_texts",
     "scenarios",
     "parametric_mdps",
+    "product_mdps",
     "points",
     "boxes",
     "regions",
@@ -65,6 +67,7 @@ __all__ = [
     "reach_probability",
     "expected_reward",
     "GeneratedMDP",
+    "ProductMDP",
     "Choice",
     "Agreement",
     "BoxCheck",

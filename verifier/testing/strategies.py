@@ -17,6 +17,7 @@ from twinguard.verifier.planning import Box
 
 from .generated import Choice, Distribution, GeneratedMDP
 from .models import ReferenceModel
+from .products import Branch, ProductAction, ProductMDP
 
 try:
     from hypothesis import strategies as st
@@ -234,3 +235,39 @@ def schedulers(
         else:
             out[key] = draw(st.sampled_from(names))
     return out
+
+
+@st.composite
+def product_mdps(
+    draw: st.DrawFn,
+    *,
+    max_states: int = 4,
+    max_actions: int = 2,
+    parameters: Sequence[str] = ("p", "q", "r"),
+    max_factors: int = 2,
+) -> ProductMDP:
+    """A small parametric MDP whose every transition probability is a product of factors ``q`` or
+    ``1 - q`` of distinct parameters (:class:`~twinguard.verifier.testing.products.ProductMDP`):
+    up to ``max_states`` deciding states with 1..``max_actions`` actions each; an action with k
+    parameters (0..``max_factors``) has one branch per outcome vector in {0, 1}^k, each to its own
+    successor (any state, the goal or the crash). Every state is reachable (the first branch of
+    its first action leads on to the next) and at least one action depends on a parameter."""
+    n = draw(st.integers(1, max(1, max_states)))
+    targets = list(range(n + 2))
+    rows = []
+    for s in range(n):
+        acts = []
+        for k in range(draw(st.integers(1, max(1, max_actions)))):
+            most = min(max_factors, len(parameters), (len(targets)).bit_length() - 1)
+            ps = tuple(draw(st.lists(st.sampled_from(list(parameters)), max_size=most, unique=True)))
+            if s == 0 and k == 0 and not ps:
+                ps = (parameters[0],)
+            vs = ProductMDP.outcomes(len(ps))
+            order = draw(st.permutations(targets))
+            if k == 0:  # the first action's first branch moves on: every state is reachable
+                order = [s + 1] + [t for t in order if t != s + 1]
+            succ = order[: len(vs)]
+            branches = tuple(Branch(v, int(t)) for v, t in zip(vs, succ))
+            acts.append(ProductAction(f"a{k}", ps, draw(st.integers(0, 9)), branches))
+        rows.append(tuple(acts))
+    return ProductMDP(n, tuple(rows))
