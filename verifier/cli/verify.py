@@ -6,6 +6,7 @@ import json
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
@@ -43,6 +44,9 @@ from ._common import (
 )
 from ._format import verify_summary
 from ._main import main
+
+if TYPE_CHECKING:
+    from twinguard.generator import Scenario
 
 
 @main.command(short_help="Verify a scenario or a PRISM MDP once: verdict, bounds, certified scheduler, report.")
@@ -223,14 +227,17 @@ def verify(
     opts.progress = _progress.say
     opts.spec_given = any(given(n) for n in ("goal_label", "crash_label", "reward"))
     is_prism = target is not None and Path(target).suffix in PRISM_SUFFIXES
+    subject: Path | Scenario
     if is_prism:
         name, source, scenario = Path(target).stem, target, None
+        subject = Path(target)
         if not Path(target).is_file():
             raise UsageError("no such PRISM file", hint=f"verify {target}")
     else:
         check_scenario_options(opts)
         scenario = load(target)
         name, source = scenario.name, scenario.path
+        subject = scenario
         _check_scenario_values(scenario, opts)
     if opts.state or opts.spec_given:
         _preflight(Path(target) if is_prism else None, scenario, opts, max_states=max_states, time_limit=time_limit)
@@ -240,13 +247,13 @@ def verify(
             fn,
             *args,
             what=f"verifying {target if is_prism else name}",
-            file=str(target) if is_prism else scenario.path,
+            file=str(source),
             max_states=max_states,
             time_limit=time_limit,
         )
 
     with run_folder_scope(out_dir or run_folder(name), "verify", force=force, inputs=(source,)) as out:
-        result = run_verification(Path(target) if is_prism else scenario, opts, runner=runner)
+        result = run_verification(subject, opts, runner=runner)
         paths = result.write(out, html=html, force=force, progress=opts.say)
     report = result.verification.report_in(out)
     timings = report.get("timings") or {}

@@ -33,7 +33,7 @@ class MissionLog:
     """Append-only JSON lines, hash-chained (twinguard.verifier.core.missionlog); every record is flushed and
     fsynced before the loop goes on. ``last_hash``: the hash of the log's last record (on resume)."""
 
-    def __init__(self, path: Path, last_hash: str = GENESIS):
+    def __init__(self, path: Path, last_hash: str = GENESIS) -> None:
         self.path = Path(path)
         self.last_hash = last_hash
         self._f = open_append(self.path)  # O_APPEND | O_NOFOLLOW: a symbolic link is refused
@@ -86,7 +86,7 @@ def check_header(
         )
     logged = header.get("settings")
     MissionSettings.from_dict(logged, file=str(path), line=1)
-    diff = settings.differences(logged)
+    diff = settings.differences(logged if isinstance(logged, dict) else {})
     if diff:
         shown = "; ".join(diff)
         raise LogError(

@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,6 +24,10 @@ from .steps import StepRule, Trial
 
 COMMAND = "cannot learn from the model"  # how the learning rule's refusals begin
 
+if TYPE_CHECKING:
+    from twinguard.generator.scenario import Manoeuvre
+    from twinguard.verifier.planning.engine import Engine
+
 
 class MissionModel:
     """Render (a scenario) + parse + build once; the states, actions and outcomes of the mission MDP."""
@@ -35,7 +40,7 @@ class MissionModel:
         max_states: int = DEFAULT_MAX_STATES,
         *,
         force: bool = False,
-    ):
+    ) -> None:
         scenario.check_size(max_states)
         t0 = time.perf_counter()
         self.twin = scenario if isinstance(scenario, Twin) else None
@@ -116,8 +121,8 @@ class MissionModel:
                 hint="start at a state with a decision",
             )
         self.size = self.built.size
-        self._truth: dict[tuple, storm.ModelArrays] = {}
-        self._engine = None
+        self._truth: dict[tuple, storm.ModelArrays | ForeignTruth] = {}
+        self._engine: Engine | None = None
 
     @property
     def learning(self) -> dict[str, str]:
@@ -126,7 +131,7 @@ class MissionModel:
         return self.rule.rules()
 
     @property
-    def engine(self):
+    def engine(self) -> Engine:
         """The planning engine (twinguard.verifier.planning.engine) of this model, built on first use."""
         if self._engine is None:
             from twinguard.verifier.planning.engine import Engine
@@ -142,7 +147,7 @@ class MissionModel:
         """action name -> global choice index at state s."""
         return {self.action_names[c]: c for c in range(self.groups[s], self.groups[s + 1])}
 
-    def manoeuvre_of(self, action: str):
+    def manoeuvre_of(self, action: str) -> Manoeuvre:
         """The manoeuvre an action flies (the generator's exact action table, no name guessing)."""
         entry = self.actions.get(action)
         if entry is None:
@@ -156,7 +161,7 @@ class MissionModel:
         return "goal" if self.goal[s] else ("crash" if self.crash[s] else ("done" if self.done[s] else "flying"))
 
     # -- dynamics --
-    def truth(self, true_q: dict[str, float]):
+    def truth(self, true_q: dict[str, float]) -> storm.ModelArrays | ForeignTruth:
         """The physical asset: the model at the true q, numbered like the parametric model -- or,
         when the scenario's asset has banded damage that its model does not (``true_bands``), that
         asset's own model at its true values (:class:`ForeignTruth`)."""
@@ -178,7 +183,7 @@ class MissionModel:
             self._truth[key] = storm.export_arrays(mdp)
         return self._truth[key]
 
-    def sample(self, truth, choice: int, rng: np.random.Generator) -> int:
+    def sample(self, truth: storm.ModelArrays | ForeignTruth, choice: int, rng: np.random.Generator) -> int:
         """Fly one manoeuvre on the simulated asset: its command, then the panel-2 sub-step."""
         if isinstance(truth, ForeignTruth):
             return truth.sample(self, choice, rng)

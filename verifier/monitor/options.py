@@ -5,11 +5,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 from twinguard.generator import Scenario
 from twinguard.generator.twin import PRISM_KIND
 from twinguard.verifier.core.errors import UsageError, show_names
-from twinguard.verifier.core.missionlog import read_log
+from twinguard.verifier.core.missionlog import has_complete_line, read_log
 from twinguard.verifier.core.options import (
     DEFAULT_CREDIBILITY,
     DEFAULT_FAST_PATH,
@@ -144,13 +145,13 @@ class MonitorOptions:
         return {"source": "simulation", "seed": seed, "true_q": {k: float(true_q[k]) for k in parameters}}
 
 
-def _as_float(x):
+def _as_float(x: Any) -> Any:
     """A number as a float (an int option logs as the float it means); anything else as it is,
     for the settings to refuse."""
     return float(x) if isinstance(x, (int, float)) and not isinstance(x, bool) else x
 
 
-def settings_from_log(path) -> MissionSettings:
+def settings_from_log(path: Path) -> MissionSettings:
     """The settings a log was written with (to resume without repeating the options), validated:
     a bad value is an error naming the log's line and the field."""
     header, _, _, _ = read_log(path)
@@ -192,6 +193,6 @@ def resumed_options(log: Path, opts: MonitorOptions, given: set[str]) -> Monitor
     """The options of a mission resumed from ``log``: those not ``given`` from the log's settings.
     A log that does not exist yet, or holds only a header cut short, has none to give."""
     log = Path(log)
-    if not log.exists() or b"\n" not in log.read_bytes():
+    if not log.exists() or not has_complete_line(log):
         return opts
     return merge_resume_settings(settings_from_log(log), opts, given)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import stormpy
@@ -30,6 +31,10 @@ from twinguard.verifier.core.errors import TwinguardError, UsageError
 
 from ._calls import call
 from ._check import scheduler_choice
+from ._handles import Model, Program, Region, Scheduler
+
+if TYPE_CHECKING:
+    from ._model import BuiltModel
 
 OD = stormpy.logic.OptimizationDirection
 SLACKS = (1.0, 4.0, 32.0, 1024.0)  # multiples of the precision tried to prove the bound
@@ -42,7 +47,7 @@ class Extremum:
     maximum; None when not proven)."""
 
     value: float
-    point: dict
+    point: dict[str, float]
     bound: float | None
     maximise: bool
     seconds: float
@@ -57,7 +62,7 @@ class Extremum:
         }
 
 
-def region(model, box: dict) -> object:
+def region(model: Model, box: dict[str, tuple[float, float]]) -> Region:
     """Storm's region of ``box`` (name -> (lo, hi)) for the parametric ``model``."""
     params = model.collect_all_parameters()
     names = {p.name for p in params}
@@ -71,7 +76,7 @@ def region(model, box: dict) -> object:
     return call(stormpy.pars.parse_region, text, params, what=f"parsing the region {text}")
 
 
-def set_choices(template, choices: np.ndarray):
+def set_choices(template: Scheduler, choices: np.ndarray) -> Scheduler:
     """``template`` (a deterministic Storm scheduler) edited in place to take ``choices`` (the local
     choice per state); returned. Python cannot construct a Storm scheduler, only edit one."""
     chooser = stormpy.models.SchedulerChoice[float]
@@ -81,7 +86,7 @@ def set_choices(template, choices: np.ndarray):
     return template
 
 
-def parametric_chain(pmdp, template, choices: np.ndarray, start: int | None = None):
+def parametric_chain(pmdp: Model, template: Scheduler, choices: np.ndarray, start: int | None = None) -> Model:
     """The parametric DTMC the deterministic scheduler ``choices`` (local choice per state) induces
     on ``pmdp`` from ``start`` (default: its initial state). ``template``: any Storm scheduler of a
     model with pmdp's numbering (an instantiation); it is edited in place (:func:`set_choices`)."""
@@ -101,7 +106,7 @@ PLA = stormpy.pars.RegionCheckEngine.PARAMETER_LIFTING
 ROBUST_PLA = stormpy.pars.RegionCheckEngine.ROBUST_PARAMETER_LIFTING
 
 
-def engine_for(built) -> object:
+def engine_for(built: BuiltModel) -> object:
     """The lifting engine for ``built``'s chains (module docstring): PLA, or robust PLA where an
     entry depends on several parameters."""
     fns = built.functions()
@@ -109,12 +114,20 @@ def engine_for(built) -> object:
     return ROBUST_PLA if several else PLA
 
 
-def engine_name(engine) -> str:
+def engine_name(engine: object) -> str:
     return "robust parameter lifting" if engine == ROBUST_PLA else "parameter lifting"
 
 
 def prove(
-    chain, formula: str, program, reg, *, upper: bool, bound: float, precision: float = 1e-6, engine=PLA
+    chain: Model,
+    formula: str,
+    program: Program,
+    reg: Region,
+    *,
+    upper: bool,
+    bound: float,
+    precision: float = 1e-6,
+    engine: object = PLA,
 ) -> float | None:
     """The tightest of ``bound`` moved outwards by SLACKS x precision (relative) that parameter
     lifting proves for every valuation of ``reg`` (``formula`` <= it when ``upper``, >= it
@@ -141,7 +154,9 @@ def prove(
     return None
 
 
-def extremum(chain, formula: str, program, reg, *, maximise: bool, precision: float = 1e-6) -> Extremum:
+def extremum(
+    chain: Model, formula: str, program: Program, reg: Region, *, maximise: bool, precision: float = 1e-6
+) -> Extremum:
     """The extremum of ``formula`` (``P=? [..]`` or ``R{..}=? [..]``) of a parametric DTMC over
     ``reg``, certified (module docstring)."""
     t0 = time.perf_counter()
@@ -158,7 +173,7 @@ def extremum(chain, formula: str, program, reg, *, maximise: bool, precision: fl
     )
     value = float(v)
     point = {k.name: float(x) for k, x in where.items()}
-    bound = None
+    bound: float | None = None
     for k in SLACKS:
         slack = k * precision * max(abs(value), 1e-12) + 1e-15
         b = value + slack if maximise else max(0.0, value - slack)
