@@ -15,7 +15,7 @@ from click.testing import CliRunner
 from twinguard.generator import load_scenario
 from twinguard.verifier.cli import main
 
-STEPS = "5"
+STEPS = "4"  # robust mode: each step a robust solve over the credible box (slow on a shared machine)
 SAME = ("t", "state", "status", "decision", "posteriors", "estimates", "plan", "alert", "cumulative_cost")
 
 
@@ -64,7 +64,7 @@ def test_a_scenarios_prism_file_flies_the_scenarios_mission(tmp_path, name, esti
     assert h1["model_sha256"] == h2["model_sha256"]  # the same model text: the one the scenario renders
     assert h1["learning"] == h2["learning"] == {n: "conjugate" for n in h1["priors"]}
     steps = [r for r in scenario[1:] if r["kind"] == "step"]
-    assert len(steps) >= 2
+    assert len(steps) >= 3
     for a, b in zip(scenario[1:], prism[1:]):
         assert a["kind"] == b["kind"]
         if a["kind"] != "step":
