@@ -6,9 +6,11 @@ from . import collision, uav  # noqa: F401  (register the model validators)
 from .properties import Settings, read_settings, render_properties, scenario_settings, settings_from_estimates
 from .render import model_files, render_model, write_model, write_model_files
 from .scenario import Scenario, bundled_scenarios, load_scenario, parse_scenario, prior_from_mode
+from .source import MissionSource
 
 __all__ = [
     "Scenario",
+    "MissionSource",
     "load_scenario",
     "parse_scenario",
     "bundled_scenarios",

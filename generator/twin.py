@@ -28,6 +28,7 @@ and an error names the file, the line and the field, as for scenarios::
     [verify]                           # estimator, alpha, epsilon, threshold, credibility
     [monitor]                          # steps, seed, mode, start = "x=0,y=0" (--from-state),
                                        # substeps = [actions that decide nothing], failure_cost
+    [predict]                          # variables = ["x", "y"]: what `twinguard predict` predicts
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -53,13 +55,14 @@ __all__ = ["Twin", "load_twin", "parse_twin", "twin_of_model", "PRISM_KIND"]
 
 PRISM_KIND = "prism"  # a twin's model kind (a scenario's is its template's name)
 NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
-SECTIONS = {"twin", "constants", "labels", "parameters", "verify", "monitor"}
+SECTIONS = {"twin", "constants", "labels", "parameters", "verify", "monitor", "predict"}
+LABELS = ("goal", "crash", "done", "reward")  # [labels]: the label names and the reward
 
 
 @dataclass(frozen=True)
 class Twin:
-    """A parametric PRISM model and its mission settings (module docstring). Quacks like a
-    :class:`~twinguard.generator.Scenario` where the monitor reads one (name, path, parameters with
+    """A parametric PRISM model and its mission settings (module docstring): a
+    :class:`~twinguard.generator.MissionSource`, as a scenario is (name, path, parameters with
     priors, verify and monitor settings, the true values, the report context)."""
 
     name: str
@@ -78,31 +81,16 @@ class Twin:
     start: Mapping[str, int] | None = None  # where the mission starts (None: the model's initial state)
     substeps: tuple[str, ...] = (contract.WEAR,)  # actions of states where nothing is decided
     failure_cost: float | None = None  # the cost of a crash, if the model's reward has one (the summary's split)
+    predict_variables: tuple[str, ...] = ()  # [predict] variables (--variables): none, every variable
 
     model = PRISM_KIND  # the model kind, as a scenario's [scenario] model
-    manoeuvres: tuple = ()
-    laws: Mapping = field(default_factory=dict)
-    spec: Mapping = field(default_factory=dict)
 
-    # -- what the monitor reads of a scenario -------------------------------------------------------
+    # -- what the monitor reads of a mission's source (twinguard.generator.MissionSource) ------------
     def true_values(self) -> dict[str, float]:
         return {n: p.true_value for n, p in self.parameters.items() if p.true_value is not None}
 
-    def truth_scenario(self) -> None:
-        return None
-
-    def law(self, name: str) -> None:
-        return None
-
-    def actions(self) -> dict[str, dict]:
-        return {}
-
     def check_size(self, max_states: int) -> None:
         """Nothing to estimate before the build: the built model is checked against the limit."""
-
-    @property
-    def state_dependent(self) -> bool:
-        return False
 
     def report_context(self) -> dict[str, Any]:
         return {
@@ -135,20 +123,22 @@ class Twin:
         monitor["substeps"] = list(self.substeps)
         if self.failure_cost is not None:
             monitor["failure_cost"] = self.failure_cost
-        v = self.verify
+        vs = self.verify
+        extra = {"predict": {"variables": list(self.predict_variables)}} if self.predict_variables else {}
         return {
             "twin": {"name": self.name, "model": self.prism, "description": self.description},
             "constants": {k: _constant_value(x) for k, x in self.constants.items()},
             "labels": labels,
             "parameters": params,
             "verify": {
-                "estimator": v.estimator,
-                "alpha": v.alpha,
-                "epsilon": v.epsilon,
-                "threshold": v.threshold,
-                "credibility": v.credibility,
+                "estimator": vs.estimator,
+                "alpha": vs.alpha,
+                "epsilon": vs.epsilon,
+                "threshold": vs.threshold,
+                "credibility": vs.credibility,
             },
             "monitor": monitor,
+            **extra,
         }
 
     def digest(self) -> str:
@@ -177,13 +167,19 @@ class Twin:
             old = params.get(n)
             params[n] = Parameter(n, Prior(float(a), float(b)), old.true_value if old else None)
         given = {k: v for k, v in (labels or {}).items() if v is not None}
+        unknown = sorted(set(given) - set(LABELS))
+        if unknown:
+            raise UsageError(f"{', '.join(unknown)} is not a label of a twin", hint=f"labels: {', '.join(LABELS)}")
         return replace(
             self,
             constants={**self.constants, **dict(constants or {})},
             parameters=params,
             fixed=fixed_all,
             start=dict(start) if start else self.start,
-            **given,
+            goal=given.get("goal", self.goal),
+            crash=given.get("crash", self.crash),
+            done=given.get("done", self.done),
+            reward=given.get("reward", self.reward),
         )
 
     @property
@@ -203,13 +199,13 @@ def _constant_value(text: str) -> Any:
     return {"true": True, "false": False}.get(text, text)
 
 
-def twin_of_model(prism: str | Path, *, name: str | None = None) -> Twin:
+def twin_of_model(prism: str | os.PathLike[str], *, name: str | None = None) -> Twin:
     """A twin with nothing but the model: the command line gives the rest."""
     p = Path(prism)
     return Twin(name=name or p.stem, path="", prism=str(p.resolve()))
 
 
-def load_twin(path: str | Path) -> Twin:
+def load_twin(path: str | os.PathLike[str]) -> Twin:
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -271,6 +267,11 @@ def parse_twin(text: str, path: str = "<twin>") -> Twin:
     failure_cost = None
     if "failure_cost" in doc.data.get("monitor", {}):
         failure_cost = doc.number("monitor.failure_cost", lo=0.0, hi=MAX_COST)
+    doc.table("predict", {})
+    doc.check_keys("predict", {"variables"})
+    variables = doc.get("predict.variables", [])
+    if not isinstance(variables, list) or not all(isinstance(v, str) and IDENTIFIER.match(v) for v in variables):
+        raise doc.error("predict.variables", f"must be a list of variable names, got {variables!r}")
     return Twin(
         name=name,
         path=path,
@@ -288,6 +289,7 @@ def parse_twin(text: str, path: str = "<twin>") -> Twin:
         start=start,
         substeps=tuple(substeps),
         failure_cost=failure_cost,
+        predict_variables=tuple(variables),
     )
 
 

@@ -21,7 +21,7 @@ _ENCOUNTER_KEYS = ("own", "t", "intruder", "z1", "z2")
 @styled
 def has_map_drawing(scenario: dict | None) -> bool:
     """Does the scenario kind have a policy map drawing (the UAV's grid, the encounter's bands)?"""
-    return bool(scenario) and scenario.get("model") in (contract.UAV, contract.COLLISION)
+    return scenario is not None and scenario.get("model") in (contract.UAV, contract.COLLISION)
 
 
 def policy_map(doc: dict, scenario: dict | None, path, *, title: str | None = None) -> Path | None:

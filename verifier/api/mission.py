@@ -14,7 +14,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import Any, TypeGuard
 
 from twinguard.generator import Scenario, load_scenario
 from twinguard.generator.twin import Twin, load_twin, twin_of_model
@@ -137,7 +137,7 @@ class MissionResult:
 Target = Scenario | Twin | str | os.PathLike[str]
 
 
-def is_prism(target: object) -> bool:
+def is_prism(target: object) -> TypeGuard[str | os.PathLike[str]]:
     return isinstance(target, (str, os.PathLike)) and Path(target).suffix in PRISM_SUFFIXES
 
 
@@ -180,9 +180,9 @@ def mission_target(
                 hint="give the twin's own model, or the twin alone",
             )
     elif is_prism(target):
-        if not Path(target).is_file():  # type: ignore[arg-type]
+        if not Path(target).is_file():
             raise UsageError(f"no such PRISM file {target}")
-        base = twin_of_model(target)  # type: ignore[arg-type]
+        base = twin_of_model(target)
     else:
         given = [k for k, v in prism_options.items() if v]
         if given:
@@ -191,9 +191,7 @@ def mission_target(
                 hint="give a MODEL.prism (with --twin FILE.toml), or drop them",
             )
         return target if isinstance(target, Scenario) else load_scenario(None if target is None else str(target))
-    pairs = {}
-    for k, v in (posteriors or {}).items():
-        pairs[k] = (v.a, v.b) if isinstance(v, risk.Beta) else tuple(v)  # type: ignore[attr-defined,arg-type]
+    pairs = {k: _prior_pair(k, v) for k, v in (posteriors or {}).items()}
     return base.with_options(
         constants={k: str(v) for k, v in (constants or {}).items()},
         posteriors=pairs,
@@ -201,6 +199,18 @@ def mission_target(
         labels={"goal": goal_label, "crash": crash_label, "done": done_label, "reward": reward},
         start=dict(from_state) if from_state else None,
     )
+
+
+def _prior_pair(name: str, value: object) -> tuple[float, float]:
+    """A prior given to :func:`mission_target`: a ``risk.Beta`` or an (A, B) pair."""
+    if isinstance(value, risk.Beta):
+        return (value.a, value.b)
+    if isinstance(value, (tuple, list)) and len(value) == 2:
+        try:
+            return (float(value[0]), float(value[1]))
+        except (TypeError, ValueError):
+            pass
+    raise UsageError(f"the prior of {name} must be a risk.Beta or an (A, B) pair, got {value!r}")
 
 
 def parameters_of(target: Scenario | Twin) -> list[str]:
@@ -231,7 +241,7 @@ class Mission:
         force: bool = False,
         twin: Twin | str | os.PathLike[str] | None = None,
         **prism_options: Any,
-    ):
+    ) -> None:
         self.scenario = mission_target(scenario, twin=twin, **prism_options)
         where = Path(folder) if folder is not None else Path(tempfile.mkdtemp(prefix="twinguard-mission-"))
         self.folder = prepare_run_folder(where, "monitor", force=force, inputs=inputs_of(self.scenario))

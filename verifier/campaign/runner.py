@@ -28,7 +28,7 @@ from .cluster import Failure, Progress
 from .worker import Job, adopt, fly
 
 if TYPE_CHECKING:
-    from twinguard.generator import Scenario
+    from twinguard.generator import MissionSource
     from twinguard.verifier.monitor import MonitorOptions
 
     from .cluster import Cluster
@@ -58,7 +58,7 @@ class Campaign:
 
     def __init__(
         self,
-        scenario: Scenario,
+        scenario: MissionSource,
         opts: MonitorOptions,
         runs: int,
         seed0: int,
@@ -72,9 +72,9 @@ class Campaign:
             raise UsageError(f"--runs must be at least 1, got {runs}")
         self.runs, self.seed0, self.key = runs, seed0, key
         twin = isinstance(scenario, Twin)
-        inputs = tuple(p for p in ((scenario.path, scenario.prism) if twin else (scenario.path,)) if p)
-        self.out_dir = prepare_run_folder(Path(out_dir), "campaign", force=force, inputs=inputs)
-        if twin:
+        inputs = (scenario.path, scenario.prism) if isinstance(scenario, Twin) else (scenario.path,)
+        self.out_dir = prepare_run_folder(Path(out_dir), "campaign", force=force, inputs=[p for p in inputs if p])
+        if isinstance(scenario, Twin):
             scenario = twin_file(scenario, self.out_dir)
         self.scenario = scenario
         self.mm = MissionModel(scenario, self.out_dir, opts.precision, max_states, force=force)
@@ -247,7 +247,7 @@ def _in_process(campaigns, jobs, on_result, progress: Progress, tell) -> list[Fa
 
 
 def run_campaign(
-    scenario: Scenario,
+    scenario: MissionSource,
     opts: MonitorOptions,
     runs: int,
     seed0: int,

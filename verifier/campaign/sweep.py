@@ -237,7 +237,10 @@ def run_sweep(
         if key.startswith("parameters.") and key.endswith(".true") and "true_q" in given:
             raise UsageError(f"a --true-* option fixes the field --set {key} sweeps", hint="drop one of the two")
     twin = isinstance(scenario_path, Twin)
-    inputs = tuple(p for p in (scenario_path.path, scenario_path.prism) if p) if twin else (scenario_path,)
+    if isinstance(scenario_path, Twin):
+        inputs: tuple[str, ...] = tuple(p for p in (scenario_path.path, scenario_path.prism) if p)
+    else:
+        inputs = (scenario_path,)
     texts = configurations(scenario_path, axes)  # every value checked before anything is written
     out_dir = prepare_run_folder(Path(out_dir), "sweep", force=force, inputs=inputs)
     with contextlib.ExitStack() as held:  # the sweep folder and every configuration's, for the whole sweep
@@ -264,11 +267,12 @@ def run_sweep(
                 }
             )
         first = scenario_path if isinstance(scenario_path, Twin) else load_scenario(scenario_path)
+        shown = (first.path or first.prism) if isinstance(first, Twin) else str(scenario_path)
         doc = {
             "kind": "sweep",
             "schema": schemas.SWEEP,
             "scenario": first.name,
-            "path": (first.path or first.prism) if twin else str(scenario_path),
+            "path": shown,
             "axes": [{"field": k, "values": vals} for k, vals in axes],
             "runs": runs,
             "seeds": [seed0, seed0 + runs - 1],

@@ -15,14 +15,14 @@ from fractions import Fraction
 
 import numpy as np
 
-from twinguard.generator import Scenario
+from twinguard.generator import MissionSource
 from twinguard.verifier.core import risk
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.options import ROBUST
 
 from .settings import MissionSettings
 
-__all__ = ["Learner", "estimates_of", "learning_rules", "priors_of", "update", "level_counts"]
+__all__ = ["Learner", "estimates_of", "point_estimates", "learning_rules", "priors_of", "update", "level_counts"]
 
 PER_STEP = "per_step: the paper's count, one trial a step (1 if the damage changed), not the model's likelihood"
 SENSED = "expected counts: strain sensing, the twin filter's two-slice posterior (exact for exact observations)"
@@ -91,17 +91,27 @@ def estimates_of(
 ) -> dict[str, float]:
     """The risk estimate of every posterior; a growth law's scale is capped (``caps``: parameter ->
     cap / max(growth), so that no level's probability exceeds the law's cap)."""
-    point = "cvar" if settings.estimator == ROBUST else settings.estimator  # robust: plans over the box
-    est = {
-        k: float(risk.estimate(d, point, alpha=settings.alpha, epsilon=settings.epsilon)) for k, d in posteriors.items()
-    }
+    return point_estimates(posteriors, settings.estimator, settings.alpha, settings.epsilon, caps)
+
+
+def point_estimates(
+    posteriors: Mapping[str, risk.Beta],
+    estimator: str,
+    alpha: float,
+    epsilon: float,
+    caps: Mapping[str, float] | None = None,
+) -> dict[str, float]:
+    """:func:`estimates_of` with the estimator's settings given one by one (``predict`` of a
+    twin, which has no mission settings): robust gives its logged point, CVaR's."""
+    point = "cvar" if estimator == ROBUST else estimator  # robust: plans over the box
+    est = {k: float(risk.estimate(d, point, alpha=alpha, epsilon=epsilon)) for k, d in posteriors.items()}
     for k, cap in (caps or {}).items():
         if k in est:
             est[k] = min(est[k], float(cap))
     return est
 
 
-def priors_of(scenario: Scenario, parameters: list[str]) -> dict[str, risk.Beta]:
+def priors_of(scenario: MissionSource, parameters: list[str]) -> dict[str, risk.Beta]:
     return {p: risk.Beta(scenario.parameters[p].prior.alpha, scenario.parameters[p].prior.beta) for p in parameters}
 
 

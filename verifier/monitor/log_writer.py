@@ -8,7 +8,8 @@ import json
 import os
 from pathlib import Path
 
-from twinguard.generator import Scenario
+from twinguard.generator import MissionSource
+from twinguard.generator.twin import Twin
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.errors import LogError
 from twinguard.verifier.core.files import open_append
@@ -19,9 +20,9 @@ from twinguard.verifier.core.tolerances import RECORDED
 from .settings import MissionSettings
 
 
-def scenario_digest(scenario: Scenario) -> str:
+def scenario_digest(scenario: MissionSource) -> str:
     """SHA-256 of the scenario file (of a twin: of its settings, :meth:`Twin.digest`)."""
-    if hasattr(scenario, "digest"):
+    if isinstance(scenario, Twin):
         return scenario.digest()
     try:
         return hashlib.sha256(Path(scenario.path).read_bytes()).hexdigest()
@@ -53,7 +54,7 @@ class MissionLog:
 
 def check_header(
     header: dict,
-    scenario: Scenario,
+    scenario: MissionSource,
     settings: MissionSettings,
     priors: dict,
     path: Path,
@@ -69,7 +70,7 @@ def check_header(
             hint="it was written by an older twinguard: start a new mission (twinguard report still shows it)",
         )
     if header["scenario"]["sha256"] != scenario_digest(scenario):
-        what = "twin (its file or options changed)" if hasattr(scenario, "digest") else "scenario file changed"
+        what = "twin (its file or options changed)" if isinstance(scenario, Twin) else "scenario file changed"
         raise LogError(
             f"the log was written for another version of {header['scenario']['path'] or header['scenario']['name']} "
             f"({what})",

@@ -470,8 +470,8 @@ class Mission:
     def _first(self, state: _State, sensing, emit) -> None:
         """t = 0: the plan under the prior."""
         twin0 = None
-        if sensing is not None:
-            z = dict(zip(("z1", "z2"), self.mm.scenario.damage.initial))
+        if sensing is not None and self.mm.template is not None:  # sensing: a scenario's wing
+            z = dict(zip(("z1", "z2"), self.mm.template.damage.initial))
             # t = 0: the twin is calibrated, its digital state is the known initial damage
             twin0 = {
                 "truth": z,

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from twinguard.generator import Scenario, write_model
+from twinguard.generator import MissionSource, Scenario, write_model
 from twinguard.generator.twin import Twin
 from twinguard.verifier import storm
 from twinguard.verifier.core import contract
@@ -25,6 +25,7 @@ from .steps import StepRule, Trial
 COMMAND = "cannot learn from the model"  # how the learning rule's refusals begin
 
 if TYPE_CHECKING:
+    from twinguard.generator._fields import DamageLaw
     from twinguard.generator.scenario import Manoeuvre
     from twinguard.verifier.planning.engine import Engine
 
@@ -34,7 +35,7 @@ class MissionModel:
 
     def __init__(
         self,
-        scenario: Scenario | Twin,
+        scenario: MissionSource,
         work_dir: Path,
         precision: float = 1e-6,
         max_states: int = DEFAULT_MAX_STATES,
@@ -43,7 +44,9 @@ class MissionModel:
     ) -> None:
         scenario.check_size(max_states)
         t0 = time.perf_counter()
-        self.twin = scenario if isinstance(scenario, Twin) else None
+        # exactly one of the two: a twin's own PRISM file, or a scenario's rendered template
+        self.twin: Twin | None = scenario if isinstance(scenario, Twin) else None
+        self.template: Scenario | None = scenario if isinstance(scenario, Scenario) else None
         if self.twin is not None:
             prism = Path(self.twin.prism)
             self.built: storm.BuiltModel = storm.build(prism, dict(self.twin.all_constants))
@@ -57,17 +60,19 @@ class MissionModel:
                     file=str(prism),
                     hint="raise --max-states to fly it",
                 )
-        else:
-            prism, _ = write_model(scenario, work_dir, force=force)
+        elif self.template is not None:
+            prism, _ = write_model(self.template, work_dir, force=force)
             self.built = storm.build(prism, stochastic_by_construction=True)
             spec, substeps = Spec(), (contract.WEAR,)
+        else:
+            raise TypeError(f"a mission flies a Scenario or a Twin, not {type(scenario).__name__}")
         self.render_seconds = time.perf_counter() - t0
         self.prism = Path(prism)
         source = self.prism.read_bytes()
         self.model_sha256 = hashlib.sha256(source).hexdigest()
         if self.twin is not None:  # the run folder keeps the model it was flown on, as NAME.prism
             _keep_copy(source, Path(work_dir) / f"{self.twin.name}.prism", self.prism, force=force)
-        self.scenario = scenario
+        self.scenario: MissionSource = scenario
         self.work_dir = Path(work_dir)
         self.spec = spec
         self.checker = Checker(self.built.program, self.spec, precision)  # refuses a missing label or reward
@@ -78,9 +83,11 @@ class MissionModel:
         # each class's damage law (state-invariant unless the scenario gives bands or growth), and
         # the cap of every growth law's scale: estimates above it are instantiated at the cap; a
         # twin's parameter is capped where its admissible range ends below 1 (1 - 3*q: at 1/3)
-        self.manoeuvres = {m.name: m for m in scenario.manoeuvres}
-        self.laws = {m.parameter: scenario.law(m.parameter) for m in scenario.manoeuvres}
-        if self.twin is None:
+        template = self.template
+        flown = template.manoeuvres if template is not None else ()
+        self.manoeuvres: dict[str, Manoeuvre] = {m.name: m for m in flown}
+        self.laws: dict[str, DamageLaw] = {m.parameter: template.law(m.parameter) for m in flown if template}
+        if self.template is not None:
             self.caps = {
                 law.name: law.scale_max
                 for law in self.laws.values()
@@ -106,9 +113,10 @@ class MissionModel:
         self.intermediate = self.rule.intermediate
         if self.twin is not None and self.rule.stochastic:  # every instantiation in range is a distribution
             self.built.stochastic_by_construction = True
-        self.actions = scenario.actions()  # action -> its manoeuvre, exactly
-        self.z = tuple(self.variables.index(v) for v in contract.DAMAGE) if self.twin is None else ()
-        self.fail_level = scenario.damage.failure_level if self.twin is None else None
+        # action -> its manoeuvre, exactly (a twin's actions are the model's own: no manoeuvres)
+        self.actions = self.template.actions() if self.template is not None else {}
+        self.z = tuple(self.variables.index(v) for v in contract.DAMAGE) if self.template is not None else ()
+        self.fail_level = self.template.damage.failure_level if self.template is not None else None
         start = self.twin.start if self.twin is not None else None
         self.init = (
             self.built.state_index(dict(start), what="the mission's start (--from-state)")
@@ -165,7 +173,7 @@ class MissionModel:
         """The physical asset: the model at the true q, numbered like the parametric model -- or,
         when the scenario's asset has banded damage that its model does not (``true_bands``), that
         asset's own model at its true values (:class:`ForeignTruth`)."""
-        foreign = self.scenario.truth_scenario()
+        foreign = self.template.truth_scenario() if self.template is not None else None
         if foreign is not None:
             key = ("foreign",) + tuple(sorted(true_q.items()))
             if key not in self._truth:

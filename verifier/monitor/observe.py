@@ -33,10 +33,10 @@ def observation(
     trials = mm.trials(choice, s_next)
     ys = [t.y for t in trials]
     obs: dict = {"from": mm.valuation(s), "action": action, "to": mm.valuation(s_next)}
-    if mm.twin is None:
+    if mm.template is not None:
         m = mm.manoeuvre_of(action)
         obs["parameter"] = m.parameter
-        if mm.scenario.monitor.trials == "per_step":
+        if mm.template.monitor.trials == "per_step":
             obs["trials"] = [int(any(ys))]
         else:
             obs["trials"] = ys
@@ -44,7 +44,7 @@ def observation(
                 obs["trial_parameters"] = [t.parameter for t in trials]
                 if any(t.factor != 1.0 for t in trials):
                     obs["trial_factors"] = [t.factor for t in trials]
-        cost = float(m.cost) + (float(mm.scenario.failure_cost) if mm.crash[s_next] else 0.0)
+        cost = float(m.cost) + (float(mm.template.failure_cost) if mm.crash[s_next] else 0.0)
     else:
         obs["parameter"] = trials[0].parameter if trials else None
         obs["trials"] = ys

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from twinguard.generator import Scenario
+from twinguard.generator import MissionSource
 from twinguard.generator.twin import PRISM_KIND
 from twinguard.verifier.core.errors import UsageError, show_names
 from twinguard.verifier.core.missionlog import has_complete_line, read_log
@@ -46,7 +46,7 @@ class MonitorOptions:
     gap: float | None = None  # the largest logged gap that keeps the fast path
     credibility: float | None = None  # robust: the credible box's posterior mass
 
-    def resolve(self, scenario: Scenario, parameters: list[str]) -> MissionSettings:
+    def resolve(self, scenario: MissionSource, parameters: list[str]) -> MissionSettings:
         """The effective settings: each option given, else the scenario's value (the log's header
         stores them, :meth:`MissionSettings.to_dict`)."""
         v, m = scenario.verify, scenario.monitor
@@ -118,7 +118,7 @@ class MonitorOptions:
         except SettingError as e:  # an option's value: say it as the option
             raise UsageError(f"--{e.setting.replace('_', '-')} {e.message}", hint=e.hint) from None
 
-    def _source(self, scenario: Scenario, parameters: list[str]) -> dict:
+    def _source(self, scenario: MissionSource, parameters: list[str]) -> dict:
         """Where the observations come from: a stream, or a seeded simulation at the true q."""
         seed = self.seed if self.seed is not None else scenario.monitor.seed
         if self.observations is not None:

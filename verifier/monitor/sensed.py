@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from twinguard.verifier.core import risk
+from twinguard.verifier.core.errors import UsageError
 
 from .learning import level_counts
 from .model import MissionModel
@@ -21,12 +22,14 @@ def strain_twin(mm: MissionModel, settings: MissionSettings, folder: Path | None
     where sensors.json keeps the estimator's figures with the log."""
     if settings.sensing != "strain":
         return None
+    if mm.template is None:  # MonitorOptions.resolve refuses it first, naming the option
+        raise UsageError("--sensing strain simulates the UAV wing's strain gauges; a PRISM model's states are observed")
     from twinguard.verifier.core.files import write_text
     from twinguard.verifier.core.runs import cache_dir
     from twinguard.verifier.twin.assimilation import StrainTwin
     from twinguard.verifier.twin.sensors import sensors_document
 
-    sensing = StrainTwin(mm.scenario, cache_dir())
+    sensing = StrainTwin(mm.template, cache_dir())
     if folder is not None:
         doc = sensors_document(sensing.sensor, sensing.confusion.as_dict())
         write_text(folder / "sensors.json", json.dumps(doc) + "\n")
@@ -37,6 +40,9 @@ def sensed_step(mm: MissionModel, sensing, s: int, s_phys: int, decision: str, t
     """Fly the manoeuvre on the physical asset (its randomness ``rng_sim``), sense its wing
     (``rng_sense``), estimate and filter the damage; the next planning state is the position with
     the filtered damage (its MAP). (next physical state, next planning state, observation, twin record)."""
+    scenario = mm.template
+    if scenario is None:
+        raise UsageError("a sensed step flies a scenario's manoeuvre; a PRISM model's states are observed")
     choice = mm.choices(s_phys)[decision]
     nxt_phys = mm.sample(truth, choice, rng_sim)
     i1, i2 = mm.z
@@ -57,7 +63,7 @@ def sensed_step(mm: MissionModel, sensing, s: int, s_phys: int, decision: str, t
         "to": mm.valuation(s_next),
         "parameter": m.parameter,
         **counts,
-        "cost": float(m.cost) + (float(mm.scenario.failure_cost) if crashed else 0.0),
+        "cost": float(m.cost) + (float(scenario.failure_cost) if crashed else 0.0),
     }
     twin_rec = {
         "truth": {"z1": true_levels[0], "z2": true_levels[1]},

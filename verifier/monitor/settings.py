@@ -43,7 +43,7 @@ class SettingError(UsageError):
     """A setting with a value it cannot take: ``setting`` names it, ``message`` says what is wrong
     without naming it (``must be ...``), so that each caller can name it its own way."""
 
-    def __init__(self, setting: str, message: str, hint: str | None = None):
+    def __init__(self, setting: str, message: str, hint: str | None = None) -> None:
         self.setting = setting
         super().__init__(message, field=setting, hint=hint)
 

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from fractions import Fraction
+from typing import Any, NoReturn
 
 import numpy as np
 import scipy.sparse as sp
@@ -60,7 +61,15 @@ class StepRule:
     """The rule of one built model: its sub-step states, each entry's factors, the steps that two
     paths reach (their sums' factors), checked once; then :meth:`trials` of any observed step."""
 
-    def __init__(self, built, structure, done: np.ndarray, substeps: tuple[str, ...], *, command: str):
+    def __init__(
+        self,
+        built: storm.BuiltModel,
+        structure: storm.ModelArrays,
+        done: np.ndarray,
+        substeps: tuple[str, ...],
+        *,
+        command: str,
+    ) -> None:
         self.built = built
         self.names = list(built.parameters)
         self.command = command  # for messages: "twinguard monitor"
@@ -72,9 +81,9 @@ class StepRule:
         sub = np.array([a is None or a in substeps for a in actions], dtype=bool)
         one = np.diff(self.groups) == 1
         first = np.minimum(self.groups[:-1], max(0, len(sub) - 1))
-        self.intermediate = one & (sub[first] if len(sub) else np.zeros(S, bool)) & ~done
+        self.intermediate: np.ndarray = one & (sub[first] if len(sub) else np.zeros(S, bool)) & ~done
         self.done = done
-        self.functions = built.functions() if self.names else None
+        self.functions: storm.EntryFunctions | None = built.functions() if self.names else None
         self.factors: list[Factors | None] = (
             [factor(p) if p is not None else None for p in self.functions.functions] if self.functions else []
         )
@@ -94,8 +103,7 @@ class StepRule:
             bad = np.array([f is None for f in self.factors], dtype=bool)
             hits = np.flatnonzero(live & bad[self.functions.klass])
             if len(hits):
-                e = int(hits[0])
-                self._refuse_entry(e, len(hits))
+                self._refuse_entry(self.functions, int(hits[0]), len(hits))
         # one entry per edge out of a sub-step state (its only choice): S x S, 1 per edge
         inter = self.intermediate
         idx = np.flatnonzero(inter)
@@ -112,7 +120,8 @@ class StepRule:
                     hint=f"e.g. around {storm_state(self.built, int(idx[0]))}; make a choice of the loop a decision",
                 )
         # steps that two or more paths reach: their probability is a sum, which must factor
-        T = (M != 0).astype(np.int64).tocsr()
+        T = sp.csr_matrix(((M.data != 0).astype(np.int64), M.indices, M.indptr), shape=M.shape)
+        T.eliminate_zeros()  # an edge per nonzero entry
         into = sp.diags(inter.astype(np.int64), dtype=np.int64)
         outof = sp.diags((~inter).astype(np.int64), dtype=np.int64)
         total = T @ outof
@@ -125,17 +134,17 @@ class StepRule:
         total = total.tocoo()
         for choice, s_next in zip(total.row[total.data > 1], total.col[total.data > 1]):
             c, s2 = int(choice), int(s_next)
-            f = factor(self._sum(c, s2))
-            if f is None:
+            merged = factor(self._sum(c, s2))
+            if merged is None:
                 self._refuse_sum(c, s2)
-            self.merged[(c, s2)] = f
+            self.merged[(c, s2)] = merged
 
-    def _refuse_entry(self, e: int, count: int) -> None:
+    def _refuse_entry(self, functions: storm.EntryFunctions, e: int, count: int) -> NoReturn:
         row = int(np.searchsorted(self.matrix.indptr, e, side="right") - 1)
         col = int(self.matrix.indices[e])
-        k = int(self.functions.klass[e])
-        p = self.functions.functions[k]
-        shown = p.text(self.names) if p is not None else self.functions.texts[k]
+        k = int(functions.klass[e])
+        p = functions.functions[k]
+        shown = p.text(self.names) if p is not None else functions.texts[k]
         o = storm.origin(self.built, row, col)
         where = _where(o)
         raise UsageError(
@@ -145,7 +154,7 @@ class StepRule:
             hint=_hint(o),
         )
 
-    def _refuse_sum(self, choice: int, s_next: int) -> None:
+    def _refuse_sum(self, choice: int, s_next: int) -> NoReturn:
         o = storm.origin(self.built, choice, s_next)
         o["successor"] = storm_state(self.built, s_next, raw=True)
         raise UsageError(
@@ -158,8 +167,9 @@ class StepRule:
     # -- paths and their probabilities --------------------------------------------------------------
     def paths(self, choice: int, s_next: int) -> list[list[int]]:
         """The entries of every path from ``choice`` to ``s_next`` through sub-step states."""
-        M, out = self.matrix, []
-        stack = [(choice, [])]
+        M = self.matrix
+        out: list[list[int]] = []
+        stack: list[tuple[int, list[int]]] = [(choice, [])]
         while stack:
             row, path = stack.pop()
             for e in range(M.indptr[row], M.indptr[row + 1]):
@@ -194,7 +204,8 @@ class StepRule:
     # -- what a step teaches --------------------------------------------------------------------------
     def trials(self, choice: int, s_next: int) -> list[Trial]:
         """The Bernoulli trials of the step (choice, s_next), in order (module docstring)."""
-        if not self.names:
+        functions = self.functions
+        if functions is None:  # a model without parameters: nothing to learn
             return []
         merged = self.merged.get((choice, s_next))
         if merged is not None:
@@ -204,7 +215,7 @@ class StepRule:
             raise UsageError(f"{self.command}: {storm_state(self.built, s_next)} is not an outcome of that choice")
         out: list[Trial] = []
         for e in paths[0]:
-            f = self.factors[int(self.functions.klass[e])]
+            f = self.factors[int(functions.klass[e])]
             assert f is not None  # checked at start
             out += _trials_of(f, self.names, single=True)
         return out
@@ -229,7 +240,7 @@ class StepRule:
         out = {n: UNLEARNED for n in self.names}
         owner = self._owner()
         live = ~self.done[owner]
-        used = np.unique(self.functions.klass[live]) if self.functions is not None else []
+        used = np.unique(self.functions.klass[live]) if self.functions is not None else np.zeros(0, np.int64)
         every = [self.factors[int(k)] for k in used] + list(self.merged.values())
         for f in every:
             if f is None:
@@ -255,18 +266,18 @@ def _trials_of(f: Factors, names: list[str], *, single: bool) -> list[Trial]:
     return out
 
 
-def storm_state(built, s: int, raw: bool = False):
+def storm_state(built: storm.BuiltModel, s: int, raw: bool = False) -> Any:
     v = built.valuation_of(s)
     return v if raw else "(" + ", ".join(f"{k}={x}" for k, x in v.items()) + ")"
 
 
-def _where(o: dict) -> str:
+def _where(o: dict[str, Any]) -> str:
     show = lambda v: "(" + ", ".join(f"{k}={x}" for k, x in v.items()) + ")"
     action = f"[{o['action']}]" if o.get("action") else "[]"
     return f"from state {show(o['state'])} by {action} to {show(o['successor'])}"
 
 
-def _hint(o: dict) -> str:
+def _hint(o: dict[str, Any]) -> str:
     parts = []
     if o.get("commands"):
         parts.append("command: " + "; ".join(o["commands"]))

@@ -142,7 +142,8 @@ class RobustArrays:
         # products of two or more parameters (multilinear entries): their index sets and matrices
         self.products = [idx for idx, _ in products]
         self.H = [sp.csr_matrix((h, am.indices, am.indptr), shape=(R, S)) for _, h in products]
-        self.corners = _corners(self.lo, self.hi) if self.H else None
+        # the box's corners, where a multilinear entry takes its extremes (none without products)
+        self.corners = _corners(self.lo, self.hi) if self.H else np.zeros((0, len(am.parameters)))
         c0, c1, cp = am.cost
         self.cost0 = np.asarray(c0, dtype=float)
         self.cost1 = [np.where(cp == k, c1, 0.0) for k in range(len(am.parameters))]

@@ -16,7 +16,7 @@ The rewards must be affine in one parameter each.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -77,8 +77,8 @@ class AffineModel:
     state_of: np.ndarray  # int64[choices]
     # polynomial entries (module docstring): their indices, each one's function (an index into
     # ``functions``); none in twinguard's templates
-    poly_entries: np.ndarray | None = None
-    poly_function: np.ndarray | None = None
+    poly_entries: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    poly_function: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     functions: tuple[Polynomial, ...] = ()
     factored: tuple[Factors | None, ...] = ()  # each function's factors (None: it does not factor)
 
@@ -89,7 +89,7 @@ class AffineModel:
 
     @property
     def has_polynomials(self) -> bool:
-        return self.poly_entries is not None and len(self.poly_entries) > 0
+        return len(self.poly_entries) > 0
 
     @property
     def n_states(self) -> int:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from fractions import Fraction
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,6 +24,9 @@ from twinguard.verifier.core.polynomials import Polynomial
 
 from ._arrays import export_arrays
 from ._calls import STORM_ERRORS
+
+if TYPE_CHECKING:
+    from ._model import BuiltModel
 
 # the fractions (in [1/2, 1)) of each parameter's probe scale at the three points: far from the
 # dyadic probes and from each other, different for every parameter (q_a and q_b never coincide)
@@ -113,20 +117,24 @@ def entry_functions(built) -> EntryFunctions:
     return EntryFunctions(names, klass.astype(np.int64), functions, texts, np.asarray(first, dtype=np.int64))
 
 
-def origin(built, row: int, successor: int) -> dict:
+def origin(built: BuiltModel, row: int, successor: int) -> dict[str, Any]:
     """Where an entry comes from, for a message: the state and action of choice ``row``, the
     successor's valuation, the program's command(s) of the choice, and the updates of the command
     that lead to the successor (all of them where they cannot be evaluated)."""
     model = built.model
     state = int(np.searchsorted(np.asarray(model.nondeterministic_choice_indices), row, side="right") - 1)
-    out = {
-        "state": built.valuation_of(state),
-        "successor": built.valuation_of(successor),
+    values = built.valuation_of(state)
+    target = built.valuation_of(successor)
+    commands: list[str] = []
+    updates: list[str] = []
+    out: dict[str, Any] = {
+        "state": values,
+        "successor": target,
         "action": " ".join(sorted(model.choice_labeling.get_labels_of_choice(row)))
         if model.has_choice_labeling()
         else "",
-        "commands": [],
-        "updates": [],
+        "commands": commands,
+        "updates": updates,
     }
     try:
         ids = set(model.choice_origins.as_prism_choice_origins().get_command_set(row))
@@ -134,8 +142,6 @@ def origin(built, row: int, successor: int) -> dict:
     except (*STORM_ERRORS, AttributeError):
         return out
     em = flat.expression_manager
-    values = out["state"]
-    target = out["successor"]
     bools = {v.name for v in flat.global_boolean_variables} | {
         v.name for m in flat.modules for v in m.boolean_variables
     }
@@ -148,7 +154,7 @@ def origin(built, row: int, successor: int) -> dict:
         for command in module.commands:
             if command.global_index not in ids:
                 continue
-            out["commands"].append(" ".join(str(command).split()))
+            commands.append(" ".join(str(command).split()))
             for update in command.updates:
                 try:
                     after = dict(values)
@@ -161,7 +167,7 @@ def origin(built, row: int, successor: int) -> dict:
                 except (*STORM_ERRORS, ValueError):
                     leads = True
                 if leads:
-                    out["updates"].append(" ".join(str(update).split()))
+                    updates.append(" ".join(str(update).split()))
     return out
 
 

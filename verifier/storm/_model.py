@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import stormpy
@@ -38,6 +38,9 @@ from ._ranges import parameter_ranges
 from ._ranges import probe as probe_between
 from ._rewards import check_finite, with_zero_rewards
 
+if TYPE_CHECKING:
+    from ._functions import EntryFunctions
+
 C = stormpy.RationalFunctionCoefficient
 
 
@@ -60,7 +63,7 @@ class BuiltModel:
     ranges: dict = field(default_factory=dict)
     _table: np.ndarray | None = field(default=None, repr=False)
     _index: dict[tuple[int, ...], int] = field(default_factory=dict, repr=False)
-    _functions: object = field(default=None, repr=False)
+    _functions: EntryFunctions | None = field(default=None, repr=False)
 
     @property
     def is_parametric(self) -> bool:
@@ -122,7 +125,7 @@ class BuiltModel:
             return mdp
         return stormpy.transformations.set_state_valuations(mdp, self.model.state_valuations)
 
-    def functions(self):
+    def functions(self) -> EntryFunctions:
         """The exact function of every matrix entry (storm._functions.EntryFunctions), read once."""
         if self._functions is None:
             from ._functions import entry_functions
