@@ -32,6 +32,7 @@ WRITTEN = {
     schemas.POLICY_MAP,
     schemas.MISSION_LOG,
     schemas.PREDICTION,
+    schemas.MODEL_PREDICTION,
     schemas.SENSORS,
     schemas.CAMPAIGN,
     schemas.SWEEP,

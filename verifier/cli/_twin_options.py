@@ -16,7 +16,21 @@ NAMES = ("twin", "consts", "posteriors", "params", "goal_label", "crash_label", 
 
 def twin_options(f):
     """The PRISM model's options (module docstring)."""
-    opts = [
+    for o in reversed(_options()):
+        f = o(f)
+    return f
+
+
+def twin_options_but_param(f):
+    """The PRISM model's options but ``--param``, for a command that has its own (``predict``'s
+    ``--param NAME=Q`` fixes a parameter, as it does for a PRISM model)."""
+    for o in reversed([o for name, o in zip(NAMES, _options()) if name != "params"]):
+        f = o(f)
+    return f
+
+
+def _options() -> list:
+    return [
         click.option(
             "--twin",
             "twin",
@@ -53,9 +67,6 @@ def twin_options(f):
             help="Where the mission starts (variables left out keep their initial value).",
         ),
     ]
-    for o in reversed(opts):
-        f = o(f)
-    return f
 
 
 def target_options(raw: dict) -> dict:

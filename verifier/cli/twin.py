@@ -28,6 +28,18 @@ from ._common import (
     run_folder_scope,
 )
 from ._main import main
+from ._twin_options import twin_options_but_param
+
+# the PRISM model's options of `predict` (--param is q_options' own), for a scenario's refusal
+PRISM_FLAGS = {
+    "consts": "--const",
+    "posteriors": "--posterior",
+    "goal_label": "--goal-label",
+    "crash_label": "--crash-label",
+    "done_label": "--done-label",
+    "reward": "--reward",
+    "from_state": "--from-state",
+}
 
 
 @main.command(short_help="The strain sensors' confusion matrix and the state estimator's accuracy.")
@@ -107,7 +119,7 @@ def belief_items(values: tuple[str, ...]) -> list[tuple[int, int, float]]:
 
 
 @main.command(short_help="Predict the digital state's distribution under the current policy.")
-@click.argument("scenario", required=False)
+@click.argument("scenario", required=False, metavar="[SCENARIO|MODEL.prism]")
 @click.option("--horizon", type=click.IntRange(0), default=70, show_default=True, help="Steps to predict.")
 @click.option("--times", help="Times of the heatmaps, comma separated [default: 0, horizon/2, horizon].")
 @click.option(
@@ -118,6 +130,12 @@ def belief_items(values: tuple[str, ...]) -> list[tuple[int, int, float]]:
     help="Initial digital-state distribution (repeatable) [default: the scenario's initial damage].",
 )
 @q_options
+@twin_options_but_param
+@click.option(
+    "--variables",
+    metavar="VAR,...",
+    help="A PRISM model's variables to predict [default: the twin file's [predict] variables, else all].",
+)
 @click.option(
     "--engine",
     type=click.Choice(ENGINES),
@@ -134,16 +152,63 @@ def belief_items(values: tuple[str, ...]) -> list[tuple[int, int, float]]:
 @json_option("Print prediction.json on stdout.")
 @_progress.output_options
 @guarded
-def predict(scenario, horizon, times, beliefs, q_gen, q_agg, params, engine, out_dir, max_states, force, as_json):
+def predict(
+    scenario,
+    horizon,
+    times,
+    beliefs,
+    q_gen,
+    q_agg,
+    params,
+    variables,
+    engine,
+    out_dir,
+    max_states,
+    force,
+    as_json,
+    **shared,
+):
     """Propagate the digital state's distribution HORIZON steps ahead under the current policy (the
     min expected cost scheduler at q; default q: the scenario's estimator of its priors). The
     options take q in [0, 1] as verify does; the prediction itself needs q strictly inside (0, 1).
 
     The paper's figure: twinguard predict paper_map --belief 0,0=0.75 --belief 0,1=0.25 --q-gen 0.02 --q-agg 0.10
 
+    A PRISM model (MODEL.prism, with its --twin FILE.toml or the options verify takes for a PRISM
+    file) predicts the distribution of the --variables it names, its goal and crash probabilities
+    and the expected trials of each parameter, one mission step at a time from --from-state, at
+    the estimates of the priors (--posterior NAME=A:B) or the values --param fixes.
+
     Exit codes: 0 done, 2 bad input.
     """
     import numpy as np
+
+    from twinguard.verifier.api.mission import is_prism
+
+    if is_prism(scenario) or shared.get("twin") is not None:
+        from ._predict_model import predict_model
+
+        return predict_model(
+            scenario,
+            shared,
+            q_gen=q_gen,
+            q_agg=q_agg,
+            params=params,
+            variables=variables,
+            horizon=horizon,
+            times=_times(times, horizon),
+            scenario_only={"beliefs": beliefs, "engine": engine != "numpy"},
+            out_dir=out_dir,
+            max_states=max_states,
+            force=force,
+            as_json=as_json,
+        )
+    given = [flag for key, flag in PRISM_FLAGS.items() if shared.get(key)] + (["--variables"] if variables else [])
+    if given:
+        raise UsageError(
+            f"{', '.join(given)} are for a PRISM model; a scenario fixes them itself",
+            hint="give a MODEL.prism (with --twin FILE.toml), or drop them",
+        )
 
     from twinguard.reports import plot_prediction
     from twinguard.verifier.planning import estimates_for

@@ -9,6 +9,7 @@ POLICY_MAP = "twinguard.policy-map/1"  # policy_map.json, policy_t0.json ...: ev
 MISSION_LOG = "twinguard.mission-log/2"  # mission.jsonl of `twinguard monitor`: hash-chained records
 MISSION_LOG_1 = "twinguard.mission-log/1"  # the same without the hash chain (read, never resumed)
 PREDICTION = "twinguard.prediction/1"  # prediction.json of `twinguard predict`
+MODEL_PREDICTION = "twinguard.model-prediction/1"  # prediction.json of `twinguard predict MODEL.prism`
 SENSORS = "twinguard.sensors/1"  # sensors.json of `twinguard sensors`: the confusion model
 CAMPAIGN = "twinguard.campaign/1"  # campaign.json of `twinguard campaign`: statistics of missions
 SWEEP = "twinguard.sweep/1"  # sweep.json of `twinguard sweep`: one campaign per configuration
