@@ -79,6 +79,28 @@ def test_every_logged_step_reverified_from_scratch_is_within_its_bounds(flown, t
         assert _within(plan["max_safety"], results["max_safety"]), r["t"]
 
 
+def test_explain_any_logged_step_of_the_rovers_mission(flown, tmp_path):
+    """``explain RUN_DIR --step T`` on a twin's mission folder: the model built with the twin's
+    constants and labels from the log's header, at the step's logged state and estimates; the
+    policy's safety within the logged bounds wherever the step was planned from scratch."""
+    log, _ = flown
+    folder = tmp_path / "run"
+    folder.mkdir()
+    for f in log.parent.iterdir():
+        if f.is_file():
+            (folder / f.name).write_bytes(f.read_bytes())
+    rows = [json.loads(line) for line in log.read_text().splitlines()]
+    steps = [r for r in rows if r["kind"] == "step" and r.get("plan")]
+    for r in steps[:2] + steps[-1:]:
+        res = CliRunner().invoke(main, ["explain", str(folder), "--step", str(r["t"]), "--json"])
+        assert res.exit_code == 0, res.output
+        doc = json.loads(res.stdout)
+        assert doc["subject"]["from_state"] == r["state"] and doc["subject"]["estimates"] == r["estimates"]
+        if r["plan"].get("route") != "pipelined":  # the policy flown is the one re-planned (or logged)
+            assert _within(r["plan"]["min_cost_scheduler_safety"], doc["safety"]), r["t"]
+        assert (folder / f"explanation-t{r['t']}.json").is_file()
+
+
 def test_a_campaign_of_the_rover_on_two_workers_gives_its_statistics(tmp_path):
     out = tmp_path / "campaign"
     args = ["campaign", str(ROVER), "--twin", str(TWIN), *SMALL, "--runs", "3", "--workers", "2"]

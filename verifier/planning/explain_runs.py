@@ -207,10 +207,12 @@ def explain_mission_step(
     threshold = (header.get("settings") or {}).get("threshold", plan.get("threshold"))
     if isinstance(threshold, bool) or not isinstance(threshold, (int, float)):
         raise UsageError(f"{log}: the log's settings name no threshold", hint="explain a log twinguard monitor wrote")
-    built = storm.build(prism, values=estimates)
+    constants, labels = _twin_settings(header.get("twin"), log)
+    built = storm.build(prism, constants, values=estimates)
     start = built.state_index(rec["state"], what=f"{log}: step t={t}: state")
     storm.with_initial_state(built.model, start)
-    checker = Checker(built.program, _spec_of(built.program, None, None), precision)
+    spec = _spec_of(built.program, None, None) if labels is None else _twin_spec(built.program, labels)
+    checker = Checker(built.program, spec, precision)
     em = ExplainModel.of(built, built.model, checker)
     got = _logged_map(run_dir, t, em, built)
     max_safety = None
@@ -229,6 +231,39 @@ def explain_mission_step(
         "logged": {k: plan.get(k) for k in ("policy", "route", "verdict", "safety")},
     }
     return explain(em, probs, float(threshold), subject=subject, k=k, max_safety=max_safety)
+
+
+def _twin_settings(twin: object, log: Path) -> tuple[dict[str, str], dict[str, str | None] | None]:
+    """What a PRISM model's mission was built with, from its log's header (``twin``: the twin's
+    settings, :meth:`twinguard.generator.twin.Twin.to_data`): the constants and the fixed
+    parameters as the build defines them, and the labels and reward; ({}, None) for a scenario's."""
+    if twin is None:
+        return {}, None
+    if not isinstance(twin, dict):
+        raise UsageError(f"{log}: the header's twin is not a table", hint="explain a log twinguard monitor wrote")
+    constants: dict[str, str] = {}
+    for k, v in (twin.get("constants") or {}).items():
+        constants[str(k)] = (
+            ("true" if v else "false") if isinstance(v, bool) else (str(v) if isinstance(v, int) else repr(float(v)))
+        )
+    for k, entry in (twin.get("parameters") or {}).items():
+        if isinstance(entry, dict) and "value" in entry:  # a fixed parameter: substituted like a constant
+            constants[str(k)] = repr(float(entry["value"]))
+    labels = twin.get("labels") or {}
+    return constants, {k: labels.get(k) for k in ("goal", "crash", "done", "reward")}
+
+
+def _twin_spec(program, labels: dict[str, str | None]) -> Spec:
+    """The twin's labels and reward, without ``done`` where the model has no such label (as the
+    monitor flew it)."""
+    base = Spec()
+    spec = Spec(
+        goal=labels["goal"] or base.goal,
+        crash=labels["crash"] or base.crash,
+        reward=labels["reward"] or base.reward,
+        done=labels["done"],
+    )
+    return spec if not spec.done or program.has_label(spec.done) else spec.without_done()
 
 
 def _replanned(em: ExplainModel, checker: Checker, plan: dict, threshold: float, t: int):
