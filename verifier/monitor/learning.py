@@ -121,7 +121,8 @@ def update(posteriors: dict[str, risk.Beta], obs: dict) -> dict[str, risk.Beta]:
     A state-dependent class names the parameter of each trial (``trial_parameters``: the band the
     panel was in before the step) and, for a growth law, its factor g (``trial_factors``): a trial
     of probability g*q counts as Be(a + y, b + g*(w - y)) -- exact for the successes, and for the
-    failures the small-q approximation (1 - g*q) ~ (1 - q)^g; g = 1 is the exact conjugate update."""
+    failures the growth approximation (1 - g*q) ~ (1 - q)^g, g > 1, whose estimates are never below
+    the exact posterior's (:mod:`.steps`); g = 1 is the exact conjugate update."""
     out = dict(posteriors)
     weights = obs.get("trial_weights")
     params = obs.get("trial_parameters")

@@ -15,10 +15,21 @@ Definitions (exact):
 * Where that polynomial is ``c * prod_i q_i^k_i * (1 - g_i q_i)^m_i``
   (:func:`twinguard.verifier.core.polynomials.factor`), the step is ``k_i`` successes and ``m_i``
   failures of each ``q_i``. With ``g_i = 1`` the Beta update Be(a, b) -> Be(a + k, b + m) is
-  exact (conjugate); a failure factor ``1 - g q`` with ``g != 1`` (a growth law's level) is
-  learned by the approximation ``(1 - g q) ~ (1 - q)^g``: it counts g failures (exact for small
-  q, the rule twinguard has always used for growth laws); the log's header names the rule of
-  every parameter. Any other step probability (``1 - q_a - q_b``, ``q^2 + q``, two ways to the same
+  exact (conjugate). A success factor ``g q`` is exact too (the constant g cancels in the
+  posterior). A failure factor ``1 - g q`` with ``g > 1`` (a growth law's level) is learned by the
+  *growth approximation*: the likelihood ``(1 - q)^g`` in place of ``1 - g q``, i.e. it counts g
+  failures, Be(a, b) -> Be(a, b + g) -- the rule twinguard has always used for growth laws; the
+  log's header names the rule of every parameter ("approximate"). What is approximated, and why
+  it is conservative: the approximate posterior is the exact one times the product of
+  ``r(q) = (1 - q)^g / (1 - g q)`` over those failures (normalised); for g > 1, r is increasing on
+  [0, 1/g) (its log-derivative g/(1 - g q) - g/(1 - q) > 0), so the approximate posterior dominates
+  the exact one in the likelihood-ratio order, hence stochastically: its mean, VaR, CVaR, worst
+  case and credible-box ends are never below the exact posterior's, and ``r(q) = 1 + g(g-1)q^2/2 +
+  O(q^3)`` makes them agree to first order in q (``tests/monitor/test_growth_approximation.py``
+  checks both against the exact posterior integrated numerically). The estimates err towards larger
+  q: pessimistic where q is a damage or failure probability (the growth laws' case). For g < 1 the
+  ratio decreases and the estimates would fall below the exact ones: such a factor is refused at
+  start. Any other step probability (``1 - q_a - q_b``, ``q^2 + q``, two ways to the same
   successor whose sum does not factor, a parameter in a denominator, sub-steps that can loop) is
   refused before the mission starts (exit 2), naming the state, the action, the command and the
   updates.
@@ -104,6 +115,10 @@ class StepRule:
             hits = np.flatnonzero(live & bad[self.functions.klass])
             if len(hits):
                 self._refuse_entry(self.functions, int(hits[0]), len(hits))
+            shrink = np.array([f is not None and shrinking(f) is not None for f in self.factors], dtype=bool)
+            hits = np.flatnonzero(live & shrink[self.functions.klass])
+            if len(hits):
+                self._refuse_shrinking(self.functions, int(hits[0]), len(hits))
         # one entry per edge out of a sub-step state (its only choice): S x S, 1 per edge
         inter = self.intermediate
         idx = np.flatnonzero(inter)
@@ -135,8 +150,8 @@ class StepRule:
         for choice, s_next in zip(total.row[total.data > 1], total.col[total.data > 1]):
             c, s2 = int(choice), int(s_next)
             merged = factor(self._sum(c, s2))
-            if merged is None:
-                self._refuse_sum(c, s2)
+            if merged is None or shrinking(merged) is not None:
+                self._refuse_sum(c, s2, shrinks=merged is not None)
             self.merged[(c, s2)] = merged
 
     def _refuse_entry(self, functions: storm.EntryFunctions, e: int, count: int) -> NoReturn:
@@ -154,13 +169,33 @@ class StepRule:
             hint=_hint(o),
         )
 
-    def _refuse_sum(self, choice: int, s_next: int) -> NoReturn:
+    def _refuse_shrinking(self, functions: storm.EntryFunctions, e: int, count: int) -> NoReturn:
+        row = int(np.searchsorted(self.matrix.indptr, e, side="right") - 1)
+        col = int(self.matrix.indices[e])
+        f = self.factors[int(functions.klass[e])]
+        assert f is not None  # only factored entries are checked for shrinking factors
+        i, g = shrinking(f) or (0, Fraction(1))
+        o = storm.origin(self.built, row, col)
+        raise UsageError(
+            f"{self.command}: the transition {_where(o)} has probability {f.polynomial().text(self.names)}, "
+            f"a failure factor 1 - g*{self.names[i]} with g = {float(g):g} < 1: counted as g failures "
+            f"(the growth approximation) it would under-count the failure, so the estimates would be "
+            f"below the exact posterior's ({count} transition(s) of the model are so)",
+            hint=_hint(o, "make g*q a parameter of its own, or write the factor with g >= 1"),
+        )
+
+    def _refuse_sum(self, choice: int, s_next: int, *, shrinks: bool = False) -> NoReturn:
         o = storm.origin(self.built, choice, s_next)
         o["successor"] = storm_state(self.built, s_next, raw=True)
+        why = (
+            "which factors with a failure factor 1 - g*q, g < 1: counted as g failures it would under-count "
+            "the failure (estimates below the exact posterior's)"
+            if shrinks
+            else "which does not factor into c * q^k * (1-q)^m: it cannot be learned from by the Beta update"
+        )
         raise UsageError(
             f"{self.command}: the step {_where(o)} is reached along several paths (updates or sub-steps) "
-            f"whose probabilities add up to {self._sum(choice, s_next).text(self.names)}, which does not "
-            f"factor into c * q^k * (1-q)^m: it cannot be learned from by the Beta update",
+            f"whose probabilities add up to {self._sum(choice, s_next).text(self.names)}, {why}",
             hint=_hint(o),
         )
 
@@ -277,11 +312,20 @@ def _where(o: dict[str, Any]) -> str:
     return f"from state {show(o['state'])} by {action} to {show(o['successor'])}"
 
 
-def _hint(o: dict[str, Any]) -> str:
+def shrinking(f: Factors) -> tuple[int, Fraction] | None:
+    """The first failure factor ``1 - g*q_i`` of ``f`` with g < 1, as (i, g); None if there is none.
+    The growth approximation is conservative for g >= 1 only (module docstring)."""
+    for i, (g, m) in enumerate(zip(f.factors, f.failures)):
+        if m and g < 1:
+            return i, g
+    return None
+
+
+def _hint(o: dict[str, Any], advice: str | None = None) -> str:
     parts = []
     if o.get("commands"):
         parts.append("command: " + "; ".join(o["commands"]))
     if o.get("updates"):
         parts.append("update(s) leading there: " + "; ".join(o["updates"]))
-    parts.append("write each unknown probability as a product of q and 1-q factors (a sub-step per factor)")
+    parts.append(advice or "write each unknown probability as a product of q and 1-q factors (a sub-step per factor)")
     return " -- ".join(parts)
