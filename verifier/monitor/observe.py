@@ -61,10 +61,12 @@ def observation(
 def path_cost(mm: MissionModel, choice: int, s_next: int, estimates: dict[str, float] | None) -> float:
     """The model's reward along the step (module docstring)."""
     q = dict(estimates) if estimates else mm.built.probe()
-    costs = mm.engine.am.costs(q)
     paths = mm.rule.paths(choice, s_next)
+    rows = [_rows_of(mm, choice, path) for path in paths]
+    flat = np.array([r for rs in rows for r in rs], dtype=np.int64)
+    costs = dict(zip(flat.tolist(), mm.engine.am.costs(q, flat).tolist()))  # the rows the paths take only
     if len(paths) == 1:
-        return float(_cost_of(mm, choice, paths[0], costs))
+        return float(sum(costs[r] for r in rows[0]))
     values = [float(q[n]) for n in mm.parameters]
     weights = []
     for path in paths:
@@ -73,9 +75,9 @@ def path_cost(mm: MissionModel, choice: int, s_next: int, estimates: dict[str, f
             w *= mm.rule.entry(e)(values)
         weights.append(w)
     total = sum(weights)
-    return float(sum(w * _cost_of(mm, choice, p, costs) for w, p in zip(weights, paths)) / total)
+    return float(sum(w * sum(costs[r] for r in rs) for w, rs in zip(weights, rows)) / total)
 
 
-def _cost_of(mm: MissionModel, choice: int, path: list[int], costs: np.ndarray) -> float:
-    rows = [choice] + [int(mm.groups[int(mm.rule.matrix.indices[e])]) for e in path[:-1]]
-    return float(sum(costs[r] for r in rows))
+def _rows_of(mm: MissionModel, choice: int, path: list[int]) -> list[int]:
+    """The choices a path of a step takes: the decision's, then each sub-step state's one."""
+    return [choice] + [int(mm.groups[int(mm.rule.matrix.indices[e])]) for e in path[:-1]]

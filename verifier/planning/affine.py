@@ -196,8 +196,12 @@ class AffineModel:
             high[self.poly_entries] = vals.max(axis=0)[self.poly_function]
         return low, high
 
-    def costs(self, q: dict[str, float]) -> np.ndarray:
-        return self._at(self.cost, q)
+    def costs(self, q: dict[str, float], rows: np.ndarray | None = None) -> np.ndarray:
+        """The cost reward per choice at q (only of ``rows``, in their order, where given)."""
+        if rows is None:
+            return self._at(self.cost, q)
+        const, coef, param = self.cost
+        return self._at((const[rows], coef[rows], param[rows]), q)
 
     def step_counts(self, q: dict[str, float]) -> np.ndarray:
         """The "steps" reward per choice at q (a ValueError for a model without it)."""
