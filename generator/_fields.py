@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from twinguard.verifier.core import contract
+from twinguard.verifier.core import contract, options
 
 
 @dataclass(frozen=True)
@@ -92,11 +92,17 @@ class Damage:
 
 @dataclass(frozen=True)
 class VerifySettings:
-    estimator: str = "cvar"
-    alpha: float = 0.25
-    epsilon: float = 0.01
-    threshold: float = 0.99
-    credibility: float = 0.95  # the robust estimator's credible box holds this posterior mass
+    """A scenario's or a twin file's [verify]: each field's default is twinguard's
+    (:mod:`twinguard.verifier.core.options`), the same for scenarios, twin files and PRISM files."""
+
+    estimator: str = options.DEFAULT_ESTIMATOR
+    alpha: float = options.DEFAULT_ALPHA
+    epsilon: float = options.DEFAULT_EPSILON
+    threshold: float = options.DEFAULT_THRESHOLD
+    credibility: float = options.DEFAULT_CREDIBILITY  # the robust estimator's credible box holds this posterior mass
+
+
+VERIFY_DEFAULTS = VerifySettings()  # each [verify] field's default where a file leaves it out
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from typing import Any, TypeVar
 from twinguard.verifier.core.errors import show_names
 from twinguard.verifier.core.options import ESTIMATORS, MODES, SENSING, TRIALS, probability_problem
 
-from ._fields import Damage, DamageLaw, Manoeuvre, MonitorSettings, Parameter, Prior, VerifySettings
+from ._fields import VERIFY_DEFAULTS, Damage, DamageLaw, Manoeuvre, MonitorSettings, Parameter, Prior, VerifySettings
 from ._toml import Doc
 
 # ---------------------------------------------------------------------------------------------
@@ -311,11 +311,13 @@ def _load_verify(doc: Doc) -> VerifySettings:
     doc.table("verify", {})
     doc.check_keys("verify", {"estimator", "alpha", "epsilon", "threshold", "credibility"})
     return VerifySettings(
-        estimator=doc.string("verify.estimator", "cvar", choices=ESTIMATORS),
-        alpha=doc.number("verify.alpha", 0.25, lo=0.0, hi=1.0, lo_open=True),
-        epsilon=doc.number("verify.epsilon", 0.01, lo=0.0, hi=0.5, lo_open=True),  # the upper tail
-        threshold=doc.number("verify.threshold", 0.99, lo=0.0, hi=1.0),
-        credibility=doc.number("verify.credibility", 0.95, lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+        estimator=doc.string("verify.estimator", VERIFY_DEFAULTS.estimator, choices=ESTIMATORS),
+        alpha=doc.number("verify.alpha", VERIFY_DEFAULTS.alpha, lo=0.0, hi=1.0, lo_open=True),
+        epsilon=doc.number("verify.epsilon", VERIFY_DEFAULTS.epsilon, lo=0.0, hi=0.5, lo_open=True),  # the upper tail
+        threshold=doc.number("verify.threshold", VERIFY_DEFAULTS.threshold, lo=0.0, hi=1.0),
+        credibility=doc.number(
+            "verify.credibility", VERIFY_DEFAULTS.credibility, lo=0.0, hi=1.0, lo_open=True, hi_open=True
+        ),
     )
 
 

@@ -26,6 +26,7 @@ and an error names the file, the line and the field, as for scenarios::
     value = 0.1
 
     [verify]                           # estimator, alpha, epsilon, threshold, credibility
+                                       # (left out: twinguard's defaults, core.options: as a scenario's)
     [monitor]                          # steps, seed, mode, start = "x=0,y=0" (--from-state),
                                        # substeps = [actions that decide nothing], failure_cost
     [predict]                          # variables = ["x", "y"]: what `twinguard predict` predicts
@@ -47,7 +48,7 @@ from twinguard.verifier.core import contract
 from twinguard.verifier.core.errors import ScenarioError, UsageError
 from twinguard.verifier.core.options import ESTIMATORS, MODES, probability_problem
 
-from ._fields import MonitorSettings, Parameter, Prior, VerifySettings
+from ._fields import VERIFY_DEFAULTS, MonitorSettings, Parameter, Prior, VerifySettings
 from ._sections import MAX_COST, _load_prior
 from ._toml import IDENTIFIER, Doc
 
@@ -243,11 +244,13 @@ def parse_twin(text: str, path: str = "<twin>") -> Twin:
     done = doc.string("labels.done", contract.DONE)
     params, fixed = _parameters(doc)
     verify = VerifySettings(
-        estimator=doc.string("verify.estimator", "cvar", choices=ESTIMATORS),
-        alpha=doc.number("verify.alpha", 0.25, lo=0.0, hi=1.0, lo_open=True),
-        epsilon=doc.number("verify.epsilon", 0.01, lo=0.0, hi=0.5, lo_open=True),
-        threshold=doc.number("verify.threshold", 0.9, lo=0.0, hi=1.0),
-        credibility=doc.number("verify.credibility", 0.95, lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+        estimator=doc.string("verify.estimator", VERIFY_DEFAULTS.estimator, choices=ESTIMATORS),
+        alpha=doc.number("verify.alpha", VERIFY_DEFAULTS.alpha, lo=0.0, hi=1.0, lo_open=True),
+        epsilon=doc.number("verify.epsilon", VERIFY_DEFAULTS.epsilon, lo=0.0, hi=0.5, lo_open=True),
+        threshold=doc.number("verify.threshold", VERIFY_DEFAULTS.threshold, lo=0.0, hi=1.0),
+        credibility=doc.number(
+            "verify.credibility", VERIFY_DEFAULTS.credibility, lo=0.0, hi=1.0, lo_open=True, hi_open=True
+        ),
     )
     doc.check_keys("verify", {"estimator", "alpha", "epsilon", "threshold", "credibility"})
     doc.table("monitor", {})
