@@ -2,6 +2,7 @@
 
     python benchmarks/monitor.py [--sizes paper,1e5,1e6] [--steps 40 | --steps paper=40,1e5=8,1e6=8]
                                  [--naive-steps 5 | --naive-steps paper=5,1e5=3,1e6=1] [--seed 7]
+                                 [--robust-steps 10 | --robust-steps paper=10,1e5=0,1e6=0]
                                  [--max-states 2000000]
 
 Paths (twinguard.verifier.monitor.plan):
@@ -18,6 +19,12 @@ Paths (twinguard.verifier.monitor.plan):
               when its certificate holds; the Storm call runs after the decision (``background``),
               and the next estimate's (the one a manoeuvre without damage leads to) starts on a
               helper process at the decision, beside this one's: two solves in flight on two cores.
+
+* robust   -- ``estimator="robust"`` (the credible box of the posteriors at every step: the robust
+              value iteration and its parameter-lifting certificate, twinguard.verifier.planning.robust),
+              on the first ``--robust-steps`` steps of the same seed (default 10 at paper scale, none on
+              the grids); another estimator, so it flies its own steps (``same_steps`` is null). Its
+              ``vs_engine`` is its median step over the engine's: the price of a robust step.
 
 The three real missions are ``Mission(...).run()`` with the same seed and true q; the simulation
 draws step t's outcome from (seed, t), so they fly the same steps whenever they decide alike
@@ -75,17 +82,26 @@ from twinguard.verifier.monitor import (  # noqa: E402
     priors_of,
 )
 from twinguard.verifier.planning import Checker  # noqa: E402
+from twinguard.verifier.planning.engine import REUSE_ORDER, WARM_SAFEST  # noqa: E402
 
 PAPER = ROOT / "models" / "paper_cvar.toml"
 GRIDS = {"paper": 10, "1e5": 17, "1e6": 53}  # grid side per size (measured: 35,784 / ~1.07e5 / ~1.0e6)
 DEFAULT_STEPS = {"paper": 40}  # the big sizes: 8 (a Storm call takes seconds there)
 BIG_STEPS = 8
 NAIVE_STEPS = {"paper": 5, "1e5": 3, "1e6": 1}  # a naive step at 1e6 re-parses and rebuilds ~1e6 states
+ROBUST_STEPS = {"paper": 10, "1e5": 0, "1e6": 0}  # a robust step at 1e5 runs parameter lifting on ~1e5 states
 MISSIONS = {
     "baseline": {"planner": "storm"},
     "lean": {"planner": "engine", "fast_path": False},
+    "engine_before": {"planner": "engine"},
     "engine": {"planner": "engine"},
+    "engine_warm_safest": {"planner": "engine"},
 }
+# the engine's certified solves per path (Engine.set_warm: reuse_order, safest): before issue 26's
+# item 1 (every chain ordered afresh, the first safest solve from Storm), the default, and the
+# first safest solve warm-started from the min-cost policy as well
+WARM = {"engine_before": (False, False), "engine_warm_safest": (True, True)}
+ROBUST = {"robust": {"planner": "engine", "estimator": "robust"}}
 # the paper's no-fly walls as segments of the 10 x 10 grid, scaled with the grid
 WALLS = [((4, 1), (4, 5)), ((4, 5), (6, 5)), ((7, 7), (7, 9)), ((1, 6), (3, 6)), ((8, 6), (8, 6))]
 TARGETS = [(8, 2), (1, 9), (9, 9)]
@@ -149,7 +165,7 @@ def fly(
     """One real mission on path ``name``: its planned step records, wall and CPU seconds (this
     process and the engine's helper processes), settings, and the helpers' share (their CPU
     seconds, and the solves whose Storm values they computed)."""
-    opts = MonitorOptions(seed=seed, steps=steps, true_q=mm.scenario.true_values(), **MISSIONS[name])
+    opts = MonitorOptions(seed=seed, steps=steps, true_q=mm.scenario.true_values(), **{**MISSIONS, **ROBUST}[name])
     settings = opts.resolve(mm.scenario, mm.parameters)
     path = folder / f"{mm.scenario.name}-{name}.jsonl"
     every = 1 if mm.size["states"] > 50_000 else 10
@@ -162,6 +178,7 @@ def fly(
             )
 
     eng = mm.engine
+    eng.set_warm(*WARM.get(name, (REUSE_ORDER, WARM_SAFEST)))
     t0, c0, h0, n0 = time.perf_counter(), time.process_time(), eng.helper_cpu_seconds(), eng.helped
     Mission(mm, settings, path, progress=progress).run()
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -191,6 +208,39 @@ def same_steps(records: list[dict], baseline: list[dict]) -> tuple[int, int | No
     at = {r["t"]: (r["state"], r["estimates"]) for r in baseline}
     same = [at.get(r["t"]) == (r["state"], r["estimates"]) for r in records]
     return sum(same), next((r["t"] for r, ok in zip(records, same) if not ok), None)
+
+
+def agreeing_steps(mm: MissionModel, records: list[dict], baseline: list[dict]) -> tuple[int, list[dict]]:
+    """The planned steps that agree with the baseline's, ties counted: a step agrees when it stands
+    where the baseline stood at the same t with its estimates, or when the last step at which both
+    stood together decided differently and both decisions are certified optimal there within the
+    tie tolerance (Engine.tied: the same policy kind, each choice's value bounds within POLICY_TIE
+    of the optimum's) -- then the missions part on a tie, and the steps until they meet again
+    agree. The ties found (t, the two actions, certified or not)."""
+    base = {r["t"]: r for r in baseline}
+    agree, ties, explained = 0, [], False
+    for r in records:
+        b = base.get(r["t"])
+        if b is None:
+            continue
+        if (r["state"], r["estimates"]) != (b["state"], b["estimates"]):
+            agree += explained
+            continue
+        agree += 1
+        mine, theirs = r["decision"], b["decision"]
+        explained = False
+        if mine["action"] == theirs["action"]:
+            continue
+        kind = {"min_cost": "cost", "max_safety": "safety"}.get(mine["policy"])
+        ok = False
+        if kind is not None and mine["policy"] == theirs["policy"]:
+            s = mm.built.state_index(r["state"])
+            q = {k: float(v) for k, v in r["estimates"].items()}
+            actions = mm.choices(s)
+            ok = mm.engine.tied(q, s, [actions[mine["action"]], actions[theirs["action"]]], kind)
+        ties.append({"t": r["t"], "actions": [mine["action"], theirs["action"]], "certified_tie": ok})
+        explained = ok
+    return agree, ties
 
 
 def counts(records: list[dict], key) -> dict[str, int]:
@@ -224,6 +274,11 @@ def mission_path(records: list[dict], seconds: float, cpu: float) -> dict:
         "policies": counts(records, lambda r: r["decision"]["policy"]),
         "alerts": counts(records, lambda r: (r.get("alert") or {}).get("kind", "none")),
         "verdicts": counts(records, lambda r: r["plan"]["verdict"]),
+        # the three slowest steps: what the tail of the decision waits for
+        "tail": [
+            {"t": r["t"], "route": r["plan"]["route"], "policy": r["decision"]["policy"], "step_ms": step_ms(r)}
+            for r in sorted(records, key=step_ms)[-3:]
+        ],
         "stages_ms": {
             k: 1e3 * statistics.median(r["timings"].get(k, 0.0) for r in records)
             for k in dict.fromkeys(k for r in records for k in r["timings"])
@@ -295,7 +350,7 @@ def spmv_ms(mm: MissionModel, q: dict, budget: float = 1.0) -> float:
     return 1e3 * statistics.median(times)
 
 
-def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int) -> dict:
+def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int, robust_steps: int = 0) -> dict:
     scenario = scaled_scenario(size)
     with tempfile.TemporaryDirectory() as d:
         folder = Path(d)
@@ -306,17 +361,33 @@ def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int) -
             flown[name] = (records, settings)
             paths[name] = mission_path(records, seconds, cpu + helpers["cpu_s"])
             paths[name]["helpers"] = helpers
-            paths[name]["same_steps"], paths[name]["diverged_at"] = same_steps(records, flown["baseline"][0])
+            paths[name]["same_states"], paths[name]["diverged_at"] = same_steps(records, flown["baseline"][0])
+            paths[name]["same_steps"], paths[name]["ties"] = agreeing_steps(mm, records, flown["baseline"][0])
             log(
                 f"[{scenario.name}] {name}: {len(records)} planned steps in {seconds:.1f} s "
                 f"({paths[name]['same_steps']} at the baseline's state and estimates)"
             )
+        if robust_steps > 0:
+            records, seconds, cpu, _, helpers = fly(mm, "robust", folder, seed, robust_steps)
+            paths["robust"] = mission_path(records, seconds, cpu + helpers["cpu_s"])
+            paths["robust"]["helpers"] = helpers
+            paths["robust"]["same_steps"] = paths["robust"]["diverged_at"] = None  # another estimator
+            log(f"[{scenario.name}] robust: {len(records)} planned steps in {seconds:.1f} s")
         records, settings = flown["baseline"]
         naive = naive_path(scenario, mm, records, settings, folder, naive_steps)
         paths = {"naive": naive, **paths}
         vs_storm(paths)
+        if "robust" in paths:
+            r, e = paths["robust"], paths["engine"]
+            r["vs_engine"] = {
+                "step_median": r["step_ms"]["median"] / e["step_ms"]["median"],
+                "step_cpu_per_step": (r["mission_cpu_s"] / r["steps"]) / (e["mission_cpu_s"] / e["steps"]),
+            }
         prior = estimates_of(priors_of(scenario, mm.parameters), settings)
         engine = flown["engine"][0]
+        unit = spmv_ms(mm, prior)
+        for x in paths.values():  # the step in sparse mat-vecs of this machine
+            x["step_spmv"] = {k: x["step_ms"][k] / unit for k in ("median", "p90", "p95")}
         return {
             "name": scenario.name,
             "threshold": settings.threshold,
@@ -325,7 +396,7 @@ def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int) -
             "states": mm.size["states"],
             "transitions": mm.size["transitions"],
             "choices": mm.size.get("choices"),
-            "spmv_ms": spmv_ms(mm, prior),
+            "spmv_ms": unit,
             **prep,
             "fast_path_share": sum(r["plan"]["route"] == "pipelined" for r in engine) / len(engine),
             "paths": paths,
@@ -379,12 +450,19 @@ def show(r: dict) -> None:
         f"engine {e['same_steps']} of {b['steps']} (first different t: lean {lean['diverged_at']}, "
         f"engine {e['diverged_at']})"
     )
-    for name in ("baseline", "lean", "engine"):
+    for name in ("baseline", "lean", "engine_before", "engine", "engine_warm_safest"):
         x = p[name]
         print(
             f"  {name}: routes {x['routes']}, policies flown {x['policies']}, verdicts {x['verdicts']}, "
             f"alerts {x['alerts']}"
         )
+        if name != "baseline":
+            sv = x["step_spmv"]
+            print(
+                f"    {name} step in A @ x: median {sv['median']:.0f}, p90 {sv['p90']:.0f}, p95 {sv['p95']:.0f}; "
+                f"same steps {x['same_steps']} (ties counted; same states {x['same_states']}, ties {x['ties']}); "
+                f"slowest: {x['tail']}"
+            )
     print(
         f"  engine: fast path on {100 * r['fast_path_share']:.0f} % of the planned steps; its helper processes "
         f"computed Storm's values for {e['helpers']['solves']} of {e['steps']} solves ahead of time, in "
@@ -396,7 +474,15 @@ def show(r: dict) -> None:
         f"baseline/lean per step {b['step_ms']['median'] / lean['step_ms']['median']:.1f}x; "
         f"engine median step = {e['step_ms']['median'] / r['spmv_ms']:.0f} A @ x"
     )
-    for name in ("baseline", "lean", "engine"):
+    if "robust" in p:
+        rb = p["robust"]
+        print(
+            f"  robust: {rb['steps']} steps, median step {rb['step_ms']['median']:.1f} ms = "
+            f"{rb['vs_engine']['step_median']:.1f}x the engine's; CPU per step "
+            f"{rb['vs_engine']['step_cpu_per_step']:.1f}x the engine's; policies flown {rb['policies']}, "
+            f"alerts {rb['alerts']}"
+        )
+    for name in ("baseline", "lean", "engine", *(("robust",) if "robust" in p else ())):
         stages = ", ".join(f"{k} {v:.1f}" for k, v in p[name]["stages_ms"].items() if v >= 0.05)
         print(f"  {name} stages (median ms): {stages}")
 
@@ -420,6 +506,7 @@ def main() -> None:
     ap.add_argument("--steps", default=None, help="N, or SIZE=N,... (default: paper=40, 1e5=8, 1e6=8)")
     ap.add_argument("--naive-steps", default=None, help="N, or SIZE=N,... (default: paper=5, 1e5=3, 1e6=1)")
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--robust-steps", default=None, help="N, or SIZE=N,... (default: paper=10, 1e5=0, 1e6=0)")
     ap.add_argument("--max-states", type=int, default=2_000_000)
     a = ap.parse_args()
     sizes = [s.strip() for s in a.sizes.split(",") if s.strip()]
@@ -428,15 +515,16 @@ def main() -> None:
         ap.error(f"unknown size(s) {', '.join(unknown)}; use {', '.join(GRIDS)}")
     steps = parse_counts(a.steps, sizes, {s: DEFAULT_STEPS.get(s, BIG_STEPS) for s in GRIDS})
     naive = parse_counts(a.naive_steps, sizes, NAIVE_STEPS)
+    robust = parse_counts(a.robust_steps, sizes, ROBUST_STEPS)
     m = machine()
     print(
         f"machine: {m['nproc']} CPUs ({m['cpu']}); stormpy {m['stormpy']}; seed {a.seed}; "
-        f"steps {steps}; naive steps {naive}; times are wall clock",
+        f"steps {steps}; naive steps {naive}; robust steps {robust}; times are wall clock",
         flush=True,
     )
     rows = []
     for s in sizes:
-        rows.append(bench(s, steps[s], naive[s], a.seed, a.max_states))
+        rows.append(bench(s, steps[s], naive[s], a.seed, a.max_states, robust[s]))
         show(rows[-1])
         sys.stdout.flush()
     print(json.dumps({"machine": m, "seed": a.seed, "scenarios": rows}))

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from twinguard.generator.twin import Twin, parse_twin
+from twinguard.verifier.core import schemas
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.files import prepare_run_folder, write_bytes, write_text
 from twinguard.verifier.core.jsonread import loads
@@ -158,6 +159,7 @@ class Campaign:
 
     def _write_timings(self, wall_seconds: float | None, workers: int | None) -> None:
         doc = {
+            "schema": schemas.CAMPAIGN_TIMINGS,
             "kind": "campaign-timings",
             "note": "wall-clock figures: they differ between identical runs",
             "last_run": {

@@ -55,13 +55,17 @@ def format_description(d: dict) -> str:
         lines.append("  (none)")
     for c in d["constants"]:
         state = f"= {constant_text(c['value'])}" if c["defined"] else "undefined"
+        if c.get("default"):
+            state += " (the file's default: PRISM and Storm need it set)"
         lines.append(f"  {c['name']} : {c['type']} {state}")
     lines.append(f"parameters: {', '.join(d['parameters']) if d['parameters'] else '(none)'}")
     for m in d["modules"]:
         lines.append(f"module {m['name']} ({m['commands']} commands):")
         for v in m["variables"]:
             rng = f"[{v['range'][0]}..{v['range'][1]}]" if v["range"] else "bool"
-            lines.append(f"  {v['name']} : {rng} init {v['init']}")
+            lines.append(f"  {v['name']} : {rng}" + (f" init {v['init']}" if v["init"] is not None else ""))
+    if d.get("initial_states"):
+        lines.append(f"initial states (init ... endinit): {d['initial_states']}")
     lines.append("labels:")
     for lab in d["labels"]:
         lines.append(f"  \"{lab['name']}\" = {lab['expression']}")

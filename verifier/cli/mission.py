@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import shlex
 import sys
 from pathlib import Path
 
 import click
 
+from twinguard.generator.uav import remaining_mission
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.missionlog import has_steps
 from twinguard.verifier.core.options import (
@@ -124,7 +126,7 @@ def monitor(
                     f"simulating with seed {settings.seed}"
                     + (" (the default; --seed N for another)" if default else "")
                 )
-            result = _fly(mission, settings, log_path, s.name, resume)
+            result = _fly(mission, settings, log_path, s.name, resume, _resume_command(scenario, log_path))
         for note in result.notes:
             _progress.warn(f"note: {note}")
         if html:  # (still holding the folder: the report is this run's too)
@@ -160,12 +162,51 @@ def _log_path(out_dir: Path | None, log_path: Path | None, resume: bool) -> Path
     return log_path
 
 
-def _fly(mission, settings, log_path: Path, name: str, resume: bool):
+def _resume_command(scenario: str | None, log_path: Path) -> str:
+    """The command line that continues this mission from its log (its settings come from the log)."""
+    words = ["twinguard", "monitor"] + ([scenario] if scenario else []) + ["--resume", "--log", str(log_path)]
+    return " ".join(shlex.quote(w) for w in words)
+
+
+def _fly(mission, settings, log_path: Path, name: str, resume: bool, again: str):
     """The mission with its progress: a bar on a terminal (one unit a manoeuvre, ending at the real
-    number flown), one line a step off it; alerts and deviations always shown."""
-    with _progress.progress(settings.steps, f"flying {name}") as bar:
+    number flown), one line a step off it; alerts and deviations always shown. Ctrl-C says how to
+    resume (``again``) once the log holds a step."""
+    last: list[int] = []
+    try:
+        return _fly_with_bar(mission, settings, log_path, name, resume, last)
+    except KeyboardInterrupt:
+        if not last:  # nothing logged: the run folder goes, there is nothing to resume
+            raise
+        stdin = " (with the same observations on stdin: the lines already logged are checked and skipped)"
+        raise KeyboardInterrupt(
+            f"interrupted after step t={last[-1]}, which the log keeps; resume with: {again}"
+            + (stdin if settings.observations == "-" else "")
+        ) from None
+
+
+def _expected_steps(spec: dict, rec: dict | None, cap: int) -> int:
+    """The bar's length: the steps flown plus the fewest left to the last target (a UAV mission;
+    from the start, its shortest mission), at most the step cap; the cap for other models."""
+    context = spec.get("context") or {}
+    state = (rec or {}).get("state") or {}
+    if rec is None:
+        left, t = spec.get("shortest_mission"), 0
+    elif {"width", "targets"} <= set(context) and {"x", "y", "k"} <= set(state):
+        left, t = remaining_mission(context, (state["x"], state["y"]), state["k"]), rec["t"]
+    else:
+        return cap
+    return cap if not isinstance(left, int) else min(cap, t + left)
+
+
+def _fly_with_bar(mission, settings, log_path: Path, name: str, resume: bool, last: list[int]):
+    spec = mission.scenario.spec
+    with _progress.progress(_expected_steps(spec, None, settings.steps), f"flying {name}") as bar:
 
         def tell(rec):
+            last.append(rec["t"])
+            if rec.get("kind") == "step" and rec.get("status") == "flying":
+                bar.resize(_expected_steps(spec, rec, settings.steps))
             if rec["t"] > 0:
                 if bar.done == 0 and rec["t"] > 1:
                     bar.start_at(rec["t"] - 1)  # a resumed mission

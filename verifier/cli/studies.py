@@ -93,7 +93,7 @@ def _notes(results) -> None:
             warn(f"error: mission seed {f.seed} of {r.doc['scenario']} ({r.path.parent}): {f.error}")
 
 
-@main.command()
+@main.command(short_help="Fly many seeded missions on a Dask cluster: cost reduction, goal and crash rates (95 % CIs).")
 @click.argument("scenario", required=False, metavar="[SCENARIO|MODEL.prism]")
 @monitor_options
 @twin_options
@@ -167,7 +167,7 @@ def campaign(scenario, runs, seed0, out_dir, workers, scheduler, max_states, for
     sys.exit(result.exit_code)
 
 
-@main.command()
+@main.command(short_help="A campaign for every configuration of a grid over scenario fields (--set KEY=V1,V2).")
 @click.argument("scenario", required=False, metavar="SCENARIO|MODEL.prism")
 @click.option(
     "--set",

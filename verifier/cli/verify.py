@@ -15,12 +15,15 @@ from twinguard.verifier.core.options import (
     DEFAULT_ALPHA,
     DEFAULT_CREDIBILITY,
     DEFAULT_EPSILON,
+    DEFAULT_METHOD,
     DEFAULT_MODE,
     DEFAULT_PRECISION,
     DEFAULT_THRESHOLD,
     ESTIMATORS,
+    METHODS,
     MODES,
     PRISM_SUFFIXES,
+    UNSOUND_METHODS,
 )
 from twinguard.verifier.core.runs import run_folder
 
@@ -133,6 +136,14 @@ if TYPE_CHECKING:
     help="Relative precision of Storm's sound value iteration.",
 )
 @click.option(
+    "--method",
+    type=click.Choice(METHODS + tuple(UNSOUND_METHODS)),
+    default=DEFAULT_METHOD,
+    show_default=True,
+    help="Storm's sound solution method for the MDP and its chains (penalty mode). Storm's unsound "
+    f"ones ({', '.join(UNSOUND_METHODS)}) are refused with the reason.",
+)
+@click.option(
     "--posterior",
     "posteriors",
     multiple=True,
@@ -179,6 +190,7 @@ def verify(
     done_label,
     reward,
     precision,
+    method,
     posteriors,
     from_state,
     out_dir,
@@ -189,12 +201,13 @@ def verify(
     html,
     explain,
 ):
-    """Verify TARGET (a bundled scenario name, the default uav_delivery; a scenario .toml; or a PRISM
-    MDP file) and write into OUT: report.json, report.md, report.html with figures/, policy_map.json,
-    explanation.json (unless --no-explain), the rendered NAME.prism and NAME.props (a scenario), and
-    the schedulers -- penalty mode:
-    scheduler.json; constrained mode: scheduler_constrained.json (randomised),
-    scheduler_constrained_deterministic.json, scheduler_max_safety.json, scheduler_min_cost.json.
+    """Verify SCENARIO|FILE.prism (a bundled scenario name, the default uav_delivery; a scenario
+    .toml; or a PRISM MDP file) and write into OUT: report.json, report.md, report.html with
+    figures/, policy_map.json, explanation.json (unless --no-explain), the rendered NAME.prism and
+    NAME.props (a scenario), and the schedulers -- penalty mode: scheduler.json; constrained mode:
+    scheduler_constrained.json (randomised), scheduler_constrained_deterministic.json,
+    scheduler_max_safety.json, scheduler_min_cost.json; --estimator robust: also
+    scheduler_robust.json (the robust plan).
 
     A PRISM file has no priors: give its parameters values (--q-gen/--q-agg, --param NAME=Q) or a
     posterior (--posterior NAME=A:B, estimated with --estimator, CVaR by default).
@@ -214,6 +227,7 @@ def verify(
         threshold=threshold,
         fixed=fixed,
         precision=precision,
+        method=method,
         properties=tuple(properties),
         constants=pairs(consts, "--const"),
         spec=Spec(goal=goal_label, crash=crash_label, reward=reward, done=done_label or None),

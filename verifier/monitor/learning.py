@@ -18,7 +18,7 @@ import numpy as np
 from twinguard.generator import MissionSource
 from twinguard.verifier.core import risk
 from twinguard.verifier.core.errors import UsageError
-from twinguard.verifier.core.options import ROBUST
+from twinguard.verifier.core.options import point_estimator
 
 from .settings import MissionSettings
 
@@ -103,7 +103,7 @@ def point_estimates(
 ) -> dict[str, float]:
     """:func:`estimates_of` with the estimator's settings given one by one (``predict`` of a
     twin, which has no mission settings): robust gives its logged point, CVaR's."""
-    point = "cvar" if estimator == ROBUST else estimator  # robust: plans over the box
+    point = point_estimator(estimator)  # robust: plans over the box, logs CVaR
     est = {k: float(risk.estimate(d, point, alpha=alpha, epsilon=epsilon)) for k, d in posteriors.items()}
     for k, cap in (caps or {}).items():
         if k in est:

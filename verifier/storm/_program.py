@@ -10,6 +10,7 @@ from typing import Any, overload
 
 import stormpy
 
+from twinguard.verifier.core.defaults import file_defaults
 from twinguard.verifier.core.errors import ModelError, UsageError, show_name, show_names
 
 from ._calls import STORM_ERRORS, locate_identifier, stage, storm_log, storm_message
@@ -121,9 +122,10 @@ def define_constants(
     prog: Program, constants: dict[str, str], file: str, properties: list[Property] | None = None
 ) -> Program | tuple[Program, list[Property]]:
     """Substitute the given constants (in the program, and in ``properties`` if given: then the
-    result is (program, properties)); unknown names are an error."""
-    if not constants:
-        return prog if properties is None else (prog, list(properties))
+    result is (program, properties)); unknown names are an error. A constant the program leaves
+    undefined and ``constants`` does not set takes its default from ``file``, if the file gives it
+    one (:mod:`twinguard.verifier.core.defaults`: ``const double c; // twinguard-default: 3``)."""
+    constants = constants or {}
     known = {c.name for c in prog.constants}
     unknown = sorted(set(constants) - known)
     if unknown:
@@ -131,6 +133,9 @@ def define_constants(
             f"--const names unknown constant(s) {show_names(unknown)}",
             hint=f"the model's constants: {', '.join(sorted(known)) or 'none'}",
         )
+    constants = {**defaults_of(prog, file, constants), **constants}
+    if not constants:
+        return prog if properties is None else (prog, list(properties))
     spec = ",".join(f"{k}={v}" for k, v in constants.items())
     with storm_log() as log:
         try:
@@ -151,6 +156,15 @@ def define_constants(
             )
         raise UsageError(f"cannot set constants {spec}: {msg}", hint=file)
     return prog if properties is None else (prog, list(properties))
+
+
+def defaults_of(prog: Program, file: str, given: dict[str, str] | None = None) -> dict[str, str]:
+    """The defaults ``file`` gives the constants ``prog`` leaves undefined and ``given`` does not set
+    (the file is read only when some constant is open)."""
+    open_names = {c.name for c in prog.get_undefined_constants()} - set(given or {})
+    if not open_names:
+        return {}
+    return {k: v for k, v in file_defaults(file).items() if k in open_names}
 
 
 def check_assigned_ranges(prog: Program, path: str) -> None:
@@ -283,14 +297,16 @@ def parse_properties(entries: tuple[str, ...], prog: Program) -> list[tuple[str,
 
 def _check_names(text: str, prog: Program, what: str, file: str | None = None) -> None:
     """Every quoted name of a property must be a label of the program (or Storm's "init" and
-    "deadlock"), and every R{"name"} one of its reward structures: Storm only finds out while
-    checking, as its own failure. With ``file``, ``text`` is that file's and the error names the line."""
+    "deadlock"), and every name in braces (R{"name"}, a reward bound F{"name"}<=5) one of its reward
+    structures: Storm only finds out while checking, as its own failure. With ``file``, ``text`` is
+    that file's and the error names the line."""
     for number, line in enumerate(text.splitlines() if file else [text], start=1):
         formula = re.sub(r"//.*", "", line) if file else line
         formula = re.sub(r'(^|;)\s*"[^"]*"\s*:', r"\1", formula)  # a property's own name ("name": ...)
         where: dict[str, Any] = {"file": file, "line": number} if file else {}
         subject = "a property" if file else f"{what} {text!r}"
-        for m in re.finditer(r'(R\s*\{\s*)?"([^"]*)"', formula):
+        # a name in braces is a reward structure's: R{"name"}, or a reward bound F{"name"}<=5
+        for m in re.finditer(r'(\{\s*)?"([^"]*)"', formula):
             name = m.group(2)
             if m.group(1):
                 if not prog.has_reward_model(name):
@@ -326,23 +342,28 @@ def describe(
 ) -> dict:
     """A structured description of a PRISM file (what ``twinguard inspect`` prints); the built
     size is refused above ``max_states``."""
-    from ._model import build
+    from ._model import build, check_structure_defined
 
     path = str(path)
     raw = parse_program(path)
     prog = define_constants(raw, constants or {}, path)
+    defaulted = defaults_of(raw, path, constants)
     consts = []
     for c in raw.constants:
-        given = (constants or {}).get(c.name)
-        consts.append(
-            {
-                "name": c.name,
-                "type": str(c.type),
-                "defined": bool(c.defined) or given is not None,
-                "value": str(c.definition) if c.defined else given,
-            }
-        )
+        given = (constants or {}).get(c.name, defaulted.get(c.name))
+        entry = {
+            "name": c.name,
+            "type": str(c.type),
+            "defined": bool(c.defined) or given is not None,
+            "value": str(c.definition) if c.defined else given,
+        }
+        if c.name in defaulted:
+            entry["default"] = True  # the file's twinguard-default (PRISM and Storm need it set)
+        consts.append(entry)
     params = parameter_names(prog)
+    # with init ... endinit the variables have no initial values of their own (Storm holds a
+    # placeholder, not an expression): the initial states are that block's expression
+    block = bool(prog.has_initial_states_expression)
     modules = []
     for m in prog.modules:  # --const applied: ranges and initial values as they are built
         vs = [
@@ -350,12 +371,12 @@ def describe(
                 "name": v.name,
                 "type": "int",
                 "range": [str(v.lower_bound_expression), str(v.upper_bound_expression)],
-                "init": str(v.initial_value_expression),
+                "init": None if block else str(v.initial_value_expression),
             }
             for v in m.integer_variables
         ]
         vs += [
-            {"name": v.name, "type": "bool", "range": None, "init": str(v.initial_value_expression)}
+            {"name": v.name, "type": "bool", "range": None, "init": None if block else str(v.initial_value_expression)}
             for v in m.boolean_variables
         ]
         modules.append({"name": m.name, "variables": vs, "commands": len(m.commands)})
@@ -369,7 +390,10 @@ def describe(
         "reward_structures": [r.name for r in raw.reward_models],
         "size": None,
     }
+    if block:
+        out["initial_states"] = str(prog.initial_states_expression)
     if with_size:
+        check_structure_defined(prog, path, otherwise="describe the file without building it: --no-build")
         built = build(path, constants, program=prog)
         if max_states is not None and built.size["states"] > max_states:
             from twinguard.verifier.core.errors import LimitError
