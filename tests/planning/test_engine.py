@@ -65,16 +65,29 @@ def test_the_affine_model_is_storms_instantiation(tiny, qg, qa):
     np.testing.assert_array_equal(eng.am.step_counts(q), ref.rewards["steps"])
 
 
-def test_a_product_of_parameters_is_not_affine(tmp_path):
+def _two_parameter_model(tmp_path, prob: str):
     path = tmp_path / "prod.prism"
     path.write_text(
         "mdp\nconst double p;\nconst double r;\nmodule m\n  s : [0..1] init 0;\n"
-        "  [a] s=0 -> p*r:(s'=1) + (1-p*r):(s'=0);\n  [b] s=1 -> true;\nendmodule\n"
+        f"  [a] s=0 -> {prob}:(s'=1) + (1-{prob}):(s'=0);\n  [b] s=1 -> true;\nendmodule\n"
         "rewards \"cost\"\n  [a] true : 1;\nendrewards\nlabel \"goal\" = s=1;\nlabel \"crash\" = false;\n"
         "label \"done\" = s=1;\n"
     )
+    return path
+
+
+def test_a_product_of_parameters_is_a_multilinear_entry(tmp_path):
+    # issue 25: the engine takes products of parameters (polynomial entries), evaluated exactly
+    am = AffineModel.of(storm.build(_two_parameter_model(tmp_path, "p*r")))
+    assert am.has_polynomials and am.multilinear
+    q = {"p": 0.3, "r": 0.7}
+    M = am.matrix(q).toarray()
+    assert M[0, 1] == pytest.approx(0.3 * 0.7, abs=1e-15) and M[0, 0] == pytest.approx(1 - 0.3 * 0.7, abs=1e-15)
+
+
+def test_a_parameter_in_a_denominator_is_not_affine(tmp_path):
     with pytest.raises(NotAffine):
-        AffineModel.of(storm.build(path))
+        AffineModel.of(storm.build(_two_parameter_model(tmp_path, "p/(p+r)")))
 
 
 def _independent(am, M, costs, rows, state):

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import click
 
+from twinguard.generator import Scenario
 from twinguard.generator.uav import remaining_mission
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.missionlog import has_steps
@@ -200,7 +201,8 @@ def _expected_steps(spec: dict, rec: dict | None, cap: int) -> int:
 
 
 def _fly_with_bar(mission, settings, log_path: Path, name: str, resume: bool, last: list[int]):
-    spec = mission.scenario.spec
+    # a scenario's spec sizes the bar (its shortest mission); a PRISM model's twin has none: the step cap
+    spec = mission.scenario.spec if isinstance(mission.scenario, Scenario) else {}
     with _progress.progress(_expected_steps(spec, None, settings.steps), f"flying {name}") as bar:
 
         def tell(rec):
