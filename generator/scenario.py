@@ -106,7 +106,17 @@ def resolve_scenario_path(name_or_path: str | None) -> Path:
 
 
 def bundled_scenarios() -> list[str]:
-    return sorted(p.stem for p in models_dir().glob("*.toml"))
+    """The scenario files of models/ (a twin file there, such as rover.toml, is a PRISM model's)."""
+    return sorted(p.stem for p in models_dir().glob("*.toml") if not _is_twin_file(p))
+
+
+def _is_twin_file(path: Path) -> bool:
+    """Does the file open a [twin] table (a twin file, twinguard.generator.twin), not a scenario?"""
+    for line in path.read_text(encoding="utf-8").splitlines():
+        text = line.split("#", 1)[0].strip()
+        if text.startswith("["):
+            return text == "[twin]"
+    return False
 
 
 @dataclass(frozen=True)
