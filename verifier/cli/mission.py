@@ -9,13 +9,9 @@ from pathlib import Path
 
 import click
 
-from twinguard.generator import Scenario
-from twinguard.generator.uav import remaining_mission
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.missionlog import has_steps
-from twinguard.verifier.core.options import (
-    DEFAULT_SEED,
-)
+from twinguard.verifier.core.options import DEFAULT_SEED, STEP_PATHS
 from twinguard.verifier.core.runs import run_folder
 
 from . import _progress
@@ -69,11 +65,30 @@ from .serve import live_page, serve_option
     show_default=True,
     help="Also write report.html (and report.md) with the mission figures beside the log.",
 )
+@click.option(
+    "--explain-steps",
+    is_flag=True,
+    help="Write explanation-tN.json beside the log for every planned step once it is logged: the "
+    f"{STEP_PATHS} most probable crash paths of its plan, the critical states, a witness (the file "
+    f"`twinguard explain OUT --step N -k {STEP_PATHS}` writes); the live page draws the paths.",
+)
 @serve_option
 @_progress.output_options
 @guarded
 def monitor(
-    scenario, seed, observations, out_dir, log_path, resume, max_states, force, as_json, html, serve_at, **shared
+    scenario,
+    seed,
+    observations,
+    out_dir,
+    log_path,
+    resume,
+    max_states,
+    force,
+    as_json,
+    html,
+    explain_steps,
+    serve_at,
+    **shared,
 ):
     """Fly SCENARIO (default uav_delivery) -- or any parametric PRISM MDP, MODEL.prism with its
     --twin FILE.toml or the options verify takes for a PRISM file (--const, --posterior NAME=A:B as
@@ -93,6 +108,7 @@ def monitor(
     from twinguard.reports import render_run
     from twinguard.verifier.api.mission import Mission, inputs_of, mission_target, parameters_of
     from twinguard.verifier.monitor.options import resumed_options
+    from twinguard.verifier.monitor.pilots import check_pilot
     from twinguard.verifier.monitor.stream import check_source
 
     target = target_options(shared)
@@ -102,6 +118,7 @@ def monitor(
         opts = resumed_options(log_path, opts, named)
     if _reads_observations(log_path, resume):
         check_source(opts.observations)  # a missing file, a folder: before any work
+        check_pilot(opts.pilot)
     s = mission_target(scenario, **target)
     s.check_size(max_states)  # the size estimate, then every option: before the build
     opts.resolve(s, parameters_of(s))
@@ -127,7 +144,8 @@ def monitor(
                     f"simulating with seed {settings.seed}"
                     + (" (the default; --seed N for another)" if default else "")
                 )
-            result = _fly(mission, settings, log_path, s.name, resume, _resume_command(scenario, log_path))
+            again = _resume_command(scenario, log_path, explain_steps)
+            result = _fly(mission, settings, log_path, s.name, resume, again, explain_steps)
         for note in result.notes:
             _progress.warn(f"note: {note}")
         if html:  # (still holding the folder: the report is this run's too)
@@ -163,19 +181,20 @@ def _log_path(out_dir: Path | None, log_path: Path | None, resume: bool) -> Path
     return log_path
 
 
-def _resume_command(scenario: str | None, log_path: Path) -> str:
+def _resume_command(scenario: str | None, log_path: Path, explain_steps: bool = False) -> str:
     """The command line that continues this mission from its log (its settings come from the log)."""
     words = ["twinguard", "monitor"] + ([scenario] if scenario else []) + ["--resume", "--log", str(log_path)]
+    words += ["--explain-steps"] if explain_steps else []
     return " ".join(shlex.quote(w) for w in words)
 
 
-def _fly(mission, settings, log_path: Path, name: str, resume: bool, again: str):
+def _fly(mission, settings, log_path: Path, name: str, resume: bool, again: str, explain_steps: bool = False):
     """The mission with its progress: a bar on a terminal (one unit a manoeuvre, ending at the real
     number flown), one line a step off it; alerts and deviations always shown. Ctrl-C says how to
     resume (``again``) once the log holds a step."""
     last: list[int] = []
     try:
-        return _fly_with_bar(mission, settings, log_path, name, resume, last)
+        return _fly_with_bar(mission, settings, log_path, name, resume, last, explain_steps)
     except KeyboardInterrupt:
         if not last:  # nothing logged: the run folder goes, there is nothing to resume
             raise
@@ -186,29 +205,17 @@ def _fly(mission, settings, log_path: Path, name: str, resume: bool, again: str)
         ) from None
 
 
-def _expected_steps(spec: dict, rec: dict | None, cap: int) -> int:
-    """The bar's length: the steps flown plus the fewest left to the last target (a UAV mission;
-    from the start, its shortest mission), at most the step cap; the cap for other models."""
-    context = spec.get("context") or {}
-    state = (rec or {}).get("state") or {}
-    if rec is None:
-        left, t = spec.get("shortest_mission"), 0
-    elif {"width", "targets"} <= set(context) and {"x", "y", "k"} <= set(state):
-        left, t = remaining_mission(context, (state["x"], state["y"]), state["k"]), rec["t"]
-    else:
-        return cap
-    return cap if not isinstance(left, int) else min(cap, t + left)
+def _fly_with_bar(mission, settings, log_path: Path, name: str, resume: bool, last: list[int], explain_steps: bool):
+    from twinguard.verifier.monitor.expected import expected_steps, spec_of
 
-
-def _fly_with_bar(mission, settings, log_path: Path, name: str, resume: bool, last: list[int]):
     # a scenario's spec sizes the bar (its shortest mission); a PRISM model's twin has none: the step cap
-    spec = mission.scenario.spec if isinstance(mission.scenario, Scenario) else {}
-    with _progress.progress(_expected_steps(spec, None, settings.steps), f"flying {name}") as bar:
+    spec = spec_of(mission.scenario)
+    with _progress.progress(expected_steps(spec, None, settings.steps), f"flying {name}") as bar:
 
         def tell(rec):
             last.append(rec["t"])
             if rec.get("kind") == "step" and rec.get("status") == "flying":
-                bar.resize(_expected_steps(spec, rec, settings.steps))
+                bar.resize(expected_steps(spec, rec, settings.steps))
             if rec["t"] > 0:
                 if bar.done == 0 and rec["t"] > 1:
                     bar.start_at(rec["t"] - 1)  # a resumed mission
@@ -217,16 +224,22 @@ def _fly_with_bar(mission, settings, log_path: Path, name: str, resume: bool, la
                 msg = f"t={rec['t']} {obs.get('action', '')} -> {rec['status']}"
                 if plan.get("safety"):
                     msg += f", safety {number(plan['safety']['value'], 6)}"
+                shield = rec.get("shield") or {}
+                if shield.get("blocked"):
+                    msg += f", shield blocked {shield['proposed']} and flies {shield['flown']} ({shield['by']})"
                 bar.advance(msg)
             if rec.get("alert"):
                 bar.note(f"ALERT t={rec['t']}: {rec['alert']['message']}")
+            shield = rec.get("shield") or {}
+            if shield.get("alert") and shield["alert"] != rec.get("alert"):
+                bar.note(f"ALERT t={rec['t']} (shield): {shield['alert']['message']}")
             if obs_dev := (rec.get("observation") or {}).get("deviation"):
                 bar.note(
                     f"note t={rec['t']}: the asset flew {rec['observation']['action']}, the plan was "
                     f"{obs_dev['planned']}"
                 )
 
-        return mission.fly(settings, log=log_path, resume=resume, progress=tell)
+        return mission.fly(settings, log=log_path, resume=resume, progress=tell, explain_steps=explain_steps)
 
 
 def _reads_observations(log_path: Path | None, resume: bool) -> bool:

@@ -39,6 +39,10 @@ PLANNERS = ("engine", "storm")
 DEFAULT_PLANNER = "engine"
 DEFAULT_FAST_PATH = True  # the engine flies a policy certified at the new estimate before Storm's solve
 DEFAULT_GAP = 0.01  # the engine's fast path holds while the logged gap stays within 1 %
+# the built-in pilots of `monitor --pilot` (twinguard.verifier.monitor.pilots); any other value names
+# a file of proposals (- : stdin). A built-in name wins over a file of that name: ./NAME is the file.
+PILOTS = ("adversarial", "greedy-cost", "random")
+PILOT_FUNCTION = "function"  # the settings' name of a pilot given as a Python function (the API)
 # the file names a PRISM model has (any other target of verify or inspect names a scenario)
 PRISM_SUFFIXES = (".prism", ".nm", ".pm")
 # how `predict` computes the paper's network: numpy, or pgmpy's variable elimination (exact, slow)
@@ -85,9 +89,16 @@ def check_method(method: str) -> str:
     raise UsageError(f"unknown --method {method!r}", hint=f"use one of {', '.join(METHODS)}")
 
 
+# verify --exact: rational arithmetic end to end, refused above this many states. Measured (2 shared
+# cores): the exact part took 0.07 s at 324 states, 0.6 s at 2,250 and 6 s at 8,064 (test scenarios),
+# and had not finished after 150 s at the bundled uav_delivery's 35,784; the rationals' digits grow
+# with the model (265 digits at 324 states), and every step's cost with them
+MAX_EXACT_STATES = 5_000
+
 DEFAULT_CREDIBILITY = 0.95  # posterior mass of the robust estimator's credible box
 DEFAULT_SEED = 0  # a simulated mission's seed where neither --seed nor [monitor] seed gives one
 DEFAULT_PATHS = 10  # `explain -k`: the most probable crash paths listed
+STEP_PATHS = 3  # `monitor --explain-steps`: the crash paths of each planned step's explanation file
 CRITICAL_LISTED = 10  # the critical states an explanation lists (the most crash mass first)
 CRITICAL_STORED = 5000  # at most this many states' crash masses are stored for the figures
 

@@ -45,17 +45,20 @@ from twinguard.verifier.core.runs import now, version
 from twinguard.verifier.planning import schedulers
 from twinguard.verifier.planning.engine import Solution
 
+from .explained import StepExplainer
 from .learning import Learner, estimates_of, learning_rules, priors_of
 from .log_writer import MissionLog, check_continuity, check_header, check_same, scenario_digest, short
 from .model import MissionModel
 from .observe import observation
+from .pilots import PilotFunction, pilot_for
 from .plan import Plan, plan_at
 from .sensed import sensed_counts, sensed_step, strain_twin
 from .settings import MissionSettings
+from .shield import Shield, flown_action
 from .stream import Stream, check_source, match_state, next_line
 from .summary import summary as mission_summary
 
-SIM, DECIDE, SENSE = 0, 1, 2  # the independent random streams of a step
+SIM, DECIDE, SENSE, PILOT = 0, 1, 2, 3  # the independent random streams of a step
 
 
 def rng_for(seed: int | None, t: int, stream: int) -> np.random.Generator:
@@ -92,12 +95,22 @@ class Mission:
         progress: Callable[[dict], None] | None = None,
         policy_maps: bool = False,
         durable: bool = True,
+        pilot: PilotFunction | None = None,
+        explain_steps: bool = False,
     ) -> None:
         self.mm, self.settings, self.log_path = mm, settings, Path(log_path)
         self.durable = durable  # fsync every record (False: a scratch log, see MissionLog)
         self.progress = progress
         self.notes: list[str] = []
+        self.shield: Shield | None = None  # with a pilot: the shield decides what is flown (.shield)
+        if settings.pilot is not None or pilot is not None:
+            seed = settings.pilot_seed if settings.pilot_seed is not None else settings.seed
+            self.shield = Shield(
+                mm, settings, pilot_for(settings.pilot or "", pilot), lambda t: rng_for(seed, t, PILOT), self.notes
+            )
         self.policy_maps = policy_maps  # write policy_t0.json / policy_final.json beside the log
+        # explanation-tN.json beside the log for every planned step (monitor --explain-steps)
+        self.explainer = StepExplainer(self.log_path.parent, settings.precision, self.notes) if explain_steps else None
         self.last_plan: tuple[int, Plan | None] | None = None  # (t, its plan: None at a step that planned none)
         self.previous: tuple[Solution, float | None] | None = None  # the engine's (solution, logged gap) before
         self.speculating = False  # the engine solves the likely next estimate ahead (run)
@@ -179,6 +192,8 @@ class Mission:
             rec["alert"] = alert
         else:
             rec.update(plan=None, decision=None, alert=None)
+        if self.shield is not None:
+            self.shield.step(rec, s, timings)
         rec["timings"] = timings
         return rec, plan
 
@@ -250,6 +265,8 @@ class Mission:
                 state.alerts += rec["alert"] is not None
                 if self.progress:
                     self.progress(rec)
+                if self.explainer is not None and rec["t"] > 0:  # t = 0: after its policy map (_first)
+                    self.explainer.step(rec)
 
             if not state.steps:
                 self._first(state, sensing, emit)
@@ -264,6 +281,8 @@ class Mission:
                     )
             if self.last_plan is not None:
                 self._policy_map(self.last_plan[1], "policy_final.json", self.last_plan[0])
+                if self.explainer is not None:  # its policy may now come from policy_final.json
+                    self.explainer.again()
             assert state.first is not None and state.last is not None  # t = 0 is always logged
             summ = mission_summary(mm.scenario, st, state.first, state.last, state.posteriors, state.alerts)
             log.write(summ)
@@ -272,6 +291,8 @@ class Mission:
             log.close()
             if stream:
                 stream.close()
+            if self.shield is not None:
+                self.shield.close()
 
     def _start(self, resume: bool, header_extra: dict | None) -> MissionLog:
         """A new log with its header."""
@@ -337,12 +358,14 @@ class Mission:
                     {**last["state"], **last["twin"]["truth"]}, what=f"{path}:{last['_line']} physical state"
                 )
             state.cumulative = last["cumulative_cost"]
-            state.decision = last["decision"]["action"] if last.get("decision") else None
+            state.decision = flown_action(last)
             state.first = steps[0]
             if summ is None:
                 self._replan(steps, len(steps) - 1, state.learner)  # the decision to continue with
             self._restore_final_map(steps, over=summ is not None or state.decision is None)
         self._restore_first_map(steps)
+        if self.explainer is not None:
+            self.explainer.missing(steps)
         state.last_hash = (summ or state.last or header)["hash"]
         if summ is not None:
             assert state.last is not None and state.first is not None  # read_log refuses a summary without a step
@@ -388,12 +411,7 @@ class Mission:
                         file=str(path),
                         line=n,
                     )
-            if (
-                obs is not None
-                and self.settings.simulated
-                and prev is not None
-                and (prev.get("decision") or {}).get("action") != obs["action"]
-            ):
+            if obs is not None and self.settings.simulated and prev is not None and flown_action(prev) != obs["action"]:
                 raise LogError(
                     f"line {n}: the simulated step did not fly the decision of the step before", file=str(path), line=n
                 )
@@ -406,6 +424,8 @@ class Mission:
                 )
             if estimates_of(state.posteriors, self.settings, mm.caps) != r["estimates"]:
                 raise LogError(f"line {n}: the estimates do not follow from the posteriors", file=str(path), line=n)
+            if self.shield is not None:
+                self.shield.replay(r, mm.built.state_index(r["state"], what=f"{path}:{n} state"), str(path))
             state.alerts += r.get("alert") is not None
 
     def _replan(self, steps: list[dict], i: int, learner: Learner | None = None) -> Plan | None:
@@ -504,9 +524,11 @@ class Mission:
         rec, plan = self._plan_record(0, state.s, state.posteriors, None, 0.0, {}, twin0, state.learner)
         emit(rec)
         state.first = rec
-        state.decision = rec["decision"]["action"] if rec["decision"] else None
+        state.decision = flown_action(rec)
         self._policy_map(plan, "policy_t0.json", 0)
         self.last_plan = (0, plan)
+        if self.explainer is not None:
+            self.explainer.step(rec)
 
     def _step(self, state: _State, sensing, truth, stream: Stream | None, feed, emit) -> bool:
         """Fly the decided manoeuvre, observe, learn, re-plan; False when the stream has run dry."""
@@ -552,7 +574,7 @@ class Mission:
         )
         emit(rec)
         state.s = s_next
-        state.decision = rec["decision"]["action"] if rec["decision"] else None
+        state.decision = flown_action(rec)
         if plan is not None:
             self.last_plan = (t, plan)
         return True

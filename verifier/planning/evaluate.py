@@ -1,12 +1,11 @@
 """A stored scheduler evaluated under other parameters: ``twinguard evaluate``.
 
-The scheduler file (``scheduler*.json`` of verify, ``twinguard.scheduler/1``) names each state it
-reaches by its variable values and gives an action, or a distribution {action: probability}. It is
-matched against the model (the run folder's NAME.prism, or a given file) by valuation; every state
-the policy reaches from the start (the model's initial state, or ``--from-state``) must be in the
-file, else the file does not match the model (the first such state is named). States the policy
-never reaches take their first choice (no number depends on them). The start defaults to the
-file's own ``initial_state`` (where verify computed it from), else the model's initial state.
+The scheduler file (read by :mod:`.stored`) is matched against the model (the run folder's
+NAME.prism, or a given file) by valuation; every state the policy reaches from the start (the
+model's initial state, or ``--from-state``) must be in the file, else the file does not match the
+model (the first such state is named). States the policy never reaches take their first choice (no
+number depends on them). The start defaults to the file's own ``initial_state`` (where verify
+computed it from), else the model's initial state.
 
 * At a point q: the policy's induced chain of the MDP instantiated at q is a Storm DTMC, checked by
   Storm's sound value iteration (safety and expected cost with sound bounds).
@@ -21,8 +20,7 @@ file's own ``initial_state`` (where verify computed it from), else the model's i
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +32,6 @@ from twinguard.verifier import storm
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.bounds import Bounds, verdict_of
 from twinguard.verifier.core.errors import CertificateError, UsageError
-from twinguard.verifier.core.jsonread import loads, not_json
 from twinguard.verifier.core.tolerances import at_least, at_most
 
 from ._robust_box import Box, parse_box
@@ -43,195 +40,9 @@ from .affine import AffineModel, NotAffine
 from .checker import Checker
 from .robust import lifted_bounds
 from .spec import Spec
+from .stored import UNLABELLED, StoredScheduler, field_error
 
 SCHEMA = schemas.EVALUATION
-SUM_TOLERANCE = 1e-6  # a randomised state's probabilities must sum to 1 within this
-UNLABELLED = ""  # a file's null action: the state's one unlabelled command
-
-
-@dataclass
-class StoredScheduler:
-    """A scheduler file read: its variables (without ``action``) and valuation -> {action: prob}."""
-
-    path: str
-    kind: str
-    objective: str | None
-    variables: list[str]
-    table: dict  # tuple of ints -> {action: probability}
-    initial: tuple | None
-
-    @property
-    def randomised(self) -> bool:
-        return any(len(d) > 1 for d in self.table.values())
-
-
-def _bad(path, field: str, message: str, hint: str | None = None) -> UsageError:
-    return UsageError(f"{path}: {field}: {message}", hint=hint)
-
-
-def read_scheduler(path: str | Path) -> StoredScheduler:
-    """Read and check a scheduler file (errors name the file and the field)."""
-    path = str(path)
-    try:
-        doc = loads(Path(path).read_text())
-    except RecursionError:
-        raise UsageError(f"{path}: the JSON is nested too deeply") from None
-    except OSError as e:
-        raise UsageError(f"{path}: cannot read the scheduler file ({e.strerror or e})") from None
-    except ValueError as e:
-        raise UsageError(f"{path}: line {getattr(e, 'lineno', '?')}: {not_json(e)}") from None
-    return scheduler_of(doc, path)
-
-
-def scheduler_of(doc: object, path: str) -> StoredScheduler:
-    """Check a scheduler document (``twinguard.scheduler/1``); ``path``: the name its errors give."""
-    if not isinstance(doc, dict) or doc.get("schema") != schemas.SCHEDULER:
-        got = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
-        raise _bad(
-            path,
-            "schema",
-            f"expected {schemas.SCHEDULER!r}, got {got!r}",
-            hint="give a scheduler*.json that twinguard verify wrote",
-        )
-    variables = doc.get("variables")
-    if not (
-        isinstance(variables, list)
-        and variables
-        and variables[-1] == "action"
-        and all(isinstance(v, str) for v in variables)
-    ):
-        raise _bad(path, "variables", "must be a list of variable names ending in \"action\"")
-    names = variables[:-1]
-    states = doc.get("states")
-    if not isinstance(states, list):
-        raise _bad(path, "states", "must be a list of rows")
-    table = {}
-    for i, row in enumerate(states):
-        where = f"states[{i}]"
-        if not isinstance(row, list) or len(row) != len(variables):
-            raise _bad(path, where, f"must be a row of {len(variables)} values ({', '.join(variables)})")
-        key = []
-        for v, x in zip(names, row[:-1]):
-            if isinstance(x, bool):
-                x = int(x)
-            if not isinstance(x, int):
-                raise _bad(path, f"{where}.{v}", f"{x!r} is not an integer or boolean")
-            key.append(x)
-        act = row[-1]
-        if act is None:  # verify writes null for an unlabelled command: the state's one such choice
-            dist = {UNLABELLED: 1.0}
-        elif isinstance(act, str):
-            dist = {act: 1.0}
-        elif isinstance(act, dict) and act and all(isinstance(k, str) for k in act):
-            dist = {}
-            for k, p in act.items():
-                if isinstance(p, bool) or not isinstance(p, (int, float)) or not math.isfinite(p) or not 0 <= p <= 1:
-                    raise _bad(path, f"{where}.action.{k}", f"{p!r} is not a probability")
-                if p > 0:
-                    dist[k] = float(p)
-            if abs(sum(dist.values()) - 1.0) > SUM_TOLERANCE:
-                raise _bad(path, f"{where}.action", f"the probabilities sum to {sum(dist.values())!r}, not 1")
-        else:
-            raise _bad(path, f"{where}.action", f"{act!r} is neither an action name nor {{action: probability}}")
-        if tuple(key) in table:
-            raise _bad(path, where, "this state is listed twice")
-        table[tuple(key)] = dist
-    init = doc.get("initial_state")
-    initial = None
-    if isinstance(init, int) and not isinstance(init, bool) and 0 <= init < len(states):
-        initial = tuple(int(x) for x in states[init][:-1])
-    return StoredScheduler(
-        path=path,
-        kind=str(doc.get("kind", "")),
-        objective=doc.get("objective"),
-        variables=names,
-        table=table,
-        initial=initial,
-    )
-
-
-ROBUST_PLAN = "the robust plan of the run (report.json: robust)"  # why a scheduler was picked
-VERDICT_SCHEDULER = "the scheduler the run's verdict is about (report.json: scheduler)"
-
-
-def verdict_reason(report: dict) -> str:
-    """Why :func:`verdict_scheduler` picks the scheduler it names."""
-    return ROBUST_PLAN if isinstance(report.get("robust"), dict) else VERDICT_SCHEDULER
-
-
-def verdict_scheduler(report: dict) -> str | None:
-    """The file name of the scheduler a verify report's verdict is about: the robust plan's for a
-    robust run, else the reported scheduler's (None: the report names none)."""
-    if isinstance(report.get("robust"), dict):
-        return "scheduler_robust.json"
-    info = report.get("scheduler")
-    return Path(info["path"]).name if isinstance(info, dict) and isinstance(info.get("path"), str) else None
-
-
-def pick_scheduler(run_dir: Path) -> tuple[Path, str]:
-    """The scheduler of a run folder the verdict is about, and why it was picked."""
-    report = run_dir / "report.json"
-    r = None
-    if report.is_file():
-        try:
-            r = loads(report.read_text())
-        except ValueError:
-            r = None
-    return verdict_scheduler_file(r if isinstance(r, dict) else None, run_dir)
-
-
-def verdict_scheduler_file(report: dict | None, run_dir: Path) -> tuple[Path, str]:
-    """The scheduler file of ``run_dir`` that the verify ``report`` (report.json's contents, or
-    None) has its verdict about, and why it was picked."""
-    found = sorted(run_dir.glob("scheduler*.json"))
-    if not found:
-        raise UsageError(
-            f"{run_dir}: no scheduler*.json in this folder",
-            hint="give a folder that twinguard verify wrote, or a scheduler file",
-        )
-    if report is not None:
-        if isinstance(report.get("robust"), dict) and (run_dir / "scheduler_robust.json").is_file():
-            return run_dir / "scheduler_robust.json", ROBUST_PLAN
-        name = verdict_scheduler({k: v for k, v in report.items() if k != "robust"})
-        if name and (run_dir / name).is_file():
-            return run_dir / name, VERDICT_SCHEDULER
-    if len(found) == 1:
-        return found[0], "the only scheduler*.json of the folder"
-    raise UsageError(
-        f"{run_dir}: several schedulers ({', '.join(p.name for p in found)}) and no report.json naming one",
-        hint="give the scheduler file itself",
-    )
-
-
-def find_model(folder: Path) -> Path:
-    """The run folder's NAME.prism (report.json names it; else the only .prism file)."""
-    report = folder / "report.json"
-    if report.is_file():
-        try:
-            prism = loads(report.read_text()).get("model", {}).get("prism")
-        except (ValueError, AttributeError):
-            prism = None
-        if isinstance(prism, str) and (folder / Path(prism).name).is_file():
-            return folder / Path(prism).name
-    found = sorted(folder.glob("*.prism"))
-    if len(found) != 1:
-        raise UsageError(
-            f"{folder}: {'no' if not found else 'more than one'} .prism model next to the scheduler",
-            hint="name the model with --model FILE.prism",
-        )
-    return found[0]
-
-
-def run_estimates(folder: Path) -> dict[str, float] | None:
-    """The parameter values the run was verified at (report.json: estimates), or None."""
-    report = folder / "report.json"
-    if not report.is_file():
-        return None
-    try:
-        est = loads(report.read_text()).get("estimates")
-        return {k: float(v["value"]) for k, v in est.items()}
-    except (AttributeError, KeyError, TypeError, ValueError):
-        return None
 
 
 class Matcher:
@@ -239,7 +50,7 @@ class Matcher:
 
     def __init__(self, stored: StoredScheduler, variables: list[str]):
         if sorted(stored.variables) != sorted(variables):
-            raise _bad(
+            raise field_error(
                 stored.path,
                 "variables",
                 f"{', '.join(stored.variables)} do not match the model's {', '.join(variables)}",
@@ -321,6 +132,10 @@ def default_spec(program) -> Spec:
     return spec if not spec.done or program.has_label(spec.done) else spec.without_done()
 
 
+def _silent(message: str) -> None:
+    pass
+
+
 class Evaluator:
     """The parametric model built once; the stored scheduler evaluated at points and over boxes."""
 
@@ -332,8 +147,13 @@ class Evaluator:
         constants: dict | None = None,
         from_state: dict | None = None,
         precision: float = 1e-6,
+        progress: Callable[[str], None] | None = None,
+        detail: Callable[[str], None] | None = None,
     ):
         self.prism, self.stored, self.precision = Path(prism), stored, precision
+        self.say = progress or _silent  # each stage of the work
+        self.detail = detail or _silent  # what a stage found (verbose)
+        self.say(f"building the model {self.prism.name}")
         self.built = storm.build(prism, constants or {})
         self.spec = default_spec(self.built.program)
         self.checker = Checker(self.built.program, self.spec, precision)
@@ -416,6 +236,7 @@ class Evaluator:
                 hint="evaluate at points instead (--param NAME=Q)",
             ) from None
         mid = {n: 0.5 * (lo + hi) for n, (lo, hi) in box.parameters.items()}
+        self.say("the policy on the model's arrays at the box's middle")
         mdp = self.built.instantiate(mid, keep_structure=True, valuations=False)
         arrays = storm.export_arrays(mdp, rewards=(self.spec.reward,), labels=self.spec.labels)
         start = self._index(self.built.state_table())
@@ -432,12 +253,21 @@ class Evaluator:
                 hint="evaluate at points instead (--param NAME=Q)",
             )
         ra = RobustArrays(am, box)
-        vi = {
-            (obj, against): ra.solve(obj, precision=self.precision, policy=probs, against=against).at(start)
-            for obj in ("safety", "cost")
-            for against in (True, False)
-        }
-        corners = [self.at(c) for c in box.corners()]
+        vi = {}
+        for obj in ("safety", "cost"):
+            for against in (True, False):
+                side = "against" if against else "for"
+                self.say(f"robust value iteration over the box: {obj}, nature {side} the policy")
+                vi[obj, against] = ra.solve(obj, precision=self.precision, policy=probs, against=against).at(start)
+                b = vi[obj, against]
+                self.detail(f"{obj} {side} the policy in [{b.lower!r}, {b.upper!r}]")
+        corners = []
+        points = list(box.corners())
+        for i, c in enumerate(points, 1):
+            self.say(f"corner {i}/{len(points)}: " + ", ".join(f"{n}={v:g}" for n, v in c.items()))
+            corners.append(self.at(c))
+            k = corners[-1]
+            self.detail(f"corner {i}/{len(points)}: safety {k['safety'].value!r}, cost {k['cost'].value!r}")
         s_lo, c_hi = vi["safety", True].lower, vi["cost", True].upper
         s_hi, c_lo = vi["safety", False].upper, vi["cost", False].lower
         engine = "robust value iteration against and for the policy (twinguard)"
@@ -445,6 +275,7 @@ class Evaluator:
         deterministic = bool(np.all((probs == 0) | (probs == 1)))
         if deterministic:
             choices = np.flatnonzero(probs == 1) - am.groups[:-1]
+            self.say("Storm's parameter lifting on the scheduler's parametric chain: the worst case")
             worst = lifted_bounds(
                 self.built,
                 self.checker,
@@ -457,6 +288,7 @@ class Evaluator:
                 precision=self.precision,
                 against=True,
             )
+            self.say("Storm's parameter lifting on the scheduler's parametric chain: the best case")
             best = lifted_bounds(
                 self.built,
                 self.checker,
@@ -509,9 +341,14 @@ def evaluate_stored(
     constants: dict | None = None,
     threshold: float | None = None,
     precision: float = 1e-6,
+    progress: Callable[[str], None] | None = None,
+    detail: Callable[[str], None] | None = None,
 ) -> dict:
-    """The document ``twinguard evaluate --json`` prints (module docstring)."""
-    ev = Evaluator(prism, stored, constants=constants, from_state=from_state, precision=precision)
+    """The document ``twinguard evaluate --json`` prints (module docstring); ``progress`` is told
+    each stage (over a box: each value iteration, corner and lifting), ``detail`` what each found."""
+    ev = Evaluator(
+        prism, stored, constants=constants, from_state=from_state, precision=precision, progress=progress, detail=detail
+    )
     doc: dict[str, Any] = {
         "schema": SCHEMA,
         "scheduler": {
@@ -532,6 +369,7 @@ def evaluate_stored(
         doc.update(engine=r["engine"], lifting=r["lifting"], value_iteration=r["value_iteration"], corners=r["corners"])
         decide = Bounds(safety.value, safety.lower, r["worst_corner_safety"].upper)
     else:
+        ev.say("the policy's induced chain at " + ", ".join(f"{n}={v:g}" for n, v in (point or {}).items()))
         r = ev.at(point or {})
         doc["point"] = r["q"]
         safety, cost = r["safety"], r["cost"]
