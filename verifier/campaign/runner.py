@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from twinguard.generator.twin import Twin, parse_twin
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.files import prepare_run_folder, write_bytes, write_text
@@ -22,19 +23,37 @@ from twinguard.verifier.core.options import PILOTS
 from twinguard.verifier.core.outcomes import campaign_exit_code, mission_exit_code
 from twinguard.verifier.core.runs import json_safe
 from twinguard.verifier.monitor import Mission, MissionModel
-from twinguard.verifier.monitor.expected import expected_steps
+from twinguard.verifier.monitor.expected import expected_steps, spec_of
 from twinguard.verifier.monitor.series import log_name, mission_entry, statistics
 
+from ._tomlout import dumps
 from .cluster import Failure, Progress
 from .worker import Job, adopt, fly
 
 if TYPE_CHECKING:
-    from twinguard.generator import Scenario
+    from twinguard.generator import MissionSource
     from twinguard.verifier.monitor import MonitorOptions
 
     from .cluster import Cluster
 
 TIMINGS = "timings.json"  # wall-clock figures of a campaign folder (campaign.json has none)
+TWIN = "twin.toml"  # a twin campaign's twin, as its missions fly it (the model's absolute path)
+
+
+def twin_file(twin: Twin, folder: Path) -> Twin:
+    """The twin written into a campaign folder (``twin.toml``: its settings, the model's absolute
+    path) and loaded back from there: what the driver and every worker fly, whatever file or
+    options it came from. An existing ``twin.toml`` must hold the same twin (a resumed campaign)."""
+    text = f"# twinguard campaign: the twin of {twin.prism}\n" + dumps(twin.to_data())
+    path = folder / TWIN
+    if path.exists() and path.read_text(encoding="utf-8") != text:
+        raise UsageError(
+            f"{path} holds another twin than this campaign's",
+            hint="resume with the same model and options, or use a new --out",
+        )
+    if not path.exists():
+        write_text(path, text)
+    return parse_twin(text, str(path))
 
 
 class Campaign:
@@ -42,7 +61,7 @@ class Campaign:
 
     def __init__(
         self,
-        scenario: Scenario,
+        scenario: MissionSource,
         opts: MonitorOptions,
         runs: int,
         seed0: int,
@@ -59,8 +78,13 @@ class Campaign:
                 f"a campaign's missions fly a built-in pilot, not {opts.pilot!r}",
                 hint=f"--pilot {' | '.join(PILOTS)}; a file of proposals is for one mission (twinguard monitor)",
             )
-        self.scenario, self.runs, self.seed0, self.key = scenario, runs, seed0, key
-        self.out_dir = prepare_run_folder(Path(out_dir), "campaign", force=force, inputs=(scenario.path,))
+        self.runs, self.seed0, self.key = runs, seed0, key
+        twin = isinstance(scenario, Twin)
+        inputs = (scenario.path, scenario.prism) if isinstance(scenario, Twin) else (scenario.path,)
+        self.out_dir = prepare_run_folder(Path(out_dir), "campaign", force=force, inputs=[p for p in inputs if p])
+        if isinstance(scenario, Twin):
+            scenario = twin_file(scenario, self.out_dir)
+        self.scenario = scenario
         self.mm = MissionModel(scenario, self.out_dir, opts.precision, max_states, force=force)
         self.settings = opts.resolve(scenario, self.mm.parameters)
         try:
@@ -73,6 +97,8 @@ class Campaign:
             cwd=os.getcwd(),
             precision=opts.precision,
             max_states=max_states,
+            kind="twin" if twin else "scenario",
+            model_sha256=self.mm.model_sha256 if twin else None,
         )
         self.entries: dict[int, dict] = {}
         self.timings: dict[str, dict] = self._old_timings()
@@ -108,7 +134,7 @@ class Campaign:
         for seed, entry in self.entries.items():
             flown = int(entry.get("steps") or 0)
             progress.mission(f"{self.key}-seed{seed}-finished", flown, flown, over=True)
-        expected = expected_steps(self.scenario.spec, None, self.settings.steps)
+        expected = expected_steps(spec_of(self.scenario), None, self.settings.steps)
         for key, _ in self.todo:
             progress.mission(key, 0, expected)
 
@@ -249,7 +275,7 @@ def _in_process(campaigns, jobs, on_result, progress: Progress, tell) -> list[Fa
 
 
 def run_campaign(
-    scenario: Scenario,
+    scenario: MissionSource,
     opts: MonitorOptions,
     runs: int,
     seed0: int,

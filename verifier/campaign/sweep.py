@@ -23,9 +23,10 @@ from collections.abc import Callable, Iterable
 from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from twinguard.generator import load_scenario, parse_scenario
+from twinguard.generator.twin import Twin, load_twin, parse_twin
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.errors import ScenarioError, TwinguardError, UsageError, show_name
 from twinguard.verifier.core.files import prepare_run_folder, write_text
@@ -146,15 +147,22 @@ class SweepResult:
     exit_code: int = 0
 
 
-def configurations(scenario_path: str, axes) -> list[tuple[dict, str, str]]:
+def configurations(scenario_path: str | Twin, axes: list[tuple[str, list]]) -> list[tuple[dict, str, str]]:
     """Each configuration's values, the file name of its scenario copy and the copy's text: the
     swept scenario with the values written in. Each copy is validated by the generator here, before
-    anything is written: a value that fails names its ``--set`` (:func:`_by_option`)."""
-    base = load_scenario(scenario_path)  # the swept scenario itself must be valid
-    try:
-        data = tomllib.loads(Path(base.path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"cannot read the scenario: {e}", file=base.path) from None
+    anything is written: a value that fails names its ``--set`` (:func:`_by_option`). A PRISM
+    model's twin is swept the same way: its copies are twin files (``constants.N``,
+    ``parameters.q.prior.beta``, ``verify.threshold``, ...), the model named by its absolute path."""
+    twin = isinstance(scenario_path, Twin)
+    if isinstance(scenario_path, Twin):
+        base: Any = scenario_path
+        data = base.to_data()
+    else:
+        base = load_scenario(scenario_path)  # the swept scenario itself must be valid
+        try:
+            data = tomllib.loads(Path(base.path).read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError) as e:
+            raise ScenarioError(f"cannot read the scenario: {e}", file=base.path) from None
     out = []
     for combo in itertools.product(*(vals for _, vals in axes)):
         values = dict(zip((k for k, _ in axes), combo))
@@ -162,10 +170,10 @@ def configurations(scenario_path: str, axes) -> list[tuple[dict, str, str]]:
         for k, v in values.items():
             _set(doc, k, v)
         shown = ", ".join(f"{k} = {json.dumps(v)}" for k, v in values.items())
-        text = f"# twinguard sweep: {base.path} with {shown}\n" + dumps(doc)
+        text = f"# twinguard sweep: {base.path or base.prism} with {shown}\n" + dumps(doc)
         name = f"{folder_name(values)}.toml"
         try:
-            parse_scenario(text, f"configs/{name}")
+            (parse_twin if twin else parse_scenario)(text, f"configs/{name}")
         except TwinguardError as e:
             raise _by_option(e, values) from None
         out.append((values, name, text))
@@ -201,15 +209,15 @@ def write_configurations(configs: list[tuple[dict, str, str]], out_dir: Path) ->
     return out
 
 
-def _load(values: dict, path: Path):
+def _load(values: dict, path: Path, twin: bool = False):
     try:
-        return load_scenario(path)
+        return load_twin(path) if twin else load_scenario(path)
     except TwinguardError as e:
         raise _by_option(e, values) from None
 
 
 def run_sweep(
-    scenario_path: str,
+    scenario_path: str | Twin,
     axes: list[tuple[str, list]],
     opts: MonitorOptions,
     runs: int,
@@ -228,12 +236,17 @@ def run_sweep(
             raise UsageError(f"--{OPTION_OF[key]} fixes the field --set {key} sweeps", hint="drop one of the two")
         if key.startswith("parameters.") and key.endswith(".true") and "true_q" in given:
             raise UsageError(f"a --true-* option fixes the field --set {key} sweeps", hint="drop one of the two")
+    twin = isinstance(scenario_path, Twin)
+    if isinstance(scenario_path, Twin):
+        inputs: tuple[str, ...] = tuple(p for p in (scenario_path.path, scenario_path.prism) if p)
+    else:
+        inputs = (scenario_path,)
     texts = configurations(scenario_path, axes)  # every value checked before anything is written
-    out_dir = prepare_run_folder(Path(out_dir), "sweep", force=force, inputs=(scenario_path,))
+    out_dir = prepare_run_folder(Path(out_dir), "sweep", force=force, inputs=inputs)
     with contextlib.ExitStack() as held:  # the sweep folder and every configuration's, for the whole sweep
         held.enter_context(hold(out_dir))
         configs = write_configurations(texts, out_dir)
-        scenarios = [_load(values, path) for values, path in configs]
+        scenarios = [_load(values, path, twin) for values, path in configs]
         for _, path in configs:
             held.enter_context(hold(out_dir / path.stem))
         campaigns = [
@@ -253,12 +266,13 @@ def run_sweep(
                     "statistics": stats,
                 }
             )
-        first = load_scenario(scenario_path)
+        first = scenario_path if isinstance(scenario_path, Twin) else load_scenario(scenario_path)
+        shown = (first.path or first.prism) if isinstance(first, Twin) else str(scenario_path)
         doc = {
             "kind": "sweep",
             "schema": schemas.SWEEP,
             "scenario": first.name,
-            "path": str(scenario_path),
+            "path": shown,
             "axes": [{"field": k, "values": vals} for k, vals in axes],
             "runs": runs,
             "seeds": [seed0, seed0 + runs - 1],

@@ -19,7 +19,6 @@ from ._common import (
     force_option,
     guarded,
     json_option,
-    load,
     max_states_option,
     out_option,
     run_folder_scope,
@@ -27,12 +26,14 @@ from ._common import (
 from ._format import mission_summary, number
 from ._main import main
 from ._monitor_options import build_monitor_options, monitor_options
+from ._twin_options import target_options, twin_options
 from .serve import live_page, serve_option
 
 
 @main.command(short_help="Fly a mission step by step: learn the damage, re-verify, decide each manoeuvre.")
-@click.argument("scenario", required=False)
+@click.argument("scenario", required=False, metavar="[SCENARIO|MODEL.prism]")
 @monitor_options
+@twin_options
 @click.option(
     "--seed",
     type=click.IntRange(0),
@@ -89,8 +90,12 @@ def monitor(
     serve_at,
     **shared,
 ):
-    """Fly SCENARIO (default uav_delivery) step by step: observe each transition, update the Beta
-    posteriors, re-instantiate and re-verify from the current state, and decide the next manoeuvre.
+    """Fly SCENARIO (default uav_delivery) -- or any parametric PRISM MDP, MODEL.prism with its
+    --twin FILE.toml or the options verify takes for a PRISM file (--const, --posterior NAME=A:B as
+    the prior, --param, the labels and reward, --from-state) -- step by step: observe each
+    transition, update the Beta posteriors (the model's own factors: conjugate where each step's
+    probability is c * q^k * (1-q)^m), re-instantiate and re-verify from the current state, and
+    decide the next step.
 
     \b
     Exit codes (one rule with `campaign`):
@@ -101,11 +106,12 @@ def monitor(
       2  bad input;  4  certificate or Storm failure
     """
     from twinguard.reports import render_run
-    from twinguard.verifier.api.mission import Mission
+    from twinguard.verifier.api.mission import Mission, inputs_of, mission_target, parameters_of
     from twinguard.verifier.monitor.options import resumed_options
     from twinguard.verifier.monitor.pilots import check_pilot
     from twinguard.verifier.monitor.stream import check_source
 
+    target = target_options(shared)
     opts, named = build_monitor_options(shared, seed, observations)
     log_path = _log_path(out_dir, log_path, resume)
     if resume:
@@ -113,21 +119,24 @@ def monitor(
     if _reads_observations(log_path, resume):
         check_source(opts.observations)  # a missing file, a folder: before any work
         check_pilot(opts.pilot)
-    s = load(scenario)
+    s = mission_target(scenario, **target)
     s.check_size(max_states)  # the size estimate, then every option: before the build
-    opts.resolve(s, list(s.parameters))
+    opts.resolve(s, parameters_of(s))
     if log_path is None:
         log_path = run_folder(s.name) / "mission.jsonl"
     with run_folder_scope(
         log_path.parent,
         "monitor",
         force=force,
-        inputs=(s.path, observations),
+        inputs=(*inputs_of(s), observations),
         keep=lambda folder: has_steps(log_path),  # a header alone is not worth keeping
     ) as work:
         with live_page(serve_at, log_path):
             _progress.say(f"building {s.name} (once for the whole mission)")
             mission = Mission(s, folder=work, precision=opts.precision, max_states=max_states, force=force)
+            for p, rule in mission.model.learning.items():
+                if rule != "conjugate":
+                    _progress.warn(f"note: {p} is learned by the rule {rule!r} (the log's header says so)")
             settings = mission.resolve(opts)
             if settings.simulated:
                 default = opts.seed is None and s.monitor.seed is None
@@ -197,9 +206,10 @@ def _fly(mission, settings, log_path: Path, name: str, resume: bool, again: str,
 
 
 def _fly_with_bar(mission, settings, log_path: Path, name: str, resume: bool, last: list[int], explain_steps: bool):
-    from twinguard.verifier.monitor.expected import expected_steps
+    from twinguard.verifier.monitor.expected import expected_steps, spec_of
 
-    spec = mission.scenario.spec
+    # a scenario's spec sizes the bar (its shortest mission); a PRISM model's twin has none: the step cap
+    spec = spec_of(mission.scenario)
     with _progress.progress(expected_steps(spec, None, settings.steps), f"flying {name}") as bar:
 
         def tell(rec):

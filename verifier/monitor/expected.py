@@ -29,3 +29,10 @@ def expected_steps(spec: Mapping[str, Any], record: Mapping[str, Any] | None, ca
     else:
         return cap
     return cap if not isinstance(left, int) else min(cap, t + left)
+
+
+def spec_of(source: object) -> Mapping[str, Any]:
+    """The rendered spec that sizes a mission's progress: a scenario's; none for a PRISM model's
+    twin (its missions are expected to use their step cap)."""
+    spec = getattr(source, "spec", None)
+    return spec if isinstance(spec, Mapping) else {}

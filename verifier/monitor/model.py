@@ -1,32 +1,41 @@
 """The mission's model, built once for any number of missions: the parametric MDP, its checker,
-and everything a mission step needs indexed by state (structure, actions, labels, sub-steps)."""
+and everything a mission step needs indexed by state (structure, actions, labels, sub-steps, the
+learning rule of :mod:`.steps`). The model is a scenario's rendered template or a twin's own
+PRISM file (:class:`twinguard.generator.twin.Twin`); from the build on, both are the same."""
 
 from __future__ import annotations
 
+import hashlib
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from twinguard.generator import Scenario, write_model
+from twinguard.generator import MissionSource, Scenario, write_model
+from twinguard.generator.twin import Twin
 from twinguard.verifier import storm
 from twinguard.verifier.core import contract
-from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.errors import LimitError, UsageError
 from twinguard.verifier.core.options import DEFAULT_MAX_STATES
 from twinguard.verifier.planning import Checker, Spec
 
+from .steps import StepRule, Trial
+
+COMMAND = "cannot learn from the model"  # how the learning rule's refusals begin
+
 if TYPE_CHECKING:
+    from twinguard.generator._fields import DamageLaw
     from twinguard.generator.scenario import Manoeuvre
     from twinguard.verifier.planning.engine import Engine
 
 
 class MissionModel:
-    """Render + parse + build once; the states, actions and outcomes of the mission MDP."""
+    """Render (a scenario) + parse + build once; the states, actions and outcomes of the mission MDP."""
 
     def __init__(
         self,
-        scenario: Scenario,
+        scenario: MissionSource,
         work_dir: Path,
         precision: float = 1e-6,
         max_states: int = DEFAULT_MAX_STATES,
@@ -35,47 +44,99 @@ class MissionModel:
     ) -> None:
         scenario.check_size(max_states)
         t0 = time.perf_counter()
-        prism, _ = write_model(scenario, work_dir, force=force)
+        # exactly one of the two: a twin's own PRISM file, or a scenario's rendered template
+        self.twin: Twin | None = scenario if isinstance(scenario, Twin) else None
+        self.template: Scenario | None = scenario if isinstance(scenario, Scenario) else None
+        if self.twin is not None:
+            prism = Path(self.twin.prism)
+            self.built: storm.BuiltModel = storm.build(prism, dict(self.twin.all_constants))
+            spec = Spec(goal=self.twin.goal, crash=self.twin.crash, reward=self.twin.reward, done=self.twin.done)
+            if spec.done and not self.built.program.has_label(spec.done):
+                spec = spec.without_done()
+            substeps = tuple(self.twin.substeps)
+            if self.built.size["states"] > max_states:
+                raise LimitError(
+                    f"the model has {self.built.size['states']:,} states, more than --max-states {max_states:,}",
+                    file=str(prism),
+                    hint="raise --max-states to fly it",
+                )
+        elif self.template is not None:
+            prism, _ = write_model(self.template, work_dir, force=force)
+            self.built = storm.build(prism, stochastic_by_construction=True)
+            spec, substeps = Spec(), (contract.WEAR,)
+        else:
+            raise TypeError(f"a mission flies a Scenario or a Twin, not {type(scenario).__name__}")
         self.render_seconds = time.perf_counter() - t0
-        self.scenario = scenario
+        self.prism = Path(prism)
+        source = self.prism.read_bytes()
+        self.model_sha256 = hashlib.sha256(source).hexdigest()
+        if self.twin is not None:  # the run folder keeps the model it was flown on, as NAME.prism
+            _keep_copy(source, Path(work_dir) / f"{self.twin.name}.prism", self.prism, force=force)
+        self.scenario: MissionSource = scenario
         self.work_dir = Path(work_dir)
-        self.built: storm.BuiltModel = storm.build(prism, stochastic_by_construction=True)
-        self.spec = Spec()
-        self.checker = Checker(self.built.program, self.spec, precision)
+        self.spec = spec
+        self.checker = Checker(self.built.program, self.spec, precision)  # refuses a missing label or reward
         self.precision = precision
         self.parameters = list(self.built.parameters)
         self.table = self.built.state_table()
         self.variables = self.built.variables
         # each class's damage law (state-invariant unless the scenario gives bands or growth), and
-        # the cap of every growth law's scale: estimates above it are instantiated at the cap
-        self.laws = {m.parameter: scenario.law(m.parameter) for m in scenario.manoeuvres}
-        self.caps = {
-            law.name: law.scale_max
-            for law in self.laws.values()
-            if law.form == "growth" and law.name in self.built.parameters
-        }
+        # the cap of every growth law's scale: estimates above it are instantiated at the cap; a
+        # twin's parameter is capped where its admissible range ends below 1 (1 - 3*q: at 1/3)
+        template = self.template
+        flown = template.manoeuvres if template is not None else ()
+        self.manoeuvres: dict[str, Manoeuvre] = {m.name: m for m in flown}
+        self.laws: dict[str, DamageLaw] = {m.parameter: template.law(m.parameter) for m in flown if template}
+        if self.template is not None:
+            self.caps = {
+                law.name: law.scale_max
+                for law in self.laws.values()
+                if law.form == "growth" and law.name in self.built.parameters
+            }
+        else:
+            self.caps = {n: hi for n in self.parameters if (hi := self.built.admissible(n)[1]) < 1.0}
         # a point strictly inside every parameter's admissible range (a growth law's scale below 1 / its factor)
         mid = self.built.instantiate(self.built.probe())
-        self.structure = storm.export_arrays(mid, labels=(contract.GOAL, contract.CRASH, contract.DONE))
+        labels = tuple(dict.fromkeys(spec.labels))
+        self.structure = storm.export_arrays(mid, labels=labels)
         # a graph property, the same at every estimate strictly inside (0, 1) and from every state
         self.stopping = self.checker.stops(mid)
         ex = self.structure
         self.groups = ex.groups
         self.action_names = [ex.action_of(c) or f"choice{c}" for c in range(ex.matrix.shape[0])]
-        self.goal = ex.labels[contract.GOAL]
-        self.crash = ex.labels[contract.CRASH]
-        self.done = ex.labels[contract.DONE] | self.goal | self.crash
-        wear = np.array([a == contract.WEAR for a in self.action_names])
-        all_wear = np.logical_and.reduceat(wear, self.groups[:-1]) & (np.diff(self.groups) > 0)
-        self.intermediate = all_wear & ~self.done  # inside a step: the panel-2 sub-step
-        self.manoeuvres = {m.name: m for m in scenario.manoeuvres}
-        self.actions = scenario.actions()  # action -> its manoeuvre, exactly
-        self.z = tuple(self.variables.index(v) for v in contract.DAMAGE)
-        self.fail_level = scenario.damage.failure_level
-        self.init = storm.initial_state(self.built.model, what="a mission")
+        self.goal = ex.labels[spec.goal]
+        self.crash = ex.labels[spec.crash]
+        self.done = (ex.labels[spec.done] if spec.done else np.zeros_like(self.goal)) | self.goal | self.crash
+        # the learning rule, from the model itself (steps.py): the sub-step states (the UAV's
+        # panel-2 sub-step), every step's trials, refused at once where a step cannot be learned from
+        self.rule = StepRule(self.built, ex, self.done, substeps, command=COMMAND)
+        self.intermediate = self.rule.intermediate
+        if self.twin is not None and self.rule.stochastic:  # every instantiation in range is a distribution
+            self.built.stochastic_by_construction = True
+        # action -> its manoeuvre, exactly (a twin's actions are the model's own: no manoeuvres)
+        self.actions = self.template.actions() if self.template is not None else {}
+        self.z = tuple(self.variables.index(v) for v in contract.DAMAGE) if self.template is not None else ()
+        self.fail_level = self.template.damage.failure_level if self.template is not None else None
+        start = self.twin.start if self.twin is not None else None
+        self.init = (
+            self.built.state_index(dict(start), what="the mission's start (--from-state)")
+            if start
+            else storm.initial_state(self.built.model, what="a mission")
+        )
+        if self.twin is not None and self.intermediate[self.init]:
+            raise UsageError(
+                f"the mission cannot start at {self.valuation(self.init)}: nothing is decided there (a sub-step)",
+                hint="start at a state with a decision",
+            )
         self.size = self.built.size
         self._truth: dict[tuple, storm.ModelArrays | ForeignTruth] = {}
         self._engine: Engine | None = None
+
+    @property
+    def learning(self) -> dict[str, str]:
+        """Per parameter, how the mission learns it (:meth:`StepRule.rules`); a scenario's
+        ``trials = "per_step"`` and strain sensing count their own way (:mod:`.observe`)."""
+        return self.rule.rules()
 
     @property
     def engine(self) -> Engine:
@@ -112,7 +173,7 @@ class MissionModel:
         """The physical asset: the model at the true q, numbered like the parametric model -- or,
         when the scenario's asset has banded damage that its model does not (``true_bands``), that
         asset's own model at its true values (:class:`ForeignTruth`)."""
-        foreign = self.scenario.truth_scenario()
+        foreign = self.template.truth_scenario() if self.template is not None else None
         if foreign is not None:
             key = ("foreign",) + tuple(sorted(true_q.items()))
             if key not in self._truth:
@@ -161,40 +222,34 @@ class MissionModel:
         return out
 
     def quiet_outcome(self, s: int, choice: int) -> int | None:
-        """The state a manoeuvre from s ends in when it damages no panel and the mission goes on
-        (the likely outcome while damage is rare); None when there is no such outcome."""
+        """The state a manoeuvre from s ends in when it damages nothing (no success of any
+        parameter: the likely outcome while damage is rare) and the mission goes on; None when
+        there is no such outcome."""
         for nxt in sorted(self.outcomes(choice)):
-            if self.status(nxt) == "flying":
-                try:
-                    if not any(self.trials(s, nxt)):
-                        return nxt
-                except UsageError:
-                    continue
+            if self.status(nxt) == "flying" and not any(t.y for t in self.trials(choice, nxt)):
+                return nxt
         return None
 
-    def trial_targets(self, parameter: str, s: int, n: int) -> tuple[list[str], list[float]] | None:
-        """For a state-dependent class: the parameter and factor each of a step's ``n`` trials from
-        s updates (panel 1 at its level z1 before the step, then panel 2 at z2); None otherwise."""
-        law = self.laws[parameter]
-        if not law.state_dependent:
-            return None
-        levels = [int(self.table[s, i]) for i in self.z][:n]
-        return [law.at(z)[0] for z in levels], [law.at(z)[1] for z in levels]
+    def trials(self, choice: int, s_next: int) -> list[Trial]:
+        """The Bernoulli trials of the step that flies ``choice`` and ends in ``s_next``, by the
+        model's own learning rule (:mod:`.steps`): the UAV's panel 1, then panel 2 unless the step
+        crashed before panel 2's sub-step; any model's factors, entry by entry."""
+        return self.rule.trials(choice, s_next)
 
-    def trials(self, s: int, s_next: int) -> list[int]:
-        """The Bernoulli trials a step from s to s_next gives its manoeuvre class. ``per_panel``
-        (default): panel 1, then panel 2 unless the step crashed before panel 2's sub-step (a crash
-        with z2 unchanged). ``per_step`` (the paper's count): one trial, 1 if the damage changed."""
-        i1, i2 = self.z
-        a, b = self.table[s], self.table[s_next]
-        ys = [int(b[i1] - a[i1])]
-        if not (self.crash[s_next] and b[i2] == a[i2]):
-            ys.append(int(b[i2] - a[i2]))
-        if any(y not in (0, 1) for y in ys):
-            raise UsageError(f"a step advanced a panel by {ys} levels; one step advances a panel by at most one")
-        if self.scenario.monitor.trials == "per_step":
-            return [int(any(ys))]
-        return ys
+
+def _keep_copy(source: bytes, copy: Path, original: Path, *, force: bool) -> None:
+    """``copy`` holds the model's bytes: written where it is missing, refused where it holds other
+    bytes (unless ``force``), left alone where it is the model itself."""
+    if copy.exists() and (copy.resolve() == original.resolve() or copy.read_bytes() == source):
+        return
+    if copy.exists() and not force:
+        raise UsageError(
+            f"{copy} holds another model than {original}",
+            hint="fly into another folder, or pass --force to replace it",
+        )
+    from twinguard.verifier.core.files import write_bytes
+
+    write_bytes(copy, source)
 
 
 class ForeignTruth:

@@ -69,9 +69,15 @@ class RobustPlanner:
                 hint="use a point estimator (cvar, map, ...) for this model",
             )
         try:
-            self.am = AffineModel.of(built)
+            self.am = AffineModel.of(built, checker.spec)
         except NotAffine as e:
             raise UsageError(f"robust planning needs every probability affine in one parameter: {e}") from None
+        if not self.am.multilinear:
+            raise UsageError(
+                "robust planning needs every probability multilinear in the parameters (no q^2): the "
+                "worst case over the box is then at one of its corners",
+                hint="use a point estimator (cvar, map, ...) for this model",
+            )
         self.built, self.checker, self.stopping, self.precision = built, checker, stopping, precision
         self.structure = Structure(self.am)
         self._template = None
@@ -164,11 +170,10 @@ class RobustPlanner:
         rows), equals it within the precision."""
         t0 = time.perf_counter()
         am, ra = self.am, self.arrays(box)
-        at = lambda v: am.const + am.coef * np.append(v, 0.0)[am.param]
-        a, c = at(ra.lo), at(ra.hi)
+        a, c = am.entry_range(ra.lo, ra.hi)
         shape = (len(am.indptr) - 1, am.n_states)
-        lower = sp.csr_matrix((np.minimum(a, c), am.indices, am.indptr), shape=shape)
-        upper = sp.csr_matrix((np.maximum(a, c), am.indices, am.indptr), shape=shape)
+        lower = sp.csr_matrix((a, am.indices, am.indptr), shape=shape)
+        upper = sp.csr_matrix((c, am.indices, am.indptr), shape=shape)
         init = np.zeros(am.n_states, bool)
         init[plan.state] = True
         imdp = storm.interval_mdp(am.groups, lower, upper, {"goal": am.goal, "crash": am.crash, "init": init})
@@ -232,6 +237,7 @@ def lifted_bounds(
     the proven bounds (None: not proven) and the chain's size."""
     chain = storm.parametric_chain(built.model, template, choices, start=state)
     reg = storm.region(built.model, box.parameters)
+    engine = storm.engine_for(built)
     spec = checker.spec
     cost_formula = f"{spec.cost}=? [ {spec.finish} ]"
     s, c = bounds["safety"], bounds["cost"]
@@ -244,6 +250,7 @@ def lifted_bounds(
             upper=against,
             bound=(1.0 - s.lower) if against else (1.0 - s.upper),
             precision=precision,
+            engine=engine,
         )
         safety = (
             None
@@ -261,6 +268,7 @@ def lifted_bounds(
             upper=not against,
             bound=s.lower if against else s.upper,
             precision=precision,
+            engine=engine,
         )
     cost = None
     if math.isfinite(c.upper if against else c.lower):
@@ -272,8 +280,9 @@ def lifted_bounds(
             upper=against,
             bound=c.upper if against else c.lower,
             precision=precision,
+            engine=engine,
         )
-    return {"safety": safety, "cost": cost, "chain_states": chain.nr_states}
+    return {"safety": safety, "cost": cost, "chain_states": chain.nr_states, "engine": storm.engine_name(engine)}
 
 
 def certify_rows(
@@ -316,7 +325,11 @@ def certify_rows(
     ok = at_most(s_lower, ws["upper"]) and at_least(c_upper, wc["lower"]) and at_most(vi_safety.lower, ws["upper"])
     out = {
         "chain_states": lifted["chain_states"],
-        "engine": "parameter lifting (stormpy.pars.verify, PLA)",
+        "engine": (
+            "parameter lifting (stormpy.pars.verify, PLA)"
+            if lifted["engine"] == "parameter lifting"
+            else "robust parameter lifting (stormpy.pars.verify, ROBUST_PLA: transitions on several parameters)"
+        ),
         "worst_case_safety": safety.as_dict(),
         "worst_case_cost": cost.as_dict(),
         "value_iteration": {"safety": vi_safety.as_dict(), "cost": vi_cost.as_dict()},
