@@ -149,9 +149,9 @@ def missing_annotations(module: types.ModuleType, owner: str = "twinguard") -> l
 
 
 def check_module(name: str, owner: str = "twinguard") -> None:
-    """Fail naming every gap in ``name``'s public API; skip when the module does not exist yet."""
+    """Fail naming every gap in ``name``'s public API; fail too when the module does not exist."""
     if importlib.util.find_spec(name) is None:
-        pytest.skip(f"{name} does not exist yet (other work adds it); checked as soon as it does")
+        pytest.fail(f"{name} does not exist: a package the API lists is missing")
     module = importlib.import_module(name)
     assert hasattr(module, "__all__"), f"{name} lists no __all__: its public API is not stated"
     gaps = missing_annotations(module, owner)
@@ -317,6 +317,6 @@ def test_a_missing_annotation_fails_the_module_test(synthetic: types.ModuleType)
     assert foreign == {f"{m}.untyped_param", f"{m}.no_return", f"{m}.star", f"{m}.generated"}
 
 
-def test_a_module_not_there_yet_is_skipped() -> None:
-    with pytest.raises(pytest.skip.Exception, match="does not exist yet"):
-        check_module("twinguard.no_such_module_yet")
+def test_a_missing_module_fails() -> None:
+    with pytest.raises(pytest.fail.Exception, match="does not exist"):
+        check_module("twinguard.no_such_module")
