@@ -1,14 +1,10 @@
-"""The pages of a ``twinguard campaign`` folder (campaign.json, the mission logs, timings.json) and
-of a ``twinguard sweep`` folder (sweep.json and each configuration's campaign folder)."""
+"""The page of a ``twinguard campaign`` folder (campaign.json, the mission logs, timings.json), and
+what the sweep's page (:mod:`.sweep_html`) shares with it: a statistic with its interval as text,
+a document checked for its schema, the missions' timings."""
 
 from __future__ import annotations
 
-import itertools
-import json
-import math
 from pathlib import Path
-
-import numpy as np
 
 from twinguard.verifier.core import schemas
 from twinguard.verifier.core.errors import TwinguardError, UsageError
@@ -20,7 +16,8 @@ from ._templates import environment, setting_text
 from .figures import statistics as cf
 
 
-def _ci(d: dict | None, fmt: str = "{:.2f}", scale: float = 1.0) -> tuple[str, str]:
+def ci_text(d: dict | None, fmt: str = "{:.2f}", scale: float = 1.0) -> tuple[str, str]:
+    """(value, "[low, high]") of a statistic (its mean or rate, scaled and formatted); "n/a" without one."""
     v = d.get("mean", d.get("rate")) if d else None
     if d is None or v is None:
         return "n/a", ""
@@ -28,7 +25,8 @@ def _ci(d: dict | None, fmt: str = "{:.2f}", scale: float = 1.0) -> tuple[str, s
     return fmt.format(scale * v), (f"[{fmt.format(scale * ci[0])}, {fmt.format(scale * ci[1])}]" if ci else "")
 
 
-def _checked(path: Path, schema: str) -> dict:
+def checked_document(path: Path, schema: str) -> dict:
+    """The JSON document in ``path``; a UsageError when it does not name ``schema``."""
     doc = load_json(path)
     if doc.get("schema") != schema:
         raise UsageError(
@@ -38,28 +36,19 @@ def _checked(path: Path, schema: str) -> dict:
     return doc
 
 
-def _timings(folder: Path) -> dict:
+def mission_timings(folder: Path) -> dict:
+    """The missions' wall-clock figures of the folder's timings.json (seed -> figures); empty without one."""
     try:
         return dict(loads((folder / "timings.json").read_text(encoding="utf-8")).get("missions") or {})
     except (OSError, ValueError, AttributeError):
         return {}
 
 
-def _mean_ci(xs) -> dict:
-    a = np.array([x for x in xs if x is not None], dtype=float)
-    if len(a) == 0:
-        return {"mean": None, "ci95": None}
-    if len(a) == 1:
-        return {"mean": float(a[0]), "ci95": None}
-    h = 1.959963984540054 * float(a.std(ddof=1)) / math.sqrt(len(a))
-    return {"mean": float(a.mean()), "ci95": [float(a.mean()) - h, float(a.mean()) + h]}
-
-
 def _headline(doc: dict) -> tuple[str, str]:
-    red, red_ci = _ci(doc["cost_reduction_percent"])
-    man, man_ci = _ci(doc["manoeuvre_cost_reduction_percent"])
-    g, g_ci = _ci(doc["goal_rate"], "{:.1f}", 100)
-    c, c_ci = _ci(doc["crash_rate"], "{:.1f}", 100)
+    red, red_ci = ci_text(doc["cost_reduction_percent"])
+    man, man_ci = ci_text(doc["manoeuvre_cost_reduction_percent"])
+    g, g_ci = ci_text(doc["goal_rate"], "{:.1f}", 100)
+    c, c_ci = ci_text(doc["crash_rate"], "{:.1f}", 100)
     failed = len(doc.get("failed") or ())
     text = (
         f"{doc['runs']} missions: goal {g} % {g_ci}, crash {c} % {c_ci}; cost reduction {red} % {red_ci}, "
@@ -82,13 +71,13 @@ def _summary_table(doc: dict) -> dict:
         ("goal rate (%)", "goal_rate", "{:.1f}", 100),
         ("crash rate (%)", "crash_rate", "{:.1f}", 100),
     ):
-        v, ci = _ci(doc.get(key), fmt, scale)
+        v, ci = ci_text(doc.get(key), fmt, scale)
         rows.append([name, v, ci])
     for k, d in (doc.get("switches") or {}).items():
-        rows.append([f"{k} switches per mission", *_ci(d, "{:.2f}")])
+        rows.append([f"{k} switches per mission", *ci_text(d, "{:.2f}")])
     for p, e in doc["posterior_error"].items():
-        rows.append([f"{p}: posterior mean - true", *_ci(e["signed"], "{:+.4f}")])
-        rows.append([f"{p}: |posterior mean - true|", *_ci(e["absolute"], "{:.4f}")])
+        rows.append([f"{p}: posterior mean - true", *ci_text(e["signed"], "{:+.4f}")])
+        rows.append([f"{p}: |posterior mean - true|", *ci_text(e["absolute"], "{:.4f}")])
     med = doc.get("median_cost_reduction_percent") or {}
     for k in ("total", "manoeuvre"):
         if med.get(k) is not None:
@@ -171,8 +160,8 @@ def _convergence(folder: Path, doc: dict, notes: list) -> dict[str, list[list[fl
 
 def render_campaign(folder: Path, *, html: bool = True, md: bool = True) -> list[Path]:
     """report.html of a campaign folder, with its figures in figures/."""
-    doc = _checked(folder / "campaign.json", schemas.CAMPAIGN)
-    timings = _timings(folder)
+    doc = checked_document(folder / "campaign.json", schemas.CAMPAIGN)
+    timings = mission_timings(folder)
     figs: list[dict] = []
     notes: list[str] = []
     missions = doc["missions"]
@@ -299,173 +288,3 @@ def _settings_table(settings: dict) -> dict:
         "compact": True,
         "note": "",
     }
-
-
-# -- sweeps ------------------------------------------------------------------------------------
-
-
-def _groups(doc: dict, axis: int, stat) -> dict[str, list]:
-    """For swept axis ``axis``: one series per combination of the other axes' values."""
-    axes = doc["axes"]
-    others = [a for i, a in enumerate(axes) if i != axis]
-    by_values = {json.dumps(c["values"], sort_keys=True): c for c in doc["configurations"]}
-    out = {}
-    for combo in itertools.product(*(a["values"] for a in others)):
-        name = ", ".join(f"{a['field']}={v}" for a, v in zip(others, combo))
-        series = []
-        for v in axes[axis]["values"]:
-            values = dict(zip((a["field"] for a in others), combo))
-            values[axes[axis]["field"]] = v
-            c = by_values.get(json.dumps(values, sort_keys=True))
-            series.append(None if c is None else stat(c))
-        out[name] = series
-    return out
-
-
-def render_sweep(folder: Path, *, html: bool = True, md: bool = True) -> list[Path]:
-    """report.html of a sweep folder: each statistic against each swept value, with CI bars."""
-    doc = _checked(folder / "sweep.json", schemas.SWEEP)
-    figs: list[dict] = []
-    notes: list[str] = []
-    out = folder / FIGURES
-    st = lambda key: lambda c: c["statistics"][key]
-    for i, axis in enumerate(doc["axes"]):
-        field, values = axis["field"], axis["values"]
-        slug = "".join(ch if ch.isalnum() else "-" for ch in field)
-        for key, what in (
-            ("cost_reduction_percent", "total expected cost"),
-            ("manoeuvre_cost_reduction_percent", "manoeuvre cost only"),
-        ):
-            add_figure(
-                figs,
-                notes,
-                f"sweep-{slug}-{key}",
-                f"Mean cost reduction ({what}) against {field}, 95 % t-interval bars.",
-                f"cost reduction against {field}",
-                lambda n, key=key, what=what, i=i, field=field, values=values: cf.against(
-                    field, values, _groups(doc, i, st(key)), out / n, ylabel=f"cost reduction, {what} (%)"
-                ),
-            )
-        bound = _groups(
-            doc,
-            i,
-            lambda c: (
-                None
-                if c["statistics"]["settings"].get("threshold") is None
-                else 1 - c["statistics"]["settings"]["threshold"]
-            ),
-        )
-        for key in ("goal_rate", "crash_rate"):
-            add_figure(
-                figs,
-                notes,
-                f"sweep-{slug}-{key}",
-                f"{key.replace('_', ' ')} against {field}, 95 % Wilson intervals"
-                + ("; dashed: 1 - p, the crash rate the threshold p allows." if key == "crash_rate" else "."),
-                f"{key} against {field}",
-                lambda n, key=key, i=i, field=field, values=values, bound=bound: cf.against(
-                    field,
-                    values,
-                    _groups(doc, i, st(key)),
-                    out / n,
-                    ylabel=f"{key.replace('_', ' ')} (%)",
-                    scale=100,
-                    bounds=bound if key == "crash_rate" else None,
-                    bound_label="1 - p",
-                ),
-            )
-        for p in _parameters(doc):
-            add_figure(
-                figs,
-                notes,
-                f"sweep-{slug}-error-{p}",
-                f"Mean |posterior mean - true| of {p} at the end of the missions against {field}.",
-                f"posterior error against {field}",
-                lambda n, p=p, i=i, field=field, values=values: cf.against(
-                    field,
-                    values,
-                    _groups(doc, i, lambda c: c["statistics"]["posterior_error"][p]["absolute"]),
-                    out / n,
-                    ylabel=f"|error| of {p}",
-                ),
-            )
-        add_figure(
-            figs,
-            notes,
-            f"sweep-{slug}-step-time",
-            f"Wall-clock seconds per mission step against {field} (mean over missions, normal 95 % interval; "
-            f"timings.json of each configuration).",
-            f"time per step against {field}",
-            lambda n, i=i, field=field, values=values: cf.against(
-                field,
-                values,
-                _groups(doc, i, lambda c: _step_time(folder / c["folder"])),
-                out / n,
-                ylabel="seconds per step",
-            ),
-        )
-    rows = []
-    for c in doc["configurations"]:
-        s = c["statistics"]
-        med = s.get("median_cost_reduction_percent") or {}
-        rows.append(
-            [
-                ", ".join(f"{k}={v}" for k, v in c["values"].items()),
-                " ".join(_ci(s["cost_reduction_percent"])),
-                " ".join(_ci(s["manoeuvre_cost_reduction_percent"])),
-                "" if med.get("total") is None else f"{med['total']:.2f}",
-                " ".join(_ci(s["goal_rate"], "{:.1f}", 100)),
-                " ".join(_ci(s["crash_rate"], "{:.1f}", 100)),
-                s["runs_with_alerts"],
-                c["exit_code"],
-            ]
-        )
-    table = {
-        "id": "configurations",
-        "title": f"Configurations ({len(rows)})",
-        "text_columns": 1,
-        "compact": True,
-        "header": [
-            "values",
-            "reduction % [95 % CI]",
-            "manoeuvre-only % [95 % CI]",
-            "median reduction %",
-            "goal %",
-            "crash %",
-            "missions with alerts",
-            "exit code",
-        ],
-        "rows": rows,
-        "note": "Each configuration is a campaign folder of its own (its report: twinguard report FOLDER).",
-    }
-    page = {
-        "kind": "sweep",
-        "name": f"{doc['scenario']}: " + " x ".join(f"{a['field']} ({len(a['values'])})" for a in doc["axes"]),
-        "headline": f"{len(rows)} configurations x {doc['runs']} missions (seeds {doc['seeds'][0]}..{doc['seeds'][1]})",
-        "tone": "unsure" if any(c["exit_code"] for c in doc["configurations"]) else "good",
-        "source": "sweep.json",
-        "tables": [table],
-    }
-    listed = files(folder, [("sweep.json", f"the grid and each configuration's statistics ({schemas.SWEEP})")])
-    listed += [
-        {"name": f"{c['folder']}/", "href": f"{c['folder']}/", "what": "campaign folder"} for c in doc["configurations"]
-    ]
-    written = [f["path"] for f in figs]
-    if html:
-        text = (
-            environment(True)
-            .get_template("campaign.html.j2")
-            .render(p=page, figures=figs, notes=notes, files=listed + figure_files(figs))
-        )
-        written.append(write(folder / "report.html", text))
-    return written
-
-
-def _parameters(doc: dict) -> list[str]:
-    for c in doc["configurations"]:
-        return list(c["statistics"]["posterior_error"])
-    return []
-
-
-def _step_time(folder: Path) -> dict:
-    return _mean_ci([t.get("seconds_per_step") for t in _timings(folder).values()])

@@ -8,8 +8,9 @@ from pathlib import Path
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.missionlog import is_mission_log
 
-from .campaign_html import render_campaign, render_sweep
+from .campaign_html import render_campaign
 from .mission_html import render_mission
+from .sweep_html import render_sweep
 from .verify_html import render_verify
 
 _WHICH_FOLDER = (
