@@ -9,9 +9,9 @@
 * :class:`Solver` -- the cheapest scheduler with P[!crash U goal] >= p (constrained mode);
 * :func:`estimates_for` -- the values a model is instantiated with;
 * :func:`verify_scenario` / :func:`verify_prism` / :func:`verify_built` with :class:`VerifyOptions`
-  -- the whole ``twinguard verify`` as data, a :class:`Verification` (the report, the scheduler
-  documents, the rendered model) that writes its files on request; :mod:`.schedulers` makes the
-  scheduler documents.
+  (:mod:`.verify_options`) -- the whole ``twinguard verify`` as data, a :class:`Verification` (the
+  report, the scheduler documents, the rendered model) that writes its files on request;
+  :mod:`.schedulers` makes the scheduler documents.
 
 Talks to Storm only through :mod:`twinguard.verifier.storm`; never imports the reports.
 """
@@ -24,7 +24,8 @@ from .estimates import estimates_for
 from .explain_runs import EXPLANATION
 from .spec import Spec
 from .verification import Verification
-from .verify import EXIT_CODES, VerifyOptions, check_scenario_options, verify_built, verify_prism, verify_scenario
+from .verify import EXIT_CODES, verify_built, verify_prism, verify_scenario
+from .verify_options import VerifyOptions, check_scenario_options
 
 __all__ = [
     "Box",

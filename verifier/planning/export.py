@@ -22,7 +22,7 @@ from twinguard.verifier.core.files import GENERATED, check_no_symlink, is_genera
 from .estimates import estimates_for
 from .evaluate import Evaluator
 from .stored import read_scheduler
-from .verify import VerifyOptions, with_settings_of
+from .verify_options import VerifyOptions, with_settings_of
 
 SUFFIX = {"drn": ".drn", "dot": ".dot"}
 
