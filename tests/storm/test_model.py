@@ -155,7 +155,7 @@ def test_a_template_built_at_decimal_estimates_is_the_exactly_checked_model(name
     import numpy as np
 
     from twinguard.verifier.storm import export_arrays
-    from twinguard.verifier.storm._model import _dyadic_twin, _structure_holds
+    from twinguard.verifier.storm._building import _dyadic_twin, _structure_holds
 
     values = {"q_gen": 0.05770843335973316, "q_agg": 0.17451835159699705}  # the default CVaR estimates
     built = build(GOLDEN / f"{name}.prism", values=values)
@@ -211,7 +211,7 @@ def test_the_structure_check_beside_the_build_agrees_with_the_inline_one(tmp_pat
     import threading
 
     from twinguard.verifier.storm import parse_program
-    from twinguard.verifier.storm._model import _check_beside, _dyadic_twin, _structure_holds
+    from twinguard.verifier.storm._building import _check_beside, _dyadic_twin, _structure_holds
 
     for probs, ok in (
         ("0.222:(x'=1) + 0.333:(x'=2) + 0.445:(x'=0)", True),

@@ -17,10 +17,10 @@ import stormpy
 
 from twinguard.verifier.core.errors import ModelError
 
+from ._building import builder_options
 from ._calls import call
 from ._check import initial_state
 from ._handles import Formula, Model, Program, Property
-from ._model import _options
 from ._program import define_constants
 from ._rewards import with_zero_rewards
 
@@ -44,7 +44,7 @@ def build_exact(program: Program, values: dict[str, float], path: str, propertie
     so the same states in the same order)."""
     exact = {name: fraction_text(Fraction(float(v))) for name, v in values.items()}
     prog, parsed = define_constants(program, exact, path, list(properties))
-    options = _options(parsed)
+    options = builder_options(parsed)
     options.set_exploration_checks()
     model = call(
         stormpy.build_model[stormpy.Rational],
