@@ -4,8 +4,9 @@
   estimates the damage levels from noisy strains (:class:`SensorModel`);
 * :mod:`.confusion` -- the estimator's Monte-Carlo confusion matrix and its on-disk cache
   (:class:`Confusion`, :func:`confusion_matrix`);
-* :mod:`.network` -- the dynamic network in numpy: damage dynamics, the forward :class:`Filter`,
-  expected Bernoulli counts, :func:`predict` under a policy;
+* :mod:`.network` -- the dynamic network in numpy: the forward :class:`Filter`, expected
+  Bernoulli counts, and (re-exported) the damage dynamics of :mod:`.dynamics` and :func:`predict`
+  under a policy of :mod:`.forecast`;
 * :mod:`.pgmpy_network` -- the same network unrolled in pgmpy, an exact reference (pgmpy is
   imported on first use);
 * :mod:`.assimilation` -- the twin inside the monitor loop (:class:`StrainTwin`);

@@ -1,15 +1,15 @@
-"""The digital twin's dynamic network in numpy: damage dynamics, the forward filter, the expected
-Bernoulli counts of one step, and the prediction of the damage state under a policy.
+"""The digital twin's dynamic network in numpy: the forward filter, the expected Bernoulli counts of
+one step and the simulated trajectory; the damage dynamics (:mod:`.dynamics`) and the prediction
+of the damage state under a policy (:mod:`.forecast`) are re-exported here.
 
-State: a pair of damage levels (i1, i2) in {0..levels-1}^2 (levels = 9: theta = 0.0 .. 0.8),
-flattened as d = levels * i1 + i2.  Per slice the paper's network (section 2) has the digital state
-D_t, the observation O_t (the estimator's output, with likelihood C[o, d] = p(O_t = o | D_t = d)) and
-the manoeuvre U_t; edges D_t -> O_t, D_{t-1} -> D_t, U_{t-1} -> D_t and, for prediction,
-D_t -> U_t through the policy pi_t(u | d).
+State: a pair of damage levels (i1, i2), flattened as d = levels * i1 + i2 (:mod:`.dynamics`).
+Per slice the paper's network (section 2) has the digital state D_t, the observation O_t (the
+estimator's output, with likelihood C[o, d] = p(O_t = o | D_t = d)) and the manoeuvre U_t; edges
+D_t -> O_t, D_{t-1} -> D_t, U_{t-1} -> D_t and, for prediction, D_t -> U_t through the policy
+pi_t(u | d).
 
-Manoeuvre classes are named (e.g. {"gentle": q_gen, "aggressive": q_agg}); class u advances each
-panel independently by one level with probability q_u per step (the last level is absorbing), so
-T_u = kron(P1(q_u), P1(q_u)).  Arrays indexed by class follow the order of the ``qs`` mapping.
+Manoeuvre classes are named (e.g. {"gentle": q_gen, "aggressive": q_agg}), each with its transition
+matrix T_u.  Arrays indexed by class follow the order of the ``qs`` mapping.
 
 This is the production path; :mod:`.pgmpy_network` computes the same filter and prediction by exact
 variable elimination on the unrolled network, as a slow reference.
@@ -19,9 +19,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, NamedTuple, TypeAlias
+from typing import NamedTuple, TypeAlias
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -30,7 +29,6 @@ from twinguard.verifier.core.errors import UsageError
 
 from ._checks import (
     check_distribution,
-    check_horizon,
     check_levels,
     check_likelihood,
     check_q,
@@ -40,10 +38,11 @@ from ._checks import (
     observation_index,
     state_index,
 )
+from .dynamics import level_transition, panel_matrix, state_levels, transition, transitions
+from .forecast import Prediction, policy_arrays, predict
 
 ActionClass: TypeAlias = "str | int"  # a manoeuvre class: its name, or its position in qs
 StateLike: TypeAlias = "int | Iterable[int]"  # a state or observation: a flat index or a level pair (i1, i2)
-PolicyLike: TypeAlias = Any  # what policy_arrays accepts (its docstring): arrays, mappings or sequences of them
 
 __all__ = [
     "state_index",
@@ -64,36 +63,6 @@ __all__ = [
 ]
 
 
-# ---- state indexing and damage dynamics ---------------------------------------------------------
-def state_levels(d: int, levels: int = 9) -> tuple[int, int]:
-    """The level pair (i1, i2) of the flat index d."""
-    if not 0 <= d < levels * levels:
-        raise UsageError(f"state index {d} outside 0..{levels * levels - 1}")
-    return divmod(int(d), levels)
-
-
-def panel_matrix(q: float, levels: int = 9) -> np.ndarray:
-    """One panel's (levels x levels) transition matrix: stay 1 - q, advance q, last level absorbing."""
-    levels = check_levels(levels)
-    q = check_q(q)
-    p = np.zeros((levels, levels))
-    idx = np.arange(levels - 1)
-    p[idx, idx] = 1.0 - q
-    p[idx, idx + 1] = q
-    p[-1, -1] = 1.0
-    return p
-
-
-def transition(q: float, levels: int = 9) -> np.ndarray:
-    """Two independent panels: T = kron(P1, P1), T[d, d'] with d = levels * i1 + i2."""
-    p = panel_matrix(q, levels)
-    return np.kron(p, p)
-
-
-def _transitions(qs: dict[str, float], levels: int) -> dict[str, np.ndarray]:
-    return {u: transition(q, levels) for u, q in qs.items()}
-
-
 # ---- numpy forward filter -------------------------------------------------------------------------
 class Filter:
     """Forward filter b_t ∝ C[o_t, :] * (b_{t-1} @ T_{u_{t-1}}), with history."""
@@ -105,7 +74,7 @@ class Filter:
         self._b = check_distribution(b0, "the prior belief b0", self.n).copy()
         self.C = check_likelihood(C, self.n)
         self.qs = check_qs(qs)
-        self._T = _transitions(self.qs, self.levels)
+        self._T = transitions(self.qs, self.levels)
         self._history = [self._b.copy()]
         self.actions: list[str] = []
         self.observations: list[int] = []
@@ -127,7 +96,7 @@ class Filter:
     def set_rates(self, qs: Mapping[str, float]) -> None:
         """Replace the per-class q (e.g. after a Beta update); later steps use the new rates."""
         self.qs = check_qs(qs)
-        self._T = _transitions(self.qs, self.levels)
+        self._T = transitions(self.qs, self.levels)
 
     def predicted(self, action_class: ActionClass) -> np.ndarray:
         """One-step prior predictive b_{t-1} @ T_u (before the observation)."""
@@ -243,21 +212,6 @@ class LevelTrials(NamedTuple):
     posterior: np.ndarray
 
 
-def level_transition(rates: ArrayLike, levels: int) -> np.ndarray:
-    """Two independent panels whose advance probability depends on the level: ``rates[z]`` at z."""
-    rates = np.asarray(rates, dtype=float)
-    if rates.shape != (levels - 1,):
-        raise UsageError(f"need one rate per level below failure ({levels - 1}), got {rates.shape}")
-    for z, q in enumerate(rates):
-        check_q(q, f"the rate at level {z}")
-    p = np.zeros((levels, levels))
-    idx = np.arange(levels - 1)
-    p[idx, idx] = 1.0 - rates
-    p[idx, idx + 1] = rates
-    p[-1, -1] = 1.0
-    return np.kron(p, p)
-
-
 def expected_level_trials(b_prev: ArrayLike, rates: ArrayLike, C: ArrayLike, obs: StateLike) -> LevelTrials:
     """:func:`expected_trials` for a state-dependent rate (``rates[z]`` at level z), with the counts
     split by the level each panel was at before the step -- the two-slice posterior's marginals."""
@@ -314,138 +268,3 @@ def simulate_trajectory(
         if Cm is not None:
             obs.append(int(rng.choice(n, p=Cm[:, states[-1]])))
     return np.array(states), (np.array(obs, dtype=int) if Cm is not None else None)
-
-
-# ---- prediction ---------------------------------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
-class Prediction:
-    """Predicted marginals p(D_t), t = 0..horizon, and summaries per panel."""
-
-    marginals: np.ndarray  # (horizon + 1, levels^2)
-    levels: int
-    level_step: float = 0.1
-
-    @property
-    def horizon(self) -> int:
-        return self.marginals.shape[0] - 1
-
-    @property
-    def grids(self) -> np.ndarray:
-        """(horizon + 1, levels, levels): [t, i1, i2]."""
-        return self.marginals.reshape(-1, self.levels, self.levels)
-
-    @property
-    def panel_marginals(self) -> np.ndarray:
-        """(horizon + 1, 2, levels): p(panel i at level k) over time."""
-        g = self.grids
-        return np.stack([g.sum(axis=2), g.sum(axis=1)], axis=1)
-
-    @property
-    def expected_level(self) -> np.ndarray:
-        """(horizon + 1, 2) expected damage level per panel."""
-        return self.panel_marginals @ np.arange(self.levels, dtype=float)
-
-    @property
-    def expected_damage(self) -> np.ndarray:
-        """(horizon + 1, 2) expected stiffness loss theta per panel (level * level_step)."""
-        return self.expected_level * self.level_step
-
-    @property
-    def failure_probability(self) -> np.ndarray:
-        """(horizon + 1,) p(some panel at the last (failure) level)."""
-        g = self.grids
-        return g[:, -1, :].sum(axis=1) + g[:, :-1, -1].sum(axis=1)
-
-
-def _policy_step(p: PolicyLike, classes: list[str], n: int, where: str) -> np.ndarray:
-    """One stationary policy (a mapping class -> (n,) array or an (n_classes, n) array), checked."""
-    k = len(classes)
-    if isinstance(p, Mapping):
-        unknown = sorted(set(map(str, p)) - set(classes))
-        if unknown:
-            raise UsageError(f"policy{where} names unknown manoeuvre classes {unknown}", hint=f"classes are {classes}")
-        arr = np.array([np.broadcast_to(np.asarray(p.get(u, 0.0), dtype=float), (n,)) for u in classes])
-    else:
-        arr = np.asarray(p, dtype=float)
-    if arr.shape != (k, n):
-        raise UsageError(
-            f"policy{where} must have shape (n_classes={k}, {n}), got {arr.shape}",
-            hint="pi[u, d] = p(U = u | D = d), classes in the order of qs",
-        )
-    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-        raise UsageError(f"policy{where} has negative or non-finite probabilities")
-    sums = arr.sum(axis=0)
-    if np.max(np.abs(sums - 1.0)) > 1e-8:
-        raise UsageError(
-            f"policy{where}: pi(. | d) must sum to 1 over classes for every d "
-            f"(state {int(np.argmax(np.abs(sums - 1)))} sums to "
-            f"{sums[np.argmax(np.abs(sums - 1))]:.12g})"
-        )
-    return arr
-
-
-def policy_arrays(policy: PolicyLike, qs: Mapping[str, float], n: int, horizon: int) -> list[np.ndarray]:
-    """Normalise a policy into ``horizon`` arrays pi_t of shape (n_classes, n), pi_t[u, d] = pi_t(u | d).
-
-    Accepted: a mapping class -> (n,) array, an (n_classes, n) array (both stationary), an
-    (H, n_classes, n) array or a sequence of the stationary forms (time-varying, H >= horizon; the
-    first ``horizon`` are used).
-    """
-    classes = list(qs)
-    if isinstance(policy, Mapping):
-        return [_policy_step(policy, classes, n, "")] * horizon
-    if isinstance(policy, np.ndarray) and policy.ndim == 2:
-        return [_policy_step(policy, classes, n, "")] * horizon
-    if isinstance(policy, np.ndarray) and policy.ndim == 3:
-        steps = list(policy)
-    elif isinstance(policy, (list, tuple)):
-        try:
-            arr = np.asarray(policy, dtype=float)
-        except (TypeError, ValueError):
-            arr = None
-        if arr is not None and arr.ndim == 2:
-            return [_policy_step(arr, classes, n, "")] * horizon
-        steps = list(policy)
-    else:
-        raise UsageError(
-            f"unsupported policy type {type(policy).__name__}",
-            hint="give an (n_classes, n) array, a mapping class -> (n,) array, or a sequence of those (one per step)",
-        )
-    if len(steps) < horizon:
-        raise UsageError(
-            f"the time-varying policy has {len(steps)} steps but the horizon is {horizon}",
-            hint="give one pi_t per prediction step",
-        )
-    return [_policy_step(p, classes, n, f" at step {t}") for t, p in enumerate(steps[:horizon])]
-
-
-def predict(
-    p0: ArrayLike,
-    qs: Mapping[str, float],
-    policy: PolicyLike,
-    horizon: int,
-    *,
-    level_step: float = 0.1,
-    rates: Mapping[str, Sequence[float]] | None = None,
-) -> Prediction:
-    """p_{t+1}(d') = sum_d sum_u p_t(d) pi_t(u | d) T_u(d, d'), t = 0..horizon-1. ``rates`` gives a
-    state-dependent class its probability per level below failure (it replaces the class's q)."""
-    p0 = np.asarray(p0, dtype=float)
-    levels = levels_of_size(p0.size, "p0")
-    n = p0.size
-    p = check_distribution(p0, "p0", n)
-    qs = check_qs(qs)
-    horizon = check_horizon(horizon)
-    pis = policy_arrays(policy, qs, n, horizon)
-    k = len(qs)
-    # stacked[u * n + d, d'] = T_u[d, d'], so one product sums over both d and u
-    per_class = _transitions(qs, levels)
-    for u, r in (rates or {}).items():
-        per_class[class_of(u, qs)] = level_transition(r, levels)
-    stacked = np.stack(list(per_class.values())).reshape(k * n, n)
-    out = np.empty((horizon + 1, n))
-    out[0] = p
-    for t in range(horizon):
-        p = (pis[t] * p[None, :]).reshape(k * n) @ stacked
-        out[t + 1] = p
-    return Prediction(out, levels, level_step)

@@ -33,7 +33,9 @@ from ._checks import (
     levels_of_size,
     observation_index,
 )
-from .network import ActionClass, PolicyLike, StateLike, policy_arrays, transition
+from .dynamics import transition
+from .forecast import PolicyLike, policy_arrays
+from .network import ActionClass, StateLike
 
 __all__ = ["unroll", "pgmpy_filter", "pgmpy_predict"]
 
