@@ -16,7 +16,11 @@ from ._values import num
 from .shield import shield_figures
 
 
-def mission_figures(run_dir: Path, header: dict, steps: list[dict], summary: dict | None):
+def mission_figures(
+    run_dir: Path, header: dict, steps: list[dict], summary: dict | None
+) -> tuple[list[dict], list[str]]:
+    """(figures, notes): every figure of the mission the log and the run's files support, drawn into
+    ``run_dir/figures``; a note for each one the data cannot support."""
     figdir = run_dir / FIGURES
     figs: list[dict] = []
     notes: list[str] = []

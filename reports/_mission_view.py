@@ -74,6 +74,7 @@ def mission_verdict(header: dict, steps: list[dict], summary: dict | None) -> tu
 
 
 def mission_view(log: Path, header: dict, steps: list[dict], summary: dict | None) -> dict:
+    """What the mission's templates show (``m`` in mission.html.j2 and mission.md.j2), from the log."""
     scen = header.get("scenario") or {}
     name = scen.get("name") or (header.get("scenario_context") or {}).get("name") or log.stem
     line, tone = mission_verdict(header, steps, summary)
