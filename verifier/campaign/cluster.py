@@ -122,6 +122,9 @@ class Cluster:
                     threads_per_worker=1,
                     processes=True,
                     dashboard_address=None,
+                    # the scheduler's HTTP server (health, metrics) still starts without the
+                    # dashboard, on 8787 unless told: a free port, so no "8787 in use" warning
+                    scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
                     silence_logs=logging.CRITICAL,
                     host="127.0.0.1",
                 )
