@@ -13,7 +13,7 @@ from click.testing import CliRunner
 import twinguard
 from twinguard.verifier.cli import main
 from twinguard.verifier.core.bounds import Bounds
-from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.errors import ModelError, UsageError
 
 VOLATILE = ("created", "timings", "versions", "seconds")  # wall-clock fields
 
@@ -168,3 +168,24 @@ def test_the_robust_estimator_reports_the_robust_plan_over_the_box(tiny, tmp_pat
     assert result.scheduler_safety == Bounds.of_dict(plan["safety_at_estimates"])
     assert result.scheduler == "scheduler_robust.json" and "scheduler_robust.json" in result.schedulers
     assert _without(result.to_json(tmp_path / "r")) == _without(report)
+
+
+def test_a_time_limit_runs_storm_in_a_child_that_a_crash_cannot_take_down(tmp_path):
+    """With ``time_limit`` Storm runs in a child process: a file that kills Storm by a signal is a
+    ModelError naming the file (in this process it would end the caller), and a file that does not
+    gives the numbers of an in-process run."""
+    crash = tmp_path / "crash.prism"
+    crash.write_text("mdp\nmodule m\n  s : [0..1] init 0;\n  [a] s=0 -> 1/0:(s'=1);\nendmodule\n")
+    with pytest.raises(ModelError, match=r"Storm crashed \(SIG") as raised:
+        twinguard.verify(crash, time_limit=60)
+    assert raised.value.exit_code == 2 and str(crash) in str(raised.value)
+    fine = tmp_path / "fine.prism"
+    fine.write_text(
+        "mdp\nmodule m\n  s : [0..2] init 0;\n  [a] s=0 -> 0.75:(s'=1) + 0.25:(s'=2);\nendmodule\n"
+        'label "goal" = s=1;\nlabel "crash" = s=2;\nrewards "cost" [a] true : 3; endrewards\n'
+    )
+    here, there = twinguard.verify(fine, threshold=0.7), twinguard.verify(fine, threshold=0.7, time_limit=60)
+    assert (there.verdict, there.max_safety, there.min_cost) == (here.verdict, here.max_safety, here.min_cost)
+    assert there.verdict == "holds" and there.max_safety.lower <= 0.75 <= there.max_safety.upper
+    with pytest.raises(UsageError, match="time_limit=0"):
+        twinguard.verify(fine, time_limit=0)

@@ -13,8 +13,10 @@ from pathlib import Path
 from typing import Any
 
 from twinguard.generator import Scenario, load_scenario
+from twinguard.verifier import storm
 from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.options import (
+    BYTES_PER_STATE,
     DEFAULT_MAX_STATES,
     DEFAULT_METHOD,
     DEFAULT_MODE,
@@ -109,6 +111,7 @@ def verify(
     exact: bool = False,
     max_states: int = DEFAULT_MAX_STATES,
     progress: Callable[[str], None] | None = None,
+    time_limit: float | None = None,
 ) -> VerifyResult:
     """Verify ``target`` -- a :class:`~twinguard.generator.Scenario`, a bundled scenario's name, a
     scenario file or a PRISM MDP file -- as ``twinguard verify`` does, and return the result.
@@ -122,11 +125,18 @@ def verify(
     ``precision`` of Storm's sound value iteration, its sound solution ``method`` (one of
     :data:`~twinguard.verifier.core.options.METHODS`; unsound ones are refused), ``exact`` (``--exact``:
     rational arithmetic, the report's values with their fractions) and the ``max_states`` refused beyond.
-    ``progress`` is told each stage. Storm runs in this process; nothing is written (the
-    scenario's model is parsed from a temporary file): :meth:`VerifyResult.write` writes the
+    ``progress`` is told each stage. Without ``time_limit`` Storm runs in this process; with it
+    (seconds), in a forked child process under that time and a memory budget of ``max_states`` x
+    :data:`~twinguard.verifier.core.options.BYTES_PER_STATE` bytes, as the command runs it: a file
+    that crashes Storm (a signal) or outgrows the limits raises a
+    :class:`~twinguard.verifier.core.errors.ModelError` or ``LimitError`` naming it instead of
+    ending the caller's process (``progress`` is then called in the child). Nothing is written
+    (the scenario's model is parsed from a temporary file): :meth:`VerifyResult.write` writes the
     files. Bad input raises a :class:`~twinguard.verifier.core.errors.TwinguardError` naming it."""
     if estimator is not None and estimator not in ESTIMATORS:
         raise UsageError(f"unknown estimator {estimator!r}", hint=f"use one of {', '.join(ESTIMATORS)}")
+    if time_limit is not None and not _positive(time_limit):
+        raise UsageError(f"time_limit={time_limit!r}: a time limit is a finite number of seconds > 0")
     labels = {"goal": goal_label, "crash": crash_label, "done": done_label, "reward": reward}
     named = {k: v for k, v in labels.items() if v is not None}
     opts = VerifyOptions(
@@ -149,4 +159,22 @@ def verify(
         max_states=max_states,
         credibility=credibility,
     )
-    return run_verification(target_of(target), opts)
+    subject = target_of(target)
+    if time_limit is None:
+        return run_verification(subject, opts)
+    name = subject.name if isinstance(subject, Scenario) else str(subject)
+    source = str(subject.path) if isinstance(subject, Scenario) else str(subject)
+
+    def isolated(fn: Callable[..., Verification], *args: Any) -> Verification:
+        return storm.run_isolated(
+            fn,
+            *args,
+            what=f"verifying {name}",
+            file=source,
+            seconds=float(time_limit),
+            memory=max_states * BYTES_PER_STATE,
+            memory_hint=f"the model grew past about max_states={max_states:,} states "
+            f"({BYTES_PER_STATE} bytes a state); raise max_states to build it",
+        )
+
+    return run_verification(subject, opts, runner=isolated)
