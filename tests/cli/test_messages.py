@@ -1,6 +1,6 @@
 """Issue 24, item 13: messages that name the real problem -- a reward bound is a reward
 structure's name, not a label's; a property Storm checks as LTL is not a zero-reward loop;
-init ... endinit is the initial states, not a placeholder; an open structural constant says how
+init ... endinit is the initial states, not a placeholder; global variables are listed; an open structural constant says how
 to give it (or not to build)."""
 
 from __future__ import annotations
@@ -101,6 +101,34 @@ def test_inspect_shows_an_init_block_as_the_initial_states(tmp_path):
     assert validate(doc) == "twinguard.inspect/1"
     assert [v["init"] for v in doc["modules"][0]["variables"]] == [None, None]
     assert doc["initial_states"] == "(((s = 0) | (s = 1)) & !(b))"
+
+
+GLOBALS = """mdp
+global g : [0..3] init 1;
+global flag : bool init false;
+module m
+  s : [0..2] init 0;
+  [a] s<2 -> 0.5:(s'=s+1)&(g'=min(g+1,3)) + 0.5:(s'=s);
+  [b] s=2 -> (s'=2)&(flag'=true);
+endmodule
+label "goal" = s=2;
+"""
+
+
+def test_inspect_lists_the_global_variables(tmp_path):
+    """A file's global variables were missing from inspect (it listed the modules' only)."""
+    path = tmp_path / "g.prism"
+    path.write_text(GLOBALS)
+    r = run("inspect", path)
+    assert r.exit_code == 0, r.output
+    assert "global variables:\n  g : [0..3] init 1\n  flag : bool init false\nmodule m (2 commands):\n" in r.output
+    doc = json.loads(run("inspect", path, "--json").stdout)
+    assert validate(doc) == "twinguard.inspect/1"
+    assert [(v["name"], v["type"], v["range"], v["init"]) for v in doc["globals"]] == [
+        ("g", "int", ["0", "3"], "1"),
+        ("flag", "bool", None, "false"),
+    ]
+    assert [v["name"] for v in doc["modules"][0]["variables"]] == ["s"]
 
 
 def test_inspect_of_an_open_structural_constant_says_what_to_do(model):

@@ -59,11 +59,18 @@ def format_description(d: dict) -> str:
             state += " (the file's default: PRISM and Storm need it set)"
         lines.append(f"  {c['name']} : {c['type']} {state}")
     lines.append(f"parameters: {', '.join(d['parameters']) if d['parameters'] else '(none)'}")
-    for m in d["modules"]:
-        lines.append(f"module {m['name']} ({m['commands']} commands):")
-        for v in m["variables"]:
+
+    def variable_lines(variables: list[dict]) -> None:
+        for v in variables:
             rng = f"[{v['range'][0]}..{v['range'][1]}]" if v["range"] else "bool"
             lines.append(f"  {v['name']} : {rng}" + (f" init {v['init']}" if v["init"] is not None else ""))
+
+    if d.get("globals"):
+        lines.append("global variables:")
+        variable_lines(d["globals"])
+    for m in d["modules"]:
+        lines.append(f"module {m['name']} ({m['commands']} commands):")
+        variable_lines(m["variables"])
     if d.get("initial_states"):
         lines.append(f"initial states (init ... endinit): {d['initial_states']}")
     lines.append("labels:")

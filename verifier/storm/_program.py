@@ -364,8 +364,8 @@ def describe(
     # with init ... endinit the variables have no initial values of their own (Storm holds a
     # placeholder, not an expression): the initial states are that block's expression
     block = bool(prog.has_initial_states_expression)
-    modules = []
-    for m in prog.modules:  # --const applied: ranges and initial values as they are built
+
+    def variables(integers, booleans) -> list[dict[str, Any]]:  # --const applied: as they are built
         vs = [
             {
                 "name": v.name,
@@ -373,18 +373,23 @@ def describe(
                 "range": [str(v.lower_bound_expression), str(v.upper_bound_expression)],
                 "init": None if block else str(v.initial_value_expression),
             }
-            for v in m.integer_variables
+            for v in integers
         ]
-        vs += [
+        return vs + [
             {"name": v.name, "type": "bool", "range": None, "init": None if block else str(v.initial_value_expression)}
-            for v in m.boolean_variables
+            for v in booleans
         ]
-        modules.append({"name": m.name, "variables": vs, "commands": len(m.commands)})
+
+    modules = [
+        {"name": m.name, "variables": variables(m.integer_variables, m.boolean_variables), "commands": len(m.commands)}
+        for m in prog.modules
+    ]
     out: dict[str, Any] = {
         "file": path,
         "type": str(raw.model_type).split(".")[-1].lower(),
         "constants": consts,
         "parameters": params,
+        "globals": variables(prog.global_integer_variables, prog.global_boolean_variables),
         "modules": modules,
         "labels": [{"name": lab.name, "expression": str(lab.expression)} for lab in raw.labels],  # as written
         "reward_structures": [r.name for r in raw.reward_models],
