@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -79,6 +80,7 @@ class Handler(BaseHTTPRequestHandler):
     server_version = "twinguard-live"
     protocol_version = "HTTP/1.1"
     timeout = 30  # seconds a read or write may wait (a stalled browser does not hold a thread)
+    _sent_at = 0.0  # when the stream last sent anything (time.monotonic)
 
     # -- answers --
     def version_string(self) -> str:
@@ -169,114 +171,108 @@ class Handler(BaseHTTPRequestHandler):
         self._bytes((ASSETS_DIR / name).read_bytes(), kind)
 
     # -- event streams --
-    def _start_stream(self) -> None:
-        self.send_response(200)
-        self.send_header("Content-Type", "text/event-stream; charset=utf-8")
-        self.send_header("Connection", "close")
-        self.end_headers()
-        self.close_connection = True
-
     def _send(self, text: str) -> None:
         self.wfile.write(text.encode("utf-8"))
         self.wfile.flush()
+        self._sent_at = time.monotonic()
 
     def _event(self, kind: str, data: str, ident: int | None = None) -> None:
         head = f"id: {ident}\n" if ident is not None else ""
         self._send(f"{head}event: {kind}\ndata: {data}\n\n")
 
+    def _closed(self, message: str) -> None:
+        self._event("closed", json.dumps({"message": message}))
+
     def _last_event_id(self) -> int:
         text = (self.headers.get("Last-Event-ID") or "").strip()
         return int(text) if text.isdigit() and len(text) < 12 else 0
 
-    def _log_events(self, site: Site, rel: str) -> None:
-        log = site.mission_log(rel)
-        after = self._last_event_id()
-        self._start_stream()
+    def _stream(self, retry_ms: int, poll: float, look: Callable[[bool], bool | None]) -> None:
+        """Answer with an event stream (headers only for HEAD) and run it: ``look(stopping)`` sends
+        what is new and returns None once it has sent the stream's last event, else whether it
+        found nothing (then the stream waits ``poll`` seconds, or until the server stops).
+        ``stopping`` is read before the look, so what was there by then is sent. A stream quiet for
+        KEEP_ALIVE seconds gets a comment (a gone browser is noticed)."""
+        self.send_response(200)
+        self.send_header("Content-Type", "text/event-stream; charset=utf-8")
+        self.send_header("Connection", "close")
+        self.end_headers()
+        self.close_connection = True
         if self.command == "HEAD":
             return
+        stop = self.server.stopping
         with self.server.streaming():
-            self._follow(site, log, after)
+            self._send(f"retry: {retry_ms}\n\n")
+            while True:
+                idle = look(stop.is_set())
+                if idle is None:
+                    return
+                if time.monotonic() - self._sent_at > KEEP_ALIVE:
+                    self._send(": still here\n\n")
+                if idle:
+                    stop.wait(poll)
 
-    def _follow(self, site: Site, log: Path, after: int) -> None:
-        """Send every record of ``log`` after line ``after``, then each one appended, until the
-        log ends (its summary), breaks, is rewritten, or the server stops."""
+    def _log_events(self, site: Site, rel: str) -> None:
+        """Every record of the log after the line ``Last-Event-ID`` names, then each one appended
+        (and the folder's own mission's policy maps), until the log ends (its summary), breaks, is
+        rewritten, or the server stops."""
+        log = site.mission_log(rel)
+        after = self._last_event_id()
         follower = LogFollower(log)
         policies = _Policies(site, log.parent) if log == site.log else None
-        stop = self.server.stopping
-        self._send("retry: 1000\n\n")
-        self._event("hello", json.dumps({"log": site.rel(log), "name": log.name}))
-        quiet = time.monotonic()
-        while True:
-            stopping = stop.is_set()  # read before the last look: what was logged by then is sent
+        hello = json.dumps({"log": site.rel(log), "name": log.name})
+
+        def look(stopping: bool) -> bool | None:
+            nonlocal hello
+            if hello:
+                self._event("hello", hello)
+                hello = ""
             got = follower.poll()
             for r in got:
                 if r.line > after:
                     self._event("record", r.text, r.line)
-                    quiet = time.monotonic()
             for data in policies.changed() if policies else ():
                 self._event("policy", data)
             if follower.problem:
                 self._event("problem", json.dumps({"message": follower.problem}))
-                return
-            if follower.reset:
+            elif follower.reset:
                 self._event("reset", json.dumps({"message": f"{log.name} was rewritten"}))
-                return
-            if follower.finished:
+            elif follower.finished:
                 self._event("end", json.dumps({"message": "the mission is over"}))
-                return
-            if stopping:
-                self._event("closed", json.dumps({"message": "the server stopped (the mission's process ended)"}))
-                return
-            if time.monotonic() - quiet > KEEP_ALIVE:
-                self._send(": still here\n\n")
-                quiet = time.monotonic()
-            if not got:
-                stop.wait(POLL)
+            elif stopping:
+                self._closed("the server stopped (the mission's process ended)")
+            else:
+                return not got
+            return None
+
+        self._stream(1000, POLL, look)
 
     def _explanation_events(self, site: Site) -> None:
+        """Each step explanation beside the folder's mission log, new or rewritten, until the server
+        stops -- past the mission's end: `twinguard explain RUN --step T` may add one to a stored
+        run."""
         log = site.mission_log("")  # the folder's own mission (404 for a campaign or sweep)
-        self._start_stream()
-        if self.command == "HEAD":
-            return
-        with self.server.streaming():
-            self._explanations(Explanations(site, log.parent))
+        explanations = Explanations(site, log.parent)
 
-    def _explanations(self, explanations: Explanations) -> None:
-        """Send each step explanation beside the log, new or rewritten, until the server stops --
-        past the mission's end: `twinguard explain RUN --step T` may add one to a stored run."""
-        stop = self.server.stopping
-        self._send("retry: 1000\n\n")
-        quiet = time.monotonic()
-        while True:
-            stopping = stop.is_set()
+        def look(stopping: bool) -> bool | None:
             for data in explanations.changed():
                 self._event("explanation", data)
-                quiet = time.monotonic()
             if stopping:
-                self._event("closed", json.dumps({"message": "the server stopped"}))
-                return
-            if time.monotonic() - quiet > KEEP_ALIVE:
-                self._send(": still here\n\n")
-                quiet = time.monotonic()
-            stop.wait(POLL)
+                self._closed("the server stopped")
+                return None
+            return True
+
+        self._stream(1000, POLL, look)
 
     def _listing_events(self, site: Site, rel: str) -> None:
+        """The listing of the campaign folder ``rel``, and again whenever it changes, until the
+        server stops."""
         site.campaign(rel)
-        self._start_stream()
-        if self.command == "HEAD":
-            return
-        with self.server.streaming():
-            self._list(rel)
-
-    def _list(self, rel: str) -> None:
-        """Send the listing of ``rel``, and again whenever it changes, until the server stops."""
         listings: Listings = self.server.listings
-        stop = self.server.stopping
-        self._send("retry: 2000\n\n")
         last: str | None = None  # the listing sent last
-        quiet = time.monotonic()
-        while True:
-            stopping = stop.is_set()
+
+        def look(stopping: bool) -> bool | None:
+            nonlocal last
             text: str | None
             try:
                 with self.server.listing_lock:
@@ -286,14 +282,13 @@ class Handler(BaseHTTPRequestHandler):
                 text = last
             if text is not None and text != last:
                 self._event("listing", text)
-                last, quiet = text, time.monotonic()
+                last = text
             if stopping:
-                self._event("closed", json.dumps({"message": "the server stopped"}))
-                return
-            if time.monotonic() - quiet > KEEP_ALIVE:
-                self._send(": still here\n\n")
-                quiet = time.monotonic()
-            stop.wait(LISTING_POLL)
+                self._closed("the server stopped")
+                return None
+            return True
+
+        self._stream(2000, LISTING_POLL, look)
 
 
 class _Policies:
