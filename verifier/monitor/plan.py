@@ -246,16 +246,16 @@ def _plan_robust(mm: MissionModel, s: int, posteriors: dict, settings: MissionSe
     planner = robust_planner(mm)
     t["setup"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    cheap = planner.plan(box, mode="penalty", state=s) if mode == "penalty" else None
+    cheap = planner.plan(box, mode="penalty", state=s, on_chain=True) if mode == "penalty" else None
     t["robust_plan"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    cert = planner.certify(cheap) if cheap is not None else None
+    cert = planner.certify_step(cheap) if cheap is not None else None
     t["certify"] = time.perf_counter() - t0
     chosen, name, alert = cheap, "min_cost", None
     if cert is None or verdict_of(cert["worst_case_safety"], p) != "holds":
         t0 = time.perf_counter()
-        safest = planner.plan(box, mode="safety", state=s)
-        safe_cert = planner.certify(safest)
+        safest = planner.plan(box, mode="safety", state=s, on_chain=True)
+        safe_cert = planner.certify_step(safest)
         t["robust_safest"] = time.perf_counter() - t0
         best = _max_safety(safest, safe_cert)
         if cert is not None:
@@ -288,6 +288,7 @@ def _plan_robust(mm: MissionModel, s: int, posteriors: dict, settings: MissionSe
             "value_iteration": cert["value_iteration"],
             "lifting": cert["lifting"],
             "proven": cert["proven"],
+            "certificate": cert["certificate"],
             "chain_states": cert["chain_states"],
         },
     }

@@ -260,17 +260,20 @@ class RobustArrays:
         allowed: np.ndarray | None = None,
         policy: np.ndarray | None = None,
         against: bool = True,
+        seek_upper: bool = True,
     ) -> Robust:
         """The robust optimum (the scheduler maximises safety / minimises cost, nature opposes), or a
         given policy's robust value (``policy``: one probability per row). ``against=False``: nature
-        helps instead (the best case over the box; only for a given policy)."""
+        helps instead (the best case over the box; only for a given policy). ``seek_upper=False``: a
+        cost optimum wanted for its rows only (they come from the lower iterates): no upper bounds
+        are sought, ``upper`` is infinite."""
         if not against and policy is None:
             raise ValueError("a favourable nature is defined for a given policy only")
         lo = self._fix(np.zeros(self.S), objective)
         hi = self._fix(np.full(self.S, 1.0 if objective == "safety" else np.inf), objective)
         total = 0
         for lev in self.structure.levels:
-            total += self._level(lev, lo, hi, objective, precision, allowed, policy, against)
+            total += self._level(lev, lo, hi, objective, precision, allowed, policy, against, seek_upper)
         lower = np.where(lo > 0, np.nextafter(lo - self.rel * np.abs(lo), -np.inf), 0.0)
         upper = np.nextafter(hi + self.rel * np.abs(hi), np.inf)
         if objective == "safety":
@@ -290,6 +293,7 @@ class RobustArrays:
         allowed,
         policy,
         against: bool = True,
+        seek_upper: bool = True,
     ) -> int:
         """Solve one level's states in place (lower and upper bounds); the number of sweeps."""
         cost = objective == "cost"
@@ -336,7 +340,7 @@ class RobustArrays:
         st = lev.states
         if not lev.cyclic:  # successors are all in lower levels: one step is exact
             lo[st] = F(lo)
-            hi[st] = F(hi)
+            hi[st] = F(hi) if seek_upper or not cost else np.inf
             return 1
         tol = precision * 1e-3
         sweeps = 0
@@ -354,6 +358,9 @@ class RobustArrays:
                 hi[st] = new
                 if np.all(new - lo[st] <= precision * np.maximum(abs(new), 1e-300)):
                     break
+            return sweeps
+        if not seek_upper:
+            hi[st] = np.inf
             return sweeps
         delta = precision  # optimistic: a guess U with F(U) <= U is an upper bound
         for _ in range(8):

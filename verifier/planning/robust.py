@@ -32,10 +32,13 @@ import scipy.sparse as sp
 
 from twinguard.verifier import storm
 from twinguard.verifier.core.bounds import Bounds, verdict_of
-from twinguard.verifier.core.errors import CertificateError, UsageError
-from twinguard.verifier.core.tolerances import TIE, at_least, at_most
+from twinguard.verifier.core.errors import UsageError
+from twinguard.verifier.core.tolerances import TIE, at_most
 
 from ._robust_box import Box
+from ._robust_chain import Terms, terms_of
+from ._robust_step import ChainEvaluation, Warm, combine, evaluate_on_chain
+from ._robust_step import corner_values as chain_corner_values
 from ._robust_vi import Robust, RobustArrays, Structure, deterministic
 from .affine import AffineModel, NotAffine
 from .checker import Checker
@@ -51,6 +54,7 @@ class RobustPlan:
     cost: Bounds  # ... its worst-case expected cost
     max_safety: Bounds  # the robust optimum of safety over all schedulers
     timings: dict = field(default_factory=dict)
+    proof: ChainEvaluation | None = None  # on_chain: the evaluation on the plan's chain (certified)
 
     def local_choices(self, groups: np.ndarray) -> np.ndarray:
         return self.rows - groups[:-1]
@@ -85,6 +89,9 @@ class RobustPlanner:
         # then the safest one over the same box solves the safety optimum once (a pure function
         # of the box, so keeping it changes no number)
         self._last: tuple[tuple, RobustArrays, Robust] | None = None
+        self._terms: Terms | None = None
+        # nature's corners of the last chain evaluations (the next ones' start; off: cold starts)
+        self.warm = Warm(self.am.n_states, enabled=False)
 
     @property
     def groups(self) -> np.ndarray:
@@ -93,24 +100,36 @@ class RobustPlanner:
     def arrays(self, box: Box) -> RobustArrays:
         return RobustArrays(self.am, box, self.structure)
 
-    def plan(self, box: Box, *, mode: str = "penalty", state: int | None = None) -> RobustPlan:
+    def plan(self, box: Box, *, mode: str = "penalty", state: int | None = None, on_chain: bool = False) -> RobustPlan:
+        """The robust plan over ``box`` from ``state``; ``on_chain``: its worst case evaluated on its
+        own chain and certified inductively (:meth:`evaluate_on_chain`), the value iteration over
+        the whole model only where that certificate does not pass."""
         s = storm.initial_state(self.built.model, what="robust planning") if state is None else int(state)
         t: dict[str, float] = {}
         t0 = time.perf_counter()
         ra, safest = self._safety_optimum(box)
         t["robust_safety"] = time.perf_counter() - t0
         t0 = time.perf_counter()
+        # only the rows of the cost optimum are kept: its upper bounds are not sought on_chain
+        # (the plan's own worst case is evaluated afterwards; the rows come from the lower iterates)
+        up = not on_chain
         if mode == "penalty":
-            rows, objective = ra.solve("cost", precision=self.precision).rows, "min_worst_case_cost"
+            rows, objective = ra.solve("cost", precision=self.precision, seek_upper=up).rows, "min_worst_case_cost"
         else:
             allowed = ra.near_optimal_rows(safest.lower, TIE)
-            rows, objective = ra.solve("cost", precision=self.precision, allowed=allowed).rows, "max_worst_case_safety"
+            rows = ra.solve("cost", precision=self.precision, allowed=allowed, seek_upper=up).rows
+            objective = "max_worst_case_safety"
         t["robust_cost"] = time.perf_counter() - t0
         assert rows is not None  # an optimum (no policy given) has its rows
         t0 = time.perf_counter()
-        probs = deterministic(self.am, rows)
-        safety = ra.solve("safety", precision=self.precision, policy=probs).at(s)
-        cost = ra.solve("cost", precision=self.precision, policy=probs).at(s)
+        proof = self.evaluate_on_chain(box, rows, s) if on_chain else None
+        if proof is not None and proof.proven:
+            assert proof.safety is not None and proof.cost is not None
+            safety, cost = proof.safety, proof.cost
+        else:  # the value iteration over the whole model (every plan without on_chain)
+            probs = deterministic(self.am, rows)
+            safety = ra.solve("safety", precision=self.precision, policy=probs).at(s)
+            cost = ra.solve("cost", precision=self.precision, policy=probs).at(s)
         t["robust_evaluate"] = time.perf_counter() - t0
         return RobustPlan(
             box=box,
@@ -121,7 +140,40 @@ class RobustPlanner:
             cost=cost,
             max_safety=safest.at(s),
             timings=t,
+            proof=proof,
         )
+
+    def evaluate_on_chain(self, box: Box, rows: np.ndarray, state: int) -> ChainEvaluation:
+        """The plan's worst case over ``box`` on its chain from ``state``, certified inductively
+        (twinguard.verifier.planning._robust_step)."""
+        if self._terms is None:
+            self._terms = terms_of(self.am)
+        return evaluate_on_chain(self.am, self._terms, box, rows, state, self.warm)
+
+    def certify_step(self, plan: RobustPlan) -> dict:
+        """:meth:`certify` without Storm where twinguard's own certificates hold: the inductive
+        certificate of the plan's chain evaluation proves its worst-case bounds (parameter lifting
+        runs only where it did not pass), and the engine's certified evaluation of the chain at
+        the box's corners gives the attained side. ``certificate`` says which proof stands."""
+        proof = plan.proof
+        if proof is None or not proof.proven:
+            out = self.certify(plan)
+            out["certificate"] = "lifting"
+            return out
+        t0 = time.perf_counter()
+        corners = chain_corner_values(self.am, proof.chain, plan.box)
+        out = combine(
+            corners,
+            {"safety": plan.safety.lower, "cost": plan.cost.upper},
+            plan.safety,
+            plan.cost,
+            engine="inductive certificate over the box on the plan's chain (twinguard), corners by the engine",
+            chain_states=proof.chain.size,
+            source="the engine's values",
+        )
+        out["seconds"] = time.perf_counter() - t0
+        out["certificate"] = "inductive"
+        return out
 
     def _safety_optimum(self, box: Box) -> tuple[RobustArrays, Robust]:
         """The box's arrays and its robust safety optimum, kept for the last box."""
@@ -316,34 +368,21 @@ def certify_rows(
         stopping=stopping,
         precision=precision,
     )
-    ws = min(corners, key=lambda k: k["safety"]["value"])["safety"]
-    wc = max(corners, key=lambda k: k["cost"]["value"])["cost"]
-    s_lower = vi_safety.lower if lifted["safety"] is None else lifted["safety"]
-    c_upper = vi_cost.upper if lifted["cost"] is None else lifted["cost"]
-    safety = Bounds(ws["value"], min(s_lower, ws["value"]), ws["upper"])
-    cost = Bounds(wc["value"], wc["lower"], max(c_upper, wc["value"]))
-    ok = at_most(s_lower, ws["upper"]) and at_least(c_upper, wc["lower"]) and at_most(vi_safety.lower, ws["upper"])
-    out = {
-        "chain_states": lifted["chain_states"],
-        "engine": (
-            "parameter lifting (stormpy.pars.verify, PLA)"
-            if lifted["engine"] == "parameter lifting"
-            else "robust parameter lifting (stormpy.pars.verify, ROBUST_PLA: transitions on several parameters)"
-        ),
-        "worst_case_safety": safety.as_dict(),
-        "worst_case_cost": cost.as_dict(),
-        "value_iteration": {"safety": vi_safety.as_dict(), "cost": vi_cost.as_dict()},
-        "lifting": {"safety": lifted["safety"], "cost": lifted["cost"]},
-        "corners": corners,
-        "proven": lifted["safety"] is not None and lifted["cost"] is not None,
-        "ok": bool(ok),
-        "seconds": time.perf_counter() - t0,
-    }
-    if not ok:
-        raise CertificateError(
-            f"the robust certificate failed: the proven bounds (safety >= {s_lower!r}, cost <= "
-            f"{c_upper!r}) contradict Storm's values at a corner of the box ({ws}, {wc})"
-        )
+    engine = (
+        "parameter lifting (stormpy.pars.verify, PLA)"
+        if lifted["engine"] == "parameter lifting"
+        else "robust parameter lifting (stormpy.pars.verify, ROBUST_PLA: transitions on several parameters)"
+    )
+    out = combine(
+        corners,
+        lifted,
+        vi_safety,
+        vi_cost,
+        engine=engine,
+        chain_states=lifted["chain_states"],
+        source="Storm's values",
+    )
+    out["seconds"] = time.perf_counter() - t0
     return out
 
 
