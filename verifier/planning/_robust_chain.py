@@ -237,9 +237,13 @@ def steps_bound(rc: RobustChain, start: np.ndarray | None = None) -> tuple[np.nd
     return None
 
 
-def prove(rc: RobustChain, objective: str, T: np.ndarray, start: np.ndarray | None = None) -> Proven | None:
+def prove(
+    rc: RobustChain, objective: str, T: np.ndarray, precision: float, start: np.ndarray | None = None
+) -> Proven | None:
     """The plan's robust value of ``objective`` (safety or cost) from the chain's start, certified
-    (module docstring); None when the certificate does not pass."""
+    (module docstring); None when the certificate does not pass, or passes only with bounds wider
+    than ``precision`` (relative) at the start -- an ill-conditioned chain (nature can keep it going
+    for ~1/precision steps), where parameter lifting's bounds are the better ones."""
     x, sigma, rounds = rc.solve(objective, start)
     if not np.all(np.isfinite(x)):
         return None
@@ -258,5 +262,7 @@ def prove(rc: RobustChain, objective: str, T: np.ndarray, start: np.ndarray | No
             upper = np.where(rc.live, np.minimum(upper, 1.0), upper)
         if check(rc, lower, objective, upper=False) and check(rc, upper, objective, upper=True):
             s = rc.start
+            if upper[s] - lower[s] > precision * max(abs(float(x[s])), 1e-12):
+                return None
             return Proven(float(x[s]), float(lower[s]), float(upper[s]), sigma, rounds)
     return None

@@ -65,9 +65,17 @@ class Warm:
 
 
 def evaluate_on_chain(
-    am: AffineModel, terms: Terms, box: Box, rows: np.ndarray, state: int, warm: Warm | None = None
+    am: AffineModel,
+    terms: Terms,
+    box: Box,
+    rows: np.ndarray,
+    state: int,
+    *,
+    precision: float,
+    warm: Warm | None = None,
 ) -> ChainEvaluation:
-    """The plan ``rows`` (a global row per state) over ``box`` from ``state``, on its chain."""
+    """The plan ``rows`` (a global row per state) over ``box`` from ``state``, on its chain;
+    ``precision``: the widest relative bounds accepted (_robust_chain.prove)."""
     t0 = time.perf_counter()
     chain = Policy(am, rows).chain(int(state))
     rc = RobustChain(am, terms, chain, box)
@@ -77,7 +85,7 @@ def evaluate_on_chain(
     if got is not None:
         T, corners["steps"] = got
         for objective in ("safety", "cost"):
-            p = prove(rc, objective, T, warm.start(objective, chain.states) if warm else None)
+            p = prove(rc, objective, T, precision, warm.start(objective, chain.states) if warm else None)
             if p is not None:
                 out[objective] = Bounds(p.value, p.lower, p.upper)
                 corners[objective] = p.corners

@@ -148,7 +148,7 @@ class RobustPlanner:
         (twinguard.verifier.planning._robust_step)."""
         if self._terms is None:
             self._terms = terms_of(self.am)
-        return evaluate_on_chain(self.am, self._terms, box, rows, state, self.warm)
+        return evaluate_on_chain(self.am, self._terms, box, rows, state, precision=self.precision, warm=self.warm)
 
     def certify_step(self, plan: RobustPlan) -> dict:
         """:meth:`certify` without Storm where twinguard's own certificates hold: the inductive
