@@ -2,7 +2,7 @@
 
     python benchmarks/monitor.py [--sizes paper,1e5,1e6] [--steps 40 | --steps paper=40,1e5=8,1e6=8]
                                  [--naive-steps 5 | --naive-steps paper=5,1e5=3,1e6=1] [--seed 7]
-                                 [--robust-steps 10 | --robust-steps paper=10,1e5=0,1e6=0]
+                                 [--robust-steps 10 | --robust-steps paper=10,1e5=3,1e6=2]
                                  [--max-states 2000000]
 
 Paths (twinguard.verifier.monitor.plan):
@@ -21,10 +21,15 @@ Paths (twinguard.verifier.monitor.plan):
               helper process at the decision, beside this one's: two solves in flight on two cores.
 
 * robust   -- ``estimator="robust"`` (the credible box of the posteriors at every step: the robust
-              value iteration and its parameter-lifting certificate, twinguard.verifier.planning.robust),
-              on the first ``--robust-steps`` steps of the same seed (default 10 at paper scale, none on
-              the grids); another estimator, so it flies its own steps (``same_steps`` is null). Its
-              ``vs_engine`` is its median step over the engine's: the price of a robust step.
+              value iteration for the plans, each plan's worst case on its own chain certified
+              inductively, twinguard.verifier.planning.robust), on the first ``--robust-steps`` steps
+              of the same seed (default 10 at paper scale, 3 and 2 on the grids); another estimator,
+              so it flies its own steps (``same_steps`` and the other comparisons are null). Its
+              ``vs_engine`` is its median step over the engine's: the price of a robust step;
+              ``certificates`` counts the steps by the proof that stood (inductive or lifting).
+              ``robust_lifting``: the same with the route before (the plans' worst case by value
+              iteration over the whole model, parameter lifting, Storm's corners);
+              ``robust_warm``: the default with nature's corners warm-started from the step before.
 
 The three real missions are ``Mission(...).run()`` with the same seed and true q; the simulation
 draws step t's outcome from (seed, t), so they fly the same steps whenever they decide alike
@@ -81,6 +86,7 @@ from twinguard.verifier.monitor import (  # noqa: E402
     estimates_of,
     priors_of,
 )
+from twinguard.verifier.monitor.plan import robust_planner  # noqa: E402
 from twinguard.verifier.planning import Checker  # noqa: E402
 from twinguard.verifier.planning.engine import REUSE_ORDER, WARM_SAFEST  # noqa: E402
 
@@ -89,7 +95,7 @@ GRIDS = {"paper": 10, "1e5": 17, "1e6": 53}  # grid side per size (measured: 35,
 DEFAULT_STEPS = {"paper": 40}  # the big sizes: 8 (a Storm call takes seconds there)
 BIG_STEPS = 8
 NAIVE_STEPS = {"paper": 5, "1e5": 3, "1e6": 1}  # a naive step at 1e6 re-parses and rebuilds ~1e6 states
-ROBUST_STEPS = {"paper": 10, "1e5": 0, "1e6": 0}  # a robust step at 1e5 runs parameter lifting on ~1e5 states
+ROBUST_STEPS = {"paper": 10, "1e5": 3, "1e6": 2}  # a robust step's value iteration runs over the whole model
 MISSIONS = {
     "baseline": {"planner": "storm"},
     "lean": {"planner": "engine", "fast_path": False},
@@ -101,7 +107,15 @@ MISSIONS = {
 # item 1 (every chain ordered afresh, the first safest solve from Storm), the default, and the
 # first safest solve warm-started from the min-cost policy as well
 WARM = {"engine_before": (False, False), "engine_warm_safest": (True, True)}
-ROBUST = {"robust": {"planner": "engine", "estimator": "robust"}}
+ROBUST = {
+    "robust": {"planner": "engine", "estimator": "robust"},
+    "robust_lifting": {"planner": "engine", "estimator": "robust"},
+    "robust_warm": {"planner": "engine", "estimator": "robust"},
+}
+# the robust planner per path (RobustPlanner.on_chain, nature's corners warm-started): the default
+# (plans evaluated and certified on their chains), the route before issue 26's item 2 (value
+# iteration, parameter lifting and Storm's corners), and the default with warm corners
+ROBUST_ROUTE = {"robust": (True, False), "robust_lifting": (False, False), "robust_warm": (True, True)}
 # the paper's no-fly walls as segments of the 10 x 10 grid, scaled with the grid
 WALLS = [((4, 1), (4, 5)), ((4, 5), (6, 5)), ((7, 7), (7, 9)), ((1, 6), (3, 6)), ((8, 6), (8, 6))]
 TARGETS = [(8, 2), (1, 9), (9, 9)]
@@ -179,6 +193,10 @@ def fly(
 
     eng = mm.engine
     eng.set_warm(*WARM.get(name, (REUSE_ORDER, WARM_SAFEST)))
+    if name in ROBUST_ROUTE:
+        planner = robust_planner(mm)
+        planner.on_chain, warm = ROBUST_ROUTE[name]
+        planner.set_warm(warm)
     t0, c0, h0, n0 = time.perf_counter(), time.process_time(), eng.helper_cpu_seconds(), eng.helped
     Mission(mm, settings, path, progress=progress).run()
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -367,18 +385,20 @@ def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int, r
                 f"[{scenario.name}] {name}: {len(records)} planned steps in {seconds:.1f} s "
                 f"({paths[name]['same_steps']} at the baseline's state and estimates)"
             )
-        if robust_steps > 0:
-            records, seconds, cpu, _, helpers = fly(mm, "robust", folder, seed, robust_steps)
-            paths["robust"] = mission_path(records, seconds, cpu + helpers["cpu_s"])
-            paths["robust"]["helpers"] = helpers
-            paths["robust"]["same_steps"] = paths["robust"]["diverged_at"] = None  # another estimator
-            log(f"[{scenario.name}] robust: {len(records)} planned steps in {seconds:.1f} s")
+        for name in ROBUST if robust_steps > 0 else ():
+            records, seconds, cpu, _, helpers = fly(mm, name, folder, seed, robust_steps)
+            paths[name] = mission_path(records, seconds, cpu + helpers["cpu_s"])
+            paths[name]["helpers"] = helpers
+            for k in ("same_steps", "diverged_at", "same_states", "ties"):  # another estimator
+                paths[name][k] = None
+            paths[name]["certificates"] = counts(records, lambda r: r["plan"]["robust"].get("certificate", "lifting"))
+            log(f"[{scenario.name}] {name}: {len(records)} planned steps in {seconds:.1f} s")
         records, settings = flown["baseline"]
         naive = naive_path(scenario, mm, records, settings, folder, naive_steps)
         paths = {"naive": naive, **paths}
         vs_storm(paths)
-        if "robust" in paths:
-            r, e = paths["robust"], paths["engine"]
+        for name in ROBUST if robust_steps > 0 else ():
+            r, e = paths[name], paths["engine"]
             r["vs_engine"] = {
                 "step_median": r["step_ms"]["median"] / e["step_ms"]["median"],
                 "step_cpu_per_step": (r["mission_cpu_s"] / r["steps"]) / (e["mission_cpu_s"] / e["steps"]),
@@ -474,15 +494,16 @@ def show(r: dict) -> None:
         f"baseline/lean per step {b['step_ms']['median'] / lean['step_ms']['median']:.1f}x; "
         f"engine median step = {e['step_ms']['median'] / r['spmv_ms']:.0f} A @ x"
     )
-    if "robust" in p:
-        rb = p["robust"]
+    robust = [name for name in ROBUST if name in p]
+    for name in robust:
+        rb = p[name]
         print(
-            f"  robust: {rb['steps']} steps, median step {rb['step_ms']['median']:.1f} ms = "
+            f"  {name}: {rb['steps']} steps, median step {rb['step_ms']['median']:.1f} ms = "
             f"{rb['vs_engine']['step_median']:.1f}x the engine's; CPU per step "
             f"{rb['vs_engine']['step_cpu_per_step']:.1f}x the engine's; policies flown {rb['policies']}, "
-            f"alerts {rb['alerts']}"
+            f"alerts {rb['alerts']}, certificates {rb['certificates']}"
         )
-    for name in ("baseline", "lean", "engine", *(("robust",) if "robust" in p else ())):
+    for name in ("baseline", "lean", "engine", *robust):
         stages = ", ".join(f"{k} {v:.1f}" for k, v in p[name]["stages_ms"].items() if v >= 0.05)
         print(f"  {name} stages (median ms): {stages}")
 
@@ -506,7 +527,7 @@ def main() -> None:
     ap.add_argument("--steps", default=None, help="N, or SIZE=N,... (default: paper=40, 1e5=8, 1e6=8)")
     ap.add_argument("--naive-steps", default=None, help="N, or SIZE=N,... (default: paper=5, 1e5=3, 1e6=1)")
     ap.add_argument("--seed", type=int, default=7)
-    ap.add_argument("--robust-steps", default=None, help="N, or SIZE=N,... (default: paper=10, 1e5=0, 1e6=0)")
+    ap.add_argument("--robust-steps", default=None, help="N, or SIZE=N,... (default: paper=10, 1e5=3, 1e6=2)")
     ap.add_argument("--max-states", type=int, default=2_000_000)
     a = ap.parse_args()
     sizes = [s.strip() for s in a.sizes.split(",") if s.strip()]

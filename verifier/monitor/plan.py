@@ -246,7 +246,7 @@ def _plan_robust(mm: MissionModel, s: int, posteriors: dict, settings: MissionSe
     planner = robust_planner(mm)
     t["setup"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    cheap = planner.plan(box, mode="penalty", state=s, on_chain=True) if mode == "penalty" else None
+    cheap = planner.plan(box, mode="penalty", state=s, on_chain=planner.on_chain) if mode == "penalty" else None
     t["robust_plan"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     cert = planner.certify_step(cheap) if cheap is not None else None
@@ -254,7 +254,7 @@ def _plan_robust(mm: MissionModel, s: int, posteriors: dict, settings: MissionSe
     chosen, name, alert = cheap, "min_cost", None
     if cert is None or verdict_of(cert["worst_case_safety"], p) != "holds":
         t0 = time.perf_counter()
-        safest = planner.plan(box, mode="safety", state=s, on_chain=True)
+        safest = planner.plan(box, mode="safety", state=s, on_chain=planner.on_chain)
         safe_cert = planner.certify_step(safest)
         t["robust_safest"] = time.perf_counter() - t0
         best = _max_safety(safest, safe_cert)

@@ -92,6 +92,14 @@ class RobustPlanner:
         self._terms: Terms | None = None
         # nature's corners of the last chain evaluations (the next ones' start; off: cold starts)
         self.warm = Warm(self.am.n_states, enabled=False)
+        # the monitor's robust steps evaluate and certify their plans on the plan's chain (False:
+        # the value iteration, parameter lifting and Storm's corners, as before; for comparisons)
+        self.on_chain = True
+
+    def set_warm(self, enabled: bool) -> None:
+        """Start each chain evaluation's policy iteration from nature's corners of the last one (on),
+        or from the first corner (off, the default); either way nothing of the last is kept."""
+        self.warm = Warm(self.am.n_states, enabled=enabled)
 
     @property
     def groups(self) -> np.ndarray:
