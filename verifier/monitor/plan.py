@@ -26,11 +26,15 @@ no policy meets p both fly the safest -- and runs the constrained solver only wh
 With the robust estimator (``settings.estimator == "robust"``, ``posteriors`` given) each step plans
 over the credible box of the current posteriors (``settings.credibility``; it shrinks as they
 concentrate) with twinguard.verifier.planning.robust (``route: robust``): penalty mode flies the plan of least
-worst-case cost when Storm's parameter-lifting certificate proves its worst-case safety >= p from
-the current state, otherwise the plan of greatest worst-case safety (certified too) with an alert;
-safety and constrained modes fly the latter. The record carries the box (``region``) and the
-certified worst-case bounds (``safety``, ``expected_cost_to_go``), the value iteration's bounds and
-the lifting's (``robust``). The planner's setup (affine arrays, graph levels) is built once per
+worst-case cost when its certified worst-case safety from the current state is >= p, otherwise the
+plan of greatest worst-case safety (certified too) with an alert; safety and constrained modes fly
+the latter. Each plan's worst case is evaluated on its chain from the current state and proven by
+twinguard's inductive certificate over the box, its corner values by the engine's certified chain
+evaluation (RobustPlanner.certify_step); Storm's parameter lifting and corner values only where that
+certificate does not pass. The record carries the box (``region``) and the certified worst-case
+bounds (``safety``, ``expected_cost_to_go``), the plan's proven bounds (``robust.value_iteration``:
+the chain's where ``robust.certificate`` is "inductive", else the value iteration's) and the proven
+ones (``robust.lifting``). The planner's setup (affine arrays, graph levels) is built once per
 mission model.
 """
 
