@@ -206,3 +206,29 @@ def test_nature_policy_iteration_ends_at_the_same_values_from_any_start(tmp_path
     for start in range(len(rc.corners)):
         x, c, _ = rc.solve(objective, np.full(rc.n, start))
         assert np.allclose(x, x0, rtol=1e-12, atol=1e-12)  # corners may differ where they tie
+
+
+def test_multilinear_entries_the_rover_certified_on_its_chain_within_storms_corners(tmp_path):
+    """The bundled rover (entries such as q_slip*(1-q_wear)): nature's reply is the best of the box's
+    corners; the chain's certified bounds overlap the value iteration's and hold against Storm's
+    values of the plan at every corner."""
+    from twinguard.generator.scenario import models_dir
+    from twinguard.generator.twin import load_twin
+    from twinguard.verifier.monitor import MissionModel
+
+    twin = load_twin(models_dir() / "rover.toml").with_options(constants={"N": "5"})
+    mm = MissionModel(twin, tmp_path)
+    planner = RobustPlanner(mm.built, mm.checker, stopping=mm.stopping)
+    assert planner.am.multilinear and planner.structure.split().products
+    s = storm.initial_state(mm.built.model, what="the rover's start")
+    box = Box({"q_slip": (0.15, 0.25), "q_wear": (0.05, 0.1), "q_heat": (0.1, 0.2)})
+    for mode in ("penalty", "safety"):
+        plan = planner.plan(box, mode=mode, state=s, on_chain=True)
+        cert = planner.certify_step(plan)
+        assert cert["certificate"] == "inductive"
+        vi = planner.plan(box, mode=mode, state=s)
+        for mine, theirs in ((plan.safety, vi.safety), (plan.cost, vi.cost)):  # both enclose the value
+            assert mine.lower <= theirs.upper and theirs.lower <= mine.upper
+        for q in box.corners():
+            safety, cost = _storm(planner, plan.rows, q, s)
+            assert plan.safety.lower <= safety.upper and plan.cost.upper >= cost.lower
