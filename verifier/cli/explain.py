@@ -90,9 +90,9 @@ def explain(run_dir, k, step, out_file, model, consts, precision, max_states, ti
         EXPLANATION,
         explain_mission_step,
         explain_verify_run,
-        mission_log,
         step_file,
     )
+    from twinguard.verifier.planning.mission_step import mission_log
 
     if model is not None and not model.is_file():
         raise UsageError(f"{model}: no such PRISM file", hint="--model FILE.prism")
