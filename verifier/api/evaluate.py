@@ -17,6 +17,8 @@ from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.options import DEFAULT_PRECISION
 from twinguard.verifier.planning import EXIT_CODES, stored
 from twinguard.verifier.planning import evaluate as evaluating
+from twinguard.verifier.planning.evaluate_step import evaluate_step
+from twinguard.verifier.planning.mission_step import mission_log
 
 from .results import VerifyResult
 from .verify import probabilities
@@ -89,9 +91,27 @@ def evaluation_document(
     precision: float = DEFAULT_PRECISION,
     progress: Callable[[str], None] | None = None,
     detail: Callable[[str], None] | None = None,
+    step: int | None = None,
+    at_true: bool = False,
 ) -> dict[str, Any]:
     """The ``twinguard.evaluation/1`` document of :func:`evaluate` (same arguments; ``detail`` is
     told what each stage found)."""
+    if step is not None or at_true:
+        return _mission_step(
+            source,
+            step,
+            scheduler=scheduler,
+            model=model,
+            at=at,
+            at_true=at_true,
+            region=region,
+            from_state=from_state,
+            constants=constants,
+            threshold=threshold,
+            precision=precision,
+            progress=progress,
+            detail=detail,
+        )
     consts = {str(k): str(v) for k, v in (constants or {}).items()}
     estimates: dict[str, float] | None
     with tempfile.TemporaryDirectory(prefix="twinguard-evaluate-") as scratch:
@@ -113,6 +133,8 @@ def evaluation_document(
             point_source = "the result's estimates"
         else:
             path = Path(source)
+            if path.is_dir() and not (path / "report.json").is_file() and _is_mission(path):
+                raise UsageError(f"{path} is a mission run: say which step to evaluate", hint="--step T")
             if path.is_dir():
                 sched_path, why = (
                     stored.pick_scheduler(path) if scheduler is None else (path / scheduler, "the scheduler named")
@@ -160,6 +182,54 @@ def evaluation_document(
     return doc
 
 
+def _is_mission(folder: Path) -> bool:
+    try:
+        mission_log(folder)
+    except UsageError:
+        return False
+    return True
+
+
+def _mission_step(
+    source: Source,
+    step: int | None,
+    *,
+    scheduler: str | None,
+    model: str | os.PathLike[str] | None,
+    at: Mapping[str, float] | None,
+    at_true: bool,
+    region: Region | None,
+    from_state: Mapping[str, int] | None,
+    constants: Mapping[str, Any] | None,
+    threshold: float | None,
+    precision: float,
+    progress: Callable[[str], None] | None,
+    detail: Callable[[str], None] | None,
+) -> dict[str, Any]:
+    """The evaluation of the policy a mission flew at ``step`` (the folder holds its model)."""
+    if step is None:
+        raise UsageError("--at-true evaluates a mission step: say which", hint="--step T")
+    if isinstance(source, VerifyResult) or not Path(source).is_dir():
+        raise UsageError(f"{source}: --step needs the folder of a `twinguard monitor` run")
+    path = Path(source)
+    if (path / "report.json").is_file():
+        raise UsageError(f"{path} is a verify run: --step is for a mission's folder")
+    if scheduler is not None or model is not None or constants:
+        raise UsageError("--const, --model and a scheduler are for a verify run; a mission's folder holds its model")
+    return evaluate_step(
+        path,
+        step,
+        point=probabilities("at", at),
+        at_true=at_true,
+        region=_region_text(region),
+        from_state=dict(from_state) if from_state else None,
+        threshold=threshold,
+        precision=precision,
+        progress=progress,
+        detail=detail,
+    )
+
+
 def evaluate(
     source: Source,
     *,
@@ -172,6 +242,8 @@ def evaluate(
     threshold: float | None = None,
     precision: float = DEFAULT_PRECISION,
     progress: Callable[[str], None] | None = None,
+    step: int | None = None,
+    at_true: bool = False,
 ) -> Evaluation:
     """Evaluate a stored scheduler: ``source`` is a :class:`VerifyResult` (the scheduler its
     verdict is about, or the one named by ``scheduler``, e.g. ``"scheduler_max_safety.json"``), a
@@ -180,7 +252,12 @@ def evaluate(
     default: the run's estimates), or over ``region`` (parameter -> (lo, hi), every parameter, or
     the command's ``"0.01<=q_gen<=0.05,..."``), from ``from_state`` (default: where the scheduler
     was computed from); ``threshold`` adds a verdict; ``progress`` is told each stage (over a box:
-    each value iteration, corner and parameter lifting)."""
+    each value iteration, corner and parameter lifting).
+
+    With ``step``, ``source`` is the folder of a mission (``twinguard monitor``) and the policy it
+    flew at that step is evaluated -- by default at the step's logged estimates from its logged
+    state, where its safety and cost are checked against the logged plan's (the document's
+    ``mission_step.agreement``); ``at_true``: at the simulated mission's true parameters."""
     return Evaluation.of(
         evaluation_document(
             source,
@@ -193,5 +270,7 @@ def evaluate(
             threshold=threshold,
             precision=precision,
             progress=progress,
+            step=step,
+            at_true=at_true,
         )
     )

@@ -16,8 +16,24 @@ from ._main import main
 from ._progress import detail, output_options, say
 
 
-@main.command(short_help="A stored scheduler's safety and cost at another q, or over a box of q (sound bounds).")
-@click.argument("target", metavar="RUN_DIR|SCHEDULER.json")
+@main.command(
+    short_help="A stored scheduler's (or a mission step's policy's) safety and cost at another q, or over a box of q."
+)
+@click.argument("target", metavar="RUN_DIR|SCHEDULER.json|MISSION_DIR")
+@click.option(
+    "--step",
+    "step",
+    type=click.IntRange(0),
+    metavar="T",
+    help="MISSION_DIR: evaluate the policy flown at step T [default point: the step's logged estimates, "
+    "from its logged state].",
+)
+@click.option(
+    "--at-true",
+    "at_true",
+    is_flag=True,
+    help="With --step: evaluate at the simulated mission's true parameters (the log's header).",
+)
 @q_options(instead="evaluate there instead of at the run's estimates")
 @click.option(
     "--region",
@@ -58,10 +74,24 @@ from ._progress import detail, output_options, say
 @json_option("Print the evaluation as JSON on stdout (schema twinguard.evaluation/1).")
 @output_options
 @guarded
-def evaluate(target, q_gen, q_agg, params, region, from_state, model, consts, threshold, precision, as_json):
+def evaluate(
+    target, step, at_true, q_gen, q_agg, params, region, from_state, model, consts, threshold, precision, as_json
+):
     """Evaluate the scheduler of RUN_DIR|SCHEDULER.json (a run folder of verify: the scheduler its verdict is about,
     scheduler_robust.json for a robust run; or a scheduler*.json, deterministic or randomised) on
     its model (the folder's NAME.prism, or --model).
+
+    With --step T, MISSION_DIR is the folder of a `twinguard monitor` run (a scenario or a PRISM
+    model with its twin) and the policy flown at step T is evaluated, reconstructed as `explain
+    --step` does: from the logged policy map where one is the step's and covers it, else made
+    again by Storm (the step's min-cost or max-safety scheduler at its logged estimates and state;
+    for a pipelined step the min-cost scheduler of the step before, whose policy it flew). By
+    default at the step's logged estimates from its logged state, where the safety and cost are
+    checked against the logged plan's (their bounds must overlap; a policy from the logged map that
+    disagrees is exit 4) and the output says whether they agree; --param/--q-gen/--q-agg, --at-true
+    or --region evaluate it elsewhere, --from-state from another state. A step without a plan, a
+    policy only a logged map could give (a robust or constrained step) with no map covering it, a
+    step the log does not have and a folder without a mission log are exit 2.
 
     At a point (--q-gen/--q-agg/--param; default: the estimates the run was verified at): Storm's
     sound bounds on the policy's induced chain of the MDP instantiated there. Over a box (--region):
@@ -83,6 +113,8 @@ def evaluate(target, q_gen, q_agg, params, region, from_state, model, consts, th
     start = integers(pairs((from_state,), "--from-state"), "--from-state") if from_state else None
     doc = evaluation_document(
         target,
+        step=step,
+        at_true=at_true,
         model=model,
         at=fixed_values(q_gen, q_agg, params),
         region=region,
@@ -134,4 +166,21 @@ def _text(doc: dict) -> str:
             lines.append(f"  corner {q}: safety {k['safety']['value']:.6f}, cost {k['cost']['value']:.4f}")
     if "verdict" in doc:
         lines.append(f"verdict: {doc['verdict']} (threshold {doc['threshold']:g})")
+    if "mission_step" in doc:
+        lines += _step_lines(doc["mission_step"])
     return "\n".join(lines)
+
+
+def _step_lines(m: dict) -> list[str]:
+    logged = m["logged"]
+    lines = [f"mission step t={m['t']} of {m['log']}: policy {logged['policy']}, route {logged['route']}"]
+    if isinstance(logged.get("safety"), dict) and isinstance(logged.get("cost"), dict):
+        lines.append(f"  logged safety = {_bounds(logged['safety'])}, expected cost = {_bounds(logged['cost'], 4)}")
+    agree = m.get("agreement")
+    if agree is None:
+        lines.append("  (not at the step's estimates and state: no comparison with the logged plan)")
+    elif agree["safety"] and agree["cost"]:
+        lines.append(f"  agrees with the logged plan: safety and cost ({agree['rule']})")
+    else:
+        lines.append(f"  DISAGREES with the logged plan: {agree.get('note', agree['rule'])}")
+    return lines

@@ -149,13 +149,14 @@ class Evaluator:
         precision: float = 1e-6,
         progress: Callable[[str], None] | None = None,
         detail: Callable[[str], None] | None = None,
+        spec: Spec | None = None,
     ):
         self.prism, self.stored, self.precision = Path(prism), stored, precision
         self.say = progress or _silent  # each stage of the work
         self.detail = detail or _silent  # what a stage found (verbose)
         self.say(f"building the model {self.prism.name}")
         self.built = storm.build(prism, constants or {})
-        self.spec = default_spec(self.built.program)
+        self.spec = spec or default_spec(self.built.program)  # ``spec``: a twin's labels and reward
         self.checker = Checker(self.built.program, self.spec, precision)
         self.matcher = Matcher(stored, self.built.variables)
         if from_state:
@@ -343,11 +344,20 @@ def evaluate_stored(
     precision: float = 1e-6,
     progress: Callable[[str], None] | None = None,
     detail: Callable[[str], None] | None = None,
+    spec: Spec | None = None,
 ) -> dict:
     """The document ``twinguard evaluate --json`` prints (module docstring); ``progress`` is told
-    each stage (over a box: each value iteration, corner and lifting), ``detail`` what each found."""
+    each stage (over a box: each value iteration, corner and lifting), ``detail`` what each found;
+    ``spec``: the labels and reward (default: the template contract's)."""
     ev = Evaluator(
-        prism, stored, constants=constants, from_state=from_state, precision=precision, progress=progress, detail=detail
+        prism,
+        stored,
+        constants=constants,
+        from_state=from_state,
+        precision=precision,
+        progress=progress,
+        detail=detail,
+        spec=spec,
     )
     doc: dict[str, Any] = {
         "schema": SCHEMA,

@@ -19,6 +19,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import breadth_first_order
 
 from twinguard.verifier import storm
 from twinguard.verifier.core.bounds import Bounds
@@ -74,6 +76,7 @@ class LoggedStep:
     threshold: float
     constants: dict[str, str]  # the twin's constants and fixed parameters, as the build defines them
     labels: dict[str, str | None] | None  # the twin's labels and reward; None for a scenario's mission
+    before: dict[str, Any] | None = None  # the record of step t-1 where it has a plan
 
     @property
     def state(self) -> dict[str, int]:
@@ -121,6 +124,7 @@ def read_step(run_dir: Path, t: int, command: str = "explain") -> LoggedStep:
         threshold=float(threshold),
         constants=constants,
         labels=labels,
+        before=by_t[t - 1] if isinstance(by_t.get(t - 1, {}).get("plan"), dict) else None,
     )
 
 
@@ -134,10 +138,13 @@ class StepModel:
     em: ExplainModel
 
 
-def step_model(step: LoggedStep, precision: float) -> StepModel:
-    """The model of ``step``: built at the step's estimates, its logged state made initial."""
-    built = storm.build(step.prism, step.constants, values=step.estimates)
-    start = built.state_index(step.state, what=f"{step.log}: step t={step.t}: state")
+def step_model(step: LoggedStep, precision: float, record: dict[str, Any] | None = None) -> StepModel:
+    """The model of ``step`` (or of its log's ``record``, another step): built at the step's
+    estimates, its logged state made initial."""
+    rec = step.record if record is None else record
+    estimates = {p: float(v) for p, v in (rec.get("estimates") or {}).items()}
+    built = storm.build(step.prism, step.constants, values=estimates)
+    start = built.state_index(rec["state"], what=f"{step.log}: step t={rec.get('t')}: state")
     storm.with_initial_state(built.model, start)
     checker = Checker(built.program, step.spec(built.program), precision)
     return StepModel(built, start, checker, ExplainModel.of(built, built.model, checker))
@@ -168,21 +175,49 @@ def step_policy(step: LoggedStep, model: StepModel, command: str = "explain") ->
     got = _logged_map(step, model)
     if got is not None:
         return StepPolicy(got[0], got[1], True, None)
+    if step.plan.get("route") == "pipelined" and step.before is not None:
+        return _pipelined(step, model)
     probs, source, max_safety = _replanned(model, step.plan, step.threshold, step.t, command)
     return StepPolicy(probs, source, False, max_safety)
 
 
+def _pipelined(step: LoggedStep, model: StepModel) -> StepPolicy:
+    """A pipelined step flew the min-cost policy of the step before it (the engine's solution at
+    that step's estimates, from its state): Storm's min-cost scheduler made again there, on the
+    step's model."""
+    before = step.before
+    assert before is not None  # (the caller's check)
+    there = step_model(step, model.checker.precision, before)
+    sched = there.checker.scheduler(there.em.mdp, "min_cost")
+    arrays = there.em.arrays
+    rows = arrays.groups[:-1] + storm.scheduler_choices(sched, arrays.n_states)
+    probs = np.zeros(arrays.matrix.shape[0])
+    probs[rows] = 1.0
+    t0 = before.get("t")
+    table = policy_table(there, probs, f"{step.log}: the min-cost policy of step t={t0}", "min_cost")
+    source = (
+        f"re-planned from scratch at the estimates and state of step t={t0}: the step's route was pipelined, "
+        f"it flew the min-cost policy of step t={t0}, here Storm's min-cost scheduler there (as `twinguard "
+        f"verify NAME.prism --param ... --from-state ...` with step t={t0}'s estimates and state computes it)"
+    )
+    return StepPolicy(match(table, model), source, False, None)
+
+
 def policy_table(model: StepModel, probs: np.ndarray, path: str, objective: str | None) -> StoredScheduler:
-    """The policy ``probs`` on ``model`` as a scheduler table (every state's valuation -> {action:
-    probability}), to evaluate it on the model built otherwise (at other parameters)."""
+    """The policy ``probs`` on ``model`` as a scheduler table -- the valuation of every state it
+    reaches from the step's state -> {action: probability} --, to evaluate it on the model built
+    otherwise (at other parameters); a start it does not reach from there is then refused, naming
+    the first state it does not cover."""
     arrays, em = model.em.arrays, model.em
     groups = arrays.groups
+    Pi = sp.csr_matrix((probs, np.arange(len(probs)), groups), shape=(arrays.n_states, len(probs)))
+    reach = breadth_first_order((Pi @ arrays.matrix).tocsr(), em.start, directed=True, return_predecessors=False)
     table: dict[tuple, dict[str, float]] = {}
-    for s, row in enumerate(np.asarray(em.table).tolist()):
+    for s in sorted(int(x) for x in reach):
         lo, hi = int(groups[s]), int(groups[s + 1])
         dist = {(arrays.action_of(c) or f"choice{c - lo}"): float(probs[c]) for c in range(lo, hi) if probs[c] > 0}
         if dist:
-            table[tuple(int(x) for x in row)] = dist
+            table[tuple(int(x) for x in em.table[s])] = dist
     start = tuple(int(x) for x in em.table[em.start])
     kind = "memoryless randomised" if any(len(d) > 1 for d in table.values()) else "memoryless deterministic"
     return StoredScheduler(path, kind, objective, list(model.built.variables), table, start)
