@@ -98,6 +98,8 @@ def test_explain_any_logged_step_of_the_rovers_mission(flown, tmp_path):
         assert doc["subject"]["from_state"] == r["state"] and doc["subject"]["estimates"] == r["estimates"]
         if r["plan"].get("route") != "pipelined":  # the policy flown is the one re-planned (or logged)
             assert _within(r["plan"]["min_cost_scheduler_safety"], doc["safety"]), r["t"]
+        # a pipelined step's policy is re-planned at the step before, where the engine computed it
+        assert _within(r["plan"]["safety"], doc["safety"]), r["t"]
         assert (folder / f"explanation-t{r['t']}.json").is_file()
 
 

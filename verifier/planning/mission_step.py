@@ -194,7 +194,9 @@ def _pipelined(step: LoggedStep, model: StepModel) -> StepPolicy:
     probs = np.zeros(arrays.matrix.shape[0])
     probs[rows] = 1.0
     t0 = before.get("t")
-    table = policy_table(there, probs, f"{step.log}: the min-cost policy of step t={t0}", "min_cost")
+    here = there.built.state_index(step.state, what=f"{step.log}: step t={step.t}: state")
+    # the policy from the step's own state: the engine flies it wherever the step before led
+    table = policy_table(there, probs, f"{step.log}: the min-cost policy of step t={t0}", "min_cost", here)
     source = (
         f"re-planned from scratch at the estimates and state of step t={t0}: the step's route was pipelined, "
         f"it flew the min-cost policy of step t={t0}, here Storm's min-cost scheduler there (as `twinguard "
@@ -203,24 +205,27 @@ def _pipelined(step: LoggedStep, model: StepModel) -> StepPolicy:
     return StepPolicy(match(table, model), source, False, None)
 
 
-def policy_table(model: StepModel, probs: np.ndarray, path: str, objective: str | None) -> StoredScheduler:
+def policy_table(
+    model: StepModel, probs: np.ndarray, path: str, objective: str | None, start: int | None = None
+) -> StoredScheduler:
     """The policy ``probs`` on ``model`` as a scheduler table -- the valuation of every state it
-    reaches from the step's state -> {action: probability} --, to evaluate it on the model built
-    otherwise (at other parameters); a start it does not reach from there is then refused, naming
-    the first state it does not cover."""
+    reaches from ``start`` (default: the model's start, the step's state) -> {action:
+    probability} --, to evaluate it on the model built otherwise (at other parameters); a start it
+    does not reach from there is then refused, naming the first state it does not cover."""
     arrays, em = model.em.arrays, model.em
     groups = arrays.groups
+    origin = em.start if start is None else int(start)
     Pi = sp.csr_matrix((probs, np.arange(len(probs)), groups), shape=(arrays.n_states, len(probs)))
-    reach = breadth_first_order((Pi @ arrays.matrix).tocsr(), em.start, directed=True, return_predecessors=False)
+    reach = breadth_first_order((Pi @ arrays.matrix).tocsr(), origin, directed=True, return_predecessors=False)
     table: dict[tuple, dict[str, float]] = {}
     for s in sorted(int(x) for x in reach):
         lo, hi = int(groups[s]), int(groups[s + 1])
         dist = {(arrays.action_of(c) or f"choice{c - lo}"): float(probs[c]) for c in range(lo, hi) if probs[c] > 0}
         if dist:
             table[tuple(int(x) for x in em.table[s])] = dist
-    start = tuple(int(x) for x in em.table[em.start])
+    initial = tuple(int(x) for x in em.table[origin])
     kind = "memoryless randomised" if any(len(d) > 1 for d in table.values()) else "memoryless deterministic"
-    return StoredScheduler(path, kind, objective, list(model.built.variables), table, start)
+    return StoredScheduler(path, kind, objective, list(model.built.variables), table, initial)
 
 
 def _logged_map(step: LoggedStep, model: StepModel) -> tuple[np.ndarray, str] | None:
