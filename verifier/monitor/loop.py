@@ -28,18 +28,15 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from twinguard.verifier import storm
-from twinguard.verifier.core import risk, schemas
-from twinguard.verifier.core.errors import LogError, StreamError, UsageError
+from twinguard.verifier.core import schemas
+from twinguard.verifier.core.errors import UsageError
 from twinguard.verifier.core.files import write_bytes
 from twinguard.verifier.core.locks import hold
-from twinguard.verifier.core.missionlog import CHAIN, drop_incomplete_tail, has_complete_line, read_log, strip_internal
+from twinguard.verifier.core.missionlog import has_complete_line
 from twinguard.verifier.core.options import ROBUST
 from twinguard.verifier.core.runs import now, version
 from twinguard.verifier.planning import schedulers
@@ -47,41 +44,19 @@ from twinguard.verifier.planning.engine import Solution
 
 from .explained import StepExplainer
 from .learning import Learner, estimates_of, learning_rules, priors_of
-from .log_writer import MissionLog, check_continuity, check_header, check_same, scenario_digest, short
+from .log_writer import MissionLog, scenario_digest
+from .mission_state import DECIDE, PILOT, SENSE, SIM, MissionState, rng_for
 from .model import MissionModel
 from .observe import observation
 from .pilots import PilotFunction, pilot_for
 from .plan import Plan, plan_at
-from .sensed import sensed_counts, sensed_step, strain_twin
+from .resume import replan, replay
+from .sensed import sensed_step, strain_twin
 from .settings import MissionSettings
 from .shield import Shield, flown_action
-from .stream import Stream, check_source, match_state, next_line
+from .stream import Stream, check_source, next_line
+from .streamed import skip_logged, transition_of
 from .summary import summary as mission_summary
-
-SIM, DECIDE, SENSE, PILOT = 0, 1, 2, 3  # the independent random streams of a step
-
-
-def rng_for(seed: int | None, t: int, stream: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence([int(seed or 0), t, stream]))
-
-
-@dataclass
-class _State:
-    """Where the mission stands: the plan's state, the physical asset's, what has been learnt."""
-
-    posteriors: dict
-    learner: Learner
-    s: int
-    s_phys: int
-    t: int = 0
-    cumulative: float = 0.0
-    decision: str | None = None
-    first: dict | None = None
-    last: dict | None = None
-    alerts: int = 0
-    steps: list = field(default_factory=list)
-    observations: list = field(default_factory=list)
-    last_hash: str = ""  # the hash of the log's last record (on resume)
 
 
 class Mission:
@@ -115,7 +90,7 @@ class Mission:
         self.previous: tuple[Solution, float | None] | None = None  # the engine's (solution, logged gap) before
         self.speculating = False  # the engine solves the likely next estimate ahead (run)
 
-    def _policy_map(self, plan: Plan | None, name: str, t: int) -> None:
+    def write_policy_map(self, plan: Plan | None, name: str, t: int) -> None:
         if not self.policy_maps or plan is None:
             return
         path = self.log_path.parent / name
@@ -136,11 +111,11 @@ class Mission:
             )
 
     # -- one record --
-    def _plan_record(
+    def plan_record(
         self,
         t: int,
         s: int,
-        posteriors,
+        posteriors: dict,
         observation: dict | None,
         cumulative: float,
         timings: dict,
@@ -224,6 +199,10 @@ class Mission:
         """The observation record of a step (:func:`.observe.observation`)."""
         return observation(self.mm, s, choice, s_next, planned, estimates)
 
+    def _replan(self, steps: list[dict], i: int, learner: Learner | None = None) -> Plan | None:
+        """Plan step ``steps[i]`` of the log again and check it against its record (:func:`.resume.replan`)."""
+        return replan(self, steps, i, learner)
+
     # -- the loop --
     def run(self, *, resume: bool = False, header_extra: dict | None = None) -> dict:
         """Fly (or resume) the mission, holding the log's folder for the whole run: a second
@@ -236,13 +215,13 @@ class Mission:
         sensing = strain_twin(self.mm, self.settings, self.log_path.parent if self.policy_maps else None)
         self.speculating = sensing is None and st.planner == "engine" and st.fast_path and st.estimator != ROBUST
         priors = priors_of(mm.scenario, mm.parameters)
-        state = _State(posteriors=dict(priors), learner=Learner(priors), s=mm.init, s_phys=mm.init)
+        state = MissionState(posteriors=dict(priors), learner=Learner(priors), s=mm.init, s_phys=mm.init)
         if resume and self.log_path.exists() and not has_complete_line(self.log_path):
             # killed while writing the header: nothing was logged yet
             write_bytes(self.log_path, b"")
             self.notes.append(f"{self.log_path} held only a cut-short header: starting the mission afresh")
         if resume and self.log_path.exists() and self.log_path.stat().st_size > 0:
-            done = self._replay(state, sensing)
+            done = replay(self, state, sensing)
             if done is not None:
                 return done
             log = MissionLog(self.log_path, state.last_hash, durable=self.durable)
@@ -256,7 +235,7 @@ class Mission:
             stream = None if st.simulated or st.observations is None else Stream(st.observations)
             feed = iter(stream) if stream else None
             if stream:
-                self._skip_logged(feed, stream, state.observations)
+                skip_logged(feed, stream, state.observations)
             truth = mm.truth(dict(st.true_q or {})) if stream is None else None
 
             def emit(rec: dict) -> None:
@@ -280,7 +259,7 @@ class Mission:
                         f"the mission ended at step {state.t}; {extra} more line(s) of {stream.name} were not used"
                     )
             if self.last_plan is not None:
-                self._policy_map(self.last_plan[1], "policy_final.json", self.last_plan[0])
+                self.write_policy_map(self.last_plan[1], "policy_final.json", self.last_plan[0])
                 if self.explainer is not None:  # its policy may now come from policy_final.json
                     self.explainer.again()
             assert state.first is not None and state.last is not None  # t = 0 is always logged
@@ -330,186 +309,7 @@ class Mission:
         )
         return log
 
-    def _replay(self, state: _State, sensing) -> dict | None:
-        """Resume from the log: its hash chain, header and continuity; the posteriors, estimates and
-        observations (and the filter) replayed from it; the last plan and the summary computed again;
-        missing artefacts restored. Continue from its last step, or return the summary if it is over."""
-        mm, path = self.mm, self.log_path
-        header, steps, summ, notes = read_log(path)
-        self.notes += notes
-        check_header(
-            header,
-            mm.scenario,
-            self.settings,
-            {k: d.as_dict() for k, d in priors_of(mm.scenario, mm.parameters).items()},
-            path,
-            mm.model_sha256,
-        )
-        check_continuity(steps, path)
-        self._replay_steps(state, sensing, steps)
-        state.steps = steps
-        state.last = steps[-1] if steps else None
-        if state.last is not None:
-            last = state.last
-            state.t = last["t"]
-            state.s = state.s_phys = mm.built.state_index(last["state"], what=f"{path}:{last['_line']} state")
-            if sensing is not None:
-                state.s_phys = mm.built.state_index(
-                    {**last["state"], **last["twin"]["truth"]}, what=f"{path}:{last['_line']} physical state"
-                )
-            state.cumulative = last["cumulative_cost"]
-            state.decision = flown_action(last)
-            state.first = steps[0]
-            if summ is None:
-                self._replan(steps, len(steps) - 1, state.learner)  # the decision to continue with
-            self._restore_final_map(steps, over=summ is not None or state.decision is None)
-        self._restore_first_map(steps)
-        if self.explainer is not None:
-            self.explainer.missing(steps)
-        state.last_hash = (summ or state.last or header)["hash"]
-        if summ is not None:
-            assert state.last is not None and state.first is not None  # read_log refuses a summary without a step
-            again = mission_summary(mm.scenario, self.settings, state.first, state.last, state.posteriors, state.alerts)
-            check_same(summ, again, path, "the summary")
-            drop_incomplete_tail(path)  # every check passed: only now may the file change
-            if self.last_plan is not None:
-                self._policy_map(self.last_plan[1], "policy_final.json", self.last_plan[0])
-            return {k: v for k, v in strip_internal(summ).items() if k not in CHAIN}
-        drop_incomplete_tail(path)
-        return None
-
-    def _replay_steps(self, state: _State, sensing, steps: list[dict]) -> None:
-        """The posteriors follow from the observations alone, the estimates from the posteriors, an
-        observation's trials and cost from its transition; a simulated step flies its decision."""
-        mm, path = self.mm, self.log_path
-        for prev, r in zip([None] + steps, steps):
-            obs, n = r["observation"], r["_line"]
-            if obs is not None and sensing is not None:  # the filter follows the same estimates
-                est = r["twin"]["estimate"]
-                _, counts = sensed_counts(self.mm, sensing, obs["parameter"], state.posteriors, (est["z1"], est["z2"]))
-                if any(obs.get(k) != v for k, v in counts.items()) or set(obs) & {
-                    "trial_parameters",
-                    "trial_factors",
-                } - set(counts):
-                    raise LogError(
-                        f"line {n}: the expected trials do not follow from the logged estimates", file=str(path), line=n
-                    )
-            elif obs is not None:
-                s_from = mm.built.state_index(obs["from"], what=f"{path}:{n} observation")
-                s_to = mm.built.state_index(obs["to"], what=f"{path}:{n} observation")
-                again = observation(
-                    mm,
-                    s_from,
-                    mm.choices(s_from)[obs["action"]],
-                    s_to,
-                    (obs.get("deviation") or {}).get("planned"),
-                    prev["estimates"] if prev is not None else None,
-                )
-                if again != obs:
-                    raise LogError(
-                        f"line {n}: the observation's trials, parameter or cost do not follow from its transition",
-                        file=str(path),
-                        line=n,
-                    )
-            if obs is not None and self.settings.simulated and prev is not None and flown_action(prev) != obs["action"]:
-                raise LogError(
-                    f"line {n}: the simulated step did not fly the decision of the step before", file=str(path), line=n
-                )
-            if obs is not None:
-                state.posteriors = state.learner.observe(obs)
-                state.observations.append(obs)
-            if {k: d.as_dict() for k, d in state.posteriors.items()} != r["posteriors"]:
-                raise LogError(
-                    f"line {n}: the posteriors do not follow from the logged observations", file=str(path), line=n
-                )
-            if estimates_of(state.posteriors, self.settings, mm.caps) != r["estimates"]:
-                raise LogError(f"line {n}: the estimates do not follow from the posteriors", file=str(path), line=n)
-            if self.shield is not None:
-                self.shield.replay(r, mm.built.state_index(r["state"], what=f"{path}:{n} state"), str(path))
-            state.alerts += r.get("alert") is not None
-
-    def _replan(self, steps: list[dict], i: int, learner: Learner | None = None) -> Plan | None:
-        """Plan step ``steps[i]`` of the log again (deterministic, from the log's own inputs, which
-        the replay has checked) and check that it is the logged record; the plan. The engine's
-        certified solves start from the solution of the step before, so with the engine every
-        planned step up to i is planned again in order (and checked), as the mission planned them;
-        otherwise a pipelined step flew the solution of the step before it: that solution is
-        computed again first. ``learner``: the mission's, for the last step's speculation."""
-        mm = self.mm
-        self.previous = None
-        chained = self._on_engine() and mm.engine.certifying
-        plan = None
-        for k in range(i + 1) if chained else [i]:
-            r, before = steps[k], steps[k - 1] if k > 0 else None
-            if k < i and not r.get("plan"):
-                continue
-            if not chained and (r.get("plan") or {}).get("route") == "pipelined" and before is not None:
-                s_before = mm.built.state_index(before["state"], what=f"{self.log_path}:{before['_line']} state")
-                self.previous = (mm.engine.solve(before["estimates"], s_before), before["plan"]["gap"])
-            posteriors = {n: risk.Beta(d["alpha"], d["beta"]) for n, d in r["posteriors"].items()}
-            s = mm.built.state_index(r["state"], what=f"{self.log_path}:{r['_line']} state")
-            rec, plan = self._plan_record(
-                r["t"],
-                s,
-                posteriors,
-                r["observation"],
-                r["cumulative_cost"],
-                {},
-                r.get("twin"),
-                learner if k == i else None,
-            )
-            check_same(r, rec, self.log_path, f"the step t={r['t']}")
-            if plan is not None:
-                self.last_plan = (r["t"], plan)
-        return plan
-
-    def _on_engine(self) -> bool:
-        """Does this mission plan on the engine (its point estimates, not the robust box)?"""
-        st = self.settings
-        return st.planner == "engine" and st.estimator != ROBUST
-
-    def _restore_final_map(self, steps: list[dict], *, over: bool) -> None:
-        """policy_final.json, if a kill came after the last step (a goal, a crash, the last allowed
-        step: no plan of its own) and before the file: the last step that planned is planned again,
-        so that the map is the one an uninterrupted run draws (its policy at that step)."""
-        if not over or not self.policy_maps or (self.log_path.parent / "policy_final.json").exists():
-            return
-        planned = [i for i, r in enumerate(steps) if r.get("plan")]
-        if not planned:  # no step planned (it began at a goal): no final map either
-            return
-        i = planned[-1]
-        self._replan(steps, i)
-
-    def _restore_first_map(self, steps: list[dict]) -> None:
-        """policy_t0.json, if a kill came between the t = 0 record and the file."""
-        if not self.policy_maps or not steps or (self.log_path.parent / "policy_t0.json").exists():
-            return
-        kept, self.previous = self.previous, None
-        _, plan = self._plan_record(
-            0, self.mm.init, priors_of(self.mm.scenario, self.mm.parameters), None, 0.0, {}, steps[0].get("twin")
-        )
-        self.previous = kept
-        self._policy_map(plan, "policy_t0.json", 0)
-
-    def _skip_logged(self, feed, stream: Stream, logged: list[dict]) -> None:
-        """The stream's lines already in the log are checked against it and skipped."""
-        for obs in logged:
-            n, line = next_line(feed, stream)
-            if line is None:
-                raise StreamError(
-                    f"the stream ends before the {len(logged)} observations already in the log",
-                    file=stream.name,
-                    line=stream.line,
-                )
-            if line["action"] != obs["action"] or any(obs["to"].get(k) != v for k, v in line["next"].items()):
-                raise StreamError(
-                    "this observation differs from the one logged for it",
-                    file=stream.name,
-                    line=n,
-                    hint="resume with the same stream the log was written from",
-                )
-
-    def _first(self, state: _State, sensing, emit) -> None:
+    def _first(self, state: MissionState, sensing, emit) -> None:
         """t = 0: the plan under the prior."""
         twin0 = None
         if sensing is not None and self.mm.template is not None:  # sensing: a scenario's wing
@@ -521,16 +321,16 @@ class Mission:
                 "filtered_mean": [float(v) for v in z.values()],
                 "filtered_map": dict(z),
             }
-        rec, plan = self._plan_record(0, state.s, state.posteriors, None, 0.0, {}, twin0, state.learner)
+        rec, plan = self.plan_record(0, state.s, state.posteriors, None, 0.0, {}, twin0, state.learner)
         emit(rec)
         state.first = rec
         state.decision = flown_action(rec)
-        self._policy_map(plan, "policy_t0.json", 0)
+        self.write_policy_map(plan, "policy_t0.json", 0)
         self.last_plan = (0, plan)
         if self.explainer is not None:
             self.explainer.step(rec)
 
-    def _step(self, state: _State, sensing, truth, stream: Stream | None, feed, emit) -> bool:
+    def _step(self, state: MissionState, sensing, truth, stream: Stream | None, feed, emit) -> bool:
         """Fly the decided manoeuvre, observe, learn, re-plan; False when the stream has run dry."""
         mm, st = self.mm, self.settings
         state.t += 1
@@ -562,14 +362,14 @@ class Mission:
                 if line is None:
                     self.notes.append(f"the stream ended after {t - 1} observations; resume with more")
                     return False
-                s_next, choice, planned = self._from_stream(state.s, decision, line, stream, t)
+                s_next, choice, planned = transition_of(mm, state.s, decision, line, stream, t)
             obs = observation(mm, state.s, choice, s_next, planned, (state.last or {}).get("estimates"))
         timings["observe"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         state.posteriors = state.learner.observe(obs)
         timings["update"] = time.perf_counter() - t0
         state.cumulative = state.cumulative + obs["cost"]
-        rec, plan = self._plan_record(
+        rec, plan = self.plan_record(
             t, s_next, state.posteriors, obs, state.cumulative, timings, twin_rec, state.learner
         )
         emit(rec)
@@ -578,32 +378,3 @@ class Mission:
         if plan is not None:
             self.last_plan = (t, plan)
         return True
-
-    def _from_stream(self, s: int, decision: str, line: dict, stream: Stream, t: int) -> tuple[int, int, str | None]:
-        mm = self.mm
-        if "t" in line and line["t"] != t:
-            raise stream.error(
-                f"\"t\": {line['t']} but this observation is step {t}",
-                hint="one line per step, in order; t is optional",
-            )
-        if "state" in line:
-            at = match_state(mm, line["state"], {s}, stream, "state")
-            if at < 0:
-                raise stream.error(f"the transition starts at {line['state']} but the mission is at {mm.valuation(s)}")
-        choices = mm.choices(s)
-        action = line["action"]
-        if action not in choices:
-            raise stream.error(
-                f"action {action!r} is not possible at {mm.valuation(s)}",
-                hint=f"possible: {', '.join(sorted(choices))}",
-            )
-        choice = choices[action]
-        outcomes = mm.outcomes(choice)
-        nxt = match_state(mm, line["next"], outcomes, stream, "next")
-        if nxt < 0:
-            shown = "; ".join(short(mm.valuation(o)) for o in sorted(outcomes)[:6])
-            raise stream.error(
-                f"{short(line['next'])} is not a possible outcome of {action} from {short(mm.valuation(s))}",
-                hint=f"possible: {shown}",
-            )
-        return nxt, choice, (decision if decision != action else None)
