@@ -213,7 +213,15 @@ class Mission:
     def _run(self, *, resume: bool, header_extra: dict | None) -> dict:
         mm, st = self.mm, self.settings
         sensing = strain_twin(self.mm, self.settings, self.log_path.parent if self.policy_maps else None)
-        self.speculating = sensing is None and st.planner == "engine" and st.fast_path and st.estimator != ROBUST
+        # the head start needs an engine whose solves a helper can compute ahead (Storm's values):
+        # a certifying engine's solves are not prefetched, so their guess is not computed at all
+        self.speculating = (
+            sensing is None
+            and st.planner == "engine"
+            and st.fast_path
+            and st.estimator != ROBUST
+            and not mm.engine.certifying
+        )
         priors = priors_of(mm.scenario, mm.parameters)
         state = MissionState(posteriors=dict(priors), learner=Learner(priors), s=mm.init, s_phys=mm.init)
         if resume and self.log_path.exists() and not has_complete_line(self.log_path):
