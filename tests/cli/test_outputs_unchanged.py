@@ -2,7 +2,10 @@
 and the log of ``twinguard monitor models/paper_cvar.toml --seed 7``, recorded before the verifier
 was restructured, must come out the same apart from wall-clock fields (time, timings, created) and
 versions. A deliberate change of an output regenerates the files (``python -m
-tests.cli.test_outputs_unchanged``) and says why in its commit."""
+tests.cli.test_outputs_unchanged``) and says why in its commit. The mission log's records t = 5 and t = 6 were regenerated when a
+mission's first safest solve began to start from the min-cost policy (issue 26): the same decisions,
+another equally safe and cheaper safest policy at t = 5, the fast path at t = 6; the reasons are
+checked in tests/monitor/test_warm_safest_mission.py."""
 
 from __future__ import annotations
 

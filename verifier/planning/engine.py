@@ -44,10 +44,12 @@ from .policy_values import Evaluation, Policy, evaluate, greedy
 
 HELPERS = 2  # helper processes per engine: a solve ahead on each of two cores
 # the certified solves' defaults (Engine.set_warm): a new policy's chain ordered as the last one
-# where that still orders it; a mission's first safest solve from Storm's values (True: from the
-# min-cost policy, which changes the paper mission's safest policy among equally safe ones)
+# where that still orders it; a mission's first safest solve from the min-cost policy (False: from
+# Storm's values). On the paper mission (seed 7) both decide the same manoeuvre at every step; at
+# t = 5 the warm start ends in another policy of the same certified safety that costs less (1981.2
+# against 2003.5), so the flown policy's gap is within `gap` and t = 6 takes the fast path.
 REUSE_ORDER = True
-WARM_SAFEST = False
+WARM_SAFEST = True
 
 
 def _key(q: dict[str, float], state: int) -> tuple:
