@@ -95,12 +95,12 @@ MISSIONS = {
     "lean": {"planner": "engine", "fast_path": False},
     "engine_before": {"planner": "engine"},
     "engine": {"planner": "engine"},
-    "engine_warm_safest": {"planner": "engine"},
+    "engine_cold_safest": {"planner": "engine"},
 }
 # the engine's certified solves per path (Engine.set_warm: reuse_order, safest): before issue 26's
-# item 1 (every chain ordered afresh, the first safest solve from Storm), the default, and the
-# first safest solve warm-started from the min-cost policy as well
-WARM = {"engine_before": (False, False), "engine_warm_safest": (True, True)}
+# item 1 (every chain ordered afresh, the first safest solve from Storm), the default (the first
+# safest solve from the min-cost policy), and the default before that (the first safest from Storm)
+WARM = {"engine_before": (False, False), "engine_cold_safest": (True, False)}
 ROBUST = {"robust": {"planner": "engine", "estimator": "robust"}}
 # the paper's no-fly walls as segments of the 10 x 10 grid, scaled with the grid
 WALLS = [((4, 1), (4, 5)), ((4, 5), (6, 5)), ((7, 7), (7, 9)), ((1, 6), (3, 6)), ((8, 6), (8, 6))]
@@ -450,7 +450,7 @@ def show(r: dict) -> None:
         f"engine {e['same_steps']} of {b['steps']} (first different t: lean {lean['diverged_at']}, "
         f"engine {e['diverged_at']})"
     )
-    for name in ("baseline", "lean", "engine_before", "engine", "engine_warm_safest"):
+    for name in ("baseline", "lean", "engine_before", "engine", "engine_cold_safest"):
         x = p[name]
         print(
             f"  {name}: routes {x['routes']}, policies flown {x['policies']}, verdicts {x['verdicts']}, "

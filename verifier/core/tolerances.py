@@ -22,6 +22,10 @@ TIE = 1e-9
 # rows are seen as tied and the iteration cannot cycle among them), and small enough that the row kept costs
 # the certified lower bound little (the paper's model has rows better by 1e-10 relative, and they matter)
 POLICY_TIE = 1e-9
+# the refined solve behind a certified tie (Engine.tied): its policy iteration keeps a row only against rows
+# better by more than this (relative), so that its certified lower bound of the optimum is tight to about
+# this much -- near the values' own rounding, far below POLICY_TIE, which the tie itself is judged by
+POLICY_TIE_REFINED = 1e-13
 # a constrained plan aims this much above p, so a policy on the bound survives rounding
 MARGIN = 1e-9
 # a value this close to 1 is tried for "exactly 1" by Storm's qualitative (graph) check

@@ -15,8 +15,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._ahead import Ahead
+from ._bellman import certify_optimum
 from .affine import AffineModel
-from .policy_iteration import MAX_ROUNDS, Optimum, PolicyValues, evaluate, iterate, local_rows
+from .policy_iteration import COLUMNS, MAX_ROUNDS, Optimum, PolicyValues, evaluate, improved, iterate, local_rows
 
 
 def _point_key(q: dict[str, float]) -> tuple:
@@ -97,3 +98,30 @@ class Warm:
             evaluated=lambda sel: self.values(ahead, q, sel),
             rounds=rounds,
         )
+
+    def refined(
+        self, ahead: Ahead, q: dict[str, float], kind: str, start_rows: np.ndarray, tie: float, rounds: int = MAX_ROUNDS
+    ) -> Optimum | None:
+        """Policy iteration for ``kind`` from the global policy ``start_rows`` whose improvement
+        step uses the tolerance ``tie`` instead of POLICY_TIE, and the certificate of its last
+        policy (the same as :meth:`optimum`'s); None where it gives none (a cycle among tied
+        policies included). A smaller ``tie`` leaves less improvement to the certificate's lower
+        bound, so the optimum's bounds come out tighter (Engine.tied)."""
+        P, rewards = self.point(ahead, q)
+        j = COLUMNS[kind]
+        sel = local_rows(ahead, start_rows)
+        seen: set[bytes] = set()
+        for done in range(1, rounds + 1):
+            pv = self.values(ahead, q, sel)
+            if pv is None:
+                return None
+            Q = rewards[j] + P @ pv.x[j]
+            new = improved(ahead, Q, sel, tie)
+            if new is sel:
+                lower = certify_optimum(ahead, P, pv, j, Q)
+                return None if lower is None else Optimum(values=pv, lower=lower, rounds=done, kind=kind)
+            seen.add(sel.tobytes())
+            if new.tobytes() in seen:
+                return None
+            sel = new
+        return None

@@ -34,7 +34,7 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components
 from twinguard.verifier import storm
 from twinguard.verifier.core.bounds import Bounds
 from twinguard.verifier.core.processes import Helpers, can_fork_helpers
-from twinguard.verifier.core.tolerances import NEAR_ONE, POLICY_TIE, at_most
+from twinguard.verifier.core.tolerances import NEAR_ONE, POLICY_TIE, POLICY_TIE_REFINED, at_most
 
 from ._warm import Warm
 from .affine import AffineModel
@@ -228,7 +228,10 @@ class Engine:
         value bounds Q*(state, c), the best achievable after c, from the right side -- has a cost
         upper bound within the tolerance of the optimum's lower bound (a safety lower bound within
         it of the best safety's upper bound). False where that cannot be shown (a model that does
-        not stop: no values on the states ahead)."""
+        not stop: no values on the states ahead). The optimum's bounds are tightened first by a
+        refined solve from the optimal policy (:meth:`._warm.Warm.refined`, improvement within
+        :data:`POLICY_TIE_REFINED`): its certified bounds, intersected with the solve's, leave the
+        tolerance to the choices' values rather than to the iteration's own ties."""
         ahead = self.ahead(state)
         if not self.certifying or ahead is None:
             return False
@@ -242,6 +245,16 @@ class Engine:
             policy, optimum = self.safest(q, state, ahead)
             base = policy.rows
         A = self.warm.ahead(ahead)
+        ref = self.warm.refined(A, q, "cost" if kind == "cost" else "unsafe", base, POLICY_TIE_REFINED)
+        if ref is not None:  # both bounds are sound: their intersection is too
+            base = np.array(base, dtype=np.int64, copy=True)
+            base[A.states] = A.rows[ref.values.sel]
+            if kind == "cost":  # the least cost is at least the refined lower bound
+                lower = max(optimum.lower, ref.lower_at(state))
+                optimum = Bounds(max(optimum.value, lower), lower, optimum.upper)
+            else:  # the best safety is at most 1 - the refined lower bound of the least unsafe value
+                upper = min(optimum.upper, math.nextafter(1.0 - ref.lower_at(state), math.inf))
+                optimum = Bounds(min(optimum.value, upper), min(optimum.lower, upper), upper)
         for c in choices:
             rows = np.array(base, dtype=np.int64, copy=True)
             rows[state] = c

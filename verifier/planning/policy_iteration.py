@@ -147,12 +147,12 @@ def _never_crashes(pattern: sp.csr_matrix, reward: np.ndarray, unsafe: np.ndarra
     return zero
 
 
-def improved(ahead: Ahead, Q: np.ndarray, sel: np.ndarray) -> np.ndarray:
+def improved(ahead: Ahead, Q: np.ndarray, sel: np.ndarray, tie: float = POLICY_TIE) -> np.ndarray:
     """Policy improvement with ties: each state keeps its row unless another is better than it by
-    more than :data:`POLICY_TIE` (relative to the state's best); then it takes the first row within
-    that tolerance of its best."""
+    more than ``tie`` (relative to the state's best; :data:`POLICY_TIE`); then it takes the first
+    row within that tolerance of its best."""
     best = np.minimum.reduceat(Q, ahead.starts)
-    slack = best + POLICY_TIE * np.abs(best)
+    slack = best + tie * np.abs(best)
     keep = Q[sel] <= slack
     if keep.all():
         return sel
