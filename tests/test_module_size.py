@@ -13,9 +13,7 @@ NOT_RUNTIME = {"tests", "benchmarks", "__pycache__"}  # folders whose files are 
 MAX_LINES = 450
 
 # runtime modules allowed over MAX_LINES for now, each with the reason
-KNOWN_LONG = {
-    "verifier/monitor/loop.py",  # split in branch missionspeed
-}
+KNOWN_LONG: set[str] = set()
 
 
 def runtime_modules(root: Path) -> list[Path]:
