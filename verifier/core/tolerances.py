@@ -33,6 +33,13 @@ RECORDED = 1e-9
 # the error bound of a policy's chain solve is inflated by this factor's excess over 1, for the
 # rounding of the bound's own arithmetic
 BOUND_INFLATION = 1e-9
+# the engine's instantiation of a model as arrays (twinguard.verifier.planning.affine) against Storm's:
+# an affine entry const + coef * q within this many machine epsilons (checked exactly at a probe
+# point), a polynomial entry (a product of parameters, issue 25) within POLYNOMIAL_ULPS of its value;
+# the certified solves (twinguard.verifier.planning.policy_iteration) count both, and for polynomial
+# entries also their rigorous running error bound against the exact rational value, whichever is larger
+AFFINE_ULPS = 4
+POLYNOMIAL_ULPS = 16
 # the shield's sums counted downwards (twinguard.verifier.planning.shield_values): a row's value
 # sum_j P(j) L(j) in floating point is lowered by (terms + parameters + SHIELD_ROUNDINGS) machine
 # epsilons of its magnitude, 1 % more -- each term's product and addition, each parameter's

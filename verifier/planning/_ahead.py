@@ -9,7 +9,9 @@ problems restricted to them are problems on their own: a row's entries into done
 crash state that is not a goal.
 
 Everything is numbered locally (``n`` states, ``m`` rows, in the model's order) and instantiated at
-an estimate by three vector operations on the restricted affine data. The arrays are built once
+an estimate by three vector operations on the restricted affine data; a model's polynomial entries
+(products of parameters: affine.py) take their values from the functions the rows ahead use,
+each evaluated once per estimate, with the error bound the certified solves count. The arrays are built once
 per set of states ahead (it changes only when something irreversible happens: a panel's damage, a
 delivery), a policy's system once per policy (the optimal policy changes rarely between estimates).
 """
@@ -25,6 +27,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
+
+from twinguard.verifier.core.tolerances import POLYNOMIAL_ULPS
 
 from .affine import AffineModel
 
@@ -74,6 +78,16 @@ class Ahead:
         self.crash = (am.const[crashing], am.coef[crashing], am.param[crashing])
         c0, c1, cp = am.cost
         self.cost = (c0[self.rows], c1[self.rows], cp[self.rows])
+        # the polynomial entries among the kept and the crashing ones (their affine data is 0:
+        # affine.py), the model's functions they take their values from, and each one's row
+        slot = np.full(len(am.const), -1, dtype=np.int64)
+        slot[am.poly_entries] = am.poly_function
+        inner, crash_fn = slot[kept], slot[crashing]
+        self.poly_at, self.crash_poly_at = np.flatnonzero(inner >= 0), np.flatnonzero(crash_fn >= 0)
+        self.functions = np.unique(np.concatenate([inner[self.poly_at], crash_fn[self.crash_poly_at]]))
+        self.poly_slot = np.searchsorted(self.functions, inner[self.poly_at])
+        self.crash_poly_slot = np.searchsorted(self.functions, crash_fn[self.crash_poly_at])
+        self.poly_rows = np.concatenate([row_of[inside][self.poly_at], self.crash_row[self.crash_poly_at]])
         # the rounding of a row's sum r + sum_j p_j v_j of non-negative terms: (row length + 2)
         # roundings (Higham's gamma; the 1 % bounds the exact sum of the terms by the computed one)
         self.gamma = (lengths.astype(np.float64) + 2.0) * EPS * 1.01
@@ -89,19 +103,56 @@ class Ahead:
         """The parameter values in the affine model's order, then a 0 for the constant entries."""
         return np.array([float(q[k]) for k in self.am.parameters] + [0.0])
 
-    def matrix(self, qv: np.ndarray) -> sp.csr_matrix:
-        """The rows ahead at the point ``qv`` (:meth:`point`): m x n, entries into done states dropped."""
+    @property
+    def polynomial(self) -> bool:
+        """Does some row ahead have a polynomial entry (a product of parameters: affine.py)?"""
+        return len(self.functions) > 0
+
+    def function_values(self, qv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The values at ``qv`` of the polynomial functions the rows ahead use (``functions``) and
+        their rigorous error bounds (:meth:`AffineModel.function_values`): only those, vectorised."""
+        return self.am.function_values(qv[:-1], self.functions)
+
+    def matrix(self, qv: np.ndarray, fv: np.ndarray | None = None) -> sp.csr_matrix:
+        """The rows ahead at the point ``qv`` (:meth:`point`): m x n, entries into done states
+        dropped; ``fv``: :meth:`function_values` at ``qv`` when the caller has them."""
         data = self.const + self.coef * qv[self.param]
+        if self.polynomial:
+            data[self.poly_at] = (self.function_values(qv)[0] if fv is None else fv)[self.poly_slot]
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.m, self.n))
 
-    def reward(self, qv: np.ndarray, kind: str) -> np.ndarray:
+    def reward(self, qv: np.ndarray, kind: str, fv: np.ndarray | None = None) -> np.ndarray:
         """Each row's reward at ``qv``: its expected cost (``cost``) or its one-step probability of
         entering a crash state that is not a goal (``unsafe``)."""
         if kind == "cost":
             c0, c1, cp = self.cost
             return c0 + c1 * qv[cp]
         const, coef, param = self.crash
-        return np.bincount(self.crash_row, const + coef * qv[param], minlength=self.m)
+        into = const + coef * qv[param]
+        if self.polynomial:
+            into[self.crash_poly_at] = (self.function_values(qv)[0] if fv is None else fv)[self.crash_poly_slot]
+        return np.bincount(self.crash_row, into, minlength=self.m)
+
+    def deviation(self, fv: np.ndarray, ferr: np.ndarray) -> float:
+        """The largest sum, over a row ahead, of its polynomial entries' instantiation errors: per
+        entry the larger of its rigorous error bound against the exact value and
+        :data:`POLYNOMIAL_ULPS` epsilons of it (its distance to Storm's instantiation); 0 on an
+        affine model (whose entries policy_iteration allows for separately)."""
+        if not self.polynomial:
+            return 0.0
+        each = np.maximum(ferr, POLYNOMIAL_ULPS * EPS * np.abs(fv))
+        per_row = np.bincount(self.poly_rows, np.concatenate([each[self.poly_slot], each[self.crash_poly_slot]]))
+        return float(per_row.max(initial=0.0)) * (1.0 + self.gamma_max)  # the row sum's own rounding
+
+    def instantiate(self, q: dict[str, float]) -> tuple[sp.csr_matrix, tuple[np.ndarray, np.ndarray], float]:
+        """The rows ahead at q, their rewards (cost, unsafe) and their polynomial entries'
+        :meth:`deviation` (each function evaluated once)."""
+        qv = self.point(q)
+        if not self.polynomial:
+            return self.matrix(qv), (self.reward(qv, "cost"), self.reward(qv, "unsafe")), 0.0
+        fv, ferr = self.function_values(qv)
+        rewards = (self.reward(qv, "cost"), self.reward(qv, "unsafe", fv))
+        return self.matrix(qv, fv), rewards, self.deviation(fv, ferr)
 
     def system(self, sel: np.ndarray, reuse_order: bool = False) -> System:
         """The system of the policy choosing local row ``sel[i]`` at state i (the last one kept);

@@ -61,13 +61,13 @@ class Warm:
         self._last = (mask, got)
         return got
 
-    def point(self, ahead: Ahead, q: dict[str, float]) -> tuple[sp.csr_matrix, tuple[np.ndarray, np.ndarray]]:
-        """The rows ahead instantiated at q and their rewards (cost, unsafe)."""
+    def point(self, ahead: Ahead, q: dict[str, float]) -> tuple[sp.csr_matrix, tuple[np.ndarray, np.ndarray], float]:
+        """The rows ahead instantiated at q, their rewards (cost, unsafe) and the polynomial
+        entries' deviation (:meth:`Ahead.instantiate`)."""
         key = (ahead.key, _point_key(q))
         got = self._points.get(key)
         if got is None:
-            qv = ahead.point(q)
-            got = self._points.keep(key, (ahead.matrix(qv), (ahead.reward(qv, "cost"), ahead.reward(qv, "unsafe"))))
+            got = self._points.keep(key, ahead.instantiate(q))
         return got
 
     def values(self, ahead: Ahead, q: dict[str, float], sel: np.ndarray) -> PolicyValues | None:
@@ -75,8 +75,8 @@ class Warm:
         key = (ahead.key, _point_key(q), sel.tobytes())
         if key in self._values:
             return self._values[key]
-        P, rewards = self.point(ahead, q)
-        return self._values.keep(key, evaluate(ahead, P, rewards, sel, self.reuse_order))
+        P, rewards, deviation = self.point(ahead, q)
+        return self._values.keep(key, evaluate(ahead, P, rewards, sel, self.reuse_order, deviation))
 
     def values_of_rows(self, ahead: Ahead, q: dict[str, float], rows: np.ndarray) -> PolicyValues | None:
         """The same for a policy given as a global row per state."""
@@ -87,7 +87,7 @@ class Warm:
     ) -> Optimum | None:
         """Certified policy iteration for ``kind`` from the global policy ``start_rows``, at most
         ``rounds`` evaluations."""
-        P, rewards = self.point(ahead, q)
+        P, rewards, deviation = self.point(ahead, q)
         return iterate(
             ahead,
             P,
@@ -96,4 +96,5 @@ class Warm:
             local_rows(ahead, start_rows),
             evaluated=lambda sel: self.values(ahead, q, sel),
             rounds=rounds,
+            deviation=deviation,
         )

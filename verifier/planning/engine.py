@@ -95,9 +95,9 @@ class Engine:
         self.helper_count = HELPERS  # 0: no helpers (every solve here)
         self.helped = 0  # solves whose Storm values a helper computed
         # certified policy iteration on a stopping model (False: Storm's values at every estimate);
-        # its arrays (_ahead.py) are the affine ones, so a model with polynomial entries (products
-        # of parameters, issue 25) is solved by Storm at every estimate and assessed on its chains
-        self.certifying = stopping and not self.am.has_polynomials
+        # its arrays (_ahead.py) instantiate polynomial entries (products of parameters, issue 25)
+        # too, their larger rounding counted, so it holds for those models as for affine ones
+        self.certifying = stopping
         self.warm = Warm(self.am)
         self.warm_safest = WARM_SAFEST
         self.set_warm(REUSE_ORDER, WARM_SAFEST)

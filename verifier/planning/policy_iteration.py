@@ -16,8 +16,15 @@ substitution when the policy is acyclic) for three right-hand sides: the cost, t
 probability and 1 (the expected number of steps t). The error of each column x is bounded by its
 residual: |x* - x| <= (I - P)^-1 |b + P x - x| <= max|residual| t*, with t* <= t / (1 - rho) (rho:
 the residual of t), the residuals computed with their own rounding counted. The bounds also allow
-for the affine instantiation's entries differing from Storm's by up to 4 units in the last place
-(:class:`.affine.AffineModel` checks that): 4 (k + 2) eps max|x| t* more, k the longest row. A state
+for the instantiation's rounding (the model as arrays against the model itself), as a residual:
+an affine entry differs from Storm's by up to :data:`AFFINE_ULPS` units in the last place
+(:class:`.affine.AffineModel` checks that): AFFINE_ULPS (k + 2) eps max|x| per step of t* more, k
+the longest row. A polynomial entry (a product of parameters) carries more: the larger of its
+rigorous running error bound against the exact rational value and :data:`POLYNOMIAL_ULPS` eps of
+it (its distance to Storm's), summed per row -- its largest sum over the rows ahead, the
+*deviation* d (:meth:`._ahead.Ahead.deviation`), adds d max|x| per step to the cost column, d
+max(1, max|x|) to the unsafe one (the crash entries are its reward) and d max t to the residual of
+t. The optimum's lower bound carries the same allowance (:meth:`Optimum.lower_at`). A state
 from which the policy cannot reach a crash (zero unsafe reward on a set closed under the policy's
 successors, a graph fact checked exactly) is safe with probability exactly 1.
 
@@ -45,13 +52,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
 
 from twinguard.verifier.core.bounds import Bounds
-from twinguard.verifier.core.tolerances import BOUND_INFLATION, POLICY_TIE
+from twinguard.verifier.core.tolerances import AFFINE_ULPS, BOUND_INFLATION, POLICY_TIE
 
 from ._ahead import EPS, Ahead, System
 from ._bellman import certify_optimum
@@ -70,6 +77,8 @@ class PolicyValues:
     err: np.ndarray  # float64[2]: per step of t*, the error bound of the cost and unsafe columns
     stretch: float  # t* <= t * stretch
     reward_unsafe: np.ndarray  # float64[n]: the policy's one-step unsafe probabilities
+    # float64[2]: per step of t*, the instantiation's allowance in ``err`` (module docstring)
+    model: np.ndarray = field(default_factory=lambda: np.zeros(2))
     _zero: np.ndarray | None = None  # bool[n]: the policy cannot crash from there (a graph fact)
 
     @property
@@ -111,10 +120,13 @@ def evaluate(
     rewards: tuple[np.ndarray, np.ndarray],
     sel: np.ndarray,
     reuse_order: bool = False,
+    deviation: float | None = None,
 ) -> PolicyValues | None:
     """The values of the policy choosing local row ``sel[i]`` at state i, with their error bounds
     (module docstring); None where the system cannot be solved or its steps do not settle.
-    ``reuse_order``: :meth:`Ahead.system`'s."""
+    ``reuse_order``: :meth:`Ahead.system`'s. ``deviation``: the polynomial entries' at this
+    instantiation (:meth:`Ahead.instantiate`; required where the rows ahead have such entries)."""
+    d = _deviation(ahead, deviation)
     system = ahead.system(sel, reuse_order)
     n = ahead.n
     B = np.empty((3, n))
@@ -128,9 +140,26 @@ def evaluate(
         return None
     np.maximum(X, 0.0, out=X)  # every exact value is >= 0: clipping only moves towards it
     k = float(ahead.longest)
-    model = 4.0 * (k + 2.0) * EPS * np.max(X[:2], axis=1)  # the instantiation's last bits, per step
+    model = AFFINE_ULPS * (k + 2.0) * EPS * np.max(X[:2], axis=1)  # the instantiation's last bits, per step
+    if d > 0.0:  # polynomial entries (module docstring)
+        model[0] += d * float(np.max(X[0]))
+        model[1] += d * max(1.0, float(np.max(X[1])))
+        model *= 1.0 + 4.0 * EPS
+        rho += d * float(np.max(X[2])) * (1.0 + 4.0 * EPS)
+        if not rho < 0.5:
+            return None
     err = np.asarray(res[:2] + TINY + model, dtype=np.float64)
-    return PolicyValues(system=system, x=X, err=err, stretch=1.0 / (1.0 - rho), reward_unsafe=B[1])
+    return PolicyValues(system=system, x=X, err=err, stretch=1.0 / (1.0 - rho), reward_unsafe=B[1], model=model)
+
+
+def _deviation(ahead: Ahead, deviation: float | None) -> float:
+    if deviation is None:
+        if ahead.polynomial:
+            raise ValueError("the rows ahead have polynomial entries: their deviation is needed (Ahead.instantiate)")
+        return 0.0
+    if not deviation >= 0.0:
+        raise ValueError(f"an instantiation's deviation must be >= 0, not {deviation!r}")
+    return float(deviation)
 
 
 def _never_crashes(pattern: sp.csr_matrix, reward: np.ndarray, unsafe: np.ndarray) -> np.ndarray:
@@ -178,11 +207,11 @@ class Optimum:
 
     def lower_at(self, state: int) -> float:
         """The certified lower bound at ``state``, less the instantiation's allowance (as the upper
-        bounds carry it)."""
+        bounds carry it: ``PolicyValues.model``)."""
         pv = self.values
         i = int(pv.system.ahead.pos[state])
         j = COLUMNS[self.kind]
-        slack = 4.0 * (pv.system.ahead.longest + 2.0) * EPS * float(np.max(pv.x[j])) * max(float(pv.x[2, i]), 1.0)
+        slack = float(pv.model[j]) * max(float(pv.x[2, i]), 1.0)
         return max(0.0, math.nextafter(float(self.lower[i]) - slack * pv.stretch, -math.inf))
 
 
@@ -194,13 +223,15 @@ def iterate(
     start: np.ndarray,
     evaluated: Callable[[np.ndarray], PolicyValues | None] | None = None,
     rounds: int = MAX_ROUNDS,
+    deviation: float | None = None,
 ) -> Optimum | None:
     """Policy iteration for ``kind`` (cost | unsafe) from the local policy ``start``, at most
     ``rounds`` evaluations, and the certificate of the last policy evaluated (module docstring);
-    None where it gives none. ``evaluated(sel)``: the caller's cache of :func:`evaluate`."""
+    None where it gives none. ``evaluated(sel)``: the caller's cache of :func:`evaluate` (at the
+    same instantiation); ``deviation``: :func:`evaluate`'s."""
     j = COLUMNS[kind]
     r = rewards[j]
-    value_of = evaluated or (lambda s: evaluate(ahead, P, rewards, s))
+    value_of = evaluated or (lambda s: evaluate(ahead, P, rewards, s, deviation=deviation))
     sel = np.asarray(start, dtype=np.int64)
     seen: set[bytes] = set()
     for done in range(1, rounds + 1):

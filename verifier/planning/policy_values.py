@@ -181,8 +181,14 @@ class Evaluation:
 def _system(am: AffineModel, c: Chain, q: dict[str, float]) -> tuple[sp.csr_matrix, np.ndarray]:
     """The chain's P at q (done rows zero: they absorb) and its right-hand sides B: the one-step
     probability of goal, the cost of the chosen row and 1 (a step), zero at done states."""
+    P, B, _ = _instantiated(am, c, q)
+    return P, B
+
+
+def _instantiated(am: AffineModel, c: Chain, q: dict[str, float]) -> tuple[sp.csr_matrix, np.ndarray, float]:
+    """:func:`_system`, and the largest row sum of its polynomial entries' error bounds."""
     values = np.array([float(q[n]) for n in am.parameters] + [0.0])
-    data = am.entry_values(q, c.entries)
+    data, errors = am.entry_values_and_errors(q, c.entries)
     n = c.size
     done = am.done[c.states]
     owner = np.repeat(np.arange(n), np.diff(c.indptr))
@@ -191,18 +197,25 @@ def _system(am: AffineModel, c: Chain, q: dict[str, float]) -> tuple[sp.csr_matr
     rows_cost = am.cost[0][c.rows] + am.cost[1][c.rows] * values[am.cost[2][c.rows]]
     B = np.stack([P @ goal, rows_cost, np.ones(n)], axis=1)
     B[done] = 0.0
-    return P, B
+    live = np.where(~done[owner], errors, 0.0)
+    deviation = float(np.bincount(owner, live, minlength=n).max(initial=0.0)) * (1.0 + 4.0 * EPS)
+    return P, B, deviation
 
 
 def evaluate(am: AffineModel, c: Chain, q: dict[str, float]) -> Evaluation:
-    """Safety P[!crash U goal] and expected cost to done of the chain's policy at q, from its start."""
-    P, B = _system(am, c, q)
+    """Safety P[!crash U goal] and expected cost to done of the chain's policy at q, from its start.
+    Polynomial entries (products of parameters) add their instantiation errors' largest row sum d
+    (:meth:`AffineModel.entry_values_and_errors`) to the residual: d max(1, max x) for the safety
+    (entries into goal states are its reward), d max x for the cost."""
+    P, B, deviation = _instantiated(am, c, q)
     n = c.size
     if c.acyclic:
         X = substitute(P, B)
         sweeps, residual = 0, np.abs(B + P @ X - X).max(axis=0)
     else:
         X, sweeps, residual = _cyclic(P, B)
+    if deviation > 0.0:
+        residual = residual + deviation * np.maximum(np.abs(X).max(axis=0), [1.0, 0.0, 0.0]) * (1.0 + 4.0 * EPS)
     k = max(1.0, P.nnz / max(1, n))
     rel = 4.0 * (k + 2.0) * n * EPS  # rounding of non-negative sums over the chain
     tau = float(X[c.start, 2])
