@@ -13,7 +13,10 @@ benchmarks/monitor.py counts it): its median and p95 in ms and in sparse mat-vec
 the model's instantiated matrix at the first step's estimates, timed here: the unit of a numpy
 sweep on this machine and this model); the mission's CPU seconds (this process's and the engine's
 helper processes'); how many planned steps stood where the storm planner's mission stood with its
-estimates (``same``); and the engine's solves by route (certified policy iteration, Storm). The
+estimates (``same``); and the engine's solves by route (certified policy iteration, Storm).
+``engine_vi`` is the engine with its certified solves off (``Engine.certifying`` False): Storm's
+value iteration at every estimate, computed ahead by its helper processes where it can -- what
+the engine did on a model with products of parameters before they were certified. The
 ratios storm / engine are per model. ``--repeat N`` flies every mission N times, interleaved (the
 machine's load moves single runs), and reports the run with the median mission CPU. The last line
 of stdout is the JSON of every measurement."""
@@ -37,15 +40,25 @@ from twinguard.generator import load_scenario, write_model  # noqa: E402
 from twinguard.verifier.api.mission import Mission  # noqa: E402
 from twinguard.verifier.core.missionlog import read_log  # noqa: E402
 
-PLANNERS = ("engine", "storm")
+# the engine, the engine with Storm's value iteration at every estimate (its solves before they
+# were certified on this model: ``Engine.certifying`` off, Storm's values computed ahead by its
+# helper processes), and the storm planner
+PLANNERS = ("engine", "engine_vi", "storm")
 
 
 def fly(m: Mission, planner: str, steps: int, seed: int, log: Path, true_q: dict, threshold) -> dict:
     eng = m.model.engine
     stats0, h0 = dict(eng.stats), eng.helper_cpu_seconds()
-    settings = m.settings(seed=seed, steps=steps, true_q=dict(true_q), threshold=threshold, planner=planner)
+    settings = m.settings(
+        seed=seed, steps=steps, true_q=dict(true_q), threshold=threshold, planner=planner.removesuffix("_vi")
+    )
+    certifying = eng.certifying
+    eng.certifying = certifying and planner != "engine_vi"
     t0, c0 = time.perf_counter(), time.process_time()
-    m.fly(settings, log=log, policy_maps=False)
+    try:
+        m.fly(settings, log=log, policy_maps=False)
+    finally:
+        eng.certifying = certifying
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0 + eng.helper_cpu_seconds() - h0
     rows = [r for r in read_log(log)[1] if r.get("plan")]
     return {
@@ -111,11 +124,13 @@ def main() -> None:
         for p, r in pick.items():
             row[p] = {k: v for k, v in r.items() if k != "records"}
             row[p]["step_spmv"] = {k: r["step_ms"][k] / unit for k in ("median", "p95")}
-        row["engine"]["same_steps"] = same(pick["engine"]["records"], pick["storm"]["records"])
+        for p in PLANNERS[:-1]:
+            row[p]["same_steps"] = same(pick[p]["records"], pick["storm"]["records"])
         row["storm_over_engine"] = {
             "step_median": pick["storm"]["step_ms"]["median"] / pick["engine"]["step_ms"]["median"],
             "step_p95": pick["storm"]["step_ms"]["p95"] / pick["engine"]["step_ms"]["p95"],
             "mission_cpu": pick["storm"]["mission_cpu_s"] / pick["engine"]["mission_cpu_s"],
+            "mission_cpu_engine_vi": pick["storm"]["mission_cpu_s"] / pick["engine_vi"]["mission_cpu_s"],
         }
         out[name] = row
     show(out)
@@ -124,25 +139,28 @@ def main() -> None:
 
 def show(out: dict) -> None:
     print(
-        f"{'mission':33s} {'states':>7s} {'planner':>7s} {'steps':>5s} {'step ms med/p95':>16s} "
+        f"{'mission':33s} {'states':>7s} {'planner':>9s} {'steps':>5s} {'step ms med/p95':>16s} "
         f"{'A@x med/p95':>12s} {'CPU s':>6s} {'same':>5s} {'solves cert/storm':>17s}"
     )
     for name, row in out.items():
         for p in PLANNERS:
             r = row[p]
             sm, sv = r["step_ms"], r["step_spmv"]
-            solves = f"{r['solves']['certified']}/{r['solves']['storm']}" if p == "engine" else "-"
+            solves = f"{r['solves']['certified']}/{r['solves']['storm']}" if p != "storm" else "-"
             print(
-                f"{name if p == 'engine' else '':33s} {row['states'] if p == 'engine' else '':>7} {p:>7s} "
+                f"{name if p == 'engine' else '':33s} {row['states'] if p == 'engine' else '':>7} {p:>9s} "
                 f"{r['steps']:5d} {sm['median']:7.2f}/{sm['p95']:<8.2f} {sv['median']:5.0f}/{sv['p95']:<6.0f} "
                 f"{r['mission_cpu_s']:6.2f} {r.get('same_steps', ''):>5} {solves:>17s}"
             )
-    print(f"\n{'storm / engine':33s} {'step median':>11s} {'step p95':>9s} {'mission CPU':>11s} {'A@x ms':>8s}")
+    print(
+        f"\n{'storm / engine':33s} {'step median':>11s} {'step p95':>9s} {'mission CPU':>11s} "
+        f"{'(engine_vi)':>11s} {'A@x ms':>8s}"
+    )
     for name, row in out.items():
         x = row["storm_over_engine"]
         print(
             f"{name:33s} {x['step_median']:10.1f}x {x['step_p95']:8.1f}x {x['mission_cpu']:10.1f}x "
-            f"{row['spmv_ms']:8.4f}"
+            f"{x['mission_cpu_engine_vi']:10.1f}x {row['spmv_ms']:8.4f}"
         )
 
 
