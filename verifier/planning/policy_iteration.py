@@ -52,7 +52,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
@@ -77,8 +77,7 @@ class PolicyValues:
     err: np.ndarray  # float64[2]: per step of t*, the error bound of the cost and unsafe columns
     stretch: float  # t* <= t * stretch
     reward_unsafe: np.ndarray  # float64[n]: the policy's one-step unsafe probabilities
-    # float64[2]: per step of t*, the instantiation's allowance in ``err`` (module docstring)
-    model: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    model: np.ndarray  # float64[2]: per step of t*, the instantiation's allowance in ``err`` (module docstring)
     _zero: np.ndarray | None = None  # bool[n]: the policy cannot crash from there (a graph fact)
 
     @property
