@@ -554,7 +554,8 @@ def test_the_sweep_schema_takes_campaign_statistics_per_configuration(campaign):
 
 def test_a_real_sweep_follows_its_schema(scenarios, tmp_path):
     out = tmp_path / "sweep"
-    run("sweep", scenarios[0], "--set", "failure.cost=200,1000", "--runs", 1, "--workers", 0, "--out", out)
+    # --no-html: the sweep's report and figures are tests/campaign/test_sweep.py's
+    run("sweep", scenarios[0], "--set", "failure.cost=200,1000", "--runs", 1, "--workers", 0, "--out", out, "--no-html")
     assert validate_file(out / "sweep.json") == schemas.SWEEP
     doc = load(out / "sweep.json")
     assert [c["values"] for c in doc["configurations"]] == [{"failure.cost": 200}, {"failure.cost": 1000}]

@@ -319,9 +319,10 @@ def _check_escaped(runs, benign_pages, kind: str, text: str) -> None:
     _assert_escaped(page, text, benign_pages[kind])
 
 
-# each example renders a whole report with its figures: a few in the default run (one of them holds
-# every markup of MARKUP), more with -m slow
-@settings(max_examples=5, deadline=None)
+# each example renders a whole report with its figures: a few in the default run (the explicit one
+# holds every markup of MARKUP at once), 40 of either kind in test_text_from_many_runs_is_escaped
+# (-m slow)
+@settings(max_examples=2, deadline=None)
 @given(text=free_text)
 @example(text="".join(MARKUP))
 def test_text_from_a_report_is_escaped(runs, benign_pages, text):
