@@ -22,9 +22,13 @@ from pathlib import Path
 import pytest
 
 from tests.reports.test_html_report import ARTIFACTS, browser  # noqa: F401  (the browser fixture)
-from tests.support import write_scenario
+from tests.support import one_worker, write_scenario
 from twinguard.reports.live import LogFollower, parse_address
 from twinguard.verifier.core.errors import UsageError
+
+# the module's fixtures (a flown mission, a campaign, a sweep: each a twinguard process) and its
+# browser are built once, on one pytest-xdist worker
+pytestmark = one_worker(__name__)
 
 # a 5 x 5 grid, one target: planned safely at t = 0 and 1; the damage observed at t = 2 leaves no
 # scheduler that meets the threshold (a no_safe_scheduler alert); then on to the goal at t = 8
