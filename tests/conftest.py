@@ -1,9 +1,11 @@
 """The whole suite's settings: Hypothesis profiles, a cache folder of the session's own, the longer
-time limits of the slow and fuzz campaigns, and the fuzz outcomes gathered from every worker
-process (pytest-xdist) into one table at the end."""
+time limits of the slow and fuzz campaigns, the fuzz outcomes gathered from every worker process
+(pytest-xdist) into one table at the end, and Ctrl-C's default restored where the suite was
+started with it ignored."""
 
 import os
 import shutil
+import signal
 import tempfile
 
 import pytest
@@ -16,6 +18,13 @@ from tests.fuzz.outcomes import TALLY
 settings.register_profile("ci", derandomize=True, print_blob=True)
 if os.environ.get("CI"):
     settings.load_profile("ci")
+
+# A suite started as a background job of a non-interactive shell (`pytest &` in a script) inherits
+# SIGINT ignored, and so would every process the tests start (a child that installs no handler of
+# its own then ignores the Ctrl-C a test sends it: a failure for a reason of the shell's). The tests
+# start their processes as an interactive user's would be: Ctrl-C interrupts.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 CACHE_ENV = "TWINGUARD_CACHE"
 # The per-test limit of pyproject's [tool.pytest.ini_options] `timeout` is for the default run; a
