@@ -34,8 +34,10 @@ evaluation (RobustPlanner.certify_step); Storm's parameter lifting and corner va
 certificate does not pass. The record carries the box (``region``) and the certified worst-case
 bounds (``safety``, ``expected_cost_to_go``), the plan's proven bounds (``robust.value_iteration``:
 the chain's where ``robust.certificate`` is "inductive", else the value iteration's) and the proven
-ones (``robust.lifting``). The planner's setup (affine arrays, graph levels) is built once per
-mission model.
+ones (``robust.lifting``). The plans themselves come from the robust value iteration on the states
+ahead of the current state only (the engine's ``ahead``; its levels and split entries built once per
+set of states ahead). The planner's setup (affine arrays, graph levels) is built once per mission
+model.
 """
 
 from __future__ import annotations
@@ -248,9 +250,15 @@ def _plan_robust(mm: MissionModel, s: int, posteriors: dict, settings: MissionSe
         raise UsageError("a robust step needs the credible box's mass (--credibility)")
     box = credible_box({k: posteriors[k] for k in mm.parameters}, settings.credibility, mm.built.ranges)
     planner = robust_planner(mm)
+    # the value iteration sweeps the states ahead only where the model stops (the engine's)
+    ahead = mm.engine.ahead(s) if planner.on_ahead else None
     t["setup"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    cheap = planner.plan(box, mode="penalty", state=s, on_chain=planner.on_chain) if mode == "penalty" else None
+    cheap = (
+        planner.plan(box, mode="penalty", state=s, on_chain=planner.on_chain, ahead=ahead)
+        if mode == "penalty"
+        else None
+    )
     t["robust_plan"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     cert = planner.certify_step(cheap) if cheap is not None else None
@@ -258,7 +266,7 @@ def _plan_robust(mm: MissionModel, s: int, posteriors: dict, settings: MissionSe
     chosen, name, alert = cheap, "min_cost", None
     if cert is None or verdict_of(cert["worst_case_safety"], p) != "holds":
         t0 = time.perf_counter()
-        safest = planner.plan(box, mode="safety", state=s, on_chain=planner.on_chain)
+        safest = planner.plan(box, mode="safety", state=s, on_chain=planner.on_chain, ahead=ahead)
         safe_cert = planner.certify_step(safest)
         t["robust_safest"] = time.perf_counter() - t0
         best = _max_safety(safest, safe_cert)

@@ -18,21 +18,29 @@ bound. An upper bound is obtained by the inductive check of optimistic value ite
 with F(U) <= U bounds the fixpoint from above when the game stops (every scheduler ends in goal or
 crash almost surely whatever nature does -- a graph property, the same for every q strictly inside
 (0, 1), checked by the caller). Both are widened by the rounding estimate of the sums involved.
+
+On the states ahead. Given a structure restricted to the states ahead of a current state
+(:meth:`Structure.restricted`), the iteration sweeps those states' levels only: their values are
+those of the whole model's iteration (the states ahead reach only themselves and done states, whose
+values are fixed), the other states keep their start (0, and 1 / infinity above) and their rows the
+first of their state; no number there may be used.
 """
 
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
 from twinguard.verifier.core.bounds import Bounds
 
 from ._robust_box import Box
+from ._robust_levels import Level, Rows, Structure, _heights, _terms
 from .affine import AffineModel
+
+__all__ = ["Level", "Robust", "RobustArrays", "Rows", "Structure", "_heights", "_terms", "deterministic"]
 
 EPS = sys.float_info.epsilon
 MAX_ITERATIONS = 200_000
@@ -52,141 +60,6 @@ class Robust:
         return Bounds(lo, lo, hi)
 
 
-@dataclass
-class Level:
-    """States of one height of the condensation, their rows and row groups (local), and whether
-    they hold a cycle."""
-
-    states: np.ndarray
-    rows: np.ndarray
-    groups: np.ndarray
-    cyclic: bool
-
-
-class Structure:
-    """The affine model's graph cut into levels: the strongly connected components of the
-    non-stopped states, by their height in the condensation (successors first). Computed once per
-    model; every box reuses it."""
-
-    def __init__(self, am: AffineModel):
-        self.am = am
-        S = am.n_states
-        owner = am.state_of[np.repeat(np.arange(len(am.indptr) - 1), np.diff(am.indptr))]
-        live = ~am.done[owner] & ~am.done[am.indices]
-        graph = sp.csr_matrix((np.ones(int(live.sum()), np.int8), (owner[live], am.indices[live])), shape=(S, S))
-        n, label = connected_components(graph, directed=True, connection="strong")
-        coo = graph.tocoo()
-        loops = np.zeros(n, bool)
-        loops[label[coo.row[coo.row == coo.col]]] = True
-        sizes = np.bincount(label, minlength=n)
-        cross = label[coo.row] != label[coo.col]
-        dag = sp.csr_matrix(
-            (np.ones(int(cross.sum()), np.int8), (label[coo.row][cross], label[coo.col][cross])), shape=(n, n)
-        )
-        height = _heights(dag)
-        self.levels = []
-        active = ~am.done
-        for h in range(int(height.max(initial=-1)) + 1):
-            comps = np.flatnonzero(height == h)
-            states = np.flatnonzero(active & np.isin(label, comps))
-            if not len(states):
-                continue
-            counts = np.diff(am.groups)[states]
-            rows = _ranges(am.groups[states], am.groups[states + 1])
-            groups = np.concatenate([[0], np.cumsum(counts)])
-            cyclic = bool((sizes[comps] > 1).any() or loops[comps].any())
-            self.levels.append(Level(states=states, rows=rows, groups=groups, cyclic=cyclic))
-        self._split: Split | None = None
-
-    def split(self) -> Split:
-        """The model's entries split per parameter (made on first use, then kept)."""
-        if self._split is None:
-            self._split = Split(self.am)
-        return self._split
-
-
-@dataclass
-class Rows:
-    """Some rows of the affine model with their entries split per parameter: the constant part,
-    one coefficient matrix per parameter, and the costs likewise."""
-
-    const: sp.csr_matrix
-    coef: list[sp.csr_matrix]
-    cost0: np.ndarray
-    cost1: list[np.ndarray]
-    H: list[sp.csr_matrix] = field(default_factory=list)  # one per product of parameters (Split.products)
-
-    def take(self, rows: np.ndarray) -> Rows:
-        return Rows(
-            self.const[rows],
-            [C[rows] for C in self.coef],
-            self.cost0[rows],
-            [c[rows] for c in self.cost1],
-            [H[rows] for H in self.H],
-        )
-
-    def stacked(self) -> sp.csr_matrix:
-        """The constant part over the coefficient matrices, one below the other: one product
-        gives every part's sums (row by row the same entries in the same order, so the same
-        numbers as the separate products), kept after the first call."""
-        got = self.__dict__.get("_stacked")
-        if got is None:
-            got = self.__dict__["_stacked"] = sp.vstack([self.const, *self.coef], format="csr")
-        return got
-
-
-class Split:
-    """The affine model's rows split per parameter, whole and per level. They depend on the model
-    only, so they are made once per model (:meth:`Structure.split`) and every box reads them."""
-
-    def __init__(self, am: AffineModel):
-        R, S = len(am.indptr) - 1, am.n_states
-        c0, c1, cp = am.cost
-        const, coefs, products = _terms(am)  # every polynomial entry split into its terms
-        self.products = [idx for idx, _ in products]  # the index sets of the products of parameters
-        self.whole = Rows(
-            const=sp.csr_matrix((const, am.indices, am.indptr), shape=(R, S)),
-            coef=[sp.csr_matrix((c, am.indices, am.indptr), shape=(R, S)) for c in coefs],
-            cost0=np.asarray(c0, dtype=float),
-            cost1=[np.where(cp == k, c1, 0.0) for k in range(len(am.parameters))],
-            H=[sp.csr_matrix((h, am.indices, am.indptr), shape=(R, S)) for _, h in products],
-        )
-        self._levels: dict[int, Rows] = {}
-
-    def level(self, lev: Level) -> Rows:
-        """The rows of one level of the structure (kept: they are the same for every box)."""
-        got = self._levels.get(id(lev))
-        if got is None:
-            got = self._levels[id(lev)] = self.whole.take(lev.rows)
-        return got
-
-
-def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    counts = hi - lo
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    return np.repeat(lo - starts, counts) + np.arange(int(counts.sum()))
-
-
-def _heights(dag: sp.csr_matrix) -> np.ndarray:
-    """Each node's longest path to a sink of the (acyclic) condensation."""
-    n = dag.shape[0]
-    dag.sum_duplicates()
-    remaining = np.diff(dag.indptr).astype(np.int64)
-    preds = dag.T.tocsr()
-    height = np.full(n, -1, dtype=np.int64)
-    frontier = np.flatnonzero(remaining == 0)
-    level = 0
-    while frontier.size:
-        height[frontier] = level
-        touched, counts = np.unique(
-            preds.indices[_ranges(preds.indptr[frontier], preds.indptr[frontier + 1])], return_counts=True
-        )
-        remaining[touched] -= counts
-        frontier = touched[remaining[touched] == 0]
-        level += 1
-    return height
-
-
 class RobustArrays:
     """The affine model's entries split per parameter, and the box's endpoints."""
 
@@ -201,7 +74,6 @@ class RobustArrays:
         self.hi = np.array([box.hi(n) for n in am.parameters])
         split = self.structure.split()
         whole = split.whole
-        self.const, self.coef, self.cost0, self.cost1 = whole.const, whole.coef, whole.cost0, whole.cost1
         # products of two or more parameters (multilinear entries): their index sets and matrices
         self.products, self.H = split.products, whole.H
         # the box's corners, where a multilinear entry takes its extremes (none without products)
@@ -214,13 +86,16 @@ class RobustArrays:
 
     # -- the operator --------------------------------------------------------------------------
 
-    def _affine(self, V: np.ndarray, with_cost: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        base = self.const @ V
-        G = np.stack([C @ V for C in self.coef], axis=1) if self.coef else np.zeros((self.R, 0))
+    def _affine(
+        self, V: np.ndarray, with_cost: bool, part: Rows | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        p = self.structure.split().whole if part is None else part
+        base = p.const @ V
+        G = np.stack([C @ V for C in p.coef], axis=1) if p.coef else np.zeros((p.const.shape[0], 0))
         if with_cost:
-            base = base + self.cost0
-            G = G + np.stack(self.cost1, axis=1) if self.cost1 else G
-        Hv = np.stack([H @ V for H in self.H], axis=1) if self.H else None
+            base = base + p.cost0
+            G = G + np.stack(p.cost1, axis=1) if p.cost1 else G
+        Hv = np.stack([H @ V for H in p.H], axis=1) if p.H else None
         return base, G, Hv
 
     def _nature(self, base: np.ndarray, G: np.ndarray, minimise: bool, Hv: np.ndarray | None = None) -> np.ndarray:
@@ -230,9 +105,10 @@ class RobustArrays:
             return base + (G * q).sum(axis=1)
         return _at_corners(base, G, Hv, self.corners, self.products, minimise)
 
-    def row_values(self, V: np.ndarray, objective: str) -> np.ndarray:
-        """Each row's value under V with nature's worst reply (min for safety, max for cost)."""
-        base, G, Hv = self._affine(V, objective == "cost")
+    def row_values(self, V: np.ndarray, objective: str, part: Rows | None = None) -> np.ndarray:
+        """Each row's value under V with nature's worst reply (min for safety, max for cost); of
+        the rows of ``part`` (default: every row)."""
+        base, G, Hv = self._affine(V, objective == "cost", part)
         return self._nature(base, G, minimise=objective == "safety", Hv=Hv)
 
     def _fix(self, V: np.ndarray, objective: str) -> np.ndarray:
@@ -378,50 +254,51 @@ class RobustArrays:
         return sweeps
 
     def _greedy(self, V: np.ndarray, objective: str, allowed: np.ndarray | None) -> np.ndarray:
-        """The first best row of every state for V (robust row values)."""
-        rv = self.row_values(V, objective)
-        if allowed is not None:
-            rv = np.where(allowed, rv, -np.inf if objective == "safety" else np.inf)
-        best = self._best(rv, objective, None)
-        scale = np.maximum(1.0, np.abs(best))[self.am.state_of]
-        near = (
-            (rv >= best[self.am.state_of] - 1e-12 * scale)
-            if objective == "safety"
-            else (rv <= best[self.am.state_of] + 1e-12 * scale)
-        )
-        rows = np.flatnonzero(near)
-        states, first = np.unique(self.am.state_of[rows], return_index=True)
+        """The first best row of every state for V (robust row values); on a restricted structure
+        of every state ahead, the others keep their first row."""
         out = self.am.groups[:-1].copy()
-        out[states] = rows[first]
+        if self.structure.within is None:
+            rv = self.row_values(V, objective)
+            if allowed is not None:
+                rv = np.where(allowed, rv, -np.inf if objective == "safety" else np.inf)
+            best = self._best(rv, objective, None)
+            rows = _first_best(rv, best[self.am.state_of], self.am.state_of, objective)
+            out[self.am.state_of[rows]] = rows
+            return out
+        cov = self.structure.covered()
+        rv = self.row_values(V, objective, cov.part)
+        if allowed is not None:
+            rv = np.where(allowed[cov.rows], rv, -np.inf if objective == "safety" else np.inf)
+        red = np.maximum if objective == "safety" else np.minimum
+        best = red.reduceat(rv, cov.groups[:-1]) if len(rv) else np.zeros(0)
+        local = _first_best(rv, best[cov.state_of], cov.state_of, objective)
+        out[cov.states[cov.state_of[local]]] = cov.rows[local]
         return out
 
     def near_optimal_rows(self, V: np.ndarray, tol: float) -> np.ndarray:
         """bool[rows]: the rows whose robust safety under V is within ``tol`` of their state's best
-        (the lexicographic plan keeps only those)."""
-        rv = self.row_values(V, "safety")
-        best = self._best(rv, "safety", None)
-        return rv >= best[self.am.state_of] - tol
+        (the lexicographic plan keeps only those); on a restricted structure, of the states ahead
+        (the others' rows are all kept)."""
+        if self.structure.within is None:
+            rv = self.row_values(V, "safety")
+            best = self._best(rv, "safety", None)
+            return rv >= best[self.am.state_of] - tol
+        cov = self.structure.covered()
+        rv = self.row_values(V, "safety", cov.part)
+        best = np.maximum.reduceat(rv, cov.groups[:-1]) if len(rv) else np.zeros(0)
+        out = np.ones(self.R, dtype=bool)
+        out[cov.rows] = rv >= best[cov.state_of] - tol
+        return out
 
 
-def _terms(am: AffineModel) -> tuple[np.ndarray, list[np.ndarray], list[tuple[tuple[int, ...], np.ndarray]]]:
-    """Per entry, its constant, its coefficient of each parameter and of each product of two or
-    more parameters: the affine arrays, with every polynomial entry's function split into its terms
-    (multilinear: the caller checked :attr:`AffineModel.multilinear`)."""
-    n, nnz = len(am.parameters), len(am.const)
-    const = np.array(am.const, dtype=float)
-    coefs = [np.where(am.param == k, am.coef, 0.0) for k in range(n)]
-    products: dict[tuple[int, ...], np.ndarray] = {}
-    for j, f in enumerate(am.functions):
-        entries = am.poly_entries[am.poly_function == j]
-        for mono, c in f.terms.items():
-            idx = tuple(i for i, e in enumerate(mono) if e)
-            if not idx:
-                const[entries] += float(c)
-            elif len(idx) == 1:
-                coefs[idx[0]][entries] += float(c)
-            else:
-                products.setdefault(idx, np.zeros(nnz))[entries] += float(c)
-    return const, coefs, sorted(products.items())
+def _first_best(rv: np.ndarray, best: np.ndarray, state_of: np.ndarray, objective: str) -> np.ndarray:
+    """The index of each state's first row within 1e-12 (relative, at least absolute) of its best
+    (``best``: per row, its state's), one per state that has a row."""
+    scale = np.maximum(1.0, np.abs(best))
+    near = (rv >= best - 1e-12 * scale) if objective == "safety" else (rv <= best + 1e-12 * scale)
+    rows = np.flatnonzero(near)
+    _, first = np.unique(state_of[rows], return_index=True)
+    return rows[first]
 
 
 def _corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

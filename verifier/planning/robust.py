@@ -84,6 +84,9 @@ class RobustPlanner:
             )
         self.built, self.checker, self.stopping, self.precision = built, checker, stopping, precision
         self.structure = Structure(self.am)
+        # the structures restricted to the last two sets of states ahead (they change only when
+        # something irreversible happens), each with its levels' split entries kept
+        self._restricted: dict[bytes, Structure] = {}
         self._template = None
         # the last box's arrays and robust safety optimum: a step that plans the cheap policy and
         # then the safest one over the same box solves the safety optimum once (a pure function
@@ -95,6 +98,9 @@ class RobustPlanner:
         # the monitor's robust steps evaluate and certify their plans on the plan's chain (False:
         # the value iteration, parameter lifting and Storm's corners, as before; for comparisons)
         self.on_chain = True
+        # the monitor's robust steps run the value iteration on the states ahead of the current
+        # state only (False: on the whole model, as before; for comparisons)
+        self.on_ahead = True
 
     def set_warm(self, enabled: bool) -> None:
         """Start each chain evaluation's policy iteration from nature's corners of the last one (on),
@@ -105,17 +111,44 @@ class RobustPlanner:
     def groups(self) -> np.ndarray:
         return self.am.groups
 
-    def arrays(self, box: Box) -> RobustArrays:
-        return RobustArrays(self.am, box, self.structure)
+    def arrays(self, box: Box, ahead: np.ndarray | None = None) -> RobustArrays:
+        """The box's arrays on the whole model, or on the states ``ahead`` only (:meth:`structure_of`)."""
+        return RobustArrays(self.am, box, self.structure_of(ahead))
 
-    def plan(self, box: Box, *, mode: str = "penalty", state: int | None = None, on_chain: bool = False) -> RobustPlan:
+    def structure_of(self, ahead: np.ndarray | None) -> Structure:
+        """The graph levels on the states ``ahead`` (bool[states], closed under successors up to
+        done states: :meth:`twinguard.verifier.planning.engine.Engine.ahead`), or on every state
+        (None); the last two restricted ones are kept."""
+        if ahead is None:
+            return self.structure
+        key = np.asarray(ahead, dtype=bool).tobytes()
+        got = self._restricted.get(key)
+        if got is None:
+            if len(self._restricted) >= 2:
+                self._restricted.pop(next(iter(self._restricted)))
+            got = self._restricted[key] = self.structure.restricted(np.asarray(ahead, dtype=bool))
+        return got
+
+    def plan(
+        self,
+        box: Box,
+        *,
+        mode: str = "penalty",
+        state: int | None = None,
+        on_chain: bool = False,
+        ahead: np.ndarray | None = None,
+    ) -> RobustPlan:
         """The robust plan over ``box`` from ``state``; ``on_chain``: its worst case evaluated on its
-        own chain and certified inductively (:meth:`evaluate_on_chain`), the value iteration over
-        the whole model only where that certificate does not pass."""
+        own chain and certified inductively (:meth:`evaluate_on_chain`), the value iteration only
+        where that certificate does not pass. ``ahead``: the states ahead of ``state`` (bool[states];
+        None: the whole model), the only ones the value iteration sweeps -- the plan's rows and
+        bounds at the other states are not computed (its rows there: each state's first)."""
         s = storm.initial_state(self.built.model, what="robust planning") if state is None else int(state)
+        if ahead is not None and not ahead[s]:
+            raise ValueError(f"state {s} is not among the states ahead it was given")
         t: dict[str, float] = {}
         t0 = time.perf_counter()
-        ra, safest = self._safety_optimum(box)
+        ra, safest = self._safety_optimum(box, ahead)
         t["robust_safety"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         # only the rows of the cost optimum are kept: its upper bounds are not sought on_chain
@@ -183,11 +216,13 @@ class RobustPlanner:
         out["certificate"] = "inductive"
         return out
 
-    def _safety_optimum(self, box: Box) -> tuple[RobustArrays, Robust]:
-        """The box's arrays and its robust safety optimum, kept for the last box."""
-        key = tuple((name, box.lo(name), box.hi(name)) for name in sorted(box.names))
-        if self._last is None or self._last[0] != key:
-            ra = self.arrays(box)
+    def _safety_optimum(self, box: Box, ahead: np.ndarray | None = None) -> tuple[RobustArrays, Robust]:
+        """The box's arrays and its robust safety optimum (on the states ``ahead``), kept for the
+        last box and states ahead."""
+        structure = self.structure_of(ahead)
+        key = (tuple((name, box.lo(name), box.hi(name)) for name in sorted(box.names)), id(structure))
+        if self._last is None or self._last[0] != key or self._last[1].structure is not structure:
+            ra = RobustArrays(self.am, box, structure)
             self._last = (key, ra, ra.solve("safety", precision=self.precision))
         return self._last[1], self._last[2]
 
