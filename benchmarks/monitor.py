@@ -27,9 +27,8 @@ Paths (twinguard.verifier.monitor.plan):
               so it flies its own steps (``same_steps`` and the other comparisons are null). Its
               ``vs_engine`` is its median step over the engine's: the price of a robust step;
               ``certificates`` counts the steps by the proof that stood (inductive or lifting).
-              ``robust_lifting``: the same with the route before (the plans' worst case by value
-              iteration over the whole model, parameter lifting, Storm's corners);
-              ``robust_warm``: the default with nature's corners warm-started from the step before.
+              The plans' robust value iteration sweeps the states ahead of the current state only;
+              ``robust_whole``: the same with it over the whole model (the route before).
 
 The three real missions are ``Mission(...).run()`` with the same seed and true q; the simulation
 draws step t's outcome from (seed, t), so they fly the same steps whenever they decide alike
@@ -95,7 +94,7 @@ GRIDS = {"paper": 10, "1e5": 17, "1e6": 53}  # grid side per size (measured: 35,
 DEFAULT_STEPS = {"paper": 40}  # the big sizes: 8 (a Storm call takes seconds there)
 BIG_STEPS = 8
 NAIVE_STEPS = {"paper": 5, "1e5": 3, "1e6": 1}  # a naive step at 1e6 re-parses and rebuilds ~1e6 states
-ROBUST_STEPS = {"paper": 10, "1e5": 3, "1e6": 2}  # a robust step's value iteration runs over the whole model
+ROBUST_STEPS = {"paper": 10, "1e5": 3, "1e6": 2}  # robust_whole's value iteration runs over the whole model
 MISSIONS = {
     "baseline": {"planner": "storm"},
     "lean": {"planner": "engine", "fast_path": False},
@@ -109,13 +108,12 @@ MISSIONS = {
 WARM = {"engine_before": (False, False), "engine_warm_safest": (True, True)}
 ROBUST = {
     "robust": {"planner": "engine", "estimator": "robust"},
-    "robust_lifting": {"planner": "engine", "estimator": "robust"},
-    "robust_warm": {"planner": "engine", "estimator": "robust"},
+    "robust_whole": {"planner": "engine", "estimator": "robust"},
 }
-# the robust planner per path (RobustPlanner.on_chain, nature's corners warm-started): the default
-# (plans evaluated and certified on their chains), the route before issue 26's item 2 (value
-# iteration, parameter lifting and Storm's corners), and the default with warm corners
-ROBUST_ROUTE = {"robust": (True, False), "robust_lifting": (False, False), "robust_warm": (True, True)}
+# the robust planner per path (RobustPlanner.on_chain, nature's corners warm-started, on_ahead): the
+# default (plans by the value iteration on the states ahead, evaluated and certified on their
+# chains), and the same with the value iteration over the whole model (the route before)
+ROBUST_ROUTE = {"robust": (True, False, True), "robust_whole": (True, False, False)}
 # the paper's no-fly walls as segments of the 10 x 10 grid, scaled with the grid
 WALLS = [((4, 1), (4, 5)), ((4, 5), (6, 5)), ((7, 7), (7, 9)), ((1, 6), (3, 6)), ((8, 6), (8, 6))]
 TARGETS = [(8, 2), (1, 9), (9, 9)]
@@ -195,7 +193,7 @@ def fly(
     eng.set_warm(*WARM.get(name, (REUSE_ORDER, WARM_SAFEST)))
     if name in ROBUST_ROUTE:
         planner = robust_planner(mm)
-        planner.on_chain, warm = ROBUST_ROUTE[name]
+        planner.on_chain, warm, planner.on_ahead = ROBUST_ROUTE[name]
         planner.set_warm(warm)
     t0, c0, h0, n0 = time.perf_counter(), time.process_time(), eng.helper_cpu_seconds(), eng.helped
     Mission(mm, settings, path, progress=progress).run()
