@@ -203,6 +203,27 @@ def fly(
     return [r for r in records if r["kind"] == "step" and r["plan"]], seconds, cpu, settings, helpers
 
 
+def ahead_share(mm: MissionModel, records: list[dict]) -> dict:
+    """The states ahead of each step's state as a share of the model's states that are not done
+    (the states a robust step's value iteration sweeps on the default path): median, min, max."""
+    am = mm.engine.am
+    wanted = {tuple(sorted(r["state"].items())) for r in records}
+    index: dict[tuple, int] = {}
+    for s in range(am.n_states):  # the steps' states by their valuations
+        key = tuple(sorted(mm.valuation(s).items()))
+        if key in wanted:
+            index[key] = s
+            if len(index) == len(wanted):
+                break
+    live = int((~am.done).sum())
+    shares = []
+    for r in records:
+        ahead = mm.engine.ahead(index[tuple(sorted(r["state"].items()))])
+        if ahead is not None:
+            shares.append(int(ahead.sum()) / live)
+    return {"median": statistics.median(shares), "min": min(shares), "max": max(shares)} if shares else {}
+
+
 def step_ms(rec: dict) -> float:
     """Observation to decision: observe + update + estimate + decision (t = 0 has no observation)."""
     t = rec["timings"]
@@ -390,6 +411,7 @@ def bench(size: str, steps: int, naive_steps: int, seed: int, max_states: int, r
             for k in ("same_steps", "diverged_at", "same_states", "ties"):  # another estimator
                 paths[name][k] = None
             paths[name]["certificates"] = counts(records, lambda r: r["plan"]["robust"].get("certificate", "lifting"))
+            paths[name]["ahead_share"] = ahead_share(mm, records)
             log(f"[{scenario.name}] {name}: {len(records)} planned steps in {seconds:.1f} s")
         records, settings = flown["baseline"]
         naive = naive_path(scenario, mm, records, settings, folder, naive_steps)
@@ -499,7 +521,7 @@ def show(r: dict) -> None:
             f"  {name}: {rb['steps']} steps, median step {rb['step_ms']['median']:.1f} ms = "
             f"{rb['vs_engine']['step_median']:.1f}x the engine's; CPU per step "
             f"{rb['vs_engine']['step_cpu_per_step']:.1f}x the engine's; policies flown {rb['policies']}, "
-            f"alerts {rb['alerts']}, certificates {rb['certificates']}"
+            f"alerts {rb['alerts']}, certificates {rb['certificates']}, states ahead {rb['ahead_share']}"
         )
     for name in ("baseline", "lean", "engine", *robust):
         stages = ", ".join(f"{k} {v:.1f}" for k, v in p[name]["stages_ms"].items() if v >= 0.05)
