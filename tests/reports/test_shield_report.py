@@ -43,7 +43,9 @@ def test_the_report_lists_every_blocked_proposal(flown):
     page = (run / "report.html").read_text()
     section = page[page.index('<section id="shield">') : page.index("</section>", page.index('<section id="shield">'))]
     assert f"Blocked proposals ({len(blocked)})" in section
-    rows = re.findall(r'<tr><td class="n">(\d+)</td><td><code>[^<]*</code></td><td>([^<]*)</td>', section)
+    # the state cell is a td.state, kept on one line as the Steps table's (the browser test of
+    # test_html_report checks that rule); it wrapped like theirs did
+    rows = re.findall(r'<tr><td class="n">(\d+)</td><td class="state"><code>[^<]*</code></td><td>([^<]*)</td>', section)
     assert [(int(t), a) for t, a in rows] == [(r["t"], r["shield"]["proposed"]) for r in blocked]
     assert '<a href="#shield">' in page
     md = (run / "report.md").read_text()
