@@ -49,3 +49,24 @@ def test_the_final_map_is_the_last_planned_step_s_policy_from_its_state(scenario
     html = (out / "report.html").read_text()
     where = ", ".join(f"{k}={v}" for k, v in last["state"].items())
     assert f"Policy map at the last planned step ({final['objective']}; state {where})" in html
+
+
+def test_a_new_log_in_an_earlier_missions_folder_removes_its_maps_and_step_explanations(scenario, tmp_path):
+    """An earlier mission's policy_final.json and explanation-tN.json beside a log that is gone were
+    kept: explain/evaluate --step, the reports and the live page then took them for the new
+    mission's steps with the same number. A new log clears them (and says so); a resume keeps them."""
+    out = tmp_path / "run"
+    _fly(scenario, out)
+    (out / "explanation-t30.json").write_text("{}")  # e.g. `twinguard explain run --step 30`
+    earlier_final = (out / "policy_final.json").read_text()
+    (out / "mission.jsonl").unlink()
+    r = CliRunner().invoke(main, ["monitor", str(scenario), "--seed", "4", "--steps", "1", "-o", str(out)])
+    assert r.exit_code in (0, 1, 5, 6), r.output
+    assert "removed explanation-t30.json, policy_final.json, policy_t0.json" in r.stderr
+    assert not (out / "explanation-t30.json").exists()
+    assert (out / "policy_final.json").read_text() != earlier_final  # the new mission's own, written at its end
+    before = {p.name: p.read_bytes() for p in out.glob("policy_*.json")}
+    r = CliRunner().invoke(main, ["monitor", str(scenario), "--seed", "4", "--steps", "1", "-o", str(out), "--resume"])
+    assert r.exit_code in (0, 1, 5, 6), r.output
+    assert "removed" not in r.stderr
+    assert {p.name: p.read_bytes() for p in out.glob("policy_*.json")} == before

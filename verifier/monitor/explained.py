@@ -14,12 +14,31 @@ note; the mission goes on.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from twinguard.verifier.core.errors import TwinguardError
 from twinguard.verifier.core.options import STEP_PATHS
 from twinguard.verifier.planning.explain import write_explanation
 from twinguard.verifier.planning.explain_runs import explain_mission_step, step_file
+from twinguard.verifier.planning.mission_step import MAPS
+
+# what a mission writes beside its log that describes its steps: its policy maps and step
+# explanations (step_file's names)
+_STEP_OUTPUT = re.compile(r"explanation-t\d+\.json")
+
+
+def clear_earlier_outputs(folder: Path) -> list[str]:
+    """Remove the policy maps and step explanations an earlier mission left in ``folder`` (the
+    names it removed): a new log there is another mission, and ``explain --step``, ``evaluate
+    --step``, the reports and the live page would otherwise take an earlier map or explanation
+    whose step number matches for this mission's."""
+    gone = []
+    for p in sorted(Path(folder).iterdir()) if Path(folder).is_dir() else ():
+        if (p.name in MAPS or _STEP_OUTPUT.fullmatch(p.name)) and p.is_file():
+            p.unlink()
+            gone.append(p.name)
+    return gone
 
 
 class StepExplainer:

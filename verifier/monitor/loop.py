@@ -42,7 +42,7 @@ from twinguard.verifier.core.runs import now, version
 from twinguard.verifier.planning import schedulers
 from twinguard.verifier.planning.engine import Solution
 
-from .explained import StepExplainer
+from .explained import StepExplainer, clear_earlier_outputs
 from .learning import Learner, estimates_of, learning_rules, priors_of
 from .log_writer import MissionLog, scenario_digest
 from .mission_state import DECIDE, PILOT, SENSE, SIM, MissionState, rng_for
@@ -291,6 +291,10 @@ class Mission:
                 f"{self.log_path} already holds a mission log",
                 hint="pass --resume to continue it, or choose another --log",
             )
+        if self.policy_maps or self.explainer is not None:  # the folder is this mission's run folder
+            gone = clear_earlier_outputs(self.log_path.parent)
+            if gone:
+                self.notes.append(f"removed {', '.join(gone)}: an earlier mission's, beside a log that is no more")
         log = MissionLog(self.log_path, durable=self.durable)
         log.write(
             {
