@@ -165,6 +165,13 @@ if TYPE_CHECKING:
     metavar="VAR=N,...",
     help="Verify from this state (variables left out keep their initial value), e.g. x=3,y=1,z1=3.",
 )
+@click.option(
+    "--twin",
+    type=click.Path(dir_okay=False, path_type=Path),
+    metavar="FILE.toml",
+    help="A PRISM model's twin file (as monitor takes it): its model, constants, priors (as --posterior), fixed "
+    "parameters, labels, reward, start and [verify] settings; the options given here override it.",
+)
 @out_option("Report folder [default: reports/out/NAME-TIMESTAMP]; created only when the run has something to write.")
 @max_states_option
 @time_limit_option
@@ -203,6 +210,7 @@ def verify(
     exact,
     posteriors,
     from_state,
+    twin,
     out_dir,
     max_states,
     time_limit,
@@ -251,6 +259,8 @@ def verify(
         opts.state = integers(pairs((from_state,), "--from-state"), "--from-state")
     opts.progress = _progress.say
     opts.spec_given = any(given(n) for n in ("goal_label", "crash_label", "reward"))
+    if twin is not None:
+        target = _with_twin(twin, target, opts)
     is_prism = target is not None and Path(target).suffix in PRISM_SUFFIXES
     subject: Path | Scenario
     if is_prism:
@@ -292,6 +302,45 @@ def verify(
         first, _, rest = text.partition("\n")
         click.echo(_progress.verdict_style(first, report["verdict"]) + ("\n" + rest if rest else ""))
     sys.exit(result.exit_code)
+
+
+def _with_twin(path: Path, target: str | None, opts) -> str:
+    """``verify --twin FILE.toml``: the twin's settings in ``opts`` wherever the command line left
+    them (a --posterior or --param of a parameter replaces its prior, a --const its value); the
+    PRISM file to verify (the twin's model, which ``target``, if given, must be)."""
+    from twinguard.generator.twin import load_twin
+    from twinguard.verifier.core.risk import Beta
+    from twinguard.verifier.planning import Spec
+
+    tw = load_twin(path)
+    if target is not None and (
+        Path(target).suffix not in PRISM_SUFFIXES or Path(target).resolve() != Path(tw.prism).resolve()
+    ):
+        raise UsageError(
+            f"the twin {path} is of {tw.prism}, not of {target}", hint="give the twin's own model, or the twin alone"
+        )
+    opts.constants = {**tw.constants, **opts.constants}
+    opts.fixed = {**{k: v for k, v in tw.fixed.items() if k not in opts.posteriors}, **opts.fixed}
+    priors = {k: Beta(p.prior.alpha, p.prior.beta) for k, p in tw.parameters.items() if k not in opts.fixed}
+    opts.posteriors = {**priors, **opts.posteriors}
+    for name in ("estimator", "alpha", "epsilon", "threshold", "credibility"):
+        if getattr(opts, name) is None:
+            setattr(opts, name, getattr(tw.verify, name))
+    spec = opts.spec
+    opts.spec = Spec(
+        goal=spec.goal if given("goal_label") else tw.goal,
+        crash=spec.crash if given("crash_label") else tw.crash,
+        reward=spec.reward if given("reward") else tw.reward,
+        done=spec.done if given("done_label") else tw.done,
+    )
+    opts.spec_given = opts.spec_given or (opts.spec.goal, opts.spec.crash, opts.spec.reward) != (
+        Spec().goal,
+        Spec().crash,
+        Spec().reward,
+    )
+    if opts.state is None and tw.start:
+        opts.state = dict(tw.start)
+    return str(tw.prism)
 
 
 def _check_scenario_values(scenario, opts) -> None:
