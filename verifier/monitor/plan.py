@@ -5,15 +5,18 @@ Two planners (``settings.planner``):
 
 * ``engine`` (default, penalty mode): twinguard.verifier.planning.engine. Each step certifies the policy it
   flies on that policy's own chain from the current state at the current estimate (sound bounds of
-  its safety and cost); the min-cost solution (one Storm call) is computed at every estimate. With
-  the fast path (the default) a step flies the previous estimate's min-cost policy as soon as that
-  certificate shows it safe (``route: pipelined``) -- the decision waits for no Storm call -- and the
-  solution at the new estimate, computed while the manoeuvre is flown, gives the flown policy's gap
-  to the optimum (logged) and the next step's policy. The fast path is taken only while the last
-  logged gap is within ``gap``; otherwise a step waits for its own solution (``route: full``).
-  With the fast path the monitor also names, at each decision, the estimate the mission reaches if
-  the manoeuvre does no damage (``speculate``), and the engine starts that solve on a helper
-  process; the next step takes it from there when the guess was right.
+  its safety and cost); the min-cost solution is computed at every estimate -- on a stopping model
+  by certified policy iteration warm-started from the previous estimate's policy (Storm's sound
+  value iteration for a mission's first solve and wherever the certificate fails; on a model that
+  does not stop, Storm's at every estimate). With the fast path (the default) a step flies the
+  previous estimate's min-cost policy as soon as that certificate shows it safe (``route:
+  pipelined``) -- the decision waits for no solve -- and the solution at the new estimate, computed
+  after the decision, gives the flown policy's gap to the optimum (logged) and the next step's
+  policy. The fast path is taken only while the last logged gap is within ``gap``; otherwise a step
+  waits for its own solution (``route: full``). Where the engine's solves are Storm's, the monitor
+  also names, at each decision, the estimate the mission reaches if the manoeuvre does no damage
+  (``speculate``), and the engine starts that solve on a helper process; the next step takes it from
+  there when the guess was right.
 * ``storm``: every step re-verifies from the current state with Storm -- Pmax, the minimum cost,
   both schedulers, their induced chains and the scipy certificate (twinguard.verifier.planning.Checker) -- as
   the monitor did before the engine (``route: storm``); in constrained mode it runs the constrained
