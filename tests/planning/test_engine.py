@@ -218,10 +218,11 @@ def test_solving_only_the_states_ahead_gives_the_whole_solve_there(tiny, qg, qa,
 def test_the_topological_key_orders_every_edge_or_finds_the_cycle(n, edges, seed):
     """A policy's chain is solved by substitution in the order of its key: every edge must go to a
     smaller key, and a graph with a cycle (a self-loop included) must be told apart, as the
-    level-by-level peeling (_heights) tells it."""
+    level-by-level peeling (_graphs.heights) tells it."""
     import scipy.sparse as sp
 
-    from twinguard.verifier.planning.policy_values import _heights, _topological_key
+    from twinguard.verifier.planning._graphs import heights
+    from twinguard.verifier.planning.policy_values import _topological_key
 
     edges = [(u % n, v % n) for u, v in edges]
     rng = np.random.default_rng(seed)
@@ -231,8 +232,8 @@ def test_the_topological_key_orders_every_edge_or_finds_the_cycle(n, edges, seed
     rows, cols = zip(*edges) if edges else ((), ())
     graph = sp.csr_matrix((np.ones(len(edges)), (list(rows), list(cols))), shape=(n, n))
     graph.sum_duplicates()
-    key, heights = _topological_key(graph), _heights(graph)
-    assert (key is None) == (heights is None)
+    key, levels = _topological_key(graph), heights(graph)
+    assert (key is None) == (levels is None)
     if key is not None:
         coo = graph.tocoo()
         assert np.all(key[coo.row] > key[coo.col])

@@ -30,16 +30,10 @@ from scipy.sparse.csgraph import connected_components
 
 from twinguard.verifier.core.tolerances import POLYNOMIAL_ULPS
 
+from ._graphs import ranges
 from .affine import AffineModel
 
 EPS = sys.float_info.epsilon
-
-
-def ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """The concatenation of range(lo[i], hi[i]), vectorised."""
-    counts = np.asarray(hi, dtype=np.int64) - lo
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-    return np.repeat(lo - starts, counts) + np.arange(int(counts.sum()), dtype=np.int64)
 
 
 class Ahead:

@@ -20,6 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from ._graphs import heights, ranges
 from .affine import AffineModel
 
 
@@ -56,7 +57,10 @@ class Structure:
         )
         self.label = label
         self.comp_cyclic = (sizes > 1) | loops  # per component: does it hold a cycle
-        self.height = _heights(dag)
+        dag.sum_duplicates()
+        height = heights(dag)
+        assert height is not None  # the condensation is acyclic
+        self.height = height
         self.within: np.ndarray | None = None
         self.levels = self._cut(~am.done)
         self._split: Split | None = None
@@ -71,7 +75,7 @@ class Structure:
             if not len(states):
                 continue
             counts = np.diff(am.groups)[states]
-            rows = _ranges(am.groups[states], am.groups[states + 1])
+            rows = ranges(am.groups[states], am.groups[states + 1])
             groups = np.concatenate([[0], np.cumsum(counts)])
             cyclic = bool(self.comp_cyclic[np.unique(label[states])].any())
             levels.append(Level(states=states, rows=rows, groups=groups, cyclic=cyclic))
@@ -85,8 +89,8 @@ class Structure:
         mask = np.asarray(mask, dtype=bool) & ~am.done
         if np.array_equal(mask, ~am.done):
             return self
-        rows = _ranges(am.groups[:-1][mask], am.groups[1:][mask])
-        targets = am.indices[_ranges(am.indptr[rows], am.indptr[rows + 1])]
+        rows = ranges(am.groups[:-1][mask], am.groups[1:][mask])
+        targets = am.indices[ranges(am.indptr[rows], am.indptr[rows + 1])]
         if not np.all(mask[targets] | am.done[targets]):
             raise ValueError("the states ahead are not closed under successors up to done states")
         out = object.__new__(Structure)
@@ -112,7 +116,7 @@ class Structure:
             counts = np.diff(am.groups)[states]
             states = states[counts > 0]
             counts = counts[counts > 0]
-            rows = _ranges(am.groups[states], am.groups[states + 1])
+            rows = ranges(am.groups[states], am.groups[states + 1])
             groups = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
             state_of = np.repeat(np.arange(len(states)), counts)
             self._covered = Covered(states, rows, groups, state_of, self.split().whole.take(rows))
@@ -183,32 +187,6 @@ class Split:
         if lev.part is None:
             lev.part = self.whole.take(lev.rows)
         return lev.part
-
-
-def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    counts = hi - lo
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    return np.repeat(lo - starts, counts) + np.arange(int(counts.sum()))
-
-
-def _heights(dag: sp.csr_matrix) -> np.ndarray:
-    """Each node's longest path to a sink of the (acyclic) condensation."""
-    n = dag.shape[0]
-    dag.sum_duplicates()
-    remaining = np.diff(dag.indptr).astype(np.int64)
-    preds = dag.T.tocsr()
-    height = np.full(n, -1, dtype=np.int64)
-    frontier = np.flatnonzero(remaining == 0)
-    level = 0
-    while frontier.size:
-        height[frontier] = level
-        touched, counts = np.unique(
-            preds.indices[_ranges(preds.indptr[frontier], preds.indptr[frontier + 1])], return_counts=True
-        )
-        remaining[touched] -= counts
-        frontier = touched[remaining[touched] == 0]
-        level += 1
-    return height
 
 
 def _terms(am: AffineModel) -> tuple[np.ndarray, list[np.ndarray], list[tuple[tuple[int, ...], np.ndarray]]]:

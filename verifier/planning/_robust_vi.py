@@ -37,10 +37,10 @@ import scipy.sparse as sp
 from twinguard.verifier.core.bounds import Bounds
 
 from ._robust_box import Box
-from ._robust_levels import Level, Rows, Structure, _heights, _terms
+from ._robust_levels import Level, Rows, Structure, _terms
 from .affine import AffineModel
 
-__all__ = ["Level", "Robust", "RobustArrays", "Rows", "Structure", "_heights", "_terms", "deterministic"]
+__all__ = ["Level", "Robust", "RobustArrays", "Rows", "Structure", "_terms", "deterministic"]
 
 EPS = sys.float_info.epsilon
 MAX_ITERATIONS = 200_000

@@ -24,6 +24,7 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components
 from twinguard.verifier.core.bounds import Bounds
 from twinguard.verifier.core.tolerances import BOUND_INFLATION
 
+from ._graphs import heights, ranges
 from .affine import AffineModel
 
 EPS = sys.float_info.epsilon
@@ -41,13 +42,6 @@ def greedy(am: AffineModel, M: sp.csr_matrix, costs: np.ndarray, V: np.ndarray) 
 def greedy_for_unsafe(am: AffineModel, M: sp.csr_matrix, U: np.ndarray) -> np.ndarray:
     """The rows that minimise the probability U of crashing first (the safest policy for U)."""
     return greedy(am, M, np.zeros(M.shape[0]), U)
-
-
-def _ranges(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """The concatenation of range(lo[i], hi[i]), vectorised."""
-    counts = hi - lo
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    return np.repeat(lo - starts, counts) + np.arange(int(counts.sum()))
 
 
 @dataclass
@@ -88,7 +82,7 @@ class Policy:
         the states ahead does not)."""
         if self._graph is None:
             am = self.am
-            entries = _ranges(self.lo, self.hi)
+            entries = ranges(self.lo, self.hi)
             owner = np.repeat(np.arange(am.n_states), self.hi - self.lo)
             live = ~am.done[owner]  # done states absorb: their self-loops are no edges
             if self.only is not None:
@@ -125,7 +119,7 @@ class Policy:
         pos = np.full(self.am.n_states, -1)
         pos[states] = np.arange(len(states))
         lo, hi = self.lo[states], self.hi[states]
-        entries = _ranges(lo, hi)
+        entries = ranges(lo, hi)
         return Chain(
             states=states,
             rows=self.rows[states],
@@ -140,34 +134,14 @@ class Policy:
 def _topological_key(graph: sp.csr_matrix) -> np.ndarray | None:
     """A key per state that every edge decreases (sorting by it puts successors first), or None when
     the graph has a cycle. scipy's strongly connected components come numbered so on a graph
-    without cycles; the numbering is checked on every edge, and :func:`_heights` is the fallback."""
+    without cycles; the numbering is checked on every edge, and :func:`._graphs.heights` is the fallback."""
     n, label = connected_components(graph, directed=True, connection="strong")
     coo = graph.tocoo()
     if n < graph.shape[0] or np.any(coo.row == coo.col):
         return None  # a cycle (or a self-loop)
     if np.all(label[coo.row] > label[coo.col]):
         return label.astype(np.int64)
-    return _heights(graph)
-
-
-def _heights(graph: sp.csr_matrix) -> np.ndarray | None:
-    """Each state's longest path to a state without successors (peeled level by level, each edge
-    touched once), or None when the graph has a cycle."""
-    n = graph.shape[0]
-    remaining = np.diff(graph.indptr).astype(np.int64)
-    preds = graph.T.tocsr()
-    height = np.full(n, -1, dtype=np.int64)
-    frontier = np.flatnonzero(remaining == 0)
-    level = 0
-    while frontier.size:
-        height[frontier] = level
-        touched, counts = np.unique(
-            preds.indices[_ranges(preds.indptr[frontier], preds.indptr[frontier + 1])], return_counts=True
-        )
-        remaining[touched] -= counts
-        frontier = touched[remaining[touched] == 0]
-        level += 1
-    return None if np.any(height < 0) else height
+    return heights(graph)
 
 
 @dataclass

@@ -42,8 +42,8 @@ from twinguard.verifier.core.errors import CertificateError, UsageError
 from twinguard.verifier.core.inductive import fixed_point_bounds
 from twinguard.verifier.core.tolerances import SHIELD_ROUNDINGS
 
+from ._graphs import heights
 from ._robust_box import Box, point_box
-from ._robust_vi import _heights
 from .affine import AffineModel
 from .engine import Engine
 from .robust import RobustPlanner
@@ -206,7 +206,10 @@ def _solve(A: sp.csr_matrix, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     coo = graph.tocoo()
     cross = label[coo.row] != label[coo.col]
     dag = sp.csr_matrix((np.ones(int(cross.sum())), (label[coo.row][cross], label[coo.col][cross])), shape=(n, n))
-    order = np.argsort(_heights(dag)[label], kind="stable")
+    dag.sum_duplicates()
+    height = heights(dag)
+    assert height is not None  # the condensation is acyclic
+    order = np.argsort(height[label], kind="stable")
     I_A = (sp.identity(m, format="csc") - sp.csr_matrix(A[order][:, order])).tocsc()
     X = np.asarray(spsolve(I_A, np.stack([b[order], np.ones(m)], axis=1), permc_spec="NATURAL")).reshape(m, 2)
     out = np.empty_like(X)
