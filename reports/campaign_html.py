@@ -266,6 +266,14 @@ def render_campaign(folder: Path, *, html: bool = True, md: bool = True) -> list
         for m in missions
         if (folder / f"mission-seed{m['seed']}.jsonl").is_file()
     ]
+    return written_page(folder, page, figs, notes, listed, html=html)
+
+
+def written_page(
+    folder: Path, page: dict, figs: list[dict], notes: list, listed: list[dict], *, html: bool
+) -> list[Path]:
+    """The figures' paths, and report.html written from the campaign page's template (a campaign's
+    or a sweep's ``page``, its files ``listed``) unless ``html`` is false."""
     written = [f["path"] for f in figs]
     if html:
         text = (

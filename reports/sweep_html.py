@@ -12,9 +12,8 @@ import numpy as np
 
 from twinguard.verifier.core import schemas
 
-from ._common import FIGURES, add_figure, figure_files, files, write
-from ._templates import environment
-from .campaign_html import checked_document, ci_text, mission_timings
+from ._common import FIGURES, add_figure, files
+from .campaign_html import checked_document, ci_text, mission_timings, written_page
 from .figures import statistics as cf
 
 
@@ -164,15 +163,7 @@ def render_sweep(folder: Path, *, html: bool = True, md: bool = True) -> list[Pa
     listed += [
         {"name": f"{c['folder']}/", "href": f"{c['folder']}/", "what": "campaign folder"} for c in doc["configurations"]
     ]
-    written = [f["path"] for f in figs]
-    if html:
-        text = (
-            environment(True)
-            .get_template("campaign.html.j2")
-            .render(p=page, figures=figs, notes=notes, files=listed + figure_files(figs))
-        )
-        written.append(write(folder / "report.html", text))
-    return written
+    return written_page(folder, page, figs, notes, listed, html=html)
 
 
 def _parameters(doc: dict) -> list[str]:
