@@ -24,6 +24,20 @@ def one_worker(module: str) -> pytest.MarkDecorator:
     return pytest.mark.xdist_group(module)
 
 
+# The small grid several tests plan on (4 x 3, one target, one no-fly cell, damage level 3 fails):
+# scenario_toml's / write_scenario's keywords, to which a test adds its own.
+TINY_GRID = {
+    "width": 4,
+    "height": 3,
+    "targets": ((3, 2),),
+    "no_fly": ((1, 1),),
+    "failure_level": 3,
+    "failure_cost": 300,
+    "prior_gen": (3, 60),
+    "prior_agg": (3, 25),
+}
+
+
 def scenario_toml(
     *,
     name="tiny",

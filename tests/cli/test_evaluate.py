@@ -15,7 +15,7 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tests.support import one_worker, write_scenario
+from tests.support import TINY_GRID, one_worker, write_scenario
 from twinguard.verifier import storm
 from twinguard.verifier.cli import main
 from twinguard.verifier.planning import Checker
@@ -51,14 +51,7 @@ def runs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("evaluate")
     path = write_scenario(
         tmp,
-        width=4,
-        height=3,
-        targets=((3, 2),),
-        no_fly=((1, 1),),
-        failure_level=3,
-        failure_cost=300,
-        prior_gen=(3, 60),
-        prior_agg=(3, 25),
+        **TINY_GRID,
         threshold=0.9,
     )
     reports = {}

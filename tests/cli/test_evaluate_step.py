@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import pytest
 from click.testing import CliRunner
 
-from tests.support import one_worker, write_scenario
+from tests.support import TINY_GRID, one_worker, write_scenario
 from twinguard.generator.scenario import models_dir
 from twinguard.verifier.cli import main
 from twinguard.verifier.core.validate import validate
@@ -56,14 +56,7 @@ def missions(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("evalstep")
     scenario = write_scenario(
         tmp,
-        width=4,
-        height=3,
-        targets=((3, 2),),
-        no_fly=((1, 1),),
-        failure_level=3,
-        failure_cost=300,
-        prior_gen=(3, 60),
-        prior_agg=(3, 25),
+        **TINY_GRID,
         threshold=0.9,
         true_gen=0.05,
         true_agg=0.2,

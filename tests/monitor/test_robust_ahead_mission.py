@@ -10,7 +10,7 @@ import json
 
 import numpy as np
 
-from tests.support import scenario_toml
+from tests.support import TINY_GRID, scenario_toml
 from twinguard.generator import parse_scenario
 from twinguard.verifier.monitor import Mission, MissionModel, MonitorOptions
 from twinguard.verifier.monitor.plan import robust_planner
@@ -32,14 +32,7 @@ def _overlap(a: dict, b: dict) -> bool:
 def test_a_robust_mission_on_the_states_ahead_flies_as_over_the_whole_model(tmp_path):
     s = parse_scenario(
         scenario_toml(
-            width=4,
-            height=3,
-            targets=((3, 2),),
-            no_fly=((1, 1),),
-            failure_level=3,
-            failure_cost=300,
-            prior_gen=(3, 60),
-            prior_agg=(3, 25),
+            **TINY_GRID,
             true_gen=0.3,
             true_agg=0.4,
         ),

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.support import scenario_toml
+from tests.support import TINY_GRID, scenario_toml
 from twinguard.generator import parse_scenario
 from twinguard.verifier import storm
 from twinguard.verifier.core.errors import UsageError
@@ -25,14 +25,7 @@ def mm(tmp_path_factory):
     folder = tmp_path_factory.mktemp("robust_monitor")
     s = parse_scenario(
         scenario_toml(
-            width=4,
-            height=3,
-            targets=((3, 2),),
-            no_fly=((1, 1),),
-            failure_level=3,
-            failure_cost=300,
-            prior_gen=(3, 60),
-            prior_agg=(3, 25),
+            **TINY_GRID,
         ),
         str(folder / "t.toml"),
     )

@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from tests.support import scenario_toml
+from tests.support import TINY_GRID, scenario_toml
 from twinguard.generator import parse_scenario, write_model
 from twinguard.verifier import storm
 from twinguard.verifier.core.errors import UsageError
@@ -67,14 +67,7 @@ def tiny(tmp_path_factory):
     folder = tmp_path_factory.mktemp("robust")
     s = parse_scenario(
         scenario_toml(
-            width=4,
-            height=3,
-            targets=((3, 2),),
-            no_fly=((1, 1),),
-            failure_level=3,
-            failure_cost=300,
-            prior_gen=(3, 60),
-            prior_agg=(3, 25),
+            **TINY_GRID,
         ),
         str(folder / "t.toml"),
     )
@@ -212,14 +205,7 @@ def robust_run(tmp_path_factory):
     tmp_path = tmp_path_factory.mktemp("verify_robust")
     path = write_scenario(
         tmp_path,
-        width=4,
-        height=3,
-        targets=((3, 2),),
-        no_fly=((1, 1),),
-        failure_level=3,
-        failure_cost=300,
-        prior_gen=(3, 60),
-        prior_agg=(3, 25),
+        **TINY_GRID,
         threshold=0.9,
     )
     out = subprocess.run(
